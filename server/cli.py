@@ -1,0 +1,34 @@
+"""The ``quadsat`` command line. Each subcommand lives in ``server/commands/<name>.py`` and
+exposes ``register(subparsers)``; the command sets ``func(args) -> int`` as its handler.
+
+Exit codes: 0 success, 2 bad input (message names the field), 1 any other failure.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+COMMAND_MODULES = [
+    "server.commands.simulate",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="quadsat", description="Emulate a satellite with a quadrotor.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""``quadsat`` subcommands, one module each."""

@@ -1,0 +1,47 @@
+"""Helpers shared by the subcommands: reading JSON inputs and reporting bad input."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from server.validation import format_errors
+from sim_core.errors import ParameterError
+
+BAD_INPUT = 2
+
+
+class BadInput(Exception):
+    """Input the user must fix; printed without a traceback, exit code 2."""
+
+
+def read_json(path: str) -> Any:
+    """Parse a JSON file (``-`` for stdin) or raise :class:`BadInput` saying what is wrong."""
+    try:
+        text = sys.stdin.read() if path == "-" else Path(path).read_text()
+    except OSError as exc:
+        raise BadInput(f"cannot read {path}: {exc.strerror}") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise BadInput(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+
+
+def report_bad_input(exc: Exception) -> int:
+    """Print a bad-input error to stderr and return exit code 2."""
+    if isinstance(exc, (ValidationError, ParameterError)):
+        print("invalid input:\n" + format_errors(exc), file=sys.stderr)
+    else:
+        print(f"invalid input: {exc}", file=sys.stderr)
+    return BAD_INPUT
+
+
+def write_json(data: Any, path: str | None) -> None:
+    """Print JSON to stdout and, if ``path`` is given, write it there too."""
+    text = json.dumps(data, indent=2, allow_nan=False, default=float)
+    print(text)
+    if path:
+        Path(path).write_text(text + "\n")

@@ -1,0 +1,31 @@
+"""quadsat simulation core: a pure library (no web imports).
+
+Conventions are fixed by DESIGN.md: SI units, inertial z up, body x forward / y left / z up,
+scalar-first Hamilton quaternions (body -> inertial), state ``x = [p(3), v(3), q(4), w(3)]``
+with a leading batch axis.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+
+def _configure_numba_cache() -> None:
+    # numba's on-disk cache only checks the timestamp of the file that defines a cached
+    # function, not of the kernels it calls from other files. Keying the cache folder on a hash
+    # of every kernel source makes a stale kernel impossible.
+    if "NUMBA_CACHE_DIR" in os.environ:
+        return
+    digest = hashlib.sha1()
+    for path in sorted(Path(__file__).parent.rglob("*.py")):
+        digest.update(path.read_bytes())
+    root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "quadsat" / "numba"
+    os.environ["NUMBA_CACHE_DIR"] = str(root / digest.hexdigest()[:16])
+
+
+_configure_numba_cache()
+
+from sim_core.errors import ParameterError  # noqa: E402
+
+__all__ = ["ParameterError"]

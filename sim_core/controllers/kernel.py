@@ -1,0 +1,33 @@
+"""Dispatch of the compiled control laws by ``kind``.
+
+The simulation loop calls :func:`control_law` every control step. Each law lives in its own
+module with the signature ``law(t, x, ref, nominal, params, memory, dt, u) -> clipped`` and
+writes the commanded ``U`` into ``u``. To add a controller: give it a new ``KIND`` and one
+branch here. (Dispatching by an integer keeps the loop cacheable on disk; numba cannot cache a
+loop that takes the law as a function argument.)
+"""
+from __future__ import annotations
+
+import numba
+
+from sim_core.controllers import cascaded_pd, open_loop
+
+
+@numba.njit(cache=True)
+def control_law(kind, t, x, ref, nominal, params, memory, dt, u):
+    """Run controller ``kind`` for one vehicle; returns 1 if it clipped its command."""
+    if kind == open_loop.KIND:
+        return open_loop.law(t, x, ref, nominal, params, memory, dt, u)
+    elif kind == cascaded_pd.KIND:
+        return cascaded_pd.law(t, x, ref, nominal, params, memory, dt, u)
+    # Unknown kinds command nothing; build-time validation makes this unreachable.
+    for i in range(4):
+        u[i] = 0.0
+    return 0
+
+
+@numba.njit(cache=True)
+def control_batch(kind, t, x, ref, nominal, params, memory, dt, u):
+    """:func:`control_law` over a batch with shared kind, nominal vehicle and parameters."""
+    for i in range(x.shape[0]):
+        control_law(kind, t, x[i], ref[i], nominal, params, memory[i], dt, u[i])

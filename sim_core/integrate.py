@@ -1,0 +1,224 @@
+"""Fixed-step RK4 over a batch, with the controller at its own rate (zero-order hold).
+
+The whole loop is compiled (numba) and parallel over batch members; each member runs its own
+time loop, so a member that diverges stops without holding the others back, and a member's
+result never depends on the batch it ran in (its random streams are seeded per member).
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from sim_core.controllers.kernel import control_law
+from sim_core.dynamics import FULL_STATE_SIZE, derivative
+from sim_core.mixer import speeds_from_inputs
+
+# Disturbance vector layout (per member).
+D_FORCE = slice(0, 3)            # constant external force, inertial (N)
+D_TORQUE = slice(3, 6)           # constant external torque, body (N·m)
+D_WIND = slice(6, 9)             # constant wind velocity, inertial (m/s)
+D_GUST_STD = 9                   # gust velocity standard deviation per axis (m/s)
+D_GUST_TIME = 10                 # gust correlation time (s), first-order Gauss-Markov
+D_NOISE_POSITION = 11            # sensor noise standard deviations: position (m)
+D_NOISE_VELOCITY = 12            # velocity (m/s)
+D_NOISE_ATTITUDE = 13            # attitude, small-angle (rad)
+D_NOISE_RATE = 14                # body rates (rad/s)
+DISTURBANCE_SIZE = 15
+
+# Accumulator layout (per member).
+A_ENERGY = 0             # ∫ Σ d Ω_i³ dt (J), shaft
+A_SATURATED_STEPS = 1    # physics steps with a clipped command (controller or mixer)
+A_MAX_ROTOR_SPEED = 2    # rad/s
+A_SSE = 3                # 3..5 Σ e_i² over physics steps, e = p - p_ref (m²)
+A_MAX_ERROR = 6          # 6..8 max |e_i| (m)
+A_STEPS = 9              # physics steps completed
+A_MAX_ATTITUDE_ERROR = 10  # max angle between q and q_ref (rad)
+A_SSE_ATTITUDE = 11      # Σ angle² (rad²)
+ACCUMULATOR_SIZE = 12
+
+# Divergence codes.
+DIVERGED_NONE = 0
+DIVERGED_NOT_FINITE = 1
+DIVERGED_FLY_AWAY = 2
+DIVERGED_OVER_SPIN = 3
+DIVERGENCE_REASONS = {
+    DIVERGED_NONE: None,
+    DIVERGED_NOT_FINITE: "state became non-finite (NaN or inf)",
+    DIVERGED_FLY_AWAY: "fly-away: distance from the reference exceeded the limit",
+    DIVERGED_OVER_SPIN: "over-spin: a body rate exceeded the limit",
+}
+
+
+@numba.njit(cache=True)
+def rk4_step(x, omega_cmd, veh, force, torque, wind, dt, k1, k2, k3, k4, tmp):
+    """One RK4 step of one vehicle in place, then quaternion renormalisation."""
+    n = x.shape[0]
+    derivative(x, omega_cmd, veh, force, torque, wind, k1)
+    for j in range(n):
+        tmp[j] = x[j] + 0.5 * dt * k1[j]
+    derivative(tmp, omega_cmd, veh, force, torque, wind, k2)
+    for j in range(n):
+        tmp[j] = x[j] + 0.5 * dt * k2[j]
+    derivative(tmp, omega_cmd, veh, force, torque, wind, k3)
+    for j in range(n):
+        tmp[j] = x[j] + dt * k3[j]
+    derivative(tmp, omega_cmd, veh, force, torque, wind, k4)
+    for j in range(n):
+        x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+    for j in range(6, 10):
+        x[j] /= qn
+
+
+@numba.njit(cache=True)
+def _measure(x, dist, noisy, out):
+    """What the controller sees: the state plus sensor noise (when any is set)."""
+    for j in range(x.shape[0]):
+        out[j] = x[j]
+    if not noisy:
+        return
+    for j in range(3):
+        out[j] += dist[D_NOISE_POSITION] * np.random.standard_normal()
+        out[3 + j] += dist[D_NOISE_VELOCITY] * np.random.standard_normal()
+        out[10 + j] += dist[D_NOISE_RATE] * np.random.standard_normal()
+    # Small rotation noise: q ⊗ (1, δ/2), renormalised.
+    dx = 0.5 * dist[D_NOISE_ATTITUDE] * np.random.standard_normal()
+    dy = 0.5 * dist[D_NOISE_ATTITUDE] * np.random.standard_normal()
+    dz = 0.5 * dist[D_NOISE_ATTITUDE] * np.random.standard_normal()
+    q0, q1, q2, q3 = x[6], x[7], x[8], x[9]
+    out[6] = q0 - q1 * dx - q2 * dy - q3 * dz
+    out[7] = q1 + q0 * dx + q2 * dz - q3 * dy
+    out[8] = q2 + q0 * dy - q1 * dz + q3 * dx
+    out[9] = q3 + q0 * dz + q1 * dy - q2 * dx
+    qn = math.sqrt(out[6] ** 2 + out[7] ** 2 + out[8] ** 2 + out[9] ** 2)
+    for j in range(6, 10):
+        out[j] /= qn
+
+
+@numba.njit(cache=True)
+def _record(rec, row, x, u):
+    for j in range(FULL_STATE_SIZE):
+        rec[row, j] = x[j]
+    for j in range(4):
+        rec[row, FULL_STATE_SIZE + j] = u[j]
+
+
+@numba.njit(cache=True, parallel=True)
+def run_batch(x0, plant, nominal, dist, seeds, kinds, params, memory, ref, dt, substeps, n_control,
+              record_every, limits, rec, acc, status):
+    """Simulate every batch member from ``x0`` for ``n_control * substeps`` physics steps.
+
+    Parameters
+    ----------
+    x0 : (N, 17) initial states (rotor speeds in 13:17).
+    plant, nominal : (N, 29) vehicle vectors of the plant and of the controller's design.
+    dist : (N, DISTURBANCE_SIZE) disturbances.
+    seeds : (N,) int64 random seeds.
+    kinds : (N,) int64 controller kinds; params (N, P); memory (N, M), updated in place.
+    ref : (N or 1, S + 1, 15) reference at every physics step, S = n_control * substeps.
+    dt : physics step (s); substeps : physics steps per control step.
+    record_every : physics steps between recorded rows.
+    limits : (2,) fly-away distance (m), body-rate limit (rad/s).
+    rec : (N, S // record_every + 1, 21) output rows ``[x(17), U(4)]``; NaN after a divergence.
+    acc : (N, ACCUMULATOR_SIZE) output accumulators; status : (N, 2) divergence code and time (s).
+    """
+    n_members = x0.shape[0]
+    # Index arrays keep the member index int64 (prange's index may be unsigned).
+    ref_rows = np.zeros(n_members, dtype=np.int64) if ref.shape[0] == 1 else np.arange(n_members)
+    for i in numba.prange(n_members):
+        x = x0[i].copy()
+        veh = plant[i]
+        nom = nominal[i]
+        d = dist[i]
+        r_i = ref_rows[i]
+        noisy = d[D_NOISE_POSITION] > 0 or d[D_NOISE_VELOCITY] > 0 or d[D_NOISE_ATTITUDE] > 0 or d[D_NOISE_RATE] > 0
+        gusty = d[D_GUST_STD] > 0 and d[D_GUST_TIME] > 0
+        if noisy or gusty:
+            np.random.seed(seeds[i])
+        k1 = np.empty(FULL_STATE_SIZE)
+        k2 = np.empty(FULL_STATE_SIZE)
+        k3 = np.empty(FULL_STATE_SIZE)
+        k4 = np.empty(FULL_STATE_SIZE)
+        tmp = np.empty(FULL_STATE_SIZE)
+        seen = np.empty(FULL_STATE_SIZE)
+        u = np.zeros(4)
+        omega_cmd = np.empty(4)
+        wind = np.empty(3)
+        gust = np.zeros(3)
+        force = d[D_FORCE]
+        torque = d[D_TORQUE]
+        a_gust = math.exp(-dt * substeps / d[D_GUST_TIME]) if gusty else 0.0
+        for j in range(ACCUMULATOR_SIZE):
+            acc[i, j] = 0.0
+        status[i, 0] = DIVERGED_NONE
+        status[i, 1] = np.nan
+        b = veh[20]
+        drag = veh[21]
+        lagged = veh[25] > 0.0
+        step = 0
+        diverged = False
+        for k in range(n_control):
+            t = step * dt
+            _measure(x, d, noisy, seen)
+            clipped = control_law(kinds[i], t, seen, ref[r_i, step], nom, params[i], memory[i], dt * substeps, u)
+            clipped |= speeds_from_inputs(u, nom[20], nom[21], nom[22], veh[23], veh[24], omega_cmd)
+            if gusty:
+                s = d[D_GUST_STD] * math.sqrt(1.0 - a_gust * a_gust)
+                for j in range(3):
+                    gust[j] = a_gust * gust[j] + s * np.random.standard_normal()
+            for j in range(3):
+                wind[j] = d[6 + j] + gust[j]
+            if not lagged:
+                for j in range(4):
+                    x[13 + j] = omega_cmd[j]
+            if step == 0:
+                _record(rec[i], 0, x, u)
+            for _ in range(substeps):
+                power = 0.0
+                for j in range(4):
+                    w = x[13 + j]
+                    power += drag * w * w * w
+                    if w > acc[i, A_MAX_ROTOR_SPEED]:
+                        acc[i, A_MAX_ROTOR_SPEED] = w
+                rk4_step(x, omega_cmd, veh, force, torque, wind, dt, k1, k2, k3, k4, tmp)
+                step += 1
+                acc[i, A_ENERGY] += power * dt
+                acc[i, A_SATURATED_STEPS] += clipped
+                # Divergence checks.
+                code = DIVERGED_NONE
+                for j in range(FULL_STATE_SIZE):
+                    if not math.isfinite(x[j]):
+                        code = DIVERGED_NOT_FINITE
+                if code == DIVERGED_NONE:
+                    r = ref[r_i, step]
+                    e2 = 0.0
+                    for j in range(3):
+                        e = x[j] - r[j]
+                        e2 += e * e
+                        acc[i, A_SSE + j] += e * e
+                        if abs(e) > acc[i, A_MAX_ERROR + j]:
+                            acc[i, A_MAX_ERROR + j] = abs(e)
+                    dot = abs(x[6] * r[11] + x[7] * r[12] + x[8] * r[13] + x[9] * r[14])
+                    angle = 2.0 * math.acos(min(1.0, dot))
+                    acc[i, A_SSE_ATTITUDE] += angle * angle
+                    if angle > acc[i, A_MAX_ATTITUDE_ERROR]:
+                        acc[i, A_MAX_ATTITUDE_ERROR] = angle
+                    if e2 > limits[0] * limits[0]:
+                        code = DIVERGED_FLY_AWAY
+                    elif abs(x[10]) > limits[1] or abs(x[11]) > limits[1] or abs(x[12]) > limits[1]:
+                        code = DIVERGED_OVER_SPIN
+                acc[i, A_STEPS] += 1.0
+                if step % record_every == 0:
+                    _record(rec[i], step // record_every, x, u)
+                if code != DIVERGED_NONE:
+                    status[i, 0] = code
+                    status[i, 1] = step * dt
+                    diverged = True
+                    break
+            if diverged:
+                for row in range(step // record_every + 1, rec.shape[1]):
+                    for j in range(rec.shape[2]):
+                        rec[i, row, j] = np.nan
+                break

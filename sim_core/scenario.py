@@ -1,0 +1,208 @@
+"""The one scenario schema: the form, the REST API, the CLI and batch runs all use it.
+
+A scenario says which vehicle flies (a preset plus overrides), how the plant differs from it
+(parametric uncertainty), which controller flies it, what it tracks, from where, for how long,
+at which rates, and under which disturbances.
+"""
+from __future__ import annotations
+
+import math
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from sim_core.controllers import ControllerSettings, OpenLoopSettings
+from sim_core.disturbances import DisturbanceSettings
+from sim_core.errors import ParameterError
+from sim_core.trajectories import HoverReference, ReferenceSettings
+from sim_core.vehicle import PRESETS, VehicleParameters, vehicle_from_preset
+
+Vector3 = tuple[float, float, float]
+MAX_DURATION_S = 3600.0
+MAX_PHYSICS_RATE_HZ = 20000.0
+MAX_STEPS = 5_000_000
+
+
+def _finite(value: Any, name: str) -> None:
+    values = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f"{name} must be finite")
+
+
+class VehicleSpec(BaseModel):
+    """A vehicle preset with optional overrides (SI units)."""
+
+    model_config = ConfigDict(extra="forbid")
+    preset: str = Field("os4", description=f"Vehicle preset: one of {sorted(PRESETS)}.")
+    mass_kg: float | None = Field(None, gt=0, description="Mass (kg).")
+    inertia_kgm2: Vector3 | tuple[Vector3, Vector3, Vector3] | None = Field(
+        None, description="Principal moments (3 values) or the full 3x3 tensor (kg·m²).")
+    arm_length_m: float | None = Field(None, gt=0, description="Centre to rotor axis (m).")
+    thrust_coefficient: float | None = Field(None, gt=0, description="b in T = b Ω² (N·s²).")
+    drag_coefficient: float | None = Field(None, gt=0, description="d in Q = d Ω² (N·m·s²).")
+    rotor_inertia_kgm2: float | None = Field(None, ge=0, description="Rotor inertia J_r (kg·m²).")
+    rotor_speed_max_rad_s: float | None = Field(None, gt=0, description="Maximum rotor speed (rad/s).")
+    rotor_speed_min_rad_s: float | None = Field(None, ge=0, description="Minimum rotor speed (rad/s).")
+    motor_time_constant_s: float | None = Field(None, ge=0, le=1, description="First-order motor lag (s); 0 = none.")
+    body_drag_n_s_m: Vector3 | None = Field(None, description="Linear body drag coefficients (N·s/m).")
+
+    @field_validator("preset")
+    @classmethod
+    def _known_preset(cls, v: str) -> str:
+        if v not in PRESETS:
+            raise ValueError(f"unknown vehicle preset {v!r}; known: {sorted(PRESETS)}")
+        return v
+
+    @model_validator(mode="after")
+    def _physically_possible(self) -> VehicleSpec:
+        try:
+            self.build()
+        except ParameterError as exc:
+            raise ValueError(f"{exc.field}: {exc.reason}") from None
+        return self
+
+    def build(self) -> VehicleParameters:
+        """The validated :class:`VehicleParameters` (raises :class:`ParameterError`)."""
+        overrides = self.model_dump(exclude={"preset"}, exclude_none=True)
+        return vehicle_from_preset(self.preset, overrides)
+
+
+class PlantSpec(BaseModel):
+    """How the flown plant differs from the nominal vehicle the controller was designed for."""
+
+    model_config = ConfigDict(extra="forbid")
+    mass_scale: float = Field(1.0, gt=0, le=10, description="Plant mass / nominal mass.")
+    inertia_scale: float | Vector3 = Field(1.0, description="Plant inertia / nominal (scalar or per axis).")
+    thrust_coefficient_scale: float = Field(1.0, gt=0, le=10, description="Plant b / nominal b.")
+    drag_coefficient_scale: float = Field(1.0, gt=0, le=10, description="Plant d / nominal d.")
+
+    @field_validator("inertia_scale")
+    @classmethod
+    def _positive(cls, v):
+        values = np.atleast_1d(np.asarray(v, dtype=float))
+        if not np.all(np.isfinite(values)) or np.any(values <= 0) or np.any(values > 10):
+            raise ValueError("inertia_scale must be in (0, 10]")
+        return v
+
+
+class InitialState(BaseModel):
+    """State at t = 0; rotor speeds default to the nominal hover speed."""
+
+    model_config = ConfigDict(extra="forbid")
+    position_m: Vector3 = (0.0, 0.0, 0.0)
+    velocity_m_s: Vector3 = (0.0, 0.0, 0.0)
+    quaternion: tuple[float, float, float, float] = Field((1.0, 0.0, 0.0, 0.0), description="Scalar first, body -> inertial; normalised.")
+    body_rates_rad_s: Vector3 = (0.0, 0.0, 0.0)
+    rotor_speeds_rad_s: tuple[float, float, float, float] | None = None
+
+    @field_validator("position_m", "velocity_m_s", "body_rates_rad_s", "quaternion", "rotor_speeds_rad_s")
+    @classmethod
+    def _finite_values(cls, v, info):
+        if v is not None:
+            _finite(v, info.field_name)
+        return v
+
+    @field_validator("quaternion")
+    @classmethod
+    def _unit(cls, v):
+        norm = math.sqrt(sum(c * c for c in v))
+        if norm < 1e-6:
+            raise ValueError("quaternion must be non-zero")
+        return tuple(c / norm for c in v)
+
+
+class DivergenceLimits(BaseModel):
+    """When a run counts as diverged and stops."""
+
+    model_config = ConfigDict(extra="forbid")
+    max_distance_m: float = Field(100.0, gt=0, description="Fly-away: distance from the reference (m).")
+    max_body_rate_rad_s: float = Field(50.0, gt=0, description="Over-spin: any body rate (rad/s).")
+
+
+class Scenario(BaseModel):
+    """One simulated flight. See the README for a worked example."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field("scenario", max_length=200)
+    vehicle: VehicleSpec = Field(default_factory=VehicleSpec, description="Preset name or preset plus overrides.")
+    plant: PlantSpec = Field(default_factory=PlantSpec)
+    controller: ControllerSettings = Field(default_factory=OpenLoopSettings)
+    reference: ReferenceSettings = Field(default_factory=HoverReference)
+    initial_state: InitialState = Field(default_factory=InitialState)
+    duration_s: float = Field(10.0, gt=0, le=MAX_DURATION_S, description="Simulated time (s).")
+    physics_rate_hz: float = Field(1000.0, gt=0, le=MAX_PHYSICS_RATE_HZ, description="RK4 rate (Hz).")
+    control_rate_hz: float = Field(100.0, gt=0, description="Controller rate (Hz); divides the physics rate.")
+    disturbances: DisturbanceSettings = Field(default_factory=DisturbanceSettings)
+    divergence: DivergenceLimits = Field(default_factory=DivergenceLimits)
+    seed: int = Field(0, ge=0, lt=2**63, description="Random seed (gusts, sensor noise).")
+
+    @field_validator("vehicle", mode="before")
+    @classmethod
+    def _preset_name(cls, v):
+        return {"preset": v} if isinstance(v, str) else v
+
+    @model_validator(mode="after")
+    def _rates(self) -> Scenario:
+        ratio = self.physics_rate_hz / self.control_rate_hz
+        if self.control_rate_hz > self.physics_rate_hz:
+            raise ValueError("control_rate_hz must not exceed physics_rate_hz")
+        if abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise ValueError(f"control_rate_hz must divide physics_rate_hz (ratio {ratio:g} is not whole)")
+        if self.steps > MAX_STEPS:
+            raise ValueError(f"duration_s × physics_rate_hz = {self.steps} steps exceeds the limit of {MAX_STEPS}")
+        if self.control_steps < 1:
+            raise ValueError("duration_s is shorter than one control period")
+        return self
+
+    # --- derived ------------------------------------------------------------------------------
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control step."""
+        return int(round(self.physics_rate_hz / self.control_rate_hz))
+
+    @property
+    def control_steps(self) -> int:
+        """Number of control steps (the run's duration rounded down to whole control periods)."""
+        return int(math.floor(self.duration_s * self.control_rate_hz + 1e-9))
+
+    @property
+    def steps(self) -> int:
+        """Number of physics steps."""
+        return self.control_steps * self.substeps
+
+    @property
+    def physics_dt_s(self) -> float:
+        return 1.0 / self.physics_rate_hz
+
+    @cached_property
+    def nominal_vehicle(self) -> VehicleParameters:
+        """The vehicle the controller is designed for."""
+        return self.vehicle.build()
+
+    @cached_property
+    def plant_vehicle(self) -> VehicleParameters:
+        """The vehicle actually flown: the nominal one scaled by ``plant``."""
+        p = self.plant
+        try:
+            return self.nominal_vehicle.scaled(p.mass_scale, p.inertia_scale, p.thrust_coefficient_scale, p.drag_coefficient_scale)
+        except ParameterError as exc:
+            raise ParameterError(f"plant ({exc.field})", exc.reason) from None
+
+    def initial_vector(self) -> np.ndarray:
+        """Initial 17-state ``[p, v, q, ω, Ω]``."""
+        s = self.initial_state
+        speeds = s.rotor_speeds_rad_s or (self.nominal_vehicle.hover_rotor_speed_rad_s,) * 4
+        return np.concatenate([s.position_m, s.velocity_m_s, s.quaternion, s.body_rates_rad_s, speeds])
+
+    def time_grid(self) -> np.ndarray:
+        """Physics-step times (s), ``steps + 1`` values from 0."""
+        return np.arange(self.steps + 1) * self.physics_dt_s
+
+
+def load_scenario(data: dict[str, Any] | str) -> Scenario:
+    """Validate a scenario from a dict or a JSON string (raises ``pydantic.ValidationError``)."""
+    if isinstance(data, str):
+        return Scenario.model_validate_json(data)
+    return Scenario.model_validate(data)

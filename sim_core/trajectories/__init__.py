@@ -1,0 +1,21 @@
+"""Reference trajectories. Each one is a pydantic model with a ``type`` tag and a ``sample(t)``
+method that returns ``(len(t), REFERENCE_SIZE)`` samples (see :mod:`sim_core.trajectories.base`).
+
+To add one: write its model in its own module and list it in ``REFERENCE_TYPES``.
+"""
+from __future__ import annotations
+
+from typing import Annotated, Union
+
+from pydantic import Field
+
+from sim_core.trajectories.base import REFERENCE_SIZE, pack_reference
+from sim_core.trajectories.hover import HoverReference
+
+REFERENCE_TYPES = (HoverReference,)
+
+ReferenceSettings = (
+    Annotated[Union[REFERENCE_TYPES], Field(discriminator="type")] if len(REFERENCE_TYPES) > 1 else REFERENCE_TYPES[0]
+)
+
+__all__ = ["REFERENCE_SIZE", "REFERENCE_TYPES", "ReferenceSettings", "HoverReference", "pack_reference"]

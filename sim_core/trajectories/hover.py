@@ -1,0 +1,22 @@
+"""Hold a position and yaw."""
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from sim_core.trajectories.base import pack_reference
+
+
+class HoverReference(BaseModel):
+    """Hover at ``position_m`` with heading ``yaw_rad``."""
+
+    model_config = ConfigDict(extra="forbid")
+    type: Literal["hover"] = "hover"
+    position_m: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="Hover point (m), inertial.")
+    yaw_rad: float = Field(0.0, ge=-4 * np.pi, le=4 * np.pi, description="Heading (rad).")
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        """Reference samples (len(t), 15) at times ``t`` (s)."""
+        return pack_reference(t, np.array(self.position_m), yaw=self.yaw_rad)

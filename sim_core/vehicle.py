@@ -1,0 +1,293 @@
+"""Quadrotor vehicle parameters: validated, immutable, with derived limits.
+
+The rotor layout is the plus configuration of DESIGN §2: rotor 1 on +x, 2 on +y, 3 on -x,
+4 on -y; rotors 1 and 3 turn clockwise seen from above, 2 and 4 counter-clockwise.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from sim_core.errors import ParameterError
+
+GRAVITY_M_S2 = 9.81
+
+# Layout of the flat float64 vector the compiled kernels read (one row per batch member).
+V_MASS = 0
+V_INERTIA = slice(1, 10)          # row-major 3x3
+V_INERTIA_INV = slice(10, 19)     # row-major 3x3
+V_ROTOR_INERTIA = 19
+V_THRUST_COEFF = 20
+V_DRAG_COEFF = 21
+V_ARM = 22
+V_SPEED_MIN = 23
+V_SPEED_MAX = 24
+V_MOTOR_TAU = 25
+V_BODY_DRAG = slice(26, 29)
+VEHICLE_VECTOR_SIZE = 29
+
+
+@dataclasses.dataclass(frozen=True)
+class VehicleParameters:
+    """Physical parameters of one quadrotor (SI units).
+
+    Parameters
+    ----------
+    name : str
+        Preset or user label.
+    mass_kg : float
+        Total mass.
+    inertia_kgm2 : tuple of 3 tuples of 3 floats
+        Body inertia tensor about the centre of mass, symmetric positive definite.
+    arm_length_m : float
+        Centre of mass to rotor axis.
+    thrust_coefficient : float
+        ``b`` in ``T_i = b Ω_i²`` (N·s²).
+    drag_coefficient : float
+        ``d`` in ``Q_i = d Ω_i²`` (N·m·s²).
+    rotor_inertia_kgm2 : float
+        ``J_r`` of one rotor (motor bell plus propeller) about its spin axis.
+    rotor_speed_max_rad_s, rotor_speed_min_rad_s : float
+        Rotor speed range.
+    motor_time_constant_s : float
+        First-order motor lag; 0 means rotor speeds follow their commands instantly.
+    body_drag_n_s_m : tuple of 3 floats
+        Linear body-frame drag coefficients, ``F_drag = R diag(c) Rᵀ (v - v_wind)``.
+
+    Raises
+    ------
+    ParameterError
+        On any physically impossible value, naming the field.
+    """
+
+    name: str
+    mass_kg: float
+    inertia_kgm2: tuple[tuple[float, float, float], ...]
+    arm_length_m: float
+    thrust_coefficient: float
+    drag_coefficient: float
+    rotor_inertia_kgm2: float
+    rotor_speed_max_rad_s: float
+    rotor_speed_min_rad_s: float = 0.0
+    motor_time_constant_s: float = 0.0
+    body_drag_n_s_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        inertia = np.asarray(self.inertia_kgm2, dtype=float)
+        if inertia.shape == (3,):
+            inertia = np.diag(inertia)
+        if inertia.shape != (3, 3):
+            raise ParameterError("inertia_kgm2", f"must be 3 principal values or a 3x3 matrix, got shape {inertia.shape}")
+        object.__setattr__(self, "inertia_kgm2", tuple(tuple(float(v) for v in row) for row in inertia))
+        object.__setattr__(self, "body_drag_n_s_m", tuple(float(v) for v in self.body_drag_n_s_m))
+        self._validate(inertia)
+
+    def _validate(self, inertia: np.ndarray) -> None:
+        scalars = {
+            "mass_kg": self.mass_kg,
+            "arm_length_m": self.arm_length_m,
+            "thrust_coefficient": self.thrust_coefficient,
+            "drag_coefficient": self.drag_coefficient,
+            "rotor_inertia_kgm2": self.rotor_inertia_kgm2,
+            "rotor_speed_max_rad_s": self.rotor_speed_max_rad_s,
+            "rotor_speed_min_rad_s": self.rotor_speed_min_rad_s,
+            "motor_time_constant_s": self.motor_time_constant_s,
+        }
+        for field, value in scalars.items():
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ParameterError(field, f"must be a finite number, got {value!r}")
+        if not np.all(np.isfinite(inertia)):
+            raise ParameterError("inertia_kgm2", "must be finite")
+        if not all(math.isfinite(c) and c >= 0 for c in self.body_drag_n_s_m):
+            raise ParameterError("body_drag_n_s_m", "must be finite and non-negative")
+        for field in ("mass_kg", "arm_length_m", "thrust_coefficient", "drag_coefficient", "rotor_speed_max_rad_s"):
+            if scalars[field] <= 0:
+                raise ParameterError(field, f"must be positive, got {scalars[field]}")
+        for field in ("rotor_inertia_kgm2", "rotor_speed_min_rad_s", "motor_time_constant_s"):
+            if scalars[field] < 0:
+                raise ParameterError(field, f"must be non-negative, got {scalars[field]}")
+        if not np.allclose(inertia, inertia.T, rtol=1e-9, atol=1e-15):
+            raise ParameterError("inertia_kgm2", "must be symmetric")
+        eigenvalues = np.linalg.eigvalsh(inertia)
+        if eigenvalues.min() <= 0:
+            raise ParameterError("inertia_kgm2", f"must be positive definite (eigenvalues {eigenvalues.tolist()})")
+        # A rigid body's principal moments obey the triangle inequality I1 + I2 >= I3.
+        e = np.sort(eigenvalues)
+        if e[0] + e[1] < e[2] * (1 - 1e-9):
+            raise ParameterError("inertia_kgm2", f"principal moments {e.tolist()} violate the triangle inequality I1 + I2 >= I3")
+        if self.rotor_speed_max_rad_s <= self.rotor_speed_min_rad_s:
+            raise ParameterError("rotor_speed_max_rad_s", f"must exceed rotor_speed_min_rad_s ({self.rotor_speed_min_rad_s})")
+        if self.thrust_to_weight <= 1.0:
+            raise ParameterError(
+                "thrust_to_weight",
+                f"(mass_kg, thrust_coefficient, rotor_speed_max_rad_s) give a thrust-to-weight ratio is {self.thrust_to_weight:.3f} <= 1: the rotors cannot lift the vehicle "
+                f"(max thrust {self.thrust_max_n:.4g} N, weight {self.weight_n:.4g} N)",
+            )
+        if self.hover_rotor_speed_rad_s < self.rotor_speed_min_rad_s:
+            raise ParameterError("rotor_speed_min_rad_s", "minimum rotor speed gives more thrust than the weight: it cannot hover")
+
+    # --- derived quantities -------------------------------------------------------------------
+    @property
+    def inertia(self) -> np.ndarray:
+        """Inertia tensor as a (3, 3) array (kg·m²)."""
+        return np.array(self.inertia_kgm2)
+
+    @property
+    def weight_n(self) -> float:
+        """Weight ``m g`` (N)."""
+        return self.mass_kg * GRAVITY_M_S2
+
+    @property
+    def hover_rotor_speed_rad_s(self) -> float:
+        """Rotor speed at which the four rotors carry the weight."""
+        return math.sqrt(self.weight_n / (4.0 * self.thrust_coefficient))
+
+    @property
+    def thrust_max_n(self) -> float:
+        """U1max = 4 b Ω_max² (N)."""
+        return 4.0 * self.thrust_coefficient * self.rotor_speed_max_rad_s**2
+
+    @property
+    def thrust_min_n(self) -> float:
+        """U1min = 4 b Ω_min² (N)."""
+        return 4.0 * self.thrust_coefficient * self.rotor_speed_min_rad_s**2
+
+    @property
+    def roll_torque_max_nm(self) -> float:
+        """U2max = U3max = l b (Ω_max² - Ω_min²) (N·m): one rotor full, its opposite at minimum."""
+        return self.arm_length_m * self.thrust_coefficient * (self.rotor_speed_max_rad_s**2 - self.rotor_speed_min_rad_s**2)
+
+    @property
+    def yaw_torque_max_nm(self) -> float:
+        """U4max = 2 d (Ω_max² - Ω_min²) (N·m): one spin direction full, the other at minimum."""
+        return 2.0 * self.drag_coefficient * (self.rotor_speed_max_rad_s**2 - self.rotor_speed_min_rad_s**2)
+
+    @property
+    def input_limits(self) -> np.ndarray:
+        """Magnitude limits ``(U1max, U2max, U3max, U4max)``."""
+        return np.array([self.thrust_max_n, self.roll_torque_max_nm, self.roll_torque_max_nm, self.yaw_torque_max_nm])
+
+    @property
+    def thrust_to_weight(self) -> float:
+        """U1max / (m g)."""
+        return self.thrust_max_n / self.weight_n
+
+    # --- conversions --------------------------------------------------------------------------
+    def scaled(self, mass_scale: float = 1.0, inertia_scale: float | tuple[float, float, float] = 1.0,
+               thrust_coefficient_scale: float = 1.0, drag_coefficient_scale: float = 1.0) -> VehicleParameters:
+        """A perturbed copy (the *plant* of a parametric-uncertainty study).
+
+        ``inertia_scale`` is a scalar or three per-axis factors applied as ``S I S`` with
+        ``S = diag(sqrt(s))``, which keeps the tensor symmetric positive definite.
+        """
+        s = np.sqrt(np.broadcast_to(np.asarray(inertia_scale, dtype=float), (3,)))
+        inertia = self.inertia * np.outer(s, s)
+        return dataclasses.replace(
+            self,
+            mass_kg=self.mass_kg * mass_scale,
+            inertia_kgm2=tuple(map(tuple, inertia)),
+            thrust_coefficient=self.thrust_coefficient * thrust_coefficient_scale,
+            drag_coefficient=self.drag_coefficient * drag_coefficient_scale,
+        )
+
+    def to_vector(self) -> np.ndarray:
+        """Flat float64 vector in the ``V_*`` layout read by the compiled kernels."""
+        v = np.zeros(VEHICLE_VECTOR_SIZE)
+        v[V_MASS] = self.mass_kg
+        v[V_INERTIA] = self.inertia.ravel()
+        v[V_INERTIA_INV] = np.linalg.inv(self.inertia).ravel()
+        v[V_ROTOR_INERTIA] = self.rotor_inertia_kgm2
+        v[V_THRUST_COEFF] = self.thrust_coefficient
+        v[V_DRAG_COEFF] = self.drag_coefficient
+        v[V_ARM] = self.arm_length_m
+        v[V_SPEED_MIN] = self.rotor_speed_min_rad_s
+        v[V_SPEED_MAX] = self.rotor_speed_max_rad_s
+        v[V_MOTOR_TAU] = self.motor_time_constant_s
+        v[V_BODY_DRAG] = self.body_drag_n_s_m
+        return v
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary including the derived quantities."""
+        d = dataclasses.asdict(self)
+        d["inertia_kgm2"] = [list(r) for r in self.inertia_kgm2]
+        d["body_drag_n_s_m"] = list(self.body_drag_n_s_m)
+        d["derived"] = {
+            "hover_rotor_speed_rad_s": self.hover_rotor_speed_rad_s,
+            "thrust_max_n": self.thrust_max_n,
+            "roll_torque_max_nm": self.roll_torque_max_nm,
+            "yaw_torque_max_nm": self.yaw_torque_max_nm,
+            "thrust_to_weight": self.thrust_to_weight,
+        }
+        return d
+
+
+PRESETS: dict[str, VehicleParameters] = {
+    # OS4 (Bouabdallah, "Design and control of quadrotors with application to autonomous flying",
+    # EPFL thesis 3727, 2007): the vehicle whose limits the paper uses. Values per DESIGN §2.
+    "os4": VehicleParameters(
+        name="os4",
+        mass_kg=0.65,
+        inertia_kgm2=((7.5e-3, 0, 0), (0, 7.5e-3, 0), (0, 0, 1.3e-2)),
+        arm_length_m=0.23,
+        thrust_coefficient=3.13e-5,
+        drag_coefficient=7.5e-7,
+        rotor_inertia_kgm2=6e-5,
+        rotor_speed_max_rad_s=278.0,
+    ),
+    # Bitcraze Crazyflie 2.x, as in the UPenn MEAM 620 / RotorPy `crazyflie_params`:
+    # m and I from Förster, "System identification of the Crazyflie 2.0 nano quadrocopter" (ETH
+    # Zurich, 2015) (RotorPy's rounded 1.43e-5/2.89e-5 violate I1 + I2 >= I3, so we keep Förster's);
+    # b from Bitcraze's thrust measurements (14.5 g per rotor at 2500 rad/s); d and Ω_max as RotorPy.
+    # J_r is our estimate (0.3 g rotor, 45 mm span: m L² / 12 ≈ 5e-8 kg·m²).
+    "crazyflie": VehicleParameters(
+        name="crazyflie",
+        mass_kg=0.027,
+        inertia_kgm2=((1.6571710e-5, 0, 0), (0, 1.6655602e-5, 0), (0, 0, 2.9261652e-5)),
+        arm_length_m=0.046,
+        thrust_coefficient=2.3e-8,
+        drag_coefficient=7.8e-11,
+        rotor_inertia_kgm2=5e-8,
+        rotor_speed_max_rad_s=2500.0,
+        motor_time_constant_s=0.0,
+    ),
+}
+
+# Scenario field names (the user-facing schema) -> dataclass field names.
+OVERRIDE_FIELDS = {
+    "mass_kg": "mass_kg",
+    "inertia_kgm2": "inertia_kgm2",
+    "arm_length_m": "arm_length_m",
+    "thrust_coefficient": "thrust_coefficient",
+    "drag_coefficient": "drag_coefficient",
+    "rotor_inertia_kgm2": "rotor_inertia_kgm2",
+    "rotor_speed_max_rad_s": "rotor_speed_max_rad_s",
+    "rotor_speed_min_rad_s": "rotor_speed_min_rad_s",
+    "motor_time_constant_s": "motor_time_constant_s",
+    "body_drag_n_s_m": "body_drag_n_s_m",
+}
+
+
+def vehicle_from_preset(preset: str, overrides: Mapping[str, Any] | None = None) -> VehicleParameters:
+    """Build a vehicle from a preset name plus field overrides.
+
+    Raises
+    ------
+    ParameterError
+        Unknown preset or field, or an impossible resulting vehicle.
+    """
+    if preset not in PRESETS:
+        raise ParameterError("preset", f"unknown vehicle preset {preset!r}; known: {sorted(PRESETS)}")
+    changes = {}
+    for key, value in (overrides or {}).items():
+        if value is None:
+            continue
+        if key not in OVERRIDE_FIELDS:
+            raise ParameterError(key, "not a vehicle field")
+        changes[OVERRIDE_FIELDS[key]] = value
+    if not changes:
+        return PRESETS[preset]
+    return dataclasses.replace(PRESETS[preset], name=f"{preset}*", **changes)
