@@ -14,12 +14,15 @@ from pathlib import Path
 def _configure_numba_cache() -> None:
     # numba's on-disk cache only checks the timestamp of the file that defines a cached
     # function, not of the kernels it calls from other files. Keying the cache folder on a hash
-    # of every kernel source makes a stale kernel impossible.
+    # of every module that uses numba makes a stale kernel impossible (pure-numpy modules do not
+    # take part, so editing them costs no recompilation).
     if "NUMBA_CACHE_DIR" in os.environ:
         return
     digest = hashlib.sha1()
     for path in sorted(Path(__file__).parent.rglob("*.py")):
-        digest.update(path.read_bytes())
+        source = path.read_bytes()
+        if b"numba" in source:
+            digest.update(path.name.encode() + source)
     root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "quadsat" / "numba"
     os.environ["NUMBA_CACHE_DIR"] = str(root / digest.hexdigest()[:16])
 
