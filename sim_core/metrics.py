@@ -55,5 +55,9 @@ def compute_metrics(batch: BatchResult) -> list[dict[str, Any]]:
             "divergence_reason": DIVERGENCE_REASONS.get(code),
             "simulated_s": float(acc[i, A_STEPS] * run.scenario.physics_dt_s),
         }
+        # A reference may report metrics of its own (e.g. the satellite emulation's map-back).
+        extra = getattr(run.scenario.reference, "extra_metrics", None)
+        if extra is not None:
+            m.update(extra(run))
         out.append(m)
     return out
