@@ -1,0 +1,262 @@
+"""Batches over parametric uncertainty: Monte Carlo draws of the plant, and parameter sweeps.
+
+One :class:`BatchSpec` (a base scenario plus a Monte Carlo or a sweep specification) serves the
+CLI (``quadsat batch``), the REST API (``POST /api/batches``) and the browser's batch panel.
+:func:`expand` turns it into the member scenarios — deterministically from the seed, and
+independently of how the members are later split into chunks — and :func:`summarize` reduces the
+members' metrics to statistics.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from sim_core.errors import ParameterError
+from sim_core.scenario import Scenario
+
+PLANT_FIELDS = ("mass_scale", "inertia_scale", "thrust_coefficient_scale", "drag_coefficient_scale")
+PERCENTILES = (5, 25, 50, 75, 95)
+
+
+class Distribution(BaseModel):
+    """A distribution of a plant scale factor.
+
+    ``normal`` uses ``mean`` and ``std`` (truncated to ``[low, high]`` by redrawing);
+    ``uniform`` draws from ``[low, high]``.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+    distribution: Literal["normal", "uniform"] = "normal"
+    mean: float = Field(1.0, gt=0, le=10)
+    std: float = Field(0.1, ge=0, le=5)
+    low: float = Field(0.05, gt=0, le=10)
+    high: float = Field(3.0, gt=0, le=10)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Distribution:
+        if self.low >= self.high:
+            raise ValueError("low must be below high")
+        if self.distribution == "normal" and not self.low <= self.mean <= self.high:
+            raise ValueError("mean must lie within [low, high]")
+        return self
+
+    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` samples."""
+        if self.distribution == "uniform":
+            return rng.uniform(self.low, self.high, n)
+        values = rng.normal(self.mean, self.std, n)
+        for _ in range(100):
+            bad = (values < self.low) | (values > self.high)
+            if not bad.any():
+                break
+            values[bad] = rng.normal(self.mean, self.std, int(bad.sum()))
+        return np.clip(values, self.low, self.high)
+
+
+class MonteCarloSpec(BaseModel):
+    """Draw ``runs`` plants; the controller stays designed for the nominal vehicle."""
+
+    model_config = ConfigDict(extra="forbid")
+    runs: int = Field(100, ge=1, le=100_000, description="Number of members.")
+    seed: int = Field(0, ge=0, lt=2**32, description="Seed of the draws (same seed, same plants).")
+    mass_scale: Distribution | None = Field(default_factory=lambda: Distribution(std=0.1))
+    inertia_scale: Distribution | None = None
+    thrust_coefficient_scale: Distribution | None = None
+    drag_coefficient_scale: Distribution | None = None
+
+
+class SweepSpec(BaseModel):
+    """Vary one scenario field over a list of values, e.g. ``plant.mass_scale``."""
+
+    model_config = ConfigDict(extra="forbid")
+    parameter: str = Field(..., min_length=1, max_length=200, description="Dotted path into the scenario; list items by index (`initial_state.position_m.2`).")
+    values: list[Any] = Field(..., min_length=1, max_length=100_000)
+
+
+class BatchSpec(BaseModel):
+    """A base scenario and how its members vary."""
+
+    model_config = ConfigDict(extra="forbid")
+    scenario: Scenario
+    monte_carlo: MonteCarloSpec | None = None
+    sweep: SweepSpec | None = None
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> BatchSpec:
+        if (self.monte_carlo is None) == (self.sweep is None):
+            raise ValueError("give exactly one of monte_carlo or sweep")
+        return self
+
+    @property
+    def size(self) -> int:
+        """Number of members."""
+        return self.monte_carlo.runs if self.monte_carlo else len(self.sweep.values)
+
+    @property
+    def shares_controller(self) -> bool:
+        """Monte Carlo members share one controller design (only the plant varies)."""
+        return self.monte_carlo is not None
+
+
+def _draw_plants(spec: MonteCarloSpec) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(spec.seed)
+    draws = {}
+    for field in PLANT_FIELDS:  # fixed order: the same seed always gives the same plants
+        dist = getattr(spec, field)
+        if dist is not None:
+            draws[field] = dist.draw(rng, spec.runs)
+    return draws
+
+
+def _set_path(data: dict[str, Any], path: str, value: Any) -> None:
+    keys = path.split(".")
+    node: Any = data
+    for depth, key in enumerate(keys):
+        last = depth == len(keys) - 1
+        if isinstance(node, list):
+            try:
+                index = int(key)
+                node[index]
+            except (ValueError, IndexError):
+                raise ParameterError(f"sweep.parameter ({path})", f"{key!r} is not an index of a list of {len(node)}") from None
+            if last:
+                node[index] = value
+            else:
+                node = node[index]
+        elif isinstance(node, dict):
+            if key not in node:
+                raise ParameterError(f"sweep.parameter ({path})", f"{key!r} is not a scenario field here; known: {sorted(node)}")
+            if last:
+                node[key] = value
+            else:
+                node[key] = list(node[key]) if isinstance(node[key], tuple) else node[key]
+                node = node[key]
+        else:
+            raise ParameterError(f"sweep.parameter ({path})", f"{key!r} goes below a plain value")
+
+
+def expand(spec: BatchSpec, start: int = 0, stop: int | None = None) -> list[Scenario]:
+    """Member scenarios ``start:stop`` of a batch.
+
+    Members are the same whichever slice is asked for, so chunks can be built where they run.
+
+    Raises
+    ------
+    ParameterError
+        A sweep value that makes an invalid scenario, naming the member and the field.
+    """
+    stop = spec.size if stop is None else min(stop, spec.size)
+    base = spec.scenario
+    members: list[Scenario] = []
+    if spec.monte_carlo is not None:
+        draws = _draw_plants(spec.monte_carlo)
+        for i in range(start, stop):
+            plant = base.plant.model_copy(update={k: float(v[i]) for k, v in draws.items()})
+            member = base.model_copy(update={"plant": plant, "seed": (base.seed + i) % 2**63,
+                                             "name": f"{base.name} #{i}"})
+            try:
+                member.plant_vehicle  # impossible plants are reported, not flown
+            except ParameterError as exc:
+                raise ParameterError(f"monte_carlo (member {i})", f"plant {exc.field}: {exc.reason}") from None
+            members.append(member)
+        return members
+    data = base.model_dump(mode="json")
+    for i in range(start, stop):
+        member_data = {k: v for k, v in data.items()}
+        member_data = _deep_copy(data)
+        _set_path(member_data, spec.sweep.parameter, spec.sweep.values[i])
+        member_data["name"] = f"{base.name} [{spec.sweep.parameter}={spec.sweep.values[i]}]"
+        try:
+            members.append(Scenario.model_validate(member_data))
+        except ValidationError as exc:
+            first = exc.errors(include_url=False)[0]
+            field = ".".join(str(p) for p in first.get("loc", ()))
+            raise ParameterError(f"sweep.values[{i}]", f"{field}: {first.get('msg')}") from None
+    return members
+
+
+def _deep_copy(data: Any) -> Any:
+    if isinstance(data, dict):
+        return {k: _deep_copy(v) for k, v in data.items()}
+    if isinstance(data, list):
+        return [_deep_copy(v) for v in data]
+    return data
+
+
+def _flatten(metrics: dict[str, Any], prefix: str = "") -> Iterable[tuple[str, Any]]:
+    for key, value in metrics.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            yield from _flatten(value, name + ".")
+        else:
+            yield name, value
+
+
+def summarize(metrics: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Statistics of every numeric metric over the members.
+
+    Returns
+    -------
+    dict
+        ``{"rms_error_m.z": {"mean", "std", "min", "max", "p5", "p25", "p50", "p75", "p95", "count"}, …}``;
+        booleans give ``{"fraction_true", "count"}``. Members where a metric is missing or not
+        finite (e.g. ``diverged_at_s`` of a run that did not diverge) are left out of that metric.
+    """
+    columns: dict[str, list[float]] = {}
+    flags: dict[str, list[bool]] = {}
+    for m in metrics:
+        for name, value in _flatten(m):
+            if isinstance(value, bool):
+                flags.setdefault(name, []).append(value)
+            elif isinstance(value, (int, float)) and value is not None and math.isfinite(value):
+                columns.setdefault(name, []).append(float(value))
+    out: dict[str, dict[str, float]] = {}
+    for name, values in sorted(columns.items()):
+        a = np.asarray(values)
+        stats = {"mean": float(a.mean()), "std": float(a.std(ddof=1)) if a.size > 1 else 0.0,
+                 "min": float(a.min()), "max": float(a.max()), "count": int(a.size)}
+        for p, v in zip(PERCENTILES, np.percentile(a, PERCENTILES)):
+            stats[f"p{p}"] = float(v)
+        out[name] = stats
+    for name, values in sorted(flags.items()):
+        out[name] = {"fraction_true": float(np.mean(values)), "count": len(values)}
+    return out
+
+
+def run_chunk(spec: BatchSpec, start: int, stop: int, record_every: int | None = None) -> list[dict[str, Any]]:
+    """Simulate members ``start:stop`` as one compiled batch and return their metrics.
+
+    This is the unit of work the local pool and the Dask cluster both run.
+    """
+    from sim_core.simulate import build_controller, simulate_batch
+
+    members = expand(spec, start, stop)
+    if record_every is None:
+        record_every = max(1, members[0].steps)  # metrics accumulate in the loop; keep first/last rows only
+    controllers = None
+    if spec.shares_controller:
+        controllers = [build_controller(spec.scenario)] * len(members)
+    return simulate_batch(members, record_every=record_every, controllers=controllers).metrics
+
+
+def run_batch_spec(spec: BatchSpec, chunk_size: int = 256,
+                   progress: Callable[[int, int], None] | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Run a whole batch in this process, chunk by chunk.
+
+    Returns
+    -------
+    metrics : list of dict
+        Per member, in member order.
+    summary : dict
+        :func:`summarize` of ``metrics``.
+    """
+    metrics: list[dict[str, Any]] = []
+    for start in range(0, spec.size, chunk_size):
+        metrics.extend(run_chunk(spec, start, min(start + chunk_size, spec.size)))
+        if progress is not None:
+            progress(len(metrics), spec.size)
+    return metrics, summarize(metrics)
