@@ -175,6 +175,10 @@ def run_batch(x0, plant, nominal, dist, seeds, kinds, params, memory, ref, dt, s
                     x[13 + j] = omega_cmd[j]
             if step == 0:
                 _record(rec[i], 0, x, u)
+            elif step % record_every == 0:
+                # A row's U is the command in effect from its time on (zero-order-hold sample).
+                for j in range(4):
+                    rec[i, step // record_every, FULL_STATE_SIZE + j] = u[j]
             for _ in range(substeps):
                 power = 0.0
                 for j in range(4):

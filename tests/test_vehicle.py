@@ -1,0 +1,95 @@
+"""Vehicle parameters: derived quantities, presets, and one error type for impossible values."""
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from sim_core.errors import ParameterError
+from sim_core.mixer import inputs_to_rotor_speeds, rotor_speeds_to_inputs
+from sim_core.vehicle import PRESETS, vehicle_from_preset
+
+
+def test_os4_derived_limits_match_design(os4):
+    # DESIGN §2: U1max = 9.68 N, U2max = 0.556 N·m, U4max = 0.116 N·m, hover ≈ 225.7 rad/s.
+    assert os4.thrust_max_n == pytest.approx(9.68, abs=0.005)
+    assert os4.roll_torque_max_nm == pytest.approx(0.556, abs=0.001)
+    assert os4.yaw_torque_max_nm == pytest.approx(0.116, abs=0.001)
+    assert os4.hover_rotor_speed_rad_s == pytest.approx(225.7, abs=0.05)
+    assert os4.thrust_to_weight == pytest.approx(9.676 / (0.65 * 9.81), rel=1e-3)
+
+
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_presets_hover_within_rotor_range(name):
+    v = PRESETS[name]
+    assert v.rotor_speed_min_rad_s < v.hover_rotor_speed_rad_s < v.rotor_speed_max_rad_s
+    assert 4 * v.thrust_coefficient * v.hover_rotor_speed_rad_s**2 == pytest.approx(v.weight_n)
+
+
+def test_parameters_are_immutable(os4):
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        os4.mass_kg = 1.0
+
+
+@pytest.mark.parametrize(
+    "overrides, field",
+    [
+        ({"mass_kg": -0.1}, "mass_kg"),
+        ({"mass_kg": 0.0}, "mass_kg"),
+        ({"mass_kg": math.nan}, "mass_kg"),
+        ({"arm_length_m": math.inf}, "arm_length_m"),
+        ({"inertia_kgm2": (7.5e-3, -7.5e-3, 1.3e-2)}, "inertia_kgm2"),
+        ({"inertia_kgm2": ((1e-2, 2e-2, 0), (2e-2, 1e-2, 0), (0, 0, 1e-2))}, "inertia_kgm2"),  # indefinite
+        ({"inertia_kgm2": ((1e-2, 1e-3, 0), (0, 1e-2, 0), (0, 0, 1e-2))}, "inertia_kgm2"),  # not symmetric
+        ({"inertia_kgm2": (1e-3, 1e-3, 1e-2)}, "inertia_kgm2"),  # triangle inequality
+        ({"mass_kg": 1.0}, "thrust_to_weight"),  # 9.68 N cannot lift 9.81 N
+        ({"rotor_speed_min_rad_s": 300.0}, "rotor_speed_max_rad_s"),
+        ({"thrust_coefficient": 0.0}, "thrust_coefficient"),
+        ({"motor_time_constant_s": -0.01}, "motor_time_constant_s"),
+        ({"rotor_inertia_kgm2": -1e-5}, "rotor_inertia_kgm2"),
+    ],
+)
+def test_invalid_parameters_name_the_field(overrides, field):
+    with pytest.raises(ParameterError) as info:
+        vehicle_from_preset("os4", overrides)
+    assert info.value.field == field
+    assert field in str(info.value)
+
+
+def test_unknown_preset_is_a_parameter_error():
+    with pytest.raises(ParameterError, match="unknown vehicle preset"):
+        vehicle_from_preset("nope")
+
+
+def test_scaled_plant_keeps_inertia_positive_definite(os4):
+    plant = os4.scaled(mass_scale=1.2, inertia_scale=(1.1, 0.9, 1.0), thrust_coefficient_scale=0.95)
+    assert plant.mass_kg == pytest.approx(0.78)
+    assert np.all(np.linalg.eigvalsh(plant.inertia) > 0)
+    assert plant.inertia[0, 0] == pytest.approx(1.1 * os4.inertia[0, 0])
+    assert plant.thrust_coefficient == pytest.approx(0.95 * os4.thrust_coefficient)
+
+
+def test_mixer_round_trip(os4, rng):
+    omega = rng.uniform(50.0, 270.0, size=(200, 4))
+    u = rotor_speeds_to_inputs(omega, os4)
+    back, saturated = inputs_to_rotor_speeds(u, os4)
+    np.testing.assert_allclose(back, omega, rtol=1e-12)
+    assert not saturated.any()
+
+
+def test_mixer_saturates_and_reports(os4):
+    u = np.array([[os4.thrust_max_n * 1.2, 0, 0, 0], [os4.weight_n, 0, 0, 0]])
+    omega, saturated = inputs_to_rotor_speeds(u, os4)
+    assert saturated.tolist() == [True, False]
+    assert np.all(omega[0] == os4.rotor_speed_max_rad_s)
+    np.testing.assert_allclose(omega[1], os4.hover_rotor_speed_rad_s)
+
+
+def test_mixer_signs_follow_the_layout(os4):
+    hover = os4.hover_rotor_speed_rad_s
+    u = rotor_speeds_to_inputs([hover, hover + 10, hover, hover - 10], os4)
+    assert u[1] > 0 and abs(u[2]) < 1e-12  # rotor 2 (+y) faster: positive roll torque
+    u = rotor_speeds_to_inputs([hover + 10, hover, hover - 10, hover], os4)
+    assert u[2] < 0  # rotor 1 (+x) faster: nose up is negative pitch torque about +y
+    u = rotor_speeds_to_inputs([hover + 10, hover, hover + 10, hover], os4)
+    assert u[3] > 0  # clockwise rotors 1, 3 faster: drag torque on the body about +z
