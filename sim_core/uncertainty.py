@@ -8,6 +8,7 @@ members' metrics to statistics.
 """
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, Literal
@@ -166,8 +167,7 @@ def expand(spec: BatchSpec, start: int = 0, stop: int | None = None) -> list[Sce
         return members
     data = base.model_dump(mode="json")
     for i in range(start, stop):
-        member_data = {k: v for k, v in data.items()}
-        member_data = _deep_copy(data)
+        member_data = copy.deepcopy(data)
         _set_path(member_data, spec.sweep.parameter, spec.sweep.values[i])
         member_data["name"] = f"{base.name} [{spec.sweep.parameter}={spec.sweep.values[i]}]"
         try:
@@ -177,14 +177,6 @@ def expand(spec: BatchSpec, start: int = 0, stop: int | None = None) -> list[Sce
             field = ".".join(str(p) for p in first.get("loc", ()))
             raise ParameterError(f"sweep.values[{i}]", f"{field}: {first.get('msg')}") from None
     return members
-
-
-def _deep_copy(data: Any) -> Any:
-    if isinstance(data, dict):
-        return {k: _deep_copy(v) for k, v in data.items()}
-    if isinstance(data, list):
-        return [_deep_copy(v) for v in data]
-    return data
 
 
 def _flatten(metrics: dict[str, Any], prefix: str = "") -> Iterable[tuple[str, Any]]:

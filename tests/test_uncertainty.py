@@ -1,0 +1,86 @@
+"""Monte Carlo and sweeps: reproducible from the seed, independent of chunking."""
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pydantic import ValidationError
+
+from sim_core.errors import ParameterError
+from sim_core.uncertainty import BatchSpec, Distribution, expand, run_batch_spec, run_chunk, summarize
+
+BASE = {"controller": {"type": "pd"}, "initial_state": {"position_m": [0.5, 0, 0]}, "duration_s": 1.0}
+
+
+def mc(seed, runs=40, **extra):
+    return BatchSpec.model_validate({"scenario": BASE, "monte_carlo": {"runs": runs, "seed": seed, **extra}})
+
+
+def test_same_seed_same_results_different_seed_different():
+    a, sa = run_batch_spec(mc(3), chunk_size=16)
+    b, sb = run_batch_spec(mc(3), chunk_size=7)  # other chunking, same members
+    c, _ = run_batch_spec(mc(4), chunk_size=16)
+    assert a == b and sa == sb
+    assert [m["energy_j"] for m in a] != [m["energy_j"] for m in c]
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 39), st.integers(1, 40))
+def test_any_slice_matches_the_whole(start, length):
+    spec = mc(11)
+    whole = expand(spec)
+    part = expand(spec, start, start + length)
+    assert [s.plant for s in part] == [s.plant for s in whole[start:start + length]]
+
+
+def test_draws_follow_the_distribution():
+    spec = mc(0, runs=4000, mass_scale={"distribution": "normal", "mean": 1.0, "std": 0.05},
+              inertia_scale={"distribution": "uniform", "low": 0.8, "high": 1.2})
+    members = expand(spec)
+    mass = np.array([m.plant.mass_scale for m in members])
+    inertia = np.array([m.plant.inertia_scale for m in members])
+    assert mass.mean() == pytest.approx(1.0, abs=0.005) and mass.std() == pytest.approx(0.05, rel=0.05)
+    assert inertia.min() >= 0.8 and inertia.max() <= 1.2 and inertia.mean() == pytest.approx(1.0, abs=0.01)
+
+
+def test_heavier_plants_sag_more_under_pd():
+    spec = mc(5, runs=30, mass_scale={"distribution": "uniform", "low": 0.9, "high": 1.1})
+    members = expand(spec)
+    metrics = run_chunk(spec, 0, spec.size, record_every=1)
+    mass = np.array([m.plant.mass_scale for m in members])
+    final_z = np.array([m["final_error_m"]["z"] for m in metrics])
+    assert np.corrcoef(mass, final_z)[0, 1] < -0.99  # PD has no integral action
+
+
+def test_sweep_sets_the_named_field():
+    spec = BatchSpec.model_validate({"scenario": BASE, "sweep": {"parameter": "plant.mass_scale", "values": [0.9, 1.0, 1.1]}})
+    assert [s.plant.mass_scale for s in expand(spec)] == [0.9, 1.0, 1.1]
+    spec = BatchSpec.model_validate({"scenario": BASE, "sweep": {"parameter": "initial_state.position_m.2", "values": [1, 2]}})
+    assert [s.initial_state.position_m[2] for s in expand(spec)] == [1.0, 2.0]
+
+
+@pytest.mark.parametrize("sweep, field", [
+    ({"parameter": "plant.mass_scale", "values": [1.0, -1.0]}, "sweep.values[1]"),
+    ({"parameter": "plant.warp", "values": [1.0]}, "sweep.parameter"),
+    ({"parameter": "initial_state.position_m.7", "values": [1.0]}, "sweep.parameter"),
+])
+def test_bad_sweeps_name_the_field(sweep, field):
+    with pytest.raises(ParameterError) as info:
+        expand(BatchSpec.model_validate({"scenario": BASE, "sweep": sweep}))
+    assert info.value.field.startswith(field)
+
+
+def test_spec_needs_exactly_one_kind():
+    with pytest.raises(ValidationError, match="exactly one"):
+        BatchSpec.model_validate({"scenario": BASE})
+    with pytest.raises(ValidationError):
+        Distribution(low=2.0, high=1.0)
+
+
+def test_summary_statistics():
+    metrics = [{"a": float(v), "nested": {"b": 2.0 * v}, "flag": v > 2, "none": None} for v in range(1, 6)]
+    s = summarize(metrics)
+    assert s["a"]["mean"] == 3.0 and s["a"]["p50"] == 3.0 and s["a"]["min"] == 1.0 and s["a"]["max"] == 5.0
+    assert s["a"]["std"] == pytest.approx(np.std(np.arange(1, 6), ddof=1))
+    assert s["nested.b"]["mean"] == 6.0
+    assert s["flag"] == {"fraction_true": 0.6, "count": 5}
+    assert "none" not in s
