@@ -1,0 +1,200 @@
+"""The viser live view on its own: runs published or streamed move the quadrotor frame along their
+positions (read back from the scene handles), and the replay controls (called directly and through
+the GUI handles, as a click would) do what they say."""
+from __future__ import annotations
+
+import socket
+import threading
+import time
+import urllib.request
+
+import numpy as np
+import pytest
+
+from server.live_view import SPEED_MAX, SPEED_MIN, LiveView
+from sim_core.scenario import load_scenario
+from sim_core.simulate import simulate
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def run():
+    """A PD flight from the origin to a hover point: the position changes over the whole run."""
+    scenario = load_scenario({
+        "name": "pd to hover point", "controller": {"type": "pd"},
+        "reference": {"type": "hover", "position_m": [1.0, -0.5, 1.5], "yaw_rad": 0.6},
+        "duration_s": 4.0,
+    })
+    return simulate(scenario, record_every=10)
+
+
+@pytest.fixture()
+def view():
+    v = LiveView(host="127.0.0.1", port=free_port(), autoplay=False)
+    v.start()
+    yield v
+    v.stop()
+
+
+def expected_position(result, t: float) -> np.ndarray:
+    return np.array([np.interp(t, result.time_s, result.states[:, k]) for k in range(3)])
+
+
+def test_published_run_moves_the_quad_frame_along_its_positions(view, run):
+    view.publish("r1", run)
+    assert view.selected_run_id == "r1" and view.playing
+    view.advance(0.0)
+    np.testing.assert_allclose(view.quad_handle.position, run.states[0, 0:3], atol=1e-9)
+    seen = []
+    for _ in range(30):
+        view.advance(0.15)
+        t = view.playback_time_s
+        seen.append(view.quad_handle.position.copy())
+        np.testing.assert_allclose(view.quad_handle.position, expected_position(run, t), atol=1e-6)
+        # The attitude shown is the run's attitude (nearest rows bracket it).
+        assert abs(np.linalg.norm(view.quad_handle.wxyz) - 1.0) < 1e-9
+    # It played to the end (4 s at 1x in 30 x 0.15 s = 4.5 s of wall time) and stopped there.
+    assert view.playback_time_s == pytest.approx(run.time_s[-1])
+    assert not view.playing
+    np.testing.assert_allclose(seen[-1], run.states[-1, 0:3], atol=1e-9)
+    # The frame really travelled: from the origin to the hover point.
+    assert np.linalg.norm(seen[-1] - seen[0]) > 1.0
+    np.testing.assert_allclose(view.quad_handle.wxyz, run.states[-1, 6:10] / np.linalg.norm(run.states[-1, 6:10]),
+                               atol=1e-9)
+
+
+def test_streamed_run_shows_its_newest_row_then_replays(view, run):
+    rows = len(run.time_s)
+    chunks = np.array_split(np.arange(rows), 8)
+    for chunk in chunks:
+        view.stream("live", run.time_s[chunk], run.states[chunk], reference=run.reference[chunk],
+                    scenario=run.scenario)
+        view.advance(1 / 30)
+        # While it computes, the view follows the newest row.
+        np.testing.assert_allclose(view.quad_handle.position, run.states[chunk[-1], 0:3], atol=1e-9)
+        assert view.playback_time_s == pytest.approx(run.time_s[chunk[-1]])
+    view.finish("live")
+    view.advance(0.5)
+    assert not view.playing and view.playback_time_s == pytest.approx(run.time_s[-1])
+    view.restart()
+    view.advance(0.0)
+    np.testing.assert_allclose(view.quad_handle.position, run.states[0, 0:3], atol=1e-9)
+    view.advance(1.0)
+    np.testing.assert_allclose(view.quad_handle.position, expected_position(run, 1.0), atol=1e-6)
+
+
+def test_replay_controls_through_the_gui_handles(view, run):
+    handles = view._handles
+    view.publish("a", run)
+    view.publish("b", run, label="second run")
+    assert view.selected_run_id == "b"
+    view.advance(1.0)
+    assert view.playback_time_s == pytest.approx(1.0)
+
+    handles["pause"].value = True          # a click: viser calls on_click synchronously
+    assert not view.playing
+    view.advance(1.0)
+    assert view.playback_time_s == pytest.approx(1.0)
+    held = view.quad_handle.position.copy()
+    view.advance(0.5)
+    np.testing.assert_array_equal(view.quad_handle.position, held)
+
+    handles["speed"].value = 2.0
+    assert view.speed == 2.0
+    handles["play"].value = True
+    view.advance(0.5)
+    assert view.playback_time_s == pytest.approx(2.0)
+
+    handles["restart"].value = True
+    assert view.playing and view.playback_time_s == pytest.approx(0.0)
+    view.advance(0.25)
+    assert view.playback_time_s == pytest.approx(0.5)
+    np.testing.assert_allclose(view.quad_handle.position, expected_position(run, 0.5), atol=1e-6)
+
+    # Which run: the dropdown lists both; choosing the first plays it from its start.
+    view.advance(0.0)
+    options = handles["run"].options
+    assert len(options) == 2 and any(o.startswith("a") for o in options)
+    handles["run"].value = next(o for o in options if o.startswith("a"))
+    assert view.selected_run_id == "a" and view.playback_time_s == pytest.approx(0.0) and view.playing
+
+    # Speed is limited to 0.25x .. 10x.
+    view.set_speed(100.0)
+    assert view.speed == SPEED_MAX
+    view.set_speed(0.0)
+    assert view.speed == SPEED_MIN
+    view.advance(0.0)
+    assert handles["speed"].value == SPEED_MIN  # the slider shows the speed set from Python
+    with pytest.raises(KeyError):
+        view.select("no such run")
+
+
+def test_rotors_turn_in_their_own_directions(view, run):
+    view.publish("r", run)
+    view.advance(0.0)
+    before = [r.wxyz.copy() for r in view._handles["rotors"]]
+    view.advance(0.1)
+    after = [r.wxyz.copy() for r in view._handles["rotors"]]
+    # Each rotor frame turns about body z; 1 and 3 clockwise seen from above, 2 and 4 the other way.
+    angles = [2 * np.arctan2(a[3], a[0]) - 2 * np.arctan2(b[3], b[0]) for a, b in zip(after, before)]
+    angles = [(x + np.pi) % (2 * np.pi) - np.pi for x in angles]
+    assert angles[0] < 0 and angles[2] < 0 and angles[1] > 0 and angles[3] > 0
+    view.pause()
+    still = [r.wxyz.copy() for r in view._handles["rotors"]]
+    view.advance(0.1)
+    for a, b in zip(still, view._handles["rotors"]):
+        np.testing.assert_array_equal(a, b.wxyz)
+
+
+def test_port_moves_when_busy_and_the_page_is_served(run):
+    with socket.socket() as blocker:
+        blocker.bind(("127.0.0.1", 0))
+        blocker.listen()
+        busy = blocker.getsockname()[1]
+        view = LiveView(host="127.0.0.1", port=busy, autoplay=False)
+        view.start()
+        try:
+            assert view.port != busy
+            assert view.url == f"http://127.0.0.1:{view.port}/"
+            with urllib.request.urlopen(view.url, timeout=10) as response:
+                assert response.status == 200 and b"<html" in response.read().lower()
+        finally:
+            view.stop()
+
+
+def test_playback_thread_plays_while_runs_are_published_from_other_threads(run):
+    view = LiveView(host="127.0.0.1", port=free_port(), rate_hz=60.0)
+    view.start()
+    try:
+        errors = []
+
+        def publisher(k: int) -> None:
+            try:
+                for j in range(5):
+                    view.publish(f"t{k}-{j}", run)
+                    view.set_speed(SPEED_MAX)
+            except Exception as exc:  # pragma: no cover - the assertion below reports it
+                errors.append(exc)
+
+        threads = [threading.Thread(target=publisher, args=(k,)) for k in range(3)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert not errors
+        assert len(view.run_ids()) == 15
+        # At 10x a 4 s run takes 0.4 s of wall time; wait (generously) for the thread to finish it.
+        deadline = time.monotonic() + 30
+        while view.playing and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not view.playing
+        time.sleep(0.2)  # a frame or two after the end
+        np.testing.assert_allclose(view.quad_handle.position, run.states[-1, 0:3], atol=1e-9)
+        assert view.frames_rendered > 5
+    finally:
+        view.stop()
