@@ -11,6 +11,7 @@ from __future__ import annotations
 import numba
 
 from sim_core.controllers import cascaded_pd, open_loop
+from sim_core.controllers import integral_lqr, lqr
 
 
 @numba.njit(cache=True)
@@ -20,6 +21,10 @@ def control_law(kind, t, x, ref, nominal, params, memory, dt, u):
         return open_loop.law(t, x, ref, nominal, params, memory, dt, u)
     elif kind == cascaded_pd.KIND:
         return cascaded_pd.law(t, x, ref, nominal, params, memory, dt, u)
+    elif kind == lqr.KIND:
+        return lqr.law(t, x, ref, nominal, params, memory, dt, u)
+    elif kind == integral_lqr.KIND:
+        return integral_lqr.law(t, x, ref, nominal, params, memory, dt, u)
     # Unknown kinds command nothing; build-time validation makes this unreachable.
     for i in range(4):
         u[i] = 0.0

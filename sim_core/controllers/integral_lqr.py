@@ -1,0 +1,146 @@
+"""Integral LQR (the paper's "ILQR"; named so because "iLQR" means iterative LQR elsewhere).
+
+The linear model of :mod:`sim_core.controllers.lqr` is augmented with the integrals of the
+chosen errors, ``ξ̇ = C ζ - ξ_ref``: position ``x, y, z`` (m·s) and yaw ``2 q3`` (rad·s, the yaw
+error to first order); python-control's ``lqr`` solves the augmented Riccati equation with
+Bryson weights for the integral states too. Integral action removes the steady-state error a
+mass mismatch leaves under plain LQR (paper §5, "the error of ζ11 … can be diminished if an
+integral filter is used").
+
+The compiled law is the LQR cascade with the integral columns of ``K`` added: position integrals
+to the acceleration of the position loop, the yaw integral to the rate reference. The controller's
+memory holds ``(ξx, ξy, ξz, ξψ)`` (forward Euler at the control rate; axes not integrated stay 0).
+
+Anti-windup (``anti_windup``, on by default): while an axis's command is saturated — U1 for z;
+the tilt limit, U2/U3 or the roll/pitch rate limit for x and y; U4 or the yaw-rate limit for yaw —
+its integral is only updated when that shrinks it (conditional integration).
+"""
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Literal
+
+import numba
+import numpy as np
+from pydantic import Field, field_validator
+
+from sim_core.controllers.base import Controller, clip_inputs
+from sim_core.controllers.bryson import POSITION_MAX_M, effective_input_limits, merge_overrides
+from sim_core.controllers.common import attitude_error
+from sim_core.controllers.lqr import (INNER_LOOP_SIZE, INTEGRAL_AXES, LQR_PARAMETER_SIZE, OUTER_LOOP_SIZE,
+                                      P_INNER, P_LIMITS, P_OUTER, P_YAW_RATE_FF, PositionControllerSettings,
+                                      attitude_loop_parameters, attitude_rate_loop, cascade_gains,
+                                      design_info, design_lqr, initial_reference_yaw, position_loop,
+                                      position_loop_parameters)
+from sim_core.vehicle import VehicleParameters
+
+if TYPE_CHECKING:
+    from sim_core.scenario import Scenario
+
+KIND = 3
+
+# Bryson limits of the integral states: the position or attitude limit held for this long.
+INTEGRAL_TIME_S = 1.0
+
+P_AXES = LQR_PARAMETER_SIZE          # 4: 1.0 where the axis (x, y, z, yaw) is integrated
+P_ANTI_WINDUP = P_AXES + 4
+INTEGRAL_LQR_PARAMETER_SIZE = P_ANTI_WINDUP + 1
+MEMORY_SIZE = 4
+
+
+class IntegralLqrSettings(PositionControllerSettings):
+    """LQR augmented with integrals of position and yaw errors (Bryson weights for all states)."""
+
+    type: Literal["integral_lqr"] = "integral_lqr"
+    integral_axes: tuple[Literal["x", "y", "z", "yaw"], ...] = Field(
+        INTEGRAL_AXES, min_length=1, description="Errors integrated: any of x, y, z, yaw.")
+    integral_max: dict[str, float] | None = Field(
+        None, description="Bryson limits of the integrals by axis (m·s for x, y, z; rad·s for yaw); defaults: "
+                          f"1 m × {INTEGRAL_TIME_S:g} s and tilt_max × {INTEGRAL_TIME_S:g} s.")
+    anti_windup: bool = Field(True, description="Conditional integration while the axis is saturated.")
+
+    @field_validator("integral_axes")
+    @classmethod
+    def _distinct(cls, v):
+        if len(set(v)) != len(v):
+            raise ValueError("integral_axes must not repeat an axis")
+        return tuple(a for a in INTEGRAL_AXES if a in v)
+
+    def resolved_integral_max(self) -> dict[str, float]:
+        """Integral limits by axis, defaults merged with the overrides."""
+        defaults = {a: POSITION_MAX_M * INTEGRAL_TIME_S for a in ("x", "y", "z")}
+        defaults["yaw"] = math.radians(self.tilt_max_deg) * INTEGRAL_TIME_S
+        chosen = merge_overrides(defaults, self.integral_max, "controller.integral_max")
+        return {a: chosen[a] for a in self.integral_axes}
+
+    def build(self, nominal: VehicleParameters, scenario: Scenario | None = None) -> Controller:
+        yaw = initial_reference_yaw(scenario)
+        design = design_lqr(nominal, self, yaw)
+        cascade = cascade_gains(design)
+        params = np.zeros(INTEGRAL_LQR_PARAMETER_SIZE)
+        params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE] = position_loop_parameters(design, self, cascade)
+        params[P_INNER:P_INNER + INNER_LOOP_SIZE] = attitude_loop_parameters(cascade, self)
+        params[P_LIMITS:P_LIMITS + 5] = effective_input_limits(nominal)
+        params[P_YAW_RATE_FF] = float(self.velocity_feedforward)
+        for j, axis in enumerate(INTEGRAL_AXES):
+            params[P_AXES + j] = float(axis in self.integral_axes)
+        params[P_ANTI_WINDUP] = float(self.anti_windup)
+        info = design_info(design, cascade, self, nominal)
+        info["integral_max"] = self.resolved_integral_max()
+        info["memory"] = ["integral_x_m_s", "integral_y_m_s", "integral_z_m_s", "integral_yaw_rad_s"]
+        c = Controller(KIND, nominal, params, memory_size=MEMORY_SIZE, info=info)
+        c.name = "integral_lqr"
+        return c
+
+
+def design_integral_lqr(nominal: VehicleParameters, settings: IntegralLqrSettings, yaw_rad: float = 0.0):
+    """The augmented design (same as :func:`sim_core.controllers.lqr.design_lqr` with these settings)."""
+    return design_lqr(nominal, settings, yaw_rad)
+
+
+@numba.njit(cache=True)
+def _integrate(value, error, dt, saturated, anti_windup):
+    """Forward-Euler step; while saturated only a step towards zero is taken."""
+    step = error * dt
+    if anti_windup and saturated and step * value >= 0.0:
+        return value
+    return value + step
+
+
+@numba.njit(cache=True)
+def law(t, x, ref, nominal, params, memory, dt, u):
+    """Integral LQR cascade; updates ``memory = (ξx, ξy, ξz, ξψ)``; returns 1 if anything was clipped."""
+    q_des = np.empty(4)
+    thrust, tilt_limited = position_loop(x, ref, nominal[0], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
+                                         memory[0], memory[1], memory[2], q_des)
+    u[0] = thrust
+    yaw_rate_ff = ref[10] if params[P_YAW_RATE_FF] > 0.5 else 0.0
+    rate_mask = attitude_rate_loop(x, q_des, params[P_INNER:P_INNER + INNER_LOOP_SIZE], yaw_rate_ff,
+                                   memory[3], u)
+    u1 = u[0]
+    u2 = u[1]
+    u3 = u[2]
+    u4 = u[3]
+    clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + 5])
+    anti_windup = params[P_ANTI_WINDUP] > 0.5
+    sat_z = u[0] != u1
+    sat_xy = tilt_limited != 0 or u[1] != u2 or u[2] != u3 or (rate_mask & 3) != 0
+    sat_yaw = u[3] != u4 or (rate_mask & 4) != 0
+    for j in range(3):
+        if params[P_AXES + j] > 0.5:
+            memory[j] = _integrate(memory[j], x[j] - ref[j], dt, sat_z if j == 2 else sat_xy, anti_windup)
+    if params[P_AXES + 3] > 0.5:
+        # Yaw error: twice the z part of the error from the heading reference (pure yaw of ref[9]).
+        c = math.cos(0.5 * ref[9])
+        s = math.sin(0.5 * ref[9])
+        q_yaw = np.empty(4)
+        q_yaw[0] = c
+        q_yaw[1] = 0.0
+        q_yaw[2] = 0.0
+        q_yaw[3] = s
+        e = np.empty(3)
+        attitude_error(x[6:10], q_yaw, e)
+        memory[3] = _integrate(memory[3], 2.0 * e[2], dt, sat_yaw, anti_windup)
+    if clipped or tilt_limited or rate_mask:
+        return 1
+    return 0

@@ -1,0 +1,571 @@
+"""LQR about hover with Bryson's rule (paper §3, DESIGN §3), and the compiled cascade it runs as.
+
+Design (once per controller, at ``build``)
+------------------------------------------
+1. Linearise the nominal vehicle about hover at the reference's initial heading
+   (:func:`sim_core.linearize.hover_linearization`, relative attitude reading, ζ in the paper's
+   order ``(q1, P, q2, Q, q3, R, x, U, y, V, z, W)``).
+2. Refuse the design unless ``rank [B AB … A^{n-1}B] = n`` (python-control ``ctrb``).
+3. Weights by Bryson's rule (:mod:`sim_core.controllers.bryson`), gains ``K`` from the continuous
+   Riccati equation (python-control ``lqr``): ``δU = -K (ζ - ζ_ref)``.
+
+Law (compiled)
+--------------
+The paper's law ``U = (m g, 0, 0, 0) - K (ζ - ζ_ref)`` is run as an exactly equivalent three-level
+cascade, because the limits of paper §5 act on the levels in between:
+
+- **position loop** (:func:`position_loop`): the columns of ``K`` on position and velocity become
+  the acceleration ``a = Kp (p_ref - p) + Kv (v_ref - v)`` (gains ``Kp, Kv`` derived from ``K``,
+  in the inertial frame), plus the acceleration the reference's own tilt would give. The force
+  ``m (a + g e3)`` (nominal mass: gravity feed-forward) is limited to ``tilt_max_deg`` and turned
+  into the attitude reference (heading: the reference yaw) and the thrust ``U1 = f · b3``;
+- **attitude loop**: the rate reference ``ω_ref = -Kω⁻¹ Kq e`` with ``e`` the vector part of
+  ``q_ref* ⊗ q``, clipped to ``body_rate_max_rad_s``;
+- **rate loop**: ``(U2, U3, U4) = -Kω (ω - ω_ref)``.
+
+Unclipped and near hover the cascade reproduces ``-K ζ`` to first order (tested); it only differs
+where a limit acts. ``U`` is then clipped to :func:`sim_core.controllers.bryson.effective_input_limits`
+(per input the tighter of the paper's limits and the vehicle's).
+
+Feed-forward of the reference velocity and acceleration (``velocity_feedforward``,
+``acceleration_feedforward``) is off by default: the paper's LQR regulates to the reference
+*position* only, which is what gives it its phase lag on moving references.
+
+The position loop is the reusable part: other position controllers (the fuzzy attitude
+controller) call :func:`position_loop` with the parameter block of
+:func:`position_loop_parameters`.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import TYPE_CHECKING, Any, Literal
+
+import numba
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from sim_core.controllers.base import Controller, clip_inputs
+from sim_core.controllers.bryson import (bryson_weights, default_u_max, default_zeta_max,
+                                         effective_input_limits, merge_overrides)
+from sim_core.controllers.common import attitude_error, attitude_from_force, limit_tilt
+from sim_core.errors import ParameterError
+from sim_core.linearize import (INPUT_ORDER, STATE_ORDER, ZETA_POSITION, ZETA_QUATERNION, ZETA_RATES,
+                                ZETA_VELOCITY, hover_linearization)
+from sim_core.vehicle import GRAVITY_M_S2, VehicleParameters
+
+if TYPE_CHECKING:
+    from sim_core.scenario import Scenario
+
+KIND = 2
+
+# --- parameter layout of the compiled laws --------------------------------------------------------
+# Position loop block (OUTER_LOOP_SIZE floats), read by position_loop:
+OUTER_POSITION_GAIN = 0      # 9: Kp (3x3 row-major, 1/s²), a = Kp (p_ref - p)
+OUTER_VELOCITY_GAIN = 9      # 9: Kv (3x3, 1/s),            a += Kv (v_ref - v)
+OUTER_TILT_MAX = 18          # tilt limit (rad)
+OUTER_VELOCITY_FF = 19       # 1.0: use the reference velocity in the velocity error
+OUTER_ACCELERATION_FF = 20   # 1.0: add the reference acceleration
+OUTER_INTEGRAL_GAIN = 21     # 9: Ki (3x3, 1/s³),           a -= Ki ∫(p - p_ref) dt
+OUTER_LOOP_SIZE = 30
+# Attitude and rate loop block (INNER_LOOP_SIZE floats), read by attitude_rate_loop:
+INNER_RATE_FROM_ATTITUDE = 0   # 9: Mq = Kω⁻¹ Kq (1/s per unit quaternion vector part)
+INNER_RATE_GAIN = 9            # 9: Kω (N·m·s)
+INNER_RATE_MAX = 18            # body-rate limit (rad/s)
+INNER_RATE_FROM_YAW_INTEGRAL = 19  # 3: Kω⁻¹ K_ξψ, rate offset per unit yaw-error integral
+INNER_LOOP_SIZE = 22
+# Whole LQR vector: [outer | inner | U limits (5) | yaw-rate feed-forward flag].
+P_OUTER = 0
+P_INNER = P_OUTER + OUTER_LOOP_SIZE
+P_LIMITS = P_INNER + INNER_LOOP_SIZE
+P_YAW_RATE_FF = P_LIMITS + 5
+LQR_PARAMETER_SIZE = P_YAW_RATE_FF + 1
+
+
+# --- settings ---------------------------------------------------------------------------------------
+class PositionControllerSettings(BaseModel):
+    """Settings every position controller built on the LQR design shares."""
+
+    model_config = ConfigDict(extra="forbid")
+    tilt_max_deg: float = Field(30.0, gt=0, lt=90, description="Tilt limit of the attitude reference (deg); paper: 30.")
+    body_rate_max_rad_s: float = Field(math.pi, gt=0, le=100, description="Body-rate limit of the rate reference (rad/s); paper: π.")
+    velocity_feedforward: bool = Field(False, description="Regulate v - v_ref instead of v (off: the paper).")
+    acceleration_feedforward: bool = Field(False, description="Add the reference acceleration (off: the paper).")
+    zeta_max: dict[str, float] | None = Field(
+        None, description=f"Bryson ζmax overrides by state name {list(STATE_ORDER)}; defaults: "
+                          "q: sin(tilt_max/2), rates: body_rate_max_rad_s, position 1 m, velocity 1 m/s.")
+    u_max: dict[str, float] | None = Field(
+        None, description="Bryson Umax overrides by input name U1..U4 (N, N·m); defaults: the clipping limits.")
+
+    def resolved_zeta_max(self) -> dict[str, float]:
+        """ζmax by state name, defaults merged with the overrides."""
+        return merge_overrides(default_zeta_max(self.tilt_max_deg, self.body_rate_max_rad_s), self.zeta_max,
+                               "controller.zeta_max")
+
+    def resolved_u_max(self, nominal: VehicleParameters) -> dict[str, float]:
+        """Umax by input name, defaults merged with the overrides."""
+        return merge_overrides(default_u_max(nominal), self.u_max, "controller.u_max")
+
+
+class LqrSettings(PositionControllerSettings):
+    """LQR about hover, weights by Bryson's rule (paper §3)."""
+
+    type: Literal["lqr"] = "lqr"
+
+    def build(self, nominal: VehicleParameters, scenario: Scenario | None = None) -> Controller:
+        yaw = initial_reference_yaw(scenario)
+        design = design_lqr(nominal, self, yaw)
+        cascade = cascade_gains(design)
+        params = np.zeros(LQR_PARAMETER_SIZE)
+        params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE] = position_loop_parameters(design, self, cascade)
+        params[P_INNER:P_INNER + INNER_LOOP_SIZE] = attitude_loop_parameters(cascade, self)
+        params[P_LIMITS:P_LIMITS + 5] = effective_input_limits(nominal)
+        params[P_YAW_RATE_FF] = float(self.velocity_feedforward)
+        c = Controller(KIND, nominal, params, info=design_info(design, cascade, self, nominal))
+        c.name = "lqr"
+        return c
+
+
+# --- design -----------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class LqrDesign:
+    """An LQR design about hover.
+
+    Attributes
+    ----------
+    A, B : ndarray
+        Linear model (augmented with the integral states for integral LQR).
+    Q, R : ndarray
+        Bryson weights.
+    K : ndarray, shape (4, n)
+        Gains, ``δU = -K (ζ - ζ_ref)``.
+    closed_loop_eigenvalues : ndarray of complex, shape (n,)
+        Eigenvalues of ``A - B K``.
+    controllability_rank : int
+        Rank of ``[B AB … A^{n-1}B]``.
+    state_order, input_order : tuple of str
+    yaw_rad : float
+        Heading of the hover point linearised about.
+    hover_thrust_n : float
+        Nominal ``m g`` (the gravity feed-forward).
+    zeta_max, u_max : dict
+        The Bryson limits used.
+    integral_axes : tuple of str
+        Integrated errors (empty for plain LQR), in the order of the integral states.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    K: np.ndarray
+    closed_loop_eigenvalues: np.ndarray
+    controllability_rank: int
+    state_order: tuple[str, ...]
+    input_order: tuple[str, ...]
+    yaw_rad: float
+    hover_thrust_n: float
+    zeta_max: dict[str, float]
+    u_max: dict[str, float]
+    integral_axes: tuple[str, ...] = ()
+
+
+def controllability_rank(A: np.ndarray, B: np.ndarray) -> int:
+    """Rank of the controllability matrix ``[B AB … A^{n-1}B]`` (python-control ``ctrb``)."""
+    import control
+
+    return int(np.linalg.matrix_rank(control.ctrb(A, B)))
+
+
+def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
+             state_order: tuple[str, ...] | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+    """Continuous-time LQR gain after a controllability check.
+
+    Parameters
+    ----------
+    A, B, Q, R : ndarray
+        ``ẋ = A x + B u``, cost ``∫ xᵀQx + uᵀRu dt``.
+    state_order : tuple of str, optional
+        State names, used to say which states cannot be controlled.
+
+    Returns
+    -------
+    K : ndarray, shape (m, n)
+        ``u = -K x``.
+    closed_loop_eigenvalues : ndarray, shape (n,)
+    rank : int
+
+    Raises
+    ------
+    ParameterError
+        If ``(A, B)`` is not controllable.
+    """
+    import control
+
+    n = A.shape[0]
+    rank = controllability_rank(A, B)
+    if rank < n:
+        # The uncontrollable directions: the left null space of the controllability matrix.
+        u, _, _ = np.linalg.svd(control.ctrb(A, B))
+        directions = u[:, rank:]
+        names = state_order or tuple(f"x{i}" for i in range(n))
+        weight = np.sum(directions**2, axis=1)
+        involved = [names[i] for i in np.argsort(-weight) if weight[i] > 1e-6]
+        raise ParameterError("controller", f"the linearised model is not controllable (rank {rank} of {n}); "
+                                           f"uncontrollable directions involve {involved}: no LQR design exists")
+    K, _, eigenvalues = control.lqr(A, B, Q, R)
+    return np.asarray(K, dtype=float), np.asarray(eigenvalues, dtype=complex), rank
+
+
+INTEGRAL_AXES = ("x", "y", "z", "yaw")
+
+
+def integral_selector(axes: tuple[str, ...]) -> np.ndarray:
+    """Rows ``C`` (k, 12) of the integrated errors: position ``x, y, z`` and yaw angle ``2 q3``."""
+    rows = []
+    for axis in axes:
+        row = np.zeros(12)
+        if axis == "yaw":
+            row[ZETA_QUATERNION[2]] = 2.0  # yaw error ≈ 2 q3 of the relative attitude
+        else:
+            row[ZETA_POSITION["xyz".index(axis)]] = 1.0
+        rows.append(row)
+    return np.array(rows).reshape(len(axes), 12)
+
+
+def design_lqr(nominal: VehicleParameters, settings: PositionControllerSettings, yaw_rad: float = 0.0) -> LqrDesign:
+    """LQR (or, for settings with ``integral_axes``, integral LQR) about hover at heading ``yaw_rad``.
+
+    Parameters
+    ----------
+    nominal : VehicleParameters
+        The vehicle the design assumes.
+    settings : LqrSettings or IntegralLqrSettings
+        Bryson limits and (integral LQR) the integrated axes and their limits.
+    yaw_rad : float
+        Heading of the hover point (the reference's initial yaw).
+
+    Returns
+    -------
+    LqrDesign
+
+    Raises
+    ------
+    ParameterError
+        Bad Bryson overrides or an uncontrollable model.
+    """
+    lin = hover_linearization(nominal, yaw_rad, "relative")
+    zeta_max = settings.resolved_zeta_max()
+    u_max = settings.resolved_u_max(nominal)
+    Q, R = bryson_weights(zeta_max, u_max)
+    A, B = lin.A, lin.B
+    axes = tuple(getattr(settings, "integral_axes", ()) or ())
+    order = STATE_ORDER
+    if axes:
+        C = integral_selector(axes)
+        k = len(axes)
+        A = np.block([[lin.A, np.zeros((12, k))], [C, np.zeros((k, k))]])
+        B = np.vstack([lin.B, np.zeros((k, 4))])
+        integral_max = settings.resolved_integral_max()
+        Q = np.block([[Q, np.zeros((12, k))], [np.zeros((k, 12)), np.zeros((k, k))]])
+        for j, axis in enumerate(axes):
+            Q[12 + j, 12 + j] = 1.0 / integral_max[axis] ** 2
+        order = STATE_ORDER + tuple(f"integral_{a}" for a in axes)
+    K, eigenvalues, rank = lqr_gain(A, B, Q, R, order)
+    return LqrDesign(A=A, B=B, Q=Q, R=R, K=K, closed_loop_eigenvalues=eigenvalues, controllability_rank=rank,
+                     state_order=order, input_order=INPUT_ORDER, yaw_rad=float(yaw_rad),
+                     hover_thrust_n=lin.hover_thrust_n, zeta_max=zeta_max, u_max=u_max, integral_axes=axes)
+
+
+def initial_reference_yaw(scenario: Scenario | None) -> float:
+    """Yaw of the scenario's reference at t = 0 (0 without a scenario)."""
+    if scenario is None:
+        return 0.0
+    from sim_core.trajectories.base import REF_YAW
+
+    return float(scenario.reference.sample(np.zeros(1))[0, REF_YAW])
+
+
+# --- the cascade form of K ---------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class CascadeGains:
+    """``K`` rewritten as position → attitude → rate loops (module docstring).
+
+    Attributes
+    ----------
+    position_gain_1_s2, velocity_gain_1_s, integral_gain_1_s3 : ndarray (3, 3)
+        Acceleration per unit position error, velocity error, position-error integral (inertial).
+    rate_from_attitude_1_s : ndarray (3, 3)
+        ``Mq = Kω⁻¹ Kq``.
+    rate_gain_nm_s : ndarray (3, 3)
+        ``Kω``.
+    rate_from_yaw_integral : ndarray (3,)
+        ``Kω⁻¹ K_ξψ`` (zero without a yaw integral).
+    equivalent_gain : ndarray (4, n)
+        The ``K`` the cascade realises near hover.
+    mismatch : float
+        ``max |equivalent_gain - K| / max |K|``: the couplings the cascade leaves out (thrust from
+        attitude, heading from position); zero up to rounding for vehicles symmetric about z.
+    """
+
+    position_gain_1_s2: np.ndarray
+    velocity_gain_1_s: np.ndarray
+    integral_gain_1_s3: np.ndarray
+    rate_from_attitude_1_s: np.ndarray
+    rate_gain_nm_s: np.ndarray
+    rate_from_yaw_integral: np.ndarray
+    equivalent_gain: np.ndarray
+    mismatch: float
+
+
+def cascade_gains(design: LqrDesign) -> CascadeGains:
+    """Rewrite the design's ``K`` as the cascade run by the compiled law.
+
+    Raises
+    ------
+    ParameterError
+        If the attitude or rate blocks of ``K`` are singular (no cascade form exists).
+    """
+    K = design.K
+    m = design.hover_thrust_n / GRAVITY_M_S2
+    g = GRAVITY_M_S2
+    q_cols, w_cols = list(ZETA_QUATERNION), list(ZETA_RATES)
+    torque = K[1:4]
+    kq = torque[:, q_cols]
+    kw = torque[:, w_cols]
+    if abs(np.linalg.det(kq)) < 1e-300 or abs(np.linalg.det(kw)) < 1e-300:
+        raise ParameterError("controller", "the LQR attitude or rate gains are singular: no cascade form")
+    mq = np.linalg.solve(kw, kq)
+    c, s = math.cos(design.yaw_rad), math.sin(design.yaw_rad)
+    # Horizontal acceleration per unit relative tilt (q1, q2) at hover: a_h = g G e_h.
+    tilt_to_acc = g * 2.0 * np.array([[s, c], [-c, s]])
+
+    def acceleration_per_state(cols: list[int]) -> np.ndarray:
+        """a = M s̃ of the columns ``cols`` of K (x, y, z rows)."""
+        attitude_offset = -np.linalg.solve(kq, torque[:, cols])   # e_ref shift per unit state
+        out = np.zeros((3, len(cols)))
+        out[0:2] = tilt_to_acc @ attitude_offset[0:2]
+        out[2] = -K[0, cols] / m
+        return out
+
+    kp = -acceleration_per_state(list(ZETA_POSITION))
+    kv = -acceleration_per_state(list(ZETA_VELOCITY))
+    ki = np.zeros((3, 3))
+    rate_yaw = np.zeros(3)
+    integral_cols: dict[str, int] = {}
+    for j, axis in enumerate(design.integral_axes):
+        integral_cols[axis] = 12 + j
+    pos_int = [a for a in ("x", "y", "z") if a in integral_cols]
+    if pos_int:
+        m_int = acceleration_per_state([integral_cols[a] for a in pos_int])
+        for j, a in enumerate(pos_int):
+            ki[:, "xyz".index(a)] = -m_int[:, j]
+    if "yaw" in integral_cols:
+        rate_yaw = np.linalg.solve(kw, torque[:, integral_cols["yaw"]])
+
+    # The gain the cascade realises to first order, column by column.
+    equivalent = np.zeros_like(K)
+    acc_to_tilt = np.linalg.inv(tilt_to_acc)
+
+    def put(col: int, acc_gain: np.ndarray) -> None:
+        # acc_gain: a = -acc_gain s̃ for this state (3,)
+        equivalent[0, col] = m * acc_gain[2]
+        equivalent[1:4, col] = kq[:, 0:2] @ (acc_to_tilt @ acc_gain[0:2])
+
+    for j, col in enumerate(ZETA_POSITION):
+        put(col, kp[:, j])
+    for j, col in enumerate(ZETA_VELOCITY):
+        put(col, kv[:, j])
+    for a in pos_int:
+        put(integral_cols[a], ki[:, "xyz".index(a)])
+    equivalent[1:4, q_cols] = kw @ mq
+    equivalent[1:4, w_cols] = kw
+    if "yaw" in integral_cols:
+        equivalent[1:4, integral_cols["yaw"]] = kw @ rate_yaw
+    scale = float(np.max(np.abs(K))) or 1.0
+    mismatch = float(np.max(np.abs(equivalent - K)) / scale)
+    return CascadeGains(position_gain_1_s2=kp, velocity_gain_1_s=kv, integral_gain_1_s3=ki,
+                        rate_from_attitude_1_s=mq, rate_gain_nm_s=kw, rate_from_yaw_integral=rate_yaw,
+                        equivalent_gain=equivalent, mismatch=mismatch)
+
+
+def position_loop_parameters(design: LqrDesign, settings: PositionControllerSettings,
+                             cascade: CascadeGains | None = None) -> np.ndarray:
+    """The ``OUTER_LOOP_SIZE`` block :func:`position_loop` reads, from an LQR design and settings
+    with ``tilt_max_deg``, ``velocity_feedforward``, ``acceleration_feedforward``."""
+    cascade = cascade or cascade_gains(design)
+    out = np.zeros(OUTER_LOOP_SIZE)
+    out[OUTER_POSITION_GAIN:OUTER_POSITION_GAIN + 9] = cascade.position_gain_1_s2.ravel()
+    out[OUTER_VELOCITY_GAIN:OUTER_VELOCITY_GAIN + 9] = cascade.velocity_gain_1_s.ravel()
+    out[OUTER_TILT_MAX] = math.radians(settings.tilt_max_deg)
+    out[OUTER_VELOCITY_FF] = float(settings.velocity_feedforward)
+    out[OUTER_ACCELERATION_FF] = float(settings.acceleration_feedforward)
+    out[OUTER_INTEGRAL_GAIN:OUTER_INTEGRAL_GAIN + 9] = cascade.integral_gain_1_s3.ravel()
+    return out
+
+
+def attitude_loop_parameters(cascade: CascadeGains, settings: PositionControllerSettings) -> np.ndarray:
+    """The ``INNER_LOOP_SIZE`` block :func:`attitude_rate_loop` reads."""
+    out = np.zeros(INNER_LOOP_SIZE)
+    out[INNER_RATE_FROM_ATTITUDE:INNER_RATE_FROM_ATTITUDE + 9] = cascade.rate_from_attitude_1_s.ravel()
+    out[INNER_RATE_GAIN:INNER_RATE_GAIN + 9] = cascade.rate_gain_nm_s.ravel()
+    out[INNER_RATE_MAX] = settings.body_rate_max_rad_s
+    out[INNER_RATE_FROM_YAW_INTEGRAL:INNER_RATE_FROM_YAW_INTEGRAL + 3] = cascade.rate_from_yaw_integral
+    return out
+
+
+def _pairs(values: np.ndarray) -> list[list[float]]:
+    return [[float(v.real), float(v.imag)] for v in values]
+
+
+def design_info(design: LqrDesign, cascade: CascadeGains, settings: BaseModel,
+                nominal: VehicleParameters) -> dict[str, Any]:
+    """JSON-ready design facts for ``Controller.info``."""
+    limits = effective_input_limits(nominal)
+    return {
+        "gains": design.K.tolist(),
+        "closed_loop_eigenvalues": _pairs(design.closed_loop_eigenvalues),
+        "controllability_rank": design.controllability_rank,
+        "state_order": list(design.state_order),
+        "input_order": list(design.input_order),
+        "Q_diag": np.diag(design.Q).tolist(),
+        "R_diag": np.diag(design.R).tolist(),
+        "zeta_max": design.zeta_max,
+        "u_max": design.u_max,
+        "A": design.A.tolist(),
+        "B": design.B.tolist(),
+        "linearized_yaw_rad": design.yaw_rad,
+        "hover_thrust_n": design.hover_thrust_n,
+        "input_limits": {"U1_min": float(limits[0]), "U1_max": float(limits[1]), "U2_max": float(limits[2]),
+                         "U3_max": float(limits[3]), "U4_max": float(limits[4])},
+        "input_limits_source": "per input the tighter of the paper's (0 <= U1 <= 9.67 N, |U2|,|U3| <= 0.57 N·m, "
+                               "|U4| <= 0.11 N·m) and the vehicle's",
+        "cascade": {
+            "position_gain_1_s2": cascade.position_gain_1_s2.tolist(),
+            "velocity_gain_1_s": cascade.velocity_gain_1_s.tolist(),
+            "integral_gain_1_s3": cascade.integral_gain_1_s3.tolist(),
+            "rate_from_attitude_1_s": cascade.rate_from_attitude_1_s.tolist(),
+            "rate_gain_nm_s": cascade.rate_gain_nm_s.tolist(),
+            "rate_from_yaw_integral": cascade.rate_from_yaw_integral.tolist(),
+            "mismatch": cascade.mismatch,
+        },
+        "integral_axes": list(design.integral_axes),
+        "settings": settings.model_dump(mode="json"),
+    }
+
+
+# --- compiled loops -----------------------------------------------------------------------------------
+@numba.njit(cache=True)
+def position_loop(x, ref, mass, outer, integral_x, integral_y, integral_z, q_des):
+    """Position loop shared by the position controllers: thrust and attitude reference.
+
+    Parameters
+    ----------
+    x : (≥13,) state ``[p, v, q, ω, …]``.
+    ref : (15,) reference sample (:mod:`sim_core.trajectories.base`).
+    mass : nominal mass (kg): gravity feed-forward and force scale.
+    outer : (OUTER_LOOP_SIZE,) block of :func:`position_loop_parameters`.
+    integral_x, integral_y, integral_z : integrals of the position error ``p - p_ref`` (m·s);
+        pass zeros without integral action.
+    q_des : (4,) output: attitude reference, heading ``ref[9]``, tilt within ``outer[18]``.
+
+    Returns
+    -------
+    thrust : float
+        ``U1 = f · b3`` (N), unclipped.
+    tilt_limited : int
+        1 if the tilt limit (or the no-push-down rule) shortened the force.
+    """
+    use_v = outer[OUTER_VELOCITY_FF] > 0.5
+    use_a = outer[OUTER_ACCELERATION_FF] > 0.5
+    ep0 = ref[0] - x[0]
+    ep1 = ref[1] - x[1]
+    ep2 = ref[2] - x[2]
+    ev0 = (ref[3] if use_v else 0.0) - x[3]
+    ev1 = (ref[4] if use_v else 0.0) - x[4]
+    ev2 = (ref[5] if use_v else 0.0) - x[5]
+    f = np.empty(3)
+    for i in range(3):
+        kp = OUTER_POSITION_GAIN + 3 * i
+        kv = OUTER_VELOCITY_GAIN + 3 * i
+        ki = OUTER_INTEGRAL_GAIN + 3 * i
+        a = (outer[kp] * ep0 + outer[kp + 1] * ep1 + outer[kp + 2] * ep2
+             + outer[kv] * ev0 + outer[kv + 1] * ev1 + outer[kv + 2] * ev2
+             - outer[ki] * integral_x - outer[ki + 1] * integral_y - outer[ki + 2] * integral_z)
+        if use_a:
+            a += ref[6 + i]
+        f[i] = a
+    # The reference attitude's own tilt (zero for a pure-yaw reference): the horizontal
+    # acceleration that tilt gives at hover thrust, part of ζ_ref in the paper's law.
+    r0, r1, r2, r3 = ref[11], ref[12], ref[13], ref[14]
+    bx = 2.0 * (r1 * r3 + r0 * r2)
+    by = 2.0 * (r2 * r3 - r0 * r1)
+    bz = 1.0 - 2.0 * (r1 * r1 + r2 * r2)
+    if bz > 1e-6:
+        f[0] += GRAVITY_M_S2 * bx / bz
+        f[1] += GRAVITY_M_S2 * by / bz
+    for i in range(3):
+        f[i] *= mass
+    f[2] += mass * GRAVITY_M_S2
+    limited = limit_tilt(f, outer[OUTER_TILT_MAX])
+    attitude_from_force(f, ref[9], q_des)
+    q0, q1, q2, q3 = x[6], x[7], x[8], x[9]
+    b3x = 2.0 * (q1 * q3 + q0 * q2)
+    b3y = 2.0 * (q2 * q3 - q0 * q1)
+    b3z = 1.0 - 2.0 * (q1 * q1 + q2 * q2)
+    thrust = f[0] * b3x + f[1] * b3y + f[2] * b3z
+    return thrust, limited
+
+
+@numba.njit(cache=True)
+def attitude_rate_loop(x, q_des, inner, yaw_rate_ff, yaw_integral, u):
+    """Attitude and rate loops: torques ``u[1:4] = -Kω (ω - ω_ref)``, ``ω_ref = -Mq e - M_ξψ ξψ``,
+    ``e`` the vector part of ``q_des* ⊗ q``, ``ω_ref`` plus ``yaw_rate_ff`` about z, clipped to
+    ``inner[18]``. Returns a 3-bit mask of the clipped rate components (1 roll, 2 pitch, 4 yaw)."""
+    e = np.empty(3)
+    attitude_error(x[6:10], q_des, e)
+    rate_max = inner[INNER_RATE_MAX]
+    w0 = 0.0
+    w1 = 0.0
+    w2 = 0.0
+    mask = 0
+    for i in range(3):
+        k = INNER_RATE_FROM_ATTITUDE + 3 * i
+        w = -(inner[k] * e[0] + inner[k + 1] * e[1] + inner[k + 2] * e[2])
+        w -= inner[INNER_RATE_FROM_YAW_INTEGRAL + i] * yaw_integral
+        if i == 2:
+            w += yaw_rate_ff
+        if w > rate_max:
+            w = rate_max
+            mask |= 1 << i
+        elif w < -rate_max:
+            w = -rate_max
+            mask |= 1 << i
+        if i == 0:
+            w0 = w
+        elif i == 1:
+            w1 = w
+        else:
+            w2 = w
+    d0 = x[10] - w0
+    d1 = x[11] - w1
+    d2 = x[12] - w2
+    for i in range(3):
+        k = INNER_RATE_GAIN + 3 * i
+        u[1 + i] = -(inner[k] * d0 + inner[k + 1] * d1 + inner[k + 2] * d2)
+    return mask
+
+
+@numba.njit(cache=True)
+def law(t, x, ref, nominal, params, memory, dt, u):
+    """LQR as the cascade of the module docstring; returns 1 if anything was clipped."""
+    q_des = np.empty(4)
+    thrust, tilt_limited = position_loop(x, ref, nominal[0], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
+                                         0.0, 0.0, 0.0, q_des)
+    u[0] = thrust
+    yaw_rate_ff = ref[10] if params[P_YAW_RATE_FF] > 0.5 else 0.0
+    rate_mask = attitude_rate_loop(x, q_des, params[P_INNER:P_INNER + INNER_LOOP_SIZE], yaw_rate_ff, 0.0, u)
+    clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + 5])
+    if clipped or tilt_limited or rate_mask:
+        return 1
+    return 0
