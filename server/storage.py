@@ -1,0 +1,351 @@
+"""Persistence of runs, batches and their members through SQLAlchemy 2 (SQLite by default).
+
+A run's series is stored as one zlib-compressed little-endian float64 array (rows × columns) with
+its shape and column names beside it, so a stored series reads back bit for bit. Batch members are
+written one chunk per transaction as each chunk finishes: whatever finished is never lost, and a
+batch interrupted by a crash can be resumed from the members already stored.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import threading
+import zlib
+from collections.abc import Iterable, Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from sqlalchemy import (DateTime, Float, ForeignKey, Integer, LargeBinary, String, Text, create_engine, delete, event,
+                        func, select, update)
+from sqlalchemy.engine import Engine, make_url
+from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
+from sqlalchemy.pool import StaticPool
+
+from server.schemas import json_safe
+
+SERIES_DTYPE = "<f8"
+ACTIVE_BATCH_STATES = ("queued", "running")
+FINISHED_BATCH_STATES = ("done", "failed", "cancelled")
+
+
+def utcnow() -> datetime:
+    return datetime.now(UTC)
+
+
+def _aware(value: datetime | None) -> datetime | None:
+    # SQLite keeps no time zone: everything written here is UTC.
+    if value is not None and value.tzinfo is None:
+        return value.replace(tzinfo=UTC)
+    return value
+
+
+def dumps(data: Any) -> str:
+    """Strict JSON (non-finite numbers become null)."""
+    return json.dumps(json_safe(data), allow_nan=False, separators=(",", ":"))
+
+
+def compress_series(table: np.ndarray) -> bytes:
+    """zlib of the table as contiguous little-endian float64."""
+    return zlib.compress(np.ascontiguousarray(table, dtype=SERIES_DTYPE).tobytes(), 1)
+
+
+def decompress_series(blob: bytes, rows: int, columns: int) -> np.ndarray:
+    """Inverse of :func:`compress_series`."""
+    return np.frombuffer(zlib.decompress(blob), dtype=SERIES_DTYPE).reshape(rows, columns)
+
+
+class Base(DeclarativeBase):
+    pass
+
+
+class RunRow(Base):
+    __tablename__ = "runs"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), index=True)
+    name: Mapped[str] = mapped_column(String(200))
+    status: Mapped[str] = mapped_column(String(16))
+    scenario_json: Mapped[str] = mapped_column(Text)
+    metrics_json: Mapped[str] = mapped_column(Text)
+    controller_json: Mapped[str] = mapped_column(Text)
+    wall_time_s: Mapped[float] = mapped_column(Float)
+    record_every: Mapped[int] = mapped_column(Integer)
+    series_rows: Mapped[int] = mapped_column(Integer)
+    series_columns: Mapped[str] = mapped_column(Text)
+    series_blob: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
+
+
+class BatchRow(Base):
+    __tablename__ = "batches"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), index=True)
+    started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    status: Mapped[str] = mapped_column(String(16), index=True)
+    kind: Mapped[str] = mapped_column(String(16))
+    spec_json: Mapped[str] = mapped_column(Text)
+    total: Mapped[int] = mapped_column(Integer)
+    done: Mapped[int] = mapped_column(Integer, default=0)
+    chunk_size: Mapped[int] = mapped_column(Integer)
+    executor: Mapped[str] = mapped_column(String(16))
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    summary_json: Mapped[str | None] = mapped_column(Text, nullable=True)
+    error: Mapped[str | None] = mapped_column(Text, nullable=True)
+
+
+class BatchMemberRow(Base):
+    __tablename__ = "batch_members"
+
+    batch_id: Mapped[str] = mapped_column(String(32), ForeignKey("batches.id", ondelete="CASCADE"), primary_key=True)
+    index: Mapped[int] = mapped_column(Integer, primary_key=True)
+    metrics_json: Mapped[str] = mapped_column(Text)
+
+
+@dataclasses.dataclass(frozen=True)
+class StoredRun:
+    """A run as read back (without its series)."""
+
+    id: str
+    created_at: datetime
+    name: str
+    status: str
+    scenario: dict[str, Any]
+    metrics: dict[str, Any]
+    controller: dict[str, Any]
+    wall_time_s: float
+    record_every: int
+    series_rows: int
+    series_columns: tuple[str, ...]
+
+
+@dataclasses.dataclass(frozen=True)
+class StoredBatch:
+    """A batch as read back (members are read separately)."""
+
+    id: str
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    status: str
+    kind: str
+    spec_json: str
+    total: int
+    done: int
+    chunk_size: int
+    executor: str
+    attempts: int
+    summary: dict[str, Any] | None
+    error: str | None
+
+
+def _run(row: RunRow) -> StoredRun:
+    return StoredRun(id=row.id, created_at=_aware(row.created_at), name=row.name, status=row.status,
+                     scenario=json.loads(row.scenario_json), metrics=json.loads(row.metrics_json),
+                     controller=json.loads(row.controller_json), wall_time_s=row.wall_time_s,
+                     record_every=row.record_every, series_rows=row.series_rows,
+                     series_columns=tuple(row.series_columns.split(",")))
+
+
+def _batch(row: BatchRow) -> StoredBatch:
+    return StoredBatch(id=row.id, created_at=_aware(row.created_at), started_at=_aware(row.started_at),
+                       finished_at=_aware(row.finished_at), status=row.status, kind=row.kind, spec_json=row.spec_json,
+                       total=row.total, done=row.done, chunk_size=row.chunk_size, executor=row.executor,
+                       attempts=row.attempts, summary=json.loads(row.summary_json) if row.summary_json else None,
+                       error=row.error)
+
+
+def make_engine(url: str) -> Engine:
+    """An engine for ``url``; SQLite gets WAL, foreign keys and a busy timeout, and its folder is created."""
+    parsed = make_url(url)
+    if parsed.get_backend_name() != "sqlite":
+        return create_engine(url, pool_pre_ping=True)
+    database = parsed.database or ""
+    in_memory = database in ("", ":memory:") or database.startswith("file::memory:")
+    kwargs: dict[str, Any] = {"connect_args": {"check_same_thread": False, "timeout": 30}}
+    if in_memory:
+        kwargs["poolclass"] = StaticPool
+    else:
+        Path(database).expanduser().resolve().parent.mkdir(parents=True, exist_ok=True)
+    engine = create_engine(url, **kwargs)
+
+    @event.listens_for(engine, "connect")
+    def _pragmas(dbapi_connection, _record):
+        cursor = dbapi_connection.cursor()
+        if not in_memory:
+            cursor.execute("PRAGMA journal_mode=WAL")
+            cursor.execute("PRAGMA synchronous=NORMAL")
+        cursor.execute("PRAGMA foreign_keys=ON")
+        cursor.execute("PRAGMA busy_timeout=30000")
+        cursor.close()
+
+    return engine
+
+
+class Storage:
+    """Runs and batches in one database (thread-safe; writes are serialised within the process).
+
+    Parameters
+    ----------
+    url : str
+        SQLAlchemy database URL, e.g. ``sqlite:////var/lib/quadsat/quadsat.db``.
+    """
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+        self.engine = make_engine(url)
+        Base.metadata.create_all(self.engine)
+        self._sessions = sessionmaker(self.engine, expire_on_commit=False)
+        self._write = threading.Lock()
+
+    @property
+    def backend(self) -> str:
+        """Database kind (``sqlite``, ``postgresql``, …)."""
+        return self.engine.url.get_backend_name()
+
+    def close(self) -> None:
+        """Release the connections."""
+        self.engine.dispose()
+
+    def _session(self) -> Session:
+        return self._sessions()
+
+    # --- runs ---------------------------------------------------------------------------------
+    def add_run(self, run_id: str, *, name: str, status: str, scenario: dict[str, Any], metrics: dict[str, Any],
+                controller: dict[str, Any], wall_time_s: float, record_every: int, series: np.ndarray,
+                columns: Sequence[str]) -> StoredRun:
+        """Store a finished run with its series (rows × len(columns))."""
+        series = np.asarray(series, dtype=float)
+        if series.ndim != 2 or series.shape[1] != len(columns):
+            raise ValueError(f"series of shape {series.shape} does not match {len(columns)} columns")
+        row = RunRow(id=run_id, created_at=utcnow(), name=name, status=status, scenario_json=dumps(scenario),
+                     metrics_json=dumps(metrics), controller_json=dumps(controller), wall_time_s=float(wall_time_s),
+                     record_every=int(record_every), series_rows=int(series.shape[0]),
+                     series_columns=",".join(columns), series_blob=compress_series(series))
+        with self._write, self._session() as session, session.begin():
+            session.add(row)
+        return _run(row)
+
+    def get_run(self, run_id: str) -> StoredRun | None:
+        with self._session() as session:
+            row = session.get(RunRow, run_id)
+            return _run(row) if row is not None else None
+
+    def run_series(self, run_id: str) -> tuple[np.ndarray, tuple[str, ...]] | None:
+        """The stored series and its column names, or None for an unknown id."""
+        with self._session() as session:
+            found = session.execute(select(RunRow.series_blob, RunRow.series_rows, RunRow.series_columns)
+                                    .where(RunRow.id == run_id)).first()
+        if found is None:
+            return None
+        columns = tuple(found.series_columns.split(","))
+        return decompress_series(found.series_blob, found.series_rows, len(columns)), columns
+
+    def list_runs(self, offset: int = 0, limit: int = 50) -> tuple[list[StoredRun], int]:
+        """Newest first, and the total count."""
+        with self._session() as session:
+            total = session.scalar(select(func.count()).select_from(RunRow)) or 0
+            rows = session.scalars(select(RunRow).order_by(RunRow.created_at.desc(), RunRow.id)
+                                   .offset(offset).limit(limit)).all()
+            return [_run(r) for r in rows], int(total)
+
+    def delete_run(self, run_id: str) -> bool:
+        with self._write, self._session() as session, session.begin():
+            return session.execute(delete(RunRow).where(RunRow.id == run_id)).rowcount > 0
+
+    # --- batches ------------------------------------------------------------------------------
+    def add_batch(self, batch_id: str, *, kind: str, spec_json: str, total: int, chunk_size: int,
+                  executor: str) -> StoredBatch:
+        row = BatchRow(id=batch_id, created_at=utcnow(), status="queued", kind=kind, spec_json=spec_json,
+                       total=int(total), done=0, chunk_size=int(chunk_size), executor=executor, attempts=0)
+        with self._write, self._session() as session, session.begin():
+            session.add(row)
+        return _batch(row)
+
+    def get_batch(self, batch_id: str) -> StoredBatch | None:
+        with self._session() as session:
+            row = session.get(BatchRow, batch_id)
+            return _batch(row) if row is not None else None
+
+    def list_batches(self, statuses: Iterable[str] | None = None) -> list[StoredBatch]:
+        """Oldest first, optionally only those in ``statuses``."""
+        query = select(BatchRow).order_by(BatchRow.created_at, BatchRow.id)
+        if statuses is not None:
+            query = query.where(BatchRow.status.in_(tuple(statuses)))
+        with self._session() as session:
+            return [_batch(r) for r in session.scalars(query).all()]
+
+    def count_active_batches(self) -> int:
+        with self._session() as session:
+            return int(session.scalar(select(func.count()).select_from(BatchRow)
+                                      .where(BatchRow.status.in_(ACTIVE_BATCH_STATES))) or 0)
+
+    def set_batch_status(self, batch_id: str, status: str, *, only_if: Iterable[str] | None = None,
+                         error: str | None = None, summary: dict[str, Any] | None = None,
+                         started: bool = False, count_attempt: bool = False) -> bool:
+        """Change a batch's status (only from one of ``only_if`` when given); True if it changed."""
+        values: dict[str, Any] = {"status": status}
+        if error is not None:
+            values["error"] = error
+        if summary is not None:
+            values["summary_json"] = dumps(summary)
+        if started:
+            values["started_at"] = utcnow()
+        if count_attempt:
+            values["attempts"] = BatchRow.attempts + 1
+        if status in FINISHED_BATCH_STATES:
+            values["finished_at"] = utcnow()
+        query = update(BatchRow).where(BatchRow.id == batch_id)
+        if only_if is not None:
+            query = query.where(BatchRow.status.in_(tuple(only_if)))
+        with self._write, self._session() as session, session.begin():
+            return session.execute(query.values(**values)).rowcount > 0
+
+    def add_members(self, batch_id: str, start: int, metrics: Sequence[dict[str, Any]]) -> int:
+        """Store members ``start, start+1, …`` (already stored ones are kept) in one transaction.
+
+        Returns
+        -------
+        int
+            Members of the batch now stored.
+        """
+        with self._write, self._session() as session, session.begin():
+            existing = set(session.scalars(select(BatchMemberRow.index).where(
+                BatchMemberRow.batch_id == batch_id, BatchMemberRow.index >= start,
+                BatchMemberRow.index < start + len(metrics))).all())
+            session.add_all([BatchMemberRow(batch_id=batch_id, index=start + k, metrics_json=dumps(m))
+                             for k, m in enumerate(metrics) if start + k not in existing])
+            session.flush()
+            done = int(session.scalar(select(func.count()).select_from(BatchMemberRow)
+                                      .where(BatchMemberRow.batch_id == batch_id)) or 0)
+            session.execute(update(BatchRow).where(BatchRow.id == batch_id).values(done=done))
+        return done
+
+    def finished_members(self, batch_id: str) -> set[int]:
+        with self._session() as session:
+            return set(session.scalars(select(BatchMemberRow.index)
+                                       .where(BatchMemberRow.batch_id == batch_id)).all())
+
+    def member_metrics(self, batch_id: str) -> list[dict[str, Any]]:
+        """Every stored member's metrics, in member order."""
+        with self._session() as session:
+            rows = session.scalars(select(BatchMemberRow.metrics_json).where(BatchMemberRow.batch_id == batch_id)
+                                   .order_by(BatchMemberRow.index)).all()
+        return [json.loads(r) for r in rows]
+
+    def list_members(self, batch_id: str, offset: int = 0, limit: int = 100) -> tuple[list[tuple[int, dict]], int]:
+        """``[(index, metrics)]`` in member order and the number stored."""
+        with self._session() as session:
+            total = session.scalar(select(func.count()).select_from(BatchMemberRow)
+                                   .where(BatchMemberRow.batch_id == batch_id)) or 0
+            rows = session.execute(select(BatchMemberRow.index, BatchMemberRow.metrics_json)
+                                   .where(BatchMemberRow.batch_id == batch_id)
+                                   .order_by(BatchMemberRow.index).offset(offset).limit(limit)).all()
+        return [(r.index, json.loads(r.metrics_json)) for r in rows], int(total)
+
+    def delete_batch(self, batch_id: str) -> bool:
+        with self._write, self._session() as session, session.begin():
+            session.execute(delete(BatchMemberRow).where(BatchMemberRow.batch_id == batch_id))
+            return session.execute(delete(BatchRow).where(BatchRow.id == batch_id)).rowcount > 0
