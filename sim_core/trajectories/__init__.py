@@ -10,9 +10,16 @@ from typing import Annotated, Union
 from pydantic import Field
 
 from sim_core.trajectories.base import REFERENCE_SIZE, pack_reference
+from sim_core.trajectories.attitude_step import AttitudeStepReference
+from sim_core.trajectories.circle import CircleReference
+from sim_core.trajectories.figure_eight import FigureEightReference
+from sim_core.trajectories.helix import HelixReference
 from sim_core.trajectories.hover import HoverReference
+from sim_core.trajectories.step import StepReference
+from sim_core.trajectories.waypoints import WaypointsReference
 
-REFERENCE_TYPES = (HoverReference,)
+REFERENCE_TYPES = (HoverReference, StepReference, AttitudeStepReference, CircleReference, HelixReference,
+                   FigureEightReference, WaypointsReference,)
 
 ReferenceSettings = (
     Annotated[Union[REFERENCE_TYPES], Field(discriminator="type")] if len(REFERENCE_TYPES) > 1 else REFERENCE_TYPES[0]

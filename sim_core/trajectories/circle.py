@@ -1,0 +1,40 @@
+"""A horizontal circle flown at constant speed."""
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from sim_core.trajectories.base import pack_reference
+
+Vector3 = tuple[float, float, float]
+
+
+def circle_samples(t: np.ndarray, center_m, radius_m: float, period_s: float, climb_rate_m_s: float = 0.0):
+    """Position, velocity, acceleration (each (S, 3)) of ``center + r (cos ωt, sin ωt, 0) + c t e3``."""
+    t = np.asarray(t, dtype=float)
+    w = 2.0 * np.pi / period_s
+    c, s = np.cos(w * t), np.sin(w * t)
+    zero = np.zeros_like(t)
+    position = np.asarray(center_m, dtype=float) + np.column_stack([radius_m * c, radius_m * s, climb_rate_m_s * t])
+    velocity = np.column_stack([-radius_m * w * s, radius_m * w * c, zero + climb_rate_m_s])
+    acceleration = np.column_stack([-radius_m * w * w * c, -radius_m * w * w * s, zero])
+    return position, velocity, acceleration
+
+
+class CircleReference(BaseModel):
+    """Circle of ``radius_m`` about ``center_m`` in the horizontal plane, counter-clockwise seen
+    from above, one lap per ``period_s``; starts at ``center + (radius, 0, 0)`` at full speed."""
+
+    model_config = ConfigDict(extra="forbid")
+    type: Literal["circle"] = "circle"
+    center_m: Vector3 = Field((0.0, 0.0, 1.0), description="Centre (m), inertial.")
+    radius_m: float = Field(1.0, gt=0, le=1000, description="Radius (m).")
+    period_s: float = Field(10.0, gt=0, le=3600, description="Time of one lap (s).")
+    yaw_rad: float = Field(0.0, ge=-4 * np.pi, le=4 * np.pi, description="Constant heading (rad).")
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        """Reference samples (len(t), 15) at times ``t`` (s)."""
+        p, v, a = circle_samples(t, self.center_m, self.radius_m, self.period_s)
+        return pack_reference(t, p, v, a, yaw=self.yaw_rad)

@@ -1,0 +1,29 @@
+"""A helix: the circle of :mod:`sim_core.trajectories.circle` climbing at a constant rate."""
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from sim_core.trajectories.base import pack_reference
+from sim_core.trajectories.circle import circle_samples
+
+Vector3 = tuple[float, float, float]
+
+
+class HelixReference(BaseModel):
+    """Circle about ``center_m`` (its height at t = 0) climbing at ``climb_rate_m_s``."""
+
+    model_config = ConfigDict(extra="forbid")
+    type: Literal["helix"] = "helix"
+    center_m: Vector3 = Field((0.0, 0.0, 1.0), description="Centre at t = 0 (m), inertial.")
+    radius_m: float = Field(1.0, gt=0, le=1000, description="Radius (m).")
+    period_s: float = Field(10.0, gt=0, le=3600, description="Time of one lap (s).")
+    climb_rate_m_s: float = Field(0.1, ge=-100, le=100, description="Vertical speed (m/s); negative descends.")
+    yaw_rad: float = Field(0.0, ge=-4 * np.pi, le=4 * np.pi, description="Constant heading (rad).")
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        """Reference samples (len(t), 15) at times ``t`` (s)."""
+        p, v, a = circle_samples(t, self.center_m, self.radius_m, self.period_s, self.climb_rate_m_s)
+        return pack_reference(t, p, v, a, yaw=self.yaw_rad)

@@ -1,0 +1,37 @@
+"""A position step: hold ``from_m`` until ``at_s``, then ``to_m``."""
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from sim_core.trajectories.base import pack_reference
+
+Vector3 = tuple[float, float, float]
+
+
+class StepReference(BaseModel):
+    """Position step at ``at_s`` from ``from_m`` to ``to_m`` with heading ``yaw_rad``.
+
+    The reference velocity and acceleration are zero: an ideal step (its derivative is an impulse
+    at ``at_s`` that no feed-forward could follow).
+    """
+
+    model_config = ConfigDict(extra="forbid")
+    type: Literal["step"] = "step"
+    from_m: Vector3 = Field((0.0, 0.0, 0.0), description="Position before the step (m), inertial.")
+    to_m: Vector3 = Field((0.0, 0.0, 1.0), description="Position after the step (m), inertial.")
+    at_s: float = Field(1.0, ge=0, le=3600, description="Time of the step (s).")
+    yaw_rad: float = Field(0.0, ge=-4 * np.pi, le=4 * np.pi, description="Heading (rad).")
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        """Reference samples (len(t), 15) at times ``t`` (s)."""
+        t = np.asarray(t, dtype=float)
+        after = (t >= self.at_s)[:, None]
+        position = np.where(after, np.array(self.to_m), np.array(self.from_m))
+        return pack_reference(t, position, yaw=self.yaw_rad)
+
+    def commanded_step_m(self) -> np.ndarray:
+        """``to_m - from_m`` (m)."""
+        return np.array(self.to_m) - np.array(self.from_m)

@@ -1,0 +1,73 @@
+"""Waypoints joined by rest-to-rest minimum-jerk segments."""
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from sim_core.trajectories.base import pack_reference
+
+Vector3 = tuple[float, float, float]
+
+
+class WaypointsReference(BaseModel):
+    """Fly through ``points_m`` in order, stopping at each.
+
+    Each segment is the minimum-jerk path ``p = p_i + (p_{i+1} - p_i) s(τ)``,
+    ``s = 10τ³ - 15τ⁴ + 6τ⁵``, ``τ = (t - t_i) / T_i``, which starts and ends at rest with zero
+    acceleration. ``speed_m_s`` is each segment's *mean* speed, ``T_i = |p_{i+1} - p_i| / speed``
+    (the peak speed is 15/8 of it). The reference holds the first point until ``start_s`` and the
+    last point after the last segment; repeated points are skipped.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+    type: Literal["waypoints"] = "waypoints"
+    points_m: list[Vector3] = Field(
+        [(0.0, 0.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 1.0), (1.0, 1.0, 1.0)], min_length=1, max_length=10000,
+        description="Waypoints (m), inertial, in flying order.")
+    speed_m_s: float = Field(0.5, gt=0, le=100, description="Mean speed along each segment (m/s).")
+    start_s: float = Field(0.0, ge=0, le=3600, description="Time the first segment starts (s).")
+    yaw_rad: float = Field(0.0, ge=-4 * np.pi, le=4 * np.pi, description="Constant heading (rad).")
+
+    @field_validator("points_m")
+    @classmethod
+    def _finite(cls, v):
+        if not np.all(np.isfinite(np.asarray(v, dtype=float))):
+            raise ValueError("points_m must be finite")
+        return v
+
+    def segments(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Segment start points (K, 3), displacements (K, 3) and start times (K + 1,), last = end time."""
+        points = np.asarray(self.points_m, dtype=float)
+        delta = np.diff(points, axis=0)
+        keep = np.linalg.norm(delta, axis=1) > 0.0
+        starts = points[:-1][keep]
+        delta = delta[keep]
+        durations = np.linalg.norm(delta, axis=1) / self.speed_m_s
+        times = self.start_s + np.concatenate([[0.0], np.cumsum(durations)])
+        return starts, delta, times
+
+    @property
+    def end_s(self) -> float:
+        """Time the last segment ends (s)."""
+        return float(self.segments()[2][-1])
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        """Reference samples (len(t), 15) at times ``t`` (s)."""
+        t = np.asarray(t, dtype=float)
+        points = np.asarray(self.points_m, dtype=float)
+        starts, delta, times = self.segments()
+        if len(delta) == 0:
+            return pack_reference(t, points[0], yaw=self.yaw_rad)
+        k = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(delta) - 1)
+        duration = times[k + 1] - times[k]
+        tau = np.clip((t - times[k]) / duration, 0.0, 1.0)
+        moving = ((t >= times[0]) & (t <= times[-1]))[:, None]
+        s = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+        ds = 30.0 * tau**2 * (1.0 - tau) ** 2 / duration
+        dds = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / duration**2
+        position = starts[k] + delta[k] * s[:, None]
+        velocity = np.where(moving, delta[k] * ds[:, None], 0.0)
+        acceleration = np.where(moving, delta[k] * dds[:, None], 0.0)
+        return pack_reference(t, position, velocity, acceleration, yaw=self.yaw_rad)
