@@ -1,0 +1,102 @@
+"""Batches: ``POST /api/batches`` queues a Monte Carlo or sweep batch; progress, members, cancel."""
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Query, Response
+
+from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, check_duration, get_state, invalid,
+                                 not_found)
+from server.schemas import BatchMember, BatchMemberPage, BatchOut
+from server.settings import Settings
+from server.storage import ACTIVE_BATCH_STATES, StoredBatch
+from sim_core.errors import ParameterError
+from sim_core.uncertainty import BatchSpec
+
+router = APIRouter(prefix="/api/batches", tags=["batches"], responses={k: ERRORS[k] for k in (401, 413, 422)})
+
+
+def batch_out(batch: StoredBatch) -> BatchOut:
+    return BatchOut(id=batch.id, status=batch.status, kind=batch.kind, done=batch.done, total=batch.total,
+                    progress=batch.done / batch.total if batch.total else 1.0, executor=batch.executor,
+                    chunk_size=batch.chunk_size, attempts=batch.attempts, created_at=batch.created_at,
+                    started_at=batch.started_at, finished_at=batch.finished_at, summary=batch.summary,
+                    error=batch.error, runs_url=f"/api/batches/{batch.id}/runs")
+
+
+def validate_batch(spec: BatchSpec, settings: Settings) -> None:
+    """Refuse, before queueing, a batch the server could not or would not run.
+
+    Checks the size and duration limits, that the controller can be designed, and that every
+    member is a valid scenario sharing the batch's time grid and divergence limits.
+
+    Raises
+    ------
+    RequestError
+        422 naming the field.
+    """
+    from sim_core.simulate import build_controller
+    from sim_core.uncertainty import expand
+
+    if spec.size > settings.max_batch_size:
+        field = "monte_carlo.runs" if spec.monte_carlo is not None else "sweep.values"
+        raise invalid(field, f"{spec.size} members exceed this server's limit of {settings.max_batch_size} "
+                             "(QUADSAT_MAX_BATCH_SIZE)")
+    check_duration(spec.scenario.duration_s, settings, "scenario.duration_s")
+    try:
+        build_controller(spec.scenario)
+        members = expand(spec)
+    except ParameterError as exc:
+        field = exc.field if exc.field.startswith(("sweep", "monte_carlo")) else f"scenario.{exc.field}"
+        raise invalid(field, exc.reason) from None
+    base = spec.scenario
+    grid = (base.steps, base.physics_rate_hz, base.control_rate_hz, base.divergence)
+    for i, member in enumerate(members):
+        if (member.steps, member.physics_rate_hz, member.control_rate_hz, member.divergence) != grid:
+            raise invalid("sweep.parameter", f"member {i} changes the time grid or the divergence limits; members "
+                                             "of one batch share duration_s, physics_rate_hz, control_rate_hz and "
+                                             "divergence")
+        if spec.sweep is not None:
+            try:
+                member.plant_vehicle
+            except ParameterError as exc:
+                raise invalid(f"sweep.values[{i}]", f"{exc.field}: {exc.reason}") from None
+
+
+@router.post("", status_code=202, response_model=BatchOut, responses=QUEUE_FULL,
+             summary="Queue a Monte Carlo or sweep batch")
+def create_batch(spec: BatchSpec, state: AppState = Depends(get_state)) -> BatchOut:
+    """Validate every member, queue the batch and answer at once with its id (poll it for progress)."""
+    validate_batch(spec, state.settings)
+    return batch_out(state.batches.submit(spec))
+
+
+@router.get("/{batch_id}", response_model=BatchOut, responses=NOT_FOUND, summary="Status, progress and summary")
+def get_batch(batch_id: str, state: AppState = Depends(get_state)) -> BatchOut:
+    batch = state.storage.get_batch(batch_id)
+    if batch is None:
+        raise not_found("batch", batch_id)
+    return batch_out(batch)
+
+
+@router.get("/{batch_id}/runs", response_model=BatchMemberPage, responses=NOT_FOUND,
+            summary="Finished members' metrics, in member order")
+def get_batch_runs(batch_id: str, offset: int = Query(0, ge=0, le=10**9), limit: int = Query(100, ge=1, le=1000),
+                   state: AppState = Depends(get_state)) -> BatchMemberPage:
+    if state.storage.get_batch(batch_id) is None:
+        raise not_found("batch", batch_id)
+    members, total = state.storage.list_members(batch_id, offset, limit)
+    return BatchMemberPage(batch_id=batch_id, items=[BatchMember(index=i, metrics=m) for i, m in members],
+                           total=total, offset=offset, limit=limit)
+
+
+@router.delete("/{batch_id}", response_model=BatchOut, responses={**NOT_FOUND, 204: {"description": "Deleted."}},
+               summary="Cancel a queued or running batch; delete a finished one")
+def delete_batch(batch_id: str, state: AppState = Depends(get_state)):
+    """A queued or running batch is cancelled (200, its members so far are kept); a finished one
+    (done, failed, cancelled) is deleted with its members (204)."""
+    batch = state.storage.get_batch(batch_id)
+    if batch is None:
+        raise not_found("batch", batch_id)
+    if batch.status in ACTIVE_BATCH_STATES and state.batches.cancel(batch_id):
+        return batch_out(state.storage.get_batch(batch_id))
+    state.storage.delete_batch(batch_id)
+    return Response(status_code=204)

@@ -1,0 +1,46 @@
+"""``POST /api/compare``: fly one scenario with several controllers and compare them."""
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from fastapi import APIRouter, Depends
+from pydantic import BaseModel, ConfigDict, Field
+
+from server.routers.deps import ERRORS, NOT_AVAILABLE, AppState, RequestError, check_duration, get_state
+from sim_core.controllers import ControllerSettings
+from sim_core.scenario import Scenario
+
+log = logging.getLogger("quadsat.api")
+
+
+class CompareRequest(BaseModel):
+    """A scenario and the controllers to fly it with."""
+
+    model_config = ConfigDict(extra="forbid")
+    scenario: Scenario
+    controllers: list[ControllerSettings] = Field(..., min_length=1, max_length=16)
+
+
+def build_router() -> APIRouter:
+    """The compare router; if the comparison is not installed, a route that answers 501."""
+    router = APIRouter(prefix="/api", tags=["compare"], responses={k: ERRORS[k] for k in (401, 413, 422)})
+    try:
+        from sim_core.compare import ComparisonResult, compare_controllers
+    except ImportError as exc:
+        log.warning("controller comparison unavailable: %s", exc)
+        missing = str(exc)
+
+        @router.post("/compare", responses=NOT_AVAILABLE, summary="Compare controllers on one scenario")
+        def compare_unavailable(body: dict[str, Any]) -> None:
+            raise RequestError(501, f"the controller comparison is not installed in this server ({missing})")
+
+        return router
+
+    @router.post("/compare", response_model=ComparisonResult, summary="Compare controllers on one scenario")
+    def compare(request: CompareRequest, state: AppState = Depends(get_state)) -> Any:
+        check_duration(request.scenario.duration_s, state.settings, "scenario.duration_s")
+        with state.run_slots:
+            return compare_controllers(request.scenario, request.controllers)
+
+    return router

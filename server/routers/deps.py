@@ -1,0 +1,82 @@
+"""What the routers share: the application state, the token check and the error types."""
+from __future__ import annotations
+
+import dataclasses
+import math
+import secrets
+from typing import Any
+
+from fastapi import Depends, HTTPException, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from server.executor import BatchManager, RunSlots
+from server.schemas import ErrorResponse
+from server.settings import Settings
+from server.storage import Storage
+
+_bearer = HTTPBearer(auto_error=False, description="The server's API token (QUADSAT_API_TOKEN).")
+
+# Documented error answers, reused by every route.
+ERRORS: dict[int | str, dict[str, Any]] = {
+    401: {"model": ErrorResponse, "description": "Missing or wrong API token."},
+    413: {"model": ErrorResponse, "description": "Request body too large."},
+    422: {"model": ErrorResponse, "description": "Invalid request: each error names the field and the reason."},
+}
+NOT_FOUND = {404: {"model": ErrorResponse, "description": "Unknown id."}}
+QUEUE_FULL = {429: {"model": ErrorResponse, "description": "Too many jobs queued; retry later."}}
+NOT_AVAILABLE = {501: {"model": ErrorResponse, "description": "This part of the core is not installed."}}
+
+
+@dataclasses.dataclass
+class AppState:
+    """Everything a request may need, created by the app's lifespan."""
+
+    settings: Settings
+    storage: Storage
+    batches: BatchManager
+    run_slots: RunSlots
+    live_view: Any = None
+
+
+class RequestError(Exception):
+    """A request the server refuses, with per-field reasons (rendered as :class:`ErrorResponse`)."""
+
+    def __init__(self, status_code: int, detail: str, errors: list[dict[str, str]] | None = None,
+                 headers: dict[str, str] | None = None) -> None:
+        super().__init__(detail)
+        self.status_code = status_code
+        self.detail = detail
+        self.errors = errors or []
+        self.headers = headers
+
+
+def invalid(field: str, message: str) -> RequestError:
+    """A 422 naming one field."""
+    return RequestError(422, "invalid request", [{"field": field, "message": message}])
+
+
+def not_found(kind: str, item_id: str) -> HTTPException:
+    return HTTPException(404, f"no {kind} with id {item_id!r}")
+
+
+def get_state(request: Request) -> AppState:
+    return request.app.state.quadsat
+
+
+def require_token(request: Request,
+                  credentials: HTTPAuthorizationCredentials | None = Depends(_bearer)) -> None:
+    """When a token is configured, require ``Authorization: Bearer <token>``."""
+    token = request.app.state.quadsat.settings.token
+    if token is None:
+        return
+    given = credentials.credentials if credentials is not None else ""
+    if not secrets.compare_digest(given.encode(), token.encode()):
+        raise HTTPException(401, "missing or wrong API token (send 'Authorization: Bearer <token>')",
+                            headers={"WWW-Authenticate": "Bearer"})
+
+
+def check_duration(duration_s: float, settings: Settings, field: str) -> None:
+    """422 when a scenario asks for more simulated time than the server allows."""
+    if not math.isfinite(duration_s) or duration_s > settings.max_duration_s:
+        raise invalid(field, f"{duration_s:g} s exceeds this server's limit of {settings.max_duration_s:g} s "
+                             "(QUADSAT_MAX_DURATION_S)")

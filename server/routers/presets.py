@@ -1,0 +1,58 @@
+"""``GET /api/presets``: vehicles, satellites, maneuvers, controllers and trajectories the server knows."""
+from __future__ import annotations
+
+import logging
+from functools import lru_cache
+from typing import Any
+
+from fastapi import APIRouter
+from pydantic import BaseModel
+
+from server.routers.deps import ERRORS
+from server.schemas import ModelPreset, PresetsOut, json_safe
+
+router = APIRouter(prefix="/api", tags=["presets"], responses={401: ERRORS[401]})
+log = logging.getLogger("quadsat.api")
+
+
+def _model_preset(cls: type[BaseModel]) -> ModelPreset:
+    tag = cls.model_fields["type"].default
+    doc = (cls.__doc__ or tag).strip().splitlines()[0]
+    try:
+        defaults = json_safe(cls().model_dump(mode="json"))
+    except Exception:  # a type whose fields have no defaults: its schema says what to give
+        defaults = None
+    return ModelPreset(type=tag, title=doc, defaults=defaults, json_schema=cls.model_json_schema())
+
+
+def _satellite_presets() -> tuple[dict[str, Any], dict[str, Any]]:
+    try:
+        from sim_core.satellite.maneuvers import MANEUVER_TYPES
+        from sim_core.satellite.presets import SATELLITE_PRESETS
+    except ImportError as exc:  # the satellite package is optional for the rest of the API
+        log.warning("satellite presets unavailable: %s", exc)
+        return {}, {}
+    maneuvers = {p.type: p.model_dump() for p in (_model_preset(cls) for cls in MANEUVER_TYPES)}
+    return json_safe(SATELLITE_PRESETS), maneuvers
+
+
+@lru_cache(maxsize=1)
+def presets() -> PresetsOut:
+    """The presets (computed once: they are constants of the installed code)."""
+    from sim_core.controllers import CONTROLLER_TYPES
+    from sim_core.trajectories import REFERENCE_TYPES
+    from sim_core.vehicle import PRESETS
+
+    satellites, maneuvers = _satellite_presets()
+    return PresetsOut(
+        vehicles={name: json_safe(v.to_dict()) for name, v in PRESETS.items()},
+        controllers=[_model_preset(cls) for cls in CONTROLLER_TYPES],
+        trajectories=[_model_preset(cls) for cls in REFERENCE_TYPES],
+        satellites=satellites,
+        maneuvers=maneuvers,
+    )
+
+
+@router.get("/presets", response_model=PresetsOut, summary="Vehicles, satellites, maneuvers, controllers, trajectories")
+def get_presets() -> PresetsOut:
+    return presets()

@@ -1,0 +1,108 @@
+"""Single runs: ``POST /api/runs`` simulates a scenario and stores it; list, read, series, delete."""
+from __future__ import annotations
+
+import io
+import json
+import logging
+import math
+import uuid
+from typing import Literal
+
+import numpy as np
+from fastapi import APIRouter, Depends, Query, Response
+
+from server.routers.deps import ERRORS, NOT_FOUND, QUEUE_FULL, AppState, check_duration, get_state, not_found
+from server.schemas import RunOut, RunPage, RunSummary, SeriesOut, json_safe
+from server.storage import StoredRun
+from sim_core.scenario import Scenario
+
+router = APIRouter(prefix="/api/runs", tags=["runs"], responses={k: ERRORS[k] for k in (401, 413, 422)})
+log = logging.getLogger("quadsat.api")
+
+
+def _summary(run: StoredRun) -> RunSummary:
+    return RunSummary(id=run.id, name=run.name, status=run.status, created_at=run.created_at,
+                      wall_time_s=run.wall_time_s, metrics=run.metrics)
+
+
+def _out(run: StoredRun) -> RunOut:
+    return RunOut(**_summary(run).model_dump(), scenario=run.scenario, controller=run.controller,
+                  record_every=run.record_every, series_rows=run.series_rows,
+                  series_url=f"/api/runs/{run.id}/series")
+
+
+def _publish(state: AppState, run_id: str, result) -> None:
+    view = state.live_view
+    if view is None:
+        return
+    try:
+        view.publish(run_id, result)
+    except Exception:  # the live view is a convenience: it never fails a request
+        log.exception("live view: publishing run %s failed", run_id)
+
+
+@router.post("", status_code=201, response_model=RunOut, responses=QUEUE_FULL,
+             summary="Simulate a scenario and store the run")
+def create_run(scenario: Scenario, state: AppState = Depends(get_state)) -> RunOut:
+    """Run the scenario now and answer with its id, status and metrics.
+
+    The series is stored at the physics rate, thinned to at most ``QUADSAT_MAX_SERIES_ROWS`` rows
+    for long runs (``record_every`` says by how much); metrics always use every physics step.
+    """
+    from sim_core.simulate import SERIES_COLUMNS, simulate
+
+    settings = state.settings
+    check_duration(scenario.duration_s, settings, "duration_s")
+    record_every = max(1, math.ceil(scenario.steps / (settings.max_series_rows - 1)))
+    with state.run_slots:
+        result = simulate(scenario, record_every=record_every)
+    metrics = json_safe(result.metrics)
+    run = state.storage.add_run(
+        uuid.uuid4().hex, name=scenario.name, status="diverged" if metrics.get("diverged") else "completed",
+        scenario=result.scenario.model_dump(mode="json"), metrics=metrics,
+        controller=json_safe(result.controller.describe()), wall_time_s=result.batch.wall_time_s,
+        record_every=record_every, series=result.series(), columns=SERIES_COLUMNS)
+    _publish(state, run.id, result)
+    return _out(run)
+
+
+@router.get("", response_model=RunPage, summary="Stored runs, newest first")
+def list_runs(offset: int = Query(0, ge=0, le=10**9), limit: int = Query(50, ge=1, le=500),
+              state: AppState = Depends(get_state)) -> RunPage:
+    runs, total = state.storage.list_runs(offset, limit)
+    return RunPage(items=[_summary(r) for r in runs], total=total, offset=offset, limit=limit)
+
+
+@router.get("/{run_id}", response_model=RunOut, responses=NOT_FOUND, summary="One stored run")
+def get_run(run_id: str, state: AppState = Depends(get_state)) -> RunOut:
+    run = state.storage.get_run(run_id)
+    if run is None:
+        raise not_found("run", run_id)
+    return _out(run)
+
+
+@router.get("/{run_id}/series", response_model=SeriesOut, summary="The run's time series (JSON or CSV)",
+            responses={**NOT_FOUND, 200: {"content": {"text/csv": {}, "application/json": {}},
+                                          "description": "One row per stored step."}})
+def get_series(run_id: str, format: Literal["json", "csv"] = Query("json", description="json or csv"),
+               state: AppState = Depends(get_state)) -> Response:
+    found = state.storage.run_series(run_id)
+    if found is None:
+        raise not_found("run", run_id)
+    table, columns = found
+    if format == "csv":
+        buffer = io.StringIO()
+        np.savetxt(buffer, table, delimiter=",", header=",".join(columns), comments="", fmt="%.10g")
+        return Response(buffer.getvalue(), media_type="text/csv",
+                        headers={"Content-Disposition": f'attachment; filename="run-{run_id}.csv"'})
+    data = table.T.tolist() if np.isfinite(table).all() else json_safe(table.T)
+    body = {"run_id": run_id, "columns": list(columns), "rows": int(table.shape[0]),
+            "series": dict(zip(columns, data))}
+    return Response(json.dumps(body, allow_nan=False, separators=(",", ":")), media_type="application/json")
+
+
+@router.delete("/{run_id}", status_code=204, responses=NOT_FOUND, summary="Delete a stored run")
+def delete_run(run_id: str, state: AppState = Depends(get_state)) -> Response:
+    if not state.storage.delete_run(run_id):
+        raise not_found("run", run_id)
+    return Response(status_code=204)
