@@ -11,6 +11,8 @@ import sys
 
 COMMAND_MODULES = [
     "server.commands.simulate",
+    "server.commands.serve",
+    "server.commands.batch",
 ]
 
 
