@@ -1,0 +1,258 @@
+"""Satellite and lab specifications (pydantic), importable without the scenario schema.
+
+Public names are re-exported by :mod:`sim_core.satellite.spec`, which adds ``MappingRequest``.
+
+Attitude convention. The satellite holds a fixed attitude relative to LVLH (x radial, y
+along-track, z cross-track). It is given either as a quaternion (scalar first, body -> LVLH) or as
+intrinsic Z-Y-X angles ``yaw, pitch, roll`` (deg) relative to the *level* frame whose axes are
+(along-track, cross-track, radial): yaw about the radial (zenith) axis, pitch about the
+cross-track axis, roll about the along-track axis, the usual spacecraft axes. With all three zero
+the body x axis points along-track and the body z axis radially up, which the quadrotor (body z =
+thrust = up) can hold; its yaw becomes the quadrotor's yaw reference.
+"""
+from __future__ import annotations
+
+import math
+from functools import cached_property
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from sim_core import quaternion
+from sim_core.satellite.maneuvers import Circumnavigation, Maneuver
+from sim_core.satellite.presets import SATELLITE_PRESETS
+from sim_core.satellite.relative_motion import MIN_ALTITUDE_KM, mean_motion_rad_s, orbit_radius_m
+
+Vector3 = tuple[float, float, float]
+Matrix3 = tuple[Vector3, Vector3, Vector3]
+MAX_ALTITUDE_KM = 100_000.0
+MAX_MANEUVER_DURATION_S = 10 * 86400.0
+LAB_MAX_DURATION_S = 3600.0
+"""Longest lab flight: the scenario schema's ``MAX_DURATION_S``."""
+LVLH_AXES = {"radial": 0, "along_track": 1, "cross_track": 2}
+LEVEL_FROM_LVLH = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+"""Rows: the level frame's axes (along-track, cross-track, radial) in LVLH components."""
+
+
+def _triple(value: Any, name: str) -> Any:
+    """Accept a scalar for a per-axis quantity (the same on every axis)."""
+    if isinstance(value, (int, float)):
+        return (float(value),) * 3
+    return value
+
+
+class AttitudeSpec(BaseModel):
+    """The satellite's fixed attitude in LVLH: a quaternion or yaw/pitch/roll (see module docstring)."""
+
+    model_config = ConfigDict(extra="forbid")
+    quaternion: tuple[float, float, float, float] | None = Field(
+        None, description="Scalar first, body -> LVLH (x radial, y along-track, z cross-track); normalised.")
+    yaw_deg: float = Field(0.0, ge=-360, le=360, description="About the radial axis (deg).")
+    pitch_deg: float = Field(0.0, ge=-90, le=90, description="About the cross-track axis (deg).")
+    roll_deg: float = Field(0.0, ge=-360, le=360, description="About the along-track axis (deg).")
+
+    @field_validator("quaternion")
+    @classmethod
+    def _unit(cls, v):
+        if v is None:
+            return v
+        if not all(math.isfinite(c) for c in v):
+            raise ValueError("quaternion must be finite")
+        norm = math.sqrt(sum(c * c for c in v))
+        if norm < 1e-6:
+            raise ValueError("quaternion must be non-zero")
+        return tuple(c / norm for c in v)
+
+    @model_validator(mode="after")
+    def _one_form(self) -> AttitudeSpec:
+        if self.quaternion is not None and (self.yaw_deg or self.pitch_deg or self.roll_deg):
+            raise ValueError("give either quaternion or yaw_deg/pitch_deg/roll_deg, not both")
+        return self
+
+    def rotation_body_to_lvlh(self) -> np.ndarray:
+        """Rotation matrix (3, 3) taking body vectors to LVLH."""
+        if self.quaternion is not None:
+            return quaternion.to_rotation_matrix(self.quaternion)
+        q_level = quaternion.from_euler_zyx(math.radians(self.yaw_deg), math.radians(self.pitch_deg),
+                                            math.radians(self.roll_deg))
+        return LEVEL_FROM_LVLH.T @ quaternion.to_rotation_matrix(q_level)
+
+
+class SatelliteSpec(BaseModel):
+    """A satellite in a circular orbit flying a maneuver relative to a target at a fixed attitude.
+
+    Fields missing from the input are taken from ``preset`` (see :mod:`sim_core.satellite.presets`);
+    with ``preset: null`` every physical field must be given.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field("satellite", max_length=200)
+    preset: str | None = Field("cubesat_3u", description=f"Satellite preset filling missing fields: one of {sorted(SATELLITE_PRESETS)}, or null.")
+    mass_kg: float = Field(gt=0, le=1e6, description="Mass M (kg).")
+    inertia_kgm2: Matrix3 = Field(description="Inertia tensor about the centre of mass in body axes (kg·m²): 3 principal moments or 3×3.")
+    thrust_max_n: Vector3 = Field(description="Largest thrust along each body axis, either sign (N); a scalar means all three.")
+    torque_max_nm: Vector3 = Field(description="Largest torque about each body axis, either sign (N·m); a scalar means all three.")
+    altitude_km: float = Field(description=f"Circular-orbit altitude of the target (km), at least {MIN_ALTITUDE_KM:g}.")
+    attitude: AttitudeSpec = Field(default_factory=AttitudeSpec, description="Fixed attitude held in LVLH.")
+    maneuver: Maneuver = Field(default_factory=Circumnavigation, description="What the satellite flies relative to the target.")
+    duration_s: float | None = Field(None, gt=0, le=MAX_MANEUVER_DURATION_S, description="Maneuver duration (s); default one orbital period.")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _fill_from_preset(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        preset = data.get("preset", cls.model_fields["preset"].default)
+        if preset is None:
+            return data
+        if preset not in SATELLITE_PRESETS:
+            raise ValueError(f"preset: unknown satellite preset {preset!r}; known: {sorted(SATELLITE_PRESETS)}")
+        merged = dict(data)
+        for key, value in SATELLITE_PRESETS[preset].items():
+            if merged.get(key) is None:
+                merged[key] = value
+        return merged
+
+    @field_validator("thrust_max_n", "torque_max_nm", mode="before")
+    @classmethod
+    def _scalar_per_axis(cls, v, info):
+        return _triple(v, info.field_name)
+
+    @field_validator("thrust_max_n", "torque_max_nm")
+    @classmethod
+    def _non_negative(cls, v, info):
+        if not all(math.isfinite(c) and c >= 0 for c in v):
+            raise ValueError(f"{info.field_name} must be finite and non-negative on every axis, got {list(v)}")
+        return v
+
+    @field_validator("inertia_kgm2", mode="before")
+    @classmethod
+    def _principal_to_matrix(cls, v):
+        values = np.asarray(v, dtype=float) if isinstance(v, (list, tuple)) else None
+        if values is not None and values.shape == (3,):
+            return tuple(tuple(float(c) for c in row) for row in np.diag(values))
+        return v
+
+    @field_validator("inertia_kgm2")
+    @classmethod
+    def _rigid_body(cls, v):
+        inertia = np.asarray(v, dtype=float)
+        if not np.all(np.isfinite(inertia)):
+            raise ValueError("inertia_kgm2 must be finite")
+        if not np.allclose(inertia, inertia.T, rtol=1e-9, atol=1e-15):
+            raise ValueError("inertia_kgm2 must be symmetric")
+        eig = np.sort(np.linalg.eigvalsh(inertia))
+        if eig[0] <= 0:
+            raise ValueError(f"inertia_kgm2 must be positive definite (eigenvalues {eig.tolist()})")
+        if eig[0] + eig[1] < eig[2] * (1 - 1e-9):
+            raise ValueError(f"inertia_kgm2: principal moments {eig.tolist()} violate the triangle inequality "
+                             "I1 + I2 >= I3 (no rigid body has them)")
+        return v
+
+    @field_validator("altitude_km")
+    @classmethod
+    def _orbit(cls, v):
+        if not math.isfinite(v) or v < MIN_ALTITUDE_KM:
+            raise ValueError(f"altitude_km must be at least {MIN_ALTITUDE_KM:g} km (below it the atmosphere "
+                             f"allows no circular orbit), got {v}")
+        if v > MAX_ALTITUDE_KM:
+            raise ValueError(f"altitude_km must be at most {MAX_ALTITUDE_KM:g} km, got {v}")
+        return v
+
+    # --- derived ------------------------------------------------------------------------------
+    @property
+    def inertia(self) -> np.ndarray:
+        """Inertia tensor (3, 3) in body axes (kg·m²)."""
+        return np.asarray(self.inertia_kgm2, dtype=float)
+
+    @property
+    def orbit_radius_m(self) -> float:
+        """Target's orbit radius ``a = R_E + altitude`` (m)."""
+        return orbit_radius_m(self.altitude_km)
+
+    @property
+    def mean_motion_rad_s(self) -> float:
+        """Mean motion ``n = sqrt(μ / a³)`` (rad/s)."""
+        return mean_motion_rad_s(self.altitude_km)
+
+    @property
+    def orbital_period_s(self) -> float:
+        """Orbital period ``2π / n`` (s)."""
+        return 2.0 * math.pi / self.mean_motion_rad_s
+
+    @property
+    def maneuver_duration_s(self) -> float:
+        """Maneuver duration (s): ``duration_s`` or one orbital period."""
+        return float(self.duration_s) if self.duration_s is not None else self.orbital_period_s
+
+    def rotation_body_to_lvlh(self) -> np.ndarray:
+        """Rotation (3, 3) from body to LVLH axes of the fixed attitude."""
+        return self.attitude.rotation_body_to_lvlh()
+
+
+class LabSpec(BaseModel):
+    """The lab where the quadrotor flies: volume, hover centre, time budget and emulation limits."""
+
+    model_config = ConfigDict(extra="forbid")
+    volume_min_m: Vector3 = Field((-2.0, -2.0, 0.3), description="Lower corner of the flight volume (m), lab frame (z up).")
+    volume_max_m: Vector3 = Field((2.0, 2.0, 3.0), description="Upper corner of the flight volume (m).")
+    hover_centre_m: Vector3 | None = Field(None, description="Lab point the anchor maps to (m); default the volume's centre.")
+    flight_time_budget_s: float = Field(60.0, gt=0, le=LAB_MAX_DURATION_S, description="Longest allowed lab flight (s).")
+    emulation_tilt_limit_deg: float = Field(10.0, gt=0, le=60, description="Roll/pitch limit while emulating (deg).")
+    capability_margin: float = Field(0.7, gt=0, le=1, description="Share of the quadrotor's acceleration, tilt and angular-acceleration capability a maneuver may use.")
+    fill_fraction: float = Field(0.9, gt=0, le=1, description="Share of the distance to the walls the automatic length scale uses.")
+    max_speed_m_s: float = Field(2.0, gt=0, le=50, description="Highest lab speed allowed (m/s).")
+    length_scale: float | None = Field(None, gt=0, description="λ_L (lab m per orbit m); default the largest that fits the volume.")
+    time_scale: float | None = Field(None, gt=0, description="λ_T (lab s per orbit s); default the flight-time budget over the maneuver duration.")
+    anchor: Literal["maneuver_centre", "target"] = Field(
+        "maneuver_centre", description="Orbit point placed at the hover centre: the centre of the box around the maneuver and the target, or the target.")
+    lab_axes: tuple[str, str, str] = Field(
+        ("along_track", "cross_track", "radial"),
+        description="LVLH axis along lab x, y, z: 'radial', 'along_track', 'cross_track', each optionally prefixed with '-'; must be right-handed.")
+
+    @field_validator("volume_min_m", "volume_max_m", "hover_centre_m")
+    @classmethod
+    def _finite(cls, v, info):
+        if v is not None and not all(math.isfinite(c) for c in v):
+            raise ValueError(f"{info.field_name} must be finite")
+        return v
+
+    @field_validator("lab_axes")
+    @classmethod
+    def _axes(cls, v):
+        matrix = np.zeros((3, 3))
+        for row, name in enumerate(v):
+            sign = -1.0 if name.startswith("-") else 1.0
+            key = name.lstrip("-+")
+            if key not in LVLH_AXES:
+                raise ValueError(f"lab_axes: unknown axis {name!r}; use {sorted(LVLH_AXES)} with an optional '-'")
+            matrix[row, LVLH_AXES[key]] = sign
+        if abs(np.linalg.det(matrix) - 1.0) > 1e-9:
+            raise ValueError(f"lab_axes {list(v)} must name each LVLH axis once and form a right-handed frame")
+        return v
+
+    @model_validator(mode="after")
+    def _volume(self) -> LabSpec:
+        lo, hi = np.asarray(self.volume_min_m), np.asarray(self.volume_max_m)
+        if np.any(hi <= lo):
+            raise ValueError("volume_max_m must exceed volume_min_m on every axis")
+        c = self.centre
+        if np.any(c <= lo) or np.any(c >= hi):
+            raise ValueError(f"hover_centre_m {c.tolist()} must lie inside the flight volume")
+        return self
+
+    @property
+    def centre(self) -> np.ndarray:
+        """Hover centre (3,) (m), lab frame."""
+        if self.hover_centre_m is None:
+            return 0.5 * (np.asarray(self.volume_min_m) + np.asarray(self.volume_max_m))
+        return np.asarray(self.hover_centre_m, dtype=float)
+
+    @cached_property
+    def lab_from_lvlh(self) -> np.ndarray:
+        """Signed permutation (3, 3): ``lab vector = M @ LVLH vector``."""
+        matrix = np.zeros((3, 3))
+        for row, name in enumerate(self.lab_axes):
+            matrix[row, LVLH_AXES[name.lstrip("-+")]] = -1.0 if name.startswith("-") else 1.0
+        return matrix
