@@ -1,0 +1,67 @@
+"""``quadsat map SPEC.json [--emulate] [--controller pd] [--brief] [--out RESULT.json]``.
+
+SPEC.json is a mapping request ``{"satellite": {...}, "lab": {...}, "vehicle": "os4"}`` (see
+``sim_core.satellite.spec``). Prints the mapping as JSON: ``feasible``, ``length_scale``,
+``time_scale``, ``reasons`` and the rest of :class:`sim_core.satellite.mapping.MappingResult`.
+With ``--emulate`` it also flies the emulation and adds ``emulation`` (the flown track mapped back
+to LVLH: errors in metres and % of the maneuver size, attitude deviation in degrees) and ``run``
+(the run's other metrics).
+"""
+from __future__ import annotations
+
+import argparse
+
+from pydantic import ValidationError
+
+from server.commands.common import BadInput, read_json, report_bad_input, write_json
+from sim_core.errors import ParameterError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("map", help="Map a satellite maneuver onto a quadrotor flight (dynamic similarity); optionally fly it.")
+    p.add_argument("spec", help="Mapping request JSON {satellite, lab, vehicle} ('-' for stdin).")
+    p.add_argument("--samples", type=int, default=201, help="Samples of the output trajectories (default 201).")
+    p.add_argument("--brief", action="store_true", help="Leave the sampled trajectories out of the output.")
+    p.add_argument("--emulate", action="store_true", help="Also simulate the emulation and map the flown track back to LVLH.")
+    p.add_argument("--controller", default="pd", help="Controller type for --emulate (default pd).")
+    p.add_argument("--physics-rate", type=float, default=None, metavar="HZ", help="Physics rate for --emulate (default 1000).")
+    p.add_argument("--series", metavar="OUT.csv", help="With --emulate: write the flown time series.")
+    p.add_argument("--strict", action="store_true", help="Exit with status 1 when the mapping is infeasible.")
+    p.add_argument("--out", metavar="RESULT.json", help="Also write the JSON result to this file.")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from sim_core.satellite.mapping import map_satellite
+    from sim_core.satellite.spec import MappingRequest
+
+    try:
+        request = MappingRequest.model_validate(read_json(args.spec))
+        if args.samples < 2:
+            raise ParameterError("--samples", "must be at least 2")
+        result = map_satellite(request, samples=args.samples)
+    except (BadInput, ValidationError, ParameterError) as exc:
+        return report_bad_input(exc)
+    out = result.model_dump(mode="json")
+    if args.brief:
+        out.pop("trajectory")
+        out["satellite"] = {k: v for k, v in out["satellite"].items()
+                            if k not in {"time_s", "position_m", "velocity_m_s", "acceleration_m_s2", "thrust_lvlh_n", "thrust_body_n"}}
+    if args.emulate:
+        from sim_core.satellite.emulation import emulation_scenario
+        from sim_core.simulate import simulate
+
+        overrides = {} if args.physics_rate is None else {"physics_rate_hz": args.physics_rate}
+        try:
+            scenario = emulation_scenario(request, controller=args.controller, **overrides)
+            flown = simulate(scenario)
+        except (ValidationError, ParameterError) as exc:
+            return report_bad_input(exc)
+        metrics = dict(flown.metrics)
+        out["emulation"] = metrics.pop("emulation")
+        out["run"] = {"controller": args.controller, "duration_s": scenario.duration_s,
+                      "physics_rate_hz": scenario.physics_rate_hz, "metrics": metrics}
+        if args.series:
+            flown.write_csv(args.series)
+    write_json(out, args.out)
+    return 1 if args.strict and not result.feasible else 0

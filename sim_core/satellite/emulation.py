@@ -1,0 +1,229 @@
+"""Emulation runs: a scenario that flies the mapped trajectory, and the map-back of the flown track.
+
+``emulation_scenario(request, controller=...)`` builds a :class:`~sim_core.scenario.Scenario` whose
+reference is the ``satellite`` type (:mod:`sim_core.trajectories.satellite`): the scaled trajectory
+with its acceleration as feed-forward and the held attitude's yaw. It sets the controller's
+``tilt_max_deg`` to the lab's emulation tilt limit, turns every feed-forward switch on, and starts
+the quadrotor on the trajectory (position, velocity, the tilt its initial acceleration needs and the
+rotor speeds of that thrust), so a natural motion that starts moving is tracked from t = 0.
+
+``map_back(...)`` maps the flown lab track to LVLH and compares it with the satellite's own track.
+"""
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from pydantic import BaseModel
+
+from sim_core import quaternion
+from sim_core.errors import ParameterError
+from sim_core.satellite.mapping import SimilarityMap, map_satellite, similarity_map
+from sim_core.satellite.spec import LabSpec, MappingRequest, SatelliteSpec
+from sim_core.vehicle import GRAVITY_M_S2
+
+if TYPE_CHECKING:
+    from sim_core.scenario import Scenario
+    from sim_core.simulate import RunResult
+
+LVLH_AXIS_NAMES = ("radial", "along_track", "cross_track")
+DEFAULT_PHYSICS_RATE_HZ = 1000.0
+DEFAULT_CONTROL_RATE_HZ = 100.0
+
+
+def attitude_for_acceleration(acceleration: np.ndarray, yaw_rad: float) -> np.ndarray:
+    """Attitude (scalar-first quaternion) whose thrust axis gives ``acceleration`` at heading ``yaw_rad``.
+
+    The body z axis points along ``a + g e3`` and the heading is ``yaw``: ``q = q_yaw ⊗ q_tilt``, the
+    same construction as the controllers' compiled ``attitude_from_force``.
+    """
+    f = np.asarray(acceleration, dtype=float) + np.array([0.0, 0.0, GRAVITY_M_S2])
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    b = np.array([c * f[0] + s * f[1], -s * f[0] + c * f[1], f[2]])
+    b /= np.linalg.norm(b)
+    tilt = np.array([1.0 + b[2], -b[1], b[0], 0.0])
+    tilt /= np.linalg.norm(tilt)
+    return quaternion.canonical(quaternion.multiply(quaternion.from_yaw(yaw_rad), tilt))
+
+
+def _controller_settings(controller: Any, tilt_limit_deg: float) -> dict[str, Any]:
+    from sim_core.controllers import CONTROLLER_TYPES
+
+    if isinstance(controller, str):
+        settings: dict[str, Any] = {"type": controller}
+    elif isinstance(controller, BaseModel):
+        settings = controller.model_dump()
+    elif isinstance(controller, dict):
+        settings = dict(controller)
+    else:
+        raise ParameterError("controller", f"must be a controller type name, settings or a dict, got {type(controller).__name__}")
+    kind = settings.get("type")
+    classes = {cls.model_fields["type"].default: cls for cls in CONTROLLER_TYPES}
+    if kind not in classes:
+        raise ParameterError("controller.type", f"unknown controller {kind!r}; known: {sorted(classes)}")
+    fields = classes[kind].model_fields
+    if "tilt_max_deg" not in fields:
+        raise ParameterError("controller", f"{kind!r} has no tilt_max_deg, so the emulation tilt limit cannot reach it")
+    settings["tilt_max_deg"] = tilt_limit_deg
+    for name, info in fields.items():
+        if ("feedforward" in name or "feed_forward" in name) and info.annotation is bool:
+            settings[name] = True
+    return settings
+
+
+def emulation_scenario(request: MappingRequest | dict[str, Any], controller: Any = "pd", **overrides: Any) -> Scenario:
+    """A scenario that emulates the request's satellite with its quadrotor.
+
+    Parameters
+    ----------
+    request : MappingRequest or dict
+        Satellite, lab and quadrotor.
+    controller : str, dict or controller settings
+        A controller type (``"pd"``, ``"lqr"``, ``"integral_lqr"``, …) or its settings. Its
+        ``tilt_max_deg`` is set to the lab's emulation tilt limit and its feed-forward switches on.
+    **overrides
+        Top-level scenario fields replacing the defaults (``physics_rate_hz``, ``plant``,
+        ``disturbances``, ``initial_state``, ``name`` …).
+
+    Returns
+    -------
+    Scenario
+        Lasting the lab flight (λ_T × the maneuver's duration).
+
+    Raises
+    ------
+    ParameterError
+        Unknown controller, or one without a tilt limit.
+    pydantic.ValidationError
+        If the request or the resulting scenario is invalid (e.g. a lab flight over an hour).
+    """
+    from sim_core.scenario import Scenario
+
+    if not isinstance(request, MappingRequest):
+        request = MappingRequest.model_validate(request)
+    sat, lab = request.satellite, request.lab
+    sm = similarity_map(sat, lab)
+    start = sm.lab_reference(sat, np.zeros(1))
+    a0 = start["acceleration_m_s2"][0]
+    vehicle = request.quadrotor()
+    thrust = vehicle.mass_kg * float(np.linalg.norm(a0 + np.array([0.0, 0.0, GRAVITY_M_S2])))
+    rotor = min(math.sqrt(thrust / (4.0 * vehicle.thrust_coefficient)), vehicle.rotor_speed_max_rad_s)
+    data: dict[str, Any] = {
+        "name": f"emulation of {sat.name}: {sat.maneuver.type}",
+        "vehicle": request.vehicle.model_dump(exclude_none=True),
+        "controller": _controller_settings(controller, lab.emulation_tilt_limit_deg),
+        "reference": {"type": "satellite", "satellite": sat.model_dump(), "lab": lab.model_dump()},
+        "initial_state": {
+            "position_m": start["position_m"][0].tolist(),
+            "velocity_m_s": start["velocity_m_s"][0].tolist(),
+            "quaternion": attitude_for_acceleration(a0, sm.held_yaw_rad).tolist(),
+            "rotor_speeds_rad_s": [rotor] * 4,
+        },
+        "duration_s": sm.time_scale * sat.maneuver_duration_s,
+        "physics_rate_hz": DEFAULT_PHYSICS_RATE_HZ,
+        "control_rate_hz": DEFAULT_CONTROL_RATE_HZ,
+    }
+    data.update(overrides)
+    return Scenario.model_validate(data)
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(math.sqrt(np.mean(x * x))) if x.size else math.nan
+
+
+def map_back(satellite: SatelliteSpec, lab: LabSpec, time_s: np.ndarray, position_m: np.ndarray,
+             velocity_m_s: np.ndarray | None = None, attitude: np.ndarray | None = None,
+             similarity: SimilarityMap | None = None) -> dict[str, Any]:
+    """Map a flown lab track back to LVLH and compare it with the satellite's own maneuver.
+
+    Parameters
+    ----------
+    satellite, lab : SatelliteSpec, LabSpec
+    time_s : ndarray (R,)
+        Lab times of the track (s).
+    position_m : ndarray (R, 3)
+        Flown lab positions.
+    velocity_m_s : ndarray (R, 3), optional
+        Flown lab velocities.
+    attitude : ndarray (R, 4), optional
+        Flown attitude quaternions (scalar first, body -> lab).
+    similarity : SimilarityMap, optional
+        The map used for the flight (default: recomputed from the specs).
+
+    Returns
+    -------
+    dict
+        Position errors in orbit metres (``rms_error_m``, ``max_error_m``, per LVLH axis, final) and
+        as % of the maneuver size; velocity errors (m/s, orbit); attitude deviation from the held
+        attitude (the held yaw, level) in degrees, its yaw part and the peak tilt.
+    """
+    sm = similarity or similarity_map(satellite, lab)
+    t = np.asarray(time_s, dtype=float)
+    p = np.asarray(position_m, dtype=float)
+    t_orbit = sm.time_to_orbit(t)
+    r_sat, v_sat, _ = satellite.maneuver.kinematics(t_orbit, satellite.mean_motion_rad_s, satellite.maneuver_duration_s)
+    r_back = sm.position_to_orbit(p)
+    err = r_back - r_sat
+    dist = np.linalg.norm(err, axis=1)
+    points = np.vstack([satellite.maneuver.kinematics(np.linspace(0.0, satellite.maneuver_duration_s, 2001),
+                                                      satellite.mean_motion_rad_s, satellite.maneuver_duration_s)[0],
+                        np.zeros((1, 3))])
+    size = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+    out: dict[str, Any] = {
+        "length_scale": sm.length_scale,
+        "time_scale": sm.time_scale,
+        "maneuver_size_m": size,
+        "samples": int(t.size),
+        "orbit_time_s": float(t_orbit[-1]) if t.size else 0.0,
+        "rms_error_m": _rms(dist),
+        "max_error_m": float(dist.max()) if dist.size else math.nan,
+        "final_error_m": float(dist[-1]) if dist.size else math.nan,
+        "rms_error_percent": 100.0 * _rms(dist) / size,
+        "max_error_percent": 100.0 * (float(dist.max()) if dist.size else math.nan) / size,
+        "rms_error_axes_m": {name: _rms(err[:, j]) for j, name in enumerate(LVLH_AXIS_NAMES)},
+        "max_error_axes_m": {name: float(np.abs(err[:, j]).max()) if t.size else math.nan
+                             for j, name in enumerate(LVLH_AXIS_NAMES)},
+    }
+    if velocity_m_s is not None:
+        dv = np.linalg.norm(sm.velocity_to_orbit(velocity_m_s) - v_sat, axis=1)
+        out["rms_velocity_error_m_s"] = _rms(dv)
+        out["max_velocity_error_m_s"] = float(dv.max()) if dv.size else math.nan
+    yaw = sm.held_yaw_rad
+    att: dict[str, Any] = {"held_yaw_deg": math.degrees(yaw), "unemulated_tilt_deg": sm.unemulated_tilt_deg,
+                           "emulation_tilt_limit_deg": lab.emulation_tilt_limit_deg}
+    if attitude is not None:
+        q = np.asarray(attitude, dtype=float)
+        held = quaternion.from_yaw(yaw)
+        dev = np.degrees(2.0 * np.arccos(np.clip(np.abs(q @ held), 0.0, 1.0)))
+        flown_yaw, _, _ = quaternion.to_euler_zyx(q)
+        yaw_err = np.degrees(np.abs(np.angle(np.exp(1j * (flown_yaw - yaw)))))
+        tilt = np.degrees(np.arccos(np.clip(1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1.0, 1.0)))
+        att.update({
+            "rms_deviation_deg": _rms(dev),
+            "max_deviation_deg": float(dev.max()) if dev.size else math.nan,
+            "max_yaw_error_deg": float(yaw_err.max()) if yaw_err.size else math.nan,
+            "max_tilt_deg": float(tilt.max()) if tilt.size else math.nan,
+        })
+    out["attitude"] = att
+    return out
+
+
+def emulation_metrics(satellite: SatelliteSpec, lab: LabSpec, run: RunResult,
+                      similarity: SimilarityMap | None = None) -> dict[str, Any]:
+    """The ``{"emulation": {...}}`` metrics of a finished run (see :func:`map_back`).
+
+    Adds whether the run flew the whole maneuver, the tilt limit the controller actually used, and
+    the mapping's feasibility for the run's vehicle.
+    """
+    states = run.states
+    report = map_back(satellite, lab, run.time_s, states[:, 0:3], states[:, 3:6], states[:, 6:10], similarity)
+    scenario = run.scenario
+    report["complete"] = bool(np.isnan(run.batch.status[run.index, 1]))
+    tilt = getattr(scenario.controller, "tilt_max_deg", None)
+    report["controller_tilt_max_deg"] = tilt
+    report["tilt_limit_applied"] = tilt is not None and tilt <= lab.emulation_tilt_limit_deg + 1e-9
+    mapping = map_satellite(MappingRequest(satellite=satellite, lab=lab, vehicle=scenario.vehicle), samples=2)
+    report["mapping_feasible"] = mapping.feasible
+    report["mapping_reasons"] = [r.limit for r in mapping.reasons]
+    return {"emulation": report}

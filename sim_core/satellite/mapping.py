@@ -1,0 +1,635 @@
+"""Dynamic-similarity mapping of a satellite maneuver onto a quadrotor flight in the lab (DESIGN §5).
+
+A lab point is ``p = c + λ_L M (r − r_a)`` at lab time ``t_lab = λ_T t``: ``r`` is the LVLH relative
+position (m), ``r_a`` the anchor (the centre of the box around the maneuver and the target, or the
+target), ``c`` the hover centre, ``M`` the signed permutation from LVLH to lab axes (default lab x =
+along-track, y = cross-track, z = radial), λ_L lab metres per orbit metre and λ_T lab seconds per
+orbit second. Velocities scale by λ_L/λ_T, accelerations by λ_L/λ_T², angular accelerations by
+1/λ_T²; the lab's "orbit rate" is ``n_lab = n/λ_T``.
+
+- λ_L: the largest scale that keeps the maneuver and the target inside the flight volume, times
+  ``fill_fraction`` (or the lab's fixed ``length_scale``).
+- λ_T: the flight-time budget over the maneuver's duration (or the lab's fixed ``time_scale``).
+  Smaller λ_T compresses time and raises every acceleration by 1/λ_T², so the quadrotor's
+  capability bounds it below (``time_scale_range.minimum``) and the budget above.
+
+The dimensionless groups (``duration × n``, ``peak acceleration × T²/L``, ``peak speed × T/L``,
+``peak thrust acceleration × T²/L`` and ``attitude-hold angular acceleration × T²``, with
+``T = 1/n`` and ``L`` the maneuver size) are computed on each side from that side's own
+quantities and agree to rounding.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel
+
+from sim_core import quaternion
+from sim_core.errors import ParameterError
+from sim_core.satellite.maneuvers import attitude_hold_torque, exceedance_intervals, required_thrust
+from sim_core.satellite.relative_motion import cw_natural_acceleration
+from sim_core.satellite.spec import LabSpec, MappingRequest, SatelliteSpec
+from sim_core.vehicle import GRAVITY_M_S2, VehicleParameters
+
+Array = NDArray[np.float64]
+FINE_SAMPLES = 2001
+"""Samples over the maneuver used for peaks, limits and finite differences."""
+OUTPUT_SAMPLES = 201
+"""Samples of the trajectories in a :class:`MappingResult`."""
+BODY_AXES = ("x", "y", "z")
+LAB_AXES = ("x", "y", "z")
+
+
+# --- the similarity transform ------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class SimilarityMap:
+    """The affine space-time map between LVLH (orbit) and the lab, and its inverse.
+
+    Attributes
+    ----------
+    length_scale, time_scale : float
+        λ_L (lab m per orbit m), λ_T (lab s per orbit s).
+    anchor_lvlh_m : ndarray (3,)
+        LVLH point mapped to the hover centre.
+    centre_lab_m : ndarray (3,)
+        Hover centre in the lab.
+    lab_from_lvlh : ndarray (3, 3)
+        Signed permutation, ``lab vector = M @ LVLH vector``.
+    held_attitude_lab : ndarray (3, 3)
+        The satellite's fixed attitude as a body -> lab rotation.
+    """
+
+    length_scale: float
+    time_scale: float
+    anchor_lvlh_m: Array
+    centre_lab_m: Array
+    lab_from_lvlh: Array
+    held_attitude_lab: Array
+
+    @property
+    def held_yaw_rad(self) -> float:
+        """Heading of the held attitude about lab z (intrinsic Z-Y-X yaw), the quadrotor's yaw reference."""
+        yaw, _, _ = quaternion.to_euler_zyx(quaternion.from_rotation_matrix(self.held_attitude_lab))
+        return float(yaw)
+
+    @property
+    def unemulated_tilt_deg(self) -> float:
+        """Angle between the held attitude's body z and lab z: roll/pitch the quadrotor does not hold."""
+        return math.degrees(math.acos(float(np.clip(self.held_attitude_lab[2, 2], -1.0, 1.0))))
+
+    def time_to_lab(self, t_orbit: Array) -> Array:
+        return np.asarray(t_orbit, dtype=float) * self.time_scale
+
+    def time_to_orbit(self, t_lab: Array) -> Array:
+        return np.asarray(t_lab, dtype=float) / self.time_scale
+
+    def position_to_lab(self, r: Array) -> Array:
+        """LVLH positions (..., 3) -> lab positions (..., 3)."""
+        return self.centre_lab_m + self.length_scale * (np.asarray(r, dtype=float) - self.anchor_lvlh_m) @ self.lab_from_lvlh.T
+
+    def position_to_orbit(self, p: Array) -> Array:
+        """Lab positions (..., 3) -> LVLH positions (..., 3)."""
+        return self.anchor_lvlh_m + (np.asarray(p, dtype=float) - self.centre_lab_m) @ self.lab_from_lvlh / self.length_scale
+
+    def velocity_to_lab(self, v: Array) -> Array:
+        return (self.length_scale / self.time_scale) * np.asarray(v, dtype=float) @ self.lab_from_lvlh.T
+
+    def velocity_to_orbit(self, v: Array) -> Array:
+        return (self.time_scale / self.length_scale) * np.asarray(v, dtype=float) @ self.lab_from_lvlh
+
+    def acceleration_to_lab(self, a: Array) -> Array:
+        return (self.length_scale / self.time_scale**2) * np.asarray(a, dtype=float) @ self.lab_from_lvlh.T
+
+    def acceleration_to_orbit(self, a: Array) -> Array:
+        return (self.time_scale**2 / self.length_scale) * np.asarray(a, dtype=float) @ self.lab_from_lvlh
+
+    def angular_acceleration_to_lab(self, alpha: Array) -> Array:
+        return np.asarray(alpha, dtype=float) / self.time_scale**2
+
+    def lab_reference(self, satellite: SatelliteSpec, t_lab: Array) -> dict[str, Array]:
+        """Lab position, velocity, acceleration (T, 3) of the scaled maneuver at lab times ``t_lab``."""
+        t_orbit = self.time_to_orbit(t_lab)
+        r, v, a = satellite.maneuver.kinematics(t_orbit, satellite.mean_motion_rad_s, satellite.maneuver_duration_s)
+        return {"position_m": self.position_to_lab(r), "velocity_m_s": self.velocity_to_lab(v),
+                "acceleration_m_s2": self.acceleration_to_lab(a)}
+
+
+@dataclasses.dataclass(frozen=True)
+class _Geometry:
+    """Where the maneuver sits: box around maneuver and target, anchor, room to the walls."""
+
+    size_m: float
+    anchor: Array
+    extent_pos: Array      # per lab axis, farthest excursion towards +axis per unit λ_L (m)
+    extent_neg: Array
+    room_pos: Array        # distance from hover centre to the + wall (m)
+    room_neg: Array
+    fit_length_scale: float
+
+
+def _geometry(r: Array, lab: LabSpec) -> _Geometry:
+    points = np.vstack([r, np.zeros((1, 3))])  # the target is part of the scene
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    size = float(np.linalg.norm(hi - lo))
+    anchor = 0.5 * (lo + hi) if lab.anchor == "maneuver_centre" else np.zeros(3)
+    d = (points - anchor) @ lab.lab_from_lvlh.T
+    ext_pos = np.maximum(d.max(axis=0), 0.0)
+    ext_neg = np.maximum(-d.min(axis=0), 0.0)
+    c = lab.centre
+    room_pos = np.asarray(lab.volume_max_m) - c
+    room_neg = c - np.asarray(lab.volume_min_m)
+    with np.errstate(divide="ignore"):
+        ratios = np.concatenate([np.where(ext_pos > 0, room_pos / ext_pos, np.inf),
+                                 np.where(ext_neg > 0, room_neg / ext_neg, np.inf)])
+    fit = float(ratios.min())
+    if not math.isfinite(fit) or size <= 0:
+        raise ParameterError("satellite.maneuver", "has no spatial extent to map")
+    return _Geometry(size, anchor, ext_pos, ext_neg, room_pos, room_neg, fit)
+
+
+def similarity_map(satellite: SatelliteSpec, lab: LabSpec, fine: dict[str, Array] | None = None) -> SimilarityMap:
+    """The length and time scales and the lab placement for a satellite's maneuver (vehicle independent).
+
+    Parameters
+    ----------
+    satellite, lab : SatelliteSpec, LabSpec
+    fine : dict, optional
+        Precomputed :func:`satellite_samples` (saves recomputing them).
+    """
+    fine = fine if fine is not None else satellite_samples(satellite)
+    geo = _geometry(fine["position_m"], lab)
+    length_scale = lab.length_scale if lab.length_scale is not None else lab.fill_fraction * geo.fit_length_scale
+    time_scale = lab.time_scale if lab.time_scale is not None else lab.flight_time_budget_s / satellite.maneuver_duration_s
+    return SimilarityMap(
+        length_scale=float(length_scale),
+        time_scale=float(time_scale),
+        anchor_lvlh_m=geo.anchor,
+        centre_lab_m=lab.centre,
+        lab_from_lvlh=lab.lab_from_lvlh,
+        held_attitude_lab=lab.lab_from_lvlh @ satellite.rotation_body_to_lvlh(),
+    )
+
+
+def satellite_samples(satellite: SatelliteSpec, samples: int = FINE_SAMPLES) -> dict[str, Array]:
+    """The maneuver's kinematics and thrust on a uniform grid over its duration (see :func:`required_thrust`)."""
+    t = np.linspace(0.0, satellite.maneuver_duration_s, samples)
+    out = required_thrust(satellite, t)
+    out["time_s"] = t
+    return out
+
+
+# --- result model --------------------------------------------------------------------------------
+
+class Check(BaseModel):
+    """One limit: what the emulation needs against what is available."""
+
+    required: float
+    available: float
+    unit: str
+    ok: bool
+    description: str
+
+
+class Reason(BaseModel):
+    """A violated limit, by how much, in words."""
+
+    limit: str
+    required: float
+    available: float
+    unit: str
+    message: str
+
+
+class TimeScaleRange(BaseModel):
+    """λ_T that the quadrotor's limits allow (``minimum``, None when nothing accelerates) and the budget allows (``maximum``)."""
+
+    minimum: float | None
+    maximum: float
+
+
+class LabTrajectory(BaseModel):
+    """The scaled trajectory the quadrotor flies (lab frame, z up)."""
+
+    time_s: list[float]
+    position_m: list[list[float]]
+    velocity_m_s: list[list[float]]
+    acceleration_m_s2: list[list[float]]
+    yaw_rad: float
+
+
+class ThrustExceedance(BaseModel):
+    """An interval in which the satellite would need more thrust than it has on one body axis."""
+
+    axis: str
+    start_s: float
+    end_s: float
+    peak_n: float
+    limit_n: float
+
+
+class SatelliteProfile(BaseModel):
+    """The satellite's own maneuver (orbit side, LVLH) and what it needs of its actuators."""
+
+    time_s: list[float]
+    position_m: list[list[float]]
+    velocity_m_s: list[list[float]]
+    acceleration_m_s2: list[list[float]]
+    thrust_lvlh_n: list[list[float]]
+    thrust_body_n: list[list[float]]
+    peak_thrust_body_n: list[float]
+    thrust_max_n: list[float]
+    thrust_exceedances: list[ThrustExceedance]
+    delta_v_m_s: float
+    hold_torque_nm: list[float]
+    torque_max_nm: list[float]
+
+
+class MappingResult(BaseModel):
+    """Everything the mapping found (JSON-ready through ``model_dump()``)."""
+
+    feasible: bool
+    length_scale: float
+    time_scale: float
+    time_scale_range: TimeScaleRange
+    reasons: list[Reason]
+    orbit: dict[str, float]
+    maneuver: dict[str, Any]
+    lab: dict[str, Any]
+    attitude: dict[str, Any]
+    quadrotor: dict[str, Check]
+    satellite_limits: dict[str, Check]
+    dimensionless_groups: dict[str, dict[str, float]]
+    trajectory: LabTrajectory
+    satellite: SatelliteProfile
+
+
+# --- quadrotor capability and demands ------------------------------------------------------------
+
+def quadrotor_capability(vehicle: VehicleParameters, lab: LabSpec) -> dict[str, float]:
+    """What the quadrotor may use while emulating, the capability margin applied.
+
+    - horizontal acceleration ``k g tan(tilt limit)``;
+    - climb ``k (U1max/m − g)``, descent ``k (g − U1min/m)``;
+    - thrust ``m g + k (U1max − m g)``;
+    - tilt ``atan(k tan(tilt limit))`` (the horizontal bound at zero vertical acceleration);
+    - roll/pitch angular acceleration ``k · 2 l b min(Ω_max² − Ω_h², Ω_h² − Ω_min²) / max(Ixx, Iyy)``,
+      the differential thrust available around hover with the total thrust unchanged.
+    """
+    k = lab.capability_margin
+    g = GRAVITY_M_S2
+    m = vehicle.mass_kg
+    tilt = math.radians(lab.emulation_tilt_limit_deg)
+    hover_sq = vehicle.hover_rotor_speed_rad_s**2
+    delta_sq = min(vehicle.rotor_speed_max_rad_s**2 - hover_sq, hover_sq - vehicle.rotor_speed_min_rad_s**2)
+    inertia = vehicle.inertia
+    alpha = 2.0 * vehicle.arm_length_m * vehicle.thrust_coefficient * delta_sq / max(inertia[0, 0], inertia[1, 1])
+    return {
+        "horizontal_acceleration": k * g * math.tan(tilt),
+        "climb_acceleration": k * (vehicle.thrust_max_n / m - g),
+        "descent_acceleration": k * (g - vehicle.thrust_min_n / m),
+        "thrust": m * g + k * (vehicle.thrust_max_n - m * g),
+        "tilt": math.degrees(math.atan(k * math.tan(tilt))),
+        "speed": lab.max_speed_m_s,
+        "angular_acceleration": k * alpha,
+    }
+
+
+def _tilt_demands(a_lab: Array, dt_lab: float, mass_kg: float) -> dict[str, float]:
+    """Thrust, tilt and tilt angular acceleration the lab accelerations ``a_lab`` (K, 3) need."""
+    f = a_lab.copy()
+    f[:, 2] += GRAVITY_M_S2
+    norm = np.linalg.norm(f, axis=1)
+    b = f / norm[:, None]
+    tilt = np.degrees(np.arccos(np.clip(b[:, 2], -1.0, 1.0)))
+    b_dot = np.gradient(b, dt_lab, axis=0, edge_order=2)
+    b_ddot = np.gradient(b_dot, dt_lab, axis=0, edge_order=2)
+    # ω⊥ = b × ḃ (the yaw is held), so α = d/dt (b × ḃ) = b × b̈.
+    alpha = np.linalg.norm(np.cross(b, b_ddot), axis=1)
+    return {"thrust": float(mass_kg * norm.max()), "tilt": float(tilt.max()), "angular_acceleration": float(alpha.max())}
+
+
+class _Demands:
+    """Quadrotor-side demands as functions of λ_T, at a fixed λ_L."""
+
+    def __init__(self, fine: dict[str, Array], length_scale: float, lab_from_lvlh: Array, duration_s: float,
+                 mass_kg: float) -> None:
+        self.a = fine["acceleration_m_s2"] @ lab_from_lvlh.T * length_scale  # × 1/λ_T²
+        self.v = fine["velocity_m_s"] @ lab_from_lvlh.T * length_scale      # × 1/λ_T
+        self.dt = duration_s / (len(fine["time_s"]) - 1)
+        self.mass = mass_kg
+        self.horizontal = float(np.linalg.norm(self.a[:, :2], axis=1).max())
+        self.climb = float(max(self.a[:, 2].max(), 0.0)) + 0.0  # + 0.0 turns -0.0 into 0.0
+        self.descent = float(max(-self.a[:, 2].min(), 0.0)) + 0.0
+        self.speed = float(np.linalg.norm(self.v, axis=1).max())
+
+    def __call__(self, time_scale: float) -> dict[str, float]:
+        k = 1.0 / time_scale**2
+        out = {
+            "horizontal_acceleration": self.horizontal * k,
+            "climb_acceleration": self.climb * k,
+            "descent_acceleration": self.descent * k,
+            "speed": self.speed / time_scale,
+        }
+        out.update(_tilt_demands(self.a * k, self.dt * time_scale, self.mass))
+        return out
+
+    def moves(self) -> bool:
+        return self.horizontal > 0 or self.climb > 0 or self.descent > 0 or self.speed > 0
+
+
+def _smallest_time_scale(ratio: Callable[[float], float], start: float) -> float:
+    """Smallest λ_T with ``ratio(λ_T) <= 1`` for a ratio that decreases with λ_T (log bisection from ``start``)."""
+    hi = start
+    if ratio(hi) <= 1.0:
+        while True:
+            lo = 0.5 * hi
+            if lo < 1e-12:
+                return 0.0
+            if ratio(lo) > 1.0:
+                break
+            hi = lo
+    else:
+        lo = hi
+        while ratio(hi) > 1.0:
+            lo = hi
+            hi *= 2.0
+            if hi > 1e12:
+                return math.inf
+    for _ in range(60):
+        if hi / lo < 1.0 + 1e-9:
+            break
+        mid = math.sqrt(lo * hi)
+        if ratio(mid) > 1.0:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+# --- groups --------------------------------------------------------------------------------------
+
+def _box_size(points: Array, extra: Array) -> float:
+    allpts = np.vstack([points, extra[None]])
+    return float(np.linalg.norm(allpts.max(axis=0) - allpts.min(axis=0)))
+
+
+def _groups(size_m: float, n: float, duration_s: float, r: Array, v: Array, a: Array, target: Array,
+            lab_from_lvlh: Array, hold_alpha: float) -> dict[str, float]:
+    """Dimensionless groups from one side's own quantities, in that side's axes and units.
+
+    ``r, v, a`` are that side's positions, velocities and accelerations; ``target`` the target's
+    position there; ``lab_from_lvlh`` the axes of that side relative to LVLH (identity on orbit).
+    """
+    period_unit = 1.0 / n
+    u = a - cw_natural_acceleration(n, (r - target) @ lab_from_lvlh, v @ lab_from_lvlh) @ lab_from_lvlh.T
+    return {
+        "duration_x_mean_motion": duration_s * n,
+        "peak_acceleration": float(np.linalg.norm(a, axis=1).max()) * period_unit**2 / size_m,
+        "peak_speed": float(np.linalg.norm(v, axis=1).max()) * period_unit / size_m,
+        "peak_thrust_acceleration": float(np.linalg.norm(u, axis=1).max()) * period_unit**2 / size_m,
+        "attitude_hold_angular_acceleration": hold_alpha * period_unit**2,
+    }
+
+
+def _hold_angular_acceleration(satellite: SatelliteSpec, n: float) -> float:
+    inertia = satellite.inertia
+    torque = attitude_hold_torque(inertia, satellite.rotation_body_to_lvlh(), n)
+    return float(np.linalg.norm(np.linalg.solve(inertia, torque)))
+
+
+# --- the mapping ---------------------------------------------------------------------------------
+
+_UNITS = {
+    "horizontal_acceleration": "m/s²", "climb_acceleration": "m/s²", "descent_acceleration": "m/s²",
+    "thrust": "N", "tilt": "deg", "speed": "m/s", "angular_acceleration": "rad/s²",
+}
+_DESCRIPTIONS = {
+    "horizontal_acceleration": "peak horizontal acceleration vs capability_margin × g·tan(emulation tilt limit)",
+    "climb_acceleration": "peak upward acceleration vs capability_margin × (U1max/m − g)",
+    "descent_acceleration": "peak downward acceleration vs capability_margin × (g − U1min/m)",
+    "thrust": "peak total thrust vs m·g + capability_margin × (U1max − m·g)",
+    "tilt": "peak tilt needed vs atan(capability_margin × tan(emulation tilt limit))",
+    "speed": "peak lab speed vs the lab's max_speed_m_s",
+    "angular_acceleration": "peak roll/pitch angular acceleration of the tilt vs capability_margin × the differential-thrust authority around hover",
+}
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.4g}"
+
+
+def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES) -> MappingResult:
+    """Map a satellite's fixed-attitude maneuver onto a quadrotor flight in the lab.
+
+    Parameters
+    ----------
+    request : MappingRequest
+        Satellite, lab and quadrotor.
+    samples : int
+        Number of samples of the output trajectories (limits are checked on a finer grid of
+        :data:`FINE_SAMPLES`).
+
+    Returns
+    -------
+    MappingResult
+        ``feasible`` is true when no reason is listed; each reason names its limit, what is
+        required, what is available and by how much it is exceeded.
+    """
+    if samples < 2:
+        raise ParameterError("samples", "must be at least 2")
+    sat, lab = request.satellite, request.lab
+    vehicle = request.quadrotor()
+    n = sat.mean_motion_rad_s
+    duration = sat.maneuver_duration_s
+    fine = satellite_samples(sat)
+    geo = _geometry(fine["position_m"], lab)
+    sm = similarity_map(sat, lab, fine)
+    lam_l, lam_t = sm.length_scale, sm.time_scale
+    lam_t_budget = lab.flight_time_budget_s / duration
+    lab_duration = lam_t * duration
+
+    # Quadrotor side.
+    capability = quadrotor_capability(vehicle, lab)
+    demands = _Demands(fine, lam_l, sm.lab_from_lvlh, duration, vehicle.mass_kg)
+    needed = demands(lam_t)
+    dynamic = list(_UNITS)
+
+    def ratio_of(name: str) -> Callable[[float], float]:
+        return lambda s: demands(s)[name] / capability[name]
+
+    def worst_ratio(s: float) -> float:
+        d = demands(s)
+        return max(d[k] / capability[k] for k in dynamic)
+
+    analytic = max(
+        math.sqrt(demands.horizontal / capability["horizontal_acceleration"]),
+        math.sqrt(demands.climb / capability["climb_acceleration"]),
+        math.sqrt(demands.descent / capability["descent_acceleration"]),
+        demands.speed / capability["speed"],
+    )
+    lam_t_min = _smallest_time_scale(worst_ratio, analytic if analytic > 0 else lam_t) if demands.moves() else None
+
+    quad: dict[str, Check] = {}
+    reasons: list[Reason] = []
+    for name in dynamic:
+        req, avail = needed[name], capability[name]
+        ok = req <= avail * (1.0 + 1e-9)
+        quad[name] = Check(required=req, available=avail, unit=_UNITS[name], ok=ok, description=_DESCRIPTIONS[name])
+        if not ok:
+            fit = _smallest_time_scale(ratio_of(name), lam_t)
+            hint = (f"; a time scale λ_T ≥ {_fmt(fit)} (a {_fmt(fit * duration)} s flight) would meet it, "
+                    f"the flight-time budget allows λ_T ≤ {_fmt(lam_t_budget)} ({_fmt(lab.flight_time_budget_s)} s)")
+            reasons.append(Reason(limit=name, required=req, available=avail, unit=_UNITS[name], message=(
+                f"{name}: {_DESCRIPTIONS[name].split(' vs ')[0]} is {_fmt(req)} {_UNITS[name]}, available "
+                f"{_fmt(avail)} {_UNITS[name]}: {_fmt(100 * (req / avail - 1))} % over" + hint)))
+
+    ok = lab_duration <= lab.flight_time_budget_s * (1.0 + 1e-9)
+    quad["flight_time_budget"] = Check(required=lab_duration, available=lab.flight_time_budget_s, unit="s", ok=ok,
+                                       description="lab flight duration λ_T × maneuver duration vs the flight-time budget")
+    if not ok:
+        reasons.append(Reason(limit="flight_time_budget", required=lab_duration, available=lab.flight_time_budget_s, unit="s", message=(
+            f"flight_time_budget: the lab flight lasts {_fmt(lab_duration)} s (λ_T = {_fmt(lam_t)}), the budget is "
+            f"{_fmt(lab.flight_time_budget_s)} s: {_fmt(100 * (lab_duration / lab.flight_time_budget_s - 1))} % over; "
+            f"use λ_T ≤ {_fmt(lam_t_budget)}")))
+
+    # Flight volume (excursion of maneuver and target from the hover centre per lab axis and side).
+    excursions = [(lam_l * geo.extent_pos[j], geo.room_pos[j], f"+{LAB_AXES[j]}") for j in range(3)]
+    excursions += [(lam_l * geo.extent_neg[j], geo.room_neg[j], f"-{LAB_AXES[j]}") for j in range(3)]
+    req_v, avail_v, side = max(excursions, key=lambda e: e[0] / e[1])
+    ok = req_v <= avail_v * (1.0 + 1e-9)
+    quad["flight_volume"] = Check(required=req_v, available=avail_v, unit="m", ok=ok,
+                                  description="largest excursion of the scaled maneuver (and target) from the hover centre vs the room to that wall")
+    if not ok:
+        reasons.append(Reason(limit="flight_volume", required=req_v, available=avail_v, unit="m", message=(
+            f"flight_volume: the scaled maneuver reaches {_fmt(req_v)} m from the hover centre towards lab {side}, "
+            f"the wall is {_fmt(avail_v)} m away: {_fmt(100 * (req_v / avail_v - 1))} % over; "
+            f"use λ_L ≤ {_fmt(geo.fit_length_scale)}")))
+
+    tilt_held = sm.unemulated_tilt_deg
+    ok = tilt_held <= lab.emulation_tilt_limit_deg
+    quad["held_attitude"] = Check(required=tilt_held, available=lab.emulation_tilt_limit_deg, unit="deg", ok=ok,
+                                  description="roll/pitch of the satellite's held attitude (which the quadrotor cannot hold) vs the emulation tilt limit")
+    if not ok:
+        reasons.append(Reason(limit="held_attitude", required=tilt_held, available=lab.emulation_tilt_limit_deg, unit="deg", message=(
+            f"held_attitude: the satellite holds its body z {_fmt(tilt_held)}° from the lab vertical; the quadrotor "
+            f"holds only the yaw and stays within {_fmt(lab.emulation_tilt_limit_deg)}° of level")))
+
+    # Satellite side.
+    force_body = fine["force_body_n"]
+    peak_body = np.abs(force_body).max(axis=0)
+    thrust_max = np.asarray(sat.thrust_max_n, dtype=float)
+    sat_limits: dict[str, Check] = {}
+    worst = _worst_axis(peak_body, thrust_max)
+    ok = bool(np.all(peak_body <= thrust_max * (1.0 + 1e-9)))
+    sat_limits["satellite_thrust"] = Check(required=float(peak_body[worst]), available=float(thrust_max[worst]), unit="N", ok=ok,
+                                           description=f"peak thrust on the body axis nearest its limit ({BODY_AXES[worst]}) vs the satellite's thrust_max_n")
+    exceed = exceedance_intervals(fine["time_s"], force_body, thrust_max, BODY_AXES)
+    if not ok:
+        first = exceed[0]
+        reasons.append(Reason(limit="satellite_thrust", required=float(peak_body[worst]), available=float(thrust_max[worst]), unit="N", message=(
+            f"satellite_thrust: the maneuver needs {_fmt(peak_body[worst])} N along body {BODY_AXES[worst]}, the satellite has "
+            f"{_fmt(thrust_max[worst])} N ({_over(peak_body[worst], thrust_max[worst])}); over the limit in {len(exceed)} interval(s), "
+            f"first {_fmt(first['start_s'])}–{_fmt(first['end_s'])} s on body {first['axis']}")))
+    torque = attitude_hold_torque(sat.inertia, sat.rotation_body_to_lvlh(), n)
+    torque_max = np.asarray(sat.torque_max_nm, dtype=float)
+    hold = np.abs(torque)
+    worst = _worst_axis(hold, torque_max)
+    ok = bool(np.all(hold <= torque_max * (1.0 + 1e-9) + 1e-18))
+    sat_limits["satellite_torque"] = Check(required=float(hold[worst]), available=float(torque_max[worst]), unit="N·m", ok=ok,
+                                           description="torque to hold the attitude fixed in LVLH (gyroscopic + gravity gradient) vs torque_max_nm")
+    if not ok:
+        reasons.append(Reason(limit="satellite_torque", required=float(hold[worst]), available=float(torque_max[worst]), unit="N·m", message=(
+            f"satellite_torque: holding the attitude needs {_fmt(hold[worst])} N·m about body {BODY_AXES[worst]} "
+            f"(gyroscopic and gravity-gradient torque), the satellite has {_fmt(torque_max[worst])} N·m "
+            f"({_over(hold[worst], torque_max[worst])})")))
+
+    # Dimensionless groups, each side from its own quantities.
+    t_lab_fine = sm.time_to_lab(fine["time_s"])
+    lab_fine = sm.lab_reference(sat, t_lab_fine)
+    n_lab = n / lam_t
+    target_lab = sm.position_to_lab(np.zeros(3))
+    groups_sat = _groups(geo.size_m, n, float(fine["time_s"][-1]), fine["position_m"], fine["velocity_m_s"],
+                         fine["acceleration_m_s2"], np.zeros(3), np.eye(3), _hold_angular_acceleration(sat, n))
+    groups_lab = _groups(_box_size(lab_fine["position_m"], target_lab), n_lab, float(t_lab_fine[-1]),
+                         lab_fine["position_m"], lab_fine["velocity_m_s"], lab_fine["acceleration_m_s2"], target_lab,
+                         sm.lab_from_lvlh, _hold_angular_acceleration(sat, n_lab))
+
+    # Output trajectories.
+    t_out = np.linspace(0.0, duration, samples)
+    out = required_thrust(sat, t_out)
+    t_lab_out = sm.time_to_lab(t_out)
+    lab_out = sm.lab_reference(sat, t_lab_out)
+    u = fine["control_acceleration_m_s2"]
+    u_norm = np.linalg.norm(u, axis=1)
+    delta_v = float(np.sum(0.5 * (u_norm[1:] + u_norm[:-1]) * np.diff(fine["time_s"])))
+    held_q = quaternion.canonical(quaternion.from_rotation_matrix(sm.held_attitude_lab))
+
+    return MappingResult(
+        feasible=not reasons,
+        length_scale=lam_l,
+        time_scale=lam_t,
+        time_scale_range=TimeScaleRange(minimum=None if lam_t_min is None else float(lam_t_min), maximum=lam_t_budget),
+        reasons=reasons,
+        orbit={"altitude_km": sat.altitude_km, "radius_m": sat.orbit_radius_m, "mean_motion_rad_s": n,
+               "period_s": sat.orbital_period_s},
+        maneuver={
+            "type": sat.maneuver.type,
+            "duration_s": duration,
+            "size_m": geo.size_m,
+            "anchor_lvlh_m": geo.anchor.tolist(),
+            "peak_speed_m_s": float(np.linalg.norm(fine["velocity_m_s"], axis=1).max()),
+            "peak_acceleration_m_s2": float(np.linalg.norm(fine["acceleration_m_s2"], axis=1).max()),
+            "peak_thrust_acceleration_m_s2": float(u_norm.max()),
+        },
+        lab={
+            "duration_s": lab_duration,
+            "flight_time_budget_s": lab.flight_time_budget_s,
+            "hover_centre_m": sm.centre_lab_m.tolist(),
+            "target_m": target_lab.tolist(),
+            "lab_axes": list(lab.lab_axes),
+            "mean_motion_rad_s": n_lab,
+            "size_m": lam_l * geo.size_m,
+            "vehicle": vehicle.name,
+        },
+        attitude={
+            "held_yaw_deg": math.degrees(sm.held_yaw_rad),
+            "unemulated_tilt_deg": tilt_held,
+            "held_quaternion_lab": held_q.tolist(),
+            "emulation_tilt_limit_deg": lab.emulation_tilt_limit_deg,
+        },
+        quadrotor=quad,
+        satellite_limits=sat_limits,
+        dimensionless_groups={"satellite": groups_sat, "lab": groups_lab},
+        trajectory=LabTrajectory(time_s=t_lab_out.tolist(), position_m=lab_out["position_m"].tolist(),
+                                 velocity_m_s=lab_out["velocity_m_s"].tolist(),
+                                 acceleration_m_s2=lab_out["acceleration_m_s2"].tolist(), yaw_rad=sm.held_yaw_rad),
+        satellite=SatelliteProfile(
+            time_s=t_out.tolist(), position_m=out["position_m"].tolist(), velocity_m_s=out["velocity_m_s"].tolist(),
+            acceleration_m_s2=out["acceleration_m_s2"].tolist(), thrust_lvlh_n=out["force_lvlh_n"].tolist(),
+            thrust_body_n=out["force_body_n"].tolist(), peak_thrust_body_n=peak_body.tolist(),
+            thrust_max_n=thrust_max.tolist(),
+            thrust_exceedances=[ThrustExceedance(axis=e["axis"], start_s=e["start_s"], end_s=e["end_s"], peak_n=e["peak"],
+                                                 limit_n=e["limit"]) for e in exceed],
+            delta_v_m_s=delta_v, hold_torque_nm=torque.tolist(), torque_max_nm=torque_max.tolist(),
+        ),
+    )
+
+
+def _worst_axis(required: Array, available: Array) -> int:
+    """Axis whose requirement is largest relative to its limit (a zero limit with any need is worst)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(available > 0, required / np.where(available > 0, available, 1.0),
+                         np.where(required > 0, np.inf, 0.0))
+    return int(np.argmax(ratio))
+
+
+def _over(required: float, available: float) -> str:
+    if available <= 0:
+        return "none available"
+    return f"{_fmt(100 * (required / available - 1))} % over"

@@ -1,0 +1,55 @@
+"""The ``satellite`` reference: a satellite's maneuver scaled into the lab (DESIGN §5).
+
+It holds the satellite and lab specifications; ``sample(t)`` returns the scaled trajectory
+(position, velocity and the acceleration the controllers use as feed-forward) and the held
+attitude's yaw, with the pure-yaw attitude reference, so roll and pitch are left to the
+translation (and limited by the controller's tilt limit, which
+:func:`sim_core.satellite.emulation.emulation_scenario` sets to the lab's emulation tilt limit).
+After a run, ``extra_metrics(run)`` maps the flown track back to LVLH.
+"""
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr
+
+from sim_core.satellite.specification import LabSpec, SatelliteSpec
+from sim_core.trajectories.base import pack_reference
+
+if TYPE_CHECKING:
+    from sim_core.satellite.mapping import SimilarityMap
+    from sim_core.simulate import RunResult
+
+
+class SatelliteReference(BaseModel):
+    """Fly the satellite's maneuver, scaled by dynamic similarity into the lab, holding its yaw."""
+
+    model_config = ConfigDict(extra="forbid")
+    type: Literal["satellite"] = "satellite"
+    satellite: SatelliteSpec = Field(default_factory=SatelliteSpec, description="The emulated satellite and its maneuver.")
+    lab: LabSpec = Field(default_factory=LabSpec, description="Flight volume, hover centre, time budget, tilt limit.")
+    _cache: tuple[str, Any] | None = PrivateAttr(None)
+
+    def similarity(self) -> SimilarityMap:
+        """The length/time scales and lab placement (recomputed if the specs changed)."""
+        from sim_core.satellite.mapping import similarity_map
+
+        key = self.model_dump_json()
+        if self._cache is None or self._cache[0] != key:
+            self._cache = (key, similarity_map(self.satellite, self.lab))
+        return self._cache[1]
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        """Reference samples (len(t), 15) at lab times ``t`` (s)."""
+        t = np.asarray(t, dtype=float)
+        sm = self.similarity()
+        lab = sm.lab_reference(self.satellite, t)
+        return pack_reference(t, lab["position_m"], lab["velocity_m_s"], lab["acceleration_m_s2"],
+                              yaw=sm.held_yaw_rad, yaw_rate=0.0)
+
+    def extra_metrics(self, run: RunResult) -> dict[str, Any]:
+        """``{"emulation": {...}}``: the flown track mapped back to LVLH and compared with the satellite's."""
+        from sim_core.satellite.emulation import emulation_metrics
+
+        return emulation_metrics(self.satellite, self.lab, run, self.similarity())
