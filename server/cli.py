@@ -13,6 +13,7 @@ COMMAND_MODULES = [
     "server.commands.simulate",
     "server.commands.serve",
     "server.commands.batch",
+    "server.commands.map",
 ]
 
 

@@ -17,9 +17,10 @@ from sim_core.trajectories.helix import HelixReference
 from sim_core.trajectories.hover import HoverReference
 from sim_core.trajectories.step import StepReference
 from sim_core.trajectories.waypoints import WaypointsReference
+from sim_core.trajectories.satellite import SatelliteReference
 
 REFERENCE_TYPES = (HoverReference, StepReference, AttitudeStepReference, CircleReference, HelixReference,
-                   FigureEightReference, WaypointsReference,)
+                   FigureEightReference, WaypointsReference, SatelliteReference,)
 
 ReferenceSettings = (
     Annotated[Union[REFERENCE_TYPES], Field(discriminator="type")] if len(REFERENCE_TYPES) > 1 else REFERENCE_TYPES[0]
