@@ -7,7 +7,10 @@ a traceback.
 """
 from __future__ import annotations
 
+import json
 import logging
+import math
+import re
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -37,21 +40,94 @@ def _error(status: int, detail: str, errors: list[dict[str, str]] | None = None,
     return JSONResponse({"detail": detail, "errors": errors or []}, status_code=status, headers=headers)
 
 
+_LEADING_FIELD = re.compile(r"^([A-Za-z_]\w*(?:\.\w+)*): (.+)$", re.S)
+_LEADING_NAME = re.compile(r"^([a-z]+_[a-z0-9_]+) ")
+
+
+def _drop_union_tags(loc: tuple[Any, ...], body: Any) -> tuple[Any, ...]:
+    """``controller.pd.tilt_max_deg`` -> ``controller.tilt_max_deg``: pydantic puts the tag of a
+    discriminated union into the location; the body has no such key."""
+    out: list[Any] = []
+    node = body
+    for item in loc:
+        if isinstance(node, dict) and item not in node and node.get("type") == item:
+            continue
+        out.append(item)
+        if isinstance(node, dict):
+            node = node.get(item)
+        elif isinstance(node, list) and isinstance(item, int) and -len(node) <= item < len(node):
+            node = node[item]
+        else:
+            node = None
+    return tuple(out)
+
+
 def _request_errors(exc: RequestValidationError) -> list[dict[str, str]]:
     out = []
     for err in exc.errors():
         loc = tuple(err.get("loc", ()))
+        if err.get("type") == "json_invalid":  # loc is ("body", character offset)
+            reason = (err.get("ctx") or {}).get("error", "JSON decode error")
+            out.append({"field": "(body)", "message": f"not valid JSON (character {loc[-1] if loc else 0}): {reason}"})
+            continue
         if loc and loc[0] in ("body", "query", "path", "header"):
-            loc = loc[1:]
+            loc = _drop_union_tags(loc[1:], getattr(exc, "body", None)) if loc[0] == "body" else loc[1:]
         message = str(err.get("msg", "invalid"))
         if message.startswith("Value error, "):
             message = message[len("Value error, "):]
+        if err.get("type") == "value_error":
+            # Model-level checks name their field first ("inertia_kgm2: must be ..."): put it in the path.
+            named = _LEADING_FIELD.match(message)
+            leading = _LEADING_NAME.match(message)
+            if named and named.group(1).split(".")[0] not in loc:
+                loc, message = loc + tuple(named.group(1).split(".")), named.group(2)
+            elif leading and leading.group(1) not in loc:
+                loc = loc + (leading.group(1),)
         out.append({"field": field_path(loc) or "(body)", "message": message})
     return out
 
 
-class BodySizeLimit:
-    """Answer 413 to request bodies over ``max_bytes`` (declared or streamed) before any route reads them."""
+class _NonFinite:
+    """Marks a NaN, Infinity or overflowing number found in a JSON body."""
+
+    def __init__(self, text: str) -> None:
+        self.text = text
+
+
+def _parse_float(text: str) -> float | _NonFinite:
+    value = float(text)
+    return value if math.isfinite(value) else _NonFinite(text)
+
+
+def non_finite_fields(body: bytes) -> list[dict[str, str]]:
+    """Errors for every NaN / Infinity / out-of-range number in a JSON body (JSON itself has none).
+
+    Returns an empty list for bodies that are not JSON: the route's own validation reports those.
+    """
+    try:
+        data = json.loads(body, parse_constant=_NonFinite, parse_float=_parse_float)
+    except (ValueError, RecursionError):
+        return []
+    errors: list[dict[str, str]] = []
+    stack: list[tuple[tuple[Any, ...], Any]] = [((), data)]
+    while stack:
+        loc, node = stack.pop()
+        if isinstance(node, _NonFinite):
+            errors.append({"field": field_path(loc) or "(body)",
+                           "message": f"must be a finite number, got {node.text}"})
+        elif isinstance(node, dict):
+            stack.extend((loc + (k,), v) for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend((loc + (i,), v) for i, v in enumerate(node))
+    return sorted(errors, key=lambda e: e["field"])
+
+
+class RequestBodyGuard:
+    """Check request bodies before any route reads them.
+
+    Answers 413 to bodies over ``max_bytes`` (declared or streamed) and 422 to JSON bodies holding
+    NaN, Infinity or numbers too large for a float, naming each such field.
+    """
 
     def __init__(self, app: ASGIApp, max_bytes: int) -> None:
         self.app = app
@@ -61,6 +137,7 @@ class BodySizeLimit:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
+        content_type = b""
         for name, value in scope.get("headers", ()):
             if name == b"content-length":
                 try:
@@ -70,6 +147,8 @@ class BodySizeLimit:
                 if declared > self.max_bytes:
                     await self._refuse(send)
                     return
+            elif name == b"content-type":
+                content_type = value.lower()
         chunks: list[bytes] = []
         size = 0
         more = True
@@ -84,13 +163,19 @@ class BodySizeLimit:
                 return
             chunks.append(body)
             more = message.get("more_body", False)
+        data = b"".join(chunks)
+        if data and (not content_type or b"json" in content_type):
+            errors = non_finite_fields(data)
+            if errors:
+                await _error(422, "invalid request", errors)({"type": "http"}, _no_receive, send)
+                return
         replayed = False
 
         async def replay() -> Message:
             nonlocal replayed
             if not replayed:
                 replayed = True
-                return {"type": "http.request", "body": b"".join(chunks), "more_body": False}
+                return {"type": "http.request", "body": data, "more_body": False}
             return await receive()
 
         await self.app(scope, replay, send)
@@ -205,7 +290,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                    controllers.router, compare.build_router()):
         app.include_router(router, dependencies=[Depends(require_token)])
 
-    app.add_middleware(BodySizeLimit, max_bytes=settings.max_request_bytes)
+    app.add_middleware(RequestBodyGuard, max_bytes=settings.max_request_bytes)
     if settings.cors_origins:  # closed unless origins are configured; outermost so refusals carry CORS headers
         from fastapi.middleware.cors import CORSMiddleware
 

@@ -1,13 +1,13 @@
 """``POST /api/compare``: fly one scenario with several controllers and compare them."""
-from __future__ import annotations
-
+# No ``from __future__ import annotations``: FastAPI must see the body models defined inside build_router.
 import logging
 from typing import Any
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Response
 from pydantic import BaseModel, ConfigDict, Field
 
 from server.routers.deps import ERRORS, NOT_AVAILABLE, AppState, RequestError, check_duration, get_state
+from server.routers.mapping import json_response
 from sim_core.controllers import ControllerSettings
 from sim_core.scenario import Scenario
 
@@ -15,7 +15,7 @@ log = logging.getLogger("quadsat.api")
 
 
 class CompareRequest(BaseModel):
-    """A scenario and the controllers to fly it with."""
+    """A scenario and the controllers to fly it with (the scenario's own controller is ignored)."""
 
     model_config = ConfigDict(extra="forbid")
     scenario: Scenario
@@ -38,9 +38,10 @@ def build_router() -> APIRouter:
         return router
 
     @router.post("/compare", response_model=ComparisonResult, summary="Compare controllers on one scenario")
-    def compare(request: CompareRequest, state: AppState = Depends(get_state)) -> Any:
+    def compare(request: CompareRequest, state: AppState = Depends(get_state)) -> Response:
         check_duration(request.scenario.duration_s, state.settings, "scenario.duration_s")
         with state.run_slots:
-            return compare_controllers(request.scenario, request.controllers)
+            result = compare_controllers(request.scenario, request.controllers)
+        return json_response(result)
 
     return router

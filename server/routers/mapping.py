@@ -1,15 +1,22 @@
 """``POST /api/mapping``: map a satellite maneuver onto the quadrotor lab (dynamic similarity)."""
-from __future__ import annotations
-
+# No ``from __future__ import annotations``: FastAPI must see the body models defined inside build_router.
+import json
 import logging
 from typing import Any
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Response
 
 from server.routers.deps import ERRORS, NOT_AVAILABLE, AppState, RequestError, get_state
 from server.schemas import json_safe
 
 log = logging.getLogger("quadsat.api")
+
+
+def json_response(result: Any) -> Response:
+    """Strict JSON of a result model (non-finite numbers become null)."""
+    data = result.model_dump() if hasattr(result, "model_dump") else result
+    return Response(json.dumps(json_safe(data), allow_nan=False, separators=(",", ":")),
+                    media_type="application/json")
 
 
 def build_router() -> APIRouter:
@@ -29,11 +36,11 @@ def build_router() -> APIRouter:
         return router
 
     @router.post("/mapping", response_model=MappingResult, summary="Map a satellite maneuver onto the lab")
-    def mapping(request: MappingRequest, state: AppState = Depends(get_state)) -> Any:
-        """Length and time scales, the scaled trajectory and the limits it meets — or which limit fails
-        and by how much."""
+    def mapping(request: MappingRequest, state: AppState = Depends(get_state)) -> Response:
+        """Length and time scales, the scaled lab trajectory and every limit it meets — or which limit
+        fails and by how much (``feasible`` false, ``reasons``)."""
         with state.run_slots:
             result = map_satellite(request)
-        return json_safe(result) if not hasattr(result, "model_dump") else result
+        return json_response(result)
 
     return router
