@@ -52,7 +52,7 @@ SATELLITE_TRACK_COLOR = (120, 60, 200)
 MAPPED_BACK_COLOR = (240, 130, 20)
 
 # Lab axes in LVLH coordinates by the default mapping (DESIGN §5): lab x = along-track (LVLH y),
-# lab y = cross-track (LVLH z), lab z = radial (LVLH x). Rows: lab axes; columns: LVLH axes.
+# lab y = cross-track (LVLH z), lab z = radial (LVLH x); ``lab vector = M @ LVLH vector``.
 LAB_FROM_LVLH = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 
 
@@ -110,24 +110,22 @@ def _disc_mesh(radius: float, segments: int = 24) -> tuple[np.ndarray, np.ndarra
 
 @dataclasses.dataclass
 class SatelliteTrack:
-    """What the satellite group draws for one run (LVLH coordinates, orbit units).
+    """What the satellite group draws for one run (LVLH coordinates, orbit metres).
 
     Attributes
     ----------
     time_s : ndarray (K,)
-        Orbit time of each sample (s).
+        Orbit time of each sample (s), ``lab time / λ_T``.
     position_m : ndarray (K, 3)
-        The satellite's own relative position in LVLH (x radial, y along-track, z cross-track), m.
+        The satellite's own relative position in LVLH (x radial, y along-track, z cross-track).
     attitude_wxyz : ndarray (4,)
         The held attitude, body -> LVLH, scalar first.
-    length_scale : float
-        λ_L, lab m per orbit m.
-    time_scale : float
-        λ_T, lab s per orbit s.
-    centre_m : ndarray (3,)
-        Lab hover centre that the LVLH origin maps to (m).
+    length_scale, time_scale : float
+        λ_L (lab m per orbit m), λ_T (lab s per orbit s).
     lab_from_lvlh : ndarray (3, 3)
-        Rows: lab axes in LVLH coordinates.
+        ``lab vector = M @ LVLH vector``: the satellite group is drawn in lab-aligned axes.
+    to_orbit : callable
+        Lab positions (…, 3) -> LVLH positions (…, 3) (the mapping's inverse).
     """
 
     time_s: np.ndarray
@@ -135,80 +133,49 @@ class SatelliteTrack:
     attitude_wxyz: np.ndarray
     length_scale: float
     time_scale: float
-    centre_m: np.ndarray
-    lab_from_lvlh: np.ndarray = dataclasses.field(default_factory=lambda: LAB_FROM_LVLH.copy())
+    lab_from_lvlh: np.ndarray
+    to_orbit: Any
 
     def lab_to_lvlh(self, lab_m: np.ndarray) -> np.ndarray:
         """Map lab positions (…, 3) back to LVLH orbit metres."""
-        return (np.asarray(lab_m) - self.centre_m) @ self.lab_from_lvlh / self.length_scale
+        return np.asarray(self.to_orbit(np.asarray(lab_m, dtype=float)))
 
 
 def satellite_track(result: Any) -> SatelliteTrack | None:
     """The satellite group's data for a run, or None when the run is not a satellite emulation.
 
-    Uses the satellite reference's own mapping (``reference.mapping()`` or ``reference.mapping``
-    with ``length_scale``, ``time_scale``, ``hover_centre_m``/``centre_m`` and, when present,
-    ``lab_from_lvlh``) and its attitude (``attitude_wxyz`` or ``quaternion``). The satellite's own
-    track is the reference mapped back to LVLH: the reference *is* the scaled satellite track.
+    Uses the ``satellite`` reference's own similarity map (``reference.similarity()``): the
+    satellite's track is its maneuver's kinematics at the orbit times of the run's rows, the
+    quadrotor's track maps back with the map's inverse.
     """
     scenario = getattr(result, "scenario", None)
     reference = getattr(scenario, "reference", None)
-    if getattr(reference, "type", None) != "satellite":
+    if getattr(reference, "type", None) != "satellite" or not hasattr(reference, "similarity"):
         return None
-    mapping = getattr(reference, "mapping", None)
-    if callable(mapping):
-        mapping = mapping()
-    if mapping is None:
-        return None
-
-    def pick(obj: Any, *names: str, default: Any = None) -> Any:
-        for name in names:
-            value = obj.get(name) if isinstance(obj, dict) else getattr(obj, name, None)
-            if value is not None:
-                return value
-        return default
-
-    length_scale = float(pick(mapping, "length_scale", "lambda_l", default=math.nan))
-    time_scale = float(pick(mapping, "time_scale", "lambda_t", default=math.nan))
-    if not (length_scale > 0 and time_scale > 0):
-        return None
-    centre = np.asarray(pick(mapping, "hover_centre_m", "hover_center_m", "centre_m", "center_m",
-                             default=(0.0, 0.0, 0.0)), dtype=float)
-    lab_from_lvlh = np.asarray(pick(mapping, "lab_from_lvlh", default=LAB_FROM_LVLH), dtype=float)
-    attitude = pick(mapping, "attitude_wxyz", "quaternion", default=None)
-    if attitude is None:
-        attitude = pick(reference, "attitude_wxyz", "quaternion", default=(1.0, 0.0, 0.0, 0.0))
-    attitude = np.asarray(attitude, dtype=float)
-    attitude = attitude / np.linalg.norm(attitude)
-    ref = np.asarray(result.reference)[:, 0:3]
-    track = SatelliteTrack(time_s=np.asarray(result.time_s) / time_scale, position_m=np.zeros_like(ref),
-                           attitude_wxyz=attitude, length_scale=length_scale, time_scale=time_scale,
-                           centre_m=centre, lab_from_lvlh=lab_from_lvlh)
-    track.position_m = track.lab_to_lvlh(ref)
-    return track
+    sm = reference.similarity()
+    sat = reference.satellite
+    t_orbit = np.asarray(sm.time_to_orbit(np.asarray(result.time_s, dtype=float)))
+    r, _, _ = sat.maneuver.kinematics(t_orbit, sat.mean_motion_rad_s, sat.maneuver_duration_s)
+    attitude = _quaternion_from_matrix(np.asarray(sat.rotation_body_to_lvlh(), dtype=float))
+    return SatelliteTrack(time_s=t_orbit, position_m=np.asarray(r, dtype=float), attitude_wxyz=attitude,
+                          length_scale=float(sm.length_scale), time_scale=float(sm.time_scale),
+                          lab_from_lvlh=np.asarray(sm.lab_from_lvlh, dtype=float), to_orbit=sm.position_to_orbit)
 
 
 def flight_volume(result: Any, positions: np.ndarray, reference: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper corners (m) of the flight volume to draw.
 
-    The satellite emulation's lab volume when the scenario names one (``reference.lab`` with
-    ``flight_volume_m`` and ``hover_centre_m``); otherwise the box around the reference and the
-    flown track, with a 0.5 m margin and the floor at z = 0 when the flight stays above it.
+    The satellite emulation's lab volume (``reference.lab.volume_min_m`` / ``volume_max_m``) when
+    the scenario has one; otherwise the box around the reference and the flown track, with a 0.5 m
+    margin and the floor at z = 0 when the flight stays above it.
     """
     reference_model = getattr(getattr(result, "scenario", None), "reference", None)
     lab = getattr(reference_model, "lab", None)
-    size = getattr(lab, "flight_volume_m", None)
-    if size is not None:
-        size = np.asarray(size, dtype=float)
-        centre = np.asarray(getattr(lab, "hover_centre_m", getattr(lab, "hover_center_m", (0.0, 0.0, size[2] / 2))),
-                            dtype=float)
-        lo = getattr(lab, "volume_min_m", None)
-        if lo is not None:
-            lo = np.asarray(lo, dtype=float)
-            return lo, lo + size
-        return centre - size / 2, centre + size / 2
+    lo, hi = getattr(lab, "volume_min_m", None), getattr(lab, "volume_max_m", None)
+    if lo is not None and hi is not None:
+        return np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
     pts = [positions] + ([reference] if reference is not None else [])
-    pts = np.concatenate([p[np.all(np.isfinite(p), axis=1)] for p in pts]) if pts else np.zeros((1, 3))
+    pts = np.concatenate([p[np.all(np.isfinite(p), axis=1)] for p in pts])
     if len(pts) == 0:
         pts = np.zeros((1, 3))
     lo, hi = pts.min(axis=0) - 0.5, pts.max(axis=0) + 0.5
@@ -216,6 +183,18 @@ def flight_volume(result: Any, positions: np.ndarray, reference: np.ndarray | No
         lo[2] = 0.0
     hi = np.maximum(hi, lo + 1.0)
     return lo, hi
+
+
+@dataclasses.dataclass
+class _RowsOf:
+    """A result's scenario with the times of the rows the view kept."""
+
+    result: Any
+    time_s: np.ndarray
+
+    @property
+    def scenario(self) -> Any:
+        return getattr(self.result, "scenario", None)
 
 
 @dataclasses.dataclass
@@ -416,11 +395,7 @@ class LiveView:
         name = label or (f"{run_id} · {scenario.name}" if getattr(scenario, "name", None) else run_id)
         track = self._make_track(run_id, name, time_s[idx], states[idx], None if reference is None else reference[idx],
                                  _arm_length(scenario), result)
-        track.satellite = satellite_track(result)
-        if track.satellite is not None:
-            keep = np.searchsorted(time_s, track.time_s).clip(0, len(time_s) - 1)
-            sat = track.satellite
-            sat.time_s, sat.position_m = sat.time_s[keep], sat.position_m[keep]
+        track.satellite = satellite_track(_RowsOf(result, track.time_s))
         with self._lock:
             self._add_track(track)
             if self._follow_newest or self._selected is None:
@@ -705,18 +680,19 @@ class LiveView:
         # Satellite group: LVLH frame of the target, drawn beside the lab (placed per run).
         h["sat_root"] = scene.add_frame("/satellite", show_axes=False, position=(0.0, 6.0, 1.5), visible=False)
         h["sat_lvlh"] = scene.add_frame("/satellite/lvlh", axes_length=0.6, axes_radius=0.015,
-                                        wxyz=_quaternion_from_matrix(LAB_FROM_LVLH.T))
+                                        wxyz=_quaternion_from_matrix(LAB_FROM_LVLH))
         h["sat_target"] = scene.add_icosphere("/satellite/lvlh/target", radius=0.06, color=(60, 60, 60))
         h["sat_track"] = scene.add_line_segments("/satellite/lvlh/track", _polyline_segments(np.zeros((1, 3))),
                                                  SATELLITE_TRACK_COLOR, thickness=2.5, thickness_units="screen")
         h["sat_mapped"] = scene.add_line_segments("/satellite/lvlh/mapped_back", _polyline_segments(np.zeros((1, 3))),
                                                   MAPPED_BACK_COLOR, thickness=2.0, thickness_units="screen")
+        h["sat_quad"] = scene.add_icosphere("/satellite/lvlh/quadrotor_mapped_back", radius=0.05, color=MAPPED_BACK_COLOR)
         h["sat_body"] = scene.add_frame("/satellite/lvlh/body", axes_length=0.3, axes_radius=0.012)
         h["sat_box"] = scene.add_box("/satellite/lvlh/body/bus", color=(200, 170, 60), dimensions=(0.2, 0.2, 0.3))
         for side in (-1, 1):
             scene.add_box(f"/satellite/lvlh/body/panel{'+' if side > 0 else '-'}", color=(40, 60, 140),
                           dimensions=(0.02, 0.45, 0.2), position=(0.0, side * 0.33, 0.0))
-        h["sat_label"] = scene.add_label("/satellite/label", "satellite in LVLH (target at origin)",
+        h["sat_label"] = scene.add_label("/satellite/label", "satellite in LVLH around the target (× λ_L)",
                                          position=(0.0, 0.0, 1.2), anchor="bottom-center")
         h["lab_label"] = scene.add_label("/lab/label", "lab flight volume", position=(0.0, 0.0, 3.1),
                                          anchor="bottom-center")
@@ -854,14 +830,32 @@ class LiveView:
         h["sat_root"].visible = visible
         if not visible:
             return
-        # Beside the lab (+y side), the target at the same height as the hover centre.
+        # Beside the lab on its +x side, at the height of the lab's centre, drawn at the lab's scale
+        # (orbit metres × λ_L) in lab-aligned axes, so the two groups can be compared by eye.
         scale = sat.length_scale
-        extent = np.ptp(sat.position_m * scale, axis=0).max() if len(sat.position_m) else 1.0
-        h["sat_root"].position = ((lo[0] + hi[0]) / 2, hi[1] + 0.75 * max(extent, 1.0) + 1.0, float(sat.centre_m[2]))
+        m = sat.lab_from_lvlh
+        world = np.vstack([sat.position_m * scale @ m.T, np.zeros((1, 3))])
+        box_lo, box_hi = world.min(axis=0), world.max(axis=0)
+        half_length = 0.5 * (box_hi[0] - box_lo[0])
+        centre = (lo + hi) / 2
+        gap = 0.25 * float(size[0]) + 0.5
+        target = np.array([hi[0] + gap + half_length, centre[1], centre[2]])
+        origin = target - (box_lo + box_hi) / 2
+        h["sat_root"].position = origin
+        # Frame both groups: look at the middle from the lab's -y side, a little above.
+        both_lo = np.minimum(lo, origin + box_lo)
+        both_hi = np.maximum(hi, origin + box_hi)
+        middle = (both_lo + both_hi) / 2
+        reach = float(np.linalg.norm(both_hi - both_lo))
+        self._server.initial_camera.look_at = middle
+        self._server.initial_camera.position = middle + reach * np.array([0.15, -1.05, 0.45])
         h["sat_track"].points = _polyline_segments(sat.position_m * scale)
         h["sat_mapped"].points = _polyline_segments(sat.lab_to_lvlh(track.position_m) * scale)
+        h["sat_lvlh"].wxyz = _quaternion_from_matrix(m)
         h["sat_body"].wxyz = sat.attitude_wxyz
-        h["sat_label"].position = (0.0, 0.0, 0.6 * max(extent, 1.0) + 0.3)
+        icon = 0.1 * float(np.max(size))
+        h["sat_body"].scale = icon / 0.3 * 1.0
+        h["sat_label"].position = ((box_lo + box_hi) / 2 * np.array([1.0, 1.0, 0.0])) + np.array([0.0, 0.0, box_hi[2] + 0.3])
 
     def _render_satellite(self, track: _Track, frame: _Frame) -> None:
         sat = track.satellite
@@ -869,3 +863,4 @@ class LiveView:
         j = min(i + 1, len(sat.position_m) - 1)
         lvlh = (1 - f) * sat.position_m[i] + f * sat.position_m[j]
         self._handles["sat_body"].position = lvlh * sat.length_scale
+        self._handles["sat_quad"].position = sat.lab_to_lvlh(frame.position[None])[0] * sat.length_scale

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from server.live_view import SPEED_MAX, SPEED_MIN, LiveView
+from sim_core import quaternion
 from sim_core.scenario import load_scenario
 from sim_core.simulate import simulate
 
@@ -198,3 +199,37 @@ def test_playback_thread_plays_while_runs_are_published_from_other_threads(run):
         assert view.frames_rendered > 5
     finally:
         view.stop()
+
+
+def test_satellite_group_holds_the_attitude_and_follows_the_lvlh_track(view):
+    from sim_core.satellite.emulation import emulation_scenario
+
+    scenario = emulation_scenario({"satellite": {"preset": "cubesat_3u", "duration_s": 1500.0,
+                                                 "attitude": {"yaw_deg": 30.0}}, "vehicle": "os4"}, controller="pd")
+    result = simulate(scenario, record_every=20)
+    view.publish("sat", result)
+    view.set_speed(10.0)
+    sm = scenario.reference.similarity()
+    sat = scenario.reference.satellite
+    body = view.satellite_handle
+    view.advance(0.0)
+    assert view._handles["sat_root"].visible
+    for _ in range(6):
+        view.advance(0.5)
+        t_orbit = view.playback_time_s / sm.time_scale
+        r, _, _ = sat.maneuver.kinematics(np.array([t_orbit]), sat.mean_motion_rad_s, sat.maneuver_duration_s)
+        # The satellite body sits on its own LVLH track (drawn × λ_L) ...
+        np.testing.assert_allclose(body.position, r[0] * sm.length_scale, atol=2e-3 * np.abs(r).max() * sm.length_scale)
+        # ... holding the attitude of the spec (body -> LVLH), whatever the time.
+        held = sat.rotation_body_to_lvlh()
+        np.testing.assert_allclose(quaternion.to_rotation_matrix(body.wxyz), held, atol=1e-9)
+        # The quadrotor's mapped-back marker is the flown lab position mapped to LVLH.
+        mapped = sm.position_to_orbit(view.quad_handle.position) * sm.length_scale
+        np.testing.assert_allclose(view._handles["sat_quad"].position, mapped, atol=1e-9)
+    assert view.playback_time_s == pytest.approx(0.5 * scenario.duration_s)  # 6 × 0.5 s × 10
+
+
+def test_a_plain_run_hides_the_satellite_group(view, run):
+    view.publish("plain", run)
+    view.advance(0.1)
+    assert not view._handles["sat_root"].visible
