@@ -11,6 +11,7 @@ import sys
 
 COMMAND_MODULES = [
     "server.commands.simulate",
+    "server.commands.reproduce",
     "server.commands.serve",
     "server.commands.batch",
     "server.commands.map",

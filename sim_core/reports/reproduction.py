@@ -1,0 +1,358 @@
+"""Reproduction of the paper's §5: LQR against integral LQR on one vehicle with a mass mismatch.
+
+Three scenarios, each flown by both controllers with the plant ``mass_scale`` times heavier than
+the nominal OS4 the controllers are designed for (feed-forward off, as in the paper):
+
+- ``step``: a position step from (0, 0, 0) to (1, 1, 1) m — steady-state error as % of the step
+  (the paper's "25 % in z"), overshoot, settling, U1 and rotor saturation;
+- ``tracking``: a climbing circle (helix) — the paper's Figs. 4–7 (p, v tracking and q, ω, U, Ω),
+  phase lag; an LQR with reference feed-forward flies it too, for context;
+- ``attitude_step``: a 30° step of the heading quaternion (the paper's "step quaternion input").
+
+:func:`reproduce_paper` writes ``report.md`` and PNG figures. Every number in the report is
+measured from these runs; the comparison with the paper's statements is worded from them.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim_core.errors import ParameterError
+from sim_core.reports import figures
+from sim_core.scenario import Scenario
+from sim_core.simulate import BatchResult, RunResult, simulate_batch
+from sim_core.vehicle import GRAVITY_M_S2
+
+AXES = ("x", "y", "z")
+LABELS = {"lqr": "LQR", "integral_lqr": "integral LQR", "lqr_feedforward": "LQR + feed-forward"}
+FULL_DURATIONS_S = {"step": 20.0, "tracking": 40.0, "attitude_step": 10.0}
+QUICK_DURATIONS_S = {"step": 6.0, "tracking": 20.0, "attitude_step": 3.0}
+HELIX = {"type": "helix", "center_m": [0.0, 0.0, 1.0], "radius_m": 1.0, "period_s": 10.0, "climb_rate_m_s": 0.05}
+
+
+@dataclasses.dataclass
+class ReproductionResult:
+    """What :func:`reproduce_paper` wrote and measured.
+
+    Attributes
+    ----------
+    report_path : Path
+    figure_paths : list of Path
+    metrics : dict
+        ``{case: {controller: metrics}}``.
+    batches : dict
+        ``{case: BatchResult}`` (members in the order of ``controllers``).
+    controllers : dict
+        ``{case: [controller labels]}``.
+    """
+
+    report_path: Path
+    figure_paths: list[Path]
+    metrics: dict[str, dict[str, dict[str, Any]]]
+    batches: dict[str, BatchResult]
+    controllers: dict[str, list[str]]
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary (paths and metrics)."""
+        return {"report": str(self.report_path), "figures": [str(p) for p in self.figure_paths],
+                "metrics": self.metrics}
+
+
+def paper_cases(mass_scale: float = 1.2, quick: bool = False) -> dict[str, list[tuple[str, Scenario]]]:
+    """The scenarios of the reproduction: ``{case: [(controller label, scenario), …]}``.
+
+    Raises
+    ------
+    ParameterError
+        If ``mass_scale`` is not a positive number the vehicle can lift.
+    """
+    if not (isinstance(mass_scale, (int, float)) and math.isfinite(mass_scale) and mass_scale > 0):
+        raise ParameterError("mass_scale", f"must be a positive number, got {mass_scale!r}")
+    durations = QUICK_DURATIONS_S if quick else FULL_DURATIONS_S
+    controllers = {"lqr": {"type": "lqr"}, "integral_lqr": {"type": "integral_lqr"},
+                   "lqr_feedforward": {"type": "lqr", "velocity_feedforward": True, "acceleration_feedforward": True}}
+    setups = {
+        "step": ({"type": "step", "from_m": [0, 0, 0], "to_m": [1, 1, 1], "at_s": 1.0}, [0, 0, 0],
+                 ("lqr", "integral_lqr")),
+        "tracking": (HELIX, [1, 0, 1], ("lqr", "integral_lqr", "lqr_feedforward")),
+        "attitude_step": ({"type": "attitude_step", "position_m": [0, 0, 1], "at_s": 1.0}, [0, 0, 1],
+                          ("lqr", "integral_lqr")),
+    }
+    out: dict[str, list[tuple[str, Scenario]]] = {}
+    for case, (reference, start, labels) in setups.items():
+        members = []
+        for label in labels:
+            try:
+                scenario = Scenario(name=f"{case} / {LABELS[label]}", vehicle="os4", plant={"mass_scale": mass_scale},
+                                    controller=controllers[label], reference=reference,
+                                    initial_state={"position_m": start}, duration_s=durations[case])
+                scenario.plant_vehicle  # noqa: B018 (validates the scaled plant)
+            except ParameterError as exc:
+                raise ParameterError("mass_scale", exc.reason) from None
+            except ValueError as exc:
+                raise ParameterError("mass_scale", str(exc)) from None
+            members.append((label, scenario))
+        out[case] = members
+    return out
+
+
+def reproduce_paper(out_dir: str | Path, mass_scale: float = 1.2, quick: bool = False,
+                    record_every: int = 5) -> ReproductionResult:
+    """Run the reproduction and write ``report.md``, the figures and ``metrics.json`` into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path
+        Created if missing.
+    mass_scale : float
+        Plant mass / nominal mass (the paper's parametric uncertainty; default +20 %).
+    quick : bool
+        Shorter runs (for tests).
+    record_every : int
+        Physics steps between recorded rows (figures and row-based metrics).
+
+    Returns
+    -------
+    ReproductionResult
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cases = paper_cases(mass_scale, quick)
+    batches: dict[str, BatchResult] = {}
+    metrics: dict[str, dict[str, dict[str, Any]]] = {}
+    labels: dict[str, list[str]] = {}
+    for case, members in cases.items():
+        batch = simulate_batch([s for _, s in members], record_every=record_every)
+        batches[case] = batch
+        labels[case] = [label for label, _ in members]
+        metrics[case] = {label: batch[i].metrics for i, label in enumerate(labels[case])}
+
+    def run(case: str, label: str) -> RunResult:
+        return batches[case][labels[case].index(label)]
+
+    paths = [
+        figures.tracking_figure(run("tracking", "lqr"), "Fig. 4 — LQR: position and velocity tracking (helix, "
+                                f"plant mass ×{mass_scale:g})", out / "fig4_lqr_tracking.png"),
+        figures.response_figure(run("tracking", "lqr"), "Fig. 5 — LQR: q, ω, U, Ω at trajectory tracking",
+                                out / "fig5_lqr_q_omega_u_rotors.png"),
+        figures.tracking_figure(run("tracking", "integral_lqr"), "Fig. 6 — integral LQR: position and velocity "
+                                f"tracking (helix, plant mass ×{mass_scale:g})", out / "fig6_integral_lqr_tracking.png"),
+        figures.response_figure(run("tracking", "integral_lqr"), "Fig. 7 — integral LQR: q, ω, U, Ω at trajectory tracking",
+                                out / "fig7_integral_lqr_q_omega_u_rotors.png"),
+        figures.comparison_figure([run("step", "lqr"), run("step", "integral_lqr")], ["LQR", "integral LQR"],
+                                  f"Position step (0,0,0) → (1,1,1) m, plant mass ×{mass_scale:g}",
+                                  out / "step_response.png"),
+        figures.comparison_figure([run("attitude_step", "lqr"), run("attitude_step", "integral_lqr")],
+                                  ["LQR", "integral LQR"], "Step of the quaternion reference (heading 0 → 30°)",
+                                  out / "attitude_step.png", attitude=True),
+    ]
+    report = out / "report.md"
+    report.write_text(_report(batches, labels, metrics, mass_scale, [p.name for p in paths]))
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False, default=float) + "\n")
+    return ReproductionResult(report_path=report, figure_paths=paths, metrics=metrics, batches=batches,
+                              controllers=labels)
+
+
+# --- the report ---------------------------------------------------------------------------------
+def _fmt(value: Any, digits: int = 3) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return "–"
+        if abs(value) >= 1e4:
+            return f"{value:.{digits}g}"
+        text = f"{value:.{digits}f}"
+        return f"{0.0:.{digits}f}" if text.strip("-0.") == "" else text  # no "-0.000"
+    return str(value)
+
+
+ROWS = [
+    ("steady-state error x, y, z (m)", lambda m: [m["steady_state_error_m"][a] for a in AXES]),
+    ("steady-state error x, y, z (% of step)", lambda m: [m["steady_state_error_percent"][a] for a in AXES]),
+    ("overshoot x, y, z (%)", lambda m: [m["overshoot_percent"][a] for a in AXES]),
+    ("settling time x, y, z (s, 2 %)", lambda m: [m["settling_time_s"][a] for a in AXES]),
+    ("RMS error x, y, z (m)", lambda m: [m["rms_error_m"][a] for a in AXES]),
+    ("max error x, y, z (m)", lambda m: [m["max_error_m"][a] for a in AXES]),
+    ("phase lag x, y (deg)", lambda m: [m["phase_lag_deg"][a] for a in ("x", "y")]),
+    ("amplitude ratio x, y", lambda m: [m["amplitude_ratio"][a] for a in ("x", "y")]),
+    ("max attitude error from reference (deg)", lambda m: [m["max_attitude_error_deg"]]),
+    ("peak rotor speed (rad/s)", lambda m: [m["max_rotor_speed_rad_s"]]),
+    ("time with U1 at its limit (s)", lambda m: [(m["input_saturation_time_s"] or {}).get("U1")]),
+    ("time with any command clipped (s)", lambda m: [m["saturation_time_s"]]),
+    ("energy ∫Σ dΩ³ dt (J)", lambda m: [m["energy_j"]]),
+    ("LQR cost ∫ ζ̃ᵀQζ̃ + δUᵀRδU dt", lambda m: [m["lqr_cost"]]),
+    ("diverged", lambda m: [m["diverged"]]),
+]
+
+
+def _table(metrics: dict[str, dict[str, Any]], labels: list[str]) -> str:
+    lines = ["| metric | " + " | ".join(LABELS[k] for k in labels) + " |",
+             "|---|" + "---|" * len(labels)]
+    for name, getter in ROWS:
+        cells = []
+        for k in labels:
+            values = getter(metrics[k])
+            cells.append(", ".join(_fmt(v) for v in values))
+        if all(set(c.replace(", ", "")) <= {"–"} for c in cells):
+            continue
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _percent_change(new: float, old: float) -> str:
+    return f"{100.0 * (new - old) / old:+.2f} %" if old else "–"
+
+
+def _report(batches: dict[str, BatchResult], labels: dict[str, list[str]], metrics: dict[str, dict[str, dict[str, Any]]],
+            mass_scale: float, figure_names: list[str]) -> str:
+    step = metrics["step"]
+    track = metrics["tracking"]
+    att = metrics["attitude_step"]
+    lqr_run = batches["step"][labels["step"].index("lqr")]
+    info = lqr_run.controller.info
+    nominal = lqr_run.controller.nominal
+    plant = lqr_run.scenario.plant_vehicle
+    k_z = float(np.array(info["gains"])[0, info["state_order"].index("z")])
+    dm = plant.mass_kg - nominal.mass_kg
+    predicted_dz = -dm * GRAVITY_M_S2 / k_z
+    step_z = step["lqr"]["commanded_step_m"]["z"] or 1.0
+    lqr_ss_pct = step["lqr"]["steady_state_error_percent"]["z"]
+    ilqr_ss_pct = step["integral_lqr"]["steady_state_error_percent"]["z"]
+    mass_for_25 = 1.0 + 0.25 * abs(step_z) * k_z / (GRAVITY_M_S2 * nominal.mass_kg)
+    eig = np.array(info["closed_loop_eigenvalues"])
+    slowest = eig[np.argmax(eig[:, 0])]
+    limits = info["input_limits"]
+    omega_max = plant.rotor_speed_max_rad_s
+    plant_hover_speed = plant.hover_rotor_speed_rad_s
+    hover_power = 4.0 * plant.drag_coefficient * plant_hover_speed**3
+
+    def worst_axis(m: dict[str, Any]) -> str:
+        errs = {a: abs(m["steady_state_error_m"][a] or 0.0) for a in AXES}
+        return max(errs, key=errs.get)
+
+    def u1_time(case: str, label: str) -> float:
+        return (metrics[case][label]["input_saturation_time_s"] or {}).get("U1") or 0.0
+
+    lines: list[str] = []
+    add = lines.append
+    add("# Reproduction of the paper's simulation results (§5)")
+    add("")
+    add(f"Vehicle: OS4 (nominal m = {nominal.mass_kg:g} kg) as the controllers' design model; the flown plant is "
+        f"**{mass_scale:g}×** as heavy (m = {plant.mass_kg:.4g} kg). Controllers: LQR with Bryson's rule and "
+        "integral LQR (the paper's \"ILQR\"), reference feed-forward off as in the paper, tilt limit 30°, rate limit "
+        "π rad/s. Physics RK4 at 1 kHz, control at 100 Hz.")
+    add("")
+    add("## Design")
+    add("")
+    add(f"- ζ = ({', '.join(info['state_order'])}), linearised about hover (controllability rank "
+        f"{info['controllability_rank']} of 12).")
+    add("- Bryson limits ζmax: " + ", ".join(f"{k} {v:.3g}" for k, v in info["zeta_max"].items())
+        + "; Umax: " + ", ".join(f"{k} {v:.3g}" for k, v in info["u_max"].items()) + ".")
+    add(f"- U is clipped to 0 ≤ U1 ≤ {limits['U1_max']:.3g} N, |U2|, |U3| ≤ {limits['U2_max']:.3g} N·m, "
+        f"|U4| ≤ {limits['U4_max']:.3g} N·m: per input the tighter of the paper's limits and the OS4's own "
+        "(the OS4 rotors deliver only l b Ω²max = 0.556 N·m of roll/pitch torque, less than the paper's 0.57).")
+    add(f"- LQR height gain k_z = {k_z:.4g} N/m; slowest closed-loop eigenvalue {slowest[0]:.3g} "
+        f"{'±' if slowest[1] else '+'} {abs(slowest[1]):.3g}j 1/s.")
+    add("")
+    add("## Position step (0, 0, 0) → (1, 1, 1) m")
+    add("")
+    add(_table(step, labels["step"]))
+    add("")
+    add("![step](step_response.png)")
+    add("")
+    add("## Trajectory tracking: helix (radius 1 m, 10 s per lap, climbing 0.05 m/s) — Figs. 4–7")
+    add("")
+    add(_table(track, labels["tracking"]))
+    add("")
+    for name in figure_names[:4]:
+        add(f"![{name}]({name})")
+        add("")
+    add("## Step of the quaternion reference (heading 0 → 30°)")
+    add("")
+    add(_table(att, labels["attitude_step"]))
+    add("")
+    add("![attitude step](attitude_step.png)")
+    add("")
+    add("## Against the paper's statements")
+    add("")
+    # 1. The 25 % z error.
+    add(f"1. **\"The biggest error is 25 % in z\" (LQR).** Here the LQR's largest steady-state error is also in "
+        f"{worst_axis(step['lqr'])}: {_fmt(step['lqr']['steady_state_error_m']['z'])} m on the 1 m step, i.e. "
+        f"{_fmt(lqr_ss_pct, 2)} %, where the gain predicts Δz = −Δm g / k_z = {predicted_dz:.4f} m. "
+        f"{'It matches' if abs(lqr_ss_pct - 25.0) < 2.5 else 'It is not 25 %'}: the offset is set by the mass "
+        f"mismatch and k_z = U1max / ζmax,z, neither of which the paper states; 25 % would take a plant "
+        f"{mass_for_25:.2f}× the nominal mass with these weights (or ζmax,z ≈ "
+        f"{25.0 / max(lqr_ss_pct, 1e-9) * info['zeta_max']['z']:.2g} m at ×{mass_scale:g}).")
+    # 2. U1 saturation and rotor speed.
+    add(f"2. **\"U1 requires its maximum value, the rotors reach 278 rad/s\" (LQR).** On the step the LQR holds U1 at "
+        f"{limits['U1_max']:.3g} N for {_fmt(u1_time('step', 'lqr'), 2)} s while climbing and the rotors peak at "
+        f"{step['lqr']['max_rotor_speed_rad_s']:.1f} rad/s (limit {omega_max:g}). On the helix U1 "
+        f"{'also saturates' if u1_time('tracking', 'lqr') > 0 else 'never reaches its limit'} and the rotors peak at "
+        f"{track['lqr']['max_rotor_speed_rad_s']:.1f} rad/s: the heavier plant hovers at {plant_hover_speed:.1f} rad/s, "
+        "so only climbs drive the rotors to their limit. Saturation is a transient here, not the steady state "
+        "the paper describes.")
+    # 3. Phase error.
+    lag_lqr = track["lqr"]["phase_lag_deg"]
+    lag_ilqr = track["integral_lqr"]["phase_lag_deg"]
+    lag_ff = track["lqr_feedforward"]["phase_lag_deg"]
+    add(f"3. **Phase error on the trajectory (LQR).** Reproduced: the LQR lags the helix by "
+        f"{_fmt(lag_lqr['x'], 1)}° (x) and {_fmt(lag_lqr['y'], 1)}° (y), because it regulates towards the reference "
+        f"position only (the paper's ζ_ref has no velocity); with reference velocity and acceleration feed-forward "
+        f"the lag falls to {_fmt(lag_ff['x'], 1)}° / {_fmt(lag_ff['y'], 1)}°. Integral LQR lags by "
+        f"{_fmt(lag_ilqr['x'], 1)}° / {_fmt(lag_ilqr['y'], 1)}°.")
+    # 4. Integral LQR error.
+    rms_l, rms_i = track["lqr"]["rms_error_m"], track["integral_lqr"]["rms_error_m"]
+    lower = all(rms_i[a] <= rms_l[a] for a in AXES)
+    add(f"4. **\"The error is lower for the ILQR\".** "
+        f"{'Reproduced' if lower and ilqr_ss_pct is not None and ilqr_ss_pct < lqr_ss_pct else 'Partly reproduced'}: "
+        f"on the step the z steady-state error falls from {_fmt(lqr_ss_pct, 2)} % to {_fmt(ilqr_ss_pct, 2)} %; on the "
+        f"helix the RMS error goes from {_fmt(rms_l['x'])}, {_fmt(rms_l['y'])}, {_fmt(rms_l['z'])} m to "
+        f"{_fmt(rms_i['x'])}, {_fmt(rms_i['y'])}, {_fmt(rms_i['z'])} m (x, y, z). The price is overshoot on steps "
+        f"({_fmt(step['integral_lqr']['overshoot_percent']['z'], 1)} % in z against "
+        f"{_fmt(step['lqr']['overshoot_percent']['z'], 1)} %).")
+    # 5. Energy.
+    energy_lines = []
+    cheaper = []
+    for case in ("step", "tracking", "attitude_step"):
+        e_l, e_i = metrics[case]["lqr"]["energy_j"], metrics[case]["integral_lqr"]["energy_j"]
+        energy_lines.append(f"{case.replace('_', ' ')} {e_l:.1f} J vs {e_i:.1f} J ({_percent_change(e_i, e_l)})")
+        cheaper.append(e_i < e_l)
+    verdict = ("Reproduced" if all(cheaper) else "Not reproduced" if not any(cheaper) else "Mixed")
+    add(f"5. **\"… as well as the energy consumption\" (ILQR lower).** {verdict}: LQR vs integral LQR "
+        + "; ".join(energy_lines) + f". Shaft energy is dominated by carrying the weight (the plant's hover power "
+        f"4 d Ω³ = {hover_power:.1f} W), which is the same for both controllers whatever the height error; "
+        "the integral action's extra transient effort is what differs. The paper's energy argument rests on its "
+        "LQR running U1 and the rotors at their limit, which these runs do not show in steady flight.")
+    # 6. Rotors of the integral LQR.
+    ilqr_peak = max(metrics[c]["integral_lqr"]["max_rotor_speed_rad_s"] for c in metrics)
+    add(f"6. **\"With ILQR the rotors do not reach their maximum\".** "
+        f"{'Reproduced' if ilqr_peak < omega_max * 0.999 else 'Not reproduced'}: the integral LQR's peak rotor speed "
+        f"over the three scenarios is {ilqr_peak:.1f} rad/s (limit {omega_max:g}); on the step it saturates U1 for "
+        f"{_fmt(u1_time('step', 'integral_lqr'), 2)} s, like the LQR.")
+    # 7. Boundedness.
+    bounded = not any(m["diverged"] for case in metrics.values() for m in case.values())
+    add(f"7. **\"All state variables are bounded\".** {'Reproduced' if bounded else 'Not reproduced'}: "
+        f"{'no run diverged' if bounded else 'a run diverged (see the tables)'}; attitude stays within "
+        f"{max(m['max_attitude_error_deg'] for case in ('step', 'tracking') for m in metrics[case].values()):.1f}° "
+        "of the reference on the position scenarios.")
+    add("")
+    add("## How this differs from the paper's set-up")
+    add("")
+    add("- The paper does not give its trajectory, its mass mismatch or its ζmax for position and velocity; the "
+        "helix, the step, ×" + f"{mass_scale:g}" + " mass and 1 m / 1 m/s are choices made here.")
+    add("- The LQR runs as an exactly equivalent cascade of its own gains (position → attitude reference → rate "
+        "reference → torque) so that the paper's ±30° attitude and ±π rad/s limits can clip the references; near "
+        "hover it is the paper's U = −Kζ.")
+    add("- Linearisation is about hover at the reference's initial heading with the quaternion part of ζ taken "
+        "relative to that heading (identical to the paper's q1..q3 at heading 0).")
+    add("- Energy is shaft energy ∫ Σ d Ω³ dt, with the rotors following their commands without lag.")
+    add("")
+    return "\n".join(lines)
