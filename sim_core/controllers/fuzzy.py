@@ -1,0 +1,233 @@
+"""Fuzzy attitude control (paper §4, DESIGN §3) under a selectable position loop.
+
+Structure
+---------
+- **position loop** (selectable, ``outer_loop``): the thrust ``U1`` and the attitude reference
+  ``q_des`` come from the shared compiled position loop of :mod:`sim_core.controllers.lqr`
+  (:func:`~sim_core.controllers.lqr.position_loop`), with either
+
+  - ``"lqr"``: the position and velocity gains of the Bryson LQR design (exactly the outer loop
+    the LQR controller runs, same ``zeta_max``/``u_max`` overrides), or
+  - ``"pd"``: diagonal PD gains ``position_kp_1_s2``, ``position_kd_1_s`` (the cascaded-PD outer
+    loop of :mod:`sim_core.controllers.common`: ``m (a_ref + kp e_p + kd e_v + g e3)``, tilt
+    limited, attitude from the force direction).
+
+- **fuzzy attitude loop**, per body axis ``i`` (roll, pitch, yaw):
+
+  - attitude error ``e_i = -2 [q_des* ⊗ q]_i`` (rad; the rotation that takes the vehicle to the
+    reference, about body axis i, to first order);
+  - its rate ``ė_i = ω_des,i - ω_i`` (rad/s), where ``ω_des`` is the body rate of the attitude
+    reference (finite difference of ``q_des`` over one control period, clipped to
+    ``body_rate_max_rad_s``; ``rate_feedforward: false`` uses ``ω_des = 0``);
+  - normalised inputs ``k_e,i e_i`` and ``k_ė,i ė_i`` (the normalising gains
+    ``error_gain_1_rad``, ``rate_gain_s_rad``; beyond ±1 the extreme sets saturate);
+  - torque ``U_{1+i} = output_gain_i × U_max,i × S(k_e,i e_i, k_ė,i ė_i)`` where ``S`` is the
+    49-rule Mamdani surface of :mod:`sim_core.controllers.fuzzy_surface` (|S| ≤ 1), compiled
+    once to a ``surface_grid_size``² table and interpolated bilinearly, and ``U_max,i`` the
+    axis limit (:func:`~sim_core.controllers.bryson.effective_input_limits`).
+
+Near zero the surface has slope ≈ 1 (1.39 inside the central cell, exactly 1 between the set
+peaks along each axis), so the loop behaves like a PD law with ``Kp ≈ output_gain U_max k_e / I``
+and ``Kd ≈ output_gain U_max k_ė / I`` that saturates smoothly at the axis limit.
+
+Memory: the previous attitude reference ``q_des`` (4) and a flag saying it is set (1).
+"""
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any, Literal
+
+import numba
+import numpy as np
+from pydantic import Field, field_validator
+
+from sim_core.controllers.base import Controller, clip_inputs
+from sim_core.controllers.bryson import effective_input_limits
+from sim_core.controllers.common import attitude_error
+from sim_core.controllers.fuzzy_surface import DEFAULT_GRID_SIZE, RULE_TABLE, SET_NAMES, bilinear, fuzzy_surface
+from sim_core.controllers.lqr import (OUTER_ACCELERATION_FF, OUTER_LOOP_SIZE, OUTER_POSITION_GAIN, OUTER_TILT_MAX,
+                                      OUTER_VELOCITY_FF, OUTER_VELOCITY_GAIN, PositionControllerSettings,
+                                      cascade_gains, design_lqr, initial_reference_yaw, position_loop,
+                                      position_loop_parameters)
+from sim_core.vehicle import VehicleParameters
+
+if TYPE_CHECKING:
+    from sim_core.scenario import Scenario
+
+KIND = 4
+Vector3 = tuple[float, float, float]
+
+# --- parameter layout -----------------------------------------------------------------------------
+P_OUTER = 0                              # OUTER_LOOP_SIZE: position loop block (lqr.position_loop)
+P_LIMITS = P_OUTER + OUTER_LOOP_SIZE     # 5: [U1min, U1max, U2max, U3max, U4max]
+P_ERROR_GAIN = P_LIMITS + 5              # 3: k_e (1/rad)
+P_RATE_GAIN = P_ERROR_GAIN + 3           # 3: k_ė (s/rad)
+P_OUTPUT_GAIN = P_RATE_GAIN + 3          # 3: fraction of the axis limit at |S| = 1
+P_RATE_MAX = P_OUTPUT_GAIN + 3           # body-rate limit of ω_des (rad/s)
+P_RATE_FF = P_RATE_MAX + 1               # 1.0: ω_des from the attitude reference's motion
+P_GRID_SIZE = P_RATE_FF + 1              # G
+P_TABLE = P_GRID_SIZE + 1                # G*G: surface, row-major, error index first
+MEMORY_SIZE = 5                          # previous q_des (4), set flag (1)
+
+
+class FuzzySettings(PositionControllerSettings):
+    """Fuzzy attitude controller: 7 sets per input, 49 Mamdani rules, centroid, lookup surface."""
+
+    type: Literal["fuzzy"] = "fuzzy"
+    outer_loop: Literal["lqr", "pd"] = Field(
+        "lqr", description="Position loop giving thrust and attitude reference: the Bryson LQR's or a PD.")
+    position_kp_1_s2: Vector3 = Field((2.25, 2.25, 4.0), description="PD outer loop: position stiffness (1/s²).")
+    position_kd_1_s: Vector3 = Field((2.7, 2.7, 4.0), description="PD outer loop: position damping (1/s).")
+    error_gain_1_rad: Vector3 = Field(
+        (3.0, 3.0, 3.0),
+        description="Normalising gain of the attitude error per axis (1/rad): full scale at 1/gain (19.1° by default).")
+    rate_gain_s_rad: Vector3 = Field(
+        (0.4, 0.4, 1.0),
+        description="Normalising gain of the attitude-error rate per axis (s/rad): full scale at 1/gain.")
+    output_gain: Vector3 = Field((1.0, 1.0, 1.0), description="Torque at full output, as a fraction of the axis limit (0, 1].")
+    velocity_feedforward: bool = Field(True, description="Regulate v - v_ref instead of v (the LQR's default is off).")
+    acceleration_feedforward: bool = Field(True, description="Add the reference acceleration (the LQR's default is off).")
+    rate_feedforward: bool = Field(True, description="Use the attitude reference's own rate in the error rate.")
+    surface_grid_size: int = Field(DEFAULT_GRID_SIZE, ge=7, le=401,
+                                   description="Breakpoints per input of the lookup surface; (G-1) divisible by 6 "
+                                               "puts the set peaks on breakpoints (most accurate).")
+
+    @field_validator("error_gain_1_rad", "rate_gain_s_rad", "position_kp_1_s2", "position_kd_1_s")
+    @classmethod
+    def _positive(cls, v, info):
+        if any(not math.isfinite(g) or g < 0 for g in v):
+            raise ValueError(f"{info.field_name}: gains must be finite and non-negative")
+        return v
+
+    @field_validator("output_gain")
+    @classmethod
+    def _fraction(cls, v):
+        if any(not math.isfinite(g) or g <= 0 or g > 1 for g in v):
+            raise ValueError("output_gain: each entry must be in (0, 1] (a fraction of the axis torque limit)")
+        return v
+
+    def outer_loop_block(self, nominal: VehicleParameters, scenario: Scenario | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """The position-loop parameter block and its design facts."""
+        if self.outer_loop == "lqr":
+            design = design_lqr(nominal, self, initial_reference_yaw(scenario))
+            cascade = cascade_gains(design)
+            block = position_loop_parameters(design, self, cascade)
+            facts = {"position_gain_1_s2": cascade.position_gain_1_s2.tolist(),
+                     "velocity_gain_1_s": cascade.velocity_gain_1_s.tolist(),
+                     "lqr_closed_loop_eigenvalues": [[float(e.real), float(e.imag)] for e in design.closed_loop_eigenvalues]}
+            return block, facts
+        block = np.zeros(OUTER_LOOP_SIZE)
+        kp = np.diag(self.position_kp_1_s2)
+        kd = np.diag(self.position_kd_1_s)
+        block[OUTER_POSITION_GAIN:OUTER_POSITION_GAIN + 9] = kp.ravel()
+        block[OUTER_VELOCITY_GAIN:OUTER_VELOCITY_GAIN + 9] = kd.ravel()
+        block[OUTER_TILT_MAX] = math.radians(self.tilt_max_deg)
+        block[OUTER_VELOCITY_FF] = float(self.velocity_feedforward)
+        block[OUTER_ACCELERATION_FF] = float(self.acceleration_feedforward)
+        return block, {"position_gain_1_s2": kp.tolist(), "velocity_gain_1_s": kd.tolist()}
+
+    def build(self, nominal: VehicleParameters, scenario: Scenario | None = None) -> Controller:
+        block, outer_facts = self.outer_loop_block(nominal, scenario)
+        table = fuzzy_surface(self.surface_grid_size)
+        limits = effective_input_limits(nominal)
+        params = np.concatenate([
+            block, limits, self.error_gain_1_rad, self.rate_gain_s_rad, self.output_gain,
+            [self.body_rate_max_rad_s, float(self.rate_feedforward), float(self.surface_grid_size)],
+            table.ravel(),
+        ])
+        assert params.size == P_TABLE + table.size
+        inertia = np.diag(nominal.inertia)
+        slope = 1.0
+        torque_max = self.output_gain * limits[2:5]
+        info = {
+            "settings": self.model_dump(mode="json"),
+            "outer_loop": {"type": self.outer_loop, **outer_facts},
+            "input_limits": {"U1_min": float(limits[0]), "U1_max": float(limits[1]), "U2_max": float(limits[2]),
+                             "U3_max": float(limits[3]), "U4_max": float(limits[4])},
+            "sets": list(SET_NAMES),
+            "rules": [[SET_NAMES[k] for k in row] for row in RULE_TABLE.tolist()],
+            "surface_grid_size": self.surface_grid_size,
+            # Small-signal equivalent PD gains per axis (surface slope 1 between the set peaks).
+            "equivalent_attitude_kp_1_s2": (slope * torque_max * np.asarray(self.error_gain_1_rad) / inertia).tolist(),
+            "equivalent_attitude_kd_1_s": (slope * torque_max * np.asarray(self.rate_gain_s_rad) / inertia).tolist(),
+            "memory": ["q_des_prev_0", "q_des_prev_1", "q_des_prev_2", "q_des_prev_3", "q_des_prev_set"],
+        }
+        c = Controller(KIND, nominal, params, memory_size=MEMORY_SIZE, info=info)
+        c.name = "fuzzy"
+        return c
+
+
+# --- compiled law ------------------------------------------------------------------------------------
+@numba.njit(cache=True)
+def desired_rate(q_des, memory, dt, rate_max, w_out):
+    """Body rate of the attitude reference (its own frame) from the previous reference in ``memory``.
+
+    ``ω_des = 2 vec(q_prev* ⊗ q_des) / dt`` (shorter way round), each component clipped to
+    ``rate_max``; zero on the first call. Stores ``q_des`` for the next call.
+    """
+    if memory[4] > 0.5 and dt > 0.0:
+        p0, p1, p2, p3 = memory[0], memory[1], memory[2], memory[3]
+        d0 = p0 * q_des[0] + p1 * q_des[1] + p2 * q_des[2] + p3 * q_des[3]
+        d1 = p0 * q_des[1] - p1 * q_des[0] - p2 * q_des[3] + p3 * q_des[2]
+        d2 = p0 * q_des[2] + p1 * q_des[3] - p2 * q_des[0] - p3 * q_des[1]
+        d3 = p0 * q_des[3] - p1 * q_des[2] + p2 * q_des[1] - p3 * q_des[0]
+        sign = 1.0 if d0 >= 0.0 else -1.0
+        w_out[0] = 2.0 * sign * d1 / dt
+        w_out[1] = 2.0 * sign * d2 / dt
+        w_out[2] = 2.0 * sign * d3 / dt
+        for i in range(3):
+            if w_out[i] > rate_max:
+                w_out[i] = rate_max
+            elif w_out[i] < -rate_max:
+                w_out[i] = -rate_max
+    else:
+        w_out[0] = 0.0
+        w_out[1] = 0.0
+        w_out[2] = 0.0
+    for i in range(4):
+        memory[i] = q_des[i]
+    memory[4] = 1.0
+
+
+@numba.njit(cache=True)
+def fuzzy_attitude(x, q_des, params, memory, dt, u):
+    """The fuzzy attitude loop: writes ``u[1:4]`` for the attitude reference ``q_des``."""
+    e = np.empty(3)
+    w_des = np.empty(3)
+    w_body = np.empty(3)
+    qe0 = attitude_error(x[6:10], q_des, e)
+    if params[P_RATE_FF] > 0.5:
+        desired_rate(q_des, memory, dt, params[P_RATE_MAX], w_des)
+    else:
+        for i in range(3):
+            w_des[i] = 0.0
+    # ω_des in the body frame: rotate by the error quaternion q_e = (qe0, e), ω_b = q_e* ⊗ ω ⊗ q_e.
+    ex, ey, ez = e[0], e[1], e[2]
+    # t = 2 (e × ω); ω_b = ω - qe0 t + e × t  (rotation by the conjugate of q_e)
+    tx = 2.0 * (ey * w_des[2] - ez * w_des[1])
+    ty = 2.0 * (ez * w_des[0] - ex * w_des[2])
+    tz = 2.0 * (ex * w_des[1] - ey * w_des[0])
+    w_body[0] = w_des[0] - qe0 * tx + (ey * tz - ez * ty)
+    w_body[1] = w_des[1] - qe0 * ty + (ez * tx - ex * tz)
+    w_body[2] = w_des[2] - qe0 * tz + (ex * ty - ey * tx)
+    size = int(params[P_GRID_SIZE])
+    table = params[P_TABLE:P_TABLE + size * size]
+    for i in range(3):
+        error = -2.0 * e[i]
+        rate = w_body[i] - x[10 + i]
+        s = bilinear(table, size, params[P_ERROR_GAIN + i] * error, params[P_RATE_GAIN + i] * rate)
+        u[1 + i] = params[P_OUTPUT_GAIN + i] * params[P_LIMITS + 2 + i] * s
+
+
+@numba.njit(cache=True)
+def law(t, x, ref, nominal, params, memory, dt, u):
+    """Position loop, then the fuzzy attitude loop; returns 1 if anything was clipped."""
+    q_des = np.empty(4)
+    thrust, tilt_limited = position_loop(x, ref, nominal[0], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
+                                         0.0, 0.0, 0.0, q_des)
+    u[0] = thrust
+    fuzzy_attitude(x, q_des, params, memory, dt, u)
+    clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + 5])
+    if clipped or tilt_limited:
+        return 1
+    return 0

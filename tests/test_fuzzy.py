@@ -1,0 +1,221 @@
+"""Fuzzy attitude controller: the compiled surface against scikit-fuzzy, its shape, and closed loops."""
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pydantic import ValidationError
+
+from sim_core import quaternion
+from sim_core.controllers import fuzzy_surface
+from sim_core.controllers.bryson import effective_input_limits
+from sim_core.controllers.fuzzy import FuzzySettings
+from sim_core.scenario import Scenario
+from sim_core.simulate import simulate_batch
+
+# Stated tolerance of the default 97 x 97 table against scikit-fuzzy's own compute(): the worst
+# case over 20 000 random points is 9.4e-4 of full scale (module docstring of fuzzy_surface).
+SURFACE_TOLERANCE = 1.5e-3
+
+unit = st.floats(-1.0, 1.0, allow_nan=False)
+
+
+@pytest.fixture(scope="module")
+def table():
+    return fuzzy_surface.fuzzy_surface()
+
+
+def test_surface_matches_skfuzzy_compute_on_random_points(table):
+    rng = np.random.default_rng(2024)
+    error = rng.uniform(-1.0, 1.0, 200)
+    rate = rng.uniform(-1.0, 1.0, 200)
+    # The library's documented path: one scalar compute() per point.
+    expected = fuzzy_surface.library_output(error, rate)
+    got = fuzzy_surface.evaluate_surface(table, error, rate)
+    assert np.max(np.abs(got - expected)) < SURFACE_TOLERANCE
+
+
+def test_surface_breakpoints_are_the_library_values(table):
+    g = fuzzy_surface.grid()
+    rng = np.random.default_rng(7)
+    i = rng.integers(0, len(g), 30)
+    j = rng.integers(0, len(g), 30)
+    expected = fuzzy_surface.library_output(g[i], g[j])
+    assert np.allclose(table[i, j], expected, atol=1e-12)
+
+
+def test_inputs_beyond_full_scale_saturate_like_the_extreme_sets(table):
+    assert fuzzy_surface.evaluate_surface(table, 5.0, 0.3) == pytest.approx(
+        fuzzy_surface.evaluate_surface(table, 1.0, 0.3), abs=1e-15)
+    assert fuzzy_surface.evaluate_surface(table, 1.0, 1.0) == pytest.approx(1.0, abs=1e-12)
+    assert fuzzy_surface.evaluate_surface(table, -1.0, -1.0) == pytest.approx(-1.0, abs=1e-12)
+
+
+def test_zero_output_at_zero_inputs(table):
+    assert fuzzy_surface.evaluate_surface(table, 0.0, 0.0) == 0.0
+    # and the library agrees to rounding
+    assert abs(float(fuzzy_surface.library_output(0.0, 0.0))) < 1e-12
+
+
+@settings(max_examples=300, deadline=None)
+@given(unit, unit)
+def test_odd_symmetry(e, r):
+    table = fuzzy_surface.fuzzy_surface()
+    a = fuzzy_surface.evaluate_surface(table, e, r)
+    b = fuzzy_surface.evaluate_surface(table, -e, -r)
+    assert a == pytest.approx(-b, abs=1e-12)
+
+
+@settings(max_examples=300, deadline=None)
+@given(unit, unit, unit)
+def test_monotone_in_the_error_input(e1, e2, r):
+    table = fuzzy_surface.fuzzy_surface()
+    lo, hi = sorted((e1, e2))
+    assert fuzzy_surface.evaluate_surface(table, lo, r) <= fuzzy_surface.evaluate_surface(table, hi, r) + 1e-12
+
+
+def test_whole_table_monotone_in_both_inputs(table):
+    assert np.diff(table, axis=0).min() >= -1e-12
+    assert np.diff(table, axis=1).min() >= -1e-12
+    # strictly increasing along the error axis at zero rate (no dead band)
+    assert np.all(np.diff(table[:, table.shape[1] // 2]) > 0)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(-10, 10, allow_nan=False), st.floats(-10, 10, allow_nan=False))
+def test_bounded_by_full_scale(e, r):
+    table = fuzzy_surface.fuzzy_surface()
+    assert abs(fuzzy_surface.evaluate_surface(table, e, r)) <= 1.0
+
+
+def test_rule_base_has_49_rules_on_7_triangular_sets():
+    system = fuzzy_surface.build_rule_base()
+    rules = list(system.rules)
+    assert len(rules) == 49
+    for variable in list(system.antecedents) + list(system.consequents):
+        assert list(variable.terms) == list(fuzzy_surface.SET_NAMES)
+    assert fuzzy_surface.RULE_TABLE[3, 3] == 3          # ZE and ZE -> ZE
+    assert fuzzy_surface.RULE_TABLE[6, 6] == 6          # PB and PB -> PB
+    assert fuzzy_surface.RULE_TABLE[0, 6] == 3          # NB and PB -> ZE
+
+
+def test_skfuzzy_deprecation_warning_is_filtered_only_inside():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fuzzy_surface.library_output(np.array([0.2]), np.array([-0.4]))
+    # The filter does not leak out of the call.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        np.maximum(np.zeros(2), np.ones(2), np.zeros(2))
+    assert any(issubclass(w.category, DeprecationWarning) for w in caught)
+
+
+def test_compile_is_cached_in_process_and_on_disk(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    fuzzy_surface.clear_memory_cache()
+    size = 13
+    first = fuzzy_surface.fuzzy_surface(size)
+    files = list((tmp_path / "quadsat" / "fuzzy").glob("surface-*.npy"))
+    assert len(files) == 1
+    assert fuzzy_surface.fuzzy_surface(size) is first            # in-process
+
+    def no_compile(*args):
+        raise AssertionError("compiled again although cached on disk")
+
+    monkeypatch.setattr(fuzzy_surface, "_compile", no_compile)
+    fuzzy_surface.clear_memory_cache()
+    again = fuzzy_surface.fuzzy_surface(size)                     # from disk
+    assert np.array_equal(again, first)
+    assert fuzzy_surface.surface_key(13) != fuzzy_surface.surface_key(19)
+    fuzzy_surface.clear_memory_cache()
+
+
+# --- the controller ------------------------------------------------------------------------------
+def _roll_torque(controller, angle_rad: float, rate_rad_s: float = 0.0) -> float:
+    """U2 at a roll of ``angle_rad`` about x, level hover reference at the vehicle's position."""
+    x = np.zeros(13)
+    x[6:10] = quaternion.from_euler_zyx(0.0, 0.0, angle_rad)
+    x[10] = rate_rad_s
+    ref = Scenario().reference.sample(np.zeros(1))[0]
+    u = controller(0.0, x[None], ref, memory=np.tile(controller.initial_memory(), (1, 1)))
+    return float(u[0, 1])
+
+
+def test_controller_torque_is_restoring_odd_monotone_and_bounded(os4):
+    c = FuzzySettings().build(os4)
+    limit = effective_input_limits(os4)[2]
+    angles = np.radians(np.linspace(-60, 60, 61))
+    torques = np.array([_roll_torque(c, a) for a in angles])
+    assert _roll_torque(c, 0.0) == 0.0
+    assert np.allclose(torques, -torques[::-1], atol=1e-12)
+    assert np.all(np.diff(torques) <= 1e-12)              # more roll, more restoring torque
+    assert np.all(np.abs(torques) <= limit * (1 + 1e-12))
+    assert torques[0] == pytest.approx(limit)             # saturates at the axis limit
+    # rate damping has the right sign
+    assert _roll_torque(c, 0.0, 1.0) < 0.0 < _roll_torque(c, 0.0, -1.0)
+
+
+def test_settings_reject_bad_gains():
+    with pytest.raises(ValidationError, match="output_gain"):
+        FuzzySettings(output_gain=(1.5, 1.0, 1.0))
+    with pytest.raises(ValidationError, match="error_gain_1_rad"):
+        FuzzySettings(error_gain_1_rad=(-1.0, 1.0, 1.0))
+
+
+def test_outer_loops_are_selectable(os4):
+    lqr_outer = FuzzySettings(outer_loop="lqr").build(os4)
+    pd_outer = FuzzySettings(outer_loop="pd").build(os4)
+    kp_lqr = np.array(lqr_outer.info["outer_loop"]["position_gain_1_s2"])
+    kp_pd = np.array(pd_outer.info["outer_loop"]["position_gain_1_s2"])
+    assert np.allclose(np.diag(kp_pd), FuzzySettings().position_kp_1_s2)
+    assert not np.allclose(kp_lqr, kp_pd)
+
+
+# --- closed loop ---------------------------------------------------------------------------------
+def _scenario(controller: dict, **overrides) -> Scenario:
+    data = dict(vehicle="os4", controller=controller, reference={"type": "hover", "position_m": (0, 0, 1)},
+                initial_state={"position_m": (0, 0, 1)}, duration_s=6.0, physics_rate_hz=500, control_rate_hz=100)
+    data.update(overrides)
+    return Scenario.model_validate(data)
+
+
+@pytest.mark.parametrize("outer_loop", ["lqr", "pd"])
+def test_fuzzy_stabilises_an_attitude_step(outer_loop):
+    step = {"type": "attitude_step", "position_m": (0, 0, 1), "at_s": 0.5,
+            "quaternion": (math.cos(math.radians(15)), 0, 0, math.sin(math.radians(15)))}
+    tilted = quaternion.from_euler_zyx(0.0, math.radians(-10), math.radians(20)).tolist()
+    batch = simulate_batch([
+        _scenario({"type": "fuzzy", "outer_loop": outer_loop}, reference=step),
+        _scenario({"type": "fuzzy", "outer_loop": outer_loop},
+                  initial_state={"position_m": (0, 0, 1), "quaternion": tilted}),
+    ])
+    for run in batch:
+        assert not run.metrics["diverged"]
+        final_attitude_error = quaternion.angle(quaternion.error(run.states[-1, 6:10], run.reference[-1, 11:15]))
+        assert math.degrees(final_attitude_error) < 0.2
+        assert np.abs(run.states[-1, :3] - run.reference[-1, :3]).max() < 5e-3
+        assert np.abs(run.states[-1, 10:13]).max() < 1e-2
+    # The heading step is reached within 2 s without more than 2° overshoot.
+    run = batch[0]
+    yaw, _, _ = quaternion.to_euler_zyx(run.states[:, 6:10])
+    after = run.time_s >= 2.5
+    assert np.abs(np.degrees(yaw[after]) - 30.0).max() < 1.0
+    assert np.degrees(yaw).max() < 32.0
+
+
+@pytest.mark.parametrize("mass_scale", [0.8, 1.2])
+def test_fuzzy_holds_hover_under_mass_mismatch(mass_scale):
+    scenario = _scenario({"type": "fuzzy"}, plant={"mass_scale": mass_scale}, duration_s=8.0)
+    run = simulate_batch([scenario])[0]
+    assert not run.metrics["diverged"]
+    # No integral action: the position loop settles where its z stiffness carries the missing weight,
+    # Kp_z e_z = (mass_scale - 1) g.
+    kp_z = run.controller.info["outer_loop"]["position_gain_1_s2"][2][2]
+    expected = -(mass_scale - 1.0) * 9.81 / kp_z
+    assert run.states[-1, 2] - 1.0 == pytest.approx(expected, rel=0.05)
+    assert np.abs(run.states[-1, 3:6]).max() < 1e-3
+    assert np.abs(run.states[-1, :2]).max() < 1e-4
