@@ -14,11 +14,13 @@ from pydantic import Field
 from sim_core.controllers.base import Controller
 from sim_core.controllers.cascaded_pd import CascadedPDSettings
 from sim_core.controllers.fuzzy import FuzzySettings
+from sim_core.controllers.geometric import GeometricSettings
 from sim_core.controllers.integral_lqr import IntegralLqrSettings
 from sim_core.controllers.lqr import LqrSettings
 from sim_core.controllers.open_loop import OpenLoopSettings
 
-CONTROLLER_TYPES = (OpenLoopSettings, CascadedPDSettings, LqrSettings, IntegralLqrSettings, FuzzySettings)
+CONTROLLER_TYPES = (OpenLoopSettings, CascadedPDSettings, LqrSettings, IntegralLqrSettings, FuzzySettings,
+                    GeometricSettings)
 
 ControllerSettings = Annotated[Union[CONTROLLER_TYPES], Field(discriminator="type")]
 

@@ -12,7 +12,7 @@ import numba
 
 from sim_core.controllers import cascaded_pd, open_loop
 from sim_core.controllers import integral_lqr, lqr
-from sim_core.controllers import fuzzy
+from sim_core.controllers import fuzzy, geometric
 
 
 @numba.njit(cache=True)
@@ -28,6 +28,8 @@ def control_law(kind, t, x, ref, nominal, params, memory, dt, u):
         return integral_lqr.law(t, x, ref, nominal, params, memory, dt, u)
     elif kind == fuzzy.KIND:
         return fuzzy.law(t, x, ref, nominal, params, memory, dt, u)
+    elif kind == geometric.KIND:
+        return geometric.law(t, x, ref, nominal, params, memory, dt, u)
     # Unknown kinds command nothing; build-time validation makes this unreachable.
     for i in range(4):
         u[i] = 0.0
