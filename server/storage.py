@@ -1,7 +1,9 @@
 """Persistence of runs, batches and their members through SQLAlchemy 2 (SQLite by default).
 
-A run's series is stored as one zlib-compressed little-endian float64 array (rows × columns) with
-its shape and column names beside it, so a stored series reads back bit for bit. Batch members are
+A run's series is stored lossless: the little-endian float64 table (rows × columns), column by
+column, byte-shuffled (all first bytes of the values, then all second bytes, …: the sign/exponent
+bytes of neighbouring samples are alike, so zlib finds runs) and zlib-compressed, with its shape,
+column names and codec beside it. It reads back bit for bit. Batch members are
 written one chunk per transaction as each chunk finishes: whatever finished is never lost, and a
 batch interrupted by a crash can be resumed from the members already stored.
 """
@@ -26,6 +28,7 @@ from sqlalchemy.pool import StaticPool
 from server.schemas import json_safe
 
 SERIES_DTYPE = "<f8"
+SERIES_CODEC = "f8-columns-shuffle-zlib1"
 ACTIVE_BATCH_STATES = ("queued", "running")
 FINISHED_BATCH_STATES = ("done", "failed", "cancelled")
 
@@ -47,13 +50,17 @@ def dumps(data: Any) -> str:
 
 
 def compress_series(table: np.ndarray) -> bytes:
-    """zlib of the table as contiguous little-endian float64."""
-    return zlib.compress(np.ascontiguousarray(table, dtype=SERIES_DTYPE).tobytes(), 1)
+    """Codec :data:`SERIES_CODEC`: float64 columns, byte-shuffled, zlib level 1."""
+    columns = np.ascontiguousarray(np.asarray(table, dtype=SERIES_DTYPE).T)
+    shuffled = np.ascontiguousarray(columns.view(np.uint8).reshape(-1, 8).T)
+    return zlib.compress(shuffled.tobytes(), 1)
 
 
 def decompress_series(blob: bytes, rows: int, columns: int) -> np.ndarray:
-    """Inverse of :func:`compress_series`."""
-    return np.frombuffer(zlib.decompress(blob), dtype=SERIES_DTYPE).reshape(rows, columns)
+    """Inverse of :func:`compress_series`: the (rows, columns) float64 table."""
+    shuffled = np.frombuffer(zlib.decompress(blob), dtype=np.uint8).reshape(8, rows * columns)
+    values = np.ascontiguousarray(shuffled.T).view(SERIES_DTYPE).reshape(columns, rows)
+    return np.ascontiguousarray(values.T)
 
 
 class Base(DeclarativeBase):
@@ -74,6 +81,7 @@ class RunRow(Base):
     record_every: Mapped[int] = mapped_column(Integer)
     series_rows: Mapped[int] = mapped_column(Integer)
     series_columns: Mapped[str] = mapped_column(Text)
+    series_codec: Mapped[str] = mapped_column(String(32), default=SERIES_CODEC)
     series_blob: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
 
 
@@ -223,7 +231,8 @@ class Storage:
         row = RunRow(id=run_id, created_at=utcnow(), name=name, status=status, scenario_json=dumps(scenario),
                      metrics_json=dumps(metrics), controller_json=dumps(controller), wall_time_s=float(wall_time_s),
                      record_every=int(record_every), series_rows=int(series.shape[0]),
-                     series_columns=",".join(columns), series_blob=compress_series(series))
+                     series_columns=",".join(columns), series_codec=SERIES_CODEC,
+                     series_blob=compress_series(series))
         with self._write, self._session() as session, session.begin():
             session.add(row)
         return _run(row)
@@ -236,10 +245,12 @@ class Storage:
     def run_series(self, run_id: str) -> tuple[np.ndarray, tuple[str, ...]] | None:
         """The stored series and its column names, or None for an unknown id."""
         with self._session() as session:
-            found = session.execute(select(RunRow.series_blob, RunRow.series_rows, RunRow.series_columns)
-                                    .where(RunRow.id == run_id)).first()
+            found = session.execute(select(RunRow.series_blob, RunRow.series_rows, RunRow.series_columns,
+                                           RunRow.series_codec).where(RunRow.id == run_id)).first()
         if found is None:
             return None
+        if found.series_codec != SERIES_CODEC:
+            raise ValueError(f"run {run_id}: unknown series codec {found.series_codec!r}")
         columns = tuple(found.series_columns.split(","))
         return decompress_series(found.series_blob, found.series_rows, len(columns)), columns
 

@@ -13,10 +13,11 @@ import httpx
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from hypothesis import given, strategies as st
 
 from server.app import create_app
 from server.settings import Settings
-from server.storage import Storage
+from server.storage import Storage, compress_series, decompress_series
 from sim_core.uncertainty import BatchSpec, run_chunk
 
 SCENARIO = {"controller": {"type": "pd"}, "reference": {"type": "hover", "position_m": [0, 0, 1]}, "duration_s": 1.0}
@@ -159,3 +160,13 @@ def test_crashed_server_loses_nothing_finished(tmp_path):
         assert all(members[i] == kept[i] for i in kept)
         energies = np.array([members[i]["energy_j"] for i in range(60)])
         assert np.all(np.isfinite(energies)) and final["summary"]["energy_j"]["mean"] == pytest.approx(energies.mean())
+
+
+@given(rows=st.integers(1, 300), columns=st.integers(1, 30), seed=st.integers(0, 2**32 - 1))
+def test_series_codec_is_lossless(rows, columns, seed):
+    rng = np.random.default_rng(seed)
+    table = rng.normal(size=(rows, columns)) * 10.0 ** rng.integers(-300, 300, size=(rows, columns))
+    table[rng.random((rows, columns)) < 0.05] = np.nan
+    back = decompress_series(compress_series(table), rows, columns)
+    assert back.dtype == np.float64 and back.shape == (rows, columns)
+    assert np.array_equal(back, table, equal_nan=True)
