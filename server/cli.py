@@ -15,6 +15,7 @@ COMMAND_MODULES = [
     "server.commands.serve",
     "server.commands.batch",
     "server.commands.map",
+    "server.commands.compare",
 ]
 
 

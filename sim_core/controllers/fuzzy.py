@@ -94,16 +94,16 @@ class FuzzySettings(PositionControllerSettings):
 
     @field_validator("error_gain_1_rad", "rate_gain_s_rad", "position_kp_1_s2", "position_kd_1_s")
     @classmethod
-    def _positive(cls, v, info):
+    def _positive(cls, v):
         if any(not math.isfinite(g) or g < 0 for g in v):
-            raise ValueError(f"{info.field_name}: gains must be finite and non-negative")
+            raise ValueError("gains must be finite and non-negative")
         return v
 
     @field_validator("output_gain")
     @classmethod
     def _fraction(cls, v):
         if any(not math.isfinite(g) or g <= 0 or g > 1 for g in v):
-            raise ValueError("output_gain: each entry must be in (0, 1] (a fraction of the axis torque limit)")
+            raise ValueError("each entry must be in (0, 1] (a fraction of the axis torque limit)")
         return v
 
     def outer_loop_block(self, nominal: VehicleParameters, scenario: Scenario | None = None) -> tuple[np.ndarray, dict[str, Any]]:

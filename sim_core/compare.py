@@ -1,0 +1,404 @@
+"""Side-by-side comparison of controllers on one scenario (same plant, reference, start, grid).
+
+:func:`compare_controllers` flies every controller as one batch (:func:`sim_core.simulate.simulate_batch`):
+the members differ only in the controller, so the plant (including its parametric uncertainty),
+the reference, the initial state, the disturbances and the time grid are shared. The result is
+JSON-ready (``model_dump()``): one row of figures per controller for the table, and one run per
+controller (metrics and a thinned time series) for overlay plots. The CLI (``quadsat compare``),
+the REST API (``POST /api/compare``) and the browser's compare panel all use it.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, TypeAdapter, ValidationError
+
+from sim_core.controllers import CONTROLLER_TYPES, ControllerSettings
+from sim_core.errors import ParameterError
+from sim_core.scenario import Scenario
+from sim_core.simulate import SERIES_COLUMNS, BatchResult, simulate_batch
+
+DEFAULT_CONTROLLERS = ("lqr", "integral_lqr", "fuzzy", "geometric")
+DEFAULT_MAX_POINTS = 1000
+MAX_RECORDED_ROWS = 50_000   # rows kept per member for the metrics that use recorded rows
+
+_SETTINGS = TypeAdapter(ControllerSettings)
+KNOWN_TYPES = tuple(t.model_fields["type"].default for t in CONTROLLER_TYPES)
+
+
+class AxisValues(BaseModel):
+    """One value per inertial axis (None where the figure does not apply)."""
+
+    model_config = ConfigDict(extra="forbid")
+    x: float | None = None
+    y: float | None = None
+    z: float | None = None
+
+
+class ComparisonRow(BaseModel):
+    """The table row of one controller."""
+
+    model_config = ConfigDict(extra="forbid")
+    label: str = Field(description="Column label (the controller type, numbered if repeated).")
+    type: str = Field(description="Controller type.")
+    rms_error_m: AxisValues
+    max_error_m: AxisValues
+    phase_lag_deg: AxisValues = Field(description="Lag behind a periodic reference (None otherwise).")
+    phase_lag_s: AxisValues
+    amplitude_ratio: AxisValues
+    steady_state_error_m: AxisValues = Field(description="Mean error over the last 10 % of the run.")
+    energy_j: float | None = Field(description="Shaft energy ∫ Σ d Ω³ dt (J).")
+    peak_rotor_speed_rad_s: float | None
+    saturation_time_s: float | None = Field(description="Time with any command clipped (controller or mixer).")
+    input_saturation_time_s: dict[str, float] | None = Field(None, description="Time at the limit per input U1..U4.")
+    rms_attitude_error_deg: float | None
+    max_attitude_error_deg: float | None
+    diverged: bool
+    diverged_at_s: float | None = None
+    divergence_reason: str | None = None
+
+
+class ComparisonRun(BaseModel):
+    """One controller's run for overlay plots."""
+
+    model_config = ConfigDict(extra="forbid")
+    label: str
+    controller: dict[str, Any] = Field(description="The controller's settings and design facts.")
+    metrics: dict[str, Any] = Field(description="All run metrics (sim_core.metrics).")
+    series: dict[str, list[float | None]] = Field(description=f"Thinned time series, columns {list(SERIES_COLUMNS)}.")
+
+
+class ComparisonResult(BaseModel):
+    """Controllers flown on one scenario; ``rows`` for the table, ``runs`` for the plots."""
+
+    model_config = ConfigDict(extra="forbid")
+    scenario: dict[str, Any] = Field(description="The scenario flown (its own controller field is ignored).")
+    controllers: list[str] = Field(description="Labels, in the order given.")
+    rows: list[ComparisonRow]
+    runs: list[ComparisonRun]
+    wall_time_s: float
+    _batch: BatchResult | None = PrivateAttr(None)
+
+    @property
+    def batch(self) -> BatchResult | None:
+        """The full-resolution batch (not serialised; only on results made in this process)."""
+        return self._batch
+
+    def row(self, label: str) -> ComparisonRow:
+        """The row of controller ``label``."""
+        for r in self.rows:
+            if r.label == label:
+                return r
+        raise KeyError(label)
+
+
+def _finite(value: Any) -> float | None:
+    if value is None:
+        return None
+    v = float(value)
+    return v if math.isfinite(v) else None
+
+
+def _axes(values: dict[str, Any] | None) -> AxisValues:
+    values = values or {}
+    return AxisValues(**{a: _finite(values.get(a)) for a in ("x", "y", "z")})
+
+
+def _json_safe(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return _finite(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.ndarray):
+        return _json_safe(obj.tolist())
+    return obj
+
+
+def resolve_controllers(controllers: Sequence[str | dict[str, Any] | BaseModel]) -> tuple[list[str], list[BaseModel]]:
+    """Labels and validated settings of a list of controller names, settings dicts or settings models.
+
+    A dict may carry a ``label`` key (not part of the settings). Repeated labels are numbered
+    (``fuzzy``, ``fuzzy#2``).
+
+    Raises
+    ------
+    ParameterError
+        Naming ``controllers[i]`` (and the field) for an unknown type or bad settings.
+    """
+    if isinstance(controllers, (str, bytes)) or not isinstance(controllers, Sequence):
+        raise ParameterError("controllers", "must be a list of controller names or settings")
+    if not controllers:
+        raise ParameterError("controllers", "name at least one controller")
+    labels: list[str] = []
+    settings: list[BaseModel] = []
+    for i, item in enumerate(controllers):
+        label = None
+        if isinstance(item, str):
+            name = item.strip()
+            if name not in KNOWN_TYPES:
+                raise ParameterError(f"controllers[{i}]", f"unknown controller type {name!r}; known: {list(KNOWN_TYPES)}")
+            data: Any = {"type": name}
+        elif isinstance(item, BaseModel):
+            data = item.model_dump()
+        elif isinstance(item, dict):
+            data = dict(item)
+            label = data.pop("label", None)
+            if "type" not in data:
+                raise ParameterError(f"controllers[{i}].type", f"missing; known: {list(KNOWN_TYPES)}")
+        else:
+            raise ParameterError(f"controllers[{i}]", f"must be a name or a settings object, got {type(item).__name__}")
+        try:
+            model = _SETTINGS.validate_python(data)
+        except ValidationError as exc:
+            err = exc.errors(include_url=False)[0]
+            loc = [str(p) for p in err.get("loc", ()) if p != data.get("type")]
+            field = ".".join([f"controllers[{i}]"] + loc)
+            msg = err.get("msg", "invalid").removeprefix("Value error, ")
+            raise ParameterError(field, msg) from None
+        base = str(label) if label else model.type
+        name = base
+        k = 2
+        while name in labels:
+            name = f"{base}#{k}"
+            k += 1
+        labels.append(name)
+        settings.append(model)
+    return labels, settings
+
+
+def _thin(table: np.ndarray, max_points: int) -> np.ndarray:
+    if len(table) <= max_points:
+        return table
+    idx = np.unique(np.linspace(0, len(table) - 1, max_points).round().astype(int))
+    return table[idx]
+
+
+def compare_controllers(scenario: Scenario, controllers: Sequence[str | dict[str, Any] | BaseModel] = DEFAULT_CONTROLLERS,
+                        max_points: int = DEFAULT_MAX_POINTS) -> ComparisonResult:
+    """Fly ``scenario`` once per controller, all in one batch, and compare.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Plant, reference, start, duration, rates and disturbances; its ``controller`` is ignored.
+    controllers : list of str, dict or settings model
+        Controller type names (default settings), settings dicts (``{"type": "fuzzy", ...}``,
+        optionally with a ``label``), or validated settings.
+    max_points : int
+        Most rows kept per run's series (evenly thinned; the metrics use full resolution).
+
+    Returns
+    -------
+    ComparisonResult
+
+    Raises
+    ------
+    ParameterError
+        Unknown controller, bad settings, or a controller that cannot be built for this vehicle.
+    """
+    if max_points < 2:
+        raise ParameterError("max_points", "must be at least 2")
+    labels, settings = resolve_controllers(controllers)
+    base = scenario.model_dump(mode="json", exclude={"controller"})
+    scenarios = [Scenario.model_validate({**base, "controller": s.model_dump(mode="json")}) for s in settings]
+    record_every = max(1, int(math.ceil(scenario.steps / MAX_RECORDED_ROWS)))
+    batch = simulate_batch(scenarios, record_every=record_every)
+    rows: list[ComparisonRow] = []
+    runs: list[ComparisonRun] = []
+    for label, model, run in zip(labels, settings, batch):
+        m = run.metrics
+        rows.append(ComparisonRow(
+            label=label,
+            type=model.type,
+            rms_error_m=_axes(m.get("rms_error_m")),
+            max_error_m=_axes(m.get("max_error_m")),
+            phase_lag_deg=_axes(m.get("phase_lag_deg")),
+            phase_lag_s=_axes(m.get("phase_lag_s")),
+            amplitude_ratio=_axes(m.get("amplitude_ratio")),
+            steady_state_error_m=_axes(m.get("steady_state_error_m")),
+            energy_j=_finite(m.get("energy_j")),
+            peak_rotor_speed_rad_s=_finite(m.get("max_rotor_speed_rad_s")),
+            saturation_time_s=_finite(m.get("saturation_time_s")),
+            input_saturation_time_s=_json_safe(m.get("input_saturation_time_s")),
+            rms_attitude_error_deg=_finite(m.get("rms_attitude_error_deg")),
+            max_attitude_error_deg=_finite(m.get("max_attitude_error_deg")),
+            diverged=bool(m.get("diverged")),
+            diverged_at_s=_finite(m.get("diverged_at_s")),
+            divergence_reason=m.get("divergence_reason"),
+        ))
+        table = _thin(run.series(), max_points)
+        series = {name: _json_safe(table[:, j]) for j, name in enumerate(SERIES_COLUMNS)}
+        runs.append(ComparisonRun(label=label, controller=_json_safe(run.controller.describe()),
+                                  metrics=_json_safe(m), series=series))
+    result = ComparisonResult(scenario=scenario.model_dump(mode="json", exclude={"controller"}), controllers=labels,
+                              rows=rows, runs=runs, wall_time_s=batch.wall_time_s)
+    result._batch = batch
+    return result
+
+
+# --- presentation: table and overlay plots -------------------------------------------------------------
+def _fmt(value: float | None, digits: int = 3) -> str:
+    if value is None:
+        return "-"
+    if value == 0:
+        return "0"
+    if abs(value) < 10 ** (-digits):
+        return f"{value:.2e}"
+    return f"{value:.{digits}f}"
+
+
+def format_table(result: ComparisonResult) -> str:
+    """Plain-text table: one column per controller, one line per figure."""
+    lines: list[tuple[str, list[str]]] = []
+
+    def add(name: str, values: list[str]) -> None:
+        lines.append((name, values))
+
+    rows = result.rows
+    for key, unit in (("rms_error_m", "m"), ("max_error_m", "m"), ("steady_state_error_m", "m")):
+        for axis in ("x", "y", "z"):
+            add(f"{key.removesuffix('_m').replace('_', ' ')} {axis} ({unit})",
+                [_fmt(getattr(getattr(r, key), axis), 4) for r in rows])
+    for axis in ("x", "y", "z"):
+        if any(getattr(r.phase_lag_deg, axis) is not None for r in rows):
+            add(f"phase lag {axis} (deg)", [_fmt(getattr(r.phase_lag_deg, axis), 2) for r in rows])
+            add(f"amplitude ratio {axis}", [_fmt(getattr(r.amplitude_ratio, axis), 3) for r in rows])
+    add("energy (J)", [_fmt(r.energy_j, 2) for r in rows])
+    add("peak rotor speed (rad/s)", [_fmt(r.peak_rotor_speed_rad_s, 1) for r in rows])
+    add("time at saturation (s)", [_fmt(r.saturation_time_s, 3) for r in rows])
+    add("rms attitude error (deg)", [_fmt(r.rms_attitude_error_deg, 3) for r in rows])
+    add("diverged", [("at %.3f s" % r.diverged_at_s) if r.diverged and r.diverged_at_s is not None else
+                     ("yes" if r.diverged else "no") for r in rows])
+    head = ["metric"] + [r.label for r in rows]
+    width0 = max(len(head[0]), *(len(n) for n, _ in lines))
+    widths = [max(len(head[j + 1]), *(len(v[j]) for _, v in lines)) for j in range(len(rows))]
+    out = ["  ".join([head[0].ljust(width0)] + [h.rjust(w) for h, w in zip(head[1:], widths)])]
+    out.append("  ".join(["-" * width0] + ["-" * w for w in widths]))
+    for name, values in lines:
+        out.append("  ".join([name.ljust(width0)] + [v.rjust(w) for v, w in zip(values, widths)]))
+    return "\n".join(out)
+
+
+def write_overlay_plots(result: ComparisonResult, directory: str | Path) -> list[Path]:
+    """Write overlay plots (PNG) of every controller's run into ``directory``.
+
+    Files: ``position.png`` (x, y, z against the reference), ``path_xy.png`` (top view),
+    ``error.png`` (|p - p_ref|), ``attitude.png`` (roll, pitch, yaw), ``inputs.png`` (U1..U4),
+    ``rotor_speeds.png`` (the fastest rotor).
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from sim_core import quaternion
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    runs = result.runs
+    if not runs:
+        return written
+
+    def arr(run: ComparisonRun, key: str) -> np.ndarray:
+        return np.array([np.nan if v is None else v for v in run.series[key]], dtype=float)
+
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    ref_run = runs[0]
+
+    def save(fig, name: str) -> None:
+        path = directory / name
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
+    for k, axis in enumerate("xyz"):
+        ax = axes[k]
+        ax.plot(arr(ref_run, "t"), arr(ref_run, f"{axis}_ref"), "k--", lw=1.2, label="reference")
+        for i, run in enumerate(runs):
+            ax.plot(arr(run, "t"), arr(run, axis), color=colors[i % len(colors)], lw=1.2, label=run.label)
+        ax.set_ylabel(f"{axis} (m)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("t (s)")
+    fig.suptitle("Position")
+    save(fig, "position.png")
+
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    ax.plot(arr(ref_run, "x_ref"), arr(ref_run, "y_ref"), "k--", lw=1.2, label="reference")
+    for i, run in enumerate(runs):
+        ax.plot(arr(run, "x"), arr(run, "y"), color=colors[i % len(colors)], lw=1.2, label=run.label)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("Path, top view")
+    save(fig, "path_xy.png")
+
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for i, run in enumerate(runs):
+        e = np.sqrt(sum((arr(run, a) - arr(run, f"{a}_ref")) ** 2 for a in "xyz"))
+        ax.plot(arr(run, "t"), e, color=colors[i % len(colors)], lw=1.2, label=run.label)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("|p - p_ref| (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("Tracking error")
+    save(fig, "error.png")
+
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
+    for i, run in enumerate(runs):
+        q = np.column_stack([arr(run, c) for c in ("q0", "q1", "q2", "q3")])
+        yaw, pitch, roll = quaternion.to_euler_zyx(q)
+        for k, (name, values) in enumerate((("roll", roll), ("pitch", pitch), ("yaw", yaw))):
+            axes[k].plot(arr(run, "t"), np.degrees(values), color=colors[i % len(colors)], lw=1.2, label=run.label)
+            axes[k].set_ylabel(f"{name} (deg)")
+    axes[2].plot(arr(ref_run, "t"), np.degrees(arr(ref_run, "yaw_ref")), "k--", lw=1.0, label="reference")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("t (s)")
+    fig.suptitle("Attitude (Z-Y-X angles)")
+    save(fig, "attitude.png")
+
+    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
+    for i, run in enumerate(runs):
+        for k, (name, unit) in enumerate((("u1", "N"), ("u2", "N·m"), ("u3", "N·m"), ("u4", "N·m"))):
+            axes[k].plot(arr(run, "t"), arr(run, name), color=colors[i % len(colors)], lw=1.0, label=run.label)
+            axes[k].set_ylabel(f"U{k + 1} ({unit})")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("t (s)")
+    fig.suptitle("Commanded inputs")
+    save(fig, "inputs.png")
+
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for i, run in enumerate(runs):
+        speeds = np.column_stack([arr(run, f"omega{k}") for k in range(1, 5)])
+        fastest = np.where(np.isnan(speeds), -np.inf, speeds).max(axis=1)
+        fastest[~np.isfinite(fastest)] = np.nan
+        ax.plot(arr(run, "t"), fastest, color=colors[i % len(colors)], lw=1.0, label=run.label)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("fastest rotor (rad/s)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("Rotor speed")
+    save(fig, "rotor_speeds.png")
+    return written
