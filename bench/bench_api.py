@@ -1,0 +1,128 @@
+"""Speed of the REST API. Prints figures; asserts nothing (machines are shared and noisy).
+
+    python bench/bench_api.py [--requests 100] [--runs 1000] [--workers N]
+
+- ``POST /api/runs`` latency, p50 and p95 over ``--requests`` sequential requests of a 10 s
+  scenario (1 kHz physics, PD), through a real uvicorn server on a loopback port, with the
+  stored series (10 001 rows) and SQLite included; aim p50 <= 100 ms.
+- a ``--runs``-member Monte Carlo batch (10 s each) on the local process pool, from POST to
+  ``done`` (polled every 20 ms), against the same members as one raw ``sim_core`` batch in this
+  process (``run_chunk`` over all members, numba parallel); aim within 2x the raw time.
+Compile and pool start-up are excluded: each path runs once before it is timed (the cold pool
+start is printed separately).
+"""
+from __future__ import annotations
+
+import argparse
+import socket
+import statistics
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import uvicorn
+
+from server.app import create_app
+from server.settings import Settings
+
+SCENARIO = {"controller": {"type": "pd"}, "reference": {"type": "hover", "position_m": [0.0, 0.0, 1.0]},
+            "initial_state": {"position_m": [1.0, 0.5, -0.5]}, "duration_s": 10.0, "physics_rate_hz": 1000,
+            "control_rate_hz": 100}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class BackgroundServer:
+    """uvicorn serving the app in a thread of this process."""
+
+    def __init__(self, app, port: int) -> None:
+        self.server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+        self.thread = threading.Thread(target=self.server.run, daemon=True)
+
+    def __enter__(self) -> BackgroundServer:
+        self.thread.start()
+        while not self.server.started:
+            time.sleep(0.02)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.server.should_exit = True
+        self.thread.join(30)
+
+
+def run_batch(client: httpx.Client, spec: dict) -> tuple[float, dict]:
+    start = time.perf_counter()
+    batch = client.post("/api/batches", json=spec).raise_for_status().json()
+    while batch["status"] in ("queued", "running"):
+        time.sleep(0.02)
+        batch = client.get(f"/api/batches/{batch['id']}").raise_for_status().json()
+    if batch["status"] != "done":
+        raise RuntimeError(f"batch ended {batch['status']}: {batch['error']}")
+    return time.perf_counter() - start, batch
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--requests", type=int, default=100)
+    parser.add_argument("--runs", type=int, default=1000)
+    parser.add_argument("--workers", type=int, default=None, help="Local pool processes (default: CPU count).")
+    args = parser.parse_args()
+
+    from sim_core.scenario import Scenario
+    from sim_core.simulate import simulate
+    from sim_core.uncertainty import BatchSpec, run_chunk
+
+    scenario = Scenario.model_validate(SCENARIO)
+    simulate(scenario)  # compile / load the numba cache in this process
+    raw_single = min(_timed(lambda: simulate(scenario)) for _ in range(5))
+
+    with tempfile.TemporaryDirectory() as data:
+        settings = Settings(data_dir=Path(data), live_view=False, workers=args.workers)
+        app = create_app(settings)
+        port = free_port()
+        with BackgroundServer(app, port), httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=600) as client:
+            for _ in range(5):
+                client.post("/api/runs", json=SCENARIO).raise_for_status()
+            latencies = []
+            for _ in range(args.requests):
+                start = time.perf_counter()
+                response = client.post("/api/runs", json=SCENARIO)
+                latencies.append(time.perf_counter() - start)
+                assert response.status_code == 201, response.text
+            ms = np.array(latencies) * 1e3
+            print(f"POST /api/runs, 10 s scenario @ 1 kHz, {args.requests} requests: p50 {np.percentile(ms, 50):.1f} ms, "
+                  f"p95 {np.percentile(ms, 95):.1f} ms, mean {ms.mean():.1f} ms "
+                  f"(raw simulate() {raw_single * 1e3:.1f} ms)")
+
+            spec = {"scenario": SCENARIO, "monte_carlo": {"runs": args.runs, "seed": 1,
+                                                          "inertia_scale": {"mean": 1.0, "std": 0.1}}}
+            cold, _ = run_batch(client, {**spec, "monte_carlo": {**spec["monte_carlo"], "runs": 8}})
+            pool_wall, batch = run_batch(client, spec)
+            workers = app.state.quadsat.batches.workers
+
+        parsed = BatchSpec.model_validate(spec)
+        run_chunk(parsed, 0, 2)
+        raw = min(_timed(lambda: run_chunk(parsed, 0, parsed.size)) for _ in range(2))
+        print(f"first batch (8 runs) incl. starting the pool: {cold:.2f} s")
+        print(f"Monte Carlo batch of {args.runs} x 10 s on the local pool ({workers} processes, chunks of "
+              f"{batch['chunk_size']}): {pool_wall:.2f} s POST to done; raw sim_core batch in-process: {raw:.2f} s; "
+              f"ratio {pool_wall / raw:.2f}x")
+        print(f"batch summary check: energy_j mean {batch['summary']['energy_j']['mean']:.3f} J over "
+              f"{batch['summary']['energy_j']['count']} members; p50 of requests {statistics.median(latencies) * 1e3:.1f} ms")
+
+
+def _timed(fn) -> float:
+    start = time.perf_counter()
+    fn()
+    return time.perf_counter() - start
+
+
+if __name__ == "__main__":
+    main()
