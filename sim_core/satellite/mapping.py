@@ -272,14 +272,20 @@ class MappingResult(BaseModel):
 # --- quadrotor capability and demands ------------------------------------------------------------
 
 def quadrotor_capability(vehicle: VehicleParameters, lab: LabSpec) -> dict[str, float]:
-    """What the quadrotor may use while emulating, the capability margin applied.
+    """What the quadrotor may use while emulating.
+
+    Capabilities that feedback needs headroom on carry the capability margin ``k``:
 
     - horizontal acceleration ``k g tan(tilt limit)``;
     - climb ``k (U1max/m − g)``, descent ``k (g − U1min/m)``;
-    - thrust ``m g + k (U1max − m g)``;
-    - tilt ``atan(k tan(tilt limit))`` (the horizontal bound at zero vertical acceleration);
     - roll/pitch angular acceleration ``k · 2 l b min(Ω_max² − Ω_h², Ω_h² − Ω_min²) / max(Ixx, Iyy)``,
       the differential thrust available around hover with the total thrust unchanged.
+
+    Hard limits the reference itself must stay within (the controller clips at them):
+
+    - tilt: the emulation tilt limit;
+    - thrust: ``U1max`` (all rotors at full speed);
+    - speed: the lab's ``max_speed_m_s``.
     """
     k = lab.capability_margin
     g = GRAVITY_M_S2
@@ -293,8 +299,8 @@ def quadrotor_capability(vehicle: VehicleParameters, lab: LabSpec) -> dict[str, 
         "horizontal_acceleration": k * g * math.tan(tilt),
         "climb_acceleration": k * (vehicle.thrust_max_n / m - g),
         "descent_acceleration": k * (g - vehicle.thrust_min_n / m),
-        "thrust": m * g + k * (vehicle.thrust_max_n - m * g),
-        "tilt": math.degrees(math.atan(k * math.tan(tilt))),
+        "thrust": vehicle.thrust_max_n,
+        "tilt": lab.emulation_tilt_limit_deg,
         "speed": lab.max_speed_m_s,
         "angular_acceleration": k * alpha,
     }
@@ -413,8 +419,8 @@ _DESCRIPTIONS = {
     "horizontal_acceleration": "peak horizontal acceleration vs capability_margin × g·tan(emulation tilt limit)",
     "climb_acceleration": "peak upward acceleration vs capability_margin × (U1max/m − g)",
     "descent_acceleration": "peak downward acceleration vs capability_margin × (g − U1min/m)",
-    "thrust": "peak total thrust vs m·g + capability_margin × (U1max − m·g)",
-    "tilt": "peak tilt needed vs atan(capability_margin × tan(emulation tilt limit))",
+    "thrust": "peak total thrust vs U1max",
+    "tilt": "peak tilt needed vs the emulation tilt limit",
     "speed": "peak lab speed vs the lab's max_speed_m_s",
     "angular_acceleration": "peak roll/pitch angular acceleration of the tilt vs capability_margin × the differential-thrust authority around hover",
 }

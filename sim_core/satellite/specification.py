@@ -200,7 +200,7 @@ class LabSpec(BaseModel):
     hover_centre_m: Vector3 | None = Field(None, description="Lab point the anchor maps to (m); default the volume's centre.")
     flight_time_budget_s: float = Field(60.0, gt=0, le=LAB_MAX_DURATION_S, description="Longest allowed lab flight (s).")
     emulation_tilt_limit_deg: float = Field(10.0, gt=0, le=60, description="Roll/pitch limit while emulating (deg).")
-    capability_margin: float = Field(0.7, gt=0, le=1, description="Share of the quadrotor's acceleration, tilt and angular-acceleration capability a maneuver may use.")
+    capability_margin: float = Field(0.7, gt=0, le=1, description="Share of the quadrotor's horizontal, climb, descent and angular acceleration a maneuver may use (the rest is headroom for feedback).")
     fill_fraction: float = Field(0.9, gt=0, le=1, description="Share of the distance to the walls the automatic length scale uses.")
     max_speed_m_s: float = Field(2.0, gt=0, le=50, description="Highest lab speed allowed (m/s).")
     length_scale: float | None = Field(None, gt=0, description="λ_L (lab m per orbit m); default the largest that fits the volume.")
