@@ -226,3 +226,16 @@ def test_random_parameters_never_give_500(client, mass, arm, position, rates, ma
     assert response.status_code in (201, 422), response.text
     if response.status_code == 422:
         assert response.json()["errors"]
+
+
+def test_internal_error_gives_no_traceback(client, monkeypatch):
+    storage = client.app.state.quadsat.storage
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("disk on fire at /secret/path")
+
+    monkeypatch.setattr(storage, "list_runs", broken)
+    response = client.get("/api/runs")
+    assert response.status_code == 500
+    assert response.json() == {"detail": "internal server error (logged on the server)", "errors": []}
+    assert "secret" not in response.text and "Traceback" not in response.text
