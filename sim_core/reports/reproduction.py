@@ -120,9 +120,9 @@ def reproduce_paper(out_dir: str | Path, mass_scale: float = 1.2, quick: bool = 
     -------
     ReproductionResult
     """
+    cases = paper_cases(mass_scale, quick)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    cases = paper_cases(mass_scale, quick)
     batches: dict[str, BatchResult] = {}
     metrics: dict[str, dict[str, dict[str, Any]]] = {}
     labels: dict[str, list[str]] = {}

@@ -1,0 +1,211 @@
+"""LQR and integral LQR: design facts, closed forms, the compiled cascade, and the physics they promise."""
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pydantic import ValidationError
+
+from sim_core.controllers.bryson import PAPER_INPUT_LIMITS, effective_input_limits
+from sim_core.controllers.integral_lqr import IntegralLqrSettings
+from sim_core.controllers.lqr import LqrSettings, cascade_gains, design_lqr, lqr_gain
+from sim_core.errors import ParameterError
+from sim_core.linearize import STATE_ORDER, Z_W, Z_Z, state_from_zeta
+from sim_core.scenario import Scenario
+from sim_core.simulate import build_controller, simulate, simulate_batch
+from sim_core.vehicle import GRAVITY_M_S2, PRESETS
+
+OS4 = PRESETS["os4"]
+
+
+@settings(max_examples=40, deadline=None)
+@given(q1=st.floats(1e-3, 1e3), q2=st.floats(0.0, 1e3), r=st.floats(1e-3, 1e3))
+def test_double_integrator_gain_equals_the_closed_form(q1, q2, r):
+    # ẍ = u, J = ∫ q1 x² + q2 ẋ² + r u²: K = [sqrt(q1/r), sqrt(q2/r + 2 sqrt(q1/r))].
+    A = np.array([[0.0, 1.0], [0.0, 0.0]])
+    B = np.array([[0.0], [1.0]])
+    K, eigenvalues, rank = lqr_gain(A, B, np.diag([q1, q2]), np.array([[r]]))
+    k1 = math.sqrt(q1 / r)
+    np.testing.assert_allclose(K[0], [k1, math.sqrt(q2 / r + 2 * k1)], rtol=1e-6)
+    assert rank == 2 and np.all(eigenvalues.real < 0)
+
+
+def test_height_gains_follow_brysons_rule_in_closed_form():
+    # The z channel decouples at hover: m z̈ = δU1, so k_z = sqrt(Qzz/R11) = U1max/zmax and
+    # k_W = sqrt(QWW/R11 + 2 m k_z).
+    settings_ = LqrSettings(zeta_max={"z": 0.5, "W": 2.0})
+    design = design_lqr(OS4, settings_)
+    u1max = effective_input_limits(OS4)[1]
+    k_z = u1max / 0.5
+    assert design.K[0, Z_Z] == pytest.approx(k_z, rel=1e-9)
+    assert design.K[0, Z_W] == pytest.approx(math.sqrt((u1max / 2.0) ** 2 + 2 * OS4.mass_kg * k_z), rel=1e-9)
+    assert design.Q[Z_Z, Z_Z] == pytest.approx(4.0) and design.Q[Z_W, Z_W] == pytest.approx(0.25)
+
+
+def test_bryson_defaults_come_from_the_paper_limits():
+    design = design_lqr(OS4, LqrSettings())
+    q = np.diag(design.Q)
+    sin15 = math.sin(math.radians(15))
+    for name in ("q1", "q2", "q3"):
+        assert q[STATE_ORDER.index(name)] == pytest.approx(1 / sin15**2)
+    for name in ("P", "Q", "R"):
+        assert q[STATE_ORDER.index(name)] == pytest.approx(1 / math.pi**2)
+    # U limits: the tighter of the paper's and the OS4's (U2, U3 = l b Ω² = 0.556 < 0.57).
+    np.testing.assert_allclose(np.diag(design.R), 1 / np.array([9.67, 0.23 * 3.13e-5 * 278**2,
+                                                                0.23 * 3.13e-5 * 278**2, 0.11]) ** 2)
+    assert np.all(effective_input_limits(OS4)[1:] <= PAPER_INPUT_LIMITS[1:])
+    # A tighter tilt limit tightens the attitude weight with it.
+    tight = design_lqr(OS4, LqrSettings(tilt_max_deg=10))
+    assert tight.Q[0, 0] == pytest.approx(1 / math.sin(math.radians(5)) ** 2)
+
+
+@pytest.mark.parametrize("kind", ["lqr", "integral_lqr"])
+@pytest.mark.parametrize("yaw", [0.0, 1.3, -2.9])
+def test_design_is_controllable_and_closed_loop_hurwitz(kind, yaw):
+    settings_ = LqrSettings() if kind == "lqr" else IntegralLqrSettings()
+    design = design_lqr(OS4, settings_, yaw)
+    n = design.A.shape[0]
+    assert n == (12 if kind == "lqr" else 16)
+    assert design.controllability_rank == n
+    eig = np.linalg.eigvals(design.A - design.B @ design.K)
+    assert np.max(eig.real) < 0
+    np.testing.assert_allclose(np.sort_complex(eig), np.sort_complex(design.closed_loop_eigenvalues), rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.parametrize("controller", [{"type": "lqr"}, {"type": "integral_lqr", "integral_axes": ["z", "yaw"]}])
+def test_describe_reports_json_ready_design_facts(controller):
+    c = build_controller(Scenario(controller=controller, reference={"type": "hover", "yaw_rad": 0.4}))
+    d = c.describe()
+    json.dumps(d, allow_nan=False)
+    n = 12 + len(controller.get("integral_axes", []))
+    assert d["type"] == controller["type"]
+    assert np.array(d["gains"]).shape == (4, n)
+    assert len(d["closed_loop_eigenvalues"]) == n and all(len(p) == 2 and p[0] < 0 for p in d["closed_loop_eigenvalues"])
+    assert d["controllability_rank"] == n
+    assert d["state_order"][:12] == list(STATE_ORDER)
+    assert len(d["Q_diag"]) == n and len(d["R_diag"]) == 4
+    assert d["linearized_yaw_rad"] == pytest.approx(0.4)
+    if n > 12:
+        assert d["state_order"][12:] == ["integral_z", "integral_yaw"]
+
+
+def test_bad_bryson_overrides_name_the_field():
+    with pytest.raises(ParameterError, match=r"controller\.zeta_max\.zz"):
+        build_controller(Scenario(controller={"type": "lqr", "zeta_max": {"zz": 1.0}}))
+    with pytest.raises(ParameterError, match=r"controller\.u_max\.U1"):
+        build_controller(Scenario(controller={"type": "lqr", "u_max": {"U1": -1.0}}))
+    with pytest.raises(ValidationError, match="integral_axes"):
+        Scenario(controller={"type": "integral_lqr", "integral_axes": ["z", "z"]})
+
+
+@pytest.mark.parametrize("controller", [{"type": "lqr"}, {"type": "integral_lqr"}])
+@pytest.mark.parametrize("yaw", [0.0, 1.0, -2.8])
+def test_compiled_cascade_is_the_papers_law_near_hover(controller, yaw):
+    # U = (m g, 0, 0, 0) - K ζ̃ to first order: the error shrinks tenfold per tenfold smaller ζ̃.
+    scenario = Scenario(controller=controller, reference={"type": "hover", "yaw_rad": yaw, "position_m": (0.3, -0.2, 1.0)})
+    c = build_controller(scenario)
+    K = np.array(c.info["gains"])
+    ref = scenario.reference.sample(np.zeros(1))[0]
+    direction = np.random.default_rng(1).normal(size=K.shape[1])
+    errors = []
+    for eps in (1e-3, 1e-4):
+        dz = direction * eps
+        zeta = dz[:12].copy()
+        zeta[[6, 8, 10]] += ref[:3]
+        memory = np.zeros((1, c.memory_size))
+        memory[0, : K.shape[1] - 12] = dz[12:]
+        u = c(0.0, state_from_zeta(zeta, yaw), ref, memory=memory)[0]
+        linear = -K @ dz
+        errors.append(np.max(np.abs(u - np.array([OS4.weight_n, 0, 0, 0]) - linear)) / np.max(np.abs(linear)))
+    assert errors[1] < 2e-3
+    assert errors[1] < 0.2 * errors[0]
+    assert c.info["cascade"]["mismatch"] < 1e-9
+
+
+def test_position_loop_gains_do_not_depend_on_the_heading():
+    a = cascade_gains(design_lqr(OS4, LqrSettings(), 0.0))
+    b = cascade_gains(design_lqr(OS4, LqrSettings(), 2.2))
+    np.testing.assert_allclose(a.position_gain_1_s2, b.position_gain_1_s2, atol=1e-9)
+    np.testing.assert_allclose(a.velocity_gain_1_s, b.velocity_gain_1_s, atol=1e-9)
+
+
+def _hover_heavy(controller, duration_s=25.0):
+    return Scenario(controller=controller, plant={"mass_scale": 1.2}, reference={"type": "hover", "position_m": (0, 0, 1)},
+                    initial_state={"position_m": (0, 0, 1)}, duration_s=duration_s)
+
+
+def test_mass_mismatch_offset_is_the_one_the_gain_predicts_and_integral_action_removes_it():
+    batch = simulate_batch([_hover_heavy({"type": "lqr"}), _hover_heavy({"type": "integral_lqr"})], record_every=10)
+    lqr, integral = batch[0], batch[1]
+    k_z = np.array(lqr.controller.info["gains"])[0, Z_Z]
+    predicted = -(0.2 * OS4.mass_kg) * GRAVITY_M_S2 / k_z
+    dz_lqr = lqr.metrics["steady_state_error_m"]["z"]
+    assert dz_lqr == pytest.approx(predicted, rel=0.02)
+    assert abs(predicted) > 0.05  # an error worth removing
+    assert abs(integral.metrics["steady_state_error_m"]["z"]) < 1e-3
+    assert abs(integral.states[-1, 2] - 1.0) < 1e-3
+
+
+def test_steps_within_limits_settle_and_commands_stay_within_limits():
+    small = {"type": "step", "from_m": (0, 0, 0), "to_m": (0.3, -0.2, 0.3), "at_s": 0.5}
+    large = {"type": "step", "from_m": (0, 0, 0), "to_m": (4.0, 0, 3.0), "at_s": 0.5}
+    scenarios = [Scenario(controller={"type": c}, reference=ref, duration_s=15.0)
+                 for ref in (small, large) for c in ("lqr", "integral_lqr")]
+    batch = simulate_batch(scenarios, record_every=5)
+    for run in batch:
+        m = run.metrics
+        assert not m["diverged"]
+        limits = effective_input_limits(OS4)
+        u = run.inputs
+        assert np.all(u[:, 0] >= limits[0]) and np.all(u[:, 0] <= limits[1] + 1e-12)
+        assert np.all(np.abs(u[:, 1:]) <= limits[2:] + 1e-12)
+    for run in batch[0], batch[1]:  # the small step
+        for axis in ("x", "y", "z"):
+            assert run.metrics["settling_time_s"][axis] is not None
+            assert run.metrics["steady_state_error_percent"][axis] < 0.5
+    # The large step does saturate: the limits were reached, not merely respected.
+    assert batch[2].metrics["input_saturation_time_s"]["U1"] > 0
+
+
+def test_tilt_and_rate_limits_clip_the_references():
+    scenario = Scenario(controller={"type": "lqr", "tilt_max_deg": 10, "body_rate_max_rad_s": 1.0},
+                        reference={"type": "step", "from_m": (0, 0, 0), "to_m": (5, 0, 0), "at_s": 0.2}, duration_s=6.0)
+    run = simulate(scenario, record_every=5)
+    q = run.states[:, 6:10]
+    tilt_deg = np.degrees(np.arccos(np.clip(1 - 2 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1, 1)))
+    assert 9.0 < tilt_deg.max() < 10.5
+    assert np.abs(run.states[:, 10:13]).max() < 1.15
+
+
+def test_anti_windup_limits_overshoot_after_saturation():
+    climb = {"type": "step", "from_m": (0, 0, 0), "to_m": (0, 0, 3), "at_s": 0.5}
+    batch = simulate_batch([Scenario(controller={"type": "integral_lqr", "anti_windup": aw}, plant={"mass_scale": 1.2},
+                                     reference=climb, duration_s=12.0) for aw in (True, False)], record_every=10)
+    with_aw, without = (r.metrics["overshoot_percent"]["z"] for r in batch)
+    assert batch[0].metrics["input_saturation_time_s"]["U1"] > 0.5
+    assert with_aw < 0.5 * without
+
+
+def test_integral_memory_holds_the_integrals():
+    scenario = Scenario(controller={"type": "integral_lqr"}, reference={"type": "hover", "position_m": (0, 0, 1), "yaw_rad": 0.2})
+    c = build_controller(scenario)
+    ref = scenario.reference.sample(np.zeros(1))[0]
+    x = np.zeros(13)
+    x[:3] = (0.01, -0.02, 0.97)
+    x[6] = 1.0
+    memory = np.zeros((1, 4))
+    c(0.0, x, ref, dt=0.01, memory=memory)
+    np.testing.assert_allclose(memory[0, :3], np.array([0.01, -0.02, -0.03]) * 0.01, atol=1e-15)
+    assert memory[0, 3] == pytest.approx(2 * math.sin(-0.1) * 0.01, rel=1e-9)  # 2 q3 of the heading error
+
+
+def test_yaw_reference_is_reached_at_any_heading():
+    batch = simulate_batch([Scenario(controller={"type": c, "velocity_feedforward": True},
+                                     reference={"type": "hover", "position_m": (0, 0, 1), "yaw_rad": 2.5},
+                                     initial_state={"position_m": (0, 0, 1)}, duration_s=8.0)
+                            for c in ("lqr", "integral_lqr")], record_every=20)
+    for run in batch:
+        q = run.states[-1, 6:10]
+        assert 2 * math.atan2(q[3], q[0]) == pytest.approx(2.5, abs=1e-3)
