@@ -306,50 +306,74 @@ def quadrotor_capability(vehicle: VehicleParameters, lab: LabSpec) -> dict[str, 
     }
 
 
-def _tilt_demands(a_lab: Array, dt_lab: float, mass_kg: float) -> dict[str, float]:
-    """Thrust, tilt and tilt angular acceleration the lab accelerations ``a_lab`` (K, 3) need."""
+def _thrust_direction(a_lab: Array) -> tuple[Array, Array]:
+    """Specific thrust ``a + g e3`` (K, 3) and its norm (K,)."""
     f = a_lab.copy()
     f[:, 2] += GRAVITY_M_S2
-    norm = np.linalg.norm(f, axis=1)
-    b = f / norm[:, None]
-    tilt = np.degrees(np.arccos(np.clip(b[:, 2], -1.0, 1.0)))
-    b_dot = np.gradient(b, dt_lab, axis=0, edge_order=2)
-    b_ddot = np.gradient(b_dot, dt_lab, axis=0, edge_order=2)
-    # ω⊥ = b × ḃ (the yaw is held), so α = d/dt (b × ḃ) = b × b̈.
-    alpha = np.linalg.norm(np.cross(b, b_ddot), axis=1)
-    return {"thrust": float(mass_kg * norm.max()), "tilt": float(tilt.max()), "angular_acceleration": float(alpha.max())}
+    return f, np.sqrt(np.einsum("ij,ij->i", f, f))
+
+
+def _tilt_angular_acceleration(b: Array, dt: float) -> float:
+    """Peak ``|b × b̈|`` (rad/s²) of the unit thrust direction ``b`` (K, 3) sampled every ``dt``.
+
+    With the yaw held, the body's roll/pitch rate is ``ω⊥ = b × ḃ``, so its angular acceleration
+    is ``d/dt (b × ḃ) = b × b̈``; ``b̈`` by second-order finite differences (one-sided at the ends).
+    """
+    dd = np.empty_like(b)
+    dd[1:-1] = b[2:] - 2.0 * b[1:-1] + b[:-2]
+    dd[0] = 2.0 * b[0] - 5.0 * b[1] + 4.0 * b[2] - b[3]
+    dd[-1] = 2.0 * b[-1] - 5.0 * b[-2] + 4.0 * b[-3] - b[-4]
+    cx = b[:, 1] * dd[:, 2] - b[:, 2] * dd[:, 1]
+    cy = b[:, 2] * dd[:, 0] - b[:, 0] * dd[:, 2]
+    cz = b[:, 0] * dd[:, 1] - b[:, 1] * dd[:, 0]
+    return float(np.sqrt((cx * cx + cy * cy + cz * cz).max())) / (dt * dt)
 
 
 class _Demands:
-    """Quadrotor-side demands as functions of λ_T, at a fixed λ_L."""
+    """Quadrotor-side demands as functions of λ_T, at a fixed λ_L.
+
+    Lab accelerations scale exactly as 1/λ_T² and speeds as 1/λ_T, so those limits give λ_T in
+    closed form; thrust, tilt and the tilt's angular acceleration depend on λ_T through ``a + g e3``
+    and are found by bisection (each grows monotonically as λ_T shrinks).
+    """
 
     def __init__(self, fine: dict[str, Array], length_scale: float, lab_from_lvlh: Array, duration_s: float,
                  mass_kg: float) -> None:
         self.a = fine["acceleration_m_s2"] @ lab_from_lvlh.T * length_scale  # × 1/λ_T²
-        self.v = fine["velocity_m_s"] @ lab_from_lvlh.T * length_scale      # × 1/λ_T
+        v = fine["velocity_m_s"] @ lab_from_lvlh.T * length_scale            # × 1/λ_T
         self.dt = duration_s / (len(fine["time_s"]) - 1)
         self.mass = mass_kg
-        self.horizontal = float(np.linalg.norm(self.a[:, :2], axis=1).max())
-        self.climb = float(max(self.a[:, 2].max(), 0.0)) + 0.0  # + 0.0 turns -0.0 into 0.0
-        self.descent = float(max(-self.a[:, 2].min(), 0.0)) + 0.0
-        self.speed = float(np.linalg.norm(self.v, axis=1).max())
-
-    def __call__(self, time_scale: float) -> dict[str, float]:
-        k = 1.0 / time_scale**2
-        out = {
-            "horizontal_acceleration": self.horizontal * k,
-            "climb_acceleration": self.climb * k,
-            "descent_acceleration": self.descent * k,
-            "speed": self.speed / time_scale,
+        self.scaling = {
+            "horizontal_acceleration": (float(np.linalg.norm(self.a[:, :2], axis=1).max()), 2),
+            "climb_acceleration": (float(max(self.a[:, 2].max(), 0.0)) + 0.0, 2),  # + 0.0 turns -0.0 into 0.0
+            "descent_acceleration": (float(max(-self.a[:, 2].min(), 0.0)) + 0.0, 2),
+            "speed": (float(np.linalg.norm(v, axis=1).max()), 1),
         }
-        out.update(_tilt_demands(self.a * k, self.dt * time_scale, self.mass))
-        return out
+
+    def value(self, name: str, time_scale: float) -> float:
+        """The demand ``name`` at λ_T = ``time_scale`` (units of :data:`_UNITS`)."""
+        if name in self.scaling:
+            base, power = self.scaling[name]
+            return base / time_scale**power
+        f, norm = _thrust_direction(self.a / time_scale**2)
+        if name == "thrust":
+            return float(self.mass * norm.max())
+        if name == "tilt":
+            return float(np.degrees(np.arccos(np.clip((f[:, 2] / norm).min(), -1.0, 1.0))))
+        return _tilt_angular_acceleration(f / norm[:, None], self.dt * time_scale)
 
     def moves(self) -> bool:
-        return self.horizontal > 0 or self.climb > 0 or self.descent > 0 or self.speed > 0
+        return any(base > 0 for base, _ in self.scaling.values())
+
+    def smallest_time_scale(self, name: str, available: float, start: float) -> float:
+        """Smallest λ_T at which demand ``name`` is within ``available`` (0 when none is needed)."""
+        if name in self.scaling:
+            base, power = self.scaling[name]
+            return (base / available) ** (1.0 / power) if base > 0 else 0.0
+        return _smallest_time_scale(lambda s: self.value(name, s) / available, start)
 
 
-def _smallest_time_scale(ratio: Callable[[float], float], start: float) -> float:
+def _smallest_time_scale(ratio: Callable[[float], float], start: float, rel_tol: float = 1e-7) -> float:
     """Smallest λ_T with ``ratio(λ_T) <= 1`` for a ratio that decreases with λ_T (log bisection from ``start``)."""
     hi = start
     if ratio(hi) <= 1.0:
@@ -367,9 +391,7 @@ def _smallest_time_scale(ratio: Callable[[float], float], start: float) -> float
             hi *= 2.0
             if hi > 1e12:
                 return math.inf
-    for _ in range(60):
-        if hi / lo < 1.0 + 1e-9:
-            break
+    while hi / lo > 1.0 + rel_tol:
         mid = math.sqrt(lo * hi)
         if ratio(mid) > 1.0:
             lo = mid
@@ -463,23 +485,11 @@ def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES) -> Map
     # Quadrotor side.
     capability = quadrotor_capability(vehicle, lab)
     demands = _Demands(fine, lam_l, sm.lab_from_lvlh, duration, vehicle.mass_kg)
-    needed = demands(lam_t)
+    needed = {name: demands.value(name, lam_t) for name in _UNITS}
     dynamic = list(_UNITS)
 
-    def ratio_of(name: str) -> Callable[[float], float]:
-        return lambda s: demands(s)[name] / capability[name]
-
-    def worst_ratio(s: float) -> float:
-        d = demands(s)
-        return max(d[k] / capability[k] for k in dynamic)
-
-    analytic = max(
-        math.sqrt(demands.horizontal / capability["horizontal_acceleration"]),
-        math.sqrt(demands.climb / capability["climb_acceleration"]),
-        math.sqrt(demands.descent / capability["descent_acceleration"]),
-        demands.speed / capability["speed"],
-    )
-    lam_t_min = _smallest_time_scale(worst_ratio, analytic if analytic > 0 else lam_t) if demands.moves() else None
+    minima = {name: demands.smallest_time_scale(name, capability[name], lam_t) for name in dynamic} if demands.moves() else {}
+    lam_t_min = max(minima.values()) if minima else None
 
     quad: dict[str, Check] = {}
     reasons: list[Reason] = []
@@ -488,9 +498,10 @@ def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES) -> Map
         ok = req <= avail * (1.0 + 1e-9)
         quad[name] = Check(required=req, available=avail, unit=_UNITS[name], ok=ok, description=_DESCRIPTIONS[name])
         if not ok:
-            fit = _smallest_time_scale(ratio_of(name), lam_t)
-            hint = (f"; a time scale λ_T ≥ {_fmt(fit)} (a {_fmt(fit * duration)} s flight) would meet it, "
-                    f"the flight-time budget allows λ_T ≤ {_fmt(lam_t_budget)} ({_fmt(lab.flight_time_budget_s)} s)")
+            fit = minima.get(name)
+            hint = "" if fit is None or not math.isfinite(fit) else (
+                f"; a time scale λ_T ≥ {_fmt(fit)} (a {_fmt(fit * duration)} s flight) would meet it, "
+                f"the flight-time budget allows λ_T ≤ {_fmt(lam_t_budget)} ({_fmt(lab.flight_time_budget_s)} s)")
             reasons.append(Reason(limit=name, required=req, available=avail, unit=_UNITS[name], message=(
                 f"{name}: {_DESCRIPTIONS[name].split(' vs ')[0]} is {_fmt(req)} {_UNITS[name]}, available "
                 f"{_fmt(avail)} {_UNITS[name]}: {_fmt(100 * (req / avail - 1))} % over" + hint)))
