@@ -210,15 +210,24 @@ def test_mapping_route(client):
 
 
 def test_compare_route(client):
-    body = {"scenario": SCENARIO, "controllers": [{"type": "pd"}, {"type": "open_loop"}]}
+    body = {"scenario": SCENARIO, "controllers": ["pd", {"type": "pd", "label": "soft", "position_kp_1_s2": [1, 1, 1]}]}
     try:
-        import sim_core.compare  # noqa: F401
+        from sim_core.compare import compare_controllers
     except ImportError:
         response = client.post("/api/compare", json=body)
         assert response.status_code == 501 and "not installed" in response.json()["detail"]
         return
-    assert client.post("/api/compare", json=body).status_code == 200
-    assert client.post("/api/compare", json={**body, "controllers": []}).status_code == 422
+    response = client.post("/api/compare", json=body)
+    assert response.status_code == 200
+    result = response.json()
+    expected = compare_controllers(Scenario.model_validate(SCENARIO), body["controllers"])
+    assert result["controllers"] == ["pd", "soft"] == expected.controllers
+    for got, want in zip(result["rows"], expected.rows):
+        assert got["rms_error_m"]["z"] == pytest.approx(want.rms_error_m.z, rel=1e-12)
+    assert result["rows"][1]["rms_error_m"]["z"] > result["rows"][0]["rms_error_m"]["z"]  # softer gains lag more
+    assert len(result["runs"][0]["series"]["t"]) <= 1000
+    bad = client.post("/api/compare", json={**body, "controllers": []})
+    assert bad.status_code == 422 and bad.json()["errors"][0]["field"] == "controllers"
 
 
 class FakeLiveView:

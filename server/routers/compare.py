@@ -8,25 +8,17 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from server.routers.deps import ERRORS, NOT_AVAILABLE, AppState, RequestError, check_duration, get_state
 from server.routers.mapping import json_response
-from sim_core.controllers import ControllerSettings
 from sim_core.scenario import Scenario
 
 log = logging.getLogger("quadsat.api")
-
-
-class CompareRequest(BaseModel):
-    """A scenario and the controllers to fly it with (the scenario's own controller is ignored)."""
-
-    model_config = ConfigDict(extra="forbid")
-    scenario: Scenario
-    controllers: list[ControllerSettings] = Field(..., min_length=1, max_length=16)
+MAX_CONTROLLERS = 16
 
 
 def build_router() -> APIRouter:
     """The compare router; if the comparison is not installed, a route that answers 501."""
     router = APIRouter(prefix="/api", tags=["compare"], responses={k: ERRORS[k] for k in (401, 413, 422)})
     try:
-        from sim_core.compare import ComparisonResult, compare_controllers
+        from sim_core.compare import DEFAULT_CONTROLLERS, DEFAULT_MAX_POINTS, ComparisonResult, compare_controllers
     except ImportError as exc:
         log.warning("controller comparison unavailable: %s", exc)
         missing = str(exc)
@@ -37,11 +29,25 @@ def build_router() -> APIRouter:
 
         return router
 
+    class CompareRequest(BaseModel):
+        """A scenario (its own controller is ignored) and the controllers to fly it with."""
+
+        model_config = ConfigDict(extra="forbid")
+        scenario: Scenario
+        controllers: list[str | dict[str, Any]] = Field(
+            default_factory=lambda: list(DEFAULT_CONTROLLERS), min_length=1, max_length=MAX_CONTROLLERS,
+            description="Controller type names (default settings) or settings objects "
+                        "({'type': 'fuzzy', ..., 'label': 'my fuzzy'}), in table order.")
+        max_points: int = Field(DEFAULT_MAX_POINTS, ge=2, le=100_000,
+                                description="Most rows per run's returned series (metrics use every step).")
+
     @router.post("/compare", response_model=ComparisonResult, summary="Compare controllers on one scenario")
     def compare(request: CompareRequest, state: AppState = Depends(get_state)) -> Response:
+        """One batch, one member per controller: the same plant, reference, start and time grid.
+        Answers a table row per controller and each run's metrics and thinned series."""
         check_duration(request.scenario.duration_s, state.settings, "scenario.duration_s")
         with state.run_slots:
-            result = compare_controllers(request.scenario, request.controllers)
+            result = compare_controllers(request.scenario, request.controllers, max_points=request.max_points)
         return json_response(result)
 
     return router
