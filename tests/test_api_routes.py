@@ -139,6 +139,19 @@ def test_controller_design(client):
     assert body["position_kp_1_s2"] == list(expected["position_kp_1_s2"])
 
 
+def test_lqr_design_reports_gains_eigenvalues_and_rank(client):
+    from sim_core.controllers import CONTROLLER_TYPES
+
+    if "lqr" not in {t.model_fields["type"].default for t in CONTROLLER_TYPES}:
+        pytest.skip("no LQR controller in this tree")
+    body = client.post("/api/controllers/design", json={**SCENARIO, "controller": {"type": "lqr"}}).json()
+    assert body["type"] == "lqr" and body["controllability_rank"] == 12
+    assert np.asarray(body["gains"]).shape == (4, 12)
+    eigenvalues = np.asarray(body["closed_loop_eigenvalues"], dtype=float)
+    real = eigenvalues[..., 0] if eigenvalues.ndim == 2 else eigenvalues.real
+    assert eigenvalues.shape[0] == 12 and np.all(real < 0)  # the closed loop is stable
+
+
 def test_batch_monte_carlo_progress_members_summary(client):
     spec = {"scenario": SCENARIO, "monte_carlo": {"runs": 24, "seed": 7}}
     created = client.post("/api/batches", json=spec)
