@@ -241,6 +241,9 @@ def _report(batches: dict[str, BatchResult], labels: dict[str, list[str]], metri
     def u1_time(case: str, label: str) -> float:
         return (metrics[case][label]["input_saturation_time_s"] or {}).get("U1") or 0.0
 
+    def u4_time(case: str, label: str) -> float:
+        return (metrics[case][label]["input_saturation_time_s"] or {}).get("U4") or 0.0
+
     lines: list[str] = []
     add = lines.append
     add("# Reproduction of the paper's simulation results (§5)")
@@ -296,9 +299,11 @@ def _report(batches: dict[str, BatchResult], labels: dict[str, list[str]], metri
         f"{limits['U1_max']:.3g} N for {_fmt(u1_time('step', 'lqr'), 2)} s while climbing and the rotors peak at "
         f"{step['lqr']['max_rotor_speed_rad_s']:.1f} rad/s (limit {omega_max:g}). On the helix U1 "
         f"{'also saturates' if u1_time('tracking', 'lqr') > 0 else 'never reaches its limit'} and the rotors peak at "
-        f"{track['lqr']['max_rotor_speed_rad_s']:.1f} rad/s: the heavier plant hovers at {plant_hover_speed:.1f} rad/s, "
-        "so only climbs drive the rotors to their limit. Saturation is a transient here, not the steady state "
-        "the paper describes.")
+        f"{track['lqr']['max_rotor_speed_rad_s']:.1f} rad/s: the heavier plant hovers at {plant_hover_speed:.1f} rad/s. "
+        f"On the heading step U4 sits at its limit for {_fmt(u4_time('attitude_step', 'lqr'), 2)} s and the rotors "
+        f"peak at {att['lqr']['max_rotor_speed_rad_s']:.1f} rad/s (a yaw torque needs one rotor pair well above "
+        "hover speed). Saturation is a transient of climbs and turns here, not the steady state the paper "
+        "describes.")
     # 3. Phase error.
     lag_lqr = track["lqr"]["phase_lag_deg"]
     lag_ilqr = track["integral_lqr"]["phase_lag_deg"]
