@@ -490,6 +490,8 @@ def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES) -> Map
 
     minima = {name: demands.smallest_time_scale(name, capability[name], lam_t) for name in dynamic} if demands.moves() else {}
     lam_t_min = max(minima.values()) if minima else None
+    if lam_t_min is not None and not math.isfinite(lam_t_min):
+        lam_t_min = None
 
     quad: dict[str, Check] = {}
     reasons: list[Reason] = []

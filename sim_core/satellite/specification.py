@@ -35,7 +35,7 @@ LEVEL_FROM_LVLH = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 """Rows: the level frame's axes (along-track, cross-track, radial) in LVLH components."""
 
 
-def _triple(value: Any, name: str) -> Any:
+def _triple(value: Any) -> Any:
     """Accept a scalar for a per-axis quantity (the same on every axis)."""
     if isinstance(value, (int, float)):
         return (float(value),) * 3
@@ -116,8 +116,8 @@ class SatelliteSpec(BaseModel):
 
     @field_validator("thrust_max_n", "torque_max_nm", mode="before")
     @classmethod
-    def _scalar_per_axis(cls, v, info):
-        return _triple(v, info.field_name)
+    def _scalar_per_axis(cls, v):
+        return _triple(v)
 
     @field_validator("thrust_max_n", "torque_max_nm")
     @classmethod
