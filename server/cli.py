@@ -16,6 +16,7 @@ COMMAND_MODULES = [
     "server.commands.batch",
     "server.commands.map",
     "server.commands.compare",
+    "server.commands.export_firmware",
 ]
 
 
