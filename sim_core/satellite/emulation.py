@@ -11,6 +11,7 @@ rotor speeds of that thrust), so a natural motion that starts moving is tracked 
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import TYPE_CHECKING, Any
 
@@ -223,7 +224,15 @@ def emulation_metrics(satellite: SatelliteSpec, lab: LabSpec, run: RunResult,
     tilt = getattr(scenario.controller, "tilt_max_deg", None)
     report["controller_tilt_max_deg"] = tilt
     report["tilt_limit_applied"] = tilt is not None and tilt <= lab.emulation_tilt_limit_deg + 1e-9
-    mapping = map_satellite(MappingRequest(satellite=satellite, lab=lab, vehicle=scenario.vehicle), samples=2)
-    report["mapping_feasible"] = mapping.feasible
-    report["mapping_reasons"] = [r.limit for r in mapping.reasons]
+    request = MappingRequest(satellite=satellite, lab=lab, vehicle=scenario.vehicle)
+    feasible, reasons = _mapping_verdict(request.model_dump_json())
+    report["mapping_feasible"] = feasible
+    report["mapping_reasons"] = list(reasons)
     return {"emulation": report}
+
+
+@functools.lru_cache(maxsize=64)
+def _mapping_verdict(request_json: str) -> tuple[bool, tuple[str, ...]]:
+    """Feasibility and violated limits of a mapping request (cached: batch members share one)."""
+    mapping = map_satellite(MappingRequest.model_validate_json(request_json), samples=2)
+    return mapping.feasible, tuple(r.limit for r in mapping.reasons)

@@ -6,9 +6,14 @@ attitude's yaw, with the pure-yaw attitude reference, so roll and pitch are left
 translation (and limited by the controller's tilt limit, which
 :func:`sim_core.satellite.emulation.emulation_scenario` sets to the lab's emulation tilt limit).
 After a run, ``extra_metrics(run)`` maps the flown track back to LVLH.
+
+Build emulation scenarios with :func:`sim_core.satellite.emulation.emulation_scenario`: besides the
+tilt limit it starts the quadrotor on the trajectory, which matters for natural motions that start
+moving (a hand-written scenario starting from rest shows a start-up transient in the map-back).
 """
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -22,6 +27,15 @@ if TYPE_CHECKING:
     from sim_core.simulate import RunResult
 
 
+@functools.lru_cache(maxsize=64)
+def _similarity_of(reference_json: str) -> SimilarityMap:
+    """The similarity map of a reference given as JSON (cached: the members of a batch share one)."""
+    from sim_core.satellite.mapping import similarity_map
+
+    ref = SatelliteReference.model_validate_json(reference_json)
+    return similarity_map(ref.satellite, ref.lab)
+
+
 class SatelliteReference(BaseModel):
     """Fly the satellite's maneuver, scaled by dynamic similarity into the lab, holding its yaw."""
 
@@ -33,11 +47,9 @@ class SatelliteReference(BaseModel):
 
     def similarity(self) -> SimilarityMap:
         """The length/time scales and lab placement (recomputed if the specs changed)."""
-        from sim_core.satellite.mapping import similarity_map
-
         key = self.model_dump_json()
         if self._cache is None or self._cache[0] != key:
-            self._cache = (key, similarity_map(self.satellite, self.lab))
+            self._cache = (key, _similarity_of(key))
         return self._cache[1]
 
     def sample(self, t: np.ndarray) -> np.ndarray:
