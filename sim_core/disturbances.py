@@ -13,7 +13,7 @@ Vector3 = tuple[float, float, float]
 class DisturbanceSettings(BaseModel):
     """External disturbances acting on the plant and noise on what the controller measures."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     force_n: Vector3 = Field((0.0, 0.0, 0.0), description="Constant external force, inertial frame (N).")
     torque_nm: Vector3 = Field((0.0, 0.0, 0.0), description="Constant external torque, body frame (N·m).")
     wind_m_s: Vector3 = Field((0.0, 0.0, 0.0), description="Constant wind velocity, inertial (m/s); acts through body drag.")

@@ -34,7 +34,7 @@ def _finite(value: Any, name: str) -> None:
 class VehicleSpec(BaseModel):
     """A vehicle preset with optional overrides (SI units)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     preset: str = Field("os4", description=f"Vehicle preset: one of {sorted(PRESETS)}.")
     mass_kg: float | None = Field(None, gt=0, description="Mass (kg).")
     inertia_kgm2: Vector3 | tuple[Vector3, Vector3, Vector3] | None = Field(
@@ -72,7 +72,7 @@ class VehicleSpec(BaseModel):
 class PlantSpec(BaseModel):
     """How the flown plant differs from the nominal vehicle the controller was designed for."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     mass_scale: float = Field(1.0, gt=0, le=10, description="Plant mass / nominal mass.")
     inertia_scale: float | Vector3 = Field(1.0, description="Plant inertia / nominal (scalar or per axis).")
     thrust_coefficient_scale: float = Field(1.0, gt=0, le=10, description="Plant b / nominal b.")
@@ -90,7 +90,7 @@ class PlantSpec(BaseModel):
 class InitialState(BaseModel):
     """State at t = 0; rotor speeds default to the nominal hover speed."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     position_m: Vector3 = (0.0, 0.0, 0.0)
     velocity_m_s: Vector3 = (0.0, 0.0, 0.0)
     quaternion: tuple[float, float, float, float] = Field((1.0, 0.0, 0.0, 0.0), description="Scalar first, body -> inertial; normalised.")
@@ -116,7 +116,7 @@ class InitialState(BaseModel):
 class DivergenceLimits(BaseModel):
     """When a run counts as diverged and stops."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     max_distance_m: float = Field(100.0, gt=0, description="Fly-away: distance from the reference (m).")
     max_body_rate_rad_s: float = Field(50.0, gt=0, description="Over-spin: any body rate (rad/s).")
 
@@ -124,7 +124,7 @@ class DivergenceLimits(BaseModel):
 class Scenario(BaseModel):
     """One simulated flight. See the README for a worked example."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str = Field("scenario", max_length=200)
     vehicle: VehicleSpec = Field(default_factory=VehicleSpec, description="Preset name or preset plus overrides.")
     plant: PlantSpec = Field(default_factory=PlantSpec)

@@ -30,7 +30,7 @@ class Distribution(BaseModel):
     ``uniform`` draws from ``[low, high]``.
     """
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     distribution: Literal["normal", "uniform"] = "normal"
     mean: float = Field(1.0, gt=0, le=10)
     std: float = Field(0.1, ge=0, le=5)
@@ -61,7 +61,7 @@ class Distribution(BaseModel):
 class MonteCarloSpec(BaseModel):
     """Draw ``runs`` plants; the controller stays designed for the nominal vehicle."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     runs: int = Field(100, ge=1, le=100_000, description="Number of members.")
     seed: int = Field(0, ge=0, lt=2**32, description="Seed of the draws (same seed, same plants).")
     mass_scale: Distribution | None = Field(default_factory=lambda: Distribution(std=0.1))
@@ -73,7 +73,7 @@ class MonteCarloSpec(BaseModel):
 class SweepSpec(BaseModel):
     """Vary one scenario field over a list of values, e.g. ``plant.mass_scale``."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     parameter: str = Field(..., min_length=1, max_length=200, description="Dotted path into the scenario; list items by index (`initial_state.position_m.2`).")
     values: list[Any] = Field(..., min_length=1, max_length=100_000)
 
@@ -81,7 +81,7 @@ class SweepSpec(BaseModel):
 class BatchSpec(BaseModel):
     """A base scenario and how its members vary."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     scenario: Scenario
     monte_carlo: MonteCarloSpec | None = None
     sweep: SweepSpec | None = None

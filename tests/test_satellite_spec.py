@@ -66,7 +66,8 @@ def test_altitude_below_100_km_is_refused_by_name():
 def test_impossible_inertia_is_refused_by_name(inertia, words):
     with pytest.raises(ValidationError) as err:
         SatelliteSpec(inertia_kgm2=inertia)
-    assert words in fields_of(err.value)["inertia_kgm2"]
+    messages = [m for f, m in fields_of(err.value).items() if f.startswith("inertia_kgm2")]
+    assert any(words in m for m in messages), messages
 
 
 def test_negative_thrust_limit_is_refused():

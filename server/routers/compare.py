@@ -32,7 +32,7 @@ def build_router() -> APIRouter:
     class CompareRequest(BaseModel):
         """A scenario (its own controller is ignored) and the controllers to fly it with."""
 
-        model_config = ConfigDict(extra="forbid")
+        model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
         scenario: Scenario
         controllers: list[str | dict[str, Any]] = Field(
             default_factory=lambda: list(DEFAULT_CONTROLLERS), min_length=1, max_length=MAX_CONTROLLERS,

@@ -27,7 +27,7 @@ Vector3 = tuple[float, float, float]
 class CascadedPDSettings(BaseModel):
     """Gains of the cascaded PD controller (per axis x, y, z)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["pd"] = "pd"
     position_kp_1_s2: Vector3 = Field((2.25, 2.25, 4.0), description="Position stiffness (1/s²).")
     position_kd_1_s: Vector3 = Field((2.7, 2.7, 4.0), description="Position damping (1/s).")

@@ -8,9 +8,12 @@ Structure
 
   - ``"lqr"``: the position and velocity gains of the Bryson LQR design (exactly the outer loop
     the LQR controller runs, same ``zeta_max``/``u_max`` overrides), or
-  - ``"pd"``: diagonal PD gains ``position_kp_1_s2``, ``position_kd_1_s`` (the cascaded-PD outer
-    loop of :mod:`sim_core.controllers.common`: ``m (a_ref + kp e_p + kd e_v + g e3)``, tilt
-    limited, attitude from the force direction).
+  - ``"pd"``: diagonal PD gains ``position_kp_1_s2``, ``position_kd_1_s``: the law of the
+    cascaded-PD outer loop (:mod:`sim_core.controllers.common`: ``m (a_ref + kp e_p + kd e_v + g e3)``,
+    tilt limited, attitude from the force direction), run through the same shared loop.
+
+  Velocity and acceleration feed-forward are on by default here (the LQR's are off, as in the
+  paper): see "Defaults" below.
 
 - **fuzzy attitude loop**, per body axis ``i`` (roll, pitch, yaw):
 
@@ -31,6 +34,22 @@ peaks along each axis), so the loop behaves like a PD law with ``Kp ≈ output_g
 and ``Kd ≈ output_gain U_max k_ė / I`` that saturates smoothly at the axis limit.
 
 Memory: the previous attitude reference ``q_des`` (4) and a flag saying it is set (1).
+
+Defaults
+--------
+Attitude: ``k_e = 3 /rad`` on every axis (full scale at 19.1°), ``k_ė = 0.4 s/rad`` roll/pitch and
+``1 s/rad`` yaw: on the OS4, small-signal ``Kp ≈ 222 s⁻²``, ``Kd ≈ 30 s⁻¹`` (ζ ≈ 1) in roll and
+pitch and ``Kp ≈ 25 s⁻²``, ``Kd ≈ 8.5 s⁻¹`` in yaw, whose torque limit (0.11 N·m) is 5 × tighter.
+A 30° heading step settles within 2 % (0.6°) in 0.9 s with 0.1° overshoot (the LQR: 0.9 s, 0.56°).
+
+Phase lag on the paper-style circle (r = 1 m, 10 s per lap, 40 s, OS4, from a point on the
+circle; measured with ``quadsat compare``): the LQR lags 44.6° at 84.5 % of the radius using
+1380.44 J. With the same position loop and no feed-forward the fuzzy attitude loop cannot
+change that (45.0°, 83.9 %, 1380.41 J): the attitude loop is ~25 × faster than the lap, so the
+lag is the position loop's. With the feed-forward defaults the fuzzy controller lags under
+0.1° at 100.0 % of the radius using 1381.17 J, +0.053 %. It cannot be done with *no* extra
+energy: flying the full radius needs more tilt, and the ideal steady energy of the 1 m circle is
+1380.94 J against 1380.46 J for the LQR's 0.845 m one (+0.035 %); the rest is the start transient.
 """
 from __future__ import annotations
 

@@ -86,7 +86,7 @@ LQR_PARAMETER_SIZE = P_YAW_RATE_FF + 1
 class PositionControllerSettings(BaseModel):
     """Settings every position controller built on the LQR design shares."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     tilt_max_deg: float = Field(30.0, gt=0, lt=90, description="Tilt limit of the attitude reference (deg); paper: 30.")
     body_rate_max_rad_s: float = Field(math.pi, gt=0, le=100, description="Body-rate limit of the rate reference (rad/s); paper: π.")
     velocity_feedforward: bool = Field(False, description="Regulate v - v_ref instead of v (off: the paper).")

@@ -20,7 +20,7 @@ KIND = 0
 class OpenLoopSettings(BaseModel):
     """Fly with constant rotor speeds (rad/s); by default the nominal hover speed."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["open_loop"] = "open_loop"
     rotor_speeds_rad_s: tuple[float, float, float, float] | None = Field(
         None, description="Rotor speeds Ω1..Ω4 (rad/s); null: nominal hover speed on all four.")

@@ -56,7 +56,7 @@ class Circumnavigation(BaseModel):
     the initial along-track velocity ``ẏ0 = −2n x0`` cancels the CW drift.
     """
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["circumnavigation"] = "circumnavigation"
     radial_amplitude_m: float = Field(50.0, gt=0, le=MAX_OFFSET_M / 2, description="Radial semi-axis A (m); the along-track semi-axis is 2A.")
     along_track_centre_m: float = Field(0.0, ge=-MAX_OFFSET_M, le=MAX_OFFSET_M, description="Along-track centre of the ellipse (m).")
@@ -85,7 +85,7 @@ class VBarApproach(BaseModel):
     acceleration of the along-track motion, ``f_y = M ÿ`` accelerates and brakes.
     """
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["v_bar_approach"] = "v_bar_approach"
     start_along_track_m: float = Field(-100.0, ge=-MAX_OFFSET_M, le=MAX_OFFSET_M, description="Along-track start y0 (m); negative is behind the target.")
     end_along_track_m: float = Field(-10.0, ge=-MAX_OFFSET_M, le=MAX_OFFSET_M, description="Along-track end y1 (m).")
@@ -115,7 +115,7 @@ class RBarApproach(BaseModel):
     acceleration), and the along-track thrust ``f_y = 2nM ẋ`` cancels Coriolis.
     """
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["r_bar_approach"] = "r_bar_approach"
     start_radial_m: float = Field(-100.0, ge=-MAX_OFFSET_M, le=MAX_OFFSET_M, description="Radial start x0 (m); negative is below the target.")
     end_radial_m: float = Field(-10.0, ge=-MAX_OFFSET_M, le=MAX_OFFSET_M, description="Radial end x1 (m).")
@@ -145,7 +145,7 @@ class StationKeeping(BaseModel):
     ``f_x = −3n²M x``, any cross-track offset ``f_z = n²M z``.
     """
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["station_keeping"] = "station_keeping"
     offset_m: Vector3 = Field((-20.0, -50.0, 0.0), description="Held offset (x radial, y along-track, z cross-track) (m).")
 
@@ -171,7 +171,7 @@ class CrossTrackOscillation(BaseModel):
     different planes); it needs no thrust.
     """
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["cross_track_oscillation"] = "cross_track_oscillation"
     amplitude_m: float = Field(50.0, gt=0, le=MAX_OFFSET_M, description="Cross-track amplitude Z (m).")
     phase_deg: float = Field(0.0, ge=-360, le=360, description="Initial phase φ (deg); 0 starts at z = Z at rest.")

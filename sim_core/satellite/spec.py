@@ -16,7 +16,7 @@ from sim_core.vehicle import VehicleParameters
 class MappingRequest(BaseModel):
     """What to map: a satellite, the lab it is emulated in, and the quadrotor that flies it."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     satellite: SatelliteSpec = Field(default_factory=SatelliteSpec)
     lab: LabSpec = Field(default_factory=LabSpec)
     vehicle: VehicleSpec = Field(default_factory=VehicleSpec, description="Quadrotor preset name or preset plus overrides.")

@@ -45,7 +45,7 @@ def _triple(value: Any) -> Any:
 class AttitudeSpec(BaseModel):
     """The satellite's fixed attitude in LVLH: a quaternion or yaw/pitch/roll (see module docstring)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     quaternion: tuple[float, float, float, float] | None = Field(
         None, description="Scalar first, body -> LVLH (x radial, y along-track, z cross-track); normalised.")
     yaw_deg: float = Field(0.0, ge=-360, le=360, description="About the radial axis (deg).")
@@ -86,7 +86,7 @@ class SatelliteSpec(BaseModel):
     with ``preset: null`` every physical field must be given.
     """
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str = Field("satellite", max_length=200)
     preset: str | None = Field("cubesat_3u", description=f"Satellite preset filling missing fields: one of {sorted(SATELLITE_PRESETS)}, or null.")
     mass_kg: float = Field(gt=0, le=1e6, description="Mass M (kg).")
@@ -194,7 +194,7 @@ class SatelliteSpec(BaseModel):
 class LabSpec(BaseModel):
     """The lab where the quadrotor flies: volume, hover centre, time budget and emulation limits."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     volume_min_m: Vector3 = Field((-2.0, -2.0, 0.3), description="Lower corner of the flight volume (m), lab frame (z up).")
     volume_max_m: Vector3 = Field((2.0, 2.0, 3.0), description="Upper corner of the flight volume (m).")
     hover_centre_m: Vector3 | None = Field(None, description="Lab point the anchor maps to (m); default the volume's centre.")

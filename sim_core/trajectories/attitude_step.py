@@ -24,7 +24,7 @@ class AttitudeStepReference(BaseModel):
     e.g. ``(cos 15°, 0, 0, sin 15°)``, is the case that can be held.
     """
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["attitude_step"] = "attitude_step"
     position_m: Vector3 = Field((0.0, 0.0, 0.0), description="Hover point (m), inertial.")
     at_s: float = Field(1.0, ge=0, le=3600, description="Time of the step (s).")

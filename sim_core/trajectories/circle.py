@@ -27,7 +27,7 @@ class CircleReference(BaseModel):
     """Circle of ``radius_m`` about ``center_m`` in the horizontal plane, counter-clockwise seen
     from above, one lap per ``period_s``; starts at ``center + (radius, 0, 0)`` at full speed."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["circle"] = "circle"
     center_m: Vector3 = Field((0.0, 0.0, 1.0), description="Centre (m), inertial.")
     radius_m: float = Field(1.0, gt=0, le=1000, description="Radius (m).")

@@ -19,7 +19,7 @@ class FigureEightReference(BaseModel):
     twice the frequency of x.
     """
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["figure_eight"] = "figure_eight"
     center_m: Vector3 = Field((0.0, 0.0, 1.0), description="Crossing point (m), inertial.")
     size_m: float = Field(2.0, gt=0, le=1000, description="Length along x (m).")

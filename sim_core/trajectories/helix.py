@@ -15,7 +15,7 @@ Vector3 = tuple[float, float, float]
 class HelixReference(BaseModel):
     """Circle about ``center_m`` (its height at t = 0) climbing at ``climb_rate_m_s``."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["helix"] = "helix"
     center_m: Vector3 = Field((0.0, 0.0, 1.0), description="Centre at t = 0 (m), inertial.")
     radius_m: float = Field(1.0, gt=0, le=1000, description="Radius (m).")

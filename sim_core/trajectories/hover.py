@@ -12,7 +12,7 @@ from sim_core.trajectories.base import pack_reference
 class HoverReference(BaseModel):
     """Hover at ``position_m`` with heading ``yaw_rad``."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["hover"] = "hover"
     position_m: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="Hover point (m), inertial.")
     yaw_rad: float = Field(0.0, ge=-4 * np.pi, le=4 * np.pi, description="Heading (rad).")

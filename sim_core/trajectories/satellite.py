@@ -39,7 +39,7 @@ def _similarity_of(reference_json: str) -> SimilarityMap:
 class SatelliteReference(BaseModel):
     """Fly the satellite's maneuver, scaled by dynamic similarity into the lab, holding its yaw."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["satellite"] = "satellite"
     satellite: SatelliteSpec = Field(default_factory=SatelliteSpec, description="The emulated satellite and its maneuver.")
     lab: LabSpec = Field(default_factory=LabSpec, description="Flight volume, hover centre, time budget, tilt limit.")

@@ -18,7 +18,7 @@ class StepReference(BaseModel):
     at ``at_s`` that no feed-forward could follow).
     """
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["step"] = "step"
     from_m: Vector3 = Field((0.0, 0.0, 0.0), description="Position before the step (m), inertial.")
     to_m: Vector3 = Field((0.0, 0.0, 1.0), description="Position after the step (m), inertial.")

@@ -21,7 +21,7 @@ class WaypointsReference(BaseModel):
     last point after the last segment; repeated points are skipped.
     """
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["waypoints"] = "waypoints"
     points_m: list[Vector3] = Field(
         [(0.0, 0.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 1.0), (1.0, 1.0, 1.0)], min_length=1, max_length=10000,
