@@ -84,7 +84,7 @@ MEMORY_SIZE = 13
 class GeometricSettings(BaseModel):
     """Lee-Leok-McClamroch SE(3) tracking controller; gains per unit mass and per unit inertia."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["geometric"] = "geometric"
     position_gain_1_s2: float = Field(PAPER_K_X_PER_MASS, gt=0, le=1e4, description="k_x / m (1/s²); paper: 16.")
     velocity_gain_1_s: float = Field(PAPER_K_V_PER_MASS, gt=0, le=1e4, description="k_v / m (1/s); paper: 5.6.")
