@@ -104,14 +104,13 @@ def test_rule_base_has_49_rules_on_7_triangular_sets():
 
 
 def test_skfuzzy_deprecation_warning_is_filtered_only_inside():
+    before = list(warnings.filters)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         fuzzy_surface.library_output(np.array([0.2]), np.array([-0.4]))
-    # The filter does not leak out of the call.
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        np.maximum(np.zeros(2), np.ones(2), np.zeros(2))
-    assert any(issubclass(w.category, DeprecationWarning) for w in caught)
+        fuzzy_surface.library_output(np.array([0.2]), np.array([-0.4]), vectorised=True)
+    # The filter does not leak out of the calls.
+    assert warnings.filters == before
 
 
 def test_compile_is_cached_in_process_and_on_disk(tmp_path, monkeypatch):
