@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import re
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -28,7 +27,7 @@ from server.routers import batches, compare, controllers, health, live, mapping,
 from server.routers.deps import AppState, RequestError, require_token
 from server.settings import Settings
 from server.storage import Storage
-from server.validation import error_list, field_path
+from server.validation import describe_error, error_list, field_path
 from sim_core.errors import ParameterError
 
 log = logging.getLogger("quadsat.api")
@@ -40,30 +39,9 @@ def _error(status: int, detail: str, errors: list[dict[str, str]] | None = None,
     return JSONResponse({"detail": detail, "errors": errors or []}, status_code=status, headers=headers)
 
 
-_LEADING_FIELD = re.compile(r"^([A-Za-z_]\w*(?:\.\w+)*): (.+)$", re.S)
-_LEADING_NAME = re.compile(r"^([a-z]+_[a-z0-9_]+) ")
-
-
-def _drop_union_tags(loc: tuple[Any, ...], body: Any) -> tuple[Any, ...]:
-    """``controller.pd.tilt_max_deg`` -> ``controller.tilt_max_deg``: pydantic puts the tag of a
-    discriminated union into the location; the body has no such key."""
-    out: list[Any] = []
-    node = body
-    for item in loc:
-        if isinstance(node, dict) and item not in node and node.get("type") == item:
-            continue
-        out.append(item)
-        if isinstance(node, dict):
-            node = node.get(item)
-        elif isinstance(node, list) and isinstance(item, int) and -len(node) <= item < len(node):
-            node = node[item]
-        else:
-            node = None
-    return tuple(out)
-
-
 def _request_errors(exc: RequestValidationError) -> list[dict[str, str]]:
     out = []
+    body = getattr(exc, "body", None)
     for err in exc.errors():
         loc = tuple(err.get("loc", ()))
         if err.get("type") == "json_invalid":  # loc is ("body", character offset)
@@ -71,19 +49,8 @@ def _request_errors(exc: RequestValidationError) -> list[dict[str, str]]:
             out.append({"field": "(body)", "message": f"not valid JSON (character {loc[-1] if loc else 0}): {reason}"})
             continue
         if loc and loc[0] in ("body", "query", "path", "header"):
-            loc = _drop_union_tags(loc[1:], getattr(exc, "body", None)) if loc[0] == "body" else loc[1:]
-        message = str(err.get("msg", "invalid"))
-        if message.startswith("Value error, "):
-            message = message[len("Value error, "):]
-        if err.get("type") == "value_error":
-            # Model-level checks name their field first ("inertia_kgm2: must be ..."): put it in the path.
-            named = _LEADING_FIELD.match(message)
-            leading = _LEADING_NAME.match(message)
-            if named and named.group(1).split(".")[0] not in loc:
-                loc, message = loc + tuple(named.group(1).split(".")), named.group(2)
-            elif leading and leading.group(1) not in loc:
-                loc = loc + (leading.group(1),)
-        out.append({"field": field_path(loc) or "(body)", "message": message})
+            err = {**err, "loc": loc[1:]}
+        out.append(describe_error(err, body if loc and loc[0] == "body" else None))
     return out
 
 

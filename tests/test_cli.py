@@ -47,6 +47,8 @@ def test_simulate_example_prints_metrics_and_writes_series(tmp_path):
         ('{"vehicle": {"preset": "os4", "inertia_kgm2": [1, 1, -1]}}', "inertia_kgm2"),
         ('{"controller": {"type": "open_loop", "rotor_speeds_rad_s": [1, 2]}}', "controller"),
         ('{"vehicle": ', "not valid JSON"),
+        ('{"disturbances": {"force_n": [0, NaN, 0]}}', "disturbances.force_n[1]"),
+        ('{"controller": {"type": "pd", "tilt_max_deg": 100}}', "controller.tilt_max_deg"),  # no union tag in the path
     ],
 )
 def test_bad_input_exits_2_naming_the_field(text, needle):

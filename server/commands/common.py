@@ -30,10 +30,10 @@ def read_json(path: str) -> Any:
         raise BadInput(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
 
 
-def report_bad_input(exc: Exception) -> int:
-    """Print a bad-input error to stderr and return exit code 2."""
+def report_bad_input(exc: Exception, body: Any = None) -> int:
+    """Print a bad-input error to stderr and return exit code 2 (``body``: the document read, if any)."""
     if isinstance(exc, (ValidationError, ParameterError)):
-        print("invalid input:\n" + format_errors(exc), file=sys.stderr)
+        print("invalid input:\n" + format_errors(exc, body), file=sys.stderr)
     else:
         print(f"invalid input: {exc}", file=sys.stderr)
     return BAD_INPUT

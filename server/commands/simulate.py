@@ -21,11 +21,12 @@ def run(args: argparse.Namespace) -> int:
     from sim_core.scenario import load_scenario
     from sim_core.simulate import simulate
 
+    data = None
     try:
-        scenario = load_scenario(read_json(args.scenario))
-        result = simulate(scenario)
+        data = read_json(args.scenario)
+        result = simulate(load_scenario(data))
     except (BadInput, ValidationError, ParameterError) as exc:
-        return report_bad_input(exc)
+        return report_bad_input(exc, data)
     if args.series:
         result.write_csv(args.series)
     write_json(result.to_dict(), args.out)
