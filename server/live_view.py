@@ -219,6 +219,13 @@ class _Track:
     def duration_s(self) -> float:
         return float(self.time_s[-1] - self.time_s[0]) if len(self.time_s) else 0.0
 
+    @property
+    def title(self) -> str:
+        """The run's name with a short id, for the status line."""
+        short = self.run_id if len(self.run_id) <= 10 else f"{self.run_id[:8]}…"
+        name = self.label[len(self.run_id) + 3:] if self.label.startswith(f"{self.run_id} · ") else self.label
+        return f"{name} ({short})" if name and name != self.run_id else short
+
     def index_at(self, t: float) -> tuple[int, float]:
         """Sample index ``i`` and fraction ``f`` such that ``t`` lies between samples i and i + 1."""
         times = self.time_s
@@ -656,7 +663,7 @@ class LiveView:
             self._rotor_angles = (self._rotor_angles + ROTOR_DIRECTIONS * w * ROTOR_VISUAL_FRACTION * sim_dt) % (2 * np.pi)
             state = "live (computing)" if not track.complete else ("playing" if self._playing else "paused")
             v = track.velocity_m_s[i]
-            status = (f"**{track.run_id}** · t = {self._t:.2f} / {track.duration_s:.2f} s · {state} · "
+            status = (f"**{track.title}** · t = {self._t:.2f} / {track.duration_s:.2f} s · {state} · "
                       f"{self._speed:g}× real time  \n"
                       f"p = ({p[0]:+.2f}, {p[1]:+.2f}, {p[2]:+.2f}) m · |v| = {np.linalg.norm(v):.2f} m/s · "
                       f"mean Ω = {w.mean():.0f} rad/s")

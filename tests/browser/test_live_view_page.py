@@ -1,0 +1,103 @@
+"""The viser live view of a real ``quadsat serve`` in chromium: the page links it, its canvas renders
+the scene of the run just published (the reference and trail colours are on screen), and its
+replay controls act on the playback."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from PIL import Image
+
+from server.live_view import REFERENCE_COLOR, SATELLITE_TRACK_COLOR, TRAIL_COLOR
+
+
+def emulation_scenario(server) -> dict:
+    """A quick emulation (20 s lab flight) built like the page builds it: through the mapping."""
+    request = {"satellite": {"preset": "cubesat_3u"}, "lab": {"flight_time_budget_s": 20.0}, "vehicle": "os4"}
+    status, mapping = server.post("/api/mapping", request)
+    assert status == 200, mapping
+    trajectory = mapping["trajectory"]
+    return {
+        "name": "live view test", "vehicle": {"preset": "os4"},
+        "controller": {"type": "pd", "tilt_max_deg": 10.0},
+        "reference": {"type": "satellite", "satellite": {"preset": "cubesat_3u"}, "lab": {"flight_time_budget_s": 20.0}},
+        "initial_state": {"position_m": trajectory["position_m"][0], "velocity_m_s": trajectory["velocity_m_s"][0]},
+        "duration_s": mapping["lab"]["duration_s"],
+    }
+
+
+def colour_share(image: Image.Image, rgb, tolerance=40) -> float:
+    pixels = np.asarray(image.convert("RGB"), dtype=int)
+    close = np.all(np.abs(pixels - np.array(rgb)) <= tolerance, axis=-1)
+    return float(close.mean())
+
+
+def sized_canvas(page):
+    """viser makes two canvases, a 0×0 overlay first: wait for the one with a size."""
+    page.wait_for_function(
+        "() => [...document.querySelectorAll('canvas')].some(c => c.width > 100 && c.height > 100)", timeout=60_000)
+    for c in page.locator("canvas").all():
+        box = c.bounding_box()
+        if box and box["width"] > 100 and box["height"] > 100:
+            return c
+    raise AssertionError("no sized canvas")
+
+
+def test_live_view_renders_the_published_run_and_its_controls_work(page, open_form, browser, server, tmp_path):
+    live = server.get("/api/live")
+    assert live["enabled"] and live["url"].startswith("http://127.0.0.1:")
+    status, run = server.post("/api/runs", emulation_scenario(server))
+    assert status == 201, run
+
+    # The form page links the live view and can embed it.
+    open_form(page)
+    page.click("button[data-tab=live]")
+    page.wait_for_selector("#tab-live[data-state=enabled]")
+    assert page.get_attribute("#live-open", "href") == live["url"]
+    assert page.get_attribute("#live-link", "href") == live["url"]
+    page.click("#live-embed")
+    assert page.get_attribute("#live-frame", "src") == live["url"]
+    page.click("#live-embed")  # close it again: two software-rendered viewers would slow each other
+    assert page.locator("#live-frame").count() == 0
+
+    viewer = page.context.new_page()
+    viewer.set_viewport_size({"width": 1280, "height": 800})
+    viewer.goto(live["url"])
+    canvas = sized_canvas(viewer)
+    # The client connects ~1.5 s after load and the scene fades in over ~2 s more.
+    viewer.wait_for_selector("text=Connected", timeout=30_000)
+    box = canvas.bounding_box()
+    region = (int(box["x"]), int(box["y"]), int(box["x"] + box["width"]), int(box["y"] + box["height"]))
+    deadline = time.monotonic() + 30
+    while True:
+        path = tmp_path / "live_view.png"
+        viewer.screenshot(path=str(path))
+        shot = Image.open(path).crop(region)
+        shares = {name: colour_share(shot, rgb) for name, rgb in
+                  (("reference", REFERENCE_COLOR), ("trail", TRAIL_COLOR), ("satellite", SATELLITE_TRACK_COLOR))}
+        if all(v > 2e-4 for v in shares.values()) or time.monotonic() > deadline:
+            break
+        time.sleep(0.5)
+    assert all(v > 2e-4 for v in shares.values()), f"scene not drawn: colour shares {shares}"
+    # It is a rendered scene, not a blank canvas.
+    assert np.asarray(shot.convert("L"), dtype=float).std() > 5
+
+    # The GUI names the run, and its replay controls act on the playback.
+    viewer.wait_for_selector(f"text=/live view test \\({run['id'][:8]}/")
+    def shown_time() -> float:
+        text = viewer.locator("text=/t = [0-9.]+ \\//").first.inner_text()
+        return float(text.split("t = ")[1].split(" /")[0])
+
+    viewer.get_by_role("button", name="Restart").click()
+    viewer.wait_for_selector("text=/· playing ·/")
+    assert shown_time() < 5.0  # back near the start of the 20 s flight
+    viewer.get_by_role("button", name="Pause").click()
+    viewer.wait_for_selector("text=/· paused ·/")
+    held = shown_time()
+    time.sleep(0.6)
+    assert shown_time() == held
+    viewer.get_by_role("button", name="Play").click()
+    viewer.wait_for_selector("text=/· playing ·/")
+    viewer.wait_for_function(f"() => /t = ([0-9.]+) \\//.exec(document.body.innerText) && Number(/t = ([0-9.]+) \\//.exec(document.body.innerText)[1]) > {held}")
+    viewer.screenshot(path=str(tmp_path / "live_view_restarted.png"))
+    viewer.close()

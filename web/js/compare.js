@@ -1,0 +1,194 @@
+// Compare controllers side by side on the form's scenario: one metrics table (a column per
+// controller) and overlaid position / error plots.
+
+import { api, ApiError } from "./api.js";
+import { COLORS, fmtNumber, linePlot } from "./plots.js";
+import { flattenMetrics, formatValue, labelOf } from "./results.js";
+
+const EMULATION_KEYS = ["emulation.rms_error_m", "emulation.max_error_m", "emulation.max_error_percent", "emulation.attitude.max_deviation_deg"];
+
+function isEmpty(v) {
+  if (v == null) return true;
+  if (typeof v === "object" && !Array.isArray(v)) return Object.values(v).every((x) => x == null);
+  return false;
+}
+
+export class ComparePanel {
+  /**
+   * @param ctx {presets, scenario: () => doc | null, controllerFromForm: () => settings,
+   *             emulationSettings: (settings) => settings, showScenarioError(field, message)}
+   */
+  constructor(root, ctx) {
+    this.root = root;
+    this.ctx = ctx;
+    this.choices = root.querySelector("#compare-choices");
+    this.button = root.querySelector("#compare-button");
+    this.state = root.querySelector("#compare-state");
+    this.table = root.querySelector("#compare-table");
+    this.plots = root.querySelector("#compare-plots");
+    for (const c of ctx.presets.controllers) {
+      if (c.type === "open_loop") continue;
+      const label = document.createElement("label");
+      label.className = "check";
+      const box = document.createElement("input");
+      box.type = "checkbox";
+      box.value = c.type;
+      box.name = "compare-controller";
+      box.checked = ["pd", "lqr", "integral_lqr", "fuzzy"].includes(c.type);
+      label.append(box, document.createTextNode(` ${c.type.replace(/_/g, " ")}`));
+      label.title = c.title;
+      this.choices.append(label);
+    }
+    this.button.addEventListener("click", () => this.run());
+  }
+
+  settingsFor(type) {
+    const fromForm = this.ctx.controllerFromForm();
+    if (fromForm && fromForm.type === type) return fromForm;
+    const preset = this.ctx.presets.controllers.find((c) => c.type === type);
+    return this.ctx.emulationSettings({ ...(preset.defaults || {}), type });
+  }
+
+  async run() {
+    const scenario = this.ctx.scenario();
+    if (!scenario) {
+      this.state.textContent = "fix the form first (fields marked in red)";
+      return;
+    }
+    const types = [...this.choices.querySelectorAll("input:checked")].map((b) => b.value);
+    if (!types.length) {
+      this.state.textContent = "tick at least one controller";
+      return;
+    }
+    const controllers = types.map((t) => this.settingsFor(t));
+    this.button.disabled = true;
+    this.root.dataset.state = "busy";
+    this.state.textContent = `flying ${types.join(", ")}…`;
+    try {
+      let entries;
+      try {
+        const result = await api.post("/api/compare", { scenario, controllers });
+        entries = await this.fromComparison(result, scenario, controllers);
+      } catch (err) {
+        if (!(err instanceof ApiError) || err.status !== 501) throw err;
+        entries = await this.fromRuns(scenario, controllers);
+      }
+      this.show(entries);
+      this.root.dataset.state = "ready";
+    } catch (err) {
+      this.root.dataset.state = "error";
+      if (err instanceof ApiError && err.errors.length) {
+        for (const e of err.errors) this.ctx.showScenarioError(e.field.replace(/^scenario\.?/, ""), e.message);
+        this.state.textContent = `the server refused the comparison: ${err.errors.map((e) => `${e.field}: ${e.message}`).join("; ")}`;
+      } else {
+        this.state.textContent = `comparison failed: ${err.message}`;
+      }
+    } finally {
+      this.button.disabled = false;
+    }
+  }
+
+  /** Entries [{label, metrics, series?}] from POST /api/compare's answer. */
+  async fromComparison(result, scenario, controllers) {
+    const items = result.results || result.runs || result.controllers || [];
+    const list = Array.isArray(items) ? items : Object.entries(items).map(([k, v]) => ({ type: k, ...v }));
+    const rows = Array.isArray(result.rows) ? result.rows : [];
+    return list.map((r, i) => {
+      const table = rows.find((x) => x.label === r.label);
+      return {
+        label: r.label || r.name || r.controller?.type || r.type || controllers[i]?.type || `#${i + 1}`,
+        metrics: r.metrics || r,
+        table: table ? Object.fromEntries(Object.entries(table).filter(([k]) => k !== "label" && k !== "type")) : null,
+        series: r.series || null,
+      };
+    });
+  }
+
+  /** Entries from one stored run per controller (when the server has no comparison route). */
+  async fromRuns(scenario, controllers) {
+    const out = [];
+    for (const c of controllers) {
+      const run = await api.post("/api/runs", { ...scenario, controller: c, name: `${scenario.name} · ${c.type}` });
+      const series = await api.get(`/api/runs/${run.id}/series`);
+      out.push({ label: c.type, metrics: run.metrics, series: series.series, runId: run.id });
+    }
+    return out;
+  }
+
+  show(entries) {
+    this.state.textContent = `${entries.length} controllers on the same plant and reference`;
+    const thead = this.table.querySelector("thead");
+    const tbody = this.table.querySelector("tbody");
+    const head = document.createElement("tr");
+    head.append(Object.assign(document.createElement("th"), { textContent: "metric" }));
+    for (const e of entries) head.append(Object.assign(document.createElement("th"), { textContent: e.label, className: "num" }));
+    thead.replaceChildren(head);
+    // The comparison's own table (when the server gives one), plus the emulation's orbit-side errors.
+    const values = entries.map((e) => {
+      const all = new Map(flattenMetrics(e.metrics));
+      const shown = e.table ? new Map(flattenMetrics(e.table)) : all;
+      for (const k of EMULATION_KEYS) if (all.has(k)) shown.set(k, all.get(k));
+      return shown;
+    });
+    const keys = [];
+    for (const m of values) for (const [k, v] of m) if (!keys.includes(k) && !isEmpty(v)) keys.push(k);
+    keys.sort((a, b) => (EMULATION_KEYS.includes(b) ? 1 : 0) - (EMULATION_KEYS.includes(a) ? 1 : 0));
+    tbody.replaceChildren(...keys.map((k) => {
+      const tr = document.createElement("tr");
+      tr.dataset.metric = k;
+      const th = document.createElement("th");
+      const { label, unit } = labelOf(k);
+      th.textContent = unit ? `${label} (${unit})` : label;
+      th.title = k;
+      tr.append(th);
+      const nums = values.map((m) => m.get(k)).map((v) => (typeof v === "number" ? v : null));
+      const finite = nums.filter(Number.isFinite);
+      const best = finite.length > 1 && /error|energy|saturation|rotor_speed|deviation|lag/.test(k) ? Math.min(...finite) : null;
+      values.forEach((m, i) => {
+        const td = document.createElement("td");
+        td.className = "num";
+        td.textContent = formatValue(m.get(k));
+        if (best != null && nums[i] === best) td.classList.add("ok");
+        tr.append(td);
+      });
+      return tr;
+    }));
+    this.table.classList.remove("hidden");
+
+    this.plots.replaceChildren();
+    const withSeries = entries.filter((e) => e.series);
+    if (!withSeries.length) return;
+    const t = withSeries[0].series.t;
+    const box = (id) => {
+      const d = document.createElement("div");
+      d.className = "plot-box";
+      d.id = id;
+      this.plots.append(d);
+      return d;
+    };
+    for (const a of ["x", "y", "z"]) {
+      linePlot(box(`compare-position-${a}`), {
+        title: `Position ${a}`, unit: "m", x: t, sync: "compare", height: 170,
+        series: [
+          { label: "reference", values: withSeries[0].series[`${a}_ref`], color: "#222", dash: [6, 4], width: 1.2 },
+          ...withSeries.map((e, i) => ({ label: e.label, values: e.series[a], color: COLORS[i % COLORS.length] })),
+        ],
+      });
+    }
+    linePlot(box("compare-error"), {
+      title: "Tracking error |p − p_ref|", unit: "m", x: t, sync: "compare",
+      series: withSeries.map((e, i) => ({
+        label: e.label, color: COLORS[i % COLORS.length],
+        values: e.series.t.map((_, k) => Math.hypot(e.series.x[k] - e.series.x_ref[k], e.series.y[k] - e.series.y_ref[k], e.series.z[k] - e.series.z_ref[k])),
+      })),
+    });
+    linePlot(box("compare-thrust"), {
+      title: "Total thrust U1", unit: "N", x: t, sync: "compare", height: 170,
+      series: withSeries.map((e, i) => ({ label: e.label, values: e.series.u1, color: COLORS[i % COLORS.length] })),
+    });
+    const caption = document.createElement("p");
+    caption.className = "muted small";
+    caption.textContent = `Energy: ${withSeries.map((e) => `${e.label} ${fmtNumber(e.metrics.energy_j)} J`).join(" · ")}`;
+    this.plots.append(caption);
+  }
+}

@@ -1,0 +1,171 @@
+// Mapping preview: λ_L, λ_T, the feasibility verdict with its reasons, the quadrotor-side demands
+// against their limits, and the scaled trajectory in the flight volume (top and side views).
+
+import { COLORS, fmtNumber, xyPlot } from "./plots.js";
+
+const CHECK_LABELS = {
+  horizontal_acceleration: "peak horizontal acceleration",
+  climb_acceleration: "peak climb acceleration",
+  descent_acceleration: "peak descent acceleration",
+  thrust: "peak total thrust",
+  tilt: "peak tilt",
+  speed: "peak speed",
+  angular_acceleration: "peak roll/pitch angular acceleration",
+  flight_time_budget: "lab flight duration",
+  flight_volume: "largest excursion from hover centre",
+  held_attitude: "held attitude's roll/pitch",
+};
+
+function row(cells, cls) {
+  const tr = document.createElement("tr");
+  if (cls) tr.className = cls;
+  for (const c of cells) {
+    const td = document.createElement("td");
+    if (c && typeof c === "object") {
+      td.textContent = c.text;
+      if (c.cls) td.className = c.cls;
+      if (c.title) td.title = c.title;
+    } else {
+      td.textContent = c;
+    }
+    tr.append(td);
+  }
+  return tr;
+}
+
+export class MappingPreview {
+  constructor(root) {
+    this.root = root;
+    this.state = root.querySelector("#mapping-state");
+    this.verdict = root.querySelector("#mapping-verdict");
+    this.scales = root.querySelector("#mapping-scales");
+    this.reasons = root.querySelector("#mapping-reasons");
+    this.checks = root.querySelector("#mapping-checks tbody");
+    this.top = root.querySelector("#mapping-top");
+    this.side = root.querySelector("#mapping-side");
+    this.result = null;
+    this.updates = 0;
+  }
+
+  busy(text) {
+    this.state.textContent = text;
+    this.root.dataset.state = "busy";
+  }
+
+  failed(text) {
+    this.result = null;
+    this.state.textContent = "";
+    this.root.dataset.state = "error";
+    this.verdict.className = "verdict warn";
+    this.verdict.textContent = text;
+    this.scales.replaceChildren();
+    this.reasons.replaceChildren();
+    this.checks.replaceChildren();
+    this.checks.closest("table").classList.add("hidden");
+    this.top.replaceChildren();
+    this.side.replaceChildren();
+  }
+
+  show(result, lab) {
+    this.result = result;
+    this.updates += 1;
+    this.root.dataset.state = "ready";
+    this.root.dataset.updates = String(this.updates);
+    this.state.textContent = `updated ${new Date().toLocaleTimeString()}`;
+    this.verdict.className = `verdict ${result.feasible ? "ok" : "bad"}`;
+    this.verdict.textContent = result.feasible
+      ? "Feasible: the quadrotor can fly this maneuver within every limit"
+      : `Not feasible: ${result.reasons.length} limit${result.reasons.length === 1 ? "" : "s"} exceeded`;
+
+    const range = result.time_scale_range || {};
+    const scales = [
+      ["λ_L (lab m / orbit m)", fmtNumber(result.length_scale), "length-scale"],
+      ["λ_T (lab s / orbit s)", fmtNumber(result.time_scale), "time-scale"],
+      ["λ_T allowed", `${range.minimum == null ? "any" : `≥ ${fmtNumber(range.minimum)}`} · ≤ ${fmtNumber(range.maximum)}`, "time-scale-range"],
+      ["accel. scale λ_L/λ_T²", fmtNumber(result.length_scale / result.time_scale ** 2), null],
+      ["orbit period", `${fmtNumber(result.orbit.period_s)} s`, null],
+      ["maneuver", `${result.maneuver.type.replace(/_/g, " ")}, ${fmtNumber(result.maneuver.duration_s)} s, ${fmtNumber(result.maneuver.size_m)} m`, null],
+      ["lab flight", `${fmtNumber(result.lab.duration_s)} s of ${fmtNumber(result.lab.flight_time_budget_s)} s budget`, "lab-duration"],
+      ["lab size of maneuver", `${fmtNumber(result.lab.size_m)} m`, null],
+      ["held yaw", `${fmtNumber(result.attitude.held_yaw_deg)} deg`, null],
+      ["satellite Δv", `${fmtNumber(result.satellite.delta_v_m_s)} m/s`, null],
+    ];
+    this.scales.replaceChildren(...scales.map(([k, v, id]) => {
+      const d = document.createElement("div");
+      const dt = document.createElement("dt");
+      dt.textContent = k;
+      const dd = document.createElement("dd");
+      dd.textContent = v;
+      if (id) dd.id = `mapping-${id}`;
+      d.append(dt, dd);
+      return d;
+    }));
+
+    this.reasons.replaceChildren(...result.reasons.map((r) => {
+      const li = document.createElement("li");
+      li.textContent = r.message;
+      li.dataset.limit = r.limit;
+      return li;
+    }));
+
+    const rows = [];
+    for (const [name, c] of Object.entries(result.quadrotor)) {
+      rows.push(row([
+        { text: CHECK_LABELS[name] || name.replace(/_/g, " "), title: c.description },
+        { text: fmtNumber(c.required), cls: "num" },
+        { text: fmtNumber(c.available), cls: "num" },
+        c.unit,
+        { text: c.ok ? "ok" : `${fmtNumber(100 * (c.required / c.available - 1))} % over`, cls: c.ok ? "ok" : "bad" },
+      ], c.ok ? "" : "over"));
+    }
+    for (const [name, c] of Object.entries(result.satellite_limits || {})) {
+      rows.push(row([
+        { text: `satellite: ${name.replace(/^satellite_/, "")}`, title: c.description },
+        { text: fmtNumber(c.required), cls: "num" },
+        { text: fmtNumber(c.available), cls: "num" },
+        c.unit,
+        { text: c.ok ? "ok" : "over", cls: c.ok ? "ok" : "bad" },
+      ], c.ok ? "" : "over"));
+    }
+    this.checks.replaceChildren(...rows);
+    this.checks.closest("table").classList.remove("hidden");
+    this.plot(result, lab);
+  }
+
+  plot(result, lab) {
+    const p = result.trajectory.position_m;
+    const x = p.map((r) => r[0]);
+    const y = p.map((r) => r[1]);
+    const z = p.map((r) => r[2]);
+    const t = result.trajectory.time_s;
+    const lo = lab.volume_min_m;
+    const hi = lab.volume_max_m;
+    const c = result.lab.hover_centre_m;
+    const target = result.lab.target_m;
+    const common = { unit: "m", height: 230 };
+    xyPlot(this.top, {
+      ...common,
+      title: "Scaled trajectory, top view",
+      xLabel: "lab x",
+      yLabel: "lab y",
+      tracks: [
+        { label: "quadrotor reference", x, y, t, color: COLORS[0], marker: true },
+        { label: "hover centre", x: [c[0]], y: [c[1]], color: "#000", marker: true },
+        { label: "target", x: [target[0]], y: [target[1]], color: COLORS[1], marker: true },
+      ],
+      rects: [{ x0: lo[0], y0: lo[1], x1: hi[0], y1: hi[1], label: "flight volume", color: "#777" }],
+    });
+    xyPlot(this.side, {
+      ...common,
+      title: "Scaled trajectory, side view",
+      xLabel: "lab x",
+      yLabel: "lab z",
+      tracks: [
+        { label: "quadrotor reference", x, y: z, t, color: COLORS[0], marker: true },
+        { label: "hover centre", x: [c[0]], y: [c[2]], color: "#000", marker: true },
+        { label: "target", x: [target[0]], y: [target[2]], color: COLORS[1], marker: true },
+      ],
+      rects: [{ x0: lo[0], y0: lo[2], x1: hi[0], y1: hi[2], label: "flight volume", color: "#777" }],
+    });
+  }
+}

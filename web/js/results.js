@@ -1,0 +1,306 @@
+// Results of one run: verdict, metrics table, downloads, and the plots of the paper's figures
+// (position and velocity tracking, q, ω, U, rotor speeds), energy, and the mapped-back orbit track.
+
+import { api } from "./api.js";
+import { interpolateRows, toOrbit } from "./emulation.js";
+import { COLORS, fmtNumber, linePlot, xyPlot } from "./plots.js";
+
+const AXIS_COLORS = [COLORS[0], COLORS[1], COLORS[2]];
+
+const UNIT_BY_SUFFIX = [
+  ["_percent", "%"], ["_deg", "deg"], ["_rad_s", "rad/s"], ["_m_s", "m/s"], ["_j", "J"], ["_s", "s"],
+  ["_m", "m"], ["_n", "N"], ["_nm", "N·m"], ["_fraction", "share"],
+];
+
+export const METRIC_LABELS = {
+  rms_error_m: "RMS tracking error (lab)",
+  max_error_m: "max tracking error (lab)",
+  final_error_m: "final error (lab)",
+  max_rotor_speed_rad_s: "peak rotor speed",
+  energy_j: "energy ∫Σ dΩ³ dt (shaft)",
+  saturation_fraction: "time at saturation",
+  rms_attitude_error_deg: "RMS attitude error",
+  max_attitude_error_deg: "max attitude error",
+  diverged: "diverged",
+  diverged_at_s: "diverged at",
+  divergence_reason: "divergence reason",
+  simulated_s: "simulated time",
+  "emulation.rms_error_m": "orbit track RMS error (mapped back)",
+  "emulation.max_error_m": "orbit track max error (mapped back)",
+  "emulation.final_error_m": "orbit track final error",
+  "emulation.rms_error_percent": "orbit RMS error, % of maneuver size",
+  "emulation.max_error_percent": "orbit max error, % of maneuver size",
+  "emulation.rms_error_axes_m": "orbit RMS error per LVLH axis",
+  "emulation.max_error_axes_m": "orbit max error per LVLH axis",
+  "emulation.rms_velocity_error_m_s": "orbit RMS velocity error",
+  "emulation.max_velocity_error_m_s": "orbit max velocity error",
+  "emulation.maneuver_size_m": "maneuver size",
+  "emulation.length_scale": "λ_L",
+  "emulation.time_scale": "λ_T",
+  "emulation.orbit_time_s": "orbit time flown",
+  "emulation.attitude.max_deviation_deg": "max deviation from held attitude",
+  "emulation.attitude.rms_deviation_deg": "RMS deviation from held attitude",
+  "emulation.attitude.max_yaw_error_deg": "max yaw error",
+  "emulation.attitude.max_tilt_deg": "peak tilt",
+  "emulation.attitude.held_yaw_deg": "held yaw",
+  "emulation.attitude.emulation_tilt_limit_deg": "emulation tilt limit",
+  "emulation.attitude.unemulated_tilt_deg": "held roll/pitch not emulated",
+  "emulation.controller_tilt_max_deg": "controller tilt limit",
+  "emulation.mapping_feasible": "mapping feasible",
+  "emulation.complete": "flew the whole maneuver",
+};
+
+function unitOfMetric(key) {
+  if (key.endsWith("_m") || key.endsWith("_axes_m")) return "m";
+  for (const [suffix, unit] of UNIT_BY_SUFFIX) if (key.endsWith(suffix)) return unit;
+  return "";
+}
+
+/** Flatten nested metrics to [key, value] pairs; per-axis dicts ({x, y, z} or LVLH axes) stay whole. */
+export function flattenMetrics(metrics, prefix = "") {
+  const out = [];
+  for (const [k, v] of Object.entries(metrics || {})) {
+    const key = prefix ? `${prefix}.${k}` : k;
+    if (v && typeof v === "object" && !Array.isArray(v)) {
+      const keys = Object.keys(v);
+      const axes = keys.length > 0 && keys.length <= 4 && keys.every((a) => typeof v[a] === "number" || v[a] == null)
+        && (keys.every((a) => ["x", "y", "z"].includes(a)) || keys.every((a) => ["radial", "along_track", "cross_track"].includes(a))
+          || keys.every((a) => /^U[1-4]$/.test(a)));
+      if (axes) out.push([key, v]);
+      else out.push(...flattenMetrics(v, key));
+    } else {
+      out.push([key, v]);
+    }
+  }
+  return out;
+}
+
+export function formatValue(v) {
+  if (v === true) return "yes";
+  if (v === false) return "no";
+  if (v == null) return "–";
+  if (typeof v === "number") return fmtNumber(v);
+  if (Array.isArray(v)) return v.length ? v.join(", ") : "none";
+  if (typeof v === "object") return Object.entries(v).map(([a, x]) => `${a.replace(/_/g, "-")} ${fmtNumber(x)}`).join(" · ");
+  return String(v);
+}
+
+const ORDER = [
+  "emulation.rms_error_m", "emulation.max_error_m", "emulation.rms_error_percent", "emulation.max_error_percent",
+  "emulation.rms_error_axes_m", "emulation.attitude.max_deviation_deg", "emulation.attitude.max_tilt_deg",
+  "rms_error_m", "max_error_m", "final_error_m", "energy_j", "max_rotor_speed_rad_s", "saturation_fraction",
+  "rms_attitude_error_deg", "max_attitude_error_deg", "diverged", "diverged_at_s", "divergence_reason",
+  "emulation.mapping_feasible", "emulation.complete",
+];
+
+function isEmpty(v) {
+  if (v == null) return true;
+  if (Array.isArray(v)) return false;
+  if (typeof v === "object") return Object.values(v).every((x) => x == null);
+  return false;
+}
+
+/** Label and unit of a metric key: the known label, else the key without its unit suffix. */
+export function labelOf(key) {
+  if (METRIC_LABELS[key]) return { label: METRIC_LABELS[key], unit: unitOfMetric(key) };
+  const unit = unitOfMetric(key);
+  const bare = key.replace(/^emulation\./, "").replace(/_(percent|deg|rad_s|m_s|j|s|m|n|nm|fraction)$/, "");
+  const label = `${key.startsWith("emulation.") ? "emulation: " : ""}${bare.replace(/[._]/g, " ")}`;
+  return { label, unit };
+}
+
+function metricRow([k, v]) {
+  const tr = document.createElement("tr");
+  tr.dataset.metric = k;
+  const { label, unit } = labelOf(k);
+  const th = document.createElement("th");
+  th.textContent = label;
+  th.title = k;
+  const td = document.createElement("td");
+  td.className = "num";
+  td.textContent = formatValue(v);
+  const tu = document.createElement("td");
+  tu.textContent = typeof v === "boolean" || typeof v === "string" ? "" : unit;
+  tr.append(th, td, tu);
+  return tr;
+}
+
+export function metricRows(metrics) {
+  const rows = flattenMetrics(metrics);
+  const rank = (k) => {
+    const i = ORDER.indexOf(k);
+    return i < 0 ? ORDER.length + (k.startsWith("emulation.") ? 0 : 1) : i;
+  };
+  return rows.sort((a, b) => rank(a[0]) - rank(b[0]));
+}
+
+function saveBlob(name, blob) {
+  const url = URL.createObjectURL(blob);
+  const a = document.createElement("a");
+  a.href = url;
+  a.download = name;
+  document.body.append(a);
+  a.click();
+  a.remove();
+  setTimeout(() => URL.revokeObjectURL(url), 10_000);
+}
+export { saveBlob };
+
+export class ResultsView {
+  constructor(root) {
+    this.root = root;
+    this.state = root.querySelector("#run-state");
+    this.summary = root.querySelector("#run-summary");
+    this.verdict = root.querySelector("#run-verdict");
+    this.table = root.querySelector("#metrics-table");
+    this.plots = root.querySelector("#result-plots");
+    this.csvLink = root.querySelector("#download-csv");
+    this.scenarioLink = root.querySelector("#download-run-scenario");
+    this.run = null;
+    this.csvLink.addEventListener("click", async (e) => {
+      if (!this.run) return;
+      e.preventDefault();
+      const response = await api.raw(`/api/runs/${this.run.id}/series?format=csv`);
+      saveBlob(`run-${this.run.id}.csv`, await response.blob());
+    });
+  }
+
+  busy(text) {
+    this.state.textContent = text;
+    this.root.dataset.state = "busy";
+  }
+
+  failed(text) {
+    this.state.textContent = text;
+    this.root.dataset.state = "error";
+  }
+
+  /** Show a stored run (RunOut), its series (SeriesOut) and the mapping it was flown with. */
+  show(run, series, mapping, vehicle) {
+    this.run = run;
+    const m = run.metrics;
+    const em = m.emulation;
+    const diverged = m.diverged;
+    this.verdict.className = `verdict ${diverged ? "bad" : "ok"}`;
+    this.verdict.textContent = diverged
+      ? `Diverged at ${fmtNumber(m.diverged_at_s)} s (${m.divergence_reason})`
+      : em
+        ? `Completed: orbit track within ${fmtNumber(em.max_error_m)} m (${fmtNumber(em.max_error_percent)} % of the maneuver), RMS ${fmtNumber(em.rms_error_m)} m`
+        : `Completed: RMS tracking error ${fmtNumber(Math.hypot(m.rms_error_m.x, m.rms_error_m.y, m.rms_error_m.z))} m`;
+    this.state.textContent = `Run ${run.id} · ${run.name} · ${series.rows} rows · simulated in ${fmtNumber(run.wall_time_s * 1000)} ms`;
+    this.summary.classList.remove("hidden");
+    this.csvLink.href = `/api/runs/${run.id}/series?format=csv`;
+    this.csvLink.setAttribute("download", `run-${run.id}.csv`);
+    const scenarioBlob = new Blob([JSON.stringify(run.scenario, null, 2)], { type: "application/json" });
+    if (this.scenarioLink.href.startsWith("blob:")) URL.revokeObjectURL(this.scenarioLink.href);
+    this.scenarioLink.href = URL.createObjectURL(scenarioBlob);
+    this.scenarioLink.setAttribute("download", `scenario-${run.id}.json`);
+
+    const tbody = this.table.querySelector("tbody");
+    const rows = metricRows(m).filter(([, v]) => !isEmpty(v));
+    const main = rows.filter(([k]) => ORDER.includes(k));
+    const rest = rows.filter(([k]) => !ORDER.includes(k));
+    tbody.replaceChildren(...main.map(metricRow));
+    const more = this.root.querySelector("#metrics-more");
+    more.querySelector("summary").textContent = `All other metrics (${rest.length})`;
+    more.querySelector("tbody").replaceChildren(...rest.map(metricRow));
+    more.classList.toggle("hidden", !rest.length);
+    this.table.classList.remove("hidden");
+    this.drawPlots(run, series, mapping, vehicle);
+    this.root.dataset.state = "ready";
+    this.root.dataset.runId = run.id;
+  }
+
+  drawPlots(run, series, mapping, vehicle) {
+    const s = series.series;
+    const t = s.t;
+    this.plots.replaceChildren();
+    const box = (id) => {
+      const d = document.createElement("div");
+      d.className = "plot-box";
+      d.id = id;
+      this.plots.append(d);
+      return d;
+    };
+    const sync = `run-${run.id}`;
+    const axes = ["x", "y", "z"];
+    for (const [j, a] of axes.entries()) {
+      linePlot(box(`plot-position-${a}`), {
+        title: `Position ${a}: flown vs reference`, unit: "m", x: t, sync, height: 170,
+        series: [
+          { label: a, values: s[a], color: AXIS_COLORS[j], width: 1.8 },
+          { label: `${a} ref`, values: s[`${a}_ref`], color: "#222", dash: [6, 4], width: 1.2 },
+        ],
+      });
+    }
+    const velocity = [
+      { label: "vx", values: s.vx, color: AXIS_COLORS[0] },
+      { label: "vy", values: s.vy, color: AXIS_COLORS[1] },
+      { label: "vz", values: s.vz, color: AXIS_COLORS[2] },
+    ];
+    if (mapping) {
+      const ref = interpolateRows(mapping.trajectory.time_s, mapping.trajectory.velocity_m_s, t);
+      axes.forEach((a, j) => velocity.push({ label: `v${a} ref`, values: ref.map((r) => r[j]), color: AXIS_COLORS[j], dash: [6, 4], width: 1 }));
+    }
+    linePlot(box("plot-velocity"), { title: "Velocity: flown vs reference", unit: "m/s", x: t, sync, series: velocity });
+    const err = t.map((_, i) => Math.hypot(s.x[i] - s.x_ref[i], s.y[i] - s.y_ref[i], s.z[i] - s.z_ref[i]));
+    linePlot(box("plot-error"), { title: "Tracking error |p − p_ref|", unit: "m", x: t, sync, height: 160, series: [{ label: "|e|", values: err, color: COLORS[3] }] });
+    linePlot(box("plot-quaternion"), {
+      title: "Attitude quaternion q (scalar first)", unit: "–", x: t, sync,
+      series: ["q0", "q1", "q2", "q3"].map((k, i) => ({ label: k, values: s[k], color: COLORS[i] })),
+    });
+    linePlot(box("plot-rates"), {
+      title: "Body rates ω", unit: "rad/s", x: t, sync,
+      series: [["wx", "p (roll)"], ["wy", "q (pitch)"], ["wz", "r (yaw)"]].map(([k, l], i) => ({ label: l, values: s[k], color: AXIS_COLORS[i] })),
+    });
+    const thrust = [{ label: "U1 thrust", values: s.u1, color: COLORS[0] }];
+    if (vehicle) thrust.push({ label: "U1 max", values: t.map(() => vehicle.derived.thrust_max_n), color: "#999", dash: [3, 3], width: 1 });
+    linePlot(box("plot-thrust"), { title: "Total thrust U1", unit: "N", x: t, sync, height: 170, series: thrust });
+    linePlot(box("plot-torques"), {
+      title: "Body torques U2, U3, U4", unit: "N·m", x: t, sync,
+      series: [["u2", "U2 roll"], ["u3", "U3 pitch"], ["u4", "U4 yaw"]].map(([k, l], i) => ({ label: l, values: s[k], color: AXIS_COLORS[i] })),
+    });
+    const rotors = ["omega1", "omega2", "omega3", "omega4"].map((k, i) => ({ label: `Ω${i + 1}`, values: s[k], color: COLORS[i] }));
+    if (vehicle) rotors.push({ label: "Ω max", values: t.map(() => vehicle.rotor_speed_max_rad_s), color: "#999", dash: [3, 3], width: 1 });
+    linePlot(box("plot-rotors"), { title: "Rotor speeds", unit: "rad/s", x: t, sync, series: rotors });
+    if (vehicle) {
+      const d = (run.scenario.vehicle.drag_coefficient ?? vehicle.drag_coefficient) * (run.scenario.plant?.drag_coefficient_scale ?? 1);
+      const power = t.map((_, i) => d * (s.omega1[i] ** 3 + s.omega2[i] ** 3 + s.omega3[i] ** 3 + s.omega4[i] ** 3));
+      const energy = [0];
+      for (let i = 1; i < t.length; i++) energy.push(energy[i - 1] + 0.5 * (power[i] + power[i - 1]) * (t[i] - t[i - 1]));
+      linePlot(box("plot-energy"), {
+        title: `Energy ∫ Σ d Ω³ dt, total ${fmtNumber(run.metrics.energy_j)} J`, unit: "J", x: t, sync, height: 170,
+        series: [{ label: "energy", values: energy, color: COLORS[4] }],
+      });
+    }
+    if (mapping && run.scenario.reference?.type === "satellite") this.drawOrbit(run, s, mapping, box);
+  }
+
+  drawOrbit(run, s, mapping, box) {
+    // The reference is the scaled satellite track, so mapping it back gives the satellite's own
+    // track at the run's rows exactly (no interpolation of the mapping's coarser samples).
+    const flown = toOrbit(mapping, s.t.map((_, i) => [s.x[i], s.y[i], s.z[i]]));
+    const own = toOrbit(mapping, s.t.map((_, i) => [s.x_ref[i], s.y_ref[i], s.z_ref[i]]));
+    const orbitT = s.t.map((x) => x / mapping.time_scale);
+    xyPlot(box("plot-orbit"), {
+      title: "Orbit track in LVLH: quadrotor mapped back vs the satellite's own",
+      xLabel: "along-track y", yLabel: "radial x", unit: "m", height: 300,
+      tracks: [
+        { label: "satellite (CW)", x: own.map((r) => r[1]), y: own.map((r) => r[0]), t: orbitT, color: COLORS[3], width: 2.5, marker: true },
+        { label: "quadrotor, mapped back", x: flown.map((r) => r[1]), y: flown.map((r) => r[0]), t: orbitT, color: COLORS[4], dash: true, marker: true },
+        { label: "target", x: [0], y: [0], color: "#000", marker: true },
+      ],
+    });
+    linePlot(box("plot-orbit-cross"), {
+      title: "Cross-track z (LVLH): quadrotor mapped back vs satellite", unit: "m", x: orbitT, xLabel: "orbit time (s)", height: 170,
+      series: [
+        { label: "satellite", values: own.map((r) => r[2]), color: COLORS[3], width: 2 },
+        { label: "quadrotor", values: flown.map((r) => r[2]), color: COLORS[4], dash: [6, 4] },
+      ],
+    });
+    linePlot(box("plot-orbit-error"), {
+      title: "Mapped-back error per LVLH axis (orbit metres)", unit: "m", x: orbitT, xLabel: "orbit time (s)",
+      series: ["radial", "along-track", "cross-track"].map((name, j) => ({ label: name, values: flown.map((r, i) => r[j] - own[i][j]), color: AXIS_COLORS[j] })),
+    });
+  }
+}
