@@ -187,14 +187,15 @@ def flight_volume(result: Any, positions: np.ndarray, reference: np.ndarray | No
 
 @dataclasses.dataclass
 class _RowsOf:
-    """A result's scenario with the times of the rows the view kept."""
+    """A result's (or a stream's) scenario with the times of the rows the view kept."""
 
     result: Any
     time_s: np.ndarray
+    given_scenario: Any = None
 
     @property
     def scenario(self) -> Any:
-        return getattr(self.result, "scenario", None)
+        return self.given_scenario if self.given_scenario is not None else getattr(self.result, "scenario", None)
 
 
 @dataclasses.dataclass
@@ -212,6 +213,7 @@ class _Track:
     arm_length_m: float
     volume: tuple[np.ndarray, np.ndarray]
     satellite: SatelliteTrack | None = None
+    scenario: Any = None
     complete: bool = True
     version: int = 0  # bumps whenever samples are added (streaming)
 
@@ -403,6 +405,7 @@ class LiveView:
         track = self._make_track(run_id, name, time_s[idx], states[idx], None if reference is None else reference[idx],
                                  _arm_length(scenario), result)
         track.satellite = satellite_track(_RowsOf(result, track.time_s))
+        track.scenario = scenario
         with self._lock:
             self._add_track(track)
             if self._follow_newest or self._selected is None:
@@ -444,8 +447,10 @@ class LiveView:
         with self._lock:
             track = self._tracks.get(run_id)
             if track is None or track.complete:
-                holder = type("_Partial", (), {"scenario": scenario})()
+                holder = _RowsOf(None, times, scenario)
                 track = self._make_track(run_id, label or run_id, times, states, ref, _arm_length(scenario), holder)
+                track.scenario = scenario
+                track.satellite = satellite_track(_RowsOf(None, track.time_s, scenario))
                 track.complete = False
                 self._add_track(track)
                 if self._follow_newest or self._selected is None:
@@ -457,7 +462,7 @@ class LiveView:
                 ref = None if ref is None else ref[keep]
                 if not len(times):
                     return
-            mask = _finite_rows(states[:, :7])
+            mask = _finite_rows(states[:, :17])
             track.time_s = np.concatenate([track.time_s, times[mask]])
             track.position_m = np.concatenate([track.position_m, states[mask, 0:3]])
             track.wxyz = np.concatenate([track.wxyz, states[mask, 6:10]
@@ -471,7 +476,9 @@ class LiveView:
                     setattr(track, name, getattr(track, name)[::2])
                 if track.reference_m is not None:
                     track.reference_m = track.reference_m[::2]
-            if mask.any():
+            if track.scenario is not None and track.satellite is not None:
+                track.satellite = satellite_track(_RowsOf(None, track.time_s, track.scenario))
+            elif mask.any():  # no lab volume given: the box grows with the flight
                 lo, hi = track.volume
                 added = states[mask, 0:3]
                 track.volume = (np.minimum(lo, added.min(axis=0) - 0.5), np.maximum(hi, added.max(axis=0) + 0.5))

@@ -233,3 +233,45 @@ def test_a_plain_run_hides_the_satellite_group(view, run):
     view.publish("plain", run)
     view.advance(0.1)
     assert not view._handles["sat_root"].visible
+
+
+def test_a_run_streamed_from_another_thread_plays_live_then_replays(run):
+    from sim_core.satellite.emulation import emulation_scenario
+
+    scenario = emulation_scenario({"satellite": {"preset": "cubesat_3u"}, "lab": {"flight_time_budget_s": 20.0},
+                                   "vehicle": "os4"}, controller="pd")
+    result = simulate(scenario, record_every=20)
+    view = LiveView(host="127.0.0.1", port=free_port(), rate_hz=60.0)
+    view.start()
+    try:
+        chunks = np.array_split(np.arange(len(result.time_s)), 10)
+        seen = []
+
+        def feeder() -> None:
+            for chunk in chunks:
+                view.stream("s", result.time_s[chunk], result.states[chunk], reference=result.reference[chunk],
+                            scenario=scenario, label="streamed")
+                time.sleep(0.1)
+                seen.append(view.quad_handle.position.copy())
+
+        thread = threading.Thread(target=feeder)
+        thread.start()
+        thread.join()
+        # While streaming, the renderer showed rows of the run (never anything else) ...
+        rows = result.states[:, 0:3]
+        for p in seen:
+            assert np.min(np.linalg.norm(rows - p, axis=1)) < 1e-9
+        # ... moving along it, and the satellite group came with the scenario.
+        assert np.linalg.norm(seen[-1] - seen[0]) > 0.5
+        assert view._handles["sat_root"].visible
+        view.finish("s")
+        view.set_speed(SPEED_MAX)
+        view.restart()
+        deadline = time.monotonic() + 30
+        while view.playing and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.1)
+        np.testing.assert_allclose(view.quad_handle.position, rows[-1], atol=1e-9)
+        assert view.playback_time_s == pytest.approx(result.time_s[-1])
+    finally:
+        view.stop()

@@ -130,6 +130,16 @@ def test_run_an_emulation_and_see_plots_metrics_and_downloads(page, open_form, s
     stored = server.get(f"/api/runs/{run_id}")
     assert stored["scenario"]["reference"] == scenario["reference"]
 
+    # Loading that JSON back fills the form as it was.
+    page.select_option("#satellite-preset", "smallsat_100kg")
+    page.select_option("#controller-select", "integral_lqr")
+    assert page.locator('[name="controller.integral_axes.yaw"]').is_checked()
+    page.set_input_files("#load-scenario", download.value.path())
+    page.wait_for_function("() => document.querySelector('#satellite-preset').value === 'cubesat_1u'")
+    assert page.input_value("#controller-select") == "lqr"
+    assert float(field(page, f"{SAT}.mass_kg").input_value()) == pytest.approx(scenario["reference"]["satellite"]["mass_kg"])
+    assert page.locator('[name="controller.integral_axes.yaw"]').count() == 0
+
 
 def test_validation_errors_show_next_to_their_field(page, open_form, server, tmp_path):
     open_form(page)

@@ -261,6 +261,28 @@ export class ScenarioForm {
     return field;
   }
 
+  /** A set of choices (a list of enum values) as check boxes. */
+  multi(container, path, values, opts = {}) {
+    const boxes = values.map((v) => el("input", { type: "checkbox", value: v, "aria-label": `${opts.label || path} ${v}` }));
+    const group = el("div", { class: "choices" }, ...boxes.map((b) => el("label", { class: "check" }, b, ` ${b.value}`)));
+    const { row, err, id } = this._row(path, opts.label || path, "", group, opts);
+    boxes[0].id = id;
+    boxes.forEach((b) => {
+      b.name = `${path}.${b.value}`;
+    });
+    const field = {
+      path, row, err, inputs: boxes, kind: "multi",
+      read: () => boxes.filter((b) => b.checked).map((b) => b.value),
+      write: (v) => {
+        boxes.forEach((b) => { b.checked = Array.isArray(v) && v.includes(b.value); });
+      },
+    };
+    boxes.forEach((b) => b.addEventListener("change", () => this._edited(field)));
+    this.fields.set(path, field);
+    container.append(row);
+    return field;
+  }
+
   checkbox(container, path, opts = {}) {
     const input = el("input", { type: "checkbox" });
     const { row, err, id } = this._row(path, opts.label || path, "", input, opts);
@@ -327,6 +349,8 @@ export class ScenarioForm {
           made.push(this.vector(container, path, { label, nullable, help, names: labels[`${name}.names`] || names }));
         } else if (itemNode.type === "number" || itemNode.type === "integer") {
           made.push(this.list(container, path, { label, nullable, help }));
+        } else if (itemNode.enum) {
+          made.push(this.multi(container, path, itemNode.enum, { label, help }));
         }
       } else if (prop.anyOf) {
         // number-or-vector (e.g. a per-axis scale that may be one number): edit as a number

@@ -121,6 +121,11 @@ export function crossFieldChecks(doc) {
       errors.push({ field: `${LAB}.lab_axes`, message: "must name each LVLH axis once and form a right-handed frame" });
     }
   }
+  const inertiaScale = doc.plant && doc.plant.inertia_scale;
+  const scales = Array.isArray(inertiaScale) ? inertiaScale : [inertiaScale];
+  if (inertiaScale != null && scales.some((v) => !(Number.isFinite(v) && v > 0 && v <= 10))) {
+    errors.push({ field: "plant.inertia_scale", message: "inertia_scale must be in (0, 10]" });
+  }
   const { physics_rate_hz: phys, control_rate_hz: ctrl, duration_s: dur } = doc;
   if ([phys, ctrl].every(Number.isFinite)) {
     if (ctrl > phys) errors.push({ field: "control_rate_hz", message: "must not exceed physics_rate_hz" });
@@ -314,8 +319,7 @@ class App {
     if (!m) return;
     const hint = el("p", { class: "facts muted", text: m.title });
     box.append(hint);
-    this.form.fromSchema(box, `${SAT}.maneuver`, m.json_schema, {});
-    // re-register the type select, which lives outside `box`
+    this.form.fromSchema(box, `${SAT}.maneuver`, m.json_schema, { labels: { "offset_m.names": ["x radial", "y along", "z cross"] } });
   }
 
   buildControllerFields(type) {
