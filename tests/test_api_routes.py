@@ -204,13 +204,8 @@ def test_live_view_info_when_disabled(client):
 
 
 def test_mapping_route(client):
-    try:
-        from sim_core.satellite.spec import MappingRequest
-    except ImportError:
-        response = client.post("/api/mapping", json={})
-        assert response.status_code == 501 and "not installed" in response.json()["detail"]
-        return
     from sim_core.satellite.mapping import map_satellite
+    from sim_core.satellite.spec import MappingRequest
 
     response = client.post("/api/mapping", json={})
     assert response.status_code == 200
@@ -223,13 +218,9 @@ def test_mapping_route(client):
 
 
 def test_compare_route(client):
+    from sim_core.compare import compare_controllers
+
     body = {"scenario": SCENARIO, "controllers": ["pd", {"type": "pd", "label": "soft", "position_kp_1_s2": [1, 1, 1]}]}
-    try:
-        from sim_core.compare import compare_controllers
-    except ImportError:
-        response = client.post("/api/compare", json=body)
-        assert response.status_code == 501 and "not installed" in response.json()["detail"]
-        return
     response = client.post("/api/compare", json=body)
     assert response.status_code == 200
     result = response.json()

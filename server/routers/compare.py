@@ -1,45 +1,33 @@
 """``POST /api/compare``: fly one scenario with several controllers and compare them."""
-# No ``from __future__ import annotations``: FastAPI must see the body models defined inside build_router.
-import logging
 from typing import Any
 
 from fastapi import APIRouter, Depends, Response
 from pydantic import BaseModel, ConfigDict, Field
 
-from server.routers.deps import ERRORS, NOT_AVAILABLE, AppState, RequestError, check_duration, get_state
+from server.routers.deps import ERRORS, AppState, check_duration, get_state
 from server.routers.mapping import json_response
+from sim_core.compare import DEFAULT_CONTROLLERS, DEFAULT_MAX_POINTS, ComparisonResult, compare_controllers
 from sim_core.scenario import Scenario
 
-log = logging.getLogger("quadsat.api")
 MAX_CONTROLLERS = 16
 
 
+class CompareRequest(BaseModel):
+    """A scenario (its own controller is ignored) and the controllers to fly it with."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    scenario: Scenario
+    controllers: list[str | dict[str, Any]] = Field(
+        default_factory=lambda: list(DEFAULT_CONTROLLERS), min_length=1, max_length=MAX_CONTROLLERS,
+        description="Controller type names (default settings) or settings objects "
+                    "({'type': 'fuzzy', ..., 'label': 'my fuzzy'}), in table order.")
+    max_points: int = Field(DEFAULT_MAX_POINTS, ge=2, le=100_000,
+                            description="Most rows per run's returned series (metrics use every step).")
+
+
 def build_router() -> APIRouter:
-    """The compare router; if the comparison is not installed, a route that answers 501."""
+    """The compare router."""
     router = APIRouter(prefix="/api", tags=["compare"], responses={k: ERRORS[k] for k in (401, 413, 422)})
-    try:
-        from sim_core.compare import DEFAULT_CONTROLLERS, DEFAULT_MAX_POINTS, ComparisonResult, compare_controllers
-    except ImportError as exc:
-        log.warning("controller comparison unavailable: %s", exc)
-        missing = str(exc)
-
-        @router.post("/compare", responses=NOT_AVAILABLE, summary="Compare controllers on one scenario")
-        def compare_unavailable(body: dict[str, Any]) -> None:
-            raise RequestError(501, f"the controller comparison is not installed in this server ({missing})")
-
-        return router
-
-    class CompareRequest(BaseModel):
-        """A scenario (its own controller is ignored) and the controllers to fly it with."""
-
-        model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-        scenario: Scenario
-        controllers: list[str | dict[str, Any]] = Field(
-            default_factory=lambda: list(DEFAULT_CONTROLLERS), min_length=1, max_length=MAX_CONTROLLERS,
-            description="Controller type names (default settings) or settings objects "
-                        "({'type': 'fuzzy', ..., 'label': 'my fuzzy'}), in table order.")
-        max_points: int = Field(DEFAULT_MAX_POINTS, ge=2, le=100_000,
-                                description="Most rows per run's returned series (metrics use every step).")
 
     @router.post("/compare", response_model=ComparisonResult, summary="Compare controllers on one scenario")
     def compare(request: CompareRequest, state: AppState = Depends(get_state)) -> Response:

@@ -24,7 +24,6 @@ ERRORS: dict[int | str, dict[str, Any]] = {
 }
 NOT_FOUND = {404: {"model": ErrorResponse, "description": "Unknown id."}}
 QUEUE_FULL = {429: {"model": ErrorResponse, "description": "Too many jobs queued; retry later."}}
-NOT_AVAILABLE = {501: {"model": ErrorResponse, "description": "This part of the core is not installed."}}
 
 
 @dataclasses.dataclass

@@ -1,15 +1,13 @@
 """``POST /api/mapping``: map a satellite maneuver onto the quadrotor lab (dynamic similarity)."""
-# No ``from __future__ import annotations``: FastAPI must see the body models defined inside build_router.
 import json
-import logging
 from typing import Any
 
 from fastapi import APIRouter, Depends, Response
 
-from server.routers.deps import ERRORS, NOT_AVAILABLE, AppState, RequestError, get_state
+from server.routers.deps import ERRORS, AppState, get_state
 from server.schemas import json_safe
-
-log = logging.getLogger("quadsat.api")
+from sim_core.satellite.mapping import MappingResult, map_satellite
+from sim_core.satellite.spec import MappingRequest
 
 
 def json_response(result: Any) -> Response:
@@ -20,20 +18,8 @@ def json_response(result: Any) -> Response:
 
 
 def build_router() -> APIRouter:
-    """The mapping router; if the satellite mapping is not installed, a route that answers 501."""
+    """The mapping router."""
     router = APIRouter(prefix="/api", tags=["mapping"], responses={k: ERRORS[k] for k in (401, 413, 422)})
-    try:
-        from sim_core.satellite.mapping import MappingResult, map_satellite
-        from sim_core.satellite.spec import MappingRequest
-    except ImportError as exc:
-        log.warning("satellite mapping unavailable: %s", exc)
-        missing = str(exc)
-
-        @router.post("/mapping", responses=NOT_AVAILABLE, summary="Map a satellite maneuver onto the lab")
-        def mapping_unavailable(body: dict[str, Any]) -> None:
-            raise RequestError(501, f"the satellite mapping is not installed in this server ({missing})")
-
-        return router
 
     @router.post("/mapping", response_model=MappingResult, summary="Map a satellite maneuver onto the lab")
     def mapping(request: MappingRequest, state: AppState = Depends(get_state)) -> Response:
