@@ -44,6 +44,8 @@ SPEED_MIN, SPEED_MAX = 0.25, 10.0
 MAX_SAMPLES_PER_RUN = 20_000       # playback samples kept per run (finished runs are thinned)
 MAX_SAMPLE_RATE_HZ = 120.0         # finer recorded rows than this are thinned on publish
 TRAIL_SEGMENTS = 600               # most segments drawn for the flown trail and the reference
+TRAIL_PERIOD_S = 0.1               # the trail and the status text are re-sent at most this often
+STATUS_PERIOD_S = 0.2              # while playing (at once when playback stops or changes state)
 NO_RUN = "(no run yet)"
 
 REFERENCE_COLOR = (40, 110, 220)
@@ -283,6 +285,7 @@ class _Frame:
     selected_label: str
     geometry_key: tuple
     speed: float = 1.0
+    state: str = "none"
 
 
 class LiveView:
@@ -329,6 +332,9 @@ class LiveView:
         self._geometry_key: tuple | None = None
         self._trail_index = -1
         self._last_status = ""
+        self._last_state = ""
+        self._status_sent_at = 0.0
+        self._trail_sent_at = 0.0
         self._last_options: tuple[str, ...] = ()
         self._labels: dict[str, str] = {}       # dropdown label -> run id
         self.frames_rendered = 0
@@ -676,7 +682,7 @@ class LiveView:
                       f"mean Ω = {w.mean():.0f} rad/s")
             selected_label = next((k for k, v in labels.items() if v == track.run_id), NO_RUN)
             return _Frame(track, self._t, p.copy(), q.copy(), self._rotor_angles.copy(), i, status, options,
-                          selected_label, (track.run_id, track.version, self._show_satellite), self._speed)
+                          selected_label, (track.run_id, track.version, self._show_satellite), self._speed, state)
 
     def _build_scene(self) -> None:
         scene = self._server.scene
@@ -804,17 +810,24 @@ class LiveView:
             h["quad"].wxyz = frame.wxyz
             for rotor, angle in zip(h["rotors"], frame.rotor_angles):
                 rotor.wxyz = _yaw_quaternion(float(angle))
-            if track is not None and frame.index != self._trail_index:
+            now = time.monotonic()
+            settled = frame.state != "playing" and frame.state != "live (computing)"
+            if track is not None and frame.index != self._trail_index and (
+                    settled or self._trail_index < 0 or now - self._trail_sent_at >= TRAIL_PERIOD_S):
                 trail = np.vstack([track.position_m[: frame.index + 1], frame.position[None]])
                 h["trail"].points = _polyline_segments(trail)
                 self._trail_index = frame.index
+                self._trail_sent_at = now
             if track is not None and track.satellite is not None and self._show_satellite:
                 self._render_satellite(track, frame)
             if abs(h["speed"].value - frame.speed) > 1e-9:
                 h["speed"].value = frame.speed
-            if frame.status != self._last_status:
+            if frame.status != self._last_status and (
+                    frame.state != self._last_state or now - self._status_sent_at >= STATUS_PERIOD_S):
                 h["status"].content = frame.status
                 self._last_status = frame.status
+                self._last_state = frame.state
+                self._status_sent_at = now
 
     def _render_geometry(self, track: _Track | None) -> None:
         h = self._handles

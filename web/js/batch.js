@@ -4,7 +4,7 @@
 
 import { api, ApiError } from "./api.js";
 import { splitPath } from "./form.js";
-import { check, resolve, schemaAt, unwrapOptional } from "./schema.js";
+import { check, schemaAt, unwrapOptional } from "./schema.js";
 import { boxPlots, COLORS, fmtNumber, histogram } from "./plots.js";
 
 const FACTORS = [
