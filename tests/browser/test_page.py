@@ -214,6 +214,10 @@ def test_monte_carlo_batch_progress_and_distributions(page, open_form, server, t
     assert page.locator("#batch-histograms canvas").count() >= 6
     titles = page.locator("#batch-histograms .plot-title").all_inner_texts()
     assert all(t.endswith("24 runs") for t in titles)
+    # The members flew the 20 s flight the mapping gives for the edited budget.
+    members = server.get(f"/api/batches/{page.get_attribute('#tab-batch', 'data-batch-id')}/runs?limit=1000")
+    assert members["total"] == 24
+    assert all(m["metrics"]["simulated_s"] == pytest.approx(20.0) for m in members["items"])
     page.screenshot(path=str(tmp_path / "batch.png"), full_page=True)
     # A bad batch spec is refused next to its field.
     page.uncheck("#browser-checks")

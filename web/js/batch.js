@@ -74,7 +74,7 @@ export class BatchPanel {
   }
 
   node(path) {
-    const n = schemaAt(this.batchSchema, this.ctx.openapi, path, this.spec(false));
+    const n = schemaAt(this.batchSchema, this.ctx.openapi, path, this.spec());
     return n ? unwrapOptional(n, this.ctx.openapi) : { node: null, nullable: true };
   }
 
@@ -149,8 +149,8 @@ export class BatchPanel {
     }
   }
 
-  /** The monte_carlo spec from the inputs (numbers parsed; text left as is for the server to name). */
-  spec(withScenario = true) {
+  /** ``{monte_carlo}`` from the inputs (numbers parsed; text left as is for the server to name). */
+  spec() {
     const num = (text) => {
       const t = String(text).trim();
       return t !== "" && Number.isFinite(Number(t)) ? Number(t) : t;
@@ -162,7 +162,7 @@ export class BatchPanel {
         ? { distribution: f.dist.value, mean: num(f.nums.mean.value), std: num(f.nums.std.value), low: num(f.nums.low.value), high: num(f.nums.high.value) }
         : null;
     }
-    return withScenario ? { scenario: this.ctx.scenario(), monte_carlo: mc } : { monte_carlo: mc };
+    return { monte_carlo: mc };
   }
 
   clearErrors() {
@@ -214,12 +214,12 @@ export class BatchPanel {
 
   async start() {
     this.clearErrors();
-    const scenario = this.ctx.scenario();
+    const scenario = await this.ctx.scenario();
     if (!scenario) {
       this.state.textContent = "fix the form first (fields marked in red)";
       return;
     }
-    const spec = this.spec();
+    const spec = { ...this.spec(), scenario };
     if (this.ctx.browserChecks()) {
       const errors = this.browserCheck(spec);
       if (errors.length) {
@@ -237,6 +237,7 @@ export class BatchPanel {
     try {
       const batch = await api.post("/api/batches", spec);
       this.batchId = batch.id;
+      this.root.dataset.batchId = batch.id;
       this.cancelButton.classList.remove("hidden");
       await this.poll();
     } catch (err) {

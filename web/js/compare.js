@@ -50,7 +50,7 @@ export class ComparePanel {
   }
 
   async run() {
-    const scenario = this.ctx.scenario();
+    const scenario = await this.ctx.scenario();
     if (!scenario) {
       this.state.textContent = "fix the form first (fields marked in red)";
       return;

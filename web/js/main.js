@@ -164,7 +164,7 @@ class App {
     const ctx = {
       presets,
       openapi,
-      scenario: () => this.scenarioOrNull(),
+      scenario: () => this.scenarioOrNull(),  // a promise: the mapping is settled first
       controllerFromForm: () => this.form.read().controller,
       emulationSettings: (s) => {
         const out = emulationSettings(s);
@@ -472,10 +472,10 @@ class App {
     return doc;
   }
 
-  /** The scenario when the form passes the browser checks (those being on), else null. */
-  scenarioOrNull() {
+  /** The scenario (its mapping settled first) when the form passes the browser checks (those being on), else null. */
+  async scenarioOrNull() {
     if (this.form.browserChecks && this.form.validate().length) return null;
-    return this.buildScenario();
+    return this.buildScenario(await this.mappingNow());
   }
 
   async runEmulation() {
