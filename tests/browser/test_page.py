@@ -191,6 +191,9 @@ def test_compare_controllers_side_by_side(page, open_form, server, tmp_path):
     row = page.locator('#compare-table tr[data-metric="energy_j"] td')
     assert row.count() == 2 and all(float(t) > 0 for t in row.all_inner_texts())
     assert page.locator('#compare-table tr[data-metric="emulation.rms_error_m"]').count() == 1
+    # Every controller flew with the lab's emulation tilt limit.
+    tilt = float(field(page, f"{LAB}.emulation_tilt_limit_deg").input_value())
+    assert page.evaluate("() => window.quadsat.compare.lastRequest.controllers.map(c => c.tilt_max_deg)") == [tilt, tilt]
     for plot in ("compare-position-x", "compare-error", "compare-thrust"):
         assert page.locator(f"#{plot} canvas").count() >= 1
     legend = page.locator("#compare-position-x .u-legend .u-series").all_inner_texts()

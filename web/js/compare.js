@@ -1,5 +1,6 @@
-// Compare controllers side by side on the form's scenario: one metrics table (a column per
-// controller) and overlaid position / error plots.
+// Compare controllers side by side on the form's scenario (POST /api/compare: one batch, same plant,
+// reference and start): the comparison table (a column per controller) plus the emulation's
+// orbit-side errors, and overlaid position / error / thrust plots.
 
 import { api, ApiError } from "./api.js";
 import { COLORS, fmtNumber, linePlot } from "./plots.js";
@@ -65,15 +66,9 @@ export class ComparePanel {
     this.root.dataset.state = "busy";
     this.state.textContent = `flying ${types.join(", ")}…`;
     try {
-      let entries;
-      try {
-        const result = await api.post("/api/compare", { scenario, controllers });
-        entries = await this.fromComparison(result, scenario, controllers);
-      } catch (err) {
-        if (!(err instanceof ApiError) || err.status !== 501) throw err;
-        entries = await this.fromRuns(scenario, controllers);
-      }
-      this.show(entries);
+      this.lastRequest = { scenario, controllers };
+      const result = await api.post("/api/compare", this.lastRequest);
+      this.show(this.fromComparison(result, controllers));
       this.root.dataset.state = "ready";
     } catch (err) {
       this.root.dataset.state = "error";
@@ -88,31 +83,18 @@ export class ComparePanel {
     }
   }
 
-  /** Entries [{label, metrics, series?}] from POST /api/compare's answer. */
-  async fromComparison(result, scenario, controllers) {
-    const items = result.results || result.runs || result.controllers || [];
-    const list = Array.isArray(items) ? items : Object.entries(items).map(([k, v]) => ({ type: k, ...v }));
-    const rows = Array.isArray(result.rows) ? result.rows : [];
-    return list.map((r, i) => {
+  /** Entries [{label, metrics, table, series}] from POST /api/compare's ComparisonResult. */
+  fromComparison(result, controllers) {
+    const rows = result.rows || [];
+    return (result.runs || []).map((r, i) => {
       const table = rows.find((x) => x.label === r.label);
       return {
-        label: r.label || r.name || r.controller?.type || r.type || controllers[i]?.type || `#${i + 1}`,
-        metrics: r.metrics || r,
+        label: r.label || controllers[i]?.type || `#${i + 1}`,
+        metrics: r.metrics,
         table: table ? Object.fromEntries(Object.entries(table).filter(([k]) => k !== "label" && k !== "type")) : null,
         series: r.series || null,
       };
     });
-  }
-
-  /** Entries from one stored run per controller (when the server has no comparison route). */
-  async fromRuns(scenario, controllers) {
-    const out = [];
-    for (const c of controllers) {
-      const run = await api.post("/api/runs", { ...scenario, controller: c, name: `${scenario.name} · ${c.type}` });
-      const series = await api.get(`/api/runs/${run.id}/series`);
-      out.push({ label: c.type, metrics: run.metrics, series: series.series, runId: run.id });
-    }
-    return out;
   }
 
   show(entries) {

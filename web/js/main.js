@@ -165,7 +165,11 @@ class App {
       presets,
       openapi,
       scenario: () => this.scenarioOrNull(),  // a promise: the mapping is settled first
-      controllerFromForm: () => this.form.read().controller,
+      controllerFromForm: () => {
+        const doc = this.form.read();
+        if ("tilt_max_deg" in doc.controller) doc.controller.tilt_max_deg = getPath(doc, `${LAB}.emulation_tilt_limit_deg`);
+        return doc.controller;
+      },
       emulationSettings: (s) => {
         const out = emulationSettings(s);
         if ("tilt_max_deg" in out) out.tilt_max_deg = getPath(this.form.read(), `${LAB}.emulation_tilt_limit_deg`);
