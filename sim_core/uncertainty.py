@@ -21,6 +21,7 @@ from sim_core.scenario import Scenario
 
 PLANT_FIELDS = ("mass_scale", "inertia_scale", "thrust_coefficient_scale", "drag_coefficient_scale")
 PERCENTILES = (5, 25, 50, 75, 95)
+BATCH_RECORDED_ROWS = 2001  # rows kept per member for the series-based metrics
 
 
 class Distribution(BaseModel):
@@ -228,7 +229,9 @@ def run_chunk(spec: BatchSpec, start: int, stop: int, record_every: int | None =
 
     members = expand(spec, start, stop)
     if record_every is None:
-        record_every = max(1, members[0].steps)  # metrics accumulate in the loop; keep first/last rows only
+        # Errors, energy and saturation accumulate over every physics step in the loop; the
+        # series-based metrics (steady state, overshoot, phase lag, map-back) need enough rows.
+        record_every = max(1, math.ceil(members[0].steps / (BATCH_RECORDED_ROWS - 1)))
     controllers = None
     if spec.shares_controller:
         controllers = [build_controller(spec.scenario)] * len(members)

@@ -84,3 +84,15 @@ def test_summary_statistics():
     assert s["nested.b"]["mean"] == 6.0
     assert s["flag"] == {"fraction_true": 0.6, "count": 5}
     assert "none" not in s
+
+
+def test_batch_metrics_match_a_single_run():
+    from sim_core.simulate import simulate
+
+    spec = BatchSpec.model_validate({"scenario": {**BASE, "duration_s": 4.0, "reference": {"type": "step", "from_m": [0, 0, 0], "to_m": [0, 0, 1], "at_s": 0.5}},
+                                     "monte_carlo": {"runs": 3, "seed": 1}})
+    batch = run_chunk(spec, 0, 3)
+    single = simulate(expand(spec, 1, 2)[0]).metrics
+    assert batch[1]["rms_error_m"] == single["rms_error_m"]  # accumulated over every step either way
+    assert batch[1]["steady_state_error_m"]["z"] == pytest.approx(single["steady_state_error_m"]["z"], rel=1e-3)
+    assert batch[1]["overshoot_percent"]["z"] == pytest.approx(single["overshoot_percent"]["z"], rel=1e-2, abs=1e-3)
