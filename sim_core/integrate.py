@@ -105,38 +105,70 @@ def _record(rec, row, x, u):
         rec[row, FULL_STATE_SIZE + j] = u[j]
 
 
+@numba.njit(cache=True)
+def _control_step_seed(seed, control_step):
+    """A seed per (member seed, control step), so chunked and one-shot runs draw alike.
+
+    Lehmer-style mixing modulo the prime 2³¹ − 1 keeps every product inside int64.
+    """
+    m = 2147483647
+    a = seed % m
+    b = control_step % m
+    h = (a * 48271 + b * 69621 + 12345) % m
+    h = (h * 48271 + a) % m
+    h = (h * 69621 + b) % m
+    return h
+
+
 @numba.njit(cache=True, parallel=True)
-def run_batch(x0, plant, nominal, dist, seeds, kinds, params, memory, ref, dt, substeps, n_control,
-              record_every, limits, rec, acc, status):
-    """Simulate every batch member from ``x0`` for ``n_control * substeps`` physics steps.
+def run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust_state, ref, dt, substeps,
+              first_control_step, n_control, record_every, limits, rec, acc, status):
+    """Advance every batch member by ``n_control`` control steps (``n_control * substeps`` physics steps).
+
+    A run can be computed in one call or in consecutive chunks with identical results: ``state``,
+    ``memory``, ``gust_state``, ``acc`` and ``status`` carry everything from one call to the next,
+    and the random streams are reseeded from (seed, control step) at every control step.
 
     Parameters
     ----------
-    x0 : (N, 17) initial states (rotor speeds in 13:17).
+    state : (N, 17) states ``[p, v, q, ω, Ω]``, advanced in place.
     plant, nominal : (N, 29) vehicle vectors of the plant and of the controller's design.
     dist : (N, DISTURBANCE_SIZE) disturbances.
     seeds : (N,) int64 random seeds.
     kinds : (N,) int64 controller kinds; params (N, P); memory (N, M), updated in place.
-    ref : (N or 1, S + 1, 15) reference at every physics step, S = n_control * substeps.
+    gust_state : (N, 3) gust velocities (m/s), updated in place.
+    ref : (N or 1, S + 1, 15) reference at every physics step of this call, S = n_control * substeps.
     dt : physics step (s); substeps : physics steps per control step.
-    record_every : physics steps between recorded rows.
+    first_control_step : index of this call's first control step in the whole run (0: start, which
+        resets ``acc`` and ``status``).
+    record_every : physics steps between recorded rows; must divide ``substeps * first_control_step``.
     limits : (2,) fly-away distance (m), body-rate limit (rad/s).
-    rec : (N, S // record_every + 1, 21) output rows ``[x(17), U(4)]``; NaN after a divergence.
-    acc : (N, ACCUMULATOR_SIZE) output accumulators; status : (N, 2) divergence code and time (s).
+    rec : (N, S // record_every + 1, 21) rows ``[x(17), U(4)]`` of this call, row 0 at its start;
+        NaN after a divergence (row 0 is left as it is for members that diverged earlier).
+    acc : (N, ACCUMULATOR_SIZE) accumulators; status : (N, 2) divergence code and time (s).
     """
-    n_members = x0.shape[0]
+    n_members = state.shape[0]
     # Index arrays keep the member index int64 (prange's index may be unsigned).
     ref_rows = np.zeros(n_members, dtype=np.int64) if ref.shape[0] == 1 else np.arange(n_members)
+    step0 = first_control_step * substeps
     for i in numba.prange(n_members):
-        x = x0[i].copy()
+        if first_control_step == 0:
+            for j in range(ACCUMULATOR_SIZE):
+                acc[i, j] = 0.0
+            status[i, 0] = DIVERGED_NONE
+            status[i, 1] = np.nan
+        elif status[i, 0] != DIVERGED_NONE:
+            for row in range(1, rec.shape[1]):
+                for j in range(rec.shape[2]):
+                    rec[i, row, j] = np.nan
+            continue
+        x = state[i]
         veh = plant[i]
         nom = nominal[i]
         d = dist[i]
         r_i = ref_rows[i]
         noisy = d[D_NOISE_POSITION] > 0 or d[D_NOISE_VELOCITY] > 0 or d[D_NOISE_ATTITUDE] > 0 or d[D_NOISE_RATE] > 0
         gusty = d[D_GUST_STD] > 0 and d[D_GUST_TIME] > 0
-        if noisy or gusty:
-            np.random.seed(seeds[i])
         k1 = np.empty(FULL_STATE_SIZE)
         k2 = np.empty(FULL_STATE_SIZE)
         k3 = np.empty(FULL_STATE_SIZE)
@@ -146,21 +178,18 @@ def run_batch(x0, plant, nominal, dist, seeds, kinds, params, memory, ref, dt, s
         u = np.zeros(4)
         omega_cmd = np.empty(4)
         wind = np.empty(3)
-        gust = np.zeros(3)
+        gust = gust_state[i]
         force = d[D_FORCE]
         torque = d[D_TORQUE]
         a_gust = math.exp(-dt * substeps / d[D_GUST_TIME]) if gusty else 0.0
-        for j in range(ACCUMULATOR_SIZE):
-            acc[i, j] = 0.0
-        status[i, 0] = DIVERGED_NONE
-        status[i, 1] = np.nan
-        b = veh[20]
         drag = veh[21]
         lagged = veh[25] > 0.0
         step = 0
         diverged = False
         for k in range(n_control):
-            t = step * dt
+            t = (step0 + step) * dt
+            if noisy or gusty:
+                np.random.seed(_control_step_seed(seeds[i], first_control_step + k))
             _measure(x, d, noisy, seen)
             clipped = control_law(kinds[i], t, seen, ref[r_i, step], nom, params[i], memory[i], dt * substeps, u)
             clipped |= speeds_from_inputs(u, nom[20], nom[21], nom[22], veh[23], veh[24], omega_cmd)
@@ -173,7 +202,7 @@ def run_batch(x0, plant, nominal, dist, seeds, kinds, params, memory, ref, dt, s
             if not lagged:
                 for j in range(4):
                     x[13 + j] = omega_cmd[j]
-            if step == 0:
+            if step == 0 and first_control_step == 0:
                 _record(rec[i], 0, x, u)
             elif step % record_every == 0:
                 # A row's U is the command in effect from its time on (zero-order-hold sample).
@@ -218,7 +247,7 @@ def run_batch(x0, plant, nominal, dist, seeds, kinds, params, memory, ref, dt, s
                     _record(rec[i], step // record_every, x, u)
                 if code != DIVERGED_NONE:
                     status[i, 0] = code
-                    status[i, 1] = step * dt
+                    status[i, 1] = (step0 + step) * dt
                     diverged = True
                     break
             if diverged:

@@ -2,8 +2,9 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -180,7 +181,8 @@ def build_controller(scenario: Scenario) -> Controller:
 
 
 def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
-                   controllers: Sequence[Controller] | None = None) -> BatchResult:
+                   controllers: Sequence[Controller] | None = None, chunk_s: float | None = None,
+                   on_chunk: Callable[[np.ndarray, np.ndarray], None] | None = None) -> BatchResult:
     """Run many scenarios on one time grid as one compiled, parallel batch.
 
     Parameters
@@ -194,6 +196,12 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
     controllers : sequence of Controller, optional
         Already-built controllers (e.g. one design shared by a Monte Carlo batch); by default each
         scenario's controller is built from its nominal vehicle.
+    chunk_s : float, optional
+        Compute in chunks of about this much simulated time (s) instead of in one call; the result
+        is identical. With ``on_chunk`` this streams a run while it computes.
+    on_chunk : callable, optional
+        ``on_chunk(time_s (r,), records (N, r, 21))`` after each chunk with its rows (the first
+        row repeats the previous chunk's last one, with the command from then on).
 
     Returns
     -------
@@ -249,11 +257,30 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
     rec = np.empty((n, rows, FULL_STATE_SIZE + 4))
     acc = np.zeros((n, ACCUMULATOR_SIZE))
     status = np.zeros((n, 2))
-    start = time.perf_counter()
-    run_batch(x0, plant, nominal, dist, seeds, kinds, params, memory, ref, first.physics_dt_s, first.substeps,
-              first.control_steps, record_every, limits[0].copy(), rec, acc, status)
-    wall = time.perf_counter() - start
+    state = np.ascontiguousarray(x0)
+    gust = np.zeros((n, 3))
     idx = np.arange(rows) * record_every
+    total = first.control_steps
+    chunk = total
+    if chunk_s is not None:
+        # Whole control periods, and a whole number of recorded rows per chunk.
+        align = record_every // math.gcd(record_every, first.substeps)
+        chunk = max(1, math.ceil(chunk_s * first.control_rate_hz / align)) * align
+    start = time.perf_counter()
+    for k0 in range(0, total, chunk):
+        kc = min(chunk, total - k0)
+        s0, s1 = k0 * first.substeps, (k0 + kc) * first.substeps
+        r0, r1 = s0 // record_every, s1 // record_every
+        single = kc == total
+        buf = rec if single else np.ascontiguousarray(rec[:, r0:r1 + 1])
+        ref_part = ref if single else np.ascontiguousarray(ref[:, s0:s1 + 1])
+        run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust, ref_part, first.physics_dt_s,
+                  first.substeps, k0, kc, record_every, limits[0].copy(), buf, acc, status)
+        if not single:
+            rec[:, r0:r1 + 1] = buf
+        if on_chunk is not None:
+            on_chunk(t_phys[idx[r0:r1 + 1]], rec[:, r0:r1 + 1])
+    wall = time.perf_counter() - start
     return BatchResult(
         scenarios=scenarios,
         controllers=controllers,
@@ -267,6 +294,7 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
     )
 
 
-def simulate(scenario: Scenario, record_every: int = 1) -> RunResult:
-    """Run one scenario (a batch of one)."""
-    return simulate_batch([scenario], record_every=record_every)[0]
+def simulate(scenario: Scenario, record_every: int = 1, chunk_s: float | None = None,
+             on_chunk: Callable[[np.ndarray, np.ndarray], None] | None = None) -> RunResult:
+    """Run one scenario (a batch of one); see :func:`simulate_batch` for the arguments."""
+    return simulate_batch([scenario], record_every=record_every, chunk_s=chunk_s, on_chunk=on_chunk)[0]

@@ -242,6 +242,7 @@ class FakeLiveView:
     def __init__(self, host: str, port: int) -> None:
         self.host, self.requested_port, self.port = host, port, port + 1  # as if viser moved to the next port
         self.published: list[tuple[str, object]] = []
+        self.streamed: list[tuple[str, object, object]] = []
         self.started = self.stopped = False
         self.fail = False
         FakeLiveView.instances.append(self)
@@ -257,6 +258,11 @@ class FakeLiveView:
             raise RuntimeError("viser went away")
         self.published.append((run_id, result))
 
+    def stream(self, run_id, times, states, scenario=None) -> None:
+        if self.fail:
+            raise RuntimeError("viser went away")
+        self.streamed.append((run_id, np.array(times), np.array(states)))
+
 
 def test_live_view_lifecycle_publish_and_failure(tmp_path, monkeypatch):
     import server.live_view
@@ -268,8 +274,16 @@ def test_live_view_lifecycle_publish_and_failure(tmp_path, monkeypatch):
         view = FakeLiveView.instances[-1]
         assert view.started and app.state.live_view is view and view.host == "127.0.0.1"
         assert c.get("/api/live").json() == {"enabled": True, "url": "http://127.0.0.1:8124"}
-        run = c.post("/api/runs", json={**SCENARIO, "duration_s": 0.5}).json()
-        assert view.published[-1][0] == run["id"] and view.published[-1][1].scenario.duration_s == 0.5
+        run = c.post("/api/runs", json={**SCENARIO, "duration_s": 2.5}).json()
+        assert view.published[-1][0] == run["id"] and view.published[-1][1].scenario.duration_s == 2.5
+        # While it computed, the run streamed in chunks that together are exactly the finished run.
+        chunks = [chunk for chunk in view.streamed if chunk[0] == run["id"]]
+        assert len(chunks) >= 3
+        times = np.concatenate([t for _, t, _ in chunks])
+        states = np.concatenate([x for _, _, x in chunks])
+        result = view.published[-1][1]
+        np.testing.assert_array_equal(times, result.time_s)
+        np.testing.assert_array_equal(states, result.states)
         view.fail = True
         assert c.post("/api/runs", json={**SCENARIO, "duration_s": 0.5}).status_code == 201
     assert view.stopped

@@ -133,3 +133,29 @@ def test_plant_that_cannot_lift_is_refused():
     s = Scenario(plant={"mass_scale": 2.0})
     with pytest.raises(ParameterError, match="thrust-to-weight"):
         simulate(s)
+
+
+@pytest.mark.parametrize("record_every, chunk_s", [(1, 0.25), (7, 0.3), (10, 1.0), (3, 10.0)])
+def test_chunked_run_equals_one_shot(record_every, chunk_s):
+    h = 225.6778925418009
+    scenarios = [
+        Scenario(controller={"type": "integral_lqr"}, plant={"mass_scale": 1.1},
+                 vehicle={"preset": "os4", "motor_time_constant_s": 0.02},
+                 disturbances={"gust_std_m_s": 0.5, "attitude_noise_rad": 0.002, "position_noise_m": 0.01},
+                 reference={"type": "step", "from_m": (0, 0, 0), "to_m": (1, 0, 1), "at_s": 0.5}, seed=3, duration_s=2.5),
+        Scenario(controller={"type": "open_loop", "rotor_speeds_rad_s": (h, 278.0, h, 100.0)}, duration_s=2.5),
+        Scenario(controller={"type": "pd"}, initial_state={"position_m": (1, 0, 0)}, duration_s=2.5),
+    ]
+    one_shot = simulate_batch(scenarios, record_every=record_every)
+    chunks = []
+    chunked = simulate_batch(scenarios, record_every=record_every, chunk_s=chunk_s,
+                             on_chunk=lambda t, rows: chunks.append((t.copy(), rows.copy())))
+    np.testing.assert_array_equal(chunked.records, one_shot.records)
+    np.testing.assert_array_equal(chunked.accumulators, one_shot.accumulators)
+    np.testing.assert_array_equal(chunked.status, one_shot.status)
+    assert one_shot.metrics[1]["diverged"]  # the spinning member stops mid-run either way
+    # The chunks cover the run in order; each starts where the previous one ended.
+    assert chunks[0][0][0] == 0.0 and chunks[-1][0][-1] == pytest.approx(one_shot.time_s[-1])
+    for (t_a, _), (t_b, _) in zip(chunks, chunks[1:]):
+        assert t_b[0] == t_a[-1]
+    assert (len(chunks) > 1) == (chunk_s < 2.5)

@@ -31,6 +31,36 @@ def _out(run: StoredRun) -> RunOut:
                   series_url=f"/api/runs/{run.id}/series")
 
 
+STREAM_CHUNK_S = 1.0  # simulated seconds per chunk streamed to the live view while a run computes
+
+
+def _streamer(state: AppState, run_id: str, scenario: Scenario):
+    """``on_chunk`` callback feeding the live view while the run computes (None without a view).
+
+    A failing live view stops streaming but never fails the request."""
+    view = state.live_view
+    if view is None:
+        return None
+    sent = {"rows": 0, "ok": True}
+
+    def on_chunk(time_s: np.ndarray, records: np.ndarray) -> None:
+        if not sent["ok"]:
+            return
+        skip = 1 if sent["rows"] else 0  # a chunk's first row repeats the previous chunk's last
+        rows = records[0, skip:, :17]
+        finite = np.isfinite(rows).all(axis=1)
+        if not finite.any():
+            return
+        try:
+            view.stream(run_id, time_s[skip:][finite], rows[finite], scenario=scenario)
+            sent["rows"] += int(finite.sum())
+        except Exception:
+            sent["ok"] = False
+            log.exception("live view: streaming run %s failed", run_id)
+
+    return on_chunk
+
+
 def _publish(state: AppState, run_id: str, result) -> None:
     view = state.live_view
     if view is None:
@@ -54,11 +84,14 @@ def create_run(scenario: Scenario, state: AppState = Depends(get_state)) -> RunO
     settings = state.settings
     check_duration(scenario.duration_s, settings, "duration_s")
     record_every = max(1, math.ceil(scenario.steps / (settings.max_series_rows - 1)))
+    run_id = uuid.uuid4().hex
+    on_chunk = _streamer(state, run_id, scenario)
     with state.run_slots:
-        result = simulate(scenario, record_every=record_every)
+        result = simulate(scenario, record_every=record_every, chunk_s=STREAM_CHUNK_S if on_chunk else None,
+                          on_chunk=on_chunk)
     metrics = json_safe(result.metrics)
     run = state.storage.add_run(
-        uuid.uuid4().hex, name=scenario.name, status="diverged" if metrics.get("diverged") else "completed",
+        run_id, name=scenario.name, status="diverged" if metrics.get("diverged") else "completed",
         scenario=result.scenario.model_dump(mode="json"), metrics=metrics,
         controller=json_safe(result.controller.describe()), wall_time_s=result.batch.wall_time_s,
         record_every=record_every, series=result.series(), columns=SERIES_COLUMNS)
