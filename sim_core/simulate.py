@@ -14,7 +14,7 @@ import numpy as np
 from sim_core.controllers.base import Controller
 from sim_core.dynamics import FULL_STATE_SIZE
 from sim_core.errors import ParameterError
-from sim_core.integrate import ACCUMULATOR_SIZE, run_batch
+from sim_core.integrate import ACCUMULATOR_SIZE, DIVERGED_NOT_FINITE, run_batch
 from sim_core.scenario import Scenario
 from sim_core.trajectories.base import REF_POSITION, REF_YAW, REFERENCE_SIZE
 
@@ -112,11 +112,13 @@ class RunResult:
 
     @property
     def valid_rows(self) -> int:
-        """Recorded rows up to (and including) the divergence, if any."""
-        t_div = self.batch.status[self.index, 1]
+        """Recorded rows up to the divergence, if any (including its row unless the state was non-finite)."""
+        code, t_div = self.batch.status[self.index]
         if np.isnan(t_div):
             return len(self.batch.time_s)
-        return int(np.searchsorted(self.batch.time_s, t_div, side="right"))
+        # A non-finite state is not shown; a fly-away or over-spin row is the last valid one.
+        side = "left" if code == DIVERGED_NOT_FINITE else "right"
+        return int(np.searchsorted(self.batch.time_s, t_div, side=side))
 
     @property
     def time_s(self) -> np.ndarray:

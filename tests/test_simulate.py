@@ -159,3 +159,13 @@ def test_chunked_run_equals_one_shot(record_every, chunk_s):
     for (t_a, _), (t_b, _) in zip(chunks, chunks[1:]):
         assert t_b[0] == t_a[-1]
     assert (len(chunks) > 1) == (chunk_s < 2.5)
+
+
+def test_non_finite_state_is_reported_not_returned():
+    # ω×Iω of a 1e200 rad/s spin overflows in the first RK4 step.
+    s = Scenario(controller={"type": "open_loop"}, initial_state={"body_rates_rad_s": (1e200, 1e200, 0.0)}, duration_s=1.0)
+    run = simulate(s)
+    assert run.metrics["diverged"] and run.metrics["divergence_reason"].startswith("state became non-finite")
+    assert run.metrics["diverged_at_s"] == pytest.approx(s.physics_dt_s)
+    assert np.all(np.isfinite(run.series())) and run.time_s[-1] < run.metrics["diverged_at_s"]
+    assert all(np.isfinite(v) for v in run.metrics["rms_error_m"].values())
