@@ -84,7 +84,10 @@ class VehicleParameters:
             raise ParameterError("inertia_kgm2", f"must be 3 principal values or a 3x3 matrix, got shape {inertia.shape}")
         object.__setattr__(self, "inertia_kgm2", tuple(tuple(float(v) for v in row) for row in inertia))
         object.__setattr__(self, "body_drag_n_s_m", tuple(float(v) for v in self.body_drag_n_s_m))
-        self._validate(inertia)
+        try:
+            self._validate(inertia)
+        except OverflowError:
+            raise ParameterError("vehicle", "values so large that the derived limits overflow: not a physical vehicle") from None
 
     def _validate(self, inertia: np.ndarray) -> None:
         scalars = {

@@ -142,3 +142,14 @@ def test_specs_round_trip_through_json():
                                          "lab": {"time_scale": 0.01}})
     again = MappingRequest.model_validate_json(req.model_dump_json())
     assert again == req
+
+
+@pytest.mark.parametrize("data", [
+    {"inertia_kgm2": [[0, 0, 0], [0, 0, 0], [0, 0, {}]]},
+    {"preset": ["cubesat_3u"]},
+    {"thrust_max_n": {"x": 1}},
+])
+def test_malformed_input_is_a_validation_error(data):
+    # Found by fuzzing the API (schemathesis): these once escaped as TypeError, i.e. a 500.
+    with pytest.raises(ValidationError):
+        SatelliteSpec.model_validate(data)

@@ -93,3 +93,9 @@ def test_mixer_signs_follow_the_layout(os4):
     assert u[2] < 0  # rotor 1 (+x) faster: nose up is negative pitch torque about +y
     u = rotor_speeds_to_inputs([hover + 10, hover, hover + 10, hover], os4)
     assert u[3] > 0  # clockwise rotors 1, 3 faster: drag torque on the body about +z
+
+
+def test_absurdly_large_values_are_a_parameter_error_not_an_overflow():
+    with pytest.raises(ParameterError) as info:
+        vehicle_from_preset("os4", {"thrust_coefficient": 1e300, "rotor_speed_max_rad_s": 1e200})
+    assert "overflow" in info.value.reason

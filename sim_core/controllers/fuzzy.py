@@ -107,7 +107,7 @@ class FuzzySettings(PositionControllerSettings):
     velocity_feedforward: bool = Field(True, description="Regulate v - v_ref instead of v (the LQR's default is off).")
     acceleration_feedforward: bool = Field(True, description="Add the reference acceleration (the LQR's default is off).")
     rate_feedforward: bool = Field(True, description="Use the attitude reference's own rate in the error rate.")
-    surface_grid_size: int = Field(DEFAULT_GRID_SIZE, ge=7, le=401,
+    surface_grid_size: int = Field(DEFAULT_GRID_SIZE, ge=7, le=201,
                                    description="Breakpoints per input of the lookup surface; (G-1) divisible by 6 "
                                                "puts the set peaks on breakpoints (most accurate).")
 

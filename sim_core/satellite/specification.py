@@ -106,7 +106,7 @@ class SatelliteSpec(BaseModel):
         preset = data.get("preset", cls.model_fields["preset"].default)
         if preset is None:
             return data
-        if preset not in SATELLITE_PRESETS:
+        if not isinstance(preset, str) or preset not in SATELLITE_PRESETS:
             raise ValueError(f"preset: unknown satellite preset {preset!r}; known: {sorted(SATELLITE_PRESETS)}")
         merged = dict(data)
         for key, value in SATELLITE_PRESETS[preset].items():
@@ -129,7 +129,10 @@ class SatelliteSpec(BaseModel):
     @field_validator("inertia_kgm2", mode="before")
     @classmethod
     def _principal_to_matrix(cls, v):
-        values = np.asarray(v, dtype=float) if isinstance(v, (list, tuple)) else None
+        try:
+            values = np.asarray(v, dtype=float) if isinstance(v, (list, tuple)) else None
+        except (TypeError, ValueError):
+            return v  # not numbers: the type check that follows names what is wrong
         if values is not None and values.shape == (3,):
             return tuple(tuple(float(c) for c in row) for row in np.diag(values))
         return v
@@ -203,8 +206,8 @@ class LabSpec(BaseModel):
     capability_margin: float = Field(0.7, gt=0, le=1, description="Share of the quadrotor's horizontal, climb, descent and angular acceleration a maneuver may use (the rest is headroom for feedback).")
     fill_fraction: float = Field(0.9, gt=0, le=1, description="Share of the distance to the walls the automatic length scale uses.")
     max_speed_m_s: float = Field(2.0, gt=0, le=50, description="Highest lab speed allowed (m/s).")
-    length_scale: float | None = Field(None, gt=0, description="λ_L (lab m per orbit m); default the largest that fits the volume.")
-    time_scale: float | None = Field(None, gt=0, description="λ_T (lab s per orbit s); default the flight-time budget over the maneuver duration.")
+    length_scale: float | None = Field(None, gt=0, le=1e3, description="λ_L (lab m per orbit m); default the largest that fits the volume.")
+    time_scale: float | None = Field(None, gt=0, le=1e3, description="λ_T (lab s per orbit s); default the flight-time budget over the maneuver duration.")
     anchor: Literal["maneuver_centre", "target"] = Field(
         "maneuver_centre", description="Orbit point placed at the hover centre: the centre of the box around the maneuver and the target, or the target.")
     lab_axes: tuple[str, str, str] = Field(
