@@ -78,6 +78,18 @@ class Circumnavigation(BaseModel):
         return r, v, acc
 
 
+def _rest_to_rest(t: Array, duration_s: float, axis: int, start_m: float, end_m: float) -> Kinematics:
+    """Smooth rest-to-rest motion from ``start_m`` to ``end_m`` along one LVLH axis (septic profile)."""
+    t = np.asarray(t, dtype=float)
+    s, ds, dds = septic_smoothstep(t / duration_s)
+    d = end_m - start_m
+    r, v, acc = _zeros(t), _zeros(t), _zeros(t)
+    r[:, axis] = start_m + d * s
+    v[:, axis] = d * ds / duration_s
+    acc[:, axis] = d * dds / duration_s**2
+    return r, v, acc
+
+
 class VBarApproach(BaseModel):
     """Forced straight-line approach along the V-bar (the along-track axis) from rest to rest.
 
@@ -98,14 +110,7 @@ class VBarApproach(BaseModel):
 
     def kinematics(self, t: Array, n: float, duration_s: float) -> Kinematics:
         """Position, velocity, acceleration (T, 3) in LVLH at times ``t``."""
-        t = np.asarray(t, dtype=float)
-        s, ds, dds = septic_smoothstep(t / duration_s)
-        d = self.end_along_track_m - self.start_along_track_m
-        r, v, acc = _zeros(t), _zeros(t), _zeros(t)
-        r[:, 1] = self.start_along_track_m + d * s
-        v[:, 1] = d * ds / duration_s
-        acc[:, 1] = d * dds / duration_s**2
-        return r, v, acc
+        return _rest_to_rest(t, duration_s, 1, self.start_along_track_m, self.end_along_track_m)
 
 
 class RBarApproach(BaseModel):
@@ -128,14 +133,7 @@ class RBarApproach(BaseModel):
 
     def kinematics(self, t: Array, n: float, duration_s: float) -> Kinematics:
         """Position, velocity, acceleration (T, 3) in LVLH at times ``t``."""
-        t = np.asarray(t, dtype=float)
-        s, ds, dds = septic_smoothstep(t / duration_s)
-        d = self.end_radial_m - self.start_radial_m
-        r, v, acc = _zeros(t), _zeros(t), _zeros(t)
-        r[:, 0] = self.start_radial_m + d * s
-        v[:, 0] = d * ds / duration_s
-        acc[:, 0] = d * dds / duration_s**2
-        return r, v, acc
+        return _rest_to_rest(t, duration_s, 0, self.start_radial_m, self.end_radial_m)
 
 
 class StationKeeping(BaseModel):
