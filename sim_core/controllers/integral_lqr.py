@@ -25,13 +25,12 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from sim_core.controllers.base import Controller, clip_inputs
-from sim_core.controllers.bryson import POSITION_MAX_M, effective_input_limits, merge_overrides
+from sim_core.controllers.bryson import POSITION_MAX_M, merge_overrides
 from sim_core.controllers.common import attitude_error
 from sim_core.controllers.lqr import (INNER_LOOP_SIZE, INTEGRAL_AXES, LQR_PARAMETER_SIZE, OUTER_LOOP_SIZE,
                                       P_INNER, P_LIMITS, P_OUTER, P_YAW_RATE_FF, PositionControllerSettings,
-                                      attitude_loop_parameters, attitude_rate_loop, cascade_gains,
-                                      design_info, design_lqr, initial_reference_yaw, position_loop,
-                                      position_loop_parameters)
+                                      attitude_rate_loop, cascade_parameters, design_info, design_lqr,
+                                      position_loop)
 from sim_core.vehicle import VehicleParameters
 
 if TYPE_CHECKING:
@@ -74,14 +73,7 @@ class IntegralLqrSettings(PositionControllerSettings):
         return {a: chosen[a] for a in self.integral_axes}
 
     def build(self, nominal: VehicleParameters, scenario: Scenario | None = None) -> Controller:
-        yaw = initial_reference_yaw(scenario)
-        design = design_lqr(nominal, self, yaw)
-        cascade = cascade_gains(design)
-        params = np.zeros(INTEGRAL_LQR_PARAMETER_SIZE)
-        params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE] = position_loop_parameters(design, self, cascade)
-        params[P_INNER:P_INNER + INNER_LOOP_SIZE] = attitude_loop_parameters(cascade, self)
-        params[P_LIMITS:P_LIMITS + 5] = effective_input_limits(nominal)
-        params[P_YAW_RATE_FF] = float(self.velocity_feedforward)
+        params, design, cascade = cascade_parameters(self, nominal, scenario, INTEGRAL_LQR_PARAMETER_SIZE)
         for j, axis in enumerate(INTEGRAL_AXES):
             params[P_AXES + j] = float(axis in self.integral_axes)
         params[P_ANTI_WINDUP] = float(self.anti_windup)

@@ -113,17 +113,32 @@ class LqrSettings(PositionControllerSettings):
     type: Literal["lqr"] = "lqr"
 
     def build(self, nominal: VehicleParameters, scenario: Scenario | None = None) -> Controller:
-        yaw = initial_reference_yaw(scenario)
-        design = design_lqr(nominal, self, yaw)
-        cascade = cascade_gains(design)
-        params = np.zeros(LQR_PARAMETER_SIZE)
-        params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE] = position_loop_parameters(design, self, cascade)
-        params[P_INNER:P_INNER + INNER_LOOP_SIZE] = attitude_loop_parameters(cascade, self)
-        params[P_LIMITS:P_LIMITS + 5] = effective_input_limits(nominal)
-        params[P_YAW_RATE_FF] = float(self.velocity_feedforward)
+        params, design, cascade = cascade_parameters(self, nominal, scenario, LQR_PARAMETER_SIZE)
         c = Controller(KIND, nominal, params, info=design_info(design, cascade, self, nominal))
         c.name = "lqr"
         return c
+
+
+def cascade_parameters(settings: PositionControllerSettings, nominal: VehicleParameters, scenario: Scenario | None,
+                       size: int) -> tuple[np.ndarray, LqrDesign, Any]:
+    """Design about the reference's initial yaw and fill the cascade's part of a parameter vector.
+
+    Returns
+    -------
+    params : ndarray, shape (size,)
+        Outer loop, inner loop, input limits and the yaw-rate feed-forward switch filled in; the
+        rest (e.g. integral LQR's axes) zero for the caller.
+    design : LqrDesign
+    cascade : the cascade gains derived from the design's K
+    """
+    design = design_lqr(nominal, settings, initial_reference_yaw(scenario))
+    cascade = cascade_gains(design)
+    params = np.zeros(size)
+    params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE] = position_loop_parameters(design, settings, cascade)
+    params[P_INNER:P_INNER + INNER_LOOP_SIZE] = attitude_loop_parameters(cascade, settings)
+    params[P_LIMITS:P_LIMITS + 5] = effective_input_limits(nominal)
+    params[P_YAW_RATE_FF] = float(settings.velocity_feedforward)
+    return params, design, cascade
 
 
 # --- design -----------------------------------------------------------------------------------------
