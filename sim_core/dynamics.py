@@ -22,7 +22,7 @@ STATE_SIZE = 13
 FULL_STATE_SIZE = 17  # with rotor speeds
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def derivative(x, omega_cmd, veh, force_ext, torque_ext, wind, out):
     """Time derivative of one vehicle's 17-state ``x`` into ``out`` (compiled)."""
     m = veh[0]
@@ -88,7 +88,7 @@ def derivative(x, omega_cmd, veh, force_ext, torque_ext, wind, out):
             out[13 + i] = 0.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _derivative_batch(x, omega_cmd, veh, force_ext, torque_ext, wind, out):
     for i in range(x.shape[0]):
         derivative(x[i], omega_cmd[i], veh[i], force_ext[i], torque_ext[i], wind[i], out[i])

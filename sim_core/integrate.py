@@ -51,7 +51,7 @@ DIVERGENCE_REASONS = {
 }
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def rk4_step(x, omega_cmd, veh, force, torque, wind, dt, k1, k2, k3, k4, tmp):
     """One RK4 step of one vehicle in place, then quaternion renormalisation."""
     n = x.shape[0]
@@ -72,7 +72,7 @@ def rk4_step(x, omega_cmd, veh, force, torque, wind, dt, k1, k2, k3, k4, tmp):
         x[j] /= qn
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _measure(x, dist, noisy, out):
     """What the controller sees: the state plus sensor noise (when any is set)."""
     for j in range(x.shape[0]):
@@ -97,7 +97,7 @@ def _measure(x, dist, noisy, out):
         out[j] /= qn
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _record(rec, row, x, u):
     for j in range(FULL_STATE_SIZE):
         rec[row, j] = x[j]
@@ -105,7 +105,7 @@ def _record(rec, row, x, u):
         rec[row, FULL_STATE_SIZE + j] = u[j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _control_step_seed(seed, control_step):
     """A seed per (member seed, control step), so chunked and one-shot runs draw alike.
 
@@ -120,7 +120,7 @@ def _control_step_seed(seed, control_step):
     return h
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, error_model="numpy")
 def run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust_state, ref, dt, substeps,
               first_control_step, n_control, record_every, limits, rec, acc, status):
     """Advance every batch member by ``n_control`` control steps (``n_control * substeps`` physics steps).

@@ -50,7 +50,7 @@ def inputs_to_rotor_speeds(inputs: ArrayLike, vehicle: VehicleParameters) -> tup
     return np.sqrt(np.clip(squares, lo, hi)), saturated
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def speeds_from_inputs(u, b, d, arm, speed_min, speed_max, out):
     """Compiled closed-form inverse of the mixer for one vehicle; writes ``out`` and returns 1 if clipped."""
     total = u[0] / b
@@ -78,7 +78,7 @@ def speeds_from_inputs(u, b, d, arm, speed_min, speed_max, out):
     return clipped
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def inputs_from_speeds(omega, b, d, arm, out):
     """Compiled forward mixer for one vehicle: ``out = U(Ω)``."""
     s1 = omega[0] * omega[0]

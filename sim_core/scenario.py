@@ -107,10 +107,12 @@ class InitialState(BaseModel):
     @field_validator("quaternion")
     @classmethod
     def _unit(cls, v):
-        norm = math.sqrt(sum(c * c for c in v))
-        if norm < 1e-6:
+        scale = max(abs(c) for c in v)  # scale first so huge components cannot overflow the norm
+        if scale == 0.0 or math.hypot(*(c / scale for c in v)) * scale < 1e-6:
             raise ValueError("quaternion must be non-zero")
-        return tuple(c / norm for c in v)
+        scaled = [c / scale for c in v]
+        norm = math.hypot(*scaled)
+        return tuple(c / norm for c in scaled)
 
 
 class DivergenceLimits(BaseModel):

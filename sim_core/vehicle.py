@@ -85,7 +85,8 @@ class VehicleParameters:
         object.__setattr__(self, "inertia_kgm2", tuple(tuple(float(v) for v in row) for row in inertia))
         object.__setattr__(self, "body_drag_n_s_m", tuple(float(v) for v in self.body_drag_n_s_m))
         try:
-            self._validate(inertia)
+            with np.errstate(over="ignore", invalid="ignore"):  # absurd magnitudes fail the checks, quietly
+                self._validate(inertia)
         except OverflowError:
             raise ParameterError("vehicle", "values so large that the derived limits overflow: not a physical vehicle") from None
 

@@ -209,3 +209,21 @@ def test_yaw_reference_is_reached_at_any_heading():
     for run in batch:
         q = run.states[-1, 6:10]
         assert 2 * math.atan2(q[3], q[0]) == pytest.approx(2.5, abs=1e-3)
+
+
+@pytest.mark.parametrize("controller, field", [
+    ({"type": "lqr", "zeta_max": {"z": 1e-300}}, "zeta_max.z"),
+    ({"type": "lqr", "u_max": {"U1": 1e-7}}, "u_max.U1"),
+    ({"type": "integral_lqr", "body_rate_max_rad_s": 5e-324}, "body_rate_max_rad_s"),
+])
+def test_limits_that_would_overflow_bryson_weights_are_refused(controller, field):
+    # Found by fuzzing the API: 1/x² overflowed into a server error.
+    from pydantic import ValidationError
+
+    from sim_core.errors import ParameterError
+    from sim_core.scenario import Scenario
+    from sim_core.simulate import build_controller
+
+    with pytest.raises((ValidationError, ParameterError)) as info:
+        build_controller(Scenario(controller=controller))
+    assert field.split(".")[-1] in str(info.value)

@@ -169,3 +169,8 @@ def test_non_finite_state_is_reported_not_returned():
     assert run.metrics["diverged_at_s"] == pytest.approx(s.physics_dt_s)
     assert np.all(np.isfinite(run.series())) and run.time_s[-1] < run.metrics["diverged_at_s"]
     assert all(np.isfinite(v) for v in run.metrics["rms_error_m"].values())
+
+
+def test_huge_quaternion_components_normalise_without_overflow():
+    s = Scenario(initial_state={"quaternion": (1e200, 0.0, 0.0, 1e200)})
+    np.testing.assert_allclose(s.initial_state.quaternion, (2**-0.5, 0.0, 0.0, 2**-0.5))

@@ -103,7 +103,7 @@ class Controller:
         return {"type": self.name, **self.info}
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def clip_inputs(u, limits):
     """Clip ``U1`` to ``[limits[0], limits[1]]`` and ``|U2..U4|`` to ``limits[2..4]``; 1 if anything was clipped."""
     clipped = 0

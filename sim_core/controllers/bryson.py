@@ -73,6 +73,10 @@ def default_u_max(nominal: VehicleParameters) -> dict[str, float]:
     return {"U1": float(limits[1]), "U2": float(limits[2]), "U3": float(limits[3]), "U4": float(limits[4])}
 
 
+MIN_LIMIT = 1e-6  # ζmax / Umax outside these give weights 1/x² the Riccati solver cannot use
+MAX_LIMIT = 1e6
+
+
 def merge_overrides(defaults: Mapping[str, float], overrides: Mapping[str, float] | None, field: str) -> dict[str, float]:
     """``defaults`` updated by ``overrides``; unknown names and non-positive values raise.
 
@@ -87,6 +91,8 @@ def merge_overrides(defaults: Mapping[str, float], overrides: Mapping[str, float
             raise ParameterError(f"{field}.{key}", f"unknown name; known: {list(out)}")
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
             raise ParameterError(f"{field}.{key}", f"must be a positive finite number, got {value!r}")
+        if not MIN_LIMIT <= value <= MAX_LIMIT:
+            raise ParameterError(f"{field}.{key}", f"must lie in [{MIN_LIMIT:g}, {MAX_LIMIT:g}] for usable weights, got {value!r}")
         out[key] = float(value)
     return out
 
@@ -111,4 +117,9 @@ def bryson_weights(zeta_max: Mapping[str, float] | np.ndarray, u_max: Mapping[st
     for name, values in (("zeta_max", zm), ("u_max", um)):
         if not np.all(np.isfinite(values)) or np.any(values <= 0):
             raise ParameterError(name, "every entry must be positive and finite")
-    return np.diag(1.0 / zm**2), np.diag(1.0 / um**2)
+    with np.errstate(over="ignore", divide="ignore"):
+        q, r = 1.0 / zm**2, 1.0 / um**2
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(r))):
+        raise ParameterError("zeta_max" if not np.all(np.isfinite(q)) else "u_max",
+                             "limits so small that the Bryson weights 1/x² overflow")
+    return np.diag(q), np.diag(r)

@@ -33,7 +33,7 @@ class CascadedPDSettings(BaseModel):
     position_kd_1_s: Vector3 = Field((2.7, 2.7, 4.0), description="Position damping (1/s).")
     attitude_kp_1_s2: Vector3 = Field((144.0, 144.0, 36.0), description="Attitude stiffness (1/s², per rad of 2·q_e).")
     attitude_kd_1_s: Vector3 = Field((21.6, 21.6, 12.0), description="Body-rate damping (1/s).")
-    tilt_max_deg: float = Field(30.0, gt=0, lt=90, description="Tilt limit of the attitude reference (deg).")
+    tilt_max_deg: float = Field(30.0, ge=0.1, lt=90, description="Tilt limit of the attitude reference (deg).")
     acceleration_feedforward: bool = Field(True, description="Add the reference acceleration.")
 
     def build(self, nominal: VehicleParameters, scenario: Scenario | None = None) -> Controller:
@@ -50,7 +50,7 @@ class CascadedPDSettings(BaseModel):
         return c
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def law(t, x, ref, nominal, params, memory, dt, u):
     f = np.empty(3)
     desired_force(x, ref, nominal[0], params[0:3], params[3:6], params[13] > 0.5, f)

@@ -8,7 +8,7 @@ import numba
 from sim_core.vehicle import GRAVITY_M_S2
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def desired_force(x, ref, mass, kp, kd, use_acceleration, f_out):
     """Force vector ``m (a_ref + kp ⊙ (p_ref - p) + kd ⊙ (v_ref - v) + g e3)`` (N), inertial."""
     for i in range(3):
@@ -19,7 +19,7 @@ def desired_force(x, ref, mass, kp, kd, use_acceleration, f_out):
     f_out[2] += mass * GRAVITY_M_S2
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def limit_tilt(f, tilt_max_rad):
     """Shorten the horizontal part of ``f`` so that its angle from +z is at most ``tilt_max_rad``.
 
@@ -40,7 +40,7 @@ def limit_tilt(f, tilt_max_rad):
     return changed
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def attitude_from_force(f, yaw, q_out):
     """Attitude whose body +z is along ``f`` and whose heading is ``yaw``: ``q = q_yaw ⊗ q_tilt``."""
     c = math.cos(yaw)
@@ -69,7 +69,7 @@ def attitude_from_force(f, yaw, q_out):
     q_out[3] = y3 * t0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def attitude_error(q, q_ref, e_out):
     """Vector part of ``q_ref* ⊗ q``, sign chosen for the shorter rotation (≈ half the rotation vector)."""
     w = q_ref[0] * q[0] + q_ref[1] * q[1] + q_ref[2] * q[2] + q_ref[3] * q[3]
@@ -83,7 +83,7 @@ def attitude_error(q, q_ref, e_out):
     return sign * w
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def body_z(q, out):
     """Third column of R(q): the body +z axis in the inertial frame."""
     out[0] = 2.0 * (q[1] * q[3] + q[0] * q[2])
@@ -91,7 +91,7 @@ def body_z(q, out):
     out[2] = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def gyroscopic_compensation(w, nominal, out):
     """``ω × I ω`` with the nominal inertia (added to a torque command to cancel it)."""
     hx = nominal[1] * w[0] + nominal[2] * w[1] + nominal[3] * w[2]

@@ -177,7 +177,7 @@ class FuzzySettings(PositionControllerSettings):
 
 
 # --- compiled law ------------------------------------------------------------------------------------
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def desired_rate(q_des, memory, dt, rate_max, w_out):
     """Body rate of the attitude reference (its own frame) from the previous reference in ``memory``.
 
@@ -208,7 +208,7 @@ def desired_rate(q_des, memory, dt, rate_max, w_out):
     memory[4] = 1.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def fuzzy_attitude(x, q_des, params, memory, dt, u):
     """The fuzzy attitude loop: writes ``u[1:4]`` for the attitude reference ``q_des``."""
     e = np.empty(3)
@@ -238,7 +238,7 @@ def fuzzy_attitude(x, q_des, params, memory, dt, u):
         u[1 + i] = params[P_OUTPUT_GAIN + i] * params[P_LIMITS + 2 + i] * s
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def law(t, x, ref, nominal, params, memory, dt, u):
     """Position loop, then the fuzzy attitude loop; returns 1 if anything was clipped."""
     q_des = np.empty(4)

@@ -92,8 +92,8 @@ class GeometricSettings(BaseModel):
                                       description="k_R / J_min (1/s²); paper: 8.81 / 0.0820 = 107.4.")
     rate_gain_1_s: float = Field(PAPER_K_OMEGA / PAPER_INERTIA_KGM2[0], gt=0, le=1e4,
                                  description="k_Ω / J_min (1/s); paper: 2.54 / 0.0820 = 31.0.")
-    tilt_max_deg: float = Field(30.0, gt=0, lt=90, description="Tilt limit of the desired thrust direction (deg).")
-    body_rate_max_rad_s: float = Field(math.pi, gt=0, le=100, description="Clip of the feed-forward rate Ω_d (rad/s).")
+    tilt_max_deg: float = Field(30.0, ge=0.1, lt=90, description="Tilt limit of the desired thrust direction (deg).")
+    body_rate_max_rad_s: float = Field(math.pi, ge=1e-3, le=100, description="Clip of the feed-forward rate Ω_d (rad/s).")
     rate_feedforward: bool = Field(True, description="Use Ω_d and Ω̇_d of the desired attitude (finite differences).")
 
     def gains(self, nominal: VehicleParameters) -> dict[str, float]:
@@ -169,7 +169,7 @@ def circle_error_bound(settings: GeometricSettings, radius_m: float, period_s: f
 
 
 # --- compiled law ------------------------------------------------------------------------------------
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _rotation(q, r):
     """R(q) row-major into r (9)."""
     q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
@@ -184,7 +184,7 @@ def _rotation(q, r):
     r[8] = 1.0 - 2.0 * (q1 * q1 + q2 * q2)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _transpose_times(a, b, out):
     """out = aᵀ b for row-major 3x3 a, b."""
     for i in range(3):
@@ -195,7 +195,7 @@ def _transpose_times(a, b, out):
             out[3 * i + j] = s
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def desired_attitude(f, yaw, rd):
     """``R_d = [b2d × b3d, b2d, b3d]`` row-major into ``rd`` (columns are the body axes)."""
     n = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
@@ -226,7 +226,7 @@ def desired_attitude(f, yaw, rd):
     rd[8] = b3z
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def law(t, x, ref, nominal, params, memory, dt, u):
     """SE(3) geometric tracking (module docstring); returns 1 if anything was clipped."""
     mass = nominal[0]

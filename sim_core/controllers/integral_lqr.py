@@ -90,7 +90,7 @@ def design_integral_lqr(nominal: VehicleParameters, settings: IntegralLqrSetting
     return design_lqr(nominal, settings, yaw_rad)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _integrate(value, error, dt, saturated, anti_windup):
     """Forward-Euler step; while saturated only a step towards zero is taken."""
     step = error * dt
@@ -99,7 +99,7 @@ def _integrate(value, error, dt, saturated, anti_windup):
     return value + step
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def law(t, x, ref, nominal, params, memory, dt, u):
     """Integral LQR cascade; updates ``memory = (ξx, ξy, ξz, ξψ)``; returns 1 if anything was clipped."""
     q_des = np.empty(4)

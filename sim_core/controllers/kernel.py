@@ -15,7 +15,7 @@ from sim_core.controllers import integral_lqr, lqr
 from sim_core.controllers import fuzzy, geometric
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def control_law(kind, t, x, ref, nominal, params, memory, dt, u):
     """Run controller ``kind`` for one vehicle; returns 1 if it clipped its command."""
     if kind == open_loop.KIND:
@@ -36,7 +36,7 @@ def control_law(kind, t, x, ref, nominal, params, memory, dt, u):
     return 0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def control_batch(kind, t, x, ref, nominal, params, memory, dt, u):
     """:func:`control_law` over a batch with shared kind, nominal vehicle and parameters."""
     for i in range(x.shape[0]):

@@ -87,8 +87,8 @@ class PositionControllerSettings(BaseModel):
     """Settings every position controller built on the LQR design shares."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    tilt_max_deg: float = Field(30.0, gt=0, lt=90, description="Tilt limit of the attitude reference (deg); paper: 30.")
-    body_rate_max_rad_s: float = Field(math.pi, gt=0, le=100, description="Body-rate limit of the rate reference (rad/s); paper: π.")
+    tilt_max_deg: float = Field(30.0, ge=0.1, lt=90, description="Tilt limit of the attitude reference (deg); paper: 30.")
+    body_rate_max_rad_s: float = Field(math.pi, ge=1e-3, le=100, description="Body-rate limit of the rate reference (rad/s); paper: π.")
     velocity_feedforward: bool = Field(False, description="Regulate v - v_ref instead of v (off: the paper).")
     acceleration_feedforward: bool = Field(False, description="Add the reference acceleration (off: the paper).")
     zeta_max: dict[str, float] | None = Field(
@@ -228,7 +228,12 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
         involved = [names[i] for i in np.argsort(-weight) if weight[i] > 1e-6]
         raise ParameterError("controller", f"the linearised model is not controllable (rank {rank} of {n}); "
                                            f"uncontrollable directions involve {involved}: no LQR design exists")
-    K, _, eigenvalues = control.lqr(A, B, Q, R)
+    try:
+        K, _, eigenvalues = control.lqr(A, B, Q, R)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:  # python-control's own errors are ValueErrors
+        raise ParameterError("controller", f"the Riccati equation has no usable solution for these weights ({exc})") from None
+    if not np.all(np.isfinite(K)):
+        raise ParameterError("controller", "the LQR gains are not finite for these weights")
     return np.asarray(K, dtype=float), np.asarray(eigenvalues, dtype=complex), rank
 
 
@@ -470,7 +475,7 @@ def design_info(design: LqrDesign, cascade: CascadeGains, settings: BaseModel,
 
 
 # --- compiled loops -----------------------------------------------------------------------------------
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def position_loop(x, ref, mass, outer, integral_x, integral_y, integral_z, q_des):
     """Position loop shared by the position controllers: thrust and attitude reference.
 
@@ -532,7 +537,7 @@ def position_loop(x, ref, mass, outer, integral_x, integral_y, integral_z, q_des
     return thrust, limited
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def attitude_rate_loop(x, q_des, inner, yaw_rate_ff, yaw_integral, u):
     """Attitude and rate loops: torques ``u[1:4] = -Kω (ω - ω_ref)``, ``ω_ref = -Mq e - M_ξψ ξψ``,
     ``e`` the vector part of ``q_des* ⊗ q``, ``ω_ref`` plus ``yaw_rate_ff`` about z, clipped to
@@ -571,7 +576,7 @@ def attitude_rate_loop(x, q_des, inner, yaw_rate_ff, yaw_integral, u):
     return mask
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def law(t, x, ref, nominal, params, memory, dt, u):
     """LQR as the cascade of the module docstring; returns 1 if anything was clipped."""
     q_des = np.empty(4)

@@ -35,7 +35,7 @@ class OpenLoopSettings(BaseModel):
         return c
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def law(t, x, ref, nominal, params, memory, dt, u):
     """U of the constant rotor speeds, mixed with the nominal coefficients (the mixer inverts it exactly)."""
     inputs_from_speeds(params[:4], nominal[20], nominal[21], nominal[22], u)

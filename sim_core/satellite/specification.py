@@ -140,6 +140,11 @@ class SatelliteSpec(BaseModel):
     @field_validator("inertia_kgm2")
     @classmethod
     def _rigid_body(cls, v):
+        with np.errstate(over="ignore", invalid="ignore"):  # absurd magnitudes fail the checks, quietly
+            return cls._check_rigid_body(v)
+
+    @staticmethod
+    def _check_rigid_body(v):
         inertia = np.asarray(v, dtype=float)
         if not np.all(np.isfinite(inertia)):
             raise ValueError("inertia_kgm2 must be finite")

@@ -36,10 +36,12 @@ class AttitudeStepReference(BaseModel):
     @classmethod
     def _unit(cls, v):
         values = np.asarray(v, dtype=float)
-        norm = float(np.linalg.norm(values))
-        if not np.all(np.isfinite(values)) or norm < 1e-6:
+        if not np.all(np.isfinite(values)):
             raise ValueError("quaternion must be finite and non-zero")
-        values = quaternion.canonical(values / norm)
+        scale = float(np.abs(values).max())  # scale first so huge components cannot overflow the norm
+        if scale == 0.0 or float(np.linalg.norm(values / scale)) * scale < 1e-6:
+            raise ValueError("quaternion must be finite and non-zero")
+        values = quaternion.canonical(values / scale / np.linalg.norm(values / scale))
         return tuple(float(c) for c in values)
 
     def sample(self, t: np.ndarray) -> np.ndarray:
