@@ -13,6 +13,16 @@ function fmtNumber(v) {
   return Number(v.toPrecision(4)).toString();
 }
 
+/** Size a canvas to w × h CSS pixels at the screen's pixel density; its 2-D context and that density. */
+function sizeCanvas(canvas, w, h) {
+  const dpr = window.devicePixelRatio || 1;
+  canvas.width = w * dpr;
+  canvas.height = h * dpr;
+  canvas.style.width = `${w}px`;
+  canvas.style.height = `${h}px`;
+  return { ctx: canvas.getContext("2d"), dpr };
+}
+
 function widthOf(el) {
   return Math.max(260, Math.floor(el.clientWidth || el.parentElement?.clientWidth || 480));
 }
@@ -146,12 +156,7 @@ export function boxPlots(container, { title, entries }) {
   const rowH = 34;
   const w = widthOf(container);
   const h = rowH * entries.length + 10;
-  const dpr = window.devicePixelRatio || 1;
-  canvas.width = w * dpr;
-  canvas.height = h * dpr;
-  canvas.style.width = `${w}px`;
-  canvas.style.height = `${h}px`;
-  const ctx = canvas.getContext("2d");
+  const { ctx, dpr } = sizeCanvas(canvas, w, h);
   ctx.scale(dpr, dpr);
   ctx.font = "12px system-ui, sans-serif";
   const left = Math.min(240, w * 0.38);
@@ -233,12 +238,7 @@ export function xyPlot(container, spec) {
 
   const w = widthOf(container);
   const h = spec.height || Math.round(Math.min(320, w * 0.75));
-  const dpr = window.devicePixelRatio || 1;
-  canvas.width = w * dpr;
-  canvas.height = h * dpr;
-  canvas.style.width = `${w}px`;
-  canvas.style.height = `${h}px`;
-  const ctx = canvas.getContext("2d");
+  const { ctx, dpr } = sizeCanvas(canvas, w, h);
   const pad = { l: 52, r: 10, t: 8, b: 34 };
 
   let xs = [];
