@@ -786,7 +786,6 @@ class LiveView:
         h["show_satellite"].on_update(on_satellite)
 
     def _render(self, frame: _Frame) -> None:
-        h = self._handles
         self._renderer_writing.active = True
         try:
             self._render_locked(frame)
