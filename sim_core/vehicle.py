@@ -11,10 +11,12 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from sim_core.errors import ParameterError
 
 GRAVITY_M_S2 = 9.81
+Vector3 = tuple[float, float, float]
 
 # Layout of the flat float64 vector the compiled kernels read (one row per batch member).
 V_MASS = 0
@@ -295,3 +297,41 @@ def vehicle_from_preset(preset: str, overrides: Mapping[str, Any] | None = None)
     if not changes:
         return PRESETS[preset]
     return dataclasses.replace(PRESETS[preset], name=f"{preset}*", **changes)
+
+
+class VehicleSpec(BaseModel):
+    """A vehicle preset with optional overrides (SI units)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    preset: str = Field("os4", description=f"Vehicle preset: one of {sorted(PRESETS)}.")
+    mass_kg: float | None = Field(None, gt=0, le=1e4, description="Mass (kg).")
+    inertia_kgm2: Vector3 | tuple[Vector3, Vector3, Vector3] | None = Field(
+        None, description="Principal moments (3 values) or the full 3x3 tensor (kg·m²).")
+    arm_length_m: float | None = Field(None, gt=0, le=100, description="Centre to rotor axis (m).")
+    thrust_coefficient: float | None = Field(None, gt=0, le=1e3, description="b in T = b Ω² (N·s²).")
+    drag_coefficient: float | None = Field(None, gt=0, le=1e3, description="d in Q = d Ω² (N·m·s²).")
+    rotor_inertia_kgm2: float | None = Field(None, ge=0, le=1e3, description="Rotor inertia J_r (kg·m²).")
+    rotor_speed_max_rad_s: float | None = Field(None, gt=0, le=1e5, description="Maximum rotor speed (rad/s).")
+    rotor_speed_min_rad_s: float | None = Field(None, ge=0, le=1e5, description="Minimum rotor speed (rad/s).")
+    motor_time_constant_s: float | None = Field(None, ge=0, le=1, description="First-order motor lag (s); 0 = none.")
+    body_drag_n_s_m: Vector3 | None = Field(None, description="Linear body drag coefficients (N·s/m).")
+
+    @field_validator("preset")
+    @classmethod
+    def _known_preset(cls, v: str) -> str:
+        if v not in PRESETS:
+            raise ValueError(f"unknown vehicle preset {v!r}; known: {sorted(PRESETS)}")
+        return v
+
+    @model_validator(mode="after")
+    def _physically_possible(self) -> VehicleSpec:
+        try:
+            self.build()
+        except ParameterError as exc:
+            raise ValueError(f"{exc.field}: {exc.reason}") from None
+        return self
+
+    def build(self) -> VehicleParameters:
+        """The validated :class:`VehicleParameters` (raises :class:`ParameterError`)."""
+        overrides = self.model_dump(exclude={"preset"}, exclude_none=True)
+        return vehicle_from_preset(self.preset, overrides)

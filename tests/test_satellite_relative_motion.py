@@ -13,7 +13,7 @@ from sim_core.satellite.relative_motion import (cw_control_acceleration, cw_free
                                                 cw_state_transition, cw_system_matrix, inertial_to_lvlh,
                                                 lvlh_to_inertial, circular_target_state, mean_motion_rad_s,
                                                 orbit_radius_m, orbital_period_s, two_body_relative_motion)
-from sim_core.satellite.spec import SatelliteSpec
+from sim_core.satellite.specification import SatelliteSpec
 
 
 def test_mean_motion_of_a_known_orbit():

@@ -1,7 +1,7 @@
 """``quadsat map SPEC.json [--emulate] [--controller pd] [--brief] [--out RESULT.json]``.
 
 SPEC.json is a mapping request ``{"satellite": {...}, "lab": {...}, "vehicle": "os4"}`` (see
-``sim_core.satellite.spec``). Prints the mapping as JSON: ``feasible``, ``length_scale``,
+``sim_core.satellite.specification``). Prints the mapping as JSON: ``feasible``, ``length_scale``,
 ``time_scale``, ``reasons`` and the rest of :class:`sim_core.satellite.mapping.MappingResult`.
 With ``--emulate`` it also flies the emulation and adds ``emulation`` (the flown track mapped back
 to LVLH: errors in metres and % of the maneuver size, attitude deviation in degrees) and ``run``
@@ -33,7 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from sim_core.satellite.mapping import map_satellite
-    from sim_core.satellite.spec import MappingRequest
+    from sim_core.satellite.specification import MappingRequest
 
     try:
         request = MappingRequest.model_validate(read_json(args.spec))

@@ -7,7 +7,7 @@ from fastapi import APIRouter, Depends, Response
 from server.routers.deps import ERRORS, AppState, get_state
 from server.schemas import json_safe
 from sim_core.satellite.mapping import MappingResult, map_satellite
-from sim_core.satellite.spec import MappingRequest
+from sim_core.satellite.specification import MappingRequest
 
 
 def json_response(result: Any) -> Response:

@@ -10,9 +10,7 @@ maneuvers
 presets
     Satellite presets (1U, 3U, 6U CubeSats, a 100 kg-class small satellite) with their sources.
 specification
-    ``SatelliteSpec`` and ``LabSpec`` (importable without the scenario schema).
-spec
-    The public place for ``SatelliteSpec``, ``LabSpec`` and ``MappingRequest``.
+    ``SatelliteSpec``, ``LabSpec`` and ``MappingRequest`` (importable without the scenario schema).
 mapping
     ``map_satellite(request) -> MappingResult``: length and time scales, scaled trajectory, limits.
 emulation

@@ -21,7 +21,7 @@ from pydantic import BaseModel
 from sim_core import quaternion
 from sim_core.errors import ParameterError
 from sim_core.satellite.mapping import SimilarityMap, map_satellite, similarity_map
-from sim_core.satellite.spec import LabSpec, MappingRequest, SatelliteSpec
+from sim_core.satellite.specification import LabSpec, MappingRequest, SatelliteSpec
 from sim_core.vehicle import GRAVITY_M_S2
 
 if TYPE_CHECKING:

@@ -33,7 +33,7 @@ from sim_core import quaternion
 from sim_core.errors import ParameterError
 from sim_core.satellite.maneuvers import attitude_hold_torque, exceedance_intervals, required_thrust
 from sim_core.satellite.relative_motion import cw_natural_acceleration
-from sim_core.satellite.spec import LabSpec, MappingRequest, SatelliteSpec
+from sim_core.satellite.specification import LabSpec, MappingRequest, SatelliteSpec
 from sim_core.vehicle import GRAVITY_M_S2, VehicleParameters
 
 Array = NDArray[np.float64]

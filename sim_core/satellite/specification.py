@@ -1,6 +1,8 @@
-"""Satellite and lab specifications (pydantic), importable without the scenario schema.
+"""Satellite emulation inputs (pydantic): ``SatelliteSpec``, ``LabSpec`` and ``MappingRequest``.
 
-Public names are re-exported by :mod:`sim_core.satellite.spec`, which adds ``MappingRequest``.
+They import nothing from the scenario schema (the trajectory registry imports this module while
+the schema is being built); the quadrotor's :class:`~sim_core.vehicle.VehicleSpec` lives with the
+vehicle.
 
 Attitude convention. The satellite holds a fixed attitude relative to LVLH (x radial, y
 along-track, z cross-track). It is given either as a quaternion (scalar first, body -> LVLH) or as
@@ -23,6 +25,7 @@ from sim_core import quaternion
 from sim_core.satellite.maneuvers import Circumnavigation, Maneuver
 from sim_core.satellite.presets import SATELLITE_PRESETS
 from sim_core.satellite.relative_motion import MIN_ALTITUDE_KM, mean_motion_rad_s, orbit_radius_m
+from sim_core.vehicle import VehicleParameters, VehicleSpec
 
 Vector3 = tuple[float, float, float]
 Matrix3 = tuple[Vector3, Vector3, Vector3]
@@ -264,3 +267,21 @@ class LabSpec(BaseModel):
         for row, name in enumerate(self.lab_axes):
             matrix[row, LVLH_AXES[name.lstrip("-+")]] = -1.0 if name.startswith("-") else 1.0
         return matrix
+
+
+class MappingRequest(BaseModel):
+    """What to map: a satellite, the lab it is emulated in, and the quadrotor that flies it."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    satellite: SatelliteSpec = Field(default_factory=SatelliteSpec)
+    lab: LabSpec = Field(default_factory=LabSpec)
+    vehicle: VehicleSpec = Field(default_factory=VehicleSpec, description="Quadrotor preset name or preset plus overrides.")
+
+    @field_validator("vehicle", mode="before")
+    @classmethod
+    def _preset_name(cls, v):
+        return {"preset": v} if isinstance(v, str) else v
+
+    def quadrotor(self) -> VehicleParameters:
+        """The quadrotor's validated parameters."""
+        return self.vehicle.build()
