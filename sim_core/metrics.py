@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from sim_core import quaternion
 from sim_core.integrate import (A_ENERGY, A_MAX_ATTITUDE_ERROR, A_MAX_ERROR, A_MAX_ROTOR_SPEED,
                                 A_SATURATED_STEPS, A_SSE, A_SSE_ATTITUDE, A_STEPS, DIVERGENCE_REASONS)
 
@@ -183,7 +184,6 @@ def lqr_cost(run) -> float | None:
     compare on the same terms); ``ζ̃``: attitude (vector part of ``q_ref* ⊗ q``), body rates,
     position and velocity error; ``δU = U - (m_nominal g, 0, 0, 0)``. None for controllers without
     ``Q_diag`` / ``R_diag``."""
-    from sim_core import quaternion
 
     info = run.controller.info
     if "Q_diag" not in info or "R_diag" not in info:

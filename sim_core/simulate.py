@@ -15,6 +15,7 @@ from sim_core.controllers.base import Controller
 from sim_core.dynamics import FULL_STATE_SIZE
 from sim_core.errors import ParameterError
 from sim_core.integrate import ACCUMULATOR_SIZE, DIVERGED_NOT_FINITE, run_batch
+from sim_core.metrics import compute_metrics
 from sim_core.scenario import Scenario
 from sim_core.trajectories.base import REF_POSITION, REF_YAW, REFERENCE_SIZE
 
@@ -86,8 +87,6 @@ class BatchResult:
     @cached_property
     def metrics(self) -> list[dict[str, Any]]:
         """Metrics of every member (see :mod:`sim_core.metrics`)."""
-        from sim_core.metrics import compute_metrics
-
         return compute_metrics(self)
 
 

@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from sim_core.errors import ParameterError
 from sim_core.scenario import Scenario
+from sim_core.simulate import build_controller, simulate_batch
 
 PLANT_FIELDS = ("mass_scale", "inertia_scale", "thrust_coefficient_scale", "drag_coefficient_scale")
 PERCENTILES = (5, 25, 50, 75, 95)
@@ -225,8 +226,6 @@ def run_chunk(spec: BatchSpec, start: int, stop: int, record_every: int | None =
 
     This is the unit of work the local pool and the Dask cluster both run.
     """
-    from sim_core.simulate import build_controller, simulate_batch
-
     members = expand(spec, start, stop)
     if record_every is None:
         # Errors, energy and saturation accumulate over every physics step in the loop; the

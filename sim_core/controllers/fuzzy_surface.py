@@ -91,7 +91,7 @@ def _quiet_skfuzzy():
 
 
 def _triangles(variable, universe: np.ndarray) -> None:
-    import skfuzzy
+    import skfuzzy  # lazy: scikit-fuzzy (~1 s) is needed only while a fuzzy surface is designed
 
     for name, peak in zip(SET_NAMES, SET_PEAKS):
         variable[name] = skfuzzy.trimf(universe, [peak - SET_HALF_WIDTH, peak, peak + SET_HALF_WIDTH])
@@ -173,7 +173,7 @@ def library_output(error: np.ndarray, rate: np.ndarray, universe_points: int = D
 
 def surface_key(grid_size: int = DEFAULT_GRID_SIZE, universe_points: int = DEFAULT_UNIVERSE_POINTS) -> str:
     """Hash of everything that defines a surface (rules, sets, grid, library version)."""
-    import skfuzzy
+    import skfuzzy  # lazy, as in _triangles
 
     spec = {
         "version": RULE_BASE_VERSION,

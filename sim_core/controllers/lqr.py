@@ -187,7 +187,7 @@ class LqrDesign:
 
 def controllability_rank(A: np.ndarray, B: np.ndarray) -> int:
     """Rank of the controllability matrix ``[B AB … A^{n-1}B]`` (python-control ``ctrb``)."""
-    import control
+    import control  # lazy: python-control takes ~2 s to import and only LQR design needs it
 
     return int(np.linalg.matrix_rank(control.ctrb(A, B)))
 
@@ -215,7 +215,7 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
     ParameterError
         If ``(A, B)`` is not controllable.
     """
-    import control
+    import control  # lazy: python-control takes ~2 s to import and only LQR design needs it
 
     n = A.shape[0]
     rank = controllability_rank(A, B)
@@ -301,6 +301,8 @@ def initial_reference_yaw(scenario: Scenario | None) -> float:
     """Yaw of the scenario's reference at t = 0 (0 without a scenario)."""
     if scenario is None:
         return 0.0
+    # local: sim_core.trajectories (the package) imports the satellite reference, which imports the
+    # compiled loop, which imports this module
     from sim_core.trajectories.base import REF_YAW
 
     return float(scenario.reference.sample(np.zeros(1))[0, REF_YAW])

@@ -25,6 +25,7 @@ import string
 import subprocess
 import tempfile
 from collections.abc import Sequence
+from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
@@ -33,9 +34,12 @@ from pydantic import BaseModel
 
 from sim_core import quaternion
 from sim_core.controllers import fuzzy, integral_lqr, lqr
+from sim_core.compare import resolve_controllers
 from sim_core.controllers.base import Controller
+from sim_core.controllers.kernel import control_law
 from sim_core.errors import ParameterError
 from sim_core.firmware import templates
+from sim_core.mixer import speeds_from_inputs
 from sim_core.vehicle import GRAVITY_M_S2, PRESETS, VehicleParameters
 
 SUPPORTED_CONTROLLERS = ("lqr", "integral_lqr", "fuzzy")
@@ -82,8 +86,6 @@ class FirmwareExport:
 
 def _version() -> str:
     try:
-        from importlib.metadata import version
-
         return version("quadsat")
     except Exception:  # noqa: BLE001 - not installed: a source checkout
         return "dev"
@@ -194,8 +196,6 @@ def build_export_controller(controller: str | dict[str, Any] | BaseModel, vehicl
     ParameterError
         Unsupported type or bad settings (naming ``controller`` or its field).
     """
-    from sim_core.compare import resolve_controllers
-
     _, (settings,) = resolve_controllers([controller])
     if settings.type not in SUPPORTED_CONTROLLERS:
         raise ParameterError("controller", f"firmware export supports {list(SUPPORTED_CONTROLLERS)}, not {settings.type!r}")
@@ -203,8 +203,6 @@ def build_export_controller(controller: str | dict[str, Any] | BaseModel, vehicl
 
 
 def _test_inputs(c: Controller, points: int, rng: np.random.Generator, dt: float) -> dict[str, Any]:
-    from sim_core.controllers.kernel import control_law
-
     n = points
     # Most points near hover (the linear range of every law), one in five far off (saturation).
     far = rng.random(n) < 0.2
@@ -245,9 +243,6 @@ def _test_inputs(c: Controller, points: int, rng: np.random.Generator, dt: float
 
 
 def _expected(c: Controller, inputs: dict[str, Any]) -> dict[str, Any]:
-    from sim_core.controllers.kernel import control_law
-    from sim_core.mixer import speeds_from_inputs
-
     x, ref, memory_in, dt = inputs["state"], inputs["reference"], inputs["memory"], inputs["dt_s"]
     n = len(x)
     nominal = c.nominal.to_vector()
