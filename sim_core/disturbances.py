@@ -4,8 +4,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from sim_core.integrate import (D_FORCE, D_GUST_STD, D_GUST_TIME, D_NOISE_ATTITUDE, D_NOISE_POSITION,
-                                D_NOISE_RATE, D_NOISE_VELOCITY, D_TORQUE, D_WIND, DISTURBANCE_SIZE)
+from sim_core.layout import DISTURBANCES
 
 Vector3 = tuple[float, float, float]
 
@@ -25,15 +24,9 @@ class DisturbanceSettings(BaseModel):
     rate_noise_rad_s: float = Field(0.0, ge=0, le=10, description="Gyro noise std (rad/s).")
 
     def to_vector(self) -> np.ndarray:
-        """Flat vector in the ``D_*`` layout of :mod:`sim_core.integrate`."""
-        v = np.zeros(DISTURBANCE_SIZE)
-        v[D_FORCE] = self.force_n
-        v[D_TORQUE] = self.torque_nm
-        v[D_WIND] = self.wind_m_s
-        v[D_GUST_STD] = self.gust_std_m_s
-        v[D_GUST_TIME] = self.gust_time_constant_s
-        v[D_NOISE_POSITION] = self.position_noise_m
-        v[D_NOISE_VELOCITY] = self.velocity_noise_m_s
-        v[D_NOISE_ATTITUDE] = self.attitude_noise_rad
-        v[D_NOISE_RATE] = self.rate_noise_rad_s
-        return v
+        """Flat vector in the ``D_*`` layout of :mod:`sim_core.layout`."""
+        return DISTURBANCES.pack(
+            force=self.force_n, torque=self.torque_nm, wind=self.wind_m_s, gust_std=self.gust_std_m_s,
+            gust_time=self.gust_time_constant_s, noise_position=self.position_noise_m,
+            noise_velocity=self.velocity_noise_m_s, noise_attitude=self.attitude_noise_rad,
+            noise_rate=self.rate_noise_rad_s)

@@ -13,30 +13,42 @@ import numpy as np
 
 from sim_core.controllers.kernel import control_law
 from sim_core.dynamics import FULL_STATE_SIZE, derivative
+from sim_core.layout import (D_FORCE, D_GUST_STD, D_GUST_TIME, D_NOISE_ATTITUDE, D_NOISE_POSITION,  # noqa: F401
+                             D_NOISE_RATE, D_NOISE_VELOCITY, D_TORQUE, D_WIND, DISTURBANCE_SIZE, DISTURBANCES,
+                             R_POSITION, R_QUATERNION, X_BODY_RATE, X_POSITION, X_QUATERNION, X_ROTOR_SPEED,
+                             X_VELOCITY, Layout)
 from sim_core.mixer import speeds_from_inputs
+from sim_core.satellite.in_the_loop import E_MODE, satellite_command
+from sim_core.vehicle import V_ARM, V_DRAG_COEFF, V_MOTOR_TAU, V_SPEED_MAX, V_SPEED_MIN, V_THRUST_COEFF
 
-# Disturbance vector layout (per member).
-D_FORCE = slice(0, 3)            # constant external force, inertial (N)
-D_TORQUE = slice(3, 6)           # constant external torque, body (N·m)
-D_WIND = slice(6, 9)             # constant wind velocity, inertial (m/s)
-D_GUST_STD = 9                   # gust velocity standard deviation per axis (m/s)
-D_GUST_TIME = 10                 # gust correlation time (s), first-order Gauss-Markov
-D_NOISE_POSITION = 11            # sensor noise standard deviations: position (m)
-D_NOISE_VELOCITY = 12            # velocity (m/s)
-D_NOISE_ATTITUDE = 13            # attitude, small-angle (rad)
-D_NOISE_RATE = 14                # body rates (rad/s)
-DISTURBANCE_SIZE = 15
+# Disturbance vector layout (per member): sim_core.layout.DISTURBANCES, D_* offsets.
 
 # Accumulator layout (per member).
-A_ENERGY = 0             # ∫ Σ d Ω_i³ dt (J), shaft
-A_SATURATED_STEPS = 1    # physics steps with a clipped command (controller or mixer)
-A_MAX_ROTOR_SPEED = 2    # rad/s
-A_SSE = 3                # 3..5 Σ e_i² over physics steps, e = p - p_ref (m²)
-A_MAX_ERROR = 6          # 6..8 max |e_i| (m)
-A_STEPS = 9              # physics steps completed
-A_MAX_ATTITUDE_ERROR = 10  # max angle between q and q_ref (rad)
-A_SSE_ATTITUDE = 11      # Σ angle² (rad²)
-ACCUMULATOR_SIZE = 12
+ACCUMULATORS = Layout(
+    ("energy", 1),               # ∫ Σ d Ω_i³ dt (J), shaft
+    ("saturated_steps", 1),      # physics steps with a clipped command (controller or mixer)
+    ("max_rotor_speed", 1),      # rad/s
+    ("sse", 3),                  # Σ e_i² over physics steps, e = p - p_ref (m²)
+    ("max_error", 3),            # max |e_i| (m)
+    ("steps", 1),                # physics steps completed
+    ("max_attitude_error", 1),   # max angle between q and q_ref (rad)
+    ("sse_attitude", 1),         # Σ angle² (rad²)
+    ("sat_delta_v", 1),          # in-the-loop emulation: ∫ |F_delivered| / M dt of the satellite (m/s, orbit)
+    ("sat_saturated_steps", 1),  # control steps with the satellite's thrust saturated
+    ("sat_control_steps", 1),    # control steps flown in the loop
+)
+A_ENERGY = ACCUMULATORS.offset("energy")
+A_SATURATED_STEPS = ACCUMULATORS.offset("saturated_steps")
+A_MAX_ROTOR_SPEED = ACCUMULATORS.offset("max_rotor_speed")
+A_SSE = ACCUMULATORS.offset("sse")
+A_MAX_ERROR = ACCUMULATORS.offset("max_error")
+A_STEPS = ACCUMULATORS.offset("steps")
+A_MAX_ATTITUDE_ERROR = ACCUMULATORS.offset("max_attitude_error")
+A_SSE_ATTITUDE = ACCUMULATORS.offset("sse_attitude")
+A_SAT_DELTA_V = ACCUMULATORS.offset("sat_delta_v")
+A_SAT_SATURATED_STEPS = ACCUMULATORS.offset("sat_saturated_steps")
+A_SAT_CONTROL_STEPS = ACCUMULATORS.offset("sat_control_steps")
+ACCUMULATOR_SIZE = ACCUMULATORS.size
 
 # Divergence codes.
 DIVERGED_NONE = 0
@@ -67,8 +79,9 @@ def rk4_step(x, omega_cmd, veh, force, torque, wind, dt, k1, k2, k3, k4, tmp):
     derivative(tmp, omega_cmd, veh, force, torque, wind, k4)
     for j in range(n):
         x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-    qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
-    for j in range(6, 10):
+    q = X_QUATERNION
+    qn = math.sqrt(x[q] * x[q] + x[q + 1] * x[q + 1] + x[q + 2] * x[q + 2] + x[q + 3] * x[q + 3])
+    for j in range(q, q + 4):
         x[j] /= qn
 
 
@@ -80,20 +93,21 @@ def _measure(x, dist, noisy, out):
     if not noisy:
         return
     for j in range(3):
-        out[j] += dist[D_NOISE_POSITION] * np.random.standard_normal()
-        out[3 + j] += dist[D_NOISE_VELOCITY] * np.random.standard_normal()
-        out[10 + j] += dist[D_NOISE_RATE] * np.random.standard_normal()
+        out[X_POSITION + j] += dist[D_NOISE_POSITION] * np.random.standard_normal()
+        out[X_VELOCITY + j] += dist[D_NOISE_VELOCITY] * np.random.standard_normal()
+        out[X_BODY_RATE + j] += dist[D_NOISE_RATE] * np.random.standard_normal()
     # Small rotation noise: q ⊗ (1, δ/2), renormalised.
     dx = 0.5 * dist[D_NOISE_ATTITUDE] * np.random.standard_normal()
     dy = 0.5 * dist[D_NOISE_ATTITUDE] * np.random.standard_normal()
     dz = 0.5 * dist[D_NOISE_ATTITUDE] * np.random.standard_normal()
-    q0, q1, q2, q3 = x[6], x[7], x[8], x[9]
-    out[6] = q0 - q1 * dx - q2 * dy - q3 * dz
-    out[7] = q1 + q0 * dx + q2 * dz - q3 * dy
-    out[8] = q2 + q0 * dy - q1 * dz + q3 * dx
-    out[9] = q3 + q0 * dz + q1 * dy - q2 * dx
-    qn = math.sqrt(out[6] ** 2 + out[7] ** 2 + out[8] ** 2 + out[9] ** 2)
-    for j in range(6, 10):
+    q = X_QUATERNION
+    q0, q1, q2, q3 = x[q], x[q + 1], x[q + 2], x[q + 3]
+    out[q] = q0 - q1 * dx - q2 * dy - q3 * dz
+    out[q + 1] = q1 + q0 * dx + q2 * dz - q3 * dy
+    out[q + 2] = q2 + q0 * dy - q1 * dz + q3 * dx
+    out[q + 3] = q3 + q0 * dz + q1 * dy - q2 * dx
+    qn = math.sqrt(out[q] ** 2 + out[q + 1] ** 2 + out[q + 2] ** 2 + out[q + 3] ** 2)
+    for j in range(q, q + 4):
         out[j] /= qn
 
 
@@ -122,7 +136,8 @@ def _control_step_seed(seed, control_step):
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust_state, ref, dt, substeps,
-              first_control_step, n_control, record_every, limits, rec, acc, status):
+              first_control_step, n_control, record_every, limits, rec, acc, status, emulation, emulation_memory,
+              sat_rec):
     """Advance every batch member by ``n_control`` control steps (``n_control * substeps`` physics steps).
 
     A run can be computed in one call or in consecutive chunks with identical results: ``state``,
@@ -146,6 +161,10 @@ def run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust_st
     rec : (N, S // record_every + 1, 21) rows ``[x(17), U(4)]`` of this call, row 0 at its start;
         NaN after a divergence (row 0 is left as it is for members that diverged earlier).
     acc : (N, ACCUMULATOR_SIZE) accumulators; status : (N, 2) divergence code and time (s).
+    emulation : (N, EMULATION_SIZE) satellite-in-the-loop vectors (:mod:`sim_core.satellite.in_the_loop`;
+        ``E_MODE`` 0: the controller tracks ``ref`` itself); emulation_memory : (N, EMULATION_MEMORY_SIZE),
+        updated in place.
+    sat_rec : (N, S // record_every + 1, 3) commanded satellite thrust in LVLH (N) at the rows of ``rec``.
     """
     n_members = state.shape[0]
     # Index arrays keep the member index int64 (prange's index may be unsigned).
@@ -161,6 +180,8 @@ def run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust_st
             for row in range(1, rec.shape[1]):
                 for j in range(rec.shape[2]):
                     rec[i, row, j] = np.nan
+                for j in range(3):
+                    sat_rec[i, row, j] = np.nan
             continue
         x = state[i]
         veh = plant[i]
@@ -175,15 +196,19 @@ def run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust_st
         k4 = np.empty(FULL_STATE_SIZE)
         tmp = np.empty(FULL_STATE_SIZE)
         seen = np.empty(FULL_STATE_SIZE)
+        emulating = emulation[i, E_MODE] > 0.5
+        ref_cmd = np.empty(ref.shape[2])
+        sat_thrust = np.zeros(3)
+        sat_applied = np.zeros(3)
         u = np.zeros(4)
         omega_cmd = np.empty(4)
         wind = np.empty(3)
         gust = gust_state[i]
-        force = d[D_FORCE]
-        torque = d[D_TORQUE]
+        force = d[D_FORCE:D_FORCE + 3]
+        torque = d[D_TORQUE:D_TORQUE + 3]
         a_gust = math.exp(-dt * substeps / d[D_GUST_TIME]) if gusty else 0.0
-        drag = veh[21]
-        lagged = veh[25] > 0.0
+        drag = veh[V_DRAG_COEFF]
+        lagged = veh[V_MOTOR_TAU] > 0.0
         step = 0
         diverged = False
         for k in range(n_control):
@@ -191,27 +216,39 @@ def run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust_st
             if noisy or gusty:
                 np.random.seed(_control_step_seed(seeds[i], first_control_step + k))
             _measure(x, d, noisy, seen)
-            clipped = control_law(kinds[i], t, seen, ref[r_i, step], nom, params[i], memory[i], dt * substeps, u)
-            clipped |= speeds_from_inputs(u, nom[20], nom[21], nom[22], veh[23], veh[24], omega_cmd)
+            if emulating:
+                acc[i, A_SAT_SATURATED_STEPS] += satellite_command(seen, ref[r_i, step], emulation[i], emulation_memory[i],
+                                                                   dt * substeps, ref_cmd, sat_thrust, sat_applied)
+                acc[i, A_SAT_CONTROL_STEPS] += 1.0
+                acc[i, A_SAT_DELTA_V] += math.sqrt(sat_applied[0] ** 2 + sat_applied[1] ** 2 + sat_applied[2] ** 2)
+                clipped = control_law(kinds[i], t, seen, ref_cmd, nom, params[i], memory[i], dt * substeps, u)
+            else:
+                clipped = control_law(kinds[i], t, seen, ref[r_i, step], nom, params[i], memory[i], dt * substeps, u)
+            clipped |= speeds_from_inputs(u, nom[V_THRUST_COEFF], nom[V_DRAG_COEFF], nom[V_ARM], veh[V_SPEED_MIN],
+                                          veh[V_SPEED_MAX], omega_cmd)
             if gusty:
                 s = d[D_GUST_STD] * math.sqrt(1.0 - a_gust * a_gust)
                 for j in range(3):
                     gust[j] = a_gust * gust[j] + s * np.random.standard_normal()
             for j in range(3):
-                wind[j] = d[6 + j] + gust[j]
+                wind[j] = d[D_WIND + j] + gust[j]
             if not lagged:
                 for j in range(4):
-                    x[13 + j] = omega_cmd[j]
+                    x[X_ROTOR_SPEED + j] = omega_cmd[j]
             if step == 0 and first_control_step == 0:
                 _record(rec[i], 0, x, u)
+                for j in range(3):
+                    sat_rec[i, 0, j] = sat_thrust[j]
             elif step % record_every == 0:
                 # A row's U is the command in effect from its time on (zero-order-hold sample).
                 for j in range(4):
                     rec[i, step // record_every, FULL_STATE_SIZE + j] = u[j]
+                for j in range(3):
+                    sat_rec[i, step // record_every, j] = sat_thrust[j]
             for _ in range(substeps):
                 power = 0.0
                 for j in range(4):
-                    w = x[13 + j]
+                    w = x[X_ROTOR_SPEED + j]
                     power += drag * w * w * w
                     if w > acc[i, A_MAX_ROTOR_SPEED]:
                         acc[i, A_MAX_ROTOR_SPEED] = w
@@ -228,23 +265,28 @@ def run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust_st
                     r = ref[r_i, step]
                     e2 = 0.0
                     for j in range(3):
-                        e = x[j] - r[j]
+                        e = x[X_POSITION + j] - r[R_POSITION + j]
                         e2 += e * e
                         acc[i, A_SSE + j] += e * e
                         if abs(e) > acc[i, A_MAX_ERROR + j]:
                             acc[i, A_MAX_ERROR + j] = abs(e)
-                    dot = abs(x[6] * r[11] + x[7] * r[12] + x[8] * r[13] + x[9] * r[14])
+                    q = X_QUATERNION
+                    rq = R_QUATERNION
+                    dot = abs(x[q] * r[rq] + x[q + 1] * r[rq + 1] + x[q + 2] * r[rq + 2] + x[q + 3] * r[rq + 3])
                     angle = 2.0 * math.acos(min(1.0, dot))
                     acc[i, A_SSE_ATTITUDE] += angle * angle
                     if angle > acc[i, A_MAX_ATTITUDE_ERROR]:
                         acc[i, A_MAX_ATTITUDE_ERROR] = angle
                     if e2 > limits[0] * limits[0]:
                         code = DIVERGED_FLY_AWAY
-                    elif abs(x[10]) > limits[1] or abs(x[11]) > limits[1] or abs(x[12]) > limits[1]:
+                    elif (abs(x[X_BODY_RATE]) > limits[1] or abs(x[X_BODY_RATE + 1]) > limits[1]
+                          or abs(x[X_BODY_RATE + 2]) > limits[1]):
                         code = DIVERGED_OVER_SPIN
                 acc[i, A_STEPS] += 1.0
                 if step % record_every == 0:
                     _record(rec[i], step // record_every, x, u)
+                    for j in range(3):
+                        sat_rec[i, step // record_every, j] = sat_thrust[j]
                 if code != DIVERGED_NONE:
                     status[i, 0] = code
                     status[i, 1] = (step0 + step) * dt
@@ -254,4 +296,6 @@ def run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust_st
                 for row in range(step // record_every + 1, rec.shape[1]):
                     for j in range(rec.shape[2]):
                         rec[i, row, j] = np.nan
+                    for j in range(3):
+                        sat_rec[i, row, j] = np.nan
                 break

@@ -14,23 +14,29 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from sim_core.errors import ParameterError
+from sim_core.layout import Layout
 
 GRAVITY_M_S2 = 9.81
 Vector3 = tuple[float, float, float]
 
-# Layout of the flat float64 vector the compiled kernels read (one row per batch member).
-V_MASS = 0
-V_INERTIA = slice(1, 10)          # row-major 3x3
-V_INERTIA_INV = slice(10, 19)     # row-major 3x3
-V_ROTOR_INERTIA = 19
-V_THRUST_COEFF = 20
-V_DRAG_COEFF = 21
-V_ARM = 22
-V_SPEED_MIN = 23
-V_SPEED_MAX = 24
-V_MOTOR_TAU = 25
-V_BODY_DRAG = slice(26, 29)
-VEHICLE_VECTOR_SIZE = 29
+# Layout of the flat float64 vector the compiled (numba) kernels read (one row per batch member);
+# the V_* offsets are folded into the kernels as constants.
+VEHICLE = Layout(("mass", 1), ("inertia", 9), ("inertia_inverse", 9), ("rotor_inertia", 1),
+                 ("thrust_coefficient", 1), ("drag_coefficient", 1), ("arm_length", 1),
+                 ("rotor_speed_min", 1), ("rotor_speed_max", 1), ("motor_time_constant", 1),
+                 ("body_drag", 3))
+V_MASS = VEHICLE.offset("mass")
+V_INERTIA = VEHICLE.offset("inertia")                # 9, row-major 3x3
+V_INERTIA_INV = VEHICLE.offset("inertia_inverse")    # 9, row-major 3x3
+V_ROTOR_INERTIA = VEHICLE.offset("rotor_inertia")
+V_THRUST_COEFF = VEHICLE.offset("thrust_coefficient")
+V_DRAG_COEFF = VEHICLE.offset("drag_coefficient")
+V_ARM = VEHICLE.offset("arm_length")
+V_SPEED_MIN = VEHICLE.offset("rotor_speed_min")
+V_SPEED_MAX = VEHICLE.offset("rotor_speed_max")
+V_MOTOR_TAU = VEHICLE.offset("motor_time_constant")
+V_BODY_DRAG = VEHICLE.offset("body_drag")            # 3
+VEHICLE_VECTOR_SIZE = VEHICLE.size
 
 
 @dataclasses.dataclass(frozen=True)
@@ -202,19 +208,12 @@ class VehicleParameters:
 
     def to_vector(self) -> np.ndarray:
         """Flat float64 vector in the ``V_*`` layout read by the compiled kernels."""
-        v = np.zeros(VEHICLE_VECTOR_SIZE)
-        v[V_MASS] = self.mass_kg
-        v[V_INERTIA] = self.inertia.ravel()
-        v[V_INERTIA_INV] = np.linalg.inv(self.inertia).ravel()
-        v[V_ROTOR_INERTIA] = self.rotor_inertia_kgm2
-        v[V_THRUST_COEFF] = self.thrust_coefficient
-        v[V_DRAG_COEFF] = self.drag_coefficient
-        v[V_ARM] = self.arm_length_m
-        v[V_SPEED_MIN] = self.rotor_speed_min_rad_s
-        v[V_SPEED_MAX] = self.rotor_speed_max_rad_s
-        v[V_MOTOR_TAU] = self.motor_time_constant_s
-        v[V_BODY_DRAG] = self.body_drag_n_s_m
-        return v
+        return VEHICLE.pack(
+            mass=self.mass_kg, inertia=self.inertia, inertia_inverse=np.linalg.inv(self.inertia),
+            rotor_inertia=self.rotor_inertia_kgm2, thrust_coefficient=self.thrust_coefficient,
+            drag_coefficient=self.drag_coefficient, arm_length=self.arm_length_m,
+            rotor_speed_min=self.rotor_speed_min_rad_s, rotor_speed_max=self.rotor_speed_max_rad_s,
+            motor_time_constant=self.motor_time_constant_s, body_drag=self.body_drag_n_s_m)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary including the derived quantities."""
