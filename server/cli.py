@@ -17,6 +17,7 @@ COMMAND_MODULES = [
     "server.commands.map",
     "server.commands.compare",
     "server.commands.export_firmware",
+    "server.commands.warmup",
 ]
 
 
