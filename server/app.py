@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import secrets
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -18,8 +19,11 @@ from typing import Any
 from fastapi import Depends, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
 from pydantic import ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.middleware.trustedhost import TrustedHostMiddleware
+from starlette.routing import Match, Mount
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from server.executor import BatchManager, QueueFull, RunSlots
@@ -66,34 +70,54 @@ def _parse_float(text: str) -> float | _NonFinite:
     return value if math.isfinite(value) else _NonFinite(text)
 
 
-def non_finite_fields(body: bytes) -> list[dict[str, str]]:
-    """Errors for every NaN / Infinity / out-of-range number in a JSON body (JSON itself has none).
+MAX_JSON_DEPTH = 32  # scenarios nest about 6 deep; deeper bodies are refused before any parser recurses
 
-    Returns an empty list for bodies that are not JSON: the route's own validation reports those.
+
+def _top_field(loc: tuple[Any, ...]) -> str:
+    return field_path(loc[:1]) or "(body)"
+
+
+def body_errors(body: bytes) -> list[dict[str, str]]:
+    """Errors of a JSON body that no route can report itself, each naming its field.
+
+    A body that is not UTF-8, nests deeper than :data:`MAX_JSON_DEPTH`, or holds NaN, Infinity
+    or numbers too large for a float. Bodies that are not JSON at all give an empty list: the
+    route's own validation reports those (422, ``json_invalid``).
     """
     try:
-        data = json.loads(body, parse_constant=_NonFinite, parse_float=_parse_float)
-    except (ValueError, RecursionError):
+        text = body.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        return [{"field": "(body)", "message": f"not UTF-8 text (byte {exc.start}: {exc.reason}); send UTF-8 JSON"}]
+    try:
+        data = json.loads(text, parse_constant=_NonFinite, parse_float=_parse_float)
+    except RecursionError:
+        return [{"field": "(body)", "message": f"nested deeper than {MAX_JSON_DEPTH} levels"}]
+    except ValueError:
         return []
     errors: list[dict[str, str]] = []
     stack: list[tuple[tuple[Any, ...], Any]] = [((), data)]
+    too_deep: set[str] = set()
     while stack:
         loc, node = stack.pop()
         if isinstance(node, _NonFinite):
             errors.append({"field": field_path(loc) or "(body)",
                            "message": f"must be a finite number, got {node.text}"})
+        elif isinstance(node, (dict, list)) and len(loc) >= MAX_JSON_DEPTH:
+            too_deep.add(_top_field(loc))
         elif isinstance(node, dict):
             stack.extend((loc + (k,), v) for k, v in node.items())
         elif isinstance(node, list):
             stack.extend((loc + (i,), v) for i, v in enumerate(node))
+    errors.extend({"field": field, "message": f"nested deeper than {MAX_JSON_DEPTH} levels"} for field in too_deep)
     return sorted(errors, key=lambda e: e["field"])
 
 
 class RequestBodyGuard:
     """Check request bodies before any route reads them.
 
-    Answers 413 to bodies over ``max_bytes`` (declared or streamed) and 422 to JSON bodies holding
-    NaN, Infinity or numbers too large for a float, naming each such field.
+    Answers 413 to bodies over ``max_bytes`` (declared or streamed) and 422 to JSON bodies that are
+    not UTF-8, nest too deep, or hold NaN, Infinity or numbers too large for a float, naming each
+    such field (:func:`body_errors`).
     """
 
     def __init__(self, app: ASGIApp, max_bytes: int) -> None:
@@ -132,7 +156,7 @@ class RequestBodyGuard:
             more = message.get("more_body", False)
         data = b"".join(chunks)
         if data and (not content_type or b"json" in content_type):
-            errors = non_finite_fields(data)
+            errors = body_errors(data)
             if errors:
                 await _error(422, "invalid request", errors)({"type": "http"}, _no_receive, send)
                 return
@@ -157,6 +181,100 @@ async def _no_receive() -> Message:
     return {"type": "http.disconnect"}
 
 
+def token_required(path: str) -> bool:
+    """Every /api route but the liveness probe needs the token (when one is set)."""
+    return (path == "/api" or path.startswith("/api/")) and path != "/api/health"
+
+
+class TokenGuard:
+    """Answer 401 to an /api request without the server's token before anything reads its body.
+
+    Runs outside :class:`RequestBodyGuard`, so an unauthenticated client learns nothing about
+    body limits or validation. The routes' ``require_token`` dependency stays for the OpenAPI
+    security scheme.
+    """
+
+    def __init__(self, app: ASGIApp, token: str) -> None:
+        self.app = app
+        self.expected = f"Bearer {token}".encode()
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or not token_required(scope.get("path", "")) or scope.get("method") == "OPTIONS":
+            await self.app(scope, receive, send)
+            return
+        given = b""
+        for name, value in scope.get("headers", ()):
+            if name == b"authorization":
+                given = value
+                break
+        scheme, _, credentials = given.partition(b" ")
+        if scheme.lower() == b"bearer" and secrets.compare_digest(b"Bearer " + credentials.strip(), self.expected):
+            await self.app(scope, receive, send)
+            return
+        response = _error(401, "missing or wrong API token (send 'Authorization: Bearer <token>')",
+                          headers={"WWW-Authenticate": "Bearer"})
+        await response(scope, _no_receive, send)
+
+
+HTTP_METHODS = ("DELETE", "GET", "PATCH", "POST", "PUT")
+
+
+class WebFiles(StaticFiles):
+    """The web page at ``/``; a path under ``/api`` that no route serves gets the API's own 404 or
+    405 (with ``Allow``), never the page's."""
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        path = scope.get("path", "")
+        if scope["type"] == "http" and (path == "/api" or path.startswith("/api/")):
+            routes = [r for r in scope["app"].router.routes if not isinstance(r, Mount)]
+            allowed = [method for method in HTTP_METHODS
+                       if any(r.matches({**scope, "method": method})[0] == Match.FULL for r in routes)]
+            if allowed:
+                response = _error(405, "Method Not Allowed", headers={"Allow": ", ".join(allowed)})
+            else:
+                response = _error(404, f"Not Found: no API route {path}")
+            await response(scope, receive, send)
+            return
+        await super().__call__(scope, receive, send)
+
+
+def _bound_numbers(node: dict[str, Any], **bounds: float) -> None:
+    """Put ``bounds`` on every number in a JSON-schema node (a number, arrays of them, unions)."""
+    if node.get("type") == "number":
+        node.update(bounds)
+    for key in ("anyOf", "oneOf", "prefixItems"):
+        for child in node.get(key, ()):
+            _bound_numbers(child, **bounds)
+    if isinstance(node.get("items"), dict):
+        _bound_numbers(node["items"], **bounds)
+
+
+def publish_limits(schema: dict[str, Any], settings: Settings) -> dict[str, Any]:
+    """Make the OpenAPI schema as strict as the server: its request limits and the bounds that
+    validators (not field constraints) enforce, so generated clients and forms cannot drift."""
+    components = schema.get("components", {}).get("schemas", {})
+
+    def prop(model: str, name: str) -> dict[str, Any] | None:
+        return components.get(model, {}).get("properties", {}).get(name)
+
+    if (duration := prop("Scenario", "duration_s")) is not None:
+        duration["maximum"] = min(float(duration.get("maximum", math.inf)), settings.max_duration_s)
+    if (runs := prop("MonteCarloSpec", "runs")) is not None:
+        runs["maximum"] = min(int(runs.get("maximum", settings.max_batch_size)), settings.max_batch_size)
+    if (values := prop("SweepSpec", "values")) is not None:
+        values["maxItems"] = min(int(values.get("maxItems", settings.max_batch_size)), settings.max_batch_size)
+    if (inertia := prop("PlantSpec", "inertia_scale")) is not None:
+        _bound_numbers(inertia, exclusiveMinimum=0.0, maximum=10.0)  # PlantSpec._positive
+    if (drag := prop("VehicleSpec", "body_drag_n_s_m")) is not None:
+        _bound_numbers(drag, minimum=0.0)  # VehicleParameters._validate
+    return schema
+
+
+def _host_patterns(hosts: list[str]) -> list[str]:
+    # Starlette compares the Host header's name as sent: IPv6 addresses come in brackets.
+    return [f"[{h}]" if ":" in h else h for h in hosts]
+
+
 def _start_live_view(settings: Settings) -> Any:
     try:
         from server.live_view import LiveView
@@ -164,7 +282,7 @@ def _start_live_view(settings: Settings) -> Any:
         log.warning("live view unavailable: %s", exc)
         return None
     try:
-        view = LiveView(host=settings.host, port=settings.viser_port)
+        view = LiveView(host=settings.viser_host, port=settings.viser_port)
         view.start()
     except Exception:
         log.exception("live view failed to start; the API runs without it")
@@ -250,6 +368,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                               "on every /api route but /api/health.")
     app.state.quadsat = state
     app.state.live_view = None
+    build_openapi = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            app.openapi_schema = publish_limits(build_openapi(), settings)
+        return app.openapi_schema
+
+    app.openapi = openapi
     _install_error_handlers(app)
 
     app.include_router(health.router)
@@ -258,6 +384,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.include_router(router, dependencies=[Depends(require_token)])
 
     app.add_middleware(RequestBodyGuard, max_bytes=settings.max_request_bytes)
+    if settings.token:  # outside the body guard: authentication first
+        app.add_middleware(TokenGuard, token=settings.token)
+    # Against DNS rebinding: a page whose name resolves to 127.0.0.1 still sends its own Host.
+    app.add_middleware(TrustedHostMiddleware, allowed_hosts=_host_patterns(settings.trusted_hosts))
     if settings.cors_origins:  # closed unless origins are configured; outermost so refusals carry CORS headers
         from fastapi.middleware.cors import CORSMiddleware
 
@@ -266,7 +396,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     web_dir = Path(settings.web_dir) if settings.web_dir else REPOSITORY_WEB_DIR
     if (web_dir / "index.html").is_file():
-        from fastapi.staticfiles import StaticFiles
-
-        app.mount("/", StaticFiles(directory=web_dir, html=True), name="web")  # last: /api and /docs win
+        app.mount("/", WebFiles(directory=web_dir, html=True), name="web")  # last: /api and /docs win
     return app

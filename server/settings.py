@@ -22,6 +22,9 @@ def default_data_dir() -> Path:
     return Path(base) / "quadsat"
 
 
+LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
+
+
 def is_loopback(host: str) -> bool:
     """True when ``host`` only accepts connections from this machine.
 
@@ -69,6 +72,29 @@ class Settings(BaseSettings):
     api_token: SecretStr | None = Field(None, description="Bearer token every /api route but health requires.")
     cors_origins: Annotated[list[str], NoDecode] = Field(
         default_factory=list, description="Origins allowed by CORS (comma-separated or JSON list); none by default.")
+    allowed_hosts: Annotated[list[str], NoDecode] = Field(
+        default_factory=lambda: list(LOOPBACK_NAMES),
+        description="Host header names the server answers (comma-separated or JSON list; '*.example.com' "
+                    "wildcards, '*' for any); loopback names by default, against DNS rebinding. The --host "
+                    "address is always allowed.")
+    viser_host: str = Field("127.0.0.1", min_length=1,
+                            description="Address of the viser live view; it has no token or host check, so it "
+                                        "stays on loopback unless set here.")
+    max_memory_mb: float = Field(4096.0, gt=0, le=1_048_576,
+                                 description="Largest memory one run or one batch chunk may need (MiB, estimated "
+                                             "before it starts); sized so two pool workers and the API fit in "
+                                             "24 GiB.")
+    run_wait_s: float = Field(60.0, gt=0, le=3600,
+                              description="Longest a single run waits for the simulator before a 429 (s).")
+    batch_stall_s: float = Field(600.0, gt=0, le=86_400,
+                                 description="A running batch with no finished chunk for this long fails with a "
+                                             "reason (s).")
+    max_stored_runs: int | None = Field(None, ge=1, le=10**9,
+                                        description="Keep at most this many runs and batches; oldest first go "
+                                                    "(running batches never).")
+    max_stored_mb: float | None = Field(None, gt=0, le=10**9,
+                                        description="Keep the stored series and members under this size (MiB); "
+                                                    "oldest first go (running batches never).")
 
     @field_validator("api_token", mode="before")
     @classmethod
@@ -78,7 +104,7 @@ class Settings(BaseSettings):
         text = v.get_secret_value() if isinstance(v, SecretStr) else str(v)
         return text.strip() or None
 
-    @field_validator("cors_origins", mode="before")
+    @field_validator("cors_origins", "allowed_hosts", mode="before")
     @classmethod
     def _split_origins(cls, v):
         if isinstance(v, str):
@@ -87,6 +113,19 @@ class Settings(BaseSettings):
                 return json.loads(text)
             return [part.strip() for part in text.split(",") if part.strip()]
         return v
+
+    @field_validator("allowed_hosts")
+    @classmethod
+    def _host_patterns(cls, v: list[str]) -> list[str]:
+        out = []
+        for pattern in v:
+            name = pattern.strip().lower()
+            if name.startswith("[") and name.endswith("]"):
+                name = name[1:-1]
+            if not name or "*" in name[1:] or (name.startswith("*") and name != "*" and not name.startswith("*.")):
+                raise ValueError(f"{pattern!r} is not a host name, an address, '*.domain' or '*'")
+            out.append(name)
+        return out
 
     @field_validator("dask_scheduler_address", "database_url", mode="before")
     @classmethod
@@ -99,6 +138,15 @@ class Settings(BaseSettings):
         if self.database_url:
             return self.database_url
         return f"sqlite:///{(Path(self.data_dir) / 'quadsat.db').resolve()}"
+
+    @property
+    def trusted_hosts(self) -> list[str]:
+        """Host header names answered: ``allowed_hosts`` and the address listened on (not a wildcard)."""
+        hosts = list(self.allowed_hosts)
+        name = self.host.strip().strip("[]").lower()
+        if name not in ("0.0.0.0", "::", "") and name not in hosts:
+            hosts.append(name)
+        return hosts
 
     @property
     def token(self) -> str | None:

@@ -23,7 +23,7 @@ def live(request: Request, state: AppState = Depends(get_state)) -> LiveViewInfo
     except Exception:
         log.exception("live view: cannot read its port")
         return LiveViewInfo(enabled=False, url=None)
-    host = state.settings.host
+    host = state.settings.viser_host
     if host in WILDCARD_HOSTS:  # listening everywhere: point at the address the client used
         host = request.url.hostname or "127.0.0.1"
     if ":" in host and not host.startswith("["):
