@@ -1,4 +1,4 @@
-"""LQR about hover with Bryson's rule (paper §3, DESIGN §3), and the compiled cascade it runs as.
+"""LQR about hover with Bryson's rule (paper §3, docs/DESIGN.md §9.3), and the compiled cascade it runs as.
 
 Design (once per controller, at ``build``)
 ------------------------------------------
@@ -52,6 +52,7 @@ from sim_core.controllers.common import attitude_error, attitude_from_force, lim
 from sim_core.errors import ParameterError
 from sim_core.linearize import (INPUT_ORDER, STATE_ORDER, ZETA_POSITION, ZETA_QUATERNION, ZETA_RATES,
                                 ZETA_VELOCITY, hover_linearization)
+from sim_core.trajectories.base import REF_YAW
 from sim_core.vehicle import GRAVITY_M_S2, VehicleParameters
 
 if TYPE_CHECKING:
@@ -301,10 +302,6 @@ def initial_reference_yaw(scenario: Scenario | None) -> float:
     """Yaw of the scenario's reference at t = 0 (0 without a scenario)."""
     if scenario is None:
         return 0.0
-    # local: sim_core.trajectories (the package) imports the satellite reference, which imports the
-    # compiled loop, which imports this module
-    from sim_core.trajectories.base import REF_YAW
-
     return float(scenario.reference.sample(np.zeros(1))[0, REF_YAW])
 
 
