@@ -1,4 +1,4 @@
-"""Live 3D view of quadrotor runs in viser, on its own port (DESIGN §6, §7).
+"""Live 3D view of quadrotor runs in viser, on its own port (docs/DESIGN.md §15, §17).
 
 :class:`LiveView` keeps the runs it was given (:meth:`LiveView.publish` for a finished
 :class:`~sim_core.simulate.RunResult`, :meth:`LiveView.stream` for a run fed in chunks while it
@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-# Spin direction of each rotor about body +z (DESIGN §2): rotors 1 and 3 turn clockwise seen from
+# Spin direction of each rotor about body +z (docs/DESIGN.md §6.2): rotors 1 and 3 turn clockwise seen from
 # above (negative about +z), rotors 2 and 4 counter-clockwise.
 ROTOR_DIRECTIONS = np.array([-1.0, 1.0, -1.0, 1.0])
 # Rotor positions in the body frame, per arm length: 1 on +x, 2 on +y, 3 on -x, 4 on -y.
@@ -53,7 +53,7 @@ TRAIL_COLOR = (240, 130, 20)
 SATELLITE_TRACK_COLOR = (120, 60, 200)
 MAPPED_BACK_COLOR = (240, 130, 20)
 
-# Lab axes in LVLH coordinates by the default mapping (DESIGN §5): lab x = along-track (LVLH y),
+# Lab axes in LVLH coordinates by the default mapping (docs/DESIGN.md §3, §12): lab x = along-track (LVLH y),
 # lab y = cross-track (LVLH z), lab z = radial (LVLH x); ``lab vector = M @ LVLH vector``.
 LAB_FROM_LVLH = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 

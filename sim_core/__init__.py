@@ -1,6 +1,6 @@
 """quadsat simulation core: a pure library (no web imports).
 
-Conventions are fixed by DESIGN.md: SI units, inertial z up, body x forward / y left / z up,
+Conventions are fixed by docs/DESIGN.md (§2–§5): SI units, inertial z up, body x forward / y left / z up,
 scalar-first Hamilton quaternions (body -> inertial), state ``x = [p(3), v(3), q(4), w(3)]``
 with a leading batch axis.
 """

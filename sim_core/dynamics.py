@@ -1,4 +1,4 @@
-"""Rigid-body quadrotor dynamics (DESIGN §2), compiled for one vehicle and wrapped for batches.
+"""Rigid-body quadrotor dynamics (docs/DESIGN.md §7), compiled for one vehicle and wrapped for batches.
 
 State ``x = [p(3), v(3), q(4), ω(3), Ω(4)]``: p, v inertial; q body -> inertial, scalar first;
 ω body rates; Ω actual rotor speeds (used when a motor lag is set, otherwise equal to the command).

@@ -1,6 +1,6 @@
 """Jacobian linearisation of the quadrotor about hover, in the paper's state order.
 
-State and input of the linear model (DESIGN §1):
+State and input of the linear model (docs/DESIGN.md §9.1):
 
 ``ζ = (q1, P, q2, Q, q3, R, x, U, y, V, z, W)``, ``δU = U - (m g, 0, 0, 0)``
 

@@ -1,4 +1,4 @@
-"""Run metrics (DESIGN §4), computed for every member of a batch at once.
+"""Run metrics (docs/DESIGN.md §10), computed for every member of a batch at once.
 
 Metrics that need every physics step (RMS and max tracking error, energy, saturation, peak rotor
 speed) come from the compiled loop's accumulators; the others from the recorded rows.
@@ -66,7 +66,7 @@ def compute_metrics(batch: BatchResult) -> list[dict[str, Any]]:
     return out
 
 
-# --- tracking metrics (DESIGN §4) ---------------------------------------------------------------------
+# --- tracking metrics (docs/DESIGN.md §10) ------------------------------------------------------------
 FINAL_WINDOW_FRACTION = 0.1   # steady state: the mean over the last 10 % of the run
 SETTLING_BAND = 0.02          # settled: within 2 % of the step of the final value
 MIN_STEP_M = 1e-6             # smaller commanded moves are "no step"
@@ -205,7 +205,7 @@ def lqr_cost(run) -> float | None:
 
 
 def tracking_metrics(run) -> dict[str, Any]:
-    """Tracking metrics of one run (DESIGN §4).
+    """Tracking metrics of one run (docs/DESIGN.md §10).
 
     Keys
     ----

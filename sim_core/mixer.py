@@ -1,6 +1,6 @@
 """Mixer: collective inputs ``U = (U1, U2, U3, U4)`` <-> rotor speeds ``Ω1..Ω4``.
 
-Plus layout (DESIGN §2), rotor i at position r_i with thrust T_i = b Ω_i² along body +z:
+Plus layout (docs/DESIGN.md §6.2), rotor i at position r_i with thrust T_i = b Ω_i² along body +z:
 
 - ``U1 = Σ T_i``                       total thrust.
 - ``U2 = l b (Ω2² - Ω4²)``             roll: r × F of rotor 2 at +y is +l T2 about x, rotor 4 at -y is -l T4.

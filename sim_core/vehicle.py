@@ -1,6 +1,6 @@
 """Quadrotor vehicle parameters: validated, immutable, with derived limits.
 
-The rotor layout is the plus configuration of DESIGN §2: rotor 1 on +x, 2 on +y, 3 on -x,
+The rotor layout is the plus configuration of docs/DESIGN.md §6.2: rotor 1 on +x, 2 on +y, 3 on -x,
 4 on -y; rotors 1 and 3 turn clockwise seen from above, 2 and 4 counter-clockwise.
 """
 from __future__ import annotations
@@ -232,7 +232,7 @@ class VehicleParameters:
 
 PRESETS: dict[str, VehicleParameters] = {
     # OS4 (Bouabdallah, "Design and control of quadrotors with application to autonomous flying",
-    # EPFL thesis 3727, 2007): the vehicle whose limits the paper uses. Values per DESIGN §2.
+    # EPFL thesis 3727, 2007): the vehicle whose limits the paper uses. Values per docs/DESIGN.md §6.1.
     "os4": VehicleParameters(
         name="os4",
         mass_kg=0.65,

@@ -11,7 +11,7 @@ from sim_core.vehicle import PRESETS, vehicle_from_preset
 
 
 def test_os4_derived_limits_match_design(os4):
-    # DESIGN §2: U1max = 9.68 N, U2max = 0.556 N·m, U4max = 0.116 N·m, hover ≈ 225.7 rad/s.
+    # docs/DESIGN.md §6.1: U1max = 9.68 N, U2max = 0.556 N·m, U4max = 0.116 N·m, hover ≈ 225.7 rad/s.
     assert os4.thrust_max_n == pytest.approx(9.68, abs=0.005)
     assert os4.roll_torque_max_nm == pytest.approx(0.556, abs=0.001)
     assert os4.yaw_torque_max_nm == pytest.approx(0.116, abs=0.001)

@@ -1,4 +1,4 @@
-"""Bryson's rule and the limits it starts from (DESIGN §2–3, paper §3 and §5).
+"""Bryson's rule and the limits it starts from (docs/DESIGN.md §8 and §9.2, paper §3 and §5).
 
 ``Q_ii = 1 / ζmax,i²`` and ``R_ii = 1 / Umax,i²``: each state and input is weighted by the inverse
 square of the largest excursion one is willing to accept.

@@ -1,4 +1,4 @@
-"""Fuzzy attitude control (paper §4, DESIGN §3) under a selectable position loop.
+"""Fuzzy attitude control (paper §4, docs/DESIGN.md §9.5) under a selectable position loop.
 
 Structure
 ---------

@@ -1,7 +1,7 @@
 """Geometric tracking control on SE(3) (Lee, Leok and McClamroch, CDC 2010), the baseline most
 quadrotor simulators ship.
 
-Written for this project's frames (inertial z up, thrust along body +z, DESIGN §1); the paper's
+Written for this project's frames (inertial z up, thrust along body +z, docs/DESIGN.md §3); the paper's
 frame has z down, which only flips the sign of gravity and thrust. With ``R = R(q)`` and
 ``R_d = [b1d, b2d, b3d]``:
 

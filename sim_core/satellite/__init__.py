@@ -1,4 +1,4 @@
-"""Satellite emulation (DESIGN §5): relative orbital motion, maneuvers, dynamic-similarity mapping.
+"""Satellite emulation (docs/DESIGN.md §11–§13): relative orbital motion, maneuvers, dynamic-similarity mapping.
 
 Modules
 -------

@@ -1,4 +1,4 @@
-"""The five maneuver presets of DESIGN §5, their kinematics in LVLH and the thrust they need.
+"""The five maneuver presets of docs/DESIGN.md §11.2, their kinematics in LVLH and the thrust they need.
 
 Every maneuver is a pydantic model with a ``type`` tag and ``kinematics(t, n, duration_s)``
 returning position, velocity and acceleration (m, m/s, m/s²) in LVLH (x radial, y along-track,

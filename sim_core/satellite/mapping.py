@@ -1,4 +1,4 @@
-"""Dynamic-similarity mapping of a satellite maneuver onto a quadrotor flight in the lab (DESIGN §5).
+"""Dynamic-similarity mapping of a satellite maneuver onto a quadrotor flight in the lab (docs/DESIGN.md §12).
 
 A lab point is ``p = c + λ_L M (r − r_a)`` at lab time ``t_lab = λ_T t``: ``r`` is the LVLH relative
 position (m), ``r_a`` the anchor (the centre of the box around the maneuver and the target, or the

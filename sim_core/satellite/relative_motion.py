@@ -1,4 +1,4 @@
-"""Relative orbital motion about a target in a circular orbit (DESIGN §5).
+"""Relative orbital motion about a target in a circular orbit (docs/DESIGN.md §11.1).
 
 Frame: LVLH centred on the target, ``x`` radial (away from the Earth), ``y`` along-track (the
 direction of the target's velocity), ``z`` cross-track (along the orbit's angular momentum), so

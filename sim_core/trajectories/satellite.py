@@ -1,4 +1,4 @@
-"""The ``satellite`` reference: a satellite's maneuver scaled into the lab (DESIGN §5).
+"""The ``satellite`` reference: a satellite's maneuver scaled into the lab (docs/DESIGN.md §12).
 
 It holds the satellite and lab specifications; ``sample(t)`` returns the scaled trajectory
 (position, velocity and the acceleration the controllers use as feed-forward) and the held
