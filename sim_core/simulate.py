@@ -16,6 +16,7 @@ from sim_core.dynamics import FULL_STATE_SIZE
 from sim_core.errors import ParameterError
 from sim_core.integrate import ACCUMULATOR_SIZE, DIVERGED_NOT_FINITE, run_batch
 from sim_core.metrics import compute_metrics
+from sim_core.satellite.in_the_loop import EMULATION_MEMORY_SIZE, EMULATION_SIZE
 from sim_core.scenario import Scenario
 from sim_core.trajectories.base import REF_POSITION, REF_YAW, REFERENCE_SIZE
 
@@ -37,6 +38,9 @@ class BatchResult:
         Times of the recorded rows.
     records : ndarray, shape (N, R, 21)
         ``[p, v, q, ω, Ω, U]`` per row; NaN after a member diverged.
+    satellite_thrust : ndarray, shape (N, R, 3)
+        Satellite-in-the-loop members: the satellite's commanded thrust in LVLH after saturation (N),
+        zero-order hold like ``U``; zeros for other members.
     reference : ndarray, shape (N or 1, R, 15)
         Reference at the recorded rows.
     accumulators : ndarray, shape (N, ACCUMULATOR_SIZE)
@@ -58,6 +62,7 @@ class BatchResult:
     status: np.ndarray
     record_every: int
     wall_time_s: float
+    satellite_thrust: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.scenarios)
@@ -249,6 +254,12 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
     for i, c in enumerate(controllers):
         params[i, : c.parameters.size] = c.parameters
         memory[i, : c.memory_size] = c.initial_memory()
+    emulation = np.zeros((n, EMULATION_SIZE))
+    for i, s in enumerate(scenarios):
+        vector = getattr(s.reference, "emulation_vector", None)
+        if vector is not None:
+            emulation[i] = vector()
+    emulation_memory = np.zeros((n, EMULATION_MEMORY_SIZE))
     limits = np.array([[s.divergence.max_distance_m, s.divergence.max_body_rate_rad_s] for s in scenarios])
     if np.ptp(limits, axis=0).any():
         # The loop takes one set of limits; members with different limits run in their own batches.
@@ -256,6 +267,7 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
 
     rows = first.steps // record_every + 1
     rec = np.empty((n, rows, FULL_STATE_SIZE + 4))
+    sat_rec = np.zeros((n, rows, 3))
     acc = np.zeros((n, ACCUMULATOR_SIZE))
     status = np.zeros((n, 2))
     state = np.ascontiguousarray(x0)
@@ -274,11 +286,14 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
         r0, r1 = s0 // record_every, s1 // record_every
         single = kc == total
         buf = rec if single else np.ascontiguousarray(rec[:, r0:r1 + 1])
+        sat_buf = sat_rec if single else np.ascontiguousarray(sat_rec[:, r0:r1 + 1])
         ref_part = ref if single else np.ascontiguousarray(ref[:, s0:s1 + 1])
         run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust, ref_part, first.physics_dt_s,
-                  first.substeps, k0, kc, record_every, limits[0].copy(), buf, acc, status)
+                  first.substeps, k0, kc, record_every, limits[0].copy(), buf, acc, status, emulation, emulation_memory,
+                  sat_buf)
         if not single:
             rec[:, r0:r1 + 1] = buf
+            sat_rec[:, r0:r1 + 1] = sat_buf
         if on_chunk is not None:
             on_chunk(t_phys[idx[r0:r1 + 1]], rec[:, r0:r1 + 1])
     wall = time.perf_counter() - start
@@ -287,6 +302,7 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
         controllers=controllers,
         time_s=t_phys[idx],
         records=rec,
+        satellite_thrust=sat_rec,
         reference=ref[:, idx],
         accumulators=acc,
         status=status,

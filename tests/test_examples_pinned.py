@@ -1,7 +1,7 @@
 """The results of every file in ``examples/`` are pinned: a refactor must not change what they fly.
 
 Each example (scenario files and satellite mapping requests, the latter flown as
-``quadsat map --emulate`` flies them) is simulated, and its recorded series at 41 evenly spaced rows
+``quadsat map --emulate`` flew them, in replay mode) is simulated, and its recorded series at 41 evenly spaced rows
 plus its scalar metrics are compared with the fingerprints in ``tests/data/example_fingerprints.json``
 to 1e-12 (relative, or absolute below 1e-9). A change of behaviour that is intended regenerates that
 file and says why in its commit.
@@ -28,6 +28,9 @@ def _fly(path: Path):
         from sim_core.satellite.specification import MappingRequest
         from sim_core.simulate import simulate
 
+        # Replay mode: the satellite examples are pinned as they flew before satellite-in-the-loop
+        # emulation became the default, which is also the check that replay reproduces it bit for bit.
+        data.setdefault("lab", {})["emulation_mode"] = "replay"
         return simulate(emulation_scenario(MappingRequest.model_validate(data), controller="pd"))
     from sim_core.scenario import load_scenario
     from sim_core.simulate import simulate

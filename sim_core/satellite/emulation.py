@@ -11,6 +11,7 @@ rotor speeds of that thrust), so a natural motion that starts moving is tracked 
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from typing import TYPE_CHECKING, Any
@@ -19,13 +20,17 @@ import numpy as np
 from pydantic import BaseModel
 
 from sim_core import quaternion
+from sim_core.controllers import CONTROLLER_TYPES
 from sim_core.errors import ParameterError
 from sim_core.satellite.mapping import SimilarityMap, map_satellite, similarity_map
 from sim_core.satellite.specification import LabSpec, MappingRequest, SatelliteSpec
+from sim_core.scenario import Scenario
 from sim_core.vehicle import GRAVITY_M_S2
 
+STANDARD_GRAVITY_M_S2 = 9.80665
+"""g0 of the rocket equation (m/s²)."""
+
 if TYPE_CHECKING:
-    from sim_core.scenario import Scenario
     from sim_core.simulate import RunResult
 
 LVLH_AXIS_NAMES = ("radial", "along_track", "cross_track")
@@ -49,8 +54,6 @@ def attitude_for_acceleration(acceleration: np.ndarray, yaw_rad: float) -> np.nd
 
 
 def _controller_settings(controller: Any, tilt_limit_deg: float) -> dict[str, Any]:
-    from sim_core.controllers import CONTROLLER_TYPES
-
     if isinstance(controller, str):
         settings: dict[str, Any] = {"type": controller}
     elif isinstance(controller, BaseModel):
@@ -99,8 +102,6 @@ def emulation_scenario(request: MappingRequest | dict[str, Any], controller: Any
     pydantic.ValidationError
         If the request or the resulting scenario is invalid (e.g. a lab flight over an hour).
     """
-    from sim_core.scenario import Scenario
-
     if not isinstance(request, MappingRequest):
         request = MappingRequest.model_validate(request)
     sat, lab = request.satellite, request.lab
@@ -114,7 +115,9 @@ def emulation_scenario(request: MappingRequest | dict[str, Any], controller: Any
         "name": f"emulation of {sat.name}: {sat.maneuver.type}",
         "vehicle": request.vehicle.model_dump(exclude_none=True),
         "controller": _controller_settings(controller, lab.emulation_tilt_limit_deg),
-        "reference": {"type": "satellite", "satellite": sat.model_dump(), "lab": lab.model_dump()},
+        "reference": {"type": "satellite", "satellite": sat.model_dump(), "lab": lab.model_dump(),
+                      "satellite_controller": request.satellite_controller.model_dump()},
+        "disturbances": request.disturbances.model_dump(),
         "initial_state": {
             "position_m": start["position_m"][0].tolist(),
             "velocity_m_s": start["velocity_m_s"][0].tolist(),
@@ -193,9 +196,12 @@ def map_back(satellite: SatelliteSpec, lab: LabSpec, time_s: np.ndarray, positio
     yaw = sm.held_yaw_rad
     att: dict[str, Any] = {"held_yaw_deg": math.degrees(yaw), "unemulated_tilt_deg": sm.unemulated_tilt_deg,
                            "emulation_tilt_limit_deg": lab.emulation_tilt_limit_deg}
+    att["not_emulated"] = {"roll_pitch_deg": sm.unemulated_tilt_deg,
+                           "note": "the held attitude's tilt from the lab vertical: a quadrotor cannot hold it"}
     if attitude is not None:
         q = np.asarray(attitude, dtype=float)
-        held = quaternion.from_yaw(yaw)
+        # Deviation from the satellite's whole held attitude, so an unemulated roll/pitch shows in it.
+        held = quaternion.from_rotation_matrix(sm.held_attitude_lab)
         dev = np.degrees(2.0 * np.arccos(np.clip(np.abs(q @ held), 0.0, 1.0)))
         flown_yaw, _, _ = quaternion.to_euler_zyx(q)
         yaw_err = np.degrees(np.abs(np.angle(np.exp(1j * (flown_yaw - yaw)))))
@@ -212,27 +218,90 @@ def map_back(satellite: SatelliteSpec, lab: LabSpec, time_s: np.ndarray, positio
 
 def emulation_metrics(satellite: SatelliteSpec, lab: LabSpec, run: RunResult,
                       similarity: SimilarityMap | None = None) -> dict[str, Any]:
-    """The ``{"emulation": {...}}`` metrics of a finished run (see :func:`map_back`).
+    """The ``{"emulation": {...}}`` metrics of a finished run (see :func:`map_back` and :func:`emulation_verdict`).
 
-    Adds whether the run flew the whole maneuver, the tilt limit the controller actually used, and
-    the mapping's feasibility for the run's vehicle.
+    Adds the emulation mode, whether the run flew the whole maneuver, the tilt limit the controller
+    used, the mapping's feasibility for the run's vehicle, the satellite side (Δv, propellant,
+    thrust saturation; in replay mode those of the planned maneuver), the lab energy beside the Δv,
+    and the verdict.
     """
+    from sim_core.integrate import A_ENERGY, A_SAT_CONTROL_STEPS, A_SAT_DELTA_V, A_SAT_SATURATED_STEPS
+
     states = run.states
     report = map_back(satellite, lab, run.time_s, states[:, 0:3], states[:, 3:6], states[:, 6:10], similarity)
     scenario = run.scenario
+    report["mode"] = lab.emulation_mode
     report["complete"] = bool(np.isnan(run.batch.status[run.index, 1]))
     tilt = getattr(scenario.controller, "tilt_max_deg", None)
     report["controller_tilt_max_deg"] = tilt
     report["tilt_limit_applied"] = tilt is not None and tilt <= lab.emulation_tilt_limit_deg + 1e-9
     request = MappingRequest(satellite=satellite, lab=lab, vehicle=scenario.vehicle)
-    feasible, reasons = _mapping_verdict(request.model_dump_json())
-    report["mapping_feasible"] = feasible
-    report["mapping_reasons"] = list(reasons)
+    verdict = _mapping_verdict(request.model_dump_json())
+    report["mapping_feasible"] = verdict.feasible
+    report["mapping_reasons"] = list(verdict.reasons)
+    report["final_position_error_m"] = report["final_error_m"]
+    report["final_position_error_percent"] = 100.0 * report["final_error_m"] / report["maneuver_size_m"]
+    acc = run.batch.accumulators[run.index]
+    if lab.emulation_mode == "in_the_loop":
+        delta_v = float(acc[A_SAT_DELTA_V])
+        saturation = float(acc[A_SAT_SATURATED_STEPS] / max(acc[A_SAT_CONTROL_STEPS], 1.0))
+    else:
+        delta_v, saturation = verdict.planned_delta_v_m_s, verdict.planned_saturation_fraction
+    mass = satellite.mass_kg
+    report["satellite_delta_v_m_s"] = delta_v
+    report["satellite_propellant_kg"] = mass * (1.0 - math.exp(-delta_v / (satellite.isp_s * STANDARD_GRAVITY_M_S2)))
+    report["thrust_saturation_fraction"] = saturation
+    report["lab_energy_j"] = float(acc[A_ENERGY])
+    report["verdict"], report["verdict_reason"] = emulation_verdict(report, lab.fidelity_tolerance_percent,
+                                                                    verdict.satellite_thrust_ok)
     return {"emulation": report}
 
 
+def emulation_verdict(report: dict[str, Any], tolerance_percent: float, satellite_thrust_ok: bool) -> tuple[str, str]:
+    """``faithful``, ``degraded`` or ``infeasible``, with the reason in words.
+
+    - ``infeasible``: the satellite itself cannot fly the maneuver — in the loop, its thrust
+      saturated and it missed the target by more than the tolerance; in replay, its planned thrust
+      exceeds its limits (the replay then shows a satellite doing the impossible);
+    - ``faithful``: the mapping is feasible, the flight is complete and the mapped-back error stays
+      within ``tolerance_percent`` of the maneuver size all along;
+    - ``degraded``: flown, but not faithful.
+    """
+    error = report["max_error_percent"]
+    final = report["final_position_error_percent"]
+    if report["mode"] == "in_the_loop":
+        if report["thrust_saturation_fraction"] > 0 and final > tolerance_percent:
+            return "infeasible", (f"the satellite's thrust saturated {100 * report['thrust_saturation_fraction']:.3g} % of "
+                                  f"the time and it ends {final:.3g} % of the maneuver size off the plan "
+                                  f"(tolerance {tolerance_percent:g} %)")
+    elif not satellite_thrust_ok:
+        return "infeasible", "the maneuver needs more thrust than the satellite has (replay ignores its limits)"
+    if not report["complete"]:
+        return "degraded", "the flight stopped before the end of the maneuver"
+    if error > tolerance_percent:
+        return "degraded", (f"the mapped-back track deviates up to {error:.3g} % of the maneuver size "
+                            f"(tolerance {tolerance_percent:g} %)")
+    if not report["mapping_feasible"]:
+        return "degraded", ("flown within the tolerance, but the mapping exceeds limits: "
+                            + ", ".join(report["mapping_reasons"]))
+    return "faithful", f"the mapped-back track stays within {error:.3g} % of the maneuver size (tolerance {tolerance_percent:g} %)"
+
+
+@dataclasses.dataclass(frozen=True)
+class _MappingVerdict:
+    feasible: bool
+    reasons: tuple[str, ...]
+    satellite_thrust_ok: bool
+    planned_delta_v_m_s: float
+    planned_saturation_fraction: float
+
+
 @functools.lru_cache(maxsize=64)
-def _mapping_verdict(request_json: str) -> tuple[bool, tuple[str, ...]]:
-    """Feasibility and violated limits of a mapping request (cached: batch members share one)."""
+def _mapping_verdict(request_json: str) -> _MappingVerdict:
+    """Feasibility, violated limits and the planned satellite side of a mapping request (cached: batch members share one)."""
     mapping = map_satellite(MappingRequest.model_validate_json(request_json), samples=2)
-    return mapping.feasible, tuple(r.limit for r in mapping.reasons)
+    profile = mapping.satellite
+    intervals = sum(e.end_s - e.start_s for e in profile.thrust_exceedances)
+    return _MappingVerdict(mapping.feasible, tuple(r.limit for r in mapping.reasons),
+                           mapping.satellite_limits["satellite_thrust"].ok, profile.delta_v_m_s,
+                           min(1.0, intervals / mapping.maneuver["duration_s"]))

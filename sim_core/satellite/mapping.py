@@ -21,6 +21,7 @@ quantities and agree to rounding.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from typing import Any
@@ -153,6 +154,18 @@ def _geometry(r: Array, lab: LabSpec) -> _Geometry:
     return _Geometry(size, anchor, ext_pos, ext_neg, room_pos, room_neg, fit)
 
 
+@functools.lru_cache(maxsize=64)
+def _maneuver_size_of(satellite_json: str) -> float:
+    satellite = SatelliteSpec.model_validate_json(satellite_json)
+    points = np.vstack([satellite_samples(satellite)["position_m"], np.zeros((1, 3))])
+    return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+
+
+def maneuver_size_m(satellite: SatelliteSpec) -> float:
+    """Diagonal of the box around the maneuver and the target (orbit m): the size errors are quoted against."""
+    return _maneuver_size_of(satellite.model_dump_json())
+
+
 def similarity_map(satellite: SatelliteSpec, lab: LabSpec, fine: dict[str, Array] | None = None) -> SimilarityMap:
     """The length and time scales and the lab placement for a satellite's maneuver (vehicle independent).
 
@@ -250,6 +263,18 @@ class SatelliteProfile(BaseModel):
     torque_max_nm: list[float]
 
 
+class QuadrotorParameter(BaseModel):
+    """One satellite parameter as the quadrotor must emulate it: its orbit value, scaled to the lab, beside what the quadrotor can give."""
+
+    name: str
+    satellite_value: float
+    lab_value: float
+    available: float | None
+    unit: str
+    ok: bool
+    description: str
+
+
 class MappingResult(BaseModel):
     """Everything the mapping found (JSON-ready through ``model_dump()``)."""
 
@@ -263,6 +288,7 @@ class MappingResult(BaseModel):
     lab: dict[str, Any]
     attitude: dict[str, Any]
     quadrotor: dict[str, Check]
+    quadrotor_parameters: list[QuadrotorParameter]
     satellite_limits: dict[str, Check]
     dimensionless_groups: dict[str, dict[str, float]]
     trajectory: LabTrajectory
@@ -623,6 +649,7 @@ def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES) -> Map
             "emulation_tilt_limit_deg": lab.emulation_tilt_limit_deg,
         },
         quadrotor=quad,
+        quadrotor_parameters=quadrotor_parameters(sat, lab, vehicle, sm),
         satellite_limits=sat_limits,
         dimensionless_groups={"satellite": groups_sat, "lab": groups_lab},
         trajectory=LabTrajectory(time_s=t_lab_out.tolist(), position_m=lab_out["position_m"].tolist(),
@@ -638,6 +665,65 @@ def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES) -> Map
             delta_v_m_s=delta_v, hold_torque_nm=torque.tolist(), torque_max_nm=torque_max.tolist(),
         ),
     )
+
+
+def quadrotor_parameters(satellite: SatelliteSpec, lab: LabSpec, vehicle: VehicleParameters,
+                         similarity: SimilarityMap) -> list[QuadrotorParameter]:
+    """The satellite's own parameters as quadrotor parameters: what the in-the-loop emulation asks of the vehicle.
+
+    Rows (orbit value, lab value, what the quadrotor can give, in the lab's units):
+
+    - per LVLH axis, the satellite's acceleration authority ``F_max/M`` (``F_max`` the thrust the
+      body-axis limits give along that axis), scaled by ``λ_L/λ_T²``, against the quadrotor's
+      horizontal or vertical acceleration capability (:func:`quadrotor_capability`);
+    - the CW rate ``n``, in the lab ``n/λ_T`` (informational: the quadrotor has no limit on it);
+    - the angular-acceleration authority about the emulated (lab-vertical) axis
+      ``min_i τ_max,i / |(I e)_i|``, scaled by ``1/λ_T²``, against the quadrotor's yaw authority
+      around hover ``k · 4 d min(Ω_max² − Ω_h², Ω_h² − Ω_min²) / I_zz``;
+    - the peak heading rate of a half-turn bang-bang slew ``√(π α)``, scaled by ``1/λ_T``, against
+      the same for the quadrotor;
+    - the gravity-gradient angular acceleration about that axis, which the satellite must reject.
+    """
+    from sim_core.satellite.in_the_loop import heading_authority, thrust_authority_lvlh
+
+    lam_l, lam_t = similarity.length_scale, similarity.time_scale
+    capability = quadrotor_capability(vehicle, lab)
+    authority = thrust_authority_lvlh(satellite.rotation_body_to_lvlh(), satellite.thrust_max_n) / satellite.mass_kg
+    rows = []
+    for j, axis in enumerate(("radial", "along_track", "cross_track")):
+        lab_axis = int(np.flatnonzero(similarity.lab_from_lvlh[:, j])[0])
+        if lab_axis < 2:
+            available, what = capability["horizontal_acceleration"], "horizontal"
+        else:
+            available, what = min(capability["climb_acceleration"], capability["descent_acceleration"]), "vertical"
+        lab_value = float(authority[j] * lam_l / lam_t**2)
+        rows.append(QuadrotorParameter(
+            name=f"{axis}_acceleration_authority", satellite_value=float(authority[j]), lab_value=lab_value,
+            available=available, unit="m/s²", ok=lab_value <= available * (1.0 + 1e-9),
+            description=f"F_max/M along {axis} × λ_L/λ_T² vs the quadrotor's {what} acceleration capability (lab {LAB_AXES[lab_axis]})"))
+    n = satellite.mean_motion_rad_s
+    rows.append(QuadrotorParameter(name="cw_rate", satellite_value=n, lab_value=n / lam_t, available=None, unit="rad/s",
+                                   ok=True, description="mean motion n; in the lab n/λ_T (the CW accelerations the quadrotor realises)"))
+    heading = heading_authority(satellite, similarity)
+    hover_sq = vehicle.hover_rotor_speed_rad_s**2
+    delta_sq = min(vehicle.rotor_speed_max_rad_s**2 - hover_sq, hover_sq - vehicle.rotor_speed_min_rad_s**2)
+    yaw_alpha = lab.capability_margin * 4.0 * vehicle.drag_coefficient * delta_sq / vehicle.inertia[2, 2]
+    alpha_lab = heading["alpha_max_rad_s2"] / lam_t**2
+    rows.append(QuadrotorParameter(
+        name="heading_angular_acceleration_authority", satellite_value=heading["alpha_max_rad_s2"], lab_value=alpha_lab,
+        available=yaw_alpha, unit="rad/s²", ok=alpha_lab <= yaw_alpha * (1.0 + 1e-9),
+        description="τ_max/I about the emulated (lab-vertical) axis × 1/λ_T² vs capability_margin × the quadrotor's yaw authority around hover / Izz"))
+    rate_sat = math.sqrt(math.pi * heading["alpha_max_rad_s2"])
+    rows.append(QuadrotorParameter(
+        name="heading_rate_limit", satellite_value=rate_sat, lab_value=rate_sat / lam_t,
+        available=math.sqrt(math.pi * yaw_alpha), unit="rad/s", ok=rate_sat / lam_t <= math.sqrt(math.pi * yaw_alpha) * (1.0 + 1e-9),
+        description="peak heading rate of a half-turn bang-bang slew √(π α) × 1/λ_T vs the same for the quadrotor"))
+    gg = abs(heading["gravity_gradient_alpha_rad_s2"])
+    rows.append(QuadrotorParameter(
+        name="gravity_gradient_angular_acceleration", satellite_value=gg, lab_value=gg / lam_t**2,
+        available=yaw_alpha, unit="rad/s²", ok=gg <= heading["alpha_max_rad_s2"] * (1.0 + 1e-9) and gg / lam_t**2 <= yaw_alpha,
+        description="gravity-gradient torque about the emulated axis / I × 1/λ_T² (the satellite must reject it within its torque authority)"))
+    return rows
 
 
 def _worst_axis(required: Array, available: Array) -> int:

@@ -22,6 +22,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from sim_core import quaternion
+from sim_core.disturbances import DisturbanceSettings
 from sim_core.satellite.maneuvers import Circumnavigation, Maneuver
 from sim_core.satellite.presets import SATELLITE_PRESETS
 from sim_core.satellite.relative_motion import MIN_ALTITUDE_KM, mean_motion_rad_s, orbit_radius_m
@@ -100,6 +101,7 @@ class SatelliteSpec(BaseModel):
     attitude: AttitudeSpec = Field(default_factory=AttitudeSpec, description="Fixed attitude held in LVLH.")
     maneuver: Maneuver = Field(default_factory=Circumnavigation, description="What the satellite flies relative to the target.")
     duration_s: float | None = Field(None, gt=0, le=MAX_MANEUVER_DURATION_S, description="Maneuver duration (s); default one orbital period.")
+    isp_s: float = Field(220.0, gt=0, le=1e5, description="Specific impulse of the thrusters (s), for the propellant mass of the emulated flight (hydrazine monopropellant ≈ 220 s, cold gas ≈ 70 s, electric ≈ 1500+ s).")
 
     @model_validator(mode="before")
     @classmethod
@@ -218,6 +220,10 @@ class LabSpec(BaseModel):
     time_scale: float | None = Field(None, gt=0, le=1e3, description="λ_T (lab s per orbit s); default the flight-time budget over the maneuver duration.")
     anchor: Literal["maneuver_centre", "target"] = Field(
         "maneuver_centre", description="Orbit point placed at the hover centre: the centre of the box around the maneuver and the target, or the target.")
+    emulation_mode: Literal["in_the_loop", "replay"] = Field(
+        "in_the_loop", description="in_the_loop: the satellite's own GNC and CW dynamics close the loop through the quadrotor (its mass, thrust and torque limits act); replay: the quadrotor tracks the scaled planned trajectory (the satellite's limits do not act).")
+    fidelity_tolerance_percent: float = Field(
+        5.0, gt=0, le=100, description="Largest mapped-back position error (% of the maneuver size) for which the emulation is called faithful.")
     lab_axes: tuple[str, str, str] = Field(
         ("along_track", "cross_track", "radial"),
         description="LVLH axis along lab x, y, z: 'radial', 'along_track', 'cross_track', each optionally prefixed with '-'; must be right-handed.")
@@ -269,6 +275,41 @@ class LabSpec(BaseModel):
         return matrix
 
 
+class SatelliteControllerSettings(BaseModel):
+    """The satellite's own GNC in the in-the-loop emulation: planned thrust plus LQR feedback on the CW model.
+
+    The feedback is designed by Bryson's rule from the satellite's thrust limit: the state weights
+    are ``1/position_error_max_m²`` and ``1/velocity_error_max_m_s²``, the input weight per LVLH axis
+    ``1/F_max²`` with ``F_max`` the thrust the body-axis limits give along that axis.
+    """
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    feedback: bool = Field(True, description="Close the loop on the measured relative state (off: open-loop planned thrust only).")
+    position_error_max_m: float | None = Field(
+        None, gt=0, le=1e7, description="Bryson position-error scale (orbit m); default: the lab's fidelity tolerance × the maneuver size.")
+    velocity_error_max_m_s: float | None = Field(
+        None, gt=0, le=1e5, description="Bryson velocity-error scale (orbit m/s); default sqrt(F_max/M × position_error_max_m).")
+    attitude_control: bool = Field(True, description="Slew the held attitude's yaw with the satellite's torque authority (off: the quadrotor holds the held yaw directly).")
+
+
+class SatellitePerturbation(BaseModel):
+    """The flown satellite as it differs from the one its GNC was designed for (Monte Carlo over the satellite)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    mass_scale: float = Field(1.0, gt=0, le=100, description="True mass / design mass.")
+    inertia_scale: float = Field(1.0, gt=0, le=100, description="True inertia / design inertia.")
+    thrust_scale: float = Field(1.0, ge=0, le=100, description="Delivered thrust / commanded thrust.")
+    thrust_misalignment_deg: Vector3 = Field(
+        (0.0, 0.0, 0.0), description="Thrust misalignment as a small rotation vector in body axes (deg), each component within ±90.")
+
+    @field_validator("thrust_misalignment_deg")
+    @classmethod
+    def _within_90(cls, v):
+        if any(abs(c) > 90.0 for c in v):
+            raise ValueError(f"thrust_misalignment_deg must be within ±90 deg on every axis, got {list(v)}")
+        return v
+
+
 class MappingRequest(BaseModel):
     """What to map: a satellite, the lab it is emulated in, and the quadrotor that flies it."""
 
@@ -276,6 +317,8 @@ class MappingRequest(BaseModel):
     satellite: SatelliteSpec = Field(default_factory=SatelliteSpec)
     lab: LabSpec = Field(default_factory=LabSpec)
     vehicle: VehicleSpec = Field(default_factory=VehicleSpec, description="Quadrotor preset name or preset plus overrides.")
+    satellite_controller: SatelliteControllerSettings = Field(default_factory=SatelliteControllerSettings, description="The satellite's GNC in the in-the-loop emulation.")
+    disturbances: DisturbanceSettings = Field(default_factory=DisturbanceSettings, description="Lab disturbances on the quadrotor while it emulates (they reach orbit as scaled disturbances).")
 
     @field_validator("vehicle", mode="before")
     @classmethod

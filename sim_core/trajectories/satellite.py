@@ -19,7 +19,8 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr
 
-from sim_core.satellite.specification import LabSpec, SatelliteSpec
+from sim_core.satellite.specification import (LabSpec, SatelliteControllerSettings, SatellitePerturbation,
+                                              SatelliteSpec)
 from sim_core.trajectories.base import pack_reference
 
 if TYPE_CHECKING:
@@ -36,13 +37,30 @@ def _similarity_of(reference_json: str) -> SimilarityMap:
     return similarity_map(ref.satellite, ref.lab)
 
 
+@functools.lru_cache(maxsize=64)
+def _emulation_of(reference_json: str) -> np.ndarray:
+    """The in-the-loop emulation vector of a reference given as JSON (cached like the similarity map)."""
+    from sim_core.satellite.in_the_loop import emulation_vector
+    from sim_core.satellite.mapping import maneuver_size_m
+
+    ref = SatelliteReference.model_validate_json(reference_json)
+    vector = emulation_vector(ref.satellite, ref.lab, _similarity_of(reference_json), ref.satellite_controller,
+                              ref.perturbation, maneuver_size_m(ref.satellite))
+    vector.flags.writeable = False
+    return vector
+
+
 class SatelliteReference(BaseModel):
     """Fly the satellite's maneuver, scaled by dynamic similarity into the lab, holding its yaw."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["satellite"] = "satellite"
     satellite: SatelliteSpec = Field(default_factory=SatelliteSpec, description="The emulated satellite and its maneuver.")
-    lab: LabSpec = Field(default_factory=LabSpec, description="Flight volume, hover centre, time budget, tilt limit.")
+    lab: LabSpec = Field(default_factory=LabSpec, description="Flight volume, hover centre, time budget, tilt limit, emulation mode.")
+    satellite_controller: SatelliteControllerSettings = Field(
+        default_factory=SatelliteControllerSettings, description="The satellite's GNC (in-the-loop mode).")
+    perturbation: SatellitePerturbation = Field(
+        default_factory=SatellitePerturbation, description="How the flown satellite differs from its GNC's design (Monte Carlo over the satellite).")
     _cache: tuple[str, Any] | None = PrivateAttr(None)
 
     def similarity(self) -> SimilarityMap:
@@ -51,6 +69,10 @@ class SatelliteReference(BaseModel):
         if self._cache is None or self._cache[0] != key:
             self._cache = (key, _similarity_of(key))
         return self._cache[1]
+
+    def emulation_vector(self) -> np.ndarray:
+        """The in-the-loop vector of :mod:`sim_core.satellite.in_the_loop` (``E_MODE`` 0 in replay mode)."""
+        return _emulation_of(self.model_dump_json())
 
     def sample(self, t: np.ndarray) -> np.ndarray:
         """Reference samples (len(t), 15) at lab times ``t`` (s)."""

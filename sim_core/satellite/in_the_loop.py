@@ -1,0 +1,329 @@
+"""Satellite-in-the-loop emulation: the satellite's own dynamics and GNC close the loop through the quadrotor.
+
+Every control step the compiled loop calls :func:`satellite_command` (docs/DESIGN.md, "Satellite-in-the-loop
+emulation"):
+
+1. the measured quadrotor state is mapped back to the emulated satellite's LVLH state in orbit
+   units, ``r = r_a + Mᵀ (p − c) / λ_L`` and ``ṙ = (λ_T / λ_L) Mᵀ v``;
+2. the satellite's GNC commands ``F = F_plan − K (s − s_plan)`` (N): the maneuver's planned thrust
+   plus an LQR on the Clohessy–Wiltshire model designed from the satellite's own thrust limit by
+   Bryson's rule; ``F`` is saturated per body axis at ``F_max`` (body = LVLH rotated by the held
+   attitude);
+3. the thrust the flown satellite actually delivers (thrust scale and misalignment) and the CW
+   acceleration at the *measured* state give the satellite's acceleration
+   ``a = a_CW(r, ṙ) + F_true / M_true``, which, scaled to the lab (``λ_L / λ_T²``, lab axes), is
+   the acceleration the quadrotor's controller is asked to realise — with no position or velocity
+   error of its own, so it neither rejects a lab disturbance nor adds stiffness the satellite does
+   not have;
+4. the held attitude's heading is a satellite attitude state slewed with the satellite's torque
+   authority about the emulated axis (near time-optimal bang-bang, ``2√(θ I / τ_max)``) against the
+   gravity-gradient torque about that axis, scaled in time by ``λ_T``.
+
+Everything is a flat float vector per member (layout ``E_*``) built once in Python by
+:func:`emulation_vector`; the loop itself runs no Python.
+"""
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numba
+import numpy as np
+
+from sim_core import quaternion
+from sim_core.satellite.relative_motion import cw_system_matrix
+
+if TYPE_CHECKING:
+    from sim_core.satellite.mapping import SimilarityMap
+    from sim_core.satellite.specification import (LabSpec, SatelliteControllerSettings, SatellitePerturbation,
+                                                  SatelliteSpec)
+
+# --- emulation vector layout (per member) ---------------------------------------------------------
+E_MODE = 0                 # 0: none / replay (the loop leaves the reference alone), 1: in the loop
+E_LENGTH_SCALE = 1         # λ_L (lab m per orbit m)
+E_TIME_SCALE = 2           # λ_T (lab s per orbit s)
+E_ANCHOR = 3               # 3..5 LVLH point at the hover centre (orbit m)
+E_CENTRE = 6               # 6..8 hover centre (lab m)
+E_LAB_FROM_LVLH = 9        # 9..17 M, row-major: lab vector = M @ LVLH vector
+E_MEAN_MOTION = 18         # n (rad/s, orbit)
+E_MASS_MODEL = 19          # satellite mass the GNC assumes (kg)
+E_MASS_TRUE = 20           # satellite mass flown (kg)
+E_BODY_TO_LVLH = 21        # 21..29 held attitude, body -> LVLH, row-major
+E_THRUST_MAX = 30          # 30..32 thrust limit per body axis (N)
+E_THRUST_TRUE = 33         # 33..41 delivered LVLH force per commanded body force: R · R_mis · thrust_scale
+E_FEEDBACK = 42            # 1: LQR feedback on
+E_GAIN = 43                # 43..60 K (3 × 6, N per m and per m/s), row-major
+E_YAW_CONTROL = 61         # 1: the heading is slewed with the satellite's torque authority
+E_YAW_TARGET = 62          # held heading about lab z (rad)
+E_YAW_ALPHA_MAX = 63       # angular-acceleration authority about the emulated axis (rad/s², orbit, design)
+E_INERTIA_RATIO = 64       # design / true inertia about the emulated axis
+E_YAW_GG_MODEL = 65        # gravity-gradient angular acceleration about the axis (rad/s², orbit), design
+E_YAW_GG_TRUE = 66         # … flown
+EMULATION_SIZE = 67
+
+# --- emulation memory layout (per member) ---------------------------------------------------------
+M_YAW = 0                  # satellite heading about lab z (rad)
+M_YAW_RATE = 1             # its rate (rad/s, orbit time)
+M_STARTED = 2              # 1 once initialised from the measured heading
+EMULATION_MEMORY_SIZE = 3
+
+YAW_SUBSTEPS = 16
+"""Attitude-law iterations per control step (the orbit-time control period can be long)."""
+
+MODE_NONE = 0
+MODE_IN_THE_LOOP = 1
+
+
+# --- the compiled law ------------------------------------------------------------------------------
+
+@numba.njit(cache=True, error_model="numpy")
+def _to_orbit(p, v, emu, r_out, v_out):
+    """Lab position and velocity -> LVLH position (m) and velocity (m/s), orbit units."""
+    lam_l = emu[E_LENGTH_SCALE]
+    lam_t = emu[E_TIME_SCALE]
+    for j in range(3):
+        r = 0.0
+        w = 0.0
+        for i in range(3):
+            m = emu[E_LAB_FROM_LVLH + 3 * i + j]
+            r += m * (p[i] - emu[E_CENTRE + i])
+            w += m * v[i]
+        r_out[j] = emu[E_ANCHOR + j] + r / lam_l
+        v_out[j] = w * lam_t / lam_l
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _cw_acceleration(n, r, v, out):
+    """Free CW acceleration ``(3n²x + 2nẏ, −2nẋ, −n²z)`` (m/s²)."""
+    out[0] = 3.0 * n * n * r[0] + 2.0 * n * v[1]
+    out[1] = -2.0 * n * v[0]
+    out[2] = -n * n * r[2]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _wrap(angle):
+    return math.atan2(math.sin(angle), math.cos(angle))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _slew_heading(emu, mem, dt_orbit):
+    """Advance the satellite heading one control period (orbit time) under its torque authority."""
+    alpha_max = emu[E_YAW_ALPHA_MAX]
+    h = dt_orbit / YAW_SUBSTEPS
+    for _ in range(YAW_SUBSTEPS):
+        e = _wrap(mem[M_YAW] - emu[E_YAW_TARGET])
+        w = mem[M_YAW_RATE]
+        # Rate on the time-optimal switching curve ω = −sign(e)·√(2 α |e|), with a linear zone of a
+        # couple of steps around e = 0 so the discrete law settles instead of chattering.
+        c = 2.0 * alpha_max * h
+        w_des = -math.copysign(math.sqrt(2.0 * alpha_max * abs(e) + c * c) - c, e)
+        alpha = (w_des - w) / h - emu[E_YAW_GG_MODEL]
+        alpha = min(max(alpha, -alpha_max), alpha_max)
+        alpha = alpha * emu[E_INERTIA_RATIO] + emu[E_YAW_GG_TRUE]
+        mem[M_YAW] += w * h + 0.5 * alpha * h * h
+        mem[M_YAW_RATE] = w + alpha * h
+
+
+@numba.njit(cache=True, error_model="numpy")
+def satellite_command(seen, ref, emu, mem, dt_control, ref_out, thrust_out, delta_v_out):
+    """One control step of the emulated satellite's GNC; writes the quadrotor's reference.
+
+    Parameters
+    ----------
+    seen : (17,) measured quadrotor state ``[p, v, q, ω, Ω]`` (lab).
+    ref : (15,) the planned maneuver at this step, scaled to the lab (reference layout).
+    emu : (EMULATION_SIZE,) emulation vector; mem : (EMULATION_MEMORY_SIZE,) updated in place.
+    dt_control : control period (lab s).
+    ref_out : (15,) reference for the quadrotor's controller: the measured position and velocity
+        (no error of its own), the satellite's scaled acceleration, the satellite's heading.
+    thrust_out : (3,) commanded satellite thrust in LVLH after saturation (N).
+    delta_v_out : (3,) velocity change the delivered thrust gives over this control period (m/s, orbit).
+
+    Returns
+    -------
+    int
+        1 if the thrust saturated on some body axis.
+    """
+    lam_l = emu[E_LENGTH_SCALE]
+    lam_t = emu[E_TIME_SCALE]
+    n = emu[E_MEAN_MOTION]
+    r = np.empty(3)
+    v = np.empty(3)
+    r_plan = np.empty(3)
+    v_plan = np.empty(3)
+    a_cw = np.empty(3)
+    a_plan_cw = np.empty(3)
+    _to_orbit(seen[0:3], seen[3:6], emu, r, v)
+    _to_orbit(ref[0:3], ref[3:6], emu, r_plan, v_plan)
+    _cw_acceleration(n, r, v, a_cw)
+    _cw_acceleration(n, r_plan, v_plan, a_plan_cw)
+    accel_to_orbit = lam_t * lam_t / lam_l
+    force = np.empty(3)
+    for j in range(3):
+        a_plan = 0.0
+        for i in range(3):
+            a_plan += emu[E_LAB_FROM_LVLH + 3 * i + j] * ref[6 + i]
+        force[j] = emu[E_MASS_MODEL] * (a_plan * accel_to_orbit - a_plan_cw[j])
+    if emu[E_FEEDBACK] > 0.5:
+        for j in range(3):
+            fb = 0.0
+            for i in range(3):
+                fb += emu[E_GAIN + 6 * j + i] * (r[i] - r_plan[i]) + emu[E_GAIN + 6 * j + 3 + i] * (v[i] - v_plan[i])
+            force[j] -= fb
+    # Saturate per body axis: F_body = Rᵀ F.
+    body = np.empty(3)
+    saturated = 0
+    for i in range(3):
+        fi = 0.0
+        for j in range(3):
+            fi += emu[E_BODY_TO_LVLH + 3 * j + i] * force[j]
+        limit = emu[E_THRUST_MAX + i]
+        if fi > limit:
+            fi = limit
+            saturated = 1
+        elif fi < -limit:
+            fi = -limit
+            saturated = 1
+        body[i] = fi
+    for j in range(3):
+        cmd = 0.0
+        true = 0.0
+        for i in range(3):
+            cmd += emu[E_BODY_TO_LVLH + 3 * j + i] * body[i]
+            true += emu[E_THRUST_TRUE + 3 * j + i] * body[i]
+        thrust_out[j] = cmd
+        delta_v_out[j] = true / emu[E_MASS_TRUE] * dt_control / lam_t
+        a_cw[j] += true / emu[E_MASS_TRUE]       # the satellite's acceleration, orbit units
+    accel_to_lab = lam_l / (lam_t * lam_t)
+    for i in range(3):
+        a = 0.0
+        for j in range(3):
+            a += emu[E_LAB_FROM_LVLH + 3 * i + j] * a_cw[j]
+        ref_out[i] = seen[i]
+        ref_out[3 + i] = seen[3 + i]
+        ref_out[6 + i] = a * accel_to_lab
+    # Heading: the satellite's attitude state about the emulated axis.
+    if mem[M_STARTED] < 0.5:
+        q = seen[6:10]
+        mem[M_YAW] = math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
+        mem[M_YAW_RATE] = 0.0
+        mem[M_STARTED] = 1.0
+    if emu[E_YAW_CONTROL] > 0.5:
+        _slew_heading(emu, mem, dt_control / lam_t)
+        yaw = mem[M_YAW]
+        yaw_rate = mem[M_YAW_RATE] / lam_t
+    else:
+        yaw = emu[E_YAW_TARGET]
+        yaw_rate = 0.0
+    ref_out[9] = yaw
+    ref_out[10] = yaw_rate
+    ref_out[11] = math.cos(0.5 * yaw)
+    ref_out[12] = 0.0
+    ref_out[13] = 0.0
+    ref_out[14] = math.sin(0.5 * yaw)
+    return saturated
+
+
+# --- building the vector in Python --------------------------------------------------------------------
+
+def thrust_authority_lvlh(rotation_body_to_lvlh: np.ndarray, thrust_max_n: np.ndarray) -> np.ndarray:
+    """Largest thrust (N) along each LVLH axis that per-body-axis limits allow: ``Σ_i |R_ji| F_max,i``."""
+    return np.abs(np.asarray(rotation_body_to_lvlh, dtype=float)) @ np.asarray(thrust_max_n, dtype=float)
+
+
+def emulated_axis_body(similarity: SimilarityMap) -> np.ndarray:
+    """Unit vector (3,) of the lab vertical in the satellite's body axes: the axis the heading turns about."""
+    return similarity.held_attitude_lab.T @ np.array([0.0, 0.0, 1.0])
+
+
+def heading_authority(satellite: SatelliteSpec, similarity: SimilarityMap, inertia_scale: float = 1.0) -> dict[str, float]:
+    """Angular-acceleration authority, inertia and gravity-gradient torque about the emulated axis (orbit units).
+
+    The torque that turns the body about unit axis ``e`` at ``α`` is ``I e α``; per-body-axis limits
+    ``|τ_i| ≤ τ_max,i`` allow ``α_max = min_i τ_max,i / |(I e)_i|``. The gravity-gradient torque is
+    ``3n² r̂ × I r̂`` (``r̂`` the radial direction in body axes); its component about ``e`` acts on
+    the heading.
+    """
+    e = emulated_axis_body(similarity)
+    inertia = satellite.inertia * inertia_scale
+    ie = inertia @ e
+    torque_max = np.asarray(satellite.torque_max_nm, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratios = np.where(np.abs(ie) > 1e-15 * np.abs(ie).max(), torque_max / np.abs(ie), np.inf)
+    alpha_max = float(ratios.min())
+    n = satellite.mean_motion_rad_s
+    radial = satellite.rotation_body_to_lvlh().T @ np.array([1.0, 0.0, 0.0])
+    gg = 3.0 * n * n * np.cross(radial, inertia @ radial)
+    axis_inertia = float(e @ inertia @ e)
+    return {"alpha_max_rad_s2": alpha_max, "axis_inertia_kgm2": axis_inertia,
+            "axis_torque_max_nm": alpha_max * axis_inertia,
+            "gravity_gradient_torque_nm": float(e @ gg),
+            "gravity_gradient_alpha_rad_s2": float(e @ gg) / axis_inertia}
+
+
+def feedback_gain(satellite: SatelliteSpec, settings: SatelliteControllerSettings, error_scale_m: float) -> np.ndarray:
+    """LQR gain K (3, 6) of the satellite's GNC on the CW model, Bryson weights (N per m, N per m/s).
+
+    ``Q = diag(1/x_max², 1/v_max²)``, ``R = diag(1/F_max²)`` per LVLH axis with ``F_max`` the thrust
+    authority along it; an axis with no thrust gets no feedback. Solved with python-control.
+    """
+    import control
+
+    thrust = thrust_authority_lvlh(satellite.rotation_body_to_lvlh(), satellite.thrust_max_n)
+    axes = np.flatnonzero(thrust > 0)
+    gain = np.zeros((3, 6))
+    if axes.size == 0:
+        return gain
+    x_max = settings.position_error_max_m or error_scale_m
+    a_max = float(thrust[axes].min()) / satellite.mass_kg
+    v_max = settings.velocity_error_max_m_s or math.sqrt(a_max * x_max)
+    n = satellite.mean_motion_rad_s
+    a = cw_system_matrix(n)
+    b = np.zeros((6, 3))
+    b[3:6] = np.eye(3) / satellite.mass_kg
+    b = b[:, axes]
+    q = np.diag([1.0 / x_max**2] * 3 + [1.0 / v_max**2] * 3)
+    r = np.diag(1.0 / thrust[axes] ** 2)
+    k, _, _ = control.lqr(a, b, q, r)
+    gain[axes] = np.asarray(k)
+    return gain
+
+
+def emulation_vector(satellite: SatelliteSpec, lab: LabSpec, similarity: SimilarityMap,
+                     controller: SatelliteControllerSettings, perturbation: SatellitePerturbation,
+                     maneuver_size_m: float) -> np.ndarray:
+    """The ``E_*`` vector of one in-the-loop member (zeros with ``E_MODE = 0`` for replay)."""
+    out = np.zeros(EMULATION_SIZE)
+    if lab.emulation_mode != "in_the_loop":
+        return out
+    sm = similarity
+    rotation = satellite.rotation_body_to_lvlh()
+    misalignment = np.radians(np.asarray(perturbation.thrust_misalignment_deg, dtype=float))
+    angle = float(np.linalg.norm(misalignment))
+    q_mis = (np.array([1.0, 0.0, 0.0, 0.0]) if angle == 0.0 else
+             np.concatenate([[math.cos(angle / 2)], math.sin(angle / 2) * misalignment / angle]))
+    true_thrust = rotation @ quaternion.to_rotation_matrix(q_mis) * perturbation.thrust_scale
+    out[E_MODE] = MODE_IN_THE_LOOP
+    out[E_LENGTH_SCALE] = sm.length_scale
+    out[E_TIME_SCALE] = sm.time_scale
+    out[E_ANCHOR:E_ANCHOR + 3] = sm.anchor_lvlh_m
+    out[E_CENTRE:E_CENTRE + 3] = sm.centre_lab_m
+    out[E_LAB_FROM_LVLH:E_LAB_FROM_LVLH + 9] = sm.lab_from_lvlh.ravel()
+    out[E_MEAN_MOTION] = satellite.mean_motion_rad_s
+    out[E_MASS_MODEL] = satellite.mass_kg
+    out[E_MASS_TRUE] = satellite.mass_kg * perturbation.mass_scale
+    out[E_BODY_TO_LVLH:E_BODY_TO_LVLH + 9] = rotation.ravel()
+    out[E_THRUST_MAX:E_THRUST_MAX + 3] = satellite.thrust_max_n
+    out[E_THRUST_TRUE:E_THRUST_TRUE + 9] = true_thrust.ravel()
+    out[E_FEEDBACK] = float(controller.feedback)
+    error_scale = lab.fidelity_tolerance_percent / 100.0 * maneuver_size_m
+    out[E_GAIN:E_GAIN + 18] = feedback_gain(satellite, controller, error_scale).ravel() if controller.feedback else 0.0
+    design = heading_authority(satellite, sm)
+    flown = heading_authority(satellite, sm, perturbation.inertia_scale)
+    out[E_YAW_CONTROL] = float(controller.attitude_control)
+    out[E_YAW_TARGET] = sm.held_yaw_rad
+    out[E_YAW_ALPHA_MAX] = design["alpha_max_rad_s2"]
+    out[E_INERTIA_RATIO] = design["axis_inertia_kgm2"] / flown["axis_inertia_kgm2"]
+    out[E_YAW_GG_MODEL] = design["gravity_gradient_alpha_rad_s2"]
+    out[E_YAW_GG_TRUE] = flown["gravity_gradient_alpha_rad_s2"]
+    return out
