@@ -18,9 +18,10 @@ from sim_core.trajectories.hover import HoverReference
 from sim_core.trajectories.step import StepReference
 from sim_core.trajectories.waypoints import WaypointsReference
 from sim_core.trajectories.satellite import SatelliteReference
+from sim_core.trajectories.polynomial import PolynomialReference
 
 REFERENCE_TYPES = (HoverReference, StepReference, AttitudeStepReference, CircleReference, HelixReference,
-                   FigureEightReference, WaypointsReference, SatelliteReference,)
+                   FigureEightReference, WaypointsReference, SatelliteReference, PolynomialReference,)
 
 ReferenceSettings = (
     Annotated[Union[REFERENCE_TYPES], Field(discriminator="type")] if len(REFERENCE_TYPES) > 1 else REFERENCE_TYPES[0]

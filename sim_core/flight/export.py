@@ -1,0 +1,190 @@
+"""``export_flight(scenario, format, out_dir)``: a scenario's lab reference as files a flight stack flies.
+
+One fit serves every format: the scenario's reference (for an emulation, the satellite's maneuver
+scaled into the lab, with its held yaw) is fitted with C2-continuous piecewise 7th-order
+polynomials (:func:`sim_core.flight.piecewise.fit_piecewise`), the fit is checked against the
+safety envelope (:func:`sim_core.flight.envelope.check_envelope`) and then written:
+
+- ``crazyflie``: ``trajectory.csv``, the Crazyflie polynomial table;
+- ``mavlink``: ``setpoints.tlog`` (``SET_POSITION_TARGET_LOCAL_NED``, pymavlink) and ``setpoints.csv``;
+- ``csv``: ``setpoints.csv`` alone (the setpoints as a table, lab and NED columns).
+
+Every export also writes ``export.json``, the summary (pieces, worst fit error, duration, bytes,
+envelope checks, frame convention, warnings).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from sim_core.errors import ParameterError
+from sim_core.flight import crazyflie, mavlink
+from sim_core.flight.envelope import EnvelopeReport, EnvelopeViolation, check_envelope
+from sim_core.flight.piecewise import FitError, FitResult, fit_piecewise
+from sim_core.satellite.specification import LabSpec
+
+if TYPE_CHECKING:
+    from sim_core.scenario import Scenario
+
+FlightFormat = Literal["crazyflie", "mavlink", "csv"]
+FORMATS: tuple[str, ...] = ("crazyflie", "mavlink", "csv")
+ENVELOPE_RATE_HZ = 1000.0
+Vector3 = tuple[float, float, float]
+
+
+class FlightExportOptions(BaseModel):
+    """How to fit, check and write an exported flight."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    max_error_m: float = Field(0.005, gt=0, le=0.5, description="Worst position error of the polynomial fit (m).")
+    pieces_per_upload: int = Field(crazyflie.PIECES_PER_UPLOAD, ge=1, le=crazyflie.PIECES_PER_UPLOAD,
+                                   description="Polynomial pieces per Crazyflie upload (31 fill its 4 KB memory).")
+    rate_hz: float = Field(50.0, gt=0, le=1000, description="MAVLink setpoint rate (Hz).")
+    heading_offset_deg: float = Field(0.0, ge=-360, le=360,
+                                      description="Compass heading of the lab's +y axis (deg, clockwise from north); 0: lab x east, y north.")
+    origin_ned_m: Vector3 = Field((0.0, 0.0, 0.0), description="NED position of the lab origin in the vehicle's local frame (m).")
+    force: bool = Field(False, description="Write an export that leaves the safety envelope, with a warning in its header.")
+    lab: LabSpec | None = Field(None, description="Lab limits to check against (default: the emulation's lab, else LabSpec()).")
+    start_unix_s: float | None = Field(None, ge=0, le=1e10, description="Log time of the first setpoint in the .tlog (default: now).")
+
+    def convention(self) -> mavlink.NedConvention:
+        return mavlink.NedConvention(self.heading_offset_deg, tuple(self.origin_ned_m))
+
+
+@dataclasses.dataclass(frozen=True)
+class FlightExport:
+    """What an export wrote and its summary (also in ``export.json``)."""
+
+    summary: dict[str, Any]
+    files: dict[str, Path]
+    fit: FitResult
+    envelope: EnvelopeReport
+
+
+def flight_lab(scenario: Scenario, lab: LabSpec | None = None) -> LabSpec:
+    """The lab a flight is checked against: ``lab``, else the emulation's own, else the default lab."""
+    if lab is not None:
+        return lab
+    own = getattr(scenario.reference, "lab", None)
+    return own if isinstance(own, LabSpec) else LabSpec()
+
+
+def fit_scenario(scenario: Scenario, options: FlightExportOptions | None = None) -> FitResult:
+    """Fit the scenario's reference over its whole duration.
+
+    Raises
+    ------
+    ParameterError
+        ``reference``: no fit within the tolerance (e.g. a step).
+    """
+    options = options or FlightExportOptions()
+    try:
+        return fit_piecewise(scenario.reference.sample, scenario.duration_s, max_error_m=options.max_error_m,
+                             pieces_per_upload=options.pieces_per_upload)
+    except FitError as exc:
+        raise ParameterError("reference", str(exc)) from None
+
+
+def check_fit(fit: FitResult, scenario: Scenario, lab: LabSpec) -> EnvelopeReport:
+    """The safety envelope of the fitted trajectory, sampled at 1 kHz."""
+    poly = fit.polynomial
+    count = int(math.ceil(poly.duration_s * ENVELOPE_RATE_HZ))
+    t = np.linspace(poly.start_s, poly.end_s, count + 1)
+    p, v, a = (poly.evaluate(t, d)[:, :3] for d in range(3))
+    return check_envelope(t, p, v, a, lab, scenario.vehicle.build())
+
+
+def export_flight(scenario: Scenario, format: str, out_dir: str | Path,
+                  options: FlightExportOptions | None = None) -> FlightExport:
+    """Fit, check and write a scenario's flight.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its reference over ``[0, duration_s]`` is the flight (lab frame, z up).
+    format : {"crazyflie", "mavlink", "csv"}
+    out_dir : path
+        Folder to write into (created).
+    options : FlightExportOptions, optional
+
+    Returns
+    -------
+    FlightExport
+        ``summary`` holds ``pieces``, ``uploads``, ``max_fit_error_m``, ``duration_s``, ``bytes`` (sent
+        to the vehicle: the trajectory memory writes, or the MAVLink messages), ``files``,
+        ``envelope``, ``warnings``.
+
+    Raises
+    ------
+    ParameterError
+        Unknown format, or a reference that cannot be fitted.
+    EnvelopeViolation
+        The flight leaves the safety envelope and ``options.force`` is off.
+    """
+    if format not in FORMATS:
+        raise ParameterError("format", f"unknown flight format {format!r}; use one of {list(FORMATS)}")
+    options = options or FlightExportOptions()
+    fit = fit_scenario(scenario, options)
+    lab = flight_lab(scenario, options.lab)
+    envelope = check_fit(fit, scenario, lab)
+    if not envelope.ok and not options.force:
+        raise EnvelopeViolation(envelope)
+    warnings = [f"forced export outside the safety envelope: {c.reason}" for c in envelope.violations]
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    poly = fit.polynomial
+    uploads = crazyflie.build_uploads(poly, options.pieces_per_upload)
+    files: dict[str, Path] = {}
+    summary: dict[str, Any] = {
+        "format": format,
+        "scenario": scenario.name,
+        "pieces": poly.pieces,
+        "uploads": len(uploads),
+        "pieces_per_upload": options.pieces_per_upload,
+        "max_fit_error_m": fit.max_position_error_m,
+        "max_fit_error_float64_m": fit.max_position_error_float64_m,
+        "max_yaw_fit_error_rad": fit.max_yaw_error_rad,
+        "fit_tolerance_m": fit.tolerance_m,
+        "fit_check_rate_hz": fit.check_rate_hz,
+        "continuity": dict(zip(("position_jump_m", "velocity_jump_m_s", "acceleration_jump_m_s2", "jerk_jump_m_s3"),
+                               (float(x) for x in fit.boundary_jumps))),
+        "duration_s": poly.duration_s,
+        "start_position_m": poly.evaluate(np.array([poly.start_s]))[0, :3].tolist(),
+        "start_speed_m_s": float(np.linalg.norm(poly.evaluate(np.array([poly.start_s]), 1)[0, :3])),
+        "envelope": envelope.to_dict(),
+        "forced": bool(warnings),
+        "warnings": warnings,
+    }
+    if len(uploads) > 1:
+        summary["note"] = (f"{poly.pieces} pieces do not fit one {crazyflie.TRAJECTORY_MEMORY_BYTES}-byte upload: "
+                           f"split into {len(uploads)} uploads flown one after the other (the vehicle stops at "
+                           "the end of each while the next is written)")
+    if format == "crazyflie":
+        files["trajectory.csv"] = out / "trajectory.csv"
+        crazyflie.write_trajectory_csv(poly, files["trajectory.csv"], warnings)
+        summary["bytes"] = sum(len(up.data) for up in uploads)
+        summary["upload_bytes"] = [len(up.data) for up in uploads]
+        summary["trajectory_memory_bytes"] = crazyflie.TRAJECTORY_MEMORY_BYTES
+    else:
+        sp = mavlink.setpoints(poly, options.rate_hz, options.convention())
+        files["setpoints.csv"] = out / "setpoints.csv"
+        mavlink.write_csv(sp, files["setpoints.csv"], warnings)
+        summary.update(rate_hz=sp.rate_hz, setpoints=sp.count, frame=sp.convention.describe())
+        if format == "mavlink":
+            files["setpoints.tlog"] = out / "setpoints.tlog"
+            written = mavlink.write_tlog(sp, files["setpoints.tlog"], warnings, start_unix_s=options.start_unix_s)
+            summary["bytes"] = written["message_bytes"]
+            summary["messages"] = written["messages"]
+        else:
+            summary["bytes"] = files["setpoints.csv"].stat().st_size
+    files["export.json"] = out / "export.json"
+    summary["files"] = {name: str(path) for name, path in files.items()}
+    files["export.json"].write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    summary["file_bytes"] = {name: path.stat().st_size for name, path in files.items()}
+    return FlightExport(summary, files, fit, envelope)

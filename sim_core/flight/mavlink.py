@@ -1,0 +1,264 @@
+"""MAVLink offboard setpoints for PX4 / ArduPilot: ``SET_POSITION_TARGET_LOCAL_NED`` from the lab flight.
+
+Frame convention (lab → local NED)
+----------------------------------
+The lab frame is right-handed with z up. By default lab x points east and lab y north (lab = ENU),
+so ``north = y``, ``east = x``, ``down = −z``. ``heading_offset_deg`` turns the lab about the
+vertical: it is the compass heading (clockwise from north) of the lab's +y axis, so with heading ψ0
+
+    north = −sin ψ0 · x + cos ψ0 · y,   east = cos ψ0 · x + sin ψ0 · y,   down = −z,
+
+plus ``origin_ned_m``, the NED position of the lab origin in the vehicle's local frame. Velocities
+and accelerations turn the same way (without the origin). Yaw: the lab's yaw is counter-clockwise
+from lab x about z up; NED yaw is clockwise from north about down, ``yaw_ned = π/2 + ψ0 − yaw_lab``,
+wrapped to (−π, π].
+
+Each message carries position, velocity and acceleration (as feed-forward) and yaw; the type mask
+ignores only the yaw rate (``POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE``). The telemetry log is
+the usual ``.tlog``: each message prefixed by its time as a big-endian uint64 of microseconds
+since the Unix epoch. Warnings of a forced export are ``STATUSTEXT`` messages at its start.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import struct
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from pymavlink.dialects.v20 import common as mavlink2
+
+from sim_core.flight.piecewise import PiecewisePolynomial
+
+Array = NDArray[np.float64]
+TYPE_MASK = mavlink2.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+"""Use position, velocity, acceleration and yaw; ignore yaw rate."""
+FRAME = mavlink2.MAV_FRAME_LOCAL_NED
+SOURCE_SYSTEM = 255   # a ground station
+SOURCE_COMPONENT = 190  # MAV_COMP_ID_MISSIONPLANNER
+CSV_COLUMNS = ("t_s", "time_boot_ms", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s",
+               "an_m_s2", "ae_m_s2", "ad_m_s2", "yaw_ned_rad", "x_m", "y_m", "z_m", "yaw_lab_rad")
+STATUSTEXT_CHARS = 50
+
+
+@dataclasses.dataclass(frozen=True)
+class NedConvention:
+    """Lab → local NED: heading of the lab's +y axis (deg, clockwise from north) and the lab origin in NED."""
+
+    heading_offset_deg: float = 0.0
+    origin_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @property
+    def rotation(self) -> Array:
+        """Matrix (3, 3): ``ned vector = R @ lab vector``."""
+        h = math.radians(self.heading_offset_deg)
+        s, c = math.sin(h), math.cos(h)
+        return np.array([[-s, c, 0.0], [c, s, 0.0], [0.0, 0.0, -1.0]])
+
+    def position(self, p_lab: Array) -> Array:
+        return np.asarray(p_lab, dtype=float) @ self.rotation.T + np.asarray(self.origin_ned_m, dtype=float)
+
+    def vector(self, v_lab: Array) -> Array:
+        return np.asarray(v_lab, dtype=float) @ self.rotation.T
+
+    def yaw(self, yaw_lab: Array) -> Array:
+        y = 0.5 * math.pi + math.radians(self.heading_offset_deg) - np.asarray(yaw_lab, dtype=float)
+        return np.pi - np.mod(np.pi - y, 2.0 * np.pi)  # wrap to (−π, π]
+
+    def describe(self) -> dict[str, Any]:
+        return {"lab": "x, y, z (z up)", "ned": "north, east, down",
+                "heading_offset_deg": self.heading_offset_deg, "origin_ned_m": list(self.origin_ned_m),
+                "rotation_ned_from_lab": self.rotation.tolist(),
+                "yaw": "yaw_ned = pi/2 + heading_offset - yaw_lab"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Setpoints:
+    """Setpoints at a fixed rate: lab samples and their NED conversion."""
+
+    time_s: Array        # (K,) from 0
+    position_lab_m: Array
+    yaw_lab_rad: Array
+    position_ned_m: Array
+    velocity_ned_m_s: Array
+    acceleration_ned_m_s2: Array
+    yaw_ned_rad: Array
+    rate_hz: float
+    convention: NedConvention
+
+    @property
+    def count(self) -> int:
+        return int(self.time_s.size)
+
+    @property
+    def time_boot_ms(self) -> NDArray[np.int64]:
+        return np.round(self.time_s * 1000.0).astype(np.int64)
+
+
+def setpoints(polynomial: PiecewisePolynomial, rate_hz: float = 50.0,
+              convention: NedConvention | None = None) -> Setpoints:
+    """Sample the flight at ``rate_hz`` from its start to its end (both included) and convert to NED."""
+    if not (math.isfinite(rate_hz) and 0 < rate_hz <= 1000):
+        raise ValueError(f"rate_hz must be in (0, 1000], got {rate_hz}")
+    convention = convention or NedConvention()
+    count = int(math.floor(polynomial.duration_s * rate_hz + 1e-9)) + 1
+    t = np.arange(count) / rate_hz
+    at = polynomial.start_s + t
+    p, v, a = (polynomial.evaluate(at, d) for d in range(3))
+    return Setpoints(t, p[:, :3], p[:, 3], convention.position(p[:, :3]), convention.vector(v[:, :3]),
+                     convention.vector(a[:, :3]), convention.yaw(p[:, 3]), float(rate_hz), convention)
+
+
+def _messages(sp: Setpoints, target_system: int, target_component: int) -> list[mavlink2.MAVLink_message]:
+    boot = sp.time_boot_ms
+    return [mavlink2.MAVLink_set_position_target_local_ned_message(
+        int(boot[k]), target_system, target_component, FRAME, TYPE_MASK,
+        *(float(x) for x in sp.position_ned_m[k]), *(float(x) for x in sp.velocity_ned_m_s[k]),
+        *(float(x) for x in sp.acceleration_ned_m_s2[k]), float(sp.yaw_ned_rad[k]), 0.0)
+        for k in range(sp.count)]
+
+
+def _warning_messages(warnings: Sequence[str]) -> list[mavlink2.MAVLink_message]:
+    out = []
+    for n, text in enumerate(warnings):
+        data = f"WARNING: {text}".encode()[:STATUSTEXT_CHARS * 255]
+        for seq in range(0, max(1, math.ceil(len(data) / STATUSTEXT_CHARS))):
+            out.append(mavlink2.MAVLink_statustext_message(
+                mavlink2.MAV_SEVERITY_WARNING, data[seq * STATUSTEXT_CHARS:(seq + 1) * STATUSTEXT_CHARS],
+                id=n + 1, chunk_seq=seq))
+    return out
+
+
+def write_tlog(sp: Setpoints, path: str | Path, warnings: Sequence[str] = (), target_system: int = 1,
+               target_component: int = 1, start_unix_s: float | None = None) -> dict[str, int]:
+    """Write the setpoints as a telemetry log; returns ``{"file_bytes", "message_bytes", "messages"}``.
+
+    ``start_unix_s`` is the log time of the first setpoint (default: now).
+    """
+    mav = mavlink2.MAVLink(None, srcSystem=SOURCE_SYSTEM, srcComponent=SOURCE_COMPONENT)
+    start_us = int(round((time.time() if start_unix_s is None else start_unix_s) * 1e6))
+    chunks, message_bytes = [], 0
+    for msg in _warning_messages(warnings):
+        buf = bytes(msg.pack(mav))
+        message_bytes += len(buf)
+        chunks.append(struct.pack(">Q", start_us) + buf)
+    for t, msg in zip(sp.time_s, _messages(sp, target_system, target_component)):
+        buf = bytes(msg.pack(mav))
+        message_bytes += len(buf)
+        chunks.append(struct.pack(">Q", start_us + int(round(t * 1e6))) + buf)
+    data = b"".join(chunks)
+    Path(path).write_bytes(data)
+    return {"file_bytes": len(data), "message_bytes": message_bytes, "messages": len(chunks)}
+
+
+def write_csv(sp: Setpoints, path: str | Path, warnings: Sequence[str] = ()) -> int:
+    """Write the setpoints as CSV (columns :data:`CSV_COLUMNS`, warnings on ``#`` lines first); returns bytes."""
+    table = np.column_stack([sp.time_s, sp.time_boot_ms, sp.position_ned_m, sp.velocity_ned_m_s,
+                             sp.acceleration_ned_m_s2, sp.yaw_ned_rad, sp.position_lab_m, sp.yaw_lab_rad])
+    lines = [f"# WARNING: {w}" for w in warnings]
+    lines += [f"# frame: NED; lab -> NED with heading_offset_deg={sp.convention.heading_offset_deg:g}, "
+              f"origin_ned_m={list(sp.convention.origin_ned_m)}; rate {sp.rate_hz:g} Hz",
+              ",".join(CSV_COLUMNS)]
+    lines += [",".join(f"{v:.10g}" for v in row) for row in table]
+    text = "\n".join(lines) + "\n"
+    Path(path).write_text(text)
+    return len(text.encode())
+
+
+def read_csv(path: str | Path) -> Array:
+    """The setpoint table (K, 16) of a CSV written by :func:`write_csv` (columns :data:`CSV_COLUMNS`)."""
+    lines = [line for line in Path(path).read_text().splitlines() if line and not line.startswith("#")]
+    if not lines or lines[0].split(",") != list(CSV_COLUMNS):
+        raise ValueError(f"{path}: expected the header {','.join(CSV_COLUMNS)}")
+    return np.array([[float(v) for v in line.split(",")] for line in lines[1:]]).reshape(-1, len(CSV_COLUMNS))
+
+
+def dry_run(sp: Setpoints, count: int = 5, warnings: Sequence[str] = (), target_system: int = 1,
+            target_component: int = 1) -> dict[str, Any]:
+    """What ``fly mavlink`` would send, without a link: the sequence and the first ``count`` setpoints."""
+    mav = mavlink2.MAVLink(None, srcSystem=SOURCE_SYSTEM, srcComponent=SOURCE_COMPONENT)
+    messages = _messages(sp, target_system, target_component)
+    first = [str(m) for m in messages[:count]]
+    size = sum(len(m.pack(mav)) for m in messages)
+    return {
+        "sequence": ["wait for HEARTBEAT", "stream the first setpoint for 1 s (PX4 needs setpoints before OFFBOARD)",
+                     "arm (MAV_CMD_COMPONENT_ARM_DISARM)", "switch to the offboard mode (PX4 OFFBOARD / ArduPilot GUIDED)",
+                     "climb and approach the first setpoint", f"stream {sp.count} setpoints at {sp.rate_hz:g} Hz",
+                     "land (MAV_CMD_NAV_LAND)"],
+        "messages": sp.count,
+        "bytes": size,
+        "first_messages": first,
+        "warnings": list(warnings),
+        "frame": sp.convention.describe(),
+    }
+
+
+def fly(connection: str, sp: Setpoints, mode: str = "OFFBOARD", approach_s: float = 5.0,
+        log: Callable[[str], None] = print) -> None:
+    """Stream the setpoints to a vehicle: arm, offboard, approach, stream at the rate, land.
+
+    Parameters
+    ----------
+    connection : str
+        pymavlink connection string, e.g. ``udp:127.0.0.1:14540`` (PX4 SITL offboard port).
+    sp : Setpoints
+    mode : str
+        Flight mode that follows the setpoints: ``OFFBOARD`` (PX4) or ``GUIDED`` (ArduPilot).
+    approach_s : float
+        Time to climb from where the vehicle is to the first setpoint (s).
+    log : callable
+        Progress messages.
+    """
+    from pymavlink import mavutil
+
+    master = mavutil.mavlink_connection(connection, source_system=SOURCE_SYSTEM, source_component=SOURCE_COMPONENT)
+    if master.wait_heartbeat(timeout=10) is None:
+        raise RuntimeError(f"no HEARTBEAT on {connection} within 10 s")
+    system, component = master.target_system, master.target_component
+    log(f"connected to system {system} component {component}")
+    messages = _messages(sp, system, component)
+    boot0 = time.monotonic()
+
+    def send(msg: mavlink2.MAVLink_message) -> None:
+        msg.time_boot_ms = int((time.monotonic() - boot0) * 1000.0) & 0xFFFFFFFF
+        master.mav.send(msg)
+
+    here = master.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=5)
+    start = np.array([here.x, here.y, here.z]) if here is not None else sp.position_ned_m[0] * np.array([1, 1, 0])
+    hold = messages[0]
+    try:
+        for _ in range(int(sp.rate_hz)):  # PX4 refuses OFFBOARD unless setpoints are already streaming
+            send(_at(hold, start))
+            time.sleep(1.0 / sp.rate_hz)
+        master.arducopter_arm()
+        master.motors_armed_wait()
+        master.set_mode(mode)
+        log(f"armed, mode {mode}")
+        steps = max(1, int(approach_s * sp.rate_hz))
+        for k in range(steps + 1):  # minimum-jerk climb and approach to the first setpoint
+            s = k / steps
+            blend = s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+            send(_at(hold, start + blend * (sp.position_ned_m[0] - start)))
+            time.sleep(1.0 / sp.rate_hz)
+        t0 = time.monotonic()
+        for t, msg in zip(sp.time_s, messages):
+            delay = t0 + t - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            send(msg)
+        log(f"streamed {sp.count} setpoints")
+    finally:
+        master.mav.command_long_send(system, component, mavlink2.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0)
+        log("land sent")
+
+
+def _at(template: mavlink2.MAVLink_message, position_ned: Array) -> mavlink2.MAVLink_message:
+    """A hold setpoint at ``position_ned`` with the template's yaw, zero velocity and acceleration."""
+    return mavlink2.MAVLink_set_position_target_local_ned_message(
+        0, template.target_system, template.target_component, FRAME, TYPE_MASK,
+        float(position_ned[0]), float(position_ned[1]), float(position_ned[2]),
+        0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float(template.yaw), 0.0)

@@ -1,0 +1,385 @@
+"""Piecewise 7th-order polynomials in x, y, z and yaw: evaluation and a C2-continuous fit of a reference.
+
+The representation is the one the Crazyflie high-level commander flies (``struct poly4d``): pieces
+of ``duration_s`` each with eight ascending power-basis coefficients per axis in the piece's *local*
+time ``τ ∈ [0, duration]``, ``p(τ) = c0 + c1 τ + … + c7 τ⁷``, axes ``x, y, z`` (m) and ``yaw`` (rad).
+
+The fit (:func:`fit_piecewise`) is a constrained least squares per piece: at both ends of a piece
+the polynomial takes the reference's own position, velocity and acceleration (so consecutive pieces
+agree in position, velocity and acceleration at their common knot: C2 continuity by construction),
+and the two coefficients left free per axis minimise the squared error over the reference samples
+inside the piece. Knots are placed greedily: each piece is made as long as the worst position error
+allows (binary search), which is the fewest pieces for a given tolerance; pieces an upload has room
+for are then spent on lowering the tolerance. Every error is measured on the float32-rounded
+coefficients the vehicle stores.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+DEGREE = 7
+COEFFICIENTS = DEGREE + 1
+AXES = ("x", "y", "z", "yaw")
+CHECK_RATE_HZ = 1000.0
+"""Rate of the samples a fit is made and checked on (lowered for very long flights, see ``MAX_SAMPLES``)."""
+MAX_SAMPLES = 400_000
+"""Most reference samples one fit uses (a 400 s flight at 1 kHz)."""
+SPARE_FLOOR_M = 1e-5
+"""Lowest tolerance spare pieces are spent on: below it float32 rounding dominates the error."""
+MIN_PIECE_SAMPLES = 12
+"""Fewest samples inside a piece (the least squares needs more than the two free coefficients)."""
+
+# End constraints on the scaled coefficients d_k = c_k h^k, k = 3..7 (s = τ/h ∈ [0, 1]):
+# position, velocity · h and acceleration · h² at s = 1.
+_POWERS = np.arange(3, COEFFICIENTS, dtype=float)
+_END = np.vstack([np.ones(5), _POWERS, _POWERS * (_POWERS - 1.0)])
+_END_PINV = np.linalg.pinv(_END)
+_NULL = np.linalg.svd(_END)[2][3:].T  # (5, 2): the two directions the end constraints leave free
+
+
+def _horner(coefficients: Array, tau: Array, dtype: type = np.float64) -> Array:
+    """``sum_k c_k tau^k`` (S, 4) for coefficients (S or 1, 4, K), by Horner's rule in ``dtype`` arithmetic."""
+    c = np.asarray(coefficients).astype(dtype)
+    x = np.asarray(tau).astype(dtype)[:, None]
+    out = np.zeros((x.shape[0], c.shape[1]), dtype=dtype)
+    for k in range(c.shape[2] - 1, -1, -1):
+        out = out * x + c[:, :, k]
+    return out.astype(np.float64)
+
+
+@dataclasses.dataclass(frozen=True)
+class PiecewisePolynomial:
+    """Piecewise 7th-order polynomial trajectory in x, y, z (m) and yaw (rad).
+
+    Attributes
+    ----------
+    durations_s : ndarray (P,)
+        Duration of each piece (s).
+    coefficients : ndarray (P, 4, 8)
+        Ascending power-basis coefficients per piece and axis (x, y, z, yaw), local time in seconds.
+    start_s : float
+        Time the first piece starts (s); before it the trajectory holds its first point, after the
+        last piece its last point (at rest), as the Crazyflie's high-level commander does.
+    """
+
+    durations_s: Array
+    coefficients: Array
+    start_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        durations = np.asarray(self.durations_s, dtype=float).reshape(-1)
+        coefficients = np.asarray(self.coefficients, dtype=float)
+        if coefficients.shape != (durations.size, len(AXES), COEFFICIENTS):
+            raise ValueError(f"coefficients must have shape ({durations.size}, 4, 8), got {coefficients.shape}")
+        if durations.size == 0 or np.any(~(durations > 0)):
+            raise ValueError("a piecewise polynomial needs at least one piece, each of positive duration")
+        object.__setattr__(self, "durations_s", durations)
+        object.__setattr__(self, "coefficients", coefficients)
+
+    @property
+    def pieces(self) -> int:
+        """Number of pieces."""
+        return int(self.durations_s.size)
+
+    @property
+    def knots_s(self) -> Array:
+        """Piece boundaries (P + 1,) (s), from ``start_s`` to the end."""
+        return self.start_s + np.concatenate([[0.0], np.cumsum(self.durations_s)])
+
+    @property
+    def duration_s(self) -> float:
+        """Total duration of the pieces (s)."""
+        return float(np.sum(self.durations_s))
+
+    @property
+    def end_s(self) -> float:
+        """Time the last piece ends (s)."""
+        return float(self.knots_s[-1])
+
+    def float32(self) -> PiecewisePolynomial:
+        """The same trajectory with durations and coefficients rounded to float32 (what a Crazyflie stores)."""
+        return PiecewisePolynomial(self.durations_s.astype(np.float32).astype(float),
+                                   self.coefficients.astype(np.float32).astype(float), self.start_s)
+
+    def evaluate(self, t_s: Array, derivative: int = 0, float32: bool = False) -> Array:
+        """Value or time derivative (0 position, 1 velocity, 2 acceleration, 3 jerk) at times ``t_s``.
+
+        Parameters
+        ----------
+        t_s : ndarray (S,)
+            Times (s). Outside ``[start_s, end_s]`` the first / last point is held (derivatives zero).
+        derivative : int
+            Order of the time derivative, 0 to 7.
+        float32 : bool
+            Evaluate as a Crazyflie does: float32 coefficients, local time and arithmetic.
+
+        Returns
+        -------
+        ndarray (S, 4)
+            x, y, z (m, m/s, …) and yaw (rad, rad/s, …).
+        """
+        if not 0 <= derivative <= DEGREE:
+            raise ValueError(f"derivative must be 0 to {DEGREE}, got {derivative}")
+        t = np.asarray(t_s, dtype=float).reshape(-1)
+        knots = self.knots_s
+        k = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, self.pieces - 1)
+        tau = np.clip(t - knots[k], 0.0, self.durations_s[k])
+        c = self.coefficients[k]  # (S, 4, 8)
+        # coefficients of the derivative: c_j · j!/(j-d)! for j >= d
+        j = np.arange(derivative, COEFFICIENTS)
+        falling = np.array([math.perm(int(i), derivative) for i in j], dtype=float)
+        if float32:
+            c = c.astype(np.float32)
+        out = _horner(c[:, :, derivative:] * falling, tau, np.float32 if float32 else np.float64)
+        if derivative > 0:
+            outside = (t < knots[0]) | (t > knots[-1])
+            out[outside] = 0.0
+        return out
+
+    def boundary_jumps(self) -> Array:
+        """Largest jump (4,) of position, velocity, acceleration and jerk norms (x, y, z) across the knots."""
+        if self.pieces == 1:
+            return np.zeros(4)
+        knots = self.knots_s[1:-1]
+        jumps = np.zeros(4)
+        for d in range(4):
+            left = self._piece_end_values(d)[:-1, :3]
+            right = self.coefficients[1:, :3, d] * math.factorial(d)
+            jumps[d] = float(np.max(np.linalg.norm(left - right, axis=1))) if knots.size else 0.0
+        return jumps
+
+    def _piece_end_values(self, derivative: int) -> Array:
+        """Each piece's ``derivative`` at its own end (P, 4)."""
+        h = self.durations_s
+        j = np.arange(derivative, COEFFICIENTS)
+        falling = np.array([math.perm(int(i), derivative) for i in j], dtype=float)
+        powers = h[:, None] ** (j - derivative)[None, :]  # (P, J)
+        return np.einsum("paj,pj->pa", self.coefficients[:, :, derivative:] * falling, powers)
+
+    def rows(self) -> Array:
+        """Crazyflie table rows (P, 33): ``duration, x^0..x^7, y^0..y^7, z^0..z^7, yaw^0..yaw^7``."""
+        return np.column_stack([self.durations_s, self.coefficients.reshape(self.pieces, -1)])
+
+    @classmethod
+    def from_rows(cls, rows: Array, start_s: float = 0.0) -> PiecewisePolynomial:
+        """Inverse of :meth:`rows`."""
+        rows = np.atleast_2d(np.asarray(rows, dtype=float))
+        if rows.shape[1] != 1 + len(AXES) * COEFFICIENTS:
+            raise ValueError(f"a Crazyflie trajectory row has 33 numbers, got {rows.shape[1]}")
+        return cls(rows[:, 0], rows[:, 1:].reshape(-1, len(AXES), COEFFICIENTS), start_s)
+
+    def split(self, pieces_per_part: int) -> list[PiecewisePolynomial]:
+        """Consecutive parts of at most ``pieces_per_part`` pieces each (one per upload)."""
+        knots = self.knots_s
+        return [PiecewisePolynomial(self.durations_s[i:i + pieces_per_part], self.coefficients[i:i + pieces_per_part],
+                                    float(knots[i]))
+                for i in range(0, self.pieces, pieces_per_part)]
+
+
+@dataclasses.dataclass(frozen=True)
+class FitResult:
+    """A fitted trajectory and how well it matches the reference.
+
+    Attributes
+    ----------
+    polynomial : PiecewisePolynomial
+        The fit (float64 coefficients; :meth:`PiecewisePolynomial.float32` is what a Crazyflie stores).
+    max_position_error_m : float
+        Worst distance between fit and reference over every check sample, evaluated as a Crazyflie does
+        (float32 coefficients, time and arithmetic).
+    max_position_error_float64_m : float
+        The same with the float64 coefficients.
+    max_yaw_error_rad : float
+        Worst yaw difference.
+    tolerance_m : float
+        The position tolerance the knots were placed for (at most the requested one).
+    check_rate_hz : float
+        Rate of the samples the errors are measured on.
+    boundary_jumps : ndarray (4,)
+        Largest position (m), velocity (m/s), acceleration (m/s²) and jerk (m/s³) jump at a knot
+        (float64 coefficients; the first three are rounding only).
+    """
+
+    polynomial: PiecewisePolynomial
+    max_position_error_m: float
+    max_position_error_float64_m: float
+    max_yaw_error_rad: float
+    tolerance_m: float
+    check_rate_hz: float
+    boundary_jumps: Array
+
+
+class FitError(ValueError):
+    """The reference cannot be fitted within the tolerance with the pieces allowed."""
+
+
+@dataclasses.dataclass
+class _Samples:
+    t: Array          # (S,) times, start at 0
+    value: Array      # (S, 4) x, y, z, yaw (yaw unwrapped)
+    rate: Array       # (S, 4) velocity, yaw rate
+    accel: Array      # (S, 4) acceleration, yaw acceleration
+
+
+def _fit_piece(s: _Samples, i: int, j: int) -> tuple[Array, float, float, float]:
+    """Fit samples i..j (inclusive); returns coefficients (4, 8), position errors (float32, float64), yaw error."""
+    h = s.t[j] - s.t[i]
+    d = np.zeros((COEFFICIENTS, len(AXES)))
+    d[0] = s.value[i]
+    d[1] = s.rate[i] * h
+    d[2] = 0.5 * s.accel[i] * h * h
+    end = np.vstack([s.value[j] - d[0] - d[1] - d[2], s.rate[j] * h - d[1] - 2.0 * d[2], s.accel[j] * h * h - 2.0 * d[2]])
+    particular = _END_PINV @ end  # (5, 4)
+    sc = (s.t[i:j + 1] - s.t[i]) / h
+    basis = sc[:, None] ** _POWERS[None, :]  # (n, 5)
+    target = s.value[i:j + 1] - d[0] - sc[:, None] * d[1] - (sc * sc)[:, None] * d[2] - basis @ particular
+    free, *_ = np.linalg.lstsq(basis @ _NULL, target, rcond=None)
+    d[3:] = particular + _NULL @ free
+    coefficients = (d / (h ** np.arange(COEFFICIENTS))[:, None]).T  # (4, 8)
+    tau = s.t[i:j + 1] - s.t[i]
+    errors = [_horner(coefficients[None], tau, np.float32) - s.value[i:j + 1],
+              _horner(coefficients[None], tau, np.float64) - s.value[i:j + 1]]
+    pos32 = float(np.max(np.linalg.norm(errors[0][:, :3], axis=1)))
+    pos64 = float(np.max(np.linalg.norm(errors[1][:, :3], axis=1)))
+    yaw = float(np.max(np.abs(errors[0][:, 3])))
+    return coefficients, pos32, pos64, yaw
+
+
+def _greedy(s: _Samples, tolerance_m: float, yaw_tolerance_rad: float, max_pieces: int,
+            min_samples: int) -> list[tuple[int, int]] | None:
+    """Knots (sample index pairs) making each piece as long as the tolerance allows; None past ``max_pieces``."""
+    last = s.t.size - 1
+    pieces: list[tuple[int, int]] = []
+    i = 0
+
+    def fits(j: int) -> bool:
+        _, pos, _, yaw = _fit_piece(s, i, j)
+        return pos <= tolerance_m and yaw <= yaw_tolerance_rad
+
+    while i < last:
+        if len(pieces) >= max_pieces:
+            return None
+        if fits(last):
+            pieces.append((i, last))
+            break
+        good = min(i + min_samples - 1, last)
+        if not fits(good):
+            return None
+        step, bad = min_samples, last  # `last` is known not to fit
+        while good + step < last:  # grow geometrically until a length fails
+            if not fits(good + step):
+                bad = good + step
+                break
+            good += step
+            step *= 2
+        while bad - good > 1:  # then bisect between the last length that fits and the first that fails
+            mid = (good + bad) // 2
+            if fits(mid):
+                good = mid
+            else:
+                bad = mid
+        if last - good < min_samples - 1:  # leave no stub too short to fit: split the rest in two
+            good = max(i + (last - i) // 2, i + 1)
+        pieces.append((i, good))
+        i = good
+    return pieces
+
+
+def reference_samples(sample: Callable[[Array], Array], start_s: float, duration_s: float,
+                      rate_hz: float = CHECK_RATE_HZ) -> tuple[Array, Array]:
+    """Times (S,) and reference samples (S, 15) on the check grid: ``start_s`` + k / rate, and the end."""
+    if not (math.isfinite(duration_s) and duration_s > 0):
+        raise FitError(f"duration must be positive and finite, got {duration_s}")
+    rate = min(rate_hz, (MAX_SAMPLES - 1) / duration_s)
+    count = int(math.floor(duration_s * rate + 1e-9))
+    t = np.arange(count + 1) / rate
+    if duration_s - t[-1] > 1e-9:
+        t = np.append(t, duration_s)
+    else:
+        t[-1] = duration_s
+    return start_s + t, np.asarray(sample(start_s + t), dtype=float)
+
+
+def fit_piecewise(sample: Callable[[Array], Array], duration_s: float, *, start_s: float = 0.0,
+                  max_error_m: float = 0.005, max_yaw_error_rad: float = 1e-3, pieces_per_upload: int = 31,
+                  max_pieces: int = 31 * 32, check_rate_hz: float = CHECK_RATE_HZ,
+                  use_spare_pieces: bool = True) -> FitResult:
+    """Fit a piecewise 7th-order polynomial, C2-continuous, to a reference's position and yaw.
+
+    Parameters
+    ----------
+    sample : callable
+        ``sample(t (S,)) -> (S, 15)`` reference samples (:mod:`sim_core.trajectories.base` layout:
+        position, velocity, acceleration, yaw, yaw rate, …), e.g. a trajectory's ``sample``.
+    duration_s : float
+        Length of the flight to fit (s), from ``start_s``.
+    start_s : float
+        Reference time the fit starts at (s).
+    max_error_m : float
+        Worst position error allowed (m), measured on the check samples in float32 (as flown).
+    max_yaw_error_rad : float
+        Worst yaw error allowed (rad).
+    pieces_per_upload : int
+        Pieces one upload holds (31 fill a Crazyflie's 4 KB trajectory memory).
+    max_pieces : int
+        Most pieces in all.
+    check_rate_hz : float
+        Rate of the samples the fit uses and is checked on.
+    use_spare_pieces : bool
+        Spend the room left in the last upload on a lower error (fewer pieces otherwise).
+
+    Returns
+    -------
+    FitResult
+
+    Raises
+    ------
+    FitError
+        When no fit within the tolerance has at most ``max_pieces`` pieces (e.g. a reference that jumps).
+    """
+    if not max_error_m > 0:
+        raise FitError(f"max_error_m must be positive, got {max_error_m}")
+    t, ref = reference_samples(sample, start_s, duration_s, check_rate_hz)
+    if not np.all(np.isfinite(ref[:, :11])):
+        raise FitError("the reference has non-finite samples")
+    rate = (t.size - 1) / duration_s
+    value = np.column_stack([ref[:, 0:3], np.unwrap(ref[:, 9])])
+    yaw_rate = ref[:, 10]
+    yaw_accel = np.gradient(yaw_rate, t) if t.size > 1 else np.zeros_like(yaw_rate)
+    samples = _Samples(t - start_s, value, np.column_stack([ref[:, 3:6], yaw_rate]),
+                       np.column_stack([ref[:, 6:9], yaw_accel]))
+    min_samples = min(MIN_PIECE_SAMPLES, t.size)
+    knots = _greedy(samples, max_error_m, max_yaw_error_rad, max_pieces, min_samples)
+    if knots is None:
+        raise FitError(f"no fit within {max_error_m * 1000:g} mm (yaw {max_yaw_error_rad:g} rad) with at most "
+                       f"{max_pieces} pieces of at least {min_samples} samples at {rate:g} Hz; the reference "
+                       "may jump or bend faster than 7th-order pieces can follow")
+    tolerance = max_error_m
+    if use_spare_pieces:
+        room = pieces_per_upload * math.ceil(len(knots) / pieces_per_upload)
+        low, high = math.log(min(SPARE_FLOOR_M, max_error_m)), math.log(max_error_m)
+        for _ in range(8):  # bisect log(tolerance) for the lowest that still fits the uploads
+            mid = 0.5 * (low + high)
+            trial = _greedy(samples, math.exp(mid), max_yaw_error_rad, room, min_samples)
+            if trial is None:
+                low = mid
+            else:
+                high, knots, tolerance = mid, trial, math.exp(mid)
+    coefficients, err32, err64, yaw_err = [], 0.0, 0.0, 0.0
+    for i, j in knots:
+        c, e32, e64, ey = _fit_piece(samples, i, j)
+        coefficients.append(c)
+        err32, err64, yaw_err = max(err32, e32), max(err64, e64), max(yaw_err, ey)
+    durations = np.array([samples.t[j] - samples.t[i] for i, j in knots])
+    poly = PiecewisePolynomial(durations, np.array(coefficients), start_s)
+    # the fit is judged on the evaluated whole (piece lookup included), not only piece by piece
+    flown = poly.evaluate(t, float32=True)
+    err32 = max(err32, float(np.max(np.linalg.norm(flown[:, :3] - value[:, :3], axis=1))))
+    yaw_err = max(yaw_err, float(np.max(np.abs(flown[:, 3] - value[:, 3]))))
+    return FitResult(poly, err32, err64, yaw_err, tolerance, float(rate), poly.boundary_jumps())
