@@ -135,9 +135,22 @@ class ModelPreset(BaseModel):
     json_schema: dict[str, Any]
 
 
+class ControllerPreset(ModelPreset):
+    """A controller of the registry (``sim_core.controllers.registry.describe()``) with its JSON schema."""
+
+    label: str
+    kind: int = Field(..., description="Kernel id of the compiled law.")
+    capabilities: dict[str, bool] = Field(..., description="satellite_emulation, acceleration_command, "
+                                          "firmware_export, integral_action, reference_feedforward.")
+    default_settings: dict[str, Any]
+    feedforward_fields: list[str] = Field(..., description="Boolean settings that switch reference feed-forward on.")
+    shared_fields: list[str] = Field(..., description="Outer-loop settings a comparison shares between controllers.")
+    compared_by_default: bool
+
+
 class PresetsOut(BaseModel):
     vehicles: dict[str, dict[str, Any]]
-    controllers: list[ModelPreset]
+    controllers: list[ControllerPreset]
     trajectories: list[ModelPreset]
     satellites: dict[str, Any]
     maneuvers: dict[str, Any]

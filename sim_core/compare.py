@@ -15,19 +15,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, TypeAdapter, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr
 
-from sim_core.controllers import CONTROLLER_TYPES, ControllerSettings
+from sim_core.controllers import registry
 from sim_core.errors import ParameterError
 from sim_core.scenario import Scenario
 from sim_core.simulate import SERIES_COLUMNS, BatchResult, simulate_batch
 
-DEFAULT_CONTROLLERS = ("lqr", "integral_lqr", "fuzzy", "geometric")
+DEFAULT_CONTROLLERS = registry.DEFAULT_COMPARISON
 DEFAULT_MAX_POINTS = 1000
 MAX_RECORDED_ROWS = 50_000   # rows kept per member for the metrics that use recorded rows
 
-_SETTINGS = TypeAdapter(ControllerSettings)
-KNOWN_TYPES = tuple(t.model_fields["type"].default for t in CONTROLLER_TYPES)
+KNOWN_TYPES = registry.KNOWN_TYPES
 
 
 class AxisValues(BaseModel):
@@ -141,28 +140,12 @@ def resolve_controllers(controllers: Sequence[str | dict[str, Any] | BaseModel])
     settings: list[BaseModel] = []
     for i, item in enumerate(controllers):
         label = None
-        if isinstance(item, str):
-            name = item.strip()
-            if name not in KNOWN_TYPES:
-                raise ParameterError(f"controllers[{i}]", f"unknown controller type {name!r}; known: {list(KNOWN_TYPES)}")
-            data: Any = {"type": name}
-        elif isinstance(item, BaseModel):
-            data = item.model_dump()
-        elif isinstance(item, dict):
-            data = dict(item)
-            label = data.pop("label", None)
-            if "type" not in data:
-                raise ParameterError(f"controllers[{i}].type", f"missing; known: {list(KNOWN_TYPES)}")
-        else:
+        if isinstance(item, dict):
+            item = dict(item)
+            label = item.pop("label", None)
+        elif not isinstance(item, (str, BaseModel)):
             raise ParameterError(f"controllers[{i}]", f"must be a name or a settings object, got {type(item).__name__}")
-        try:
-            model = _SETTINGS.validate_python(data)
-        except ValidationError as exc:
-            err = exc.errors(include_url=False)[0]
-            loc = [str(p) for p in err.get("loc", ()) if p != data.get("type")]
-            field = ".".join([f"controllers[{i}]"] + loc)
-            msg = err.get("msg", "invalid").removeprefix("Value error, ")
-            raise ParameterError(field, msg) from None
+        model = registry.resolve(item, f"controllers[{i}]")
         base = str(label) if label else model.type
         name = base
         k = 2

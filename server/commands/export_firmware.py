@@ -1,4 +1,5 @@
-"""``quadsat export-firmware --controller lqr|integral_lqr|fuzzy --out DIR [--scenario S.json] [--check]``."""
+"""``quadsat export-firmware --controller TYPE --out DIR [--scenario S.json] [--check]``; TYPE: a controller with
+the ``firmware_export`` capability (:mod:`sim_core.controllers.registry`)."""
 from __future__ import annotations
 
 import argparse
@@ -8,14 +9,14 @@ from pydantic import ValidationError
 from server.commands.common import BadInput, read_json, report_bad_input
 from sim_core.errors import ParameterError
 
-SUPPORTED = ("lqr", "integral_lqr", "fuzzy")
-
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export-firmware", help="Write a controller as a C99 header with a test program.",
                        description="Writes quadsat_controller.h (gains, limits, fuzzy lookup table, control law, "
                                    "mixer), quadsat_test_vectors.h, test_controller.c and a Makefile into DIR.")
-    p.add_argument("--controller", required=True, choices=SUPPORTED, help="Controller to export.")
+    p.add_argument("--controller", required=True, metavar="TYPE",
+                   help="Controller to export: one with the firmware_export capability of the controller "
+                        "registry (an unsupported one is refused with the list).")
     p.add_argument("--out", required=True, metavar="DIR", help="Folder to write into (created).")
     p.add_argument("--scenario", metavar="SCENARIO.json",
                    help="Take the vehicle, control rate and reference heading from this scenario, and its "
@@ -28,10 +29,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Lazy like every command: the CLI starts without loading the simulation core.
+    from sim_core.controllers.registry import with_capability
     from sim_core.firmware import export_firmware, run_firmware_check
     from sim_core.scenario import load_scenario
 
     try:
+        supported = with_capability("firmware_export")
+        if args.controller not in supported:
+            raise BadInput(f"--controller: firmware export supports {list(supported)}, not {args.controller!r}")
         scenario = load_scenario(read_json(args.scenario)) if args.scenario else None
         controller: object = args.controller
         if scenario is not None and scenario.controller.type == args.controller:

@@ -1,4 +1,8 @@
-"""``GET /api/presets``: vehicles, satellites, maneuvers, controllers and trajectories the server knows."""
+"""``GET /api/presets``: vehicles, satellites, maneuvers, controllers and trajectories the server knows.
+
+``controllers`` is the controller registry (:func:`sim_core.controllers.registry.describe`: type, label,
+kernel kind, capabilities, default settings), which the page reads its controller lists from.
+"""
 from __future__ import annotations
 
 import logging
@@ -9,7 +13,7 @@ from fastapi import APIRouter
 from pydantic import BaseModel
 
 from server.routers.deps import ERRORS
-from server.schemas import ModelPreset, PresetsOut, json_safe
+from server.schemas import ControllerPreset, ModelPreset, PresetsOut, json_safe
 
 router = APIRouter(prefix="/api", tags=["presets"], responses={401: ERRORS[401]})
 log = logging.getLogger("quadsat.api")
@@ -23,6 +27,17 @@ def _model_preset(cls: type[BaseModel]) -> ModelPreset:
     except Exception:  # a type whose fields have no defaults: its schema says what to give
         defaults = None
     return ModelPreset(type=tag, title=doc, defaults=defaults, json_schema=cls.model_json_schema())
+
+
+def _controller_presets() -> list[ControllerPreset]:
+    """The controller registry's rows (``describe()``), each with its model's title and JSON schema."""
+    from sim_core.controllers.registry import REGISTRY, describe
+
+    out = []
+    for row in describe():
+        model = REGISTRY[row["type"]].settings_model
+        out.append(ControllerPreset(**{**_model_preset(model).model_dump(), **json_safe(row)}))
+    return out
 
 
 def _satellite_presets() -> tuple[dict[str, Any], dict[str, Any]]:
@@ -39,14 +54,13 @@ def _satellite_presets() -> tuple[dict[str, Any], dict[str, Any]]:
 @lru_cache(maxsize=1)
 def presets() -> PresetsOut:
     """The presets (computed once: they are constants of the installed code)."""
-    from sim_core.controllers import CONTROLLER_TYPES
     from sim_core.trajectories import REFERENCE_TYPES
     from sim_core.vehicle import PRESETS
 
     satellites, maneuvers = _satellite_presets()
     return PresetsOut(
         vehicles={name: json_safe(v.to_dict()) for name, v in PRESETS.items()},
-        controllers=[_model_preset(cls) for cls in CONTROLLER_TYPES],
+        controllers=_controller_presets(),
         trajectories=[_model_preset(cls) for cls in REFERENCE_TYPES],
         satellites=satellites,
         maneuvers=maneuvers,

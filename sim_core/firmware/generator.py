@@ -33,8 +33,7 @@ import numpy as np
 from pydantic import BaseModel
 
 from sim_core import quaternion
-from sim_core.controllers import fuzzy, integral_lqr, lqr
-from sim_core.compare import resolve_controllers
+from sim_core.controllers import fuzzy, integral_lqr, lqr, registry
 from sim_core.controllers.base import Controller
 from sim_core.controllers.kernel import control_law
 from sim_core.errors import ParameterError
@@ -42,7 +41,7 @@ from sim_core.firmware import templates
 from sim_core.mixer import speeds_from_inputs
 from sim_core.vehicle import GRAVITY_M_S2, PRESETS, VehicleParameters
 
-SUPPORTED_CONTROLLERS = ("lqr", "integral_lqr", "fuzzy")
+SUPPORTED_CONTROLLERS = registry.with_capability("firmware_export")
 HEADER_NAME = "quadsat_controller.h"
 VECTORS_NAME = "quadsat_test_vectors.h"
 PROGRAM_NAME = "test_controller.c"
@@ -196,7 +195,7 @@ def build_export_controller(controller: str | dict[str, Any] | BaseModel, vehicl
     ParameterError
         Unsupported type or bad settings (naming ``controller`` or its field).
     """
-    _, (settings,) = resolve_controllers([controller])
+    settings = registry.resolve(controller)
     if settings.type not in SUPPORTED_CONTROLLERS:
         raise ParameterError("controller", f"firmware export supports {list(SUPPORTED_CONTROLLERS)}, not {settings.type!r}")
     return settings, settings.build(vehicle, scenario)
