@@ -16,11 +16,14 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from sim_core.errors import ParameterError
+from sim_core.errors import ParameterError, ParameterErrors, field_path, validation_errors
 from sim_core.scenario import Scenario
 from sim_core.simulate import build_controller, simulate_batch
 
 PLANT_FIELDS = ("mass_scale", "inertia_scale", "thrust_coefficient_scale", "drag_coefficient_scale")
+SATELLITE_FIELDS = {"satellite_mass_scale": "mass_scale", "satellite_inertia_scale": "inertia_scale",
+                    "satellite_thrust_scale": "thrust_scale"}
+"""Monte Carlo fields drawn for the emulated satellite -> :class:`SatellitePerturbation` fields."""
 PERCENTILES = (5, 25, 50, 75, 95)
 BATCH_RECORDED_ROWS = 2001  # rows kept per member for the series-based metrics
 
@@ -70,6 +73,17 @@ class MonteCarloSpec(BaseModel):
     inertia_scale: Distribution | None = None
     thrust_coefficient_scale: Distribution | None = None
     drag_coefficient_scale: Distribution | None = None
+    satellite_mass_scale: Distribution | None = Field(None, description="Flown satellite mass / its GNC's design mass (satellite reference, in the loop).")
+    satellite_inertia_scale: Distribution | None = Field(None, description="Flown satellite inertia / design inertia.")
+    satellite_thrust_scale: Distribution | None = Field(None, description="Delivered / commanded satellite thrust.")
+    satellite_thrust_misalignment_std_deg: float = Field(
+        0.0, ge=0, le=30, description="Std of each component of the satellite's thrust misalignment rotation (deg), normal, clipped to ±90.")
+
+    @property
+    def perturbs_satellite(self) -> bool:
+        """Whether any satellite parameter is drawn."""
+        return (any(getattr(self, f) is not None for f in SATELLITE_FIELDS)
+                or self.satellite_thrust_misalignment_std_deg > 0)
 
 
 class SweepSpec(BaseModel):
@@ -105,14 +119,24 @@ class BatchSpec(BaseModel):
         return self.monte_carlo is not None
 
 
-def _draw_plants(spec: MonteCarloSpec) -> dict[str, np.ndarray]:
+def _draw_plants(spec: MonteCarloSpec) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Plant draws and satellite draws, in a fixed order (the same seed always gives the same members;
+    satellite draws come after the plant's, so adding them leaves the plants of a seed unchanged)."""
     rng = np.random.default_rng(spec.seed)
     draws = {}
-    for field in PLANT_FIELDS:  # fixed order: the same seed always gives the same plants
+    for field in PLANT_FIELDS:
         dist = getattr(spec, field)
         if dist is not None:
             draws[field] = dist.draw(rng, spec.runs)
-    return draws
+    satellite = {}
+    for field, target in SATELLITE_FIELDS.items():
+        dist = getattr(spec, field)
+        if dist is not None:
+            satellite[target] = dist.draw(rng, spec.runs)
+    if spec.satellite_thrust_misalignment_std_deg > 0:
+        satellite["thrust_misalignment_deg"] = np.clip(
+            rng.normal(0.0, spec.satellite_thrust_misalignment_std_deg, (spec.runs, 3)), -90.0, 90.0)
+    return draws, satellite
 
 
 def _set_path(data: dict[str, Any], path: str, value: Any) -> None:
@@ -125,21 +149,21 @@ def _set_path(data: dict[str, Any], path: str, value: Any) -> None:
                 index = int(key)
                 node[index]
             except (ValueError, IndexError):
-                raise ParameterError(f"sweep.parameter ({path})", f"{key!r} is not an index of a list of {len(node)}") from None
+                raise ParameterError(("sweep", "parameter"), f"{path}: {key!r} is not an index of a list of {len(node)}") from None
             if last:
                 node[index] = value
             else:
                 node = node[index]
         elif isinstance(node, dict):
             if key not in node:
-                raise ParameterError(f"sweep.parameter ({path})", f"{key!r} is not a scenario field here; known: {sorted(node)}")
+                raise ParameterError(("sweep", "parameter"), f"{path}: {key!r} is not a scenario field here; known: {sorted(node)}")
             if last:
                 node[key] = value
             else:
                 node[key] = list(node[key]) if isinstance(node[key], tuple) else node[key]
                 node = node[key]
         else:
-            raise ParameterError(f"sweep.parameter ({path})", f"{key!r} goes below a plain value")
+            raise ParameterError(("sweep", "parameter"), f"{path}: {key!r} goes below a plain value")
 
 
 def expand(spec: BatchSpec, start: int = 0, stop: int | None = None) -> list[Scenario]:
@@ -156,15 +180,21 @@ def expand(spec: BatchSpec, start: int = 0, stop: int | None = None) -> list[Sce
     base = spec.scenario
     members: list[Scenario] = []
     if spec.monte_carlo is not None:
-        draws = _draw_plants(spec.monte_carlo)
+        draws, satellite_draws = _draw_plants(spec.monte_carlo)
+        if satellite_draws and getattr(base.reference, "type", None) != "satellite":
+            raise ParameterError("monte_carlo", "satellite parameters can be drawn only for a satellite reference")
         for i in range(start, stop):
             plant = base.plant.model_copy(update={k: float(v[i]) for k, v in draws.items()})
-            member = base.model_copy(update={"plant": plant, "seed": (base.seed + i) % 2**63,
-                                             "name": f"{base.name} #{i}"})
+            update = {"plant": plant, "seed": (base.seed + i) % 2**63, "name": f"{base.name} #{i}"}
+            if satellite_draws:
+                perturbation = base.reference.perturbation.model_copy(
+                    update={k: (tuple(float(c) for c in v[i]) if v.ndim == 2 else float(v[i])) for k, v in satellite_draws.items()})
+                update["reference"] = base.reference.model_copy(update={"perturbation": perturbation})
+            member = base.model_copy(update=update)
             try:
                 member.plant_vehicle  # impossible plants are reported, not flown
-            except ParameterError as exc:
-                raise ParameterError(f"monte_carlo (member {i})", f"plant {exc.field}: {exc.reason}") from None
+            except ParameterError as exc:  # ("plant", "mass_scale") -> ("monte_carlo", "mass_scale"): the drawn field
+                raise ParameterError(("monte_carlo", *exc.location[1:]), f"member {i}: {exc.message}") from None
             members.append(member)
         return members
     data = base.model_dump(mode="json")
@@ -175,9 +205,8 @@ def expand(spec: BatchSpec, start: int = 0, stop: int | None = None) -> list[Sce
         try:
             members.append(Scenario.model_validate(member_data))
         except ValidationError as exc:
-            first = exc.errors(include_url=False)[0]
-            field = ".".join(str(p) for p in first.get("loc", ()))
-            raise ParameterError(f"sweep.values[{i}]", f"{field}: {first.get('msg')}") from None
+            raise ParameterErrors(ParameterError(("sweep", "values", i), f"{field_path(e['loc']) or 'scenario'}: {e['msg']}")
+                                  for e in validation_errors(exc, member_data)) from None
     return members
 
 

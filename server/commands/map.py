@@ -1,11 +1,13 @@
-"""``quadsat map SPEC.json [--emulate] [--controller pd] [--brief] [--out RESULT.json]``.
+"""``quadsat map SPEC.json [--emulate] [--controller integral_lqr] [--mode in_the_loop|replay] [--brief] [--out RESULT.json] [--series SERIES.csv]``.
 
 SPEC.json is a mapping request ``{"satellite": {...}, "lab": {...}, "vehicle": "os4"}`` (see
 ``sim_core.satellite.specification``). Prints the mapping as JSON: ``feasible``, ``length_scale``,
 ``time_scale``, ``reasons`` and the rest of :class:`sim_core.satellite.mapping.MappingResult`.
-With ``--emulate`` it also flies the emulation and adds ``emulation`` (the flown track mapped back
-to LVLH: errors in metres and % of the maneuver size, attitude deviation in degrees) and ``run``
-(the run's other metrics).
+With ``--emulate`` it also flies the emulation (satellite in the loop by default) and adds
+``emulation`` (mode, verdict, the flown track mapped back to LVLH: errors in orbit metres and % of
+the maneuver size, satellite Δv, propellant and thrust saturation, attitude) and ``run`` (the run's
+other metrics); ``--series`` writes the simulate columns plus ``t_orbit_s, lvlh_x_m, lvlh_y_m,
+lvlh_z_m, sat_thrust_x_n, sat_thrust_y_n, sat_thrust_z_n``.
 """
 from __future__ import annotations
 
@@ -23,7 +25,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--samples", type=int, default=201, help="Samples of the output trajectories (default 201).")
     p.add_argument("--brief", action="store_true", help="Leave the sampled trajectories out of the output.")
     p.add_argument("--emulate", action="store_true", help="Also simulate the emulation and map the flown track back to LVLH.")
-    p.add_argument("--controller", default="pd", help="Controller type for --emulate (default pd).")
+    p.add_argument("--controller", default="integral_lqr", help="Controller type for --emulate (default integral_lqr, the paper's ILQR).")
+    p.add_argument("--mode", choices=("in_the_loop", "replay"), default=None,
+                   help="Emulation mode for --emulate, replacing the spec's lab.emulation_mode (default in_the_loop).")
     p.add_argument("--physics-rate", type=float, default=None, metavar="HZ", help="Physics rate for --emulate (default 1000).")
     p.add_argument("--series", metavar="OUT.csv", help="With --emulate: write the flown time series.")
     p.add_argument("--strict", action="store_true", help="Exit with status 1 when the mapping is infeasible.")
@@ -36,7 +40,10 @@ def run(args: argparse.Namespace) -> int:
     from sim_core.satellite.specification import MappingRequest
 
     try:
-        request = MappingRequest.model_validate(read_json(args.spec))
+        data = read_json(args.spec)
+        if args.mode is not None and isinstance(data, dict):
+            data = {**data, "lab": {**(data.get("lab") or {}), "emulation_mode": args.mode}}
+        request = MappingRequest.model_validate(data)
         if args.samples < 2:
             raise ParameterError("--samples", "must be at least 2")
         result = map_satellite(request, samples=args.samples)

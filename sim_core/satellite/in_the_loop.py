@@ -290,9 +290,17 @@ def feedback_gain(satellite: SatelliteSpec, settings: SatelliteControllerSetting
 
 
 def emulation_vector(satellite: SatelliteSpec, lab: LabSpec, similarity: SimilarityMap,
-                     controller: SatelliteControllerSettings, perturbation: SatellitePerturbation,
-                     maneuver_size_m: float) -> np.ndarray:
-    """The ``E_*`` vector of one in-the-loop member (zeros with ``E_MODE = 0`` for replay)."""
+                     perturbation: SatellitePerturbation, gain: np.ndarray, attitude_control: bool = True) -> np.ndarray:
+    """The ``E_*`` vector of one member (zeros, ``E_MODE = 0``, in replay mode).
+
+    Parameters
+    ----------
+    satellite, lab : the satellite as its GNC was designed for, and the lab.
+    similarity : the length/time scales and placement.
+    perturbation : how the flown satellite differs from the design.
+    gain : (3, 6) the GNC's feedback gain (:func:`feedback_gain`; zeros for feedback off).
+    attitude_control : slew the heading with the satellite's torque authority.
+    """
     out = np.zeros(EMULATION_SIZE)
     if lab.emulation_mode != "in_the_loop":
         return out
@@ -315,12 +323,11 @@ def emulation_vector(satellite: SatelliteSpec, lab: LabSpec, similarity: Similar
     out[E_BODY_TO_LVLH:E_BODY_TO_LVLH + 9] = rotation.ravel()
     out[E_THRUST_MAX:E_THRUST_MAX + 3] = satellite.thrust_max_n
     out[E_THRUST_TRUE:E_THRUST_TRUE + 9] = true_thrust.ravel()
-    out[E_FEEDBACK] = float(controller.feedback)
-    error_scale = lab.fidelity_tolerance_percent / 100.0 * maneuver_size_m
-    out[E_GAIN:E_GAIN + 18] = feedback_gain(satellite, controller, error_scale).ravel() if controller.feedback else 0.0
+    out[E_FEEDBACK] = float(np.any(gain != 0.0))
+    out[E_GAIN:E_GAIN + 18] = np.asarray(gain, dtype=float).ravel()
     design = heading_authority(satellite, sm)
     flown = heading_authority(satellite, sm, perturbation.inertia_scale)
-    out[E_YAW_CONTROL] = float(controller.attitude_control)
+    out[E_YAW_CONTROL] = float(attitude_control)
     out[E_YAW_TARGET] = sm.held_yaw_rad
     out[E_YAW_ALPHA_MAX] = design["alpha_max_rad_s2"]
     out[E_INERTIA_RATIO] = design["axis_inertia_kgm2"] / flown["axis_inertia_kgm2"]

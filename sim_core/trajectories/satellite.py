@@ -28,6 +28,10 @@ if TYPE_CHECKING:
     from sim_core.simulate import RunResult
 
 
+SATELLITE_SERIES_COLUMNS = ("t_orbit_s", "lvlh_x_m", "lvlh_y_m", "lvlh_z_m", "sat_thrust_x_n", "sat_thrust_y_n",
+                            "sat_thrust_z_n")
+
+
 @functools.lru_cache(maxsize=64)
 def _similarity_of(reference_json: str) -> SimilarityMap:
     """The similarity map of a reference given as JSON (cached: the members of a batch share one)."""
@@ -38,14 +42,28 @@ def _similarity_of(reference_json: str) -> SimilarityMap:
 
 
 @functools.lru_cache(maxsize=64)
-def _emulation_of(reference_json: str) -> np.ndarray:
-    """The in-the-loop emulation vector of a reference given as JSON (cached like the similarity map)."""
-    from sim_core.satellite.in_the_loop import emulation_vector
+def _design_of(reference_json: str) -> tuple[SimilarityMap, np.ndarray]:
+    """Similarity map and the satellite GNC's feedback gain of a reference whose perturbation is
+    the default (cached: Monte Carlo members over the satellite share one design)."""
+    from sim_core.satellite.in_the_loop import feedback_gain
     from sim_core.satellite.mapping import maneuver_size_m
 
     ref = SatelliteReference.model_validate_json(reference_json)
-    vector = emulation_vector(ref.satellite, ref.lab, _similarity_of(reference_json), ref.satellite_controller,
-                              ref.perturbation, maneuver_size_m(ref.satellite))
+    scale = ref.lab.fidelity_tolerance_percent / 100.0 * maneuver_size_m(ref.satellite)
+    gain = feedback_gain(ref.satellite, ref.satellite_controller, scale) if ref.satellite_controller.feedback else np.zeros((3, 6))
+    return _similarity_of(reference_json), gain
+
+
+@functools.lru_cache(maxsize=4096)
+def _emulation_of(reference_json: str) -> np.ndarray:
+    """The in-the-loop emulation vector of a reference given as JSON."""
+    from sim_core.satellite.in_the_loop import emulation_vector
+
+    ref = SatelliteReference.model_validate_json(reference_json)
+    design = ref.model_copy(update={"perturbation": SatellitePerturbation()}).model_dump_json()
+    similarity, gain = _design_of(design)
+    vector = emulation_vector(ref.satellite, ref.lab, similarity, ref.perturbation, gain,
+                              ref.satellite_controller.attitude_control)
     vector.flags.writeable = False
     return vector
 
@@ -81,6 +99,15 @@ class SatelliteReference(BaseModel):
         lab = sm.lab_reference(self.satellite, t)
         return pack_reference(t, lab["position_m"], lab["velocity_m_s"], lab["acceleration_m_s2"],
                               yaw=sm.held_yaw_rad, yaw_rate=0.0)
+
+    def extra_series(self, run: RunResult) -> tuple[tuple[str, ...], np.ndarray]:
+        """Columns ``t_orbit_s, lvlh_x_m, lvlh_y_m, lvlh_z_m`` (the flown track mapped back to LVLH, orbit
+        units) and ``sat_thrust_x_n, sat_thrust_y_n, sat_thrust_z_n`` (commanded satellite thrust in
+        LVLH after saturation; zero in replay mode, where the satellite's GNC does not fly)."""
+        sm = self.similarity()
+        values = np.column_stack([sm.time_to_orbit(run.time_s), sm.position_to_orbit(run.states[:, 0:3]),
+                                  run.satellite_thrust])
+        return SATELLITE_SERIES_COLUMNS, values
 
     def extra_metrics(self, run: RunResult) -> dict[str, Any]:
         """``{"emulation": {...}}``: the flown track mapped back to LVLH and compared with the satellite's."""
