@@ -27,8 +27,8 @@ export class ComparePanel {
     this.state = root.querySelector("#compare-state");
     this.table = root.querySelector("#compare-table");
     this.plots = root.querySelector("#compare-plots");
-    for (const c of ctx.presets.controllers) {
-      if (c.type === "open_loop") continue;
+    for (const c of ctx.controllers) {
+      if (!c.emulates) continue;
       const label = document.createElement("label");
       label.className = "check";
       const box = document.createElement("input");
@@ -36,7 +36,7 @@ export class ComparePanel {
       box.value = c.type;
       box.name = "compare-controller";
       box.checked = ["pd", "lqr", "integral_lqr", "fuzzy"].includes(c.type);
-      label.append(box, document.createTextNode(` ${c.type.replace(/_/g, " ")}`));
+      label.append(box, document.createTextNode(` ${c.label}`));
       label.title = c.title;
       this.choices.append(label);
     }
@@ -46,8 +46,8 @@ export class ComparePanel {
   settingsFor(type) {
     const fromForm = this.ctx.controllerFromForm();
     if (fromForm && fromForm.type === type) return fromForm;
-    const preset = this.ctx.presets.controllers.find((c) => c.type === type);
-    return this.ctx.emulationSettings({ ...(preset.defaults || {}), type });
+    const entry = this.ctx.controllers.find((c) => c.type === type);
+    return this.ctx.emulationSettings({ ...(entry ? entry.defaults : {}), type });
   }
 
   async run() {

@@ -388,9 +388,12 @@ export class ScenarioForm {
     return field;
   }
 
-  /** Forget the fields under `prefix` (their rows were removed with a dynamic sub-form). */
-  dropFields(prefix) {
-    for (const path of [...this.fields.keys()]) if (path.startsWith(`${prefix}.`)) this.fields.delete(path);
+  /**
+   * Forget the fields under `prefix` (their rows were removed with a dynamic sub-form), except
+   * those in `keep` (the sub-form's own type selector lives outside the rebuilt box).
+   */
+  dropFields(prefix, { keep = [] } = {}) {
+    for (const path of [...this.fields.keys()]) if (path.startsWith(`${prefix}.`) && !keep.includes(path)) this.fields.delete(path);
   }
 
   _edited(field) {

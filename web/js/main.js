@@ -3,6 +3,7 @@
 
 import { api, ApiError, setToken } from "./api.js";
 import { BatchPanel } from "./batch.js";
+import { controllerEntries } from "./controllers.js";
 import { ComparePanel } from "./compare.js";
 import { completeScenario } from "./emulation.js";
 import { el, getPath, ScenarioForm, setPath } from "./form.js";
@@ -144,6 +145,7 @@ class App {
     this.health = health;
     this.presets = presets;
     this.openapi = openapi;
+    this.controllers = controllerEntries(presets, openapi);
     this.mappingTimer = null;
     this.mappingAbort = null;
     this.mappingPromise = null;
@@ -164,6 +166,7 @@ class App {
     const ctx = {
       presets,
       openapi,
+      controllers: this.controllers,
       scenario: () => this.scenarioOrNull(),  // a promise: the mapping is settled first
       controllerFromForm: () => {
         const doc = this.form.read();
@@ -206,7 +209,7 @@ class App {
     const p = this.presets;
     const satName = "cubesat_3u" in p.satellites ? "cubesat_3u" : Object.keys(p.satellites)[0];
     const maneuver = p.maneuvers.circumnavigation ? "circumnavigation" : Object.keys(p.maneuvers)[0];
-    const controller = p.controllers.find((c) => c.type === "pd") || p.controllers[0];
+    const controller = this.controllerEntry("pd") || this.controllers.find((c) => c.emulates);
     const lab = schemaDefaults({ $ref: "#/components/schemas/LabSpec" }, this.openapi);
     return {
       name: "",
@@ -227,6 +230,11 @@ class App {
       control_rate_hz: 100,
       seed: 0,
     };
+  }
+
+  /** The controller row of `type` (from GET /api/presets), or undefined. */
+  controllerEntry(type) {
+    return this.controllers.find((c) => c.type === type);
   }
 
   section(id, path, title) {
@@ -282,7 +290,7 @@ class App {
     // Vehicle and controller
     const veh = this.section("#vehicle-fields", "vehicle");
     f.select(veh, "vehicle.preset", Object.keys(p.vehicles).map((k) => ({ value: k })), { label: "Quadrotor preset" });
-    const ctrlTypes = p.controllers.filter((c) => c.type !== "open_loop").map((c) => ({ value: c.type, label: c.type.replace(/_/g, " ") }));
+    const ctrlTypes = this.controllers.filter((c) => c.emulates).map((c) => ({ value: c.type, label: c.label }));
     f.select($("#controller-type"), "controller.type", ctrlTypes, { label: "Controller" });
     f.fields.get("controller.type").inputs[0].id = "controller-select";
     this.form.section("controller", $("#controller-fields").closest(".form-section"));
@@ -318,7 +326,7 @@ class App {
   buildManeuverFields(type) {
     const box = $("#maneuver-fields");
     box.replaceChildren();
-    this.form.dropFields(`${SAT}.maneuver`);
+    this.form.dropFields(`${SAT}.maneuver`, { keep: [`${SAT}.maneuver.type`] });
     const m = this.presets.maneuvers[type];
     if (!m) return;
     const hint = el("p", { class: "facts muted", text: m.title });
@@ -329,9 +337,9 @@ class App {
   buildControllerFields(type) {
     const box = $("#controller-fields");
     box.replaceChildren();
-    for (const path of [...this.form.fields.keys()]) if (path.startsWith("controller.") && path !== "controller.type") this.form.fields.delete(path);
-    const c = this.presets.controllers.find((x) => x.type === type);
-    if (!c) return;
+    this.form.dropFields("controller", { keep: ["controller.type"] });
+    const c = this.controllerEntry(type);
+    if (!c || !c.json_schema) return;
     box.append(el("p", { class: "facts muted", text: `${c.title} Tilt limit: the lab's emulation tilt limit.` }));
     this.form.fromSchema(box, "controller", c.json_schema, { exclude: ["type", "tilt_max_deg"] });
   }
@@ -368,8 +376,8 @@ class App {
     } else if (path === "controller.type") {
       const doc = f.read({ raw: true });
       const type = doc.controller.type;
-      const c = this.presets.controllers.find((x) => x.type === type);
-      setPath(doc, "controller", emulationSettings(c.defaults || { type }));
+      const c = this.controllerEntry(type);
+      setPath(doc, "controller", emulationSettings(c ? c.defaults : { type }));
       f.base = doc;
       this.buildControllerFields(type);
       f.load(doc);
@@ -521,20 +529,68 @@ class App {
     }
   }
 
+  /**
+   * The form's document for a loaded file: a scenario whose reference is a satellite, or a mapping
+   * request ({satellite, lab, vehicle}: the format of examples/satellite/*.json). Fields the file
+   * leaves out come from the satellite preset it names, the maneuver's and controller's defaults
+   * and the form's defaults, so every field shows a value.
+   */
+  documentFromFile(data) {
+    if (!data || typeof data !== "object" || Array.isArray(data)) throw new Error("the file must hold a JSON object");
+    const mappingFormat = !("reference" in data) && ("satellite" in data || "lab" in data);
+    let doc = data;
+    if (mappingFormat) {
+      const { satellite = {}, lab = {}, vehicle, ...rest } = data;
+      const extra = Object.keys(rest);
+      if (extra.length) throw new Error(`a mapping request has only satellite, lab and vehicle; not ${extra.join(", ")}`);
+      doc = { reference: { type: "satellite", satellite, lab } };
+      if (vehicle !== undefined) doc.vehicle = vehicle;
+    } else if (getPath(data, "reference.type") !== "satellite") {
+      const type = getPath(data, "reference.type") || "(none)";
+      throw new Error(`this form edits satellite emulations (reference.type "satellite", or a mapping request {satellite, lab, vehicle}); this scenario's reference is "${type}": run it with \`quadsat simulate\` or POST /api/runs`);
+    }
+    const base = this.initialDocument();
+    const ref = doc.reference || {};
+    const sat = ref.satellite || {};
+    const preset = sat.preset != null ? this.presets.satellites[sat.preset] : null;
+    if (sat.preset != null && !preset) throw new Error(`unknown satellite preset "${sat.preset}"; known: ${Object.keys(this.presets.satellites).join(", ")}`);
+    const maneuverType = (sat.maneuver && sat.maneuver.type) || getPath(base, `${SAT}.maneuver.type`);
+    const maneuver = this.presets.maneuvers[maneuverType];
+    if (!maneuver) throw new Error(`unknown maneuver "${maneuverType}"; known: ${Object.keys(this.presets.maneuvers).join(", ")}`);
+    const baseSat = base.reference.satellite;
+    const satellite = {
+      ...baseSat, ...(preset ? structuredClone(preset) : {}), name: sat.name || sat.preset || baseSat.name, ...sat,
+      attitude: { ...baseSat.attitude, ...(sat.attitude || {}) },
+      maneuver: { ...structuredClone(maneuver.defaults || {}), ...(sat.maneuver || {}) },
+    };
+    const vehicle = typeof doc.vehicle === "string" ? { preset: doc.vehicle } : { ...base.vehicle, ...(doc.vehicle || {}) };
+    const controllerType = (doc.controller && doc.controller.type) || base.controller.type;
+    const entry = this.controllerEntry(controllerType);
+    if (!entry) throw new Error(`unknown controller "${controllerType}"`);
+    const controller = { ...emulationSettings(entry.defaults), ...(doc.controller || {}) };
+    return {
+      ...base, ...doc, vehicle, controller,
+      plant: { ...base.plant, ...(doc.plant || {}) },
+      reference: { ...ref, type: "satellite", satellite, lab: { ...base.reference.lab, ...(ref.lab || {}) } },
+    };
+  }
+
+  /** Put `doc` in the form: rebuild the maneuver's and controller's fields for its types, then fill them. */
+  loadDocument(doc) {
+    this.form.base = structuredClone(doc);
+    this.buildManeuverFields(getPath(doc, `${SAT}.maneuver.type`));
+    this.buildControllerFields(getPath(doc, "controller.type"));
+    this.form.load(doc);
+    this.form.clearErrors();
+    this.updateVehicleFacts();
+    this.scheduleMapping(0);
+  }
+
   async loadFile(file) {
     if (!file) return;
     try {
-      const doc = JSON.parse(await file.text());
-      if (getPath(doc, "reference.type") !== "satellite") throw new Error("this form edits satellite emulations: the scenario's reference.type must be \"satellite\"");
-      const base = this.initialDocument();
-      const merged = { ...base, ...doc, reference: { ...base.reference, ...doc.reference } };
-      this.form.base = structuredClone(merged);
-      this.form.load(merged);
-      this.buildManeuverFields(getPath(merged, `${SAT}.maneuver.type`));
-      this.buildControllerFields(getPath(merged, "controller.type"));
-      this.form.load(merged);
-      this.updateVehicleFacts();
-      this.scheduleMapping(0);
+      const doc = this.documentFromFile(JSON.parse(await file.text()));
+      this.loadDocument(doc);
       pageError("");
     } catch (err) {
       pageError(`Cannot load ${file.name}: ${err.message}`);
