@@ -27,7 +27,7 @@ from starlette.routing import Match, Mount
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from server.executor import BatchManager, QueueFull, RunSlots
-from server.routers import batches, compare, controllers, health, live, mapping, presets, runs
+from server.routers import batches, compare, controllers, health, live, mapping, presets, runs, scenarios
 from server.routers.deps import AppState, RequestError, require_token
 from server.settings import Settings
 from server.storage import Storage
@@ -380,7 +380,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.include_router(health.router)
     for router in (live.router, presets.router, runs.router, batches.router, mapping.build_router(),
-                   controllers.router, compare.build_router()):
+                   controllers.router, compare.build_router(), scenarios.router):
         app.include_router(router, dependencies=[Depends(require_token)])
 
     app.add_middleware(RequestBodyGuard, max_bytes=settings.max_request_bytes)
