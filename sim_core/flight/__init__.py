@@ -17,3 +17,6 @@ export
 This package is a pure library: it imports nothing from the web layer, and nothing here, so
 :mod:`sim_core.trajectories` can use :mod:`sim_core.flight.piecewise` without import cycles.
 """
+
+FORMATS: tuple[str, ...] = ("crazyflie", "mavlink", "csv")
+"""Export formats: the Crazyflie polynomial table, MAVLink setpoints (.tlog and CSV), setpoints as CSV."""

@@ -48,15 +48,17 @@ def write_trajectory_csv(polynomial: PiecewisePolynomial, path: str | Path, warn
     return len(text.encode())
 
 
-def read_trajectory_csv(path: str | Path) -> PiecewisePolynomial:
-    """Read a polynomial table written by :func:`write_trajectory_csv` (or any Crazyflie trajectory CSV)."""
+def read_trajectory_csv(path: str | Path) -> tuple[PiecewisePolynomial, list[str]]:
+    """A polynomial table written by :func:`write_trajectory_csv` (or any Crazyflie trajectory CSV) and its warnings."""
     path = Path(path)
-    with path.open() as f:
-        header = f.readline().strip()
-    if header.replace(" ", "") != CSV_HEADER:
+    lines = path.read_text().splitlines()
+    if not lines or lines[0].replace(" ", "") != CSV_HEADER:
         raise ValueError(f"{path}: first line must be the header {CSV_HEADER!r}")
-    rows = np.loadtxt(path, delimiter=",", skiprows=1, comments="#", ndmin=2)
-    return PiecewisePolynomial.from_rows(rows)
+    warnings = [line[len("# WARNING: "):] for line in lines if line.startswith("# WARNING: ")]
+    rows = [line.split(",") for line in lines[1:] if line.strip() and not line.startswith("#")]
+    if not rows:
+        raise ValueError(f"{path}: no pieces")
+    return PiecewisePolynomial.from_rows(np.array(rows, dtype=float)), warnings
 
 
 @dataclasses.dataclass(frozen=True)

@@ -24,7 +24,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim_core.errors import ParameterError
-from sim_core.flight import crazyflie, mavlink
+from sim_core.flight import FORMATS, crazyflie, mavlink
 from sim_core.flight.envelope import EnvelopeReport, EnvelopeViolation, check_envelope
 from sim_core.flight.piecewise import FitError, FitResult, fit_piecewise
 from sim_core.satellite.specification import LabSpec
@@ -33,7 +33,6 @@ if TYPE_CHECKING:
     from sim_core.scenario import Scenario
 
 FlightFormat = Literal["crazyflie", "mavlink", "csv"]
-FORMATS: tuple[str, ...] = ("crazyflie", "mavlink", "csv")
 ENVELOPE_RATE_HZ = 1000.0
 Vector3 = tuple[float, float, float]
 

@@ -21,6 +21,7 @@ since the Unix epoch. Warnings of a forced export are ``STATUSTEXT`` messages at
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import struct
 import time
@@ -43,6 +44,7 @@ SOURCE_COMPONENT = 190  # MAV_COMP_ID_MISSIONPLANNER
 CSV_COLUMNS = ("t_s", "time_boot_ms", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s",
                "an_m_s2", "ae_m_s2", "ad_m_s2", "yaw_ned_rad", "x_m", "y_m", "z_m", "yaw_lab_rad")
 STATUSTEXT_CHARS = 50
+FRAME_PREFIX = "frame: "
 
 
 @dataclasses.dataclass(frozen=True)
@@ -160,21 +162,35 @@ def write_csv(sp: Setpoints, path: str | Path, warnings: Sequence[str] = ()) -> 
     table = np.column_stack([sp.time_s, sp.time_boot_ms, sp.position_ned_m, sp.velocity_ned_m_s,
                              sp.acceleration_ned_m_s2, sp.yaw_ned_rad, sp.position_lab_m, sp.yaw_lab_rad])
     lines = [f"# WARNING: {w}" for w in warnings]
-    lines += [f"# frame: NED; lab -> NED with heading_offset_deg={sp.convention.heading_offset_deg:g}, "
-              f"origin_ned_m={list(sp.convention.origin_ned_m)}; rate {sp.rate_hz:g} Hz",
-              ",".join(CSV_COLUMNS)]
+    frame = {"frame": "local NED", "heading_offset_deg": sp.convention.heading_offset_deg,
+             "origin_ned_m": list(sp.convention.origin_ned_m), "rate_hz": sp.rate_hz}
+    lines += [f"# {FRAME_PREFIX}{json.dumps(frame)}", ",".join(CSV_COLUMNS)]
     lines += [",".join(f"{v:.10g}" for v in row) for row in table]
     text = "\n".join(lines) + "\n"
     Path(path).write_text(text)
     return len(text.encode())
 
 
-def read_csv(path: str | Path) -> Array:
-    """The setpoint table (K, 16) of a CSV written by :func:`write_csv` (columns :data:`CSV_COLUMNS`)."""
-    lines = [line for line in Path(path).read_text().splitlines() if line and not line.startswith("#")]
-    if not lines or lines[0].split(",") != list(CSV_COLUMNS):
-        raise ValueError(f"{path}: expected the header {','.join(CSV_COLUMNS)}")
-    return np.array([[float(v) for v in line.split(",")] for line in lines[1:]]).reshape(-1, len(CSV_COLUMNS))
+def read_csv(path: str | Path) -> tuple[Setpoints, list[str]]:
+    """The setpoints of a CSV written by :func:`write_csv`, and the warnings in its header."""
+    path = Path(path)
+    warnings, frame, rows = [], None, []
+    for n, line in enumerate(path.read_text().splitlines()):
+        if line.startswith("# WARNING: "):
+            warnings.append(line[len("# WARNING: "):])
+        elif line.startswith("# " + FRAME_PREFIX):
+            frame = json.loads(line[len("# " + FRAME_PREFIX):])
+        elif line and not line.startswith("#"):
+            rows.append(line.split(","))
+    if frame is None or not rows or rows[0] != list(CSV_COLUMNS):
+        raise ValueError(f"{path}: not a setpoint file (needs the '# {FRAME_PREFIX}' line and the header {','.join(CSV_COLUMNS)})")
+    table = np.array(rows[1:], dtype=float).reshape(-1, len(CSV_COLUMNS))
+    if table.shape[0] == 0:
+        raise ValueError(f"{path}: no setpoints")
+    convention = NedConvention(float(frame["heading_offset_deg"]), tuple(float(v) for v in frame["origin_ned_m"]))
+    sp = Setpoints(table[:, 0], table[:, 12:15], table[:, 15], table[:, 2:5], table[:, 5:8], table[:, 8:11],
+                   table[:, 11], float(frame["rate_hz"]), convention)
+    return sp, warnings
 
 
 def dry_run(sp: Setpoints, count: int = 5, warnings: Sequence[str] = (), target_system: int = 1,
