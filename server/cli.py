@@ -18,6 +18,8 @@ COMMAND_MODULES = [
     "server.commands.compare",
     "server.commands.export_firmware",
     "server.commands.warmup",
+    "server.commands.export_flight",
+    "server.commands.fly",
 ]
 
 
