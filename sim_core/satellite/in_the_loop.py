@@ -19,7 +19,7 @@ emulation"):
    authority about the emulated axis (near time-optimal bang-bang, ``2√(θ I / τ_max)``) against the
    gravity-gradient torque about that axis, scaled in time by ``λ_T``.
 
-Everything is a flat float vector per member (layout ``E_*``) built once in Python by
+Everything is a flat float vector per member (layout :data:`EMULATION`) built once in Python by
 :func:`emulation_vector`; the loop itself runs no Python.
 """
 from __future__ import annotations
@@ -31,6 +31,7 @@ import numba
 import numpy as np
 
 from sim_core import quaternion
+from sim_core.layout import Layout, is_set
 from sim_core.satellite.relative_motion import cw_system_matrix
 
 if TYPE_CHECKING:
@@ -38,34 +39,60 @@ if TYPE_CHECKING:
     from sim_core.satellite.specification import (LabSpec, SatelliteControllerSettings, SatellitePerturbation,
                                                   SatelliteSpec)
 
-# --- emulation vector layout (per member) ---------------------------------------------------------
-E_MODE = 0                 # 0: none / replay (the loop leaves the reference alone), 1: in the loop
-E_LENGTH_SCALE = 1         # λ_L (lab m per orbit m)
-E_TIME_SCALE = 2           # λ_T (lab s per orbit s)
-E_ANCHOR = 3               # 3..5 LVLH point at the hover centre (orbit m)
-E_CENTRE = 6               # 6..8 hover centre (lab m)
-E_LAB_FROM_LVLH = 9        # 9..17 M, row-major: lab vector = M @ LVLH vector
-E_MEAN_MOTION = 18         # n (rad/s, orbit)
-E_MASS_MODEL = 19          # satellite mass the GNC assumes (kg)
-E_MASS_TRUE = 20           # satellite mass flown (kg)
-E_BODY_TO_LVLH = 21        # 21..29 held attitude, body -> LVLH, row-major
-E_THRUST_MAX = 30          # 30..32 thrust limit per body axis (N)
-E_THRUST_TRUE = 33         # 33..41 delivered LVLH force per commanded body force: R · R_mis · thrust_scale
-E_FEEDBACK = 42            # 1: LQR feedback on
-E_GAIN = 43                # 43..60 K (3 × 6, N per m and per m/s), row-major
-E_YAW_CONTROL = 61         # 1: the heading is slewed with the satellite's torque authority
-E_YAW_TARGET = 62          # held heading about lab z (rad)
-E_YAW_ALPHA_MAX = 63       # angular-acceleration authority about the emulated axis (rad/s², orbit, design)
-E_INERTIA_RATIO = 64       # design / true inertia about the emulated axis
-E_YAW_GG_MODEL = 65        # gravity-gradient angular acceleration about the axis (rad/s², orbit), design
-E_YAW_GG_TRUE = 66         # … flown
-EMULATION_SIZE = 67
+EMULATION = Layout(
+    ("mode", 1),               # 0: none / replay (the loop leaves the reference alone), 1: in the loop
+    ("length_scale", 1),       # λ_L (lab m per orbit m)
+    ("time_scale", 1),         # λ_T (lab s per orbit s)
+    ("anchor", 3),             # LVLH point at the hover centre (orbit m)
+    ("centre", 3),             # hover centre (lab m)
+    ("lab_from_lvlh", 9),      # M, row-major: lab vector = M @ LVLH vector
+    ("mean_motion", 1),        # n (rad/s, orbit)
+    ("mass_model", 1),         # satellite mass the GNC assumes (kg)
+    ("mass_true", 1),          # satellite mass flown (kg)
+    ("body_to_lvlh", 9),       # held attitude, body -> LVLH, row-major
+    ("thrust_max", 3),         # thrust limit per body axis (N)
+    ("thrust_true", 9),        # delivered LVLH force per commanded body force: R · R_mis · thrust_scale
+    ("feedback", 1),           # 1: LQR feedback on
+    ("gain", 18),              # K (3 × 6, N per m and per m/s), row-major
+    ("yaw_control", 1),        # 1: the heading is slewed with the satellite's torque authority
+    ("yaw_target", 1),         # held heading about lab z (rad)
+    ("yaw_alpha_max", 1),      # angular-acceleration authority about the emulated axis (rad/s², orbit, design)
+    ("inertia_ratio", 1),      # design / true inertia about the emulated axis
+    ("yaw_gg_model", 1),       # gravity-gradient angular acceleration about the axis (rad/s², orbit), design
+    ("yaw_gg_true", 1),        # … flown
+)
+"""Layout of the per-member emulation vector."""
+E_MODE = EMULATION.offset("mode")
+E_LENGTH_SCALE = EMULATION.offset("length_scale")
+E_TIME_SCALE = EMULATION.offset("time_scale")
+E_ANCHOR = EMULATION.offset("anchor")
+E_CENTRE = EMULATION.offset("centre")
+E_LAB_FROM_LVLH = EMULATION.offset("lab_from_lvlh")
+E_MEAN_MOTION = EMULATION.offset("mean_motion")
+E_MASS_MODEL = EMULATION.offset("mass_model")
+E_MASS_TRUE = EMULATION.offset("mass_true")
+E_BODY_TO_LVLH = EMULATION.offset("body_to_lvlh")
+E_THRUST_MAX = EMULATION.offset("thrust_max")
+E_THRUST_TRUE = EMULATION.offset("thrust_true")
+E_FEEDBACK = EMULATION.offset("feedback")
+E_GAIN = EMULATION.offset("gain")
+E_YAW_CONTROL = EMULATION.offset("yaw_control")
+E_YAW_TARGET = EMULATION.offset("yaw_target")
+E_YAW_ALPHA_MAX = EMULATION.offset("yaw_alpha_max")
+E_INERTIA_RATIO = EMULATION.offset("inertia_ratio")
+E_YAW_GG_MODEL = EMULATION.offset("yaw_gg_model")
+E_YAW_GG_TRUE = EMULATION.offset("yaw_gg_true")
+EMULATION_SIZE = EMULATION.size
 
-# --- emulation memory layout (per member) ---------------------------------------------------------
-M_YAW = 0                  # satellite heading about lab z (rad)
-M_YAW_RATE = 1             # its rate (rad/s, orbit time)
-M_STARTED = 2              # 1 once initialised from the measured heading
-EMULATION_MEMORY_SIZE = 3
+EMULATION_MEMORY = Layout(
+    ("yaw", 1),                # satellite heading about lab z (rad)
+    ("yaw_rate", 1),           # its rate (rad/s, orbit time)
+    ("started", 1),            # 1 once initialised from the measured heading
+)
+M_YAW = EMULATION_MEMORY.offset("yaw")
+M_YAW_RATE = EMULATION_MEMORY.offset("yaw_rate")
+M_STARTED = EMULATION_MEMORY.offset("started")
+EMULATION_MEMORY_SIZE = EMULATION_MEMORY.size
 
 YAW_SUBSTEPS = 16
 """Attitude-law iterations per control step (the orbit-time control period can be long)."""
@@ -164,7 +191,7 @@ def satellite_command(seen, ref, emu, mem, dt_control, ref_out, thrust_out, delt
         for i in range(3):
             a_plan += emu[E_LAB_FROM_LVLH + 3 * i + j] * ref[6 + i]
         force[j] = emu[E_MASS_MODEL] * (a_plan * accel_to_orbit - a_plan_cw[j])
-    if emu[E_FEEDBACK] > 0.5:
+    if is_set(emu[E_FEEDBACK]):
         for j in range(3):
             fb = 0.0
             for i in range(3):
@@ -203,12 +230,12 @@ def satellite_command(seen, ref, emu, mem, dt_control, ref_out, thrust_out, delt
         ref_out[3 + i] = seen[3 + i]
         ref_out[6 + i] = a * accel_to_lab
     # Heading: the satellite's attitude state about the emulated axis.
-    if mem[M_STARTED] < 0.5:
+    if not is_set(mem[M_STARTED]):
         q = seen[6:10]
         mem[M_YAW] = math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
         mem[M_YAW_RATE] = 0.0
         mem[M_STARTED] = 1.0
-    if emu[E_YAW_CONTROL] > 0.5:
+    if is_set(emu[E_YAW_CONTROL]):
         _slew_heading(emu, mem, dt_control / lam_t)
         yaw = mem[M_YAW]
         yaw_rate = mem[M_YAW_RATE] / lam_t
@@ -301,36 +328,23 @@ def emulation_vector(satellite: SatelliteSpec, lab: LabSpec, similarity: Similar
     gain : (3, 6) the GNC's feedback gain (:func:`feedback_gain`; zeros for feedback off).
     attitude_control : slew the heading with the satellite's torque authority.
     """
-    out = np.zeros(EMULATION_SIZE)
     if lab.emulation_mode != "in_the_loop":
-        return out
+        return np.zeros(EMULATION_SIZE)
     sm = similarity
     rotation = satellite.rotation_body_to_lvlh()
     misalignment = np.radians(np.asarray(perturbation.thrust_misalignment_deg, dtype=float))
     angle = float(np.linalg.norm(misalignment))
     q_mis = (np.array([1.0, 0.0, 0.0, 0.0]) if angle == 0.0 else
              np.concatenate([[math.cos(angle / 2)], math.sin(angle / 2) * misalignment / angle]))
-    true_thrust = rotation @ quaternion.to_rotation_matrix(q_mis) * perturbation.thrust_scale
-    out[E_MODE] = MODE_IN_THE_LOOP
-    out[E_LENGTH_SCALE] = sm.length_scale
-    out[E_TIME_SCALE] = sm.time_scale
-    out[E_ANCHOR:E_ANCHOR + 3] = sm.anchor_lvlh_m
-    out[E_CENTRE:E_CENTRE + 3] = sm.centre_lab_m
-    out[E_LAB_FROM_LVLH:E_LAB_FROM_LVLH + 9] = sm.lab_from_lvlh.ravel()
-    out[E_MEAN_MOTION] = satellite.mean_motion_rad_s
-    out[E_MASS_MODEL] = satellite.mass_kg
-    out[E_MASS_TRUE] = satellite.mass_kg * perturbation.mass_scale
-    out[E_BODY_TO_LVLH:E_BODY_TO_LVLH + 9] = rotation.ravel()
-    out[E_THRUST_MAX:E_THRUST_MAX + 3] = satellite.thrust_max_n
-    out[E_THRUST_TRUE:E_THRUST_TRUE + 9] = true_thrust.ravel()
-    out[E_FEEDBACK] = float(np.any(gain != 0.0))
-    out[E_GAIN:E_GAIN + 18] = np.asarray(gain, dtype=float).ravel()
     design = heading_authority(satellite, sm)
     flown = heading_authority(satellite, sm, perturbation.inertia_scale)
-    out[E_YAW_CONTROL] = float(attitude_control)
-    out[E_YAW_TARGET] = sm.held_yaw_rad
-    out[E_YAW_ALPHA_MAX] = design["alpha_max_rad_s2"]
-    out[E_INERTIA_RATIO] = design["axis_inertia_kgm2"] / flown["axis_inertia_kgm2"]
-    out[E_YAW_GG_MODEL] = design["gravity_gradient_alpha_rad_s2"]
-    out[E_YAW_GG_TRUE] = flown["gravity_gradient_alpha_rad_s2"]
-    return out
+    return EMULATION.pack(
+        mode=MODE_IN_THE_LOOP, length_scale=sm.length_scale, time_scale=sm.time_scale, anchor=sm.anchor_lvlh_m,
+        centre=sm.centre_lab_m, lab_from_lvlh=sm.lab_from_lvlh, mean_motion=satellite.mean_motion_rad_s,
+        mass_model=satellite.mass_kg, mass_true=satellite.mass_kg * perturbation.mass_scale, body_to_lvlh=rotation,
+        thrust_max=satellite.thrust_max_n,
+        thrust_true=rotation @ quaternion.to_rotation_matrix(q_mis) * perturbation.thrust_scale,
+        feedback=bool(np.any(gain != 0.0)), gain=gain, yaw_control=attitude_control, yaw_target=sm.held_yaw_rad,
+        yaw_alpha_max=design["alpha_max_rad_s2"],
+        inertia_ratio=design["axis_inertia_kgm2"] / flown["axis_inertia_kgm2"],
+        yaw_gg_model=design["gravity_gradient_alpha_rad_s2"], yaw_gg_true=flown["gravity_gradient_alpha_rad_s2"])

@@ -22,6 +22,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from sim_core import quaternion
+from sim_core.errors import ParameterError
 from sim_core.disturbances import DisturbanceSettings
 from sim_core.satellite.maneuvers import Circumnavigation, Maneuver
 from sim_core.satellite.presets import SATELLITE_PRESETS
@@ -112,7 +113,7 @@ class SatelliteSpec(BaseModel):
         if preset is None:
             return data
         if not isinstance(preset, str) or preset not in SATELLITE_PRESETS:
-            raise ValueError(f"preset: unknown satellite preset {preset!r}; known: {sorted(SATELLITE_PRESETS)}")
+            raise ParameterError("preset", f"unknown satellite preset {preset!r}; known: {sorted(SATELLITE_PRESETS)}")
         merged = dict(data)
         for key, value in SATELLITE_PRESETS[preset].items():
             if merged.get(key) is None:
@@ -159,7 +160,7 @@ class SatelliteSpec(BaseModel):
         if eig[0] <= 0:
             raise ValueError(f"inertia_kgm2 must be positive definite (eigenvalues {eig.tolist()})")
         if eig[0] + eig[1] < eig[2] * (1 - 1e-9):
-            raise ValueError(f"inertia_kgm2: principal moments {eig.tolist()} violate the triangle inequality "
+            raise ValueError(f"principal moments {eig.tolist()} violate the triangle inequality "
                              "I1 + I2 >= I3 (no rigid body has them)")
         return v
 
@@ -216,8 +217,9 @@ class LabSpec(BaseModel):
     capability_margin: float = Field(0.7, gt=0, le=1, description="Share of the quadrotor's horizontal, climb, descent and angular acceleration a maneuver may use (the rest is headroom for feedback).")
     fill_fraction: float = Field(0.9, gt=0, le=1, description="Share of the distance to the walls the automatic length scale uses.")
     max_speed_m_s: float = Field(2.0, gt=0, le=50, description="Highest lab speed allowed (m/s).")
-    length_scale: float | None = Field(None, gt=0, le=1e3, description="λ_L (lab m per orbit m); default the largest that fits the volume.")
-    time_scale: float | None = Field(None, gt=0, le=1e3, description="λ_T (lab s per orbit s); default the flight-time budget over the maneuver duration.")
+    # Lower bounds keep 1/λ² finite in every scaled quantity (a 1e-300 time scale divided by zero).
+    length_scale: float | None = Field(None, ge=1e-9, le=1e3, description="λ_L (lab m per orbit m); default the largest that fits the volume.")
+    time_scale: float | None = Field(None, ge=1e-6, le=1e3, description="λ_T (lab s per orbit s); default the flight-time budget over the maneuver duration.")
     anchor: Literal["maneuver_centre", "target"] = Field(
         "maneuver_centre", description="Orbit point placed at the hover centre: the centre of the box around the maneuver and the target, or the target.")
     emulation_mode: Literal["in_the_loop", "replay"] = Field(
@@ -253,10 +255,10 @@ class LabSpec(BaseModel):
     def _volume(self) -> LabSpec:
         lo, hi = np.asarray(self.volume_min_m), np.asarray(self.volume_max_m)
         if np.any(hi <= lo):
-            raise ValueError("volume_max_m must exceed volume_min_m on every axis")
+            raise ParameterError("volume_max_m", "must exceed volume_min_m on every axis")
         c = self.centre
         if np.any(c <= lo) or np.any(c >= hi):
-            raise ValueError(f"hover_centre_m {c.tolist()} must lie inside the flight volume")
+            raise ParameterError("hover_centre_m", f"{c.tolist()} must lie inside the flight volume")
         return self
 
     @property
