@@ -15,6 +15,7 @@ import dataclasses
 import os
 import sys
 import time
+from pathlib import Path
 from typing import TextIO
 
 from sim_core.integrate import run_batch
@@ -42,6 +43,15 @@ class WarmupReport:
     compiled: bool
     wall_s: float
     cache_dir: str
+
+
+def is_cached() -> bool:
+    """True when numba's cache folder already holds an index for the compiled loop.
+
+    The index can still be stale (numba then compiles anyway, and :func:`warm_up` reports it);
+    this only chooses the message shown before the run.
+    """
+    return any(Path(run_batch._cache.cache_path).glob(f"*.{run_batch.__name__}-*.nbi"))
 
 
 def warm_up() -> WarmupReport:
@@ -81,7 +91,11 @@ def main(stream: TextIO | None = None) -> int:
         Exit status, 0.
     """
     stream = sys.stderr if stream is None else stream
-    print("quadsat: compiling the simulator once… (numba; later starts load it from the cache)", file=stream, flush=True)
+    if is_cached():
+        print("quadsat: loading the compiled simulator…", file=stream, flush=True)
+    else:
+        print("quadsat: compiling the simulator once… (numba: from ~10 s to a few minutes; later starts load it "
+              "from the cache)", file=stream, flush=True)
     report = warm_up()
     verb = "compiled" if report.compiled else "already compiled, loaded from the cache"
     print(f"quadsat: simulator {verb} in {report.wall_s:.1f} s (cache: {report.cache_dir})", file=stream, flush=True)
