@@ -146,6 +146,38 @@ function saveBlob(name, blob) {
 }
 export { saveBlob };
 
+const FLIGHT_FILES = { crazyflie: "trajectory.csv", csv: "setpoints.csv", mavlink: "flight-mavlink.zip" };
+
+/** Flight export of the shown run (GET /api/runs/{id}/flight): format, force, download, what came back. */
+function flightControl(container, currentRun) {
+  if (!container) return;
+  const box = document.createElement("span");
+  box.className = "flight-export";
+  box.innerHTML = `<select id="flight-format" aria-label="Flight export format">
+      <option value="crazyflie">Crazyflie polynomials</option><option value="mavlink">MAVLink setpoints</option>
+      <option value="csv">setpoints CSV</option></select>
+    <label title="Write it even outside the safety envelope, with a warning in the file"><input type="checkbox" id="flight-force"> force</label>
+    <a id="download-flight" href="#">flight ↓</a> <span id="flight-status" class="flight-status"></span>`;
+  container.append(box);
+  const status = box.querySelector("#flight-status");
+  box.querySelector("#download-flight").addEventListener("click", async (e) => {
+    e.preventDefault();
+    const run = currentRun();
+    if (!run) return;
+    const format = box.querySelector("#flight-format").value;
+    const force = box.querySelector("#flight-force").checked;
+    status.textContent = "fitting…";
+    try {
+      const response = await api.raw(`/api/runs/${run.id}/flight?format=${format}&force=${force}`);
+      const summary = JSON.parse(response.headers.get("X-Quadsat-Flight") || "{}");
+      saveBlob(`run-${run.id}-${FLIGHT_FILES[format]}`, await response.blob());
+      status.textContent = `${summary.pieces} pieces, fit within ${fmtNumber(summary.max_fit_error_m * 1000)} mm, ${summary.bytes} bytes${summary.forced ? " (forced)" : ""}`;
+    } catch (err) {
+      status.textContent = [err.message, ...(err.errors || []).map((x) => x.message)].join("; ");
+    }
+  });
+}
+
 export class ResultsView {
   constructor(root) {
     this.root = root;
@@ -163,6 +195,7 @@ export class ResultsView {
       const response = await api.raw(`/api/runs/${this.run.id}/series?format=csv`);
       saveBlob(`run-${this.run.id}.csv`, await response.blob());
     });
+    flightControl(root.querySelector("#run-summary .downloads"), () => this.run);
   }
 
   busy(text) {
