@@ -244,3 +244,34 @@ def test_cli_map_emulate_writes_the_satellite_side(tmp_path):
     failed = subprocess.run([sys.executable, "-m", "server.cli", "map", str(bad), "--emulate"], cwd=ROOT,
                             capture_output=True, text=True)
     assert failed.returncode == 2 and "isp_s" in failed.stderr
+
+
+@pytest.mark.parametrize("field", ["time_scale", "length_scale"])
+def test_absurdly_small_scales_are_a_422_naming_the_field(field, tmp_path):
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.settings import Settings
+
+    with TestClient(create_app(Settings(data_dir=tmp_path, live_view=False, workers=1)),
+                    base_url="http://127.0.0.1") as client:
+        answer = client.post("/api/mapping", json={"lab": {field: 1e-300}})
+        assert answer.status_code == 422
+        assert field in json.dumps(answer.json())
+        again = client.post("/api/mapping", json={"lab": {field: 1e-3}, "satellite_controller": {"feedback": False},
+                                                  "disturbances": {"force_n": [0.01, 0, 0]}})
+        assert again.status_code == 200
+        assert {row["name"] for row in again.json()["quadrotor_parameters"]} >= {"cw_rate", "heading_rate_limit"}
+
+
+def test_a_lab_that_cannot_keep_up_is_degraded_not_infeasible():
+    # The natural circumnavigation needs no thrust; squeezed into 5 s the quadrotor's tilt and
+    # speed limits are the bottleneck, so the satellite is not to blame.
+    request = _request(CIRCUMNAVIGATION, lab__flight_time_budget_s=5)
+    mapping = map_satellite(request, samples=2)
+    assert not mapping.feasible and mapping.satellite_limits["satellite_thrust"].ok
+    _, run = _fly(request)
+    emulation = run.metrics["emulation"]
+    assert emulation["max_error_percent"] > request.lab.fidelity_tolerance_percent
+    assert emulation["verdict"] == "degraded"
+    assert "tilt" in emulation["verdict_reason"]

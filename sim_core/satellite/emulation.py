@@ -260,30 +260,35 @@ def emulation_metrics(satellite: SatelliteSpec, lab: LabSpec, run: RunResult,
 def emulation_verdict(report: dict[str, Any], tolerance_percent: float, satellite_thrust_ok: bool) -> tuple[str, str]:
     """``faithful``, ``degraded`` or ``infeasible``, with the reason in words.
 
-    - ``infeasible``: the satellite itself cannot fly the maneuver — in the loop, its thrust
-      saturated and it missed the target by more than the tolerance; in replay, its planned thrust
-      exceeds its limits (the replay then shows a satellite doing the impossible);
+    - ``infeasible``: the satellite itself cannot fly the maneuver — its planned thrust exceeds its
+      limits and, in the loop, it ends more than the tolerance off the plan (in replay the lab
+      would show a satellite doing the impossible);
     - ``faithful``: the mapping is feasible, the flight is complete and the mapped-back error stays
       within ``tolerance_percent`` of the maneuver size all along;
-    - ``degraded``: flown, but not faithful.
+    - ``degraded``: flown, but not faithful (the quadrotor or the lab is the bottleneck, or the
+      satellite recovered from a thrust shortfall only within the flight).
     """
     error = report["max_error_percent"]
     final = report["final_position_error_percent"]
-    if report["mode"] == "in_the_loop":
-        if report["thrust_saturation_fraction"] > 0 and final > tolerance_percent:
-            return "infeasible", (f"the satellite's thrust saturated {100 * report['thrust_saturation_fraction']:.3g} % of "
-                                  f"the time and it ends {final:.3g} % of the maneuver size off the plan "
-                                  f"(tolerance {tolerance_percent:g} %)")
-    elif not satellite_thrust_ok:
-        return "infeasible", "the maneuver needs more thrust than the satellite has (replay ignores its limits)"
+    saturation = report["thrust_saturation_fraction"]
+    if not satellite_thrust_ok:
+        if report["mode"] == "replay":
+            return "infeasible", "the maneuver needs more thrust than the satellite has (replay ignores its limits)"
+        if final > tolerance_percent:
+            return "infeasible", (f"the maneuver needs more thrust than the satellite has: it saturated "
+                                  f"{100 * saturation:.3g} % of the time and ends {final:.3g} % of the maneuver size "
+                                  f"off the plan (tolerance {tolerance_percent:g} %)")
+    limits = ", ".join(report["mapping_reasons"])
     if not report["complete"]:
-        return "degraded", "the flight stopped before the end of the maneuver"
+        return "degraded", "the flight stopped before the end of the maneuver" + (f" (mapping limits: {limits})" if limits else "")
     if error > tolerance_percent:
+        why = f"; the mapping exceeds: {limits}" if limits else ""
+        if saturation > 0:
+            why += f"; the satellite's feedback saturated its thrust {100 * saturation:.3g} % of the time"
         return "degraded", (f"the mapped-back track deviates up to {error:.3g} % of the maneuver size "
-                            f"(tolerance {tolerance_percent:g} %)")
-    if not report["mapping_feasible"]:
-        return "degraded", ("flown within the tolerance, but the mapping exceeds limits: "
-                            + ", ".join(report["mapping_reasons"]))
+                            f"(tolerance {tolerance_percent:g} %){why}")
+    if limits:
+        return "degraded", f"flown within {error:.3g} % of the maneuver size, but the mapping exceeds: {limits}"
     return "faithful", f"the mapped-back track stays within {error:.3g} % of the maneuver size (tolerance {tolerance_percent:g} %)"
 
 
