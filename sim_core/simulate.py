@@ -21,6 +21,10 @@ from sim_core.satellite.in_the_loop import EMULATION_MEMORY_SIZE, EMULATION_SIZE
 from sim_core.scenario import Scenario
 from sim_core.trajectories.base import REF_POSITION, REF_YAW, REFERENCE_SIZE
 
+RECORD_SIZE = FULL_STATE_SIZE + 4  # a recorded row: [p, v, q, ω, Ω, U]
+SATELLITE_THRUST_SIZE = 3
+REFERENCE_CHUNK_BYTES = 16 * 2**20  # most reference samples held at once (bytes); longer runs sample per chunk
+
 SERIES_COLUMNS = (
     "t", "x", "y", "z", "vx", "vy", "vz", "q0", "q1", "q2", "q3", "wx", "wy", "wz",
     "u1", "u2", "u3", "u4", "omega1", "omega2", "omega3", "omega4", "x_ref", "y_ref", "z_ref", "yaw_ref",
@@ -218,9 +222,147 @@ def build_controller(scenario: Scenario) -> Controller:
         raise ParameterError("controller", str(exc)) from None
 
 
+class SimulationStopped(RuntimeError):
+    """``simulate_batch(..., should_stop=)`` said stop between two chunks; nothing is returned."""
+
+
+@dataclasses.dataclass
+class PackedBatch:
+    """What the compiled loop reads and carries from chunk to chunk, one row per member.
+
+    Built by :func:`pack_batch`; :func:`simulate_batch` advances it chunk by chunk. The reference
+    is not stored here at every physics step: :meth:`sample_reference` samples it per chunk.
+    """
+
+    state: np.ndarray  # (N, 17) state [p, v, q, ω, Ω]
+    plant: np.ndarray  # (N, V) plant vehicle vectors
+    nominal: np.ndarray  # (N, V) nominal vehicle vectors (the controllers' design model)
+    disturbances: np.ndarray  # (N, D)
+    seeds: np.ndarray  # (N,) int64
+    kinds: np.ndarray  # (N,) int64 controller kinds
+    parameters: np.ndarray  # (N, P) controller parameter vectors
+    memory: np.ndarray  # (N, M) controller internal states
+    gust: np.ndarray  # (N, 3) gust filter states
+    emulation: np.ndarray  # (N, EMULATION_SIZE) satellite-in-the-loop parameters
+    emulation_memory: np.ndarray  # (N, EMULATION_MEMORY_SIZE)
+    limits: np.ndarray  # (2,) fly-away distance (m), over-spin body rate (rad/s)
+    references: list[Any]  # one reference model shared by every member, or one per member
+
+    def sample_reference(self, t: np.ndarray) -> np.ndarray:
+        """(1 or N, len(t), 15) contiguous reference samples at times ``t`` (s).
+
+        Raises
+        ------
+        ParameterError
+            A reference that is not finite at one of these times.
+        """
+        if len(self.references) == 1:
+            ref = self.references[0].sample(t)[None]
+        else:
+            ref = np.stack([r.sample(t) for r in self.references])
+        if ref.shape[-1] != REFERENCE_SIZE or not np.all(np.isfinite(ref)):
+            raise ParameterError("reference", "reference trajectory is not finite")
+        return np.ascontiguousarray(ref)
+
+
+def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller]) -> PackedBatch:
+    """Pack members and their controllers into the arrays of the compiled loop.
+
+    Raises
+    ------
+    ParameterError
+        An impossible plant, or members with different divergence limits.
+    """
+    n = len(scenarios)
+    references = [s.reference.model_dump_json() for s in scenarios]
+    shared = all(r == references[0] for r in references)
+    p_size = max(c.parameters.size for c in controllers)
+    params = np.zeros((n, max(p_size, 1)))
+    m_size = max(c.memory_size for c in controllers)
+    memory = np.zeros((n, m_size))
+    for i, c in enumerate(controllers):
+        params[i, : c.parameters.size] = c.parameters
+        memory[i, : c.memory_size] = c.initial_memory()
+    emulation = np.zeros((n, EMULATION_SIZE))
+    for i, s in enumerate(scenarios):
+        vector = getattr(s.reference, "emulation_vector", None)
+        if vector is not None:
+            emulation[i] = vector()
+    limits = np.array([[s.divergence.max_distance_m, s.divergence.max_body_rate_rad_s] for s in scenarios])
+    if np.ptp(limits, axis=0).any():
+        # The loop takes one set of limits; members with different limits run in their own batches.
+        raise ParameterError("divergence", "members of one batch must share divergence limits")
+    return PackedBatch(
+        state=np.ascontiguousarray(np.stack([s.initial_vector() for s in scenarios])),
+        plant=np.stack([s.plant_vehicle.to_vector() for s in scenarios]),
+        nominal=np.stack([c.nominal.to_vector() for c in controllers]),
+        disturbances=np.stack([s.disturbances.to_vector() for s in scenarios]),
+        seeds=np.array([s.seed for s in scenarios], dtype=np.int64),
+        kinds=np.array([c.kind for c in controllers], dtype=np.int64),
+        parameters=params,
+        memory=memory,
+        gust=np.zeros((n, 3)),
+        emulation=emulation,
+        emulation_memory=np.zeros((n, EMULATION_MEMORY_SIZE)),
+        limits=limits[0].copy(),
+        references=[scenarios[0].reference] if shared else [s.reference for s in scenarios],
+    )
+
+
+def chunk_control_steps(scenario: Scenario, record_every: int, references: int, chunk_s: float | None) -> int:
+    """Control steps per call of the compiled loop.
+
+    Whole control periods and a whole number of recorded rows per chunk; about ``chunk_s`` of
+    simulated time when given; and never more than :data:`REFERENCE_CHUNK_BYTES` of reference
+    samples for ``references`` distinct references (however long the run), so memory does not
+    grow with the duration.
+    """
+    total = scenario.control_steps
+    align = record_every // math.gcd(record_every, scenario.substeps)
+    chunk = total
+    if chunk_s is not None:
+        chunk = max(1, math.ceil(chunk_s * scenario.control_rate_hz / align)) * align
+    per_step = references * scenario.substeps * REFERENCE_SIZE * 8
+    if per_step * (total + 1) > REFERENCE_CHUNK_BYTES:
+        chunk = min(chunk, max(1, REFERENCE_CHUNK_BYTES // (per_step * align)) * align)
+    return max(1, min(chunk, total))
+
+
+def estimate_memory_bytes(scenario: Scenario, members: int = 1, record_every: int = 1,
+                          references: int = 1) -> int:
+    """Peak memory a batch of ``members`` scenarios shaped like ``scenario`` needs (bytes, estimate).
+
+    Counts what grows with the run: the recorded rows (states, commands, satellite thrust and the
+    reference at the recorded rows), the chunk copy of them, the reference samples of one chunk,
+    and the metrics' work on the recorded rows (about twice the records). Interpreter, compiled
+    code and libraries come on top (see ``bench``/``tests/test_memory.py`` for measurements).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Gives the time grid.
+    members : int
+        Members computed together (a chunk of a batch, 1 for a single run).
+    record_every : int
+        Physics steps per recorded row.
+    references : int
+        Distinct references among the members (1 when they share one).
+    """
+    rows = scenario.steps // record_every + 1
+    chunk = chunk_control_steps(scenario, record_every, references, None)
+    chunk_steps = chunk * scenario.substeps + 1
+    chunk_rows = min(rows, chunk * scenario.substeps // record_every + 1)
+    recorded = members * rows * (RECORD_SIZE + SATELLITE_THRUST_SIZE) + references * rows * REFERENCE_SIZE
+    chunk_copies = members * chunk_rows * (RECORD_SIZE + SATELLITE_THRUST_SIZE)
+    reference_chunk = 2 * references * chunk_steps * REFERENCE_SIZE  # samples, then the stacked copy
+    analysis = 2 * members * rows * (RECORD_SIZE + REFERENCE_SIZE)
+    return 8 * (recorded + chunk_copies + reference_chunk + analysis)
+
+
 def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
                    controllers: Sequence[Controller] | None = None, chunk_s: float | None = None,
-                   on_chunk: Callable[[np.ndarray, np.ndarray], None] | None = None) -> BatchResult:
+                   on_chunk: Callable[[np.ndarray, np.ndarray], None] | None = None,
+                   should_stop: Callable[[], bool] | None = None) -> BatchResult:
     """Run many scenarios on one time grid as one compiled, parallel batch.
 
     Parameters
@@ -235,11 +377,14 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
         Already-built controllers (e.g. one design shared by a Monte Carlo batch); by default each
         scenario's controller is built from its nominal vehicle.
     chunk_s : float, optional
-        Compute in chunks of about this much simulated time (s) instead of in one call; the result
-        is identical. With ``on_chunk`` this streams a run while it computes.
+        Compute in chunks of about this much simulated time (s); the result is identical. With
+        ``on_chunk`` this streams a run while it computes. Long runs are chunked regardless (see
+        :func:`chunk_control_steps`), so the reference is never held at every physics step.
     on_chunk : callable, optional
         ``on_chunk(time_s (r,), records (N, r, 21))`` after each chunk with its rows (the first
         row repeats the previous chunk's last one, with the command from then on).
+    should_stop : callable, optional
+        Asked after each chunk; when it answers True the run stops with :class:`SimulationStopped`.
 
     Returns
     -------
@@ -249,6 +394,8 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
     ------
     ParameterError
         Empty batch, mixed time grids, impossible plant, or a controller that cannot be built.
+    SimulationStopped
+        ``should_stop`` asked to stop.
     """
     scenarios = list(scenarios)
     if not scenarios:
@@ -262,55 +409,17 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
     if controllers is None:
         controllers = [build_controller(s) for s in scenarios]
     controllers = list(controllers)
+    packed = pack_batch(scenarios, controllers)
 
-    t_phys = first.time_grid()
-    references = [s.reference.model_dump_json() for s in scenarios]
-    if all(r == references[0] for r in references):
-        ref = first.reference.sample(t_phys)[None]
-    else:
-        ref = np.stack([s.reference.sample(t_phys) for s in scenarios])
-    ref = np.ascontiguousarray(ref)
-    if ref.shape[-1] != REFERENCE_SIZE or not np.all(np.isfinite(ref)):
-        raise ParameterError("reference", "reference trajectory is not finite")
-
-    x0 = np.stack([s.initial_vector() for s in scenarios])
-    plant = np.stack([s.plant_vehicle.to_vector() for s in scenarios])
-    nominal = np.stack([c.nominal.to_vector() for c in controllers])
-    dist = np.stack([s.disturbances.to_vector() for s in scenarios])
-    seeds = np.array([s.seed for s in scenarios], dtype=np.int64)
-    kinds = np.array([c.kind for c in controllers], dtype=np.int64)
-    p_size = max(c.parameters.size for c in controllers)
-    params = np.zeros((n, max(p_size, 1)))
-    m_size = max(c.memory_size for c in controllers)
-    memory = np.zeros((n, m_size))
-    for i, c in enumerate(controllers):
-        params[i, : c.parameters.size] = c.parameters
-        memory[i, : c.memory_size] = c.initial_memory()
-    emulation = np.zeros((n, EMULATION_SIZE))
-    for i, s in enumerate(scenarios):
-        vector = getattr(s.reference, "emulation_vector", None)
-        if vector is not None:
-            emulation[i] = vector()
-    emulation_memory = np.zeros((n, EMULATION_MEMORY_SIZE))
-    limits = np.array([[s.divergence.max_distance_m, s.divergence.max_body_rate_rad_s] for s in scenarios])
-    if np.ptp(limits, axis=0).any():
-        # The loop takes one set of limits; members with different limits run in their own batches.
-        raise ParameterError("divergence", "members of one batch must share divergence limits")
-
+    dt = first.physics_dt_s
     rows = first.steps // record_every + 1
-    rec = np.empty((n, rows, FULL_STATE_SIZE + 4))
-    sat_rec = np.zeros((n, rows, 3))
+    row_times = (np.arange(rows) * record_every) * dt  # = time_grid()[::record_every], bit for bit
+    rec = np.empty((n, rows, RECORD_SIZE))
+    sat_rec = np.zeros((n, rows, SATELLITE_THRUST_SIZE))
     acc = np.zeros((n, ACCUMULATOR_SIZE))
     status = np.zeros((n, 2))
-    state = np.ascontiguousarray(x0)
-    gust = np.zeros((n, 3))
-    idx = np.arange(rows) * record_every
     total = first.control_steps
-    chunk = total
-    if chunk_s is not None:
-        # Whole control periods, and a whole number of recorded rows per chunk.
-        align = record_every // math.gcd(record_every, first.substeps)
-        chunk = max(1, math.ceil(chunk_s * first.control_rate_hz / align)) * align
+    chunk = chunk_control_steps(first, record_every, len(packed.references), chunk_s)
     start = time.perf_counter()
     for k0 in range(0, total, chunk):
         kc = min(chunk, total - k0)
@@ -319,23 +428,26 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
         single = kc == total
         buf = rec if single else np.ascontiguousarray(rec[:, r0:r1 + 1])
         sat_buf = sat_rec if single else np.ascontiguousarray(sat_rec[:, r0:r1 + 1])
-        ref_part = ref if single else np.ascontiguousarray(ref[:, s0:s1 + 1])
-        run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust, ref_part, first.physics_dt_s,
-                  first.substeps, k0, kc, record_every, limits[0].copy(), buf, acc, status, emulation, emulation_memory,
-                  sat_buf)
+        ref_part = packed.sample_reference(np.arange(s0, s1 + 1) * dt)
+        run_batch(packed.state, packed.plant, packed.nominal, packed.disturbances, packed.seeds, packed.kinds,
+                  packed.parameters, packed.memory, packed.gust, ref_part, dt, first.substeps, k0, kc, record_every,
+                  packed.limits.copy(), buf, acc, status, packed.emulation, packed.emulation_memory, sat_buf)
+        del ref_part
         if not single:
             rec[:, r0:r1 + 1] = buf
             sat_rec[:, r0:r1 + 1] = sat_buf
         if on_chunk is not None:
-            on_chunk(t_phys[idx[r0:r1 + 1]], rec[:, r0:r1 + 1])
+            on_chunk(row_times[r0:r1 + 1], rec[:, r0:r1 + 1])
+        if should_stop is not None and k0 + kc < total and should_stop():
+            raise SimulationStopped(f"stopped at t = {s1 * dt:g} s of {first.steps * dt:g} s")
     wall = time.perf_counter() - start
     return BatchResult(
         scenarios=scenarios,
         controllers=controllers,
-        time_s=t_phys[idx],
+        time_s=row_times,
         records=rec,
         satellite_thrust=sat_rec,
-        reference=ref[:, idx],
+        reference=packed.sample_reference(row_times),
         accumulators=acc,
         status=status,
         record_every=record_every,
@@ -344,6 +456,8 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
 
 
 def simulate(scenario: Scenario, record_every: int = 1, chunk_s: float | None = None,
-             on_chunk: Callable[[np.ndarray, np.ndarray], None] | None = None) -> RunResult:
+             on_chunk: Callable[[np.ndarray, np.ndarray], None] | None = None,
+             should_stop: Callable[[], bool] | None = None) -> RunResult:
     """Run one scenario (a batch of one); see :func:`simulate_batch` for the arguments."""
-    return simulate_batch([scenario], record_every=record_every, chunk_s=chunk_s, on_chunk=on_chunk)[0]
+    return simulate_batch([scenario], record_every=record_every, chunk_s=chunk_s, on_chunk=on_chunk,
+                          should_stop=should_stop)[0]
