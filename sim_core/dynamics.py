@@ -16,76 +16,74 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from sim_core.vehicle import GRAVITY_M_S2, VehicleParameters
+from sim_core.layout import (RIGID_BODY_STATE_SIZE, X_BODY_RATE, X_POSITION, X_QUATERNION, X_ROTOR_SPEED, X_VELOCITY,
+                             STATE_SIZE as _FULL)
+from sim_core.mixer import inputs_of_speeds
+from sim_core.rigid_body import rate_cross_momentum, rotation_matrix
+from sim_core.vehicle import (GRAVITY_M_S2, V_ARM, V_BODY_DRAG, V_DRAG_COEFF, V_INERTIA_INV, V_MASS, V_MOTOR_TAU,
+                              V_ROTOR_INERTIA, V_THRUST_COEFF, VehicleParameters)
 
-STATE_SIZE = 13
-FULL_STATE_SIZE = 17  # with rotor speeds
+STATE_SIZE = RIGID_BODY_STATE_SIZE
+FULL_STATE_SIZE = _FULL  # with rotor speeds
 
 
 @numba.njit(cache=True, error_model="numpy")
 def derivative(x, omega_cmd, veh, force_ext, torque_ext, wind, out):
     """Time derivative of one vehicle's 17-state ``x`` into ``out`` (compiled)."""
-    m = veh[0]
-    b = veh[20]
-    d = veh[21]
-    arm = veh[22]
-    jr = veh[19]
-    tau_m = veh[25]
-    q0, q1, q2, q3 = x[6], x[7], x[8], x[9]
-    wx, wy, wz = x[10], x[11], x[12]
-    o1, o2, o3, o4 = x[13], x[14], x[15], x[16]
-    s1, s2, s3, s4 = o1 * o1, o2 * o2, o3 * o3, o4 * o4
-    u1 = b * (s1 + s2 + s3 + s4)
-    u2 = arm * b * (s2 - s4)
-    u3 = arm * b * (s3 - s1)
-    u4 = d * (s1 - s2 + s3 - s4)
+    m = veh[V_MASS]
+    b = veh[V_THRUST_COEFF]
+    d = veh[V_DRAG_COEFF]
+    arm = veh[V_ARM]
+    jr = veh[V_ROTOR_INERTIA]
+    tau_m = veh[V_MOTOR_TAU]
+    q = X_QUATERNION
+    w = X_BODY_RATE
+    o = X_ROTOR_SPEED
+    q0, q1, q2, q3 = x[q], x[q + 1], x[q + 2], x[q + 3]
+    wx, wy, wz = x[w], x[w + 1], x[w + 2]
+    o1, o2, o3, o4 = x[o], x[o + 1], x[o + 2], x[o + 3]
+    u1, u2, u3, u4 = inputs_of_speeds(o1, o2, o3, o4, b, d, arm)
     # Rotation matrix R(q), body -> inertial.
-    r00 = 1.0 - 2.0 * (q2 * q2 + q3 * q3)
-    r01 = 2.0 * (q1 * q2 - q0 * q3)
-    r02 = 2.0 * (q1 * q3 + q0 * q2)
-    r10 = 2.0 * (q1 * q2 + q0 * q3)
-    r11 = 1.0 - 2.0 * (q1 * q1 + q3 * q3)
-    r12 = 2.0 * (q2 * q3 - q0 * q1)
-    r20 = 2.0 * (q1 * q3 - q0 * q2)
-    r21 = 2.0 * (q2 * q3 + q0 * q1)
-    r22 = 1.0 - 2.0 * (q1 * q1 + q2 * q2)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_matrix(q0, q1, q2, q3)
     # Linear drag in the body frame on the air-relative velocity.
-    ax = x[3] - wind[0]
-    ay = x[4] - wind[1]
-    az = x[5] - wind[2]
-    bx = (r00 * ax + r10 * ay + r20 * az) * veh[26]
-    by = (r01 * ax + r11 * ay + r21 * az) * veh[27]
-    bz = (r02 * ax + r12 * ay + r22 * az) * veh[28]
+    v = X_VELOCITY
+    ax = x[v] - wind[0]
+    ay = x[v + 1] - wind[1]
+    az = x[v + 2] - wind[2]
+    c = V_BODY_DRAG
+    bx = (r00 * ax + r10 * ay + r20 * az) * veh[c]
+    by = (r01 * ax + r11 * ay + r21 * az) * veh[c + 1]
+    bz = (r02 * ax + r12 * ay + r22 * az) * veh[c + 2]
     fdx = r00 * bx + r01 * by + r02 * bz
     fdy = r10 * bx + r11 * by + r12 * bz
     fdz = r20 * bx + r21 * by + r22 * bz
-    out[0] = x[3]
-    out[1] = x[4]
-    out[2] = x[5]
-    out[3] = (u1 * r02 + force_ext[0] - fdx) / m
-    out[4] = (u1 * r12 + force_ext[1] - fdy) / m
-    out[5] = (u1 * r22 + force_ext[2] - fdz) / m - GRAVITY_M_S2
-    out[6] = 0.5 * (-q1 * wx - q2 * wy - q3 * wz)
-    out[7] = 0.5 * (q0 * wx + q2 * wz - q3 * wy)
-    out[8] = 0.5 * (q0 * wy - q1 * wz + q3 * wx)
-    out[9] = 0.5 * (q0 * wz + q1 * wy - q2 * wx)
-    # Angular momentum I ω and the net torque.
-    hx = veh[1] * wx + veh[2] * wy + veh[3] * wz
-    hy = veh[4] * wx + veh[5] * wy + veh[6] * wz
-    hz = veh[7] * wx + veh[8] * wy + veh[9] * wz
+    p = X_POSITION
+    out[p] = x[v]
+    out[p + 1] = x[v + 1]
+    out[p + 2] = x[v + 2]
+    out[v] = (u1 * r02 + force_ext[0] - fdx) / m
+    out[v + 1] = (u1 * r12 + force_ext[1] - fdy) / m
+    out[v + 2] = (u1 * r22 + force_ext[2] - fdz) / m - GRAVITY_M_S2
+    out[q] = 0.5 * (-q1 * wx - q2 * wy - q3 * wz)
+    out[q + 1] = 0.5 * (q0 * wx + q2 * wz - q3 * wy)
+    out[q + 2] = 0.5 * (q0 * wy - q1 * wz + q3 * wx)
+    out[q + 3] = 0.5 * (q0 * wz + q1 * wy - q2 * wx)
+    # Net torque: -ω × Iω, the rotors' gyroscopic torque, U2..U4 and the external torque.
+    gx, gy, gz = rate_cross_momentum(wx, wy, wz, veh)
     omega_r = o2 + o4 - o1 - o3
-    tx = -(wy * hz - wz * hy) - jr * omega_r * wy + u2 + torque_ext[0]
-    ty = -(wz * hx - wx * hz) + jr * omega_r * wx + u3 + torque_ext[1]
-    tz = -(wx * hy - wy * hx) + u4 + torque_ext[2]
-    out[10] = veh[10] * tx + veh[11] * ty + veh[12] * tz
-    out[11] = veh[13] * tx + veh[14] * ty + veh[15] * tz
-    out[12] = veh[16] * tx + veh[17] * ty + veh[18] * tz
+    tx = -gx - jr * omega_r * wy + u2 + torque_ext[0]
+    ty = -gy + jr * omega_r * wx + u3 + torque_ext[1]
+    tz = -gz + u4 + torque_ext[2]
+    j = V_INERTIA_INV
+    out[w] = veh[j] * tx + veh[j + 1] * ty + veh[j + 2] * tz
+    out[w + 1] = veh[j + 3] * tx + veh[j + 4] * ty + veh[j + 5] * tz
+    out[w + 2] = veh[j + 6] * tx + veh[j + 7] * ty + veh[j + 8] * tz
     if tau_m > 0.0:
         for i in range(4):
-            out[13 + i] = (omega_cmd[i] - x[13 + i]) / tau_m
+            out[o + i] = (omega_cmd[i] - x[o + i]) / tau_m
     else:
         for i in range(4):
-            out[13 + i] = 0.0
+            out[o + i] = 0.0
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -125,7 +123,7 @@ def state_derivative(
     full = np.empty((n, FULL_STATE_SIZE))
     full[:, : state.shape[1]] = state
     if state.shape[1] == STATE_SIZE:
-        full[:, 13:] = omega_cmd
+        full[:, X_ROTOR_SPEED:] = omega_cmd
     veh = vehicle.to_vector() if isinstance(vehicle, VehicleParameters) else np.asarray(vehicle, dtype=float)
     veh = np.broadcast_to(veh, (n, veh.shape[-1])).copy()
     zeros = np.zeros((n, 3))

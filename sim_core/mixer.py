@@ -79,13 +79,16 @@ def speeds_from_inputs(u, b, d, arm, speed_min, speed_max, out):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def inputs_of_speeds(o1, o2, o3, o4, b, d, arm):
+    """Compiled forward mixer for one vehicle: ``U(Ω)`` as 4 scalars."""
+    s1 = o1 * o1
+    s2 = o2 * o2
+    s3 = o3 * o3
+    s4 = o4 * o4
+    return b * (s1 + s2 + s3 + s4), arm * b * (s2 - s4), arm * b * (s3 - s1), d * (s1 - s2 + s3 - s4)
+
+
+@numba.njit(cache=True, error_model="numpy")
 def inputs_from_speeds(omega, b, d, arm, out):
     """Compiled forward mixer for one vehicle: ``out = U(Ω)``."""
-    s1 = omega[0] * omega[0]
-    s2 = omega[1] * omega[1]
-    s3 = omega[2] * omega[2]
-    s4 = omega[3] * omega[3]
-    out[0] = b * (s1 + s2 + s3 + s4)
-    out[1] = arm * b * (s2 - s4)
-    out[2] = arm * b * (s3 - s1)
-    out[3] = d * (s1 - s2 + s3 - s4)
+    out[0], out[1], out[2], out[3] = inputs_of_speeds(omega[0], omega[1], omega[2], omega[3], b, d, arm)

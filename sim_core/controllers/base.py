@@ -23,6 +23,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from sim_core.layout import Layout
 from sim_core.vehicle import VehicleParameters
 
 
@@ -103,18 +104,31 @@ class Controller:
         return {"type": self.name, **self.info}
 
 
+# Input limits block of every parameter vector: [U1min, U1max, U2max, U3max, U4max].
+INPUT_LIMITS = Layout(("U1_min", 1), ("U1_max", 1), ("U2_max", 1), ("U3_max", 1), ("U4_max", 1))
+INPUT_LIMITS_SIZE = INPUT_LIMITS.size
+L_U1_MIN = INPUT_LIMITS.offset("U1_min")
+L_U1_MAX = INPUT_LIMITS.offset("U1_max")
+L_TORQUE_MAX = INPUT_LIMITS.offset("U2_max")   # U2max, U3max, U4max follow
+
+
+def input_limits_info(limits: np.ndarray) -> dict[str, float]:
+    """``{"U1_min", "U1_max", "U2_max", "U3_max", "U4_max"}`` (N, N·m) of an input limits block (JSON-ready)."""
+    return {name: float(value) for name, value in INPUT_LIMITS.unpack(np.asarray(limits, dtype=float)).items()}
+
+
 @numba.njit(cache=True, error_model="numpy")
 def clip_inputs(u, limits):
     """Clip ``U1`` to ``[limits[0], limits[1]]`` and ``|U2..U4|`` to ``limits[2..4]``; 1 if anything was clipped."""
     clipped = 0
-    if u[0] < limits[0]:
-        u[0] = limits[0]
+    if u[0] < limits[L_U1_MIN]:
+        u[0] = limits[L_U1_MIN]
         clipped = 1
-    elif u[0] > limits[1]:
-        u[0] = limits[1]
+    elif u[0] > limits[L_U1_MAX]:
+        u[0] = limits[L_U1_MAX]
         clipped = 1
     for i in range(1, 4):
-        m = limits[i + 1]
+        m = limits[L_TORQUE_MAX + i - 1]
         if u[i] > m:
             u[i] = m
             clipped = 1
@@ -126,5 +140,6 @@ def clip_inputs(u, limits):
 
 def default_input_limits(nominal: VehicleParameters) -> np.ndarray:
     """``[U1min, U1max, U2max, U3max, U4max]`` of a vehicle."""
-    return np.array([nominal.thrust_min_n, nominal.thrust_max_n, nominal.roll_torque_max_nm,
-                     nominal.roll_torque_max_nm, nominal.yaw_torque_max_nm])
+    return INPUT_LIMITS.pack(U1_min=nominal.thrust_min_n, U1_max=nominal.thrust_max_n,
+                             U2_max=nominal.roll_torque_max_nm, U3_max=nominal.roll_torque_max_nm,
+                             U4_max=nominal.yaw_torque_max_nm)

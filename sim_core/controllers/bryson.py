@@ -24,6 +24,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from sim_core.controllers.base import default_input_limits
 from sim_core.errors import ParameterError
 from sim_core.linearize import INPUT_ORDER, STATE_ORDER
 from sim_core.vehicle import VehicleParameters
@@ -44,8 +45,7 @@ def effective_input_limits(nominal: VehicleParameters) -> np.ndarray:
     |U2|, |U3| ≤ l b Ω²max = 0.556 N·m (the paper's 0.57 N·m is more than the OS4 rotors deliver).
     For a smaller vehicle (e.g. the Crazyflie) the vehicle's limits are the tighter ones throughout.
     """
-    vehicle = np.array([nominal.thrust_min_n, nominal.thrust_max_n, nominal.roll_torque_max_nm,
-                        nominal.roll_torque_max_nm, nominal.yaw_torque_max_nm])
+    vehicle = default_input_limits(nominal)
     limits = np.minimum(PAPER_INPUT_LIMITS, vehicle)
     limits[0] = max(PAPER_INPUT_LIMITS[0], vehicle[0])
     return limits

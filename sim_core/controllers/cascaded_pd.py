@@ -1,7 +1,7 @@
 """Cascaded PD: position PD -> thrust vector -> attitude reference -> attitude PD.
 
-The simple baseline of the sim_core issue; the outer loop is the same thrust-vector construction
-the other position controllers use (:mod:`sim_core.controllers.common`).
+The simple baseline of the sim_core issue; the outer loop is the shared position loop of every
+position controller (:func:`sim_core.controllers.common.position_loop`) with diagonal gains.
 """
 from __future__ import annotations
 
@@ -12,16 +12,26 @@ import numba
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from sim_core.controllers.base import Controller, clip_inputs, default_input_limits
-from sim_core.controllers.common import (attitude_error, attitude_from_force, body_z, desired_force,
-                                         gyroscopic_compensation, limit_tilt)
-from sim_core.vehicle import VehicleParameters
+from sim_core.controllers.base import INPUT_LIMITS_SIZE, Controller, clip_inputs, default_input_limits
+from sim_core.controllers.common import OUTER_LOOP_SIZE, attitude_error, outer_loop_block, position_loop
+from sim_core.errors import ParameterError
+from sim_core.layout import X_BODY_RATE, X_QUATERNION, Layout
+from sim_core.rigid_body import rate_cross_momentum
+from sim_core.vehicle import V_INERTIA, V_MASS, VehicleParameters
 
 if TYPE_CHECKING:
     from sim_core.scenario import Scenario
 
 KIND = 1
 Vector3 = tuple[float, float, float]
+
+# Parameter vector: the shared position loop (diagonal gains, reference velocity always used, no
+# reference-tilt term), then the attitude PD and the input limits.
+PARAMETERS = Layout(("outer", OUTER_LOOP_SIZE), ("attitude_kp", 3), ("attitude_kd", 3), ("limits", INPUT_LIMITS_SIZE))
+P_OUTER = PARAMETERS.offset("outer")
+P_ATTITUDE_KP = PARAMETERS.offset("attitude_kp")
+P_ATTITUDE_KD = PARAMETERS.offset("attitude_kd")
+P_LIMITS = PARAMETERS.offset("limits")
 
 
 class CascadedPDSettings(BaseModel):
@@ -39,12 +49,12 @@ class CascadedPDSettings(BaseModel):
     def build(self, nominal: VehicleParameters, scenario: Scenario | None = None) -> Controller:
         for field in ("position_kp_1_s2", "position_kd_1_s", "attitude_kp_1_s2", "attitude_kd_1_s"):
             if any(g < 0 or not math.isfinite(g) for g in getattr(self, field)):
-                raise ValueError(f"controller.{field}: gains must be finite and non-negative")
-        params = np.concatenate([
-            self.position_kp_1_s2, self.position_kd_1_s, self.attitude_kp_1_s2, self.attitude_kd_1_s,
-            [math.radians(self.tilt_max_deg), float(self.acceleration_feedforward)],
-            default_input_limits(nominal),
-        ])
+                raise ParameterError(field, "gains must be finite and non-negative")
+        outer = outer_loop_block(self.position_kp_1_s2, self.position_kd_1_s, math.radians(self.tilt_max_deg),
+                                 velocity_feedforward=True, acceleration_feedforward=self.acceleration_feedforward,
+                                 reference_tilt_feedforward=False)
+        params = PARAMETERS.pack(outer=outer, attitude_kp=self.attitude_kp_1_s2, attitude_kd=self.attitude_kd_1_s,
+                                 limits=default_input_limits(nominal))
         c = Controller(KIND, nominal, params, info=self.model_dump())
         c.name = "pd"
         return c
@@ -52,19 +62,14 @@ class CascadedPDSettings(BaseModel):
 
 @numba.njit(cache=True, error_model="numpy")
 def law(t, x, ref, nominal, params, memory, dt, u):
-    f = np.empty(3)
-    desired_force(x, ref, nominal[0], params[0:3], params[3:6], params[13] > 0.5, f)
-    limit_tilt(f, params[12])
+    """Shared position loop, then attitude PD with ``ω × Iω`` cancelled; 1 if U was clipped."""
     q_des = np.empty(4)
-    attitude_from_force(f, ref[9], q_des)
-    b3 = np.empty(3)
-    body_z(x[6:10], b3)
-    u[0] = f[0] * b3[0] + f[1] * b3[1] + f[2] * b3[2]
+    u[0], _ = position_loop(x, ref, nominal[V_MASS], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE], 0.0, 0.0, 0.0, q_des)
     e = np.empty(3)
-    attitude_error(x[6:10], q_des, e)
-    gyro = np.empty(3)
-    gyroscopic_compensation(x[10:13], nominal, gyro)
+    attitude_error(x[X_QUATERNION:X_QUATERNION + 4], q_des, e)
+    w = X_BODY_RATE
+    gyro = rate_cross_momentum(x[w], x[w + 1], x[w + 2], nominal)
     for i in range(3):
-        inertia = nominal[1 + 4 * i]
-        u[1 + i] = inertia * (-params[6 + i] * 2.0 * e[i] - params[9 + i] * x[10 + i]) + gyro[i]
-    return clip_inputs(u, params[14:19])
+        inertia = nominal[V_INERTIA + 4 * i]
+        u[1 + i] = inertia * (-params[P_ATTITUDE_KP + i] * 2.0 * e[i] - params[P_ATTITUDE_KD + i] * x[w + i]) + gyro[i]
+    return clip_inputs(u, params[P_LIMITS:P_LIMITS + INPUT_LIMITS_SIZE])

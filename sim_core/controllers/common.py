@@ -1,22 +1,68 @@
-"""Compiled building blocks shared by the control laws (one vehicle, no allocation)."""
+"""Compiled building blocks shared by the control laws (one vehicle, no allocation).
+
+Each piece of position-loop math is written once here and called by every controller that needs
+it: the position loop of every position controller (force, tilt limit, attitude from force,
+thrust ``U1 = f · b3``) and the attitude error. The rigid-body math the dynamics shares with the
+controllers (``R(q)``, body z, ``ω × J ω``) is in :mod:`sim_core.rigid_body`.
+
+Position-loop parameter block (:data:`OUTER`, read by :func:`position_force` and
+:func:`position_loop`): gains ``Kp`` (3x3, 1/s²), ``Kv`` (3x3, 1/s), ``Ki`` (3x3, 1/s³) in the
+inertial frame, the tilt limit (rad) and switches: velocity and acceleration feed-forward and
+the reference attitude's own tilt as an acceleration (the LQR family: part of ``ζ_ref``).
+"""
 from __future__ import annotations
 
 import math
 
 import numba
+import numpy as np
 
+from sim_core.layout import (R_ACCELERATION, R_POSITION, R_QUATERNION, R_VELOCITY, R_YAW, X_POSITION,
+                             X_QUATERNION, X_VELOCITY, Layout, is_set)
+from sim_core.rigid_body import body_z_axis
 from sim_core.vehicle import GRAVITY_M_S2
 
+OUTER = Layout(("position_gain", 9), ("velocity_gain", 9), ("tilt_max", 1), ("velocity_ff", 1),
+               ("acceleration_ff", 1), ("integral_gain", 9), ("reference_tilt_ff", 1))
+OUTER_POSITION_GAIN = OUTER.offset("position_gain")      # 9: Kp, a = Kp (p_ref - p)
+OUTER_VELOCITY_GAIN = OUTER.offset("velocity_gain")      # 9: Kv, a += Kv (v_ref - v)
+OUTER_TILT_MAX = OUTER.offset("tilt_max")                # rad
+OUTER_VELOCITY_FF = OUTER.offset("velocity_ff")          # 1.0: use the reference velocity in the velocity error
+OUTER_ACCELERATION_FF = OUTER.offset("acceleration_ff")  # 1.0: add the reference acceleration
+OUTER_INTEGRAL_GAIN = OUTER.offset("integral_gain")      # 9: Ki, a -= Ki ∫(p - p_ref) dt
+OUTER_REFERENCE_TILT_FF = OUTER.offset("reference_tilt_ff")  # 1.0: add the acceleration of the reference's tilt
+OUTER_LOOP_SIZE = OUTER.size
 
-@numba.njit(cache=True, error_model="numpy")
-def desired_force(x, ref, mass, kp, kd, use_acceleration, f_out):
-    """Force vector ``m (a_ref + kp ⊙ (p_ref - p) + kd ⊙ (v_ref - v) + g e3)`` (N), inertial."""
-    for i in range(3):
-        a = kp[i] * (ref[i] - x[i]) + kd[i] * (ref[3 + i] - x[3 + i])
-        if use_acceleration:
-            a += ref[6 + i]
-        f_out[i] = mass * a
-    f_out[2] += mass * GRAVITY_M_S2
+
+def outer_loop_block(position_gain_1_s2: np.ndarray, velocity_gain_1_s: np.ndarray, tilt_max_rad: float,
+                     velocity_feedforward: bool, acceleration_feedforward: bool,
+                     integral_gain_1_s3: np.ndarray | None = None, reference_tilt_feedforward: bool = True) -> np.ndarray:
+    """The :data:`OUTER` block of a position loop.
+
+    Parameters
+    ----------
+    position_gain_1_s2, velocity_gain_1_s : array_like, shape (3,) or (3, 3)
+        Diagonal (per axis) or full inertial gains.
+    tilt_max_rad : float
+    velocity_feedforward, acceleration_feedforward : bool
+    integral_gain_1_s3 : array_like (3, 3), optional
+        Gains on the position-error integrals (zero without integral action).
+    reference_tilt_feedforward : bool
+        Add ``g (b_x, b_y) / b_z`` of the reference attitude (the LQR family's ``ζ_ref``).
+
+    Returns
+    -------
+    ndarray, shape (OUTER_LOOP_SIZE,)
+    """
+    def full(g):
+        g = np.asarray(g, dtype=float)
+        return np.diag(g) if g.ndim == 1 else g
+
+    return OUTER.pack(position_gain=full(position_gain_1_s2), velocity_gain=full(velocity_gain_1_s),
+                      tilt_max=tilt_max_rad, velocity_ff=velocity_feedforward,
+                      acceleration_ff=acceleration_feedforward,
+                      integral_gain=np.zeros((3, 3)) if integral_gain_1_s3 is None else integral_gain_1_s3,
+                      reference_tilt_ff=reference_tilt_feedforward)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -84,21 +130,76 @@ def attitude_error(q, q_ref, e_out):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def body_z(q, out):
-    """Third column of R(q): the body +z axis in the inertial frame."""
-    out[0] = 2.0 * (q[1] * q[3] + q[0] * q[2])
-    out[1] = 2.0 * (q[2] * q[3] - q[0] * q[1])
-    out[2] = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
+def position_force(x, ref, mass, outer, integral_x, integral_y, integral_z, f):
+    """The force the position loop asks for (N, inertial) into ``f``, tilt limited.
+
+    ``f = m (Kp e_p + Kv e_v - Ki ξ [+ a_ref] [+ g b_xy/b_z of q_ref] + g e3)``, with
+    ``e_p = p_ref - p``, ``e_v = v_ref - v`` (``v_ref`` only with velocity feed-forward) and
+    ``ξ`` the integrals of ``p - p_ref``; then limited to ``outer[OUTER_TILT_MAX]`` from vertical
+    (:func:`limit_tilt`). Returns 1 if the limit changed ``f``.
+    """
+    use_v = is_set(outer[OUTER_VELOCITY_FF])
+    use_a = is_set(outer[OUTER_ACCELERATION_FF])
+    ep0 = ref[R_POSITION] - x[X_POSITION]
+    ep1 = ref[R_POSITION + 1] - x[X_POSITION + 1]
+    ep2 = ref[R_POSITION + 2] - x[X_POSITION + 2]
+    ev0 = (ref[R_VELOCITY] if use_v else 0.0) - x[X_VELOCITY]
+    ev1 = (ref[R_VELOCITY + 1] if use_v else 0.0) - x[X_VELOCITY + 1]
+    ev2 = (ref[R_VELOCITY + 2] if use_v else 0.0) - x[X_VELOCITY + 2]
+    for i in range(3):
+        kp = OUTER_POSITION_GAIN + 3 * i
+        kv = OUTER_VELOCITY_GAIN + 3 * i
+        ki = OUTER_INTEGRAL_GAIN + 3 * i
+        a = (outer[kp] * ep0 + outer[kp + 1] * ep1 + outer[kp + 2] * ep2
+             + outer[kv] * ev0 + outer[kv + 1] * ev1 + outer[kv + 2] * ev2
+             - outer[ki] * integral_x - outer[ki + 1] * integral_y - outer[ki + 2] * integral_z)
+        if use_a:
+            a += ref[R_ACCELERATION + i]
+        f[i] = a
+    if is_set(outer[OUTER_REFERENCE_TILT_FF]):
+        # The reference attitude's own tilt (zero for a pure-yaw reference): the horizontal
+        # acceleration that tilt gives at hover thrust, part of ζ_ref in the paper's law.
+        r = R_QUATERNION
+        bx, by, bz = body_z_axis(ref[r], ref[r + 1], ref[r + 2], ref[r + 3])
+        if bz > 1e-6:
+            f[0] += GRAVITY_M_S2 * bx / bz
+            f[1] += GRAVITY_M_S2 * by / bz
+    for i in range(3):
+        f[i] *= mass
+    f[2] += mass * GRAVITY_M_S2
+    return limit_tilt(f, outer[OUTER_TILT_MAX])
 
 
 @numba.njit(cache=True, error_model="numpy")
-def gyroscopic_compensation(w, nominal, out):
-    """``ω × I ω`` with the nominal inertia (added to a torque command to cancel it)."""
-    hx = nominal[1] * w[0] + nominal[2] * w[1] + nominal[3] * w[2]
-    hy = nominal[4] * w[0] + nominal[5] * w[1] + nominal[6] * w[2]
-    hz = nominal[7] * w[0] + nominal[8] * w[1] + nominal[9] * w[2]
-    out[0] = w[1] * hz - w[2] * hy
-    out[1] = w[2] * hx - w[0] * hz
-    out[2] = w[0] * hy - w[1] * hx
+def thrust_along_body_z(f, x):
+    """``U1 = f · b3`` (N): the part of the force ``f`` the rotors of attitude ``x[q]`` can give."""
+    q = X_QUATERNION
+    b3x, b3y, b3z = body_z_axis(x[q], x[q + 1], x[q + 2], x[q + 3])
+    return f[0] * b3x + f[1] * b3y + f[2] * b3z
 
 
+@numba.njit(cache=True, error_model="numpy")
+def position_loop(x, ref, mass, outer, integral_x, integral_y, integral_z, q_des):
+    """Position loop shared by the position controllers: thrust and attitude reference.
+
+    Parameters
+    ----------
+    x : (≥13,) state ``[p, v, q, ω, …]``.
+    ref : (15,) reference sample (:data:`sim_core.layout.REFERENCE`).
+    mass : nominal mass (kg): gravity feed-forward and force scale.
+    outer : (OUTER_LOOP_SIZE,) block (:func:`outer_loop_block`).
+    integral_x, integral_y, integral_z : integrals of the position error ``p - p_ref`` (m·s);
+        pass zeros without integral action.
+    q_des : (4,) output: attitude reference, heading ``ref[R_YAW]``, tilt within the limit.
+
+    Returns
+    -------
+    thrust : float
+        ``U1 = f · b3`` (N), unclipped.
+    tilt_limited : int
+        1 if the tilt limit (or the no-push-down rule) shortened the force.
+    """
+    f = np.empty(3)
+    limited = position_force(x, ref, mass, outer, integral_x, integral_y, integral_z, f)
+    attitude_from_force(f, ref[R_YAW], q_des)
+    return thrust_along_body_z(f, x), limited

@@ -3,8 +3,8 @@
 Structure
 ---------
 - **position loop** (selectable, ``outer_loop``): the thrust ``U1`` and the attitude reference
-  ``q_des`` come from the shared compiled position loop of :mod:`sim_core.controllers.lqr`
-  (:func:`~sim_core.controllers.lqr.position_loop`), with either
+  ``q_des`` come from the shared compiled position loop
+  (:func:`sim_core.controllers.common.position_loop`), with either
 
   - ``"lqr"``: the position and velocity gains of the Bryson LQR design (exactly the outer loop
     the LQR controller runs, same ``zeta_max``/``u_max`` overrides), or
@@ -60,15 +60,14 @@ import numba
 import numpy as np
 from pydantic import Field, field_validator
 
-from sim_core.controllers.base import Controller, clip_inputs
+from sim_core.controllers.base import INPUT_LIMITS_SIZE, L_TORQUE_MAX, Controller, clip_inputs, input_limits_info
 from sim_core.controllers.bryson import effective_input_limits
-from sim_core.controllers.common import attitude_error
+from sim_core.controllers.common import OUTER_LOOP_SIZE, attitude_error, outer_loop_block, position_loop
 from sim_core.controllers.fuzzy_surface import DEFAULT_GRID_SIZE, RULE_TABLE, SET_NAMES, bilinear, fuzzy_surface
-from sim_core.controllers.lqr import (OUTER_ACCELERATION_FF, OUTER_LOOP_SIZE, OUTER_POSITION_GAIN, OUTER_TILT_MAX,
-                                      OUTER_VELOCITY_FF, OUTER_VELOCITY_GAIN, PositionControllerSettings,
-                                      cascade_gains, design_lqr, initial_reference_yaw, position_loop,
+from sim_core.controllers.lqr import (PositionControllerSettings, cascade_gains, design_lqr, initial_reference_yaw,
                                       position_loop_parameters)
-from sim_core.vehicle import VehicleParameters
+from sim_core.layout import X_BODY_RATE, X_QUATERNION, Layout, is_set
+from sim_core.vehicle import V_MASS, VehicleParameters
 
 if TYPE_CHECKING:
     from sim_core.scenario import Scenario
@@ -77,16 +76,29 @@ KIND = 4
 Vector3 = tuple[float, float, float]
 
 # --- parameter layout -----------------------------------------------------------------------------
-P_OUTER = 0                              # OUTER_LOOP_SIZE: position loop block (lqr.position_loop)
-P_LIMITS = P_OUTER + OUTER_LOOP_SIZE     # 5: [U1min, U1max, U2max, U3max, U4max]
-P_ERROR_GAIN = P_LIMITS + 5              # 3: k_e (1/rad)
-P_RATE_GAIN = P_ERROR_GAIN + 3           # 3: k_ė (s/rad)
-P_OUTPUT_GAIN = P_RATE_GAIN + 3          # 3: fraction of the axis limit at |S| = 1
-P_RATE_MAX = P_OUTPUT_GAIN + 3           # body-rate limit of ω_des (rad/s)
-P_RATE_FF = P_RATE_MAX + 1               # 1.0: ω_des from the attitude reference's motion
-P_GRID_SIZE = P_RATE_FF + 1              # G
-P_TABLE = P_GRID_SIZE + 1                # G*G: surface, row-major, error index first
-MEMORY_SIZE = 5                          # previous q_des (4), set flag (1)
+# Fixed part of the parameter vector; the G*G surface (row-major, error index first) follows at P_TABLE.
+PARAMETERS = Layout(("outer", OUTER_LOOP_SIZE),      # position loop block (common.position_loop)
+                    ("limits", INPUT_LIMITS_SIZE),   # [U1min, U1max, U2max, U3max, U4max]
+                    ("error_gain", 3),               # k_e (1/rad)
+                    ("rate_gain", 3),                # k_ė (s/rad)
+                    ("output_gain", 3),              # fraction of the axis limit at |S| = 1
+                    ("rate_max", 1),                 # body-rate limit of ω_des (rad/s)
+                    ("rate_ff", 1),                  # 1.0: ω_des from the attitude reference's motion
+                    ("grid_size", 1))                # G
+P_OUTER = PARAMETERS.offset("outer")
+P_LIMITS = PARAMETERS.offset("limits")
+P_ERROR_GAIN = PARAMETERS.offset("error_gain")
+P_RATE_GAIN = PARAMETERS.offset("rate_gain")
+P_OUTPUT_GAIN = PARAMETERS.offset("output_gain")
+P_RATE_MAX = PARAMETERS.offset("rate_max")
+P_RATE_FF = PARAMETERS.offset("rate_ff")
+P_GRID_SIZE = PARAMETERS.offset("grid_size")
+P_TABLE = PARAMETERS.size
+# Memory: the previous attitude reference and whether it is set.
+MEMORY = Layout(("q_des_prev", 4), ("q_des_set", 1))
+M_Q_DES_PREV = MEMORY.offset("q_des_prev")
+M_Q_DES_SET = MEMORY.offset("q_des_set")
+MEMORY_SIZE = MEMORY.size
 
 
 class FuzzySettings(PositionControllerSettings):
@@ -135,14 +147,10 @@ class FuzzySettings(PositionControllerSettings):
                      "velocity_gain_1_s": cascade.velocity_gain_1_s.tolist(),
                      "lqr_closed_loop_eigenvalues": [[float(e.real), float(e.imag)] for e in design.closed_loop_eigenvalues]}
             return block, facts
-        block = np.zeros(OUTER_LOOP_SIZE)
         kp = np.diag(self.position_kp_1_s2)
         kd = np.diag(self.position_kd_1_s)
-        block[OUTER_POSITION_GAIN:OUTER_POSITION_GAIN + 9] = kp.ravel()
-        block[OUTER_VELOCITY_GAIN:OUTER_VELOCITY_GAIN + 9] = kd.ravel()
-        block[OUTER_TILT_MAX] = math.radians(self.tilt_max_deg)
-        block[OUTER_VELOCITY_FF] = float(self.velocity_feedforward)
-        block[OUTER_ACCELERATION_FF] = float(self.acceleration_feedforward)
+        block = outer_loop_block(kp, kd, math.radians(self.tilt_max_deg), self.velocity_feedforward,
+                                 self.acceleration_feedforward, reference_tilt_feedforward=True)
         return block, {"position_gain_1_s2": kp.tolist(), "velocity_gain_1_s": kd.tolist()}
 
     def build(self, nominal: VehicleParameters, scenario: Scenario | None = None) -> Controller:
@@ -150,19 +158,19 @@ class FuzzySettings(PositionControllerSettings):
         table = fuzzy_surface(self.surface_grid_size)
         limits = effective_input_limits(nominal)
         params = np.concatenate([
-            block, limits, self.error_gain_1_rad, self.rate_gain_s_rad, self.output_gain,
-            [self.body_rate_max_rad_s, float(self.rate_feedforward), float(self.surface_grid_size)],
+            PARAMETERS.pack(outer=block, limits=limits, error_gain=self.error_gain_1_rad,
+                            rate_gain=self.rate_gain_s_rad, output_gain=self.output_gain,
+                            rate_max=self.body_rate_max_rad_s, rate_ff=self.rate_feedforward,
+                            grid_size=self.surface_grid_size),
             table.ravel(),
         ])
-        assert params.size == P_TABLE + table.size
         inertia = np.diag(nominal.inertia)
         slope = 1.0
         torque_max = self.output_gain * limits[2:5]
         info = {
             "settings": self.model_dump(mode="json"),
             "outer_loop": {"type": self.outer_loop, **outer_facts},
-            "input_limits": {"U1_min": float(limits[0]), "U1_max": float(limits[1]), "U2_max": float(limits[2]),
-                             "U3_max": float(limits[3]), "U4_max": float(limits[4])},
+            "input_limits": input_limits_info(limits),
             "sets": list(SET_NAMES),
             "rules": [[SET_NAMES[k] for k in row] for row in RULE_TABLE.tolist()],
             "surface_grid_size": self.surface_grid_size,
@@ -184,8 +192,9 @@ def desired_rate(q_des, memory, dt, rate_max, w_out):
     ``ω_des = 2 vec(q_prev* ⊗ q_des) / dt`` (shorter way round), each component clipped to
     ``rate_max``; zero on the first call. Stores ``q_des`` for the next call.
     """
-    if memory[4] > 0.5 and dt > 0.0:
-        p0, p1, p2, p3 = memory[0], memory[1], memory[2], memory[3]
+    m = M_Q_DES_PREV
+    if is_set(memory[M_Q_DES_SET]) and dt > 0.0:
+        p0, p1, p2, p3 = memory[m], memory[m + 1], memory[m + 2], memory[m + 3]
         d0 = p0 * q_des[0] + p1 * q_des[1] + p2 * q_des[2] + p3 * q_des[3]
         d1 = p0 * q_des[1] - p1 * q_des[0] - p2 * q_des[3] + p3 * q_des[2]
         d2 = p0 * q_des[2] + p1 * q_des[3] - p2 * q_des[0] - p3 * q_des[1]
@@ -204,8 +213,8 @@ def desired_rate(q_des, memory, dt, rate_max, w_out):
         w_out[1] = 0.0
         w_out[2] = 0.0
     for i in range(4):
-        memory[i] = q_des[i]
-    memory[4] = 1.0
+        memory[m + i] = q_des[i]
+    memory[M_Q_DES_SET] = 1.0
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -214,8 +223,8 @@ def fuzzy_attitude(x, q_des, params, memory, dt, u):
     e = np.empty(3)
     w_des = np.empty(3)
     w_body = np.empty(3)
-    qe0 = attitude_error(x[6:10], q_des, e)
-    if params[P_RATE_FF] > 0.5:
+    qe0 = attitude_error(x[X_QUATERNION:X_QUATERNION + 4], q_des, e)
+    if is_set(params[P_RATE_FF]):
         desired_rate(q_des, memory, dt, params[P_RATE_MAX], w_des)
     else:
         for i in range(3):
@@ -233,20 +242,20 @@ def fuzzy_attitude(x, q_des, params, memory, dt, u):
     table = params[P_TABLE:P_TABLE + size * size]
     for i in range(3):
         error = -2.0 * e[i]
-        rate = w_body[i] - x[10 + i]
+        rate = w_body[i] - x[X_BODY_RATE + i]
         s = bilinear(table, size, params[P_ERROR_GAIN + i] * error, params[P_RATE_GAIN + i] * rate)
-        u[1 + i] = params[P_OUTPUT_GAIN + i] * params[P_LIMITS + 2 + i] * s
+        u[1 + i] = params[P_OUTPUT_GAIN + i] * params[P_LIMITS + L_TORQUE_MAX + i] * s
 
 
 @numba.njit(cache=True, error_model="numpy")
 def law(t, x, ref, nominal, params, memory, dt, u):
     """Position loop, then the fuzzy attitude loop; returns 1 if anything was clipped."""
     q_des = np.empty(4)
-    thrust, tilt_limited = position_loop(x, ref, nominal[0], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
+    thrust, tilt_limited = position_loop(x, ref, nominal[V_MASS], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
                                          0.0, 0.0, 0.0, q_des)
     u[0] = thrust
     fuzzy_attitude(x, q_des, params, memory, dt, u)
-    clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + 5])
+    clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + INPUT_LIMITS_SIZE])
     if clipped or tilt_limited:
         return 1
     return 0

@@ -45,10 +45,12 @@ import numba
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from sim_core.controllers.base import Controller, clip_inputs
+from sim_core.controllers.base import INPUT_LIMITS_SIZE, L_TORQUE_MAX, Controller, clip_inputs, input_limits_info
 from sim_core.controllers.bryson import effective_input_limits
-from sim_core.controllers.common import limit_tilt
-from sim_core.vehicle import GRAVITY_M_S2, VehicleParameters
+from sim_core.controllers.common import OUTER_LOOP_SIZE, outer_loop_block, position_force
+from sim_core.layout import R_YAW, X_BODY_RATE, X_QUATERNION, Layout, is_set
+from sim_core.rigid_body import rate_cross_momentum, rotation_matrix
+from sim_core.vehicle import V_INERTIA, V_MASS, VehicleParameters
 
 if TYPE_CHECKING:
     from sim_core.scenario import Scenario
@@ -64,21 +66,29 @@ PAPER_K_R = 8.81
 PAPER_K_OMEGA = 2.54
 
 # --- parameter layout -----------------------------------------------------------------------------
-P_KX = 0            # N/m
-P_KV = 1            # N·s/m
-P_KR = 2            # N·m
-P_KOMEGA = 3        # N·m·s
-P_TILT_MAX = 4      # rad
-P_RATE_MAX = 5      # rad/s, clip of Ω_d
-P_ACC_MAX = 6       # 3: rad/s², clip of Ω̇_d per axis
-P_FEEDFORWARD = 9   # 1.0: use Ω_d and Ω̇_d
-P_LIMITS = 10       # 5: [U1min, U1max, U2max, U3max, U4max]
-PARAMETER_SIZE = P_LIMITS + 5
+# The force F is the shared position loop's (common.position_force) with k_x/m, k_v/m as diagonal
+# gains, the reference velocity and acceleration fed forward and no reference-tilt term.
+PARAMETERS = Layout(("outer", OUTER_LOOP_SIZE),
+                    ("k_r", 1),               # N·m
+                    ("k_omega", 1),           # N·m·s
+                    ("rate_max", 1),          # rad/s, clip of Ω_d
+                    ("acceleration_max", 3),  # rad/s², clip of Ω̇_d per axis
+                    ("rate_ff", 1),           # 1.0: use Ω_d and Ω̇_d
+                    ("limits", INPUT_LIMITS_SIZE))
+P_OUTER = PARAMETERS.offset("outer")
+P_KR = PARAMETERS.offset("k_r")
+P_KOMEGA = PARAMETERS.offset("k_omega")
+P_RATE_MAX = PARAMETERS.offset("rate_max")
+P_ACC_MAX = PARAMETERS.offset("acceleration_max")
+P_FEEDFORWARD = PARAMETERS.offset("rate_ff")
+P_LIMITS = PARAMETERS.offset("limits")
+PARAMETER_SIZE = PARAMETERS.size
 # Memory: previous R_d (9, row-major), previous Ω_d (3), number of R_d seen (1, saturates at 2).
-M_RD = 0
-M_OMEGA_D = 9
-M_COUNT = 12
-MEMORY_SIZE = 13
+MEMORY = Layout(("rd_prev", 9), ("omega_d_prev", 3), ("count", 1))
+M_RD = MEMORY.offset("rd_prev")
+M_OMEGA_D = MEMORY.offset("omega_d_prev")
+M_COUNT = MEMORY.offset("count")
+MEMORY_SIZE = MEMORY.size
 
 
 class GeometricSettings(BaseModel):
@@ -108,23 +118,19 @@ class GeometricSettings(BaseModel):
         g = self.gains(nominal)
         limits = effective_input_limits(nominal)
         inertia = np.diag(nominal.inertia)
-        params = np.zeros(PARAMETER_SIZE)
-        params[P_KX] = g["k_x_n_m"]
-        params[P_KV] = g["k_v_n_s_m"]
-        params[P_KR] = g["k_R_nm"]
-        params[P_KOMEGA] = g["k_omega_nm_s"]
-        params[P_TILT_MAX] = math.radians(self.tilt_max_deg)
-        params[P_RATE_MAX] = self.body_rate_max_rad_s
-        params[P_ACC_MAX:P_ACC_MAX + 3] = limits[2:5] / inertia
-        params[P_FEEDFORWARD] = float(self.rate_feedforward)
-        params[P_LIMITS:P_LIMITS + 5] = limits
+        outer = outer_loop_block((self.position_gain_1_s2,) * 3, (self.velocity_gain_1_s,) * 3,
+                                 math.radians(self.tilt_max_deg), velocity_feedforward=True,
+                                 acceleration_feedforward=True, reference_tilt_feedforward=False)
+        params = PARAMETERS.pack(outer=outer, k_r=g["k_R_nm"], k_omega=g["k_omega_nm_s"],
+                                 rate_max=self.body_rate_max_rad_s,
+                                 acceleration_max=limits[L_TORQUE_MAX:L_TORQUE_MAX + 3] / inertia,
+                                 rate_ff=self.rate_feedforward, limits=limits)
         info = {
             "settings": self.model_dump(mode="json"),
             "gains": g,
             "translational_natural_frequency_rad_s": math.sqrt(self.position_gain_1_s2),
             "translational_damping_ratio": self.velocity_gain_1_s / (2.0 * math.sqrt(self.position_gain_1_s2)),
-            "input_limits": {"U1_min": float(limits[0]), "U1_max": float(limits[1]), "U2_max": float(limits[2]),
-                             "U3_max": float(limits[3]), "U4_max": float(limits[4])},
+            "input_limits": input_limits_info(limits),
             "source": "T. Lee, M. Leok, N. H. McClamroch, Geometric tracking control of a quadrotor UAV on SE(3), "
                       "CDC 2010; gains k_x = 16 m, k_v = 5.6 m, k_R = 8.81, k_Omega = 2.54 for J_xx = 0.0820 kg m^2, "
                       "kept per unit mass and inertia",
@@ -170,21 +176,6 @@ def circle_error_bound(settings: GeometricSettings, radius_m: float, period_s: f
 
 # --- compiled law ------------------------------------------------------------------------------------
 @numba.njit(cache=True, error_model="numpy")
-def _rotation(q, r):
-    """R(q) row-major into r (9)."""
-    q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
-    r[0] = 1.0 - 2.0 * (q2 * q2 + q3 * q3)
-    r[1] = 2.0 * (q1 * q2 - q0 * q3)
-    r[2] = 2.0 * (q1 * q3 + q0 * q2)
-    r[3] = 2.0 * (q1 * q2 + q0 * q3)
-    r[4] = 1.0 - 2.0 * (q1 * q1 + q3 * q3)
-    r[5] = 2.0 * (q2 * q3 - q0 * q1)
-    r[6] = 2.0 * (q1 * q3 - q0 * q2)
-    r[7] = 2.0 * (q2 * q3 + q0 * q1)
-    r[8] = 1.0 - 2.0 * (q1 * q1 + q2 * q2)
-
-
-@numba.njit(cache=True, error_model="numpy")
 def _transpose_times(a, b, out):
     """out = aᵀ b for row-major 3x3 a, b."""
     for i in range(3):
@@ -227,29 +218,18 @@ def desired_attitude(f, yaw, rd):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def law(t, x, ref, nominal, params, memory, dt, u):
-    """SE(3) geometric tracking (module docstring); returns 1 if anything was clipped."""
-    mass = nominal[0]
-    f = np.empty(3)
-    for i in range(3):
-        f[i] = (-params[P_KX] * (x[i] - ref[i]) - params[P_KV] * (x[3 + i] - ref[3 + i])
-                + mass * ref[6 + i])
-    f[2] += mass * GRAVITY_M_S2
-    tilt_limited = limit_tilt(f, params[P_TILT_MAX])
-    r = np.empty(9)
-    rd = np.empty(9)
-    rtrd = np.empty(9)
-    rdtr = np.empty(9)
-    _rotation(x[6:10], r)
-    desired_attitude(f, ref[9], rd)
-    u[0] = f[0] * r[2] + f[1] * r[5] + f[2] * r[8]
-    # e_R = ½ (R_dᵀ R - Rᵀ R_d)^∨
-    _transpose_times(rd, r, rdtr)
-    _transpose_times(r, rd, rtrd)
-    er0 = 0.5 * (rdtr[7] - rtrd[7])
-    er1 = 0.5 * (rdtr[2] - rtrd[2])
-    er2 = 0.5 * (rdtr[3] - rtrd[3])
-    # Ω_d, Ω̇_d by finite differences of R_d (body frame of R_d).
+def _clip(value, bound):
+    return min(max(value, -bound), bound)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def desired_rates(rd, memory, dt, params):
+    """``Ω_d`` and ``Ω̇_d`` of ``R_d`` by finite differences over the control period (body frame of ``R_d``).
+
+    Clipped to the rate limit and to the angular acceleration the torque limits allow; zero until
+    enough ``R_d`` have been seen (or without ``rate_ff``). Stores ``R_d`` and ``Ω_d`` in ``memory``.
+    Returns ``(wd0, wd1, wd2, ad0, ad1, ad2)``.
+    """
     wd0 = 0.0
     wd1 = 0.0
     wd2 = 0.0
@@ -257,64 +237,78 @@ def law(t, x, ref, nominal, params, memory, dt, u):
     ad1 = 0.0
     ad2 = 0.0
     count = memory[M_COUNT]
-    if params[P_FEEDFORWARD] > 0.5 and count > 0.5 and dt > 0.0:
+    if is_set(params[P_FEEDFORWARD]) and count > 0.5 and dt > 0.0:
         # R_prevᵀ R_d ≈ I + Ω̂_d dt: Ω_d = (A - Aᵀ)^∨ / (2 dt)
         a = np.empty(9)
         _transpose_times(memory[M_RD:M_RD + 9], rd, a)
-        wd0 = 0.5 * (a[7] - a[5]) / dt
-        wd1 = 0.5 * (a[2] - a[6]) / dt
-        wd2 = 0.5 * (a[3] - a[1]) / dt
         rate_max = params[P_RATE_MAX]
-        wd0 = min(max(wd0, -rate_max), rate_max)
-        wd1 = min(max(wd1, -rate_max), rate_max)
-        wd2 = min(max(wd2, -rate_max), rate_max)
+        wd0 = _clip(0.5 * (a[7] - a[5]) / dt, rate_max)
+        wd1 = _clip(0.5 * (a[2] - a[6]) / dt, rate_max)
+        wd2 = _clip(0.5 * (a[3] - a[1]) / dt, rate_max)
         if count > 1.5:
-            ad0 = (wd0 - memory[M_OMEGA_D]) / dt
-            ad1 = (wd1 - memory[M_OMEGA_D + 1]) / dt
-            ad2 = (wd2 - memory[M_OMEGA_D + 2]) / dt
-            ad0 = min(max(ad0, -params[P_ACC_MAX]), params[P_ACC_MAX])
-            ad1 = min(max(ad1, -params[P_ACC_MAX + 1]), params[P_ACC_MAX + 1])
-            ad2 = min(max(ad2, -params[P_ACC_MAX + 2]), params[P_ACC_MAX + 2])
+            ad0 = _clip((wd0 - memory[M_OMEGA_D]) / dt, params[P_ACC_MAX])
+            ad1 = _clip((wd1 - memory[M_OMEGA_D + 1]) / dt, params[P_ACC_MAX + 1])
+            ad2 = _clip((wd2 - memory[M_OMEGA_D + 2]) / dt, params[P_ACC_MAX + 2])
     for i in range(9):
         memory[M_RD + i] = rd[i]
     memory[M_OMEGA_D] = wd0
     memory[M_OMEGA_D + 1] = wd1
     memory[M_OMEGA_D + 2] = wd2
     memory[M_COUNT] = min(count + 1.0, 2.0)
+    return wd0, wd1, wd2, ad0, ad1, ad2
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _times(m, v0, v1, v2):
+    """``m v`` for row-major 3x3 ``m``, as 3 scalars."""
+    return (m[0] * v0 + m[1] * v1 + m[2] * v2, m[3] * v0 + m[4] * v1 + m[5] * v2,
+            m[6] * v0 + m[7] * v1 + m[8] * v2)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def attitude_torque(x, r, rd, nominal, params, memory, dt, u):
+    """``M = -k_R e_R - k_Ω e_Ω + Ω × J Ω - J (Ω̂ Rᵀ R_d Ω_d - Rᵀ R_d Ω̇_d)`` into ``u[1:4]``."""
+    rtrd = np.empty(9)
+    rdtr = np.empty(9)
+    # e_R = ½ (R_dᵀ R - Rᵀ R_d)^∨
+    _transpose_times(rd, r, rdtr)
+    _transpose_times(r, rd, rtrd)
+    er0 = 0.5 * (rdtr[7] - rtrd[7])
+    er1 = 0.5 * (rdtr[2] - rtrd[2])
+    er2 = 0.5 * (rdtr[3] - rtrd[3])
+    wd0, wd1, wd2, ad0, ad1, ad2 = desired_rates(rd, memory, dt, params)
     # Rᵀ R_d Ω_d and Rᵀ R_d Ω̇_d
-    c0 = rtrd[0] * wd0 + rtrd[1] * wd1 + rtrd[2] * wd2
-    c1 = rtrd[3] * wd0 + rtrd[4] * wd1 + rtrd[5] * wd2
-    c2 = rtrd[6] * wd0 + rtrd[7] * wd1 + rtrd[8] * wd2
-    g0 = rtrd[0] * ad0 + rtrd[1] * ad1 + rtrd[2] * ad2
-    g1 = rtrd[3] * ad0 + rtrd[4] * ad1 + rtrd[5] * ad2
-    g2 = rtrd[6] * ad0 + rtrd[7] * ad1 + rtrd[8] * ad2
-    w0 = x[10]
-    w1 = x[11]
-    w2 = x[12]
-    ew0 = w0 - c0
-    ew1 = w1 - c1
-    ew2 = w2 - c2
+    c0, c1, c2 = _times(rtrd, wd0, wd1, wd2)
+    g0, g1, g2 = _times(rtrd, ad0, ad1, ad2)
+    w = X_BODY_RATE
+    w0 = x[w]
+    w1 = x[w + 1]
+    w2 = x[w + 2]
     # h = Ω̂ (Rᵀ R_d Ω_d) - Rᵀ R_d Ω̇_d, then J h
-    h0 = w1 * c2 - w2 * c1 - g0
-    h1 = w2 * c0 - w0 * c2 - g1
-    h2 = w0 * c1 - w1 * c0 - g2
-    # Ω × J Ω
-    j = nominal[1:10]
-    jw0 = j[0] * w0 + j[1] * w1 + j[2] * w2
-    jw1 = j[3] * w0 + j[4] * w1 + j[5] * w2
-    jw2 = j[6] * w0 + j[7] * w1 + j[8] * w2
-    gyro0 = w1 * jw2 - w2 * jw1
-    gyro1 = w2 * jw0 - w0 * jw2
-    gyro2 = w0 * jw1 - w1 * jw0
-    jh0 = j[0] * h0 + j[1] * h1 + j[2] * h2
-    jh1 = j[3] * h0 + j[4] * h1 + j[5] * h2
-    jh2 = j[6] * h0 + j[7] * h1 + j[8] * h2
+    jh0, jh1, jh2 = _times(nominal[V_INERTIA:V_INERTIA + 9], w1 * c2 - w2 * c1 - g0, w2 * c0 - w0 * c2 - g1,
+                           w0 * c1 - w1 * c0 - g2)
+    gyro0, gyro1, gyro2 = rate_cross_momentum(w0, w1, w2, nominal)
     kr = params[P_KR]
     kw = params[P_KOMEGA]
-    u[1] = -kr * er0 - kw * ew0 + gyro0 - jh0
-    u[2] = -kr * er1 - kw * ew1 + gyro1 - jh1
-    u[3] = -kr * er2 - kw * ew2 + gyro2 - jh2
-    clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + 5])
+    u[1] = -kr * er0 - kw * (w0 - c0) + gyro0 - jh0
+    u[2] = -kr * er1 - kw * (w1 - c1) + gyro1 - jh1
+    u[3] = -kr * er2 - kw * (w2 - c2) + gyro2 - jh2
+
+
+@numba.njit(cache=True, error_model="numpy")
+def law(t, x, ref, nominal, params, memory, dt, u):
+    """SE(3) geometric tracking (module docstring); returns 1 if anything was clipped."""
+    f = np.empty(3)
+    tilt_limited = position_force(x, ref, nominal[V_MASS], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
+                                  0.0, 0.0, 0.0, f)
+    r = np.empty(9)
+    rd = np.empty(9)
+    q = X_QUATERNION
+    r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8] = rotation_matrix(x[q], x[q + 1], x[q + 2], x[q + 3])
+    desired_attitude(f, ref[R_YAW], rd)
+    u[0] = f[0] * r[2] + f[1] * r[5] + f[2] * r[8]
+    attitude_torque(x, r, rd, nominal, params, memory, dt, u)
+    clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + INPUT_LIMITS_SIZE])
     if clipped or tilt_limited:
         return 1
     return 0

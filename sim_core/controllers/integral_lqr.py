@@ -24,14 +24,15 @@ import numba
 import numpy as np
 from pydantic import Field, field_validator
 
-from sim_core.controllers.base import Controller, clip_inputs
+from sim_core.controllers.base import INPUT_LIMITS_SIZE, Controller, clip_inputs
 from sim_core.controllers.bryson import POSITION_MAX_M, merge_overrides
 from sim_core.controllers.common import attitude_error
 from sim_core.controllers.lqr import (INNER_LOOP_SIZE, INTEGRAL_AXES, LQR_PARAMETER_SIZE, OUTER_LOOP_SIZE,
                                       P_INNER, P_LIMITS, P_OUTER, P_YAW_RATE_FF, PositionControllerSettings,
                                       attitude_rate_loop, cascade_parameters, design_info, design_lqr,
                                       position_loop)
-from sim_core.vehicle import VehicleParameters
+from sim_core.layout import R_POSITION, R_YAW, R_YAW_RATE, X_POSITION, X_QUATERNION, Layout, is_set
+from sim_core.vehicle import V_MASS, VehicleParameters
 
 if TYPE_CHECKING:
     from sim_core.scenario import Scenario
@@ -41,10 +42,16 @@ KIND = 3
 # Bryson limits of the integral states: the position or attitude limit held for this long.
 INTEGRAL_TIME_S = 1.0
 
-P_AXES = LQR_PARAMETER_SIZE          # 4: 1.0 where the axis (x, y, z, yaw) is integrated
-P_ANTI_WINDUP = P_AXES + 4
-INTEGRAL_LQR_PARAMETER_SIZE = P_ANTI_WINDUP + 1
-MEMORY_SIZE = 4
+# Parameter vector: the LQR's, then 1.0 where the axis (x, y, z, yaw) is integrated, then the switch.
+INTEGRAL_LQR_PARAMETERS = Layout(("lqr", LQR_PARAMETER_SIZE), ("axes", 4), ("anti_windup", 1))
+P_AXES = INTEGRAL_LQR_PARAMETERS.offset("axes")
+P_ANTI_WINDUP = INTEGRAL_LQR_PARAMETERS.offset("anti_windup")
+INTEGRAL_LQR_PARAMETER_SIZE = INTEGRAL_LQR_PARAMETERS.size
+# Memory: the integrals (ξx, ξy, ξz in m·s, ξψ in rad·s).
+MEMORY = Layout(("integral_x", 1), ("integral_y", 1), ("integral_z", 1), ("integral_yaw", 1))
+M_INTEGRAL_X = MEMORY.offset("integral_x")
+M_INTEGRAL_YAW = MEMORY.offset("integral_yaw")
+MEMORY_SIZE = MEMORY.size
 
 
 class IntegralLqrSettings(PositionControllerSettings):
@@ -100,39 +107,51 @@ def _integrate(value, error, dt, saturated, anti_windup):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def law(t, x, ref, nominal, params, memory, dt, u):
-    """Integral LQR cascade; updates ``memory = (ξx, ξy, ξz, ξψ)``; returns 1 if anything was clipped."""
-    q_des = np.empty(4)
-    thrust, tilt_limited = position_loop(x, ref, nominal[0], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
-                                         memory[0], memory[1], memory[2], q_des)
-    u[0] = thrust
-    yaw_rate_ff = ref[10] if params[P_YAW_RATE_FF] > 0.5 else 0.0
-    rate_mask = attitude_rate_loop(x, q_des, params[P_INNER:P_INNER + INNER_LOOP_SIZE], yaw_rate_ff,
-                                   memory[3], u)
-    u1 = u[0]
-    u2 = u[1]
-    u3 = u[2]
-    u4 = u[3]
-    clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + 5])
-    anti_windup = params[P_ANTI_WINDUP] > 0.5
-    sat_z = u[0] != u1
-    sat_xy = tilt_limited != 0 or u[1] != u2 or u[2] != u3 or (rate_mask & 3) != 0
-    sat_yaw = u[3] != u4 or (rate_mask & 4) != 0
+def update_integrals(x, ref, axes, anti_windup, dt, sat_xy, sat_z, sat_yaw, memory):
+    """Advance the integrals ``memory[M_INTEGRAL_X..]`` of ``p - p_ref`` and of the yaw error.
+
+    ``axes`` (4,) says which of x, y, z, yaw are integrated (1.0); ``sat_*`` whether that axis's
+    command is saturated (anti-windup, when ``anti_windup``).
+    """
     for j in range(3):
-        if params[P_AXES + j] > 0.5:
-            memory[j] = _integrate(memory[j], x[j] - ref[j], dt, sat_z if j == 2 else sat_xy, anti_windup)
-    if params[P_AXES + 3] > 0.5:
-        # Yaw error: twice the z part of the error from the heading reference (pure yaw of ref[9]).
-        c = math.cos(0.5 * ref[9])
-        s = math.sin(0.5 * ref[9])
+        if is_set(axes[j]):
+            memory[M_INTEGRAL_X + j] = _integrate(memory[M_INTEGRAL_X + j], x[X_POSITION + j] - ref[R_POSITION + j], dt,
+                                                  sat_z if j == 2 else sat_xy, anti_windup)
+    if is_set(axes[3]):
+        # Yaw error: twice the z part of the error from the heading reference (pure yaw of ref[R_YAW]).
+        c = math.cos(0.5 * ref[R_YAW])
+        s = math.sin(0.5 * ref[R_YAW])
         q_yaw = np.empty(4)
         q_yaw[0] = c
         q_yaw[1] = 0.0
         q_yaw[2] = 0.0
         q_yaw[3] = s
         e = np.empty(3)
-        attitude_error(x[6:10], q_yaw, e)
-        memory[3] = _integrate(memory[3], 2.0 * e[2], dt, sat_yaw, anti_windup)
+        attitude_error(x[X_QUATERNION:X_QUATERNION + 4], q_yaw, e)
+        memory[M_INTEGRAL_YAW] = _integrate(memory[M_INTEGRAL_YAW], 2.0 * e[2], dt, sat_yaw, anti_windup)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def law(t, x, ref, nominal, params, memory, dt, u):
+    """Integral LQR cascade; updates ``memory = (ξx, ξy, ξz, ξψ)``; returns 1 if anything was clipped."""
+    q_des = np.empty(4)
+    m = M_INTEGRAL_X
+    thrust, tilt_limited = position_loop(x, ref, nominal[V_MASS], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
+                                         memory[m], memory[m + 1], memory[m + 2], q_des)
+    u[0] = thrust
+    yaw_rate_ff = ref[R_YAW_RATE] if is_set(params[P_YAW_RATE_FF]) else 0.0
+    rate_mask = attitude_rate_loop(x, q_des, params[P_INNER:P_INNER + INNER_LOOP_SIZE], yaw_rate_ff,
+                                   memory[M_INTEGRAL_YAW], u)
+    u1 = u[0]
+    u2 = u[1]
+    u3 = u[2]
+    u4 = u[3]
+    clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + INPUT_LIMITS_SIZE])
+    sat_z = u[0] != u1
+    sat_xy = tilt_limited != 0 or u[1] != u2 or u[2] != u3 or (rate_mask & 3) != 0
+    sat_yaw = u[3] != u4 or (rate_mask & 4) != 0
+    update_integrals(x, ref, params[P_AXES:P_AXES + 4], is_set(params[P_ANTI_WINDUP]), dt, sat_xy, sat_z, sat_yaw,
+                     memory)
     if clipped or tilt_limited or rate_mask:
         return 1
     return 0

@@ -31,9 +31,9 @@ Feed-forward of the reference velocity and acceleration (``velocity_feedforward`
 ``acceleration_feedforward``) is off by default: the paper's LQR regulates to the reference
 *position* only, which is what gives it its phase lag on moving references.
 
-The position loop is the reusable part: other position controllers (the fuzzy attitude
-controller) call :func:`position_loop` with the parameter block of
-:func:`position_loop_parameters`.
+The position loop is the reusable part: it lives in :mod:`sim_core.controllers.common`
+(:func:`~sim_core.controllers.common.position_loop`, shared with the PD, fuzzy and geometric
+controllers); :func:`position_loop_parameters` fills its block from an LQR design.
 """
 from __future__ import annotations
 
@@ -45,14 +45,17 @@ import numba
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from sim_core.controllers.base import Controller, clip_inputs
+from sim_core.controllers.base import INPUT_LIMITS_SIZE, Controller, clip_inputs, input_limits_info
 from sim_core.controllers.bryson import (bryson_weights, default_u_max, default_zeta_max,
                                          effective_input_limits, merge_overrides)
-from sim_core.controllers.common import attitude_error, attitude_from_force, limit_tilt
+from sim_core.controllers.common import (OUTER_ACCELERATION_FF, OUTER_INTEGRAL_GAIN, OUTER_LOOP_SIZE,  # noqa: F401
+                                         OUTER_POSITION_GAIN, OUTER_REFERENCE_TILT_FF, OUTER_TILT_MAX,
+                                         OUTER_VELOCITY_FF, OUTER_VELOCITY_GAIN, attitude_error, outer_loop_block,
+                                         position_loop)
 from sim_core.errors import ParameterError
 from sim_core.linearize import (INPUT_ORDER, STATE_ORDER, ZETA_POSITION, ZETA_QUATERNION, ZETA_RATES,
                                 ZETA_VELOCITY, hover_linearization)
-from sim_core.trajectories.base import REF_YAW
+from sim_core.layout import R_YAW, R_YAW_RATE, X_BODY_RATE, X_QUATERNION, Layout, is_set
 from sim_core.vehicle import GRAVITY_M_S2, VehicleParameters
 
 if TYPE_CHECKING:
@@ -61,26 +64,25 @@ if TYPE_CHECKING:
 KIND = 2
 
 # --- parameter layout of the compiled laws --------------------------------------------------------
-# Position loop block (OUTER_LOOP_SIZE floats), read by position_loop:
-OUTER_POSITION_GAIN = 0      # 9: Kp (3x3 row-major, 1/s²), a = Kp (p_ref - p)
-OUTER_VELOCITY_GAIN = 9      # 9: Kv (3x3, 1/s),            a += Kv (v_ref - v)
-OUTER_TILT_MAX = 18          # tilt limit (rad)
-OUTER_VELOCITY_FF = 19       # 1.0: use the reference velocity in the velocity error
-OUTER_ACCELERATION_FF = 20   # 1.0: add the reference acceleration
-OUTER_INTEGRAL_GAIN = 21     # 9: Ki (3x3, 1/s³),           a -= Ki ∫(p - p_ref) dt
-OUTER_LOOP_SIZE = 30
-# Attitude and rate loop block (INNER_LOOP_SIZE floats), read by attitude_rate_loop:
-INNER_RATE_FROM_ATTITUDE = 0   # 9: Mq = Kω⁻¹ Kq (1/s per unit quaternion vector part)
-INNER_RATE_GAIN = 9            # 9: Kω (N·m·s)
-INNER_RATE_MAX = 18            # body-rate limit (rad/s)
-INNER_RATE_FROM_YAW_INTEGRAL = 19  # 3: Kω⁻¹ K_ξψ, rate offset per unit yaw-error integral
-INNER_LOOP_SIZE = 22
+# Position loop block: sim_core.controllers.common.OUTER (OUTER_* offsets), read by position_loop.
+# Attitude and rate loop block, read by attitude_rate_loop:
+INNER = Layout(("rate_from_attitude", 9),      # Mq = Kω⁻¹ Kq (1/s per unit quaternion vector part)
+               ("rate_gain", 9),               # Kω (N·m·s)
+               ("rate_max", 1),                # body-rate limit (rad/s)
+               ("rate_from_yaw_integral", 3))  # Kω⁻¹ K_ξψ, rate offset per unit yaw-error integral
+INNER_RATE_FROM_ATTITUDE = INNER.offset("rate_from_attitude")
+INNER_RATE_GAIN = INNER.offset("rate_gain")
+INNER_RATE_MAX = INNER.offset("rate_max")
+INNER_RATE_FROM_YAW_INTEGRAL = INNER.offset("rate_from_yaw_integral")
+INNER_LOOP_SIZE = INNER.size
 # Whole LQR vector: [outer | inner | U limits (5) | yaw-rate feed-forward flag].
-P_OUTER = 0
-P_INNER = P_OUTER + OUTER_LOOP_SIZE
-P_LIMITS = P_INNER + INNER_LOOP_SIZE
-P_YAW_RATE_FF = P_LIMITS + 5
-LQR_PARAMETER_SIZE = P_YAW_RATE_FF + 1
+LQR_PARAMETERS = Layout(("outer", OUTER_LOOP_SIZE), ("inner", INNER_LOOP_SIZE), ("limits", INPUT_LIMITS_SIZE),
+                        ("yaw_rate_ff", 1))
+P_OUTER = LQR_PARAMETERS.offset("outer")
+P_INNER = LQR_PARAMETERS.offset("inner")
+P_LIMITS = LQR_PARAMETERS.offset("limits")
+P_YAW_RATE_FF = LQR_PARAMETERS.offset("yaw_rate_ff")
+LQR_PARAMETER_SIZE = LQR_PARAMETERS.size
 
 
 # --- settings ---------------------------------------------------------------------------------------
@@ -137,7 +139,7 @@ def cascade_parameters(settings: PositionControllerSettings, nominal: VehiclePar
     params = np.zeros(size)
     params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE] = position_loop_parameters(design, settings, cascade)
     params[P_INNER:P_INNER + INNER_LOOP_SIZE] = attitude_loop_parameters(cascade, settings)
-    params[P_LIMITS:P_LIMITS + 5] = effective_input_limits(nominal)
+    params[P_LIMITS:P_LIMITS + INPUT_LIMITS_SIZE] = effective_input_limits(nominal)
     params[P_YAW_RATE_FF] = float(settings.velocity_feedforward)
     return params, design, cascade
 
@@ -302,7 +304,7 @@ def initial_reference_yaw(scenario: Scenario | None) -> float:
     """Yaw of the scenario's reference at t = 0 (0 without a scenario)."""
     if scenario is None:
         return 0.0
-    return float(scenario.reference.sample(np.zeros(1))[0, REF_YAW])
+    return float(scenario.reference.sample(np.zeros(1))[0, R_YAW])
 
 
 # --- the cascade form of K ---------------------------------------------------------------------------
@@ -413,24 +415,15 @@ def position_loop_parameters(design: LqrDesign, settings: PositionControllerSett
     """The ``OUTER_LOOP_SIZE`` block :func:`position_loop` reads, from an LQR design and settings
     with ``tilt_max_deg``, ``velocity_feedforward``, ``acceleration_feedforward``."""
     cascade = cascade or cascade_gains(design)
-    out = np.zeros(OUTER_LOOP_SIZE)
-    out[OUTER_POSITION_GAIN:OUTER_POSITION_GAIN + 9] = cascade.position_gain_1_s2.ravel()
-    out[OUTER_VELOCITY_GAIN:OUTER_VELOCITY_GAIN + 9] = cascade.velocity_gain_1_s.ravel()
-    out[OUTER_TILT_MAX] = math.radians(settings.tilt_max_deg)
-    out[OUTER_VELOCITY_FF] = float(settings.velocity_feedforward)
-    out[OUTER_ACCELERATION_FF] = float(settings.acceleration_feedforward)
-    out[OUTER_INTEGRAL_GAIN:OUTER_INTEGRAL_GAIN + 9] = cascade.integral_gain_1_s3.ravel()
-    return out
+    return outer_loop_block(cascade.position_gain_1_s2, cascade.velocity_gain_1_s, math.radians(settings.tilt_max_deg),
+                            settings.velocity_feedforward, settings.acceleration_feedforward,
+                            cascade.integral_gain_1_s3, reference_tilt_feedforward=True)
 
 
 def attitude_loop_parameters(cascade: CascadeGains, settings: PositionControllerSettings) -> np.ndarray:
     """The ``INNER_LOOP_SIZE`` block :func:`attitude_rate_loop` reads."""
-    out = np.zeros(INNER_LOOP_SIZE)
-    out[INNER_RATE_FROM_ATTITUDE:INNER_RATE_FROM_ATTITUDE + 9] = cascade.rate_from_attitude_1_s.ravel()
-    out[INNER_RATE_GAIN:INNER_RATE_GAIN + 9] = cascade.rate_gain_nm_s.ravel()
-    out[INNER_RATE_MAX] = settings.body_rate_max_rad_s
-    out[INNER_RATE_FROM_YAW_INTEGRAL:INNER_RATE_FROM_YAW_INTEGRAL + 3] = cascade.rate_from_yaw_integral
-    return out
+    return INNER.pack(rate_from_attitude=cascade.rate_from_attitude_1_s, rate_gain=cascade.rate_gain_nm_s,
+                      rate_max=settings.body_rate_max_rad_s, rate_from_yaw_integral=cascade.rate_from_yaw_integral)
 
 
 def _pairs(values: np.ndarray) -> list[list[float]]:
@@ -455,8 +448,7 @@ def design_info(design: LqrDesign, cascade: CascadeGains, settings: BaseModel,
         "B": design.B.tolist(),
         "linearized_yaw_rad": design.yaw_rad,
         "hover_thrust_n": design.hover_thrust_n,
-        "input_limits": {"U1_min": float(limits[0]), "U1_max": float(limits[1]), "U2_max": float(limits[2]),
-                         "U3_max": float(limits[3]), "U4_max": float(limits[4])},
+        "input_limits": input_limits_info(limits),
         "input_limits_source": "per input the tighter of the paper's (0 <= U1 <= 9.67 N, |U2|,|U3| <= 0.57 N·m, "
                                "|U4| <= 0.11 N·m) and the vehicle's",
         "cascade": {
@@ -475,74 +467,12 @@ def design_info(design: LqrDesign, cascade: CascadeGains, settings: BaseModel,
 
 # --- compiled loops -----------------------------------------------------------------------------------
 @numba.njit(cache=True, error_model="numpy")
-def position_loop(x, ref, mass, outer, integral_x, integral_y, integral_z, q_des):
-    """Position loop shared by the position controllers: thrust and attitude reference.
-
-    Parameters
-    ----------
-    x : (≥13,) state ``[p, v, q, ω, …]``.
-    ref : (15,) reference sample (:mod:`sim_core.trajectories.base`).
-    mass : nominal mass (kg): gravity feed-forward and force scale.
-    outer : (OUTER_LOOP_SIZE,) block of :func:`position_loop_parameters`.
-    integral_x, integral_y, integral_z : integrals of the position error ``p - p_ref`` (m·s);
-        pass zeros without integral action.
-    q_des : (4,) output: attitude reference, heading ``ref[9]``, tilt within ``outer[18]``.
-
-    Returns
-    -------
-    thrust : float
-        ``U1 = f · b3`` (N), unclipped.
-    tilt_limited : int
-        1 if the tilt limit (or the no-push-down rule) shortened the force.
-    """
-    use_v = outer[OUTER_VELOCITY_FF] > 0.5
-    use_a = outer[OUTER_ACCELERATION_FF] > 0.5
-    ep0 = ref[0] - x[0]
-    ep1 = ref[1] - x[1]
-    ep2 = ref[2] - x[2]
-    ev0 = (ref[3] if use_v else 0.0) - x[3]
-    ev1 = (ref[4] if use_v else 0.0) - x[4]
-    ev2 = (ref[5] if use_v else 0.0) - x[5]
-    f = np.empty(3)
-    for i in range(3):
-        kp = OUTER_POSITION_GAIN + 3 * i
-        kv = OUTER_VELOCITY_GAIN + 3 * i
-        ki = OUTER_INTEGRAL_GAIN + 3 * i
-        a = (outer[kp] * ep0 + outer[kp + 1] * ep1 + outer[kp + 2] * ep2
-             + outer[kv] * ev0 + outer[kv + 1] * ev1 + outer[kv + 2] * ev2
-             - outer[ki] * integral_x - outer[ki + 1] * integral_y - outer[ki + 2] * integral_z)
-        if use_a:
-            a += ref[6 + i]
-        f[i] = a
-    # The reference attitude's own tilt (zero for a pure-yaw reference): the horizontal
-    # acceleration that tilt gives at hover thrust, part of ζ_ref in the paper's law.
-    r0, r1, r2, r3 = ref[11], ref[12], ref[13], ref[14]
-    bx = 2.0 * (r1 * r3 + r0 * r2)
-    by = 2.0 * (r2 * r3 - r0 * r1)
-    bz = 1.0 - 2.0 * (r1 * r1 + r2 * r2)
-    if bz > 1e-6:
-        f[0] += GRAVITY_M_S2 * bx / bz
-        f[1] += GRAVITY_M_S2 * by / bz
-    for i in range(3):
-        f[i] *= mass
-    f[2] += mass * GRAVITY_M_S2
-    limited = limit_tilt(f, outer[OUTER_TILT_MAX])
-    attitude_from_force(f, ref[9], q_des)
-    q0, q1, q2, q3 = x[6], x[7], x[8], x[9]
-    b3x = 2.0 * (q1 * q3 + q0 * q2)
-    b3y = 2.0 * (q2 * q3 - q0 * q1)
-    b3z = 1.0 - 2.0 * (q1 * q1 + q2 * q2)
-    thrust = f[0] * b3x + f[1] * b3y + f[2] * b3z
-    return thrust, limited
-
-
-@numba.njit(cache=True, error_model="numpy")
 def attitude_rate_loop(x, q_des, inner, yaw_rate_ff, yaw_integral, u):
     """Attitude and rate loops: torques ``u[1:4] = -Kω (ω - ω_ref)``, ``ω_ref = -Mq e - M_ξψ ξψ``,
     ``e`` the vector part of ``q_des* ⊗ q``, ``ω_ref`` plus ``yaw_rate_ff`` about z, clipped to
     ``inner[18]``. Returns a 3-bit mask of the clipped rate components (1 roll, 2 pitch, 4 yaw)."""
     e = np.empty(3)
-    attitude_error(x[6:10], q_des, e)
+    attitude_error(x[X_QUATERNION:X_QUATERNION + 4], q_des, e)
     rate_max = inner[INNER_RATE_MAX]
     w0 = 0.0
     w1 = 0.0
@@ -566,9 +496,9 @@ def attitude_rate_loop(x, q_des, inner, yaw_rate_ff, yaw_integral, u):
             w1 = w
         else:
             w2 = w
-    d0 = x[10] - w0
-    d1 = x[11] - w1
-    d2 = x[12] - w2
+    d0 = x[X_BODY_RATE] - w0
+    d1 = x[X_BODY_RATE + 1] - w1
+    d2 = x[X_BODY_RATE + 2] - w2
     for i in range(3):
         k = INNER_RATE_GAIN + 3 * i
         u[1 + i] = -(inner[k] * d0 + inner[k + 1] * d1 + inner[k + 2] * d2)
@@ -582,9 +512,9 @@ def law(t, x, ref, nominal, params, memory, dt, u):
     thrust, tilt_limited = position_loop(x, ref, nominal[0], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
                                          0.0, 0.0, 0.0, q_des)
     u[0] = thrust
-    yaw_rate_ff = ref[10] if params[P_YAW_RATE_FF] > 0.5 else 0.0
+    yaw_rate_ff = ref[R_YAW_RATE] if is_set(params[P_YAW_RATE_FF]) else 0.0
     rate_mask = attitude_rate_loop(x, q_des, params[P_INNER:P_INNER + INNER_LOOP_SIZE], yaw_rate_ff, 0.0, u)
-    clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + 5])
+    clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + INPUT_LIMITS_SIZE])
     if clipped or tilt_limited or rate_mask:
         return 1
     return 0

@@ -8,8 +8,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim_core.controllers.base import Controller
+from sim_core.errors import ParameterError
 from sim_core.mixer import inputs_from_speeds
-from sim_core.vehicle import VehicleParameters
+from sim_core.vehicle import V_ARM, V_DRAG_COEFF, V_THRUST_COEFF, VehicleParameters
 
 if TYPE_CHECKING:
     from sim_core.scenario import Scenario
@@ -29,7 +30,7 @@ class OpenLoopSettings(BaseModel):
         speeds = self.rotor_speeds_rad_s or (nominal.hover_rotor_speed_rad_s,) * 4
         for i, s in enumerate(speeds):
             if not np.isfinite(s) or s < 0:
-                raise ValueError(f"controller.rotor_speeds_rad_s[{i}]: must be finite and non-negative, got {s}")
+                raise ParameterError(("rotor_speeds_rad_s", i), f"must be finite and non-negative, got {s}")
         c = Controller(KIND, nominal, np.array(speeds, dtype=float), info={"rotor_speeds_rad_s": list(speeds)})
         c.name = "open_loop"
         return c
@@ -38,5 +39,5 @@ class OpenLoopSettings(BaseModel):
 @numba.njit(cache=True, error_model="numpy")
 def law(t, x, ref, nominal, params, memory, dt, u):
     """U of the constant rotor speeds, mixed with the nominal coefficients (the mixer inverts it exactly)."""
-    inputs_from_speeds(params[:4], nominal[20], nominal[21], nominal[22], u)
+    inputs_from_speeds(params[:4], nominal[V_THRUST_COEFF], nominal[V_DRAG_COEFF], nominal[V_ARM], u)
     return 0

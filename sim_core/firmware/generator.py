@@ -35,6 +35,7 @@ from pydantic import BaseModel
 from sim_core import quaternion
 from sim_core.controllers import fuzzy, integral_lqr, lqr, registry
 from sim_core.controllers.base import Controller
+from sim_core.controllers.common import OUTER
 from sim_core.controllers.kernel import control_law
 from sim_core.errors import ParameterError
 from sim_core.firmware import templates
@@ -115,16 +116,15 @@ def _layout_defines(prefix: str, names: dict[str, int]) -> str:
 
 def _outer_constants(params: np.ndarray, start: int) -> str:
     block = params[start:start + lqr.OUTER_LOOP_SIZE]
-    layout = {"POSITION_GAIN": lqr.OUTER_POSITION_GAIN, "VELOCITY_GAIN": lqr.OUTER_VELOCITY_GAIN,
-              "TILT_MAX": lqr.OUTER_TILT_MAX, "VELOCITY_FF": lqr.OUTER_VELOCITY_FF,
-              "ACCELERATION_FF": lqr.OUTER_ACCELERATION_FF, "INTEGRAL_GAIN": lqr.OUTER_INTEGRAL_GAIN}
+    layout = {name.upper(): offset for name, offset in OUTER.offsets().items()}
     kp = block[lqr.OUTER_POSITION_GAIN:lqr.OUTER_POSITION_GAIN + 9]
     kv = block[lqr.OUTER_VELOCITY_GAIN:lqr.OUTER_VELOCITY_GAIN + 9]
     ki = block[lqr.OUTER_INTEGRAL_GAIN:lqr.OUTER_INTEGRAL_GAIN + 9]
     comment = (f"position loop block: Kp 3x3 (1/s^2) at {lqr.OUTER_POSITION_GAIN}, Kv 3x3 (1/s) at "
                f"{lqr.OUTER_VELOCITY_GAIN}, tilt limit {math.degrees(block[lqr.OUTER_TILT_MAX]):.4g} deg at "
                f"{lqr.OUTER_TILT_MAX}, velocity / acceleration feed-forward flags at {lqr.OUTER_VELOCITY_FF}, "
-               f"{lqr.OUTER_ACCELERATION_FF}, Ki 3x3 (1/s^3) at {lqr.OUTER_INTEGRAL_GAIN}.\n"
+               f"{lqr.OUTER_ACCELERATION_FF}, Ki 3x3 (1/s^3) at {lqr.OUTER_INTEGRAL_GAIN}, reference-tilt flag at "
+               f"{lqr.OUTER_REFERENCE_TILT_FF}.\n"
                f"   diag Kp = {np.diag(kp.reshape(3, 3)).round(6).tolist()}, diag Kv = {np.diag(kv.reshape(3, 3)).round(6).tolist()}, "
                f"diag Ki = {np.diag(ki.reshape(3, 3)).round(6).tolist()}")
     return "\n".join([
@@ -137,8 +137,7 @@ def _outer_constants(params: np.ndarray, start: int) -> str:
 def _lqr_constants(c: Controller) -> str:
     p = c.parameters
     inner = p[lqr.P_INNER:lqr.P_INNER + lqr.INNER_LOOP_SIZE]
-    layout = {"RATE_FROM_ATTITUDE": lqr.INNER_RATE_FROM_ATTITUDE, "RATE_GAIN": lqr.INNER_RATE_GAIN,
-              "RATE_MAX": lqr.INNER_RATE_MAX, "RATE_FROM_YAW_INTEGRAL": lqr.INNER_RATE_FROM_YAW_INTEGRAL}
+    layout = {name.upper(): offset for name, offset in lqr.INNER.offsets().items()}
     comment = (f"attitude/rate loop block: Mq = Kw^-1 Kq 3x3 at {lqr.INNER_RATE_FROM_ATTITUDE}, Kw 3x3 (N m s) at "
                f"{lqr.INNER_RATE_GAIN}, rate limit (rad/s) at {lqr.INNER_RATE_MAX}, yaw-integral rate gains at "
                f"{lqr.INNER_RATE_FROM_YAW_INTEGRAL}")

@@ -10,7 +10,8 @@ Mirrors (keep in step; the test suite compares C and Python on random inputs):
 - ``qs_attitude_error``, ``qs_limit_tilt``, ``qs_attitude_from_force``: ``sim_core/controllers/common.py``
 - ``qs_clip_inputs``: ``sim_core/controllers/base.py``
 - ``qs_mix``: ``sim_core/mixer.py: speeds_from_inputs``
-- ``qs_position_loop``, ``qs_attitude_rate_loop``, LQR law: ``sim_core/controllers/lqr.py``
+- ``qs_position_loop``: ``sim_core/controllers/common.py``; ``qs_attitude_rate_loop``, LQR law:
+  ``sim_core/controllers/lqr.py``
 - integral LQR law: ``sim_core/controllers/integral_lqr.py``
 - ``qs_bilinear``: ``sim_core/controllers/fuzzy_surface.py``; fuzzy law: ``sim_core/controllers/fuzzy.py``
 """
@@ -208,7 +209,7 @@ $laws
 
 # Position loop and attitude/rate loops of the LQR cascade (lqr.py: position_loop, attitude_rate_loop).
 POSITION_LOOP = r"""
-/* Position loop (lqr.py position_loop): thrust U1 = f . b3 and attitude reference q_des; sets
+/* Position loop (controllers/common.py position_loop): thrust U1 = f . b3 and attitude reference q_des; sets
  * *limited to 1 if the tilt limit acted. integral_*: integrals of p - p_ref (zeros without). */
 static inline qs_real qs_position_loop(const qs_real x[13], const qs_real ref[15], qs_real integral_x,
                                        qs_real integral_y, qs_real integral_z, qs_real q_des[4], int *limited)
@@ -239,7 +240,7 @@ static inline qs_real qs_position_loop(const qs_real x[13], const qs_real ref[15
     bx = 2 * (r1 * r3 + r0 * r2);
     by = 2 * (r2 * r3 - r0 * r1);
     bz = 1 - 2 * (r1 * r1 + r2 * r2);
-    if (bz > 1e-6) {
+    if (outer[QS_OUTER_REFERENCE_TILT_FF] > 0.5 && bz > 1e-6) {
         f[0] += QS_GRAVITY_M_S2 * bx / bz;
         f[1] += QS_GRAVITY_M_S2 * by / bz;
     }
