@@ -31,7 +31,7 @@ from server.routers import batches, compare, controllers, health, live, mapping,
 from server.routers.deps import AppState, RequestError, require_token
 from server.settings import Settings
 from server.storage import Storage
-from server.validation import describe_error, error_list, field_path
+from server.validation import describe_errors, error_list, field_path
 from sim_core.errors import ParameterError
 
 log = logging.getLogger("quadsat.api")
@@ -46,6 +46,7 @@ def _error(status: int, detail: str, errors: list[dict[str, str]] | None = None,
 def _request_errors(exc: RequestValidationError) -> list[dict[str, str]]:
     out = []
     body = getattr(exc, "body", None)
+    in_body, elsewhere = [], []
     for err in exc.errors():
         loc = tuple(err.get("loc", ()))
         if err.get("type") == "json_invalid":  # loc is ("body", character offset)
@@ -53,9 +54,11 @@ def _request_errors(exc: RequestValidationError) -> list[dict[str, str]]:
             out.append({"field": "(body)", "message": f"not valid JSON (character {loc[-1] if loc else 0}): {reason}"})
             continue
         if loc and loc[0] in ("body", "query", "path", "header"):
-            err = {**err, "loc": loc[1:]}
-        out.append(describe_error(err, body if loc and loc[0] == "body" else None))
-    return out
+            (in_body if loc[0] == "body" else elsewhere).append({**err, "loc": loc[1:]})
+        else:
+            elsewhere.append(err)
+    # all of the body's errors at once, so that a union's members become one error at the union
+    return out + describe_errors(in_body, body) + describe_errors(elsewhere)
 
 
 class _NonFinite:

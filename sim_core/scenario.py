@@ -23,6 +23,9 @@ Vector3 = tuple[float, float, float]
 MAX_DURATION_S = 3600.0
 MAX_PHYSICS_RATE_HZ = 20000.0
 MAX_STEPS = 5_000_000
+# Vehicle parameter -> the plant field that scales it.
+PLANT_SCALE_OF = {"mass_kg": "mass_scale", "inertia_kgm2": "inertia_scale",
+                  "thrust_coefficient": "thrust_coefficient_scale", "drag_coefficient": "drag_coefficient_scale"}
 
 
 def _finite(value: Any, name: str) -> None:
@@ -111,13 +114,13 @@ class Scenario(BaseModel):
     def _rates(self) -> Scenario:
         ratio = self.physics_rate_hz / self.control_rate_hz
         if self.control_rate_hz > self.physics_rate_hz:
-            raise ValueError("control_rate_hz must not exceed physics_rate_hz")
+            raise ParameterError("control_rate_hz", "must not exceed physics_rate_hz")
         if abs(ratio - round(ratio)) > 1e-9 * ratio:
-            raise ValueError(f"control_rate_hz must divide physics_rate_hz (ratio {ratio:g} is not whole)")
+            raise ParameterError("control_rate_hz", f"must divide physics_rate_hz (ratio {ratio:g} is not whole)")
         if self.steps > MAX_STEPS:
-            raise ValueError(f"duration_s × physics_rate_hz = {self.steps} steps exceeds the limit of {MAX_STEPS}")
+            raise ParameterError("duration_s", f"duration_s × physics_rate_hz = {self.steps} steps exceeds the limit of {MAX_STEPS}")
         if self.control_steps < 1:
-            raise ValueError("duration_s is shorter than one control period")
+            raise ParameterError("duration_s", "is shorter than one control period")
         return self
 
     # --- derived ------------------------------------------------------------------------------
@@ -152,7 +155,10 @@ class Scenario(BaseModel):
         try:
             return self.nominal_vehicle.scaled(p.mass_scale, p.inertia_scale, p.thrust_coefficient_scale, p.drag_coefficient_scale)
         except ParameterError as exc:
-            raise ParameterError(f"plant ({exc.field})", exc.reason) from None
+            scaled = [PLANT_SCALE_OF[f] for f in (*exc.depends_on, *exc.location[-1:])
+                      if f in PLANT_SCALE_OF and getattr(p, PLANT_SCALE_OF[f]) != 1.0]
+            where = ("plant", scaled[0]) if scaled else ("plant",)
+            raise ParameterError(where, f"the plant's {exc.field} is impossible: {exc.message}") from None
 
     def initial_vector(self) -> np.ndarray:
         """Initial 17-state ``[p, v, q, ω, Ω]``."""

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from sim_core.errors import ParameterError
+from sim_core.errors import ParameterError, relocate
 from sim_core.layout import Layout
 
 GRAVITY_M_S2 = 9.81
@@ -132,15 +132,19 @@ class VehicleParameters:
         if e[0] + e[1] < e[2] * (1 - 1e-9):
             raise ParameterError("inertia_kgm2", f"principal moments {e.tolist()} violate the triangle inequality I1 + I2 >= I3")
         if self.rotor_speed_max_rad_s <= self.rotor_speed_min_rad_s:
-            raise ParameterError("rotor_speed_max_rad_s", f"must exceed rotor_speed_min_rad_s ({self.rotor_speed_min_rad_s})")
+            raise ParameterError("rotor_speed_max_rad_s", f"must exceed rotor_speed_min_rad_s ({self.rotor_speed_min_rad_s})",
+                                 depends_on=("rotor_speed_max_rad_s", "rotor_speed_min_rad_s"))
         if self.thrust_to_weight <= 1.0:
             raise ParameterError(
-                "thrust_to_weight",
-                f"(mass_kg, thrust_coefficient, rotor_speed_max_rad_s) give a thrust-to-weight ratio is {self.thrust_to_weight:.3f} <= 1: the rotors cannot lift the vehicle "
+                "rotor_speed_max_rad_s",
+                f"with mass_kg, thrust_coefficient and rotor_speed_max_rad_s the thrust-to-weight ratio is "
+                f"{self.thrust_to_weight:.3f} <= 1: the rotors cannot lift the vehicle "
                 f"(max thrust {self.thrust_max_n:.4g} N, weight {self.weight_n:.4g} N)",
+                depends_on=("rotor_speed_max_rad_s", "thrust_coefficient", "mass_kg"),
             )
         if self.hover_rotor_speed_rad_s < self.rotor_speed_min_rad_s:
-            raise ParameterError("rotor_speed_min_rad_s", "minimum rotor speed gives more thrust than the weight: it cannot hover")
+            raise ParameterError("rotor_speed_min_rad_s", "minimum rotor speed gives more thrust than the weight: it cannot hover",
+                                 depends_on=("rotor_speed_min_rad_s", "thrust_coefficient", "mass_kg"))
 
     # --- derived quantities -------------------------------------------------------------------
     @property
@@ -261,19 +265,9 @@ PRESETS: dict[str, VehicleParameters] = {
     ),
 }
 
-# Scenario field names (the user-facing schema) -> dataclass field names.
-OVERRIDE_FIELDS = {
-    "mass_kg": "mass_kg",
-    "inertia_kgm2": "inertia_kgm2",
-    "arm_length_m": "arm_length_m",
-    "thrust_coefficient": "thrust_coefficient",
-    "drag_coefficient": "drag_coefficient",
-    "rotor_inertia_kgm2": "rotor_inertia_kgm2",
-    "rotor_speed_max_rad_s": "rotor_speed_max_rad_s",
-    "rotor_speed_min_rad_s": "rotor_speed_min_rad_s",
-    "motor_time_constant_s": "motor_time_constant_s",
-    "body_drag_n_s_m": "body_drag_n_s_m",
-}
+# Fields a preset's value can be overridden for: every parameter but the name (the scenario's
+# VehicleSpec uses the same names).
+OVERRIDE_FIELDS = tuple(f.name for f in dataclasses.fields(VehicleParameters) if f.name != "name")
 
 
 def vehicle_from_preset(preset: str, overrides: Mapping[str, Any] | None = None) -> VehicleParameters:
@@ -292,10 +286,13 @@ def vehicle_from_preset(preset: str, overrides: Mapping[str, Any] | None = None)
             continue
         if key not in OVERRIDE_FIELDS:
             raise ParameterError(key, "not a vehicle field")
-        changes[OVERRIDE_FIELDS[key]] = value
+        changes[key] = value
     if not changes:
         return PRESETS[preset]
-    return dataclasses.replace(PRESETS[preset], name=f"{preset}*", **changes)
+    try:
+        return dataclasses.replace(PRESETS[preset], name=f"{preset}*", **changes)
+    except ParameterError as exc:  # a rule over several fields names the one that was changed
+        raise relocate(exc, changes) from None
 
 
 class VehicleSpec(BaseModel):
@@ -324,10 +321,7 @@ class VehicleSpec(BaseModel):
 
     @model_validator(mode="after")
     def _physically_possible(self) -> VehicleSpec:
-        try:
-            self.build()
-        except ParameterError as exc:
-            raise ValueError(f"{exc.field}: {exc.reason}") from None
+        self.build()  # a ParameterError names its field; sim_core.errors puts it under this model's path
         return self
 
     def build(self) -> VehicleParameters:

@@ -55,7 +55,7 @@ CASES = [
      scenario(vehicle__inertia_kgm2=[1e-3, 1e-3, 5e-3]), 422, "inertia_kgm2"),
     ("asymmetric inertia", "post", "/api/runs",
      scenario(vehicle__inertia_kgm2=[[7.5e-3, 1e-3, 0], [0, 7.5e-3, 0], [0, 0, 1.3e-2]]), 422, "inertia_kgm2"),
-    ("rotors cannot lift", "post", "/api/runs", scenario(vehicle__mass_kg=5.0), 422, "thrust_to_weight"),
+    ("rotors cannot lift", "post", "/api/runs", scenario(vehicle__mass_kg=5.0), 422, "vehicle.mass_kg"),
     ("unknown vehicle preset", "post", "/api/runs", scenario(vehicle__preset="jumbo"), 422, "vehicle.preset"),
     ("unknown preset by name", "post", "/api/runs", {**OK, "vehicle": "jumbo"}, 422, "vehicle.preset"),
     ("unknown controller type", "post", "/api/runs", scenario(controller={"type": "magic"}), 422, "controller"),

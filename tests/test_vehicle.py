@@ -42,8 +42,10 @@ def test_parameters_are_immutable(os4):
         ({"inertia_kgm2": ((1e-2, 2e-2, 0), (2e-2, 1e-2, 0), (0, 0, 1e-2))}, "inertia_kgm2"),  # indefinite
         ({"inertia_kgm2": ((1e-2, 1e-3, 0), (0, 1e-2, 0), (0, 0, 1e-2))}, "inertia_kgm2"),  # not symmetric
         ({"inertia_kgm2": (1e-3, 1e-3, 1e-2)}, "inertia_kgm2"),  # triangle inequality
-        ({"mass_kg": 1.0}, "thrust_to_weight"),  # 9.68 N cannot lift 9.81 N
-        ({"rotor_speed_min_rad_s": 300.0}, "rotor_speed_max_rad_s"),
+        ({"mass_kg": 1.0}, "mass_kg"),  # 9.68 N cannot lift 9.81 N: the changed field is named
+        ({"rotor_speed_max_rad_s": 10.0}, "rotor_speed_max_rad_s"),  # the same rule, another field
+        ({"thrust_coefficient": 1e-6}, "thrust_coefficient"),
+        ({"rotor_speed_min_rad_s": 300.0}, "rotor_speed_min_rad_s"),  # above the maximum
         ({"thrust_coefficient": 0.0}, "thrust_coefficient"),
         ({"motor_time_constant_s": -0.01}, "motor_time_constant_s"),
         ({"rotor_inertia_kgm2": -1e-5}, "rotor_inertia_kgm2"),

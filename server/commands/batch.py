@@ -22,12 +22,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 class ProgressBar:
     """A one-line progress bar on a terminal; a line per 10 % elsewhere (logs, pipes)."""
 
-    def __init__(self, total: int, stream: TextIO = sys.stderr, width: int = 30) -> None:
+    def __init__(self, total: int, stream: TextIO | None = None, width: int = 30) -> None:
         self.total = max(1, total)
-        self.stream = stream
+        self.stream = sys.stderr if stream is None else stream  # looked up now: sys.stderr may be replaced
         self.width = width
         self.start = time.perf_counter()
-        self.tty = stream.isatty()
+        self.tty = self.stream.isatty()
         self._last_decile = -1
 
     def __call__(self, done: int, total: int) -> None:

@@ -27,7 +27,7 @@ from typing import Any
 from pydantic import BaseModel, ValidationError
 
 from sim_core.controllers import cascaded_pd, fuzzy, geometric, integral_lqr, lqr, open_loop
-from sim_core.errors import ParameterError
+from sim_core.errors import ParameterError, as_location, from_validation_error
 
 TILT_FIELD = "tilt_max_deg"
 
@@ -173,11 +173,6 @@ def with_capability(capability: str) -> tuple[str, ...]:
     return tuple(t for t, e in REGISTRY.items() if getattr(e.capabilities, capability))
 
 
-def _validation_location(location: str, error: Mapping[str, Any]) -> str:
-    parts = [str(p) for p in error.get("loc", ())]
-    return ".".join([location] + parts) if parts else location
-
-
 def resolve(controller: str | Mapping[str, Any] | BaseModel, location: str = "controller") -> BaseModel:
     """Validated settings of a controller given by type name, settings dict or settings model.
 
@@ -215,10 +210,8 @@ def resolve(controller: str | Mapping[str, Any] | BaseModel, location: str = "co
     model = entry(data["type"], f"{location}.type").settings_model
     try:
         return model.model_validate(data)
-    except ValidationError as exc:
-        err = exc.errors(include_url=False)[0]
-        msg = str(err.get("msg", "invalid")).removeprefix("Value error, ")
-        raise ParameterError(_validation_location(location, err), msg) from None
+    except ValidationError as exc:  # every error, each at its field under ``location``
+        raise from_validation_error(exc, as_location(location), body=data) from None
 
 
 def describe() -> list[dict[str, Any]]:

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from sim_core.errors import ParameterError
 from sim_core.satellite.relative_motion import cw_control_acceleration
 
 if TYPE_CHECKING:
@@ -105,7 +106,7 @@ class VBarApproach(BaseModel):
     @model_validator(mode="after")
     def _moves(self) -> VBarApproach:
         if self.start_along_track_m == self.end_along_track_m:
-            raise ValueError("end_along_track_m must differ from start_along_track_m (use station_keeping to hold)")
+            raise ParameterError("end_along_track_m", "must differ from start_along_track_m (use station_keeping to hold)")
         return self
 
     def kinematics(self, t: Array, n: float, duration_s: float) -> Kinematics:
@@ -128,7 +129,7 @@ class RBarApproach(BaseModel):
     @model_validator(mode="after")
     def _moves(self) -> RBarApproach:
         if self.start_radial_m == self.end_radial_m:
-            raise ValueError("end_radial_m must differ from start_radial_m (use station_keeping to hold)")
+            raise ParameterError("end_radial_m", "must differ from start_radial_m (use station_keeping to hold)")
         return self
 
     def kinematics(self, t: Array, n: float, duration_s: float) -> Kinematics:
@@ -151,9 +152,9 @@ class StationKeeping(BaseModel):
     def _valid(self) -> StationKeeping:
         r = np.asarray(self.offset_m, dtype=float)
         if not np.all(np.isfinite(r)) or np.any(np.abs(r) > MAX_OFFSET_M):
-            raise ValueError(f"offset_m components must be finite and within ±{MAX_OFFSET_M:g} m")
+            raise ParameterError("offset_m", f"components must be finite and within ±{MAX_OFFSET_M:g} m")
         if not np.any(r != 0.0):
-            raise ValueError("offset_m must be non-zero (a satellite cannot hold the target's own position)")
+            raise ParameterError("offset_m", "must be non-zero (a satellite cannot hold the target's own position)")
         return self
 
     def kinematics(self, t: Array, n: float, duration_s: float) -> Kinematics:
