@@ -45,9 +45,9 @@ class Distribution(BaseModel):
     @model_validator(mode="after")
     def _ordered(self) -> Distribution:
         if self.low >= self.high:
-            raise ValueError("low must be below high")
+            raise ParameterError("low", "must be below high")
         if self.distribution == "normal" and not self.low <= self.mean <= self.high:
-            raise ValueError("mean must lie within [low, high]")
+            raise ParameterError("mean", "must lie within [low, high]")
         return self
 
     def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
