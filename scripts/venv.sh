@@ -48,8 +48,8 @@ quadsat_install() {
     local want
     want=$("$VENV_PYTHON" -c 'import hashlib, sys; print(hashlib.sha256(sys.stdin.buffer.read()).hexdigest())' <pyproject.toml)
     # The test extras include the base install, so a current test install satisfies run.sh too.
-    for done in "$stamp" "$VENV_DIR/.quadsat-install-test"; do
-        if [ -f "$done" ] && [ "$(cat "$done")" = "$want" ]; then
+    for installed in "$stamp" "$VENV_DIR/.quadsat-install-test"; do
+        if [ -f "$installed" ] && [ "$(cat "$installed")" = "$want" ]; then
             return 0
         fi
     done

@@ -1,9 +1,12 @@
 """Compile the simulator once, ahead of its first use.
 
+(This module avoids naming the JIT library in its text: :mod:`sim_core` keys the compiled cache on
+every module that does, and this one compiles nothing itself.)
+
 The compiled loop (:func:`sim_core.integrate.run_batch` with every control law it dispatches) is
-built by numba the first time a simulation runs, which takes from ~10 s to a few minutes depending
-on the machine, and is then cached on disk (``NUMBA_CACHE_DIR``, by default
-``~/.cache/quadsat/numba/<hash of the numba modules>``, see :mod:`sim_core`). Running a tiny
+built by the JIT compiler the first time a simulation runs, which takes from ~10 s to a few minutes
+depending on the machine, and is then cached on disk (``NUMBA_CACHE_DIR``, chosen by :mod:`sim_core`
+under ``~/.cache/quadsat/``; docs/DESIGN.md §16). Running a tiny
 simulation right after installation moves that wait to install time, where it is announced, instead
 of a newcomer's first ``quadsat simulate`` sitting silent.
 
@@ -33,11 +36,11 @@ class WarmupReport:
     Attributes
     ----------
     compiled : bool
-        True when numba compiled the loop (no usable cache entry), False when it loaded it.
+        True when the loop was compiled (no usable cache entry), False when it was loaded.
     wall_s : float
         Wall-clock time of the warm-up run (s).
     cache_dir : str
-        Folder of numba's on-disk cache.
+        Folder of the compiler's on-disk cache.
     """
 
     compiled: bool
@@ -46,9 +49,9 @@ class WarmupReport:
 
 
 def is_cached() -> bool:
-    """True when numba's cache folder already holds an index for the compiled loop.
+    """True when the compiler's cache folder already holds an index for the compiled loop.
 
-    The index can still be stale (numba then compiles anyway, and :func:`warm_up` reports it);
+    The index can still be stale (the loop is then compiled anyway, and :func:`warm_up` says so);
     this only chooses the message shown before the run.
     """
     return any(Path(run_batch._cache.cache_path).glob(f"*.{run_batch.__name__}-*.nbi"))
@@ -94,7 +97,7 @@ def main(stream: TextIO | None = None) -> int:
     if is_cached():
         print("quadsat: loading the compiled simulator…", file=stream, flush=True)
     else:
-        print("quadsat: compiling the simulator once… (numba: from ~10 s to a few minutes; later starts load it "
+        print("quadsat: compiling the simulator once… (from ~10 s to a few minutes; later starts load it "
               "from the cache)", file=stream, flush=True)
     report = warm_up()
     verb = "compiled" if report.compiled else "already compiled, loaded from the cache"
