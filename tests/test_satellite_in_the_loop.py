@@ -275,3 +275,23 @@ def test_a_lab_that_cannot_keep_up_is_degraded_not_infeasible():
     assert emulation["max_error_percent"] > request.lab.fidelity_tolerance_percent
     assert emulation["verdict"] == "degraded"
     assert "tilt" in emulation["verdict_reason"]
+
+
+def test_api_run_with_a_satellite_reference_stores_the_satellite_side(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.settings import Settings
+
+    scenario = emulation_scenario(_request(V_BAR, satellite__thrust_max_n=0.001), controller="lqr")
+    with TestClient(create_app(Settings(data_dir=tmp_path, live_view=False, workers=1)),
+                    base_url="http://127.0.0.1") as client:
+        created = client.post("/api/runs", json=scenario.model_dump(mode="json"))
+        assert created.status_code == 201, created.text
+        run_id = created.json()["id"]
+        stored = client.get(f"/api/runs/{run_id}").json()
+        assert stored["scenario"]["reference"]["lab"]["emulation_mode"] == "in_the_loop"
+        assert stored["metrics"]["emulation"]["verdict"] == "infeasible"
+        series = client.get(f"/api/runs/{run_id}/series").json()
+        thrust = np.array(series["series"]["sat_thrust_y_n"])
+        assert np.abs(thrust).max() == pytest.approx(0.001, rel=1e-9)

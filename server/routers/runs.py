@@ -9,12 +9,16 @@ import uuid
 from typing import Literal
 
 import numpy as np
-from fastapi import APIRouter, Depends, Query, Response
+from fastapi import APIRouter, BackgroundTasks, Depends, Query, Request, Response
+from starlette.concurrency import run_in_threadpool
 
-from server.routers.deps import ERRORS, NOT_FOUND, QUEUE_FULL, AppState, check_duration, get_state, not_found
+from server.executor import ClientGone
+from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, RequestError, check_duration, check_memory,
+                                 get_state, not_found)
 from server.schemas import RunOut, RunPage, RunSummary, SeriesOut, json_safe
 from server.storage import StoredRun
 from sim_core.scenario import Scenario
+from sim_core.simulate import SERIES_COLUMNS, estimate_memory_bytes, simulate
 
 router = APIRouter(prefix="/api/runs", tags=["runs"], responses={k: ERRORS[k] for k in (401, 413, 422)})
 log = logging.getLogger("quadsat.api")
@@ -71,31 +75,48 @@ def _publish(state: AppState, run_id: str, result) -> None:
         log.exception("live view: publishing run %s failed", run_id)
 
 
+def run_memory_bytes(scenario: Scenario, record_every: int) -> int:
+    """Memory a single run needs: the simulation, its series table and that table's compression."""
+    rows = scenario.steps // record_every + 1
+    return estimate_memory_bytes(scenario, 1, record_every, 1) + 3 * rows * len(SERIES_COLUMNS) * 8
+
+
+def _store(state: AppState, run_id: str, result, record_every: int) -> StoredRun:
+    metrics = json_safe(result.metrics)
+    columns, table = result.extended_series()  # a satellite run adds its LVLH track and thrust columns
+    return state.storage.add_run(
+        run_id, name=result.scenario.name, status="diverged" if metrics.get("diverged") else "completed",
+        scenario=result.scenario.model_dump(mode="json"), metrics=metrics,
+        controller=json_safe(result.controller.describe()), wall_time_s=result.batch.wall_time_s,
+        record_every=record_every, series=table, columns=columns)
+
+
 @router.post("", status_code=201, response_model=RunOut, responses=QUEUE_FULL,
              summary="Simulate a scenario and store the run")
-def create_run(scenario: Scenario, state: AppState = Depends(get_state)) -> RunOut:
-    """Run the scenario now and answer with its id, status and metrics.
+async def create_run(scenario: Scenario, request: Request, background: BackgroundTasks,
+                     state: AppState = Depends(get_state)) -> RunOut:
+    """Run the scenario now and answer with its id, status and metrics once the run is stored.
 
     The series is stored at the physics rate, thinned to at most ``QUADSAT_MAX_SERIES_ROWS`` rows
     for long runs (``record_every`` says by how much); metrics always use every physics step.
+    The run waits on the event loop for the simulator (at most ``QUADSAT_RUN_WAIT_S``, else 429)
+    and is not computed if its client has gone; the live view gets it after the answer is sent.
     """
-    from sim_core.simulate import SERIES_COLUMNS, simulate
-
     settings = state.settings
     check_duration(scenario.duration_s, settings, "duration_s")
     record_every = max(1, math.ceil(scenario.steps / (settings.max_series_rows - 1)))
+    check_memory(run_memory_bytes(scenario, record_every), settings, "duration_s")
     run_id = uuid.uuid4().hex
     on_chunk = _streamer(state, run_id, scenario)
-    with state.run_slots:
-        result = simulate(scenario, record_every=record_every, chunk_s=STREAM_CHUNK_S if on_chunk else None,
-                          on_chunk=on_chunk)
-    metrics = json_safe(result.metrics)
-    run = state.storage.add_run(
-        run_id, name=scenario.name, status="diverged" if metrics.get("diverged") else "completed",
-        scenario=result.scenario.model_dump(mode="json"), metrics=metrics,
-        controller=json_safe(result.controller.describe()), wall_time_s=result.batch.wall_time_s,
-        record_every=record_every, series=result.series(), columns=SERIES_COLUMNS)
-    _publish(state, run.id, result)
+    try:
+        async with state.run_slots.slot(request.is_disconnected):
+            result = await run_in_threadpool(simulate, scenario, record_every=record_every,
+                                             chunk_s=STREAM_CHUNK_S if on_chunk else None, on_chunk=on_chunk)
+    except ClientGone as exc:
+        log.info("run %s not computed: %s", run_id, exc)
+        raise RequestError(499, "client closed the request before its run started") from None
+    run = await run_in_threadpool(_store, state, run_id, result, record_every)
+    background.add_task(_publish, state, run.id, result)
     return _out(run)
 
 
