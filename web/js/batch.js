@@ -4,7 +4,6 @@
 
 import { api, ApiError } from "./api.js";
 import { splitPath } from "./form.js";
-import { check, schemaAt, unwrapOptional } from "./schema.js";
 import { boxPlots, COLORS, fmtNumber, histogram } from "./plots.js";
 
 const FACTORS = [
@@ -66,16 +65,10 @@ export class BatchPanel {
     this.state = root.querySelector("#batch-state");
     this.boxes = root.querySelector("#batch-box");
     this.hists = root.querySelector("#batch-histograms");
-    this.batchSchema = ctx.openapi.paths["/api/batches"].post.requestBody.content["application/json"].schema;
     this.inputs = {};
     this.build();
     this.button.addEventListener("click", () => this.start());
     this.cancelButton.addEventListener("click", () => this.cancel());
-  }
-
-  node(path) {
-    const n = schemaAt(this.batchSchema, this.ctx.openapi, path, this.spec());
-    return n ? unwrapOptional(n, this.ctx.openapi) : { node: null, nullable: true };
   }
 
   build() {
@@ -187,31 +180,6 @@ export class BatchPanel {
     return false;
   }
 
-  browserCheck(spec) {
-    const errors = [];
-    const root = this.ctx.openapi;
-    const mc = spec.monte_carlo;
-    for (const key of ["runs", "seed"]) {
-      const { node } = this.node(`monte_carlo.${key}`);
-      const m = typeof mc[key] === "string" ? "must be a number" : node && check(node, mc[key], root);
-      if (m) errors.push({ field: `monte_carlo.${key}`, message: m });
-    }
-    for (const [name] of FACTORS) {
-      const d = mc[name];
-      if (!d) continue;
-      for (const k of ["mean", "std", "low", "high"]) {
-        const { node } = this.node(`monte_carlo.${name}.${k}`);
-        const m = typeof d[k] === "string" ? "must be a number" : node && check(node, d[k], root);
-        if (m) errors.push({ field: `monte_carlo.${name}.${k}`, message: m });
-      }
-      if (!errors.length && !(d.low < d.high)) errors.push({ field: `monte_carlo.${name}`, message: "low must be below high" });
-      if (!errors.length && d.distribution === "normal" && !(d.low <= d.mean && d.mean <= d.high)) {
-        errors.push({ field: `monte_carlo.${name}`, message: "mean must lie within [low, high]" });
-      }
-    }
-    return errors;
-  }
-
   async start() {
     this.clearErrors();
     const scenario = await this.ctx.scenario();
@@ -220,14 +188,6 @@ export class BatchPanel {
       return;
     }
     const spec = { ...this.spec(), scenario };
-    if (this.ctx.browserChecks()) {
-      const errors = this.browserCheck(spec);
-      if (errors.length) {
-        for (const e of errors) this.showError(e.field, e.message);
-        this.state.textContent = "fix the fields marked in red";
-        return;
-      }
-    }
     this.button.disabled = true;
     this.boxes.replaceChildren();
     this.hists.replaceChildren();

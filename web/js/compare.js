@@ -16,8 +16,8 @@ function isEmpty(v) {
 
 export class ComparePanel {
   /**
-   * @param ctx {presets, scenario: () => doc | null, controllerFromForm: () => settings,
-   *             emulationSettings: (settings) => settings, showScenarioError(field, message)}
+   * @param ctx {controllers, scenario: () => Promise<doc | null>, controllerFromForm: () => settings,
+   *             completeController: (settings) => Promise<settings>, showScenarioError(field, message)}
    */
   constructor(root, ctx) {
     this.root = root;
@@ -43,11 +43,13 @@ export class ComparePanel {
     this.button.addEventListener("click", () => this.run());
   }
 
-  settingsFor(type) {
+  /** The settings `type` flies with: the form's own when it is the form's controller, else the
+   * defaults; either way completed by the server as the emulation flies them (tilt limit from the lab). */
+  async settingsFor(type) {
     const fromForm = this.ctx.controllerFromForm();
-    if (fromForm && fromForm.type === type) return fromForm;
     const entry = this.ctx.controllers.find((c) => c.type === type);
-    return this.ctx.emulationSettings({ ...(entry ? entry.defaults : {}), type });
+    const settings = fromForm && fromForm.type === type ? fromForm : { ...(entry ? entry.defaults : {}), type };
+    return this.ctx.completeController(settings);
   }
 
   async run() {
@@ -61,11 +63,11 @@ export class ComparePanel {
       this.state.textContent = "tick at least one controller";
       return;
     }
-    const controllers = types.map((t) => this.settingsFor(t));
     this.button.disabled = true;
     this.root.dataset.state = "busy";
     this.state.textContent = `flying ${types.join(", ")}…`;
     try {
+      const controllers = await Promise.all(types.map((t) => this.settingsFor(t)));
       this.lastRequest = { scenario, controllers };
       const result = await api.post("/api/compare", this.lastRequest);
       this.show(this.fromComparison(result, controllers));

@@ -1,8 +1,8 @@
-// The scenario form: fields bound to dotted paths of the scenario document, client-side checks
-// taken from the server's JSON schema, and error messages (the browser's or the server's 422)
-// shown next to the field they name.
+// The scenario form: fields bound to dotted paths of the scenario document, built from the server's
+// JSON schema, and the server's error messages (its 422 lists) shown next to the field they name.
+// The form checks nothing itself: what is wrong is the server's word (POST /api/scenarios/validate).
 
-import { check, resolve, schemaAt, unitOf, unwrapOptional } from "./schema.js";
+import { resolve, schemaAt, unitOf, unwrapOptional } from "./schema.js";
 
 const NUMBER_RE = /^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$/;
 
@@ -74,8 +74,6 @@ export class ScenarioForm {
     this.fields = new Map(); // path -> field
     this.sections = new Map(); // path prefix -> {el, errorBox}
     this.listeners = [];
-    this.extraChecks = []; // (doc) -> [{field, message}]
-    this.browserChecks = true;
   }
 
   onChange(fn) {
@@ -397,8 +395,7 @@ export class ScenarioForm {
   }
 
   _edited(field) {
-    if (this.browserChecks) this.checkField(field);
-    else this.setError(field, null);
+    this.setError(field, null); // the server's next answer says whether it is still wrong
     this.changed(field.path);
   }
 
@@ -427,43 +424,8 @@ export class ScenarioForm {
     setPath(this.base, path, value);
   }
 
-  // --- checks and errors ------------------------------------------------------------------------
-  checkField(field) {
-    const v = field.read();
-    let message = null;
-    if (typeof v === "string" && field.kind === "number") message = "must be a number";
-    else if ((field.kind === "vector" || field.kind === "list") && Array.isArray(v) && v.some((x) => typeof x === "string")) message = "every value must be a number";
-    else if (field.kind === "vector" && Array.isArray(v) && v.some((x) => x == null)) message = "fill every component";
-    else if (Array.isArray(v) && field.kind === "matrix" && v.flat().some((x) => x == null || typeof x === "string")) message = "fill every entry with a number";
-    else {
-      const { node, nullable } = this.nodeFor(field.path);
-      if (node) message = check(node, v, this.root, nullable || field.nullable);
-    }
-    this.setError(field, message);
-    return message;
-  }
-
-  /** Run every client-side check; show and return the errors ([{field, message}]). */
-  validate() {
-    const errors = [];
-    for (const f of this.fields.values()) {
-      if (!f.row.isConnected) continue;
-      const m = this.checkField(f);
-      if (m) errors.push({ field: f.path, message: m });
-    }
-    if (!errors.length) {
-      const doc = this.read();
-      for (const fn of this.extraChecks) {
-        for (const e of fn(doc)) {
-          errors.push(e);
-          this.showError(e.field, e.message, "browser");
-        }
-      }
-    }
-    return errors;
-  }
-
-  setError(field, message, source = "browser") {
+  // --- errors -------------------------------------------------------------------------------------
+  setError(field, message, source = "server") {
     field.err.textContent = message ? message : "";
     field.err.dataset.source = message ? source : "";
     field.row.classList.toggle("invalid", !!message);

@@ -1,11 +1,13 @@
 // quadsat page: builds the satellite-emulation form from the server's presets and schemas, keeps
-// the mapping preview current as the user types, runs emulations, comparisons and batches.
+// the mapping preview and the server's verdict on every field current as the user types
+// (POST /api/mapping and POST /api/scenarios/validate, debounced), runs emulations, comparisons and
+// batches. The page has no copy of the server's checks: every message next to a field is the
+// server's, and the scenario it flies is the one the validation route completed.
 
 import { api, ApiError, setToken } from "./api.js";
 import { BatchPanel } from "./batch.js";
 import { controllerEntries } from "./controllers.js";
 import { ComparePanel } from "./compare.js";
-import { completeScenario } from "./emulation.js";
 import { el, getPath, ScenarioForm, setPath } from "./form.js";
 import { LivePanel } from "./live.js";
 import { MappingPreview } from "./mapping.js";
@@ -16,12 +18,6 @@ import { ResultsView, saveBlob } from "./results.js";
 const SAT = "reference.satellite";
 const LAB = "reference.lab";
 const MAPPING_DEBOUNCE_MS = 350;
-// Mirrors of the server's validators that JSON schema cannot express (sim_core.satellite.specification,
-// sim_core.satellite.relative_motion.MIN_ALTITUDE_KM, sim_core.scenario).
-const MIN_ALTITUDE_KM = 100;
-const MAX_ALTITUDE_KM = 100000;
-const MAX_STEPS = 5_000_000;
-
 const $ = (sel) => document.querySelector(sel);
 
 function pageError(text) {
@@ -41,104 +37,6 @@ function schemaDefaults(node, root) {
   return out;
 }
 
-/** A controller's settings as the emulation uses them: every feed-forward switch on (tilt limit from the lab). */
-function emulationSettings(settings) {
-  const out = structuredClone(settings);
-  for (const k of Object.keys(out)) if (/feed_?forward/.test(k) && typeof out[k] === "boolean") out[k] = true;
-  return out;
-}
-
-// --- checks the schema cannot carry (mirrors of the server's model validators) -------------------
-function eigenvaluesSymmetric3(m) {
-  // Jacobi rotations on a symmetric 3×3 matrix.
-  const a = m.map((r) => r.slice());
-  for (let sweep = 0; sweep < 50; sweep++) {
-    let off = 0;
-    for (let p = 0; p < 3; p++) for (let q = p + 1; q < 3; q++) off += a[p][q] ** 2;
-    if (off < 1e-30) break;
-    for (let p = 0; p < 3; p++) {
-      for (let q = p + 1; q < 3; q++) {
-        if (Math.abs(a[p][q]) < 1e-300) continue;
-        const theta = (a[q][q] - a[p][p]) / (2 * a[p][q]);
-        const t = Math.sign(theta || 1) / (Math.abs(theta) + Math.sqrt(theta * theta + 1));
-        const c = 1 / Math.sqrt(t * t + 1);
-        const s = t * c;
-        for (let k = 0; k < 3; k++) {
-          const akp = a[k][p];
-          const akq = a[k][q];
-          a[k][p] = c * akp - s * akq;
-          a[k][q] = s * akp + c * akq;
-        }
-        for (let k = 0; k < 3; k++) {
-          const apk = a[p][k];
-          const aqk = a[q][k];
-          a[p][k] = c * apk - s * aqk;
-          a[q][k] = s * apk + c * aqk;
-        }
-      }
-    }
-  }
-  return [a[0][0], a[1][1], a[2][2]].sort((x, y) => x - y);
-}
-
-export function crossFieldChecks(doc) {
-  const errors = [];
-  const sat = getPath(doc, SAT) || {};
-  const lab = getPath(doc, LAB) || {};
-  const inertia = sat.inertia_kgm2;
-  if (Array.isArray(inertia) && inertia.flat().every(Number.isFinite)) {
-    const sym = [[0, 1], [0, 2], [1, 2]].every(([i, j]) => Math.abs(inertia[i][j] - inertia[j][i]) <= 1e-9 * Math.max(1e-15, Math.abs(inertia[i][j])));
-    if (!sym) errors.push({ field: `${SAT}.inertia_kgm2`, message: "must be symmetric" });
-    else {
-      const e = eigenvaluesSymmetric3(inertia);
-      if (e[0] <= 0) errors.push({ field: `${SAT}.inertia_kgm2`, message: `must be positive definite (principal moments ${e.map(fmtNumber).join(", ")})` });
-      else if (e[0] + e[1] < e[2] * (1 - 1e-9)) {
-        errors.push({ field: `${SAT}.inertia_kgm2`, message: `principal moments ${e.map(fmtNumber).join(", ")} violate the triangle inequality I1 + I2 ≥ I3 (no rigid body has them)` });
-      }
-    }
-  }
-  if (Number.isFinite(sat.altitude_km) && (sat.altitude_km < MIN_ALTITUDE_KM || sat.altitude_km > MAX_ALTITUDE_KM)) {
-    errors.push({ field: `${SAT}.altitude_km`, message: `must be between ${MIN_ALTITUDE_KM} and ${MAX_ALTITUDE_KM} km (below ${MIN_ALTITUDE_KM} km the atmosphere allows no circular orbit)` });
-  }
-  for (const key of ["thrust_max_n", "torque_max_nm"]) {
-    if (Array.isArray(sat[key]) && sat[key].some((v) => v < 0)) errors.push({ field: `${SAT}.${key}`, message: "must be non-negative on every axis" });
-  }
-  const lo = lab.volume_min_m;
-  const hi = lab.volume_max_m;
-  if (Array.isArray(lo) && Array.isArray(hi)) {
-    if (lo.some((v, i) => !(hi[i] > v))) errors.push({ field: `${LAB}.volume_max_m`, message: "must exceed volume_min_m on every axis" });
-    else if (Array.isArray(lab.hover_centre_m) && lab.hover_centre_m.some((c, i) => !(c > lo[i] && c < hi[i]))) {
-      errors.push({ field: `${LAB}.hover_centre_m`, message: "must lie inside the flight volume" });
-    }
-  }
-  if (Array.isArray(lab.lab_axes)) {
-    const names = lab.lab_axes.map((a) => a.replace(/^[+-]/, ""));
-    const perm = { radial: 0, along_track: 1, cross_track: 2 };
-    const idx = names.map((n) => perm[n]);
-    const signs = lab.lab_axes.map((a) => (a.startsWith("-") ? -1 : 1));
-    const unique = new Set(idx).size === 3;
-    const parity = unique ? ((idx[0] === 0 && idx[1] === 1) || (idx[0] === 1 && idx[1] === 2) || (idx[0] === 2 && idx[1] === 0) ? 1 : -1) : 0;
-    if (!unique || parity * signs[0] * signs[1] * signs[2] !== 1) {
-      errors.push({ field: `${LAB}.lab_axes`, message: "must name each LVLH axis once and form a right-handed frame" });
-    }
-  }
-  const inertiaScale = doc.plant && doc.plant.inertia_scale;
-  const scales = Array.isArray(inertiaScale) ? inertiaScale : [inertiaScale];
-  if (inertiaScale != null && scales.some((v) => !(Number.isFinite(v) && v > 0 && v <= 10))) {
-    errors.push({ field: "plant.inertia_scale", message: "inertia_scale must be in (0, 10]" });
-  }
-  const { physics_rate_hz: phys, control_rate_hz: ctrl, duration_s: dur } = doc;
-  if ([phys, ctrl].every(Number.isFinite)) {
-    if (ctrl > phys) errors.push({ field: "control_rate_hz", message: "must not exceed physics_rate_hz" });
-    else if (Math.abs(phys / ctrl - Math.round(phys / ctrl)) > 1e-9 * (phys / ctrl)) {
-      errors.push({ field: "control_rate_hz", message: `must divide physics_rate_hz (ratio ${fmtNumber(phys / ctrl)} is not whole)` });
-    } else if (Number.isFinite(dur) && Math.floor(dur * ctrl + 1e-9) * Math.round(phys / ctrl) > MAX_STEPS) {
-      errors.push({ field: "duration_s", message: `duration_s × physics_rate_hz exceeds the limit of ${MAX_STEPS} steps` });
-    }
-  }
-  return errors;
-}
-
 // --- the page -------------------------------------------------------------------------------------
 class App {
   constructor(health, presets, openapi) {
@@ -152,10 +50,13 @@ class App {
     this.mapping = null; // the last MappingResult for the current form state
     this.mappingKey = null;
     this.autoDuration = true;
+    this.validationTimer = null;
+    this.validationAbort = null;
+    this.validation = null; // {key, scenario | null, errors} for the last document the server checked
+    this.validationPending = null; // {key, promise}
 
     const scenarioSchema = requestSchema(openapi, "/api/runs");
     this.form = new ScenarioForm({ schema: scenarioSchema, root: openapi, base: this.initialDocument() });
-    this.form.extraChecks.push(crossFieldChecks);
     this.preview = new MappingPreview($("#mapping"));
     this.results = new ResultsView($("#tab-results"));
     this.live = new LivePanel($("#tab-live"), $("#live-link"));
@@ -167,20 +68,12 @@ class App {
       presets,
       openapi,
       controllers: this.controllers,
-      scenario: () => this.scenarioOrNull(),  // a promise: the mapping is settled first
-      controllerFromForm: () => {
-        const doc = this.form.read();
-        if ("tilt_max_deg" in doc.controller) doc.controller.tilt_max_deg = getPath(doc, `${LAB}.emulation_tilt_limit_deg`);
-        return doc.controller;
-      },
-      emulationSettings: (s) => {
-        const out = emulationSettings(s);
-        if ("tilt_max_deg" in out) out.tilt_max_deg = getPath(this.form.read(), `${LAB}.emulation_tilt_limit_deg`);
-        return out;
-      },
+      scenario: () => this.validatedScenario(), // a promise: the completed scenario, or null (errors shown)
+      controllerFromForm: () => this.form.read().controller,
+      // The controller as the emulation flies it (tilt limit from the lab …), completed by the server.
+      completeController: (controller) => this.completeController(controller),
       showScenarioError: (field, message) => this.showErrors([{ field, message }]),
       lengthScale: () => (this.mapping ? this.mapping.length_scale : null),
-      browserChecks: () => this.form.browserChecks,
     };
     this.compare = new ComparePanel($("#tab-compare"), ctx);
     this.batch = new BatchPanel($("#tab-batch"), ctx);
@@ -190,19 +83,15 @@ class App {
       e.preventDefault();
       this.runEmulation();
     });
-    $("#browser-checks").addEventListener("change", (e) => {
-      this.form.browserChecks = e.target.checked;
-      this.form.clearErrors();
-      this.scheduleMapping(0);
-    });
-    $("#download-scenario").addEventListener("click", () => {
-      const doc = this.buildScenario();
+    $("#download-scenario").addEventListener("click", async () => {
+      const doc = (await this.validatedScenario()) || this.requestDocument();
       saveBlob("scenario.json", new Blob([JSON.stringify(doc, null, 2)], { type: "application/json" }));
     });
     $("#load-scenario").addEventListener("change", (e) => this.loadFile(e.target.files[0]));
     for (const b of document.querySelectorAll(".tabs button")) b.addEventListener("click", () => this.selectTab(b.dataset.tab));
     this.live.refresh();
     this.scheduleMapping(0);
+    this.scheduleValidation(0);
   }
 
   initialDocument() {
@@ -215,7 +104,7 @@ class App {
       name: "",
       vehicle: { preset: "os4" in p.vehicles ? "os4" : Object.keys(p.vehicles)[0] },
       plant: { mass_scale: 1, inertia_scale: 1, thrust_coefficient_scale: 1, drag_coefficient_scale: 1 },
-      controller: emulationSettings(controller.defaults),
+      controller: structuredClone(controller.defaults),
       reference: {
         type: "satellite",
         satellite: {
@@ -313,7 +202,7 @@ class App {
     auto.addEventListener("change", () => {
       this.autoDuration = auto.checked;
       f.fields.get("duration_s").inputs[0].readOnly = auto.checked;
-      if (auto.checked && this.mapping) f.write("duration_s", Number(this.mapping.lab.duration_s.toPrecision(10)));
+      this.scheduleValidation(0);
     });
     f.number(run, "duration_s", { label: "Lab flight duration" });
     f.fields.get("duration_s").inputs[0].readOnly = true;
@@ -377,7 +266,7 @@ class App {
       const doc = f.read({ raw: true });
       const type = doc.controller.type;
       const c = this.controllerEntry(type);
-      setPath(doc, "controller", emulationSettings(c ? c.defaults : { type }));
+      setPath(doc, "controller", structuredClone(c ? c.defaults : { type }));
       f.base = doc;
       this.buildControllerFields(type);
       f.load(doc);
@@ -385,6 +274,7 @@ class App {
       this.updateVehicleFacts();
     }
     if (path.startsWith("reference.") || path.startsWith("vehicle.")) this.scheduleMapping();
+    this.scheduleValidation();
   }
 
   // --- mapping preview ------------------------------------------------------------------------------
@@ -413,17 +303,6 @@ class App {
   async updateMapping() {
     const request = this.mappingRequest();
     const key = JSON.stringify(request);
-    if (this.form.browserChecks) {
-      const bad = [...this.form.fields.values()].filter((fl) => (fl.path.startsWith("reference.") || fl.path.startsWith("vehicle.")) && fl.row.isConnected && this.form.checkField(fl));
-      const cross = crossFieldChecks(this.form.read()).filter((e) => e.field.startsWith("reference."));
-      for (const e of cross) this.form.showError(e.field, e.message, "browser");
-      if (bad.length || cross.length) {
-        this.mapping = null;
-        this.mappingKey = null;
-        this.preview.failed("Fix the fields marked in red to see the mapping.");
-        return null;
-      }
-    }
     if (this.mappingAbort) this.mappingAbort.abort();
     const abort = new AbortController();
     this.mappingAbort = abort;
@@ -431,20 +310,17 @@ class App {
     try {
       const result = await api.post("/api/mapping", request, { signal: abort.signal });
       if (abort.signal.aborted) return null;
-      this.clearServerErrors(["reference.", "vehicle."]);
       this.mapping = result;
       this.mappingKey = key;
       this.preview.show(result, request.lab);
-      if (this.autoDuration) this.form.write("duration_s", Number(result.lab.duration_s.toPrecision(10)));
       return result;
     } catch (err) {
       if (err.name === "AbortError") return null;
       this.mapping = null;
       this.mappingKey = null;
       if (err instanceof ApiError && err.errors.length) {
-        this.clearServerErrors(["reference.", "vehicle."]);
-        this.showErrors(err.errors.map((e) => ({ field: e.field.replace(/^(satellite|lab)\b/, "reference.$1"), message: e.message })));
-        this.preview.failed(`The server refused the mapping: ${err.errors.length} field${err.errors.length === 1 ? "" : "s"} marked in red.`);
+        // The same fields are marked by the validation of the whole scenario (scheduleValidation).
+        this.preview.failed(`The server refused the mapping: ${err.errors.map((e) => `${e.field}: ${e.message}`).join("; ")}`);
       } else {
         this.preview.failed(`Mapping failed: ${err.message}`);
       }
@@ -452,14 +328,83 @@ class App {
     }
   }
 
-  clearServerErrors(prefixes) {
-    for (const fl of this.form.fields.values()) {
-      if (fl.err.dataset.source === "server" && prefixes.some((p) => fl.path.startsWith(p))) this.form.setError(fl, null);
+  // --- the server's verdict on the whole form -------------------------------------------------------
+  /**
+   * The document the server completes: the form's fields, without the parts the emulation derives
+   * (the start on the scaled trajectory; the lab duration λ_T × maneuver duration unless typed).
+   */
+  requestDocument() {
+    const doc = this.form.read();
+    delete doc.initial_state;
+    if (this.autoDuration) delete doc.duration_s;
+    if (!doc.name) {
+      const sat = doc.reference.satellite;
+      doc.name = `${sat.preset || sat.name || "satellite"} ${String(sat.maneuver && sat.maneuver.type).replace(/_/g, " ")} · ${doc.controller.type}`;
     }
-    for (const [path, s] of this.form.sections) if (prefixes.some((p) => `${path}.`.startsWith(p))) s.box.replaceChildren();
+    return doc;
   }
 
-  /** Show server (or browser) errors next to their fields; those no field claims go in the form's box. */
+  scheduleValidation(delay = MAPPING_DEBOUNCE_MS) {
+    clearTimeout(this.validationTimer);
+    this.validationTimer = setTimeout(() => this.validateNow(), delay);
+  }
+
+  /**
+   * POST the form to /api/scenarios/validate (once per distinct document) and show the server's
+   * errors next to their fields. Resolves to the completed scenario, or null when the server refused it.
+   */
+  validateNow() {
+    clearTimeout(this.validationTimer);
+    const doc = this.requestDocument();
+    const key = JSON.stringify(doc);
+    if (this.validation && this.validation.key === key) return Promise.resolve(this.validation.scenario);
+    if (this.validationPending && this.validationPending.key === key) return this.validationPending.promise;
+    if (this.validationAbort) this.validationAbort.abort();
+    const abort = new AbortController();
+    this.validationAbort = abort;
+    $("#scenario-form").dataset.validation = "busy";
+    const promise = (async () => {
+      let scenario = null;
+      let errors = [];
+      try {
+        scenario = (await api.post("/api/scenarios/validate", doc, { signal: abort.signal })).scenario;
+      } catch (err) {
+        if (err.name === "AbortError") return null;
+        errors = err instanceof ApiError && err.errors.length ? err.errors : [{ field: "(form)", message: err.message }];
+      }
+      if (abort.signal.aborted) return null;
+      this.validation = { key, scenario, errors };
+      this.validationPending = null;
+      this.clearServerErrors();
+      if (errors.length) this.showErrors(errors);
+      else if (this.autoDuration) this.form.write("duration_s", Number(scenario.duration_s.toPrecision(10)));
+      $("#scenario-form").dataset.validation = errors.length ? "invalid" : "valid";
+      $("#scenario-form").dataset.validations = String(Number($("#scenario-form").dataset.validations || 0) + 1);
+      return scenario;
+    })();
+    this.validationPending = { key, promise };
+    return promise;
+  }
+
+  /** The completed scenario for the current form (the pending check flushed), or null with its errors shown. */
+  async validatedScenario() {
+    return this.validateNow();
+  }
+
+  /** `controller` as the emulation of the current form flies it (the server's completion). */
+  async completeController(controller) {
+    const doc = { ...this.requestDocument(), controller };
+    const result = await api.post("/api/scenarios/validate", doc);
+    return result.scenario.controller;
+  }
+
+  clearServerErrors() {
+    for (const fl of this.form.fields.values()) if (fl.err.dataset.source) this.form.setError(fl, null);
+    for (const sec of this.form.sections.values()) sec.box.replaceChildren();
+    $("#form-errors").replaceChildren();
+  }
+
+  /** Show the server's errors next to their fields; those no field claims go in the form's box. */
   showErrors(errors) {
     const box = $("#form-errors");
     let unplaced = 0;
@@ -472,43 +417,20 @@ class App {
     return errors.length - unplaced;
   }
 
-  // --- the scenario ---------------------------------------------------------------------------------
-  buildScenario(mapping = this.mapping) {
-    const doc = this.form.read();
-    const vehicle = this.presets.vehicles[doc.vehicle.preset];
-    completeScenario(doc, mapping, vehicle, { autoDuration: this.autoDuration });
-    if (!doc.name) {
-      const sat = doc.reference.satellite;
-      doc.name = `${sat.preset || sat.name || "satellite"} ${sat.maneuver.type.replace(/_/g, " ")} · ${doc.controller.type}`;
-    }
-    return doc;
-  }
-
-  /** The scenario (its mapping settled first) when the form passes the browser checks (those being on), else null. */
-  async scenarioOrNull() {
-    if (this.form.browserChecks && this.form.validate().length) return null;
-    return this.buildScenario(await this.mappingNow());
-  }
-
   async runEmulation() {
     const button = $("#run-button");
-    this.form.clearErrors();
-    $("#form-errors").replaceChildren();
     pageError("");
-    if (this.form.browserChecks) {
-      const errors = this.form.validate();
-      if (errors.length) {
-        this.results.failed(`Not sent: ${errors.length} field${errors.length === 1 ? "" : "s"} to fix (marked in red).`);
-        this.selectTab("results");
-        return;
-      }
-    }
     button.disabled = true;
     this.selectTab("results");
-    this.results.busy("mapping…");
+    this.results.busy("checking the form…");
     try {
+      const scenario = await this.validatedScenario();
+      if (!scenario) {
+        const n = this.validation ? this.validation.errors.length : 0;
+        this.results.failed(`Not sent: the server found ${n} error${n === 1 ? "" : "s"} in the form (marked in red next to ${n === 1 ? "its field" : "their fields"}).`);
+        return;
+      }
       const mapping = await this.mappingNow();
-      const scenario = this.buildScenario(mapping);
       this.results.busy("simulating…");
       const run = await api.post("/api/runs", scenario);
       this.results.busy("loading the series…");
@@ -567,7 +489,7 @@ class App {
     const controllerType = (doc.controller && doc.controller.type) || base.controller.type;
     const entry = this.controllerEntry(controllerType);
     if (!entry) throw new Error(`unknown controller "${controllerType}"`);
-    const controller = { ...emulationSettings(entry.defaults), ...(doc.controller || {}) };
+    const controller = { ...structuredClone(entry.defaults), ...(doc.controller || {}) };
     return {
       ...base, ...doc, vehicle, controller,
       plant: { ...base.plant, ...(doc.plant || {}) },
@@ -584,6 +506,7 @@ class App {
     this.form.clearErrors();
     this.updateVehicleFacts();
     this.scheduleMapping(0);
+    this.scheduleValidation(0);
   }
 
   async loadFile(file) {

@@ -1,5 +1,5 @@
-// JSON Schema helpers: the form's client-side checks come from the server's own pydantic schemas
-// (the OpenAPI document and the presets' json_schema), so they mirror the server's by construction.
+// JSON Schema helpers: the form's fields are built from the server's own pydantic schemas (the
+// OpenAPI document and the presets' json_schema); checking values is the server's job.
 
 /** Resolve a local $ref ("#/components/schemas/X" or "#/$defs/X") against the document `root`. */
 export function resolve(node, root) {
@@ -89,11 +89,6 @@ function pickVariant(node, root, current, keepOptional = false) {
   return nonNull.find((v) => v.properties) || nonNull[0];
 }
 
-/** The variant of a tagged union whose "type" tag is `tag`. */
-export function variantByTag(node, root, tag) {
-  return variants(node, root).find((v) => discriminatorValue(v, "type") === tag) || null;
-}
-
 const UNIT_SUFFIXES = [
   ["_kgm2", "kg·m²"], ["_n_s_m", "N·s/m"], ["_rad_s2", "rad/s²"], ["_rad_s", "rad/s"], ["_m_s2", "m/s²"],
   ["_m_s", "m/s"], ["_1_s2", "1/s²"], ["_1_s", "1/s"], ["_deg_s", "deg/s"], ["_kg", "kg"], ["_km", "km"],
@@ -114,59 +109,4 @@ export function unitOf(name, node) {
   const lower = String(name || "").toLowerCase();
   for (const [suffix, unit] of UNIT_SUFFIXES) if (lower.endsWith(suffix)) return unit;
   return "–";
-}
-
-function fmt(x) {
-  return Number.isInteger(x) ? String(x) : String(Number(x.toPrecision(6)));
-}
-
-/**
- * Check one value against a schema node. Returns an error message or null.
- * Numbers: finiteness, minimum/maximum (exclusive or not), integers; arrays: length and items;
- * strings: enum / const / length.
- */
-export function check(node, value, root, nullable = false) {
-  node = resolve(node, root);
-  if (!node) return null;
-  if (value === null || value === undefined || value === "") {
-    return nullable ? null : "required";
-  }
-  if (node.anyOf || node.oneOf) {
-    const list = variants(node, root).filter((v) => v.type !== "null");
-    const errors = list.map((v) => check(v, value, root, nullable));
-    if (errors.some((e) => e === null)) return null;
-    return errors[0];
-  }
-  const type = node.type;
-  if (type === "number" || type === "integer") {
-    if (typeof value !== "number" || !Number.isFinite(value)) return "must be a finite number";
-    if (type === "integer" && !Number.isInteger(value)) return "must be a whole number";
-    if (node.exclusiveMinimum !== undefined && !(value > node.exclusiveMinimum)) return `must be > ${fmt(node.exclusiveMinimum)}`;
-    if (node.minimum !== undefined && !(value >= node.minimum)) return `must be ≥ ${fmt(node.minimum)}`;
-    if (node.exclusiveMaximum !== undefined && !(value < node.exclusiveMaximum)) return `must be < ${fmt(node.exclusiveMaximum)}`;
-    if (node.maximum !== undefined && !(value <= node.maximum)) return `must be ≤ ${fmt(node.maximum)}`;
-    return null;
-  }
-  if (type === "array") {
-    if (!Array.isArray(value)) return "must be a list";
-    if (node.minItems !== undefined && value.length < node.minItems) return `needs at least ${node.minItems} values`;
-    if (node.maxItems !== undefined && value.length > node.maxItems) return `takes at most ${node.maxItems} values`;
-    for (let i = 0; i < value.length; i++) {
-      const item = node.prefixItems ? node.prefixItems[i] || node.items : node.items;
-      if (!item) continue;
-      const e = check(item, value[i], root);
-      if (e) return `value ${i + 1}: ${e}`;
-    }
-    return null;
-  }
-  if (type === "string") {
-    if (typeof value !== "string") return "must be text";
-    if (node.enum && !node.enum.includes(value)) return `must be one of ${node.enum.join(", ")}`;
-    if (node.const !== undefined && value !== node.const) return `must be ${node.const}`;
-    if (node.maxLength !== undefined && value.length > node.maxLength) return `at most ${node.maxLength} characters`;
-    if (node.minLength !== undefined && value.length < node.minLength) return `at least ${node.minLength} characters`;
-    return null;
-  }
-  if (type === "boolean" && typeof value !== "boolean") return "must be true or false";
-  return null;
 }
