@@ -140,13 +140,17 @@ def test_controller_design(client):
 
 
 def test_lqr_design_reports_gains_eigenvalues_and_rank(client):
-    from sim_core.controllers import CONTROLLER_TYPES
-
-    if "lqr" not in {t.model_fields["type"].default for t in CONTROLLER_TYPES}:
-        pytest.skip("no LQR controller in this tree")
-    body = client.post("/api/controllers/design", json={**SCENARIO, "controller": {"type": "lqr"}}).json()
+    scenario = {**SCENARIO, "controller": {"type": "lqr"}}
+    response = client.post("/api/controllers/design", json=scenario)
+    assert response.status_code == 200, response.text
+    body = response.json()
     assert body["type"] == "lqr" and body["controllability_rank"] == 12
-    assert np.asarray(body["gains"]).shape == (4, 12)
+    gains = np.asarray(body["gains"], dtype=float)
+    assert gains.shape == (4, 12)
+    # The route answers the design the simulator flies, not a default or a placeholder.
+    expected = build_controller(Scenario.model_validate(scenario)).describe()
+    np.testing.assert_allclose(gains, np.asarray(expected["gains"], dtype=float), rtol=1e-12, atol=0)
+    assert np.count_nonzero(gains) >= 12
     eigenvalues = np.asarray(body["closed_loop_eigenvalues"], dtype=float)
     real = eigenvalues[..., 0] if eigenvalues.ndim == 2 else eigenvalues.real
     assert eigenvalues.shape[0] == 12 and np.all(real < 0)  # the closed loop is stable

@@ -89,32 +89,49 @@ def test_run_an_emulation_and_see_plots_metrics_and_downloads(page, open_form, s
     page.wait_for_selector("#tab-results[data-state=ready]", timeout=120_000)
     # Verdict and metrics table, with the emulation's orbit-side error first.
     assert "Completed" in page.inner_text("#run-verdict")
+    run_id = page.get_attribute("#tab-results", "data-run-id")
+    stored = server.get(f"/api/runs/{run_id}")
+    emulation = stored["metrics"]["emulation"]
+    # The table shows what the server stored, and this feasible emulation tracks its orbit within 1 %.
     rms = page.locator('#metrics-table tr[data-metric="emulation.rms_error_m"] td.num')
-    assert float(rms.inner_text()) >= 0
-    assert page.locator('#metrics-table tr[data-metric="energy_j"]').count() == 1
+    assert float(rms.inner_text()) == pytest.approx(emulation["rms_error_m"], rel=1e-3)
+    assert 0 < emulation["rms_error_percent"] < 1.0
+    energy = page.locator('#metrics-table tr[data-metric="energy_j"] td.num')
+    assert float(energy.inner_text()) == pytest.approx(stored["metrics"]["energy_j"], rel=1e-3)
     # The paper's figures and the mapped-back orbit track, as interactive plots.
     for plot in ("plot-position-x", "plot-position-z", "plot-velocity", "plot-quaternion", "plot-rates",
                  "plot-thrust", "plot-torques", "plot-rotors", "plot-energy", "plot-orbit", "plot-orbit-error"):
         assert page.locator(f"#{plot} canvas").count() >= 1, plot
-    # Hover read-out: moving over the position plot fills its legend with the values under the cursor.
+    series = server.get(f"/api/runs/{run_id}/series")["series"]
+    # Hover read-out: the legend shows the stored series' value at the row under the cursor.
     over = page.locator("#plot-position-x .u-over")
     over.scroll_into_view_if_needed()
     box = over.bounding_box()
     page.mouse.move(box["x"] + box["width"] * 0.5, box["y"] + box["height"] * 0.5)
-    legend = page.locator("#plot-position-x .u-legend .u-value").nth(1)
-    page.wait_for_function("el => el.textContent.trim() !== '–'", arg=legend.element_handle())
-    assert float(legend.inner_text()) == pytest.approx(float(legend.inner_text()))
-    # Zoom: dragging across the plot narrows the x range.
-    x_before = page.evaluate("() => { const u = document.querySelector('#plot-position-x .uplot'); return u ? u.querySelector('.u-axis') !== null : false; }")
-    assert x_before
+    legend = page.locator("#plot-position-x .u-legend .u-value")
+    page.wait_for_function("el => el.textContent.trim() !== '–'", arg=legend.nth(1).element_handle())
+    row = page.evaluate("() => document.querySelector('#plot-position-x').uplot.cursor.idx")
+    assert 0.4 * len(series["t"]) < row < 0.6 * len(series["t"])  # the middle of the plot is the middle of the run
+    assert float(legend.nth(0).inner_text()) == pytest.approx(series["t"][row], rel=1e-3)
+    assert float(legend.nth(1).inner_text()) == pytest.approx(series["x"][row], rel=1e-3, abs=1e-12)
+    assert float(legend.nth(2).inner_text()) == pytest.approx(series["x_ref"][row], rel=1e-3, abs=1e-12)
+    # Zoom: dragging from 30 % to 60 % of the width narrows the time axis to about that window ...
+    duration = series["t"][-1]
+    scale = "() => { const s = document.querySelector('#plot-position-x').uplot.scales.x; return [s.min, s.max]; }"
+    assert page.evaluate(scale) == pytest.approx([0, duration], abs=1e-9)
     page.mouse.move(box["x"] + box["width"] * 0.3, box["y"] + box["height"] * 0.5)
     page.mouse.down()
     page.mouse.move(box["x"] + box["width"] * 0.6, box["y"] + box["height"] * 0.5, steps=5)
     page.mouse.up()
+    lo, hi = page.evaluate(scale)
+    assert lo == pytest.approx(0.3 * duration, abs=0.02 * duration)
+    assert hi == pytest.approx(0.6 * duration, abs=0.02 * duration)
+    # ... and a double click restores the whole run.
+    page.mouse.dblclick(box["x"] + box["width"] * 0.5, box["y"] + box["height"] * 0.5)
+    assert page.evaluate(scale) == pytest.approx([0, duration], abs=1e-9)
     page.screenshot(path=str(tmp_path / "results.png"), full_page=True)
 
     # Downloads: the series CSV from the API and the scenario JSON the run was stored with.
-    run_id = page.get_attribute("#tab-results", "data-run-id")
     with page.expect_download() as download:
         page.click("#download-csv")
     csv = open(download.value.path()).read().splitlines()
@@ -127,7 +144,6 @@ def test_run_an_emulation_and_see_plots_metrics_and_downloads(page, open_form, s
     assert scenario["reference"]["satellite"]["preset"] == "cubesat_1u", scenario["reference"]["satellite"]
     assert scenario["controller"]["type"] == "lqr"
     assert scenario["controller"]["tilt_max_deg"] == scenario["reference"]["lab"]["emulation_tilt_limit_deg"]
-    stored = server.get(f"/api/runs/{run_id}")
     assert stored["scenario"]["reference"] == scenario["reference"]
 
     # Loading that JSON back fills the form as it was.
@@ -141,42 +157,58 @@ def test_run_an_emulation_and_see_plots_metrics_and_downloads(page, open_form, s
     assert page.locator('[name="controller.integral_axes.yaw"]').count() == 0
 
 
+def validated_errors(server, page) -> dict[str, str]:
+    """What POST /api/scenarios/validate says about the document the page would send."""
+    status, body = server.post("/api/scenarios/validate", page.evaluate("() => window.quadsat.requestDocument()"))
+    assert status == 422, body
+    return {e["field"]: e["message"] for e in body["errors"]}
+
+
+def wait_error(page, path, words):
+    page.wait_for_function(
+        "([path, words]) => { const e = document.querySelector(`.field[data-path=\"${path}\"] .field-error`);"
+        " return e && e.textContent.includes(words); }", arg=[path, words])
+
+
 def test_validation_errors_show_next_to_their_field(page, open_form, server, tmp_path):
     open_form(page)
-    # The browser's own check: a negative mass is refused at once, nothing is sent.
+    runs_before = server.get("/api/runs?limit=1")["total"]
+    # Typing a negative mass: the server's own words appear next to the field (debounced, no click).
     field(page, f"{SAT}.mass_kg").fill("-5")
-    assert "> 0" in error_of(page, f"{SAT}.mass_kg").inner_text()
-    assert error_of(page, f"{SAT}.mass_kg").get_attribute("data-source") == "browser"
-    page.click("#run-button")
-    assert "Not sent" in page.inner_text("#run-state")
-
-    # With the browser's checks off, the server's 422 names the fields and they are marked.
-    page.uncheck("#browser-checks")
-    field(page, f"{SAT}.mass_kg").fill("-5")
-    field(page, f"{SAT}.inertia_kgm2.2.2").fill("0.5")  # I3 > I1 + I2: no rigid body
-    field(page, "control_rate_hz").fill("300")          # does not divide 1000 Hz
-    page.click("#run-button")
-    page.wait_for_selector("#tab-results[data-state=error]")
+    wait_error(page, f"{SAT}.mass_kg", "greater than 0")
     mass_error = error_of(page, f"{SAT}.mass_kg")
     assert mass_error.get_attribute("data-source") == "server"
-    assert "greater than 0" in mass_error.inner_text()
     assert page.locator(f'.field[data-path="{SAT}.mass_kg"]').get_attribute("class").count("invalid") == 1
-    page.screenshot(path=str(tmp_path / "server_errors.png"), full_page=True)
+    server_words = validated_errors(server, page)
+    assert [m for f, m in server_words.items() if f.endswith("mass_kg")] == [mass_error.inner_text()]
+    # Run refuses to send it, and nothing is stored.
+    page.click("#run-button")
+    page.wait_for_selector("#tab-results[data-state=error]")
+    assert "Not sent" in page.inner_text("#run-state")
+    assert server.get("/api/runs?limit=1")["total"] == runs_before
 
-    # One error at a time from the server: fix the mass, the inertia's reason shows next to it.
+    # Checks the JSON schema cannot carry come from the server too: an inertia no rigid body has ...
     field(page, f"{SAT}.mass_kg").fill("4")
-    page.click("#run-button")
-    page.wait_for_function(f"""() => document.querySelector('.field[data-path="{SAT}.inertia_kgm2"] .field-error').textContent.includes('triangle')""")
+    field(page, f"{SAT}.inertia_kgm2.2.2").fill("0.5")  # I3 > I1 + I2
+    wait_error(page, f"{SAT}.inertia_kgm2", "triangle")
+    assert error_of(page, f"{SAT}.mass_kg").inner_text() == ""
     assert error_of(page, f"{SAT}.inertia_kgm2").get_attribute("data-source") == "server"
+    page.screenshot(path=str(tmp_path / "server_errors.png"), full_page=True)
+    # ... and a control rate that does not divide the physics rate.
     field(page, f"{SAT}.inertia_kgm2.2.2").fill("0.006")
-    page.click("#run-button")
-    page.wait_for_function("() => document.querySelector('.field[data-path=\"control_rate_hz\"] .field-error').textContent.includes('divide')")
-    # The browser checks mirror the server's: switched back on, the same value is caught locally.
-    page.check("#browser-checks")
     field(page, "control_rate_hz").fill("300")
+    wait_error(page, "control_rate_hz", "divide")
+    assert error_of(page, f"{SAT}.inertia_kgm2").inner_text() == ""
+    assert any("divide" in m for m in validated_errors(server, page).values())
+    # Fixed: the marks go, and the run flies what the server completed.
+    field(page, "control_rate_hz").fill("200")
+    page.wait_for_function("() => document.querySelector('#scenario-form').dataset.validation === 'valid'")
+    assert page.locator(".form-panel .field.invalid").count() == 0
     page.click("#run-button")
-    assert "divide" in error_of(page, "control_rate_hz").inner_text()
-    assert error_of(page, "control_rate_hz").get_attribute("data-source") == "browser"
+    page.wait_for_selector("#tab-results[data-state=ready]", timeout=120_000)
+    stored = server.get(f"/api/runs/{page.get_attribute('#tab-results', 'data-run-id')}")
+    assert stored["scenario"]["control_rate_hz"] == 200
+    assert stored["scenario"]["reference"]["satellite"]["mass_kg"] == 4
 
 
 def test_compare_controllers_side_by_side(page, open_form, server, tmp_path):
@@ -222,8 +254,7 @@ def test_monte_carlo_batch_progress_and_distributions(page, open_form, server, t
     assert members["total"] == 24
     assert all(m["metrics"]["simulated_s"] == pytest.approx(20.0) for m in members["items"])
     page.screenshot(path=str(tmp_path / "batch.png"), full_page=True)
-    # A bad batch spec is refused next to its field.
-    page.uncheck("#browser-checks")
+    # A bad batch spec is refused next to its field, in the server's words.
     page.fill("#batch-runs", "0")
     page.click("#batch-button")
     page.wait_for_selector("#tab-batch[data-state=error]")

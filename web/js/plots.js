@@ -88,6 +88,7 @@ export function linePlot(container, spec) {
   const data = [Float64Array.from(spec.x), ...spec.series.map((s) => s.values.map((v) => (v == null ? null : v)))];
   const u = new uPlot(opts, data, host);
   u.height = opts.height;
+  container.uplot = u; // the plot's scales and cursor, for tests and overlays
   plots.add(u);
   return u;
 }
