@@ -28,6 +28,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from server.executor import BatchManager, QueueFull, RunSlots
 from server.routers import batches, compare, controllers, health, live, mapping, presets, runs, scenarios
+from server.routers import flight
 from server.routers.deps import AppState, RequestError, require_token
 from server.settings import Settings
 from server.storage import Storage
@@ -342,7 +343,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
     storage = Storage(settings.resolved_database_url)
     state = AppState(settings=settings, storage=storage, batches=BatchManager(storage, settings),
-                     run_slots=RunSlots(settings.max_waiting_runs))
+                     run_slots=RunSlots(settings.max_waiting_runs, settings.run_wait_s))
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -385,6 +386,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for router in (live.router, presets.router, runs.router, batches.router, mapping.build_router(),
                    controllers.router, compare.build_router(), scenarios.router):
         app.include_router(router, dependencies=[Depends(require_token)])
+    app.include_router(flight.router, dependencies=[Depends(require_token)])  # GET /api/runs/{id}/flight
 
     app.add_middleware(RequestBodyGuard, max_bytes=settings.max_request_bytes)
     if settings.token:  # outside the body guard: authentication first

@@ -14,7 +14,9 @@ are resumed the same way.
 """
 from __future__ import annotations
 
+import asyncio
 import concurrent.futures as cf
+import contextlib
 import logging
 import math
 import multiprocessing
@@ -23,7 +25,7 @@ import queue
 import threading
 import time
 import uuid
-from collections.abc import Iterable
+from collections.abc import AsyncIterator, Awaitable, Callable, Iterable
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
@@ -39,6 +41,8 @@ MAX_CHUNK_SIZE = 256
 CHUNKS_PER_WORKER = 4
 MAX_WORKER_LOSSES = 3
 POLL_S = 0.2
+SLOT_POLL_S = 0.005  # how often a waiting run looks whether the simulator is free (s)
+SLOT_DISCONNECT_CHECK_S = 0.1  # and whether its client is still there (s)
 
 
 class QueueFull(RuntimeError):
@@ -385,28 +389,79 @@ class BatchManager:
                 self.storage.set_batch_status(batch.id, "running", only_if=("running",), count_attempt=True)
 
 
+class ClientGone(RuntimeError):
+    """The client of a waiting run disconnected before the simulator was free."""
+
+
 class RunSlots:
-    """Serialises single runs in the API process and bounds how many may wait.
+    """Serialises single runs in the API process and bounds how many may wait, and for how long.
 
     One simulation at a time already uses every core (numba's parallel loop); more waiting than
-    ``max_waiting`` is refused (HTTP 429) instead of queueing without bound.
+    ``max_waiting`` is refused (HTTP 429) instead of queueing without bound, and so is a wait
+    longer than ``wait_s``. Use it as ``with slots:`` from a worker thread, or as ``async with
+    slots.slot(disconnected):`` from the event loop, which holds no thread while it waits and
+    gives up (:class:`ClientGone`) when ``await disconnected()`` says the client left.
+
+    Parameters
+    ----------
+    max_waiting : int
+        Requests that may wait while one runs.
+    wait_s : float
+        Longest wait for the simulator (s).
     """
 
-    def __init__(self, max_waiting: int) -> None:
+    def __init__(self, max_waiting: int, wait_s: float = 60.0) -> None:
         self.max_waiting = max_waiting
+        self.wait_s = wait_s
         self._lock = threading.Lock()
         self._count_lock = threading.Lock()
         self._waiting = 0
 
-    def __enter__(self) -> RunSlots:
+    def _enter_queue(self) -> None:
         with self._count_lock:
             if self._waiting >= self.max_waiting + 1:
                 raise QueueFull(f"{self._waiting} runs are in progress or waiting (limit {self.max_waiting})")
             self._waiting += 1
-        self._lock.acquire()
+
+    def _leave_queue(self) -> None:
+        with self._count_lock:
+            self._waiting -= 1
+
+    def _timed_out(self) -> QueueFull:
+        return QueueFull(f"the simulator stayed busy for {self.wait_s:g} s (QUADSAT_RUN_WAIT_S)")
+
+    def __enter__(self) -> RunSlots:
+        self._enter_queue()
+        if not self._lock.acquire(timeout=self.wait_s):
+            self._leave_queue()
+            raise self._timed_out()
         return self
 
     def __exit__(self, *exc) -> None:
         self._lock.release()
-        with self._count_lock:
-            self._waiting -= 1
+        self._leave_queue()
+
+    @contextlib.asynccontextmanager
+    async def slot(self, disconnected: Callable[[], Awaitable[bool]] | None = None) -> AsyncIterator[None]:
+        """Wait on the event loop for the simulator; see the class docstring."""
+        self._enter_queue()
+        try:
+            deadline = time.monotonic() + self.wait_s
+            next_check = 0.0
+            while not self._lock.acquire(blocking=False):
+                now = time.monotonic()
+                if now >= deadline:
+                    raise self._timed_out()
+                if disconnected is not None and now >= next_check:
+                    if await disconnected():
+                        raise ClientGone("the client disconnected while its run waited")
+                    next_check = now + SLOT_DISCONNECT_CHECK_S
+                await asyncio.sleep(SLOT_POLL_S)
+            try:
+                if disconnected is not None and await disconnected():
+                    raise ClientGone("the client disconnected before its run started")
+                yield
+            finally:
+                self._lock.release()
+        finally:
+            self._leave_queue()

@@ -2,8 +2,10 @@
 
 A run's series is stored lossless: the little-endian float64 table (rows × columns), column by
 column, byte-shuffled (all first bytes of the values, then all second bytes, …: the sign/exponent
-bytes of neighbouring samples are alike, so zlib finds runs) and zlib-compressed, with its shape,
-column names and codec beside it. It reads back bit for bit. Batch members are
+bytes of neighbouring samples are alike, so the compressor finds runs) and Zstandard-compressed
+(level 1: about 4 ms for a 10 s run at 1 kHz where zlib took 17-45 ms on the request path, and a
+smaller blob), with its shape, column names and codec beside it. It reads back bit for bit; rows
+written with the earlier zlib codec still read. Batch members are
 written one chunk per transaction as each chunk finishes: whatever finished is never lost, and a
 batch interrupted by a crash can be resumed from the members already stored.
 """
@@ -19,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import zstandard
 from sqlalchemy import (DateTime, Float, ForeignKey, Integer, LargeBinary, String, Text, create_engine, delete, event,
                         func, select, update)
 from sqlalchemy.engine import Engine, make_url
@@ -28,7 +31,9 @@ from sqlalchemy.pool import StaticPool
 from server.schemas import json_safe
 
 SERIES_DTYPE = "<f8"
-SERIES_CODEC = "f8-columns-shuffle-zlib1"
+SERIES_CODEC = "f8-columns-shuffle-zstd1"
+ZLIB_SERIES_CODEC = "f8-columns-shuffle-zlib1"  # written before the Zstandard codec; still read
+SERIES_CODECS = (SERIES_CODEC, ZLIB_SERIES_CODEC)
 ACTIVE_BATCH_STATES = ("queued", "running")
 FINISHED_BATCH_STATES = ("done", "failed", "cancelled")
 
@@ -50,15 +55,21 @@ def dumps(data: Any) -> str:
 
 
 def compress_series(table: np.ndarray) -> bytes:
-    """Codec :data:`SERIES_CODEC`: float64 columns, byte-shuffled, zlib level 1."""
+    """Codec :data:`SERIES_CODEC`: float64 columns, byte-shuffled, Zstandard level 1."""
     columns = np.ascontiguousarray(np.asarray(table, dtype=SERIES_DTYPE).T)
     shuffled = np.ascontiguousarray(columns.view(np.uint8).reshape(-1, 8).T)
-    return zlib.compress(shuffled.tobytes(), 1)
+    return zstandard.ZstdCompressor(level=1).compress(shuffled.data)
 
 
-def decompress_series(blob: bytes, rows: int, columns: int) -> np.ndarray:
-    """Inverse of :func:`compress_series`: the (rows, columns) float64 table."""
-    shuffled = np.frombuffer(zlib.decompress(blob), dtype=np.uint8).reshape(8, rows * columns)
+def decompress_series(blob: bytes, rows: int, columns: int, codec: str = SERIES_CODEC) -> np.ndarray:
+    """Inverse of :func:`compress_series` (or of the older zlib codec): the (rows, columns) float64 table."""
+    if codec == SERIES_CODEC:
+        raw = zstandard.ZstdDecompressor().decompress(blob, max_output_size=rows * columns * 8)
+    elif codec == ZLIB_SERIES_CODEC:
+        raw = zlib.decompress(blob)
+    else:
+        raise ValueError(f"unknown series codec {codec!r}")
+    shuffled = np.frombuffer(raw, dtype=np.uint8).reshape(8, rows * columns)
     values = np.ascontiguousarray(shuffled.T).view(SERIES_DTYPE).reshape(columns, rows)
     return np.ascontiguousarray(values.T)
 
@@ -249,10 +260,10 @@ class Storage:
                                            RunRow.series_codec).where(RunRow.id == run_id)).first()
         if found is None:
             return None
-        if found.series_codec != SERIES_CODEC:
+        if found.series_codec not in SERIES_CODECS:
             raise ValueError(f"run {run_id}: unknown series codec {found.series_codec!r}")
         columns = tuple(found.series_columns.split(","))
-        return decompress_series(found.series_blob, found.series_rows, len(columns)), columns
+        return decompress_series(found.series_blob, found.series_rows, len(columns), found.series_codec), columns
 
     def list_runs(self, offset: int = 0, limit: int = 50) -> tuple[list[StoredRun], int]:
         """Newest first, and the total count."""

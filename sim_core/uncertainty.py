@@ -8,7 +8,6 @@ members' metrics to statistics.
 """
 from __future__ import annotations
 
-import copy
 import math
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, Literal
@@ -166,6 +165,26 @@ def _set_path(data: dict[str, Any], path: str, value: Any) -> None:
             raise ParameterError(("sweep", "parameter"), f"{path}: {key!r} goes below a plain value")
 
 
+def _copy_along(data: dict[str, Any], path: str) -> dict[str, Any]:
+    """A copy of ``data`` that shares everything but the containers on ``path`` (which a sweep value
+    replaces): a 10,000-value sweep then copies a few small containers per member, not the scenario."""
+    root = dict(data)
+    node: Any = root
+    for key in path.split(".")[:-1]:
+        try:
+            slot = int(key) if isinstance(node, list) else key
+            child = node[slot]
+        except (ValueError, IndexError, KeyError, TypeError):
+            break  # _set_path reports the bad path
+        if isinstance(child, (dict, list)):
+            child = dict(child) if isinstance(child, dict) else list(child)
+            node[slot] = child
+            node = child
+        else:
+            break
+    return root
+
+
 def expand(spec: BatchSpec, start: int = 0, stop: int | None = None) -> list[Scenario]:
     """Member scenarios ``start:stop`` of a batch.
 
@@ -199,7 +218,7 @@ def expand(spec: BatchSpec, start: int = 0, stop: int | None = None) -> list[Sce
         return members
     data = base.model_dump(mode="json")
     for i in range(start, stop):
-        member_data = copy.deepcopy(data)
+        member_data = _copy_along(data, spec.sweep.parameter)
         _set_path(member_data, spec.sweep.parameter, spec.sweep.values[i])
         member_data["name"] = f"{base.name} [{spec.sweep.parameter}={spec.sweep.values[i]}]"
         try:
@@ -250,10 +269,13 @@ def summarize(metrics: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
     return out
 
 
-def run_chunk(spec: BatchSpec, start: int, stop: int, record_every: int | None = None) -> list[dict[str, Any]]:
+def run_chunk(spec: BatchSpec, start: int, stop: int, record_every: int | None = None, chunk_s: float | None = None,
+              should_stop: Callable[[], bool] | None = None) -> list[dict[str, Any]]:
     """Simulate members ``start:stop`` as one compiled batch and return their metrics.
 
-    This is the unit of work the local pool and the Dask cluster both run.
+    This is the unit of work the local pool and the Dask cluster both run. ``chunk_s`` and
+    ``should_stop`` go to :func:`~sim_core.simulate.simulate_batch` (a cancelled batch stops between
+    two chunks of simulated time; the results do not depend on ``chunk_s``).
     """
     members = expand(spec, start, stop)
     if record_every is None:
@@ -263,7 +285,8 @@ def run_chunk(spec: BatchSpec, start: int, stop: int, record_every: int | None =
     controllers = None
     if spec.shares_controller:
         controllers = [build_controller(spec.scenario)] * len(members)
-    return simulate_batch(members, record_every=record_every, controllers=controllers).metrics
+    return simulate_batch(members, record_every=record_every, controllers=controllers, chunk_s=chunk_s,
+                          should_stop=should_stop).metrics
 
 
 def run_batch_spec(spec: BatchSpec, chunk_size: int = 256,

@@ -1,15 +1,19 @@
 """Batches: ``POST /api/batches`` queues a Monte Carlo or sweep batch; progress, members, cancel."""
 from __future__ import annotations
 
+import math
+
 from fastapi import APIRouter, Depends, Query, Response
 
-from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, check_duration, get_state, invalid,
-                                 not_found)
+from server.executor import default_chunk_size
+from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, check_duration, check_memory, get_state,
+                                 invalid, not_found)
 from server.schemas import BatchMember, BatchMemberPage, BatchOut
 from server.settings import Settings
 from server.storage import ACTIVE_BATCH_STATES, StoredBatch
 from sim_core.errors import ParameterError
-from sim_core.uncertainty import BatchSpec
+from sim_core.simulate import build_controller, estimate_memory_bytes
+from sim_core.uncertainty import BATCH_RECORDED_ROWS, BatchSpec, expand
 
 router = APIRouter(prefix="/api/batches", tags=["batches"], responses={k: ERRORS[k] for k in (401, 413, 422)})
 
@@ -22,39 +26,51 @@ def batch_out(batch: StoredBatch) -> BatchOut:
                     error=batch.error, runs_url=f"/api/batches/{batch.id}/runs")
 
 
-def validate_batch(spec: BatchSpec, settings: Settings) -> None:
+def batch_record_every(scenario) -> int:
+    """Physics steps per recorded row of a batch member (as :func:`sim_core.uncertainty.run_chunk`)."""
+    return max(1, math.ceil(scenario.steps / (BATCH_RECORDED_ROWS - 1)))
+
+
+def validate_batch(spec: BatchSpec, settings: Settings, workers: int = 1) -> None:
     """Refuse, before queueing, a batch the server could not or would not run.
 
-    Checks the size and duration limits, that the controller can be designed, and that every
-    member is a valid scenario sharing the batch's time grid and divergence limits.
+    Checks the size, duration and memory limits, that the controller can be designed, and that
+    every member is a valid scenario sharing the batch's time grid and divergence limits. A sweep
+    re-checks the plant only when it sweeps a vehicle or plant field, so 10,000 values validate
+    in about a second.
 
     Raises
     ------
     RequestError
         422 naming the field.
     """
-    from sim_core.simulate import build_controller
-    from sim_core.uncertainty import expand
-
     if spec.size > settings.max_batch_size:
         field = "monte_carlo.runs" if spec.monte_carlo is not None else "sweep.values"
         raise invalid(field, f"{spec.size} members exceed this server's limit of {settings.max_batch_size} "
                              "(QUADSAT_MAX_BATCH_SIZE)")
     check_duration(spec.scenario.duration_s, settings, "scenario.duration_s")
+    chunk = settings.batch_chunk_size or default_chunk_size(spec.size, workers)
+    sweeps_reference = spec.sweep is not None and spec.sweep.parameter.split(".")[0] == "reference"
+    members_at_once = min(chunk, spec.size)
+    check_memory(estimate_memory_bytes(spec.scenario, members_at_once, batch_record_every(spec.scenario),
+                                       members_at_once if sweeps_reference else 1),
+                 settings, "scenario.duration_s", f"a chunk of {members_at_once} members")
     try:
         build_controller(spec.scenario)
+        spec.scenario.plant_vehicle
         members = expand(spec)
     except ParameterError as exc:
         field = exc.field if exc.field.startswith(("sweep", "monte_carlo")) else f"scenario.{exc.field}"
         raise invalid(field, exc.reason) from None
     base = spec.scenario
     grid = (base.steps, base.physics_rate_hz, base.control_rate_hz, base.divergence)
+    sweeps_plant = spec.sweep is not None and spec.sweep.parameter.split(".")[0] in ("vehicle", "plant")
     for i, member in enumerate(members):
         if (member.steps, member.physics_rate_hz, member.control_rate_hz, member.divergence) != grid:
             raise invalid("sweep.parameter", f"member {i} changes the time grid or the divergence limits; members "
                                              "of one batch share duration_s, physics_rate_hz, control_rate_hz and "
                                              "divergence")
-        if spec.sweep is not None:
+        if sweeps_plant:
             try:
                 member.plant_vehicle
             except ParameterError as exc:
@@ -65,7 +81,7 @@ def validate_batch(spec: BatchSpec, settings: Settings) -> None:
              summary="Queue a Monte Carlo or sweep batch")
 def create_batch(spec: BatchSpec, state: AppState = Depends(get_state)) -> BatchOut:
     """Validate every member, queue the batch and answer at once with its id (poll it for progress)."""
-    validate_batch(spec, state.settings)
+    validate_batch(spec, state.settings, state.batches.workers)
     return batch_out(state.batches.submit(spec))
 
 

@@ -58,11 +58,12 @@ def not_found(kind: str, item_id: str) -> HTTPException:
     return HTTPException(404, f"no {kind} with id {item_id!r}")
 
 
-def get_state(request: Request) -> AppState:
+async def get_state(request: Request) -> AppState:
+    """The application state (async: a dependency that blocks nothing needs no worker thread)."""
     return request.app.state.quadsat
 
 
-def require_token(request: Request,
+async def require_token(request: Request,
                   credentials: HTTPAuthorizationCredentials | None = Depends(_bearer)) -> None:
     """When a token is configured, require ``Authorization: Bearer <token>``."""
     token = request.app.state.quadsat.settings.token
@@ -79,3 +80,12 @@ def check_duration(duration_s: float, settings: Settings, field: str) -> None:
     if not math.isfinite(duration_s) or duration_s > settings.max_duration_s:
         raise invalid(field, f"{duration_s:g} s exceeds this server's limit of {settings.max_duration_s:g} s "
                              "(QUADSAT_MAX_DURATION_S)")
+
+
+def check_memory(needed_bytes: float, settings: Settings, field: str, what: str = "this run") -> None:
+    """422 naming ``field`` when ``what`` would need more memory than ``QUADSAT_MAX_MEMORY_MB``."""
+    needed_mb = needed_bytes / 2**20
+    if needed_mb > settings.max_memory_mb:
+        raise invalid(field, f"{what} would need about {needed_mb:,.0f} MiB, over this server's limit of "
+                             f"{settings.max_memory_mb:,.0f} MiB (QUADSAT_MAX_MEMORY_MB); shorten duration_s or "
+                             "lower physics_rate_hz")
