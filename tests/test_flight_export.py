@@ -14,12 +14,14 @@ from sim_core.errors import ParameterError
 from sim_core.flight import crazyflie, mavlink
 from sim_core.flight.envelope import EnvelopeViolation
 from sim_core.flight.export import FlightExportOptions, export_flight
-from sim_core.flight.piecewise import PiecewisePolynomial, fit_piecewise
+from sim_core.flight.piecewise import PiecewisePolynomial, fit_piecewise, with_transitions
 from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.specification import LabSpec
 from sim_core.scenario import load_scenario
 
-EXAMPLES = sorted((Path(__file__).resolve().parents[1] / "examples" / "satellite").glob("*.json"))
+EXAMPLE_DIR = Path(__file__).resolve().parents[1] / "examples" / "satellite"
+EXAMPLES = [EXAMPLE_DIR / f"{name}.json" for name in ("circumnavigation_3u", "cross_track_oscillation_3u",
+                                                      "r_bar_approach_smallsat", "station_keeping_1u", "v_bar_approach_6u")]
 START_UNIX_S = 1.7e9
 
 
@@ -189,3 +191,42 @@ def test_unknown_format_is_named():
     with pytest.raises(ParameterError) as err:
         export_flight(scenario, "px4-ulog", "/nonexistent/never-written")
     assert err.value.field == "format" and "px4-ulog" in err.value.reason
+
+
+def test_transitions_start_and_end_at_rest_and_join_smoothly():
+    scenario = emulation(EXAMPLES[0])  # a natural motion: starts and ends moving
+    fit = fit_piecewise(scenario.reference.sample, scenario.duration_s)
+    flight, info = with_transitions(fit.polynomial)
+    assert flight.pieces == fit.polynomial.pieces + 2 and info["start_speed_m_s"] > 0.1
+    assert info["lead_in_s"] >= 2.0 and flight.start_s == pytest.approx(-info["lead_in_s"])
+    first = np.array([flight.start_s])
+    assert np.abs(flight.evaluate(first, 1)).max() < 1e-12 and np.abs(flight.evaluate(first, 2)).max() < 1e-12
+    inside_end = np.array([flight.end_s - 1e-9])
+    assert np.abs(flight.evaluate(inside_end, 1)[:, :3]).max() < 1e-6
+    p0, v0 = fit.polynomial.evaluate(np.array([0.0]))[0, :3], fit.polynomial.evaluate(np.array([0.0]), 1)[0, :3]
+    assert np.allclose(flight.evaluate(first)[0, :3], p0 - 0.5 * info["lead_in_s"] * v0)
+    assert jumps_at_knots(flight).max() < 1e-8  # the transitions join in position, velocity and acceleration
+    t = np.linspace(0.0, scenario.duration_s, 3001)  # the emulation itself is unchanged
+    assert np.array_equal(flight.evaluate(t), fit.polynomial.evaluate(t))
+    acceleration = np.linalg.norm(flight.evaluate(np.linspace(flight.start_s, 0.0, 500), 2)[:, :3], axis=1)
+    assert acceleration.max() < 0.5
+    # the same in NED for streamed setpoints
+    sp = mavlink.setpoints(fit.polynomial, 50.0)
+    flown, ned_info = mavlink.with_transitions(sp)
+    assert flown.count == sp.count + ned_info["lead_in_setpoints"] + ned_info["lead_out_setpoints"]
+    assert np.abs(flown.velocity_ned_m_s[[0, -1]]).max() < 1e-9
+    k = ned_info["lead_in_setpoints"]
+    assert np.array_equal(flown.position_ned_m[k:k + sp.count], sp.position_ned_m)
+    step = np.abs(np.diff(flown.velocity_ned_m_s, axis=0)).max()
+    assert step < 0.01  # no velocity step anywhere at 50 Hz
+    assert np.allclose(flown.position_lab_m[k:k + sp.count], sp.position_lab_m)
+
+
+def test_an_emulation_the_lab_cannot_fly_is_refused(tmp_path):
+    scenario = emulation(EXAMPLE_DIR / "circumnavigation_3u_rushed.json")  # 30 orbit-minutes in 5 lab seconds
+    with pytest.raises(EnvelopeViolation) as err:
+        export_flight(scenario, "crazyflie", tmp_path)
+    violations = {c.name: c for c in err.value.report.violations}
+    assert {"speed", "tilt", "horizontal_acceleration"} <= set(violations)
+    assert "transition" not in violations["speed"].reason  # the emulation itself is too fast
+    assert "transition" in violations["volume.z.min"].reason  # reaching its speed from rest leaves the room

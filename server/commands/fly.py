@@ -49,6 +49,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     mv.add_argument("--messages", type=int, default=5, help="Messages the dry run prints (default 5).")
     for q in (cf, mv):
         q.add_argument("--dry-run", action="store_true", help="Print what would be sent; connect to nothing.")
+        q.add_argument("--no-transitions", action="store_true",
+                       help="Fly no lead-in from rest / lead-out to rest around a flight that starts or ends moving.")
         add_export_options(q)
         q.set_defaults(func=run)
 
@@ -113,20 +115,21 @@ def run(args: argparse.Namespace) -> int:
         if args.dry_run:
             write_json({"uri": args.uri, "dry_run": True, "pieces": polynomial.pieces,
                         "duration_s": polynomial.duration_s, "warnings": warnings, **info,
-                        **crazyflie.dry_run(polynomial, args.pieces_per_upload, plan)}, None)
+                        **crazyflie.dry_run(polynomial, args.pieces_per_upload, plan, not args.no_transitions)}, None)
             return 0
         try:
-            crazyflie.fly(args.uri, polynomial, args.pieces_per_upload, plan)
+            crazyflie.fly(args.uri, polynomial, args.pieces_per_upload, plan, not args.no_transitions)
         except Exception as exc:  # radio, firmware or upload failures: say what happened, no traceback
             print(f"error: flight on {args.uri} failed: {exc}", file=sys.stderr)
             return 1
         return 0
     if args.dry_run:
         write_json({"connection": args.connection, "dry_run": True, "mode": args.mode, **info,
-                    **mavlink.dry_run(setpoints, args.messages, warnings)}, None)
+                    **mavlink.dry_run(setpoints, args.messages, warnings, transitions=not args.no_transitions)}, None)
         return 0
     try:
-        mavlink.fly(args.connection, setpoints, mode=args.mode, approach_s=args.approach_s)
+        mavlink.fly(args.connection, setpoints, mode=args.mode, approach_s=args.approach_s,
+                    transitions=not args.no_transitions)
     except Exception as exc:  # link or vehicle failures: say what happened, no traceback
         print(f"error: flight on {args.connection} failed: {exc}", file=sys.stderr)
         return 1

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from cflib.crazyflie.mem import Poly4D
 
-from sim_core.flight.piecewise import AXES, COEFFICIENTS, PiecewisePolynomial
+from sim_core.flight.piecewise import AXES, COEFFICIENTS, PiecewisePolynomial, with_transitions
 
 Poly = Poly4D.Poly
 """cflib's one-axis polynomial (``cflib.crazyflie.mem.Poly4D.Poly``; older cflib exports it as ``Poly``)."""
@@ -117,25 +117,35 @@ def plan_commands(polynomial: PiecewisePolynomial, uploads: Sequence[Upload], pl
     return commands
 
 
+def flight_of(polynomial: PiecewisePolynomial, transitions: bool = True) -> tuple[PiecewisePolynomial, dict[str, float]]:
+    """What is flown: the trajectory with its transitions from and to rest (see :func:`with_transitions`), or alone."""
+    if transitions:
+        return with_transitions(polynomial)
+    return polynomial, {"lead_in_s": 0.0, "lead_out_s": 0.0}
+
+
 def dry_run(polynomial: PiecewisePolynomial, pieces_per_upload: int = PIECES_PER_UPLOAD,
-            plan: FlightPlan | None = None) -> dict[str, Any]:
+            plan: FlightPlan | None = None, transitions: bool = True) -> dict[str, Any]:
     """What ``fly crazyflie`` would send, without a radio: uploads (pieces, bytes, first bytes) and commands."""
     plan = plan or FlightPlan()
-    uploads = build_uploads(polynomial, pieces_per_upload)
+    flight, info = flight_of(polynomial, transitions)
+    uploads = build_uploads(flight, pieces_per_upload)
     return {
+        "transitions": info,
+        "flight_pieces": flight.pieces,
         "uploads": [{"index": up.index, "pieces": up.pieces, "bytes": len(up.data), "start_s": up.start_s,
                      "duration_s": up.duration_s, "first_piece_hex": up.data[:PIECE_BYTES].hex(),
                      "fits_memory": len(up.data) <= TRAJECTORY_MEMORY_BYTES} for up in uploads],
         "bytes": sum(len(up.data) for up in uploads),
         "trajectory_memory_bytes": TRAJECTORY_MEMORY_BYTES,
-        "commands": plan_commands(polynomial, uploads, plan),
+        "commands": plan_commands(flight, uploads, plan),
         "note": ("the vehicle stops at the end of each upload while the next one is written"
                  if len(uploads) > 1 else "one upload"),
     }
 
 
 def fly(uri: str, polynomial: PiecewisePolynomial, pieces_per_upload: int = PIECES_PER_UPLOAD,
-        plan: FlightPlan | None = None, log: Callable[[str], None] = print) -> None:
+        plan: FlightPlan | None = None, transitions: bool = True, log: Callable[[str], None] = print) -> None:
     """Connect to a Crazyflie, upload, take off, fly the trajectory and land (high-level commander).
 
     The first upload is written before take-off; each further one while hovering at the end of the
@@ -151,6 +161,9 @@ def fly(uri: str, polynomial: PiecewisePolynomial, pieces_per_upload: int = PIEC
         Pieces per upload (at most 31).
     plan : FlightPlan, optional
         Take-off, approach and landing durations.
+    transitions : bool
+        Fly a piece from rest before a trajectory that starts moving and one to rest after one that
+        ends moving (:func:`~sim_core.flight.piecewise.with_transitions`).
     log : callable
         Progress messages.
     """
@@ -160,8 +173,9 @@ def fly(uri: str, polynomial: PiecewisePolynomial, pieces_per_upload: int = PIEC
     from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 
     plan = plan or FlightPlan()
-    uploads = build_uploads(polynomial, pieces_per_upload)
-    x, y, z, yaw = (float(v) for v in polynomial.evaluate(np.array([polynomial.start_s]))[0])
+    flight, _ = flight_of(polynomial, transitions)
+    uploads = build_uploads(flight, pieces_per_upload)
+    x, y, z, yaw = (float(v) for v in flight.evaluate(np.array([flight.start_s]))[0])
     cflib.crtp.init_drivers()
     with SyncCrazyflie(uri, cf=Crazyflie(rw_cache="./cache")) as scf:
         cf = scf.cf

@@ -71,7 +71,7 @@ def _check(name: str, value: float, limit: float, unit: str, what: str, upper: b
 
 
 def check_envelope(time_s: Array, position_m: Array, velocity_m_s: Array, acceleration_m_s2: Array,
-                   lab: LabSpec, vehicle: VehicleParameters) -> EnvelopeReport:
+                   lab: LabSpec, vehicle: VehicleParameters, duration_s: float | None = None) -> EnvelopeReport:
     """Check a sampled flight against the lab and the vehicle.
 
     Parameters
@@ -84,6 +84,8 @@ def check_envelope(time_s: Array, position_m: Array, velocity_m_s: Array, accele
         Flight volume, highest speed, tilt limit, flight-time budget, capability margin.
     vehicle : VehicleParameters
         The quadrotor (mass, thrust limits).
+    duration_s : float, optional
+        Flight time held against the budget (default: the samples' span).
 
     Returns
     -------
@@ -115,7 +117,7 @@ def check_envelope(time_s: Array, position_m: Array, velocity_m_s: Array, accele
                          "m/s²", "peak upward acceleration"))
     checks.append(_check("descent_acceleration", float(max(0.0, -a[:, 2].min())), capability["descent_acceleration"],
                          "m/s²", "peak downward acceleration"))
-    duration = float(t[-1] - t[0]) if t.size else 0.0
+    duration = duration_s if duration_s is not None else (float(t[-1] - t[0]) if t.size else 0.0)
     checks.append(_check("duration", duration, lab.flight_time_budget_s, "s", "flight time"))
     if not all(math.isfinite(c.value) for c in checks):
         checks = [dataclasses.replace(c, ok=False, reason=f"{c.name}: the flight has non-finite samples")

@@ -26,7 +26,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from sim_core.errors import ParameterError
 from sim_core.flight import FORMATS, crazyflie, mavlink
 from sim_core.flight.envelope import EnvelopeReport, EnvelopeViolation, check_envelope
-from sim_core.flight.piecewise import FitError, FitResult, fit_piecewise
+from sim_core.flight.piecewise import FitError, FitResult, fit_piecewise, with_transitions
 from sim_core.satellite.specification import LabSpec
 
 if TYPE_CHECKING:
@@ -85,18 +85,27 @@ def fit_scenario(scenario: Scenario, options: FlightExportOptions | None = None)
     options = options or FlightExportOptions()
     try:
         return fit_piecewise(scenario.reference.sample, scenario.duration_s, max_error_m=options.max_error_m,
-                             pieces_per_upload=options.pieces_per_upload)
+                             pieces_per_upload=options.pieces_per_upload, reserved_pieces=2)
     except FitError as exc:
         raise ParameterError("reference", str(exc)) from None
 
 
 def check_fit(fit: FitResult, scenario: Scenario, lab: LabSpec) -> EnvelopeReport:
-    """The safety envelope of the fitted trajectory, sampled at 1 kHz."""
-    poly = fit.polynomial
-    count = int(math.ceil(poly.duration_s * ENVELOPE_RATE_HZ))
-    t = np.linspace(poly.start_s, poly.end_s, count + 1)
-    p, v, a = (poly.evaluate(t, d)[:, :3] for d in range(3))
-    return check_envelope(t, p, v, a, lab, scenario.vehicle.build())
+    """The safety envelope of what ``quadsat fly`` flies: the fit with its transitions from and to rest.
+
+    Sampled at 1 kHz; the flight-time budget holds the fit's own duration (the emulation).
+    """
+    vehicle = scenario.vehicle.build()
+    reports = []
+    for flight in (fit.polynomial, with_transitions(fit.polynomial)[0]):
+        count = int(math.ceil(flight.duration_s * ENVELOPE_RATE_HZ))
+        t = np.linspace(flight.start_s, flight.end_s, count + 1)
+        p, v, a = (flight.evaluate(t, d)[:, :3] for d in range(3))
+        reports.append(check_envelope(t, p, v, a, lab, vehicle, duration_s=fit.polynomial.duration_s))
+    own, flown = reports
+    return EnvelopeReport(tuple(
+        c if c.ok or not mine.ok else dataclasses.replace(c, reason=f"{c.reason} (in the transition from or to rest that fly adds)")
+        for c, mine in zip(flown.checks, own.checks)))
 
 
 def export_flight(scenario: Scenario, format: str, out_dir: str | Path,
@@ -138,13 +147,14 @@ def export_flight(scenario: Scenario, format: str, out_dir: str | Path,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     poly = fit.polynomial
-    uploads = crazyflie.build_uploads(poly, options.pieces_per_upload)
+    flight, transitions = with_transitions(poly)  # what fly adds before and after (the envelope covers it)
+    uploads = crazyflie.build_uploads(flight, options.pieces_per_upload)
     files: dict[str, Path] = {}
     summary: dict[str, Any] = {
         "format": format,
         "scenario": scenario.name,
         "pieces": poly.pieces,
-        "uploads": len(uploads),
+        "uploads": len(uploads),  # of the flight fly crazyflie uploads: the fit with its transitions
         "pieces_per_upload": options.pieces_per_upload,
         "max_fit_error_m": fit.max_position_error_m,
         "max_fit_error_float64_m": fit.max_position_error_float64_m,
@@ -155,19 +165,21 @@ def export_flight(scenario: Scenario, format: str, out_dir: str | Path,
                                (float(x) for x in fit.boundary_jumps))),
         "duration_s": poly.duration_s,
         "start_position_m": poly.evaluate(np.array([poly.start_s]))[0, :3].tolist(),
-        "start_speed_m_s": float(np.linalg.norm(poly.evaluate(np.array([poly.start_s]), 1)[0, :3])),
+        **transitions,
         "envelope": envelope.to_dict(),
         "forced": bool(warnings),
         "warnings": warnings,
     }
     if len(uploads) > 1:
-        summary["note"] = (f"{poly.pieces} pieces do not fit one {crazyflie.TRAJECTORY_MEMORY_BYTES}-byte upload: "
+        summary["note"] = (f"{flight.pieces} pieces (with the transitions from and to rest) do not fit one "
+                           f"{crazyflie.TRAJECTORY_MEMORY_BYTES}-byte upload: "
                            f"split into {len(uploads)} uploads flown one after the other (the vehicle stops at "
                            "the end of each while the next is written)")
     if format == "crazyflie":
         files["trajectory.csv"] = out / "trajectory.csv"
         crazyflie.write_trajectory_csv(poly, files["trajectory.csv"], warnings)
-        summary["bytes"] = sum(len(up.data) for up in uploads)
+        summary["bytes"] = crazyflie.PIECE_BYTES * poly.pieces
+        summary["flight_pieces"] = flight.pieces
         summary["upload_bytes"] = [len(up.data) for up in uploads]
         summary["trajectory_memory_bytes"] = crazyflie.TRAJECTORY_MEMORY_BYTES
     else:

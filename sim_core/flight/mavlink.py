@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sim_core.flight.piecewise import PiecewisePolynomial
+from sim_core.flight.piecewise import AT_REST_M_S, PiecewisePolynomial, transition_duration, transition_piece
 
 Array = NDArray[np.float64]
 TYPE_MASK = mavlink2.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
@@ -115,6 +115,67 @@ def setpoints(polynomial: PiecewisePolynomial, rate_hz: float = 50.0,
                      convention.vector(a[:, :3]), convention.yaw(p[:, 3]), float(rate_hz), convention)
 
 
+def with_transitions(sp: Setpoints) -> tuple[Setpoints, dict[str, Any]]:
+    """The setpoints with a lead-in from rest and a lead-out to rest where they start or end moving.
+
+    The same construction as :func:`sim_core.flight.piecewise.with_transitions`, in NED, from the
+    first and last setpoints (jerk from the neighbouring accelerations); yaw is held. Times start at
+    0 with the lead-in.
+    """
+    dt = 1.0 / sp.rate_hz
+    n = sp.count
+    j_first = (sp.acceleration_ned_m_s2[1] - sp.acceleration_ned_m_s2[0]) / dt if n > 1 else np.zeros(3)
+    j_last = (sp.acceleration_ned_m_s2[-1] - sp.acceleration_ned_m_s2[-2]) / dt if n > 1 else np.zeros(3)
+    parts_p, parts_v, parts_a, parts_yaw = [], [], [], []
+    info: dict[str, Any] = {"lead_in_s": 0.0, "lead_out_s": 0.0, "lead_in_setpoints": 0, "lead_out_setpoints": 0}
+
+    def state(k: int, jerk: Array) -> Array:
+        out = np.zeros((4, 4))
+        out[:3, 0], out[:3, 1], out[:3, 2], out[:3, 3] = (sp.position_ned_m[k], sp.velocity_ned_m_s[k],
+                                                          sp.acceleration_ned_m_s2[k], jerk)
+        out[3, 0] = sp.yaw_ned_rad[k]
+        return out
+
+    def moving(k: int) -> bool:
+        return bool(np.linalg.norm(sp.velocity_ned_m_s[k]) > AT_REST_M_S or np.linalg.norm(sp.acceleration_ned_m_s2[k]) > AT_REST_M_S)
+
+    def sample(start: Array, end: Array, duration: float, keep: slice) -> None:
+        # a whole number of setpoint periods, so that the samples end exactly on the state it joins
+        piece = PiecewisePolynomial(np.array([duration]), transition_piece(start, end, duration)[None])
+        t = np.arange(int(math.floor(duration * sp.rate_hz + 1e-9)) + 1) * dt
+        t = t[keep]
+        values = [piece.evaluate(t, d) for d in range(3)]
+        parts_p.append(values[0][:, :3]), parts_v.append(values[1][:, :3]), parts_a.append(values[2][:, :3])
+        parts_yaw.append(values[0][:, 3])
+
+    if moving(0):
+        duration = math.ceil(transition_duration(float(np.linalg.norm(sp.velocity_ned_m_s[0]))) * sp.rate_hz) * dt
+        end = state(0, j_first)
+        rest = np.zeros((4, 4))
+        rest[:, 0] = end[:, 0]
+        rest[:3, 0] -= 0.5 * duration * end[:3, 1]
+        sample(rest, end, duration, slice(None, -1))  # the last sample is the first setpoint
+        info["lead_in_s"], info["lead_in_setpoints"] = duration, int(parts_p[-1].shape[0])
+    parts_p.append(sp.position_ned_m), parts_v.append(sp.velocity_ned_m_s), parts_a.append(sp.acceleration_ned_m_s2)
+    parts_yaw.append(sp.yaw_ned_rad)
+    if moving(n - 1):
+        duration = math.ceil(transition_duration(float(np.linalg.norm(sp.velocity_ned_m_s[-1]))) * sp.rate_hz) * dt
+        begin = state(n - 1, j_last)
+        rest = np.zeros((4, 4))
+        rest[:, 0] = begin[:, 0]
+        rest[:3, 0] += 0.5 * duration * begin[:3, 1]
+        sample(begin, rest, duration, slice(1, None))  # the first sample is the last setpoint
+        info["lead_out_s"], info["lead_out_setpoints"] = duration, int(parts_p[-1].shape[0])
+    position = np.concatenate(parts_p)
+    yaw = np.concatenate(parts_yaw)
+    rotation = sp.convention.rotation
+    lab = (position - np.asarray(sp.convention.origin_ned_m, dtype=float)) @ rotation  # R orthogonal: R^T (p - o)
+    yaw_lab = np.pi - np.mod(np.pi - (0.5 * math.pi + math.radians(sp.convention.heading_offset_deg) - yaw), 2.0 * np.pi)
+    out = Setpoints(np.arange(position.shape[0]) * dt, lab, yaw_lab, position, np.concatenate(parts_v),
+                    np.concatenate(parts_a), yaw, sp.rate_hz, sp.convention)
+    return out, info
+
+
 def _messages(sp: Setpoints, target_system: int, target_component: int) -> list[mavlink2.MAVLink_message]:
     boot = sp.time_boot_ms
     return [mavlink2.MAVLink_set_position_target_local_ned_message(
@@ -194,18 +255,23 @@ def read_csv(path: str | Path) -> tuple[Setpoints, list[str]]:
 
 
 def dry_run(sp: Setpoints, count: int = 5, warnings: Sequence[str] = (), target_system: int = 1,
-            target_component: int = 1) -> dict[str, Any]:
+            target_component: int = 1, transitions: bool = True) -> dict[str, Any]:
     """What ``fly mavlink`` would send, without a link: the sequence and the first ``count`` setpoints."""
     mav = mavlink2.MAVLink(None, srcSystem=SOURCE_SYSTEM, srcComponent=SOURCE_COMPONENT)
-    messages = _messages(sp, target_system, target_component)
+    flown, info = with_transitions(sp) if transitions else (sp, {"lead_in_s": 0.0, "lead_out_s": 0.0})
+    messages = _messages(flown, target_system, target_component)
     first = [str(m) for m in messages[:count]]
     size = sum(len(m.pack(mav)) for m in messages)
     return {
         "sequence": ["wait for HEARTBEAT", "stream the first setpoint for 1 s (PX4 needs setpoints before OFFBOARD)",
                      "arm (MAV_CMD_COMPONENT_ARM_DISARM)", "switch to the offboard mode (PX4 OFFBOARD / ArduPilot GUIDED)",
-                     "climb and approach the first setpoint", f"stream {sp.count} setpoints at {sp.rate_hz:g} Hz",
+                     "climb and approach the first setpoint (at rest)",
+                     f"stream {flown.count} setpoints at {sp.rate_hz:g} Hz (lead-in {info['lead_in_s']:.2f} s, "
+                     f"the {sp.count} exported, lead-out {info['lead_out_s']:.2f} s)",
                      "land (MAV_CMD_NAV_LAND)"],
-        "messages": sp.count,
+        "transitions": info,
+        "exported_setpoints": sp.count,
+        "messages": flown.count,
         "bytes": size,
         "first_messages": first,
         "warnings": list(warnings),
@@ -214,7 +280,7 @@ def dry_run(sp: Setpoints, count: int = 5, warnings: Sequence[str] = (), target_
 
 
 def fly(connection: str, sp: Setpoints, mode: str = "OFFBOARD", approach_s: float = 5.0,
-        log: Callable[[str], None] = print) -> None:
+        transitions: bool = True, log: Callable[[str], None] = print) -> None:
     """Stream the setpoints to a vehicle: arm, offboard, approach, stream at the rate, land.
 
     Parameters
@@ -226,11 +292,15 @@ def fly(connection: str, sp: Setpoints, mode: str = "OFFBOARD", approach_s: floa
         Flight mode that follows the setpoints: ``OFFBOARD`` (PX4) or ``GUIDED`` (ArduPilot).
     approach_s : float
         Time to climb from where the vehicle is to the first setpoint (s).
+    transitions : bool
+        Stream a lead-in from rest and a lead-out to rest where the setpoints start or end moving.
     log : callable
         Progress messages.
     """
     from pymavlink import mavutil
 
+    if transitions:
+        sp, _ = with_transitions(sp)
     master = mavutil.mavlink_connection(connection, source_system=SOURCE_SYSTEM, source_component=SOURCE_COMPONENT)
     if master.wait_heartbeat(timeout=10) is None:
         raise RuntimeError(f"no HEARTBEAT on {connection} within 10 s")

@@ -227,8 +227,11 @@ class _Samples:
     accel: Array      # (S, 4) acceleration, yaw acceleration
 
 
-def _fit_piece(s: _Samples, i: int, j: int) -> tuple[Array, float, float, float]:
-    """Fit samples i..j (inclusive); returns coefficients (4, 8), position errors (float32, float64), yaw error."""
+def _fit_piece(s: _Samples, i: int, j: int, float64_error: bool = True) -> tuple[Array, float, float, float]:
+    """Fit samples i..j (inclusive); returns coefficients (4, 8), position errors (float32, float64), yaw error.
+
+    Without ``float64_error`` the float64 error is not computed (NaN): the knot search needs only the flown one.
+    """
     h = s.t[j] - s.t[i]
     d = np.zeros((COEFFICIENTS, len(AXES)))
     d[0] = s.value[i]
@@ -243,11 +246,13 @@ def _fit_piece(s: _Samples, i: int, j: int) -> tuple[Array, float, float, float]
     d[3:] = particular + _NULL @ free
     coefficients = (d / (h ** np.arange(COEFFICIENTS))[:, None]).T  # (4, 8)
     tau = s.t[i:j + 1] - s.t[i]
-    errors = [_horner(coefficients[None], tau, np.float32) - s.value[i:j + 1],
-              _horner(coefficients[None], tau, np.float64) - s.value[i:j + 1]]
-    pos32 = float(np.max(np.linalg.norm(errors[0][:, :3], axis=1)))
-    pos64 = float(np.max(np.linalg.norm(errors[1][:, :3], axis=1)))
-    yaw = float(np.max(np.abs(errors[0][:, 3])))
+    error32 = _horner(coefficients[None], tau, np.float32) - s.value[i:j + 1]
+    pos32 = math.sqrt(float(np.max(np.einsum("ij,ij->i", error32[:, :3], error32[:, :3]))))
+    pos64 = math.nan
+    if float64_error:
+        error64 = _horner(coefficients[None], tau, np.float64)[:, :3] - s.value[i:j + 1, :3]
+        pos64 = math.sqrt(float(np.max(np.einsum("ij,ij->i", error64, error64))))
+    yaw = float(np.max(np.abs(error32[:, 3])))
     return coefficients, pos32, pos64, yaw
 
 
@@ -259,7 +264,7 @@ def _greedy(s: _Samples, tolerance_m: float, yaw_tolerance_rad: float, max_piece
     i = 0
 
     def fits(j: int) -> bool:
-        _, pos, _, yaw = _fit_piece(s, i, j)
+        _, pos, _, yaw = _fit_piece(s, i, j, float64_error=False)
         return pos <= tolerance_m and yaw <= yaw_tolerance_rad
 
     while i < last:
@@ -309,7 +314,7 @@ def reference_samples(sample: Callable[[Array], Array], start_s: float, duration
 def fit_piecewise(sample: Callable[[Array], Array], duration_s: float, *, start_s: float = 0.0,
                   max_error_m: float = 0.005, max_yaw_error_rad: float = 1e-3, pieces_per_upload: int = 31,
                   max_pieces: int = 31 * 32, check_rate_hz: float = CHECK_RATE_HZ,
-                  use_spare_pieces: bool = True) -> FitResult:
+                  use_spare_pieces: bool = True, reserved_pieces: int = 0) -> FitResult:
     """Fit a piecewise 7th-order polynomial, C2-continuous, to a reference's position and yaw.
 
     Parameters
@@ -333,6 +338,8 @@ def fit_piecewise(sample: Callable[[Array], Array], duration_s: float, *, start_
         Rate of the samples the fit uses and is checked on.
     use_spare_pieces : bool
         Spend the room left in the last upload on a lower error (fewer pieces otherwise).
+    reserved_pieces : int
+        Pieces of the uploads kept free for other pieces flown with the fit (transitions from and to rest).
 
     Returns
     -------
@@ -362,7 +369,7 @@ def fit_piecewise(sample: Callable[[Array], Array], duration_s: float, *, start_
                        "may jump or bend faster than 7th-order pieces can follow")
     tolerance = max_error_m
     if use_spare_pieces:
-        room = pieces_per_upload * math.ceil(len(knots) / pieces_per_upload)
+        room = pieces_per_upload * math.ceil((len(knots) + reserved_pieces) / pieces_per_upload) - reserved_pieces
         low, high = math.log(min(SPARE_FLOOR_M, max_error_m)), math.log(max_error_m)
         for _ in range(8):  # bisect log(tolerance) for the lowest that still fits the uploads
             mid = 0.5 * (low + high)
@@ -383,3 +390,103 @@ def fit_piecewise(sample: Callable[[Array], Array], duration_s: float, *, start_
     err32 = max(err32, float(np.max(np.linalg.norm(flown[:, :3] - value[:, :3], axis=1))))
     yaw_err = max(yaw_err, float(np.max(np.abs(flown[:, 3] - value[:, 3]))))
     return FitResult(poly, err32, err64, yaw_err, tolerance, float(rate), poly.boundary_jumps())
+
+
+TRANSITION_ACCELERATION_M_S2 = 0.25
+"""Mean acceleration of a transition between rest and a moving start or end (m/s²)."""
+MIN_TRANSITION_S = 2.0
+"""Shortest transition (s)."""
+AT_REST_M_S = 1e-3
+"""Speeds (and accelerations in m/s²) below this count as rest: no transition is needed."""
+
+
+def transition_piece(start: Array, end: Array, duration_s: float) -> Array:
+    """The 7th-order piece (4, 8) joining two states in ``duration_s``.
+
+    Parameters
+    ----------
+    start, end : ndarray (4, 4)
+        Per axis (x, y, z, yaw): value, first, second and third derivative at the piece's start / end.
+    duration_s : float
+        Piece duration (s).
+
+    Returns
+    -------
+    ndarray (4, 8)
+        Ascending coefficients in local time: position, velocity, acceleration and jerk match both
+        ends (so the piece joins C3 to what it connects).
+    """
+    h = float(duration_s)
+    start, end = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
+    c = np.zeros((len(AXES), COEFFICIENTS))
+    c[:, :4] = start / np.array([1.0, 1.0, 2.0, 6.0])
+    k = np.arange(4, COEFFICIENTS)
+    rows = np.array([[math.perm(int(j), d) * h ** (j - d) for j in k] for d in range(4)])  # (4 derivs, 4 coeffs)
+    known = np.array([[sum(math.perm(j, d) * c[a, j] * h ** (j - d) for j in range(d, 4)) for d in range(4)]
+                      for a in range(len(AXES))])
+    c[:, 4:] = np.linalg.solve(rows, (end - known).T).T
+    return c
+
+
+def _state(poly: PiecewisePolynomial, t_s: float) -> Array:
+    """Value and derivatives 1-3 (4 axes, 4) at ``t_s``."""
+    return np.column_stack([poly.evaluate(np.array([t_s]), d)[0] for d in range(4)])
+
+
+def transition_duration(speed_m_s: float) -> float:
+    """Duration of a transition between rest and ``speed_m_s`` (s)."""
+    return max(MIN_TRANSITION_S, 2.0 * speed_m_s / TRANSITION_ACCELERATION_M_S2)
+
+
+def with_transitions(poly: PiecewisePolynomial) -> tuple[PiecewisePolynomial, dict[str, float]]:
+    """The trajectory with a piece from rest before it and one to rest after it, where it starts or ends moving.
+
+    A flight stack reaches the start point at rest (``go_to``, a position hold) and holds the end
+    point after the last piece; a trajectory that starts or ends moving would see a velocity step
+    there. The lead-in starts at rest at ``p0 − v0 T / 2`` and reaches the trajectory's position,
+    velocity, acceleration and jerk at its start in ``T`` (:func:`transition_duration`); the lead-out
+    mirrors it at the end. Yaw is held.
+
+    Returns
+    -------
+    PiecewisePolynomial
+        Lead-in (if any), the pieces, lead-out (if any); ``start_s`` moves back by the lead-in.
+    dict
+        ``lead_in_s``, ``lead_out_s`` (0 without), ``start_speed_m_s``, ``end_speed_m_s``.
+    """
+    first, last = _state(poly, poly.start_s), _state(poly, poly.end_s)
+    # evaluate() zeroes derivatives outside the pieces; take the end's from inside the last piece
+    h = poly.durations_s[-1]
+    c = poly.coefficients[-1]
+    for d in range(1, 4):
+        j = np.arange(d, COEFFICIENTS)
+        falling = np.array([math.perm(int(i), d) for i in j], dtype=float)
+        last[:, d] = (c[:, d:] * falling) @ (h ** (j - d))
+    info = {"start_speed_m_s": float(np.linalg.norm(first[:3, 1])), "end_speed_m_s": float(np.linalg.norm(last[:3, 1])),
+            "lead_in_s": 0.0, "lead_out_s": 0.0}
+    durations, coefficients = [list(poly.durations_s)], [list(poly.coefficients)]
+    moving = lambda s: np.linalg.norm(s[:3, 1]) > AT_REST_M_S or np.linalg.norm(s[:3, 2]) > AT_REST_M_S
+    start_s = poly.start_s
+    if moving(first):
+        t_in = transition_duration(info["start_speed_m_s"])
+        rest = np.zeros((len(AXES), 4))
+        rest[:, 0] = first[:, 0]
+        rest[:3, 0] -= 0.5 * t_in * first[:3, 1]
+        end = first.copy()
+        end[3, 1:] = 0.0
+        durations.insert(0, [t_in])
+        coefficients.insert(0, [transition_piece(rest, end, t_in)])
+        info["lead_in_s"], start_s = t_in, poly.start_s - t_in
+    if moving(last):
+        t_out = transition_duration(info["end_speed_m_s"])
+        rest = np.zeros((len(AXES), 4))
+        rest[:, 0] = last[:, 0]
+        rest[:3, 0] += 0.5 * t_out * last[:3, 1]
+        begin = last.copy()
+        begin[3, 1:] = 0.0
+        durations.append([t_out])
+        coefficients.append([transition_piece(begin, rest, t_out)])
+        info["lead_out_s"] = t_out
+    flat_d = np.concatenate([np.asarray(d, dtype=float) for d in durations])
+    flat_c = np.concatenate([np.asarray(c, dtype=float).reshape(-1, len(AXES), COEFFICIENTS) for c in coefficients])
+    return PiecewisePolynomial(flat_d, flat_c, start_s), info
