@@ -15,7 +15,10 @@ from sim_core.scenario import load_scenario
 from sim_core.simulate import simulate
 from sim_core.trajectories.satellite import SatelliteReference
 
-EXAMPLES = sorted((Path(__file__).resolve().parents[1] / "examples" / "satellite").glob("*.json"))
+VERDICT_EXAMPLES = {"v_bar_approach_6u_weak_thrusters": "infeasible", "circumnavigation_3u_rushed": "degraded"}
+"""Examples that show an emulation going wrong, with the verdict each must get (the others are faithful)."""
+ALL_EXAMPLES = sorted((Path(__file__).resolve().parents[1] / "examples" / "satellite").glob("*.json"))
+EXAMPLES = [p for p in ALL_EXAMPLES if p.stem not in VERDICT_EXAMPLES]
 MANEUVER_KINDS = {"circumnavigation", "v_bar_approach", "r_bar_approach", "station_keeping", "cross_track_oscillation"}
 
 
@@ -28,6 +31,16 @@ def test_examples_cover_every_maneuver_and_preset():
     assert {r.satellite.maneuver.type for r in requests} == MANEUVER_KINDS
     assert {r.satellite.preset for r in requests} == {"cubesat_1u", "cubesat_3u", "cubesat_6u", "smallsat_100kg"}
     assert all(map_satellite(r).feasible for r in requests)
+    assert {p.stem for p in ALL_EXAMPLES} >= set(VERDICT_EXAMPLES)
+
+
+@pytest.mark.parametrize("stem", sorted(VERDICT_EXAMPLES))
+def test_verdict_examples_get_their_verdict_in_the_loop(stem):
+    path = next(p for p in ALL_EXAMPLES if p.stem == stem)
+    request = load(path)
+    assert not map_satellite(request, samples=2).feasible
+    run = simulate(emulation_scenario(request, controller="integral_lqr"), record_every=10)
+    assert run.metrics["emulation"]["verdict"] == VERDICT_EXAMPLES[stem]
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.stem)

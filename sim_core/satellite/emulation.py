@@ -20,7 +20,8 @@ import numpy as np
 from pydantic import BaseModel
 
 from sim_core import quaternion
-from sim_core.controllers import CONTROLLER_TYPES
+from sim_core.controllers.common import attitude_from_force
+from sim_core.controllers.registry import emulation_settings
 from sim_core.errors import ParameterError
 from sim_core.satellite.mapping import SimilarityMap, map_satellite, similarity_map
 from sim_core.satellite.specification import LabSpec, MappingRequest, SatelliteSpec
@@ -41,39 +42,13 @@ DEFAULT_CONTROL_RATE_HZ = 100.0
 def attitude_for_acceleration(acceleration: np.ndarray, yaw_rad: float) -> np.ndarray:
     """Attitude (scalar-first quaternion) whose thrust axis gives ``acceleration`` at heading ``yaw_rad``.
 
-    The body z axis points along ``a + g e3`` and the heading is ``yaw``: ``q = q_yaw ⊗ q_tilt``, the
-    same construction as the controllers' compiled ``attitude_from_force``.
+    The body z axis points along ``a + g e3`` and the heading is ``yaw``: the controllers' compiled
+    :func:`sim_core.controllers.common.attitude_from_force`, in canonical sign.
     """
     f = np.asarray(acceleration, dtype=float) + np.array([0.0, 0.0, GRAVITY_M_S2])
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    b = np.array([c * f[0] + s * f[1], -s * f[0] + c * f[1], f[2]])
-    b /= np.linalg.norm(b)
-    tilt = np.array([1.0 + b[2], -b[1], b[0], 0.0])
-    tilt /= np.linalg.norm(tilt)
-    return quaternion.canonical(quaternion.multiply(quaternion.from_yaw(yaw_rad), tilt))
-
-
-def _controller_settings(controller: Any, tilt_limit_deg: float) -> dict[str, Any]:
-    if isinstance(controller, str):
-        settings: dict[str, Any] = {"type": controller}
-    elif isinstance(controller, BaseModel):
-        settings = controller.model_dump()
-    elif isinstance(controller, dict):
-        settings = dict(controller)
-    else:
-        raise ParameterError("controller", f"must be a controller type name, settings or a dict, got {type(controller).__name__}")
-    kind = settings.get("type")
-    classes = {cls.model_fields["type"].default: cls for cls in CONTROLLER_TYPES}
-    if kind not in classes:
-        raise ParameterError("controller.type", f"unknown controller {kind!r}; known: {sorted(classes)}")
-    fields = classes[kind].model_fields
-    if "tilt_max_deg" not in fields:
-        raise ParameterError("controller", f"{kind!r} has no tilt_max_deg, so the emulation tilt limit cannot reach it")
-    settings["tilt_max_deg"] = tilt_limit_deg
-    for name, info in fields.items():
-        if ("feedforward" in name or "feed_forward" in name) and info.annotation is bool:
-            settings[name] = True
-    return settings
+    q = np.empty(4)
+    attitude_from_force(f, float(yaw_rad), q)
+    return quaternion.canonical(q)
 
 
 def emulation_scenario(request: MappingRequest | dict[str, Any], controller: Any = "pd", **overrides: Any) -> Scenario:
@@ -114,7 +89,7 @@ def emulation_scenario(request: MappingRequest | dict[str, Any], controller: Any
     data: dict[str, Any] = {
         "name": f"emulation of {sat.name}: {sat.maneuver.type}",
         "vehicle": request.vehicle.model_dump(exclude_none=True),
-        "controller": _controller_settings(controller, lab.emulation_tilt_limit_deg),
+        "controller": emulation_settings(controller, lab.emulation_tilt_limit_deg).model_dump(),
         "reference": {"type": "satellite", "satellite": sat.model_dump(), "lab": lab.model_dump(),
                       "satellite_controller": request.satellite_controller.model_dump()},
         "disturbances": request.disturbances.model_dump(),
