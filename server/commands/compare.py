@@ -30,7 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sim_core.compare import DEFAULT_MAX_POINTS, compare_controllers, format_table, write_overlay_plots
+    from sim_core.compare import DEFAULT_MAX_POINTS, compare_controllers, format_table
+    from sim_core.reports.figures import write_overlay_plots
     from sim_core.scenario import load_scenario
 
     try:

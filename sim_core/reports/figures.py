@@ -1,17 +1,27 @@
-"""Figures in the form of the paper's Figs. 4–7 (matplotlib, object API: no global pyplot state)."""
+"""Every figure the project draws: the paper's Figs. 4–7 for the reproduction and the overlay plots of
+a controller comparison (matplotlib's object API on the Agg canvas: no pyplot, no global state).
+"""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+import matplotlib
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from sim_core import quaternion
 from sim_core.simulate import RunResult
+
+if TYPE_CHECKING:
+    from sim_core.compare import ComparisonResult, ComparisonRun
 
 AXES = ("x", "y", "z")
 
 
 def _save(fig: Figure, path: Path) -> Path:
+    FigureCanvasAgg(fig)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     return path
@@ -123,3 +133,126 @@ def comparison_figure(runs: list[RunResult], labels: list[str], title: str, path
 
 def _yaw(q: np.ndarray) -> np.ndarray:
     return np.unwrap(np.arctan2(2.0 * (q[:, 0] * q[:, 3] + q[:, 1] * q[:, 2]), 1.0 - 2.0 * (q[:, 2] ** 2 + q[:, 3] ** 2)))
+
+
+# --- controller comparison -------------------------------------------------------------------------
+def _series(run: ComparisonRun, key: str) -> np.ndarray:
+    return np.array([np.nan if v is None else v for v in run.series[key]], dtype=float)
+
+
+def _colours() -> list[str]:
+    return matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
+
+
+def _finish(fig: Figure, axes, title: str, legend_axis=None, xlabel: str = "t (s)", suptitle: bool = True) -> None:
+    for ax in np.atleast_1d(axes):
+        ax.grid(alpha=0.3)
+    (legend_axis if legend_axis is not None else np.atleast_1d(axes)[0]).legend(loc="best", fontsize=8)
+    np.atleast_1d(axes)[-1].set_xlabel(xlabel)
+    if suptitle:
+        fig.suptitle(title)
+    else:
+        np.atleast_1d(axes)[0].set_title(title)
+
+
+def overlay_position(runs: list[ComparisonRun], path: Path) -> Path:
+    """x, y, z of every run against the reference."""
+    fig = Figure(figsize=(9, 7.5))
+    axes = fig.subplots(3, 1, sharex=True)
+    reference = runs[0]
+    for k, axis in enumerate("xyz"):
+        axes[k].plot(_series(reference, "t"), _series(reference, f"{axis}_ref"), "k--", lw=1.2, label="reference")
+        for i, run in enumerate(runs):
+            axes[k].plot(_series(run, "t"), _series(run, axis), color=_colours()[i % len(_colours())], lw=1.2, label=run.label)
+        axes[k].set_ylabel(f"{axis} (m)")
+    _finish(fig, axes, "Position")
+    return _save(fig, path)
+
+
+def overlay_path(runs: list[ComparisonRun], path: Path) -> Path:
+    """Top view (x, y) of every run and of the reference."""
+    fig = Figure(figsize=(6.5, 6.5))
+    ax = fig.subplots()
+    ax.plot(_series(runs[0], "x_ref"), _series(runs[0], "y_ref"), "k--", lw=1.2, label="reference")
+    for i, run in enumerate(runs):
+        ax.plot(_series(run, "x"), _series(run, "y"), color=_colours()[i % len(_colours())], lw=1.2, label=run.label)
+    ax.set_ylabel("y (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    _finish(fig, ax, "Path, top view", xlabel="x (m)", suptitle=False)
+    return _save(fig, path)
+
+
+def overlay_error(runs: list[ComparisonRun], path: Path) -> Path:
+    """Distance from the reference ``|p - p_ref|`` of every run."""
+    fig = Figure(figsize=(9, 4))
+    ax = fig.subplots()
+    for i, run in enumerate(runs):
+        e = np.sqrt(sum((_series(run, a) - _series(run, f"{a}_ref")) ** 2 for a in "xyz"))
+        ax.plot(_series(run, "t"), e, color=_colours()[i % len(_colours())], lw=1.2, label=run.label)
+    ax.set_ylabel("|p - p_ref| (m)")
+    _finish(fig, ax, "Tracking error", suptitle=False)
+    return _save(fig, path)
+
+
+def overlay_attitude(runs: list[ComparisonRun], path: Path) -> Path:
+    """Roll, pitch and yaw (Z-Y-X angles) of every run, with the reference yaw."""
+    fig = Figure(figsize=(9, 7.5))
+    axes = fig.subplots(3, 1, sharex=True)
+    for i, run in enumerate(runs):
+        q = np.column_stack([_series(run, c) for c in ("q0", "q1", "q2", "q3")])
+        yaw, pitch, roll = quaternion.to_euler_zyx(q)
+        for k, (name, values) in enumerate((("roll", roll), ("pitch", pitch), ("yaw", yaw))):
+            axes[k].plot(_series(run, "t"), np.degrees(values), color=_colours()[i % len(_colours())], lw=1.2, label=run.label)
+            axes[k].set_ylabel(f"{name} (deg)")
+    axes[2].plot(_series(runs[0], "t"), np.degrees(_series(runs[0], "yaw_ref")), "k--", lw=1.0, label="reference")
+    _finish(fig, axes, "Attitude (Z-Y-X angles)")
+    return _save(fig, path)
+
+
+def overlay_inputs(runs: list[ComparisonRun], path: Path) -> Path:
+    """Commanded U1..U4 of every run."""
+    fig = Figure(figsize=(9, 9))
+    axes = fig.subplots(4, 1, sharex=True)
+    for i, run in enumerate(runs):
+        for k, (name, unit) in enumerate((("u1", "N"), ("u2", "N·m"), ("u3", "N·m"), ("u4", "N·m"))):
+            axes[k].plot(_series(run, "t"), _series(run, name), color=_colours()[i % len(_colours())], lw=1.0, label=run.label)
+            axes[k].set_ylabel(f"U{k + 1} ({unit})")
+    _finish(fig, axes, "Commanded inputs")
+    return _save(fig, path)
+
+
+def overlay_rotor_speeds(runs: list[ComparisonRun], path: Path) -> Path:
+    """The fastest rotor of every run."""
+    fig = Figure(figsize=(9, 4))
+    ax = fig.subplots()
+    for i, run in enumerate(runs):
+        speeds = np.column_stack([_series(run, f"omega{k}") for k in range(1, 5)])
+        fastest = np.where(np.isnan(speeds), -np.inf, speeds).max(axis=1)
+        fastest[~np.isfinite(fastest)] = np.nan
+        ax.plot(_series(run, "t"), fastest, color=_colours()[i % len(_colours())], lw=1.0, label=run.label)
+    ax.set_ylabel("fastest rotor (rad/s)")
+    _finish(fig, ax, "Rotor speed", suptitle=False)
+    return _save(fig, path)
+
+
+OVERLAYS = {"position.png": overlay_position, "path_xy.png": overlay_path, "error.png": overlay_error,
+            "attitude.png": overlay_attitude, "inputs.png": overlay_inputs, "rotor_speeds.png": overlay_rotor_speeds}
+
+
+def write_overlay_plots(result: ComparisonResult, directory: str | Path) -> list[Path]:
+    """Write overlay plots (PNG) of every controller's run of a comparison into ``directory``.
+
+    Files: ``position.png`` (x, y, z against the reference), ``path_xy.png`` (top view),
+    ``error.png`` (|p - p_ref|), ``attitude.png`` (roll, pitch, yaw), ``inputs.png`` (U1..U4),
+    ``rotor_speeds.png`` (the fastest rotor).
+
+    Returns
+    -------
+    list of Path
+        The files written (none for a comparison without runs).
+    """
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    if not result.runs:
+        return []
+    return [draw(result.runs, directory / name) for name, draw in OVERLAYS.items()]

@@ -211,153 +211,220 @@ def _percent_change(new: float, old: float) -> str:
     return f"{100.0 * (new - old) / old:+.2f} %" if old else "–"
 
 
+@dataclasses.dataclass(frozen=True)
+class _DesignFacts:
+    """What the report says about the LQR design and the plant, measured from the step case's LQR run."""
+
+    info: dict[str, Any]
+    nominal_mass_kg: float
+    plant_mass_kg: float
+    height_gain_n_m: float
+    predicted_height_offset_m: float
+    mass_scale_for_25_percent: float
+    slowest_eigenvalue: np.ndarray
+    rotor_speed_max_rad_s: float
+    plant_hover_speed_rad_s: float
+    plant_hover_power_w: float
+
+    @property
+    def limits(self) -> dict[str, float]:
+        return self.info["input_limits"]
+
+
+def _design_facts(run: RunResult, step_m: float) -> _DesignFacts:
+    info = run.controller.info
+    nominal = run.controller.nominal
+    plant = run.scenario.plant_vehicle
+    k_z = float(np.array(info["gains"])[0, info["state_order"].index("z")])
+    eig = np.array(info["closed_loop_eigenvalues"])
+    hover_speed = plant.hover_rotor_speed_rad_s
+    return _DesignFacts(
+        info=info, nominal_mass_kg=nominal.mass_kg, plant_mass_kg=plant.mass_kg, height_gain_n_m=k_z,
+        predicted_height_offset_m=-(plant.mass_kg - nominal.mass_kg) * GRAVITY_M_S2 / k_z,
+        mass_scale_for_25_percent=1.0 + 0.25 * abs(step_m) * k_z / (GRAVITY_M_S2 * nominal.mass_kg),
+        slowest_eigenvalue=eig[np.argmax(eig[:, 0])], rotor_speed_max_rad_s=plant.rotor_speed_max_rad_s,
+        plant_hover_speed_rad_s=hover_speed, plant_hover_power_w=4.0 * plant.drag_coefficient * hover_speed**3)
+
+
+def _worst_axis(m: dict[str, Any]) -> str:
+    errors = {a: abs(m["steady_state_error_m"][a] or 0.0) for a in AXES}
+    return max(errors, key=errors.get)
+
+
+def _saturation_time(m: dict[str, Any], name: str) -> float:
+    """Time (s) input ``name`` (``"U1"``…) spent at its limit."""
+    return (m["input_saturation_time_s"] or {}).get(name) or 0.0
+
+
+def _steady_state_z_percent(metrics: dict[str, dict[str, dict[str, Any]]], label: str) -> float | None:
+    return metrics["step"][label]["steady_state_error_percent"]["z"]
+
+
 def _report(batches: dict[str, BatchResult], labels: dict[str, list[str]], metrics: dict[str, dict[str, dict[str, Any]]],
             mass_scale: float, figure_names: list[str]) -> str:
-    step = metrics["step"]
-    track = metrics["tracking"]
-    att = metrics["attitude_step"]
-    lqr_run = batches["step"][labels["step"].index("lqr")]
-    info = lqr_run.controller.info
-    nominal = lqr_run.controller.nominal
-    plant = lqr_run.scenario.plant_vehicle
-    k_z = float(np.array(info["gains"])[0, info["state_order"].index("z")])
-    dm = plant.mass_kg - nominal.mass_kg
-    predicted_dz = -dm * GRAVITY_M_S2 / k_z
-    step_z = step["lqr"]["commanded_step_m"]["z"] or 1.0
-    lqr_ss_pct = step["lqr"]["steady_state_error_percent"]["z"]
-    ilqr_ss_pct = step["integral_lqr"]["steady_state_error_percent"]["z"]
-    mass_for_25 = 1.0 + 0.25 * abs(step_z) * k_z / (GRAVITY_M_S2 * nominal.mass_kg)
-    eig = np.array(info["closed_loop_eigenvalues"])
-    slowest = eig[np.argmax(eig[:, 0])]
-    limits = info["input_limits"]
-    omega_max = plant.rotor_speed_max_rad_s
-    plant_hover_speed = plant.hover_rotor_speed_rad_s
-    hover_power = 4.0 * plant.drag_coefficient * plant_hover_speed**3
+    """The Markdown report: set-up, design, the three cases' tables and figures, the paper's statements."""
+    step_m = metrics["step"]["lqr"]["commanded_step_m"]["z"] or 1.0
+    facts = _design_facts(batches["step"][labels["step"].index("lqr")], step_m)
+    sections = [_introduction(facts, mass_scale), _design_section(facts),
+                _results_sections(metrics, labels, figure_names), _statements_section(metrics, facts, mass_scale),
+                _differences_section(mass_scale)]
+    return "\n".join(line for section in sections for line in section)
 
-    def worst_axis(m: dict[str, Any]) -> str:
-        errs = {a: abs(m["steady_state_error_m"][a] or 0.0) for a in AXES}
-        return max(errs, key=errs.get)
 
-    def u1_time(case: str, label: str) -> float:
-        return (metrics[case][label]["input_saturation_time_s"] or {}).get("U1") or 0.0
-
-    def u4_time(case: str, label: str) -> float:
-        return (metrics[case][label]["input_saturation_time_s"] or {}).get("U4") or 0.0
-
-    lines: list[str] = []
-    add = lines.append
-    add("# Reproduction of the paper's simulation results (§5)")
-    add("")
-    add(f"Vehicle: OS4 (nominal m = {nominal.mass_kg:g} kg) as the controllers' design model; the flown plant is "
-        f"**{mass_scale:g}×** as heavy (m = {plant.mass_kg:.4g} kg). Controllers: LQR with Bryson's rule and "
+def _introduction(facts: _DesignFacts, mass_scale: float) -> list[str]:
+    return [
+        "# Reproduction of the paper's simulation results (§5)",
+        "",
+        f"Vehicle: OS4 (nominal m = {facts.nominal_mass_kg:g} kg) as the controllers' design model; the flown plant is "
+        f"**{mass_scale:g}×** as heavy (m = {facts.plant_mass_kg:.4g} kg). Controllers: LQR with Bryson's rule and "
         "integral LQR (the paper's \"ILQR\"), reference feed-forward off as in the paper, tilt limit 30°, rate limit "
-        "π rad/s. Physics RK4 at 1 kHz, control at 100 Hz.")
-    add("")
-    add("## Design")
-    add("")
-    add(f"- ζ = ({', '.join(info['state_order'])}), linearised about hover (controllability rank "
-        f"{info['controllability_rank']} of 12).")
-    add("- Bryson limits ζmax: " + ", ".join(f"{k} {v:.3g}" for k, v in info["zeta_max"].items())
-        + "; Umax: " + ", ".join(f"{k} {v:.3g}" for k, v in info["u_max"].items()) + ".")
-    add(f"- U is clipped to 0 ≤ U1 ≤ {limits['U1_max']:.3g} N, |U2|, |U3| ≤ {limits['U2_max']:.3g} N·m, "
+        "π rad/s. Physics RK4 at 1 kHz, control at 100 Hz.",
+        "",
+    ]
+
+
+def _design_section(facts: _DesignFacts) -> list[str]:
+    info, limits, slowest = facts.info, facts.limits, facts.slowest_eigenvalue
+    return [
+        "## Design",
+        "",
+        f"- ζ = ({', '.join(info['state_order'])}), linearised about hover (controllability rank "
+        f"{info['controllability_rank']} of 12).",
+        "- Bryson limits ζmax: " + ", ".join(f"{k} {v:.3g}" for k, v in info["zeta_max"].items())
+        + "; Umax: " + ", ".join(f"{k} {v:.3g}" for k, v in info["u_max"].items()) + ".",
+        f"- U is clipped to 0 ≤ U1 ≤ {limits['U1_max']:.3g} N, |U2|, |U3| ≤ {limits['U2_max']:.3g} N·m, "
         f"|U4| ≤ {limits['U4_max']:.3g} N·m: per input the tighter of the paper's limits and the OS4's own "
-        "(the OS4 rotors deliver only l b Ω²max = 0.556 N·m of roll/pitch torque, less than the paper's 0.57).")
-    add(f"- LQR height gain k_z = {k_z:.4g} N/m; slowest closed-loop eigenvalue {slowest[0]:.3g} "
-        f"{'±' if slowest[1] else '+'} {abs(slowest[1]):.3g}j 1/s.")
-    add("")
-    add("## Position step (0, 0, 0) → (1, 1, 1) m")
-    add("")
-    add(_table(step, labels["step"]))
-    add("")
-    add("![step](step_response.png)")
-    add("")
-    add("## Trajectory tracking: helix (radius 1 m, 10 s per lap, climbing 0.05 m/s) — Figs. 4–7")
-    add("")
-    add(_table(track, labels["tracking"]))
-    add("")
-    for name in figure_names[:4]:
-        add(f"![{name}]({name})")
-        add("")
-    add("## Step of the quaternion reference (heading 0 → 30°)")
-    add("")
-    add(_table(att, labels["attitude_step"]))
-    add("")
-    add("![attitude step](attitude_step.png)")
-    add("")
-    add("## Against the paper's statements")
-    add("")
-    # 1. The 25 % z error.
-    add(f"1. **\"The biggest error is 25 % in z\" (LQR).** Here the LQR's largest steady-state error is also in "
-        f"{worst_axis(step['lqr'])}: {_fmt(step['lqr']['steady_state_error_m']['z'])} m on the 1 m step, i.e. "
-        f"{_fmt(lqr_ss_pct, 2)} %, where the gain predicts Δz = −Δm g / k_z = {predicted_dz:.4f} m. "
-        f"{'It matches' if abs(lqr_ss_pct - 25.0) < 2.5 else 'It is not 25 %'}: the offset is set by the mass "
-        f"mismatch and k_z = U1max / ζmax,z, neither of which the paper states; 25 % would take a plant "
-        f"{mass_for_25:.2f}× the nominal mass with these weights (or ζmax,z ≈ "
-        f"{25.0 / max(lqr_ss_pct, 1e-9) * info['zeta_max']['z']:.2g} m at ×{mass_scale:g}).")
-    # 2. U1 saturation and rotor speed.
-    add(f"2. **\"U1 requires its maximum value, the rotors reach 278 rad/s\" (LQR).** On the step the LQR holds U1 at "
-        f"{limits['U1_max']:.3g} N for {_fmt(u1_time('step', 'lqr'), 2)} s while climbing and the rotors peak at "
-        f"{step['lqr']['max_rotor_speed_rad_s']:.1f} rad/s (limit {omega_max:g}). On the helix U1 "
-        f"{'also saturates' if u1_time('tracking', 'lqr') > 0 else 'never reaches its limit'} and the rotors peak at "
-        f"{track['lqr']['max_rotor_speed_rad_s']:.1f} rad/s: the heavier plant hovers at {plant_hover_speed:.1f} rad/s. "
-        f"On the heading step U4 sits at its limit for {_fmt(u4_time('attitude_step', 'lqr'), 2)} s and the rotors "
-        f"peak at {att['lqr']['max_rotor_speed_rad_s']:.1f} rad/s (a yaw torque needs one rotor pair well above "
-        "hover speed). Saturation is a transient of climbs and turns here, not the steady state the paper "
-        "describes.")
-    # 3. Phase error.
+        "(the OS4 rotors deliver only l b Ω²max = 0.556 N·m of roll/pitch torque, less than the paper's 0.57).",
+        f"- LQR height gain k_z = {facts.height_gain_n_m:.4g} N/m; slowest closed-loop eigenvalue {slowest[0]:.3g} "
+        f"{'±' if slowest[1] else '+'} {abs(slowest[1]):.3g}j 1/s.",
+        "",
+    ]
+
+
+def _results_sections(metrics: dict[str, dict[str, dict[str, Any]]], labels: dict[str, list[str]],
+                      figure_names: list[str]) -> list[str]:
+    tracking_figures = [line for name in figure_names[:4] for line in (f"![{name}]({name})", "")]
+    return [
+        "## Position step (0, 0, 0) → (1, 1, 1) m", "", _table(metrics["step"], labels["step"]), "",
+        "![step](step_response.png)", "",
+        "## Trajectory tracking: helix (radius 1 m, 10 s per lap, climbing 0.05 m/s) — Figs. 4–7", "",
+        _table(metrics["tracking"], labels["tracking"]), "", *tracking_figures,
+        "## Step of the quaternion reference (heading 0 → 30°)", "",
+        _table(metrics["attitude_step"], labels["attitude_step"]), "",
+        "![attitude step](attitude_step.png)", "",
+    ]
+
+
+def _statements_section(metrics: dict[str, dict[str, dict[str, Any]]], facts: _DesignFacts, mass_scale: float) -> list[str]:
+    return ["## Against the paper's statements", "",
+            _statement_height_error(metrics, facts, mass_scale),
+            _statement_thrust_saturation(metrics, facts),
+            _statement_phase_error(metrics),
+            _statement_integral_lqr_error(metrics),
+            _statement_energy(metrics, facts),
+            _statement_integral_lqr_rotors(metrics, facts),
+            _statement_bounded(metrics),
+            ""]
+
+
+def _statement_height_error(metrics: dict[str, dict[str, dict[str, Any]]], facts: _DesignFacts, mass_scale: float) -> str:
+    lqr = metrics["step"]["lqr"]
+    lqr_pct = _steady_state_z_percent(metrics, "lqr")
+    return (f"1. **\"The biggest error is 25 % in z\" (LQR).** Here the LQR's largest steady-state error is also in "
+            f"{_worst_axis(lqr)}: {_fmt(lqr['steady_state_error_m']['z'])} m on the 1 m step, i.e. "
+            f"{_fmt(lqr_pct, 2)} %, where the gain predicts Δz = −Δm g / k_z = {facts.predicted_height_offset_m:.4f} m. "
+            f"{'It matches' if abs(lqr_pct - 25.0) < 2.5 else 'It is not 25 %'}: the offset is set by the mass "
+            f"mismatch and k_z = U1max / ζmax,z, neither of which the paper states; 25 % would take a plant "
+            f"{facts.mass_scale_for_25_percent:.2f}× the nominal mass with these weights (or ζmax,z ≈ "
+            f"{25.0 / max(lqr_pct, 1e-9) * facts.info['zeta_max']['z']:.2g} m at ×{mass_scale:g}).")
+
+
+def _statement_thrust_saturation(metrics: dict[str, dict[str, dict[str, Any]]], facts: _DesignFacts) -> str:
+    step, track, att = metrics["step"]["lqr"], metrics["tracking"]["lqr"], metrics["attitude_step"]["lqr"]
+    return (f"2. **\"U1 requires its maximum value, the rotors reach 278 rad/s\" (LQR).** On the step the LQR holds U1 at "
+            f"{facts.limits['U1_max']:.3g} N for {_fmt(_saturation_time(step, 'U1'), 2)} s while climbing and the rotors peak at "
+            f"{step['max_rotor_speed_rad_s']:.1f} rad/s (limit {facts.rotor_speed_max_rad_s:g}). On the helix U1 "
+            f"{'also saturates' if _saturation_time(track, 'U1') > 0 else 'never reaches its limit'} and the rotors peak at "
+            f"{track['max_rotor_speed_rad_s']:.1f} rad/s: the heavier plant hovers at {facts.plant_hover_speed_rad_s:.1f} rad/s. "
+            f"On the heading step U4 sits at its limit for {_fmt(_saturation_time(att, 'U4'), 2)} s and the rotors "
+            f"peak at {att['max_rotor_speed_rad_s']:.1f} rad/s (a yaw torque needs one rotor pair well above "
+            "hover speed). Saturation is a transient of climbs and turns here, not the steady state the paper "
+            "describes.")
+
+
+def _statement_phase_error(metrics: dict[str, dict[str, dict[str, Any]]]) -> str:
+    track = metrics["tracking"]
     lag_lqr = track["lqr"]["phase_lag_deg"]
-    lag_ilqr = track["integral_lqr"]["phase_lag_deg"]
-    lag_ff = track["lqr_feedforward"]["phase_lag_deg"]
-    add(f"3. **Phase error on the trajectory (LQR).** Reproduced: the LQR lags the helix by "
-        f"{_fmt(lag_lqr['x'], 1)}° (x) and {_fmt(lag_lqr['y'], 1)}° (y), because it regulates towards the reference "
-        f"position only (the paper's ζ_ref has no velocity); with reference velocity and acceleration feed-forward "
-        f"the lag falls to {_fmt(lag_ff['x'], 1)}° / {_fmt(lag_ff['y'], 1)}°. Integral LQR lags by "
-        f"{_fmt(lag_ilqr['x'], 1)}° / {_fmt(lag_ilqr['y'], 1)}°.")
-    # 4. Integral LQR error.
-    rms_l, rms_i = track["lqr"]["rms_error_m"], track["integral_lqr"]["rms_error_m"]
-    lower = all(rms_i[a] <= rms_l[a] for a in AXES)
-    add(f"4. **\"The error is lower for the ILQR\".** "
-        f"{'Reproduced' if lower and ilqr_ss_pct is not None and ilqr_ss_pct < lqr_ss_pct else 'Partly reproduced'}: "
-        f"on the step the z steady-state error falls from {_fmt(lqr_ss_pct, 2)} % to {_fmt(ilqr_ss_pct, 2)} %; on the "
-        f"helix the RMS error goes from {_fmt(rms_l['x'])}, {_fmt(rms_l['y'])}, {_fmt(rms_l['z'])} m to "
-        f"{_fmt(rms_i['x'])}, {_fmt(rms_i['y'])}, {_fmt(rms_i['z'])} m (x, y, z). The price is overshoot on steps "
-        f"({_fmt(step['integral_lqr']['overshoot_percent']['z'], 1)} % in z against "
-        f"{_fmt(step['lqr']['overshoot_percent']['z'], 1)} %).")
-    # 5. Energy.
+    lag_integral_lqr = track["integral_lqr"]["phase_lag_deg"]
+    lag_feedforward = track["lqr_feedforward"]["phase_lag_deg"]
+    return (f"3. **Phase error on the trajectory (LQR).** Reproduced: the LQR lags the helix by "
+            f"{_fmt(lag_lqr['x'], 1)}° (x) and {_fmt(lag_lqr['y'], 1)}° (y), because it regulates towards the reference "
+            f"position only (the paper's ζ_ref has no velocity); with reference velocity and acceleration feed-forward "
+            f"the lag falls to {_fmt(lag_feedforward['x'], 1)}° / {_fmt(lag_feedforward['y'], 1)}°. Integral LQR lags by "
+            f"{_fmt(lag_integral_lqr['x'], 1)}° / {_fmt(lag_integral_lqr['y'], 1)}°.")
+
+
+def _statement_integral_lqr_error(metrics: dict[str, dict[str, dict[str, Any]]]) -> str:
+    step, track = metrics["step"], metrics["tracking"]
+    lqr_pct = _steady_state_z_percent(metrics, "lqr")
+    integral_lqr_pct = _steady_state_z_percent(metrics, "integral_lqr")
+    rms_lqr, rms_integral_lqr = track["lqr"]["rms_error_m"], track["integral_lqr"]["rms_error_m"]
+    lower = all(rms_integral_lqr[a] <= rms_lqr[a] for a in AXES)
+    reproduced = lower and integral_lqr_pct is not None and integral_lqr_pct < lqr_pct
+    return (f"4. **\"The error is lower for the ILQR\".** "
+            f"{'Reproduced' if reproduced else 'Partly reproduced'}: "
+            f"on the step the z steady-state error falls from {_fmt(lqr_pct, 2)} % to {_fmt(integral_lqr_pct, 2)} %; on the "
+            f"helix the RMS error goes from {_fmt(rms_lqr['x'])}, {_fmt(rms_lqr['y'])}, {_fmt(rms_lqr['z'])} m to "
+            f"{_fmt(rms_integral_lqr['x'])}, {_fmt(rms_integral_lqr['y'])}, {_fmt(rms_integral_lqr['z'])} m (x, y, z). "
+            f"The price is overshoot on steps "
+            f"({_fmt(step['integral_lqr']['overshoot_percent']['z'], 1)} % in z against "
+            f"{_fmt(step['lqr']['overshoot_percent']['z'], 1)} %).")
+
+
+def _statement_energy(metrics: dict[str, dict[str, dict[str, Any]]], facts: _DesignFacts) -> str:
     energy_lines = []
     cheaper = []
     for case in ("step", "tracking", "attitude_step"):
-        e_l, e_i = metrics[case]["lqr"]["energy_j"], metrics[case]["integral_lqr"]["energy_j"]
-        energy_lines.append(f"{case.replace('_', ' ')} {e_l:.1f} J vs {e_i:.1f} J ({_percent_change(e_i, e_l)})")
-        cheaper.append(e_i < e_l)
+        e_lqr, e_integral_lqr = metrics[case]["lqr"]["energy_j"], metrics[case]["integral_lqr"]["energy_j"]
+        energy_lines.append(f"{case.replace('_', ' ')} {e_lqr:.1f} J vs {e_integral_lqr:.1f} J "
+                            f"({_percent_change(e_integral_lqr, e_lqr)})")
+        cheaper.append(e_integral_lqr < e_lqr)
     verdict = ("Reproduced" if all(cheaper) else "Not reproduced" if not any(cheaper) else "Mixed")
-    add(f"5. **\"… as well as the energy consumption\" (ILQR lower).** {verdict}: LQR vs integral LQR "
-        + "; ".join(energy_lines) + f". Shaft energy is dominated by carrying the weight (the plant's hover power "
-        f"4 d Ω³ = {hover_power:.1f} W), which is the same for both controllers whatever the height error; "
-        "the integral action's extra transient effort is what differs. The paper's energy argument rests on its "
-        "LQR running U1 and the rotors at their limit, which these runs do not show in steady flight.")
-    # 6. Rotors of the integral LQR.
-    ilqr_peak = max(metrics[c]["integral_lqr"]["max_rotor_speed_rad_s"] for c in metrics)
-    add(f"6. **\"With ILQR the rotors do not reach their maximum\".** "
-        f"{'Reproduced' if ilqr_peak < omega_max * 0.999 else 'Not reproduced'}: the integral LQR's peak rotor speed "
-        f"over the three scenarios is {ilqr_peak:.1f} rad/s (limit {omega_max:g}); on the step it saturates U1 for "
-        f"{_fmt(u1_time('step', 'integral_lqr'), 2)} s, like the LQR.")
-    # 7. Boundedness.
+    return (f"5. **\"… as well as the energy consumption\" (ILQR lower).** {verdict}: LQR vs integral LQR "
+            + "; ".join(energy_lines) + f". Shaft energy is dominated by carrying the weight (the plant's hover power "
+            f"4 d Ω³ = {facts.plant_hover_power_w:.1f} W), which is the same for both controllers whatever the height error; "
+            "the integral action's extra transient effort is what differs. The paper's energy argument rests on its "
+            "LQR running U1 and the rotors at their limit, which these runs do not show in steady flight.")
+
+
+def _statement_integral_lqr_rotors(metrics: dict[str, dict[str, dict[str, Any]]], facts: _DesignFacts) -> str:
+    integral_lqr_peak = max(metrics[c]["integral_lqr"]["max_rotor_speed_rad_s"] for c in metrics)
+    omega_max = facts.rotor_speed_max_rad_s
+    return (f"6. **\"With ILQR the rotors do not reach their maximum\".** "
+            f"{'Reproduced' if integral_lqr_peak < omega_max * 0.999 else 'Not reproduced'}: the integral LQR's peak rotor speed "
+            f"over the three scenarios is {integral_lqr_peak:.1f} rad/s (limit {omega_max:g}); on the step it saturates U1 for "
+            f"{_fmt(_saturation_time(metrics['step']['integral_lqr'], 'U1'), 2)} s, like the LQR.")
+
+
+def _statement_bounded(metrics: dict[str, dict[str, dict[str, Any]]]) -> str:
     bounded = not any(m["diverged"] for case in metrics.values() for m in case.values())
-    add(f"7. **\"All state variables are bounded\".** {'Reproduced' if bounded else 'Not reproduced'}: "
-        f"{'no run diverged' if bounded else 'a run diverged (see the tables)'}; attitude stays within "
-        f"{max(m['max_attitude_error_deg'] for case in ('step', 'tracking') for m in metrics[case].values()):.1f}° "
-        "of the reference on the position scenarios.")
-    add("")
-    add("## How this differs from the paper's set-up")
-    add("")
-    add("- The paper does not give its trajectory, its mass mismatch or its ζmax for position and velocity; the "
-        "helix, the step, ×" + f"{mass_scale:g}" + " mass and 1 m / 1 m/s are choices made here.")
-    add("- The LQR runs as an exactly equivalent cascade of its own gains (position → attitude reference → rate "
+    worst_attitude_deg = max(m["max_attitude_error_deg"] for case in ("step", "tracking") for m in metrics[case].values())
+    return (f"7. **\"All state variables are bounded\".** {'Reproduced' if bounded else 'Not reproduced'}: "
+            f"{'no run diverged' if bounded else 'a run diverged (see the tables)'}; attitude stays within "
+            f"{worst_attitude_deg:.1f}° of the reference on the position scenarios.")
+
+
+def _differences_section(mass_scale: float) -> list[str]:
+    return [
+        "## How this differs from the paper's set-up",
+        "",
+        "- The paper does not give its trajectory, its mass mismatch or its ζmax for position and velocity; the "
+        f"helix, the step, ×{mass_scale:g} mass and 1 m / 1 m/s are choices made here.",
+        "- The LQR runs as an exactly equivalent cascade of its own gains (position → attitude reference → rate "
         "reference → torque) so that the paper's ±30° attitude and ±π rad/s limits can clip the references; near "
-        "hover it is the paper's U = −Kζ.")
-    add("- Linearisation is about hover at the reference's initial heading with the quaternion part of ζ taken "
-        "relative to that heading (identical to the paper's q1..q3 at heading 0).")
-    add("- Energy is shaft energy ∫ Σ d Ω³ dt, with the rotors following their commands without lag.")
-    add("")
-    return "\n".join(lines)
+        "hover it is the paper's U = −Kζ.",
+        "- Linearisation is about hover at the reference's initial heading with the quaternion part of ζ taken "
+        "relative to that heading (identical to the paper's q1..q3 at heading 0).",
+        "- Energy is shaft energy ∫ Σ d Ω³ dt, with the rotors following their commands without lag.",
+        "",
+    ]
