@@ -23,8 +23,6 @@ from sim_core.trajectories.polynomial import PolynomialReference
 REFERENCE_TYPES = (HoverReference, StepReference, AttitudeStepReference, CircleReference, HelixReference,
                    FigureEightReference, WaypointsReference, SatelliteReference, PolynomialReference,)
 
-ReferenceSettings = (
-    Annotated[Union[REFERENCE_TYPES], Field(discriminator="type")] if len(REFERENCE_TYPES) > 1 else REFERENCE_TYPES[0]
-)
+ReferenceSettings = Annotated[Union[REFERENCE_TYPES], Field(discriminator="type")]
 
 __all__ = ["REFERENCE_SIZE", "REFERENCE_TYPES", "ReferenceSettings", "HoverReference", "pack_reference"]
