@@ -34,25 +34,56 @@ def rotor_speeds_to_inputs(rotor_speeds_rad_s: ArrayLike, vehicle: VehicleParame
     return (omega**2) @ mixing_matrix(vehicle).T
 
 
+def hover_torque_authority(vehicle: VehicleParameters) -> tuple[float, float]:
+    """Torque available around hover without giving up thrust: ``(U2max = U3max, U4max)`` (N·m).
+
+    From hover (every rotor at ``Ω_h² = m g / (4 b)``) a torque is made by raising one group of
+    rotors' squared speed by ``δ`` and lowering the other group's by ``δ``, which keeps ``U1``;
+    ``δ`` is bounded by the nearer speed limit, ``δ_max = min(Ω_max² - Ω_h², Ω_h² - Ω_min²)``.
+    Roll uses rotors 2 and 4 (``U2 = l b (Ω2² - Ω4²)``), so ``U2max = 2 l b δ_max`` (pitch the same);
+    yaw uses all four (``U4 = d (Ω1² - Ω2² + Ω3² - Ω4²)``), so ``U4max = 4 d δ_max``.
+    For the OS4: 0.379 N·m and 0.079 N·m (the opposite-rotor-at-zero figures are 0.556 and 0.116).
+    """
+    hover = vehicle.hover_rotor_speed_rad_s**2
+    delta = min(vehicle.rotor_speed_max_rad_s**2 - hover, hover - vehicle.rotor_speed_min_rad_s**2)
+    return (2.0 * vehicle.arm_length_m * vehicle.thrust_coefficient * delta, 4.0 * vehicle.drag_coefficient * delta)
+
+
 def inputs_to_rotor_speeds(inputs: ArrayLike, vehicle: VehicleParameters) -> tuple[np.ndarray, np.ndarray]:
-    """Rotor speeds (..., 4) that produce ``U`` (..., 4), clipped to the vehicle's speed range.
+    """Rotor speeds (..., 4) for ``U`` (..., 4) by the thrust-priority allocation of :func:`speeds_from_inputs`.
 
     Returns
     -------
     rotor_speeds_rad_s : ndarray, shape (..., 4)
     saturated : ndarray of bool, shape (...)
-        True where any rotor had to be clipped (the delivered U then differs from the request).
+        True where a speed limit bound (the delivered U then differs from the request).
     """
     u = np.asarray(inputs, dtype=float)
-    squares = u @ np.linalg.inv(mixing_matrix(vehicle)).T
-    lo, hi = vehicle.rotor_speed_min_rad_s**2, vehicle.rotor_speed_max_rad_s**2
-    saturated = np.any((squares < lo) | (squares > hi), axis=-1)
-    return np.sqrt(np.clip(squares, lo, hi)), saturated
+    flat = np.ascontiguousarray(u.reshape(-1, 4))
+    speeds = np.empty_like(flat)
+    saturated = np.zeros(len(flat), dtype=bool)
+    for i in range(len(flat)):
+        saturated[i] = speeds_from_inputs(flat[i], vehicle.thrust_coefficient, vehicle.drag_coefficient,
+                                          vehicle.arm_length_m, vehicle.rotor_speed_min_rad_s,
+                                          vehicle.rotor_speed_max_rad_s, speeds[i]) != 0
+    return speeds.reshape(u.shape), saturated.reshape(u.shape[:-1])
 
 
 @numba.njit(cache=True, error_model="numpy")
 def speeds_from_inputs(u, b, d, arm, speed_min, speed_max, out):
-    """Compiled closed-form inverse of the mixer for one vehicle; writes ``out`` and returns 1 if clipped."""
+    """Rotor speeds for ``U`` with thrust priority (one vehicle, compiled); returns 1 if a limit bound.
+
+    Within the speed range this is the exact inverse of the mixer. When a rotor would leave the
+    range the allocation gives up, in this order (as PX4's multicopter mixer does):
+
+    1. yaw: only the largest fraction ``k ∈ [0, 1]`` of ``U4`` that keeps every rotor in range is
+       kept (yaw moves the rotor pairs against each other, so it never changes ``U1``);
+    2. collective thrust, only as far as needed to fit roll and pitch: ``U1`` is moved to the
+       nearest value at which the roll/pitch spread fits;
+    3. roll and pitch, scaled down together, only when their spread alone exceeds the range.
+
+    So a yaw demand never lowers the delivered thrust, and thrust is given up only for attitude.
+    """
     total = u[0] / b
     yaw = u[3] / d
     pair13 = 0.5 * (total + yaw)
@@ -65,17 +96,50 @@ def speeds_from_inputs(u, b, d, arm, speed_min, speed_max, out):
     out[3] = 0.5 * (pair24 - roll)
     lo = speed_min * speed_min
     hi = speed_max * speed_max
-    clipped = 0
+    inside = True
     for i in range(4):
-        s = out[i]
-        if s < lo:
-            s = lo
-            clipped = 1
-        elif s > hi:
-            s = hi
-            clipped = 1
+        if out[i] < lo or out[i] > hi:
+            inside = False
+    if inside:
+        for i in range(4):
+            out[i] = np.sqrt(out[i])
+        return 0
+    # Squared speeds as collective + roll/pitch + yaw parts.
+    collective = 0.25 * total
+    r0 = -0.5 * pitch
+    r1 = 0.5 * roll
+    r2 = 0.5 * pitch
+    r3 = -0.5 * roll
+    r_max = max(max(r0, r1), max(r2, r3))
+    r_min = min(min(r0, r1), min(r2, r3))
+    spread = r_max - r_min
+    if spread > hi - lo:
+        scale = (hi - lo) / spread
+        r0 *= scale
+        r1 *= scale
+        r2 *= scale
+        r3 *= scale
+        r_max *= scale
+        r_min *= scale
+    collective = min(max(collective, lo - r_min), hi - r_max)
+    out[0] = collective + r0
+    out[1] = collective + r1
+    out[2] = collective + r2
+    out[3] = collective + r3
+    y = 0.25 * yaw
+    k = 1.0
+    for i in range(4):
+        yi = y if i % 2 == 0 else -y
+        if yi > 0.0:
+            k = min(k, (hi - out[i]) / yi)
+        elif yi < 0.0:
+            k = min(k, (lo - out[i]) / yi)
+    k = max(k, 0.0)
+    for i in range(4):
+        yi = y if i % 2 == 0 else -y
+        s = min(max(out[i] + k * yi, lo), hi)
         out[i] = np.sqrt(s)
-    return clipped
+    return 1
 
 
 @numba.njit(cache=True, error_model="numpy")

@@ -17,6 +17,7 @@ from sim_core.dynamics import FULL_STATE_SIZE
 from sim_core.errors import ParameterError, ParameterErrors, from_validation_error
 from sim_core.integrate import ACCUMULATOR_SIZE, DIVERGED_NOT_FINITE, run_batch
 from sim_core.metrics import compute_metrics
+from sim_core.mixer import rotor_speeds_to_inputs
 from sim_core.satellite.in_the_loop import EMULATION_MEMORY_SIZE, EMULATION_SIZE
 from sim_core.scenario import Scenario
 from sim_core.trajectories.base import REF_POSITION, REF_YAW, REFERENCE_SIZE
@@ -29,6 +30,8 @@ SERIES_COLUMNS = (
     "t", "x", "y", "z", "vx", "vy", "vz", "q0", "q1", "q2", "q3", "wx", "wy", "wz",
     "u1", "u2", "u3", "u4", "omega1", "omega2", "omega3", "omega4", "x_ref", "y_ref", "z_ref", "yaw_ref",
 )
+# U the plant's rotors deliver (from their speeds), next to the commanded u1..u4 (extended series).
+DELIVERED_COLUMNS = ("u1_delivered", "u2_delivered", "u3_delivered", "u4_delivered")
 
 
 @dataclasses.dataclass
@@ -159,11 +162,17 @@ class RunResult:
             return np.zeros((self.valid_rows, 3))
         return thrust[self.index, : self.valid_rows]
 
+    @property
+    def delivered_inputs(self) -> np.ndarray:
+        """(rows, 4) ``U`` the plant's rotors deliver at their recorded speeds (N, N·m)."""
+        return rotor_speeds_to_inputs(self.states[:, FULL_STATE_SIZE - 4:FULL_STATE_SIZE], self.scenario.plant_vehicle)
+
     def extended_series(self) -> tuple[tuple[str, ...], np.ndarray]:
-        """Column names and table: :meth:`series` plus the reference's own columns (a satellite
-        reference adds the flown track mapped back to LVLH and the satellite's thrust)."""
+        """Column names and table: :meth:`series`, the delivered ``U`` (:data:`DELIVERED_COLUMNS`), and
+        the reference's own columns (a satellite reference adds the flown track mapped back to LVLH
+        and the satellite's thrust)."""
         extra = getattr(self.scenario.reference, "extra_series", None)
-        columns, table = SERIES_COLUMNS, self.series()
+        columns, table = SERIES_COLUMNS + DELIVERED_COLUMNS, np.column_stack([self.series(), self.delivered_inputs])
         if extra is not None:
             names, values = extra(self)
             columns, table = columns + tuple(names), np.column_stack([table, values])

@@ -101,7 +101,7 @@ def test_header_holds_the_limits_gains_mixer_and_fuzzy_table(tmp_path):
     export = export_firmware("fuzzy", tmp_path, points=100)
     header = export.header.read_text()
     assert "static inline int qs_mix(" in header and "static inline int qs_control(" in header
-    assert re.search(r"#define QS_U2_MAX_NM 0\.556", header)
+    assert re.search(r"#define QS_U2_MAX_NM 0\.379", header)   # hover authority 2 l b (Ω²max - Ω²hover)
     size = fuzzy_surface.DEFAULT_GRID_SIZE
     match = re.search(r"static const QS_TABLE_REAL values\[(\d+)\] = \{(.*?)\};", header, re.S)
     assert int(match.group(1)) == size * size

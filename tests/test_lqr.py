@@ -52,9 +52,11 @@ def test_bryson_defaults_come_from_the_paper_limits():
         assert q[STATE_ORDER.index(name)] == pytest.approx(1 / sin15**2)
     for name in ("P", "Q", "R"):
         assert q[STATE_ORDER.index(name)] == pytest.approx(1 / math.pi**2)
-    # U limits: the tighter of the paper's and the OS4's (U2, U3 = l b Ω² = 0.556 < 0.57).
-    np.testing.assert_allclose(np.diag(design.R), 1 / np.array([9.67, 0.23 * 3.13e-5 * 278**2,
-                                                                0.23 * 3.13e-5 * 278**2, 0.11]) ** 2)
+    # U limits: the tighter of the paper's and the OS4's hover authority (U2, U3 = 2 l b δ = 0.379 < 0.57,
+    # U4 = 4 d δ = 0.079 < 0.11, δ = Ω²max - Ω²hover).
+    delta = 278**2 - 0.65 * 9.81 / (4 * 3.13e-5)
+    np.testing.assert_allclose(np.diag(design.R), 1 / np.array([9.67, 2 * 0.23 * 3.13e-5 * delta,
+                                                                2 * 0.23 * 3.13e-5 * delta, 4 * 7.5e-7 * delta]) ** 2)
     assert np.all(effective_input_limits(OS4)[1:] <= PAPER_INPUT_LIMITS[1:])
     # A tighter tilt limit tightens the attitude weight with it.
     tight = design_lqr(OS4, LqrSettings(tilt_max_deg=10))

@@ -24,6 +24,7 @@ import numba
 import numpy as np
 
 from sim_core.layout import Layout
+from sim_core.mixer import hover_torque_authority
 from sim_core.vehicle import VehicleParameters
 
 
@@ -139,7 +140,9 @@ def clip_inputs(u, limits):
 
 
 def default_input_limits(nominal: VehicleParameters) -> np.ndarray:
-    """``[U1min, U1max, U2max, U3max, U4max]`` of a vehicle."""
+    """``[U1min, U1max, U2max, U3max, U4max]`` of a vehicle: the thrust range and the torque
+    available around hover (:func:`sim_core.mixer.hover_torque_authority`), which is what the
+    thrust-priority mixer can always deliver without giving up thrust."""
+    roll_pitch_max, yaw_max = hover_torque_authority(nominal)
     return INPUT_LIMITS.pack(U1_min=nominal.thrust_min_n, U1_max=nominal.thrust_max_n,
-                             U2_max=nominal.roll_torque_max_nm, U3_max=nominal.roll_torque_max_nm,
-                             U4_max=nominal.yaw_torque_max_nm)
+                             U2_max=roll_pitch_max, U3_max=roll_pitch_max, U4_max=yaw_max)

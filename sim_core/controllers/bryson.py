@@ -39,10 +39,12 @@ PAPER_INPUT_LIMITS = np.array([0.0, 9.67, 0.57, 0.57, 0.11])
 
 def effective_input_limits(nominal: VehicleParameters) -> np.ndarray:
     """``[U1min, U1max, U2max, U3max, U4max]`` a controller clips to: per entry the tighter of the
-    paper's limits (:data:`PAPER_INPUT_LIMITS`) and the vehicle's own.
+    paper's limits (:data:`PAPER_INPUT_LIMITS`) and the vehicle's own, whose torques are the
+    authority around hover (:func:`sim_core.mixer.hover_torque_authority`).
 
-    For the OS4 preset this is the paper's U1 ∈ [0, 9.67] N and |U4| ≤ 0.11 N·m, and the vehicle's
-    |U2|, |U3| ≤ l b Ω²max = 0.556 N·m (the paper's 0.57 N·m is more than the OS4 rotors deliver).
+    For the OS4 preset this is the paper's U1 ∈ [0, 9.67] N and the vehicle's |U2|, |U3| ≤ 0.379 N·m
+    and |U4| ≤ 0.079 N·m (2 l b δ and 4 d δ with δ = Ω²max − Ω²hover): the paper's 0.57 and
+    0.11 N·m assume opposite rotors at zero speed, which costs thrust the vehicle needs to hover.
     For a smaller vehicle (e.g. the Crazyflie) the vehicle's limits are the tighter ones throughout.
     """
     vehicle = default_input_limits(nominal)

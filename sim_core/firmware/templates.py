@@ -169,9 +169,10 @@ static inline void qs_attitude_from_force(const qs_real f[3], qs_real yaw, qs_re
     q[3] = y3 * t0;
 }
 
-/* Mixer: rotor speeds (rad/s) for U with the nominal coefficients, clipped to the speed range;
- * 1 if clipped. U1 = b sum W^2, U2 = l b (W2^2 - W4^2), U3 = l b (W3^2 - W1^2),
- * U4 = d (W1^2 - W2^2 + W3^2 - W4^2). */
+/* Mixer (mixer.py speeds_from_inputs): rotor speeds (rad/s) for U with the nominal coefficients and
+ * thrust priority; 1 if a speed limit bound. Inside the range the exact inverse of
+ * U1 = b sum W^2, U2 = l b (W2^2 - W4^2), U3 = l b (W3^2 - W1^2), U4 = d (W1^2 - W2^2 + W3^2 - W4^2);
+ * outside it gives up yaw first, then thrust only as far as roll/pitch need, then roll/pitch. */
 static inline int qs_mix(const qs_real u[4], qs_real omega[4])
 {
     qs_real total = u[0] / QS_THRUST_COEFFICIENT;
@@ -182,24 +183,59 @@ static inline int qs_mix(const qs_real u[4], qs_real omega[4])
     qs_real pitch = u[2] / (QS_ARM_LENGTH_M * QS_THRUST_COEFFICIENT);
     qs_real lo = QS_ROTOR_SPEED_MIN_RAD_S * QS_ROTOR_SPEED_MIN_RAD_S;
     qs_real hi = QS_ROTOR_SPEED_MAX_RAD_S * QS_ROTOR_SPEED_MAX_RAD_S;
-    int clipped = 0;
+    qs_real r[4], collective, r_max, r_min, spread, y, k;
+    int inside = 1;
     int i;
     omega[0] = 0.5 * (pair13 - pitch);
     omega[2] = 0.5 * (pair13 + pitch);
     omega[1] = 0.5 * (pair24 + roll);
     omega[3] = 0.5 * (pair24 - roll);
-    for (i = 0; i < 4; ++i) {
-        qs_real s = omega[i];
-        if (s < lo) {
-            s = lo;
-            clipped = 1;
-        } else if (s > hi) {
-            s = hi;
-            clipped = 1;
-        }
-        omega[i] = sqrt(s);
+    for (i = 0; i < 4; ++i)
+        if (omega[i] < lo || omega[i] > hi)
+            inside = 0;
+    if (inside) {
+        for (i = 0; i < 4; ++i)
+            omega[i] = sqrt(omega[i]);
+        return 0;
     }
-    return clipped;
+    collective = 0.25 * total;
+    r[0] = -0.5 * pitch;
+    r[1] = 0.5 * roll;
+    r[2] = 0.5 * pitch;
+    r[3] = -0.5 * roll;
+    r_max = r[0];
+    r_min = r[0];
+    for (i = 1; i < 4; ++i) {
+        r_max = r[i] > r_max ? r[i] : r_max;
+        r_min = r[i] < r_min ? r[i] : r_min;
+    }
+    spread = r_max - r_min;
+    if (spread > hi - lo) {
+        qs_real scale = (hi - lo) / spread;
+        for (i = 0; i < 4; ++i)
+            r[i] *= scale;
+        r_max *= scale;
+        r_min *= scale;
+    }
+    collective = qs_clamp(collective, lo - r_min, hi - r_max);
+    for (i = 0; i < 4; ++i)
+        omega[i] = collective + r[i];
+    y = 0.25 * yaw;
+    k = 1;
+    for (i = 0; i < 4; ++i) {
+        qs_real yi = i % 2 == 0 ? y : -y;
+        if (yi > 0 && (hi - omega[i]) / yi < k)
+            k = (hi - omega[i]) / yi;
+        else if (yi < 0 && (lo - omega[i]) / yi < k)
+            k = (lo - omega[i]) / yi;
+    }
+    if (k < 0)
+        k = 0;
+    for (i = 0; i < 4; ++i) {
+        qs_real yi = i % 2 == 0 ? y : -y;
+        omega[i] = sqrt(qs_clamp(omega[i] + k * yi, lo, hi));
+    }
+    return 1;
 }
 
 $laws
