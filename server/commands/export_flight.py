@@ -45,6 +45,14 @@ class Unreachable(Exception):
     """The server did not answer."""
 
 
+class InvalidSource(Exception):
+    """A source document that does not validate: the pydantic error and the document (to name fields without union tags)."""
+
+    def __init__(self, error: Exception, body: Any) -> None:
+        super().__init__(str(error))
+        self.error, self.body = error, body
+
+
 def add_export_options(p: argparse.ArgumentParser) -> None:
     """Fit and frame options shared by ``export-flight`` and ``fly``."""
     p.add_argument("--max-error", type=float, default=0.005, metavar="M",
@@ -123,8 +131,6 @@ def tracking_report(scenario: Scenario) -> dict[str, Any]:
 
 def load_source(args: argparse.Namespace) -> tuple[Scenario, dict[str, Any]]:
     """The scenario SOURCE names and what is known about its flight (run id, simulated tracking)."""
-    from sim_core.satellite.emulation import emulation_scenario
-    from sim_core.satellite.specification import MappingRequest
     from sim_core.scenario import load_scenario
 
     token = args.token or os.environ.get("QUADSAT_API_TOKEN")
@@ -144,6 +150,18 @@ def load_source(args: argparse.Namespace) -> tuple[Scenario, dict[str, Any]]:
     data = read_json(args.source)
     if not isinstance(data, dict):
         raise BadInput(f"{args.source}: must hold a JSON object (a mapping request or a scenario)")
+    try:
+        return _scenario_of(args, data)
+    except (ValidationError, ParameterError) as exc:
+        raise InvalidSource(exc, data) from None
+
+
+def _scenario_of(args: argparse.Namespace, data: dict[str, Any]) -> tuple[Scenario, dict[str, Any]]:
+    """The scenario of a mapping request or scenario document, flown unless ``--no-fly``."""
+    from sim_core.satellite.emulation import emulation_scenario
+    from sim_core.satellite.specification import MappingRequest
+    from sim_core.scenario import load_scenario
+
     if "satellite" in data and "reference" not in data:
         request = MappingRequest.model_validate(data)
         scenario = emulation_scenario(request, controller=args.controller)
@@ -167,6 +185,8 @@ def run(args: argparse.Namespace) -> int:
         options = options_from(args)
         scenario, info = load_source(args)
         export = export_flight(scenario, args.format, args.out, options)
+    except InvalidSource as exc:
+        return report_bad_input(exc.error, exc.body)
     except (BadInput, ValidationError, ParameterError) as exc:
         return report_bad_input(exc)
     except Unreachable as exc:

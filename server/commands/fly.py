@@ -24,7 +24,8 @@ from typing import Any
 from pydantic import ValidationError
 
 from server.commands.common import BadInput, report_bad_input, write_json
-from server.commands.export_flight import REFUSED, Unreachable, add_export_options, load_source, options_from
+from server.commands.export_flight import (REFUSED, InvalidSource, Unreachable, add_export_options, load_source,
+                                          options_from)
 from sim_core.errors import ParameterError
 
 FILES = {"crazyflie": "trajectory.csv", "mavlink": "setpoints.csv"}
@@ -94,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
                 polynomial, warnings = crazyflie.read_trajectory_csv(path)
             else:
                 setpoints, warnings = mavlink.read_csv(path)
+        except InvalidSource as exc:
+            return report_bad_input(exc.error, exc.body)
         except (BadInput, ValidationError, ParameterError) as exc:
             return report_bad_input(exc)
         except ValueError as exc:  # not an exported file
