@@ -32,6 +32,7 @@ from pydantic import BaseModel
 
 from sim_core import quaternion
 from sim_core.errors import ParameterError
+from sim_core.satellite.in_the_loop import heading_authority, thrust_authority_lvlh
 from sim_core.satellite.maneuvers import attitude_hold_torque, exceedance_intervals, required_thrust
 from sim_core.satellite.relative_motion import cw_natural_acceleration
 from sim_core.satellite.specification import LabSpec, MappingRequest, SatelliteSpec
@@ -478,6 +479,115 @@ def _fmt(x: float) -> str:
     return f"{x:.4g}"
 
 
+class _Checks:
+    """Limits checked so far: one :class:`Check` each, and a :class:`Reason` for each that fails."""
+
+    def __init__(self) -> None:
+        self.checks: dict[str, Check] = {}
+        self.reasons: list[Reason] = []
+
+    def add(self, name: str, required: float, available: float, unit: str, description: str,
+            message: Callable[[], str], ok: bool | None = None) -> None:
+        """Record limit ``name``; ``message()`` (built only when it fails) says by how much and what would help."""
+        ok = required <= available * (1.0 + 1e-9) if ok is None else ok
+        self.checks[name] = Check(required=required, available=available, unit=unit, ok=ok, description=description)
+        if not ok:
+            self.reasons.append(Reason(limit=name, required=required, available=available, unit=unit, message=message()))
+
+
+def _percent_over(required: float, available: float) -> str:
+    return f"{_fmt(100 * (required / available - 1))} % over"
+
+
+def _check_quadrotor(checks: _Checks, demands: _Demands, capability: dict[str, float], lam_t: float,
+                     duration: float, lab: LabSpec) -> float | None:
+    """The quadrotor's dynamic limits at λ_T; returns the smallest λ_T they all allow (None if nothing moves)."""
+    lam_t_budget = lab.flight_time_budget_s / duration
+    minima = {name: demands.smallest_time_scale(name, capability[name], lam_t) for name in _UNITS} if demands.moves() else {}
+    for name in _UNITS:
+        required, available, fit = demands.value(name, lam_t), capability[name], minima.get(name)
+
+        def message(name=name, required=required, available=available, fit=fit) -> str:
+            hint = "" if fit is None or not math.isfinite(fit) else (
+                f"; a time scale λ_T ≥ {_fmt(fit)} (a {_fmt(fit * duration)} s flight) would meet it, "
+                f"the flight-time budget allows λ_T ≤ {_fmt(lam_t_budget)} ({_fmt(lab.flight_time_budget_s)} s)")
+            return (f"{name}: {_DESCRIPTIONS[name].split(' vs ')[0]} is {_fmt(required)} {_UNITS[name]}, available "
+                    f"{_fmt(available)} {_UNITS[name]}: {_percent_over(required, available)}" + hint)
+
+        checks.add(name, required, available, _UNITS[name], _DESCRIPTIONS[name], message)
+    lam_t_min = max(minima.values()) if minima else None
+    return lam_t_min if lam_t_min is not None and math.isfinite(lam_t_min) else None
+
+
+def _check_lab(checks: _Checks, geo: _Geometry, sm: SimilarityMap, duration: float, lab: LabSpec) -> None:
+    """Flight-time budget, flight volume and the held attitude's tilt."""
+    lam_t, budget = sm.time_scale, lab.flight_time_budget_s
+    lab_duration = lam_t * duration
+    checks.add("flight_time_budget", lab_duration, budget, "s",
+               "lab flight duration λ_T × maneuver duration vs the flight-time budget",
+               lambda: (f"flight_time_budget: the lab flight lasts {_fmt(lab_duration)} s (λ_T = {_fmt(lam_t)}), the budget is "
+                        f"{_fmt(budget)} s: {_percent_over(lab_duration, budget)}; use λ_T ≤ {_fmt(budget / duration)}"))
+    # Excursion of maneuver and target from the hover centre per lab axis and side.
+    excursions = [(sm.length_scale * geo.extent_pos[j], geo.room_pos[j], f"+{LAB_AXES[j]}") for j in range(3)]
+    excursions += [(sm.length_scale * geo.extent_neg[j], geo.room_neg[j], f"-{LAB_AXES[j]}") for j in range(3)]
+    reach, room, side = max(excursions, key=lambda e: e[0] / e[1])
+    checks.add("flight_volume", reach, room, "m",
+               "largest excursion of the scaled maneuver (and target) from the hover centre vs the room to that wall",
+               lambda: (f"flight_volume: the scaled maneuver reaches {_fmt(reach)} m from the hover centre towards lab {side}, "
+                        f"the wall is {_fmt(room)} m away: {_percent_over(reach, room)}; use λ_L ≤ {_fmt(geo.fit_length_scale)}"))
+    tilt, limit = sm.unemulated_tilt_deg, lab.emulation_tilt_limit_deg
+    checks.add("held_attitude", tilt, limit, "deg",
+               "roll/pitch of the satellite's held attitude (which the quadrotor cannot hold) vs the emulation tilt limit",
+               lambda: (f"held_attitude: the satellite holds its body z {_fmt(tilt)}° from the lab vertical; the quadrotor "
+                        f"holds only the yaw and stays within {_fmt(limit)}° of level"), ok=tilt <= limit)
+
+
+def _check_satellite(checks: _Checks, sat: SatelliteSpec, fine: dict[str, Array]) -> tuple[Array, Array, list[dict]]:
+    """The satellite's own thrust and attitude-hold torque; returns peak body thrust, hold torque, exceedances."""
+    peak_body = np.abs(fine["force_body_n"]).max(axis=0)
+    thrust_max = np.asarray(sat.thrust_max_n, dtype=float)
+    exceed = exceedance_intervals(fine["time_s"], fine["force_body_n"], thrust_max, BODY_AXES)
+    worst = _worst_axis(peak_body, thrust_max)
+    need, have = float(peak_body[worst]), float(thrust_max[worst])
+
+    def thrust_message() -> str:
+        first = exceed[0]
+        return (f"satellite_thrust: the maneuver needs {_fmt(need)} N along body {BODY_AXES[worst]}, the satellite has "
+                f"{_fmt(have)} N ({_over(need, have)}); over the limit in {len(exceed)} interval(s), "
+                f"first {_fmt(first['start_s'])}–{_fmt(first['end_s'])} s on body {first['axis']}")
+
+    checks.add("satellite_thrust", need, have, "N",
+               f"peak thrust on the body axis nearest its limit ({BODY_AXES[worst]}) vs the satellite's thrust_max_n",
+               thrust_message, ok=bool(np.all(peak_body <= thrust_max * (1.0 + 1e-9))))
+    torque = attitude_hold_torque(sat.inertia, sat.rotation_body_to_lvlh(), sat.mean_motion_rad_s)
+    torque_max = np.asarray(sat.torque_max_nm, dtype=float)
+    hold = np.abs(torque)
+    worst_t = _worst_axis(hold, torque_max)
+    need_t, have_t = float(hold[worst_t]), float(torque_max[worst_t])
+    checks.add("satellite_torque", need_t, have_t, "N·m",
+               "torque to hold the attitude fixed in LVLH (gyroscopic + gravity gradient) vs torque_max_nm",
+               lambda: (f"satellite_torque: holding the attitude needs {_fmt(need_t)} N·m about body {BODY_AXES[worst_t]} "
+                        f"(gyroscopic and gravity-gradient torque), the satellite has {_fmt(have_t)} N·m "
+                        f"({_over(need_t, have_t)})"),
+               ok=bool(np.all(hold <= torque_max * (1.0 + 1e-9) + 1e-18)))
+    return peak_body, torque, exceed
+
+
+def _both_groups(sat: SatelliteSpec, sm: SimilarityMap, geo: _Geometry, fine: dict[str, Array]) -> dict[str, dict[str, float]]:
+    """The dimensionless groups, each side from its own quantities."""
+    n = sat.mean_motion_rad_s
+    t_lab = sm.time_to_lab(fine["time_s"])
+    lab_fine = sm.lab_reference(sat, t_lab)
+    n_lab = n / sm.time_scale
+    target_lab = sm.position_to_lab(np.zeros(3))
+    satellite = _groups(geo.size_m, n, float(fine["time_s"][-1]), fine["position_m"], fine["velocity_m_s"],
+                        fine["acceleration_m_s2"], np.zeros(3), np.eye(3), _hold_angular_acceleration(sat, n))
+    lab = _groups(_box_size(lab_fine["position_m"], target_lab), n_lab, float(t_lab[-1]), lab_fine["position_m"],
+                  lab_fine["velocity_m_s"], lab_fine["acceleration_m_s2"], target_lab, sm.lab_from_lvlh,
+                  _hold_angular_acceleration(sat, n_lab))
+    return {"satellite": satellite, "lab": lab}
+
+
 def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES) -> MappingResult:
     """Map a satellite's fixed-attitude maneuver onto a quadrotor flight in the lab.
 
@@ -499,129 +609,31 @@ def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES) -> Map
         raise ParameterError("samples", "must be at least 2")
     sat, lab = request.satellite, request.lab
     vehicle = request.quadrotor()
-    n = sat.mean_motion_rad_s
     duration = sat.maneuver_duration_s
     fine = satellite_samples(sat)
     geo = _geometry(fine["position_m"], lab)
     sm = similarity_map(sat, lab, fine)
-    lam_l, lam_t = sm.length_scale, sm.time_scale
-    lam_t_budget = lab.flight_time_budget_s / duration
-    lab_duration = lam_t * duration
+    quad, sat_limits = _Checks(), _Checks()
+    demands = _Demands(fine, sm.length_scale, sm.lab_from_lvlh, duration, vehicle.mass_kg)
+    lam_t_min = _check_quadrotor(quad, demands, quadrotor_capability(vehicle, lab), sm.time_scale, duration, lab)
+    _check_lab(quad, geo, sm, duration, lab)
+    peak_body, torque, exceed = _check_satellite(sat_limits, sat, fine)
+    reasons = quad.reasons + sat_limits.reasons
 
-    # Quadrotor side.
-    capability = quadrotor_capability(vehicle, lab)
-    demands = _Demands(fine, lam_l, sm.lab_from_lvlh, duration, vehicle.mass_kg)
-    needed = {name: demands.value(name, lam_t) for name in _UNITS}
-    dynamic = list(_UNITS)
-
-    minima = {name: demands.smallest_time_scale(name, capability[name], lam_t) for name in dynamic} if demands.moves() else {}
-    lam_t_min = max(minima.values()) if minima else None
-    if lam_t_min is not None and not math.isfinite(lam_t_min):
-        lam_t_min = None
-
-    quad: dict[str, Check] = {}
-    reasons: list[Reason] = []
-    for name in dynamic:
-        req, avail = needed[name], capability[name]
-        ok = req <= avail * (1.0 + 1e-9)
-        quad[name] = Check(required=req, available=avail, unit=_UNITS[name], ok=ok, description=_DESCRIPTIONS[name])
-        if not ok:
-            fit = minima.get(name)
-            hint = "" if fit is None or not math.isfinite(fit) else (
-                f"; a time scale λ_T ≥ {_fmt(fit)} (a {_fmt(fit * duration)} s flight) would meet it, "
-                f"the flight-time budget allows λ_T ≤ {_fmt(lam_t_budget)} ({_fmt(lab.flight_time_budget_s)} s)")
-            reasons.append(Reason(limit=name, required=req, available=avail, unit=_UNITS[name], message=(
-                f"{name}: {_DESCRIPTIONS[name].split(' vs ')[0]} is {_fmt(req)} {_UNITS[name]}, available "
-                f"{_fmt(avail)} {_UNITS[name]}: {_fmt(100 * (req / avail - 1))} % over" + hint)))
-
-    ok = lab_duration <= lab.flight_time_budget_s * (1.0 + 1e-9)
-    quad["flight_time_budget"] = Check(required=lab_duration, available=lab.flight_time_budget_s, unit="s", ok=ok,
-                                       description="lab flight duration λ_T × maneuver duration vs the flight-time budget")
-    if not ok:
-        reasons.append(Reason(limit="flight_time_budget", required=lab_duration, available=lab.flight_time_budget_s, unit="s", message=(
-            f"flight_time_budget: the lab flight lasts {_fmt(lab_duration)} s (λ_T = {_fmt(lam_t)}), the budget is "
-            f"{_fmt(lab.flight_time_budget_s)} s: {_fmt(100 * (lab_duration / lab.flight_time_budget_s - 1))} % over; "
-            f"use λ_T ≤ {_fmt(lam_t_budget)}")))
-
-    # Flight volume (excursion of maneuver and target from the hover centre per lab axis and side).
-    excursions = [(lam_l * geo.extent_pos[j], geo.room_pos[j], f"+{LAB_AXES[j]}") for j in range(3)]
-    excursions += [(lam_l * geo.extent_neg[j], geo.room_neg[j], f"-{LAB_AXES[j]}") for j in range(3)]
-    req_v, avail_v, side = max(excursions, key=lambda e: e[0] / e[1])
-    ok = req_v <= avail_v * (1.0 + 1e-9)
-    quad["flight_volume"] = Check(required=req_v, available=avail_v, unit="m", ok=ok,
-                                  description="largest excursion of the scaled maneuver (and target) from the hover centre vs the room to that wall")
-    if not ok:
-        reasons.append(Reason(limit="flight_volume", required=req_v, available=avail_v, unit="m", message=(
-            f"flight_volume: the scaled maneuver reaches {_fmt(req_v)} m from the hover centre towards lab {side}, "
-            f"the wall is {_fmt(avail_v)} m away: {_fmt(100 * (req_v / avail_v - 1))} % over; "
-            f"use λ_L ≤ {_fmt(geo.fit_length_scale)}")))
-
-    tilt_held = sm.unemulated_tilt_deg
-    ok = tilt_held <= lab.emulation_tilt_limit_deg
-    quad["held_attitude"] = Check(required=tilt_held, available=lab.emulation_tilt_limit_deg, unit="deg", ok=ok,
-                                  description="roll/pitch of the satellite's held attitude (which the quadrotor cannot hold) vs the emulation tilt limit")
-    if not ok:
-        reasons.append(Reason(limit="held_attitude", required=tilt_held, available=lab.emulation_tilt_limit_deg, unit="deg", message=(
-            f"held_attitude: the satellite holds its body z {_fmt(tilt_held)}° from the lab vertical; the quadrotor "
-            f"holds only the yaw and stays within {_fmt(lab.emulation_tilt_limit_deg)}° of level")))
-
-    # Satellite side.
-    force_body = fine["force_body_n"]
-    peak_body = np.abs(force_body).max(axis=0)
-    thrust_max = np.asarray(sat.thrust_max_n, dtype=float)
-    sat_limits: dict[str, Check] = {}
-    worst = _worst_axis(peak_body, thrust_max)
-    ok = bool(np.all(peak_body <= thrust_max * (1.0 + 1e-9)))
-    sat_limits["satellite_thrust"] = Check(required=float(peak_body[worst]), available=float(thrust_max[worst]), unit="N", ok=ok,
-                                           description=f"peak thrust on the body axis nearest its limit ({BODY_AXES[worst]}) vs the satellite's thrust_max_n")
-    exceed = exceedance_intervals(fine["time_s"], force_body, thrust_max, BODY_AXES)
-    if not ok:
-        first = exceed[0]
-        reasons.append(Reason(limit="satellite_thrust", required=float(peak_body[worst]), available=float(thrust_max[worst]), unit="N", message=(
-            f"satellite_thrust: the maneuver needs {_fmt(peak_body[worst])} N along body {BODY_AXES[worst]}, the satellite has "
-            f"{_fmt(thrust_max[worst])} N ({_over(peak_body[worst], thrust_max[worst])}); over the limit in {len(exceed)} interval(s), "
-            f"first {_fmt(first['start_s'])}–{_fmt(first['end_s'])} s on body {first['axis']}")))
-    torque = attitude_hold_torque(sat.inertia, sat.rotation_body_to_lvlh(), n)
-    torque_max = np.asarray(sat.torque_max_nm, dtype=float)
-    hold = np.abs(torque)
-    worst = _worst_axis(hold, torque_max)
-    ok = bool(np.all(hold <= torque_max * (1.0 + 1e-9) + 1e-18))
-    sat_limits["satellite_torque"] = Check(required=float(hold[worst]), available=float(torque_max[worst]), unit="N·m", ok=ok,
-                                           description="torque to hold the attitude fixed in LVLH (gyroscopic + gravity gradient) vs torque_max_nm")
-    if not ok:
-        reasons.append(Reason(limit="satellite_torque", required=float(hold[worst]), available=float(torque_max[worst]), unit="N·m", message=(
-            f"satellite_torque: holding the attitude needs {_fmt(hold[worst])} N·m about body {BODY_AXES[worst]} "
-            f"(gyroscopic and gravity-gradient torque), the satellite has {_fmt(torque_max[worst])} N·m "
-            f"({_over(hold[worst], torque_max[worst])})")))
-
-    # Dimensionless groups, each side from its own quantities.
-    t_lab_fine = sm.time_to_lab(fine["time_s"])
-    lab_fine = sm.lab_reference(sat, t_lab_fine)
-    n_lab = n / lam_t
-    target_lab = sm.position_to_lab(np.zeros(3))
-    groups_sat = _groups(geo.size_m, n, float(fine["time_s"][-1]), fine["position_m"], fine["velocity_m_s"],
-                         fine["acceleration_m_s2"], np.zeros(3), np.eye(3), _hold_angular_acceleration(sat, n))
-    groups_lab = _groups(_box_size(lab_fine["position_m"], target_lab), n_lab, float(t_lab_fine[-1]),
-                         lab_fine["position_m"], lab_fine["velocity_m_s"], lab_fine["acceleration_m_s2"], target_lab,
-                         sm.lab_from_lvlh, _hold_angular_acceleration(sat, n_lab))
-
-    # Output trajectories.
     t_out = np.linspace(0.0, duration, samples)
     out = required_thrust(sat, t_out)
     t_lab_out = sm.time_to_lab(t_out)
     lab_out = sm.lab_reference(sat, t_lab_out)
-    u = fine["control_acceleration_m_s2"]
-    u_norm = np.linalg.norm(u, axis=1)
-    delta_v = float(np.sum(0.5 * (u_norm[1:] + u_norm[:-1]) * np.diff(fine["time_s"])))
-    held_q = quaternion.canonical(quaternion.from_rotation_matrix(sm.held_attitude_lab))
-
+    u_norm = np.linalg.norm(fine["control_acceleration_m_s2"], axis=1)
+    target_lab = sm.position_to_lab(np.zeros(3))
     return MappingResult(
         feasible=not reasons,
-        length_scale=lam_l,
-        time_scale=lam_t,
-        time_scale_range=TimeScaleRange(minimum=None if lam_t_min is None else float(lam_t_min), maximum=lam_t_budget),
+        length_scale=sm.length_scale,
+        time_scale=sm.time_scale,
+        time_scale_range=TimeScaleRange(minimum=None if lam_t_min is None else float(lam_t_min),
+                                        maximum=lab.flight_time_budget_s / duration),
         reasons=reasons,
-        orbit={"altitude_km": sat.altitude_km, "radius_m": sat.orbit_radius_m, "mean_motion_rad_s": n,
+        orbit={"altitude_km": sat.altitude_km, "radius_m": sat.orbit_radius_m, "mean_motion_rad_s": sat.mean_motion_rad_s,
                "period_s": sat.orbital_period_s},
         maneuver={
             "type": sat.maneuver.type,
@@ -633,25 +645,25 @@ def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES) -> Map
             "peak_thrust_acceleration_m_s2": float(u_norm.max()),
         },
         lab={
-            "duration_s": lab_duration,
+            "duration_s": sm.time_scale * duration,
             "flight_time_budget_s": lab.flight_time_budget_s,
             "hover_centre_m": sm.centre_lab_m.tolist(),
             "target_m": target_lab.tolist(),
             "lab_axes": list(lab.lab_axes),
-            "mean_motion_rad_s": n_lab,
-            "size_m": lam_l * geo.size_m,
+            "mean_motion_rad_s": sat.mean_motion_rad_s / sm.time_scale,
+            "size_m": sm.length_scale * geo.size_m,
             "vehicle": vehicle.name,
         },
         attitude={
             "held_yaw_deg": math.degrees(sm.held_yaw_rad),
-            "unemulated_tilt_deg": tilt_held,
-            "held_quaternion_lab": held_q.tolist(),
+            "unemulated_tilt_deg": sm.unemulated_tilt_deg,
+            "held_quaternion_lab": quaternion.canonical(quaternion.from_rotation_matrix(sm.held_attitude_lab)).tolist(),
             "emulation_tilt_limit_deg": lab.emulation_tilt_limit_deg,
         },
-        quadrotor=quad,
+        quadrotor=quad.checks,
         quadrotor_parameters=quadrotor_parameters(sat, lab, vehicle, sm),
-        satellite_limits=sat_limits,
-        dimensionless_groups={"satellite": groups_sat, "lab": groups_lab},
+        satellite_limits=sat_limits.checks,
+        dimensionless_groups=_both_groups(sat, sm, geo, fine),
         trajectory=LabTrajectory(time_s=t_lab_out.tolist(), position_m=lab_out["position_m"].tolist(),
                                  velocity_m_s=lab_out["velocity_m_s"].tolist(),
                                  acceleration_m_s2=lab_out["acceleration_m_s2"].tolist(), yaw_rad=sm.held_yaw_rad),
@@ -659,10 +671,11 @@ def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES) -> Map
             time_s=t_out.tolist(), position_m=out["position_m"].tolist(), velocity_m_s=out["velocity_m_s"].tolist(),
             acceleration_m_s2=out["acceleration_m_s2"].tolist(), thrust_lvlh_n=out["force_lvlh_n"].tolist(),
             thrust_body_n=out["force_body_n"].tolist(), peak_thrust_body_n=peak_body.tolist(),
-            thrust_max_n=thrust_max.tolist(),
+            thrust_max_n=list(sat.thrust_max_n),
             thrust_exceedances=[ThrustExceedance(axis=e["axis"], start_s=e["start_s"], end_s=e["end_s"], peak_n=e["peak"],
                                                  limit_n=e["limit"]) for e in exceed],
-            delta_v_m_s=delta_v, hold_torque_nm=torque.tolist(), torque_max_nm=torque_max.tolist(),
+            delta_v_m_s=float(np.sum(0.5 * (u_norm[1:] + u_norm[:-1]) * np.diff(fine["time_s"]))),
+            hold_torque_nm=torque.tolist(), torque_max_nm=list(sat.torque_max_nm),
         ),
     )
 
@@ -684,8 +697,6 @@ def quadrotor_parameters(satellite: SatelliteSpec, lab: LabSpec, vehicle: Vehicl
       the same for the quadrotor;
     - the gravity-gradient angular acceleration about that axis, which the satellite must reject.
     """
-    from sim_core.satellite.in_the_loop import heading_authority, thrust_authority_lvlh
-
     lam_l, lam_t = similarity.length_scale, similarity.time_scale
     capability = quadrotor_capability(vehicle, lab)
     authority = thrust_authority_lvlh(satellite.rotation_body_to_lvlh(), satellite.thrust_max_n) / satellite.mass_kg
