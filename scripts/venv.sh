@@ -29,9 +29,10 @@ quadsat_venv() {
     fi
     echo "quadsat: creating the virtual environment $VENV_DIR (once; later runs reuse it)" >&2
     QUADSAT_FRESH_VENV=1
-    rm -rf "$VENV_DIR"   # a half-made one (no pip) from an earlier failed attempt
+    local existed=""
+    [ -e "$VENV_DIR" ] && existed=1   # e.g. half-made (no pip) by an earlier attempt: venv completes it
     if ! "$python" -m venv "$VENV_DIR" >/dev/null 2>&1; then
-        rm -rf "$VENV_DIR"
+        [ -n "$existed" ] || rm -rf "$VENV_DIR"
         local version
         version=$("$python" -c 'import sys; print(f"{sys.version_info[0]}.{sys.version_info[1]}")')
         echo "error: $python cannot create a virtual environment (its venv/ensurepip module is missing)." >&2
