@@ -4,7 +4,7 @@
 #   quadsat_venv            -> .venv exists and has pip; sets VENV_PYTHON
 #   quadsat_install [EXTRA] -> pip install -e ".[EXTRA]" into .venv, skipped while pyproject.toml
 #                              is unchanged since the last install of the same extras
-#   quadsat_warm_up         -> compile the simulator once (quiet after the first time)
+#   quadsat_warm_up         -> compile the simulator once (later: load it from the cache, about a second)
 #
 # Nothing is installed into the system Python or the user's site-packages (PEP 668 systems such
 # as Debian and Ubuntu refuse that anyway).
