@@ -153,7 +153,8 @@ function flightControl(container, currentRun) {
   if (!container) return;
   const box = document.createElement("span");
   box.className = "flight-export";
-  box.innerHTML = `<select id="flight-format" aria-label="Flight export format">
+  box.style.cssText = "display:inline-flex;align-items:center;gap:0.5em;flex-wrap:wrap";
+  box.innerHTML = `<select id="flight-format" aria-label="Flight export format" style="width:auto">
       <option value="crazyflie">Crazyflie polynomials</option><option value="mavlink">MAVLink setpoints</option>
       <option value="csv">setpoints CSV</option></select>
     <label title="Write it even outside the safety envelope, with a warning in the file"><input type="checkbox" id="flight-force"> force</label>
