@@ -23,6 +23,7 @@ from sim_core import quaternion
 from sim_core.controllers.common import attitude_from_force
 from sim_core.controllers.registry import emulation_settings
 from sim_core.errors import ParameterError
+from sim_core.integrate import A_ENERGY, A_SAT_CONTROL_STEPS, A_SAT_DELTA_V, A_SAT_SATURATED_STEPS
 from sim_core.satellite.mapping import SimilarityMap, map_satellite, similarity_map
 from sim_core.satellite.specification import LabSpec, MappingRequest, SatelliteSpec
 from sim_core.scenario import Scenario
@@ -200,8 +201,6 @@ def emulation_metrics(satellite: SatelliteSpec, lab: LabSpec, run: RunResult,
     thrust saturation; in replay mode those of the planned maneuver), the lab energy beside the Δv,
     and the verdict.
     """
-    from sim_core.integrate import A_ENERGY, A_SAT_CONTROL_STEPS, A_SAT_DELTA_V, A_SAT_SATURATED_STEPS
-
     states = run.states
     report = map_back(satellite, lab, run.time_s, states[:, 0:3], states[:, 3:6], states[:, 6:10], similarity)
     scenario = run.scenario

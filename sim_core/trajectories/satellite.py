@@ -19,12 +19,13 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr
 
+from sim_core.satellite.in_the_loop import emulation_vector, feedback_gain
+from sim_core.satellite.mapping import SimilarityMap, maneuver_size_m, similarity_map
 from sim_core.satellite.specification import (LabSpec, SatelliteControllerSettings, SatellitePerturbation,
                                               SatelliteSpec)
 from sim_core.trajectories.base import pack_reference
 
 if TYPE_CHECKING:
-    from sim_core.satellite.mapping import SimilarityMap
     from sim_core.simulate import RunResult
 
 
@@ -35,8 +36,6 @@ SATELLITE_SERIES_COLUMNS = ("t_orbit_s", "lvlh_x_m", "lvlh_y_m", "lvlh_z_m", "sa
 @functools.lru_cache(maxsize=64)
 def _similarity_of(reference_json: str) -> SimilarityMap:
     """The similarity map of a reference given as JSON (cached: the members of a batch share one)."""
-    from sim_core.satellite.mapping import similarity_map
-
     ref = SatelliteReference.model_validate_json(reference_json)
     return similarity_map(ref.satellite, ref.lab)
 
@@ -45,9 +44,6 @@ def _similarity_of(reference_json: str) -> SimilarityMap:
 def _design_of(reference_json: str) -> tuple[SimilarityMap, np.ndarray]:
     """Similarity map and the satellite GNC's feedback gain of a reference whose perturbation is
     the default (cached: Monte Carlo members over the satellite share one design)."""
-    from sim_core.satellite.in_the_loop import feedback_gain
-    from sim_core.satellite.mapping import maneuver_size_m
-
     ref = SatelliteReference.model_validate_json(reference_json)
     scale = ref.lab.fidelity_tolerance_percent / 100.0 * maneuver_size_m(ref.satellite)
     gain = feedback_gain(ref.satellite, ref.satellite_controller, scale) if ref.satellite_controller.feedback else np.zeros((3, 6))
@@ -57,8 +53,6 @@ def _design_of(reference_json: str) -> tuple[SimilarityMap, np.ndarray]:
 @functools.lru_cache(maxsize=4096)
 def _emulation_of(reference_json: str) -> np.ndarray:
     """The in-the-loop emulation vector of a reference given as JSON."""
-    from sim_core.satellite.in_the_loop import emulation_vector
-
     ref = SatelliteReference.model_validate_json(reference_json)
     design = ref.model_copy(update={"perturbation": SatellitePerturbation()}).model_dump_json()
     similarity, gain = _design_of(design)
@@ -111,6 +105,7 @@ class SatelliteReference(BaseModel):
 
     def extra_metrics(self, run: RunResult) -> dict[str, Any]:
         """``{"emulation": {...}}``: the flown track mapped back to LVLH and compared with the satellite's."""
+        # local: the emulation builds scenarios (sim_core.scenario), whose schema imports this module
         from sim_core.satellite.emulation import emulation_metrics
 
         return emulation_metrics(self.satellite, self.lab, run, self.similarity())
