@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from sim_core.controllers.base import default_input_limits
+from sim_core.controllers.bryson import PAPER_INPUT_LIMITS
 from sim_core.errors import ParameterError
 from sim_core.reports import figures
 from sim_core.scenario import Scenario
@@ -225,6 +227,7 @@ class _DesignFacts:
     rotor_speed_max_rad_s: float
     plant_hover_speed_rad_s: float
     plant_hover_power_w: float
+    vehicle_input_limits: np.ndarray
 
     @property
     def limits(self) -> dict[str, float]:
@@ -243,7 +246,8 @@ def _design_facts(run: RunResult, step_m: float) -> _DesignFacts:
         predicted_height_offset_m=-(plant.mass_kg - nominal.mass_kg) * GRAVITY_M_S2 / k_z,
         mass_scale_for_25_percent=1.0 + 0.25 * abs(step_m) * k_z / (GRAVITY_M_S2 * nominal.mass_kg),
         slowest_eigenvalue=eig[np.argmax(eig[:, 0])], rotor_speed_max_rad_s=plant.rotor_speed_max_rad_s,
-        plant_hover_speed_rad_s=hover_speed, plant_hover_power_w=4.0 * plant.drag_coefficient * hover_speed**3)
+        plant_hover_speed_rad_s=hover_speed, plant_hover_power_w=4.0 * plant.drag_coefficient * hover_speed**3,
+        vehicle_input_limits=default_input_limits(nominal))
 
 
 def _worst_axis(m: dict[str, Any]) -> str:
@@ -285,6 +289,7 @@ def _introduction(facts: _DesignFacts, mass_scale: float) -> list[str]:
 
 def _design_section(facts: _DesignFacts) -> list[str]:
     info, limits, slowest = facts.info, facts.limits, facts.slowest_eigenvalue
+    paper, own = PAPER_INPUT_LIMITS, facts.vehicle_input_limits
     return [
         "## Design",
         "",
@@ -293,8 +298,10 @@ def _design_section(facts: _DesignFacts) -> list[str]:
         "- Bryson limits ζmax: " + ", ".join(f"{k} {v:.3g}" for k, v in info["zeta_max"].items())
         + "; Umax: " + ", ".join(f"{k} {v:.3g}" for k, v in info["u_max"].items()) + ".",
         f"- U is clipped to 0 ≤ U1 ≤ {limits['U1_max']:.3g} N, |U2|, |U3| ≤ {limits['U2_max']:.3g} N·m, "
-        f"|U4| ≤ {limits['U4_max']:.3g} N·m: per input the tighter of the paper's limits and the OS4's own "
-        "(the OS4 rotors deliver only l b Ω²max = 0.556 N·m of roll/pitch torque, less than the paper's 0.57).",
+        f"|U4| ≤ {limits['U4_max']:.3g} N·m: per input the tighter of the paper's limits (U1 ≤ {paper[1]:.3g} N, "
+        f"|U2|, |U3| ≤ {paper[2]:.3g} N·m, |U4| ≤ {paper[4]:.3g} N·m) and the OS4's own (U1 ≤ {own[1]:.3g} N; "
+        f"|U2|, |U3| ≤ {own[2]:.3g} N·m and |U4| ≤ {own[4]:.3g} N·m, the torques its rotors give around hover "
+        "without trading away thrust).",
         f"- LQR height gain k_z = {facts.height_gain_n_m:.4g} N/m; slowest closed-loop eigenvalue {slowest[0]:.3g} "
         f"{'±' if slowest[1] else '+'} {abs(slowest[1]):.3g}j 1/s.",
         "",
