@@ -10,7 +10,7 @@ from pydantic import ValidationError
 
 from sim_core.controllers.bryson import PAPER_INPUT_LIMITS, effective_input_limits
 from sim_core.controllers.integral_lqr import IntegralLqrSettings
-from sim_core.controllers.lqr import LqrSettings, cascade_gains, design_lqr, lqr_gain
+from sim_core.controllers.lqr import INTEGRAL_AXES, LqrSettings, cascade_gains, design_lqr, lqr_gain
 from sim_core.errors import ParameterError
 from sim_core.linearize import STATE_ORDER, Z_W, Z_Z, state_from_zeta
 from sim_core.scenario import Scenario
@@ -69,7 +69,7 @@ def test_design_is_controllable_and_closed_loop_hurwitz(kind, yaw):
     settings_ = LqrSettings() if kind == "lqr" else IntegralLqrSettings()
     design = design_lqr(OS4, settings_, yaw)
     n = design.A.shape[0]
-    assert n == (12 if kind == "lqr" else 16)
+    assert n == 12 + len(getattr(settings_, "integral_axes", ()))
     assert design.controllability_rank == n
     eig = np.linalg.eigvals(design.A - design.B @ design.K)
     assert np.max(eig.real) < 0
@@ -102,7 +102,8 @@ def test_bad_bryson_overrides_name_the_field():
         Scenario(controller={"type": "integral_lqr", "integral_axes": ["z", "z"]})
 
 
-@pytest.mark.parametrize("controller", [{"type": "lqr"}, {"type": "integral_lqr"}])
+@pytest.mark.parametrize("controller", [{"type": "lqr"}, {"type": "integral_lqr"},
+                                        {"type": "integral_lqr", "integral_axes": ["x", "y", "z", "yaw"]}])
 @pytest.mark.parametrize("yaw", [0.0, 1.0, -2.8])
 def test_compiled_cascade_is_the_papers_law_near_hover(controller, yaw):
     # U = (m g, 0, 0, 0) - K ζ̃ to first order: the error shrinks tenfold per tenfold smaller ζ̃.
@@ -117,7 +118,8 @@ def test_compiled_cascade_is_the_papers_law_near_hover(controller, yaw):
         zeta = dz[:12].copy()
         zeta[[6, 8, 10]] += ref[:3]
         memory = np.zeros((1, c.memory_size))
-        memory[0, : K.shape[1] - 12] = dz[12:]
+        for j, axis in enumerate(c.info["integral_axes"] if "integral_axes" in c.info else ()):
+            memory[0, INTEGRAL_AXES.index(axis)] = dz[12 + j]   # memory slots: x, y, z, yaw
         u = c(0.0, state_from_zeta(zeta, yaw), ref, memory=memory)[0]
         linear = -K @ dz
         errors.append(np.max(np.abs(u - np.array([OS4.weight_n, 0, 0, 0]) - linear)) / np.max(np.abs(linear)))
@@ -191,7 +193,8 @@ def test_anti_windup_limits_overshoot_after_saturation():
 
 
 def test_integral_memory_holds_the_integrals():
-    scenario = Scenario(controller={"type": "integral_lqr"}, reference={"type": "hover", "position_m": (0, 0, 1), "yaw_rad": 0.2})
+    scenario = Scenario(controller={"type": "integral_lqr", "integral_axes": ["x", "y", "z", "yaw"]},
+                        reference={"type": "hover", "position_m": (0, 0, 1), "yaw_rad": 0.2})
     c = build_controller(scenario)
     ref = scenario.reference.sample(np.zeros(1))[0]
     x = np.zeros(13)

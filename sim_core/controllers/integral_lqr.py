@@ -59,7 +59,8 @@ class IntegralLqrSettings(PositionControllerSettings):
 
     type: Literal["integral_lqr"] = "integral_lqr"
     integral_axes: tuple[Literal["x", "y", "z", "yaw"], ...] = Field(
-        INTEGRAL_AXES, min_length=1, description="Errors integrated: any of x, y, z, yaw.")
+        ("z",), min_length=1,
+        description="Errors integrated: any of x, y, z, yaw; default z only, the paper's ILQR (it integrates ζ11).")
     integral_max: dict[str, float] | None = Field(
         None, description="Bryson limits of the integrals by axis (m·s for x, y, z; rad·s for yaw); defaults: "
                           f"1 m × {INTEGRAL_TIME_S:g} s and tilt_max × {INTEGRAL_TIME_S:g} s.")
