@@ -5,7 +5,6 @@ kernel kind, capabilities, default settings), which the page reads its controlle
 """
 from __future__ import annotations
 
-import logging
 from functools import lru_cache
 from typing import Any
 
@@ -14,9 +13,13 @@ from pydantic import BaseModel
 
 from server.routers.deps import ERRORS
 from server.schemas import ControllerPreset, ModelPreset, PresetsOut, json_safe
+from sim_core.controllers.registry import REGISTRY, describe
+from sim_core.satellite.maneuvers import MANEUVER_TYPES
+from sim_core.satellite.presets import SATELLITE_PRESETS
+from sim_core.trajectories import REFERENCE_TYPES
+from sim_core.vehicle import PRESETS
 
 router = APIRouter(prefix="/api", tags=["presets"], responses={401: ERRORS[401]})
-log = logging.getLogger("quadsat.api")
 
 
 def _model_preset(cls: type[BaseModel]) -> ModelPreset:
@@ -31,8 +34,6 @@ def _model_preset(cls: type[BaseModel]) -> ModelPreset:
 
 def _controller_presets() -> list[ControllerPreset]:
     """The controller registry's rows (``describe()``), each with its model's title and JSON schema."""
-    from sim_core.controllers.registry import REGISTRY, describe
-
     out = []
     for row in describe():
         model = REGISTRY[row["type"]].settings_model
@@ -41,12 +42,6 @@ def _controller_presets() -> list[ControllerPreset]:
 
 
 def _satellite_presets() -> tuple[dict[str, Any], dict[str, Any]]:
-    try:
-        from sim_core.satellite.maneuvers import MANEUVER_TYPES
-        from sim_core.satellite.presets import SATELLITE_PRESETS
-    except ImportError as exc:  # the satellite package is optional for the rest of the API
-        log.warning("satellite presets unavailable: %s", exc)
-        return {}, {}
     maneuvers = {p.type: p.model_dump() for p in (_model_preset(cls) for cls in MANEUVER_TYPES)}
     return json_safe(SATELLITE_PRESETS), maneuvers
 
@@ -54,9 +49,6 @@ def _satellite_presets() -> tuple[dict[str, Any], dict[str, Any]]:
 @lru_cache(maxsize=1)
 def presets() -> PresetsOut:
     """The presets (computed once: they are constants of the installed code)."""
-    from sim_core.trajectories import REFERENCE_TYPES
-    from sim_core.vehicle import PRESETS
-
     satellites, maneuvers = _satellite_presets()
     return PresetsOut(
         vehicles={name: json_safe(v.to_dict()) for name, v in PRESETS.items()},
