@@ -85,6 +85,7 @@ class Controller:
         -------
         ndarray, shape (N, 4)
         """
+        # local: the kernel imports every controller module, and each of them imports this one
         from sim_core.controllers.kernel import control_batch
 
         state = np.atleast_2d(np.asarray(state, dtype=float))

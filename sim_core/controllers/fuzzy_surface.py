@@ -150,7 +150,7 @@ def library_output(error: np.ndarray, rate: np.ndarray, universe_points: int = D
     ndarray
         Normalised torque, same shape as the inputs.
     """
-    from skfuzzy import control
+    from skfuzzy import control  # lazy, as in _triangles
 
     e = np.clip(np.asarray(error, dtype=float), -1.0, 1.0)
     r = np.clip(np.asarray(rate, dtype=float), -1.0, 1.0)
