@@ -19,7 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, PrivateAttr
 from sim_core.controllers import registry
 from sim_core.errors import ParameterError
 from sim_core.scenario import Scenario
-from sim_core.simulate import SERIES_COLUMNS, BatchResult, simulate_batch
+from sim_core.simulate import DELIVERED_COLUMNS, SERIES_COLUMNS, BatchResult, simulate_batch
 
 DEFAULT_CONTROLLERS = registry.DEFAULT_COMPARISON
 DEFAULT_MAX_POINTS = 1000
@@ -43,6 +43,7 @@ class ComparisonRow(BaseModel):
     model_config = ConfigDict(extra="forbid")
     label: str = Field(description="Column label (the controller type, numbered if repeated).")
     type: str = Field(description="Controller type.")
+    settings: dict[str, Any] = Field(description="The settings this controller actually flew with.")
     rms_error_m: AxisValues
     max_error_m: AxisValues
     phase_lag_deg: AxisValues = Field(description="Lag behind a periodic reference (None otherwise).")
@@ -67,15 +68,20 @@ class ComparisonRun(BaseModel):
     label: str
     controller: dict[str, Any] = Field(description="The controller's settings and design facts.")
     metrics: dict[str, Any] = Field(description="All run metrics (sim_core.metrics).")
-    series: dict[str, list[float | None]] = Field(description=f"Thinned time series, columns {list(SERIES_COLUMNS)}.")
+    series: dict[str, list[float | None]] = Field(
+        description=f"Thinned time series, columns {list(SERIES_COLUMNS + DELIVERED_COLUMNS)} and the reference's own.")
 
 
 class ComparisonResult(BaseModel):
     """Controllers flown on one scenario; ``rows`` for the table, ``runs`` for the plots."""
 
     model_config = ConfigDict(extra="forbid")
-    scenario: dict[str, Any] = Field(description="The scenario flown (its own controller field is ignored).")
+    scenario: dict[str, Any] = Field(description="The scenario flown (its controller only gave the shared settings).")
     controllers: list[str] = Field(description="Labels, in the order given.")
+    title: str = Field(description="What the controllers share, in words.")
+    shared_settings: dict[str, Any] = Field(
+        description="Outer-loop settings (limits, feed-forward switches) every controller that has them flew with, "
+                    "unless its own settings named them explicitly.")
     rows: list[ComparisonRow]
     runs: list[ComparisonRun]
     wall_time_s: float
@@ -120,11 +126,43 @@ def _json_safe(obj: Any) -> Any:
     return obj
 
 
-def resolve_controllers(controllers: Sequence[str | dict[str, Any] | BaseModel]) -> tuple[list[str], list[BaseModel]]:
+def shared_settings(controller: BaseModel) -> tuple[dict[str, Any], str]:
+    """The outer-loop settings a comparison shares, and where they come from.
+
+    The fields are the registry's ``shared_fields`` of all controllers (tilt and body-rate limits,
+    velocity and acceleration feed-forward). Their values are the scenario controller's where it
+    has them, the paper's LQR defaults otherwise.
+    """
+    names = list(dict.fromkeys(f for e in registry.REGISTRY.values() for f in e.shared_fields))
+    paper = registry.REGISTRY["lqr"].default_settings()
+    own = registry.REGISTRY[controller.type].shared_fields
+    values = {f: getattr(controller if f in own else paper, f) for f in names if f in own or hasattr(paper, f)}
+    if own:
+        source = f"the scenario's {controller.type} controller" + (
+            "" if set(own) >= set(values) else ", the rest the paper's LQR defaults")
+    else:
+        source = f"the paper's LQR defaults (the scenario's {controller.type} controller has no outer loop)"
+    return values, source
+
+
+def _shared_title(values: dict[str, Any], source: str) -> str:
+    def show(name: str, value: Any) -> str:
+        if isinstance(value, bool):
+            return f"{name.replace('_', ' ')} {'on' if value else 'off'}"
+        return f"{name} {value:g}"
+
+    return "shared by every controller that has it: " + ", ".join(show(k, v) for k, v in values.items()) + \
+        f" (from {source}; a controller's own explicit settings win)"
+
+
+def resolve_controllers(controllers: Sequence[str | dict[str, Any] | BaseModel],
+                        shared: dict[str, Any] | None = None) -> tuple[list[str], list[BaseModel]]:
     """Labels and validated settings of a list of controller names, settings dicts or settings models.
 
     A dict may carry a ``label`` key (not part of the settings). Repeated labels are numbered
-    (``fuzzy``, ``fuzzy#2``).
+    (``fuzzy``, ``fuzzy#2``). ``shared`` values are given to every controller that has the
+    field (its registry ``shared_fields``) and does not set it explicitly (a name sets nothing, a
+    dict the keys it has, a settings model its ``model_fields_set``).
 
     Raises
     ------
@@ -145,6 +183,13 @@ def resolve_controllers(controllers: Sequence[str | dict[str, Any] | BaseModel])
         elif not isinstance(item, (str, BaseModel)):
             raise ParameterError(f"controllers[{i}]", f"must be a name or a settings object, got {type(item).__name__}")
         model = registry.resolve(item, f"controllers[{i}]")
+        if shared:
+            explicit = set(item) if isinstance(item, dict) else (
+                set(item.model_fields_set) if isinstance(item, BaseModel) else set())
+            update = {f: shared[f] for f in registry.REGISTRY[model.type].shared_fields
+                      if f in shared and f not in explicit}
+            if update:
+                model = registry.resolve({**model.model_dump(), **update}, f"controllers[{i}]")
         base = str(label) if label else model.type
         name = base
         k = 2
@@ -170,7 +215,9 @@ def compare_controllers(scenario: Scenario, controllers: Sequence[str | dict[str
     Parameters
     ----------
     scenario : Scenario
-        Plant, reference, start, duration, rates and disturbances; its ``controller`` is ignored.
+        Plant, reference, start, duration, rates and disturbances; its ``controller`` gives the
+        outer-loop settings every compared controller shares (:func:`shared_settings`): the
+        comparison is fair by construction.
     controllers : list of str, dict or settings model
         Controller type names (default settings), settings dicts (``{"type": "fuzzy", ...}``,
         optionally with a ``label``), or validated settings.
@@ -188,7 +235,8 @@ def compare_controllers(scenario: Scenario, controllers: Sequence[str | dict[str
     """
     if max_points < 2:
         raise ParameterError("max_points", "must be at least 2")
-    labels, settings = resolve_controllers(controllers)
+    shared, source = shared_settings(scenario.controller)
+    labels, settings = resolve_controllers(controllers, shared)
     base = scenario.model_dump(mode="json", exclude={"controller"})
     scenarios = [Scenario.model_validate({**base, "controller": s.model_dump(mode="json")}) for s in settings]
     record_every = max(1, int(math.ceil(scenario.steps / MAX_RECORDED_ROWS)))
@@ -200,6 +248,7 @@ def compare_controllers(scenario: Scenario, controllers: Sequence[str | dict[str
         rows.append(ComparisonRow(
             label=label,
             type=model.type,
+            settings=_json_safe(model.model_dump(mode="json")),
             rms_error_m=_axes(m.get("rms_error_m")),
             max_error_m=_axes(m.get("max_error_m")),
             phase_lag_deg=_axes(m.get("phase_lag_deg")),
@@ -216,11 +265,13 @@ def compare_controllers(scenario: Scenario, controllers: Sequence[str | dict[str
             diverged_at_s=_finite(m.get("diverged_at_s")),
             divergence_reason=m.get("divergence_reason"),
         ))
-        table = _thin(run.series(), max_points)
-        series = {name: _json_safe(table[:, j]) for j, name in enumerate(SERIES_COLUMNS)}
+        columns, full = run.extended_series()
+        table = _thin(full, max_points)
+        series = {name: _json_safe(table[:, j]) for j, name in enumerate(columns)}
         runs.append(ComparisonRun(label=label, controller=_json_safe(run.controller.describe()),
                                   metrics=_json_safe(m), series=series))
     result = ComparisonResult(scenario=scenario.model_dump(mode="json", exclude={"controller"}), controllers=labels,
+                              title=_shared_title(shared, source), shared_settings=_json_safe(shared),
                               rows=rows, runs=runs, wall_time_s=batch.wall_time_s)
     result._batch = batch
     return result

@@ -38,7 +38,7 @@ def test_all_controllers_fly_the_same_plant_and_reference_in_one_batch(short):
 
 
 def test_rows_are_the_single_run_metrics(short):
-    single = simulate(Scenario.model_validate({**SHORT_CIRCLE, "controller": {"type": "fuzzy"}}))
+    single = simulate(Scenario.model_validate({**SHORT_CIRCLE, "controller": short.row("fuzzy").settings}))
     row = short.row("fuzzy")
     assert row.energy_j == pytest.approx(single.metrics["energy_j"], rel=1e-12)
     assert row.rms_error_m.x == pytest.approx(single.metrics["rms_error_m"]["x"], rel=1e-12)
@@ -79,18 +79,47 @@ def test_bad_controllers_name_the_field(controllers, field):
     assert info.value.field == field
 
 
-def test_fuzzy_defaults_remove_the_lqr_phase_lag_on_the_paper_circle():
-    """The tuned claim of the issue, measured: on the paper-style circle the LQR lags by 44.6° at
-    84.5 % of the radius; the fuzzy controller's defaults lag by under 0.1° at full radius. Flying
-    the full radius costs energy (centripetal tilt): the ideal is +0.48 J (+0.035 %) over the LQR's
-    smaller circle; the fuzzy run costs at most +0.1 %."""
-    result = compare_controllers(Scenario.model_validate(PAPER_CIRCLE), ["lqr", "fuzzy"])
+def test_fuzzy_feedforward_removes_the_lqr_phase_lag_on_the_paper_circle():
+    """On the paper-style circle the LQR (no feed-forward, the paper) lags by about 45° at 85 % of
+    the radius; the fuzzy controller given its own feed-forward settings explicitly lags by under
+    0.1° at full radius. Flying the full radius costs energy (centripetal tilt): the ideal is
+    +0.48 J (+0.035 %) over the LQR's smaller circle; the fuzzy run costs at most +0.1 %."""
+    fuzzy_ff = {"type": "fuzzy", "velocity_feedforward": True, "acceleration_feedforward": True}
+    result = compare_controllers(Scenario.model_validate(PAPER_CIRCLE), ["lqr", fuzzy_ff])
     lqr, fuzzy = result.row("lqr"), result.row("fuzzy")
+    assert not lqr.settings["velocity_feedforward"] and fuzzy.settings["velocity_feedforward"]
     assert lqr.phase_lag_deg.x > 40.0 and lqr.amplitude_ratio.x < 0.9
     assert abs(fuzzy.phase_lag_deg.x) < 0.1 and abs(fuzzy.phase_lag_deg.y) < 0.1
     assert fuzzy.amplitude_ratio.x == pytest.approx(1.0, abs=0.005)
     assert fuzzy.energy_j <= lqr.energy_j * 1.001
     assert fuzzy.saturation_time_s == 0.0
+
+
+@pytest.mark.parametrize("feedforward", [False, True])
+def test_comparison_is_fair_by_construction(feedforward):
+    """The scenario's controller decides the feed-forward every controller flies with: LQR and
+    fuzzy then lag the circle by the same amount (within 5°), on or off; each row says what it flew."""
+    ff = {"velocity_feedforward": feedforward, "acceleration_feedforward": feedforward}
+    scenario = Scenario.model_validate({**PAPER_CIRCLE, "controller": {"type": "lqr", **ff}})
+    result = compare_controllers(scenario, ["lqr", "fuzzy"])
+    lqr, fuzzy = result.row("lqr"), result.row("fuzzy")
+    for row in (lqr, fuzzy):
+        assert {k: row.settings[k] for k in ff} == ff
+    assert result.shared_settings["velocity_feedforward"] is feedforward
+    assert ("velocity feedforward on" if feedforward else "velocity feedforward off") in result.title
+    for axis in ("x", "y"):
+        assert abs(getattr(lqr.phase_lag_deg, axis) - getattr(fuzzy.phase_lag_deg, axis)) < 5.0
+    if not feedforward:
+        assert lqr.phase_lag_deg.x > 30.0      # the lag is the shared position loop's, not the attitude loop's
+
+
+def test_explicit_settings_win_over_the_shared_ones():
+    shared = {"tilt_max_deg": 20.0, "velocity_feedforward": False, "acceleration_feedforward": False}
+    _, (named, given) = resolve_controllers(["fuzzy", {"type": "fuzzy", "velocity_feedforward": True}], shared)
+    assert named.tilt_max_deg == 20.0 and named.velocity_feedforward is False
+    assert given.velocity_feedforward is True and given.acceleration_feedforward is False
+    _, (pd,) = resolve_controllers(["pd"], shared)
+    assert pd.tilt_max_deg == 20.0 and pd.acceleration_feedforward is False
 
 
 def test_format_table_has_a_column_per_controller(short):
@@ -114,6 +143,8 @@ def test_cli_prints_the_table_and_writes_plots_and_json(tmp_path, capsys):
     assert all((plots / p).stat().st_size > 5000 for p in pngs)
     data = json.loads(out.read_text())
     assert data["controllers"] == ["lqr", "fuzzy", "geometric"]
+    assert "shared by every controller that has it" in printed and data["title"] in printed
+    assert [r["settings"]["type"] for r in data["rows"]] == ["lqr", "fuzzy", "geometric"]
 
 
 def test_cli_bad_input_exits_2_naming_the_field(tmp_path, capsys):

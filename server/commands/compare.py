@@ -17,7 +17,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("compare", help="Fly one scenario with several controllers and compare them.",
                        description="Runs every controller on the same plant, reference and start as one batch, "
                                    "prints a table and optionally writes overlay plots and the JSON result.")
-    p.add_argument("scenario", help="Scenario JSON file ('-' for stdin); its controller is ignored.")
+    p.add_argument("scenario", help="Scenario JSON file ('-' for stdin); its controller gives the outer-loop settings "
+                                    "(feed-forward, tilt and rate limits) every controller shares.")
     p.add_argument("--controllers", default=DEFAULT, metavar="A,B,...",
                    help=f"Comma-separated controller types with default settings (default: {DEFAULT}).")
     p.add_argument("--settings", metavar="FILE.json",
@@ -48,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
         return report_bad_input(exc)
     print(f"{scenario.name}: {len(result.rows)} controllers on the same plant and reference "
           f"({scenario.duration_s:g} s, physics {scenario.physics_rate_hz:g} Hz, control {scenario.control_rate_hz:g} Hz)")
+    print(result.title)
     print(format_table(result))
     if args.plots:
         for path in write_overlay_plots(result, args.plots):

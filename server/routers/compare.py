@@ -13,14 +13,16 @@ MAX_CONTROLLERS = 16
 
 
 class CompareRequest(BaseModel):
-    """A scenario (its own controller is ignored) and the controllers to fly it with."""
+    """A scenario and the controllers to fly it with; the scenario's controller gives the outer-loop
+    settings (feed-forward switches, tilt and rate limits) they all share unless a controller's own
+    settings name them (``sim_core.compare.shared_settings``)."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     scenario: Scenario
     controllers: list[str | dict[str, Any]] = Field(
         default_factory=lambda: list(DEFAULT_CONTROLLERS), min_length=1, max_length=MAX_CONTROLLERS,
-        description="Controller type names (default settings) or settings objects "
-                    "({'type': 'fuzzy', ..., 'label': 'my fuzzy'}), in table order.")
+        description="Controller type names (default settings plus the shared outer-loop settings) or settings "
+                    "objects ({'type': 'fuzzy', ..., 'label': 'my fuzzy'}; the fields they give win), in table order.")
     max_points: int = Field(DEFAULT_MAX_POINTS, ge=2, le=100_000,
                             description="Most rows per run's returned series (metrics use every step).")
 
