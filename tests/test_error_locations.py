@@ -101,6 +101,16 @@ def test_sweep_reports_every_error_of_a_member():
     assert sorted(e["msg"].split(":")[0] for e in info.value.errors) == ["vehicle.arm_length_m", "vehicle.mass_kg"]
 
 
+def test_api_batch_reports_every_error_of_a_sweep_member(client):
+    spec = {"scenario": {"duration_s": 0.1},
+            "sweep": {"parameter": "vehicle", "values": [{}, {"mass_kg": -1, "arm_length_m": -1}]}}
+    response = client.post("/api/batches", json=spec)
+    assert response.status_code == 422, response.text
+    errors = response.json()["errors"]
+    assert [e["field"] for e in errors] == ["sweep.values[1]", "sweep.values[1]"]
+    assert sorted(e["message"].split(":")[0] for e in errors) == ["vehicle.arm_length_m", "vehicle.mass_kg"]
+
+
 def test_impossible_plant_names_the_scale_that_made_it():
     with pytest.raises(ParameterError) as info:
         Scenario(plant={"mass_scale": 2.0}).plant_vehicle

@@ -6,12 +6,13 @@ import math
 from fastapi import APIRouter, Depends, Query, Response
 
 from server.executor import default_chunk_size
-from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, check_duration, check_memory, get_state,
-                                 invalid, not_found)
+from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, RequestError, check_duration, check_memory,
+                                 get_state, invalid, not_found)
 from server.schemas import BatchMember, BatchMemberPage, BatchOut
 from server.settings import Settings
 from server.storage import ACTIVE_BATCH_STATES, StoredBatch
-from sim_core.errors import ParameterError
+from server.validation import error_list
+from sim_core.errors import ParameterError, ParameterErrors
 from sim_core.simulate import build_controller, estimate_memory_bytes
 from sim_core.uncertainty import BATCH_RECORDED_ROWS, BatchSpec, expand
 
@@ -59,9 +60,10 @@ def validate_batch(spec: BatchSpec, settings: Settings, workers: int = 1) -> Non
         build_controller(spec.scenario)
         spec.scenario.plant_vehicle
         members = expand(spec)
-    except ParameterError as exc:
-        field = exc.field if exc.field.startswith(("sweep", "monte_carlo")) else f"scenario.{exc.field}"
-        raise invalid(field, exc.reason) from None
+    except ParameterError as exc:  # every error, located in the batch document
+        items = exc.items if isinstance(exc, ParameterErrors) else [exc]
+        located = [e if e.location[:1] in (("sweep",), ("monte_carlo",)) else e.within("scenario") for e in items]
+        raise RequestError(422, "invalid request", error_list(ParameterErrors(located))) from None
     base = spec.scenario
     grid = (base.steps, base.physics_rate_hz, base.control_rate_hz, base.divergence)
     sweeps_plant = spec.sweep is not None and spec.sweep.parameter.split(".")[0] in ("vehicle", "plant")
