@@ -27,7 +27,7 @@ from starlette.routing import Match, Mount
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from server.executor import BatchManager, QueueFull, RunSlots
-from server.routers import batches, compare, controllers, health, live, mapping, presets, runs, scenarios
+from server.routers import batches, compare, controllers, docs, health, live, mapping, presets, runs, scenarios
 from server.routers import flight
 from server.routers.deps import AppState, RequestError, require_token
 from server.settings import Settings
@@ -365,7 +365,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             state.batches.stop()
             storage.close()
 
-    app = FastAPI(title="quadsat", version=health._version(), lifespan=lifespan,
+    app = FastAPI(title="quadsat", version=health._version(), lifespan=lifespan, docs_url=None,  # /docs: docs.py
                   description="Emulate a satellite's fixed-attitude relative motion with a quadrotor: single runs, "
                               "Monte Carlo and sweep batches, controller design and comparison, satellite mapping. "
                               "When the server has an API token, send `Authorization: Bearer <token>` "
@@ -383,6 +383,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     _install_error_handlers(app)
 
     app.include_router(health.router)
+    app.include_router(docs.build_router(app.title, app.openapi_url))  # Swagger UI from vendored files
     for router in (live.router, presets.router, runs.router, batches.router, mapping.build_router(),
                    controllers.router, compare.build_router(), scenarios.router):
         app.include_router(router, dependencies=[Depends(require_token)])
