@@ -16,6 +16,7 @@ from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.mapping import map_satellite
 from sim_core.satellite.specification import MappingRequest
 from sim_core.scenario import Scenario
+from sim_core.uncertainty import BatchSpec, expand
 
 ROUTE = "/api/scenarios/validate"
 SATELLITE = {"preset": "cubesat_3u", "name": "3U", "mass_kg": 4.0,
@@ -124,3 +125,23 @@ def test_other_scenarios_come_back_with_their_defaults(client):
     assert completed["physics_rate_hz"] == 1000.0 and completed["controller"]["tilt_max_deg"] == 30.0
     assert client.get("/api/runs").json()["total"] == before  # nothing stored
 
+
+
+def test_expand_answers_the_plants_each_member_flies(client):
+    spec = {"scenario": HOVER, "monte_carlo": {"runs": 30, "seed": 4,
+                                               "mass_scale": {"mean": 1, "std": 0.2, "low": 0.7, "high": 1.3},
+                                               "drag_coefficient_scale": {"distribution": "uniform", "low": 0.9, "high": 1.1}}}
+    page = client.post("/api/scenarios/expand?offset=10&limit=15", json=spec)
+    assert page.status_code == 200, page.text
+    body = page.json()
+    assert body["total"] == 30 and body["offset"] == 10
+    expected = expand(BatchSpec.model_validate(spec), 10, 25)
+    assert [m["index"] for m in body["members"]] == list(range(10, 25))
+    assert [m["plant"] for m in body["members"]] == [e.plant.model_dump(mode="json") for e in expected]
+    masses = [m["plant"]["mass_scale"] for m in body["members"]]
+    assert len(set(masses)) == 15 and all(0.7 <= v <= 1.3 for v in masses)
+    # Past the end: an empty page, not an error; a bad spec: the usual 422.
+    assert client.post("/api/scenarios/expand?offset=30", json=spec).json()["members"] == []
+    bad = copy.deepcopy(spec)
+    bad["monte_carlo"]["runs"] = 0
+    assert "monte_carlo.runs" in errors_of(client.post("/api/scenarios/expand", json=bad))

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Query
 from pydantic import BaseModel, Field, ValidationError
 
 from server.routers.deps import ERRORS, AppState, RequestError, check_duration, get_state
@@ -19,8 +19,11 @@ from server.validation import error_list
 from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.specification import MappingRequest
 from sim_core.scenario import Scenario
+from sim_core.uncertainty import BatchSpec, expand
 
 router = APIRouter(prefix="/api/scenarios", tags=["scenarios"], responses={k: ERRORS[k] for k in (401, 413, 422)})
+
+MAX_MEMBERS_PER_PAGE = 1000
 
 # Top-level fields an emulation derives from the satellite, the lab and the quadrotor.
 _EMULATION_OWN = ("vehicle", "controller", "reference")
@@ -73,3 +76,29 @@ def validate_scenario(scenario: Scenario, state: AppState = Depends(get_state)) 
         raise RequestError(422, "invalid request", error_list(exc, submitted)) from exc
     check_duration(completed.duration_s, state.settings, "duration_s")
     return ValidatedScenario(scenario=completed.model_dump(mode="json"))
+
+
+class MemberPlant(BaseModel):
+    """One batch member's drawn plant (scale factors of the flown plant over the nominal one)."""
+
+    index: int
+    plant: dict[str, Any]
+
+
+class MemberPlantPage(BaseModel):
+    total: int = Field(..., description="Members the spec has.")
+    offset: int
+    members: list[MemberPlant]
+
+
+@router.post("/expand", response_model=MemberPlantPage,
+             summary="The plants a batch spec draws for its members (what each member flew)")
+def expand_members(spec: BatchSpec, offset: int = Query(0, ge=0, le=10**6),
+                   limit: int = Query(MAX_MEMBERS_PER_PAGE, ge=1, le=MAX_MEMBERS_PER_PAGE)) -> MemberPlantPage:
+    """Members ``offset`` … ``offset + limit − 1`` of the batch ``POST /api/batches`` runs for this
+    spec (the draws are deterministic per member), each with its plant. Nothing is simulated."""
+    stop = min(spec.size, offset + limit)
+    members = expand(spec, offset, stop) if offset < stop else []
+    return MemberPlantPage(total=spec.size, offset=offset,
+                           members=[MemberPlant(index=offset + i, plant=m.plant.model_dump(mode="json"))
+                                    for i, m in enumerate(members)])

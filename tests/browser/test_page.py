@@ -88,10 +88,11 @@ def test_run_an_emulation_and_see_plots_metrics_and_downloads(page, open_form, s
     page.click("#run-button")
     page.wait_for_selector("#tab-results[data-state=ready]", timeout=120_000)
     # Verdict and metrics table, with the emulation's orbit-side error first.
-    assert "Completed" in page.inner_text("#run-verdict")
     run_id = page.get_attribute("#tab-results", "data-run-id")
     stored = server.get(f"/api/runs/{run_id}")
     emulation = stored["metrics"]["emulation"]
+    assert emulation["verdict"] == "faithful"
+    assert page.inner_text("#run-verdict").startswith("Faithful emulation")
     # The table shows what the server stored, and this feasible emulation tracks its orbit within 1 %.
     rms = page.locator('#metrics-table tr[data-metric="emulation.rms_error_m"] td.num')
     assert float(rms.inner_text()) == pytest.approx(emulation["rms_error_m"], rel=1e-3)
@@ -149,12 +150,15 @@ def test_run_an_emulation_and_see_plots_metrics_and_downloads(page, open_form, s
     # Loading that JSON back fills the form as it was.
     page.select_option("#satellite-preset", "smallsat_100kg")
     page.select_option("#controller-select", "integral_lqr")
-    assert page.locator('[name="controller.integral_axes.yaw"]').is_checked()
+    entry = next(c for c in server.get("/api/presets")["controllers"] if c["type"] == "integral_lqr")
+    default_axes = (entry.get("default_settings") or entry["defaults"])["integral_axes"]
+    shown = page.eval_on_selector_all('[name^="controller.integral_axes."]', "els => els.filter(e => e.checked).map(e => e.value)")
+    assert sorted(shown) == sorted(default_axes)
     page.set_input_files("#load-scenario", download.value.path())
     page.wait_for_function("() => document.querySelector('#satellite-preset').value === 'cubesat_1u'")
     assert page.input_value("#controller-select") == "lqr"
     assert float(field(page, f"{SAT}.mass_kg").input_value()) == pytest.approx(scenario["reference"]["satellite"]["mass_kg"])
-    assert page.locator('[name="controller.integral_axes.yaw"]').count() == 0
+    assert page.locator('[name^="controller.integral_axes."]').count() == 0
 
 
 def validated_errors(server, page) -> dict[str, str]:
@@ -246,13 +250,42 @@ def test_monte_carlo_batch_progress_and_distributions(page, open_form, server, t
     assert page.locator("#batch-box canvas").count() == 1
     hists = page.locator("#batch-histograms .plot-box")
     assert hists.count() >= 6
-    assert page.locator("#batch-histograms canvas").count() >= 6
     titles = page.locator("#batch-histograms .plot-title").all_inner_texts()
     assert all(t.endswith("24 runs") for t in titles)
     # The members flew the 20 s flight the mapping gives for the edited budget.
     members = server.get(f"/api/batches/{page.get_attribute('#tab-batch', 'data-batch-id')}/runs?limit=1000")
     assert members["total"] == 24
     assert all(m["metrics"]["simulated_s"] == pytest.approx(20.0) for m in members["items"])
+    # Each histogram is drawn, unless every run gave one value: then that value is said, no bar.
+    for i in range(hists.count()):
+        h = hists.nth(i)
+        metric = h.get_attribute("data-metric")
+        single = h.locator(".single-value")
+        if single.count():
+            values = {m["metrics"][metric] for m in members["items"]}
+            assert len(values) == 1, (metric, values)
+            assert float(single.inner_text().split()[2]) == pytest.approx(values.pop(), abs=1e-12)
+        else:
+            assert h.locator("canvas").count() == 1, metric
+    # The satellite runs' verdicts, counted as the server stored them.
+    stored = [m["metrics"]["emulation"]["verdict"] for m in members["items"]]
+    for verdict in ("faithful", "degraded", "infeasible"):
+        shown = page.inner_text(f'#batch-verdicts [data-verdict="{verdict}"]')
+        assert shown == f"{verdict} {stored.count(verdict)}"
+    # The main metric against the drawn mass, one dot per member.
+    scatter = page.locator('#batch-scatter [data-factor="mass_scale"]')
+    assert scatter.locator("canvas").count() == 1
+    assert "24 runs" in scatter.inner_text()
+    assert page.locator("#batch-scatter .plot-box").count() == 1  # only the mass was drawn
+    # A uniform distribution uses low and high only: its mean and std cannot be edited.
+    page.check('[name="monte_carlo.inertia_scale.vary"]')
+    page.select_option('[name="monte_carlo.inertia_scale.distribution"]', "uniform")
+    assert page.is_disabled('[name="monte_carlo.inertia_scale.std"]')
+    assert page.is_disabled('[name="monte_carlo.inertia_scale.mean"]')
+    assert page.is_enabled('[name="monte_carlo.inertia_scale.low"]')
+    page.select_option('[name="monte_carlo.inertia_scale.distribution"]', "normal")
+    assert page.is_enabled('[name="monte_carlo.inertia_scale.std"]')
+    page.uncheck('[name="monte_carlo.inertia_scale.vary"]')
     page.screenshot(path=str(tmp_path / "batch.png"), full_page=True)
     # A bad batch spec is refused next to its field, in the server's words.
     page.fill("#batch-runs", "0")

@@ -4,7 +4,7 @@
 
 import { api, ApiError } from "./api.js";
 import { splitPath } from "./form.js";
-import { boxPlots, COLORS, fmtNumber, histogram } from "./plots.js";
+import { boxPlots, COLORS, fmtNumber, histogram, xyPlot } from "./plots.js";
 
 const FACTORS = [
   ["mass_scale", "mass", { vary: true, distribution: "normal", mean: 1.0, std: 0.1, low: 0.5, high: 1.5 }],
@@ -20,7 +20,7 @@ export function batchMetrics(lengthScale) {
     ["max_error_norm", "max tracking error, worst axis (lab)", "m"],
     ["energy_j", "energy (shaft)", "J"],
     ["max_rotor_speed_rad_s", "peak rotor speed", "rad/s"],
-    ["saturation_fraction", "time at saturation", "share"],
+    ["saturation_fraction", "time at saturation", "fraction"],
     ["max_attitude_error_deg", "max attitude error", "deg"],
   ];
   if (lengthScale) list.splice(1, 0, ["orbit_rms_error", "RMS error mapped to orbit (|e| / λ_L)", "m"]);
@@ -46,6 +46,29 @@ function quantiles(values) {
     return v[i] + (v[Math.min(i + 1, v.length - 1)] - v[i]) * (x - i);
   };
   return { p5: q(0.05), p25: q(0.25), p50: q(0.5), p75: q(0.75), p95: q(0.95), mean: v.reduce((a, b) => a + b, 0) / v.length };
+}
+
+const VERDICT_CLASS = { faithful: "ok", degraded: "warn", infeasible: "bad" };
+
+/** "faithful 180 · degraded 20 · infeasible 0" of a satellite batch's members (null for other batches). */
+function verdictCounts(members) {
+  const counts = {};
+  for (const m of members) {
+    const v = m.metrics && m.metrics.emulation && m.metrics.emulation.verdict;
+    if (v) counts[v] = (counts[v] || 0) + 1;
+  }
+  if (!Object.keys(counts).length) return null;
+  const p = document.createElement("p");
+  p.id = "batch-verdicts";
+  p.append("Emulation verdicts: ");
+  for (const v of ["faithful", "degraded", "infeasible"]) {
+    const span = document.createElement("span");
+    span.className = `verdict ${VERDICT_CLASS[v]}`;
+    span.dataset.verdict = v;
+    span.textContent = `${v} ${counts[v] || 0}`;
+    p.append(span, " ");
+  }
+  return p;
 }
 
 export class BatchPanel {
@@ -116,6 +139,7 @@ export class BatchPanel {
       const nums = {};
       for (const k of ["mean", "std", "low", "high"]) {
         const i = document.createElement("input");
+        i.dataset.key = k;
         i.type = "text";
         i.className = "num";
         i.value = String(d[k]);
@@ -139,6 +163,18 @@ export class BatchPanel {
       errRow.append(errCell);
       this.table.append(tr, errRow);
       this.inputs[`monte_carlo.${name}`] = { vary, dist, nums, row: tr, err: errCell };
+      // A uniform draw uses only [low, high]: mean and std do not apply to it.
+      const sync = () => {
+        for (const k of ["mean", "std"]) {
+          nums[k].disabled = dist.value === "uniform" || !vary.checked;
+          nums[k].title = dist.value === "uniform" ? "not used by a uniform distribution" : "";
+        }
+        for (const k of ["low", "high"]) nums[k].disabled = !vary.checked;
+        dist.disabled = !vary.checked;
+      };
+      dist.addEventListener("change", sync);
+      vary.addEventListener("change", sync);
+      sync();
     }
   }
 
@@ -188,10 +224,12 @@ export class BatchPanel {
       return;
     }
     const spec = { ...this.spec(), scenario };
+    this.lastSpec = spec;
     this.button.disabled = true;
     this.boxes.replaceChildren();
     this.hists.replaceChildren();
     this.progress.value = 0;
+    this.root.querySelector("#batch-scatter")?.replaceChildren();
     this.state.textContent = "queueing…";
     this.root.dataset.state = "busy";
     try {
@@ -222,14 +260,27 @@ export class BatchPanel {
   }
 
   async poll() {
+    const started = performance.now();
     for (;;) {
       const b = await api.get(`/api/batches/${this.batchId}`);
       this.progress.max = b.total || 1;
       this.progress.value = b.done;
-      this.state.textContent = `${b.status}: ${b.done} / ${b.total} runs (${b.executor} executor)`;
+      const elapsed = (performance.now() - started) / 1000;
+      // Time left from the rate so far (members arrive a chunk at a time: an estimate, said as one).
+      const left = b.done > 0 && b.done < b.total ? (elapsed / b.done) * (b.total - b.done) : null;
+      this.state.textContent = `${b.status}: ${b.done} / ${b.total} runs · ${fmtNumber(elapsed)} s elapsed`
+        + `${left != null ? ` · about ${fmtNumber(left)} s left` : b.status === "running" && !b.done ? ` · first chunk of ${b.chunk_size} runs computing` : ""}`
+        + ` (${b.executor} executor)`;
       if (["done", "failed", "cancelled"].includes(b.status)) {
         if (b.status === "failed") this.state.textContent += ` — ${b.error || "failed"}`;
-        await this.showDistributions(b);
+        if (b.done > 0) await this.showDistributions(b);
+        else {
+          this.boxes.replaceChildren(Object.assign(document.createElement("p"), {
+            id: "batch-summary",
+            textContent: b.status === "cancelled" ? "Cancelled before any run finished: nothing to show." : "No run finished.",
+          }));
+          this.hists.replaceChildren();
+        }
         this.root.dataset.state = b.status;
         return;
       }
@@ -259,6 +310,8 @@ export class BatchPanel {
     head.id = "batch-summary";
     head.textContent = `${members.length} runs · ${fmtNumber(100 * diverged)} % diverged`;
     this.boxes.replaceChildren(head);
+    const verdicts = verdictCounts(members);
+    if (verdicts) this.boxes.append(verdicts);
     const boxHost = document.createElement("div");
     this.boxes.append(boxHost);
     boxPlots(boxHost, { title: "Distribution of the main metrics (box 25–75 %, whiskers 5–95 %, red median, dot mean)", entries });
@@ -269,6 +322,39 @@ export class BatchPanel {
       d.dataset.metric = key;
       this.hists.append(d);
       histogram(d, { title: label, unit, values: rows.map((r) => r[key]), color: COLORS[i % COLORS.length] });
+    });
+    await this.showScatter(batch, members, rows, list[0]);
+  }
+
+  /** The first metric against each sampled scale factor, one point per member (POST /api/scenarios/expand). */
+  async showScatter(batch, members, rows, [key, label, unit]) {
+    let box = this.root.querySelector("#batch-scatter");
+    if (!box) {
+      box = document.createElement("div");
+      box.id = "batch-scatter";
+      box.className = "plots grid2";
+      this.hists.after(box);
+    }
+    box.replaceChildren();
+    const spec = this.lastSpec;
+    const varied = spec ? FACTORS.filter(([name]) => spec.monte_carlo[name]) : [];
+    if (!varied.length) return;
+    const plants = new Map();
+    for (let offset = 0; offset < batch.total; offset += 1000) {
+      const page = await api.post(`/api/scenarios/expand?offset=${offset}&limit=1000`, spec);
+      for (const m of page.members) plants.set(m.index, m.plant);
+    }
+    varied.forEach(([name, factorLabel], i) => {
+      const points = members.map((m, k) => [plants.get(m.index)?.[name], rows[k][key]]).filter(([x, y]) => Number.isFinite(x) && Number.isFinite(y));
+      const d = document.createElement("div");
+      d.className = "plot-box";
+      d.dataset.factor = name;
+      box.append(d);
+      xyPlot(d, {
+        title: `${label} against the drawn ${factorLabel} (one dot per run)`, xLabel: `${factorLabel} (× nominal)`, yLabel: `${label} (${unit})`,
+        unit: "", equal: false, height: 220,
+        tracks: [{ label: `${points.length} runs`, x: points.map((p) => p[0]), y: points.map((p) => p[1]), color: COLORS[i % COLORS.length], points: true }],
+      });
     });
   }
 }

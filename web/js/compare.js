@@ -6,6 +6,20 @@ import { api, ApiError } from "./api.js";
 import { COLORS, fmtNumber, linePlot } from "./plots.js";
 import { flattenMetrics, formatValue, labelOf } from "./results.js";
 
+// "Best" is marked only where lower is better and the lowest value beats the next one by more than
+// this fraction: 0.1579 against 0.158 is a tie, not a winner.
+export const CLEAR_MARGIN = 0.01;
+const LOWER_IS_BETTER = /error|energy|saturation|rotor_speed|deviation|lag|overshoot|settling/;
+
+/** Index of the clear winner (lowest by more than CLEAR_MARGIN) among `values`, or null. */
+export function clearBest(values) {
+  const finite = values.map((v, i) => [v, i]).filter(([v]) => typeof v === "number" && Number.isFinite(v)).sort((a, b) => a[0] - b[0]);
+  if (finite.length < 2) return null;
+  const [[first, index], [second]] = finite;
+  const margin = CLEAR_MARGIN * Math.max(Math.abs(first), Math.abs(second));
+  return second - first > margin && second - first > 1e-12 ? index : null;
+}
+
 const EMULATION_KEYS = ["emulation.rms_error_m", "emulation.max_error_m", "emulation.max_error_percent", "emulation.attitude.max_deviation_deg"];
 
 function isEmpty(v) {
@@ -126,18 +140,24 @@ export class ComparePanel {
       th.title = k;
       tr.append(th);
       const nums = values.map((m) => m.get(k)).map((v) => (typeof v === "number" ? v : null));
-      const finite = nums.filter(Number.isFinite);
-      const best = finite.length > 1 && /error|energy|saturation|rotor_speed|deviation|lag/.test(k) ? Math.min(...finite) : null;
+      const best = LOWER_IS_BETTER.test(k) ? clearBest(nums) : null;
       values.forEach((m, i) => {
         const td = document.createElement("td");
-        td.className = "num";
-        td.textContent = formatValue(m.get(k));
-        if (best != null && nums[i] === best) td.classList.add("ok");
+        const v = m.get(k);
+        td.className = v && typeof v === "object" ? "num wrap" : "num";
+        td.textContent = formatValue(v);
+        if (best === i) {
+          td.classList.add("best");
+          td.title = `lowest, by more than ${100 * CLEAR_MARGIN} % over the next controller`;
+        }
         tr.append(td);
       });
       return tr;
     }));
     this.table.classList.remove("hidden");
+    const note = this.root.querySelector("#compare-note");
+    note.textContent = `Green: the lowest value of a row where lower is better (errors, energy, saturation, deviations), marked only when it beats the next controller by more than ${100 * CLEAR_MARGIN} %; a row without a clear winner has none.`;
+    note.classList.remove("hidden");
 
     this.plots.replaceChildren();
     const withSeries = entries.filter((e) => e.series);

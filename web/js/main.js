@@ -9,6 +9,7 @@ import { BatchPanel } from "./batch.js";
 import { controllerEntries } from "./controllers.js";
 import { ComparePanel } from "./compare.js";
 import { el, getPath, ScenarioForm, setPath } from "./form.js";
+import { HistoryPanel } from "./history.js";
 import { LivePanel } from "./live.js";
 import { MappingPreview } from "./mapping.js";
 import { fmtNumber } from "./plots.js";
@@ -18,6 +19,7 @@ import { ResultsView, saveBlob } from "./results.js";
 const SAT = "reference.satellite";
 const LAB = "reference.lab";
 const MAPPING_DEBOUNCE_MS = 350;
+const STORED_FORM_KEY = "quadsat.form"; // localStorage: the form as last checked by the server
 const $ = (sel) => document.querySelector(sel);
 
 function pageError(text) {
@@ -76,6 +78,7 @@ class App {
       lengthScale: () => (this.mapping ? this.mapping.length_scale : null),
     };
     this.compare = new ComparePanel($("#tab-compare"), ctx);
+    this.history = new HistoryPanel($("#tab-history"), { openRun: (id) => this.openRun(id) });
     this.batch = new BatchPanel($("#tab-batch"), ctx);
 
     this.form.onChange((path) => this.onFieldChange(path));
@@ -90,8 +93,59 @@ class App {
     $("#load-scenario").addEventListener("change", (e) => this.loadFile(e.target.files[0]));
     for (const b of document.querySelectorAll(".tabs button")) b.addEventListener("click", () => this.selectTab(b.dataset.tab));
     this.live.refresh();
+    this.restoreForm();
     this.scheduleMapping(0);
     this.scheduleValidation(0);
+    const linked = /^#run=([0-9a-f]+)$/.exec(window.location.hash);
+    if (linked) this.openRun(linked[1]);
+  }
+
+  /** The form as the user left it (local storage), when there is one the page can still read. */
+  restoreForm() {
+    let saved = null;
+    try {
+      saved = JSON.parse(localStorage.getItem(STORED_FORM_KEY) || "null");
+    } catch (_) {
+      saved = null;
+    }
+    if (!saved) return;
+    try {
+      const doc = this.documentFromFile(saved.document);
+      if (saved.autoDuration === false) {
+        this.autoDuration = false;
+        $("#auto-duration").checked = false;
+        this.form.fields.get("duration_s").inputs[0].readOnly = false;
+      }
+      this.loadDocument(doc);
+    } catch (_) {
+      localStorage.removeItem(STORED_FORM_KEY); // from an older page or server: start from the defaults
+    }
+  }
+
+  saveForm(doc) {
+    try {
+      localStorage.setItem(STORED_FORM_KEY, JSON.stringify({ document: doc, autoDuration: this.autoDuration }));
+    } catch (_) {
+      /* storage full or disabled: the form just is not restored */
+    }
+  }
+
+  /** Show a stored run in the results tab (its mapping recomputed for the orbit plots); the URL links to it. */
+  async openRun(id) {
+    this.selectTab("results");
+    this.results.busy(`loading run ${id}…`);
+    try {
+      const run = await api.get(`/api/runs/${id}`);
+      const series = await api.get(`/api/runs/${id}/series`);
+      const ref = run.scenario.reference;
+      const mapping = ref && ref.type === "satellite"
+        ? await api.post("/api/mapping", { satellite: ref.satellite, lab: ref.lab, vehicle: run.scenario.vehicle }).catch(() => null)
+        : null;
+      this.results.show(run, series, mapping, this.presets.vehicles[run.scenario.vehicle.preset]);
+      window.history.replaceState(null, "", `#run=${id}`);
+    } catch (err) {
+      this.results.failed(`Cannot open run ${id}: ${err.message}`);
+    }
   }
 
   initialDocument() {
@@ -334,13 +388,19 @@ class App {
    * (the start on the scaled trajectory; the lab duration λ_T × maneuver duration unless typed).
    */
   requestDocument() {
-    const doc = this.form.read();
-    delete doc.initial_state;
-    if (this.autoDuration) delete doc.duration_s;
+    const doc = this.formDocument();
     if (!doc.name) {
       const sat = doc.reference.satellite;
       doc.name = `${sat.preset || sat.name || "satellite"} ${String(sat.maneuver && sat.maneuver.type).replace(/_/g, " ")} · ${doc.controller.type}`;
     }
+    return doc;
+  }
+
+  /** The form's fields without what the emulation derives (its start; the duration unless typed). */
+  formDocument() {
+    const doc = this.form.read();
+    delete doc.initial_state;
+    if (this.autoDuration) delete doc.duration_s;
     return doc;
   }
 
@@ -375,6 +435,7 @@ class App {
       if (abort.signal.aborted) return null;
       this.validation = { key, scenario, errors };
       this.validationPending = null;
+      this.saveForm(this.formDocument());
       this.clearServerErrors();
       if (errors.length) this.showErrors(errors);
       else if (this.autoDuration) this.form.write("duration_s", Number(scenario.duration_s.toPrecision(10)));
@@ -436,6 +497,7 @@ class App {
       this.results.busy("loading the series…");
       const series = await api.get(`/api/runs/${run.id}/series`);
       this.results.show(run, series, mapping, this.presets.vehicles[scenario.vehicle.preset]);
+      window.history.replaceState(null, "", `#run=${run.id}`);
     } catch (err) {
       if (err instanceof ApiError && err.errors.length) {
         const placed = this.showErrors(err.errors);
@@ -523,6 +585,7 @@ class App {
   }
 
   selectTab(name) {
+    if (name === "history") this.history.refresh();
     for (const b of document.querySelectorAll(".tabs button")) b.setAttribute("aria-selected", String(b.dataset.tab === name));
     for (const t of document.querySelectorAll(".tab")) t.classList.toggle("hidden", t.id !== `tab-${name}`);
   }

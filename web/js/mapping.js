@@ -33,6 +33,27 @@ function row(cells, cls) {
   return tr;
 }
 
+/** Bar of |required| / available (full width = available; red past it), or the word why there is none. */
+function bar(p) {
+  const box = document.createElement("div");
+  box.className = "need-bar";
+  if (p.available == null || !Number.isFinite(p.available) || p.available <= 0 || !Number.isFinite(p.lab_value)) {
+    box.textContent = p.ok ? "ok" : "not met";
+    box.classList.add(p.ok ? "ok" : "bad");
+    return box;
+  }
+  const share = Math.abs(p.lab_value) / p.available;
+  const fill = document.createElement("span");
+  fill.className = `fill ${p.ok ? "ok" : "bad"}`;
+  fill.style.width = `${Math.min(100, 100 * share)}%`;
+  const label = document.createElement("small");
+  label.textContent = `${fmtNumber(100 * share)} %`;
+  box.title = `${fmtNumber(Math.abs(p.lab_value))} of ${fmtNumber(p.available)} ${p.unit || ""} (${fmtNumber(100 * share)} %)`;
+  box.dataset.share = String(share);
+  box.append(fill, label);
+  return box;
+}
+
 export class MappingPreview {
   constructor(root) {
     this.root = root;
@@ -41,6 +62,7 @@ export class MappingPreview {
     this.scales = root.querySelector("#mapping-scales");
     this.reasons = root.querySelector("#mapping-reasons");
     this.checks = root.querySelector("#mapping-checks tbody");
+    this.parameters = root.querySelector("#mapping-parameters");
     this.top = root.querySelector("#mapping-top");
     this.side = root.querySelector("#mapping-side");
     this.result = null;
@@ -62,6 +84,8 @@ export class MappingPreview {
     this.reasons.replaceChildren();
     this.checks.replaceChildren();
     this.checks.closest("table").classList.add("hidden");
+    this.parameters.classList.add("hidden");
+    this.parameters.querySelector("tbody").replaceChildren();
     this.top.replaceChildren();
     this.side.replaceChildren();
   }
@@ -129,7 +153,33 @@ export class MappingPreview {
     }
     this.checks.replaceChildren(...rows);
     this.checks.closest("table").classList.remove("hidden");
+    this.showParameters(result.quadrotor_parameters);
     this.plot(result, lab);
+  }
+
+  /** The satellite's quantities scaled to the lab, each with a bar: required (lab value) vs available. */
+  showParameters(list) {
+    const body = this.parameters.querySelector("tbody");
+    if (!Array.isArray(list) || !list.length) {
+      body.replaceChildren();
+      this.parameters.classList.add("hidden");
+      return;
+    }
+    body.replaceChildren(...list.map((p) => {
+      const tr = row([
+        { text: p.name.replace(/_/g, " "), title: p.description || "" },
+        { text: fmtNumber(p.satellite_value), cls: "num" },
+        { text: fmtNumber(p.lab_value), cls: "num" },
+        { text: p.available == null ? "–" : fmtNumber(p.available), cls: "num" },
+        p.unit || "",
+        "",
+      ], p.ok ? "" : "over");
+      tr.dataset.parameter = p.name;
+      tr.dataset.ok = String(!!p.ok);
+      tr.lastChild.append(bar(p));
+      return tr;
+    }));
+    this.parameters.classList.remove("hidden");
   }
 
   plot(result, lab) {

@@ -13,6 +13,56 @@ function fmtNumber(v) {
   return Number(v.toPrecision(4)).toString();
 }
 
+/**
+ * Labels for axis ticks: the fewest digits that keep neighbouring labels distinct and each label
+ * within 0.1 % of a tick step of its value (so 1.65, 1.65, 1.65 cannot happen); a shared
+ * exponential form for very small or large magnitudes; "0" for a tick at zero.
+ */
+export function tickLabels(values) {
+  const finite = values.filter(Number.isFinite);
+  if (!finite.length) return values.map(() => "");
+  let step = Infinity;
+  for (let i = 1; i < finite.length; i++) step = Math.min(step, Math.abs(finite[i] - finite[i - 1]));
+  const big = Math.max(...finite.map(Math.abs));
+  if (!Number.isFinite(step) || step === 0) step = big || 1;
+  const exp = big !== 0 && (big < 1e-3 || big >= 1e5);
+  const near0 = (v) => Math.abs(v) < step * 1e-6;
+  for (let p = 0; p <= 12; p++) {
+    const labels = values.map((v) => (!Number.isFinite(v) ? "" : near0(v) ? "0" : exp ? v.toExponential(p) : v.toFixed(p)));
+    const distinct = new Set(labels).size === labels.length;
+    const close = values.every((v, i) => !Number.isFinite(v) || near0(v) || Math.abs(Number(labels[i]) - v) <= step * 1e-3);
+    if (distinct && close) return labels.map((l) => l.replace("e+", "e"));
+  }
+  return values.map((v) => fmtNumber(v));
+}
+
+/** y range of a time series: a numerically zero signal is drawn flat at 0 in [−1, 1], a constant one
+ * flat in a band of 0.1 % around it, anything else padded by uPlot. */
+export function seriesRange(min, max) {
+  if (!Number.isFinite(min) || !Number.isFinite(max)) return [-1, 1];
+  const scale = Math.max(Math.abs(min), Math.abs(max));
+  if (scale < 1e-12) return [-1, 1];
+  if (max - min < 1e-9 * Math.max(1, scale)) {
+    const mid = (min + max) / 2;
+    const half = Math.max(Math.abs(mid) * 1e-3, 1e-12);
+    return [mid - half, mid + half];
+  }
+  return uPlot.rangeNum(min, max, 0.1, true);
+}
+
+/** uPlot axis size that fits its longest tick label (no clipped minus signs, no label overlap). */
+function axisSize(u, values, axisIdx, cycleNum) {
+  const axis = u.axes[axisIdx];
+  if (cycleNum > 1) return axis._size;
+  let size = (axis.ticks && axis.ticks.size ? axis.ticks.size : 10) + (axis.gap || 5);
+  const longest = (values || []).reduce((a, v) => (String(v).length > a.length ? String(v) : a), "");
+  if (longest) {
+    u.ctx.font = axis.font ? axis.font[0] : "12px system-ui";
+    size += u.ctx.measureText(longest).width / (window.devicePixelRatio || 1);
+  }
+  return Math.ceil(size + 6);
+}
+
 /** Size a canvas to w × h CSS pixels at the screen's pixel density; its 2-D context and that density. */
 function sizeCanvas(canvas, w, h) {
   const dpr = window.devicePixelRatio || 1;
@@ -76,12 +126,12 @@ export function linePlot(container, spec) {
     cursor: spec.sync ? { sync: { key: spec.sync } } : {},
     scales: {
       x: { time: false },
-      // Spans below 1e-9 (numerical noise around a constant) are drawn flat, not magnified.
-      y: { range: (u, min, max) => (max - min >= 1e-9 ? uPlot.rangeNum(min, max, 0.1, true) : [(min + max) / 2 - 5e-10 - Math.abs(min) * 1e-3, (min + max) / 2 + 5e-10 + Math.abs(max) * 1e-3]) },
+      // Numerical noise around zero or a constant is drawn flat, not magnified to fill the plot.
+      y: { range: (u, min, max) => seriesRange(min, max) },
     },
     axes: [
-      { label: spec.xLabel || "t (s)", labelSize: 18, size: 36 },
-      { label: spec.unit || "", labelSize: 18, size: 60, values: (u, ticks) => ticks.map(fmtNumber) },
+      { label: spec.xLabel || "t (s)", labelSize: 18, size: 36, values: (u, ticks) => tickLabels(ticks) },
+      { label: spec.unit || "", labelSize: 18, size: axisSize, values: (u, ticks) => tickLabels(ticks) },
     ],
     legend: { live: true },
   };
@@ -112,6 +162,13 @@ export function histogram(container, { title, unit, values, color }) {
   const sorted = [...finite].sort((a, b) => a - b);
   const lo = sorted[0];
   const hi = sorted[sorted.length - 1];
+  if (hi === lo) { // every run gave the same value: say it, a bar of made-up width would mislead
+    const p = document.createElement("p");
+    p.className = "single-value";
+    p.textContent = `every run: ${fmtNumber(lo)}${unit ? ` ${unit}` : ""}`;
+    container.append(p);
+    return null;
+  }
   const q = (f) => sorted[Math.min(sorted.length - 1, Math.floor(f * (sorted.length - 1)))];
   const iqr = q(0.75) - q(0.25);
   let bins = iqr > 0 ? Math.ceil((hi - lo) / (2 * iqr * Math.cbrt(1 / sorted.length))) : 10;
@@ -134,7 +191,7 @@ export function histogram(container, { title, unit, values, color }) {
         paths: uPlot.paths.bars({ size: [0.95, Infinity], align: 0 }), points: { show: false },
       },
     ],
-    axes: [{ size: 34, values: (u, t) => t.map(fmtNumber) }, { size: 44 }],
+    axes: [{ size: 34, values: (u, t) => tickLabels(t), label: unit || "", labelSize: 16 }, { size: axisSize, label: "runs", labelSize: 16 }],
   };
   const u = new uPlot(opts, [centres, counts], host);
   u.height = opts.height;
@@ -154,7 +211,7 @@ export function boxPlots(container, { title, entries }) {
   head.textContent = title;
   const canvas = document.createElement("canvas");
   container.append(head, canvas);
-  const rowH = 34;
+  const rowH = 50;
   const w = widthOf(container);
   const h = rowH * entries.length + 10;
   const { ctx, dpr } = sizeCanvas(canvas, w, h);
@@ -174,6 +231,28 @@ export function boxPlots(container, { title, entries }) {
     const span = hi > lo ? hi - lo : Math.abs(hi) || 1;
     const x = (v) => left + ((v - lo) / span) * (w - left - right) * 0.96 + (w - left - right) * 0.02;
     if (![e.p5, e.p25, e.p50, e.p75, e.p95].every(Number.isFinite)) return;
+    // This row's own numeric axis under its box.
+    const axisY = y + 14;
+    const rowTicks = hi > lo ? ticks(lo, hi, 4) : [lo];
+    const rowLabels = tickLabels(rowTicks);
+    ctx.strokeStyle = "#bbb";
+    ctx.lineWidth = 1;
+    ctx.beginPath();
+    ctx.moveTo(x(lo), axisY);
+    ctx.lineTo(x(hi), axisY);
+    ctx.stroke();
+    ctx.fillStyle = "#555";
+    ctx.font = "10px system-ui, sans-serif";
+    ctx.textAlign = "center";
+    rowTicks.forEach((tv, k) => {
+      ctx.beginPath();
+      ctx.moveTo(x(tv), axisY);
+      ctx.lineTo(x(tv), axisY + 3);
+      ctx.stroke();
+      ctx.fillText(rowLabels[k], x(tv), axisY + 11);
+    });
+    ctx.textAlign = "left";
+    ctx.font = "12px system-ui, sans-serif";
     ctx.strokeStyle = "#333";
     ctx.lineWidth = 1;
     ctx.beginPath();
@@ -256,7 +335,14 @@ export function xyPlot(container, spec) {
     xs = [0, 1];
     ys = [0, 1];
   }
-  const home = fitEqual(Math.min(...xs), Math.max(...xs), Math.min(...ys), Math.max(...ys), w - pad.l - pad.r, h - pad.t - pad.b);
+  const fitter = spec.equal === false ? fitFree : fitEqual;
+  const fit = () => fitter(Math.min(...xs), Math.max(...xs), Math.min(...ys), Math.max(...ys), w - pad.l - pad.r, h - pad.t - pad.b);
+  let home = fit();
+  // Room on the left for the widest y tick label (and the rotated axis label), then refit.
+  ctx.font = "11px system-ui, sans-serif";
+  const widest = Math.max(...tickLabels(ticks(home.y0, home.y1, 5)).map((l) => ctx.measureText(l).width / 1));
+  pad.l = Math.max(52, Math.ceil(widest + 28));
+  home = fit();
   let view = { ...home };
 
   const toPx = (x, y) => [pad.l + ((x - view.x0) / (view.x1 - view.x0)) * (w - pad.l - pad.r),
@@ -272,23 +358,27 @@ export function xyPlot(container, spec) {
     ctx.strokeStyle = "#e5e5e5";
     ctx.fillStyle = "#555";
     ctx.lineWidth = 1;
-    for (const tx of ticks(view.x0, view.x1, 6)) {
+    const xTicks = ticks(view.x0, view.x1, 6);
+    const xLabels = tickLabels(xTicks);
+    for (const [k, tx] of xTicks.entries()) {
       const [px] = toPx(tx, 0);
       ctx.beginPath();
       ctx.moveTo(px, pad.t);
       ctx.lineTo(px, h - pad.b);
       ctx.stroke();
       ctx.textAlign = "center";
-      ctx.fillText(fmtNumber(tx), px, h - pad.b + 13);
+      ctx.fillText(xLabels[k], px, h - pad.b + 13);
     }
-    for (const ty of ticks(view.y0, view.y1, 5)) {
+    const yTicks = ticks(view.y0, view.y1, 5);
+    const yLabels = tickLabels(yTicks);
+    for (const [k, ty] of yTicks.entries()) {
       const [, py] = toPx(0, ty);
       ctx.beginPath();
       ctx.moveTo(pad.l, py);
       ctx.lineTo(w - pad.r, py);
       ctx.stroke();
       ctx.textAlign = "right";
-      ctx.fillText(fmtNumber(ty), pad.l - 4, py + 4);
+      ctx.fillText(yLabels[k], pad.l - 4, py + 4);
     }
     ctx.textAlign = "center";
     ctx.fillText(`${spec.xLabel}${spec.unit ? ` (${spec.unit})` : ""}`, pad.l + (w - pad.l - pad.r) / 2, h - 6);
@@ -310,6 +400,17 @@ export function xyPlot(container, spec) {
       ctx.setLineDash([]);
     }
     for (const t of spec.tracks) {
+      if (t.points) {
+        ctx.fillStyle = t.color;
+        for (let i = 0; i < t.x.length; i++) {
+          if (!Number.isFinite(t.x[i]) || !Number.isFinite(t.y[i])) continue;
+          const [px, py] = toPx(t.x[i], t.y[i]);
+          ctx.beginPath();
+          ctx.arc(px, py, 2.5, 0, 2 * Math.PI);
+          ctx.fill();
+        }
+        continue;
+      }
       ctx.strokeStyle = t.color;
       ctx.lineWidth = t.width || 1.6;
       ctx.setLineDash(t.dash ? [6, 4] : []);
@@ -394,6 +495,12 @@ export function xyPlot(container, spec) {
   });
   draw();
   return { canvas, draw };
+}
+
+/** Independent x and y ranges (a scatter of two different quantities), padded by 6 %. */
+function fitFree(x0, x1, y0, y1) {
+  const padOf = (a, b) => (b > a ? (b - a) * 0.06 : Math.abs(a) * 0.05 || 1);
+  return { x0: x0 - padOf(x0, x1), x1: x1 + padOf(x0, x1), y0: y0 - padOf(y0, y1), y1: y1 + padOf(y0, y1) };
 }
 
 function fitEqual(x0, x1, y0, y1, pw, ph) {

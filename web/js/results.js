@@ -117,7 +117,7 @@ function metricRow([k, v]) {
   th.textContent = label;
   th.title = k;
   const td = document.createElement("td");
-  td.className = "num";
+  td.className = v && typeof v === "object" ? "num wrap" : "num";
   td.textContent = formatValue(v);
   const tu = document.createElement("td");
   tu.textContent = typeof v === "boolean" || typeof v === "string" ? "" : unit;
@@ -179,6 +179,32 @@ function flightControl(container, currentRun) {
   });
 }
 
+const VERDICT_CLASS = { faithful: "ok", degraded: "warn", infeasible: "bad" };
+
+function diverged(m) {
+  return !!m.diverged;
+}
+
+/**
+ * The headline of a run: a satellite emulation's verdict from the server (faithful green, degraded
+ * amber, infeasible red) with its reason and the orbit-side error; otherwise completed or diverged.
+ */
+export function verdictOf(m) {
+  const em = m.emulation;
+  const orbit = em ? `orbit track within ${fmtNumber(em.max_error_m)} m (${fmtNumber(em.max_error_percent)} % of the maneuver), RMS ${fmtNumber(em.rms_error_m)} m` : "";
+  if (diverged(m)) return { cls: "bad", text: `Diverged at ${fmtNumber(m.diverged_at_s)} s (${m.divergence_reason})` };
+  if (em && em.verdict) {
+    const word = em.verdict.charAt(0).toUpperCase() + em.verdict.slice(1);
+    return { cls: VERDICT_CLASS[em.verdict] || "warn", text: `${word} emulation${em.verdict_reason ? `: ${em.verdict_reason}` : ""} — ${orbit}` };
+  }
+  if (em) {
+    // A server without a verdict: an infeasible mapping or an incomplete flight is not a success.
+    const ok = em.mapping_feasible !== false && em.complete !== false;
+    return { cls: ok ? "ok" : "warn", text: `${ok ? "Completed" : "Completed, but the mapping was not feasible"}: ${orbit}` };
+  }
+  return { cls: "ok", text: `Completed: RMS tracking error ${fmtNumber(Math.hypot(m.rms_error_m.x, m.rms_error_m.y, m.rms_error_m.z))} m` };
+}
+
 export class ResultsView {
   constructor(root) {
     this.root = root;
@@ -199,12 +225,29 @@ export class ResultsView {
     flightControl(root.querySelector("#run-summary .downloads"), () => this.run);
   }
 
+  /** While a new run computes (or after it failed) nothing of the previous run stays on screen. */
+  clear() {
+    this.run = null;
+    this.summary.classList.add("hidden");
+    this.verdict.textContent = "";
+    this.verdict.className = "verdict";
+    this.table.classList.add("hidden");
+    this.table.querySelector("tbody").replaceChildren();
+    const more = this.root.querySelector("#metrics-more");
+    more.classList.add("hidden");
+    more.querySelector("tbody").replaceChildren();
+    this.plots.replaceChildren();
+    delete this.root.dataset.runId;
+  }
+
   busy(text) {
+    if (this.root.dataset.state !== "busy") this.clear();
     this.state.textContent = text;
     this.root.dataset.state = "busy";
   }
 
   failed(text) {
+    this.clear();
     this.state.textContent = text;
     this.root.dataset.state = "error";
   }
@@ -214,13 +257,10 @@ export class ResultsView {
     this.run = run;
     const m = run.metrics;
     const em = m.emulation;
-    const diverged = m.diverged;
-    this.verdict.className = `verdict ${diverged ? "bad" : "ok"}`;
-    this.verdict.textContent = diverged
-      ? `Diverged at ${fmtNumber(m.diverged_at_s)} s (${m.divergence_reason})`
-      : em
-        ? `Completed: orbit track within ${fmtNumber(em.max_error_m)} m (${fmtNumber(em.max_error_percent)} % of the maneuver), RMS ${fmtNumber(em.rms_error_m)} m`
-        : `Completed: RMS tracking error ${fmtNumber(Math.hypot(m.rms_error_m.x, m.rms_error_m.y, m.rms_error_m.z))} m`;
+    const { cls, text } = verdictOf(m);
+    this.verdict.className = `verdict ${cls}`;
+    this.verdict.dataset.verdict = em && em.verdict ? em.verdict : diverged(m) ? "diverged" : "completed";
+    this.verdict.textContent = text;
     this.state.textContent = `Run ${run.id} · ${run.name} · ${series.rows} rows · simulated in ${fmtNumber(run.wall_time_s * 1000)} ms`;
     this.summary.classList.remove("hidden");
     this.csvLink.href = `/api/runs/${run.id}/series?format=csv`;
@@ -313,9 +353,11 @@ export class ResultsView {
   drawOrbit(run, s, mapping, box) {
     // The reference is the scaled satellite track, so mapping it back gives the satellite's own
     // track at the run's rows exactly (no interpolation of the mapping's coarser samples).
-    const flown = toOrbit(mapping, s.t.map((_, i) => [s.x[i], s.y[i], s.z[i]]));
+    const flown = s.lvlh_x_m
+      ? s.t.map((_, i) => [s.lvlh_x_m[i], s.lvlh_y_m[i], s.lvlh_z_m[i]]) // the server's map-back
+      : toOrbit(mapping, s.t.map((_, i) => [s.x[i], s.y[i], s.z[i]]));
     const own = toOrbit(mapping, s.t.map((_, i) => [s.x_ref[i], s.y_ref[i], s.z_ref[i]]));
-    const orbitT = s.t.map((x) => x / mapping.time_scale);
+    const orbitT = s.t_orbit_s || s.t.map((x) => x / mapping.time_scale);
     xyPlot(box("plot-orbit"), {
       title: "Orbit track in LVLH: quadrotor mapped back vs the satellite's own",
       xLabel: "along-track y", yLabel: "radial x", unit: "m", height: 300,
