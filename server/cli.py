@@ -20,6 +20,7 @@ COMMAND_MODULES = [
     "server.commands.warmup",
     "server.commands.export_flight",
     "server.commands.fly",
+    "server.commands.tune",
 ]
 
 

@@ -28,6 +28,7 @@ from pydantic import BaseModel, ValidationError
 
 from sim_core.controllers import cascaded_pd, fuzzy, geometric, integral_lqr, lqr, open_loop
 from sim_core.errors import ParameterError, as_location, from_validation_error
+from sim_core.tuning.space import SEARCH_SPACES, TunableParameter
 
 TILT_FIELD = "tilt_max_deg"
 
@@ -91,7 +92,8 @@ class ControllerEntry:
                 "capabilities": self.capabilities.to_dict(),
                 "default_settings": self.default_settings().model_dump(mode="json"),
                 "feedforward_fields": list(self.feedforward_fields),
-                "shared_fields": list(self.shared_fields), "compared_by_default": self.compared_by_default}
+                "shared_fields": list(self.shared_fields), "compared_by_default": self.compared_by_default,
+                "search_space": [p.describe() for p in SEARCH_SPACES.get(self.type, ())]}
 
 
 _POSITION_LIMITS = (TILT_FIELD, "body_rate_max_rad_s")
@@ -145,6 +147,12 @@ def _check(entries: tuple[ControllerEntry, ...]) -> None:
                 raise RuntimeError(f"controller {e.type!r} declares {name!r}, which its settings do not have")
         if e.capabilities.satellite_emulation and TILT_FIELD not in fields:
             raise RuntimeError(f"controller {e.type!r} claims satellite emulation without a {TILT_FIELD} setting")
+        for p in SEARCH_SPACES.get(e.type, ()):
+            if p.target not in fields:
+                raise RuntimeError(f"controller {e.type!r}: tunable {p.name!r} writes {p.target!r}, which its settings do not have")
+    for name in SEARCH_SPACES:
+        if name not in {e.type for e in entries}:
+            raise RuntimeError(f"search space declared for unknown controller {name!r}")
 
 
 _check(_ENTRIES)
@@ -212,6 +220,18 @@ def resolve(controller: str | Mapping[str, Any] | BaseModel, location: str = "co
         return model.model_validate(data)
     except ValidationError as exc:  # every error, each at its field under ``location``
         raise from_validation_error(exc, as_location(location), body=data) from None
+
+
+def search_space(name: str) -> tuple[TunableParameter, ...]:
+    """What ``quadsat tune`` may vary for controller ``name`` (:mod:`sim_core.tuning.space`); empty when
+    it cannot be tuned.
+
+    Raises
+    ------
+    ParameterError
+        At ``controller.type`` for an unknown type.
+    """
+    return SEARCH_SPACES.get(entry(name).type, ())
 
 
 def describe() -> list[dict[str, Any]]:
