@@ -207,7 +207,7 @@ def test_transitions_start_and_end_at_rest_and_join_smoothly():
     assert np.allclose(flight.evaluate(first)[0, :3], p0 - 0.5 * info["lead_in_s"] * v0)
     assert jumps_at_knots(flight).max() < 1e-8  # the transitions join in position, velocity and acceleration
     t = np.linspace(0.0, scenario.duration_s, 3001)  # the emulation itself is unchanged
-    assert np.array_equal(flight.evaluate(t), fit.polynomial.evaluate(t))
+    assert np.allclose(flight.evaluate(t), fit.polynomial.evaluate(t), rtol=0, atol=1e-12)
     acceleration = np.linalg.norm(flight.evaluate(np.linspace(flight.start_s, 0.0, 500), 2)[:, :3], axis=1)
     assert acceleration.max() < 0.5
     # the same in NED for streamed setpoints

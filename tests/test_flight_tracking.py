@@ -31,8 +31,11 @@ def test_polynomial_reference_reproduces_the_emulation_within_a_centimetre(name)
     tracking = np.linalg.norm(original.states[:, :3] - original.reference[:, :3], axis=1)
     tracking_poly = np.linalg.norm(flown.states[:, :3] - flown.reference[:, :3], axis=1)
     assert abs(tracking_poly.max() - tracking.max()) <= 0.01
-    # the polynomial reference carries the fit's velocity and acceleration as feed-forward
-    assert np.abs(flown.reference[:, 3:9] - original.reference[:, 3:9]).max() < 0.01
+    # the polynomial reference carries the fit's velocity and acceleration as feed-forward (while it lasts:
+    # float32 durations may end it a few µs before the run, after which it holds its end at rest)
+    during = flown.time_s <= replica.reference.end_s
+    assert during.sum() >= len(during) - 1
+    assert np.abs(flown.reference[during, 3:9] - original.reference[during, 3:9]).max() < 0.01
 
 
 def test_polynomial_reference_holds_the_ends_and_validates_its_rows():

@@ -32,6 +32,8 @@ MAX_SAMPLES = 400_000
 """Most reference samples one fit uses (a 400 s flight at 1 kHz)."""
 SPARE_FLOOR_M = 1e-5
 """Lowest tolerance spare pieces are spent on: below it float32 rounding dominates the error."""
+SEARCH_SAMPLES = 1000
+"""Most samples per piece while searching for knots (the final pieces use every sample)."""
 MIN_PIECE_SAMPLES = 12
 """Fewest samples inside a piece (the least squares needs more than the two free coefficients)."""
 
@@ -227,30 +229,37 @@ class _Samples:
     accel: Array      # (S, 4) acceleration, yaw acceleration
 
 
-def _fit_piece(s: _Samples, i: int, j: int, float64_error: bool = True) -> tuple[Array, float, float, float]:
+def _fit_piece(s: _Samples, i: int, j: int, float64_error: bool = True,
+               max_samples: int | None = None) -> tuple[Array, float, float, float]:
     """Fit samples i..j (inclusive); returns coefficients (4, 8), position errors (float32, float64), yaw error.
 
-    Without ``float64_error`` the float64 error is not computed (NaN): the knot search needs only the flown one.
+    Without ``float64_error`` the float64 error is not computed (NaN): the knot search needs only the
+    flown one. ``max_samples`` thins the samples evenly (both ends kept) for a faster, approximate
+    search; final pieces are fitted and checked on every sample.
     """
     h = s.t[j] - s.t[i]
+    rows = slice(i, j + 1)
+    if max_samples is not None and j - i + 1 > max_samples:
+        rows = np.unique(np.append(np.arange(i, j + 1, (j - i) // (max_samples - 1)), j))
     d = np.zeros((COEFFICIENTS, len(AXES)))
     d[0] = s.value[i]
     d[1] = s.rate[i] * h
     d[2] = 0.5 * s.accel[i] * h * h
     end = np.vstack([s.value[j] - d[0] - d[1] - d[2], s.rate[j] * h - d[1] - 2.0 * d[2], s.accel[j] * h * h - 2.0 * d[2]])
     particular = _END_PINV @ end  # (5, 4)
-    sc = (s.t[i:j + 1] - s.t[i]) / h
+    tau = s.t[rows] - s.t[i]
+    value = s.value[rows]
+    sc = tau / h
     basis = sc[:, None] ** _POWERS[None, :]  # (n, 5)
-    target = s.value[i:j + 1] - d[0] - sc[:, None] * d[1] - (sc * sc)[:, None] * d[2] - basis @ particular
+    target = value - d[0] - sc[:, None] * d[1] - (sc * sc)[:, None] * d[2] - basis @ particular
     free, *_ = np.linalg.lstsq(basis @ _NULL, target, rcond=None)
     d[3:] = particular + _NULL @ free
     coefficients = (d / (h ** np.arange(COEFFICIENTS))[:, None]).T  # (4, 8)
-    tau = s.t[i:j + 1] - s.t[i]
-    error32 = _horner(coefficients[None], tau, np.float32) - s.value[i:j + 1]
+    error32 = _horner(coefficients[None], tau, np.float32) - value
     pos32 = math.sqrt(float(np.max(np.einsum("ij,ij->i", error32[:, :3], error32[:, :3]))))
     pos64 = math.nan
     if float64_error:
-        error64 = _horner(coefficients[None], tau, np.float64)[:, :3] - s.value[i:j + 1, :3]
+        error64 = _horner(coefficients[None], tau, np.float64)[:, :3] - value[:, :3]
         pos64 = math.sqrt(float(np.max(np.einsum("ij,ij->i", error64, error64))))
     yaw = float(np.max(np.abs(error32[:, 3])))
     return coefficients, pos32, pos64, yaw
@@ -264,32 +273,30 @@ def _greedy(s: _Samples, tolerance_m: float, yaw_tolerance_rad: float, max_piece
     i = 0
 
     def fits(j: int) -> bool:
-        _, pos, _, yaw = _fit_piece(s, i, j, float64_error=False)
+        _, pos, _, yaw = _fit_piece(s, i, j, float64_error=False, max_samples=SEARCH_SAMPLES)
         return pos <= tolerance_m and yaw <= yaw_tolerance_rad
 
     while i < last:
         if len(pieces) >= max_pieces:
             return None
-        if fits(last):
-            pieces.append((i, last))
-            break
         good = min(i + min_samples - 1, last)
         if not fits(good):
             return None
-        step, bad = min_samples, last  # `last` is known not to fit
-        while good + step < last:  # grow geometrically until a length fails
-            if not fits(good + step):
-                bad = good + step
+        step, bad = min_samples, None
+        while good < last:  # grow geometrically until a length fails or the samples end
+            trial = min(good + step, last)
+            if not fits(trial):
+                bad = trial
                 break
-            good += step
-            step *= 2
-        while bad - good > 1:  # then bisect between the last length that fits and the first that fails
-            mid = (good + bad) // 2
-            if fits(mid):
-                good = mid
-            else:
-                bad = mid
-        if last - good < min_samples - 1:  # leave no stub too short to fit: split the rest in two
+            good, step = trial, 2 * step
+        if bad is not None:
+            while bad - good > 1:  # bisect between the last length that fits and the first that fails
+                mid = (good + bad) // 2
+                if fits(mid):
+                    good = mid
+                else:
+                    bad = mid
+        if 0 < last - good < min_samples - 1:  # leave no stub too short to fit: split the rest in two
             good = max(i + (last - i) // 2, i + 1)
         pieces.append((i, good))
         i = good
@@ -379,10 +386,18 @@ def fit_piecewise(sample: Callable[[Array], Array], duration_s: float, *, start_
             else:
                 high, knots, tolerance = mid, trial, math.exp(mid)
     coefficients, err32, err64, yaw_err = [], 0.0, 0.0, 0.0
-    for i, j in knots:
+    pending = list(reversed(knots))
+    final: list[tuple[int, int]] = []
+    while pending:  # every sample checked: a piece the thinned search misjudged is split in two
+        i, j = pending.pop()
         c, e32, e64, ey = _fit_piece(samples, i, j)
+        if (e32 > max_error_m or ey > max_yaw_error_rad) and j - i >= 2 * (min_samples - 1):
+            pending += [(i + (j - i) // 2, j), (i, i + (j - i) // 2)]
+            continue
+        final.append((i, j))
         coefficients.append(c)
         err32, err64, yaw_err = max(err32, e32), max(err64, e64), max(yaw_err, ey)
+    knots = final
     durations = np.array([samples.t[j] - samples.t[i] for i, j in knots])
     poly = PiecewisePolynomial(durations, np.array(coefficients), start_s)
     # the fit is judged on the evaluated whole (piece lookup included), not only piece by piece
