@@ -127,19 +127,24 @@ def _strip(message: str) -> str:
     return message.removeprefix("Value error, ").removeprefix("Assertion failed, ")
 
 
-def _walk(loc: Location, body: Any) -> tuple[Location, Location | None]:
+def _walk(loc: Location, body: Any, named: int = 0) -> tuple[Location, Location | None]:
     """``(location in the submitted document, union member tag path or None)``.
 
     Pydantic puts union members into locations: the tag of a discriminated union
     (``controller.pd.tilt_max_deg``) and the type of a member of a plain union
     (``vehicle.inertia_kgm2.tuple[float, float, float][2]``); the document has neither. A
     discriminated tag is dropped and the path goes on; at a plain union the path stops (the error
-    is about the union's value as a whole) and the rest is returned as the member's detail.
+    is about the union's value as a whole) and the rest is returned as the member's detail. The
+    last ``named`` items are field names the error itself gives (a missing field, the fields of a
+    model-level :class:`ParameterError`): they stay even where the document lacks them.
     """
     out: list[str | int] = []
     node = body
     tagged = None  # the node whose discriminated tag was just dropped
     for i, item in enumerate(loc):
+        if i >= len(loc) - named:
+            out.extend(loc[i:])
+            break
         if isinstance(node, dict):
             if isinstance(item, str) and node.get("type") == item and tagged is not node:
                 tagged = node  # discriminated union tag: always precedes the member's own fields
@@ -148,11 +153,7 @@ def _walk(loc: Location, body: Any) -> tuple[Location, Location | None]:
                 out.append(item)
                 node = node[item]
                 continue
-            if i == len(loc) - 1:
-                out.append(item)  # a missing field (or a model-level error's own field)
-                node = None
-                continue
-            return tuple(out), tuple(loc[i:])  # a plain union of models, tag = class name
+            return tuple(out), tuple(loc[i:])  # a plain union member's tag (a type or class name)
         if isinstance(node, list) and isinstance(item, int) and -len(node) <= item < len(node):
             out.append(item)
             node = node[item]
@@ -164,14 +165,14 @@ def _walk(loc: Location, body: Any) -> tuple[Location, Location | None]:
     return tuple(out), None
 
 
-def _raw(err: dict[str, Any]) -> list[tuple[Location, str]]:
-    """Locations and messages of one pydantic error, a model-level :class:`ParameterError`'s fields
-    moved into the path."""
+def _raw(err: dict[str, Any]) -> list[tuple[Location, str, int]]:
+    """``(location, message, named)`` of one pydantic error: a model-level :class:`ParameterError`'s
+    fields moved into the path; ``named`` counts the trailing items the error names itself."""
     loc = tuple(err.get("loc", ()))
     cause = (err.get("ctx") or {}).get("error")
     if isinstance(cause, ParameterError):
-        return [(loc + tuple(e["loc"]), e["msg"]) for e in cause.errors]
-    return [(loc, _strip(str(err.get("msg", "invalid"))))]
+        return [(loc + tuple(e["loc"]), e["msg"], len(e["loc"])) for e in cause.errors]
+    return [(loc, _strip(str(err.get("msg", "invalid"))), 1 if err.get("type") == "missing" else 0)]
 
 
 def validation_errors(errors: Any, body: Any = None) -> list[dict[str, Any]]:
@@ -191,7 +192,8 @@ def validation_errors(errors: Any, body: Any = None) -> list[dict[str, Any]]:
     """
     if isinstance(errors, ValidationError):
         errors = errors.errors(include_url=False)
-    walked = [(*(_walk(raw, body) if body is not None else (raw, None)), msg) for err in errors for raw, msg in _raw(err)]
+    walked = [(*(_walk(raw, body, named) if body is not None else (raw, None)), msg)
+              for err in errors for raw, msg, named in _raw(err)]
     tags: dict[Location, set[str]] = {}
     for loc, member, _ in walked:
         if member is not None:

@@ -11,10 +11,13 @@ import pickle
 
 import pytest
 from fastapi.testclient import TestClient
+from hypothesis import HealthCheck, given, settings as hyp_settings, strategies as st
+from pydantic import ValidationError
 
 from server.app import create_app
 from server.cli import main
 from server.settings import Settings
+from server.validation import error_list
 from sim_core.compare import resolve_controllers
 from sim_core.errors import ParameterError, ParameterErrors, as_location, field_path
 from sim_core.scenario import Scenario
@@ -142,3 +145,74 @@ def test_parameter_errors_survive_pickling():
     many = pickle.loads(pickle.dumps(ParameterErrors([ParameterError("a", "x"), ParameterError(("b", 2), "y")])))
     assert many.errors == [{"loc": ("a",), "msg": "x"}, {"loc": ("b", 2), "msg": "y"}]
     assert many.field == "a" and str(many) == "a: x\nb[2]: y"
+
+
+# --- any invalid document: every location is a path into it ---------------------------------------
+def _defaults(types) -> list[dict]:
+    out = []
+    for cls in types:
+        try:
+            out.append(cls().model_dump(mode="json"))
+        except Exception:  # a type without defaults for every field
+            continue
+    return out
+
+
+def _leaf_paths(node, prefix=()):
+    if isinstance(node, dict):
+        for key, value in node.items():
+            yield from _leaf_paths(value, prefix + (key,))
+    elif isinstance(node, list):
+        for i, value in enumerate(node):
+            yield from _leaf_paths(value, prefix + (i,))
+    yield prefix
+
+
+def _replace(document, path, value):
+    if not path:
+        return value
+    node = document
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    return document
+
+
+JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(-1e6, 1e6, allow_nan=False) | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=3), max_leaves=6)
+
+
+@st.composite
+def invalid_documents(draw):
+    from sim_core.controllers import CONTROLLER_TYPES
+    from sim_core.trajectories import REFERENCE_TYPES
+
+    document = Scenario().model_dump(mode="json")
+    document["controller"] = draw(st.sampled_from(_defaults(CONTROLLER_TYPES)))
+    document["reference"] = draw(st.sampled_from(_defaults(REFERENCE_TYPES)))
+    for _ in range(draw(st.integers(1, 3))):
+        paths = [p for p in _leaf_paths(document) if p]
+        document = _replace(document, draw(st.sampled_from(paths)), draw(JSON_VALUES))
+    return document
+
+
+@hyp_settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(invalid_documents())
+def test_every_location_is_a_path_into_the_submitted_document(document):
+    try:
+        Scenario.model_validate(document)
+    except ValidationError as exc:
+        errors = error_list(exc, document)
+    except ParameterError as exc:  # an impossible vehicle found outside validation
+        errors = error_list(exc, document)
+    else:
+        return
+    assert errors
+    for error in errors:
+        location = as_location(error["field"]) if error["field"] != "(body)" else ()
+        node = document
+        for key in location[:-1]:  # every step but the last exists (the last may be a missing field)
+            assert isinstance(node, (dict, list)), (error, document)
+            node = node[key]
+        assert "tuple[" not in error["field"] and "function-" not in error["field"], error
