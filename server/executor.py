@@ -7,10 +7,20 @@ members and the same results wherever a chunk runs, and a resumed batch equals a
 
 One coordinator thread runs the queued batches in order: it submits every unfinished chunk, stores
 each chunk's members as it finishes (so finished work is never lost), and updates ``done`` as it
-goes. A worker that dies (killed, out of memory) breaks the local pool: the coordinator keeps what
-had finished, starts a fresh pool and resubmits the unfinished chunks, and marks the batch failed
-after :data:`MAX_WORKER_LOSSES` such losses. On start-up, batches left queued or running by a crash
-are resumed the same way.
+goes. A worker that dies (killed, out of memory) breaks the local pool, and a lost Dask scheduler
+cancels the client's futures: the coordinator keeps what had finished, starts a fresh pool (or waits
+for the client to reconnect) and resubmits the unfinished chunks, and marks the batch failed after
+:data:`MAX_WORKER_LOSSES` such losses, or when no chunk finishes for ``QUADSAT_BATCH_STALL_S``
+(no Dask worker left, say). On start-up, batches left queued or running by a crash are resumed the
+same way; a failed or cancelled batch resumes on request (``POST /api/batches/{id}/resume``), and
+only its missing members are computed.
+
+Cancelling a running batch raises a cancel signal (a flag file for the local pool, a Dask
+``Event`` on a cluster) that each chunk checks after every :data:`CANCEL_CHECK_S` of simulated time,
+so the workers stop within about a second of simulation, not at the end of their chunk.
+
+Pool workers watch their parent: when the server dies (even by ``kill -9``) they exit within
+:data:`PARENT_WATCH_S`, and with them the pool's resource tracker.
 """
 from __future__ import annotations
 
@@ -22,6 +32,8 @@ import math
 import multiprocessing
 import os
 import queue
+import shutil
+import tempfile
 import threading
 import time
 import uuid
@@ -30,6 +42,7 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from sim_core.errors import ParameterError
+from sim_core.simulate import SimulationStopped
 from sim_core.uncertainty import BatchSpec
 
 from server.settings import Settings
@@ -41,6 +54,9 @@ MAX_CHUNK_SIZE = 256
 CHUNKS_PER_WORKER = 4
 MAX_WORKER_LOSSES = 3
 POLL_S = 0.2
+CANCEL_CHECK_S = 1.0  # simulated seconds between two looks at a chunk's cancel signal
+PARENT_WATCH_S = 0.5  # how often a pool worker checks that the server that started it is alive (s)
+RECONNECT_WAIT_S = 30.0  # longest wait for a Dask client to reconnect to its scheduler before resubmitting
 SLOT_POLL_S = 0.005  # how often a waiting run looks whether the simulator is free (s)
 SLOT_DISCONNECT_CHECK_S = 0.1  # and whether its client is still there (s)
 
@@ -51,6 +67,35 @@ class QueueFull(RuntimeError):
 
 class WorkerLost(RuntimeError):
     """Worker processes kept dying while a batch ran."""
+
+
+class BatchStalled(RuntimeError):
+    """No chunk finished within ``QUADSAT_BATCH_STALL_S``."""
+
+
+class CancelFlag:
+    """A cancel signal a local pool worker can read: a file that exists once the batch is cancelled."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def is_set(self) -> bool:
+        return os.path.exists(self.path)
+
+
+class DaskCancelEvent:
+    """A cancel signal a Dask worker can read: a named :class:`distributed.Event` on the scheduler."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def is_set(self) -> bool:
+        from distributed import Event
+
+        try:
+            return Event(self.name).is_set()
+        except Exception:  # scheduler unreachable: keep computing; the coordinator decides
+            return False
 
 
 def cpu_count() -> int:
@@ -71,14 +116,34 @@ def default_chunk_size(total: int, workers: int) -> int:
     return max(1, min(MAX_CHUNK_SIZE, math.ceil(total / (max(1, workers) * CHUNKS_PER_WORKER))))
 
 
-def run_chunk_job(spec_json: str, start: int, stop: int) -> list[dict[str, Any]]:
-    """Worker entry point: members ``start:stop`` of the batch given as JSON, their metrics."""
+def run_chunk_job(spec_json: str, start: int, stop: int, cancel: CancelFlag | DaskCancelEvent | None = None
+                  ) -> list[dict[str, Any]]:
+    """Worker entry point: members ``start:stop`` of the batch given as JSON, their metrics.
+
+    With ``cancel``, the chunk looks at the signal after every :data:`CANCEL_CHECK_S` of simulated
+    time and stops (raising :class:`~sim_core.simulate.SimulationStopped`) once it is set.
+    """
     from sim_core.uncertainty import run_chunk
 
-    return run_chunk(BatchSpec.model_validate_json(spec_json), start, stop)
+    spec = BatchSpec.model_validate_json(spec_json)
+    if cancel is None:
+        return run_chunk(spec, start, stop)
+    return run_chunk(spec, start, stop, chunk_s=CANCEL_CHECK_S, should_stop=cancel.is_set)
 
 
-def _init_local_worker(threads: int) -> None:
+def _watch_parent(parent_pid: int) -> None:
+    while True:
+        time.sleep(PARENT_WATCH_S)
+        if os.getppid() != parent_pid:  # re-parented: the server is gone
+            os._exit(70)
+
+
+def _init_local_worker(threads: int, parent_pid: int) -> None:
+    # A watchdog thread rather than prctl(PR_SET_PDEATHSIG): that signal fires when the *thread* that
+    # started the process exits, and the pool starts processes from whichever thread submits.
+    if os.getppid() != parent_pid:
+        os._exit(70)
+    threading.Thread(target=_watch_parent, args=(parent_pid,), name="quadsat-parent-watch", daemon=True).start()
     # Each pool process gets its share of the cores for numba's parallel loop.
     import numba
 
@@ -95,17 +160,29 @@ class LocalBackend:
         self._threads = max(1, cpu_count() // self.workers)
         self._pool: cf.ProcessPoolExecutor | None = None
         self._lock = threading.Lock()
+        self._flags = tempfile.mkdtemp(prefix="quadsat-cancel-")
 
     def _ensure(self) -> cf.ProcessPoolExecutor:
         with self._lock:
             if self._pool is None:
                 # spawn: forking a process that runs OpenMP/numba threads, uvicorn and viser is unsafe.
                 self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                                    initializer=_init_local_worker, initargs=(self._threads,))
+                                                    initializer=_init_local_worker,
+                                                    initargs=(self._threads, os.getpid()))
             return self._pool
 
-    def submit(self, spec_json: str, start: int, stop: int) -> cf.Future:
-        return self._ensure().submit(run_chunk_job, spec_json, start, stop)
+    def _flag(self, signal: str) -> str:
+        return os.path.join(self._flags, signal)
+
+    def submit(self, spec_json: str, start: int, stop: int, signal: str | None = None) -> cf.Future:
+        """Run a chunk; with ``signal``, it stops once :meth:`signal_cancel` raises that signal."""
+        cancel = CancelFlag(self._flag(signal)) if signal else None
+        return self._ensure().submit(run_chunk_job, spec_json, start, stop, cancel)
+
+    def signal_cancel(self, signal: str) -> None:
+        """Tell the chunks submitted with ``signal`` to stop."""
+        with open(self._flag(signal), "w"):
+            pass
 
     def wait(self, handles: set, timeout: float) -> tuple[set, set]:
         done, pending = cf.wait(handles, timeout=timeout, return_when=cf.FIRST_COMPLETED)
@@ -121,6 +198,10 @@ class LocalBackend:
     @staticmethod
     def is_worker_loss(exc: BaseException) -> bool:
         return isinstance(exc, BrokenProcessPool)
+
+    def live_workers(self) -> int | None:
+        """Workers able to take chunks (None: the pool starts them on demand)."""
+        return None
 
     def worker_pids(self) -> list[int]:
         """Process ids of the pool's workers (empty before the first chunk)."""
@@ -148,6 +229,7 @@ class LocalBackend:
 
     def close(self) -> None:
         self._shutdown()
+        shutil.rmtree(self._flags, ignore_errors=True)
 
 
 class DaskBackend:
@@ -174,9 +256,29 @@ class DaskBackend:
             self.client = Client(self._cluster)
         self.workers = max(1, len(self.client.scheduler_info().get("workers", {})) or (workers or 1))
 
-    def submit(self, spec_json: str, start: int, stop: int):
-        return self.client.submit(run_chunk_job, spec_json, start, stop, pure=False,
+    def submit(self, spec_json: str, start: int, stop: int, signal: str | None = None):
+        """Run a chunk; with ``signal``, it stops once :meth:`signal_cancel` raises that signal."""
+        cancel = DaskCancelEvent(self._event_name(signal)) if signal else None
+        return self.client.submit(run_chunk_job, spec_json, start, stop, cancel, pure=False,
                                   key=f"quadsat-chunk-{start}-{stop}-{uuid.uuid4().hex[:12]}")
+
+    @staticmethod
+    def _event_name(signal: str) -> str:
+        return f"quadsat-cancel-{signal}"
+
+    def signal_cancel(self, signal: str) -> None:
+        """Tell the chunks submitted with ``signal`` to stop."""
+        from distributed import Event
+
+        with contextlib.suppress(Exception):  # an unreachable scheduler has no chunk running anyway
+            Event(self._event_name(signal), client=self.client).set()
+
+    def live_workers(self) -> int | None:
+        """Workers the scheduler knows now (0 when the scheduler is unreachable)."""
+        try:
+            return len(self.client.scheduler_info().get("workers", {})) if self.client.status == "running" else 0
+        except Exception:
+            return 0
 
     def wait(self, handles: set, timeout: float) -> tuple[set, set]:
         deadline = time.monotonic() + timeout
@@ -196,12 +298,19 @@ class DaskBackend:
 
     @staticmethod
     def is_worker_loss(exc: BaseException) -> bool:
+        """A killed worker, or futures cancelled or cut off because the scheduler connection was lost."""
         from distributed import KilledWorker
+        from distributed.comm.core import CommClosedError
 
-        return isinstance(exc, KilledWorker)
+        return isinstance(exc, (KilledWorker, CommClosedError, cf.CancelledError, asyncio.CancelledError,
+                                ConnectionError, TimeoutError))
 
     def reset(self) -> None:
-        """The scheduler reschedules work of lost workers itself."""
+        """Wait (at most :data:`RECONNECT_WAIT_S`) for the client to be connected to its scheduler;
+        the scheduler reschedules the work of lost workers itself."""
+        deadline = time.monotonic() + RECONNECT_WAIT_S
+        while self.client.status != "running" and time.monotonic() < deadline:
+            time.sleep(0.2)
 
     def close(self) -> None:
         self.client.close()
@@ -233,7 +342,9 @@ class BatchManager:
         self._backend = backend
         self._backend_lock = threading.Lock()
         self._queue: queue.Queue[str | None] = queue.Queue()
-        self._cancelled: set[str] = set()
+        # batch id -> cancel signal name of its execution now in progress (one per execution, so a
+        # resumed batch never shares a signal with the chunks of its cancelled run still winding down)
+        self._signals: dict[str, str] = {}
         self._submit_lock = threading.Lock()
         self._stopping = threading.Event()
         self._thread: threading.Thread | None = None
@@ -295,12 +406,39 @@ class BatchManager:
         return batch
 
     def cancel(self, batch_id: str) -> bool:
-        """Cancel a queued or running batch (finished members are kept); False if it was not active."""
+        """Cancel a queued or running batch (finished members are kept); False if it was not active.
+
+        Its running chunks are told to stop (they look every :data:`CANCEL_CHECK_S` of simulated time).
+        """
         changed = self.storage.set_batch_status(batch_id, "cancelled", only_if=ACTIVE_BATCH_STATES,
                                                 error="cancelled by request")
-        if changed:
-            self._cancelled.add(batch_id)
+        signal = self._signals.get(batch_id)
+        if changed and signal is not None and self._backend is not None:
+            try:
+                self._backend.signal_cancel(signal)
+            except Exception:
+                log.exception("batch %s: could not signal the cancel to its chunks", batch_id)
         return changed
+
+    def resume(self, batch_id: str) -> bool:
+        """Queue a failed or cancelled batch again; only its missing members are computed.
+
+        Returns False when the batch is not failed or cancelled.
+
+        Raises
+        ------
+        QueueFull
+            When ``max_queued_jobs`` batches are already queued or running.
+        """
+        with self._submit_lock:
+            active = self.storage.count_active_batches()
+            if active >= self.settings.max_queued_jobs:
+                raise QueueFull(f"{active} batches are queued or running (limit {self.settings.max_queued_jobs})")
+            if not self.storage.set_batch_status(batch_id, "queued", only_if=("failed", "cancelled"),
+                                                 error="", reopen=True):
+                return False
+        self._queue.put(batch_id)
+        return True
 
     # --- coordinator --------------------------------------------------------------------------
     def _loop(self) -> None:
@@ -314,6 +452,18 @@ class BatchManager:
                 log.exception("batch %s: coordinator error", batch_id)
                 self.storage.set_batch_status(batch_id, "failed", only_if=ACTIVE_BATCH_STATES,
                                               error="internal error while running the batch (see the server log)")
+            finally:
+                self._signals.pop(batch_id, None)
+            self._prune()
+
+    def _prune(self) -> None:
+        settings = self.settings
+        if settings.max_stored_runs is None and settings.max_stored_mb is None:
+            return
+        try:
+            self.storage.prune(settings.max_stored_runs, settings.max_stored_mb)
+        except Exception:
+            log.exception("pruning stored runs and batches failed")
 
     def _run(self, batch_id: str) -> None:
         batch = self.storage.get_batch(batch_id)
@@ -330,7 +480,7 @@ class BatchManager:
             return
         try:
             finished = self._execute(batch)
-        except WorkerLost as exc:
+        except (WorkerLost, BatchStalled) as exc:
             self.storage.set_batch_status(batch_id, "failed", only_if=("running",), error=str(exc))
             return
         except ParameterError as exc:
@@ -348,27 +498,49 @@ class BatchManager:
         summary = summarize(self.storage.member_metrics(batch_id))
         self.storage.set_batch_status(batch_id, "done", only_if=("running",), summary=summary)
 
+    def _still_running(self, batch_id: str) -> bool:
+        """False once the batch was cancelled (or deleted, or requeued by a resume)."""
+        found = self.storage.get_batch(batch_id)
+        return found is not None and found.status == "running"
+
+    def _stalled(self, batch: StoredBatch, since: float) -> BatchStalled:
+        kept = len(self.storage.finished_members(batch.id))
+        return BatchStalled(f"no chunk finished for {time.monotonic() - since:.0f} s (QUADSAT_BATCH_STALL_S = "
+                            f"{self.settings.batch_stall_s:g} s; executor {self.settings.executor} has "
+                            f"{_workers_text(self.backend.live_workers())}); {kept} of {batch.total} members "
+                            f"finished and were kept: POST /api/batches/{batch.id}/resume computes the rest")
+
     def _execute(self, batch: StoredBatch) -> bool:
         """Run every unfinished chunk; True when all members are stored."""
         chunks = chunk_ranges(batch.total, batch.chunk_size)
         losses = 0
         backend = self.backend
+        signal = f"{batch.id}-{uuid.uuid4().hex[:8]}"
+        self._signals[batch.id] = signal
+        last_progress = time.monotonic()
         while True:
             stored = self.storage.finished_members(batch.id)
             todo = [(a, b) for a, b in chunks if any(i not in stored for i in range(a, b))]
             if not todo:
                 return True
-            handles = {backend.submit(batch.spec_json, a, b): (a, b) for a, b in todo}
+            handles = {backend.submit(batch.spec_json, a, b, signal): (a, b) for a, b in todo}
             pending = set(handles)
             lost = False
             try:
                 while pending:
-                    if self._stopping.is_set() or batch.id in self._cancelled:
+                    if self._stopping.is_set() or not self._still_running(batch.id):
                         return False
+                    if time.monotonic() - last_progress > self.settings.batch_stall_s:
+                        raise self._stalled(batch, last_progress)
                     done, pending = backend.wait(pending, POLL_S)
                     for handle in done:
                         try:
                             metrics = backend.result(handle)
+                        except SimulationStopped:  # its cancel signal: cancelled since the last look
+                            if not self._still_running(batch.id):
+                                return False
+                            lost = True
+                            continue
                         except BaseException as exc:
                             if backend.is_worker_loss(exc):
                                 lost = True
@@ -376,6 +548,7 @@ class BatchManager:
                             raise
                         start, _ = handles[handle]
                         self.storage.add_members(batch.id, start, metrics)
+                        last_progress = time.monotonic()
             finally:
                 backend.cancel(pending)
             if lost:
@@ -387,6 +560,10 @@ class BatchManager:
                 log.warning("batch %s: a worker process died; %d members kept, resubmitting the rest", batch.id, kept)
                 backend.reset()
                 self.storage.set_batch_status(batch.id, "running", only_if=("running",), count_attempt=True)
+
+
+def _workers_text(count: int | None) -> str:
+    return "workers on demand" if count is None else f"{count} live worker{'s' if count != 1 else ''}"
 
 
 class ClientGone(RuntimeError):

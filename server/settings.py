@@ -86,7 +86,7 @@ class Settings(BaseSettings):
                                              "24 GiB.")
     run_wait_s: float = Field(60.0, gt=0, le=3600,
                               description="Longest a single run waits for the simulator before a 429 (s).")
-    batch_stall_s: float = Field(600.0, gt=0, le=86_400,
+    batch_stall_s: float = Field(1800.0, gt=0, le=86_400,
                                  description="A running batch with no finished chunk for this long fails with a "
                                              "reason (s).")
     max_stored_runs: int | None = Field(None, ge=1, le=10**9,

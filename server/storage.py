@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import threading
 import zlib
 from collections.abc import Iterable, Sequence
@@ -306,10 +307,14 @@ class Storage:
 
     def set_batch_status(self, batch_id: str, status: str, *, only_if: Iterable[str] | None = None,
                          error: str | None = None, summary: dict[str, Any] | None = None,
-                         started: bool = False, count_attempt: bool = False) -> bool:
-        """Change a batch's status (only from one of ``only_if`` when given); True if it changed."""
+                         started: bool = False, count_attempt: bool = False, reopen: bool = False) -> bool:
+        """Change a batch's status (only from one of ``only_if`` when given); True if it changed.
+
+        ``reopen`` clears the error, summary and finish time (a resumed batch)."""
         values: dict[str, Any] = {"status": status}
-        if error is not None:
+        if reopen:
+            values.update(error=None, summary_json=None, finished_at=None)
+        if error is not None and not reopen:
             values["error"] = error
         if summary is not None:
             values["summary_json"] = dumps(summary)
@@ -367,7 +372,56 @@ class Storage:
                                    .order_by(BatchMemberRow.index).offset(offset).limit(limit)).all()
         return [(r.index, json.loads(r.metrics_json)) for r in rows], int(total)
 
-    def delete_batch(self, batch_id: str) -> bool:
+    # --- retention ----------------------------------------------------------------------------
+    def stored_bytes(self) -> int:
+        """Bytes of the stored series and batch members (what grows; rows' fixed fields not counted)."""
+        with self._session() as session:
+            series = session.scalar(select(func.coalesce(func.sum(func.length(RunRow.series_blob)), 0)))
+            members = session.scalar(select(func.coalesce(func.sum(func.length(BatchMemberRow.metrics_json)), 0)))
+        return int(series or 0) + int(members or 0)
+
+    def prune(self, max_items: int | None = None, max_mb: float | None = None) -> list[tuple[str, str]]:
+        """Delete the oldest runs and finished batches until at most ``max_items`` of them are stored
+        and they take at most ``max_mb`` MiB; queued and running batches are never touched.
+
+        Returns
+        -------
+        list of (kind, id)
+            What was deleted, oldest first (kind ``"run"`` or ``"batch"``).
+        """
+        if max_items is None and max_mb is None:
+            return []
+        with self._session() as session:
+            runs = session.execute(select(RunRow.created_at, RunRow.id, func.length(RunRow.series_blob))).all()
+            member_bytes = dict(session.execute(
+                select(BatchMemberRow.batch_id, func.sum(func.length(BatchMemberRow.metrics_json)))
+                .group_by(BatchMemberRow.batch_id)).all())
+            batches = session.execute(select(BatchRow.created_at, BatchRow.id)
+                                      .where(BatchRow.status.in_(FINISHED_BATCH_STATES))).all()
+            running_bytes = sum(int(member_bytes.get(b, 0) or 0) for b in session.scalars(
+                select(BatchRow.id).where(BatchRow.status.in_(ACTIVE_BATCH_STATES))).all())
+        items = sorted([(_aware(t), "run", i, int(n or 0)) for t, i, n in runs]
+                       + [(_aware(t), "batch", i, int(member_bytes.get(i, 0) or 0)) for t, i in batches])
+        count = len(items)
+        size = sum(item[3] for item in items) + running_bytes
+        limit_bytes = math.inf if max_mb is None else max_mb * 2**20
+        limit_items = math.inf if max_items is None else max_items
+        deleted: list[tuple[str, str]] = []
+        for _, kind, item_id, nbytes in items:
+            if count <= limit_items and size <= limit_bytes:
+                break
+            if (self.delete_run(item_id) if kind == "run" else self.delete_batch(item_id, only_finished=True)):
+                deleted.append((kind, item_id))
+            count -= 1
+            size -= nbytes
+        return deleted
+
+    def delete_batch(self, batch_id: str, only_finished: bool = False) -> bool:
+        """Delete a batch and its members (with ``only_finished``, only if it is done, failed or cancelled)."""
         with self._write, self._session() as session, session.begin():
+            if only_finished:
+                status = session.scalar(select(BatchRow.status).where(BatchRow.id == batch_id))
+                if status not in FINISHED_BATCH_STATES:
+                    return False
             session.execute(delete(BatchMemberRow).where(BatchMemberRow.batch_id == batch_id))
             return session.execute(delete(BatchRow).where(BatchRow.id == batch_id)).rowcount > 0

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Depends, Query, Response
 from server.executor import default_chunk_size
 from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, RequestError, check_duration, check_memory,
                                  get_state, invalid, not_found)
-from server.schemas import BatchMember, BatchMemberPage, BatchOut
+from server.schemas import BatchMember, BatchMemberPage, BatchOut, ErrorResponse
 from server.settings import Settings
 from server.storage import ACTIVE_BATCH_STATES, StoredBatch
 from server.validation import error_list
@@ -104,6 +104,22 @@ def get_batch_runs(batch_id: str, offset: int = Query(0, ge=0, le=10**9), limit:
     members, total = state.storage.list_members(batch_id, offset, limit)
     return BatchMemberPage(batch_id=batch_id, items=[BatchMember(index=i, metrics=m) for i, m in members],
                            total=total, offset=offset, limit=limit)
+
+
+@router.post("/{batch_id}/resume", status_code=202, response_model=BatchOut,
+             responses={**NOT_FOUND, **QUEUE_FULL, 409: {"model": ErrorResponse,
+                                                         "description": "The batch is not failed or cancelled."}},
+             summary="Resume a failed or cancelled batch: compute only its missing members")
+def resume_batch(batch_id: str, state: AppState = Depends(get_state)) -> BatchOut:
+    """Queue the batch again. Members already stored are kept as they are; the missing ones are
+    computed from the same specification, so the finished batch equals one never interrupted."""
+    batch = state.storage.get_batch(batch_id)
+    if batch is None:
+        raise not_found("batch", batch_id)
+    if not state.batches.resume(batch_id):
+        raise RequestError(409, f"batch {batch_id} is {batch.status}; only a failed or cancelled batch resumes",
+                           [{"field": "batch_id", "message": f"status is {batch.status}"}])
+    return batch_out(state.storage.get_batch(batch_id))
 
 
 @router.delete("/{batch_id}", response_model=BatchOut, responses={**NOT_FOUND, 204: {"description": "Deleted."}},

@@ -117,6 +117,8 @@ async def create_run(scenario: Scenario, request: Request, background: Backgroun
         raise RequestError(499, "client closed the request before its run started") from None
     run = await run_in_threadpool(_store, state, run_id, result, record_every)
     background.add_task(_publish, state, run.id, result)
+    if settings.max_stored_runs is not None or settings.max_stored_mb is not None:
+        background.add_task(state.storage.prune, settings.max_stored_runs, settings.max_stored_mb)
     return _out(run)
 
 
