@@ -28,10 +28,10 @@ PLANT_SCALE_OF = {"mass_kg": "mass_scale", "inertia_kgm2": "inertia_scale",
                   "thrust_coefficient": "thrust_coefficient_scale", "drag_coefficient": "drag_coefficient_scale"}
 
 
-def _finite(value: Any, name: str) -> None:
+def _finite(value: Any) -> None:
     values = np.asarray(value, dtype=float)
     if not np.all(np.isfinite(values)):
-        raise ValueError(f"{name} must be finite")
+        raise ValueError("must be finite")
 
 
 class PlantSpec(BaseModel):
@@ -48,7 +48,7 @@ class PlantSpec(BaseModel):
     def _positive(cls, v):
         values = np.atleast_1d(np.asarray(v, dtype=float))
         if not np.all(np.isfinite(values)) or np.any(values <= 0) or np.any(values > 10):
-            raise ValueError("inertia_scale must be in (0, 10]")
+            raise ValueError("must be in (0, 10]")
         return v
 
 
@@ -64,9 +64,9 @@ class InitialState(BaseModel):
 
     @field_validator("position_m", "velocity_m_s", "body_rates_rad_s", "quaternion", "rotor_speeds_rad_s")
     @classmethod
-    def _finite_values(cls, v, info):
+    def _finite_values(cls, v):
         if v is not None:
-            _finite(v, info.field_name)
+            _finite(v)
         return v
 
     @field_validator("quaternion")
@@ -74,7 +74,7 @@ class InitialState(BaseModel):
     def _unit(cls, v):
         scale = max(abs(c) for c in v)  # scale first so huge components cannot overflow the norm
         if scale == 0.0 or math.hypot(*(c / scale for c in v)) * scale < 1e-6:
-            raise ValueError("quaternion must be non-zero")
+            raise ValueError("must be non-zero")
         scaled = [c / scale for c in v]
         norm = math.hypot(*scaled)
         return tuple(c / norm for c in scaled)

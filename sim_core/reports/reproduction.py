@@ -95,7 +95,7 @@ def paper_cases(mass_scale: float = 1.2, quick: bool = False) -> dict[str, list[
                                     initial_state={"position_m": start}, duration_s=durations[case])
                 scenario.plant_vehicle  # noqa: B018 (validates the scaled plant)
             except ParameterError as exc:
-                raise ParameterError("mass_scale", exc.reason) from None
+                raise ParameterError("mass_scale", exc.message) from None
             except ValueError as exc:
                 raise ParameterError("mass_scale", str(exc)) from None
             members.append((label, scenario))
