@@ -45,6 +45,7 @@ CSV_COLUMNS = ("t_s", "time_boot_ms", "north_m", "east_m", "down_m", "vn_m_s", "
                "an_m_s2", "ae_m_s2", "ad_m_s2", "yaw_ned_rad", "x_m", "y_m", "z_m", "yaw_lab_rad")
 STATUSTEXT_CHARS = 50
 FRAME_PREFIX = "frame: "
+ARM_TIMEOUT_S = 10.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -320,8 +321,13 @@ def fly(connection: str, sp: Setpoints, mode: str = "OFFBOARD", approach_s: floa
         for _ in range(int(sp.rate_hz)):  # PX4 refuses OFFBOARD unless setpoints are already streaming
             send(_at(hold, start))
             time.sleep(1.0 / sp.rate_hz)
-        master.arducopter_arm()
-        master.motors_armed_wait()
+        master.arducopter_arm()  # MAV_CMD_COMPONENT_ARM_DISARM, for PX4 as for ArduPilot
+        deadline = time.monotonic() + ARM_TIMEOUT_S
+        while not master.motors_armed():  # keep streaming: PX4 drops OFFBOARD readiness without setpoints
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the vehicle did not arm within {ARM_TIMEOUT_S:g} s")
+            master.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0 / sp.rate_hz)
+            send(_at(hold, start))
         master.set_mode(mode)
         log(f"armed, mode {mode}")
         steps = max(1, int(approach_s * sp.rate_hz))
