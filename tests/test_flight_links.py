@@ -1,7 +1,9 @@
-"""``fly mavlink``'s real path against a stand-in autopilot on the loopback interface (pymavlink both ends).
+"""The real paths of ``fly mavlink`` and ``fly crazyflie`` without hardware.
 
-The stand-in answers like PX4: heartbeats (armed once commanded), a local position, and it records
-the commands and setpoints it receives. No hardware and nothing beyond 127.0.0.1.
+MAVLink: a PX4-like stand-in autopilot on the loopback interface (pymavlink both ends) answers with
+heartbeats (armed once commanded) and a local position, and records the commands and setpoints it
+receives; nothing goes beyond 127.0.0.1. Crazyflie: cflib's Crazyflie replaced by a recorder of the
+memory writes, parameters and high-level commander calls.
 """
 from __future__ import annotations
 
@@ -88,3 +90,85 @@ def test_fly_mavlink_arms_switches_to_offboard_streams_and_lands(autopilot):
     boot = np.array([m.time_boot_ms for m in setpoints[-sp.count:]])
     assert np.all(np.diff(boot) >= 0)  # time since the link came up, increasing
     assert any("armed" in line for line in log) and any("land" in line for line in log)
+
+
+class FakeCrazyflie:
+    """Records what ``crazyflie.fly`` does with cflib's Crazyflie (memory, parameters, high-level commander)."""
+
+    def __init__(self, rw_cache=None, fail_on=None):
+        self.calls: list[tuple] = []
+        self.fail_on = fail_on
+        outer = self
+
+        class Memory:
+            size = 4096
+            trajectory: list = []
+
+            def write_data_sync(self):
+                outer.calls.append(("write", len(b"".join(bytes(p.pack()) for p in self.trajectory))))
+                return True
+
+        class Mems:
+            def get_mems(self, kind):
+                return [Memory()]
+
+        class Params:
+            def set_value(self, name, value):
+                outer.calls.append(("param", name, value))
+
+        class Commander:
+            def __getattr__(self, name):
+                def call(*args, **kwargs):
+                    outer.calls.append((name, *args))
+                    if name == outer.fail_on:
+                        raise RuntimeError("radio lost")
+                return call
+
+        self.mem, self.param, self.high_level_commander = Mems(), Params(), Commander()
+
+
+@pytest.mark.parametrize("fail_on", [None, "start_trajectory"])
+def test_fly_crazyflie_calls_the_high_level_commander_in_order_and_lands_on_failure(monkeypatch, fail_on):
+    import cflib.crazyflie
+    import cflib.crazyflie.syncCrazyflie
+    import cflib.crtp
+
+    from sim_core.flight import crazyflie
+
+    made: list[FakeCrazyflie] = []
+
+    class FakeSync:
+        def __init__(self, uri, cf):
+            self.cf = cf
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+    def make(rw_cache=None):
+        made.append(FakeCrazyflie(rw_cache, fail_on))
+        return made[-1]
+
+    monkeypatch.setattr(cflib.crtp, "init_drivers", lambda: None)
+    monkeypatch.setattr(cflib.crazyflie, "Crazyflie", make)
+    monkeypatch.setattr(cflib.crazyflie.syncCrazyflie, "SyncCrazyflie", FakeSync)
+    monkeypatch.setattr(crazyflie.time, "sleep", lambda s: None)
+    scenario = load_scenario({"reference": {"type": "circle", "radius_m": 0.5, "period_s": 10.0, "center_m": [0, 0, 1.2]},
+                              "duration_s": 5.0})
+    poly = fit_scenario(scenario).polynomial
+    if fail_on:
+        with pytest.raises(RuntimeError, match="radio lost"):
+            crazyflie.fly("radio://0/80/2M/E7E7E7E7E7", poly, log=lambda _: None)
+    else:
+        crazyflie.fly("radio://0/80/2M/E7E7E7E7E7", poly, log=lambda _: None)
+    names = [c[0] for c in made[0].calls]
+    flight, _ = crazyflie.flight_of(poly)
+    assert names[:3] == ["param", "param", "write"] and made[0].calls[2][1] == 132 * flight.pieces
+    assert names[3:6] == ["define_trajectory", "takeoff", "go_to"]
+    assert made[0].calls[3][1:] == (1, 0, flight.pieces)
+    start = flight.evaluate(np.array([flight.start_s]))[0]
+    assert made[0].calls[5][1:4] == pytest.approx(tuple(start[:3]))  # go_to the lead-in's start, at rest
+    assert "start_trajectory" in names and names[-2:] == ["land", "stop"]  # lands even when the flight failed
+
