@@ -245,10 +245,10 @@ class LabSpec(BaseModel):
             sign = -1.0 if name.startswith("-") else 1.0
             key = name.lstrip("-+")
             if key not in LVLH_AXES:
-                raise ValueError(f"lab_axes: unknown axis {name!r}; use {sorted(LVLH_AXES)} with an optional '-'")
+                raise ParameterError((row,), f"unknown axis {name!r}; use {sorted(LVLH_AXES)} with an optional '-'")
             matrix[row, LVLH_AXES[key]] = sign
         if abs(np.linalg.det(matrix) - 1.0) > 1e-9:
-            raise ValueError(f"lab_axes {list(v)} must name each LVLH axis once and form a right-handed frame")
+            raise ValueError(f"must name each LVLH axis once and form a right-handed frame, got {list(v)}")
         return v
 
     @model_validator(mode="after")

@@ -13,6 +13,7 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator
 
+from sim_core.errors import ParameterError
 from sim_core.flight.piecewise import PiecewisePolynomial
 from sim_core.trajectories.base import pack_reference
 
@@ -37,7 +38,7 @@ class PolynomialReference(BaseModel):
     def _durations(cls, v):
         for i, row in enumerate(v):
             if not 0 < row[0] <= 3600:
-                raise ValueError(f"rows[{i}]: the duration (first number) must be in (0, 3600] s, got {row[0]}")
+                raise ParameterError((i, 0), f"the duration (first number) must be in (0, 3600] s, got {row[0]}")
         return v
 
     def polynomial(self) -> PiecewisePolynomial:
