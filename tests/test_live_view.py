@@ -11,7 +11,7 @@ import urllib.request
 import numpy as np
 import pytest
 
-from server.live_view import SPEED_MAX, SPEED_MIN, LiveView
+from server.live_view import ROTOR_DIRECTIONS, ROTOR_LAYOUT, SPEED_MAX, SPEED_MIN, LiveView, camera_pose
 from sim_core import quaternion
 from sim_core.scenario import load_scenario
 from sim_core.simulate import simulate
@@ -117,11 +117,12 @@ def test_replay_controls_through_the_gui_handles(view, run):
     assert view.playback_time_s == pytest.approx(0.5)
     np.testing.assert_allclose(view.quad_handle.position, expected_position(run, 0.5), atol=1e-6)
 
-    # Which run: the dropdown lists both; choosing the first plays it from its start.
+    # Which run: the dropdown lists both by name and arrival time; choosing the first plays it from its start.
     view.advance(0.0)
     options = handles["run"].options
-    assert len(options) == 2 and any(o.startswith("a") for o in options)
-    handles["run"].value = next(o for o in options if o.startswith("a"))
+    assert len(options) == 2
+    assert options[0].startswith(f"{run.scenario.name} · ") and options[1].startswith("second run · ")
+    handles["run"].value = options[0]
     assert view.selected_run_id == "a" and view.playback_time_s == pytest.approx(0.0) and view.playing
 
     # Speed is limited to 0.25x .. 10x.
@@ -275,3 +276,73 @@ def test_a_run_streamed_from_another_thread_plays_live_then_replays(run):
         assert view.playback_time_s == pytest.approx(result.time_s[-1])
     finally:
         view.stop()
+
+
+def test_rotor_layout_is_the_mixers(run):
+    """The drawn rotors sit and spin where the mixer says: their thrusts and drag torques give U."""
+    from sim_core.mixer import rotor_speeds_to_inputs
+
+    vehicle = run.scenario.nominal_vehicle
+    omega = np.array([300.0, 410.0, 520.0, 630.0])
+    thrust = vehicle.thrust_coefficient * omega**2
+    positions = ROTOR_LAYOUT * vehicle.arm_length_m
+    torque = np.cross(positions, np.column_stack([np.zeros(4), np.zeros(4), thrust])).sum(axis=0)
+    # A rotor spinning about +z (ROTOR_DIRECTIONS = +1) drags the body the other way (-z).
+    yaw = -(ROTOR_DIRECTIONS * vehicle.drag_coefficient * omega**2).sum()
+    np.testing.assert_allclose([thrust.sum(), torque[0], torque[1], yaw], rotor_speeds_to_inputs(omega, vehicle),
+                               rtol=1e-12)
+
+
+def inside_view(position, look_at, points, half_angle_deg=25.0) -> bool:
+    axis = (look_at - position) / np.linalg.norm(look_at - position)
+    rays = points - position
+    cos = rays @ axis / np.linalg.norm(rays, axis=1)
+    return bool(np.all(cos >= np.cos(np.radians(half_angle_deg))))
+
+
+def test_camera_frames_the_flight_volume_and_the_vehicle(view, run):
+    hex_id = "0123456789abcdef0123456789abcdef"
+    view.publish(hex_id, run)
+    view.advance(0.0)
+    position, look_at = view.camera_pose
+    lo, hi = np.array([-0.5, -1.0, 0.0]), np.array([1.5, 0.5, 2.0])  # the box around this flight
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    track_lo, track_hi = run.states[:, 0:3].min(axis=0), run.states[:, 0:3].max(axis=0)
+    assert np.all(look_at >= track_lo - 0.6) and np.all(look_at <= track_hi + 0.6)
+    assert inside_view(position, look_at, np.vstack([corners, run.states[[0, -1], 0:3]]))
+    # Close enough that the frame is no speck: the volume fills a good part of the view.
+    assert np.linalg.norm(position - look_at) < 4 * np.linalg.norm(hi - lo)
+    # A client connecting later gets the same framing; the run list names the run, no hex id.
+    assert np.allclose(view._server.initial_camera.look_at, look_at)
+    options = view._handles["run"].options
+    assert options == (f"{run.scenario.name} · {options[0].split(' · ')[-1]}",)
+    assert hex_id not in options[0] and hex_id[:8] not in view._handles["status"].content
+
+
+def test_camera_pose_fits_any_box():
+    for lo, hi in (([-2, -2, 0], [2, 2, 3]), ([0, 0, 0], [10, 1, 1]), ([-0.2, -0.2, 0], [0.2, 0.2, 0.4])):
+        lo, hi = np.array(lo, float), np.array(hi, float)
+        position, look_at = camera_pose(lo, hi)
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        assert inside_view(position, look_at, corners)
+        np.testing.assert_allclose(look_at, (lo + hi) / 2)
+
+
+def test_satellite_group_sits_left_of_the_lab_clear_of_the_panel(view):
+    from sim_core.satellite.emulation import emulation_scenario
+
+    scenario = emulation_scenario({"satellite": {"preset": "cubesat_3u"}, "lab": {"flight_time_budget_s": 20.0},
+                                   "vehicle": "os4"}, controller="pd")
+    result = simulate(scenario, record_every=50)
+    view.publish("sat-left", result)
+    view.advance(0.0)
+    lab = scenario.reference.lab
+    sm = scenario.reference.similarity()
+    sat = scenario.reference.satellite
+    r, _, _ = sat.maneuver.kinematics(np.linspace(0, sat.maneuver_duration_s, 200), sat.mean_motion_rad_s,
+                                      sat.maneuver_duration_s)
+    drawn = view._handles["sat_root"].position + (r * sm.length_scale) @ np.asarray(sm.lab_from_lvlh).T
+    assert drawn[:, 0].max() < lab.volume_min_m[0]  # wholly on the lab's -x side
+    # The lab, not both groups, is what the camera frames.
+    position, look_at = view.camera_pose
+    assert lab.volume_min_m[0] <= look_at[0] <= lab.volume_max_m[0]

@@ -82,8 +82,14 @@ def test_live_view_renders_the_published_run_and_its_controls_work(page, open_fo
     # It is a rendered scene, not a blank canvas.
     assert np.asarray(shot.convert("L"), dtype=float).std() > 5
 
-    # The GUI names the run, and its replay controls act on the playback.
-    viewer.wait_for_selector(f"text=/live view test \\({run['id'][:8]}/")
+    # The GUI names the run (name and arrival time, no hex id), the legend is open, and the panel
+    # has its own column: the scene's canvas ends where the panel begins.
+    viewer.wait_for_selector("text=/live view test · [0-9]{2}:[0-9]{2}:[0-9]{2}/", state="attached")
+    assert run["id"] not in viewer.inner_text("body") and run["id"][:8] not in viewer.inner_text("body")
+    assert viewer.locator("text=/Blue: reference/").first.is_visible()
+    panel = viewer.locator("text=Playback").first.bounding_box()
+    assert box["x"] + box["width"] <= panel["x"] + 1, (box, panel)
+
     def shown_time() -> float:
         text = viewer.locator("text=/t = [0-9.]+ \\//").first.inner_text()
         return float(text.split("t = ")[1].split(" /")[0])
