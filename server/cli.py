@@ -2,6 +2,10 @@
 exposes ``register(subparsers)``; the command sets ``func(args) -> int`` as its handler.
 
 Exit codes: 0 success, 2 bad input (message names the field), 1 any other failure.
+
+Every command module imports the core inside its handler, not at module level: building the
+parser imports all of them, and ``quadsat --help`` then starts in a fraction of a second instead of
+loading numba, python-control and the compiled loop (seconds).
 """
 from __future__ import annotations
 
