@@ -140,6 +140,10 @@ def test_expand_answers_the_plants_each_member_flies(client):
     assert [m["plant"] for m in body["members"]] == [e.plant.model_dump(mode="json") for e in expected]
     masses = [m["plant"]["mass_scale"] for m in body["members"]]
     assert len(set(masses)) == 15 and all(0.7 <= v <= 1.3 for v in masses)
+    assert all(m["scenario"] is None for m in body["members"])
+    # With ?scenarios=true each member comes whole: what that member flew, ready to fly again.
+    full = client.post("/api/scenarios/expand?offset=3&limit=2&scenarios=true", json=spec).json()["members"]
+    assert [m["scenario"] for m in full] == [e.model_dump(mode="json") for e in expand(BatchSpec.model_validate(spec), 3, 5)]
     # Past the end: an empty page, not an error; a bad spec: the usual 422.
     assert client.post("/api/scenarios/expand?offset=30", json=spec).json()["members"] == []
     bad = copy.deepcopy(spec)

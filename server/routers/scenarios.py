@@ -83,6 +83,7 @@ class MemberPlant(BaseModel):
 
     index: int
     plant: dict[str, Any]
+    scenario: dict[str, Any] | None = Field(None, description="The member's whole scenario (with ?scenarios=true).")
 
 
 class MemberPlantPage(BaseModel):
@@ -94,11 +95,15 @@ class MemberPlantPage(BaseModel):
 @router.post("/expand", response_model=MemberPlantPage,
              summary="The plants a batch spec draws for its members (what each member flew)")
 def expand_members(spec: BatchSpec, offset: int = Query(0, ge=0, le=10**6),
-                   limit: int = Query(MAX_MEMBERS_PER_PAGE, ge=1, le=MAX_MEMBERS_PER_PAGE)) -> MemberPlantPage:
+                   limit: int = Query(MAX_MEMBERS_PER_PAGE, ge=1, le=MAX_MEMBERS_PER_PAGE),
+                   scenarios: bool = Query(False, description="Include each member's whole scenario "
+                                                              "(to fly one again, e.g. in the live view).")
+                   ) -> MemberPlantPage:
     """Members ``offset`` … ``offset + limit − 1`` of the batch ``POST /api/batches`` runs for this
     spec (the draws are deterministic per member), each with its plant. Nothing is simulated."""
     stop = min(spec.size, offset + limit)
     members = expand(spec, offset, stop) if offset < stop else []
-    return MemberPlantPage(total=spec.size, offset=offset,
-                           members=[MemberPlant(index=offset + i, plant=m.plant.model_dump(mode="json"))
-                                    for i, m in enumerate(members)])
+    return MemberPlantPage(total=spec.size, offset=offset, members=[
+        MemberPlant(index=offset + i, plant=m.plant.model_dump(mode="json"),
+                    scenario=m.model_dump(mode="json") if scenarios else None)
+        for i, m in enumerate(members)])

@@ -5,6 +5,7 @@ shows progress and distributions. Screenshots go to each test's tmp_path."""
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
@@ -277,6 +278,17 @@ def test_monte_carlo_batch_progress_and_distributions(page, open_form, server, t
     assert scatter.locator("canvas").count() == 1
     assert "24 runs" in scatter.inner_text()
     assert page.locator("#batch-scatter .plot-box").count() == 1  # only the mass was drawn
+    # A member can be flown again for the live view: the worst is proposed, and it flies its own plant.
+    worst = max(members["items"], key=lambda m: math.hypot(*m["metrics"]["rms_error_m"].values()))
+    assert page.input_value("#batch-member-index") == str(worst["index"])
+    page.click("#batch-member-live")
+    page.wait_for_function("() => document.querySelector('#tab-batch').dataset.liveRun")
+    again = server.get(f"/api/runs/{page.get_attribute('#tab-batch', 'data-live-run')}")
+    spec = page.evaluate("() => window.quadsat.batch.lastSpec")
+    status, drawn = server.post(f"/api/scenarios/expand?offset={worst['index']}&limit=1", spec)
+    assert status == 200
+    assert again["scenario"]["plant"] == drawn["members"][0]["plant"]
+    assert again["metrics"]["rms_error_m"] == pytest.approx(worst["metrics"]["rms_error_m"], rel=1e-6)
     # A uniform distribution uses low and high only: its mean and std cannot be edited.
     page.check('[name="monte_carlo.inertia_scale.vary"]')
     page.select_option('[name="monte_carlo.inertia_scale.distribution"]', "uniform")

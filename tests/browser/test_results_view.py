@@ -61,6 +61,12 @@ def test_verdict_colour_follows_the_stored_verdict(page, open_form, server, tmp_
     assert page.inner_text("#run-verdict").startswith(verdict.capitalize())
     if bad["metrics"]["emulation"].get("verdict_reason"):
         assert bad["metrics"]["emulation"]["verdict_reason"] in page.inner_text("#run-verdict")
+    # The orbit-track plot's range holds both tracks, the deviating flown one included.
+    series = server.get(f"/api/runs/{bad['id']}/series")["series"]
+    home = page.evaluate("() => document.querySelector('#plot-orbit').xy.home()")
+    along, radial = series["lvlh_y_m"], series["lvlh_x_m"]
+    assert home["x0"] <= min(along) and max(along) <= home["x1"]
+    assert home["y0"] <= min(radial) and max(radial) <= home["y1"]
     page.screenshot(path=str(tmp_path / "verdict.png"))
 
 
@@ -164,6 +170,14 @@ def test_compare_best_is_a_clear_winner_and_explained(page, open_form, server):
             # no mark: then no clear winner either (2 % leaves room for the shown rounding)
             assert finite[1] - finite[0] <= 0.02 * max(abs(finite[0]), abs(finite[1])), (row.get_attribute("data-metric"), values)
     assert marked >= 1
+    # A member of the comparison goes to the live view: flown again as a stored run with that controller.
+    request = page.evaluate("() => window.quadsat.compare.lastRequest")
+    page.click('#compare-table th button.compare-live[data-member="1"]')
+    page.wait_for_function("() => document.querySelector('#tab-compare').dataset.liveRun")
+    stored = server.get(f"/api/runs/{page.get_attribute('#tab-compare', 'data-live-run')}")
+    assert stored["scenario"]["controller"] == request["controllers"][1]
+    assert stored["scenario"]["reference"] == request["scenario"]["reference"]
+    assert "playing in the live 3D view" in page.inner_text("#compare-state")
 
 
 def test_api_docs_render_offline(page, server, tmp_path):

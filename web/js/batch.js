@@ -324,6 +324,44 @@ export class BatchPanel {
       histogram(d, { title: label, unit, values: rows.map((r) => r[key]), color: COLORS[i % COLORS.length] });
     });
     await this.showScatter(batch, members, rows, list[0]);
+    this.showMemberPicker(batch, members, rows, list[0]);
+  }
+
+  /** Pick a member (the worst by the main metric is proposed) and fly it again for the live view. */
+  showMemberPicker(batch, members, rows, [key, label]) {
+    let box = this.root.querySelector("#batch-member");
+    if (!box) {
+      box = document.createElement("div");
+      box.id = "batch-member";
+      box.className = "actions-row";
+      this.boxes.after(box);
+    }
+    let worst = 0;
+    rows.forEach((r, k) => {
+      if (Number.isFinite(r[key]) && !(rows[worst][key] >= r[key])) worst = k;
+    });
+    const input = Object.assign(document.createElement("input"), { type: "text", className: "num", id: "batch-member-index", value: String(members[worst]?.index ?? 0) });
+    input.style.width = "6em";
+    const button = Object.assign(document.createElement("button"), { type: "button", id: "batch-member-live", textContent: "Show member in 3D" });
+    const note = Object.assign(document.createElement("span"), { className: "muted", id: "batch-member-state", textContent: `proposed: the worst ${label}` });
+    box.replaceChildren(Object.assign(document.createElement("label"), { htmlFor: input.id, textContent: "member #" }), input, button, note);
+    button.addEventListener("click", async () => {
+      const index = Number(input.value);
+      if (!Number.isInteger(index) || index < 0 || index >= batch.total) {
+        note.textContent = `a member number from 0 to ${batch.total - 1}`;
+        return;
+      }
+      note.textContent = `flying member ${index}…`;
+      try {
+        const page = await api.post(`/api/scenarios/expand?offset=${index}&limit=1&scenarios=true`, this.lastSpec);
+        const scenario = { ...page.members[0].scenario, name: `${this.lastSpec.scenario.name} · member ${index}`.slice(0, 200) };
+        const run = await api.post("/api/runs", scenario);
+        this.root.dataset.liveRun = run.id;
+        note.textContent = `member ${index} stored as run "${run.name}" and playing in the live 3D view`;
+      } catch (err) {
+        note.textContent = `could not fly member ${index}: ${err.message}`;
+      }
+    });
   }
 
   /** The first metric against each sampled scale factor, one point per member (POST /api/scenarios/expand). */

@@ -99,6 +99,21 @@ export class ComparePanel {
     }
   }
 
+  /** Fly member `i` of the last comparison as a stored run (POST /api/runs), which the server plays in the live view. */
+  async sendToLiveView(i, label) {
+    const request = this.lastRequest;
+    if (!request) return;
+    const scenario = { ...request.scenario, controller: request.controllers[i], name: `${request.scenario.name} · ${label}`.slice(0, 200) };
+    this.state.textContent = `flying ${label} for the live view…`;
+    try {
+      const run = await api.post("/api/runs", scenario);
+      this.root.dataset.liveRun = run.id;
+      this.state.textContent = `${label} stored as run "${run.name}" and playing in the live 3D view`;
+    } catch (err) {
+      this.state.textContent = `could not send ${label} to the live view: ${err.message}`;
+    }
+  }
+
   /** Entries [{label, metrics, table, series}] from POST /api/compare's ComparisonResult. */
   fromComparison(result, controllers) {
     const rows = result.rows || [];
@@ -119,7 +134,16 @@ export class ComparePanel {
     const tbody = this.table.querySelector("tbody");
     const head = document.createElement("tr");
     head.append(Object.assign(document.createElement("th"), { textContent: "metric" }));
-    for (const e of entries) head.append(Object.assign(document.createElement("th"), { textContent: e.label, className: "num" }));
+    entries.forEach((e, i) => {
+      const th = Object.assign(document.createElement("th"), { textContent: e.label, className: "num" });
+      const live = Object.assign(document.createElement("button"), {
+        type: "button", textContent: "3D", className: "small-button compare-live", title: `fly ${e.label} again as a stored run: it plays in the live 3D view`,
+      });
+      live.dataset.member = String(i);
+      live.addEventListener("click", () => this.sendToLiveView(i, e.label));
+      th.append(" ", live);
+      head.append(th);
+    });
     thead.replaceChildren(head);
     // The comparison's own table (when the server gives one), plus the emulation's orbit-side errors.
     const values = entries.map((e) => {

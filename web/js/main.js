@@ -222,8 +222,8 @@ class App {
     f.number(lab, `${LAB}.emulation_tilt_limit_deg`, { label: "Emulation tilt limit", help: "Roll/pitch limit while emulating; also the controller's tilt limit" });
     f.number(lab, `${LAB}.max_speed_m_s`, { label: "Max lab speed" });
     const adv = $("#lab-advanced");
-    f.number(adv, `${LAB}.capability_margin`, { label: "Capability margin", unit: "share" });
-    f.number(adv, `${LAB}.fill_fraction`, { label: "Fill fraction", unit: "share" });
+    f.number(adv, `${LAB}.capability_margin`, { label: "Capability margin", unit: "–" });
+    f.number(adv, `${LAB}.fill_fraction`, { label: "Fill fraction", unit: "–" });
     f.number(adv, `${LAB}.length_scale`, { label: "λ_L fixed", nullable: true, placeholder: "auto", unit: "lab m/m" });
     f.number(adv, `${LAB}.time_scale`, { label: "λ_T fixed", nullable: true, placeholder: "auto", unit: "lab s/s" });
     f.select(adv, `${LAB}.anchor`, [{ value: "maneuver_centre", label: "maneuver centre" }, { value: "target", label: "target" }], { label: "At hover centre" });

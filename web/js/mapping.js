@@ -1,7 +1,7 @@
 // Mapping preview: λ_L, λ_T, the feasibility verdict with its reasons, the quadrotor-side demands
 // against their limits, and the scaled trajectory in the flight volume (top and side views).
 
-import { COLORS, fmtNumber, xyPlot } from "./plots.js";
+import { COLORS, fmtNumber, TARGET_COLOR, xyPlot } from "./plots.js";
 
 const CHECK_LABELS = {
   horizontal_acceleration: "peak horizontal acceleration",
@@ -200,8 +200,8 @@ export class MappingPreview {
       yLabel: "lab y",
       tracks: [
         { label: "quadrotor reference", x, y, t, color: COLORS[0], marker: true },
-        { label: "hover centre", x: [c[0]], y: [c[1]], color: "#000", marker: true },
-        { label: "target", x: [target[0]], y: [target[1]], color: COLORS[1], marker: true },
+        { label: "target", x: [target[0]], y: [target[1]], color: TARGET_COLOR, marker: true },
+        { label: "hover centre", x: [c[0]], y: [c[1]], color: "#000", marker: "ring" },
       ],
       rects: [{ x0: lo[0], y0: lo[1], x1: hi[0], y1: hi[1], label: "flight volume", color: "#777" }],
     });
@@ -212,8 +212,8 @@ export class MappingPreview {
       yLabel: "lab z",
       tracks: [
         { label: "quadrotor reference", x, y: z, t, color: COLORS[0], marker: true },
-        { label: "hover centre", x: [c[0]], y: [c[2]], color: "#000", marker: true },
-        { label: "target", x: [target[0]], y: [target[2]], color: COLORS[1], marker: true },
+        { label: "target", x: [target[0]], y: [target[2]], color: TARGET_COLOR, marker: true },
+        { label: "hover centre", x: [c[0]], y: [c[2]], color: "#000", marker: "ring" },
       ],
       rects: [{ x0: lo[0], y0: lo[2], x1: hi[0], y1: hi[2], label: "flight volume", color: "#777" }],
     });

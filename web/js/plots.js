@@ -4,6 +4,7 @@
 
 const uPlot = window.uPlot;
 
+export const TARGET_COLOR = "#d62728"; // the target, the same red in every plot
 export const COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2"];
 
 function fmtNumber(v) {
@@ -344,6 +345,7 @@ export function xyPlot(container, spec) {
   pad.l = Math.max(52, Math.ceil(widest + 28));
   home = fit();
   let view = { ...home };
+  container.xy = { home: () => ({ ...home }) }; // the fitted range, for tests
 
   const toPx = (x, y) => [pad.l + ((x - view.x0) / (view.x1 - view.x0)) * (w - pad.l - pad.r),
     pad.t + (1 - (y - view.y0) / (view.y1 - view.y0)) * (h - pad.t - pad.b)];
@@ -430,10 +432,17 @@ export function xyPlot(container, spec) {
       ctx.setLineDash([]);
       if (t.marker && t.x.length) {
         const [px, py] = toPx(t.x[0], t.y[0]);
-        ctx.fillStyle = t.color;
         ctx.beginPath();
-        ctx.arc(px, py, 3.5, 0, 2 * Math.PI);
-        ctx.fill();
+        if (t.marker === "ring") { // drawn around what it marks, so a point under it stays visible
+          ctx.strokeStyle = t.color;
+          ctx.lineWidth = 2;
+          ctx.arc(px, py, 6, 0, 2 * Math.PI);
+          ctx.stroke();
+        } else {
+          ctx.fillStyle = t.color;
+          ctx.arc(px, py, 3.5, 0, 2 * Math.PI);
+          ctx.fill();
+        }
       }
     }
     if (hover) {

@@ -3,13 +3,13 @@
 
 import { api } from "./api.js";
 import { interpolateRows, toOrbit } from "./emulation.js";
-import { COLORS, fmtNumber, linePlot, xyPlot } from "./plots.js";
+import { COLORS, fmtNumber, linePlot, TARGET_COLOR, xyPlot } from "./plots.js";
 
 const AXIS_COLORS = [COLORS[0], COLORS[1], COLORS[2]];
 
 const UNIT_BY_SUFFIX = [
   ["_percent", "%"], ["_deg", "deg"], ["_rad_s", "rad/s"], ["_m_s", "m/s"], ["_j", "J"], ["_s", "s"],
-  ["_m", "m"], ["_n", "N"], ["_nm", "N·m"], ["_fraction", "share"],
+  ["_m", "m"], ["_n", "N"], ["_nm", "N·m"], ["_fraction", "–"],
 ];
 
 export const METRIC_LABELS = {
@@ -364,7 +364,7 @@ export class ResultsView {
       tracks: [
         { label: "satellite (CW)", x: own.map((r) => r[1]), y: own.map((r) => r[0]), t: orbitT, color: COLORS[3], width: 2.5, marker: true },
         { label: "quadrotor, mapped back", x: flown.map((r) => r[1]), y: flown.map((r) => r[0]), t: orbitT, color: COLORS[4], dash: true, marker: true },
-        { label: "target", x: [0], y: [0], color: "#000", marker: true },
+        { label: "target", x: [0], y: [0], color: TARGET_COLOR, marker: true },
       ],
     });
     linePlot(box("plot-orbit-cross"), {
