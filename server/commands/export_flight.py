@@ -200,5 +200,5 @@ def run(args: argparse.Namespace) -> int:
         return REFUSED
     except OSError as exc:
         return report_bad_input(ParameterError("out", f"cannot write there: {exc.strerror}"))
-    write_json({**export.summary, **info}, None)
+    write_json({**export.summary, "out": str(Path(args.out).resolve()), **info}, None)
     return 0

@@ -195,7 +195,7 @@ def export_flight(scenario: Scenario, format: str, out_dir: str | Path,
         else:
             summary["bytes"] = files["setpoints.csv"].stat().st_size
     files["export.json"] = out / "export.json"
-    summary["files"] = {name: str(path) for name, path in files.items()}
+    summary["files"] = sorted(files)  # names inside out_dir (no paths: the summary travels in zips)
     files["export.json"].write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
     summary["file_bytes"] = {name: path.stat().st_size for name, path in files.items()}
     return FlightExport(summary, files, fit, envelope)
