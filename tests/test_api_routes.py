@@ -11,7 +11,7 @@ from fastapi.testclient import TestClient
 from server.app import create_app
 from server.settings import Settings
 from sim_core.scenario import Scenario
-from sim_core.simulate import SERIES_COLUMNS, build_controller, simulate
+from sim_core.simulate import DELIVERED_COLUMNS, SERIES_COLUMNS, build_controller, simulate
 from sim_core.uncertainty import BatchSpec, run_batch_spec
 
 SCENARIO = {"controller": {"type": "pd"}, "reference": {"type": "hover", "position_m": [0, 0, 1]}, "duration_s": 2.0}
@@ -89,14 +89,14 @@ def test_run_create_read_series_delete(client):
     assert got["metrics"] == run["metrics"] and got["scenario"]["duration_s"] == 2.0
 
     series = client.get(run["series_url"]).json()
-    assert series["columns"] == list(SERIES_COLUMNS) and series["rows"] == run["series_rows"] == 2001
-    table = expected.series()
-    for j, name in enumerate(SERIES_COLUMNS):
+    assert series["columns"] == list(SERIES_COLUMNS + DELIVERED_COLUMNS) and series["rows"] == run["series_rows"] == 2001
+    columns, table = expected.extended_series()
+    for j, name in enumerate(columns):
         np.testing.assert_array_equal(series["series"][name], table[:, j])  # stored bit for bit
 
     csv = client.get(run["series_url"], params={"format": "csv"})
     assert csv.status_code == 200 and csv.headers["content-type"].startswith("text/csv")
-    assert csv.text.splitlines()[0] == ",".join(SERIES_COLUMNS)
+    assert csv.text.splitlines()[0] == ",".join(columns)
     parsed = np.loadtxt(io.StringIO(csv.text), delimiter=",", skiprows=1)
     np.testing.assert_allclose(parsed, table, rtol=1e-9, atol=1e-12)
 
