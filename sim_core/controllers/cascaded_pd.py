@@ -13,7 +13,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim_core.controllers.base import INPUT_LIMITS_SIZE, Controller, clip_inputs, default_input_limits
-from sim_core.controllers.common import OUTER_LOOP_SIZE, attitude_error, outer_loop_block, position_loop
+from sim_core.controllers.common import OUTER_LOOP_SIZE, attitude_error, attitude_only, outer_loop_block, position_loop
 from sim_core.errors import ParameterError
 from sim_core.layout import X_BODY_RATE, X_QUATERNION, Layout
 from sim_core.rigid_body import rate_cross_momentum
@@ -45,6 +45,10 @@ class CascadedPDSettings(BaseModel):
     attitude_kd_1_s: Vector3 = Field((21.6, 21.6, 12.0), description="Body-rate damping (1/s).")
     tilt_max_deg: float = Field(30.0, ge=0.1, lt=90, description="Tilt limit of the attitude reference (deg).")
     acceleration_feedforward: bool = Field(True, description="Add the reference acceleration.")
+    attitude_mode: Literal["auto", "position", "attitude"] = Field(
+        "auto", description="attitude: track the reference quaternion and hold only the height (the paper's "
+                            "attitude step); position: the position loop sets the attitude; auto: attitude on "
+                            "attitude_step references.")
 
     def build(self, nominal: VehicleParameters, scenario: Scenario | None = None) -> Controller:
         for field in ("position_kp_1_s2", "position_kd_1_s", "attitude_kp_1_s2", "attitude_kd_1_s"):
@@ -52,7 +56,8 @@ class CascadedPDSettings(BaseModel):
                 raise ParameterError(field, "gains must be finite and non-negative")
         outer = outer_loop_block(self.position_kp_1_s2, self.position_kd_1_s, math.radians(self.tilt_max_deg),
                                  velocity_feedforward=True, acceleration_feedforward=self.acceleration_feedforward,
-                                 reference_tilt_feedforward=False)
+                                 reference_tilt_feedforward=False,
+                                 attitude_only=attitude_only(self.attitude_mode, scenario))
         params = PARAMETERS.pack(outer=outer, attitude_kp=self.attitude_kp_1_s2, attitude_kd=self.attitude_kd_1_s,
                                  limits=default_input_limits(nominal))
         c = Controller(KIND, nominal, params, info=self.model_dump())

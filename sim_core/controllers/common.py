@@ -13,6 +13,7 @@ the reference attitude's own tilt as an acceleration (the LQR family: part of ``
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba
 import numpy as np
@@ -23,7 +24,7 @@ from sim_core.rigid_body import body_z_axis
 from sim_core.vehicle import GRAVITY_M_S2
 
 OUTER = Layout(("position_gain", 9), ("velocity_gain", 9), ("tilt_max", 1), ("velocity_ff", 1),
-               ("acceleration_ff", 1), ("integral_gain", 9), ("reference_tilt_ff", 1))
+               ("acceleration_ff", 1), ("integral_gain", 9), ("reference_tilt_ff", 1), ("attitude_only", 1))
 OUTER_POSITION_GAIN = OUTER.offset("position_gain")      # 9: Kp, a = Kp (p_ref - p)
 OUTER_VELOCITY_GAIN = OUTER.offset("velocity_gain")      # 9: Kv, a += Kv (v_ref - v)
 OUTER_TILT_MAX = OUTER.offset("tilt_max")                # rad
@@ -31,12 +32,24 @@ OUTER_VELOCITY_FF = OUTER.offset("velocity_ff")          # 1.0: use the referenc
 OUTER_ACCELERATION_FF = OUTER.offset("acceleration_ff")  # 1.0: add the reference acceleration
 OUTER_INTEGRAL_GAIN = OUTER.offset("integral_gain")      # 9: Ki, a -= Ki ∫(p - p_ref) dt
 OUTER_REFERENCE_TILT_FF = OUTER.offset("reference_tilt_ff")  # 1.0: add the acceleration of the reference's tilt
+OUTER_ATTITUDE_ONLY = OUTER.offset("attitude_only")      # 1.0: track the reference attitude, hold only z
 OUTER_LOOP_SIZE = OUTER.size
+ATTITUDE_MODES = ("auto", "position", "attitude")
+
+
+def attitude_only(mode: str, scenario: Any) -> bool:
+    """Whether a position controller runs attitude-only (``mode`` ``"attitude"``, or ``"auto"`` on an
+    ``attitude_step`` reference): the attitude reference is the reference's quaternion and only the
+    height is held, so an attitude step is tracked as the paper's Fig. 5 shows."""
+    if mode == "attitude":
+        return True
+    return mode == "auto" and scenario is not None and getattr(scenario.reference, "type", None) == "attitude_step"
 
 
 def outer_loop_block(position_gain_1_s2: np.ndarray, velocity_gain_1_s: np.ndarray, tilt_max_rad: float,
                      velocity_feedforward: bool, acceleration_feedforward: bool,
-                     integral_gain_1_s3: np.ndarray | None = None, reference_tilt_feedforward: bool = True) -> np.ndarray:
+                     integral_gain_1_s3: np.ndarray | None = None, reference_tilt_feedforward: bool = True,
+                     attitude_only: bool = False) -> np.ndarray:
     """The :data:`OUTER` block of a position loop.
 
     Parameters
@@ -49,6 +62,8 @@ def outer_loop_block(position_gain_1_s2: np.ndarray, velocity_gain_1_s: np.ndarr
         Gains on the position-error integrals (zero without integral action).
     reference_tilt_feedforward : bool
         Add ``g (b_x, b_y) / b_z`` of the reference attitude (the LQR family's ``ζ_ref``).
+    attitude_only : bool
+        Attitude-only mode (:func:`attitude_only`).
 
     Returns
     -------
@@ -62,7 +77,7 @@ def outer_loop_block(position_gain_1_s2: np.ndarray, velocity_gain_1_s: np.ndarr
                       tilt_max=tilt_max_rad, velocity_ff=velocity_feedforward,
                       acceleration_ff=acceleration_feedforward,
                       integral_gain=np.zeros((3, 3)) if integral_gain_1_s3 is None else integral_gain_1_s3,
-                      reference_tilt_ff=reference_tilt_feedforward)
+                      reference_tilt_ff=reference_tilt_feedforward, attitude_only=attitude_only)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -130,6 +145,33 @@ def attitude_error(q, q_ref, e_out):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def height_force(x, ref, mass, outer, integral_z, use_v, use_a, f):
+    """Attitude-only mode: a force along the reference attitude's body z whose vertical part holds the height.
+
+    ``f_z = m (Kp_zz e_z + Kv_zz e_vz - Ki_zz ξz [+ a_ref,z] + g)`` and ``f = f_z b3_ref / b3_ref,z``;
+    horizontal position is not held. Returns 0 (no tilt limit: the reference sets the attitude).
+    """
+    k = 3 * 2 + 2   # the z-z entry of the 3x3 gains
+    a = (outer[OUTER_POSITION_GAIN + k] * (ref[R_POSITION + 2] - x[X_POSITION + 2])
+         + outer[OUTER_VELOCITY_GAIN + k] * ((ref[R_VELOCITY + 2] if use_v else 0.0) - x[X_VELOCITY + 2])
+         - outer[OUTER_INTEGRAL_GAIN + k] * integral_z)
+    if use_a:
+        a += ref[R_ACCELERATION + 2]
+    f_z = mass * (a + GRAVITY_M_S2)
+    r = R_QUATERNION
+    bx, by, bz = body_z_axis(ref[r], ref[r + 1], ref[r + 2], ref[r + 3])
+    if bz > 1e-6:
+        f[0] = f_z * bx / bz
+        f[1] = f_z * by / bz
+        f[2] = f_z
+    else:
+        f[0] = 0.0
+        f[1] = 0.0
+        f[2] = f_z
+    return 0
+
+
+@numba.njit(cache=True, error_model="numpy")
 def position_force(x, ref, mass, outer, integral_x, integral_y, integral_z, f):
     """The force the position loop asks for (N, inertial) into ``f``, tilt limited.
 
@@ -140,6 +182,8 @@ def position_force(x, ref, mass, outer, integral_x, integral_y, integral_z, f):
     """
     use_v = is_set(outer[OUTER_VELOCITY_FF])
     use_a = is_set(outer[OUTER_ACCELERATION_FF])
+    if is_set(outer[OUTER_ATTITUDE_ONLY]):
+        return height_force(x, ref, mass, outer, integral_z, use_v, use_a, f)
     ep0 = ref[R_POSITION] - x[X_POSITION]
     ep1 = ref[R_POSITION + 1] - x[X_POSITION + 1]
     ep2 = ref[R_POSITION + 2] - x[X_POSITION + 2]
@@ -190,7 +234,8 @@ def position_loop(x, ref, mass, outer, integral_x, integral_y, integral_z, q_des
     outer : (OUTER_LOOP_SIZE,) block (:func:`outer_loop_block`).
     integral_x, integral_y, integral_z : integrals of the position error ``p - p_ref`` (m·s);
         pass zeros without integral action.
-    q_des : (4,) output: attitude reference, heading ``ref[R_YAW]``, tilt within the limit.
+    q_des : (4,) output: attitude reference, heading ``ref[R_YAW]``, tilt within the limit (in
+        attitude-only mode the reference's quaternion).
 
     Returns
     -------
@@ -201,5 +246,9 @@ def position_loop(x, ref, mass, outer, integral_x, integral_y, integral_z, q_des
     """
     f = np.empty(3)
     limited = position_force(x, ref, mass, outer, integral_x, integral_y, integral_z, f)
-    attitude_from_force(f, ref[R_YAW], q_des)
+    if is_set(outer[OUTER_ATTITUDE_ONLY]):
+        for i in range(4):
+            q_des[i] = ref[R_QUATERNION + i]
+    else:
+        attitude_from_force(f, ref[R_YAW], q_des)
     return thrust_along_body_z(f, x), limited

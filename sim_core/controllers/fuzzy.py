@@ -62,9 +62,11 @@ from pydantic import Field, field_validator
 
 from sim_core.controllers.base import INPUT_LIMITS_SIZE, L_TORQUE_MAX, Controller, clip_inputs, input_limits_info
 from sim_core.controllers.bryson import effective_input_limits
-from sim_core.controllers.common import OUTER_LOOP_SIZE, attitude_error, outer_loop_block, position_loop
+from sim_core.controllers.common import (OUTER_ATTITUDE_ONLY, OUTER_LOOP_SIZE, attitude_error, attitude_only,
+                                         outer_loop_block, position_loop)
 from sim_core.controllers.fuzzy_surface import DEFAULT_GRID_SIZE, RULE_TABLE, SET_NAMES, bilinear, fuzzy_surface
-from sim_core.controllers.lqr import (PositionControllerSettings, cascade_gains, design_lqr, initial_reference_yaw,
+from sim_core.controllers.integral_lqr import integral_max_by_axis, update_integrals
+from sim_core.controllers.lqr import (INTEGRAL_AXES, PositionControllerSettings, cascade_gains, design_lqr, initial_reference_yaw,
                                       position_loop_parameters)
 from sim_core.layout import X_BODY_RATE, X_QUATERNION, Layout, is_set
 from sim_core.vehicle import V_MASS, VehicleParameters
@@ -84,6 +86,8 @@ PARAMETERS = Layout(("outer", OUTER_LOOP_SIZE),      # position loop block (comm
                     ("output_gain", 3),              # fraction of the axis limit at |S| = 1
                     ("rate_max", 1),                 # body-rate limit of ω_des (rad/s)
                     ("rate_ff", 1),                  # 1.0: ω_des from the attitude reference's motion
+                    ("integral_axes", 4),            # 1.0 where x, y, z are integrated (outer_loop integral_lqr)
+                    ("anti_windup", 1),              # 1.0: conditional integration while saturated
                     ("grid_size", 1))                # G
 P_OUTER = PARAMETERS.offset("outer")
 P_LIMITS = PARAMETERS.offset("limits")
@@ -92,12 +96,16 @@ P_RATE_GAIN = PARAMETERS.offset("rate_gain")
 P_OUTPUT_GAIN = PARAMETERS.offset("output_gain")
 P_RATE_MAX = PARAMETERS.offset("rate_max")
 P_RATE_FF = PARAMETERS.offset("rate_ff")
+P_INTEGRAL_AXES = PARAMETERS.offset("integral_axes")
+P_ANTI_WINDUP = PARAMETERS.offset("anti_windup")
 P_GRID_SIZE = PARAMETERS.offset("grid_size")
 P_TABLE = PARAMETERS.size
-# Memory: the previous attitude reference and whether it is set.
-MEMORY = Layout(("q_des_prev", 4), ("q_des_set", 1))
+# Memory: the previous attitude reference, whether it is set, and the integrals (x, y, z, yaw slot
+# unused) of the integral LQR outer loop.
+MEMORY = Layout(("q_des_prev", 4), ("q_des_set", 1), ("integrals", 4))
 M_Q_DES_PREV = MEMORY.offset("q_des_prev")
 M_Q_DES_SET = MEMORY.offset("q_des_set")
+M_INTEGRALS = MEMORY.offset("integrals")
 MEMORY_SIZE = MEMORY.size
 
 
@@ -105,8 +113,15 @@ class FuzzySettings(PositionControllerSettings):
     """Fuzzy attitude controller: 7 sets per input, 49 Mamdani rules, centroid, lookup surface."""
 
     type: Literal["fuzzy"] = "fuzzy"
-    outer_loop: Literal["lqr", "pd"] = Field(
-        "lqr", description="Position loop giving thrust and attitude reference: the Bryson LQR's or a PD.")
+    outer_loop: Literal["lqr", "integral_lqr", "pd"] = Field(
+        "lqr", description="Position loop giving thrust and attitude reference: the Bryson LQR's, the integral "
+                           "LQR's (integrals of integral_axes, removes steady offsets) or a PD.")
+    integral_axes: tuple[Literal["x", "y", "z"], ...] = Field(
+        ("z",), min_length=1, description="integral_lqr outer loop: position errors integrated (default z, the "
+                                          "paper's); the fuzzy attitude loop has no yaw integral.")
+    integral_max: dict[str, float] | None = Field(
+        None, description="integral_lqr outer loop: Bryson limits of the integrals (m·s), as integral_lqr's.")
+    anti_windup: bool = Field(True, description="integral_lqr outer loop: conditional integration while saturated.")
     position_kp_1_s2: Vector3 = Field((2.25, 2.25, 4.0), description="PD outer loop: position stiffness (1/s²).")
     position_kd_1_s: Vector3 = Field((2.7, 2.7, 4.0), description="PD outer loop: position damping (1/s).")
     error_gain_1_rad: Vector3 = Field(
@@ -130,6 +145,17 @@ class FuzzySettings(PositionControllerSettings):
             raise ValueError("gains must be finite and non-negative")
         return v
 
+    @field_validator("integral_axes")
+    @classmethod
+    def _distinct_axes(cls, v):
+        if len(set(v)) != len(v):
+            raise ValueError("integral_axes must not repeat an axis")
+        return tuple(a for a in INTEGRAL_AXES if a in v)
+
+    def resolved_integral_max(self, axes: tuple[str, ...] | None = None) -> dict[str, float]:
+        """Integral limits by axis (``integral_lqr`` outer loop), as :class:`IntegralLqrSettings`."""
+        return integral_max_by_axis(self.tilt_max_deg, self.integral_max, self.integral_axes if axes is None else axes)
+
     @field_validator("output_gain")
     @classmethod
     def _fraction(cls, v):
@@ -139,13 +165,22 @@ class FuzzySettings(PositionControllerSettings):
 
     def outer_loop_block(self, nominal: VehicleParameters, scenario: Scenario | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """The position-loop parameter block and its design facts."""
-        if self.outer_loop == "lqr":
-            design = design_lqr(nominal, self, initial_reference_yaw(scenario))
+        block, facts = self._outer_loop_block(nominal, scenario)
+        block[OUTER_ATTITUDE_ONLY] = float(attitude_only(self.attitude_mode, scenario))
+        return block, facts
+
+    def _outer_loop_block(self, nominal: VehicleParameters, scenario: Scenario | None) -> tuple[np.ndarray, dict[str, Any]]:
+        if self.outer_loop in ("lqr", "integral_lqr"):
+            axes = self.integral_axes if self.outer_loop == "integral_lqr" else ()
+            design = design_lqr(nominal, self, initial_reference_yaw(scenario), integral_axes=axes)
             cascade = cascade_gains(design)
             block = position_loop_parameters(design, self, cascade)
             facts = {"position_gain_1_s2": cascade.position_gain_1_s2.tolist(),
                      "velocity_gain_1_s": cascade.velocity_gain_1_s.tolist(),
                      "lqr_closed_loop_eigenvalues": [[float(e.real), float(e.imag)] for e in design.closed_loop_eigenvalues]}
+            if axes:
+                facts["integral_axes"] = list(axes)
+                facts["integral_gain_1_s3"] = cascade.integral_gain_1_s3.tolist()
             return block, facts
         kp = np.diag(self.position_kp_1_s2)
         kd = np.diag(self.position_kd_1_s)
@@ -161,7 +196,9 @@ class FuzzySettings(PositionControllerSettings):
             PARAMETERS.pack(outer=block, limits=limits, error_gain=self.error_gain_1_rad,
                             rate_gain=self.rate_gain_s_rad, output_gain=self.output_gain,
                             rate_max=self.body_rate_max_rad_s, rate_ff=self.rate_feedforward,
-                            grid_size=self.surface_grid_size),
+                            integral_axes=[float(self.outer_loop == "integral_lqr" and a in self.integral_axes)
+                                           for a in INTEGRAL_AXES],
+                            anti_windup=self.anti_windup, grid_size=self.surface_grid_size),
             table.ravel(),
         ])
         inertia = np.diag(nominal.inertia)
@@ -177,7 +214,8 @@ class FuzzySettings(PositionControllerSettings):
             # Small-signal equivalent PD gains per axis (surface slope 1 between the set peaks).
             "equivalent_attitude_kp_1_s2": (slope * torque_max * np.asarray(self.error_gain_1_rad) / inertia).tolist(),
             "equivalent_attitude_kd_1_s": (slope * torque_max * np.asarray(self.rate_gain_s_rad) / inertia).tolist(),
-            "memory": ["q_des_prev_0", "q_des_prev_1", "q_des_prev_2", "q_des_prev_3", "q_des_prev_set"],
+            "memory": ["q_des_prev_0", "q_des_prev_1", "q_des_prev_2", "q_des_prev_3", "q_des_prev_set",
+                       "integral_x_m_s", "integral_y_m_s", "integral_z_m_s", "unused"],
         }
         c = Controller(KIND, nominal, params, memory_size=MEMORY_SIZE, info=info)
         c.name = "fuzzy"
@@ -251,11 +289,18 @@ def fuzzy_attitude(x, q_des, params, memory, dt, u):
 def law(t, x, ref, nominal, params, memory, dt, u):
     """Position loop, then the fuzzy attitude loop; returns 1 if anything was clipped."""
     q_des = np.empty(4)
+    m = M_INTEGRALS
     thrust, tilt_limited = position_loop(x, ref, nominal[V_MASS], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
-                                         0.0, 0.0, 0.0, q_des)
+                                         memory[m], memory[m + 1], memory[m + 2], q_des)
     u[0] = thrust
     fuzzy_attitude(x, q_des, params, memory, dt, u)
+    u1 = u[0]
+    u2 = u[1]
+    u3 = u[2]
     clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + INPUT_LIMITS_SIZE])
+    sat_xy = tilt_limited != 0 or u[1] != u2 or u[2] != u3
+    update_integrals(x, ref, params[P_INTEGRAL_AXES:P_INTEGRAL_AXES + 4], is_set(params[P_ANTI_WINDUP]), dt, sat_xy,
+                     u[0] != u1, False, memory[m:m + 4])
     if clipped or tilt_limited:
         return 1
     return 0

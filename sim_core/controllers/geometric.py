@@ -47,7 +47,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from sim_core.controllers.base import INPUT_LIMITS_SIZE, L_TORQUE_MAX, Controller, clip_inputs, input_limits_info
 from sim_core.controllers.bryson import effective_input_limits
-from sim_core.controllers.common import OUTER_LOOP_SIZE, outer_loop_block, position_force
+from sim_core.controllers.common import OUTER_LOOP_SIZE, attitude_only, outer_loop_block, position_force
 from sim_core.layout import R_YAW, X_BODY_RATE, X_QUATERNION, Layout, is_set
 from sim_core.rigid_body import rate_cross_momentum, rotation_matrix
 from sim_core.vehicle import V_INERTIA, V_MASS, VehicleParameters
@@ -105,6 +105,10 @@ class GeometricSettings(BaseModel):
     tilt_max_deg: float = Field(30.0, ge=0.1, lt=90, description="Tilt limit of the desired thrust direction (deg).")
     body_rate_max_rad_s: float = Field(math.pi, ge=1e-3, le=100, description="Clip of the feed-forward rate Ω_d (rad/s).")
     rate_feedforward: bool = Field(True, description="Use Ω_d and Ω̇_d of the desired attitude (finite differences).")
+    attitude_mode: Literal["auto", "position", "attitude"] = Field(
+        "auto", description="attitude: track the reference quaternion and hold only the height (the paper's "
+                            "attitude step); position: the position loop sets the attitude; auto: attitude on "
+                            "attitude_step references.")
 
     def gains(self, nominal: VehicleParameters) -> dict[str, float]:
         """SI gains ``k_x, k_v, k_R, k_Ω`` for ``nominal``."""
@@ -120,7 +124,8 @@ class GeometricSettings(BaseModel):
         inertia = np.diag(nominal.inertia)
         outer = outer_loop_block((self.position_gain_1_s2,) * 3, (self.velocity_gain_1_s,) * 3,
                                  math.radians(self.tilt_max_deg), velocity_feedforward=True,
-                                 acceleration_feedforward=True, reference_tilt_feedforward=False)
+                                 acceleration_feedforward=True, reference_tilt_feedforward=False,
+                                 attitude_only=attitude_only(self.attitude_mode, scenario))
         params = PARAMETERS.pack(outer=outer, k_r=g["k_R_nm"], k_omega=g["k_omega_nm_s"],
                                  rate_max=self.body_rate_max_rad_s,
                                  acceleration_max=limits[L_TORQUE_MAX:L_TORQUE_MAX + 3] / inertia,

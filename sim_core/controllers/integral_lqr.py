@@ -54,6 +54,16 @@ M_INTEGRAL_YAW = MEMORY.offset("integral_yaw")
 MEMORY_SIZE = MEMORY.size
 
 
+def integral_max_by_axis(tilt_max_deg: float, overrides: dict[str, float] | None,
+                         axes: tuple[str, ...]) -> dict[str, float]:
+    """Bryson limits of the integral states by axis: 1 m (x, y, z) or the tilt limit (yaw) held for
+    :data:`INTEGRAL_TIME_S`, merged with the overrides (``controller.integral_max``)."""
+    defaults = {a: POSITION_MAX_M * INTEGRAL_TIME_S for a in ("x", "y", "z")}
+    defaults["yaw"] = math.radians(tilt_max_deg) * INTEGRAL_TIME_S
+    chosen = merge_overrides(defaults, overrides, "controller.integral_max")
+    return {a: chosen[a] for a in axes}
+
+
 class IntegralLqrSettings(PositionControllerSettings):
     """LQR augmented with integrals of position and yaw errors (Bryson weights for all states)."""
 
@@ -73,12 +83,9 @@ class IntegralLqrSettings(PositionControllerSettings):
             raise ValueError("integral_axes must not repeat an axis")
         return tuple(a for a in INTEGRAL_AXES if a in v)
 
-    def resolved_integral_max(self) -> dict[str, float]:
-        """Integral limits by axis, defaults merged with the overrides."""
-        defaults = {a: POSITION_MAX_M * INTEGRAL_TIME_S for a in ("x", "y", "z")}
-        defaults["yaw"] = math.radians(self.tilt_max_deg) * INTEGRAL_TIME_S
-        chosen = merge_overrides(defaults, self.integral_max, "controller.integral_max")
-        return {a: chosen[a] for a in self.integral_axes}
+    def resolved_integral_max(self, axes: tuple[str, ...] | None = None) -> dict[str, float]:
+        """Integral limits by axis (of ``axes``, default ``integral_axes``), defaults merged with the overrides."""
+        return integral_max_by_axis(self.tilt_max_deg, self.integral_max, self.integral_axes if axes is None else axes)
 
     def build(self, nominal: VehicleParameters, scenario: Scenario | None = None) -> Controller:
         params, design, cascade = cascade_parameters(self, nominal, scenario, INTEGRAL_LQR_PARAMETER_SIZE)
@@ -109,7 +116,8 @@ def _integrate(value, error, dt, saturated, anti_windup):
 
 @numba.njit(cache=True, error_model="numpy")
 def update_integrals(x, ref, axes, anti_windup, dt, sat_xy, sat_z, sat_yaw, memory):
-    """Advance the integrals ``memory[M_INTEGRAL_X..]`` of ``p - p_ref`` and of the yaw error.
+    """Advance the integrals ``memory[M_INTEGRAL_X..]`` of ``p - p_ref`` and of the yaw error
+    (``memory``: the controller's memory, or a view of the 4 integral slots of another's).
 
     ``axes`` (4,) says which of x, y, z, yaw are integrated (1.0); ``sat_*`` whether that axis's
     command is saturated (anti-windup, when ``anti_windup``).

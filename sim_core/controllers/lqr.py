@@ -48,7 +48,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from sim_core.controllers.base import INPUT_LIMITS_SIZE, Controller, clip_inputs, input_limits_info
 from sim_core.controllers.bryson import (bryson_weights, default_u_max, default_zeta_max,
                                          effective_input_limits, merge_overrides)
-from sim_core.controllers.common import (OUTER_ACCELERATION_FF, OUTER_INTEGRAL_GAIN, OUTER_LOOP_SIZE,  # noqa: F401
+from sim_core.controllers.common import (OUTER_ACCELERATION_FF, OUTER_ATTITUDE_ONLY, attitude_only, OUTER_INTEGRAL_GAIN, OUTER_LOOP_SIZE,  # noqa: F401
                                          OUTER_POSITION_GAIN, OUTER_REFERENCE_TILT_FF, OUTER_TILT_MAX,
                                          OUTER_VELOCITY_FF, OUTER_VELOCITY_GAIN, attitude_error, outer_loop_block,
                                          position_loop)
@@ -94,6 +94,10 @@ class PositionControllerSettings(BaseModel):
     body_rate_max_rad_s: float = Field(math.pi, ge=1e-3, le=100, description="Body-rate limit of the rate reference (rad/s); paper: π.")
     velocity_feedforward: bool = Field(False, description="Regulate v - v_ref instead of v (off: the paper).")
     acceleration_feedforward: bool = Field(False, description="Add the reference acceleration (off: the paper).")
+    attitude_mode: Literal["auto", "position", "attitude"] = Field(
+        "auto", description="attitude: track the reference quaternion and hold only the height (the paper's "
+                            "attitude step); position: the position loop sets the attitude; auto: attitude on "
+                            "attitude_step references.")
     zeta_max: dict[str, float] | None = Field(
         None, description=f"Bryson ζmax overrides by state name {list(STATE_ORDER)}; defaults: "
                           "q: sin(tilt_max/2), rates: body_rate_max_rad_s, position 1 m, velocity 1 m/s.")
@@ -138,6 +142,7 @@ def cascade_parameters(settings: PositionControllerSettings, nominal: VehiclePar
     cascade = cascade_gains(design)
     params = np.zeros(size)
     params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE] = position_loop_parameters(design, settings, cascade)
+    params[P_OUTER + OUTER_ATTITUDE_ONLY] = float(attitude_only(settings.attitude_mode, scenario))
     params[P_INNER:P_INNER + INNER_LOOP_SIZE] = attitude_loop_parameters(cascade, settings)
     params[P_LIMITS:P_LIMITS + INPUT_LIMITS_SIZE] = effective_input_limits(nominal)
     params[P_YAW_RATE_FF] = float(settings.velocity_feedforward)
@@ -256,7 +261,8 @@ def integral_selector(axes: tuple[str, ...]) -> np.ndarray:
     return np.array(rows).reshape(len(axes), 12)
 
 
-def design_lqr(nominal: VehicleParameters, settings: PositionControllerSettings, yaw_rad: float = 0.0) -> LqrDesign:
+def design_lqr(nominal: VehicleParameters, settings: PositionControllerSettings, yaw_rad: float = 0.0,
+               integral_axes: tuple[str, ...] | None = None) -> LqrDesign:
     """LQR (or, for settings with ``integral_axes``, integral LQR) about hover at heading ``yaw_rad``.
 
     Parameters
@@ -267,6 +273,8 @@ def design_lqr(nominal: VehicleParameters, settings: PositionControllerSettings,
         Bryson limits and (integral LQR) the integrated axes and their limits.
     yaw_rad : float
         Heading of the hover point (the reference's initial yaw).
+    integral_axes : tuple of str, optional
+        Integrated errors; by default the settings' ``integral_axes`` (none for plain LQR).
 
     Returns
     -------
@@ -282,14 +290,14 @@ def design_lqr(nominal: VehicleParameters, settings: PositionControllerSettings,
     u_max = settings.resolved_u_max(nominal)
     Q, R = bryson_weights(zeta_max, u_max)
     A, B = lin.A, lin.B
-    axes = tuple(getattr(settings, "integral_axes", ()) or ())
+    axes = tuple(getattr(settings, "integral_axes", ()) or ()) if integral_axes is None else tuple(integral_axes)
     order = STATE_ORDER
     if axes:
         C = integral_selector(axes)
         k = len(axes)
         A = np.block([[lin.A, np.zeros((12, k))], [C, np.zeros((k, k))]])
         B = np.vstack([lin.B, np.zeros((k, 4))])
-        integral_max = settings.resolved_integral_max()
+        integral_max = settings.resolved_integral_max(axes)
         Q = np.block([[Q, np.zeros((12, k))], [np.zeros((k, 12)), np.zeros((k, k))]])
         for j, axis in enumerate(axes):
             Q[12 + j, 12 + j] = 1.0 / integral_max[axis] ** 2

@@ -118,7 +118,7 @@ _ENTRIES = (
                     compared_by_default=True),
     ControllerEntry("fuzzy", fuzzy.FuzzySettings, fuzzy.KIND, "Fuzzy attitude",
                     Capabilities(satellite_emulation=True, acceleration_command=True, firmware_export=True,
-                                 reference_feedforward=True),
+                                 integral_action=True, reference_feedforward=True),
                     feedforward_fields=("velocity_feedforward", "acceleration_feedforward", "rate_feedforward"),
                     shared_fields=_POSITION_LIMITS + ("velocity_feedforward", "acceleration_feedforward"),
                     compared_by_default=True),

@@ -35,7 +35,7 @@ from pydantic import BaseModel
 from sim_core import quaternion
 from sim_core.controllers import fuzzy, integral_lqr, lqr, registry
 from sim_core.controllers.base import Controller
-from sim_core.controllers.common import OUTER
+from sim_core.controllers.common import OUTER, OUTER_ATTITUDE_ONLY
 from sim_core.controllers.kernel import control_law
 from sim_core.errors import ParameterError
 from sim_core.firmware import templates
@@ -197,7 +197,14 @@ def build_export_controller(controller: str | dict[str, Any] | BaseModel, vehicl
     settings = registry.resolve(controller)
     if settings.type not in SUPPORTED_CONTROLLERS:
         raise ParameterError("controller", f"firmware export supports {list(SUPPORTED_CONTROLLERS)}, not {settings.type!r}")
-    return settings, settings.build(vehicle, scenario)
+    if getattr(settings, "outer_loop", None) == "integral_lqr":
+        raise ParameterError("controller.outer_loop", "the exported C fuzzy law has no integral outer loop; "
+                                                      "use 'lqr' or 'pd', or export integral_lqr")
+    controller = settings.build(vehicle, scenario)
+    if controller.parameters[lqr.P_OUTER + OUTER_ATTITUDE_ONLY] > 0.5:   # P_OUTER is 0 in every exported layout
+        raise ParameterError("controller.attitude_mode", "the exported C law runs the position loop; set attitude_mode "
+                                                         "to 'position' to export this controller")
+    return settings, controller
 
 
 def _test_inputs(c: Controller, points: int, rng: np.random.Generator, dt: float) -> dict[str, Any]:

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
@@ -11,6 +11,8 @@ from sim_core import quaternion
 from sim_core.trajectories.base import pack_reference
 
 Vector3 = tuple[float, float, float]
+SETTLING_BAND = 0.02     # settled: within 2 % of the step angle
+RISE_FRACTION = 0.9      # rise time: first reaching 90 % of the step angle
 
 
 class AttitudeStepReference(BaseModel):
@@ -53,3 +55,43 @@ class AttitudeStepReference(BaseModel):
         yaw = np.where(after, yaw_after, 0.0)
         attitude = np.where(after[:, None], q_after, np.array([1.0, 0.0, 0.0, 0.0]))
         return pack_reference(t, np.array(self.position_m), yaw=yaw, attitude=attitude)
+
+    def extra_metrics(self, run: Any) -> dict[str, Any]:
+        """``{"attitude_step": {...}}``: the step response of the attitude.
+
+        The step is the rotation ``q_step = q_before* ⊗ q_after`` (angle ``Θ`` about the unit axis
+        ``n``); the response is the flown rotation from level projected on that axis,
+        ``φ(t) = 2 atan2(n · vec(q_before* ⊗ q(t)), scalar part)``. Reported: ``step_deg`` (Θ),
+        ``rise_time_s`` (from the step to first ``φ ≥ 0.9 Θ``), ``overshoot_percent``
+        (``max φ`` beyond Θ, in % of Θ), ``settling_time_s`` (from the step until ``φ`` stays
+        within 2 % of Θ; None if it never does), ``final_deg``; all None for a step under 1e-6 rad.
+        """
+        q_after = np.array(self.quaternion)
+        step = quaternion.canonical(q_after)        # q_before is level, heading 0
+        angle = 2.0 * math.atan2(float(np.linalg.norm(step[1:])), float(step[0]))
+        none = {"step_deg": math.degrees(angle), "rise_time_s": None, "overshoot_percent": None,
+                "settling_time_s": None, "final_deg": None}
+        t = run.time_s
+        q = run.states[:, 6:10]
+        if angle < 1e-6 or len(t) == 0 or t[-1] <= self.at_s:
+            return {"attitude_step": none}
+        axis = step[1:] / np.linalg.norm(step[1:])
+        sign = np.where(q[:, :1] < 0.0, -1.0, 1.0)
+        q = q * sign
+        phi = 2.0 * np.arctan2(q[:, 1:] @ axis, q[:, 0])
+        after = t >= self.at_s
+        ta, pa = t[after], phi[after]
+        reached = np.nonzero(pa >= RISE_FRACTION * angle)[0]
+        outside = np.nonzero(np.abs(pa - angle) > SETTLING_BAND * angle)[0]
+        settled = None
+        if len(outside) == 0:
+            settled = 0.0
+        elif outside[-1] < len(pa) - 1:
+            settled = float(ta[outside[-1] + 1] - self.at_s)
+        return {"attitude_step": {
+            "step_deg": math.degrees(angle),
+            "rise_time_s": float(ta[reached[0]] - self.at_s) if len(reached) else None,
+            "overshoot_percent": float(100.0 * max(0.0, pa.max() - angle) / angle),
+            "settling_time_s": settled,
+            "final_deg": math.degrees(float(pa[-1])),
+        }}
