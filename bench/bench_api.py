@@ -81,7 +81,7 @@ def main() -> None:
 
     scenario = Scenario.model_validate(SCENARIO)
     simulate(scenario)  # compile / load the numba cache in this process
-    raw_single = min(_timed(lambda: simulate(scenario)) for _ in range(5))
+    raw_single = statistics.median(_timed(lambda: simulate(scenario)) for _ in range(15))
 
     with tempfile.TemporaryDirectory() as data:
         settings = Settings(data_dir=Path(data), live_view=False, workers=args.workers)
@@ -99,7 +99,7 @@ def main() -> None:
             ms = np.array(latencies) * 1e3
             print(f"POST /api/runs, 10 s scenario @ 1 kHz, {args.requests} requests: p50 {np.percentile(ms, 50):.1f} ms, "
                   f"p95 {np.percentile(ms, 95):.1f} ms, mean {ms.mean():.1f} ms "
-                  f"(raw simulate() {raw_single * 1e3:.1f} ms)")
+                  f"(raw simulate() {raw_single * 1e3:.1f} ms; p50 / raw = {np.percentile(ms, 50) / (raw_single * 1e3):.2f}x)")
 
             spec = {"scenario": SCENARIO, "monte_carlo": {"runs": args.runs, "seed": 1,
                                                           "inertia_scale": {"mean": 1.0, "std": 0.1}}}

@@ -382,7 +382,8 @@ class Storage:
 
     def prune(self, max_items: int | None = None, max_mb: float | None = None) -> list[tuple[str, str]]:
         """Delete the oldest runs and finished batches until at most ``max_items`` of them are stored
-        and they take at most ``max_mb`` MiB; queued and running batches are never touched.
+        and they take at most ``max_mb`` MiB; queued and running batches are never touched, nor is
+        the newest item (so the run a client was just answered about is there to read).
 
         Returns
         -------
@@ -407,7 +408,7 @@ class Storage:
         limit_bytes = math.inf if max_mb is None else max_mb * 2**20
         limit_items = math.inf if max_items is None else max_items
         deleted: list[tuple[str, str]] = []
-        for _, kind, item_id, nbytes in items:
+        for _, kind, item_id, nbytes in items[:-1]:  # the newest item (the run just answered) always stays
             if count <= limit_items and size <= limit_bytes:
                 break
             if (self.delete_run(item_id) if kind == "run" else self.delete_batch(item_id, only_finished=True)):

@@ -25,12 +25,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dask-scheduler", dest="dask_scheduler_address",
                    help="Dask scheduler address, e.g. tcp://10.0.0.5:8786 (QUADSAT_DASK_SCHEDULER_ADDRESS).")
     p.add_argument("--workers", type=int, help="Local pool processes (QUADSAT_WORKERS).")
+    p.add_argument("--allowed-hosts", dest="allowed_hosts",
+                   help="Host names the server answers, comma-separated (default loopback names; "
+                        "QUADSAT_ALLOWED_HOSTS). Name the machine here when serving other machines.")
+    p.add_argument("--viser-host", help="Address of the live view (default 127.0.0.1; QUADSAT_VISER_HOST).")
+    p.add_argument("--max-memory-mb", type=float,
+                   help="Largest estimated memory of one run or batch chunk (MiB; QUADSAT_MAX_MEMORY_MB).")
+    p.add_argument("--max-stored-runs", type=int,
+                   help="Keep at most this many runs and batches, oldest pruned first (QUADSAT_MAX_STORED_RUNS).")
+    p.add_argument("--max-stored-mb", type=float,
+                   help="Keep stored series and members under this size (MiB; QUADSAT_MAX_STORED_MB).")
     p.add_argument("--log-level", default="info", choices=("critical", "error", "warning", "info", "debug"))
     p.set_defaults(func=run)
 
 
 OPTIONS = ("host", "port", "viser_port", "live_view", "api_token", "insecure", "data_dir", "database_url",
-           "executor", "dask_scheduler_address", "workers")
+           "executor", "dask_scheduler_address", "workers", "allowed_hosts", "viser_host", "max_memory_mb",
+           "max_stored_runs", "max_stored_mb")
 
 
 def settings_from_args(args: argparse.Namespace):
@@ -67,5 +78,8 @@ def run(args: argparse.Namespace) -> int:
     shown = f"[{settings.host}]" if ":" in settings.host else settings.host
     print(f"quadsat: API and web page on http://{shown}:{settings.port}/ (docs at /docs); "
           f"database {settings.resolved_database_url}", file=sys.stderr, flush=True)
+    if settings.host.strip("[]") in ("0.0.0.0", "::") and "*" not in settings.allowed_hosts:
+        print(f"quadsat: answering only Host names {', '.join(settings.trusted_hosts)}; add the names clients use "
+              "with --allowed-hosts (QUADSAT_ALLOWED_HOSTS)", file=sys.stderr, flush=True)
     uvicorn.run(app, host=settings.host, port=settings.port, log_level=args.log_level, proxy_headers=False)
     return 0
