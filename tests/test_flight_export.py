@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pymavlink import mavutil
 
 from sim_core.errors import ParameterError
@@ -230,3 +232,32 @@ def test_an_emulation_the_lab_cannot_fly_is_refused(tmp_path):
     assert {"speed", "tilt", "horizontal_acceleration"} <= set(violations)
     assert "transition" not in violations["speed"].reason  # the emulation itself is too fast
     assert "transition" in violations["volume.z.min"].reason  # reaching its speed from rest leaves the room
+
+
+@settings(max_examples=12, deadline=None, derandomize=True, database=None)
+@given(amplitudes=st.lists(st.floats(0.0, 1.0), min_size=3, max_size=3),
+       periods=st.lists(st.floats(2.0, 20.0), min_size=3, max_size=3),
+       phases=st.lists(st.floats(0.0, 6.3), min_size=3, max_size=3),
+       duration=st.floats(1.0, 15.0), tolerance=st.sampled_from([1e-4, 1e-3, 5e-3]))
+def test_any_smooth_reference_is_fitted_within_the_tolerance_and_c2(amplitudes, periods, phases, duration, tolerance):
+    a, w, phi = np.array(amplitudes), 2 * np.pi / np.array(periods), np.array(phases)
+
+    def sample(t):
+        t = np.asarray(t, dtype=float)[:, None]
+        out = np.zeros((t.shape[0], 15))
+        out[:, 0:3] = a * np.sin(w * t + phi) + np.array([0.0, 0.0, 1.5])
+        out[:, 3:6] = a * w * np.cos(w * t + phi)
+        out[:, 6:9] = -a * w**2 * np.sin(w * t + phi)
+        out[:, 9] = 0.3
+        return out
+
+    fit = fit_piecewise(sample, duration, max_error_m=tolerance, use_spare_pieces=False)
+    poly = fit.polynomial
+    assert fit.max_position_error_m <= tolerance
+    t = np.linspace(0.0, duration, 2001)
+    assert np.linalg.norm(poly.evaluate(t, float32=True)[:, :3] - sample(t)[:, :3], axis=1).max() \
+        <= fit.max_position_error_m * (1 + 1e-6) + 1e-12
+    assert jumps_at_knots(poly).max() < 1e-8
+    assert np.allclose(poly.evaluate(np.array([0.0, duration - 1e-12]), 1)[:, :3], sample(np.array([0.0, duration]))[:, 3:6],
+                       atol=1e-6)  # the ends take the reference's own velocity
+    assert poly.duration_s == pytest.approx(duration, rel=1e-12)

@@ -193,8 +193,10 @@ class FitResult:
     polynomial : PiecewisePolynomial
         The fit (float64 coefficients; :meth:`PiecewisePolynomial.float32` is what a Crazyflie stores).
     max_position_error_m : float
-        Worst distance between fit and reference over every check sample, evaluated as a Crazyflie does
-        (float32 coefficients, time and arithmetic).
+        Worst distance between fit and reference anywhere in the flight, evaluated as a Crazyflie does
+        (float32 coefficients, time and arithmetic): the largest at the check samples plus a bound on
+        what lies between them (``h²/4`` times the largest acceleration difference, ``h`` the sample
+        spacing, plus the float32 rounding seen at the samples).
     max_position_error_float64_m : float
         The same with the float64 coefficients.
     max_yaw_error_rad : float
@@ -233,8 +235,9 @@ def _fit_piece(s: _Samples, i: int, j: int, float64_error: bool = True,
                max_samples: int | None = None) -> tuple[Array, float, float, float]:
     """Fit samples i..j (inclusive); returns coefficients (4, 8), position errors (float32, float64), yaw error.
 
-    Without ``float64_error`` the float64 error is not computed (NaN): the knot search needs only the
-    flown one. ``max_samples`` thins the samples evenly (both ends kept) for a faster, approximate
+    Without ``float64_error`` the float64 error is not computed (NaN) and the float32 one is the
+    largest at the samples: the knot search needs no more. With it, the float32 error is a bound
+    for the whole piece, between the samples too (see :class:`FitResult`). ``max_samples`` thins the samples evenly (both ends kept) for a faster, approximate
     search; final pieces are fitted and checked on every sample.
     """
     h = s.t[j] - s.t[i]
@@ -259,8 +262,16 @@ def _fit_piece(s: _Samples, i: int, j: int, float64_error: bool = True,
     pos32 = math.sqrt(float(np.max(np.einsum("ij,ij->i", error32[:, :3], error32[:, :3]))))
     pos64 = math.nan
     if float64_error:
-        error64 = _horner(coefficients[None], tau, np.float64)[:, :3] - value[:, :3]
+        fit64 = _horner(coefficients[None], tau, np.float64)
+        error64 = fit64[:, :3] - value[:, :3]
         pos64 = math.sqrt(float(np.max(np.einsum("ij,ij->i", error64, error64))))
+        # Between two samples h apart the error strays from their chord by at most h²/8 · max|e''|
+        # (doubled for the sampled maximum), and float32 rounding by about what the samples show.
+        falling = np.array([k * (k - 1) for k in range(2, COEFFICIENTS)], dtype=float)
+        accel = _horner((coefficients[:, 2:] * falling)[None], tau, np.float64)[:, :3] - s.accel[rows][:, :3]
+        spacing = float(np.max(np.diff(tau))) if tau.size > 1 else 0.0
+        rounding = float(np.max(np.linalg.norm(error32[:, :3] - error64, axis=1)))
+        pos32 += 0.25 * spacing**2 * float(np.max(np.linalg.norm(accel, axis=1))) + rounding
     yaw = float(np.max(np.abs(error32[:, 3])))
     return coefficients, pos32, pos64, yaw
 
