@@ -33,23 +33,27 @@ Near zero the surface has slope ≈ 1 (1.39 inside the central cell, exactly 1 b
 peaks along each axis), so the loop behaves like a PD law with ``Kp ≈ output_gain U_max k_e / I``
 and ``Kd ≈ output_gain U_max k_ė / I`` that saturates smoothly at the axis limit.
 
-Memory: the previous attitude reference ``q_des`` (4) and a flag saying it is set (1).
+Memory: the previous attitude reference ``q_des`` (4), a flag saying it is set (1), and the
+integrals of the ``integral_lqr`` outer loop (x, y, z and an unused yaw slot).
 
 Defaults
 --------
 Attitude: ``k_e = 3 /rad`` on every axis (full scale at 19.1°), ``k_ė = 0.4 s/rad`` roll/pitch and
-``1 s/rad`` yaw: on the OS4, small-signal ``Kp ≈ 222 s⁻²``, ``Kd ≈ 30 s⁻¹`` (ζ ≈ 1) in roll and
-pitch and ``Kp ≈ 25 s⁻²``, ``Kd ≈ 8.5 s⁻¹`` in yaw, whose torque limit (0.11 N·m) is 5 × tighter.
-A 30° heading step settles within 2 % (0.6°) in 0.9 s with 0.1° overshoot (the LQR: 0.9 s, 0.56°).
+``1 s/rad`` yaw. With the OS4's torque authority around hover (0.379 N·m roll/pitch, 0.079 N·m
+yaw, :func:`sim_core.mixer.hover_torque_authority`) that is small-signal ``Kp ≈ 152 s⁻²``,
+``Kd ≈ 20 s⁻¹`` (ζ ≈ 0.8) in roll and pitch and ``Kp ≈ 18 s⁻²``, ``Kd ≈ 6.1 s⁻¹`` (ζ ≈ 0.7) in
+yaw. A 30° heading step (attitude-only mode) reaches 90 % in 0.72 s and settles within 2 % in
+1.4 s with 3.6 % overshoot (the LQR: 0.82 s, 1.6 s, 2.4 %).
 
 Phase lag on the paper-style circle (r = 1 m, 10 s per lap, 40 s, OS4, from a point on the
-circle; measured with ``quadsat compare``): the LQR lags 44.6° at 84.5 % of the radius using
-1380.44 J. With the same position loop and no feed-forward the fuzzy attitude loop cannot
-change that (45.0°, 83.9 %, 1380.41 J): the attitude loop is ~25 × faster than the lap, so the
-lag is the position loop's. With the feed-forward defaults the fuzzy controller lags under
-0.1° at 100.0 % of the radius using 1381.17 J, +0.053 %. It cannot be done with *no* extra
-energy: flying the full radius needs more tilt, and the ideal steady energy of the 1 m circle is
-1380.94 J against 1380.46 J for the LQR's 0.845 m one (+0.035 %); the rest is the start transient.
+circle; measured with ``quadsat compare``, which shares the outer-loop settings): without
+feed-forward (the paper's LQR setting) the LQR lags 45.2° at 84.5 % of the radius using 1380.44 J
+and the fuzzy attitude loop cannot change that (45.6°, 83.8 %, 1380.41 J): the attitude loop is
+~25 × faster than the lap, so the lag is the position loop's. With velocity and acceleration
+feed-forward (this controller's defaults) both track: the fuzzy controller lags 0.01° at 100.0 %
+of the radius using 1381.15 J, the LQR -0.45° at 100.8 % using 1381.26 J. It cannot be done with
+*no* extra energy: flying the full radius needs more tilt, and the ideal steady energy of the 1 m
+circle is 1380.94 J against 1380.46 J for the 0.845 m one (+0.035 %); the rest is the start transient.
 """
 from __future__ import annotations
 

@@ -458,7 +458,7 @@ def design_info(design: LqrDesign, cascade: CascadeGains, settings: BaseModel,
         "hover_thrust_n": design.hover_thrust_n,
         "input_limits": input_limits_info(limits),
         "input_limits_source": "per input the tighter of the paper's (0 <= U1 <= 9.67 N, |U2|,|U3| <= 0.57 N·m, "
-                               "|U4| <= 0.11 N·m) and the vehicle's",
+                               "|U4| <= 0.11 N·m) and the vehicle's torque authority around hover (sim_core.mixer.hover_torque_authority)",
         "cascade": {
             "position_gain_1_s2": cascade.position_gain_1_s2.tolist(),
             "velocity_gain_1_s": cascade.velocity_gain_1_s.tolist(),
