@@ -34,6 +34,9 @@ SPARE_FLOOR_M = 1e-5
 """Lowest tolerance spare pieces are spent on: below it float32 rounding dominates the error."""
 SEARCH_SAMPLES = 1000
 """Most samples per piece while searching for knots (the final pieces use every sample)."""
+SEARCH_MARGIN = 0.95
+"""Share of the tolerance the knot search allows, leaving room for what lies between samples and
+for the thinned search's misjudgements, so that final pieces are rarely split."""
 MIN_PIECE_SAMPLES = 12
 """Fewest samples inside a piece (the least squares needs more than the two free coefficients)."""
 
@@ -285,7 +288,7 @@ def _greedy(s: _Samples, tolerance_m: float, yaw_tolerance_rad: float, max_piece
 
     def fits(j: int) -> bool:
         _, pos, _, yaw = _fit_piece(s, i, j, float64_error=False, max_samples=SEARCH_SAMPLES)
-        return pos <= tolerance_m and yaw <= yaw_tolerance_rad
+        return pos <= SEARCH_MARGIN * tolerance_m and yaw <= SEARCH_MARGIN * yaw_tolerance_rad
 
     while i < last:
         if len(pieces) >= max_pieces:
