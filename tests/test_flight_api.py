@@ -203,3 +203,19 @@ def test_fly_mavlink_dry_run_prints_the_first_messages_without_a_link(tmp_path, 
     assert all(m.startswith("SET_POSITION_TARGET_LOCAL_NED") for m in dry["first_messages"])
     assert "time_boot_ms : 0" in dry["first_messages"][0] and "time_boot_ms : 20" in dry["first_messages"][1]
     assert any("OFFBOARD" in step for step in dry["sequence"])
+
+
+def test_cli_checks_a_plain_scenario_against_a_given_lab(tmp_path, capsys):
+    long = tmp_path / "long.json"
+    long.write_text(json.dumps({**CIRCLE, "duration_s": 70.0}))
+    args = ["export-flight", str(long), "--format", "crazyflie", "--out", str(tmp_path / "out"), "--no-fly"]
+    assert main(args) == 1  # the default lab's flight-time budget is 60 s
+    assert "duration: flight time 70 s must be at most 60 s" in capsys.readouterr().err
+    lab = tmp_path / "lab.json"
+    lab.write_text(json.dumps({"flight_time_budget_s": 90, "volume_min_m": [-1, -1, 0.5], "volume_max_m": [1, 1, 2]}))
+    assert main(args + ["--lab", str(lab)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["envelope"]["ok"] and summary["duration_s"] == pytest.approx(70.0)
+    lab.write_text(json.dumps({"flight_time_budget_s": -1}))
+    assert main(args + ["--lab", str(lab)]) == 2
+    assert "flight_time_budget_s" in capsys.readouterr().err

@@ -65,7 +65,10 @@ def add_export_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--origin-ned", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("N", "E", "D"),
                    help="NED position of the lab origin in the vehicle's local frame (m).")
     p.add_argument("--force", action="store_true",
-                   help="Write a flight that leaves the safety envelope, with a warning in the file header.")
+                   help="Write (fly) a flight that leaves the safety envelope, with a warning in the file header.")
+    p.add_argument("--lab", metavar="LAB.json",
+                   help="Lab limits to check against (a LabSpec: volume, max speed, tilt limit, time budget); "
+                        "default the emulation's own lab, else the default lab.")
     p.add_argument("--controller", default="pd", help="Controller that flies a mapping request first (default pd).")
     p.add_argument("--no-fly", action="store_true", help="Do not simulate a JSON source first (no tracking report).")
     p.add_argument("--server", metavar="URL", help="quadsat server holding the run SOURCE names (e.g. http://127.0.0.1:8000).")
@@ -86,9 +89,14 @@ def options_from(args: argparse.Namespace) -> FlightExportOptions:
     """The export options of the command line (raises ``ValidationError`` naming the option)."""
     from sim_core.flight.export import FlightExportOptions
 
+    lab = None
+    if args.lab:
+        lab = read_json(args.lab)
+        if not isinstance(lab, dict):
+            raise BadInput(f"--lab {args.lab}: must hold a JSON object (a lab specification)")
     return FlightExportOptions(max_error_m=args.max_error, pieces_per_upload=args.pieces_per_upload, rate_hz=args.rate,
                                heading_offset_deg=args.heading_offset, origin_ned_m=tuple(args.origin_ned),
-                               force=args.force)
+                               force=args.force, lab=lab)
 
 
 def fetch_run(server: str, run_id: str, token: str | None) -> dict[str, Any]:

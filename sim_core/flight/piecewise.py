@@ -472,9 +472,9 @@ def with_transitions(poly: PiecewisePolynomial) -> tuple[PiecewisePolynomial, di
 
     A flight stack reaches the start point at rest (``go_to``, a position hold) and holds the end
     point after the last piece; a trajectory that starts or ends moving would see a velocity step
-    there. The lead-in starts at rest at ``p0 − v0 T / 2`` and reaches the trajectory's position,
-    velocity, acceleration and jerk at its start in ``T`` (:func:`transition_duration`); the lead-out
-    mirrors it at the end. Yaw is held.
+    there. The lead-in starts at rest at ``p0 − v0 T / 2`` (at the start's yaw) and reaches the
+    trajectory's position, velocity, acceleration and jerk, and yaw with its derivatives, at its
+    start in ``T`` (:func:`transition_duration`); the lead-out mirrors it at the end.
 
     Returns
     -------
@@ -501,8 +501,7 @@ def with_transitions(poly: PiecewisePolynomial) -> tuple[PiecewisePolynomial, di
         rest = np.zeros((len(AXES), 4))
         rest[:, 0] = first[:, 0]
         rest[:3, 0] -= 0.5 * t_in * first[:3, 1]
-        end = first.copy()
-        end[3, 1:] = 0.0
+        end = first  # joins position, velocity, acceleration and jerk, yaw's too
         durations.insert(0, [t_in])
         coefficients.insert(0, [transition_piece(rest, end, t_in)])
         info["lead_in_s"], start_s = t_in, poly.start_s - t_in
@@ -511,8 +510,7 @@ def with_transitions(poly: PiecewisePolynomial) -> tuple[PiecewisePolynomial, di
         rest = np.zeros((len(AXES), 4))
         rest[:, 0] = last[:, 0]
         rest[:3, 0] += 0.5 * t_out * last[:3, 1]
-        begin = last.copy()
-        begin[3, 1:] = 0.0
+        begin = last
         durations.append([t_out])
         coefficients.append([transition_piece(begin, rest, t_out)])
         info["lead_out_s"] = t_out
