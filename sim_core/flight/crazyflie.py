@@ -149,7 +149,9 @@ def fly(uri: str, polynomial: PiecewisePolynomial, pieces_per_upload: int = PIEC
     """Connect to a Crazyflie, upload, take off, fly the trajectory and land (high-level commander).
 
     The first upload is written before take-off; each further one while hovering at the end of the
-    previous. Any error or Ctrl-C after take-off lands the vehicle.
+    previous. Any error or Ctrl-C after take-off lands the vehicle. Needs a firmware with the
+    push-based high-level commander (2022.01 and later: no ``commander.enHighLevel`` to set) and a
+    position estimate (Lighthouse, Loco, Flow or motion capture); the Kalman estimator is reset first.
 
     Parameters
     ----------
