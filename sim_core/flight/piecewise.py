@@ -348,7 +348,7 @@ def fit_piecewise(sample: Callable[[Array], Array], duration_s: float, *, start_
     start_s : float
         Reference time the fit starts at (s).
     max_error_m : float
-        Worst position error allowed (m), measured on the check samples in float32 (as flown).
+        Worst position error allowed (m), anywhere in the flight as flown in float32 (see :class:`FitResult`).
     max_yaw_error_rad : float
         Worst yaw error allowed (rad).
     pieces_per_upload : int
@@ -418,6 +418,10 @@ def fit_piecewise(sample: Callable[[Array], Array], duration_s: float, *, start_
     flown = poly.evaluate(t, float32=True)
     err32 = max(err32, float(np.max(np.linalg.norm(flown[:, :3] - value[:, :3], axis=1))))
     yaw_err = max(yaw_err, float(np.max(np.abs(flown[:, 3] - value[:, 3]))))
+    if err32 > max_error_m or yaw_err > max_yaw_error_rad:  # pieces too short to split further
+        raise FitError(f"no fit within {max_error_m * 1000:g} mm (yaw {max_yaw_error_rad:g} rad): the best has "
+                       f"{err32 * 1000:.4g} mm (yaw {yaw_err:.3g} rad) with pieces of {min_samples} samples at "
+                       f"{rate:g} Hz; the reference may jump or bend faster than 7th-order pieces can follow")
     return FitResult(poly, err32, err64, yaw_err, tolerance, float(rate), poly.boundary_jumps())
 
 
