@@ -20,9 +20,17 @@ from sim_core.vehicle import PRESETS
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc is not installed")
 
 
-@pytest.fixture(scope="module", params=["lqr", "integral_lqr", "fuzzy"])
+EXPORTED = {
+    "lqr": "lqr", "integral_lqr": "integral_lqr", "fuzzy": "fuzzy",
+    # the integral outer loop and the attitude-only mode are exported too
+    "fuzzy_integral": {"type": "fuzzy", "outer_loop": "integral_lqr", "integral_axes": ["x", "y", "z"]},
+    "lqr_attitude_only": {"type": "lqr", "attitude_mode": "attitude"},
+}
+
+
+@pytest.fixture(scope="module", params=list(EXPORTED))
 def exported(request, tmp_path_factory):
-    return export_firmware(request.param, tmp_path_factory.mktemp(request.param), points=128, seed=3)
+    return export_firmware(EXPORTED[request.param], tmp_path_factory.mktemp(request.param), points=128, seed=3)
 
 
 def _scales() -> np.ndarray:
@@ -51,7 +59,8 @@ def test_vectors_are_the_python_controller(exported):
     """The expected values come from the same compiled law a simulation runs (the Controller's own call)."""
     from sim_core.compare import resolve_controllers
 
-    _, (settings,) = resolve_controllers([exported.controller])
+    _, (settings,) = resolve_controllers([exported.settings])
+    assert settings.type == exported.controller
     controller = settings.build(PRESETS["os4"])
     x, ref, mem = exported.inputs["state"], exported.inputs["reference"], exported.inputs["memory"].copy()
     for i in range(0, exported.points, 9):

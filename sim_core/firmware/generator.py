@@ -35,7 +35,7 @@ from pydantic import BaseModel
 from sim_core import quaternion
 from sim_core.controllers import fuzzy, integral_lqr, lqr, registry
 from sim_core.controllers.base import Controller
-from sim_core.controllers.common import OUTER, OUTER_ATTITUDE_ONLY
+from sim_core.controllers.common import OUTER
 from sim_core.controllers.kernel import control_law
 from sim_core.errors import ParameterError
 from sim_core.firmware import templates
@@ -70,6 +70,8 @@ class FirmwareExport:
         ``state (P, 13)``, ``reference (P, 15)``, ``memory (P, M)``, ``dt_s`` (float).
     expected : dict of ndarray
         Python's ``u (P, 4)``, ``clipped (P,)``, ``memory (P, M)``, ``omega (P, 4)``.
+    settings : dict
+        The controller settings exported (JSON-ready).
     """
 
     directory: Path
@@ -82,6 +84,7 @@ class FirmwareExport:
     tolerance: float
     inputs: dict[str, Any]
     expected: dict[str, Any]
+    settings: dict[str, Any] = dataclasses.field(default_factory=dict)
 
 
 def _version() -> str:
@@ -179,6 +182,10 @@ def _fuzzy_constants(c: Controller) -> str:
         f"#define QS_RATE_MAX_RAD_S {_c(p[fuzzy.P_RATE_MAX])}",
         f"#define QS_RATE_FEEDFORWARD {int(p[fuzzy.P_RATE_FF] > 0.5)}",
         f"#define QS_FUZZY_GRID_SIZE {size}",
+        f"#define QS_ANTI_WINDUP {int(p[fuzzy.P_ANTI_WINDUP] > 0.5)}",
+        f"#define QS_MEMORY_INTEGRALS {fuzzy.M_INTEGRALS}",
+        _array("qs_integral_axes", "qs_real", p[fuzzy.P_INTEGRAL_AXES:fuzzy.P_INTEGRAL_AXES + 4], 4,
+               "1 where the axis (x, y, z; yaw unused) is integrated by the integral LQR outer loop"),
         _array("qs_fuzzy_table", "QS_TABLE_REAL", table, 8,
                f"fuzzy surface S(error, rate) on [-1, 1]^2, {size} x {size} breakpoints "
                "linspace(-1, 1), row-major, error index first (49 Mamdani rules, centroid; scikit-fuzzy)"),
@@ -197,13 +204,7 @@ def build_export_controller(controller: str | dict[str, Any] | BaseModel, vehicl
     settings = registry.resolve(controller)
     if settings.type not in SUPPORTED_CONTROLLERS:
         raise ParameterError("controller", f"firmware export supports {list(SUPPORTED_CONTROLLERS)}, not {settings.type!r}")
-    if getattr(settings, "outer_loop", None) == "integral_lqr":
-        raise ParameterError("controller.outer_loop", "the exported C fuzzy law has no integral outer loop; "
-                                                      "use 'lqr' or 'pd', or export integral_lqr")
     controller = settings.build(vehicle, scenario)
-    if controller.parameters[lqr.P_OUTER + OUTER_ATTITUDE_ONLY] > 0.5:   # P_OUTER is 0 in every exported layout
-        raise ParameterError("controller.attitude_mode", "the exported C law runs the position loop; set attitude_mode "
-                                                         "to 'position' to export this controller")
     return settings, controller
 
 
@@ -244,6 +245,8 @@ def _test_inputs(c: Controller, points: int, rng: np.random.Generator, dt: float
             small = np.concatenate([[1.0], 0.5 * turn])
             memory[i, 0:4] = quaternion.normalize(quaternion.multiply(probe[0:4], small))
             memory[i, 4] = 0.0 if rng.random() < 0.15 else 1.0
+        if np.any(c.parameters[fuzzy.P_INTEGRAL_AXES:fuzzy.P_INTEGRAL_AXES + 4] > 0.5):
+            memory[:, fuzzy.M_INTEGRALS:fuzzy.M_INTEGRALS + 3] = rng.normal(0, 0.05, (n, 3)) * scale[:, None]
     return {"state": x, "reference": ref, "memory": memory, "dt_s": dt}
 
 
@@ -375,7 +378,7 @@ def export_firmware(controller: str | dict[str, Any] | BaseModel, out_dir: str |
     paths["Makefile"].write_text(makefile)
     return FirmwareExport(directory=out, controller=settings.type, header=paths[HEADER_NAME], vectors=paths[VECTORS_NAME],
                           program=paths[PROGRAM_NAME], makefile=paths["Makefile"], points=points, tolerance=tolerance,
-                          inputs=inputs, expected=expected)
+                          inputs=inputs, expected=expected, settings=settings.model_dump(mode="json"))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -261,6 +261,25 @@ static inline qs_real qs_position_loop(const qs_real x[13], const qs_real ref[15
     qs_real r0 = ref[11], r1 = ref[12], r2 = ref[13], r3 = ref[14];
     qs_real bx, by, bz, q0, q1, q2, q3;
     int i;
+    bx = 2 * (r1 * r3 + r0 * r2);
+    by = 2 * (r2 * r3 - r0 * r1);
+    bz = 1 - 2 * (r1 * r1 + r2 * r2);
+    if (outer[QS_OUTER_ATTITUDE_ONLY] > 0.5) {
+        /* Attitude-only mode (common.py height_force): a force along the reference's body z whose
+         * vertical part holds the height; the attitude reference is the reference quaternion. */
+        int k = 3 * 2 + 2;
+        qs_real fz, a = outer[QS_OUTER_POSITION_GAIN + k] * ep2 + outer[QS_OUTER_VELOCITY_GAIN + k] * ev2
+                        - outer[QS_OUTER_INTEGRAL_GAIN + k] * integral_z;
+        if (use_a)
+            a += ref[8];
+        fz = QS_MASS_KG * (a + QS_GRAVITY_M_S2);
+        f[0] = bz > 1e-6 ? fz * bx / bz : 0;
+        f[1] = bz > 1e-6 ? fz * by / bz : 0;
+        f[2] = fz;
+        *limited = 0;
+        for (i = 0; i < 4; ++i)
+            q_des[i] = ref[11 + i];
+    } else {
     for (i = 0; i < 3; ++i) {
         int kp = QS_OUTER_POSITION_GAIN + 3 * i;
         int kv = QS_OUTER_VELOCITY_GAIN + 3 * i;
@@ -273,9 +292,6 @@ static inline qs_real qs_position_loop(const qs_real x[13], const qs_real ref[15
         f[i] = a;
     }
     /* The reference attitude's own tilt, as the acceleration it gives at hover thrust. */
-    bx = 2 * (r1 * r3 + r0 * r2);
-    by = 2 * (r2 * r3 - r0 * r1);
-    bz = 1 - 2 * (r1 * r1 + r2 * r2);
     if (outer[QS_OUTER_REFERENCE_TILT_FF] > 0.5 && bz > 1e-6) {
         f[0] += QS_GRAVITY_M_S2 * bx / bz;
         f[1] += QS_GRAVITY_M_S2 * by / bz;
@@ -285,6 +301,7 @@ static inline qs_real qs_position_loop(const qs_real x[13], const qs_real ref[15
     f[2] += QS_MASS_KG * QS_GRAVITY_M_S2;
     *limited = qs_limit_tilt(f, outer[QS_OUTER_TILT_MAX]);
     qs_attitude_from_force(f, ref[9], q_des);
+    }
     q0 = x[6];
     q1 = x[7];
     q2 = x[8];
@@ -346,7 +363,7 @@ static inline int qs_control(const qs_real x[13], const qs_real ref[15], qs_real
 }
 """
 
-INTEGRAL_LQR_LAW = POSITION_LOOP + ATTITUDE_RATE_LOOP + r"""
+INTEGRATE = r"""
 /* Forward-Euler step; while saturated only a step towards zero is taken (integral_lqr.py _integrate). */
 static inline qs_real qs_integrate(qs_real value, qs_real error, qs_real dt, int saturated, int anti_windup)
 {
@@ -355,7 +372,9 @@ static inline qs_real qs_integrate(qs_real value, qs_real error, qs_real dt, int
         return value;
     return value + step;
 }
+"""
 
+INTEGRAL_LQR_LAW = POSITION_LOOP + ATTITUDE_RATE_LOOP + INTEGRATE + r"""
 /* Integral LQR (integral_lqr.py law): memory = integrals (x, y, z m·s, yaw rad·s), updated in place. */
 static inline int qs_control(const qs_real x[13], const qs_real ref[15], qs_real memory[QS_MEMORY_SIZE], qs_real dt,
                              qs_real u[4])
@@ -388,7 +407,7 @@ static inline int qs_control(const qs_real x[13], const qs_real ref[15], qs_real
 }
 """
 
-FUZZY_LAW = POSITION_LOOP + r"""
+FUZZY_LAW = POSITION_LOOP + INTEGRATE + r"""
 /* Bilinear lookup of the size x size fuzzy surface on [-1, 1]^2 (row-major, error index first);
  * inputs beyond +-1 are clipped (fuzzy_surface.py bilinear). */
 static inline qs_real qs_bilinear(const QS_TABLE_REAL *table, int size, qs_real error, qs_real rate)
@@ -480,15 +499,25 @@ static inline void qs_fuzzy_attitude(const qs_real x[13], const qs_real q_des[4]
     }
 }
 
-/* Fuzzy attitude controller (fuzzy.py law): memory = previous q_des (4) and its set flag (1). */
+/* Fuzzy attitude controller (fuzzy.py law): memory = previous q_des (4), its set flag (1), then the
+ * integrals (x, y, z m.s; a yaw slot unused) of the integral LQR outer loop at QS_MEMORY_INTEGRALS. */
 static inline int qs_control(const qs_real x[13], const qs_real ref[15], qs_real memory[QS_MEMORY_SIZE], qs_real dt,
                              qs_real u[4])
 {
-    qs_real q_des[4];
-    int tilt_limited, clipped;
-    u[0] = qs_position_loop(x, ref, 0, 0, 0, q_des, &tilt_limited);
+    const qs_real *axes = qs_integral_axes();
+    qs_real *integral = memory + QS_MEMORY_INTEGRALS;
+    qs_real q_des[4], before[3];
+    int tilt_limited, clipped, sat_z, sat_xy, j;
+    u[0] = qs_position_loop(x, ref, integral[0], integral[1], integral[2], q_des, &tilt_limited);
     qs_fuzzy_attitude(x, q_des, memory, dt, u);
+    for (j = 0; j < 3; ++j)
+        before[j] = u[j];
     clipped = qs_clip_inputs(u, qs_limits());
+    sat_z = u[0] != before[0];
+    sat_xy = tilt_limited != 0 || u[1] != before[1] || u[2] != before[2];
+    for (j = 0; j < 3; ++j)
+        if (axes[j] > 0.5)
+            integral[j] = qs_integrate(integral[j], x[j] - ref[j], dt, j == 2 ? sat_z : sat_xy, QS_ANTI_WINDUP);
     return (clipped || tilt_limited) ? 1 : 0;
 }
 """
