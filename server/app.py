@@ -29,6 +29,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from server.executor import BatchManager, QueueFull, RunSlots
 from server.routers import batches, compare, controllers, docs, health, live, mapping, presets, runs, scenarios
 from server.routers import flight
+from server.routers import tuning  # registers the "tuning" job kind (server/tuning_jobs.py)
 from server.routers.deps import AppState, RequestError, require_token
 from server.settings import Settings
 from server.storage import Storage
@@ -388,6 +389,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                    controllers.router, compare.build_router(), scenarios.router):
         app.include_router(router, dependencies=[Depends(require_token)])
     app.include_router(flight.router, dependencies=[Depends(require_token)])  # GET /api/runs/{id}/flight
+    app.include_router(tuning.router, dependencies=[Depends(require_token)])  # POST /api/tuning
 
     app.add_middleware(RequestBodyGuard, max_bytes=settings.max_request_bytes)
     if settings.token:  # outside the body guard: authentication first

@@ -174,10 +174,12 @@ class LocalBackend:
     def _flag(self, signal: str) -> str:
         return os.path.join(self._flags, signal)
 
-    def submit(self, spec_json: str, start: int, stop: int, signal: str | None = None) -> cf.Future:
-        """Run a chunk; with ``signal``, it stops once :meth:`signal_cancel` raises that signal."""
+    def submit(self, spec_json: str, start: int, stop: int, signal: str | None = None,
+               job: Callable[..., Any] = run_chunk_job) -> cf.Future:
+        """Run a chunk (``job``: another kind's entry point, same arguments); with ``signal``, it stops
+        once :meth:`signal_cancel` raises that signal."""
         cancel = CancelFlag(self._flag(signal)) if signal else None
-        return self._ensure().submit(run_chunk_job, spec_json, start, stop, cancel)
+        return self._ensure().submit(job, spec_json, start, stop, cancel)
 
     def signal_cancel(self, signal: str) -> None:
         """Tell the chunks submitted with ``signal`` to stop."""
@@ -256,10 +258,12 @@ class DaskBackend:
             self.client = Client(self._cluster)
         self.workers = max(1, len(self.client.scheduler_info().get("workers", {})) or (workers or 1))
 
-    def submit(self, spec_json: str, start: int, stop: int, signal: str | None = None):
-        """Run a chunk; with ``signal``, it stops once :meth:`signal_cancel` raises that signal."""
+    def submit(self, spec_json: str, start: int, stop: int, signal: str | None = None,
+               job: Callable[..., Any] = run_chunk_job):
+        """Run a chunk (``job``: another kind's entry point, same arguments); with ``signal``, it stops
+        once :meth:`signal_cancel` raises that signal."""
         cancel = DaskCancelEvent(self._event_name(signal)) if signal else None
-        return self.client.submit(run_chunk_job, spec_json, start, stop, cancel, pure=False,
+        return self.client.submit(job, spec_json, start, stop, cancel, pure=False,
                                   key=f"quadsat-chunk-{start}-{stop}-{uuid.uuid4().hex[:12]}")
 
     @staticmethod
@@ -323,6 +327,11 @@ def make_backend(settings: Settings):
     if settings.executor == "dask":
         return DaskBackend(settings.dask_scheduler_address, settings.workers)
     return LocalBackend(settings.workers)
+
+
+JOB_RUNNERS: dict[str, Callable[[BatchManager, StoredBatch], None]] = {}
+"""Other kinds of job stored, queued, cancelled and resumed like batches (kind -> runner); the runner
+sets the job's status itself. ``server/tuning_jobs.py`` registers ``"tuning"``."""
 
 
 class BatchManager:
@@ -465,9 +474,20 @@ class BatchManager:
         except Exception:
             log.exception("pruning stored runs and batches failed")
 
+    def enqueue(self, batch_id: str) -> None:
+        """Queue a job already stored (a kind of :data:`JOB_RUNNERS`)."""
+        self._queue.put(batch_id)
+
+    def should_stop(self, batch_id: str) -> bool:
+        """Whether a running job must stop: the server is stopping, or it was cancelled."""
+        return self._stopping.is_set() or not self._still_running(batch_id)
+
     def _run(self, batch_id: str) -> None:
         batch = self.storage.get_batch(batch_id)
         if batch is None or batch.status not in ACTIVE_BATCH_STATES:
+            return
+        if batch.kind in JOB_RUNNERS:
+            JOB_RUNNERS[batch.kind](self, batch)
             return
         try:
             BatchSpec.model_validate_json(batch.spec_json)

@@ -90,7 +90,7 @@ def create_batch(spec: BatchSpec, state: AppState = Depends(get_state)) -> Batch
 @router.get("/{batch_id}", response_model=BatchOut, responses=NOT_FOUND, summary="Status, progress and summary")
 def get_batch(batch_id: str, state: AppState = Depends(get_state)) -> BatchOut:
     batch = state.storage.get_batch(batch_id)
-    if batch is None:
+    if batch is None or batch.kind not in ("monte_carlo", "sweep"):  # other job kinds have their own routes
         raise not_found("batch", batch_id)
     return batch_out(batch)
 

@@ -5,8 +5,9 @@ design, the search space, the Monte Carlo members); :func:`evaluate_designs` fli
 over the members as ONE call of :func:`sim_core.simulate.simulate_batch` (designs × members, one
 controller per design); :func:`tune` runs the search: per generation it asks optuna for
 ``population`` candidates, flies them together, and tells optuna their objectives and constraint
-violations. The first generation also flies the untuned design (``default`` of the result), and
-its parameters are the first trial whenever they lie in the ranges, so the search starts from it.
+violations. The first generation also flies the untuned design (``default`` of the result); its
+parameters are the first trial whenever they lie in the ranges, and the rest of the first
+generation are seeded perturbations of it (:func:`warm_start`), so the search starts from it.
 
 Samplers (all seeded, so the same spec gives the same trials and front): ``nsga2`` (NSGA-II) and
 ``tpe`` (multi-objective TPE) minimise every objective with the constraints; ``cmaes`` minimises
@@ -71,6 +72,8 @@ class TuningSpec(BaseModel):
     weights: list[float] | None = Field(None, description="cmaes: weight per objective of the scalarised sum.")
     search: list[str] | None = Field(None, description="Parameters to search (others fixed); default all.")
     parameters: dict[str, ParameterRange] = Field(default_factory=dict, description="Ranges or fixed values by name.")
+    warm_start: float = Field(0.3, ge=0, le=3, description="First generation: the untuned design and perturbations "
+                                                          "of it with this log-normal spread (0: the sampler's own).")
     max_tilt_deg: float | None = Field(None, gt=0, lt=180, description="Constraint on the flown tilt (deg); default "
                                                                          "the untuned design's tilt_max_deg + 10.")
     max_error: float | None = Field(None, gt=0, description="Constraint on the largest error (m, or % for a "
@@ -356,8 +359,8 @@ def tune(spec: TuningSpec, evaluate: Evaluator = evaluate_designs,
     study = optuna.create_study(directions=["minimize"] * (1 if scalar else len(problem.objectives)), sampler=sampler)
     free = problem.free
     default_values = problem.default_values()
-    if all(r.low <= r.default <= r.high for r in free):
-        study.enqueue_trial({r.name: r.default for r in free})
+    for params in warm_start(problem):
+        study.enqueue_trial(params)
     timing = GenerationTiming()
     records: list[dict[str, Any]] = []
     default_eval: CandidateEvaluation | None = None
@@ -398,6 +401,36 @@ def tune(spec: TuningSpec, evaluate: Evaluator = evaluate_designs,
             on_generation(new[0]["trial"], new)
         generation += 1
     return assemble_result(problem, records, default_eval, sampler_name, timing, time.perf_counter() - started)
+
+
+def warm_start(problem: TuningProblem) -> list[dict[str, float]]:
+    """The first generation's candidates: the untuned design (when inside the ranges) and, unless
+    ``warm_start`` is 0, perturbations of it (each searched parameter times ``exp(N(0, warm_start²))``
+    on log scales, plus ``N(0, (warm_start × range)²)`` on linear ones, clipped to its range), seeded.
+
+    The designs worth having are usually near the untuned one: the samplers' own first generation
+    is uniform over the whole space, where most candidates are much worse than the default.
+    """
+    free = problem.free
+    spec = problem.spec
+    out: list[dict[str, float]] = []
+    if all(r.low <= r.default <= r.high for r in free):
+        out.append({r.name: r.default for r in free})
+    if spec.warm_start <= 0:
+        return out
+    rng = np.random.default_rng([spec.seed, 15])
+    centre = {r.name: min(max(r.default, r.low), r.high) for r in free}
+    while len(out) < min(spec.population_size, spec.trials):
+        point = {}
+        for r in free:
+            step = rng.normal(0.0, spec.warm_start)
+            if r.parameter.log:
+                value = centre[r.name] * math.exp(step)
+            else:
+                value = centre[r.name] + step * (r.high - r.low)
+            point[r.name] = float(min(max(value, r.low), r.high))
+        out.append(point)
+    return out
 
 
 class TuningStopped(RuntimeError):

@@ -25,7 +25,7 @@ from typing import Any
 
 from sim_core.errors import ParameterError, ParameterErrors
 
-BRYSON_RANGE = (0.1, 10.0)   # default range of a Bryson maximum, as factors of its default
+BRYSON_RANGE = (0.25, 4.0)  # default range of a Bryson maximum, as factors of its default
 GAIN_RANGE = (0.25, 4.0)     # default range of a gain, as factors of its default
 BRYSON_LIMITS = (1e-6, 1e6)  # what sim_core.controllers.bryson.merge_overrides accepts
 
