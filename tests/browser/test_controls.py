@@ -9,32 +9,9 @@ from pathlib import Path
 
 import pytest
 
-SAT = "reference.satellite"
-LAB = "reference.lab"
+from page_helpers import LAB, SAT, field, mapping_updates, run_and_fetch, wait_mapping_after
+
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
-
-
-def field(page, path):
-    return page.locator(f'[name="{path}"]')
-
-
-def mapping_updates(page) -> int:
-    return int(page.get_attribute("#mapping", "data-updates") or 0)
-
-
-def wait_mapping_after(page, count: int) -> None:
-    page.wait_for_function(
-        f"(() => {{ const m = document.querySelector('#mapping'); return Number(m.dataset.updates) > {count} && m.dataset.state === 'ready'; }})()")
-
-
-def run_and_fetch(page, server) -> dict:
-    """Press Run, wait for this run's results and answer the stored run."""
-    previous = page.get_attribute("#tab-results", "data-run-id") or ""
-    page.click("#run-button")
-    page.wait_for_function(
-        "prev => { const t = document.querySelector('#tab-results'); return t.dataset.state === 'ready' && (t.dataset.runId || '') !== prev; }",
-        arg=previous, timeout=120_000)
-    return server.get(f"/api/runs/{page.get_attribute('#tab-results', 'data-run-id')}")
 
 
 def short_flight(page) -> None:

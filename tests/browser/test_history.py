@@ -7,25 +7,7 @@ import urllib.error
 
 import pytest
 
-SAT = "reference.satellite"
-LAB = "reference.lab"
-
-
-def field(page, path):
-    return page.locator(f'[name="{path}"]')
-
-
-def run_and_fetch(page, server) -> dict:
-    previous = page.get_attribute("#tab-results", "data-run-id") or ""
-    page.click("#run-button")
-    page.wait_for_function(
-        "prev => { const t = document.querySelector('#tab-results'); return t.dataset.state === 'ready' && (t.dataset.runId || '') !== prev; }",
-        arg=previous, timeout=120_000)
-    return server.get(f"/api/runs/{page.get_attribute('#tab-results', 'data-run-id')}")
-
-
-def settle(page) -> None:
-    page.wait_for_function("() => document.querySelector('#scenario-form').dataset.validation === 'valid'")
+from page_helpers import LAB, SAT, field, run_and_fetch, settle
 
 
 def test_history_lists_opens_overlays_and_deletes(page, open_form, server, tmp_path):

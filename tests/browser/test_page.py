@@ -9,26 +9,7 @@ import math
 
 import pytest
 
-
-SAT = "reference.satellite"
-LAB = "reference.lab"
-
-
-def field(page, path):
-    return page.locator(f'[name="{path}"]')
-
-
-def error_of(page, path):
-    return page.locator(f'.field[data-path="{path}"] .field-error')
-
-
-def mapping_updates(page) -> int:
-    return int(page.get_attribute("#mapping", "data-updates") or 0)
-
-
-def wait_mapping_after(page, count: int) -> None:
-    page.wait_for_function(
-        f"(() => {{ const m = document.querySelector('#mapping'); return Number(m.dataset.updates) > {count} && m.dataset.state === 'ready'; }})()")
+from page_helpers import LAB, SAT, error_of, field, mapping_updates, wait_mapping_after
 
 
 def number(page, selector) -> float:
@@ -223,8 +204,8 @@ def test_compare_controllers_side_by_side(page, open_form, server, tmp_path):
         box.set_checked(box.get_attribute("value") in ("pd", "lqr"))
     page.click("#compare-button")
     page.wait_for_selector("#tab-compare[data-state=ready]", timeout=120_000)
-    heads = page.locator("#compare-table thead th").all_inner_texts()
-    assert heads[1:] == ["pd", "lqr"]
+    heads = page.locator("#compare-table thead th .col-label").all_inner_texts()
+    assert heads == ["pd", "lqr"]
     row = page.locator('#compare-table tr[data-metric="energy_j"] td')
     assert row.count() == 2 and all(float(t) > 0 for t in row.all_inner_texts())
     assert page.locator('#compare-table tr[data-metric="emulation.rms_error_m"]').count() == 1

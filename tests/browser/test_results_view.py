@@ -9,27 +9,10 @@ import re
 
 import pytest
 
-SAT = "reference.satellite"
-LAB = "reference.lab"
+from page_helpers import LAB, SAT, field, run_and_fetch, settle
+
 LOWER_IS_BETTER = re.compile(r"error|energy|saturation|rotor_speed|deviation|lag|overshoot|settling")
 COLOUR_CLASS = {"faithful": "ok", "degraded": "warn", "infeasible": "bad"}
-
-
-def field(page, path):
-    return page.locator(f'[name="{path}"]')
-
-
-def run_and_fetch(page, server) -> dict:
-    previous = page.get_attribute("#tab-results", "data-run-id") or ""
-    page.click("#run-button")
-    page.wait_for_function(
-        "prev => { const t = document.querySelector('#tab-results'); return t.dataset.state === 'ready' && (t.dataset.runId || '') !== prev; }",
-        arg=previous, timeout=120_000)
-    return server.get(f"/api/runs/{page.get_attribute('#tab-results', 'data-run-id')}")
-
-
-def settle(page) -> None:
-    page.wait_for_function("() => document.querySelector('#scenario-form').dataset.validation === 'valid'")
 
 
 def no_horizontal_overflow(page) -> tuple[int, int]:

@@ -5,6 +5,7 @@
 import { api, ApiError } from "./api.js";
 import { splitPath } from "./form.js";
 import { boxPlots, COLORS, fmtNumber, histogram, xyPlot } from "./plots.js";
+import { VERDICT_CLASS } from "./results.js";
 
 const FACTORS = [
   ["mass_scale", "mass", { vary: true, distribution: "normal", mean: 1.0, std: 0.1, low: 0.5, high: 1.5 }],
@@ -47,8 +48,6 @@ function quantiles(values) {
   };
   return { p5: q(0.05), p25: q(0.25), p50: q(0.5), p75: q(0.75), p95: q(0.95), mean: v.reduce((a, b) => a + b, 0) / v.length };
 }
-
-const VERDICT_CLASS = { faithful: "ok", degraded: "warn", infeasible: "bad" };
 
 /** "faithful 180 · degraded 20 · infeasible 0" of a satellite batch's members (null for other batches). */
 function verdictCounts(members) {

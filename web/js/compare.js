@@ -4,7 +4,7 @@
 
 import { api, ApiError } from "./api.js";
 import { COLORS, fmtNumber, linePlot } from "./plots.js";
-import { flattenMetrics, formatValue, labelOf } from "./results.js";
+import { flattenMetrics, formatValue, isEmpty, labelOf } from "./results.js";
 
 // "Best" is marked only where lower is better and the lowest value beats the next one by more than
 // this fraction: 0.1579 against 0.158 is a tie, not a winner.
@@ -21,12 +21,6 @@ export function clearBest(values) {
 }
 
 const EMULATION_KEYS = ["emulation.rms_error_m", "emulation.max_error_m", "emulation.max_error_percent", "emulation.attitude.max_deviation_deg"];
-
-function isEmpty(v) {
-  if (v == null) return true;
-  if (typeof v === "object" && !Array.isArray(v)) return Object.values(v).every((x) => x == null);
-  return false;
-}
 
 export class ComparePanel {
   /**
@@ -135,7 +129,8 @@ export class ComparePanel {
     const head = document.createElement("tr");
     head.append(Object.assign(document.createElement("th"), { textContent: "metric" }));
     entries.forEach((e, i) => {
-      const th = Object.assign(document.createElement("th"), { textContent: e.label, className: "num" });
+      const th = Object.assign(document.createElement("th"), { className: "num" });
+      th.append(Object.assign(document.createElement("span"), { className: "col-label", textContent: e.label }));
       const live = Object.assign(document.createElement("button"), {
         type: "button", textContent: "3D", className: "small-button compare-live", title: `fly ${e.label} again as a stored run: it plays in the live 3D view`,
       });

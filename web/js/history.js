@@ -3,9 +3,9 @@
 
 import { api } from "./api.js";
 import { COLORS, fmtNumber, linePlot, xyPlot } from "./plots.js";
+import { VERDICT_CLASS } from "./results.js";
 
 const PAGE_SIZE = 50;
-const VERDICT_CLASS = { faithful: "ok", degraded: "warn", infeasible: "bad", diverged: "bad" };
 
 function cell(text, cls) {
   const td = document.createElement("td");

@@ -93,7 +93,8 @@ const ORDER = [
   "emulation.mapping_feasible", "emulation.complete",
 ];
 
-function isEmpty(v) {
+/** Whether a metric has nothing to show (null, or an axis dict of nulls). */
+export function isEmpty(v) {
   if (v == null) return true;
   if (Array.isArray(v)) return false;
   if (typeof v === "object") return Object.values(v).every((x) => x == null);
@@ -179,7 +180,8 @@ function flightControl(container, currentRun) {
   });
 }
 
-const VERDICT_CLASS = { faithful: "ok", degraded: "warn", infeasible: "bad" };
+/** Colour class of a run's verdict: faithful green, degraded amber, infeasible (or diverged) red. */
+export const VERDICT_CLASS = { faithful: "ok", degraded: "warn", infeasible: "bad", diverged: "bad", completed: "ok" };
 
 function diverged(m) {
   return !!m.diverged;
