@@ -127,8 +127,9 @@ class FakeCrazyflie:
         self.mem, self.param, self.high_level_commander = Mems(), Params(), Commander()
 
 
-@pytest.mark.parametrize("fail_on", [None, "start_trajectory"])
-def test_fly_crazyflie_calls_the_high_level_commander_in_order_and_lands_on_failure(monkeypatch, fail_on):
+@pytest.fixture
+def fake_cflib(monkeypatch):
+    """cflib's Crazyflie and SyncCrazyflie replaced by recorders; yields (made, set_fail_on)."""
     import cflib.crazyflie
     import cflib.crazyflie.syncCrazyflie
     import cflib.crtp
@@ -136,6 +137,7 @@ def test_fly_crazyflie_calls_the_high_level_commander_in_order_and_lands_on_fail
     from sim_core.flight import crazyflie
 
     made: list[FakeCrazyflie] = []
+    fail = {"on": None}
 
     class FakeSync:
         def __init__(self, uri, cf):
@@ -148,13 +150,22 @@ def test_fly_crazyflie_calls_the_high_level_commander_in_order_and_lands_on_fail
             return False
 
     def make(rw_cache=None):
-        made.append(FakeCrazyflie(rw_cache, fail_on))
+        made.append(FakeCrazyflie(rw_cache, fail["on"]))
         return made[-1]
 
     monkeypatch.setattr(cflib.crtp, "init_drivers", lambda: None)
     monkeypatch.setattr(cflib.crazyflie, "Crazyflie", make)
     monkeypatch.setattr(cflib.crazyflie.syncCrazyflie, "SyncCrazyflie", FakeSync)
     monkeypatch.setattr(crazyflie.time, "sleep", lambda s: None)
+    yield made, lambda name: fail.update(on=name)
+
+
+@pytest.mark.parametrize("fail_on", [None, "start_trajectory"])
+def test_fly_crazyflie_calls_the_high_level_commander_in_order_and_lands_on_failure(fake_cflib, fail_on):
+    from sim_core.flight import crazyflie
+
+    made, set_fail_on = fake_cflib
+    set_fail_on(fail_on)
     scenario = load_scenario({"reference": {"type": "circle", "radius_m": 0.5, "period_s": 10.0, "center_m": [0, 0, 1.2]},
                               "duration_s": 5.0})
     poly = fit_scenario(scenario).polynomial
@@ -172,3 +183,23 @@ def test_fly_crazyflie_calls_the_high_level_commander_in_order_and_lands_on_fail
     assert made[0].calls[5][1:4] == pytest.approx(tuple(start[:3]))  # go_to the lead-in's start, at rest
     assert "start_trajectory" in names and names[-2:] == ["land", "stop"]  # lands even when the flight failed
 
+
+def test_fly_crazyflie_flies_several_uploads_one_after_the_other(fake_cflib):
+    from sim_core.flight import crazyflie
+    from sim_core.flight.piecewise import fit_piecewise
+
+    made, _ = fake_cflib
+    scenario = load_scenario({"reference": {"type": "figure_eight", "period_s": 3.0}, "duration_s": 60.0})
+    poly = fit_piecewise(scenario.reference.sample, 60.0, max_error_m=2e-5, use_spare_pieces=False).polynomial
+    uploads = crazyflie.build_uploads(crazyflie.flight_of(poly)[0])
+    assert len(uploads) >= 3
+    crazyflie.fly("radio://0/80/2M/E7E7E7E7E7", poly, log=lambda _: None)
+    calls = [c for c in made[0].calls if c[0] in ("write", "define_trajectory", "start_trajectory")]
+    expected = []
+    for up in uploads:
+        expected += [("write", len(up.data)), ("define_trajectory", up.trajectory_id, 0, up.pieces)]
+        expected += [("start_trajectory", up.trajectory_id, 1.0)]
+    assert [c[:4] if c[0] == "define_trajectory" else c[:3] if c[0] == "start_trajectory" else c for c in calls] == expected
+    assert {up.trajectory_id for up in uploads} == {1, 2}  # two definitions in turn, however many uploads
+    names = [c[0] for c in made[0].calls]
+    assert names.index("takeoff") > names.index("write") and names[-2:] == ["land", "stop"]

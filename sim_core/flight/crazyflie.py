@@ -75,6 +75,11 @@ class Upload:
     def pieces(self) -> int:
         return len(self.trajectory)
 
+    @property
+    def trajectory_id(self) -> int:
+        """High-level commander id it is defined as: 1 and 2 in turn (the firmware holds only a few definitions)."""
+        return 1 + self.index % 2
+
 
 def build_uploads(polynomial: PiecewisePolynomial, pieces_per_upload: int = PIECES_PER_UPLOAD) -> list[Upload]:
     """The trajectory as cflib :class:`Poly4D` pieces, split into uploads of at most ``pieces_per_upload``."""
@@ -110,8 +115,8 @@ def plan_commands(polynomial: PiecewisePolynomial, uploads: Sequence[Upload], pl
         if up.index == 0:
             commands += [f"takeoff(absolute_height_m={z:.3f}, duration_s={plan.takeoff_s:g}, yaw={yaw:.4f})",
                          f"go_to(x={x:.3f}, y={y:.3f}, z={z:.3f}, yaw={yaw:.4f}, duration_s={plan.approach_s:g})"]
-        commands += [f"define_trajectory(trajectory_id={up.index + 1}, offset=0, n_pieces={up.pieces})",
-                     f"start_trajectory(trajectory_id={up.index + 1}, time_scale=1.0, relative_position=False)"
+        commands += [f"define_trajectory(trajectory_id={up.trajectory_id}, offset=0, n_pieces={up.pieces})",
+                     f"start_trajectory(trajectory_id={up.trajectory_id}, time_scale=1.0, relative_position=False)"
                      f"  # flies {up.duration_s:.3f} s"]
     commands += [f"land(absolute_height_m=0.0, duration_s={plan.land_s:g})", "stop()"]
     return commands
@@ -198,8 +203,8 @@ def fly(uri: str, polynomial: PiecewisePolynomial, pieces_per_upload: int = PIEC
             memory.trajectory = up.trajectory
             if not memory.write_data_sync():
                 raise RuntimeError(f"upload {up.index} failed")
-            commander.define_trajectory(up.index + 1, 0, up.pieces)
-            log(f"uploaded {up.pieces} pieces ({len(up.data)} bytes) as trajectory {up.index + 1}")
+            commander.define_trajectory(up.trajectory_id, 0, up.pieces)
+            log(f"uploaded {up.pieces} pieces ({len(up.data)} bytes) as trajectory {up.trajectory_id}")
 
         upload(uploads[0])
         try:
@@ -210,8 +215,8 @@ def fly(uri: str, polynomial: PiecewisePolynomial, pieces_per_upload: int = PIEC
             for up in uploads:
                 if up.index > 0:
                     upload(up)
-                commander.start_trajectory(up.index + 1, 1.0, relative_position=False)
-                log(f"flying trajectory {up.index + 1} for {up.duration_s:.2f} s")
+                commander.start_trajectory(up.trajectory_id, 1.0, relative_position=False)
+                log(f"flying trajectory {up.trajectory_id} for {up.duration_s:.2f} s")
                 time.sleep(up.duration_s)
         finally:
             commander.land(0.0, plan.land_s)
