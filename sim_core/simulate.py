@@ -16,6 +16,7 @@ from sim_core.controllers.base import Controller
 from sim_core.dynamics import FULL_STATE_SIZE
 from sim_core.errors import ParameterError, ParameterErrors, from_validation_error
 from sim_core.integrate import ACCUMULATOR_SIZE, DIVERGED_NOT_FINITE, run_batch
+from sim_core.integrate_vectorised import run_batch_vectorised
 from sim_core.metrics import compute_metrics
 from sim_core.mixer import rotor_speeds_to_inputs
 from sim_core.satellite.in_the_loop import EMULATION_MEMORY_SIZE, EMULATION_SIZE
@@ -30,6 +31,9 @@ SERIES_COLUMNS = (
     "t", "x", "y", "z", "vx", "vy", "vz", "q0", "q1", "q2", "q3", "wx", "wy", "wz",
     "u1", "u2", "u3", "u4", "omega1", "omega2", "omega3", "omega4", "x_ref", "y_ref", "z_ref", "yaw_ref",
 )
+# The compiled loops simulate_batch can run (same results bit for bit): the vectorised one by default,
+# the reference loop it is tested against (sim_core.integrate.run_batch) on request.
+KERNELS = {"vectorised": run_batch_vectorised, "reference": run_batch}
 # U the plant's rotors deliver (from their speeds), next to the commanded u1..u4 (extended series).
 DELIVERED_COLUMNS = ("u1_delivered", "u2_delivered", "u3_delivered", "u4_delivered")
 
@@ -371,7 +375,7 @@ def estimate_memory_bytes(scenario: Scenario, members: int = 1, record_every: in
 def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
                    controllers: Sequence[Controller] | None = None, chunk_s: float | None = None,
                    on_chunk: Callable[[np.ndarray, np.ndarray], None] | None = None,
-                   should_stop: Callable[[], bool] | None = None) -> BatchResult:
+                   should_stop: Callable[[], bool] | None = None, kernel: str = "vectorised") -> BatchResult:
     """Run many scenarios on one time grid as one compiled, parallel batch.
 
     Parameters
@@ -394,6 +398,8 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
         row repeats the previous chunk's last one, with the command from then on).
     should_stop : callable, optional
         Asked after each chunk; when it answers True the run stops with :class:`SimulationStopped`.
+    kernel : {"vectorised", "reference"}
+        The compiled loop (:data:`KERNELS`): the vectorised one, or the reference loop it equals.
 
     Returns
     -------
@@ -409,6 +415,9 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
     scenarios = list(scenarios)
     if not scenarios:
         raise ParameterError("scenarios", "a batch needs at least one scenario")
+    if kernel not in KERNELS:
+        raise ParameterError("kernel", f"must be one of {', '.join(KERNELS)}")
+    loop = KERNELS[kernel]
     if int(record_every) < 1:
         raise ParameterError("record_every", "must be a positive integer")
     record_every = int(record_every)
@@ -438,9 +447,9 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
         buf = rec if single else np.ascontiguousarray(rec[:, r0:r1 + 1])
         sat_buf = sat_rec if single else np.ascontiguousarray(sat_rec[:, r0:r1 + 1])
         ref_part = packed.sample_reference(np.arange(s0, s1 + 1) * dt)
-        run_batch(packed.state, packed.plant, packed.nominal, packed.disturbances, packed.seeds, packed.kinds,
-                  packed.parameters, packed.memory, packed.gust, ref_part, dt, first.substeps, k0, kc, record_every,
-                  packed.limits.copy(), buf, acc, status, packed.emulation, packed.emulation_memory, sat_buf)
+        loop(packed.state, packed.plant, packed.nominal, packed.disturbances, packed.seeds, packed.kinds,
+             packed.parameters, packed.memory, packed.gust, ref_part, dt, first.substeps, k0, kc, record_every,
+             packed.limits.copy(), buf, acc, status, packed.emulation, packed.emulation_memory, sat_buf)
         del ref_part
         if not single:
             rec[:, r0:r1 + 1] = buf
@@ -466,7 +475,7 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
 
 def simulate(scenario: Scenario, record_every: int = 1, chunk_s: float | None = None,
              on_chunk: Callable[[np.ndarray, np.ndarray], None] | None = None,
-             should_stop: Callable[[], bool] | None = None) -> RunResult:
+             should_stop: Callable[[], bool] | None = None, kernel: str = "vectorised") -> RunResult:
     """Run one scenario (a batch of one); see :func:`simulate_batch` for the arguments."""
     return simulate_batch([scenario], record_every=record_every, chunk_s=chunk_s, on_chunk=on_chunk,
-                          should_stop=should_stop)[0]
+                          should_stop=should_stop, kernel=kernel)[0]
