@@ -24,28 +24,24 @@ def _axes(values: np.ndarray) -> dict[str, float]:
     return {axis: float(v) for axis, v in zip(AXES, values)}
 
 
-def compute_metrics(batch: BatchResult) -> list[dict[str, Any]]:
-    """Metrics of each member of ``batch``, as JSON-ready dictionaries.
+def accumulator_metrics(batch: BatchResult) -> list[dict[str, Any]]:
+    """The metrics of each member that come from the loop's accumulators and status alone (every
+    physics step, no recorded rows): ``rms_error_m``, ``max_error_m``, ``max_rotor_speed_rad_s``,
+    ``energy_j``, ``saturation_fraction``, ``rms_attitude_error_deg``, ``max_attitude_error_deg``,
+    ``diverged``, ``diverged_at_s``, ``divergence_reason``, ``simulated_s``, ``saturation_time_s``.
 
-    Keys include ``rms_error_m`` and ``max_error_m`` (per axis), ``final_error_m``,
-    ``max_rotor_speed_rad_s``, ``energy_j`` (shaft, ``∫ Σ d Ω³ dt``), ``saturation_fraction``
-    (share of physics steps with a clipped command), ``rms_attitude_error_deg`` and
-    ``max_attitude_error_deg`` (against the reference attitude), ``diverged``, ``diverged_at_s``
-    and ``divergence_reason``; and the tracking metrics of :func:`tracking_metrics`.
+    :func:`compute_metrics` reports the same values; this is the cheap part, for searches that fly
+    thousands of members (``sim_core.tuning``).
     """
     acc = batch.accumulators
     steps = np.maximum(acc[:, A_STEPS], 1.0)
     rms = np.sqrt(acc[:, A_SSE:A_SSE + 3] / steps[:, None])
     out = []
-    for i, run in enumerate(batch):
+    for i, scenario in enumerate(batch.scenarios):
         code = int(batch.status[i, 0])
-        states = run.states
-        ref = run.reference
-        final_error = states[-1, :3] - ref[-1, :3] if len(states) else np.full(3, np.nan)
-        m: dict[str, Any] = {
+        out.append({
             "rms_error_m": _axes(rms[i]),
             "max_error_m": _axes(acc[i, A_MAX_ERROR:A_MAX_ERROR + 3]),
-            "final_error_m": _axes(final_error),
             "max_rotor_speed_rad_s": float(acc[i, A_MAX_ROTOR_SPEED]),
             "energy_j": float(acc[i, A_ENERGY]),
             "saturation_fraction": float(acc[i, A_SATURATED_STEPS] / steps[i]),
@@ -54,9 +50,29 @@ def compute_metrics(batch: BatchResult) -> list[dict[str, Any]]:
             "diverged": code != 0,
             "diverged_at_s": None if code == 0 else float(batch.status[i, 1]),
             "divergence_reason": DIVERGENCE_REASONS.get(code),
-            "simulated_s": float(acc[i, A_STEPS] * run.scenario.physics_dt_s),
-            "saturation_time_s": float(acc[i, A_SATURATED_STEPS] * run.scenario.physics_dt_s),
-        }
+            "simulated_s": float(acc[i, A_STEPS] * scenario.physics_dt_s),
+            "saturation_time_s": float(acc[i, A_SATURATED_STEPS] * scenario.physics_dt_s),
+        })
+    return out
+
+
+def compute_metrics(batch: BatchResult) -> list[dict[str, Any]]:
+    """Metrics of each member of ``batch``, as JSON-ready dictionaries.
+
+    Keys include ``rms_error_m`` and ``max_error_m`` (per axis), ``final_error_m``,
+    ``max_rotor_speed_rad_s``, ``energy_j`` (shaft, ``∫ Σ d Ω³ dt``), ``saturation_fraction``
+    (share of physics steps with a clipped command), ``rms_attitude_error_deg`` and
+    ``max_attitude_error_deg`` (against the reference attitude), ``diverged``, ``diverged_at_s``
+    and ``divergence_reason`` (:func:`accumulator_metrics`); and the tracking metrics of
+    :func:`tracking_metrics`.
+    """
+    out = []
+    for run, base in zip(batch, accumulator_metrics(batch)):
+        states = run.states
+        ref = run.reference
+        final_error = states[-1, :3] - ref[-1, :3] if len(states) else np.full(3, np.nan)
+        m: dict[str, Any] = {"rms_error_m": base.pop("rms_error_m"), "max_error_m": base.pop("max_error_m"),
+                             "final_error_m": _axes(final_error), **base}
         m.update(tracking_metrics(run))
         # A reference may report metrics of its own (e.g. the satellite emulation's map-back).
         extra = getattr(run.scenario.reference, "extra_metrics", None)

@@ -29,6 +29,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from sim_core.controllers import registry
 from sim_core.errors import ParameterError, ParameterErrors
+from sim_core.metrics import accumulator_metrics
 from sim_core.scenario import Scenario
 from sim_core.simulate import build_controller, simulate_batch
 from sim_core.tuning.objectives import (OBJECTIVES, REPORTED, CandidateEvaluation, Constraints, check_objectives,
@@ -258,7 +259,8 @@ def evaluate_designs(problem: TuningProblem, designs: Sequence[BaseModel | None]
         batch = simulate_batch(scenarios, record_every=problem.record_every, controllers=controllers)
         timing.simulator_s = batch.wall_time_s
         t1 = time.perf_counter()
-        metrics = batch.metrics
+        # The objectives read only the accumulator metrics, except a satellite reference's map-back.
+        metrics = batch.metrics if is_satellite(base) else accumulator_metrics(batch)
         tilt = max_tilt_deg(batch.records)
         m = len(problem.members)
         for k, i in enumerate(flown):
