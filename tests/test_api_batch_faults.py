@@ -5,6 +5,10 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import os
+import signal
+import socket
+import subprocess
+import sys
 import threading
 import time
 
@@ -235,3 +239,51 @@ def test_retention_prunes_oldest_first_and_never_a_running_batch(tmp_path):
         assert storage.list_runs()[1] >= 1  # the newest item is always kept
     finally:
         storage.close()
+
+
+def _spawn(*args: str) -> subprocess.Popen:
+    return subprocess.Popen([os.path.join(os.path.dirname(sys.executable), "dask"), *args], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _stop(*processes: subprocess.Popen) -> None:
+    for process in processes:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+        process.wait(10)
+
+
+def test_a_batch_survives_a_dask_scheduler_restart(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    address = f"tcp://127.0.0.1:{port}"
+
+    def cluster() -> tuple[subprocess.Popen, subprocess.Popen]:
+        scheduler = _spawn("scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard")
+        worker = _spawn("worker", address, "--nthreads", "1", "--nworkers", "1", "--no-nanny", "--no-dashboard")
+        with distributed.Client(address, timeout="60s") as probe:
+            probe.wait_for_workers(1, timeout=120)
+        return scheduler, worker
+
+    first = cluster()
+    second: tuple[subprocess.Popen, ...] = ()
+    spec = {"scenario": {**SCENARIO, "duration_s": 60.0, "physics_rate_hz": 2000}, "monte_carlo": {"runs": 8, "seed": 6}}
+    settings = Settings(data_dir=tmp_path, live_view=False, executor="dask", dask_scheduler_address=address,
+                        batch_chunk_size=1, batch_stall_s=180)
+    try:
+        with TestClient(create_app(settings)) as c:
+            batch_id = c.post("/api/batches", json=spec).json()["id"]
+            wait_for(lambda: c.get(f"/api/batches/{batch_id}").json()["done"] >= 2, 180)
+            _stop(*first)  # the scheduler and its worker are gone mid-batch...
+            before = members_of(c, batch_id)
+            second = cluster()  # ...and a new scheduler comes up at the same address within the client's timeout
+            final = finished(c, batch_id, 240)
+            assert final["status"] == "done" and final["done"] == 8 and final["attempts"] >= 2, final
+            after = members_of(c, batch_id)
+        assert 2 <= len(before) < 8 and all(after[i] == before[i] for i in before)
+        clean = run_chunk(BatchSpec.model_validate(spec), 0, 8)
+        assert [after[i]["energy_j"] for i in range(8)] == [m["energy_j"] for m in clean]
+    finally:
+        _stop(*first, *second)
