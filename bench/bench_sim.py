@@ -1,54 +1,150 @@
-"""Speed of the simulation core. Prints figures; asserts nothing (machines are shared and noisy).
+"""Speed of the simulation core: the vectorised batch loop against the reference loop, in one run.
 
-    python bench/bench_sim.py [--repeat 5]
+    python bench/bench_sim.py [--repeat 3] [--sizes 1,10,100,1000,10000] [--controllers pd,lqr]
 
-- single run: 10 s at 1 kHz physics, 100 Hz closed-loop control (PD), wall time and real-time factor;
-- batch throughput: vehicle-steps per second for N = 1, 100, 1000, 10000 (PD, 1 kHz, records kept
-  sparse as a Monte Carlo batch does).
-Compile time is excluded: each configuration runs once before it is timed.
+Prints figures and asserts nothing (machines are shared and noisy: compare the ratios printed by
+one run, not absolute figures across runs).
+
+- single run: 10 s at 1 kHz physics, 100 Hz closed-loop control (PD), end to end against the
+  compiled loop's own time (``BatchResult.wall_time_s``), with either kernel;
+- batch throughput: vehicle-steps per second of the compiled loop alone (wall time, and CPU time
+  over all threads, which a loaded machine disturbs less) for N = 1 … 10,000 members, for every
+  controller kind, with the reference kernel (``sim_core.integrate.run_batch``, today's loop) and
+  the vectorised one (``sim_core.integrate_vectorised``) side by side and their ratio; Monte Carlo
+  style (plants drawn around the nominal, one controller design, records kept sparse); calm for
+  every controller, then with sensor noise and gusts (the random draws of every control step,
+  the same for every controller) for the first one;
+- end to end: the same batches through ``simulate_batch`` including packing, for the largest N.
+Compile time is excluded: each kernel runs once before it is timed.
 """
 from __future__ import annotations
 
 import argparse
 import time
 
+import numba
 import numpy as np
 
+from sim_core.controllers.registry import REGISTRY
+from sim_core.integrate import ACCUMULATOR_SIZE
 from sim_core.scenario import Scenario
-from sim_core.simulate import simulate, simulate_batch
+from sim_core.simulate import KERNELS as KERNEL_FUNCTIONS
+from sim_core.simulate import RECORD_SIZE, build_controller, pack_batch, simulate, simulate_batch
+
+KERNELS = ("reference", "vectorised")
+NOISE = {"gust_std_m_s": 0.5, "position_noise_m": 0.01, "velocity_noise_m_s": 0.02, "attitude_noise_rad": 0.002,
+         "rate_noise_rad_s": 0.01}
 
 
-def best_of(fn, repeat: int) -> float:
-    times = []
+def best_of(fn, repeat: int) -> tuple[float, object]:
+    """Smallest wall time of ``repeat`` calls and the result of that call."""
+    best, result = float("inf"), None
     for _ in range(repeat):
         start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
+        out = fn()
+        elapsed = time.perf_counter() - start
+        if elapsed < best:
+            best, result = elapsed, out
+    return best, result
+
+
+def duration_for(n: int) -> float:
+    """Simulated seconds per member: 10,000 steps or more per member of a small batch, 2 million or more in all."""
+    return 10.0 if n <= 10 else 1.0 if n <= 1000 else 0.2
+
+
+def members(controller: str, n: int, disturbed: bool) -> tuple[list[Scenario], list]:
+    base = Scenario(controller={"type": controller}, initial_state={"position_m": (1.0, 0.5, -0.5)},
+                    duration_s=duration_for(n), physics_rate_hz=1000, control_rate_hz=100,
+                    disturbances=NOISE if disturbed else {})
+    rng = np.random.default_rng(0)
+    scenarios = [base.model_copy(update={"plant": base.plant.model_copy(update={"mass_scale": float(m)}),
+                                         "seed": i})
+                 for i, m in enumerate(rng.normal(1.0, 0.05, n))]
+    design = build_controller(base)
+    return scenarios, [design] * n
+
+
+def single_run(repeat: int) -> None:
+    scenario = Scenario(controller={"type": "pd"}, initial_state={"position_m": (1.0, 0.5, -0.5)},
+                        duration_s=10.0, physics_rate_hz=1000, control_rate_hz=100)
+    for kernel in KERNELS:
+        simulate(scenario, kernel=kernel)  # compile / load the cache
+        wall, run = best_of(lambda: simulate(scenario, kernel=kernel), repeat)
+        loop = run.batch.wall_time_s
+        print(f"single run, 10 s @ 1 kHz PD, {kernel:>10}: {wall * 1e3:6.1f} ms end to end, "
+              f"{loop * 1e3:6.1f} ms in the compiled loop (end to end / loop {wall / loop:.2f}), "
+              f"real-time factor {10.0 / wall:.0f}x")
+
+
+def time_kernel(kernel: str, scenarios: list[Scenario], designs: list, repeat: int) -> tuple[float, float]:
+    """Best wall time and best CPU time (s, all threads) of the compiled loop alone over the whole run.
+
+    The batch is packed once (``pack_batch``, as ``simulate_batch`` does) and every call starts from
+    fresh copies of what the loop carries, with one recorded row at the start and one at the end.
+    """
+    first = scenarios[0]
+    packed = pack_batch(scenarios, designs)
+    ref = packed.sample_reference(np.arange(first.steps + 1) * first.physics_dt_s)
+    n = len(scenarios)
+    loop = KERNEL_FUNCTIONS[kernel]
+    walls, cpus = [], []
+    for _ in range(repeat + 1):  # the first call compiles or loads the cache
+        state, memory, gust, emu_mem = (packed.state.copy(), packed.memory.copy(), packed.gust.copy(),
+                                        packed.emulation_memory.copy())
+        rec = np.empty((n, 2, RECORD_SIZE))
+        sat = np.zeros((n, 2, 3))
+        acc = np.zeros((n, ACCUMULATOR_SIZE))
+        status = np.zeros((n, 2))
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        loop(state, packed.plant, packed.nominal, packed.disturbances, packed.seeds, packed.kinds, packed.parameters,
+             memory, gust, ref, first.physics_dt_s, first.substeps, 0, first.control_steps, first.steps,
+             packed.limits.copy(), rec, acc, status, packed.emulation, emu_mem, sat)
+        walls.append(time.perf_counter() - wall0)
+        cpus.append(time.process_time() - cpu0)
+    return min(walls[1:]), min(cpus[1:])
+
+
+def throughput(controllers: list[str], sizes: list[int], repeat: int, disturbed: bool) -> None:
+    label = "noise + gusts" if disturbed else "calm"
+    print(f"\nbatch throughput, {label}: M vehicle-steps/s of the compiled loop (wall, {numba.get_num_threads()} "
+          f"threads) and CPU ns per vehicle-step (all threads); ratio = vectorised / reference")
+    print(f"{'controller':>13} {'N':>6} | {'reference':>9} {'vectorised':>10} {'ratio':>6} | "
+          f"{'ref ns':>7} {'vec ns':>7} {'ratio':>6}")
+    for controller in controllers:
+        for n in sizes:
+            scenarios, designs = members(controller, n, disturbed)
+            steps = n * scenarios[0].steps
+            (w_ref, c_ref), (w_vec, c_vec) = (time_kernel(k, scenarios, designs, repeat) for k in KERNELS)
+            print(f"{controller:>13} {n:>6} | {steps / w_ref / 1e6:9.2f} {steps / w_vec / 1e6:10.2f} "
+                  f"{w_ref / w_vec:6.2f} | {c_ref / steps * 1e9:7.0f} {c_vec / steps * 1e9:7.0f} {c_ref / c_vec:6.2f}")
+
+
+def end_to_end(n: int, repeat: int) -> None:
+    scenarios, designs = members("pd", n, False)
+    steps = n * scenarios[0].steps
+    print(f"\nend to end simulate_batch (packing included), PD, N={n}:")
+    for kernel in KERNELS:
+        simulate_batch(scenarios[:1], record_every=scenarios[0].steps, kernel=kernel)
+        wall, batch = best_of(lambda: simulate_batch(scenarios, record_every=scenarios[0].steps,
+                                                     controllers=designs, kernel=kernel), max(1, repeat // 2))
+        print(f"  {kernel:>10}: {steps / wall / 1e6:6.2f} M vehicle-steps/s ({wall * 1e3:.0f} ms, "
+              f"of which {batch.wall_time_s * 1e3:.0f} ms in the compiled loop)")
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--repeat", type=int, default=5)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--sizes", default="1,10,100,1000,10000", help="comma-separated batch sizes")
+    parser.add_argument("--controllers", default=",".join(["pd"] + sorted(set(REGISTRY) - {"pd"})),
+                        help="comma-separated types (the first one also flies with noise and gusts)")
     args = parser.parse_args()
-
-    scenario = Scenario(controller={"type": "pd"}, initial_state={"position_m": (1.0, 0.5, -0.5)},
-                        duration_s=10.0, physics_rate_hz=1000, control_rate_hz=100)
-    simulate(scenario)  # compile / load the cache
-    wall = best_of(lambda: simulate(scenario), args.repeat)
-    loop = simulate(scenario).batch.wall_time_s
-    print(f"single run, 10 s @ 1 kHz closed loop: {wall * 1e3:.1f} ms end to end "
-          f"({loop * 1e3:.1f} ms in the compiled loop), real-time factor {10.0 / wall:.0f}x")
-
-    short = scenario.model_copy(update={"duration_s": 1.0})
-    for n in (1, 100, 1000, 10000):
-        rng = np.random.default_rng(0)
-        members = [short.model_copy(update={"plant": short.plant.model_copy(update={"mass_scale": float(m)})})
-                   for m in rng.normal(1.0, 0.05, n)]
-        simulate_batch(members[:1], record_every=short.steps)
-        elapsed = best_of(lambda: simulate_batch(members, record_every=short.steps), max(1, args.repeat // 2))
-        steps = n * short.steps
-        print(f"batch N={n:>5}: {steps / elapsed / 1e6:6.2f} M vehicle-steps/s ({elapsed * 1e3:.0f} ms for {steps:,} steps)")
+    sizes = [int(s) for s in args.sizes.split(",")]
+    controllers = args.controllers.split(",")
+    single_run(args.repeat)
+    throughput(controllers, sizes, args.repeat, disturbed=False)
+    throughput(controllers[:1] if len(controllers) > 1 else controllers, sizes, args.repeat, disturbed=True)
+    end_to_end(max(sizes), args.repeat)
 
 
 if __name__ == "__main__":
