@@ -9,6 +9,8 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sim_core.trajectories.base import pack_reference
 
 Vector3 = tuple[float, float, float]
+SEGMENT_MIN_M = 1e-100
+"""Segments shorter than this count as repeated points (their squared duration would underflow to 0)."""
 
 
 class WaypointsReference(BaseModel):
@@ -41,7 +43,7 @@ class WaypointsReference(BaseModel):
         """Segment start points (K, 3), displacements (K, 3) and start times (K + 1,), last = end time."""
         points = np.asarray(self.points_m, dtype=float)
         delta = np.diff(points, axis=0)
-        keep = np.linalg.norm(delta, axis=1) > 0.0
+        keep = np.linalg.norm(delta, axis=1) > SEGMENT_MIN_M
         starts = points[:-1][keep]
         delta = delta[keep]
         durations = np.linalg.norm(delta, axis=1) / self.speed_m_s
