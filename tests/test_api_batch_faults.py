@@ -4,6 +4,7 @@ their missing members, and retention prunes oldest first (issue 14, items 5, 6, 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import json
 import os
 import signal
 import socket
@@ -14,11 +15,12 @@ import time
 
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import update
 
 from server.app import create_app
 from server.executor import BatchManager, DaskBackend
 from server.settings import Settings
-from server.storage import Storage
+from server.storage import BatchMemberRow, Storage
 from sim_core.uncertainty import BatchSpec, run_chunk
 
 SCENARIO = {"controller": {"type": "pd"}, "reference": {"type": "hover", "position_m": [0, 0, 1]}, "duration_s": 1.0}
@@ -92,7 +94,13 @@ def test_resume_computes_only_the_missing_members_and_equals_an_uninterrupted_ru
         assert c.delete(f"/api/batches/{batch_id}").json()["status"] == "cancelled"
         before = members_of(c, batch_id)
         assert 0 < len(before) < 24
-        marker = min(before)
+        marker = min(before)  # marked in the database: a resume that recomputed it would overwrite the mark
+        storage = app.state.quadsat.storage
+        with storage._session() as session, session.begin():
+            session.execute(update(BatchMemberRow).where(BatchMemberRow.batch_id == batch_id,
+                                                         BatchMemberRow.index == marker)
+                            .values(metrics_json=json.dumps({**before[marker], "energy_j": -1.0})))
+        before[marker] = {**before[marker], "energy_j": -1.0}
         resumed = c.post(f"/api/batches/{batch_id}/resume")
         assert resumed.status_code == 202 and resumed.json()["status"] in ("queued", "running")
         assert resumed.json()["error"] is None
@@ -100,8 +108,10 @@ def test_resume_computes_only_the_missing_members_and_equals_an_uninterrupted_ru
         assert final["status"] == "done" and final["done"] == 24 and final["attempts"] >= 2
         after = members_of(c, batch_id)
         assert all(after[i] == before[i] for i in before)
+        assert after[marker]["energy_j"] == -1.0  # kept, not recomputed
         clean = run_chunk(BatchSpec.model_validate(spec), 0, 24)
-        assert [after[i]["energy_j"] for i in range(24)] == [m["energy_j"] for m in clean]
+        assert [after[i]["energy_j"] for i in range(24) if i != marker] == [
+            m["energy_j"] for i, m in enumerate(clean) if i != marker]
         assert final["summary"]["energy_j"]["count"] == 24
         again = c.post(f"/api/batches/{batch_id}/resume")
         assert again.status_code == 409 and again.json()["errors"][0]["field"] == "batch_id"
