@@ -296,6 +296,17 @@ def format_table(result: ComparisonResult) -> str:
         lines.append((name, values))
 
     rows = result.rows
+
+    def setting(value: Any) -> str:
+        if value is None:
+            return "-"
+        if isinstance(value, bool):
+            return "on" if value else "off"
+        return _fmt(float(value), 3) if isinstance(value, (int, float)) else str(value)
+
+    # What each controller flew with (the shared outer-loop settings; "-" where it has no such setting).
+    for name in result.shared_settings:
+        add(f"setting {name}", [setting(r.settings.get(name)) for r in rows])
     for key, unit in (("rms_error_m", "m"), ("max_error_m", "m"), ("steady_state_error_m", "m")):
         for axis in ("x", "y", "z"):
             add(f"{key.removesuffix('_m').replace('_', ' ')} {axis} ({unit})",

@@ -127,6 +127,8 @@ def test_format_table_has_a_column_per_controller(short):
     head = text.splitlines()[0].split()
     assert head == ["metric", "lqr", "integral_lqr", "fuzzy", "geometric"]
     assert "phase lag x (deg)" in text and "energy (J)" in text and "time at saturation (s)" in text
+    flags = next(line for line in text.splitlines() if line.startswith("setting velocity_feedforward")).split()
+    assert flags[2:] == ["off", "off", "off", "-"]      # shared from the paper's LQR; geometric has no such switch
 
 
 def test_cli_prints_the_table_and_writes_plots_and_json(tmp_path, capsys):
