@@ -19,7 +19,6 @@ from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.integrate import solve_ivp
 
 from sim_core.errors import ParameterError
 
@@ -186,6 +185,10 @@ def cw_propagate(n: float, state0: ArrayLike, t: ArrayLike,
             ds[3:6] += np.asarray(control_acceleration(time), dtype=float)
         return ds
 
+    # Imported here, not at module level: scipy.integrate takes ~0.5 s to import and only these
+    # numerical cross-checks use it (every scenario import reaches this module).
+    from scipy.integrate import solve_ivp
+
     sol = solve_ivp(rhs, (t[0], t[-1]), np.asarray(state0, dtype=float), method="DOP853", t_eval=t,
                     rtol=rtol, atol=atol)
     if not sol.success:
@@ -240,6 +243,10 @@ def two_body_propagate(state0: ArrayLike, t: ArrayLike, mu: float = EARTH_MU_M3_
     def rhs(_: float, s: np.ndarray) -> np.ndarray:
         r = s[:3]
         return np.concatenate([s[3:], -mu * r / np.dot(r, r) ** 1.5])
+
+    # Imported here, not at module level: scipy.integrate takes ~0.5 s to import and only these
+    # numerical cross-checks use it (every scenario import reaches this module).
+    from scipy.integrate import solve_ivp
 
     sol = solve_ivp(rhs, (t[0], t[-1]), np.asarray(state0, dtype=float), method="DOP853", t_eval=t,
                     rtol=rtol, atol=atol)
