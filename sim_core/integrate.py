@@ -134,7 +134,7 @@ def _control_step_seed(seed, control_step):
     return h
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy")
+@numba.njit(cache=True, parallel=True, nogil=True, error_model="numpy")  # releases the GIL: the API answers while a run computes
 def run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust_state, ref, dt, substeps,
               first_control_step, n_control, record_every, limits, rec, acc, status, emulation, emulation_memory,
               sat_rec):

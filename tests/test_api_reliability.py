@@ -206,3 +206,11 @@ def test_series_written_with_the_zlib_codec_still_read():
     assert np.array_equal(decompress_series(compress_series(table), 50, 7), table)
     with pytest.raises(ValueError, match="unknown series codec"):
         decompress_series(legacy, 50, 7, "f8-lz4")
+
+
+def test_the_compiled_loop_releases_the_gil():
+    # A run computes in a worker thread; holding the GIL there would stall the event loop (and the
+    # liveness probe) for a whole chunk of simulation.
+    from sim_core.integrate import run_batch
+
+    assert run_batch.targetoptions.get("nogil") is True
