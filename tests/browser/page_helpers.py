@@ -37,6 +37,9 @@ def run_and_fetch(page, server) -> dict:
     previous = page.get_attribute("#tab-results", "data-run-id") or ""
     page.click("#run-button")
     page.wait_for_function(
-        "prev => { const t = document.querySelector('#tab-results'); return t.dataset.state === 'ready' && (t.dataset.runId || '') !== prev; }",
+        "prev => { const t = document.querySelector('#tab-results');"
+        " return (t.dataset.state === 'ready' && (t.dataset.runId || '') !== prev) || t.dataset.state === 'error'; }",
         arg=previous, timeout=120_000)
+    state = page.get_attribute("#tab-results", "data-state")
+    assert state == "ready", f"the run failed: {page.inner_text('#run-state')} {page.inner_text('#form-errors')}"
     return server.get(f"/api/runs/{page.get_attribute('#tab-results', 'data-run-id')}")

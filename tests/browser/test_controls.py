@@ -110,45 +110,54 @@ def test_changed_maneuver_survives_download_and_load(page, open_form, server, tm
     assert page.locator(f'[name="{SAT}.maneuver.offset_m.0"]').count() == 0
 
 
-@pytest.mark.parametrize("path", sorted(EXAMPLES.glob("satellite/*.json")), ids=lambda p: p.stem)
-def test_load_a_mapping_request_example(page, open_form, server, path):
+def test_load_every_mapping_request_example(page, open_form, server):
+    """examples/satellite/*.json are mapping requests {satellite, lab, vehicle}: each fills the form."""
     open_form(page)
-    request = json.loads(path.read_text())
-    sat = request["satellite"]
-    preset = server.get("/api/presets")["satellites"][sat["preset"]]
-    page.set_input_files("#load-scenario", str(path))
-    kind = sat["maneuver"]["type"]
-    page.wait_for_function(f"() => document.querySelector('#maneuver-select').value === '{kind}'")
-    assert page.inner_text("#page-error") == ""
-    assert page.input_value("#satellite-preset") == sat["preset"]
-    assert float(field(page, f"{SAT}.mass_kg").input_value()) == pytest.approx(preset["mass_kg"])
-    assert float(field(page, f"{LAB}.flight_time_budget_s").input_value()) == request["lab"]["flight_time_budget_s"]
-    for name, value in sat["maneuver"].items():
-        if name == "type":
-            continue
-        if isinstance(value, list):
-            got = [float(field(page, f"{SAT}.maneuver.{name}.{i}").input_value()) for i in range(len(value))]
-        else:
-            got = float(field(page, f"{SAT}.maneuver.{name}").input_value())
-        assert got == pytest.approx(value), name
-    for axis, value in (sat.get("attitude") or {}).items():
-        assert float(field(page, f"{SAT}.attitude.{axis}").input_value()) == pytest.approx(value)
-    # The mapping preview and the run use what the file says.
-    page.wait_for_selector("#mapping[data-state=ready]")
-    assert kind.replace("_", " ") in page.inner_text("#mapping-scales")
-    expected = server.post("/api/mapping", request)
-    assert expected[0] == 200
-    assert float(page.inner_text("#mapping-length-scale").split()[0]) == pytest.approx(expected[1]["length_scale"], rel=1e-3)
+    presets = server.get("/api/presets")["satellites"]
+    paths = sorted(EXAMPLES.glob("satellite/*.json"))
+    assert len(paths) >= 5
+    for path in paths:
+        request = json.loads(path.read_text())
+        sat = request["satellite"]
+        preset = presets[sat["preset"]]
+        before = mapping_updates(page)
+        page.set_input_files("#load-scenario", str(path))
+        kind = sat["maneuver"]["type"]
+        page.wait_for_function(f"() => document.querySelector('#maneuver-select').value === '{kind}'")
+        assert page.inner_text("#page-error") == "", path.name
+        assert page.input_value("#satellite-preset") == sat["preset"], path.name
+        assert float(field(page, f"{SAT}.mass_kg").input_value()) == pytest.approx(preset["mass_kg"])
+        assert float(field(page, f"{LAB}.flight_time_budget_s").input_value()) == request["lab"]["flight_time_budget_s"]
+        for name, value in sat["maneuver"].items():
+            if name == "type":
+                continue
+            if isinstance(value, list):
+                got = [float(field(page, f"{SAT}.maneuver.{name}.{i}").input_value()) for i in range(len(value))]
+            else:
+                got = float(field(page, f"{SAT}.maneuver.{name}").input_value())
+            assert got == pytest.approx(value), (path.name, name)
+        for axis, value in (sat.get("attitude") or {}).items():
+            assert float(field(page, f"{SAT}.attitude.{axis}").input_value()) == pytest.approx(value), (path.name, axis)
+        # The mapping preview shows what the server maps for the file itself.
+        wait_mapping_after(page, before)
+        assert kind.replace("_", " ") in page.inner_text("#mapping-scales"), path.name
+        status, expected = server.post("/api/mapping", request)
+        assert status == 200
+        shown = float(page.inner_text("#mapping-length-scale").split()[0])
+        assert shown == pytest.approx(expected["length_scale"], rel=1e-3), path.name
 
 
-@pytest.mark.parametrize("path", sorted(EXAMPLES.glob("*.json")), ids=lambda p: p.stem)
-def test_load_a_scenario_example_that_is_not_an_emulation(page, open_form, server, path):
+def test_load_every_scenario_example_that_is_not_an_emulation(page, open_form, server):
+    """examples/*.json fly other references: Load JSON says so, names the file and leaves the form."""
     open_form(page)
-    scenario = json.loads(path.read_text())
-    assert scenario["reference"]["type"] != "satellite"
-    before = page.input_value("#maneuver-select")
-    page.set_input_files("#load-scenario", str(path))
-    page.wait_for_function("() => document.querySelector('#page-error').textContent.includes('Cannot load')")
-    text = page.inner_text("#page-error")
-    assert path.name in text and scenario["reference"]["type"] in text and "quadsat simulate" in text
-    assert page.input_value("#maneuver-select") == before
+    paths = sorted(EXAMPLES.glob("*.json"))
+    assert len(paths) >= 5
+    for path in paths:
+        scenario = json.loads(path.read_text())
+        assert scenario["reference"]["type"] != "satellite"
+        before = page.input_value("#maneuver-select")
+        page.set_input_files("#load-scenario", str(path))
+        page.wait_for_function(f"() => document.querySelector('#page-error').textContent.includes('{path.name}')")
+        text = page.inner_text("#page-error")
+        assert scenario["reference"]["type"] in text and "quadsat simulate" in text, text
+        assert page.input_value("#maneuver-select") == before
