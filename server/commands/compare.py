@@ -1,4 +1,4 @@
-"""``quadsat compare SCENARIO.json --controllers lqr,integral_lqr,fuzzy,geometric [--plots DIR]``."""
+"""``quadsat compare SCENARIO.json [--controllers A,B,...] [--plots DIR] [--out RESULT.json]``."""
 from __future__ import annotations
 
 import argparse
@@ -10,7 +10,6 @@ from pydantic import ValidationError
 from server.commands.common import BadInput, read_json, report_bad_input
 from sim_core.errors import ParameterError
 
-DEFAULT = "lqr,integral_lqr,fuzzy,geometric"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -19,8 +18,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "prints a table and optionally writes overlay plots and the JSON result.")
     p.add_argument("scenario", help="Scenario JSON file ('-' for stdin); its controller gives the outer-loop settings "
                                     "(feed-forward, tilt and rate limits) every controller shares.")
-    p.add_argument("--controllers", default=DEFAULT, metavar="A,B,...",
-                   help=f"Comma-separated controller types with default settings (default: {DEFAULT}).")
+    p.add_argument("--controllers", default=None, metavar="A,B,...",
+                   help="Comma-separated controller types with default settings (default: the controllers the "
+                        "registry marks compared_by_default: the paper's and the geometric baseline).")
     p.add_argument("--settings", metavar="FILE.json",
                    help="JSON list of controller settings objects (each with 'type', optionally 'label'); "
                         "replaces --controllers.")
@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sim_core.compare import DEFAULT_MAX_POINTS, compare_controllers, format_table
+    from sim_core.compare import DEFAULT_CONTROLLERS, DEFAULT_MAX_POINTS, compare_controllers, format_table
     from sim_core.reports.figures import write_overlay_plots
     from sim_core.scenario import load_scenario
 
@@ -42,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
             if not isinstance(controllers, list):
                 raise BadInput(f"{args.settings}: must hold a JSON list of controller settings")
         else:
-            controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+            names = ",".join(DEFAULT_CONTROLLERS) if args.controllers is None else args.controllers
+            controllers = [c.strip() for c in names.split(",") if c.strip()]
         max_points = DEFAULT_MAX_POINTS if args.max_points is None else args.max_points
         result = compare_controllers(scenario, controllers, max_points=max_points)
     except (BadInput, ValidationError, ParameterError) as exc:
