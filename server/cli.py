@@ -28,16 +28,36 @@ COMMAND_MODULES = [
 ]
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _module_of(command: str) -> str | None:
+    """The module of ``command`` by the naming rule (``export-flight``: ``export_flight``, ``warm-up``: ``warmup``)."""
+    for name in COMMAND_MODULES:
+        stem = name.rsplit(".", 1)[-1]
+        if stem in (command.replace("-", "_"), command.replace("-", "")):
+            return name
+    return None
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The ``quadsat`` parser; given ``argv`` naming a command, only that command's module is imported.
+
+    (Importing every command module costs tens of milliseconds of a one-second ``quadsat simulate``.)
+    """
     parser = argparse.ArgumentParser(prog="quadsat", description="Emulate a satellite with a quadrotor.")
     sub = parser.add_subparsers(dest="command", required=True)
+    only = _module_of(argv[0]) if argv else None
+    if only is not None:
+        importlib.import_module(only).register(sub)
+        if argv[0] in sub.choices:
+            return parser
     for name in COMMAND_MODULES:
-        importlib.import_module(name).register(sub)
+        if name != only:
+            importlib.import_module(name).register(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(argv).parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
