@@ -44,6 +44,9 @@ OPTIONS = ("host", "port", "viser_port", "live_view", "api_token", "insecure", "
            "max_stored_runs", "max_stored_mb")
 
 
+KEEP_ALIVE_S = 30
+
+
 def settings_from_args(args: argparse.Namespace):
     """Settings from the environment, overridden by the options given on the command line."""
     from server.settings import Settings
@@ -81,5 +84,8 @@ def run(args: argparse.Namespace) -> int:
     if settings.host.strip("[]") in ("0.0.0.0", "::") and "*" not in settings.allowed_hosts:
         print(f"quadsat: answering only Host names {', '.join(settings.trusted_hosts)}; add the names clients use "
               "with --allowed-hosts (QUADSAT_ALLOWED_HOSTS)", file=sys.stderr, flush=True)
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level=args.log_level, proxy_headers=False)
+    # Keep-alive longer than uvicorn's 5 s: under load a client reusing a connection the server has just
+    # timed out gets a transport error (bench/bench_load.py saw a few with 50 clients).
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level=args.log_level, proxy_headers=False,
+                timeout_keep_alive=KEEP_ALIVE_S)
     return 0
