@@ -370,7 +370,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   description="Emulate a satellite's fixed-attitude relative motion with a quadrotor: single runs, "
                               "Monte Carlo and sweep batches, controller design and comparison, satellite mapping. "
                               "When the server has an API token, send `Authorization: Bearer <token>` "
-                              "on every /api route but /api/health.")
+                              "on every /api route but /api/health. Requests whose Host header is not one of the "
+                              "server's names (QUADSAT_ALLOWED_HOSTS; loopback names by default) get a plain-text "
+                              "400 'Invalid host header' on every route.")
     app.state.quadsat = state
     app.state.live_view = None
     build_openapi = app.openapi
