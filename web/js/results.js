@@ -263,7 +263,7 @@ export class ResultsView {
     this.verdict.className = `verdict ${cls}`;
     this.verdict.dataset.verdict = em && em.verdict ? em.verdict : diverged(m) ? "diverged" : "completed";
     this.verdict.textContent = text;
-    this.state.textContent = `Run ${run.id} · ${run.name} · ${series.rows} rows · simulated in ${fmtNumber(run.wall_time_s * 1000)} ms`;
+    this.state.textContent = `${run.name} · ${series.rows} rows · simulated in ${fmtNumber(run.wall_time_s * 1000)} ms · run id ${run.id}`;
     this.summary.classList.remove("hidden");
     this.csvLink.href = `/api/runs/${run.id}/series?format=csv`;
     this.csvLink.setAttribute("download", `run-${run.id}.csv`);
