@@ -357,10 +357,18 @@ class BatchManager:
         self._submit_lock = threading.Lock()
         self._stopping = threading.Event()
         self._thread: threading.Thread | None = None
+        self._starts = 0
 
     # --- life cycle ---------------------------------------------------------------------------
     def start(self) -> list[str]:
-        """Start the coordinator and requeue batches a crash left queued or running; their ids."""
+        """Start the coordinator and requeue batches a crash left queued or running; their ids.
+
+        Starts nest (an app whose lifespan runs twice, as under a second test client, keeps one
+        coordinator); the coordinator stops at the matching last :meth:`stop`.
+        """
+        self._starts += 1
+        if self._starts > 1:
+            return []
         recovered = [b.id for b in self.storage.list_batches(ACTIVE_BATCH_STATES)]
         for batch_id in recovered:
             log.info("resuming batch %s left unfinished by the previous server", batch_id)
@@ -371,6 +379,9 @@ class BatchManager:
 
     def stop(self, timeout: float = 30.0) -> None:
         """Stop after the current poll; unfinished batches stay queued/running and resume on restart."""
+        self._starts = max(0, self._starts - 1)
+        if self._starts:
+            return
         self._stopping.set()
         self._queue.put(None)
         if self._thread is not None:

@@ -214,3 +214,21 @@ def test_the_compiled_loop_releases_the_gil():
     from sim_core.integrate import run_batch
 
     assert run_batch.targetoptions.get("nogil") is True
+
+
+def test_a_lifespan_run_twice_keeps_one_coordinator(tmp_path):
+    # schemathesis and nested test clients run the app's lifespan again inside the first one.
+    app = create_app(Settings(data_dir=tmp_path, live_view=False, workers=1))
+    manager = app.state.quadsat.batches
+    with TestClient(app) as outer:
+        thread = manager._thread
+        with TestClient(app):
+            assert manager._thread is thread
+        assert thread.is_alive()  # the inner exit did not stop the coordinator the outer one uses
+        batch = outer.post("/api/batches", json={"scenario": RUN, "monte_carlo": {"runs": 2}}).json()
+        deadline = time.monotonic() + 120
+        while outer.get(f"/api/batches/{batch['id']}").json()["status"] != "done":
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+    thread.join(5)
+    assert not thread.is_alive()
