@@ -146,6 +146,8 @@ class ControllerPreset(ModelPreset):
     feedforward_fields: list[str] = Field(..., description="Boolean settings that switch reference feed-forward on.")
     shared_fields: list[str] = Field(..., description="Outer-loop settings a comparison shares between controllers.")
     compared_by_default: bool
+    search_space: list[dict[str, Any]] = Field(default_factory=list, description="What quadsat tune / POST /api/tuning "
+                                               "may vary (sim_core.tuning.space); empty: not tunable.")
 
 
 class PresetsOut(BaseModel):

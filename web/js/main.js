@@ -6,6 +6,7 @@
 
 import { api, ApiError, setToken } from "./api.js";
 import { BatchPanel } from "./batch.js";
+import { TuningPanel } from "./tuning.js";
 import { controllerEntries } from "./controllers.js";
 import { ComparePanel } from "./compare.js";
 import { el, getPath, ScenarioForm, setPath } from "./form.js";
@@ -80,6 +81,8 @@ class App {
     this.compare = new ComparePanel($("#tab-compare"), ctx);
     this.history = new HistoryPanel($("#tab-history"), { openRun: (id) => this.openRun(id) });
     this.batch = new BatchPanel($("#tab-batch"), ctx);
+    this.tuning = new TuningPanel($("#tab-tuning"), {
+      ...ctx, loadScenario: (doc) => this.loadDocument(doc), openRun: (id) => this.openRun(id) });
 
     this.form.onChange((path) => this.onFieldChange(path));
     $("#scenario-form").addEventListener("submit", (e) => {
