@@ -28,7 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "plant (each generation of candidates as one vectorised batch), searches them "
                                    "with optuna and writes the Pareto front, the untuned design's objectives on the "
                                    "same plants, and every trial.")
-    p.add_argument("scenario", nargs="?", help="Scenario JSON file ('-' for stdin); not needed with --from-result.")
+    p.add_argument("scenario", nargs="?", help="Scenario JSON file ('-' for stdin), or a satellite mapping request "
+                                               "(its emulation is tuned); not needed with --from-result.")
     p.add_argument("--controller", metavar="TYPE", help="Controller to tune (default: the scenario's): lqr, "
                                                          "integral_lqr, fuzzy or geometric.")
     p.add_argument("--objectives", default="rms_error,excess_energy", metavar="A,B",
@@ -139,6 +140,16 @@ def build_spec(args: argparse.Namespace, scenario_data: Any):
     return TuningSpec.model_validate(data)
 
 
+def emulation_request_scenario(data: Any, controller: str | None) -> Any:
+    """A satellite mapping request (``{satellite, lab, vehicle}``, as ``quadsat map`` reads) becomes its
+    emulation scenario flown by ``controller`` (default LQR); a scenario is returned as it is."""
+    if isinstance(data, dict) and "satellite" in data and "lab" in data and "reference" not in data:
+        from sim_core.satellite.emulation import emulation_scenario
+
+        return emulation_scenario(data, controller=controller or "lqr").model_dump(mode="json", exclude_none=True)
+    return data
+
+
 def _fmt(value: float | None) -> str:
     return "—" if value is None or not math.isfinite(value) else f"{value:.6g}"
 
@@ -184,7 +195,7 @@ def run(args: argparse.Namespace) -> int:
             if not args.scenario:
                 raise BadInput("give a SCENARIO.json to tune (or --from-result RESULT.json)")
             data = read_json(args.scenario)
-            spec = build_spec(args, data)
+            spec = build_spec(args, emulation_request_scenario(data, args.controller))
             result = tune(spec, on_generation=_progress(args.quiet, spec.trials))
     except (BadInput, ValidationError, ParameterError) as exc:
         return report_bad_input(exc, data)
