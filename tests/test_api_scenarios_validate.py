@@ -149,3 +149,18 @@ def test_expand_answers_the_plants_each_member_flies(client):
     bad = copy.deepcopy(spec)
     bad["monte_carlo"]["runs"] = 0
     assert "monte_carlo.runs" in errors_of(client.post("/api/scenarios/expand", json=bad))
+
+
+def test_satellite_gnc_and_perturbation_survive_completion(client):
+    body = copy.deepcopy(EMULATION)
+    body["reference"]["satellite_controller"] = {"feedback": False, "attitude_control": False}
+    body["reference"]["perturbation"] = {"mass_scale": 1.3, "thrust_misalignment_deg": [2.0, 0.0, 0.0]}
+    body["reference"]["lab"] = {**LAB, "emulation_mode": "replay"}
+    answer = client.post(ROUTE, json=body)
+    assert answer.status_code == 200, answer.text
+    reference = answer.json()["scenario"]["reference"]
+    assert reference["satellite_controller"]["feedback"] is False
+    assert reference["satellite_controller"]["attitude_control"] is False
+    assert reference["perturbation"]["mass_scale"] == 1.3
+    assert reference["perturbation"]["thrust_misalignment_deg"] == [2.0, 0.0, 0.0]
+    assert reference["lab"]["emulation_mode"] == "replay"

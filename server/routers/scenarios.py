@@ -59,9 +59,14 @@ def complete_scenario(scenario: Scenario) -> Scenario:
     reference = scenario.reference
     if getattr(reference, "type", None) != "satellite":
         return scenario
-    request = MappingRequest(satellite=reference.satellite, lab=reference.lab, vehicle=scenario.vehicle)
+    request = MappingRequest(satellite=reference.satellite, lab=reference.lab, vehicle=scenario.vehicle,
+                             satellite_controller=reference.satellite_controller)
     given = {name: getattr(scenario, name) for name in scenario.model_fields_set if name not in _EMULATION_OWN}
-    return emulation_scenario(request, controller=scenario.controller, **given)
+    completed = emulation_scenario(request, controller=scenario.controller, **given)
+    # The satellite's perturbation (how the flown satellite differs from its GNC's design) is not part of
+    # a mapping request; carry it over.
+    return completed.model_copy(update={"reference": completed.reference.model_copy(
+        update={"perturbation": reference.perturbation})})
 
 
 @router.post("/validate", response_model=ValidatedScenario,

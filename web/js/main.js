@@ -155,7 +155,8 @@ class App {
     const p = this.presets;
     const satName = "cubesat_3u" in p.satellites ? "cubesat_3u" : Object.keys(p.satellites)[0];
     const maneuver = p.maneuvers.circumnavigation ? "circumnavigation" : Object.keys(p.maneuvers)[0];
-    const controller = this.controllerEntry("pd") || this.controllers.find((c) => c.emulates);
+    // The paper's integral LQR (z integral) is the default emulation controller, as on the command line.
+    const controller = this.controllerEntry("integral_lqr") || this.controllers.find((c) => c.emulates);
     const lab = schemaDefaults({ $ref: "#/components/schemas/LabSpec" }, this.openapi);
     return {
       name: "",
@@ -165,11 +166,13 @@ class App {
       reference: {
         type: "satellite",
         satellite: {
+          ...schemaDefaults({ $ref: "#/components/schemas/SatelliteSpec" }, this.openapi),
           name: satName, preset: satName, ...structuredClone(p.satellites[satName]),
           attitude: { yaw_deg: 0, pitch_deg: 0, roll_deg: 0 },
           maneuver: structuredClone(p.maneuvers[maneuver].defaults),
         },
         lab,
+        satellite_controller: schemaDefaults({ $ref: "#/components/schemas/SatelliteControllerSettings" }, this.openapi),
       },
       duration_s: lab.flight_time_budget_s,
       physics_rate_hz: 1000,
@@ -206,6 +209,7 @@ class App {
     f.vector(sat, `${SAT}.torque_max_nm`, { label: "Max torque per axis", names: ["body x", "body y", "body z"], unit: "N·m" });
     f.number(sat, `${SAT}.altitude_km`, { label: "Orbit altitude", unit: "km" });
     f.number(sat, `${SAT}.duration_s`, { label: "Maneuver duration", nullable: true, placeholder: "one orbit", unit: "s" });
+    f.number(sat, `${SAT}.isp_s`, { label: "Specific impulse", unit: "s", help: "For the propellant the flown Δv costs (rocket equation)" });
     const att = $("#attitude-fields");
     f.number(att, `${SAT}.attitude.yaw_deg`, { label: "Yaw (about radial)", unit: "deg" });
     f.number(att, `${SAT}.attitude.pitch_deg`, { label: "Pitch (about cross-track)", unit: "deg" });
@@ -216,8 +220,21 @@ class App {
     f.fields.get(`${SAT}.maneuver.type`).inputs[0].id = "maneuver-select";
     this.buildManeuverFields(getPath(f.base, `${SAT}.maneuver.type`));
 
+    // Satellite GNC (in-the-loop emulation)
+    const GNC = "reference.satellite_controller";
+    const gnc = this.section("#gnc-fields", GNC);
+    f.checkbox(gnc, `${GNC}.feedback`, { label: "Feedback", help: "LQR on the CW model from the satellite's thrust limit (Bryson); off: the planned thrust open loop" });
+    f.number(gnc, `${GNC}.position_error_max_m`, { label: "Bryson position error", nullable: true, placeholder: "tolerance × size", unit: "m", help: "Orbit metres" });
+    f.number(gnc, `${GNC}.velocity_error_max_m_s`, { label: "Bryson velocity error", nullable: true, placeholder: "√(a_max x_max)", unit: "m/s" });
+    f.checkbox(gnc, `${GNC}.attitude_control`, { label: "Heading with torque authority", help: "Slew the held heading with the satellite's τ_max/I (off: the quadrotor holds it directly)" });
+
     // Lab
     const lab = this.section("#lab-fields", LAB);
+    f.select(lab, `${LAB}.emulation_mode`, [
+      { value: "in_the_loop", label: "satellite in the loop" }, { value: "replay", label: "replay the scaled plan" },
+    ], { label: "Emulation mode", help: "In the loop: the satellite's mass, thrust and torque limits act; replay: the quadrotor tracks the plan" });
+    f.fields.get(`${LAB}.emulation_mode`).inputs[0].id = "emulation-mode-select";
+    f.number(lab, `${LAB}.fidelity_tolerance_percent`, { label: "Fidelity tolerance", unit: "%", help: "Largest mapped-back error (of the maneuver size) called faithful" });
     f.vector(lab, `${LAB}.volume_min_m`, { label: "Flight volume, lower corner" });
     f.vector(lab, `${LAB}.volume_max_m`, { label: "Flight volume, upper corner" });
     f.vector(lab, `${LAB}.hover_centre_m`, { label: "Hover centre", nullable: true, help: "Empty: the centre of the flight volume" });

@@ -9,7 +9,7 @@ const AXIS_COLORS = [COLORS[0], COLORS[1], COLORS[2]];
 
 const UNIT_BY_SUFFIX = [
   ["_percent", "%"], ["_deg", "deg"], ["_rad_s", "rad/s"], ["_m_s", "m/s"], ["_j", "J"], ["_s", "s"],
-  ["_m", "m"], ["_n", "N"], ["_nm", "N·m"], ["_fraction", "–"],
+  ["_m", "m"], ["_n", "N"], ["_nm", "N·m"], ["_kg", "kg"], ["_fraction", "–"],
 ];
 
 export const METRIC_LABELS = {
@@ -48,6 +48,17 @@ export const METRIC_LABELS = {
   "emulation.controller_tilt_max_deg": "controller tilt limit",
   "emulation.mapping_feasible": "mapping feasible",
   "emulation.complete": "flew the whole maneuver",
+  "emulation.mode": "emulation mode",
+  "emulation.final_position_error_m": "final position error (orbit)",
+  "emulation.final_position_error_percent": "final position error, % of maneuver size",
+  "emulation.satellite_delta_v_m_s": "satellite Δv (orbit)",
+  "emulation.satellite_propellant_kg": "satellite propellant (rocket equation, Isp)",
+  "emulation.thrust_saturation_fraction": "satellite thrust saturated (share of control steps)",
+  "emulation.lab_energy_j": "lab energy (shaft)",
+  "emulation.attitude.not_emulated.roll_pitch_deg": "held roll/pitch not emulated",
+  "emulation.attitude.not_emulated.note": "not emulated",
+  "emulation.verdict": "verdict",
+  "emulation.verdict_reason": "verdict reason",
 };
 
 function unitOfMetric(key) {
@@ -86,8 +97,12 @@ export function formatValue(v) {
 }
 
 const ORDER = [
-  "emulation.rms_error_m", "emulation.max_error_m", "emulation.rms_error_percent", "emulation.max_error_percent",
-  "emulation.rms_error_axes_m", "emulation.attitude.max_deviation_deg", "emulation.attitude.max_tilt_deg",
+  "emulation.mode", "emulation.rms_error_m", "emulation.max_error_m", "emulation.rms_error_percent", "emulation.max_error_percent",
+  "emulation.final_position_error_m", "emulation.final_position_error_percent",
+  "emulation.satellite_delta_v_m_s", "emulation.satellite_propellant_kg", "emulation.thrust_saturation_fraction",
+  "emulation.lab_energy_j",
+  "emulation.rms_error_axes_m", "emulation.attitude.max_deviation_deg", "emulation.attitude.not_emulated.roll_pitch_deg",
+  "emulation.attitude.max_tilt_deg",
   "rms_error_m", "max_error_m", "final_error_m", "energy_j", "max_rotor_speed_rad_s", "saturation_fraction",
   "rms_attitude_error_deg", "max_attitude_error_deg", "diverged", "diverged_at_s", "divergence_reason",
   "emulation.mapping_feasible", "emulation.complete",
