@@ -8,7 +8,8 @@ from sim_core.errors import ParameterError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("reproduce", help="Reproduce the paper's LQR vs integral LQR results: Markdown report and PNG figures.")
+    p = sub.add_parser("reproduce", help="Reproduce the paper's LQR vs integral LQR results and judge its fuzzy claim: "
+                                         "Markdown report, PNG figures, metrics.json and fuzzy_claim.json.")
     p.add_argument("--out", metavar="DIR", default="reproduction", help="Output folder (default: ./reproduction).")
     p.add_argument("--mass-scale", type=float, default=1.2, help="Plant mass / nominal mass (default 1.2).")
     p.add_argument("--quick", action="store_true", help="Shorter runs (a quick look; tests use it).")
