@@ -112,3 +112,23 @@ def test_bad_input_is_exit_2_naming_it(extra, field, capsys):
     err = capsys.readouterr().err
     assert rc == 2
     assert field in err, err
+
+
+def test_a_satellite_mapping_request_is_tuned_on_its_mapped_back_orbit_error(tmp_path, capsys):
+    out = tmp_path / "satellite.json"
+    rc = main(["tune", str(ROOT / "examples" / "satellite" / "station_keeping_1u.json"), "--trials", "4",
+               "--population", "4", "--monte-carlo", "2", "--seed", "1", "--out", str(out), "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    result = json.loads(out.read_text())
+    assert result["controller"] == "lqr" and result["objectives"][0]["unit"] == "%"
+    assert result["monte_carlo"]["satellite_mass_scale"] is not None  # the satellite is drawn too
+    # the objective is the metrics' emulation.rms_error_percent, averaged over the drawn members (a map-back
+    # from the 2001 rows a batch member keeps, so equal to a single run's, which keeps every step, to 1e-3)
+    base = load_scenario(result["scenario"])
+    members = expand(BatchSpec(scenario=base, monte_carlo=MonteCarloSpec.model_validate(result["monte_carlo"])))
+    assert len({m.reference.perturbation.mass_scale for m in members}) == 2
+    errors = []
+    for i, member in enumerate(members):
+        data = member.model_dump(mode="json", exclude_none=True)
+        errors.append(_simulate(data, tmp_path, f"sat_{i}")["emulation"]["rms_error_percent"])
+    assert result["default"]["objectives"]["rms_error"] == pytest.approx(float(np.mean(errors)), rel=1e-3)

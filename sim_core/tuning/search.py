@@ -67,7 +67,8 @@ class TuningSpec(BaseModel):
                                                                      "default min(trials, 16).")
     monte_carlo: MonteCarloSpec | None = Field(
         None, description=f"Plants every candidate flies; default {DEFAULT_RUNS} plants with the scenario's mass "
-                          f"scale ± {DEFAULT_MASS_STD:g} (normal), seeded by `seed`.")
+                          f"scale ± {100 * DEFAULT_MASS_STD:g} % (normal; a satellite reference also draws the "
+                          f"satellite's mass and thrust scale), seeded by `seed`.")
     seed: int = Field(0, ge=0, lt=2**32, description="Seed of the sampler (and of the default Monte Carlo).")
     sampler: Literal["auto", "nsga2", "tpe", "cmaes"] = "auto"
     weights: list[float] | None = Field(None, description="cmaes: weight per objective of the scalarised sum.")
@@ -120,10 +121,14 @@ class TuningProblem:
 
 
 def default_monte_carlo(scenario: Scenario, seed: int) -> MonteCarloSpec:
-    """:data:`DEFAULT_RUNS` plants around the scenario's own mass scale."""
+    """:data:`DEFAULT_RUNS` plants around the scenario's own mass scale (± 5 %, normal); for a satellite
+    reference also the flown satellite's mass and thrust (± 5 %) around its design (docs/DESIGN.md §13)."""
     mass = scenario.plant.mass_scale
+    spread = Distribution(mean=1.0, std=DEFAULT_MASS_STD, low=0.5, high=1.5)
+    satellite = {"satellite_mass_scale": spread, "satellite_thrust_scale": spread} if is_satellite(scenario) else {}
     return MonteCarloSpec(runs=DEFAULT_RUNS, seed=seed,
-                          mass_scale=Distribution(mean=mass, std=DEFAULT_MASS_STD * mass, low=0.5 * mass, high=1.5 * mass))
+                          mass_scale=Distribution(mean=mass, std=DEFAULT_MASS_STD * mass, low=0.5 * mass, high=1.5 * mass),
+                          **satellite)
 
 
 def untuned_settings(scenario: Scenario, controller: str) -> BaseModel:
