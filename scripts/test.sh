@@ -8,7 +8,8 @@ source scripts/venv.sh
 
 # --- pytest options: the one place where they are set --------------------------------------------
 # (pyproject.toml's [tool.pytest.ini_options] holds the settings every pytest run shares.)
-PYTEST_OPTIONS=(-q)
+# Two workers (pytest-xdist), a test module per worker at a time so that module-scoped servers start once.
+PYTEST_OPTIONS=(-q -n 2 --dist loadscope)
 
 quadsat_venv
 quadsat_install test
