@@ -132,3 +132,14 @@ def test_a_satellite_mapping_request_is_tuned_on_its_mapped_back_orbit_error(tmp
         data = member.model_dump(mode="json", exclude_none=True)
         errors.append(_simulate(data, tmp_path, f"sat_{i}")["emulation"]["rms_error_percent"])
     assert result["default"]["objectives"]["rms_error"] == pytest.approx(float(np.mean(errors)), rel=1e-3)
+
+
+def test_one_objective_runs_cma_es_and_its_best_point_beats_the_default():
+    spec = _small_spec(2).model_copy(update={"objectives": ["rms_error"], "trials": 12, "population": 6})
+    result = tune(spec)
+    assert result["sampler"] == "cmaes"
+    assert len(result["pareto"]) == 1  # one objective: the front is the best feasible trial
+    best = result["pareto"][0]
+    assert best["objectives"]["rms_error"] == min(t["objectives"]["rms_error"] for t in result["trials"] if t["feasible"])
+    assert best["objectives"]["rms_error"] < result["default"]["objectives"]["rms_error"]
+    assert _front(tune(spec)) == _front(result)
