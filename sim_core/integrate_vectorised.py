@@ -620,9 +620,13 @@ def _store_lane(m, i, x, ac, gust, mem, emem, state, acc, gust_state, memory, em
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
-def _run_blocks(state, plant, nominal, dist, seeds, kinds, params, memory, gust_state, ref, dt, substeps,
-                first_control_step, n_control, record_every, limits, rec, acc, status, emulation, emulation_memory,
-                sat_rec, lanes):
+def run_blocks(state, plant, nominal, dist, seeds, kinds, params, memory, gust_state, ref, dt, substeps,
+               first_control_step, n_control, record_every, limits, rec, acc, status, emulation, emulation_memory,
+               sat_rec, lanes):
+    """The compiled loop: :func:`run_batch_vectorised` with the block size ``lanes`` (1 .. :data:`LANES`) given.
+
+    Results do not depend on ``lanes`` (every lane computes alone); it only shares the work out.
+    """
     n_members = state.shape[0]
     n_blocks = (n_members + lanes - 1) // lanes
     for b in numba.prange(n_blocks):
@@ -645,6 +649,6 @@ def run_batch_vectorised(state, plant, nominal, dist, seeds, kinds, params, memo
     n_members = state.shape[0]
     threads = numba.get_num_threads()
     lanes = min(LANES, max(1, -(-n_members // threads)))
-    _run_blocks(state, plant, nominal, dist, seeds, kinds, params, memory, gust_state, ref, dt, substeps,
+    run_blocks(state, plant, nominal, dist, seeds, kinds, params, memory, gust_state, ref, dt, substeps,
                 first_control_step, n_control, record_every, limits, rec, acc, status, emulation, emulation_memory,
                 sat_rec, lanes)

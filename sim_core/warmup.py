@@ -3,7 +3,8 @@
 (This module avoids naming the JIT library in its text: :mod:`sim_core` keys the compiled cache on
 every module that does, and this one compiles nothing itself.)
 
-The compiled loop (:func:`sim_core.integrate.run_batch` with every control law it dispatches) is
+The compiled loop (:func:`sim_core.integrate_vectorised.run_blocks`, the default kernel of
+:func:`sim_core.simulate.simulate_batch`, with every control law it dispatches) is
 built by the JIT compiler the first time a simulation runs, which takes from ~10 s to a few minutes
 depending on the machine, and is then cached on disk (``NUMBA_CACHE_DIR``, chosen by :mod:`sim_core`
 under ``~/.cache/quadsat/``; docs/DESIGN.md §16). Running a tiny
@@ -21,7 +22,7 @@ import time
 from pathlib import Path
 from typing import TextIO
 
-from sim_core.integrate import run_batch
+from sim_core.integrate_vectorised import run_blocks
 from sim_core.scenario import Scenario
 from sim_core.simulate import simulate_batch
 
@@ -54,7 +55,7 @@ def is_cached() -> bool:
     The index can still be stale (the loop is then compiled anyway, and :func:`warm_up` says so);
     this only chooses the message shown before the run.
     """
-    return any(Path(run_batch._cache.cache_path).glob(f"*.{run_batch.__name__}-*.nbi"))
+    return any(Path(run_blocks._cache.cache_path).glob(f"*.{run_blocks.__name__}-*.nbi"))
 
 
 def warm_up() -> WarmupReport:
@@ -67,7 +68,7 @@ def warm_up() -> WarmupReport:
     -------
     WarmupReport
     """
-    misses_before = sum(run_batch.stats.cache_misses.values())
+    misses_before = sum(run_blocks.stats.cache_misses.values())
     start = time.perf_counter()
     scenarios = [
         Scenario(controller={"type": "pd"}, duration_s=WARMUP_DURATION_S,
@@ -76,7 +77,7 @@ def warm_up() -> WarmupReport:
     ]
     simulate_batch(scenarios)
     wall_s = time.perf_counter() - start
-    compiled = sum(run_batch.stats.cache_misses.values()) > misses_before
+    compiled = sum(run_blocks.stats.cache_misses.values()) > misses_before
     return WarmupReport(compiled=compiled, wall_s=wall_s, cache_dir=os.environ.get("NUMBA_CACHE_DIR", ""))
 
 

@@ -78,7 +78,7 @@ def _assert_same(a: dict, b: dict) -> None:
 def _blocks(lanes):
     """The vectorised kernel with a given block size (the public entry point picks it from the threads)."""
     def kernel(*args):
-        fast._run_blocks(*args, lanes)
+        fast.run_blocks(*args, lanes)
     return kernel
 
 
