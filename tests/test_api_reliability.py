@@ -94,7 +94,7 @@ def test_a_wait_for_the_simulator_is_bounded():
                 pass
 
         with pytest.raises(QueueFull, match="QUADSAT_RUN_WAIT_S"):
-            asyncio.run(waiting())
+            run_coroutine(waiting())
         assert slots._waiting == 1  # only the holder: the timed-out waits left the queue
     finally:
         release.set()
@@ -130,11 +130,30 @@ def test_a_waiting_run_whose_client_left_is_not_computed():
 
     try:
         with pytest.raises(ClientGone):
-            asyncio.run(waiting())
+            run_coroutine(waiting())
     finally:
         release.set()
         holder.join()
     assert not ran and slots._waiting == 0
+
+
+def run_coroutine(coroutine):
+    """``asyncio.run`` in a thread of its own: the browser tests' Playwright (sync API) leaves an event
+    loop running in the main thread of a test process, where ``asyncio.run`` refuses to start."""
+    outcome: dict = {}
+
+    def target():
+        try:
+            outcome["value"] = asyncio.run(coroutine)
+        except BaseException as exc:  # re-raised in the caller's thread
+            outcome["error"] = exc
+
+    thread = threading.Thread(target=target)
+    thread.start()
+    thread.join()
+    if "error" in outcome:
+        raise outcome["error"]
+    return outcome.get("value")
 
 
 def _free_port() -> int:

@@ -43,12 +43,13 @@ class WaypointsReference(BaseModel):
         """Segment start points (K, 3), displacements (K, 3) and start times (K + 1,), last = end time."""
         points = np.asarray(self.points_m, dtype=float)
         delta = np.diff(points, axis=0)
-        keep = np.linalg.norm(delta, axis=1) > SEGMENT_MIN_M
-        starts = points[:-1][keep]
-        delta = delta[keep]
-        durations = np.linalg.norm(delta, axis=1) / self.speed_m_s
-        times = self.start_s + np.concatenate([[0.0], np.cumsum(durations)])
-        return starts, delta, times
+        length = np.linalg.norm(delta, axis=1)
+        ends = self.start_s + np.cumsum(length / self.speed_m_s)
+        # A segment counts as a repeated point when it is shorter than SEGMENT_MIN_M or so short that
+        # its end time rounds to its start time (a zero duration would divide by zero).
+        keep = (length > SEGMENT_MIN_M) & (np.diff(np.concatenate([[self.start_s], ends])) > 0.0)
+        times = np.concatenate([[self.start_s], ends[keep]])
+        return points[:-1][keep], delta[keep], times
 
     @property
     def end_s(self) -> float:

@@ -8,7 +8,7 @@ and its default range, relative to the value the untuned design uses (the scenar
 when the scenario flies that controller, else the registry's default) or absolute.
 
 - LQR / integral LQR: the Bryson maxima (docs/DESIGN.md §9.2) per state group and per input, log
-  scale, from a tenth to ten times the default; integral LQR adds its integral maxima per axis;
+  scale, from a quarter to four times the default; integral LQR adds its integral maxima per axis;
 - fuzzy: error, rate and output gains (roll/pitch together, yaw apart) and the outer loop's Bryson
   maxima (``outer_loop: "lqr"``) or PD gains (``"pd"``);
 - geometric: its four gains.

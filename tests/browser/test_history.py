@@ -21,7 +21,7 @@ def test_history_lists_opens_overlays_and_deletes(page, open_form, server, tmp_p
     second = run_and_fetch(page, server)
     page.click("button[data-tab=history]")
     page.wait_for_selector("#tab-history[data-state=ready]")
-    for run, maneuver, controller in ((first, "circumnavigation", "pd"), (second, "v bar approach", "geometric")):
+    for run, maneuver, controller in ((first, "circumnavigation", "integral lqr"), (second, "v bar approach", "geometric")):
         row = page.locator(f'#history-table tr[data-run-id="{run["id"]}"]')
         assert row.count() == 1
         assert row.locator('[data-field="maneuver"]').inner_text() == maneuver
