@@ -83,6 +83,31 @@ class CancelFlag:
         return os.path.exists(self.path)
 
 
+class ChunkProgress:
+    """How far a local pool worker's chunk has simulated: a small file beside its cancel flag.
+
+    The worker writes the fraction of the scenario's duration it has simulated (every
+    :data:`CANCEL_CHECK_S` of simulated time, when it looks at the cancel flag); the coordinator reads
+    it while the chunk runs, so a batch's progress moves before its first chunk finishes.
+    """
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def write(self, fraction: float) -> None:
+        tmp = f"{self.path}.tmp"
+        with open(tmp, "w") as f:
+            f.write(f"{fraction:.6f}")
+        os.replace(tmp, self.path)
+
+    def read(self) -> float:
+        try:
+            with open(self.path) as f:
+                return min(1.0, max(0.0, float(f.read() or 0.0)))
+        except (OSError, ValueError):
+            return 0.0
+
+
 class DaskCancelEvent:
     """A cancel signal a Dask worker can read: a named :class:`distributed.Event` on the scheduler."""
 
@@ -128,7 +153,18 @@ def run_chunk_job(spec_json: str, start: int, stop: int, cancel: CancelFlag | Da
     spec = BatchSpec.model_validate_json(spec_json)
     if cancel is None:
         return run_chunk(spec, start, stop)
-    return run_chunk(spec, start, stop, chunk_s=CANCEL_CHECK_S, should_stop=cancel.is_set)
+    should_stop = cancel.is_set
+    if isinstance(cancel, CancelFlag):
+        progress = ChunkProgress(f"{cancel.path}.{start}.progress")
+        looks = [0]
+        duration = spec.scenario.duration_s
+
+        def should_stop() -> bool:
+            looks[0] += 1
+            progress.write(min(0.99, looks[0] * CANCEL_CHECK_S / duration))
+            return cancel.is_set()
+
+    return run_chunk(spec, start, stop, chunk_s=CANCEL_CHECK_S, should_stop=should_stop)
 
 
 def _watch_parent(parent_pid: int) -> None:
@@ -185,6 +221,10 @@ class LocalBackend:
         """Tell the chunks submitted with ``signal`` to stop."""
         with open(self._flag(signal), "w"):
             pass
+
+    def progress(self, signal: str, start: int) -> float:
+        """Share (0–1) of the simulated time the running chunk starting at member ``start`` has done."""
+        return ChunkProgress(f"{self._flag(signal)}.{start}.progress").read()
 
     def wait(self, handles: set, timeout: float) -> tuple[set, set]:
         done, pending = cf.wait(handles, timeout=timeout, return_when=cf.FIRST_COMPLETED)
@@ -354,6 +394,8 @@ class BatchManager:
         # batch id -> cancel signal name of its execution now in progress (one per execution, so a
         # resumed batch never shares a signal with the chunks of its cancelled run still winding down)
         self._signals: dict[str, str] = {}
+        # batch id -> members' worth of simulated time done by its running chunks (local pool only)
+        self._in_flight: dict[str, float] = {}
         self._submit_lock = threading.Lock()
         self._stopping = threading.Event()
         self._thread: threading.Thread | None = None
@@ -489,6 +531,10 @@ class BatchManager:
         """Queue a job already stored (a kind of :data:`JOB_RUNNERS`)."""
         self._queue.put(batch_id)
 
+    def members_in_progress(self, batch_id: str) -> float:
+        """Members' worth of simulated time the batch's running chunks have done (0 when none is known)."""
+        return self._in_flight.get(batch_id, 0.0)
+
     def should_stop(self, batch_id: str) -> bool:
         """Whether a running job must stop: the server is stopping, or it was cancelled."""
         return self._stopping.is_set() or not self._still_running(batch_id)
@@ -564,6 +610,9 @@ class BatchManager:
                     if time.monotonic() - last_progress > self.settings.batch_stall_s:
                         raise self._stalled(batch, last_progress)
                     done, pending = backend.wait(pending, POLL_S)
+                    if hasattr(backend, "progress"):
+                        self._in_flight[batch.id] = sum(
+                            backend.progress(signal, handles[h][0]) * (handles[h][1] - handles[h][0]) for h in pending)
                     for handle in done:
                         try:
                             metrics = backend.result(handle)
@@ -582,6 +631,7 @@ class BatchManager:
                         last_progress = time.monotonic()
             finally:
                 backend.cancel(pending)
+                self._in_flight.pop(batch.id, None)
             if lost:
                 losses += 1
                 kept = len(self.storage.finished_members(batch.id))

@@ -100,7 +100,8 @@ class BatchOut(BaseModel):
     kind: Literal["monte_carlo", "sweep"]
     done: int = Field(..., description="Members finished and stored.")
     total: int
-    progress: float = Field(..., ge=0, le=1)
+    progress: float = Field(..., ge=0, le=1, description="Share of the batch done, counting the simulated time of running chunks (local pool) as well as finished members.")
+    members_in_progress: float = Field(0.0, ge=0, description="Members' worth of simulated time the running chunks have done (local pool; 0 on Dask).")
     executor: Literal["local", "dask"]
     chunk_size: int
     attempts: int = Field(..., description="Times execution (re)started: >1 after a resume.")

@@ -297,3 +297,24 @@ def test_a_batch_survives_a_dask_scheduler_restart(tmp_path):
         assert [after[i]["energy_j"] for i in range(8)] == [m["energy_j"] for m in clean]
     finally:
         _stop(*first, *second)
+
+
+def test_progress_moves_while_the_first_chunk_runs(tmp_path):
+    """A chunk reports the simulated time it has done, so progress moves before any member is stored."""
+    app = create_app(Settings(data_dir=tmp_path, live_view=False, workers=1))
+    with TestClient(app) as c:
+        warm = c.post("/api/batches", json={"scenario": SCENARIO, "monte_carlo": {"runs": 1}}).json()["id"]
+        assert finished(c, warm, 240)["status"] == "done"
+        # One chunk of 4 members, 600 s at 8 kHz each: many seconds of work before anything is stored.
+        spec = {"scenario": {**SCENARIO, "duration_s": 600.0, "physics_rate_hz": 8000}, "monte_carlo": {"runs": 4}}
+        batch_id = c.post("/api/batches", json=spec).json()["id"]
+        seen = wait_for(lambda: (b := c.get(f"/api/batches/{batch_id}").json())["members_in_progress"] > 0 and b, 120)
+        assert seen["status"] == "running" and seen["done"] == 0
+        assert 0 < seen["progress"] < 1
+        assert seen["progress"] == pytest.approx(seen["members_in_progress"] / 4)
+        later = wait_for(lambda: (b := c.get(f"/api/batches/{batch_id}").json())["members_in_progress"]
+                         > seen["members_in_progress"] and b, 120)
+        assert later["progress"] > seen["progress"] and later["done"] == 0
+        assert c.delete(f"/api/batches/{batch_id}").json()["status"] == "cancelled"
+        stopped = c.get(f"/api/batches/{batch_id}").json()
+        assert stopped["members_in_progress"] == 0.0

@@ -19,9 +19,11 @@ from sim_core.uncertainty import BATCH_RECORDED_ROWS, BatchSpec, expand
 router = APIRouter(prefix="/api/batches", tags=["batches"], responses={k: ERRORS[k] for k in (401, 413, 422)})
 
 
-def batch_out(batch: StoredBatch) -> BatchOut:
+def batch_out(batch: StoredBatch, in_progress: float = 0.0) -> BatchOut:
+    in_progress = min(in_progress, max(0, batch.total - batch.done)) if batch.status == "running" else 0.0
     return BatchOut(id=batch.id, status=batch.status, kind=batch.kind, done=batch.done, total=batch.total,
-                    progress=batch.done / batch.total if batch.total else 1.0, executor=batch.executor,
+                    progress=min(1.0, (batch.done + in_progress) / batch.total) if batch.total else 1.0,
+                    members_in_progress=in_progress, executor=batch.executor,
                     chunk_size=batch.chunk_size, attempts=batch.attempts, created_at=batch.created_at,
                     started_at=batch.started_at, finished_at=batch.finished_at, summary=batch.summary,
                     error=batch.error, runs_url=f"/api/batches/{batch.id}/runs")
@@ -92,7 +94,7 @@ def get_batch(batch_id: str, state: AppState = Depends(get_state)) -> BatchOut:
     batch = state.storage.get_batch(batch_id)
     if batch is None or batch.kind not in ("monte_carlo", "sweep"):  # other job kinds have their own routes
         raise not_found("batch", batch_id)
-    return batch_out(batch)
+    return batch_out(batch, state.batches.members_in_progress(batch_id))
 
 
 @router.get("/{batch_id}/runs", response_model=BatchMemberPage, responses=NOT_FOUND,

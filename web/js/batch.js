@@ -263,11 +263,14 @@ export class BatchPanel {
     for (;;) {
       const b = await api.get(`/api/batches/${this.batchId}`);
       this.progress.max = b.total || 1;
-      this.progress.value = b.done;
+      // Finished members plus the simulated time of running chunks, so the bar moves before the first chunk ends.
+      const moving = b.done + (b.members_in_progress || 0);
+      this.progress.value = moving;
       const elapsed = (performance.now() - started) / 1000;
       // Time left from the rate so far (members arrive a chunk at a time: an estimate, said as one).
-      const left = b.done > 0 && b.done < b.total ? (elapsed / b.done) * (b.total - b.done) : null;
-      this.state.textContent = `${b.status}: ${b.done} / ${b.total} runs · ${fmtNumber(elapsed)} s elapsed`
+      const left = moving > 0 && moving < b.total ? (elapsed / moving) * (b.total - moving) : null;
+      const computing = b.members_in_progress > 0 ? ` (+${fmtNumber(b.members_in_progress)} in flight)` : "";
+      this.state.textContent = `${b.status}: ${b.done} / ${b.total} runs${computing} · ${fmtNumber(elapsed)} s elapsed`
         + `${left != null ? ` · about ${fmtNumber(left)} s left` : b.status === "running" && !b.done ? ` · first chunk of ${b.chunk_size} runs computing` : ""}`
         + ` (${b.executor} executor)`;
       if (["done", "failed", "cancelled"].includes(b.status)) {
