@@ -1,7 +1,6 @@
 """Regenerate tests/data/example_fingerprints.json (only for an intended change of behaviour; say why in the commit)."""
 import json, sys
 from pathlib import Path
-import numpy as np
 sys.path.insert(0, ".")
 from tests.test_examples_pinned import fingerprint, EXAMPLE_FILES
 out = {p.relative_to(Path("examples").resolve()).as_posix(): fingerprint(p) for p in EXAMPLE_FILES}

@@ -153,18 +153,18 @@ def run_chunk_job(spec_json: str, start: int, stop: int, cancel: CancelFlag | Da
     spec = BatchSpec.model_validate_json(spec_json)
     if cancel is None:
         return run_chunk(spec, start, stop)
-    should_stop = cancel.is_set
-    if isinstance(cancel, CancelFlag):
-        progress = ChunkProgress(f"{cancel.path}.{start}.progress")
-        looks = [0]
-        duration = spec.scenario.duration_s
+    if not isinstance(cancel, CancelFlag):  # a Dask event: progress comes from finished chunks only
+        return run_chunk(spec, start, stop, chunk_s=CANCEL_CHECK_S, should_stop=cancel.is_set)
+    progress = ChunkProgress(f"{cancel.path}.{start}.progress")
+    looks = [0]
+    duration = spec.scenario.duration_s
 
-        def should_stop() -> bool:
-            looks[0] += 1
-            progress.write(min(0.99, looks[0] * CANCEL_CHECK_S / duration))
-            return cancel.is_set()
+    def look() -> bool:
+        looks[0] += 1
+        progress.write(min(0.99, looks[0] * CANCEL_CHECK_S / duration))
+        return cancel.is_set()
 
-    return run_chunk(spec, start, stop, chunk_s=CANCEL_CHECK_S, should_stop=should_stop)
+    return run_chunk(spec, start, stop, chunk_s=CANCEL_CHECK_S, should_stop=look)
 
 
 def _watch_parent(parent_pid: int) -> None:

@@ -17,12 +17,10 @@ import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from pydantic import BaseModel
 
 from sim_core import quaternion
 from sim_core.controllers.common import attitude_from_force
 from sim_core.controllers.registry import emulation_settings
-from sim_core.errors import ParameterError
 from sim_core.integrate import A_ENERGY, A_SAT_CONTROL_STEPS, A_SAT_DELTA_V, A_SAT_SATURATED_STEPS
 from sim_core.satellite.mapping import SimilarityMap, map_satellite, similarity_map
 from sim_core.satellite.specification import LabSpec, MappingRequest, SatelliteSpec

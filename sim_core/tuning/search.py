@@ -365,7 +365,6 @@ def tune(spec: TuningSpec, evaluate: Evaluator = evaluate_designs,
     scalar = sampler_name == "cmaes"
     study = optuna.create_study(directions=["minimize"] * (1 if scalar else len(problem.objectives)), sampler=sampler)
     free = problem.free
-    default_values = problem.default_values()
     for params in warm_start(problem):
         study.enqueue_trial(params)
     timing = GenerationTiming()
