@@ -3,7 +3,7 @@
 // orbit-side errors, and overlaid position / error / thrust plots.
 
 import { api, ApiError } from "./api.js";
-import { COLORS, fmtNumber, linePlot } from "./plots.js";
+import { COLORS, fmtNumber, linePlot, plotBox } from "./plots.js";
 import { flattenMetrics, formatValue, isEmpty, labelOf } from "./results.js";
 
 // "Best" is marked only where lower is better and the lowest value beats the next one by more than
@@ -182,13 +182,7 @@ export class ComparePanel {
     const withSeries = entries.filter((e) => e.series);
     if (!withSeries.length) return;
     const t = withSeries[0].series.t;
-    const box = (id) => {
-      const d = document.createElement("div");
-      d.className = "plot-box";
-      d.id = id;
-      this.plots.append(d);
-      return d;
-    };
+    const box = (id) => plotBox(this.plots, id);
     for (const a of ["x", "y", "z"]) {
       linePlot(box(`compare-position-${a}`), {
         title: `Position ${a}`, unit: "m", x: t, sync: "compare", height: 170,

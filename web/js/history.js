@@ -2,7 +2,7 @@
 // open one in the results tab, tick two or more to overlay their tracks and errors, delete.
 
 import { api } from "./api.js";
-import { COLORS, fmtNumber, linePlot, xyPlot } from "./plots.js";
+import { COLORS, fmtNumber, linePlot, plotBox, xyPlot } from "./plots.js";
 import { VERDICT_CLASS } from "./results.js";
 
 const PAGE_SIZE = 50;
@@ -123,13 +123,7 @@ export class HistoryPanel {
     this.root.dataset.overlay = "busy";
     const runs = await Promise.all(ids.map(async (id) => ({ run: await this.detail(id), series: (await api.get(`/api/runs/${id}/series`)).series })));
     this.plots.replaceChildren();
-    const box = (id) => {
-      const d = document.createElement("div");
-      d.className = "plot-box";
-      d.id = id;
-      this.plots.append(d);
-      return d;
-    };
+    const box = (id) => plotBox(this.plots, id);
     const color = (i) => COLORS[i % COLORS.length];
     // Runs of different lengths: each is drawn on the longest run's time grid, absent where it ended.
     const longest = runs.reduce((a, r) => (r.series.t.length > a.series.t.length ? r : a), runs[0]);

@@ -535,3 +535,13 @@ function ticks(a, b, n) {
 }
 
 export { fmtNumber };
+
+
+/** A new plot container ``<div class="plot-box" id=…>`` appended to ``container``. */
+export function plotBox(container, id) {
+  const d = document.createElement("div");
+  d.className = "plot-box";
+  d.id = id;
+  container.append(d);
+  return d;
+}

@@ -3,7 +3,7 @@
 
 import { api } from "./api.js";
 import { interpolateRows, toOrbit } from "./emulation.js";
-import { COLORS, fmtNumber, linePlot, TARGET_COLOR, xyPlot } from "./plots.js";
+import { COLORS, fmtNumber, linePlot, plotBox, TARGET_COLOR, xyPlot } from "./plots.js";
 
 const AXIS_COLORS = [COLORS[0], COLORS[1], COLORS[2]];
 
@@ -306,13 +306,7 @@ export class ResultsView {
     const s = series.series;
     const t = s.t;
     this.plots.replaceChildren();
-    const box = (id) => {
-      const d = document.createElement("div");
-      d.className = "plot-box";
-      d.id = id;
-      this.plots.append(d);
-      return d;
-    };
+    const box = (id) => plotBox(this.plots, id);
     const sync = `run-${run.id}`;
     const axes = ["x", "y", "z"];
     for (const [j, a] of axes.entries()) {
