@@ -11,7 +11,7 @@ import math
 import numba
 import numpy as np
 
-from sim_core.controllers.kernel import control_law
+from sim_core.controllers.kernel import SCRATCH_SIZE, control_law_into
 from sim_core.dynamics import FULL_STATE_SIZE, derivative
 from sim_core.layout import (D_FORCE, D_GUST_STD, D_GUST_TIME, D_NOISE_ATTITUDE, D_NOISE_POSITION,  # noqa: F401
                              D_NOISE_RATE, D_NOISE_VELOCITY, D_TORQUE, D_WIND, DISTURBANCE_SIZE, DISTURBANCES,
@@ -201,6 +201,7 @@ def run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust_st
         sat_thrust = np.zeros(3)
         sat_applied = np.zeros(3)
         u = np.zeros(4)
+        scratch = np.empty(SCRATCH_SIZE)  # the control law's working space, once per member
         omega_cmd = np.empty(4)
         wind = np.empty(3)
         gust = gust_state[i]
@@ -221,9 +222,11 @@ def run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust_st
                                                                    dt * substeps, ref_cmd, sat_thrust, sat_applied)
                 acc[i, A_SAT_CONTROL_STEPS] += 1.0
                 acc[i, A_SAT_DELTA_V] += math.sqrt(sat_applied[0] ** 2 + sat_applied[1] ** 2 + sat_applied[2] ** 2)
-                clipped = control_law(kinds[i], t, seen, ref_cmd, nom, params[i], memory[i], dt * substeps, u)
+                clipped = control_law_into(kinds[i], t, seen, ref_cmd, nom, params[i], memory[i], dt * substeps, u,
+                                           scratch)
             else:
-                clipped = control_law(kinds[i], t, seen, ref[r_i, step], nom, params[i], memory[i], dt * substeps, u)
+                clipped = control_law_into(kinds[i], t, seen, ref[r_i, step], nom, params[i], memory[i], dt * substeps,
+                                           u, scratch)
             clipped |= speeds_from_inputs(u, nom[V_THRUST_COEFF], nom[V_DRAG_COEFF], nom[V_ARM], veh[V_SPEED_MIN],
                                           veh[V_SPEED_MAX], omega_cmd)
             if gusty:

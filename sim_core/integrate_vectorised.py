@@ -27,7 +27,7 @@ import math
 import numba
 import numpy as np
 
-from sim_core.controllers.kernel import control_law
+from sim_core.controllers.kernel import SCRATCH_SIZE, control_law_into
 from sim_core.integrate import (A_ENERGY, A_MAX_ATTITUDE_ERROR, A_MAX_ERROR, A_MAX_ROTOR_SPEED, A_SAT_CONTROL_STEPS,
                                 A_SAT_DELTA_V, A_SAT_SATURATED_STEPS, A_SATURATED_STEPS, A_SSE, A_SSE_ATTITUDE,
                                 A_STEPS, ACCUMULATOR_SIZE, DIVERGED_FLY_AWAY, DIVERGED_NONE, DIVERGED_NOT_FINITE,
@@ -438,6 +438,7 @@ def _advance_block(i0, i1, state, plant, nominal, dist, seeds, kinds, params, me
     ref_cmd = np.empty(ref.shape[2])
     sat_applied = np.zeros(3)
     omega_cmd = np.empty(4)
+    scratch = np.empty(SCRATCH_SIZE)  # the control laws' working space, shared by the lanes in turn
     mt_seed = np.zeros(LANES, dtype=np.int64)
     mt_low = np.zeros((MT_WORDS + 1) * LANES, dtype=np.int64)
     words = np.zeros(MT_WORDS * LANES, dtype=np.int64)
@@ -511,9 +512,11 @@ def _advance_block(i0, i1, state, plant, nominal, dist, seeds, kinds, params, me
                 ac[A_SAT_CONTROL_STEPS * LANES + m] += 1.0
                 ac[A_SAT_DELTA_V * LANES + m] += math.sqrt(sat_applied[0] ** 2 + sat_applied[1] ** 2
                                                            + sat_applied[2] ** 2)
-                c = control_law(kinds[i], t, seen, ref_cmd, nom[m], prm[prm_index[m]], mem[m], dt_control, u[m])
+                c = control_law_into(kinds[i], t, seen, ref_cmd, nom[m], prm[prm_index[m]], mem[m], dt_control, u[m],
+                                     scratch)
             else:
-                c = control_law(kinds[i], t, seen, ref_lane, nom[m], prm[prm_index[m]], mem[m], dt_control, u[m])
+                c = control_law_into(kinds[i], t, seen, ref_lane, nom[m], prm[prm_index[m]], mem[m], dt_control, u[m],
+                                     scratch)
             c |= speeds_from_inputs(u[m], nom[m, V_THRUST_COEFF], nom[m, V_DRAG_COEFF], nom[m, V_ARM],
                                     veh[V_SPEED_MIN * LANES + m], veh[V_SPEED_MAX * LANES + m], omega_cmd)
             clipped[m] = c

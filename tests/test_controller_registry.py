@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sim_core.controllers import CONTROLLER_TYPES, registry
-from sim_core.controllers.kernel import control_law
+from sim_core.controllers.kernel import SCRATCH_SIZE, control_law
 from sim_core.errors import ParameterError
 from sim_core.vehicle import PRESETS
 
@@ -63,7 +63,8 @@ def test_every_registered_kind_is_dispatched_to_its_own_law(name):
     x2[:3] = (0.3, -0.2, 0.1)
     x2[6:10] /= np.linalg.norm(x2[6:10])
     control_law(entry.kind, 0.0, x2, ref, nominal, controller.parameters, controller.initial_memory(), 0.01, u_kernel)
-    module.law(0.0, x2, ref, nominal, controller.parameters, controller.initial_memory(), 0.01, u_law)
+    module.law(0.0, x2, ref, nominal, controller.parameters, controller.initial_memory(), 0.01, u_law,
+               np.empty(SCRATCH_SIZE))
     np.testing.assert_array_equal(u_kernel, u_law)
 
 

@@ -9,7 +9,6 @@ import math
 from typing import TYPE_CHECKING, Literal
 
 import numba
-import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim_core.controllers.base import INPUT_LIMITS_SIZE, Controller, clip_inputs, default_input_limits
@@ -66,11 +65,15 @@ class CascadedPDSettings(BaseModel):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def law(t, x, ref, nominal, params, memory, dt, u):
-    """Shared position loop, then attitude PD with ``ω × Iω`` cancelled; 1 if U was clipped."""
-    q_des = np.empty(4)
-    u[0], _ = position_loop(x, ref, nominal[V_MASS], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE], 0.0, 0.0, 0.0, q_des)
-    e = np.empty(3)
+def law(t, x, ref, nominal, params, memory, dt, u, scratch):
+    """Shared position loop, then attitude PD with ``ω × Iω`` cancelled; 1 if U was clipped.
+
+    ``scratch``: ≥ 10 floats of working space (:data:`sim_core.controllers.kernel.SCRATCH_SIZE`).
+    """
+    q_des = scratch[0:4]
+    u[0], _ = position_loop(x, ref, nominal[V_MASS], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE], 0.0, 0.0, 0.0, q_des,
+                            scratch[4:7])
+    e = scratch[7:10]
     attitude_error(x[X_QUATERNION:X_QUATERNION + 4], q_des, e)
     w = X_BODY_RATE
     gyro = rate_cross_momentum(x[w], x[w + 1], x[w + 2], nominal)

@@ -223,7 +223,7 @@ def thrust_along_body_z(f, x):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def position_loop(x, ref, mass, outer, integral_x, integral_y, integral_z, q_des):
+def position_loop(x, ref, mass, outer, integral_x, integral_y, integral_z, q_des, f):
     """Position loop shared by the position controllers: thrust and attitude reference.
 
     Parameters
@@ -236,6 +236,7 @@ def position_loop(x, ref, mass, outer, integral_x, integral_y, integral_z, q_des
         pass zeros without integral action.
     q_des : (4,) output: attitude reference, heading ``ref[R_YAW]``, tilt within the limit (in
         attitude-only mode the reference's quaternion).
+    f : (3,) scratch: the force (N, inertial) of :func:`position_force`, left in it.
 
     Returns
     -------
@@ -244,7 +245,6 @@ def position_loop(x, ref, mass, outer, integral_x, integral_y, integral_z, q_des
     tilt_limited : int
         1 if the tilt limit (or the no-push-down rule) shortened the force.
     """
-    f = np.empty(3)
     limited = position_force(x, ref, mass, outer, integral_x, integral_y, integral_z, f)
     if is_set(outer[OUTER_ATTITUDE_ONLY]):
         for i in range(4):

@@ -260,11 +260,12 @@ def desired_rate(q_des, memory, dt, rate_max, w_out):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def fuzzy_attitude(x, q_des, params, memory, dt, u):
-    """The fuzzy attitude loop: writes ``u[1:4]`` for the attitude reference ``q_des``."""
-    e = np.empty(3)
-    w_des = np.empty(3)
-    w_body = np.empty(3)
+def fuzzy_attitude(x, q_des, params, memory, dt, u, scratch):
+    """The fuzzy attitude loop: writes ``u[1:4]`` for the attitude reference ``q_des``
+    (``scratch``: ≥ 9 floats of working space)."""
+    e = scratch[0:3]
+    w_des = scratch[3:6]
+    w_body = scratch[6:9]
     qe0 = attitude_error(x[X_QUATERNION:X_QUATERNION + 4], q_des, e)
     if is_set(params[P_RATE_FF]):
         desired_rate(q_des, memory, dt, params[P_RATE_MAX], w_des)
@@ -290,21 +291,24 @@ def fuzzy_attitude(x, q_des, params, memory, dt, u):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def law(t, x, ref, nominal, params, memory, dt, u):
-    """Position loop, then the fuzzy attitude loop; returns 1 if anything was clipped."""
-    q_des = np.empty(4)
+def law(t, x, ref, nominal, params, memory, dt, u, scratch):
+    """Position loop, then the fuzzy attitude loop; returns 1 if anything was clipped.
+
+    ``scratch``: ≥ 23 floats of working space (:data:`sim_core.controllers.kernel.SCRATCH_SIZE`).
+    """
+    q_des = scratch[0:4]
     m = M_INTEGRALS
     thrust, tilt_limited = position_loop(x, ref, nominal[V_MASS], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
-                                         memory[m], memory[m + 1], memory[m + 2], q_des)
+                                         memory[m], memory[m + 1], memory[m + 2], q_des, scratch[4:7])
     u[0] = thrust
-    fuzzy_attitude(x, q_des, params, memory, dt, u)
+    fuzzy_attitude(x, q_des, params, memory, dt, u, scratch[7:16])
     u1 = u[0]
     u2 = u[1]
     u3 = u[2]
     clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + INPUT_LIMITS_SIZE])
     sat_xy = tilt_limited != 0 or u[1] != u2 or u[2] != u3
     update_integrals(x, ref, params[P_INTEGRAL_AXES:P_INTEGRAL_AXES + 4], is_set(params[P_ANTI_WINDUP]), dt, sat_xy,
-                     u[0] != u1, False, memory[m:m + 4])
+                     u[0] != u1, False, memory[m:m + 4], scratch[16:23])
     if clipped or tilt_limited:
         return 1
     return 0

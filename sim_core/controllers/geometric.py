@@ -228,11 +228,12 @@ def _clip(value, bound):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def desired_rates(rd, memory, dt, params):
+def desired_rates(rd, memory, dt, params, a):
     """``Ω_d`` and ``Ω̇_d`` of ``R_d`` by finite differences over the control period (body frame of ``R_d``).
 
     Clipped to the rate limit and to the angular acceleration the torque limits allow; zero until
     enough ``R_d`` have been seen (or without ``rate_ff``). Stores ``R_d`` and ``Ω_d`` in ``memory``.
+    ``a`` (9,): scratch for ``R_prevᵀ R_d``.
     Returns ``(wd0, wd1, wd2, ad0, ad1, ad2)``.
     """
     wd0 = 0.0
@@ -244,7 +245,6 @@ def desired_rates(rd, memory, dt, params):
     count = memory[M_COUNT]
     if is_set(params[P_FEEDFORWARD]) and count > 0.5 and dt > 0.0:
         # R_prevᵀ R_d ≈ I + Ω̂_d dt: Ω_d = (A - Aᵀ)^∨ / (2 dt)
-        a = np.empty(9)
         _transpose_times(memory[M_RD:M_RD + 9], rd, a)
         rate_max = params[P_RATE_MAX]
         wd0 = _clip(0.5 * (a[7] - a[5]) / dt, rate_max)
@@ -271,17 +271,18 @@ def _times(m, v0, v1, v2):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def attitude_torque(x, r, rd, nominal, params, memory, dt, u):
-    """``M = -k_R e_R - k_Ω e_Ω + Ω × J Ω - J (Ω̂ Rᵀ R_d Ω_d - Rᵀ R_d Ω̇_d)`` into ``u[1:4]``."""
-    rtrd = np.empty(9)
-    rdtr = np.empty(9)
+def attitude_torque(x, r, rd, nominal, params, memory, dt, u, scratch):
+    """``M = -k_R e_R - k_Ω e_Ω + Ω × J Ω - J (Ω̂ Rᵀ R_d Ω_d - Rᵀ R_d Ω̇_d)`` into ``u[1:4]``
+    (``scratch``: ≥ 27 floats of working space)."""
+    rtrd = scratch[0:9]
+    rdtr = scratch[9:18]
     # e_R = ½ (R_dᵀ R - Rᵀ R_d)^∨
     _transpose_times(rd, r, rdtr)
     _transpose_times(r, rd, rtrd)
     er0 = 0.5 * (rdtr[7] - rtrd[7])
     er1 = 0.5 * (rdtr[2] - rtrd[2])
     er2 = 0.5 * (rdtr[3] - rtrd[3])
-    wd0, wd1, wd2, ad0, ad1, ad2 = desired_rates(rd, memory, dt, params)
+    wd0, wd1, wd2, ad0, ad1, ad2 = desired_rates(rd, memory, dt, params, scratch[18:27])
     # Rᵀ R_d Ω_d and Rᵀ R_d Ω̇_d
     c0, c1, c2 = _times(rtrd, wd0, wd1, wd2)
     g0, g1, g2 = _times(rtrd, ad0, ad1, ad2)
@@ -301,18 +302,21 @@ def attitude_torque(x, r, rd, nominal, params, memory, dt, u):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def law(t, x, ref, nominal, params, memory, dt, u):
-    """SE(3) geometric tracking (module docstring); returns 1 if anything was clipped."""
-    f = np.empty(3)
+def law(t, x, ref, nominal, params, memory, dt, u, scratch):
+    """SE(3) geometric tracking (module docstring); returns 1 if anything was clipped.
+
+    ``scratch``: ≥ 48 floats of working space (:data:`sim_core.controllers.kernel.SCRATCH_SIZE`).
+    """
+    f = scratch[0:3]
     tilt_limited = position_force(x, ref, nominal[V_MASS], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
                                   0.0, 0.0, 0.0, f)
-    r = np.empty(9)
-    rd = np.empty(9)
+    r = scratch[3:12]
+    rd = scratch[12:21]
     q = X_QUATERNION
     r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8] = rotation_matrix(x[q], x[q + 1], x[q + 2], x[q + 3])
     desired_attitude(f, ref[R_YAW], rd)
     u[0] = f[0] * r[2] + f[1] * r[5] + f[2] * r[8]
-    attitude_torque(x, r, rd, nominal, params, memory, dt, u)
+    attitude_torque(x, r, rd, nominal, params, memory, dt, u, scratch[21:48])
     clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + INPUT_LIMITS_SIZE])
     if clipped or tilt_limited:
         return 1

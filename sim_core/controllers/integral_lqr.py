@@ -21,7 +21,6 @@ import math
 from typing import TYPE_CHECKING, Literal
 
 import numba
-import numpy as np
 from pydantic import Field, field_validator
 
 from sim_core.controllers.base import INPUT_LIMITS_SIZE, Controller, clip_inputs
@@ -115,12 +114,12 @@ def _integrate(value, error, dt, saturated, anti_windup):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def update_integrals(x, ref, axes, anti_windup, dt, sat_xy, sat_z, sat_yaw, memory):
+def update_integrals(x, ref, axes, anti_windup, dt, sat_xy, sat_z, sat_yaw, memory, scratch):
     """Advance the integrals ``memory[M_INTEGRAL_X..]`` of ``p - p_ref`` and of the yaw error
     (``memory``: the controller's memory, or a view of the 4 integral slots of another's).
 
     ``axes`` (4,) says which of x, y, z, yaw are integrated (1.0); ``sat_*`` whether that axis's
-    command is saturated (anti-windup, when ``anti_windup``).
+    command is saturated (anti-windup, when ``anti_windup``); ``scratch``: ≥ 7 floats of working space.
     """
     for j in range(3):
         if is_set(axes[j]):
@@ -130,27 +129,30 @@ def update_integrals(x, ref, axes, anti_windup, dt, sat_xy, sat_z, sat_yaw, memo
         # Yaw error: twice the z part of the error from the heading reference (pure yaw of ref[R_YAW]).
         c = math.cos(0.5 * ref[R_YAW])
         s = math.sin(0.5 * ref[R_YAW])
-        q_yaw = np.empty(4)
+        q_yaw = scratch[0:4]
         q_yaw[0] = c
         q_yaw[1] = 0.0
         q_yaw[2] = 0.0
         q_yaw[3] = s
-        e = np.empty(3)
+        e = scratch[4:7]
         attitude_error(x[X_QUATERNION:X_QUATERNION + 4], q_yaw, e)
         memory[M_INTEGRAL_YAW] = _integrate(memory[M_INTEGRAL_YAW], 2.0 * e[2], dt, sat_yaw, anti_windup)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def law(t, x, ref, nominal, params, memory, dt, u):
-    """Integral LQR cascade; updates ``memory = (ξx, ξy, ξz, ξψ)``; returns 1 if anything was clipped."""
-    q_des = np.empty(4)
+def law(t, x, ref, nominal, params, memory, dt, u, scratch):
+    """Integral LQR cascade; updates ``memory = (ξx, ξy, ξz, ξψ)``; returns 1 if anything was clipped.
+
+    ``scratch``: ≥ 17 floats of working space (:data:`sim_core.controllers.kernel.SCRATCH_SIZE`).
+    """
+    q_des = scratch[0:4]
     m = M_INTEGRAL_X
     thrust, tilt_limited = position_loop(x, ref, nominal[V_MASS], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
-                                         memory[m], memory[m + 1], memory[m + 2], q_des)
+                                         memory[m], memory[m + 1], memory[m + 2], q_des, scratch[4:7])
     u[0] = thrust
     yaw_rate_ff = ref[R_YAW_RATE] if is_set(params[P_YAW_RATE_FF]) else 0.0
     rate_mask = attitude_rate_loop(x, q_des, params[P_INNER:P_INNER + INNER_LOOP_SIZE], yaw_rate_ff,
-                                   memory[M_INTEGRAL_YAW], u)
+                                   memory[M_INTEGRAL_YAW], u, scratch[7:10])
     u1 = u[0]
     u2 = u[1]
     u3 = u[2]
@@ -160,7 +162,7 @@ def law(t, x, ref, nominal, params, memory, dt, u):
     sat_xy = tilt_limited != 0 or u[1] != u2 or u[2] != u3 or (rate_mask & 3) != 0
     sat_yaw = u[3] != u4 or (rate_mask & 4) != 0
     update_integrals(x, ref, params[P_AXES:P_AXES + 4], is_set(params[P_ANTI_WINDUP]), dt, sat_xy, sat_z, sat_yaw,
-                     memory)
+                     memory, scratch[10:17])
     if clipped or tilt_limited or rate_mask:
         return 1
     return 0

@@ -475,11 +475,11 @@ def design_info(design: LqrDesign, cascade: CascadeGains, settings: BaseModel,
 
 # --- compiled loops -----------------------------------------------------------------------------------
 @numba.njit(cache=True, error_model="numpy")
-def attitude_rate_loop(x, q_des, inner, yaw_rate_ff, yaw_integral, u):
+def attitude_rate_loop(x, q_des, inner, yaw_rate_ff, yaw_integral, u, e):
     """Attitude and rate loops: torques ``u[1:4] = -Kω (ω - ω_ref)``, ``ω_ref = -Mq e - M_ξψ ξψ``,
     ``e`` the vector part of ``q_des* ⊗ q``, ``ω_ref`` plus ``yaw_rate_ff`` about z, clipped to
-    ``inner[18]``. Returns a 3-bit mask of the clipped rate components (1 roll, 2 pitch, 4 yaw)."""
-    e = np.empty(3)
+    ``inner[18]``. Returns a 3-bit mask of the clipped rate components (1 roll, 2 pitch, 4 yaw).
+    ``e`` (3,): scratch for the attitude error."""
     attitude_error(x[X_QUATERNION:X_QUATERNION + 4], q_des, e)
     rate_max = inner[INNER_RATE_MAX]
     w0 = 0.0
@@ -514,14 +514,18 @@ def attitude_rate_loop(x, q_des, inner, yaw_rate_ff, yaw_integral, u):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def law(t, x, ref, nominal, params, memory, dt, u):
-    """LQR as the cascade of the module docstring; returns 1 if anything was clipped."""
-    q_des = np.empty(4)
+def law(t, x, ref, nominal, params, memory, dt, u, scratch):
+    """LQR as the cascade of the module docstring; returns 1 if anything was clipped.
+
+    ``scratch``: ≥ 10 floats of working space (:data:`sim_core.controllers.kernel.SCRATCH_SIZE`).
+    """
+    q_des = scratch[0:4]
     thrust, tilt_limited = position_loop(x, ref, nominal[0], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
-                                         0.0, 0.0, 0.0, q_des)
+                                         0.0, 0.0, 0.0, q_des, scratch[4:7])
     u[0] = thrust
     yaw_rate_ff = ref[R_YAW_RATE] if is_set(params[P_YAW_RATE_FF]) else 0.0
-    rate_mask = attitude_rate_loop(x, q_des, params[P_INNER:P_INNER + INNER_LOOP_SIZE], yaw_rate_ff, 0.0, u)
+    rate_mask = attitude_rate_loop(x, q_des, params[P_INNER:P_INNER + INNER_LOOP_SIZE], yaw_rate_ff, 0.0, u,
+                                   scratch[7:10])
     clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + INPUT_LIMITS_SIZE])
     if clipped or tilt_limited or rate_mask:
         return 1

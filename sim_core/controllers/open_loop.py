@@ -37,7 +37,7 @@ class OpenLoopSettings(BaseModel):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def law(t, x, ref, nominal, params, memory, dt, u):
+def law(t, x, ref, nominal, params, memory, dt, u, scratch):
     """U of the constant rotor speeds, mixed with the nominal coefficients (the mixer inverts it exactly)."""
     inputs_from_speeds(params[:4], nominal[V_THRUST_COEFF], nominal[V_DRAG_COEFF], nominal[V_ARM], u)
     return 0
