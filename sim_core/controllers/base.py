@@ -6,7 +6,7 @@ each control step with ``(t, state batch, reference batch)`` and returns the com
 vehicle: that is how parametric uncertainty is studied.
 
 For speed the control law itself is a compiled function (``law(t, x, ref, nominal, params,
-memory, dt, u) -> clipped``) dispatched by ``kind`` in :mod:`sim_core.controllers.kernel`, so the
+memory, dt, u, scratch) -> clipped``) dispatched by ``kind`` in :mod:`sim_core.controllers.kernel`, so the
 simulation loop runs it without returning to Python. A Python controller object only carries:
 
 - ``kind``: the kernel id;
