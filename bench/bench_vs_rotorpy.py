@@ -17,24 +17,13 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import sys
-import time
 
 import numpy as np
+from bench_sim import best_of  # noqa: E402  (bench/ is the script's folder on sys.path)
 
 RADIUS_M = 1.0
 FREQUENCY_HZ = 0.2
 ROTORPY_RATE_HZ = 100
-
-
-def best_of(fn, repeat: int):
-    best, result = float("inf"), None
-    for _ in range(repeat):
-        start = time.perf_counter()
-        out = fn()
-        elapsed = time.perf_counter() - start
-        if elapsed < best:
-            best, result = elapsed, out
-    return best, result
 
 
 def fly_rotorpy(duration_s: float) -> tuple[int, float]:

@@ -22,20 +22,12 @@ from server.executor import BatchManager, DaskBackend
 from server.settings import Settings
 from server.storage import BatchMemberRow, Storage
 from sim_core.uncertainty import BatchSpec, run_chunk
+from polling import wait_for
+
 
 SCENARIO = {"controller": {"type": "pd"}, "reference": {"type": "hover", "position_m": [0, 0, 1]}, "duration_s": 1.0}
 FINISHED = ("done", "failed", "cancelled")
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
-
-
-def wait_for(predicate, timeout_s: float = 120.0, period_s: float = 0.02):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(period_s)
-    raise AssertionError("condition not met in time")
 
 
 def finished(client: TestClient, batch_id: str, timeout_s: float = 120.0) -> dict:

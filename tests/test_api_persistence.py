@@ -6,7 +6,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import httpx
@@ -19,6 +18,8 @@ from server.app import create_app
 from server.settings import Settings
 from server.storage import Storage, compress_series, decompress_series
 from sim_core.uncertainty import BatchSpec, run_chunk
+from polling import wait_for
+
 
 SCENARIO = {"controller": {"type": "pd"}, "reference": {"type": "hover", "position_m": [0, 0, 1]}, "duration_s": 1.0}
 FINISHED = ("done", "failed", "cancelled")
@@ -28,18 +29,8 @@ def settings_for(data_dir: Path, **changes) -> Settings:
     return Settings(data_dir=data_dir, live_view=False, workers=2, **changes)
 
 
-def wait_until(predicate, timeout_s: float = 90.0, period_s: float = 0.02):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(period_s)
-    raise AssertionError("condition not met in time")
-
-
 def finished_batch(client: TestClient, batch_id: str) -> dict:
-    return wait_until(lambda: (b := client.get(f"/api/batches/{batch_id}").json())["status"] in FINISHED and b)
+    return wait_for(lambda: (b := client.get(f"/api/batches/{batch_id}").json())["status"] in FINISHED and b)
 
 
 def test_runs_survive_a_restart(tmp_path):
@@ -61,7 +52,7 @@ def test_killed_worker_keeps_finished_members_and_resumes(tmp_path):
     app = create_app(settings_for(tmp_path, batch_chunk_size=3, max_duration_s=600))
     with TestClient(app) as c:
         batch_id = c.post("/api/batches", json=spec).json()["id"]
-        before = wait_until(lambda: (b := c.get(f"/api/batches/{batch_id}").json())["done"] > 0 and b, period_s=0.01)
+        before = wait_for(lambda: (b := c.get(f"/api/batches/{batch_id}").json())["done"] > 0 and b, period_s=0.01)
         backend = app.state.quadsat.batches.backend
         pids = backend.worker_pids()
         assert pids, "the pool has workers while the batch runs"
@@ -135,12 +126,12 @@ def test_crashed_server_loses_nothing_finished(tmp_path):
                 assert server.poll() is None, server.stderr.read().decode()
                 return False
 
-        wait_until(up, timeout_s=60, period_s=0.2)
+        wait_for(up, timeout_s=60, period_s=0.2)
         assert httpx.get(f"{base}/api/runs", timeout=5).status_code == 401
         run = httpx.post(f"{base}/api/runs", json=SCENARIO, headers=headers, timeout=30).json()
         spec = {"scenario": {**SCENARIO, "duration_s": 120.0}, "monte_carlo": {"runs": 60, "seed": 3}}
         batch_id = httpx.post(f"{base}/api/batches", json=spec, headers=headers, timeout=30).json()["id"]
-        wait_until(lambda: httpx.get(f"{base}/api/batches/{batch_id}", headers=headers).json()["done"] > 0,
+        wait_for(lambda: httpx.get(f"{base}/api/batches/{batch_id}", headers=headers).json()["done"] > 0,
                    period_s=0.01)
     finally:
         os.killpg(server.pid, signal.SIGKILL)  # the server and its pool, like a power cut
