@@ -26,7 +26,7 @@ import numba
 import numpy as np
 
 from sim_core.controllers.registry import REGISTRY
-from sim_core.integrate import ACCUMULATOR_SIZE
+from sim_core.integrate import ACCUMULATOR_SIZE, BatchArrays, ChunkArrays
 from sim_core.scenario import Scenario
 from sim_core.simulate import KERNELS as KERNEL_FUNCTIONS
 from sim_core.simulate import RECORD_SIZE, build_controller, pack_batch, simulate, simulate_batch
@@ -97,9 +97,10 @@ def time_kernel(kernel: str, scenarios: list[Scenario], designs: list, repeat: i
         acc = np.zeros((n, ACCUMULATOR_SIZE))
         status = np.zeros((n, 2))
         wall0, cpu0 = time.perf_counter(), time.process_time()
-        loop(state, packed.plant, packed.nominal, packed.disturbances, packed.seeds, packed.kinds, packed.parameters,
-             memory, gust, ref, first.physics_dt_s, first.substeps, 0, first.control_steps, first.steps,
-             packed.limits.copy(), rec, acc, status, packed.emulation, emu_mem, sat)
+        loop(BatchArrays(state, packed.plant, packed.nominal, packed.disturbances, packed.seeds, packed.kinds,
+                         packed.parameters, memory, gust, packed.emulation, emu_mem, acc, status),
+             ChunkArrays(ref, rec, sat, first.physics_dt_s, first.substeps, 0, first.control_steps, first.steps,
+                         packed.limits.copy()))
         walls.append(time.perf_counter() - wall0)
         cpus.append(time.process_time() - cpu0)
     return min(walls[1:]), min(cpus[1:])

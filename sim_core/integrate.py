@@ -7,6 +7,7 @@ result never depends on the batch it ran in (its random streams are seeded per m
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numba
 import numpy as np
@@ -49,6 +50,38 @@ A_SAT_DELTA_V = ACCUMULATORS.offset("sat_delta_v")
 A_SAT_SATURATED_STEPS = ACCUMULATORS.offset("sat_saturated_steps")
 A_SAT_CONTROL_STEPS = ACCUMULATORS.offset("sat_control_steps")
 ACCUMULATOR_SIZE = ACCUMULATORS.size
+
+# What the compiled loops (run_batch here, integrate_vectorised.run_batch_vectorised) take: two
+# records instead of ~20 positional arrays. numba passes namedtuples of arrays and scalars as njit
+# arguments (and caches them); each loop unpacks the fields at its top.
+BatchArrays = namedtuple("BatchArrays", [
+    "state",             # (N, 17) states [p, v, q, ω, Ω], advanced in place
+    "plant",             # (N, V) plant vehicle vectors
+    "nominal",           # (N, V) vehicle vectors of the controllers' design
+    "dist",              # (N, DISTURBANCE_SIZE) disturbances
+    "seeds",             # (N,) int64 random seeds
+    "kinds",             # (N,) int64 controller kinds
+    "params",            # (N, P) controller parameter vectors
+    "memory",            # (N, M) controller internal states, updated in place
+    "gust_state",        # (N, 3) gust velocities (m/s), updated in place
+    "emulation",         # (N, EMULATION_SIZE) satellite-in-the-loop vectors
+    "emulation_memory",  # (N, EMULATION_MEMORY_SIZE), updated in place
+    "acc",               # (N, ACCUMULATOR_SIZE) accumulators, updated in place
+    "status",            # (N, 2) divergence code and time (s), updated in place
+])
+
+# ChunkArrays: one call's piece of a run (its time window, reference samples and record buffers).
+ChunkArrays = namedtuple("ChunkArrays", [
+    "ref",                 # (N or 1, S + 1, 15) reference at every physics step of this call
+    "rec",                 # (N, S // record_every + 1, 21) recorded rows [x(17), U(4)] of this call
+    "sat_rec",             # (N, S // record_every + 1, 3) commanded satellite thrust (N) at those rows
+    "dt",                  # physics step (s)
+    "substeps",            # physics steps per control step
+    "first_control_step",  # index of this call's first control step in the whole run
+    "n_control",           # control steps of this call
+    "record_every",        # physics steps between recorded rows
+    "limits",              # (2,) fly-away distance (m), body-rate limit (rad/s)
+])
 
 # Divergence codes.
 DIVERGED_NONE = 0
@@ -120,6 +153,61 @@ def _record(rec, row, x, u):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _record_satellite(sat_rec, row, sat_thrust):
+    for j in range(3):
+        sat_rec[row, j] = sat_thrust[j]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _fill_nan(rec, sat_rec, first_row):
+    """NaN in one member's rows ``first_row ..`` of ``rec`` and ``sat_rec`` (after a divergence)."""
+    for row in range(first_row, rec.shape[0]):
+        for j in range(rec.shape[1]):
+            rec[row, j] = np.nan
+        for j in range(3):
+            sat_rec[row, j] = np.nan
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _rotor_power(x, drag, acc):
+    """Shaft power Σ d Ω_i³ (W) of one member's rotors; raises its ``A_MAX_ROTOR_SPEED``."""
+    power = 0.0
+    for j in range(4):
+        w = x[X_ROTOR_SPEED + j]
+        power += drag * w * w * w
+        if w > acc[A_MAX_ROTOR_SPEED]:
+            acc[A_MAX_ROTOR_SPEED] = w
+    return power
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _check_step(x, r, acc, limits):
+    """One member's divergence code after a physics step; accumulates its tracking errors against ``r``."""
+    for j in range(FULL_STATE_SIZE):
+        if not math.isfinite(x[j]):
+            return DIVERGED_NOT_FINITE
+    e2 = 0.0
+    for j in range(3):
+        e = x[X_POSITION + j] - r[R_POSITION + j]
+        e2 += e * e
+        acc[A_SSE + j] += e * e
+        if abs(e) > acc[A_MAX_ERROR + j]:
+            acc[A_MAX_ERROR + j] = abs(e)
+    q = X_QUATERNION
+    rq = R_QUATERNION
+    dot = abs(x[q] * r[rq] + x[q + 1] * r[rq + 1] + x[q + 2] * r[rq + 2] + x[q + 3] * r[rq + 3])
+    angle = 2.0 * math.acos(min(1.0, dot))
+    acc[A_SSE_ATTITUDE] += angle * angle
+    if angle > acc[A_MAX_ATTITUDE_ERROR]:
+        acc[A_MAX_ATTITUDE_ERROR] = angle
+    if e2 > limits[0] * limits[0]:
+        return DIVERGED_FLY_AWAY
+    if abs(x[X_BODY_RATE]) > limits[1] or abs(x[X_BODY_RATE + 1]) > limits[1] or abs(x[X_BODY_RATE + 2]) > limits[1]:
+        return DIVERGED_OVER_SPIN
+    return DIVERGED_NONE
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _control_step_seed(seed, control_step):
     """A seed per (member seed, control step), so chunked and one-shot runs draw alike.
 
@@ -135,37 +223,39 @@ def _control_step_seed(seed, control_step):
 
 
 @numba.njit(cache=True, parallel=True, nogil=True, error_model="numpy")  # releases the GIL: the API answers while a run computes
-def run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust_state, ref, dt, substeps,
-              first_control_step, n_control, record_every, limits, rec, acc, status, emulation, emulation_memory,
-              sat_rec):
-    """Advance every batch member by ``n_control`` control steps (``n_control * substeps`` physics steps).
+def run_batch(batch, chunk):
+    """Advance every batch member by ``chunk.n_control`` control steps (``n_control * substeps`` physics steps).
 
-    A run can be computed in one call or in consecutive chunks with identical results: ``state``,
-    ``memory``, ``gust_state``, ``acc`` and ``status`` carry everything from one call to the next,
-    and the random streams are reseeded from (seed, control step) at every control step.
+    A run can be computed in one call or in consecutive chunks with identical results: the
+    ``state``, ``memory``, ``gust_state``, ``emulation_memory``, ``acc`` and ``status`` of ``batch``
+    carry everything from one call to the next, and the random streams are reseeded from
+    (seed, control step) at every control step.
 
     Parameters
     ----------
-    state : (N, 17) states ``[p, v, q, ω, Ω]``, advanced in place.
-    plant, nominal : (N, 29) vehicle vectors of the plant and of the controller's design.
-    dist : (N, DISTURBANCE_SIZE) disturbances.
-    seeds : (N,) int64 random seeds.
-    kinds : (N,) int64 controller kinds; params (N, P); memory (N, M), updated in place.
-    gust_state : (N, 3) gust velocities (m/s), updated in place.
-    ref : (N or 1, S + 1, 15) reference at every physics step of this call, S = n_control * substeps.
-    dt : physics step (s); substeps : physics steps per control step.
-    first_control_step : index of this call's first control step in the whole run (0: start, which
-        resets ``acc`` and ``status``).
-    record_every : physics steps between recorded rows; must divide ``substeps * first_control_step``.
-    limits : (2,) fly-away distance (m), body-rate limit (rad/s).
-    rec : (N, S // record_every + 1, 21) rows ``[x(17), U(4)]`` of this call, row 0 at its start;
-        NaN after a divergence (row 0 is left as it is for members that diverged earlier).
-    acc : (N, ACCUMULATOR_SIZE) accumulators; status : (N, 2) divergence code and time (s).
-    emulation : (N, EMULATION_SIZE) satellite-in-the-loop vectors (:mod:`sim_core.satellite.in_the_loop`;
-        ``E_MODE`` 0: the controller tracks ``ref`` itself); emulation_memory : (N, EMULATION_MEMORY_SIZE),
-        updated in place.
-    sat_rec : (N, S // record_every + 1, 3) commanded satellite thrust in LVLH (N) at the rows of ``rec``.
+    batch : BatchArrays
+        The per-member arrays (see :data:`BatchArrays`): ``state`` (N, 17) ``[p, v, q, ω, Ω]``;
+        ``plant``, ``nominal`` (N, 29) vehicle vectors of the plant and of the controller's design;
+        ``dist`` (N, DISTURBANCE_SIZE); ``seeds`` (N,) int64; ``kinds`` (N,) int64 controller kinds;
+        ``params`` (N, P); ``memory`` (N, M); ``gust_state`` (N, 3) gust velocities (m/s);
+        ``emulation`` (N, EMULATION_SIZE) satellite-in-the-loop vectors
+        (:mod:`sim_core.satellite.in_the_loop`; ``E_MODE`` 0: the controller tracks ``ref`` itself);
+        ``emulation_memory`` (N, EMULATION_MEMORY_SIZE); ``acc`` (N, ACCUMULATOR_SIZE)
+        accumulators; ``status`` (N, 2) divergence code and time (s). Carried ones are updated in place.
+    chunk : ChunkArrays
+        This call (see :data:`ChunkArrays`): ``ref`` (N or 1, S + 1, 15) reference at every physics
+        step of this call, S = n_control * substeps; ``rec`` (N, S // record_every + 1, 21) rows
+        ``[x(17), U(4)]`` of this call, row 0 at its start, NaN after a divergence (row 0 is left as
+        it is for members that diverged earlier); ``sat_rec`` (N, S // record_every + 1, 3)
+        commanded satellite thrust in LVLH (N) at the rows of ``rec``; ``dt`` physics step (s);
+        ``substeps`` physics steps per control step; ``first_control_step`` index of this call's
+        first control step in the whole run (0: start, which resets ``acc`` and ``status``);
+        ``n_control``; ``record_every`` physics steps between recorded rows (must divide
+        ``substeps * first_control_step``); ``limits`` (2,) fly-away distance (m), body-rate limit (rad/s).
     """
+    state, plant, nominal, dist, seeds, kinds, params, memory, gust_state, emulation, emulation_memory, acc, status = (
+        batch)
+    ref, rec, sat_rec, dt, substeps, first_control_step, n_control, record_every, limits = chunk
     n_members = state.shape[0]
     # Index arrays keep the member index int64 (prange's index may be unsigned).
     ref_rows = np.zeros(n_members, dtype=np.int64) if ref.shape[0] == 1 else np.arange(n_members)
@@ -177,16 +267,13 @@ def run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust_st
             status[i, 0] = DIVERGED_NONE
             status[i, 1] = np.nan
         elif status[i, 0] != DIVERGED_NONE:
-            for row in range(1, rec.shape[1]):
-                for j in range(rec.shape[2]):
-                    rec[i, row, j] = np.nan
-                for j in range(3):
-                    sat_rec[i, row, j] = np.nan
+            _fill_nan(rec[i], sat_rec[i], 1)
             continue
         x = state[i]
         veh = plant[i]
         nom = nominal[i]
         d = dist[i]
+        a_i = acc[i]
         r_i = ref_rows[i]
         noisy = d[D_NOISE_POSITION] > 0 or d[D_NOISE_VELOCITY] > 0 or d[D_NOISE_ATTITUDE] > 0 or d[D_NOISE_RATE] > 0
         gusty = d[D_GUST_STD] > 0 and d[D_GUST_TIME] > 0
@@ -218,10 +305,10 @@ def run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust_st
                 np.random.seed(_control_step_seed(seeds[i], first_control_step + k))
             _measure(x, d, noisy, seen)
             if emulating:
-                acc[i, A_SAT_SATURATED_STEPS] += satellite_command(seen, ref[r_i, step], emulation[i], emulation_memory[i],
-                                                                   dt * substeps, ref_cmd, sat_thrust, sat_applied)
-                acc[i, A_SAT_CONTROL_STEPS] += 1.0
-                acc[i, A_SAT_DELTA_V] += math.sqrt(sat_applied[0] ** 2 + sat_applied[1] ** 2 + sat_applied[2] ** 2)
+                a_i[A_SAT_SATURATED_STEPS] += satellite_command(seen, ref[r_i, step], emulation[i], emulation_memory[i],
+                                                                dt * substeps, ref_cmd, sat_thrust, sat_applied)
+                a_i[A_SAT_CONTROL_STEPS] += 1.0
+                a_i[A_SAT_DELTA_V] += math.sqrt(sat_applied[0] ** 2 + sat_applied[1] ** 2 + sat_applied[2] ** 2)
                 clipped = control_law_into(kinds[i], t, seen, ref_cmd, nom, params[i], memory[i], dt * substeps, u,
                                            scratch)
             else:
@@ -240,65 +327,28 @@ def run_batch(state, plant, nominal, dist, seeds, kinds, params, memory, gust_st
                     x[X_ROTOR_SPEED + j] = omega_cmd[j]
             if step == 0 and first_control_step == 0:
                 _record(rec[i], 0, x, u)
-                for j in range(3):
-                    sat_rec[i, 0, j] = sat_thrust[j]
+                _record_satellite(sat_rec[i], 0, sat_thrust)
             elif step % record_every == 0:
                 # A row's U is the command in effect from its time on (zero-order-hold sample).
                 for j in range(4):
                     rec[i, step // record_every, FULL_STATE_SIZE + j] = u[j]
-                for j in range(3):
-                    sat_rec[i, step // record_every, j] = sat_thrust[j]
+                _record_satellite(sat_rec[i], step // record_every, sat_thrust)
             for _ in range(substeps):
-                power = 0.0
-                for j in range(4):
-                    w = x[X_ROTOR_SPEED + j]
-                    power += drag * w * w * w
-                    if w > acc[i, A_MAX_ROTOR_SPEED]:
-                        acc[i, A_MAX_ROTOR_SPEED] = w
+                power = _rotor_power(x, drag, a_i)
                 rk4_step(x, omega_cmd, veh, force, torque, wind, dt, k1, k2, k3, k4, tmp)
                 step += 1
-                acc[i, A_ENERGY] += power * dt
-                acc[i, A_SATURATED_STEPS] += clipped
-                # Divergence checks.
-                code = DIVERGED_NONE
-                for j in range(FULL_STATE_SIZE):
-                    if not math.isfinite(x[j]):
-                        code = DIVERGED_NOT_FINITE
-                if code == DIVERGED_NONE:
-                    r = ref[r_i, step]
-                    e2 = 0.0
-                    for j in range(3):
-                        e = x[X_POSITION + j] - r[R_POSITION + j]
-                        e2 += e * e
-                        acc[i, A_SSE + j] += e * e
-                        if abs(e) > acc[i, A_MAX_ERROR + j]:
-                            acc[i, A_MAX_ERROR + j] = abs(e)
-                    q = X_QUATERNION
-                    rq = R_QUATERNION
-                    dot = abs(x[q] * r[rq] + x[q + 1] * r[rq + 1] + x[q + 2] * r[rq + 2] + x[q + 3] * r[rq + 3])
-                    angle = 2.0 * math.acos(min(1.0, dot))
-                    acc[i, A_SSE_ATTITUDE] += angle * angle
-                    if angle > acc[i, A_MAX_ATTITUDE_ERROR]:
-                        acc[i, A_MAX_ATTITUDE_ERROR] = angle
-                    if e2 > limits[0] * limits[0]:
-                        code = DIVERGED_FLY_AWAY
-                    elif (abs(x[X_BODY_RATE]) > limits[1] or abs(x[X_BODY_RATE + 1]) > limits[1]
-                          or abs(x[X_BODY_RATE + 2]) > limits[1]):
-                        code = DIVERGED_OVER_SPIN
-                acc[i, A_STEPS] += 1.0
+                a_i[A_ENERGY] += power * dt
+                a_i[A_SATURATED_STEPS] += clipped
+                code = _check_step(x, ref[r_i, step], a_i, limits)
+                a_i[A_STEPS] += 1.0
                 if step % record_every == 0:
                     _record(rec[i], step // record_every, x, u)
-                    for j in range(3):
-                        sat_rec[i, step // record_every, j] = sat_thrust[j]
+                    _record_satellite(sat_rec[i], step // record_every, sat_thrust)
                 if code != DIVERGED_NONE:
                     status[i, 0] = code
                     status[i, 1] = (step0 + step) * dt
                     diverged = True
                     break
             if diverged:
-                for row in range(step // record_every + 1, rec.shape[1]):
-                    for j in range(rec.shape[2]):
-                        rec[i, row, j] = np.nan
-                    for j in range(3):
-                        sat_rec[i, row, j] = np.nan
+                _fill_nan(rec[i], sat_rec[i], step // record_every + 1)
                 break

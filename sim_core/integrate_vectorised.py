@@ -31,7 +31,7 @@ from sim_core.controllers.kernel import SCRATCH_SIZE, control_law_into
 from sim_core.integrate import (A_ENERGY, A_MAX_ATTITUDE_ERROR, A_MAX_ERROR, A_MAX_ROTOR_SPEED, A_SAT_CONTROL_STEPS,
                                 A_SAT_DELTA_V, A_SAT_SATURATED_STEPS, A_SATURATED_STEPS, A_SSE, A_SSE_ATTITUDE,
                                 A_STEPS, ACCUMULATOR_SIZE, DIVERGED_FLY_AWAY, DIVERGED_NONE, DIVERGED_NOT_FINITE,
-                                DIVERGED_OVER_SPIN, _control_step_seed)
+                                DIVERGED_OVER_SPIN, BatchArrays, ChunkArrays, _control_step_seed, _fill_nan)
 from sim_core.layout import (D_FORCE, D_GUST_STD, D_GUST_TIME, D_NOISE_ATTITUDE, D_NOISE_POSITION, D_NOISE_RATE,
                              D_NOISE_VELOCITY, D_TORQUE, D_WIND, R_POSITION, R_QUATERNION, STATE_SIZE, X_BODY_RATE,
                              X_POSITION, X_QUATERNION, X_ROTOR_SPEED, X_VELOCITY)
@@ -373,15 +373,15 @@ def _check_lanes(x, refb, acc, power, clipped, dt, max_distance, max_rate, dot_o
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _advance_block(i0, i1, state, plant, nominal, dist, seeds, kinds, params, memory, gust_state, ref, dt, substeps,
-                   first_control_step, n_control, record_every, limits, rec, acc, status, emulation,
-                   emulation_memory, sat_rec):
+def _advance_block(i0, i1, batch, chunk):
     """Advance members ``i0 .. i1 - 1`` together (one block); see :func:`run_batch_vectorised`."""
+    state, plant, nominal, dist, seeds, kinds, params, memory, gust_state, emulation, emulation_memory, acc, status = (
+        batch)
+    ref, rec, sat_rec, dt, substeps, first_control_step, n_control, record_every, limits = chunk
     lanes = i1 - i0
     shared_ref = ref.shape[0] == 1
     step0 = first_control_step * substeps
     dt_control = dt * substeps
-    n_rows = rec.shape[1]
     # Per-lane copies (this thread's own memory: no other thread touches their reference counts).
     x = np.empty(STATE_SIZE * LANES)
     veh = np.empty(VEHICLE_VECTOR_SIZE * LANES)
@@ -454,11 +454,7 @@ def _advance_block(i0, i1, state, plant, nominal, dist, seeds, kinds, params, me
             status[i, 0] = DIVERGED_NONE
             status[i, 1] = np.nan
         elif status[i, 0] != DIVERGED_NONE:
-            for row in range(1, n_rows):
-                for j in range(rec.shape[2]):
-                    rec[i, row, j] = np.nan
-                for j in range(3):
-                    sat_rec[i, row, j] = np.nan
+            _fill_nan(rec[i], sat_rec[i], 1)
             continue
         active[m] = True
         n_active += 1
@@ -600,11 +596,7 @@ def _advance_block(i0, i1, state, plant, nominal, dist, seeds, kinds, params, me
         if active[m]:
             _store_lane(m, i, x, ac, gust, mem, emem, state, acc, gust_state, memory, emulation_memory)
         elif stop_step[m] >= 0:
-            for row in range(stop_step[m] // record_every + 1, n_rows):
-                for j in range(rec.shape[2]):
-                    rec[i, row, j] = np.nan
-                for j in range(3):
-                    sat_rec[i, row, j] = np.nan
+            _fill_nan(rec[i], sat_rec[i], stop_step[m] // record_every + 1)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -623,35 +615,27 @@ def _store_lane(m, i, x, ac, gust, mem, emem, state, acc, gust_state, memory, em
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
-def run_blocks(state, plant, nominal, dist, seeds, kinds, params, memory, gust_state, ref, dt, substeps,
-               first_control_step, n_control, record_every, limits, rec, acc, status, emulation, emulation_memory,
-               sat_rec, lanes):
+def run_blocks(batch, chunk, lanes):
     """The compiled loop: :func:`run_batch_vectorised` with the block size ``lanes`` (1 .. :data:`LANES`) given.
 
     Results do not depend on ``lanes`` (every lane computes alone); it only shares the work out.
     """
-    n_members = state.shape[0]
+    n_members = batch.state.shape[0]
     n_blocks = (n_members + lanes - 1) // lanes
     for b in numba.prange(n_blocks):
         i0 = b * lanes
         i1 = min(n_members, i0 + lanes)
-        _advance_block(i0, i1, state, plant, nominal, dist, seeds, kinds, params, memory, gust_state, ref, dt,
-                       substeps, first_control_step, n_control, record_every, limits, rec, acc, status, emulation,
-                       emulation_memory, sat_rec)
+        _advance_block(i0, i1, batch, chunk)
 
 
-def run_batch_vectorised(state, plant, nominal, dist, seeds, kinds, params, memory, gust_state, ref, dt, substeps,
-                         first_control_step, n_control, record_every, limits, rec, acc, status, emulation,
-                         emulation_memory, sat_rec):
+def run_batch_vectorised(batch: BatchArrays, chunk: ChunkArrays) -> None:
     """:func:`sim_core.integrate.run_batch` (same arguments, same results bit for bit), laid out across members.
 
     Members are cut into blocks of at most :data:`LANES` (about the batch divided by the threads,
     so that every thread gets work); each block advances its members in lockstep, with the physics
     vectorised across them. Resumable exactly as the reference loop.
     """
-    n_members = state.shape[0]
+    n_members = batch.state.shape[0]
     threads = numba.get_num_threads()
     lanes = min(LANES, max(1, -(-n_members // threads)))
-    run_blocks(state, plant, nominal, dist, seeds, kinds, params, memory, gust_state, ref, dt, substeps,
-                first_control_step, n_control, record_every, limits, rec, acc, status, emulation, emulation_memory,
-                sat_rec, lanes)
+    run_blocks(batch, chunk, lanes)

@@ -15,7 +15,7 @@ from pydantic import ValidationError
 from sim_core.controllers.base import Controller
 from sim_core.dynamics import FULL_STATE_SIZE
 from sim_core.errors import ParameterError, ParameterErrors, from_validation_error
-from sim_core.integrate import ACCUMULATOR_SIZE, DIVERGED_NOT_FINITE, run_batch
+from sim_core.integrate import ACCUMULATOR_SIZE, DIVERGED_NOT_FINITE, BatchArrays, ChunkArrays, run_batch
 from sim_core.integrate_vectorised import run_batch_vectorised
 from sim_core.metrics import compute_metrics
 from sim_core.mixer import rotor_speeds_to_inputs
@@ -436,6 +436,9 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
     sat_rec = np.zeros((n, rows, SATELLITE_THRUST_SIZE))
     acc = np.zeros((n, ACCUMULATOR_SIZE))
     status = np.zeros((n, 2))
+    arrays = BatchArrays(packed.state, packed.plant, packed.nominal, packed.disturbances, packed.seeds, packed.kinds,
+                         packed.parameters, packed.memory, packed.gust, packed.emulation, packed.emulation_memory,
+                         acc, status)
     total = first.control_steps
     chunk = chunk_control_steps(first, record_every, len(packed.references), chunk_s)
     start = time.perf_counter()
@@ -447,9 +450,8 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
         buf = rec if single else np.ascontiguousarray(rec[:, r0:r1 + 1])
         sat_buf = sat_rec if single else np.ascontiguousarray(sat_rec[:, r0:r1 + 1])
         ref_part = packed.sample_reference(np.arange(s0, s1 + 1) * dt)
-        loop(packed.state, packed.plant, packed.nominal, packed.disturbances, packed.seeds, packed.kinds,
-             packed.parameters, packed.memory, packed.gust, ref_part, dt, first.substeps, k0, kc, record_every,
-             packed.limits.copy(), buf, acc, status, packed.emulation, packed.emulation_memory, sat_buf)
+        loop(arrays, ChunkArrays(ref_part, buf, sat_buf, dt, first.substeps, k0, kc, record_every,
+                                 packed.limits.copy()))
         del ref_part
         if not single:
             rec[:, r0:r1 + 1] = buf

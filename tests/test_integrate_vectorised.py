@@ -17,7 +17,7 @@ import pytest
 from sim_core import integrate_vectorised as fast
 from sim_core.controllers.registry import REGISTRY
 from sim_core.errors import ParameterError
-from sim_core.integrate import ACCUMULATOR_SIZE, _control_step_seed, run_batch
+from sim_core.integrate import ACCUMULATOR_SIZE, BatchArrays, ChunkArrays, _control_step_seed, run_batch
 from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.specification import MappingRequest
 from sim_core.scenario import Scenario
@@ -61,10 +61,11 @@ def _run(kernel, scenarios, record_every=1, chunks=1, **call):
         r0, r1 = s0 // record_every, s1 // record_every
         buf, sat_buf = rec[:, r0:r1 + 1].copy(), sat[:, r0:r1 + 1].copy()
         ref = packed.sample_reference(np.arange(s0, s1 + 1) * first.physics_dt_s)
-        kernel(packed.state, packed.plant, packed.nominal, packed.disturbances, packed.seeds, packed.kinds,
-               packed.parameters, packed.memory, packed.gust, ref, first.physics_dt_s, first.substeps, k0, kc,
-               record_every, packed.limits.copy(), buf, acc, status, packed.emulation, packed.emulation_memory,
-               sat_buf, **call)
+        kernel(BatchArrays(packed.state, packed.plant, packed.nominal, packed.disturbances, packed.seeds,
+                           packed.kinds, packed.parameters, packed.memory, packed.gust, packed.emulation,
+                           packed.emulation_memory, acc, status),
+               ChunkArrays(ref, buf, sat_buf, first.physics_dt_s, first.substeps, k0, kc, record_every,
+                           packed.limits.copy()), **call)
         rec[:, r0:r1 + 1], sat[:, r0:r1 + 1] = buf, sat_buf
     return {"records": rec, "satellite_thrust": sat, "accumulators": acc, "status": status, "state": packed.state,
             "memory": packed.memory, "gust": packed.gust, "emulation_memory": packed.emulation_memory}
