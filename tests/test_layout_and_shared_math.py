@@ -84,8 +84,10 @@ def test_position_loop_closed_form():
     ref[9] = 0.4
     ref[11] = 1.0
     q_des = np.empty(4)
-    thrust, limited = position_loop(x, ref, OS4.mass_kg, outer, 0.0, 0.0, 0.0, q_des)
+    force = np.empty(3)
+    thrust, limited = position_loop(x, ref, OS4.mass_kg, outer, 0.0, 0.0, 0.0, q_des, force)
     f = OS4.mass_kg * (kp * (ref[0:3] - x[0:3]) + kd * (ref[3:6] - x[3:6]) + ref[6:9] + [0, 0, 9.81])
+    np.testing.assert_allclose(force, f, rtol=1e-12)  # the force is left in the scratch it was given
     assert limited == 0
     assert thrust == pytest.approx(f @ quaternion.to_rotation_matrix(x[6:10])[:, 2], rel=1e-12)
     # q_des points body z along f with the reference heading.
