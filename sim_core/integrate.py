@@ -119,20 +119,25 @@ def rk4_step(x, omega_cmd, veh, force, torque, wind, dt, k1, k2, k3, k4, tmp):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _measure(x, dist, noisy, out):
-    """What the controller sees: the state plus sensor noise (when any is set)."""
+def measure_with(x, dist, noisy, normals, out):
+    """What the controller sees: the state plus sensor noise (when any is set) from the given draws.
+
+    ``normals[0:12]``: position, velocity and rate draws per axis interleaved (``3 j``, ``3 j + 1``,
+    ``3 j + 2``), then the three small-rotation draws. Both kernels use this; they differ only in
+    where the draws come from.
+    """
     for j in range(x.shape[0]):
         out[j] = x[j]
     if not noisy:
         return
     for j in range(3):
-        out[X_POSITION + j] += dist[D_NOISE_POSITION] * np.random.standard_normal()
-        out[X_VELOCITY + j] += dist[D_NOISE_VELOCITY] * np.random.standard_normal()
-        out[X_BODY_RATE + j] += dist[D_NOISE_RATE] * np.random.standard_normal()
+        out[X_POSITION + j] += dist[D_NOISE_POSITION] * normals[3 * j]
+        out[X_VELOCITY + j] += dist[D_NOISE_VELOCITY] * normals[3 * j + 1]
+        out[X_BODY_RATE + j] += dist[D_NOISE_RATE] * normals[3 * j + 2]
     # Small rotation noise: q ⊗ (1, δ/2), renormalised.
-    dx = 0.5 * dist[D_NOISE_ATTITUDE] * np.random.standard_normal()
-    dy = 0.5 * dist[D_NOISE_ATTITUDE] * np.random.standard_normal()
-    dz = 0.5 * dist[D_NOISE_ATTITUDE] * np.random.standard_normal()
+    dx = 0.5 * dist[D_NOISE_ATTITUDE] * normals[9]
+    dy = 0.5 * dist[D_NOISE_ATTITUDE] * normals[10]
+    dz = 0.5 * dist[D_NOISE_ATTITUDE] * normals[11]
     q = X_QUATERNION
     q0, q1, q2, q3 = x[q], x[q + 1], x[q + 2], x[q + 3]
     out[q] = q0 - q1 * dx - q2 * dy - q3 * dz
@@ -142,6 +147,15 @@ def _measure(x, dist, noisy, out):
     qn = math.sqrt(out[q] ** 2 + out[q + 1] ** 2 + out[q + 2] ** 2 + out[q + 3] ** 2)
     for j in range(q, q + 4):
         out[j] /= qn
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _measure(x, dist, noisy, normals, out):
+    """:func:`measure_with` drawing its normals from numba's generator (the reference kernel's stream)."""
+    if noisy:
+        for j in range(12):
+            normals[j] = np.random.standard_normal()
+    measure_with(x, dist, noisy, normals, out)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -283,6 +297,7 @@ def run_batch(batch, chunk):
         k4 = np.empty(FULL_STATE_SIZE)
         tmp = np.empty(FULL_STATE_SIZE)
         seen = np.empty(FULL_STATE_SIZE)
+        normals = np.empty(12)  # one control step's sensor-noise draws
         emulating = emulation[i, E_MODE] > 0.5
         ref_cmd = np.empty(ref.shape[2])
         sat_thrust = np.zeros(3)
@@ -303,7 +318,7 @@ def run_batch(batch, chunk):
             t = (step0 + step) * dt
             if noisy or gusty:
                 np.random.seed(_control_step_seed(seeds[i], first_control_step + k))
-            _measure(x, d, noisy, seen)
+            _measure(x, d, noisy, normals, seen)
             if emulating:
                 a_i[A_SAT_SATURATED_STEPS] += satellite_command(seen, ref[r_i, step], emulation[i], emulation_memory[i],
                                                                 dt * substeps, ref_cmd, sat_thrust, sat_applied)

@@ -31,7 +31,8 @@ from sim_core.controllers.kernel import SCRATCH_SIZE, control_law_into
 from sim_core.integrate import (A_ENERGY, A_MAX_ATTITUDE_ERROR, A_MAX_ERROR, A_MAX_ROTOR_SPEED, A_SAT_CONTROL_STEPS,
                                 A_SAT_DELTA_V, A_SAT_SATURATED_STEPS, A_SATURATED_STEPS, A_SSE, A_SSE_ATTITUDE,
                                 A_STEPS, ACCUMULATOR_SIZE, DIVERGED_FLY_AWAY, DIVERGED_NONE, DIVERGED_NOT_FINITE,
-                                DIVERGED_OVER_SPIN, BatchArrays, ChunkArrays, _control_step_seed, _fill_nan)
+                                DIVERGED_OVER_SPIN, BatchArrays, ChunkArrays, _control_step_seed, _fill_nan,
+                                measure_with)
 from sim_core.layout import (D_FORCE, D_GUST_STD, D_GUST_TIME, D_NOISE_ATTITUDE, D_NOISE_POSITION, D_NOISE_RATE,
                              D_NOISE_VELOCITY, D_TORQUE, D_WIND, R_POSITION, R_QUATERNION, STATE_SIZE, X_BODY_RATE,
                              X_POSITION, X_QUATERNION, X_ROTOR_SPEED, X_VELOCITY)
@@ -129,31 +130,6 @@ def _lane_normals(words, m, count, out):
             out[drawn] = 0.0 + 1.0 * (f * x1)
             drawn += 1
     return True
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _measure_drawn(x, dist, noisy, normals, out):
-    """:func:`sim_core.integrate._measure` with its draws given (``normals[0:12]`` in the reference's order)."""
-    for j in range(x.shape[0]):
-        out[j] = x[j]
-    if not noisy:
-        return
-    for j in range(3):
-        out[X_POSITION + j] += dist[D_NOISE_POSITION] * normals[3 * j]
-        out[X_VELOCITY + j] += dist[D_NOISE_VELOCITY] * normals[3 * j + 1]
-        out[X_BODY_RATE + j] += dist[D_NOISE_RATE] * normals[3 * j + 2]
-    dx = 0.5 * dist[D_NOISE_ATTITUDE] * normals[9]
-    dy = 0.5 * dist[D_NOISE_ATTITUDE] * normals[10]
-    dz = 0.5 * dist[D_NOISE_ATTITUDE] * normals[11]
-    q = X_QUATERNION
-    q0, q1, q2, q3 = x[q], x[q + 1], x[q + 2], x[q + 3]
-    out[q] = q0 - q1 * dx - q2 * dy - q3 * dz
-    out[q + 1] = q1 + q0 * dx + q2 * dz - q3 * dy
-    out[q + 2] = q2 + q0 * dy - q1 * dz + q3 * dx
-    out[q + 3] = q3 + q0 * dz + q1 * dy - q2 * dx
-    qn = math.sqrt(out[q] ** 2 + out[q + 1] ** 2 + out[q + 2] ** 2 + out[q + 3] ** 2)
-    for j in range(q, q + 4):
-        out[j] /= qn
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -501,7 +477,7 @@ def _advance_block(i0, i1, batch, chunk):
                     np.random.seed(mt_seed[m])
                     for j in range(drawn):
                         normals[j] = np.random.standard_normal()
-            _measure_drawn(x_lane, dis[m], noisy[m], normals, seen)
+            measure_with(x_lane, dis[m], noisy[m], normals, seen)
             if emulating[m]:
                 ac[A_SAT_SATURATED_STEPS * LANES + m] += satellite_command(seen, ref_lane, emu[m], emem[m], dt_control,
                                                                   ref_cmd, sat_thrust[m], sat_applied)

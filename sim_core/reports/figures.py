@@ -144,6 +144,12 @@ def _colours() -> list[str]:
     return matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
 
 
+def _colour(i: int) -> str:
+    """The ``i``-th run's colour (the property cycle, repeating)."""
+    colours = _colours()
+    return colours[i % len(colours)]
+
+
 def _finish(fig: Figure, axes, title: str, legend_axis=None, xlabel: str = "t (s)", suptitle: bool = True) -> None:
     for ax in np.atleast_1d(axes):
         ax.grid(alpha=0.3)
@@ -163,7 +169,7 @@ def overlay_position(runs: list[ComparisonRun], path: Path) -> Path:
     for k, axis in enumerate("xyz"):
         axes[k].plot(_series(reference, "t"), _series(reference, f"{axis}_ref"), "k--", lw=1.2, label="reference")
         for i, run in enumerate(runs):
-            axes[k].plot(_series(run, "t"), _series(run, axis), color=_colours()[i % len(_colours())], lw=1.2, label=run.label)
+            axes[k].plot(_series(run, "t"), _series(run, axis), color=_colour(i), lw=1.2, label=run.label)
         axes[k].set_ylabel(f"{axis} (m)")
     _finish(fig, axes, "Position")
     return _save(fig, path)
@@ -175,7 +181,7 @@ def overlay_path(runs: list[ComparisonRun], path: Path) -> Path:
     ax = fig.subplots()
     ax.plot(_series(runs[0], "x_ref"), _series(runs[0], "y_ref"), "k--", lw=1.2, label="reference")
     for i, run in enumerate(runs):
-        ax.plot(_series(run, "x"), _series(run, "y"), color=_colours()[i % len(_colours())], lw=1.2, label=run.label)
+        ax.plot(_series(run, "x"), _series(run, "y"), color=_colour(i), lw=1.2, label=run.label)
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal", adjustable="datalim")
     _finish(fig, ax, "Path, top view", xlabel="x (m)", suptitle=False)
@@ -188,7 +194,7 @@ def overlay_error(runs: list[ComparisonRun], path: Path) -> Path:
     ax = fig.subplots()
     for i, run in enumerate(runs):
         e = np.sqrt(sum((_series(run, a) - _series(run, f"{a}_ref")) ** 2 for a in "xyz"))
-        ax.plot(_series(run, "t"), e, color=_colours()[i % len(_colours())], lw=1.2, label=run.label)
+        ax.plot(_series(run, "t"), e, color=_colour(i), lw=1.2, label=run.label)
     ax.set_ylabel("|p - p_ref| (m)")
     _finish(fig, ax, "Tracking error", suptitle=False)
     return _save(fig, path)
@@ -202,7 +208,7 @@ def overlay_attitude(runs: list[ComparisonRun], path: Path) -> Path:
         q = np.column_stack([_series(run, c) for c in ("q0", "q1", "q2", "q3")])
         yaw, pitch, roll = quaternion.to_euler_zyx(q)
         for k, (name, values) in enumerate((("roll", roll), ("pitch", pitch), ("yaw", yaw))):
-            axes[k].plot(_series(run, "t"), np.degrees(values), color=_colours()[i % len(_colours())], lw=1.2, label=run.label)
+            axes[k].plot(_series(run, "t"), np.degrees(values), color=_colour(i), lw=1.2, label=run.label)
             axes[k].set_ylabel(f"{name} (deg)")
     axes[2].plot(_series(runs[0], "t"), np.degrees(_series(runs[0], "yaw_ref")), "k--", lw=1.0, label="reference")
     _finish(fig, axes, "Attitude (Z-Y-X angles)")
@@ -215,7 +221,7 @@ def overlay_inputs(runs: list[ComparisonRun], path: Path) -> Path:
     axes = fig.subplots(4, 1, sharex=True)
     for i, run in enumerate(runs):
         for k, (name, unit) in enumerate((("u1", "N"), ("u2", "N·m"), ("u3", "N·m"), ("u4", "N·m"))):
-            axes[k].plot(_series(run, "t"), _series(run, name), color=_colours()[i % len(_colours())], lw=1.0, label=run.label)
+            axes[k].plot(_series(run, "t"), _series(run, name), color=_colour(i), lw=1.0, label=run.label)
             axes[k].set_ylabel(f"U{k + 1} ({unit})")
     _finish(fig, axes, "Commanded inputs")
     return _save(fig, path)
@@ -229,7 +235,7 @@ def overlay_rotor_speeds(runs: list[ComparisonRun], path: Path) -> Path:
         speeds = np.column_stack([_series(run, f"omega{k}") for k in range(1, 5)])
         fastest = np.where(np.isnan(speeds), -np.inf, speeds).max(axis=1)
         fastest[~np.isfinite(fastest)] = np.nan
-        ax.plot(_series(run, "t"), fastest, color=_colours()[i % len(_colours())], lw=1.0, label=run.label)
+        ax.plot(_series(run, "t"), fastest, color=_colour(i), lw=1.0, label=run.label)
     ax.set_ylabel("fastest rotor (rad/s)")
     _finish(fig, ax, "Rotor speed", suptitle=False)
     return _save(fig, path)
