@@ -12,6 +12,7 @@ from collections import namedtuple
 import numba
 import numpy as np
 
+from sim_core.compiled import allocation_free
 from sim_core.controllers.kernel import SCRATCH_SIZE, control_law_into
 from sim_core.dynamics import FULL_STATE_SIZE, derivative
 from sim_core.layout import (D_FORCE, D_GUST_STD, D_GUST_TIME, D_NOISE_ATTITUDE, D_NOISE_POSITION,  # noqa: F401
@@ -118,7 +119,7 @@ def rk4_step(x, omega_cmd, veh, force, torque, wind, dt, k1, k2, k3, k4, tmp):
         x[j] /= qn
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def measure_with(x, dist, noisy, normals, out):
     """What the controller sees: the state plus sensor noise (when any is set) from the given draws.
 

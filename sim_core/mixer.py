@@ -10,10 +10,10 @@ Plus layout (docs/DESIGN.md §6.2), rotor i at position r_i with thrust T_i = b 
 """
 from __future__ import annotations
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
+from sim_core.compiled import allocation_free
 from sim_core.vehicle import VehicleParameters
 
 
@@ -69,7 +69,7 @@ def inputs_to_rotor_speeds(inputs: ArrayLike, vehicle: VehicleParameters) -> tup
     return speeds.reshape(u.shape), saturated.reshape(u.shape[:-1])
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def speeds_from_inputs(u, b, d, arm, speed_min, speed_max, out):
     """Rotor speeds for ``U`` with thrust priority (one vehicle, compiled); returns 1 if a limit bound.
 
@@ -142,7 +142,7 @@ def speeds_from_inputs(u, b, d, arm, speed_min, speed_max, out):
     return 1
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def inputs_of_speeds(o1, o2, o3, o4, b, d, arm):
     """Compiled forward mixer for one vehicle: ``U(Ω)`` as 4 scalars."""
     s1 = o1 * o1
@@ -152,7 +152,7 @@ def inputs_of_speeds(o1, o2, o3, o4, b, d, arm):
     return b * (s1 + s2 + s3 + s4), arm * b * (s2 - s4), arm * b * (s3 - s1), d * (s1 - s2 + s3 - s4)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def inputs_from_speeds(omega, b, d, arm, out):
     """Compiled forward mixer for one vehicle: ``out = U(Ω)``."""
     out[0], out[1], out[2], out[3] = inputs_of_speeds(omega[0], omega[1], omega[2], omega[3], b, d, arm)

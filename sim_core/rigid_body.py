@@ -8,12 +8,12 @@ Python form of the same matrix (tested equal).
 """
 from __future__ import annotations
 
-import numba
 
+from sim_core.compiled import allocation_free
 from sim_core.vehicle import V_INERTIA
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def rotation_matrix(q0, q1, q2, q3):
     """``R(q)`` (body -> inertial) of a unit quaternion, as 9 scalars row-major."""
     return (1.0 - 2.0 * (q2 * q2 + q3 * q3), 2.0 * (q1 * q2 - q0 * q3), 2.0 * (q1 * q3 + q0 * q2),
@@ -21,13 +21,13 @@ def rotation_matrix(q0, q1, q2, q3):
             2.0 * (q1 * q3 - q0 * q2), 2.0 * (q2 * q3 + q0 * q1), 1.0 - 2.0 * (q1 * q1 + q2 * q2))
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def body_z_axis(q0, q1, q2, q3):
     """Third column of ``R(q)``: the body +z axis in the inertial frame, as 3 scalars."""
     return 2.0 * (q1 * q3 + q0 * q2), 2.0 * (q2 * q3 - q0 * q1), 1.0 - 2.0 * (q1 * q1 + q2 * q2)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def rate_cross_momentum(w0, w1, w2, vehicle):
     """``ω × (J ω)`` (N·m) with the inertia ``J`` of a vehicle vector (``V_INERTIA``), as 3 scalars."""
     j = V_INERTIA

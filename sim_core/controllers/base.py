@@ -20,9 +20,9 @@ from __future__ import annotations
 
 from typing import Any
 
-import numba
 import numpy as np
 
+from sim_core.compiled import allocation_free
 from sim_core.layout import Layout
 from sim_core.mixer import hover_torque_authority
 from sim_core.vehicle import VehicleParameters
@@ -119,7 +119,7 @@ def input_limits_info(limits: np.ndarray) -> dict[str, float]:
     return {name: float(value) for name, value in INPUT_LIMITS.unpack(np.asarray(limits, dtype=float)).items()}
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def clip_inputs(u, limits):
     """Clip ``U1`` to ``[limits[0], limits[1]]`` and ``|U2..U4|`` to ``limits[2..4]``; 1 if anything was clipped."""
     clipped = 0

@@ -8,9 +8,9 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Literal
 
-import numba
 from pydantic import BaseModel, ConfigDict, Field
 
+from sim_core.compiled import allocation_free
 from sim_core.controllers.base import INPUT_LIMITS_SIZE, Controller, clip_inputs, default_input_limits
 from sim_core.controllers.common import OUTER_LOOP_SIZE, attitude_error, attitude_only, outer_loop_block, position_loop
 from sim_core.errors import ParameterError
@@ -64,7 +64,7 @@ class CascadedPDSettings(BaseModel):
         return c
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def law(t, x, ref, nominal, params, memory, dt, u, scratch):
     """Shared position loop, then attitude PD with ``ω × Iω`` cancelled; 1 if U was clipped.
 

@@ -15,9 +15,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numba
 import numpy as np
 
+from sim_core.compiled import allocation_free
 from sim_core.layout import (R_ACCELERATION, R_POSITION, R_QUATERNION, R_VELOCITY, R_YAW, X_POSITION,
                              X_QUATERNION, X_VELOCITY, Layout, is_set)
 from sim_core.rigid_body import body_z_axis
@@ -80,7 +80,7 @@ def outer_loop_block(position_gain_1_s2: np.ndarray, velocity_gain_1_s: np.ndarr
                       reference_tilt_ff=reference_tilt_feedforward, attitude_only=attitude_only)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def limit_tilt(f, tilt_max_rad):
     """Shorten the horizontal part of ``f`` so that its angle from +z is at most ``tilt_max_rad``.
 
@@ -101,7 +101,7 @@ def limit_tilt(f, tilt_max_rad):
     return changed
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def attitude_from_force(f, yaw, q_out):
     """Attitude whose body +z is along ``f`` and whose heading is ``yaw``: ``q = q_yaw ⊗ q_tilt``."""
     c = math.cos(yaw)
@@ -130,7 +130,7 @@ def attitude_from_force(f, yaw, q_out):
     q_out[3] = y3 * t0
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def attitude_error(q, q_ref, e_out):
     """Vector part of ``q_ref* ⊗ q``, sign chosen for the shorter rotation (≈ half the rotation vector)."""
     w = q_ref[0] * q[0] + q_ref[1] * q[1] + q_ref[2] * q[2] + q_ref[3] * q[3]
@@ -144,7 +144,7 @@ def attitude_error(q, q_ref, e_out):
     return sign * w
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def height_force(x, ref, mass, outer, integral_z, use_v, use_a, f):
     """Attitude-only mode: a force along the reference attitude's body z whose vertical part holds the height.
 
@@ -171,7 +171,7 @@ def height_force(x, ref, mass, outer, integral_z, use_v, use_a, f):
     return 0
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def position_force(x, ref, mass, outer, integral_x, integral_y, integral_z, f):
     """The force the position loop asks for (N, inertial) into ``f``, tilt limited.
 
@@ -214,7 +214,7 @@ def position_force(x, ref, mass, outer, integral_x, integral_y, integral_z, f):
     return limit_tilt(f, outer[OUTER_TILT_MAX])
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def thrust_along_body_z(f, x):
     """``U1 = f · b3`` (N): the part of the force ``f`` the rotors of attitude ``x[q]`` can give."""
     q = X_QUATERNION
@@ -222,7 +222,7 @@ def thrust_along_body_z(f, x):
     return f[0] * b3x + f[1] * b3y + f[2] * b3z
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def position_loop(x, ref, mass, outer, integral_x, integral_y, integral_z, q_des, f):
     """Position loop shared by the position controllers: thrust and attitude reference.
 

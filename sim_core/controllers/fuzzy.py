@@ -60,10 +60,10 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Any, Literal
 
-import numba
 import numpy as np
 from pydantic import Field, field_validator
 
+from sim_core.compiled import allocation_free
 from sim_core.controllers.base import INPUT_LIMITS_SIZE, L_TORQUE_MAX, Controller, clip_inputs, input_limits_info
 from sim_core.controllers.bryson import effective_input_limits
 from sim_core.controllers.common import (OUTER_ATTITUDE_ONLY, OUTER_LOOP_SIZE, attitude_error, attitude_only,
@@ -227,7 +227,7 @@ class FuzzySettings(PositionControllerSettings):
 
 
 # --- compiled law ------------------------------------------------------------------------------------
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def desired_rate(q_des, memory, dt, rate_max, w_out):
     """Body rate of the attitude reference (its own frame) from the previous reference in ``memory``.
 
@@ -259,7 +259,7 @@ def desired_rate(q_des, memory, dt, rate_max, w_out):
     memory[M_Q_DES_SET] = 1.0
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def fuzzy_attitude(x, q_des, params, memory, dt, u, scratch):
     """The fuzzy attitude loop: writes ``u[1:4]`` for the attitude reference ``q_des``
     (``scratch``: ≥ 9 floats of working space)."""
@@ -290,7 +290,7 @@ def fuzzy_attitude(x, q_des, params, memory, dt, u, scratch):
         u[1 + i] = params[P_OUTPUT_GAIN + i] * params[P_LIMITS + L_TORQUE_MAX + i] * s
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def law(t, x, ref, nominal, params, memory, dt, u, scratch):
     """Position loop, then the fuzzy attitude loop; returns 1 if anything was clipped.
 

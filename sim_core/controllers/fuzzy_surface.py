@@ -50,8 +50,9 @@ import warnings
 from contextlib import contextmanager
 from pathlib import Path
 
-import numba
 import numpy as np
+
+from sim_core.compiled import allocation_free
 
 SET_NAMES = ("NB", "NM", "NS", "ZE", "PS", "PM", "PB")
 SET_COUNT = len(SET_NAMES)
@@ -278,7 +279,7 @@ def clear_memory_cache() -> None:
         _memory_cache.clear()
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def bilinear(table, size, error, rate):
     """Bilinear interpolation of a flat row-major ``size × size`` table on ``[-1, 1]²``.
 
@@ -311,7 +312,7 @@ def bilinear(table, size, error, rate):
     return (1.0 - te) * ((1.0 - tr) * v00 + tr * v01) + te * ((1.0 - tr) * v10 + tr * v11)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def _bilinear_many(table, size, error, rate, out):
     for k in range(error.shape[0]):
         out[k] = bilinear(table, size, error[k], rate[k])

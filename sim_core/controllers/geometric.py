@@ -41,10 +41,10 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Literal
 
-import numba
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from sim_core.compiled import allocation_free
 from sim_core.controllers.base import INPUT_LIMITS_SIZE, L_TORQUE_MAX, Controller, clip_inputs, input_limits_info
 from sim_core.controllers.bryson import effective_input_limits
 from sim_core.controllers.common import OUTER_LOOP_SIZE, attitude_only, outer_loop_block, position_force
@@ -180,7 +180,7 @@ def circle_error_bound(settings: GeometricSettings, radius_m: float, period_s: f
 
 
 # --- compiled law ------------------------------------------------------------------------------------
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def _transpose_times(a, b, out):
     """out = aᵀ b for row-major 3x3 a, b."""
     for i in range(3):
@@ -191,7 +191,7 @@ def _transpose_times(a, b, out):
             out[3 * i + j] = s
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def desired_attitude(f, yaw, rd):
     """``R_d = [b2d × b3d, b2d, b3d]`` row-major into ``rd`` (columns are the body axes)."""
     n = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
@@ -222,12 +222,12 @@ def desired_attitude(f, yaw, rd):
     rd[8] = b3z
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def _clip(value, bound):
     return min(max(value, -bound), bound)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def desired_rates(rd, memory, dt, params, a):
     """``Ω_d`` and ``Ω̇_d`` of ``R_d`` by finite differences over the control period (body frame of ``R_d``).
 
@@ -263,14 +263,14 @@ def desired_rates(rd, memory, dt, params, a):
     return wd0, wd1, wd2, ad0, ad1, ad2
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def _times(m, v0, v1, v2):
     """``m v`` for row-major 3x3 ``m``, as 3 scalars."""
     return (m[0] * v0 + m[1] * v1 + m[2] * v2, m[3] * v0 + m[4] * v1 + m[5] * v2,
             m[6] * v0 + m[7] * v1 + m[8] * v2)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def attitude_torque(x, r, rd, nominal, params, memory, dt, u, scratch):
     """``M = -k_R e_R - k_Ω e_Ω + Ω × J Ω - J (Ω̂ Rᵀ R_d Ω_d - Rᵀ R_d Ω̇_d)`` into ``u[1:4]``
     (``scratch``: ≥ 27 floats of working space)."""
@@ -301,7 +301,7 @@ def attitude_torque(x, r, rd, nominal, params, memory, dt, u, scratch):
     u[3] = -kr * er2 - kw * (w2 - c2) + gyro2 - jh2
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def law(t, x, ref, nominal, params, memory, dt, u, scratch):
     """SE(3) geometric tracking (module docstring); returns 1 if anything was clipped.
 

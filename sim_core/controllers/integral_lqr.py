@@ -20,9 +20,9 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Literal
 
-import numba
 from pydantic import Field, field_validator
 
+from sim_core.compiled import allocation_free
 from sim_core.controllers.base import INPUT_LIMITS_SIZE, Controller, clip_inputs
 from sim_core.controllers.bryson import POSITION_MAX_M, merge_overrides
 from sim_core.controllers.common import attitude_error
@@ -104,7 +104,7 @@ def design_integral_lqr(nominal: VehicleParameters, settings: IntegralLqrSetting
     return design_lqr(nominal, settings, yaw_rad)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def _integrate(value, error, dt, saturated, anti_windup):
     """Forward-Euler step; while saturated only a step towards zero is taken."""
     step = error * dt
@@ -113,7 +113,7 @@ def _integrate(value, error, dt, saturated, anti_windup):
     return value + step
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def update_integrals(x, ref, axes, anti_windup, dt, sat_xy, sat_z, sat_yaw, memory, scratch):
     """Advance the integrals ``memory[M_INTEGRAL_X..]`` of ``p - p_ref`` and of the yaw error
     (``memory``: the controller's memory, or a view of the 4 integral slots of another's).
@@ -139,7 +139,7 @@ def update_integrals(x, ref, axes, anti_windup, dt, sat_xy, sat_z, sat_yaw, memo
         memory[M_INTEGRAL_YAW] = _integrate(memory[M_INTEGRAL_YAW], 2.0 * e[2], dt, sat_yaw, anti_windup)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def law(t, x, ref, nominal, params, memory, dt, u, scratch):
     """Integral LQR cascade; updates ``memory = (ξx, ξy, ξz, ξψ)``; returns 1 if anything was clipped.
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from sim_core.compiled import allocation_free
 from sim_core.controllers import cascaded_pd, open_loop
 from sim_core.controllers import integral_lqr, lqr
 from sim_core.controllers import fuzzy, geometric
@@ -23,7 +24,7 @@ from sim_core.controllers import fuzzy, geometric
 SCRATCH_SIZE = 48
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def control_law_into(kind, t, x, ref, nominal, params, memory, dt, u, scratch):
     """Run controller ``kind`` for one vehicle with working space ``scratch`` (≥ :data:`SCRATCH_SIZE`
     floats, contents ignored); returns 1 if it clipped its command."""

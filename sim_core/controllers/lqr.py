@@ -41,10 +41,10 @@ import dataclasses
 import math
 from typing import TYPE_CHECKING, Any, Literal
 
-import numba
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from sim_core.compiled import allocation_free
 from sim_core.controllers.base import INPUT_LIMITS_SIZE, Controller, clip_inputs, input_limits_info
 from sim_core.controllers.bryson import (bryson_weights, default_u_max, default_zeta_max,
                                          effective_input_limits, merge_overrides)
@@ -474,7 +474,7 @@ def design_info(design: LqrDesign, cascade: CascadeGains, settings: BaseModel,
 
 
 # --- compiled loops -----------------------------------------------------------------------------------
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def attitude_rate_loop(x, q_des, inner, yaw_rate_ff, yaw_integral, u, e):
     """Attitude and rate loops: torques ``u[1:4] = -Kω (ω - ω_ref)``, ``ω_ref = -Mq e - M_ξψ ξψ``,
     ``e`` the vector part of ``q_des* ⊗ q``, ``ω_ref`` plus ``yaw_rate_ff`` about z, clipped to
@@ -513,7 +513,7 @@ def attitude_rate_loop(x, q_des, inner, yaw_rate_ff, yaw_integral, u, e):
     return mask
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def law(t, x, ref, nominal, params, memory, dt, u, scratch):
     """LQR as the cascade of the module docstring; returns 1 if anything was clipped.
 

@@ -3,10 +3,10 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Literal
 
-import numba
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from sim_core.compiled import allocation_free
 from sim_core.controllers.base import Controller
 from sim_core.errors import ParameterError
 from sim_core.mixer import inputs_from_speeds
@@ -36,7 +36,7 @@ class OpenLoopSettings(BaseModel):
         return c
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def law(t, x, ref, nominal, params, memory, dt, u, scratch):
     """U of the constant rotor speeds, mixed with the nominal coefficients (the mixer inverts it exactly)."""
     inputs_from_speeds(params[:4], nominal[V_THRUST_COEFF], nominal[V_DRAG_COEFF], nominal[V_ARM], u)
