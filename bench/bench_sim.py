@@ -2,7 +2,7 @@
 
     python bench/bench_sim.py [--repeat 3] [--sizes 1,10,100,1000,10000] [--controllers pd,lqr]
 
-Prints figures and asserts nothing (machines are shared and noisy: compare the ratios printed by
+Prints figures and asserts nothing about speed (machines are shared and noisy: compare the ratios printed by
 one run, not absolute figures across runs).
 
 - single run: 10 s at 1 kHz physics, 100 Hz closed-loop control (PD), end to end against the
@@ -26,7 +26,7 @@ import numba
 import numpy as np
 
 from sim_core.controllers.registry import REGISTRY
-from sim_core.integrate import ACCUMULATOR_SIZE, BatchArrays, ChunkArrays
+from sim_core.integrate import A_STEPS, ACCUMULATOR_SIZE, BatchArrays, ChunkArrays
 from sim_core.scenario import Scenario
 from sim_core.simulate import KERNELS as KERNEL_FUNCTIONS
 from sim_core.simulate import RECORD_SIZE, build_controller, pack_batch, simulate, simulate_batch
@@ -49,8 +49,8 @@ def best_of(fn, repeat: int) -> tuple[float, object]:
 
 
 def duration_for(n: int) -> float:
-    """Simulated seconds per member: 10,000 steps or more per member of a small batch, 2 million or more in all."""
-    return 10.0 if n <= 10 else 1.0 if n <= 1000 else 0.2
+    """Simulated seconds per member: 2 million physics steps in all from N = 100 on (20 s per member below)."""
+    return min(20.0, max(0.2, 2000.0 / n))
 
 
 def members(controller: str, n: int, disturbed: bool) -> tuple[list[Scenario], list]:
@@ -77,8 +77,9 @@ def single_run(repeat: int) -> None:
               f"real-time factor {10.0 / wall:.0f}x")
 
 
-def time_kernel(kernel: str, scenarios: list[Scenario], designs: list, repeat: int) -> tuple[float, float]:
-    """Best wall time and best CPU time (s, all threads) of the compiled loop alone over the whole run.
+def time_kernel(kernel: str, scenarios: list[Scenario], designs: list, repeat: int) -> tuple[float, float, float]:
+    """Best wall time and best CPU time (s, all threads) of the compiled loop alone over the whole run,
+    and the vehicle-steps it computed (members that diverge stop early, so these are counted).
 
     The batch is packed once (``pack_batch``, as ``simulate_batch`` does) and every call starts from
     fresh copies of what the loop carries, with one recorded row at the start and one at the end.
@@ -103,7 +104,7 @@ def time_kernel(kernel: str, scenarios: list[Scenario], designs: list, repeat: i
                          packed.limits.copy()))
         walls.append(time.perf_counter() - wall0)
         cpus.append(time.process_time() - cpu0)
-    return min(walls[1:]), min(cpus[1:])
+    return min(walls[1:]), min(cpus[1:]), float(acc[:, A_STEPS].sum())
 
 
 def throughput(controllers: list[str], sizes: list[int], repeat: int, disturbed: bool) -> None:
@@ -115,8 +116,9 @@ def throughput(controllers: list[str], sizes: list[int], repeat: int, disturbed:
     for controller in controllers:
         for n in sizes:
             scenarios, designs = members(controller, n, disturbed)
-            steps = n * scenarios[0].steps
-            (w_ref, c_ref), (w_vec, c_vec) = (time_kernel(k, scenarios, designs, repeat) for k in KERNELS)
+            (w_ref, c_ref, steps), (w_vec, c_vec, steps_vec) = (time_kernel(k, scenarios, designs, repeat)
+                                                               for k in KERNELS)
+            assert steps == steps_vec, "the kernels computed different runs"
             print(f"{controller:>13} {n:>6} | {steps / w_ref / 1e6:9.2f} {steps / w_vec / 1e6:10.2f} "
                   f"{w_ref / w_vec:6.2f} | {c_ref / steps * 1e9:7.0f} {c_vec / steps * 1e9:7.0f} {c_ref / c_vec:6.2f}")
 

@@ -27,7 +27,22 @@ def _configure_numba_cache() -> None:
     os.environ["NUMBA_CACHE_DIR"] = str(root / digest.hexdigest()[:16])
 
 
+def _configure_numba_target() -> None:
+    # LLVM tunes AVX-512 machines to 256-bit vectors (older chips slowed their clock on 512-bit
+    # code). The vectorised kernel's lane loops are arithmetic-bound, and 512-bit vectors make its
+    # RK4 step about a fifth faster (bench/bench_sim.py), with the same results bit for bit: without
+    # fast-math, vector width changes no rounding. An explicit NUMBA_CPU_NAME / NUMBA_CPU_FEATURES wins.
+    if "NUMBA_CPU_FEATURES" in os.environ or "NUMBA_CPU_NAME" in os.environ:
+        return
+    from llvmlite import binding
+
+    features = binding.get_host_cpu_features()
+    if features.get("avx512f"):
+        os.environ["NUMBA_CPU_FEATURES"] = features.flatten() + ",-prefer-256-bit"
+
+
 _configure_numba_cache()
+_configure_numba_target()
 
 from sim_core.errors import ParameterError  # noqa: E402
 

@@ -27,6 +27,7 @@ import math
 import numba
 import numpy as np
 
+from sim_core.compiled import allocation_free
 from sim_core.controllers.kernel import SCRATCH_SIZE, control_law_into
 from sim_core.integrate import (A_ENERGY, A_MAX_ATTITUDE_ERROR, A_MAX_ERROR, A_MAX_ROTOR_SPEED, A_SAT_CONTROL_STEPS,
                                 A_SAT_DELTA_V, A_SAT_SATURATED_STEPS, A_SATURATED_STEPS, A_SSE, A_SSE_ATTITUDE,
@@ -35,7 +36,7 @@ from sim_core.integrate import (A_ENERGY, A_MAX_ATTITUDE_ERROR, A_MAX_ERROR, A_M
                                 measure_with)
 from sim_core.layout import (D_FORCE, D_GUST_STD, D_GUST_TIME, D_NOISE_ATTITUDE, D_NOISE_POSITION, D_NOISE_RATE,
                              D_NOISE_VELOCITY, D_TORQUE, D_WIND, R_POSITION, R_QUATERNION, STATE_SIZE, X_BODY_RATE,
-                             X_POSITION, X_QUATERNION, X_ROTOR_SPEED, X_VELOCITY)
+                             X_POSITION, X_QUATERNION, X_ROTOR_SPEED)
 from sim_core.mixer import inputs_of_speeds, speeds_from_inputs
 from sim_core.rigid_body import rotation_matrix
 from sim_core.satellite.in_the_loop import E_MODE, satellite_command
@@ -99,7 +100,7 @@ def _mt_words(seed, low, words, lanes):
             state[m] = (1812433253 * (s ^ (s >> 30)) + pos + 1) & 0xFFFFFFFF
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def _lane_normals(words, m, count, out):
     """``count`` standard normals of lane ``m`` from its words, as numba's generator draws them after a seed.
 
@@ -132,148 +133,148 @@ def _lane_normals(words, m, count, out):
     return True
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _stage_lanes(x, kp, h, staged, k, veh, inp, lanes):
-    """``k[:, m] = f(x[:, m] + h kp[:, m])`` (``f(x[:, m])`` unless ``staged``) for lanes ``m < lanes``.
+@allocation_free(inline="always")
+def _lane_vehicle(veh, m):
+    """Lane ``m``'s vehicle vector (``V_*`` rows) as a tuple."""
+    return (veh[0 * LANES + m], veh[1 * LANES + m], veh[2 * LANES + m], veh[3 * LANES + m], veh[4 * LANES + m], veh[5 * LANES + m], veh[6 * LANES + m], veh[7 * LANES + m], veh[8 * LANES + m], veh[9 * LANES + m], veh[10 * LANES + m], veh[11 * LANES + m], veh[12 * LANES + m], veh[13 * LANES + m], veh[14 * LANES + m], veh[15 * LANES + m], veh[16 * LANES + m], veh[17 * LANES + m], veh[18 * LANES + m], veh[19 * LANES + m], veh[20 * LANES + m], veh[21 * LANES + m], veh[22 * LANES + m], veh[23 * LANES + m], veh[24 * LANES + m], veh[25 * LANES + m], veh[26 * LANES + m], veh[27 * LANES + m], veh[28 * LANES + m])
 
-    :func:`sim_core.dynamics.derivative` lane-wise, without the motor-lag rows (see
-    :func:`_motor_lag_lanes`), fused with the RK4 stage point ``x + h k`` of
-    :func:`sim_core.integrate.rk4_step`: the same operations in the same order (the tests hold the
-    results equal bit for bit), as a loop over contiguous lanes that compiles to vector code.
+
+@allocation_free(inline="always")
+def _lane_derivative(s, veh, inp):
+    """:func:`sim_core.dynamics.derivative` of one lane at the 17-state tuple ``s``, as a 17-tuple.
+
+    ``veh`` and ``inp``: the lane's vehicle vector and physics inputs (``IN_*``) as tuples. The
+    same operations in the same order (the tests hold the results equal bit for bit), on scalars
+    only: no array enters the lane loop of :func:`_rk4_lanes` but through its own loads, so the
+    loop carries no reference counting and compiles to vector code.
     """
-    q = X_QUATERNION
-    w = X_BODY_RATE
-    o = X_ROTOR_SPEED
-    v = X_VELOCITY
-    p = X_POSITION
+    vx, vy, vz = s[3], s[4], s[5]
+    q0, q1, q2, q3 = s[6], s[7], s[8], s[9]
+    wx, wy, wz = s[10], s[11], s[12]
+    o1, o2, o3, o4 = s[13], s[14], s[15], s[16]
     jm = V_INERTIA
     ji = V_INERTIA_INV
     c = V_BODY_DRAG
-    for m in range(lanes):
-        if staged:
-            vx = x[v * LANES + m] + h * kp[v * LANES + m]
-            vy = x[(v + 1) * LANES + m] + h * kp[(v + 1) * LANES + m]
-            vz = x[(v + 2) * LANES + m] + h * kp[(v + 2) * LANES + m]
-            q0 = x[q * LANES + m] + h * kp[q * LANES + m]
-            q1 = x[(q + 1) * LANES + m] + h * kp[(q + 1) * LANES + m]
-            q2 = x[(q + 2) * LANES + m] + h * kp[(q + 2) * LANES + m]
-            q3 = x[(q + 3) * LANES + m] + h * kp[(q + 3) * LANES + m]
-            wx = x[w * LANES + m] + h * kp[w * LANES + m]
-            wy = x[(w + 1) * LANES + m] + h * kp[(w + 1) * LANES + m]
-            wz = x[(w + 2) * LANES + m] + h * kp[(w + 2) * LANES + m]
-            o1 = x[o * LANES + m] + h * kp[o * LANES + m]
-            o2 = x[(o + 1) * LANES + m] + h * kp[(o + 1) * LANES + m]
-            o3 = x[(o + 2) * LANES + m] + h * kp[(o + 2) * LANES + m]
-            o4 = x[(o + 3) * LANES + m] + h * kp[(o + 3) * LANES + m]
-        else:
-            vx = x[v * LANES + m]
-            vy = x[(v + 1) * LANES + m]
-            vz = x[(v + 2) * LANES + m]
-            q0 = x[q * LANES + m]
-            q1 = x[(q + 1) * LANES + m]
-            q2 = x[(q + 2) * LANES + m]
-            q3 = x[(q + 3) * LANES + m]
-            wx = x[w * LANES + m]
-            wy = x[(w + 1) * LANES + m]
-            wz = x[(w + 2) * LANES + m]
-            o1 = x[o * LANES + m]
-            o2 = x[(o + 1) * LANES + m]
-            o3 = x[(o + 2) * LANES + m]
-            o4 = x[(o + 3) * LANES + m]
-        mass = veh[V_MASS * LANES + m]
-        jr = veh[V_ROTOR_INERTIA * LANES + m]
-        u1, u2, u3, u4 = inputs_of_speeds(o1, o2, o3, o4, veh[V_THRUST_COEFF * LANES + m],
-                                          veh[V_DRAG_COEFF * LANES + m], veh[V_ARM * LANES + m])
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_matrix(q0, q1, q2, q3)
-        ax = vx - inp[IN_WIND * LANES + m]
-        ay = vy - inp[(IN_WIND + 1) * LANES + m]
-        az = vz - inp[(IN_WIND + 2) * LANES + m]
-        bx = (r00 * ax + r10 * ay + r20 * az) * veh[c * LANES + m]
-        by = (r01 * ax + r11 * ay + r21 * az) * veh[(c + 1) * LANES + m]
-        bz = (r02 * ax + r12 * ay + r22 * az) * veh[(c + 2) * LANES + m]
-        fdx = r00 * bx + r01 * by + r02 * bz
-        fdy = r10 * bx + r11 * by + r12 * bz
-        fdz = r20 * bx + r21 * by + r22 * bz
-        k[p * LANES + m] = vx
-        k[(p + 1) * LANES + m] = vy
-        k[(p + 2) * LANES + m] = vz
-        k[v * LANES + m] = (u1 * r02 + inp[IN_FORCE * LANES + m] - fdx) / mass
-        k[(v + 1) * LANES + m] = (u1 * r12 + inp[(IN_FORCE + 1) * LANES + m] - fdy) / mass
-        k[(v + 2) * LANES + m] = (u1 * r22 + inp[(IN_FORCE + 2) * LANES + m] - fdz) / mass - GRAVITY_M_S2
-        k[q * LANES + m] = 0.5 * (-q1 * wx - q2 * wy - q3 * wz)
-        k[(q + 1) * LANES + m] = 0.5 * (q0 * wx + q2 * wz - q3 * wy)
-        k[(q + 2) * LANES + m] = 0.5 * (q0 * wy - q1 * wz + q3 * wx)
-        k[(q + 3) * LANES + m] = 0.5 * (q0 * wz + q1 * wy - q2 * wx)
-        # ω × Jω (sim_core.rigid_body.rate_cross_momentum)
-        h0 = veh[jm * LANES + m] * wx + veh[(jm + 1) * LANES + m] * wy + veh[(jm + 2) * LANES + m] * wz
-        h1 = veh[(jm + 3) * LANES + m] * wx + veh[(jm + 4) * LANES + m] * wy + veh[(jm + 5) * LANES + m] * wz
-        h2 = veh[(jm + 6) * LANES + m] * wx + veh[(jm + 7) * LANES + m] * wy + veh[(jm + 8) * LANES + m] * wz
-        gx = wy * h2 - wz * h1
-        gy = wz * h0 - wx * h2
-        gz = wx * h1 - wy * h0
-        omega_r = o2 + o4 - o1 - o3
-        tx = -gx - jr * omega_r * wy + u2 + inp[IN_TORQUE * LANES + m]
-        ty = -gy + jr * omega_r * wx + u3 + inp[(IN_TORQUE + 1) * LANES + m]
-        tz = -gz + u4 + inp[(IN_TORQUE + 2) * LANES + m]
-        k[w * LANES + m] = veh[ji * LANES + m] * tx + veh[(ji + 1) * LANES + m] * ty + veh[(ji + 2) * LANES + m] * tz
-        k[(w + 1) * LANES + m] = (veh[(ji + 3) * LANES + m] * tx + veh[(ji + 4) * LANES + m] * ty
-                                  + veh[(ji + 5) * LANES + m] * tz)
-        k[(w + 2) * LANES + m] = (veh[(ji + 6) * LANES + m] * tx + veh[(ji + 7) * LANES + m] * ty
-                                  + veh[(ji + 8) * LANES + m] * tz)
+    mass = veh[V_MASS]
+    jr = veh[V_ROTOR_INERTIA]
+    tau_m = veh[V_MOTOR_TAU]
+    u1, u2, u3, u4 = inputs_of_speeds(o1, o2, o3, o4, veh[V_THRUST_COEFF],
+                                      veh[V_DRAG_COEFF], veh[V_ARM])
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_matrix(q0, q1, q2, q3)
+    ax = vx - inp[IN_WIND]
+    ay = vy - inp[IN_WIND + 1]
+    az = vz - inp[IN_WIND + 2]
+    bx = (r00 * ax + r10 * ay + r20 * az) * veh[c]
+    by = (r01 * ax + r11 * ay + r21 * az) * veh[c + 1]
+    bz = (r02 * ax + r12 * ay + r22 * az) * veh[c + 2]
+    fdx = r00 * bx + r01 * by + r02 * bz
+    fdy = r10 * bx + r11 * by + r12 * bz
+    fdz = r20 * bx + r21 * by + r22 * bz
+    dvx = (u1 * r02 + inp[IN_FORCE] - fdx) / mass
+    dvy = (u1 * r12 + inp[IN_FORCE + 1] - fdy) / mass
+    dvz = (u1 * r22 + inp[IN_FORCE + 2] - fdz) / mass - GRAVITY_M_S2
+    dq0 = 0.5 * (-q1 * wx - q2 * wy - q3 * wz)
+    dq1 = 0.5 * (q0 * wx + q2 * wz - q3 * wy)
+    dq2 = 0.5 * (q0 * wy - q1 * wz + q3 * wx)
+    dq3 = 0.5 * (q0 * wz + q1 * wy - q2 * wx)
+    # ω × Jω (sim_core.rigid_body.rate_cross_momentum)
+    h0 = veh[jm] * wx + veh[jm + 1] * wy + veh[jm + 2] * wz
+    h1 = veh[jm + 3] * wx + veh[jm + 4] * wy + veh[jm + 5] * wz
+    h2 = veh[jm + 6] * wx + veh[jm + 7] * wy + veh[jm + 8] * wz
+    gx = wy * h2 - wz * h1
+    gy = wz * h0 - wx * h2
+    gz = wx * h1 - wy * h0
+    omega_r = o2 + o4 - o1 - o3
+    tx = -gx - jr * omega_r * wy + u2 + inp[IN_TORQUE]
+    ty = -gy + jr * omega_r * wx + u3 + inp[IN_TORQUE + 1]
+    tz = -gz + u4 + inp[IN_TORQUE + 2]
+    dwx = veh[ji] * tx + veh[ji + 1] * ty + veh[ji + 2] * tz
+    dwy = veh[ji + 3] * tx + veh[ji + 4] * ty + veh[ji + 5] * tz
+    dwz = veh[ji + 6] * tx + veh[ji + 7] * ty + veh[ji + 8] * tz
+    lagged = tau_m > 0.0
+    do1 = (inp[IN_COMMAND] - o1) / tau_m if lagged else 0.0
+    do2 = (inp[IN_COMMAND + 1] - o2) / tau_m if lagged else 0.0
+    do3 = (inp[IN_COMMAND + 2] - o3) / tau_m if lagged else 0.0
+    do4 = (inp[IN_COMMAND + 3] - o4) / tau_m if lagged else 0.0
+    return (vx, vy, vz, dvx, dvy, dvz, dq0, dq1, dq2, dq3, dwx, dwy, dwz, do1, do2, do3, do4)
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _motor_lag_lanes(x, kp, h, staged, k, veh, inp, lanes):
-    """Rotor rows of the derivative at the stage point: ``(Ω_cmd - Ω) / τ_motor`` with a lag, else 0.
-
-    Only called for blocks with a lagged lane; otherwise those rows of ``k`` stay 0.
-    """
-    o = X_ROTOR_SPEED
-    for m in range(lanes):
-        tau_m = veh[V_MOTOR_TAU * LANES + m]
-        lagged = tau_m > 0.0
-        for j in range(4):
-            r = (o + j) * LANES + m
-            s = x[r] + h * kp[r] if staged else x[r]
-            k[r] = (inp[(IN_COMMAND + j) * LANES + m] - s) / tau_m if lagged else 0.0
+@allocation_free(inline="always")
+def _stage(s, k, h):
+    """The RK4 stage point ``s + h k`` of two 17-tuples."""
+    return (s[0] + h * k[0], s[1] + h * k[1], s[2] + h * k[2], s[3] + h * k[3], s[4] + h * k[4], s[5] + h * k[5],
+            s[6] + h * k[6], s[7] + h * k[7], s[8] + h * k[8], s[9] + h * k[9], s[10] + h * k[10],
+            s[11] + h * k[11], s[12] + h * k[12], s[13] + h * k[13], s[14] + h * k[14], s[15] + h * k[15],
+            s[16] + h * k[16])
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _rk4_lanes(x, veh, inp, dt, k1, k2, k3, k4, lagged, lanes):
+@allocation_free(inline="always")
+def _combine(s, k1, k2, k3, k4, sixth):
+    """The RK4 update ``s + dt/6 (k1 + 2 k2 + 2 k3 + k4)`` of 17-tuples (``sixth`` = dt/6)."""
+    return (s[0] + sixth * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+            s[1] + sixth * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            s[2] + sixth * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+            s[3] + sixth * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+            s[4] + sixth * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
+            s[5] + sixth * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]),
+            s[6] + sixth * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6]),
+            s[7] + sixth * (k1[7] + 2.0 * k2[7] + 2.0 * k3[7] + k4[7]),
+            s[8] + sixth * (k1[8] + 2.0 * k2[8] + 2.0 * k3[8] + k4[8]),
+            s[9] + sixth * (k1[9] + 2.0 * k2[9] + 2.0 * k3[9] + k4[9]),
+            s[10] + sixth * (k1[10] + 2.0 * k2[10] + 2.0 * k3[10] + k4[10]),
+            s[11] + sixth * (k1[11] + 2.0 * k2[11] + 2.0 * k3[11] + k4[11]),
+            s[12] + sixth * (k1[12] + 2.0 * k2[12] + 2.0 * k3[12] + k4[12]),
+            s[13] + sixth * (k1[13] + 2.0 * k2[13] + 2.0 * k3[13] + k4[13]),
+            s[14] + sixth * (k1[14] + 2.0 * k2[14] + 2.0 * k3[14] + k4[14]),
+            s[15] + sixth * (k1[15] + 2.0 * k2[15] + 2.0 * k3[15] + k4[15]),
+            s[16] + sixth * (k1[16] + 2.0 * k2[16] + 2.0 * k3[16] + k4[16]))
+
+
+@allocation_free
+def _rk4_lanes(x, veh, inp, dt, lanes):
     """One RK4 step of every lane in place, then quaternion renormalisation (as :func:`sim_core.integrate.rk4_step`).
 
-    ``k1 .. k4`` hold zeros in their rotor rows unless ``lagged`` (some lane has a motor lag).
+    One loop over the lanes holds the whole step (four derivatives, the update and the
+    renormalisation) in registers: it reads the state once and writes it once.
     """
     half = 0.5 * dt
-    _stage_lanes(x, k1, 0.0, False, k1, veh, inp, lanes)
-    if lagged:
-        _motor_lag_lanes(x, k1, 0.0, False, k1, veh, inp, lanes)
-    _stage_lanes(x, k1, half, True, k2, veh, inp, lanes)
-    if lagged:
-        _motor_lag_lanes(x, k1, half, True, k2, veh, inp, lanes)
-    _stage_lanes(x, k2, half, True, k3, veh, inp, lanes)
-    if lagged:
-        _motor_lag_lanes(x, k2, half, True, k3, veh, inp, lanes)
-    _stage_lanes(x, k3, dt, True, k4, veh, inp, lanes)
-    if lagged:
-        _motor_lag_lanes(x, k3, dt, True, k4, veh, inp, lanes)
     sixth = dt / 6.0
-    for j in range(STATE_SIZE):
-        for m in range(lanes):
-            x[j * LANES + m] += sixth * (k1[j * LANES + m] + 2.0 * k2[j * LANES + m] + 2.0 * k3[j * LANES + m]
-                                         + k4[j * LANES + m])
     q = X_QUATERNION
     for m in range(lanes):
-        qn = math.sqrt(x[q * LANES + m] * x[q * LANES + m] + x[(q + 1) * LANES + m] * x[(q + 1) * LANES + m]
-                       + x[(q + 2) * LANES + m] * x[(q + 2) * LANES + m]
-                       + x[(q + 3) * LANES + m] * x[(q + 3) * LANES + m])
-        x[q * LANES + m] /= qn
-        x[(q + 1) * LANES + m] /= qn
-        x[(q + 2) * LANES + m] /= qn
-        x[(q + 3) * LANES + m] /= qn
+        s = (x[m], x[LANES + m], x[2 * LANES + m], x[3 * LANES + m], x[4 * LANES + m], x[5 * LANES + m],
+             x[6 * LANES + m], x[7 * LANES + m], x[8 * LANES + m], x[9 * LANES + m], x[10 * LANES + m],
+             x[11 * LANES + m], x[12 * LANES + m], x[13 * LANES + m], x[14 * LANES + m], x[15 * LANES + m],
+             x[16 * LANES + m])
+        vm = _lane_vehicle(veh, m)
+        im = (inp[m], inp[LANES + m], inp[2 * LANES + m], inp[3 * LANES + m], inp[4 * LANES + m],
+              inp[5 * LANES + m], inp[6 * LANES + m], inp[7 * LANES + m], inp[8 * LANES + m], inp[9 * LANES + m],
+              inp[10 * LANES + m], inp[11 * LANES + m], inp[12 * LANES + m])
+        k1 = _lane_derivative(s, vm, im)
+        k2 = _lane_derivative(_stage(s, k1, half), vm, im)
+        k3 = _lane_derivative(_stage(s, k2, half), vm, im)
+        k4 = _lane_derivative(_stage(s, k3, dt), vm, im)
+        n = _combine(s, k1, k2, k3, k4, sixth)
+        qn = math.sqrt(n[q] * n[q] + n[q + 1] * n[q + 1] + n[q + 2] * n[q + 2] + n[q + 3] * n[q + 3])
+        x[m] = n[0]
+        x[LANES + m] = n[1]
+        x[2 * LANES + m] = n[2]
+        x[3 * LANES + m] = n[3]
+        x[4 * LANES + m] = n[4]
+        x[5 * LANES + m] = n[5]
+        x[10 * LANES + m] = n[10]
+        x[11 * LANES + m] = n[11]
+        x[12 * LANES + m] = n[12]
+        x[13 * LANES + m] = n[13]
+        x[14 * LANES + m] = n[14]
+        x[15 * LANES + m] = n[15]
+        x[16 * LANES + m] = n[16]
+        x[q * LANES + m] = n[q] / qn
+        x[(q + 1) * LANES + m] = n[q + 1] / qn
+        x[(q + 2) * LANES + m] = n[q + 2] / qn
+        x[(q + 3) * LANES + m] = n[q + 3] / qn
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def _power_lanes(x, veh, acc, power, lanes):
     """Shaft power of every lane at the start of a physics step, and the peak rotor speed so far."""
     o = X_ROTOR_SPEED
@@ -289,7 +290,7 @@ def _power_lanes(x, veh, acc, power, lanes):
         acc[A_MAX_ROTOR_SPEED * LANES + m] = peak
 
 
-@numba.njit(cache=True, error_model="numpy")
+@allocation_free
 def _check_lanes(x, refb, acc, power, clipped, dt, max_distance, max_rate, dot_out, code_out, lanes):
     """Accumulators and divergence code of every lane after a physics step (the reference's order per lane).
 
@@ -348,6 +349,26 @@ def _check_lanes(x, refb, acc, power, clipped, dt, max_distance, max_rate, dot_o
         acc[A_STEPS * LANES + m] += 1.0
 
 
+@allocation_free
+def _measure_lane(x, m, dist, noisy, normals, x_lane, seen):
+    """What lane ``m``'s controller sees (:func:`sim_core.integrate.measure_with`), with its state copied to ``x_lane``."""
+    for j in range(STATE_SIZE):
+        x_lane[j] = x[j * LANES + m]
+    measure_with(x_lane, dist[m], noisy, normals, seen)
+
+
+@allocation_free
+def _command_lane(kind, t, seen, ref, nom, prm, prm_row, mem, m, dt_control, u, scratch, veh, omega_cmd):
+    """Lane ``m``'s control law and mixer: ``u[m]`` and the rotor speed commands; 1 if either clipped.
+
+    The very calls of the reference loop; row views made here cost no reference counting.
+    """
+    c = control_law_into(kind, t, seen, ref, nom[m], prm[prm_row], mem[m], dt_control, u[m], scratch)
+    c |= speeds_from_inputs(u[m], nom[m, V_THRUST_COEFF], nom[m, V_DRAG_COEFF], nom[m, V_ARM],
+                            veh[V_SPEED_MIN * LANES + m], veh[V_SPEED_MAX * LANES + m], omega_cmd)
+    return c
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _advance_block(i0, i1, batch, chunk):
     """Advance members ``i0 .. i1 - 1`` together (one block); see :func:`run_batch_vectorised`."""
@@ -363,10 +384,6 @@ def _advance_block(i0, i1, batch, chunk):
     veh = np.empty(VEHICLE_VECTOR_SIZE * LANES)
     inp = np.zeros(IN_SIZE * LANES)
     ac = np.zeros(ACCUMULATOR_SIZE * LANES)
-    k1 = np.zeros(STATE_SIZE * LANES)  # rotor rows stay 0 without a motor lag
-    k2 = np.zeros(STATE_SIZE * LANES)  # rotor rows stay 0 without a motor lag
-    k3 = np.zeros(STATE_SIZE * LANES)  # rotor rows stay 0 without a motor lag
-    k4 = np.zeros(STATE_SIZE * LANES)  # rotor rows stay 0 without a motor lag
     refb = np.empty(RB_SIZE * LANES)
     power = np.zeros(LANES)
     clipped = np.zeros(LANES)
@@ -420,7 +437,6 @@ def _advance_block(i0, i1, batch, chunk):
     words = np.zeros(MT_WORDS * LANES, dtype=np.int64)
     normals = np.zeros(NORMALS_MAX)
     n_active = 0
-    any_lagged = False
     any_random = False
     for m in range(lanes):
         i = i0 + m
@@ -448,7 +464,6 @@ def _advance_block(i0, i1, batch, chunk):
         gusty[m] = d[D_GUST_STD] > 0 and d[D_GUST_TIME] > 0
         a_gust[m] = math.exp(-dt * substeps / d[D_GUST_TIME]) if gusty[m] else 0.0
         lagged[m] = plant[i, V_MOTOR_TAU] > 0.0
-        any_lagged = any_lagged or lagged[m]
         any_random = any_random or noisy[m] or gusty[m]
         emulating[m] = emu[m, E_MODE] > 0.5
     step = 0
@@ -466,8 +481,6 @@ def _advance_block(i0, i1, batch, chunk):
                 continue
             i = i0 + m
             r_i = 0 if shared_ref else i
-            for j in range(STATE_SIZE):
-                x_lane[j] = x[j * LANES + m]
             for j in range(ref.shape[2]):
                 ref_lane[j] = ref[r_i, step, j]
             drawn = 0
@@ -477,20 +490,18 @@ def _advance_block(i0, i1, batch, chunk):
                     np.random.seed(mt_seed[m])
                     for j in range(drawn):
                         normals[j] = np.random.standard_normal()
-            measure_with(x_lane, dis[m], noisy[m], normals, seen)
+            _measure_lane(x, m, dis, noisy[m], normals, x_lane, seen)
             if emulating[m]:
                 ac[A_SAT_SATURATED_STEPS * LANES + m] += satellite_command(seen, ref_lane, emu[m], emem[m], dt_control,
                                                                   ref_cmd, sat_thrust[m], sat_applied)
                 ac[A_SAT_CONTROL_STEPS * LANES + m] += 1.0
                 ac[A_SAT_DELTA_V * LANES + m] += math.sqrt(sat_applied[0] ** 2 + sat_applied[1] ** 2
                                                            + sat_applied[2] ** 2)
-                c = control_law_into(kinds[i], t, seen, ref_cmd, nom[m], prm[prm_index[m]], mem[m], dt_control, u[m],
-                                     scratch)
+                c = _command_lane(kinds[i], t, seen, ref_cmd, nom, prm, prm_index[m], mem, m, dt_control, u, scratch,
+                                  veh, omega_cmd)
             else:
-                c = control_law_into(kinds[i], t, seen, ref_lane, nom[m], prm[prm_index[m]], mem[m], dt_control, u[m],
-                                     scratch)
-            c |= speeds_from_inputs(u[m], nom[m, V_THRUST_COEFF], nom[m, V_DRAG_COEFF], nom[m, V_ARM],
-                                    veh[V_SPEED_MIN * LANES + m], veh[V_SPEED_MAX * LANES + m], omega_cmd)
+                c = _command_lane(kinds[i], t, seen, ref_lane, nom, prm, prm_index[m], mem, m, dt_control, u, scratch,
+                                  veh, omega_cmd)
             clipped[m] = c
             if gusty[m]:
                 s = dis[m, D_GUST_STD] * math.sqrt(1.0 - a_gust[m] * a_gust[m])
@@ -520,7 +531,7 @@ def _advance_block(i0, i1, batch, chunk):
         # Physics: every lane together.
         for _ in range(substeps):
             _power_lanes(x, veh, ac, power, lanes)
-            _rk4_lanes(x, veh, inp, dt, k1, k2, k3, k4, any_lagged, lanes)
+            _rk4_lanes(x, veh, inp, dt, lanes)
             step += 1
             if shared_ref:
                 for j in range(3):
