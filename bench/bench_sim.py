@@ -99,7 +99,8 @@ def time_kernel(kernel: str, scenarios: list[Scenario], designs: list, repeat: i
         status = np.zeros((n, 2))
         wall0, cpu0 = time.perf_counter(), time.process_time()
         loop(BatchArrays(state, packed.plant, packed.nominal, packed.disturbances, packed.seeds, packed.kinds,
-                         packed.parameters, memory, gust, packed.emulation, emu_mem, acc, status),
+                         packed.parameters, packed.parameter_index, memory, gust, packed.emulation, emu_mem, acc,
+                         status),
              ChunkArrays(ref, rec, sat, first.physics_dt_s, first.substeps, 0, first.control_steps, first.steps,
                          packed.limits.copy()))
         walls.append(time.perf_counter() - wall0)

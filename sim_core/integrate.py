@@ -62,7 +62,8 @@ BatchArrays = namedtuple("BatchArrays", [
     "dist",              # (N, DISTURBANCE_SIZE) disturbances
     "seeds",             # (N,) int64 random seeds
     "kinds",             # (N,) int64 controller kinds
-    "params",            # (N, P) controller parameter vectors
+    "params",            # (C, P) the distinct controller parameter vectors
+    "param_index",       # (N,) int64: member i's row of params
     "memory",            # (N, M) controller internal states, updated in place
     "gust_state",        # (N, 3) gust velocities (m/s), updated in place
     "emulation",         # (N, EMULATION_SIZE) satellite-in-the-loop vectors
@@ -252,7 +253,8 @@ def run_batch(batch, chunk):
         The per-member arrays (see :data:`BatchArrays`): ``state`` (N, 17) ``[p, v, q, ω, Ω]``;
         ``plant``, ``nominal`` (N, 29) vehicle vectors of the plant and of the controller's design;
         ``dist`` (N, DISTURBANCE_SIZE); ``seeds`` (N,) int64; ``kinds`` (N,) int64 controller kinds;
-        ``params`` (N, P); ``memory`` (N, M); ``gust_state`` (N, 3) gust velocities (m/s);
+        ``params`` (C, P) distinct parameter vectors and ``param_index`` (N,) each member's row;
+        ``memory`` (N, M); ``gust_state`` (N, 3) gust velocities (m/s);
         ``emulation`` (N, EMULATION_SIZE) satellite-in-the-loop vectors
         (:mod:`sim_core.satellite.in_the_loop`; ``E_MODE`` 0: the controller tracks ``ref`` itself);
         ``emulation_memory`` (N, EMULATION_MEMORY_SIZE); ``acc`` (N, ACCUMULATOR_SIZE)
@@ -268,7 +270,8 @@ def run_batch(batch, chunk):
         ``n_control``; ``record_every`` physics steps between recorded rows (must divide
         ``substeps * first_control_step``); ``limits`` (2,) fly-away distance (m), body-rate limit (rad/s).
     """
-    state, plant, nominal, dist, seeds, kinds, params, memory, gust_state, emulation, emulation_memory, acc, status = (
+    (state, plant, nominal, dist, seeds, kinds, params, param_index, memory, gust_state, emulation, emulation_memory, acc,
+     status) = (
         batch)
     ref, rec, sat_rec, dt, substeps, first_control_step, n_control, record_every, limits = chunk
     n_members = state.shape[0]
@@ -325,11 +328,11 @@ def run_batch(batch, chunk):
                                                                 dt * substeps, ref_cmd, sat_thrust, sat_applied)
                 a_i[A_SAT_CONTROL_STEPS] += 1.0
                 a_i[A_SAT_DELTA_V] += math.sqrt(sat_applied[0] ** 2 + sat_applied[1] ** 2 + sat_applied[2] ** 2)
-                clipped = control_law_into(kinds[i], t, seen, ref_cmd, nom, params[i], memory[i], dt * substeps, u,
-                                           scratch)
+                clipped = control_law_into(kinds[i], t, seen, ref_cmd, nom, params[param_index[i]], memory[i],
+                                           dt * substeps, u, scratch)
             else:
-                clipped = control_law_into(kinds[i], t, seen, ref[r_i, step], nom, params[i], memory[i], dt * substeps,
-                                           u, scratch)
+                clipped = control_law_into(kinds[i], t, seen, ref[r_i, step], nom, params[param_index[i]], memory[i],
+                                           dt * substeps, u, scratch)
             clipped |= speeds_from_inputs(u, nom[V_THRUST_COEFF], nom[V_DRAG_COEFF], nom[V_ARM], veh[V_SPEED_MIN],
                                           veh[V_SPEED_MAX], omega_cmd)
             if gusty:

@@ -8,11 +8,15 @@ one block per thread (docs/DESIGN.md §7.3).
 - **Physics across lanes.** RK4 (§7), the accumulators and the divergence checks run as loops over
   the lanes on flat per-block arrays ``a[row * LANES + lane]``. ``LANES`` is a compile-time
   constant, so the compiler can prove that rows do not overlap and turns the loops into vector
-  instructions (with a run-time row stride it cannot, and keeps them scalar).
+  instructions (with a run-time row stride it cannot, and keeps them scalar). One loop holds a
+  whole RK4 step of a lane on tuples (:func:`_rk4_lanes`): no array inside, so nothing in it stops
+  the vectoriser, and the state is read and written once per step.
 - **Control lane by lane.** Sensor noise, the satellite's GNC (§13), the control law, the mixer
   and gusts run per lane through the very compiled functions the reference loop calls, on
-  block-local copies (no reference counts shared between threads); equal neighbouring parameter
-  vectors share one copy, so a Monte Carlo block keeps one fuzzy lookup surface in cache.
+  block-local copies of what a lane writes; the control step's functions are
+  :func:`sim_core.compiled.allocation_free` (no reference counting), so the lanes read the
+  batch's shared parameter rows in place (a Monte Carlo batch has one: one fuzzy lookup surface
+  in cache for every lane).
 - **Random draws without re-seeding** (:func:`_mt_words`, :func:`_lane_normals`): the same numbers
   numba's generator gives after the reference's per-control-step seed, at a fraction of the cost.
 
@@ -140,10 +144,12 @@ def _lane_vehicle(veh, m):
 
 
 @allocation_free(inline="always")
-def _lane_derivative(s, veh, inp):
+def _lane_derivative(s, veh, inp, lagged):
     """:func:`sim_core.dynamics.derivative` of one lane at the 17-state tuple ``s``, as a 17-tuple.
 
-    ``veh`` and ``inp``: the lane's vehicle vector and physics inputs (``IN_*``) as tuples. The
+    ``veh`` and ``inp``: the lane's vehicle vector and physics inputs (``IN_*``) as tuples;
+    ``lagged`` False (a constant where the caller knows no lane has a motor lag) leaves the rotor
+    rows 0 without computing them. The
     same operations in the same order (the tests hold the results equal bit for bit), on scalars
     only: no array enters the lane loop of :func:`_rk4_lanes` but through its own loads, so the
     loop carries no reference counting and compiles to vector code.
@@ -191,11 +197,12 @@ def _lane_derivative(s, veh, inp):
     dwx = veh[ji] * tx + veh[ji + 1] * ty + veh[ji + 2] * tz
     dwy = veh[ji + 3] * tx + veh[ji + 4] * ty + veh[ji + 5] * tz
     dwz = veh[ji + 6] * tx + veh[ji + 7] * ty + veh[ji + 8] * tz
-    lagged = tau_m > 0.0
-    do1 = (inp[IN_COMMAND] - o1) / tau_m if lagged else 0.0
-    do2 = (inp[IN_COMMAND + 1] - o2) / tau_m if lagged else 0.0
-    do3 = (inp[IN_COMMAND + 2] - o3) / tau_m if lagged else 0.0
-    do4 = (inp[IN_COMMAND + 3] - o4) / tau_m if lagged else 0.0
+    do1 = do2 = do3 = do4 = 0.0
+    if lagged and tau_m > 0.0:
+        do1 = (inp[IN_COMMAND] - o1) / tau_m
+        do2 = (inp[IN_COMMAND + 1] - o2) / tau_m
+        do3 = (inp[IN_COMMAND + 2] - o3) / tau_m
+        do4 = (inp[IN_COMMAND + 3] - o4) / tau_m
     return (vx, vy, vz, dvx, dvy, dvz, dq0, dq1, dq2, dq3, dwx, dwy, dwz, do1, do2, do3, do4)
 
 
@@ -230,48 +237,59 @@ def _combine(s, k1, k2, k3, k4, sixth):
             s[16] + sixth * (k1[16] + 2.0 * k2[16] + 2.0 * k3[16] + k4[16]))
 
 
-@allocation_free
-def _rk4_lanes(x, veh, inp, dt, lanes):
-    """One RK4 step of every lane in place, then quaternion renormalisation (as :func:`sim_core.integrate.rk4_step`).
-
-    One loop over the lanes holds the whole step (four derivatives, the update and the
-    renormalisation) in registers: it reads the state once and writes it once.
-    """
+@allocation_free(inline="always")
+def _rk4_lane(x, veh, inp, m, dt, lagged):
+    """One RK4 step of lane ``m`` in place, then quaternion renormalisation (as :func:`sim_core.integrate.rk4_step`)."""
     half = 0.5 * dt
     sixth = dt / 6.0
     q = X_QUATERNION
-    for m in range(lanes):
-        s = (x[m], x[LANES + m], x[2 * LANES + m], x[3 * LANES + m], x[4 * LANES + m], x[5 * LANES + m],
-             x[6 * LANES + m], x[7 * LANES + m], x[8 * LANES + m], x[9 * LANES + m], x[10 * LANES + m],
-             x[11 * LANES + m], x[12 * LANES + m], x[13 * LANES + m], x[14 * LANES + m], x[15 * LANES + m],
-             x[16 * LANES + m])
-        vm = _lane_vehicle(veh, m)
-        im = (inp[m], inp[LANES + m], inp[2 * LANES + m], inp[3 * LANES + m], inp[4 * LANES + m],
-              inp[5 * LANES + m], inp[6 * LANES + m], inp[7 * LANES + m], inp[8 * LANES + m], inp[9 * LANES + m],
-              inp[10 * LANES + m], inp[11 * LANES + m], inp[12 * LANES + m])
-        k1 = _lane_derivative(s, vm, im)
-        k2 = _lane_derivative(_stage(s, k1, half), vm, im)
-        k3 = _lane_derivative(_stage(s, k2, half), vm, im)
-        k4 = _lane_derivative(_stage(s, k3, dt), vm, im)
-        n = _combine(s, k1, k2, k3, k4, sixth)
-        qn = math.sqrt(n[q] * n[q] + n[q + 1] * n[q + 1] + n[q + 2] * n[q + 2] + n[q + 3] * n[q + 3])
-        x[m] = n[0]
-        x[LANES + m] = n[1]
-        x[2 * LANES + m] = n[2]
-        x[3 * LANES + m] = n[3]
-        x[4 * LANES + m] = n[4]
-        x[5 * LANES + m] = n[5]
-        x[10 * LANES + m] = n[10]
-        x[11 * LANES + m] = n[11]
-        x[12 * LANES + m] = n[12]
-        x[13 * LANES + m] = n[13]
-        x[14 * LANES + m] = n[14]
-        x[15 * LANES + m] = n[15]
-        x[16 * LANES + m] = n[16]
-        x[q * LANES + m] = n[q] / qn
-        x[(q + 1) * LANES + m] = n[q + 1] / qn
-        x[(q + 2) * LANES + m] = n[q + 2] / qn
-        x[(q + 3) * LANES + m] = n[q + 3] / qn
+    s = (x[m], x[LANES + m], x[2 * LANES + m], x[3 * LANES + m], x[4 * LANES + m], x[5 * LANES + m],
+         x[6 * LANES + m], x[7 * LANES + m], x[8 * LANES + m], x[9 * LANES + m], x[10 * LANES + m],
+         x[11 * LANES + m], x[12 * LANES + m], x[13 * LANES + m], x[14 * LANES + m], x[15 * LANES + m],
+         x[16 * LANES + m])
+    vm = _lane_vehicle(veh, m)
+    im = (inp[m], inp[LANES + m], inp[2 * LANES + m], inp[3 * LANES + m], inp[4 * LANES + m],
+          inp[5 * LANES + m], inp[6 * LANES + m], inp[7 * LANES + m], inp[8 * LANES + m], inp[9 * LANES + m],
+          inp[10 * LANES + m], inp[11 * LANES + m], inp[12 * LANES + m])
+    k1 = _lane_derivative(s, vm, im, lagged)
+    k2 = _lane_derivative(_stage(s, k1, half), vm, im, lagged)
+    k3 = _lane_derivative(_stage(s, k2, half), vm, im, lagged)
+    k4 = _lane_derivative(_stage(s, k3, dt), vm, im, lagged)
+    n = _combine(s, k1, k2, k3, k4, sixth)
+    qn = math.sqrt(n[q] * n[q] + n[q + 1] * n[q + 1] + n[q + 2] * n[q + 2] + n[q + 3] * n[q + 3])
+    x[m] = n[0]
+    x[LANES + m] = n[1]
+    x[2 * LANES + m] = n[2]
+    x[3 * LANES + m] = n[3]
+    x[4 * LANES + m] = n[4]
+    x[5 * LANES + m] = n[5]
+    x[10 * LANES + m] = n[10]
+    x[11 * LANES + m] = n[11]
+    x[12 * LANES + m] = n[12]
+    x[13 * LANES + m] = n[13]
+    x[14 * LANES + m] = n[14]
+    x[15 * LANES + m] = n[15]
+    x[16 * LANES + m] = n[16]
+    x[q * LANES + m] = n[q] / qn
+    x[(q + 1) * LANES + m] = n[q + 1] / qn
+    x[(q + 2) * LANES + m] = n[q + 2] / qn
+    x[(q + 3) * LANES + m] = n[q + 3] / qn
+
+
+@allocation_free
+def _rk4_lanes(x, veh, inp, dt, lanes, lagged):
+    """One RK4 step of every lane in place (:func:`_rk4_lane`); ``lagged``: some lane has a motor lag.
+
+    One loop over the lanes holds the whole step (four derivatives, the update and the
+    renormalisation) in registers: it reads the state once and writes it once. Two copies of the
+    loop: without motor lag, the rotor rows' divisions (half of the step's) are not computed.
+    """
+    if lagged:
+        for m in range(lanes):
+            _rk4_lane(x, veh, inp, m, dt, True)
+    else:
+        for m in range(lanes):
+            _rk4_lane(x, veh, inp, m, dt, False)
 
 
 @allocation_free
@@ -358,12 +376,14 @@ def _measure_lane(x, m, dist, noisy, normals, x_lane, seen):
 
 
 @allocation_free
-def _command_lane(kind, t, seen, ref, nom, prm, prm_row, mem, m, dt_control, u, scratch, veh, omega_cmd):
-    """Lane ``m``'s control law and mixer: ``u[m]`` and the rotor speed commands; 1 if either clipped.
+def _command_lane(kind, t, seen, ref, nom, params, row, mem, m, dt_control, u, scratch, veh, omega_cmd):
+    """Lane ``m``'s control law (parameter vector ``params[row]``) and mixer: ``u[m]`` and the rotor speed
+    commands; 1 if either clipped.
 
-    The very calls of the reference loop; row views made here cost no reference counting.
+    The very calls of the reference loop; row views made here cost no reference counting, so the
+    threads read the batch's shared parameter rows in place (a Monte Carlo batch has one).
     """
-    c = control_law_into(kind, t, seen, ref, nom[m], prm[prm_row], mem[m], dt_control, u[m], scratch)
+    c = control_law_into(kind, t, seen, ref, nom[m], params[row], mem[m], dt_control, u[m], scratch)
     c |= speeds_from_inputs(u[m], nom[m, V_THRUST_COEFF], nom[m, V_DRAG_COEFF], nom[m, V_ARM],
                             veh[V_SPEED_MIN * LANES + m], veh[V_SPEED_MAX * LANES + m], omega_cmd)
     return c
@@ -372,8 +392,8 @@ def _command_lane(kind, t, seen, ref, nom, prm, prm_row, mem, m, dt_control, u, 
 @numba.njit(cache=True, error_model="numpy")
 def _advance_block(i0, i1, batch, chunk):
     """Advance members ``i0 .. i1 - 1`` together (one block); see :func:`run_batch_vectorised`."""
-    state, plant, nominal, dist, seeds, kinds, params, memory, gust_state, emulation, emulation_memory, acc, status = (
-        batch)
+    (state, plant, nominal, dist, seeds, kinds, params, param_index, memory, gust_state, emulation, emulation_memory, acc,
+     status) = batch
     ref, rec, sat_rec, dt, substeps, first_control_step, n_control, record_every, limits = chunk
     lanes = i1 - i0
     shared_ref = ref.shape[0] == 1
@@ -392,27 +412,6 @@ def _advance_block(i0, i1, batch, chunk):
     active = np.zeros(lanes, dtype=np.bool_)
     stop_step = np.full(lanes, -1, dtype=np.int64)  # step at which a lane diverged in this call
     nom = nominal[i0:i1].copy()
-    # Parameter vectors: one copy per run of equal neighbours (a Monte Carlo block shares one), so a
-    # large one (the fuzzy controller's lookup surface) stays in cache while the lanes take turns.
-    prm_index = np.zeros(lanes, dtype=np.int64)
-    n_unique = 0
-    for m in range(lanes):
-        same = m > 0
-        if same:
-            for j in range(params.shape[1]):
-                if params[i0 + m, j] != params[i0 + m - 1, j]:
-                    same = False
-                    break
-        if same:
-            prm_index[m] = prm_index[m - 1]
-        else:
-            prm_index[m] = n_unique
-            n_unique += 1
-    prm = np.empty((n_unique, params.shape[1]))
-    for m in range(lanes):
-        if m == 0 or prm_index[m] != prm_index[m - 1]:
-            for j in range(params.shape[1]):
-                prm[prm_index[m], j] = params[i0 + m, j]
     mem = memory[i0:i1].copy()
     dis = dist[i0:i1].copy()
     gust = gust_state[i0:i1].copy()
@@ -438,6 +437,7 @@ def _advance_block(i0, i1, batch, chunk):
     normals = np.zeros(NORMALS_MAX)
     n_active = 0
     any_random = False
+    any_lagged = False
     for m in range(lanes):
         i = i0 + m
         if first_control_step == 0:
@@ -464,6 +464,7 @@ def _advance_block(i0, i1, batch, chunk):
         gusty[m] = d[D_GUST_STD] > 0 and d[D_GUST_TIME] > 0
         a_gust[m] = math.exp(-dt * substeps / d[D_GUST_TIME]) if gusty[m] else 0.0
         lagged[m] = plant[i, V_MOTOR_TAU] > 0.0
+        any_lagged = any_lagged or lagged[m]
         any_random = any_random or noisy[m] or gusty[m]
         emulating[m] = emu[m, E_MODE] > 0.5
     step = 0
@@ -497,10 +498,10 @@ def _advance_block(i0, i1, batch, chunk):
                 ac[A_SAT_CONTROL_STEPS * LANES + m] += 1.0
                 ac[A_SAT_DELTA_V * LANES + m] += math.sqrt(sat_applied[0] ** 2 + sat_applied[1] ** 2
                                                            + sat_applied[2] ** 2)
-                c = _command_lane(kinds[i], t, seen, ref_cmd, nom, prm, prm_index[m], mem, m, dt_control, u, scratch,
+                c = _command_lane(kinds[i], t, seen, ref_cmd, nom, params, param_index[i], mem, m, dt_control, u, scratch,
                                   veh, omega_cmd)
             else:
-                c = _command_lane(kinds[i], t, seen, ref_lane, nom, prm, prm_index[m], mem, m, dt_control, u, scratch,
+                c = _command_lane(kinds[i], t, seen, ref_lane, nom, params, param_index[i], mem, m, dt_control, u, scratch,
                                   veh, omega_cmd)
             clipped[m] = c
             if gusty[m]:
@@ -531,7 +532,7 @@ def _advance_block(i0, i1, batch, chunk):
         # Physics: every lane together.
         for _ in range(substeps):
             _power_lanes(x, veh, ac, power, lanes)
-            _rk4_lanes(x, veh, inp, dt, lanes)
+            _rk4_lanes(x, veh, inp, dt, lanes, any_lagged)
             step += 1
             if shared_ref:
                 for j in range(3):

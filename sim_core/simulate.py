@@ -253,7 +253,8 @@ class PackedBatch:
     disturbances: np.ndarray  # (N, D)
     seeds: np.ndarray  # (N,) int64
     kinds: np.ndarray  # (N,) int64 controller kinds
-    parameters: np.ndarray  # (N, P) controller parameter vectors
+    parameters: np.ndarray  # (C, P) the distinct controller parameter vectors
+    parameter_index: np.ndarray  # (N,) int64: member i's row of ``parameters``
     memory: np.ndarray  # (N, M) controller internal states
     gust: np.ndarray  # (N, 3) gust filter states
     emulation: np.ndarray  # (N, EMULATION_SIZE) satellite-in-the-loop parameters
@@ -278,6 +279,32 @@ class PackedBatch:
         return np.ascontiguousarray(ref)
 
 
+def _distinct_parameters(controllers: Sequence[Controller]) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct parameter vectors of ``controllers`` (C, P), zero-padded, and each member's row (N,).
+
+    A Monte Carlo batch shares one design, so it packs one row however many members it has (a
+    fuzzy controller's row holds its 76 KB lookup surface: one per member would be 760 MB at
+    N = 10,000, read from memory at every control step).
+    """
+    rows: dict[bytes, int] = {}
+    by_object: dict[int, int] = {}
+    vectors = []
+    index = np.empty(len(controllers), dtype=np.int64)
+    for i, c in enumerate(controllers):
+        row = by_object.get(id(c))
+        if row is None:
+            vector = np.asarray(c.parameters, dtype=float)
+            row = rows.setdefault(vector.tobytes(), len(rows))
+            if row == len(vectors):
+                vectors.append(vector)
+            by_object[id(c)] = row
+        index[i] = row
+    params = np.zeros((len(vectors), max(1, max(v.size for v in vectors))))
+    for row, vector in enumerate(vectors):
+        params[row, : vector.size] = vector
+    return params, index
+
+
 def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller]) -> PackedBatch:
     """Pack members and their controllers into the arrays of the compiled loop.
 
@@ -289,12 +316,10 @@ def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller])
     n = len(scenarios)
     references = [s.reference.model_dump_json() for s in scenarios]
     shared = all(r == references[0] for r in references)
-    p_size = max(c.parameters.size for c in controllers)
-    params = np.zeros((n, max(p_size, 1)))
+    params, parameter_index = _distinct_parameters(controllers)
     m_size = max(c.memory_size for c in controllers)
     memory = np.zeros((n, m_size))
     for i, c in enumerate(controllers):
-        params[i, : c.parameters.size] = c.parameters
         memory[i, : c.memory_size] = c.initial_memory()
     emulation = np.zeros((n, EMULATION_SIZE))
     for i, s in enumerate(scenarios):
@@ -313,6 +338,7 @@ def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller])
         seeds=np.array([s.seed for s in scenarios], dtype=np.int64),
         kinds=np.array([c.kind for c in controllers], dtype=np.int64),
         parameters=params,
+        parameter_index=parameter_index,
         memory=memory,
         gust=np.zeros((n, 3)),
         emulation=emulation,
@@ -437,8 +463,8 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
     acc = np.zeros((n, ACCUMULATOR_SIZE))
     status = np.zeros((n, 2))
     arrays = BatchArrays(packed.state, packed.plant, packed.nominal, packed.disturbances, packed.seeds, packed.kinds,
-                         packed.parameters, packed.memory, packed.gust, packed.emulation, packed.emulation_memory,
-                         acc, status)
+                         packed.parameters, packed.parameter_index, packed.memory, packed.gust, packed.emulation,
+                         packed.emulation_memory, acc, status)
     total = first.control_steps
     chunk = chunk_control_steps(first, record_every, len(packed.references), chunk_s)
     start = time.perf_counter()

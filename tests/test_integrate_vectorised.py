@@ -62,8 +62,8 @@ def _run(kernel, scenarios, record_every=1, chunks=1, **call):
         buf, sat_buf = rec[:, r0:r1 + 1].copy(), sat[:, r0:r1 + 1].copy()
         ref = packed.sample_reference(np.arange(s0, s1 + 1) * first.physics_dt_s)
         kernel(BatchArrays(packed.state, packed.plant, packed.nominal, packed.disturbances, packed.seeds,
-                           packed.kinds, packed.parameters, packed.memory, packed.gust, packed.emulation,
-                           packed.emulation_memory, acc, status),
+                           packed.kinds, packed.parameters, packed.parameter_index, packed.memory, packed.gust,
+                           packed.emulation, packed.emulation_memory, acc, status),
                ChunkArrays(ref, buf, sat_buf, first.physics_dt_s, first.substeps, k0, kc, record_every,
                            packed.limits.copy()), **call)
         rec[:, r0:r1 + 1], sat[:, r0:r1 + 1] = buf, sat_buf

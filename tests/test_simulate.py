@@ -5,7 +5,7 @@ from pydantic import ValidationError
 
 from sim_core.errors import ParameterError
 from sim_core.scenario import Scenario
-from sim_core.simulate import SERIES_COLUMNS, simulate, simulate_batch
+from sim_core.simulate import SERIES_COLUMNS, build_controller, simulate, simulate_batch
 
 
 def varied_scenarios():
@@ -174,3 +174,32 @@ def test_non_finite_state_is_reported_not_returned():
 def test_huge_quaternion_components_normalise_without_overflow():
     s = Scenario(initial_state={"quaternion": (1e200, 0.0, 0.0, 1e200)})
     np.testing.assert_allclose(s.initial_state.quaternion, (2**-0.5, 0.0, 0.0, 2**-0.5))
+
+
+def test_pack_batch_keeps_one_row_per_distinct_parameter_vector():
+    """A Monte Carlo batch shares one design: one parameter row, however many members; distinct
+    designs keep their own rows, equal ones (other objects, same numbers) share, and every member
+    flies its own."""
+    from sim_core.simulate import pack_batch
+
+    base = Scenario(controller={"type": "fuzzy"}, duration_s=0.05)
+    design = build_controller(base)
+    packed = pack_batch([base] * 50, [design] * 50)
+    assert packed.parameters.shape[0] == 1
+    assert np.array_equal(packed.parameter_index, np.zeros(50))
+    assert np.array_equal(packed.parameters[0, : design.parameters.size], design.parameters)
+
+    pd = Scenario(controller={"type": "pd"}, duration_s=0.05)
+    stiff = Scenario(controller={"type": "pd", "position_kp_1_s2": (4.0, 4.0, 9.0)}, duration_s=0.05)
+    scenarios = [pd, stiff, base, pd, stiff]
+    controllers = [build_controller(s) for s in scenarios]  # five objects, three distinct vectors
+    packed = pack_batch(scenarios, controllers)
+    assert packed.parameters.shape[0] == 3
+    assert list(packed.parameter_index) == [0, 1, 2, 0, 1]
+    for i, c in enumerate(controllers):
+        row = packed.parameters[packed.parameter_index[i]]
+        assert np.array_equal(row[: c.parameters.size], c.parameters) and not row[c.parameters.size:].any()
+    batch = simulate_batch(scenarios, controllers=controllers)
+    for i, s in enumerate(scenarios):
+        single = simulate(s)
+        assert np.array_equal(batch[i].states, single.states) and np.array_equal(batch[i].inputs, single.inputs), i
