@@ -73,16 +73,19 @@ RB_SIZE = 7
 MT_WORDS = 64            # words computed per lane and control step (16 polar attempts)
 MT_SHIFT = 397           # MT19937's M: word i of the first twist reads seeded word i + M
 NORMALS_MAX = 15         # 12 sensor-noise draws, then 3 gust draws
+MT_WORD = np.uint32      # the generator's words
 
 
 @numba.njit(cache=True, error_model="numpy")
 def _mt_words(seed, low, words, lanes):
     """The first :data:`MT_WORDS` tempered outputs of MT19937 seeded with ``seed[m]`` for every lane ``m``.
 
-    ``words[i * LANES + m]``; ``low`` is scratch for the seeded words ``0 .. MT_WORDS``. The loops run
-    across the lanes (vector code); lanes that draw nothing this step are computed and ignored.
+    ``words[i * LANES + m]``; ``low`` is scratch for the seeded words ``0 .. MT_WORDS``; both uint32
+    (:data:`MT_WORD`): the generator's arithmetic is modulo 2³², and 32-bit lanes let the compiler
+    put sixteen lanes in a vector instead of eight. The loops run across the lanes (vector code);
+    lanes that draw nothing this step are computed and ignored.
     """
-    state = np.empty(LANES, dtype=np.int64)
+    state = np.empty(LANES, dtype=MT_WORD)
     for m in range(lanes):
         state[m] = seed[m] & 0xFFFFFFFF
     for pos in range(MT_SHIFT + MT_WORDS):
@@ -432,8 +435,8 @@ def _advance_block(i0, i1, batch, chunk):
     omega_cmd = np.empty(4)
     scratch = np.empty(SCRATCH_SIZE)  # the control laws' working space, shared by the lanes in turn
     mt_seed = np.zeros(LANES, dtype=np.int64)
-    mt_low = np.zeros((MT_WORDS + 1) * LANES, dtype=np.int64)
-    words = np.zeros(MT_WORDS * LANES, dtype=np.int64)
+    mt_low = np.zeros((MT_WORDS + 1) * LANES, dtype=MT_WORD)
+    words = np.zeros(MT_WORDS * LANES, dtype=MT_WORD)
     normals = np.zeros(NORMALS_MAX)
     n_active = 0
     any_random = False

@@ -152,8 +152,8 @@ def _numba_normals(seed, count, out):
 
 @numba.njit(cache=True)
 def _lazy_normals(seeds, count, out, complete):
-    low = np.zeros((fast.MT_WORDS + 1) * fast.LANES, dtype=np.int64)
-    words = np.zeros(fast.MT_WORDS * fast.LANES, dtype=np.int64)
+    low = np.zeros((fast.MT_WORDS + 1) * fast.LANES, dtype=fast.MT_WORD)
+    words = np.zeros(fast.MT_WORDS * fast.LANES, dtype=fast.MT_WORD)
     lanes = seeds.shape[0]
     fast._mt_words(seeds, low, words, lanes)
     row = np.empty(fast.NORMALS_MAX)
