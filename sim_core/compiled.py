@@ -7,7 +7,7 @@ divisor gives inf or NaN, which the divergence check reports, instead of raising
 math, the mixer, the sensor model): they allocate nothing and keep no array, so they are compiled
 without numba's reference counting. With it, every array a function receives or slices costs an
 atomic increment and decrement; in the control laws, which slice their parameter vectors into
-blocks, that was over half of the time of a control step (docs/DESIGN.md §7.3). Such a function
+blocks, that was over half of the time of a control step (docs/DESIGN.md §16). Such a function
 cannot allocate (numba refuses to compile ``np.empty`` in it) and must not return or store an array.
 """
 from __future__ import annotations
