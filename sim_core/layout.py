@@ -100,10 +100,14 @@ class Layout:
         for name, value in {**(values or {}), **kwargs}.items():
             if name not in self._offsets:
                 raise KeyError(f"layout has no field {name!r}; fields: {list(self._offsets)}")
+            start, size = self._offsets[name], self._sizes[name]
+            if size == 1 and isinstance(value, (float, int)):  # bool is an int: 1.0 / 0.0
+                out[start] = value
+                continue
             flat = np.asarray(value, dtype=float).ravel()
-            if flat.size != self._sizes[name]:
-                raise ValueError(f"layout field {name!r} holds {self._sizes[name]} values, got {flat.size}")
-            out[self.slice(name)] = flat
+            if flat.size != size:
+                raise ValueError(f"layout field {name!r} holds {size} values, got {flat.size}")
+            out[start:start + size] = flat
         return out
 
     def unpack(self, vector: np.ndarray) -> dict[str, float | np.ndarray]:

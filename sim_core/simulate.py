@@ -305,6 +305,15 @@ def _distinct_parameters(controllers: Sequence[Controller]) -> tuple[np.ndarray,
     return params, index
 
 
+def _nominal_vectors(controllers: Sequence[Controller]) -> np.ndarray:
+    """(N, V) design-model vehicle vectors; members sharing a controller object share its one packing."""
+    packed: dict[int, np.ndarray] = {}
+    for c in controllers:
+        if id(c) not in packed:
+            packed[id(c)] = c.nominal.to_vector()
+    return np.stack([packed[id(c)] for c in controllers])
+
+
 def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller]) -> PackedBatch:
     """Pack members and their controllers into the arrays of the compiled loop.
 
@@ -333,7 +342,7 @@ def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller])
     return PackedBatch(
         state=np.ascontiguousarray(np.stack([s.initial_vector() for s in scenarios])),
         plant=np.stack([s.plant_vehicle.to_vector() for s in scenarios]),
-        nominal=np.stack([c.nominal.to_vector() for c in controllers]),
+        nominal=_nominal_vectors(controllers),
         disturbances=np.stack([s.disturbances.to_vector() for s in scenarios]),
         seeds=np.array([s.seed for s in scenarios], dtype=np.int64),
         kinds=np.array([c.kind for c in controllers], dtype=np.int64),

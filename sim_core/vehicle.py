@@ -122,7 +122,9 @@ class VehicleParameters:
         for field in ("rotor_inertia_kgm2", "rotor_speed_min_rad_s", "motor_time_constant_s"):
             if scalars[field] < 0:
                 raise ParameterError(field, f"must be non-negative, got {scalars[field]}")
-        if not np.allclose(inertia, inertia.T, rtol=1e-9, atol=1e-15):
+        # np.allclose(inertia, inertia.T, rtol=1e-9, atol=1e-15) on finite values, without its overhead
+        # (a Monte Carlo batch validates one scaled plant per member).
+        if not np.all(np.abs(inertia - inertia.T) <= 1e-15 + 1e-9 * np.abs(inertia.T)):
             raise ParameterError("inertia_kgm2", "must be symmetric")
         eigenvalues = np.linalg.eigvalsh(inertia)
         if eigenvalues.min() <= 0:
