@@ -8,14 +8,16 @@ last piece the last point (at rest), like the high-level commander.
 """
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator
 
 from sim_core.errors import ParameterError
-from sim_core.flight.piecewise import PiecewisePolynomial
 from sim_core.trajectories.base import pack_reference
+
+if TYPE_CHECKING:
+    from sim_core.flight.piecewise import PiecewisePolynomial
 
 COEFFICIENT_BOUND = 1e12
 Coefficient = Annotated[float, Field(ge=-COEFFICIENT_BOUND, le=COEFFICIENT_BOUND)]
@@ -44,6 +46,10 @@ class PolynomialReference(BaseModel):
     def polynomial(self) -> PiecewisePolynomial:
         """The rows as a :class:`~sim_core.flight.piecewise.PiecewisePolynomial` (built once)."""
         if self._polynomial is None:
+            # lazy: the fitting module (~10 ms to import) serves only polynomial references; the
+            # scenario schema imports this module for every run (quadsat simulate)
+            from sim_core.flight.piecewise import PiecewisePolynomial
+
             self._polynomial = PiecewisePolynomial.from_rows(np.asarray(self.rows, dtype=float), self.start_s)
         return self._polynomial
 

@@ -20,12 +20,12 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr
 
 from sim_core.satellite.in_the_loop import emulation_vector, feedback_gain
-from sim_core.satellite.mapping import SimilarityMap, maneuver_size_m, similarity_map
 from sim_core.satellite.specification import (LabSpec, SatelliteControllerSettings, SatellitePerturbation,
                                               SatelliteSpec)
 from sim_core.trajectories.base import pack_reference
 
 if TYPE_CHECKING:
+    from sim_core.satellite.mapping import SimilarityMap
     from sim_core.simulate import RunResult
 
 
@@ -36,6 +36,10 @@ SATELLITE_SERIES_COLUMNS = ("t_orbit_s", "lvlh_x_m", "lvlh_y_m", "lvlh_z_m", "sa
 @functools.lru_cache(maxsize=64)
 def _similarity_of(reference_json: str) -> SimilarityMap:
     """The similarity map of a reference given as JSON (cached: the members of a batch share one)."""
+    # lazy: the mapping (~25 ms to import, with its maneuver kinematics and result models) serves only
+    # satellite references; the scenario schema imports this module for every run (quadsat simulate)
+    from sim_core.satellite.mapping import similarity_map
+
     ref = SatelliteReference.model_validate_json(reference_json)
     return similarity_map(ref.satellite, ref.lab)
 
@@ -44,6 +48,8 @@ def _similarity_of(reference_json: str) -> SimilarityMap:
 def _design_of(reference_json: str) -> tuple[SimilarityMap, np.ndarray]:
     """Similarity map and the satellite GNC's feedback gain of a reference whose perturbation is
     the default (cached: Monte Carlo members over the satellite share one design)."""
+    from sim_core.satellite.mapping import maneuver_size_m  # lazy, as in _similarity_of
+
     ref = SatelliteReference.model_validate_json(reference_json)
     scale = ref.lab.fidelity_tolerance_percent / 100.0 * maneuver_size_m(ref.satellite)
     gain = feedback_gain(ref.satellite, ref.satellite_controller, scale) if ref.satellite_controller.feedback else np.zeros((3, 6))
