@@ -1,8 +1,11 @@
 """Helpers shared by the subcommands: reading JSON inputs and reporting bad input."""
 from __future__ import annotations
 
+import contextlib
+import gc
 import json
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +19,25 @@ BAD_INPUT = 2
 
 class BadInput(Exception):
     """Input the user must fix; printed without a traceback, exit code 2."""
+
+
+@contextlib.contextmanager
+def cyclic_gc_paused() -> Iterator[None]:
+    """Run a one-shot command without Python's cyclic garbage collector (restored on exit).
+
+    Starting a run builds some 130 000 long-lived objects (numba's typing registries and the
+    compiled loop it loads from the cache, the pydantic schemas), and the collector walks all of
+    them again each time the heap grows by a quarter: 0.11-0.17 s, an eighth of ``quadsat simulate``,
+    freeing nothing. Reference counting still frees everything that is not in a cycle; the few
+    cycles a single run leaves go when the process exits. Not for long-lived commands (serve).
+    """
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
 
 def read_json(path: str) -> Any:

@@ -5,7 +5,7 @@ import argparse
 
 from pydantic import ValidationError
 
-from server.commands.common import BadInput, read_json, report_bad_input, write_json
+from server.commands.common import BadInput, cyclic_gc_paused, read_json, report_bad_input, write_json
 from sim_core.errors import ParameterError
 
 
@@ -18,6 +18,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    with cyclic_gc_paused():  # one scenario, one run, then the process exits
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     from sim_core.scenario import load_scenario
     from sim_core.simulate import simulate
 
