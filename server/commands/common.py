@@ -4,6 +4,7 @@ from __future__ import annotations
 import contextlib
 import gc
 import json
+import os
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -38,6 +39,26 @@ def cyclic_gc_paused() -> Iterator[None]:
     finally:
         if enabled:
             gc.enable()
+
+
+@contextlib.contextmanager
+def single_threaded_blas() -> Iterator[None]:
+    """Let numpy and scipy load their BLAS with one thread, unless ``OPENBLAS_NUM_THREADS`` is set.
+
+    Each of the two OpenBLAS copies (numpy's, and scipy's, which numba loads) starts a worker thread
+    per extra core as it loads, and each worker spins ~50 ms waiting for work before it sleeps. One
+    run has no BLAS work worth sharing (the LQR design's 12 x 12 solves are faster on one thread),
+    and on a busy machine the spinning takes the core the run needs. It acts only in a process
+    that has not loaded numpy yet; the variable is removed again on exit.
+    """
+    if "OPENBLAS_NUM_THREADS" in os.environ or "numpy" in sys.modules:
+        yield
+        return
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    try:
+        yield
+    finally:
+        os.environ.pop("OPENBLAS_NUM_THREADS", None)
 
 
 def read_json(path: str) -> Any:

@@ -5,7 +5,8 @@ import argparse
 
 from pydantic import ValidationError
 
-from server.commands.common import BadInput, cyclic_gc_paused, read_json, report_bad_input, write_json
+from server.commands.common import (BadInput, cyclic_gc_paused, read_json, report_bad_input, single_threaded_blas,
+                                    write_json)
 from sim_core.errors import ParameterError
 
 
@@ -18,7 +19,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    with cyclic_gc_paused():  # one scenario, one run, then the process exits
+    with cyclic_gc_paused(), single_threaded_blas():  # one scenario, one run, then the process exits
         return _run(args)
 
 
