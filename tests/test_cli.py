@@ -1,6 +1,7 @@
 """The `quadsat simulate` command through a real subprocess."""
 import csv
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -61,3 +62,39 @@ def test_bad_input_exits_2_naming_the_field(text, needle):
 def test_missing_file_exits_2(tmp_path):
     proc = quadsat("simulate", str(tmp_path / "nope.json"))
     assert proc.returncode == 2 and "cannot read" in proc.stderr
+
+
+def test_cyclic_gc_paused_restores_the_collector():
+    import gc
+
+    from server.commands.common import cyclic_gc_paused
+
+    assert gc.isenabled()
+    with cyclic_gc_paused():
+        assert not gc.isenabled()
+    assert gc.isenabled()
+    gc.disable()
+    try:
+        with cyclic_gc_paused():
+            pass
+        assert not gc.isenabled()  # a collector paused before stays paused
+    finally:
+        gc.enable()
+
+
+def test_single_threaded_blas_loads_openblas_with_one_thread_unless_told():
+    code = ("import os\nfrom server.commands.common import single_threaded_blas\n"
+            "with single_threaded_blas():\n    import numpy\n"
+            "from threadpoolctl import threadpool_info\n"
+            "print(os.environ.get('OPENBLAS_NUM_THREADS'), [p['num_threads'] for p in threadpool_info()"
+            " if p['internal_api'] == 'openblas'])\n")
+
+    def run(**extra):
+        env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"} | extra
+        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, env=env,
+                              timeout=120)
+        assert proc.returncode == 0, proc.stderr
+        return proc.stdout.split(" ", 1)
+
+    assert run() == ["None", "[1]\n"]  # one thread, and the variable is gone again
+    assert run(OPENBLAS_NUM_THREADS="3")[0] == "3"  # the user's setting is left alone
