@@ -8,8 +8,8 @@ one run, not absolute figures across runs).
 - single run: 10 s at 1 kHz physics, 100 Hz closed-loop control (PD), end to end against the
   compiled loop's own time (``BatchResult.wall_time_s``), with either kernel;
 - batch throughput: vehicle-steps per second of the compiled loop alone (wall time, and CPU time
-  over all threads, which a loaded machine disturbs less) for N = 1 … 10,000 members, for every
-  controller kind, with the reference kernel (``sim_core.integrate.run_batch``, today's loop) and
+  over all threads, which a loaded machine disturbs less; the kernels take turns call by call) for
+  N = 1 … 10,000 members, for every controller kind, with the reference kernel (``sim_core.integrate.run_batch``, today's loop) and
   the vectorised one (``sim_core.integrate_vectorised``) side by side and their ratio; Monte Carlo
   style (plants drawn around the nominal, one controller design, records kept sparse); calm for
   every controller, then with sensor noise and gusts (the random draws of every control step,
@@ -77,35 +77,40 @@ def single_run(repeat: int) -> None:
               f"real-time factor {10.0 / wall:.0f}x")
 
 
-def time_kernel(kernel: str, scenarios: list[Scenario], designs: list, repeat: int) -> tuple[float, float, float]:
-    """Best wall time and best CPU time (s, all threads) of the compiled loop alone over the whole run,
-    and the vehicle-steps it computed (members that diverge stop early, so these are counted).
+def time_kernels(scenarios: list[Scenario], designs: list, repeat: int) -> dict[str, tuple[float, float, float]]:
+    """Per kernel: best wall time and best CPU time (s, all threads) of the compiled loop alone over the
+    whole run, and the vehicle-steps it computed (members that diverge stop early, so these are counted).
 
     The batch is packed once (``pack_batch``, as ``simulate_batch`` does) and every call starts from
-    fresh copies of what the loop carries, with one recorded row at the start and one at the end.
+    fresh copies of what the loop carries, with one recorded row at the start and one at the end. The
+    kernels take turns, call by call, so that a change of load on a shared machine falls on both.
     """
     first = scenarios[0]
     packed = pack_batch(scenarios, designs)
     ref = packed.sample_reference(np.arange(first.steps + 1) * first.physics_dt_s)
     n = len(scenarios)
-    loop = KERNEL_FUNCTIONS[kernel]
-    walls, cpus = [], []
-    for _ in range(repeat + 1):  # the first call compiles or loads the cache
-        state, memory, gust, emu_mem = (packed.state.copy(), packed.memory.copy(), packed.gust.copy(),
-                                        packed.emulation_memory.copy())
-        rec = np.empty((n, 2, RECORD_SIZE))
-        sat = np.zeros((n, 2, 3))
-        acc = np.zeros((n, ACCUMULATOR_SIZE))
-        status = np.zeros((n, 2))
-        wall0, cpu0 = time.perf_counter(), time.process_time()
-        loop(BatchArrays(state, packed.plant, packed.nominal, packed.disturbances, packed.seeds, packed.kinds,
-                         packed.parameters, packed.parameter_index, memory, gust, packed.emulation, emu_mem, acc,
-                         status),
-             ChunkArrays(ref, rec, sat, first.physics_dt_s, first.substeps, 0, first.control_steps, first.steps,
-                         packed.limits.copy()))
-        walls.append(time.perf_counter() - wall0)
-        cpus.append(time.process_time() - cpu0)
-    return min(walls[1:]), min(cpus[1:]), float(acc[:, A_STEPS].sum())
+    walls: dict[str, list[float]] = {k: [] for k in KERNELS}
+    cpus: dict[str, list[float]] = {k: [] for k in KERNELS}
+    steps: dict[str, float] = {}
+    for _ in range(repeat + 1):  # the first call of each compiles or loads the cache
+        for kernel in KERNELS:
+            state, memory, gust, emu_mem = (packed.state.copy(), packed.memory.copy(), packed.gust.copy(),
+                                            packed.emulation_memory.copy())
+            rec = np.empty((n, 2, RECORD_SIZE))
+            sat = np.zeros((n, 2, 3))
+            acc = np.zeros((n, ACCUMULATOR_SIZE))
+            status = np.zeros((n, 2))
+            wall0, cpu0 = time.perf_counter(), time.process_time()
+            KERNEL_FUNCTIONS[kernel](
+                BatchArrays(state, packed.plant, packed.nominal, packed.disturbances, packed.seeds, packed.kinds,
+                            packed.parameters, packed.parameter_index, memory, gust, packed.emulation, emu_mem, acc,
+                            status),
+                ChunkArrays(ref, rec, sat, first.physics_dt_s, first.substeps, 0, first.control_steps, first.steps,
+                            packed.limits.copy()))
+            walls[kernel].append(time.perf_counter() - wall0)
+            cpus[kernel].append(time.process_time() - cpu0)
+            steps[kernel] = float(acc[:, A_STEPS].sum())
+    return {k: (min(walls[k][1:]), min(cpus[k][1:]), steps[k]) for k in KERNELS}
 
 
 def throughput(controllers: list[str], sizes: list[int], repeat: int, disturbed: bool) -> None:
@@ -117,8 +122,8 @@ def throughput(controllers: list[str], sizes: list[int], repeat: int, disturbed:
     for controller in controllers:
         for n in sizes:
             scenarios, designs = members(controller, n, disturbed)
-            (w_ref, c_ref, steps), (w_vec, c_vec, steps_vec) = (time_kernel(k, scenarios, designs, repeat)
-                                                               for k in KERNELS)
+            timed = time_kernels(scenarios, designs, repeat)
+            (w_ref, c_ref, steps), (w_vec, c_vec, steps_vec) = timed["reference"], timed["vectorised"]
             assert steps == steps_vec, "the kernels computed different runs"
             print(f"{controller:>13} {n:>6} | {steps / w_ref / 1e6:9.2f} {steps / w_vec / 1e6:10.2f} "
                   f"{w_ref / w_vec:6.2f} | {c_ref / steps * 1e9:7.0f} {c_vec / steps * 1e9:7.0f} {c_ref / c_vec:6.2f}")
