@@ -1,22 +1,27 @@
 """Persistence of runs, batches and their members through SQLAlchemy 2 (SQLite by default).
 
 A run's series is stored lossless: the little-endian float64 table (rows × columns), column by
-column, byte-shuffled (all first bytes of the values, then all second bytes, …: the sign/exponent
-bytes of neighbouring samples are alike, so the compressor finds runs) and Zstandard-compressed
-(level 1: about 4 ms for a 10 s run at 1 kHz where zlib took 17-45 ms on the request path, and a
-smaller blob), with its shape, column names and codec beside it. It reads back bit for bit; rows
-written with the earlier zlib codec still read. Batch members are
+column, each column as the differences of its samples' 64-bit patterns (integer subtraction that
+wraps, so it is exact for every value, NaN and infinities included; neighbouring samples of a
+smooth signal share sign, exponent and leading mantissa bits, so the differences are small
+integers), byte-shuffled (all first bytes of the values, then all second bytes, …: the high bytes
+of small differences are all 0x00 or 0xff, so the compressor finds runs) and Zstandard-compressed
+(level 1), with its shape, column names and codec beside it. It reads back bit for bit. The
+differences make a 10 s run at 1 kHz 28 % smaller than shuffling alone (572 instead of 800 kB)
+for the same compression time; rows written with the earlier codecs (shuffle + Zstandard,
+shuffle + zlib) still read. Batch members are
 written one chunk per transaction as each chunk finishes: whatever finished is never lost, and a
 batch interrupted by a crash can be resumed from the members already stored.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
 import threading
 import zlib
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -32,9 +37,10 @@ from sqlalchemy.pool import StaticPool
 from server.schemas import json_safe
 
 SERIES_DTYPE = "<f8"
-SERIES_CODEC = "f8-columns-shuffle-zstd1"
+SERIES_CODEC = "f8-columns-delta-shuffle-zstd1"
+SHUFFLE_ZSTD_SERIES_CODEC = "f8-columns-shuffle-zstd1"  # written before the differences; still read
 ZLIB_SERIES_CODEC = "f8-columns-shuffle-zlib1"  # written before the Zstandard codec; still read
-SERIES_CODECS = (SERIES_CODEC, ZLIB_SERIES_CODEC)
+SERIES_CODECS = (SERIES_CODEC, SHUFFLE_ZSTD_SERIES_CODEC, ZLIB_SERIES_CODEC)
 ACTIVE_BATCH_STATES = ("queued", "running")
 FINISHED_BATCH_STATES = ("done", "failed", "cancelled")
 
@@ -55,24 +61,69 @@ def dumps(data: Any) -> str:
     return json.dumps(json_safe(data), allow_nan=False, separators=(",", ":"))
 
 
+SCRATCH_MAX_VALUES = 1 << 20  # tables up to this many values reuse the codec's buffers (16 MiB held at most)
+
+
+class _CodecScratch:
+    """The working buffers and Zstandard context of :func:`compress_series`, reused by one caller at
+    a time; a concurrent caller (or a table over :data:`SCRATCH_MAX_VALUES`) allocates its own.
+
+    Two fresh 2.4 MB arrays per stored run cost the request about 800 page faults (~1 ms on the
+    shared machine): the allocator hands such blocks back to the system when they are freed."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.deltas = np.empty(0, np.int64)
+        self.shuffled = np.empty(0, np.uint8)
+        self.compressor = zstandard.ZstdCompressor(level=1)
+
+    @contextlib.contextmanager
+    def take(self, values: int) -> Iterator[tuple[np.ndarray, np.ndarray, zstandard.ZstdCompressor]]:
+        if values > SCRATCH_MAX_VALUES or not self.lock.acquire(blocking=False):
+            yield np.empty(values, np.int64), np.empty(8 * values, np.uint8), zstandard.ZstdCompressor(level=1)
+            return
+        try:
+            if self.deltas.size < values:
+                self.deltas, self.shuffled = np.empty(values, np.int64), np.empty(8 * values, np.uint8)
+            yield self.deltas[:values], self.shuffled[:8 * values], self.compressor
+        finally:
+            self.lock.release()
+
+
+_SCRATCH = _CodecScratch()
+
+
 def compress_series(table: np.ndarray) -> bytes:
-    """Codec :data:`SERIES_CODEC`: float64 columns, byte-shuffled, Zstandard level 1."""
-    columns = np.ascontiguousarray(np.asarray(table, dtype=SERIES_DTYPE).T)
-    shuffled = np.ascontiguousarray(columns.view(np.uint8).reshape(-1, 8).T)
-    return zstandard.ZstdCompressor(level=1).compress(shuffled.data)
+    """Codec :data:`SERIES_CODEC`: float64 columns as differences of their bit patterns, byte-shuffled,
+    Zstandard level 1."""
+    values = np.ascontiguousarray(table, dtype=SERIES_DTYPE)
+    if values.ndim != 2:
+        raise ValueError(f"a series table has two dimensions, got shape {values.shape}")
+    rows, columns = values.shape
+    bits = values.view(np.int64).T  # (columns, rows), a view
+    with _SCRATCH.take(rows * columns) as (deltas, shuffled, compressor):
+        deltas = deltas.reshape(columns, rows)
+        deltas[:, :1] = bits[:, :1]
+        np.subtract(bits[:, 1:], bits[:, :-1], out=deltas[:, 1:])  # wraps around: exact for any bits
+        np.copyto(shuffled.reshape(8, rows * columns), deltas.view(np.uint8).reshape(-1, 8).T)
+        return compressor.compress(shuffled.data)
 
 
 def decompress_series(blob: bytes, rows: int, columns: int, codec: str = SERIES_CODEC) -> np.ndarray:
-    """Inverse of :func:`compress_series` (or of the older zlib codec): the (rows, columns) float64 table."""
-    if codec == SERIES_CODEC:
+    """Inverse of :func:`compress_series` (or of the older codecs): the (rows, columns) float64 table."""
+    if codec in (SERIES_CODEC, SHUFFLE_ZSTD_SERIES_CODEC):
         raw = zstandard.ZstdDecompressor().decompress(blob, max_output_size=rows * columns * 8)
     elif codec == ZLIB_SERIES_CODEC:
         raw = zlib.decompress(blob)
     else:
         raise ValueError(f"unknown series codec {codec!r}")
+    if len(raw) != rows * columns * 8:
+        raise ValueError(f"series blob holds {len(raw)} bytes, not {rows} x {columns} float64 values")
     shuffled = np.frombuffer(raw, dtype=np.uint8).reshape(8, rows * columns)
-    values = np.ascontiguousarray(shuffled.T).view(SERIES_DTYPE).reshape(columns, rows)
-    return np.ascontiguousarray(values.T)
+    values = np.array(shuffled.T, order="C").view(np.int64).reshape(columns, rows)  # a writable copy
+    if codec == SERIES_CODEC:
+        np.cumsum(values, axis=1, out=values)  # wraps around like the differences did
+    return np.ascontiguousarray(values.view(SERIES_DTYPE).T)
 
 
 class Base(DeclarativeBase):

@@ -10,12 +10,13 @@ import time
 import numpy as np
 import pytest
 import uvicorn
+import zstandard
 from fastapi.testclient import TestClient
 
 from server.app import create_app
 from server.executor import ClientGone, QueueFull, RunSlots
 from server.settings import Settings
-from server.storage import ZLIB_SERIES_CODEC, compress_series, decompress_series
+from server.storage import SHUFFLE_ZSTD_SERIES_CODEC, ZLIB_SERIES_CODEC, compress_series, decompress_series
 
 RUN = {"controller": {"type": "pd"}, "duration_s": 0.2}
 
@@ -215,7 +216,7 @@ def test_memory_estimate_refuses_oversized_requests_naming_the_field(tmp_path):
         assert c.post("/api/runs", json=RUN).status_code == 201
 
 
-def test_series_written_with_the_zlib_codec_still_read():
+def test_series_written_with_the_earlier_codecs_still_read():
     import zlib
 
     table = np.random.default_rng(3).normal(size=(50, 7))
@@ -223,6 +224,9 @@ def test_series_written_with_the_zlib_codec_still_read():
     legacy = zlib.compress(np.ascontiguousarray(columns.view(np.uint8).reshape(-1, 8).T).tobytes(), 1)
     assert np.array_equal(decompress_series(legacy, 50, 7, ZLIB_SERIES_CODEC), table)
     assert np.array_equal(decompress_series(compress_series(table), 50, 7), table)
+    shuffled_zstd = zstandard.ZstdCompressor(level=1).compress(  # the codec before the differences
+        np.ascontiguousarray(columns.view(np.uint8).reshape(-1, 8).T).tobytes())
+    assert np.array_equal(decompress_series(shuffled_zstd, 50, 7, SHUFFLE_ZSTD_SERIES_CODEC), table)
     with pytest.raises(ValueError, match="unknown series codec"):
         decompress_series(legacy, 50, 7, "f8-lz4")
 
