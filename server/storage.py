@@ -20,6 +20,7 @@ import dataclasses
 import json
 import math
 import threading
+import time
 import zlib
 from collections.abc import Iterable, Iterator, Sequence
 from datetime import UTC, datetime
@@ -29,7 +30,7 @@ from typing import Any
 import numpy as np
 import zstandard
 from sqlalchemy import (DateTime, Float, ForeignKey, Integer, LargeBinary, String, Text, create_engine, delete, event,
-                        func, select, update)
+                        func, insert, select, update)
 from sqlalchemy.engine import Engine, make_url
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
 from sqlalchemy.pool import StaticPool
@@ -58,7 +59,12 @@ def _aware(value: datetime | None) -> datetime | None:
 
 def dumps(data: Any) -> str:
     """Strict JSON (non-finite numbers become null)."""
-    return json.dumps(json_safe(data), allow_nan=False, separators=(",", ":"))
+    return _encode(json_safe(data))
+
+
+def _encode(safe: Any) -> str:
+    # JSON of what json_safe returned
+    return json.dumps(safe, allow_nan=False, separators=(",", ":"))
 
 
 SCRATCH_MAX_VALUES = 1 << 20  # tables up to this many values reuse the codec's buffers (16 MiB held at most)
@@ -286,19 +292,32 @@ class Storage:
     # --- runs ---------------------------------------------------------------------------------
     def add_run(self, run_id: str, *, name: str, status: str, scenario: dict[str, Any], metrics: dict[str, Any],
                 controller: dict[str, Any], wall_time_s: float, record_every: int, series: np.ndarray,
-                columns: Sequence[str]) -> StoredRun:
-        """Store a finished run with its series (rows × len(columns))."""
+                columns: Sequence[str], timings: dict[str, float] | None = None) -> StoredRun:
+        """Store a finished run with its series (rows × len(columns)); committed when this returns.
+
+        ``timings``, when given, receives the seconds spent compressing the series (``compress``)
+        and writing the row (``insert``)."""
         series = np.asarray(series, dtype=float)
         if series.ndim != 2 or series.shape[1] != len(columns):
             raise ValueError(f"series of shape {series.shape} does not match {len(columns)} columns")
-        row = RunRow(id=run_id, created_at=utcnow(), name=name, status=status, scenario_json=dumps(scenario),
-                     metrics_json=dumps(metrics), controller_json=dumps(controller), wall_time_s=float(wall_time_s),
-                     record_every=int(record_every), series_rows=int(series.shape[0]),
-                     series_columns=",".join(columns), series_codec=SERIES_CODEC,
-                     series_blob=compress_series(series))
-        with self._write, self._session() as session, session.begin():
-            session.add(row)
-        return _run(row)
+        start = time.perf_counter()
+        blob = compress_series(series)
+        compressed = time.perf_counter()
+        # What is stored is what a later read returns: strict-JSON copies (json_safe is what dumps encodes).
+        scenario, metrics, controller = json_safe(scenario), json_safe(metrics), json_safe(controller)
+        run = StoredRun(id=run_id, created_at=utcnow(), name=name, status=status, scenario=scenario, metrics=metrics,
+                        controller=controller, wall_time_s=float(wall_time_s), record_every=int(record_every),
+                        series_rows=int(series.shape[0]), series_columns=tuple(columns))
+        values = dict(id=run.id, created_at=run.created_at, name=name, status=status, scenario_json=_encode(scenario),
+                      metrics_json=_encode(metrics), controller_json=_encode(controller), wall_time_s=run.wall_time_s,
+                      record_every=run.record_every, series_rows=run.series_rows, series_columns=",".join(columns),
+                      series_codec=SERIES_CODEC, series_blob=blob)
+        with self._write, self.engine.begin() as connection:  # one INSERT, no unit of work to flush
+            connection.execute(insert(RunRow), values)
+        if timings is not None:
+            timings["compress"] = compressed - start
+            timings["insert"] = time.perf_counter() - compressed
+        return run
 
     def get_run(self, run_id: str) -> StoredRun | None:
         with self._session() as session:
