@@ -700,9 +700,27 @@ class RunSlots:
         self._leave_queue()
 
     @contextlib.asynccontextmanager
-    async def slot(self, disconnected: Callable[[], Awaitable[bool]] | None = None) -> AsyncIterator[None]:
-        """Wait on the event loop for the simulator; see the class docstring."""
+    async def slot(self, disconnected: Callable[[], Awaitable[bool]] | None = None
+                   ) -> AsyncIterator[Callable[[], None]]:
+        """Wait on the event loop for the simulator; see the class docstring.
+
+        Yields a function that frees the simulator (and the run's place in the queue) before the
+        block ends, from any thread; later calls do nothing. A run's worker thread calls it as
+        soon as its simulation is done and stores the run while the next one computes."""
+        guard = threading.Lock()
+        taken = {"queue": False, "simulator": False}
+
+        def release() -> None:
+            with guard:
+                if taken["simulator"]:
+                    taken["simulator"] = False
+                    self._lock.release()
+                if taken["queue"]:
+                    taken["queue"] = False
+                    self._leave_queue()
+
         self._enter_queue()
+        taken["queue"] = True
         try:
             deadline = time.monotonic() + self.wait_s
             next_check = 0.0
@@ -715,11 +733,9 @@ class RunSlots:
                         raise ClientGone("the client disconnected while its run waited")
                     next_check = now + SLOT_DISCONNECT_CHECK_S
                 await asyncio.sleep(SLOT_POLL_S)
-            try:
-                if disconnected is not None and await disconnected():
-                    raise ClientGone("the client disconnected before its run started")
-                yield
-            finally:
-                self._lock.release()
+            taken["simulator"] = True
+            if disconnected is not None and await disconnected():
+                raise ClientGone("the client disconnected before its run started")
+            yield release
         finally:
-            self._leave_queue()
+            release()

@@ -138,6 +138,26 @@ def test_a_waiting_run_whose_client_left_is_not_computed():
     assert not ran and slots._waiting == 0
 
 
+def test_a_run_frees_the_simulator_before_its_block_ends():
+    """The run's worker frees the simulator (and its place in the queue) as soon as its simulation
+    is done, so that the next run computes while this one is stored; freeing twice is harmless."""
+    slots = RunSlots(max_waiting=4, wait_s=5)
+    seen = {}
+
+    async def run():
+        async with slots.slot() as free_simulator:
+            seen["held"] = slots._waiting, slots._lock.locked()
+            free_simulator()
+            free_simulator()
+            seen["freed"] = slots._waiting, slots._lock.locked()
+            with slots:  # another run gets the simulator while this block still runs
+                seen["next"] = slots._waiting
+        seen["after"] = slots._waiting, slots._lock.locked()
+
+    run_coroutine(run())
+    assert seen == {"held": (1, True), "freed": (0, False), "next": 1, "after": (0, False)}
+
+
 def run_coroutine(coroutine):
     """``asyncio.run`` in a thread of its own: the browser tests' Playwright (sync API) leaves an event
     loop running in the main thread of a test process, where ``asyncio.run`` refuses to start."""

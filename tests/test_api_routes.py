@@ -86,7 +86,10 @@ def test_run_create_read_series_delete(client):
     assert run["controller"]["type"] == "pd"
 
     got = client.get(f"/api/runs/{run['id']}").json()
-    assert got["metrics"] == run["metrics"] and got["scenario"]["duration_s"] == 2.0
+    assert got == run and got["scenario"]["duration_s"] == 2.0  # the answer is the stored run
+    timing = dict(part.split(";dur=") for part in created.headers["server-timing"].split(", "))
+    assert set(timing) == {"wait", "simulate", "metrics", "series", "compress", "insert", "total"}
+    assert all(float(ms) >= 0 for ms in timing.values())
 
     series = client.get(run["series_url"]).json()
     assert series["columns"] == list(SERIES_COLUMNS + DELIVERED_COLUMNS) and series["rows"] == run["series_rows"] == 2001

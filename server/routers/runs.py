@@ -5,7 +5,9 @@ import io
 import json
 import logging
 import math
+import time
 import uuid
+from collections.abc import Callable
 from typing import Literal
 
 import numpy as np
@@ -81,19 +83,44 @@ def run_memory_bytes(scenario: Scenario, record_every: int) -> int:
     return estimate_memory_bytes(scenario, 1, record_every, 1) + 3 * rows * len(SERIES_COLUMNS) * 8
 
 
-def _store(state: AppState, run_id: str, result, record_every: int) -> StoredRun:
-    metrics = json_safe(result.metrics)
+def _store(state: AppState, run_id: str, result, record_every: int, timings: dict[str, float]) -> StoredRun:
+    start = time.perf_counter()
+    metrics = json_safe(result.metrics)  # computed on first use
+    computed = time.perf_counter()
     columns, table = result.extended_series()  # a satellite run adds its LVLH track and thrust columns
+    timings["metrics"], timings["series"] = computed - start, time.perf_counter() - computed
     return state.storage.add_run(
         run_id, name=result.scenario.name, status="diverged" if metrics.get("diverged") else "completed",
         scenario=result.scenario.model_dump(mode="json"), metrics=metrics,
         controller=json_safe(result.controller.describe()), wall_time_s=result.batch.wall_time_s,
-        record_every=record_every, series=table, columns=columns)
+        record_every=record_every, series=table, columns=columns, timings=timings)
+
+
+def _simulate_and_store(state: AppState, run_id: str, scenario: Scenario, record_every: int, on_chunk,
+                        free_simulator: Callable[[], None], timings: dict[str, float]):
+    """One worker thread for the whole run: simulate, free the simulator for the next run, store."""
+    start = time.perf_counter()
+    try:
+        result = simulate(scenario, record_every=record_every, chunk_s=STREAM_CHUNK_S if on_chunk else None,
+                          on_chunk=on_chunk)
+    finally:
+        free_simulator()
+    timings["simulate"] = time.perf_counter() - start
+    return result, _store(state, run_id, result, record_every, timings)
+
+
+TIMED_PHASES = ("wait", "simulate", "metrics", "series", "compress", "insert")
+
+
+def server_timing(timings: dict[str, float], total_s: float) -> str:
+    """``Server-Timing`` header value (durations in ms) of a run's phases and of the whole handler."""
+    parts = [f"{name};dur={timings[name] * 1e3:.2f}" for name in TIMED_PHASES if name in timings]
+    return ", ".join(parts + [f"total;dur={total_s * 1e3:.2f}"])
 
 
 @router.post("", status_code=201, response_model=RunOut, responses=QUEUE_FULL,
              summary="Simulate a scenario and store the run")
-async def create_run(scenario: Scenario, request: Request, background: BackgroundTasks,
+async def create_run(scenario: Scenario, request: Request, response: Response, background: BackgroundTasks,
                      state: AppState = Depends(get_state)) -> RunOut:
     """Run the scenario now and answer with its id, status and metrics once the run is stored.
 
@@ -101,24 +128,30 @@ async def create_run(scenario: Scenario, request: Request, background: Backgroun
     for long runs (``record_every`` says by how much); metrics always use every physics step.
     The run waits on the event loop for the simulator (at most ``QUADSAT_RUN_WAIT_S``, else 429)
     and is not computed if its client has gone; the live view gets it after the answer is sent.
+    The ``Server-Timing`` header gives the handler's phases in ms (wait for the simulator,
+    simulate, metrics, series table, compress, insert, total).
     """
+    start = time.perf_counter()
     settings = state.settings
     check_duration(scenario.duration_s, settings, "duration_s")
     record_every = max(1, math.ceil(scenario.steps / (settings.max_series_rows - 1)))
     check_memory(run_memory_bytes(scenario, record_every), settings, "duration_s")
     run_id = uuid.uuid4().hex
     on_chunk = _streamer(state, run_id, scenario)
+    timings: dict[str, float] = {}
     try:
-        async with state.run_slots.slot(request.is_disconnected):
-            result = await run_in_threadpool(simulate, scenario, record_every=record_every,
-                                             chunk_s=STREAM_CHUNK_S if on_chunk else None, on_chunk=on_chunk)
+        async with state.run_slots.slot(request.is_disconnected) as free_simulator:
+            timings["wait"] = time.perf_counter() - start
+            result, run = await run_in_threadpool(_simulate_and_store, state, run_id, scenario, record_every,
+                                                  on_chunk, free_simulator, timings)
     except ClientGone as exc:
         log.info("run %s not computed: %s", run_id, exc)
         raise RequestError(499, "client closed the request before its run started") from None
-    run = await run_in_threadpool(_store, state, run_id, result, record_every)
-    background.add_task(_publish, state, run.id, result)
+    if state.live_view is not None:
+        background.add_task(_publish, state, run.id, result)
     if settings.max_stored_runs is not None or settings.max_stored_mb is not None:
         background.add_task(state.storage.prune, settings.max_stored_runs, settings.max_stored_mb)
+    response.headers["Server-Timing"] = server_timing(timings, time.perf_counter() - start)
     return _out(run)
 
 
