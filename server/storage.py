@@ -12,12 +12,23 @@ for the same compression time; rows written with the earlier codecs (shuffle + Z
 shuffle + zlib) still read. Batch members are
 written one chunk per transaction as each chunk finishes: whatever finished is never lost, and a
 batch interrupted by a crash can be resumed from the members already stored.
+
+A SQLite file runs in WAL mode with ``synchronous=NORMAL``: a commit appends to the write-ahead
+log without an fsync, so a transaction that returned survives the server process crashing (the
+log is in the operating system's cache), while a power cut or kernel crash can lose the last
+transactions before the log's next fsync (the database itself stays consistent). The log is
+fsynced and copied into the database by checkpoints, which a thread of :class:`Storage` runs in
+the background once about :data:`WAL_CHECKPOINT_BYTES` have been written (SQLite's default of
+1000 pages would otherwise make every seventh stored run do it, 10 ms with its two fsyncs, on its
+request path); the writers keep a larger automatic checkpoint (:data:`WAL_BACKSTOP_PAGES`)
+should that thread fall behind. A checkpoint only copies committed pages: it cannot lose data.
 """
 from __future__ import annotations
 
 import contextlib
 import dataclasses
 import json
+import logging
 import math
 import threading
 import time
@@ -36,6 +47,8 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sess
 from sqlalchemy.pool import StaticPool
 
 from server.schemas import json_safe
+
+log = logging.getLogger("quadsat.storage")
 
 SERIES_DTYPE = "<f8"
 SERIES_CODEC = "f8-columns-delta-shuffle-zstd1"
@@ -234,6 +247,17 @@ def _batch(row: BatchRow) -> StoredBatch:
                        error=row.error)
 
 
+WAL_CHECKPOINT_BYTES = 4 * 2**20  # written bytes after which the background thread checkpoints (SQLite: 1000 pages)
+WAL_BACKSTOP_PAGES = 16384  # the writers' own automatic checkpoint (64 MiB of 4 KiB pages), a backstop
+
+
+def _is_sqlite_file(url: str) -> bool:
+    parsed = make_url(url)
+    database = parsed.database or ""
+    return (parsed.get_backend_name() == "sqlite"
+            and not (database in ("", ":memory:") or database.startswith("file::memory:")))
+
+
 def make_engine(url: str) -> Engine:
     """An engine for ``url``; SQLite gets WAL, foreign keys and a busy timeout, and its folder is created."""
     parsed = make_url(url)
@@ -254,11 +278,60 @@ def make_engine(url: str) -> Engine:
         if not in_memory:
             cursor.execute("PRAGMA journal_mode=WAL")
             cursor.execute("PRAGMA synchronous=NORMAL")
+            cursor.execute(f"PRAGMA wal_autocheckpoint={WAL_BACKSTOP_PAGES}")  # Storage checkpoints in the background
+            cursor.execute(f"PRAGMA journal_size_limit={WAL_CHECKPOINT_BYTES * 2}")  # the log file shrinks back to this
         cursor.execute("PRAGMA foreign_keys=ON")
         cursor.execute("PRAGMA busy_timeout=30000")
         cursor.close()
 
     return engine
+
+
+class _WalCheckpointer:
+    """Checkpoints a WAL-mode SQLite database from a thread of its own (started on first use) once
+    writers have reported :data:`WAL_CHECKPOINT_BYTES`, so that no request waits for the fsyncs.
+
+    ``PRAGMA wal_checkpoint(PASSIVE)`` waits for no reader or writer; pages a reader still needs
+    are left for the next checkpoint."""
+
+    def __init__(self, engine: Engine) -> None:
+        self.engine = engine
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._written = 0
+        self._stopping = False
+        self._thread: threading.Thread | None = None
+
+    def wrote(self, nbytes: int) -> None:
+        with self._lock:
+            self._written += nbytes
+            if self._written < WAL_CHECKPOINT_BYTES or self._stopping:
+                return
+            self._written = 0
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._loop, name="quadsat-wal-checkpoint", daemon=True)
+                self._thread.start()
+        self._wake.set()
+
+    def _loop(self) -> None:
+        while True:
+            self._wake.wait()
+            self._wake.clear()
+            if self._stopping:
+                return
+            try:
+                with self.engine.connect() as connection:
+                    connection.exec_driver_sql("PRAGMA wal_checkpoint(PASSIVE)")
+            except Exception:  # the writers' backstop checkpoint still bounds the log
+                log.exception("background WAL checkpoint failed")
+
+    def stop(self) -> None:
+        with self._lock:
+            self._stopping = True
+            thread = self._thread
+        self._wake.set()
+        if thread is not None:
+            thread.join(30)
 
 
 class Storage:
@@ -276,6 +349,7 @@ class Storage:
         Base.metadata.create_all(self.engine)
         self._sessions = sessionmaker(self.engine, expire_on_commit=False)
         self._write = threading.Lock()
+        self._checkpointer = _WalCheckpointer(self.engine) if _is_sqlite_file(url) else None
 
     @property
     def backend(self) -> str:
@@ -283,8 +357,16 @@ class Storage:
         return self.engine.url.get_backend_name()
 
     def close(self) -> None:
-        """Release the connections."""
+        """Stop the background checkpoints and release the connections (the last one to close
+        checkpoints what is left)."""
+        if self._checkpointer is not None:
+            self._checkpointer.stop()
         self.engine.dispose()
+
+    def _wrote(self, nbytes: int) -> None:
+        """Count ``nbytes`` toward the next background checkpoint."""
+        if self._checkpointer is not None:
+            self._checkpointer.wrote(nbytes)
 
     def _session(self) -> Session:
         return self._sessions()
@@ -314,6 +396,7 @@ class Storage:
                       series_codec=SERIES_CODEC, series_blob=blob)
         with self._write, self.engine.begin() as connection:  # one INSERT, no unit of work to flush
             connection.execute(insert(RunRow), values)
+        self._wrote(len(blob) + sum(len(values[k]) for k in ("scenario_json", "metrics_json", "controller_json")))
         if timings is not None:
             timings["compress"] = compressed - start
             timings["insert"] = time.perf_counter() - compressed
@@ -412,12 +495,14 @@ class Storage:
             existing = set(session.scalars(select(BatchMemberRow.index).where(
                 BatchMemberRow.batch_id == batch_id, BatchMemberRow.index >= start,
                 BatchMemberRow.index < start + len(metrics))).all())
-            session.add_all([BatchMemberRow(batch_id=batch_id, index=start + k, metrics_json=dumps(m))
-                             for k, m in enumerate(metrics) if start + k not in existing])
+            rows = [BatchMemberRow(batch_id=batch_id, index=start + k, metrics_json=dumps(m))
+                    for k, m in enumerate(metrics) if start + k not in existing]
+            session.add_all(rows)
             session.flush()
             done = int(session.scalar(select(func.count()).select_from(BatchMemberRow)
                                       .where(BatchMemberRow.batch_id == batch_id)) or 0)
             session.execute(update(BatchRow).where(BatchRow.id == batch_id).values(done=done))
+        self._wrote(sum(len(r.metrics_json) + 16 for r in rows))
         return done
 
     def finished_members(self, batch_id: str) -> set[int]:

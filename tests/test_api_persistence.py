@@ -153,6 +153,40 @@ def test_crashed_server_loses_nothing_finished(tmp_path):
         assert np.all(np.isfinite(energies)) and final["summary"]["energy_j"]["mean"] == pytest.approx(energies.mean())
 
 
+def test_the_write_ahead_log_is_checkpointed_in_the_background(tmp_path, monkeypatch):
+    """Stored runs reach the database file through the storage's own checkpoint thread, not
+    through a writer's automatic checkpoint (its fsyncs would be on a request's path); closing
+    the storage stops the thread, and every run reads back."""
+    import threading
+
+    import server.storage as storage_module
+
+    monkeypatch.setattr(storage_module, "WAL_CHECKPOINT_BYTES", 256 * 1024)
+    database = tmp_path / "quadsat.db"
+    storage = Storage(f"sqlite:///{database}")
+    with storage.engine.connect() as connection:
+        backstop = connection.exec_driver_sql("PRAGMA wal_autocheckpoint").scalar()
+    assert backstop == storage_module.WAL_BACKSTOP_PAGES  # far more pages than the runs below write
+    empty = database.stat().st_size
+    table = np.random.default_rng(5).normal(size=(2000, 8))  # noise: ~128 kB a run after compression
+    ids = [f"run{i}" for i in range(6)]
+    for run_id in ids:
+        storage.add_run(run_id, name="n", status="completed", scenario={}, metrics={}, controller={},
+                        wall_time_s=0.0, record_every=1, series=table, columns=[f"c{j}" for j in range(8)])
+    wait_for(lambda: database.stat().st_size > empty + 256 * 1024, timeout_s=30)
+    thread = next(t for t in threading.enumerate() if t is storage._checkpointer._thread)
+    assert thread.name == "quadsat-wal-checkpoint" and thread.is_alive()
+    storage.close()
+    assert not thread.is_alive()
+    reopened = Storage(f"sqlite:///{database}")
+    try:
+        for run_id in ids:
+            back, _ = reopened.run_series(run_id)
+            assert np.array_equal(back, table)
+    finally:
+        reopened.close()
+
+
 @given(rows=st.integers(1, 300), columns=st.integers(1, 30), seed=st.integers(0, 2**32 - 1))
 def test_series_codec_is_lossless(rows, columns, seed):
     rng = np.random.default_rng(seed)
