@@ -4,7 +4,12 @@
 
 - ``POST /api/runs`` latency, p50 and p95 over ``--requests`` sequential requests of a 10 s
   scenario (1 kHz physics, PD), through a real uvicorn server on a loopback port, with the
-  stored series (10 001 rows) and SQLite included; aim p50 <= 100 ms.
+  stored series (10 001 rows) and SQLite included, against raw ``simulate()`` of the same
+  scenario in this process, timed alternately with the requests so that both see the same load
+  on a shared machine; aim p50 <= 2x raw. The phases the server reports in its
+  ``Server-Timing`` header are printed beside it (p50 of each; "outside the handler" is the
+  client's latency less the handler's total: HTTP, routing, body validation, the answer's
+  serialisation, the client).
 - a ``--runs``-member Monte Carlo batch (10 s each) on the local process pool, from POST to
   ``done`` (polled every 20 ms), against the same members as one raw ``sim_core`` batch in this
   process (``run_chunk`` over all members, numba parallel); aim within 2x the raw time.
@@ -81,7 +86,6 @@ def main() -> None:
 
     scenario = Scenario.model_validate(SCENARIO)
     simulate(scenario)  # compile / load the numba cache in this process
-    raw_single = statistics.median(_timed(lambda: simulate(scenario)) for _ in range(15))
 
     with tempfile.TemporaryDirectory() as data:
         settings = Settings(data_dir=Path(data), live_view=False, workers=args.workers)
@@ -90,16 +94,25 @@ def main() -> None:
         with BackgroundServer(app, port), httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=600) as client:
             for _ in range(5):
                 client.post("/api/runs", json=SCENARIO).raise_for_status()
-            latencies = []
+            latencies, raw_times, phases = [], [], []
             for _ in range(args.requests):
+                raw_times.append(_timed(lambda: simulate(scenario)))
                 start = time.perf_counter()
                 response = client.post("/api/runs", json=SCENARIO)
                 latencies.append(time.perf_counter() - start)
                 assert response.status_code == 201, response.text
+                phases.append(_server_timing(response.headers.get("server-timing", "")))
             ms = np.array(latencies) * 1e3
+            raw_ms = statistics.median(raw_times) * 1e3
             print(f"POST /api/runs, 10 s scenario @ 1 kHz, {args.requests} requests: p50 {np.percentile(ms, 50):.1f} ms, "
                   f"p95 {np.percentile(ms, 95):.1f} ms, mean {ms.mean():.1f} ms "
-                  f"(raw simulate() {raw_single * 1e3:.1f} ms; p50 / raw = {np.percentile(ms, 50) / (raw_single * 1e3):.2f}x)")
+                  f"(raw simulate() {raw_ms:.1f} ms; p50 / raw = {np.percentile(ms, 50) / raw_ms:.2f}x)")
+            if all(phases):
+                names = list(dict.fromkeys(name for p in phases for name in p))
+                outside = [lat * 1e3 - p.get("total", 0.0) for lat, p in zip(latencies, phases)]
+                print("  server phases, p50 ms: " + ", ".join(
+                    f"{name} {statistics.median(p.get(name, 0.0) for p in phases):.2f}" for name in names)
+                    + f"; outside the handler {statistics.median(outside):.2f}")
 
             spec = {"scenario": SCENARIO, "monte_carlo": {"runs": args.runs, "seed": 1,
                                                           "inertia_scale": {"mean": 1.0, "std": 0.1}}}
@@ -116,6 +129,18 @@ def main() -> None:
               f"ratio {pool_wall / raw:.2f}x")
         print(f"batch summary check: energy_j mean {batch['summary']['energy_j']['mean']:.3f} J over "
               f"{batch['summary']['energy_j']['count']} members; p50 of requests {statistics.median(latencies) * 1e3:.1f} ms")
+
+
+def _server_timing(header: str) -> dict[str, float]:
+    """``{"simulate": 4.1, ...}`` (ms) from a ``Server-Timing`` header (empty if there is none)."""
+    out = {}
+    for part in filter(None, (p.strip() for p in header.split(","))):
+        name, _, params = part.partition(";")
+        for param in params.split(";"):
+            key, _, value = param.strip().partition("=")
+            if key == "dur":
+                out[name.strip()] = float(value)
+    return out
 
 
 def _timed(fn) -> float:
