@@ -25,7 +25,6 @@ should that thread fall behind. A checkpoint only copies committed pages: it can
 """
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import logging
@@ -33,7 +32,7 @@ import math
 import threading
 import time
 import zlib
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -80,38 +79,6 @@ def _encode(safe: Any) -> str:
     return json.dumps(safe, allow_nan=False, separators=(",", ":"))
 
 
-SCRATCH_MAX_VALUES = 1 << 20  # tables up to this many values reuse the codec's buffers (16 MiB held at most)
-
-
-class _CodecScratch:
-    """The working buffers and Zstandard context of :func:`compress_series`, reused by one caller at
-    a time; a concurrent caller (or a table over :data:`SCRATCH_MAX_VALUES`) allocates its own.
-
-    Two fresh 2.4 MB arrays per stored run cost the request about 800 page faults (~1 ms on the
-    shared machine): the allocator hands such blocks back to the system when they are freed."""
-
-    def __init__(self) -> None:
-        self.lock = threading.Lock()
-        self.deltas = np.empty(0, np.int64)
-        self.shuffled = np.empty(0, np.uint8)
-        self.compressor = zstandard.ZstdCompressor(level=1)
-
-    @contextlib.contextmanager
-    def take(self, values: int) -> Iterator[tuple[np.ndarray, np.ndarray, zstandard.ZstdCompressor]]:
-        if values > SCRATCH_MAX_VALUES or not self.lock.acquire(blocking=False):
-            yield np.empty(values, np.int64), np.empty(8 * values, np.uint8), zstandard.ZstdCompressor(level=1)
-            return
-        try:
-            if self.deltas.size < values:
-                self.deltas, self.shuffled = np.empty(values, np.int64), np.empty(8 * values, np.uint8)
-            yield self.deltas[:values], self.shuffled[:8 * values], self.compressor
-        finally:
-            self.lock.release()
-
-
-_SCRATCH = _CodecScratch()
-
-
 def compress_series(table: np.ndarray) -> bytes:
     """Codec :data:`SERIES_CODEC`: float64 columns as differences of their bit patterns, byte-shuffled,
     Zstandard level 1."""
@@ -120,12 +87,11 @@ def compress_series(table: np.ndarray) -> bytes:
         raise ValueError(f"a series table has two dimensions, got shape {values.shape}")
     rows, columns = values.shape
     bits = values.view(np.int64).T  # (columns, rows), a view
-    with _SCRATCH.take(rows * columns) as (deltas, shuffled, compressor):
-        deltas = deltas.reshape(columns, rows)
-        deltas[:, :1] = bits[:, :1]
-        np.subtract(bits[:, 1:], bits[:, :-1], out=deltas[:, 1:])  # wraps around: exact for any bits
-        np.copyto(shuffled.reshape(8, rows * columns), deltas.view(np.uint8).reshape(-1, 8).T)
-        return compressor.compress(shuffled.data)
+    deltas = np.empty((columns, rows), np.int64)
+    deltas[:, :1] = bits[:, :1]
+    np.subtract(bits[:, 1:], bits[:, :-1], out=deltas[:, 1:])  # wraps around: exact for any bits
+    shuffled = np.ascontiguousarray(deltas.view(np.uint8).reshape(-1, 8).T)
+    return zstandard.ZstdCompressor(level=1).compress(shuffled.data)
 
 
 def decompress_series(blob: bytes, rows: int, columns: int, codec: str = SERIES_CODEC) -> np.ndarray:
