@@ -619,6 +619,13 @@ def run_blocks(batch, chunk, lanes):
         _advance_block(i0, i1, batch, chunk)
 
 
+@numba.njit(cache=True, error_model="numpy")
+def run_block(batch, chunk):
+    """The compiled loop for a batch that fits one block: on the calling thread, so a single run does
+    not wake the thread pool (waking it costs more than a short run)."""
+    _advance_block(0, batch.state.shape[0], batch, chunk)
+
+
 def run_batch_vectorised(batch: BatchArrays, chunk: ChunkArrays) -> None:
     """:func:`sim_core.integrate.run_batch` (same arguments, same results bit for bit), laid out across members.
 
@@ -629,4 +636,7 @@ def run_batch_vectorised(batch: BatchArrays, chunk: ChunkArrays) -> None:
     n_members = batch.state.shape[0]
     threads = numba.get_num_threads()
     lanes = min(LANES, max(1, -(-n_members // threads)))
-    run_blocks(batch, chunk, lanes)
+    if n_members <= lanes:
+        run_block(batch, chunk)
+    else:
+        run_blocks(batch, chunk, lanes)

@@ -154,9 +154,21 @@ class RunResult:
 
     def series(self) -> np.ndarray:
         """Table (rows, len(SERIES_COLUMNS)) in the column order of :data:`SERIES_COLUMNS`."""
+        return self._table(0)
+
+    def _table(self, extra_columns: int) -> np.ndarray:
+        """:meth:`series` in the first columns of a (rows, len(SERIES_COLUMNS) + ``extra_columns``) table
+        written once (the stored table of every API run: no intermediate copies)."""
         s = self.states
         ref = self.reference
-        return np.column_stack([self.time_s, s[:, :13], self.inputs, s[:, 13:17], ref[:, REF_POSITION], ref[:, REF_YAW]])
+        table = np.empty((s.shape[0], len(SERIES_COLUMNS) + extra_columns))
+        parts = (self.time_s[:, None], s[:, :13], self.inputs, s[:, 13:17], ref[:, REF_POSITION],
+                 ref[:, REF_YAW][:, None])
+        j = 0
+        for part in parts:
+            table[:, j:j + part.shape[1]] = part
+            j += part.shape[1]
+        return table
 
     @property
     def satellite_thrust(self) -> np.ndarray:
@@ -176,11 +188,12 @@ class RunResult:
         the reference's own columns (a satellite reference adds the flown track mapped back to LVLH
         and the satellite's thrust)."""
         extra = getattr(self.scenario.reference, "extra_series", None)
-        columns, table = SERIES_COLUMNS + DELIVERED_COLUMNS, np.column_stack([self.series(), self.delivered_inputs])
-        if extra is not None:
-            names, values = extra(self)
-            columns, table = columns + tuple(names), np.column_stack([table, values])
-        return columns, table
+        names, values = extra(self) if extra is not None else ((), np.empty((self.valid_rows, 0)))
+        table = self._table(len(DELIVERED_COLUMNS) + len(names))
+        j = len(SERIES_COLUMNS)
+        table[:, j:j + len(DELIVERED_COLUMNS)] = self.delivered_inputs
+        table[:, j + len(DELIVERED_COLUMNS):] = values
+        return SERIES_COLUMNS + DELIVERED_COLUMNS + tuple(names), table
 
     def series_dict(self) -> dict[str, list[float]]:
         """Series as ``{column: values}`` (the columns of :meth:`extended_series`)."""

@@ -3,7 +3,8 @@
 (This module avoids naming the JIT library in its text: :mod:`sim_core` keys the compiled cache on
 every module that does, and this one compiles nothing itself.)
 
-The compiled loop (:func:`sim_core.integrate_vectorised.run_blocks`, the default kernel of
+The compiled loop (:func:`sim_core.integrate_vectorised.run_blocks` for batches and
+:func:`~sim_core.integrate_vectorised.run_block` for a batch of one block, the default kernel of
 :func:`sim_core.simulate.simulate_batch`, with every control law it dispatches) is
 built by the JIT compiler the first time a simulation runs, which takes from ~10 s to a few minutes
 depending on the machine, and is then cached on disk (``NUMBA_CACHE_DIR``, chosen by :mod:`sim_core`
@@ -22,9 +23,12 @@ import time
 from pathlib import Path
 from typing import TextIO
 
-from sim_core.integrate_vectorised import run_blocks
+from sim_core.integrate_vectorised import run_block, run_blocks
 from sim_core.scenario import Scenario
 from sim_core.simulate import simulate_batch
+
+ENTRY_POINTS = (run_blocks, run_block)
+"""The compiled functions a simulation calls first: a batch of several blocks, or of one."""
 
 WARMUP_DURATION_S = 0.02
 """Simulated time of the warm-up run: two control steps at the default rates are enough to compile."""
@@ -55,20 +59,21 @@ def is_cached() -> bool:
     The index can still be stale (the loop is then compiled anyway, and :func:`warm_up` says so);
     this only chooses the message shown before the run.
     """
-    return any(Path(run_blocks._cache.cache_path).glob(f"*.{run_blocks.__name__}-*.nbi"))
+    return all(any(Path(f._cache.cache_path).glob(f"*.{f.__name__}-*.nbi")) for f in ENTRY_POINTS)
 
 
 def warm_up() -> WarmupReport:
-    """Run a tiny two-member batch so that the compiled loop is built (or loaded) and cached.
+    """Run a tiny two-member batch and a single run so that the compiled loop is built (or loaded) and cached.
 
-    Two members with sensor noise and gusts take the same code path as any batch or single run
-    (a single run is a batch of one), so nothing is compiled again on first real use.
+    Members with sensor noise and gusts take the code path of any batch or single run (a single
+    run is a batch of one, flown on the calling thread), so nothing is compiled again on first
+    real use.
 
     Returns
     -------
     WarmupReport
     """
-    misses_before = sum(run_blocks.stats.cache_misses.values())
+    misses_before = sum(sum(f.stats.cache_misses.values()) for f in ENTRY_POINTS)
     start = time.perf_counter()
     scenarios = [
         Scenario(controller={"type": "pd"}, duration_s=WARMUP_DURATION_S,
@@ -76,8 +81,9 @@ def warm_up() -> WarmupReport:
         for seed in (0, 1)
     ]
     simulate_batch(scenarios)
+    simulate_batch(scenarios[:1])
     wall_s = time.perf_counter() - start
-    compiled = sum(run_blocks.stats.cache_misses.values()) > misses_before
+    compiled = sum(sum(f.stats.cache_misses.values()) for f in ENTRY_POINTS) > misses_before
     return WarmupReport(compiled=compiled, wall_s=wall_s, cache_dir=os.environ.get("NUMBA_CACHE_DIR", ""))
 
 

@@ -131,6 +131,18 @@ def test_divergence_and_block_sizes_equal_the_reference(lanes):
     _assert_same(_run(_blocks(lanes), scenarios, record_every=3, chunks=4), reference)
 
 
+@pytest.mark.parametrize("member", range(5), ids=["spin_up", "fall", "overflow", "gusty_pd", "lagged_lqr"])
+def test_a_single_member_equals_the_reference(member, monkeypatch):
+    """A batch of one block runs on the calling thread (``run_block``), never through the thread pool."""
+    def pool(*args):
+        raise AssertionError("a single member went through the parallel loop")
+
+    monkeypatch.setattr(fast, "run_blocks", pool)
+    scenarios = _diverging_mix(5)[member:member + 1]
+    reference = _run(run_batch, scenarios, record_every=3, chunks=2)
+    _assert_same(_run(fast.run_batch_vectorised, scenarios, record_every=3, chunks=2), reference)
+
+
 def test_simulate_batch_runs_either_kernel_alike():
     scenarios = _diverging_mix(7)
     a = simulate_batch(scenarios, record_every=2, chunk_s=0.25)
