@@ -185,6 +185,21 @@ def _fill_nan(rec, sat_rec, first_row):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def start_member(i, first_control_step, acc, status, rec, sat_rec):
+    """Begin member ``i``'s part of a call: a run's first call clears its accumulators and status; a later
+    call of a member that already diverged NaNs its rows. Returns whether the member flies in this call."""
+    if first_control_step == 0:
+        for j in range(acc.shape[1]):
+            acc[i, j] = 0.0
+        status[i, 0] = DIVERGED_NONE
+        status[i, 1] = np.nan
+    elif status[i, 0] != DIVERGED_NONE:
+        _fill_nan(rec[i], sat_rec[i], 1)
+        return False
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _rotor_power(x, drag, acc):
     """Shaft power Σ d Ω_i³ (W) of one member's rotors; raises its ``A_MAX_ROTOR_SPEED``."""
     power = 0.0
@@ -279,13 +294,7 @@ def run_batch(batch, chunk):
     ref_rows = np.zeros(n_members, dtype=np.int64) if ref.shape[0] == 1 else np.arange(n_members)
     step0 = first_control_step * substeps
     for i in numba.prange(n_members):
-        if first_control_step == 0:
-            for j in range(ACCUMULATOR_SIZE):
-                acc[i, j] = 0.0
-            status[i, 0] = DIVERGED_NONE
-            status[i, 1] = np.nan
-        elif status[i, 0] != DIVERGED_NONE:
-            _fill_nan(rec[i], sat_rec[i], 1)
+        if not start_member(i, first_control_step, acc, status, rec, sat_rec):
             continue
         x = state[i]
         veh = plant[i]

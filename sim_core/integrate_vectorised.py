@@ -37,7 +37,7 @@ from sim_core.integrate import (A_ENERGY, A_MAX_ATTITUDE_ERROR, A_MAX_ERROR, A_M
                                 A_SAT_DELTA_V, A_SAT_SATURATED_STEPS, A_SATURATED_STEPS, A_SSE, A_SSE_ATTITUDE,
                                 A_STEPS, ACCUMULATOR_SIZE, DIVERGED_FLY_AWAY, DIVERGED_NONE, DIVERGED_NOT_FINITE,
                                 DIVERGED_OVER_SPIN, BatchArrays, ChunkArrays, _control_step_seed, _fill_nan,
-                                measure_with)
+                                measure_with, start_member)
 from sim_core.layout import (D_FORCE, D_GUST_STD, D_GUST_TIME, D_NOISE_ATTITUDE, D_NOISE_POSITION, D_NOISE_RATE,
                              D_NOISE_VELOCITY, D_TORQUE, D_WIND, R_POSITION, R_QUATERNION, STATE_SIZE, X_BODY_RATE,
                              X_POSITION, X_QUATERNION, X_ROTOR_SPEED)
@@ -443,13 +443,7 @@ def _advance_block(i0, i1, batch, chunk):
     any_lagged = False
     for m in range(lanes):
         i = i0 + m
-        if first_control_step == 0:
-            for j in range(ACCUMULATOR_SIZE):
-                acc[i, j] = 0.0
-            status[i, 0] = DIVERGED_NONE
-            status[i, 1] = np.nan
-        elif status[i, 0] != DIVERGED_NONE:
-            _fill_nan(rec[i], sat_rec[i], 1)
+        if not start_member(i, first_control_step, acc, status, rec, sat_rec):
             continue
         active[m] = True
         n_active += 1
