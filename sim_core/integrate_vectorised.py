@@ -599,7 +599,7 @@ def _store_lane(m, i, x, ac, gust, mem, emem, state, acc, gust_state, memory, em
         emulation_memory[i, j] = emem[m, j]
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy")
+@numba.njit(cache=True, parallel=True, nogil=True, error_model="numpy")  # the API answers while a batch computes
 def run_blocks(batch, chunk, lanes):
     """The compiled loop: :func:`run_batch_vectorised` with the block size ``lanes`` (1 .. :data:`LANES`) given.
 
@@ -613,7 +613,7 @@ def run_blocks(batch, chunk, lanes):
         _advance_block(i0, i1, batch, chunk)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy")  # the API answers while a run computes
 def run_block(batch, chunk):
     """The compiled loop for a batch that fits one block: on the calling thread, so a single run does
     not wake the thread pool (waking it costs more than a short run)."""

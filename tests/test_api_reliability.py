@@ -251,12 +251,16 @@ def test_series_written_with_the_earlier_codecs_still_read():
         decompress_series(legacy, 50, 7, "f8-lz4")
 
 
-def test_the_compiled_loop_releases_the_gil():
+def test_the_compiled_loops_release_the_gil():
     # A run computes in a worker thread; holding the GIL there would stall the event loop (and the
-    # liveness probe) for a whole chunk of simulation.
+    # liveness probe, and the storage's series writer) for a whole chunk of simulation. Every
+    # compiled entry point a run or batch enters from Python: the reference loop and both of the
+    # vectorised kernel's (a single run goes through run_block).
     from sim_core.integrate import run_batch
+    from sim_core.integrate_vectorised import run_block, run_blocks
 
-    assert run_batch.targetoptions.get("nogil") is True
+    for entry in (run_batch, run_block, run_blocks):
+        assert entry.targetoptions.get("nogil") is True, entry.__name__
 
 
 def test_a_lifespan_run_twice_keeps_one_coordinator(tmp_path):
