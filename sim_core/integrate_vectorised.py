@@ -30,6 +30,9 @@ import math
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba.core import types
+from numba.extending import intrinsic
 
 from sim_core.compiled import allocation_free
 from sim_core.controllers.kernel import SCRATCH_SIZE, control_law_into
@@ -74,6 +77,50 @@ MT_WORDS = 64            # words computed per lane and control step (16 polar at
 MT_SHIFT = 397           # MT19937's M: word i of the first twist reads seeded word i + M
 NORMALS_MAX = 15         # 12 sensor-noise draws, then 3 gust draws
 MT_WORD = np.uint32      # the generator's words
+_I32 = ir.IntType(32)
+
+
+@intrinsic
+def _mt_seed_next(typingctx, s, k):
+    """Knuth's seeding step of MT19937, ``1812433253 (s ^ (s >> 30)) + k`` modulo 2³², on 32-bit integers.
+
+    numba widens every integer operation to 64 bits, and the compiler then multiplies 8 lanes per
+    512-bit vector with a 64-bit multiply and narrows each result back; written in 32-bit
+    arithmetic (the generator's own) it multiplies 16 lanes per vector. Same words.
+    """
+    if s != types.uint32 or k != types.uint32:
+        return None
+
+    def codegen(context, builder, signature, args):
+        s, k = args
+        t = builder.xor(s, builder.lshr(s, ir.Constant(_I32, 30)))
+        return builder.add(builder.mul(t, ir.Constant(_I32, 1812433253)), k)
+
+    return types.uint32(types.uint32, types.uint32), codegen
+
+
+@intrinsic
+def _mt_output(typingctx, low_i, low_next, high):
+    """Tempered output word of MT19937's first twist from seeded words ``i``, ``i + 1`` and ``i + M`` (32-bit)."""
+    if low_i != types.uint32 or low_next != types.uint32 or high != types.uint32:
+        return None
+
+    def codegen(context, builder, signature, args):
+        a, b, h = args
+
+        def c(v):
+            return ir.Constant(_I32, v)
+
+        y = builder.or_(builder.and_(a, c(0x80000000)), builder.and_(b, c(0x7FFFFFFF)))
+        # (y & 1) * 0x9908B0DF without a multiply: all ones or zero, masked.
+        mag = builder.and_(builder.sub(c(0), builder.and_(y, c(1))), c(0x9908B0DF))
+        v = builder.xor(builder.xor(h, builder.lshr(y, c(1))), mag)
+        v = builder.xor(v, builder.lshr(v, c(11)))
+        v = builder.xor(v, builder.and_(builder.shl(v, c(7)), c(0x9D2C5680)))
+        v = builder.xor(v, builder.and_(builder.shl(v, c(15)), c(0xEFC60000)))
+        return builder.xor(v, builder.lshr(v, c(18)))
+
+    return types.uint32(types.uint32, types.uint32, types.uint32), codegen
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -81,30 +128,31 @@ def _mt_words(seed, low, words, lanes):
     """The first :data:`MT_WORDS` tempered outputs of MT19937 seeded with ``seed[m]`` for every lane ``m``.
 
     ``words[i * LANES + m]``; ``low`` is scratch for the seeded words ``0 .. MT_WORDS``; both uint32
-    (:data:`MT_WORD`): the generator's arithmetic is modulo 2³², and 32-bit lanes let the compiler
-    put sixteen lanes in a vector instead of eight. The loops run across the lanes (vector code);
-    lanes that draw nothing this step are computed and ignored.
+    (:data:`MT_WORD`). The loops run across the lanes (vector code) in the generator's 32-bit
+    arithmetic (:func:`_mt_seed_next`, :func:`_mt_output`: sixteen lanes per 512-bit vector); lanes
+    that draw nothing this step are computed and ignored. Three stretches of the seeding sequence:
+    the words the twist reads as its low words (kept), the ones it skips, and the ones it reads as
+    its high words (each gives an output word at once).
     """
     state = np.empty(LANES, dtype=MT_WORD)
     for m in range(lanes):
-        state[m] = seed[m] & 0xFFFFFFFF
-    for pos in range(MT_SHIFT + MT_WORDS):
-        if pos <= MT_WORDS:
-            for m in range(lanes):
-                low[pos * LANES + m] = state[m]
-        if pos >= MT_SHIFT:
-            i = pos - MT_SHIFT
-            for m in range(lanes):
-                y = (low[i * LANES + m] & 0x80000000) | (low[(i + 1) * LANES + m] & 0x7FFFFFFF)
-                v = state[m] ^ (y >> 1) ^ ((y & 1) * 0x9908B0DF)
-                v ^= v >> 11
-                v ^= (v << 7) & 0x9D2C5680
-                v ^= (v << 15) & 0xEFC60000
-                v ^= v >> 18
-                words[i * LANES + m] = v
+        state[m] = MT_WORD(seed[m] & 0xFFFFFFFF)
+    for pos in range(MT_WORDS + 1):
+        k = MT_WORD(pos + 1)
         for m in range(lanes):
             s = state[m]
-            state[m] = (1812433253 * (s ^ (s >> 30)) + pos + 1) & 0xFFFFFFFF
+            low[pos * LANES + m] = s
+            state[m] = _mt_seed_next(s, k)
+    for pos in range(MT_WORDS + 1, MT_SHIFT):
+        k = MT_WORD(pos + 1)
+        for m in range(lanes):
+            state[m] = _mt_seed_next(state[m], k)
+    for i in range(MT_WORDS):
+        k = MT_WORD(MT_SHIFT + i + 1)
+        for m in range(lanes):
+            s = state[m]
+            words[i * LANES + m] = _mt_output(low[i * LANES + m], low[(i + 1) * LANES + m], s)
+            state[m] = _mt_seed_next(s, k)
 
 
 @allocation_free
