@@ -17,7 +17,8 @@ one block per thread (docs/DESIGN.md §7.3).
   :func:`sim_core.compiled.allocation_free` (no reference counting), so the lanes read the
   batch's shared parameter rows in place (a Monte Carlo batch has one: one fuzzy lookup surface
   in cache for every lane).
-- **Random draws without re-seeding** (:func:`_mt_words`, :func:`_lane_normals`): the same numbers
+- **Random draws without re-seeding** (:func:`_mt_words`, :func:`_attempts_lanes`,
+  :func:`_lane_pairs`, :func:`_normals_lanes`): the same numbers
   numba's generator gives after the reference's per-control-step seed, at a fraction of the cost.
 
 Every lane performs the reference's floating-point operations in the reference's order (no fused
@@ -76,6 +77,10 @@ RB_SIZE = 7
 MT_WORDS = 64            # words computed per lane and control step (16 polar attempts)
 MT_SHIFT = 397           # MT19937's M: word i of the first twist reads seeded word i + M
 NORMALS_MAX = 15         # 12 sensor-noise draws, then 3 gust draws
+NORMAL_PAIRS = (NORMALS_MAX + 1) // 2  # polar pairs per lane and control step at most
+MT_ATTEMPTS = MT_WORDS // 4  # polar attempts the words hold (4 words each)
+AT_X1, AT_X2, AT_RADIUS2 = 0, 1, 2           # rows of every attempt (_attempts_lanes)
+PK_X1, PK_X2, PK_RADIUS2, PK_LOG = 0, 1, 2, 3  # rows of the accepted pairs (_lane_pairs)
 MT_WORD = np.uint32      # the generator's words
 _I32 = ir.IntType(32)
 
@@ -156,36 +161,65 @@ def _mt_words(seed, low, words, lanes):
 
 
 @allocation_free
-def _lane_normals(words, m, count, out):
-    """``count`` standard normals of lane ``m`` from its words, as numba's generator draws them after a seed.
+def _attempts_lanes(words, attempts, lanes):
+    """Every polar attempt of every lane from its words, across the lanes (vector code).
 
-    Returns False when the words ran out (then the caller draws them from numba's generator).
+    Attempt ``a`` of lane ``m`` reads words ``4a .. 4a + 3`` (two doubles of 53 random bits, as
+    numba's generator makes them) and leaves ``x1``, ``x2`` and ``x1² + x2²`` in ``attempts`` rows
+    ``AT_X1``, ``AT_X2``, ``AT_RADIUS2`` (``row * MT_ATTEMPTS + a``, times :data:`LANES`, plus ``m``).
     """
-    word = 0
-    drawn = 0
-    while drawn < count:
-        while True:
-            if word + 4 > MT_WORDS:
-                return False
-            a = words[word * LANES + m] >> 5
-            b = words[(word + 1) * LANES + m] >> 6
-            r1 = (b + a * 67108864.0) / 9007199254740992.0
-            a = words[(word + 2) * LANES + m] >> 5
-            b = words[(word + 3) * LANES + m] >> 6
-            r2 = (b + a * 67108864.0) / 9007199254740992.0
-            word += 4
+    for a in range(MT_ATTEMPTS):
+        w = 4 * a
+        for m in range(lanes):
+            hi = words[w * LANES + m] >> 5
+            lo = words[(w + 1) * LANES + m] >> 6
+            r1 = (lo + hi * 67108864.0) / 9007199254740992.0
+            hi = words[(w + 2) * LANES + m] >> 5
+            lo = words[(w + 3) * LANES + m] >> 6
+            r2 = (lo + hi * 67108864.0) / 9007199254740992.0
             x1 = 2.0 * r1 - 1.0
             x2 = 2.0 * r2 - 1.0
-            radius2 = x1 * x1 + x2 * x2
-            if radius2 < 1.0 and radius2 != 0.0:
-                break
-        f = math.sqrt(-2.0 * math.log(radius2) / radius2)
-        out[drawn] = 0.0 + 1.0 * (f * x2)
-        drawn += 1
-        if drawn < count:
-            out[drawn] = 0.0 + 1.0 * (f * x1)
-            drawn += 1
-    return True
+            attempts[(AT_X1 * MT_ATTEMPTS + a) * LANES + m] = x1
+            attempts[(AT_X2 * MT_ATTEMPTS + a) * LANES + m] = x2
+            attempts[(AT_RADIUS2 * MT_ATTEMPTS + a) * LANES + m] = x1 * x1 + x2 * x2
+
+
+@allocation_free
+def _lane_pairs(attempts, m, pairs, picked):
+    """Lane ``m``'s first ``pairs`` accepted attempts (inside the unit circle, not the centre) into ``picked``
+    rows ``PK_*`` (``row * NORMAL_PAIRS + pair``, times :data:`LANES`, plus ``m``), with the logarithm of each radius².
+
+    The logarithm stays in this scalar per-lane walk: in a vector loop a compiler with a vector
+    math library could swap in a vector logarithm of other bits. Returns False when the attempts
+    ran out (then the caller draws the lane's normals from numba's generator).
+    """
+    p = 0
+    if p == pairs:
+        return True
+    for a in range(MT_ATTEMPTS):
+        radius2 = attempts[(AT_RADIUS2 * MT_ATTEMPTS + a) * LANES + m]
+        if radius2 < 1.0 and radius2 != 0.0:
+            picked[(PK_X1 * NORMAL_PAIRS + p) * LANES + m] = attempts[(AT_X1 * MT_ATTEMPTS + a) * LANES + m]
+            picked[(PK_X2 * NORMAL_PAIRS + p) * LANES + m] = attempts[(AT_X2 * MT_ATTEMPTS + a) * LANES + m]
+            picked[(PK_RADIUS2 * NORMAL_PAIRS + p) * LANES + m] = radius2
+            picked[(PK_LOG * NORMAL_PAIRS + p) * LANES + m] = math.log(radius2)
+            p += 1
+            if p == pairs:
+                return True
+    return False
+
+
+@allocation_free
+def _normals_lanes(picked, pairs, normals, lanes):
+    """The normals of every lane's picked pairs, across the lanes (vector code): pair ``p`` gives normals
+    ``2p`` (``f x2``) and ``2p + 1`` (``f x1``), ``f = sqrt(-2 log(r²) / r²)``, as numba's
+    ``np.random.standard_normal`` gives them (the second of a pair first); ``normals[j * LANES + m]``."""
+    for p in range(pairs):
+        for m in range(lanes):
+            radius2 = picked[(PK_RADIUS2 * NORMAL_PAIRS + p) * LANES + m]
+            f = math.sqrt(-2.0 * picked[(PK_LOG * NORMAL_PAIRS + p) * LANES + m] / radius2)
+            normals[2 * p * LANES + m] = 0.0 + 1.0 * (f * picked[(PK_X2 * NORMAL_PAIRS + p) * LANES + m])
+            normals[(2 * p + 1) * LANES + m] = 0.0 + 1.0 * (f * picked[(PK_X1 * NORMAL_PAIRS + p) * LANES + m])
 
 
 @allocation_free(inline="always")
@@ -485,7 +519,14 @@ def _advance_block(i0, i1, batch, chunk):
     mt_seed = np.zeros(LANES, dtype=np.int64)
     mt_low = np.zeros((MT_WORDS + 1) * LANES, dtype=MT_WORD)
     words = np.zeros(MT_WORDS * LANES, dtype=MT_WORD)
-    normals = np.zeros(NORMALS_MAX)
+    normals = np.zeros(NORMALS_MAX)  # one lane's draws, in the order measure_with and the gusts read them
+    attempts = np.zeros(3 * MT_ATTEMPTS * LANES)
+    picked = np.zeros(4 * NORMAL_PAIRS * LANES)
+    drawn_lanes = np.zeros(NORMAL_PAIRS * 2 * LANES)  # every lane's normals, [j * LANES + m]
+    from_words = np.zeros(lanes, dtype=np.bool_)
+    max_pairs = 0
+    gust_scale = np.zeros(lanes)
+    lane_drawn = np.zeros(lanes, dtype=np.int64)  # normals a lane draws per control step
     n_active = 0
     any_random = False
     any_lagged = False
@@ -511,6 +552,9 @@ def _advance_block(i0, i1, batch, chunk):
         lagged[m] = plant[i, V_MOTOR_TAU] > 0.0
         any_lagged = any_lagged or lagged[m]
         any_random = any_random or noisy[m] or gusty[m]
+        lane_drawn[m] = (12 if noisy[m] else 0) + (3 if gusty[m] else 0)
+        max_pairs = max(max_pairs, (lane_drawn[m] + 1) // 2)
+        gust_scale[m] = d[D_GUST_STD] * math.sqrt(1.0 - a_gust[m] * a_gust[m])  # the same every control step
         emulating[m] = emu[m, E_MODE] > 0.5
     step = 0
     for k in range(n_control):
@@ -521,6 +565,11 @@ def _advance_block(i0, i1, batch, chunk):
             for m in range(lanes):
                 mt_seed[m] = _control_step_seed(seeds[i0 + m], first_control_step + k)
             _mt_words(mt_seed, mt_low, words, lanes)
+            _attempts_lanes(words, attempts, lanes)
+            for m in range(lanes):
+                if active[m] and lane_drawn[m] > 0:
+                    from_words[m] = _lane_pairs(attempts, m, (lane_drawn[m] + 1) // 2, picked)
+            _normals_lanes(picked, max_pairs, drawn_lanes, lanes)
         # Control step, lane by lane, through the reference loop's own functions.
         for m in range(lanes):
             if not active[m]:
@@ -529,10 +578,12 @@ def _advance_block(i0, i1, batch, chunk):
             r_i = 0 if shared_ref else i
             for j in range(ref.shape[2]):
                 ref_lane[j] = ref[r_i, step, j]
-            drawn = 0
-            if noisy[m] or gusty[m]:
-                drawn = (12 if noisy[m] else 0) + (3 if gusty[m] else 0)
-                if not _lane_normals(words, m, drawn, normals):
+            drawn = lane_drawn[m]
+            if drawn > 0:
+                if from_words[m]:
+                    for j in range(drawn):
+                        normals[j] = drawn_lanes[j * LANES + m]
+                else:
                     np.random.seed(mt_seed[m])
                     for j in range(drawn):
                         normals[j] = np.random.standard_normal()
@@ -550,9 +601,8 @@ def _advance_block(i0, i1, batch, chunk):
                                   veh, omega_cmd)
             clipped[m] = c
             if gusty[m]:
-                s = dis[m, D_GUST_STD] * math.sqrt(1.0 - a_gust[m] * a_gust[m])
                 for j in range(3):
-                    gust[m, j] = a_gust[m] * gust[m, j] + s * normals[drawn - 3 + j]
+                    gust[m, j] = a_gust[m] * gust[m, j] + gust_scale[m] * normals[drawn - 3 + j]
             for j in range(3):
                 inp[(IN_WIND + j) * LANES + m] = dis[m, D_WIND + j] + gust[m, j]
             for j in range(4):

@@ -168,11 +168,17 @@ def _lazy_normals(seeds, count, out, complete):
     words = np.zeros(fast.MT_WORDS * fast.LANES, dtype=fast.MT_WORD)
     lanes = seeds.shape[0]
     fast._mt_words(seeds, low, words, lanes)
-    row = np.empty(fast.NORMALS_MAX)
+    attempts = np.zeros(3 * fast.MT_ATTEMPTS * fast.LANES)
+    picked = np.zeros(4 * fast.NORMAL_PAIRS * fast.LANES)
+    normals = np.zeros(2 * fast.NORMAL_PAIRS * fast.LANES)
+    fast._attempts_lanes(words, attempts, lanes)
+    pairs = (count + 1) // 2
     for m in range(lanes):
-        complete[m] = fast._lane_normals(words, m, count, row)
+        complete[m] = fast._lane_pairs(attempts, m, pairs, picked)
+    fast._normals_lanes(picked, pairs, normals, lanes)
+    for m in range(lanes):
         for j in range(count):
-            out[m, j] = row[j]
+            out[m, j] = normals[j * fast.LANES + m]
 
 
 def test_random_draws_equal_numbas_generator():
