@@ -13,7 +13,7 @@ import numba
 import numpy as np
 
 from sim_core.compiled import allocation_free
-from sim_core.controllers.kernel import SCRATCH_SIZE, control_law_into
+from sim_core.controllers.kernel import SCRATCH_SIZE, clear_scratch, control_law_into
 from sim_core.dynamics import FULL_STATE_SIZE, derivative
 from sim_core.layout import (D_FORCE, D_GUST_STD, D_GUST_TIME, D_NOISE_ATTITUDE, D_NOISE_POSITION,  # noqa: F401
                              D_NOISE_RATE, D_NOISE_VELOCITY, D_TORQUE, D_WIND, DISTURBANCE_SIZE, DISTURBANCES,
@@ -317,6 +317,7 @@ def run_batch(batch, chunk):
         sat_applied = np.zeros(3)
         u = np.zeros(4)
         scratch = np.empty(SCRATCH_SIZE)  # the control law's working space, once per member
+        clear_scratch(scratch)
         omega_cmd = np.empty(4)
         wind = np.empty(3)
         gust = gust_state[i]

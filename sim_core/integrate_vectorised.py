@@ -36,7 +36,7 @@ from numba.core import types
 from numba.extending import intrinsic
 
 from sim_core.compiled import allocation_free
-from sim_core.controllers.kernel import SCRATCH_SIZE, control_law_into
+from sim_core.controllers.kernel import SCRATCH_SIZE, clear_scratch, control_law_into
 from sim_core.integrate import (A_ENERGY, A_MAX_ATTITUDE_ERROR, A_MAX_ERROR, A_MAX_ROTOR_SPEED, A_SAT_CONTROL_STEPS,
                                 A_SAT_DELTA_V, A_SAT_SATURATED_STEPS, A_SATURATED_STEPS, A_SSE, A_SSE_ATTITUDE,
                                 A_STEPS, ACCUMULATOR_SIZE, DIVERGED_FLY_AWAY, DIVERGED_NONE, DIVERGED_NOT_FINITE,
@@ -516,6 +516,7 @@ def _advance_block(i0, i1, batch, chunk):
     sat_applied = np.zeros(3)
     omega_cmd = np.empty(4)
     scratch = np.empty(SCRATCH_SIZE)  # the control laws' working space, shared by the lanes in turn
+    clear_scratch(scratch)
     mt_seed = np.zeros(LANES, dtype=np.int64)
     mt_low = np.zeros((MT_WORDS + 1) * LANES, dtype=MT_WORD)
     words = np.zeros(MT_WORDS * LANES, dtype=MT_WORD)

@@ -12,6 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from sim_core.compiled import allocation_free
 from sim_core.controllers.base import INPUT_LIMITS_SIZE, Controller, clip_inputs, default_input_limits
+from sim_core.controllers.common import SCRATCH_YAW_TRIG, YAW_TRIG_SIZE
 from sim_core.controllers.common import OUTER_LOOP_SIZE, attitude_error, attitude_only, outer_loop_block, position_loop
 from sim_core.errors import ParameterError
 from sim_core.layout import X_BODY_RATE, X_QUATERNION, Layout
@@ -68,11 +69,12 @@ class CascadedPDSettings(BaseModel):
 def law(t, x, ref, nominal, params, memory, dt, u, scratch):
     """Shared position loop, then attitude PD with ``ω × Iω`` cancelled; 1 if U was clipped.
 
-    ``scratch``: ≥ 10 floats of working space (:data:`sim_core.controllers.kernel.SCRATCH_SIZE`).
+    ``scratch``: :data:`sim_core.controllers.kernel.SCRATCH_SIZE` floats (≥ 10 of working space, then the
+    heading's sines and cosines kept at ``SCRATCH_YAW_TRIG``).
     """
     q_des = scratch[0:4]
     u[0], _ = position_loop(x, ref, nominal[V_MASS], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE], 0.0, 0.0, 0.0, q_des,
-                            scratch[4:7])
+                            scratch[4:7], scratch[SCRATCH_YAW_TRIG:SCRATCH_YAW_TRIG + YAW_TRIG_SIZE])
     e = scratch[7:10]
     attitude_error(x[X_QUATERNION:X_QUATERNION + 4], q_des, e)
     w = X_BODY_RATE

@@ -35,6 +35,13 @@ OUTER_REFERENCE_TILT_FF = OUTER.offset("reference_tilt_ff")  # 1.0: add the acce
 OUTER_ATTITUDE_ONLY = OUTER.offset("attitude_only")      # 1.0: track the reference attitude, hold only z
 OUTER_LOOP_SIZE = OUTER.size
 ATTITUDE_MODES = ("auto", "position", "attitude")
+TAN_BOUND_MIN = 1e-3  # rad: tilt limits between these skip the tangent for forces well inside the cone (limit_tilt)
+TAN_BOUND_MAX = 1.5
+# Scratch slots after every law's own working space (sim_core.controllers.kernel.SCRATCH_SIZE): the
+# heading's cos, sin and half-angle cos, sin, kept by yaw_trig for the next call with the same heading.
+SCRATCH_YAW_TRIG = 48
+YAW_TRIG_SIZE = 6                        # tag, yaw, cos, sin, cos(yaw/2), sin(yaw/2)
+YAW_TRIG_TAG = 1.6180339887498949e-3     # marks slots yaw_trig wrote (uninitialised scratch does not hold it)
 
 
 def attitude_only(mode: str, scenario: Any) -> bool:
@@ -92,6 +99,12 @@ def limit_tilt(f, tilt_max_rad):
         f[2] = 1e-9
         changed = 1
     h = math.sqrt(f[0] * f[0] + f[1] * f[1])
+    # tan t >= t on [0, π/2): a force within the cone of slope t (h <= f_z t, rounded) is within the
+    # limit f_z tan t (rounded; rounding is monotonic) and needs no tangent. On [TAN_BOUND_MIN,
+    # TAN_BOUND_MAX] tan t - t >= t³/3 is far above the library tangent's error (< 1 ulp), so the
+    # computed tangent is >= t too; NaNs fail the test and take the full path. Same results.
+    if TAN_BOUND_MIN <= tilt_max_rad <= TAN_BOUND_MAX and h <= f[2] * tilt_max_rad:
+        return changed
     h_max = f[2] * math.tan(tilt_max_rad)
     if h > h_max:
         scale = h_max / h
@@ -102,10 +115,42 @@ def limit_tilt(f, tilt_max_rad):
 
 
 @allocation_free
-def attitude_from_force(f, yaw, q_out):
-    """Attitude whose body +z is along ``f`` and whose heading is ``yaw``: ``q = q_yaw ⊗ q_tilt``."""
+def yaw_trig(yaw, cache):
+    """``cos(yaw), sin(yaw), cos(yaw/2), sin(yaw/2)``, from ``cache`` (:data:`YAW_TRIG_SIZE` floats) when it
+    holds them for this very ``yaw`` (same value and sign; a NaN never matches), else computed and kept there.
+
+    A reference's heading changes seldom (a Monte Carlo block's lanes share one, a hover keeps one),
+    so most control steps skip four library calls; the values are those the same calls gave.
+    """
+    if (cache[0] == YAW_TRIG_TAG and cache[1] == yaw
+            and (yaw != 0.0 or math.copysign(1.0, yaw) == math.copysign(1.0, cache[1]))):
+        return cache[2], cache[3], cache[4], cache[5]
     c = math.cos(yaw)
     s = math.sin(yaw)
+    y0 = math.cos(0.5 * yaw)
+    y3 = math.sin(0.5 * yaw)
+    cache[0] = YAW_TRIG_TAG
+    cache[1] = yaw
+    cache[2] = c
+    cache[3] = s
+    cache[4] = y0
+    cache[5] = y3
+    return c, s, y0, y3
+
+
+@allocation_free
+def attitude_from_force(f, yaw, q_out, trig=None):
+    """Attitude whose body +z is along ``f`` and whose heading is ``yaw``: ``q = q_yaw ⊗ q_tilt``.
+
+    ``trig``: optional :func:`yaw_trig` cache (the heading's sines and cosines are kept there).
+    """
+    if trig is None:
+        c = math.cos(yaw)
+        s = math.sin(yaw)
+        y0 = math.cos(0.5 * yaw)
+        y3 = math.sin(0.5 * yaw)
+    else:
+        c, s, y0, y3 = yaw_trig(yaw, trig)
     bx = c * f[0] + s * f[1]
     by = -s * f[0] + c * f[1]
     bz = f[2]
@@ -121,8 +166,6 @@ def attitude_from_force(f, yaw, q_out):
     t0 /= tn
     t1 /= tn
     t2 /= tn
-    y0 = math.cos(0.5 * yaw)
-    y3 = math.sin(0.5 * yaw)
     # (y0, 0, 0, y3) ⊗ (t0, t1, t2, 0)
     q_out[0] = y0 * t0
     q_out[1] = y0 * t1 - y3 * t2
@@ -223,7 +266,7 @@ def thrust_along_body_z(f, x):
 
 
 @allocation_free
-def position_loop(x, ref, mass, outer, integral_x, integral_y, integral_z, q_des, f):
+def position_loop(x, ref, mass, outer, integral_x, integral_y, integral_z, q_des, f, trig=None):
     """Position loop shared by the position controllers: thrust and attitude reference.
 
     Parameters
@@ -237,6 +280,7 @@ def position_loop(x, ref, mass, outer, integral_x, integral_y, integral_z, q_des
     q_des : (4,) output: attitude reference, heading ``ref[R_YAW]``, tilt within the limit (in
         attitude-only mode the reference's quaternion).
     f : (3,) scratch: the force (N, inertial) of :func:`position_force`, left in it.
+    trig : (YAW_TRIG_SIZE,) optional scratch: the :func:`yaw_trig` cache of the heading's sines and cosines.
 
     Returns
     -------
@@ -250,5 +294,5 @@ def position_loop(x, ref, mass, outer, integral_x, integral_y, integral_z, q_des
         for i in range(4):
             q_des[i] = ref[R_QUATERNION + i]
     else:
-        attitude_from_force(f, ref[R_YAW], q_des)
+        attitude_from_force(f, ref[R_YAW], q_des, trig)
     return thrust_along_body_z(f, x), limited

@@ -66,6 +66,7 @@ from pydantic import Field, field_validator
 from sim_core.compiled import allocation_free
 from sim_core.controllers.base import INPUT_LIMITS_SIZE, L_TORQUE_MAX, Controller, clip_inputs, input_limits_info
 from sim_core.controllers.bryson import effective_input_limits
+from sim_core.controllers.common import SCRATCH_YAW_TRIG, YAW_TRIG_SIZE
 from sim_core.controllers.common import (OUTER_ATTITUDE_ONLY, OUTER_LOOP_SIZE, attitude_error, attitude_only,
                                          outer_loop_block, position_loop)
 from sim_core.controllers.fuzzy_surface import DEFAULT_GRID_SIZE, RULE_TABLE, SET_NAMES, bilinear, fuzzy_surface
@@ -294,12 +295,14 @@ def fuzzy_attitude(x, q_des, params, memory, dt, u, scratch):
 def law(t, x, ref, nominal, params, memory, dt, u, scratch):
     """Position loop, then the fuzzy attitude loop; returns 1 if anything was clipped.
 
-    ``scratch``: ≥ 23 floats of working space (:data:`sim_core.controllers.kernel.SCRATCH_SIZE`).
+    ``scratch``: :data:`sim_core.controllers.kernel.SCRATCH_SIZE` floats (≥ 23 of working space, then the
+    heading's sines and cosines kept at ``SCRATCH_YAW_TRIG``).
     """
     q_des = scratch[0:4]
     m = M_INTEGRALS
     thrust, tilt_limited = position_loop(x, ref, nominal[V_MASS], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
-                                         memory[m], memory[m + 1], memory[m + 2], q_des, scratch[4:7])
+                                         memory[m], memory[m + 1], memory[m + 2], q_des, scratch[4:7],
+                                         scratch[SCRATCH_YAW_TRIG:SCRATCH_YAW_TRIG + YAW_TRIG_SIZE])
     u[0] = thrust
     fuzzy_attitude(x, q_des, params, memory, dt, u, scratch[7:16])
     u1 = u[0]

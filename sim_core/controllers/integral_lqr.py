@@ -25,6 +25,7 @@ from pydantic import Field, field_validator
 from sim_core.compiled import allocation_free
 from sim_core.controllers.base import INPUT_LIMITS_SIZE, Controller, clip_inputs
 from sim_core.controllers.bryson import POSITION_MAX_M, merge_overrides
+from sim_core.controllers.common import SCRATCH_YAW_TRIG, YAW_TRIG_SIZE
 from sim_core.controllers.common import attitude_error
 from sim_core.controllers.lqr import (INNER_LOOP_SIZE, INTEGRAL_AXES, LQR_PARAMETER_SIZE, OUTER_LOOP_SIZE,
                                       P_INNER, P_LIMITS, P_OUTER, P_YAW_RATE_FF, PositionControllerSettings,
@@ -143,12 +144,14 @@ def update_integrals(x, ref, axes, anti_windup, dt, sat_xy, sat_z, sat_yaw, memo
 def law(t, x, ref, nominal, params, memory, dt, u, scratch):
     """Integral LQR cascade; updates ``memory = (ξx, ξy, ξz, ξψ)``; returns 1 if anything was clipped.
 
-    ``scratch``: ≥ 17 floats of working space (:data:`sim_core.controllers.kernel.SCRATCH_SIZE`).
+    ``scratch``: :data:`sim_core.controllers.kernel.SCRATCH_SIZE` floats (≥ 17 of working space, then the
+    heading's sines and cosines kept at ``SCRATCH_YAW_TRIG``).
     """
     q_des = scratch[0:4]
     m = M_INTEGRAL_X
     thrust, tilt_limited = position_loop(x, ref, nominal[V_MASS], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
-                                         memory[m], memory[m + 1], memory[m + 2], q_des, scratch[4:7])
+                                         memory[m], memory[m + 1], memory[m + 2], q_des, scratch[4:7],
+                                         scratch[SCRATCH_YAW_TRIG:SCRATCH_YAW_TRIG + YAW_TRIG_SIZE])
     u[0] = thrust
     yaw_rate_ff = ref[R_YAW_RATE] if is_set(params[P_YAW_RATE_FF]) else 0.0
     rate_mask = attitude_rate_loop(x, q_des, params[P_INNER:P_INNER + INNER_LOOP_SIZE], yaw_rate_ff,

@@ -18,10 +18,19 @@ from sim_core.compiled import allocation_free
 from sim_core.controllers import cascaded_pd, open_loop
 from sim_core.controllers import integral_lqr, lqr
 from sim_core.controllers import fuzzy, geometric
+from sim_core.controllers.common import SCRATCH_YAW_TRIG, YAW_TRIG_SIZE
 
 
-#: Floats of working space a law may use (the largest need: geometric's 48).
-SCRATCH_SIZE = 48
+#: Floats of working space a law may use (the largest need: geometric's 48), then the heading's
+#: sines and cosines the position loop keeps (:func:`sim_core.controllers.common.yaw_trig`).
+SCRATCH_SIZE = SCRATCH_YAW_TRIG + YAW_TRIG_SIZE
+
+
+@allocation_free
+def clear_scratch(scratch):
+    """Mark a fresh scratch's kept values as absent (the cache of :func:`~sim_core.controllers.common.yaw_trig`)."""
+    for i in range(SCRATCH_YAW_TRIG, SCRATCH_SIZE):
+        scratch[i] = np.nan
 
 
 @allocation_free
@@ -49,12 +58,15 @@ def control_law_into(kind, t, x, ref, nominal, params, memory, dt, u, scratch):
 @numba.njit(cache=True, error_model="numpy")
 def control_law(kind, t, x, ref, nominal, params, memory, dt, u):
     """Run controller ``kind`` for one vehicle; returns 1 if it clipped its command."""
-    return control_law_into(kind, t, x, ref, nominal, params, memory, dt, u, np.empty(SCRATCH_SIZE))
+    scratch = np.empty(SCRATCH_SIZE)
+    clear_scratch(scratch)
+    return control_law_into(kind, t, x, ref, nominal, params, memory, dt, u, scratch)
 
 
 @numba.njit(cache=True, error_model="numpy")
 def control_batch(kind, t, x, ref, nominal, params, memory, dt, u):
     """:func:`control_law` over a batch with shared kind, nominal vehicle and parameters."""
     scratch = np.empty(SCRATCH_SIZE)
+    clear_scratch(scratch)
     for i in range(x.shape[0]):
         control_law_into(kind, t, x[i], ref[i], nominal, params, memory[i], dt, u[i], scratch)

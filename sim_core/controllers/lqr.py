@@ -48,6 +48,7 @@ from sim_core.compiled import allocation_free
 from sim_core.controllers.base import INPUT_LIMITS_SIZE, Controller, clip_inputs, input_limits_info
 from sim_core.controllers.bryson import (bryson_weights, default_u_max, default_zeta_max,
                                          effective_input_limits, merge_overrides)
+from sim_core.controllers.common import SCRATCH_YAW_TRIG, YAW_TRIG_SIZE
 from sim_core.controllers.common import (OUTER_ACCELERATION_FF, OUTER_ATTITUDE_ONLY, attitude_only, OUTER_INTEGRAL_GAIN, OUTER_LOOP_SIZE,  # noqa: F401
                                          OUTER_POSITION_GAIN, OUTER_REFERENCE_TILT_FF, OUTER_TILT_MAX,
                                          OUTER_VELOCITY_FF, OUTER_VELOCITY_GAIN, attitude_error, outer_loop_block,
@@ -517,11 +518,13 @@ def attitude_rate_loop(x, q_des, inner, yaw_rate_ff, yaw_integral, u, e):
 def law(t, x, ref, nominal, params, memory, dt, u, scratch):
     """LQR as the cascade of the module docstring; returns 1 if anything was clipped.
 
-    ``scratch``: ≥ 10 floats of working space (:data:`sim_core.controllers.kernel.SCRATCH_SIZE`).
+    ``scratch``: :data:`sim_core.controllers.kernel.SCRATCH_SIZE` floats (≥ 10 of working space, then the
+    heading's sines and cosines kept at ``SCRATCH_YAW_TRIG``).
     """
     q_des = scratch[0:4]
     thrust, tilt_limited = position_loop(x, ref, nominal[0], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
-                                         0.0, 0.0, 0.0, q_des, scratch[4:7])
+                                         0.0, 0.0, 0.0, q_des, scratch[4:7],
+                                         scratch[SCRATCH_YAW_TRIG:SCRATCH_YAW_TRIG + YAW_TRIG_SIZE])
     u[0] = thrust
     yaw_rate_ff = ref[R_YAW_RATE] if is_set(params[P_YAW_RATE_FF]) else 0.0
     rate_mask = attitude_rate_loop(x, q_des, params[P_INNER:P_INNER + INNER_LOOP_SIZE], yaw_rate_ff, 0.0, u,
