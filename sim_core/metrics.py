@@ -109,10 +109,10 @@ def _step_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, diverged: boo
     """Steady-state error per axis; overshoot and settling time on axes whose reference ends still."""
     n = len(t)
     window = max(1, int(math.ceil(FINAL_WINDOW_FRACTION * n)))
-    error = p - p_ref
     # On a periodic reference the steady-state error is the bias over whole periods.
     periodic = _periodic_window(t, period_s)
-    steady = error[-(periodic or window):].mean(axis=0) if n else np.full(3, np.nan)
+    final = periodic or window
+    steady = (p[-final:] - p_ref[-final:]).mean(axis=0) if n else np.full(3, np.nan)
     out: dict[str, Any] = {
         "steady_state_error_m": _axes(steady) if n and not diverged else _none_axes(),
         "commanded_step_m": _none_axes(),
@@ -122,7 +122,10 @@ def _step_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, diverged: boo
     }
     if n < 2 or diverged:
         return out
-    still = np.ptp(p_ref[-window:], axis=0) <= 1e-12
+    # Axis by axis on contiguous copies of the columns: the rows are strided records, and numpy's
+    # loops over (n, 3) strided views cost several times those over contiguous columns (same values).
+    p_axes, p_ref_axes = [p[:, j].copy() for j in range(3)], [p_ref[:, j].copy() for j in range(3)]
+    still = [np.ptp(column[-window:]) <= 1e-12 for column in p_ref_axes]
     final_ref = p_ref[-1]
     step = final_ref - p[0]
     final_value = p[-window:].mean(axis=0)
@@ -132,12 +135,12 @@ def _step_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, diverged: boo
         size = abs(step[j])
         out["commanded_step_m"][axis] = float(step[j])
         out["steady_state_error_percent"][axis] = float(100.0 * abs(steady[j]) / size)
-        beyond = (p[:, j] - final_value[j]) * np.sign(step[j])
+        beyond = (p_axes[j] - final_value[j]) * np.sign(step[j])
         out["overshoot_percent"][axis] = float(100.0 * max(0.0, beyond.max()) / size)
         # Time from the last change of the reference until the response stays in the band.
-        changed = np.nonzero(np.abs(p_ref[:, j] - final_ref[j]) > 1e-12)[0]
+        changed = np.nonzero(np.abs(p_ref_axes[j] - final_ref[j]) > 1e-12)[0]
         t0 = t[changed[-1] + 1] if len(changed) else t[0]
-        outside = np.nonzero(np.abs(p[:, j] - final_value[j]) > SETTLING_BAND * size)[0]
+        outside = np.nonzero(np.abs(p_axes[j] - final_value[j]) > SETTLING_BAND * size)[0]
         if len(outside) == 0:
             out["settling_time_s"][axis] = 0.0
         elif outside[-1] < n - window:
