@@ -15,7 +15,12 @@ def json_safe(value: Any) -> Any:
     Non-finite floats become None, numpy arrays and scalars become lists and numbers, complex
     numbers become ``[re, im]``, tuples and sets become lists.
     """
-    if isinstance(value, dict):
+    kind = type(value)  # the exact built-in types first: they are nearly every value of a run's answer
+    if kind is float:
+        return value if math.isfinite(value) else None
+    if kind is str or kind is int or kind is bool or value is None:
+        return value
+    if kind is dict or isinstance(value, dict):
         return {str(k): json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple, set, frozenset)):
         return [json_safe(v) for v in value]
@@ -75,6 +80,8 @@ class RunOut(RunSummary):
     record_every: int = Field(..., description="Physics steps between stored series rows.")
     series_rows: int
     series_url: str
+    series_stored: bool = Field(..., description="Whether the series is in the database yet (it is written just "
+                                                 "after the run is answered; reading it before waits for it).")
 
 
 class RunPage(BaseModel):
