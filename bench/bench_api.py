@@ -1,15 +1,21 @@
 """Speed of the REST API. Prints figures; asserts nothing (machines are shared and noisy).
 
-    python bench/bench_api.py [--requests 100] [--runs 1000] [--workers N]
+    python bench/bench_api.py [--requests 100] [--runs 1000] [--workers N] [--server process|thread]
 
 - ``POST /api/runs`` latency, p50 and p95 over ``--requests`` sequential requests of a 10 s
-  scenario (1 kHz physics, PD), through a real uvicorn server on a loopback port, with the
+  scenario (1 kHz physics, PD), through a real server on a loopback port (``--server process``,
+  the default: ``quadsat serve`` in a process of its own, as a user runs it, so that this
+  client's CPU time does not share the server's GIL; ``thread``: uvicorn in a thread of this
+  process, for profiling both sides at once), with the
   stored series (10 001 rows) and SQLite included, against raw ``simulate()`` of the same
   scenario in this process, timed alternately with the requests so that both see the same load
   on a shared machine; aim p50 <= 2x raw. The phases the server reports in its
   ``Server-Timing`` header are printed beside it (p50 of each; "outside the handler" is the
   client's latency less the handler's total: HTTP, routing, body validation, the answer's
-  serialisation, the client).
+  serialisation, the client). The series is written by the server's writer thread after the
+  answer: after each request the client polls ``GET /api/runs/{id}`` until ``series_stored``
+  (printed: p50 from the answer to the stored series), so that the next raw ``simulate()`` and
+  request start on an idle server and the writer's work is not hidden in either timing.
 - a ``--runs``-member Monte Carlo batch (10 s each) on the local process pool, from POST to
   ``done`` (polled every 20 ms), against the same members as one raw ``sim_core`` batch in this
   process (``run_chunk`` over all members, numba parallel); aim within 2x the raw time.
@@ -19,8 +25,11 @@ start is printed separately).
 from __future__ import annotations
 
 import argparse
+import os
 import socket
 import statistics
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -62,6 +71,34 @@ class BackgroundServer:
         self.thread.join(30)
 
 
+class ServerProcess:
+    """``quadsat serve`` (no live view) in a process of its own, stopped on exit."""
+
+    def __init__(self, data_dir: Path, port: int, workers: int) -> None:
+        env = {**os.environ, "QUADSAT_DATA_DIR": str(data_dir), "QUADSAT_LIVE_VIEW": "false",
+               "QUADSAT_WORKERS": str(workers)}
+        self.base = f"http://127.0.0.1:{port}"
+        self.process = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port),
+                                         "--log-level", "warning"], env=env)
+
+    def __enter__(self) -> ServerProcess:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            if self.process.poll() is not None:
+                raise RuntimeError(f"quadsat serve exited with {self.process.returncode}")
+            try:
+                if httpx.get(f"{self.base}/api/health", timeout=1).status_code == 200:
+                    return self
+            except httpx.TransportError:
+                pass
+            time.sleep(0.1)
+        raise RuntimeError("quadsat serve did not answer /api/health in 120 s")
+
+    def __exit__(self, *exc) -> None:
+        self.process.terminate()
+        self.process.wait(60)
+
+
 def run_batch(client: httpx.Client, spec: dict) -> tuple[float, dict]:
     start = time.perf_counter()
     batch = client.post("/api/batches", json=spec).raise_for_status().json()
@@ -78,7 +115,10 @@ def main() -> None:
     parser.add_argument("--requests", type=int, default=100)
     parser.add_argument("--runs", type=int, default=1000)
     parser.add_argument("--workers", type=int, default=None, help="Local pool processes (default: CPU count).")
+    parser.add_argument("--server", choices=("process", "thread"), default="process",
+                        help="quadsat serve in its own process (default) or uvicorn in a thread of this one.")
     args = parser.parse_args()
+    workers = args.workers or os.cpu_count() or 1
 
     from sim_core.scenario import Scenario
     from sim_core.simulate import simulate
@@ -88,23 +128,27 @@ def main() -> None:
     simulate(scenario)  # compile / load the numba cache in this process
 
     with tempfile.TemporaryDirectory() as data:
-        settings = Settings(data_dir=Path(data), live_view=False, workers=args.workers)
-        app = create_app(settings)
         port = free_port()
-        with BackgroundServer(app, port), httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=600) as client:
+        if args.server == "process":
+            server = ServerProcess(Path(data), port, workers)
+        else:
+            server = BackgroundServer(create_app(Settings(data_dir=Path(data), live_view=False, workers=workers)), port)
+        with server, httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=600) as client:
             for _ in range(5):
                 client.post("/api/runs", json=SCENARIO).raise_for_status()
-            latencies, raw_times, phases = [], [], []
+            latencies, raw_times, phases, stored_after = [], [], [], []
             for _ in range(args.requests):
                 raw_times.append(_timed(lambda: simulate(scenario)))
                 start = time.perf_counter()
                 response = client.post("/api/runs", json=SCENARIO)
-                latencies.append(time.perf_counter() - start)
+                answered = time.perf_counter()
+                latencies.append(answered - start)
                 assert response.status_code == 201, response.text
                 phases.append(_server_timing(response.headers.get("server-timing", "")))
+                stored_after.append(_series_stored(client, response.json()) - answered)
             ms = np.array(latencies) * 1e3
             raw_ms = statistics.median(raw_times) * 1e3
-            print(f"POST /api/runs, 10 s scenario @ 1 kHz, {args.requests} requests: p50 {np.percentile(ms, 50):.1f} ms, "
+            print(f"POST /api/runs ({args.server} server), 10 s scenario @ 1 kHz, {args.requests} requests: p50 {np.percentile(ms, 50):.1f} ms, "
                   f"p95 {np.percentile(ms, 95):.1f} ms, mean {ms.mean():.1f} ms "
                   f"(raw simulate() {raw_ms:.1f} ms; p50 / raw = {np.percentile(ms, 50) / raw_ms:.2f}x)")
             if all(phases):
@@ -113,12 +157,13 @@ def main() -> None:
                 print("  server phases, p50 ms: " + ", ".join(
                     f"{name} {statistics.median(p.get(name, 0.0) for p in phases):.2f}" for name in names)
                     + f"; outside the handler {statistics.median(outside):.2f}")
+            print(f"  series stored by the writer thread, p50 {statistics.median(stored_after) * 1e3:.1f} ms after "
+                  "the answer (polled every 0.5 ms)")
 
             spec = {"scenario": SCENARIO, "monte_carlo": {"runs": args.runs, "seed": 1,
                                                           "inertia_scale": {"mean": 1.0, "std": 0.1}}}
             cold, _ = run_batch(client, {**spec, "monte_carlo": {**spec["monte_carlo"], "runs": 8}})
             pool_wall, batch = run_batch(client, spec)
-            workers = app.state.quadsat.batches.workers
 
         parsed = BatchSpec.model_validate(spec)
         run_chunk(parsed, 0, 2)
@@ -141,6 +186,14 @@ def _server_timing(header: str) -> dict[str, float]:
             if key == "dur":
                 out[name.strip()] = float(value)
     return out
+
+
+def _series_stored(client: httpx.Client, run: dict) -> float:
+    """perf_counter() when ``GET /api/runs/{id}`` first says the series is stored."""
+    while not run.get("series_stored", True):
+        time.sleep(0.0005)
+        run = client.get(f"/api/runs/{run['id']}").raise_for_status().json()
+    return time.perf_counter()
 
 
 def _timed(fn) -> float:

@@ -348,6 +348,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        runs.recover_pending_series(storage)  # rows committed by a server that stopped before their series
         recovered = state.batches.start()
         if recovered:
             log.info("resuming %d unfinished batches", len(recovered))

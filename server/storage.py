@@ -22,6 +22,14 @@ the background once about :data:`WAL_CHECKPOINT_BYTES` have been written (SQLite
 1000 pages would otherwise make every seventh stored run do it, 10 ms with its two fsyncs, on its
 request path); the writers keep a larger automatic checkpoint (:data:`WAL_BACKSTOP_PAGES`)
 should that thread fall behind. A checkpoint only copies committed pages: it cannot lose data.
+
+A run the API answers is stored before the answer leaves: :meth:`Storage.add_run_deferred` commits
+its row (scenario, controller, metrics) with the series marked :data:`PENDING_SERIES_CODEC`, and a
+writer thread of :class:`Storage` builds, compresses and writes the series a few milliseconds
+later (:class:`_SeriesWriter`), off the request's path. A reader of that series waits for the
+writer. Should the process stop before the writer is done, the row keeps its mark and the next
+start recomputes the series from the stored scenario (a run is deterministic: the same scenario
+flies the same bits), see :func:`server.routers.runs.recover_pending_series`.
 """
 from __future__ import annotations
 
@@ -29,10 +37,11 @@ import dataclasses
 import json
 import logging
 import math
+import queue
 import threading
 import time
 import zlib
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -54,6 +63,9 @@ SERIES_CODEC = "f8-columns-delta-shuffle-zstd1"
 SHUFFLE_ZSTD_SERIES_CODEC = "f8-columns-shuffle-zstd1"  # written before the differences; still read
 ZLIB_SERIES_CODEC = "f8-columns-shuffle-zlib1"  # written before the Zstandard codec; still read
 SERIES_CODECS = (SERIES_CODEC, SHUFFLE_ZSTD_SERIES_CODEC, ZLIB_SERIES_CODEC)
+PENDING_SERIES_CODEC = "pending"  # the run's row is stored; its series is being written (or must be recomputed)
+SERIES_WRITER_QUEUE = 2  # runs whose series wait for the writer before a new run's request waits its turn
+SERIES_WRITER_HOLD_S = 0.5  # longest the writer holds a series back for its ``not_before`` event
 ACTIVE_BATCH_STATES = ("queued", "running")
 FINISHED_BATCH_STATES = ("done", "failed", "cancelled")
 
@@ -175,6 +187,7 @@ class StoredRun:
     record_every: int
     series_rows: int
     series_columns: tuple[str, ...]
+    series_stored: bool = True  # False while the writer thread has yet to write it (or after a crash, until recomputed)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -197,12 +210,20 @@ class StoredBatch:
     error: str | None
 
 
+def _series_table(series: np.ndarray, columns: Sequence[str]) -> np.ndarray:
+    series = np.asarray(series, dtype=float)
+    if series.ndim != 2 or series.shape[1] != len(columns):
+        raise ValueError(f"series of shape {series.shape} does not match {len(columns)} columns")
+    return series
+
+
 def _run(row: RunRow) -> StoredRun:
     return StoredRun(id=row.id, created_at=_aware(row.created_at), name=row.name, status=row.status,
                      scenario=json.loads(row.scenario_json), metrics=json.loads(row.metrics_json),
                      controller=json.loads(row.controller_json), wall_time_s=row.wall_time_s,
                      record_every=row.record_every, series_rows=row.series_rows,
-                     series_columns=tuple(row.series_columns.split(",")))
+                     series_columns=tuple(row.series_columns.split(",")) if row.series_columns else (),
+                     series_stored=row.series_codec != PENDING_SERIES_CODEC)
 
 
 def _batch(row: BatchRow) -> StoredBatch:
@@ -300,6 +321,81 @@ class _WalCheckpointer:
             thread.join(30)
 
 
+class SeriesNotStored(RuntimeError):
+    """A stored run whose series is not in the database (yet)."""
+
+
+SeriesBuilder = Callable[[], tuple[Sequence[str], np.ndarray]]
+
+
+class _SeriesWriter:
+    """Writes the series of runs whose rows :meth:`Storage.add_run_deferred` committed, from a
+    thread of its own (started on first use), in the order they came.
+
+    The queue holds at most :data:`SERIES_WRITER_QUEUE` runs: when the writer falls behind, the
+    next request waits for room instead of piling up results in memory."""
+
+    def __init__(self, storage: Storage) -> None:
+        self.storage = storage
+        self._jobs: queue.Queue = queue.Queue(maxsize=SERIES_WRITER_QUEUE)
+        self._pending: dict[str, threading.Event] = {}
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        self._stopped = False
+
+    def reserve(self, run_id: str) -> None:
+        """Announce a series before its row is committed, so that no reader takes it for lost."""
+        with self._lock:
+            if self._stopped:
+                raise RuntimeError("the storage is closed")
+            self._pending[run_id] = threading.Event()
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._loop, name="quadsat-series-writer", daemon=True)
+                self._thread.start()
+
+    def release(self, run_id: str) -> None:
+        """Withdraw a reservation whose row was not committed."""
+        event = self._pending.pop(run_id, None)
+        if event is not None:
+            event.set()
+
+    def submit(self, run_id: str, build: SeriesBuilder, not_before: threading.Event | None = None) -> None:
+        """Queue ``build`` (columns and table of the reserved run's series) for writing, once
+        ``not_before`` is set (at most :data:`SERIES_WRITER_HOLD_S` later)."""
+        self._jobs.put((run_id, build, not_before))
+
+    def wait(self, run_id: str, timeout_s: float) -> bool:
+        """Wait until the series of ``run_id`` is written (True at once when none is queued)."""
+        event = self._pending.get(run_id)
+        return True if event is None else event.wait(timeout_s)
+
+    def writing(self, run_id: str) -> bool:
+        return run_id in self._pending
+
+    def _loop(self) -> None:
+        while (job := self._jobs.get()) is not None:
+            run_id, build, not_before = job
+            if not_before is not None:
+                not_before.wait(SERIES_WRITER_HOLD_S)
+            try:
+                columns, table = build()
+                self.storage.write_series(run_id, table, columns)
+            except Exception:  # the row keeps its mark: the next start recomputes the series
+                log.exception("writing the series of run %s failed", run_id)
+            finally:
+                self.release(run_id)
+                del job, build  # the run's result is freed now, not when the next job comes
+
+    def stop(self) -> None:
+        """Write what is queued, then stop the thread."""
+        with self._lock:
+            self._stopped = True
+            thread = self._thread
+        if thread is not None:
+            self._jobs.put(None)
+            thread.join()
+
+
 class Storage:
     """Runs and batches in one database (thread-safe; writes are serialised within the process).
 
@@ -316,6 +412,7 @@ class Storage:
         self._sessions = sessionmaker(self.engine, expire_on_commit=False)
         self._write = threading.Lock()
         self._checkpointer = _WalCheckpointer(self.engine) if _is_sqlite_file(url) else None
+        self._series_writer = _SeriesWriter(self)
 
     @property
     def backend(self) -> str:
@@ -323,8 +420,9 @@ class Storage:
         return self.engine.url.get_backend_name()
 
     def close(self) -> None:
-        """Stop the background checkpoints and release the connections (the last one to close
-        checkpoints what is left)."""
+        """Write the queued series, stop the background checkpoints and release the connections
+        (the last one to close checkpoints what is left)."""
+        self._series_writer.stop()
         if self._checkpointer is not None:
             self._checkpointer.stop()
         self.engine.dispose()
@@ -341,45 +439,127 @@ class Storage:
     def add_run(self, run_id: str, *, name: str, status: str, scenario: dict[str, Any], metrics: dict[str, Any],
                 controller: dict[str, Any], wall_time_s: float, record_every: int, series: np.ndarray,
                 columns: Sequence[str], timings: dict[str, float] | None = None) -> StoredRun:
-        """Store a finished run with its series (rows × len(columns)); committed when this returns.
+        """Store a finished run with its series (rows × len(columns)) in one INSERT; committed when
+        this returns.
 
         ``timings``, when given, receives the seconds spent compressing the series (``compress``)
         and writing the row (``insert``)."""
-        series = np.asarray(series, dtype=float)
-        if series.ndim != 2 or series.shape[1] != len(columns):
-            raise ValueError(f"series of shape {series.shape} does not match {len(columns)} columns")
+        series = _series_table(series, columns)
         start = time.perf_counter()
         blob = compress_series(series)
         compressed = time.perf_counter()
-        # What is stored is what a later read returns: strict-JSON copies (json_safe is what dumps encodes).
-        scenario, metrics, controller = json_safe(scenario), json_safe(metrics), json_safe(controller)
-        run = StoredRun(id=run_id, created_at=utcnow(), name=name, status=status, scenario=scenario, metrics=metrics,
-                        controller=controller, wall_time_s=float(wall_time_s), record_every=int(record_every),
-                        series_rows=int(series.shape[0]), series_columns=tuple(columns))
-        values = dict(id=run.id, created_at=run.created_at, name=name, status=status, scenario_json=_encode(scenario),
-                      metrics_json=_encode(metrics), controller_json=_encode(controller), wall_time_s=run.wall_time_s,
-                      record_every=run.record_every, series_rows=run.series_rows, series_columns=",".join(columns),
-                      series_codec=SERIES_CODEC, series_blob=blob)
-        with self._write, self.engine.begin() as connection:  # one INSERT, no unit of work to flush
-            connection.execute(insert(RunRow), values)
-        self._wrote(len(blob) + sum(len(values[k]) for k in ("scenario_json", "metrics_json", "controller_json")))
+        run, values = self._run_row(run_id, name, status, scenario, metrics, controller, wall_time_s, record_every,
+                                    series.shape[0], columns, SERIES_CODEC, blob)
+        self._insert_run(values)
         if timings is not None:
             timings["compress"] = compressed - start
             timings["insert"] = time.perf_counter() - compressed
         return run
+
+    def add_run_deferred(self, run_id: str, *, name: str, status: str, scenario: dict[str, Any],
+                         metrics: dict[str, Any], controller: dict[str, Any], wall_time_s: float, record_every: int,
+                         series_rows: int, build_series: SeriesBuilder, not_before: threading.Event | None = None,
+                         timings: dict[str, float] | None = None) -> StoredRun:
+        """Store a finished run's row now (committed when this returns) and its series soon after.
+
+        ``build_series()`` returns the series' column names and (rows × columns) table; the
+        storage's writer thread calls it, compresses the table and writes it into the row. Until
+        then :meth:`run_series` waits for it, and a restart before it is written finds the run in
+        :meth:`pending_series_runs`. ``timings``, when given, receives the seconds spent writing
+        the row (``insert``).
+
+        Parameters
+        ----------
+        series_rows : int
+            Rows the series will have (what the answer reports before the table exists).
+        not_before : threading.Event, optional
+            The writer starts on this series once it is set (at most :data:`SERIES_WRITER_HOLD_S`
+            later), e.g. when the answer has been sent: the writer's work then does not compete
+            with the request's own (its Python parts hold the GIL).
+        """
+        start = time.perf_counter()
+        run, values = self._run_row(run_id, name, status, scenario, metrics, controller, wall_time_s, record_every,
+                                    series_rows, (), PENDING_SERIES_CODEC, b"")
+        self._series_writer.reserve(run_id)
+        try:
+            self._insert_run(values)
+        except BaseException:
+            self._series_writer.release(run_id)
+            raise
+        self._series_writer.submit(run_id, build_series, not_before)
+        if timings is not None:
+            timings["insert"] = time.perf_counter() - start
+        return run
+
+    def write_series(self, run_id: str, series: np.ndarray, columns: Sequence[str]) -> bool:
+        """Write the series of a run stored by :meth:`add_run_deferred` (True if the run is still there).
+
+        A series already written is kept: a run's series is written once."""
+        series = _series_table(series, columns)
+        blob = compress_series(series)
+        with self._write, self.engine.begin() as connection:
+            written = connection.execute(
+                update(RunRow).where(RunRow.id == run_id, RunRow.series_codec == PENDING_SERIES_CODEC)
+                .values(series_blob=blob, series_codec=SERIES_CODEC, series_rows=int(series.shape[0]),
+                        series_columns=",".join(columns))).rowcount > 0
+        self._wrote(len(blob))
+        return written
+
+    def pending_series_runs(self) -> list[StoredRun]:
+        """Stored runs whose series no writer is writing and the database does not hold (the
+        process stopped before writing them), oldest first."""
+        with self._session() as session:
+            rows = session.scalars(select(RunRow).where(RunRow.series_codec == PENDING_SERIES_CODEC)
+                                   .order_by(RunRow.created_at, RunRow.id)).all()
+            return [_run(r) for r in rows if not self._series_writer.writing(r.id)]
+
+    def _run_row(self, run_id: str, name: str, status: str, scenario: dict[str, Any], metrics: dict[str, Any],
+                 controller: dict[str, Any], wall_time_s: float, record_every: int, series_rows: int,
+                 columns: Sequence[str], codec: str, blob: bytes) -> tuple[StoredRun, dict[str, Any]]:
+        # What is stored is what a later read returns: strict-JSON copies (json_safe is what dumps encodes).
+        scenario, metrics, controller = json_safe(scenario), json_safe(metrics), json_safe(controller)
+        run = StoredRun(id=run_id, created_at=utcnow(), name=name, status=status, scenario=scenario, metrics=metrics,
+                        controller=controller, wall_time_s=float(wall_time_s), record_every=int(record_every),
+                        series_rows=int(series_rows), series_columns=tuple(columns),
+                        series_stored=codec != PENDING_SERIES_CODEC)
+        values = dict(id=run.id, created_at=run.created_at, name=name, status=status, scenario_json=_encode(scenario),
+                      metrics_json=_encode(metrics), controller_json=_encode(controller), wall_time_s=run.wall_time_s,
+                      record_every=run.record_every, series_rows=run.series_rows, series_columns=",".join(columns),
+                      series_codec=codec, series_blob=blob)
+        return run, values
+
+    def _insert_run(self, values: dict[str, Any]) -> None:
+        with self._write, self.engine.begin() as connection:  # one INSERT, no unit of work to flush
+            connection.execute(insert(RunRow), values)
+        self._wrote(len(values["series_blob"]) + sum(len(values[k]) for k in
+                                                     ("scenario_json", "metrics_json", "controller_json")))
 
     def get_run(self, run_id: str) -> StoredRun | None:
         with self._session() as session:
             row = session.get(RunRow, run_id)
             return _run(row) if row is not None else None
 
-    def run_series(self, run_id: str) -> tuple[np.ndarray, tuple[str, ...]] | None:
-        """The stored series and its column names, or None for an unknown id."""
+    def run_series(self, run_id: str, wait_s: float = 30.0) -> tuple[np.ndarray, tuple[str, ...]] | None:
+        """The stored series and its column names, or None for an unknown id.
+
+        A series the writer thread has yet to write is waited for (at most ``wait_s``).
+
+        Raises
+        ------
+        SeriesNotStored
+            The run is stored but its series is not: still being written after ``wait_s``, or
+            lost with a process that stopped before writing it and not recomputed since.
+        """
+        if not self._series_writer.wait(run_id, wait_s):
+            raise SeriesNotStored(f"the series of run {run_id} is still being written; retry shortly")
         with self._session() as session:
             found = session.execute(select(RunRow.series_blob, RunRow.series_rows, RunRow.series_columns,
                                            RunRow.series_codec).where(RunRow.id == run_id)).first()
         if found is None:
             return None
+        if found.series_codec == PENDING_SERIES_CODEC:
+            raise SeriesNotStored(f"the series of run {run_id} was not stored: the server stopped before writing it "
+                                  "and could not recompute it from the run's scenario (see the server log)")
         if found.series_codec not in SERIES_CODECS:
             raise ValueError(f"run {run_id}: unknown series codec {found.series_codec!r}")
         columns = tuple(found.series_columns.split(","))

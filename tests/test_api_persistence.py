@@ -1,8 +1,11 @@
 """Persistence on a real SQLite file: restarts, killed workers, a crashed server."""
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import signal
+import sqlite3
 import socket
 import subprocess
 import sys
@@ -17,6 +20,8 @@ from hypothesis import given, strategies as st
 from server.app import create_app
 from server.settings import Settings
 from server.storage import Storage, compress_series, decompress_series
+from sim_core.scenario import Scenario
+from sim_core.simulate import simulate
 from sim_core.uncertainty import BatchSpec, run_chunk
 from polling import wait_for
 
@@ -144,6 +149,8 @@ def test_crashed_server_loses_nothing_finished(tmp_path):
 
     with TestClient(create_app(settings_for(tmp_path, batch_chunk_size=3))) as c:
         assert c.get(f"/api/runs/{run['id']}").json()["metrics"] == run["metrics"]
+        series = c.get(run["series_url"])  # written before the kill, or recomputed on this start
+        assert series.status_code == 200 and series.json()["rows"] == run["series_rows"]
         final = finished_batch(c, batch_id)
         assert final["status"] == "done" and final["done"] == 60 and final["attempts"] == 2
         members = {m["index"]: m["metrics"] for m in c.get(f"/api/batches/{batch_id}/runs",
@@ -183,6 +190,101 @@ def test_the_write_ahead_log_is_checkpointed_in_the_background(tmp_path, monkeyp
         for run_id in ids:
             back, _ = reopened.run_series(run_id)
             assert np.array_equal(back, table)
+    finally:
+        reopened.close()
+
+
+def _stored_row(database: Path, run_id: str) -> tuple | None:
+    """The run's row as another process would read it (plain sqlite3, its own connection)."""
+    with contextlib.closing(sqlite3.connect(database)) as connection:
+        return connection.execute("SELECT metrics_json, series_codec, length(series_blob) FROM runs WHERE id = ?",
+                                  (run_id,)).fetchone()
+
+
+def test_an_answered_run_is_committed_before_its_answer_and_its_series_follows(tmp_path):
+    """The row (metrics) is in the database file when POST answers; the series, written by the
+    storage's writer thread after the answer, reads back bit for bit as the simulation flew it."""
+    scenario = {**SCENARIO, "duration_s": 2.0, "initial_state": {"position_m": [0.5, 0.0, -0.3]}}
+    with TestClient(create_app(settings_for(tmp_path))) as c:
+        run = c.post("/api/runs", json=scenario).json()
+        row = _stored_row(tmp_path / "quadsat.db", run["id"])
+        assert row is not None and json.loads(row[0]) == run["metrics"]
+        assert row[1] in ("pending", "f8-columns-delta-shuffle-zstd1")
+        series = c.get(run["series_url"]).json()  # waits for the writer thread
+    _, codec, blob_bytes = _stored_row(tmp_path / "quadsat.db", run["id"])
+    assert codec == "f8-columns-delta-shuffle-zstd1" and blob_bytes > 1000
+    columns, table = simulate(Scenario.model_validate(scenario)).extended_series()
+    assert series["columns"] == list(columns)
+    for j, name in enumerate(columns):
+        np.testing.assert_array_equal(series["series"][name], table[:, j])
+
+
+def test_a_series_the_server_did_not_live_to_write_is_recomputed_on_the_next_start(tmp_path, monkeypatch):
+    """A server that stops between committing a run's row and writing its series (here: the
+    writer fails) answers 503 for that series, and the next start recomputes it from the stored
+    scenario, bit for bit."""
+    import server.storage as storage_module
+
+    scenario = {**SCENARIO, "duration_s": 1.5, "initial_state": {"position_m": [0.0, 0.4, 0.2]}}
+
+    def lost(self, *args, **kwargs):
+        raise OSError("the process died here")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(storage_module.Storage, "write_series", lost)
+        with TestClient(create_app(settings_for(tmp_path))) as c:
+            run = c.post("/api/runs", json=scenario).json()
+            assert run["series_stored"] is False
+            refused = c.get(run["series_url"])
+            assert refused.status_code == 503 and "was not stored" in refused.json()["detail"]
+            assert c.get(f"/api/runs/{run['id']}").json()["series_stored"] is False
+    assert _stored_row(tmp_path / "quadsat.db", run["id"])[1] == "pending"
+
+    with TestClient(create_app(settings_for(tmp_path))) as c:
+        again = c.get(f"/api/runs/{run['id']}").json()
+        assert again["series_stored"] is True and again["metrics"] == run["metrics"]
+        series = c.get(run["series_url"]).json()
+    columns, table = simulate(Scenario.model_validate(scenario)).extended_series()
+    assert series["rows"] == run["series_rows"] == table.shape[0]
+    for j, name in enumerate(columns):
+        np.testing.assert_array_equal(series["series"][name], table[:, j])
+
+
+def test_the_series_writer_waits_for_the_answer_and_closing_writes_what_is_queued(tmp_path):
+    """The writer starts on a series once its ``not_before`` event is set (the answer sent); a
+    run deleted before its series is written stays deleted; closing the storage writes every
+    queued series first."""
+    import threading
+
+    database = tmp_path / "quadsat.db"
+    storage = Storage(f"sqlite:///{database}")
+    table = np.arange(12.0).reshape(4, 3)
+    built = threading.Event()
+
+    def build():
+        built.set()
+        return ("a", "b", "c"), table
+
+    answered = threading.Event()
+    fields = dict(name="n", status="completed", scenario={}, metrics={"energy_j": 1.0}, controller={},
+                  wall_time_s=0.0, record_every=1, series_rows=4)
+    run = storage.add_run_deferred("held", build_series=build, not_before=answered, **fields)
+    assert run.series_stored is False and storage.get_run("held").series_stored is False
+    assert not built.wait(0.2), "the writer must not start before the answer is sent"
+    answered.set()
+    assert np.array_equal(storage.run_series("held")[0], table)  # waits for the writer
+    assert storage.get_run("held").series_stored is True
+
+    gone = threading.Event()
+    storage.add_run_deferred("deleted", build_series=build, not_before=gone, **fields)
+    assert storage.delete_run("deleted")
+    gone.set()
+    storage.add_run_deferred("queued", build_series=build, **fields)
+    storage.close()
+    reopened = Storage(f"sqlite:///{database}")
+    try:
+        assert reopened.get_run("deleted") is None and reopened.run_series("deleted") is None
+        assert np.array_equal(reopened.run_series("queued")[0], table) and reopened.pending_series_runs() == []
     finally:
         reopened.close()
 

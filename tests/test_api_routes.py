@@ -85,13 +85,16 @@ def test_run_create_read_series_delete(client):
     assert run["metrics"]["rms_error_m"]["z"] == pytest.approx(expected.metrics["rms_error_m"]["z"], rel=1e-12)
     assert run["controller"]["type"] == "pd"
 
+    assert run["series_stored"] is False  # the answer leaves before the writer thread writes the series
     got = client.get(f"/api/runs/{run['id']}").json()
-    assert got == run and got["scenario"]["duration_s"] == 2.0  # the answer is the stored run
+    # the answer is the stored run (its series written since, or about to be)
+    assert {**got, "series_stored": False} == run and got["scenario"]["duration_s"] == 2.0
     timing = dict(part.split(";dur=") for part in created.headers["server-timing"].split(", "))
-    assert set(timing) == {"wait", "simulate", "metrics", "series", "compress", "insert", "total"}
+    assert set(timing) == {"wait", "simulate", "metrics", "insert", "total"}  # the series is written after the answer
     assert all(float(ms) >= 0 for ms in timing.values())
 
-    series = client.get(run["series_url"]).json()
+    series = client.get(run["series_url"]).json()  # waits for the writer thread
+    assert client.get(f"/api/runs/{run['id']}").json()["series_stored"] is True
     assert series["columns"] == list(SERIES_COLUMNS + DELIVERED_COLUMNS) and series["rows"] == run["series_rows"] == 2001
     columns, table = expected.extended_series()
     for j, name in enumerate(columns):

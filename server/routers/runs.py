@@ -5,6 +5,7 @@ import io
 import json
 import logging
 import math
+import threading
 import time
 import uuid
 from collections.abc import Callable
@@ -17,8 +18,8 @@ from starlette.concurrency import run_in_threadpool
 from server.executor import ClientGone
 from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, RequestError, check_duration, check_memory,
                                  get_state, not_found)
-from server.schemas import RunOut, RunPage, RunSummary, SeriesOut, json_safe
-from server.storage import StoredRun
+from server.schemas import ErrorResponse, RunOut, RunPage, RunSummary, SeriesOut, json_safe
+from server.storage import SeriesNotStored, Storage, StoredRun
 from sim_core.scenario import Scenario
 from sim_core.simulate import SERIES_COLUMNS, estimate_memory_bytes, simulate
 
@@ -34,7 +35,7 @@ def _summary(run: StoredRun) -> RunSummary:
 def _out(run: StoredRun) -> RunOut:
     return RunOut(**_summary(run).model_dump(), scenario=run.scenario, controller=run.controller,
                   record_every=run.record_every, series_rows=run.series_rows,
-                  series_url=f"/api/runs/{run.id}/series")
+                  series_url=f"/api/runs/{run.id}/series", series_stored=run.series_stored)
 
 
 STREAM_CHUNK_S = 1.0  # simulated seconds per chunk streamed to the live view while a run computes
@@ -83,21 +84,46 @@ def run_memory_bytes(scenario: Scenario, record_every: int) -> int:
     return estimate_memory_bytes(scenario, 1, record_every, 1) + 3 * rows * len(SERIES_COLUMNS) * 8
 
 
-def _store(state: AppState, run_id: str, result, record_every: int, timings: dict[str, float]) -> StoredRun:
+def _store(state: AppState, run_id: str, result, record_every: int, answered: threading.Event,
+           timings: dict[str, float]) -> StoredRun:
+    """Commit the run's row now; the storage's writer thread builds and writes its series once the
+    answer is sent (the table, 1 ms, and its compression, ~6 ms, for a 10 s run at 1 kHz)."""
     start = time.perf_counter()
     metrics = json_safe(result.metrics)  # computed on first use
-    computed = time.perf_counter()
-    columns, table = result.extended_series()  # a satellite run adds its LVLH track and thrust columns
-    timings["metrics"], timings["series"] = computed - start, time.perf_counter() - computed
-    return state.storage.add_run(
+    timings["metrics"] = time.perf_counter() - start
+    return state.storage.add_run_deferred(
         run_id, name=result.scenario.name, status="diverged" if metrics.get("diverged") else "completed",
         scenario=result.scenario.model_dump(mode="json"), metrics=metrics,
         controller=json_safe(result.controller.describe()), wall_time_s=result.batch.wall_time_s,
-        record_every=record_every, series=table, columns=columns, timings=timings)
+        record_every=record_every, series_rows=result.valid_rows, build_series=result.extended_series,
+        not_before=answered, timings=timings)
+
+
+def recover_pending_series(storage: Storage) -> int:
+    """Recompute and store the series of runs whose rows were committed but whose series the
+    process did not live to write (a run is deterministic: its stored scenario flies the same
+    bits). Returns the number of series written; a run that cannot be recomputed is logged and
+    keeps its mark, so its series endpoint says why.
+    """
+    written = 0
+    for run in storage.pending_series_runs():
+        try:
+            result = simulate(Scenario.model_validate(run.scenario), record_every=run.record_every)
+            metrics = json_safe(result.metrics)
+            if metrics != run.metrics:
+                log.warning("run %s: its recomputed metrics differ from the stored ones (the simulator changed since "
+                            "it ran); its series is the recomputed one", run.id)
+            columns, table = result.extended_series()
+            written += storage.write_series(run.id, table, columns)
+        except Exception:
+            log.exception("run %s: its series could not be recomputed", run.id)
+    if written:
+        log.info("stored the series of %d runs that a stopped server had not written", written)
+    return written
 
 
 def _simulate_and_store(state: AppState, run_id: str, scenario: Scenario, record_every: int, on_chunk,
-                        free_simulator: Callable[[], None], timings: dict[str, float]):
+                        free_simulator: Callable[[], None], answered: threading.Event, timings: dict[str, float]):
     """One worker thread for the whole run: simulate, free the simulator for the next run, store."""
     start = time.perf_counter()
     try:
@@ -106,10 +132,10 @@ def _simulate_and_store(state: AppState, run_id: str, scenario: Scenario, record
     finally:
         free_simulator()
     timings["simulate"] = time.perf_counter() - start
-    return result, _store(state, run_id, result, record_every, timings)
+    return result, _store(state, run_id, result, record_every, answered, timings)
 
 
-TIMED_PHASES = ("wait", "simulate", "metrics", "series", "compress", "insert")
+TIMED_PHASES = ("wait", "simulate", "metrics", "insert")
 
 
 def server_timing(timings: dict[str, float], total_s: float) -> str:
@@ -128,8 +154,9 @@ async def create_run(scenario: Scenario, request: Request, response: Response, b
     for long runs (``record_every`` says by how much); metrics always use every physics step.
     The run waits on the event loop for the simulator (at most ``QUADSAT_RUN_WAIT_S``, else 429)
     and is not computed if its client has gone; the live view gets it after the answer is sent.
-    The ``Server-Timing`` header gives the handler's phases in ms (wait for the simulator,
-    simulate, metrics, series table, compress, insert, total).
+    The run's row is committed before the answer; its series is written by the storage's writer
+    thread just after (a read of the series waits for it). The ``Server-Timing`` header gives the
+    handler's phases in ms (wait for the simulator, simulate, metrics, insert, total).
     """
     start = time.perf_counter()
     settings = state.settings
@@ -139,14 +166,16 @@ async def create_run(scenario: Scenario, request: Request, response: Response, b
     run_id = uuid.uuid4().hex
     on_chunk = _streamer(state, run_id, scenario)
     timings: dict[str, float] = {}
+    answered = threading.Event()  # the series writer starts once the answer is sent
     try:
         async with state.run_slots.slot(request.is_disconnected) as free_simulator:
             timings["wait"] = time.perf_counter() - start
             result, run = await run_in_threadpool(_simulate_and_store, state, run_id, scenario, record_every,
-                                                  on_chunk, free_simulator, timings)
+                                                  on_chunk, free_simulator, answered, timings)
     except ClientGone as exc:
         log.info("run %s not computed: %s", run_id, exc)
         raise RequestError(499, "client closed the request before its run started") from None
+    background.add_task(answered.set)  # first: background tasks run in order, after the answer is sent
     if state.live_view is not None:
         background.add_task(_publish, state, run.id, result)
     if settings.max_stored_runs is not None or settings.max_stored_mb is not None:
@@ -171,11 +200,15 @@ def get_run(run_id: str, state: AppState = Depends(get_state)) -> RunOut:
 
 
 @router.get("/{run_id}/series", response_model=SeriesOut, summary="The run's time series (JSON or CSV)",
-            responses={**NOT_FOUND, 200: {"content": {"text/csv": {}, "application/json": {}},
+            responses={**NOT_FOUND, 503: {"model": ErrorResponse, "description": "The series is not stored yet."},
+                       200: {"content": {"text/csv": {}, "application/json": {}},
                                           "description": "One row per stored step."}})
 def get_series(run_id: str, format: Literal["json", "csv"] = Query("json", description="json or csv"),
                state: AppState = Depends(get_state)) -> Response:
-    found = state.storage.run_series(run_id)
+    try:
+        found = state.storage.run_series(run_id)
+    except SeriesNotStored as exc:
+        raise RequestError(503, str(exc), headers={"Retry-After": "1"}) from None
     if found is None:
         raise not_found("run", run_id)
     table, columns = found
