@@ -13,18 +13,36 @@ from pathlib import Path
 
 def _configure_numba_cache() -> None:
     # numba's on-disk cache only checks the timestamp of the file that defines a cached
-    # function, not of the kernels it calls from other files. Keying the cache folder on a hash
-    # of every module that uses numba makes a stale kernel impossible (pure-numpy modules do not
-    # take part, so editing them costs no recompilation).
+    # function, not of the kernels it calls from other files, nor of the module-level constants
+    # (layout offsets, limits) it froze into the machine code. Keying the cache folder on a hash
+    # of every sim_core module makes a stale kernel impossible. (Hashing only the modules that
+    # mention numba missed the control laws once they were compiled through
+    # sim_core.compiled.allocation_free: an edited law kept running its old machine code.)
     if "NUMBA_CACHE_DIR" in os.environ:
         return
+    os.environ["NUMBA_CACHE_DIR"] = str(numba_cache_dir())
+
+
+def numba_cache_dir(package: Path | None = None) -> Path:
+    """The folder of the compiled kernels for the sources of ``package``.
+
+    Parameters
+    ----------
+    package : Path, optional
+        Folder of the package's sources (default: this ``sim_core``).
+
+    Returns
+    -------
+    Path
+        ``~/.cache/quadsat/numba/<hash>`` (under ``$XDG_CACHE_HOME`` when set), the hash taken over
+        the relative path and text of every ``.py`` file of the package: any edit selects a new folder.
+    """
     digest = hashlib.sha1()
-    for path in sorted(Path(__file__).parent.rglob("*.py")):
-        source = path.read_bytes()
-        if b"numba" in source:
-            digest.update(path.name.encode() + source)
+    package = package or Path(__file__).parent
+    for path in sorted(package.rglob("*.py")):
+        digest.update(path.relative_to(package).as_posix().encode() + b"\0" + path.read_bytes())
     root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "quadsat" / "numba"
-    os.environ["NUMBA_CACHE_DIR"] = str(root / digest.hexdigest()[:16])
+    return root / digest.hexdigest()[:16]
 
 
 def _configure_numba_target() -> None:
