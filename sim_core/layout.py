@@ -110,6 +110,28 @@ class Layout:
             out[start:start + size] = flat
         return out
 
+    def pack_rows(self, rows: int, values: Mapping[str, Any]) -> np.ndarray:
+        """``rows`` vectors at once: each named field's value has a leading axis of ``rows`` (a scalar
+        field may also be a sequence of ``rows`` numbers); missing fields are zero.
+
+        Raises
+        ------
+        KeyError
+            On a name the layout does not have.
+        ValueError
+            On a value whose shape is not ``rows`` times its field's size.
+        """
+        out = np.zeros((rows, self.size))
+        for name, value in values.items():
+            if name not in self._offsets:
+                raise KeyError(f"layout has no field {name!r}; fields: {list(self._offsets)}")
+            start, size = self._offsets[name], self._sizes[name]
+            block = np.asarray(value, dtype=float).reshape(rows, -1)
+            if block.shape[1] != size:
+                raise ValueError(f"layout field {name!r} holds {size} values per row, got {block.shape[1]}")
+            out[:, start:start + size] = block
+        return out
+
     def unpack(self, vector: np.ndarray) -> dict[str, float | np.ndarray]:
         """``{name: value}`` of a vector (scalars for size-1 fields, copies otherwise).
 

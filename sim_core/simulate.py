@@ -22,6 +22,7 @@ from sim_core.mixer import rotor_speeds_to_inputs
 from sim_core.satellite.in_the_loop import EMULATION_MEMORY_SIZE, EMULATION_SIZE
 from sim_core.scenario import Scenario
 from sim_core.trajectories.base import REF_POSITION, REF_YAW, REFERENCE_SIZE
+from sim_core.vehicle import VehicleParameters
 
 RECORD_SIZE = FULL_STATE_SIZE + 4  # a recorded row: [p, v, q, ω, Ω, U]
 SATELLITE_THRUST_SIZE = 3
@@ -327,6 +328,16 @@ def _nominal_vectors(controllers: Sequence[Controller]) -> np.ndarray:
     return np.stack([packed[id(c)] for c in controllers])
 
 
+def _rows_by_identity(models: Sequence[Any]) -> np.ndarray:
+    """``np.stack([m.to_vector() for m in models])``, converting each distinct object once (the
+    members a batch expands from one scenario share its unchanged parts)."""
+    vectors: dict[int, np.ndarray] = {}
+    for model in models:
+        if id(model) not in vectors:
+            vectors[id(model)] = model.to_vector()
+    return np.stack([vectors[id(model)] for model in models])
+
+
 def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller]) -> PackedBatch:
     """Pack members and their controllers into the arrays of the compiled loop.
 
@@ -354,9 +365,9 @@ def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller])
         raise ParameterError("divergence", "members of one batch must share divergence limits")
     return PackedBatch(
         state=np.ascontiguousarray(np.stack([s.initial_vector() for s in scenarios])),
-        plant=np.stack([s.plant_vehicle.to_vector() for s in scenarios]),
+        plant=VehicleParameters.to_vectors([s.plant_vehicle for s in scenarios]),
         nominal=_nominal_vectors(controllers),
-        disturbances=np.stack([s.disturbances.to_vector() for s in scenarios]),
+        disturbances=_rows_by_identity([s.disturbances for s in scenarios]),
         seeds=np.array([s.seed for s in scenarios], dtype=np.int64),
         kinds=np.array([c.kind for c in controllers], dtype=np.int64),
         parameters=params,

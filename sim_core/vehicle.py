@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -220,6 +220,22 @@ class VehicleParameters:
             drag_coefficient=self.drag_coefficient, arm_length=self.arm_length_m,
             rotor_speed_min=self.rotor_speed_min_rad_s, rotor_speed_max=self.rotor_speed_max_rad_s,
             motor_time_constant=self.motor_time_constant_s, body_drag=self.body_drag_n_s_m)
+
+    @staticmethod
+    def to_vectors(vehicles: Sequence[VehicleParameters]) -> np.ndarray:
+        """:meth:`to_vector` of each vehicle, as rows of one (N, V) array (the same values; the
+        inverses are one batched ``numpy.linalg.inv``, which inverts each matrix as the single call does).
+        """
+        inertia = np.array([v.inertia_kgm2 for v in vehicles], dtype=float).reshape(len(vehicles), 3, 3)
+        return VEHICLE.pack_rows(len(vehicles), dict(
+            mass=[v.mass_kg for v in vehicles], inertia=inertia, inertia_inverse=np.linalg.inv(inertia),
+            rotor_inertia=[v.rotor_inertia_kgm2 for v in vehicles],
+            thrust_coefficient=[v.thrust_coefficient for v in vehicles],
+            drag_coefficient=[v.drag_coefficient for v in vehicles], arm_length=[v.arm_length_m for v in vehicles],
+            rotor_speed_min=[v.rotor_speed_min_rad_s for v in vehicles],
+            rotor_speed_max=[v.rotor_speed_max_rad_s for v in vehicles],
+            motor_time_constant=[v.motor_time_constant_s for v in vehicles],
+            body_drag=[v.body_drag_n_s_m for v in vehicles]))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary including the derived quantities."""

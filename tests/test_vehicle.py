@@ -7,7 +7,9 @@ import pytest
 
 from sim_core.errors import ParameterError
 from sim_core.mixer import inputs_to_rotor_speeds, rotor_speeds_to_inputs
-from sim_core.vehicle import PRESETS, vehicle_from_preset
+from hypothesis import given, strategies as st
+
+from sim_core.vehicle import PRESETS, VEHICLE, VehicleParameters, vehicle_from_preset
 
 
 def test_os4_derived_limits_match_design(os4):
@@ -101,3 +103,22 @@ def test_absurdly_large_values_are_a_parameter_error_not_an_overflow():
     with pytest.raises(ParameterError) as info:
         vehicle_from_preset("os4", {"thrust_coefficient": 1e300, "rotor_speed_max_rad_s": 1e200})
     assert "overflow" in info.value.reason
+
+
+@given(scales=st.lists(st.tuples(st.floats(0.8, 1.2), st.floats(0.97, 1.03), st.floats(0.97, 1.03), st.floats(0.97, 1.03),
+                                 st.floats(1.0, 1.5)), min_size=1, max_size=20))
+def test_vectors_of_many_vehicles_equal_each_vehicles_own_vector_bit_for_bit(scales):
+    """pack_batch packs the plants of a batch at once (one batched inverse); every row must be
+    the vector the vehicle packs alone, to the bit (the two kernels and the pinned runs rely on it)."""
+    base = PRESETS["os4"]
+    vehicles = [base.scaled(mass, (ix, iy, iz), thrust) for mass, ix, iy, iz, thrust in scales]
+    rows = VehicleParameters.to_vectors(vehicles)
+    alone = np.stack([v.to_vector() for v in vehicles])
+    assert rows.shape == alone.shape and np.array_equal(rows.view(np.int64), alone.view(np.int64))
+
+
+def test_pack_rows_names_a_wrong_field_or_shape():
+    with pytest.raises(KeyError, match="mass_kg"):
+        VEHICLE.pack_rows(2, {"mass_kg": [1.0, 2.0]})
+    with pytest.raises(ValueError, match="inertia"):
+        VEHICLE.pack_rows(2, {"inertia": np.zeros((2, 3))})
