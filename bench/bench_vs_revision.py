@@ -1,0 +1,105 @@
+"""Batch throughput of this tree against an earlier revision's, on the same machine, in one run.
+Prints figures; asserts nothing (machines are shared and noisy).
+
+    python bench/bench_vs_revision.py [--rev 08b151a] [--controllers pd,lqr,...] [--sizes 100,1000,10000]
+
+The revision is checked out into a temporary ``git worktree`` (removed afterwards) and each tree
+runs in a fresh interpreter of this environment with only its own sources on the path (and its
+own compiled cache, which the first run of an old tree fills: a minute or so). The trees take
+turns, configuration by configuration, so that both see the same load. The default revision is
+the tree issue 17 (performance) was filed against, whose only batch loop was the scalar one.
+
+Each configuration is the issue's measurement: ``simulate_batch`` of N members of 1 s at 1 kHz
+physics and 100 Hz control (mass scale spread 5 %, one controller design shared as in a Monte
+Carlo batch, records kept sparse), best of ``--repeat``; printed are the vehicle-steps per second
+end to end (packing, the compiled loop and the result) and in the compiled loop alone
+(``BatchResult.wall_time_s``), and this tree's over the revision's.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+ISSUE_17_FILED_AT = "08b151a"
+
+# Run in a fresh interpreter with one tree's sources first on sys.path; only public API that both
+# the old and the new trees have (Scenario, build_controller, simulate_batch, BatchResult.wall_time_s).
+WORKER = r"""
+import json, sys, time
+import numpy as np
+import sim_core
+from sim_core.scenario import Scenario
+from sim_core.simulate import build_controller, simulate_batch
+
+kind, n, repeat = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+scenario = Scenario(controller={"type": kind}, initial_state={"position_m": (1.0, 0.5, -0.5)},
+                    duration_s=1.0, physics_rate_hz=1000, control_rate_hz=100)
+design = build_controller(scenario)
+rng = np.random.default_rng(0)
+members = [scenario.model_copy(update={"plant": scenario.plant.model_copy(update={"mass_scale": float(m)})})
+           for m in rng.normal(1.0, 0.05, n)]
+simulate_batch(members[:2], record_every=scenario.steps, controllers=[design] * 2)  # compile / load the cache
+wall = loop = float("inf")
+for _ in range(repeat):
+    start = time.perf_counter()
+    result = simulate_batch(members, record_every=scenario.steps, controllers=[design] * n)
+    wall = min(wall, time.perf_counter() - start)
+    loop = min(loop, result.wall_time_s)
+steps = n * scenario.steps
+print(json.dumps({"tree": sim_core.__file__, "end_to_end": steps / wall, "loop": steps / loop}))
+"""
+
+
+def measure(tree: Path, kind: str, n: int, repeat: int) -> dict[str, float]:
+    """One configuration in a fresh interpreter that imports ``tree``'s sources."""
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    env.pop("NUMBA_CACHE_DIR", None)  # each tree keys its own compiled cache on its own sources
+    done = subprocess.run([sys.executable, "-c", WORKER, kind, str(n), str(repeat)], cwd=tempfile.gettempdir(),
+                          env=env, capture_output=True, text=True, timeout=1800)
+    if done.returncode != 0:
+        raise RuntimeError(f"{tree} {kind} N={n} failed:\n{done.stderr[-3000:]}")
+    figures = json.loads(done.stdout.strip().splitlines()[-1])
+    if not figures["tree"].startswith(str(tree)):
+        raise RuntimeError(f"the worker imported {figures['tree']}, not the tree under {tree}")
+    return figures
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--rev", default=ISSUE_17_FILED_AT, help="Revision to compare against (default: the tree "
+                                                                 "issue 17 was filed against).")
+    parser.add_argument("--controllers", default="pd,lqr,integral_lqr,fuzzy,geometric,open_loop")
+    parser.add_argument("--sizes", default="100,1000,10000")
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
+    kinds = args.controllers.split(",")
+    sizes = [int(n) for n in args.sizes.split(",")]
+
+    with tempfile.TemporaryDirectory() as scratch:
+        old = Path(scratch) / "tree"
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "--quiet", str(old), args.rev],
+                       check=True)
+        try:
+            print(f"this tree ({ROOT}) against {args.rev}, M vehicle-steps/s "
+                  f"(end to end | compiled loop), best of {args.repeat}")
+            print(f"{'controller':>13} {'N':>6} | {args.rev:>9} {'this':>7} {'ratio':>6} | "
+                  f"{args.rev:>9} {'this':>7} {'ratio':>6}")
+            for kind in kinds:
+                for n in sizes:
+                    before = measure(old, kind, n, args.repeat)
+                    after = measure(ROOT, kind, n, args.repeat)
+                    print(f"{kind:>13} {n:>6} | {before['end_to_end'] / 1e6:9.2f} {after['end_to_end'] / 1e6:7.2f} "
+                          f"{after['end_to_end'] / before['end_to_end']:6.2f} | {before['loop'] / 1e6:9.2f} "
+                          f"{after['loop'] / 1e6:7.2f} {after['loop'] / before['loop']:6.2f}", flush=True)
+        finally:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(old)], check=False)
+
+
+if __name__ == "__main__":
+    main()
