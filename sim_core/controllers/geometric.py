@@ -47,7 +47,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from sim_core.compiled import allocation_free
 from sim_core.controllers.base import INPUT_LIMITS_SIZE, L_TORQUE_MAX, Controller, clip_inputs, input_limits_info
 from sim_core.controllers.bryson import effective_input_limits
-from sim_core.controllers.common import OUTER_LOOP_SIZE, attitude_only, outer_loop_block, position_force
+from sim_core.controllers.common import (OUTER_LOOP_SIZE, SCRATCH_YAW_TRIG, YAW_TRIG_SIZE, attitude_only,
+                                         outer_loop_block, position_force, yaw_trig)
 from sim_core.layout import R_YAW, X_BODY_RATE, X_QUATERNION, Layout, is_set
 from sim_core.rigid_body import rate_cross_momentum, rotation_matrix
 from sim_core.vehicle import V_INERTIA, V_MASS, VehicleParameters
@@ -192,14 +193,21 @@ def _transpose_times(a, b, out):
 
 
 @allocation_free
-def desired_attitude(f, yaw, rd):
-    """``R_d = [b2d × b3d, b2d, b3d]`` row-major into ``rd`` (columns are the body axes)."""
+def desired_attitude(f, yaw, rd, trig=None):
+    """``R_d = [b2d × b3d, b2d, b3d]`` row-major into ``rd`` (columns are the body axes).
+
+    ``trig``: optional :func:`~sim_core.controllers.common.yaw_trig` cache (the heading's cosine and
+    sine are kept there and reused while the heading stays; the same values).
+    """
     n = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
     b3x = f[0] / n
     b3y = f[1] / n
     b3z = f[2] / n
-    c = math.cos(yaw)
-    s = math.sin(yaw)
+    if trig is None:
+        c = math.cos(yaw)
+        s = math.sin(yaw)
+    else:
+        c, s, _, _ = yaw_trig(yaw, trig)
     # b2 = b3 × b1c, b1c = (c, s, 0)
     b2x = -b3z * s
     b2y = b3z * c
@@ -314,7 +322,7 @@ def law(t, x, ref, nominal, params, memory, dt, u, scratch):
     rd = scratch[12:21]
     q = X_QUATERNION
     r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8] = rotation_matrix(x[q], x[q + 1], x[q + 2], x[q + 3])
-    desired_attitude(f, ref[R_YAW], rd)
+    desired_attitude(f, ref[R_YAW], rd, scratch[SCRATCH_YAW_TRIG:SCRATCH_YAW_TRIG + YAW_TRIG_SIZE])
     u[0] = f[0] * r[2] + f[1] * r[5] + f[2] * r[8]
     attitude_torque(x, r, rd, nominal, params, memory, dt, u, scratch[21:48])
     clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + INPUT_LIMITS_SIZE])
