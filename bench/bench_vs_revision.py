@@ -13,7 +13,8 @@ Each configuration is the issue's measurement: ``simulate_batch`` of N members o
 physics and 100 Hz control (mass scale spread 5 %, one controller design shared as in a Monte
 Carlo batch, records kept sparse), best of ``--repeat``; printed are the vehicle-steps per second
 end to end (packing, the compiled loop and the result) and in the compiled loop alone
-(``BatchResult.wall_time_s``), and this tree's over the revision's.
+(``BatchResult.wall_time_s``), the CPU time per vehicle-step end to end (all threads; steadier
+than wall time on a shared machine), and this tree's figures over the revision's.
 """
 from __future__ import annotations
 
@@ -45,14 +46,15 @@ rng = np.random.default_rng(0)
 members = [scenario.model_copy(update={"plant": scenario.plant.model_copy(update={"mass_scale": float(m)})})
            for m in rng.normal(1.0, 0.05, n)]
 simulate_batch(members[:2], record_every=scenario.steps, controllers=[design] * 2)  # compile / load the cache
-wall = loop = float("inf")
+wall = loop = cpu = float("inf")
 for _ in range(repeat):
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     result = simulate_batch(members, record_every=scenario.steps, controllers=[design] * n)
     wall = min(wall, time.perf_counter() - start)
+    cpu = min(cpu, time.process_time() - start_cpu)
     loop = min(loop, result.wall_time_s)
 steps = n * scenario.steps
-print(json.dumps({"tree": sim_core.__file__, "end_to_end": steps / wall, "loop": steps / loop}))
+print(json.dumps({"tree": sim_core.__file__, "end_to_end": steps / wall, "loop": steps / loop, "cpu_ns": cpu / steps * 1e9}))
 """
 
 
@@ -88,15 +90,17 @@ def main() -> None:
         try:
             print(f"this tree ({ROOT}) against {args.rev}, M vehicle-steps/s "
                   f"(end to end | compiled loop), best of {args.repeat}")
-            print(f"{'controller':>13} {'N':>6} | {args.rev:>9} {'this':>7} {'ratio':>6} | "
-                  f"{args.rev:>9} {'this':>7} {'ratio':>6}")
+            print(f"{'':>20} | {'end to end, M/s':^24} | {'compiled loop, M/s':^24} | {'CPU ns / step':^24}")
+            print(f"{'controller':>13} {'N':>6}" + f" | {args.rev:>9} {'this':>7} {'ratio':>6}" * 3)
             for kind in kinds:
                 for n in sizes:
                     before = measure(old, kind, n, args.repeat)
                     after = measure(ROOT, kind, n, args.repeat)
                     print(f"{kind:>13} {n:>6} | {before['end_to_end'] / 1e6:9.2f} {after['end_to_end'] / 1e6:7.2f} "
                           f"{after['end_to_end'] / before['end_to_end']:6.2f} | {before['loop'] / 1e6:9.2f} "
-                          f"{after['loop'] / 1e6:7.2f} {after['loop'] / before['loop']:6.2f}", flush=True)
+                          f"{after['loop'] / 1e6:7.2f} {after['loop'] / before['loop']:6.2f} | "
+                          f"{before['cpu_ns']:9.0f} {after['cpu_ns']:7.0f} {before['cpu_ns'] / after['cpu_ns']:6.2f}",
+                          flush=True)
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(old)], check=False)
 
