@@ -146,8 +146,8 @@ def server_timing(timings: dict[str, float], total_s: float) -> str:
 
 @router.post("", status_code=201, response_model=RunOut, responses=QUEUE_FULL,
              summary="Simulate a scenario and store the run")
-async def create_run(scenario: Scenario, request: Request, response: Response, background: BackgroundTasks,
-                     state: AppState = Depends(get_state)) -> RunOut:
+async def create_run(scenario: Scenario, request: Request, background: BackgroundTasks,
+                     state: AppState = Depends(get_state)) -> Response:
     """Run the scenario now and answer with its id, status and metrics once the run is stored.
 
     The series is stored at the physics rate, thinned to at most ``QUADSAT_MAX_SERIES_ROWS`` rows
@@ -180,8 +180,11 @@ async def create_run(scenario: Scenario, request: Request, response: Response, b
         background.add_task(_publish, state, run.id, result)
     if settings.max_stored_runs is not None or settings.max_stored_mb is not None:
         background.add_task(state.storage.prune, settings.max_stored_runs, settings.max_stored_mb)
-    response.headers["Server-Timing"] = server_timing(timings, time.perf_counter() - start)
-    return _out(run)
+    # Serialised here, once, rather than validated again against response_model by FastAPI.
+    answer = Response(_out(run).model_dump_json(), status_code=201, media_type="application/json",
+                      background=background)
+    answer.headers["Server-Timing"] = server_timing(timings, time.perf_counter() - start)
+    return answer
 
 
 @router.get("", response_model=RunPage, summary="Stored runs, newest first")
