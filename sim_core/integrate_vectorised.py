@@ -11,9 +11,11 @@ one block per thread (docs/DESIGN.md §7.3).
   instructions (with a run-time row stride it cannot, and keeps them scalar). One loop holds a
   whole RK4 step of a lane on tuples (:func:`_rk4_lanes`): no array inside, so nothing in it stops
   the vectoriser, and the state is read and written once per step.
-- **Control lane by lane.** Sensor noise, the satellite's GNC (§13), the control law, the mixer
-  and gusts run per lane through the very compiled functions the reference loop calls, on
-  block-local copies of what a lane writes; the control step's functions are
+- **Control lane by lane.** Sensor noise, the satellite's GNC (§13), the control law and gusts
+  run per lane through the very compiled functions the reference loop calls, on block-local
+  copies of what a lane writes; the mixer (:func:`_mix_lanes`: U to rotor speed commands, both
+  of its branches with their divisions and square roots) and the shaft power (inside the RK4
+  loop) are plain arithmetic and run across the lanes. The control step's functions are
   :func:`sim_core.compiled.allocation_free` (no reference counting), so the lanes read the
   batch's shared parameter rows in place (a Monte Carlo batch has one: one fuzzy lookup surface
   in cache for every lane).
@@ -45,7 +47,7 @@ from sim_core.integrate import (A_ENERGY, A_MAX_ATTITUDE_ERROR, A_MAX_ERROR, A_M
 from sim_core.layout import (D_FORCE, D_GUST_STD, D_GUST_TIME, D_NOISE_ATTITUDE, D_NOISE_POSITION, D_NOISE_RATE,
                              D_NOISE_VELOCITY, D_TORQUE, D_WIND, R_POSITION, R_QUATERNION, STATE_SIZE, X_BODY_RATE,
                              X_POSITION, X_QUATERNION, X_ROTOR_SPEED)
-from sim_core.mixer import inputs_of_speeds, speeds_from_inputs
+from sim_core.mixer import inputs_of_speeds
 from sim_core.rigid_body import rotation_matrix
 from sim_core.satellite.in_the_loop import E_MODE, satellite_command
 from sim_core.vehicle import (GRAVITY_M_S2, V_ARM, V_BODY_DRAG, V_DRAG_COEFF, V_INERTIA, V_INERTIA_INV, V_MASS,
@@ -65,6 +67,21 @@ IN_SIZE = 13
 RB_POSITION = 0  # p_ref (3)
 RB_QUATERNION = 3  # q_ref (4)
 RB_SIZE = 7
+
+# Rows of a block's accumulators: the members' (``A_*``), then the shaft power of the current physics step.
+AC_POWER = ACCUMULATOR_SIZE
+AC_SIZE = ACCUMULATOR_SIZE + 1
+
+# Rows of the mixer's per-lane arrays (:func:`_mix_lanes`): the laws' U, the lane's constants, the result.
+MX_U = 0         # U1..U4 the law commanded (4)
+MX_B = 4         # nominal thrust coefficient b
+MX_D = 5         # nominal drag coefficient d
+MX_ARM_B = 6     # arm length times b
+MX_LO = 7        # plant's squared minimum rotor speed
+MX_HI = 8        # plant's squared maximum rotor speed
+MX_CMD = 9       # rotor speed commands (4)
+MX_BOUND = 13    # 1 where a speed limit bound, else 0
+MX_SIZE = 14
 
 
 # Random draws of a control step without re-seeding numba's generator: the reference loop calls
@@ -323,8 +340,10 @@ def _combine(s, k1, k2, k3, k4, sixth):
 
 
 @allocation_free(inline="always")
-def _rk4_lane(x, veh, inp, m, dt, lagged):
-    """One RK4 step of lane ``m`` in place, then quaternion renormalisation (as :func:`sim_core.integrate.rk4_step`)."""
+def _rk4_lane(x, veh, inp, ac, m, dt, lagged):
+    """One RK4 step of lane ``m`` in place, then quaternion renormalisation (as :func:`sim_core.integrate.rk4_step`);
+    first the shaft power at the step's start into ``ac`` row :data:`AC_POWER` and the peak rotor speed
+    (:func:`sim_core.integrate._rotor_power`), from the rotor speeds already in registers."""
     half = 0.5 * dt
     sixth = dt / 6.0
     q = X_QUATERNION
@@ -333,6 +352,19 @@ def _rk4_lane(x, veh, inp, m, dt, lagged):
          x[11 * LANES + m], x[12 * LANES + m], x[13 * LANES + m], x[14 * LANES + m], x[15 * LANES + m],
          x[16 * LANES + m])
     vm = _lane_vehicle(veh, m)
+    drag = vm[V_DRAG_COEFF]
+    peak = ac[A_MAX_ROTOR_SPEED * LANES + m]
+    power = 0.0
+    power += drag * s[13] * s[13] * s[13]
+    peak = s[13] if s[13] > peak else peak
+    power += drag * s[14] * s[14] * s[14]
+    peak = s[14] if s[14] > peak else peak
+    power += drag * s[15] * s[15] * s[15]
+    peak = s[15] if s[15] > peak else peak
+    power += drag * s[16] * s[16] * s[16]
+    peak = s[16] if s[16] > peak else peak
+    ac[AC_POWER * LANES + m] = power
+    ac[A_MAX_ROTOR_SPEED * LANES + m] = peak
     im = (inp[m], inp[LANES + m], inp[2 * LANES + m], inp[3 * LANES + m], inp[4 * LANES + m],
           inp[5 * LANES + m], inp[6 * LANES + m], inp[7 * LANES + m], inp[8 * LANES + m], inp[9 * LANES + m],
           inp[10 * LANES + m], inp[11 * LANES + m], inp[12 * LANES + m])
@@ -362,39 +394,23 @@ def _rk4_lane(x, veh, inp, m, dt, lagged):
 
 
 @allocation_free
-def _rk4_lanes(x, veh, inp, dt, lanes, lagged):
+def _rk4_lanes(x, veh, inp, ac, dt, lanes, lagged):
     """One RK4 step of every lane in place (:func:`_rk4_lane`); ``lagged``: some lane has a motor lag.
 
-    One loop over the lanes holds the whole step (four derivatives, the update and the
-    renormalisation) in registers: it reads the state once and writes it once. Two copies of the
+    One loop over the lanes holds the whole step (the shaft power, four derivatives, the update and
+    the renormalisation) in registers: it reads the state once and writes it once. Two copies of the
     loop: without motor lag, the rotor rows' divisions (half of the step's) are not computed.
     """
     if lagged:
         for m in range(lanes):
-            _rk4_lane(x, veh, inp, m, dt, True)
+            _rk4_lane(x, veh, inp, ac, m, dt, True)
     else:
         for m in range(lanes):
-            _rk4_lane(x, veh, inp, m, dt, False)
+            _rk4_lane(x, veh, inp, ac, m, dt, False)
 
 
 @allocation_free
-def _power_lanes(x, veh, acc, power, lanes):
-    """Shaft power of every lane at the start of a physics step, and the peak rotor speed so far."""
-    o = X_ROTOR_SPEED
-    for m in range(lanes):
-        drag = veh[V_DRAG_COEFF * LANES + m]
-        peak = acc[A_MAX_ROTOR_SPEED * LANES + m]
-        total = 0.0
-        for j in range(4):
-            w = x[(o + j) * LANES + m]
-            total += drag * w * w * w
-            peak = w if w > peak else peak
-        power[m] = total
-        acc[A_MAX_ROTOR_SPEED * LANES + m] = peak
-
-
-@allocation_free
-def _check_lanes(x, refb, acc, power, clipped, dt, max_distance, max_rate, dot_out, code_out, lanes):
+def _check_lanes(x, refb, acc, clipped, dt, max_distance, max_rate, dot_out, code_out, lanes):
     """Accumulators and divergence code of every lane after a physics step (the reference's order per lane).
 
     ``dot_out`` gets ``min(1, |q · q_ref|)`` for the attitude error angle, which the caller turns into
@@ -406,7 +422,7 @@ def _check_lanes(x, refb, acc, power, clipped, dt, max_distance, max_rate, dot_o
     rq = RB_QUATERNION
     limit2 = max_distance * max_distance
     for m in range(lanes):
-        acc[A_ENERGY * LANES + m] += power[m] * dt
+        acc[A_ENERGY * LANES + m] += acc[AC_POWER * LANES + m] * dt
         acc[A_SATURATED_STEPS * LANES + m] += clipped[m]
         # x * 0 is ±0 for a finite x and NaN otherwise: the sum is 0 exactly when every entry is finite.
         zero = 0.0
@@ -453,6 +469,73 @@ def _check_lanes(x, refb, acc, power, clipped, dt, max_distance, max_rate, dot_o
 
 
 @allocation_free
+def _mix_lanes(mx, lanes):
+    """:func:`sim_core.mixer.speeds_from_inputs` of every lane, across the lanes (vector code), on the rows
+    ``MX_*`` of ``mx`` (``row * LANES + lane``): the rotor speed commands and whether a limit bound.
+
+    The reference's operations in the reference's order, both of its branches computed for every
+    lane and the result picked (``x if c else y`` and ``min``/``max``, which numba lowers as the
+    reference's comparisons and selects); so no call and no branch stops the vectoriser, and the
+    square roots and divisions of four or eight lanes go in one instruction. The tests hold the
+    commands equal to the reference mixer's bit for bit, in range and saturated.
+    """
+    for m in range(lanes):
+        b = mx[MX_B * LANES + m]
+        lo = mx[MX_LO * LANES + m]
+        hi = mx[MX_HI * LANES + m]
+        total = mx[MX_U * LANES + m] / b
+        yaw = mx[(MX_U + 3) * LANES + m] / mx[MX_D * LANES + m]
+        pair13 = 0.5 * (total + yaw)
+        pair24 = 0.5 * (total - yaw)
+        roll = mx[(MX_U + 1) * LANES + m] / mx[MX_ARM_B * LANES + m]
+        pitch = mx[(MX_U + 2) * LANES + m] / mx[MX_ARM_B * LANES + m]
+        f0 = 0.5 * (pair13 - pitch)
+        f2 = 0.5 * (pair13 + pitch)
+        f1 = 0.5 * (pair24 + roll)
+        f3 = 0.5 * (pair24 - roll)
+        outside = (f0 < lo) | (f0 > hi) | (f1 < lo) | (f1 > hi) | (f2 < lo) | (f2 > hi) | (f3 < lo) | (f3 > hi)
+        # Saturated: squared speeds as collective + roll/pitch + yaw parts.
+        collective = 0.25 * total
+        r0 = -0.5 * pitch
+        r1 = 0.5 * roll
+        r2 = 0.5 * pitch
+        r3 = -0.5 * roll
+        r_max = max(max(r0, r1), max(r2, r3))
+        r_min = min(min(r0, r1), min(r2, r3))
+        spread = r_max - r_min
+        wide = spread > hi - lo
+        scale = (hi - lo) / spread
+        r0 = r0 * scale if wide else r0
+        r1 = r1 * scale if wide else r1
+        r2 = r2 * scale if wide else r2
+        r3 = r3 * scale if wide else r3
+        r_max = r_max * scale if wide else r_max
+        r_min = r_min * scale if wide else r_min
+        collective = min(max(collective, lo - r_min), hi - r_max)
+        s0 = collective + r0
+        s1 = collective + r1
+        s2 = collective + r2
+        s3 = collective + r3
+        y0 = 0.25 * yaw
+        y1 = -y0
+        k = 1.0
+        k = min(k, (hi - s0) / y0) if y0 > 0.0 else (min(k, (lo - s0) / y0) if y0 < 0.0 else k)
+        k = min(k, (hi - s1) / y1) if y1 > 0.0 else (min(k, (lo - s1) / y1) if y1 < 0.0 else k)
+        k = min(k, (hi - s2) / y0) if y0 > 0.0 else (min(k, (lo - s2) / y0) if y0 < 0.0 else k)
+        k = min(k, (hi - s3) / y1) if y1 > 0.0 else (min(k, (lo - s3) / y1) if y1 < 0.0 else k)
+        k = max(k, 0.0)
+        g0 = min(max(s0 + k * y0, lo), hi)
+        g1 = min(max(s1 + k * y1, lo), hi)
+        g2 = min(max(s2 + k * y0, lo), hi)
+        g3 = min(max(s3 + k * y1, lo), hi)
+        mx[MX_CMD * LANES + m] = math.sqrt(g0 if outside else f0)
+        mx[(MX_CMD + 1) * LANES + m] = math.sqrt(g1 if outside else f1)
+        mx[(MX_CMD + 2) * LANES + m] = math.sqrt(g2 if outside else f2)
+        mx[(MX_CMD + 3) * LANES + m] = math.sqrt(g3 if outside else f3)
+        mx[MX_BOUND * LANES + m] = 1.0 if outside else 0.0
+
+
+@allocation_free
 def _measure_lane(x, m, dist, noisy, normals, x_lane, seen):
     """What lane ``m``'s controller sees (:func:`sim_core.integrate.measure_with`), with its state copied to ``x_lane``."""
     for j in range(STATE_SIZE):
@@ -461,17 +544,36 @@ def _measure_lane(x, m, dist, noisy, normals, x_lane, seen):
 
 
 @allocation_free
-def _command_lane(kind, t, seen, ref, nom, params, row, mem, m, dt_control, u, scratch, veh, omega_cmd):
-    """Lane ``m``'s control law (parameter vector ``params[row]``) and mixer: ``u[m]`` and the rotor speed
-    commands; 1 if either clipped.
+def _law_lane(kind, t, seen, ref, nom, params, row, mem, m, dt_control, u, scratch, mx):
+    """Lane ``m``'s control law (parameter vector ``params[row]``): ``u[m]``, also into the mixer's rows
+    ``MX_U`` (:func:`_mix_lanes` turns them into rotor speeds); 1 if it clipped.
 
-    The very calls of the reference loop; row views made here cost no reference counting, so the
+    The very call of the reference loop; row views made here cost no reference counting, so the
     threads read the batch's shared parameter rows in place (a Monte Carlo batch has one).
     """
     c = control_law_into(kind, t, seen, ref, nom[m], params[row], mem[m], dt_control, u[m], scratch)
-    c |= speeds_from_inputs(u[m], nom[m, V_THRUST_COEFF], nom[m, V_DRAG_COEFF], nom[m, V_ARM],
-                            veh[V_SPEED_MIN * LANES + m], veh[V_SPEED_MAX * LANES + m], omega_cmd)
+    for j in range(4):
+        mx[(MX_U + j) * LANES + m] = u[m, j]
     return c
+
+
+@allocation_free
+def _record_control(rec, sat_rec, i, m, step, first_control_step, record_every, x, u, sat_thrust):
+    """Lane ``m``'s record at a control step (member ``i``): the whole row at the run's start, else the
+    command in effect from this row's time on (zero-order-hold sample)."""
+    if step == 0 and first_control_step == 0:
+        for j in range(STATE_SIZE):
+            rec[i, 0, j] = x[j * LANES + m]
+        for j in range(4):
+            rec[i, 0, STATE_SIZE + j] = u[m, j]
+        for j in range(3):
+            sat_rec[i, 0, j] = sat_thrust[m, j]
+    elif step % record_every == 0:
+        row = step // record_every
+        for j in range(4):
+            rec[i, row, STATE_SIZE + j] = u[m, j]
+        for j in range(3):
+            sat_rec[i, row, j] = sat_thrust[m, j]
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -488,10 +590,11 @@ def _advance_block(i0, i1, batch, chunk):
     x = np.empty(STATE_SIZE * LANES)
     veh = np.empty(VEHICLE_VECTOR_SIZE * LANES)
     inp = np.zeros(IN_SIZE * LANES)
-    ac = np.zeros(ACCUMULATOR_SIZE * LANES)
+    ac = np.zeros(AC_SIZE * LANES)
     refb = np.empty(RB_SIZE * LANES)
-    power = np.zeros(LANES)
     clipped = np.zeros(LANES)
+    mx = np.zeros(MX_SIZE * LANES)
+    law_clipped = np.zeros(LANES, dtype=np.int64)
     dot = np.ones(LANES)
     code = np.zeros(LANES, dtype=np.int64)
     active = np.zeros(lanes, dtype=np.bool_)
@@ -514,7 +617,6 @@ def _advance_block(i0, i1, batch, chunk):
     ref_lane = np.empty(ref.shape[2])
     ref_cmd = np.empty(ref.shape[2])
     sat_applied = np.zeros(3)
-    omega_cmd = np.empty(4)
     scratch = np.empty(SCRATCH_SIZE)  # the control laws' working space, shared by the lanes in turn
     clear_scratch(scratch)
     mt_seed = np.zeros(LANES, dtype=np.int64)
@@ -541,6 +643,12 @@ def _advance_block(i0, i1, batch, chunk):
             x[j * LANES + m] = state[i, j]
         for j in range(VEHICLE_VECTOR_SIZE):
             veh[j * LANES + m] = plant[i, j]
+        # The mixer's constants (speeds_from_inputs's arguments: nominal b, d, arm; the plant's speed range).
+        mx[MX_B * LANES + m] = nom[m, V_THRUST_COEFF]
+        mx[MX_D * LANES + m] = nom[m, V_DRAG_COEFF]
+        mx[MX_ARM_B * LANES + m] = nom[m, V_ARM] * nom[m, V_THRUST_COEFF]
+        mx[MX_LO * LANES + m] = plant[i, V_SPEED_MIN] * plant[i, V_SPEED_MIN]
+        mx[MX_HI * LANES + m] = plant[i, V_SPEED_MAX] * plant[i, V_SPEED_MAX]
         for j in range(ACCUMULATOR_SIZE):
             ac[j * LANES + m] = acc[i, j]
         for j in range(3):
@@ -571,14 +679,17 @@ def _advance_block(i0, i1, batch, chunk):
                 if active[m] and lane_drawn[m] > 0:
                     from_words[m] = _lane_pairs(attempts, m, (lane_drawn[m] + 1) // 2, picked)
             _normals_lanes(picked, max_pairs, drawn_lanes, lanes)
-        # Control step, lane by lane, through the reference loop's own functions.
+        # Control step: sensors and laws lane by lane, through the reference loop's own functions.
+        if shared_ref:
+            for j in range(ref.shape[2]):
+                ref_lane[j] = ref[0, step, j]
         for m in range(lanes):
             if not active[m]:
                 continue
             i = i0 + m
-            r_i = 0 if shared_ref else i
-            for j in range(ref.shape[2]):
-                ref_lane[j] = ref[r_i, step, j]
+            if not shared_ref:
+                for j in range(ref.shape[2]):
+                    ref_lane[j] = ref[i, step, j]
             drawn = lane_drawn[m]
             if drawn > 0:
                 if from_words[m]:
@@ -588,47 +699,50 @@ def _advance_block(i0, i1, batch, chunk):
                     np.random.seed(mt_seed[m])
                     for j in range(drawn):
                         normals[j] = np.random.standard_normal()
-            _measure_lane(x, m, dis, noisy[m], normals, x_lane, seen)
+            if noisy[m]:
+                _measure_lane(x, m, dis, True, normals, x_lane, seen)
+            else:  # measure_with without noise: the state as it is
+                for j in range(STATE_SIZE):
+                    seen[j] = x[j * LANES + m]
             if emulating[m]:
                 ac[A_SAT_SATURATED_STEPS * LANES + m] += satellite_command(seen, ref_lane, emu[m], emem[m], dt_control,
                                                                   ref_cmd, sat_thrust[m], sat_applied)
                 ac[A_SAT_CONTROL_STEPS * LANES + m] += 1.0
                 ac[A_SAT_DELTA_V * LANES + m] += math.sqrt(sat_applied[0] ** 2 + sat_applied[1] ** 2
                                                            + sat_applied[2] ** 2)
-                c = _command_lane(kinds[i], t, seen, ref_cmd, nom, params, param_index[i], mem, m, dt_control, u, scratch,
-                                  veh, omega_cmd)
+                law_clipped[m] = _law_lane(kinds[i], t, seen, ref_cmd, nom, params, param_index[i], mem, m, dt_control,
+                                           u, scratch, mx)
             else:
-                c = _command_lane(kinds[i], t, seen, ref_lane, nom, params, param_index[i], mem, m, dt_control, u, scratch,
-                                  veh, omega_cmd)
-            clipped[m] = c
+                law_clipped[m] = _law_lane(kinds[i], t, seen, ref_lane, nom, params, param_index[i], mem, m, dt_control,
+                                           u, scratch, mx)
             if gusty[m]:
                 for j in range(3):
                     gust[m, j] = a_gust[m] * gust[m, j] + gust_scale[m] * normals[drawn - 3 + j]
             for j in range(3):
                 inp[(IN_WIND + j) * LANES + m] = dis[m, D_WIND + j] + gust[m, j]
+        # Mixer: every lane together (lanes that stopped compute garbage nobody reads).
+        _mix_lanes(mx, lanes)
+        for j in range(4):
+            for m in range(lanes):
+                inp[(IN_COMMAND + j) * LANES + m] = mx[(MX_CMD + j) * LANES + m]
+        if any_lagged:
             for j in range(4):
-                inp[(IN_COMMAND + j) * LANES + m] = omega_cmd[j]
-            if not lagged[m]:
-                for j in range(4):
-                    x[(X_ROTOR_SPEED + j) * LANES + m] = omega_cmd[j]
-            if step == 0 and first_control_step == 0:
-                for j in range(STATE_SIZE):
-                    rec[i, 0, j] = x[j * LANES + m]
-                for j in range(4):
-                    rec[i, 0, STATE_SIZE + j] = u[m, j]
-                for j in range(3):
-                    sat_rec[i, 0, j] = sat_thrust[m, j]
-            elif step % record_every == 0:
-                # A row's U is the command in effect from its time on (zero-order-hold sample).
-                row = step // record_every
-                for j in range(4):
-                    rec[i, row, STATE_SIZE + j] = u[m, j]
-                for j in range(3):
-                    sat_rec[i, row, j] = sat_thrust[m, j]
+                for m in range(lanes):
+                    if not lagged[m]:
+                        x[(X_ROTOR_SPEED + j) * LANES + m] = mx[(MX_CMD + j) * LANES + m]
+        else:
+            for j in range(4):
+                for m in range(lanes):
+                    x[(X_ROTOR_SPEED + j) * LANES + m] = mx[(MX_CMD + j) * LANES + m]
+        for m in range(lanes):
+            clipped[m] = law_clipped[m] | (1 if mx[MX_BOUND * LANES + m] != 0.0 else 0)
+        if step == 0 and first_control_step == 0 or step % record_every == 0:
+            for m in range(lanes):
+                if active[m]:
+                    _record_control(rec, sat_rec, i0 + m, m, step, first_control_step, record_every, x, u, sat_thrust)
         # Physics: every lane together.
         for _ in range(substeps):
-            _power_lanes(x, veh, ac, power, lanes)
-            _rk4_lanes(x, veh, inp, dt, lanes, any_lagged)
+            _rk4_lanes(x, veh, inp, ac, dt, lanes, any_lagged)
             step += 1
             if shared_ref:
                 for j in range(3):
@@ -645,7 +759,7 @@ def _advance_block(i0, i1, batch, chunk):
                         refb[(RB_POSITION + j) * LANES + m] = ref[i0 + m, step, R_POSITION + j]
                     for j in range(4):
                         refb[(RB_QUATERNION + j) * LANES + m] = ref[i0 + m, step, R_QUATERNION + j]
-            _check_lanes(x, refb, ac, power, clipped, dt, limits[0], limits[1], dot, code, lanes)
+            _check_lanes(x, refb, ac, clipped, dt, limits[0], limits[1], dot, code, lanes)
             for m in range(lanes):
                 if active[m] and code[m] != DIVERGED_NOT_FINITE:
                     angle = 2.0 * math.acos(dot[m])

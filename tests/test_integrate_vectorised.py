@@ -18,6 +18,7 @@ from sim_core import integrate_vectorised as fast
 from sim_core.controllers.registry import REGISTRY
 from sim_core.errors import ParameterError
 from sim_core.integrate import ACCUMULATOR_SIZE, BatchArrays, ChunkArrays, _control_step_seed, run_batch
+from sim_core.mixer import speeds_from_inputs
 from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.specification import MappingRequest
 from sim_core.scenario import Scenario
@@ -202,3 +203,52 @@ def test_random_draws_equal_numbas_generator():
     k = ran_out[0]
     member = Scenario(controller={"type": "pd"}, disturbances=NOISE, seed=11, duration_s=(k + 3) / 100.0)
     _assert_same(_run(fast.run_batch_vectorised, [member]), _run(run_batch, [member]))
+
+
+def test_the_lane_mixer_equals_the_reference_mixer():
+    """``_mix_lanes`` (both branches computed, one picked, across the lanes) gives the commands and the
+    bound flag of ``speeds_from_inputs`` bit for bit: in range, every saturated branch, edge values."""
+    rng = np.random.default_rng(5)
+    b, d, arm = 2.98e-5, 1.14e-6, 0.23
+    cases = []
+    for scale in (1e-3, 0.05, 0.3, 2.0, 20.0):  # from well inside the range to far beyond it
+        u = rng.normal(0.0, scale, (4 * fast.LANES, 4))
+        u[:, 0] = np.abs(rng.normal(7.0, 7.0 * scale, 4 * fast.LANES))
+        cases.append(u)
+    edge = np.zeros((fast.LANES, 4))
+    edge[1] = [np.nan, 0.0, 0.0, 0.0]
+    edge[2] = [7.0, 0.0, 0.0, np.inf]
+    edge[3] = [7.0, 0.0, 0.0, -0.0]
+    edge[4] = [-1.0, 0.0, 0.0, 0.0]
+    edge[5] = [7.0, 1.0, -1.0, 0.0]
+    edge[6] = [1e3, 0.0, 0.0, 0.0]
+    cases.append(edge)
+    u = np.concatenate(cases)
+    n = len(u)
+    speed_min = np.where(rng.random(n) < 0.5, 0.0, rng.uniform(10.0, 100.0, n))
+    speed_max = rng.uniform(300.0, 500.0, n)
+    got = np.empty((n, 4))
+    bound = np.empty(n)
+    for start in range(0, n, fast.LANES):
+        lanes = min(fast.LANES, n - start)
+        mx = np.zeros(fast.MX_SIZE * fast.LANES)
+        for m in range(lanes):
+            i = start + m
+            for j in range(4):
+                mx[(fast.MX_U + j) * fast.LANES + m] = u[i, j]
+            mx[fast.MX_B * fast.LANES + m] = b
+            mx[fast.MX_D * fast.LANES + m] = d
+            mx[fast.MX_ARM_B * fast.LANES + m] = arm * b
+            mx[fast.MX_LO * fast.LANES + m] = speed_min[i] * speed_min[i]
+            mx[fast.MX_HI * fast.LANES + m] = speed_max[i] * speed_max[i]
+        fast._mix_lanes(mx, lanes)
+        for m in range(lanes):
+            got[start + m] = mx[fast.MX_CMD * fast.LANES + m:(fast.MX_CMD + 4) * fast.LANES:fast.LANES]
+            bound[start + m] = mx[fast.MX_BOUND * fast.LANES + m]
+    expected = np.empty((n, 4))
+    expected_bound = np.empty(n)
+    for i in range(n):
+        expected_bound[i] = speeds_from_inputs(u[i].copy(), b, d, arm, speed_min[i], speed_max[i], expected[i])
+    np.testing.assert_array_equal(got.view(np.int64), expected.view(np.int64))  # NaNs' bits too
+    np.testing.assert_array_equal(bound, expected_bound)
+    assert 0.2 * n < expected_bound.sum() < 0.8 * n  # both branches are exercised
