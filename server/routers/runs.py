@@ -89,12 +89,12 @@ def _store(state: AppState, run_id: str, result, record_every: int, answered: th
     """Commit the run's row now; the storage's writer thread builds and writes its series once the
     answer is sent (the table, 1 ms, and its compression, ~6 ms, for a 10 s run at 1 kHz)."""
     start = time.perf_counter()
-    metrics = json_safe(result.metrics)  # computed on first use
+    metrics = result.metrics  # computed on first use; the storage keeps its strict-JSON copy
     timings["metrics"] = time.perf_counter() - start
     return state.storage.add_run_deferred(
         run_id, name=result.scenario.name, status="diverged" if metrics.get("diverged") else "completed",
         scenario=result.scenario.model_dump(mode="json"), metrics=metrics,
-        controller=json_safe(result.controller.describe()), wall_time_s=result.batch.wall_time_s,
+        controller=result.controller.describe(), wall_time_s=result.batch.wall_time_s,
         record_every=record_every, series_rows=result.valid_rows, build_series=result.extended_series,
         not_before=answered, timings=timings)
 
