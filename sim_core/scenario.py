@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from sim_core.cached_model import CachedDerivedModel
 from sim_core.controllers import ControllerSettings, OpenLoopSettings
 from sim_core.disturbances import DisturbanceSettings
 from sim_core.errors import ParameterError
@@ -88,7 +89,7 @@ class DivergenceLimits(BaseModel):
     max_body_rate_rad_s: float = Field(50.0, gt=0, description="Over-spin: any body rate (rad/s).")
 
 
-class Scenario(BaseModel):
+class Scenario(CachedDerivedModel):
     """One simulated flight. See the README for a worked example."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)

@@ -96,3 +96,37 @@ def test_batch_metrics_match_a_single_run():
     assert batch[1]["rms_error_m"] == single["rms_error_m"]  # accumulated over every step either way
     assert batch[1]["steady_state_error_m"]["z"] == pytest.approx(single["steady_state_error_m"]["z"], rel=1e-3)
     assert batch[1]["overshoot_percent"]["z"] == pytest.approx(single["overshoot_percent"]["z"], rel=1e-2, abs=1e-3)
+
+
+def test_members_fly_their_own_plant_after_the_base_plant_was_derived():
+    """The base scenario's plant vehicle, once derived (validation does so), is not copied into the
+    members: each member flies the nominal vehicle scaled by its own draw, in this process and
+    after the spec travels to a worker by pickle."""
+    import pickle
+
+    from sim_core.simulate import build_controller, pack_batch
+
+    spec = mc(5, runs=6)
+    nominal_mass = spec.scenario.plant_vehicle.mass_kg  # derives and caches the base's plant
+    for travelled in (spec, pickle.loads(pickle.dumps(spec))):
+        members = expand(travelled)
+        scales = np.array([m.plant.mass_scale for m in members])
+        assert np.ptp(scales) > 0.01
+        packed = pack_batch(members, [build_controller(m) for m in members])
+        np.testing.assert_array_equal(packed.plant[:, 0], nominal_mass * scales)
+        energies = [m["energy_j"] for m in run_chunk(travelled, 0, len(members))]
+        assert len(set(energies)) == len(energies)  # the heavier plants need more power
+
+
+def test_a_copy_with_an_update_derives_its_own_cached_values():
+    from sim_core.satellite.specification import LabSpec
+    from sim_core.scenario import Scenario
+
+    base = Scenario()
+    assert base.plant_vehicle.mass_kg == base.nominal_vehicle.mass_kg
+    heavy = base.model_copy(update={"plant": base.plant.model_copy(update={"mass_scale": 1.5})})
+    assert heavy.plant_vehicle.mass_kg == 1.5 * base.nominal_vehicle.mass_kg
+    assert base.model_copy().plant_vehicle is base.plant_vehicle  # no update: still valid, kept
+    lab = LabSpec()
+    swapped = lab.model_copy(update={"lab_axes": tuple(reversed(lab.lab_axes))})
+    np.testing.assert_array_equal(swapped.lab_from_lvlh, lab.lab_from_lvlh[::-1])

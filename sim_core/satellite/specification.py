@@ -22,6 +22,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from sim_core import quaternion
+from sim_core.cached_model import CachedDerivedModel
 from sim_core.errors import ParameterError
 from sim_core.disturbances import DisturbanceSettings
 from sim_core.satellite.maneuvers import Circumnavigation, Maneuver
@@ -205,7 +206,7 @@ class SatelliteSpec(BaseModel):
         return self.attitude.rotation_body_to_lvlh()
 
 
-class LabSpec(BaseModel):
+class LabSpec(CachedDerivedModel):
     """The lab where the quadrotor flies: volume, hover centre, time budget and emulation limits."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)

@@ -1,0 +1,36 @@
+"""A pydantic model whose ``functools.cached_property`` values are derived from its fields."""
+from __future__ import annotations
+
+from functools import cached_property
+from typing import Any
+
+from pydantic import BaseModel
+
+
+class CachedDerivedModel(BaseModel):
+    """A pydantic model that caches values derived from its fields with ``functools.cached_property``.
+
+    pydantic's ``model_copy(update=...)`` copies the instance ``__dict__``, where such values live,
+    so without this a copy with a new ``plant`` would keep the vehicle derived from the old one
+    (a Monte Carlo member would fly the nominal plant). A copy with an update drops them and
+    derives its own on first use; a copy without one keeps them (they still hold).
+    """
+
+    def model_copy(self, *, update: dict[str, Any] | None = None, deep: bool = False) -> Any:
+        copy = super().model_copy(update=update, deep=deep)
+        if update:
+            for name in _cached_properties(type(self)):
+                copy.__dict__.pop(name, None)
+        return copy
+
+
+def _cached_properties(cls: type) -> tuple[str, ...]:
+    names = _CACHED_NAMES.get(cls)
+    if names is None:
+        names = tuple(name for klass in cls.__mro__ for name, value in vars(klass).items()
+                      if isinstance(value, cached_property))
+        _CACHED_NAMES[cls] = names
+    return names
+
+
+_CACHED_NAMES: dict[type, tuple[str, ...]] = {}
