@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from functools import cached_property
-from typing import Any
+from typing import Any, ClassVar
 
 from pydantic import BaseModel
 
@@ -12,15 +12,20 @@ class CachedDerivedModel(BaseModel):
 
     pydantic's ``model_copy(update=...)`` copies the instance ``__dict__``, where such values live,
     so without this a copy with a new ``plant`` would keep the vehicle derived from the old one
-    (a Monte Carlo member would fly the nominal plant). A copy with an update drops them and
-    derives its own on first use; a copy without one keeps them (they still hold).
+    (a Monte Carlo member would fly the nominal plant). A copy drops each cached value whose
+    fields the update touches and derives it again on first use; ``derived_from`` names those
+    fields per cached property (one it does not name is dropped by any update).
     """
+
+    derived_from: ClassVar[dict[str, tuple[str, ...]]] = {}
 
     def model_copy(self, *, update: dict[str, Any] | None = None, deep: bool = False) -> Any:
         copy = super().model_copy(update=update, deep=deep)
         if update:
             for name in _cached_properties(type(self)):
-                copy.__dict__.pop(name, None)
+                fields = self.derived_from.get(name)
+                if fields is None or not update.keys().isdisjoint(fields):
+                    copy.__dict__.pop(name, None)
         return copy
 
 

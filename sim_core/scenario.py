@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from functools import cached_property
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -105,6 +105,9 @@ class Scenario(CachedDerivedModel):
     disturbances: DisturbanceSettings = Field(default_factory=DisturbanceSettings)
     divergence: DivergenceLimits = Field(default_factory=DivergenceLimits)
     seed: int = Field(0, ge=0, lt=2**63, description="Random seed (gusts, sensor noise).")
+    # What each cached vehicle is derived from: a copy that changes none of these keeps it.
+    derived_from: ClassVar[dict[str, tuple[str, ...]]] = {"nominal_vehicle": ("vehicle",),
+                                                          "plant_vehicle": ("vehicle", "plant")}
 
     @field_validator("vehicle", mode="before")
     @classmethod

@@ -130,3 +130,16 @@ def test_a_copy_with_an_update_derives_its_own_cached_values():
     lab = LabSpec()
     swapped = lab.model_copy(update={"lab_axes": tuple(reversed(lab.lab_axes))})
     np.testing.assert_array_equal(swapped.lab_from_lvlh, lab.lab_from_lvlh[::-1])
+
+
+def test_a_copy_keeps_the_cached_values_its_update_does_not_touch():
+    from sim_core.scenario import Scenario
+
+    base = Scenario()
+    nominal, plant = base.nominal_vehicle, base.plant_vehicle
+    renamed = base.model_copy(update={"name": "other", "seed": 3})
+    assert renamed.nominal_vehicle is nominal and renamed.plant_vehicle is plant
+    replanted = base.model_copy(update={"plant": base.plant.model_copy(update={"mass_scale": 1.1})})
+    assert replanted.nominal_vehicle is nominal and replanted.plant_vehicle is not plant
+    revehicled = base.model_copy(update={"vehicle": base.vehicle.model_copy(update={"mass_kg": 0.7})})
+    assert revehicled.nominal_vehicle.mass_kg == 0.7 and revehicled.plant_vehicle.mass_kg == 0.7
