@@ -7,6 +7,7 @@ at which rates, and under which disturbances.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from functools import cached_property
 from typing import Any, ClassVar
 
@@ -18,7 +19,7 @@ from sim_core.controllers import ControllerSettings, OpenLoopSettings
 from sim_core.disturbances import DisturbanceSettings
 from sim_core.errors import ParameterError
 from sim_core.trajectories import HoverReference, ReferenceSettings
-from sim_core.vehicle import VehicleParameters, VehicleSpec
+from sim_core.vehicle import VEHICLE, VehicleParameters, VehicleSpec
 
 Vector3 = tuple[float, float, float]
 MAX_DURATION_S = 3600.0
@@ -173,6 +174,46 @@ class Scenario(CachedDerivedModel):
     def time_grid(self) -> np.ndarray:
         """Physics-step times (s), ``steps + 1`` values from 0."""
         return np.arange(self.steps + 1) * self.physics_dt_s
+
+
+def plant_vectors(scenarios: Sequence[Scenario]) -> np.ndarray:
+    """Each scenario's plant vehicle as rows of the compiled loop's vehicle layout.
+
+    The values ``VehicleParameters.to_vectors([s.plant_vehicle for s in scenarios])`` gives, bit
+    for bit, without building a :class:`~sim_core.vehicle.VehicleParameters` per member: members
+    with equal vehicle specifications scale their one nominal vehicle at once
+    (:meth:`~sim_core.vehicle.VehicleParameters.scaled_vectors`), and only members near a limit
+    are validated one by one.
+
+    Returns
+    -------
+    ndarray, shape (N, V)
+
+    Raises
+    ------
+    ParameterError
+        The first impossible plant, as :attr:`Scenario.plant_vehicle` reports it.
+    """
+    spec_keys: dict[int, str] = {}
+    groups: dict[str, list[int]] = {}
+    for i, s in enumerate(scenarios):
+        key = spec_keys.get(id(s.vehicle))
+        if key is None:
+            key = spec_keys[id(s.vehicle)] = s.vehicle.model_dump_json()
+        groups.setdefault(key, []).append(i)
+    out = np.empty((len(scenarios), VEHICLE.size))
+    for members in groups.values():
+        plants = [scenarios[i].plant for i in members]
+        inertia_scales = [p.inertia_scale for p in plants]
+        if not all(isinstance(v, float) for v in inertia_scales):
+            inertia_scales = [np.broadcast_to(np.asarray(v, dtype=float), (3,)) for v in inertia_scales]
+        rows, doubtful = scenarios[members[0]].nominal_vehicle.scaled_vectors(
+            [p.mass_scale for p in plants], inertia_scales, [p.thrust_coefficient_scale for p in plants],
+            [p.drag_coefficient_scale for p in plants])
+        for j in np.flatnonzero(doubtful):
+            scenarios[members[j]].plant_vehicle  # noqa: B018 (raises naming the field, or accepts the member)
+        out[members] = rows
+    return out
 
 
 def load_scenario(data: dict[str, Any] | str) -> Scenario:

@@ -20,9 +20,8 @@ from sim_core.integrate_vectorised import run_batch_vectorised
 from sim_core.metrics import compute_metrics
 from sim_core.mixer import rotor_speeds_to_inputs
 from sim_core.satellite.in_the_loop import EMULATION_MEMORY_SIZE, EMULATION_SIZE
-from sim_core.scenario import Scenario
+from sim_core.scenario import Scenario, plant_vectors
 from sim_core.trajectories.base import REF_POSITION, REF_YAW, REFERENCE_SIZE
-from sim_core.vehicle import VehicleParameters
 
 RECORD_SIZE = FULL_STATE_SIZE + 4  # a recorded row: [p, v, q, ω, Ω, U]
 SATELLITE_THRUST_SIZE = 3
@@ -365,7 +364,7 @@ def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller])
         raise ParameterError("divergence", "members of one batch must share divergence limits")
     return PackedBatch(
         state=np.ascontiguousarray(np.stack([s.initial_vector() for s in scenarios])),
-        plant=VehicleParameters.to_vectors([s.plant_vehicle for s in scenarios]),
+        plant=plant_vectors(scenarios),
         nominal=_nominal_vectors(controllers),
         disturbances=_rows_by_identity([s.disturbances for s in scenarios]),
         seeds=np.array([s.seed for s in scenarios], dtype=np.int64),

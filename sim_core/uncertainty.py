@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from sim_core.errors import ParameterError, ParameterErrors, field_path, validation_errors
-from sim_core.scenario import Scenario
+from sim_core.scenario import Scenario, plant_vectors
 from sim_core.simulate import build_controller, simulate_batch
 
 PLANT_FIELDS = ("mass_scale", "inertia_scale", "thrust_coefficient_scale", "drag_coefficient_scale")
@@ -199,6 +199,7 @@ def expand(spec: BatchSpec, start: int = 0, stop: int | None = None) -> list[Sce
     base = spec.scenario
     members: list[Scenario] = []
     if spec.monte_carlo is not None:
+        base.nominal_vehicle  # noqa: B018 (derived once, shared by the members' copies)
         draws, satellite_draws = _draw_plants(spec.monte_carlo)
         if satellite_draws and getattr(base.reference, "type", None) != "satellite":
             raise ParameterError("monte_carlo", "satellite parameters can be drawn only for a satellite reference")
@@ -209,12 +210,16 @@ def expand(spec: BatchSpec, start: int = 0, stop: int | None = None) -> list[Sce
                 perturbation = base.reference.perturbation.model_copy(
                     update={k: (tuple(float(c) for c in v[i]) if v.ndim == 2 else float(v[i])) for k, v in satellite_draws.items()})
                 update["reference"] = base.reference.model_copy(update={"perturbation": perturbation})
-            member = base.model_copy(update=update)
-            try:
-                member.plant_vehicle  # impossible plants are reported, not flown
-            except ParameterError as exc:  # ("plant", "mass_scale") -> ("monte_carlo", "mass_scale"): the drawn field
-                raise ParameterError(("monte_carlo", *exc.location[1:]), f"member {i}: {exc.message}") from None
-            members.append(member)
+            members.append(base.model_copy(update=update))
+        try:
+            plant_vectors(members)  # impossible plants are reported, not flown
+        except ParameterError:
+            for i, member in enumerate(members, start):  # name the first impossible member and its field
+                try:
+                    member.plant_vehicle  # noqa: B018
+                except ParameterError as exc:  # ("plant", "mass_scale") -> ("monte_carlo", "mass_scale"): the drawn field
+                    raise ParameterError(("monte_carlo", *exc.location[1:]), f"member {i}: {exc.message}") from None
+            raise
         return members
     data = base.model_dump(mode="json")
     for i in range(start, stop):

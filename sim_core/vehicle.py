@@ -11,6 +11,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from sim_core.errors import ParameterError, relocate
@@ -211,6 +212,63 @@ class VehicleParameters:
             thrust_coefficient=self.thrust_coefficient * thrust_coefficient_scale,
             drag_coefficient=self.drag_coefficient * drag_coefficient_scale,
         )
+
+    def scaled_vectors(self, mass_scale: ArrayLike, inertia_scale: ArrayLike, thrust_coefficient_scale: ArrayLike,
+                       drag_coefficient_scale: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`to_vectors` of N :meth:`scaled` copies at once, and which of them may be impossible.
+
+        A Monte Carlo batch perturbs one nominal vehicle per member; building and validating a
+        :class:`VehicleParameters` per member costs tens of µs, this a fraction of one.
+
+        Parameters
+        ----------
+        mass_scale, thrust_coefficient_scale, drag_coefficient_scale : array_like, shape (N,)
+            Positive factors, as in :meth:`scaled`.
+        inertia_scale : array_like, shape (N,) or (N, 3)
+            A factor per member or three per-axis factors per member.
+
+        Returns
+        -------
+        vectors : ndarray, shape (N, V)
+            The values ``to_vectors([self.scaled(...) for each member])`` gives, bit for bit.
+        doubtful : ndarray of bool, shape (N,)
+            Members that fail, or come within rounding of failing, a check of the scalar
+            validation (thrust-to-weight, hover above the minimum rotor speed, the inertia's
+            symmetry, definiteness and triangle inequality, finite positive values). Build those
+            with :meth:`scaled`: it raises the error naming the field, or accepts the member.
+        """
+        mass_scale, thrust_scale, drag_scale = (np.asarray(a, dtype=float).reshape(-1) for a in
+                                                (mass_scale, thrust_coefficient_scale, drag_coefficient_scale))
+        n = mass_scale.size
+        root = np.sqrt(np.broadcast_to(np.asarray(inertia_scale, dtype=float).reshape(n, -1), (n, 3)))
+        inertia = self.inertia[None] * (root[:, :, None] * root[:, None, :])  # S I S, as np.outer in scaled()
+        mass = self.mass_kg * mass_scale
+        thrust_coefficient = self.thrust_coefficient * thrust_scale
+        drag_coefficient = self.drag_coefficient * drag_scale
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            finite = (np.isfinite(inertia).all(axis=(1, 2)) & np.isfinite(mass) & np.isfinite(thrust_coefficient)
+                      & np.isfinite(drag_coefficient))
+            doubtful = ~finite | (mass <= 0) | (thrust_coefficient <= 0) | (drag_coefficient <= 0)
+            transpose = inertia.transpose(0, 2, 1)
+            doubtful |= ~(np.abs(inertia - transpose) <= 1e-15 + 1e-9 * np.abs(transpose)).all(axis=(1, 2))
+            safe = np.where(finite[:, None, None], inertia, np.eye(3))
+            moments = np.sort(np.linalg.eigvalsh(safe), axis=1)
+            margin = 1e-9  # far wider than rounding: a member this near a limit goes through scaled()
+            doubtful |= moments[:, 0] <= margin * np.abs(moments[:, 2])
+            doubtful |= moments[:, 0] + moments[:, 1] < moments[:, 2] * (1 - 1e-9) * (1 + margin)
+            weight = mass * GRAVITY_M_S2
+            doubtful |= 4.0 * thrust_coefficient * self.rotor_speed_max_rad_s ** 2 <= weight * (1 + margin)
+            hover = np.sqrt(weight / (4.0 * thrust_coefficient))
+            doubtful |= hover <= self.rotor_speed_min_rad_s * (1 + margin)
+        same = np.ones(n)
+        vectors = VEHICLE.pack_rows(n, dict(
+            mass=mass, inertia=inertia, inertia_inverse=np.linalg.inv(np.where(finite[:, None, None], inertia, np.eye(3))),
+            rotor_inertia=self.rotor_inertia_kgm2 * same, thrust_coefficient=thrust_coefficient,
+            drag_coefficient=drag_coefficient, arm_length=self.arm_length_m * same,
+            rotor_speed_min=self.rotor_speed_min_rad_s * same, rotor_speed_max=self.rotor_speed_max_rad_s * same,
+            motor_time_constant=self.motor_time_constant_s * same,
+            body_drag=np.broadcast_to(np.asarray(self.body_drag_n_s_m, dtype=float), (n, 3))))
+        return vectors, doubtful
 
     def to_vector(self) -> np.ndarray:
         """Flat float64 vector in the ``V_*`` layout read by the compiled kernels."""

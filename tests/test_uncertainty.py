@@ -143,3 +143,17 @@ def test_a_copy_keeps_the_cached_values_its_update_does_not_touch():
     assert replanted.nominal_vehicle is nominal and replanted.plant_vehicle is not plant
     revehicled = base.model_copy(update={"vehicle": base.vehicle.model_copy(update={"mass_kg": 0.7})})
     assert revehicled.nominal_vehicle.mass_kg == 0.7 and revehicled.plant_vehicle.mass_kg == 0.7
+
+
+def test_an_impossible_draw_names_its_member_within_any_slice():
+    from sim_core.uncertainty import _draw_plants
+
+    spec = mc(2, runs=40, mass_scale={"distribution": "uniform", "low": 1.0, "high": 2.0})
+    limit = spec.scenario.nominal_vehicle.thrust_to_weight  # a heavier plant cannot lift itself
+    drawn = _draw_plants(spec.monte_carlo)[0]["mass_scale"]
+    assert (drawn[:7] >= limit).any() and (drawn[7:] < limit).any()
+    first = next(i for i in range(7, 40) if drawn[i] >= limit)
+    with pytest.raises(ParameterError) as info:
+        expand(spec, 7, 40)
+    assert info.value.location == ("monte_carlo", "mass_scale")
+    assert info.value.message.startswith(f"member {first}:") and "thrust-to-weight" in info.value.message

@@ -7,7 +7,7 @@ import pytest
 
 from sim_core.errors import ParameterError
 from sim_core.mixer import inputs_to_rotor_speeds, rotor_speeds_to_inputs
-from hypothesis import given, strategies as st
+from hypothesis import given, settings, strategies as st
 
 from sim_core.vehicle import PRESETS, VEHICLE, VehicleParameters, vehicle_from_preset
 
@@ -122,3 +122,44 @@ def test_pack_rows_names_a_wrong_field_or_shape():
         VEHICLE.pack_rows(2, {"mass_kg": [1.0, 2.0]})
     with pytest.raises(ValueError, match="inertia"):
         VEHICLE.pack_rows(2, {"inertia": np.zeros((2, 3))})
+
+
+_SCALE = st.floats(0.3, 3.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(preset=st.sampled_from(sorted(PRESETS)), near_limit=st.booleans(),
+       plants=st.lists(st.tuples(_SCALE, st.one_of(_SCALE, st.tuples(_SCALE, _SCALE, _SCALE)), _SCALE, _SCALE),
+                       min_size=1, max_size=12))
+def test_plant_vectors_equal_each_plant_vehicle_or_raise_its_first_error(preset, near_limit, plants):
+    """pack_batch scales the members' nominal vehicle at once; it must give every member's own
+    plant_vehicle vector to the bit, and refuse a batch with an impossible plant with that plant's
+    own error (thrust below weight, an inertia breaking the triangle inequality). ``near_limit``
+    adds a member on the thrust-to-weight limit, which the scalar validation must decide."""
+    from sim_core.scenario import Scenario, plant_vectors
+
+    nominal = PRESETS[preset]
+    if near_limit:
+        plants = [*plants, (nominal.thrust_to_weight, 1.0, 1.0, 1.0), (0.999999999 * nominal.thrust_to_weight, 1.0, 1.0, 1.0)]
+    base = Scenario(vehicle=preset)
+    members = [base.model_copy(update={"plant": base.plant.model_copy(update={
+        "mass_scale": m, "inertia_scale": i, "thrust_coefficient_scale": t, "drag_coefficient_scale": d})})
+        for m, i, t, d in plants]
+    first_error = None
+    for member in members:
+        try:
+            member.plant_vehicle
+        except ParameterError as exc:
+            first_error = exc
+            break
+    fresh = [m.model_copy(update={"name": "fresh"}) for m in members]  # keeps nominal, derives the plant anew
+    for m in fresh:
+        m.__dict__.pop("plant_vehicle", None)
+    if first_error is None:
+        rows = plant_vectors(fresh)
+        alone = VehicleParameters.to_vectors([m.plant_vehicle for m in members])
+        assert np.array_equal(rows.view(np.int64), alone.view(np.int64))
+    else:
+        with pytest.raises(ParameterError) as info:
+            plant_vectors(fresh)
+        assert (info.value.location, info.value.message) == (first_error.location, first_error.message)
