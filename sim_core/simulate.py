@@ -219,8 +219,10 @@ class RunResult:
 
 def _check_same_grid(scenarios: Sequence[Scenario]) -> None:
     first = scenarios[0]
+    fields = (first.duration_s, first.physics_rate_hz, first.control_rate_hz)
+    grid = (first.steps, first.substeps, first.physics_rate_hz)
     for i, s in enumerate(scenarios[1:], start=1):
-        if (s.steps, s.substeps, s.physics_rate_hz) != (first.steps, first.substeps, first.physics_rate_hz):
+        if (s.duration_s, s.physics_rate_hz, s.control_rate_hz) != fields and (s.steps, s.substeps, s.physics_rate_hz) != grid:
             raise ParameterError(
                 f"scenarios[{i}]", "a batch needs one time grid: duration_s, physics_rate_hz and control_rate_hz "
                                    "must equal those of scenarios[0]")
@@ -327,14 +329,24 @@ def _nominal_vectors(controllers: Sequence[Controller]) -> np.ndarray:
     return np.stack([packed[id(c)] for c in controllers])
 
 
-def _rows_by_identity(models: Sequence[Any]) -> np.ndarray:
-    """``np.stack([m.to_vector() for m in models])``, converting each distinct object once (the
-    members a batch expands from one scenario share its unchanged parts)."""
-    vectors: dict[int, np.ndarray] = {}
-    for model in models:
-        if id(model) not in vectors:
-            vectors[id(model)] = model.to_vector()
-    return np.stack([vectors[id(model)] for model in models])
+def _rows_by_identity(items: Sequence[Any], to_row: Callable[[Any], Any], key: Callable[[Any], Any] = id) -> np.ndarray:
+    """``np.array([to_row(item) for item in items], dtype=float)``, converting once per distinct
+    ``key(item)`` (by default the object itself: the members a batch expands from one scenario
+    share its unchanged parts)."""
+    rows: dict[Any, Any] = {}
+    out = []
+    for item in items:
+        k = key(item)
+        row = rows.get(k)
+        if row is None:
+            row = rows[k] = to_row(item)
+        out.append(row)
+    return np.array(out, dtype=float)
+
+
+def _emulation_row(reference: Any) -> np.ndarray:
+    vector = getattr(reference, "emulation_vector", None)
+    return np.zeros(EMULATION_SIZE) if vector is None else vector()
 
 
 def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller]) -> PackedBatch:
@@ -346,27 +358,26 @@ def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller])
         An impossible plant, or members with different divergence limits.
     """
     n = len(scenarios)
-    references = [s.reference.model_dump_json() for s in scenarios]
-    shared = all(r == references[0] for r in references)
+    reference_objects = [s.reference for s in scenarios]
+    distinct_references: dict[int, str] = {}
+    for r in reference_objects:
+        if id(r) not in distinct_references:
+            distinct_references[id(r)] = r.model_dump_json()
+    shared = len(set(distinct_references.values())) == 1
     params, parameter_index = _distinct_parameters(controllers)
     m_size = max(c.memory_size for c in controllers)
-    memory = np.zeros((n, m_size))
-    for i, c in enumerate(controllers):
-        memory[i, : c.memory_size] = c.initial_memory()
-    emulation = np.zeros((n, EMULATION_SIZE))
-    for i, s in enumerate(scenarios):
-        vector = getattr(s.reference, "emulation_vector", None)
-        if vector is not None:
-            emulation[i] = vector()
-    limits = np.array([[s.divergence.max_distance_m, s.divergence.max_body_rate_rad_s] for s in scenarios])
+    memory = _rows_by_identity(controllers, lambda c: np.pad(c.initial_memory(), (0, m_size - c.memory_size)))
+    emulation = _rows_by_identity(reference_objects, _emulation_row)
+    limits = _rows_by_identity([s.divergence for s in scenarios], lambda d: (d.max_distance_m, d.max_body_rate_rad_s))
     if np.ptp(limits, axis=0).any():
         # The loop takes one set of limits; members with different limits run in their own batches.
         raise ParameterError("divergence", "members of one batch must share divergence limits")
     return PackedBatch(
-        state=np.ascontiguousarray(np.stack([s.initial_vector() for s in scenarios])),
+        # The start depends on the initial state and the nominal hover speed.
+        state=_rows_by_identity(scenarios, Scenario.initial_vector, key=lambda s: (id(s.initial_state), id(s.nominal_vehicle))),
         plant=plant_vectors(scenarios),
         nominal=_nominal_vectors(controllers),
-        disturbances=_rows_by_identity([s.disturbances for s in scenarios]),
+        disturbances=_rows_by_identity([s.disturbances for s in scenarios], lambda d: d.to_vector()),
         seeds=np.array([s.seed for s in scenarios], dtype=np.int64),
         kinds=np.array([c.kind for c in controllers], dtype=np.int64),
         parameters=params,
