@@ -724,7 +724,9 @@ class RunSlots:
         try:
             deadline = time.monotonic() + self.wait_s
             next_check = 0.0
+            waited = False
             while not self._lock.acquire(blocking=False):
+                waited = True
                 now = time.monotonic()
                 if now >= deadline:
                     raise self._timed_out()
@@ -734,7 +736,9 @@ class RunSlots:
                     next_check = now + SLOT_DISCONNECT_CHECK_S
                 await asyncio.sleep(SLOT_POLL_S)
             taken["simulator"] = True
-            if disconnected is not None and await disconnected():
+            # Only a run that waited asks again: the client of one that did not has just sent its
+            # request, and asking (Starlette cancels a receive) costs ~0.2 ms of the event loop.
+            if waited and disconnected is not None and await disconnected():
                 raise ClientGone("the client disconnected before its run started")
             yield release
         finally:

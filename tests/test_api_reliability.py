@@ -138,6 +138,22 @@ def test_a_waiting_run_whose_client_left_is_not_computed():
     assert not ran and slots._waiting == 0
 
 
+def test_a_run_that_did_not_wait_does_not_ask_whether_its_client_left():
+    slots = RunSlots(max_waiting=4, wait_s=5)
+    asked = []
+
+    async def disconnected() -> bool:
+        asked.append(True)
+        return True  # would refuse the run if asked
+
+    async def run():
+        async with slots.slot(disconnected):
+            asked.append("ran")
+
+    run_coroutine(run())
+    assert asked == ["ran"] and slots._waiting == 0
+
+
 def test_a_run_frees_the_simulator_before_its_block_ends():
     """The run's worker frees the simulator (and its place in the queue) as soon as its simulation
     is done, so that the next run computes while this one is stored; freeing twice is harmless."""
