@@ -2,10 +2,16 @@
 
 Metrics that need every physics step (RMS and max tracking error, energy, saturation, peak rotor
 speed) come from the compiled loop's accumulators; the others from the recorded rows.
+
+The recorded-row metrics are computed across members, as arrays with a leading member axis: members
+that share what a metric depends on (their valid rows, divergence, the reference's period, the
+controller's limits or weights) form a group, computed in blocks of members that bound the memory.
+A single run is a batch of one; a member that diverged (fewer valid rows) is usually a group of one.
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Hashable, Iterator, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -18,10 +24,60 @@ if TYPE_CHECKING:
     from sim_core.simulate import BatchResult
 
 AXES = ("x", "y", "z")
+INPUTS = ("U1", "U2", "U3", "U4")
+BLOCK_ELEMENTS = 2**17  # members x rows computed at once (the largest temporaries hold 12 values each)
 
 
-def _axes(values: np.ndarray) -> dict[str, float]:
-    return {axis: float(v) for axis, v in zip(AXES, values)}
+def _axes_rows(values: np.ndarray) -> list[dict[str, float]]:
+    """``{x, y, z}`` of each row of ``values`` (M, 3), as Python floats."""
+    return [dict(zip(AXES, row)) for row in values.tolist()]
+
+
+def _axes_where(values: np.ndarray, ok: np.ndarray) -> list[dict[str, float | None]]:
+    """``{x, y, z}`` of each row of ``values`` (M, 3), None where ``ok`` (M, 3) is False."""
+    return [{axis: v if k else None for axis, v, k in zip(AXES, row, row_ok)}
+            for row, row_ok in zip(values.tolist(), ok.tolist())]
+
+
+def _none_axes() -> dict[str, None]:
+    return {axis: None for axis in AXES}
+
+
+def _groups(keys: Sequence[Hashable]) -> dict[Hashable, np.ndarray]:
+    """Member indices (int64 arrays, ascending) of each distinct key, in order of first appearance."""
+    groups: dict[Hashable, list[int]] = {}
+    for i, key in enumerate(keys):
+        groups.setdefault(key, []).append(i)
+    return {key: np.array(members, dtype=np.int64) for key, members in groups.items()}
+
+
+def _blocks(members: np.ndarray, rows: int) -> Iterator[np.ndarray]:
+    """``members`` in blocks of at most :data:`BLOCK_ELEMENTS` member-rows (at least one member each)."""
+    size = max(1, BLOCK_ELEMENTS // max(rows, 1))
+    for k in range(0, len(members), size):
+        yield members[k:k + size]
+
+
+def _reference(batch: BatchResult, members: np.ndarray, rows: int, columns: slice) -> np.ndarray:
+    """(M or 1, rows, c) reference of ``members``: one row for all when the batch shares its reference."""
+    if batch.reference.shape[0] == 1:
+        return batch.reference[:, :rows, columns]
+    return batch.reference[members, :rows, columns]
+
+
+def _valid_rows(batch: BatchResult) -> np.ndarray:
+    """(N,) recorded rows valid per member (``RunResult.valid_rows``: all of them unless it diverged)."""
+    rows = np.full(len(batch), len(batch.time_s), dtype=np.int64)
+    for i in np.flatnonzero(~np.isnan(batch.status[:, 1])).tolist():
+        rows[i] = batch[i].valid_rows
+    return rows
+
+
+def _last_true(mask: np.ndarray) -> np.ndarray:
+    """Index of the last True along the last axis of ``mask``, -1 where there is none."""
+    n = mask.shape[-1]
+    first_from_end = np.argmax(mask[..., ::-1], axis=-1)
+    return np.where((first_from_end == 0) & ~mask[..., -1], -1, n - 1 - first_from_end)
 
 
 def accumulator_metrics(batch: BatchResult) -> list[dict[str, Any]]:
@@ -35,25 +91,35 @@ def accumulator_metrics(batch: BatchResult) -> list[dict[str, Any]]:
     """
     acc = batch.accumulators
     steps = np.maximum(acc[:, A_STEPS], 1.0)
-    rms = np.sqrt(acc[:, A_SSE:A_SSE + 3] / steps[:, None])
-    out = []
-    for i, scenario in enumerate(batch.scenarios):
-        code = int(batch.status[i, 0])
-        out.append({
-            "rms_error_m": _axes(rms[i]),
-            "max_error_m": _axes(acc[i, A_MAX_ERROR:A_MAX_ERROR + 3]),
-            "max_rotor_speed_rad_s": float(acc[i, A_MAX_ROTOR_SPEED]),
-            "energy_j": float(acc[i, A_ENERGY]),
-            "saturation_fraction": float(acc[i, A_SATURATED_STEPS] / steps[i]),
-            "rms_attitude_error_deg": math.degrees(math.sqrt(acc[i, A_SSE_ATTITUDE] / steps[i])),
-            "max_attitude_error_deg": math.degrees(acc[i, A_MAX_ATTITUDE_ERROR]),
-            "diverged": code != 0,
-            "diverged_at_s": None if code == 0 else float(batch.status[i, 1]),
-            "divergence_reason": DIVERGENCE_REASONS.get(code),
-            "simulated_s": float(acc[i, A_STEPS] * scenario.physics_dt_s),
-            "saturation_time_s": float(acc[i, A_SATURATED_STEPS] * scenario.physics_dt_s),
-        })
-    return out
+    dt = np.array([scenario.physics_dt_s for scenario in batch.scenarios])
+    columns = zip(
+        _axes_rows(np.sqrt(acc[:, A_SSE:A_SSE + 3] / steps[:, None])),
+        _axes_rows(acc[:, A_MAX_ERROR:A_MAX_ERROR + 3]),
+        acc[:, A_MAX_ROTOR_SPEED].tolist(),
+        acc[:, A_ENERGY].tolist(),
+        (acc[:, A_SATURATED_STEPS] / steps).tolist(),
+        np.degrees(np.sqrt(acc[:, A_SSE_ATTITUDE] / steps)).tolist(),
+        np.degrees(acc[:, A_MAX_ATTITUDE_ERROR]).tolist(),
+        batch.status[:, 0].astype(np.int64).tolist(),
+        batch.status[:, 1].tolist(),
+        (acc[:, A_STEPS] * dt).tolist(),
+        (acc[:, A_SATURATED_STEPS] * dt).tolist(),
+    )
+    return [{
+        "rms_error_m": rms,
+        "max_error_m": max_error,
+        "max_rotor_speed_rad_s": max_rotor_speed,
+        "energy_j": energy,
+        "saturation_fraction": saturation_fraction,
+        "rms_attitude_error_deg": rms_attitude,
+        "max_attitude_error_deg": max_attitude,
+        "diverged": code != 0,
+        "diverged_at_s": None if code == 0 else diverged_at,
+        "divergence_reason": DIVERGENCE_REASONS.get(code),
+        "simulated_s": simulated,
+        "saturation_time_s": saturation_time,
+    } for (rms, max_error, max_rotor_speed, energy, saturation_fraction, rms_attitude, max_attitude, code,
+           diverged_at, simulated, saturation_time) in columns]
 
 
 def compute_metrics(batch: BatchResult) -> list[dict[str, Any]]:
@@ -66,18 +132,23 @@ def compute_metrics(batch: BatchResult) -> list[dict[str, Any]]:
     and ``divergence_reason`` (:func:`accumulator_metrics`); and the tracking metrics of
     :func:`tracking_metrics`.
     """
+    rows = _valid_rows(batch)
+    # Position error at each member's last valid row (NaN for a member without one).
+    last = rows - 1
+    members = np.arange(len(batch))
+    ref_members = members if batch.reference.shape[0] > 1 else np.zeros_like(members)
+    final_error = batch.records[members, last, 0:3] - batch.reference[ref_members, last, 0:3]
+    final_error[rows == 0] = np.nan
     out = []
-    for run, base in zip(batch, accumulator_metrics(batch)):
-        states = run.states
-        ref = run.reference
-        final_error = states[-1, :3] - ref[-1, :3] if len(states) else np.full(3, np.nan)
+    for i, (base, final, tracking) in enumerate(zip(accumulator_metrics(batch), _axes_rows(final_error),
+                                                    _tracking_metrics(batch, rows))):
         m: dict[str, Any] = {"rms_error_m": base.pop("rms_error_m"), "max_error_m": base.pop("max_error_m"),
-                             "final_error_m": _axes(final_error), **base}
-        m.update(tracking_metrics(run))
+                             "final_error_m": final, **base}
+        m.update(tracking)
         # A reference may report metrics of its own (e.g. the satellite emulation's map-back).
-        extra = getattr(run.scenario.reference, "extra_metrics", None)
+        extra = getattr(batch.scenarios[i].reference, "extra_metrics", None)
         if extra is not None:
-            m.update(extra(run))
+            m.update(extra(batch[i]))
         out.append(m)
     return out
 
@@ -86,10 +157,6 @@ def compute_metrics(batch: BatchResult) -> list[dict[str, Any]]:
 FINAL_WINDOW_FRACTION = 0.1   # steady state: the mean over the last 10 % of the run
 SETTLING_BAND = 0.02          # settled: within 2 % of the step of the final value
 MIN_STEP_M = 1e-6             # smaller commanded moves are "no step"
-
-
-def _none_axes() -> dict[str, None]:
-    return {axis: None for axis in AXES}
 
 
 def _periodic_window(t: np.ndarray, period_s: float | None) -> int | None:
@@ -104,58 +171,124 @@ def _periodic_window(t: np.ndarray, period_s: float | None) -> int | None:
     return samples if 8 <= samples <= len(t) else None
 
 
+def _no_step_metrics() -> dict[str, Any]:
+    return {"steady_state_error_m": _none_axes(), "commanded_step_m": _none_axes(),
+            "steady_state_error_percent": _none_axes(), "overshoot_percent": _none_axes(),
+            "settling_time_s": _none_axes()}
+
+
 def _step_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, diverged: bool,
-                  period_s: float | None) -> dict[str, Any]:
-    """Steady-state error per axis; overshoot and settling time on axes whose reference ends still."""
+                  period_s: float | None) -> list[dict[str, Any]]:
+    """Steady-state error per axis; overshoot and settling time on axes whose reference ends still.
+
+    ``t`` (n,) times (s) and ``p`` (M, n, 3) positions (m) of M members; ``p_ref`` (M or 1, n, 3)
+    their reference (one for all of them when shared).
+    """
     n = len(t)
+    if diverged or n == 0:
+        return [_no_step_metrics() for _ in range(len(p))]
     window = max(1, int(math.ceil(FINAL_WINDOW_FRACTION * n)))
     # On a periodic reference the steady-state error is the bias over whole periods.
-    periodic = _periodic_window(t, period_s)
-    final = periodic or window
-    steady = (p[-final:] - p_ref[-final:]).mean(axis=0) if n else np.full(3, np.nan)
-    out: dict[str, Any] = {
-        "steady_state_error_m": _axes(steady) if n and not diverged else _none_axes(),
-        "commanded_step_m": _none_axes(),
-        "steady_state_error_percent": _none_axes(),
-        "overshoot_percent": _none_axes(),
-        "settling_time_s": _none_axes(),
-    }
-    if n < 2 or diverged:
+    final = _periodic_window(t, period_s) or window
+    # Means over the rows of (M, rows, 3) arrays: the per-member sums, in the same order.
+    steady = (p[:, -final:] - p_ref[:, -final:]).mean(axis=1)
+    out = [_no_step_metrics() for _ in range(len(p))]
+    if n < 2:
+        for m, axes in zip(out, _axes_rows(steady)):
+            m["steady_state_error_m"] = axes
         return out
-    # Axis by axis on contiguous copies of the columns: the rows are strided records, and numpy's
-    # loops over (n, 3) strided views cost several times those over contiguous columns (same values).
-    p_axes, p_ref_axes = [p[:, j].copy() for j in range(3)], [p_ref[:, j].copy() for j in range(3)]
-    still = [np.ptp(column[-window:]) <= 1e-12 for column in p_ref_axes]
-    final_ref = p_ref[-1]
-    step = final_ref - p[0]
-    final_value = p[-window:].mean(axis=0)
-    for j, axis in enumerate(AXES):
-        if not still[j] or abs(step[j]) < MIN_STEP_M:
+    final_ref = p_ref[:, -1]
+    step = final_ref - p[:, 0]
+    final_value = p[:, -window:].mean(axis=1)
+    size = np.abs(step)
+    # Axis by axis on contiguous (M, n) copies: numpy's loops over strided record columns cost
+    # several times those over contiguous ones (same values).
+    p_axes = np.ascontiguousarray(np.moveaxis(p, -1, 0))
+    ref_axes = np.ascontiguousarray(np.moveaxis(p_ref, -1, 0))
+    still = np.ptp(ref_axes[:, :, -window:], axis=-1).T <= 1e-12
+    active = still & ~(size < MIN_STEP_M)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        percent = 100.0 * np.abs(steady) / size
+    overshoot = np.zeros_like(step)
+    settling = np.zeros_like(step)
+    settled = np.zeros(step.shape, dtype=bool)
+    for j in range(3):
+        members = np.flatnonzero(active[:, j])
+        if len(members) == 0:
             continue
-        size = abs(step[j])
-        out["commanded_step_m"][axis] = float(step[j])
-        out["steady_state_error_percent"][axis] = float(100.0 * abs(steady[j]) / size)
-        beyond = (p_axes[j] - final_value[j]) * np.sign(step[j])
-        out["overshoot_percent"][axis] = float(100.0 * max(0.0, beyond.max()) / size)
+        every = len(members) == len(p)
+        p_j = p_axes[j] if every else p_axes[j, members]
+        ref_j = ref_axes[j] if every or len(ref_axes[j]) == 1 else ref_axes[j, members]
+        final_ref_j = final_ref[:, j] if len(final_ref) == 1 else final_ref[members, j]
+        size_j = size[members, j]
+        deviation = p_j - final_value[members, j][:, None]
+        beyond = (deviation * np.sign(step[members, j])[:, None]).max(axis=1)
+        overshoot[members, j] = 100.0 * np.where(beyond > 0.0, beyond, 0.0) / size_j
         # Time from the last change of the reference until the response stays in the band.
-        changed = np.nonzero(np.abs(p_ref_axes[j] - final_ref[j]) > 1e-12)[0]
-        t0 = t[changed[-1] + 1] if len(changed) else t[0]
-        outside = np.nonzero(np.abs(p_axes[j] - final_value[j]) > SETTLING_BAND * size)[0]
-        if len(outside) == 0:
-            out["settling_time_s"][axis] = 0.0
-        elif outside[-1] < n - window:
-            out["settling_time_s"][axis] = float(max(0.0, t[outside[-1] + 1] - t0))
+        t0 = t[_last_true(np.abs(ref_j - final_ref_j[:, None]) > 1e-12) + 1]  # t[0] if it never changed
+        outside = _last_true(np.abs(deviation) > SETTLING_BAND * size_j[:, None])
+        since = t[np.minimum(outside + 1, n - 1)] - t0   # used where it settled before the final window
+        settling[members, j] = np.where(outside < 0, 0.0, np.where(since > 0.0, since, 0.0))
+        settled[members, j] = outside < n - window
+    columns = zip(_axes_rows(steady), _axes_where(step, active), _axes_where(percent, active),
+                  _axes_where(overshoot, active), _axes_where(settling, active & settled))
+    for m, (steady_m, step_m, percent_m, overshoot_m, settling_m) in zip(out, columns):
+        m.update(steady_state_error_m=steady_m, commanded_step_m=step_m, steady_state_error_percent=percent_m,
+                 overshoot_percent=overshoot_m, settling_time_s=settling_m)
     return out
 
 
-def _phase_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, period_s: float | None) -> dict[str, Any]:
+def _complex_quotient(ar: np.ndarray, ai: np.ndarray, br: np.ndarray, bi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Real and imaginary parts of ``(ar + i ai) / (br + i bi)``, computed the way Python divides
+    complex numbers (Smith's method, CPython's ``_Py_c_quot``), not numpy's way, so that a phase is
+    the same to the last bit as one from Python complex numbers."""
+    by_real = np.abs(br) >= np.abs(bi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(by_real, bi / br, br / bi)
+        denominator = np.where(by_real, br + bi * ratio, br * ratio + bi)
+        real = np.where(by_real, ar + ai * ratio, ar * ratio + ai) / denominator
+        imag = np.where(by_real, ai - ar * ratio, ai * ratio - ar) / denominator
+    return real, imag
+
+
+# Bound on |fast - lstsq| of a harmonic coefficient from the basis's pseudo-inverse, in units of
+# eps ‖y‖₂ / σ_min(basis) (about twice the largest seen on flown circles, see tests/test_metrics_batch.py).
+FIT_ERROR_BOUND = 32.0
+FIT_TOLERANCE = 0.5e-12   # relative (absolute near zero) difference from lstsq that a metric may take
+
+
+def _harmonics(coeffs_ref: np.ndarray, coeffs_resp: np.ndarray) -> dict[str, np.ndarray]:
+    """Dominant harmonic of the reference and the response's at it, per axis, from fitted
+    coefficients (R or M, 6, 3) and (M, 6, 3), as (M or R, 3) arrays."""
+    # Complex amplitude a - i b of a cos + b sin, per harmonic (axis 1).
+    abs_ref = np.hypot(coeffs_ref[:, 2::2], coeffs_ref[:, 3::2])
+    h = (abs_ref[:, 1] > abs_ref[:, 0]).astype(np.int64)   # the first of equals, like argmax
+    pick = np.broadcast_to(h[:, None], (len(coeffs_resp), 1, 3))
+    ref_real = np.take_along_axis(coeffs_ref[:, 2::2], h[:, None], axis=1)[:, 0]
+    ref_imag = -np.take_along_axis(coeffs_ref[:, 3::2], h[:, None], axis=1)[:, 0]
+    resp_real = np.take_along_axis(coeffs_resp[:, 2::2], pick, axis=1)[:, 0]
+    resp_imag = -np.take_along_axis(coeffs_resp[:, 3::2], pick, axis=1)[:, 0]
+    abs_c_ref = np.take_along_axis(abs_ref, h[:, None], axis=1)[:, 0]
+    abs_c_resp = np.hypot(resp_real, resp_imag)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lag = np.arctan2(*_complex_quotient(ref_real, ref_imag, resp_real, resp_imag)[::-1])
+        ratio = abs_c_resp / abs_c_ref
+    return {"abs_ref": abs_ref, "h": h, "abs_c_ref": abs_c_ref, "abs_c_resp": abs_c_resp, "lag": lag,
+            "ratio": ratio, "fitted": np.broadcast_to(~(abs_c_ref < 1e-6), abs_c_resp.shape)}
+
+
+def _phase_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, period_s: float | None) -> list[dict[str, Any]]:
     """Phase lag of the response behind a periodic reference, per axis, at the reference's dominant
     harmonic (1 or 2 per period), over whole periods after the first (transient) one, fitted
-    together with a linear trend (a helix climbs)."""
-    out = {"phase_lag_deg": _none_axes(), "phase_lag_s": _none_axes(), "amplitude_ratio": _none_axes()}
+    together with a linear trend (a helix climbs).
+
+    ``t`` (n,) times (s) and ``p`` (M, n, 3) positions (m) of M members; ``p_ref`` (M or 1, n, 3)
+    their reference (one for all of them when shared).
+    """
     samples = _periodic_window(t, period_s)
     if samples is None:
-        return out
+        return [{"phase_lag_deg": _none_axes(), "phase_lag_s": _none_axes(), "amplitude_ratio": _none_axes()}
+                for _ in range(len(p))]
     start = len(t) - samples
     tw = t[start:] - t[start]
     w = 2.0 * math.pi / period_s
@@ -163,68 +296,126 @@ def _phase_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, period_s: fl
     # periods would take part of the fundamental with it).
     basis = np.column_stack([np.ones_like(tw), tw, np.cos(w * tw), np.sin(w * tw), np.cos(2 * w * tw),
                              np.sin(2 * w * tw)])
-    coeffs_ref = np.linalg.lstsq(basis, p_ref[start:], rcond=None)[0]
-    coeffs_resp = np.linalg.lstsq(basis, p[start:], rcond=None)[0]
-    for j, axis in enumerate(AXES):
-        # Complex amplitude a - i b of a cos + b sin, per harmonic.
-        harmonics_ref = [complex(coeffs_ref[2 + 2 * h, j], -coeffs_ref[3 + 2 * h, j]) for h in range(2)]
-        harmonics_resp = [complex(coeffs_resp[2 + 2 * h, j], -coeffs_resp[3 + 2 * h, j]) for h in range(2)]
-        h = int(np.argmax(np.abs(harmonics_ref)))
-        c_ref, c_resp = harmonics_ref[h], harmonics_resp[h]
-        if abs(c_ref) < 1e-6:
+    # Every member at once through the basis's pseudo-inverse: lstsq's solution to rounding (the
+    # bound below). Where a metric is that sensitive to rounding (a response lost in it, a lag of
+    # a fraction of a degree), the member is fitted again by lstsq, as one run is.
+    fit = np.linalg.pinv(basis)
+    scale = FIT_ERROR_BOUND * np.finfo(float).eps / np.linalg.svd(basis, compute_uv=False)[-1]
+    y_ref, y = p_ref[:, start:], p[:, start:]
+    coeffs_ref, coeffs_resp = fit @ y_ref, fit @ y   # (M or 1, 6, 3), (M, 6, 3)
+    err_ref = scale * np.sqrt(np.sum(y_ref**2, axis=1))
+    err_resp = scale * np.sqrt(np.sum(y**2, axis=1))
+    for final in (False, True):
+        f = _harmonics(coeffs_ref, coeffs_resp)
+        if final:
+            break
+        # Reference rows whose harmonic choice or 1e-6 threshold the rounding could flip.
+        unsure_ref = ((np.abs(f["abs_c_ref"] - 1e-6) < err_ref)
+                      | (np.abs(f["abs_ref"][:, 1] - f["abs_ref"][:, 0]) < 2.0 * err_ref)).any(axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rel = err_resp / f["abs_c_resp"] + err_ref / f["abs_c_ref"]
+        unsure = f["fitted"] & ((f["abs_c_resp"] < 2.0 * err_resp)
+                                | ((rel > FIT_TOLERANCE) & (f["ratio"] * rel > 1e-3 * FIT_TOLERANCE))
+                                | ((rel > FIT_TOLERANCE * np.abs(f["lag"])) & (rel > 1e-5 * FIT_TOLERANCE)))
+        members = np.flatnonzero(unsure.any(axis=1))
+        if len(coeffs_ref) == len(coeffs_resp):
+            unsure_ref |= np.isin(np.arange(len(coeffs_ref)), members)
+        elif len(members) and (err_ref > 0).any():
+            unsure_ref[:] = True
+        if not unsure_ref.any() and not len(members):
+            break
+        for rows, coeffs, err, values in ((np.flatnonzero(unsure_ref), coeffs_ref, err_ref, y_ref),
+                                          (members, coeffs_resp, err_resp, y)):
+            for k in rows.tolist():
+                coeffs[k] = np.linalg.lstsq(basis, values[k], rcond=None)[0]
+                err[k] = 0.0
+    lagging = f["fitted"] & (f["abs_c_resp"] > 0)
+    lag_s = f["lag"] / ((f["h"] + 1) * w)
+    columns = zip(_axes_where(np.degrees(f["lag"]), lagging),
+                  _axes_where(np.broadcast_to(lag_s, f["lag"].shape), lagging), _axes_where(f["ratio"], f["fitted"]))
+    return [{"phase_lag_deg": lag_m, "phase_lag_s": lag_s_m, "amplitude_ratio": ratio_m}
+            for lag_m, lag_s_m, ratio_m in columns]
+
+
+def _input_saturation(batch: BatchResult, rows: np.ndarray) -> list[dict[str, float] | None]:
+    """Time each input of each member spent at its limit (s), from the recorded commands (rows hold
+    until the next); None for controllers that report no ``input_limits`` or fewer than two rows."""
+    tol = 1e-9
+    thresholds: dict[int, tuple[float, ...] | None] = {}
+    keys = []
+    for i, controller in enumerate(batch.controllers):
+        if id(controller) not in thresholds:
+            limits = controller.info.get("input_limits")
+            # U1 at or above U1_max, at or below U1_min; |U2..U4| at or above their max.
+            thresholds[id(controller)] = None if not limits else (
+                limits["U1_max"] * (1 - tol), limits["U1_min"] + tol * limits["U1_max"],
+                limits["U2_max"] * (1 - tol), limits["U3_max"] * (1 - tol), limits["U4_max"] * (1 - tol))
+        keys.append((thresholds[id(controller)], int(rows[i])))
+    out: list[dict[str, float] | None] = [None] * len(batch)
+    for (limit, n), members in _groups(keys).items():
+        if limit is None or n < 2:
             continue
-        out["amplitude_ratio"][axis] = float(abs(c_resp) / abs(c_ref))
-        if abs(c_resp) > 0:
-            lag = float(np.angle(c_ref / c_resp))
-            out["phase_lag_deg"][axis] = math.degrees(lag)
-            out["phase_lag_s"][axis] = lag / ((h + 1) * w)
+        dt = np.diff(batch.time_s[:n])
+        for block in _blocks(members, n):
+            u = np.ascontiguousarray(np.moveaxis(batch.inputs[block, :n - 1], -1, 0))   # (4, M, n - 1)
+            at_limit = ((u[0] >= limit[0]) | (u[0] <= limit[1]), np.abs(u[1]) >= limit[2],
+                        np.abs(u[2]) >= limit[3], np.abs(u[3]) >= limit[4])
+            times = np.stack([np.where(flag, dt, 0.0).sum(axis=-1) for flag in at_limit], axis=-1)
+            for i, values in zip(block.tolist(), times.tolist()):
+                out[i] = dict(zip(INPUTS, values))
     return out
 
 
-def _input_saturation(t: np.ndarray, u: np.ndarray, info: dict[str, Any]) -> dict[str, Any] | None:
-    """Time each input spent at its limit (from the recorded commands; rows hold until the next)."""
-    limits = info.get("input_limits")
-    if not limits or len(t) < 2:
-        return None
-    dt = np.diff(t)
-    tol = 1e-9
-    at_limit = {
-        "U1": (u[:-1, 0] >= limits["U1_max"] * (1 - tol)) | (u[:-1, 0] <= limits["U1_min"] + tol * limits["U1_max"]),
-        "U2": np.abs(u[:-1, 1]) >= limits["U2_max"] * (1 - tol),
-        "U3": np.abs(u[:-1, 2]) >= limits["U3_max"] * (1 - tol),
-        "U4": np.abs(u[:-1, 3]) >= limits["U4_max"] * (1 - tol),
-    }
-    return {name: float(np.sum(dt[flag])) for name, flag in at_limit.items()}
+def _lqr_costs(batch: BatchResult, rows: np.ndarray, members: np.ndarray) -> list[float | None]:
+    """:func:`lqr_cost` of the ``members`` (indices) over their ``rows`` valid rows; None elsewhere."""
+    weights: dict[int, tuple | None] = {}
+    keys: list[Hashable] = [None] * len(batch)
+    for i in members.tolist():
+        controller = batch.controllers[i]
+        if id(controller) not in weights:
+            info = controller.info
+            weights[id(controller)] = None if "Q_diag" not in info or "R_diag" not in info else (
+                tuple(np.asarray(info["Q_diag"], dtype=float)[:12].tolist()),
+                tuple(np.asarray(info["R_diag"], dtype=float).tolist()), controller.nominal.weight_n)
+        keys[i] = (weights[id(controller)], int(rows[i]))
+    out: list[float | None] = [None] * len(batch)
+    for key, group in _groups(keys).items():
+        if key is None or key[0] is None:
+            continue
+        (q_diag, r_diag, weight_n), n = key
+        if n < 2:
+            for i in group.tolist():
+                out[i] = 0.0
+            continue
+        q_diag, r_diag = np.array(q_diag), np.array(r_diag)
+        nominal_u = np.array([weight_n, 0.0, 0.0, 0.0])
+        t = batch.time_s[:n]
+        for block in _blocks(group, n):
+            s = batch.states[block, :n, :13]
+            ref = _reference(batch, block, n, slice(None))
+            e = quaternion.error(s[..., 6:10], ref[..., 11:15])[..., 1:4]
+            zeta = np.stack([e[..., 0], s[..., 10], e[..., 1], s[..., 11], e[..., 2], s[..., 12],
+                             s[..., 0] - ref[..., 0], s[..., 3] - ref[..., 3], s[..., 1] - ref[..., 1],
+                             s[..., 4] - ref[..., 4], s[..., 2] - ref[..., 2], s[..., 5] - ref[..., 5]], axis=-1)
+            du = batch.inputs[block, :n] - nominal_u
+            # (M, n, k) @ (k,): one matrix-vector product per member, as for a single run.
+            integrand = zeta**2 @ q_diag + du**2 @ r_diag
+            for i, cost in zip(block.tolist(), np.trapezoid(integrand, t, axis=-1).tolist()):
+                out[i] = cost
+    return out
 
 
-def lqr_cost(run) -> float | None:
-    """``∫ (ζ̃ᵀ Q ζ̃ + δUᵀ R δU) dt`` (trapezoid over the recorded rows) with the controller's own
-    Bryson weights on the 12 states of ζ (integral states left out, so LQR and integral LQR
-    compare on the same terms); ``ζ̃``: attitude (vector part of ``q_ref* ⊗ q``), body rates,
-    position and velocity error; ``δU = U - (m_nominal g, 0, 0, 0)``. None for controllers without
-    ``Q_diag`` / ``R_diag``."""
-
-    info = run.controller.info
-    if "Q_diag" not in info or "R_diag" not in info:
-        return None
-    t = run.time_s
-    if len(t) < 2:
-        return 0.0
-    q_diag = np.asarray(info["Q_diag"], dtype=float)[:12]
-    r_diag = np.asarray(info["R_diag"], dtype=float)
-    s = run.states
-    ref = run.reference
-    e = quaternion.error(s[:, 6:10], ref[:, 11:15])[:, 1:4]
-    zeta = np.column_stack([e[:, 0], s[:, 10], e[:, 1], s[:, 11], e[:, 2], s[:, 12],
-                            s[:, 0] - ref[:, 0], s[:, 3] - ref[:, 3], s[:, 1] - ref[:, 1], s[:, 4] - ref[:, 4],
-                            s[:, 2] - ref[:, 2], s[:, 5] - ref[:, 5]])
-    du = run.inputs - np.array([run.controller.nominal.weight_n, 0.0, 0.0, 0.0])
-    integrand = zeta**2 @ q_diag + du**2 @ r_diag
-    return float(np.trapezoid(integrand, t))
+def lqr_cost(batch: BatchResult) -> list[float | None]:
+    """``∫ (ζ̃ᵀ Q ζ̃ + δUᵀ R δU) dt`` of each member (trapezoid over its valid recorded rows) with the
+    controller's own Bryson weights on the 12 states of ζ (integral states left out, so LQR and
+    integral LQR compare on the same terms); ``ζ̃``: attitude (vector part of ``q_ref* ⊗ q``), body
+    rates, position and velocity error; ``δU = U - (m_nominal g, 0, 0, 0)``. None for controllers
+    without ``Q_diag`` / ``R_diag``."""
+    return _lqr_costs(batch, _valid_rows(batch), np.arange(len(batch)))
 
 
-def tracking_metrics(run) -> dict[str, Any]:
-    """Tracking metrics of one run (docs/DESIGN.md §10).
+def tracking_metrics(batch: BatchResult) -> list[dict[str, Any]]:
+    """Tracking metrics of each member of ``batch`` (docs/DESIGN.md §10).
 
     Keys
     ----
@@ -243,16 +434,32 @@ def tracking_metrics(run) -> dict[str, Any]:
         Time each input sat at its limit, for controllers that report ``input_limits``.
     ``lqr_cost``
         :func:`lqr_cost`, for controllers with ``Q_diag`` and ``R_diag``.
+
+    All but the input saturation are None for a member that diverged.
     """
-    diverged = bool(np.isfinite(run.batch.status[run.index, 1]))
-    t = run.time_s
-    states = run.states
-    ref = run.reference
-    p = states[:, :3]
-    p_ref = ref[:, :3]
-    period_s = None if diverged else getattr(run.scenario.reference, "period_s", None)
-    out = _step_metrics(t, p, p_ref, diverged, period_s)
-    out.update(_phase_metrics(t, p, p_ref, period_s))
-    out["input_saturation_time_s"] = _input_saturation(t, run.inputs, run.controller.info)
-    out["lqr_cost"] = None if diverged else lqr_cost(run)
+    return _tracking_metrics(batch, _valid_rows(batch))
+
+
+def _tracking_metrics(batch: BatchResult, rows: np.ndarray) -> list[dict[str, Any]]:
+    """:func:`tracking_metrics`, given each member's valid rows (N,)."""
+    diverged = np.isfinite(batch.status[:, 1])
+    # Members on the same rows with the same divergence and period share one computation.
+    keys = [(int(n), d, None if d else getattr(scenario.reference, "period_s", None))
+            for n, d, scenario in zip(rows.tolist(), diverged.tolist(), batch.scenarios)]
+    out: list[dict[str, Any]] = [{} for _ in range(len(batch))]
+    for (n, group_diverged, period_s), members in _groups(keys).items():
+        t = batch.time_s[:n]
+        for block in _blocks(members, n):
+            p = batch.states[block, :n, 0:3]
+            p_ref = _reference(batch, block, n, slice(0, 3))
+            step = _step_metrics(t, p, p_ref, group_diverged, period_s)
+            phase = _phase_metrics(t, p, p_ref, period_s)
+            for i, step_m, phase_m in zip(block.tolist(), step, phase):
+                step_m.update(phase_m)
+                out[i] = step_m
+    saturation = _input_saturation(batch, rows)
+    costs = _lqr_costs(batch, rows, np.flatnonzero(~diverged))
+    for m, saturation_m, cost in zip(out, saturation, costs):
+        m["input_saturation_time_s"] = saturation_m
+        m["lqr_cost"] = cost
     return out
