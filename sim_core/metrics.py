@@ -25,7 +25,7 @@ if TYPE_CHECKING:
 
 AXES = ("x", "y", "z")
 INPUTS = ("U1", "U2", "U3", "U4")
-BLOCK_ELEMENTS = 2**17  # members x rows computed at once (the largest temporaries hold 12 values each)
+BLOCK_ELEMENTS = 2**15  # members x rows computed at once (temporaries within a core's cache)
 
 
 def _axes_rows(values: np.ndarray) -> list[dict[str, float]]:
@@ -59,10 +59,27 @@ def _blocks(members: np.ndarray, rows: int) -> Iterator[np.ndarray]:
 
 
 def _reference(batch: BatchResult, members: np.ndarray, rows: int, columns: slice) -> np.ndarray:
-    """(M or 1, rows, c) reference of ``members``: one row for all when the batch shares its reference."""
-    if batch.reference.shape[0] == 1:
-        return batch.reference[:, :rows, columns]
-    return batch.reference[members, :rows, columns]
+    """(M or 1, c, rows) reference of ``members`` by column (:func:`_by_axis`): one for all of them
+    when the batch shares its reference."""
+    return _by_axis(batch.reference, members if batch.reference.shape[0] > 1 else np.zeros(1, dtype=np.int64),
+                    rows, columns)
+
+
+def _by_axis(values: np.ndarray, members: np.ndarray, rows: int, columns: slice) -> np.ndarray:
+    """Contiguous (M, c, rows) copy of ``values[members, :rows, columns]`` (N, R, ·), a column per row:
+    numpy's loops over a record's few columns, or over strided columns, cost several times those over
+    whole contiguous columns (same values)."""
+    if len(members) and members[-1] - members[0] + 1 == len(members):   # a range: slice, no gather
+        part = values[members[0]:members[-1] + 1, :rows, columns]
+    else:
+        part = values[members, :rows, columns]
+    return np.ascontiguousarray(part.transpose(0, 2, 1))
+
+
+def _row_mean(values: np.ndarray) -> np.ndarray:
+    """Mean along the last axis, summed in row order: what numpy's mean over the rows of one run's
+    (rows, 3) array gives, to the last bit (its sum along the contiguous last axis would be pairwise)."""
+    return np.cumsum(values, axis=-1)[..., -1] / values.shape[-1]
 
 
 def _valid_rows(batch: BatchResult) -> np.ndarray:
@@ -181,8 +198,8 @@ def _step_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, diverged: boo
                   period_s: float | None) -> list[dict[str, Any]]:
     """Steady-state error per axis; overshoot and settling time on axes whose reference ends still.
 
-    ``t`` (n,) times (s) and ``p`` (M, n, 3) positions (m) of M members; ``p_ref`` (M or 1, n, 3)
-    their reference (one for all of them when shared).
+    ``t`` (n,) times (s) and ``p`` (M, 3, n) positions (m) of M members by axis; ``p_ref``
+    (M or 1, 3, n) their reference (one for all of them when shared).
     """
     n = len(t)
     if diverged or n == 0:
@@ -190,52 +207,44 @@ def _step_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, diverged: boo
     window = max(1, int(math.ceil(FINAL_WINDOW_FRACTION * n)))
     # On a periodic reference the steady-state error is the bias over whole periods.
     final = _periodic_window(t, period_s) or window
-    # Means over the rows of (M, rows, 3) arrays: the per-member sums, in the same order.
-    steady = (p[:, -final:] - p_ref[:, -final:]).mean(axis=1)
-    out = [_no_step_metrics() for _ in range(len(p))]
+    steady = _row_mean(p[..., -final:] - p_ref[..., -final:])
     if n < 2:
-        for m, axes in zip(out, _axes_rows(steady)):
-            m["steady_state_error_m"] = axes
-        return out
-    final_ref = p_ref[:, -1]
-    step = final_ref - p[:, 0]
-    final_value = p[:, -window:].mean(axis=1)
+        return [{**_no_step_metrics(), "steady_state_error_m": axes} for axes in _axes_rows(steady)]
+    final_ref = p_ref[..., -1]
+    step = final_ref - p[..., 0]
+    final_value = _row_mean(p[..., -window:])
     size = np.abs(step)
-    # Axis by axis on contiguous (M, n) copies: numpy's loops over strided record columns cost
-    # several times those over contiguous ones (same values).
-    p_axes = np.ascontiguousarray(np.moveaxis(p, -1, 0))
-    ref_axes = np.ascontiguousarray(np.moveaxis(p_ref, -1, 0))
-    still = np.ptp(ref_axes[:, :, -window:], axis=-1).T <= 1e-12
+    still = np.ptp(p_ref[..., -window:], axis=-1) <= 1e-12
     active = still & ~(size < MIN_STEP_M)
     with np.errstate(divide="ignore", invalid="ignore"):
         percent = 100.0 * np.abs(steady) / size
     overshoot = np.zeros_like(step)
     settling = np.zeros_like(step)
     settled = np.zeros(step.shape, dtype=bool)
-    for j in range(3):
-        members = np.flatnonzero(active[:, j])
-        if len(members) == 0:
-            continue
-        every = len(members) == len(p)
-        p_j = p_axes[j] if every else p_axes[j, members]
-        ref_j = ref_axes[j] if every or len(ref_axes[j]) == 1 else ref_axes[j, members]
-        final_ref_j = final_ref[:, j] if len(final_ref) == 1 else final_ref[members, j]
-        size_j = size[members, j]
-        deviation = p_j - final_value[members, j][:, None]
-        beyond = (deviation * np.sign(step[members, j])[:, None]).max(axis=1)
-        overshoot[members, j] = 100.0 * np.where(beyond > 0.0, beyond, 0.0) / size_j
-        # Time from the last change of the reference until the response stays in the band.
-        t0 = t[_last_true(np.abs(ref_j - final_ref_j[:, None]) > 1e-12) + 1]  # t[0] if it never changed
-        outside = _last_true(np.abs(deviation) > SETTLING_BAND * size_j[:, None])
+    # The (member, axis) pairs with a step, as the rows of (k, n) arrays.
+    members, axes = np.nonzero(active)
+    if len(members):
+        p_rows = p.reshape(-1, n) if len(members) == active.size else p[members, axes]
+        size_rows = size[members, axes]
+        deviation = p_rows - final_value[members, axes][:, None]
+        # max of (p - final) sign(step): rounding is monotonic and symmetric, so this is the same.
+        beyond = np.where(step[members, axes] > 0.0, deviation.max(axis=1), -deviation.min(axis=1))
+        overshoot[members, axes] = 100.0 * np.where(beyond > 0.0, beyond, 0.0) / size_rows
+        # Time from the last change of the reference until the response stays in the band (from t[0]
+        # if it never changed); once per axis when the members share their reference.
+        if len(p_ref) == 1:
+            t0 = t[_last_true(np.abs(p_ref[0] - final_ref[0][:, None]) > 1e-12) + 1][axes]
+        else:
+            t0 = t[_last_true(np.abs(p_ref[members, axes] - final_ref[members, axes][:, None]) > 1e-12) + 1]
+        outside = _last_true(np.abs(deviation, out=deviation) > SETTLING_BAND * size_rows[:, None])
         since = t[np.minimum(outside + 1, n - 1)] - t0   # used where it settled before the final window
-        settling[members, j] = np.where(outside < 0, 0.0, np.where(since > 0.0, since, 0.0))
-        settled[members, j] = outside < n - window
+        settling[members, axes] = np.where(outside < 0, 0.0, np.where(since > 0.0, since, 0.0))
+        settled[members, axes] = outside < n - window
     columns = zip(_axes_rows(steady), _axes_where(step, active), _axes_where(percent, active),
                   _axes_where(overshoot, active), _axes_where(settling, active & settled))
-    for m, (steady_m, step_m, percent_m, overshoot_m, settling_m) in zip(out, columns):
-        m.update(steady_state_error_m=steady_m, commanded_step_m=step_m, steady_state_error_percent=percent_m,
-                 overshoot_percent=overshoot_m, settling_time_s=settling_m)
-    return out
+    return [{"steady_state_error_m": steady_m, "commanded_step_m": step_m, "steady_state_error_percent": percent_m,
+             "overshoot_percent": overshoot_m, "settling_time_s": settling_m}
+            for steady_m, step_m, percent_m, overshoot_m, settling_m in columns]
 
 
 def _complex_quotient(ar: np.ndarray, ai: np.ndarray, br: np.ndarray, bi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -259,22 +268,21 @@ FIT_TOLERANCE = 0.5e-12   # relative (absolute near zero) difference from lstsq 
 
 def _harmonics(coeffs_ref: np.ndarray, coeffs_resp: np.ndarray) -> dict[str, np.ndarray]:
     """Dominant harmonic of the reference and the response's at it, per axis, from fitted
-    coefficients (R or M, 6, 3) and (M, 6, 3), as (M or R, 3) arrays."""
-    # Complex amplitude a - i b of a cos + b sin, per harmonic (axis 1).
-    abs_ref = np.hypot(coeffs_ref[:, 2::2], coeffs_ref[:, 3::2])
-    h = (abs_ref[:, 1] > abs_ref[:, 0]).astype(np.int64)   # the first of equals, like argmax
-    pick = np.broadcast_to(h[:, None], (len(coeffs_resp), 1, 3))
-    ref_real = np.take_along_axis(coeffs_ref[:, 2::2], h[:, None], axis=1)[:, 0]
-    ref_imag = -np.take_along_axis(coeffs_ref[:, 3::2], h[:, None], axis=1)[:, 0]
-    resp_real = np.take_along_axis(coeffs_resp[:, 2::2], pick, axis=1)[:, 0]
-    resp_imag = -np.take_along_axis(coeffs_resp[:, 3::2], pick, axis=1)[:, 0]
-    abs_c_ref = np.take_along_axis(abs_ref, h[:, None], axis=1)[:, 0]
+    coefficients (R or M, 3, 6) and (M, 3, 6), as (M or R, 3) arrays."""
+    # Complex amplitude a - i b of a cos + b sin, per harmonic (coefficients 2, 3 and 4, 5).
+    abs_ref = np.hypot(coeffs_ref[..., 2::2], coeffs_ref[..., 3::2])
+    second = abs_ref[..., 1] > abs_ref[..., 0]   # the first of equals, like argmax
+    ref_real = np.where(second, coeffs_ref[..., 4], coeffs_ref[..., 2])
+    ref_imag = -np.where(second, coeffs_ref[..., 5], coeffs_ref[..., 3])
+    resp_real = np.where(second, coeffs_resp[..., 4], coeffs_resp[..., 2])
+    resp_imag = -np.where(second, coeffs_resp[..., 5], coeffs_resp[..., 3])
+    abs_c_ref = np.where(second, abs_ref[..., 1], abs_ref[..., 0])
     abs_c_resp = np.hypot(resp_real, resp_imag)
     with np.errstate(divide="ignore", invalid="ignore"):
         lag = np.arctan2(*_complex_quotient(ref_real, ref_imag, resp_real, resp_imag)[::-1])
         ratio = abs_c_resp / abs_c_ref
-    return {"abs_ref": abs_ref, "h": h, "abs_c_ref": abs_c_ref, "abs_c_resp": abs_c_resp, "lag": lag,
-            "ratio": ratio, "fitted": np.broadcast_to(~(abs_c_ref < 1e-6), abs_c_resp.shape)}
+    return {"abs_ref": abs_ref, "h": second.astype(np.int64), "abs_c_ref": abs_c_ref, "abs_c_resp": abs_c_resp,
+            "lag": lag, "ratio": ratio, "fitted": np.broadcast_to(~(abs_c_ref < 1e-6), abs_c_resp.shape)}
 
 
 def _phase_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, period_s: float | None) -> list[dict[str, Any]]:
@@ -282,8 +290,8 @@ def _phase_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, period_s: fl
     harmonic (1 or 2 per period), over whole periods after the first (transient) one, fitted
     together with a linear trend (a helix climbs).
 
-    ``t`` (n,) times (s) and ``p`` (M, n, 3) positions (m) of M members; ``p_ref`` (M or 1, n, 3)
-    their reference (one for all of them when shared).
+    ``t`` (n,) times (s) and ``p`` (M, 3, n) positions (m) of M members by axis; ``p_ref``
+    (M or 1, 3, n) their reference (one for all of them when shared).
     """
     samples = _periodic_window(t, period_s)
     if samples is None:
@@ -299,19 +307,21 @@ def _phase_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, period_s: fl
     # Every member at once through the basis's pseudo-inverse: lstsq's solution to rounding (the
     # bound below). Where a metric is that sensitive to rounding (a response lost in it, a lag of
     # a fraction of a degree), the member is fitted again by lstsq, as one run is.
-    fit = np.linalg.pinv(basis)
-    scale = FIT_ERROR_BOUND * np.finfo(float).eps / np.linalg.svd(basis, compute_uv=False)[-1]
-    y_ref, y = p_ref[:, start:], p[:, start:]
-    coeffs_ref, coeffs_resp = fit @ y_ref, fit @ y   # (M or 1, 6, 3), (M, 6, 3)
-    err_ref = scale * np.sqrt(np.sum(y_ref**2, axis=1))
-    err_resp = scale * np.sqrt(np.sum(y**2, axis=1))
+    u, sigma, vt = np.linalg.svd(basis, full_matrices=False)
+    fit = vt.T @ (1.0 / sigma[:, None] * u.T)   # np.linalg.pinv(basis), full rank
+    scale = FIT_ERROR_BOUND * np.finfo(float).eps / sigma[-1]
+    y_ref, y = p_ref[..., start:], p[..., start:]
+    coeffs_ref, coeffs_resp = y_ref @ fit.T, y @ fit.T   # (M or 1, 3, 6), (M, 3, 6)
+    err_ref = scale * np.sqrt(np.sum(y_ref**2, axis=-1))
+    err_resp = scale * np.sqrt(np.sum(y**2, axis=-1))
     for final in (False, True):
         f = _harmonics(coeffs_ref, coeffs_resp)
         if final:
             break
         # Reference rows whose harmonic choice or 1e-6 threshold the rounding could flip.
         unsure_ref = ((np.abs(f["abs_c_ref"] - 1e-6) < err_ref)
-                      | (np.abs(f["abs_ref"][:, 1] - f["abs_ref"][:, 0]) < 2.0 * err_ref)).any(axis=1)
+                      | ((np.abs(f["abs_ref"][..., 1] - f["abs_ref"][..., 0]) < 2.0 * err_ref)
+                         & (f["abs_c_ref"] + err_ref >= 1e-6))).any(axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):
             rel = err_resp / f["abs_c_resp"] + err_ref / f["abs_c_ref"]
         unsure = f["fitted"] & ((f["abs_c_resp"] < 2.0 * err_resp)
@@ -327,7 +337,7 @@ def _phase_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, period_s: fl
         for rows, coeffs, err, values in ((np.flatnonzero(unsure_ref), coeffs_ref, err_ref, y_ref),
                                           (members, coeffs_resp, err_resp, y)):
             for k in rows.tolist():
-                coeffs[k] = np.linalg.lstsq(basis, values[k], rcond=None)[0]
+                coeffs[k] = np.linalg.lstsq(basis, values[k].T, rcond=None)[0].T
                 err[k] = 0.0
     lagging = f["fitted"] & (f["abs_c_resp"] > 0)
     lag_s = f["lag"] / ((f["h"] + 1) * w)
@@ -357,9 +367,9 @@ def _input_saturation(batch: BatchResult, rows: np.ndarray) -> list[dict[str, fl
             continue
         dt = np.diff(batch.time_s[:n])
         for block in _blocks(members, n):
-            u = np.ascontiguousarray(np.moveaxis(batch.inputs[block, :n - 1], -1, 0))   # (4, M, n - 1)
-            at_limit = ((u[0] >= limit[0]) | (u[0] <= limit[1]), np.abs(u[1]) >= limit[2],
-                        np.abs(u[2]) >= limit[3], np.abs(u[3]) >= limit[4])
+            u = _by_axis(batch.inputs, block, n - 1, slice(None))   # (M, 4, n - 1)
+            at_limit = ((u[:, 0] >= limit[0]) | (u[:, 0] <= limit[1]), np.abs(u[:, 1]) >= limit[2],
+                        np.abs(u[:, 2]) >= limit[3], np.abs(u[:, 3]) >= limit[4])
             times = np.stack([np.where(flag, dt, 0.0).sum(axis=-1) for flag in at_limit], axis=-1)
             for i, values in zip(block.tolist(), times.tolist()):
                 out[i] = dict(zip(INPUTS, values))
@@ -392,7 +402,7 @@ def _lqr_costs(batch: BatchResult, rows: np.ndarray, members: np.ndarray) -> lis
         t = batch.time_s[:n]
         for block in _blocks(group, n):
             s = batch.states[block, :n, :13]
-            ref = _reference(batch, block, n, slice(None))
+            ref = batch.reference[:, :n] if batch.reference.shape[0] == 1 else batch.reference[block, :n]
             e = quaternion.error(s[..., 6:10], ref[..., 11:15])[..., 1:4]
             zeta = np.stack([e[..., 0], s[..., 10], e[..., 1], s[..., 11], e[..., 2], s[..., 12],
                              s[..., 0] - ref[..., 0], s[..., 3] - ref[..., 3], s[..., 1] - ref[..., 1],
@@ -450,7 +460,7 @@ def _tracking_metrics(batch: BatchResult, rows: np.ndarray) -> list[dict[str, An
     for (n, group_diverged, period_s), members in _groups(keys).items():
         t = batch.time_s[:n]
         for block in _blocks(members, n):
-            p = batch.states[block, :n, 0:3]
+            p = _by_axis(batch.states, block, n, slice(0, 3))
             p_ref = _reference(batch, block, n, slice(0, 3))
             step = _step_metrics(t, p, p_ref, group_diverged, period_s)
             phase = _phase_metrics(t, p, p_ref, period_s)
