@@ -264,6 +264,7 @@ def _complex_quotient(ar: np.ndarray, ai: np.ndarray, br: np.ndarray, bi: np.nda
 # eps ‖y‖₂ / σ_min(basis) (about twice the largest seen on flown circles, see tests/test_metrics_batch.py).
 FIT_ERROR_BOUND = 32.0
 FIT_TOLERANCE = 0.5e-12   # relative (absolute near zero) difference from lstsq that a metric may take
+FIT_DIRECT_MEMBERS = 2    # blocks this small are fitted by lstsq alone
 
 
 def _harmonics(coeffs_ref: np.ndarray, coeffs_resp: np.ndarray) -> dict[str, np.ndarray]:
@@ -307,13 +308,19 @@ def _phase_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, period_s: fl
     # Every member at once through the basis's pseudo-inverse: lstsq's solution to rounding (the
     # bound below). Where a metric is that sensitive to rounding (a response lost in it, a lag of
     # a fraction of a degree), the member is fitted again by lstsq, as one run is.
-    u, sigma, vt = np.linalg.svd(basis, full_matrices=False)
-    fit = vt.T @ (1.0 / sigma[:, None] * u.T)   # np.linalg.pinv(basis), full rank
-    scale = FIT_ERROR_BOUND * np.finfo(float).eps / sigma[-1]
     y_ref, y = p_ref[..., start:], p[..., start:]
-    coeffs_ref, coeffs_resp = y_ref @ fit.T, y @ fit.T   # (M or 1, 3, 6), (M, 3, 6)
-    err_ref = scale * np.sqrt(np.sum(y_ref**2, axis=-1))
-    err_resp = scale * np.sqrt(np.sum(y**2, axis=-1))
+    if len(p) <= FIT_DIRECT_MEMBERS:
+        # The pseudo-inverse costs about one lstsq: a member or two are fitted by lstsq directly.
+        coeffs_ref, coeffs_resp = (np.stack([np.linalg.lstsq(basis, v.T, rcond=None)[0].T for v in values])
+                                   for values in (y_ref, y))
+        err_ref, err_resp = np.zeros(y_ref.shape[:2]), np.zeros(y.shape[:2])
+    else:
+        u, sigma, vt = np.linalg.svd(basis, full_matrices=False)
+        fit = vt.T @ (1.0 / sigma[:, None] * u.T)   # np.linalg.pinv(basis), full rank
+        scale = FIT_ERROR_BOUND * np.finfo(float).eps / sigma[-1]
+        coeffs_ref, coeffs_resp = y_ref @ fit.T, y @ fit.T   # (M or 1, 3, 6), (M, 3, 6)
+        err_ref = scale * np.sqrt(np.sum(y_ref**2, axis=-1))
+        err_resp = scale * np.sqrt(np.sum(y**2, axis=-1))
     for final in (False, True):
         f = _harmonics(coeffs_ref, coeffs_resp)
         if final:
