@@ -25,6 +25,8 @@ start is printed separately).
 from __future__ import annotations
 
 import argparse
+import http.client
+import json
 import os
 import socket
 import statistics
@@ -99,6 +101,24 @@ class ServerProcess:
         self.process.wait(60)
 
 
+class MinimalClient:
+    """``POST /api/runs`` through the standard library's ``http.client`` on one kept-alive
+    connection: what is left of a client's own time when it does no more than send and read."""
+
+    def __init__(self, port: int) -> None:
+        self.connection = http.client.HTTPConnection("127.0.0.1", port, timeout=600)
+        self.body = json.dumps(SCENARIO).encode()
+
+    def post_run(self) -> tuple[str, dict]:
+        """The answer's ``Server-Timing`` header and its run."""
+        self.connection.request("POST", "/api/runs", body=self.body, headers={"Content-Type": "application/json"})
+        response = self.connection.getresponse()
+        data = response.read()
+        if response.status != 201:
+            raise RuntimeError(f"POST /api/runs answered {response.status}: {data[:500]!r}")
+        return response.getheader("server-timing", ""), json.loads(data)
+
+
 def run_batch(client: httpx.Client, spec: dict) -> tuple[float, dict]:
     start = time.perf_counter()
     batch = client.post("/api/batches", json=spec).raise_for_status().json()
@@ -134,18 +154,31 @@ def main() -> None:
         else:
             server = BackgroundServer(create_app(Settings(data_dir=Path(data), live_view=False, workers=workers)), port)
         with server, httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=600) as client:
+            minimal = MinimalClient(port)
             for _ in range(5):
                 client.post("/api/runs", json=SCENARIO).raise_for_status()
+                minimal.post_run()
             latencies, raw_times, phases, stored_after = [], [], [], []
-            for _ in range(args.requests):
+            minimal_latencies, minimal_phases = [], []
+            for i in range(args.requests):
                 raw_times.append(_timed(lambda: simulate(scenario)))
-                start = time.perf_counter()
-                response = client.post("/api/runs", json=SCENARIO)
-                answered = time.perf_counter()
-                latencies.append(answered - start)
-                assert response.status_code == 201, response.text
-                phases.append(_server_timing(response.headers.get("server-timing", "")))
-                stored_after.append(_series_stored(client, response.json()) - answered)
+                for use_httpx in ((True, False) if i % 2 == 0 else (False, True)):
+                    start = time.perf_counter()
+                    if use_httpx:
+                        response = client.post("/api/runs", json=SCENARIO)
+                        answered = time.perf_counter()
+                        assert response.status_code == 201, response.text
+                        latencies.append(answered - start)
+                        phases.append(_server_timing(response.headers.get("server-timing", "")))
+                        run = response.json()
+                    else:
+                        timing, run = minimal.post_run()
+                        answered = time.perf_counter()
+                        minimal_latencies.append(answered - start)
+                        minimal_phases.append(_server_timing(timing))
+                    stored = _series_stored(client, run) - answered
+                    if use_httpx:
+                        stored_after.append(stored)
             ms = np.array(latencies) * 1e3
             raw_ms = statistics.median(raw_times) * 1e3
             print(f"POST /api/runs ({args.server} server), 10 s scenario @ 1 kHz, {args.requests} requests: p50 {np.percentile(ms, 50):.1f} ms, "
@@ -159,6 +192,13 @@ def main() -> None:
                     + f"; outside the handler {statistics.median(outside):.2f}")
             print(f"  series stored by the writer thread, p50 {statistics.median(stored_after) * 1e3:.1f} ms after "
                   "the answer (polled every 0.5 ms)")
+            minimal_ms = np.array(minimal_latencies) * 1e3
+            minimal_outside = [lat * 1e3 - p.get("total", 0.0) for lat, p in zip(minimal_latencies, minimal_phases)]
+            print(f"  the same requests from a minimal client (the standard library's http.client, one kept-alive "
+                  f"connection), interleaved: p50 {np.percentile(minimal_ms, 50):.1f} ms, p95 "
+                  f"{np.percentile(minimal_ms, 95):.1f} ms (p50 / raw = {np.percentile(minimal_ms, 50) / raw_ms:.2f}x); "
+                  f"outside the handler {statistics.median(minimal_outside):.2f} ms: the rest of the difference is "
+                  "httpx's own time in this process")
 
             spec = {"scenario": SCENARIO, "monte_carlo": {"runs": args.runs, "seed": 1,
                                                           "inertia_scale": {"mean": 1.0, "std": 0.1}}}
