@@ -641,14 +641,14 @@ class Storage:
             existing = set(session.scalars(select(BatchMemberRow.index).where(
                 BatchMemberRow.batch_id == batch_id, BatchMemberRow.index >= start,
                 BatchMemberRow.index < start + len(metrics))).all())
-            rows = [BatchMemberRow(batch_id=batch_id, index=start + k, metrics_json=dumps(m))
+            rows = [dict(batch_id=batch_id, index=start + k, metrics_json=dumps(m))
                     for k, m in enumerate(metrics) if start + k not in existing]
-            session.add_all(rows)
-            session.flush()
+            if rows:  # one executemany INSERT: the ORM's unit of work cost ~0.2 ms a member
+                session.execute(insert(BatchMemberRow), rows)
             done = int(session.scalar(select(func.count()).select_from(BatchMemberRow)
                                       .where(BatchMemberRow.batch_id == batch_id)) or 0)
             session.execute(update(BatchRow).where(BatchRow.id == batch_id).values(done=done))
-        self._wrote(sum(len(r.metrics_json) + 16 for r in rows))
+        self._wrote(sum(len(r["metrics_json"]) + 16 for r in rows))
         return done
 
     def finished_members(self, batch_id: str) -> set[int]:
