@@ -23,15 +23,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
-
-ROOT = Path(__file__).resolve().parent.parent
+from revision_tree import ROOT, revision_tree, run_worker
 BEFORE_BATCHED_METRICS = "21a79be"
 FLOWN = 64  # distinct members flown per configuration; a batch of N repeats them
 CONFIGS = {
@@ -100,15 +96,7 @@ def fly(name: str, path: Path) -> None:
 
 def measure(tree: Path, flown: Path, sizes: list[int], repeat: int) -> dict[int, float]:
     """µs per member of ``compute_metrics`` for each size, in a fresh interpreter that imports ``tree``'s sources."""
-    env = {**os.environ, "PYTHONPATH": str(tree)}
-    env.pop("NUMBA_CACHE_DIR", None)
-    done = subprocess.run([sys.executable, "-c", WORKER, str(flown), ",".join(map(str, sizes)), str(repeat)],
-                          cwd=tempfile.gettempdir(), env=env, capture_output=True, text=True, timeout=3600)
-    if done.returncode != 0:
-        raise RuntimeError(f"{tree} failed:\n{done.stderr[-3000:]}")
-    figures = json.loads(done.stdout.strip().splitlines()[-1])
-    if not figures["tree"].startswith(str(tree)):
-        raise RuntimeError(f"the worker imported {figures['tree']}, not the tree under {tree}")
+    figures = run_worker(tree, WORKER, [str(flown), ",".join(map(str, sizes)), str(repeat)], timeout_s=3600)
     return {int(n): us for n, us in figures["us_per_member"].items()}
 
 
@@ -122,25 +110,19 @@ def main() -> None:
     args = parser.parse_args()
     sizes = [int(n) for n in args.sizes.split(",")]
 
-    with tempfile.TemporaryDirectory() as scratch:
-        old = Path(scratch) / "tree"
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "--quiet", str(old), args.rev],
-                       check=True)
-        try:
-            print(f"compute_metrics, µs per member: {args.rev} against this tree ({ROOT}), best of {args.repeat}")
-            print(f"{'configuration':>13} {'rows':>5} {'N':>6} | {args.rev:>9} {'this':>8} {'ratio':>6}")
-            for k, name in enumerate(args.configs.split(",")):
-                flown = Path(scratch) / f"flown_{k}.npz"
-                fly(name, flown)
-                rows = CONFIGS[name][2]
-                trees = (old, ROOT) if k % 2 == 0 else (ROOT, old)
-                figures = {tree: measure(tree, flown, sizes, args.repeat) for tree in trees}
-                for n in sizes:
-                    before, after = figures[old][n], figures[ROOT][n]
-                    print(f"{name:>13} {rows:>5} {n:>6} | {before:9.1f} {after:8.1f} {before / after:6.1f}", flush=True)
-                flown.unlink()
-        finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(old)], check=False)
+    with tempfile.TemporaryDirectory() as scratch, revision_tree(args.rev, Path(scratch)) as old:
+        print(f"compute_metrics, µs per member: {args.rev} against this tree ({ROOT}), best of {args.repeat}")
+        print(f"{'configuration':>13} {'rows':>5} {'N':>6} | {args.rev:>9} {'this':>8} {'ratio':>6}")
+        for k, name in enumerate(args.configs.split(",")):
+            flown = Path(scratch) / f"flown_{k}.npz"
+            fly(name, flown)
+            rows = CONFIGS[name][2]
+            trees = (old, ROOT) if k % 2 == 0 else (ROOT, old)
+            figures = {tree: measure(tree, flown, sizes, args.repeat) for tree in trees}
+            for n in sizes:
+                before, after = figures[old][n], figures[ROOT][n]
+                print(f"{name:>13} {rows:>5} {n:>6} | {before:9.1f} {after:8.1f} {before / after:6.1f}", flush=True)
+            flown.unlink()
 
 
 if __name__ == "__main__":

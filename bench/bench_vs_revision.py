@@ -23,14 +23,11 @@ tree's figures over the revision's.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from revision_tree import ROOT, revision_tree, run_worker
+
 ISSUE_17_FILED_AT = "08b151a"
 
 # Run in a fresh interpreter with one tree's sources first on sys.path; only public API that both
@@ -70,16 +67,7 @@ print(json.dumps({"tree": sim_core.__file__, "end_to_end": steps / wall, "loop":
 
 def measure(tree: Path, kind: str, n: int, repeat: int) -> dict[str, float]:
     """One configuration in a fresh interpreter that imports ``tree``'s sources."""
-    env = {**os.environ, "PYTHONPATH": str(tree)}
-    env.pop("NUMBA_CACHE_DIR", None)  # each tree keys its own compiled cache on its own sources
-    done = subprocess.run([sys.executable, "-c", WORKER, kind, str(n), str(repeat)], cwd=tempfile.gettempdir(),
-                          env=env, capture_output=True, text=True, timeout=1800)
-    if done.returncode != 0:
-        raise RuntimeError(f"{tree} {kind} N={n} failed:\n{done.stderr[-3000:]}")
-    figures = json.loads(done.stdout.strip().splitlines()[-1])
-    if not figures["tree"].startswith(str(tree)):
-        raise RuntimeError(f"the worker imported {figures['tree']}, not the tree under {tree}")
-    return figures
+    return run_worker(tree, WORKER, [kind, str(n), str(repeat)], timeout_s=1800)
 
 
 def best_of_rounds(old: Path, new: Path, kind: str, n: int, repeat: int, rounds: int
@@ -108,25 +96,19 @@ def main() -> None:
     kinds = args.controllers.split(",")
     sizes = [int(n) for n in args.sizes.split(",")]
 
-    with tempfile.TemporaryDirectory() as scratch:
-        old = Path(scratch) / "tree"
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "--quiet", str(old), args.rev],
-                       check=True)
-        try:
-            print(f"this tree ({ROOT}) against {args.rev}, M vehicle-steps/s "
-                  f"(end to end | compiled loop), best of {args.repeat} x {args.rounds} rounds, fresh members every batch")
-            print(f"{'':>20} | {'end to end, M/s':^24} | {'compiled loop, M/s':^24} | {'CPU ns / step':^24}")
-            print(f"{'controller':>13} {'N':>6}" + f" | {args.rev:>9} {'this':>7} {'ratio':>6}" * 3)
-            for kind in kinds:
-                for n in sizes:
-                    before, after = best_of_rounds(old, ROOT, kind, n, args.repeat, args.rounds)
-                    print(f"{kind:>13} {n:>6} | {before['end_to_end'] / 1e6:9.2f} {after['end_to_end'] / 1e6:7.2f} "
-                          f"{after['end_to_end'] / before['end_to_end']:6.2f} | {before['loop'] / 1e6:9.2f} "
-                          f"{after['loop'] / 1e6:7.2f} {after['loop'] / before['loop']:6.2f} | "
-                          f"{before['cpu_ns']:9.0f} {after['cpu_ns']:7.0f} {before['cpu_ns'] / after['cpu_ns']:6.2f}",
-                          flush=True)
-        finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(old)], check=False)
+    with tempfile.TemporaryDirectory() as scratch, revision_tree(args.rev, Path(scratch)) as old:
+        print(f"this tree ({ROOT}) against {args.rev}, M vehicle-steps/s "
+              f"(end to end | compiled loop), best of {args.repeat} x {args.rounds} rounds, fresh members every batch")
+        print(f"{'':>20} | {'end to end, M/s':^24} | {'compiled loop, M/s':^24} | {'CPU ns / step':^24}")
+        print(f"{'controller':>13} {'N':>6}" + f" | {args.rev:>9} {'this':>7} {'ratio':>6}" * 3)
+        for kind in kinds:
+            for n in sizes:
+                before, after = best_of_rounds(old, ROOT, kind, n, args.repeat, args.rounds)
+                print(f"{kind:>13} {n:>6} | {before['end_to_end'] / 1e6:9.2f} {after['end_to_end'] / 1e6:7.2f} "
+                      f"{after['end_to_end'] / before['end_to_end']:6.2f} | {before['loop'] / 1e6:9.2f} "
+                      f"{after['loop'] / 1e6:7.2f} {after['loop'] / before['loop']:6.2f} | "
+                      f"{before['cpu_ns']:9.0f} {after['cpu_ns']:7.0f} {before['cpu_ns'] / after['cpu_ns']:6.2f}",
+                      flush=True)
 
 
 if __name__ == "__main__":
