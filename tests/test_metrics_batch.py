@@ -20,7 +20,7 @@ from sim_core import quaternion
 from sim_core.integrate import (ACCUMULATOR_SIZE, A_ENERGY, A_MAX_ATTITUDE_ERROR, A_MAX_ERROR, A_MAX_ROTOR_SPEED,
                                 A_SATURATED_STEPS, A_SSE, A_SSE_ATTITUDE, A_STEPS, DIVERGED_NOT_FINITE,
                                 DIVERGENCE_REASONS)
-from sim_core.metrics import accumulator_metrics, compute_metrics
+from sim_core.metrics import _periodic_window, accumulator_metrics, compute_metrics  # the window is not batched
 from sim_core.scenario import Scenario
 from sim_core.simulate import BatchResult, build_controller, simulate, simulate_batch
 
@@ -77,17 +77,6 @@ def oracle_compute_metrics(batch):
             m.update(extra(run))
         out.append(m)
     return out
-
-
-def _periodic_window(t, period_s):
-    if period_s is None or len(t) < 4:
-        return None
-    dt = t[1] - t[0]
-    periods = int(math.floor((t[-1] - t[0]) / period_s)) - 1
-    if periods < 1:
-        return None
-    samples = int(round(periods * period_s / dt))
-    return samples if 8 <= samples <= len(t) else None
 
 
 def _step_metrics(t, p, p_ref, diverged, period_s):
