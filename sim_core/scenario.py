@@ -176,6 +176,9 @@ class Scenario(CachedDerivedModel):
         return np.arange(self.steps + 1) * self.physics_dt_s
 
 
+SCALE_AT_ONCE_MIN = 8  # members sharing a vehicle specification from which plant_vectors scales them at once
+
+
 def plant_vectors(scenarios: Sequence[Scenario]) -> np.ndarray:
     """Each scenario's plant vehicle as rows of the compiled loop's vehicle layout.
 
@@ -183,7 +186,8 @@ def plant_vectors(scenarios: Sequence[Scenario]) -> np.ndarray:
     for bit, without building a :class:`~sim_core.vehicle.VehicleParameters` per member: members
     with equal vehicle specifications scale their one nominal vehicle at once
     (:meth:`~sim_core.vehicle.VehicleParameters.scaled_vectors`), and only members near a limit
-    are validated one by one.
+    are validated one by one. Members whose plant vehicle is already derived, and groups of fewer
+    than :data:`SCALE_AT_ONCE_MIN` members (a single run), pack their own ``plant_vehicle``.
 
     Returns
     -------
@@ -196,13 +200,20 @@ def plant_vectors(scenarios: Sequence[Scenario]) -> np.ndarray:
     """
     spec_keys: dict[int, str] = {}
     groups: dict[str, list[int]] = {}
+    derived: list[int] = []  # members whose plant vehicle exists already: their own rows are cheaper
     for i, s in enumerate(scenarios):
+        if "plant_vehicle" in s.__dict__:
+            derived.append(i)
+            continue
         key = spec_keys.get(id(s.vehicle))
         if key is None:
             key = spec_keys[id(s.vehicle)] = s.vehicle.model_dump_json()
         groups.setdefault(key, []).append(i)
     out = np.empty((len(scenarios), VEHICLE.size))
     for members in groups.values():
+        if len(members) < SCALE_AT_ONCE_MIN:  # numpy's per-call cost outweighs a few VehicleParameters
+            derived.extend(members)
+            continue
         plants = [scenarios[i].plant for i in members]
         inertia_scales = [p.inertia_scale for p in plants]
         if not all(isinstance(v, float) for v in inertia_scales):
@@ -213,6 +224,9 @@ def plant_vectors(scenarios: Sequence[Scenario]) -> np.ndarray:
         for j in np.flatnonzero(doubtful):
             scenarios[members[j]].plant_vehicle  # noqa: B018 (raises naming the field, or accepts the member)
         out[members] = rows
+    if derived:
+        derived.sort()  # validated in member order
+        out[derived] = VehicleParameters.to_vectors([scenarios[i].plant_vehicle for i in derived])
     return out
 
 

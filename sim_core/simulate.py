@@ -344,6 +344,12 @@ def _rows_by_identity(items: Sequence[Any], to_row: Callable[[Any], Any], key: C
     return np.array(out, dtype=float)
 
 
+def _padded(values: np.ndarray, size: int) -> np.ndarray:
+    row = np.zeros(size)  # np.pad costs ~10 us a call, more than a single run's whole packing of this
+    row[: len(values)] = values
+    return row
+
+
 def _emulation_row(reference: Any) -> np.ndarray:
     vector = getattr(reference, "emulation_vector", None)
     return np.zeros(EMULATION_SIZE) if vector is None else vector()
@@ -366,7 +372,7 @@ def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller])
     shared = len(set(distinct_references.values())) == 1
     params, parameter_index = _distinct_parameters(controllers)
     m_size = max(c.memory_size for c in controllers)
-    memory = _rows_by_identity(controllers, lambda c: np.pad(c.initial_memory(), (0, m_size - c.memory_size)))
+    memory = _rows_by_identity(controllers, lambda c: _padded(c.initial_memory(), m_size))
     emulation = _rows_by_identity(reference_objects, _emulation_row)
     limits = _rows_by_identity([s.divergence for s in scenarios], lambda d: (d.max_distance_m, d.max_body_rate_rad_s))
     if np.ptp(limits, axis=0).any():

@@ -9,6 +9,7 @@ from sim_core.errors import ParameterError
 from sim_core.mixer import inputs_to_rotor_speeds, rotor_speeds_to_inputs
 from hypothesis import given, settings, strategies as st
 
+from sim_core.scenario import SCALE_AT_ONCE_MIN
 from sim_core.vehicle import PRESETS, VEHICLE, VehicleParameters, vehicle_from_preset
 
 
@@ -124,23 +125,26 @@ def test_pack_rows_names_a_wrong_field_or_shape():
         VEHICLE.pack_rows(2, {"inertia": np.zeros((2, 3))})
 
 
-_SCALE = st.floats(0.3, 3.0)
+_SCALE = st.floats(0.5, 1.4)
 
 
 @settings(max_examples=60, deadline=None)
-@given(preset=st.sampled_from(sorted(PRESETS)), near_limit=st.booleans(),
-       plants=st.lists(st.tuples(_SCALE, st.one_of(_SCALE, st.tuples(_SCALE, _SCALE, _SCALE)), _SCALE, _SCALE),
-                       min_size=1, max_size=12))
-def test_plant_vectors_equal_each_plant_vehicle_or_raise_its_first_error(preset, near_limit, plants):
+@given(preset=st.sampled_from(sorted(PRESETS)), near_limit=st.booleans(), impossible_at=st.none() | st.integers(0, 99),
+       plants=st.lists(st.tuples(_SCALE, st.one_of(_SCALE, st.tuples(_SCALE, _SCALE, _SCALE)), st.floats(1.0, 1.5), _SCALE),
+                       min_size=SCALE_AT_ONCE_MIN, max_size=2 * SCALE_AT_ONCE_MIN))
+def test_plant_vectors_equal_each_plant_vehicle_or_raise_its_first_error(preset, near_limit, impossible_at, plants):
     """pack_batch scales the members' nominal vehicle at once; it must give every member's own
     plant_vehicle vector to the bit, and refuse a batch with an impossible plant with that plant's
     own error (thrust below weight, an inertia breaking the triangle inequality). ``near_limit``
-    adds a member on the thrust-to-weight limit, which the scalar validation must decide."""
+    adds a member on the thrust-to-weight limit, which the scalar validation must decide;
+    ``impossible_at`` puts a plant too heavy to lift among the others."""
     from sim_core.scenario import Scenario, plant_vectors
 
     nominal = PRESETS[preset]
     if near_limit:
         plants = [*plants, (nominal.thrust_to_weight, 1.0, 1.0, 1.0), (0.999999999 * nominal.thrust_to_weight, 1.0, 1.0, 1.0)]
+    if impossible_at is not None:
+        plants.insert(impossible_at % len(plants), (1.1 * nominal.thrust_to_weight, 1.0, 1.0, 1.0))
     base = Scenario(vehicle=preset)
     members = [base.model_copy(update={"plant": base.plant.model_copy(update={
         "mass_scale": m, "inertia_scale": i, "thrust_coefficient_scale": t, "drag_coefficient_scale": d})})
@@ -163,3 +167,23 @@ def test_plant_vectors_equal_each_plant_vehicle_or_raise_its_first_error(preset,
         with pytest.raises(ParameterError) as info:
             plant_vectors(fresh)
         assert (info.value.location, info.value.message) == (first_error.location, first_error.message)
+
+
+def test_plant_vectors_of_mixed_members_keep_each_members_row():
+    """Members of several vehicle specifications, large and small groups, some with their plant
+    vehicle already derived, interleaved: every row must still be that member's own."""
+    from sim_core.scenario import Scenario, plant_vectors
+
+    rng = np.random.default_rng(4)
+    os4, crazyflie = Scenario(vehicle="os4"), Scenario(vehicle="crazyflie")
+    members = []
+    for i in range(3 * SCALE_AT_ONCE_MIN):
+        base = crazyflie if i % 7 == 3 else os4
+        member = base.model_copy(update={"plant": base.plant.model_copy(update={
+            "mass_scale": float(rng.uniform(0.8, 1.2)), "inertia_scale": float(rng.uniform(0.8, 1.2))})})
+        if i % 5 == 1:
+            member.plant_vehicle  # noqa: B018 (derived before packing)
+        members.append(member)
+    expected = VehicleParameters.to_vectors([m.plant_vehicle for m in
+                                             [m.model_copy(update={"name": "copy"}) for m in members]])
+    assert np.array_equal(plant_vectors(members).view(np.int64), expected.view(np.int64))
