@@ -321,7 +321,8 @@ def _phase_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, period_s: fl
         coeffs_ref, coeffs_resp = y_ref @ fit.T, y @ fit.T   # (M or 1, 3, 6), (M, 3, 6)
         err_ref = scale * np.sqrt(np.sum(y_ref**2, axis=-1))
         err_resp = scale * np.sqrt(np.sum(y**2, axis=-1))
-    for final in (False, True):
+    direct = len(p) <= FIT_DIRECT_MEMBERS  # fitted by lstsq already: nothing to refit
+    for final in (direct, True):
         f = _harmonics(coeffs_ref, coeffs_resp)
         if final:
             break
