@@ -19,6 +19,10 @@ class CachedDerivedModel(BaseModel):
 
     derived_from: ClassVar[dict[str, tuple[str, ...]]] = {}
 
+    def is_derived(self, name: str) -> bool:
+        """Whether the cached property ``name`` holds a value already (reading it would not compute it)."""
+        return name in self.__dict__
+
     def model_copy(self, *, update: dict[str, Any] | None = None, deep: bool = False) -> Any:
         copy = super().model_copy(update=update, deep=deep)
         if update:

@@ -202,7 +202,7 @@ def plant_vectors(scenarios: Sequence[Scenario]) -> np.ndarray:
     groups: dict[str, list[int]] = {}
     derived: list[int] = []  # members whose plant vehicle exists already: their own rows are cheaper
     for i, s in enumerate(scenarios):
-        if "plant_vehicle" in s.__dict__:
+        if s.is_derived("plant_vehicle"):
             derived.append(i)
             continue
         key = spec_keys.get(id(s.vehicle))
