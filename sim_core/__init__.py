@@ -6,43 +6,24 @@ with a leading batch axis.
 """
 from __future__ import annotations
 
-import hashlib
 import os
-from pathlib import Path
+import sys
 
 
 def _configure_numba_cache() -> None:
-    # numba's on-disk cache only checks the timestamp of the file that defines a cached
-    # function, not of the kernels it calls from other files, nor of the module-level constants
-    # (layout offsets, limits) it froze into the machine code. Keying the cache folder on a hash
-    # of every sim_core module makes a stale kernel impossible. (Hashing only the modules that
-    # mention numba missed the control laws once they were compiled through
-    # sim_core.compiled.allocation_free: an edited law kept running its old machine code.)
-    if "NUMBA_CACHE_DIR" in os.environ:
+    # numba's on-disk cache checks only the source of the file that defines a function, not the
+    # kernels it calls from other files nor the module-level constants (layout offsets) it froze
+    # into the machine code. sim_core.compile_cache keys each module's cache folder on the sources
+    # its machine code can depend on, so an edit recompiles what depends on it, and only that.
+    # (A hash of every sim_core source once keyed one folder for all: any edit recompiled all.)
+    if os.environ.get("NUMBA_CACHE_LOCATOR_CLASSES"):
         return
-    os.environ["NUMBA_CACHE_DIR"] = str(numba_cache_dir())
+    from sim_core.compile_cache import LOCATOR_SETTING
 
-
-def numba_cache_dir(package: Path | None = None) -> Path:
-    """The folder of the compiled kernels for the sources of ``package``.
-
-    Parameters
-    ----------
-    package : Path, optional
-        Folder of the package's sources (default: this ``sim_core``).
-
-    Returns
-    -------
-    Path
-        ``~/.cache/quadsat/numba/<hash>`` (under ``$XDG_CACHE_HOME`` when set), the hash taken over
-        the relative path and text of every ``.py`` file of the package: any edit selects a new folder.
-    """
-    digest = hashlib.sha1()
-    package = package or Path(__file__).parent
-    for path in sorted(package.rglob("*.py")):
-        digest.update(path.relative_to(package).as_posix().encode() + b"\0" + path.read_bytes())
-    root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "quadsat" / "numba"
-    return root / digest.hexdigest()[:16]
+    os.environ["NUMBA_CACHE_LOCATOR_CLASSES"] = LOCATOR_SETTING
+    config = sys.modules.get("numba.core.config")
+    if config is not None:  # numba read its settings already: read them again before any sim_core kernel is defined
+        config.reload_config()
 
 
 def _configure_numba_target() -> None:

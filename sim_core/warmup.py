@@ -17,12 +17,12 @@ Run it as ``quadsat warm-up`` or ``python -m sim_core.warmup``.
 from __future__ import annotations
 
 import dataclasses
-import os
 import sys
 import time
 from pathlib import Path
 from typing import TextIO
 
+from sim_core.compile_cache import cache_root
 from sim_core.integrate_vectorised import run_block, run_blocks
 from sim_core.scenario import Scenario
 from sim_core.simulate import simulate_batch
@@ -84,7 +84,7 @@ def warm_up() -> WarmupReport:
     simulate_batch(scenarios[:1])
     wall_s = time.perf_counter() - start
     compiled = sum(sum(f.stats.cache_misses.values()) for f in ENTRY_POINTS) > misses_before
-    return WarmupReport(compiled=compiled, wall_s=wall_s, cache_dir=os.environ.get("NUMBA_CACHE_DIR", ""))
+    return WarmupReport(compiled=compiled, wall_s=wall_s, cache_dir=str(cache_root()))
 
 
 def main(stream: TextIO | None = None) -> int:

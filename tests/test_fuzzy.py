@@ -98,9 +98,59 @@ def test_rule_base_has_49_rules_on_7_triangular_sets():
     assert len(rules) == 49
     for variable in list(system.antecedents) + list(system.consequents):
         assert list(variable.terms) == list(fuzzy_surface.SET_NAMES)
-    assert fuzzy_surface.RULE_TABLE[3, 3] == 3          # ZE and ZE -> ZE
-    assert fuzzy_surface.RULE_TABLE[6, 6] == 6          # PB and PB -> PB
-    assert fuzzy_surface.RULE_TABLE[0, 6] == 3          # NB and PB -> ZE
+
+
+def _built_rules(system) -> dict[tuple[str, str], str]:
+    """``{(error set, rate set): torque set}`` read back from the rules scikit-fuzzy holds."""
+    out = {}
+    for rule in system.rules:
+        terms = {t.parent.label: t.label for t in rule.antecedent_terms}
+        assert set(terms) == {"error", "rate"}, "a rule reads something else than error AND rate"
+        assert rule.and_func is np.multiply, "product AND"
+        (consequent,) = rule.consequent
+        assert consequent.term.parent.label == "torque"
+        key = (terms["error"], terms["rate"])
+        assert key not in out, f"two rules for {key}"
+        out[key] = consequent.term.label
+    return out
+
+
+def test_built_rules_are_the_pd_like_diagonal_rule_base():
+    """The rules the controller's surface is computed from (read back from scikit-fuzzy, not the table
+    constant): one per pair of sets, output set ``clip(i + j - 3)`` (error and rate add up, saturating
+    at NB/PB), hence odd (NB, NB -> NB mirrors PB, PB -> PB) and monotone in both inputs."""
+    names = ["NB", "NM", "NS", "ZE", "PS", "PM", "PB"]
+    system = fuzzy_surface.build_rule_base(31)
+    built = _built_rules(system)
+    assert set(built) == {(a, b) for a in names for b in names}
+    for i, a in enumerate(names):
+        for j, b in enumerate(names):
+            assert built[(a, b)] == names[min(max(i + j - 3, 0), 6)], (a, b)
+            assert names.index(built[(names[6 - i], names[6 - j])]) == 6 - names.index(built[(a, b)])  # odd
+    (torque,) = system.consequents
+    assert torque.accumulation_method is fuzzy_surface.bounded_sum and torque.defuzzify_method == "centroid"
+
+
+def test_surface_key_follows_the_code_that_computes_the_surface(tmp_path):
+    """The disk cache of the surface is keyed on the source of the code computing it: an edit to the
+    inference code of a copy of the package selects a new table; an edit elsewhere keeps it."""
+    import shutil
+    from pathlib import Path
+
+    import sim_core
+
+    package = tmp_path / "sim_core"
+    shutil.copytree(Path(sim_core.__file__).parent, package, ignore=shutil.ignore_patterns("__pycache__"))
+    before = fuzzy_surface.surface_key(13, package=package)
+    assert before == fuzzy_surface.surface_key(13)
+    lqr = package / "controllers" / "lqr.py"
+    lqr.write_text(lqr.read_text() + "\n# edited\n")
+    assert fuzzy_surface.surface_key(13, package=package) == before
+    source = package / "controllers" / "fuzzy_surface.py"
+    text = source.read_text()
+    assert "np.minimum(total, 1.0)" in text or "bounded_sum" in text
+    source.write_text(text.replace("def bounded_sum(*memberships):", "def bounded_sum(*memberships):  # edited", 1))
+    assert fuzzy_surface.surface_key(13, package=package) != before
 
 
 def test_skfuzzy_deprecation_warning_is_filtered_only_inside():

@@ -52,6 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sim_core.compile_cache import PACKAGE_DIR, cache_key
 from sim_core.compiled import allocation_free
 
 SET_NAMES = ("NB", "NM", "NS", "ZE", "PS", "PM", "PB")
@@ -61,8 +62,6 @@ SET_HALF_WIDTH = 2.0 / (SET_COUNT - 1)
 OUTPUT_UNIVERSE_HALF_SPAN = 1.0 + SET_HALF_WIDTH
 DEFAULT_GRID_SIZE = 97
 DEFAULT_UNIVERSE_POINTS = 301
-# Bump when the construction below changes in a way the cache key does not see.
-RULE_BASE_VERSION = 1
 
 _rule_table = np.clip(np.add.outer(np.arange(SET_COUNT), np.arange(SET_COUNT)) - (SET_COUNT // 2), 0, SET_COUNT - 1)
 RULE_TABLE: np.ndarray = _rule_table
@@ -172,12 +171,30 @@ def library_output(error: np.ndarray, rate: np.ndarray, universe_points: int = D
     return out.reshape(e.shape)
 
 
-def surface_key(grid_size: int = DEFAULT_GRID_SIZE, universe_points: int = DEFAULT_UNIVERSE_POINTS) -> str:
-    """Hash of everything that defines a surface (rules, sets, grid, library version)."""
+def surface_key(grid_size: int = DEFAULT_GRID_SIZE, universe_points: int = DEFAULT_UNIVERSE_POINTS,
+                package: Path = PACKAGE_DIR) -> str:
+    """Hash of everything that defines a surface: the source of the code computing it, the grid, the library.
+
+    Parameters
+    ----------
+    grid_size : int
+        Breakpoints per input.
+    universe_points : int
+        Points of the discretised universes.
+    package : Path
+        The ``sim_core`` folder whose sources are hashed (default: this one).
+
+    Returns
+    -------
+    str
+        20 hex digits. The code is keyed by :func:`sim_core.compile_cache.cache_key` of
+        :func:`_compile` (this module's text and every ``sim_core`` source it reads), so an edit to
+        the rules, the sets or the inference selects a new table instead of serving the old one.
+    """
     import skfuzzy  # lazy, as in _triangles
 
     spec = {
-        "version": RULE_BASE_VERSION,
+        "code": cache_key(package / "controllers" / "fuzzy_surface.py", ("_compile",), package),
         "sets": SET_NAMES,
         "peaks": SET_PEAKS.tolist(),
         "half_width": SET_HALF_WIDTH,
