@@ -9,17 +9,17 @@ from __future__ import annotations
 import os
 import sys
 
+from sim_core.compile_cache import LOCATOR_SETTING  # imports nothing of sim_core, nor numba
+
 
 def _configure_numba_cache() -> None:
     # numba's on-disk cache checks only the source of the file that defines a function, not the
     # kernels it calls from other files nor the module-level constants (layout offsets) it froze
-    # into the machine code. sim_core.compile_cache keys each module's cache folder on the sources
+    # into the machine code. sim_core.compile_cache keys each function's cache folder on the sources
     # its machine code can depend on, so an edit recompiles what depends on it, and only that.
     # (A hash of every sim_core source once keyed one folder for all: any edit recompiled all.)
     if os.environ.get("NUMBA_CACHE_LOCATOR_CLASSES"):
         return
-    from sim_core.compile_cache import LOCATOR_SETTING
-
     os.environ["NUMBA_CACHE_LOCATOR_CLASSES"] = LOCATOR_SETTING
     config = sys.modules.get("numba.core.config")
     if config is not None:  # numba read its settings already: read them again before any sim_core kernel is defined

@@ -396,7 +396,7 @@ def source_closure(path: Path, names: Iterable[str], package: Path = PACKAGE_DIR
             todo.extend(b.imports.get(n, ()))
             todo.extend((f, WHOLE) for f in b.files.get(n, ()))
     files = {file for file, _ in seen}
-    files.update(p for p in _package_files(str(package)) if _registers_extensions(p, _stamp(p)))
+    files.update(p for p in _package_files(str(package)) if _registers_extensions(p))
     return tuple(sorted(Path(f) for f in files))
 
 
@@ -409,8 +409,15 @@ def _package_files(package: str) -> tuple[str, ...]:
     return tuple(str(p) for p in sorted(Path(package).rglob("*.py")))
 
 
+def _registers_extensions(path: str) -> bool:
+    try:
+        return _registers_extensions_at(path, _stamp(path))
+    except FileNotFoundError:  # removed since the package was listed
+        return False
+
+
 @functools.lru_cache(maxsize=4096)
-def _registers_extensions(path: str, stamp: tuple[int, int]) -> bool:
+def _registers_extensions_at(path: str, stamp: tuple[int, int]) -> bool:
     del stamp
     text = Path(path).read_bytes()
     return Path(path).name != Path(__file__).name and any(marker.encode() in text for marker in EXTENSION_MARKERS)
