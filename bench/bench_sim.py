@@ -14,7 +14,11 @@ one run, not absolute figures across runs).
   style (plants drawn around the nominal, one controller design, records kept sparse); calm for
   every controller, then with sensor noise and gusts (the random draws of every control step,
   the same for every controller) for the first one;
-- end to end: the same batches through ``simulate_batch`` including packing, for the largest N.
+- end to end: the same batches through ``simulate_batch`` including packing, for the largest N;
+- a list of scenarios: N members validated one by one (as a JSON list arrives) and given to
+  ``simulate_batch`` without designs, for PD and LQR side by side: the designs are made once per
+  distinct nominal vehicle, settings and design context (``build_controllers``), so LQR runs at
+  about PD's throughput (the ratio printed), where designing per member once cost LQR 94 % of its time.
 Compile time is excluded: each kernel runs once before it is timed.
 """
 from __future__ import annotations
@@ -141,19 +145,49 @@ def end_to_end(n: int, repeat: int) -> None:
               f"of which {batch.wall_time_s * 1e3:.0f} ms in the compiled loop)")
 
 
+def list_of_scenarios(n: int, repeat: int, controllers: tuple[str, ...] = ("pd", "lqr")) -> None:
+    """``simulate_batch`` of N scenarios validated one by one, each controller designed by the batch itself."""
+    duration = duration_for(n)
+    rng = np.random.default_rng(0)
+    masses = rng.normal(1.0, 0.05, n)
+    print(f"\nlist of {n} scenarios (validated one by one, no designs given), end to end simulate_batch, "
+          f"{duration:g} s each:")
+    rates = {}
+    for controller in controllers:
+        scenarios = [Scenario.model_validate({"controller": {"type": controller}, "plant": {"mass_scale": float(m)},
+                                              "initial_state": {"position_m": (1.0, 0.5, -0.5)}, "seed": i,
+                                              "duration_s": duration, "physics_rate_hz": 1000, "control_rate_hz": 100})
+                     for i, m in enumerate(masses)]
+        steps = n * scenarios[0].steps
+        simulate_batch(scenarios[:1], record_every=scenarios[0].steps)  # compile / load the cache
+        wall, batch = best_of(lambda: simulate_batch(scenarios, record_every=scenarios[0].steps), max(1, repeat // 2))
+        rates[controller] = steps / wall
+        designs = len({id(c) for c in batch.controllers})
+        print(f"  {controller:>10}: {steps / wall / 1e6:6.2f} M vehicle-steps/s ({wall * 1e3:.0f} ms, of which "
+              f"{batch.wall_time_s * 1e3:.0f} ms in the compiled loop; {designs} design(s))")
+    first, *others = controllers
+    for other in others:
+        print(f"  {first} / {other} throughput: {rates[first] / rates[other]:.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--sizes", default="1,10,100,1000,10000", help="comma-separated batch sizes")
     parser.add_argument("--controllers", default=",".join(["pd"] + sorted(set(REGISTRY) - {"pd"})),
                         help="comma-separated types (the first one also flies with noise and gusts)")
+    parser.add_argument("--list-only", action="store_true", help="only the list-of-scenarios batch (largest size, at most 1000)")
     args = parser.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
     controllers = args.controllers.split(",")
+    if args.list_only:
+        list_of_scenarios(min(max(sizes), 1000), args.repeat)
+        return
     single_run(args.repeat)
     throughput(controllers, sizes, args.repeat, disturbed=False)
     throughput(controllers[:1] if len(controllers) > 1 else controllers, sizes, args.repeat, disturbed=True)
     end_to_end(max(sizes), args.repeat)
+    list_of_scenarios(min(max(sizes), 1000), args.repeat)
 
 
 if __name__ == "__main__":

@@ -16,8 +16,10 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from sim_core.cached_model import CachedDerivedModel
 from sim_core.controllers import ControllerSettings, OpenLoopSettings
+from sim_core.controllers.base import DesignContext
 from sim_core.disturbances import DisturbanceSettings
 from sim_core.errors import ParameterError
+from sim_core.layout import R_YAW
 from sim_core.trajectories import HoverReference, ReferenceSettings
 from sim_core.vehicle import VEHICLE, VehicleParameters, VehicleSpec
 
@@ -108,7 +110,8 @@ class Scenario(CachedDerivedModel):
     seed: int = Field(0, ge=0, lt=2**63, description="Random seed (gusts, sensor noise).")
     # What each cached vehicle is derived from: a copy that changes none of these keeps it.
     derived_from: ClassVar[dict[str, tuple[str, ...]]] = {"nominal_vehicle": ("vehicle",),
-                                                          "plant_vehicle": ("vehicle", "plant")}
+                                                          "plant_vehicle": ("vehicle", "plant"),
+                                                          "design_context": ("reference",)}
 
     @field_validator("vehicle", mode="before")
     @classmethod
@@ -146,6 +149,7 @@ class Scenario(CachedDerivedModel):
 
     @property
     def physics_dt_s(self) -> float:
+        """Physics step (s)."""
         return 1.0 / self.physics_rate_hz
 
     @cached_property
@@ -164,6 +168,23 @@ class Scenario(CachedDerivedModel):
                       if f in PLANT_SCALE_OF and getattr(p, PLANT_SCALE_OF[f]) != 1.0]
             where = ("plant", scaled[0]) if scaled else ("plant",)
             raise ParameterError(where, f"the plant's {exc.field} is impossible: {exc.message}") from None
+
+    @cached_property
+    def design_context(self) -> DesignContext:
+        """What the controller's design needs to know of this flight besides the nominal vehicle.
+
+        Returns
+        -------
+        DesignContext
+            The reference's ``type`` and its heading at t = 0 (rad).
+
+        Raises
+        ------
+        ParameterError
+            A reference whose heading at t = 0 is not finite.
+        """
+        yaw = float(self.reference.sample(np.zeros(1))[0, R_YAW])
+        return DesignContext(reference_type=str(getattr(self.reference, "type", "")), initial_yaw_rad=yaw)
 
     def initial_vector(self) -> np.ndarray:
         """Initial 17-state ``[p, v, q, ω, Ω]``."""
@@ -188,6 +209,10 @@ def plant_vectors(scenarios: Sequence[Scenario]) -> np.ndarray:
     (:meth:`~sim_core.vehicle.VehicleParameters.scaled_vectors`), and only members near a limit
     are validated one by one. Members whose plant vehicle is already derived, and groups of fewer
     than :data:`SCALE_AT_ONCE_MIN` members (a single run), pack their own ``plant_vehicle``.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
 
     Returns
     -------
@@ -231,7 +256,17 @@ def plant_vectors(scenarios: Sequence[Scenario]) -> np.ndarray:
 
 
 def load_scenario(data: dict[str, Any] | str) -> Scenario:
-    """Validate a scenario from a dict or a JSON string (raises ``pydantic.ValidationError``)."""
+    """Validate a scenario from a dict or a JSON string (raises ``pydantic.ValidationError``).
+
+    Parameters
+    ----------
+    data : dict or str
+        The scenario, or its JSON text.
+
+    Returns
+    -------
+    Scenario
+    """
     if isinstance(data, str):
         return Scenario.model_validate_json(data)
     return Scenario.model_validate(data)

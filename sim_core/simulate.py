@@ -238,7 +238,7 @@ def build_controller(scenario: Scenario) -> Controller:
         anything else (``vehicle``, ``reference``, ...) where it is.
     """
     try:
-        return scenario.controller.build(scenario.nominal_vehicle, scenario)
+        return scenario.controller.build(scenario.nominal_vehicle, scenario.design_context)
     except ValidationError as exc:
         raise from_validation_error(exc, ("controller",)) from None
     except ParameterError as exc:
@@ -248,6 +248,47 @@ def build_controller(scenario: Scenario) -> Controller:
         raise (located[0] if len(located) == 1 else ParameterErrors(located)) from None
     except ValueError as exc:
         raise ParameterError("controller", str(exc)) from None
+
+
+def build_controllers(scenarios: Sequence[Scenario]) -> list[Controller]:
+    """Each scenario's controller, designed once per distinct nominal vehicle, settings and design context.
+
+    A batch given as a list of scenarios (a sweep of plants, seeds or initial states) shares one
+    design instead of solving it per member: the members' vehicle specifications, controller
+    settings and :attr:`~sim_core.scenario.Scenario.design_context` say whether two designs would
+    be the same (the plant never enters a design).
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+
+    Returns
+    -------
+    list of Controller
+        One per scenario; members with equal design inputs share one object.
+
+    Raises
+    ------
+    ParameterError
+        As :func:`build_controller`, for the first member whose controller cannot be built.
+    """
+    designs: dict[tuple[str, str, Any], Controller] = {}
+    keys: dict[tuple[int, int, int], tuple[str, str, Any]] = {}  # by the members' sub-model objects
+    out = []
+    for s in scenarios:
+        ids = (id(s.vehicle), id(s.controller), id(s.reference))
+        key = keys.get(ids)
+        if key is None:
+            try:
+                context = s.design_context
+            except ParameterError:
+                context = None  # build_controller reports it where it belongs
+            key = keys[ids] = (s.vehicle.model_dump_json(), s.controller.model_dump_json(), context)
+        controller = designs.get(key) if key[2] is not None else None
+        if controller is None:
+            controller = designs[key] = build_controller(s)
+        out.append(controller)
+    return out
 
 
 class SimulationStopped(RuntimeError):
@@ -463,7 +504,8 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
         loop use every step regardless).
     controllers : sequence of Controller, optional
         Already-built controllers (e.g. one design shared by a Monte Carlo batch); by default each
-        scenario's controller is built from its nominal vehicle.
+        scenario's controller is built from its nominal vehicle, once per distinct design
+        (:func:`build_controllers`).
     chunk_s : float, optional
         Compute in chunks of about this much simulated time (s); the result is identical. With
         ``on_chunk`` this streams a run while it computes. Long runs are chunked regardless (see
@@ -500,7 +542,7 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
     first = scenarios[0]
     n = len(scenarios)
     if controllers is None:
-        controllers = [build_controller(s) for s in scenarios]
+        controllers = build_controllers(scenarios)
     controllers = list(controllers)
     packed = pack_batch(scenarios, controllers)
 

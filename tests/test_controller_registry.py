@@ -34,9 +34,25 @@ def test_kinds_are_unique_and_the_check_refuses_a_duplicate():
         registry._check((lqr, clash))
 
 
-def test_the_scenario_union_is_the_registry():
+def test_the_scenario_union_is_the_registry_and_each_entry_names_its_own_module():
     assert CONTROLLER_TYPES == tuple(e.settings_model for e in registry.REGISTRY.values())
-    assert set(registry.REGISTRY) == {"open_loop", "pd", "lqr", "integral_lqr", "fuzzy", "geometric"}
+    assert len(registry.REGISTRY) >= 2
+    for name, e in registry.REGISTRY.items():
+        module = importlib.import_module(e.settings_model.__module__)
+        assert e.settings_model.model_fields["type"].default == name
+        assert (e.kind, e.law) == (module.KIND, module.law), f"{name}: the entry's kind or law is another module's"
+        assert e.search_space == getattr(module, "SEARCH_SPACE", ()), name
+        assert e.firmware is getattr(module, "FIRMWARE", None), name
+
+
+def test_the_check_refuses_entries_that_contradict_themselves():
+    lqr, pd = registry.REGISTRY["lqr"], registry.REGISTRY["pd"]
+    with pytest.raises(RuntimeError, match="firmware"):
+        registry._check((dataclasses.replace(lqr, firmware=None),))
+    with pytest.raises(RuntimeError, match="writes"):
+        registry._check((dataclasses.replace(pd, search_space=lqr.search_space),))
+    with pytest.raises(RuntimeError, match="names settings"):
+        registry._check((dataclasses.replace(pd, type="other"),))
 
 
 @pytest.mark.parametrize("name", list(registry.REGISTRY))
@@ -108,13 +124,75 @@ def test_emulation_settings_follow_the_declared_capability():
     assert info.value.field == "controller" and "tilt_max_deg" in info.value.reason
 
 
-def test_firmware_and_compare_read_the_registry():
+def test_firmware_tuning_and_compare_read_the_registry():
     from sim_core.compare import DEFAULT_CONTROLLERS, KNOWN_TYPES
-    from sim_core.firmware import SUPPORTED_CONTROLLERS
+    from sim_core.firmware.generator import SUPPORTED_CONTROLLERS
 
-    assert set(SUPPORTED_CONTROLLERS) == {t for t, e in registry.REGISTRY.items() if e.capabilities.firmware_export}
+    assert set(SUPPORTED_CONTROLLERS) == {t for t, e in registry.REGISTRY.items() if e.firmware is not None}
     assert KNOWN_TYPES == tuple(registry.REGISTRY)
     assert DEFAULT_CONTROLLERS == tuple(t for t, e in registry.REGISTRY.items() if e.compared_by_default)
+    for name, e in registry.REGISTRY.items():
+        assert registry.search_space(name) == e.search_space
+        assert [p["name"] for p in e.describe()["search_space"]] == [p.name for p in e.search_space]
+
+
+@pytest.mark.parametrize("name", registry.with_capability("acceleration_command"))
+def test_acceleration_command_capability_is_honoured(name):
+    """With the entry's feed-forward switches on (as satellite emulation sets them), a reference
+    acceleration changes the commanded thrust, as the capability says."""
+    settings = registry.emulation_settings(name, 30.0)
+    controller = settings.build(NOMINAL)
+    x, ref = _hover_inputs()
+    nominal = NOMINAL.to_vector()
+    u_still, u_pushed = np.zeros(4), np.zeros(4)
+    control_law(controller.kind, 0.0, x, ref, nominal, controller.parameters, controller.initial_memory(), 0.01, u_still)
+    pushed = ref.copy()
+    pushed[8] = 1.0  # 1 m/s² up
+    control_law(controller.kind, 0.0, x, pushed, nominal, controller.parameters, controller.initial_memory(), 0.01,
+                u_pushed)
+    assert u_pushed[0] == pytest.approx(u_still[0] + NOMINAL.mass_kg * 1.0, rel=1e-6)
+
+
+@pytest.mark.parametrize("name", registry.with_capability("integral_action"))
+def test_integral_action_capability_is_honoured(name):
+    """A height error held for ten control steps moves the integral state and with it the thrust."""
+    e = registry.REGISTRY[name]
+    settings = e.settings_model.model_validate({"type": name, "integral_axes": ["z"], "anti_windup": False,
+                                                **({"outer_loop": "integral_lqr"} if "outer_loop" in e.settings_model.model_fields else {})})
+    controller = settings.build(NOMINAL)
+    assert controller.memory_size > 0
+    x, ref = _hover_inputs()
+    ref[2] = 0.02  # 2 cm above the vehicle: no command saturates
+    nominal = NOMINAL.to_vector()
+    memory = controller.initial_memory()
+    thrust = []
+    for _ in range(10):
+        u = np.zeros(4)
+        control_law(controller.kind, 0.0, x, ref, nominal, controller.parameters, memory, 0.01, u)
+        thrust.append(u[0])
+    assert np.any(memory != 0.0)
+    assert thrust[-1] > thrust[0]
+
+
+@pytest.mark.parametrize("name", registry.with_capability("reference_feedforward"))
+def test_reference_feedforward_capability_names_boolean_switches(name):
+    e = registry.REGISTRY[name]
+    assert e.feedforward_fields
+    for field in e.feedforward_fields:
+        assert e.settings_model.model_fields[field].annotation is bool
+
+
+def test_the_template_controller_passes_the_registry_checks():
+    """The commented template (sim_core/controllers/template.py) is the shape of a new controller: an
+    entry made from it passes every check an entry must pass (it is not registered)."""
+    from sim_core.controllers import template
+
+    entry = registry.ControllerEntry("template", template.TemplateSettings, template.KIND, template.law,
+                                     "Template", registry.Capabilities(), search_space=template.SEARCH_SPACE)
+    registry._check((*registry.REGISTRY.values(), dataclasses.replace(
+        entry, kind=max(e.kind for e in registry.REGISTRY.values()) + 1)))
+    controller = template.TemplateSettings().build(NOMINAL)
+    assert controller.name == "template" and controller.parameters.size == template.PARAMETERS.size
 
 
 def test_presets_publish_the_registry():

@@ -12,10 +12,11 @@ from server.cli import main
 from sim_core.controllers import fuzzy_surface
 from sim_core.controllers.bryson import effective_input_limits
 from sim_core.errors import ParameterError
-from sim_core.firmware import export_firmware, run_firmware_check
+from sim_core.firmware.generator import export_firmware, run_firmware_check
 from sim_core.firmware.generator import FLOAT_TOLERANCE, GCC_FLAGS
 from sim_core.scenario import Scenario
 from sim_core.vehicle import PRESETS
+from sim_core.controllers.kernel import run_controller
 
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc is not installed")
 
@@ -65,7 +66,7 @@ def test_vectors_are_the_python_controller(exported):
     x, ref, mem = exported.inputs["state"], exported.inputs["reference"], exported.inputs["memory"].copy()
     for i in range(0, exported.points, 9):
         m = mem[i:i + 1].copy()
-        u = controller(0.0, x[i:i + 1], ref[i], dt=exported.inputs["dt_s"], memory=m)
+        u = run_controller(controller, 0.0, x[i:i + 1], ref[i], dt=exported.inputs["dt_s"], memory=m)
         assert np.array_equal(u[0], exported.expected["u"][i])
         assert np.array_equal(m[0], exported.expected["memory"][i])
 

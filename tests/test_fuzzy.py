@@ -16,6 +16,7 @@ from sim_core.controllers.bryson import effective_input_limits
 from sim_core.controllers.fuzzy import FuzzySettings
 from sim_core.scenario import Scenario
 from sim_core.simulate import simulate_batch
+from sim_core.controllers.kernel import run_controller
 
 # Stated tolerance of the default 97 x 97 table against scikit-fuzzy's own compute(): the worst
 # case over 20 000 random points is 9.4e-4 of full scale (module docstring of fuzzy_surface).
@@ -190,7 +191,7 @@ def _roll_torque(controller, angle_rad: float, rate_rad_s: float = 0.0) -> float
     x[6:10] = quaternion.from_euler_zyx(0.0, 0.0, angle_rad)
     x[10] = rate_rad_s
     ref = Scenario().reference.sample(np.zeros(1))[0]
-    u = controller(0.0, x[None], ref, memory=np.tile(controller.initial_memory(), (1, 1)))
+    u = run_controller(controller, 0.0, x[None], ref, memory=np.tile(controller.initial_memory(), (1, 1)))
     return float(u[0, 1])
 
 

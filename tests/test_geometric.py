@@ -10,6 +10,7 @@ from sim_core import quaternion
 from sim_core.controllers.geometric import GeometricSettings, circle_error_bound, desired_attitude
 from sim_core.scenario import Scenario
 from sim_core.simulate import simulate_batch
+from sim_core.controllers.kernel import run_controller
 
 
 def test_paper_gains_kept_per_unit_mass_and_inertia(os4):
@@ -40,7 +41,7 @@ def test_hover_command_is_the_weight_and_no_torque(os4):
     x[2] = 1.0
     x[6] = 1.0
     ref = Scenario.model_validate({"reference": {"type": "hover", "position_m": (0, 0, 1)}}).reference.sample(np.zeros(1))[0]
-    u = c(0.0, x[None], ref)
+    u = run_controller(c, 0.0, x[None], ref)
     assert u[0, 0] == pytest.approx(os4.weight_n)
     assert np.allclose(u[0, 1:], 0.0, atol=1e-15)
 
@@ -50,7 +51,7 @@ def test_roll_error_gives_restoring_torque(os4):
     ref = Scenario().reference.sample(np.zeros(1))[0]
     x = np.zeros(13)
     x[6:10] = quaternion.from_euler_zyx(0.0, 0.0, math.radians(10))
-    u = c(0.0, x[None], ref, memory=np.zeros((1, c.memory_size)))
+    u = run_controller(c, 0.0, x[None], ref, memory=np.zeros((1, c.memory_size)))
     # e_R = sin(10°) about x, torque -k_R e_R
     assert u[0, 1] == pytest.approx(-c.info["gains"]["k_R_nm"] * math.sin(math.radians(10)), rel=1e-9)
 

@@ -16,6 +16,7 @@ from sim_core.linearize import STATE_ORDER, Z_W, Z_Z, state_from_zeta
 from sim_core.scenario import Scenario
 from sim_core.simulate import build_controller, simulate, simulate_batch
 from sim_core.vehicle import GRAVITY_M_S2, PRESETS
+from sim_core.controllers.kernel import run_controller
 
 OS4 = PRESETS["os4"]
 
@@ -120,7 +121,7 @@ def test_compiled_cascade_is_the_papers_law_near_hover(controller, yaw):
         memory = np.zeros((1, c.memory_size))
         for j, axis in enumerate(c.info["integral_axes"] if "integral_axes" in c.info else ()):
             memory[0, INTEGRAL_AXES.index(axis)] = dz[12 + j]   # memory slots: x, y, z, yaw
-        u = c(0.0, state_from_zeta(zeta, yaw), ref, memory=memory)[0]
+        u = run_controller(c, 0.0, state_from_zeta(zeta, yaw), ref, memory=memory)[0]
         linear = -K @ dz
         errors.append(np.max(np.abs(u - np.array([OS4.weight_n, 0, 0, 0]) - linear)) / np.max(np.abs(linear)))
     assert errors[1] < 2e-3
@@ -201,7 +202,7 @@ def test_integral_memory_holds_the_integrals():
     x[:3] = (0.01, -0.02, 0.97)
     x[6] = 1.0
     memory = np.zeros((1, 4))
-    c(0.0, x, ref, dt=0.01, memory=memory)
+    run_controller(c, 0.0, x, ref, dt=0.01, memory=memory)
     np.testing.assert_allclose(memory[0, :3], np.array([0.01, -0.02, -0.03]) * 0.01, atol=1e-15)
     assert memory[0, 3] == pytest.approx(2 * math.sin(-0.1) * 0.01, rel=1e-9)  # 2 q3 of the heading error
 

@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     # Lazy like every command: the CLI starts without loading the simulation core.
     from sim_core.controllers.registry import with_capability
-    from sim_core.firmware import export_firmware, run_firmware_check
+    from sim_core.firmware.generator import export_firmware, run_firmware_check
     from sim_core.scenario import load_scenario
 
     try:

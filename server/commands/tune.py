@@ -257,7 +257,7 @@ def _act(args: argparse.Namespace, result: dict[str, Any], point: dict[str, Any]
                 print(f"wrote {path}")
     if args.export_firmware:
         from sim_core.controllers.registry import with_capability
-        from sim_core.firmware import export_firmware
+        from sim_core.firmware.generator import export_firmware
 
         if result["controller"] not in with_capability("firmware_export"):
             raise BadInput(f"--export-firmware: firmware export supports {list(with_capability('firmware_export'))}, "

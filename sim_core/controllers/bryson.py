@@ -46,6 +46,15 @@ def effective_input_limits(nominal: VehicleParameters) -> np.ndarray:
     and |U4| ≤ 0.079 N·m (2 l b δ and 4 d δ with δ = Ω²max − Ω²hover): the paper's 0.57 and
     0.11 N·m assume opposite rotors at zero speed, which costs thrust the vehicle needs to hover.
     For a smaller vehicle (e.g. the Crazyflie) the vehicle's limits are the tighter ones throughout.
+
+    Parameters
+    ----------
+    nominal : VehicleParameters
+
+    Returns
+    -------
+    ndarray, shape (5,)
+        Input limits block (N, N·m).
     """
     vehicle = default_input_limits(nominal)
     limits = np.minimum(PAPER_INPUT_LIMITS, vehicle)
@@ -54,7 +63,20 @@ def effective_input_limits(nominal: VehicleParameters) -> np.ndarray:
 
 
 def default_zeta_max(tilt_max_deg: float, body_rate_max_rad_s: float) -> dict[str, float]:
-    """Default ζmax by state name (module docstring)."""
+    """Default ζmax by state name (module docstring).
+
+    Parameters
+    ----------
+    tilt_max_deg : float
+        Tilt limit (deg).
+    body_rate_max_rad_s : float
+        Body-rate limit (rad/s).
+
+    Returns
+    -------
+    dict of str to float
+        ζmax by state name.
+    """
     q_max = math.sin(math.radians(tilt_max_deg) / 2.0)
     out: dict[str, float] = {}
     for name in STATE_ORDER:
@@ -70,7 +92,17 @@ def default_zeta_max(tilt_max_deg: float, body_rate_max_rad_s: float) -> dict[st
 
 
 def default_u_max(nominal: VehicleParameters) -> dict[str, float]:
-    """Default Umax by input name: the clipping limits of :func:`effective_input_limits`."""
+    """Default Umax by input name: the clipping limits of :func:`effective_input_limits`.
+
+    Parameters
+    ----------
+    nominal : VehicleParameters
+
+    Returns
+    -------
+    dict of str to float
+        Umax by input name (N, N·m).
+    """
     limits = effective_input_limits(nominal)
     return {"U1": float(limits[1]), "U2": float(limits[2]), "U3": float(limits[3]), "U4": float(limits[4])}
 
@@ -81,6 +113,19 @@ MAX_LIMIT = 1e6
 
 def merge_overrides(defaults: Mapping[str, float], overrides: Mapping[str, float] | None, field: str) -> dict[str, float]:
     """``defaults`` updated by ``overrides``; unknown names and non-positive values raise.
+
+    Parameters
+    ----------
+    defaults : dict of str to float
+    overrides : dict of str to float or None
+        Values by name that replace defaults.
+    field : str
+        Where the overrides sit in the input (for error messages).
+
+    Returns
+    -------
+    dict of str to float
+        The defaults with the overrides applied.
 
     Raises
     ------
@@ -108,6 +153,10 @@ def bryson_weights(zeta_max: Mapping[str, float] | np.ndarray, u_max: Mapping[st
     ----------
     zeta_max, u_max : mapping by name, or arrays in ``state_order`` / ``input_order``
         Largest acceptable excursions (positive).
+    state_order : tuple of str
+        State names in the order of Q.
+    input_order : tuple of str
+        Input names in the order of R.
 
     Returns
     -------

@@ -13,7 +13,6 @@ the reference attitude's own tilt as an acceleration (the LQR family: part of ``
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
@@ -37,20 +36,64 @@ OUTER_LOOP_SIZE = OUTER.size
 ATTITUDE_MODES = ("auto", "position", "attitude")
 TAN_BOUND_MIN = 1e-3  # rad: tilt limits between these skip the tangent for forces well inside the cone (limit_tilt)
 TAN_BOUND_MAX = 1.5
-# Scratch slots after every law's own working space (sim_core.controllers.kernel.SCRATCH_SIZE): the
-# heading's cos, sin and half-angle cos, sin, kept by yaw_trig for the next call with the same heading.
-SCRATCH_YAW_TRIG = 48
 YAW_TRIG_SIZE = 6                        # tag, yaw, cos, sin, cos(yaw/2), sin(yaw/2)
 YAW_TRIG_TAG = 1.6180339887498949e-3     # marks slots yaw_trig wrote (uninitialised scratch does not hold it)
+LAW_SCRATCH_SIZE = 48
+"""Floats of working space a law may lay out for itself (the largest need: geometric's 48)."""
+# The scratch every law gets (allocated once per member by the loops): the law's own working space,
+# then the heading's cos, sin and half-angle cos, sin, kept by yaw_trig for the next call with the
+# same heading (a value that outlives one call: the loops mark it absent at the start).
+SCRATCH = Layout(("law", LAW_SCRATCH_SIZE), ("yaw_trig", YAW_TRIG_SIZE))
+SCRATCH_YAW_TRIG = SCRATCH.offset("yaw_trig")
+SCRATCH_SIZE = SCRATCH.size
 
 
-def attitude_only(mode: str, scenario: Any) -> bool:
-    """Whether a position controller runs attitude-only (``mode`` ``"attitude"``, or ``"auto"`` on an
-    ``attitude_step`` reference): the attitude reference is the reference's quaternion and only the
-    height is held, so an attitude step is tracked as the paper's Fig. 5 shows."""
+def law_scratch(law: str, *fields: tuple[str, int]) -> Layout:
+    """The named working space of a law, in the first :data:`LAW_SCRATCH_SIZE` floats of its scratch.
+
+    Parameters
+    ----------
+    law : str
+        Whose layout it is (for the error message).
+    *fields : tuple of (str, int)
+        ``(name, size)`` of each piece, as :class:`~sim_core.layout.Layout` takes them.
+
+    Returns
+    -------
+    Layout
+
+    Raises
+    ------
+    ValueError
+        At import, when the pieces need more than :data:`LAW_SCRATCH_SIZE` floats.
+    """
+    layout = Layout(*fields)
+    if layout.size > LAW_SCRATCH_SIZE:
+        raise ValueError(f"{law}: its scratch needs {layout.size} floats, more than LAW_SCRATCH_SIZE = {LAW_SCRATCH_SIZE}")
+    return layout
+
+
+def attitude_only(mode: str, reference_type: str) -> bool:
+    """Whether a position controller runs attitude-only.
+
+    The attitude reference is then the reference's quaternion and only the height is held, so an
+    attitude step is tracked as the paper's Fig. 5 shows.
+
+    Parameters
+    ----------
+    mode : {"auto", "position", "attitude"}
+        The controller's ``attitude_mode``.
+    reference_type : str
+        The reference's ``type`` (:attr:`sim_core.controllers.base.DesignContext.reference_type`).
+
+    Returns
+    -------
+    bool
+        True for ``"attitude"``, and for ``"auto"`` on an ``attitude_step`` reference.
+    """
     if mode == "attitude":
         return True
-    return mode == "auto" and scenario is not None and getattr(scenario.reference, "type", None) == "attitude_step"
+    return mode == "auto" and reference_type == "attitude_step"
 
 
 def outer_loop_block(position_gain_1_s2: np.ndarray, velocity_gain_1_s: np.ndarray, tilt_max_rad: float,
@@ -93,6 +136,18 @@ def limit_tilt(f, tilt_max_rad):
 
     A force pointing down (free fall commanded) is lifted to a small upward one: a quadrotor
     cannot push downwards. Returns 1 if ``f`` was changed.
+
+    Parameters
+    ----------
+    f : ndarray, shape (3,)
+        Force, changed in place.
+    tilt_max_rad : float
+        Tilt limit (rad).
+
+    Returns
+    -------
+    int
+        1 if ``f`` was changed.
     """
     changed = 0
     if f[2] < 1e-9:
@@ -121,6 +176,18 @@ def yaw_trig(yaw, cache):
 
     A reference's heading changes seldom (a Monte Carlo block's lanes share one, a hover keeps one),
     so most control steps skip four library calls; the values are those the same calls gave.
+
+    Parameters
+    ----------
+    yaw : float
+        Heading (rad).
+    cache : ndarray, shape (YAW_TRIG_SIZE,)
+        Kept values, updated.
+
+    Returns
+    -------
+    tuple of float
+        ``cos(yaw), sin(yaw), cos(yaw/2), sin(yaw/2)``.
     """
     if (cache[0] == YAW_TRIG_TAG and cache[1] == yaw
             and (yaw != 0.0 or math.copysign(1.0, yaw) == math.copysign(1.0, cache[1]))):
@@ -143,6 +210,17 @@ def attitude_from_force(f, yaw, q_out, trig=None):
     """Attitude whose body +z is along ``f`` and whose heading is ``yaw``: ``q = q_yaw ⊗ q_tilt``.
 
     ``trig``: optional :func:`yaw_trig` cache (the heading's sines and cosines are kept there).
+
+    Parameters
+    ----------
+    f : ndarray, shape (3,)
+        Force (N, inertial).
+    yaw : float
+        Heading (rad).
+    q_out : ndarray, shape (4,)
+        Output attitude.
+    trig : ndarray, shape (YAW_TRIG_SIZE,), optional
+        :func:`yaw_trig` cache.
     """
     if trig is None:
         c = math.cos(yaw)
@@ -175,7 +253,20 @@ def attitude_from_force(f, yaw, q_out, trig=None):
 
 @allocation_free
 def attitude_error(q, q_ref, e_out):
-    """Vector part of ``q_ref* ⊗ q``, sign chosen for the shorter rotation (≈ half the rotation vector)."""
+    """Vector part of ``q_ref* ⊗ q``, sign chosen for the shorter rotation (≈ half the rotation vector).
+
+    Parameters
+    ----------
+    q, q_ref : ndarray, shape (4,)
+        Attitude and reference attitude (scalar first).
+    e_out : ndarray, shape (3,)
+        Output: the error's vector part.
+
+    Returns
+    -------
+    float
+        The error's scalar part (non-negative).
+    """
     w = q_ref[0] * q[0] + q_ref[1] * q[1] + q_ref[2] * q[2] + q_ref[3] * q[3]
     ex = q_ref[0] * q[1] - q_ref[1] * q[0] - q_ref[2] * q[3] + q_ref[3] * q[2]
     ey = q_ref[0] * q[2] + q_ref[1] * q[3] - q_ref[2] * q[0] - q_ref[3] * q[1]
@@ -193,6 +284,28 @@ def height_force(x, ref, mass, outer, integral_z, use_v, use_a, f):
 
     ``f_z = m (Kp_zz e_z + Kv_zz e_vz - Ki_zz ξz [+ a_ref,z] + g)`` and ``f = f_z b3_ref / b3_ref,z``;
     horizontal position is not held. Returns 0 (no tilt limit: the reference sets the attitude).
+
+    Parameters
+    ----------
+    x : ndarray, shape (17,)
+        State.
+    ref : ndarray, shape (15,)
+        Reference sample.
+    mass : float
+        Nominal mass (kg).
+    outer : ndarray, shape (OUTER_LOOP_SIZE,)
+        Position-loop block.
+    integral_z : float
+        Height-error integral (m·s).
+    use_v, use_a : bool
+        Velocity and acceleration feed-forward.
+    f : ndarray, shape (3,)
+        Output force (N, inertial).
+
+    Returns
+    -------
+    int
+        0.
     """
     k = 3 * 2 + 2   # the z-z entry of the 3x3 gains
     a = (outer[OUTER_POSITION_GAIN + k] * (ref[R_POSITION + 2] - x[X_POSITION + 2])
@@ -222,6 +335,26 @@ def position_force(x, ref, mass, outer, integral_x, integral_y, integral_z, f):
     ``e_p = p_ref - p``, ``e_v = v_ref - v`` (``v_ref`` only with velocity feed-forward) and
     ``ξ`` the integrals of ``p - p_ref``; then limited to ``outer[OUTER_TILT_MAX]`` from vertical
     (:func:`limit_tilt`). Returns 1 if the limit changed ``f``.
+
+    Parameters
+    ----------
+    x : ndarray, shape (17,)
+        State.
+    ref : ndarray, shape (15,)
+        Reference sample.
+    mass : float
+        Nominal mass (kg).
+    outer : ndarray, shape (OUTER_LOOP_SIZE,)
+        Position-loop block.
+    integral_x, integral_y, integral_z : float
+        Integrals of ``p - p_ref`` (m·s).
+    f : ndarray, shape (3,)
+        Output force (N, inertial).
+
+    Returns
+    -------
+    int
+        1 if the tilt limit changed ``f``.
     """
     use_v = is_set(outer[OUTER_VELOCITY_FF])
     use_a = is_set(outer[OUTER_ACCELERATION_FF])
@@ -259,7 +392,20 @@ def position_force(x, ref, mass, outer, integral_x, integral_y, integral_z, f):
 
 @allocation_free
 def thrust_along_body_z(f, x):
-    """``U1 = f · b3`` (N): the part of the force ``f`` the rotors of attitude ``x[q]`` can give."""
+    """``U1 = f · b3`` (N): the part of the force ``f`` the rotors of attitude ``x[q]`` can give.
+
+    Parameters
+    ----------
+    f : ndarray, shape (3,)
+        Force (N, inertial).
+    x : ndarray, shape (17,)
+        State (its attitude).
+
+    Returns
+    -------
+    float
+        ``U1`` (N).
+    """
     q = X_QUATERNION
     b3x, b3y, b3z = body_z_axis(x[q], x[q + 1], x[q + 2], x[q + 3])
     return f[0] * b3x + f[1] * b3y + f[2] * b3z

@@ -57,29 +57,49 @@ circle is 1380.94 J against 1380.46 J for the 0.845 m one (+0.035 %); the rest i
 """
 from __future__ import annotations
 
+import functools
 import math
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field, field_validator
 
+from sim_core import quaternion
 from sim_core.compiled import allocation_free
-from sim_core.controllers.base import INPUT_LIMITS_SIZE, L_TORQUE_MAX, Controller, clip_inputs, input_limits_info
+from sim_core.controllers.base import (DEFAULT_CONTEXT, INPUT_LIMITS_SIZE, L_TORQUE_MAX, Controller, DesignContext,
+                                       clip_inputs, input_limits_info)
 from sim_core.controllers.bryson import effective_input_limits
-from sim_core.controllers.common import SCRATCH_YAW_TRIG, YAW_TRIG_SIZE
-from sim_core.controllers.common import (OUTER_ATTITUDE_ONLY, OUTER_LOOP_SIZE, attitude_error, attitude_only,
-                                         outer_loop_block, position_loop)
-from sim_core.controllers.fuzzy_surface import DEFAULT_GRID_SIZE, RULE_TABLE, SET_NAMES, bilinear, fuzzy_surface
-from sim_core.controllers.integral_lqr import integral_max_by_axis, update_integrals
-from sim_core.controllers.lqr import (INTEGRAL_AXES, PositionControllerSettings, cascade_gains, design_lqr, initial_reference_yaw,
+from sim_core.controllers.common import (OUTER_ATTITUDE_ONLY, OUTER_LOOP_SIZE, SCRATCH_YAW_TRIG, YAW_TRIG_SIZE,
+                                         attitude_error, attitude_only, law_scratch, outer_loop_block, position_loop)
+from sim_core.controllers.fuzzy_surface import DEFAULT_GRID_SIZE, SET_NAMES, bilinear, build_rule_base, fuzzy_surface
+from sim_core.controllers.integral_lqr import (INTEGRALS_SCRATCH_SIZE, integral_max_by_axis, update_integrals)
+from sim_core.controllers.lqr import (INTEGRAL_AXES, PositionControllerSettings, cascade_gains, design_lqr,
                                       position_loop_parameters)
+from sim_core.firmware import templates
+from sim_core.controllers.firmware_adapter import FirmwareAdapter, c_array, c_literal, outer_constants
 from sim_core.layout import X_BODY_RATE, X_QUATERNION, Layout, is_set
+from sim_core.tuning.space import TunableParameter, bryson_outer, gain
 from sim_core.vehicle import V_MASS, VehicleParameters
 
-if TYPE_CHECKING:
-    from sim_core.scenario import Scenario
-
 KIND = 4
+SEARCH_SPACE = (
+    gain("error_gain.roll_pitch", "error_gain_1_rad", (0, 1), "1/rad", "normalising gain of the roll/pitch error"),
+    gain("error_gain.yaw", "error_gain_1_rad", (2,), "1/rad", "normalising gain of the heading error"),
+    gain("rate_gain.roll_pitch", "rate_gain_s_rad", (0, 1), "s/rad", "normalising gain of the roll/pitch error rate"),
+    gain("rate_gain.yaw", "rate_gain_s_rad", (2,), "s/rad", "normalising gain of the heading error rate"),
+    TunableParameter("output_gain.roll_pitch", "output_gain", (0, 1), "1", "roll/pitch torque at full output "
+                     "(fraction of the axis limit)", log=False, relative=None, absolute=(0.2, 1.0), limits=(1e-3, 1.0)),
+    TunableParameter("output_gain.yaw", "output_gain", (2,), "1", "yaw torque at full output (fraction of the axis "
+                     "limit)", log=False, relative=None, absolute=(0.2, 1.0), limits=(1e-3, 1.0)),
+    *bryson_outer((("outer_loop", "lqr"),)),
+    gain("position_kp.xy", "position_kp_1_s2", (0, 1), "1/s²", "PD outer loop: horizontal stiffness",
+         (("outer_loop", "pd"),)),
+    gain("position_kp.z", "position_kp_1_s2", (2,), "1/s²", "PD outer loop: height stiffness", (("outer_loop", "pd"),)),
+    gain("position_kd.xy", "position_kd_1_s", (0, 1), "1/s", "PD outer loop: horizontal damping",
+         (("outer_loop", "pd"),)),
+    gain("position_kd.z", "position_kd_1_s", (2,), "1/s", "PD outer loop: height damping", (("outer_loop", "pd"),)),
+)
+"""What ``quadsat tune`` may vary: the fuzzy gains, and the outer loop's Bryson maxima or PD gains."""
 Vector3 = tuple[float, float, float]
 
 # --- parameter layout -----------------------------------------------------------------------------
@@ -112,6 +132,44 @@ M_Q_DES_PREV = MEMORY.offset("q_des_prev")
 M_Q_DES_SET = MEMORY.offset("q_des_set")
 M_INTEGRALS = MEMORY.offset("integrals")
 MEMORY_SIZE = MEMORY.size
+# Working space of fuzzy_attitude: the attitude error, the reference's rate, that rate in the body frame.
+ATTITUDE_SCRATCH = Layout(("attitude_error", 3), ("rate_desired", 3), ("rate_desired_body", 3))
+AS_ATTITUDE_ERROR = ATTITUDE_SCRATCH.offset("attitude_error")
+AS_RATE_DESIRED = ATTITUDE_SCRATCH.offset("rate_desired")
+AS_RATE_DESIRED_BODY = ATTITUDE_SCRATCH.offset("rate_desired_body")
+ATTITUDE_SCRATCH_SIZE = ATTITUDE_SCRATCH.size
+# Working space of the law: the attitude reference, the position loop's force, then fuzzy_attitude's
+# and update_integrals' own.
+SCRATCH = law_scratch("fuzzy", ("q_des", 4), ("force", 3), ("attitude", ATTITUDE_SCRATCH_SIZE),
+                      ("integrals", INTEGRALS_SCRATCH_SIZE))
+S_Q_DES = SCRATCH.offset("q_des")
+S_FORCE = SCRATCH.offset("force")
+S_ATTITUDE = SCRATCH.offset("attitude")
+S_INTEGRALS = SCRATCH.offset("integrals")
+
+
+@functools.lru_cache(maxsize=4)
+def built_rules(universe_points: int = 31) -> tuple[tuple[str, ...], ...]:
+    """The rule base as scikit-fuzzy holds it: ``rules[i][j]`` is the torque set of "error is set i AND rate is set j".
+
+    Parameters
+    ----------
+    universe_points : int
+        Points of the universes of the system read back (the rules do not depend on them).
+
+    Returns
+    -------
+    tuple of tuple of str
+        7 x 7 set names, read back from :func:`sim_core.controllers.fuzzy_surface.build_rule_base`
+        (once per process).
+    """
+    index = {name: k for k, name in enumerate(SET_NAMES)}
+    rules = [[""] * len(SET_NAMES) for _ in SET_NAMES]
+    for rule in build_rule_base(universe_points).rules:
+        terms = {t.parent.label: t.label for t in rule.antecedent_terms}
+        (consequent,) = rule.consequent
+        rules[index[terms["error"]]][index[terms["rate"]]] = consequent.term.label
+    return tuple(tuple(row) for row in rules)
 
 
 class FuzzySettings(PositionControllerSettings):
@@ -158,7 +216,18 @@ class FuzzySettings(PositionControllerSettings):
         return tuple(a for a in INTEGRAL_AXES if a in v)
 
     def resolved_integral_max(self, axes: tuple[str, ...] | None = None) -> dict[str, float]:
-        """Integral limits by axis (``integral_lqr`` outer loop), as :class:`IntegralLqrSettings`."""
+        """Integral limits by axis (``integral_lqr`` outer loop), as :class:`IntegralLqrSettings`.
+
+        Parameters
+        ----------
+        axes : tuple of str, optional
+            Axes (default ``integral_axes``).
+
+        Returns
+        -------
+        dict of str to float
+            Limits by axis (m·s).
+        """
         return integral_max_by_axis(self.tilt_max_deg, self.integral_max, self.integral_axes if axes is None else axes)
 
     @field_validator("output_gain")
@@ -168,16 +237,32 @@ class FuzzySettings(PositionControllerSettings):
             raise ValueError("each entry must be in (0, 1] (a fraction of the axis torque limit)")
         return v
 
-    def outer_loop_block(self, nominal: VehicleParameters, scenario: Scenario | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        """The position-loop parameter block and its design facts."""
-        block, facts = self._outer_loop_block(nominal, scenario)
-        block[OUTER_ATTITUDE_ONLY] = float(attitude_only(self.attitude_mode, scenario))
+    def outer_loop_block(self, nominal: VehicleParameters,
+                         context: DesignContext = DEFAULT_CONTEXT) -> tuple[np.ndarray, dict[str, Any]]:
+        """The position-loop parameter block and its design facts.
+
+        Parameters
+        ----------
+        nominal : VehicleParameters
+            The vehicle the design assumes.
+        context : DesignContext
+            The reference's heading at t = 0 (LQR outer loops) and type (``attitude_mode="auto"``).
+
+        Returns
+        -------
+        block : ndarray, shape (OUTER_LOOP_SIZE,)
+            :data:`sim_core.controllers.common.OUTER`.
+        facts : dict
+            Gains (and LQR eigenvalues) reported in the controller's ``info``.
+        """
+        block, facts = self._outer_loop_block(nominal, context)
+        block[OUTER_ATTITUDE_ONLY] = float(attitude_only(self.attitude_mode, context.reference_type))
         return block, facts
 
-    def _outer_loop_block(self, nominal: VehicleParameters, scenario: Scenario | None) -> tuple[np.ndarray, dict[str, Any]]:
+    def _outer_loop_block(self, nominal: VehicleParameters, context: DesignContext) -> tuple[np.ndarray, dict[str, Any]]:
         if self.outer_loop in ("lqr", "integral_lqr"):
             axes = self.integral_axes if self.outer_loop == "integral_lqr" else ()
-            design = design_lqr(nominal, self, initial_reference_yaw(scenario), integral_axes=axes)
+            design = design_lqr(nominal, self, context.initial_yaw_rad, integral_axes=axes)
             cascade = cascade_gains(design)
             block = position_loop_parameters(design, self, cascade)
             facts = {"position_gain_1_s2": cascade.position_gain_1_s2.tolist(),
@@ -193,8 +278,26 @@ class FuzzySettings(PositionControllerSettings):
                                  self.acceleration_feedforward, reference_tilt_feedforward=True)
         return block, {"position_gain_1_s2": kp.tolist(), "velocity_gain_1_s": kd.tolist()}
 
-    def build(self, nominal: VehicleParameters, scenario: Scenario | None = None) -> Controller:
-        block, outer_facts = self.outer_loop_block(nominal, scenario)
+    def build(self, nominal: VehicleParameters, context: DesignContext = DEFAULT_CONTEXT) -> Controller:
+        """The controller for ``nominal``: its position loop, the lookup surface and the gains.
+
+        Parameters
+        ----------
+        nominal : VehicleParameters
+            The vehicle the design assumes.
+        context : DesignContext
+            The reference's heading at t = 0 (LQR outer loops) and type (``attitude_mode="auto"``).
+
+        Returns
+        -------
+        Controller
+
+        Raises
+        ------
+        ParameterError
+            An uncontrollable linearisation or a bad weight override (LQR outer loops).
+        """
+        block, outer_facts = self.outer_loop_block(nominal, context)
         table = fuzzy_surface(self.surface_grid_size)
         limits = effective_input_limits(nominal)
         params = np.concatenate([
@@ -214,7 +317,7 @@ class FuzzySettings(PositionControllerSettings):
             "outer_loop": {"type": self.outer_loop, **outer_facts},
             "input_limits": input_limits_info(limits),
             "sets": list(SET_NAMES),
-            "rules": [[SET_NAMES[k] for k in row] for row in RULE_TABLE.tolist()],
+            "rules": [list(row) for row in built_rules()],
             "surface_grid_size": self.surface_grid_size,
             # Small-signal equivalent PD gains per axis (surface slope 1 between the set peaks).
             "equivalent_attitude_kp_1_s2": (slope * torque_max * np.asarray(self.error_gain_1_rad) / inertia).tolist(),
@@ -222,9 +325,7 @@ class FuzzySettings(PositionControllerSettings):
             "memory": ["q_des_prev_0", "q_des_prev_1", "q_des_prev_2", "q_des_prev_3", "q_des_prev_set",
                        "integral_x_m_s", "integral_y_m_s", "integral_z_m_s", "unused"],
         }
-        c = Controller(KIND, nominal, params, memory_size=MEMORY_SIZE, info=info)
-        c.name = "fuzzy"
-        return c
+        return Controller(KIND, nominal, params, memory_size=MEMORY_SIZE, info=info, name="fuzzy")
 
 
 # --- compiled law ------------------------------------------------------------------------------------
@@ -234,6 +335,19 @@ def desired_rate(q_des, memory, dt, rate_max, w_out):
 
     ``ω_des = 2 vec(q_prev* ⊗ q_des) / dt`` (shorter way round), each component clipped to
     ``rate_max``; zero on the first call. Stores ``q_des`` for the next call.
+
+    Parameters
+    ----------
+    q_des : ndarray, shape (4,)
+        Attitude reference.
+    memory : ndarray
+        The controller's memory (:data:`MEMORY`), updated.
+    dt : float
+        Control period (s).
+    rate_max : float
+        Rate limit (rad/s).
+    w_out : ndarray, shape (3,)
+        Output rate (rad/s).
     """
     m = M_Q_DES_PREV
     if is_set(memory[M_Q_DES_SET]) and dt > 0.0:
@@ -263,10 +377,27 @@ def desired_rate(q_des, memory, dt, rate_max, w_out):
 @allocation_free
 def fuzzy_attitude(x, q_des, params, memory, dt, u, scratch):
     """The fuzzy attitude loop: writes ``u[1:4]`` for the attitude reference ``q_des``
-    (``scratch``: ≥ 9 floats of working space)."""
-    e = scratch[0:3]
-    w_des = scratch[3:6]
-    w_body = scratch[6:9]
+
+    Parameters
+    ----------
+    x : ndarray, shape (17,)
+        State.
+    q_des : ndarray, shape (4,)
+        Attitude reference.
+    params : ndarray
+        :data:`PARAMETERS` and the surface.
+    memory : ndarray
+        :data:`MEMORY`, updated.
+    dt : float
+        Control period (s).
+    u : ndarray, shape (4,)
+        Output: ``u[1:4]``.
+    scratch : ndarray
+        :data:`ATTITUDE_SCRATCH`.
+    """
+    e = scratch[AS_ATTITUDE_ERROR:AS_ATTITUDE_ERROR + 3]
+    w_des = scratch[AS_RATE_DESIRED:AS_RATE_DESIRED + 3]
+    w_body = scratch[AS_RATE_DESIRED_BODY:AS_RATE_DESIRED_BODY + 3]
     qe0 = attitude_error(x[X_QUATERNION:X_QUATERNION + 4], q_des, e)
     if is_set(params[P_RATE_FF]):
         desired_rate(q_des, memory, dt, params[P_RATE_MAX], w_des)
@@ -295,23 +426,119 @@ def fuzzy_attitude(x, q_des, params, memory, dt, u, scratch):
 def law(t, x, ref, nominal, params, memory, dt, u, scratch):
     """Position loop, then the fuzzy attitude loop; returns 1 if anything was clipped.
 
-    ``scratch``: :data:`sim_core.controllers.kernel.SCRATCH_SIZE` floats (≥ 23 of working space, then the
+    ``scratch``: :data:`sim_core.controllers.common.SCRATCH` (this law's :data:`SCRATCH`, then the
     heading's sines and cosines kept at ``SCRATCH_YAW_TRIG``).
+
+    Parameters
+    ----------
+    t, x, ref, nominal, params, memory, dt, u, scratch
+        The law signature (:func:`sim_core.controllers.kernel.control_law_into`): time (s), state
+        (17,), reference sample (15,), nominal vehicle vector, this controller's parameter vector
+        (:data:`PARAMETERS`), its memory (:data:`MEMORY`, updated), control period (s), output ``U`` (4,), and the scratch
+        (:data:`sim_core.controllers.common.SCRATCH`, this law's :data:`SCRATCH` first).
+
+    Returns
+    -------
+    int
+        1 if the command was clipped (or the tilt limited), else 0.
     """
-    q_des = scratch[0:4]
+    q_des = scratch[S_Q_DES:S_Q_DES + 4]
     m = M_INTEGRALS
     thrust, tilt_limited = position_loop(x, ref, nominal[V_MASS], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
-                                         memory[m], memory[m + 1], memory[m + 2], q_des, scratch[4:7],
+                                         memory[m], memory[m + 1], memory[m + 2], q_des, scratch[S_FORCE:S_FORCE + 3],
                                          scratch[SCRATCH_YAW_TRIG:SCRATCH_YAW_TRIG + YAW_TRIG_SIZE])
     u[0] = thrust
-    fuzzy_attitude(x, q_des, params, memory, dt, u, scratch[7:16])
+    fuzzy_attitude(x, q_des, params, memory, dt, u, scratch[S_ATTITUDE:S_ATTITUDE + ATTITUDE_SCRATCH_SIZE])
     u1 = u[0]
     u2 = u[1]
     u3 = u[2]
     clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + INPUT_LIMITS_SIZE])
     sat_xy = tilt_limited != 0 or u[1] != u2 or u[2] != u3
     update_integrals(x, ref, params[P_INTEGRAL_AXES:P_INTEGRAL_AXES + 4], is_set(params[P_ANTI_WINDUP]), dt, sat_xy,
-                     u[0] != u1, False, memory[m:m + 4], scratch[16:23])
+                     u[0] != u1, False, memory[m:m + 4], scratch[S_INTEGRALS:S_INTEGRALS + INTEGRALS_SCRATCH_SIZE])
     if clipped or tilt_limited:
         return 1
     return 0
+
+
+# --- firmware export ---------------------------------------------------------------------------------
+def firmware_constants(c: Controller) -> str:
+    """The C constants: the position loop, the fuzzy gains and switches, and the lookup surface.
+
+    Parameters
+    ----------
+    c : Controller
+        A built fuzzy controller.
+
+    Returns
+    -------
+    str
+    """
+    p = c.parameters
+    size = int(p[P_GRID_SIZE])
+    table = p[P_TABLE:P_TABLE + size * size]
+    return "\n".join([
+        outer_constants(p, P_OUTER),
+        "/* --- fuzzy attitude loop -------------------------------------------------------------------- */",
+        c_array("qs_error_gain", "qs_real", p[P_ERROR_GAIN:P_ERROR_GAIN + 3], 3,
+                "normalising gain of the attitude error per axis (1/rad)"),
+        c_array("qs_rate_gain", "qs_real", p[P_RATE_GAIN:P_RATE_GAIN + 3], 3,
+                "normalising gain of the error rate per axis (s/rad)"),
+        c_array("qs_output_gain", "qs_real", p[P_OUTPUT_GAIN:P_OUTPUT_GAIN + 3], 3,
+                "torque at full output as a fraction of the axis limit"),
+        f"#define QS_RATE_MAX_RAD_S {c_literal(p[P_RATE_MAX])}",
+        f"#define QS_RATE_FEEDFORWARD {int(p[P_RATE_FF] > 0.5)}",
+        f"#define QS_FUZZY_GRID_SIZE {size}",
+        f"#define QS_ANTI_WINDUP {int(p[P_ANTI_WINDUP] > 0.5)}",
+        f"#define QS_MEMORY_INTEGRALS {M_INTEGRALS}",
+        c_array("qs_integral_axes", "qs_real", p[P_INTEGRAL_AXES:P_INTEGRAL_AXES + 4], 4,
+                "1 where the axis (x, y, z; yaw unused) is integrated by the integral LQR outer loop"),
+        c_array("qs_fuzzy_table", "QS_TABLE_REAL", table, 8,
+                f"fuzzy surface S(error, rate) on [-1, 1]^2, {size} x {size} breakpoints "
+                "linspace(-1, 1), row-major, error index first (49 Mamdani rules, centroid; scikit-fuzzy)"),
+    ])
+
+
+def firmware_test_memory(c: Controller, state: np.ndarray, reference: np.ndarray, scale: np.ndarray,
+                         rng: np.random.Generator, run) -> np.ndarray:
+    """Memory the test inputs start from: the previous attitude reference and the integrals.
+
+    The previous attitude reference is this step's own (from one run of the law), turned slightly
+    (rates within and beyond the rate limit), or not yet set; the integrals are normal, 0.05 m·s
+    times ``scale``, on the integrated axes.
+
+    Parameters
+    ----------
+    c : Controller
+    state : ndarray, shape (P, 13)
+    reference : ndarray, shape (P, 15)
+    scale : ndarray, shape (P,)
+    rng : numpy.random.Generator
+    run : callable
+        ``run(c, full_state (17,), reference (15,), memory)`` runs the compiled law once.
+
+    Returns
+    -------
+    ndarray, shape (P, memory_size)
+    """
+    n = len(state)
+    memory = np.zeros((n, c.memory_size))
+    full = np.zeros(17)
+    for i in range(n):
+        probe = np.zeros(c.memory_size)
+        full[:13] = state[i]
+        run(c, full, reference[i], probe)
+        turn = rng.normal(0, 0.005, 3) * (20.0 if rng.random() < 0.2 else 1.0)
+        small = np.concatenate([[1.0], 0.5 * turn])
+        memory[i, M_Q_DES_PREV:M_Q_DES_PREV + 4] = quaternion.normalize(
+            quaternion.multiply(probe[M_Q_DES_PREV:M_Q_DES_PREV + 4], small))
+        memory[i, M_Q_DES_SET] = 0.0 if rng.random() < 0.15 else 1.0
+    if np.any(c.parameters[P_INTEGRAL_AXES:P_INTEGRAL_AXES + 4] > 0.5):
+        memory[:, M_INTEGRALS:M_INTEGRALS + 3] = rng.normal(0, 0.05, (n, 3)) * scale[:, None]
+    return memory
+
+
+FIRMWARE = FirmwareAdapter(title="fuzzy attitude controller (49 Mamdani rules as a lookup surface) under the "
+                                 "position loop", laws=templates.FUZZY_LAW, constants=firmware_constants,
+                           test_memory=firmware_test_memory)
+"""How :mod:`sim_core.firmware` writes this controller as C."""

@@ -72,7 +72,13 @@ _memory_cache: dict[str, np.ndarray] = {}
 
 
 def bounded_sum(*memberships):
-    """Bounded-sum accumulation ``min(1, Σ μ)`` of rules that conclude the same output set."""
+    """Bounded-sum accumulation ``min(1, Σ μ)`` of rules that conclude the same output set.
+
+    Parameters
+    ----------
+    *memberships : ndarray
+        Memberships of the rules concluding one set.
+    """
     return np.fmin(1.0, np.sum(np.broadcast_arrays(*memberships), axis=0))
 _lock = threading.Lock()
 
@@ -217,7 +223,18 @@ def cache_directory() -> Path:
 
 
 def grid(grid_size: int = DEFAULT_GRID_SIZE) -> np.ndarray:
-    """Breakpoints of the table on each normalised input, ``linspace(-1, 1, grid_size)``."""
+    """Breakpoints of the table on each normalised input, ``linspace(-1, 1, grid_size)``.
+
+    Parameters
+    ----------
+    grid_size : int
+        Breakpoints per input.
+
+    Returns
+    -------
+    ndarray, shape (grid_size,)
+        ``linspace(-1, 1, grid_size)``.
+    """
     return np.linspace(-1.0, 1.0, int(grid_size))
 
 
@@ -301,6 +318,15 @@ def bilinear(table, size, error, rate):
     """Bilinear interpolation of a flat row-major ``size × size`` table on ``[-1, 1]²``.
 
     Inputs beyond ±1 are clipped (the extreme sets saturate). No allocation.
+
+    Parameters
+    ----------
+    table : ndarray, shape (G*G,)
+        The surface, row-major, error index first.
+    size : int
+        ``G``.
+    error, rate : float
+        Normalised inputs (clipped to [-1, 1]).
     """
     if error > 1.0:
         error = 1.0

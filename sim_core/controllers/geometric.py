@@ -39,24 +39,30 @@ the command's hold delay, bounded by ``|e_x| ≤ r w³ (h/2) / |k_x/m - w² + j 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim_core.compiled import allocation_free
-from sim_core.controllers.base import INPUT_LIMITS_SIZE, L_TORQUE_MAX, Controller, clip_inputs, input_limits_info
+from sim_core.controllers.base import (DEFAULT_CONTEXT, INPUT_LIMITS_SIZE, L_TORQUE_MAX, Controller, DesignContext,
+                                       clip_inputs, input_limits_info)
 from sim_core.controllers.bryson import effective_input_limits
-from sim_core.controllers.common import (OUTER_LOOP_SIZE, SCRATCH_YAW_TRIG, YAW_TRIG_SIZE, attitude_only,
+from sim_core.controllers.common import (OUTER_LOOP_SIZE, SCRATCH_YAW_TRIG, YAW_TRIG_SIZE, attitude_only, law_scratch,
                                          outer_loop_block, position_force, yaw_trig)
 from sim_core.layout import R_YAW, X_BODY_RATE, X_QUATERNION, Layout, is_set
 from sim_core.rigid_body import rate_cross_momentum, rotation_matrix
+from sim_core.tuning.space import gain
 from sim_core.vehicle import V_INERTIA, V_MASS, VehicleParameters
 
-if TYPE_CHECKING:
-    from sim_core.scenario import Scenario
-
 KIND = 5
+SEARCH_SPACE = (
+    gain("position_gain", "position_gain_1_s2", (), "1/s²", "k_x / m", limits=(1e-6, 1e4)),
+    gain("velocity_gain", "velocity_gain_1_s", (), "1/s", "k_v / m", limits=(1e-6, 1e4)),
+    gain("attitude_gain", "attitude_gain_1_s2", (), "1/s²", "k_R / J_min", limits=(1e-6, 1e5)),
+    gain("rate_gain", "rate_gain_1_s", (), "1/s", "k_Ω / J_min", limits=(1e-6, 1e4)),
+)
+"""What ``quadsat tune`` may vary: the four gains."""
 
 # The paper's vehicle and gains (Lee, Leok, McClamroch 2010, §V).
 PAPER_MASS_KG = 4.34
@@ -90,6 +96,19 @@ M_RD = MEMORY.offset("rd_prev")
 M_OMEGA_D = MEMORY.offset("omega_d_prev")
 M_COUNT = MEMORY.offset("count")
 MEMORY_SIZE = MEMORY.size
+# Working space of attitude_torque: Rᵀ R_d, R_dᵀ R, and R_prevᵀ R_d of desired_rates (row-major 3x3 each).
+TORQUE_SCRATCH = Layout(("rt_rd", 9), ("rdt_r", 9), ("rates", 9))
+TS_RT_RD = TORQUE_SCRATCH.offset("rt_rd")
+TS_RDT_R = TORQUE_SCRATCH.offset("rdt_r")
+TS_RATES = TORQUE_SCRATCH.offset("rates")
+TORQUE_SCRATCH_SIZE = TORQUE_SCRATCH.size
+# Working space of the law: the force, R, R_d (row-major), then attitude_torque's own.
+SCRATCH = law_scratch("geometric", ("force", 3), ("rotation", 9), ("rotation_desired", 9),
+                      ("torque", TORQUE_SCRATCH_SIZE))
+S_FORCE = SCRATCH.offset("force")
+S_ROTATION = SCRATCH.offset("rotation")
+S_ROTATION_DESIRED = SCRATCH.offset("rotation_desired")
+S_TORQUE = SCRATCH.offset("torque")
 
 
 class GeometricSettings(BaseModel):
@@ -112,21 +131,44 @@ class GeometricSettings(BaseModel):
                             "attitude_step references.")
 
     def gains(self, nominal: VehicleParameters) -> dict[str, float]:
-        """SI gains ``k_x, k_v, k_R, k_Ω`` for ``nominal``."""
+        """SI gains ``k_x, k_v, k_R, k_Ω`` for ``nominal``.
+
+        Parameters
+        ----------
+        nominal : VehicleParameters
+
+        Returns
+        -------
+        dict of str to float
+            ``k_x_n_m``, ``k_v_n_s_m``, ``k_R_nm``, ``k_omega_nm_s``.
+        """
         j_min = float(np.linalg.eigvalsh(nominal.inertia).min())
         return {"k_x_n_m": self.position_gain_1_s2 * nominal.mass_kg,
                 "k_v_n_s_m": self.velocity_gain_1_s * nominal.mass_kg,
                 "k_R_nm": self.attitude_gain_1_s2 * j_min,
                 "k_omega_nm_s": self.rate_gain_1_s * j_min}
 
-    def build(self, nominal: VehicleParameters, scenario: Scenario | None = None) -> Controller:
+    def build(self, nominal: VehicleParameters, context: DesignContext = DEFAULT_CONTEXT) -> Controller:
+        """The controller for ``nominal``: gains scaled by its mass and smallest inertia.
+
+        Parameters
+        ----------
+        nominal : VehicleParameters
+            The vehicle the design assumes.
+        context : DesignContext
+            The reference's type (``attitude_mode="auto"``).
+
+        Returns
+        -------
+        Controller
+        """
         g = self.gains(nominal)
         limits = effective_input_limits(nominal)
         inertia = np.diag(nominal.inertia)
         outer = outer_loop_block((self.position_gain_1_s2,) * 3, (self.velocity_gain_1_s,) * 3,
                                  math.radians(self.tilt_max_deg), velocity_feedforward=True,
                                  acceleration_feedforward=True, reference_tilt_feedforward=False,
-                                 attitude_only=attitude_only(self.attitude_mode, scenario))
+                                 attitude_only=attitude_only(self.attitude_mode, context.reference_type))
         params = PARAMETERS.pack(outer=outer, k_r=g["k_R_nm"], k_omega=g["k_omega_nm_s"],
                                  rate_max=self.body_rate_max_rad_s,
                                  acceleration_max=limits[L_TORQUE_MAX:L_TORQUE_MAX + 3] / inertia,
@@ -142,9 +184,7 @@ class GeometricSettings(BaseModel):
                       "kept per unit mass and inertia",
             "memory": ["R_d_prev (9)", "Omega_d_prev (3)", "count"],
         }
-        c = Controller(KIND, nominal, params, memory_size=MEMORY_SIZE, info=info)
-        c.name = "geometric"
-        return c
+        return Controller(KIND, nominal, params, memory_size=MEMORY_SIZE, info=info, name="geometric")
 
 
 def circle_error_bound(settings: GeometricSettings, radius_m: float, period_s: float, control_rate_hz: float,
@@ -198,6 +238,17 @@ def desired_attitude(f, yaw, rd, trig=None):
 
     ``trig``: optional :func:`~sim_core.controllers.common.yaw_trig` cache (the heading's cosine and
     sine are kept there and reused while the heading stays; the same values).
+
+    Parameters
+    ----------
+    f : ndarray, shape (3,)
+        Force (N, inertial).
+    yaw : float
+        Heading (rad).
+    rd : ndarray, shape (9,)
+        Output ``R_d``.
+    trig : ndarray, optional
+        :func:`~sim_core.controllers.common.yaw_trig` cache.
     """
     n = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
     b3x = f[0] / n
@@ -243,6 +294,19 @@ def desired_rates(rd, memory, dt, params, a):
     enough ``R_d`` have been seen (or without ``rate_ff``). Stores ``R_d`` and ``Ω_d`` in ``memory``.
     ``a`` (9,): scratch for ``R_prevᵀ R_d``.
     Returns ``(wd0, wd1, wd2, ad0, ad1, ad2)``.
+
+    Parameters
+    ----------
+    rd : ndarray, shape (9,)
+        ``R_d``.
+    memory : ndarray
+        :data:`MEMORY`, updated.
+    dt : float
+        Control period (s).
+    params : ndarray
+        :data:`PARAMETERS`.
+    a : ndarray, shape (9,)
+        Scratch.
     """
     wd0 = 0.0
     wd1 = 0.0
@@ -281,16 +345,35 @@ def _times(m, v0, v1, v2):
 @allocation_free
 def attitude_torque(x, r, rd, nominal, params, memory, dt, u, scratch):
     """``M = -k_R e_R - k_Ω e_Ω + Ω × J Ω - J (Ω̂ Rᵀ R_d Ω_d - Rᵀ R_d Ω̇_d)`` into ``u[1:4]``
-    (``scratch``: ≥ 27 floats of working space)."""
-    rtrd = scratch[0:9]
-    rdtr = scratch[9:18]
+
+    Parameters
+    ----------
+    x : ndarray, shape (17,)
+        State.
+    r, rd : ndarray, shape (9,)
+        ``R`` and ``R_d``, row-major.
+    nominal : ndarray
+        Nominal vehicle vector.
+    params : ndarray
+        :data:`PARAMETERS`.
+    memory : ndarray
+        :data:`MEMORY`, updated.
+    dt : float
+        Control period (s).
+    u : ndarray, shape (4,)
+        Output: ``u[1:4]``.
+    scratch : ndarray
+        :data:`TORQUE_SCRATCH`.
+    """
+    rtrd = scratch[TS_RT_RD:TS_RT_RD + 9]
+    rdtr = scratch[TS_RDT_R:TS_RDT_R + 9]
     # e_R = ½ (R_dᵀ R - Rᵀ R_d)^∨
     _transpose_times(rd, r, rdtr)
     _transpose_times(r, rd, rtrd)
     er0 = 0.5 * (rdtr[7] - rtrd[7])
     er1 = 0.5 * (rdtr[2] - rtrd[2])
     er2 = 0.5 * (rdtr[3] - rtrd[3])
-    wd0, wd1, wd2, ad0, ad1, ad2 = desired_rates(rd, memory, dt, params, scratch[18:27])
+    wd0, wd1, wd2, ad0, ad1, ad2 = desired_rates(rd, memory, dt, params, scratch[TS_RATES:TS_RATES + 9])
     # Rᵀ R_d Ω_d and Rᵀ R_d Ω̇_d
     c0, c1, c2 = _times(rtrd, wd0, wd1, wd2)
     g0, g1, g2 = _times(rtrd, ad0, ad1, ad2)
@@ -313,18 +396,32 @@ def attitude_torque(x, r, rd, nominal, params, memory, dt, u, scratch):
 def law(t, x, ref, nominal, params, memory, dt, u, scratch):
     """SE(3) geometric tracking (module docstring); returns 1 if anything was clipped.
 
-    ``scratch``: ≥ 48 floats of working space (:data:`sim_core.controllers.kernel.SCRATCH_SIZE`).
+    ``scratch``: :data:`sim_core.controllers.common.SCRATCH` (this law's :data:`SCRATCH`, then the
+    heading's sines and cosines kept at ``SCRATCH_YAW_TRIG``).
+
+    Parameters
+    ----------
+    t, x, ref, nominal, params, memory, dt, u, scratch
+        The law signature (:func:`sim_core.controllers.kernel.control_law_into`): time (s), state
+        (17,), reference sample (15,), nominal vehicle vector, this controller's parameter vector
+        (:data:`PARAMETERS`), its memory (:data:`MEMORY`, updated), control period (s), output ``U`` (4,), and the scratch
+        (:data:`sim_core.controllers.common.SCRATCH`, this law's :data:`SCRATCH` first).
+
+    Returns
+    -------
+    int
+        1 if the command was clipped (or the tilt limited), else 0.
     """
-    f = scratch[0:3]
+    f = scratch[S_FORCE:S_FORCE + 3]
     tilt_limited = position_force(x, ref, nominal[V_MASS], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
                                   0.0, 0.0, 0.0, f)
-    r = scratch[3:12]
-    rd = scratch[12:21]
+    r = scratch[S_ROTATION:S_ROTATION + 9]
+    rd = scratch[S_ROTATION_DESIRED:S_ROTATION_DESIRED + 9]
     q = X_QUATERNION
     r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8] = rotation_matrix(x[q], x[q + 1], x[q + 2], x[q + 3])
     desired_attitude(f, ref[R_YAW], rd, scratch[SCRATCH_YAW_TRIG:SCRATCH_YAW_TRIG + YAW_TRIG_SIZE])
     u[0] = f[0] * r[2] + f[1] * r[5] + f[2] * r[8]
-    attitude_torque(x, r, rd, nominal, params, memory, dt, u, scratch[21:48])
+    attitude_torque(x, r, rd, nominal, params, memory, dt, u, scratch[S_TORQUE:S_TORQUE + TORQUE_SCRATCH_SIZE])
     clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + INPUT_LIMITS_SIZE])
     if clipped or tilt_limited:
         return 1

@@ -39,30 +39,32 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim_core.compiled import allocation_free
-from sim_core.controllers.base import INPUT_LIMITS_SIZE, Controller, clip_inputs, input_limits_info
+from sim_core.controllers.base import (DEFAULT_CONTEXT, INPUT_LIMITS_SIZE, Controller, DesignContext, clip_inputs,
+                                       input_limits_info)
 from sim_core.controllers.bryson import (bryson_weights, default_u_max, default_zeta_max,
                                          effective_input_limits, merge_overrides)
-from sim_core.controllers.common import SCRATCH_YAW_TRIG, YAW_TRIG_SIZE
-from sim_core.controllers.common import (OUTER_ACCELERATION_FF, OUTER_ATTITUDE_ONLY, attitude_only, OUTER_INTEGRAL_GAIN, OUTER_LOOP_SIZE,  # noqa: F401
-                                         OUTER_POSITION_GAIN, OUTER_REFERENCE_TILT_FF, OUTER_TILT_MAX,
-                                         OUTER_VELOCITY_FF, OUTER_VELOCITY_GAIN, attitude_error, outer_loop_block,
-                                         position_loop)
+from sim_core.controllers.common import (OUTER_ACCELERATION_FF, OUTER_ATTITUDE_ONLY, OUTER_INTEGRAL_GAIN,  # noqa: F401
+                                         OUTER_LOOP_SIZE, OUTER_POSITION_GAIN, OUTER_REFERENCE_TILT_FF, OUTER_TILT_MAX,
+                                         OUTER_VELOCITY_FF, OUTER_VELOCITY_GAIN, SCRATCH_YAW_TRIG, YAW_TRIG_SIZE,
+                                         attitude_error, attitude_only, law_scratch, outer_loop_block, position_loop)
 from sim_core.errors import ParameterError
+from sim_core.firmware import templates
+from sim_core.controllers.firmware_adapter import FirmwareAdapter, c_array, layout_defines, outer_constants
 from sim_core.linearize import (INPUT_ORDER, STATE_ORDER, ZETA_POSITION, ZETA_QUATERNION, ZETA_RATES,
                                 ZETA_VELOCITY, hover_linearization)
-from sim_core.layout import R_YAW, R_YAW_RATE, X_BODY_RATE, X_QUATERNION, Layout, is_set
-from sim_core.vehicle import GRAVITY_M_S2, VehicleParameters
-
-if TYPE_CHECKING:
-    from sim_core.scenario import Scenario
+from sim_core.layout import R_YAW_RATE, X_BODY_RATE, X_QUATERNION, Layout, is_set
+from sim_core.tuning.space import INPUT_MAXIMA, bryson_states
+from sim_core.vehicle import GRAVITY_M_S2, V_MASS, VehicleParameters
 
 KIND = 2
+SEARCH_SPACE = bryson_states() + INPUT_MAXIMA
+"""What ``quadsat tune`` may vary: the Bryson maxima of the states (in groups) and of the inputs."""
 
 # --- parameter layout of the compiled laws --------------------------------------------------------
 # Position loop block: sim_core.controllers.common.OUTER (OUTER_* offsets), read by position_loop.
@@ -84,6 +86,11 @@ P_INNER = LQR_PARAMETERS.offset("inner")
 P_LIMITS = LQR_PARAMETERS.offset("limits")
 P_YAW_RATE_FF = LQR_PARAMETERS.offset("yaw_rate_ff")
 LQR_PARAMETER_SIZE = LQR_PARAMETERS.size
+# Working space of the law: the attitude reference, the position loop's force, the attitude error.
+SCRATCH = law_scratch("lqr", ("q_des", 4), ("force", 3), ("attitude_error", 3))
+S_Q_DES = SCRATCH.offset("q_des")
+S_FORCE = SCRATCH.offset("force")
+S_ATTITUDE_ERROR = SCRATCH.offset("attitude_error")
 
 
 # --- settings ---------------------------------------------------------------------------------------
@@ -111,7 +118,17 @@ class PositionControllerSettings(BaseModel):
                                "controller.zeta_max")
 
     def resolved_u_max(self, nominal: VehicleParameters) -> dict[str, float]:
-        """Umax by input name, defaults merged with the overrides."""
+        """Umax by input name, defaults merged with the overrides.
+
+        Parameters
+        ----------
+        nominal : VehicleParameters
+
+        Returns
+        -------
+        dict of str to float
+            Umax by input name (N, N·m).
+        """
         return merge_overrides(default_u_max(nominal), self.u_max, "controller.u_max")
 
 
@@ -120,16 +137,43 @@ class LqrSettings(PositionControllerSettings):
 
     type: Literal["lqr"] = "lqr"
 
-    def build(self, nominal: VehicleParameters, scenario: Scenario | None = None) -> Controller:
-        params, design, cascade = cascade_parameters(self, nominal, scenario, LQR_PARAMETER_SIZE)
-        c = Controller(KIND, nominal, params, info=design_info(design, cascade, self, nominal))
-        c.name = "lqr"
-        return c
+    def build(self, nominal: VehicleParameters, context: DesignContext = DEFAULT_CONTEXT) -> Controller:
+        """The controller for ``nominal``: Bryson weights, Riccati gains, their cascade.
+
+        Parameters
+        ----------
+        nominal : VehicleParameters
+            The vehicle the design linearises.
+        context : DesignContext
+            The reference's heading at t = 0 (the linearisation's) and its type (``attitude_mode="auto"``).
+
+        Returns
+        -------
+        Controller
+
+        Raises
+        ------
+        ParameterError
+            An uncontrollable linearisation or a bad weight override.
+        """
+        params, design, cascade = cascade_parameters(self, nominal, context, LQR_PARAMETER_SIZE)
+        return Controller(KIND, nominal, params, info=design_info(design, cascade, self, nominal), name="lqr")
 
 
-def cascade_parameters(settings: PositionControllerSettings, nominal: VehicleParameters, scenario: Scenario | None,
+def cascade_parameters(settings: PositionControllerSettings, nominal: VehicleParameters, context: DesignContext,
                        size: int) -> tuple[np.ndarray, LqrDesign, Any]:
     """Design about the reference's initial yaw and fill the cascade's part of a parameter vector.
+
+    Parameters
+    ----------
+    settings : PositionControllerSettings
+        The LQR family's settings.
+    nominal : VehicleParameters
+        The vehicle the design linearises.
+    context : DesignContext
+        Heading at t = 0 and reference type.
+    size : int
+        Length of the parameter vector.
 
     Returns
     -------
@@ -139,11 +183,11 @@ def cascade_parameters(settings: PositionControllerSettings, nominal: VehiclePar
     design : LqrDesign
     cascade : the cascade gains derived from the design's K
     """
-    design = design_lqr(nominal, settings, initial_reference_yaw(scenario))
+    design = design_lqr(nominal, settings, context.initial_yaw_rad)
     cascade = cascade_gains(design)
     params = np.zeros(size)
     params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE] = position_loop_parameters(design, settings, cascade)
-    params[P_OUTER + OUTER_ATTITUDE_ONLY] = float(attitude_only(settings.attitude_mode, scenario))
+    params[P_OUTER + OUTER_ATTITUDE_ONLY] = float(attitude_only(settings.attitude_mode, context.reference_type))
     params[P_INNER:P_INNER + INNER_LOOP_SIZE] = attitude_loop_parameters(cascade, settings)
     params[P_LIMITS:P_LIMITS + INPUT_LIMITS_SIZE] = effective_input_limits(nominal)
     params[P_YAW_RATE_FF] = float(settings.velocity_feedforward)
@@ -195,7 +239,18 @@ class LqrDesign:
 
 
 def controllability_rank(A: np.ndarray, B: np.ndarray) -> int:
-    """Rank of the controllability matrix ``[B AB … A^{n-1}B]`` (python-control ``ctrb``)."""
+    """Rank of the controllability matrix ``[B AB … A^{n-1}B]`` (python-control ``ctrb``).
+
+    Parameters
+    ----------
+    A, B : ndarray
+        The linear model.
+
+    Returns
+    -------
+    int
+        Rank of ``[B AB … A^{n-1}B]``.
+    """
     import control  # lazy: python-control takes ~2 s to import and only LQR design needs it
 
     return int(np.linalg.matrix_rank(control.ctrb(A, B)))
@@ -250,7 +305,18 @@ INTEGRAL_AXES = ("x", "y", "z", "yaw")
 
 
 def integral_selector(axes: tuple[str, ...]) -> np.ndarray:
-    """Rows ``C`` (k, 12) of the integrated errors: position ``x, y, z`` and yaw angle ``2 q3``."""
+    """Rows ``C`` (k, 12) of the integrated errors: position ``x, y, z`` and yaw angle ``2 q3``.
+
+    Parameters
+    ----------
+    axes : tuple of str
+        Integrated axes.
+
+    Returns
+    -------
+    ndarray
+        ``C`` of ``ξ̇ = C ζ``, one row per axis.
+    """
     rows = []
     for axis in axes:
         row = np.zeros(12)
@@ -309,13 +375,6 @@ def design_lqr(nominal: VehicleParameters, settings: PositionControllerSettings,
                      hover_thrust_n=lin.hover_thrust_n, zeta_max=zeta_max, u_max=u_max, integral_axes=axes)
 
 
-def initial_reference_yaw(scenario: Scenario | None) -> float:
-    """Yaw of the scenario's reference at t = 0 (0 without a scenario)."""
-    if scenario is None:
-        return 0.0
-    return float(scenario.reference.sample(np.zeros(1))[0, R_YAW])
-
-
 # --- the cascade form of K ---------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True)
 class CascadeGains:
@@ -350,6 +409,14 @@ class CascadeGains:
 
 def cascade_gains(design: LqrDesign) -> CascadeGains:
     """Rewrite the design's ``K`` as the cascade run by the compiled law.
+
+    Parameters
+    ----------
+    design : LqrDesign
+
+    Returns
+    -------
+    CascadeGains
 
     Raises
     ------
@@ -422,7 +489,18 @@ def cascade_gains(design: LqrDesign) -> CascadeGains:
 def position_loop_parameters(design: LqrDesign, settings: PositionControllerSettings,
                              cascade: CascadeGains | None = None) -> np.ndarray:
     """The ``OUTER_LOOP_SIZE`` block :func:`position_loop` reads, from an LQR design and settings
-    with ``tilt_max_deg``, ``velocity_feedforward``, ``acceleration_feedforward``."""
+
+    Parameters
+    ----------
+    design : LqrDesign
+    settings : PositionControllerSettings
+    cascade : CascadeGains
+
+    Returns
+    -------
+    ndarray, shape (OUTER_LOOP_SIZE,)
+        :data:`~sim_core.controllers.common.OUTER` block.
+    """
     cascade = cascade or cascade_gains(design)
     return outer_loop_block(cascade.position_gain_1_s2, cascade.velocity_gain_1_s, math.radians(settings.tilt_max_deg),
                             settings.velocity_feedforward, settings.acceleration_feedforward,
@@ -430,7 +508,18 @@ def position_loop_parameters(design: LqrDesign, settings: PositionControllerSett
 
 
 def attitude_loop_parameters(cascade: CascadeGains, settings: PositionControllerSettings) -> np.ndarray:
-    """The ``INNER_LOOP_SIZE`` block :func:`attitude_rate_loop` reads."""
+    """The ``INNER_LOOP_SIZE`` block :func:`attitude_rate_loop` reads.
+
+    Parameters
+    ----------
+    cascade : CascadeGains
+    settings : PositionControllerSettings
+
+    Returns
+    -------
+    ndarray, shape (INNER_LOOP_SIZE,)
+        :data:`INNER` block.
+    """
     return INNER.pack(rate_from_attitude=cascade.rate_from_attitude_1_s, rate_gain=cascade.rate_gain_nm_s,
                       rate_max=settings.body_rate_max_rad_s, rate_from_yaw_integral=cascade.rate_from_yaw_integral)
 
@@ -441,7 +530,20 @@ def _pairs(values: np.ndarray) -> list[list[float]]:
 
 def design_info(design: LqrDesign, cascade: CascadeGains, settings: BaseModel,
                 nominal: VehicleParameters) -> dict[str, Any]:
-    """JSON-ready design facts for ``Controller.info``."""
+    """JSON-ready design facts for ``Controller.info``.
+
+    Parameters
+    ----------
+    design : LqrDesign
+    cascade : CascadeGains
+    settings : BaseModel
+    nominal : VehicleParameters
+
+    Returns
+    -------
+    dict
+        JSON-ready design facts.
+    """
     limits = effective_input_limits(nominal)
     return {
         "gains": design.K.tolist(),
@@ -480,7 +582,24 @@ def attitude_rate_loop(x, q_des, inner, yaw_rate_ff, yaw_integral, u, e):
     """Attitude and rate loops: torques ``u[1:4] = -Kω (ω - ω_ref)``, ``ω_ref = -Mq e - M_ξψ ξψ``,
     ``e`` the vector part of ``q_des* ⊗ q``, ``ω_ref`` plus ``yaw_rate_ff`` about z, clipped to
     ``inner[18]``. Returns a 3-bit mask of the clipped rate components (1 roll, 2 pitch, 4 yaw).
-    ``e`` (3,): scratch for the attitude error."""
+
+    Parameters
+    ----------
+    x : ndarray, shape (17,)
+        State.
+    q_des : ndarray, shape (4,)
+        Attitude reference.
+    inner : ndarray
+        :data:`INNER` block.
+    yaw_rate_ff : float
+        Yaw-rate feed-forward (rad/s).
+    yaw_integral : float
+        Yaw-error integral (rad·s).
+    u : ndarray, shape (4,)
+        Output: ``u[1:4]``.
+    e : ndarray, shape (3,)
+        Scratch: the attitude error.
+    """
     attitude_error(x[X_QUATERNION:X_QUATERNION + 4], q_des, e)
     rate_max = inner[INNER_RATE_MAX]
     w0 = 0.0
@@ -518,18 +637,71 @@ def attitude_rate_loop(x, q_des, inner, yaw_rate_ff, yaw_integral, u, e):
 def law(t, x, ref, nominal, params, memory, dt, u, scratch):
     """LQR as the cascade of the module docstring; returns 1 if anything was clipped.
 
-    ``scratch``: :data:`sim_core.controllers.kernel.SCRATCH_SIZE` floats (≥ 10 of working space, then the
+    ``scratch``: :data:`sim_core.controllers.common.SCRATCH` (this law's :data:`SCRATCH`, then the
     heading's sines and cosines kept at ``SCRATCH_YAW_TRIG``).
+
+    Parameters
+    ----------
+    t, x, ref, nominal, params, memory, dt, u, scratch
+        The law signature (:func:`sim_core.controllers.kernel.control_law_into`): time (s), state
+        (17,), reference sample (15,), nominal vehicle vector, this controller's parameter vector
+        (:data:`LQR_PARAMETERS`), its memory (none), control period (s), output ``U`` (4,), and the scratch
+        (:data:`sim_core.controllers.common.SCRATCH`, this law's :data:`SCRATCH` first).
+
+    Returns
+    -------
+    int
+        1 if the command was clipped (or the tilt limited), else 0.
     """
-    q_des = scratch[0:4]
-    thrust, tilt_limited = position_loop(x, ref, nominal[0], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
-                                         0.0, 0.0, 0.0, q_des, scratch[4:7],
+    q_des = scratch[S_Q_DES:S_Q_DES + 4]
+    thrust, tilt_limited = position_loop(x, ref, nominal[V_MASS], params[P_OUTER:P_OUTER + OUTER_LOOP_SIZE],
+                                         0.0, 0.0, 0.0, q_des, scratch[S_FORCE:S_FORCE + 3],
                                          scratch[SCRATCH_YAW_TRIG:SCRATCH_YAW_TRIG + YAW_TRIG_SIZE])
     u[0] = thrust
     yaw_rate_ff = ref[R_YAW_RATE] if is_set(params[P_YAW_RATE_FF]) else 0.0
     rate_mask = attitude_rate_loop(x, q_des, params[P_INNER:P_INNER + INNER_LOOP_SIZE], yaw_rate_ff, 0.0, u,
-                                   scratch[7:10])
+                                   scratch[S_ATTITUDE_ERROR:S_ATTITUDE_ERROR + 3])
     clipped = clip_inputs(u, params[P_LIMITS:P_LIMITS + INPUT_LIMITS_SIZE])
     if clipped or tilt_limited or rate_mask:
         return 1
     return 0
+
+
+# --- firmware export ---------------------------------------------------------------------------------
+def firmware_constants(c: Controller) -> str:
+    """The C constants of an LQR-family controller: its cascade blocks, the yaw-rate switch and ``K``.
+
+    Parameters
+    ----------
+    c : Controller
+        A built LQR (or integral LQR: :func:`sim_core.controllers.integral_lqr.firmware_constants` adds its part).
+
+    Returns
+    -------
+    str
+    """
+    p = c.parameters
+    inner = p[P_INNER:P_INNER + INNER_LOOP_SIZE]
+    layout = {name.upper(): offset for name, offset in INNER.offsets().items()}
+    comment = (f"attitude/rate loop block: Mq = Kw^-1 Kq 3x3 at {INNER_RATE_FROM_ATTITUDE}, Kw 3x3 (N m s) at "
+               f"{INNER_RATE_GAIN}, rate limit (rad/s) at {INNER_RATE_MAX}, yaw-integral rate gains at "
+               f"{INNER_RATE_FROM_YAW_INTEGRAL}")
+    out = [
+        outer_constants(p, P_OUTER),
+        "/* --- attitude and rate loops (inner) -------------------------------------------------------- */",
+        layout_defines("INNER", layout),
+        c_array("qs_inner_loop", "qs_real", inner, 6, comment),
+        f"#define QS_YAW_RATE_FEEDFORWARD {int(p[P_YAW_RATE_FF] > 0.5)}",
+        "/* LQR gain K (4 x 12, zeta order q1 P q2 Q q3 R x U y V z W), for reference; the law runs its",
+        " * cascade form above. */",
+    ]
+    gains = np.asarray(c.info.get("gains", []), dtype=float)
+    if gains.size:
+        out.append(c_array("qs_lqr_gain", "qs_real", gains.ravel(), gains.shape[1] if gains.ndim == 2 else 6,
+                           f"K, {gains.shape[0]} x {gains.shape[1]} row-major"))
+    return "\n".join(out)
+
+
+FIRMWARE = FirmwareAdapter(title="LQR (Bryson weights) as its position/attitude/rate cascade",
+                           laws=templates.LQR_LAW, constants=firmware_constants)
+"""How :mod:`sim_core.firmware` writes this controller as C."""

@@ -1,9 +1,13 @@
-"""The one list of controllers: settings model, kernel kind, label and capabilities of each.
+"""The one list of controllers: each one's settings model, compiled law and kernel kind, label,
+capabilities, search space and firmware adapter.
 
-Everything that needs to know which controllers exist reads :data:`REGISTRY` (the scenario
-schema's union, compare's defaults, the firmware generator and its command, satellite emulation,
-``GET /api/presets`` and through it the web page), so adding a controller is one entry here, one
-module, and one branch in :mod:`sim_core.controllers.kernel`.
+Everything that needs to know which controllers exist reads :data:`REGISTRY`: the scenario
+schema's union, the kernel's dispatch (:mod:`sim_core.controllers.kernel` builds it from the
+entries' kinds and laws), compare's defaults, tuning's search spaces, the firmware generator,
+satellite emulation, ``GET /api/presets`` and through it the web page (its default comparison is
+:data:`DEFAULT_COMPARISON`). Adding a controller is one module (settings, law, and what it
+declares: ``KIND``, ``SEARCH_SPACE``, ``FIRMWARE``) and one entry here; the template is
+:mod:`sim_core.controllers.template`.
 
 What a controller can do is declared as data (:class:`Capabilities`) instead of being guessed
 from its field names:
@@ -12,7 +16,7 @@ from its field names:
   and can fly a satellite reference;
 - ``acceleration_command``: it accepts an acceleration command (the reference acceleration fed
   forward), which is how an emulated satellite's thrust reaches it;
-- ``firmware_export``: :mod:`sim_core.firmware` can write it as C;
+- ``firmware_export``: :mod:`sim_core.firmware` can write it as C (its entry has a ``firmware`` adapter);
 - ``integral_action``: it can integrate tracking errors (removes steady offsets);
 - ``reference_feedforward``: it can feed the reference's own motion (velocity, acceleration,
   attitude rate) forward; :attr:`ControllerEntry.feedforward_fields` names the switches.
@@ -21,14 +25,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
 from sim_core.controllers import cascaded_pd, fuzzy, geometric, integral_lqr, lqr, open_loop
 from sim_core.errors import ParameterError, as_location, from_validation_error
-from sim_core.tuning.space import SEARCH_SPACES, TunableParameter
+from sim_core.controllers.firmware_adapter import FirmwareAdapter
+from sim_core.tuning.space import TunableParameter
 
 TILT_FIELD = "tilt_max_deg"
 
@@ -57,9 +62,11 @@ class ControllerEntry:
     type : str
         The settings' ``type`` tag.
     settings_model : type of BaseModel
-        Its pydantic settings (with ``build(nominal, scenario)``).
+        Its pydantic settings (with ``build(nominal, context)``).
     kind : int
-        Its kernel id, dispatched by :func:`sim_core.controllers.kernel.control_law`.
+        Its kernel id, dispatched by :func:`sim_core.controllers.kernel.control_law_into`.
+    law : compiled function
+        Its law ``law(t, x, ref, nominal, params, memory, dt, u, scratch) -> clipped``.
     label : str
         Name for people.
     capabilities : Capabilities
@@ -70,17 +77,24 @@ class ControllerEntry:
         controller that has them; a comparison flies every controller with the same values.
     compared_by_default : bool
         Flown by a comparison that names no controllers (the paper's controllers and the
-        geometric baseline).
+        geometric baseline); the page's default comparison too.
+    search_space : tuple of TunableParameter
+        What ``quadsat tune`` may vary (empty: it cannot be tuned).
+    firmware : FirmwareAdapter or None
+        How :mod:`sim_core.firmware` writes it as C (None: it cannot be exported).
     """
 
     type: str
     settings_model: type[BaseModel]
     kind: int
+    law: Callable[..., int]
     label: str
     capabilities: Capabilities
     feedforward_fields: tuple[str, ...] = ()
     shared_fields: tuple[str, ...] = ()
     compared_by_default: bool = False
+    search_space: tuple[TunableParameter, ...] = ()
+    firmware: FirmwareAdapter | None = None
 
     def default_settings(self) -> BaseModel:
         """The settings with every default."""
@@ -93,39 +107,40 @@ class ControllerEntry:
                 "default_settings": self.default_settings().model_dump(mode="json"),
                 "feedforward_fields": list(self.feedforward_fields),
                 "shared_fields": list(self.shared_fields), "compared_by_default": self.compared_by_default,
-                "search_space": [p.describe() for p in SEARCH_SPACES.get(self.type, ())]}
+                "search_space": [p.describe() for p in self.search_space]}
 
 
 _POSITION_LIMITS = (TILT_FIELD, "body_rate_max_rad_s")
 _ENTRIES = (
-    ControllerEntry("open_loop", open_loop.OpenLoopSettings, open_loop.KIND, "Open loop (constant rotor speeds)",
+    ControllerEntry("open_loop", open_loop.OpenLoopSettings, open_loop.KIND, open_loop.law, "Open loop (constant rotor speeds)",
                     Capabilities()),
-    ControllerEntry("pd", cascaded_pd.CascadedPDSettings, cascaded_pd.KIND, "Cascaded PD",
+    ControllerEntry("pd", cascaded_pd.CascadedPDSettings, cascaded_pd.KIND, cascaded_pd.law, "Cascaded PD",
                     Capabilities(satellite_emulation=True, acceleration_command=True, reference_feedforward=True),
                     feedforward_fields=("acceleration_feedforward",),
                     shared_fields=(TILT_FIELD, "acceleration_feedforward")),
-    ControllerEntry("lqr", lqr.LqrSettings, lqr.KIND, "LQR (Bryson weights)",
+    ControllerEntry("lqr", lqr.LqrSettings, lqr.KIND, lqr.law, "LQR (Bryson weights)",
                     Capabilities(satellite_emulation=True, acceleration_command=True, firmware_export=True,
                                  reference_feedforward=True),
                     feedforward_fields=("velocity_feedforward", "acceleration_feedforward"),
                     shared_fields=_POSITION_LIMITS + ("velocity_feedforward", "acceleration_feedforward"),
-                    compared_by_default=True),
-    ControllerEntry("integral_lqr", integral_lqr.IntegralLqrSettings, integral_lqr.KIND, "Integral LQR",
+                    compared_by_default=True, search_space=lqr.SEARCH_SPACE, firmware=lqr.FIRMWARE),
+    ControllerEntry("integral_lqr", integral_lqr.IntegralLqrSettings, integral_lqr.KIND, integral_lqr.law,
+                    "Integral LQR",
                     Capabilities(satellite_emulation=True, acceleration_command=True, firmware_export=True,
                                  integral_action=True, reference_feedforward=True),
                     feedforward_fields=("velocity_feedforward", "acceleration_feedforward"),
                     shared_fields=_POSITION_LIMITS + ("velocity_feedforward", "acceleration_feedforward"),
-                    compared_by_default=True),
-    ControllerEntry("fuzzy", fuzzy.FuzzySettings, fuzzy.KIND, "Fuzzy attitude",
+                    compared_by_default=True, search_space=integral_lqr.SEARCH_SPACE, firmware=integral_lqr.FIRMWARE),
+    ControllerEntry("fuzzy", fuzzy.FuzzySettings, fuzzy.KIND, fuzzy.law, "Fuzzy attitude",
                     Capabilities(satellite_emulation=True, acceleration_command=True, firmware_export=True,
                                  integral_action=True, reference_feedforward=True),
                     feedforward_fields=("velocity_feedforward", "acceleration_feedforward", "rate_feedforward"),
                     shared_fields=_POSITION_LIMITS + ("velocity_feedforward", "acceleration_feedforward"),
-                    compared_by_default=True),
-    ControllerEntry("geometric", geometric.GeometricSettings, geometric.KIND, "Geometric (SE(3))",
+                    compared_by_default=True, search_space=fuzzy.SEARCH_SPACE, firmware=fuzzy.FIRMWARE),
+    ControllerEntry("geometric", geometric.GeometricSettings, geometric.KIND, geometric.law, "Geometric (SE(3))",
                     Capabilities(satellite_emulation=True, acceleration_command=True, reference_feedforward=True),
                     feedforward_fields=("rate_feedforward",),
-                    shared_fields=_POSITION_LIMITS, compared_by_default=True),
+                    shared_fields=_POSITION_LIMITS, compared_by_default=True, search_space=geometric.SEARCH_SPACE),
 )
 
 REGISTRY: dict[str, ControllerEntry] = {e.type: e for e in _ENTRIES}
@@ -147,12 +162,11 @@ def _check(entries: tuple[ControllerEntry, ...]) -> None:
                 raise RuntimeError(f"controller {e.type!r} declares {name!r}, which its settings do not have")
         if e.capabilities.satellite_emulation and TILT_FIELD not in fields:
             raise RuntimeError(f"controller {e.type!r} claims satellite emulation without a {TILT_FIELD} setting")
-        for p in SEARCH_SPACES.get(e.type, ()):
+        for p in e.search_space:
             if p.target not in fields:
                 raise RuntimeError(f"controller {e.type!r}: tunable {p.name!r} writes {p.target!r}, which its settings do not have")
-    for name in SEARCH_SPACES:
-        if name not in {e.type for e in entries}:
-            raise RuntimeError(f"search space declared for unknown controller {name!r}")
+        if e.capabilities.firmware_export != (e.firmware is not None):
+            raise RuntimeError(f"controller {e.type!r}: the firmware_export capability and its firmware adapter disagree")
 
 
 _check(_ENTRIES)
@@ -163,6 +177,17 @@ DEFAULT_COMPARISON: tuple[str, ...] = tuple(e.type for e in _ENTRIES if e.compar
 
 def entry(name: str, location: str = "controller.type") -> ControllerEntry:
     """The entry of controller type ``name``.
+
+    Parameters
+    ----------
+    name : str
+        Controller type.
+    location : str
+        Where it sits in the input.
+
+    Returns
+    -------
+    ControllerEntry
 
     Raises
     ------
@@ -175,7 +200,18 @@ def entry(name: str, location: str = "controller.type") -> ControllerEntry:
 
 
 def with_capability(capability: str) -> tuple[str, ...]:
-    """Types of the controllers that have ``capability`` (a :class:`Capabilities` field)."""
+    """Types of the controllers that have ``capability`` (a :class:`Capabilities` field).
+
+    Parameters
+    ----------
+    capability : str
+        A :class:`Capabilities` field.
+
+    Returns
+    -------
+    tuple of str
+        Controller types.
+    """
     if capability not in {f.name for f in dataclasses.fields(Capabilities)}:
         raise KeyError(f"no capability {capability!r}")
     return tuple(t for t, e in REGISTRY.items() if getattr(e.capabilities, capability))
@@ -223,15 +259,24 @@ def resolve(controller: str | Mapping[str, Any] | BaseModel, location: str = "co
 
 
 def search_space(name: str) -> tuple[TunableParameter, ...]:
-    """What ``quadsat tune`` may vary for controller ``name`` (:mod:`sim_core.tuning.space`); empty when
-    it cannot be tuned.
+    """What ``quadsat tune`` may vary for controller ``name`` (its entry's ``search_space``).
+
+    Parameters
+    ----------
+    name : str
+        A controller type.
+
+    Returns
+    -------
+    tuple of TunableParameter
+        Empty when it cannot be tuned.
 
     Raises
     ------
     ParameterError
         At ``controller.type`` for an unknown type.
     """
-    return SEARCH_SPACES.get(entry(name).type, ())
+    return entry(name).search_space
 
 
 def describe() -> list[dict[str, Any]]:

@@ -33,12 +33,12 @@ import numpy as np
 from pydantic import BaseModel
 
 from sim_core import quaternion
-from sim_core.controllers import fuzzy, integral_lqr, lqr, registry
-from sim_core.controllers.base import Controller
-from sim_core.controllers.common import OUTER
+from sim_core.controllers import registry
+from sim_core.controllers.base import DEFAULT_CONTEXT, Controller, DesignContext
 from sim_core.controllers.kernel import control_law
 from sim_core.errors import ParameterError
 from sim_core.firmware import templates
+from sim_core.controllers.firmware_adapter import FirmwareAdapter, c_literal
 from sim_core.mixer import speeds_from_inputs
 from sim_core.vehicle import GRAVITY_M_S2, PRESETS, VehicleParameters
 
@@ -94,107 +94,26 @@ def _version() -> str:
         return "dev"
 
 
-def _c(value: float) -> str:
-    """A C double literal that parses back to exactly ``value``."""
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"cannot export a non-finite value {v!r}")
-    text = repr(v)
-    if "e" not in text and "." not in text:
-        text += ".0"
-    return text
-
-
-def _array(name: str, ctype: str, values: Sequence[float], per_line: int = 6, comment: str = "") -> str:
-    values = [_c(v) for v in values]
-    body = ",\n".join("        " + ", ".join(values[i:i + per_line]) for i in range(0, len(values), per_line))
-    doc = f"/* {comment} */\n" if comment else ""
-    return (f"{doc}static inline const {ctype} *{name}(void)\n{{\n"
-            f"    static const {ctype} values[{len(values)}] = {{\n{body}\n    }};\n    return values;\n}}\n")
-
-
-def _layout_defines(prefix: str, names: dict[str, int]) -> str:
-    return "\n".join(f"#define QS_{prefix}_{k} {v}" for k, v in names.items())
-
-
-def _outer_constants(params: np.ndarray, start: int) -> str:
-    block = params[start:start + lqr.OUTER_LOOP_SIZE]
-    layout = {name.upper(): offset for name, offset in OUTER.offsets().items()}
-    kp = block[lqr.OUTER_POSITION_GAIN:lqr.OUTER_POSITION_GAIN + 9]
-    kv = block[lqr.OUTER_VELOCITY_GAIN:lqr.OUTER_VELOCITY_GAIN + 9]
-    ki = block[lqr.OUTER_INTEGRAL_GAIN:lqr.OUTER_INTEGRAL_GAIN + 9]
-    comment = (f"position loop block: Kp 3x3 (1/s^2) at {lqr.OUTER_POSITION_GAIN}, Kv 3x3 (1/s) at "
-               f"{lqr.OUTER_VELOCITY_GAIN}, tilt limit {math.degrees(block[lqr.OUTER_TILT_MAX]):.4g} deg at "
-               f"{lqr.OUTER_TILT_MAX}, velocity / acceleration feed-forward flags at {lqr.OUTER_VELOCITY_FF}, "
-               f"{lqr.OUTER_ACCELERATION_FF}, Ki 3x3 (1/s^3) at {lqr.OUTER_INTEGRAL_GAIN}, reference-tilt flag at "
-               f"{lqr.OUTER_REFERENCE_TILT_FF}.\n"
-               f"   diag Kp = {np.diag(kp.reshape(3, 3)).round(6).tolist()}, diag Kv = {np.diag(kv.reshape(3, 3)).round(6).tolist()}, "
-               f"diag Ki = {np.diag(ki.reshape(3, 3)).round(6).tolist()}")
-    return "\n".join([
-        "/* --- position loop (outer) ------------------------------------------------------------------ */",
-        _layout_defines("OUTER", layout),
-        _array("qs_outer_loop", "qs_real", block, 6, comment),
-    ])
-
-
-def _lqr_constants(c: Controller) -> str:
-    p = c.parameters
-    inner = p[lqr.P_INNER:lqr.P_INNER + lqr.INNER_LOOP_SIZE]
-    layout = {name.upper(): offset for name, offset in lqr.INNER.offsets().items()}
-    comment = (f"attitude/rate loop block: Mq = Kw^-1 Kq 3x3 at {lqr.INNER_RATE_FROM_ATTITUDE}, Kw 3x3 (N m s) at "
-               f"{lqr.INNER_RATE_GAIN}, rate limit (rad/s) at {lqr.INNER_RATE_MAX}, yaw-integral rate gains at "
-               f"{lqr.INNER_RATE_FROM_YAW_INTEGRAL}")
-    out = [
-        _outer_constants(p, lqr.P_OUTER),
-        "/* --- attitude and rate loops (inner) -------------------------------------------------------- */",
-        _layout_defines("INNER", layout),
-        _array("qs_inner_loop", "qs_real", inner, 6, comment),
-        f"#define QS_YAW_RATE_FEEDFORWARD {int(p[lqr.P_YAW_RATE_FF] > 0.5)}",
-        "/* LQR gain K (4 x 12, zeta order q1 P q2 Q q3 R x U y V z W), for reference; the law runs its",
-        " * cascade form above. */",
-    ]
-    gains = np.asarray(c.info.get("gains", []), dtype=float)
-    if gains.size:
-        out.append(_array("qs_lqr_gain", "qs_real", gains.ravel(), gains.shape[1] if gains.ndim == 2 else 6,
-                           f"K, {gains.shape[0]} x {gains.shape[1]} row-major"))
-    if c.kind == integral_lqr.KIND:
-        out += [
-            f"#define QS_ANTI_WINDUP {int(p[integral_lqr.P_ANTI_WINDUP] > 0.5)}",
-            _array("qs_integral_axes", "qs_real", p[integral_lqr.P_AXES:integral_lqr.P_AXES + 4], 4,
-                   "1 where the axis (x, y, z, yaw) is integrated"),
-        ]
-    return "\n".join(out)
-
-
-def _fuzzy_constants(c: Controller) -> str:
-    p = c.parameters
-    size = int(p[fuzzy.P_GRID_SIZE])
-    table = p[fuzzy.P_TABLE:fuzzy.P_TABLE + size * size]
-    return "\n".join([
-        _outer_constants(p, fuzzy.P_OUTER),
-        "/* --- fuzzy attitude loop -------------------------------------------------------------------- */",
-        _array("qs_error_gain", "qs_real", p[fuzzy.P_ERROR_GAIN:fuzzy.P_ERROR_GAIN + 3], 3,
-               "normalising gain of the attitude error per axis (1/rad)"),
-        _array("qs_rate_gain", "qs_real", p[fuzzy.P_RATE_GAIN:fuzzy.P_RATE_GAIN + 3], 3,
-               "normalising gain of the error rate per axis (s/rad)"),
-        _array("qs_output_gain", "qs_real", p[fuzzy.P_OUTPUT_GAIN:fuzzy.P_OUTPUT_GAIN + 3], 3,
-               "torque at full output as a fraction of the axis limit"),
-        f"#define QS_RATE_MAX_RAD_S {_c(p[fuzzy.P_RATE_MAX])}",
-        f"#define QS_RATE_FEEDFORWARD {int(p[fuzzy.P_RATE_FF] > 0.5)}",
-        f"#define QS_FUZZY_GRID_SIZE {size}",
-        f"#define QS_ANTI_WINDUP {int(p[fuzzy.P_ANTI_WINDUP] > 0.5)}",
-        f"#define QS_MEMORY_INTEGRALS {fuzzy.M_INTEGRALS}",
-        _array("qs_integral_axes", "qs_real", p[fuzzy.P_INTEGRAL_AXES:fuzzy.P_INTEGRAL_AXES + 4], 4,
-               "1 where the axis (x, y, z; yaw unused) is integrated by the integral LQR outer loop"),
-        _array("qs_fuzzy_table", "QS_TABLE_REAL", table, 8,
-               f"fuzzy surface S(error, rate) on [-1, 1]^2, {size} x {size} breakpoints "
-               "linspace(-1, 1), row-major, error index first (49 Mamdani rules, centroid; scikit-fuzzy)"),
-    ])
+_c = c_literal
 
 
 def build_export_controller(controller: str | dict[str, Any] | BaseModel, vehicle: VehicleParameters,
-                            scenario=None) -> tuple[BaseModel, Controller]:
+                            context: DesignContext = DEFAULT_CONTEXT) -> tuple[BaseModel, Controller]:
     """Validated settings and the built controller to export.
+
+    Parameters
+    ----------
+    controller : str, dict or settings model
+        What :func:`sim_core.controllers.registry.resolve` accepts.
+    vehicle : VehicleParameters
+        The nominal vehicle of the design.
+    context : DesignContext
+        The flight the design is for (default: a hover at heading 0).
+
+    Returns
+    -------
+    settings : BaseModel
+    controller : Controller
 
     Raises
     ------
@@ -204,8 +123,37 @@ def build_export_controller(controller: str | dict[str, Any] | BaseModel, vehicl
     settings = registry.resolve(controller)
     if settings.type not in SUPPORTED_CONTROLLERS:
         raise ParameterError("controller", f"firmware export supports {list(SUPPORTED_CONTROLLERS)}, not {settings.type!r}")
-    controller = settings.build(vehicle, scenario)
+    controller = settings.build(vehicle, context)
     return settings, controller
+
+
+def adapter_of(c: Controller) -> FirmwareAdapter:
+    """The firmware adapter of a built controller (its registry entry's).
+
+    Parameters
+    ----------
+    c : Controller
+
+    Returns
+    -------
+    FirmwareAdapter
+
+    Raises
+    ------
+    ParameterError
+        A controller that cannot be exported.
+    """
+    adapter = registry.entry(c.name).firmware
+    if adapter is None:
+        raise ParameterError("controller", f"firmware export supports {list(SUPPORTED_CONTROLLERS)}, not {c.name!r}")
+    return adapter
+
+
+def _run_law(dt: float):
+    def run(c: Controller, full: np.ndarray, reference: np.ndarray, memory: np.ndarray) -> int:
+        return control_law(c.kind, 0.0, full, np.ascontiguousarray(reference), c.nominal.to_vector(), c.parameters,
+                           memory, dt, np.zeros(4))
+    return run
 
 
 def _test_inputs(c: Controller, points: int, rng: np.random.Generator, dt: float) -> dict[str, Any]:
@@ -228,25 +176,7 @@ def _test_inputs(c: Controller, points: int, rng: np.random.Generator, dt: float
     x[:, 6:10] = quaternion.from_euler_zyx(ref[:, 9] + rng.normal(0, 0.1, n) * scale, rng.normal(0, 0.06, n) * scale,
                                            rng.normal(0, 0.06, n) * scale)
     x[:, 10:13] = rng.normal(0, 0.3, (n, 3)) * scale[:, None]
-    memory = np.zeros((n, c.memory_size))
-    if c.kind == integral_lqr.KIND:
-        memory[:] = rng.normal(0, 0.05, memory.shape) * scale[:, None]
-    elif c.kind == fuzzy.KIND:
-        # The previous attitude reference: this step's own, turned slightly (rates within and
-        # beyond the rate limit), or not yet set.
-        nominal = c.nominal.to_vector()
-        full = np.zeros(17)
-        u = np.zeros(4)
-        for i in range(n):
-            probe = np.zeros(c.memory_size)
-            full[:13] = x[i]
-            control_law(c.kind, 0.0, full, ref[i], nominal, c.parameters, probe, dt, u)
-            turn = rng.normal(0, 0.005, 3) * (20.0 if rng.random() < 0.2 else 1.0)
-            small = np.concatenate([[1.0], 0.5 * turn])
-            memory[i, 0:4] = quaternion.normalize(quaternion.multiply(probe[0:4], small))
-            memory[i, 4] = 0.0 if rng.random() < 0.15 else 1.0
-        if np.any(c.parameters[fuzzy.P_INTEGRAL_AXES:fuzzy.P_INTEGRAL_AXES + 4] > 0.5):
-            memory[:, fuzzy.M_INTEGRALS:fuzzy.M_INTEGRALS + 3] = rng.normal(0, 0.05, (n, 3)) * scale[:, None]
+    memory = adapter_of(c).test_memory(c, x, ref, scale, rng, _run_law(dt))
     return {"state": x, "reference": ref, "memory": memory, "dt_s": dt}
 
 
@@ -340,19 +270,13 @@ def export_firmware(controller: str | dict[str, Any] | BaseModel, out_dir: str |
     if vehicle is None:
         vehicle = scenario.nominal_vehicle if scenario is not None else PRESETS["os4"]
     dt = 1.0 / scenario.control_rate_hz if scenario is not None else 0.01
-    settings, c = build_export_controller(controller, vehicle, scenario)
+    settings, c = build_export_controller(controller, vehicle,
+                                          scenario.design_context if scenario is not None else DEFAULT_CONTEXT)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     limits = c.info["input_limits"]
-    if c.kind == fuzzy.KIND:
-        constants, laws = _fuzzy_constants(c), templates.FUZZY_LAW
-        title = "fuzzy attitude controller (49 Mamdani rules as a lookup surface) under the position loop"
-    elif c.kind == integral_lqr.KIND:
-        constants, laws = _lqr_constants(c), templates.INTEGRAL_LQR_LAW
-        title = "integral LQR (Bryson weights) as its position/attitude/rate cascade"
-    else:
-        constants, laws = _lqr_constants(c), templates.LQR_LAW
-        title = "LQR (Bryson weights) as its position/attitude/rate cascade"
+    adapter = adapter_of(c)
+    constants, laws, title = adapter.constants(c), adapter.laws, adapter.title
     inertia = vehicle.inertia
     header = string.Template(templates.HEADER).substitute(
         filename=HEADER_NAME, title=title, version=_version(), controller=settings.type, kind=c.kind,
@@ -422,6 +346,12 @@ def run_firmware_check(export: FirmwareExport, compiler: str = "gcc", single_pre
         Build with ``QS_REAL=float`` and ``QS_TABLE_REAL=float`` (tolerance :data:`FLOAT_TOLERANCE`).
     extra_flags : sequence of str
         More compiler flags.
+    timeout_s : float
+        Longest the compiler and the program may each take (s).
+
+    Returns
+    -------
+    FirmwareCheck
 
     Raises
     ------

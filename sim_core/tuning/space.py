@@ -1,8 +1,8 @@
 """What ``quadsat tune`` may vary for each controller, and how a point becomes settings.
 
-:data:`SEARCH_SPACES` maps the controller registry's type names to their tunable parameters; the
-registry publishes it (``sim_core.controllers.registry.search_space``), so the registry stays the
-one place that says what a controller is and can do. Each :class:`TunableParameter` names a group
+A controller's registry entry carries its tunable parameters (``ControllerEntry.search_space``,
+published as ``sim_core.controllers.registry.search_space``), so the registry stays the one place
+that says what a controller is and can do. Each :class:`TunableParameter` names a group
 of settings that move together (``zeta_max.position_xy`` sets the Bryson maxima of ``x`` and ``y``)
 and its default range, relative to the value the untuned design uses (the scenario's own setting
 when the scenario flies that controller, else the registry's default) or absolute.
@@ -13,8 +13,11 @@ when the scenario flies that controller, else the registry's default) or absolut
   maxima (``outer_loop: "lqr"``) or PD gains (``"pd"``);
 - geometric: its four gains.
 
+Each controller module declares its own ``SEARCH_SPACE`` from the building blocks here
+(:func:`bryson_states`, :data:`INPUT_MAXIMA`, :func:`gain`, …) and its registry entry carries it.
+
 The user can fix any parameter or narrow (or move) its range within the values the settings
-accept (:func:`resolve_space`). This module imports no controller code: the registry imports it.
+accept (:func:`resolve_space`). This module imports no controller code: the controllers import it.
 """
 from __future__ import annotations
 
@@ -70,7 +73,18 @@ class TunableParameter:
     when: tuple[tuple[str, Any], ...] = ()
 
     def applies_to(self, settings: Any) -> bool:
-        """Whether the settings (a controller settings model) have this parameter."""
+        """Whether the settings (a controller settings model) have this parameter.
+
+        Parameters
+        ----------
+        settings : BaseModel
+            The controller settings.
+
+        Returns
+        -------
+        bool
+            Whether its ``when`` conditions hold.
+        """
         if any(getattr(settings, field, None) != value for field, value in self.when):
             return False
         if self.target == "integral_max":
@@ -78,7 +92,19 @@ class TunableParameter:
         return True
 
     def default_value(self, settings: Any, nominal: Any) -> float:
-        """The value the untuned settings use (the Bryson default when not overridden)."""
+        """The value the untuned settings use (the Bryson default when not overridden).
+
+        Parameters
+        ----------
+        settings : BaseModel
+            The untuned settings.
+        nominal : VehicleParameters
+            The nominal vehicle (for defaults derived from it).
+
+        Returns
+        -------
+        float
+        """
         key = self.keys[0] if self.keys else None
         if self.target == "zeta_max":
             return float(settings.resolved_zeta_max()[key])
@@ -90,7 +116,14 @@ class TunableParameter:
         return float(value[key] if self.keys else value)
 
     def write(self, data: dict[str, Any], value: float) -> None:
-        """Set ``value`` in a settings dictionary (``model_dump()`` of the settings), in place."""
+        """Set ``value`` in a settings dictionary (``model_dump()`` of the settings), in place.
+
+        Parameters
+        ----------
+        data : dict
+            Settings data, updated in place.
+        value : float
+        """
         if self.target in ("zeta_max", "u_max", "integral_max"):
             block = dict(data.get(self.target) or {})
             block.update({k: float(value) for k in self.keys})
@@ -111,7 +144,21 @@ class TunableParameter:
                 "requires": dict(self.when)}
 
 
-def _bryson_states(prefix: str = "zeta_max", when: tuple = ()) -> tuple[TunableParameter, ...]:
+def bryson_states(prefix: str = "zeta_max", when: tuple = ()) -> tuple[TunableParameter, ...]:
+    """The Bryson maxima of the LQR state, in groups that move together (roll/pitch, heading, …).
+
+    Parameters
+    ----------
+    prefix : str
+        The settings field (a Bryson dictionary) and the name prefix.
+    when : tuple of (str, value)
+        Settings values the parameters need (:attr:`TunableParameter.when`).
+
+    Returns
+    -------
+    tuple of TunableParameter
+        Log scale, a quarter to four times the default.
+    """
     groups = (("tilt", ("q1", "q2"), "1", "roll/pitch attitude (quaternion vector part)"),
               ("heading", ("q3",), "1", "heading (quaternion vector part)"),
               ("roll_pitch_rate", ("P", "Q"), "rad/s", "roll and pitch rates"),
@@ -124,56 +171,53 @@ def _bryson_states(prefix: str = "zeta_max", when: tuple = ()) -> tuple[TunableP
                  for name, keys, unit, text in groups)
 
 
-def _bryson_outer(when: tuple) -> tuple[TunableParameter, ...]:
-    return tuple(p for p in _bryson_states(when=when) if p.keys[0] in ("x", "z", "U", "W"))
+def bryson_outer(when: tuple) -> tuple[TunableParameter, ...]:
+    """The Bryson maxima of the position and velocity states only (an LQR position loop).
+
+    Parameters
+    ----------
+    when : tuple of (str, value)
+        Settings values the parameters need.
+
+    Returns
+    -------
+    tuple of TunableParameter
+    """
+    return tuple(p for p in bryson_states(when=when) if p.keys[0] in ("x", "z", "U", "W"))
 
 
-_INPUTS = tuple(TunableParameter(f"u_max.{u}", "u_max", (u,), unit, f"Bryson maximum of {u} ({text})")
-                for u, unit, text in (("U1", "N", "thrust"), ("U2", "N·m", "roll torque"),
-                                      ("U3", "N·m", "pitch torque"), ("U4", "N·m", "yaw torque")))
-_INTEGRALS = (TunableParameter("integral_max.xy", "integral_max", ("x", "y"), "m·s",
-                               "Bryson maximum of the horizontal position-error integrals"),
-              TunableParameter("integral_max.z", "integral_max", ("z",), "m·s", "Bryson maximum of the height-error integral"),
-              TunableParameter("integral_max.yaw", "integral_max", ("yaw",), "rad·s",
-                               "Bryson maximum of the heading-error integral"))
+INPUT_MAXIMA = tuple(TunableParameter(f"u_max.{u}", "u_max", (u,), unit, f"Bryson maximum of {u} ({text})")
+                     for u, unit, text in (("U1", "N", "thrust"), ("U2", "N·m", "roll torque"),
+                                           ("U3", "N·m", "pitch torque"), ("U4", "N·m", "yaw torque")))
+"""The Bryson maxima of the four inputs."""
+INTEGRAL_MAXIMA = (TunableParameter("integral_max.xy", "integral_max", ("x", "y"), "m·s",
+                                    "Bryson maximum of the horizontal position-error integrals"),
+                   TunableParameter("integral_max.z", "integral_max", ("z",), "m·s",
+                                    "Bryson maximum of the height-error integral"),
+                   TunableParameter("integral_max.yaw", "integral_max", ("yaw",), "rad·s",
+                                    "Bryson maximum of the heading-error integral"))
+"""The Bryson maxima of the integral states (an axis that is not integrated is skipped)."""
 
 
-def _gain(name: str, target: str, keys: tuple, unit: str, text: str, when: tuple = (),
-          limits: tuple[float, float] = (1e-6, 1e6)) -> TunableParameter:
+def gain(name: str, target: str, keys: tuple, unit: str, text: str, when: tuple = (),
+         limits: tuple[float, float] = (1e-6, 1e6)) -> TunableParameter:
+    """A gain searched on a log scale from a quarter to four times its default.
+
+    Parameters
+    ----------
+    name, target, keys, unit : see :class:`TunableParameter`
+    text : str
+        Its description.
+    when : tuple of (str, value)
+        Settings values it needs.
+    limits : (float, float)
+        Values the settings accept.
+
+    Returns
+    -------
+    TunableParameter
+    """
     return TunableParameter(name, target, keys, unit, text, relative=GAIN_RANGE, limits=limits, when=when)
-
-
-_FUZZY = (
-    _gain("error_gain.roll_pitch", "error_gain_1_rad", (0, 1), "1/rad", "normalising gain of the roll/pitch error"),
-    _gain("error_gain.yaw", "error_gain_1_rad", (2,), "1/rad", "normalising gain of the heading error"),
-    _gain("rate_gain.roll_pitch", "rate_gain_s_rad", (0, 1), "s/rad", "normalising gain of the roll/pitch error rate"),
-    _gain("rate_gain.yaw", "rate_gain_s_rad", (2,), "s/rad", "normalising gain of the heading error rate"),
-    TunableParameter("output_gain.roll_pitch", "output_gain", (0, 1), "1", "roll/pitch torque at full output "
-                     "(fraction of the axis limit)", log=False, relative=None, absolute=(0.2, 1.0), limits=(1e-3, 1.0)),
-    TunableParameter("output_gain.yaw", "output_gain", (2,), "1", "yaw torque at full output (fraction of the axis "
-                     "limit)", log=False, relative=None, absolute=(0.2, 1.0), limits=(1e-3, 1.0)),
-    *_bryson_outer((("outer_loop", "lqr"),)),
-    _gain("position_kp.xy", "position_kp_1_s2", (0, 1), "1/s²", "PD outer loop: horizontal stiffness",
-          (("outer_loop", "pd"),)),
-    _gain("position_kp.z", "position_kp_1_s2", (2,), "1/s²", "PD outer loop: height stiffness", (("outer_loop", "pd"),)),
-    _gain("position_kd.xy", "position_kd_1_s", (0, 1), "1/s", "PD outer loop: horizontal damping",
-          (("outer_loop", "pd"),)),
-    _gain("position_kd.z", "position_kd_1_s", (2,), "1/s", "PD outer loop: height damping", (("outer_loop", "pd"),)),
-)
-_GEOMETRIC = (
-    _gain("position_gain", "position_gain_1_s2", (), "1/s²", "k_x / m", limits=(1e-6, 1e4)),
-    _gain("velocity_gain", "velocity_gain_1_s", (), "1/s", "k_v / m", limits=(1e-6, 1e4)),
-    _gain("attitude_gain", "attitude_gain_1_s2", (), "1/s²", "k_R / J_min", limits=(1e-6, 1e5)),
-    _gain("rate_gain", "rate_gain_1_s", (), "1/s", "k_Ω / J_min", limits=(1e-6, 1e4)),
-)
-
-SEARCH_SPACES: dict[str, tuple[TunableParameter, ...]] = {
-    "lqr": _bryson_states() + _INPUTS,
-    "integral_lqr": _bryson_states() + _INPUTS + _INTEGRALS,
-    "fuzzy": _FUZZY,
-    "geometric": _GEOMETRIC,
-}
-"""Controller type -> its tunable parameters (controllers not listed cannot be tuned)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -188,6 +232,7 @@ class ResolvedParameter:
 
     @property
     def name(self) -> str:
+        """The parameter's name."""
         return self.parameter.name
 
     def describe(self) -> dict[str, Any]:
@@ -204,7 +249,7 @@ def resolve_space(declared: Sequence[TunableParameter], settings: Any, nominal: 
     Parameters
     ----------
     declared : sequence of TunableParameter
-        The controller's declaration (:data:`SEARCH_SPACES`).
+        The controller's declaration (its registry entry's ``search_space``).
     settings : controller settings model
         The untuned design (defaults of the ranges, and which parameters apply).
     nominal : VehicleParameters
@@ -287,6 +332,11 @@ def settings_data(default_data: Mapping[str, Any], space: Sequence[ResolvedParam
     space : sequence of ResolvedParameter
     values : mapping
         Searched parameters' values by name.
+
+    Returns
+    -------
+    dict
+        Settings data that validate into the controller's settings model.
     """
     data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in default_data.items()}
     for r in space:
