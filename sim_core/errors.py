@@ -252,7 +252,3 @@ def error_locations(exc: BaseException, body: Any = None) -> list[dict[str, Any]
 def from_validation_error(exc: Any, prefix: Location = (), body: Any = None) -> ParameterErrors:
     """All of a pydantic ``ValidationError``'s errors as one :class:`ParameterErrors` under ``prefix``."""
     return ParameterErrors(ParameterError(tuple(prefix) + e["loc"], e["msg"]) for e in validation_errors(exc, body))
-
-
-class SimulationDiverged(RuntimeError):
-    """Raised only where a caller asked for strict runs; results normally carry the divergence."""

@@ -146,8 +146,8 @@ def compute_metrics(batch: BatchResult) -> list[dict[str, Any]]:
     ``max_rotor_speed_rad_s``, ``energy_j`` (shaft, ``∫ Σ d Ω³ dt``), ``saturation_fraction``
     (share of physics steps with a clipped command), ``rms_attitude_error_deg`` and
     ``max_attitude_error_deg`` (against the reference attitude), ``diverged``, ``diverged_at_s``
-    and ``divergence_reason`` (:func:`accumulator_metrics`); and the tracking metrics of
-    :func:`tracking_metrics`.
+    and ``divergence_reason`` (:func:`accumulator_metrics`); and the tracking metrics
+    (``steady_state_error_m``, ``overshoot_percent``, ``phase_lag_deg``, … of docs/DESIGN.md §10).
     """
     rows = _valid_rows(batch)
     # Position error at each member's last valid row (NaN for a member without one).
@@ -432,7 +432,7 @@ def lqr_cost(batch: BatchResult) -> list[float | None]:
     return _lqr_costs(batch, _valid_rows(batch), np.arange(len(batch)))
 
 
-def tracking_metrics(batch: BatchResult) -> list[dict[str, Any]]:
+def _tracking_metrics(batch: BatchResult, rows: np.ndarray) -> list[dict[str, Any]]:
     """Tracking metrics of each member of ``batch`` (docs/DESIGN.md §10).
 
     Keys
@@ -453,13 +453,9 @@ def tracking_metrics(batch: BatchResult) -> list[dict[str, Any]]:
     ``lqr_cost``
         :func:`lqr_cost`, for controllers with ``Q_diag`` and ``R_diag``.
 
-    All but the input saturation are None for a member that diverged.
+    All but the input saturation are None for a member that diverged. ``rows`` (N,): each
+    member's valid rows.
     """
-    return _tracking_metrics(batch, _valid_rows(batch))
-
-
-def _tracking_metrics(batch: BatchResult, rows: np.ndarray) -> list[dict[str, Any]]:
-    """:func:`tracking_metrics`, given each member's valid rows (N,)."""
     diverged = np.isfinite(batch.status[:, 1])
     # Members on the same rows with the same divergence and period share one computation.
     keys = [(int(n), d, None if d else getattr(scenario.reference, "period_s", None))
