@@ -200,7 +200,13 @@ def test_validation_errors_show_next_to_their_field(page, open_form, server, tmp
 def test_compare_controllers_side_by_side(page, open_form, server, tmp_path):
     open_form(page)
     page.click("button[data-tab=compare]")
-    for box in page.locator("input[name=compare-controller]").all():
+    boxes = page.locator("input[name=compare-controller]").all()
+    # Preselected: the registry's compared_by_default (served by GET /api/presets), nothing hard-coded.
+    from sim_core.controllers.registry import REGISTRY
+
+    assert [b.get_attribute("value") for b in boxes if b.is_checked()] == [
+        t for t, e in REGISTRY.items() if e.compared_by_default and e.capabilities.satellite_emulation]
+    for box in boxes:
         box.set_checked(box.get_attribute("value") in ("pd", "lqr"))
     page.click("#compare-button")
     page.wait_for_selector("#tab-compare[data-state=ready]", timeout=120_000)

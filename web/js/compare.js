@@ -43,7 +43,7 @@ export class ComparePanel {
       box.type = "checkbox";
       box.value = c.type;
       box.name = "compare-controller";
-      box.checked = ["pd", "lqr", "integral_lqr", "fuzzy"].includes(c.type);
+      box.checked = c.comparedByDefault; // the registry's compared_by_default, as GET /api/presets serves it
       label.append(box, document.createTextNode(` ${c.label}`));
       label.title = c.title;
       this.choices.append(label);

@@ -1,8 +1,8 @@
-// The controllers the server knows, read from GET /api/presets → "controllers". Two shapes are
-// accepted: the controller registry's describe() rows ({type, label, kind, capabilities,
-// default_settings}) and the older model presets ({type, title, defaults, json_schema}). A row
-// without its own JSON schema takes the settings model's schema from the OpenAPI document (the
-// scenario's controller union), so the form can always build the controller's fields.
+// The controllers the server knows, read from GET /api/presets → "controllers": the controller
+// registry's describe() rows ({type, label, kind, capabilities, default_settings, json_schema,
+// compared_by_default, ...}). A row without its own JSON schema takes the settings model's schema
+// from the OpenAPI document (the scenario's controller union), so the form can always build the
+// controller's fields.
 
 import { resolve, variants } from "./schema.js";
 
@@ -34,27 +34,26 @@ function schemaVariants(openapi) {
 }
 
 /**
- * Normalised controller rows: {type, label, title, defaults, json_schema, capabilities, emulates}.
- * `emulates` is the registry's `satellite_emulation` capability when published, else whether the
- * settings have a tilt limit (what the emulation sets from the lab).
+ * Normalised controller rows: {type, label, title, defaults, json_schema, capabilities, emulates,
+ * comparedByDefault}. `emulates` is the registry's `satellite_emulation` capability;
+ * `comparedByDefault` its `compared_by_default` (the comparison's preselected controllers).
  */
 export function controllerEntries(presets, openapi) {
   const fromSchema = schemaVariants(openapi);
   return (presets.controllers || []).map((c) => {
     const schema = c.json_schema || fromSchema[c.type] || null;
-    const defaults = structuredClone(c.default_settings || c.defaults || { type: c.type });
+    const defaults = structuredClone(c.default_settings || { type: c.type });
     if (defaults.type === undefined) defaults.type = c.type;
-    const caps = c.capabilities || null;
-    const props = (schema && (resolve(schema, openapi) || {}).properties) || {};
-    const emulates = caps && typeof caps.satellite_emulation === "boolean" ? caps.satellite_emulation : "tilt_max_deg" in props || "tilt_max_deg" in defaults;
+    const caps = c.capabilities || {};
     return {
       type: c.type,
       label: c.label || prettyType(c.type),
-      title: c.title || c.label || prettyType(c.type),
+      title: c.label || prettyType(c.type),
       defaults,
       json_schema: schema,
       capabilities: caps,
-      emulates,
+      emulates: caps.satellite_emulation === true,
+      comparedByDefault: c.compared_by_default === true,
     };
   });
 }
