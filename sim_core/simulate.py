@@ -98,7 +98,18 @@ class BatchResult:
         return self.records[..., FULL_STATE_SIZE:]
 
     def reference_of(self, index: int) -> np.ndarray:
-        """(R, 15) reference of member ``index``."""
+        """(R, 15) reference of member ``index``.
+
+        Parameters
+        ----------
+        index : int
+            Member.
+
+        Returns
+        -------
+        ndarray, shape (R, 15)
+            The member's reference samples.
+        """
         return self.reference[0 if self.reference.shape[0] == 1 else index]
 
     @cached_property
@@ -116,14 +127,17 @@ class RunResult:
 
     @property
     def scenario(self) -> Scenario:
+        """The scenario flown."""
         return self.batch.scenarios[self.index]
 
     @property
     def controller(self) -> Controller:
+        """The controller that flew it."""
         return self.batch.controllers[self.index]
 
     @property
     def metrics(self) -> dict[str, Any]:
+        """The run's metrics (:func:`sim_core.metrics.compute_metrics`)."""
         return self.batch.metrics[self.index]
 
     @property
@@ -138,18 +152,22 @@ class RunResult:
 
     @property
     def time_s(self) -> np.ndarray:
+        """(R,) times of the recorded rows (s), up to a divergence."""
         return self.batch.time_s[: self.valid_rows]
 
     @property
     def states(self) -> np.ndarray:
+        """(R, 17) states ``[p, v, q, ω, Ω]``."""
         return self.batch.states[self.index, : self.valid_rows]
 
     @property
     def inputs(self) -> np.ndarray:
+        """(R, 4) commanded ``U``."""
         return self.batch.inputs[self.index, : self.valid_rows]
 
     @property
     def reference(self) -> np.ndarray:
+        """(R, 15) reference samples."""
         return self.batch.reference_of(self.index)[: self.valid_rows]
 
     def series(self) -> np.ndarray:
@@ -201,12 +219,28 @@ class RunResult:
         return {name: table[:, j].tolist() for j, name in enumerate(columns)}
 
     def write_csv(self, path: str | Path) -> None:
-        """Write :meth:`extended_series` as CSV with a header row of its column names."""
+        """Write :meth:`extended_series` as CSV with a header row of its column names.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file written.
+        """
         columns, table = self.extended_series()
         np.savetxt(path, table, delimiter=",", header=",".join(columns), comments="", fmt="%.10g")
 
     def to_dict(self, include_series: bool = False) -> dict[str, Any]:
-        """JSON-ready result: scenario, controller design facts, metrics (and optionally the series)."""
+        """JSON-ready result: scenario, controller design facts, metrics (and optionally the series).
+
+        Parameters
+        ----------
+        include_series : bool
+            Add the series (:meth:`series_dict`).
+
+        Returns
+        -------
+        dict
+        """
         out: dict[str, Any] = {
             "metrics": self.metrics,
             "controller": self.controller.describe(),
@@ -230,6 +264,15 @@ def _check_same_grid(scenarios: Sequence[Scenario]) -> None:
 
 def build_controller(scenario: Scenario) -> Controller:
     """Build the scenario's controller from its nominal vehicle.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its controller settings, nominal vehicle and design context.
+
+    Returns
+    -------
+    Controller
 
     Raises
     ------
@@ -321,6 +364,15 @@ class PackedBatch:
     def sample_reference(self, t: np.ndarray) -> np.ndarray:
         """(1 or N, len(t), 15) contiguous reference samples at times ``t`` (s).
 
+        Parameters
+        ----------
+        t : ndarray, shape (S,)
+            Times (s).
+
+        Returns
+        -------
+        ndarray, shape (1 or N, S, 15)
+
         Raises
         ------
         ParameterError
@@ -399,6 +451,16 @@ def _emulation_row(reference: Any) -> np.ndarray:
 def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller]) -> PackedBatch:
     """Pack members and their controllers into the arrays of the compiled loop.
 
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+    controllers : sequence of Controller
+        One per scenario.
+
+    Returns
+    -------
+    PackedBatch
+
     Raises
     ------
     ParameterError
@@ -445,6 +507,22 @@ def chunk_control_steps(scenario: Scenario, record_every: int, references: int, 
     simulated time when given; and never more than :data:`REFERENCE_CHUNK_BYTES` of reference
     samples for ``references`` distinct references (however long the run), so memory does not
     grow with the duration.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Gives the time grid.
+    record_every : int
+        Recorded physics steps.
+    references : int
+        Distinct references of the batch.
+    chunk_s : float or None
+        Simulated time per chunk asked for (s).
+
+    Returns
+    -------
+    int
+        Control steps per chunk.
     """
     total = scenario.control_steps
     align = record_every // math.gcd(record_every, scenario.substeps)
@@ -476,6 +554,11 @@ def estimate_memory_bytes(scenario: Scenario, members: int = 1, record_every: in
         Physics steps per recorded row.
     references : int
         Distinct references among the members (1 when they share one).
+
+    Returns
+    -------
+    int
+        Bytes.
     """
     rows = scenario.steps // record_every + 1
     chunk = chunk_control_steps(scenario, record_every, references, None)
@@ -595,6 +678,17 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
 def simulate(scenario: Scenario, record_every: int = 1, chunk_s: float | None = None,
              on_chunk: Callable[[np.ndarray, np.ndarray], None] | None = None,
              should_stop: Callable[[], bool] | None = None, kernel: str = "vectorised") -> RunResult:
-    """Run one scenario (a batch of one); see :func:`simulate_batch` for the arguments."""
+    """Run one scenario (a batch of one); see :func:`simulate_batch` for the arguments.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    record_every, chunk_s, on_chunk, should_stop, kernel
+        As :func:`simulate_batch`.
+
+    Returns
+    -------
+    RunResult
+    """
     return simulate_batch([scenario], record_every=record_every, chunk_s=chunk_s, on_chunk=on_chunk,
                           should_stop=should_stop, kernel=kernel)[0]
