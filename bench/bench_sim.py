@@ -159,7 +159,7 @@ def list_of_scenarios(n: int, repeat: int, controllers: tuple[str, ...] = ("pd",
                                               "duration_s": duration, "physics_rate_hz": 1000, "control_rate_hz": 100})
                      for i, m in enumerate(masses)]
         steps = n * scenarios[0].steps
-        simulate_batch(scenarios[:1], record_every=scenarios[0].steps)  # compile / load the cache
+        simulate_batch(scenarios[:64], record_every=scenarios[0].steps)  # compile / load the batch loop
         wall, batch = best_of(lambda: simulate_batch(scenarios, record_every=scenarios[0].steps), max(1, repeat // 2))
         rates[controller] = steps / wall
         designs = len({id(c) for c in batch.controllers})

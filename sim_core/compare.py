@@ -93,7 +93,17 @@ class ComparisonResult(BaseModel):
         return self._batch
 
     def row(self, label: str) -> ComparisonRow:
-        """The row of controller ``label``."""
+        """The row of controller ``label``.
+
+        Parameters
+        ----------
+        label : str
+            A controller's label.
+
+        Returns
+        -------
+        ComparisonRow
+        """
         for r in self.rows:
             if r.label == label:
                 return r
@@ -132,6 +142,18 @@ def shared_settings(controller: BaseModel) -> tuple[dict[str, Any], str]:
     The fields are the registry's ``shared_fields`` of all controllers (tilt and body-rate limits,
     velocity and acceleration feed-forward). Their values are the scenario controller's where it
     has them, the paper's LQR defaults otherwise.
+
+    Parameters
+    ----------
+    controller : BaseModel
+        The scenario's controller settings.
+
+    Returns
+    -------
+    values : dict
+        Field -> value shared by the comparison.
+    source : str
+        Where the values come from (the scenario's controller or the LQR defaults).
     """
     names = list(dict.fromkeys(f for e in registry.REGISTRY.values() for f in e.shared_fields))
     paper = registry.REGISTRY["lqr"].default_settings()
@@ -163,6 +185,17 @@ def resolve_controllers(controllers: Sequence[str | dict[str, Any] | BaseModel],
     (``fuzzy``, ``fuzzy#2``). ``shared`` values are given to every controller that has the
     field (its registry ``shared_fields``) and does not set it explicitly (a name sets nothing, a
     dict the keys it has, a settings model its ``model_fields_set``).
+
+    Parameters
+    ----------
+    controllers : sequence of str, dict or settings model
+        What to compare.
+    shared : dict, optional
+        Outer-loop values given to every controller that has the field.
+
+    Returns
+    -------
+    labels, settings : list of str, list of BaseModel
 
     Raises
     ------
@@ -289,7 +322,16 @@ def _fmt(value: float | None, digits: int = 3) -> str:
 
 
 def format_table(result: ComparisonResult) -> str:
-    """Plain-text table: one column per controller, one line per figure."""
+    """Plain-text table: one column per controller, one line per figure.
+
+    Parameters
+    ----------
+    result : ComparisonResult
+
+    Returns
+    -------
+    str
+    """
     lines: list[tuple[str, list[str]]] = []
 
     def add(name: str, values: list[str]) -> None:

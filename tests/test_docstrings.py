@@ -58,7 +58,7 @@ def public_callables() -> Iterator[tuple[str, str, object, str]]:
             elif inspect.isclass(value) and value.__module__ == module_name:
                 yield module_name, name, value, "class"
                 for attr, member in vars(value).items():
-                    if attr.startswith("_") or attr in ("model_config", "model_fields"):
+                    if attr.startswith("_") or attr in ("model_config", "model_fields", "model_post_init"):  # pydantic's
                         continue
                     if isinstance(member, property) or type(member).__name__ == "cached_property":
                         yield module_name, f"{name}.{attr}", member, "property"
