@@ -45,9 +45,11 @@ def _dispatch_chain(laws: tuple[tuple[int, Any], ...]) -> Any:
     turn, compiled: the ``if kind == …`` chain, written once for whatever the registry holds.
 
     Each link is a small compiled closure over its kind, its law and the rest of the chain (numba
-    freezes them as constants, and LLVM inlines the links into their caller). The links are not
-    cached on disk themselves (a closure's key would change every process); the functions calling
-    the chain are, and a cached caller does not compile them again.
+    freezes them as constants) that numba inlines into its caller (``inline="always"``), so
+    :func:`control_law_into` is the ``if``/``elif`` chain it would be written as (called as
+    functions, the links cost about 5 % more CPU per vehicle-step, bench/bench_vs_revision.py). The
+    links are not cached on disk themselves (a closure's key would change every process); the
+    functions calling the chain are, and a cached caller does not compile them again.
     """
     if not laws:
         def none(kind, t, x, ref, nominal, params, memory, dt, u, scratch):
@@ -65,7 +67,7 @@ def _dispatch_chain(laws: tuple[tuple[int, Any], ...]) -> Any:
     return _LINK(link)
 
 
-_LINK = numba.njit(**{**COMPILED, "cache": False}, _nrt=False)
+_LINK = numba.njit(**{**COMPILED, "cache": False}, _nrt=False, inline="always")
 _DISPATCH = _dispatch_chain(tuple((e.kind, e.law) for e in REGISTRY.values()))
 
 
