@@ -20,10 +20,34 @@ class CachedDerivedModel(BaseModel):
     derived_from: ClassVar[dict[str, tuple[str, ...]]] = {}
 
     def is_derived(self, name: str) -> bool:
-        """Whether the cached property ``name`` holds a value already (reading it would not compute it)."""
+        """Whether the cached property ``name`` holds a value already (reading it would not compute it).
+
+        Parameters
+        ----------
+        name : str
+            A cached property of the model.
+
+        Returns
+        -------
+        bool
+        """
         return name in self.__dict__
 
     def model_copy(self, *, update: dict[str, Any] | None = None, deep: bool = False) -> Any:
+        """pydantic's copy, less the cached values derived from the fields ``update`` touches.
+
+        Parameters
+        ----------
+        update : dict, optional
+            Field values of the copy.
+        deep : bool
+            Copy the fields deeply.
+
+        Returns
+        -------
+        CachedDerivedModel
+            The copy (of the same class).
+        """
         copy = super().model_copy(update=update, deep=deep)
         if update:
             for name in _cached_properties(type(self)):

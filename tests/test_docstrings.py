@@ -26,7 +26,7 @@ from numpydoc.docscrape import NumpyDocString
 import sim_core  # noqa: E402
 
 PACKAGE = "sim_core"
-SKIP_MODULES = ("sim_core.warmup",)  # __main__-style entry point; its functions are documented all the same below
+SKIP_MODULES: tuple[str, ...] = ()
 IGNORED_PARAMETERS = {"self", "cls"}
 
 
