@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from sim_core.satellite.mapping import map_satellite
-from sim_core.satellite.specification import MappingRequest
+from sim_core.satellite.request import MappingRequest
 
 EXAMPLES = sorted((Path(__file__).resolve().parents[1] / "examples" / "satellite").glob("*.json"))
 

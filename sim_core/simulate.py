@@ -63,6 +63,9 @@ class BatchResult:
         Physics steps between recorded rows.
     wall_time_s : float
         Time the compiled loop took.
+    emulation_memory : ndarray, shape (N, EMULATION_MEMORY_SIZE)
+        Satellite-in-the-loop members: the law's memory at the end (where the satellite started,
+        the identified thrust scale, whether and when it left the flight volume).
     """
 
     scenarios: list[Scenario]
@@ -75,6 +78,7 @@ class BatchResult:
     record_every: int
     wall_time_s: float
     satellite_thrust: np.ndarray | None = None
+    emulation_memory: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.scenarios)
@@ -350,9 +354,9 @@ def _padded(values: np.ndarray, size: int) -> np.ndarray:
     return row
 
 
-def _emulation_row(reference: Any) -> np.ndarray:
-    vector = getattr(reference, "emulation_vector", None)
-    return np.zeros(EMULATION_SIZE) if vector is None else vector()
+def _emulation_row(scenario: Scenario) -> np.ndarray:
+    vector = getattr(scenario.reference, "emulation_vector", None)
+    return np.zeros(EMULATION_SIZE) if vector is None else vector(scenario.nominal_vehicle)
 
 
 def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller]) -> PackedBatch:
@@ -373,7 +377,8 @@ def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller])
     params, parameter_index = _distinct_parameters(controllers)
     m_size = max(c.memory_size for c in controllers)
     memory = _rows_by_identity(controllers, lambda c: _padded(c.initial_memory(), m_size))
-    emulation = _rows_by_identity(reference_objects, _emulation_row)
+    # The satellite's law needs the quadrotor's model (its disturbance observer).
+    emulation = _rows_by_identity(scenarios, _emulation_row, key=lambda s: (id(s.reference), id(s.nominal_vehicle)))
     limits = _rows_by_identity([s.divergence for s in scenarios], lambda d: (d.max_distance_m, d.max_body_rate_rad_s))
     if np.ptp(limits, axis=0).any():
         # The loop takes one set of limits; members with different limits run in their own batches.
@@ -542,6 +547,7 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
         time_s=row_times,
         records=rec,
         satellite_thrust=sat_rec,
+        emulation_memory=packed.emulation_memory,
         reference=packed.sample_reference(row_times),
         accumulators=acc,
         status=status,

@@ -78,12 +78,6 @@ class MonteCarloSpec(BaseModel):
     satellite_thrust_misalignment_std_deg: float = Field(
         0.0, ge=0, le=30, description="Std of each component of the satellite's thrust misalignment rotation (deg), normal, clipped to ±90.")
 
-    @property
-    def perturbs_satellite(self) -> bool:
-        """Whether any satellite parameter is drawn."""
-        return (any(getattr(self, f) is not None for f in SATELLITE_FIELDS)
-                or self.satellite_thrust_misalignment_std_deg > 0)
-
 
 class SweepSpec(BaseModel):
     """Vary one scenario field over a list of values, e.g. ``plant.mass_scale``."""
@@ -243,6 +237,10 @@ def _flatten(metrics: dict[str, Any], prefix: str = "") -> Iterable[tuple[str, A
             yield name, value
 
 
+COUNTED_LABELS = frozenset({"emulation.verdict", "emulation.fidelity", "emulation.maneuver"})
+"""String metrics whose values :func:`summarize` counts."""
+
+
 def summarize(metrics: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
     """Statistics of every numeric metric over the members.
 
@@ -250,14 +248,21 @@ def summarize(metrics: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
     -------
     dict
         ``{"rms_error_m.z": {"mean", "std", "min", "max", "p5", "p25", "p50", "p75", "p95", "count"}, …}``;
-        booleans give ``{"fraction_true", "count"}``. Members where a metric is missing or not
-        finite (e.g. ``diverged_at_s`` of a run that did not diverge) are left out of that metric.
+        booleans give ``{"fraction_true", "count"}``; the emulation's verdicts
+        (:data:`COUNTED_LABELS`) give ``{"counts": {label: members}, "count"}``. Members where a
+        metric is missing or not finite (e.g. ``diverged_at_s`` of a run that did not diverge) are
+        left out of that metric.
     """
     columns: dict[str, list[float]] = {}
     flags: dict[str, list[bool]] = {}
+    labels: dict[str, dict[str, int]] = {}
     for m in metrics:
         for name, value in _flatten(m):
-            if isinstance(value, bool):
+            if isinstance(value, str):
+                if name in COUNTED_LABELS:
+                    counts = labels.setdefault(name, {})
+                    counts[value] = counts.get(value, 0) + 1
+            elif isinstance(value, bool):
                 flags.setdefault(name, []).append(value)
             elif isinstance(value, (int, float)) and value is not None and math.isfinite(value):
                 columns.setdefault(name, []).append(float(value))
@@ -271,6 +276,8 @@ def summarize(metrics: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
         out[name] = stats
     for name, values in sorted(flags.items()):
         out[name] = {"fraction_true": float(np.mean(values)), "count": len(values)}
+    for name, counts in sorted(labels.items()):
+        out[name] = {"counts": dict(sorted(counts.items())), "count": sum(counts.values())}
     return out
 
 

@@ -215,7 +215,7 @@ def test_live_view_info_when_disabled(client):
 
 def test_mapping_route(client):
     from sim_core.satellite.mapping import map_satellite
-    from sim_core.satellite.specification import MappingRequest
+    from sim_core.satellite.request import MappingRequest
 
     response = client.post("/api/mapping", json={})
     assert response.status_code == 200

@@ -14,7 +14,7 @@ from server.app import create_app
 from server.settings import Settings
 from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.mapping import map_satellite
-from sim_core.satellite.specification import MappingRequest
+from sim_core.satellite.request import MappingRequest
 from sim_core.scenario import Scenario
 from sim_core.uncertainty import BatchSpec, expand
 

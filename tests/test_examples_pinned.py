@@ -25,7 +25,7 @@ def _fly(path: Path):
     data = json.loads(path.read_text())
     if "satellite" in data and "reference" not in data:
         from sim_core.satellite.emulation import emulation_scenario
-        from sim_core.satellite.specification import MappingRequest
+        from sim_core.satellite.request import MappingRequest
         from sim_core.simulate import simulate
 
         # Replay mode: the satellite examples are pinned as they flew before satellite-in-the-loop

@@ -20,7 +20,7 @@ from sim_core.errors import ParameterError
 from sim_core.integrate import ACCUMULATOR_SIZE, BatchArrays, ChunkArrays, _control_step_seed, run_batch
 from sim_core.mixer import speeds_from_inputs
 from sim_core.satellite.emulation import emulation_scenario
-from sim_core.satellite.specification import MappingRequest
+from sim_core.satellite.request import MappingRequest
 from sim_core.scenario import Scenario
 from sim_core.simulate import RECORD_SIZE, SATELLITE_THRUST_SIZE, build_controller, pack_batch, simulate_batch
 

@@ -10,7 +10,7 @@ from server.cli import main
 from sim_core.errors import ParameterError
 from sim_core.satellite.emulation import attitude_for_acceleration, emulation_scenario, map_back
 from sim_core.satellite.mapping import map_satellite, similarity_map
-from sim_core.satellite.specification import MappingRequest
+from sim_core.satellite.request import MappingRequest
 from sim_core.scenario import load_scenario
 from sim_core.simulate import simulate
 from sim_core.trajectories.satellite import SatelliteReference

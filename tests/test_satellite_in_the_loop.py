@@ -18,10 +18,10 @@ from pydantic import ValidationError
 
 from sim_core import quaternion
 from sim_core.satellite.emulation import emulation_scenario
-from sim_core.satellite.in_the_loop import heading_authority
+from sim_core.satellite.design import heading_authority
 from sim_core.satellite.mapping import map_satellite, similarity_map
 from sim_core.satellite.relative_motion import cw_state_transition
-from sim_core.satellite.specification import MappingRequest
+from sim_core.satellite.request import MappingRequest
 from sim_core.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -234,11 +234,12 @@ def test_cli_map_emulate_writes_the_satellite_side(tmp_path):
     for key in ("final_position_error_m", "final_position_error_percent", "satellite_delta_v_m_s",
                 "thrust_saturation_fraction"):
         assert isinstance(emulation[key], float)
-    assert {"name", "satellite_value", "lab_value", "available", "unit", "ok"} <= set(result["quadrotor_parameters"][0])
+    assert {"name", "satellite_value", "lab_value", "available", "unit", "ok", "decides"} <= set(result["quadrotor_parameters"][0])
     header = series.read_text().splitlines()[0].split(",")
-    assert header[-7:] == ["t_orbit_s", "lvlh_x_m", "lvlh_y_m", "lvlh_z_m", "sat_thrust_x_n", "sat_thrust_y_n", "sat_thrust_z_n"]
+    assert header[-10:] == ["t_orbit_s", "lvlh_x_m", "lvlh_y_m", "lvlh_z_m", "sat_thrust_x_n", "sat_thrust_y_n", "sat_thrust_z_n",
+                            "twin_lvlh_x_m", "twin_lvlh_y_m", "twin_lvlh_z_m"]
     table = np.loadtxt(series, delimiter=",", skiprows=1)
-    assert np.abs(table[:, -3:]).max() == pytest.approx(0.001, rel=1e-9)  # saturated at F_max (body = LVLH here)
+    assert np.abs(table[:, -6:-3]).max() == pytest.approx(0.001, rel=1e-9)  # saturated at F_max (body = LVLH here)
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({**V_BAR, "satellite": {**V_BAR["satellite"], "isp_s": -1}}))
     failed = subprocess.run([sys.executable, "-m", "server.cli", "map", str(bad), "--emulate"], cwd=ROOT,
@@ -274,7 +275,7 @@ def test_a_lab_that_cannot_keep_up_is_degraded_not_infeasible():
     emulation = run.metrics["emulation"]
     assert emulation["max_error_percent"] > request.lab.fidelity_tolerance_percent
     assert emulation["verdict"] == "degraded"
-    assert "tilt" in emulation["verdict_reason"]
+    assert any("tilt" in reason for reason in emulation["reasons"])
 
 
 def test_api_run_with_a_satellite_reference_stores_the_satellite_side(tmp_path):

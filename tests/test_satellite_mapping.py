@@ -11,7 +11,8 @@ from sim_core.satellite.maneuvers import MANEUVER_TYPES
 from sim_core.satellite.mapping import SimilarityMap, map_satellite, quadrotor_capability, similarity_map
 from sim_core.satellite.presets import SATELLITE_PRESETS
 from sim_core.satellite.relative_motion import mean_motion_rad_s
-from sim_core.satellite.specification import LabSpec, MappingRequest, SatelliteSpec
+from sim_core.satellite.specification import LabSpec, SatelliteSpec
+from sim_core.satellite.request import MappingRequest
 
 N_500 = mean_motion_rad_s(500.0)
 BIG_ROOM = {"volume_min_m": [-20, -20, 0.3], "volume_max_m": [20, 20, 40]}

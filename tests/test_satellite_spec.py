@@ -8,7 +8,8 @@ from pydantic import ValidationError
 from server.validation import error_list
 from sim_core import quaternion
 from sim_core.satellite.presets import SATELLITE_PRESETS
-from sim_core.satellite.specification import LabSpec, MappingRequest, SatelliteSpec
+from sim_core.satellite.specification import LabSpec, SatelliteSpec
+from sim_core.satellite.request import MappingRequest
 from sim_core.satellite.specification import LAB_MAX_DURATION_S
 from sim_core.scenario import MAX_DURATION_S
 

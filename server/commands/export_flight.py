@@ -167,7 +167,7 @@ def load_source(args: argparse.Namespace) -> tuple[Scenario, dict[str, Any]]:
 def _scenario_of(args: argparse.Namespace, data: dict[str, Any]) -> tuple[Scenario, dict[str, Any]]:
     """The scenario of a mapping request or scenario document, flown unless ``--no-fly``."""
     from sim_core.satellite.emulation import emulation_scenario
-    from sim_core.satellite.specification import MappingRequest
+    from sim_core.satellite.request import MappingRequest
     from sim_core.scenario import load_scenario
 
     if "satellite" in data and "reference" not in data:

@@ -1,13 +1,16 @@
 """``quadsat map SPEC.json [--emulate] [--controller integral_lqr] [--mode in_the_loop|replay] [--brief] [--out RESULT.json] [--series SERIES.csv]``.
 
-SPEC.json is a mapping request ``{"satellite": {...}, "lab": {...}, "vehicle": "os4"}`` (see
-``sim_core.satellite.specification``). Prints the mapping as JSON: ``feasible``, ``length_scale``,
+SPEC.json is a mapping request ``{"satellite": {...}, "lab": {...}, "vehicle": "os4", "plant": {...}}`` (see
+``sim_core.satellite.request``; ``plant`` is the quadrotor as flown, e.g. ``{"mass_scale": 1.05}``). Prints the mapping as JSON: ``feasible``, ``length_scale``,
 ``time_scale``, ``reasons`` and the rest of :class:`sim_core.satellite.mapping.MappingResult`.
 With ``--emulate`` it also flies the emulation (satellite in the loop by default) and adds
-``emulation`` (mode, verdict, the flown track mapped back to LVLH: errors in orbit metres and % of
-the maneuver size, satellite Δv, propellant and thrust saturation, attitude) and ``run`` (the run's
-other metrics); ``--series`` writes the simulate columns plus ``t_orbit_s, lvlh_x_m, lvlh_y_m,
-lvlh_z_m, sat_thrust_x_n, sat_thrust_y_n, sat_thrust_z_n``.
+``emulation`` (mode, ``verdict``, ``fidelity``, ``maneuver``, ``reasons``, the flown track against
+the satellite's twin — ``twin_error_percent``, ``twin_final_error_m`` — and against the plan,
+satellite Δv, propellant and thrust saturation, ``left_flight_volume_at_s``, attitude) and ``run``
+(the run's other metrics); ``--series`` writes the simulate columns plus ``t_orbit_s, lvlh_x_m,
+lvlh_y_m, lvlh_z_m, sat_thrust_x_n, sat_thrust_y_n, sat_thrust_z_n, twin_lvlh_x_m, twin_lvlh_y_m,
+twin_lvlh_z_m``. The mapping's ``loop`` (the GNC's bandwidth in lab time and the stability bound)
+uses the acceleration lag of ``--controller`` on the quadrotor's model.
 """
 from __future__ import annotations
 
@@ -36,8 +39,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from sim_core.satellite.emulation import emulation_scenario
     from sim_core.satellite.mapping import map_satellite
-    from sim_core.satellite.specification import MappingRequest
+    from sim_core.satellite.request import MappingRequest
+    from sim_core.satellite.vehicle_loop import scenario_acceleration_lag_s
 
     try:
         data = read_json(args.spec)
@@ -46,7 +51,17 @@ def run(args: argparse.Namespace) -> int:
         request = MappingRequest.model_validate(data)
         if args.samples < 2:
             raise ParameterError("--samples", "must be at least 2")
-        result = map_satellite(request, samples=args.samples)
+        overrides = {} if args.physics_rate is None else {"physics_rate_hz": args.physics_rate}
+        try:
+            scenario = emulation_scenario(request, controller=args.controller, **overrides)
+        except (ValidationError, ParameterError) as exc:
+            if args.emulate:
+                raise
+            scenario, lag = None, None  # no flight: the mapping says why (e.g. a lab flight over the limit)
+            del exc
+        else:
+            lag = scenario_acceleration_lag_s(scenario)
+        result = map_satellite(request, samples=args.samples, vehicle_lag_s=lag)
     except (BadInput, ValidationError, ParameterError) as exc:
         return report_bad_input(exc)
     out = result.model_dump(mode="json")
@@ -55,12 +70,9 @@ def run(args: argparse.Namespace) -> int:
         out["satellite"] = {k: v for k, v in out["satellite"].items()
                             if k not in {"time_s", "position_m", "velocity_m_s", "acceleration_m_s2", "thrust_lvlh_n", "thrust_body_n"}}
     if args.emulate:
-        from sim_core.satellite.emulation import emulation_scenario
         from sim_core.simulate import simulate
 
-        overrides = {} if args.physics_rate is None else {"physics_rate_hz": args.physics_rate}
         try:
-            scenario = emulation_scenario(request, controller=args.controller, **overrides)
             flown = simulate(scenario)
         except (ValidationError, ParameterError) as exc:
             return report_bad_input(exc)

@@ -6,8 +6,16 @@ from fastapi import APIRouter, Depends, Response
 
 from server.routers.deps import ERRORS, AppState, get_state
 from server.schemas import json_safe
+from pydantic import ValidationError
+
+from sim_core.errors import ParameterError
+from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.mapping import MappingResult, map_satellite
-from sim_core.satellite.specification import MappingRequest
+from sim_core.satellite.request import MappingRequest
+from sim_core.satellite.vehicle_loop import scenario_acceleration_lag_s
+
+LOOP_CONTROLLER = "integral_lqr"
+"""Controller whose acceleration lag the mapping's loop report uses (the CLI's default)."""
 
 
 def json_response(result: Any) -> Response:
@@ -24,9 +32,15 @@ def build_router() -> APIRouter:
     @router.post("/mapping", response_model=MappingResult, summary="Map a satellite maneuver onto the lab")
     def mapping(request: MappingRequest, state: AppState = Depends(get_state)) -> Response:
         """Length and time scales, the scaled lab trajectory and every limit it meets — or which limit
-        fails and by how much (``feasible`` false, ``reasons``)."""
+        fails and by how much (``feasible`` false, ``reasons``). ``plant`` is the quadrotor as flown
+        (for an emulation of the request); ``loop`` the GNC's bandwidth in lab time and the
+        stability bound with the integral LQR's acceleration lag on the quadrotor's model."""
+        try:
+            lag = scenario_acceleration_lag_s(emulation_scenario(request, controller=LOOP_CONTROLLER))
+        except (ValidationError, ParameterError):
+            lag = None  # the mapping itself says what is wrong
         with state.run_slots:
-            result = map_satellite(request)
+            result = map_satellite(request, vehicle_lag_s=lag)
         return json_response(result)
 
     return router

@@ -17,7 +17,7 @@ from pydantic import BaseModel, Field, ValidationError
 from server.routers.deps import ERRORS, AppState, RequestError, check_duration, get_state
 from server.validation import error_list
 from sim_core.satellite.emulation import emulation_scenario
-from sim_core.satellite.specification import MappingRequest
+from sim_core.satellite.request import MappingRequest
 from sim_core.scenario import Scenario
 from sim_core.uncertainty import BatchSpec, expand
 

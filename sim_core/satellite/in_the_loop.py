@@ -1,46 +1,46 @@
-"""Satellite-in-the-loop emulation: the satellite's own dynamics and GNC close the loop through the quadrotor.
+"""Satellite-in-the-loop emulation, the compiled law: the satellite's own dynamics and GNC close the loop through the quadrotor.
 
-Every control step the compiled loop calls :func:`satellite_command` (docs/DESIGN.md, "Satellite-in-the-loop
-emulation"):
+Every control step the compiled loop calls :func:`satellite_command` (docs/DESIGN.md §13); after a
+run :func:`fly_twin` flies the same satellite alone in orbit. Both share the GNC
+(:func:`gnc_thrust`) and the CW step (:func:`cw_step`), so with no lab force the satellite of a
+model-following emulation *is* its twin, step for step.
 
-1. the measured quadrotor state is mapped back to the emulated satellite's LVLH state in orbit
-   units, ``r = r_a + Mᵀ (p − c) / λ_L`` and ``ṙ = (λ_T / λ_L) Mᵀ v``;
-2. the satellite's GNC commands ``F = F_plan − K (s − s_plan)`` (N): the maneuver's planned thrust
-   plus an LQR on the Clohessy–Wiltshire model designed from the satellite's own thrust limit by
-   Bryson's rule; ``F`` is saturated per body axis at ``F_max`` (body = LVLH rotated by the held
-   attitude);
-3. the thrust the flown satellite actually delivers (thrust scale and misalignment) and the CW
-   acceleration at the *measured* state give the satellite's acceleration
-   ``a = a_CW(r, ṙ) + F_true / M_true``, which, scaled to the lab (``λ_L / λ_T²``, lab axes), is
-   the acceleration the quadrotor's controller is asked to realise — with no position or velocity
-   error of its own, so it neither rejects a lab disturbance nor adds stiffness the satellite does
-   not have;
-4. the held attitude's heading is a satellite attitude state slewed with the satellite's torque
-   authority about the emulated axis (near time-optimal bang-bang, ``2√(θ I / τ_max)``) against the
-   gravity-gradient torque about that axis, scaled in time by ``λ_T``.
+What the satellite's state is depends on ``lab.lab_forces`` (``E_LAB_FORCES``):
+
+- ``pass`` (0): the measured quadrotor state mapped back to LVLH, ``r = r_a + Mᵀ (p − c) / λ_L``,
+  ``ṙ = (λ_T / λ_L) Mᵀ v``; the satellite's acceleration at it, scaled to the lab, is the
+  quadrotor's acceleration command with no position or velocity error of its own. Whatever the
+  vehicle does (its mass error, its lag, every lab force) is the satellite's.
+- ``calibrate`` (1) and ``reject`` (2), model following: the satellite's state is integrated here
+  in orbit time (CW with the GNC's delivered thrust and the satellite-side disturbances) and the
+  quadrotor tracks it with its own feedback, its acceleration feed-forward corrected by the thrust
+  scale identified over the first ``identify_time`` lab seconds (least squares of the measured
+  specific force on the one the vehicle's model gives at its measured rotor speeds and attitude).
+  A disturbance observer compares the measured acceleration with that model ever after: in
+  ``calibrate`` the force it finds (a push, wind, rotor drag), scaled to orbit, acts on the
+  satellite; in ``reject`` it does not, and the feed-forward cancels it instead. The vehicle's lag
+  then only delays its tracking; it never enters the satellite's dynamics.
+
+An emulation whose reference or measured position leaves the lab's flight volume holds the
+quadrotor where it crossed (clipped into the volume) and stops the satellite (``M_LEFT_AT``).
 
 Everything is a flat float vector per member (layout :data:`EMULATION`) built once in Python by
-:func:`emulation_vector`; the loop itself runs no Python.
+:func:`sim_core.satellite.design.emulation_vector`; the loop itself runs no Python.
 """
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
 
-from sim_core import quaternion
-from sim_core.layout import Layout, is_set
-from sim_core.satellite.relative_motion import cw_system_matrix
-
-if TYPE_CHECKING:
-    from sim_core.satellite.mapping import SimilarityMap
-    from sim_core.satellite.specification import (LabSpec, SatelliteControllerSettings, SatellitePerturbation,
-                                                  SatelliteSpec)
+from sim_core.layout import (R_ACCELERATION, R_POSITION, R_QUATERNION, R_VELOCITY, R_YAW, R_YAW_RATE, X_POSITION,
+                             X_QUATERNION, X_ROTOR_SPEED, X_VELOCITY, Layout, is_set)
+from sim_core.vehicle import GRAVITY_M_S2
 
 EMULATION = Layout(
     ("mode", 1),               # 0: none / replay (the loop leaves the reference alone), 1: in the loop
+    ("lab_forces", 1),         # LAB_FORCES_PASS, LAB_FORCES_CALIBRATE or LAB_FORCES_REJECT
     ("length_scale", 1),       # λ_L (lab m per orbit m)
     ("time_scale", 1),         # λ_T (lab s per orbit s)
     ("anchor", 3),             # LVLH point at the hover centre (orbit m)
@@ -54,6 +54,13 @@ EMULATION = Layout(
     ("thrust_true", 9),        # delivered LVLH force per commanded body force: R · R_mis · thrust_scale
     ("feedback", 1),           # 1: LQR feedback on
     ("gain", 18),              # K (3 × 6, N per m and per m/s), row-major
+    ("disturbance", 3),        # satellite-side disturbance acceleration on the flown satellite (m/s², LVLH, orbit)
+    ("volume_min", 3),         # flight volume, lower corner (lab m)
+    ("volume_max", 3),         # upper corner
+    ("specific_thrust", 1),    # the quadrotor model's thrust per Σ Ω² per kg: b_nominal / m_nominal
+    ("motor_lag", 1),          # 1: the model's rotors lag their command (rotor speeds change within a step)
+    ("identify_time", 1),      # lab time over which the thrust scale is identified (s)
+    ("observer_time", 1),      # time constant of the disturbance observer (lab s)
     ("yaw_control", 1),        # 1: the heading is slewed with the satellite's torque authority
     ("yaw_target", 1),         # held heading about lab z (rad)
     ("yaw_alpha_max", 1),      # angular-acceleration authority about the emulated axis (rad/s², orbit, design)
@@ -63,6 +70,7 @@ EMULATION = Layout(
 )
 """Layout of the per-member emulation vector."""
 E_MODE = EMULATION.offset("mode")
+E_LAB_FORCES = EMULATION.offset("lab_forces")
 E_LENGTH_SCALE = EMULATION.offset("length_scale")
 E_TIME_SCALE = EMULATION.offset("time_scale")
 E_ANCHOR = EMULATION.offset("anchor")
@@ -76,6 +84,13 @@ E_THRUST_MAX = EMULATION.offset("thrust_max")
 E_THRUST_TRUE = EMULATION.offset("thrust_true")
 E_FEEDBACK = EMULATION.offset("feedback")
 E_GAIN = EMULATION.offset("gain")
+E_DISTURBANCE = EMULATION.offset("disturbance")
+E_VOLUME_MIN = EMULATION.offset("volume_min")
+E_VOLUME_MAX = EMULATION.offset("volume_max")
+E_SPECIFIC_THRUST = EMULATION.offset("specific_thrust")
+E_MOTOR_LAG = EMULATION.offset("motor_lag")
+E_IDENTIFY_TIME = EMULATION.offset("identify_time")
+E_OBSERVER_TIME = EMULATION.offset("observer_time")
 E_YAW_CONTROL = EMULATION.offset("yaw_control")
 E_YAW_TARGET = EMULATION.offset("yaw_target")
 E_YAW_ALPHA_MAX = EMULATION.offset("yaw_alpha_max")
@@ -87,11 +102,39 @@ EMULATION_SIZE = EMULATION.size
 EMULATION_MEMORY = Layout(
     ("yaw", 1),                # satellite heading about lab z (rad)
     ("yaw_rate", 1),           # its rate (rad/s, orbit time)
-    ("started", 1),            # 1 once initialised from the measured heading
+    ("started", 1),            # 1 once initialised from the measured state
+    ("steps", 1),              # control steps flown
+    ("state", 6),              # the satellite's LVLH state [r, ṙ] (orbit m, m/s); model following
+    ("initial_state", 6),      # … at the first control step (the twin starts there)
+    ("initial_yaw", 1),        # heading at the first control step (rad)
+    ("thrust_scale", 1),       # identified thrust scale σ̂ of the quadrotor (true / model specific thrust)
+    ("identify_num", 1),       # least-squares sums of the identification
+    ("identify_den", 1),
+    ("force_estimate", 3),     # observer: specific force on the quadrotor its model does not explain (lab m/s²)
+    ("last_velocity", 3),      # measured lab velocity at the previous control step (m/s)
+    ("last_thrust_axis", 3),   # measured body z in the lab at the previous control step
+    ("last_speed_sq", 1),      # Σ Ω² at the previous control step ((rad/s)²)
+    ("held", 1),               # 1 once the emulation left the flight volume and holds
+    ("hold_position", 3),      # where it holds (lab m)
+    ("left_at", 1),            # lab time it left the volume (s); 0 while it has not
 )
 M_YAW = EMULATION_MEMORY.offset("yaw")
 M_YAW_RATE = EMULATION_MEMORY.offset("yaw_rate")
 M_STARTED = EMULATION_MEMORY.offset("started")
+M_STEPS = EMULATION_MEMORY.offset("steps")
+M_STATE = EMULATION_MEMORY.offset("state")
+M_INITIAL_STATE = EMULATION_MEMORY.offset("initial_state")
+M_INITIAL_YAW = EMULATION_MEMORY.offset("initial_yaw")
+M_THRUST_SCALE = EMULATION_MEMORY.offset("thrust_scale")
+M_IDENTIFY_NUM = EMULATION_MEMORY.offset("identify_num")
+M_IDENTIFY_DEN = EMULATION_MEMORY.offset("identify_den")
+M_FORCE_ESTIMATE = EMULATION_MEMORY.offset("force_estimate")
+M_LAST_VELOCITY = EMULATION_MEMORY.offset("last_velocity")
+M_LAST_THRUST_AXIS = EMULATION_MEMORY.offset("last_thrust_axis")
+M_LAST_SPEED_SQ = EMULATION_MEMORY.offset("last_speed_sq")
+M_HELD = EMULATION_MEMORY.offset("held")
+M_HOLD_POSITION = EMULATION_MEMORY.offset("hold_position")
+M_LEFT_AT = EMULATION_MEMORY.offset("left_at")
 EMULATION_MEMORY_SIZE = EMULATION_MEMORY.size
 
 YAW_SUBSTEPS = 16
@@ -99,9 +142,14 @@ YAW_SUBSTEPS = 16
 
 MODE_NONE = 0
 MODE_IN_THE_LOOP = 1
+LAB_FORCES_PASS = 0
+LAB_FORCES_CALIBRATE = 1
+LAB_FORCES_REJECT = 2
+LAB_FORCES = {"pass": LAB_FORCES_PASS, "calibrate": LAB_FORCES_CALIBRATE, "reject": LAB_FORCES_REJECT}
+TWIN_STATE_SIZE = 6
 
 
-# --- the compiled law ------------------------------------------------------------------------------
+# --- shared pieces ---------------------------------------------------------------------------------
 
 @numba.njit(cache=True, error_model="numpy")
 def _to_orbit(p, v, emu, r_out, v_out):
@@ -120,11 +168,91 @@ def _to_orbit(p, v, emu, r_out, v_out):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _lab_vector(emu, vector, scale, out, offset):
+    """``out[offset:offset+3] = scale · M @ vector`` (an LVLH vector in lab axes)."""
+    for i in range(3):
+        a = 0.0
+        for j in range(3):
+            a += emu[E_LAB_FROM_LVLH + 3 * i + j] * vector[j]
+        out[offset + i] = a * scale
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _cw_acceleration(n, r, v, out):
     """Free CW acceleration ``(3n²x + 2nẏ, −2nẋ, −n²z)`` (m/s²)."""
     out[0] = 3.0 * n * n * r[0] + 2.0 * n * v[1]
     out[1] = -2.0 * n * v[0]
     out[2] = -n * n * r[2]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def cw_step(n, s, u, h):
+    """Advance the CW state ``s = [r, ṙ]`` (6,) in place over ``h`` (s) under a constant acceleration ``u`` (3,): one RK4 step.
+
+    With ``n h`` of a control period (≈ 2e-3) its relative error, ``(n h)⁵ / 120``, is below rounding.
+    """
+    k = np.empty((4, 6))
+    tmp = np.empty(6)
+    a = np.empty(3)
+    for stage in range(4):
+        if stage == 0:
+            for j in range(6):
+                tmp[j] = s[j]
+        else:
+            c = 0.5 * h if stage < 3 else h
+            for j in range(6):
+                tmp[j] = s[j] + c * k[stage - 1, j]
+        _cw_acceleration(n, tmp[0:3], tmp[3:6], a)
+        for j in range(3):
+            k[stage, j] = tmp[3 + j]
+            k[stage, 3 + j] = a[j] + u[j]
+    for j in range(6):
+        s[j] += h / 6.0 * (k[0, j] + 2.0 * k[1, j] + 2.0 * k[2, j] + k[3, j])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def gnc_thrust(emu, r, v, r_plan, v_plan, a_plan, thrust_out, delivered_out):
+    """The satellite's GNC: planned thrust plus LQR feedback, saturated per body axis.
+
+    ``F = M (r̈_p − a_CW(r_p, ṙ_p)) − K [r − r_p; ṙ − ṙ_p]``, ``F_b = clip(Rᵀ F, ±F_max)``.
+    Writes the commanded LVLH thrust after saturation ``R F_b`` and the force the flown satellite
+    delivers ``R R_mis s_F F_b`` (N, LVLH); returns 1 if some body axis saturated.
+    """
+    n = emu[E_MEAN_MOTION]
+    a_cw_plan = np.empty(3)
+    _cw_acceleration(n, r_plan, v_plan, a_cw_plan)
+    force = np.empty(3)
+    for j in range(3):
+        force[j] = emu[E_MASS_MODEL] * (a_plan[j] - a_cw_plan[j])
+    if is_set(emu[E_FEEDBACK]):
+        for j in range(3):
+            fb = 0.0
+            for i in range(3):
+                fb += emu[E_GAIN + 6 * j + i] * (r[i] - r_plan[i]) + emu[E_GAIN + 6 * j + 3 + i] * (v[i] - v_plan[i])
+            force[j] -= fb
+    body = np.empty(3)
+    saturated = 0
+    for i in range(3):
+        fi = 0.0
+        for j in range(3):
+            fi += emu[E_BODY_TO_LVLH + 3 * j + i] * force[j]
+        limit = emu[E_THRUST_MAX + i]
+        if fi > limit:
+            fi = limit
+            saturated = 1
+        elif fi < -limit:
+            fi = -limit
+            saturated = 1
+        body[i] = fi
+    for j in range(3):
+        cmd = 0.0
+        true = 0.0
+        for i in range(3):
+            cmd += emu[E_BODY_TO_LVLH + 3 * j + i] * body[i]
+            true += emu[E_THRUST_TRUE + 3 * j + i] * body[i]
+        thrust_out[j] = cmd
+        delivered_out[j] = true
+    return saturated
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -152,6 +280,113 @@ def _slew_heading(emu, mem, dt_orbit):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _thrust_axis(q, out):
+    """Body z of the scalar-first quaternion ``q`` in the lab (the thrust direction)."""
+    out[0] = 2.0 * (q[1] * q[3] + q[0] * q[2])
+    out[1] = 2.0 * (q[2] * q[3] - q[0] * q[1])
+    out[2] = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _outside(emu, p):
+    for i in range(3):
+        if p[i] < emu[E_VOLUME_MIN + i] or p[i] > emu[E_VOLUME_MAX + i]:
+            return True
+    return False
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _observe(seen, emu, mem, dt_control):
+    """Update the thrust-scale identification and the disturbance observer from the measured state."""
+    axis = np.empty(3)
+    _thrust_axis(seen[X_QUATERNION:X_QUATERNION + 4], axis)
+    speed_sq = 0.0
+    for j in range(4):
+        speed_sq += seen[X_ROTOR_SPEED + j] ** 2
+    # Rotor speeds over the last control period: the measured ones now (instant motors reach their
+    # command at once) or the mean of both ends (lagged motors).
+    before = mem[M_LAST_SPEED_SQ] if is_set(emu[E_MOTOR_LAG]) else speed_sq
+    c = 0.5 * emu[E_SPECIFIC_THRUST]
+    model = np.empty(3)
+    measured = np.empty(3)
+    for j in range(3):
+        model[j] = c * (before * mem[M_LAST_THRUST_AXIS + j] + speed_sq * axis[j])
+        measured[j] = (seen[X_VELOCITY + j] - mem[M_LAST_VELOCITY + j]) / dt_control
+    measured[2] += GRAVITY_M_S2
+    if mem[M_STEPS] * dt_control <= emu[E_IDENTIFY_TIME]:
+        num = 0.0
+        den = 0.0
+        for j in range(3):
+            num += measured[j] * model[j]
+            den += model[j] * model[j]
+        mem[M_IDENTIFY_NUM] += num
+        mem[M_IDENTIFY_DEN] += den
+        if mem[M_IDENTIFY_DEN] > 0.0:
+            mem[M_THRUST_SCALE] = mem[M_IDENTIFY_NUM] / mem[M_IDENTIFY_DEN]
+    else:
+        gain = dt_control / (emu[E_OBSERVER_TIME] + dt_control)
+        for j in range(3):
+            residual = measured[j] - mem[M_THRUST_SCALE] * model[j]
+            mem[M_FORCE_ESTIMATE + j] += gain * (residual - mem[M_FORCE_ESTIMATE + j])
+    for j in range(3):
+        mem[M_LAST_VELOCITY + j] = seen[X_VELOCITY + j]
+        mem[M_LAST_THRUST_AXIS + j] = axis[j]
+    mem[M_LAST_SPEED_SQ] = speed_sq
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _start(seen, emu, mem):
+    """First control step: the satellite starts where the measured quadrotor is."""
+    q = seen[X_QUATERNION:X_QUATERNION + 4]
+    mem[M_YAW] = math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
+    mem[M_YAW_RATE] = 0.0
+    mem[M_INITIAL_YAW] = mem[M_YAW]
+    r = np.empty(3)
+    v = np.empty(3)
+    _to_orbit(seen[X_POSITION:X_POSITION + 3], seen[X_VELOCITY:X_VELOCITY + 3], emu, r, v)
+    for j in range(3):
+        mem[M_STATE + j] = r[j]
+        mem[M_STATE + 3 + j] = v[j]
+        mem[M_INITIAL_STATE + j] = r[j]
+        mem[M_INITIAL_STATE + 3 + j] = v[j]
+        mem[M_LAST_VELOCITY + j] = seen[X_VELOCITY + j]
+        mem[M_FORCE_ESTIMATE + j] = 0.0
+    axis = np.empty(3)
+    _thrust_axis(q, axis)
+    speed_sq = 0.0
+    for j in range(4):
+        speed_sq += seen[X_ROTOR_SPEED + j] ** 2
+    for j in range(3):
+        mem[M_LAST_THRUST_AXIS + j] = axis[j]
+    mem[M_LAST_SPEED_SQ] = speed_sq
+    mem[M_THRUST_SCALE] = 1.0
+    mem[M_IDENTIFY_NUM] = 0.0
+    mem[M_IDENTIFY_DEN] = 0.0
+    mem[M_STARTED] = 1.0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _heading(emu, mem, dt_control, ref_out):
+    """The satellite's attitude state about the emulated axis -> the quadrotor's yaw reference."""
+    lam_t = emu[E_TIME_SCALE]
+    if is_set(emu[E_YAW_CONTROL]):
+        _slew_heading(emu, mem, dt_control / lam_t)
+        yaw = mem[M_YAW]
+        yaw_rate = mem[M_YAW_RATE] / lam_t
+    else:
+        yaw = emu[E_YAW_TARGET]
+        yaw_rate = 0.0
+    ref_out[R_YAW] = yaw
+    ref_out[R_YAW_RATE] = yaw_rate
+    ref_out[R_QUATERNION] = math.cos(0.5 * yaw)
+    ref_out[R_QUATERNION + 1] = 0.0
+    ref_out[R_QUATERNION + 2] = 0.0
+    ref_out[R_QUATERNION + 3] = math.sin(0.5 * yaw)
+
+
+# --- the compiled law ------------------------------------------------------------------------------
+
+@numba.njit(cache=True, error_model="numpy")
 def satellite_command(seen, ref, emu, mem, dt_control, ref_out, thrust_out, delta_v_out):
     """One control step of the emulated satellite's GNC; writes the quadrotor's reference.
 
@@ -161,8 +396,7 @@ def satellite_command(seen, ref, emu, mem, dt_control, ref_out, thrust_out, delt
     ref : (15,) the planned maneuver at this step, scaled to the lab (reference layout).
     emu : (EMULATION_SIZE,) emulation vector; mem : (EMULATION_MEMORY_SIZE,) updated in place.
     dt_control : control period (lab s).
-    ref_out : (15,) reference for the quadrotor's controller: the measured position and velocity
-        (no error of its own), the satellite's scaled acceleration, the satellite's heading.
+    ref_out : (15,) reference for the quadrotor's controller (see the module docstring).
     thrust_out : (3,) commanded satellite thrust in LVLH after saturation (N).
     delta_v_out : (3,) velocity change the delivered thrust gives over this control period (m/s, orbit).
 
@@ -174,177 +408,143 @@ def satellite_command(seen, ref, emu, mem, dt_control, ref_out, thrust_out, delt
     lam_l = emu[E_LENGTH_SCALE]
     lam_t = emu[E_TIME_SCALE]
     n = emu[E_MEAN_MOTION]
-    r = np.empty(3)
-    v = np.empty(3)
+    dt_orbit = dt_control / lam_t
+    accel_to_orbit = lam_t * lam_t / lam_l
+    accel_to_lab = lam_l / (lam_t * lam_t)
+    following = emu[E_LAB_FORCES] > LAB_FORCES_PASS + 0.5
+    if not is_set(mem[M_STARTED]):
+        _start(seen, emu, mem)
+    elif following:
+        _observe(seen, emu, mem, dt_control)
+    t_lab = mem[M_STEPS] * dt_control
+    mem[M_STEPS] += 1.0
+    sigma = mem[M_THRUST_SCALE]
+    identified = t_lab > emu[E_IDENTIFY_TIME]
+
     r_plan = np.empty(3)
     v_plan = np.empty(3)
-    a_cw = np.empty(3)
-    a_plan_cw = np.empty(3)
-    _to_orbit(seen[0:3], seen[3:6], emu, r, v)
-    _to_orbit(ref[0:3], ref[3:6], emu, r_plan, v_plan)
-    _cw_acceleration(n, r, v, a_cw)
-    _cw_acceleration(n, r_plan, v_plan, a_plan_cw)
-    accel_to_orbit = lam_t * lam_t / lam_l
-    force = np.empty(3)
+    a_plan = np.empty(3)
+    _to_orbit(ref[R_POSITION:R_POSITION + 3], ref[R_VELOCITY:R_VELOCITY + 3], emu, r_plan, v_plan)
     for j in range(3):
-        a_plan = 0.0
-        for i in range(3):
-            a_plan += emu[E_LAB_FROM_LVLH + 3 * i + j] * ref[6 + i]
-        force[j] = emu[E_MASS_MODEL] * (a_plan * accel_to_orbit - a_plan_cw[j])
-    if is_set(emu[E_FEEDBACK]):
-        for j in range(3):
-            fb = 0.0
-            for i in range(3):
-                fb += emu[E_GAIN + 6 * j + i] * (r[i] - r_plan[i]) + emu[E_GAIN + 6 * j + 3 + i] * (v[i] - v_plan[i])
-            force[j] -= fb
-    # Saturate per body axis: F_body = Rᵀ F.
-    body = np.empty(3)
-    saturated = 0
-    for i in range(3):
-        fi = 0.0
-        for j in range(3):
-            fi += emu[E_BODY_TO_LVLH + 3 * j + i] * force[j]
-        limit = emu[E_THRUST_MAX + i]
-        if fi > limit:
-            fi = limit
-            saturated = 1
-        elif fi < -limit:
-            fi = -limit
-            saturated = 1
-        body[i] = fi
-    for j in range(3):
-        cmd = 0.0
-        true = 0.0
-        for i in range(3):
-            cmd += emu[E_BODY_TO_LVLH + 3 * j + i] * body[i]
-            true += emu[E_THRUST_TRUE + 3 * j + i] * body[i]
-        thrust_out[j] = cmd
-        delta_v_out[j] = true / emu[E_MASS_TRUE] * dt_control / lam_t
-        a_cw[j] += true / emu[E_MASS_TRUE]       # the satellite's acceleration, orbit units
-    accel_to_lab = lam_l / (lam_t * lam_t)
-    for i in range(3):
         a = 0.0
+        for i in range(3):
+            a += emu[E_LAB_FROM_LVLH + 3 * i + j] * ref[R_ACCELERATION + i]
+        a_plan[j] = a * accel_to_orbit
+    state = mem[M_STATE:M_STATE + 6]
+    if not following:
+        _to_orbit(seen[X_POSITION:X_POSITION + 3], seen[X_VELOCITY:X_VELOCITY + 3], emu, state[0:3], state[3:6])
+    delivered = np.empty(3)
+    saturated = gnc_thrust(emu, state[0:3], state[3:6], r_plan, v_plan, a_plan, thrust_out, delivered)
+    # The satellite's own acceleration (thrust and satellite-side disturbances) and, in calibrate, the
+    # lab force the observer measured, in orbit units.
+    own = np.empty(3)
+    u = np.empty(3)
+    lab_force_orbit = np.empty(3)
+    for j in range(3):
+        f = 0.0
+        for i in range(3):
+            f += emu[E_LAB_FROM_LVLH + 3 * i + j] * mem[M_FORCE_ESTIMATE + i]
+        lab_force_orbit[j] = f * accel_to_orbit
+    pass_force = emu[E_LAB_FORCES] > LAB_FORCES_CALIBRATE - 0.5 and emu[E_LAB_FORCES] < LAB_FORCES_CALIBRATE + 0.5
+    for j in range(3):
+        u[j] = delivered[j] / emu[E_MASS_TRUE] + emu[E_DISTURBANCE + j]
+        if pass_force and identified:
+            u[j] += lab_force_orbit[j]
+        delta_v_out[j] = delivered[j] / emu[E_MASS_TRUE] * dt_orbit
+    a_cw = np.empty(3)
+    _cw_acceleration(n, state[0:3], state[3:6], a_cw)
+    for j in range(3):
+        own[j] = a_cw[j] + delivered[j] / emu[E_MASS_TRUE] + emu[E_DISTURBANCE + j]
+
+    if following:
+        # The quadrotor tracks the satellite: its position, velocity and the acceleration its thrust
+        # must give (the satellite's own; in reject, less the lab force it must cancel).
+        r_lab = np.empty(3)
         for j in range(3):
-            a += emu[E_LAB_FROM_LVLH + 3 * i + j] * a_cw[j]
-        ref_out[i] = seen[i]
-        ref_out[3 + i] = seen[3 + i]
-        ref_out[6 + i] = a * accel_to_lab
-    # Heading: the satellite's attitude state about the emulated axis.
-    if not is_set(mem[M_STARTED]):
-        q = seen[6:10]
-        mem[M_YAW] = math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
-        mem[M_YAW_RATE] = 0.0
-        mem[M_STARTED] = 1.0
-    if is_set(emu[E_YAW_CONTROL]):
-        _slew_heading(emu, mem, dt_control / lam_t)
-        yaw = mem[M_YAW]
-        yaw_rate = mem[M_YAW_RATE] / lam_t
+            r_lab[j] = state[j] - emu[E_ANCHOR + j]
+        _lab_vector(emu, r_lab, lam_l, ref_out, R_POSITION)
+        for i in range(3):
+            ref_out[R_POSITION + i] += emu[E_CENTRE + i]
+        _lab_vector(emu, state[3:6], lam_l / lam_t, ref_out, R_VELOCITY)
+        _lab_vector(emu, own, accel_to_lab, ref_out, R_ACCELERATION)
+        reject = emu[E_LAB_FORCES] > LAB_FORCES_REJECT - 0.5
+        for i in range(3):
+            if reject and identified:
+                ref_out[R_ACCELERATION + i] -= mem[M_FORCE_ESTIMATE + i]
+        cw_step(n, state, u, dt_orbit)
     else:
-        yaw = emu[E_YAW_TARGET]
-        yaw_rate = 0.0
-    ref_out[9] = yaw
-    ref_out[10] = yaw_rate
-    ref_out[11] = math.cos(0.5 * yaw)
-    ref_out[12] = 0.0
-    ref_out[13] = 0.0
-    ref_out[14] = math.sin(0.5 * yaw)
+        for i in range(3):
+            ref_out[R_POSITION + i] = seen[X_POSITION + i]
+            ref_out[R_VELOCITY + i] = seen[X_VELOCITY + i]
+        _lab_vector(emu, own, accel_to_lab, ref_out, R_ACCELERATION)
+    # The identified thrust scale: the controller computes thrust for its model, so ask for
+    # (a + g e3) / σ̂ − g e3 to get a.
+    if sigma > 0.0:
+        for i in range(3):
+            ref_out[R_ACCELERATION + i] /= sigma
+        ref_out[R_ACCELERATION + 2] += GRAVITY_M_S2 * (1.0 / sigma - 1.0)
+
+    # The flight volume: hold where the emulation leaves it.
+    if not is_set(mem[M_HELD]) and (_outside(emu, seen[X_POSITION:X_POSITION + 3]) or _outside(emu, ref_out[R_POSITION:R_POSITION + 3])):
+        mem[M_HELD] = 1.0
+        mem[M_LEFT_AT] = t_lab
+        for i in range(3):
+            mem[M_HOLD_POSITION + i] = min(max(seen[X_POSITION + i], emu[E_VOLUME_MIN + i]), emu[E_VOLUME_MAX + i])
+    if is_set(mem[M_HELD]):
+        for i in range(3):
+            ref_out[R_POSITION + i] = mem[M_HOLD_POSITION + i]
+            ref_out[R_VELOCITY + i] = 0.0
+            ref_out[R_ACCELERATION + i] = 0.0
+            thrust_out[i] = 0.0
+            delta_v_out[i] = 0.0
+        if sigma > 0.0:
+            ref_out[R_ACCELERATION + 2] = GRAVITY_M_S2 * (1.0 / sigma - 1.0)
+        saturated = 0
+    _heading(emu, mem, dt_control, ref_out)
     return saturated
 
 
-# --- building the vector in Python --------------------------------------------------------------------
-
-def thrust_authority_lvlh(rotation_body_to_lvlh: np.ndarray, thrust_max_n: np.ndarray) -> np.ndarray:
-    """Largest thrust (N) along each LVLH axis that per-body-axis limits allow: ``Σ_i |R_ji| F_max,i``."""
-    return np.abs(np.asarray(rotation_body_to_lvlh, dtype=float)) @ np.asarray(thrust_max_n, dtype=float)
-
-
-def emulated_axis_body(similarity: SimilarityMap) -> np.ndarray:
-    """Unit vector (3,) of the lab vertical in the satellite's body axes: the axis the heading turns about."""
-    return similarity.held_attitude_lab.T @ np.array([0.0, 0.0, 1.0])
-
-
-def heading_authority(satellite: SatelliteSpec, similarity: SimilarityMap, inertia_scale: float = 1.0) -> dict[str, float]:
-    """Angular-acceleration authority, inertia and gravity-gradient torque about the emulated axis (orbit units).
-
-    The torque that turns the body about unit axis ``e`` at ``α`` is ``I e α``; per-body-axis limits
-    ``|τ_i| ≤ τ_max,i`` allow ``α_max = min_i τ_max,i / |(I e)_i|``. The gravity-gradient torque is
-    ``3n² r̂ × I r̂`` (``r̂`` the radial direction in body axes); its component about ``e`` acts on
-    the heading.
-    """
-    e = emulated_axis_body(similarity)
-    inertia = satellite.inertia * inertia_scale
-    ie = inertia @ e
-    torque_max = np.asarray(satellite.torque_max_nm, dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratios = np.where(np.abs(ie) > 1e-15 * np.abs(ie).max(), torque_max / np.abs(ie), np.inf)
-    alpha_max = float(ratios.min())
-    n = satellite.mean_motion_rad_s
-    radial = satellite.rotation_body_to_lvlh().T @ np.array([1.0, 0.0, 0.0])
-    gg = 3.0 * n * n * np.cross(radial, inertia @ radial)
-    axis_inertia = float(e @ inertia @ e)
-    return {"alpha_max_rad_s2": alpha_max, "axis_inertia_kgm2": axis_inertia,
-            "axis_torque_max_nm": alpha_max * axis_inertia,
-            "gravity_gradient_torque_nm": float(e @ gg),
-            "gravity_gradient_alpha_rad_s2": float(e @ gg) / axis_inertia}
-
-
-def feedback_gain(satellite: SatelliteSpec, settings: SatelliteControllerSettings, error_scale_m: float) -> np.ndarray:
-    """LQR gain K (3, 6) of the satellite's GNC on the CW model, Bryson weights (N per m, N per m/s).
-
-    ``Q = diag(1/x_max², 1/v_max²)``, ``R = diag(1/F_max²)`` per LVLH axis with ``F_max`` the thrust
-    authority along it; an axis with no thrust gets no feedback. Solved with python-control.
-    """
-    import control
-
-    thrust = thrust_authority_lvlh(satellite.rotation_body_to_lvlh(), satellite.thrust_max_n)
-    axes = np.flatnonzero(thrust > 0)
-    gain = np.zeros((3, 6))
-    if axes.size == 0:
-        return gain
-    x_max = settings.position_error_max_m or error_scale_m
-    a_max = float(thrust[axes].min()) / satellite.mass_kg
-    v_max = settings.velocity_error_max_m_s or math.sqrt(a_max * x_max)
-    n = satellite.mean_motion_rad_s
-    a = cw_system_matrix(n)
-    b = np.zeros((6, 3))
-    b[3:6] = np.eye(3) / satellite.mass_kg
-    b = b[:, axes]
-    q = np.diag([1.0 / x_max**2] * 3 + [1.0 / v_max**2] * 3)
-    r = np.diag(1.0 / thrust[axes] ** 2)
-    k, _, _ = control.lqr(a, b, q, r)
-    gain[axes] = np.asarray(k)
-    return gain
-
-
-def emulation_vector(satellite: SatelliteSpec, lab: LabSpec, similarity: SimilarityMap,
-                     perturbation: SatellitePerturbation, gain: np.ndarray, attitude_control: bool = True) -> np.ndarray:
-    """The ``E_*`` vector of one member (zeros, ``E_MODE = 0``, in replay mode).
+@numba.njit(cache=True, error_model="numpy")
+def fly_twin(emu, plan, dt_orbit, initial_state, initial_yaw, states_out, yaw_out, thrust_out):
+    """Fly the satellite alone in orbit: the same GNC, saturation, perturbation and satellite-side disturbances, no lab.
 
     Parameters
     ----------
-    satellite, lab : the satellite as its GNC was designed for, and the lab.
-    similarity : the length/time scales and placement.
-    perturbation : how the flown satellite differs from the design.
-    gain : (3, 6) the GNC's feedback gain (:func:`feedback_gain`; zeros for feedback off).
-    attitude_control : slew the heading with the satellite's torque authority.
+    emu : (EMULATION_SIZE,) the member's emulation vector.
+    plan : (K, 9) planned ``[r, ṙ, r̈]`` (LVLH, orbit units) at the K control steps.
+    dt_orbit : control period in orbit time (s).
+    initial_state : (6,) ``[r, ṙ]`` at the start; initial_yaw : heading at the start (rad).
+    states_out : (K + 1, 6), yaw_out : (K + 1,), thrust_out : (K, 3) commanded LVLH thrust (N), filled.
+
+    Returns
+    -------
+    (float, int)
+        Δv of the delivered thrust (m/s) and the number of control steps with saturated thrust.
     """
-    if lab.emulation_mode != "in_the_loop":
-        return np.zeros(EMULATION_SIZE)
-    sm = similarity
-    rotation = satellite.rotation_body_to_lvlh()
-    misalignment = np.radians(np.asarray(perturbation.thrust_misalignment_deg, dtype=float))
-    angle = float(np.linalg.norm(misalignment))
-    q_mis = (np.array([1.0, 0.0, 0.0, 0.0]) if angle == 0.0 else
-             np.concatenate([[math.cos(angle / 2)], math.sin(angle / 2) * misalignment / angle]))
-    design = heading_authority(satellite, sm)
-    flown = heading_authority(satellite, sm, perturbation.inertia_scale)
-    return EMULATION.pack(
-        mode=MODE_IN_THE_LOOP, length_scale=sm.length_scale, time_scale=sm.time_scale, anchor=sm.anchor_lvlh_m,
-        centre=sm.centre_lab_m, lab_from_lvlh=sm.lab_from_lvlh, mean_motion=satellite.mean_motion_rad_s,
-        mass_model=satellite.mass_kg, mass_true=satellite.mass_kg * perturbation.mass_scale, body_to_lvlh=rotation,
-        thrust_max=satellite.thrust_max_n,
-        thrust_true=rotation @ quaternion.to_rotation_matrix(q_mis) * perturbation.thrust_scale,
-        feedback=bool(np.any(gain != 0.0)), gain=gain, yaw_control=attitude_control, yaw_target=sm.held_yaw_rad,
-        yaw_alpha_max=design["alpha_max_rad_s2"],
-        inertia_ratio=design["axis_inertia_kgm2"] / flown["axis_inertia_kgm2"],
-        yaw_gg_model=design["gravity_gradient_alpha_rad_s2"], yaw_gg_true=flown["gravity_gradient_alpha_rad_s2"])
+    n = emu[E_MEAN_MOTION]
+    s = initial_state.copy()
+    mem = np.zeros(EMULATION_MEMORY_SIZE)
+    mem[M_YAW] = initial_yaw
+    delivered = np.empty(3)
+    u = np.empty(3)
+    delta_v = 0.0
+    saturated = 0
+    for j in range(6):
+        states_out[0, j] = s[j]
+    yaw_out[0] = initial_yaw
+    for k in range(plan.shape[0]):
+        saturated += gnc_thrust(emu, s[0:3], s[3:6], plan[k, 0:3], plan[k, 3:6], plan[k, 6:9], thrust_out[k], delivered)
+        norm = 0.0
+        for j in range(3):
+            u[j] = delivered[j] / emu[E_MASS_TRUE] + emu[E_DISTURBANCE + j]
+            norm += delivered[j] * delivered[j]
+        delta_v += math.sqrt(norm) / emu[E_MASS_TRUE] * dt_orbit
+        cw_step(n, s, u, dt_orbit)
+        if is_set(emu[E_YAW_CONTROL]):
+            _slew_heading(emu, mem, dt_orbit)
+        else:
+            mem[M_YAW] = emu[E_YAW_TARGET]
+        for j in range(6):
+            states_out[k + 1, j] = s[j]
+        yaw_out[k + 1] = mem[M_YAW]
+    return delta_v, saturated

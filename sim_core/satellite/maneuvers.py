@@ -14,7 +14,7 @@ acceleration) starts and ends with zero rate and its angular acceleration stays 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Annotated, Literal, Union
+from typing import Annotated, Literal, Union
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,9 +22,6 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from sim_core.errors import ParameterError
 from sim_core.satellite.relative_motion import cw_control_acceleration
-
-if TYPE_CHECKING:
-    from sim_core.satellite.specification import SatelliteSpec
 
 Array = NDArray[np.float64]
 Vector3 = tuple[float, float, float]
@@ -194,12 +191,21 @@ Maneuver = Annotated[Union[MANEUVER_TYPES], Field(discriminator="type")]
 NATURAL_MANEUVERS = frozenset({"circumnavigation", "cross_track_oscillation"})
 
 
-def required_thrust(spec: SatelliteSpec, t: Array) -> dict[str, Array]:
-    """Kinematics and the thrust the satellite must produce to fly its maneuver.
+def required_thrust(maneuver: Maneuver, n: float, duration_s: float, mass_kg: float, rotation_body_to_lvlh: Array,
+                    t: Array) -> dict[str, Array]:
+    """Kinematics and the thrust a satellite must produce to fly a maneuver.
 
     Parameters
     ----------
-    spec : SatelliteSpec
+    maneuver : Maneuver
+    n : float
+        Mean motion (rad/s).
+    duration_s : float
+        Maneuver duration (s).
+    mass_kg : float
+        Satellite mass.
+    rotation_body_to_lvlh : ndarray (3, 3)
+        The held attitude.
     t : ndarray, shape (T,)
         Times (s) from the maneuver's start.
 
@@ -211,14 +217,13 @@ def required_thrust(spec: SatelliteSpec, t: Array) -> dict[str, Array]:
         ``force_body_n`` (T, 3) the thrust in LVLH and in the satellite's body axes (the attitude is
         fixed in LVLH, so the rotation between them is constant).
     """
-    n = spec.mean_motion_rad_s
-    r, v, a = spec.maneuver.kinematics(t, n, spec.maneuver_duration_s)
+    r, v, a = maneuver.kinematics(t, n, duration_s)
     u = cw_control_acceleration(n, r, v, a)
-    if spec.maneuver.type in NATURAL_MANEUVERS:
+    if maneuver.type in NATURAL_MANEUVERS:
         # Analytically zero; what is left is rounding of terms ~ n² × size.
         u[np.abs(u) <= 1e-12 * n * n * (np.abs(r).max() + 1.0)] = 0.0
-    force = spec.mass_kg * u
-    body = force @ spec.rotation_body_to_lvlh()  # f_body = Rᵀ f_lvlh, row-wise
+    force = mass_kg * u
+    body = force @ np.asarray(rotation_body_to_lvlh, dtype=float)  # f_body = Rᵀ f_lvlh, row-wise
     return {
         "position_m": r,
         "velocity_m_s": v,

@@ -21,10 +21,9 @@ quantities and agree to rounding.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,170 +31,25 @@ from pydantic import BaseModel
 
 from sim_core import quaternion
 from sim_core.errors import ParameterError
-from sim_core.satellite.in_the_loop import heading_authority, thrust_authority_lvlh
+from sim_core.satellite.design import (LAG_MARGIN, closed_loop_bandwidth_rad_s, critical_lag_s, feedback_gain,
+                                       heading_authority, thrust_authority_lvlh)
 from sim_core.satellite.maneuvers import attitude_hold_torque, exceedance_intervals, required_thrust
 from sim_core.satellite.relative_motion import cw_natural_acceleration
-from sim_core.satellite.specification import LabSpec, MappingRequest, SatelliteSpec
+from sim_core.satellite.similarity import (FINE_SAMPLES, SimilarityMap, _geometry, _Geometry, maneuver_size_m,
+                                           planned_twin_track_m, satellite_samples, similarity_map)
+from sim_core.satellite.specification import LabSpec, SatelliteControllerSettings, SatelliteSpec
 from sim_core.vehicle import GRAVITY_M_S2, VehicleParameters
 
+if TYPE_CHECKING:
+    from sim_core.satellite.request import MappingRequest
+
 Array = NDArray[np.float64]
-FINE_SAMPLES = 2001
-"""Samples over the maneuver used for peaks, limits and finite differences."""
+__all__ = ["SimilarityMap", "similarity_map", "satellite_samples", "maneuver_size_m", "map_satellite", "map_emulation",
+           "quadrotor_capability", "quadrotor_parameters", "MappingResult"]
 OUTPUT_SAMPLES = 201
 """Samples of the trajectories in a :class:`MappingResult`."""
 BODY_AXES = ("x", "y", "z")
 LAB_AXES = ("x", "y", "z")
-
-
-# --- the similarity transform ------------------------------------------------------------------
-
-@dataclasses.dataclass(frozen=True)
-class SimilarityMap:
-    """The affine space-time map between LVLH (orbit) and the lab, and its inverse.
-
-    Attributes
-    ----------
-    length_scale, time_scale : float
-        λ_L (lab m per orbit m), λ_T (lab s per orbit s).
-    anchor_lvlh_m : ndarray (3,)
-        LVLH point mapped to the hover centre.
-    centre_lab_m : ndarray (3,)
-        Hover centre in the lab.
-    lab_from_lvlh : ndarray (3, 3)
-        Signed permutation, ``lab vector = M @ LVLH vector``.
-    held_attitude_lab : ndarray (3, 3)
-        The satellite's fixed attitude as a body -> lab rotation.
-    """
-
-    length_scale: float
-    time_scale: float
-    anchor_lvlh_m: Array
-    centre_lab_m: Array
-    lab_from_lvlh: Array
-    held_attitude_lab: Array
-
-    @property
-    def held_yaw_rad(self) -> float:
-        """Heading of the held attitude about lab z (intrinsic Z-Y-X yaw), the quadrotor's yaw reference."""
-        yaw, _, _ = quaternion.to_euler_zyx(quaternion.from_rotation_matrix(self.held_attitude_lab))
-        return float(yaw)
-
-    @property
-    def unemulated_tilt_deg(self) -> float:
-        """Angle between the held attitude's body z and lab z: roll/pitch the quadrotor does not hold."""
-        return math.degrees(math.acos(float(np.clip(self.held_attitude_lab[2, 2], -1.0, 1.0))))
-
-    def time_to_lab(self, t_orbit: Array) -> Array:
-        return np.asarray(t_orbit, dtype=float) * self.time_scale
-
-    def time_to_orbit(self, t_lab: Array) -> Array:
-        return np.asarray(t_lab, dtype=float) / self.time_scale
-
-    def position_to_lab(self, r: Array) -> Array:
-        """LVLH positions (..., 3) -> lab positions (..., 3)."""
-        return self.centre_lab_m + self.length_scale * (np.asarray(r, dtype=float) - self.anchor_lvlh_m) @ self.lab_from_lvlh.T
-
-    def position_to_orbit(self, p: Array) -> Array:
-        """Lab positions (..., 3) -> LVLH positions (..., 3)."""
-        return self.anchor_lvlh_m + (np.asarray(p, dtype=float) - self.centre_lab_m) @ self.lab_from_lvlh / self.length_scale
-
-    def velocity_to_lab(self, v: Array) -> Array:
-        return (self.length_scale / self.time_scale) * np.asarray(v, dtype=float) @ self.lab_from_lvlh.T
-
-    def velocity_to_orbit(self, v: Array) -> Array:
-        return (self.time_scale / self.length_scale) * np.asarray(v, dtype=float) @ self.lab_from_lvlh
-
-    def acceleration_to_lab(self, a: Array) -> Array:
-        return (self.length_scale / self.time_scale**2) * np.asarray(a, dtype=float) @ self.lab_from_lvlh.T
-
-    def acceleration_to_orbit(self, a: Array) -> Array:
-        return (self.time_scale**2 / self.length_scale) * np.asarray(a, dtype=float) @ self.lab_from_lvlh
-
-    def angular_acceleration_to_lab(self, alpha: Array) -> Array:
-        return np.asarray(alpha, dtype=float) / self.time_scale**2
-
-    def lab_reference(self, satellite: SatelliteSpec, t_lab: Array) -> dict[str, Array]:
-        """Lab position, velocity, acceleration (T, 3) of the scaled maneuver at lab times ``t_lab``."""
-        t_orbit = self.time_to_orbit(t_lab)
-        r, v, a = satellite.maneuver.kinematics(t_orbit, satellite.mean_motion_rad_s, satellite.maneuver_duration_s)
-        return {"position_m": self.position_to_lab(r), "velocity_m_s": self.velocity_to_lab(v),
-                "acceleration_m_s2": self.acceleration_to_lab(a)}
-
-
-@dataclasses.dataclass(frozen=True)
-class _Geometry:
-    """Where the maneuver sits: box around maneuver and target, anchor, room to the walls."""
-
-    size_m: float
-    anchor: Array
-    extent_pos: Array      # per lab axis, farthest excursion towards +axis per unit λ_L (m)
-    extent_neg: Array
-    room_pos: Array        # distance from hover centre to the + wall (m)
-    room_neg: Array
-    fit_length_scale: float
-
-
-def _geometry(r: Array, lab: LabSpec) -> _Geometry:
-    points = np.vstack([r, np.zeros((1, 3))])  # the target is part of the scene
-    lo, hi = points.min(axis=0), points.max(axis=0)
-    size = float(np.linalg.norm(hi - lo))
-    anchor = 0.5 * (lo + hi) if lab.anchor == "maneuver_centre" else np.zeros(3)
-    d = (points - anchor) @ lab.lab_from_lvlh.T
-    ext_pos = np.maximum(d.max(axis=0), 0.0)
-    ext_neg = np.maximum(-d.min(axis=0), 0.0)
-    c = lab.centre
-    room_pos = np.asarray(lab.volume_max_m) - c
-    room_neg = c - np.asarray(lab.volume_min_m)
-    with np.errstate(divide="ignore"):
-        ratios = np.concatenate([np.where(ext_pos > 0, room_pos / ext_pos, np.inf),
-                                 np.where(ext_neg > 0, room_neg / ext_neg, np.inf)])
-    fit = float(ratios.min())
-    if not math.isfinite(fit) or size <= 0:
-        raise ParameterError("satellite.maneuver", "has no spatial extent to map")
-    return _Geometry(size, anchor, ext_pos, ext_neg, room_pos, room_neg, fit)
-
-
-@functools.lru_cache(maxsize=64)
-def _maneuver_size_of(satellite_json: str) -> float:
-    satellite = SatelliteSpec.model_validate_json(satellite_json)
-    points = np.vstack([satellite_samples(satellite)["position_m"], np.zeros((1, 3))])
-    return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
-
-
-def maneuver_size_m(satellite: SatelliteSpec) -> float:
-    """Diagonal of the box around the maneuver and the target (orbit m): the size errors are quoted against."""
-    return _maneuver_size_of(satellite.model_dump_json())
-
-
-def similarity_map(satellite: SatelliteSpec, lab: LabSpec, fine: dict[str, Array] | None = None) -> SimilarityMap:
-    """The length and time scales and the lab placement for a satellite's maneuver (vehicle independent).
-
-    Parameters
-    ----------
-    satellite, lab : SatelliteSpec, LabSpec
-    fine : dict, optional
-        Precomputed :func:`satellite_samples` (saves recomputing them).
-    """
-    fine = fine if fine is not None else satellite_samples(satellite)
-    geo = _geometry(fine["position_m"], lab)
-    length_scale = lab.length_scale if lab.length_scale is not None else lab.fill_fraction * geo.fit_length_scale
-    time_scale = lab.time_scale if lab.time_scale is not None else lab.flight_time_budget_s / satellite.maneuver_duration_s
-    return SimilarityMap(
-        length_scale=float(length_scale),
-        time_scale=float(time_scale),
-        anchor_lvlh_m=geo.anchor,
-        centre_lab_m=lab.centre,
-        lab_from_lvlh=lab.lab_from_lvlh,
-        held_attitude_lab=lab.lab_from_lvlh @ satellite.rotation_body_to_lvlh(),
-    )
-
-
-def satellite_samples(satellite: SatelliteSpec, samples: int = FINE_SAMPLES) -> dict[str, Array]:
-    """The maneuver's kinematics and thrust on a uniform grid over its duration (see :func:`required_thrust`)."""
-    t = np.linspace(0.0, satellite.maneuver_duration_s, samples)
-    out = required_thrust(satellite, t)
-    out["time_s"] = t
-    return out
 
 
 # --- result model --------------------------------------------------------------------------------
@@ -265,7 +119,12 @@ class SatelliteProfile(BaseModel):
 
 
 class QuadrotorParameter(BaseModel):
-    """One satellite parameter as the quadrotor must emulate it: its orbit value, scaled to the lab, beside what the quadrotor can give."""
+    """One satellite parameter as the quadrotor must emulate it: its orbit value, scaled to the lab, beside what the quadrotor can give.
+
+    ``decides``: whether the row decides the mapping's feasibility (then a row that is not ``ok``
+    is one of the mapping's ``reasons``, under the row's name); a row that does not decide says
+    what it would matter for in ``description``.
+    """
 
     name: str
     satellite_value: float
@@ -273,7 +132,32 @@ class QuadrotorParameter(BaseModel):
     available: float | None
     unit: str
     ok: bool
+    decides: bool
     description: str
+
+
+class LoopReport(BaseModel):
+    """The satellite's GNC closed through the quadrotor (docs/DESIGN.md §13): bandwidths and the stability bound.
+
+    ``gnc_bandwidth_*``: ``max |eig(A − B K)|`` of the GNC on the CW model, in orbit and in lab time
+    (``/λ_T``). ``vehicle_lag_s``: the quadrotor's acceleration lag (lab s) from its closed-loop
+    model, when known. ``critical_lag_orbit_s``: the largest first-order lag the pass-mode loop
+    stands; the loop is called stable when ``LAG_MARGIN × vehicle_lag_s / λ_T`` stays below it,
+    i.e. ``λ_T ≥ minimum_time_scale``. It decides feasibility only with ``lab_forces: pass``: the
+    model-following modes integrate the satellite in orbit and never close its GNC through the
+    vehicle's lag.
+    """
+
+    lab_forces: str
+    gnc_bandwidth_orbit_rad_s: float
+    gnc_bandwidth_lab_rad_s: float
+    vehicle_lag_s: float | None
+    vehicle_bandwidth_rad_s: float | None
+    critical_lag_orbit_s: float | None
+    lag_margin: float
+    minimum_time_scale: float | None
+    stable: bool | None
+    decides: bool
 
 
 class MappingResult(BaseModel):
@@ -290,6 +174,7 @@ class MappingResult(BaseModel):
     attitude: dict[str, Any]
     quadrotor: dict[str, Check]
     quadrotor_parameters: list[QuadrotorParameter]
+    loop: LoopReport
     satellite_limits: dict[str, Check]
     dimensionless_groups: dict[str, dict[str, float]]
     trajectory: LabTrajectory
@@ -588,7 +473,7 @@ def _both_groups(sat: SatelliteSpec, sm: SimilarityMap, geo: _Geometry, fine: di
     return {"satellite": satellite, "lab": lab}
 
 
-def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES) -> MappingResult:
+def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES, vehicle_lag_s: float | None = None) -> MappingResult:
     """Map a satellite's fixed-attitude maneuver onto a quadrotor flight in the lab.
 
     Parameters
@@ -598,6 +483,9 @@ def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES) -> Map
     samples : int
         Number of samples of the output trajectories (limits are checked on a finer grid of
         :data:`FINE_SAMPLES`).
+    vehicle_lag_s : float, optional
+        The quadrotor's acceleration lag (lab s) from its closed-loop model
+        (:func:`sim_core.satellite.vehicle_loop.acceleration_lag_s`), for the loop's stability bound.
 
     Returns
     -------
@@ -605,23 +493,58 @@ def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES) -> Map
         ``feasible`` is true when no reason is listed; each reason names its limit, what is
         required, what is available and by how much it is exceeded.
     """
+    return map_emulation(request.satellite, request.lab, request.quadrotor(), request.satellite_controller, samples,
+                         vehicle_lag_s)
+
+
+def map_emulation(sat: SatelliteSpec, lab: LabSpec, vehicle: VehicleParameters, satellite_controller: SatelliteControllerSettings,
+                  samples: int = OUTPUT_SAMPLES, vehicle_lag_s: float | None = None) -> MappingResult:
+    """:func:`map_satellite` from its parts (the satellite, the lab, the quadrotor's model, the satellite's GNC).
+
+    Parameters
+    ----------
+    sat, lab, vehicle, satellite_controller
+        As in a :class:`~sim_core.satellite.request.MappingRequest` (the vehicle built).
+    samples, vehicle_lag_s
+        As in :func:`map_satellite`.
+
+    Returns
+    -------
+    MappingResult
+    """
     if samples < 2:
         raise ParameterError("samples", "must be at least 2")
-    sat, lab = request.satellite, request.lab
-    vehicle = request.quadrotor()
     duration = sat.maneuver_duration_s
     fine = satellite_samples(sat)
-    geo = _geometry(fine["position_m"], lab)
-    sm = similarity_map(sat, lab, fine)
+    twin = planned_twin_track_m(sat, lab, satellite_controller) if lab.emulation_mode == "in_the_loop" else None
+    geo = _geometry(fine["position_m"], lab, twin)
+    sm = similarity_map(sat, lab, fine, satellite_controller)
     quad, sat_limits = _Checks(), _Checks()
     demands = _Demands(fine, sm.length_scale, sm.lab_from_lvlh, duration, vehicle.mass_kg)
     lam_t_min = _check_quadrotor(quad, demands, quadrotor_capability(vehicle, lab), sm.time_scale, duration, lab)
     _check_lab(quad, geo, sm, duration, lab)
     peak_body, torque, exceed = _check_satellite(sat_limits, sat, fine)
+    parameters = quadrotor_parameters(sat, lab, vehicle, sm)
+    for row in parameters:
+        if row.decides and not row.ok:
+            quad.reasons.append(Reason(limit=row.name, required=row.lab_value, available=float(row.available or 0.0),
+                                       unit=row.unit, message=f"{row.name}: {row.description}: {_fmt(row.lab_value)} {row.unit} "
+                                                             f"needed, {_fmt(row.available or 0.0)} {row.unit} available: "
+                                                             f"{_percent_over(row.lab_value, row.available or 0.0)}"))
+    loop = loop_report(sat, lab, satellite_controller, sm, geo.size_m, vehicle_lag_s)
+    if loop.decides and loop.stable is False:
+        quad.reasons.append(Reason(
+            limit="gnc_loop_stability", required=float(vehicle_lag_s or 0.0), available=float(loop.critical_lag_orbit_s or 0.0) * sm.time_scale / loop.lag_margin,
+            unit="s", message=(
+                f"gnc_loop_stability: the satellite's GNC closed through the quadrotor (lab_forces: pass) reaches "
+                f"{_fmt(loop.gnc_bandwidth_lab_rad_s)} rad/s in lab time; with the quadrotor's acceleration lag of "
+                f"{_fmt(float(vehicle_lag_s or 0.0) * 1e3)} ms it keeps a lag margin of {_fmt(loop.lag_margin)} only for "
+                f"λ_T ≥ {_fmt(float(loop.minimum_time_scale or 0.0))} (a {_fmt(float(loop.minimum_time_scale or 0.0) * duration)} s "
+                f"flight; now λ_T = {_fmt(sm.time_scale)}): raise the flight-time budget, or use lab_forces calibrate or reject")))
     reasons = quad.reasons + sat_limits.reasons
 
     t_out = np.linspace(0.0, duration, samples)
-    out = required_thrust(sat, t_out)
+    out = required_thrust(sat.maneuver, sat.mean_motion_rad_s, duration, sat.mass_kg, sat.rotation_body_to_lvlh(), t_out)
     t_lab_out = sm.time_to_lab(t_out)
     lab_out = sm.lab_reference(sat, t_lab_out)
     u_norm = np.linalg.norm(fine["control_acceleration_m_s2"], axis=1)
@@ -661,7 +584,8 @@ def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES) -> Map
             "emulation_tilt_limit_deg": lab.emulation_tilt_limit_deg,
         },
         quadrotor=quad.checks,
-        quadrotor_parameters=quadrotor_parameters(sat, lab, vehicle, sm),
+        quadrotor_parameters=parameters,
+        loop=loop,
         satellite_limits=sat_limits.checks,
         dimensionless_groups=_both_groups(sat, sm, geo, fine),
         trajectory=LabTrajectory(time_s=t_lab_out.tolist(), position_m=lab_out["position_m"].tolist(),
@@ -680,22 +604,73 @@ def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES) -> Map
     )
 
 
+def slew_angle_rad(lab: LabSpec, similarity: SimilarityMap) -> float:
+    """Heading the satellite must re-acquire at the start: ``lab.initial_heading_deg`` against the held heading (rad, 0 when none is set).
+
+    Parameters
+    ----------
+    lab : LabSpec
+    similarity : SimilarityMap
+
+    Returns
+    -------
+    float
+    """
+    if lab.initial_heading_deg is None:
+        return 0.0
+    e = math.radians(lab.initial_heading_deg) - similarity.held_yaw_rad
+    return abs(math.atan2(math.sin(e), math.cos(e)))
+
+
+def quadrotor_yaw_authority(vehicle: VehicleParameters, lab: LabSpec) -> float:
+    """The quadrotor's yaw angular acceleration around hover, ``k · 4 d min(Ω_max² − Ω_h², Ω_h² − Ω_min²) / I_zz`` (rad/s²).
+
+    Parameters
+    ----------
+    vehicle : VehicleParameters
+    lab : LabSpec
+
+    Returns
+    -------
+    float
+    """
+    hover_sq = vehicle.hover_rotor_speed_rad_s**2
+    delta_sq = min(vehicle.rotor_speed_max_rad_s**2 - hover_sq, hover_sq - vehicle.rotor_speed_min_rad_s**2)
+    return lab.capability_margin * 4.0 * vehicle.drag_coefficient * delta_sq / vehicle.inertia[2, 2]
+
+
 def quadrotor_parameters(satellite: SatelliteSpec, lab: LabSpec, vehicle: VehicleParameters,
                          similarity: SimilarityMap) -> list[QuadrotorParameter]:
     """The satellite's own parameters as quadrotor parameters: what the in-the-loop emulation asks of the vehicle.
 
-    Rows (orbit value, lab value, what the quadrotor can give, in the lab's units):
+    Rows (orbit value, lab value, what the quadrotor can give, in the lab's units), and whether each
+    decides the mapping's feasibility:
 
     - per LVLH axis, the satellite's acceleration authority ``F_max/M`` (``F_max`` the thrust the
       body-axis limits give along that axis), scaled by ``λ_L/λ_T²``, against the quadrotor's
-      horizontal or vertical acceleration capability (:func:`quadrotor_capability`);
+      horizontal or vertical acceleration capability (:func:`quadrotor_capability`). It does not
+      decide: the plan's own peak accelerations do (``quadrotor`` checks); the full authority is
+      flown only while the GNC saturates, which the twin shows;
     - the CW rate ``n``, in the lab ``n/λ_T`` (informational: the quadrotor has no limit on it);
     - the angular-acceleration authority about the emulated (lab-vertical) axis
       ``min_i τ_max,i / |(I e)_i|``, scaled by ``1/λ_T²``, against the quadrotor's yaw authority
-      around hover ``k · 4 d min(Ω_max² − Ω_h², Ω_h² − Ω_min²) / I_zz``;
-    - the peak heading rate of a half-turn bang-bang slew ``√(π α)``, scaled by ``1/λ_T``, against
-      the same for the quadrotor;
-    - the gravity-gradient angular acceleration about that axis, which the satellite must reject.
+      (:func:`quadrotor_yaw_authority`), and the peak heading rate of the slew the emulation flies
+      (``√(α θ)`` for a re-acquisition of θ = :func:`slew_angle_rad`): they decide only when the
+      request asks for a re-acquisition (``lab.initial_heading_deg``), when the quadrotor's yaw
+      authority, not the satellite's torque, would limit the slew;
+    - the gravity-gradient angular acceleration about that axis, which the satellite must reject
+      within its torque authority (decides: it acts all along).
+
+    Parameters
+    ----------
+    satellite : SatelliteSpec
+    lab : LabSpec
+    vehicle : VehicleParameters
+    similarity : SimilarityMap
+
+    Returns
+    -------
+    list of QuadrotorParameter
     """
     lam_l, lam_t = similarity.length_scale, similarity.time_scale
     capability = quadrotor_capability(vehicle, lab)
@@ -710,31 +685,73 @@ def quadrotor_parameters(satellite: SatelliteSpec, lab: LabSpec, vehicle: Vehicl
         lab_value = float(authority[j] * lam_l / lam_t**2)
         rows.append(QuadrotorParameter(
             name=f"{axis}_acceleration_authority", satellite_value=float(authority[j]), lab_value=lab_value,
-            available=available, unit="m/s²", ok=lab_value <= available * (1.0 + 1e-9),
-            description=f"F_max/M along {axis} × λ_L/λ_T² vs the quadrotor's {what} acceleration capability (lab {LAB_AXES[lab_axis]})"))
+            available=available, unit="m/s²", ok=lab_value <= available * (1.0 + 1e-9), decides=False,
+            description=f"F_max/M along {axis} × λ_L/λ_T² vs the quadrotor's {what} acceleration capability (lab "
+                        f"{LAB_AXES[lab_axis]}); does not decide: the plan's peaks do, the full authority is flown only "
+                        f"while the GNC saturates"))
     n = satellite.mean_motion_rad_s
     rows.append(QuadrotorParameter(name="cw_rate", satellite_value=n, lab_value=n / lam_t, available=None, unit="rad/s",
-                                   ok=True, description="mean motion n; in the lab n/λ_T (the CW accelerations the quadrotor realises)"))
+                                   ok=True, decides=False,
+                                   description="mean motion n; in the lab n/λ_T (the CW accelerations the quadrotor realises)"))
     heading = heading_authority(satellite, similarity)
-    hover_sq = vehicle.hover_rotor_speed_rad_s**2
-    delta_sq = min(vehicle.rotor_speed_max_rad_s**2 - hover_sq, hover_sq - vehicle.rotor_speed_min_rad_s**2)
-    yaw_alpha = lab.capability_margin * 4.0 * vehicle.drag_coefficient * delta_sq / vehicle.inertia[2, 2]
+    yaw_alpha = quadrotor_yaw_authority(vehicle, lab)
+    slew = slew_angle_rad(lab, similarity)
     alpha_lab = heading["alpha_max_rad_s2"] / lam_t**2
     rows.append(QuadrotorParameter(
         name="heading_angular_acceleration_authority", satellite_value=heading["alpha_max_rad_s2"], lab_value=alpha_lab,
-        available=yaw_alpha, unit="rad/s²", ok=alpha_lab <= yaw_alpha * (1.0 + 1e-9),
-        description="τ_max/I about the emulated (lab-vertical) axis × 1/λ_T² vs capability_margin × the quadrotor's yaw authority around hover / Izz"))
-    rate_sat = math.sqrt(math.pi * heading["alpha_max_rad_s2"])
+        available=yaw_alpha, unit="rad/s²", ok=alpha_lab <= yaw_alpha * (1.0 + 1e-9), decides=slew > 0.0,
+        description="τ_max/I about the emulated (lab-vertical) axis × 1/λ_T² vs capability_margin × the quadrotor's yaw "
+                    "authority around hover / Izz; decides only for a re-acquisition (lab.initial_heading_deg)"))
+    angle = slew if slew > 0.0 else math.pi
+    rate_sat = math.sqrt(angle * heading["alpha_max_rad_s2"])
+    rate_quad = math.sqrt(angle * yaw_alpha)
     rows.append(QuadrotorParameter(
         name="heading_rate_limit", satellite_value=rate_sat, lab_value=rate_sat / lam_t,
-        available=math.sqrt(math.pi * yaw_alpha), unit="rad/s", ok=rate_sat / lam_t <= math.sqrt(math.pi * yaw_alpha) * (1.0 + 1e-9),
-        description="peak heading rate of a half-turn bang-bang slew √(π α) × 1/λ_T vs the same for the quadrotor"))
+        available=rate_quad, unit="rad/s", ok=rate_sat / lam_t <= rate_quad * (1.0 + 1e-9), decides=slew > 0.0,
+        description=f"peak heading rate √(α θ) of the bang-bang slew of θ = {_fmt(math.degrees(angle))}° × 1/λ_T vs the same "
+                    f"for the quadrotor; decides only for a re-acquisition (lab.initial_heading_deg)"))
     gg = abs(heading["gravity_gradient_alpha_rad_s2"])
     rows.append(QuadrotorParameter(
         name="gravity_gradient_angular_acceleration", satellite_value=gg, lab_value=gg / lam_t**2,
         available=yaw_alpha, unit="rad/s²", ok=gg <= heading["alpha_max_rad_s2"] * (1.0 + 1e-9) and gg / lam_t**2 <= yaw_alpha,
+        decides=True,
         description="gravity-gradient torque about the emulated axis / I × 1/λ_T² (the satellite must reject it within its torque authority)"))
     return rows
+
+
+def loop_report(satellite: SatelliteSpec, lab: LabSpec, settings: SatelliteControllerSettings, similarity: SimilarityMap,
+                size_m: float, vehicle_lag_s: float | None) -> LoopReport:
+    """The GNC's bandwidth in lab time and the pass-mode stability bound (see :class:`LoopReport`).
+
+    Parameters
+    ----------
+    satellite, lab, settings, similarity
+    size_m : float
+        The maneuver size (orbit m), for the GNC's Bryson scales.
+    vehicle_lag_s : float or None
+        The quadrotor's acceleration lag (lab s).
+
+    Returns
+    -------
+    LoopReport
+    """
+    gain = feedback_gain(satellite, settings, size_m) if settings.feedback else np.zeros((3, 6))
+    n = satellite.mean_motion_rad_s
+    bandwidth = closed_loop_bandwidth_rad_s(n, gain, satellite.mass_kg)
+    lam_t = similarity.time_scale
+    critical = critical_lag_s(n, gain, satellite.mass_kg) if settings.feedback else math.inf
+    minimum = stable = None
+    if vehicle_lag_s is not None and vehicle_lag_s > 0.0 and math.isfinite(critical):
+        minimum = LAG_MARGIN * vehicle_lag_s / critical if critical > 0 else math.inf
+        stable = lam_t >= minimum * (1.0 - 1e-9)
+    elif vehicle_lag_s is not None:
+        stable = True
+    return LoopReport(
+        lab_forces=lab.lab_forces, gnc_bandwidth_orbit_rad_s=bandwidth, gnc_bandwidth_lab_rad_s=bandwidth / lam_t,
+        vehicle_lag_s=vehicle_lag_s, vehicle_bandwidth_rad_s=(1.0 / vehicle_lag_s if vehicle_lag_s else None),
+        critical_lag_orbit_s=None if not math.isfinite(critical) else critical, lag_margin=LAG_MARGIN,
+        minimum_time_scale=minimum, stable=stable,
+        decides=lab.emulation_mode == "in_the_loop" and lab.lab_forces == "pass")
 
 
 def _worst_axis(required: Array, available: Array) -> int:

@@ -1,8 +1,8 @@
-"""Satellite emulation inputs (pydantic): ``SatelliteSpec``, ``LabSpec`` and ``MappingRequest``.
+"""Satellite emulation inputs (pydantic): ``SatelliteSpec``, ``LabSpec``, the GNC settings and the flown satellite's perturbation.
 
 They import nothing from the scenario schema (the trajectory registry imports this module while
-the schema is being built); the quadrotor's :class:`~sim_core.vehicle.VehicleSpec` lives with the
-vehicle.
+the schema is being built); the request that adds the quadrotor and its plant,
+:class:`~sim_core.satellite.request.MappingRequest`, lives in :mod:`sim_core.satellite.request`.
 
 Attitude convention. The satellite holds a fixed attitude relative to LVLH (x radial, y
 along-track, z cross-track). It is given either as a quaternion (scalar first, body -> LVLH) or as
@@ -24,11 +24,9 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from sim_core import quaternion
 from sim_core.cached_model import CachedDerivedModel
 from sim_core.errors import ParameterError
-from sim_core.disturbances import DisturbanceSettings
 from sim_core.satellite.maneuvers import Circumnavigation, Maneuver
 from sim_core.satellite.presets import SATELLITE_PRESETS
 from sim_core.satellite.relative_motion import MIN_ALTITUDE_KM, mean_motion_rad_s, orbit_radius_m
-from sim_core.vehicle import VehicleParameters, VehicleSpec
 
 Vector3 = tuple[float, float, float]
 Matrix3 = tuple[Vector3, Vector3, Vector3]
@@ -85,6 +83,22 @@ class AttitudeSpec(BaseModel):
         return LEVEL_FROM_LVLH.T @ quaternion.to_rotation_matrix(q_level)
 
 
+class SatelliteDisturbances(BaseModel):
+    """Forces on the satellite itself (orbit units): they act in the loop and in the twin exactly."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    force_lvlh_n: Vector3 = Field(
+        (0.0, 0.0, 0.0), description="Constant force on the satellite in LVLH (x radial, y along-track, z cross-track) (N), "
+                                     "e.g. differential drag along-track (negative y).")
+
+    @field_validator("force_lvlh_n")
+    @classmethod
+    def _bounded(cls, v):
+        if any(abs(c) > 1e3 for c in v):
+            raise ValueError(f"force_lvlh_n must be within ±1000 N on every axis, got {list(v)}")
+        return v
+
+
 class SatelliteSpec(BaseModel):
     """A satellite in a circular orbit flying a maneuver relative to a target at a fixed attitude.
 
@@ -103,6 +117,8 @@ class SatelliteSpec(BaseModel):
     attitude: AttitudeSpec = Field(default_factory=AttitudeSpec, description="Fixed attitude held in LVLH.")
     maneuver: Maneuver = Field(default_factory=Circumnavigation, description="What the satellite flies relative to the target.")
     duration_s: float | None = Field(None, gt=0, le=MAX_MANEUVER_DURATION_S, description="Maneuver duration (s); default one orbital period.")
+    disturbances: SatelliteDisturbances = Field(
+        default_factory=SatelliteDisturbances, description="Forces on the satellite (orbit units), in the loop and in its twin.")
     isp_s: float = Field(220.0, gt=0, le=1e5, description="Specific impulse of the thrusters (s), for the propellant mass of the emulated flight (hydrazine monopropellant ≈ 220 s, cold gas ≈ 70 s, electric ≈ 1500+ s).")
 
     @model_validator(mode="before")
@@ -226,7 +242,19 @@ class LabSpec(CachedDerivedModel):
     emulation_mode: Literal["in_the_loop", "replay"] = Field(
         "in_the_loop", description="in_the_loop: the satellite's own GNC and CW dynamics close the loop through the quadrotor (its mass, thrust and torque limits act); replay: the quadrotor tracks the scaled planned trajectory (the satellite's limits do not act).")
     fidelity_tolerance_percent: float = Field(
-        5.0, gt=0, le=100, description="Largest mapped-back position error (% of the maneuver size) for which the emulation is called faithful.")
+        5.0, gt=0, le=100, description="Largest distance of the flown track from the satellite's twin (% of the maneuver size) for which "
+                                       "the emulation is called faithful, and of the twin from the plan for which the maneuver is "
+                                       "achieved. It judges only: the flight does not depend on it.")
+    lab_forces: Literal["calibrate", "pass", "reject"] = Field(
+        "calibrate", description="What happens to forces on the quadrotor its model does not explain. calibrate: the satellite's "
+                                 "state is integrated in orbit and the quadrotor tracks it; its thrust scale is identified at "
+                                 "the start and its lag is kept out of the satellite, while the forces its observer measures "
+                                 "beyond its model (a push, wind, rotor drag) reach the satellite, scaled. reject: the same, but "
+                                 "no lab force reaches the satellite (the quadrotor cancels them). pass: the quadrotor's "
+                                 "measured state is the satellite's (its mass error, lag and every lab force reach orbit).")
+    initial_heading_deg: float | None = Field(
+        None, ge=-360, le=360, description="Quadrotor heading about lab z at the start (deg); default the held heading. "
+                                           "Another value emulates a re-acquisition of the held attitude.")
     lab_axes: tuple[str, str, str] = Field(
         ("along_track", "cross_track", "radial"),
         description="LVLH axis along lab x, y, z: 'radial', 'along_track', 'cross_track', each optionally prefixed with '-'; must be right-handed.")
@@ -281,15 +309,16 @@ class LabSpec(CachedDerivedModel):
 class SatelliteControllerSettings(BaseModel):
     """The satellite's own GNC in the in-the-loop emulation: planned thrust plus LQR feedback on the CW model.
 
-    The feedback is designed by Bryson's rule from the satellite's thrust limit: the state weights
-    are ``1/position_error_max_m²`` and ``1/velocity_error_max_m_s²``, the input weight per LVLH axis
-    ``1/F_max²`` with ``F_max`` the thrust the body-axis limits give along that axis.
+    The feedback is designed by Bryson's rule from the maneuver and the satellite's thrust limit:
+    the state weights are ``1/position_error_max_m²`` and ``1/velocity_error_max_m_s²``, the input
+    weight per LVLH axis ``1/F_max²`` with ``F_max`` the thrust the body-axis limits give along that
+    axis. The defaults do not depend on the lab's fidelity tolerance (which only judges).
     """
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     feedback: bool = Field(True, description="Close the loop on the measured relative state (off: open-loop planned thrust only).")
     position_error_max_m: float | None = Field(
-        None, gt=0, le=1e7, description="Bryson position-error scale (orbit m); default: the lab's fidelity tolerance × the maneuver size.")
+        None, gt=0, le=1e7, description="Bryson position-error scale (orbit m); default 5 % of the maneuver size.")
     velocity_error_max_m_s: float | None = Field(
         None, gt=0, le=1e5, description="Bryson velocity-error scale (orbit m/s); default sqrt(F_max/M × position_error_max_m).")
     attitude_control: bool = Field(True, description="Slew the held attitude's yaw with the satellite's torque authority (off: the quadrotor holds the held yaw directly).")
@@ -311,23 +340,3 @@ class SatellitePerturbation(BaseModel):
         if any(abs(c) > 90.0 for c in v):
             raise ValueError(f"thrust_misalignment_deg must be within ±90 deg on every axis, got {list(v)}")
         return v
-
-
-class MappingRequest(BaseModel):
-    """What to map: a satellite, the lab it is emulated in, and the quadrotor that flies it."""
-
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    satellite: SatelliteSpec = Field(default_factory=SatelliteSpec)
-    lab: LabSpec = Field(default_factory=LabSpec)
-    vehicle: VehicleSpec = Field(default_factory=VehicleSpec, description="Quadrotor preset name or preset plus overrides.")
-    satellite_controller: SatelliteControllerSettings = Field(default_factory=SatelliteControllerSettings, description="The satellite's GNC in the in-the-loop emulation.")
-    disturbances: DisturbanceSettings = Field(default_factory=DisturbanceSettings, description="Lab disturbances on the quadrotor while it emulates (they reach orbit as scaled disturbances).")
-
-    @field_validator("vehicle", mode="before")
-    @classmethod
-    def _preset_name(cls, v):
-        return {"preset": v} if isinstance(v, str) else v
-
-    def quadrotor(self) -> VehicleParameters:
-        """The quadrotor's validated parameters."""
-        return self.vehicle.build()

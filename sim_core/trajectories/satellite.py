@@ -1,11 +1,17 @@
-"""The ``satellite`` reference: a satellite's maneuver scaled into the lab (docs/DESIGN.md §12).
+"""The ``satellite`` reference: a satellite's maneuver scaled into the lab (docs/DESIGN.md §12–§13).
 
 It holds the satellite and lab specifications; ``sample(t)`` returns the scaled trajectory
 (position, velocity and the acceleration the controllers use as feed-forward) and the held
 attitude's yaw, with the pure-yaw attitude reference, so roll and pitch are left to the
 translation (and limited by the controller's tilt limit, which
 :func:`sim_core.satellite.emulation.emulation_scenario` sets to the lab's emulation tilt limit).
-After a run, ``extra_metrics(run)`` maps the flown track back to LVLH.
+After a run, ``extra_series(run)`` and ``extra_metrics(run)`` map the flown track back to LVLH
+and judge it against the satellite's twin (:mod:`sim_core.satellite.judge`).
+
+The design (similarity map, maneuver size, the GNC's gain) is derived once per reference from its
+satellite, lab and GNC settings (``functools.cached_property`` on a
+:class:`~sim_core.cached_model.CachedDerivedModel`): Monte Carlo members over the satellite, which
+differ only in ``perturbation``, share it.
 
 Build emulation scenarios with :func:`sim_core.satellite.emulation.emulation_scenario`: besides the
 tilt limit it starts the quadrotor on the trajectory, which matters for natural motions that start
@@ -13,65 +19,49 @@ moving (a hand-written scenario starting from rest shows a start-up transient in
 """
 from __future__ import annotations
 
-import functools
-from typing import TYPE_CHECKING, Any, Literal
+import dataclasses
+from functools import cached_property
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr
+from pydantic import ConfigDict, Field
 
-from sim_core.satellite.in_the_loop import emulation_vector, feedback_gain
+from sim_core.cached_model import CachedDerivedModel
+from sim_core.satellite.design import emulation_vector, feedback_gain
+from sim_core.satellite.judge import SATELLITE_SERIES_COLUMNS, emulation_metrics, satellite_series
+from sim_core.satellite.similarity import SimilarityMap, maneuver_size_m, similarity_map
 from sim_core.satellite.specification import (LabSpec, SatelliteControllerSettings, SatellitePerturbation,
                                               SatelliteSpec)
 from sim_core.trajectories.base import pack_reference
 
 if TYPE_CHECKING:
-    from sim_core.satellite.mapping import SimilarityMap
     from sim_core.simulate import RunResult
+    from sim_core.vehicle import VehicleParameters
 
 
-SATELLITE_SERIES_COLUMNS = ("t_orbit_s", "lvlh_x_m", "lvlh_y_m", "lvlh_z_m", "sat_thrust_x_n", "sat_thrust_y_n",
-                            "sat_thrust_z_n")
+@dataclasses.dataclass(frozen=True)
+class SatelliteDesign:
+    """What a satellite reference derives from its satellite, lab and GNC settings.
+
+    Attributes
+    ----------
+    similarity : SimilarityMap
+    maneuver_size_m : float
+        Diagonal of the box around the maneuver and the target (orbit m).
+    gain : ndarray (3, 6)
+        The GNC's LQR gain (zeros with feedback off).
+    """
+
+    similarity: SimilarityMap
+    maneuver_size_m: float
+    gain: np.ndarray
 
 
-@functools.lru_cache(maxsize=64)
-def _similarity_of(reference_json: str) -> SimilarityMap:
-    """The similarity map of a reference given as JSON (cached: the members of a batch share one)."""
-    # lazy: the mapping (~25 ms to import, with its maneuver kinematics and result models) serves only
-    # satellite references; the scenario schema imports this module for every run (quadsat simulate)
-    from sim_core.satellite.mapping import similarity_map
-
-    ref = SatelliteReference.model_validate_json(reference_json)
-    return similarity_map(ref.satellite, ref.lab)
-
-
-@functools.lru_cache(maxsize=64)
-def _design_of(reference_json: str) -> tuple[SimilarityMap, np.ndarray]:
-    """Similarity map and the satellite GNC's feedback gain of a reference whose perturbation is
-    the default (cached: Monte Carlo members over the satellite share one design)."""
-    from sim_core.satellite.mapping import maneuver_size_m  # lazy, as in _similarity_of
-
-    ref = SatelliteReference.model_validate_json(reference_json)
-    scale = ref.lab.fidelity_tolerance_percent / 100.0 * maneuver_size_m(ref.satellite)
-    gain = feedback_gain(ref.satellite, ref.satellite_controller, scale) if ref.satellite_controller.feedback else np.zeros((3, 6))
-    return _similarity_of(reference_json), gain
-
-
-@functools.lru_cache(maxsize=4096)
-def _emulation_of(reference_json: str) -> np.ndarray:
-    """The in-the-loop emulation vector of a reference given as JSON."""
-    ref = SatelliteReference.model_validate_json(reference_json)
-    design = ref.model_copy(update={"perturbation": SatellitePerturbation()}).model_dump_json()
-    similarity, gain = _design_of(design)
-    vector = emulation_vector(ref.satellite, ref.lab, similarity, ref.perturbation, gain,
-                              ref.satellite_controller.attitude_control)
-    vector.flags.writeable = False
-    return vector
-
-
-class SatelliteReference(BaseModel):
+class SatelliteReference(CachedDerivedModel):
     """Fly the satellite's maneuver, scaled by dynamic similarity into the lab, holding its yaw."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    derived_from: ClassVar[dict[str, tuple[str, ...]]] = {"design": ("satellite", "lab", "satellite_controller")}
     type: Literal["satellite"] = "satellite"
     satellite: SatelliteSpec = Field(default_factory=SatelliteSpec, description="The emulated satellite and its maneuver.")
     lab: LabSpec = Field(default_factory=LabSpec, description="Flight volume, hover centre, time budget, tilt limit, emulation mode.")
@@ -79,39 +69,82 @@ class SatelliteReference(BaseModel):
         default_factory=SatelliteControllerSettings, description="The satellite's GNC (in-the-loop mode).")
     perturbation: SatellitePerturbation = Field(
         default_factory=SatellitePerturbation, description="How the flown satellite differs from its GNC's design (Monte Carlo over the satellite).")
-    _cache: tuple[str, Any] | None = PrivateAttr(None)
+
+    @cached_property
+    def design(self) -> SatelliteDesign:
+        """The similarity map, the maneuver size and the GNC's gain, derived once."""
+        size = maneuver_size_m(self.satellite)
+        gain = (feedback_gain(self.satellite, self.satellite_controller, size) if self.satellite_controller.feedback
+                else np.zeros((3, 6)))
+        gain.flags.writeable = False
+        return SatelliteDesign(similarity_map(self.satellite, self.lab, satellite_controller=self.satellite_controller),
+                               size, gain)
 
     def similarity(self) -> SimilarityMap:
-        """The length/time scales and lab placement (recomputed if the specs changed)."""
-        key = self.model_dump_json()
-        if self._cache is None or self._cache[0] != key:
-            self._cache = (key, _similarity_of(key))
-        return self._cache[1]
+        """The length/time scales and lab placement.
 
-    def emulation_vector(self) -> np.ndarray:
-        """The in-the-loop vector of :mod:`sim_core.satellite.in_the_loop` (``E_MODE`` 0 in replay mode)."""
-        return _emulation_of(self.model_dump_json())
+        Returns
+        -------
+        SimilarityMap
+        """
+        return self.design.similarity
+
+    def emulation_vector(self, nominal: VehicleParameters | None = None) -> np.ndarray:
+        """The in-the-loop vector of :mod:`sim_core.satellite.in_the_loop` (``E_MODE`` 0 in replay mode).
+
+        Parameters
+        ----------
+        nominal : VehicleParameters, optional
+            The quadrotor's model (for the disturbance observer); without it lab forces pass.
+
+        Returns
+        -------
+        ndarray
+        """
+        d = self.design
+        return emulation_vector(self.satellite, self.lab, d.similarity, self.perturbation, d.gain,
+                                self.satellite_controller.attitude_control, nominal)
 
     def sample(self, t: np.ndarray) -> np.ndarray:
-        """Reference samples (len(t), 15) at lab times ``t`` (s)."""
+        """Reference samples (len(t), 15) at lab times ``t`` (s).
+
+        Parameters
+        ----------
+        t : ndarray
+
+        Returns
+        -------
+        ndarray
+        """
         t = np.asarray(t, dtype=float)
-        sm = self.similarity()
+        sm = self.design.similarity
         lab = sm.lab_reference(self.satellite, t)
         return pack_reference(t, lab["position_m"], lab["velocity_m_s"], lab["acceleration_m_s2"],
                               yaw=sm.held_yaw_rad, yaw_rate=0.0)
 
     def extra_series(self, run: RunResult) -> tuple[tuple[str, ...], np.ndarray]:
-        """Columns ``t_orbit_s, lvlh_x_m, lvlh_y_m, lvlh_z_m`` (the flown track mapped back to LVLH, orbit
-        units) and ``sat_thrust_x_n, sat_thrust_y_n, sat_thrust_z_n`` (commanded satellite thrust in
-        LVLH after saturation; zero in replay mode, where the satellite's GNC does not fly)."""
-        sm = self.similarity()
-        values = np.column_stack([sm.time_to_orbit(run.time_s), sm.position_to_orbit(run.states[:, 0:3]),
-                                  run.satellite_thrust])
-        return SATELLITE_SERIES_COLUMNS, values
+        """Columns :data:`~sim_core.satellite.judge.SATELLITE_SERIES_COLUMNS`: the flown track mapped back to
+        LVLH, the satellite's commanded thrust and its twin's track (see :func:`~sim_core.satellite.judge.satellite_series`).
+
+        Parameters
+        ----------
+        run : RunResult
+
+        Returns
+        -------
+        (tuple of str, ndarray)
+        """
+        return SATELLITE_SERIES_COLUMNS, satellite_series(self, run)
 
     def extra_metrics(self, run: RunResult) -> dict[str, Any]:
-        """``{"emulation": {...}}``: the flown track mapped back to LVLH and compared with the satellite's."""
-        # local: the emulation builds scenarios (sim_core.scenario), whose schema imports this module
-        from sim_core.satellite.emulation import emulation_metrics
+        """``{"emulation": {...}}``: the flown track judged against the satellite's twin and plan.
 
-        return emulation_metrics(self.satellite, self.lab, run, self.similarity())
+        Parameters
+        ----------
+        run : RunResult
+
+        Returns
+        -------
+        dict
+        """
+        return emulation_metrics(self, run)
