@@ -14,7 +14,10 @@ one run, not absolute figures across runs).
   style (plants drawn around the nominal, one controller design, records kept sparse); calm for
   every controller, then with sensor noise and gusts (the random draws of every control step,
   the same for every controller) for the first one;
-- end to end: the same batches through ``simulate_batch`` including packing, for the largest N.
+- end to end: the same batches through ``simulate_batch`` including packing, for the largest N;
+- the satellite's twin: an in-the-loop emulation (the default circumnavigation, 30 s of lab flight)
+  end to end, the twin alone (:func:`sim_core.satellite.judge.fly_satellite_twin`) and the metrics
+  that fly it, as ratios to the flight (``--twin-only`` runs just this part).
 Compile time is excluded: each kernel runs once before it is timed.
 """
 from __future__ import annotations
@@ -141,19 +144,40 @@ def end_to_end(n: int, repeat: int) -> None:
               f"of which {batch.wall_time_s * 1e3:.0f} ms in the compiled loop)")
 
 
+def twin_cost(repeat: int) -> None:
+    from sim_core.satellite.emulation import emulation_scenario
+    from sim_core.satellite.judge import fly_satellite_twin
+    from sim_core.satellite.request import MappingRequest
+
+    scenario = emulation_scenario(MappingRequest(), controller="integral_lqr")
+    simulate(scenario)
+    flight, run = best_of(lambda: simulate(scenario), repeat)
+    twin, _ = best_of(lambda: fly_satellite_twin(scenario.reference, run), repeat)
+    metrics, _ = best_of(lambda: scenario.reference.extra_metrics(run), repeat)
+    print(f"\nsatellite twin (in-the-loop circumnavigation, {scenario.duration_s:g} s lab, {scenario.control_steps} control steps):")
+    print(f"  flight (simulate, metrics excluded): {flight * 1e3:8.2f} ms")
+    print(f"  twin alone:                          {twin * 1e3:8.2f} ms  ({twin / flight:.3f} of the flight)")
+    print(f"  emulation metrics (twin included):   {metrics * 1e3:8.2f} ms  ({metrics / flight:.3f} of the flight)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--sizes", default="1,10,100,1000,10000", help="comma-separated batch sizes")
     parser.add_argument("--controllers", default=",".join(["pd"] + sorted(set(REGISTRY) - {"pd"})),
                         help="comma-separated types (the first one also flies with noise and gusts)")
+    parser.add_argument("--twin-only", action="store_true", help="only the satellite twin's cost")
     args = parser.parse_args()
+    if args.twin_only:
+        twin_cost(args.repeat)
+        return
     sizes = [int(s) for s in args.sizes.split(",")]
     controllers = args.controllers.split(",")
     single_run(args.repeat)
     throughput(controllers, sizes, args.repeat, disturbed=False)
     throughput(controllers[:1] if len(controllers) > 1 else controllers, sizes, args.repeat, disturbed=True)
     end_to_end(max(sizes), args.repeat)
+    twin_cost(args.repeat)
 
 
 if __name__ == "__main__":

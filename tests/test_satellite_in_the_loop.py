@@ -84,38 +84,21 @@ def test_thrust_limited_satellite_saturates_and_drifts_as_cw_says():
     assert emulation["final_position_error_m"] == pytest.approx(cw_error, rel=0.05)
 
 
-def test_constant_lab_force_drifts_like_the_cw_forced_response():
-    force = np.array([0.02, 0.0, 0.0])
-    request = _request(CIRCUMNAVIGATION, satellite_controller={"feedback": False},
-                       disturbances={"force_n": force.tolist()})
-    scenario, run = _fly(request)
-    sm = similarity_map(request.satellite, request.lab)
-    vehicle = request.quadrotor()
-    a_orbit = sm.acceleration_to_orbit(force / vehicle.mass_kg)  # (F/m) λ_T²/λ_L in LVLH axes
-    n = request.satellite.mean_motion_rad_s
-    t_orbit = sm.time_to_orbit(run.time_s)
-    planned, _, _ = request.satellite.maneuver.kinematics(t_orbit, n, request.satellite.maneuver_duration_s)
-    drift = sm.position_to_orbit(run.states[:, 0:3]) - planned
-    # Forced response from rest to a constant acceleration, sampled on the flight's grid.
-    dt = t_orbit[1] - t_orbit[0]
-    expected = [np.zeros(6)]
-    for _ in range(len(t_orbit) - 1):
-        expected.append(_forced_cw(n, expected[-1], a_orbit[None], dt))
-    expected = np.array(expected)[:, 0:3]
-    half = len(t_orbit) // 2
-    scale = np.linalg.norm(expected[half:], axis=1)
-    miss = np.linalg.norm(drift[half:] - expected[half:], axis=1)
-    assert scale.min() > 0.05 * run.metrics["emulation"]["maneuver_size_m"]  # a real drift, not noise
-    assert (miss <= 0.05 * scale).all(), float((miss / scale).max())
-
-
-def test_satellite_feedback_rejects_the_same_force():
-    request = _request(CIRCUMNAVIGATION, disturbances={"force_n": [0.02, 0.0, 0.0]})
-    _, run = _fly(request)
+def test_satellite_feedback_rejects_a_lab_push_that_reaches_it():
+    push = {"force_n": [0.02, 0.0, 0.0]}
+    _, run = _fly(_request(CIRCUMNAVIGATION, disturbances=push))  # lab_forces calibrate: the push reaches orbit
     emulation = run.metrics["emulation"]
-    assert emulation["max_error_percent"] < request.lab.fidelity_tolerance_percent
+    assert emulation["twin_error_percent"] < request_tolerance()
+    assert emulation["satellite_delta_v_m_s"] > 0.1  # rejecting it costs the satellite Δv its twin does not spend
+    assert emulation["fidelity"] == "degraded" and any("Δv" in r for r in emulation["reasons"])
+    _, run = _fly(_request(CIRCUMNAVIGATION, disturbances=push, lab__lab_forces="reject"))
+    emulation = run.metrics["emulation"]
     assert emulation["verdict"] == "faithful"
-    assert emulation["satellite_delta_v_m_s"] > 0.0
+    assert emulation["satellite_delta_v_m_s"] == pytest.approx(emulation["twin_delta_v_m_s"], abs=1e-9)
+
+
+def request_tolerance() -> float:
+    return MappingRequest().lab.fidelity_tolerance_percent
 
 
 def test_mass_matters_only_when_the_satellite_is_thrust_limited():

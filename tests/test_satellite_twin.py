@@ -18,7 +18,8 @@ import control
 import numpy as np
 import pytest
 
-from sim_core.satellite.design import (DEFAULT_POSITION_ERROR_FRACTION, critical_lag_s, feedback_gain,
+from sim_core.satellite.design import (DEFAULT_POSITION_ERROR_FRACTION, IDENTIFY_TIME_S, critical_lag_s,
+                                       feedback_gain, first_order_response, minimum_stable_time_scale,
                                        thrust_authority_lvlh)
 from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.judge import fly_satellite_twin
@@ -27,7 +28,7 @@ from sim_core.satellite.relative_motion import cw_free_motion, cw_state_transiti
 from sim_core.satellite.request import MappingRequest
 from sim_core.satellite.similarity import maneuver_size_m
 from sim_core.satellite.specification import SatelliteControllerSettings, SatelliteSpec
-from sim_core.satellite.vehicle_loop import scenario_acceleration_lag_s
+from sim_core.satellite.vehicle_loop import scenario_acceleration_response
 from sim_core.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -138,8 +139,8 @@ def test_pass_keeps_todays_behaviour_and_charges_the_mass_error_to_the_satellite
 
 
 def test_reject_keeps_a_lab_push_out_of_the_satellite_and_calibrate_lets_it_drift_as_cw_says():
-    force = np.array([0.02, 0.0, 0.0])
-    base = dict(satellite_controller={"feedback": False}, disturbances={"force_n": force.tolist()})
+    force = np.array([4e-4, 0.0, 0.0])  # it drifts ~50 m along-track in one orbit: room is left for it
+    base = dict(satellite_controller={"feedback": False}, disturbances={"force_n": force.tolist()}, lab__fill_fraction=0.6)
     _, _, rejected = _fly(_example("circumnavigation_3u", lab__lab_forces="reject", **base))
     assert rejected["twin_error_percent"] < 2.0 and rejected["fidelity"] == "faithful"
     request = _example("circumnavigation_3u", **base)
@@ -150,10 +151,14 @@ def test_reject_keeps_a_lab_push_out_of_the_satellite_and_calibrate_lets_it_drif
     n = request.satellite.mean_motion_rad_s
     t_orbit = sm.time_to_orbit(run.time_s)
     dt = t_orbit[1] - t_orbit[0]
-    expected = _forced_cw(n, np.zeros(6), np.tile(a_orbit, (len(t_orbit) - 1, 1)), dt)[:, 0:3]
+    # The force reaches the satellite once the thrust scale is identified (0.2 s of lab time).
+    forcing = np.tile(a_orbit, (len(t_orbit) - 1, 1))
+    forcing[run.time_s[:-1] < IDENTIFY_TIME_S] = 0.0
+    expected = _forced_cw(n, np.zeros(6), forcing, dt)[:, 0:3]
     drift = sm.position_to_orbit(run.states[:, 0:3]) - twin.position_at(t_orbit)
     half = len(t_orbit) // 2
     scale = np.linalg.norm(expected[half:], axis=1)
+    assert passed["left_flight_volume_at_s"] is None
     assert scale.min() > 0.02 * passed["maneuver_size_m"]
     assert (np.linalg.norm(drift[half:] - expected[half:], axis=1) <= 0.05 * scale).all()
 
@@ -169,31 +174,53 @@ def test_critical_lag_of_a_double_integrator_is_routhss_kd_over_kp():
     assert critical_lag_s(1e-9, gain, mass) == pytest.approx(kd / kp, rel=1e-4)
 
 
-def test_vehicle_lag_adds_the_motor_lag_set_through_the_overrides():
-    request = _example("station_keeping_1u")
-    instant = scenario_acceleration_lag_s(emulation_scenario(request, controller="integral_lqr"))
-    lagged_request = _example("station_keeping_1u", vehicle={"preset": "os4", "overrides": {"motor_time_constant_s": 0.072}})
-    lagged = scenario_acceleration_lag_s(emulation_scenario(lagged_request, controller="integral_lqr"))
-    assert 0.03 < instant < 0.3
-    # Lags in series add to first order: the first moment of G grows by τ_m.
-    assert lagged - instant == pytest.approx(0.072, rel=0.1)
+def test_stability_bound_of_a_first_order_vehicle_is_the_critical_lag():
+    kp, kd, mass, tau = 2.0, 3.0, 5.0, 0.3
+    gain = np.zeros((3, 6))
+    for j in range(3):
+        gain[j, j], gain[j, 3 + j] = kp, kd
+    # A lag τ (lab s) is τ/λ_T of orbit time: the loop is stable for λ_T > τ / τ* = τ k_p / k_d.
+    assert minimum_stable_time_scale(1e-9, gain, mass, first_order_response(tau)) == pytest.approx(tau * kp / kd, rel=1e-5)
+
+
+def test_motor_lag_set_through_the_overrides_raises_the_bound_but_not_the_low_frequency_lag():
+    def loop(tau_m):
+        request = _example("station_keeping_1u", vehicle={"preset": "os4", "motor_time_constant_s": tau_m},
+                           lab__lab_forces="pass")
+        response = scenario_acceleration_response(emulation_scenario(request, controller="integral_lqr"))
+        return response, map_satellite(request, samples=2, vehicle=response).loop
+
+    instant, fast = loop(0.0)
+    lagged, slow = loop(0.072)
+    assert 0.03 < instant.lag_s < 0.3
+    # Inside the attitude loop L = k / (s (1 + τ s)) the closed loop's first moment is 1/k whatever τ ...
+    assert lagged.lag_s == pytest.approx(instant.lag_s, rel=1e-3)
+    # ... but the phase it costs near the GNC's crossover raises the smallest stable λ_T.
+    assert slow.minimum_time_scale > 1.5 * fast.minimum_time_scale
 
 
 def test_pass_mode_oscillation_is_predicted_by_the_bound_and_compensation_removes_it():
     push = {"force_n": [1e-4, 0.0, 0.0]}
     request = _example("station_keeping_1u", disturbances=push, lab__lab_forces="pass")
     scenario = emulation_scenario(request, controller="integral_lqr")
-    lag = scenario_acceleration_lag_s(scenario)
-    mapping = map_satellite(request, samples=2, vehicle_lag_s=lag)
+    response = scenario_acceleration_response(scenario)
+    mapping = map_satellite(request, samples=2, vehicle=response)
     assert mapping.loop.decides and mapping.loop.stable is False
     assert "gnc_loop_stability" in [r.limit for r in mapping.reasons]
     run = simulate(scenario, record_every=scenario.substeps)
     passed = run.metrics["emulation"]
     assert passed["attitude"]["max_tilt_deg"] > 3.0 and passed["fidelity"] == "degraded"
+    # A flight-time budget that puts λ_T above the bound flies the same pass-mode loop calmly.
+    budget = 1.2 * mapping.loop.minimum_time_scale * request.satellite.maneuver_duration_s
+    slow = _example("station_keeping_1u", disturbances=push, lab__lab_forces="pass", lab__flight_time_budget_s=budget)
+    assert map_satellite(slow, samples=2, vehicle=response).loop.stable is True
+    _, _, calm = _fly(slow)
+    assert calm["attitude"]["max_tilt_deg"] < 1.0
+    assert calm["satellite_delta_v_m_s"] <= 1.3 * calm["twin_delta_v_m_s"]
     # Done when: with the default compensation, 0.1 mN push and 1 mm noise fly within 3° and 1.3× Δv.
     for disturbances in (push, {"position_noise_m": 1e-3}):
         calibrated = _example("station_keeping_1u", disturbances=disturbances)
-        assert map_satellite(calibrated, samples=2, vehicle_lag_s=lag).loop.decides is False
+        assert map_satellite(calibrated, samples=2, vehicle=response).loop.decides is False
         _, _, emulation = _fly(calibrated)
         assert emulation["attitude"]["max_tilt_deg"] <= 3.0
         assert emulation["satellite_delta_v_m_s"] <= 1.3 * emulation["twin_delta_v_m_s"]
@@ -203,7 +230,7 @@ def test_pass_mode_oscillation_is_predicted_by_the_bound_and_compensation_remove
 def test_changing_only_the_fidelity_tolerance_leaves_the_flight_identical():
     _, strict, a = _fly(_example("cross_track_oscillation_3u", lab__fidelity_tolerance_percent=0.1))
     _, loose, b = _fly(_example("cross_track_oscillation_3u", lab__fidelity_tolerance_percent=5.0))
-    assert np.array_equal(strict.records, loose.records)
+    assert np.array_equal(strict.states, loose.states) and np.array_equal(strict.inputs, loose.inputs)
     assert a["twin_error_percent"] == b["twin_error_percent"]
 
 

@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     from sim_core.satellite.emulation import emulation_scenario
     from sim_core.satellite.mapping import map_satellite
     from sim_core.satellite.request import MappingRequest
-    from sim_core.satellite.vehicle_loop import scenario_acceleration_lag_s
+    from sim_core.satellite.vehicle_loop import scenario_acceleration_response
 
     try:
         data = read_json(args.spec)
@@ -60,8 +60,8 @@ def run(args: argparse.Namespace) -> int:
             scenario, lag = None, None  # no flight: the mapping says why (e.g. a lab flight over the limit)
             del exc
         else:
-            lag = scenario_acceleration_lag_s(scenario)
-        result = map_satellite(request, samples=args.samples, vehicle_lag_s=lag)
+            lag = scenario_acceleration_response(scenario)
+        result = map_satellite(request, samples=args.samples, vehicle=lag)
     except (BadInput, ValidationError, ParameterError) as exc:
         return report_bad_input(exc)
     out = result.model_dump(mode="json")

@@ -12,7 +12,7 @@ from sim_core.errors import ParameterError
 from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.mapping import MappingResult, map_satellite
 from sim_core.satellite.request import MappingRequest
-from sim_core.satellite.vehicle_loop import scenario_acceleration_lag_s
+from sim_core.satellite.vehicle_loop import scenario_acceleration_response
 
 LOOP_CONTROLLER = "integral_lqr"
 """Controller whose acceleration lag the mapping's loop report uses (the CLI's default)."""
@@ -36,11 +36,11 @@ def build_router() -> APIRouter:
         (for an emulation of the request); ``loop`` the GNC's bandwidth in lab time and the
         stability bound with the integral LQR's acceleration lag on the quadrotor's model."""
         try:
-            lag = scenario_acceleration_lag_s(emulation_scenario(request, controller=LOOP_CONTROLLER))
+            lag = scenario_acceleration_response(emulation_scenario(request, controller=LOOP_CONTROLLER))
         except (ValidationError, ParameterError):
             lag = None  # the mapping itself says what is wrong
         with state.run_slots:
-            result = map_satellite(request, vehicle_lag_s=lag)
+            result = map_satellite(request, vehicle=lag)
         return json_response(result)
 
     return router

@@ -6,6 +6,7 @@ in this module.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import TYPE_CHECKING
 
@@ -29,7 +30,7 @@ IDENTIFY_TIME_S = 0.2
 OBSERVER_TIME_S = 0.05
 """Time constant of the disturbance observer (lab s)."""
 LAG_MARGIN = 2.0
-"""The pass-mode loop must stay stable with this many times the vehicle's acceleration lag."""
+"""The pass-mode loop must stay stable with the vehicle this many times slower: λ_T ≥ LAG_MARGIN × the smallest stable λ_T."""
 
 
 def thrust_authority_lvlh(rotation_body_to_lvlh: np.ndarray, thrust_max_n: np.ndarray) -> np.ndarray:
@@ -232,6 +233,106 @@ def critical_lag_s(n: float, gain: np.ndarray, mass_kg: float) -> float:
         mid = math.sqrt(lo * hi)
         lo, hi = (mid, hi) if stable(mid) else (lo, mid)
     return lo
+
+
+@dataclasses.dataclass(frozen=True)
+class VehicleResponse:
+    """How the quadrotor's acceleration follows its command, ``ẋ = A x + B a_cmd``, ``a = C x + D a_cmd`` (lab time).
+
+    Attributes
+    ----------
+    a, b, c, d : ndarray
+        (k, k), (k, 1), (1, k), (1, 1).
+    lag_s : float
+        Its low-frequency lag ``−arg G(jω)/ω`` plus half a control period (lab s).
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    d: np.ndarray
+    lag_s: float
+
+
+def first_order_response(lag_s: float) -> VehicleResponse:
+    """The response ``1/(1 + τ s)`` of a vehicle that is a first-order lag τ (lab s).
+
+    Parameters
+    ----------
+    lag_s : float
+
+    Returns
+    -------
+    VehicleResponse
+    """
+    return VehicleResponse(np.array([[-1.0 / lag_s]]), np.array([[1.0 / lag_s]]), np.array([[1.0]]), np.array([[0.0]]), lag_s)
+
+
+def coupled_loop(n: float, gain: np.ndarray, mass_kg: float, vehicle: VehicleResponse, time_scale: float) -> np.ndarray:
+    """System matrix of the pass-mode loop: the GNC on CW closed through the vehicle's response on each LVLH axis (orbit time).
+
+    State ``[r, ṙ, x_v,1, x_v,2, x_v,3]``; the command is ``a_cmd = a_CW(s) − K s / M``, each axis
+    realised through the vehicle's response, slowed by λ_T in orbit time
+    (``dx_v/dt = λ_T (A x_v + B a_cmd)``, as ``t_lab = λ_T t``); the lab scaling of accelerations cancels.
+
+    Parameters
+    ----------
+    n, gain, mass_kg : the CW model and the GNC.
+    vehicle : VehicleResponse
+    time_scale : float
+        λ_T.
+
+    Returns
+    -------
+    ndarray
+    """
+    k = vehicle.a.shape[0]
+    size = 6 + 3 * k
+    command = cw_system_matrix(n)[3:6] - np.asarray(gain, dtype=float) / mass_kg  # (3, 6): a_cmd = command @ s
+    out = np.zeros((size, size))
+    out[0:3, 3:6] = np.eye(3)
+    for j in range(3):
+        block = slice(6 + j * k, 6 + (j + 1) * k)
+        out[block, block] = vehicle.a * time_scale
+        out[block, 0:6] = vehicle.b @ command[j:j + 1] * time_scale
+        out[3 + j, block] = vehicle.c[0]
+        out[3 + j, 0:6] += vehicle.d[0, 0] * command[j]
+    return out
+
+
+def _is_stable(matrix: np.ndarray, scale: float) -> bool:
+    return float(np.linalg.eigvals(matrix).real.max()) < -1e-9 * scale
+
+
+def minimum_stable_time_scale(n: float, gain: np.ndarray, mass_kg: float, vehicle: VehicleResponse) -> float:
+    """Smallest λ_T at which the pass-mode loop of :func:`coupled_loop` is stable (bisection on log λ_T).
+
+    Compressing time (smaller λ_T) slows the vehicle in orbit time (its lag τ is τ/λ_T there); for a
+    vehicle that is a first-order lag τ it is ``τ / τ*`` with τ* of :func:`critical_lag_s`.
+
+    Parameters
+    ----------
+    n, gain, mass_kg, vehicle
+
+    Returns
+    -------
+    float
+        0 with no feedback.
+    """
+    if not np.any(np.asarray(gain) != 0.0):
+        return 0.0
+    def stable(time_scale: float) -> bool:
+        return _is_stable(coupled_loop(n, gain, mass_kg, vehicle, time_scale), n)
+
+    lo, hi = 1e-9, 1e3
+    if stable(lo):
+        return lo
+    if not stable(hi):
+        return math.inf
+    while hi / lo > 1.0 + 1e-6:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (lo, mid) if stable(mid) else (mid, hi)
+    return hi
 
 
 def emulation_vector(satellite: SatelliteSpec, lab: LabSpec, similarity: SimilarityMap, perturbation: SatellitePerturbation,

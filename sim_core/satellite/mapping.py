@@ -31,8 +31,8 @@ from pydantic import BaseModel
 
 from sim_core import quaternion
 from sim_core.errors import ParameterError
-from sim_core.satellite.design import (LAG_MARGIN, closed_loop_bandwidth_rad_s, critical_lag_s, feedback_gain,
-                                       heading_authority, thrust_authority_lvlh)
+from sim_core.satellite.design import (LAG_MARGIN, VehicleResponse, closed_loop_bandwidth_rad_s, critical_lag_s,
+                                       feedback_gain, heading_authority, minimum_stable_time_scale, thrust_authority_lvlh)
 from sim_core.satellite.maneuvers import attitude_hold_torque, exceedance_intervals, required_thrust
 from sim_core.satellite.relative_motion import cw_natural_acceleration
 from sim_core.satellite.similarity import (FINE_SAMPLES, SimilarityMap, _geometry, _Geometry, maneuver_size_m,
@@ -140,10 +140,11 @@ class LoopReport(BaseModel):
     """The satellite's GNC closed through the quadrotor (docs/DESIGN.md §13): bandwidths and the stability bound.
 
     ``gnc_bandwidth_*``: ``max |eig(A − B K)|`` of the GNC on the CW model, in orbit and in lab time
-    (``/λ_T``). ``vehicle_lag_s``: the quadrotor's acceleration lag (lab s) from its closed-loop
-    model, when known. ``critical_lag_orbit_s``: the largest first-order lag the pass-mode loop
-    stands; the loop is called stable when ``LAG_MARGIN × vehicle_lag_s / λ_T`` stays below it,
-    i.e. ``λ_T ≥ minimum_time_scale``. It decides feasibility only with ``lab_forces: pass``: the
+    (``/λ_T``). ``vehicle_lag_s``: the quadrotor's low-frequency acceleration lag (lab s) from its
+    closed-loop model, when known. ``critical_lag_orbit_s``: the largest first-order lag the
+    pass-mode loop stands (orbit s). ``minimum_time_scale``: ``LAG_MARGIN`` × the smallest λ_T at
+    which the GNC closed through the vehicle's whole response (motor lag included) is stable; the
+    loop is called stable when λ_T is at least that. It decides feasibility only with ``lab_forces: pass``: the
     model-following modes integrate the satellite in orbit and never close its GNC through the
     vehicle's lag.
     """
@@ -473,7 +474,7 @@ def _both_groups(sat: SatelliteSpec, sm: SimilarityMap, geo: _Geometry, fine: di
     return {"satellite": satellite, "lab": lab}
 
 
-def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES, vehicle_lag_s: float | None = None) -> MappingResult:
+def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES, vehicle: VehicleResponse | None = None) -> MappingResult:
     """Map a satellite's fixed-attitude maneuver onto a quadrotor flight in the lab.
 
     Parameters
@@ -483,9 +484,9 @@ def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES, vehicl
     samples : int
         Number of samples of the output trajectories (limits are checked on a finer grid of
         :data:`FINE_SAMPLES`).
-    vehicle_lag_s : float, optional
-        The quadrotor's acceleration lag (lab s) from its closed-loop model
-        (:func:`sim_core.satellite.vehicle_loop.acceleration_lag_s`), for the loop's stability bound.
+    vehicle : VehicleResponse, optional
+        The quadrotor's acceleration response from its closed-loop model
+        (:func:`sim_core.satellite.vehicle_loop.scenario_acceleration_response`), for the loop's stability bound.
 
     Returns
     -------
@@ -494,19 +495,19 @@ def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES, vehicl
         required, what is available and by how much it is exceeded.
     """
     return map_emulation(request.satellite, request.lab, request.quadrotor(), request.satellite_controller, samples,
-                         vehicle_lag_s)
+                         vehicle)
 
 
 def map_emulation(sat: SatelliteSpec, lab: LabSpec, vehicle: VehicleParameters, satellite_controller: SatelliteControllerSettings,
-                  samples: int = OUTPUT_SAMPLES, vehicle_lag_s: float | None = None) -> MappingResult:
+                  samples: int = OUTPUT_SAMPLES, response: VehicleResponse | None = None) -> MappingResult:
     """:func:`map_satellite` from its parts (the satellite, the lab, the quadrotor's model, the satellite's GNC).
 
     Parameters
     ----------
     sat, lab, vehicle, satellite_controller
         As in a :class:`~sim_core.satellite.request.MappingRequest` (the vehicle built).
-    samples, vehicle_lag_s
-        As in :func:`map_satellite`.
+    samples, response
+        As ``samples`` and ``vehicle`` of :func:`map_satellite`.
 
     Returns
     -------
@@ -531,16 +532,17 @@ def map_emulation(sat: SatelliteSpec, lab: LabSpec, vehicle: VehicleParameters, 
                                        unit=row.unit, message=f"{row.name}: {row.description}: {_fmt(row.lab_value)} {row.unit} "
                                                              f"needed, {_fmt(row.available or 0.0)} {row.unit} available: "
                                                              f"{_percent_over(row.lab_value, row.available or 0.0)}"))
-    loop = loop_report(sat, lab, satellite_controller, sm, geo.size_m, vehicle_lag_s)
+    loop = loop_report(sat, lab, satellite_controller, sm, geo.size_m, response)
     if loop.decides and loop.stable is False:
+        minimum = float(loop.minimum_time_scale or 0.0)
         quad.reasons.append(Reason(
-            limit="gnc_loop_stability", required=float(vehicle_lag_s or 0.0), available=float(loop.critical_lag_orbit_s or 0.0) * sm.time_scale / loop.lag_margin,
-            unit="s", message=(
+            limit="gnc_loop_stability", required=minimum, available=sm.time_scale, unit="",
+            message=(
                 f"gnc_loop_stability: the satellite's GNC closed through the quadrotor (lab_forces: pass) reaches "
-                f"{_fmt(loop.gnc_bandwidth_lab_rad_s)} rad/s in lab time; with the quadrotor's acceleration lag of "
-                f"{_fmt(float(vehicle_lag_s or 0.0) * 1e3)} ms it keeps a lag margin of {_fmt(loop.lag_margin)} only for "
-                f"λ_T ≥ {_fmt(float(loop.minimum_time_scale or 0.0))} (a {_fmt(float(loop.minimum_time_scale or 0.0) * duration)} s "
-                f"flight; now λ_T = {_fmt(sm.time_scale)}): raise the flight-time budget, or use lab_forces calibrate or reject")))
+                f"{_fmt(loop.gnc_bandwidth_lab_rad_s)} rad/s in lab time; with the quadrotor's response (acceleration lag "
+                f"{_fmt(float(loop.vehicle_lag_s or 0.0) * 1e3)} ms) the loop is stable with a margin of {_fmt(loop.lag_margin)} only "
+                f"for λ_T ≥ {_fmt(minimum)} (a {_fmt(minimum * duration)} s flight; now λ_T = {_fmt(sm.time_scale)}): raise the "
+                f"flight-time budget, or use lab_forces calibrate or reject")))
     reasons = quad.reasons + sat_limits.reasons
 
     t_out = np.linspace(0.0, duration, samples)
@@ -720,7 +722,7 @@ def quadrotor_parameters(satellite: SatelliteSpec, lab: LabSpec, vehicle: Vehicl
 
 
 def loop_report(satellite: SatelliteSpec, lab: LabSpec, settings: SatelliteControllerSettings, similarity: SimilarityMap,
-                size_m: float, vehicle_lag_s: float | None) -> LoopReport:
+                size_m: float, response: VehicleResponse | None) -> LoopReport:
     """The GNC's bandwidth in lab time and the pass-mode stability bound (see :class:`LoopReport`).
 
     Parameters
@@ -728,8 +730,8 @@ def loop_report(satellite: SatelliteSpec, lab: LabSpec, settings: SatelliteContr
     satellite, lab, settings, similarity
     size_m : float
         The maneuver size (orbit m), for the GNC's Bryson scales.
-    vehicle_lag_s : float or None
-        The quadrotor's acceleration lag (lab s).
+    response : VehicleResponse or None
+        The quadrotor's acceleration response.
 
     Returns
     -------
@@ -741,11 +743,10 @@ def loop_report(satellite: SatelliteSpec, lab: LabSpec, settings: SatelliteContr
     lam_t = similarity.time_scale
     critical = critical_lag_s(n, gain, satellite.mass_kg) if settings.feedback else math.inf
     minimum = stable = None
-    if vehicle_lag_s is not None and vehicle_lag_s > 0.0 and math.isfinite(critical):
-        minimum = LAG_MARGIN * vehicle_lag_s / critical if critical > 0 else math.inf
+    vehicle_lag_s = None if response is None else response.lag_s
+    if response is not None:
+        minimum = LAG_MARGIN * minimum_stable_time_scale(n, gain, satellite.mass_kg, response)
         stable = lam_t >= minimum * (1.0 - 1e-9)
-    elif vehicle_lag_s is not None:
-        stable = True
     return LoopReport(
         lab_forces=lab.lab_forces, gnc_bandwidth_orbit_rad_s=bandwidth, gnc_bandwidth_lab_rad_s=bandwidth / lam_t,
         vehicle_lag_s=vehicle_lag_s, vehicle_bandwidth_rad_s=(1.0 / vehicle_lag_s if vehicle_lag_s else None),

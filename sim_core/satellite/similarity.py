@@ -193,8 +193,8 @@ def similarity_map(satellite: SatelliteSpec, lab: LabSpec, fine: dict[str, Array
                    satellite_controller: SatelliteControllerSettings | None = None) -> SimilarityMap:
     """The length and time scales and the lab placement for a satellite's maneuver (vehicle independent).
 
-    In the loop (``lab.emulation_mode``) with the satellite's GNC given, the box placed in the volume
-    holds the twin's track too (:func:`planned_twin_track_m`).
+    In the loop (``lab.emulation_mode``) the box placed in the volume holds the twin's track too
+    (:func:`planned_twin_track_m`, flown with ``satellite_controller``, by default the default GNC).
 
     Parameters
     ----------
@@ -202,14 +202,15 @@ def similarity_map(satellite: SatelliteSpec, lab: LabSpec, fine: dict[str, Array
     fine : dict, optional
         Precomputed :func:`satellite_samples` (saves recomputing them).
     satellite_controller : SatelliteControllerSettings, optional
+        The satellite's GNC (default: the default settings).
 
     Returns
     -------
     SimilarityMap
     """
     fine = fine if fine is not None else satellite_samples(satellite)
-    extra = (planned_twin_track_m(satellite, lab, satellite_controller)
-             if satellite_controller is not None and lab.emulation_mode == "in_the_loop" else None)
+    extra = (planned_twin_track_m(satellite, lab, satellite_controller or SatelliteControllerSettings())
+             if lab.emulation_mode == "in_the_loop" else None)
     geo = _geometry(fine["position_m"], lab, extra)
     length_scale = lab.length_scale if lab.length_scale is not None else lab.fill_fraction * geo.fit_length_scale
     time_scale = lab.time_scale if lab.time_scale is not None else lab.flight_time_budget_s / satellite.maneuver_duration_s

@@ -8,7 +8,10 @@ linearisation (:mod:`sim_core.linearize`), the controller's own law linearised n
 through its Python call path (the same compiled law the loop flies), the motor lag ``τ_m`` of the
 vehicle's model as a first-order lag on the inputs, and half a control period for the zero-order
 hold. The lag is the phase of ``G`` at a low frequency over that frequency (for a first-order lag
-``1/(1 + τ s)`` it is τ; for a delay, the delay).
+``1/(1 + τ s)`` it is τ; for a delay, the delay). A lag inside the attitude loop (the motors) hardly
+changes that low-frequency lag (for ``L = k / (s (1 + τ s))`` the closed loop's first moment is
+``1/k`` whatever τ) but it does cost phase near the satellite's crossover, so the stability bound
+(:func:`sim_core.satellite.design.minimum_stable_time_scale`) uses the whole response, not the lag.
 """
 from __future__ import annotations
 
@@ -17,7 +20,9 @@ import math
 import numpy as np
 
 from sim_core.controllers.base import Controller
-from sim_core.linearize import Z_U, hover_linearization, state_from_zeta
+from sim_core.layout import R_ACCELERATION, R_POSITION, R_QUATERNION, R_VELOCITY, REFERENCE_SIZE
+from sim_core.linearize import Z_U, ZETA_POSITION, ZETA_VELOCITY, hover_linearization, state_from_zeta
+from sim_core.satellite.design import VehicleResponse
 from sim_core.scenario import Scenario
 from sim_core.simulate import build_controller
 from sim_core.vehicle import VehicleParameters
@@ -30,11 +35,11 @@ _STEP = 1e-6
 def _law(controller: Controller, zeta: np.ndarray, acceleration: np.ndarray, dt: float) -> np.ndarray:
     """The controller's inputs at linear state ζ with the pass-mode reference (the measured p, v; ``acceleration`` as feed-forward)."""
     x = state_from_zeta(zeta)
-    ref = np.zeros(15)
-    ref[0:3] = x[0, 0:3]
-    ref[3:6] = x[0, 3:6]
-    ref[6:9] = acceleration
-    ref[11] = 1.0
+    ref = np.zeros(REFERENCE_SIZE)
+    ref[R_POSITION:R_POSITION + 3] = x[0, 0:3]
+    ref[R_VELOCITY:R_VELOCITY + 3] = x[0, 3:6]
+    ref[R_ACCELERATION:R_ACCELERATION + 3] = acceleration
+    ref[R_QUATERNION] = 1.0  # heading 0
     memory = np.tile(controller.initial_memory(), (1, 1))
     return controller(0.0, x, ref, dt, memory)[0]
 
@@ -65,19 +70,64 @@ def closed_loop_model(controller: Controller, vehicle: VehicleParameters, contro
         k_state[:, i] = (_law(controller, zero + d, a0, control_period_s) - _law(controller, zero - d, a0, control_period_s)) / (2 * _STEP)
     da = np.array([_STEP, 0.0, 0.0])
     k_acc = (_law(controller, zero, da, control_period_s) - _law(controller, zero, -da, control_period_s)) / (2 * _STEP)
+    # The pass-mode reference is the measured position and velocity: the law does not depend on them,
+    # and the acceleration does not either, so their integrator modes are left out (a minimal model).
+    keep = [i for i in range(12) if i not in ZETA_POSITION + ZETA_VELOCITY]
+    if np.abs(k_state[:, list(ZETA_POSITION + ZETA_VELOCITY)]).max() > 1e-6 * max(np.abs(k_state).max(), 1e-300) \
+            or np.abs(lin.A[np.ix_(keep, list(ZETA_POSITION + ZETA_VELOCITY))]).max() > 0.0:
+        keep = list(range(12))  # a law or model that does depend on them: keep every state
+    out_row = lin.A[Z_U, keep]
+    lin_a, lin_b, k_state = lin.A[np.ix_(keep, keep)], lin.B[keep], k_state[:, keep]
+    m = len(keep)
     tau_m = vehicle.motor_time_constant_s
     if tau_m > 0.0:
-        a = np.zeros((16, 16))
-        a[:12, :12] = lin.A
-        a[:12, 12:] = lin.B
-        a[12:, :12] = k_state / tau_m
-        a[12:, 12:] = -np.eye(4) / tau_m
-        b = np.zeros((16, 1))
-        b[12:, 0] = k_acc / tau_m
+        a = np.zeros((m + 4, m + 4))
+        a[:m, :m] = lin_a
+        a[:m, m:] = lin_b
+        a[m:, :m] = k_state / tau_m
+        a[m:, m:] = -np.eye(4) / tau_m
+        b = np.zeros((m + 4, 1))
+        b[m:, 0] = k_acc / tau_m
+        c = np.concatenate([out_row, lin.B[Z_U]])[None, :]
+        d = np.zeros((1, 1))
     else:
-        a = lin.A + lin.B @ k_state
-        b = (lin.B @ k_acc)[:, None]
-    return a, b, a[Z_U:Z_U + 1, :], b[Z_U:Z_U + 1, :]
+        a = lin_a + lin_b @ k_state
+        b = (lin_b @ k_acc)[:, None]
+        c = (out_row + lin.B[Z_U] @ k_state)[None, :]
+        d = np.array([[lin.B[Z_U] @ k_acc]])
+    return a, b, c, d
+
+
+def acceleration_response(controller: Controller, vehicle: VehicleParameters, control_period_s: float) -> VehicleResponse:
+    """The vehicle's acceleration response (:func:`closed_loop_model`), with half a control period of zero-order hold as a
+    first-order Padé delay in series, and its lag (:func:`acceleration_lag_s`).
+
+    Parameters
+    ----------
+    controller : Controller
+    vehicle : VehicleParameters
+    control_period_s : float
+
+    Returns
+    -------
+    VehicleResponse
+    """
+    a, b, c, d = closed_loop_model(controller, vehicle, control_period_s)
+    # e^{-s T/2} ≈ (1 − s T/4) / (1 + s T/4) ahead of the vehicle: state z, ż = (u − z)·4/T, u_v = 2 z − u.
+    h = 4.0 / control_period_s
+    k = a.shape[0]
+    big_a = np.zeros((k + 1, k + 1))
+    big_a[0, 0] = -h
+    big_a[1:, 0] = 2.0 * b[:, 0]
+    big_a[1:, 1:] = a
+    big_b = np.zeros((k + 1, 1))
+    big_b[0, 0] = h
+    big_b[1:, 0] = -b[:, 0]
+    big_c = np.zeros((1, k + 1))
+    big_c[0, 0] = 2.0 * d[0, 0]
+    big_c[0, 1:] = c[0]
+    big_d = -d
+    return VehicleResponse(big_a, big_b, big_c, big_d, acceleration_lag_s(controller, vehicle, control_period_s))
 
 
 def acceleration_lag_s(controller: Controller, vehicle: VehicleParameters, control_period_s: float,
@@ -102,8 +152,10 @@ def acceleration_lag_s(controller: Controller, vehicle: VehicleParameters, contr
     return float(-math.atan2(g.imag, g.real) / w + 0.5 * control_period_s)
 
 
-def scenario_acceleration_lag_s(scenario: Scenario) -> float:
-    """:func:`acceleration_lag_s` of a scenario's controller on its nominal vehicle at its control period.
+def scenario_acceleration_response(scenario: Scenario) -> VehicleResponse:
+    """:func:`acceleration_response` of a scenario's controller on its nominal vehicle at its control period.
+
+    This is the one place the emulation builds the controller to model the vehicle.
 
     Parameters
     ----------
@@ -111,6 +163,6 @@ def scenario_acceleration_lag_s(scenario: Scenario) -> float:
 
     Returns
     -------
-    float
+    VehicleResponse
     """
-    return acceleration_lag_s(build_controller(scenario), scenario.nominal_vehicle, 1.0 / scenario.control_rate_hz)
+    return acceleration_response(build_controller(scenario), scenario.nominal_vehicle, 1.0 / scenario.control_rate_hz)
