@@ -130,9 +130,13 @@ def test_reference_sample_layout():
     np.testing.assert_allclose(samples[:, 6:9], lab["acceleration_m_s2"])
     np.testing.assert_allclose(samples[:, 9], sm.held_yaw_rad)
     np.testing.assert_allclose(samples[:, 10], 0.0)
-    # The cache follows changes of the specs.
-    ref.lab.time_scale = 0.001
-    assert not np.allclose(ref.sample(t)[:, 0:3], samples[:, 0:3])
+    # The design is derived once; a copy with other specs derives its own (a Monte Carlo member over
+    # the satellite, which changes only the perturbation, shares it).
+    assert ref.design is ref.design
+    faster = ref.model_copy(update={"lab": ref.lab.model_copy(update={"time_scale": 0.001})})
+    assert not np.allclose(faster.sample(t)[:, 0:3], samples[:, 0:3])
+    perturbed = ref.model_copy(update={"perturbation": ref.perturbation.model_copy(update={"mass_scale": 2.0})})
+    assert perturbed.design is ref.design
 
 
 def test_reference_round_trips_through_a_scenario_file():
