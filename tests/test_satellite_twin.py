@@ -305,11 +305,16 @@ def test_yaw_limited_reacquisition_is_a_reason_and_lowers_the_fidelity():
     _, run, emulation = _fly(request)
     heading = emulation["heading"]
     assert heading["slew_deg"] == pytest.approx(60.0, abs=0.5)
-    if not rows["heading_angular_acceleration_authority"].ok:
-        assert "heading_angular_acceleration_authority" in [r.limit for r in mapping.reasons]
-        assert emulation["fidelity"] == "degraded"
-        assert any(r.startswith("yaw-limited slew") for r in emulation["reasons"])
-        assert heading["quadrotor_slew_s"] > heading["satellite_slew_s"]
+    # A 6U's heading authority is 878 rad/s² in the lab, the quadrotor's yaw 4.26: the quadrotor limits the slew.
+    assert not rows["heading_angular_acceleration_authority"].ok
+    assert "heading_angular_acceleration_authority" in [r.limit for r in mapping.reasons]
+    assert emulation["fidelity"] == "degraded"
+    assert any(r.startswith("yaw-limited slew") for r in emulation["reasons"])
+    assert heading["quadrotor_slew_s"] > heading["satellite_slew_s"]
+    # The satellite's own slew is the bang-bang time λ_T 2√(θ/α) (settled to 2 %, sampled every 10 ms of a 70 ms slew).
+    alpha = rows["heading_angular_acceleration_authority"].satellite_value
+    sm = emulation_scenario(request).reference.similarity()
+    assert heading["satellite_slew_s"] == pytest.approx(sm.time_scale * 2 * math.sqrt(math.radians(60.0) / alpha), rel=0.3)
 
 
 # --- one table, one meaning --------------------------------------------------------------------------
@@ -359,3 +364,22 @@ def test_monte_carlo_over_the_quadrotors_mass_has_no_fly_away_and_counts_verdict
     assert summary["emulation.twin_error_percent"]["max"] < 5.0
     masses = [m for m in metrics]
     del masses
+
+
+def test_api_mapping_accepts_the_plant_and_reports_the_loop(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.settings import Settings
+
+    data = json.loads((EXAMPLES / "station_keeping_1u.json").read_text())
+    with TestClient(create_app(Settings(data_dir=tmp_path, live_view=False, workers=1)),
+                    base_url="http://127.0.0.1") as client:
+        answer = client.post("/api/mapping", json={**data, "plant": {"mass_scale": 1.05},
+                                                   "lab": {**data["lab"], "lab_forces": "pass"}})
+        assert answer.status_code == 200, answer.text
+        result = answer.json()
+        assert result["loop"]["decides"] and result["loop"]["stable"] is False
+        assert "gnc_loop_stability" in [r["limit"] for r in result["reasons"]]
+        bad = client.post("/api/mapping", json={**data, "plant": {"mass_scale": -1}})
+        assert bad.status_code == 422 and "mass_scale" in bad.text
