@@ -156,11 +156,29 @@ class Twin:
     saturated_steps: int
 
     def position_at(self, t_orbit: np.ndarray) -> np.ndarray:
-        """Twin position (T, 3) at orbit times ``t_orbit`` (linear between control steps)."""
+        """Twin position at orbit times (linear between control steps).
+
+        Parameters
+        ----------
+        t_orbit : ndarray (T,)
+
+        Returns
+        -------
+        ndarray (T, 3)
+        """
         return np.column_stack([np.interp(t_orbit, self.time_orbit_s, self.state[:, j]) for j in range(3)])
 
     def yaw_at(self, t_orbit: np.ndarray) -> np.ndarray:
-        """Twin heading (T,) at orbit times ``t_orbit``."""
+        """Twin heading (rad, unwrapped) at orbit times.
+
+        Parameters
+        ----------
+        t_orbit : ndarray (T,)
+
+        Returns
+        -------
+        ndarray (T,)
+        """
         return np.interp(t_orbit, self.time_orbit_s, np.unwrap(self.yaw_rad))
 
 
