@@ -20,7 +20,6 @@ quantities and agree to rounding.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any

@@ -63,9 +63,29 @@ class SimilarityMap:
         return math.degrees(math.acos(float(np.clip(self.held_attitude_lab[2, 2], -1.0, 1.0))))
 
     def time_to_lab(self, t_orbit: Array) -> Array:
+        """Orbit times (s) -> lab times ``λ_T t``.
+
+        Parameters
+        ----------
+        t_orbit : ndarray
+
+        Returns
+        -------
+        ndarray
+        """
         return np.asarray(t_orbit, dtype=float) * self.time_scale
 
     def time_to_orbit(self, t_lab: Array) -> Array:
+        """Lab times (s) -> orbit times ``t / λ_T``.
+
+        Parameters
+        ----------
+        t_lab : ndarray
+
+        Returns
+        -------
+        ndarray
+        """
         return np.asarray(t_lab, dtype=float) / self.time_scale
 
     def position_to_lab(self, r: Array) -> Array:
@@ -77,15 +97,55 @@ class SimilarityMap:
         return self.anchor_lvlh_m + (np.asarray(p, dtype=float) - self.centre_lab_m) @ self.lab_from_lvlh / self.length_scale
 
     def velocity_to_lab(self, v: Array) -> Array:
+        """LVLH velocities (..., 3) -> lab velocities, ``(λ_L/λ_T) M v``.
+
+        Parameters
+        ----------
+        v : ndarray
+
+        Returns
+        -------
+        ndarray
+        """
         return (self.length_scale / self.time_scale) * np.asarray(v, dtype=float) @ self.lab_from_lvlh.T
 
     def velocity_to_orbit(self, v: Array) -> Array:
+        """Lab velocities (..., 3) -> LVLH velocities, ``(λ_T/λ_L) Mᵀ v``.
+
+        Parameters
+        ----------
+        v : ndarray
+
+        Returns
+        -------
+        ndarray
+        """
         return (self.time_scale / self.length_scale) * np.asarray(v, dtype=float) @ self.lab_from_lvlh
 
     def acceleration_to_lab(self, a: Array) -> Array:
+        """LVLH accelerations (..., 3) -> lab accelerations, ``(λ_L/λ_T²) M a``.
+
+        Parameters
+        ----------
+        a : ndarray
+
+        Returns
+        -------
+        ndarray
+        """
         return (self.length_scale / self.time_scale**2) * np.asarray(a, dtype=float) @ self.lab_from_lvlh.T
 
     def acceleration_to_orbit(self, a: Array) -> Array:
+        """Lab accelerations (..., 3) -> LVLH accelerations, ``(λ_T²/λ_L) Mᵀ a``.
+
+        Parameters
+        ----------
+        a : ndarray
+
+        Returns
+        -------
+        ndarray
+        """
         return (self.time_scale**2 / self.length_scale) * np.asarray(a, dtype=float) @ self.lab_from_lvlh
 
     def lab_reference(self, satellite: SatelliteSpec, t_lab: Array) -> dict[str, Array]:
