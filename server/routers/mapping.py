@@ -1,4 +1,5 @@
 """``POST /api/mapping``: map a satellite maneuver onto the quadrotor lab (dynamic similarity)."""
+import functools
 import json
 from typing import Any
 
@@ -16,6 +17,14 @@ from sim_core.satellite.vehicle_loop import scenario_acceleration_response
 
 LOOP_CONTROLLER = "integral_lqr"
 """Controller whose acceleration lag the mapping's loop report uses (the CLI's default)."""
+
+
+@functools.lru_cache(maxsize=32)
+def _vehicle_response(vehicle_json: str, tilt_limit_deg: float) -> Any:
+    """The quadrotor's acceleration response under :data:`LOOP_CONTROLLER` (cached: the page maps as one types)."""
+    request = MappingRequest.model_validate({"vehicle": json.loads(vehicle_json),
+                                             "lab": {"emulation_tilt_limit_deg": tilt_limit_deg}})
+    return scenario_acceleration_response(emulation_scenario(request, controller=LOOP_CONTROLLER))
 
 
 def json_response(result: Any) -> Response:
@@ -36,7 +45,7 @@ def build_router() -> APIRouter:
         (for an emulation of the request); ``loop`` the GNC's bandwidth in lab time and the
         stability bound with the integral LQR's acceleration lag on the quadrotor's model."""
         try:
-            lag = scenario_acceleration_response(emulation_scenario(request, controller=LOOP_CONTROLLER))
+            lag = _vehicle_response(request.vehicle.model_dump_json(), request.lab.emulation_tilt_limit_deg)
         except (ValidationError, ParameterError):
             lag = None  # the mapping itself says what is wrong
         with state.run_slots:
