@@ -15,7 +15,7 @@ class DisturbanceSettings(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     force_n: Vector3 = Field((0.0, 0.0, 0.0), description="Constant external force, inertial frame (N).")
     torque_nm: Vector3 = Field((0.0, 0.0, 0.0), description="Constant external torque, body frame (N·m).")
-    wind_m_s: Vector3 = Field((0.0, 0.0, 0.0), description="Constant wind velocity, inertial (m/s); acts through body drag.")
+    wind_m_s: Vector3 = Field((0.0, 0.0, 0.0), description="Constant wind velocity, inertial (m/s); acts through the rotor drag, induced inflow and body drag of the vehicle.")
     gust_std_m_s: float = Field(0.0, ge=0, le=50, description="Gust velocity standard deviation per axis (m/s).")
     gust_time_constant_s: float = Field(1.0, gt=0, le=3600, description="Gust correlation time (s).")
     position_noise_m: float = Field(0.0, ge=0, le=10, description="Position sensor noise std (m).")

@@ -4,9 +4,12 @@ State ``x = [p(3), v(3), q(4), ω(3), Ω(4)]``: p, v inertial; q body -> inertia
 ω body rates; Ω actual rotor speeds (used when a motor lag is set, otherwise equal to the command).
 
 - ``ṗ = v``
-- ``v̇ = -g e3 + (U1/m) R(q) e3 + (F_ext - F_drag)/m``, ``F_drag = R diag(c) Rᵀ (v - v_wind)``
+- ``v̇ = -g e3 + (U1/m) R(q) e3 + (F_ext + R F_aero)/m``, with ``F_aero`` the body-frame
+  aerodynamic force of :func:`sim_core.rigid_body.aerodynamic_wrench` on the air-relative
+  velocity ``u = Rᵀ (v - v_wind)``: rotor drag and induced inflow ``Σ -Ω_i diag(k_d, k_d, k_z)
+  (u + ω × r_i)``, parasitic drag ``-|u| diag(c_D) u`` and linear body drag ``-diag(c) u``
 - ``q̇ = ½ q ⊗ (0, ω)``
-- ``ω̇ = I⁻¹ (-ω × Iω + τ_gyro + τ + τ_ext)``, ``τ_gyro = -J_r Ω_r (ω × e3)``,
+- ``ω̇ = I⁻¹ (-ω × Iω + τ_gyro + τ + τ_aero + τ_ext)``, ``τ_aero = Σ r_i × H_i`` of the same H-forces, ``τ_gyro = -J_r Ω_r (ω × e3)``,
   ``Ω_r = Ω2 + Ω4 - Ω1 - Ω3`` (rotors 2, 4 spin about +z). From Euler's equation with the rotors'
   angular momentum ``h_r = J_r Ω_r e3``: ``I ω̇ + ω × (I ω + h_r) = τ``.
 - ``Ω̇ = (Ω_cmd - Ω) / τ_motor`` when ``τ_motor > 0``.
@@ -19,9 +22,10 @@ import numpy as np
 from sim_core.layout import (RIGID_BODY_STATE_SIZE, X_BODY_RATE, X_POSITION, X_QUATERNION, X_ROTOR_SPEED, X_VELOCITY,
                              STATE_SIZE as _FULL)
 from sim_core.mixer import inputs_of_speeds
-from sim_core.rigid_body import rate_cross_momentum, rotation_matrix
-from sim_core.vehicle import (GRAVITY_M_S2, V_ARM, V_BODY_DRAG, V_DRAG_COEFF, V_INERTIA_INV, V_MASS, V_MOTOR_TAU,
-                              V_ROTOR_INERTIA, V_THRUST_COEFF, VehicleParameters)
+from sim_core.rigid_body import aerodynamic_wrench, body_air_velocity, rate_cross_momentum, rotation_matrix
+from sim_core.vehicle import (GRAVITY_M_S2, V_ARM, V_BODY_DRAG, V_DRAG_COEFF, V_INERTIA_INV, V_INFLOW, V_MASS,
+                              V_MOTOR_TAU, V_PARASITIC_DRAG, V_ROTOR_DRAG, V_ROTOR_INERTIA, V_THRUST_COEFF,
+                              VehicleParameters)
 
 STATE_SIZE = RIGID_BODY_STATE_SIZE
 FULL_STATE_SIZE = _FULL  # with rotor speeds
@@ -45,25 +49,25 @@ def derivative(x, omega_cmd, veh, force_ext, torque_ext, wind, out):
     u1, u2, u3, u4 = inputs_of_speeds(o1, o2, o3, o4, b, d, arm)
     # Rotation matrix R(q), body -> inertial.
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_matrix(q0, q1, q2, q3)
-    # Linear drag in the body frame on the air-relative velocity.
+    # Aerodynamics on the air-relative velocity: rotor drag, induced inflow, body and parasitic drag.
     v = X_VELOCITY
-    ax = x[v] - wind[0]
-    ay = x[v + 1] - wind[1]
-    az = x[v + 2] - wind[2]
+    ux, uy, uz = body_air_velocity(r00, r01, r02, r10, r11, r12, r20, r21, r22,
+                                   x[v] - wind[0], x[v + 1] - wind[1], x[v + 2] - wind[2])
     c = V_BODY_DRAG
-    bx = (r00 * ax + r10 * ay + r20 * az) * veh[c]
-    by = (r01 * ax + r11 * ay + r21 * az) * veh[c + 1]
-    bz = (r02 * ax + r12 * ay + r22 * az) * veh[c + 2]
-    fdx = r00 * bx + r01 * by + r02 * bz
-    fdy = r10 * bx + r11 * by + r12 * bz
-    fdz = r20 * bx + r21 * by + r22 * bz
+    pd = V_PARASITIC_DRAG
+    fbx, fby, fbz, max_, may, maz = aerodynamic_wrench(ux, uy, uz, wx, wy, wz, o1, o2, o3, o4, arm, veh[V_ROTOR_DRAG],
+                                                       veh[V_INFLOW], veh[c], veh[c + 1], veh[c + 2], veh[pd],
+                                                       veh[pd + 1], veh[pd + 2])
+    fax = r00 * fbx + r01 * fby + r02 * fbz
+    fay = r10 * fbx + r11 * fby + r12 * fbz
+    faz = r20 * fbx + r21 * fby + r22 * fbz
     p = X_POSITION
     out[p] = x[v]
     out[p + 1] = x[v + 1]
     out[p + 2] = x[v + 2]
-    out[v] = (u1 * r02 + force_ext[0] - fdx) / m
-    out[v + 1] = (u1 * r12 + force_ext[1] - fdy) / m
-    out[v + 2] = (u1 * r22 + force_ext[2] - fdz) / m - GRAVITY_M_S2
+    out[v] = (u1 * r02 + force_ext[0] + fax) / m
+    out[v + 1] = (u1 * r12 + force_ext[1] + fay) / m
+    out[v + 2] = (u1 * r22 + force_ext[2] + faz) / m - GRAVITY_M_S2
     out[q] = 0.5 * (-q1 * wx - q2 * wy - q3 * wz)
     out[q + 1] = 0.5 * (q0 * wx + q2 * wz - q3 * wy)
     out[q + 2] = 0.5 * (q0 * wy - q1 * wz + q3 * wx)
@@ -71,9 +75,9 @@ def derivative(x, omega_cmd, veh, force_ext, torque_ext, wind, out):
     # Net torque: -ω × Iω, the rotors' gyroscopic torque, U2..U4 and the external torque.
     gx, gy, gz = rate_cross_momentum(wx, wy, wz, veh)
     omega_r = o2 + o4 - o1 - o3
-    tx = -gx - jr * omega_r * wy + u2 + torque_ext[0]
-    ty = -gy + jr * omega_r * wx + u3 + torque_ext[1]
-    tz = -gz + u4 + torque_ext[2]
+    tx = -gx - jr * omega_r * wy + u2 + max_ + torque_ext[0]
+    ty = -gy + jr * omega_r * wx + u3 + may + torque_ext[1]
+    tz = -gz + u4 + maz + torque_ext[2]
     j = V_INERTIA_INV
     out[w] = veh[j] * tx + veh[j + 1] * ty + veh[j + 2] * tz
     out[w + 1] = veh[j + 3] * tx + veh[j + 4] * ty + veh[j + 5] * tz

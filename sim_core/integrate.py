@@ -21,13 +21,14 @@ from sim_core.layout import (D_FORCE, D_GUST_STD, D_GUST_TIME, D_NOISE_ATTITUDE,
                              X_VELOCITY, Layout)
 from sim_core.mixer import speeds_from_inputs
 from sim_core.satellite.in_the_loop import E_MODE, satellite_command
-from sim_core.vehicle import V_ARM, V_DRAG_COEFF, V_MOTOR_TAU, V_SPEED_MAX, V_SPEED_MIN, V_THRUST_COEFF
+from sim_core.rigid_body import body_z_axis, shaft_power
+from sim_core.vehicle import V_ARM, V_DRAG_COEFF, V_INFLOW, V_MOTOR_TAU, V_SPEED_MAX, V_SPEED_MIN, V_THRUST_COEFF
 
 # Disturbance vector layout (per member): sim_core.layout.DISTURBANCES, D_* offsets.
 
 # Accumulator layout (per member).
 ACCUMULATORS = Layout(
-    ("energy", 1),               # ∫ Σ d Ω_i³ dt (J), shaft
+    ("energy", 1),               # ∫ shaft power dt (J): Σ max(0, d Ω_i³ + T_i v_i), sim_core.rigid_body.shaft_power
     ("saturated_steps", 1),      # physics steps with a clipped command (controller or mixer)
     ("max_rotor_speed", 1),      # rad/s
     ("sse", 3),                  # Σ e_i² over physics steps, e = p - p_ref (m²)
@@ -200,15 +201,20 @@ def start_member(i, first_control_step, acc, status, rec, sat_rec):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _rotor_power(x, drag, acc):
-    """Shaft power Σ d Ω_i³ (W) of one member's rotors; raises its ``A_MAX_ROTOR_SPEED``."""
-    power = 0.0
+def _rotor_power(x, veh, wind, acc):
+    """Shaft power (W) of one member's rotors (:func:`sim_core.rigid_body.shaft_power`); raises its
+    ``A_MAX_ROTOR_SPEED``."""
+    q = X_QUATERNION
+    o = X_ROTOR_SPEED
+    v = X_VELOCITY
     for j in range(4):
-        w = x[X_ROTOR_SPEED + j]
-        power += drag * w * w * w
+        w = x[o + j]
         if w > acc[A_MAX_ROTOR_SPEED]:
             acc[A_MAX_ROTOR_SPEED] = w
-    return power
+    r02, r12, r22 = body_z_axis(x[q], x[q + 1], x[q + 2], x[q + 3])
+    return shaft_power(r02, r12, r22, x[v] - wind[0], x[v + 1] - wind[1], x[v + 2] - wind[2], x[X_BODY_RATE],
+                       x[X_BODY_RATE + 1], x[o], x[o + 1], x[o + 2], x[o + 3], veh[V_THRUST_COEFF], veh[V_DRAG_COEFF],
+                       veh[V_ARM], veh[V_INFLOW])
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -324,7 +330,6 @@ def run_batch(batch, chunk):
         force = d[D_FORCE:D_FORCE + 3]
         torque = d[D_TORQUE:D_TORQUE + 3]
         a_gust = math.exp(-dt * substeps / d[D_GUST_TIME]) if gusty else 0.0
-        drag = veh[V_DRAG_COEFF]
         lagged = veh[V_MOTOR_TAU] > 0.0
         step = 0
         diverged = False
@@ -363,7 +368,7 @@ def run_batch(batch, chunk):
                     rec[i, step // record_every, FULL_STATE_SIZE + j] = u[j]
                 _record_satellite(sat_rec[i], step // record_every, sat_thrust)
             for _ in range(substeps):
-                power = _rotor_power(x, drag, a_i)
+                power = _rotor_power(x, veh, wind, a_i)
                 rk4_step(x, omega_cmd, veh, force, torque, wind, dt, k1, k2, k3, k4, tmp)
                 step += 1
                 a_i[A_ENERGY] += power * dt

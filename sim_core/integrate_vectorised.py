@@ -42,46 +42,72 @@ from sim_core.controllers.kernel import SCRATCH_SIZE, clear_scratch, control_law
 from sim_core.integrate import (A_ENERGY, A_MAX_ATTITUDE_ERROR, A_MAX_ERROR, A_MAX_ROTOR_SPEED, A_SAT_CONTROL_STEPS,
                                 A_SAT_DELTA_V, A_SAT_SATURATED_STEPS, A_SATURATED_STEPS, A_SSE, A_SSE_ATTITUDE,
                                 A_STEPS, ACCUMULATOR_SIZE, DIVERGED_FLY_AWAY, DIVERGED_NONE, DIVERGED_NOT_FINITE,
-                                DIVERGED_OVER_SPIN, BatchArrays, ChunkArrays, _control_step_seed, _fill_nan,
-                                measure_with, start_member)
+                                ACCUMULATORS, DIVERGED_OVER_SPIN, BatchArrays, ChunkArrays, _control_step_seed,
+                                _fill_nan, measure_with, start_member)
 from sim_core.layout import (D_FORCE, D_GUST_STD, D_GUST_TIME, D_NOISE_ATTITUDE, D_NOISE_POSITION, D_NOISE_RATE,
-                             D_NOISE_VELOCITY, D_TORQUE, D_WIND, R_POSITION, R_QUATERNION, STATE_SIZE, X_BODY_RATE,
-                             X_POSITION, X_QUATERNION, X_ROTOR_SPEED)
+                             D_NOISE_VELOCITY, D_TORQUE, D_WIND, R_POSITION, R_QUATERNION, STATE, STATE_SIZE,
+                             X_BODY_RATE, X_POSITION, X_QUATERNION, X_ROTOR_SPEED, X_VELOCITY, Layout)
 from sim_core.mixer import inputs_of_speeds
-from sim_core.rigid_body import rotation_matrix
+from sim_core.rigid_body import aerodynamic_wrench, body_air_velocity, body_z_axis, rotation_matrix, shaft_power
 from sim_core.satellite.in_the_loop import E_MODE, satellite_command
-from sim_core.vehicle import (GRAVITY_M_S2, V_ARM, V_BODY_DRAG, V_DRAG_COEFF, V_INERTIA, V_INERTIA_INV, V_MASS,
-                              V_MOTOR_TAU, V_ROTOR_INERTIA, V_SPEED_MAX, V_SPEED_MIN, V_THRUST_COEFF,
-                              VEHICLE_VECTOR_SIZE)
+from sim_core.vehicle import (GRAVITY_M_S2, V_ARM, V_BODY_DRAG, V_DRAG_COEFF, V_INERTIA, V_INERTIA_INV, V_INFLOW,
+                              V_MASS, V_MOTOR_TAU, V_PARASITIC_DRAG, V_ROTOR_DRAG, V_ROTOR_INERTIA, V_SPEED_MAX,
+                              V_SPEED_MIN, V_THRUST_COEFF, VEHICLE_VECTOR_SIZE)
 
 LANES = 64  # members a block advances together at most (its arrays stay in the core's caches)
 
 # Rows of the per-lane inputs of the physics, held over a control step.
-IN_COMMAND = 0   # rotor speed commands (4)
-IN_WIND = 4      # wind = constant + gust (3)
-IN_FORCE = 7     # external force (3)
-IN_TORQUE = 10   # external torque (3)
-IN_SIZE = 13
+PHYSICS_INPUTS = Layout(("command", 4),   # rotor speed commands
+                        ("wind", 3),      # wind = constant + gust (m/s)
+                        ("force", 3),     # external force (N)
+                        ("torque", 3))    # external torque (N·m)
+IN_COMMAND = PHYSICS_INPUTS.offset("command")
+IN_WIND = PHYSICS_INPUTS.offset("wind")
+IN_FORCE = PHYSICS_INPUTS.offset("force")
+IN_TORQUE = PHYSICS_INPUTS.offset("torque")
+IN_SIZE = PHYSICS_INPUTS.size
 
 # Rows of the reference samples the checks read at each physics step.
-RB_POSITION = 0  # p_ref (3)
-RB_QUATERNION = 3  # q_ref (4)
-RB_SIZE = 7
+REFERENCE_CHECKED = Layout(("position", 3), ("quaternion", 4))  # p_ref, q_ref
+RB_POSITION = REFERENCE_CHECKED.offset("position")
+RB_QUATERNION = REFERENCE_CHECKED.offset("quaternion")
+RB_SIZE = REFERENCE_CHECKED.size
 
 # Rows of a block's accumulators: the members' (``A_*``), then the shaft power of the current physics step.
-AC_POWER = ACCUMULATOR_SIZE
-AC_SIZE = ACCUMULATOR_SIZE + 1
+BLOCK_ACCUMULATORS = Layout(*((name, ACCUMULATORS.field_size(name)) for name in ACCUMULATORS.names), ("power", 1))
+AC_POWER = BLOCK_ACCUMULATORS.offset("power")
+AC_SIZE = BLOCK_ACCUMULATORS.size
 
 # Rows of the mixer's per-lane arrays (:func:`_mix_lanes`): the laws' U, the lane's constants, the result.
-MX_U = 0         # U1..U4 the law commanded (4)
-MX_B = 4         # nominal thrust coefficient b
-MX_D = 5         # nominal drag coefficient d
-MX_ARM_B = 6     # arm length times b
-MX_LO = 7        # plant's squared minimum rotor speed
-MX_HI = 8        # plant's squared maximum rotor speed
-MX_CMD = 9       # rotor speed commands (4)
-MX_BOUND = 13    # 1 where a speed limit bound, else 0
-MX_SIZE = 14
+MIXER_ROWS = Layout(("inputs", 4),               # U1..U4 the law commanded
+                    ("thrust_coefficient", 1),   # nominal b
+                    ("drag_coefficient", 1),     # nominal d
+                    ("arm_thrust", 1),           # arm length times b
+                    ("speed_min_squared", 1),    # plant's squared minimum rotor speed
+                    ("speed_max_squared", 1),    # plant's squared maximum rotor speed
+                    ("command", 4),              # rotor speed commands
+                    ("bound", 1))                # 1 where a speed limit bound, else 0
+MX_U = MIXER_ROWS.offset("inputs")
+MX_B = MIXER_ROWS.offset("thrust_coefficient")
+MX_D = MIXER_ROWS.offset("drag_coefficient")
+MX_ARM_B = MIXER_ROWS.offset("arm_thrust")
+MX_LO = MIXER_ROWS.offset("speed_min_squared")
+MX_HI = MIXER_ROWS.offset("speed_max_squared")
+MX_CMD = MIXER_ROWS.offset("command")
+MX_BOUND = MIXER_ROWS.offset("bound")
+MX_SIZE = MIXER_ROWS.size
+
+# The lane step (:func:`_load_state`, :func:`_stage`, :func:`_combine`) holds the state as a tuple of
+# its 17 rows written out, and the derivative reads the rows of a 4-rotor state by name: checked here,
+# so a change of the state layout fails at import instead of computing on the wrong rows.
+_LANE_STATE_ROWS = 17
+if STATE.size != _LANE_STATE_ROWS or STATE.field_size("rotor_speed") != 4 or STATE.names != (
+        "position", "velocity", "quaternion", "body_rate", "rotor_speed"):
+    raise ImportError(f"sim_core.integrate_vectorised spells out a {_LANE_STATE_ROWS}-row state "
+                      f"[p, v, q, ω, Ω(4)]; sim_core.layout.STATE is now {STATE.names} ({STATE.size} rows)")
+for _layout, _size in ((PHYSICS_INPUTS, 13), (REFERENCE_CHECKED, 7), (MIXER_ROWS, 14)):
+    if _layout.size != _size:
+        raise ImportError(f"a lane layout of sim_core.integrate_vectorised changed size: {_layout.names}")
 
 
 # Random draws of a control step without re-seeding numba's generator: the reference loop calls
@@ -240,72 +266,88 @@ def _normals_lanes(picked, pairs, normals, lanes):
 
 
 @allocation_free(inline="always")
-def _lane_vehicle(veh, m):
-    """Lane ``m``'s vehicle vector (``V_*`` rows) as a tuple."""
-    return (veh[0 * LANES + m], veh[1 * LANES + m], veh[2 * LANES + m], veh[3 * LANES + m], veh[4 * LANES + m], veh[5 * LANES + m], veh[6 * LANES + m], veh[7 * LANES + m], veh[8 * LANES + m], veh[9 * LANES + m], veh[10 * LANES + m], veh[11 * LANES + m], veh[12 * LANES + m], veh[13 * LANES + m], veh[14 * LANES + m], veh[15 * LANES + m], veh[16 * LANES + m], veh[17 * LANES + m], veh[18 * LANES + m], veh[19 * LANES + m], veh[20 * LANES + m], veh[21 * LANES + m], veh[22 * LANES + m], veh[23 * LANES + m], veh[24 * LANES + m], veh[25 * LANES + m], veh[26 * LANES + m], veh[27 * LANES + m], veh[28 * LANES + m])
+def _lane(a, row, m):
+    """Row ``row`` of lane ``m`` in a block array laid out ``a[row * LANES + lane]``."""
+    return a[row * LANES + m]
 
 
 @allocation_free(inline="always")
-def _lane_derivative(s, veh, inp, lagged):
-    """:func:`sim_core.dynamics.derivative` of one lane at the 17-state tuple ``s``, as a 17-tuple.
+def _lane_derivative(s, veh, inp, m, lagged):
+    """:func:`sim_core.dynamics.derivative` of lane ``m`` at the 17-state tuple ``s``, as a 17-tuple.
 
-    ``veh`` and ``inp``: the lane's vehicle vector and physics inputs (``IN_*``) as tuples;
-    ``lagged`` False (a constant where the caller knows no lane has a motor lag) leaves the rotor
-    rows 0 without computing them. The
-    same operations in the same order (the tests hold the results equal bit for bit), on scalars
-    only: no array enters the lane loop of :func:`_rk4_lanes` but through its own loads, so the
-    loop carries no reference counting and compiles to vector code.
+    ``veh`` and ``inp``: the block's vehicle rows (``V_*``) and physics inputs (``IN_*``), read by
+    name for lane ``m``; ``lagged`` False (a constant where the caller knows no lane has a motor
+    lag) leaves the rotor rows 0 without computing them. The same operations in the same order
+    (the tests hold the results equal bit for bit), through the same shared functions
+    (:func:`sim_core.rigid_body.aerodynamic_wrench`), on scalars: the loads from the block arrays
+    do not change between the four evaluations of a step, so the compiler keeps them in registers
+    and the lane loop of :func:`_rk4_lanes` compiles to vector code.
     """
-    vx, vy, vz = s[3], s[4], s[5]
-    q0, q1, q2, q3 = s[6], s[7], s[8], s[9]
-    wx, wy, wz = s[10], s[11], s[12]
-    o1, o2, o3, o4 = s[13], s[14], s[15], s[16]
+    v = X_VELOCITY
+    q = X_QUATERNION
+    w = X_BODY_RATE
+    o = X_ROTOR_SPEED
+    vx, vy, vz = s[v], s[v + 1], s[v + 2]
+    q0, q1, q2, q3 = s[q], s[q + 1], s[q + 2], s[q + 3]
+    wx, wy, wz = s[w], s[w + 1], s[w + 2]
+    o1, o2, o3, o4 = s[o], s[o + 1], s[o + 2], s[o + 3]
     jm = V_INERTIA
     ji = V_INERTIA_INV
     c = V_BODY_DRAG
-    mass = veh[V_MASS]
-    jr = veh[V_ROTOR_INERTIA]
-    tau_m = veh[V_MOTOR_TAU]
-    u1, u2, u3, u4 = inputs_of_speeds(o1, o2, o3, o4, veh[V_THRUST_COEFF],
-                                      veh[V_DRAG_COEFF], veh[V_ARM])
+    pd = V_PARASITIC_DRAG
+    mass = _lane(veh, V_MASS, m)
+    jr = _lane(veh, V_ROTOR_INERTIA, m)
+    tau_m = _lane(veh, V_MOTOR_TAU, m)
+    arm = _lane(veh, V_ARM, m)
+    u1, u2, u3, u4 = inputs_of_speeds(o1, o2, o3, o4, _lane(veh, V_THRUST_COEFF, m), _lane(veh, V_DRAG_COEFF, m), arm)
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_matrix(q0, q1, q2, q3)
-    ax = vx - inp[IN_WIND]
-    ay = vy - inp[IN_WIND + 1]
-    az = vz - inp[IN_WIND + 2]
-    bx = (r00 * ax + r10 * ay + r20 * az) * veh[c]
-    by = (r01 * ax + r11 * ay + r21 * az) * veh[c + 1]
-    bz = (r02 * ax + r12 * ay + r22 * az) * veh[c + 2]
-    fdx = r00 * bx + r01 * by + r02 * bz
-    fdy = r10 * bx + r11 * by + r12 * bz
-    fdz = r20 * bx + r21 * by + r22 * bz
-    dvx = (u1 * r02 + inp[IN_FORCE] - fdx) / mass
-    dvy = (u1 * r12 + inp[IN_FORCE + 1] - fdy) / mass
-    dvz = (u1 * r22 + inp[IN_FORCE + 2] - fdz) / mass - GRAVITY_M_S2
+    ux, uy, uz = body_air_velocity(r00, r01, r02, r10, r11, r12, r20, r21, r22, vx - _lane(inp, IN_WIND, m),
+                                   vy - _lane(inp, IN_WIND + 1, m), vz - _lane(inp, IN_WIND + 2, m))
+    fbx, fby, fbz, max_, may, maz = aerodynamic_wrench(
+        ux, uy, uz, wx, wy, wz, o1, o2, o3, o4, arm, _lane(veh, V_ROTOR_DRAG, m), _lane(veh, V_INFLOW, m),
+        _lane(veh, c, m), _lane(veh, c + 1, m), _lane(veh, c + 2, m), _lane(veh, pd, m), _lane(veh, pd + 1, m),
+        _lane(veh, pd + 2, m))
+    fax = r00 * fbx + r01 * fby + r02 * fbz
+    fay = r10 * fbx + r11 * fby + r12 * fbz
+    faz = r20 * fbx + r21 * fby + r22 * fbz
+    dvx = (u1 * r02 + _lane(inp, IN_FORCE, m) + fax) / mass
+    dvy = (u1 * r12 + _lane(inp, IN_FORCE + 1, m) + fay) / mass
+    dvz = (u1 * r22 + _lane(inp, IN_FORCE + 2, m) + faz) / mass - GRAVITY_M_S2
     dq0 = 0.5 * (-q1 * wx - q2 * wy - q3 * wz)
     dq1 = 0.5 * (q0 * wx + q2 * wz - q3 * wy)
     dq2 = 0.5 * (q0 * wy - q1 * wz + q3 * wx)
     dq3 = 0.5 * (q0 * wz + q1 * wy - q2 * wx)
     # ω × Jω (sim_core.rigid_body.rate_cross_momentum)
-    h0 = veh[jm] * wx + veh[jm + 1] * wy + veh[jm + 2] * wz
-    h1 = veh[jm + 3] * wx + veh[jm + 4] * wy + veh[jm + 5] * wz
-    h2 = veh[jm + 6] * wx + veh[jm + 7] * wy + veh[jm + 8] * wz
+    h0 = _lane(veh, jm, m) * wx + _lane(veh, jm + 1, m) * wy + _lane(veh, jm + 2, m) * wz
+    h1 = _lane(veh, jm + 3, m) * wx + _lane(veh, jm + 4, m) * wy + _lane(veh, jm + 5, m) * wz
+    h2 = _lane(veh, jm + 6, m) * wx + _lane(veh, jm + 7, m) * wy + _lane(veh, jm + 8, m) * wz
     gx = wy * h2 - wz * h1
     gy = wz * h0 - wx * h2
     gz = wx * h1 - wy * h0
     omega_r = o2 + o4 - o1 - o3
-    tx = -gx - jr * omega_r * wy + u2 + inp[IN_TORQUE]
-    ty = -gy + jr * omega_r * wx + u3 + inp[IN_TORQUE + 1]
-    tz = -gz + u4 + inp[IN_TORQUE + 2]
-    dwx = veh[ji] * tx + veh[ji + 1] * ty + veh[ji + 2] * tz
-    dwy = veh[ji + 3] * tx + veh[ji + 4] * ty + veh[ji + 5] * tz
-    dwz = veh[ji + 6] * tx + veh[ji + 7] * ty + veh[ji + 8] * tz
+    tx = -gx - jr * omega_r * wy + u2 + max_ + _lane(inp, IN_TORQUE, m)
+    ty = -gy + jr * omega_r * wx + u3 + may + _lane(inp, IN_TORQUE + 1, m)
+    tz = -gz + u4 + maz + _lane(inp, IN_TORQUE + 2, m)
+    dwx = _lane(veh, ji, m) * tx + _lane(veh, ji + 1, m) * ty + _lane(veh, ji + 2, m) * tz
+    dwy = _lane(veh, ji + 3, m) * tx + _lane(veh, ji + 4, m) * ty + _lane(veh, ji + 5, m) * tz
+    dwz = _lane(veh, ji + 6, m) * tx + _lane(veh, ji + 7, m) * ty + _lane(veh, ji + 8, m) * tz
     do1 = do2 = do3 = do4 = 0.0
     if lagged and tau_m > 0.0:
-        do1 = (inp[IN_COMMAND] - o1) / tau_m
-        do2 = (inp[IN_COMMAND + 1] - o2) / tau_m
-        do3 = (inp[IN_COMMAND + 2] - o3) / tau_m
-        do4 = (inp[IN_COMMAND + 3] - o4) / tau_m
+        do1 = (_lane(inp, IN_COMMAND, m) - o1) / tau_m
+        do2 = (_lane(inp, IN_COMMAND + 1, m) - o2) / tau_m
+        do3 = (_lane(inp, IN_COMMAND + 2, m) - o3) / tau_m
+        do4 = (_lane(inp, IN_COMMAND + 3, m) - o4) / tau_m
     return (vx, vy, vz, dvx, dvy, dvz, dq0, dq1, dq2, dq3, dwx, dwy, dwz, do1, do2, do3, do4)
+
+
+@allocation_free(inline="always")
+def _load_state(x, m):
+    """Lane ``m``'s state (the 17 rows of :data:`sim_core.layout.STATE`, in order) as a tuple."""
+    p, v, q, w, o = X_POSITION, X_VELOCITY, X_QUATERNION, X_BODY_RATE, X_ROTOR_SPEED
+    return (_lane(x, p, m), _lane(x, p + 1, m), _lane(x, p + 2, m), _lane(x, v, m), _lane(x, v + 1, m),
+            _lane(x, v + 2, m), _lane(x, q, m), _lane(x, q + 1, m), _lane(x, q + 2, m), _lane(x, q + 3, m),
+            _lane(x, w, m), _lane(x, w + 1, m), _lane(x, w + 2, m), _lane(x, o, m), _lane(x, o + 1, m),
+            _lane(x, o + 2, m), _lane(x, o + 3, m))
 
 
 @allocation_free(inline="always")
@@ -343,50 +385,45 @@ def _combine(s, k1, k2, k3, k4, sixth):
 def _rk4_lane(x, veh, inp, ac, m, dt, lagged):
     """One RK4 step of lane ``m`` in place, then quaternion renormalisation (as :func:`sim_core.integrate.rk4_step`);
     first the shaft power at the step's start into ``ac`` row :data:`AC_POWER` and the peak rotor speed
-    (:func:`sim_core.integrate._rotor_power`), from the rotor speeds already in registers."""
+    (:func:`sim_core.integrate._rotor_power`), from the state already in registers."""
     half = 0.5 * dt
     sixth = dt / 6.0
     q = X_QUATERNION
-    s = (x[m], x[LANES + m], x[2 * LANES + m], x[3 * LANES + m], x[4 * LANES + m], x[5 * LANES + m],
-         x[6 * LANES + m], x[7 * LANES + m], x[8 * LANES + m], x[9 * LANES + m], x[10 * LANES + m],
-         x[11 * LANES + m], x[12 * LANES + m], x[13 * LANES + m], x[14 * LANES + m], x[15 * LANES + m],
-         x[16 * LANES + m])
-    vm = _lane_vehicle(veh, m)
-    drag = vm[V_DRAG_COEFF]
-    peak = ac[A_MAX_ROTOR_SPEED * LANES + m]
-    power = 0.0
-    power += drag * s[13] * s[13] * s[13]
-    peak = s[13] if s[13] > peak else peak
-    power += drag * s[14] * s[14] * s[14]
-    peak = s[14] if s[14] > peak else peak
-    power += drag * s[15] * s[15] * s[15]
-    peak = s[15] if s[15] > peak else peak
-    power += drag * s[16] * s[16] * s[16]
-    peak = s[16] if s[16] > peak else peak
-    ac[AC_POWER * LANES + m] = power
+    v = X_VELOCITY
+    w = X_BODY_RATE
+    o = X_ROTOR_SPEED
+    s = _load_state(x, m)
+    peak = _lane(ac, A_MAX_ROTOR_SPEED, m)
+    peak = s[o] if s[o] > peak else peak
+    peak = s[o + 1] if s[o + 1] > peak else peak
+    peak = s[o + 2] if s[o + 2] > peak else peak
+    peak = s[o + 3] if s[o + 3] > peak else peak
+    r02, r12, r22 = body_z_axis(s[q], s[q + 1], s[q + 2], s[q + 3])
+    ac[AC_POWER * LANES + m] = shaft_power(
+        r02, r12, r22, s[v] - _lane(inp, IN_WIND, m), s[v + 1] - _lane(inp, IN_WIND + 1, m),
+        s[v + 2] - _lane(inp, IN_WIND + 2, m), s[w], s[w + 1], s[o], s[o + 1], s[o + 2], s[o + 3],
+        _lane(veh, V_THRUST_COEFF, m), _lane(veh, V_DRAG_COEFF, m), _lane(veh, V_ARM, m), _lane(veh, V_INFLOW, m))
     ac[A_MAX_ROTOR_SPEED * LANES + m] = peak
-    im = (inp[m], inp[LANES + m], inp[2 * LANES + m], inp[3 * LANES + m], inp[4 * LANES + m],
-          inp[5 * LANES + m], inp[6 * LANES + m], inp[7 * LANES + m], inp[8 * LANES + m], inp[9 * LANES + m],
-          inp[10 * LANES + m], inp[11 * LANES + m], inp[12 * LANES + m])
-    k1 = _lane_derivative(s, vm, im, lagged)
-    k2 = _lane_derivative(_stage(s, k1, half), vm, im, lagged)
-    k3 = _lane_derivative(_stage(s, k2, half), vm, im, lagged)
-    k4 = _lane_derivative(_stage(s, k3, dt), vm, im, lagged)
+    k1 = _lane_derivative(s, veh, inp, m, lagged)
+    k2 = _lane_derivative(_stage(s, k1, half), veh, inp, m, lagged)
+    k3 = _lane_derivative(_stage(s, k2, half), veh, inp, m, lagged)
+    k4 = _lane_derivative(_stage(s, k3, dt), veh, inp, m, lagged)
     n = _combine(s, k1, k2, k3, k4, sixth)
     qn = math.sqrt(n[q] * n[q] + n[q + 1] * n[q + 1] + n[q + 2] * n[q + 2] + n[q + 3] * n[q + 3])
-    x[m] = n[0]
-    x[LANES + m] = n[1]
-    x[2 * LANES + m] = n[2]
-    x[3 * LANES + m] = n[3]
-    x[4 * LANES + m] = n[4]
-    x[5 * LANES + m] = n[5]
-    x[10 * LANES + m] = n[10]
-    x[11 * LANES + m] = n[11]
-    x[12 * LANES + m] = n[12]
-    x[13 * LANES + m] = n[13]
-    x[14 * LANES + m] = n[14]
-    x[15 * LANES + m] = n[15]
-    x[16 * LANES + m] = n[16]
+    p = X_POSITION
+    x[p * LANES + m] = n[p]
+    x[(p + 1) * LANES + m] = n[p + 1]
+    x[(p + 2) * LANES + m] = n[p + 2]
+    x[v * LANES + m] = n[v]
+    x[(v + 1) * LANES + m] = n[v + 1]
+    x[(v + 2) * LANES + m] = n[v + 2]
+    x[w * LANES + m] = n[w]
+    x[(w + 1) * LANES + m] = n[w + 1]
+    x[(w + 2) * LANES + m] = n[w + 2]
+    x[o * LANES + m] = n[o]
+    x[(o + 1) * LANES + m] = n[o + 1]
+    x[(o + 2) * LANES + m] = n[o + 2]
+    x[(o + 3) * LANES + m] = n[o + 3]
     x[q * LANES + m] = n[q] / qn
     x[(q + 1) * LANES + m] = n[q + 1] / qn
     x[(q + 2) * LANES + m] = n[q + 2] / qn

@@ -21,14 +21,18 @@ readings of the quaternion components ``(q1, q2, q3)`` of ζ are offered:
 
 Linear model (relative reading; ``c = cos ψ0``, ``s = sin ψ0``)::
 
-    q̇1 = P/2          Ṗ, Q̇, Ṙ = I⁻¹ (U2, U3, U4)      ẋ = U   U̇ = 2g ( s q1 + c q2) - (D U)_x / m
-    q̇2 = Q/2                                          ẏ = V   V̇ = 2g (-c q1 + s q2) - (D V)_y / m
-    q̇3 = R/2                                          ż = W   Ẇ = δU1 / m           - (D W)_z / m
+    q̇1 = P/2    Ṗ, Q̇, Ṙ = I⁻¹ ((U2, U3, U4) - Ω_h l² diag(2 k_z, 2 k_z, 4 k_d) (P, Q, R))
+    q̇2 = Q/2    ẋ = U   U̇ = 2g ( s q1 + c q2) - (D v)_x / m
+    q̇3 = R/2    ẏ = V   V̇ = 2g (-c q1 + s q2) - (D v)_y / m
+                ż = W   Ẇ = δU1 / m           - (D v)_z / m
 
-where ``D = R(q_ψ0) diag(c_drag) R(q_ψ0)ᵀ`` is the linear body drag of the vehicle (zero for the
-presets). The body term ``ω × Iω`` and the rotor gyroscopic torque ``J_r Ω_r (ω × e3)`` are
+where ``D = R(q_ψ0) diag(c + 4 Ω_h (k_d, k_d, k_z)) R(q_ψ0)ᵀ`` is the linear body drag plus the
+four rotors' drag and induced inflow at hover speed ``Ω_h`` (docs/DESIGN.md §7.1), and the rate
+damping is the same H-forces' torque about the arms (the parasitic drag is quadratic in the air
+speed, so it has no slope at hover in still air). The body term ``ω × Iω`` and the rotor gyroscopic torque ``J_r Ω_r (ω × e3)`` are
 quadratic at hover (ω = 0, and Ω_r = 0 when the four rotors carry equal shares), so they
-linearise to zero. The model has no rotor states: a first-order motor lag is left out.
+linearise to zero. The model has no rotor states: a first-order motor lag is left out (the
+controllers are checked with it on, docs/DESIGN.md §9).
 """
 from __future__ import annotations
 
@@ -149,15 +153,27 @@ def hover_linearization(vehicle: VehicleParameters, yaw_rad: float = 0.0,
     # Kinematics ṗ = v.
     for pi, vi in zip(ZETA_POSITION, ZETA_VELOCITY):
         A[pi, vi] = 1.0
-    # Linear body drag, -R diag(c) Rᵀ v / m with R = Rz(ψ0).
+    # Drag, -R diag(c + 4 Ω_h (k_d, k_d, k_z)) Rᵀ v / m with R = Rz(ψ0): the linear body drag and
+    # the four rotors' drag and inflow at hover speed (the parasitic drag is quadratic: zero slope).
     rz = quaternion.to_rotation_matrix(quaternion.from_yaw(yaw_rad))
-    drag = rz @ np.diag(vehicle.body_drag_n_s_m) @ rz.T / m
+    hover = vehicle.hover_rotor_speed_rad_s
+    k_d, k_z = vehicle.rotor_drag_coefficient_kg_rad, vehicle.inflow_coefficient_kg_rad
+    linear = np.asarray(vehicle.body_drag_n_s_m) + 4.0 * hover * np.array([k_d, k_d, k_z])
+    drag = rz @ np.diag(linear) @ rz.T / m
     for a, ra in enumerate(ZETA_VELOCITY):
         for b, vb in enumerate(ZETA_VELOCITY):
             A[ra, vb] = -drag[a, b]
+    # Rate damping of the H-forces: a rotor at r_i meets the air at ω × r_i, so roll and pitch
+    # rates change the inflow of the rotors on their arms and yaw rate the in-plane drag of all four:
+    # τ = -Ω_h l² diag(2 k_z, 2 k_z, 4 k_d) ω.
+    inertia_inv = np.linalg.inv(vehicle.inertia)
+    arm2 = vehicle.arm_length_m**2
+    damping = inertia_inv @ np.diag(hover * arm2 * np.array([2.0 * k_z, 2.0 * k_z, 4.0 * k_d]))
+    for a, wa in enumerate(ZETA_RATES):
+        for b, wb in enumerate(ZETA_RATES):
+            A[wa, wb] = -damping[a, b]
     # Inputs: thrust along +z at hover, torques through I⁻¹ (full tensor).
     B[Z_W, 0] = 1.0 / m
-    inertia_inv = np.linalg.inv(vehicle.inertia)
     for a, wa in enumerate(ZETA_RATES):
         for b in range(3):
             B[wa, 1 + b] = inertia_inv[a, b]

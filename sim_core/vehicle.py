@@ -8,7 +8,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -19,13 +19,14 @@ from sim_core.layout import Layout
 
 GRAVITY_M_S2 = 9.81
 Vector3 = tuple[float, float, float]
+DragCoefficient = Annotated[float, Field(ge=0, le=1e3)]
 
 # Layout of the flat float64 vector the compiled (numba) kernels read (one row per batch member);
 # the V_* offsets are folded into the kernels as constants.
 VEHICLE = Layout(("mass", 1), ("inertia", 9), ("inertia_inverse", 9), ("rotor_inertia", 1),
                  ("thrust_coefficient", 1), ("drag_coefficient", 1), ("arm_length", 1),
                  ("rotor_speed_min", 1), ("rotor_speed_max", 1), ("motor_time_constant", 1),
-                 ("body_drag", 3))
+                 ("body_drag", 3), ("rotor_drag", 1), ("inflow", 1), ("parasitic_drag", 3))
 V_MASS = VEHICLE.offset("mass")
 V_INERTIA = VEHICLE.offset("inertia")                # 9, row-major 3x3
 V_INERTIA_INV = VEHICLE.offset("inertia_inverse")    # 9, row-major 3x3
@@ -37,6 +38,9 @@ V_SPEED_MIN = VEHICLE.offset("rotor_speed_min")
 V_SPEED_MAX = VEHICLE.offset("rotor_speed_max")
 V_MOTOR_TAU = VEHICLE.offset("motor_time_constant")
 V_BODY_DRAG = VEHICLE.offset("body_drag")            # 3
+V_ROTOR_DRAG = VEHICLE.offset("rotor_drag")          # k_d (kg/rad)
+V_INFLOW = VEHICLE.offset("inflow")                  # k_z (kg/rad)
+V_PARASITIC_DRAG = VEHICLE.offset("parasitic_drag")  # 3, c_D per body axis (N·s²/m²)
 VEHICLE_VECTOR_SIZE = VEHICLE.size
 
 
@@ -66,6 +70,15 @@ class VehicleParameters:
         First-order motor lag; 0 means rotor speeds follow their commands instantly.
     body_drag_n_s_m : tuple of 3 floats
         Linear body-frame drag coefficients, ``F_drag = R diag(c) Rᵀ (v - v_wind)``.
+    rotor_drag_coefficient_kg_rad : float
+        ``k_d`` of the rotor drag (H-force) ``H_i = -k_d Ω_i v_∥,i``, with ``v_∥,i`` the in-plane
+        part of rotor i's air-relative velocity in the body frame (docs/DESIGN.md §7.1).
+    inflow_coefficient_kg_rad : float
+        ``k_z`` of the induced inflow: rotor i's thrust changes by ``-k_z Ω_i v_z,i`` with its axial
+        air-relative velocity ``v_z,i`` (climbing through the air lowers the thrust).
+    parasitic_drag_n_s2_m2 : tuple of 3 floats
+        ``c_D`` per body axis of the frame's quadratic drag ``D = -|v_a| diag(c_D) v_a`` (body frame,
+        ``v_a`` the air-relative velocity of the centre of mass), as RotorPy's ``c_Dx, c_Dy, c_Dz``.
 
     Raises
     ------
@@ -84,6 +97,9 @@ class VehicleParameters:
     rotor_speed_min_rad_s: float = 0.0
     motor_time_constant_s: float = 0.0
     body_drag_n_s_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rotor_drag_coefficient_kg_rad: float = 0.0
+    inflow_coefficient_kg_rad: float = 0.0
+    parasitic_drag_n_s2_m2: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         inertia = np.asarray(self.inertia_kgm2, dtype=float)
@@ -92,7 +108,11 @@ class VehicleParameters:
         if inertia.shape != (3, 3):
             raise ParameterError("inertia_kgm2", f"must be 3 principal values or a 3x3 matrix, got shape {inertia.shape}")
         object.__setattr__(self, "inertia_kgm2", tuple(tuple(float(v) for v in row) for row in inertia))
-        object.__setattr__(self, "body_drag_n_s_m", tuple(float(v) for v in self.body_drag_n_s_m))
+        for field in ("body_drag_n_s_m", "parasitic_drag_n_s2_m2"):
+            values = tuple(getattr(self, field))
+            if len(values) != 3:
+                raise ParameterError(field, f"must have 3 values (body x, y, z), got {len(values)}")
+            object.__setattr__(self, field, tuple(float(v) for v in values))
         try:
             with np.errstate(over="ignore", invalid="ignore"):  # absurd magnitudes fail the checks, quietly
                 self._validate(inertia)
@@ -109,18 +129,22 @@ class VehicleParameters:
             "rotor_speed_max_rad_s": self.rotor_speed_max_rad_s,
             "rotor_speed_min_rad_s": self.rotor_speed_min_rad_s,
             "motor_time_constant_s": self.motor_time_constant_s,
+            "rotor_drag_coefficient_kg_rad": self.rotor_drag_coefficient_kg_rad,
+            "inflow_coefficient_kg_rad": self.inflow_coefficient_kg_rad,
         }
         for field, value in scalars.items():
             if not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ParameterError(field, f"must be a finite number, got {value!r}")
         if not np.all(np.isfinite(inertia)):
             raise ParameterError("inertia_kgm2", "must be finite")
-        if not all(math.isfinite(c) and c >= 0 for c in self.body_drag_n_s_m):
-            raise ParameterError("body_drag_n_s_m", "must be finite and non-negative")
+        for field in ("body_drag_n_s_m", "parasitic_drag_n_s2_m2"):
+            if not all(math.isfinite(c) and c >= 0 for c in getattr(self, field)):
+                raise ParameterError(field, "must be finite and non-negative")
         for field in ("mass_kg", "arm_length_m", "thrust_coefficient", "drag_coefficient", "rotor_speed_max_rad_s"):
             if scalars[field] <= 0:
                 raise ParameterError(field, f"must be positive, got {scalars[field]}")
-        for field in ("rotor_inertia_kgm2", "rotor_speed_min_rad_s", "motor_time_constant_s"):
+        for field in ("rotor_inertia_kgm2", "rotor_speed_min_rad_s", "motor_time_constant_s",
+                      "rotor_drag_coefficient_kg_rad", "inflow_coefficient_kg_rad"):
             if scalars[field] < 0:
                 raise ParameterError(field, f"must be non-negative, got {scalars[field]}")
         # np.allclose(inertia, inertia.T, rtol=1e-9, atol=1e-15) on finite values, without its overhead
@@ -195,6 +219,59 @@ class VehicleParameters:
         """U1max / (m g)."""
         return self.thrust_max_n / self.weight_n
 
+    @property
+    def has_aerodynamics(self) -> bool:
+        """Whether any aerodynamic coefficient is set (rotor drag, inflow, body or parasitic drag):
+        without one, wind and gusts have nothing to act through."""
+        return (self.rotor_drag_coefficient_kg_rad > 0 or self.inflow_coefficient_kg_rad > 0
+                or any(c > 0 for c in self.body_drag_n_s_m) or any(c > 0 for c in self.parasitic_drag_n_s2_m2))
+
+    def horizontal_drag_n(self, airspeed_m_s: float, thrust_n: float | None = None) -> float:
+        """Drag (N) against a horizontal air-relative speed, with the rotors sharing ``thrust_n``.
+
+        ``(4 k_d Ω + c_x) V + c_D,x V²`` with ``Ω = sqrt(T / (4 b))`` (``T`` = the weight by default):
+        the rotor drag of four rotors at that speed, the linear body drag and the parasitic drag
+        along body x, the body taken level (at a tilt θ the in-plane share of the air speed is
+        ``V cos θ``, so this bounds the drag of a tilted vehicle from above to within ``cos² θ``).
+
+        Parameters
+        ----------
+        airspeed_m_s : float
+            Horizontal speed relative to the air (m/s), non-negative.
+        thrust_n : float, optional
+            Total thrust the rotors deliver (N); the weight when omitted.
+
+        Returns
+        -------
+        float
+            The drag force magnitude (N).
+        """
+        thrust = self.weight_n if thrust_n is None else float(thrust_n)
+        omega = math.sqrt(max(thrust, 0.0) / (4.0 * self.thrust_coefficient))
+        v = abs(float(airspeed_m_s))
+        return (4.0 * self.rotor_drag_coefficient_kg_rad * omega + self.body_drag_n_s_m[0]) * v \
+            + self.parasitic_drag_n_s2_m2[0] * v * v
+
+    def horizontal_acceleration_capability_m_s2(self, tilt_rad: float, airspeed_m_s: float = 0.0) -> float:
+        """Horizontal acceleration (m/s²) the vehicle can still make at tilt ``tilt_rad`` while moving at
+        ``airspeed_m_s`` through the air, holding its altitude: ``g tan θ - D(V) / m``, with ``D`` of
+        :meth:`horizontal_drag_n` at the thrust ``m g / cos θ`` (the satellite mapping's capability).
+
+        Parameters
+        ----------
+        tilt_rad : float
+            Tilt of the thrust from vertical (rad), in [0, π/2).
+        airspeed_m_s : float
+            Air-relative horizontal speed (m/s).
+
+        Returns
+        -------
+        float
+            May be negative: at that speed the drag exceeds what the tilt can balance.
+        """
+        thrust = self.weight_n / math.cos(tilt_rad)
+        return GRAVITY_M_S2 * math.tan(tilt_rad) - self.horizontal_drag_n(airspeed_m_s, thrust) / self.mass_kg
+
     # --- conversions --------------------------------------------------------------------------
     def scaled(self, mass_scale: float = 1.0, inertia_scale: float | tuple[float, float, float] = 1.0,
                thrust_coefficient_scale: float = 1.0, drag_coefficient_scale: float = 1.0) -> VehicleParameters:
@@ -267,7 +344,9 @@ class VehicleParameters:
             drag_coefficient=drag_coefficient, arm_length=self.arm_length_m * same,
             rotor_speed_min=self.rotor_speed_min_rad_s * same, rotor_speed_max=self.rotor_speed_max_rad_s * same,
             motor_time_constant=self.motor_time_constant_s * same,
-            body_drag=np.broadcast_to(np.asarray(self.body_drag_n_s_m, dtype=float), (n, 3))))
+            body_drag=np.broadcast_to(np.asarray(self.body_drag_n_s_m, dtype=float), (n, 3)),
+            rotor_drag=self.rotor_drag_coefficient_kg_rad * same, inflow=self.inflow_coefficient_kg_rad * same,
+            parasitic_drag=np.broadcast_to(np.asarray(self.parasitic_drag_n_s2_m2, dtype=float), (n, 3))))
         return vectors, doubtful
 
     def to_vector(self) -> np.ndarray:
@@ -277,7 +356,9 @@ class VehicleParameters:
             rotor_inertia=self.rotor_inertia_kgm2, thrust_coefficient=self.thrust_coefficient,
             drag_coefficient=self.drag_coefficient, arm_length=self.arm_length_m,
             rotor_speed_min=self.rotor_speed_min_rad_s, rotor_speed_max=self.rotor_speed_max_rad_s,
-            motor_time_constant=self.motor_time_constant_s, body_drag=self.body_drag_n_s_m)
+            motor_time_constant=self.motor_time_constant_s, body_drag=self.body_drag_n_s_m,
+            rotor_drag=self.rotor_drag_coefficient_kg_rad, inflow=self.inflow_coefficient_kg_rad,
+            parasitic_drag=self.parasitic_drag_n_s2_m2)
 
     @staticmethod
     def to_vectors(vehicles: Sequence[VehicleParameters]) -> np.ndarray:
@@ -293,13 +374,17 @@ class VehicleParameters:
             rotor_speed_min=[v.rotor_speed_min_rad_s for v in vehicles],
             rotor_speed_max=[v.rotor_speed_max_rad_s for v in vehicles],
             motor_time_constant=[v.motor_time_constant_s for v in vehicles],
-            body_drag=[v.body_drag_n_s_m for v in vehicles]))
+            body_drag=[v.body_drag_n_s_m for v in vehicles],
+            rotor_drag=[v.rotor_drag_coefficient_kg_rad for v in vehicles],
+            inflow=[v.inflow_coefficient_kg_rad for v in vehicles],
+            parasitic_drag=[v.parasitic_drag_n_s2_m2 for v in vehicles]))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary including the derived quantities."""
         d = dataclasses.asdict(self)
         d["inertia_kgm2"] = [list(r) for r in self.inertia_kgm2]
         d["body_drag_n_s_m"] = list(self.body_drag_n_s_m)
+        d["parasitic_drag_n_s2_m2"] = list(self.parasitic_drag_n_s2_m2)
         d["derived"] = {
             "hover_rotor_speed_rad_s": self.hover_rotor_speed_rad_s,
             "thrust_max_n": self.thrust_max_n,
@@ -322,6 +407,13 @@ PRESETS: dict[str, VehicleParameters] = {
         drag_coefficient=7.5e-7,
         rotor_inertia_kgm2=6e-5,
         rotor_speed_max_rad_s=278.0,
+        # Estimates (docs/DESIGN.md §6.1: not published for OS4): rotor drag k_d = C k_eta / R with
+        # the Crazyflie's identified C = k_d R / k_eta ≈ 1.0 and R ≈ 0.15 m; inflow k_z at the
+        # Crazyflie's ratio k_z / k_d = 0.737; frame drag ½ ρ C_D A; motor lag 0.05 s.
+        motor_time_constant_s=0.05,
+        rotor_drag_coefficient_kg_rad=2.09e-4,
+        inflow_coefficient_kg_rad=1.54e-4,
+        parasitic_drag_n_s2_m2=(0.01, 0.01, 0.02),
     ),
     # Bitcraze Crazyflie 2.x, as in the UPenn MEAM 620 / RotorPy `crazyflie_params`:
     # m and I from Förster, "System identification of the Crazyflie 2.0 nano quadrocopter" (ETH
@@ -337,7 +429,10 @@ PRESETS: dict[str, VehicleParameters] = {
         drag_coefficient=7.8e-11,
         rotor_inertia_kgm2=5e-8,
         rotor_speed_max_rad_s=2500.0,
-        motor_time_constant_s=0.0,
+        # RotorPy's crazyflie_params: k_d and k_z from Förster (2015), τ_m = 0.072 s, no parasitic drag.
+        motor_time_constant_s=0.072,
+        rotor_drag_coefficient_kg_rad=1.025e-6,
+        inflow_coefficient_kg_rad=7.553e-7,
     ),
 }
 
@@ -387,6 +482,12 @@ class VehicleSpec(BaseModel):
     rotor_speed_min_rad_s: float | None = Field(None, ge=0, le=1e5, description="Minimum rotor speed (rad/s).")
     motor_time_constant_s: float | None = Field(None, ge=0, le=1, description="First-order motor lag (s); 0 = none.")
     body_drag_n_s_m: Vector3 | None = Field(None, description="Linear body drag coefficients (N·s/m).")
+    rotor_drag_coefficient_kg_rad: float | None = Field(
+        None, ge=0, le=1e3, description="Rotor drag (H-force) k_d: H = -k_d Ω v_in-plane (kg/rad).")
+    inflow_coefficient_kg_rad: float | None = Field(
+        None, ge=0, le=1e3, description="Induced inflow k_z: thrust change -k_z Ω v_axial (kg/rad).")
+    parasitic_drag_n_s2_m2: tuple[DragCoefficient, DragCoefficient, DragCoefficient] | None = Field(
+        None, description="Quadratic frame drag c_D per body axis: D = -|v| c_D v (N·s²/m²).")
 
     @field_validator("preset")
     @classmethod

@@ -24,7 +24,9 @@ def test_open_loop_at_hover_speed_stays_put():
 
 
 def test_free_fall_follows_closed_form():
+    # In vacuum: the preset's parasitic drag would slow the fall (tests/test_aerodynamics.py).
     scenario = Scenario(controller={"type": "open_loop", "rotor_speeds_rad_s": (0, 0, 0, 0)},
+                        vehicle={"preset": "os4", "parasitic_drag_n_s2_m2": (0.0, 0.0, 0.0)},
                         initial_state={"position_m": (0, 0, 100.0), "rotor_speeds_rad_s": (0, 0, 0, 0)},
                         duration_s=4.0, divergence={"max_distance_m": 1e4})
     run = simulate(scenario)
@@ -92,7 +94,9 @@ def test_thrust_acts_along_body_z(os4):
 def test_linear_drag_against_wind(os4):
     from sim_core.vehicle import vehicle_from_preset
 
-    v = vehicle_from_preset("os4", {"body_drag_n_s_m": (0.2, 0.2, 0.4)})
+    # The linear body drag alone (the preset's rotor drag, inflow and parasitic drag off).
+    v = vehicle_from_preset("os4", {"body_drag_n_s_m": (0.2, 0.2, 0.4), "rotor_drag_coefficient_kg_rad": 0.0,
+                                    "inflow_coefficient_kg_rad": 0.0, "parasitic_drag_n_s2_m2": (0.0, 0.0, 0.0)})
     h = v.hover_rotor_speed_rad_s
     dx = state_derivative(hover_state(), np.full((1, 4), h), v, wind_m_s=[[2.0, 0.0, -1.0]])[0]
     np.testing.assert_allclose(dx[3:6], [0.2 * 2.0 / v.mass_kg, 0.0, 0.4 * -1.0 / v.mass_kg], atol=1e-12)

@@ -39,7 +39,10 @@ def test_small_vehicle_jacobians_match_relative_to_their_size(yaw):
 
 
 def test_hover_at_heading_zero_is_the_papers_model():
-    lin = hover_linearization(OS4, 0.0)
+    # The paper's model has no aerodynamics: the preset's rotor drag and inflow are taken off
+    # (tests/test_aerodynamics.py checks the terms they add).
+    ideal = dataclasses.replace(OS4, rotor_drag_coefficient_kg_rad=0.0, inflow_coefficient_kg_rad=0.0)
+    lin = hover_linearization(ideal, 0.0)
     g = GRAVITY_M_S2
     expected = np.zeros((12, 12))
     expected[Z_Q1, Z_P] = expected[Z_Q2, Z_Q] = expected[Z_Q3, Z_R] = 0.5
@@ -52,7 +55,7 @@ def test_hover_at_heading_zero_is_the_papers_model():
     assert lin.B[Z_R, 3] == pytest.approx(1 / 1.3e-2)
     assert lin.state_order == STATE_ORDER
     # The two readings coincide at heading 0.
-    np.testing.assert_array_equal(lin.A, hover_linearization(OS4, 0.0, "inertial").A)
+    np.testing.assert_array_equal(lin.A, hover_linearization(ideal, 0.0, "inertial").A)
 
 
 def test_heading_rotates_the_horizontal_coupling():
