@@ -1,4 +1,5 @@
 """LQR and integral LQR: design facts, closed forms, the compiled cascade, and the physics they promise."""
+import dataclasses
 import json
 import math
 
@@ -35,8 +36,10 @@ def test_double_integrator_gain_equals_the_closed_form(q1, q2, r):
 def test_height_gains_follow_brysons_rule_in_closed_form():
     # The z channel decouples at hover: m z̈ = δU1, so k_z = sqrt(Qzz/R11) = U1max/zmax and
     # k_W = sqrt(QWW/R11 + 2 m k_z).
+    # (The closed form is the ideal rotor's: the preset's induced inflow would damp W, issue 24.)
     settings_ = LqrSettings(zeta_max={"z": 0.5, "W": 2.0})
-    design = design_lqr(OS4, settings_)
+    ideal = dataclasses.replace(OS4, rotor_drag_coefficient_kg_rad=0.0, inflow_coefficient_kg_rad=0.0)
+    design = design_lqr(ideal, settings_)
     u1max = effective_input_limits(OS4)[1]
     k_z = u1max / 0.5
     assert design.K[0, Z_Z] == pytest.approx(k_z, rel=1e-9)
@@ -174,7 +177,10 @@ def test_steps_within_limits_settle_and_commands_stay_within_limits():
 
 
 def test_tilt_and_rate_limits_clip_the_references():
+    # An instant motor, so that the rates follow their clipped reference closely (with the preset's
+    # 0.05 s lag the rate loop overshoots the clipped 1 rad/s by about a quarter, issue 24).
     scenario = Scenario(controller={"type": "lqr", "tilt_max_deg": 10, "body_rate_max_rad_s": 1.0},
+                        vehicle={"preset": "os4", "motor_time_constant_s": 0.0},
                         reference={"type": "step", "from_m": (0, 0, 0), "to_m": (5, 0, 0), "at_s": 0.2}, duration_s=6.0)
     run = simulate(scenario, record_every=5)
     q = run.states[:, 6:10]

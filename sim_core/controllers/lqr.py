@@ -7,7 +7,9 @@ Design (once per controller, at ``build``)
    order ``(q1, P, q2, Q, q3, R, x, U, y, V, z, W)``).
 2. Refuse the design unless ``rank [B AB … A^{n-1}B] = n`` (python-control ``ctrb``).
 3. Weights by Bryson's rule (:mod:`sim_core.controllers.bryson`), gains ``K`` from the continuous
-   Riccati equation (python-control ``lqr``): ``δU = -K (ζ - ζ_ref)``.
+   Riccati equation (python-control ``lqr``): ``δU = -K (ζ - ζ_ref)``. With a motor lag on the
+   nominal vehicle, ``R`` is raised by 4x until the loop closed through the lag is damped
+   (:func:`motor_lag_damping` >= :data:`MOTOR_LAG_MIN_DAMPING`).
 
 Law (compiled)
 --------------
@@ -247,6 +249,32 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
 
 
 INTEGRAL_AXES = ("x", "y", "z", "yaw")
+MOTOR_LAG_MIN_DAMPING = 0.2   # least damping ratio of the closed loop with the motor lag
+MOTOR_LAG_MAX_RAISES = 8      # R is raised by 4x at most this often (4⁸ = 65536)
+
+
+def motor_lag_damping(A: np.ndarray, B: np.ndarray, K: np.ndarray, motor_time_constant_s: float) -> float:
+    """Least damping ratio of ``u = -K x`` on ``ẋ = A x + B u_a`` with a first-order lag ``u̇_a = (u - u_a) / τ``.
+
+    A rotor speed lag ``Ω̇ = (Ω_cmd - Ω) / τ`` passes ``Ω²``, so U, through the same lag to first order.
+
+    Parameters
+    ----------
+    A, B, K : ndarray
+        The linear model and its gains (``u = -K x``).
+    motor_time_constant_s : float
+        ``τ`` (s), positive.
+
+    Returns
+    -------
+    float
+        ``min -Re λ / |λ|`` over the closed loop's non-zero eigenvalues (negative when unstable).
+    """
+    m = B.shape[1]
+    closed = np.block([[A, B], [-K / motor_time_constant_s, -np.eye(m) / motor_time_constant_s]])
+    eigenvalues = np.linalg.eigvals(closed)
+    eigenvalues = eigenvalues[np.abs(eigenvalues) > 1e-9]
+    return float(np.min(-eigenvalues.real / np.abs(eigenvalues)))
 
 
 def integral_selector(axes: tuple[str, ...]) -> np.ndarray:
@@ -304,6 +332,15 @@ def design_lqr(nominal: VehicleParameters, settings: PositionControllerSettings,
             Q[12 + j, 12 + j] = 1.0 / integral_max[axis] ** 2
         order = STATE_ORDER + tuple(f"integral_{a}" for a in axes)
     K, eigenvalues, rank = lqr_gain(A, B, Q, R, order)
+    # The model has no rotor states (sim_core.linearize); with a motor lag the gains are checked on the
+    # model with the lag and made gentler (R raised by 4x) until its slowest-decaying oscillation is
+    # damped by MOTOR_LAG_MIN_DAMPING (docs/DESIGN.md §9.3).
+    tau = nominal.motor_time_constant_s
+    for _ in range(MOTOR_LAG_MAX_RAISES):
+        if tau <= 0.0 or motor_lag_damping(A, B, K, tau) >= MOTOR_LAG_MIN_DAMPING:
+            break
+        R = 4.0 * R
+        K, eigenvalues, rank = lqr_gain(A, B, Q, R, order)
     return LqrDesign(A=A, B=B, Q=Q, R=R, K=K, closed_loop_eigenvalues=eigenvalues, controllability_rank=rank,
                      state_order=order, input_order=INPUT_ORDER, yaw_rad=float(yaw_rad),
                      hover_thrust_n=lin.hover_thrust_n, zeta_max=zeta_max, u_max=u_max, integral_axes=axes)
