@@ -10,6 +10,7 @@ A single run is a batch of one; a member that diverged (fewer valid rows) is usu
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Hashable, Iterator, Sequence
 from typing import TYPE_CHECKING, Any
@@ -149,6 +150,7 @@ def compute_metrics(batch: BatchResult) -> list[dict[str, Any]]:
     and ``divergence_reason`` (:func:`accumulator_metrics`); and the tracking metrics of
     :func:`tracking_metrics`.
     """
+    batch = metric_rows(batch)
     rows = _valid_rows(batch)
     # Position error at each member's last valid row (NaN for a member without one).
     last = rows - 1
@@ -162,12 +164,80 @@ def compute_metrics(batch: BatchResult) -> list[dict[str, Any]]:
         m: dict[str, Any] = {"rms_error_m": base.pop("rms_error_m"), "max_error_m": base.pop("max_error_m"),
                              "final_error_m": final, **base}
         m.update(tracking)
+        m["warnings"] = run_warnings(batch.scenarios[i])
         # A reference may report metrics of its own (e.g. the satellite emulation's map-back).
         extra = getattr(batch.scenarios[i].reference, "extra_metrics", None)
         if extra is not None:
             m.update(extra(batch[i]))
         out.append(m)
     return out
+
+
+# --- which rows, and what to warn about (docs/DESIGN.md §10) ---------------------------------------
+METRIC_ROWS = 2001   # at most this many rows of a run enter the recorded-row metrics
+
+
+def metric_record_every(steps: int) -> int:
+    """Physics steps between the rows the recorded-row metrics use, for a run of ``steps`` physics steps.
+
+    The smallest divisor of ``steps`` that keeps at most :data:`METRIC_ROWS` rows: the rows are
+    evenly spaced and the last is the run's final step. A single run (which records every step)
+    and a batch member (which records exactly these rows, :func:`sim_core.uncertainty.member_record_every`)
+    so compute their metrics on the same rows.
+
+    Parameters
+    ----------
+    steps : int
+        Physics steps of the run (positive).
+
+    Returns
+    -------
+    int
+        1 for runs of up to ``METRIC_ROWS - 1`` steps.
+    """
+    steps = int(steps)
+    target = max(1, math.ceil(steps / (METRIC_ROWS - 1)))
+    best = steps
+    for d in range(1, math.isqrt(steps) + 1):
+        if steps % d == 0:
+            for divisor in (d, steps // d):
+                if target <= divisor < best:
+                    best = divisor
+    return best
+
+
+def metric_rows(batch: BatchResult) -> BatchResult:
+    """``batch`` on the rows of :func:`metric_record_every` (views, no copy), or as it is when its rows
+    are those already or are not a subset of them (``record_every`` does not divide the metric step)."""
+    stride = metric_record_every(batch.scenarios[0].steps)
+    if stride == batch.record_every or stride % batch.record_every:
+        return batch
+    k = stride // batch.record_every
+    return dataclasses.replace(
+        batch, time_s=batch.time_s[::k], records=batch.records[:, ::k], reference=batch.reference[:, ::k],
+        satellite_thrust=None if batch.satellite_thrust is None else batch.satellite_thrust[:, ::k],
+        record_every=stride)
+
+
+def run_warnings(scenario: Any) -> list[str]:
+    """What a result should say about its scenario: wind or gusts on a vehicle with no aerodynamic
+    coefficient (nothing for the air to act through, so the wind does nothing).
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
+    -------
+    list of str
+        Sentences, empty when there is nothing to say.
+    """
+    disturbances = scenario.disturbances
+    windy = any(w != 0.0 for w in disturbances.wind_m_s) or disturbances.gust_std_m_s > 0.0
+    if windy and not scenario.nominal_vehicle.has_aerodynamics:
+        return ["wind or gusts are set but the vehicle has no aerodynamic coefficients (rotor drag, inflow, "
+                "body or parasitic drag are all zero): the wind does nothing"]
+    return []
 
 
 # --- tracking metrics (docs/DESIGN.md §10) ------------------------------------------------------------
@@ -205,9 +275,12 @@ def _step_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, diverged: boo
     if diverged or n == 0:
         return [_no_step_metrics() for _ in range(len(p))]
     window = max(1, int(math.ceil(FINAL_WINDOW_FRACTION * n)))
-    # On a periodic reference the steady-state error is the bias over whole periods.
-    final = _periodic_window(t, period_s) or window
-    steady = _row_mean(p[..., -final:] - p_ref[..., -final:])
+    # On a periodic reference an error that oscillates would average away: no steady-state error
+    # there (the mean error, radial error, amplitude and phase of _phase_metrics say what it is).
+    periodic = _periodic_window(t, period_s) is not None
+    steady = _row_mean(p[..., -window:] - p_ref[..., -window:])
+    if periodic:
+        return [_no_step_metrics() for _ in range(len(p))]
     if n < 2:
         return [{**_no_step_metrics(), "steady_state_error_m": axes} for axes in _axes_rows(steady)]
     final_ref = p_ref[..., -1]
@@ -264,7 +337,6 @@ def _complex_quotient(ar: np.ndarray, ai: np.ndarray, br: np.ndarray, bi: np.nda
 # eps ‖y‖₂ / σ_min(basis) (about twice the largest seen on flown circles, see tests/test_metrics_batch.py).
 FIT_ERROR_BOUND = 32.0
 FIT_TOLERANCE = 0.5e-12   # relative (absolute near zero) difference from lstsq that a metric may take
-FIT_DIRECT_MEMBERS = 2    # blocks this small are fitted by lstsq alone
 
 
 def _harmonics(coeffs_ref: np.ndarray, coeffs_resp: np.ndarray) -> dict[str, np.ndarray]:
@@ -296,8 +368,8 @@ def _phase_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, period_s: fl
     """
     samples = _periodic_window(t, period_s)
     if samples is None:
-        return [{"phase_lag_deg": _none_axes(), "phase_lag_s": _none_axes(), "amplitude_ratio": _none_axes()}
-                for _ in range(len(p))]
+        return [{"phase_lag_deg": _none_axes(), "phase_lag_s": _none_axes(), "amplitude_ratio": _none_axes(),
+                 "mean_error_m": None, "mean_radial_error_m": None} for _ in range(len(p))]
     start = len(t) - samples
     tw = t[start:] - t[start]
     w = 2.0 * math.pi / period_s
@@ -309,22 +381,21 @@ def _phase_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, period_s: fl
     # bound below). Where a metric is that sensitive to rounding (a response lost in it, a lag of
     # a fraction of a degree), the member is fitted again by lstsq, as one run is.
     y_ref, y = p_ref[..., start:], p[..., start:]
-    if len(p) <= FIT_DIRECT_MEMBERS:
-        # The pseudo-inverse costs about one lstsq: a member or two are fitted by lstsq directly.
-        coeffs_ref, coeffs_resp = (np.stack([np.linalg.lstsq(basis, v.T, rcond=None)[0].T for v in values])
-                                   for values in (y_ref, y))
-        err_ref, err_resp = np.zeros(y_ref.shape[:2]), np.zeros(y.shape[:2])
+    u, sigma, vt = np.linalg.svd(basis, full_matrices=False)
+    fit = vt.T @ (1.0 / sigma[:, None] * u.T)   # np.linalg.pinv(basis), full rank
+    scale = FIT_ERROR_BOUND * np.finfo(float).eps / sigma[-1]
+    coeffs_resp = _fit_rows(y, fit)   # (M, 3, 6)
+    err_resp = scale * np.sqrt(np.sum(y**2, axis=-1))
+    if len(y_ref) == 1:
+        # One reference for all: fitted by lstsq, so that no member's refit can change it.
+        coeffs_ref = np.linalg.lstsq(basis, y_ref[0].T, rcond=None)[0].T[None]
+        err_ref = np.zeros(y_ref.shape[:2])
     else:
-        u, sigma, vt = np.linalg.svd(basis, full_matrices=False)
-        fit = vt.T @ (1.0 / sigma[:, None] * u.T)   # np.linalg.pinv(basis), full rank
-        scale = FIT_ERROR_BOUND * np.finfo(float).eps / sigma[-1]
-        coeffs_ref, coeffs_resp = y_ref @ fit.T, y @ fit.T   # (M or 1, 3, 6), (M, 3, 6)
+        coeffs_ref = _fit_rows(y_ref, fit)
         err_ref = scale * np.sqrt(np.sum(y_ref**2, axis=-1))
-        err_resp = scale * np.sqrt(np.sum(y**2, axis=-1))
-    direct = len(p) <= FIT_DIRECT_MEMBERS  # fitted by lstsq already: nothing to refit
-    for final in (direct, True):
+    for refitted in (False, True):
         f = _harmonics(coeffs_ref, coeffs_resp)
-        if final:
+        if refitted:
             break
         # Reference rows whose harmonic choice or 1e-6 threshold the rounding could flip.
         unsure_ref = ((np.abs(f["abs_c_ref"] - 1e-6) < err_ref)
@@ -336,10 +407,10 @@ def _phase_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, period_s: fl
                                 | ((rel > FIT_TOLERANCE) & (f["ratio"] * rel > 1e-3 * FIT_TOLERANCE))
                                 | ((rel > FIT_TOLERANCE * np.abs(f["lag"])) & (rel > 1e-5 * FIT_TOLERANCE)))
         members = np.flatnonzero(unsure.any(axis=1))
-        if len(coeffs_ref) == len(coeffs_resp):
+        if len(coeffs_ref) == len(coeffs_resp) and len(coeffs_ref) > 1:   # a reference per member
             unsure_ref |= np.isin(np.arange(len(coeffs_ref)), members)
-        elif len(members) and (err_ref > 0).any():
-            unsure_ref[:] = True
+        # Each member's decision reads only its own rows (and the shared reference's lstsq fit), so
+        # the metrics of a member do not depend on the members computed beside it.
         if not unsure_ref.any() and not len(members):
             break
         for rows, coeffs, err, values in ((np.flatnonzero(unsure_ref), coeffs_ref, err_ref, y_ref),
@@ -351,8 +422,32 @@ def _phase_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, period_s: fl
     lag_s = f["lag"] / ((f["h"] + 1) * w)
     columns = zip(_axes_where(np.degrees(f["lag"]), lagging),
                   _axes_where(np.broadcast_to(lag_s, f["lag"].shape), lagging), _axes_where(f["ratio"], f["fitted"]))
-    return [{"phase_lag_deg": lag_m, "phase_lag_s": lag_s_m, "amplitude_ratio": ratio_m}
-            for lag_m, lag_s_m, ratio_m in columns]
+    # Error magnitude and radial error over the same whole periods: the centre is the reference's
+    # mean there (a circle's centre), the radial error the response's distance from it minus the
+    # reference's (positive: flown wide).
+    centre = _row_mean(y_ref)[..., None]
+    distance = np.sqrt(_axis_sum((y - centre) ** 2))
+    distance_ref = np.sqrt(_axis_sum((y_ref - centre) ** 2))
+    mean_error = _row_mean(np.sqrt(_axis_sum((y - y_ref) ** 2))[:, None])[:, 0]
+    radial = _row_mean((distance - distance_ref)[:, None])[:, 0]
+    return [{"phase_lag_deg": lag_m, "phase_lag_s": lag_s_m, "amplitude_ratio": ratio_m, "mean_error_m": error_m,
+             "mean_radial_error_m": radial_m}
+            for (lag_m, lag_s_m, ratio_m), error_m, radial_m in zip(columns, mean_error.tolist(), radial.tolist())]
+
+
+def _axis_sum(values: np.ndarray) -> np.ndarray:
+    """``values[:, 0] + values[:, 1] + values[:, 2]`` of (M, 3, n) values, as (M, n), in that order."""
+    return values[:, 0] + values[:, 1] + values[:, 2]
+
+
+def _fit_rows(values: np.ndarray, fit: np.ndarray) -> np.ndarray:
+    """``values @ fit.T`` for (M, 3, n) values and a (6, n) fit, each coefficient summed along its own
+    row (numpy's pairwise sum over the contiguous last axis): the same bits for a row whatever the
+    other rows, which a matrix product does not promise (its kernels block by the number of rows)."""
+    out = np.empty(values.shape[:2] + (fit.shape[0],))
+    for k in range(fit.shape[0]):
+        out[..., k] = np.add.reduce(values * fit[k], axis=-1)
+    return out
 
 
 def _input_saturation(batch: BatchResult, rows: np.ndarray) -> list[dict[str, float] | None]:
@@ -416,8 +511,9 @@ def _lqr_costs(batch: BatchResult, rows: np.ndarray, members: np.ndarray) -> lis
                              s[..., 0] - ref[..., 0], s[..., 3] - ref[..., 3], s[..., 1] - ref[..., 1],
                              s[..., 4] - ref[..., 4], s[..., 2] - ref[..., 2], s[..., 5] - ref[..., 5]], axis=-1)
             du = batch.inputs[block, :n] - nominal_u
-            # (M, n, k) @ (k,): one matrix-vector product per member, as for a single run.
-            integrand = zeta**2 @ q_diag + du**2 @ r_diag
+            # Σ_k w_k x_k² per row, summed along the row (a matrix-vector product's kernels may round a
+            # row differently with the number of rows: a member's cost must not depend on its block).
+            integrand = np.add.reduce(zeta**2 * q_diag, axis=-1) + np.add.reduce(du**2 * r_diag, axis=-1)
             for i, cost in zip(block.tolist(), np.trapezoid(integrand, t, axis=-1).tolist()):
                 out[i] = cost
     return out

@@ -16,6 +16,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from sim_core.errors import ParameterError, ParameterErrors, field_path, validation_errors
+from sim_core.metrics import METRIC_ROWS, metric_record_every
 from sim_core.scenario import Scenario, plant_vectors
 from sim_core.simulate import build_controller, simulate_batch
 
@@ -24,7 +25,7 @@ SATELLITE_FIELDS = {"satellite_mass_scale": "mass_scale", "satellite_inertia_sca
                     "satellite_thrust_scale": "thrust_scale"}
 """Monte Carlo fields drawn for the emulated satellite -> :class:`SatellitePerturbation` fields."""
 PERCENTILES = (5, 25, 50, 75, 95)
-BATCH_RECORDED_ROWS = 2001  # rows kept per member for the series-based metrics
+BATCH_RECORDED_ROWS = METRIC_ROWS  # rows kept per member at most: those of the recorded-row metrics
 
 
 class Distribution(BaseModel):
@@ -274,6 +275,24 @@ def summarize(metrics: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
     return out
 
 
+def member_record_every(scenario: Scenario) -> int:
+    """Physics steps per recorded row of a batch member: exactly the rows the recorded-row metrics use
+    (:func:`sim_core.metrics.metric_record_every`, evenly spaced, the final step among them), so a
+    member's metrics are a single run's. Errors, energy and saturation accumulate over every
+    physics step in the loop regardless.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Any member (they share the time grid).
+
+    Returns
+    -------
+    int
+    """
+    return metric_record_every(scenario.steps)
+
+
 def run_chunk(spec: BatchSpec, start: int, stop: int, record_every: int | None = None, chunk_s: float | None = None,
               should_stop: Callable[[], bool] | None = None) -> list[dict[str, Any]]:
     """Simulate members ``start:stop`` as one compiled batch and return their metrics.
@@ -284,9 +303,7 @@ def run_chunk(spec: BatchSpec, start: int, stop: int, record_every: int | None =
     """
     members = expand(spec, start, stop)
     if record_every is None:
-        # Errors, energy and saturation accumulate over every physics step in the loop; the
-        # series-based metrics (steady state, overshoot, phase lag, map-back) need enough rows.
-        record_every = max(1, math.ceil(members[0].steps / (BATCH_RECORDED_ROWS - 1)))
+        record_every = member_record_every(members[0])
     controllers = None
     if spec.shares_controller:
         controllers = [build_controller(spec.scenario)] * len(members)

@@ -20,7 +20,8 @@ from sim_core import quaternion
 from sim_core.integrate import (ACCUMULATOR_SIZE, A_ENERGY, A_MAX_ATTITUDE_ERROR, A_MAX_ERROR, A_MAX_ROTOR_SPEED,
                                 A_SATURATED_STEPS, A_SSE, A_SSE_ATTITUDE, A_STEPS, DIVERGED_NOT_FINITE,
                                 DIVERGENCE_REASONS)
-from sim_core.metrics import _periodic_window, accumulator_metrics, compute_metrics  # the window is not batched
+from sim_core.metrics import (_periodic_window, accumulator_metrics, compute_metrics,  # the window is not batched
+                              metric_rows, run_warnings)
 from sim_core.scenario import Scenario
 from sim_core.simulate import BatchResult, build_controller, simulate, simulate_batch
 
@@ -64,6 +65,7 @@ def oracle_accumulator_metrics(batch):
 
 
 def oracle_compute_metrics(batch):
+    batch = metric_rows(batch)   # issue 24: the rows of the metric grid (a view)
     out = []
     for run, base in zip(batch, oracle_accumulator_metrics(batch)):
         states = run.states
@@ -72,6 +74,7 @@ def oracle_compute_metrics(batch):
         m = {"rms_error_m": base.pop("rms_error_m"), "max_error_m": base.pop("max_error_m"),
              "final_error_m": _axes(final_error), **base}
         m.update(oracle_tracking_metrics(run))
+        m["warnings"] = run_warnings(run.scenario)
         extra = getattr(run.scenario.reference, "extra_metrics", None)
         if extra is not None:
             m.update(extra(run))
@@ -82,11 +85,11 @@ def oracle_compute_metrics(batch):
 def _step_metrics(t, p, p_ref, diverged, period_s):
     n = len(t)
     window = max(1, int(math.ceil(FINAL_WINDOW_FRACTION * n)))
+    # Issue 24: no steady-state error on a periodic reference (it would average an oscillating error away).
     periodic = _periodic_window(t, period_s)
-    final = periodic or window
-    steady = (p[-final:] - p_ref[-final:]).mean(axis=0) if n else np.full(3, np.nan)
+    steady = (p[-window:] - p_ref[-window:]).mean(axis=0) if n else np.full(3, np.nan)
     out = {
-        "steady_state_error_m": _axes(steady) if n and not diverged else _none_axes(),
+        "steady_state_error_m": _axes(steady) if n and not diverged and not periodic else _none_axes(),
         "commanded_step_m": _none_axes(),
         "steady_state_error_percent": _none_axes(),
         "overshoot_percent": _none_axes(),
@@ -118,11 +121,17 @@ def _step_metrics(t, p, p_ref, diverged, period_s):
 
 
 def _phase_metrics(t, p, p_ref, period_s):
-    out = {"phase_lag_deg": _none_axes(), "phase_lag_s": _none_axes(), "amplitude_ratio": _none_axes()}
+    out = {"phase_lag_deg": _none_axes(), "phase_lag_s": _none_axes(), "amplitude_ratio": _none_axes(),
+           "mean_error_m": None, "mean_radial_error_m": None}
     samples = _periodic_window(t, period_s)
     if samples is None:
         return out
     start = len(t) - samples
+    # Issue 24: the error magnitude and the radial error about the reference's centre over the window.
+    centre = p_ref[start:].mean(axis=0)
+    out["mean_error_m"] = float(np.linalg.norm(p[start:] - p_ref[start:], axis=1).mean())
+    out["mean_radial_error_m"] = float((np.linalg.norm(p[start:] - centre, axis=1)
+                                        - np.linalg.norm(p_ref[start:] - centre, axis=1)).mean())
     tw = t[start:] - t[start]
     w = 2.0 * math.pi / period_s
     basis = np.column_stack([np.ones_like(tw), tw, np.cos(w * tw), np.sin(w * tw), np.cos(2 * w * tw),

@@ -14,7 +14,7 @@ from server.storage import ACTIVE_BATCH_STATES, StoredBatch
 from server.validation import error_list
 from sim_core.errors import ParameterError, ParameterErrors
 from sim_core.simulate import build_controller, estimate_memory_bytes
-from sim_core.uncertainty import BATCH_RECORDED_ROWS, BatchSpec, expand
+from sim_core.uncertainty import BatchSpec, expand, member_record_every
 
 router = APIRouter(prefix="/api/batches", tags=["batches"], responses={k: ERRORS[k] for k in (401, 413, 422)})
 
@@ -31,7 +31,7 @@ def batch_out(batch: StoredBatch, in_progress: float = 0.0) -> BatchOut:
 
 def batch_record_every(scenario) -> int:
     """Physics steps per recorded row of a batch member (as :func:`sim_core.uncertainty.run_chunk`)."""
-    return max(1, math.ceil(scenario.steps / (BATCH_RECORDED_ROWS - 1)))
+    return member_record_every(scenario)
 
 
 def validate_batch(spec: BatchSpec, settings: Settings, workers: int = 1) -> None:

@@ -36,7 +36,7 @@ from sim_core.tuning.objectives import (OBJECTIVES, REPORTED, CandidateEvaluatio
                                         check_statistic, evaluate_members, failed, is_satellite, max_tilt_deg,
                                         pareto_indices)
 from sim_core.tuning.space import ResolvedParameter, resolve_space, settings_data
-from sim_core.uncertainty import BATCH_RECORDED_ROWS, BatchSpec, Distribution, MonteCarloSpec, expand
+from sim_core.uncertainty import BatchSpec, Distribution, MonteCarloSpec, expand, member_record_every
 
 INFEASIBLE_VALUE = 1e12  # objective told to a multi-objective sampler for a design that could not fly
 PENALTY = 1e6            # scalarised value added per unit of constraint violation (cmaes)
@@ -187,7 +187,7 @@ def prepare(spec: TuningSpec) -> TuningProblem:
         raise errors[0] if len(errors) == 1 else ParameterErrors(errors)
     monte_carlo = spec.monte_carlo or default_monte_carlo(scenario, spec.seed)
     members = expand(BatchSpec(scenario=scenario, monte_carlo=monte_carlo))
-    record_every = max(1, math.ceil(scenario.steps / (BATCH_RECORDED_ROWS - 1)))
+    record_every = member_record_every(scenario)
     tilt = spec.max_tilt_deg
     if tilt is None and hasattr(default, "tilt_max_deg"):
         tilt = default.tilt_max_deg + TILT_MARGIN_DEG
