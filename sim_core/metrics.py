@@ -275,14 +275,20 @@ def _step_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, diverged: boo
     if diverged or n == 0:
         return [_no_step_metrics() for _ in range(len(p))]
     window = max(1, int(math.ceil(FINAL_WINDOW_FRACTION * n)))
-    # On a periodic reference an error that oscillates would average away: no steady-state error
-    # there (the mean error, radial error, amplitude and phase of _phase_metrics say what it is).
-    periodic = _periodic_window(t, period_s) is not None
-    steady = _row_mean(p[..., -window:] - p_ref[..., -window:])
+    # On a periodic reference the steady-state error is the bias over whole periods, and only on the
+    # axes where the reference stands still there: on a moving axis an error that turns with the
+    # reference would average away (the mean and radial error, amplitude and phase of
+    # _phase_metrics say what it is).
+    periodic = _periodic_window(t, period_s)
+    final = periodic or window
+    steady = _row_mean(p[..., -final:] - p_ref[..., -final:])
     if periodic:
-        return [_no_step_metrics() for _ in range(len(p))]
+        moving = np.broadcast_to(np.ptp(p_ref[..., -final:], axis=-1) > 1e-12, steady.shape)
+        steady_axes = _axes_where(steady, ~moving)
+    else:
+        steady_axes = _axes_rows(steady)
     if n < 2:
-        return [{**_no_step_metrics(), "steady_state_error_m": axes} for axes in _axes_rows(steady)]
+        return [{**_no_step_metrics(), "steady_state_error_m": axes} for axes in steady_axes]
     final_ref = p_ref[..., -1]
     step = final_ref - p[..., 0]
     final_value = _row_mean(p[..., -window:])
@@ -313,7 +319,7 @@ def _step_metrics(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, diverged: boo
         since = t[np.minimum(outside + 1, n - 1)] - t0   # used where it settled before the final window
         settling[members, axes] = np.where(outside < 0, 0.0, np.where(since > 0.0, since, 0.0))
         settled[members, axes] = outside < n - window
-    columns = zip(_axes_rows(steady), _axes_where(step, active), _axes_where(percent, active),
+    columns = zip(steady_axes, _axes_where(step, active), _axes_where(percent, active),
                   _axes_where(overshoot, active), _axes_where(settling, active & settled))
     return [{"steady_state_error_m": steady_m, "commanded_step_m": step_m, "steady_state_error_percent": percent_m,
              "overshoot_percent": overshoot_m, "settling_time_s": settling_m}

@@ -213,3 +213,4 @@ def test_open_loop_in_wind_matches_rotorpy_with_its_aerodynamics_on():
     # The run is not trivial: the wind and the unequal rotors moved and turned it.
     assert np.linalg.norm(run.states[-1, 0:3]) > 0.5
     assert quat.angle(quat.multiply(quat.conjugate(q0), run.states[-1, 6:10])) > 0.3
+

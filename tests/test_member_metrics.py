@@ -88,3 +88,12 @@ def test_members_are_bit_identical_whatever_the_chunk_size_and_executor():
     assert dask_metrics == reference
     assert all(math.isfinite(m["phase_lag_s"]["x"]) for m in reference)
     assert np.isfinite([m["lqr_cost"] for m in reference]).all()
+
+
+def test_replay_saturation_counts_the_time_any_axis_exceeds_once():
+    from sim_core.satellite.emulation import exceedance_time_s
+
+    # x exceeds over 0-4 s, y over 2-5 s and 7-8 s: 6 s with some axis saturated, not 8 s.
+    assert exceedance_time_s([(0.0, 4.0), (2.0, 5.0), (7.0, 8.0)]) == pytest.approx(6.0)
+    assert exceedance_time_s([(1.0, 2.0), (1.2, 1.5)]) == pytest.approx(1.0)
+    assert exceedance_time_s([]) == 0.0

@@ -85,16 +85,22 @@ def oracle_compute_metrics(batch):
 def _step_metrics(t, p, p_ref, diverged, period_s):
     n = len(t)
     window = max(1, int(math.ceil(FINAL_WINDOW_FRACTION * n)))
-    # Issue 24: no steady-state error on a periodic reference (it would average an oscillating error away).
     periodic = _periodic_window(t, period_s)
-    steady = (p[-window:] - p_ref[-window:]).mean(axis=0) if n else np.full(3, np.nan)
+    final = periodic or window
+    steady = (p[-final:] - p_ref[-final:]).mean(axis=0) if n else np.full(3, np.nan)
     out = {
-        "steady_state_error_m": _axes(steady) if n and not diverged and not periodic else _none_axes(),
+        "steady_state_error_m": _axes(steady) if n and not diverged else _none_axes(),
         "commanded_step_m": _none_axes(),
         "steady_state_error_percent": _none_axes(),
         "overshoot_percent": _none_axes(),
         "settling_time_s": _none_axes(),
     }
+    if periodic and not diverged:
+        # Issue 24: on a periodic reference, none on the axes where the reference moves over the window
+        # (an error turning with it would average away).
+        for j, axis in enumerate(AXES):
+            if np.ptp(p_ref[-final:, j]) > 1e-12:
+                out["steady_state_error_m"][axis] = None
     if n < 2 or diverged:
         return out
     p_axes, p_ref_axes = [p[:, j].copy() for j in range(3)], [p_ref[:, j].copy() for j in range(3)]

@@ -48,7 +48,9 @@ def test_noise_is_seeded():
 def test_divergence_stops_only_that_member():
     h = 225.6778925418009
     spinning = Scenario(controller={"type": "open_loop", "rotor_speeds_rad_s": (h, 278.0, h, 100.0)}, duration_s=5.0)
+    # In vacuum (the preset's parasitic drag would hold the fall to about 18 m/s).
     falling = Scenario(controller={"type": "open_loop", "rotor_speeds_rad_s": (0, 0, 0, 0)}, duration_s=5.0,
+                       vehicle={"preset": "os4", "parasitic_drag_n_s2_m2": (0.0, 0.0, 0.0)},
                        initial_state={"rotor_speeds_rad_s": (0, 0, 0, 0)})
     calm = Scenario(controller={"type": "open_loop"}, duration_s=5.0)
     batch = simulate_batch([spinning, calm])

@@ -6,7 +6,7 @@ import pytest
 
 from sim_core.controllers.base import Controller
 from sim_core.integrate import ACCUMULATOR_SIZE
-from sim_core.metrics import compute_metrics
+from sim_core.metrics import compute_metrics, metric_record_every
 from sim_core.scenario import Scenario
 from sim_core.simulate import BatchResult, build_controller, simulate, simulate_batch
 from sim_core.vehicle import PRESETS
@@ -56,9 +56,11 @@ def test_step_metrics_of_a_second_order_response():
     # Overshoot beyond the final value, as % of the commanded step.
     expected_overshoot = 90.0 * math.exp(-math.pi * zeta / math.sqrt(1 - zeta**2))
     assert m["overshoot_percent"]["z"] == pytest.approx(expected_overshoot, rel=1e-3)
-    # Settling into ±2 % of the step around the final value, counted from the step.
-    outside = np.nonzero(np.abs(p[:, 2] - 0.9) > 0.02)[0]
-    assert m["settling_time_s"]["z"] == pytest.approx(t[outside[-1] + 1] - 1.0, abs=1e-9)
+    # Settling into ±2 % of the step around the final value, counted from the step, on the rows the
+    # metrics use (every metric_record_every-th step: 2 here).
+    k = metric_record_every(scenario.steps)
+    outside = np.nonzero(np.abs(p[::k, 2] - 0.9) > 0.02)[0]
+    assert m["settling_time_s"]["z"] == pytest.approx(t[::k][outside[-1] + 1] - 1.0, abs=1e-9)
     assert 2.0 < m["settling_time_s"]["z"] < 4.0 / (zeta * wn) + 0.5
     assert m["steady_state_error_percent"]["x"] is None and m["overshoot_percent"]["x"] is None
     assert LEGACY_KEYS | NEW_KEYS <= m.keys()
@@ -89,6 +91,10 @@ def test_phase_lag_and_amplitude_on_a_circle(lag_deg, ratio):
         assert m["amplitude_ratio"][axis] == pytest.approx(ratio, rel=1e-6)
     assert m["phase_lag_deg"]["z"] is None
     assert m["steady_state_error_m"]["z"] == pytest.approx(0.0, abs=1e-12)
+    # The error turns with the reference: no steady-state error on x and y, but its size and the radius.
+    assert m["steady_state_error_m"]["x"] is None and m["steady_state_error_m"]["y"] is None
+    assert m["mean_radial_error_m"] == pytest.approx(2.0 * (ratio - 1.0), abs=1e-9)
+    assert m["mean_error_m"] == pytest.approx(2.0 * abs(ratio * complex(math.cos(lag), -math.sin(lag)) - 1.0), rel=1e-9)
 
 
 def test_phase_lag_at_the_second_harmonic_of_a_figure_eight():

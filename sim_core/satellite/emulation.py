@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -264,6 +265,28 @@ def emulation_verdict(report: dict[str, Any], tolerance_percent: float, satellit
     return "faithful", f"the mapped-back track stays within {error:.3g} % of the maneuver size (tolerance {tolerance_percent:g} %)"
 
 
+def exceedance_time_s(intervals: Iterable[tuple[float, float]]) -> float:
+    """Time (s) during which any axis exceeds its limit: the length of the union of ``(start, end)``
+    intervals (summing the per-axis intervals counts an instant where two axes exceed twice).
+
+    Parameters
+    ----------
+    intervals : iterable of (float, float)
+        Start and end times (s) of the per-axis exceedances.
+
+    Returns
+    -------
+    float
+    """
+    total, covered_until = 0.0, -math.inf
+    for start, end in sorted(intervals):
+        start = max(start, covered_until)
+        if end > start:
+            total += end - start
+            covered_until = end
+    return total
+
+
 @dataclasses.dataclass(frozen=True)
 class _MappingVerdict:
     feasible: bool
@@ -278,7 +301,7 @@ def _mapping_verdict(request_json: str) -> _MappingVerdict:
     """Feasibility, violated limits and the planned satellite side of a mapping request (cached: batch members share one)."""
     mapping = map_satellite(MappingRequest.model_validate_json(request_json), samples=2)
     profile = mapping.satellite
-    intervals = sum(e.end_s - e.start_s for e in profile.thrust_exceedances)
+    intervals = exceedance_time_s((e.start_s, e.end_s) for e in profile.thrust_exceedances)
     return _MappingVerdict(mapping.feasible, tuple(r.limit for r in mapping.reasons),
                            mapping.satellite_limits["satellite_thrust"].ok, profile.delta_v_m_s,
                            min(1.0, intervals / mapping.maneuver["duration_s"]))
