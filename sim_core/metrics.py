@@ -207,8 +207,20 @@ def metric_record_every(steps: int) -> int:
 
 
 def metric_rows(batch: BatchResult) -> BatchResult:
-    """``batch`` on the rows of :func:`metric_record_every` (views, no copy), or as it is when its rows
-    are those already or are not a subset of them (``record_every`` does not divide the metric step)."""
+    """``batch`` on the rows of :func:`metric_record_every` (views, no copy).
+
+    Parameters
+    ----------
+    batch : BatchResult
+
+    Returns
+    -------
+    BatchResult
+        ``batch`` itself when its rows are those already, or are not a superset of them (its
+        ``record_every`` does not divide the metric step: its metrics are then computed on the rows
+        it has); otherwise a copy whose ``time_s``, ``records``, ``reference`` and
+        ``satellite_thrust`` are strided views of every ``k``-th row.
+    """
     stride = metric_record_every(batch.scenarios[0].steps)
     if stride == batch.record_every or stride % batch.record_every:
         return batch

@@ -436,6 +436,12 @@ PRESETS: dict[str, VehicleParameters] = {
     ),
 }
 
+# Overrides that make a preset the ideal vehicle of the paper's model: no aerodynamics, instant motors
+# (``vehicle_from_preset("os4", IDEAL_OVERRIDES)``, or ``{"preset": "os4", **IDEAL_OVERRIDES}`` in a
+# scenario). Closed forms and bounds derived for that model are checked on it.
+IDEAL_OVERRIDES: dict[str, Any] = {"motor_time_constant_s": 0.0, "rotor_drag_coefficient_kg_rad": 0.0,
+                                   "inflow_coefficient_kg_rad": 0.0, "parasitic_drag_n_s2_m2": (0.0, 0.0, 0.0)}
+
 # Fields a preset's value can be overridden for: every parameter but the name (the scenario's
 # VehicleSpec uses the same names).
 OVERRIDE_FIELDS = tuple(f.name for f in dataclasses.fields(VehicleParameters) if f.name != "name")

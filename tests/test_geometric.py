@@ -10,6 +10,7 @@ from sim_core import quaternion
 from sim_core.controllers.geometric import GeometricSettings, circle_error_bound, desired_attitude
 from sim_core.scenario import Scenario
 from sim_core.simulate import simulate_batch
+from sim_core.vehicle import IDEAL_OVERRIDES
 
 
 def test_paper_gains_kept_per_unit_mass_and_inertia(os4):
@@ -56,7 +57,9 @@ def test_roll_error_gives_restoring_torque(os4):
 
 
 def _scenario(**overrides) -> Scenario:
-    data = dict(vehicle="os4", controller={"type": "geometric"}, reference={"type": "hover", "position_m": (0, 0, 1)},
+    # The ideal OS4 (no aerodynamics, instant motors): the stated bounds are derived for that model.
+    data = dict(vehicle={"preset": "os4", **IDEAL_OVERRIDES}, controller={"type": "geometric"},
+                reference={"type": "hover", "position_m": (0, 0, 1)},
                 initial_state={"position_m": (0, 0, 1)}, duration_s=6.0, physics_rate_hz=500, control_rate_hz=100)
     data.update(overrides)
     return Scenario.model_validate(data)

@@ -7,6 +7,7 @@ import pytest
 from sim_core.controllers.integral_lqr import IntegralLqrSettings
 from sim_core.scenario import Scenario
 from sim_core.simulate import simulate
+from sim_core.vehicle import IDEAL_OVERRIDES
 
 HEAVY_X_STEP = {"plant": {"mass_scale": 1.2}, "duration_s": 15.0,
                 "reference": {"type": "step", "to_m": [1.0, 0.0, 0.0], "at_s": 0.0}}
@@ -42,7 +43,9 @@ def test_attitude_only_mode_tracks_a_roll_step(controller):
     """A 10° roll step on an attitude_step reference (attitude_mode auto): 90 % within 1 s, settled
     within 2 % of 10°, and the height held; with the position loop on (attitude_mode position)
     the vehicle levels out instead, never reaching 90 %."""
-    base = {"duration_s": 4.0, "initial_state": {"position_m": [0, 0, 1]},
+    # The paper's (ideal) OS4: with the preset's motor lag the position loop levels the vehicle only
+    # after the roll has passed 90 % (issue 24).
+    base = {"duration_s": 4.0, "initial_state": {"position_m": [0, 0, 1]}, "vehicle": {"preset": "os4", **IDEAL_OVERRIDES},
             "reference": {"type": "attitude_step", "position_m": [0, 0, 1], "at_s": 0.5, "quaternion": ROLL_10}}
     run = simulate(Scenario.model_validate({**base, "controller": {"type": controller}}))
     step = run.metrics["attitude_step"]

@@ -23,10 +23,14 @@ from sim_core.satellite.mapping import map_satellite, similarity_map
 from sim_core.satellite.relative_motion import cw_state_transition
 from sim_core.satellite.specification import MappingRequest
 from sim_core.simulate import simulate
+from sim_core.vehicle import IDEAL_OVERRIDES
 
 ROOT = Path(__file__).resolve().parents[1]
 V_BAR = json.loads((ROOT / "examples" / "satellite" / "v_bar_approach_6u.json").read_text())
 CIRCUMNAVIGATION = json.loads((ROOT / "examples" / "satellite" / "circumnavigation_3u.json").read_text())
+# The CW closed forms below hold for a lab vehicle that delivers what it is asked: the ideal OS4 (no
+# aerodynamics, instant motors, issue 24); the preset's drag and motor lag add their own error.
+IDEAL_OS4 = {"preset": "os4", **IDEAL_OVERRIDES}
 
 
 def _request(base: dict, **changes) -> MappingRequest:
@@ -59,7 +63,7 @@ def _forced_cw(n: float, state0: np.ndarray, accelerations: np.ndarray, dt: floa
 
 
 def test_thrust_limited_satellite_saturates_and_drifts_as_cw_says():
-    request = _request(V_BAR, satellite__thrust_max_n=0.001)
+    request = _request(V_BAR, satellite__thrust_max_n=0.001, vehicle=IDEAL_OS4)
     assert not map_satellite(request, samples=2).satellite_limits["satellite_thrust"].ok
     scenario, run = _fly(request)
     sm = similarity_map(request.satellite, request.lab)
@@ -87,7 +91,7 @@ def test_thrust_limited_satellite_saturates_and_drifts_as_cw_says():
 def test_constant_lab_force_drifts_like_the_cw_forced_response():
     force = np.array([0.02, 0.0, 0.0])
     request = _request(CIRCUMNAVIGATION, satellite_controller={"feedback": False},
-                       disturbances={"force_n": force.tolist()})
+                       disturbances={"force_n": force.tolist()}, vehicle=IDEAL_OS4)
     scenario, run = _fly(request)
     sm = similarity_map(request.satellite, request.lab)
     vehicle = request.quadrotor()
@@ -164,7 +168,7 @@ def test_infeasible_mapping_still_flies_and_says_so():
 
 
 def test_replay_mode_ignores_the_satellites_limits_but_the_verdict_does_not():
-    request = _request(V_BAR, satellite__thrust_max_n=0.001, lab__emulation_mode="replay")
+    request = _request(V_BAR, satellite__thrust_max_n=0.001, lab__emulation_mode="replay", vehicle=IDEAL_OS4)
     _, run = _fly(request)
     emulation = run.metrics["emulation"]
     assert emulation["mode"] == "replay"

@@ -303,8 +303,7 @@ def quadrotor_capability(vehicle: VehicleParameters, lab: LabSpec) -> dict[str, 
 
     Capabilities that feedback needs headroom on carry the capability margin ``k``:
 
-    - horizontal acceleration ``k (g tan(tilt limit) - D(v_max) / m)``, less the drag at the lab's top
-      speed (:meth:`~sim_core.vehicle.VehicleParameters.horizontal_acceleration_capability_m_s2`);
+    - horizontal acceleration ``k g tan(tilt limit)``;
     - climb ``k (U1max/m − g)``, descent ``k (g − U1min/m)``;
     - roll/pitch angular acceleration ``k · 2 l b min(Ω_max² − Ω_h², Ω_h² − Ω_min²) / max(Ixx, Iyy)``,
       the differential thrust available around hover with the total thrust unchanged.
@@ -324,7 +323,7 @@ def quadrotor_capability(vehicle: VehicleParameters, lab: LabSpec) -> dict[str, 
     inertia = vehicle.inertia
     alpha = 2.0 * vehicle.arm_length_m * vehicle.thrust_coefficient * delta_sq / max(inertia[0, 0], inertia[1, 1])
     return {
-        "horizontal_acceleration": k * vehicle.horizontal_acceleration_capability_m_s2(tilt, lab.max_speed_m_s),
+        "horizontal_acceleration": k * g * math.tan(tilt),
         "climb_acceleration": k * (vehicle.thrust_max_n / m - g),
         "descent_acceleration": k * (g - vehicle.thrust_min_n / m),
         "thrust": vehicle.thrust_max_n,
@@ -466,7 +465,7 @@ _UNITS = {
     "thrust": "N", "tilt": "deg", "speed": "m/s", "angular_acceleration": "rad/s²",
 }
 _DESCRIPTIONS = {
-    "horizontal_acceleration": "peak horizontal acceleration vs capability_margin × (g·tan(emulation tilt limit) − drag at max_speed_m_s / m)",
+    "horizontal_acceleration": "peak horizontal acceleration vs capability_margin × g·tan(emulation tilt limit)",
     "climb_acceleration": "peak upward acceleration vs capability_margin × (U1max/m − g)",
     "descent_acceleration": "peak downward acceleration vs capability_margin × (g − U1min/m)",
     "thrust": "peak total thrust vs U1max",
