@@ -255,7 +255,7 @@ class VehicleParameters:
     def horizontal_acceleration_capability_m_s2(self, tilt_rad: float, airspeed_m_s: float = 0.0) -> float:
         """Horizontal acceleration (m/s²) the vehicle can still make at tilt ``tilt_rad`` while moving at
         ``airspeed_m_s`` through the air, holding its altitude: ``g tan θ - D(V) / m``, with ``D`` of
-        :meth:`horizontal_drag_n` at the thrust ``m g / cos θ`` (the satellite mapping's capability).
+        :meth:`horizontal_drag_n` at the thrust ``m g / cos θ``.
 
         Parameters
         ----------
