@@ -11,7 +11,6 @@ import pytest
 from scipy.optimize import fsolve
 
 from sim_core import quaternion as quat
-from sim_core.dynamics import state_derivative
 from sim_core.linearize import hover_linearization, numerical_linearization
 from sim_core.scenario import Scenario
 from sim_core.simulate import simulate

@@ -1,8 +1,6 @@
 """Batches: ``POST /api/batches`` queues a Monte Carlo or sweep batch; progress, members, cancel."""
 from __future__ import annotations
 
-import math
-
 from fastapi import APIRouter, Depends, Query, Response
 
 from server.executor import default_chunk_size
