@@ -21,7 +21,7 @@ import numpy as np
 from sim_core import quaternion
 from sim_core.controllers.common import attitude_from_force
 from sim_core.controllers.registry import emulation_settings
-from sim_core.satellite.judge import emulation_metrics, map_back  # noqa: F401 (the emulation's judging, re-exported)
+from sim_core.satellite.judge import emulation_metrics, exceedance_time_s, map_back  # noqa: F401 (the emulation's judging, re-exported)
 from sim_core.satellite.request import MappingRequest
 from sim_core.satellite.similarity import similarity_map
 from sim_core.scenario import Scenario

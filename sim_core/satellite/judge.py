@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -270,6 +271,28 @@ class _MappingVerdict:
     planned_saturation_fraction: float
 
 
+def exceedance_time_s(intervals: Iterable[tuple[float, float]]) -> float:
+    """Time (s) during which any axis exceeds its limit: the length of the union of ``(start, end)``
+    intervals (summing the per-axis intervals counts an instant where two axes exceed twice).
+
+    Parameters
+    ----------
+    intervals : iterable of (float, float)
+        Start and end times (s) of the per-axis exceedances.
+
+    Returns
+    -------
+    float
+    """
+    total, covered_until = 0.0, -math.inf
+    for start, end in sorted(intervals):
+        start = max(start, covered_until)
+        if end > start:
+            total += end - start
+            covered_until = end
+    return total
+
+
 @functools.lru_cache(maxsize=64)
 def _mapping_verdict(satellite_json: str, lab_json: str, vehicle_json: str, controller_json: str) -> _MappingVerdict:
     """Feasibility, violated limits and the planned satellite side of a mapping (cached: batch members share one)."""
@@ -277,7 +300,7 @@ def _mapping_verdict(satellite_json: str, lab_json: str, vehicle_json: str, cont
                             VehicleSpec.model_validate_json(vehicle_json).build(),
                             SatelliteControllerSettings.model_validate_json(controller_json), samples=2)
     profile = mapping.satellite
-    intervals = sum(e.end_s - e.start_s for e in profile.thrust_exceedances)
+    intervals = exceedance_time_s((e.start_s, e.end_s) for e in profile.thrust_exceedances)
     return _MappingVerdict(mapping.feasible, tuple(r.limit for r in mapping.reasons), tuple(r.message for r in mapping.reasons),
                            mapping.satellite_limits["satellite_thrust"].ok, mapping.satellite_limits["satellite_torque"].ok,
                            profile.delta_v_m_s, min(1.0, intervals / mapping.maneuver["duration_s"]))
