@@ -19,6 +19,9 @@ one run, not absolute figures across runs).
   ``simulate_batch`` without designs, for PD and LQR side by side: the designs are made once per
   distinct nominal vehicle, settings and design context (``build_controllers``), so LQR runs at
   about PD's throughput (the ratio printed), where designing per member once cost LQR 94 % of its time.
+- the satellite's twin: an in-the-loop emulation (the default circumnavigation, 30 s of lab flight)
+  end to end, the twin alone (:func:`sim_core.satellite.judge.fly_satellite_twin`) and the metrics
+  that fly it, as ratios to the flight (``--twin-only`` runs just this part).
 Compile time is excluded: each kernel runs once before it is timed.
 """
 from __future__ import annotations
@@ -168,6 +171,20 @@ def list_of_scenarios(n: int, repeat: int, controllers: tuple[str, ...] = ("pd",
     first, *others = controllers
     for other in others:
         print(f"  {first} / {other} throughput: {rates[first] / rates[other]:.2f}")
+def twin_cost(repeat: int) -> None:
+    from sim_core.satellite.emulation import emulation_scenario
+    from sim_core.satellite.judge import fly_satellite_twin
+    from sim_core.satellite.request import MappingRequest
+
+    scenario = emulation_scenario(MappingRequest(), controller="integral_lqr")
+    simulate(scenario)
+    flight, run = best_of(lambda: simulate(scenario), repeat)
+    twin, _ = best_of(lambda: fly_satellite_twin(scenario.reference, run), repeat)
+    metrics, _ = best_of(lambda: scenario.reference.extra_metrics(run), repeat)
+    print(f"\nsatellite twin (in-the-loop circumnavigation, {scenario.duration_s:g} s lab, {scenario.control_steps} control steps):")
+    print(f"  flight (simulate, metrics excluded): {flight * 1e3:8.2f} ms")
+    print(f"  twin alone:                          {twin * 1e3:8.2f} ms  ({twin / flight:.3f} of the flight)")
+    print(f"  emulation metrics (twin included):   {metrics * 1e3:8.2f} ms  ({metrics / flight:.3f} of the flight)")
 
 
 def main() -> None:
@@ -177,7 +194,11 @@ def main() -> None:
     parser.add_argument("--controllers", default=",".join(["pd"] + sorted(set(REGISTRY) - {"pd"})),
                         help="comma-separated types (the first one also flies with noise and gusts)")
     parser.add_argument("--list-only", action="store_true", help="only the list-of-scenarios batch (largest size, at most 1000)")
+    parser.add_argument("--twin-only", action="store_true", help="only the satellite twin's cost")
     args = parser.parse_args()
+    if args.twin_only:
+        twin_cost(args.repeat)
+        return
     sizes = [int(s) for s in args.sizes.split(",")]
     controllers = args.controllers.split(",")
     if args.list_only:
@@ -188,6 +209,7 @@ def main() -> None:
     throughput(controllers[:1] if len(controllers) > 1 else controllers, sizes, args.repeat, disturbed=True)
     end_to_end(max(sizes), args.repeat)
     list_of_scenarios(min(max(sizes), 1000), args.repeat)
+    twin_cost(args.repeat)
 
 
 if __name__ == "__main__":

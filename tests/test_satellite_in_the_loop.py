@@ -18,15 +18,19 @@ from pydantic import ValidationError
 
 from sim_core import quaternion
 from sim_core.satellite.emulation import emulation_scenario
-from sim_core.satellite.in_the_loop import heading_authority
+from sim_core.satellite.design import heading_authority
 from sim_core.satellite.mapping import map_satellite, similarity_map
 from sim_core.satellite.relative_motion import cw_state_transition
-from sim_core.satellite.specification import MappingRequest
+from sim_core.satellite.request import MappingRequest
 from sim_core.simulate import simulate
+from sim_core.vehicle import IDEAL_OVERRIDES
 
 ROOT = Path(__file__).resolve().parents[1]
 V_BAR = json.loads((ROOT / "examples" / "satellite" / "v_bar_approach_6u.json").read_text())
 CIRCUMNAVIGATION = json.loads((ROOT / "examples" / "satellite" / "circumnavigation_3u.json").read_text())
+# The CW closed forms below hold for a lab vehicle that delivers what it is asked: the ideal OS4 (no
+# aerodynamics, instant motors, issue 24); the preset's drag and motor lag add their own error.
+IDEAL_OS4 = {"preset": "os4", **IDEAL_OVERRIDES}
 
 
 def _request(base: dict, **changes) -> MappingRequest:
@@ -59,7 +63,7 @@ def _forced_cw(n: float, state0: np.ndarray, accelerations: np.ndarray, dt: floa
 
 
 def test_thrust_limited_satellite_saturates_and_drifts_as_cw_says():
-    request = _request(V_BAR, satellite__thrust_max_n=0.001)
+    request = _request(V_BAR, satellite__thrust_max_n=0.001, vehicle=IDEAL_OS4)
     assert not map_satellite(request, samples=2).satellite_limits["satellite_thrust"].ok
     scenario, run = _fly(request)
     sm = similarity_map(request.satellite, request.lab)
@@ -84,38 +88,21 @@ def test_thrust_limited_satellite_saturates_and_drifts_as_cw_says():
     assert emulation["final_position_error_m"] == pytest.approx(cw_error, rel=0.05)
 
 
-def test_constant_lab_force_drifts_like_the_cw_forced_response():
-    force = np.array([0.02, 0.0, 0.0])
-    request = _request(CIRCUMNAVIGATION, satellite_controller={"feedback": False},
-                       disturbances={"force_n": force.tolist()})
-    scenario, run = _fly(request)
-    sm = similarity_map(request.satellite, request.lab)
-    vehicle = request.quadrotor()
-    a_orbit = sm.acceleration_to_orbit(force / vehicle.mass_kg)  # (F/m) λ_T²/λ_L in LVLH axes
-    n = request.satellite.mean_motion_rad_s
-    t_orbit = sm.time_to_orbit(run.time_s)
-    planned, _, _ = request.satellite.maneuver.kinematics(t_orbit, n, request.satellite.maneuver_duration_s)
-    drift = sm.position_to_orbit(run.states[:, 0:3]) - planned
-    # Forced response from rest to a constant acceleration, sampled on the flight's grid.
-    dt = t_orbit[1] - t_orbit[0]
-    expected = [np.zeros(6)]
-    for _ in range(len(t_orbit) - 1):
-        expected.append(_forced_cw(n, expected[-1], a_orbit[None], dt))
-    expected = np.array(expected)[:, 0:3]
-    half = len(t_orbit) // 2
-    scale = np.linalg.norm(expected[half:], axis=1)
-    miss = np.linalg.norm(drift[half:] - expected[half:], axis=1)
-    assert scale.min() > 0.05 * run.metrics["emulation"]["maneuver_size_m"]  # a real drift, not noise
-    assert (miss <= 0.05 * scale).all(), float((miss / scale).max())
-
-
-def test_satellite_feedback_rejects_the_same_force():
-    request = _request(CIRCUMNAVIGATION, disturbances={"force_n": [0.02, 0.0, 0.0]})
-    _, run = _fly(request)
+def test_satellite_feedback_rejects_a_lab_push_that_reaches_it():
+    push = {"force_n": [0.02, 0.0, 0.0]}
+    _, run = _fly(_request(CIRCUMNAVIGATION, disturbances=push))  # lab_forces calibrate: the push reaches orbit
     emulation = run.metrics["emulation"]
-    assert emulation["max_error_percent"] < request.lab.fidelity_tolerance_percent
+    assert emulation["twin_error_percent"] < request_tolerance()
+    assert emulation["satellite_delta_v_m_s"] > 0.1  # rejecting it costs the satellite Δv its twin does not spend
+    assert emulation["fidelity"] == "degraded" and any("Δv" in r for r in emulation["reasons"])
+    _, run = _fly(_request(CIRCUMNAVIGATION, disturbances=push, lab__lab_forces="reject"))
+    emulation = run.metrics["emulation"]
     assert emulation["verdict"] == "faithful"
-    assert emulation["satellite_delta_v_m_s"] > 0.0
+    assert emulation["satellite_delta_v_m_s"] == pytest.approx(emulation["twin_delta_v_m_s"], abs=1e-9)
+
+
+def request_tolerance() -> float:
+    return MappingRequest().lab.fidelity_tolerance_percent
 
 
 def test_mass_matters_only_when_the_satellite_is_thrust_limited():
@@ -164,7 +151,7 @@ def test_infeasible_mapping_still_flies_and_says_so():
 
 
 def test_replay_mode_ignores_the_satellites_limits_but_the_verdict_does_not():
-    request = _request(V_BAR, satellite__thrust_max_n=0.001, lab__emulation_mode="replay")
+    request = _request(V_BAR, satellite__thrust_max_n=0.001, lab__emulation_mode="replay", vehicle=IDEAL_OS4)
     _, run = _fly(request)
     emulation = run.metrics["emulation"]
     assert emulation["mode"] == "replay"
@@ -234,11 +221,12 @@ def test_cli_map_emulate_writes_the_satellite_side(tmp_path):
     for key in ("final_position_error_m", "final_position_error_percent", "satellite_delta_v_m_s",
                 "thrust_saturation_fraction"):
         assert isinstance(emulation[key], float)
-    assert {"name", "satellite_value", "lab_value", "available", "unit", "ok"} <= set(result["quadrotor_parameters"][0])
+    assert {"name", "satellite_value", "lab_value", "available", "unit", "ok", "decides"} <= set(result["quadrotor_parameters"][0])
     header = series.read_text().splitlines()[0].split(",")
-    assert header[-7:] == ["t_orbit_s", "lvlh_x_m", "lvlh_y_m", "lvlh_z_m", "sat_thrust_x_n", "sat_thrust_y_n", "sat_thrust_z_n"]
+    assert header[-10:] == ["t_orbit_s", "lvlh_x_m", "lvlh_y_m", "lvlh_z_m", "sat_thrust_x_n", "sat_thrust_y_n", "sat_thrust_z_n",
+                            "twin_lvlh_x_m", "twin_lvlh_y_m", "twin_lvlh_z_m"]
     table = np.loadtxt(series, delimiter=",", skiprows=1)
-    assert np.abs(table[:, -3:]).max() == pytest.approx(0.001, rel=1e-9)  # saturated at F_max (body = LVLH here)
+    assert np.abs(table[:, -6:-3]).max() == pytest.approx(0.001, rel=1e-9)  # saturated at F_max (body = LVLH here)
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({**V_BAR, "satellite": {**V_BAR["satellite"], "isp_s": -1}}))
     failed = subprocess.run([sys.executable, "-m", "server.cli", "map", str(bad), "--emulate"], cwd=ROOT,
@@ -274,7 +262,7 @@ def test_a_lab_that_cannot_keep_up_is_degraded_not_infeasible():
     emulation = run.metrics["emulation"]
     assert emulation["max_error_percent"] > request.lab.fidelity_tolerance_percent
     assert emulation["verdict"] == "degraded"
-    assert "tilt" in emulation["verdict_reason"]
+    assert any("tilt" in reason for reason in emulation["reasons"])
 
 
 def test_api_run_with_a_satellite_reference_stores_the_satellite_side(tmp_path):

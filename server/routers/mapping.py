@@ -1,4 +1,5 @@
 """``POST /api/mapping``: map a satellite maneuver onto the quadrotor lab (dynamic similarity)."""
+import functools
 import json
 from typing import Any
 
@@ -6,8 +7,24 @@ from fastapi import APIRouter, Depends, Response
 
 from server.routers.deps import ERRORS, AppState, get_state
 from server.schemas import json_safe
+from pydantic import ValidationError
+
+from sim_core.errors import ParameterError
+from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.mapping import MappingResult, map_satellite
-from sim_core.satellite.specification import MappingRequest
+from sim_core.satellite.request import MappingRequest
+from sim_core.satellite.vehicle_loop import scenario_acceleration_response
+
+LOOP_CONTROLLER = "integral_lqr"
+"""Controller whose acceleration lag the mapping's loop report uses (the CLI's default)."""
+
+
+@functools.lru_cache(maxsize=32)
+def _vehicle_response(vehicle_json: str, tilt_limit_deg: float) -> Any:
+    """The quadrotor's acceleration response under :data:`LOOP_CONTROLLER` (cached: the page maps as one types)."""
+    request = MappingRequest.model_validate({"vehicle": json.loads(vehicle_json),
+                                             "lab": {"emulation_tilt_limit_deg": tilt_limit_deg}})
+    return scenario_acceleration_response(emulation_scenario(request, controller=LOOP_CONTROLLER))
 
 
 def json_response(result: Any) -> Response:
@@ -24,9 +41,15 @@ def build_router() -> APIRouter:
     @router.post("/mapping", response_model=MappingResult, summary="Map a satellite maneuver onto the lab")
     def mapping(request: MappingRequest, state: AppState = Depends(get_state)) -> Response:
         """Length and time scales, the scaled lab trajectory and every limit it meets — or which limit
-        fails and by how much (``feasible`` false, ``reasons``)."""
+        fails and by how much (``feasible`` false, ``reasons``). ``plant`` is the quadrotor as flown
+        (for an emulation of the request); ``loop`` the GNC's bandwidth in lab time and the
+        stability bound with the integral LQR's acceleration lag on the quadrotor's model."""
+        try:
+            lag = _vehicle_response(request.vehicle.model_dump_json(), request.lab.emulation_tilt_limit_deg)
+        except (ValidationError, ParameterError):
+            lag = None  # the mapping itself says what is wrong
         with state.run_slots:
-            result = map_satellite(request)
+            result = map_satellite(request, vehicle=lag)
         return json_response(result)
 
     return router
