@@ -204,7 +204,8 @@ class TokenGuard:
         self.expected = f"Bearer {token}".encode()
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or not token_required(scope.get("path", "")) or scope.get("method") == "OPTIONS":
+        # Every method, OPTIONS included: a CORS preflight is answered by the CORS middleware outside this one.
+        if scope["type"] != "http" or not token_required(scope.get("path", "")):
             await self.app(scope, receive, send)
             return
         given = b""
@@ -219,6 +220,26 @@ class TokenGuard:
         response = _error(401, "missing or wrong API token (send 'Authorization: Bearer <token>')",
                           headers={"WWW-Authenticate": "Bearer"})
         await response(scope, _no_receive, send)
+
+
+class SingleHostGuard:
+    """Answer 400 to a request with more than one Host header (RFC 9112 §3.2), before the trusted-host
+    check, which reads only the first of them."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] in ("http", "websocket") and sum(name == b"host" for name, _ in scope.get("headers", ())) > 1:
+            if scope["type"] == "websocket":
+                await send({"type": "websocket.close", "code": 1008})
+                return
+            from starlette.responses import PlainTextResponse
+
+            await PlainTextResponse("Invalid host header: more than one Host header", status_code=400)(
+                scope, _no_receive, send)
+            return
+        await self.app(scope, receive, send)
 
 
 HTTP_METHODS = ("DELETE", "GET", "PATCH", "POST", "PUT")
@@ -243,20 +264,36 @@ class WebFiles(StaticFiles):
         await super().__call__(scope, receive, send)
 
 
-def _bound_numbers(node: dict[str, Any], **bounds: float) -> None:
-    """Put ``bounds`` on every number in a JSON-schema node (a number, arrays of them, unions)."""
-    if node.get("type") == "number":
-        node.update(bounds)
-    for key in ("anyOf", "oneOf", "prefixItems"):
-        for child in node.get(key, ()):
-            _bound_numbers(child, **bounds)
-    if isinstance(node.get("items"), dict):
-        _bound_numbers(node["items"], **bounds)
+def _require_tags(components: dict[str, Any]) -> None:
+    """Members of a discriminated union (``controller``, ``reference``, ``maneuver``) need their
+    ``type``: pydantic refuses a body without it, so the schema says it is required and has no default."""
+    for node in components.values():
+        tag = node.get("properties", {}).get("type")
+        if isinstance(tag, dict) and "const" in tag:
+            tag.pop("default", None)
+            required = node.setdefault("required", [])
+            if "type" not in required:
+                required.insert(0, "type")
+
+
+def _drop_security(schema: dict[str, Any]) -> None:
+    """No bearer security where the server has no token."""
+    for path in schema.get("paths", {}).values():
+        for operation in path.values():
+            if isinstance(operation, dict):
+                operation.pop("security", None)
+                responses = operation.get("responses", {})
+                responses.pop("401", None)
+    schema.get("components", {}).pop("securitySchemes", None)
 
 
 def publish_limits(schema: dict[str, Any], settings: Settings) -> dict[str, Any]:
-    """Make the OpenAPI schema as strict as the server: its request limits and the bounds that
-    validators (not field constraints) enforce, so generated clients and forms cannot drift."""
+    """Make the OpenAPI schema as strict as the server: its request limits, its defaults, the
+    rules pydantic enforces beyond field constraints (a union member's required ``type``, exactly
+    one of ``monte_carlo`` or ``sweep``), and security only where a token is configured, so
+    generated clients and forms cannot drift."""
+    from server.routers.deps import default_duration_s
+
     components = schema.get("components", {}).get("schemas", {})
 
     def prop(model: str, name: str) -> dict[str, Any] | None:
@@ -264,14 +301,23 @@ def publish_limits(schema: dict[str, Any], settings: Settings) -> dict[str, Any]
 
     if (duration := prop("Scenario", "duration_s")) is not None:
         duration["maximum"] = min(float(duration.get("maximum", math.inf)), settings.max_duration_s)
+        duration["default"] = default_duration_s(settings)
     if (runs := prop("MonteCarloSpec", "runs")) is not None:
         runs["maximum"] = min(int(runs.get("maximum", settings.max_batch_size)), settings.max_batch_size)
     if (values := prop("SweepSpec", "values")) is not None:
         values["maxItems"] = min(int(values.get("maxItems", settings.max_batch_size)), settings.max_batch_size)
-    if (inertia := prop("PlantSpec", "inertia_scale")) is not None:
-        _bound_numbers(inertia, exclusiveMinimum=0.0, maximum=10.0)  # PlantSpec._positive
-    if (drag := prop("VehicleSpec", "body_drag_n_s_m")) is not None:
-        _bound_numbers(drag, minimum=0.0)  # VehicleParameters._validate
+    for name in ("BatchSpec", "BatchSpec-Input", "BatchSpec-Output"):
+        if name in components:
+            components[name]["oneOf"] = [
+                {"required": ["monte_carlo"], "properties": {"monte_carlo": {"type": "object"},
+                                                             "sweep": {"type": "null"}}},
+                {"required": ["sweep"], "properties": {"sweep": {"type": "object"},
+                                                       "monte_carlo": {"type": "null"}}}]
+            components[name]["description"] = (components[name].get("description", "")
+                                               + " Exactly one of monte_carlo or sweep.").strip()
+    _require_tags(components)
+    if settings.token is None:
+        _drop_security(schema)
     return schema
 
 
@@ -344,7 +390,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
     storage = Storage(settings.resolved_database_url)
     state = AppState(settings=settings, storage=storage, batches=BatchManager(storage, settings),
-                     run_slots=RunSlots(settings.max_waiting_runs, settings.run_wait_s))
+                     run_slots=RunSlots(settings.max_waiting_runs, settings.run_wait_s),
+                     mapping_slots=RunSlots(settings.max_waiting_runs, settings.run_wait_s))
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -399,6 +446,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.add_middleware(TokenGuard, token=settings.token)
     # Against DNS rebinding: a page whose name resolves to 127.0.0.1 still sends its own Host.
     app.add_middleware(TrustedHostMiddleware, allowed_hosts=_host_patterns(settings.trusted_hosts))
+    app.add_middleware(SingleHostGuard)  # outside the trusted-host check, which reads the first Host only
     if settings.cors_origins:  # closed unless origins are configured; outermost so refusals carry CORS headers
         from fastapi.middleware.cors import CORSMiddleware
 

@@ -12,7 +12,7 @@ from pydantic import ValidationError
 
 from sim_core.errors import ParameterError, error_locations, field_path, validation_errors
 
-__all__ = ["describe_error", "describe_errors", "error_list", "field_path", "format_errors"]
+__all__ = ["check_members", "describe_error", "describe_errors", "error_list", "field_path", "format_errors"]
 
 
 def _entry(error: dict[str, Any]) -> dict[str, str]:
@@ -43,3 +43,47 @@ def error_list(exc: Exception, body: Any = None) -> list[dict[str, str]]:
 def format_errors(exc: Exception, body: Any = None) -> str:
     """One line per error: ``field: message``."""
     return "\n".join(f"{e['field']}: {e['message']}" for e in error_list(exc, body))
+
+
+def check_members(spec: Any) -> None:
+    """Check every member of a batch before any is flown, as ``POST /api/batches`` and ``quadsat
+    batch`` both do: the controller can be designed, every member is a valid scenario (a Monte
+    Carlo draws no impossible plant, a sweep value makes a valid scenario) and all share the
+    batch's time grid and divergence limits. A sweep re-checks the plant only when it sweeps a
+    vehicle or plant field, so 10,000 values validate in about a second.
+
+    Parameters
+    ----------
+    spec : sim_core.uncertainty.BatchSpec
+
+    Raises
+    ------
+    ParameterError
+        Every error, located in the batch document (``scenario.…``, ``monte_carlo.…``,
+        ``sweep.values[i]``, ``sweep.parameter``).
+    """
+    from sim_core.errors import ParameterErrors
+    from sim_core.simulate import build_controller
+    from sim_core.uncertainty import expand
+
+    try:
+        build_controller(spec.scenario)
+        spec.scenario.plant_vehicle  # noqa: B018
+        members = expand(spec)
+    except ParameterError as exc:  # every error, located in the batch document
+        items = exc.items if isinstance(exc, ParameterErrors) else [exc]
+        located = [e if e.location[:1] in (("sweep",), ("monte_carlo",)) else e.within("scenario") for e in items]
+        raise ParameterErrors(located) from None
+    base = spec.scenario
+    grid = (base.steps, base.physics_rate_hz, base.control_rate_hz, base.divergence)
+    sweeps_plant = spec.sweep is not None and spec.sweep.parameter.split(".")[0] in ("vehicle", "plant")
+    for i, member in enumerate(members):
+        if (member.steps, member.physics_rate_hz, member.control_rate_hz, member.divergence) != grid:
+            raise ParameterError("sweep.parameter", f"member {i} changes the time grid or the divergence limits; "
+                                                    "members of one batch share duration_s, physics_rate_hz, "
+                                                    "control_rate_hz and divergence")
+        if sweeps_plant:
+            try:
+                member.plant_vehicle  # noqa: B018
+            except ParameterError as exc:
+                raise ParameterError(("sweep", "values", i), f"{exc.field}: {exc.reason}") from None

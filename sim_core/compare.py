@@ -17,9 +17,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr
 
 from sim_core.controllers import registry
-from sim_core.errors import ParameterError
+from sim_core.errors import ParameterError, ParameterErrors
 from sim_core.scenario import Scenario
-from sim_core.simulate import DELIVERED_COLUMNS, SERIES_COLUMNS, BatchResult, simulate_batch
+from sim_core.simulate import DELIVERED_COLUMNS, SERIES_COLUMNS, BatchResult, build_controller, simulate_batch
 
 DEFAULT_CONTROLLERS = registry.DEFAULT_COMPARISON
 DEFAULT_MAX_POINTS = 1000
@@ -201,6 +201,23 @@ def resolve_controllers(controllers: Sequence[str | dict[str, Any] | BaseModel],
     return labels, settings
 
 
+def _controller_error(error: ParameterError, scenarios: Sequence[Scenario]) -> ParameterError:
+    """``error`` of a comparison's batch located at the controller that caused it: a member's
+    ``controller.zeta_max.P`` is ``controllers[i].zeta_max.P`` of the comparison request."""
+    items = error.items if isinstance(error, ParameterErrors) else [error]
+    if not any(e.location[:1] == ("controller",) for e in items):
+        return error
+    for i, member in enumerate(scenarios):
+        try:
+            build_controller(member)
+        except ParameterError as exc:
+            found = exc.items if isinstance(exc, ParameterErrors) else [exc]
+            located = [ParameterError(("controllers", i) + e.location[1:], e.message)
+                       if e.location[:1] == ("controller",) else e for e in found]
+            return located[0] if len(located) == 1 else ParameterErrors(located)
+    return error
+
+
 def _thin(table: np.ndarray, max_points: int) -> np.ndarray:
     if len(table) <= max_points:
         return table
@@ -240,7 +257,10 @@ def compare_controllers(scenario: Scenario, controllers: Sequence[str | dict[str
     base = scenario.model_dump(mode="json", exclude={"controller"})
     scenarios = [Scenario.model_validate({**base, "controller": s.model_dump(mode="json")}) for s in settings]
     record_every = max(1, int(math.ceil(scenario.steps / MAX_RECORDED_ROWS)))
-    batch = simulate_batch(scenarios, record_every=record_every)
+    try:
+        batch = simulate_batch(scenarios, record_every=record_every)
+    except ParameterError as exc:
+        raise _controller_error(exc, scenarios) from None
     rows: list[ComparisonRow] = []
     runs: list[ComparisonRun] = []
     for label, model, run in zip(labels, settings, batch):

@@ -18,6 +18,7 @@ from sim_core.cached_model import CachedDerivedModel
 from sim_core.controllers import ControllerSettings, OpenLoopSettings
 from sim_core.disturbances import DisturbanceSettings
 from sim_core.errors import ParameterError
+from sim_core.ranges import MAX_POSITION_M, POSITION_RANGE, Position3, components, plausible, range_text
 from sim_core.trajectories import HoverReference, ReferenceSettings
 from sim_core.vehicle import VEHICLE, VehicleParameters, VehicleSpec
 
@@ -36,33 +37,48 @@ def _finite(value: Any) -> None:
         raise ValueError("must be finite")
 
 
+MAX_PLANT_SCALE = 10.0
+_PlantScale = components(0.0, MAX_PLANT_SCALE, low_open=True)
+_PLANT_WHY = "a plant ten times off its nominal is another vehicle, not an uncertain one"
+MAX_SPEED_M_S = 1e3         # three times the speed of sound: no multirotor flies it
+MAX_BODY_RATE_RAD_S = 1e3   # 160 turns a second: beyond what any airframe survives
+_Speed = components(-MAX_SPEED_M_S, MAX_SPEED_M_S)
+_BodyRate = components(-MAX_BODY_RATE_RAD_S, MAX_BODY_RATE_RAD_S)
+_RotorSpeed = components(0.0, 1e5)
+_QuaternionComponent = components(-1e6, 1e6)
+
+
 class PlantSpec(BaseModel):
     """How the flown plant differs from the nominal vehicle the controller was designed for."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    mass_scale: float = Field(1.0, gt=0, le=10, description="Plant mass / nominal mass.")
-    inertia_scale: float | Vector3 = Field(1.0, description="Plant inertia / nominal (scalar or per axis).")
-    thrust_coefficient_scale: float = Field(1.0, gt=0, le=10, description="Plant b / nominal b.")
-    drag_coefficient_scale: float = Field(1.0, gt=0, le=10, description="Plant d / nominal d.")
-
-    @field_validator("inertia_scale")
-    @classmethod
-    def _positive(cls, v):
-        values = np.atleast_1d(np.asarray(v, dtype=float))
-        if not np.all(np.isfinite(values)) or np.any(values <= 0) or np.any(values > 10):
-            raise ValueError("must be in (0, 10]")
-        return v
+    mass_scale: float = plausible(1.0, 0, MAX_PLANT_SCALE, low_open=True, description="Plant mass / nominal mass.",
+                                  why=_PLANT_WHY)
+    inertia_scale: _PlantScale | tuple[_PlantScale, _PlantScale, _PlantScale] = Field(
+        1.0, description="Plant inertia / nominal (scalar or per axis). Plausible range of each "
+                         f"{range_text(0, MAX_PLANT_SCALE, low_open=True)}: {_PLANT_WHY}.")
+    thrust_coefficient_scale: float = plausible(1.0, 0, MAX_PLANT_SCALE, low_open=True,
+                                                description="Plant b / nominal b.", why=_PLANT_WHY)
+    drag_coefficient_scale: float = plausible(1.0, 0, MAX_PLANT_SCALE, low_open=True,
+                                              description="Plant d / nominal d.", why=_PLANT_WHY)
 
 
 class InitialState(BaseModel):
     """State at t = 0; rotor speeds default to the nominal hover speed."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    position_m: Vector3 = (0.0, 0.0, 0.0)
-    velocity_m_s: Vector3 = (0.0, 0.0, 0.0)
-    quaternion: tuple[float, float, float, float] = Field((1.0, 0.0, 0.0, 0.0), description="Scalar first, body -> inertial; normalised.")
-    body_rates_rad_s: Vector3 = (0.0, 0.0, 0.0)
-    rotor_speeds_rad_s: tuple[float, float, float, float] | None = None
+    position_m: Position3 = Field((0.0, 0.0, 0.0), description="Position (m), inertial. " + POSITION_RANGE)
+    velocity_m_s: tuple[_Speed, _Speed, _Speed] = Field(
+        (0.0, 0.0, 0.0), description="Velocity (m/s), inertial. Plausible range of each component "
+                                     f"{range_text(-MAX_SPEED_M_S, MAX_SPEED_M_S)}: three times the speed of sound.")
+    quaternion: tuple[_QuaternionComponent, _QuaternionComponent, _QuaternionComponent, _QuaternionComponent] = Field(
+        (1.0, 0.0, 0.0, 0.0), description="Scalar first, body -> inertial; normalised (so any non-zero scale will do).")
+    body_rates_rad_s: tuple[_BodyRate, _BodyRate, _BodyRate] = Field(
+        (0.0, 0.0, 0.0), description="Body rates (rad/s). Plausible range of each component "
+                                     f"{range_text(-MAX_BODY_RATE_RAD_S, MAX_BODY_RATE_RAD_S)}: 160 turns a second.")
+    rotor_speeds_rad_s: tuple[_RotorSpeed, _RotorSpeed, _RotorSpeed, _RotorSpeed] | None = Field(
+        None, description="Rotor speeds (rad/s); default the nominal hover speed. Plausible range of each "
+                          f"{range_text(0, 1e5)}: rotors spin one way, at most about 1e6 rpm.")
 
     @field_validator("position_m", "velocity_m_s", "body_rates_rad_s", "quaternion", "rotor_speeds_rad_s")
     @classmethod
@@ -86,8 +102,12 @@ class DivergenceLimits(BaseModel):
     """When a run counts as diverged and stops."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    max_distance_m: float = Field(100.0, gt=0, description="Fly-away: distance from the reference (m).")
-    max_body_rate_rad_s: float = Field(50.0, gt=0, description="Over-spin: any body rate (rad/s).")
+    max_distance_m: float = plausible(100.0, 0, 2 * MAX_POSITION_M, low_open=True,
+                                      description="Fly-away: distance from the reference (m).",
+                                      why="twice the farthest position the schema admits")
+    max_body_rate_rad_s: float = plausible(50.0, 0, MAX_BODY_RATE_RAD_S, low_open=True,
+                                           description="Over-spin: any body rate (rad/s).",
+                                           why="the fastest body rate the schema admits")
 
 
 class Scenario(CachedDerivedModel):
@@ -100,12 +120,16 @@ class Scenario(CachedDerivedModel):
     controller: ControllerSettings = Field(default_factory=OpenLoopSettings)
     reference: ReferenceSettings = Field(default_factory=HoverReference)
     initial_state: InitialState = Field(default_factory=InitialState)
-    duration_s: float = Field(10.0, gt=0, le=MAX_DURATION_S, description="Simulated time (s).")
-    physics_rate_hz: float = Field(1000.0, gt=0, le=MAX_PHYSICS_RATE_HZ, description="RK4 rate (Hz).")
-    control_rate_hz: float = Field(100.0, ge=0.1, le=MAX_PHYSICS_RATE_HZ, description="Controller rate (Hz); divides the physics rate.")
+    duration_s: float = plausible(10.0, 0, MAX_DURATION_S, low_open=True, description="Simulated time (s).",
+                                  why="an hour, longer than any quadrotor flies on one charge")
+    physics_rate_hz: float = plausible(1000.0, 0, MAX_PHYSICS_RATE_HZ, low_open=True, description="RK4 rate (Hz).",
+                                       why="above 20 kHz the rotor and motor dynamics gain nothing")
+    control_rate_hz: float = plausible(100.0, 0.1, MAX_PHYSICS_RATE_HZ,
+                                       description="Controller rate (Hz); divides the physics rate.",
+                                       why="at most the physics rate; below 0.1 Hz nothing is controlled")
     disturbances: DisturbanceSettings = Field(default_factory=DisturbanceSettings)
     divergence: DivergenceLimits = Field(default_factory=DivergenceLimits)
-    seed: int = Field(0, ge=0, lt=2**63, description="Random seed (gusts, sensor noise).")
+    seed: int = Field(0, ge=0, lt=2**63, strict=True, description="Random seed (gusts, sensor noise).")
     # What each cached vehicle is derived from: a copy that changes none of these keeps it.
     derived_from: ClassVar[dict[str, tuple[str, ...]]] = {"nominal_vehicle": ("vehicle",),
                                                           "plant_vehicle": ("vehicle", "plant")}

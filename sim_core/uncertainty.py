@@ -36,10 +36,10 @@ class Distribution(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     distribution: Literal["normal", "uniform"] = "normal"
-    mean: float = Field(1.0, gt=0, le=10)
-    std: float = Field(0.1, ge=0, le=5)
-    low: float = Field(0.05, gt=0, le=10)
-    high: float = Field(3.0, gt=0, le=10)
+    mean: float = Field(1.0, strict=True, gt=0, le=10)
+    std: float = Field(0.1, strict=True, ge=0, le=5)
+    low: float = Field(0.05, strict=True, gt=0, le=10)
+    high: float = Field(3.0, strict=True, gt=0, le=10)
 
     @model_validator(mode="after")
     def _ordered(self) -> Distribution:
@@ -66,8 +66,8 @@ class MonteCarloSpec(BaseModel):
     """Draw ``runs`` plants; the controller stays designed for the nominal vehicle."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    runs: int = Field(100, ge=1, le=100_000, description="Number of members.")
-    seed: int = Field(0, ge=0, lt=2**32, description="Seed of the draws (same seed, same plants).")
+    runs: int = Field(100, strict=True, ge=1, le=100_000, description="Number of members.")
+    seed: int = Field(0, strict=True, ge=0, lt=2**32, description="Seed of the draws (same seed, same plants).")
     mass_scale: Distribution | None = Field(default_factory=lambda: Distribution(std=0.1))
     inertia_scale: Distribution | None = None
     thrust_coefficient_scale: Distribution | None = None
@@ -76,7 +76,7 @@ class MonteCarloSpec(BaseModel):
     satellite_inertia_scale: Distribution | None = Field(None, description="Flown satellite inertia / design inertia.")
     satellite_thrust_scale: Distribution | None = Field(None, description="Delivered / commanded satellite thrust.")
     satellite_thrust_misalignment_std_deg: float = Field(
-        0.0, ge=0, le=30, description="Std of each component of the satellite's thrust misalignment rotation (deg), normal, clipped to ±90.")
+        0.0, strict=True, ge=0, le=30, description="Std of each component of the satellite's thrust misalignment rotation (deg), normal, clipped to ±90.")
 
     @property
     def perturbs_satellite(self) -> bool:

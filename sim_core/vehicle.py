@@ -16,6 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from sim_core.errors import ParameterError, relocate
 from sim_core.layout import Layout
+from sim_core.ranges import components, plausible, range_text
 
 GRAVITY_M_S2 = 9.81
 Vector3 = tuple[float, float, float]
@@ -135,7 +136,9 @@ class VehicleParameters:
         if e[0] + e[1] < e[2] * (1 - 1e-9):
             raise ParameterError("inertia_kgm2", f"principal moments {e.tolist()} violate the triangle inequality I1 + I2 >= I3")
         if self.rotor_speed_max_rad_s <= self.rotor_speed_min_rad_s:
-            raise ParameterError("rotor_speed_max_rad_s", f"must exceed rotor_speed_min_rad_s ({self.rotor_speed_min_rad_s})",
+            raise ParameterError("rotor_speed_max_rad_s",
+                                 f"rotor_speed_max_rad_s ({self.rotor_speed_max_rad_s:g}) must exceed "
+                                 f"rotor_speed_min_rad_s ({self.rotor_speed_min_rad_s:g})",
                                  depends_on=("rotor_speed_max_rad_s", "rotor_speed_min_rad_s"))
         if self.thrust_to_weight <= 1.0:
             raise ParameterError(
@@ -371,22 +374,67 @@ def vehicle_from_preset(preset: str, overrides: Mapping[str, Any] | None = None)
         raise relocate(exc, changes) from None
 
 
+# Plausible ranges of a quadrotor's parameters (sim_core.ranges): from insect-scale robots
+# (RoboBee, 0.1 g) to the heaviest multirotors (a few tonnes), with margin.
+MASS_RANGE_KG = (1e-4, 1e4)
+INERTIA_RANGE_KGM2 = (1e-10, 1e4)   # principal moments: m L² / 12 of a 0.1 g, 1 cm robot .. a 10 t, 3 m one
+ARM_RANGE_M = (1e-3, 100.0)
+THRUST_COEFFICIENT_RANGE = (1e-12, 1e3)
+DRAG_COEFFICIENT_RANGE = (1e-15, 1e3)
+ROTOR_SPEED_MAX_RAD_S = 1e5
+BODY_DRAG_MAX_N_S_M = 1e4
+_Moment = components(*INERTIA_RANGE_KGM2)
+_InertiaEntry = components(-INERTIA_RANGE_KGM2[1], INERTIA_RANGE_KGM2[1])
+_BodyDrag = components(0.0, BODY_DRAG_MAX_N_S_M)
+_SCALE_WHY = "insect-scale robots to the heaviest multirotors; smaller or larger values are no physical quadrotor"
+
+
 class VehicleSpec(BaseModel):
     """A vehicle preset with optional overrides (SI units)."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     preset: str = Field("os4", description=f"Vehicle preset: one of {sorted(PRESETS)}.")
-    mass_kg: float | None = Field(None, gt=0, le=1e4, description="Mass (kg).")
-    inertia_kgm2: Vector3 | tuple[Vector3, Vector3, Vector3] | None = Field(
-        None, description="Principal moments (3 values) or the full 3x3 tensor (kg·m²).")
-    arm_length_m: float | None = Field(None, gt=0, le=100, description="Centre to rotor axis (m).")
-    thrust_coefficient: float | None = Field(None, gt=0, le=1e3, description="b in T = b Ω² (N·s²).")
-    drag_coefficient: float | None = Field(None, gt=0, le=1e3, description="d in Q = d Ω² (N·m·s²).")
-    rotor_inertia_kgm2: float | None = Field(None, ge=0, le=1e3, description="Rotor inertia J_r (kg·m²).")
-    rotor_speed_max_rad_s: float | None = Field(None, gt=0, le=1e5, description="Maximum rotor speed (rad/s).")
-    rotor_speed_min_rad_s: float | None = Field(None, ge=0, le=1e5, description="Minimum rotor speed (rad/s).")
-    motor_time_constant_s: float | None = Field(None, ge=0, le=1, description="First-order motor lag (s); 0 = none.")
-    body_drag_n_s_m: Vector3 | None = Field(None, description="Linear body drag coefficients (N·s/m).")
+    mass_kg: float | None = plausible(None, *MASS_RANGE_KG, description="Mass (kg).", why=_SCALE_WHY)
+    inertia_kgm2: tuple[_Moment, _Moment, _Moment] | tuple[tuple[_InertiaEntry, _InertiaEntry, _InertiaEntry],
+                                                          tuple[_InertiaEntry, _InertiaEntry, _InertiaEntry],
+                                                          tuple[_InertiaEntry, _InertiaEntry, _InertiaEntry]] | None = Field(
+        None, description="Principal moments (3 values) or the full 3x3 tensor (kg·m²). Plausible range of each principal "
+                          f"moment {range_text(*INERTIA_RANGE_KGM2)}: {_SCALE_WHY}.")
+    arm_length_m: float | None = plausible(None, *ARM_RANGE_M, description="Centre to rotor axis (m).", why=_SCALE_WHY)
+    thrust_coefficient: float | None = plausible(None, *THRUST_COEFFICIENT_RANGE, description="b in T = b Ω² (N·s²).",
+                                                 why="below it no rotor lifts a 0.1 g robot at 1e5 rad/s")
+    drag_coefficient: float | None = plausible(None, *DRAG_COEFFICIENT_RANGE, description="d in Q = d Ω² (N·m·s²).",
+                                               why="a few thousandths of b times the arm of the smallest rotors, and less")
+    rotor_inertia_kgm2: float | None = plausible(None, 0.0, 1e3, description="Rotor inertia J_r (kg·m²).",
+                                                 why="0 neglects it; a rotor heavier than any vehicle is no rotor")
+    rotor_speed_max_rad_s: float | None = plausible(None, 0.0, ROTOR_SPEED_MAX_RAD_S, low_open=True,
+                                                    description="Maximum rotor speed (rad/s).",
+                                                    why="about 1e6 rpm, beyond any electric motor")
+    rotor_speed_min_rad_s: float | None = plausible(None, 0.0, ROTOR_SPEED_MAX_RAD_S,
+                                                    description="Minimum rotor speed (rad/s); below the maximum.",
+                                                    why="about 1e6 rpm, beyond any electric motor")
+    motor_time_constant_s: float | None = plausible(None, 0.0, 1.0, description="First-order motor lag (s); 0 = none.",
+                                                    why="electric motors settle in milliseconds to a tenth of a second")
+    body_drag_n_s_m: tuple[_BodyDrag, _BodyDrag, _BodyDrag] | None = Field(
+        None, description="Linear body drag coefficients (N·s/m). Plausible range of each "
+                          f"{range_text(0.0, BODY_DRAG_MAX_N_S_M)}: non-negative (drag takes energy out), and "
+                          "more than a 10 t vehicle's is no body.")
+
+    @field_validator("inertia_kgm2")
+    @classmethod
+    def _plausible_moments(cls, v):
+        if v is None or not isinstance(v[0], tuple):
+            return v
+        with np.errstate(over="ignore", invalid="ignore"):
+            matrix = np.asarray(v, dtype=float)
+            if not np.all(np.abs(matrix - matrix.T) <= 1e-15 + 1e-9 * np.abs(matrix.T)):
+                return v  # the vehicle's own check names the asymmetry
+            moments = np.linalg.eigvalsh(matrix)
+        low, high = INERTIA_RANGE_KGM2
+        if moments.min() > 0 and (moments.min() < low or moments.max() > high):
+            raise ValueError(f"principal moments {moments.tolist()} are outside the plausible range "
+                             f"{range_text(low, high)} kg·m²")
+        return v
 
     @field_validator("preset")
     @classmethod

@@ -47,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
     from server.commands.common import BadInput, read_json, report_bad_input, write_json
+    from server.validation import check_members
     from sim_core.errors import ParameterError
     from sim_core.uncertainty import BatchSpec, run_batch_spec
 
@@ -54,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
         spec = BatchSpec.model_validate(read_json(args.spec))
         if args.chunk_size is not None and args.chunk_size < 1:
             raise ParameterError("--chunk-size", "must be a positive integer")
+        check_members(spec)  # every member before the first is flown, as POST /api/batches does
         chunk = args.chunk_size or max(1, min(256, -(-spec.size // 20)))
         progress = None if args.no_progress else ProgressBar(spec.size)
         start = time.perf_counter()

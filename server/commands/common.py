@@ -64,9 +64,13 @@ def single_threaded_blas() -> Iterator[None]:
 def read_json(path: str) -> Any:
     """Parse a JSON file (``-`` for stdin) or raise :class:`BadInput` saying what is wrong."""
     try:
-        text = sys.stdin.read() if path == "-" else Path(path).read_text()
+        data = sys.stdin.buffer.read() if path == "-" else Path(path).read_bytes()
     except OSError as exc:
         raise BadInput(f"cannot read {path}: {exc.strerror}") from None
+    try:
+        text = data.decode("utf-8-sig")  # a byte-order mark is no error
+    except UnicodeDecodeError as exc:
+        raise BadInput(f"{path}: not UTF-8 text (byte {exc.start}: {exc.reason}); save it as UTF-8 JSON") from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:

@@ -6,15 +6,15 @@ import math
 from fastapi import APIRouter, Depends, Query, Response
 
 from server.executor import default_chunk_size
-from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, RequestError, check_duration, check_memory,
-                                 get_state, invalid, not_found)
+from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, RequestError, check_memory, get_state,
+                                 invalid, not_found, server_scenario)
 from server.schemas import BatchMember, BatchMemberPage, BatchOut, ErrorResponse
 from server.settings import Settings
 from server.storage import ACTIVE_BATCH_STATES, StoredBatch
-from server.validation import error_list
-from sim_core.errors import ParameterError, ParameterErrors
-from sim_core.simulate import build_controller, estimate_memory_bytes
-from sim_core.uncertainty import BATCH_RECORDED_ROWS, BatchSpec, expand
+from server.validation import check_members, error_list
+from sim_core.errors import ParameterError
+from sim_core.simulate import estimate_memory_bytes
+from sim_core.uncertainty import BATCH_RECORDED_ROWS, BatchSpec
 
 router = APIRouter(prefix="/api/batches", tags=["batches"], responses={k: ERRORS[k] for k in (401, 413, 422)})
 
@@ -34,13 +34,19 @@ def batch_record_every(scenario) -> int:
     return max(1, math.ceil(scenario.steps / (BATCH_RECORDED_ROWS - 1)))
 
 
-def validate_batch(spec: BatchSpec, settings: Settings, workers: int = 1) -> None:
+def validate_batch(spec: BatchSpec, settings: Settings, workers: int = 1) -> BatchSpec:
     """Refuse, before queueing, a batch the server could not or would not run.
 
     Checks the size, duration and memory limits, that the controller can be designed, and that
     every member is a valid scenario sharing the batch's time grid and divergence limits. A sweep
     re-checks the plant only when it sweeps a vehicle or plant field, so 10,000 values validate
     in about a second.
+
+    Returns
+    -------
+    BatchSpec
+        ``spec`` as the server runs it (its scenario with the server's default duration, when it
+        gives none: :func:`server.routers.deps.server_scenario`).
 
     Raises
     ------
@@ -51,7 +57,9 @@ def validate_batch(spec: BatchSpec, settings: Settings, workers: int = 1) -> Non
         field = "monte_carlo.runs" if spec.monte_carlo is not None else "sweep.values"
         raise invalid(field, f"{spec.size} members exceed this server's limit of {settings.max_batch_size} "
                              "(QUADSAT_MAX_BATCH_SIZE)")
-    check_duration(spec.scenario.duration_s, settings, "scenario.duration_s")
+    scenario = server_scenario(spec.scenario, settings, "scenario.duration_s")
+    if scenario is not spec.scenario:
+        spec = spec.model_copy(update={"scenario": scenario})
     chunk = settings.batch_chunk_size or default_chunk_size(spec.size, workers)
     sweeps_reference = spec.sweep is not None and spec.sweep.parameter.split(".")[0] == "reference"
     members_at_once = min(chunk, spec.size)
@@ -59,33 +67,17 @@ def validate_batch(spec: BatchSpec, settings: Settings, workers: int = 1) -> Non
                                        members_at_once if sweeps_reference else 1),
                  settings, "scenario.duration_s", f"a chunk of {members_at_once} members")
     try:
-        build_controller(spec.scenario)
-        spec.scenario.plant_vehicle
-        members = expand(spec)
-    except ParameterError as exc:  # every error, located in the batch document
-        items = exc.items if isinstance(exc, ParameterErrors) else [exc]
-        located = [e if e.location[:1] in (("sweep",), ("monte_carlo",)) else e.within("scenario") for e in items]
-        raise RequestError(422, "invalid request", error_list(ParameterErrors(located))) from None
-    base = spec.scenario
-    grid = (base.steps, base.physics_rate_hz, base.control_rate_hz, base.divergence)
-    sweeps_plant = spec.sweep is not None and spec.sweep.parameter.split(".")[0] in ("vehicle", "plant")
-    for i, member in enumerate(members):
-        if (member.steps, member.physics_rate_hz, member.control_rate_hz, member.divergence) != grid:
-            raise invalid("sweep.parameter", f"member {i} changes the time grid or the divergence limits; members "
-                                             "of one batch share duration_s, physics_rate_hz, control_rate_hz and "
-                                             "divergence")
-        if sweeps_plant:
-            try:
-                member.plant_vehicle
-            except ParameterError as exc:
-                raise invalid(f"sweep.values[{i}]", f"{exc.field}: {exc.reason}") from None
+        check_members(spec)
+    except ParameterError as exc:
+        raise RequestError(422, "invalid request", error_list(exc)) from None
+    return spec
 
 
 @router.post("", status_code=202, response_model=BatchOut, responses=QUEUE_FULL,
              summary="Queue a Monte Carlo or sweep batch")
 def create_batch(spec: BatchSpec, state: AppState = Depends(get_state)) -> BatchOut:
     """Validate every member, queue the batch and answer at once with its id (poll it for progress)."""
-    validate_batch(spec, state.settings, state.batches.workers)
+    spec = validate_batch(spec, state.settings, state.batches.workers)
     return batch_out(state.batches.submit(spec))
 
 

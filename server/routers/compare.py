@@ -1,13 +1,17 @@
 """``POST /api/compare``: fly one scenario with several controllers and compare them."""
+import math
 from typing import Any
 
 from fastapi import APIRouter, Depends, Response
 from pydantic import BaseModel, ConfigDict, Field
 
-from server.routers.deps import ERRORS, AppState, check_duration, get_state
+from server.routers.deps import ERRORS, AppState, check_memory, get_state, server_scenario
 from server.routers.mapping import json_response
-from sim_core.compare import DEFAULT_CONTROLLERS, DEFAULT_MAX_POINTS, ComparisonResult, compare_controllers
+from sim_core.compare import (DEFAULT_CONTROLLERS, DEFAULT_MAX_POINTS, MAX_RECORDED_ROWS, ComparisonResult,
+                              compare_controllers)
+from sim_core.layout import REFERENCE_SIZE
 from sim_core.scenario import Scenario
+from sim_core.simulate import DELIVERED_COLUMNS, SERIES_COLUMNS, estimate_memory_bytes
 
 MAX_CONTROLLERS = 16
 
@@ -27,6 +31,21 @@ class CompareRequest(BaseModel):
                             description="Most rows per run's returned series (metrics use every step).")
 
 
+ANSWER_BYTES_PER_VALUE = 160
+"""Memory per value of the answer's series: the float and its list slot in the result, its copies by
+``model_dump`` and ``json_safe``, and its text in the JSON body (measured about 130 bytes)."""
+
+
+def compare_memory_bytes(scenario: Scenario, controllers: int, max_points: int) -> int:
+    """Memory a comparison needs: its batch (one member per controller, as ``compare_controllers``
+    records it) and its answer (every controller's thinned series, as Python objects and JSON text)."""
+    record_every = max(1, math.ceil(scenario.steps / MAX_RECORDED_ROWS))
+    rows = min(max_points, scenario.steps // record_every + 1)
+    columns = len(SERIES_COLUMNS) + len(DELIVERED_COLUMNS) + REFERENCE_SIZE
+    return (estimate_memory_bytes(scenario, controllers, record_every, 1)
+            + controllers * rows * columns * ANSWER_BYTES_PER_VALUE)
+
+
 def build_router() -> APIRouter:
     """The compare router."""
     router = APIRouter(prefix="/api", tags=["compare"], responses={k: ERRORS[k] for k in (401, 413, 422)})
@@ -35,9 +54,12 @@ def build_router() -> APIRouter:
     def compare(request: CompareRequest, state: AppState = Depends(get_state)) -> Response:
         """One batch, one member per controller: the same plant, reference, start and time grid.
         Answers a table row per controller and each run's metrics and thinned series."""
-        check_duration(request.scenario.duration_s, state.settings, "scenario.duration_s")
+        scenario = server_scenario(request.scenario, state.settings, "scenario.duration_s")
+        check_memory(compare_memory_bytes(scenario, len(request.controllers), request.max_points), state.settings,
+                     "scenario.duration_s", f"comparing {len(request.controllers)} controllers",
+                     "shorten duration_s, lower physics_rate_hz or max_points, or compare fewer controllers")
         with state.run_slots:
-            result = compare_controllers(request.scenario, request.controllers, max_points=request.max_points)
+            result = compare_controllers(scenario, request.controllers, max_points=request.max_points)
         return json_response(result)
 
     return router

@@ -13,6 +13,7 @@ from server.executor import BatchManager, RunSlots
 from server.schemas import ErrorResponse
 from server.settings import Settings
 from server.storage import Storage
+from sim_core.scenario import Scenario
 
 _bearer = HTTPBearer(auto_error=False, description="The server's API token (QUADSAT_API_TOKEN).")
 
@@ -35,6 +36,8 @@ class AppState:
     batches: BatchManager
     run_slots: RunSlots
     live_view: Any = None
+    mapping_slots: RunSlots | None = None
+    """Mapping previews wait here, not behind single runs (a preview takes milliseconds, a run seconds)."""
 
 
 class RequestError(Exception):
@@ -82,10 +85,37 @@ def check_duration(duration_s: float, settings: Settings, field: str) -> None:
                              "(QUADSAT_MAX_DURATION_S)")
 
 
-def check_memory(needed_bytes: float, settings: Settings, field: str, what: str = "this run") -> None:
+def check_memory(needed_bytes: float, settings: Settings, field: str, what: str = "this run",
+                 remedy: str = "shorten duration_s or lower physics_rate_hz") -> None:
     """422 naming ``field`` when ``what`` would need more memory than ``QUADSAT_MAX_MEMORY_MB``."""
     needed_mb = needed_bytes / 2**20
     if needed_mb > settings.max_memory_mb:
         raise invalid(field, f"{what} would need about {needed_mb:,.0f} MiB, over this server's limit of "
-                             f"{settings.max_memory_mb:,.0f} MiB (QUADSAT_MAX_MEMORY_MB); shorten duration_s or "
-                             "lower physics_rate_hz")
+                             f"{settings.max_memory_mb:,.0f} MiB (QUADSAT_MAX_MEMORY_MB); {remedy}")
+
+
+def default_duration_s(settings: Settings) -> float:
+    """The ``duration_s`` this server flies when a scenario gives none: the schema's default, or the
+    server's limit where that is lower (the OpenAPI document publishes the same)."""
+    return min(float(Scenario.model_fields["duration_s"].default), settings.max_duration_s)
+
+
+def server_scenario(scenario: Scenario, settings: Settings, field: str) -> Scenario:
+    """``scenario`` as this server flies it: :func:`default_duration_s` when it gives no
+    ``duration_s`` (a satellite emulation derives its own), checked against the duration limit.
+
+    Raises
+    ------
+    RequestError
+        422 naming ``field`` when the duration is over the limit or shorter than a control period.
+    """
+    if ("duration_s" not in scenario.model_fields_set and scenario.duration_s > settings.max_duration_s
+            and getattr(scenario.reference, "type", None) != "satellite"):
+        given = set(scenario.model_fields_set)
+        scenario = scenario.model_copy(update={"duration_s": default_duration_s(settings)})
+        object.__setattr__(scenario, "__pydantic_fields_set__", given)  # still not given by the sender
+        if scenario.control_steps < 1:
+            raise invalid(field, f"this server's default of {scenario.duration_s:g} s (QUADSAT_MAX_DURATION_S) "
+                                 "is shorter than one control period: give duration_s")
+    check_duration(scenario.duration_s, settings, field)
+    return scenario

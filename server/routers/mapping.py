@@ -25,7 +25,7 @@ def build_router() -> APIRouter:
     def mapping(request: MappingRequest, state: AppState = Depends(get_state)) -> Response:
         """Length and time scales, the scaled lab trajectory and every limit it meets — or which limit
         fails and by how much (``feasible`` false, ``reasons``)."""
-        with state.run_slots:
+        with state.mapping_slots or state.run_slots:  # its own queue: previews never wait behind runs
             result = map_satellite(request)
         return json_response(result)
 

@@ -16,8 +16,8 @@ from fastapi import APIRouter, BackgroundTasks, Depends, Query, Request, Respons
 from starlette.concurrency import run_in_threadpool
 
 from server.executor import ClientGone
-from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, RequestError, check_duration, check_memory,
-                                 get_state, not_found)
+from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, RequestError, check_memory, get_state,
+                                 not_found, server_scenario)
 from server.schemas import ErrorResponse, RunOut, RunPage, RunSummary, SeriesOut, json_safe
 from server.storage import SeriesNotStored, Storage, StoredRun
 from sim_core.scenario import Scenario
@@ -160,7 +160,7 @@ async def create_run(scenario: Scenario, request: Request, background: Backgroun
     """
     start = time.perf_counter()
     settings = state.settings
-    check_duration(scenario.duration_s, settings, "duration_s")
+    scenario = server_scenario(scenario, settings, "duration_s")
     record_every = max(1, math.ceil(scenario.steps / (settings.max_series_rows - 1)))
     check_memory(run_memory_bytes(scenario, record_every), settings, "duration_s")
     run_id = uuid.uuid4().hex

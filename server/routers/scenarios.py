@@ -14,7 +14,7 @@ from typing import Any
 from fastapi import APIRouter, Depends, Query
 from pydantic import BaseModel, Field, ValidationError
 
-from server.routers.deps import ERRORS, AppState, RequestError, check_duration, get_state
+from server.routers.deps import ERRORS, AppState, RequestError, check_duration, get_state, server_scenario
 from server.validation import error_list
 from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.specification import MappingRequest
@@ -75,6 +75,7 @@ def validate_scenario(scenario: Scenario, state: AppState = Depends(get_state)) 
     """422 with one ``{field, message}`` per problem (the same list ``POST /api/runs`` answers),
     or 200 with the completed scenario. Nothing is simulated or stored."""
     submitted = scenario.model_dump(mode="json")
+    scenario = server_scenario(scenario, state.settings, "duration_s")
     try:
         completed = complete_scenario(scenario)
     except ValidationError as exc:

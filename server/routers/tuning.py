@@ -10,8 +10,8 @@ from fastapi import APIRouter, Depends, Query, Response
 from pydantic import BaseModel, Field
 
 from server.executor import QueueFull
-from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, check_duration, check_memory, get_state,
-                                 invalid, not_found)
+from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, check_memory, get_state, invalid,
+                                 not_found, server_scenario)
 from server.schemas import BatchStatus
 from server.storage import ACTIVE_BATCH_STATES, StoredBatch
 from server.tuning_jobs import KIND
@@ -59,15 +59,23 @@ def tuning_out(state: AppState, job: StoredBatch, with_trials: bool = True) -> T
                      finished_at=job.finished_at, error=job.error or None, result=result, trials=trials)
 
 
-def validate_tuning(spec: TuningSpec, state: AppState) -> None:
+def validate_tuning(spec: TuningSpec, state: AppState) -> TuningSpec:
     """Refuse, before queueing, a search the server could not or would not run (422 naming the field).
+
+    Returns
+    -------
+    TuningSpec
+        ``spec`` as the server runs it (its scenario with the server's default duration, when it
+        gives none).
 
     Raises
     ------
     RequestError or ParameterError
     """
     settings = state.settings
-    check_duration(spec.scenario.duration_s, settings, "scenario.duration_s")
+    scenario = server_scenario(spec.scenario, settings, "scenario.duration_s")
+    if scenario is not spec.scenario:
+        spec = spec.model_copy(update={"scenario": scenario})
     problem = prepare(spec)  # ParameterError -> 422 naming objectives[i], parameters.<name>, ...
     members = (spec.population_size + 1) * problem.monte_carlo.runs
     if members > settings.max_batch_size:
@@ -76,6 +84,7 @@ def validate_tuning(spec: TuningSpec, state: AppState) -> None:
                                     f"{settings.max_batch_size} (QUADSAT_MAX_BATCH_SIZE)")
     check_memory(estimate_memory_bytes(spec.scenario, members, problem.record_every), settings,
                  "population", f"a generation of {members} members")
+    return spec
 
 
 @router.post("", status_code=202, response_model=TuningOut, responses=QUEUE_FULL,
@@ -83,7 +92,7 @@ def validate_tuning(spec: TuningSpec, state: AppState) -> None:
 def create_tuning(spec: TuningSpec, state: AppState = Depends(get_state)) -> TuningOut:
     """Check the search (objectives, search space, ranges, limits), queue it and answer at once with its
     id; poll ``GET /api/tuning/{id}`` for progress and the result."""
-    validate_tuning(spec, state)
+    spec = validate_tuning(spec, state)
     manager = state.batches
     active = state.storage.count_active_batches()
     if active >= state.settings.max_queued_jobs:

@@ -24,6 +24,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from sim_core import quaternion
 from sim_core.cached_model import CachedDerivedModel
 from sim_core.errors import ParameterError
+from sim_core.ranges import components, plausible, range_text
 from sim_core.disturbances import DisturbanceSettings
 from sim_core.satellite.maneuvers import Circumnavigation, Maneuver
 from sim_core.satellite.presets import SATELLITE_PRESETS
@@ -36,6 +37,21 @@ MAX_ALTITUDE_KM = 100_000.0
 MAX_MANEUVER_DURATION_S = 10 * 86400.0
 LAB_MAX_DURATION_S = 3600.0
 """Longest lab flight: the scenario schema's ``MAX_DURATION_S``."""
+# Plausible ranges of a satellite (sim_core.ranges): from a 4 g chip satellite (KickSat Sprite) to
+# above the ISS (420 t, principal moments about 1e8 kg·m²), with margin.
+SATELLITE_MASS_RANGE_KG = (1e-3, 1e6)
+SATELLITE_INERTIA_RANGE_KGM2 = (1e-9, 1e10)
+MAX_SATELLITE_THRUST_N = 1e6
+MAX_SATELLITE_TORQUE_NM = 1e6
+MAX_LAB_EXTENT_M = 1e3
+_SatelliteEntry = components(-SATELLITE_INERTIA_RANGE_KGM2[1], SATELLITE_INERTIA_RANGE_KGM2[1])
+_SatelliteThrust = components(0.0, MAX_SATELLITE_THRUST_N)
+_SatelliteTorque = components(0.0, MAX_SATELLITE_TORQUE_NM)
+_LabCoordinate = components(-MAX_LAB_EXTENT_M, MAX_LAB_EXTENT_M)
+_LabPoint = tuple[_LabCoordinate, _LabCoordinate, _LabCoordinate]
+_SATELLITE_WHY = "from a 4 g chip satellite to above the ISS"
+LAB_RANGE = (f"Plausible range of each component {range_text(-MAX_LAB_EXTENT_M, MAX_LAB_EXTENT_M)} m: "
+             "larger than any indoor flight hall.")
 LVLH_AXES = {"radial": 0, "along_track": 1, "cross_track": 2}
 LEVEL_FROM_LVLH = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 """Rows: the level frame's axes (along-track, cross-track, radial) in LVLH components."""
@@ -43,7 +59,7 @@ LEVEL_FROM_LVLH = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 
 def _triple(value: Any) -> Any:
     """Accept a scalar for a per-axis quantity (the same on every axis)."""
-    if isinstance(value, (int, float)):
+    if isinstance(value, (int, float)) and not isinstance(value, bool):  # true is no thrust
         return (float(value),) * 3
     return value
 
@@ -54,9 +70,9 @@ class AttitudeSpec(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     quaternion: tuple[float, float, float, float] | None = Field(
         None, description="Scalar first, body -> LVLH (x radial, y along-track, z cross-track); normalised.")
-    yaw_deg: float = Field(0.0, ge=-360, le=360, description="About the radial axis (deg).")
-    pitch_deg: float = Field(0.0, ge=-90, le=90, description="About the cross-track axis (deg).")
-    roll_deg: float = Field(0.0, ge=-360, le=360, description="About the along-track axis (deg).")
+    yaw_deg: float = Field(0.0, strict=True, ge=-360, le=360, description="About the radial axis (deg).")
+    pitch_deg: float = Field(0.0, strict=True, ge=-90, le=90, description="About the cross-track axis (deg).")
+    roll_deg: float = Field(0.0, strict=True, ge=-360, le=360, description="About the along-track axis (deg).")
 
     @field_validator("quaternion")
     @classmethod
@@ -95,15 +111,25 @@ class SatelliteSpec(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str = Field("satellite", max_length=200)
     preset: str | None = Field("cubesat_3u", description=f"Satellite preset filling missing fields: one of {sorted(SATELLITE_PRESETS)}, or null.")
-    mass_kg: float = Field(gt=0, le=1e6, description="Mass M (kg).")
-    inertia_kgm2: Matrix3 = Field(description="Inertia tensor about the centre of mass in body axes (kg·m²): 3 principal moments or 3×3.")
-    thrust_max_n: Vector3 = Field(description="Largest thrust along each body axis, either sign (N); a scalar means all three.")
-    torque_max_nm: Vector3 = Field(description="Largest torque about each body axis, either sign (N·m); a scalar means all three.")
-    altitude_km: float = Field(description=f"Circular-orbit altitude of the target (km), at least {MIN_ALTITUDE_KM:g}.")
+    mass_kg: float = plausible(..., *SATELLITE_MASS_RANGE_KG, description="Mass M (kg).", why=_SATELLITE_WHY)
+    inertia_kgm2: tuple[tuple[_SatelliteEntry, _SatelliteEntry, _SatelliteEntry],
+                        tuple[_SatelliteEntry, _SatelliteEntry, _SatelliteEntry],
+                        tuple[_SatelliteEntry, _SatelliteEntry, _SatelliteEntry]] = Field(
+        description="Inertia tensor about the centre of mass in body axes (kg·m²): 3 principal moments or 3×3. "
+                    f"Plausible range of each principal moment {range_text(*SATELLITE_INERTIA_RANGE_KGM2)}: "
+                    f"{_SATELLITE_WHY}.")
+    thrust_max_n: tuple[_SatelliteThrust, _SatelliteThrust, _SatelliteThrust] = Field(
+        description="Largest thrust along each body axis, either sign (N); a scalar means all three; not zero on "
+                    f"every axis. Plausible range of each {range_text(0, MAX_SATELLITE_THRUST_N)}: a satellite "
+                    "without thrust flies no maneuver, and more than a launcher's first stage is no thruster.")
+    torque_max_nm: tuple[_SatelliteTorque, _SatelliteTorque, _SatelliteTorque] = Field(
+        description="Largest torque about each body axis, either sign (N·m); a scalar means all three. Plausible "
+                    f"range of each {range_text(0, MAX_SATELLITE_TORQUE_NM)}: far above any attitude actuator.")
+    altitude_km: float = Field(strict=True, description=f"Circular-orbit altitude of the target (km), at least {MIN_ALTITUDE_KM:g}.")
     attitude: AttitudeSpec = Field(default_factory=AttitudeSpec, description="Fixed attitude held in LVLH.")
     maneuver: Maneuver = Field(default_factory=Circumnavigation, description="What the satellite flies relative to the target.")
-    duration_s: float | None = Field(None, gt=0, le=MAX_MANEUVER_DURATION_S, description="Maneuver duration (s); default one orbital period.")
-    isp_s: float = Field(220.0, gt=0, le=1e5, description="Specific impulse of the thrusters (s), for the propellant mass of the emulated flight (hydrazine monopropellant ≈ 220 s, cold gas ≈ 70 s, electric ≈ 1500+ s).")
+    duration_s: float | None = Field(None, strict=True, gt=0, le=MAX_MANEUVER_DURATION_S, description="Maneuver duration (s); default one orbital period.")
+    isp_s: float = Field(220.0, strict=True, gt=0, le=1e5, description="Specific impulse of the thrusters (s), for the propellant mass of the emulated flight (hydrazine monopropellant ≈ 220 s, cold gas ≈ 70 s, electric ≈ 1500+ s).")
 
     @model_validator(mode="before")
     @classmethod
@@ -133,9 +159,18 @@ class SatelliteSpec(BaseModel):
             raise ValueError(f"{info.field_name} must be finite and non-negative on every axis, got {list(v)}")
         return v
 
+    @field_validator("thrust_max_n")
+    @classmethod
+    def _some_thrust(cls, v):
+        if max(v) <= 0:
+            raise ValueError("must be positive on at least one axis: a satellite without thrust flies no maneuver")
+        return v
+
     @field_validator("inertia_kgm2", mode="before")
     @classmethod
     def _principal_to_matrix(cls, v):
+        if isinstance(v, (list, tuple)) and any(isinstance(c, bool) for c in v):
+            return v  # booleans are no moments: the strict type check refuses them
         try:
             values = np.asarray(v, dtype=float) if isinstance(v, (list, tuple)) else None
         except (TypeError, ValueError):
@@ -163,6 +198,10 @@ class SatelliteSpec(BaseModel):
         if eig[0] + eig[1] < eig[2] * (1 - 1e-9):
             raise ValueError(f"principal moments {eig.tolist()} violate the triangle inequality "
                              "I1 + I2 >= I3 (no rigid body has them)")
+        low, high = SATELLITE_INERTIA_RANGE_KGM2
+        if eig[0] < low or eig[-1] > high:
+            raise ValueError(f"principal moments {eig.tolist()} are outside the plausible range "
+                             f"{range_text(low, high)} kg·m² ({_SATELLITE_WHY})")
         return v
 
     @field_validator("altitude_km")
@@ -210,23 +249,23 @@ class LabSpec(CachedDerivedModel):
     """The lab where the quadrotor flies: volume, hover centre, time budget and emulation limits."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    volume_min_m: Vector3 = Field((-2.0, -2.0, 0.3), description="Lower corner of the flight volume (m), lab frame (z up).")
-    volume_max_m: Vector3 = Field((2.0, 2.0, 3.0), description="Upper corner of the flight volume (m).")
-    hover_centre_m: Vector3 | None = Field(None, description="Lab point the anchor maps to (m); default the volume's centre.")
-    flight_time_budget_s: float = Field(60.0, gt=0, le=LAB_MAX_DURATION_S, description="Longest allowed lab flight (s).")
-    emulation_tilt_limit_deg: float = Field(10.0, gt=0, le=60, description="Roll/pitch limit while emulating (deg).")
-    capability_margin: float = Field(0.7, gt=0, le=1, description="Share of the quadrotor's horizontal, climb, descent and angular acceleration a maneuver may use (the rest is headroom for feedback).")
-    fill_fraction: float = Field(0.9, gt=0, le=1, description="Share of the distance to the walls the automatic length scale uses.")
-    max_speed_m_s: float = Field(2.0, gt=0, le=50, description="Highest lab speed allowed (m/s).")
+    volume_min_m: _LabPoint = Field((-2.0, -2.0, 0.3), description="Lower corner of the flight volume (m), lab frame (z up). " + LAB_RANGE)
+    volume_max_m: _LabPoint = Field((2.0, 2.0, 3.0), description="Upper corner of the flight volume (m). " + LAB_RANGE)
+    hover_centre_m: _LabPoint | None = Field(None, description="Lab point the anchor maps to (m); default the volume's centre. " + LAB_RANGE)
+    flight_time_budget_s: float = Field(60.0, strict=True, gt=0, le=LAB_MAX_DURATION_S, description="Longest allowed lab flight (s).")
+    emulation_tilt_limit_deg: float = Field(10.0, strict=True, gt=0, le=60, description="Roll/pitch limit while emulating (deg).")
+    capability_margin: float = Field(0.7, strict=True, gt=0, le=1, description="Share of the quadrotor's horizontal, climb, descent and angular acceleration a maneuver may use (the rest is headroom for feedback).")
+    fill_fraction: float = Field(0.9, strict=True, gt=0, le=1, description="Share of the distance to the walls the automatic length scale uses.")
+    max_speed_m_s: float = Field(2.0, strict=True, gt=0, le=50, description="Highest lab speed allowed (m/s).")
     # Lower bounds keep 1/λ² finite in every scaled quantity (a 1e-300 time scale divided by zero).
-    length_scale: float | None = Field(None, ge=1e-9, le=1e3, description="λ_L (lab m per orbit m); default the largest that fits the volume.")
-    time_scale: float | None = Field(None, ge=1e-6, le=1e3, description="λ_T (lab s per orbit s); default the flight-time budget over the maneuver duration.")
+    length_scale: float | None = Field(None, strict=True, ge=1e-9, le=1e3, description="λ_L (lab m per orbit m); default the largest that fits the volume.")
+    time_scale: float | None = Field(None, strict=True, ge=1e-6, le=1e3, description="λ_T (lab s per orbit s); default the flight-time budget over the maneuver duration.")
     anchor: Literal["maneuver_centre", "target"] = Field(
         "maneuver_centre", description="Orbit point placed at the hover centre: the centre of the box around the maneuver and the target, or the target.")
     emulation_mode: Literal["in_the_loop", "replay"] = Field(
         "in_the_loop", description="in_the_loop: the satellite's own GNC and CW dynamics close the loop through the quadrotor (its mass, thrust and torque limits act); replay: the quadrotor tracks the scaled planned trajectory (the satellite's limits do not act).")
     fidelity_tolerance_percent: float = Field(
-        5.0, gt=0, le=100, description="Largest mapped-back position error (% of the maneuver size) for which the emulation is called faithful.")
+        5.0, strict=True, gt=0, le=100, description="Largest mapped-back position error (% of the maneuver size) for which the emulation is called faithful.")
     lab_axes: tuple[str, str, str] = Field(
         ("along_track", "cross_track", "radial"),
         description="LVLH axis along lab x, y, z: 'radial', 'along_track', 'cross_track', each optionally prefixed with '-'; must be right-handed.")
@@ -289,9 +328,9 @@ class SatelliteControllerSettings(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     feedback: bool = Field(True, description="Close the loop on the measured relative state (off: open-loop planned thrust only).")
     position_error_max_m: float | None = Field(
-        None, gt=0, le=1e7, description="Bryson position-error scale (orbit m); default: the lab's fidelity tolerance × the maneuver size.")
+        None, strict=True, gt=0, le=1e7, description="Bryson position-error scale (orbit m); default: the lab's fidelity tolerance × the maneuver size.")
     velocity_error_max_m_s: float | None = Field(
-        None, gt=0, le=1e5, description="Bryson velocity-error scale (orbit m/s); default sqrt(F_max/M × position_error_max_m).")
+        None, strict=True, gt=0, le=1e5, description="Bryson velocity-error scale (orbit m/s); default sqrt(F_max/M × position_error_max_m).")
     attitude_control: bool = Field(True, description="Slew the held attitude's yaw with the satellite's torque authority (off: the quadrotor holds the held yaw directly).")
 
 
@@ -299,9 +338,9 @@ class SatellitePerturbation(BaseModel):
     """The flown satellite as it differs from the one its GNC was designed for (Monte Carlo over the satellite)."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    mass_scale: float = Field(1.0, gt=0, le=100, description="True mass / design mass.")
-    inertia_scale: float = Field(1.0, gt=0, le=100, description="True inertia / design inertia.")
-    thrust_scale: float = Field(1.0, ge=0, le=100, description="Delivered thrust / commanded thrust.")
+    mass_scale: float = Field(1.0, strict=True, gt=0, le=100, description="True mass / design mass.")
+    inertia_scale: float = Field(1.0, strict=True, gt=0, le=100, description="True inertia / design inertia.")
+    thrust_scale: float = Field(1.0, strict=True, ge=0, le=100, description="Delivered thrust / commanded thrust.")
     thrust_misalignment_deg: Vector3 = Field(
         (0.0, 0.0, 0.0), description="Thrust misalignment as a small rotation vector in body axes (deg), each component within ±90.")
 

@@ -8,9 +8,10 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from sim_core import quaternion
+from sim_core.ranges import POSITION_RANGE, Position3
 from sim_core.trajectories.base import pack_reference
 
-Vector3 = tuple[float, float, float]
+Vector3 = Position3  # positions (m), bounded (sim_core.ranges)
 SETTLING_BAND = 0.02     # settled: within 2 % of the step angle
 RISE_FRACTION = 0.9      # rise time: first reaching 90 % of the step angle
 
@@ -28,8 +29,8 @@ class AttitudeStepReference(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["attitude_step"] = "attitude_step"
-    position_m: Vector3 = Field((0.0, 0.0, 0.0), description="Hover point (m), inertial.")
-    at_s: float = Field(1.0, ge=0, le=3600, description="Time of the step (s).")
+    position_m: Vector3 = Field((0.0, 0.0, 0.0), description="Hover point (m), inertial. " + POSITION_RANGE)
+    at_s: float = Field(1.0, strict=True, ge=0, le=3600, description="Time of the step (s).")
     quaternion: tuple[float, float, float, float] = Field(
         (math.cos(math.radians(15)), 0.0, 0.0, math.sin(math.radians(15))),
         description="Attitude after the step, scalar first, body -> inertial (normalised); default: heading 30°.")

@@ -7,8 +7,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim_core.trajectories.base import pack_reference
+from sim_core.ranges import POSITION_RANGE, Position3
 
-Vector3 = tuple[float, float, float]
+Vector3 = Position3  # positions (m), bounded (sim_core.ranges)
 
 
 def circle_samples(t: np.ndarray, center_m, radius_m: float, period_s: float, climb_rate_m_s: float = 0.0):
@@ -29,10 +30,10 @@ class CircleReference(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["circle"] = "circle"
-    center_m: Vector3 = Field((0.0, 0.0, 1.0), description="Centre (m), inertial.")
-    radius_m: float = Field(1.0, gt=0, le=1000, description="Radius (m).")
-    period_s: float = Field(10.0, gt=0, le=3600, description="Time of one lap (s).")
-    yaw_rad: float = Field(0.0, ge=-4 * np.pi, le=4 * np.pi, description="Constant heading (rad).")
+    center_m: Vector3 = Field((0.0, 0.0, 1.0), description="Centre (m), inertial. " + POSITION_RANGE)
+    radius_m: float = Field(1.0, strict=True, gt=0, le=1000, description="Radius (m).")
+    period_s: float = Field(10.0, strict=True, gt=0, le=3600, description="Time of one lap (s).")
+    yaw_rad: float = Field(0.0, strict=True, ge=-4 * np.pi, le=4 * np.pi, description="Constant heading (rad).")
 
     def sample(self, t: np.ndarray) -> np.ndarray:
         """Reference samples (len(t), 15) at times ``t`` (s)."""

@@ -7,8 +7,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim_core.trajectories.base import pack_reference
+from sim_core.ranges import POSITION_RANGE, Position3
 
-Vector3 = tuple[float, float, float]
+Vector3 = Position3  # positions (m), bounded (sim_core.ranges)
 
 
 class FigureEightReference(BaseModel):
@@ -21,10 +22,10 @@ class FigureEightReference(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["figure_eight"] = "figure_eight"
-    center_m: Vector3 = Field((0.0, 0.0, 1.0), description="Crossing point (m), inertial.")
-    size_m: float = Field(2.0, gt=0, le=1000, description="Length along x (m).")
-    period_s: float = Field(12.0, gt=0, le=3600, description="Time of one whole eight (s).")
-    yaw_rad: float = Field(0.0, ge=-4 * np.pi, le=4 * np.pi, description="Constant heading (rad).")
+    center_m: Vector3 = Field((0.0, 0.0, 1.0), description="Crossing point (m), inertial. " + POSITION_RANGE)
+    size_m: float = Field(2.0, strict=True, gt=0, le=1000, description="Length along x (m).")
+    period_s: float = Field(12.0, strict=True, gt=0, le=3600, description="Time of one whole eight (s).")
+    yaw_rad: float = Field(0.0, strict=True, ge=-4 * np.pi, le=4 * np.pi, description="Constant heading (rad).")
 
     def sample(self, t: np.ndarray) -> np.ndarray:
         """Reference samples (len(t), 15) at times ``t`` (s)."""

@@ -7,6 +7,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim_core.trajectories.base import pack_reference
+from sim_core.ranges import POSITION_RANGE, Position3
 
 
 class HoverReference(BaseModel):
@@ -14,8 +15,8 @@ class HoverReference(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["hover"] = "hover"
-    position_m: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="Hover point (m), inertial.")
-    yaw_rad: float = Field(0.0, ge=-4 * np.pi, le=4 * np.pi, description="Heading (rad).")
+    position_m: Position3 = Field((0.0, 0.0, 0.0), description="Hover point (m), inertial. " + POSITION_RANGE)
+    yaw_rad: float = Field(0.0, strict=True, ge=-4 * np.pi, le=4 * np.pi, description="Heading (rad).")
 
     def sample(self, t: np.ndarray) -> np.ndarray:
         """Reference samples (len(t), 15) at times ``t`` (s)."""

@@ -7,8 +7,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim_core.trajectories.base import pack_reference
+from sim_core.ranges import POSITION_RANGE, Position3
 
-Vector3 = tuple[float, float, float]
+Vector3 = Position3  # positions (m), bounded (sim_core.ranges)
 
 
 class StepReference(BaseModel):
@@ -20,10 +21,10 @@ class StepReference(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["step"] = "step"
-    from_m: Vector3 = Field((0.0, 0.0, 0.0), description="Position before the step (m), inertial.")
-    to_m: Vector3 = Field((0.0, 0.0, 1.0), description="Position after the step (m), inertial.")
-    at_s: float = Field(1.0, ge=0, le=3600, description="Time of the step (s).")
-    yaw_rad: float = Field(0.0, ge=-4 * np.pi, le=4 * np.pi, description="Heading (rad).")
+    from_m: Vector3 = Field((0.0, 0.0, 0.0), description="Position before the step (m), inertial. " + POSITION_RANGE)
+    to_m: Vector3 = Field((0.0, 0.0, 1.0), description="Position after the step (m), inertial. " + POSITION_RANGE)
+    at_s: float = Field(1.0, strict=True, ge=0, le=3600, description="Time of the step (s).")
+    yaw_rad: float = Field(0.0, strict=True, ge=-4 * np.pi, le=4 * np.pi, description="Heading (rad).")
 
     def sample(self, t: np.ndarray) -> np.ndarray:
         """Reference samples (len(t), 15) at times ``t`` (s)."""

@@ -7,8 +7,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from sim_core.trajectories.base import pack_reference
+from sim_core.ranges import POSITION_RANGE, Position3
 
-Vector3 = tuple[float, float, float]
+Vector3 = Position3  # positions (m), bounded (sim_core.ranges)
 SEGMENT_MIN_M = 1e-100
 """Segments shorter than this count as repeated points (their squared duration would underflow to 0)."""
 
@@ -27,10 +28,10 @@ class WaypointsReference(BaseModel):
     type: Literal["waypoints"] = "waypoints"
     points_m: list[Vector3] = Field(
         [(0.0, 0.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 1.0), (1.0, 1.0, 1.0)], min_length=1, max_length=10000,
-        description="Waypoints (m), inertial, in flying order.")
-    speed_m_s: float = Field(0.5, gt=0, le=100, description="Mean speed along each segment (m/s).")
-    start_s: float = Field(0.0, ge=0, le=3600, description="Time the first segment starts (s).")
-    yaw_rad: float = Field(0.0, ge=-4 * np.pi, le=4 * np.pi, description="Constant heading (rad).")
+        description="Waypoints (m), inertial, in flying order. " + POSITION_RANGE)
+    speed_m_s: float = Field(0.5, strict=True, gt=0, le=100, description="Mean speed along each segment (m/s).")
+    start_s: float = Field(0.0, strict=True, ge=0, le=3600, description="Time the first segment starts (s).")
+    yaw_rad: float = Field(0.0, strict=True, ge=-4 * np.pi, le=4 * np.pi, description="Constant heading (rad).")
 
     @field_validator("points_m")
     @classmethod
