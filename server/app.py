@@ -304,6 +304,9 @@ def publish_limits(schema: dict[str, Any], settings: Settings) -> dict[str, Any]
         duration["default"] = default_duration_s(settings)
     if (runs := prop("MonteCarloSpec", "runs")) is not None:
         runs["maximum"] = min(int(runs.get("maximum", settings.max_batch_size)), settings.max_batch_size)
+        if runs.get("default", 0) > runs["maximum"]:  # the library's default is over this server's limit: say so
+            runs.pop("default")
+            components["MonteCarloSpec"].setdefault("required", []).append("runs")
     if (values := prop("SweepSpec", "values")) is not None:
         values["maxItems"] = min(int(values.get("maxItems", settings.max_batch_size)), settings.max_batch_size)
     for name in ("BatchSpec", "BatchSpec-Input", "BatchSpec-Output"):

@@ -393,7 +393,8 @@ class VehicleSpec(BaseModel):
     """A vehicle preset with optional overrides (SI units)."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    preset: str = Field("os4", description=f"Vehicle preset: one of {sorted(PRESETS)}.")
+    preset: str = Field("os4", description=f"Vehicle preset: one of {sorted(PRESETS)}.",
+                        json_schema_extra={"enum": sorted(PRESETS)})
     mass_kg: float | None = plausible(None, *MASS_RANGE_KG, description="Mass (kg).", why=_SCALE_WHY)
     inertia_kgm2: tuple[_Moment, _Moment, _Moment] | tuple[tuple[_InertiaEntry, _InertiaEntry, _InertiaEntry],
                                                           tuple[_InertiaEntry, _InertiaEntry, _InertiaEntry],

@@ -73,7 +73,7 @@ def test_impossible_inertia_is_refused_by_name(inertia, words):
 def test_negative_thrust_limit_is_refused():
     with pytest.raises(ValidationError) as err:
         SatelliteSpec(thrust_max_n=[0.01, -0.01, 0.01])
-    assert "thrust_max_n" in fields_of(err.value)
+    assert "thrust_max_n[1]" in fields_of(err.value)  # the component out of its range
 
 
 def test_maneuver_parameters_are_validated():

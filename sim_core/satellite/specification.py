@@ -110,7 +110,8 @@ class SatelliteSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str = Field("satellite", max_length=200)
-    preset: str | None = Field("cubesat_3u", description=f"Satellite preset filling missing fields: one of {sorted(SATELLITE_PRESETS)}, or null.")
+    preset: str | None = Field("cubesat_3u", description=f"Satellite preset filling missing fields: one of {sorted(SATELLITE_PRESETS)}, or null.",
+                               json_schema_extra={"enum": [*sorted(SATELLITE_PRESETS), None]})
     mass_kg: float = plausible(..., *SATELLITE_MASS_RANGE_KG, description="Mass M (kg).", why=_SATELLITE_WHY)
     inertia_kgm2: tuple[tuple[_SatelliteEntry, _SatelliteEntry, _SatelliteEntry],
                         tuple[_SatelliteEntry, _SatelliteEntry, _SatelliteEntry],
@@ -125,7 +126,7 @@ class SatelliteSpec(BaseModel):
     torque_max_nm: tuple[_SatelliteTorque, _SatelliteTorque, _SatelliteTorque] = Field(
         description="Largest torque about each body axis, either sign (N·m); a scalar means all three. Plausible "
                     f"range of each {range_text(0, MAX_SATELLITE_TORQUE_NM)}: far above any attitude actuator.")
-    altitude_km: float = Field(strict=True, description=f"Circular-orbit altitude of the target (km), at least {MIN_ALTITUDE_KM:g}.")
+    altitude_km: float = Field(strict=True, ge=MIN_ALTITUDE_KM, le=MAX_ALTITUDE_KM, description=f"Circular-orbit altitude of the target (km), at least {MIN_ALTITUDE_KM:g}.")
     attitude: AttitudeSpec = Field(default_factory=AttitudeSpec, description="Fixed attitude held in LVLH.")
     maneuver: Maneuver = Field(default_factory=Circumnavigation, description="What the satellite flies relative to the target.")
     duration_s: float | None = Field(None, strict=True, gt=0, le=MAX_MANEUVER_DURATION_S, description="Maneuver duration (s); default one orbital period.")
