@@ -99,14 +99,22 @@ def test_duration_true_does_not_fly_one_second(client):
     ("satellite.mass_kg", 1e-300),
     ("satellite.inertia_kgm2", [1e308, 1e308, 1e308]),
     ("satellite.inertia_kgm2", [1e-300, 1e-300, 1e-300]),
-    ("satellite.thrust_max_n", 0),
-    ("satellite.thrust_max_n", [0, 0, 0]),
+    ("satellite.thrust_max_n", 1e308),
     ("satellite.thrust_max_n", True),
     ("lab.volume_max_m", [1e308, 1e308, 1e308]),
 ])
 def test_an_impossible_satellite_is_refused_by_the_mapping(client, path, value):
     fields = _fields(client.post("/api/mapping", json=_nested(path, value)))
     assert any(f == path or f.startswith(path + "[") for f in fields), fields
+
+
+def test_a_satellite_without_thrust_is_infeasible_for_a_maneuver_that_needs_thrust(client):
+    # Zero thrust is possible (a natural motion needs none: tests/test_satellite_mapping.py); a forced
+    # maneuver then fails on the satellite's thrust, with the reason.
+    answer = client.post("/api/mapping", json={"satellite": {"maneuver": {"type": "v_bar_approach"}, "thrust_max_n": 0}})
+    assert answer.status_code == 200, answer.text
+    assert answer.json()["feasible"] is False
+    assert "satellite_thrust" in [reason["limit"] for reason in answer.json()["reasons"]]
 
 
 @FAST

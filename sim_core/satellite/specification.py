@@ -120,13 +120,14 @@ class SatelliteSpec(BaseModel):
                     f"Plausible range of each principal moment {range_text(*SATELLITE_INERTIA_RANGE_KGM2)}: "
                     f"{_SATELLITE_WHY}.")
     thrust_max_n: tuple[_SatelliteThrust, _SatelliteThrust, _SatelliteThrust] = Field(
-        description="Largest thrust along each body axis, either sign (N); a scalar means all three; not zero on "
-                    f"every axis. Plausible range of each {range_text(0, MAX_SATELLITE_THRUST_N)}: a satellite "
-                    "without thrust flies no maneuver, and more than a launcher's first stage is no thruster.")
+        description="Largest thrust along each body axis, either sign (N); a scalar means all three (0: none, "
+                    "enough for a natural motion). Plausible range of each "
+                    f"{range_text(0, MAX_SATELLITE_THRUST_N)}: more than a launcher's first stage is no thruster.")
     torque_max_nm: tuple[_SatelliteTorque, _SatelliteTorque, _SatelliteTorque] = Field(
         description="Largest torque about each body axis, either sign (N·m); a scalar means all three. Plausible "
                     f"range of each {range_text(0, MAX_SATELLITE_TORQUE_NM)}: far above any attitude actuator.")
-    altitude_km: float = Field(strict=True, ge=MIN_ALTITUDE_KM, le=MAX_ALTITUDE_KM, description=f"Circular-orbit altitude of the target (km), at least {MIN_ALTITUDE_KM:g}.")
+    altitude_km: float = Field(strict=True, json_schema_extra={"minimum": MIN_ALTITUDE_KM, "maximum": MAX_ALTITUDE_KM},
+                               description=f"Circular-orbit altitude of the target (km), at least {MIN_ALTITUDE_KM:g}.")
     attitude: AttitudeSpec = Field(default_factory=AttitudeSpec, description="Fixed attitude held in LVLH.")
     maneuver: Maneuver = Field(default_factory=Circumnavigation, description="What the satellite flies relative to the target.")
     duration_s: float | None = Field(None, strict=True, gt=0, le=MAX_MANEUVER_DURATION_S, description="Maneuver duration (s); default one orbital period.")
@@ -158,13 +159,6 @@ class SatelliteSpec(BaseModel):
     def _non_negative(cls, v, info):
         if not all(math.isfinite(c) and c >= 0 for c in v):
             raise ValueError(f"{info.field_name} must be finite and non-negative on every axis, got {list(v)}")
-        return v
-
-    @field_validator("thrust_max_n")
-    @classmethod
-    def _some_thrust(cls, v):
-        if max(v) <= 0:
-            raise ValueError("must be positive on at least one axis: a satellite without thrust flies no maneuver")
         return v
 
     @field_validator("inertia_kgm2", mode="before")
