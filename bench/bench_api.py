@@ -18,7 +18,8 @@
   request start on an idle server and the writer's work is not hidden in either timing.
 - a ``--runs``-member Monte Carlo batch (10 s each) on the local process pool, from POST to
   ``done`` (polled every 20 ms), against the same members as one raw ``sim_core`` batch in this
-  process (``run_chunk`` over all members, numba parallel); aim within 2x the raw time.
+  process (``run_chunk`` over all members, numba parallel), alternated ``--repeats`` times so that
+  both see the same outside load; aim within 1.25x the raw time. ``--requests 0`` times the batch only.
 Compile and pool start-up are excluded: each path runs once before it is timed (the cold pool
 start is printed separately).
 """
@@ -132,8 +133,9 @@ def run_batch(client: httpx.Client, spec: dict) -> tuple[float, dict]:
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--requests", type=int, default=100)
+    parser.add_argument("--requests", type=int, default=100, help="POST /api/runs requests timed (0: only the batch).")
     parser.add_argument("--runs", type=int, default=1000)
+    parser.add_argument("--repeats", type=int, default=3, help="Pool and in-process batches, alternated.")
     parser.add_argument("--workers", type=int, default=None, help="Local pool processes (default: CPU count).")
     parser.add_argument("--server", choices=("process", "thread"), default="process",
                         help="quadsat serve in its own process (default) or uvicorn in a thread of this one.")
@@ -155,7 +157,7 @@ def main() -> None:
             server = BackgroundServer(create_app(Settings(data_dir=Path(data), live_view=False, workers=workers)), port)
         with server, httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=600) as client:
             minimal = MinimalClient(port)
-            for _ in range(5):
+            for _ in range(5 if args.requests else 0):
                 client.post("/api/runs", json=SCENARIO).raise_for_status()
                 minimal.post_run()
             latencies, raw_times, phases, stored_after = [], [], [], []
@@ -179,41 +181,54 @@ def main() -> None:
                     stored = _series_stored(client, run) - answered
                     if use_httpx:
                         stored_after.append(stored)
-            ms = np.array(latencies) * 1e3
-            raw_ms = statistics.median(raw_times) * 1e3
-            print(f"POST /api/runs ({args.server} server), 10 s scenario @ 1 kHz, {args.requests} requests: p50 {np.percentile(ms, 50):.1f} ms, "
-                  f"p95 {np.percentile(ms, 95):.1f} ms, mean {ms.mean():.1f} ms "
-                  f"(raw simulate() {raw_ms:.1f} ms; p50 / raw = {np.percentile(ms, 50) / raw_ms:.2f}x)")
-            if all(phases):
-                names = list(dict.fromkeys(name for p in phases for name in p))
-                outside = [lat * 1e3 - p.get("total", 0.0) for lat, p in zip(latencies, phases)]
-                print("  server phases, p50 ms: " + ", ".join(
-                    f"{name} {statistics.median(p.get(name, 0.0) for p in phases):.2f}" for name in names)
-                    + f"; outside the handler {statistics.median(outside):.2f}")
-            print(f"  series stored by the writer thread, p50 {statistics.median(stored_after) * 1e3:.1f} ms after "
-                  "the answer (polled every 0.5 ms)")
-            minimal_ms = np.array(minimal_latencies) * 1e3
-            minimal_outside = [lat * 1e3 - p.get("total", 0.0) for lat, p in zip(minimal_latencies, minimal_phases)]
-            print(f"  the same requests from a minimal client (the standard library's http.client, one kept-alive "
-                  f"connection), interleaved: p50 {np.percentile(minimal_ms, 50):.1f} ms, p95 "
-                  f"{np.percentile(minimal_ms, 95):.1f} ms (p50 / raw = {np.percentile(minimal_ms, 50) / raw_ms:.2f}x); "
-                  f"outside the handler {statistics.median(minimal_outside):.2f} ms: the rest of the difference is "
-                  "httpx's own time in this process")
+            if args.requests:
+                _print_requests(args, latencies, raw_times, phases, stored_after, minimal_latencies, minimal_phases)
 
             spec = {"scenario": SCENARIO, "monte_carlo": {"runs": args.runs, "seed": 1,
                                                           "inertia_scale": {"mean": 1.0, "std": 0.1}}}
             cold, _ = run_batch(client, {**spec, "monte_carlo": {**spec["monte_carlo"], "runs": 8}})
-            pool_wall, batch = run_batch(client, spec)
+            parsed = BatchSpec.model_validate(spec)
+            run_chunk(parsed, 0, 2)
+            pool_times, raw_times_batch = [], []
+            for _ in range(args.repeats):  # alternated, so that both see the same outside load
+                pool_wall, batch = run_batch(client, spec)
+                pool_times.append(pool_wall)
+                raw_times_batch.append(_timed(lambda: run_chunk(parsed, 0, parsed.size)))
 
-        parsed = BatchSpec.model_validate(spec)
-        run_chunk(parsed, 0, 2)
-        raw = min(_timed(lambda: run_chunk(parsed, 0, parsed.size)) for _ in range(2))
         print(f"first batch (8 runs) incl. starting the pool: {cold:.2f} s")
+        ratios = [p / r for p, r in zip(pool_times, raw_times_batch)]
         print(f"Monte Carlo batch of {args.runs} x 10 s on the local pool ({workers} processes, chunks of "
-              f"{batch['chunk_size']}): {pool_wall:.2f} s POST to done; raw sim_core batch in-process: {raw:.2f} s; "
-              f"ratio {pool_wall / raw:.2f}x")
+              f"{batch['chunk_size']}), POST to done, against the same members as one raw sim_core batch "
+              f"in-process, alternated {args.repeats} times:")
+        for p, r, q in zip(pool_times, raw_times_batch, ratios):
+            print(f"  pool {p:.2f} s, in-process {r:.2f} s: ratio {q:.2f}x")
+        print(f"  median ratio {statistics.median(ratios):.2f}x (aim <= 1.25x)")
         print(f"batch summary check: energy_j mean {batch['summary']['energy_j']['mean']:.3f} J over "
-              f"{batch['summary']['energy_j']['count']} members; p50 of requests {statistics.median(latencies) * 1e3:.1f} ms")
+              f"{batch['summary']['energy_j']['count']} members")
+
+
+def _print_requests(args, latencies, raw_times, phases, stored_after, minimal_latencies, minimal_phases) -> None:
+    ms = np.array(latencies) * 1e3
+    raw_ms = statistics.median(raw_times) * 1e3
+    print(f"POST /api/runs ({args.server} server), 10 s scenario @ 1 kHz, {args.requests} requests: p50 {np.percentile(ms, 50):.1f} ms, "
+          f"p95 {np.percentile(ms, 95):.1f} ms, mean {ms.mean():.1f} ms "
+          f"(raw simulate() {raw_ms:.1f} ms; p50 / raw = {np.percentile(ms, 50) / raw_ms:.2f}x)")
+    if all(phases):
+        names = list(dict.fromkeys(name for p in phases for name in p))
+        outside = [lat * 1e3 - p.get("total", 0.0) for lat, p in zip(latencies, phases)]
+        print("  server phases, p50 ms: " + ", ".join(
+            f"{name} {statistics.median(p.get(name, 0.0) for p in phases):.2f}" for name in names)
+            + f"; outside the handler {statistics.median(outside):.2f}")
+    print(f"  series stored by the writer thread, p50 {statistics.median(stored_after) * 1e3:.1f} ms after "
+          "the answer (polled every 0.5 ms)")
+    minimal_ms = np.array(minimal_latencies) * 1e3
+    minimal_outside = [lat * 1e3 - p.get("total", 0.0) for lat, p in zip(minimal_latencies, minimal_phases)]
+    print(f"  the same requests from a minimal client (the standard library's http.client, one kept-alive "
+          f"connection), interleaved: p50 {np.percentile(minimal_ms, 50):.1f} ms, p95 "
+          f"{np.percentile(minimal_ms, 95):.1f} ms (p50 / raw = {np.percentile(minimal_ms, 50) / raw_ms:.2f}x); "
+          f"outside the handler {statistics.median(minimal_outside):.2f} ms: the rest of the difference is "
+          "httpx's own time in this process")
+
 
 
 def _server_timing(header: str) -> dict[str, float]:

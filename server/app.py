@@ -30,7 +30,7 @@ from server.executor import BatchManager, QueueFull, RunSlots
 from server.routers import batches, compare, controllers, docs, health, live, mapping, presets, runs, scenarios
 from server.routers import flight
 from server.routers import tuning  # registers the "tuning" job kind (server/tuning_jobs.py)
-from server.routers.deps import AppState, RequestError, require_token
+from server.routers.deps import AppState, RequestError, known_query_only, require_token
 from server.settings import Settings
 from server.storage import Storage
 from server.validation import describe_errors, error_list, field_path
@@ -436,13 +436,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.openapi = openapi
     _install_error_handlers(app)
 
-    app.include_router(health.router)
+    app.include_router(health.router, dependencies=[Depends(known_query_only)])
     app.include_router(docs.build_router(app.title, app.openapi_url))  # Swagger UI from vendored files
+    api = [Depends(require_token), Depends(known_query_only)]
     for router in (live.router, presets.router, runs.router, batches.router, mapping.build_router(),
                    controllers.router, compare.build_router(), scenarios.router):
-        app.include_router(router, dependencies=[Depends(require_token)])
-    app.include_router(flight.router, dependencies=[Depends(require_token)])  # GET /api/runs/{id}/flight
-    app.include_router(tuning.router, dependencies=[Depends(require_token)])  # POST /api/tuning
+        app.include_router(router, dependencies=api)
+    app.include_router(flight.router, dependencies=api)  # GET /api/runs/{id}/flight
+    app.include_router(tuning.router, dependencies=api)  # POST /api/tuning
 
     app.add_middleware(RequestBodyGuard, max_bytes=settings.max_request_bytes)
     if settings.token:  # outside the body guard: authentication first

@@ -16,8 +16,8 @@ same way; a failed or cancelled batch resumes on request (``POST /api/batches/{i
 only its missing members are computed.
 
 Cancelling a running batch raises a cancel signal (a flag file for the local pool, a Dask
-``Event`` on a cluster) that each chunk checks after every :data:`CANCEL_CHECK_S` of simulated time,
-so the workers stop within about a second of simulation, not at the end of their chunk.
+``Event`` on a cluster) that each chunk checks about every :data:`CANCEL_CHECK_WALL_S` of computing
+(:func:`cancel_check_s`), so the workers stop within about a second, not at the end of their chunk.
 
 Pool workers watch their parent: when the server dies (even by ``kill -9``) they exit within
 :data:`PARENT_WATCH_S`, and with them the pool's resource tracker.
@@ -54,7 +54,9 @@ MAX_CHUNK_SIZE = 256
 CHUNKS_PER_WORKER = 4
 MAX_WORKER_LOSSES = 3
 POLL_S = 0.2
-CANCEL_CHECK_S = 1.0  # simulated seconds between two looks at a chunk's cancel signal
+CANCEL_CHECK_S = 1.0  # fewest simulated seconds between two looks at a chunk's cancel signal
+CANCEL_CHECK_WALL_S = 0.5  # about how long a chunk computes between two looks (s)
+SLOW_VEHICLE_STEPS_PER_S = 3e6  # one thread's speed, a third of PD's (9 M/s measured), so looks come sooner
 PARENT_WATCH_S = 0.5  # how often a pool worker checks that the server that started it is alive (s)
 RECONNECT_WAIT_S = 30.0  # longest wait for a Dask client to reconnect to its scheduler before resubmitting
 SLOT_POLL_S = 0.005  # how often a waiting run looks whether the simulator is free (s)
@@ -141,30 +143,47 @@ def default_chunk_size(total: int, workers: int) -> int:
     return max(1, min(MAX_CHUNK_SIZE, math.ceil(total / (max(1, workers) * CHUNKS_PER_WORKER))))
 
 
+def cancel_check_s(physics_rate_hz: float, members: int, threads: int = 1) -> float:
+    """Simulated seconds a chunk computes between two looks at its cancel signal.
+
+    About :data:`CANCEL_CHECK_WALL_S` of computing at a pessimistic :data:`SLOW_VEHICLE_STEPS_PER_S`
+    per thread, and at least :data:`CANCEL_CHECK_S`. Each look splits the compiled loop, and every
+    split copies the chunk's records once more (a tenth of a PD chunk's time when it looked every
+    simulated second); a chunk of a 10 s batch mostly runs in one go and a 600 s one still looks
+    every few seconds.
+    """
+    vehicle_steps_per_simulated_s = max(1.0, physics_rate_hz * members)
+    return max(CANCEL_CHECK_S, CANCEL_CHECK_WALL_S * SLOW_VEHICLE_STEPS_PER_S * max(1, threads)
+               / vehicle_steps_per_simulated_s)
+
+
 def run_chunk_job(spec_json: str, start: int, stop: int, cancel: CancelFlag | DaskCancelEvent | None = None
                   ) -> list[dict[str, Any]]:
     """Worker entry point: members ``start:stop`` of the batch given as JSON, their metrics.
 
-    With ``cancel``, the chunk looks at the signal after every :data:`CANCEL_CHECK_S` of simulated
+    With ``cancel``, the chunk looks at the signal after every :func:`cancel_check_s` of simulated
     time and stops (raising :class:`~sim_core.simulate.SimulationStopped`) once it is set.
     """
+    import numba
+
     from sim_core.uncertainty import run_chunk
 
     spec = BatchSpec.model_validate_json(spec_json)
     if cancel is None:
         return run_chunk(spec, start, stop)
+    look_every_s = cancel_check_s(spec.scenario.physics_rate_hz, stop - start, numba.get_num_threads())
     if not isinstance(cancel, CancelFlag):  # a Dask event: progress comes from finished chunks only
-        return run_chunk(spec, start, stop, chunk_s=CANCEL_CHECK_S, should_stop=cancel.is_set)
+        return run_chunk(spec, start, stop, chunk_s=look_every_s, should_stop=cancel.is_set)
     progress = ChunkProgress(f"{cancel.path}.{start}.progress")
     looks = [0]
     duration = spec.scenario.duration_s
 
     def look() -> bool:
         looks[0] += 1
-        progress.write(min(0.99, looks[0] * CANCEL_CHECK_S / duration))
+        progress.write(min(0.99, looks[0] * look_every_s / duration))
         return cancel.is_set()
 
-    return run_chunk(spec, start, stop, chunk_s=CANCEL_CHECK_S, should_stop=look)
+    return run_chunk(spec, start, stop, chunk_s=look_every_s, should_stop=look)
 
 
 def _watch_parent(parent_pid: int) -> None:
@@ -470,7 +489,7 @@ class BatchManager:
     def cancel(self, batch_id: str) -> bool:
         """Cancel a queued or running batch (finished members are kept); False if it was not active.
 
-        Its running chunks are told to stop (they look every :data:`CANCEL_CHECK_S` of simulated time).
+        Its running chunks are told to stop (they look about every :data:`CANCEL_CHECK_WALL_S` of computing).
         """
         changed = self.storage.set_batch_status(batch_id, "cancelled", only_if=ACTIVE_BATCH_STATES,
                                                 error="cancelled by request")

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from pydantic import Field, Strict
+from pydantic import BeforeValidator, Field, Strict
 
 Real = Annotated[float, Strict()]
 """A JSON number (an int or a float): booleans and numeric strings are refused."""
@@ -95,3 +95,17 @@ POSITION_RANGE = (f"Plausible range of each component {range_text(-MAX_POSITION_
 PositionComponent = components(-MAX_POSITION_M, MAX_POSITION_M)
 Position3 = tuple[PositionComponent, PositionComponent, PositionComponent]
 """A position (m), each component within ±:data:`MAX_POSITION_M`."""
+
+
+def _json_integer(value: Any) -> Any:
+    """A JSON integer: ``true``/``false`` and strings are refused; ``3.0`` is the integer 3 (JSON
+    Schema's ``integer`` includes numbers with a zero fraction)."""
+    if isinstance(value, (bool, str, bytes)):
+        raise ValueError("must be an integer number, not a boolean or a string")
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+Integer = Annotated[int, BeforeValidator(_json_integer)]
+"""An integer field that refuses booleans and strings (pydantic's lax ``int`` takes ``true`` as 1)."""

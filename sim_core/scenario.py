@@ -18,7 +18,7 @@ from sim_core.cached_model import CachedDerivedModel
 from sim_core.controllers import ControllerSettings, OpenLoopSettings
 from sim_core.disturbances import DisturbanceSettings
 from sim_core.errors import ParameterError
-from sim_core.ranges import MAX_POSITION_M, POSITION_RANGE, Position3, components, plausible, range_text
+from sim_core.ranges import MAX_POSITION_M, POSITION_RANGE, Integer, Position3, components, plausible, range_text
 from sim_core.trajectories import HoverReference, ReferenceSettings
 from sim_core.vehicle import VEHICLE, VehicleParameters, VehicleSpec
 
@@ -129,7 +129,7 @@ class Scenario(CachedDerivedModel):
                                        why="at most the physics rate; below 0.1 Hz nothing is controlled")
     disturbances: DisturbanceSettings = Field(default_factory=DisturbanceSettings)
     divergence: DivergenceLimits = Field(default_factory=DivergenceLimits)
-    seed: int = Field(0, ge=0, lt=2**63, strict=True, description="Random seed (gusts, sensor noise).")
+    seed: Integer = Field(0, ge=0, lt=2**63, description="Random seed (gusts, sensor noise).")
     # What each cached vehicle is derived from: a copy that changes none of these keeps it.
     derived_from: ClassVar[dict[str, tuple[str, ...]]] = {"nominal_vehicle": ("vehicle",),
                                                           "plant_vehicle": ("vehicle", "plant")}

@@ -522,8 +522,12 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
         s0, s1 = k0 * first.substeps, (k0 + kc) * first.substeps
         r0, r1 = s0 // record_every, s1 // record_every
         single = kc == total
-        buf = rec if single else np.ascontiguousarray(rec[:, r0:r1 + 1])
-        sat_buf = sat_rec if single else np.ascontiguousarray(sat_rec[:, r0:r1 + 1])
+        if single:
+            buf, sat_buf = rec, sat_rec
+        else:  # the loop writes every row of a chunk but the first, which holds the previous chunk's last state
+            buf = np.empty((n, r1 + 1 - r0, RECORD_SIZE))
+            buf[:, 0] = rec[:, r0]
+            sat_buf = np.ascontiguousarray(sat_rec[:, r0:r1 + 1])
         ref_part = packed.sample_reference(np.arange(s0, s1 + 1) * dt)
         loop(arrays, ChunkArrays(ref_part, buf, sat_buf, dt, first.substeps, k0, kc, record_every,
                                  packed.limits.copy()))

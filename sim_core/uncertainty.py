@@ -17,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from sim_core.errors import ParameterError, ParameterErrors, field_path, validation_errors
 from sim_core.scenario import Scenario, plant_vectors
+from sim_core.ranges import Integer
 from sim_core.simulate import build_controller, simulate_batch
 
 PLANT_FIELDS = ("mass_scale", "inertia_scale", "thrust_coefficient_scale", "drag_coefficient_scale")
@@ -66,8 +67,8 @@ class MonteCarloSpec(BaseModel):
     """Draw ``runs`` plants; the controller stays designed for the nominal vehicle."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    runs: int = Field(100, strict=True, ge=1, le=100_000, description="Number of members.")
-    seed: int = Field(0, strict=True, ge=0, lt=2**32, description="Seed of the draws (same seed, same plants).")
+    runs: Integer = Field(100, ge=1, le=100_000, description="Number of members.")
+    seed: Integer = Field(0, ge=0, lt=2**32, description="Seed of the draws (same seed, same plants).")
     mass_scale: Distribution | None = Field(default_factory=lambda: Distribution(std=0.1))
     inertia_scale: Distribution | None = None
     thrust_coefficient_scale: Distribution | None = None

@@ -193,6 +193,18 @@ def test_options_without_the_token_is_refused_before_its_body_is_read(token_clie
     assert authorised.status_code == 405  # no OPTIONS route; with the token the API answers as for any method
 
 
+def test_integers_take_json_integers_only(client):
+    assert client.post("/api/scenarios/validate", json={"seed": 6380.0}).json()["scenario"]["seed"] == 6380
+    for value in (True, "5", 1.5):
+        assert "seed" in _fields(client.post("/api/scenarios/validate", json={"seed": value}))
+
+
+def test_an_unknown_query_parameter_is_refused_naming_it(client):
+    fields = _fields(client.get("/api/runs?limt=5"))
+    assert list(fields) == ["query.limt"] and "limit" in fields["query.limt"]
+    assert client.get("/api/runs?limit=5").status_code == 200
+
+
 def test_two_host_headers_get_400(client):
     for hosts in (("localhost", "evil.example"), ("localhost", "localhost")):
         response = client.get("/api/health", headers=[("host", hosts[0]), ("host", hosts[1])])

@@ -36,7 +36,7 @@ EXAMPLES = 20  # per operation and generation mode
 SCHEMA_STATABLE = ("Input should", "Field required", "Extra inputs are not permitted", "String should",
                    "List should", "Tuple should", "Value should", "Unable to extract tag", "Input tag",
                    "exceeds this server's limit", "unknown vehicle preset", "unknown satellite preset",
-                   "not valid JSON", "must be a finite number")
+                   "not valid JSON", "must be a finite number", "must be an integer number", "unknown query parameter")
 
 
 def refused_only_by_cross_field_rules(ctx, response, case) -> None:

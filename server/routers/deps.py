@@ -78,6 +78,21 @@ async def require_token(request: Request,
                             headers={"WWW-Authenticate": "Bearer"})
 
 
+async def known_query_only(request: Request) -> None:
+    """422 naming each query parameter the route does not take (a typo such as ``?limt=5`` would
+    otherwise be ignored without a word)."""
+    route = request.scope.get("route")
+    dependant = getattr(route, "dependant", None)
+    if dependant is None or not request.query_params:
+        return
+    known = {param.alias for param in dependant.query_params}
+    unknown = sorted(set(request.query_params) - known)
+    if unknown:
+        takes = f"this route takes {', '.join(sorted(known))}" if known else "this route takes no query parameters"
+        raise RequestError(422, "invalid request", [{"field": f"query.{name}", "message": f"unknown query parameter; {takes}"}
+                                                    for name in unknown])
+
+
 def check_duration(duration_s: float, settings: Settings, field: str) -> None:
     """422 when a scenario asks for more simulated time than the server allows."""
     if not math.isfinite(duration_s) or duration_s > settings.max_duration_s:
