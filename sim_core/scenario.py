@@ -18,7 +18,8 @@ from sim_core.cached_model import CachedDerivedModel
 from sim_core.controllers import ControllerSettings, OpenLoopSettings
 from sim_core.disturbances import DisturbanceSettings
 from sim_core.errors import ParameterError
-from sim_core.ranges import MAX_POSITION_M, POSITION_RANGE, Integer, Position3, components, plausible, range_text
+from sim_core.ranges import (MAX_POSITION_M, POSITION_RANGE, Integer, Position3, Real, components, plausible,
+                             range_text)
 from sim_core.trajectories import HoverReference, ReferenceSettings
 from sim_core.vehicle import VEHICLE, VehicleParameters, VehicleSpec
 
@@ -45,7 +46,7 @@ MAX_BODY_RATE_RAD_S = 1e3   # 160 turns a second: beyond what any airframe survi
 _Speed = components(-MAX_SPEED_M_S, MAX_SPEED_M_S)
 _BodyRate = components(-MAX_BODY_RATE_RAD_S, MAX_BODY_RATE_RAD_S)
 _RotorSpeed = components(0.0, 1e5)
-_QuaternionComponent = components(-1e6, 1e6)
+_QuaternionComponent = Real  # any scale: the quaternion is normalised
 
 
 class PlantSpec(BaseModel):

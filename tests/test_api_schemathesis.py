@@ -61,6 +61,14 @@ CONFIG = schemathesis.Config.from_dict({"checks": {
     "positive_data_acceptance": {"expected-statuses": ["2xx", "401", "404", "409", "422", "429", "503"]}}})
 
 
+def _describe(exc: BaseException, depth: int = 0) -> str:
+    """The failure and, for a group (hypothesis's flaky report, schemathesis's failure group), each member."""
+    text = f"{type(exc).__name__}: {str(exc)[:1500]}"
+    for inner in getattr(exc, "exceptions", ())[:3] if depth < 3 else ():
+        text += "\n  " + _describe(inner, depth + 1).replace("\n", "\n  ")
+    return text
+
+
 @pytest.fixture(scope="module")
 def api_schema(tmp_path_factory):
     app = create_app(Settings(data_dir=tmp_path_factory.mktemp("schemathesis"), live_view=False, api_token=TOKEN,
@@ -86,10 +94,8 @@ def test_the_published_schema_is_a_true_contract(api_schema):
                 check()
             except Unsatisfiable:  # no data of this mode exists (GET /api/health takes no input)
                 continue
-            except Exception as exc:  # noqa: BLE001 (a failure group of one operation; the next ones still run)
-                failures.append(f"{operation.label} ({mode.name}): {str(exc)[:1500]}")
-            except BaseException as exc:  # schemathesis's FailureGroup is a BaseExceptionGroup
-                if isinstance(exc, (KeyboardInterrupt, SystemExit)):
-                    raise
-                failures.append(f"{operation.label} ({mode.name}): {str(exc)[:1500]}")
+            except (KeyboardInterrupt, SystemExit):
+                raise
+            except BaseException as exc:  # noqa: BLE001 (schemathesis's FailureGroup is a BaseExceptionGroup)
+                failures.append(f"{operation.label} ({mode.name}): {_describe(exc)}")
     assert not failures, "\n\n".join(failures)

@@ -21,7 +21,7 @@ from sim_core.integrate import ACCUMULATOR_SIZE, BatchArrays, ChunkArrays, _cont
 from sim_core.mixer import speeds_from_inputs
 from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.specification import MappingRequest
-from sim_core.scenario import Scenario
+from sim_core.scenario import InitialState, Scenario
 from sim_core.simulate import RECORD_SIZE, SATELLITE_THRUST_SIZE, build_controller, pack_batch, simulate_batch
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -115,7 +115,7 @@ def _diverging_mix(n: int) -> list[Scenario]:
         dict(controller={"type": "open_loop", "rotor_speeds_rad_s": (H, 278.0, H, 100.0)}),
         dict(controller={"type": "open_loop", "rotor_speeds_rad_s": (0, 0, 0, 0)},
              initial_state={"rotor_speeds_rad_s": (0, 0, 0, 0)}),
-        dict(controller={"type": "open_loop"}, initial_state={"body_rates_rad_s": (1e200, 1e200, 0.0)}),
+        dict(controller={"type": "open_loop"}, initial_state=InitialState.model_construct(body_rates_rad_s=(1e200, 1e200, 0.0))),
         dict(controller={"type": "pd"}, disturbances={"gust_std_m_s": 0.5, "rate_noise_rad_s": 0.01}),
         dict(controller={"type": "lqr"}, vehicle={"preset": "os4", "motor_time_constant_s": 0.01}),
     ]

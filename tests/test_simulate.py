@@ -4,7 +4,7 @@ import pytest
 from pydantic import ValidationError
 
 from sim_core.errors import ParameterError
-from sim_core.scenario import Scenario
+from sim_core.scenario import InitialState, Scenario
 from sim_core.simulate import SERIES_COLUMNS, build_controller, simulate, simulate_batch
 
 
@@ -162,8 +162,9 @@ def test_chunked_run_equals_one_shot(record_every, chunk_s):
 
 
 def test_non_finite_state_is_reported_not_returned():
-    # ω×Iω of a 1e200 rad/s spin overflows in the first RK4 step.
-    s = Scenario(controller={"type": "open_loop"}, initial_state={"body_rates_rad_s": (1e200, 1e200, 0.0)}, duration_s=1.0)
+    # ω×Iω of a 1e200 rad/s spin overflows in the first RK4 step. The schema refuses such a spin (its
+    # plausible range); a caller that skips validation still gets a reported divergence, never NaN.
+    s = Scenario(controller={"type": "open_loop"}, initial_state=InitialState.model_construct(body_rates_rad_s=(1e200, 1e200, 0.0)), duration_s=1.0)
     run = simulate(s)
     assert run.metrics["diverged"] and run.metrics["divergence_reason"].startswith("state became non-finite")
     assert run.metrics["diverged_at_s"] == pytest.approx(s.physics_dt_s)

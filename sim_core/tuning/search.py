@@ -201,14 +201,26 @@ def prepare_json(spec_json: str) -> TuningProblem:
     return prepare(TuningSpec.model_validate_json(spec_json))
 
 
+@functools.lru_cache(maxsize=1)
+def _blas_controller():
+    """threadpoolctl's view of the loaded BLAS libraries, found once: finding them walks every loaded
+    library (0.15 s a generation, 2 % of a search, when it was done per generation)."""
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:  # optional speed-up only
+        return None
+    import scipy.linalg  # noqa: F401 (loads the BLAS the Riccati solves use, so that the controller sees it)
+
+    return ThreadpoolController()
+
+
 def _single_threaded_blas():
     """BLAS on one thread while designs are solved: the Riccati solves are 24 × 24, and several BLAS
     threads on a busy machine make them ten times slower."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # optional speed-up only
+    controller = _blas_controller()
+    if controller is None:
         return contextlib.nullcontext()
-    return threadpool_limits(limits=1, user_api="blas")
+    return controller.limit(limits=1, user_api="blas")
 
 
 @dataclasses.dataclass
