@@ -27,6 +27,20 @@ export function setToken(value) {
   }
 }
 
+const reachabilityListeners = [];
+let reachable = null;
+
+/** Call `fn(reachable, message)` whenever a request finds the server reachable after not, or the reverse. */
+export function onReachability(fn) {
+  reachabilityListeners.push(fn);
+}
+
+function reachability(ok, message = "") {
+  if (ok === reachable) return;
+  reachable = ok;
+  for (const fn of reachabilityListeners) fn(ok, message);
+}
+
 function headers(extra = {}) {
   const h = { Accept: "application/json", ...extra };
   if (token) h.Authorization = `Bearer ${token}`;
@@ -54,8 +68,10 @@ async function request(method, path, body, { signal, raw = false } = {}) {
     response = await fetch(path, init);
   } catch (err) {
     if (err.name === "AbortError") throw err;
+    reachability(false, err.message);
     throw new ApiError(0, `cannot reach the server (${err.message})`);
   }
+  reachability(true);
   if (raw && response.ok) return response;
   const text = await response.text();
   let data = null;

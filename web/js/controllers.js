@@ -34,7 +34,8 @@ function schemaVariants(openapi) {
 }
 
 /**
- * Normalised controller rows: {type, label, title, defaults, json_schema, capabilities, emulates}.
+ * Normalised controller rows: {type, label, title, defaults, json_schema, capabilities, emulates,
+ * feedforwardFields}.
  * `emulates` is the registry's `satellite_emulation` capability when published, else whether the
  * settings have a tilt limit (what the emulation sets from the lab).
  */
@@ -55,6 +56,8 @@ export function controllerEntries(presets, openapi) {
       json_schema: schema,
       capabilities: caps,
       emulates,
+      // The switches satellite emulation turns on (the registry's feedforward_fields).
+      feedforwardFields: Array.isArray(c.feedforward_fields) ? c.feedforward_fields : [],
     };
   });
 }

@@ -98,7 +98,7 @@ export class ScenarioForm {
 
   // --- field builders -------------------------------------------------------------------------
   _row(path, label, unit, control, opts = {}) {
-    const id = `f${++uid}`;
+    const id = opts.id || `f${++uid}`; // the label's `for` always names the control's final id
     const err = el("div", { class: "field-error", id: `${id}-err`, role: "alert" });
     const labelEl = el("label", { for: id, text: label });
     const unitEl = el("span", { class: "unit", text: unit || "" });
@@ -406,8 +406,17 @@ export class ScenarioForm {
     for (const f of this.fields.values()) {
       if (!f.row.isConnected && !raw) continue;
       const v = f.read();
-      if (v === null && f.nullable && !f.keepNull) setPath(doc, f.path, undefined);
-      else setPath(doc, f.path, v);
+      if (v === null && f.nullable && !f.keepNull) {
+        if (getPath(doc, f.dropEmptyParent || f.path.split(".").slice(0, -1).join(".")) != null) setPath(doc, f.path, undefined);
+      } else {
+        setPath(doc, f.path, v);
+      }
+    }
+    // An optional block (e.g. Bryson maxima) whose every entry is empty is the default: null.
+    for (const f of this.fields.values()) {
+      if (!f.dropEmptyParent) continue;
+      const block = getPath(doc, f.dropEmptyParent);
+      if (block && typeof block === "object" && !Object.keys(block).length) setPath(doc, f.dropEmptyParent, null);
     }
     return doc;
   }

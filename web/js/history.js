@@ -18,9 +18,63 @@ function cell(text, cls) {
 /** A run's verdict word: the emulation's, else diverged / completed. */
 export function runVerdict(metrics) {
   if (!metrics) return "–";
-  if (metrics.diverged) return "diverged";
   const em = metrics.emulation;
-  return em && em.verdict ? em.verdict : "completed";
+  if (em && em.verdict) return em.verdict; // an emulation's one word, a divergence included
+  return metrics.diverged ? "diverged" : "completed";
+}
+
+/**
+ * `values` sampled at times `ts`, linearly interpolated at the times `t` of a common grid; null
+ * outside [ts[0], ts[last]] (a run that ended earlier, or started later, draws nothing there).
+ */
+export function resample(ts, values, t) {
+  const out = new Array(t.length).fill(null);
+  const n = ts.length;
+  if (!n) return out;
+  const tol = 1e-9 * Math.max(1, Math.abs(ts[n - 1]));
+  let j = 0;
+  for (let i = 0; i < t.length; i++) {
+    const x = t[i];
+    if (x < ts[0] - tol || x > ts[n - 1] + tol) continue;
+    while (j < n - 2 && ts[j + 1] < x) j++;
+    const k = Math.min(j + 1, n - 1);
+    const a = values[j];
+    const b = values[k];
+    if (a == null || b == null) continue;
+    const span = ts[k] - ts[j];
+    const f = span > 0 ? Math.min(1, Math.max(0, (x - ts[j]) / span)) : 0;
+    out[i] = a + f * (b - a);
+  }
+  return out;
+}
+
+/** Legend names that tell runs apart: a name shared by several runs gets each run's id (and time). */
+export function distinctNames(runs) {
+  const count = new Map();
+  for (const r of runs) count.set(r.name, (count.get(r.name) || 0) + 1);
+  return runs.map((r) => {
+    if (count.get(r.name) === 1) return r.name;
+    const when = new Date(r.created_at);
+    const time = Number.isNaN(when.getTime()) ? "" : ` ${when.toLocaleTimeString()}`;
+    return `${r.name} (#${String(r.id).slice(0, 6)}${time})`;
+  });
+}
+
+const MAX_GRID_POINTS = 20_001;
+
+/** A common time grid: from the earliest start to the latest end at the finest row spacing (capped). */
+export function commonGrid(times) {
+  const starts = times.filter((ts) => ts.length).map((ts) => ts[0]);
+  const ends = times.filter((ts) => ts.length).map((ts) => ts[ts.length - 1]);
+  if (!starts.length) return [];
+  const t0 = Math.min(...starts);
+  const t1 = Math.max(...ends);
+  let step = Infinity;
+  for (const ts of times) if (ts.length > 1) step = Math.min(step, (ts[ts.length - 1] - ts[0]) / (ts.length - 1));
+  if (!(step > 0) || !(t1 > t0)) return [t0];
+  const n = Math.min(MAX_GRID_POINTS, Math.floor((t1 - t0) / step + 1e-9) + 1);
+  const dt = (t1 - t0) / (n - 1);
+  return Array.from({ length: n }, (_, i) => (i === n - 1 ? t1 : t0 + i * dt));
 }
 
 export class HistoryPanel {
@@ -125,41 +179,35 @@ export class HistoryPanel {
     this.plots.replaceChildren();
     const box = (id) => plotBox(this.plots, id);
     const color = (i) => COLORS[i % COLORS.length];
-    // Runs of different lengths: each is drawn on the longest run's time grid, absent where it ended.
-    const longest = runs.reduce((a, r) => (r.series.t.length > a.series.t.length ? r : a), runs[0]);
-    const t = longest.series.t;
-    const onGrid = (s, values) => {
-      const out = new Array(t.length).fill(null);
-      let j = 0;
-      for (let i = 0; i < t.length; i++) {
-        while (j < s.t.length - 1 && s.t[j] < t[i] - 1e-12) j++;
-        if (Math.abs(s.t[j] - t[i]) <= 1e-9 * Math.max(1, t[i])) out[i] = values[j];
-      }
-      return out;
-    };
+    // One time grid for all (uPlot shares x): the finest row spacing of the picked runs over the
+    // longest span, each run interpolated onto it and absent outside its own span, so runs with
+    // different row spacings or lengths all draw.
+    const names = distinctNames(runs.map((r) => r.run));
+    const t = commonGrid(runs.map((r) => r.series.t));
+    const onGrid = (s, values) => resample(s.t, values, t);
     for (const a of ["x", "y", "z"]) {
       linePlot(box(`history-position-${a}`), {
         title: `Position ${a}`, unit: "m", x: t, sync: "history", height: 170,
-        series: runs.map((r, i) => ({ label: r.run.name, values: onGrid(r.series, r.series[a]), color: color(i) })),
+        series: runs.map((r, i) => ({ label: names[i], values: onGrid(r.series, r.series[a]), color: color(i) })),
       });
     }
     linePlot(box("history-error"), {
       title: "Tracking error |p − p_ref|", unit: "m", x: t, sync: "history",
       series: runs.map((r, i) => {
         const s = r.series;
-        return { label: r.run.name, color: color(i), values: onGrid(s, s.t.map((_, k) => Math.hypot(s.x[k] - s.x_ref[k], s.y[k] - s.y_ref[k], s.z[k] - s.z_ref[k]))) };
+        return { label: names[i], color: color(i), values: onGrid(s, s.t.map((_, k) => Math.hypot(s.x[k] - s.x_ref[k], s.y[k] - s.y_ref[k], s.z[k] - s.z_ref[k]))) };
       }),
     });
     const orbit = runs.filter((r) => r.series.lvlh_x_m);
     if (orbit.length) {
       xyPlot(box("history-orbit"), {
         title: "Orbit tracks in LVLH (mapped back)", xLabel: "along-track y", yLabel: "radial x", unit: "m", height: 300,
-        tracks: orbit.map((r, i) => ({ label: r.run.name, x: r.series.lvlh_y_m, y: r.series.lvlh_x_m, color: color(runs.indexOf(r)), marker: true, dash: i > 0 })),
+        tracks: orbit.map((r, i) => ({ label: names[runs.indexOf(r)], x: r.series.lvlh_y_m, y: r.series.lvlh_x_m, color: color(runs.indexOf(r)), marker: true, dash: i > 0 })),
       });
     }
     const caption = document.createElement("p");
     caption.className = "muted small";
-    caption.textContent = runs.map((r) => `${r.run.name}: ${runVerdict(r.run.metrics)}, energy ${fmtNumber(r.run.metrics.energy_j)} J`).join(" · ");
+    caption.textContent = runs.map((r, i) => `${names[i]}: ${runVerdict(r.run.metrics)}, energy ${fmtNumber(r.run.metrics.energy_j)} J`).join(" · ");
     this.plots.append(caption);
     this.root.dataset.overlay = String(runs.length);
   }

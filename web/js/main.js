@@ -4,7 +4,7 @@
 // batches. The page has no copy of the server's checks: every message next to a field is the
 // server's, and the scenario it flies is the one the validation route completed.
 
-import { api, ApiError, setToken } from "./api.js";
+import { api, ApiError, onReachability, setToken } from "./api.js";
 import { BatchPanel } from "./batch.js";
 import { TuningPanel } from "./tuning.js";
 import { controllerEntries } from "./controllers.js";
@@ -94,7 +94,20 @@ class App {
       saveBlob("scenario.json", new Blob([JSON.stringify(doc, null, 2)], { type: "application/json" }));
     });
     $("#load-scenario").addEventListener("change", (e) => this.loadFile(e.target.files[0]));
-    for (const b of document.querySelectorAll(".tabs button")) b.addEventListener("click", () => this.selectTab(b.dataset.tab));
+    const tabs = [...document.querySelectorAll(".tabs [role=tab]")];
+    for (const b of tabs) {
+      b.addEventListener("click", () => this.selectTab(b.dataset.tab));
+      // The tab list's keys: arrows move between tabs, Home / End to the first / last.
+      b.addEventListener("keydown", (e) => {
+        const i = tabs.indexOf(b);
+        const to = { ArrowRight: i + 1, ArrowLeft: i - 1, Home: 0, End: tabs.length - 1 }[e.key];
+        if (to === undefined) return;
+        e.preventDefault();
+        const next = tabs[(to + tabs.length) % tabs.length];
+        this.selectTab(next.dataset.tab);
+        next.focus();
+      });
+    }
     this.live.refresh();
     this.restoreForm();
     this.scheduleMapping(0);
@@ -162,7 +175,7 @@ class App {
       name: "",
       vehicle: { preset: "os4" in p.vehicles ? "os4" : Object.keys(p.vehicles)[0] },
       plant: { mass_scale: 1, inertia_scale: 1, thrust_coefficient_scale: 1, drag_coefficient_scale: 1 },
-      controller: structuredClone(controller.defaults),
+      controller: this.emulationDefaults(controller),
       reference: {
         type: "satellite",
         satellite: {
@@ -179,6 +192,16 @@ class App {
       control_rate_hz: 100,
       seed: 0,
     };
+  }
+
+  /**
+   * A controller's defaults as an emulation flies them: every feed-forward switch the registry names
+   * on (the reference acceleration is the satellite's thrust), as the server completes them.
+   */
+  emulationDefaults(entry) {
+    const settings = structuredClone(entry.defaults);
+    for (const name of entry.feedforwardFields || []) settings[name] = true;
+    return settings;
   }
 
   /** The controller row of `type` (from GET /api/presets), or undefined. */
@@ -199,9 +222,8 @@ class App {
     const sat = this.section("#satellite-fields", SAT);
     const satPresets = Object.keys(p.satellites).map((k) => ({ value: k, label: k.replace(/_/g, " ") }));
     f.select(sat, `${SAT}.preset`, [...satPresets, { value: null, label: "custom (give every field)" }], {
-      label: "Preset", help: "Fills the fields below from the preset (sources in sim_core/satellite/presets.py)",
+      label: "Preset", id: "satellite-preset", help: "Fills the fields below from the preset (sources in sim_core/satellite/presets.py)",
     });
-    f.fields.get(`${SAT}.preset`).inputs[0].id = "satellite-preset";
     f.fields.get(`${SAT}.preset`).keepNull = true; // null means "no preset": it must reach the server
     f.number(sat, `${SAT}.mass_kg`, { label: "Mass M" });
     f.matrix3(sat, `${SAT}.inertia_kgm2`, { label: "Inertia (body axes)", unit: "kg·m²" });
@@ -215,9 +237,8 @@ class App {
     f.number(att, `${SAT}.attitude.pitch_deg`, { label: "Pitch (about cross-track)", unit: "deg" });
     f.number(att, `${SAT}.attitude.roll_deg`, { label: "Roll (about along-track)", unit: "deg" });
     f.select($("#maneuver-type"), `${SAT}.maneuver.type`, Object.entries(p.maneuvers).map(([k, m]) => ({ value: k, label: k.replace(/_/g, " ") })), {
-      label: "Maneuver",
+      label: "Maneuver", id: "maneuver-select",
     });
-    f.fields.get(`${SAT}.maneuver.type`).inputs[0].id = "maneuver-select";
     this.buildManeuverFields(getPath(f.base, `${SAT}.maneuver.type`));
 
     // Satellite GNC (in-the-loop emulation)
@@ -232,8 +253,7 @@ class App {
     const lab = this.section("#lab-fields", LAB);
     f.select(lab, `${LAB}.emulation_mode`, [
       { value: "in_the_loop", label: "satellite in the loop" }, { value: "replay", label: "replay the scaled plan" },
-    ], { label: "Emulation mode", help: "In the loop: the satellite's mass, thrust and torque limits act; replay: the quadrotor tracks the plan" });
-    f.fields.get(`${LAB}.emulation_mode`).inputs[0].id = "emulation-mode-select";
+    ], { label: "Emulation mode", id: "emulation-mode-select", help: "In the loop: the satellite's mass, thrust and torque limits act; replay: the quadrotor tracks the plan" });
     f.number(lab, `${LAB}.fidelity_tolerance_percent`, { label: "Fidelity tolerance", unit: "%", help: "Largest mapped-back error (of the maneuver size) called faithful" });
     f.vector(lab, `${LAB}.volume_min_m`, { label: "Flight volume, lower corner" });
     f.vector(lab, `${LAB}.volume_max_m`, { label: "Flight volume, upper corner" });
@@ -254,8 +274,7 @@ class App {
     const veh = this.section("#vehicle-fields", "vehicle");
     f.select(veh, "vehicle.preset", Object.keys(p.vehicles).map((k) => ({ value: k })), { label: "Quadrotor preset" });
     const ctrlTypes = this.controllers.filter((c) => c.emulates).map((c) => ({ value: c.type, label: c.label }));
-    f.select($("#controller-type"), "controller.type", ctrlTypes, { label: "Controller" });
-    f.fields.get("controller.type").inputs[0].id = "controller-select";
+    f.select($("#controller-type"), "controller.type", ctrlTypes, { label: "Controller", id: "controller-select" });
     this.form.section("controller", $("#controller-fields").closest(".form-section"));
     this.buildControllerFields(getPath(f.base, "controller.type"));
 
@@ -303,8 +322,44 @@ class App {
     this.form.dropFields("controller", { keep: ["controller.type"] });
     const c = this.controllerEntry(type);
     if (!c || !c.json_schema) return;
-    box.append(el("p", { class: "facts muted", text: `${c.title} Tilt limit: the lab's emulation tilt limit.` }));
-    this.form.fromSchema(box, "controller", c.json_schema, { exclude: ["type", "tilt_max_deg"] });
+    const fixed = c.feedforwardFields || [];
+    box.append(el("p", { class: "facts muted", text: `${c.title} Tilt limit: the lab's emulation tilt limit.${fixed.length ? " Feed-forward: always on while emulating (the satellite's thrust reaches the quadrotor as the reference acceleration)." : ""}` }));
+    this.form.fromSchema(box, "controller", c.json_schema, { exclude: ["type", "tilt_max_deg", "zeta_max", "u_max", "integral_max"] });
+    // The emulation turns these on whatever the settings say (registry.emulation_settings): show what flies.
+    for (const name of fixed) {
+      const field = this.form.fields.get(`controller.${name}`);
+      if (!field) continue;
+      field.inputs[0].disabled = true;
+      field.row.title = "On while emulating a satellite: the emulation feeds the reference's motion forward";
+    }
+    this.buildBrysonFields(box, c);
+  }
+
+  /**
+   * The Bryson maxima of an LQR design (zeta_max per state, u_max per input, integral_max per
+   * integrated axis) as optional numbers: empty keeps the design's default for that entry.
+   */
+  buildBrysonFields(box, c) {
+    const props = (resolve(c.json_schema, this.openapi) || {}).properties || {};
+    const groups = [
+      ["zeta_max", "Bryson state maxima", [["q1", "q1 roll (quaternion)", "–"], ["q2", "q2 pitch (quaternion)", "–"], ["q3", "q3 yaw (quaternion)", "–"],
+        ["P", "P roll rate", "rad/s"], ["Q", "Q pitch rate", "rad/s"], ["R", "R yaw rate", "rad/s"],
+        ["x", "x position", "m"], ["y", "y position", "m"], ["z", "z position", "m"],
+        ["U", "U velocity x", "m/s"], ["V", "V velocity y", "m/s"], ["W", "W velocity z", "m/s"]]],
+      ["u_max", "Bryson input maxima", [["U1", "U1 thrust", "N"], ["U2", "U2 roll torque", "N·m"], ["U3", "U3 pitch torque", "N·m"], ["U4", "U4 yaw torque", "N·m"]]],
+      ["integral_max", "Bryson integral maxima", [["x", "∫x", "m·s"], ["y", "∫y", "m·s"], ["z", "∫z", "m·s"], ["yaw", "∫yaw", "rad·s"]]],
+    ];
+    for (const [name, title, keys] of groups) {
+      if (!(name in props)) continue;
+      const details = el("details", { class: "bryson", "data-group": name }, el("summary", { text: `${title} (empty: the design's default)` }));
+      const inner = el("div", { class: "fields" });
+      details.append(inner);
+      box.append(details);
+      for (const [key, label, unit] of keys) {
+        const field = this.form.number(inner, `controller.${name}.${key}`, { label, unit, nullable: true, placeholder: "default" });
+        field.dropEmptyParent = `controller.${name}`;
+      }
+    }
   }
 
   updateVehicleFacts() {
@@ -340,7 +395,7 @@ class App {
       const doc = f.read({ raw: true });
       const type = doc.controller.type;
       const c = this.controllerEntry(type);
-      setPath(doc, "controller", structuredClone(c ? c.defaults : { type }));
+      setPath(doc, "controller", c ? this.emulationDefaults(c) : { type });
       f.base = doc;
       this.buildControllerFields(type);
       f.load(doc);
@@ -450,8 +505,18 @@ class App {
         scenario = (await api.post("/api/scenarios/validate", doc, { signal: abort.signal })).scenario;
       } catch (err) {
         if (err.name === "AbortError") return null;
+        if (err instanceof ApiError && err.status === 0) {
+          // Not the form's fault: nothing is marked, and the next check asks again.
+          if (abort.signal.aborted) return null;
+          this.validationPending = null;
+          this.validation = null;
+          $("#scenario-form").dataset.validation = "unreachable";
+          this.unreachable = err.message;
+          return null;
+        }
         errors = err instanceof ApiError && err.errors.length ? err.errors : [{ field: "(form)", message: err.message }];
       }
+      this.unreachable = null;
       if (abort.signal.aborted) return null;
       this.validation = { key, scenario, errors };
       this.validationPending = null;
@@ -506,6 +571,10 @@ class App {
     this.results.busy("checking the form…");
     try {
       const scenario = await this.validatedScenario();
+      if (!scenario && this.unreachable) {
+        this.results.failed(`Not sent: ${this.unreachable}. Nothing in the form is wrong; press Run again once the server is back.`);
+        return;
+      }
       if (!scenario) {
         const n = this.validation ? this.validation.errors.length : 0;
         this.results.failed(`Not sent: the server found ${n} error${n === 1 ? "" : "s"} in the form (marked in red next to ${n === 1 ? "its field" : "their fields"}).`);
@@ -544,14 +613,19 @@ class App {
     const mappingFormat = !("reference" in data) && ("satellite" in data || "lab" in data);
     let doc = data;
     if (mappingFormat) {
-      const { satellite = {}, lab = {}, vehicle, ...rest } = data;
+      // The format of `quadsat map FILE --emulate` (sim_core.satellite.specification.MappingRequest).
+      const { satellite = {}, lab = {}, vehicle, satellite_controller: gnc, disturbances, ...rest } = data;
       const extra = Object.keys(rest);
-      if (extra.length) throw new Error(`a mapping request has only satellite, lab and vehicle; not ${extra.join(", ")}`);
+      if (extra.length) throw new Error(`a mapping request has only satellite, lab, vehicle, satellite_controller and disturbances; not ${extra.join(", ")}`);
       doc = { reference: { type: "satellite", satellite, lab } };
+      if (gnc !== undefined) doc.reference.satellite_controller = gnc;
       if (vehicle !== undefined) doc.vehicle = vehicle;
+      if (disturbances !== undefined) doc.disturbances = disturbances;
     } else if (getPath(data, "reference.type") !== "satellite") {
       const type = getPath(data, "reference.type") || "(none)";
-      throw new Error(`this form edits satellite emulations (reference.type "satellite", or a mapping request {satellite, lab, vehicle}); this scenario's reference is "${type}": run it with \`quadsat simulate\` or POST /api/runs`);
+      const error = new Error(`this form edits satellite emulations; this scenario's reference is "${type}"`);
+      error.asWritten = data; // it can still be flown exactly as written (POST /api/runs)
+      throw error;
     }
     const base = this.initialDocument();
     const ref = doc.reference || {};
@@ -563,19 +637,27 @@ class App {
     if (!maneuver) throw new Error(`unknown maneuver "${maneuverType}"; known: ${Object.keys(this.presets.maneuvers).join(", ")}`);
     const baseSat = base.reference.satellite;
     const satellite = {
-      ...baseSat, ...(preset ? structuredClone(preset) : {}), name: sat.name || sat.preset || baseSat.name, ...sat,
+      ...baseSat, ...(preset ? structuredClone(preset) : {}), ...sat,
       attitude: { ...baseSat.attitude, ...(sat.attitude || {}) },
       maneuver: { ...structuredClone(maneuver.defaults || {}), ...(sat.maneuver || {}) },
     };
+    // A file without a satellite name gets the server's default, as `quadsat map FILE` does.
+    if (sat.name === undefined) delete satellite.name;
     const vehicle = typeof doc.vehicle === "string" ? { preset: doc.vehicle } : { ...base.vehicle, ...(doc.vehicle || {}) };
     const controllerType = (doc.controller && doc.controller.type) || base.controller.type;
     const entry = this.controllerEntry(controllerType);
     if (!entry) throw new Error(`unknown controller "${controllerType}"`);
-    const controller = { ...structuredClone(entry.defaults), ...(doc.controller || {}) };
+    const controller = { ...this.emulationDefaults(entry), ...(doc.controller || {}) };
+    // Every part the file leaves out keeps the form's default, the satellite's GNC included
+    // (feedback and heading control on, as `quadsat map FILE --emulate` flies it).
     return {
       ...base, ...doc, vehicle, controller,
       plant: { ...base.plant, ...(doc.plant || {}) },
-      reference: { ...ref, type: "satellite", satellite, lab: { ...base.reference.lab, ...(ref.lab || {}) } },
+      reference: {
+        ...base.reference, ...ref, type: "satellite", satellite,
+        lab: { ...base.reference.lab, ...(ref.lab || {}) },
+        satellite_controller: { ...base.reference.satellite_controller, ...(ref.satellite_controller || {}) },
+      },
     };
   }
 
@@ -598,15 +680,48 @@ class App {
       this.loadDocument(doc);
       pageError("");
     } catch (err) {
-      pageError(`Cannot load ${file.name}: ${err.message}`);
+      if (err.asWritten) this.offerAsWritten(file.name, err.asWritten, err.message);
+      else pageError(`Cannot load ${file.name}: ${err.message}`);
     } finally {
       $("#load-scenario").value = "";
     }
   }
 
+  /** A scenario the form cannot edit (not a satellite emulation): fly it exactly as written, as `quadsat simulate FILE` does. */
+  offerAsWritten(fileName, data, why) {
+    const box = $("#page-error");
+    box.classList.remove("hidden");
+    const button = el("button", { type: "button", id: "run-as-written", text: "Run it as written" });
+    box.replaceChildren(el("span", { text: `${fileName}: ${why}, so the form cannot show it. ` }), button,
+      el("span", { class: "muted", text: " (POST /api/runs, the same scenario `quadsat simulate` flies)" }));
+    button.addEventListener("click", () => {
+      pageError("");
+      this.runDocument(data);
+    });
+  }
+
+  /** Fly a scenario document as it is and show its results. */
+  async runDocument(doc) {
+    this.selectTab("results");
+    this.results.busy("simulating…");
+    try {
+      const run = await api.post("/api/runs", doc);
+      const series = await api.get(`/api/runs/${run.id}/series`);
+      this.results.show(run, series, null, this.presets.vehicles[run.scenario.vehicle.preset]);
+      window.history.replaceState(null, "", `#run=${run.id}`);
+    } catch (err) {
+      const detail = err instanceof ApiError && err.errors.length ? `: ${err.errors.map((e) => `${e.field}: ${e.message}`).join("; ")}` : "";
+      this.results.failed(`The server refused the file (${err.message})${detail}`);
+    }
+  }
+
   selectTab(name) {
     if (name === "history") this.history.refresh();
-    for (const b of document.querySelectorAll(".tabs button")) b.setAttribute("aria-selected", String(b.dataset.tab === name));
+    if (name === "tuning") this.tuning.buildParameters(); // what the form's controller settings make tunable
+    for (const b of document.querySelectorAll(".tabs [role=tab]")) {
+      b.setAttribute("aria-selected", String(b.dataset.tab === name));
+      b.tabIndex = b.dataset.tab === name ? 0 : -1;
+    }
     for (const t of document.querySelectorAll(".tab")) t.classList.toggle("hidden", t.id !== `tab-${name}`);
   }
 }
@@ -622,8 +737,17 @@ async function boot() {
     pageError(`Cannot reach the quadsat server: ${err.message}`);
     return;
   }
-  status.textContent = `server ${health.version} · ${health.executor} executor · ${health.database}`;
+  const healthy = `server ${health.version} · ${health.executor} executor · ${health.database}`;
+  status.textContent = healthy;
   status.className = "badge ok";
+  // The badge follows every request: red while the server cannot be reached, green again after.
+  onReachability((ok, message) => {
+    status.textContent = ok ? healthy : "server unreachable";
+    status.className = `badge ${ok ? "ok" : "bad"}`;
+    status.title = ok ? "" : message;
+    if (!ok) pageError("The quadsat server stopped answering; the page keeps your form and asks again on the next action.");
+    else if ($("#page-error").textContent.startsWith("The quadsat server stopped answering")) pageError("");
+  });
   try {
     const [presets, openapi] = await Promise.all([api.get("/api/presets"), api.get("/openapi.json")]);
     window.quadsat = new App(health, presets, openapi);

@@ -54,6 +54,27 @@ function bar(p) {
   return box;
 }
 
+/** Every quantity over its limit in the mapping's two tables (quadrotor checks, scaled parameters). */
+export function overLimits(result) {
+  const out = [];
+  for (const [name, c] of Object.entries(result.quadrotor || {})) if (!c.ok) out.push(CHECK_LABELS[name] || name.replace(/_/g, " "));
+  for (const [name, c] of Object.entries(result.satellite_limits || {})) if (!c.ok) out.push(`satellite ${name.replace(/^satellite_/, "").replace(/_/g, " ")}`);
+  for (const p of result.quadrotor_parameters || []) if (!p.ok) out.push(p.name.replace(/_/g, " "));
+  return [...new Set(out)];
+}
+
+/** The mapping's headline: feasible within every limit only when no table row is over. */
+export function mappingHeadline(result, over = overLimits(result)) {
+  const n = over.length;
+  const list = over.slice(0, 3).join(", ") + (n > 3 ? `, and ${n - 3} more` : "");
+  if (!result.feasible) {
+    const k = result.reasons.length;
+    return { cls: "bad", text: `Not feasible: ${k} limit${k === 1 ? "" : "s"} exceeded${n ? ` (over: ${list})` : ""}` };
+  }
+  if (n) return { cls: "warn", text: `Feasible by the mapping's checks, but ${n} quantit${n === 1 ? "y is" : "ies are"} over what the quadrotor has: ${list}` };
+  return { cls: "ok", text: "Feasible: the quadrotor can fly this maneuver within every limit" };
+}
+
 export class MappingPreview {
   constructor(root) {
     this.root = root;
@@ -96,10 +117,12 @@ export class MappingPreview {
     this.root.dataset.state = "ready";
     this.root.dataset.updates = String(this.updates);
     this.state.textContent = `updated ${new Date().toLocaleTimeString()}`;
-    this.verdict.className = `verdict ${result.feasible ? "ok" : "bad"}`;
-    this.verdict.textContent = result.feasible
-      ? "Feasible: the quadrotor can fly this maneuver within every limit"
-      : `Not feasible: ${result.reasons.length} limit${result.reasons.length === 1 ? "" : "s"} exceeded`;
+    // The headline says what the tables below it say: a limit over in either table is named here.
+    const over = overLimits(result);
+    const { cls, text } = mappingHeadline(result, over);
+    this.verdict.className = `verdict ${cls}`;
+    this.verdict.dataset.over = String(over.length);
+    this.verdict.textContent = text;
 
     const range = result.time_scale_range || {};
     const scales = [

@@ -64,6 +64,14 @@ function axisSize(u, values, axisIdx, cycleNum) {
   return Math.ceil(size + 6);
 }
 
+/** Give every canvas under `container` a text alternative (role img, its plot's title and series). */
+export function describeCanvases(container, text) {
+  for (const c of container.querySelectorAll("canvas")) {
+    c.setAttribute("role", "img");
+    c.setAttribute("aria-label", text);
+  }
+}
+
 /** Size a canvas to w × h CSS pixels at the screen's pixel density; its 2-D context and that density. */
 function sizeCanvas(canvas, w, h) {
   const dpr = window.devicePixelRatio || 1;
@@ -139,6 +147,7 @@ export function linePlot(container, spec) {
   const data = [Float64Array.from(spec.x), ...spec.series.map((s) => s.values.map((v) => (v == null ? null : v)))];
   const u = new uPlot(opts, data, host);
   u.height = opts.height;
+  describeCanvases(container, `Plot: ${title.textContent} against ${spec.xLabel || "t (s)"}; series ${spec.series.map((s) => s.label).join(", ")}`);
   container.uplot = u; // the plot's scales and cursor, for tests and overlays
   plots.add(u);
   return u;
@@ -196,6 +205,7 @@ export function histogram(container, { title, unit, values, color }) {
   };
   const u = new uPlot(opts, [centres, counts], host);
   u.height = opts.height;
+  describeCanvases(container, `Histogram: ${head.textContent}; from ${fmtNumber(lo)} to ${fmtNumber(hi)}, median ${fmtNumber(q(0.5))}`);
   plots.add(u);
   return u;
 }
@@ -212,6 +222,7 @@ export function boxPlots(container, { title, entries }) {
   head.textContent = title;
   const canvas = document.createElement("canvas");
   container.append(head, canvas);
+  describeCanvases(container, `Box plots: ${title}; ${entries.map((e) => `${e.label} median ${fmtNumber(e.p50)}, 5–95 % ${fmtNumber(e.p5)} … ${fmtNumber(e.p95)}`).join("; ")}`);
   const rowH = 50;
   const w = widthOf(container);
   const h = rowH * entries.length + 10;
@@ -243,7 +254,7 @@ export function boxPlots(container, { title, entries }) {
     ctx.lineTo(x(hi), axisY);
     ctx.stroke();
     ctx.fillStyle = "#555";
-    ctx.font = "10px system-ui, sans-serif";
+    ctx.font = "12px system-ui, sans-serif";
     ctx.textAlign = "center";
     rowTicks.forEach((tv, k) => {
       ctx.beginPath();
@@ -316,6 +327,7 @@ export function xyPlot(container, spec) {
     legend.append(item);
   }
   container.append(head, canvas, legend, readout);
+  describeCanvases(container, `x–y plot: ${spec.title}; ${spec.xLabel || "x"} across, ${spec.yLabel || "y"} up${spec.unit ? ` (${spec.unit})` : ""}; ${spec.tracks.map((t) => t.label).join(", ")}`);
 
   const w = widthOf(container);
   const h = spec.height || Math.round(Math.min(320, w * 0.75));

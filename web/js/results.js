@@ -203,23 +203,50 @@ function diverged(m) {
 }
 
 /**
- * The headline of a run: a satellite emulation's verdict from the server (faithful green, degraded
- * amber, infeasible red) with its reason and the orbit-side error; otherwise completed or diverged.
+ * The headline of a run, one word for one fact: a satellite emulation's verdict from the server
+ * (faithful green, degraded amber, infeasible red), with its reason (a divergence among them) and
+ * the orbit-side error; a run without an emulation: completed or diverged.
  */
 export function verdictOf(m) {
   const em = m.emulation;
-  const orbit = em ? `orbit track within ${fmtNumber(em.max_error_m)} m (${fmtNumber(em.max_error_percent)} % of the maneuver), RMS ${fmtNumber(em.rms_error_m)} m` : "";
-  if (diverged(m)) return { cls: "bad", text: `Diverged at ${fmtNumber(m.diverged_at_s)} s (${m.divergence_reason})` };
+  const orbit = em && em.max_error_m != null ? `orbit track within ${fmtNumber(em.max_error_m)} m (${fmtNumber(em.max_error_percent)} % of the maneuver), RMS ${fmtNumber(em.rms_error_m)} m` : "";
+  const divergence = diverged(m) ? `diverged at ${fmtNumber(m.diverged_at_s)} s (${m.divergence_reason})` : "";
   if (em && em.verdict) {
     const word = em.verdict.charAt(0).toUpperCase() + em.verdict.slice(1);
-    return { cls: VERDICT_CLASS[em.verdict] || "warn", text: `${word} emulation${em.verdict_reason ? `: ${em.verdict_reason}` : ""} — ${orbit}` };
+    const why = [divergence, em.verdict_reason].filter(Boolean).join("; ");
+    return { cls: VERDICT_CLASS[em.verdict] || "warn", word: em.verdict, text: `${word} emulation${why ? `: ${why}` : ""}${orbit ? ` — ${orbit}` : ""}` };
   }
+  if (divergence) return { cls: "bad", word: "diverged", text: `Diverged at ${fmtNumber(m.diverged_at_s)} s (${m.divergence_reason})` };
   if (em) {
     // A server without a verdict: an infeasible mapping or an incomplete flight is not a success.
     const ok = em.mapping_feasible !== false && em.complete !== false;
-    return { cls: ok ? "ok" : "warn", text: `${ok ? "Completed" : "Completed, but the mapping was not feasible"}: ${orbit}` };
+    return { cls: ok ? "ok" : "warn", word: "completed", text: `${ok ? "Completed" : "Completed, but the mapping was not feasible"}: ${orbit}` };
   }
-  return { cls: "ok", text: `Completed: RMS tracking error ${fmtNumber(Math.hypot(m.rms_error_m.x, m.rms_error_m.y, m.rms_error_m.z))} m` };
+  return { cls: "ok", word: "completed", text: `Completed: RMS tracking error ${fmtNumber(Math.hypot(m.rms_error_m.x, m.rms_error_m.y, m.rms_error_m.z))} m` };
+}
+
+/** The run's warnings (a list of strings), from the run or its metrics, when the server gives them. */
+export function warningsOf(run) {
+  const list = [].concat(Array.isArray(run.warnings) ? run.warnings : [], Array.isArray(run.metrics && run.metrics.warnings) ? run.metrics.warnings : []);
+  return [...new Set(list.filter((w) => typeof w === "string" && w))];
+}
+
+/**
+ * What the emulation concluded, when the server says it: fidelity against the satellite twin,
+ * maneuver against the plan, their reasons, the twin's error, where the flight left the volume.
+ * Empty (null) for a server that computes none of these.
+ */
+export function emulationFindings(em) {
+  if (!em) return null;
+  const items = [];
+  if (em.fidelity) items.push({ key: "fidelity", cls: em.fidelity === "faithful" ? "ok" : "warn", text: `Fidelity: ${em.fidelity} (the flown track against the satellite twin flying the same loop)` });
+  if (em.maneuver) items.push({ key: "maneuver", cls: em.maneuver === "achieved" ? "ok" : "bad", text: `Maneuver: ${em.maneuver} (against the planned track)` });
+  if (em.twin_error_percent != null) items.push({ key: "twin_error_percent", cls: "", text: `Twin error: ${fmtNumber(em.twin_error_percent)} % of the maneuver size${em.twin_final_error_m != null ? `, final ${fmtNumber(em.twin_final_error_m)} m` : ""}` });
+  else if (em.twin_final_error_m != null) items.push({ key: "twin_final_error_m", cls: "", text: `Twin final error: ${fmtNumber(em.twin_final_error_m)} m` });
+  if (em.left_flight_volume_at_s != null) items.push({ key: "left_flight_volume_at_s", cls: "bad", text: `Left the flight volume at ${fmtNumber(em.left_flight_volume_at_s)} s (lab time)` });
+  const reasons = Array.isArray(em.reasons) ? em.reasons.filter((r) => typeof r === "string") : [];
+  if (!items.length && !reasons.length) return null;
+  return { items, reasons };
 }
 
 export class ResultsView {
@@ -254,6 +281,9 @@ export class ResultsView {
     more.classList.add("hidden");
     more.querySelector("tbody").replaceChildren();
     this.plots.replaceChildren();
+    const findings = this.root.querySelector("#run-findings");
+    findings.replaceChildren();
+    findings.classList.add("hidden");
     delete this.root.dataset.runId;
   }
 
@@ -276,8 +306,9 @@ export class ResultsView {
     const em = m.emulation;
     const { cls, text } = verdictOf(m);
     this.verdict.className = `verdict ${cls}`;
-    this.verdict.dataset.verdict = em && em.verdict ? em.verdict : diverged(m) ? "diverged" : "completed";
+    this.verdict.dataset.verdict = verdictOf(m).word;
     this.verdict.textContent = text;
+    this.showFindings(run, em);
     this.state.textContent = `${run.name} · ${series.rows} rows · simulated in ${fmtNumber(run.wall_time_s * 1000)} ms · run id ${run.id}`;
     this.summary.classList.remove("hidden");
     this.csvLink.href = `/api/runs/${run.id}/series?format=csv`;
@@ -300,6 +331,52 @@ export class ResultsView {
     this.drawPlots(run, series, mapping, vehicle);
     this.root.dataset.state = "ready";
     this.root.dataset.runId = run.id;
+  }
+
+  /** The emulation's findings (two verdicts, reasons, twin error, volume exit) and the run's warnings. */
+  showFindings(run, em) {
+    const box = this.root.querySelector("#run-findings");
+    box.replaceChildren();
+    const findings = emulationFindings(em);
+    const warnings = warningsOf(run);
+    if (findings) {
+      const list = document.createElement("ul");
+      list.className = "findings";
+      for (const f of findings.items) {
+        const li = document.createElement("li");
+        li.dataset.finding = f.key;
+        if (f.cls) li.className = f.cls;
+        li.textContent = f.text;
+        list.append(li);
+      }
+      box.append(list);
+      if (findings.reasons.length) {
+        const reasons = document.createElement("ul");
+        reasons.className = "emulation-reasons";
+        reasons.setAttribute("aria-label", "Why");
+        for (const r of findings.reasons) {
+          const li = document.createElement("li");
+          li.textContent = r;
+          reasons.append(li);
+        }
+        box.append(reasons);
+      }
+    }
+    if (warnings.length) {
+      const w = document.createElement("div");
+      w.className = "run-warnings";
+      w.setAttribute("role", "note");
+      w.append(document.createTextNode(`Warning${warnings.length === 1 ? "" : "s"}: `));
+      const ul = document.createElement("ul");
+      for (const text of warnings) {
+        const li = document.createElement("li");
+        li.textContent = text;
+        ul.append(li);
+      }
+      w.append(ul);
+      box.append(w);
+    }
+    box.classList.toggle("hidden", !findings && !warnings.length);
   }
 
   drawPlots(run, series, mapping, vehicle) {

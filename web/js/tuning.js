@@ -67,9 +67,9 @@ export function paretoPlot(container, result) {
   const tick = (v, lo, hi) => v.toPrecision(Math.min(12, Math.max(3, 2 + Math.ceil(Math.log10(Math.max(Math.abs(lo), Math.abs(hi)) / (hi - lo))))));
   for (let k = 0; k <= 4; k++) {
     const vx = x0 + ((x1 - x0) * k) / 4, vy = y0 + ((y1 - y0) * k) / 4;
-    const tx = svg("text", { x: px(vx), y: H - B + 16, "text-anchor": "middle", "font-size": 11 });
+    const tx = svg("text", { x: px(vx), y: H - B + 16, "text-anchor": "middle", "font-size": 12 });
     tx.textContent = tick(vx, x0, x1);
-    const ty = svg("text", { x: L - 6, y: py(vy) + 4, "text-anchor": "end", "font-size": 11 });
+    const ty = svg("text", { x: L - 6, y: py(vy) + 4, "text-anchor": "end", "font-size": 12 });
     ty.textContent = tick(vy, y0, y1);
     s.append(tx, ty);
   }
@@ -93,7 +93,7 @@ export function paretoPlot(container, result) {
     const title = svg("title");
     title.textContent = `#${k} trial ${p.trial}: ${xName} ${fmtNumber(p.objectives[xName])}, ${yKey} ${fmtNumber(p.objectives[yKey])}, worst ${xName} ${fmtNumber(worst[k])}`;
     c.append(title);
-    const label = svg("text", { x: cx + 6, y: cy - 5, "font-size": 10 });
+    const label = svg("text", { x: cx + 6, y: cy - 5, "font-size": 12 });
     label.textContent = String(k);
     s.append(c, label);
   });
@@ -108,6 +108,24 @@ export function paretoPlot(container, result) {
     `(dark ${fmtNumber(w0)} → yellow ${fmtNumber(w1)} ${units[xName]})`);
   container.replaceChildren(s, legend);
   return s;
+}
+
+const INTEGRAL_AXES = { xy: ["x", "y"], x: ["x"], y: ["y"], z: ["z"], yaw: ["yaw"] };
+
+/**
+ * Whether a declared tunable parameter applies to `settings` (sim_core.tuning.space
+ * TunableParameter.applies_to, from what GET /api/presets publishes): every `requires` value
+ * matches, and an integral maximum's axes are integrated (integral_axes).
+ */
+export function appliesTo(parameter, settings) {
+  for (const [field, value] of Object.entries(parameter.requires || {})) if (settings[field] !== value) return false;
+  const m = /^integral_max\.(\w+)$/.exec(parameter.name);
+  if (m) {
+    const axes = INTEGRAL_AXES[m[1]] || [m[1]];
+    const integrated = Array.isArray(settings.integral_axes) ? settings.integral_axes : [];
+    return axes.every((a) => integrated.includes(a));
+  }
+  return true;
 }
 
 export class TuningPanel {
@@ -177,11 +195,19 @@ export class TuningPanel {
     this.buildParameters();
   }
 
-  /** One checkbox per tunable parameter of the chosen controller (checked: searched, else fixed at the untuned value). */
+  /** The settings the untuned design flies: the form's controller when it is this type, else the defaults. */
+  untunedSettings(entry) {
+    const fromForm = this.ctx.controllerFromForm ? this.ctx.controllerFromForm() : null;
+    if (fromForm && fromForm.type === entry.type) return fromForm;
+    return entry.default_settings || entry.defaults || { type: entry.type };
+  }
+
+  /** One checkbox per parameter the chosen controller's settings make tunable (checked: searched, else fixed). */
   buildParameters() {
     const entry = this.tunable().find((c) => c.type === this.inputs.controller.input.value);
     this.params.replaceChildren();
-    for (const p of entry ? entry.search_space : []) {
+    const settings = entry ? this.untunedSettings(entry) : {};
+    for (const p of entry ? entry.search_space.filter((x) => appliesTo(x, settings)) : []) {
       const id = `tuning-param-${p.name.replace(/\W/g, "_")}`;
       const box = node("input", { type: "checkbox", id, "data-parameter": p.name });
       box.checked = true;
@@ -298,7 +324,7 @@ export class TuningPanel {
         this.ctx.loadScenario(scenario);
         this.actions.textContent = `Point ${k} is now the form's controller.`;
       } else if (action === "fly") {
-        const run = await api.post("/api/runs", scenario);
+        const run = await api.post("/api/runs", { ...scenario, name: `${this.result.scenario.name || "tuning"} · tuned ${point.settings.type} #${k} (trial ${point.trial})` });
         this.ctx.openRun(run.id);
       } else if (action === "compare") {
         const untuned = { ...this.result.default.settings, label: "untuned" };
