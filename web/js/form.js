@@ -57,7 +57,9 @@ function fmtInput(v) {
   if (v == null) return "";
   if (typeof v !== "number") return String(v);
   if (v !== 0 && (Math.abs(v) < 1e-4 || Math.abs(v) >= 1e7)) return v.toExponential();
-  return String(Number(v.toPrecision(12)));
+  // Exactly the value (the shortest text that reads back as it): a default or a loaded file's
+  // number reaches the server unchanged, not rounded by the form.
+  return String(v);
 }
 
 let uid = 0;
