@@ -367,7 +367,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             state.batches.stop()
             storage.close()
 
-    app = FastAPI(title="quadsat", version=health._version(), lifespan=lifespan, docs_url=None,  # /docs: docs.py
+    app = FastAPI(title="quadsat", version=health._version(), lifespan=lifespan, docs_url=None, redoc_url=None,  # /docs: docs.py (vendored); ReDoc needs a CDN: none
                   description="Emulate a satellite's fixed-attitude relative motion with a quadrotor: single runs, "
                               "Monte Carlo and sweep batches, controller design and comparison, satellite mapping. "
                               "When the server has an API token, send `Authorization: Bearer <token>` "

@@ -35,6 +35,8 @@ function derive(metrics, lengthScale) {
   const mx = metrics.max_error_m;
   if (mx) out.max_error_norm = Math.max(mx.x, mx.y, mx.z);
   if (lengthScale && out.rms_error_norm != null) out.orbit_rms_error = out.rms_error_norm / lengthScale;
+  const em = metrics.emulation;
+  if (em && Number.isFinite(em.twin_error_percent)) out.twin_error_percent = em.twin_error_percent;
   return out;
 }
 
@@ -68,6 +70,18 @@ function verdictCounts(members) {
     p.append(span, " ");
   }
   return p;
+}
+
+/**
+ * Seconds left at the rate of the recent progress samples ([seconds, members]); null until the
+ * members move (a pool starting up is no rate).
+ */
+export function timeLeft(samples, total) {
+  if (samples.length < 2) return null;
+  const [t0, m0] = samples[0];
+  const [t1, m1] = samples[samples.length - 1];
+  if (!(m1 > m0) || !(t1 > t0) || m1 >= total) return null;
+  return ((t1 - t0) / (m1 - m0)) * (total - m1);
 }
 
 export class BatchPanel {
@@ -260,18 +274,24 @@ export class BatchPanel {
 
   async poll() {
     const started = performance.now();
+    const samples = []; // [seconds, members done or in flight]: the recent rate gives the time left
+    let shown = 0;
     for (;;) {
       const b = await api.get(`/api/batches/${this.batchId}`);
       this.progress.max = b.total || 1;
-      // Finished members plus the simulated time of running chunks, so the bar moves before the first chunk ends.
-      const moving = b.done + (b.members_in_progress || 0);
+      // Finished members plus the simulated time of running chunks, so the bar moves before the
+      // first chunk ends; never backwards (a chunk's share in flight can shrink as it is stored).
+      const moving = Math.min(b.total, Math.max(shown, b.done + (b.members_in_progress || 0)));
+      shown = moving;
       this.progress.value = moving;
       const elapsed = (performance.now() - started) / 1000;
-      // Time left from the rate so far (members arrive a chunk at a time: an estimate, said as one).
-      const left = moving > 0 && moving < b.total ? (elapsed / moving) * (b.total - moving) : null;
+      samples.push([elapsed, moving]);
+      while (samples.length > 2 && elapsed - samples[0][0] > 15) samples.shift();
+      const left = timeLeft(samples, b.total);
       const computing = b.members_in_progress > 0 ? ` (+${fmtNumber(b.members_in_progress)} in flight)` : "";
+      const starting = ["queued", "running"].includes(b.status) && !moving;
       this.state.textContent = `${b.status}: ${b.done} / ${b.total} runs${computing} · ${fmtNumber(elapsed)} s elapsed`
-        + `${left != null ? ` · about ${fmtNumber(left)} s left` : b.status === "running" && !b.done ? ` · first chunk of ${b.chunk_size} runs computing` : ""}`
+        + `${starting ? ` · starting the ${b.executor} workers and the first chunk of ${b.chunk_size ?? "?"} runs` : left != null ? ` · about ${fmtNumber(left)} s left` : ""}`
         + ` (${b.executor} executor)`;
       if (["done", "failed", "cancelled"].includes(b.status)) {
         if (b.status === "failed") this.state.textContent += ` — ${b.error || "failed"}`;
@@ -300,6 +320,8 @@ export class BatchPanel {
     const lengthScale = this.ctx.lengthScale();
     const rows = members.map((m) => derive(m.metrics, lengthScale));
     const list = batchMetrics(lengthScale);
+    // A satellite batch whose members carry the twin's error: its distribution too.
+    if (rows.some((r) => Number.isFinite(r.twin_error_percent))) list.splice(1, 0, ["twin_error_percent", "error against the satellite twin (% of the maneuver size)", "%"]);
     const summary = batch.summary || {};
     const entries = [];
     for (const [key, label, unit] of list) {

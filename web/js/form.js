@@ -94,7 +94,9 @@ export class ScenarioForm {
   }
 
   nodeFor(path) {
-    const node = schemaAt(this.schema, this.root, path, this.read({ raw: true }));
+    // The base document carries the type tags that pick a union's variant; reading every field
+    // for each new field made building the form quadratic in its fields.
+    const node = schemaAt(this.schema, this.root, path, this.base);
     return node ? unwrapOptional(node, this.root) : { node: null, nullable: true };
   }
 

@@ -311,7 +311,7 @@ class App {
     this.form.dropFields(`${SAT}.maneuver`, { keep: [`${SAT}.maneuver.type`] });
     const m = this.presets.maneuvers[type];
     if (!m) return;
-    const hint = el("p", { class: "facts muted", text: m.title });
+    const hint = el("p", { class: "facts muted", text: String(m.title).replace(/``/g, "") }); // reST code marks are no text
     box.append(hint);
     this.form.fromSchema(box, `${SAT}.maneuver`, m.json_schema, { labels: { "offset_m.names": ["x radial", "y along", "z cross"] } });
   }
@@ -441,7 +441,9 @@ class App {
       if (abort.signal.aborted) return null;
       this.mapping = result;
       this.mappingKey = key;
+      if (!this.preview.updates) mark("mapping-answered");
       this.preview.show(result, request.lab);
+      if (this.preview.updates === 1) mark("preview");
       return result;
     } catch (err) {
       if (err.name === "AbortError") return null;
@@ -726,9 +728,22 @@ class App {
   }
 }
 
+/** A named point of the page's start-up (bench/bench_page.py reads them). */
+function mark(name) {
+  try {
+    performance.mark(`quadsat:${name}`);
+  } catch (_) {
+    /* no performance API: nothing to measure */
+  }
+}
+
 async function boot() {
+  mark("boot");
   const status = $("#server-status");
   let health;
+  // The presets and the schema are asked for at once with the health (not after it).
+  const documents = Promise.all([api.get("/api/presets"), api.get("/openapi.json")]);
+  documents.catch(() => null); // handled below, after the health answer
   try {
     health = await api.get("/api/health");
   } catch (err) {
@@ -749,8 +764,11 @@ async function boot() {
     else if ($("#page-error").textContent.startsWith("The quadsat server stopped answering")) pageError("");
   });
   try {
-    const [presets, openapi] = await Promise.all([api.get("/api/presets"), api.get("/openapi.json")]);
+    mark("health");
+    const [presets, openapi] = await documents;
+    mark("fetched");
     window.quadsat = new App(health, presets, openapi);
+    mark("built");
     document.body.dataset.ready = "true";
   } catch (err) {
     if (err instanceof ApiError && err.status === 401) {

@@ -408,19 +408,26 @@ export class ResultsView {
     const err = t.map((_, i) => Math.hypot(s.x[i] - s.x_ref[i], s.y[i] - s.y_ref[i], s.z[i] - s.z_ref[i]));
     linePlot(box("plot-error"), { title: "Tracking error |p − p_ref|", unit: "m", x: t, sync, height: 160, series: [{ label: "|e|", values: err, color: COLORS[3] }] });
     linePlot(box("plot-quaternion"), {
-      title: "Attitude quaternion q (scalar first)", unit: "–", x: t, sync,
+      title: "Attitude quaternion q (scalar first, dimensionless)", unit: "", x: t, sync,
       series: ["q0", "q1", "q2", "q3"].map((k, i) => ({ label: k, values: s[k], color: COLORS[i] })),
     });
     linePlot(box("plot-rates"), {
       title: "Body rates ω", unit: "rad/s", x: t, sync,
       series: [["wx", "p (roll)"], ["wy", "q (pitch)"], ["wz", "r (yaw)"]].map(([k, l], i) => ({ label: l, values: s[k], color: AXIS_COLORS[i] })),
     });
-    const thrust = [{ label: "U1 thrust", values: s.u1, color: COLORS[0] }];
+    // Commanded U (the controller's) and, when the series has it, delivered U (what the rotors gave).
+    const delivered = (k) => s[`${k}_delivered`];
+    const thrust = [{ label: "U1 commanded", values: s.u1, color: COLORS[0] }];
+    if (delivered("u1")) thrust.push({ label: "U1 delivered", values: delivered("u1"), color: COLORS[4], dash: [6, 4] });
     if (vehicle) thrust.push({ label: "U1 max", values: t.map(() => vehicle.derived.thrust_max_n), color: "#999", dash: [3, 3], width: 1 });
-    linePlot(box("plot-thrust"), { title: "Total thrust U1", unit: "N", x: t, sync, height: 170, series: thrust });
+    linePlot(box("plot-thrust"), { title: `Total thrust U1${delivered("u1") ? ": commanded vs delivered" : ""}`, unit: "N", x: t, sync, height: 170, series: thrust });
+    const torques = [["u2", "U2 roll"], ["u3", "U3 pitch"], ["u4", "U4 yaw"]];
     linePlot(box("plot-torques"), {
-      title: "Body torques U2, U3, U4", unit: "N·m", x: t, sync,
-      series: [["u2", "U2 roll"], ["u3", "U3 pitch"], ["u4", "U4 yaw"]].map(([k, l], i) => ({ label: l, values: s[k], color: AXIS_COLORS[i] })),
+      title: `Body torques U2, U3, U4${delivered("u2") ? ": commanded (solid) vs delivered (dashed)" : ""}`, unit: "N·m", x: t, sync,
+      series: torques.flatMap(([k, l], i) => [
+        { label: `${l}${delivered(k) ? " cmd" : ""}`, values: s[k], color: AXIS_COLORS[i] },
+        ...(delivered(k) ? [{ label: `${l} delivered`, values: delivered(k), color: AXIS_COLORS[i], dash: [6, 4], width: 1.2 }] : []),
+      ]),
     });
     const rotors = ["omega1", "omega2", "omega3", "omega4"].map((k, i) => ({ label: `Ω${i + 1}`, values: s[k], color: COLORS[i] }));
     if (vehicle) rotors.push({ label: "Ω max", values: t.map(() => vehicle.rotor_speed_max_rad_s), color: "#999", dash: [3, 3], width: 1 });
@@ -431,7 +438,7 @@ export class ResultsView {
       const energy = [0];
       for (let i = 1; i < t.length; i++) energy.push(energy[i - 1] + 0.5 * (power[i] + power[i - 1]) * (t[i] - t[i - 1]));
       linePlot(box("plot-energy"), {
-        title: `Energy ∫ Σ d Ω³ dt, total ${fmtNumber(run.metrics.energy_j)} J`, unit: "J", x: t, sync, height: 170,
+        title: `Energy ∫ Σ d Ω³ dt (total ${fmtNumber(run.metrics.energy_j)})`, unit: "J", x: t, sync, height: 170,
         series: [{ label: "energy", values: energy, color: COLORS[4] }],
       });
     }
@@ -446,22 +453,32 @@ export class ResultsView {
       : toOrbit(mapping, s.t.map((_, i) => [s.x[i], s.y[i], s.z[i]]));
     const own = toOrbit(mapping, s.t.map((_, i) => [s.x_ref[i], s.y_ref[i], s.z_ref[i]]));
     const orbitT = s.t_orbit_s || s.t.map((x) => x / mapping.time_scale);
+    // The satellite twin (the same loop flown by the satellite's own model), when the server gives it.
+    const twin = s.twin_lvlh_x_m ? s.t.map((_, i) => [s.twin_lvlh_x_m[i], s.twin_lvlh_y_m[i], s.twin_lvlh_z_m[i]]) : null;
+    const tracks = [
+      { label: "planned (CW)", x: own.map((r) => r[1]), y: own.map((r) => r[0]), t: orbitT, color: COLORS[3], width: 2.5, marker: true },
+      ...(twin ? [{ label: "satellite twin", x: twin.map((r) => r[1]), y: twin.map((r) => r[0]), t: orbitT, color: COLORS[2], width: 1.8, marker: true }] : []),
+      { label: "quadrotor, mapped back", x: flown.map((r) => r[1]), y: flown.map((r) => r[0]), t: orbitT, color: COLORS[4], dash: true, marker: true },
+      { label: "target", x: [0], y: [0], color: TARGET_COLOR, marker: true },
+    ];
     xyPlot(box("plot-orbit"), {
-      title: "Orbit track in LVLH: quadrotor mapped back vs the satellite's own",
-      xLabel: "along-track y", yLabel: "radial x", unit: "m", height: 300,
-      tracks: [
-        { label: "satellite (CW)", x: own.map((r) => r[1]), y: own.map((r) => r[0]), t: orbitT, color: COLORS[3], width: 2.5, marker: true },
-        { label: "quadrotor, mapped back", x: flown.map((r) => r[1]), y: flown.map((r) => r[0]), t: orbitT, color: COLORS[4], dash: true, marker: true },
-        { label: "target", x: [0], y: [0], color: TARGET_COLOR, marker: true },
-      ],
+      title: `Orbit track in LVLH: quadrotor mapped back vs ${twin ? "the satellite twin and " : ""}the plan`,
+      xLabel: "along-track y", yLabel: "radial x", unit: "m", height: 300, tracks,
     });
     linePlot(box("plot-orbit-cross"), {
-      title: "Cross-track z (LVLH): quadrotor mapped back vs satellite", unit: "m", x: orbitT, xLabel: "orbit time (s)", height: 170,
+      title: `Cross-track z (LVLH): quadrotor mapped back vs ${twin ? "twin and " : ""}plan`, unit: "m", x: orbitT, xLabel: "orbit time (s)", height: 170,
       series: [
-        { label: "satellite", values: own.map((r) => r[2]), color: COLORS[3], width: 2 },
+        { label: "planned", values: own.map((r) => r[2]), color: COLORS[3], width: 2 },
+        ...(twin ? [{ label: "twin", values: twin.map((r) => r[2]), color: COLORS[2], width: 1.5 }] : []),
         { label: "quadrotor", values: flown.map((r) => r[2]), color: COLORS[4], dash: [6, 4] },
       ],
     });
+    if (twin) {
+      linePlot(box("plot-twin-error"), {
+        title: "Quadrotor mapped back minus the satellite twin, per LVLH axis (orbit metres)", unit: "m", x: orbitT, xLabel: "orbit time (s)",
+        series: ["radial", "along-track", "cross-track"].map((name, j) => ({ label: name, values: flown.map((r, i) => r[j] - twin[i][j]), color: AXIS_COLORS[j] })),
+      });
+    }
     linePlot(box("plot-orbit-error"), {
       title: "Mapped-back error per LVLH axis (orbit metres)", unit: "m", x: orbitT, xLabel: "orbit time (s)",
       series: ["radial", "along-track", "cross-track"].map((name, j) => ({ label: name, values: flown.map((r, i) => r[j] - own[i][j]), color: AXIS_COLORS[j] })),
