@@ -147,6 +147,7 @@ export class BatchPanel {
       cells.push(vary);
       const dist = document.createElement("select");
       dist.name = `monte_carlo.${name}.distribution`;
+      dist.setAttribute("aria-label", `${label} distribution`);
       for (const o of ["normal", "uniform"]) dist.append(new Option(o, o, false, o === d.distribution));
       cells.push(dist);
       const nums = {};
