@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from server.live_view import ROTOR_DIRECTIONS, ROTOR_LAYOUT, SPEED_MAX, SPEED_MIN, LiveView, camera_pose
+from server.live_view.scene import CAMERA_FOV_DEG
 from sim_core import quaternion
 from sim_core.scenario import load_scenario
 from sim_core.simulate import simulate
@@ -343,6 +344,25 @@ def test_satellite_group_sits_left_of_the_lab_clear_of_the_panel(view):
                                       sat.maneuver_duration_s)
     drawn = view._handles["sat_root"].position + (r * sm.length_scale) @ np.asarray(sm.lab_from_lvlh).T
     assert drawn[:, 0].max() < lab.volume_min_m[0]  # wholly on the lab's -x side
-    # The lab, not both groups, is what the camera frames.
+    # "Frame the flight" shows both groups whole: the lab's corners and the satellite's track in view.
     position, look_at = view.camera_pose
-    assert lab.volume_min_m[0] <= look_at[0] <= lab.volume_max_m[0]
+    lo, hi = np.asarray(lab.volume_min_m), np.asarray(lab.volume_max_m)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    assert inside_view(position, look_at, np.vstack([corners, drawn]))
+    assert view._server.initial_camera.fov == pytest.approx(np.radians(CAMERA_FOV_DEG))
+
+
+def test_following_moves_in_until_the_quadrotor_is_big(view, run):
+    """Follow the quadrotor: at most FOLLOW_DISTANCE_ARMS arm lengths away, so at an 800 px tall
+    view and the scene's field of view the quadrotor (tip to tip) spans at least 80 px."""
+    view.publish("follow", run)
+    view.advance(0.0)
+    framed, _ = view.camera_pose
+    view.set_follow_vehicle(True)
+    view.advance(0.05)
+    position, look_at = view.camera_pose
+    arm = view._handles["arm_length"]
+    distance = float(np.linalg.norm(position - look_at))
+    span_px = 2 * arm / (2 * distance * np.tan(np.radians(CAMERA_FOV_DEG / 2))) * 800
+    assert span_px >= 80, span_px
+    assert distance < float(np.linalg.norm(framed - look_at))

@@ -25,6 +25,8 @@ TRAIL_COLOR = (240, 130, 20)
 SATELLITE_TRACK_COLOR = (120, 60, 200)
 MAPPED_BACK_COLOR = (240, 130, 20)
 DEFAULT_ARM_LENGTH_M = 0.23
+CAMERA_FOV_DEG = 50.0              # vertical field of view set on every client (viser's own is 75°)
+FOLLOW_DISTANCE_ARMS = 10.0        # following, the camera sits this many arm lengths from the quadrotor
 
 
 def rotor_layout() -> tuple[np.ndarray, np.ndarray]:
@@ -155,8 +157,9 @@ def camera_pose(lo: np.ndarray, hi: np.ndarray, vehicle_m: np.ndarray | None = N
     """Camera position and look-at point that frame the flight volume and the vehicle.
 
     The camera looks at the middle of the box holding both from the lab's −y side, a little above
-    and to the −x side, at a distance that fits that box in a 50° field of view (with 15 % margin),
-    so the quadrotor is a visible object, not a few pixels.
+    and to the −x side, at a distance that fits that box in the ``CAMERA_FOV_DEG`` field of view
+    (with 15 % margin; the scene sets that field of view on every client), so the quadrotor is a
+    visible object, not a few pixels.
     """
     lo = np.asarray(lo, dtype=float)
     hi = np.asarray(hi, dtype=float)
@@ -164,7 +167,7 @@ def camera_pose(lo: np.ndarray, hi: np.ndarray, vehicle_m: np.ndarray | None = N
         lo, hi = np.minimum(lo, vehicle_m), np.maximum(hi, vehicle_m)
     middle = (lo + hi) / 2
     radius = 0.5 * float(np.linalg.norm(hi - lo))
-    distance = 1.15 * radius / np.tan(np.radians(25.0))
+    distance = 1.15 * radius / np.tan(np.radians(CAMERA_FOV_DEG / 2))
     direction = np.array([-0.35, -0.85, 0.4])
     return middle + distance * direction / np.linalg.norm(direction), middle
 
@@ -183,6 +186,8 @@ class Scene:
         self.server = server
         self.h = handles
         self.camera: tuple[np.ndarray, np.ndarray] = camera_pose(np.array([-2.0, -2.0, 0.0]), np.array([2.0, 2.0, 3.0]))
+        self.satellite_bounds: tuple[np.ndarray, np.ndarray] | None = None  # world box of the satellite group, when shown
+        self.server.initial_camera.fov = float(np.radians(CAMERA_FOV_DEG))
 
     def build(self) -> None:
         """Add every object once; runs only move, resize and show or hide them."""
@@ -251,6 +256,8 @@ class Scene:
         h["grid"].position = ((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2])
         h["grid"].width, h["grid"].height = float(size[0]), float(size[1])
         h["lab_label"].position = ((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2] + 0.1)
+        self.satellite_bounds = None
+        self.place_satellite(track, show_satellite, lo, hi)
         self.frame_camera(lo, hi, track.position_m[0] if len(track.position_m) else None)
         if abs(track.arm_length_m - h["arm_length"]) > 1e-9:
             h["quad"].remove()
@@ -260,6 +267,11 @@ class Scene:
             h["reference"].visible = True
         else:
             h["reference"].visible = False
+
+    def place_satellite(self, track: Any, show_satellite: bool, lo: np.ndarray, hi: np.ndarray) -> None:
+        """The satellite group beside the lab (shown for emulation runs); its world box is kept for framing."""
+        h = self.h
+        size = hi - lo
         sat = track.satellite
         visible = sat is not None and show_satellite
         h["sat_root"].visible = visible
@@ -285,9 +297,15 @@ class Scene:
         icon = 0.1 * float(np.max(size))
         h["sat_body"].scale = icon / 0.3
         h["sat_label"].position = ((box_lo + box_hi) / 2 * np.array([1.0, 1.0, 0.0])) + np.array([0.0, 0.0, box_hi[2] + 0.3])
+        margin = np.full(3, 0.5 * icon + 0.3)  # the body drawn on the track, and its label above
+        self.satellite_bounds = (origin + box_lo - margin, origin + box_hi + margin)
 
     def frame_camera(self, lo: np.ndarray, hi: np.ndarray, vehicle_m: np.ndarray | None) -> None:
-        """Frame the flight volume and the vehicle: for clients that connect later and those here now."""
+        """Frame the flight volume, the vehicle and (when shown) the satellite group: for clients that
+        connect later and those here now."""
+        if self.satellite_bounds is not None and self.h["sat_root"].visible:
+            lo = np.minimum(lo, self.satellite_bounds[0])
+            hi = np.maximum(hi, self.satellite_bounds[1])
         position, look_at = camera_pose(lo, hi, vehicle_m)
         self.camera = (position, look_at)
         self.server.initial_camera.position = position
@@ -297,10 +315,25 @@ class Scene:
 
     @staticmethod
     def aim(client: Any, position: np.ndarray, look_at: np.ndarray) -> None:
-        """Point one client's camera (both in one message)."""
+        """Point one client's camera (both in one message), with the field of view framing assumes."""
+        fov = float(np.radians(CAMERA_FOV_DEG))
+        try:
+            current = client.camera.fov
+        except AssertionError:  # the client has not reported its camera yet
+            current = None
         with client.atomic():
+            if current is None or abs(current - fov) > 1e-6:
+                client.camera.fov = fov
             client.camera.position = position
             client.camera.look_at = look_at
+
+    def follow_pose(self, vehicle_m: np.ndarray, offset: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Camera close behind the quadrotor: ``FOLLOW_DISTANCE_ARMS`` arm lengths along ``offset``
+        (the current view direction; the framing's when none), looking at it."""
+        direction = np.array([-0.35, -0.85, 0.4]) if offset is None or not np.linalg.norm(offset) > 0 else np.asarray(offset, float)
+        direction = direction / np.linalg.norm(direction)
+        distance = FOLLOW_DISTANCE_ARMS * float(self.h["arm_length"])
+        return np.asarray(vehicle_m, float) + distance * direction, np.asarray(vehicle_m, float)
 
     def draw_satellite(self, track: Any, t: float, lab_position_m: np.ndarray) -> None:
         """The satellite body on its LVLH track at run time ``t`` and the mapped-back quadrotor."""

@@ -57,6 +57,7 @@ class LiveView:
         self._scene_lock = threading.Lock()     # one writer to the scene at a time
         self._playback = Playback(max_runs)
         self._follow_vehicle = False
+        self._follow_zoom = False  # move in close on the next frame (following was just turned on)
         self._reframe = False
         self._server: Any = None
         self._scene: Scene | None = None
@@ -222,9 +223,11 @@ class LiveView:
             self._playback.show_satellite = bool(on)
 
     def set_follow_vehicle(self, on: bool) -> None:
-        """Keep every client's camera aimed at the quadrotor (its distance kept) while on."""
+        """Keep every client's camera aimed at the quadrotor while on: turned on, the camera first
+        moves in to ``FOLLOW_DISTANCE_ARMS`` arm lengths from it; then the distance is the user's."""
         with self._lock:
             self._follow_vehicle = bool(on)
+            self._follow_zoom = bool(on)
 
     def frame_flight(self) -> None:
         """Point every client's camera at the flight volume and the quadrotor again."""
@@ -301,18 +304,20 @@ class LiveView:
             frame = self._playback.next_frame(max(0.0, float(wall_dt_s)))
             show_satellite = self._playback.show_satellite
             follow, reframe = self._follow_vehicle, self._reframe
+            zoom = follow and self._follow_zoom
             self._reframe = False
+            self._follow_zoom = False
         if self._server is None:
             return
         with self._scene_lock:
-            self._render(frame, show_satellite, follow, reframe)
+            self._render(frame, show_satellite, follow, reframe, zoom)
         self.frames_rendered += 1
         now = time.perf_counter()
         self._rate_window.append(now)
         while self._rate_window and now - self._rate_window[0] > 2.0:
             self._rate_window.pop(0)
 
-    def _render(self, frame: Frame, show_satellite: bool, follow: bool, reframe: bool) -> None:
+    def _render(self, frame: Frame, show_satellite: bool, follow: bool, reframe: bool, zoom: bool = False) -> None:
         h = self._handles
         scene = self._scene
         with self._server.atomic():
@@ -339,8 +344,14 @@ class LiveView:
             if track is not None and reframe:
                 lo, hi = track.volume
                 scene.frame_camera(lo, hi, frame.position)
-            if track is not None and follow and now - self._followed_at >= FOLLOW_PERIOD_S:
+            if track is not None and follow and (zoom or now - self._followed_at >= FOLLOW_PERIOD_S):
                 self._followed_at = now
+                if zoom:  # the pose a client connecting now gets, and the one the tests read
+                    scene.camera = scene.follow_pose(frame.position, scene.camera[0] - scene.camera[1])
                 for client in self._server.get_clients().values():
                     offset = np.asarray(client.camera.position) - np.asarray(client.camera.look_at)
-                    Scene.aim(client, frame.position + offset, frame.position)
+                    if zoom:
+                        position, look_at = scene.follow_pose(frame.position, offset)
+                    else:
+                        position, look_at = frame.position + offset, frame.position
+                    Scene.aim(client, position, look_at)

@@ -22,6 +22,10 @@ export function clearBest(values) {
 
 const EMULATION_KEYS = ["emulation.rms_error_m", "emulation.max_error_m", "emulation.max_error_percent", "emulation.attitude.max_deviation_deg"];
 
+function escapeRegExp(text) {
+  return text.replace(/[.*+?^${}()|[\]\\]/g, "\\$&");
+}
+
 export class ComparePanel {
   /**
    * @param ctx {controllers, scenario: () => Promise<doc | null>, controllerFromForm: () => settings,
@@ -97,7 +101,10 @@ export class ComparePanel {
   async sendToLiveView(i, label) {
     const request = this.lastRequest;
     if (!request) return;
-    const scenario = { ...request.scenario, controller: request.controllers[i], name: `${request.scenario.name} · ${label}`.slice(0, 200) };
+    // The form's name ends with the form's controller: the member flown is another one, say only that.
+    const formController = this.ctx.controllers.find((c) => c.type === request.scenario.controller.type);
+    const base = String(request.scenario.name || "").replace(new RegExp(` · (${request.scenario.controller.type}|${escapeRegExp(formController ? formController.label : "")})$`), "");
+    const scenario = { ...request.scenario, controller: request.controllers[i], name: `${base} · ${label}`.slice(0, 200) };
     this.state.textContent = `flying ${label} for the live view…`;
     try {
       const run = await api.post("/api/runs", scenario);

@@ -468,7 +468,8 @@ class App {
     const doc = this.formDocument();
     if (!doc.name) {
       const sat = doc.reference.satellite;
-      doc.name = `${sat.preset || sat.name || "satellite"} ${String(sat.maneuver && sat.maneuver.type).replace(/_/g, " ")} · ${doc.controller.type}`;
+      const entry = this.controllerEntry(doc.controller.type);
+      doc.name = `${sat.preset || sat.name || "satellite"} ${String(sat.maneuver && sat.maneuver.type).replace(/_/g, " ")} · ${entry ? entry.label : doc.controller.type}`;
     }
     return doc;
   }
@@ -584,11 +585,14 @@ class App {
       }
       const mapping = await this.mappingNow();
       this.results.busy("simulating…");
-      const run = await api.post("/api/runs", scenario);
+      // An auto-named run also says when it was flown, so stored runs and the live view's list differ.
+      const named = this.form.read().name ? scenario : { ...scenario, name: `${scenario.name} · ${new Date().toTimeString().slice(0, 8)}` };
+      const run = await api.post("/api/runs", named);
       this.results.busy("loading the series…");
       const series = await api.get(`/api/runs/${run.id}/series`);
       this.results.show(run, series, mapping, this.presets.vehicles[scenario.vehicle.preset]);
       window.history.replaceState(null, "", `#run=${run.id}`);
+      this.revealResults();
     } catch (err) {
       if (err instanceof ApiError && err.errors.length) {
         const placed = this.showErrors(err.errors);
@@ -687,6 +691,14 @@ class App {
     } finally {
       $("#load-scenario").value = "";
     }
+  }
+
+  /** Scroll the results' verdict into view when it opened below the fold. */
+  revealResults() {
+    const tabs = document.querySelector(".tabs");
+    const box = tabs.getBoundingClientRect();
+    const header = document.querySelector("header.top").getBoundingClientRect().bottom; // sticky: keep the tabs below it
+    if (box.top < header || box.top > window.innerHeight - 120) window.scrollBy({ top: box.top - header - 8 });
   }
 
   /** A scenario the form cannot edit (not a satellite emulation): fly it exactly as written, as `quadsat simulate FILE` does. */

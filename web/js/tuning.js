@@ -48,7 +48,6 @@ export function paretoPlot(container, result) {
   const trials = pts(result.trials.filter((t) => t.feasible));
   const front = pts(result.pareto);
   const all = trials.concat(front, pts([result.default]));
-  const W = 560, H = 360, L = 70, R = 20, T = 20, B = 46;
   const xs = all.map((p) => (yName ? p.objectives[xName] : p.trial ?? -1));
   const ys = all.map((p) => p.objectives[yKey]);
   const span = (v) => {
@@ -59,12 +58,17 @@ export function paretoPlot(container, result) {
   };
   const [x0, x1] = span(xs.length ? xs : [0, 1]);
   const [y0, y1] = span(ys.length ? ys : [0, 1]);
+  // Enough digits that neighbouring ticks differ even on a narrow front; the left margin fits the
+  // longest y tick (12 px digits ≈ 7 px wide) beside the rotated axis title, so neither is clipped.
+  const tick = (v, lo, hi) => v.toPrecision(Math.min(12, Math.max(3, 2 + Math.ceil(Math.log10(Math.max(Math.abs(lo), Math.abs(hi)) / (hi - lo))))));
+  const yTicks = [0, 1, 2, 3, 4].map((k) => tick(y0 + ((y1 - y0) * k) / 4, y0, y1));
+  const W = 600, H = 360, R = 20, T = 20, B = 46;
+  const L = Math.max(70, 30 + 7.2 * Math.max(...yTicks.map((t) => t.length)));
   const px = (v) => L + ((v - x0) / (x1 - x0)) * (W - L - R);
   const py = (v) => H - B - ((v - y0) / (y1 - y0)) * (H - T - B);
-  const s = svg("svg", { viewBox: `0 0 ${W} ${H}`, width: W, height: H, class: "pareto-plot", role: "img" });
+  const s = svg("svg", { viewBox: `0 0 ${W} ${H}`, width: W, height: H, class: "pareto-plot", role: "img",
+                         "aria-label": `Pareto front: ${yKey} against ${xName}, ${front.length} points on the front, the untuned design starred` });
   s.append(svg("rect", { x: L, y: T, width: W - L - R, height: H - T - B, fill: "none", stroke: "#999" }));
-  // Enough digits that neighbouring ticks differ even on a narrow front.
-  const tick = (v, lo, hi) => v.toPrecision(Math.min(12, Math.max(3, 2 + Math.ceil(Math.log10(Math.max(Math.abs(lo), Math.abs(hi)) / (hi - lo))))));
   for (let k = 0; k <= 4; k++) {
     const vx = x0 + ((x1 - x0) * k) / 4, vy = y0 + ((y1 - y0) * k) / 4;
     const tx = svg("text", { x: px(vx), y: H - B + 16, "text-anchor": "middle", "font-size": 12 });
