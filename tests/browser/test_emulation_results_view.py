@@ -104,3 +104,57 @@ def test_a_diverged_emulation_reads_as_its_verdict_word(page, open_form, server)
     assert "diverged at 25.43 s" in text and "fly-away" in text
     assert page.get_attribute("#run-verdict", "data-verdict") == "degraded"
     assert "warn" in page.get_attribute("#run-verdict", "class")
+
+
+def test_monte_carlo_shows_verdict_counts_and_the_twin_error_distribution(page, open_form, server):
+    """Members extended with a twin error: its histogram is drawn over exactly those values."""
+    open_form(page)
+    page.fill(f'[name="reference.lab.flight_time_budget_s"]', "20")
+    settle(page)
+    twin = {}
+
+    def members_route(route):
+        response = route.fetch()
+        body = response.json()
+        for m in body["items"]:
+            m["metrics"]["emulation"]["twin_error_percent"] = twin.setdefault(m["index"], 0.5 + 0.25 * m["index"])
+        route.fulfill(response=response, body=json.dumps(body), content_type="application/json")
+
+    page.route("**/api/batches/*/runs?*", members_route)
+    page.click("#tabbtn-batch")
+    page.fill("#batch-runs", "8")
+    page.click("#batch-button")
+    page.wait_for_selector("#tab-batch[data-state=done]", timeout=180_000)
+    assert page.locator("#batch-verdicts [data-verdict]").count() == 3
+    counts = sum(int(t.split()[-1]) for t in page.locator("#batch-verdicts [data-verdict]").all_inner_texts())
+    assert counts == 8
+    hist = page.locator('#batch-histograms [data-metric="twin_error_percent"]')
+    assert hist.count() == 1
+    assert "satellite twin" in hist.inner_text() and "8 runs" in hist.inner_text()
+    label = hist.locator("canvas").first.get_attribute("aria-label")
+    assert f"from {min(twin.values()):g} to {max(twin.values()):g}" in label, label
+
+
+def test_mapping_says_why_it_chose_its_time_scale(page, open_form):
+    """A reason the mapping result carries for its λ_T (e.g. the loop's stability) is shown."""
+    reason = "λ_T lowered to 0.0042 so the satellite loop stays stable at the 100 Hz control rate"
+
+    def mapping_route(route):
+        response = route.fetch()
+        body = response.json()
+        body["time_scale_reason"] = reason
+        route.fulfill(response=response, body=json.dumps(body), content_type="application/json")
+
+    page.route("**/api/mapping", mapping_route)
+    open_form(page)
+    assert reason in page.inner_text("#mapping-notes")
+
+
+def test_batch_time_left_comes_from_the_recent_rate(page, open_form):
+    open_form(page)
+    got = page.evaluate("""() => import('/js/batch.js').then(m => [
+        m.timeLeft([[0, 0], [36, 0]], 200),            // a pool starting: no rate, no estimate
+        m.timeLeft([[40, 20], [50, 60]], 200),         // 4 members/s, 140 left: 35 s
+        m.timeLeft([[0, 0]], 200)])""")
+    assert got[0] is None and got[2] is None
+    assert abs(got[1] - 35.0) < 1e-9

@@ -107,3 +107,36 @@ def test_live_view_renders_the_published_run_and_its_controls_work(page, open_fo
     viewer.wait_for_function(f"() => /t = ([0-9.]+) \\//.exec(document.body.innerText) && Number(/t = ([0-9.]+) \\//.exec(document.body.innerText)[1]) > {held}")
     viewer.screenshot(path=str(tmp_path / "live_view_restarted.png"))
     viewer.close()
+
+
+def dark_span_px(image: Image.Image, box: tuple[int, int, int, int]) -> int:
+    """Width (px) of the near-black pixels (the quadrotor's hub, arms and blades) inside ``box``."""
+    pixels = np.asarray(image.convert("RGB").crop(box), dtype=int)
+    dark = np.all(pixels < 95, axis=-1) & (pixels.max(axis=-1) - pixels.min(axis=-1) < 30)
+    cols = np.flatnonzero(dark.any(axis=0))
+    return int(cols[-1] - cols[0] + 1) if cols.size else 0
+
+
+def test_following_the_quadrotor_shows_it_large(page, server, tmp_path):
+    """The issue's measurement: about 20 px at the default framing; followed, at least 80 px."""
+    live = server.get("/api/live")
+    status, run = server.post("/api/runs", {**emulation_scenario(server), "name": "follow test"})
+    assert status == 201, run
+    viewer = page.context.new_page()
+    viewer.set_viewport_size({"width": 1280, "height": 800})
+    viewer.goto(live["url"])
+    canvas = sized_canvas(viewer)
+    viewer.wait_for_selector("text=Connected", timeout=30_000)
+    viewer.wait_for_selector("text=/follow test · [0-9]{2}:[0-9]{2}:[0-9]{2}/", state="attached", timeout=30_000)
+    viewer.get_by_role("button", name="Pause").click()
+    box = canvas.bounding_box()
+    centre = (int(box["x"] + box["width"] / 2), int(box["y"] + box["height"] / 2))
+    # Followed, the quadrotor sits at the centre of the view: look at the middle 600 × 400 px.
+    region = (centre[0] - 300, centre[1] - 200, centre[0] + 300, centre[1] + 200)
+    viewer.get_by_label("Follow the quadrotor").check()
+    time.sleep(2.5)  # the camera moves in on the next frames, the client renders
+    path = tmp_path / "live_view_followed.png"
+    viewer.screenshot(path=str(path))
+    span = dark_span_px(Image.open(path), region)
+    assert span >= 80, span
+    viewer.close()

@@ -54,6 +54,24 @@ function bar(p) {
   return box;
 }
 
+/**
+ * Explanations the mapping result carries besides its limit reasons: string fields named
+ * "…reason…" or "…stability…" (top level, or in time_scale_range), or a {reason} object under such a name.
+ */
+export function mappingNotes(result) {
+  const out = [];
+  const look = (obj, where) => {
+    for (const [k, v] of Object.entries(obj || {})) {
+      if (!/reason|stability/.test(k) || k === "reasons") continue;
+      if (typeof v === "string" && v) out.push(`${where}${k.replace(/_/g, " ")}: ${v}`);
+      else if (v && typeof v === "object" && typeof v.reason === "string") out.push(`${where}${k.replace(/_/g, " ")}: ${v.reason}`);
+    }
+  };
+  look(result, "");
+  look(result.time_scale_range, "λ_T ");
+  return out;
+}
+
 /** Every quantity over its limit in the mapping's two tables (quadrotor checks, scaled parameters). */
 export function overLimits(result) {
   const out = [];
@@ -154,6 +172,17 @@ export class MappingPreview {
       li.dataset.limit = r.limit;
       return li;
     }));
+    // Why the mapping chose (or changed, or refused) its time scale, when the server says: e.g. the
+    // satellite loop's stability at the control rate.
+    const notes = mappingNotes(result);
+    let box = this.root.querySelector("#mapping-notes");
+    if (!box) {
+      box = document.createElement("ul");
+      box.id = "mapping-notes";
+      box.className = "mapping-notes muted";
+      this.reasons.after(box);
+    }
+    box.replaceChildren(...notes.map((text) => Object.assign(document.createElement("li"), { textContent: text })));
 
     const rows = [];
     for (const [name, c] of Object.entries(result.quadrotor)) {

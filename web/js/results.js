@@ -8,6 +8,7 @@ import { COLORS, fmtNumber, linePlot, plotBox, TARGET_COLOR, xyPlot } from "./pl
 const AXIS_COLORS = [COLORS[0], COLORS[1], COLORS[2]];
 
 const UNIT_BY_SUFFIX = [
+  ["_1_s2", "1/s²"], ["_1_s", "1/s"], ["_1_rad", "1/rad"], ["_s_rad", "s/rad"], ["_rad_s2", "rad/s²"], ["_m_s2", "m/s²"],
   ["_percent", "%"], ["_deg", "deg"], ["_rad_s", "rad/s"], ["_m_s", "m/s"], ["_j", "J"], ["_s", "s"],
   ["_m", "m"], ["_n", "N"], ["_nm", "N·m"], ["_kg", "kg"], ["_fraction", "–"],
 ];
@@ -120,7 +121,7 @@ export function isEmpty(v) {
 export function labelOf(key) {
   if (METRIC_LABELS[key]) return { label: METRIC_LABELS[key], unit: unitOfMetric(key) };
   const unit = unitOfMetric(key);
-  const bare = key.replace(/^emulation\./, "").replace(/_(percent|deg|rad_s|m_s|j|s|m|n|nm|fraction)$/, "");
+  const bare = key.replace(/^emulation\./, "").replace(/_(1_s2|1_s|1_rad|s_rad|rad_s2|m_s2|percent|deg|rad_s|m_s|j|s|m|n|nm|fraction)$/, "");
   const label = `${key.startsWith("emulation.") ? "emulation: " : ""}${bare.replace(/[._]/g, " ")}`;
   return { label, unit };
 }
