@@ -187,7 +187,10 @@ export class TuningPanel {
       return i;
     };
     const tunable = this.tunable();
-    row("controller", "Controller", select(tunable.map((c) => [c.type, c.label]), tunable.length ? tunable[0].type : ""));
+    // The form's controller when it can be tuned (integral LQR by default), else the first that can.
+    const formType = this.ctx.controllerFromForm ? (this.ctx.controllerFromForm() || {}).type : null;
+    const first = tunable.some((c) => c.type === formType) ? formType : tunable.length ? tunable[0].type : "";
+    row("controller", "Controller", select(tunable.map((c) => [c.type, c.label]), first));
     row("objective_x", "Objective 1", select(OBJECTIVES.map((o) => [o, o]), "rms_error"));
     row("objective_y", "Objective 2", select(OBJECTIVES.map((o) => [o, o]), "excess_energy"));
     row("statistic", "Over the plants", select([["mean", "mean"], ["p90", "90th percentile"], ["max", "worst"]], "mean"));
