@@ -56,10 +56,25 @@ function parseNumber(text) {
 function fmtInput(v) {
   if (v == null) return "";
   if (typeof v !== "number") return String(v);
-  if (v !== 0 && (Math.abs(v) < 1e-4 || Math.abs(v) >= 1e7)) return v.toExponential();
-  // Exactly the value (the shortest text that reads back as it): a default or a loaded file's
-  // number reaches the server unchanged, not rounded by the form.
-  return String(v);
+  if (v !== 0 && (Math.abs(v) < 1e-4 || Math.abs(v) >= 1e7)) return Number(v.toPrecision(10)).toExponential();
+  return String(Number(v.toPrecision(10)));
+}
+
+/**
+ * Show number `v` in `input` readably (10 significant digits) while keeping it exact: reading an
+ * input the user has not changed gives back `v` itself, so a default or a loaded file's value
+ * reaches the server unchanged (π stays π, an inertia 0.04198008333333334 stays that).
+ */
+function showNumber(input, v) {
+  input.value = fmtInput(v);
+  input._exact = typeof v === "number" ? { shown: input.value, value: v } : null;
+}
+
+/** The number in `input`: the exact value it was given when the text is still the one shown. */
+function readNumber(input) {
+  const e = input._exact;
+  if (e && input.value === e.shown) return { value: e.value };
+  return parseNumber(input.value);
 }
 
 let uid = 0;
@@ -123,12 +138,12 @@ export class ScenarioForm {
     const field = {
       path, row, err, inputs: [input], kind: "number", nullable: !!opts.nullable,
       read: () => {
-        const p = parseNumber(input.value);
+        const p = readNumber(input);
         if (p.empty) return null;
         return p.raw !== undefined ? p.raw : p.value;
       },
       write: (v) => {
-        input.value = fmtInput(v);
+        showNumber(input, v);
       },
     };
     input.addEventListener("input", () => this._edited(field));
@@ -153,13 +168,13 @@ export class ScenarioForm {
     const field = {
       path, row, err, inputs, kind: "vector", nullable: !!opts.nullable,
       read: () => {
-        const parts = inputs.map((i) => parseNumber(i.value));
+        const parts = inputs.map((i) => readNumber(i));
         if (parts.every((p) => p.empty)) return null;
         return parts.map((p) => (p.empty ? null : p.raw !== undefined ? p.raw : p.value));
       },
       write: (v) => {
         inputs.forEach((input, k) => {
-          input.value = v == null ? "" : fmtInput(Array.isArray(v) ? v[k] : v);
+          showNumber(input, v == null ? null : Array.isArray(v) ? v[k] : v);
         });
       },
     };
@@ -190,7 +205,7 @@ export class ScenarioForm {
         const m = [];
         for (let i = 0; i < 3; i++) {
           m.push([0, 1, 2].map((j) => {
-            const p = parseNumber(inputs[3 * i + j].value);
+            const p = readNumber(inputs[3 * i + j]);
             return p.empty ? null : p.raw !== undefined ? p.raw : p.value;
           }));
         }
@@ -198,7 +213,7 @@ export class ScenarioForm {
       },
       write: (v) => {
         const m = Array.isArray(v) && !Array.isArray(v[0]) ? [[v[0], 0, 0], [0, v[1], 0], [0, 0, v[2]]] : v;
-        for (let i = 0; i < 3; i++) for (let j = 0; j < 3; j++) inputs[3 * i + j].value = m ? fmtInput(m[i][j]) : "";
+        for (let i = 0; i < 3; i++) for (let j = 0; j < 3; j++) showNumber(inputs[3 * i + j], m ? m[i][j] : null);
       },
     };
     inputs.forEach((input, k) => {
@@ -381,7 +396,7 @@ export class ScenarioForm {
         });
       },
       write: (v) => {
-        input.value = Array.isArray(v) ? v.map(fmtInput).join(", ") : "";
+        input.value = Array.isArray(v) ? v.map((x) => (typeof x === "number" ? String(x) : fmtInput(x))).join(", ") : ""; // exact
       },
     };
     input.addEventListener("input", () => this._edited(field));
