@@ -669,6 +669,10 @@ class App {
 
   /** Put `doc` in the form: rebuild the maneuver's and controller's fields for its types, then fill them. */
   loadDocument(doc) {
+    doc = structuredClone(doc);
+    // The emulation flies these switches on whatever a file or an older saved form says: show that.
+    const entry = this.controllerEntry(getPath(doc, "controller.type"));
+    for (const name of (entry && entry.feedforwardFields) || []) doc.controller[name] = true;
     this.form.base = structuredClone(doc);
     this.buildManeuverFields(getPath(doc, `${SAT}.maneuver.type`));
     this.buildControllerFields(getPath(doc, "controller.type"));
