@@ -110,8 +110,9 @@ class App {
     }
     this.live.refresh();
     this.restoreForm();
-    this.scheduleMapping(0);
-    this.scheduleValidation(0);
+    // Asked now, not on a timer: the server computes the first preview while the browser lays out the form.
+    this.mappingNow();
+    this.validateNow();
     const linked = /^#run=([0-9a-f]+)$/.exec(window.location.hash);
     if (linked) this.openRun(linked[1]);
   }
