@@ -269,7 +269,17 @@ class Scene:
             h["reference"].visible = False
 
     def place_satellite(self, track: Any, show_satellite: bool, lo: np.ndarray, hi: np.ndarray) -> None:
-        """The satellite group beside the lab (shown for emulation runs); its world box is kept for framing."""
+        """Place the satellite group beside the lab (shown for emulation runs) and keep its world box.
+
+        Parameters
+        ----------
+        track : Track
+            The run shown; its ``satellite`` is None for a run that emulates none.
+        show_satellite : bool
+            Whether the panel shows the satellite group.
+        lo, hi : numpy.ndarray
+            The lab's flight volume corners (m).
+        """
         h = self.h
         size = hi - lo
         sat = track.satellite
@@ -328,8 +338,21 @@ class Scene:
             client.camera.look_at = look_at
 
     def follow_pose(self, vehicle_m: np.ndarray, offset: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """Camera close behind the quadrotor: ``FOLLOW_DISTANCE_ARMS`` arm lengths along ``offset``
-        (the current view direction; the framing's when none), looking at it."""
+        """Camera close behind the quadrotor, looking at it.
+
+        Parameters
+        ----------
+        vehicle_m : numpy.ndarray
+            The quadrotor's position (m).
+        offset : numpy.ndarray or None
+            Camera position minus look-at point of the current view: its direction is kept (the
+            framing's direction when None or zero).
+
+        Returns
+        -------
+        position, look_at : numpy.ndarray
+            ``FOLLOW_DISTANCE_ARMS`` arm lengths from the quadrotor along ``offset``, and the quadrotor.
+        """
         direction = np.array([-0.35, -0.85, 0.4]) if offset is None or not np.linalg.norm(offset) > 0 else np.asarray(offset, float)
         direction = direction / np.linalg.norm(direction)
         distance = FOLLOW_DISTANCE_ARMS * float(self.h["arm_length"])
