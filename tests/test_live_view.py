@@ -366,3 +366,12 @@ def test_following_moves_in_until_the_quadrotor_is_big(view, run):
     span_px = 2 * arm / (2 * distance * np.tan(np.radians(CAMERA_FOV_DEG / 2))) * 800
     assert span_px >= 80, span_px
     assert distance < float(np.linalg.norm(framed - look_at))
+
+
+def test_a_name_that_ends_with_its_time_gets_no_second_one(run):
+    from server.live_view.playback import track_of_result
+
+    assert track_of_result("a", run, label="cubesat_3u circumnavigation · Integral LQR · 17:02:48").title \
+        == "cubesat_3u circumnavigation · Integral LQR · 17:02:48"
+    title = track_of_result("b", run, label="live view test").title
+    assert title.startswith("live view test · ") and len(title.split(" · ")[-1]) == 8

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -73,7 +74,10 @@ class Track:
 
     @property
     def title(self) -> str:
-        """The run's name and when it arrived, for the status line and the run list."""
+        """The run's name and when it arrived, for the status line and the run list (a name that
+        already ends with a time of day, as the page's automatic names do, is not given a second)."""
+        if re.search(r"\b\d{2}:\d{2}:\d{2}$", self.name):
+            return self.name
         return f"{self.name} · {time.strftime('%H:%M:%S', time.localtime(self.added_at))}"
 
     def index_at(self, t: float) -> tuple[int, float]:
