@@ -121,7 +121,7 @@ def test_monte_carlo_shows_verdict_counts_and_the_twin_error_distribution(page, 
         route.fulfill(response=response, body=json.dumps(body), content_type="application/json")
 
     page.route("**/api/batches/*/runs?*", members_route)
-    page.click("#tabbtn-batch")
+    page.click("button[data-tab=batch]")
     page.fill("#batch-runs", "8")
     page.click("#batch-button")
     page.wait_for_selector("#tab-batch[data-state=done]", timeout=180_000)

@@ -121,7 +121,7 @@ def test_history_overlay_draws_runs_with_different_row_spacing(page, open_form, 
     spacing = [round((t[-1] - t[0]) / (len(t) - 1), 6) for t in series]
     assert spacing[0] != spacing[1], spacing
     open_form(page)
-    page.click("#tabbtn-history")
+    page.click("button[data-tab=history]")
     page.wait_for_selector("#tab-history[data-state=ready]")
     for r in runs:
         page.check(f'input[name=history-pick][value="{r["id"]}"]')
@@ -145,7 +145,7 @@ def test_history_overlay_draws_runs_with_different_row_spacing(page, open_form, 
 
 def test_tuning_default_request_is_accepted_for_every_controller(page, open_form, server, console_errors):
     open_form(page)
-    page.click("#tabbtn-tuning")
+    page.click("button[data-tab=tuning]")
     kinds = page.eval_on_selector_all("#tuning-controller option", "els => els.map(e => e.value)")
     assert {"lqr", "integral_lqr", "fuzzy", "geometric"} <= set(kinds), kinds
     for kind in kinds:
