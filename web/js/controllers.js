@@ -35,8 +35,10 @@ function schemaVariants(openapi) {
 
 /**
  * Normalised controller rows: {type, label, title, defaults, json_schema, capabilities, emulates,
- * comparedByDefault}. `emulates` is the registry's `satellite_emulation` capability;
- * `comparedByDefault` its `compared_by_default` (the comparison's preselected controllers).
+ * comparedByDefault, feedforwardFields}. `emulates` is the registry's `satellite_emulation`
+ * capability when published, else whether the settings have a tilt limit (what the emulation sets
+ * from the lab); `comparedByDefault` its `compared_by_default` (the comparison's preselected
+ * controllers).
  */
 export function controllerEntries(presets, openapi) {
   const fromSchema = schemaVariants(openapi);
@@ -45,15 +47,19 @@ export function controllerEntries(presets, openapi) {
     const defaults = structuredClone(c.default_settings || { type: c.type });
     if (defaults.type === undefined) defaults.type = c.type;
     const caps = c.capabilities || {};
+    const props = (schema && (resolve(schema, openapi) || {}).properties) || {};
+    const emulates = typeof caps.satellite_emulation === "boolean" ? caps.satellite_emulation : "tilt_max_deg" in props || "tilt_max_deg" in defaults;
     return {
       type: c.type,
       label: c.label || prettyType(c.type),
-      title: c.label || prettyType(c.type),
+      title: c.title || c.label || prettyType(c.type),
       defaults,
       json_schema: schema,
       capabilities: caps,
-      emulates: caps.satellite_emulation === true,
+      emulates,
       comparedByDefault: c.compared_by_default === true,
+      // The switches satellite emulation turns on (the registry's feedforward_fields).
+      feedforwardFields: Array.isArray(c.feedforward_fields) ? c.feedforward_fields : [],
     };
   });
 }

@@ -56,8 +56,25 @@ function parseNumber(text) {
 function fmtInput(v) {
   if (v == null) return "";
   if (typeof v !== "number") return String(v);
-  if (v !== 0 && (Math.abs(v) < 1e-4 || Math.abs(v) >= 1e7)) return v.toExponential();
-  return String(Number(v.toPrecision(12)));
+  if (v !== 0 && (Math.abs(v) < 1e-4 || Math.abs(v) >= 1e7)) return Number(v.toPrecision(10)).toExponential();
+  return String(Number(v.toPrecision(10)));
+}
+
+/**
+ * Show number `v` in `input` readably (10 significant digits) while keeping it exact: reading an
+ * input the user has not changed gives back `v` itself, so a default or a loaded file's value
+ * reaches the server unchanged (π stays π, an inertia 0.04198008333333334 stays that).
+ */
+function showNumber(input, v) {
+  input.value = fmtInput(v);
+  input._exact = typeof v === "number" ? { shown: input.value, value: v } : null;
+}
+
+/** The number in `input`: the exact value it was given when the text is still the one shown. */
+function readNumber(input) {
+  const e = input._exact;
+  if (e && input.value === e.shown) return { value: e.value };
+  return parseNumber(input.value);
 }
 
 let uid = 0;
@@ -92,13 +109,15 @@ export class ScenarioForm {
   }
 
   nodeFor(path) {
-    const node = schemaAt(this.schema, this.root, path, this.read({ raw: true }));
+    // The base document carries the type tags that pick a union's variant; reading every field
+    // for each new field made building the form quadratic in its fields.
+    const node = schemaAt(this.schema, this.root, path, this.base);
     return node ? unwrapOptional(node, this.root) : { node: null, nullable: true };
   }
 
   // --- field builders -------------------------------------------------------------------------
   _row(path, label, unit, control, opts = {}) {
-    const id = `f${++uid}`;
+    const id = opts.id || `f${++uid}`; // the label's `for` always names the control's final id
     const err = el("div", { class: "field-error", id: `${id}-err`, role: "alert" });
     const labelEl = el("label", { for: id, text: label });
     const unitEl = el("span", { class: "unit", text: unit || "" });
@@ -119,12 +138,12 @@ export class ScenarioForm {
     const field = {
       path, row, err, inputs: [input], kind: "number", nullable: !!opts.nullable,
       read: () => {
-        const p = parseNumber(input.value);
+        const p = readNumber(input);
         if (p.empty) return null;
         return p.raw !== undefined ? p.raw : p.value;
       },
       write: (v) => {
-        input.value = fmtInput(v);
+        showNumber(input, v);
       },
     };
     input.addEventListener("input", () => this._edited(field));
@@ -149,13 +168,13 @@ export class ScenarioForm {
     const field = {
       path, row, err, inputs, kind: "vector", nullable: !!opts.nullable,
       read: () => {
-        const parts = inputs.map((i) => parseNumber(i.value));
+        const parts = inputs.map((i) => readNumber(i));
         if (parts.every((p) => p.empty)) return null;
         return parts.map((p) => (p.empty ? null : p.raw !== undefined ? p.raw : p.value));
       },
       write: (v) => {
         inputs.forEach((input, k) => {
-          input.value = v == null ? "" : fmtInput(Array.isArray(v) ? v[k] : v);
+          showNumber(input, v == null ? null : Array.isArray(v) ? v[k] : v);
         });
       },
     };
@@ -186,7 +205,7 @@ export class ScenarioForm {
         const m = [];
         for (let i = 0; i < 3; i++) {
           m.push([0, 1, 2].map((j) => {
-            const p = parseNumber(inputs[3 * i + j].value);
+            const p = readNumber(inputs[3 * i + j]);
             return p.empty ? null : p.raw !== undefined ? p.raw : p.value;
           }));
         }
@@ -194,7 +213,7 @@ export class ScenarioForm {
       },
       write: (v) => {
         const m = Array.isArray(v) && !Array.isArray(v[0]) ? [[v[0], 0, 0], [0, v[1], 0], [0, 0, v[2]]] : v;
-        for (let i = 0; i < 3; i++) for (let j = 0; j < 3; j++) inputs[3 * i + j].value = m ? fmtInput(m[i][j]) : "";
+        for (let i = 0; i < 3; i++) for (let j = 0; j < 3; j++) showNumber(inputs[3 * i + j], m ? m[i][j] : null);
       },
     };
     inputs.forEach((input, k) => {
@@ -377,7 +396,7 @@ export class ScenarioForm {
         });
       },
       write: (v) => {
-        input.value = Array.isArray(v) ? v.map(fmtInput).join(", ") : "";
+        input.value = Array.isArray(v) ? v.map((x) => (typeof x === "number" ? String(x) : fmtInput(x))).join(", ") : ""; // exact
       },
     };
     input.addEventListener("input", () => this._edited(field));
@@ -406,8 +425,17 @@ export class ScenarioForm {
     for (const f of this.fields.values()) {
       if (!f.row.isConnected && !raw) continue;
       const v = f.read();
-      if (v === null && f.nullable && !f.keepNull) setPath(doc, f.path, undefined);
-      else setPath(doc, f.path, v);
+      if (v === null && f.nullable && !f.keepNull) {
+        if (getPath(doc, f.dropEmptyParent || f.path.split(".").slice(0, -1).join(".")) != null) setPath(doc, f.path, undefined);
+      } else {
+        setPath(doc, f.path, v);
+      }
+    }
+    // An optional block (e.g. Bryson maxima) whose every entry is empty is the default: null.
+    for (const f of this.fields.values()) {
+      if (!f.dropEmptyParent) continue;
+      const block = getPath(doc, f.dropEmptyParent);
+      if (block && typeof block === "object" && !Object.keys(block).length) setPath(doc, f.dropEmptyParent, null);
     }
     return doc;
   }

@@ -8,6 +8,7 @@ import { COLORS, fmtNumber, linePlot, plotBox, TARGET_COLOR, xyPlot } from "./pl
 const AXIS_COLORS = [COLORS[0], COLORS[1], COLORS[2]];
 
 const UNIT_BY_SUFFIX = [
+  ["_1_s2", "1/s²"], ["_1_s", "1/s"], ["_1_rad", "1/rad"], ["_s_rad", "s/rad"], ["_rad_s2", "rad/s²"], ["_m_s2", "m/s²"],
   ["_percent", "%"], ["_deg", "deg"], ["_rad_s", "rad/s"], ["_m_s", "m/s"], ["_j", "J"], ["_s", "s"],
   ["_m", "m"], ["_n", "N"], ["_nm", "N·m"], ["_kg", "kg"], ["_fraction", "–"],
 ];
@@ -120,7 +121,7 @@ export function isEmpty(v) {
 export function labelOf(key) {
   if (METRIC_LABELS[key]) return { label: METRIC_LABELS[key], unit: unitOfMetric(key) };
   const unit = unitOfMetric(key);
-  const bare = key.replace(/^emulation\./, "").replace(/_(percent|deg|rad_s|m_s|j|s|m|n|nm|fraction)$/, "");
+  const bare = key.replace(/^emulation\./, "").replace(/_(1_s2|1_s|1_rad|s_rad|rad_s2|m_s2|percent|deg|rad_s|m_s|j|s|m|n|nm|fraction)$/, "");
   const label = `${key.startsWith("emulation.") ? "emulation: " : ""}${bare.replace(/[._]/g, " ")}`;
   return { label, unit };
 }
@@ -203,23 +204,50 @@ function diverged(m) {
 }
 
 /**
- * The headline of a run: a satellite emulation's verdict from the server (faithful green, degraded
- * amber, infeasible red) with its reason and the orbit-side error; otherwise completed or diverged.
+ * The headline of a run, one word for one fact: a satellite emulation's verdict from the server
+ * (faithful green, degraded amber, infeasible red), with its reason (a divergence among them) and
+ * the orbit-side error; a run without an emulation: completed or diverged.
  */
 export function verdictOf(m) {
   const em = m.emulation;
-  const orbit = em ? `orbit track within ${fmtNumber(em.max_error_m)} m (${fmtNumber(em.max_error_percent)} % of the maneuver), RMS ${fmtNumber(em.rms_error_m)} m` : "";
-  if (diverged(m)) return { cls: "bad", text: `Diverged at ${fmtNumber(m.diverged_at_s)} s (${m.divergence_reason})` };
+  const orbit = em && em.max_error_m != null ? `orbit track within ${fmtNumber(em.max_error_m)} m (${fmtNumber(em.max_error_percent)} % of the maneuver), RMS ${fmtNumber(em.rms_error_m)} m` : "";
+  const divergence = diverged(m) ? `diverged at ${fmtNumber(m.diverged_at_s)} s (${m.divergence_reason})` : "";
   if (em && em.verdict) {
     const word = em.verdict.charAt(0).toUpperCase() + em.verdict.slice(1);
-    return { cls: VERDICT_CLASS[em.verdict] || "warn", text: `${word} emulation${em.verdict_reason ? `: ${em.verdict_reason}` : ""} — ${orbit}` };
+    const why = [divergence, em.verdict_reason].filter(Boolean).join("; ");
+    return { cls: VERDICT_CLASS[em.verdict] || "warn", word: em.verdict, text: `${word} emulation${why ? `: ${why}` : ""}${orbit ? ` — ${orbit}` : ""}` };
   }
+  if (divergence) return { cls: "bad", word: "diverged", text: `Diverged at ${fmtNumber(m.diverged_at_s)} s (${m.divergence_reason})` };
   if (em) {
     // A server without a verdict: an infeasible mapping or an incomplete flight is not a success.
     const ok = em.mapping_feasible !== false && em.complete !== false;
-    return { cls: ok ? "ok" : "warn", text: `${ok ? "Completed" : "Completed, but the mapping was not feasible"}: ${orbit}` };
+    return { cls: ok ? "ok" : "warn", word: "completed", text: `${ok ? "Completed" : "Completed, but the mapping was not feasible"}: ${orbit}` };
   }
-  return { cls: "ok", text: `Completed: RMS tracking error ${fmtNumber(Math.hypot(m.rms_error_m.x, m.rms_error_m.y, m.rms_error_m.z))} m` };
+  return { cls: "ok", word: "completed", text: `Completed: RMS tracking error ${fmtNumber(Math.hypot(m.rms_error_m.x, m.rms_error_m.y, m.rms_error_m.z))} m` };
+}
+
+/** The run's warnings (a list of strings), from the run or its metrics, when the server gives them. */
+export function warningsOf(run) {
+  const list = [].concat(Array.isArray(run.warnings) ? run.warnings : [], Array.isArray(run.metrics && run.metrics.warnings) ? run.metrics.warnings : []);
+  return [...new Set(list.filter((w) => typeof w === "string" && w))];
+}
+
+/**
+ * What the emulation concluded, when the server says it: fidelity against the satellite twin,
+ * maneuver against the plan, their reasons, the twin's error, where the flight left the volume.
+ * Empty (null) for a server that computes none of these.
+ */
+export function emulationFindings(em) {
+  if (!em) return null;
+  const items = [];
+  if (em.fidelity) items.push({ key: "fidelity", cls: em.fidelity === "faithful" ? "ok" : "warn", text: `Fidelity: ${em.fidelity} (the flown track against the satellite twin flying the same loop)` });
+  if (em.maneuver) items.push({ key: "maneuver", cls: em.maneuver === "achieved" ? "ok" : "bad", text: `Maneuver: ${em.maneuver} (against the planned track)` });
+  if (em.twin_error_percent != null) items.push({ key: "twin_error_percent", cls: "", text: `Twin error: ${fmtNumber(em.twin_error_percent)} % of the maneuver size${em.twin_final_error_m != null ? `, final ${fmtNumber(em.twin_final_error_m)} m` : ""}` });
+  else if (em.twin_final_error_m != null) items.push({ key: "twin_final_error_m", cls: "", text: `Twin final error: ${fmtNumber(em.twin_final_error_m)} m` });
+  if (em.left_flight_volume_at_s != null) items.push({ key: "left_flight_volume_at_s", cls: "bad", text: `Left the flight volume at ${fmtNumber(em.left_flight_volume_at_s)} s (lab time)` });
+  const reasons = Array.isArray(em.reasons) ? em.reasons.filter((r) => typeof r === "string") : [];
+  if (!items.length && !reasons.length) return null;
+  return { items, reasons };
 }
 
 export class ResultsView {
@@ -254,6 +282,9 @@ export class ResultsView {
     more.classList.add("hidden");
     more.querySelector("tbody").replaceChildren();
     this.plots.replaceChildren();
+    const findings = this.root.querySelector("#run-findings");
+    findings.replaceChildren();
+    findings.classList.add("hidden");
     delete this.root.dataset.runId;
   }
 
@@ -276,8 +307,9 @@ export class ResultsView {
     const em = m.emulation;
     const { cls, text } = verdictOf(m);
     this.verdict.className = `verdict ${cls}`;
-    this.verdict.dataset.verdict = em && em.verdict ? em.verdict : diverged(m) ? "diverged" : "completed";
+    this.verdict.dataset.verdict = verdictOf(m).word;
     this.verdict.textContent = text;
+    this.showFindings(run, em);
     this.state.textContent = `${run.name} · ${series.rows} rows · simulated in ${fmtNumber(run.wall_time_s * 1000)} ms · run id ${run.id}`;
     this.summary.classList.remove("hidden");
     this.csvLink.href = `/api/runs/${run.id}/series?format=csv`;
@@ -300,6 +332,52 @@ export class ResultsView {
     this.drawPlots(run, series, mapping, vehicle);
     this.root.dataset.state = "ready";
     this.root.dataset.runId = run.id;
+  }
+
+  /** The emulation's findings (two verdicts, reasons, twin error, volume exit) and the run's warnings. */
+  showFindings(run, em) {
+    const box = this.root.querySelector("#run-findings");
+    box.replaceChildren();
+    const findings = emulationFindings(em);
+    const warnings = warningsOf(run);
+    if (findings) {
+      const list = document.createElement("ul");
+      list.className = "findings";
+      for (const f of findings.items) {
+        const li = document.createElement("li");
+        li.dataset.finding = f.key;
+        if (f.cls) li.className = f.cls;
+        li.textContent = f.text;
+        list.append(li);
+      }
+      box.append(list);
+      if (findings.reasons.length) {
+        const reasons = document.createElement("ul");
+        reasons.className = "emulation-reasons";
+        reasons.setAttribute("aria-label", "Why");
+        for (const r of findings.reasons) {
+          const li = document.createElement("li");
+          li.textContent = r;
+          reasons.append(li);
+        }
+        box.append(reasons);
+      }
+    }
+    if (warnings.length) {
+      const w = document.createElement("div");
+      w.className = "run-warnings";
+      w.setAttribute("role", "note");
+      w.append(document.createTextNode(`Warning${warnings.length === 1 ? "" : "s"}: `));
+      const ul = document.createElement("ul");
+      for (const text of warnings) {
+        const li = document.createElement("li");
+        li.textContent = text;
+        ul.append(li);
+      }
+      w.append(ul);
+      box.append(w);
+    }
+    box.classList.toggle("hidden", !findings && !warnings.length);
   }
 
   drawPlots(run, series, mapping, vehicle) {
@@ -331,19 +409,26 @@ export class ResultsView {
     const err = t.map((_, i) => Math.hypot(s.x[i] - s.x_ref[i], s.y[i] - s.y_ref[i], s.z[i] - s.z_ref[i]));
     linePlot(box("plot-error"), { title: "Tracking error |p − p_ref|", unit: "m", x: t, sync, height: 160, series: [{ label: "|e|", values: err, color: COLORS[3] }] });
     linePlot(box("plot-quaternion"), {
-      title: "Attitude quaternion q (scalar first)", unit: "–", x: t, sync,
+      title: "Attitude quaternion q (scalar first, dimensionless)", unit: "", x: t, sync,
       series: ["q0", "q1", "q2", "q3"].map((k, i) => ({ label: k, values: s[k], color: COLORS[i] })),
     });
     linePlot(box("plot-rates"), {
       title: "Body rates ω", unit: "rad/s", x: t, sync,
       series: [["wx", "p (roll)"], ["wy", "q (pitch)"], ["wz", "r (yaw)"]].map(([k, l], i) => ({ label: l, values: s[k], color: AXIS_COLORS[i] })),
     });
-    const thrust = [{ label: "U1 thrust", values: s.u1, color: COLORS[0] }];
+    // Commanded U (the controller's) and, when the series has it, delivered U (what the rotors gave).
+    const delivered = (k) => s[`${k}_delivered`];
+    const thrust = [{ label: "U1 commanded", values: s.u1, color: COLORS[0] }];
+    if (delivered("u1")) thrust.push({ label: "U1 delivered", values: delivered("u1"), color: COLORS[4], dash: [6, 4] });
     if (vehicle) thrust.push({ label: "U1 max", values: t.map(() => vehicle.derived.thrust_max_n), color: "#999", dash: [3, 3], width: 1 });
-    linePlot(box("plot-thrust"), { title: "Total thrust U1", unit: "N", x: t, sync, height: 170, series: thrust });
+    linePlot(box("plot-thrust"), { title: `Total thrust U1${delivered("u1") ? ": commanded vs delivered" : ""}`, unit: "N", x: t, sync, height: 170, series: thrust });
+    const torques = [["u2", "U2 roll"], ["u3", "U3 pitch"], ["u4", "U4 yaw"]];
     linePlot(box("plot-torques"), {
-      title: "Body torques U2, U3, U4", unit: "N·m", x: t, sync,
-      series: [["u2", "U2 roll"], ["u3", "U3 pitch"], ["u4", "U4 yaw"]].map(([k, l], i) => ({ label: l, values: s[k], color: AXIS_COLORS[i] })),
+      title: `Body torques U2, U3, U4${delivered("u2") ? ": commanded (solid) vs delivered (dashed)" : ""}`, unit: "N·m", x: t, sync,
+      series: torques.flatMap(([k, l], i) => [
+        { label: `${l}${delivered(k) ? " cmd" : ""}`, values: s[k], color: AXIS_COLORS[i] },
+        ...(delivered(k) ? [{ label: `${l} delivered`, values: delivered(k), color: AXIS_COLORS[i], dash: [6, 4], width: 1.2 }] : []),
+      ]),
     });
     const rotors = ["omega1", "omega2", "omega3", "omega4"].map((k, i) => ({ label: `Ω${i + 1}`, values: s[k], color: COLORS[i] }));
     if (vehicle) rotors.push({ label: "Ω max", values: t.map(() => vehicle.rotor_speed_max_rad_s), color: "#999", dash: [3, 3], width: 1 });
@@ -354,7 +439,7 @@ export class ResultsView {
       const energy = [0];
       for (let i = 1; i < t.length; i++) energy.push(energy[i - 1] + 0.5 * (power[i] + power[i - 1]) * (t[i] - t[i - 1]));
       linePlot(box("plot-energy"), {
-        title: `Energy ∫ Σ d Ω³ dt, total ${fmtNumber(run.metrics.energy_j)} J`, unit: "J", x: t, sync, height: 170,
+        title: `Energy ∫ Σ d Ω³ dt (total ${fmtNumber(run.metrics.energy_j)})`, unit: "J", x: t, sync, height: 170,
         series: [{ label: "energy", values: energy, color: COLORS[4] }],
       });
     }
@@ -369,22 +454,32 @@ export class ResultsView {
       : toOrbit(mapping, s.t.map((_, i) => [s.x[i], s.y[i], s.z[i]]));
     const own = toOrbit(mapping, s.t.map((_, i) => [s.x_ref[i], s.y_ref[i], s.z_ref[i]]));
     const orbitT = s.t_orbit_s || s.t.map((x) => x / mapping.time_scale);
+    // The satellite twin (the same loop flown by the satellite's own model), when the server gives it.
+    const twin = s.twin_lvlh_x_m ? s.t.map((_, i) => [s.twin_lvlh_x_m[i], s.twin_lvlh_y_m[i], s.twin_lvlh_z_m[i]]) : null;
+    const tracks = [
+      { label: "planned (CW)", x: own.map((r) => r[1]), y: own.map((r) => r[0]), t: orbitT, color: COLORS[3], width: 2.5, marker: true },
+      ...(twin ? [{ label: "satellite twin", x: twin.map((r) => r[1]), y: twin.map((r) => r[0]), t: orbitT, color: COLORS[2], width: 1.8, marker: true }] : []),
+      { label: "quadrotor, mapped back", x: flown.map((r) => r[1]), y: flown.map((r) => r[0]), t: orbitT, color: COLORS[4], dash: true, marker: true },
+      { label: "target", x: [0], y: [0], color: TARGET_COLOR, marker: true },
+    ];
     xyPlot(box("plot-orbit"), {
-      title: "Orbit track in LVLH: quadrotor mapped back vs the satellite's own",
-      xLabel: "along-track y", yLabel: "radial x", unit: "m", height: 300,
-      tracks: [
-        { label: "satellite (CW)", x: own.map((r) => r[1]), y: own.map((r) => r[0]), t: orbitT, color: COLORS[3], width: 2.5, marker: true },
-        { label: "quadrotor, mapped back", x: flown.map((r) => r[1]), y: flown.map((r) => r[0]), t: orbitT, color: COLORS[4], dash: true, marker: true },
-        { label: "target", x: [0], y: [0], color: TARGET_COLOR, marker: true },
-      ],
+      title: `Orbit track in LVLH: quadrotor mapped back vs ${twin ? "the satellite twin and " : ""}the plan`,
+      xLabel: "along-track y", yLabel: "radial x", unit: "m", height: 300, tracks,
     });
     linePlot(box("plot-orbit-cross"), {
-      title: "Cross-track z (LVLH): quadrotor mapped back vs satellite", unit: "m", x: orbitT, xLabel: "orbit time (s)", height: 170,
+      title: `Cross-track z (LVLH): quadrotor mapped back vs ${twin ? "twin and " : ""}plan`, unit: "m", x: orbitT, xLabel: "orbit time (s)", height: 170,
       series: [
-        { label: "satellite", values: own.map((r) => r[2]), color: COLORS[3], width: 2 },
+        { label: "planned", values: own.map((r) => r[2]), color: COLORS[3], width: 2 },
+        ...(twin ? [{ label: "twin", values: twin.map((r) => r[2]), color: COLORS[2], width: 1.5 }] : []),
         { label: "quadrotor", values: flown.map((r) => r[2]), color: COLORS[4], dash: [6, 4] },
       ],
     });
+    if (twin) {
+      linePlot(box("plot-twin-error"), {
+        title: "Quadrotor mapped back minus the satellite twin, per LVLH axis (orbit metres)", unit: "m", x: orbitT, xLabel: "orbit time (s)",
+        series: ["radial", "along-track", "cross-track"].map((name, j) => ({ label: name, values: flown.map((r, i) => r[j] - twin[i][j]), color: AXIS_COLORS[j] })),
+      });
+    }
     linePlot(box("plot-orbit-error"), {
       title: "Mapped-back error per LVLH axis (orbit metres)", unit: "m", x: orbitT, xLabel: "orbit time (s)",
       series: ["radial", "along-track", "cross-track"].map((name, j) => ({ label: name, values: flown.map((r, i) => r[j] - own[i][j]), color: AXIS_COLORS[j] })),

@@ -48,7 +48,6 @@ export function paretoPlot(container, result) {
   const trials = pts(result.trials.filter((t) => t.feasible));
   const front = pts(result.pareto);
   const all = trials.concat(front, pts([result.default]));
-  const W = 560, H = 360, L = 70, R = 20, T = 20, B = 46;
   const xs = all.map((p) => (yName ? p.objectives[xName] : p.trial ?? -1));
   const ys = all.map((p) => p.objectives[yKey]);
   const span = (v) => {
@@ -59,17 +58,22 @@ export function paretoPlot(container, result) {
   };
   const [x0, x1] = span(xs.length ? xs : [0, 1]);
   const [y0, y1] = span(ys.length ? ys : [0, 1]);
+  // Enough digits that neighbouring ticks differ even on a narrow front; the left margin fits the
+  // longest y tick (12 px digits ≈ 7 px wide) beside the rotated axis title, so neither is clipped.
+  const tick = (v, lo, hi) => v.toPrecision(Math.min(12, Math.max(3, 2 + Math.ceil(Math.log10(Math.max(Math.abs(lo), Math.abs(hi)) / (hi - lo))))));
+  const yTicks = [0, 1, 2, 3, 4].map((k) => tick(y0 + ((y1 - y0) * k) / 4, y0, y1));
+  const W = 600, H = 360, R = 20, T = 20, B = 46;
+  const L = Math.max(70, 30 + 7.2 * Math.max(...yTicks.map((t) => t.length)));
   const px = (v) => L + ((v - x0) / (x1 - x0)) * (W - L - R);
   const py = (v) => H - B - ((v - y0) / (y1 - y0)) * (H - T - B);
-  const s = svg("svg", { viewBox: `0 0 ${W} ${H}`, width: W, height: H, class: "pareto-plot", role: "img" });
+  const s = svg("svg", { viewBox: `0 0 ${W} ${H}`, width: W, height: H, class: "pareto-plot", role: "img",
+                         "aria-label": `Pareto front: ${yKey} against ${xName}, ${front.length} points on the front, the untuned design starred` });
   s.append(svg("rect", { x: L, y: T, width: W - L - R, height: H - T - B, fill: "none", stroke: "#999" }));
-  // Enough digits that neighbouring ticks differ even on a narrow front.
-  const tick = (v, lo, hi) => v.toPrecision(Math.min(12, Math.max(3, 2 + Math.ceil(Math.log10(Math.max(Math.abs(lo), Math.abs(hi)) / (hi - lo))))));
   for (let k = 0; k <= 4; k++) {
     const vx = x0 + ((x1 - x0) * k) / 4, vy = y0 + ((y1 - y0) * k) / 4;
-    const tx = svg("text", { x: px(vx), y: H - B + 16, "text-anchor": "middle", "font-size": 11 });
+    const tx = svg("text", { x: px(vx), y: H - B + 16, "text-anchor": "middle", "font-size": 12 });
     tx.textContent = tick(vx, x0, x1);
-    const ty = svg("text", { x: L - 6, y: py(vy) + 4, "text-anchor": "end", "font-size": 11 });
+    const ty = svg("text", { x: L - 6, y: py(vy) + 4, "text-anchor": "end", "font-size": 12 });
     ty.textContent = tick(vy, y0, y1);
     s.append(tx, ty);
   }
@@ -93,7 +97,7 @@ export function paretoPlot(container, result) {
     const title = svg("title");
     title.textContent = `#${k} trial ${p.trial}: ${xName} ${fmtNumber(p.objectives[xName])}, ${yKey} ${fmtNumber(p.objectives[yKey])}, worst ${xName} ${fmtNumber(worst[k])}`;
     c.append(title);
-    const label = svg("text", { x: cx + 6, y: cy - 5, "font-size": 10 });
+    const label = svg("text", { x: cx + 6, y: cy - 5, "font-size": 12 });
     label.textContent = String(k);
     s.append(c, label);
   });
@@ -108,6 +112,24 @@ export function paretoPlot(container, result) {
     `(dark ${fmtNumber(w0)} → yellow ${fmtNumber(w1)} ${units[xName]})`);
   container.replaceChildren(s, legend);
   return s;
+}
+
+const INTEGRAL_AXES = { xy: ["x", "y"], x: ["x"], y: ["y"], z: ["z"], yaw: ["yaw"] };
+
+/**
+ * Whether a declared tunable parameter applies to `settings` (sim_core.tuning.space
+ * TunableParameter.applies_to, from what GET /api/presets publishes): every `requires` value
+ * matches, and an integral maximum's axes are integrated (integral_axes).
+ */
+export function appliesTo(parameter, settings) {
+  for (const [field, value] of Object.entries(parameter.requires || {})) if (settings[field] !== value) return false;
+  const m = /^integral_max\.(\w+)$/.exec(parameter.name);
+  if (m) {
+    const axes = INTEGRAL_AXES[m[1]] || [m[1]];
+    const integrated = Array.isArray(settings.integral_axes) ? settings.integral_axes : [];
+    return axes.every((a) => integrated.includes(a));
+  }
+  return true;
 }
 
 export class TuningPanel {
@@ -165,7 +187,10 @@ export class TuningPanel {
       return i;
     };
     const tunable = this.tunable();
-    row("controller", "Controller", select(tunable.map((c) => [c.type, c.label]), tunable.length ? tunable[0].type : ""));
+    // The form's controller when it can be tuned (integral LQR by default), else the first that can.
+    const formType = this.ctx.controllerFromForm ? (this.ctx.controllerFromForm() || {}).type : null;
+    const first = tunable.some((c) => c.type === formType) ? formType : tunable.length ? tunable[0].type : "";
+    row("controller", "Controller", select(tunable.map((c) => [c.type, c.label]), first));
     row("objective_x", "Objective 1", select(OBJECTIVES.map((o) => [o, o]), "rms_error"));
     row("objective_y", "Objective 2", select(OBJECTIVES.map((o) => [o, o]), "excess_energy"));
     row("statistic", "Over the plants", select([["mean", "mean"], ["p90", "90th percentile"], ["max", "worst"]], "mean"));
@@ -177,11 +202,19 @@ export class TuningPanel {
     this.buildParameters();
   }
 
-  /** One checkbox per tunable parameter of the chosen controller (checked: searched, else fixed at the untuned value). */
+  /** The settings the untuned design flies: the form's controller when it is this type, else the defaults. */
+  untunedSettings(entry) {
+    const fromForm = this.ctx.controllerFromForm ? this.ctx.controllerFromForm() : null;
+    if (fromForm && fromForm.type === entry.type) return fromForm;
+    return entry.default_settings || entry.defaults || { type: entry.type };
+  }
+
+  /** One checkbox per parameter the chosen controller's settings make tunable (checked: searched, else fixed). */
   buildParameters() {
     const entry = this.tunable().find((c) => c.type === this.inputs.controller.input.value);
     this.params.replaceChildren();
-    for (const p of entry ? entry.search_space : []) {
+    const settings = entry ? this.untunedSettings(entry) : {};
+    for (const p of entry ? entry.search_space.filter((x) => appliesTo(x, settings)) : []) {
       const id = `tuning-param-${p.name.replace(/\W/g, "_")}`;
       const box = node("input", { type: "checkbox", id, "data-parameter": p.name });
       box.checked = true;
@@ -298,7 +331,7 @@ export class TuningPanel {
         this.ctx.loadScenario(scenario);
         this.actions.textContent = `Point ${k} is now the form's controller.`;
       } else if (action === "fly") {
-        const run = await api.post("/api/runs", scenario);
+        const run = await api.post("/api/runs", { ...scenario, name: `${this.result.scenario.name || "tuning"} · tuned ${point.settings.type} #${k} (trial ${point.trial})` });
         this.ctx.openRun(run.id);
       } else if (action === "compare") {
         const untuned = { ...this.result.default.settings, label: "untuned" };
