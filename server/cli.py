@@ -24,6 +24,8 @@ COMMAND_MODULES = [
     "server.commands.warmup",
     "server.commands.export_flight",
     "server.commands.fly",
+    "server.commands.fly_loop",
+    "server.commands.vehicle_sim",
     "server.commands.tune",
 ]
 

@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
+from sim_core import quaternion
 from sim_core.flight.piecewise import AT_REST_M_S, PiecewisePolynomial, transition_duration, transition_piece
 
 Array = NDArray[np.float64]
@@ -46,6 +47,14 @@ CSV_COLUMNS = ("t_s", "time_boot_ms", "north_m", "east_m", "down_m", "vn_m_s", "
 STATUSTEXT_CHARS = 50
 FRAME_PREFIX = "frame: "
 ARM_TIMEOUT_S = 10.0
+_FLU_FRD = np.diag([1.0, -1.0, -1.0])  # body FLU (lab) ↔ body FRD (MAVLink): the same matrix both ways
+
+
+def ascii_text(text: str) -> str:
+    """``text`` with the unit signs MAVLink's ASCII ``STATUSTEXT`` cannot carry spelled out (``m/s²`` → ``m/s^2``)."""
+    for sign, spelled in (("²", "^2"), ("³", "^3"), ("°", " deg"), ("µ", "u"), ("−", "-"), ("×", "x"), ("λ", "lambda")):
+        text = text.replace(sign, spelled)
+    return text.encode("ascii", "replace").decode("ascii")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,6 +80,32 @@ class NedConvention:
     def yaw(self, yaw_lab: Array) -> Array:
         y = 0.5 * math.pi + math.radians(self.heading_offset_deg) - np.asarray(yaw_lab, dtype=float)
         return np.pi - np.mod(np.pi - y, 2.0 * np.pi)  # wrap to (−π, π]
+
+    def yaw_to_lab(self, yaw_ned: Array) -> Array:
+        """NED yaw (rad, clockwise from north) → lab yaw (rad, counter-clockwise from lab x), wrapped to (−π, π]."""
+        y = 0.5 * math.pi + math.radians(self.heading_offset_deg) - np.asarray(yaw_ned, dtype=float)
+        return np.pi - np.mod(np.pi - y, 2.0 * np.pi)
+
+    def position_to_lab(self, p_ned: Array) -> Array:
+        """Local NED position(s) (m) → lab position(s) (m): ``Rᵀ (p − origin)``."""
+        return (np.asarray(p_ned, dtype=float) - np.asarray(self.origin_ned_m, dtype=float)) @ self.rotation
+
+    def vector_to_lab(self, v_ned: Array) -> Array:
+        """NED vector(s) → lab vector(s) (velocity, acceleration)."""
+        return np.asarray(v_ned, dtype=float) @ self.rotation
+
+    def attitude(self, q_lab: Array) -> Array:
+        """Lab attitude (scalar-first, body FLU → lab) → MAVLink attitude (scalar-first, body FRD → NED).
+
+        ``R_ned,frd = R · R_lab,flu · diag(1, −1, −1)`` with ``R`` the lab → NED rotation of the convention.
+        """
+        r = self.rotation @ quaternion.to_rotation_matrix(np.asarray(q_lab, dtype=float)) @ _FLU_FRD
+        return quaternion.canonical(quaternion.from_rotation_matrix(r))
+
+    def attitude_to_lab(self, q_ned: Array) -> Array:
+        """MAVLink attitude (scalar-first, body FRD → NED) → lab attitude (scalar-first, body FLU → lab)."""
+        r = self.rotation.T @ quaternion.to_rotation_matrix(np.asarray(q_ned, dtype=float)) @ _FLU_FRD
+        return quaternion.canonical(quaternion.from_rotation_matrix(r))
 
     def describe(self) -> dict[str, Any]:
         return {"lab": "x, y, z (z up)", "ned": "north, east, down",
@@ -189,7 +224,7 @@ def _messages(sp: Setpoints, target_system: int, target_component: int) -> list[
 def _warning_messages(warnings: Sequence[str]) -> list[mavlink2.MAVLink_message]:
     out = []
     for n, text in enumerate(warnings):
-        data = f"WARNING: {text}".encode()[:STATUSTEXT_CHARS * 255]
+        data = ascii_text(f"WARNING: {text}").encode("ascii")[:STATUSTEXT_CHARS * 255]
         for seq in range(0, max(1, math.ceil(len(data) / STATUSTEXT_CHARS))):
             out.append(mavlink2.MAVLink_statustext_message(
                 mavlink2.MAV_SEVERITY_WARNING, data[seq * STATUSTEXT_CHARS:(seq + 1) * STATUSTEXT_CHARS],
