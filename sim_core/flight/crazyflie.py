@@ -5,7 +5,12 @@ The table is the one used across the Crazyflie ecosystem (``uav_trajectory``, Cr
 piece, seconds, metres, radians, ascending powers of the piece's local time. A Crazyflie stores
 each piece as cflib's :class:`~cflib.crazyflie.mem.Poly4D` packs it: 32 float32 coefficients and a
 float32 duration, 132 bytes, so 31 pieces (4092 bytes) fill its 4 KB trajectory memory. Longer
-trajectories are split into several uploads flown one after the other.
+trajectories are split into uploads flown one after the other, double-buffered: the memory is used
+as two halves of :data:`HALF_MEMORY_PIECES` pieces, the first two uploads are written before
+take-off, and each further one is written into the half the finished upload used while the other
+half flies, so no write ever touches the flying piece or the piece the vehicle holds when a
+trajectory ends (the firmware keeps evaluating the active trajectory's last piece from memory), and
+the next upload starts as the previous ends without stopping.
 
 Frame: the lab frame (x, y, z up) must be the Crazyflie's world frame, i.e. the frame its
 positioning system (Lighthouse, Loco, motion capture) reports; yaw is about z, counter-clockwise.
@@ -13,6 +18,7 @@ positioning system (Lighthouse, Loco, motion capture) reports; yaw is about z, c
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -32,6 +38,14 @@ PIECE_BYTES = 4 * (len(AXES) * COEFFICIENTS + 1)
 """Bytes of one packed :class:`Poly4D` piece (132)."""
 PIECES_PER_UPLOAD = TRAJECTORY_MEMORY_BYTES // PIECE_BYTES
 """Pieces one upload holds (31)."""
+HALF_MEMORY_PIECES = TRAJECTORY_MEMORY_BYTES // 2 // PIECE_BYTES
+"""Pieces of one half of the trajectory memory (15): the most an upload of a multi-upload flight holds."""
+HALF_MEMORY_BYTES = HALF_MEMORY_PIECES * PIECE_BYTES
+"""Byte offset of the second half (1980)."""
+UPLOAD_WRITE_S = 1.0
+"""Time allowed for writing one half (1980 bytes in 83 acknowledged 24-byte packets) over the radio (s):
+an upload that flies shorter than this may end before the next is written, and the vehicle would
+stop at that boundary."""
 
 
 def write_trajectory_csv(polynomial: PiecewisePolynomial, path: str | Path, warnings: Sequence[str] = ()) -> int:
@@ -70,6 +84,8 @@ class Upload:
     duration_s: float
     trajectory: list[Poly4D]
     data: bytes
+    offset: int = 0
+    """Byte offset in the trajectory memory (0, or :data:`HALF_MEMORY_BYTES` for every other upload)."""
 
     @property
     def pieces(self) -> int:
@@ -82,16 +98,57 @@ class Upload:
 
 
 def build_uploads(polynomial: PiecewisePolynomial, pieces_per_upload: int = PIECES_PER_UPLOAD) -> list[Upload]:
-    """The trajectory as cflib :class:`Poly4D` pieces, split into uploads of at most ``pieces_per_upload``."""
+    """The trajectory as cflib :class:`Poly4D` pieces, split into uploads of at most ``pieces_per_upload``.
+
+    A trajectory that fits one upload is one upload at offset 0. A longer one is split into uploads
+    of at most ``min(pieces_per_upload, HALF_MEMORY_PIECES)`` pieces, at offsets 0 and
+    :data:`HALF_MEMORY_BYTES` in turn (double buffering, see the module's description).
+
+    Raises
+    ------
+    ValueError
+        ``pieces_per_upload`` outside 1 to :data:`PIECES_PER_UPLOAD`.
+    """
     if not 1 <= pieces_per_upload <= PIECES_PER_UPLOAD:
         raise ValueError(f"pieces_per_upload must be 1 to {PIECES_PER_UPLOAD}, got {pieces_per_upload}")
+    per = pieces_per_upload if polynomial.pieces <= pieces_per_upload else min(pieces_per_upload, HALF_MEMORY_PIECES)
+    parts = polynomial.split(per)
     uploads = []
-    for index, part in enumerate(polynomial.split(pieces_per_upload)):
+    for index, part in enumerate(parts):
         trajectory = [Poly4D(float(duration), *(Poly([float(v) for v in c[axis]]) for axis in range(len(AXES))))
                       for duration, c in zip(part.durations_s, part.coefficients)]
         data = b"".join(bytes(piece.pack()) for piece in trajectory)
-        uploads.append(Upload(index, part.start_s, part.duration_s, trajectory, data))
+        offset = 0 if len(parts) == 1 else (index % 2) * HALF_MEMORY_BYTES
+        uploads.append(Upload(index, part.start_s, part.duration_s, trajectory, data, offset))
     return uploads
+
+
+def upload_boundary_check(uploads: Sequence[Upload], polynomial: PiecewisePolynomial):
+    """Envelope check: every upload during which the next one is written flies at least :data:`UPLOAD_WRITE_S`.
+
+    Uploads 0 and 1 are written before take-off; upload k + 1 (k ≥ 1) is written while upload k
+    flies. An upload shorter than the write would end before its successor is in memory: the vehicle
+    would then hold (safely: the held piece is not written) and stop from the speed it had there.
+
+    Returns
+    -------
+    EnvelopeCheck
+        ``upload_boundary``: the shortest such upload's flight time against :data:`UPLOAD_WRITE_S`.
+    """
+    from sim_core.flight.envelope import EnvelopeCheck
+
+    during = [up for up in uploads[1:-1]]
+    if not during:
+        return EnvelopeCheck("upload_boundary", math.inf, UPLOAD_WRITE_S, "s", True,
+                             "no upload is written in flight")
+    short = min(during, key=lambda up: up.duration_s)
+    end = np.array([short.start_s + short.duration_s])
+    speed = float(np.linalg.norm(polynomial.evaluate(end, 1)[0, :3]))
+    ok = short.duration_s >= UPLOAD_WRITE_S
+    reason = (f"upload {short.index} flies {short.duration_s:.3g} s while upload {short.index + 1} is written "
+              f"(at least {UPLOAD_WRITE_S:g} s needed; else the vehicle stops from {speed:.3g} m/s at "
+              f"t = {end[0]:.3f} s)")
+    return EnvelopeCheck("upload_boundary", float(short.duration_s), UPLOAD_WRITE_S, "s", bool(ok), reason)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,19 +162,25 @@ class FlightPlan:
 
 
 def plan_commands(polynomial: PiecewisePolynomial, uploads: Sequence[Upload], plan: FlightPlan) -> list[str]:
-    """The high-level commander calls of the flight, in order, as text."""
+    """The high-level commander calls of the flight, in order, as text (the order :func:`fly_uploads` follows)."""
     start = polynomial.evaluate(np.array([polynomial.start_s]))[0]
     x, y, z, yaw = (float(v) for v in start)
-    commands = []
+    commands: list[str] = []
+
+    def write(up: Upload, when: str) -> None:
+        commands.append(f"trajectory memory write: {up.pieces} pieces, {len(up.data)} bytes at offset {up.offset} ({when})")
+        commands.append(f"define_trajectory(trajectory_id={up.trajectory_id}, offset={up.offset}, n_pieces={up.pieces})")
+
+    for up in uploads[:2]:
+        write(up, "before take-off")
+    commands += [f"takeoff(absolute_height_m={z:.3f}, duration_s={plan.takeoff_s:g}, yaw={yaw:.4f})",
+                 f"go_to(x={x:.3f}, y={y:.3f}, z={z:.3f}, yaw={yaw:.4f}, duration_s={plan.approach_s:g})"]
     for up in uploads:
-        commands.append(f"trajectory memory write: {up.pieces} pieces, {len(up.data)} bytes at offset 0"
-                        + (" (before take-off)" if up.index == 0 else " (hovering at the end of the previous upload)"))
-        if up.index == 0:
-            commands += [f"takeoff(absolute_height_m={z:.3f}, duration_s={plan.takeoff_s:g}, yaw={yaw:.4f})",
-                         f"go_to(x={x:.3f}, y={y:.3f}, z={z:.3f}, yaw={yaw:.4f}, duration_s={plan.approach_s:g})"]
-        commands += [f"define_trajectory(trajectory_id={up.trajectory_id}, offset=0, n_pieces={up.pieces})",
-                     f"start_trajectory(trajectory_id={up.trajectory_id}, time_scale=1.0, relative_position=False)"
-                     f"  # flies {up.duration_s:.3f} s"]
+        commands.append(f"start_trajectory(trajectory_id={up.trajectory_id}, time_scale=1.0, relative_position=False)"
+                        f"  # flies {up.duration_s:.3f} s" + ("" if up.index == 0 else ", as upload "
+                                                                f"{up.index - 1} ends"))
+        if up.index >= 1 and up.index + 1 < len(uploads):
+            write(uploads[up.index + 1], f"while upload {up.index} flies, into the half upload {up.index - 1} used")
     commands += [f"land(absolute_height_m=0.0, duration_s={plan.land_s:g})", "stop()"]
     return commands
 
@@ -142,23 +205,90 @@ def dry_run(polynomial: PiecewisePolynomial, pieces_per_upload: int = PIECES_PER
                      "duration_s": up.duration_s,
                      "piece_durations_s": [float(np.float32(p.duration)) for p in up.trajectory],
                      "first_piece_hex": up.data[:PIECE_BYTES].hex(),
-                     "fits_memory": len(up.data) <= TRAJECTORY_MEMORY_BYTES} for up in uploads],
+                     "offset": up.offset,
+                     "fits_memory": up.offset + len(up.data) <= TRAJECTORY_MEMORY_BYTES} for up in uploads],
         "bytes": sum(len(up.data) for up in uploads),
         "trajectory_memory_bytes": TRAJECTORY_MEMORY_BYTES,
         "commands": plan_commands(flight, uploads, plan),
-        "note": ("the vehicle stops at the end of each upload while the next one is written"
-                 if len(uploads) > 1 else "one upload"),
+        "upload_boundary": upload_boundary_check(uploads, flight).to_dict(),
+        "note": ("double-buffered: uploads alternate between the memory's halves (offsets 0 and "
+                 f"{HALF_MEMORY_BYTES}); each is written while the one before it flies, never over the flying "
+                 "or held piece, and starts as the previous one ends" if len(uploads) > 1 else "one upload"),
     }
+
+
+def fly_uploads(commander: Any, write: Callable[[Upload], None], uploads: Sequence[Upload], start: Sequence[float],
+                plan: FlightPlan, clock: Callable[[], float] = time.monotonic,
+                sleep: Callable[[float], None] = time.sleep, log: Callable[[str], None] = print) -> dict[str, float]:
+    """Fly the uploads with a high-level commander in the order of :func:`plan_commands`.
+
+    Parameters
+    ----------
+    commander : cflib.crazyflie.high_level_commander.HighLevelCommander
+        (or anything with its ``takeoff``, ``go_to``, ``define_trajectory``, ``start_trajectory``, ``land``, ``stop``).
+    write : callable
+        Writes one upload's pieces at its offset of the trajectory memory (blocking).
+    uploads : sequence of Upload
+    start : (x, y, z, yaw)
+        The first setpoint (lab m, rad).
+    plan : FlightPlan
+    clock, sleep : callable
+        Monotonic time and waiting (s).
+    log : callable
+
+    Returns
+    -------
+    dict
+        ``held_s``: total time the vehicle held at upload boundaries because a write was late.
+        Any error or Ctrl-C after take-off lands the vehicle.
+    """
+    x, y, z, yaw = (float(v) for v in start)
+
+    def upload(up: Upload) -> None:
+        write(up)
+        commander.define_trajectory(up.trajectory_id, up.offset, up.pieces)
+        log(f"uploaded {up.pieces} pieces ({len(up.data)} bytes) at offset {up.offset} as trajectory {up.trajectory_id}")
+
+    for up in uploads[:2]:
+        upload(up)
+    held = 0.0
+    try:
+        commander.takeoff(z, plan.takeoff_s, yaw=yaw)
+        sleep(plan.takeoff_s + plan.settle_s)
+        commander.go_to(x, y, z, yaw, plan.approach_s)
+        sleep(plan.approach_s + plan.settle_s)
+        due = clock()
+        for up in uploads:
+            wait = due - clock()
+            if wait > 0:
+                sleep(wait)
+            elif up.index > 0 and -wait > 0.05:
+                held += -wait
+                log(f"upload {up.index} starts {-wait:.2f} s late: the vehicle held at the boundary")
+            commander.start_trajectory(up.trajectory_id, 1.0, relative_position=False)
+            due = max(due, clock()) + up.duration_s
+            log(f"flying trajectory {up.trajectory_id} for {up.duration_s:.2f} s")
+            if up.index >= 1 and up.index + 1 < len(uploads):
+                upload(uploads[up.index + 1])
+        wait = due - clock()
+        if wait > 0:
+            sleep(wait)
+    finally:
+        commander.land(0.0, plan.land_s)
+        sleep(plan.land_s + plan.settle_s)
+        commander.stop()
+    return {"held_s": held}
 
 
 def fly(uri: str, polynomial: PiecewisePolynomial, pieces_per_upload: int = PIECES_PER_UPLOAD,
         plan: FlightPlan | None = None, transitions: bool = True, log: Callable[[str], None] = print) -> None:
     """Connect to a Crazyflie, upload, take off, fly the trajectory and land (high-level commander).
 
-    The first upload is written before take-off; each further one while hovering at the end of the
-    previous. Any error or Ctrl-C after take-off lands the vehicle. Needs a firmware with the
-    push-based high-level commander (2022.01 and later: no ``commander.enHighLevel`` to set) and a
-    position estimate (Lighthouse, Loco, Flow or motion capture); the Kalman estimator is reset first.
+    The first two uploads are written before take-off, each further one while the one before it
+    flies (:func:`fly_uploads`, double-buffered). Any error or Ctrl-C after take-off lands the
+    vehicle. Needs a firmware with the push-based high-level commander (2022.01 and later: no
+    ``commander.enHighLevel`` to set) and a position estimate (Lighthouse, Loco, Flow or motion
+    capture); the Kalman estimator is reset first.
 
     Parameters
     ----------
@@ -167,7 +297,7 @@ def fly(uri: str, polynomial: PiecewisePolynomial, pieces_per_upload: int = PIEC
     polynomial : PiecewisePolynomial
         The trajectory, lab = the Crazyflie's world frame.
     pieces_per_upload : int
-        Pieces per upload (at most 31).
+        Pieces per upload (at most 31; a flight of several uploads uses at most 15 each).
     plan : FlightPlan, optional
         Take-off, approach and landing durations.
     transitions : bool
@@ -184,7 +314,7 @@ def fly(uri: str, polynomial: PiecewisePolynomial, pieces_per_upload: int = PIEC
     plan = plan or FlightPlan()
     flight, _ = flight_of(polynomial, transitions)
     uploads = build_uploads(flight, pieces_per_upload)
-    x, y, z, yaw = (float(v) for v in flight.evaluate(np.array([flight.start_s]))[0])
+    start = [float(v) for v in flight.evaluate(np.array([flight.start_s]))[0]]
     cflib.crtp.init_drivers()
     with SyncCrazyflie(uri, cf=Crazyflie(rw_cache="./cache")) as scf:
         cf = scf.cf
@@ -193,34 +323,22 @@ def fly(uri: str, polynomial: PiecewisePolynomial, pieces_per_upload: int = PIEC
             raise RuntimeError("this Crazyflie reports no trajectory memory (firmware too old?)")
         memory = memories[0]
         for up in uploads:
-            if len(up.data) > memory.size:
-                raise RuntimeError(f"upload {up.index} needs {len(up.data)} bytes, the trajectory memory has {memory.size}")
+            if up.offset + len(up.data) > memory.size:
+                raise RuntimeError(f"upload {up.index} needs bytes {up.offset} to {up.offset + len(up.data)}, "
+                                   f"the trajectory memory has {memory.size}")
         cf.param.set_value("kalman.resetEstimation", "1")
         time.sleep(0.1)
         cf.param.set_value("kalman.resetEstimation", "0")
         time.sleep(2.0)
-        commander = cf.high_level_commander
+        fly_uploads(cf.high_level_commander, memory_writer(memory), uploads, start, plan, log=log)
 
-        def upload(up: Upload) -> None:
-            memory.trajectory = up.trajectory
-            if not memory.write_data_sync():
-                raise RuntimeError(f"upload {up.index} failed")
-            commander.define_trajectory(up.trajectory_id, 0, up.pieces)
-            log(f"uploaded {up.pieces} pieces ({len(up.data)} bytes) as trajectory {up.trajectory_id}")
 
-        upload(uploads[0])
-        try:
-            commander.takeoff(z, plan.takeoff_s, yaw=yaw)
-            time.sleep(plan.takeoff_s + plan.settle_s)
-            commander.go_to(x, y, z, yaw, plan.approach_s)
-            time.sleep(plan.approach_s + plan.settle_s)
-            for up in uploads:
-                if up.index > 0:
-                    upload(up)
-                commander.start_trajectory(up.trajectory_id, 1.0, relative_position=False)
-                log(f"flying trajectory {up.trajectory_id} for {up.duration_s:.2f} s")
-                time.sleep(up.duration_s)
-        finally:
-            commander.land(0.0, plan.land_s)
-            time.sleep(plan.land_s + plan.settle_s)
-            commander.stop()
+def memory_writer(memory: Any) -> Callable[[Upload], None]:
+    """Write an upload into a cflib ``TrajectoryMemory`` at its offset (blocking; raises if the write fails)."""
+
+    def write(up: Upload) -> None:
+        memory.trajectory = list(up.trajectory)
+        if not memory.write_data_sync(start_addr=up.offset):
+            raise RuntimeError(f"upload {up.index} failed")
+
+    return write

@@ -25,7 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from sim_core.errors import ParameterError
 from sim_core.flight import FORMATS, crazyflie, mavlink
-from sim_core.flight.envelope import EnvelopeReport, EnvelopeViolation, check_envelope
+from sim_core.flight.envelope import EnvelopeCheck, EnvelopeReport, EnvelopeViolation, check_envelope
 from sim_core.flight.piecewise import FitError, FitResult, fit_piecewise, with_transitions
 from sim_core.satellite.specification import LabSpec
 
@@ -103,9 +103,38 @@ def check_fit(fit: FitResult, scenario: Scenario, lab: LabSpec) -> EnvelopeRepor
         p, v, a = (flight.evaluate(t, d)[:, :3] for d in range(3))
         reports.append(check_envelope(t, p, v, a, lab, vehicle, duration_s=fit.polynomial.duration_s))
     own, flown = reports
-    return EnvelopeReport(tuple(
-        c if c.ok or not mine.ok else dataclasses.replace(c, reason=f"{c.reason} (in the transition from or to rest that fly adds)")
-        for c, mine in zip(flown.checks, own.checks)))
+
+    def merged(mine: EnvelopeCheck, with_transitions: EnvelopeCheck) -> EnvelopeCheck:
+        # the trajectory's own value is quoted as the trajectory's; a transition's, as the transition's
+        if with_transitions.ok:
+            return mine
+        if mine.ok:
+            return dataclasses.replace(with_transitions, reason=f"{with_transitions.reason} (in the transition "
+                                                                "from or to rest that fly adds)")
+        if with_transitions.value == mine.value:
+            return mine
+        return dataclasses.replace(mine, value=with_transitions.value, reason=(
+            f"{mine.reason}; with the transitions from and to rest that fly adds: "
+            f"{with_transitions.value:.4g} {with_transitions.unit}"))
+
+    return EnvelopeReport(tuple(merged(mine, c) for c, mine in zip(flown.checks, own.checks)))
+
+
+def emulation_warnings(scenario: Scenario) -> list[str]:
+    """Warnings of an emulation whose mapping is infeasible (the satellite or the lab cannot fly it as planned)."""
+    reference = scenario.reference
+    if getattr(reference, "type", None) != "satellite":
+        return []
+    from sim_core.satellite.mapping import map_satellite
+    from sim_core.satellite.specification import MappingRequest
+
+    mapping = map_satellite(MappingRequest(satellite=reference.satellite, lab=reference.lab, vehicle=scenario.vehicle),
+                            samples=2)
+    if mapping.feasible:
+        return []
+    limits = ", ".join(r.limit for r in mapping.reasons)
+    return [f"the emulation is infeasible (limits exceeded: {limits}): the exported plan shows a satellite "
+            "doing what it cannot"]
 
 
 def export_flight(scenario: Scenario, format: str, out_dir: str | Path,
@@ -141,14 +170,17 @@ def export_flight(scenario: Scenario, format: str, out_dir: str | Path,
     fit = fit_scenario(scenario, options)
     lab = flight_lab(scenario, options.lab)
     envelope = check_fit(fit, scenario, lab)
-    if not envelope.ok and not options.force:
-        raise EnvelopeViolation(envelope)
-    warnings = [f"forced export outside the safety envelope: {c.reason}" for c in envelope.violations]
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     poly = fit.polynomial
     flight, transitions = with_transitions(poly)  # what fly adds before and after (the envelope covers it)
     uploads = crazyflie.build_uploads(flight, options.pieces_per_upload)
+    if format == "crazyflie":  # the high-level commander's upload boundaries are part of that flight
+        envelope = EnvelopeReport(envelope.checks + (crazyflie.upload_boundary_check(uploads, flight),))
+    if not envelope.ok and not options.force:
+        raise EnvelopeViolation(envelope)
+    warnings = [f"forced export outside the safety envelope: {c.reason}" for c in envelope.violations]
+    warnings += emulation_warnings(scenario)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
     files: dict[str, Path] = {}
     summary: dict[str, Any] = {
         "format": format,
@@ -156,10 +188,11 @@ def export_flight(scenario: Scenario, format: str, out_dir: str | Path,
         "pieces": poly.pieces,
         "uploads": len(uploads),  # of the flight fly crazyflie uploads: the fit with its transitions
         "pieces_per_upload": options.pieces_per_upload,
+        "fit_tolerance_m": options.max_error_m,  # the bound every evaluated (float32) sample meets
         "max_fit_error_m": fit.max_position_error_m,
         "max_fit_error_float64_m": fit.max_position_error_float64_m,
         "max_yaw_fit_error_rad": fit.max_yaw_error_rad,
-        "fit_tolerance_m": fit.tolerance_m,
+        "knot_tolerance_m": fit.tolerance_m,  # what the knot search aimed for with the spare pieces (float32 rounding may exceed it)
         "fit_check_rate_hz": fit.check_rate_hz,
         "continuity": dict(zip(("position_jump_m", "velocity_jump_m_s", "acceleration_jump_m_s2", "jerk_jump_m_s3"),
                                (float(x) for x in fit.boundary_jumps))),
@@ -167,14 +200,14 @@ def export_flight(scenario: Scenario, format: str, out_dir: str | Path,
         "start_position_m": poly.evaluate(np.array([poly.start_s]))[0, :3].tolist(),
         **transitions,
         "envelope": envelope.to_dict(),
-        "forced": bool(warnings),
+        "forced": bool(envelope.violations),
         "warnings": warnings,
     }
     if len(uploads) > 1:
         summary["note"] = (f"{flight.pieces} pieces (with the transitions from and to rest) do not fit one "
-                           f"{crazyflie.TRAJECTORY_MEMORY_BYTES}-byte upload: "
-                           f"split into {len(uploads)} uploads flown one after the other (the vehicle stops at "
-                           "the end of each while the next is written)")
+                           f"{crazyflie.TRAJECTORY_MEMORY_BYTES}-byte upload: split into {len(uploads)} uploads "
+                           f"alternating between the memory's halves (offsets 0 and {crazyflie.HALF_MEMORY_BYTES}), "
+                           "each written while the one before it flies and started as it ends (no stop)")
     if format == "crazyflie":
         files["trajectory.csv"] = out / "trajectory.csv"
         crazyflie.write_trajectory_csv(poly, files["trajectory.csv"], warnings)

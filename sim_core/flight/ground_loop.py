@@ -201,6 +201,9 @@ class LoopSettings:
         Land when the newest pose is older than this (s).
     takeoff_s, approach_s, settle_s : float
         Climb to the start height, go to the start point, and hold there before the maneuver (s).
+    settle_tolerance_m, settle_max_s : float
+        After ``settle_s``, hold on until the vehicle is this close to the start point and five times
+        this slow (m, m/s), at most ``settle_max_s`` more (s).
     hold_s : float
         Hold at the geofence boundary (or at the end) before landing (s).
     geofence_margin_m : float
@@ -226,6 +229,8 @@ class LoopSettings:
     takeoff_s: float = 3.0
     approach_s: float = 4.0
     settle_s: float = 1.0
+    settle_tolerance_m: float = 0.002
+    settle_max_s: float = 5.0
     hold_s: float = 1.0
     geofence_margin_m: float = 0.0
     compensate_latency: bool = True
@@ -240,7 +245,8 @@ class LoopSettings:
     def __post_init__(self) -> None:
         checks = {"rate_hz": 0 < self.rate_hz <= 500, "max_pose_age_s": 0 < self.max_pose_age_s <= 5,
                   "takeoff_s": 0 < self.takeoff_s <= 60, "approach_s": 0 < self.approach_s <= 120,
-                  "settle_s": 0 <= self.settle_s <= 60, "hold_s": 0 <= self.hold_s <= 60,
+                  "settle_s": 0 <= self.settle_s <= 60, "settle_tolerance_m": 0 < self.settle_tolerance_m <= 1,
+                  "settle_max_s": 0 <= self.settle_max_s <= 120, "hold_s": 0 <= self.hold_s <= 60,
                   "geofence_margin_m": 0 <= self.geofence_margin_m <= 5, "vehicle_lag_s": 0 <= self.vehicle_lag_s <= 2,
                   "min_phase_margin_deg": 0 <= self.min_phase_margin_deg < 90, "probe_s": 0 <= self.probe_s <= 30,
                   "connect_timeout_s": 0 < self.connect_timeout_s <= 600,
@@ -305,6 +311,15 @@ def build_plan(request: MappingRequest, settings: LoopSettings | None = None, co
     t = np.arange(steps + 1) / settings.rate_hz
     planned = np.ascontiguousarray(scenario.reference.sample(t))
     return LoopPlan(request, scenario, settings, emulation_parameters(scenario), planned, t)
+
+
+def warm_up(plan: LoopPlan) -> None:
+    """Run the compiled law once on copies (loading it from numba's cache takes longer than a control period)."""
+    seen = np.zeros(FULL_STATE_SIZE)
+    seen[6] = 1.0
+    out = np.empty(plan.planned.shape[1])
+    satellite_law(seen, plan.planned[0].copy(), plan.emulation.copy(), emulation_memory(), 1.0 / plan.settings.rate_hz,
+                  out, np.zeros(3), np.zeros(3))
 
 
 # --- the stability check -----------------------------------------------------------------------------------
@@ -507,7 +522,7 @@ class GroundLoop:
         self.setpoints_sent += 1
 
     def _pose_age(self, now: float) -> float:
-        return math.inf if self.pose is None else now - self.pose.sample_s
+        return math.inf if self.pose is None else max(0.0, now - self.pose.sample_s)
 
     def _read(self, now: float) -> Pose:
         """Poll the link; the newest pose, after the pose-age, link and geofence checks."""
@@ -639,6 +654,19 @@ class GroundLoop:
         self._event("approach", start_m=start.tolist())
         self._stream(self.settings.approach_s, _blend(above, start, self.settings.approach_s, yaw))
         self._stream(self.settings.settle_s, lambda s: Setpoint.hold(start, yaw))
+        deadline = self.clock() + self.settings.settle_max_s
+        hold = Setpoint.hold(start, yaw)
+        while True:  # the emulation starts from rest on the start point, as the simulated one does
+            now = self.clock()
+            pose = self._read(now)
+            offset = float(np.linalg.norm(pose.position_m - start))
+            speed = float(np.linalg.norm(pose.velocity_m_s))
+            if (offset <= self.settings.settle_tolerance_m and speed <= 5.0 * self.settings.settle_tolerance_m) or now > deadline:
+                self._event("settled" if now <= deadline else "not settled: starting anyway",
+                            offset_m=offset, speed_m_s=speed)
+                return
+            self._send(hold)
+            self._wait_until(now + self.period_s)
 
     def _emulate(self) -> None:
         plan = self.plan
@@ -723,6 +751,7 @@ class GroundLoop:
         airborne = False
         try:
             try:
+                warm_up(self.plan)  # load the compiled law now, not in the first control period
                 self._connect()
                 stability = self._measure_link()
                 self._event("stability check", **{k: v for k, v in stability.items() if k in ("ok", "reason")})

@@ -199,6 +199,10 @@ class SoftwareVehicle:
         self.land_started = 0.0
         self.events: list[tuple[float, str]] = []
         self.received: dict[str, int] = {}
+        self.setpoints: list[tuple[float, np.ndarray]] = []  # (time handled, lab reference) of every setpoint
+        self.land_commands: list[float] = []                 # times a LAND command was handled
+        self.last_sent_s = -math.inf                         # when the last message went out
+        self.mute = False                                    # True: send nothing (a vehicle that died)
         self.master: Any = None
         self._boot = clock()
         self._rest()
@@ -332,6 +336,7 @@ class SoftwareVehicle:
             ref[11], ref[14] = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
             self.setpoint = ref
             self.setpoint_time = now
+            self.setpoints.append((now, ref))
         elif kind == "COMMAND_LONG":
             cmd = msg.command
             if cmd == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
@@ -360,6 +365,7 @@ class SoftwareVehicle:
                 else:
                     self._ack(cmd, mavlink2.MAV_RESULT_UNSUPPORTED, now)
             elif cmd == mavlink2.MAV_CMD_NAV_LAND:
+                self.land_commands.append(now)
                 self._start_land("MAV_CMD_NAV_LAND")
                 self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED, now)
             else:
@@ -418,7 +424,9 @@ class SoftwareVehicle:
                     self._heartbeat(now)
                     next_heartbeat += 1.0
                 for msg in self.outgoing.due(now):
-                    self.master.mav.send(msg)
+                    if not self.mute:
+                        self.master.mav.send(msg)
+                        self.last_sent_s = self.clock()
                 wake = min(next_step, next_telemetry, next_heartbeat)
                 time.sleep(max(0.0, min(wake - self.clock(), 0.002)))
         finally:
