@@ -81,8 +81,10 @@ def test_a_hard_reference_needs_many_pieces_and_is_split_into_uploads():
         <= fit.max_position_error_m * (1 + 1e-6)
     assert jumps_at_knots(poly)[:3].max() < 1e-8
     uploads = crazyflie.build_uploads(poly)
-    assert len(uploads) == math.ceil(poly.pieces / 31)
-    assert all(up.pieces <= 31 and len(up.data) <= crazyflie.TRAJECTORY_MEMORY_BYTES for up in uploads)
+    # more than one upload: each fills at most half the memory, at offsets 0 and 1980 in turn
+    assert len(uploads) == math.ceil(poly.pieces / crazyflie.HALF_MEMORY_PIECES)
+    assert all(up.pieces <= 15 and up.offset == (up.index % 2) * crazyflie.HALF_MEMORY_BYTES
+               and up.offset + len(up.data) <= crazyflie.TRAJECTORY_MEMORY_BYTES for up in uploads)
     assert sum(up.pieces for up in uploads) == poly.pieces
     assert math.isclose(sum(up.duration_s for up in uploads), 60.0, rel_tol=1e-12)
     # consecutive uploads join: each starts where the previous ends
@@ -230,7 +232,10 @@ def test_an_emulation_the_lab_cannot_fly_is_refused(tmp_path):
         export_flight(scenario, "crazyflie", tmp_path)
     violations = {c.name: c for c in err.value.report.violations}
     assert {"speed", "tilt", "horizontal_acceleration"} <= set(violations)
-    assert "transition" not in violations["speed"].reason  # the emulation itself is too fast
+    # the emulation itself is too fast (its own peak quoted first), and the lead-in from rest faster still
+    speed = violations["speed"]
+    own = float(speed.reason.split("peak speed ")[1].split(" ")[0])
+    assert 2.0 < own < speed.value and "transitions" in speed.reason.split("; ")[1]
     assert "transition" in violations["volume.z.min"].reason  # reaching its speed from rest leaves the room
 
 

@@ -104,8 +104,8 @@ class FakeCrazyflie:
             size = 4096
             trajectory: list = []
 
-            def write_data_sync(self):
-                outer.calls.append(("write", len(b"".join(bytes(p.pack()) for p in self.trajectory))))
+            def write_data_sync(self, start_addr=0):
+                outer.calls.append(("write", len(b"".join(bytes(p.pack()) for p in self.trajectory)), start_addr))
                 return True
 
         class Mems:
@@ -176,7 +176,7 @@ def test_fly_crazyflie_calls_the_high_level_commander_in_order_and_lands_on_fail
         crazyflie.fly("radio://0/80/2M/E7E7E7E7E7", poly, log=lambda _: None)
     names = [c[0] for c in made[0].calls]
     flight, _ = crazyflie.flight_of(poly)
-    assert names[:3] == ["param", "param", "write"] and made[0].calls[2][1] == 132 * flight.pieces
+    assert names[:3] == ["param", "param", "write"] and made[0].calls[2][1:] == (132 * flight.pieces, 0)
     assert names[3:6] == ["define_trajectory", "takeoff", "go_to"]
     assert made[0].calls[3][1:] == (1, 0, flight.pieces)
     start = flight.evaluate(np.array([flight.start_s]))[0]
@@ -195,11 +195,18 @@ def test_fly_crazyflie_flies_several_uploads_one_after_the_other(fake_cflib):
     assert len(uploads) >= 3
     crazyflie.fly("radio://0/80/2M/E7E7E7E7E7", poly, log=lambda _: None)
     calls = [c for c in made[0].calls if c[0] in ("write", "define_trajectory", "start_trajectory")]
-    expected = []
+    # double-buffered: uploads 0 and 1 before take-off, then each next one while the one before it flies,
+    # into the half the finished one used (offsets 0 and 1980 in turn)
+    def write(up):
+        return [("write", len(up.data), up.offset), ("define_trajectory", up.trajectory_id, up.offset, up.pieces)]
+
+    expected = write(uploads[0]) + write(uploads[1])
     for up in uploads:
-        expected += [("write", len(up.data)), ("define_trajectory", up.trajectory_id, 0, up.pieces)]
         expected += [("start_trajectory", up.trajectory_id, 1.0)]
-    assert [c[:4] if c[0] == "define_trajectory" else c[:3] if c[0] == "start_trajectory" else c for c in calls] == expected
+        if 1 <= up.index < len(uploads) - 1:
+            expected += write(uploads[up.index + 1])
+    assert [c[:4] if c[0] == "define_trajectory" else c[:3] for c in calls] == expected
+    assert [up.offset for up in uploads[:4]] == [0, crazyflie.HALF_MEMORY_BYTES, 0, crazyflie.HALF_MEMORY_BYTES]
     assert {up.trajectory_id for up in uploads} == {1, 2}  # two definitions in turn, however many uploads
     names = [c[0] for c in made[0].calls]
     assert names.index("takeoff") > names.index("write") and names[-2:] == ["land", "stop"]

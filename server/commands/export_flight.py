@@ -208,5 +208,7 @@ def run(args: argparse.Namespace) -> int:
         return REFUSED
     except OSError as exc:
         return report_bad_input(ParameterError("out", f"cannot write there: {exc.strerror}"))
+    for warning in export.summary["warnings"]:
+        print(f"warning: {warning}", file=sys.stderr)
     write_json({**export.summary, "out": str(Path(args.out).resolve()), **info}, None)
     return 0

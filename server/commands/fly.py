@@ -88,6 +88,9 @@ def run(args: argparse.Namespace) -> int:
     from sim_core.flight import crazyflie, mavlink
     from sim_core.flight.envelope import EnvelopeViolation
 
+    if not 1 <= args.pieces_per_upload <= crazyflie.PIECES_PER_UPLOAD:
+        return report_bad_input(BadInput(f"--pieces-per-upload: must be 1 to {crazyflie.PIECES_PER_UPLOAD} "
+                                         f"(31 pieces fill the 4 KB trajectory memory), got {args.pieces_per_upload}"))
     with tempfile.TemporaryDirectory(prefix="quadsat-fly-") as workdir:
         try:
             path, info = _exported_file(args, Path(workdir))
@@ -108,7 +111,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"error: {exc}", file=sys.stderr)
             return REFUSED
     if warnings and not args.force:
-        print(f"refused: {path} was exported outside the safety envelope:", file=sys.stderr)
+        print(f"refused: {path} was exported with warnings (outside the safety envelope, or an infeasible emulation):",
+              file=sys.stderr)
         for w in warnings:
             print(f"  {w}", file=sys.stderr)
         print("(--force flies it anyway)", file=sys.stderr)

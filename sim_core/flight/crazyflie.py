@@ -18,7 +18,6 @@ positioning system (Lighthouse, Loco, motion capture) reports; yaw is about z, c
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -139,8 +138,8 @@ def upload_boundary_check(uploads: Sequence[Upload], polynomial: PiecewisePolyno
 
     during = [up for up in uploads[1:-1]]
     if not during:
-        return EnvelopeCheck("upload_boundary", math.inf, UPLOAD_WRITE_S, "s", True,
-                             "no upload is written in flight")
+        return EnvelopeCheck("upload_boundary", float(polynomial.duration_s), UPLOAD_WRITE_S, "s", True,
+                             "no upload is written in flight (the value is the whole flight's time)")
     short = min(during, key=lambda up: up.duration_s)
     end = np.array([short.start_s + short.duration_s])
     speed = float(np.linalg.norm(polynomial.evaluate(end, 1)[0, :3]))

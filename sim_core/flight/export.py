@@ -111,8 +111,8 @@ def check_fit(fit: FitResult, scenario: Scenario, lab: LabSpec) -> EnvelopeRepor
         if mine.ok:
             return dataclasses.replace(with_transitions, reason=f"{with_transitions.reason} (in the transition "
                                                                 "from or to rest that fly adds)")
-        if with_transitions.value == mine.value:
-            return mine
+        if abs(with_transitions.value - mine.value) <= 1e-3 * max(1.0, abs(mine.value)):
+            return mine  # the same worst value (sampled a little differently): the trajectory's own
         return dataclasses.replace(mine, value=with_transitions.value, reason=(
             f"{mine.reason}; with the transitions from and to rest that fly adds: "
             f"{with_transitions.value:.4g} {with_transitions.unit}"))
