@@ -175,14 +175,29 @@ def test_ctrl_c_lands():
 
 
 def test_leaving_the_geofence_holds_at_the_boundary_then_lands():
-    """A lab force on the vehicle (3 N up, switched on throughout) drives it out of the volume: the loop holds a
-    point inside the fence (zero velocity and acceleration), then lands."""
+    """A push on the vehicle during the maneuver (a 6 N upward lab force from 0.5 s on, which the satellite's
+    thrust cannot hold) drives it out of the volume: the loop holds a point inside the fence (zero velocity and
+    acceleration), then lands."""
+    from sim_core.layout import D_FORCE
+    from sim_core.flight.mavlink_link import MavlinkLink
+
     spec = short_spec()
-    spec["disturbances"] = {"force_n": [0.0, 0.0, 3.0]}  # up, beyond what the satellite's thrust can hold
     with software_vehicle(spec) as (vehicle, url):
-        plan, result = fly(spec, url, hold_s=0.5)
+        box: dict = {}
+
+        def sleep(dt: float) -> None:
+            started = [e for e in box["loop"].events if e["event"] == "emulation start"]
+            if started and time.monotonic() > started[0]["t_s"] + 0.5:
+                vehicle.stepper.packed.disturbances[0, D_FORCE + 2] = 6.0
+            time.sleep(dt)
+
+        plan = build_plan(MappingRequest.model_validate(spec), LoopSettings(**{**FAST, "hold_s": 0.5}))
+        link = MavlinkLink(url)
+        box["loop"] = GroundLoop(plan, link, sleep=sleep)
+        result = box["loop"].run()
+        link.close()
     assert result.abort_kind == "geofence", result.reason
-    assert "left the geofence" in result.reason
+    assert "left the geofence: z" in result.reason
     lo, hi = plan.geofence()
     t_stop = event_time(result, "stop: left the geofence")
     t_land = vehicle.land_commands[0]

@@ -50,6 +50,23 @@ ARM_TIMEOUT_S = 10.0
 _FLU_FRD = np.diag([1.0, -1.0, -1.0])  # body FLU (lab) ↔ body FRD (MAVLink): the same matrix both ways
 
 
+def use_mavlink2() -> None:
+    """Make pymavlink's connections speak MAVLink 2 from their first message (as PX4 and ArduPilot do).
+
+    A pymavlink connection starts in MAVLink 1 and switches on the first MAVLink 2 message it
+    receives, replacing its encoder, whose sequence numbers restart at 0: the peer then counts a gap
+    of lost messages that were never lost. pymavlink's own switch sets ``MAVLINK20`` and reloads the
+    dialect; this does it up front.
+    """
+    import os
+
+    from pymavlink import mavutil
+
+    if os.environ.get("MAVLINK20") != "1" or not mavutil.mavlink.__name__.startswith("pymavlink.dialects.v20"):
+        os.environ["MAVLINK20"] = "1"
+        mavutil.set_dialect(mavutil.current_dialect)
+
+
 def ascii_text(text: str) -> str:
     """``text`` with the unit signs MAVLink's ASCII ``STATUSTEXT`` cannot carry spelled out (``m/s²`` → ``m/s^2``)."""
     for sign, spelled in (("²", "^2"), ("³", "^3"), ("°", " deg"), ("µ", "u"), ("−", "-"), ("×", "x"), ("λ", "lambda")):

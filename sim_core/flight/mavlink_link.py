@@ -69,6 +69,10 @@ class MavlinkLink:
     def open(self, timeout_s: float) -> None:
         from pymavlink import mavutil
 
+        from sim_core.flight.mavlink import use_mavlink2
+
+        use_mavlink2()
+
         try:
             self.master = mavutil.mavlink_connection(self.connection, source_system=SOURCE_SYSTEM,
                                                      source_component=SOURCE_COMPONENT, autoreconnect=True)

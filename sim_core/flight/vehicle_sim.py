@@ -379,6 +379,10 @@ class SoftwareVehicle:
         """Serve the connection in real time until ``stop`` is set or ``duration_s`` passes; a summary."""
         from pymavlink import mavutil
 
+        from sim_core.flight.mavlink import use_mavlink2
+
+        use_mavlink2()
+
         self.master = mavutil.mavlink_connection(self.connection, source_system=VEHICLE_SYSTEM,
                                                  source_component=VEHICLE_COMPONENT)
         stop = stop or threading.Event()
