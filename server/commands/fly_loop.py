@@ -10,7 +10,8 @@ It lands when the pose is older than ``--max-pose-age``, the link drops, the veh
 lab's volume (after holding at the boundary) or on Ctrl-C. ``--dry-run`` prints the plan, the
 stability check and the first setpoints without a vehicle.
 
-``--out R.json`` holds the ``emulation`` block as ``quadsat map --emulate`` computes it, the ``link``
+``--out R.json`` holds the mapping (as ``map --brief``), the ``emulation`` block as ``quadsat map --emulate``
+computes it, the ``link``
 block (setpoint rate achieved, latency and pose-age percentiles, messages lost), the stability
 check and the events; ``--series S.csv`` the flown track as ``map --emulate --series`` writes it.
 
@@ -95,6 +96,18 @@ def _link(args: argparse.Namespace):
     return CrazyflieLink.radio(args.uri)
 
 
+def _mapping_brief(request) -> dict:
+    """The mapping as ``quadsat map --brief`` prints it (the top of ``map --emulate --out``)."""
+    from sim_core.satellite.mapping import map_satellite
+
+    out = map_satellite(request, samples=2).model_dump(mode="json")
+    out.pop("trajectory", None)
+    out["satellite"] = {k: v for k, v in out["satellite"].items()
+                        if k not in {"time_s", "position_m", "velocity_m_s", "acceleration_m_s2", "thrust_lvlh_n",
+                                     "thrust_body_n"}}
+    return out
+
+
 def _raise_interrupt(_signum, _frame):
     raise KeyboardInterrupt
 
@@ -135,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
             link.close()
         except Exception:
             pass
-    out = ground_loop.report(plan, result)
+    out = {**_mapping_brief(request), **ground_loop.report(plan, result)}
     if args.series and result.rows["time_s"].shape[0] >= 2:
         ground_loop.flown_run(plan, result).write_csv(args.series)
     write_json(out, args.out)

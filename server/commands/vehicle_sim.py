@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     except (BadInput, ValidationError, ParameterError) as exc:
         return report_bad_input(exc)
     print(f"vehicle-sim: {scenario.vehicle.preset if hasattr(scenario.vehicle, 'preset') else 'vehicle'} on {args.mavlink}, "
-          f"home {list(vehicle.home)}, link delay {args.link_delay_ms:g} ms", file=sys.stderr, flush=True)
+          f"home {[round(float(v), 3) for v in vehicle.home]} m, link delay {args.link_delay_ms:g} ms", file=sys.stderr, flush=True)
     try:
         summary = vehicle.run(duration_s=args.duration)
     except KeyboardInterrupt:

@@ -21,12 +21,15 @@ import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from cflib.crazyflie.mem import Poly4D
 
 from sim_core.flight.piecewise import AXES, COEFFICIENTS, PiecewisePolynomial, with_transitions
+
+if TYPE_CHECKING:
+    from sim_core.flight.envelope import EnvelopeCheck
 
 Poly = Poly4D.Poly
 """cflib's one-axis polynomial (``cflib.crazyflie.mem.Poly4D.Poly``; older cflib exports it as ``Poly``)."""
@@ -88,6 +91,7 @@ class Upload:
 
     @property
     def pieces(self) -> int:
+        """Pieces in this upload."""
         return len(self.trajectory)
 
     @property
@@ -122,7 +126,7 @@ def build_uploads(polynomial: PiecewisePolynomial, pieces_per_upload: int = PIEC
     return uploads
 
 
-def upload_boundary_check(uploads: Sequence[Upload], polynomial: PiecewisePolynomial):
+def upload_boundary_check(uploads: Sequence[Upload], polynomial: PiecewisePolynomial) -> EnvelopeCheck:
     """Envelope check: every upload during which the next one is written flies at least :data:`UPLOAD_WRITE_S`.
 
     Uploads 0 and 1 are written before take-off; upload k + 1 (k ≥ 1) is written while upload k

@@ -90,6 +90,7 @@ class CrazyflieLink:
 
     # -- VehicleLink
     def open(self, timeout_s: float) -> None:
+        """Connect (a radio URI: through ``SyncCrazyflie``, resetting the Kalman estimator), watch the link, start the pose log."""
         from cflib.crtp.crtpstack import CRTPPort
 
         if self.uri is not None:
@@ -102,6 +103,10 @@ class CrazyflieLink:
                 self._sync.open_link()
             except Exception as exc:
                 raise LinkError(f"cannot connect to {self.uri}: {exc}") from None
+            self.cf.param.set_value("kalman.resetEstimation", "1")
+            time.sleep(0.1)
+            self.cf.param.set_value("kalman.resetEstimation", "0")
+            time.sleep(2.0)
         self.cf.connection_lost.add_callback(self._on_lost)
         self.cf.disconnected.add_callback(lambda uri: self._on_lost(uri, "disconnected"))
         self.cf.add_port_callback(CRTPPort.LINKCTRL, self._on_linkctrl)
@@ -153,6 +158,7 @@ class CrazyflieLink:
             self._round_trips.append(rtt)
 
     def poll(self) -> Pose | None:
+        """The newest pose: from the external source (forwarded as ``extpose``) or the state-estimate log."""
         if self.pose_source is not None:
             pose = self.pose_source()
             if pose is not None and (self._pose is None or pose.sample_s > self._pose.sample_s):
@@ -165,6 +171,7 @@ class CrazyflieLink:
             return self._pose
 
     def send(self, setpoint: Setpoint) -> None:
+        """Send a full-state setpoint (position, velocity, acceleration, the heading's quaternion, yaw rate)."""
         half = 0.5 * setpoint.yaw_rad
         orientation = [0.0, 0.0, math.sin(half), math.cos(half)]  # qx, qy, qz, qw: the heading
         # cflib packs every field as int16 thousandths (mm, mm/s, mm/s², millidegrees/s): keep inside that range
@@ -174,6 +181,7 @@ class CrazyflieLink:
         self.cf.commander.send_full_state_setpoint(*([float(x) for x in v] for v in values), orientation, 0.0, 0.0, rate)
 
     def request_engage(self) -> None:
+        """Send the supervisor's arming request; the vehicle counts as engaged from then on."""
         try:
             self.cf.supervisor.send_arming_request(True)
         except Exception:  # older cflib / firmware: no supervisor, the setpoints alone engage
@@ -181,9 +189,11 @@ class CrazyflieLink:
         self._engaged = True
 
     def engaged(self) -> bool:
+        """Whether arming was requested."""
         return self._engaged
 
     def probe(self) -> None:
+        """Send a link echo probe carrying the send time."""
         from cflib.crtp.crtpstack import CRTPPacket
 
         packet = CRTPPacket()
@@ -192,22 +202,27 @@ class CrazyflieLink:
         self.cf.send_packet(packet)
 
     def alive(self) -> bool:
+        """False once cflib reported the connection lost or closed."""
         return self._link_error is None
 
     def land(self) -> None:
+        """Release the low-level stream and land with the high-level commander."""
         self.cf.commander.send_notify_setpoint_stop()
         self.cf.high_level_commander.land(0.0, LAND_S)
         self._land_time = self.clock()
 
     def landed(self) -> bool:
+        """Whether the landing's duration (plus 0.5 s) has passed since LAND."""
         return self._land_time is not None and self.clock() - self._land_time > LAND_S + 0.5
 
     def statistics(self) -> dict[str, Any]:
+        """Round trips (s), the one-way send latency estimate, log blocks received and missing."""
         rtt = list(self._round_trips)
         return {"round_trip_s": rtt, "send_latency_s": 0.5 * float(np.median(rtt)) if rtt else 0.0,
                 "messages_received": self._blocks, "messages_lost": self._lost}
 
     def close(self) -> None:
+        """Stop the log and close the link this object opened."""
         if self._log_config is not None:
             try:
                 self._log_config.stop()

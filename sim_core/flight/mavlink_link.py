@@ -67,6 +67,7 @@ class MavlinkLink:
 
     # -- VehicleLink
     def open(self, timeout_s: float) -> None:
+        """Open the connection and wait for the vehicle's HEARTBEAT (:class:`LinkError` after ``timeout_s``)."""
         from pymavlink import mavutil
 
         from sim_core.flight.mavlink import use_mavlink2
@@ -86,6 +87,7 @@ class MavlinkLink:
         self._loss_at_open = int(getattr(self.master, "mav_loss", 0))  # what was sent before we listened is not lost
 
     def poll(self) -> Pose | None:
+        """Handle every message that arrived; the newest pose (lab frame), None before the first."""
         while True:
             msg = self.master.recv_match(blocking=False)
             if msg is None:
@@ -138,6 +140,7 @@ class MavlinkLink:
         return float(np.median([o for _, o in best]))
 
     def send(self, setpoint: Setpoint) -> None:
+        """Send ``SET_POSITION_TARGET_LOCAL_NED`` (position, velocity, acceleration, yaw) in local NED."""
         c = self.convention
         p = c.position(setpoint.position_m)
         v = c.vector(setpoint.velocity_m_s)
@@ -149,6 +152,7 @@ class MavlinkLink:
             *(float(x) for x in p), *(float(x) for x in v), *(float(x) for x in a), yaw, 0.0)
 
     def request_engage(self) -> None:
+        """Arm (``MAV_CMD_COMPONENT_ARM_DISARM``), then switch to the offboard mode; called until engaged."""
         m = self.master
         if not self._armed:
             m.mav.command_long_send(m.target_system, m.target_component, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
@@ -157,15 +161,19 @@ class MavlinkLink:
             m.set_mode(self.mode)
 
     def engaged(self) -> bool:
+        """Whether the last HEARTBEAT says armed and in the offboard mode."""
         return self._armed and self._flightmode.upper() == self.mode
 
     def probe(self) -> None:
+        """Send a ``TIMESYNC`` request (its answer gives the round trip and the clock offset)."""
         self.master.mav.timesync_send(0, self._now_ns())
 
     def alive(self) -> bool:
+        """False when no HEARTBEAT came for :data:`HEARTBEAT_TIMEOUT_S`."""
         return self.clock() - self._last_heartbeat <= HEARTBEAT_TIMEOUT_S
 
     def land(self) -> None:
+        """Send ``MAV_CMD_NAV_LAND`` (three times: UDP may lose one)."""
         m = self.master
         for _ in range(3):  # UDP: one may be lost; LAND is idempotent
             m.mav.command_long_send(m.target_system, m.target_component, mavlink2.MAV_CMD_NAV_LAND,
@@ -173,9 +181,11 @@ class MavlinkLink:
         self._land_sent = True
 
     def landed(self) -> bool:
+        """Whether the vehicle reported disarmed after LAND."""
         return self._landed_after_land
 
     def statistics(self) -> dict[str, Any]:
+        """Round trips (s), the one-way send latency estimate, messages received and lost since opening."""
         rtt = list(self._round_trips)
         return {"round_trip_s": rtt, "send_latency_s": 0.5 * float(np.median(rtt)) if rtt else 0.0,
                 "messages_received": self._received,
@@ -183,5 +193,6 @@ class MavlinkLink:
                                   if self.master is not None else 0)}
 
     def close(self) -> None:
+        """Close the connection."""
         if self.master is not None:
             self.master.close()

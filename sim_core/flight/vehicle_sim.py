@@ -135,9 +135,11 @@ class _Delayed:
         self._order = itertools.count()
 
     def put(self, now: float, item: Any) -> None:
+        """Hold ``item`` until ``now`` plus the delay."""
         heapq.heappush(self._heap, (now + self.delay_s, next(self._order), item))
 
     def due(self, now: float) -> list[Any]:
+        """The items whose time has come, in order."""
         out = []
         while self._heap and self._heap[0][0] <= now:
             out.append(heapq.heappop(self._heap)[2])
