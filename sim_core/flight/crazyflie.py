@@ -221,8 +221,8 @@ def dry_run(polynomial: PiecewisePolynomial, pieces_per_upload: int = PIECES_PER
 
 
 def fly_uploads(commander: Any, write: Callable[[Upload], None], uploads: Sequence[Upload], start: Sequence[float],
-                plan: FlightPlan, clock: Callable[[], float] = time.monotonic,
-                sleep: Callable[[float], None] = time.sleep, log: Callable[[str], None] = print) -> dict[str, float]:
+                plan: FlightPlan, clock: Callable[[], float] | None = None,
+                sleep: Callable[[float], None] | None = None, log: Callable[[str], None] = print) -> dict[str, float]:
     """Fly the uploads with a high-level commander in the order of :func:`plan_commands`.
 
     Parameters
@@ -235,8 +235,8 @@ def fly_uploads(commander: Any, write: Callable[[Upload], None], uploads: Sequen
     start : (x, y, z, yaw)
         The first setpoint (lab m, rad).
     plan : FlightPlan
-    clock, sleep : callable
-        Monotonic time and waiting (s).
+    clock, sleep : callable, optional
+        Monotonic time and waiting (s); ``time.monotonic`` and ``time.sleep`` by default.
     log : callable
 
     Returns
@@ -245,6 +245,8 @@ def fly_uploads(commander: Any, write: Callable[[Upload], None], uploads: Sequen
         ``held_s``: total time the vehicle held at upload boundaries because a write was late.
         Any error or Ctrl-C after take-off lands the vehicle.
     """
+    clock = clock or time.monotonic
+    sleep = sleep or time.sleep  # looked up now, so a patched time.sleep (tests) is the one used
     x, y, z, yaw = (float(v) for v in start)
 
     def upload(up: Upload) -> None:
