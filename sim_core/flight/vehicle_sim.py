@@ -98,6 +98,22 @@ class Stepper:
         """Clear the controller's memory (integrators) as a flight stack does on arming."""
         self.packed.memory[:] = self._initial_memory
 
+    def warm_up(self) -> None:
+        """Load (or compile) the compiled loop with one step on the current state, then restore everything it changed.
+
+        A first call may take from a second (loading numba's cache) to minutes (compiling); a
+        real-time vehicle must not take it in its first control period.
+        """
+        p = self.packed
+        saved = [a.copy() for a in (p.state, p.memory, p.gust, p.emulation_memory, self._acc, self._status)]
+        reference = np.zeros(15)
+        reference[0:3] = p.state[0, 0:3]
+        reference[11] = 1.0
+        self.step(reference)
+        for target, value in zip((p.state, p.memory, p.gust, p.emulation_memory, self._acc, self._status), saved):
+            target[...] = value
+        self.steps = 0
+
     def step(self, reference: np.ndarray) -> str | None:
         """Advance one control period tracking ``reference`` (15,) held over it; the divergence reason, if any."""
         from sim_core.integrate import DIVERGENCE_REASONS, ChunkArrays, run_batch
@@ -186,6 +202,7 @@ class SoftwareVehicle:
         self.clock = clock
         self.log = log
         self.stepper = Stepper(scenario)
+        self.stepper.warm_up()
         self.telemetry_period_s = 1.0 / telemetry_rate_hz
         self.outgoing = _Delayed(link_delay_s)
         self.incoming = _Delayed(link_delay_s)
