@@ -134,8 +134,9 @@ def single_thread() -> None:
     """Run the compiled loop on the calling thread only (numba's setting is per thread).
 
     One member has nothing to share between threads, and starting the parallel loop's workers
-    costs far more than the step: 0.13 ms a control period on one thread against 39 ms with two
-    on a loaded two-core machine (measured with ``bench``-style timing in this session).
+    costs far more than the step: ``bench/bench_vehicle_step.py`` measured 0.065 ms a control
+    period on one thread against 2.1 ms with two (32x) on the shared two-core machine, and up to
+    39 ms with two under heavier load.
     """
     import numba
 
