@@ -142,19 +142,35 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 LEVELS = ("module", "function", "type_checking")
 
-REMOVED_BY_ISSUE_25 = "removed by issue 25 (the satellite layer's split)"
+PENDING_ISSUE_28 = "issue 28: move it to module level or state the reason (lead's notice of 17:41)"
+PENDING_ISSUE_25B = "issue 25b: the design <-> similarity mutual import (lead's notice of 17:41)"
 LOCAL_IMPORT_REASONS: dict[tuple[str, str], str] = {
     ("sim_core.trajectories.polynomial", "sim_core.flight.piecewise"):
         "start-up time: the fitting module serves only polynomial references, and the scenario schema "
         "imports this module for every run",
-    ("sim_core.trajectories.satellite", "sim_core.satellite.mapping"): REMOVED_BY_ISSUE_25,
-    ("sim_core.trajectories.satellite", "sim_core.satellite.emulation"): REMOVED_BY_ISSUE_25,
+    # Found when the branches were merged (integ, 7ac9166); the owners fix them, then drop the entries:
+    **{(a, b): PENDING_ISSUE_28 for a, b in (
+        ("sim_core.flight.crazyflie", "sim_core.flight.envelope"),
+        ("sim_core.flight.export", "sim_core.satellite.mapping"),
+        ("sim_core.flight.export", "sim_core.satellite.specification"),
+        ("sim_core.flight.ground_loop", "sim_core.errors"),
+        ("sim_core.flight.ground_loop", "sim_core.integrate"),
+        ("sim_core.flight.ground_loop", "sim_core.satellite.emulation"),
+        ("sim_core.flight.ground_loop", "sim_core.satellite.in_the_loop"),
+        ("sim_core.flight.ground_loop", "sim_core.satellite.relative_motion"),
+        ("sim_core.flight.ground_loop", "sim_core.simulate"),
+        ("sim_core.flight.ground_loop", "sim_core.trajectories.base"),
+        ("sim_core.flight.mavlink_link", "sim_core.flight.mavlink"),
+        ("sim_core.flight.vehicle_sim", "sim_core.errors"),
+        ("sim_core.flight.vehicle_sim", "sim_core.flight.mavlink"),
+        ("sim_core.flight.vehicle_sim", "sim_core.integrate"),
+        ("sim_core.flight.vehicle_sim", "sim_core.simulate"),
+    )},
 }
 """(importing module, imported module) -> why the import is inside a function."""
 
 MUTUAL_IMPORTS_ALLOWED: dict[frozenset[str], str] = {
-    frozenset({"sim_core.satellite.in_the_loop", "sim_core.satellite.mapping"}): REMOVED_BY_ISSUE_25,
-    frozenset({"sim_core.satellite.maneuvers", "sim_core.satellite.specification"}): REMOVED_BY_ISSUE_25,
+    frozenset({"sim_core.satellite.design", "sim_core.satellite.similarity"}): PENDING_ISSUE_25B,
 }
 """Pairs of modules of one layer that still import each other (at some level), and why."""
 
