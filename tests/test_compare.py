@@ -11,10 +11,13 @@ from sim_core.compare import compare_controllers, format_table, resolve_controll
 from sim_core.errors import ParameterError
 from sim_core.scenario import Scenario
 from sim_core.simulate import simulate
+from sim_core.vehicle import IDEAL_OVERRIDES
 
 # The paper-style circle of the issue: 1 m radius, 10 s per lap, flown from a point on the circle.
+# The paper's model: the ideal OS4 (no aerodynamics, instant motors, issue 24); the preset's drag and
+# motor lag, which no feed-forward here knows, leave even the fuzzy controller 2.7° behind.
 PAPER_CIRCLE = {
-    "name": "paper-style circle", "vehicle": "os4",
+    "name": "paper-style circle", "vehicle": {"preset": "os4", **IDEAL_OVERRIDES},
     "reference": {"type": "circle", "center_m": [0, 0, 1], "radius_m": 1.0, "period_s": 10.0},
     "initial_state": {"position_m": [1, 0, 1]}, "duration_s": 40.0, "physics_rate_hz": 500, "control_rate_hz": 100,
 }
