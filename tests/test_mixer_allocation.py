@@ -84,7 +84,10 @@ def test_heading_step_at_hover_keeps_altitude_and_thrust():
     (before thrust priority the per-rotor clipping let U1 fall to 5.73 N and the vehicle dipped 2.8 cm)."""
     q = (math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4))
     for controller in ("lqr", "integral_lqr", "fuzzy"):
+        # Instant motors: the claim is the mixer's (its commands never give up thrust for yaw); with the
+        # preset's 0.05 s lag the rotors pass through speeds that deliver up to 1.7 % less (issue 24).
         scenario = Scenario.model_validate({"controller": {"type": controller}, "duration_s": 5.0,
+                                            "vehicle": {"preset": "os4", "motor_time_constant_s": 0.0},
                                             "reference": {"type": "attitude_step", "at_s": 1.0, "quaternion": q}})
         run = simulate(scenario)
         columns, table = run.extended_series()
