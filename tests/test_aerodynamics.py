@@ -14,7 +14,7 @@ from sim_core import quaternion as quat
 from sim_core.linearize import hover_linearization, numerical_linearization
 from sim_core.scenario import Scenario
 from sim_core.simulate import simulate
-from sim_core.vehicle import GRAVITY_M_S2, PRESETS, vehicle_from_preset
+from sim_core.vehicle import GRAVITY_M_S2, IDEAL_OVERRIDES, PRESETS, vehicle_from_preset
 
 CRAZYFLIE = PRESETS["crazyflie"]
 
@@ -213,3 +213,17 @@ def test_open_loop_in_wind_matches_rotorpy_with_its_aerodynamics_on():
     assert np.linalg.norm(run.states[-1, 0:3]) > 0.5
     assert quat.angle(quat.multiply(quat.conjugate(q0), run.states[-1, 6:10])) > 0.3
 
+
+
+def test_horizontal_capability_loses_what_the_drag_takes():
+    os4 = PRESETS["os4"]
+    tilt = math.radians(20.0)
+    still = os4.horizontal_acceleration_capability_m_s2(tilt, 0.0)
+    assert still == pytest.approx(GRAVITY_M_S2 * math.tan(tilt), rel=1e-15)
+    # At 2 m/s: four rotors' drag at the speed that carries m g / cos θ, plus the frame's c_D V².
+    omega = math.sqrt(os4.weight_n / math.cos(tilt) / (4 * os4.thrust_coefficient))
+    drag = 4 * os4.rotor_drag_coefficient_kg_rad * omega * 2.0 + os4.parasitic_drag_n_s2_m2[0] * 4.0
+    assert os4.horizontal_acceleration_capability_m_s2(tilt, 2.0) == pytest.approx(still - drag / os4.mass_kg, rel=1e-12)
+    ideal = vehicle_from_preset("os4", IDEAL_OVERRIDES)
+    assert ideal.horizontal_acceleration_capability_m_s2(tilt, 2.0) == pytest.approx(still, rel=1e-15)
+    assert not ideal.has_aerodynamics
