@@ -17,9 +17,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr
 
 from sim_core.controllers import registry
-from sim_core.errors import ParameterError
+from sim_core.errors import ParameterError, ParameterErrors
 from sim_core.scenario import Scenario
-from sim_core.simulate import DELIVERED_COLUMNS, SERIES_COLUMNS, BatchResult, simulate_batch
+from sim_core.simulate import DELIVERED_COLUMNS, SERIES_COLUMNS, BatchResult, build_controller, simulate_batch
 
 DEFAULT_CONTROLLERS = registry.DEFAULT_COMPARISON
 DEFAULT_MAX_POINTS = 1000
@@ -93,7 +93,17 @@ class ComparisonResult(BaseModel):
         return self._batch
 
     def row(self, label: str) -> ComparisonRow:
-        """The row of controller ``label``."""
+        """The row of controller ``label``.
+
+        Parameters
+        ----------
+        label : str
+            A controller's label.
+
+        Returns
+        -------
+        ComparisonRow
+        """
         for r in self.rows:
             if r.label == label:
                 return r
@@ -132,6 +142,18 @@ def shared_settings(controller: BaseModel) -> tuple[dict[str, Any], str]:
     The fields are the registry's ``shared_fields`` of all controllers (tilt and body-rate limits,
     velocity and acceleration feed-forward). Their values are the scenario controller's where it
     has them, the paper's LQR defaults otherwise.
+
+    Parameters
+    ----------
+    controller : BaseModel
+        The scenario's controller settings.
+
+    Returns
+    -------
+    values : dict
+        Field -> value shared by the comparison.
+    source : str
+        Where the values come from (the scenario's controller or the LQR defaults).
     """
     names = list(dict.fromkeys(f for e in registry.REGISTRY.values() for f in e.shared_fields))
     paper = registry.REGISTRY["lqr"].default_settings()
@@ -163,6 +185,17 @@ def resolve_controllers(controllers: Sequence[str | dict[str, Any] | BaseModel],
     (``fuzzy``, ``fuzzy#2``). ``shared`` values are given to every controller that has the
     field (its registry ``shared_fields``) and does not set it explicitly (a name sets nothing, a
     dict the keys it has, a settings model its ``model_fields_set``).
+
+    Parameters
+    ----------
+    controllers : sequence of str, dict or settings model
+        What to compare.
+    shared : dict, optional
+        Outer-loop values given to every controller that has the field.
+
+    Returns
+    -------
+    labels, settings : list of str, list of BaseModel
 
     Raises
     ------
@@ -199,6 +232,23 @@ def resolve_controllers(controllers: Sequence[str | dict[str, Any] | BaseModel],
         labels.append(name)
         settings.append(model)
     return labels, settings
+
+
+def _controller_error(error: ParameterError, scenarios: Sequence[Scenario]) -> ParameterError:
+    """``error`` of a comparison's batch located at the controller that caused it: a member's
+    ``controller.zeta_max.P`` is ``controllers[i].zeta_max.P`` of the comparison request."""
+    items = error.items if isinstance(error, ParameterErrors) else [error]
+    if not any(e.location[:1] == ("controller",) for e in items):
+        return error
+    for i, member in enumerate(scenarios):
+        try:
+            build_controller(member)
+        except ParameterError as exc:
+            found = exc.items if isinstance(exc, ParameterErrors) else [exc]
+            located = [ParameterError(("controllers", i) + e.location[1:], e.message)
+                       if e.location[:1] == ("controller",) else e for e in found]
+            return located[0] if len(located) == 1 else ParameterErrors(located)
+    return error
 
 
 def _thin(table: np.ndarray, max_points: int) -> np.ndarray:
@@ -240,7 +290,10 @@ def compare_controllers(scenario: Scenario, controllers: Sequence[str | dict[str
     base = scenario.model_dump(mode="json", exclude={"controller"})
     scenarios = [Scenario.model_validate({**base, "controller": s.model_dump(mode="json")}) for s in settings]
     record_every = max(1, int(math.ceil(scenario.steps / MAX_RECORDED_ROWS)))
-    batch = simulate_batch(scenarios, record_every=record_every)
+    try:
+        batch = simulate_batch(scenarios, record_every=record_every)
+    except ParameterError as exc:
+        raise _controller_error(exc, scenarios) from None
     rows: list[ComparisonRow] = []
     runs: list[ComparisonRun] = []
     for label, model, run in zip(labels, settings, batch):
@@ -289,7 +342,16 @@ def _fmt(value: float | None, digits: int = 3) -> str:
 
 
 def format_table(result: ComparisonResult) -> str:
-    """Plain-text table: one column per controller, one line per figure."""
+    """Plain-text table: one column per controller, one line per figure.
+
+    Parameters
+    ----------
+    result : ComparisonResult
+
+    Returns
+    -------
+    str
+    """
     lines: list[tuple[str, list[str]]] = []
 
     def add(name: str, values: list[str]) -> None:

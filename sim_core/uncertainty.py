@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from sim_core.errors import ParameterError, ParameterErrors, field_path, validation_errors
 from sim_core.metrics import METRIC_ROWS, metric_record_every
 from sim_core.scenario import Scenario, plant_vectors
+from sim_core.ranges import Integer
 from sim_core.simulate import build_controller, simulate_batch
 
 PLANT_FIELDS = ("mass_scale", "inertia_scale", "thrust_coefficient_scale", "drag_coefficient_scale")
@@ -37,10 +38,10 @@ class Distribution(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     distribution: Literal["normal", "uniform"] = "normal"
-    mean: float = Field(1.0, gt=0, le=10)
-    std: float = Field(0.1, ge=0, le=5)
-    low: float = Field(0.05, gt=0, le=10)
-    high: float = Field(3.0, gt=0, le=10)
+    mean: float = Field(1.0, strict=True, gt=0, le=10)
+    std: float = Field(0.1, strict=True, ge=0, le=5)
+    low: float = Field(0.05, strict=True, gt=0, le=10)
+    high: float = Field(3.0, strict=True, gt=0, le=10)
 
     @model_validator(mode="after")
     def _ordered(self) -> Distribution:
@@ -67,8 +68,8 @@ class MonteCarloSpec(BaseModel):
     """Draw ``runs`` plants; the controller stays designed for the nominal vehicle."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    runs: int = Field(100, ge=1, le=100_000, description="Number of members.")
-    seed: int = Field(0, ge=0, lt=2**32, description="Seed of the draws (same seed, same plants).")
+    runs: Integer = Field(100, ge=1, le=100_000, description="Number of members.")
+    seed: Integer = Field(0, ge=0, lt=2**32, description="Seed of the draws (same seed, same plants).")
     mass_scale: Distribution | None = Field(default_factory=lambda: Distribution(std=0.1))
     inertia_scale: Distribution | None = None
     thrust_coefficient_scale: Distribution | None = None
@@ -77,13 +78,7 @@ class MonteCarloSpec(BaseModel):
     satellite_inertia_scale: Distribution | None = Field(None, description="Flown satellite inertia / design inertia.")
     satellite_thrust_scale: Distribution | None = Field(None, description="Delivered / commanded satellite thrust.")
     satellite_thrust_misalignment_std_deg: float = Field(
-        0.0, ge=0, le=30, description="Std of each component of the satellite's thrust misalignment rotation (deg), normal, clipped to ±90.")
-
-    @property
-    def perturbs_satellite(self) -> bool:
-        """Whether any satellite parameter is drawn."""
-        return (any(getattr(self, f) is not None for f in SATELLITE_FIELDS)
-                or self.satellite_thrust_misalignment_std_deg > 0)
+        0.0, strict=True, ge=0, le=30, description="Std of each component of the satellite's thrust misalignment rotation (deg), normal, clipped to ±90.")
 
 
 class SweepSpec(BaseModel):
@@ -244,6 +239,10 @@ def _flatten(metrics: dict[str, Any], prefix: str = "") -> Iterable[tuple[str, A
             yield name, value
 
 
+COUNTED_LABELS = frozenset({"emulation.verdict", "emulation.fidelity", "emulation.maneuver"})
+"""String metrics whose values :func:`summarize` counts."""
+
+
 def summarize(metrics: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
     """Statistics of every numeric metric over the members.
 
@@ -251,14 +250,21 @@ def summarize(metrics: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
     -------
     dict
         ``{"rms_error_m.z": {"mean", "std", "min", "max", "p5", "p25", "p50", "p75", "p95", "count"}, …}``;
-        booleans give ``{"fraction_true", "count"}``. Members where a metric is missing or not
-        finite (e.g. ``diverged_at_s`` of a run that did not diverge) are left out of that metric.
+        booleans give ``{"fraction_true", "count"}``; the emulation's verdicts
+        (:data:`COUNTED_LABELS`) give ``{"counts": {label: members}, "count"}``. Members where a
+        metric is missing or not finite (e.g. ``diverged_at_s`` of a run that did not diverge) are
+        left out of that metric.
     """
     columns: dict[str, list[float]] = {}
     flags: dict[str, list[bool]] = {}
+    labels: dict[str, dict[str, int]] = {}
     for m in metrics:
         for name, value in _flatten(m):
-            if isinstance(value, bool):
+            if isinstance(value, str):
+                if name in COUNTED_LABELS:
+                    counts = labels.setdefault(name, {})
+                    counts[value] = counts.get(value, 0) + 1
+            elif isinstance(value, bool):
                 flags.setdefault(name, []).append(value)
             elif isinstance(value, (int, float)) and value is not None and math.isfinite(value):
                 columns.setdefault(name, []).append(float(value))
@@ -272,6 +278,8 @@ def summarize(metrics: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
         out[name] = stats
     for name, values in sorted(flags.items()):
         out[name] = {"fraction_true": float(np.mean(values)), "count": len(values)}
+    for name, counts in sorted(labels.items()):
+        out[name] = {"counts": dict(sorted(counts.items())), "count": sum(counts.values())}
     return out
 
 

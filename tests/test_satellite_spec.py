@@ -8,7 +8,8 @@ from pydantic import ValidationError
 from server.validation import error_list
 from sim_core import quaternion
 from sim_core.satellite.presets import SATELLITE_PRESETS
-from sim_core.satellite.specification import LabSpec, MappingRequest, SatelliteSpec
+from sim_core.satellite.specification import LabSpec, SatelliteSpec
+from sim_core.satellite.request import MappingRequest
 from sim_core.satellite.specification import LAB_MAX_DURATION_S
 from sim_core.scenario import MAX_DURATION_S
 
@@ -73,7 +74,7 @@ def test_impossible_inertia_is_refused_by_name(inertia, words):
 def test_negative_thrust_limit_is_refused():
     with pytest.raises(ValidationError) as err:
         SatelliteSpec(thrust_max_n=[0.01, -0.01, 0.01])
-    assert "thrust_max_n" in fields_of(err.value)
+    assert "thrust_max_n[1]" in fields_of(err.value)  # the component out of its range
 
 
 def test_maneuver_parameters_are_validated():

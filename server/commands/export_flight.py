@@ -167,7 +167,7 @@ def load_source(args: argparse.Namespace) -> tuple[Scenario, dict[str, Any]]:
 def _scenario_of(args: argparse.Namespace, data: dict[str, Any]) -> tuple[Scenario, dict[str, Any]]:
     """The scenario of a mapping request or scenario document, flown unless ``--no-fly``."""
     from sim_core.satellite.emulation import emulation_scenario
-    from sim_core.satellite.specification import MappingRequest
+    from sim_core.satellite.request import MappingRequest
     from sim_core.scenario import load_scenario
 
     if "satellite" in data and "reference" not in data:
@@ -208,5 +208,7 @@ def run(args: argparse.Namespace) -> int:
         return REFUSED
     except OSError as exc:
         return report_bad_input(ParameterError("out", f"cannot write there: {exc.strerror}"))
+    for warning in export.summary["warnings"]:
+        print(f"warning: {warning}", file=sys.stderr)
     write_json({**export.summary, "out": str(Path(args.out).resolve()), **info}, None)
     return 0
