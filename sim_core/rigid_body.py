@@ -42,7 +42,20 @@ def rate_cross_momentum(w0, w1, w2, vehicle):
 
 @allocation_free
 def body_air_velocity(r00, r01, r02, r10, r11, r12, r20, r21, r22, ax, ay, az):
-    """``Rᵀ a``: the air-relative velocity ``a = v - v_wind`` (inertial) in the body frame, as 3 scalars."""
+    """``Rᵀ a``: the air-relative velocity ``a = v - v_wind`` (inertial) in the body frame.
+
+    Parameters
+    ----------
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 : float
+        ``R(q)`` row-major (:func:`rotation_matrix`).
+    ax, ay, az : float
+        Air-relative velocity in the inertial frame (m/s).
+
+    Returns
+    -------
+    tuple of 3 float
+        Its body-frame components (m/s).
+    """
     return (r00 * ax + r10 * ay + r20 * az, r01 * ax + r11 * ay + r21 * az, r02 * ax + r12 * ay + r22 * az)
 
 
@@ -58,6 +71,28 @@ def aerodynamic_wrench(ux, uy, uz, wx, wy, wz, o1, o2, o3, o4, arm, k_d, k_z, c0
     meets the air at ``a_i = u + ω × r_i`` and feels ``H_i = -Ω_i diag(k_d, k_d, k_z) a_i`` at its
     hub (the in-plane part is the rotor drag, the axial part the induced inflow's thrust change),
     which also gives the torque ``r_i × H_i``; the frame adds ``-|u| diag(p) u`` and ``-diag(c) u``.
+
+    Parameters
+    ----------
+    ux, uy, uz : float
+        Air-relative velocity of the centre of mass, body frame (m/s).
+    wx, wy, wz : float
+        Body rates (rad/s).
+    o1, o2, o3, o4 : float
+        Rotor speeds (rad/s).
+    arm : float
+        Arm length (m).
+    k_d, k_z : float
+        Rotor drag and induced-inflow coefficients (kg/rad).
+    c0, c1, c2 : float
+        Linear body drag per body axis (N·s/m).
+    p0, p1, p2 : float
+        Parasitic drag ``c_D`` per body axis (N·s²/m²).
+
+    Returns
+    -------
+    tuple of 6 float
+        Force ``(fx, fy, fz)`` (N) and torque ``(mx, my, mz)`` (N·m), body frame.
     """
     # Air velocity at each hub: u + ω × r_i.
     a1y = uy + wz * arm
@@ -102,6 +137,28 @@ def shaft_power(r02, r12, r22, ax, ay, az, wx, wy, o1, o2, o3, o4, b, d, arm, k_
     ``T_i v_i`` the work of rotor i's thrust ``T_i = b Ω_i² - k_z Ω_i v_i`` (inflow included) on its
     axial air-relative velocity ``v_i = u_z + (ω × r_i)_z`` (climbing costs it, descending returns
     it); a motor does not regenerate, so a rotor's power is not negative.
+
+    Parameters
+    ----------
+    r02, r12, r22 : float
+        Body z axis in the inertial frame (:func:`body_z_axis`).
+    ax, ay, az : float
+        Air-relative velocity, inertial frame (m/s).
+    wx, wy : float
+        Roll and pitch rates (rad/s).
+    o1, o2, o3, o4 : float
+        Rotor speeds (rad/s).
+    b, d : float
+        Thrust (N·s²) and drag (N·m·s²) coefficients.
+    arm : float
+        Arm length (m).
+    k_z : float
+        Induced-inflow coefficient (kg/rad).
+
+    Returns
+    -------
+    float
+        Shaft power of the four rotors (W).
     """
     uz = r02 * ax + r12 * ay + r22 * az
     v1 = uz - wy * arm
