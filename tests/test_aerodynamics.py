@@ -189,7 +189,7 @@ def test_open_loop_in_wind_matches_rotorpy_with_its_aerodynamics_on():
                         initial_state={"position_m": (0, 0, 0), "velocity_m_s": tuple(v0), "quaternion": tuple(q0),
                                        "body_rates_rad_s": tuple(w0), "rotor_speeds_rad_s": (hover,) * 4},
                         disturbances={"wind_m_s": tuple(wind)}, duration_s=2.0, physics_rate_hz=4000,
-                        control_rate_hz=100, divergence={"max_distance_m": 1e4, "max_body_rate_rad_s": 1e4})
+                        control_rate_hz=100, divergence={"max_distance_m": 1e4, "max_body_rate_rad_s": 1e3})
     run = simulate(scenario)
 
     quad = Multirotor(_rotorpy_params(vehicle), control_abstraction="cmd_motor_speeds", aero=True,
