@@ -217,3 +217,16 @@ def test_a_server_that_stops_answering_is_not_the_forms_fault(page, open_form, s
     field(page, f"{SAT}.mass_kg").fill("4")
     settle(page)
     assert "ok" in page.get_attribute("#server-status", "class")
+
+
+def test_redoc_is_not_served_blank(server):
+    """ReDoc needs a CDN, so it is not served (a page that stays blank offline is worse than none);
+    /docs is the vendored Swagger UI."""
+    import urllib.error
+    import urllib.request
+
+    with pytest.raises(urllib.error.HTTPError) as refused:
+        urllib.request.urlopen(server.url + "/redoc", timeout=30)
+    assert refused.value.code == 404
+    with urllib.request.urlopen(server.url + "/docs", timeout=30) as r:
+        assert r.status == 200 and b"/docs/assets/swagger-ui-bundle.js" in r.read()
