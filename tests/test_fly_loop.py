@@ -20,7 +20,7 @@ import pytest
 from sim_core.flight import ground_loop
 from sim_core.flight.ground_loop import GroundLoop, LoopSettings, build_plan
 from sim_core.flight.mavlink import NedConvention
-from sim_core.satellite.specification import MappingRequest
+from sim_core.satellite.request import MappingRequest
 
 ROOT = Path(__file__).resolve().parents[1]
 V_BAR = json.loads((ROOT / "examples" / "satellite" / "v_bar_approach_6u.json").read_text())

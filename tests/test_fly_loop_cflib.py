@@ -32,7 +32,7 @@ from cflib.utils.encoding import decompress_quaternion  # noqa: E402
 
 from sim_core.flight import crazyflie as cfexport  # noqa: E402
 from sim_core.flight.ground_loop import GroundLoop, LoopSettings, Pose, build_plan  # noqa: E402
-from sim_core.satellite.specification import MappingRequest  # noqa: E402
+from sim_core.satellite.request import MappingRequest  # noqa: E402
 
 URI = "quadsat-test://0"
 TYPE_FULL_STATE = 6

@@ -51,8 +51,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--hold-s", type=float, default=1.0, help="Hold at the end or at the geofence before landing (s).")
     p.add_argument("--geofence-margin", type=float, default=0.0, metavar="M", help="Tolerance beyond the lab's volume (m).")
     p.add_argument("--no-compensation", action="store_true", help="Do not predict the pose over the measured delay.")
-    p.add_argument("--vehicle-lag-ms", type=float, default=86.0, metavar="MS",
-                   help="The vehicle's acceleration lag for the stability check (default 86 ms, os4).")
+    p.add_argument("--vehicle-lag-ms", type=float, default=None, metavar="MS",
+                   help="Replace the vehicle's acceleration response in the stability bound by a first-order lag "
+                        "(default: from the vehicle's own closed-loop model, motor lag included).")
+    p.add_argument("--rotor-speeds", action="store_true",
+                   help="The vehicle reports rotor speeds (rad/s) in ACTUATOR_OUTPUT_STATUS, as quadsat vehicle-sim does: "
+                        "model following identifies the thrust scale and observes lab forces with them.")
     p.add_argument("--min-phase-margin", type=float, default=30.0, metavar="DEG",
                    help="Refuse when the satellite loop keeps less phase margin with the delay (default 30 deg).")
     p.add_argument("--probe-s", type=float, default=1.0, help="Link measurement before take-off (s).")
@@ -78,7 +82,7 @@ def settings_from(args: argparse.Namespace):
     return LoopSettings(rate_hz=args.rate, max_pose_age_s=args.max_pose_age, takeoff_s=args.takeoff_s,
                         approach_s=args.approach_s, settle_s=args.settle_s, hold_s=args.hold_s,
                         geofence_margin_m=args.geofence_margin, compensate_latency=not args.no_compensation,
-                        vehicle_lag_s=args.vehicle_lag_ms / 1000.0, min_phase_margin_deg=args.min_phase_margin,
+                        vehicle_lag_s=None if args.vehicle_lag_ms is None else args.vehicle_lag_ms / 1000.0, min_phase_margin_deg=args.min_phase_margin,
                         probe_s=args.probe_s, connect_timeout_s=args.connect_timeout, land_wait_s=args.land_wait_s,
                         force=args.force)
 
@@ -90,17 +94,18 @@ def _link(args: argparse.Namespace):
         from sim_core.flight.mavlink_link import MavlinkLink
 
         return MavlinkLink(args.connection, mode=args.mode,
-                           convention=NedConvention(args.heading_offset, tuple(args.origin_ned)))
+                           convention=NedConvention(args.heading_offset, tuple(args.origin_ned)),
+                           rotor_speeds=args.rotor_speeds)
     from sim_core.flight.crazyflie_link import CrazyflieLink
 
     return CrazyflieLink.radio(args.uri)
 
 
-def _mapping_brief(request) -> dict:
-    """The mapping as ``quadsat map --brief`` prints it (the top of ``map --emulate --out``)."""
+def _mapping_brief(request, vehicle=None) -> dict:
+    """The mapping as ``quadsat map --brief`` prints it (the top of ``map --emulate --out``), with the loop's vehicle response."""
     from sim_core.satellite.mapping import map_satellite
 
-    out = map_satellite(request, samples=2).model_dump(mode="json")
+    out = map_satellite(request, samples=2, vehicle=vehicle).model_dump(mode="json")
     out.pop("trajectory", None)
     out["satellite"] = {k: v for k, v in out["satellite"].items()
                         if k not in {"time_s", "position_m", "velocity_m_s", "acceleration_m_s2", "thrust_lvlh_n",
@@ -114,7 +119,7 @@ def _raise_interrupt(_signum, _frame):
 
 def run(args: argparse.Namespace) -> int:
     from sim_core.flight import ground_loop
-    from sim_core.satellite.specification import MappingRequest
+    from sim_core.satellite.request import MappingRequest
 
     try:
         if args.link == "mavlink" and not args.connection and not args.dry_run:
@@ -148,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
             link.close()
         except Exception:
             pass
-    out = {**_mapping_brief(request), **ground_loop.report(plan, result)}
+    out = {**_mapping_brief(request, plan.vehicle), **ground_loop.report(plan, result)}
     if args.series and result.rows["time_s"].shape[0] >= 2:
         ground_loop.flown_run(plan, result).write_csv(args.series)
     write_json(out, args.out)

@@ -45,7 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def vehicle_scenario(data: object, controller: str):
     """The scenario of a mapping request or scenario document, and the default home (lab m)."""
     from sim_core.satellite.emulation import emulation_scenario
-    from sim_core.satellite.specification import MappingRequest
+    from sim_core.satellite.request import MappingRequest
     from sim_core.scenario import load_scenario
 
     if not isinstance(data, dict):

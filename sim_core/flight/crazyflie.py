@@ -21,15 +21,13 @@ import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from cflib.crazyflie.mem import Poly4D
 
+from sim_core.flight.envelope import EnvelopeCheck
 from sim_core.flight.piecewise import AXES, COEFFICIENTS, PiecewisePolynomial, with_transitions
-
-if TYPE_CHECKING:
-    from sim_core.flight.envelope import EnvelopeCheck
 
 Poly = Poly4D.Poly
 """cflib's one-axis polynomial (``cflib.crazyflie.mem.Poly4D.Poly``; older cflib exports it as ``Poly``)."""
@@ -138,8 +136,6 @@ def upload_boundary_check(uploads: Sequence[Upload], polynomial: PiecewisePolyno
     EnvelopeCheck
         ``upload_boundary``: the shortest such upload's flight time against :data:`UPLOAD_WRITE_S`.
     """
-    from sim_core.flight.envelope import EnvelopeCheck
-
     during = [up for up in uploads[1:-1]]
     if not during:
         return EnvelopeCheck("upload_boundary", float(polynomial.duration_s), UPLOAD_WRITE_S, "s", True,

@@ -27,6 +27,8 @@ from sim_core.errors import ParameterError
 from sim_core.flight import FORMATS, crazyflie, mavlink
 from sim_core.flight.envelope import EnvelopeCheck, EnvelopeReport, EnvelopeViolation, check_envelope
 from sim_core.flight.piecewise import FitError, FitResult, fit_piecewise, with_transitions
+from sim_core.satellite.mapping import map_satellite
+from sim_core.satellite.request import MappingRequest
 from sim_core.satellite.specification import LabSpec
 
 if TYPE_CHECKING:
@@ -125,9 +127,6 @@ def emulation_warnings(scenario: Scenario) -> list[str]:
     reference = scenario.reference
     if getattr(reference, "type", None) != "satellite":
         return []
-    from sim_core.satellite.mapping import map_satellite
-    from sim_core.satellite.specification import MappingRequest
-
     mapping = map_satellite(MappingRequest(satellite=reference.satellite, lab=reference.lab, vehicle=scenario.vehicle),
                             samples=2)
     if mapping.feasible:

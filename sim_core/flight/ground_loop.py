@@ -16,21 +16,29 @@ vehicle on loopback (:mod:`sim_core.flight.vehicle_sim`).
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import Any, Protocol
 
+import control
 import numpy as np
 from numpy.typing import NDArray
 
 from sim_core.dynamics import FULL_STATE_SIZE
-
-if TYPE_CHECKING:
-    from sim_core.satellite.specification import LabSpec, MappingRequest
-    from sim_core.scenario import Scenario
-    from sim_core.simulate import RunResult
+from sim_core.errors import ParameterError
+from sim_core.integrate import A_ENERGY, A_SAT_CONTROL_STEPS, A_SAT_DELTA_V, A_SAT_SATURATED_STEPS, ACCUMULATOR_SIZE
+from sim_core.layout import R_YAW, X_ROTOR_SPEED
+from sim_core.satellite import in_the_loop as law
+from sim_core.satellite.design import (LAG_MARGIN, VehicleResponse, first_order_response, minimum_stable_time_scale,
+                                       coupled_loop)
+from sim_core.satellite.emulation import emulation_scenario
+from sim_core.satellite.relative_motion import cw_system_matrix
+from sim_core.satellite.request import MappingRequest
+from sim_core.satellite.specification import LabSpec
+from sim_core.satellite.vehicle_loop import scenario_acceleration_response
+from sim_core.scenario import Scenario
+from sim_core.simulate import RECORD_SIZE, BatchResult, RunResult
 
 Array = NDArray[np.float64]
 
@@ -41,12 +49,13 @@ Array = NDArray[np.float64]
 
 def satellite_law(seen: Array, planned: Array, emulation: Array, memory: Array, control_period_s: float,
                   setpoint_out: Array, thrust_out: Array, delta_v_out: Array) -> bool:
-    """One control step of the emulated satellite's compiled GNC (the simulator's own law).
+    """One control step of the emulated satellite's compiled GNC (the simulator's own law, ``in_the_loop.satellite_command``).
 
     Parameters
     ----------
     seen : ndarray (17,)
-        Measured quadrotor state ``[p, v, q, ω, Ω]`` (lab; ω and Ω may be zero).
+        Measured quadrotor state ``[p, v, q, ω, Ω]`` (lab; ω may be zero; Ω the measured rotor
+        speeds, which the thrust-scale identification and the disturbance observer need).
     planned : ndarray (15,)
         The planned maneuver at this step, scaled to the lab (reference layout).
     emulation : ndarray
@@ -67,42 +76,109 @@ def satellite_law(seen: Array, planned: Array, emulation: Array, memory: Array, 
     bool
         Whether the thrust saturated on some body axis.
     """
-    from sim_core.satellite.in_the_loop import satellite_command
-
-    return bool(satellite_command(seen, planned, emulation, memory, float(control_period_s), setpoint_out,
-                                  thrust_out, delta_v_out))
+    return bool(law.satellite_command(seen, planned, emulation, memory, float(control_period_s), setpoint_out,
+                                      thrust_out, delta_v_out))
 
 
 def emulation_parameters(scenario: Scenario) -> Array:
-    """The emulation vector of an emulation scenario (its satellite reference's)."""
-    return np.array(scenario.reference.emulation_vector(), dtype=float)
+    """The emulation vector of an emulation scenario, as the simulator packs it (for its nominal vehicle: ``lab.lab_forces`` applies).
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
+    -------
+    ndarray (EMULATION_SIZE,)
+    """
+    return np.array(scenario.reference.emulation_vector(scenario.nominal_vehicle), dtype=float)
 
 
 def emulation_memory() -> Array:
-    """A fresh memory for :func:`satellite_law`."""
-    from sim_core.satellite.in_the_loop import EMULATION_MEMORY_SIZE
+    """A fresh memory for :func:`satellite_law`.
 
-    return np.zeros(EMULATION_MEMORY_SIZE)
+    Returns
+    -------
+    ndarray (EMULATION_MEMORY_SIZE,)
+    """
+    return np.zeros(law.EMULATION_MEMORY_SIZE)
 
 
 def in_the_loop(emulation: Array) -> bool:
-    """Whether the vector asks for the satellite in the loop (not a replay of the plan)."""
-    from sim_core.satellite.in_the_loop import E_MODE
+    """Whether the vector asks for the satellite in the loop (not a replay of the plan).
 
-    return bool(emulation[E_MODE] > 0.5)
+    Parameters
+    ----------
+    emulation : ndarray
+
+    Returns
+    -------
+    bool
+    """
+    return bool(emulation[law.E_MODE] > 0.5)
+
+
+def model_following(emulation: Array) -> bool:
+    """Whether the satellite's state is integrated in the law (``lab_forces`` calibrate or reject), not the measured one.
+
+    Parameters
+    ----------
+    emulation : ndarray
+
+    Returns
+    -------
+    bool
+    """
+    return bool(in_the_loop(emulation) and emulation[law.E_LAB_FORCES] > law.LAB_FORCES_PASS + 0.5)
+
+
+def without_identification(emulation: Array) -> Array:
+    """A copy of the vector with the thrust-scale identification and the disturbance observer off.
+
+    For a link that reports no rotor speeds: the law then keeps σ̂ = 1 and d̂ = 0 (model following
+    with no lab force reaching the satellite; the vehicle's own hover-thrust estimate identifies).
+
+    Parameters
+    ----------
+    emulation : ndarray
+
+    Returns
+    -------
+    ndarray
+    """
+    out = emulation.copy()
+    out[law.E_IDENTIFY_TIME] = math.inf
+    return out
 
 
 def loop_gains(emulation: Array) -> dict[str, Any]:
-    """What the stability check needs of the satellite's GNC: gain K (3, 6), mass, mean motion, λ_T."""
-    from sim_core.satellite import in_the_loop as law
+    """What the stability check needs of the satellite's GNC: gain K (3, 6), mass, mean motion, λ_T, feedback.
 
+    Parameters
+    ----------
+    emulation : ndarray
+
+    Returns
+    -------
+    dict
+    """
     return {"gain": emulation[law.E_GAIN:law.E_GAIN + 18].reshape(3, 6).copy(),
             "mass_kg": float(emulation[law.E_MASS_MODEL]), "mean_motion_rad_s": float(emulation[law.E_MEAN_MOTION]),
             "time_scale": float(emulation[law.E_TIME_SCALE]), "feedback": bool(emulation[law.E_FEEDBACK] > 0.5)}
 
 
 def emulation_block(scenario: Scenario, run: RunResult) -> dict[str, Any]:
-    """The ``emulation`` block of a flown run: the same code ``quadsat map --emulate`` reports with."""
+    """The ``emulation`` block of a flown run: the same code ``quadsat map --emulate`` reports with.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    run : RunResult
+
+    Returns
+    -------
+    dict
+    """
     return scenario.reference.extra_metrics(run)["emulation"]
 
 
@@ -114,6 +190,8 @@ class Pose:
 
     ``received_s`` is the ground clock (s) when it arrived, ``age_s`` how old it already was then
     (sample to receipt, from the link's clock synchronisation; 0 when the link cannot tell).
+    ``rotor_speed_rad_s`` the four measured rotor speeds (rad/s) when the link reports them (the
+    thrust-scale identification and the disturbance observer of model following need them).
     """
 
     received_s: float
@@ -121,6 +199,7 @@ class Pose:
     position_m: Array
     velocity_m_s: Array
     quaternion: Array  # scalar first, body → lab
+    rotor_speed_rad_s: Array | None = None
 
     @property
     def sample_s(self) -> float:
@@ -209,11 +288,15 @@ class LoopSettings:
     geofence_margin_m : float
         Distance beyond the lab's volume tolerated before the fence acts (m).
     compensate_latency : bool
-        Predict the pose forward over the measured pose age and send latency.
-    vehicle_lag_s : float
-        The vehicle's own delay from acceleration command to acceleration (s), for the stability check.
+        Predict over the measured delay: in ``lab_forces: pass`` the pose (over its age and the send
+        latency), in model following the setpoint (over the send latency).
+    vehicle_lag_s : float or None
+        None (default): the vehicle's acceleration response comes from its own closed-loop model
+        (:func:`sim_core.satellite.vehicle_loop.scenario_acceleration_response`, motor lag included);
+        a number replaces it by a first-order lag of that many seconds (a vehicle without a model).
     min_phase_margin_deg : float
-        Refuse before take-off when the satellite loop's phase margin with the uncompensated delay falls below it.
+        Also reported: the double-integrator phase margin the uncompensated delay leaves (deg); the
+        loop is refused when it falls below this (only where the loop closes through the vehicle).
     probe_s : float
         Time spent measuring the link before take-off (s).
     connect_timeout_s, engage_timeout_s : float
@@ -234,7 +317,7 @@ class LoopSettings:
     hold_s: float = 1.0
     geofence_margin_m: float = 0.0
     compensate_latency: bool = True
-    vehicle_lag_s: float = 0.086
+    vehicle_lag_s: float | None = None
     min_phase_margin_deg: float = 30.0
     probe_s: float = 1.0
     connect_timeout_s: float = 10.0
@@ -247,15 +330,15 @@ class LoopSettings:
                   "takeoff_s": 0 < self.takeoff_s <= 60, "approach_s": 0 < self.approach_s <= 120,
                   "settle_s": 0 <= self.settle_s <= 60, "settle_tolerance_m": 0 < self.settle_tolerance_m <= 1,
                   "settle_max_s": 0 <= self.settle_max_s <= 120, "hold_s": 0 <= self.hold_s <= 60,
-                  "geofence_margin_m": 0 <= self.geofence_margin_m <= 5, "vehicle_lag_s": 0 <= self.vehicle_lag_s <= 2,
+                  "geofence_margin_m": 0 <= self.geofence_margin_m <= 5, "vehicle_lag_s": self.vehicle_lag_s is None or 0 < self.vehicle_lag_s <= 2,
                   "min_phase_margin_deg": 0 <= self.min_phase_margin_deg < 90, "probe_s": 0 <= self.probe_s <= 30,
                   "connect_timeout_s": 0 < self.connect_timeout_s <= 600,
                   "engage_timeout_s": 0 < self.engage_timeout_s <= 600, "land_wait_s": 0 <= self.land_wait_s <= 600}
         for name, ok in checks.items():
             value = getattr(self, name)
+            if value is None and name == "vehicle_lag_s":
+                continue
             if not (isinstance(value, (int, float)) and math.isfinite(value) and ok):
-                from sim_core.errors import ParameterError
-
                 raise ParameterError(name, f"out of range: {value!r}")
 
 
@@ -269,6 +352,7 @@ class LoopPlan:
     emulation: Array
     planned: Array      # (K + 1, 15) planned lab reference at the loop's steps
     time_s: Array       # (K + 1,) lab times of the steps from the maneuver's start
+    vehicle: VehicleResponse  # the vehicle's acceleration response (lab time), for the stability bound
 
     @property
     def lab(self) -> LabSpec:
@@ -284,9 +368,7 @@ class LoopPlan:
 
     @property
     def start_yaw_rad(self) -> float:
-        from sim_core.trajectories.base import REF_YAW
-
-        return float(self.planned[0, REF_YAW])
+        return float(self.planned[0, R_YAW])
 
     def geofence(self) -> tuple[Array, Array]:
         """Lower and upper corners of the fence: the lab's volume widened by the margin (m)."""
@@ -298,19 +380,34 @@ class LoopPlan:
 def build_plan(request: MappingRequest, settings: LoopSettings | None = None, controller: Any = "integral_lqr") -> LoopPlan:
     """The plan of a mapping request: the emulation scenario ``quadsat map --emulate`` flies, sampled at the loop's rate.
 
+    The scenario's control rate is the loop's (its twin flies the loop's control steps); its
+    controller on its nominal vehicle gives the vehicle's acceleration response for the stability
+    bound unless ``settings.vehicle_lag_s`` replaces it.
+
+    Parameters
+    ----------
+    request : MappingRequest
+    settings : LoopSettings, optional
+    controller : str or settings
+        The vehicle's position controller as modelled (the emulation scenario's).
+
+    Returns
+    -------
+    LoopPlan
+
     Raises
     ------
     ParameterError, pydantic.ValidationError
         An invalid request.
     """
-    from sim_core.satellite.emulation import emulation_scenario
-
     settings = settings or LoopSettings()
-    scenario = emulation_scenario(request, controller=controller)
+    scenario = emulation_scenario(request, controller=controller, control_rate_hz=settings.rate_hz)
     steps = int(math.floor(scenario.duration_s * settings.rate_hz + 1e-9))
     t = np.arange(steps + 1) / settings.rate_hz
     planned = np.ascontiguousarray(scenario.reference.sample(t))
-    return LoopPlan(request, scenario, settings, emulation_parameters(scenario), planned, t)
+    vehicle = (scenario_acceleration_response(scenario) if settings.vehicle_lag_s is None
+               else first_order_response(settings.vehicle_lag_s))
+    return LoopPlan(request, scenario, settings, emulation_parameters(scenario), planned, t, vehicle)
 
 
 def warm_up(plan: LoopPlan) -> None:
@@ -324,18 +421,78 @@ def warm_up(plan: LoopPlan) -> None:
 
 # --- the stability check -----------------------------------------------------------------------------------
 
-def stability_check(plan: LoopPlan, delay_s: float, jitter_s: float = 0.0) -> dict[str, Any]:
-    """The satellite loop's margin against the vehicle's and the link's delay (lab time).
+PADE_ORDER = 5
+"""Order of the Padé approximant of the link's delay in the stability bound (phase right to ``ω τ`` ≈ 5)."""
 
-    The satellite's GNC closes its loop through the vehicle: the vehicle realises the commanded
-    acceleration and its measured state comes back late by the pose age, the send latency and the
-    vehicle's own lag. Per LVLH axis the loop is a double integrator under ``a = (c − k_p/M) x −
-    (k_d/M) ẋ`` (orbit time; c the CW stiffness of the axis) with crossover ``ω_c`` and phase margin
-    ``φ``; a delay ``τ`` (lab) costs ``ω_c τ / λ_T`` of it. The delay margin is ``φ λ_T / ω_c``.
-    The loop's latency compensation predicts the median delay away, so what is left is the
-    vehicle's lag and the jitter; without compensation the whole delay counts. The check also
-    computes the spectral radius of the sampled MIMO loop (CW model, the full gain, the delay in
-    whole control periods).
+
+def delayed_response(vehicle: VehicleResponse, delay_s: float) -> VehicleResponse:
+    """The vehicle's acceleration response behind a pure delay ``delay_s`` (lab s): a Padé approximant in series.
+
+    Parameters
+    ----------
+    vehicle : VehicleResponse
+    delay_s : float
+
+    Returns
+    -------
+    VehicleResponse
+        Its ``lag_s`` is the vehicle's plus the delay.
+    """
+    if delay_s <= 0.0:
+        return vehicle
+    num, den = control.pade(float(delay_s), PADE_ORDER)
+    pade = control.tf2ss(num, den)
+    ad, bd, cd, dd = (np.asarray(m, dtype=float) for m in (pade.A, pade.B, pade.C, pade.D))
+    k, m = ad.shape[0], vehicle.a.shape[0]
+    a = np.zeros((k + m, k + m))
+    a[:k, :k] = ad
+    a[k:, :k] = vehicle.b @ cd
+    a[k:, k:] = vehicle.a
+    b = np.vstack([bd, vehicle.b @ dd])
+    c = np.hstack([vehicle.d @ cd, vehicle.c])
+    d = vehicle.d @ dd
+    return VehicleResponse(a, b, c, d, vehicle.lag_s + float(delay_s))
+
+
+def _stable_with_delay(gains: dict[str, Any], vehicle: VehicleResponse, delay_s: float) -> bool:
+    matrix = coupled_loop(gains["mean_motion_rad_s"], gains["gain"], gains["mass_kg"], delayed_response(vehicle, delay_s),
+                          gains["time_scale"])
+    return float(np.linalg.eigvals(matrix).real.max()) < -1e-9 * gains["mean_motion_rad_s"]
+
+
+def _delay_margin_s(gains: dict[str, Any], vehicle: VehicleResponse) -> float:
+    """Largest added link delay (lab s) with which the GNC closed through the vehicle stays stable (bisection)."""
+    if not _stable_with_delay(gains, vehicle, 0.0):
+        return 0.0
+    lo, hi = 0.0, 0.05
+    while _stable_with_delay(gains, vehicle, hi):
+        lo, hi = hi, 2.0 * hi
+        if hi > 60.0:
+            return math.inf
+    while hi - lo > 1e-4 * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _stable_with_delay(gains, vehicle, mid) else (lo, mid)
+    return lo
+
+
+def stability_check(plan: LoopPlan, delay_s: float, jitter_s: float = 0.0) -> dict[str, Any]:
+    """The mapping's stability bound of the satellite loop with the link's measured delay folded in (lab time).
+
+    One bound serves the mapping and the ground loop: the satellite's GNC on CW closed through the
+    vehicle's whole acceleration response (its closed-loop model with motor lag, :attr:`LoopPlan.vehicle`)
+    on each LVLH axis (:func:`sim_core.satellite.design.coupled_loop`), here with the link's
+    uncompensated delay in series (:func:`delayed_response`); the loop is accepted when λ_T is at
+    least ``LAG_MARGIN`` × the smallest stable λ_T (``minimum_time_scale``, as the mapping's ``loop``).
+    The uncompensated delay is the measured pose age plus send latency, or only its jitter when the
+    latency compensation predicts the median away. Also reported: the delay margin (the largest
+    added delay that keeps the loop stable), the per-axis double-integrator phase margin and
+    crossover in lab time (``ω⁴ = k_d'² ω² + k_p'²``, ``φ = atan2(k_d' ω_c, k_p')``), the phase
+    left after the vehicle's lag and the delay, and the spectral radius of the sampled loop with
+    the delay in whole periods.
+
+    The bound decides only where the GNC closes through the vehicle (``lab_forces: pass``); model
+    following (calibrate, reject) integrates the satellite in orbit and sends the vehicle a
+    trajectory, so a delay only delays its tracking: there it is information (``decides: false``).
 
     Parameters
     ----------
@@ -348,63 +505,76 @@ def stability_check(plan: LoopPlan, delay_s: float, jitter_s: float = 0.0) -> di
     Returns
     -------
     dict
-        ``delay_s``, ``vehicle_lag_s``, ``uncompensated_delay_s``, ``delay_margin_s``,
-        ``phase_margin_deg`` (without delay) and ``phase_margin_with_delay_deg`` (worst axis),
-        ``spectral_radius``, ``stable``, ``ok`` and ``reason``.
+        ``delay_s``, ``jitter_s``, ``vehicle_lag_s`` (from the model), ``uncompensated_delay_s``,
+        ``time_scale``, ``minimum_time_scale``, ``delay_margin_s``, ``phase_margin_deg``,
+        ``phase_margin_with_delay_deg``, ``crossover_lab_rad_s``, ``spectral_radius``, ``stable``,
+        ``decides``, ``ok`` and ``reason``.
     """
     settings = plan.settings
-    out: dict[str, Any] = {"delay_s": float(delay_s), "jitter_s": float(jitter_s),
-                           "vehicle_lag_s": settings.vehicle_lag_s, "compensated": settings.compensate_latency,
-                           "min_phase_margin_deg": settings.min_phase_margin_deg}
-    uncompensated = settings.vehicle_lag_s + (jitter_s if settings.compensate_latency else delay_s)
-    out["uncompensated_delay_s"] = float(uncompensated)
+    following = model_following(plan.emulation)
+    compensated = settings.compensate_latency
+    uncompensated = float(jitter_s if compensated else delay_s)
+    out: dict[str, Any] = {"delay_s": float(delay_s), "jitter_s": float(jitter_s), "vehicle_lag_s": float(plan.vehicle.lag_s),
+                           "vehicle_lag_source": ("the vehicle's closed-loop model (motor lag included)"
+                                                  if settings.vehicle_lag_s is None else "--vehicle-lag-ms"),
+                           "compensated": compensated, "uncompensated_delay_s": uncompensated,
+                           "min_phase_margin_deg": settings.min_phase_margin_deg, "lag_margin": LAG_MARGIN,
+                           "lab_forces": plan.lab.lab_forces, "decides": not following}
     if not in_the_loop(plan.emulation):
-        out.update(ok=True, stable=True, reason="replay: the satellite's GNC does not close a loop through the vehicle")
+        out.update(ok=True, stable=True, decides=False,
+                   reason="replay: the satellite's GNC does not close a loop through the vehicle")
         return out
     g = loop_gains(plan.emulation)
     lam_t, n, mass, k = g["time_scale"], g["mean_motion_rad_s"], g["mass_kg"], g["gain"]
+    out["time_scale"] = lam_t
     if not g["feedback"]:
         out.update(ok=True, stable=True, reason="the satellite's GNC flies open loop (feedback off): no loop to destabilise")
         return out
+    vehicle = delayed_response(plan.vehicle, uncompensated)
+    minimum = LAG_MARGIN * minimum_stable_time_scale(n, k, mass, vehicle)
+    out["minimum_time_scale"] = float(minimum)
+    out["delay_margin_s"] = float(_delay_margin_s(g, plan.vehicle))
+    stable = _stable_with_delay(g, plan.vehicle, uncompensated)
+    out["stable"] = bool(stable)
     stiffness = np.array([3.0 * n * n, 0.0, -n * n])
-    margins, phases = [], []
+    phases = []
     for j in range(3):
         kp = k[j, j] / mass - stiffness[j]
         kd = k[j, 3 + j] / mass
         if kp <= 0 and kd <= 0:
             continue
-        w2 = 0.5 * (kd * kd + math.sqrt(kd**4 + 4.0 * kp * kp))
-        wc = math.sqrt(w2)
-        pm = math.atan2(kd * wc, kp)  # arg L = atan2(kd ω, kp) − π at |L| = 1
-        margins.append(pm / wc * lam_t)
-        phases.append((pm, wc / lam_t))
-    if not margins:
-        out.update(ok=True, stable=True, reason="no feedback axis")
+        wc = math.sqrt(0.5 * (kd * kd + math.sqrt(kd**4 + 4.0 * kp * kp)))
+        phases.append((math.atan2(kd * wc, kp), wc / lam_t))  # arg L = atan2(kd ω, kp) − π at |L| = 1
+    if phases:
+        lag = plan.vehicle.lag_s + uncompensated
+        out["phase_margin_deg"] = float(math.degrees(min(p for p, _ in phases)))
+        out["phase_margin_with_delay_deg"] = float(min(math.degrees(p - w * lag) for p, w in phases))
+        out["crossover_lab_rad_s"] = float(max(w for _, w in phases))
+        out["spectral_radius"] = _sampled_spectral_radius(k, mass, n, 1.0 / settings.rate_hz / lam_t,
+                                                          int(math.ceil(lag * settings.rate_hz - 1e-9)))
+    within = lam_t >= minimum * (1.0 - 1e-9)
+    phase_ok = out.get("phase_margin_with_delay_deg", 90.0) >= settings.min_phase_margin_deg
+    figure = (f"the satellite's GNC closed through the vehicle ({1e3 * plan.vehicle.lag_s:.0f} ms acceleration lag from "
+              f"{out['vehicle_lag_source']}) and {1e3 * uncompensated:.0f} ms of uncompensated link delay "
+              + (f"(the prediction removes the median {1e3 * delay_s:.0f} ms; its jitter is left)" if compensated
+                 else "(pose age + send latency)")
+              + f" is stable for λ_T ≥ {minimum:.4g} (margin {LAG_MARGIN:g}; the flight's λ_T = {lam_t:.4g}); "
+              f"delay margin {1e3 * out['delay_margin_s']:.0f} ms, phase margin "
+              f"{out.get('phase_margin_with_delay_deg', math.nan):.1f} deg left")
+    if following:
+        out["ok"] = True
+        out["reason"] = (f"lab_forces {plan.lab.lab_forces}: the satellite is integrated in orbit and the vehicle tracks it "
+                         f"(its GNC does not close through the vehicle or the link; the bound is information): {figure}")
         return out
-    out["delay_margin_s"] = float(min(margins))
-    out["phase_margin_deg"] = float(math.degrees(min(p for p, _ in phases)))
-    with_delay = min(math.degrees(p - w * uncompensated) for p, w in phases)
-    out["phase_margin_with_delay_deg"] = float(with_delay)
-    out["crossover_lab_rad_s"] = float(max(w for _, w in phases))
-    radius = _sampled_spectral_radius(k, mass, n, 1.0 / settings.rate_hz / lam_t,
-                                      int(math.ceil(uncompensated * settings.rate_hz - 1e-9)))
-    out["spectral_radius"] = radius
-    out["stable"] = bool(radius < 1.0)
-    ok = out["stable"] and with_delay >= settings.min_phase_margin_deg
+    ok = within and phase_ok
     out["ok"] = bool(ok)
-    figure = (f"the satellite loop keeps {with_delay:.1f} deg of phase margin with {1e3 * uncompensated:.0f} ms "
-              f"of uncompensated delay (vehicle lag {1e3 * settings.vehicle_lag_s:.0f} ms + "
-              + (f"link jitter {1e3 * jitter_s:.0f} ms" if settings.compensate_latency else f"link delay {1e3 * delay_s:.0f} ms")
-              + f"); delay margin {1e3 * out['delay_margin_s']:.0f} ms, sampled-loop spectral radius {radius:.4f}")
-    out["reason"] = figure if ok else (f"refused: {figure}; at least {settings.min_phase_margin_deg:g} deg "
-                                       "is required (lengthen the time scale, lower the link latency, or --force)")
+    out["reason"] = figure if ok else (f"refused: {figure}; lengthen the time scale, lower the link latency, use "
+                                       "lab_forces calibrate, or --force")
     return out
 
 
 def _sampled_spectral_radius(gain: Array, mass: float, n: float, h: float, delay_steps: int) -> float:
     """Spectral radius of the sampled satellite loop: the vehicle integrates ``a_k = (A_cw − K/M) x_{k−d}`` (orbit units)."""
-    from sim_core.satellite.relative_motion import cw_system_matrix
-
     d = max(0, int(delay_steps))
     phi = np.block([[np.eye(3), h * np.eye(3)], [np.zeros((3, 3)), np.eye(3)]])
     gamma = np.vstack([0.5 * h * h * np.eye(3), h * np.eye(3)])
@@ -441,6 +611,9 @@ class LoopResult:
     link: dict[str, Any]
     setpoints_sent: int
     emulation_started_s: float | None  # ground clock at the maneuver's start
+    memory: Array | None = None        # the satellite law's memory at the end (where the satellite started, σ̂, d̂, volume)
+    satellite: dict[str, float] = dataclasses.field(default_factory=dict)  # Δv (m/s), saturated and flown law steps
+    emulation: Array | None = None     # the emulation vector flown (identification off without rotor speeds)
 
     @property
     def ok(self) -> bool:
@@ -452,7 +625,7 @@ POLL_S = 0.002
 _ROW_SHAPES: dict[str, tuple[int, ...]] = {
     "time_s": (), "position_m": (3,), "velocity_m_s": (3,), "quaternion": (4,), "setpoint_position_m": (3,),
     "setpoint_velocity_m_s": (3,), "setpoint_acceleration_m_s2": (3,), "setpoint_yaw_rad": (), "thrust_n": (3,),
-    "delta_v_m_s": (), "saturated": (), "pose_age_s": ()}
+    "delta_v_m_s": (), "saturated": (), "pose_age_s": (), "rotor_speed_rad_s": (4,)}
 
 
 def _percentiles(values: list[float]) -> dict[str, float | None]:
@@ -506,7 +679,11 @@ class GroundLoop:
         self._pose_ages: list[float] = []
         self._rows: dict[str, list[Any]] = {k: [] for k in (
             "time_s", "position_m", "velocity_m_s", "quaternion", "setpoint_position_m", "setpoint_velocity_m_s",
-            "setpoint_acceleration_m_s2", "setpoint_yaw_rad", "thrust_n", "delta_v_m_s", "saturated", "pose_age_s")}
+            "setpoint_acceleration_m_s2", "setpoint_yaw_rad", "thrust_n", "delta_v_m_s", "saturated", "pose_age_s",
+            "rotor_speed_rad_s")}
+        self._memory: Array | None = None
+        self._satellite = {"delta_v_m_s": 0.0, "saturated_steps": 0.0, "control_steps": 0.0}
+        self._emulation_flown: Array | None = None
         self._t0: float | None = None
         self._t_end: float | None = None
         self._next_probe = 0.0
@@ -671,8 +848,15 @@ class GroundLoop:
     def _emulate(self) -> None:
         plan = self.plan
         emu = plan.emulation
-        mem = emulation_memory()
         closed = in_the_loop(emu)
+        following = model_following(emu)
+        if following and (self.pose is None or self.pose.rotor_speed_rad_s is None):
+            emu = without_identification(emu)
+            self._event("the link reports no rotor speeds: thrust-scale identification and disturbance observer off "
+                        "(no lab force reaches the satellite; the vehicle's own hover-thrust estimate identifies)")
+        self._emulation_flown = emu
+        mem = emulation_memory()
+        self._memory = mem
         seen = np.zeros(FULL_STATE_SIZE)
         out = np.empty(plan.planned.shape[1])
         thrust = np.zeros(3)
@@ -681,9 +865,10 @@ class GroundLoop:
         last_step = -1
         last_sample = -math.inf
         acceleration = np.zeros(3)
+        totals = self._satellite
         t0 = self.clock()
         self._t0 = t0
-        self._event("emulation start", duration_s=plan.duration_s)
+        self._event("emulation start", duration_s=plan.duration_s, lab_forces=plan.lab.lab_forces)
         while True:
             now = self.clock()
             k = int(math.floor((now - t0) * self.settings.rate_hz + 1e-9))
@@ -695,15 +880,27 @@ class GroundLoop:
             pose = self._read(now)
             dt = (k - last_step) * self.period_s if last_step >= 0 else self.period_s
             last_step = k
+            rotors = pose.rotor_speed_rad_s
             if closed:
+                send = float(self.link.statistics().get("send_latency_s") or 0.0) if self.settings.compensate_latency else 0.0
                 tau = 0.0
-                if self.settings.compensate_latency:
-                    tau = self._pose_age(now) + float(self.link.statistics().get("send_latency_s") or 0.0) + 0.5 * self.period_s
+                if self.settings.compensate_latency and not following:
+                    # pass: the measured state is the satellite's; predict it over the delay
+                    tau = self._pose_age(now) + send + 0.5 * self.period_s
                 seen[0:3] = pose.position_m + pose.velocity_m_s * tau + 0.5 * acceleration * tau * tau
                 seen[3:6] = pose.velocity_m_s + acceleration * tau
                 seen[6:10] = pose.quaternion
+                seen[X_ROTOR_SPEED:X_ROTOR_SPEED + 4] = 0.0 if rotors is None else rotors
                 saturated = satellite_law(seen, plan.planned[k], emu, mem, dt, out, thrust, dv)
-                sp = Setpoint(out[0:3].copy(), out[3:6].copy(), out[6:9].copy(), float(out[9]), float(out[10]))
+                position, velocity, accel = out[0:3].copy(), out[3:6].copy(), out[6:9].copy()
+                if following and send > 0.0:
+                    # model following: the vehicle is sent a trajectory; advance it over the send latency
+                    position += velocity * send + 0.5 * accel * send * send
+                    velocity += accel * send
+                sp = Setpoint(position, velocity, accel, float(out[9]), float(out[10]))
+                totals["delta_v_m_s"] += float(np.linalg.norm(dv))
+                totals["saturated_steps"] += float(saturated)
+                totals["control_steps"] += 1.0
             else:  # replay: the planned reference itself
                 saturated = False
                 ref = plan.planned[k]
@@ -718,6 +915,7 @@ class GroundLoop:
                 r["position_m"].append(pose.position_m)
                 r["velocity_m_s"].append(pose.velocity_m_s)
                 r["quaternion"].append(pose.quaternion)
+                r["rotor_speed_rad_s"].append(np.full(4, np.nan) if rotors is None else rotors)
                 r["setpoint_position_m"].append(sp.position_m)
                 r["setpoint_velocity_m_s"].append(sp.velocity_m_s)
                 r["setpoint_acceleration_m_s2"].append(sp.acceleration_m_s2)
@@ -793,7 +991,8 @@ class GroundLoop:
                 self.link.land()
                 self._event("LAND sent")
         return LoopResult(outcome, reason, kind, self.events, stability, self.rows(), self.link_figures(),
-                          self.setpoints_sent, self._t0)
+                          self.setpoints_sent, self._t0, None if self._memory is None else self._memory.copy(),
+                          dict(self._satellite), self._emulation_flown)
 
     # -- results
     def rows(self) -> dict[str, Array]:
@@ -823,17 +1022,33 @@ class GroundLoop:
 
 # --- after the flight: the run the simulator's metrics read -----------------------------------------------
 
+class FlownRun(RunResult):
+    """A flown run: every recorded row is valid (the status marks an early stop, not a divergence)."""
+
+    @property
+    def valid_rows(self) -> int:
+        """All rows (a flown pose is never a diverged state)."""
+        return len(self.batch.time_s)
+
+
 def flown_run(plan: LoopPlan, result: LoopResult) -> RunResult:
     """The flown rows as a one-member :class:`~sim_core.simulate.RunResult` (what ``map --emulate`` reports from).
 
-    States are the measured pose (body rates and rotor speeds unknown: NaN; commands NaN); the
-    accumulators hold the satellite's Δv, saturated and flown control steps (the lab energy is not
-    measured: NaN); the status marks a flight that stopped early at its last row.
-    """
-    from sim_core.integrate import (A_ENERGY, A_SAT_CONTROL_STEPS, A_SAT_DELTA_V, A_SAT_SATURATED_STEPS,
-                                    ACCUMULATOR_SIZE)
-    from sim_core.simulate import RECORD_SIZE, BatchResult
+    States are the measured pose and, where the link reports them, rotor speeds (body rates and
+    unknown rotor speeds NaN; commands NaN); the accumulators hold the satellite's Δv, saturated and
+    flown control steps of every law step (the lab energy is not measured: NaN); the emulation
+    memory is the law's at the end (the twin starts where the loop's satellite started); the status
+    marks a flight that stopped early at its last row.
 
+    Parameters
+    ----------
+    plan : LoopPlan
+    result : LoopResult
+
+    Returns
+    -------
+    RunResult
+    """
     rows = result.rows
     t = rows["time_s"]
     count = t.shape[0]
@@ -842,35 +1057,25 @@ def flown_run(plan: LoopPlan, result: LoopResult) -> RunResult:
         records[0, :, 0:3] = rows["position_m"]
         records[0, :, 3:6] = rows["velocity_m_s"]
         records[0, :, 6:10] = rows["quaternion"]
+        records[0, :, X_ROTOR_SPEED:X_ROTOR_SPEED + 4] = rows["rotor_speed_rad_s"]
     thrust = np.zeros((1, count, 3))
     if count:
         thrust[0] = rows["thrust_n"]
     acc = np.zeros((1, ACCUMULATOR_SIZE))
-    acc[0, A_SAT_DELTA_V] = float(np.sum(rows["delta_v_m_s"])) if count else 0.0
-    acc[0, A_SAT_SATURATED_STEPS] = float(np.sum(rows["saturated"])) if count else 0.0
-    acc[0, A_SAT_CONTROL_STEPS] = float(count)
+    totals = result.satellite
+    acc[0, A_SAT_DELTA_V] = float(totals.get("delta_v_m_s", 0.0))
+    acc[0, A_SAT_SATURATED_STEPS] = float(totals.get("saturated_steps", 0.0))
+    acc[0, A_SAT_CONTROL_STEPS] = float(totals.get("control_steps", 0.0))
     acc[0, A_ENERGY] = np.nan
     status = np.array([[0.0, np.nan]])
     if result.outcome != "complete" or (count and t[-1] < plan.duration_s - 2.0 / plan.settings.rate_hz - 0.25):
         status[0] = (1.0, float(t[-1]) if count else 0.0)
     reference = plan.scenario.reference.sample(t)[None] if count else np.zeros((1, 0, plan.planned.shape[1]))
+    memory = None if result.memory is None else result.memory[None].copy()
     batch = BatchResult(scenarios=[plan.scenario], controllers=[], time_s=t, records=records, reference=reference,
-                        accumulators=acc, status=status, record_every=1, wall_time_s=0.0, satellite_thrust=thrust)
-    return _flown_run_class()(batch, 0)
-
-
-@functools.lru_cache(maxsize=1)
-def _flown_run_class() -> type:
-    from sim_core.simulate import RunResult
-
-    class FlownRun(RunResult):
-        """A flown run: every recorded row is valid (the status marks an early stop, not a divergence)."""
-
-        @property
-        def valid_rows(self) -> int:
-            return len(self.batch.time_s)
-
-    return FlownRun
+                        accumulators=acc, status=status, record_every=1, wall_time_s=0.0, satellite_thrust=thrust,
+                        emulation_memory=memory)
+    return FlownRun(batch, 0)
 
 
 def report(plan: LoopPlan, result: LoopResult) -> dict[str, Any]:
@@ -880,6 +1085,12 @@ def report(plan: LoopPlan, result: LoopResult) -> dict[str, Any]:
         run = flown_run(plan, result)
         emulation = emulation_block(plan.scenario, run)
         emulation["lab_energy_j"] = None  # not measured on a real vehicle
+        flown = result.emulation
+        if flown is not None and model_following(flown) and not math.isfinite(flown[law.E_IDENTIFY_TIME]):
+            emulation["identified_thrust_scale"] = None
+            emulation["lab_force_estimate_m_s2"] = None
+            emulation["lab_forces_note"] = ("the link reported no rotor speeds: identification and observer off, "
+                                            "no lab force reached the satellite")
         out["emulation"] = emulation
     else:
         out["emulation"] = None

@@ -20,7 +20,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from sim_core.flight.ground_loop import LinkError, Pose, Setpoint
-from sim_core.flight.mavlink import FRAME, SOURCE_COMPONENT, SOURCE_SYSTEM, TYPE_MASK, NedConvention
+from sim_core.flight.mavlink import FRAME, SOURCE_COMPONENT, SOURCE_SYSTEM, TYPE_MASK, NedConvention, use_mavlink2
 
 HEARTBEAT_TIMEOUT_S = 3.0
 """The link counts as dropped when no HEARTBEAT came for this long (s); PX4 sends one a second."""
@@ -41,10 +41,15 @@ class MavlinkLink:
         Lab ↔ local NED.
     clock : callable
         Monotonic clock (s), the same the loop uses.
+    rotor_speeds : bool
+        The vehicle reports its rotor speeds (rad/s) in ``ACTUATOR_OUTPUT_STATUS.actuator[0:4]``, as
+        ``quadsat vehicle-sim`` does; they go with each pose (model following identifies the thrust
+        scale and observes lab forces with them). Off by default: PX4 fills that message with
+        normalised outputs, not speeds.
     """
 
     def __init__(self, connection: str, mode: str = "OFFBOARD", convention: NedConvention | None = None,
-                 clock: Any = time.monotonic) -> None:
+                 clock: Any = time.monotonic, rotor_speeds: bool = False) -> None:
         self.name = f"mavlink {connection}"
         self.connection = connection
         self.mode = mode.upper()
@@ -53,6 +58,8 @@ class MavlinkLink:
         self.master: Any = None
         self._position: Any = None
         self._attitude = np.array([1.0, 0.0, 0.0, 0.0])
+        self.rotor_speeds = bool(rotor_speeds)
+        self._rotor_speed: np.ndarray | None = None
         self._pose: Pose | None = None
         self._last_heartbeat = -math.inf
         self._armed = False
@@ -69,8 +76,6 @@ class MavlinkLink:
     def open(self, timeout_s: float) -> None:
         """Open the connection and wait for the vehicle's HEARTBEAT (:class:`LinkError` after ``timeout_s``)."""
         from pymavlink import mavutil
-
-        from sim_core.flight.mavlink import use_mavlink2
 
         use_mavlink2()
 
@@ -111,6 +116,9 @@ class MavlinkLink:
                 self._landed_after_land = True
         elif kind == "ATTITUDE_QUATERNION":
             self._attitude = self.convention.attitude_to_lab(np.array([msg.q1, msg.q2, msg.q3, msg.q4]))
+        elif kind == "ACTUATOR_OUTPUT_STATUS":
+            if self.rotor_speeds:
+                self._rotor_speed = np.array(msg.actuator[0:4], dtype=float)
         elif kind == "LOCAL_POSITION_NED":
             age = 0.0
             offset = self._clock_offset_ns()
@@ -118,7 +126,8 @@ class MavlinkLink:
                 age = max(0.0, (self._now_ns() - (msg.time_boot_ms * 1_000_000 + offset)) * 1e-9)
             c = self.convention
             self._pose = Pose(now, age, c.position_to_lab(np.array([msg.x, msg.y, msg.z])),
-                              c.vector_to_lab(np.array([msg.vx, msg.vy, msg.vz])), self._attitude.copy())
+                              c.vector_to_lab(np.array([msg.vx, msg.vy, msg.vz])), self._attitude.copy(),
+                              None if self._rotor_speed is None else self._rotor_speed.copy())
         elif kind == "TIMESYNC" and msg.tc1 != 0:
             # our request echoed: ts1 is our send time (ns), tc1 the vehicle's clock when it answered
             rtt = (self._now_ns() - msg.ts1) * 1e-9

@@ -8,7 +8,8 @@ controller's memory and the gust filter carried from call to call), with the lat
 between messages as PX4 holds its trajectory setpoint. It speaks enough of PX4's MAVLink:
 
 - sends ``HEARTBEAT`` (1 Hz; ``MAV_AUTOPILOT_PX4``, armed flag, PX4 custom mode),
-  ``LOCAL_POSITION_NED`` and ``ATTITUDE_QUATERNION`` (``telemetry_rate_hz``, the pose with the
+  ``ACTUATOR_OUTPUT_STATUS`` (rotor speeds, rad/s, in ``actuator[0:4]``), ``ATTITUDE_QUATERNION`` and
+  ``LOCAL_POSITION_NED`` (``telemetry_rate_hz``, the pose with the
   scenario's sensor noise), ``COMMAND_ACK``, and answers ``TIMESYNC``;
 - takes ``MAV_CMD_COMPONENT_ARM_DISARM``, ``MAV_CMD_DO_SET_MODE`` (OFFBOARD only while setpoints
   stream, as PX4), ``SET_POSITION_TARGET_LOCAL_NED`` and ``MAV_CMD_NAV_LAND``; without setpoints
@@ -31,8 +32,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sim_core.flight.mavlink import NedConvention
+from sim_core.errors import ParameterError
+from sim_core.flight.mavlink import NedConvention, use_mavlink2
+from sim_core.integrate import ACCUMULATOR_SIZE, DIVERGENCE_REASONS, BatchArrays, ChunkArrays, run_batch
 from sim_core.layout import X_POSITION, X_QUATERNION, X_ROTOR_SPEED, X_VELOCITY
+from sim_core.simulate import RECORD_SIZE, build_controller, pack_batch
 
 if TYPE_CHECKING:
     from sim_core.scenario import Scenario
@@ -65,9 +69,6 @@ class Stepper:
     """
 
     def __init__(self, scenario: Scenario) -> None:
-        from sim_core.integrate import ACCUMULATOR_SIZE, BatchArrays
-        from sim_core.simulate import RECORD_SIZE, build_controller, pack_batch
-
         self.scenario = scenario
         controller = build_controller(scenario)
         packed = pack_batch([scenario], [controller])
@@ -116,8 +117,6 @@ class Stepper:
 
     def step(self, reference: np.ndarray) -> str | None:
         """Advance one control period tracking ``reference`` (15,) held over it; the divergence reason, if any."""
-        from sim_core.integrate import DIVERGENCE_REASONS, ChunkArrays, run_batch
-
         self._ref[0, :, :] = reference
         chunk = ChunkArrays(self._ref, self._rec, self._sat, self.dt, self.substeps, max(1, self.steps), 1,
                             self.substeps, self.packed.limits.copy())
@@ -189,12 +188,8 @@ class SoftwareVehicle:
                  convention: NedConvention | None = None, clock: Callable[[], float] = time.monotonic,
                  log: Callable[[str], None] = lambda _m: None) -> None:
         if not (0.0 <= link_delay_s <= 5.0 and math.isfinite(link_delay_s)):
-            from sim_core.errors import ParameterError
-
             raise ParameterError("link_delay_s", f"must be 0 to 5 s, got {link_delay_s!r}")
         if not (0.0 < telemetry_rate_hz <= 1000.0):
-            from sim_core.errors import ParameterError
-
             raise ParameterError("telemetry_rate_hz", f"must be in (0, 1000] Hz, got {telemetry_rate_hz!r}")
         self.scenario = scenario
         self.connection = connection
@@ -327,10 +322,13 @@ class SoftwareVehicle:
         pn, vn = c.position(p), c.vector(v)
         q = c.attitude(x[6:10])
         boot = self._time_boot_ms()
-        self._queue(mavlink2.MAVLink_local_position_ned_message(boot, *(float(a) for a in pn), *(float(a) for a in vn)), now)
+        # rotor speeds and attitude first: the position completes the ground's pose of this sample
+        rotors = [float(a) for a in x[X_ROTOR_SPEED:X_ROTOR_SPEED + 4]] + [0.0] * 28
+        self._queue(mavlink2.MAVLink_actuator_output_status_message(boot * 1000, 0b1111, rotors), now)
         w = x[10:13]
         frd = (float(w[0]), float(-w[1]), float(-w[2]))
         self._queue(mavlink2.MAVLink_attitude_quaternion_message(boot, *(float(a) for a in q), *frd), now)
+        self._queue(mavlink2.MAVLink_local_position_ned_message(boot, *(float(a) for a in pn), *(float(a) for a in vn)), now)
 
     def _heartbeat(self, now: float) -> None:
         base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
@@ -398,8 +396,6 @@ class SoftwareVehicle:
             on_ready: Callable[[], None] | None = None) -> dict[str, Any]:
         """Serve the connection in real time until ``stop`` is set or ``duration_s`` passes; a summary."""
         from pymavlink import mavutil
-
-        from sim_core.flight.mavlink import use_mavlink2
 
         use_mavlink2()
 

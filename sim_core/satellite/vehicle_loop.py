@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from sim_core.controllers.base import Controller
+from sim_core.controllers.kernel import control_law
 from sim_core.layout import R_ACCELERATION, R_POSITION, R_QUATERNION, R_VELOCITY, REFERENCE_SIZE
 from sim_core.linearize import Z_U, ZETA_POSITION, ZETA_VELOCITY, hover_linearization, state_from_zeta
 from sim_core.satellite.design import VehicleResponse
@@ -40,8 +41,11 @@ def _law(controller: Controller, zeta: np.ndarray, acceleration: np.ndarray, dt:
     ref[R_VELOCITY:R_VELOCITY + 3] = x[0, 3:6]
     ref[R_ACCELERATION:R_ACCELERATION + 3] = acceleration
     ref[R_QUATERNION] = 1.0  # heading 0
-    memory = np.tile(controller.initial_memory(), (1, 1))
-    return controller(0.0, x, ref, dt, memory)[0]
+    memory = np.ascontiguousarray(controller.initial_memory(), dtype=float).copy()
+    u = np.zeros(4)
+    control_law(controller.kind, 0.0, np.ascontiguousarray(x[0]), ref, controller.nominal.to_vector(), controller.parameters,
+                memory, dt, u)
+    return u
 
 
 def closed_loop_model(controller: Controller, vehicle: VehicleParameters, control_period_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
