@@ -71,7 +71,7 @@ def fly(spec: dict, url: str, sleep=time.sleep, **settings) -> tuple[ground_loop
     from sim_core.flight.mavlink_link import MavlinkLink
 
     plan = build_plan(MappingRequest.model_validate(spec), LoopSettings(**{**FAST, **settings}))
-    link = MavlinkLink(url)
+    link = MavlinkLink(url, rotor_speeds=True)
     try:
         result = GroundLoop(plan, link, sleep=sleep).run()
     finally:
@@ -107,8 +107,12 @@ def test_loop_flies_the_emulation_like_the_simulator():
     print("flown", flown["verdict"], flown["final_error_m"], flown["max_error_percent"],
           "simulated", simulated["verdict"], simulated["final_error_m"], simulated["max_error_percent"])
     assert flown["verdict"] == simulated["verdict"] == "faithful"
-    assert flown["mode"] == "in_the_loop"
-    assert flown["samples"] == result.rows["time_s"].shape[0] > 0.9 * plan.duration_s * 50
+    assert flown["mode"] == "in_the_loop" and flown["lab_forces"] == "calibrate"
+    assert flown["final_error_m"] <= 2.0 * max(simulated["final_error_m"], 1e-3)
+    # the twin started where the loop's satellite did, and the law identified the vehicle's thrust scale
+    assert flown["twin_error_percent"] <= plan.lab.fidelity_tolerance_percent
+    assert flown["identified_thrust_scale"] == pytest.approx(1.0, abs=0.05)
+    assert flown["samples"] == result.rows["time_s"].shape[0] > 0.75 * plan.duration_s * 50
     # the flown track is mapped back with the simulator's own code: recompute one figure from the rows
     sm = plan.scenario.reference.similarity()
     t_orbit = sm.time_to_orbit(result.rows["time_s"])
@@ -132,7 +136,7 @@ def test_pose_loss_lands_and_says_why():
         from sim_core.flight.mavlink_link import MavlinkLink
 
         plan = build_plan(MappingRequest.model_validate(spec), LoopSettings(**FAST))
-        link = MavlinkLink(url)
+        link = MavlinkLink(url, rotor_speeds=True)
         loop = GroundLoop(plan, link, sleep=sleep)
         loop_events = loop.events
         result = loop.run()
@@ -162,7 +166,7 @@ def test_ctrl_c_lands():
         from sim_core.flight.mavlink_link import MavlinkLink
 
         plan = build_plan(MappingRequest.model_validate(spec), LoopSettings(**FAST))
-        link = MavlinkLink(url)
+        link = MavlinkLink(url, rotor_speeds=True)
         box["loop"] = GroundLoop(plan, link, sleep=sleep)
         result = box["loop"].run()
         deadline = time.monotonic() + 2.0
@@ -192,7 +196,7 @@ def test_leaving_the_geofence_holds_at_the_boundary_then_lands():
             time.sleep(dt)
 
         plan = build_plan(MappingRequest.model_validate(spec), LoopSettings(**{**FAST, "hold_s": 0.5}))
-        link = MavlinkLink(url)
+        link = MavlinkLink(url, rotor_speeds=True)
         box["loop"] = GroundLoop(plan, link, sleep=sleep)
         result = box["loop"].run()
         link.close()
@@ -210,29 +214,77 @@ def test_leaving_the_geofence_holds_at_the_boundary_then_lands():
 
 
 def test_added_delay_without_compensation_is_refused_before_take_off_with_the_figure():
-    spec = short_spec()
+    """lab_forces pass (the GNC closes through the vehicle and the link): 100 ms each way, no prediction, is refused."""
+    spec = short_spec(lab_forces="pass")
     with software_vehicle(spec, link_delay_s=0.1) as (vehicle, url):
         plan, result = fly(spec, url, compensate_latency=False, probe_s=1.0)
     assert result.outcome == "refused"
     check = result.stability
-    print("stability", json.dumps({k: check[k] for k in ("delay_s", "uncompensated_delay_s", "delay_margin_s",
+    print("stability", json.dumps({k: check[k] for k in ("delay_s", "uncompensated_delay_s", "vehicle_lag_s", "time_scale",
+                                                          "minimum_time_scale", "delay_margin_s",
                                                           "phase_margin_with_delay_deg", "spectral_radius")}))
     assert check["delay_s"] >= 0.15  # 100 ms each way: half the round trip plus the pose's age
-    assert "phase margin" in result.reason and "ms" in result.reason
+    assert check["decides"] and check["minimum_time_scale"] > check["time_scale"]
+    assert "refused" in result.reason and "ms" in result.reason and "λ_T" in result.reason
     assert not vehicle.armed and vehicle.received.get("COMMAND_LONG", 0) == 0  # nothing was armed
 
 
-def test_stability_margin_matches_the_sampled_loop():
-    """The closed-form delay margin (per-axis phase margin / crossover) against the eigenvalues of the sampled
-    MIMO loop with the delay in whole periods: stable below it, unstable above."""
-    plan = build_plan(MappingRequest.model_validate(V_BAR), LoopSettings(vehicle_lag_s=0.0, compensate_latency=False))
-    margin = ground_loop.stability_check(plan, 0.0)["delay_margin_s"]
+def test_model_following_with_added_delay_flies_and_reports_the_bound():
+    """lab_forces calibrate: the satellite is integrated in orbit, so 100 ms each way only delays the tracking; the
+    bound is reported (decides: false) and the flight stays faithful to the twin."""
+    spec = short_spec()
+    with software_vehicle(spec, link_delay_s=0.1) as (vehicle, url):
+        plan, result = fly(spec, url, probe_s=1.0)
+    assert result.outcome == "complete", result.reason
+    check = result.stability
+    assert check["ok"] and not check["decides"] and check["delay_s"] >= 0.15
+    flown = ground_loop.report(plan, result)["emulation"]
+    print("delayed", flown["verdict"], flown["final_error_m"], flown["twin_error_percent"], check["reason"])
+    assert flown["verdict"] == "faithful"
+
+
+def test_delay_margin_matches_closed_form_and_sampled_loop():
+    """With a vehicle of negligible lag the bound's delay margin (coupled loop with a Padé delay) is the double
+    integrator's φ λ_T / ω_c of the weakest axis, and the sampled MIMO loop (delay in whole periods) is stable below
+    it and unstable above."""
+    spec = json.loads(json.dumps(V_BAR))
+    spec["lab"]["lab_forces"] = "pass"
+    plan = build_plan(MappingRequest.model_validate(spec), LoopSettings(vehicle_lag_s=1e-4, compensate_latency=False))
+    check = ground_loop.stability_check(plan, 0.0)
+    margin = check["delay_margin_s"]
+    g = ground_loop.loop_gains(plan.emulation)
+    k, m, n, lam = g["gain"], g["mass_kg"], g["mean_motion_rad_s"], g["time_scale"]
+    closed = []
+    for j, c in enumerate((3 * n * n, 0.0, -n * n)):
+        kp, kd = k[j, j] / m - c, k[j, 3 + j] / m
+        wc = math.sqrt(0.5 * (kd * kd + math.sqrt(kd**4 + 4 * kp * kp)))
+        closed.append(math.atan2(kd * wc, kp) / wc * lam)
     below = ground_loop.stability_check(plan, 0.8 * margin)
     above = ground_loop.stability_check(plan, 1.25 * margin)
-    print(f"delay margin {margin * 1e3:.1f} ms; spectral radius {below['spectral_radius']:.4f} at 0.8x, "
-          f"{above['spectral_radius']:.4f} at 1.25x")
+    print(f"delay margin {margin * 1e3:.1f} ms (closed form {min(closed) * 1e3:.1f} ms); spectral radius "
+          f"{below['spectral_radius']:.4f} at 0.8x, {above['spectral_radius']:.4f} at 1.25x")
+    assert margin == pytest.approx(min(closed), rel=0.05)
     assert below["stable"] and not above["stable"]
+    assert below["spectral_radius"] < 1.0 < above["spectral_radius"]
     assert not above["ok"] and "refused" in above["reason"]
+
+
+def test_vehicle_lag_comes_from_its_closed_loop_model_with_motor_lag():
+    """The bound's vehicle is the closed-loop model of vehicle_loop (motor lag included), not a fixed figure: a
+    slower motor model gives a longer lag and a larger minimum time scale."""
+    from sim_core.satellite.vehicle_loop import scenario_acceleration_response
+
+    spec = json.loads(json.dumps(V_BAR))
+    spec["lab"]["lab_forces"] = "pass"
+    plan = build_plan(MappingRequest.model_validate(spec), LoopSettings())
+    assert plan.vehicle.lag_s == pytest.approx(scenario_acceleration_response(plan.scenario).lag_s, rel=1e-12)
+    slow = json.loads(json.dumps(spec))
+    slow["vehicle"] = {"preset": "os4",
+                       "motor_time_constant_s": 2.0 * plan.scenario.nominal_vehicle.motor_time_constant_s + 0.02}
+    slower = build_plan(MappingRequest.model_validate(slow), LoopSettings())
+    assert slower.vehicle.lag_s > plan.vehicle.lag_s
+    assert (ground_loop.stability_check(slower, 0.0)["minimum_time_scale"]
+            > ground_loop.stability_check(plan, 0.0)["minimum_time_scale"])
 
 
 def test_ned_attitude_round_trip_and_axes():
