@@ -131,6 +131,13 @@ def upload_boundary_check(uploads: Sequence[Upload], polynomial: PiecewisePolyno
     flies. An upload shorter than the write would end before its successor is in memory: the vehicle
     would then hold (safely: the held piece is not written) and stop from the speed it had there.
 
+    Parameters
+    ----------
+    uploads : sequence of Upload
+        The flight's uploads in order (:func:`build_uploads`).
+    polynomial : PiecewisePolynomial
+        The whole flight (its duration when there is a single upload).
+
     Returns
     -------
     EnvelopeCheck
@@ -335,7 +342,18 @@ def fly(uri: str, polynomial: PiecewisePolynomial, pieces_per_upload: int = PIEC
 
 
 def memory_writer(memory: Any) -> Callable[[Upload], None]:
-    """Write an upload into a cflib ``TrajectoryMemory`` at its offset (blocking; raises if the write fails)."""
+    """Write an upload into a cflib ``TrajectoryMemory`` at its offset (blocking; raises if the write fails).
+
+    Parameters
+    ----------
+    memory : cflib TrajectoryMemory
+        The Crazyflie's trajectory memory element.
+
+    Returns
+    -------
+    callable
+        ``write(upload)``.
+    """
 
     def write(up: Upload) -> None:
         memory.trajectory = list(up.trajectory)

@@ -83,14 +83,30 @@ class CrazyflieLink:
 
     @classmethod
     def radio(cls, uri: str) -> CrazyflieLink:
-        """A link that connects to ``uri`` in :meth:`open` (cflib's radio, USB or UDP drivers)."""
+        """A link that connects to ``uri`` in :meth:`open` (cflib's radio, USB or UDP drivers).
+
+        Parameters
+        ----------
+        uri : str
+            cflib URI, e.g. ``radio://0/80/2M/E7E7E7E7E7``.
+
+        Returns
+        -------
+        CrazyflieLink
+        """
         from cflib.crazyflie import Crazyflie
 
         return cls(Crazyflie(rw_cache="./cache"), uri=uri)
 
     # -- VehicleLink
     def open(self, timeout_s: float) -> None:
-        """Connect (a radio URI: through ``SyncCrazyflie``, resetting the Kalman estimator), watch the link, start the pose log."""
+        """Connect (a radio URI: through ``SyncCrazyflie``, resetting the Kalman estimator), watch the link, start the pose log.
+
+        Parameters
+        ----------
+        timeout_s : float
+            How long to wait for the connection (s).
+        """
         from cflib.crtp.crtpstack import CRTPPort
 
         if self.uri is not None:
@@ -171,7 +187,12 @@ class CrazyflieLink:
             return self._pose
 
     def send(self, setpoint: Setpoint) -> None:
-        """Send a full-state setpoint (position, velocity, acceleration, the heading's quaternion, yaw rate)."""
+        """Send a full-state setpoint (position, velocity, acceleration, the heading's quaternion, yaw rate).
+
+        Parameters
+        ----------
+        setpoint : Setpoint
+        """
         half = 0.5 * setpoint.yaw_rad
         orientation = [0.0, 0.0, math.sin(half), math.cos(half)]  # qx, qy, qz, qw: the heading
         # cflib packs every field as int16 thousandths (mm, mm/s, mm/s², millidegrees/s): keep inside that range

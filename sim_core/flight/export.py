@@ -123,7 +123,17 @@ def check_fit(fit: FitResult, scenario: Scenario, lab: LabSpec) -> EnvelopeRepor
 
 
 def emulation_warnings(scenario: Scenario) -> list[str]:
-    """Warnings of an emulation whose mapping is infeasible (the satellite or the lab cannot fly it as planned)."""
+    """Warnings of an emulation whose mapping is infeasible (the satellite or the lab cannot fly it as planned).
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
+    -------
+    list of str
+        Empty for a feasible mapping or a scenario that is not a satellite emulation.
+    """
     reference = scenario.reference
     if getattr(reference, "type", None) != "satellite":
         return []

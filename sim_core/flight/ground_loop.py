@@ -219,7 +219,17 @@ class Setpoint:
 
     @classmethod
     def hold(cls, position_m: Array, yaw_rad: float) -> Setpoint:
-        """Hold still at ``position_m`` with heading ``yaw_rad``."""
+        """Hold still at ``position_m`` with heading ``yaw_rad``.
+
+        Parameters
+        ----------
+        position_m : ndarray (3,)
+        yaw_rad : float
+
+        Returns
+        -------
+        Setpoint
+        """
         return cls(np.asarray(position_m, dtype=float).copy(), np.zeros(3), np.zeros(3), float(yaw_rad))
 
 
@@ -229,13 +239,23 @@ class VehicleLink(Protocol):
     name: str
 
     def open(self, timeout_s: float) -> None:
-        """Connect; raise :class:`LinkError` if the vehicle does not answer within ``timeout_s``."""
+        """Connect; raise :class:`LinkError` if the vehicle does not answer within ``timeout_s``.
+
+        Parameters
+        ----------
+        timeout_s : float
+        """
 
     def poll(self) -> Pose | None:
         """Read what arrived; the newest pose so far (None before the first)."""
 
     def send(self, setpoint: Setpoint) -> None:
-        """Send one setpoint."""
+        """Send one setpoint.
+
+        Parameters
+        ----------
+        setpoint : Setpoint
+        """
 
     def request_engage(self) -> None:
         """Ask the vehicle to arm and follow setpoints (PX4 OFFBOARD, ArduPilot GUIDED); called repeatedly."""
@@ -356,18 +376,22 @@ class LoopPlan:
 
     @property
     def lab(self) -> LabSpec:
+        """The lab (volume, time budget, lab_forces)."""
         return self.scenario.reference.lab
 
     @property
     def duration_s(self) -> float:
+        """The maneuver's lab duration (s)."""
         return float(self.scenario.duration_s)
 
     @property
     def start_position_m(self) -> Array:
+        """Where the maneuver starts (lab m)."""
         return self.planned[0, 0:3].copy()
 
     @property
     def start_yaw_rad(self) -> float:
+        """The heading at the start (rad)."""
         return float(self.planned[0, R_YAW])
 
     def geofence(self) -> tuple[Array, Array]:
@@ -411,7 +435,12 @@ def build_plan(request: MappingRequest, settings: LoopSettings | None = None, co
 
 
 def warm_up(plan: LoopPlan) -> None:
-    """Run the compiled law once on copies (loading it from numba's cache takes longer than a control period)."""
+    """Run the compiled law once on copies (loading it from numba's cache takes longer than a control period).
+
+    Parameters
+    ----------
+    plan : LoopPlan
+    """
     seen = np.zeros(FULL_STATE_SIZE)
     seen[6] = 1.0
     out = np.empty(plan.planned.shape[1])
@@ -617,6 +646,7 @@ class LoopResult:
 
     @property
     def ok(self) -> bool:
+        """Whether the maneuver flew to its end."""
         return self.outcome == "complete"
 
 
@@ -1079,7 +1109,19 @@ def flown_run(plan: LoopPlan, result: LoopResult) -> RunResult:
 
 
 def report(plan: LoopPlan, result: LoopResult) -> dict[str, Any]:
-    """``--out`` of ``quadsat fly-loop``: the emulation block (as ``map --emulate``), the link block, the flight."""
+    """``--out`` of ``quadsat fly-loop``: the emulation block (as ``map --emulate``), the link block, the flight.
+
+    Parameters
+    ----------
+    plan : LoopPlan
+    result : LoopResult
+
+    Returns
+    -------
+    dict
+        ``outcome``, ``reason``, ``abort``, ``emulation`` (None with fewer than two rows), ``link``,
+        ``stability``, ``events``, ``run``.
+    """
     out: dict[str, Any] = {"outcome": result.outcome, "reason": result.reason, "abort": result.abort_kind}
     if result.rows["time_s"].shape[0] >= 2:
         run = flown_run(plan, result)
@@ -1107,6 +1149,18 @@ def dry_run(plan: LoopPlan, count: int = 5, delay_s: float = 0.0) -> dict[str, A
     """What ``fly-loop`` would do, without a vehicle: the sequence, the stability check at ``delay_s`` and the first setpoints.
 
     The first setpoints are the law's output with the vehicle exactly on the plan.
+
+    Parameters
+    ----------
+    plan : LoopPlan
+    count : int
+        Setpoints to print.
+    delay_s : float
+        The link delay the stability check assumes (s).
+
+    Returns
+    -------
+    dict
     """
     s = plan.settings
     emu = plan.emulation

@@ -68,7 +68,17 @@ def use_mavlink2() -> None:
 
 
 def ascii_text(text: str) -> str:
-    """``text`` with the unit signs MAVLink's ASCII ``STATUSTEXT`` cannot carry spelled out (``m/s²`` → ``m/s^2``)."""
+    """``text`` with the unit signs MAVLink's ASCII ``STATUSTEXT`` cannot carry spelled out (``m/s²`` → ``m/s^2``).
+
+    Parameters
+    ----------
+    text : str
+
+    Returns
+    -------
+    str
+        ASCII only.
+    """
     for sign, spelled in (("²", "^2"), ("³", "^3"), ("°", " deg"), ("µ", "u"), ("−", "-"), ("×", "x"), ("λ", "lambda")):
         text = text.replace(sign, spelled)
     return text.encode("ascii", "replace").decode("ascii")
@@ -99,28 +109,72 @@ class NedConvention:
         return np.pi - np.mod(np.pi - y, 2.0 * np.pi)  # wrap to (−π, π]
 
     def yaw_to_lab(self, yaw_ned: Array) -> Array:
-        """NED yaw (rad, clockwise from north) → lab yaw (rad, counter-clockwise from lab x), wrapped to (−π, π]."""
+        """NED yaw (rad, clockwise from north) → lab yaw (rad, counter-clockwise from lab x), wrapped to (−π, π].
+
+        Parameters
+        ----------
+        yaw_ned : ndarray or float
+
+        Returns
+        -------
+        ndarray
+        """
         y = 0.5 * math.pi + math.radians(self.heading_offset_deg) - np.asarray(yaw_ned, dtype=float)
         return np.pi - np.mod(np.pi - y, 2.0 * np.pi)
 
     def position_to_lab(self, p_ned: Array) -> Array:
-        """Local NED position(s) (m) → lab position(s) (m): ``Rᵀ (p − origin)``."""
+        """Local NED position(s) (m) → lab position(s) (m): ``Rᵀ (p − origin)``.
+
+        Parameters
+        ----------
+        p_ned : ndarray (..., 3)
+
+        Returns
+        -------
+        ndarray (..., 3)
+        """
         return (np.asarray(p_ned, dtype=float) - np.asarray(self.origin_ned_m, dtype=float)) @ self.rotation
 
     def vector_to_lab(self, v_ned: Array) -> Array:
-        """NED vector(s) → lab vector(s) (velocity, acceleration)."""
+        """NED vector(s) → lab vector(s) (velocity, acceleration).
+
+        Parameters
+        ----------
+        v_ned : ndarray (..., 3)
+
+        Returns
+        -------
+        ndarray (..., 3)
+        """
         return np.asarray(v_ned, dtype=float) @ self.rotation
 
     def attitude(self, q_lab: Array) -> Array:
         """Lab attitude (scalar-first, body FLU → lab) → MAVLink attitude (scalar-first, body FRD → NED).
 
         ``R_ned,frd = R · R_lab,flu · diag(1, −1, −1)`` with ``R`` the lab → NED rotation of the convention.
+
+        Parameters
+        ----------
+        q_lab : ndarray (4,)
+
+        Returns
+        -------
+        ndarray (4,)
         """
         r = self.rotation @ quaternion.to_rotation_matrix(np.asarray(q_lab, dtype=float)) @ _FLU_FRD
         return quaternion.canonical(quaternion.from_rotation_matrix(r))
 
     def attitude_to_lab(self, q_ned: Array) -> Array:
-        """MAVLink attitude (scalar-first, body FRD → NED) → lab attitude (scalar-first, body FLU → lab)."""
+        """MAVLink attitude (scalar-first, body FRD → NED) → lab attitude (scalar-first, body FLU → lab).
+
+        Parameters
+        ----------
+        q_ned : ndarray (4,)
+
+        Returns
+        -------
+        ndarray (4,)
+        """
         r = self.rotation.T @ quaternion.to_rotation_matrix(np.asarray(q_ned, dtype=float)) @ _FLU_FRD
         return quaternion.canonical(quaternion.from_rotation_matrix(r))
 

@@ -74,7 +74,13 @@ class MavlinkLink:
 
     # -- VehicleLink
     def open(self, timeout_s: float) -> None:
-        """Open the connection and wait for the vehicle's HEARTBEAT (:class:`LinkError` after ``timeout_s``)."""
+        """Open the connection and wait for the vehicle's HEARTBEAT (:class:`LinkError` after ``timeout_s``).
+
+        Parameters
+        ----------
+        timeout_s : float
+            How long to wait for the first HEARTBEAT (s).
+        """
         from pymavlink import mavutil
 
         use_mavlink2()
@@ -149,7 +155,13 @@ class MavlinkLink:
         return float(np.median([o for _, o in best]))
 
     def send(self, setpoint: Setpoint) -> None:
-        """Send ``SET_POSITION_TARGET_LOCAL_NED`` (position, velocity, acceleration, yaw) in local NED."""
+        """Send ``SET_POSITION_TARGET_LOCAL_NED`` (position, velocity, acceleration, yaw) in local NED.
+
+        Parameters
+        ----------
+        setpoint : Setpoint
+            Lab frame.
+        """
         c = self.convention
         p = c.position(setpoint.position_m)
         v = c.vector(setpoint.velocity_m_s)

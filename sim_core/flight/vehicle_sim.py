@@ -116,7 +116,18 @@ class Stepper:
         self.steps = 0
 
     def step(self, reference: np.ndarray) -> str | None:
-        """Advance one control period tracking ``reference`` (15,) held over it; the divergence reason, if any."""
+        """Advance one control period tracking ``reference`` held over it.
+
+        Parameters
+        ----------
+        reference : ndarray (15,)
+            The setpoint in the reference layout (lab).
+
+        Returns
+        -------
+        str or None
+            The divergence reason, if the simulator stopped.
+        """
         self._ref[0, :, :] = reference
         chunk = ChunkArrays(self._ref, self._rec, self._sat, self.dt, self.substeps, max(1, self.steps), 1,
                             self.substeps, self.packed.limits.copy())
@@ -268,7 +279,13 @@ class SoftwareVehicle:
         self._event(f"AUTO.LAND ({why})")
 
     def step(self, now: float) -> None:
-        """One control period of the vehicle."""
+        """One control period of the vehicle.
+
+        Parameters
+        ----------
+        now : float
+            The vehicle's clock (s).
+        """
         if self.mode == "OFFBOARD" and now - self.setpoint_time > OFFBOARD_LOSS_S:
             self._start_land("offboard setpoints lost")
         ref = self._reference(now)
@@ -340,7 +357,14 @@ class SoftwareVehicle:
         self._queue(mavlink2.MAVLink_command_ack_message(command, result), now)
 
     def handle(self, msg: Any, now: float) -> None:
-        """React to one (delayed) message from the ground station."""
+        """React to one (delayed) message from the ground station.
+
+        Parameters
+        ----------
+        msg : pymavlink message
+        now : float
+            The vehicle's clock (s).
+        """
         kind = msg.get_type()
         self.received[kind] = self.received.get(kind, 0) + 1
         if kind == "SET_POSITION_TARGET_LOCAL_NED":
@@ -394,7 +418,21 @@ class SoftwareVehicle:
 
     def run(self, stop: threading.Event | None = None, duration_s: float | None = None,
             on_ready: Callable[[], None] | None = None) -> dict[str, Any]:
-        """Serve the connection in real time until ``stop`` is set or ``duration_s`` passes; a summary."""
+        """Serve the connection in real time until ``stop`` is set or ``duration_s`` passes.
+
+        Parameters
+        ----------
+        stop : threading.Event, optional
+        duration_s : float, optional
+            Serve at most this long (s).
+        on_ready : callable, optional
+            Called once the compiled loop is loaded and the connection is open.
+
+        Returns
+        -------
+        dict
+            A summary (messages, setpoints, events).
+        """
         from pymavlink import mavutil
 
         use_mavlink2()
