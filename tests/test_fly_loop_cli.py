@@ -53,7 +53,7 @@ def loop_processes(tmp_path):
         started.append(vehicle)
         fly = quadsat("fly-loop", str(spec), "--link", "mavlink", "--connection", f"udpin:127.0.0.1:{port}",
                       "--takeoff-s", "1", "--approach-s", "2", "--settle-s", "0.5", "--land-wait-s", "3",
-                      "--connect-timeout", "60", "--out", str(tmp_path / "R.json"), *fly_args)
+                      "--connect-timeout", "60", "--rotor-speeds", "--out", str(tmp_path / "R.json"), *fly_args)
         started.append(fly)
         return vehicle, fly
 
