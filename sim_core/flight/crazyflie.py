@@ -21,15 +21,13 @@ import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from cflib.crazyflie.mem import Poly4D
 
+from sim_core.flight.envelope import EnvelopeCheck
 from sim_core.flight.piecewise import AXES, COEFFICIENTS, PiecewisePolynomial, with_transitions
-
-if TYPE_CHECKING:
-    from sim_core.flight.envelope import EnvelopeCheck
 
 Poly = Poly4D.Poly
 """cflib's one-axis polynomial (``cflib.crazyflie.mem.Poly4D.Poly``; older cflib exports it as ``Poly``)."""
@@ -133,13 +131,18 @@ def upload_boundary_check(uploads: Sequence[Upload], polynomial: PiecewisePolyno
     flies. An upload shorter than the write would end before its successor is in memory: the vehicle
     would then hold (safely: the held piece is not written) and stop from the speed it had there.
 
+    Parameters
+    ----------
+    uploads : sequence of Upload
+        The flight's uploads in order (:func:`build_uploads`).
+    polynomial : PiecewisePolynomial
+        The whole flight (its duration when there is a single upload).
+
     Returns
     -------
     EnvelopeCheck
         ``upload_boundary``: the shortest such upload's flight time against :data:`UPLOAD_WRITE_S`.
     """
-    from sim_core.flight.envelope import EnvelopeCheck
-
     during = [up for up in uploads[1:-1]]
     if not during:
         return EnvelopeCheck("upload_boundary", float(polynomial.duration_s), UPLOAD_WRITE_S, "s", True,
@@ -339,7 +342,18 @@ def fly(uri: str, polynomial: PiecewisePolynomial, pieces_per_upload: int = PIEC
 
 
 def memory_writer(memory: Any) -> Callable[[Upload], None]:
-    """Write an upload into a cflib ``TrajectoryMemory`` at its offset (blocking; raises if the write fails)."""
+    """Write an upload into a cflib ``TrajectoryMemory`` at its offset (blocking; raises if the write fails).
+
+    Parameters
+    ----------
+    memory : cflib TrajectoryMemory
+        The Crazyflie's trajectory memory element.
+
+    Returns
+    -------
+    callable
+        ``write(upload)``.
+    """
 
     def write(up: Upload) -> None:
         memory.trajectory = list(up.trajectory)

@@ -27,6 +27,8 @@ from sim_core.errors import ParameterError
 from sim_core.flight import FORMATS, crazyflie, mavlink
 from sim_core.flight.envelope import EnvelopeCheck, EnvelopeReport, EnvelopeViolation, check_envelope
 from sim_core.flight.piecewise import FitError, FitResult, fit_piecewise, with_transitions
+from sim_core.satellite.mapping import map_satellite
+from sim_core.satellite.request import MappingRequest
 from sim_core.satellite.specification import LabSpec
 
 if TYPE_CHECKING:
@@ -121,13 +123,20 @@ def check_fit(fit: FitResult, scenario: Scenario, lab: LabSpec) -> EnvelopeRepor
 
 
 def emulation_warnings(scenario: Scenario) -> list[str]:
-    """Warnings of an emulation whose mapping is infeasible (the satellite or the lab cannot fly it as planned)."""
+    """Warnings of an emulation whose mapping is infeasible (the satellite or the lab cannot fly it as planned).
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
+    -------
+    list of str
+        Empty for a feasible mapping or a scenario that is not a satellite emulation.
+    """
     reference = scenario.reference
     if getattr(reference, "type", None) != "satellite":
         return []
-    from sim_core.satellite.mapping import map_satellite
-    from sim_core.satellite.specification import MappingRequest
-
     mapping = map_satellite(MappingRequest(satellite=reference.satellite, lab=reference.lab, vehicle=scenario.vehicle),
                             samples=2)
     if mapping.feasible:
