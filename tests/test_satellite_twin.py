@@ -123,8 +123,9 @@ def test_quadrotor_mass_error_stays_out_of_the_satellite(mass_scale):
     _, run, emulation = _fly(_example("circumnavigation_3u", plant={"mass_scale": mass_scale}))
     assert emulation["complete"]
     assert emulation["fidelity"] == "faithful" and emulation["verdict"] == "faithful"
-    # The identified thrust scale is the plant's: σ = m_model / m_plant.
-    assert emulation["identified_thrust_scale"] == pytest.approx(1.0 / mass_scale, rel=1e-6)
+    # The identified thrust scale is the plant's: σ = m_model / m_plant (the preset's lagged rotors
+    # are averaged exactly over a control period, its thrust axis as the mean of both ends: 1e-5).
+    assert emulation["identified_thrust_scale"] == pytest.approx(1.0 / mass_scale, rel=1e-5)
     assert abs(emulation["satellite_delta_v_m_s"] - nominal["satellite_delta_v_m_s"]) <= \
         0.1 * nominal["satellite_delta_v_m_s"] + 0.01
 
@@ -163,6 +164,37 @@ def test_reject_keeps_a_lab_push_out_of_the_satellite_and_calibrate_lets_it_drif
     assert (np.linalg.norm(drift[half:] - expected[half:], axis=1) <= 0.05 * scale).all()
 
 
+def test_wind_in_the_lab_is_a_lab_force_each_mode_treats_as_it_says():
+    # Issue 24's aerodynamics: a 2 m/s lab wind on the OS4 preset drags it by (4 k_d Ω + c_x) V + c_D V²;
+    # the observer's model explains the drag of the vehicle's own motion in still air, not the wind.
+    wind = {"wind_m_s": [2.0, 0.0, 0.0]}
+    _, _, rejected = _fly(_example("circumnavigation_3u", disturbances=wind, lab__lab_forces="reject"))
+    request = _example("circumnavigation_3u", disturbances=wind)
+    scenario, run, calibrated = _fly(request)
+    _, _, passed = _fly(_example("circumnavigation_3u", disturbances=wind, lab__lab_forces="pass"))
+    vehicle = request.quadrotor()
+    drag = vehicle.horizontal_drag_n(2.0) / vehicle.mass_kg  # lab m/s² along +x, the body taken level
+    for emulation in (rejected, calibrated):
+        estimate = np.asarray(emulation["lab_force_estimate_m_s2"])
+        assert estimate[0] == pytest.approx(drag, rel=0.1)
+        assert abs(estimate[1]) < 0.1 * drag
+    # reject: the wind never reaches the satellite; the quadrotor cancels it and follows the twin.
+    assert rejected["satellite_delta_v_m_s"] == pytest.approx(rejected["twin_delta_v_m_s"], abs=1e-9)
+    assert rejected["fidelity"] == "faithful" and rejected["twin_error_percent"] < 5.0
+    # calibrate: it reaches the satellite as the lab force (F/m) λ_T²/λ_L, which the GNC rejects at
+    # its cost, Δv ≈ |a| × the orbit time after identification; the emulation says so.
+    sm = scenario.reference.similarity()
+    a_orbit = np.linalg.norm(sm.acceleration_to_orbit(np.array([drag, 0.0, 0.0])))
+    duration = sm.time_to_orbit(np.array([run.time_s[-1] - IDENTIFY_TIME_S]))[0]
+    assert calibrated["satellite_delta_v_m_s"] == pytest.approx(a_orbit * duration, rel=0.1)
+    assert calibrated["fidelity"] == "degraded"
+    assert any("lab_forces: calibrate" in r for r in calibrated["reasons"])
+    # pass: the measured quadrotor is the satellite; the wind (and the rest of the lab) is charged to it.
+    assert passed["lab_force_estimate_m_s2"] is None and passed["identified_thrust_scale"] is None
+    assert passed["satellite_delta_v_m_s"] > 0.5 * calibrated["satellite_delta_v_m_s"]
+    assert passed["fidelity"] == "degraded"
+
+
 # --- stability by design ---------------------------------------------------------------------------
 
 def test_critical_lag_of_a_double_integrator_is_routhss_kd_over_kp():
@@ -183,20 +215,24 @@ def test_stability_bound_of_a_first_order_vehicle_is_the_critical_lag():
     assert minimum_stable_time_scale(1e-9, gain, mass, first_order_response(tau)) == pytest.approx(tau * kp / kd, rel=1e-5)
 
 
-def test_motor_lag_set_through_the_overrides_raises_the_bound_but_not_the_low_frequency_lag():
-    def loop(tau_m):
-        request = _example("station_keeping_1u", vehicle={"preset": "os4", "motor_time_constant_s": tau_m},
-                           lab__lab_forces="pass")
+def test_motor_lag_raises_the_vehicle_lag_and_the_bound_and_the_presets_own_lag_is_in_it():
+    def loop(**vehicle):
+        request = _example("station_keeping_1u", vehicle={"preset": "os4", **vehicle}, lab__lab_forces="pass")
         response = scenario_acceleration_response(emulation_scenario(request, controller="integral_lqr"))
         return response, map_satellite(request, samples=2, vehicle=response).loop
 
-    instant, fast = loop(0.0)
-    lagged, slow = loop(0.072)
+    instant, fast = loop(motor_time_constant_s=0.0)
+    lagged, slow = loop(motor_time_constant_s=0.072)
+    preset, own = loop()  # the OS4 preset's own τ_m (0.05 s, issue 24)
     assert 0.03 < instant.lag_s < 0.3
-    # Inside the attitude loop L = k / (s (1 + τ s)) the closed loop's first moment is 1/k whatever τ ...
-    assert lagged.lag_s == pytest.approx(instant.lag_s, rel=1e-3)
-    # ... but the phase it costs near the GNC's crossover raises the smallest stable λ_T.
+    # With a motor lag the vehicle's LQR is made gentler until the lagged loop is damped (issue 24's
+    # design), so the acceleration lag grows with τ_m, and so does the phase it costs near the GNC's
+    # crossover: the smallest stable λ_T rises.
+    assert instant.lag_s < preset.lag_s < lagged.lag_s
+    assert fast.minimum_time_scale < own.minimum_time_scale < slow.minimum_time_scale
     assert slow.minimum_time_scale > 1.5 * fast.minimum_time_scale
+    explicit, same = loop(motor_time_constant_s=0.05)
+    assert same.minimum_time_scale == pytest.approx(own.minimum_time_scale, rel=1e-12)
 
 
 def test_pass_mode_oscillation_is_predicted_by_the_bound_and_compensation_removes_it():
@@ -344,7 +380,7 @@ def test_cli_map_emulate_flies_the_requests_plant(tmp_path):
                     "--series", str(series)], check=True, cwd=ROOT, capture_output=True)
     result = json.loads(out.read_text())
     emulation = result["emulation"]
-    assert emulation["identified_thrust_scale"] == pytest.approx(1 / 1.05, rel=1e-6)
+    assert emulation["identified_thrust_scale"] == pytest.approx(1 / 1.05, rel=1e-5)
     assert emulation["verdict"] == "faithful" and emulation["fidelity"] == "faithful"
     assert result["loop"]["vehicle_lag_s"] > 0
     header = series.read_text().splitlines()[0].split(",")

@@ -347,7 +347,8 @@ def emulation_vector(satellite: SatelliteSpec, lab: LabSpec, similarity: Similar
     gain : (3, 6) the GNC's feedback gain (:func:`feedback_gain`; zeros for feedback off).
     attitude_control : slew the heading with the satellite's torque authority.
     nominal : the quadrotor's model (the vehicle its controller was designed for): its specific
-        thrust and motor lag for the disturbance observer; without it the emulation passes lab forces.
+        thrust, motor lag and still-air aerodynamics (rotor drag, inflow, body and parasitic drag)
+        for the disturbance observer and the feed-forward; without it the emulation passes lab forces.
 
     Returns
     -------
@@ -367,6 +368,10 @@ def emulation_vector(satellite: SatelliteSpec, lab: LabSpec, similarity: Similar
     lab_forces = LAB_FORCES[lab.lab_forces] if nominal is not None else LAB_FORCES["pass"]
     specific = nominal.thrust_coefficient / nominal.mass_kg if nominal is not None else 0.0
     motor_lag = nominal is not None and nominal.motor_time_constant_s > 0.0
+    aerodynamics = {} if nominal is None else dict(
+        vehicle_mass=nominal.mass_kg, arm=nominal.arm_length_m, rotor_drag=nominal.rotor_drag_coefficient_kg_rad,
+        inflow=nominal.inflow_coefficient_kg_rad, body_drag=nominal.body_drag_n_s_m,
+        parasitic_drag=nominal.parasitic_drag_n_s2_m2)
     return EMULATION.pack(
         mode=MODE_IN_THE_LOOP, lab_forces=lab_forces, length_scale=sm.length_scale, time_scale=sm.time_scale,
         anchor=sm.anchor_lvlh_m, centre=sm.centre_lab_m, lab_from_lvlh=sm.lab_from_lvlh,
@@ -376,7 +381,8 @@ def emulation_vector(satellite: SatelliteSpec, lab: LabSpec, similarity: Similar
         feedback=bool(np.any(gain != 0.0)), gain=gain,
         disturbance=np.asarray(satellite.disturbances.force_lvlh_n, dtype=float) / mass_true,
         volume_min=lab.volume_min_m, volume_max=lab.volume_max_m, specific_thrust=specific, motor_lag=motor_lag,
-        identify_time=IDENTIFY_TIME_S, observer_time=OBSERVER_TIME_S,
+        motor_time_constant=nominal.motor_time_constant_s if nominal is not None else 0.0,
+        identify_time=IDENTIFY_TIME_S, observer_time=OBSERVER_TIME_S, **aerodynamics,
         yaw_control=attitude_control, yaw_target=sm.held_yaw_rad,
         yaw_alpha_max=design["alpha_max_rad_s2"],
         inertia_ratio=design["axis_inertia_kgm2"] / flown["axis_inertia_kgm2"],

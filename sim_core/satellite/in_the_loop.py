@@ -15,9 +15,13 @@ What the satellite's state is depends on ``lab.lab_forces`` (``E_LAB_FORCES``):
   in orbit time (CW with the GNC's delivered thrust and the satellite-side disturbances) and the
   quadrotor tracks it with its own feedback, its acceleration feed-forward corrected by the thrust
   scale identified over the first ``identify_time`` lab seconds (least squares of the measured
-  specific force on the one the vehicle's model gives at its measured rotor speeds and attitude).
-  A disturbance observer compares the measured acceleration with that model ever after: in
-  ``calibrate`` the force it finds (a push, wind, rotor drag), scaled to orbit, acts on the
+  specific force on the one the vehicle's model gives at its measured rotor speeds, attitude and
+  velocity). The model is the vehicle's whole identified model: its thrust and its aerodynamics in
+  still air (rotor drag, induced inflow, body and parasitic drag at the measured velocity,
+  :func:`_model_aero`), so the drag of the vehicle's own motion is the lab vehicle's, like its
+  mass; the feed-forward asks the thrust for that drag at the reference velocity too. A disturbance
+  observer compares the measured acceleration with that model ever after: in ``calibrate`` the
+  force it finds (a push, wind: what the model does not explain), scaled to orbit, acts on the
   satellite; in ``reject`` it does not, and the feed-forward cancels it instead. The vehicle's lag
   then only delays its tracking; it never enters the satellite's dynamics.
 
@@ -34,8 +38,9 @@ import math
 import numba
 import numpy as np
 
-from sim_core.layout import (R_ACCELERATION, R_POSITION, R_QUATERNION, R_VELOCITY, R_YAW, R_YAW_RATE, X_POSITION,
-                             X_QUATERNION, X_ROTOR_SPEED, X_VELOCITY, Layout, is_set)
+from sim_core.layout import (R_ACCELERATION, R_POSITION, R_QUATERNION, R_VELOCITY, R_YAW, R_YAW_RATE, X_BODY_RATE,
+                             X_POSITION, X_QUATERNION, X_ROTOR_SPEED, X_VELOCITY, Layout, is_set)
+from sim_core.rigid_body import aerodynamic_wrench, body_air_velocity, rotation_matrix
 from sim_core.vehicle import GRAVITY_M_S2
 
 EMULATION = Layout(
@@ -59,8 +64,15 @@ EMULATION = Layout(
     ("volume_max", 3),         # upper corner
     ("specific_thrust", 1),    # the quadrotor model's thrust per Σ Ω² per kg: b_nominal / m_nominal
     ("motor_lag", 1),          # 1: the model's rotors lag their command (rotor speeds change within a step)
+    ("motor_time_constant", 1),  # the model's motor lag τ_m (s)
     ("identify_time", 1),      # lab time over which the thrust scale is identified (s)
     ("observer_time", 1),      # time constant of the disturbance observer (lab s)
+    ("vehicle_mass", 1),       # the quadrotor model's mass (kg)
+    ("arm", 1),                # its arm length (m)
+    ("rotor_drag", 1),         # its rotor drag k_d (kg/rad)
+    ("inflow", 1),             # its induced inflow k_z (kg/rad)
+    ("body_drag", 3),          # its linear body drag per body axis (N s/m)
+    ("parasitic_drag", 3),     # its parasitic drag c_D per body axis (N s²/m²)
     ("yaw_control", 1),        # 1: the heading is slewed with the satellite's torque authority
     ("yaw_target", 1),         # held heading about lab z (rad)
     ("yaw_alpha_max", 1),      # angular-acceleration authority about the emulated axis (rad/s², orbit, design)
@@ -89,8 +101,15 @@ E_VOLUME_MIN = EMULATION.offset("volume_min")
 E_VOLUME_MAX = EMULATION.offset("volume_max")
 E_SPECIFIC_THRUST = EMULATION.offset("specific_thrust")
 E_MOTOR_LAG = EMULATION.offset("motor_lag")
+E_MOTOR_TIME_CONSTANT = EMULATION.offset("motor_time_constant")
 E_IDENTIFY_TIME = EMULATION.offset("identify_time")
 E_OBSERVER_TIME = EMULATION.offset("observer_time")
+E_VEHICLE_MASS = EMULATION.offset("vehicle_mass")
+E_ARM = EMULATION.offset("arm")
+E_ROTOR_DRAG = EMULATION.offset("rotor_drag")
+E_INFLOW = EMULATION.offset("inflow")
+E_BODY_DRAG = EMULATION.offset("body_drag")
+E_PARASITIC_DRAG = EMULATION.offset("parasitic_drag")
 E_YAW_CONTROL = EMULATION.offset("yaw_control")
 E_YAW_TARGET = EMULATION.offset("yaw_target")
 E_YAW_ALPHA_MAX = EMULATION.offset("yaw_alpha_max")
@@ -114,6 +133,8 @@ EMULATION_MEMORY = Layout(
     ("last_velocity", 3),      # measured lab velocity at the previous control step (m/s)
     ("last_thrust_axis", 3),   # measured body z in the lab at the previous control step
     ("last_speed_sq", 1),      # Σ Ω² at the previous control step ((rad/s)²)
+    ("last_speeds", 4),        # rotor speeds at the previous control step (rad/s)
+    ("last_aero", 3),          # the model's still-air aerodynamic specific force at the previous control step (lab m/s²)
     ("held", 1),               # 1 once the emulation left the flight volume and holds
     ("hold_position", 3),      # where it holds (lab m)
     ("left_at", 1),            # lab time it left the volume (s); 0 while it has not
@@ -132,6 +153,8 @@ M_FORCE_ESTIMATE = EMULATION_MEMORY.offset("force_estimate")
 M_LAST_VELOCITY = EMULATION_MEMORY.offset("last_velocity")
 M_LAST_THRUST_AXIS = EMULATION_MEMORY.offset("last_thrust_axis")
 M_LAST_SPEED_SQ = EMULATION_MEMORY.offset("last_speed_sq")
+M_LAST_AERO = EMULATION_MEMORY.offset("last_aero")
+M_LAST_SPEEDS = EMULATION_MEMORY.offset("last_speeds")
 M_HELD = EMULATION_MEMORY.offset("held")
 M_HOLD_POSITION = EMULATION_MEMORY.offset("hold_position")
 M_LEFT_AT = EMULATION_MEMORY.offset("left_at")
@@ -296,6 +319,47 @@ def _outside(emu, p):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def lagged_mean_square(before, after, tau, h):
+    """Mean of Ω² over a control period ``h`` of a rotor lagging a constant command with time constant ``tau``.
+
+    ``Ω(t) = c + (Ω₀ − c) e^{−t/τ}`` passes from ``before`` to ``after``, so its command is
+    ``c = (Ω₁ − Ω₀ e) / (1 − e)`` with ``e = e^{−h/τ}``, and
+    ``⟨Ω²⟩ = c² + 2 c d (τ/h)(1 − e) + d² (τ/2h)(1 − e²)``, ``d = Ω₀ − c``: exact, where the
+    trapezoid ``(Ω₀² + Ω₁²)/2`` is off by ``O((h/τ)²)`` of the change.
+    """
+    e = math.exp(-h / tau)
+    c = (after - before * e) / (1.0 - e)
+    d = before - c
+    return c * c + 2.0 * c * d * (tau / h) * (1.0 - e) + d * d * (0.5 * tau / h) * (1.0 - e * e)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _model_aero(emu, q, v, w, speeds, out):
+    """The quadrotor model's aerodynamic specific force (lab m/s²) at lab velocity ``v`` in still air.
+
+    :func:`sim_core.rigid_body.aerodynamic_wrench` with the model's coefficients (rotor drag, induced
+    inflow, body and parasitic drag) at attitude ``q``, body rates ``w`` and rotor speeds ``speeds``,
+    divided by the model's mass: what the vehicle's own motion through still air costs it, which a
+    lab knows from its vehicle's identification (wind is what it does not know).
+    """
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_matrix(q[0], q[1], q[2], q[3])
+    ux, uy, uz = body_air_velocity(r00, r01, r02, r10, r11, r12, r20, r21, r22, v[0], v[1], v[2])
+    fx, fy, fz, _, _, _ = aerodynamic_wrench(ux, uy, uz, w[0], w[1], w[2], speeds[0], speeds[1], speeds[2], speeds[3],
+                                             emu[E_ARM], emu[E_ROTOR_DRAG], emu[E_INFLOW], emu[E_BODY_DRAG],
+                                             emu[E_BODY_DRAG + 1], emu[E_BODY_DRAG + 2], emu[E_PARASITIC_DRAG],
+                                             emu[E_PARASITIC_DRAG + 1], emu[E_PARASITIC_DRAG + 2])
+    m = emu[E_VEHICLE_MASS]
+    if m > 0.0:
+        out[0] = (r00 * fx + r01 * fy + r02 * fz) / m
+        out[1] = (r10 * fx + r11 * fy + r12 * fz) / m
+        out[2] = (r20 * fx + r21 * fy + r22 * fz) / m
+    else:
+        out[0] = 0.0
+        out[1] = 0.0
+        out[2] = 0.0
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _observe(seen, emu, mem, dt_control):
     """Update the thrust-scale identification and the disturbance observer from the measured state."""
     axis = np.empty(3)
@@ -303,14 +367,26 @@ def _observe(seen, emu, mem, dt_control):
     speed_sq = 0.0
     for j in range(4):
         speed_sq += seen[X_ROTOR_SPEED + j] ** 2
-    # Rotor speeds over the last control period: the measured ones now (instant motors reach their
-    # command at once) or the mean of both ends (lagged motors).
-    before = mem[M_LAST_SPEED_SQ] if is_set(emu[E_MOTOR_LAG]) else speed_sq
-    c = 0.5 * emu[E_SPECIFIC_THRUST]
+    # Σ Ω² over the last control period: the measured one now (instant motors reach their command at
+    # once) or, with lagged motors, the exact mean of each rotor's first-order approach to its
+    # command between the two measured ends (the thrust axis taken as the mean of both ends).
+    mean_sq = speed_sq
+    lagged = is_set(emu[E_MOTOR_LAG]) and emu[E_MOTOR_TIME_CONSTANT] > 0.0
+    if lagged:
+        mean_sq = 0.0
+        for j in range(4):
+            mean_sq += lagged_mean_square(mem[M_LAST_SPEEDS + j], seen[X_ROTOR_SPEED + j], emu[E_MOTOR_TIME_CONSTANT],
+                                          dt_control)
+    c = emu[E_SPECIFIC_THRUST] * mean_sq
+    # The model's aerodynamics at the measured motion in still air, averaged over the period's ends.
+    aero = np.empty(3)
+    _model_aero(emu, seen[X_QUATERNION:X_QUATERNION + 4], seen[X_VELOCITY:X_VELOCITY + 3],
+                seen[X_BODY_RATE:X_BODY_RATE + 3], seen[X_ROTOR_SPEED:X_ROTOR_SPEED + 4], aero)
     model = np.empty(3)
     measured = np.empty(3)
     for j in range(3):
-        model[j] = c * (before * mem[M_LAST_THRUST_AXIS + j] + speed_sq * axis[j])
+        thrust_axis = 0.5 * (mem[M_LAST_THRUST_AXIS + j] + axis[j]) if lagged else axis[j]
+        model[j] = c * thrust_axis + 0.5 * (mem[M_LAST_AERO + j] + aero[j])
         measured[j] = (seen[X_VELOCITY + j] - mem[M_LAST_VELOCITY + j]) / dt_control
     measured[2] += GRAVITY_M_S2
     if mem[M_STEPS] * dt_control <= emu[E_IDENTIFY_TIME]:
@@ -331,6 +407,9 @@ def _observe(seen, emu, mem, dt_control):
     for j in range(3):
         mem[M_LAST_VELOCITY + j] = seen[X_VELOCITY + j]
         mem[M_LAST_THRUST_AXIS + j] = axis[j]
+        mem[M_LAST_AERO + j] = aero[j]
+    for j in range(4):
+        mem[M_LAST_SPEEDS + j] = seen[X_ROTOR_SPEED + j]
     mem[M_LAST_SPEED_SQ] = speed_sq
 
 
@@ -356,8 +435,14 @@ def _start(seen, emu, mem):
     speed_sq = 0.0
     for j in range(4):
         speed_sq += seen[X_ROTOR_SPEED + j] ** 2
+    aero = np.empty(3)
+    _model_aero(emu, q, seen[X_VELOCITY:X_VELOCITY + 3], seen[X_BODY_RATE:X_BODY_RATE + 3],
+                seen[X_ROTOR_SPEED:X_ROTOR_SPEED + 4], aero)
     for j in range(3):
         mem[M_LAST_THRUST_AXIS + j] = axis[j]
+        mem[M_LAST_AERO + j] = aero[j]
+    for j in range(4):
+        mem[M_LAST_SPEEDS + j] = seen[X_ROTOR_SPEED + j]
     mem[M_LAST_SPEED_SQ] = speed_sq
     mem[M_THRUST_SCALE] = 1.0
     mem[M_IDENTIFY_NUM] = 0.0
@@ -483,6 +568,17 @@ def satellite_command(seen, ref, emu, mem, dt_control, ref_out, thrust_out, delt
         for i in range(3):
             ref_out[R_ACCELERATION + i] /= sigma
         ref_out[R_ACCELERATION + 2] += GRAVITY_M_S2 * (1.0 / sigma - 1.0)
+    if following:
+        # The model's own aerodynamics at the reference velocity (still air) are asked of the thrust
+        # too: the controller's feed-forward knows thrust only, and the vehicle must not lag the
+        # satellite by the drag its motion costs. (The model's drag scales with σ as its thrust does:
+        # both are forces on the same mass, so it is removed after the division.)
+        aero_ff = np.empty(3)
+        still = np.zeros(3)
+        _model_aero(emu, seen[X_QUATERNION:X_QUATERNION + 4], ref_out[R_VELOCITY:R_VELOCITY + 3], still,
+                    seen[X_ROTOR_SPEED:X_ROTOR_SPEED + 4], aero_ff)
+        for i in range(3):
+            ref_out[R_ACCELERATION + i] -= aero_ff[i]
 
     # The flight volume: hold where the emulation leaves it.
     if not is_set(mem[M_HELD]) and (_outside(emu, seen[X_POSITION:X_POSITION + 3]) or _outside(emu, ref_out[R_POSITION:R_POSITION + 3])):
