@@ -130,6 +130,22 @@ def test_quadrotor_mass_error_stays_out_of_the_satellite(mass_scale):
         0.1 * nominal["satellite_delta_v_m_s"] + 0.01
 
 
+@pytest.mark.parametrize("before, after, tau", [(220.0, 231.0, 0.05), (231.0, 180.0, 0.072), (400.0, 400.0, 0.05)])
+def test_lagged_rotor_mean_square_is_the_integral_of_the_first_order_approach(before, after, tau):
+    from sim_core.satellite.in_the_loop import lagged_mean_square
+
+    h = 0.01
+    e = math.exp(-h / tau)
+    command = (after - before * e) / (1.0 - e)
+    t = np.linspace(0.0, h, 20001)
+    speed = command + (before - command) * np.exp(-t / tau)
+    assert speed[-1] == pytest.approx(after, rel=1e-12)
+    weights = np.full(t.size, 2.0)
+    weights[0] = weights[-1] = 1.0  # trapezoid on a fine grid: an independent quadrature of Ω(t)²
+    quadrature = float(np.sum(weights * speed**2) * (t[1] - t[0]) / 2.0) / h
+    assert lagged_mean_square(before, after, tau, h) == pytest.approx(quadrature, rel=1e-9)
+
+
 def test_pass_keeps_todays_behaviour_and_charges_the_mass_error_to_the_satellite():
     request = _example("circumnavigation_3u", plant={"mass_scale": 1.05}, lab__lab_forces="pass")
     _, run, emulation = _fly(request)
