@@ -102,7 +102,18 @@ class BatchResult:
         return self.records[..., FULL_STATE_SIZE:]
 
     def reference_of(self, index: int) -> np.ndarray:
-        """(R, 15) reference of member ``index``."""
+        """(R, 15) reference of member ``index``.
+
+        Parameters
+        ----------
+        index : int
+            Member.
+
+        Returns
+        -------
+        ndarray, shape (R, 15)
+            The member's reference samples.
+        """
         return self.reference[0 if self.reference.shape[0] == 1 else index]
 
     @cached_property
@@ -120,14 +131,17 @@ class RunResult:
 
     @property
     def scenario(self) -> Scenario:
+        """The scenario flown."""
         return self.batch.scenarios[self.index]
 
     @property
     def controller(self) -> Controller:
+        """The controller that flew it."""
         return self.batch.controllers[self.index]
 
     @property
     def metrics(self) -> dict[str, Any]:
+        """The run's metrics (:func:`sim_core.metrics.compute_metrics`)."""
         return self.batch.metrics[self.index]
 
     @property
@@ -142,18 +156,22 @@ class RunResult:
 
     @property
     def time_s(self) -> np.ndarray:
+        """(R,) times of the recorded rows (s), up to a divergence."""
         return self.batch.time_s[: self.valid_rows]
 
     @property
     def states(self) -> np.ndarray:
+        """(R, 17) states ``[p, v, q, ω, Ω]``."""
         return self.batch.states[self.index, : self.valid_rows]
 
     @property
     def inputs(self) -> np.ndarray:
+        """(R, 4) commanded ``U``."""
         return self.batch.inputs[self.index, : self.valid_rows]
 
     @property
     def reference(self) -> np.ndarray:
+        """(R, 15) reference samples."""
         return self.batch.reference_of(self.index)[: self.valid_rows]
 
     def series(self) -> np.ndarray:
@@ -205,12 +223,28 @@ class RunResult:
         return {name: table[:, j].tolist() for j, name in enumerate(columns)}
 
     def write_csv(self, path: str | Path) -> None:
-        """Write :meth:`extended_series` as CSV with a header row of its column names."""
+        """Write :meth:`extended_series` as CSV with a header row of its column names.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file written.
+        """
         columns, table = self.extended_series()
         np.savetxt(path, table, delimiter=",", header=",".join(columns), comments="", fmt="%.10g")
 
     def to_dict(self, include_series: bool = False) -> dict[str, Any]:
-        """JSON-ready result: scenario, controller design facts, metrics (and optionally the series)."""
+        """JSON-ready result: scenario, controller design facts, metrics (and optionally the series).
+
+        Parameters
+        ----------
+        include_series : bool
+            Add the series (:meth:`series_dict`).
+
+        Returns
+        -------
+        dict
+        """
         out: dict[str, Any] = {
             "metrics": self.metrics,
             "controller": self.controller.describe(),
@@ -235,6 +269,15 @@ def _check_same_grid(scenarios: Sequence[Scenario]) -> None:
 def build_controller(scenario: Scenario) -> Controller:
     """Build the scenario's controller from its nominal vehicle.
 
+    Parameters
+    ----------
+    scenario : Scenario
+        Its controller settings, nominal vehicle and design context.
+
+    Returns
+    -------
+    Controller
+
     Raises
     ------
     ParameterError
@@ -242,7 +285,7 @@ def build_controller(scenario: Scenario) -> Controller:
         anything else (``vehicle``, ``reference``, ...) where it is.
     """
     try:
-        return scenario.controller.build(scenario.nominal_vehicle, scenario)
+        return scenario.controller.build(scenario.nominal_vehicle, scenario.design_context)
     except ValidationError as exc:
         raise from_validation_error(exc, ("controller",)) from None
     except ParameterError as exc:
@@ -252,6 +295,47 @@ def build_controller(scenario: Scenario) -> Controller:
         raise (located[0] if len(located) == 1 else ParameterErrors(located)) from None
     except ValueError as exc:
         raise ParameterError("controller", str(exc)) from None
+
+
+def build_controllers(scenarios: Sequence[Scenario]) -> list[Controller]:
+    """Each scenario's controller, designed once per distinct nominal vehicle, settings and design context.
+
+    A batch given as a list of scenarios (a sweep of plants, seeds or initial states) shares one
+    design instead of solving it per member: the members' vehicle specifications, controller
+    settings and :attr:`~sim_core.scenario.Scenario.design_context` say whether two designs would
+    be the same (the plant never enters a design).
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+
+    Returns
+    -------
+    list of Controller
+        One per scenario; members with equal design inputs share one object.
+
+    Raises
+    ------
+    ParameterError
+        As :func:`build_controller`, for the first member whose controller cannot be built.
+    """
+    designs: dict[tuple[str, str, Any], Controller] = {}
+    keys: dict[tuple[int, int, int], tuple[str, str, Any]] = {}  # by the members' sub-model objects
+    out = []
+    for s in scenarios:
+        ids = (id(s.vehicle), id(s.controller), id(s.reference))
+        key = keys.get(ids)
+        if key is None:
+            try:
+                context = s.design_context
+            except ParameterError:
+                context = None  # build_controller reports it where it belongs
+            key = keys[ids] = (s.vehicle.model_dump_json(), s.controller.model_dump_json(), context)
+        controller = designs.get(key) if key[2] is not None else None
+        if controller is None:
+            controller = designs[key] = build_controller(s)
+        out.append(controller)
+    return out
 
 
 class SimulationStopped(RuntimeError):
@@ -283,6 +367,15 @@ class PackedBatch:
 
     def sample_reference(self, t: np.ndarray) -> np.ndarray:
         """(1 or N, len(t), 15) contiguous reference samples at times ``t`` (s).
+
+        Parameters
+        ----------
+        t : ndarray, shape (S,)
+            Times (s).
+
+        Returns
+        -------
+        ndarray, shape (1 or N, S, 15)
 
         Raises
         ------
@@ -362,6 +455,16 @@ def _emulation_row(scenario: Scenario) -> np.ndarray:
 def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller]) -> PackedBatch:
     """Pack members and their controllers into the arrays of the compiled loop.
 
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+    controllers : sequence of Controller
+        One per scenario.
+
+    Returns
+    -------
+    PackedBatch
+
     Raises
     ------
     ParameterError
@@ -409,6 +512,22 @@ def chunk_control_steps(scenario: Scenario, record_every: int, references: int, 
     simulated time when given; and never more than :data:`REFERENCE_CHUNK_BYTES` of reference
     samples for ``references`` distinct references (however long the run), so memory does not
     grow with the duration.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Gives the time grid.
+    record_every : int
+        Recorded physics steps.
+    references : int
+        Distinct references of the batch.
+    chunk_s : float or None
+        Simulated time per chunk asked for (s).
+
+    Returns
+    -------
+    int
+        Control steps per chunk.
     """
     total = scenario.control_steps
     align = record_every // math.gcd(record_every, scenario.substeps)
@@ -440,6 +559,11 @@ def estimate_memory_bytes(scenario: Scenario, members: int = 1, record_every: in
         Physics steps per recorded row.
     references : int
         Distinct references among the members (1 when they share one).
+
+    Returns
+    -------
+    int
+        Bytes.
     """
     rows = scenario.steps // record_every + 1
     chunk = chunk_control_steps(scenario, record_every, references, None)
@@ -468,7 +592,8 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
         loop use every step regardless).
     controllers : sequence of Controller, optional
         Already-built controllers (e.g. one design shared by a Monte Carlo batch); by default each
-        scenario's controller is built from its nominal vehicle.
+        scenario's controller is built from its nominal vehicle, once per distinct design
+        (:func:`build_controllers`).
     chunk_s : float, optional
         Compute in chunks of about this much simulated time (s); the result is identical. With
         ``on_chunk`` this streams a run while it computes. Long runs are chunked regardless (see
@@ -505,7 +630,7 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
     first = scenarios[0]
     n = len(scenarios)
     if controllers is None:
-        controllers = [build_controller(s) for s in scenarios]
+        controllers = build_controllers(scenarios)
     controllers = list(controllers)
     packed = pack_batch(scenarios, controllers)
 
@@ -527,8 +652,12 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
         s0, s1 = k0 * first.substeps, (k0 + kc) * first.substeps
         r0, r1 = s0 // record_every, s1 // record_every
         single = kc == total
-        buf = rec if single else np.ascontiguousarray(rec[:, r0:r1 + 1])
-        sat_buf = sat_rec if single else np.ascontiguousarray(sat_rec[:, r0:r1 + 1])
+        if single:
+            buf, sat_buf = rec, sat_rec
+        else:  # the loop writes every row of a chunk but the first, which holds the previous chunk's last state
+            buf = np.empty((n, r1 + 1 - r0, RECORD_SIZE))
+            buf[:, 0] = rec[:, r0]
+            sat_buf = np.ascontiguousarray(sat_rec[:, r0:r1 + 1])
         ref_part = packed.sample_reference(np.arange(s0, s1 + 1) * dt)
         loop(arrays, ChunkArrays(ref_part, buf, sat_buf, dt, first.substeps, k0, kc, record_every,
                                  packed.limits.copy()))
@@ -559,6 +688,17 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
 def simulate(scenario: Scenario, record_every: int = 1, chunk_s: float | None = None,
              on_chunk: Callable[[np.ndarray, np.ndarray], None] | None = None,
              should_stop: Callable[[], bool] | None = None, kernel: str = "vectorised") -> RunResult:
-    """Run one scenario (a batch of one); see :func:`simulate_batch` for the arguments."""
+    """Run one scenario (a batch of one); see :func:`simulate_batch` for the arguments.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    record_every, chunk_s, on_chunk, should_stop, kernel
+        As :func:`simulate_batch`.
+
+    Returns
+    -------
+    RunResult
+    """
     return simulate_batch([scenario], record_every=record_every, chunk_s=chunk_s, on_chunk=on_chunk,
                           should_stop=should_stop, kernel=kernel)[0]

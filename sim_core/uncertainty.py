@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from sim_core.errors import ParameterError, ParameterErrors, field_path, validation_errors
 from sim_core.metrics import METRIC_ROWS, metric_record_every
 from sim_core.scenario import Scenario, plant_vectors
+from sim_core.ranges import Integer
 from sim_core.simulate import build_controller, simulate_batch
 
 PLANT_FIELDS = ("mass_scale", "inertia_scale", "thrust_coefficient_scale", "drag_coefficient_scale")
@@ -37,10 +38,10 @@ class Distribution(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     distribution: Literal["normal", "uniform"] = "normal"
-    mean: float = Field(1.0, gt=0, le=10)
-    std: float = Field(0.1, ge=0, le=5)
-    low: float = Field(0.05, gt=0, le=10)
-    high: float = Field(3.0, gt=0, le=10)
+    mean: float = Field(1.0, strict=True, gt=0, le=10)
+    std: float = Field(0.1, strict=True, ge=0, le=5)
+    low: float = Field(0.05, strict=True, gt=0, le=10)
+    high: float = Field(3.0, strict=True, gt=0, le=10)
 
     @model_validator(mode="after")
     def _ordered(self) -> Distribution:
@@ -67,8 +68,8 @@ class MonteCarloSpec(BaseModel):
     """Draw ``runs`` plants; the controller stays designed for the nominal vehicle."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    runs: int = Field(100, ge=1, le=100_000, description="Number of members.")
-    seed: int = Field(0, ge=0, lt=2**32, description="Seed of the draws (same seed, same plants).")
+    runs: Integer = Field(100, ge=1, le=100_000, description="Number of members.")
+    seed: Integer = Field(0, ge=0, lt=2**32, description="Seed of the draws (same seed, same plants).")
     mass_scale: Distribution | None = Field(default_factory=lambda: Distribution(std=0.1))
     inertia_scale: Distribution | None = None
     thrust_coefficient_scale: Distribution | None = None
@@ -77,7 +78,7 @@ class MonteCarloSpec(BaseModel):
     satellite_inertia_scale: Distribution | None = Field(None, description="Flown satellite inertia / design inertia.")
     satellite_thrust_scale: Distribution | None = Field(None, description="Delivered / commanded satellite thrust.")
     satellite_thrust_misalignment_std_deg: float = Field(
-        0.0, ge=0, le=30, description="Std of each component of the satellite's thrust misalignment rotation (deg), normal, clipped to ±90.")
+        0.0, strict=True, ge=0, le=30, description="Std of each component of the satellite's thrust misalignment rotation (deg), normal, clipped to ±90.")
 
 
 class SweepSpec(BaseModel):

@@ -48,7 +48,7 @@ def build_router() -> APIRouter:
             lag = _vehicle_response(request.vehicle.model_dump_json(), request.lab.emulation_tilt_limit_deg)
         except (ValidationError, ParameterError):
             lag = None  # the mapping itself says what is wrong
-        with state.run_slots:
+        with state.mapping_slots or state.run_slots:  # its own queue: previews never wait behind runs
             result = map_satellite(request, vehicle=lag)
         return json_response(result)
 
