@@ -142,20 +142,14 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 LEVELS = ("module", "function", "type_checking")
 
-REMOVED_BY_ISSUE_25 = "removed by issue 25 (the satellite layer's split)"
 LOCAL_IMPORT_REASONS: dict[tuple[str, str], str] = {
     ("sim_core.trajectories.polynomial", "sim_core.flight.piecewise"):
         "start-up time: the fitting module serves only polynomial references, and the scenario schema "
         "imports this module for every run",
-    ("sim_core.trajectories.satellite", "sim_core.satellite.mapping"): REMOVED_BY_ISSUE_25,
-    ("sim_core.trajectories.satellite", "sim_core.satellite.emulation"): REMOVED_BY_ISSUE_25,
 }
 """(importing module, imported module) -> why the import is inside a function."""
 
-MUTUAL_IMPORTS_ALLOWED: dict[frozenset[str], str] = {
-    frozenset({"sim_core.satellite.in_the_loop", "sim_core.satellite.mapping"}): REMOVED_BY_ISSUE_25,
-    frozenset({"sim_core.satellite.maneuvers", "sim_core.satellite.specification"}): REMOVED_BY_ISSUE_25,
-}
+MUTUAL_IMPORTS_ALLOWED: dict[frozenset[str], str] = {}
 """Pairs of modules of one layer that still import each other (at some level), and why."""
 
 

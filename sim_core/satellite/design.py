@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import control
 import numpy as np
@@ -18,7 +18,6 @@ from sim_core.satellite.in_the_loop import EMULATION, EMULATION_SIZE, LAB_FORCES
 from sim_core.satellite.relative_motion import cw_system_matrix
 
 if TYPE_CHECKING:
-    from sim_core.satellite.similarity import SimilarityMap
     from sim_core.satellite.specification import (LabSpec, SatelliteControllerSettings, SatellitePerturbation,
                                                   SatelliteSpec)
     from sim_core.vehicle import VehicleParameters
@@ -31,6 +30,25 @@ OBSERVER_TIME_S = 0.05
 """Time constant of the disturbance observer (lab s)."""
 LAG_MARGIN = 2.0
 """The pass-mode loop must stay stable with the vehicle this many times slower: λ_T ≥ LAG_MARGIN × the smallest stable λ_T."""
+
+
+class SimilarityMap(Protocol):
+    """What the design reads of a :class:`sim_core.satellite.similarity.SimilarityMap` (the space-time map).
+
+    Named structurally so that the design does not import the similarity module, which builds on it
+    (the satellite layer's modules do not import each other, ``tests/test_import_graph.py``).
+    """
+
+    length_scale: float
+    time_scale: float
+    anchor_lvlh_m: np.ndarray
+    centre_lab_m: np.ndarray
+    lab_from_lvlh: np.ndarray
+    held_attitude_lab: np.ndarray
+
+    @property
+    def held_yaw_rad(self) -> float:
+        """Heading of the held attitude about lab z (rad)."""
 
 
 def thrust_authority_lvlh(rotation_body_to_lvlh: np.ndarray, thrust_max_n: np.ndarray) -> np.ndarray:

@@ -326,6 +326,20 @@ def lagged_mean_square(before, after, tau, h):
     ``c = (Ω₁ − Ω₀ e) / (1 − e)`` with ``e = e^{−h/τ}``, and
     ``⟨Ω²⟩ = c² + 2 c d (τ/h)(1 − e) + d² (τ/2h)(1 − e²)``, ``d = Ω₀ − c``: exact, where the
     trapezoid ``(Ω₀² + Ω₁²)/2`` is off by ``O((h/τ)²)`` of the change.
+
+    Parameters
+    ----------
+    before, after : float
+        The rotor's measured speed at the start and the end of the period (rad/s).
+    tau : float
+        The motor's time constant (s), positive.
+    h : float
+        The control period (s), positive.
+
+    Returns
+    -------
+    float
+        ``⟨Ω²⟩`` over the period ((rad/s)²).
     """
     e = math.exp(-h / tau)
     c = (after - before * e) / (1.0 - e)
