@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from sim_core.controllers.base import Controller
+from sim_core.controllers.kernel import run_controller
 from sim_core.layout import R_ACCELERATION, R_POSITION, R_QUATERNION, R_VELOCITY, REFERENCE_SIZE
 from sim_core.linearize import Z_U, ZETA_POSITION, ZETA_VELOCITY, hover_linearization, state_from_zeta
 from sim_core.satellite.design import VehicleResponse
@@ -41,7 +42,7 @@ def _law(controller: Controller, zeta: np.ndarray, acceleration: np.ndarray, dt:
     ref[R_ACCELERATION:R_ACCELERATION + 3] = acceleration
     ref[R_QUATERNION] = 1.0  # heading 0
     memory = np.tile(controller.initial_memory(), (1, 1))
-    return controller(0.0, x, ref, dt, memory)[0]
+    return run_controller(controller, 0.0, x, ref, dt, memory)[0]
 
 
 def closed_loop_model(controller: Controller, vehicle: VehicleParameters, control_period_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
