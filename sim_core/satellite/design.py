@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import control
 import numpy as np
@@ -18,7 +18,6 @@ from sim_core.satellite.in_the_loop import EMULATION, EMULATION_SIZE, LAB_FORCES
 from sim_core.satellite.relative_motion import cw_system_matrix
 
 if TYPE_CHECKING:
-    from sim_core.satellite.similarity import SimilarityMap
     from sim_core.satellite.specification import (LabSpec, SatelliteControllerSettings, SatellitePerturbation,
                                                   SatelliteSpec)
     from sim_core.vehicle import VehicleParameters
@@ -31,6 +30,25 @@ OBSERVER_TIME_S = 0.05
 """Time constant of the disturbance observer (lab s)."""
 LAG_MARGIN = 2.0
 """The pass-mode loop must stay stable with the vehicle this many times slower: λ_T ≥ LAG_MARGIN × the smallest stable λ_T."""
+
+
+class SimilarityMap(Protocol):
+    """What the design reads of a :class:`sim_core.satellite.similarity.SimilarityMap` (the space-time map).
+
+    Named structurally so that the design does not import the similarity module, which builds on it
+    (the satellite layer's modules do not import each other, ``tests/test_import_graph.py``).
+    """
+
+    length_scale: float
+    time_scale: float
+    anchor_lvlh_m: np.ndarray
+    centre_lab_m: np.ndarray
+    lab_from_lvlh: np.ndarray
+    held_attitude_lab: np.ndarray
+
+    @property
+    def held_yaw_rad(self) -> float:
+        """Heading of the held attitude about lab z (rad)."""
 
 
 def thrust_authority_lvlh(rotation_body_to_lvlh: np.ndarray, thrust_max_n: np.ndarray) -> np.ndarray:
@@ -347,7 +365,8 @@ def emulation_vector(satellite: SatelliteSpec, lab: LabSpec, similarity: Similar
     gain : (3, 6) the GNC's feedback gain (:func:`feedback_gain`; zeros for feedback off).
     attitude_control : slew the heading with the satellite's torque authority.
     nominal : the quadrotor's model (the vehicle its controller was designed for): its specific
-        thrust and motor lag for the disturbance observer; without it the emulation passes lab forces.
+        thrust, motor lag and still-air aerodynamics (rotor drag, inflow, body and parasitic drag)
+        for the disturbance observer and the feed-forward; without it the emulation passes lab forces.
 
     Returns
     -------
@@ -367,6 +386,10 @@ def emulation_vector(satellite: SatelliteSpec, lab: LabSpec, similarity: Similar
     lab_forces = LAB_FORCES[lab.lab_forces] if nominal is not None else LAB_FORCES["pass"]
     specific = nominal.thrust_coefficient / nominal.mass_kg if nominal is not None else 0.0
     motor_lag = nominal is not None and nominal.motor_time_constant_s > 0.0
+    aerodynamics = {} if nominal is None else dict(
+        vehicle_mass=nominal.mass_kg, arm=nominal.arm_length_m, rotor_drag=nominal.rotor_drag_coefficient_kg_rad,
+        inflow=nominal.inflow_coefficient_kg_rad, body_drag=nominal.body_drag_n_s_m,
+        parasitic_drag=nominal.parasitic_drag_n_s2_m2)
     return EMULATION.pack(
         mode=MODE_IN_THE_LOOP, lab_forces=lab_forces, length_scale=sm.length_scale, time_scale=sm.time_scale,
         anchor=sm.anchor_lvlh_m, centre=sm.centre_lab_m, lab_from_lvlh=sm.lab_from_lvlh,
@@ -376,7 +399,8 @@ def emulation_vector(satellite: SatelliteSpec, lab: LabSpec, similarity: Similar
         feedback=bool(np.any(gain != 0.0)), gain=gain,
         disturbance=np.asarray(satellite.disturbances.force_lvlh_n, dtype=float) / mass_true,
         volume_min=lab.volume_min_m, volume_max=lab.volume_max_m, specific_thrust=specific, motor_lag=motor_lag,
-        identify_time=IDENTIFY_TIME_S, observer_time=OBSERVER_TIME_S,
+        motor_time_constant=nominal.motor_time_constant_s if nominal is not None else 0.0,
+        identify_time=IDENTIFY_TIME_S, observer_time=OBSERVER_TIME_S, **aerodynamics,
         yaw_control=attitude_control, yaw_target=sm.held_yaw_rad,
         yaw_alpha_max=design["alpha_max_rad_s2"],
         inertia_ratio=design["axis_inertia_kgm2"] / flown["axis_inertia_kgm2"],
