@@ -189,20 +189,29 @@ def main() -> None:
             cold, _ = run_batch(client, {**spec, "monte_carlo": {**spec["monte_carlo"], "runs": 8}})
             parsed = BatchSpec.model_validate(spec)
             run_chunk(parsed, 0, 2)
-            pool_times, raw_times_batch = [], []
+            pool_times, raw_times_batch, pool_cpu, raw_cpu = [], [], [], []
+            server_pid = server.process.pid if isinstance(server, ServerProcess) else None
             for _ in range(args.repeats):  # alternated, so that both see the same outside load
+                cpu0 = _tree_cpu_s(server_pid)
                 pool_wall, batch = run_batch(client, spec)
+                cpu1 = _tree_cpu_s(server_pid)
                 pool_times.append(pool_wall)
+                pool_cpu.append(None if cpu0 is None or cpu1 is None else cpu1 - cpu0)
+                start_cpu = time.process_time()
                 raw_times_batch.append(_timed(lambda: run_chunk(parsed, 0, parsed.size)))
+                raw_cpu.append(time.process_time() - start_cpu)
 
         print(f"first batch (8 runs) incl. starting the pool: {cold:.2f} s")
         ratios = [p / r for p, r in zip(pool_times, raw_times_batch)]
         print(f"Monte Carlo batch of {args.runs} x 10 s on the local pool ({workers} processes, chunks of "
               f"{batch['chunk_size']}), POST to done, against the same members as one raw sim_core batch "
               f"in-process, alternated {args.repeats} times:")
-        for p, r, q in zip(pool_times, raw_times_batch, ratios):
-            print(f"  pool {p:.2f} s, in-process {r:.2f} s: ratio {q:.2f}x")
-        print(f"  median ratio {statistics.median(ratios):.2f}x (aim <= 1.25x)")
+        for p, r, q, pc, rc in zip(pool_times, raw_times_batch, ratios, pool_cpu, raw_cpu):
+            cpu = f"; CPU {pc:.2f} s (server and workers) / {rc:.2f} s = {pc / rc:.2f}x" if pc is not None else ""
+            print(f"  pool {p:.2f} s, in-process {r:.2f} s: ratio {q:.2f}x{cpu}")
+        print(f"  median ratio {statistics.median(ratios):.2f}x (aim <= 1.25x)"
+              + (f"; median CPU ratio {statistics.median(pc / rc for pc, rc in zip(pool_cpu, raw_cpu)):.2f}x "
+                 "(what outside load cannot inflate: the pool's own overhead)" if None not in pool_cpu else ""))
         print(f"batch summary check: energy_j mean {batch['summary']['energy_j']['mean']:.3f} J over "
               f"{batch['summary']['energy_j']['count']} members")
 
@@ -249,6 +258,32 @@ def _series_stored(client: httpx.Client, run: dict) -> float:
         time.sleep(0.0005)
         run = client.get(f"/api/runs/{run['id']}").raise_for_status().json()
     return time.perf_counter()
+
+
+def _tree_cpu_s(pid: int | None) -> float | None:
+    """CPU seconds (user + system) used so far by process ``pid`` and its live descendants (Linux
+    ``/proc``; None elsewhere or without a pid). The pool's workers live as long as the server, so
+    a difference over a batch is the batch's CPU time in the server and its workers."""
+    if pid is None or not os.path.isdir("/proc"):
+        return None
+    parents, times = {}, {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parents[int(entry)] = int(fields[1])
+        times[int(entry)] = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    tree, frontier = {pid}, [pid]
+    while frontier:
+        parent = frontier.pop()
+        children = [p for p, pp in parents.items() if pp == parent and p not in tree]
+        tree.update(children)
+        frontier.extend(children)
+    return sum(times.get(p, 0.0) for p in tree)
 
 
 def _timed(fn) -> float:

@@ -203,6 +203,22 @@ def _init_local_worker(threads: int, parent_pid: int) -> None:
     import numba
 
     numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    _limit_blas_threads(threads)
+
+
+def _limit_blas_threads(threads: int) -> None:
+    """BLAS (numpy's and scipy's OpenBLAS) on this worker's share of the cores.
+
+    Each OpenBLAS copy starts a thread per core and, after every call (the metrics' and the
+    designs' small matrix work), its threads spin for a while waiting for more: with a worker per
+    core, every worker's spinning threads take the cores the other workers compute on.
+    """
+    try:
+        import scipy.linalg  # noqa: F401 (loads scipy's own OpenBLAS, so that the limit reaches it)
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional
+        return
+    threadpool_limits(limits=max(1, threads), user_api="blas")  # kept for the process's life
 
 
 class LocalBackend:

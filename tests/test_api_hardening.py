@@ -275,3 +275,18 @@ def test_quadsat_batch_refuses_an_impossible_draw_before_flying_any_member(tmp_p
     assert "monte_carlo.mass_scale" in proc.stderr and "member" in proc.stderr
     assert "members," not in proc.stderr  # no progress line: nothing was flown
     assert proc.stdout == ""
+
+
+# --- the batch path ------------------------------------------------------------------------------------
+def test_chunks_look_at_their_cancel_signal_by_work_not_by_simulated_second():
+    from server.executor import CANCEL_CHECK_S, CANCEL_CHECK_WALL_S, SLOW_VEHICLE_STEPS_PER_S, cancel_check_s
+
+    # A pool chunk of a 10 s Monte Carlo at 1 kHz (125 members) runs in one go: no split, no record copies.
+    assert cancel_check_s(1000.0, 125) > 10.0
+    # Four members at 8 kHz for 600 s (tests/test_api_batch_faults.py's progress test) still look often.
+    assert 600.0 / cancel_check_s(8000.0, 4) > 10
+    # Never more often than every simulated second; the work between two looks is the same at any size.
+    assert cancel_check_s(20_000.0, 10_000) == CANCEL_CHECK_S
+    for members in (1, 7, 125):
+        look = cancel_check_s(1000.0, members)
+        assert look == max(CANCEL_CHECK_S, CANCEL_CHECK_WALL_S * SLOW_VEHICLE_STEPS_PER_S / (1000.0 * members))
