@@ -29,7 +29,7 @@ class DisturbanceSettings(BaseModel):
                                      f"{range_text(-MAX_TORQUE_NM, MAX_TORQUE_NM)}: that force at the longest arm "
                                      "and more.")
     wind_m_s: tuple[_Wind, _Wind, _Wind] = Field(
-        (0.0, 0.0, 0.0), description="Constant wind velocity, inertial (m/s); acts through body drag. Plausible range "
+        (0.0, 0.0, 0.0), description="Constant wind velocity, inertial (m/s); acts through the rotor drag, induced inflow and body drag of the vehicle. Plausible range "
                                      f"of each component {range_text(-MAX_WIND_M_S, MAX_WIND_M_S)}: above the "
                                      "strongest tornado winds measured.")
     gust_std_m_s: float = plausible(0.0, 0, 50, description="Gust velocity standard deviation per axis (m/s).",

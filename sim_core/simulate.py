@@ -63,6 +63,9 @@ class BatchResult:
         Physics steps between recorded rows.
     wall_time_s : float
         Time the compiled loop took.
+    emulation_memory : ndarray, shape (N, EMULATION_MEMORY_SIZE)
+        Satellite-in-the-loop members: the law's memory at the end (where the satellite started,
+        the identified thrust scale, whether and when it left the flight volume).
     """
 
     scenarios: list[Scenario]
@@ -75,6 +78,7 @@ class BatchResult:
     record_every: int
     wall_time_s: float
     satellite_thrust: np.ndarray | None = None
+    emulation_memory: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.scenarios)
@@ -98,7 +102,18 @@ class BatchResult:
         return self.records[..., FULL_STATE_SIZE:]
 
     def reference_of(self, index: int) -> np.ndarray:
-        """(R, 15) reference of member ``index``."""
+        """(R, 15) reference of member ``index``.
+
+        Parameters
+        ----------
+        index : int
+            Member.
+
+        Returns
+        -------
+        ndarray, shape (R, 15)
+            The member's reference samples.
+        """
         return self.reference[0 if self.reference.shape[0] == 1 else index]
 
     @cached_property
@@ -116,14 +131,17 @@ class RunResult:
 
     @property
     def scenario(self) -> Scenario:
+        """The scenario flown."""
         return self.batch.scenarios[self.index]
 
     @property
     def controller(self) -> Controller:
+        """The controller that flew it."""
         return self.batch.controllers[self.index]
 
     @property
     def metrics(self) -> dict[str, Any]:
+        """The run's metrics (:func:`sim_core.metrics.compute_metrics`)."""
         return self.batch.metrics[self.index]
 
     @property
@@ -138,18 +156,22 @@ class RunResult:
 
     @property
     def time_s(self) -> np.ndarray:
+        """(R,) times of the recorded rows (s), up to a divergence."""
         return self.batch.time_s[: self.valid_rows]
 
     @property
     def states(self) -> np.ndarray:
+        """(R, 17) states ``[p, v, q, ω, Ω]``."""
         return self.batch.states[self.index, : self.valid_rows]
 
     @property
     def inputs(self) -> np.ndarray:
+        """(R, 4) commanded ``U``."""
         return self.batch.inputs[self.index, : self.valid_rows]
 
     @property
     def reference(self) -> np.ndarray:
+        """(R, 15) reference samples."""
         return self.batch.reference_of(self.index)[: self.valid_rows]
 
     def series(self) -> np.ndarray:
@@ -201,12 +223,28 @@ class RunResult:
         return {name: table[:, j].tolist() for j, name in enumerate(columns)}
 
     def write_csv(self, path: str | Path) -> None:
-        """Write :meth:`extended_series` as CSV with a header row of its column names."""
+        """Write :meth:`extended_series` as CSV with a header row of its column names.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file written.
+        """
         columns, table = self.extended_series()
         np.savetxt(path, table, delimiter=",", header=",".join(columns), comments="", fmt="%.10g")
 
     def to_dict(self, include_series: bool = False) -> dict[str, Any]:
-        """JSON-ready result: scenario, controller design facts, metrics (and optionally the series)."""
+        """JSON-ready result: scenario, controller design facts, metrics (and optionally the series).
+
+        Parameters
+        ----------
+        include_series : bool
+            Add the series (:meth:`series_dict`).
+
+        Returns
+        -------
+        dict
+        """
         out: dict[str, Any] = {
             "metrics": self.metrics,
             "controller": self.controller.describe(),
@@ -231,6 +269,15 @@ def _check_same_grid(scenarios: Sequence[Scenario]) -> None:
 def build_controller(scenario: Scenario) -> Controller:
     """Build the scenario's controller from its nominal vehicle.
 
+    Parameters
+    ----------
+    scenario : Scenario
+        Its controller settings, nominal vehicle and design context.
+
+    Returns
+    -------
+    Controller
+
     Raises
     ------
     ParameterError
@@ -238,7 +285,7 @@ def build_controller(scenario: Scenario) -> Controller:
         anything else (``vehicle``, ``reference``, ...) where it is.
     """
     try:
-        return scenario.controller.build(scenario.nominal_vehicle, scenario)
+        return scenario.controller.build(scenario.nominal_vehicle, scenario.design_context)
     except ValidationError as exc:
         raise from_validation_error(exc, ("controller",)) from None
     except ParameterError as exc:
@@ -248,6 +295,47 @@ def build_controller(scenario: Scenario) -> Controller:
         raise (located[0] if len(located) == 1 else ParameterErrors(located)) from None
     except ValueError as exc:
         raise ParameterError("controller", str(exc)) from None
+
+
+def build_controllers(scenarios: Sequence[Scenario]) -> list[Controller]:
+    """Each scenario's controller, designed once per distinct nominal vehicle, settings and design context.
+
+    A batch given as a list of scenarios (a sweep of plants, seeds or initial states) shares one
+    design instead of solving it per member: the members' vehicle specifications, controller
+    settings and :attr:`~sim_core.scenario.Scenario.design_context` say whether two designs would
+    be the same (the plant never enters a design).
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+
+    Returns
+    -------
+    list of Controller
+        One per scenario; members with equal design inputs share one object.
+
+    Raises
+    ------
+    ParameterError
+        As :func:`build_controller`, for the first member whose controller cannot be built.
+    """
+    designs: dict[tuple[str, str, Any], Controller] = {}
+    keys: dict[tuple[int, int, int], tuple[str, str, Any]] = {}  # by the members' sub-model objects
+    out = []
+    for s in scenarios:
+        ids = (id(s.vehicle), id(s.controller), id(s.reference))
+        key = keys.get(ids)
+        if key is None:
+            try:
+                context = s.design_context
+            except ParameterError:
+                context = None  # build_controller reports it where it belongs
+            key = keys[ids] = (s.vehicle.model_dump_json(), s.controller.model_dump_json(), context)
+        controller = designs.get(key) if key[2] is not None else None
+        if controller is None:
+            controller = designs[key] = build_controller(s)
+        out.append(controller)
+    return out
 
 
 class SimulationStopped(RuntimeError):
@@ -279,6 +367,15 @@ class PackedBatch:
 
     def sample_reference(self, t: np.ndarray) -> np.ndarray:
         """(1 or N, len(t), 15) contiguous reference samples at times ``t`` (s).
+
+        Parameters
+        ----------
+        t : ndarray, shape (S,)
+            Times (s).
+
+        Returns
+        -------
+        ndarray, shape (1 or N, S, 15)
 
         Raises
         ------
@@ -350,13 +447,23 @@ def _padded(values: np.ndarray, size: int) -> np.ndarray:
     return row
 
 
-def _emulation_row(reference: Any) -> np.ndarray:
-    vector = getattr(reference, "emulation_vector", None)
-    return np.zeros(EMULATION_SIZE) if vector is None else vector()
+def _emulation_row(scenario: Scenario) -> np.ndarray:
+    vector = getattr(scenario.reference, "emulation_vector", None)
+    return np.zeros(EMULATION_SIZE) if vector is None else vector(scenario.nominal_vehicle)
 
 
 def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller]) -> PackedBatch:
     """Pack members and their controllers into the arrays of the compiled loop.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+    controllers : sequence of Controller
+        One per scenario.
+
+    Returns
+    -------
+    PackedBatch
 
     Raises
     ------
@@ -373,7 +480,8 @@ def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller])
     params, parameter_index = _distinct_parameters(controllers)
     m_size = max(c.memory_size for c in controllers)
     memory = _rows_by_identity(controllers, lambda c: _padded(c.initial_memory(), m_size))
-    emulation = _rows_by_identity(reference_objects, _emulation_row)
+    # The satellite's law needs the quadrotor's model (its disturbance observer).
+    emulation = _rows_by_identity(scenarios, _emulation_row, key=lambda s: (id(s.reference), id(s.nominal_vehicle)))
     limits = _rows_by_identity([s.divergence for s in scenarios], lambda d: (d.max_distance_m, d.max_body_rate_rad_s))
     if np.ptp(limits, axis=0).any():
         # The loop takes one set of limits; members with different limits run in their own batches.
@@ -404,6 +512,22 @@ def chunk_control_steps(scenario: Scenario, record_every: int, references: int, 
     simulated time when given; and never more than :data:`REFERENCE_CHUNK_BYTES` of reference
     samples for ``references`` distinct references (however long the run), so memory does not
     grow with the duration.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Gives the time grid.
+    record_every : int
+        Recorded physics steps.
+    references : int
+        Distinct references of the batch.
+    chunk_s : float or None
+        Simulated time per chunk asked for (s).
+
+    Returns
+    -------
+    int
+        Control steps per chunk.
     """
     total = scenario.control_steps
     align = record_every // math.gcd(record_every, scenario.substeps)
@@ -435,6 +559,11 @@ def estimate_memory_bytes(scenario: Scenario, members: int = 1, record_every: in
         Physics steps per recorded row.
     references : int
         Distinct references among the members (1 when they share one).
+
+    Returns
+    -------
+    int
+        Bytes.
     """
     rows = scenario.steps // record_every + 1
     chunk = chunk_control_steps(scenario, record_every, references, None)
@@ -463,7 +592,8 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
         loop use every step regardless).
     controllers : sequence of Controller, optional
         Already-built controllers (e.g. one design shared by a Monte Carlo batch); by default each
-        scenario's controller is built from its nominal vehicle.
+        scenario's controller is built from its nominal vehicle, once per distinct design
+        (:func:`build_controllers`).
     chunk_s : float, optional
         Compute in chunks of about this much simulated time (s); the result is identical. With
         ``on_chunk`` this streams a run while it computes. Long runs are chunked regardless (see
@@ -500,7 +630,7 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
     first = scenarios[0]
     n = len(scenarios)
     if controllers is None:
-        controllers = [build_controller(s) for s in scenarios]
+        controllers = build_controllers(scenarios)
     controllers = list(controllers)
     packed = pack_batch(scenarios, controllers)
 
@@ -546,6 +676,7 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
         time_s=row_times,
         records=rec,
         satellite_thrust=sat_rec,
+        emulation_memory=packed.emulation_memory,
         reference=packed.sample_reference(row_times),
         accumulators=acc,
         status=status,
@@ -557,6 +688,17 @@ def simulate_batch(scenarios: Sequence[Scenario], record_every: int = 1,
 def simulate(scenario: Scenario, record_every: int = 1, chunk_s: float | None = None,
              on_chunk: Callable[[np.ndarray, np.ndarray], None] | None = None,
              should_stop: Callable[[], bool] | None = None, kernel: str = "vectorised") -> RunResult:
-    """Run one scenario (a batch of one); see :func:`simulate_batch` for the arguments."""
+    """Run one scenario (a batch of one); see :func:`simulate_batch` for the arguments.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    record_every, chunk_s, on_chunk, should_stop, kernel
+        As :func:`simulate_batch`.
+
+    Returns
+    -------
+    RunResult
+    """
     return simulate_batch([scenario], record_every=record_every, chunk_s=chunk_s, on_chunk=on_chunk,
                           should_stop=should_stop, kernel=kernel)[0]

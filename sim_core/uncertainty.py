@@ -16,6 +16,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from sim_core.errors import ParameterError, ParameterErrors, field_path, validation_errors
+from sim_core.metrics import METRIC_ROWS, metric_record_every
 from sim_core.scenario import Scenario, plant_vectors
 from sim_core.ranges import Integer
 from sim_core.simulate import build_controller, simulate_batch
@@ -25,7 +26,7 @@ SATELLITE_FIELDS = {"satellite_mass_scale": "mass_scale", "satellite_inertia_sca
                     "satellite_thrust_scale": "thrust_scale"}
 """Monte Carlo fields drawn for the emulated satellite -> :class:`SatellitePerturbation` fields."""
 PERCENTILES = (5, 25, 50, 75, 95)
-BATCH_RECORDED_ROWS = 2001  # rows kept per member for the series-based metrics
+BATCH_RECORDED_ROWS = METRIC_ROWS  # rows kept per member at most: those of the recorded-row metrics
 
 
 class Distribution(BaseModel):
@@ -78,12 +79,6 @@ class MonteCarloSpec(BaseModel):
     satellite_thrust_scale: Distribution | None = Field(None, description="Delivered / commanded satellite thrust.")
     satellite_thrust_misalignment_std_deg: float = Field(
         0.0, strict=True, ge=0, le=30, description="Std of each component of the satellite's thrust misalignment rotation (deg), normal, clipped to ±90.")
-
-    @property
-    def perturbs_satellite(self) -> bool:
-        """Whether any satellite parameter is drawn."""
-        return (any(getattr(self, f) is not None for f in SATELLITE_FIELDS)
-                or self.satellite_thrust_misalignment_std_deg > 0)
 
 
 class SweepSpec(BaseModel):
@@ -244,6 +239,10 @@ def _flatten(metrics: dict[str, Any], prefix: str = "") -> Iterable[tuple[str, A
             yield name, value
 
 
+COUNTED_LABELS = frozenset({"emulation.verdict", "emulation.fidelity", "emulation.maneuver"})
+"""String metrics whose values :func:`summarize` counts."""
+
+
 def summarize(metrics: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
     """Statistics of every numeric metric over the members.
 
@@ -251,14 +250,21 @@ def summarize(metrics: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
     -------
     dict
         ``{"rms_error_m.z": {"mean", "std", "min", "max", "p5", "p25", "p50", "p75", "p95", "count"}, …}``;
-        booleans give ``{"fraction_true", "count"}``. Members where a metric is missing or not
-        finite (e.g. ``diverged_at_s`` of a run that did not diverge) are left out of that metric.
+        booleans give ``{"fraction_true", "count"}``; the emulation's verdicts
+        (:data:`COUNTED_LABELS`) give ``{"counts": {label: members}, "count"}``. Members where a
+        metric is missing or not finite (e.g. ``diverged_at_s`` of a run that did not diverge) are
+        left out of that metric.
     """
     columns: dict[str, list[float]] = {}
     flags: dict[str, list[bool]] = {}
+    labels: dict[str, dict[str, int]] = {}
     for m in metrics:
         for name, value in _flatten(m):
-            if isinstance(value, bool):
+            if isinstance(value, str):
+                if name in COUNTED_LABELS:
+                    counts = labels.setdefault(name, {})
+                    counts[value] = counts.get(value, 0) + 1
+            elif isinstance(value, bool):
                 flags.setdefault(name, []).append(value)
             elif isinstance(value, (int, float)) and value is not None and math.isfinite(value):
                 columns.setdefault(name, []).append(float(value))
@@ -272,7 +278,27 @@ def summarize(metrics: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
         out[name] = stats
     for name, values in sorted(flags.items()):
         out[name] = {"fraction_true": float(np.mean(values)), "count": len(values)}
+    for name, counts in sorted(labels.items()):
+        out[name] = {"counts": dict(sorted(counts.items())), "count": sum(counts.values())}
     return out
+
+
+def member_record_every(scenario: Scenario) -> int:
+    """Physics steps per recorded row of a batch member: exactly the rows the recorded-row metrics use
+    (:func:`sim_core.metrics.metric_record_every`, evenly spaced, the final step among them), so a
+    member's metrics are a single run's. Errors, energy and saturation accumulate over every
+    physics step in the loop regardless.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Any member (they share the time grid).
+
+    Returns
+    -------
+    int
+    """
+    return metric_record_every(scenario.steps)
 
 
 def run_chunk(spec: BatchSpec, start: int, stop: int, record_every: int | None = None, chunk_s: float | None = None,
@@ -285,9 +311,7 @@ def run_chunk(spec: BatchSpec, start: int, stop: int, record_every: int | None =
     """
     members = expand(spec, start, stop)
     if record_every is None:
-        # Errors, energy and saturation accumulate over every physics step in the loop; the
-        # series-based metrics (steady state, overshoot, phase lag, map-back) need enough rows.
-        record_every = max(1, math.ceil(members[0].steps / (BATCH_RECORDED_ROWS - 1)))
+        record_every = member_record_every(members[0])
     controllers = None
     if spec.shares_controller:
         controllers = [build_controller(spec.scenario)] * len(members)

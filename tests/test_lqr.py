@@ -1,4 +1,5 @@
 """LQR and integral LQR: design facts, closed forms, the compiled cascade, and the physics they promise."""
+import dataclasses
 import json
 import math
 
@@ -16,6 +17,7 @@ from sim_core.linearize import STATE_ORDER, Z_W, Z_Z, state_from_zeta
 from sim_core.scenario import Scenario
 from sim_core.simulate import build_controller, simulate, simulate_batch
 from sim_core.vehicle import GRAVITY_M_S2, PRESETS
+from sim_core.controllers.kernel import run_controller
 
 OS4 = PRESETS["os4"]
 
@@ -35,8 +37,10 @@ def test_double_integrator_gain_equals_the_closed_form(q1, q2, r):
 def test_height_gains_follow_brysons_rule_in_closed_form():
     # The z channel decouples at hover: m z̈ = δU1, so k_z = sqrt(Qzz/R11) = U1max/zmax and
     # k_W = sqrt(QWW/R11 + 2 m k_z).
+    # (The closed form is the ideal rotor's: the preset's induced inflow would damp W, issue 24.)
     settings_ = LqrSettings(zeta_max={"z": 0.5, "W": 2.0})
-    design = design_lqr(OS4, settings_)
+    ideal = dataclasses.replace(OS4, rotor_drag_coefficient_kg_rad=0.0, inflow_coefficient_kg_rad=0.0)
+    design = design_lqr(ideal, settings_)
     u1max = effective_input_limits(OS4)[1]
     k_z = u1max / 0.5
     assert design.K[0, Z_Z] == pytest.approx(k_z, rel=1e-9)
@@ -120,7 +124,7 @@ def test_compiled_cascade_is_the_papers_law_near_hover(controller, yaw):
         memory = np.zeros((1, c.memory_size))
         for j, axis in enumerate(c.info["integral_axes"] if "integral_axes" in c.info else ()):
             memory[0, INTEGRAL_AXES.index(axis)] = dz[12 + j]   # memory slots: x, y, z, yaw
-        u = c(0.0, state_from_zeta(zeta, yaw), ref, memory=memory)[0]
+        u = run_controller(c, 0.0, state_from_zeta(zeta, yaw), ref, memory=memory)[0]
         linear = -K @ dz
         errors.append(np.max(np.abs(u - np.array([OS4.weight_n, 0, 0, 0]) - linear)) / np.max(np.abs(linear)))
     assert errors[1] < 2e-3
@@ -174,7 +178,10 @@ def test_steps_within_limits_settle_and_commands_stay_within_limits():
 
 
 def test_tilt_and_rate_limits_clip_the_references():
+    # An instant motor, so that the rates follow their clipped reference closely (with the preset's
+    # 0.05 s lag the rate loop overshoots the clipped 1 rad/s by about a quarter, issue 24).
     scenario = Scenario(controller={"type": "lqr", "tilt_max_deg": 10, "body_rate_max_rad_s": 1.0},
+                        vehicle={"preset": "os4", "motor_time_constant_s": 0.0},
                         reference={"type": "step", "from_m": (0, 0, 0), "to_m": (5, 0, 0), "at_s": 0.2}, duration_s=6.0)
     run = simulate(scenario, record_every=5)
     q = run.states[:, 6:10]
@@ -201,7 +208,7 @@ def test_integral_memory_holds_the_integrals():
     x[:3] = (0.01, -0.02, 0.97)
     x[6] = 1.0
     memory = np.zeros((1, 4))
-    c(0.0, x, ref, dt=0.01, memory=memory)
+    run_controller(c, 0.0, x, ref, dt=0.01, memory=memory)
     np.testing.assert_allclose(memory[0, :3], np.array([0.01, -0.02, -0.03]) * 0.01, atol=1e-15)
     assert memory[0, 3] == pytest.approx(2 * math.sin(-0.1) * 0.01, rel=1e-9)  # 2 q3 of the heading error
 
