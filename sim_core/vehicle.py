@@ -8,7 +8,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
-from typing import Annotated, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -20,7 +20,7 @@ from sim_core.ranges import components, plausible, range_text
 
 GRAVITY_M_S2 = 9.81
 Vector3 = tuple[float, float, float]
-DragCoefficient = Annotated[float, Field(ge=0, le=1e3)]
+DragCoefficient = components(0.0, 1e3)  # a strict number in [0, 1000] (sim_core.ranges)
 
 # Layout of the flat float64 vector the compiled (numba) kernels read (one row per batch member);
 # the V_* offsets are folded into the kernels as constants.

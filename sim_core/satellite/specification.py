@@ -44,6 +44,7 @@ MAX_SATELLITE_TORQUE_NM = 1e6
 MAX_LAB_EXTENT_M = 1e3
 _SatelliteEntry = components(-SATELLITE_INERTIA_RANGE_KGM2[1], SATELLITE_INERTIA_RANGE_KGM2[1])
 _SatelliteThrust = components(0.0, MAX_SATELLITE_THRUST_N)
+_SatelliteForce = components(-1e3, 1e3)
 _SatelliteTorque = components(0.0, MAX_SATELLITE_TORQUE_NM)
 _LabCoordinate = components(-MAX_LAB_EXTENT_M, MAX_LAB_EXTENT_M)
 _LabPoint = tuple[_LabCoordinate, _LabCoordinate, _LabCoordinate]
@@ -103,16 +104,10 @@ class SatelliteDisturbances(BaseModel):
     """Forces on the satellite itself (orbit units): they act in the loop and in the twin exactly."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    force_lvlh_n: Vector3 = Field(
+    force_lvlh_n: tuple[_SatelliteForce, _SatelliteForce, _SatelliteForce] = Field(
         (0.0, 0.0, 0.0), description="Constant force on the satellite in LVLH (x radial, y along-track, z cross-track) (N), "
-                                     "e.g. differential drag along-track (negative y).")
-
-    @field_validator("force_lvlh_n")
-    @classmethod
-    def _bounded(cls, v):
-        if any(abs(c) > 1e3 for c in v):
-            raise ValueError(f"force_lvlh_n must be within ±1000 N on every axis, got {list(v)}")
-        return v
+                                     "e.g. differential drag along-track (negative y). Plausible range of each component "
+                                     f"{range_text(-1e3, 1e3)}: far above drag and radiation pressure on any satellite.")
 
 
 class SatelliteSpec(BaseModel):
