@@ -117,15 +117,15 @@ def default_duration_s(settings: Settings) -> float:
 
 def server_scenario(scenario: Scenario, settings: Settings, field: str) -> Scenario:
     """``scenario`` as this server flies it: :func:`default_duration_s` when it gives no
-    ``duration_s`` (a satellite emulation derives its own), checked against the duration limit.
+    ``duration_s``, checked against the duration limit. The field still counts as not given
+    (``model_fields_set``), so a satellite emulation completed afterwards derives its own.
 
     Raises
     ------
     RequestError
         422 naming ``field`` when the duration is over the limit or shorter than a control period.
     """
-    if ("duration_s" not in scenario.model_fields_set and scenario.duration_s > settings.max_duration_s
-            and getattr(scenario.reference, "type", None) != "satellite"):
+    if "duration_s" not in scenario.model_fields_set and scenario.duration_s > settings.max_duration_s:
         given = set(scenario.model_fields_set)
         scenario = scenario.model_copy(update={"duration_s": default_duration_s(settings)})
         object.__setattr__(scenario, "__pydantic_fields_set__", given)  # still not given by the sender
