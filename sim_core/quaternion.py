@@ -40,14 +40,35 @@ def multiply(a: ArrayLike, b: ArrayLike) -> Array:
 
 
 def conjugate(q: ArrayLike) -> Array:
-    """Conjugate ``q* = (q0, -q1, -q2, -q3)`` (the inverse of a unit quaternion)."""
+    """Conjugate ``q* = (q0, -q1, -q2, -q3)``, the inverse rotation of a unit quaternion.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Scalar-first quaternions (a copy is made; the input is not changed).
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        The conjugates; for unit quaternions, ``q ⊗ q* = (1, 0, 0, 0)``.
+    """
     q = np.array(q, dtype=float)
     q[..., 1:] *= -1.0
     return q
 
 
 def normalize(q: ArrayLike) -> Array:
-    """Scale to unit norm.
+    """Scale quaternions to unit norm.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Scalar-first quaternions of any non-zero, finite norm.
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        ``q / |q|`` per quaternion (the sign is kept; see :func:`canonical`).
 
     Raises
     ------
@@ -62,13 +83,42 @@ def normalize(q: ArrayLike) -> Array:
 
 
 def canonical(q: ArrayLike) -> Array:
-    """The same rotation with ``q0 >= 0``."""
+    """The same rotations written with a non-negative scalar part ``q0 >= 0``.
+
+    ``q`` and ``-q`` are the same rotation; this picks the one that turns the shorter way round.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Scalar-first quaternions.
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        ``-q`` where ``q0 < 0``, else ``q`` (``q0 == 0`` is left as it is).
+    """
     q = np.asarray(q, dtype=float)
     return np.where(q[..., :1] < 0.0, -q, q)
 
 
 def rotate(q: ArrayLike, v: ArrayLike) -> Array:
-    """Rotate body-frame vectors ``v`` (..., 3) into the inertial frame by ``q`` (..., 4)."""
+    """Rotate body-frame vectors into the inertial frame: ``v_inertial = q ⊗ (0, v) ⊗ q*``.
+
+    Computed as ``v + 2 w (u × v) + 2 u × (u × v)`` with ``q = (w, u)``, which assumes ``q`` has
+    unit norm (it is not normalised here).
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Scalar-first unit quaternions, body -> inertial.
+    v : array_like, shape (..., 3)
+        Vectors in body-frame components (any unit); broadcasts against ``q``.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        The same vectors in inertial-frame components, in the unit of ``v``.
+    """
     q = np.asarray(q, dtype=float)
     v = np.asarray(v, dtype=float)
     w = q[..., :1]
@@ -78,7 +128,18 @@ def rotate(q: ArrayLike, v: ArrayLike) -> Array:
 
 
 def to_rotation_matrix(q: ArrayLike) -> Array:
-    """Rotation matrix ``R(q)`` (..., 3, 3) with ``v_inertial = R @ v_body``."""
+    """Rotation matrix of unit quaternions, with ``v_inertial = R @ v_body``.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Scalar-first unit quaternions, body -> inertial (not normalised here).
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        ``R(q)``; its columns are the body x, y, z axes in inertial components.
+    """
     q0, q1, q2, q3 = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
     r = np.stack(
         [
@@ -92,10 +153,26 @@ def to_rotation_matrix(q: ArrayLike) -> Array:
 
 
 def from_rotation_matrix(r: ArrayLike) -> Array:
-    """Unit quaternion (canonical, ``q0 >= 0``) of rotation matrices (..., 3, 3).
+    """Unit quaternion (canonical, ``q0 >= 0``) of rotation matrices.
 
     Uses Shepperd's method: the largest of the four candidate pivots is chosen per matrix, so it
     is accurate for every rotation, including 180° ones.
+
+    Parameters
+    ----------
+    r : array_like, shape (..., 3, 3)
+        Rotation matrices with ``v_inertial = r @ v_body``.
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        Scalar-first unit quaternions with ``to_rotation_matrix(q) ≈ r`` and ``q0 >= 0``.
+
+    Raises
+    ------
+    ValueError
+        If a matrix is so far from a rotation that its quaternion has zero or non-finite norm
+        (e.g. NaN entries); raised by :func:`normalize`.
     """
     r = np.asarray(r, dtype=float)
     m00, m11, m22 = r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]
@@ -123,9 +200,22 @@ def from_rotation_matrix(r: ArrayLike) -> Array:
 
 
 def from_euler_zyx(yaw: ArrayLike, pitch: ArrayLike, roll: ArrayLike) -> Array:
-    """Quaternion of the intrinsic Z-Y-X (yaw, pitch, roll) sequence, angles in rad.
+    """Quaternion of the intrinsic Z-Y-X (yaw, pitch, roll) sequence: ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``.
 
-    ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``.
+    Parameters
+    ----------
+    yaw : array_like
+        Rotation about the inertial z axis (up), rad.
+    pitch : array_like
+        Rotation about the once-turned y axis, rad.
+    roll : array_like
+        Rotation about the body x axis, rad. The three angles broadcast against each other.
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        Scalar-first unit quaternions, body -> inertial (``q0`` may be negative for angles
+        beyond ±π).
     """
     yaw, pitch, roll = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (yaw, pitch, roll)))
     cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
@@ -143,9 +233,23 @@ def from_euler_zyx(yaw: ArrayLike, pitch: ArrayLike, roll: ArrayLike) -> Array:
 
 
 def to_euler_zyx(q: ArrayLike) -> tuple[Array, Array, Array]:
-    """Intrinsic Z-Y-X angles ``(yaw, pitch, roll)`` in rad of quaternions (..., 4).
+    """Intrinsic Z-Y-X angles ``(yaw, pitch, roll)`` of quaternions, the inverse of :func:`from_euler_zyx`.
 
     Pitch is in [-π/2, π/2]; at gimbal lock (|pitch| = π/2) roll is set to 0.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Scalar-first unit quaternions, body -> inertial.
+
+    Returns
+    -------
+    yaw : ndarray, shape (...)
+        Rad, in [-π, π].
+    pitch : ndarray, shape (...)
+        Rad, in [-π/2, π/2].
+    roll : ndarray, shape (...)
+        Rad, in [-π, π].
     """
     q0, q1, q2, q3 = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
     sin_pitch = np.clip(2.0 * (q0 * q2 - q1 * q3), -1.0, 1.0)
@@ -156,29 +260,88 @@ def to_euler_zyx(q: ArrayLike) -> tuple[Array, Array, Array]:
 
 
 def error(q: ArrayLike, q_ref: ArrayLike) -> Array:
-    """Error quaternion ``q_e = q_ref* ⊗ q``: the rotation from the reference to the actual attitude,
-    expressed in the reference body frame, canonical (``q0 >= 0``, the shorter way round)."""
+    """Error quaternion ``q_e = q_ref* ⊗ q``, canonical (``q0 >= 0``, the shorter way round).
+
+    It is the rotation from the reference to the actual attitude, expressed in the reference
+    body frame; the identity when ``q`` equals ``q_ref`` (or ``-q_ref``).
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Actual attitudes, scalar-first unit quaternions, body -> inertial.
+    q_ref : array_like, shape (..., 4)
+        Reference attitudes, same convention; broadcasts against ``q``.
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        Scalar-first error quaternions with ``q0 >= 0``.
+    """
     return canonical(multiply(conjugate(q_ref), q))
 
 
 def angle(q: ArrayLike) -> Array:
-    """Rotation angle in rad, in [0, π], of (not necessarily canonical) unit quaternions."""
+    """Rotation angle of (not necessarily canonical) unit quaternions, ``2 atan2(|q_vec|, |q0|)``.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Scalar-first quaternions; ``q`` and ``-q`` give the same angle.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        Angle in rad, in [0, π] (the shorter way round).
+    """
     q = np.asarray(q, dtype=float)
     return 2.0 * np.arctan2(np.linalg.norm(q[..., 1:], axis=-1), np.abs(q[..., 0]))
 
 
 def from_yaw(yaw: ArrayLike) -> Array:
-    """Pure yaw rotation about inertial z (rad)."""
+    """Quaternion of a pure yaw rotation about the inertial z axis (up).
+
+    Parameters
+    ----------
+    yaw : array_like
+        Yaw angle in rad (positive turns body x towards inertial y).
+
+    Returns
+    -------
+    ndarray, shape yaw.shape + (4,)
+        Scalar-first unit quaternions ``(cos(yaw/2), 0, 0, sin(yaw/2))``.
+    """
     yaw = np.asarray(yaw, dtype=float)
     z = np.zeros_like(yaw)
     return np.stack([np.cos(yaw / 2), z, z, np.sin(yaw / 2)], axis=-1)
 
 
 def to_scipy(q: ArrayLike) -> Array:
-    """Scalar-first (ours) to scalar-last (scipy ``Rotation.from_quat``)."""
+    """Reorder scalar-first quaternions (ours) to scalar-last (scipy ``Rotation.from_quat``).
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Scalar-first quaternions ``(q0, q1, q2, q3)``.
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        The same quaternions as ``(q1, q2, q3, q0)``.
+    """
     return np.roll(np.asarray(q, dtype=float), -1, axis=-1)
 
 
 def from_scipy(q_xyzw: ArrayLike) -> Array:
-    """Scalar-last (scipy) to scalar-first (ours)."""
+    """Reorder scalar-last quaternions (scipy ``Rotation.as_quat``) to scalar-first (ours).
+
+    Parameters
+    ----------
+    q_xyzw : array_like, shape (..., 4)
+        Scalar-last quaternions ``(x, y, z, w)``.
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        The same quaternions as ``(w, x, y, z)``.
+    """
     return np.roll(np.asarray(q_xyzw, dtype=float), 1, axis=-1)
