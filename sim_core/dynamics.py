@@ -33,7 +33,33 @@ FULL_STATE_SIZE = _FULL  # with rotor speeds
 
 @numba.njit(cache=True, error_model="numpy")
 def derivative(x, omega_cmd, veh, force_ext, torque_ext, wind, out):
-    """Time derivative of one vehicle's 17-state ``x`` into ``out`` (compiled)."""
+    """Time derivative of one vehicle's 17-state ``x`` into ``out`` (compiled, allocation-free).
+
+    Evaluates the equations of the module docstring (docs/DESIGN.md §7): translational dynamics in
+    the inertial frame (z up, gravity ``-g e3``), quaternion kinematics, Euler's equation with the
+    rotors' gyroscopic torque and the aerodynamic wrench of
+    :func:`sim_core.rigid_body.aerodynamic_wrench`, and first-order motor lag. The collective
+    inputs ``U`` come from the *actual* rotor speeds ``x[X_ROTOR_SPEED:]``, not the command.
+
+    Parameters
+    ----------
+    x : ndarray, shape (17,)
+        State ``[p (m), v (m/s), q (body -> inertial, scalar first), ω (body, rad/s), Ω (rad/s)]``,
+        inertial frame for ``p`` and ``v``.
+    omega_cmd : ndarray, shape (4,)
+        Commanded rotor speeds, rad/s (only used through the motor lag).
+    veh : ndarray, shape (VEHICLE.size,)
+        Vehicle vector (:meth:`sim_core.vehicle.VehicleParameters.to_vector`).
+    force_ext : ndarray, shape (3,)
+        External force on the centre of mass, inertial frame, N.
+    torque_ext : ndarray, shape (3,)
+        External torque, body frame, N·m.
+    wind : ndarray, shape (3,)
+        Wind velocity, inertial frame, m/s.
+    out : ndarray, shape (17,)
+        Written with ``ẋ``; the rotor-speed rows are 0 when the motor time constant is 0
+        (the caller then holds ``Ω`` at the command).
+    """
     m = veh[V_MASS]
     b = veh[V_THRUST_COEFF]
     d = veh[V_DRAG_COEFF]

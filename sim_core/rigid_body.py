@@ -18,7 +18,19 @@ from sim_core.vehicle import V_INERTIA
 
 @allocation_free
 def rotation_matrix(q0, q1, q2, q3):
-    """``R(q)`` (body -> inertial) of a unit quaternion, as 9 scalars row-major."""
+    """Rotation matrix ``R(q)`` (body -> inertial) of one unit quaternion, as 9 scalars row-major.
+
+    Parameters
+    ----------
+    q0, q1, q2, q3 : float
+        Scalar-first unit quaternion, body -> inertial (not normalised here).
+
+    Returns
+    -------
+    tuple of 9 float
+        ``(r00, r01, r02, r10, r11, r12, r20, r21, r22)`` with ``v_inertial = R @ v_body``; the same
+        matrix as :func:`sim_core.quaternion.to_rotation_matrix`.
+    """
     return (1.0 - 2.0 * (q2 * q2 + q3 * q3), 2.0 * (q1 * q2 - q0 * q3), 2.0 * (q1 * q3 + q0 * q2),
             2.0 * (q1 * q2 + q0 * q3), 1.0 - 2.0 * (q1 * q1 + q3 * q3), 2.0 * (q2 * q3 - q0 * q1),
             2.0 * (q1 * q3 - q0 * q2), 2.0 * (q2 * q3 + q0 * q1), 1.0 - 2.0 * (q1 * q1 + q2 * q2))
@@ -26,13 +38,38 @@ def rotation_matrix(q0, q1, q2, q3):
 
 @allocation_free
 def body_z_axis(q0, q1, q2, q3):
-    """Third column of ``R(q)``: the body +z axis in the inertial frame, as 3 scalars."""
+    """Body +z axis (the thrust direction) in the inertial frame: the third column of ``R(q)``.
+
+    Parameters
+    ----------
+    q0, q1, q2, q3 : float
+        Scalar-first unit quaternion, body -> inertial.
+
+    Returns
+    -------
+    tuple of 3 float
+        ``(r02, r12, r22)``, a unit vector in inertial components (``r22`` is the cosine of the tilt).
+    """
     return 2.0 * (q1 * q3 + q0 * q2), 2.0 * (q2 * q3 - q0 * q1), 1.0 - 2.0 * (q1 * q1 + q2 * q2)
 
 
 @allocation_free
 def rate_cross_momentum(w0, w1, w2, vehicle):
-    """``ω × (J ω)`` (N·m) with the inertia ``J`` of a vehicle vector (``V_INERTIA``), as 3 scalars."""
+    """Gyroscopic term ``ω × (J ω)`` of the rigid body, in the body frame.
+
+    Parameters
+    ----------
+    w0, w1, w2 : float
+        Body rates about body x, y, z, rad/s.
+    vehicle : ndarray, shape (VEHICLE.size,)
+        A vehicle vector (:meth:`sim_core.vehicle.VehicleParameters.to_vector`); its inertia ``J``
+        (kg·m², row-major 3x3) is read at ``V_INERTIA``.
+
+    Returns
+    -------
+    tuple of 3 float
+        ``ω × (J ω)`` in N·m, body frame.
+    """
     j = V_INERTIA
     h0 = vehicle[j] * w0 + vehicle[j + 1] * w1 + vehicle[j + 2] * w2
     h1 = vehicle[j + 3] * w0 + vehicle[j + 4] * w1 + vehicle[j + 5] * w2
@@ -42,7 +79,20 @@ def rate_cross_momentum(w0, w1, w2, vehicle):
 
 @allocation_free
 def body_air_velocity(r00, r01, r02, r10, r11, r12, r20, r21, r22, ax, ay, az):
-    """``Rᵀ a``: the air-relative velocity ``a = v - v_wind`` (inertial) in the body frame, as 3 scalars."""
+    """Air-relative velocity in the body frame, ``u = Rᵀ a``, with ``a = v - v_wind`` inertial.
+
+    Parameters
+    ----------
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 : float
+        ``R(q)`` (body -> inertial) row-major, as returned by :func:`rotation_matrix`.
+    ax, ay, az : float
+        Air-relative velocity of the centre of mass in the inertial frame, m/s.
+
+    Returns
+    -------
+    tuple of 3 float
+        ``(ux, uy, uz)``, the same velocity in body components, m/s.
+    """
     return (r00 * ax + r10 * ay + r20 * az, r01 * ax + r11 * ay + r21 * az, r02 * ax + r12 * ay + r22 * az)
 
 
@@ -50,14 +100,37 @@ def body_air_velocity(r00, r01, r02, r10, r11, r12, r20, r21, r22, ax, ay, az):
 def aerodynamic_wrench(ux, uy, uz, wx, wy, wz, o1, o2, o3, o4, arm, k_d, k_z, c0, c1, c2, p0, p1, p2):
     """Aerodynamic force and torque on the body (body frame) beyond the rotors' static thrust, as 6 scalars.
 
-    ``(ux, uy, uz)`` the body-frame air-relative velocity of the centre of mass, ``(wx, wy, wz)``
-    the body rates, ``o1..o4`` the rotor speeds, ``arm`` the arm length of the plus layout (rotor 1
-    on +x, 2 on +y, 3 on -x, 4 on -y), ``k_d``/``k_z`` the rotor drag and inflow coefficients,
-    ``c0..c2`` the linear body drag and ``p0..p2`` the parasitic (quadratic) drag per body axis.
     RotorPy's model (``Multirotor.compute_body_wrench``, docs/DESIGN.md §7.1): rotor i at ``r_i``
-    meets the air at ``a_i = u + ω × r_i`` and feels ``H_i = -Ω_i diag(k_d, k_d, k_z) a_i`` at its
-    hub (the in-plane part is the rotor drag, the axial part the induced inflow's thrust change),
-    which also gives the torque ``r_i × H_i``; the frame adds ``-|u| diag(p) u`` and ``-diag(c) u``.
+    (plus layout: rotor 1 on +x, 2 on +y, 3 on -x, 4 on -y) meets the air at ``a_i = u + ω × r_i``
+    and feels ``H_i = -Ω_i diag(k_d, k_d, k_z) a_i`` at its hub (the in-plane part is the rotor
+    drag, the axial part the induced inflow's thrust change), which also gives the torque
+    ``r_i × H_i``; the frame adds ``-|u| diag(p) u`` and ``-diag(c) u``.
+
+    Parameters
+    ----------
+    ux, uy, uz : float
+        Air-relative velocity of the centre of mass in the body frame, m/s
+        (:func:`body_air_velocity`).
+    wx, wy, wz : float
+        Body rates, rad/s.
+    o1, o2, o3, o4 : float
+        Actual rotor speeds, rad/s.
+    arm : float
+        Arm length of the plus layout (centre to hub), m.
+    k_d : float
+        Rotor drag coefficient (in-plane H-force per rotor speed and air speed), kg/rad.
+    k_z : float
+        Induced inflow coefficient (axial force per rotor speed and axial air speed), kg/rad.
+    c0, c1, c2 : float
+        Linear body drag per body axis, N·s/m.
+    p0, p1, p2 : float
+        Parasitic (quadratic) drag ``½ ρ C_d A`` per body axis, N·s²/m².
+
+    Returns
+    -------
+    tuple of 6 float
+        ``(fx, fy, fz, mx, my, mz)``: force in N and torque about the centre of mass in N·m,
+        both in body-frame components.
     """
     # Air velocity at each hub: u + ω × r_i.
     a1y = uy + wz * arm
@@ -94,14 +167,37 @@ def aerodynamic_wrench(ux, uy, uz, wx, wy, wz, o1, o2, o3, o4, arm, k_d, k_z, c0
 
 @allocation_free
 def shaft_power(r02, r12, r22, ax, ay, az, wx, wy, o1, o2, o3, o4, b, d, arm, k_z):
-    """Shaft power (W) of the four rotors: ``Σ max(0, d Ω_i³ + T_i v_i)``.
+    """Shaft power of the four rotors, ``Σ max(0, d Ω_i³ + T_i v_i)``.
 
-    ``r02, r12, r22`` the body z axis in the inertial frame, ``a`` the air-relative velocity
-    (inertial), ``wx, wy`` the roll and pitch rates, ``o1..o4`` the rotor speeds. ``d Ω³`` is the
-    torque ``d Ω²`` of a rotor in still air times its speed (profile and induced power at hover);
-    ``T_i v_i`` the work of rotor i's thrust ``T_i = b Ω_i² - k_z Ω_i v_i`` (inflow included) on its
-    axial air-relative velocity ``v_i = u_z + (ω × r_i)_z`` (climbing costs it, descending returns
-    it); a motor does not regenerate, so a rotor's power is not negative.
+    ``d Ω³`` is the torque ``d Ω²`` of a rotor in still air times its speed (profile and induced
+    power at hover); ``T_i v_i`` the work of rotor i's thrust ``T_i = b Ω_i² - k_z Ω_i v_i``
+    (inflow included) on its axial air-relative velocity ``v_i = u_z + (ω × r_i)_z`` (climbing
+    costs it, descending returns it); a motor does not regenerate, so a rotor's power is not
+    negative.
+
+    Parameters
+    ----------
+    r02, r12, r22 : float
+        The body z axis in the inertial frame (third column of ``R(q)``).
+    ax, ay, az : float
+        Air-relative velocity ``v - v_wind`` of the centre of mass, inertial frame, m/s.
+    wx, wy : float
+        Roll and pitch body rates, rad/s.
+    o1, o2, o3, o4 : float
+        Actual rotor speeds, rad/s.
+    b : float
+        Thrust coefficient, N·s²/rad².
+    d : float
+        Rotor drag-torque coefficient, N·m·s²/rad².
+    arm : float
+        Arm length of the plus layout, m.
+    k_z : float
+        Induced inflow coefficient, kg/rad.
+
+    Returns
+    -------
+    float
+        Total shaft power of the four rotors, W (non-negative).
     """
     uz = r02 * ax + r12 * ay + r22 * az
     v1 = uz - wy * arm
