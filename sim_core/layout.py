@@ -70,15 +70,63 @@ class Layout:
         return tuple(self._offsets)
 
     def offset(self, name: str) -> int:
-        """Index of the first element of field ``name``."""
+        """Index of the first element of field ``name`` in the flat vector.
+
+        Parameters
+        ----------
+        name : str
+            A field of the layout.
+
+        Returns
+        -------
+        int
+            The offset, the sum of the sizes of the fields before it.
+
+        Raises
+        ------
+        KeyError
+            If the layout has no such field.
+        """
         return self._offsets[name]
 
     def field_size(self, name: str) -> int:
-        """Number of elements of field ``name``."""
+        """Number of elements of field ``name``.
+
+        Parameters
+        ----------
+        name : str
+            A field of the layout.
+
+        Returns
+        -------
+        int
+            Its size (at least 1).
+
+        Raises
+        ------
+        KeyError
+            If the layout has no such field.
+        """
         return self._sizes[name]
 
     def slice(self, name: str) -> slice:
-        """``slice`` of field ``name`` (for Python-side indexing)."""
+        """``slice`` of field ``name`` (for Python-side indexing, ``vector[..., lay.slice(name)]``).
+
+        Parameters
+        ----------
+        name : str
+            A field of the layout.
+
+        Returns
+        -------
+        slice
+            ``slice(offset, offset + size)``.
+
+        Raises
+        ------
+        KeyError
+            If the layout has no such field.
+        """
         start = self._offsets[name]
         return slice(start, start + self._sizes[name])
 
@@ -88,6 +136,18 @@ class Layout:
 
     def pack(self, values: Mapping[str, Any] | None = None, **kwargs: Any) -> np.ndarray:
         """A vector with the named fields filled in (missing fields are zero; booleans become 1.0 / 0.0).
+
+        Parameters
+        ----------
+        values : mapping of str to scalar or array_like, optional
+            ``{field: value}``; a value is flattened and must hold the field's size of numbers.
+        **kwargs
+            More ``field=value`` pairs; they win over ``values`` on a repeated name.
+
+        Returns
+        -------
+        ndarray, shape (size,)
+            The float64 vector.
 
         Raises
         ------
@@ -111,8 +171,22 @@ class Layout:
         return out
 
     def pack_rows(self, rows: int, values: Mapping[str, Any]) -> np.ndarray:
-        """``rows`` vectors at once: each named field's value has a leading axis of ``rows`` (a scalar
-        field may also be a sequence of ``rows`` numbers); missing fields are zero.
+        """``rows`` vectors at once, one per row.
+
+        Each named field's value has a leading axis of ``rows`` (a scalar field may also be a sequence
+        of ``rows`` numbers); missing fields are zero.
+
+        Parameters
+        ----------
+        rows : int
+            Number of vectors (the batch size).
+        values : mapping of str to array_like
+            ``{field: value}`` with ``value`` reshapeable to ``(rows, field size)``.
+
+        Returns
+        -------
+        ndarray, shape (rows, size)
+            The float64 vectors.
 
         Raises
         ------
@@ -133,7 +207,18 @@ class Layout:
         return out
 
     def unpack(self, vector: np.ndarray) -> dict[str, float | np.ndarray]:
-        """``{name: value}`` of a vector (scalars for size-1 fields, copies otherwise).
+        """``{name: value}`` of a vector, the inverse of :meth:`pack`.
+
+        Parameters
+        ----------
+        vector : ndarray, shape (..., n) with n >= size
+            One vector (or rows of vectors); values past the layout's size are ignored.
+
+        Returns
+        -------
+        dict of str to float or ndarray
+            Python floats for size-1 fields of a single vector, copies of the slices otherwise
+            (shape ``(..., field size)``).
 
         Raises
         ------
@@ -152,7 +237,18 @@ class Layout:
 
 @numba.njit(cache=True, error_model="numpy")
 def is_set(value):
-    """A boolean stored as a float (``1.0`` true, ``0.0`` false)."""
+    """Whether a boolean stored as a float (``1.0`` true, ``0.0`` false) is true (compiled).
+
+    Parameters
+    ----------
+    value : float
+        The stored flag.
+
+    Returns
+    -------
+    bool
+        ``value > 0.5``.
+    """
     return value > 0.5
 
 

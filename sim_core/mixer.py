@@ -18,7 +18,20 @@ from sim_core.vehicle import VehicleParameters
 
 
 def mixing_matrix(vehicle: VehicleParameters) -> np.ndarray:
-    """The 4x4 matrix ``M`` with ``U = M @ Ω²``."""
+    """The 4x4 matrix ``M`` with ``U = M @ Ω²`` for the plus layout (docs/DESIGN.md §6.2).
+
+    Parameters
+    ----------
+    vehicle : VehicleParameters
+        Gives the thrust coefficient ``b`` (N·s²/rad²), drag-torque coefficient ``d``
+        (N·m·s²/rad²) and arm length ``l`` (m).
+
+    Returns
+    -------
+    ndarray, shape (4, 4)
+        Rows ``U1`` (total thrust, N) and ``U2``, ``U3``, ``U4`` (roll, pitch, yaw torque about
+        the body axes, N·m) per squared rotor speed (rad²/s²).
+    """
     b, d, l = vehicle.thrust_coefficient, vehicle.drag_coefficient, vehicle.arm_length_m
     return np.array([
         [b, b, b, b],
@@ -29,7 +42,20 @@ def mixing_matrix(vehicle: VehicleParameters) -> np.ndarray:
 
 
 def rotor_speeds_to_inputs(rotor_speeds_rad_s: ArrayLike, vehicle: VehicleParameters) -> np.ndarray:
-    """``U`` (..., 4) produced by rotor speeds (..., 4) in rad/s."""
+    """Collective inputs ``U = M Ω²`` produced by rotor speeds (static thrust and drag torque only).
+
+    Parameters
+    ----------
+    rotor_speeds_rad_s : array_like, shape (..., 4)
+        Rotor speeds ``Ω1..Ω4``, rad/s.
+    vehicle : VehicleParameters
+        The plant (mixing coefficients, see :func:`mixing_matrix`).
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        ``(U1 N, U2 N·m, U3 N·m, U4 N·m)``, body frame.
+    """
     omega = np.asarray(rotor_speeds_rad_s, dtype=float)
     return (omega**2) @ mixing_matrix(vehicle).T
 
@@ -43,6 +69,18 @@ def hover_torque_authority(vehicle: VehicleParameters) -> tuple[float, float]:
     Roll uses rotors 2 and 4 (``U2 = l b (Ω2² - Ω4²)``), so ``U2max = 2 l b δ_max`` (pitch the same);
     yaw uses all four (``U4 = d (Ω1² - Ω2² + Ω3² - Ω4²)``), so ``U4max = 4 d δ_max``.
     For the OS4: 0.379 N·m and 0.079 N·m (the opposite-rotor-at-zero figures are 0.556 and 0.116).
+
+    Parameters
+    ----------
+    vehicle : VehicleParameters
+        The plant (hover speed, rotor speed limits, ``b``, ``d``, arm length).
+
+    Returns
+    -------
+    roll_pitch_torque_nm : float
+        ``U2max = U3max``, N·m.
+    yaw_torque_nm : float
+        ``U4max``, N·m.
     """
     hover = vehicle.hover_rotor_speed_rad_s**2
     delta = min(vehicle.rotor_speed_max_rad_s**2 - hover, hover - vehicle.rotor_speed_min_rad_s**2)
@@ -50,11 +88,19 @@ def hover_torque_authority(vehicle: VehicleParameters) -> tuple[float, float]:
 
 
 def inputs_to_rotor_speeds(inputs: ArrayLike, vehicle: VehicleParameters) -> tuple[np.ndarray, np.ndarray]:
-    """Rotor speeds (..., 4) for ``U`` (..., 4) by the thrust-priority allocation of :func:`speeds_from_inputs`.
+    """Rotor speeds for collective inputs ``U`` by the thrust-priority allocation of :func:`speeds_from_inputs`.
+
+    Parameters
+    ----------
+    inputs : array_like, shape (..., 4)
+        Requested ``(U1 N, U2 N·m, U3 N·m, U4 N·m)``.
+    vehicle : VehicleParameters
+        The plant (mixing coefficients and rotor speed limits).
 
     Returns
     -------
     rotor_speeds_rad_s : ndarray, shape (..., 4)
+        Allocated rotor speeds within ``[rotor_speed_min, rotor_speed_max]``, rad/s.
     saturated : ndarray of bool, shape (...)
         True where a speed limit bound (the delivered U then differs from the request).
     """
@@ -71,7 +117,7 @@ def inputs_to_rotor_speeds(inputs: ArrayLike, vehicle: VehicleParameters) -> tup
 
 @allocation_free
 def speeds_from_inputs(u, b, d, arm, speed_min, speed_max, out):
-    """Rotor speeds for ``U`` with thrust priority (one vehicle, compiled); returns 1 if a limit bound.
+    """Rotor speeds for ``U`` with thrust priority (one vehicle, compiled).
 
     Within the speed range this is the exact inverse of the mixer. When a rotor would leave the
     range the allocation gives up, in this order (as PX4's multicopter mixer does):
@@ -83,6 +129,26 @@ def speeds_from_inputs(u, b, d, arm, speed_min, speed_max, out):
     3. roll and pitch, scaled down together, only when their spread alone exceeds the range.
 
     So a yaw demand never lowers the delivered thrust, and thrust is given up only for attitude.
+
+    Parameters
+    ----------
+    u : ndarray, shape (4,)
+        Requested ``(U1 N, U2 N·m, U3 N·m, U4 N·m)``.
+    b : float
+        Thrust coefficient, N·s²/rad².
+    d : float
+        Drag-torque coefficient, N·m·s²/rad².
+    arm : float
+        Arm length, m.
+    speed_min, speed_max : float
+        Rotor speed limits, rad/s.
+    out : ndarray, shape (4,)
+        Written with the rotor speeds, rad/s.
+
+    Returns
+    -------
+    int
+        1 if a speed limit bound (the delivered ``U`` differs from ``u``), else 0.
     """
     total = u[0] / b
     yaw = u[3] / d
@@ -144,7 +210,24 @@ def speeds_from_inputs(u, b, d, arm, speed_min, speed_max, out):
 
 @allocation_free
 def inputs_of_speeds(o1, o2, o3, o4, b, d, arm):
-    """Compiled forward mixer for one vehicle: ``U(Ω)`` as 4 scalars."""
+    """Compiled forward mixer for one vehicle: ``U(Ω)`` as 4 scalars.
+
+    Parameters
+    ----------
+    o1, o2, o3, o4 : float
+        Rotor speeds, rad/s.
+    b : float
+        Thrust coefficient, N·s²/rad².
+    d : float
+        Drag-torque coefficient, N·m·s²/rad².
+    arm : float
+        Arm length, m.
+
+    Returns
+    -------
+    tuple of 4 float
+        ``(U1 N, U2 N·m, U3 N·m, U4 N·m)`` as in :func:`mixing_matrix`.
+    """
     s1 = o1 * o1
     s2 = o2 * o2
     s3 = o3 * o3
@@ -154,5 +237,19 @@ def inputs_of_speeds(o1, o2, o3, o4, b, d, arm):
 
 @allocation_free
 def inputs_from_speeds(omega, b, d, arm, out):
-    """Compiled forward mixer for one vehicle: ``out = U(Ω)``."""
+    """Compiled forward mixer for one vehicle, written into ``out``: ``out = U(Ω)``.
+
+    Parameters
+    ----------
+    omega : ndarray, shape (4,)
+        Rotor speeds, rad/s.
+    b : float
+        Thrust coefficient, N·s²/rad².
+    d : float
+        Drag-torque coefficient, N·m·s²/rad².
+    arm : float
+        Arm length, m.
+    out : ndarray, shape (4,)
+        Written with ``(U1 N, U2 N·m, U3 N·m, U4 N·m)``.
+    """
     out[0], out[1], out[2], out[3] = inputs_of_speeds(omega[0], omega[1], omega[2], omega[3], b, d, arm)
