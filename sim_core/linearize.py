@@ -181,19 +181,50 @@ def hover_linearization(vehicle: VehicleParameters, yaw_rad: float = 0.0,
 
 
 def hover_state(yaw_rad: float = 0.0) -> np.ndarray:
-    """13-state ``[p, v, q, ω]`` of hover at the origin with heading ``yaw_rad``."""
+    """13-state ``[p, v, q, ω]`` of hover at the origin with heading ``yaw_rad``.
+
+    Parameters
+    ----------
+    yaw_rad : float
+        Heading of the hover point (rad, about inertial z up).
+
+    Returns
+    -------
+    ndarray, shape (13,)
+        Zero position (m), velocity (m/s) and body rates (rad/s); ``q = (cos ψ0/2, 0, 0, sin ψ0/2)``
+        (body -> inertial, scalar first).
+    """
     x = np.zeros(13)
     x[6:10] = quaternion.from_yaw(yaw_rad)
     return x
 
 
 def state_from_zeta(zeta: np.ndarray, yaw_rad: float = 0.0, attitude: AttitudeCoordinates = "relative") -> np.ndarray:
-    """13-states ``[p, v, q, ω]`` (N, 13) of linear states ζ (N, 12) (exact map, not linearised).
+    """13-states ``[p, v, q, ω]`` of linear states ζ (exact map, not linearised).
+
+    The quaternion is rebuilt with ``q0 = +sqrt(1 - q1² - q2² - q3²)``; in the ``"relative"``
+    reading it is then turned back to the inertial attitude, ``q = q_ψ0 ⊗ δq``.
+
+    Parameters
+    ----------
+    zeta : ndarray, shape (N, 12) or (12,)
+        Linear states ``ζ = (q1, P, q2, Q, q3, R, x, U, y, V, z, W)``: quaternion components
+        (dimensionless), body rates (rad/s), inertial position (m) and velocity (m/s).
+    yaw_rad : float
+        Heading ψ0 of the hover point the reading refers to (rad).
+    attitude : {"relative", "inertial"}
+        Reading of ``(q1, q2, q3)`` (module docstring).
+
+    Returns
+    -------
+    ndarray, shape (N, 13)
+        ``[p (m), v (m/s), q (body -> inertial, scalar first), ω (body, rad/s)]``.
 
     Raises
     ------
     ParameterError
-        If a quaternion part has norm >= 1 or the reading is unknown.
+        If a quaternion part has norm >= 1, the reading is unknown, ``yaw_rad`` is not finite, or
+        the inertial reading is asked for with ``|yaw_rad| >= π``.
     """
     _check_attitude(attitude)
     _check_yaw(yaw_rad, attitude)
@@ -214,8 +245,30 @@ def state_from_zeta(zeta: np.ndarray, yaw_rad: float = 0.0, attitude: AttitudeCo
 
 
 def zeta_from_state(state: np.ndarray, yaw_rad: float = 0.0, attitude: AttitudeCoordinates = "relative") -> np.ndarray:
-    """Linear states ζ (N, 12) of 13-states (N, 13 or 17), quaternion sign taken with ``q0 >= 0``
-    (relative: of ``q_ψ0* ⊗ q``)."""
+    """Linear states ζ of simulator states, the inverse of :func:`state_from_zeta`.
+
+    The quaternion sign is taken with ``q0 >= 0`` (in the relative reading, of ``q_ψ0* ⊗ q``), so
+    a state and its sign-flipped quaternion map to the same ζ.
+
+    Parameters
+    ----------
+    state : ndarray, shape (N, 13) or (N, 17) or (13,)
+        ``[p (m), v (m/s), q (body -> inertial), ω (body, rad/s)]``, rotor speeds (if any) ignored.
+    yaw_rad : float
+        Heading ψ0 of the hover point the reading refers to (rad).
+    attitude : {"relative", "inertial"}
+        Reading of ``(q1, q2, q3)`` (module docstring).
+
+    Returns
+    -------
+    ndarray, shape (N, 12)
+        ``ζ = (q1, P, q2, Q, q3, R, x, U, y, V, z, W)``.
+
+    Raises
+    ------
+    ParameterError
+        If ``attitude`` is unknown.
+    """
     _check_attitude(attitude)
     state = np.atleast_2d(np.asarray(state, dtype=float))
     q = state[:, 6:10]
@@ -232,11 +285,36 @@ def zeta_from_state(state: np.ndarray, yaw_rad: float = 0.0, attitude: AttitudeC
 
 def zeta_derivative(vehicle: VehicleParameters, zeta: np.ndarray, inputs: np.ndarray, yaw_rad: float = 0.0,
                     attitude: AttitudeCoordinates = "relative") -> np.ndarray:
-    """``ζ̇`` (N, 12) of the full nonlinear dynamics (:func:`sim_core.dynamics.state_derivative`).
+    """``ζ̇`` of the full nonlinear dynamics (:func:`sim_core.dynamics.state_derivative`).
 
-    The inputs U (N, 4) are turned into rotor speeds with the vehicle's exact mixer inverse (no
+    The inputs U are turned into rotor speeds with the vehicle's exact mixer inverse (no
     clipping, so they must be reachable); the quaternion part of ζ is linear in ``q``, so its rate
-    is the same map applied to ``q̇``.
+    is the same map applied to ``q̇``. No wind, external force or torque; the rotors run at the
+    commanded speed (no motor lag state).
+
+    Parameters
+    ----------
+    vehicle : VehicleParameters
+        The plant.
+    zeta : ndarray, shape (N, 12) or (12,)
+        Linear states ``ζ = (q1, P, q2, Q, q3, R, x, U, y, V, z, W)``: quaternion components
+        (dimensionless), body rates (rad/s), inertial position (m) and velocity (m/s).
+    inputs : ndarray, shape (N, 4) or (4,)
+        Collective inputs ``U`` (not ``δU``): ``(U1 N, U2 N·m, U3 N·m, U4 N·m)``.
+    yaw_rad : float
+        Heading ψ0 of the hover point the reading refers to (rad).
+    attitude : {"relative", "inertial"}
+        Reading of ``(q1, q2, q3)`` (module docstring).
+
+    Returns
+    -------
+    ndarray, shape (N, 12)
+        ``ζ̇`` in the order of ζ (per second).
+
+    Raises
+    ------
+    ParameterError
+        If a ``U`` needs a negative squared rotor speed, or as :func:`state_from_zeta`.
     """
     zeta = np.atleast_2d(np.asarray(zeta, dtype=float))
     inputs = np.broadcast_to(np.asarray(inputs, dtype=float), (zeta.shape[0], 4))
@@ -264,6 +342,30 @@ def numerical_linearization(vehicle: VehicleParameters, yaw_rad: float = 0.0,
 
     Used to check :func:`hover_linearization`; each column costs two evaluations of the compiled
     dynamics. The input steps are ``step`` times each input's limit (and ``m g`` for U1).
+
+    Parameters
+    ----------
+    vehicle : VehicleParameters
+        The plant.
+    yaw_rad : float
+        Heading of the hover point (rad).
+    attitude : {"relative", "inertial"}
+        Reading of ``(q1, q2, q3)`` (module docstring).
+    step : float
+        Relative finite-difference step: the absolute step on each ζ component, and the fraction
+        of each input's scale for the ``B`` columns.
+
+    Returns
+    -------
+    A : ndarray, shape (12, 12)
+        ``∂ζ̇/∂ζ`` at hover.
+    B : ndarray, shape (12, 4)
+        ``∂ζ̇/∂U`` at hover, per N (U1) and per N·m (U2..U4).
+
+    Raises
+    ------
+    ParameterError
+        If ``yaw_rad`` is not finite, or ``|yaw_rad| >= π`` with the inertial reading.
     """
     _check_yaw(yaw_rad, attitude)
     zeta0 = np.zeros(12)

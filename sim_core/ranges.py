@@ -71,6 +71,13 @@ def components(low: float | None, high: float | None, *, low_open: bool = False,
     Use as ``tuple[C, C, C]`` with ``C = components(-1e5, 1e5)``; put the range's reason in the
     vector field's description (:func:`range_text` spells the interval).
 
+    Parameters
+    ----------
+    low, high : float or None
+        The range's ends, in the quantity's unit (None: unbounded on that side).
+    low_open, high_open : bool
+        Exclude that end (``gt``/``lt`` instead of ``ge``/``le``).
+
     Returns
     -------
     typing.Annotated
@@ -81,7 +88,21 @@ def components(low: float | None, high: float | None, *, low_open: bool = False,
 
 
 def range_text(low: float | None, high: float | None, *, low_open: bool = False, high_open: bool = False) -> str:
-    """The interval as the descriptions spell it, e.g. ``[-1e+05, 100000]``."""
+    """The interval as the field descriptions spell it, e.g. ``[-100000, 100000]`` or ``(0, inf)``.
+
+    Parameters
+    ----------
+    low, high : float or None
+        The range's ends, in the quantity's unit (None: unbounded on that side).
+    low_open, high_open : bool
+        Exclude that end (``gt``/``lt`` instead of ``ge``/``le``).
+
+    Returns
+    -------
+    str
+        Brackets for closed ends, parentheses for open or unbounded ones, the ends in ``:g`` format
+        (``-inf`` / ``inf`` when unbounded).
+    """
     return _interval(low, high, low_open, high_open)[1]
 
 
