@@ -281,7 +281,30 @@ class VehicleParameters:
         """A perturbed copy (the *plant* of a parametric-uncertainty study).
 
         ``inertia_scale`` is a scalar or three per-axis factors applied as ``S I S`` with
-        ``S = diag(sqrt(s))``, which keeps the tensor symmetric positive definite.
+        ``S = diag(sqrt(s))``, which keeps the tensor symmetric positive definite. Every other field
+        (arm, rotor limits, drag, motor lag) is kept.
+
+        Parameters
+        ----------
+        mass_scale : float
+            Factor on ``mass_kg``.
+        inertia_scale : float or tuple of 3 float
+            Factor on the inertia tensor, or per body axis (x, y, z).
+        thrust_coefficient_scale : float
+            Factor on the thrust coefficient ``b`` (N·s²/rad²).
+        drag_coefficient_scale : float
+            Factor on the rotor drag-torque coefficient ``d`` (N·m·s²/rad²).
+
+        Returns
+        -------
+        VehicleParameters
+            The scaled, re-validated vehicle (same ``name``).
+
+        Raises
+        ------
+        ParameterError
+            If the scaled vehicle is impossible (e.g. it can no longer lift its weight, or hovers
+            below the minimum rotor speed); the error names the field.
         """
         s = np.sqrt(np.broadcast_to(np.asarray(inertia_scale, dtype=float), (3,)))
         inertia = self.inertia * np.outer(s, s)
@@ -365,8 +388,20 @@ class VehicleParameters:
 
     @staticmethod
     def to_vectors(vehicles: Sequence[VehicleParameters]) -> np.ndarray:
-        """:meth:`to_vector` of each vehicle, as rows of one (N, V) array (the same values; the
-        inverses are one batched ``numpy.linalg.inv``, which inverts each matrix as the single call does).
+        """:meth:`to_vector` of each vehicle, as rows of one array.
+
+        The values are the same as the single call's; the inverses are one batched
+        ``numpy.linalg.inv``, which inverts each matrix as the single call does.
+
+        Parameters
+        ----------
+        vehicles : sequence of VehicleParameters
+            One per batch member.
+
+        Returns
+        -------
+        ndarray, shape (N, VEHICLE.size)
+            Row ``i`` is ``vehicles[i].to_vector()`` in the ``V_*`` layout.
         """
         inertia = np.array([v.inertia_kgm2 for v in vehicles], dtype=float).reshape(len(vehicles), 3, 3)
         return VEHICLE.pack_rows(len(vehicles), dict(
@@ -453,10 +488,24 @@ OVERRIDE_FIELDS = tuple(f.name for f in dataclasses.fields(VehicleParameters) if
 def vehicle_from_preset(preset: str, overrides: Mapping[str, Any] | None = None) -> VehicleParameters:
     """Build a vehicle from a preset name plus field overrides.
 
+    Parameters
+    ----------
+    preset : str
+        A key of :data:`PRESETS` (e.g. ``"os4"``).
+    overrides : mapping of str to Any, optional
+        ``{field: value}`` for fields of :class:`VehicleParameters` (SI units, as the field names
+        say; see :data:`OVERRIDE_FIELDS`); ``None`` values are skipped.
+
+    Returns
+    -------
+    VehicleParameters
+        The preset itself when nothing is overridden, else a validated copy named ``"<preset>*"``.
+
     Raises
     ------
     ParameterError
-        Unknown preset or field, or an impossible resulting vehicle.
+        Unknown preset or field, or an impossible resulting vehicle (a rule over several fields
+        names the overridden field).
     """
     if preset not in PRESETS:
         raise ParameterError("preset", f"unknown vehicle preset {preset!r}; known: {sorted(PRESETS)}")
