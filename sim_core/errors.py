@@ -19,14 +19,37 @@ _PART = re.compile(r"([^.\[\]]+)|\[(-?\d+)\]")
 
 
 def as_location(location: Location | str | Sequence[str | int]) -> Location:
-    """A location tuple from a tuple or a dotted string (``"controllers[0].type"`` -> ``("controllers", 0, "type")``)."""
+    """A location tuple from a tuple or a dotted string.
+
+    Parameters
+    ----------
+    location : tuple, str or sequence of str and int
+        ``("controllers", 0, "type")`` or ``"controllers[0].type"``; list indices are written
+        ``[i]`` in the string form.
+
+    Returns
+    -------
+    tuple of str and int
+        ``("controllers", 0, "type")`` for either example (a sequence is only turned into a tuple).
+    """
     if isinstance(location, str):
         return tuple(int(index) if index else name for name, index in _PART.findall(location))
     return tuple(location)
 
 
 def field_path(location: Sequence[str | int]) -> str:
-    """Dotted path of a location: ``("vehicle", "inertia_kgm2", 2)`` -> ``"vehicle.inertia_kgm2[2]"``."""
+    """Dotted path of a location, the inverse of :func:`as_location` on strings.
+
+    Parameters
+    ----------
+    location : sequence of str and int
+        Keys and list indices, e.g. ``("vehicle", "inertia_kgm2", 2)``.
+
+    Returns
+    -------
+    str
+        ``"vehicle.inertia_kgm2[2]"``; the empty string for the empty location.
+    """
     parts: list[str] = []
     for item in location:
         if isinstance(item, int):
@@ -68,10 +91,12 @@ class ParameterError(ValueError):
 
     @property
     def field(self) -> str:
+        """The location as a dotted string (:func:`field_path`), e.g. ``"vehicle.mass_kg"``."""
         return field_path(self.location)
 
     @property
     def reason(self) -> str:
+        """What is wrong, the same as ``message`` (the older name)."""
         return self.message
 
     @property
@@ -80,7 +105,18 @@ class ParameterError(ValueError):
         return [{"loc": self.location, "msg": self.message}]
 
     def within(self, *prefix: str | int) -> ParameterError:
-        """The same error located under ``prefix`` (a parent object names its member's error)."""
+        """The same error located under ``prefix`` (a parent object names its member's error).
+
+        Parameters
+        ----------
+        *prefix : str or int
+            Keys and indices of the parent, outermost first, e.g. ``"controllers", 0``.
+
+        Returns
+        -------
+        ParameterError
+            A new error at ``prefix + self.location`` with the same message and ``depends_on``.
+        """
         return ParameterError(tuple(prefix) + self.location, self.message, self.depends_on)
 
     def __reduce__(self):  # picklable across process pools (the default would call __init__(str))
@@ -100,9 +136,22 @@ class ParameterErrors(ParameterError):
 
     @property
     def errors(self) -> list[dict[str, Any]]:
+        """Every error carried, as ``{"loc": tuple, "msg": str}``, in the order given."""
         return [{"loc": e.location, "msg": e.message} for e in self.items]
 
     def within(self, *prefix: str | int) -> ParameterErrors:
+        """All the errors located under ``prefix`` (as :meth:`ParameterError.within` for each).
+
+        Parameters
+        ----------
+        *prefix : str or int
+            Keys and indices of the parent, outermost first.
+
+        Returns
+        -------
+        ParameterErrors
+            The moved errors, in the same order.
+        """
         return ParameterErrors(e.within(*prefix) for e in self.items)
 
     def __reduce__(self):
@@ -114,6 +163,19 @@ def relocate(error: ParameterError, set_fields: Iterable[str]) -> ParameterError
 
     ``error.depends_on`` lists the fields the failed rule reads; the first of them in
     ``set_fields`` becomes the location. Errors without ``depends_on`` are returned unchanged.
+
+    Parameters
+    ----------
+    error : ParameterError
+        The error a validator raised.
+    set_fields : iterable of str
+        Names of the fields the user set (e.g. the overrides of a vehicle preset).
+
+    Returns
+    -------
+    ParameterError
+        A new error located at ``(name,)`` with the same message (and no ``depends_on``) when one
+        of the fields the rule reads was set; else ``error`` itself.
     """
     chosen = set(set_fields)
     for name in error.depends_on:
@@ -181,9 +243,15 @@ def validation_errors(errors: Any, body: Any = None) -> list[dict[str, Any]]:
     Parameters
     ----------
     errors : pydantic.ValidationError or list of pydantic error dicts
+        What pydantic reported.
     body : optional
         The submitted document. With it, union tags are dropped from locations and the errors of
         a plain union's members become one error at the union, saying what each member needed.
+
+    Returns
+    -------
+    list of dict
+        ``{"loc": tuple, "msg": str}`` per distinct error, in pydantic's order (duplicates dropped).
 
     Notes
     -----
@@ -240,8 +308,22 @@ def _unique(errors: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def error_locations(exc: BaseException, body: Any = None) -> list[dict[str, Any]]:
-    """``[{"loc": tuple, "msg": str}, ...]`` of a validation error, a parameter error or anything else
-    (the latter with an empty location)."""
+    """The located errors of any exception, as the CLI and API report them.
+
+    Parameters
+    ----------
+    exc : BaseException
+        A :class:`ParameterError` (its :attr:`~ParameterError.errors`), a pydantic
+        ``ValidationError`` (:func:`validation_errors`) or anything else.
+    body : optional
+        The submitted document, passed to :func:`validation_errors`.
+
+    Returns
+    -------
+    list of dict
+        ``[{"loc": tuple, "msg": str}, ...]``; other exceptions give one entry with an empty
+        location and ``str(exc)``.
+    """
     if isinstance(exc, ParameterError):
         return exc.errors
     if isinstance(exc, ValidationError):
@@ -250,5 +332,25 @@ def error_locations(exc: BaseException, body: Any = None) -> list[dict[str, Any]
 
 
 def from_validation_error(exc: Any, prefix: Location = (), body: Any = None) -> ParameterErrors:
-    """All of a pydantic ``ValidationError``'s errors as one :class:`ParameterErrors` under ``prefix``."""
+    """All of a pydantic ``ValidationError``'s errors as one :class:`ParameterErrors` under ``prefix``.
+
+    Parameters
+    ----------
+    exc : pydantic.ValidationError or list of pydantic error dicts
+        What pydantic reported.
+    prefix : tuple of str and int
+        Location of the validated object in the enclosing document.
+    body : optional
+        The submitted document (see :func:`validation_errors`).
+
+    Returns
+    -------
+    ParameterErrors
+        One :class:`ParameterError` per located error, at ``prefix + loc``.
+
+    Raises
+    ------
+    ValueError
+        If ``exc`` carries no errors (:class:`ParameterErrors` needs at least one).
+    """
     return ParameterErrors(ParameterError(tuple(prefix) + e["loc"], e["msg"]) for e in validation_errors(exc, body))
