@@ -138,7 +138,7 @@ def state_derivative(
         Without the rotor columns, the rotors are taken to run at ``rotor_speeds_rad_s``.
     rotor_speeds_rad_s : ndarray, shape (N, 4)
         Rotor speed commands (rad/s).
-    vehicle : VehicleParameters or ndarray (N, 29)
+    vehicle : VehicleParameters or ndarray, shape (N, VEHICLE.size = 34) or (VEHICLE.size,)
         The plant.
     force_n, torque_nm, wind_m_s : ndarray, shape (N, 3), optional
         External inertial force, external body torque, wind velocity.

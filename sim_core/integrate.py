@@ -101,7 +101,30 @@ DIVERGENCE_REASONS = {
 
 @numba.njit(cache=True, error_model="numpy")
 def rk4_step(x, omega_cmd, veh, force, torque, wind, dt, k1, k2, k3, k4, tmp):
-    """One RK4 step of one vehicle in place, then quaternion renormalisation."""
+    """One classical RK4 step of one vehicle in place, then quaternion renormalisation (compiled).
+
+    The inputs (rotor command, disturbances, wind) are held constant over the step.
+
+    Parameters
+    ----------
+    x : ndarray, shape (17,)
+        State ``[p (m), v (m/s), q, ω (rad/s), Ω (rad/s)]`` (inertial p, v; q body -> inertial),
+        advanced in place by ``dt``.
+    omega_cmd : ndarray, shape (4,)
+        Commanded rotor speeds, rad/s.
+    veh : ndarray, shape (VEHICLE.size,)
+        Plant vehicle vector.
+    force : ndarray, shape (3,)
+        External force, inertial frame, N.
+    torque : ndarray, shape (3,)
+        External torque, body frame, N·m.
+    wind : ndarray, shape (3,)
+        Wind velocity, inertial frame, m/s.
+    dt : float
+        Physics step, s.
+    k1, k2, k3, k4, tmp : ndarray, shape (17,)
+        Scratch buffers for the four stages and the intermediate state (overwritten).
+    """
     n = x.shape[0]
     derivative(x, omega_cmd, veh, force, torque, wind, k1)
     for j in range(n):
@@ -127,7 +150,22 @@ def measure_with(x, dist, noisy, normals, out):
 
     ``normals[0:12]``: position, velocity and rate draws per axis interleaved (``3 j``, ``3 j + 1``,
     ``3 j + 2``), then the three small-rotation draws. Both kernels use this; they differ only in
-    where the draws come from.
+    where the draws come from. The attitude noise is the small rotation ``q ⊗ (1, δ/2)`` with
+    ``δ`` in the body frame, renormalised.
+
+    Parameters
+    ----------
+    x : ndarray, shape (17,)
+        True state.
+    dist : ndarray, shape (DISTURBANCE_SIZE,)
+        The member's disturbance vector; its ``noise_*`` standard deviations scale the draws
+        (position m, velocity m/s, attitude rad, body rate rad/s).
+    noisy : bool
+        Whether any noise is set; if not, ``out`` is a copy of ``x``.
+    normals : ndarray, shape (12,)
+        Standard normal draws.
+    out : ndarray, shape (17,)
+        Written with the measured state (rotor speeds are copied noiseless).
     """
     for j in range(x.shape[0]):
         out[j] = x[j]
@@ -187,8 +225,31 @@ def _fill_nan(rec, sat_rec, first_row):
 
 @numba.njit(cache=True, error_model="numpy")
 def start_member(i, first_control_step, acc, status, rec, sat_rec):
-    """Begin member ``i``'s part of a call: a run's first call clears its accumulators and status; a later
-    call of a member that already diverged NaNs its rows. Returns whether the member flies in this call."""
+    """Begin member ``i``'s part of a call (compiled).
+
+    A run's first call clears its accumulators and status; a later call of a member that already
+    diverged NaNs its record rows 1.. (row 0 is left as it is).
+
+    Parameters
+    ----------
+    i : int
+        Member index.
+    first_control_step : int
+        Index of this call's first control step in the whole run (0: the run starts here).
+    acc : ndarray, shape (N, ACCUMULATOR_SIZE)
+        Accumulators, row ``i`` cleared on the first call.
+    status : ndarray, shape (N, 2)
+        Divergence code and time (s); row ``i`` reset to ``(DIVERGED_NONE, NaN)`` on the first call.
+    rec : ndarray, shape (N, R, 21)
+        This call's recorded rows ``[x(17), U(4)]``.
+    sat_rec : ndarray, shape (N, R, 3)
+        This call's commanded satellite thrust rows (N, LVLH).
+
+    Returns
+    -------
+    bool
+        Whether the member flies in this call (False once it has diverged).
+    """
     if first_control_step == 0:
         for j in range(acc.shape[1]):
             acc[i, j] = 0.0
@@ -272,7 +333,7 @@ def run_batch(batch, chunk):
     ----------
     batch : BatchArrays
         The per-member arrays (see :data:`BatchArrays`): ``state`` (N, 17) ``[p, v, q, ω, Ω]``;
-        ``plant``, ``nominal`` (N, 29) vehicle vectors of the plant and of the controller's design;
+        ``plant``, ``nominal`` (N, VEHICLE.size = 34) vehicle vectors of the plant and of the controller's design;
         ``dist`` (N, DISTURBANCE_SIZE); ``seeds`` (N,) int64; ``kinds`` (N,) int64 controller kinds;
         ``params`` (C, P) distinct parameter vectors and ``param_index`` (N,) each member's row;
         ``memory`` (N, M); ``gust_state`` (N, 3) gust velocities (m/s);

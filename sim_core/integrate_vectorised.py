@@ -851,9 +851,21 @@ def _store_lane(m, i, x, ac, gust, mem, emem, state, acc, gust_state, memory, em
 
 @numba.njit(cache=True, parallel=True, nogil=True, error_model="numpy")  # the API answers while a batch computes
 def run_blocks(batch, chunk, lanes):
-    """The compiled loop: :func:`run_batch_vectorised` with the block size ``lanes`` (1 .. :data:`LANES`) given.
+    """The compiled loop: :func:`run_batch_vectorised` with the block size ``lanes`` given.
 
-    Results do not depend on ``lanes`` (every lane computes alone); it only shares the work out.
+    Results do not depend on ``lanes`` (every lane computes alone); it only shares the work out
+    over numba's threads (one block per ``prange`` iteration).
+
+    Parameters
+    ----------
+    batch : BatchArrays
+        The per-member arrays, as for :func:`sim_core.integrate.run_batch` (the carried ones are
+        updated in place).
+    chunk : ChunkArrays
+        This call's time window, reference samples and record buffers, as for
+        :func:`sim_core.integrate.run_batch` (``rec`` and ``sat_rec`` are written).
+    lanes : int
+        Members per block, 1 .. :data:`LANES`.
     """
     n_members = batch.state.shape[0]
     n_blocks = (n_members + lanes - 1) // lanes
@@ -865,8 +877,19 @@ def run_blocks(batch, chunk, lanes):
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")  # the API answers while a run computes
 def run_block(batch, chunk):
-    """The compiled loop for a batch that fits one block: on the calling thread, so a single run does
-    not wake the thread pool (waking it costs more than a short run)."""
+    """The compiled loop for a batch that fits one block, on the calling thread.
+
+    So a single run does not wake the thread pool (waking it costs more than a short run).
+
+    Parameters
+    ----------
+    batch : BatchArrays
+        The per-member arrays, as for :func:`sim_core.integrate.run_batch` (the carried ones are
+        updated in place).
+    chunk : ChunkArrays
+        This call's time window, reference samples and record buffers, as for
+        :func:`sim_core.integrate.run_batch` (``rec`` and ``sat_rec`` are written).
+    """
     _advance_block(0, batch.state.shape[0], batch, chunk)
 
 
@@ -876,6 +899,15 @@ def run_batch_vectorised(batch: BatchArrays, chunk: ChunkArrays) -> None:
     Members are cut into blocks of at most :data:`LANES` (about the batch divided by the threads,
     so that every thread gets work); each block advances its members in lockstep, with the physics
     vectorised across them. Resumable exactly as the reference loop.
+
+    Parameters
+    ----------
+    batch : BatchArrays
+        The per-member arrays, as for :func:`sim_core.integrate.run_batch` (the carried ones are
+        updated in place).
+    chunk : ChunkArrays
+        This call's time window, reference samples and record buffers, as for
+        :func:`sim_core.integrate.run_batch` (``rec`` and ``sat_rec`` are written).
     """
     n_members = batch.state.shape[0]
     threads = numba.get_num_threads()
