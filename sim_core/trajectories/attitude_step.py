@@ -48,7 +48,23 @@ class AttitudeStepReference(BaseModel):
         return tuple(float(c) for c in values)
 
     def sample(self, t: np.ndarray) -> np.ndarray:
-        """Reference samples (len(t), 15) at times ``t`` (s)."""
+        """Reference samples: hold ``position_m``, level at heading 0 before ``at_s``, ``quaternion`` from ``at_s`` on.
+
+        Velocity, acceleration and yaw rate are zero; the yaw reference jumps at ``at_s`` to the Z-Y-X
+        yaw of ``quaternion``.
+
+        Parameters
+        ----------
+        t : ndarray, shape (S,)
+            Times, s (simulation time from the start of the run).
+
+        Returns
+        -------
+        ndarray, shape (S, 15)
+            Reference samples ``[p (m), v (m/s), a (m/s²), yaw (rad), yaw rate (rad/s), q_ref]`` in
+            the inertial frame, ``q_ref`` scalar first, body -> inertial (see
+            :mod:`sim_core.trajectories.base`).
+        """
         t = np.asarray(t, dtype=float)
         after = t >= self.at_s
         q_after = np.array(self.quaternion)
@@ -62,10 +78,22 @@ class AttitudeStepReference(BaseModel):
 
         The step is the rotation ``q_step = q_before* ⊗ q_after`` (angle ``Θ`` about the unit axis
         ``n``); the response is the flown rotation from level projected on that axis,
-        ``φ(t) = 2 atan2(n · vec(q_before* ⊗ q(t)), scalar part)``. Reported: ``step_deg`` (Θ),
-        ``rise_time_s`` (from the step to first ``φ ≥ 0.9 Θ``), ``overshoot_percent``
-        (``max φ`` beyond Θ, in % of Θ), ``settling_time_s`` (from the step until ``φ`` stays
-        within 2 % of Θ; None if it never does), ``final_deg``; all None for a step under 1e-6 rad.
+        ``φ(t) = 2 atan2(n · vec(q_before* ⊗ q(t)), scalar part)``.
+
+        Parameters
+        ----------
+        run : RunResult
+            One flown run of this reference (its ``time_s`` and ``states``; the quaternion sign of each
+            recorded row is taken with ``q0 >= 0``).
+
+        Returns
+        -------
+        dict
+            ``{"attitude_step": {...}}`` with ``step_deg`` (Θ, deg), ``rise_time_s`` (from the step to
+            the first ``φ ≥ 0.9 Θ``), ``overshoot_percent`` (``max φ`` beyond Θ, in % of Θ),
+            ``settling_time_s`` (from the step until ``φ`` stays within 2 % of Θ; None if it never
+            does) and ``final_deg`` (φ at the last row, deg); all but ``step_deg`` are None for a step
+            under 1e-6 rad or a run that ends before the step.
         """
         q_after = np.array(self.quaternion)
         step = quaternion.canonical(q_after)        # q_before is level, heading 0

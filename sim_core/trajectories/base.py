@@ -21,7 +21,31 @@ REFERENCE_SIZE = 15
 
 def pack_reference(t: np.ndarray, position, velocity=None, acceleration=None, yaw=None, yaw_rate=None,
                    attitude=None) -> np.ndarray:
-    """Assemble reference samples (S, 15) from per-quantity arrays broadcast over the times ``t``."""
+    """Assemble reference samples from per-quantity arrays broadcast over the times ``t``.
+
+    Parameters
+    ----------
+    t : ndarray, shape (S,)
+        Sample times, s (only their number is used).
+    position : array_like, shape (3,) or (S, 3)
+        Reference position, inertial, m.
+    velocity : array_like, shape (3,) or (S, 3), optional
+        Reference velocity, inertial, m/s (default zero).
+    acceleration : array_like, shape (3,) or (S, 3), optional
+        Reference acceleration, inertial, m/s² (default zero).
+    yaw : array_like, shape () or (S,), optional
+        Heading, rad (default zero).
+    yaw_rate : array_like, shape () or (S,), optional
+        Heading rate, rad/s (default zero).
+    attitude : array_like, shape (4,) or (S, 4), optional
+        Attitude reference, scalar first, body -> inertial (default: the pure yaw rotation of
+        ``yaw``).
+
+    Returns
+    -------
+    ndarray, shape (S, 15)
+        Rows ``[p, v, a, yaw, yaw_rate, q_ref]`` in the layout of this module.
+    """
     t = np.asarray(t, dtype=float)
     s = t.shape[0]
     out = np.zeros((s, REFERENCE_SIZE))

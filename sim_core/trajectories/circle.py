@@ -13,7 +13,32 @@ Vector3 = Position3  # positions (m), bounded (sim_core.ranges)
 
 
 def circle_samples(t: np.ndarray, center_m, radius_m: float, period_s: float, climb_rate_m_s: float = 0.0):
-    """Position, velocity, acceleration (each (S, 3)) of ``center + r (cos ωt, sin ωt, 0) + c t e3``."""
+    """Position, velocity and acceleration of ``center + r (cos ωt, sin ωt, 0) + c t e3``, ``ω = 2π / period``.
+
+    Counter-clockwise seen from above (inertial z up), starting at ``center + (r, 0, 0)``.
+
+    Parameters
+    ----------
+    t : ndarray, shape (S,)
+        Times, s.
+    center_m : array_like, shape (3,)
+        Centre at t = 0, inertial, m.
+    radius_m : float
+        Radius, m.
+    period_s : float
+        Time of one lap, s.
+    climb_rate_m_s : float
+        Vertical speed ``c``, m/s (0: a circle; negative descends).
+
+    Returns
+    -------
+    position : ndarray, shape (S, 3)
+        m, inertial.
+    velocity : ndarray, shape (S, 3)
+        m/s, the exact derivative.
+    acceleration : ndarray, shape (S, 3)
+        m/s², the exact second derivative (horizontal, centripetal).
+    """
     t = np.asarray(t, dtype=float)
     w = 2.0 * np.pi / period_s
     c, s = np.cos(w * t), np.sin(w * t)
@@ -36,6 +61,22 @@ class CircleReference(BaseModel):
     yaw_rad: float = Field(0.0, strict=True, ge=-4 * np.pi, le=4 * np.pi, description="Constant heading (rad).")
 
     def sample(self, t: np.ndarray) -> np.ndarray:
-        """Reference samples (len(t), 15) at times ``t`` (s)."""
+        """Reference samples on the circle (:func:`circle_samples` with no climb), heading ``yaw_rad``.
+
+        Velocity and the centripetal acceleration ``-r ω² (cos ωt, sin ωt, 0)`` are the exact
+        derivatives, so a controller with feed-forward can follow them; yaw rate is zero.
+
+        Parameters
+        ----------
+        t : ndarray, shape (S,)
+            Times, s (simulation time from the start of the run).
+
+        Returns
+        -------
+        ndarray, shape (S, 15)
+            Reference samples ``[p (m), v (m/s), a (m/s²), yaw (rad), yaw rate (rad/s), q_ref]`` in
+            the inertial frame, ``q_ref`` scalar first, body -> inertial (see
+            :mod:`sim_core.trajectories.base`).
+        """
         p, v, a = circle_samples(t, self.center_m, self.radius_m, self.period_s)
         return pack_reference(t, p, v, a, yaw=self.yaw_rad)

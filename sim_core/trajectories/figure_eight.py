@@ -28,7 +28,23 @@ class FigureEightReference(BaseModel):
     yaw_rad: float = Field(0.0, strict=True, ge=-4 * np.pi, le=4 * np.pi, description="Constant heading (rad).")
 
     def sample(self, t: np.ndarray) -> np.ndarray:
-        """Reference samples (len(t), 15) at times ``t`` (s)."""
+        """Reference samples on the eight, with the exact velocity and acceleration, heading ``yaw_rad``.
+
+        ``p = center + (L/2 sin ωt, L/4 sin 2ωt, 0)``, ``v = (L/2 ω cos ωt, L/2 ω cos 2ωt, 0)``,
+        ``a = (-L/2 ω² sin ωt, -L ω² sin 2ωt, 0)``; yaw rate is zero.
+
+        Parameters
+        ----------
+        t : ndarray, shape (S,)
+            Times, s (simulation time from the start of the run).
+
+        Returns
+        -------
+        ndarray, shape (S, 15)
+            Reference samples ``[p (m), v (m/s), a (m/s²), yaw (rad), yaw rate (rad/s), q_ref]`` in
+            the inertial frame, ``q_ref`` scalar first, body -> inertial (see
+            :mod:`sim_core.trajectories.base`).
+        """
         t = np.asarray(t, dtype=float)
         w = 2.0 * np.pi / self.period_s
         ax, ay = 0.5 * self.size_m, 0.25 * self.size_m

@@ -25,6 +25,22 @@ class HelixReference(BaseModel):
     yaw_rad: float = Field(0.0, strict=True, ge=-4 * np.pi, le=4 * np.pi, description="Constant heading (rad).")
 
     def sample(self, t: np.ndarray) -> np.ndarray:
-        """Reference samples (len(t), 15) at times ``t`` (s)."""
+        """Reference samples on the helix (:func:`circle_samples` with ``climb_rate_m_s``), heading ``yaw_rad``.
+
+        The vertical velocity is the constant climb rate; the acceleration is the circle's
+        centripetal one (horizontal); yaw rate is zero.
+
+        Parameters
+        ----------
+        t : ndarray, shape (S,)
+            Times, s (simulation time from the start of the run).
+
+        Returns
+        -------
+        ndarray, shape (S, 15)
+            Reference samples ``[p (m), v (m/s), a (m/s²), yaw (rad), yaw rate (rad/s), q_ref]`` in
+            the inertial frame, ``q_ref`` scalar first, body -> inertial (see
+            :mod:`sim_core.trajectories.base`).
+        """
         p, v, a = circle_samples(t, self.center_m, self.radius_m, self.period_s, self.climb_rate_m_s)
         return pack_reference(t, p, v, a, yaw=self.yaw_rad)

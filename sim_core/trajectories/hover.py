@@ -19,5 +19,20 @@ class HoverReference(BaseModel):
     yaw_rad: float = Field(0.0, strict=True, ge=-4 * np.pi, le=4 * np.pi, description="Heading (rad).")
 
     def sample(self, t: np.ndarray) -> np.ndarray:
-        """Reference samples (len(t), 15) at times ``t`` (s)."""
+        """Reference samples holding ``position_m`` at heading ``yaw_rad``.
+
+        Velocity, acceleration and yaw rate are zero; ``q_ref`` is the pure yaw rotation.
+
+        Parameters
+        ----------
+        t : ndarray, shape (S,)
+            Times, s (simulation time from the start of the run).
+
+        Returns
+        -------
+        ndarray, shape (S, 15)
+            Reference samples ``[p (m), v (m/s), a (m/s²), yaw (rad), yaw rate (rad/s), q_ref]`` in
+            the inertial frame, ``q_ref`` scalar first, body -> inertial (see
+            :mod:`sim_core.trajectories.base`).
+        """
         return pack_reference(t, np.array(self.position_m), yaw=self.yaw_rad)

@@ -59,7 +59,25 @@ class PolynomialReference(BaseModel):
         return self.polynomial().end_s
 
     def sample(self, t: np.ndarray) -> np.ndarray:
-        """Reference samples (len(t), 15) at times ``t`` (s)."""
+        """Reference samples of the piecewise polynomial: position and yaw with their time derivatives.
+
+        ``p``, ``v``, ``a`` are the x, y, z polynomial and its first two derivatives; yaw and yaw rate
+        the fourth polynomial and its derivative; ``q_ref`` the pure yaw rotation. Outside the pieces
+        the values are what :meth:`~sim_core.flight.piecewise.PiecewisePolynomial.evaluate` gives
+        there. Absurd coefficients give ``inf``, which the run then reports as a divergence.
+
+        Parameters
+        ----------
+        t : ndarray, shape (S,)
+            Times, s (simulation time from the start of the run).
+
+        Returns
+        -------
+        ndarray, shape (S, 15)
+            Reference samples ``[p (m), v (m/s), a (m/s²), yaw (rad), yaw rate (rad/s), q_ref]`` in
+            the inertial frame, ``q_ref`` scalar first, body -> inertial (see
+            :mod:`sim_core.trajectories.base`).
+        """
         t = np.asarray(t, dtype=float)
         poly = self.polynomial()
         with np.errstate(over="ignore", invalid="ignore"):  # absurd coefficients give inf, which a run reports

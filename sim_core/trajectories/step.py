@@ -27,7 +27,23 @@ class StepReference(BaseModel):
     yaw_rad: float = Field(0.0, strict=True, ge=-4 * np.pi, le=4 * np.pi, description="Heading (rad).")
 
     def sample(self, t: np.ndarray) -> np.ndarray:
-        """Reference samples (len(t), 15) at times ``t`` (s)."""
+        """Reference samples of the ideal position step: ``from_m`` before ``at_s``, ``to_m`` from ``at_s`` on.
+
+        Velocity, acceleration and yaw rate are zero (no feed-forward of the impulse); heading
+        ``yaw_rad`` throughout.
+
+        Parameters
+        ----------
+        t : ndarray, shape (S,)
+            Times, s (simulation time from the start of the run).
+
+        Returns
+        -------
+        ndarray, shape (S, 15)
+            Reference samples ``[p (m), v (m/s), a (m/s²), yaw (rad), yaw rate (rad/s), q_ref]`` in
+            the inertial frame, ``q_ref`` scalar first, body -> inertial (see
+            :mod:`sim_core.trajectories.base`).
+        """
         t = np.asarray(t, dtype=float)
         after = (t >= self.at_s)[:, None]
         position = np.where(after, np.array(self.to_m), np.array(self.from_m))

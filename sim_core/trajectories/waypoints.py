@@ -58,7 +58,23 @@ class WaypointsReference(BaseModel):
         return float(self.segments()[2][-1])
 
     def sample(self, t: np.ndarray) -> np.ndarray:
-        """Reference samples (len(t), 15) at times ``t`` (s)."""
+        """Reference samples along the minimum-jerk segments, with their exact velocity and acceleration.
+
+        Before ``start_s`` the first point is held, after :attr:`end_s` the last one (velocity and
+        acceleration zero there); heading ``yaw_rad``, yaw rate zero.
+
+        Parameters
+        ----------
+        t : ndarray, shape (S,)
+            Times, s (simulation time from the start of the run).
+
+        Returns
+        -------
+        ndarray, shape (S, 15)
+            Reference samples ``[p (m), v (m/s), a (m/s²), yaw (rad), yaw rate (rad/s), q_ref]`` in
+            the inertial frame, ``q_ref`` scalar first, body -> inertial (see
+            :mod:`sim_core.trajectories.base`).
+        """
         t = np.asarray(t, dtype=float)
         points = np.asarray(self.points_m, dtype=float)
         starts, delta, times = self.segments()
