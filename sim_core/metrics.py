@@ -99,13 +99,27 @@ def _last_true(mask: np.ndarray) -> np.ndarray:
 
 
 def accumulator_metrics(batch: BatchResult) -> list[dict[str, Any]]:
-    """The metrics of each member that come from the loop's accumulators and status alone (every
-    physics step, no recorded rows): ``rms_error_m``, ``max_error_m``, ``max_rotor_speed_rad_s``,
-    ``energy_j``, ``saturation_fraction``, ``rms_attitude_error_deg``, ``max_attitude_error_deg``,
-    ``diverged``, ``diverged_at_s``, ``divergence_reason``, ``simulated_s``, ``saturation_time_s``.
+    """The metrics of each member that come from the loop's accumulators and status alone.
 
-    :func:`compute_metrics` reports the same values; this is the cheap part, for searches that fly
+    They are accumulated at every physics step (no recorded rows are read), so they are cheap:
+    :func:`compute_metrics` reports the same values; this is the part for searches that fly
     thousands of members (``sim_core.tuning``).
+
+    Parameters
+    ----------
+    batch : BatchResult
+        A simulated batch (its ``accumulators``, ``status`` and scenarios' physics step).
+
+    Returns
+    -------
+    list of dict
+        Per member: ``rms_error_m`` and ``max_error_m`` ({x, y, z}, position minus reference,
+        inertial, m), ``max_rotor_speed_rad_s``, ``energy_j`` (∫ shaft power dt,
+        :func:`sim_core.rigid_body.shaft_power`), ``saturation_fraction`` (share of physics steps
+        with a clipped command), ``rms_attitude_error_deg`` and ``max_attitude_error_deg`` (angle
+        of ``q_ref* ⊗ q``), ``diverged`` (bool), ``diverged_at_s`` (None unless diverged),
+        ``divergence_reason`` (None or a sentence), ``simulated_s`` (physics steps flown × dt) and
+        ``saturation_time_s`` (saturated physics steps × dt).
     """
     acc = batch.accumulators
     steps = np.maximum(acc[:, A_STEPS], 1.0)
@@ -144,11 +158,26 @@ def compute_metrics(batch: BatchResult) -> list[dict[str, Any]]:
     """Metrics of each member of ``batch``, as JSON-ready dictionaries.
 
     Keys include ``rms_error_m`` and ``max_error_m`` (per axis), ``final_error_m``,
-    ``max_rotor_speed_rad_s``, ``energy_j`` (shaft, ``∫ Σ d Ω³ dt``), ``saturation_fraction``
+    ``max_rotor_speed_rad_s``, ``energy_j`` (shaft energy, ``∫ Σ max(0, d Ω³ + T v) dt`` of
+    :func:`sim_core.rigid_body.shaft_power`), ``saturation_fraction``
     (share of physics steps with a clipped command), ``rms_attitude_error_deg`` and
     ``max_attitude_error_deg`` (against the reference attitude), ``diverged``, ``diverged_at_s``
     and ``divergence_reason`` (:func:`accumulator_metrics`); and the tracking metrics
     (``steady_state_error_m``, ``overshoot_percent``, ``phase_lag_deg``, … of docs/DESIGN.md §10).
+
+    Parameters
+    ----------
+    batch : BatchResult
+        A simulated batch; the tracking metrics are computed on the rows of
+        :func:`metric_rows`.
+
+    Returns
+    -------
+    list of dict
+        Per member, the keys of :func:`accumulator_metrics` plus ``final_error_m`` ({x, y, z}, m,
+        at the member's last valid row; NaN without one), the tracking metrics, ``warnings`` (list
+        of str, :func:`run_warnings`) and whatever the reference's ``extra_metrics`` adds (e.g.
+        ``attitude_step`` or ``emulation``).
     """
     batch = metric_rows(batch)
     rows = _valid_rows(batch)
@@ -538,11 +567,24 @@ def _lqr_costs(batch: BatchResult, rows: np.ndarray, members: np.ndarray) -> lis
 
 
 def lqr_cost(batch: BatchResult) -> list[float | None]:
-    """``∫ (ζ̃ᵀ Q ζ̃ + δUᵀ R δU) dt`` of each member (trapezoid over its valid recorded rows) with the
-    controller's own Bryson weights on the 12 states of ζ (integral states left out, so LQR and
-    integral LQR compare on the same terms); ``ζ̃``: attitude (vector part of ``q_ref* ⊗ q``), body
-    rates, position and velocity error; ``δU = U - (m_nominal g, 0, 0, 0)``. None for controllers
-    without ``Q_diag`` / ``R_diag``."""
+    """The LQR cost ``∫ (ζ̃ᵀ Q ζ̃ + δUᵀ R δU) dt`` each member flew, with its controller's own weights.
+
+    Trapezoid over each member's valid recorded rows, with the controller's own Bryson weights
+    on the 12 states of ζ (integral states left out, so LQR and integral LQR compare on the same
+    terms); ``ζ̃``: attitude (vector part of ``q_ref* ⊗ q``), body rates, position and velocity
+    error; ``δU = U - (m_nominal g, 0, 0, 0)``.
+
+    Parameters
+    ----------
+    batch : BatchResult
+        A simulated batch.
+
+    Returns
+    -------
+    list of float or None
+        The cost per member (dimensionless, as the weights make it); None for controllers without
+        ``Q_diag`` / ``R_diag``.
+    """
     return _lqr_costs(batch, _valid_rows(batch), np.arange(len(batch)))
 
 
