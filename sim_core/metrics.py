@@ -582,8 +582,8 @@ def lqr_cost(batch: BatchResult) -> list[float | None]:
     Returns
     -------
     list of float or None
-        The cost per member (dimensionless, as the weights make it); None for controllers without
-        ``Q_diag`` / ``R_diag``.
+        The cost per member: the integral over time of a dimensionless integrand for Bryson
+        weights (so in s); None for controllers without ``Q_diag`` / ``R_diag``.
     """
     return _lqr_costs(batch, _valid_rows(batch), np.arange(len(batch)))
 
