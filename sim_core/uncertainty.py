@@ -52,7 +52,23 @@ class Distribution(BaseModel):
         return self
 
     def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        """``n`` samples."""
+        """``n`` samples of the scale factor.
+
+        ``uniform`` draws from ``[low, high]``; ``normal`` draws ``N(mean, std²)`` and redraws the
+        samples outside ``[low, high]`` (up to 100 rounds, then clips what is still outside).
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            The generator to draw from (its state advances).
+        n : int
+            Number of samples.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            Dimensionless factors within ``[low, high]``.
+        """
         if self.distribution == "uniform":
             return rng.uniform(self.low, self.high, n)
         values = rng.normal(self.mean, self.std, n)
@@ -184,12 +200,33 @@ def _copy_along(data: dict[str, Any], path: str) -> dict[str, Any]:
 def expand(spec: BatchSpec, start: int = 0, stop: int | None = None) -> list[Scenario]:
     """Member scenarios ``start:stop`` of a batch.
 
-    Members are the same whichever slice is asked for, so chunks can be built where they run.
+    Members are the same whichever slice is asked for, so chunks can be built where they run:
+    Monte Carlo member ``i`` gets the ``i``-th draw of every distribution (one generator seeded
+    with ``monte_carlo.seed``), seed ``scenario.seed + i`` and name ``"<name> #i"``; sweep member
+    ``i`` has ``sweep.parameter`` set to ``sweep.values[i]``.
+
+    Parameters
+    ----------
+    spec : BatchSpec
+        The batch.
+    start : int
+        First member index.
+    stop : int, optional
+        One past the last member index (default and upper bound: ``spec.size``).
+
+    Returns
+    -------
+    list of Scenario
+        The validated member scenarios, in member order.
 
     Raises
     ------
     ParameterError
-        A sweep value that makes an invalid scenario, naming the member and the field.
+        A drawn plant that is impossible (located under ``monte_carlo``, naming the member), or
+        satellite draws without a satellite reference.
+    ParameterErrors
+        A sweep value that makes an invalid scenario, located at ``sweep.values[i]`` and naming
+        the field.
     """
     stop = spec.size if stop is None else min(stop, spec.size)
     base = spec.scenario
@@ -246,14 +283,21 @@ COUNTED_LABELS = frozenset({"emulation.verdict", "emulation.fidelity", "emulatio
 def summarize(metrics: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
     """Statistics of every numeric metric over the members.
 
+    Nested metrics are flattened to dotted names (``rms_error_m.z``).
+
+    Parameters
+    ----------
+    metrics : sequence of dict
+        One metrics dictionary per member (:func:`sim_core.metrics.compute_metrics`).
+
     Returns
     -------
     dict
-        ``{"rms_error_m.z": {"mean", "std", "min", "max", "p5", "p25", "p50", "p75", "p95", "count"}, …}``;
-        booleans give ``{"fraction_true", "count"}``; the emulation's verdicts
-        (:data:`COUNTED_LABELS`) give ``{"counts": {label: members}, "count"}``. Members where a
-        metric is missing or not finite (e.g. ``diverged_at_s`` of a run that did not diverge) are
-        left out of that metric.
+        ``{"rms_error_m.z": {"mean", "std", "min", "max", "p5", "p25", "p50", "p75", "p95", "count"}, …}``
+        (``std`` with ``ddof=1``, 0 for one member); booleans give ``{"fraction_true", "count"}``;
+        the emulation's verdicts (:data:`COUNTED_LABELS`) give ``{"counts": {label: members},
+        "count"}``. Members where a metric is missing or not finite (e.g. ``diverged_at_s`` of a
+        run that did not diverge) are left out of that metric.
     """
     columns: dict[str, list[float]] = {}
     flags: dict[str, list[bool]] = {}
@@ -307,7 +351,31 @@ def run_chunk(spec: BatchSpec, start: int, stop: int, record_every: int | None =
 
     This is the unit of work the local pool and the Dask cluster both run. ``chunk_s`` and
     ``should_stop`` go to :func:`~sim_core.simulate.simulate_batch` (a cancelled batch stops between
-    two chunks of simulated time; the results do not depend on ``chunk_s``).
+    two chunks of simulated time; the results do not depend on ``chunk_s``). Monte Carlo members
+    share one controller designed for the nominal vehicle.
+
+    Parameters
+    ----------
+    spec : BatchSpec
+        The batch.
+    start, stop : int
+        Member indices ``start:stop`` (``stop`` is capped at ``spec.size``).
+    record_every : int, optional
+        Physics steps per recorded row (default: :func:`member_record_every`).
+    chunk_s : float, optional
+        Simulated seconds per compiled call.
+    should_stop : callable, optional
+        Polled between chunks of simulated time; True cancels.
+
+    Returns
+    -------
+    list of dict
+        The metrics of each member (:func:`sim_core.metrics.compute_metrics`), in member order.
+
+    Raises
+    ------
+    ParameterError
+        As :func:`expand`.
     """
     members = expand(spec, start, stop)
     if record_every is None:
@@ -321,7 +389,16 @@ def run_chunk(spec: BatchSpec, start: int, stop: int, record_every: int | None =
 
 def run_batch_spec(spec: BatchSpec, chunk_size: int = 256,
                    progress: Callable[[int, int], None] | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """Run a whole batch in this process, chunk by chunk.
+    """Run a whole batch in this process, chunk by chunk (:func:`run_chunk`).
+
+    Parameters
+    ----------
+    spec : BatchSpec
+        The batch.
+    chunk_size : int
+        Members per compiled batch.
+    progress : callable, optional
+        Called as ``progress(done, total)`` (member counts) after each chunk.
 
     Returns
     -------
