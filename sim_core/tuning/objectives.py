@@ -63,7 +63,17 @@ _PERCENTILE = re.compile(r"^p(\d{1,2}(\.\d+)?|100)$")
 
 
 def check_objectives(names: Sequence[str]) -> tuple[str, ...]:
-    """The objective names, checked.
+    """The objective names, checked (surrounding white space stripped).
+
+    Parameters
+    ----------
+    names : sequence of str
+        Objective names, keys of :data:`OBJECTIVES`, in the order the run minimises them.
+
+    Returns
+    -------
+    tuple of str
+        The stripped names, in the given order.
 
     Raises
     ------
@@ -82,7 +92,18 @@ def check_objectives(names: Sequence[str]) -> tuple[str, ...]:
 
 
 def check_statistic(statistic: str) -> str:
-    """``mean``, ``max`` or ``pNN`` (a percentile, 0 to 100).
+    """The statistic that reduces an objective over the Monte Carlo members, checked.
+
+    Parameters
+    ----------
+    statistic : str
+        ``"mean"``, ``"max"`` or ``"pNN"``, a percentile from ``p0`` to ``p100`` (decimals
+        allowed, e.g. ``"p97.5"``).
+
+    Returns
+    -------
+    str
+        ``statistic`` unchanged.
 
     Raises
     ------
@@ -95,7 +116,20 @@ def check_statistic(statistic: str) -> str:
 
 
 def reduce(values: np.ndarray, statistic: str) -> float:
-    """``values`` (members) reduced by ``statistic``."""
+    """Values over the members reduced to one number by ``statistic``.
+
+    Parameters
+    ----------
+    values : ndarray, shape (N,)
+        One objective's value per member (finite).
+    statistic : str
+        ``"mean"``, ``"max"`` or ``"pNN"`` as :func:`check_statistic` accepts (not checked here).
+
+    Returns
+    -------
+    float
+        The mean, the maximum or the NN-th percentile (numpy's linear interpolation).
+    """
     if statistic == "mean":
         return float(np.mean(values))
     if statistic == "max":
@@ -104,17 +138,55 @@ def reduce(values: np.ndarray, statistic: str) -> float:
 
 
 def is_satellite(scenario: Any) -> bool:
-    """Whether the scenario flies a satellite reference (errors are then mapped back to orbit)."""
+    """Whether the scenario flies a satellite reference (errors are then mapped back to orbit).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A member scenario.
+
+    Returns
+    -------
+    bool
+        True when ``scenario.reference.type == "satellite"``.
+    """
     return getattr(scenario.reference, "type", None) == SATELLITE
 
 
 def hover_power_w(plant: Any) -> float:
-    """Shaft power of hovering ``plant`` (a VehicleParameters): ``4 d Ω_h³`` (W)."""
+    """Shaft power of hovering ``plant`` in still air, ``4 d Ω_h³`` with ``Ω_h = √(m g / 4 b)``.
+
+    Parameters
+    ----------
+    plant : VehicleParameters
+        The flown vehicle.
+
+    Returns
+    -------
+    float
+        Power in W (the baseline :data:`OBJECTIVES` ``excess_energy`` subtracts per second flown).
+    """
     return 4.0 * plant.drag_coefficient * plant.hover_rotor_speed_rad_s ** 3
 
 
 def member_values(metrics: dict[str, Any], scenario: Any) -> dict[str, float]:
-    """Every objective of one flown member (:data:`REPORTED`), from its metrics."""
+    """Every objective of one flown member (:data:`REPORTED`), from its metrics.
+
+    Parameters
+    ----------
+    metrics : dict
+        The member's metrics (:func:`sim_core.metrics.compute_metrics`).
+    scenario : Scenario
+        The member's scenario (its plant gives the hover power; its reference decides whether the
+        errors are the satellite's mapped-back ones).
+
+    Returns
+    -------
+    dict of str to float
+        ``rms_error`` (m, or % of the maneuver size for a satellite; NaN when the emulation
+        metrics are missing), ``max_error`` (same units), ``excess_energy`` and ``energy`` (J),
+        ``peak_rotor_speed`` (rad/s), ``saturation_time`` (s), ``rms_attitude_error`` (deg).
+    """
     if is_satellite(scenario):
         emulation = metrics.get("emulation") or {}
         rms_error = float(emulation.get("rms_error_percent", math.nan))
@@ -130,9 +202,19 @@ def member_values(metrics: dict[str, Any], scenario: Any) -> dict[str, float]:
 
 
 def max_tilt_deg(records: np.ndarray) -> np.ndarray:
-    """Largest tilt of body z from vertical per member over the recorded rows (deg), NaN rows skipped.
+    """Largest tilt of body z from vertical per member over the recorded rows, NaN rows skipped.
 
-    ``records``: (N, R, 21) rows ``[p, v, q, ...]``; tilt ``acos(1 - 2 (q1² + q2²))``.
+    The tilt of a row is ``acos(1 - 2 (q1² + q2²))``, the angle between body z and inertial z.
+
+    Parameters
+    ----------
+    records : ndarray, shape (N, R, 21)
+        Recorded rows ``[p, v, q, ω, Ω, U]`` (:attr:`sim_core.simulate.BatchResult.records`).
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        Degrees, in [0, 180]; ``-inf`` for a member whose every row is NaN.
     """
     q = records[..., 6:10]
     cos_tilt = np.clip(1.0 - 2.0 * (q[..., 1] ** 2 + q[..., 2] ** 2), -1.0, 1.0)
@@ -149,7 +231,23 @@ class Constraints:
     max_error: float | None
 
     def violations(self, diverged_fraction: float, tilt_deg: float, worst_error: float) -> dict[str, float]:
-        """``{name: amount}`` by which each constraint is broken (<= 0: kept)."""
+        """``{name: amount}`` by which each constraint is broken (<= 0: kept).
+
+        Parameters
+        ----------
+        diverged_fraction : float
+            Share of the members that diverged, in [0, 1] (any above 0 breaks ``divergence``).
+        tilt_deg : float
+            Largest tilt of any member, deg.
+        worst_error : float
+            Largest ``max_error`` of any member, in the objective's unit (m, or % for a satellite).
+
+        Returns
+        -------
+        dict of str to float
+            ``divergence`` always; ``tilt_deg`` (deg over the limit) and ``max_error`` (over the limit)
+            only for the limits that are set. NaN inputs give NaN, which counts as broken.
+        """
         out = {"divergence": float(diverged_fraction)}
         if self.max_tilt_deg is not None:
             out["tilt_deg"] = float(tilt_deg - self.max_tilt_deg)
@@ -184,17 +282,46 @@ class CandidateEvaluation:
 
     @property
     def feasible(self) -> bool:
+        """Whether the design was flown, kept every constraint and has finite objectives."""
         return self.error is None and all(v <= 0.0 for v in self.violations.values()) and all(
             math.isfinite(v) for v in self.objectives.values())
 
     def to_dict(self) -> dict[str, Any]:
+        """The evaluation as a JSON-ready dictionary.
+
+        Returns
+        -------
+        dict
+            ``objectives``, ``spread``, ``max_tilt_deg``, ``violations``, ``feasible`` and ``error``.
+        """
         return {"objectives": self.objectives, "spread": self.spread, "max_tilt_deg": self.max_tilt_deg,
                 "violations": self.violations, "feasible": self.feasible, "error": self.error}
 
 
 def evaluate_members(member_metrics: Sequence[dict[str, Any]], scenarios: Sequence[Any], tilt_deg: np.ndarray,
                      statistic: str, constraints: Constraints) -> CandidateEvaluation:
-    """Reduce one candidate's members (their metrics, scenarios and largest tilts) to its evaluation."""
+    """Reduce one candidate's members (their metrics, scenarios and largest tilts) to its evaluation.
+
+    Parameters
+    ----------
+    member_metrics : sequence of dict
+        Metrics of each member (:func:`sim_core.metrics.compute_metrics`).
+    scenarios : sequence of Scenario
+        The members' scenarios, in the same order.
+    tilt_deg : ndarray, shape (N,)
+        Largest tilt of each member, deg (:func:`max_tilt_deg`).
+    statistic : str
+        How objectives are reduced over the members (:func:`reduce`).
+    constraints : Constraints
+        The limits to check.
+
+    Returns
+    -------
+    CandidateEvaluation
+        Objectives reduced by ``statistic`` (NaN for an objective with a non-finite member value),
+        their spread over the members (``std`` with ``ddof=0``, ``min``, ``max``), the largest
+        tilt, and the violations, whose ``max_error`` uses the worst member whatever the statistic.
+    """
     rows = [member_values(m, s) for m, s in zip(member_metrics, scenarios)]
     diverged = float(np.mean([bool(m["diverged"]) for m in member_metrics]))
     objectives: dict[str, float] = {}
@@ -211,14 +338,40 @@ def evaluate_members(member_metrics: Sequence[dict[str, Any]], scenarios: Sequen
 
 
 def failed(reason: str, constraints: Constraints) -> CandidateEvaluation:
-    """The evaluation of a design that could not be built (infeasible, objectives NaN)."""
+    """The evaluation of a design that could not be built or flown (infeasible, objectives NaN).
+
+    Parameters
+    ----------
+    reason : str
+        Why, as the user should read it (kept as ``error``).
+    constraints : Constraints
+        The run's limits (every violation is then 1 or NaN).
+
+    Returns
+    -------
+    CandidateEvaluation
+        With NaN objectives, spread and tilt, ``divergence = 1`` and ``error = reason``.
+    """
     nan = {name: math.nan for name in REPORTED}
     return CandidateEvaluation(dict(nan), {n: {"std": math.nan, "min": math.nan, "max": math.nan} for n in REPORTED},
                                math.nan, constraints.violations(1.0, math.nan, math.nan), error=reason)
 
 
 def pareto_indices(points: np.ndarray) -> list[int]:
-    """Indices of the non-dominated rows of ``points`` (n, k), all minimised; duplicates keep the first."""
+    """Indices of the non-dominated rows of ``points``, all columns minimised; duplicates keep the first.
+
+    A row is dominated when another is no worse in every column and better in one. O(n²).
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, k)
+        Objective values of ``n`` candidates (finite).
+
+    Returns
+    -------
+    list of int
+        Row indices of the Pareto front, in increasing order.
+    """
     keep: list[int] = []
     for i in range(len(points)):
         p = points[i]
