@@ -83,6 +83,7 @@ class TuningSpec(BaseModel):
 
     @property
     def population_size(self) -> int:
+        """Candidates per generation: ``population`` (default 16), at most ``trials``."""
         return min(self.trials, self.population or 16)
 
 
@@ -105,24 +106,77 @@ class TuningProblem:
 
     @property
     def free(self) -> list[ResolvedParameter]:
+        """The searched parameters: those of :attr:`space` not held at a fixed value."""
         return [r for r in self.space if r.fixed is None]
 
     def settings_for(self, values: dict[str, float]) -> BaseModel:
-        """Complete settings of the design with the searched parameters at ``values``."""
+        """Complete settings of the design with the searched parameters at ``values``.
+
+        Parameters
+        ----------
+        values : dict of str to float
+            Searched parameter values by name, in each parameter's unit; the others keep the untuned
+            design's (or their fixed) values.
+
+        Returns
+        -------
+        pydantic.BaseModel
+            The controller's validated settings (:func:`sim_core.controllers.registry.resolve`).
+
+        Raises
+        ------
+        ParameterError
+            If the settings refuse the combination (the search then flies no design for it).
+        """
         data = settings_data(self.default_settings.model_dump(), self.space, values)
         return registry.resolve(data)
 
     def default_values(self) -> dict[str, float]:
+        """The untuned design's value of every parameter of the space.
+
+        Returns
+        -------
+        dict of str to float
+            ``{name: default}``, in each parameter's unit.
+        """
         return {r.name: r.default for r in self.space}
 
     def unit(self, objective: str) -> str:
+        """Unit of an objective for this problem's reference.
+
+        Parameters
+        ----------
+        objective : str
+            A key of :data:`~sim_core.tuning.objectives.OBJECTIVES`.
+
+        Returns
+        -------
+        str
+            The satellite unit (``%`` for the errors) for a satellite reference, else the plain one.
+        """
         o = OBJECTIVES[objective]
         return o.satellite_unit if is_satellite(self.spec.scenario) else o.unit
 
 
 def default_monte_carlo(scenario: Scenario, seed: int) -> MonteCarloSpec:
-    """:data:`DEFAULT_RUNS` plants around the scenario's own mass scale (± 5 %, normal); for a satellite
-    reference also the flown satellite's mass and thrust (± 5 %) around its design (docs/DESIGN.md §13)."""
+    """The Monte Carlo every candidate flies when the spec gives none.
+
+    :data:`DEFAULT_RUNS` plants around the scenario's own mass scale (± 5 %, normal, truncated
+    to [0.5, 1.5] of it); for a satellite reference also the flown satellite's mass and thrust
+    (± 5 %) around its design (docs/DESIGN.md §13).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario being tuned.
+    seed : int
+        Seed of the draws.
+
+    Returns
+    -------
+    MonteCarloSpec
+        The default Monte Carlo.
+    """
     mass = scenario.plant.mass_scale
     spread = Distribution(mean=1.0, std=DEFAULT_MASS_STD, low=0.5, high=1.5)
     satellite = {"satellite_mass_scale": spread, "satellite_thrust_scale": spread} if is_satellite(scenario) else {}
@@ -132,8 +186,23 @@ def default_monte_carlo(scenario: Scenario, seed: int) -> MonteCarloSpec:
 
 
 def untuned_settings(scenario: Scenario, controller: str) -> BaseModel:
-    """The design the search starts from: the scenario's controller when it is of that type, else the
-    registry's defaults (for a satellite reference with the emulation's tilt limit and feed-forward)."""
+    """The design the search starts from.
+
+    The scenario's controller when it is of that type, else the registry's defaults (for a
+    satellite reference with the emulation's tilt limit and feed-forward).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario being tuned.
+    controller : str
+        Controller type to tune (a registry name).
+
+    Returns
+    -------
+    pydantic.BaseModel
+        The controller's settings.
+    """
     if scenario.controller.type == controller:
         return scenario.controller
     settings = registry.resolve(controller)
@@ -144,6 +213,18 @@ def untuned_settings(scenario: Scenario, controller: str) -> BaseModel:
 
 def prepare(spec: TuningSpec) -> TuningProblem:
     """Check a spec and build its problem.
+
+    Parameters
+    ----------
+    spec : TuningSpec
+        What to tune.
+
+    Returns
+    -------
+    TuningProblem
+        The controller, untuned design, resolved search space, Monte Carlo and its member
+        scenarios, recording interval, objectives and constraints (the tilt constraint defaults to
+        the untuned design's ``tilt_max_deg`` + :data:`TILT_MARGIN_DEG`).
 
     Raises
     ------
@@ -232,6 +313,13 @@ class GenerationTiming:
     metrics_s: float = 0.0
 
     def add(self, other: GenerationTiming) -> None:
+        """Add another evaluation's times to these, in place.
+
+        Parameters
+        ----------
+        other : GenerationTiming
+            The times to add.
+        """
         self.design_s += other.design_s
         self.simulator_s += other.simulator_s
         self.metrics_s += other.metrics_s
@@ -422,12 +510,25 @@ def tune(spec: TuningSpec, evaluate: Evaluator = evaluate_designs,
 
 
 def warm_start(problem: TuningProblem) -> list[dict[str, float]]:
-    """The first generation's candidates: the untuned design (when inside the ranges) and, unless
-    ``warm_start`` is 0, perturbations of it (each searched parameter times ``exp(N(0, warm_start²))``
-    on log scales, plus ``N(0, (warm_start × range)²)`` on linear ones, clipped to its range), seeded.
+    """The first generation's candidates, seeded from the untuned design.
 
-    The designs worth having are usually near the untuned one: the samplers' own first generation
-    is uniform over the whole space, where most candidates are much worse than the default.
+    The untuned design (when inside the ranges) and, unless ``warm_start`` is 0, perturbations
+    of it: each searched parameter times ``exp(N(0, warm_start²))`` on log scales, plus
+    ``N(0, (warm_start × range)²)`` on linear ones, clipped to its range (the centre is the
+    untuned value clipped to the range). The designs worth having are usually near the untuned
+    one: the samplers' own first generation is uniform over the whole space, where most
+    candidates are much worse than the default.
+
+    Parameters
+    ----------
+    problem : TuningProblem
+        The prepared problem (its spec's ``seed``, ``warm_start``, population and trials).
+
+    Returns
+    -------
+    list of dict of str to float
+        Up to ``min(population, trials)`` parameter points, searched parameters only, to enqueue
+        as the first trials.
     """
     free = problem.free
     spec = problem.spec
@@ -457,7 +558,35 @@ class TuningStopped(RuntimeError):
 
 def assemble_result(problem: TuningProblem, records: list[dict[str, Any]], default_eval: CandidateEvaluation,
                     sampler_name: str, timing: GenerationTiming, wall_s: float) -> dict[str, Any]:
-    """The JSON-ready result of a finished search (see :func:`tune`)."""
+    """The JSON-ready result of a finished search (see :func:`tune`).
+
+    The front is the Pareto set of the feasible trials on the chosen objectives, sorted by them;
+    each point gets ``improvement_percent`` per reported objective against the untuned design
+    (None where that is not finite or zero) and ``dominates_default`` (the default is feasible
+    and the point is strictly better in *every* chosen objective).
+
+    Parameters
+    ----------
+    problem : TuningProblem
+        The prepared problem.
+    records : list of dict
+        Every trial's record (parameters, settings, evaluation), in trial order.
+    default_eval : CandidateEvaluation
+        The untuned design on the same Monte Carlo.
+    sampler_name : str
+        The sampler used (``auto`` resolved).
+    timing : GenerationTiming
+        Summed evaluation times, s.
+    wall_s : float
+        Wall time of the whole search, s.
+
+    Returns
+    -------
+    dict
+        ``controller``, ``scenario``, ``objectives``, ``reported``, ``statistic``, ``constraints``,
+        ``search_space``, ``monte_carlo``, ``sampler``, ``seed``, ``population``, ``default``,
+        ``pareto``, ``trials`` and ``timing``, with non-finite floats as None (:func:`json_safe`).
+    """
     names = problem.objectives
     feasible = [r for r in records if r["feasible"]]
     front = [feasible[i] for i in pareto_indices(np.array([[r["objectives"][n] for n in names] for r in feasible]))] \
@@ -497,7 +626,18 @@ def assemble_result(problem: TuningProblem, records: list[dict[str, Any]], defau
 
 
 def json_safe(obj: Any) -> Any:
-    """``obj`` with every non-finite float replaced by None (JSON has no NaN), tuples as lists."""
+    """``obj`` with every non-finite float replaced by None (JSON has no NaN), tuples as lists.
+
+    Parameters
+    ----------
+    obj : Any
+        Nested dicts, lists, tuples, floats, numpy scalars and other values.
+
+    Returns
+    -------
+    Any
+        The same structure, rebuilt (dicts and lists are new; numpy scalars become Python ones).
+    """
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):
@@ -510,8 +650,23 @@ def json_safe(obj: Any) -> Any:
 
 
 def pick(result: dict[str, Any], index: int | str) -> dict[str, Any]:
-    """A point of a result's front: by position (``0``, ``-1``), or ``"knee"`` (the point closest to
-    the ideal after scaling each chosen objective to [0, 1] over the front).
+    """A point of a result's front: by position (``0``, ``-1``), or ``"knee"``.
+
+    The knee is the point closest to the ideal after scaling each chosen objective to [0, 1]
+    over the front.
+
+    Parameters
+    ----------
+    result : dict
+        A result of :func:`tune`.
+    index : int or str
+        Position in the front (negative counts from the end; a numeric string works too), or
+        ``"knee"``.
+
+    Returns
+    -------
+    dict
+        The front point (``settings``, ``parameters``, ``objectives``, …).
 
     Raises
     ------
@@ -535,5 +690,18 @@ def pick(result: dict[str, Any], index: int | str) -> dict[str, Any]:
 
 
 def scenario_with(result: dict[str, Any], point: dict[str, Any]) -> dict[str, Any]:
-    """The result's scenario (JSON) with ``point``'s settings as its controller."""
+    """The result's scenario (JSON) with ``point``'s settings as its controller.
+
+    Parameters
+    ----------
+    result : dict
+        A result of :func:`tune`.
+    point : dict
+        A point of it (e.g. from :func:`pick`).
+
+    Returns
+    -------
+    dict
+        Scenario JSON ready for :class:`~sim_core.scenario.Scenario` validation.
+    """
     return {**result["scenario"], "controller": point["settings"]}
