@@ -516,7 +516,24 @@ class SourceClosureLocator:
 
     @classmethod
     def from_function(cls, py_func: types.FunctionType, py_file: str) -> SourceClosureLocator | None:
-        """The locator of ``py_func`` when it belongs to ``sim_core`` and its folder is writable, else None."""
+        """The locator of ``py_func`` when it belongs to ``sim_core`` and its folder is writable, else None.
+
+        numba tries its locator classes in order with this constructor; None passes the function on
+        to the next one.
+
+        Parameters
+        ----------
+        py_func : function
+            The compiled function's Python function.
+        py_file : str
+            Its source file.
+
+        Returns
+        -------
+        SourceClosureLocator or None
+            None for a function outside ``sim_core``, a file that does not exist (e.g. an interactive
+            session) or a cache folder that cannot be written.
+        """
         if module_name(Path(py_file)) is None or not os.path.isfile(py_file):
             return None
         self = cls(py_func, py_file)

@@ -10,7 +10,20 @@ from matplotlib.figure import Figure
 
 
 def robustness(point: dict[str, Any], objective: str) -> float:
-    """The robustness shown for a point: its worst Monte Carlo member's value of ``objective``."""
+    """The robustness shown for a point: its worst Monte Carlo member's value of ``objective``.
+
+    Parameters
+    ----------
+    point : dict
+        A trial or front point of a tuning result (its ``spread``).
+    objective : str
+        An objective name of :data:`~sim_core.tuning.objectives.REPORTED`.
+
+    Returns
+    -------
+    float
+        ``point["spread"][objective]["max"]``, in the objective's unit.
+    """
     return float(point["spread"][objective]["max"])
 
 
@@ -19,7 +32,15 @@ def pareto_figure(result: dict[str, Any], path: str | Path) -> Path:
 
     Every feasible trial is drawn grey, the front coloured by the worst member's first objective
     (robustness over the Monte Carlo), each front point numbered as in ``result["pareto"]``, and the
-    untuned design marked with a star.
+    untuned design marked with a star (at trial -1 with one objective). Axes are in the
+    objectives' units, reduced by the run's statistic.
+
+    Parameters
+    ----------
+    result : dict
+        A result of :func:`sim_core.tuning.search.tune`.
+    path : str or Path
+        Where to write the PNG (its folder is created).
 
     Returns
     -------
