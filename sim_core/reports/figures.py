@@ -28,7 +28,24 @@ def _save(fig: Figure, path: Path) -> Path:
 
 
 def tracking_figure(run: RunResult, title: str, path: Path) -> Path:
-    """Position and velocity against the reference, per axis (paper Figs. 4 and 6)."""
+    """Position and velocity against the reference, per axis (paper Figs. 4 and 6).
+
+    Top row x, y, z (m), bottom row their velocities (m/s), inertial frame; reference dashed.
+
+    Parameters
+    ----------
+    run : RunResult
+        One flown run (recorded states, inputs and reference).
+    title : str
+        The figure's title.
+    path : Path
+        Where to write the PNG (its folder must exist).
+
+    Returns
+    -------
+    Path
+        ``path``, written.
+    """
     t = run.time_s
     s = run.states
     ref = run.reference
@@ -52,7 +69,26 @@ def tracking_figure(run: RunResult, title: str, path: Path) -> Path:
 
 
 def response_figure(run: RunResult, title: str, path: Path) -> Path:
-    """Quaternion, body rates, inputs U with their limits and rotor speeds (paper Figs. 5 and 7)."""
+    """Quaternion, body rates, inputs U with their limits and rotor speeds (paper Figs. 5 and 7).
+
+    Panels: ``q0..q3`` with the reference attitude dashed; body rates P, Q, R (rad/s) with the
+    controller's body-rate limit if it has one; U1 (N) with its limit and U2..U4 (N·m) on a second
+    axis; rotor speeds Ω1..Ω4 (rad/s) with the plant's maximum.
+
+    Parameters
+    ----------
+    run : RunResult
+        One flown run (recorded states, inputs and reference).
+    title : str
+        The figure's title.
+    path : Path
+        Where to write the PNG (its folder must exist).
+
+    Returns
+    -------
+    Path
+        ``path``, written.
+    """
     t = run.time_s
     s = run.states
     u = run.inputs
@@ -105,7 +141,27 @@ def response_figure(run: RunResult, title: str, path: Path) -> Path:
 
 def comparison_figure(runs: list[RunResult], labels: list[str], title: str, path: Path,
                       attitude: bool = False) -> Path:
-    """Several controllers on one scenario: position per axis (or yaw and U4) and U1."""
+    """Several controllers on one scenario: position per axis and U1, or the attitude panels.
+
+    Parameters
+    ----------
+    runs : list of RunResult
+        The runs, one per controller, on the same time grid; the reference is the first run's.
+    labels : list of str
+        Legend label of each run.
+    title : str
+        The figure's title.
+    path : Path
+        Where to write the PNG (its folder must exist).
+    attitude : bool
+        Draw heading (deg, unwrapped), z (m), yaw rate R (rad/s) and U4 (N·m) instead of x, y,
+        z (m) and U1 (N).
+
+    Returns
+    -------
+    Path
+        ``path``, written.
+    """
     fig = Figure(figsize=(11, 6))
     if attitude:
         panels = [("heading (deg)", lambda r: np.degrees(_yaw(r.states[:, 6:10])), lambda r: np.degrees(r.reference[:, 9])),
@@ -162,7 +218,21 @@ def _finish(fig: Figure, axes, title: str, legend_axis=None, xlabel: str = "t (s
 
 
 def overlay_position(runs: list[ComparisonRun], path: Path) -> Path:
-    """x, y, z of every run against the reference."""
+    """x, y, z (m, inertial) of every run against the reference, one panel per axis.
+
+    Parameters
+    ----------
+    runs : list of ComparisonRun
+        The comparison's runs, one per controller, in legend order (their ``series``, sampled on
+        the shared time grid; the reference is taken from the first).
+    path : Path
+        Where to write the PNG (its folder must exist).
+
+    Returns
+    -------
+    Path
+        ``path``, written.
+    """
     fig = Figure(figsize=(9, 7.5))
     axes = fig.subplots(3, 1, sharex=True)
     reference = runs[0]
@@ -176,7 +246,21 @@ def overlay_position(runs: list[ComparisonRun], path: Path) -> Path:
 
 
 def overlay_path(runs: list[ComparisonRun], path: Path) -> Path:
-    """Top view (x, y) of every run and of the reference."""
+    """Top view (x, y in m, inertial) of every run and of the reference, equal axes.
+
+    Parameters
+    ----------
+    runs : list of ComparisonRun
+        The comparison's runs, one per controller, in legend order (their ``series``, sampled on
+        the shared time grid; the reference is taken from the first).
+    path : Path
+        Where to write the PNG (its folder must exist).
+
+    Returns
+    -------
+    Path
+        ``path``, written.
+    """
     fig = Figure(figsize=(6.5, 6.5))
     ax = fig.subplots()
     ax.plot(_series(runs[0], "x_ref"), _series(runs[0], "y_ref"), "k--", lw=1.2, label="reference")
@@ -189,7 +273,21 @@ def overlay_path(runs: list[ComparisonRun], path: Path) -> Path:
 
 
 def overlay_error(runs: list[ComparisonRun], path: Path) -> Path:
-    """Distance from the reference ``|p - p_ref|`` of every run."""
+    """Distance from the reference ``|p - p_ref|`` (m) of every run against time.
+
+    Parameters
+    ----------
+    runs : list of ComparisonRun
+        The comparison's runs, one per controller, in legend order (their ``series``, sampled on
+        the shared time grid; the reference is taken from the first).
+    path : Path
+        Where to write the PNG (its folder must exist).
+
+    Returns
+    -------
+    Path
+        ``path``, written.
+    """
     fig = Figure(figsize=(9, 4))
     ax = fig.subplots()
     for i, run in enumerate(runs):
@@ -201,7 +299,21 @@ def overlay_error(runs: list[ComparisonRun], path: Path) -> Path:
 
 
 def overlay_attitude(runs: list[ComparisonRun], path: Path) -> Path:
-    """Roll, pitch and yaw (Z-Y-X angles) of every run, with the reference yaw."""
+    """Roll, pitch and yaw (Z-Y-X angles, deg) of every run, with the reference yaw.
+
+    Parameters
+    ----------
+    runs : list of ComparisonRun
+        The comparison's runs, one per controller, in legend order (their ``series``, sampled on
+        the shared time grid; the reference is taken from the first).
+    path : Path
+        Where to write the PNG (its folder must exist).
+
+    Returns
+    -------
+    Path
+        ``path``, written.
+    """
     fig = Figure(figsize=(9, 7.5))
     axes = fig.subplots(3, 1, sharex=True)
     for i, run in enumerate(runs):
@@ -216,7 +328,21 @@ def overlay_attitude(runs: list[ComparisonRun], path: Path) -> Path:
 
 
 def overlay_inputs(runs: list[ComparisonRun], path: Path) -> Path:
-    """Commanded U1..U4 of every run."""
+    """Commanded U1 (N) and U2..U4 (N·m) of every run, one panel each.
+
+    Parameters
+    ----------
+    runs : list of ComparisonRun
+        The comparison's runs, one per controller, in legend order (their ``series``, sampled on
+        the shared time grid; the reference is taken from the first).
+    path : Path
+        Where to write the PNG (its folder must exist).
+
+    Returns
+    -------
+    Path
+        ``path``, written.
+    """
     fig = Figure(figsize=(9, 9))
     axes = fig.subplots(4, 1, sharex=True)
     for i, run in enumerate(runs):
@@ -228,7 +354,21 @@ def overlay_inputs(runs: list[ComparisonRun], path: Path) -> Path:
 
 
 def overlay_rotor_speeds(runs: list[ComparisonRun], path: Path) -> Path:
-    """The fastest rotor of every run."""
+    """The fastest rotor's speed (rad/s) of every run against time.
+
+    Parameters
+    ----------
+    runs : list of ComparisonRun
+        The comparison's runs, one per controller, in legend order (their ``series``, sampled on
+        the shared time grid; the reference is taken from the first).
+    path : Path
+        Where to write the PNG (its folder must exist).
+
+    Returns
+    -------
+    Path
+        ``path``, written.
+    """
     fig = Figure(figsize=(9, 4))
     ax = fig.subplots()
     for i, run in enumerate(runs):
@@ -251,6 +391,13 @@ def write_overlay_plots(result: ComparisonResult, directory: str | Path) -> list
     Files: ``position.png`` (x, y, z against the reference), ``path_xy.png`` (top view),
     ``error.png`` (|p - p_ref|), ``attitude.png`` (roll, pitch, yaw), ``inputs.png`` (U1..U4),
     ``rotor_speeds.png`` (the fastest rotor).
+
+    Parameters
+    ----------
+    result : ComparisonResult
+        A controller comparison (:mod:`sim_core.compare`).
+    directory : str or Path
+        Folder to write into (created if missing; existing files of those names are replaced).
 
     Returns
     -------
