@@ -92,6 +92,26 @@ class ReproductionResult:
 def paper_cases(mass_scale: float = 1.2, quick: bool = False) -> dict[str, list[tuple[str, Scenario]]]:
     """The scenarios of the reproduction: ``{case: [(controller label, scenario), …]}``.
 
+    Three cases on the OS4 with its plant's mass scaled (the controllers keep the nominal design):
+    ``step`` (0 -> (1, 1, 1) m at 1 s), ``tracking`` (the :data:`HELIX`, starting at (1, 0, 1) m)
+    and ``attitude_step`` (a 30° heading step at 1 s), each flown by LQR, the paper's integral
+    LQR (z integrated), integral LQR on all axes, and for tracking also LQR with velocity and
+    acceleration feed-forward.
+
+    Parameters
+    ----------
+    mass_scale : float
+        Flown mass / design mass of the plant (the paper's robustness case is 1.2).
+    quick : bool
+        Use the short durations of :data:`QUICK_DURATIONS_S` instead of
+        :data:`FULL_DURATIONS_S` (s).
+
+    Returns
+    -------
+    dict of str to list of (str, Scenario)
+        Per case, the ``(label, scenario)`` pairs in the order above (labels are keys of
+        :data:`LABELS`).
+
     Raises
     ------
     ParameterError
@@ -135,6 +155,18 @@ def fuzzy_claim_scenario(tracking: Scenario, feedforward: bool) -> Scenario:
     :func:`sim_core.compare.compare_controllers` flies every compared controller with the outer-loop
     settings of the scenario's controller (:func:`sim_core.compare.shared_settings`), so an LQR
     with both feed-forward switches at ``feedforward`` makes LQR and fuzzy fly with them alike.
+
+    Parameters
+    ----------
+    tracking : Scenario
+        The tracking case (its controller and name are replaced).
+    feedforward : bool
+        Velocity and acceleration feed-forward on or off, for every compared controller.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario, named after the switch.
     """
     base = tracking.model_dump(mode="json", exclude={"controller", "name"})
     return Scenario.model_validate({
@@ -201,12 +233,19 @@ def evaluate_fuzzy_claim(tracking: Scenario) -> tuple[dict[str, Any], dict[str, 
     given in total and above what hovering would take for the same time (``4 d Ω_hover³ × T`` of the
     plant), since carrying the weight dominates the total.
 
+    Parameters
+    ----------
+    tracking : Scenario
+        The tracking case (a periodic reference, so that phase lag is defined).
+
     Returns
     -------
     claim : dict
         JSON-ready: ``scenario``, ``controllers``, ``hover_power_w``, ``duration_s``,
         ``hover_energy_j``, ``margins``, ``cases: {feedforward_off|feedforward_on: {feedforward,
-        title, shared_settings, rows: {lqr|fuzzy: {...}}, findings: {...}}}`` and ``verdict``.
+        title, shared_settings, rows: {lqr|fuzzy: {...}}, findings: {...}}}`` and ``verdict``
+        (``"Reproduced"`` when fuzzy has less phase error at about the same energy in both cases,
+        ``"Not reproduced"`` when it has less phase error in neither, else ``"Partly reproduced"``).
     comparisons : dict
         ``{case: ComparisonResult}``.
     """
