@@ -241,6 +241,7 @@ def metric_rows(batch: BatchResult) -> BatchResult:
     Parameters
     ----------
     batch : BatchResult
+        A simulated batch (any ``record_every``).
 
     Returns
     -------
@@ -267,6 +268,7 @@ def run_warnings(scenario: Any) -> list[str]:
     Parameters
     ----------
     scenario : Scenario
+        The flown scenario (its disturbances and vehicle).
 
     Returns
     -------

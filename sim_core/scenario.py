@@ -238,6 +238,7 @@ def plant_vectors(scenarios: Sequence[Scenario]) -> np.ndarray:
     Parameters
     ----------
     scenarios : sequence of Scenario
+        The batch members, in order.
 
     Returns
     -------

@@ -331,13 +331,16 @@ def evaluate_designs(problem: TuningProblem, designs: Sequence[BaseModel | None]
     Parameters
     ----------
     problem : TuningProblem
-    designs : sequence of settings (None: a design whose settings were refused)
+        The prepared problem (its Monte Carlo members, statistic and constraints).
+    designs : sequence of pydantic.BaseModel or None
+        Controller settings per design; None for a design whose settings were refused.
 
     Returns
     -------
     evaluations : list of CandidateEvaluation
         One per design, in order; a design that cannot be built is infeasible with its reason.
     timing : GenerationTiming
+        Time spent designing, simulating and computing metrics, s.
     """
     timing = GenerationTiming()
     t0 = time.perf_counter()
@@ -433,6 +436,7 @@ def tune(spec: TuningSpec, evaluate: Evaluator = evaluate_designs,
     Parameters
     ----------
     spec : TuningSpec
+        What to tune (checked by :func:`prepare`).
     evaluate : callable, optional
         ``evaluate(problem, designs) -> (evaluations, timing)``; by default in this process
         (:func:`evaluate_designs`); the server passes one that runs on its executor.
