@@ -238,7 +238,6 @@ def plant_vectors(scenarios: Sequence[Scenario]) -> np.ndarray:
     Parameters
     ----------
     scenarios : sequence of Scenario
-        The batch members, in order.
 
     Returns
     -------

@@ -308,7 +308,6 @@ def build_controllers(scenarios: Sequence[Scenario]) -> list[Controller]:
     Parameters
     ----------
     scenarios : sequence of Scenario
-        The batch members, in order.
 
     Returns
     -------
@@ -459,14 +458,12 @@ def pack_batch(scenarios: Sequence[Scenario], controllers: Sequence[Controller])
     Parameters
     ----------
     scenarios : sequence of Scenario
-        The batch members, in order (they share one time grid).
     controllers : sequence of Controller
         One per scenario.
 
     Returns
     -------
     PackedBatch
-        The member arrays and the chunk layout the compiled loop reads.
 
     Raises
     ------
@@ -696,14 +693,12 @@ def simulate(scenario: Scenario, record_every: int = 1, chunk_s: float | None = 
     Parameters
     ----------
     scenario : Scenario
-        The run to fly.
     record_every, chunk_s, on_chunk, should_stop, kernel
         As :func:`simulate_batch`.
 
     Returns
     -------
     RunResult
-        The run's recorded rows, reference, metrics and controller.
     """
     return simulate_batch([scenario], record_every=record_every, chunk_s=chunk_s, on_chunk=on_chunk,
                           should_stop=should_stop, kernel=kernel)[0]
