@@ -10,7 +10,7 @@ which numba folds into the compiled code as literals, so a named index costs not
 Booleans are stored as ``1.0`` / ``0.0`` (:meth:`Layout.pack` converts them) and read in the
 kernels with :func:`is_set`.
 
-The two layouts every kernel shares are here:
+The layouts every kernel shares are here:
 
 - :data:`STATE`: ``x = [p(3), v(3), q(4), ω(3), Ω(4)]`` (inertial position and velocity, attitude
   body -> inertial scalar first, body rates, rotor speeds);
