@@ -115,8 +115,10 @@ class BatchOut(BaseModel):
     created_at: datetime
     started_at: datetime | None
     finished_at: datetime | None
-    summary: dict[str, dict[str, float | int | None]] | None = Field(
-        None, description="Statistics of every metric over the members (when done).")
+    summary: dict[str, dict[str, float | int | dict[str, int] | None]] | None = Field(
+        None, description="Statistics of every metric over the members (when done): mean, std, min, max, "
+                          "percentiles and count of each number; for each label metric (the emulation's "
+                          "verdict, fidelity and maneuver) `counts` {label: members} and `count`.")
     error: str | None = None
     runs_url: str
 

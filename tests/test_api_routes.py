@@ -297,3 +297,21 @@ def test_live_view_lifecycle_publish_and_failure(tmp_path, monkeypatch):
         view.fail = True
         assert c.post("/api/runs", json={**SCENARIO, "duration_s": 0.5}).status_code == 201
     assert view.stopped
+
+
+def test_satellite_monte_carlo_summary_counts_the_verdicts_over_http(client):
+    """A satellite emulation's batch answers with the verdict counts of its members (GET once refused them)."""
+    from sim_core.satellite.emulation import emulation_scenario
+    from sim_core.satellite.request import MappingRequest
+
+    scenario = emulation_scenario(MappingRequest.model_validate({"lab": {"flight_time_budget_s": 5}}),
+                                  controller="integral_lqr")
+    spec = {"scenario": scenario.model_dump(mode="json"), "monte_carlo": {"runs": 3, "seed": 2}}
+    created = client.post("/api/batches", json=spec)
+    assert created.status_code == 202, created.text
+    batch = wait_for(client, created.json()["id"], timeout_s=300)
+    assert batch["status"] == "done", batch
+    members = client.get(batch["runs_url"]).json()["items"]
+    verdicts = [m["metrics"]["emulation"]["verdict"] for m in members]
+    counts = batch["summary"]["emulation.verdict"]["counts"]
+    assert counts == {v: verdicts.count(v) for v in set(verdicts)} and sum(counts.values()) == 3

@@ -7,7 +7,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim_core.trajectories.base import pack_reference
-from sim_core.ranges import POSITION_RANGE, Position3
+from sim_core.ranges import POSITION_RANGE, Position3, plausible
 
 Vector3 = Position3  # positions (m), bounded (sim_core.ranges)
 
@@ -24,7 +24,8 @@ class FigureEightReference(BaseModel):
     type: Literal["figure_eight"] = "figure_eight"
     center_m: Vector3 = Field((0.0, 0.0, 1.0), description="Crossing point (m), inertial. " + POSITION_RANGE)
     size_m: float = Field(2.0, strict=True, gt=0, le=1000, description="Length along x (m).")
-    period_s: float = Field(12.0, strict=True, gt=0, le=3600, description="Time of one whole eight (s).")
+    period_s: float = plausible(12.0, 0.01, 3600, description="Time of one whole eight (s).",
+                                why="a lap in under 10 ms is nothing a vehicle can fly (and 2π/period overflows near zero); an hour is the longest flight")
     yaw_rad: float = Field(0.0, strict=True, ge=-4 * np.pi, le=4 * np.pi, description="Constant heading (rad).")
 
     def sample(self, t: np.ndarray) -> np.ndarray:

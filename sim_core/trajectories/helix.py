@@ -7,7 +7,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim_core.trajectories.base import pack_reference
-from sim_core.ranges import POSITION_RANGE, Position3
+from sim_core.ranges import POSITION_RANGE, Position3, plausible
 from sim_core.trajectories.circle import circle_samples
 
 Vector3 = Position3  # positions (m), bounded (sim_core.ranges)
@@ -20,7 +20,8 @@ class HelixReference(BaseModel):
     type: Literal["helix"] = "helix"
     center_m: Vector3 = Field((0.0, 0.0, 1.0), description="Centre at t = 0 (m), inertial. " + POSITION_RANGE)
     radius_m: float = Field(1.0, strict=True, gt=0, le=1000, description="Radius (m).")
-    period_s: float = Field(10.0, strict=True, gt=0, le=3600, description="Time of one lap (s).")
+    period_s: float = plausible(10.0, 0.01, 3600, description="Time of one lap (s).",
+                                why="a lap in under 10 ms is nothing a vehicle can fly (and 2π/period overflows near zero); an hour is the longest flight")
     climb_rate_m_s: float = Field(0.1, strict=True, ge=-100, le=100, description="Vertical speed (m/s); negative descends.")
     yaw_rad: float = Field(0.0, strict=True, ge=-4 * np.pi, le=4 * np.pi, description="Constant heading (rad).")
 
