@@ -33,18 +33,19 @@ def cli_scenario(request: dict) -> dict:
     return emulation_scenario(request, controller="integral_lqr").model_dump(mode="json")
 
 
-def differences(got, want, path: str = "", rel: float = 0.0) -> list[str]:
+def differences(got, want, path: str = "", rel: float = 0.0, abs_: float = 0.0) -> list[str]:
     """Where two JSON documents differ, one line per leaf (for a readable failure).
 
     Numbers may differ by ``rel`` relative: the server derives the start attitude with the compiled
-    kernel, this process may not, and the two can differ in the last bit.
+    kernel, this process may not, and the two can differ in the last bit. ``abs_`` is the absolute
+    tolerance for values near zero, where a relative one means nothing.
     """
     if isinstance(got, dict) and isinstance(want, dict):
-        return [d for k in sorted(set(got) | set(want)) for d in differences(got.get(k, "<missing>"), want.get(k, "<missing>"), f"{path}.{k}", rel)]
+        return [d for k in sorted(set(got) | set(want)) for d in differences(got.get(k, "<missing>"), want.get(k, "<missing>"), f"{path}.{k}", rel, abs_)]
     if isinstance(got, list) and isinstance(want, list) and len(got) == len(want):
-        return [d for i, (g, w) in enumerate(zip(got, want)) for d in differences(g, w, f"{path}[{i}]", rel)]
+        return [d for i, (g, w) in enumerate(zip(got, want)) for d in differences(g, w, f"{path}[{i}]", rel, abs_)]
     if isinstance(got, float) and isinstance(want, float) and not isinstance(got, bool):
-        return [] if got == pytest.approx(want, rel=rel, abs=0 if rel == 0 else 1e-300) else [f"{path}: {got!r} != {want!r}"]
+        return [] if got == pytest.approx(want, rel=rel, abs=abs_ if abs_ else (0 if rel == 0 else 1e-300)) else [f"{path}: {got!r} != {want!r}"]
     return [] if got == want else [f"{path}: {got!r} != {want!r}"]
 
 
@@ -99,10 +100,13 @@ def test_the_loaded_circumnavigation_gives_the_metrics_quadsat_map_prints(page, 
     # The server stores at most max_series_rows (20,001) rows and maps back the rows it stores, the
     # command line all 30,001: RMS values and the like agree to that sampling (within 1e-3), the
     # count of samples is what differs. The bug this guards against was a factor 2000 (10.7 % for 0.005 %).
+    # Figures near zero (a yaw error of 0.0016°, the twin 2e-5 % off its plan) move by more than 1e-3
+    # of themselves with the sampling: they agree within 1e-4 (° or % of the maneuver size).
     metrics = dict(stored["metrics"])
     emulation = {k: v for k, v in metrics.pop("emulation").items() if k != "samples"}
     cli_emulation = {k: v for k, v in printed["emulation"].items() if k != "samples"}
-    found = differences(emulation, cli_emulation, ".emulation", rel=1e-3) + differences(metrics, printed["run"]["metrics"], "", rel=1e-3)
+    found = (differences(emulation, cli_emulation, ".emulation", rel=1e-3, abs_=1e-4)
+             + differences(metrics, printed["run"]["metrics"], "", rel=1e-3))
     assert not found, found
     assert emulation["verdict"] == cli_emulation["verdict"] == "faithful"
 

@@ -161,7 +161,7 @@ def test_validation_errors_show_next_to_their_field(page, open_form, server, tmp
     runs_before = server.get("/api/runs?limit=1")["total"]
     # Typing a negative mass: the server's own words appear next to the field (debounced, no click).
     field(page, f"{SAT}.mass_kg").fill("-5")
-    wait_error(page, f"{SAT}.mass_kg", "greater than 0")
+    wait_error(page, f"{SAT}.mass_kg", "greater than or equal to 0.001")
     mass_error = error_of(page, f"{SAT}.mass_kg")
     assert mass_error.get_attribute("data-source") == "server"
     assert page.locator(f'.field[data-path="{SAT}.mass_kg"]').get_attribute("class").count("invalid") == 1

@@ -79,7 +79,7 @@ def test_axis_labels_are_distinct_and_zero_signals_stay_flat(page, open_form, se
     settle(page)
     stored = run_and_fetch(page, server)
     series = server.get(f"/api/runs/{stored['id']}/series")["series"]
-    assert max(abs(v) for v in series["lvlh_z_m"]) < 1e-9  # the stored cross-track track is numerically zero
+    cross_track = max(abs(v) for v in series["lvlh_z_m"])
     axes = page.evaluate("""() => [...document.querySelectorAll('#result-plots .plot-box')].filter(b => b.uplot).map(b => ({
         id: b.id, labels: b.uplot.axes.map(a => a._values || []), y: [b.uplot.scales.y.min, b.uplot.scales.y.max],
         size: b.uplot.axes[1]._size, width: (() => { const c = document.createElement('canvas').getContext('2d');
@@ -89,10 +89,14 @@ def test_axis_labels_are_distinct_and_zero_signals_stay_flat(page, open_form, se
         for labels in a["labels"]:
             assert len(set(labels)) == len(labels), (a["id"], labels)
         assert a["size"] >= a["width"], a  # the axis is as wide as its widest label: nothing clipped
-    # The default circumnavigation has no cross-track motion: its mapped-back cross-track error is
-    # numerically zero and is drawn flat in [-1, 1], not magnified to fill the plot.
-    flat = [a for a in axes if a["id"] == "plot-orbit-cross"]
-    assert flat and flat[0]["y"] == [-1, 1]
+    # The default circumnavigation plans no cross-track motion; with the real vehicle (rotor drag,
+    # motor lag) its flown cross-track track is tiny but not numerically zero, and is drawn as it is.
+    # A numerically zero signal is drawn flat in [-1, 1], not magnified to fill the plot.
+    cross = [a for a in axes if a["id"] == "plot-orbit-cross"]
+    assert cross
+    if cross_track < 1e-12:
+        assert cross[0]["y"] == [-1, 1]
+    assert page.evaluate("() => import('/js/plots.js').then(m => m.seriesRange(-1e-15, 2e-15))") == [-1, 1]
     labels = page.evaluate("() => import('/js/plots.js').then(m => [m.tickLabels([1.6495, 1.65, 1.6505]), m.tickLabels([6.377, 6.3771, 6.3772]), m.tickLabels([-2.5e-4, 0, 2.5e-4])])")
     assert labels == [["1.6495", "1.6500", "1.6505"], ["6.3770", "6.3771", "6.3772"], ["-2.5e-4", "0", "2.5e-4"]]
 
