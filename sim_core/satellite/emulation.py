@@ -36,6 +36,19 @@ def attitude_for_acceleration(acceleration: np.ndarray, yaw_rad: float) -> np.nd
 
     The body z axis points along ``a + g e3`` and the heading is ``yaw``: the controllers' compiled
     :func:`sim_core.controllers.common.attitude_from_force`, in canonical sign.
+
+    Parameters
+    ----------
+    acceleration : ndarray, shape (3,)
+        Desired acceleration of the quadrotor in the lab's inertial z-up frame (lab m/s²), gravity
+        excluded (zero means hover).
+    yaw_rad : float
+        Heading about lab z (rad).
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        Unit quaternion ``[w, x, y, z]`` (body -> lab), in canonical sign.
     """
     f = np.asarray(acceleration, dtype=float) + np.array([0.0, 0.0, GRAVITY_M_S2])
     q = np.empty(4)

@@ -213,6 +213,19 @@ def cw_step(n, s, u, h):
     """Advance the CW state ``s = [r, ṙ]`` (6,) in place over ``h`` (s) under a constant acceleration ``u`` (3,): one RK4 step.
 
     With ``n h`` of a control period (≈ 2e-3) its relative error, ``(n h)⁵ / 120``, is below rounding.
+
+    Parameters
+    ----------
+    n : float
+        Mean motion (rad/s).
+    s : ndarray, shape (6,)
+        LVLH relative state ``[x, y, z, ẋ, ẏ, ż]`` (orbit m, m/s); overwritten with the state at
+        ``t + h``.
+    u : ndarray, shape (3,)
+        Acceleration other than the CW terms (thrust / mass plus disturbances), LVLH, orbit m/s²,
+        held constant over the step.
+    h : float
+        Step length in orbit time (s).
     """
     k = np.empty((4, 6))
     tmp = np.empty(6)
@@ -240,6 +253,27 @@ def gnc_thrust(emu, r, v, r_plan, v_plan, a_plan, thrust_out, delivered_out):
     ``F = M (r̈_p − a_CW(r_p, ṙ_p)) − K [r − r_p; ṙ − ṙ_p]``, ``F_b = clip(Rᵀ F, ±F_max)``.
     Writes the commanded LVLH thrust after saturation ``R F_b`` and the force the flown satellite
     delivers ``R R_mis s_F F_b`` (N, LVLH); returns 1 if some body axis saturated.
+
+    Parameters
+    ----------
+    emu : ndarray, shape (EMULATION_SIZE,)
+        The member's emulation vector (layout :data:`EMULATION`): mean motion, the model mass ``M``,
+        held attitude ``R`` (body -> LVLH), thrust limits ``F_max``, feedback switch and gain ``K``, and
+        the delivered-thrust matrix.
+    r, v : ndarray, shape (3,)
+        The satellite's LVLH position and velocity (orbit m, m/s).
+    r_plan, v_plan, a_plan : ndarray, shape (3,)
+        Planned LVLH position, velocity and acceleration at this step (orbit m, m/s, m/s²).
+    thrust_out : ndarray, shape (3,)
+        Filled with the commanded thrust after saturation, ``R F_b`` (N, LVLH).
+    delivered_out : ndarray, shape (3,)
+        Filled with the force the flown satellite delivers (N, LVLH), which differs from the command
+        by the thrust misalignment and scale errors of the perturbation.
+
+    Returns
+    -------
+    int
+        1 if the thrust saturated on some body axis, else 0.
     """
     n = emu[E_MEAN_MOTION]
     a_cw_plan = np.empty(3)
@@ -491,13 +525,23 @@ def satellite_command(seen, ref, emu, mem, dt_control, ref_out, thrust_out, delt
 
     Parameters
     ----------
-    seen : (17,) measured quadrotor state ``[p, v, q, ω, Ω]`` (lab).
-    ref : (15,) the planned maneuver at this step, scaled to the lab (reference layout).
-    emu : (EMULATION_SIZE,) emulation vector; mem : (EMULATION_MEMORY_SIZE,) updated in place.
-    dt_control : control period (lab s).
-    ref_out : (15,) reference for the quadrotor's controller (see the module docstring).
-    thrust_out : (3,) commanded satellite thrust in LVLH after saturation (N).
-    delta_v_out : (3,) velocity change the delivered thrust gives over this control period (m/s, orbit).
+    seen : ndarray, shape (17,)
+        Measured quadrotor state ``[p, v, q, ω, Ω]`` (lab inertial z-up, lab units).
+    ref : ndarray, shape (15,)
+        The planned maneuver at this step, scaled to the lab (reference layout).
+    emu : ndarray, shape (EMULATION_SIZE,)
+        The member's emulation vector (layout :data:`EMULATION`).
+    mem : ndarray, shape (EMULATION_MEMORY_SIZE,)
+        The emulation's memory (layout :data:`EMULATION_MEMORY`: satellite state, heading,
+        identification and observer sums, hold); zeros before the first step, updated in place.
+    dt_control : float
+        Control period (lab s); the satellite advances ``dt_control / λ_T`` of orbit time.
+    ref_out : ndarray, shape (15,)
+        Filled with the reference for the quadrotor's controller (see the module docstring).
+    thrust_out : ndarray, shape (3,)
+        Filled with the commanded satellite thrust in LVLH after saturation (N).
+    delta_v_out : ndarray, shape (3,)
+        Filled with the velocity change the delivered thrust gives over this control period (m/s, orbit).
 
     Returns
     -------
@@ -620,11 +664,23 @@ def fly_twin(emu, plan, dt_orbit, initial_state, initial_yaw, states_out, yaw_ou
 
     Parameters
     ----------
-    emu : (EMULATION_SIZE,) the member's emulation vector.
-    plan : (K, 9) planned ``[r, ṙ, r̈]`` (LVLH, orbit units) at the K control steps.
-    dt_orbit : control period in orbit time (s).
-    initial_state : (6,) ``[r, ṙ]`` at the start; initial_yaw : heading at the start (rad).
-    states_out : (K + 1, 6), yaw_out : (K + 1,), thrust_out : (K, 3) commanded LVLH thrust (N), filled.
+    emu : ndarray, shape (EMULATION_SIZE,)
+        The member's emulation vector (layout :data:`EMULATION`).
+    plan : ndarray, shape (K, 9)
+        Planned ``[r, ṙ, r̈]`` (LVLH, orbit units) at the K control steps.
+    dt_orbit : float
+        Control period in orbit time (s).
+    initial_state : ndarray, shape (6,)
+        LVLH state ``[r, ṙ]`` (orbit m, m/s) at the start; not modified.
+    initial_yaw : float
+        Satellite heading about lab z at the start (rad).
+    states_out : ndarray, shape (K + 1, 6)
+        Filled with the LVLH state at the start and after each step.
+    yaw_out : ndarray, shape (K + 1,)
+        Filled with the heading (rad) at the start and after each step: slewed under the torque
+        authority when yaw control is on, else the target heading.
+    thrust_out : ndarray, shape (K, 3)
+        Filled with the commanded LVLH thrust after saturation (N) at each step.
 
     Returns
     -------

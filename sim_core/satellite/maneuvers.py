@@ -33,7 +33,20 @@ _offset = Field(ge=-MAX_OFFSET_M, le=MAX_OFFSET_M)
 
 
 def septic_smoothstep(tau: Array) -> tuple[Array, Array, Array]:
-    """``s(τ)``, ``s'(τ)``, ``s''(τ)`` of the septic smoothstep, τ clipped to [0, 1]."""
+    """``s(τ)``, ``s'(τ)``, ``s''(τ)`` of the septic smoothstep, τ clipped to [0, 1].
+
+    Parameters
+    ----------
+    tau : ndarray
+        Normalised time ``τ = t / T`` (dimensionless), any shape; values outside [0, 1] are clipped,
+        so the profile rests at 0 before and at 1 after.
+
+    Returns
+    -------
+    s, ds, dds : ndarray
+        ``s = 35τ⁴ − 84τ⁵ + 70τ⁶ − 20τ⁷`` and its first and second derivatives with respect to τ (not
+        t: divide by ``T`` and ``T²``), shaped like ``tau``.
+    """
     tau = np.clip(tau, 0.0, 1.0)
     t2 = tau * tau
     one = 1.0 - tau
@@ -63,7 +76,26 @@ class Circumnavigation(BaseModel):
     cross_track_phase_deg: float = Field(0.0, ge=-360, le=360, description="Cross-track phase ψ relative to the radial motion (deg).")
 
     def kinematics(self, t: Array, n: float, duration_s: float) -> Kinematics:
-        """Position, velocity, acceleration (T, 3) in LVLH at times ``t``."""
+        """Position, velocity, acceleration (T, 3) in LVLH at times ``t``.
+
+        The 2:1 ellipse ``x = A cos θ``, ``y = y_c − 2A sin θ``, ``z = C cos(θ + ψ)``, ``θ = n t + φ``.
+
+        Parameters
+        ----------
+        t : ndarray, shape (T,)
+            Times from the maneuver's start (s), orbit time (not lab time).
+        n : float
+            Mean motion of the target's orbit (rad/s).
+        duration_s : float
+            Maneuver duration ``T`` (s), positive.
+            Not used: the ellipse is periodic and does not end.
+
+        Returns
+        -------
+        position, velocity, acceleration : ndarray, shape (T, 3)
+            Relative kinematics in LVLH (x radial, y along-track, z cross-track), in m, m/s and m/s²
+            (orbit units).
+        """
         t = np.asarray(t, dtype=float)
         a = self.radial_amplitude_m
         c = self.cross_track_amplitude_m
@@ -107,7 +139,27 @@ class VBarApproach(BaseModel):
         return self
 
     def kinematics(self, t: Array, n: float, duration_s: float) -> Kinematics:
-        """Position, velocity, acceleration (T, 3) in LVLH at times ``t``."""
+        """Position, velocity, acceleration (T, 3) in LVLH at times ``t``.
+
+        Rest-to-rest along y from ``start_along_track_m`` to ``end_along_track_m`` (septic profile);
+        x = z = 0.
+
+        Parameters
+        ----------
+        t : ndarray, shape (T,)
+            Times from the maneuver's start (s), orbit time (not lab time).
+        n : float
+            Mean motion of the target's orbit (rad/s).
+            Not used: the kinematics are imposed; the thrust they need depends on ``n``.
+        duration_s : float
+            Maneuver duration ``T`` (s), positive.
+
+        Returns
+        -------
+        position, velocity, acceleration : ndarray, shape (T, 3)
+            Relative kinematics in LVLH (x radial, y along-track, z cross-track), in m, m/s and m/s²
+            (orbit units).
+        """
         return _rest_to_rest(t, duration_s, 1, self.start_along_track_m, self.end_along_track_m)
 
 
@@ -130,7 +182,26 @@ class RBarApproach(BaseModel):
         return self
 
     def kinematics(self, t: Array, n: float, duration_s: float) -> Kinematics:
-        """Position, velocity, acceleration (T, 3) in LVLH at times ``t``."""
+        """Position, velocity, acceleration (T, 3) in LVLH at times ``t``.
+
+        Rest-to-rest along x from ``start_radial_m`` to ``end_radial_m`` (septic profile); y = z = 0.
+
+        Parameters
+        ----------
+        t : ndarray, shape (T,)
+            Times from the maneuver's start (s), orbit time (not lab time).
+        n : float
+            Mean motion of the target's orbit (rad/s).
+            Not used: the kinematics are imposed; the thrust they need depends on ``n``.
+        duration_s : float
+            Maneuver duration ``T`` (s), positive.
+
+        Returns
+        -------
+        position, velocity, acceleration : ndarray, shape (T, 3)
+            Relative kinematics in LVLH (x radial, y along-track, z cross-track), in m, m/s and m/s²
+            (orbit units).
+        """
         return _rest_to_rest(t, duration_s, 0, self.start_radial_m, self.end_radial_m)
 
 
@@ -155,7 +226,27 @@ class StationKeeping(BaseModel):
         return self
 
     def kinematics(self, t: Array, n: float, duration_s: float) -> Kinematics:
-        """Position, velocity, acceleration (T, 3) in LVLH at times ``t``."""
+        """Position, velocity, acceleration (T, 3) in LVLH at times ``t``.
+
+        The constant ``offset_m``, with zero velocity and acceleration.
+
+        Parameters
+        ----------
+        t : ndarray, shape (T,)
+            Times from the maneuver's start (s), orbit time (not lab time).
+        n : float
+            Mean motion of the target's orbit (rad/s).
+            Not used: this motion does not depend on it.
+        duration_s : float
+            Maneuver duration ``T`` (s), positive.
+            Not used: this motion does not depend on it.
+
+        Returns
+        -------
+        position, velocity, acceleration : ndarray, shape (T, 3)
+            Relative kinematics in LVLH (x radial, y along-track, z cross-track), in m, m/s and m/s²
+            (orbit units).
+        """
         t = np.asarray(t, dtype=float)
         return np.broadcast_to(np.asarray(self.offset_m, dtype=float), (t.shape[0], 3)).copy(), _zeros(t), _zeros(t)
 
@@ -174,7 +265,26 @@ class CrossTrackOscillation(BaseModel):
     along_track_offset_m: float = Field(0.0, ge=-MAX_OFFSET_M, le=MAX_OFFSET_M, description="V-bar station y0 (m).")
 
     def kinematics(self, t: Array, n: float, duration_s: float) -> Kinematics:
-        """Position, velocity, acceleration (T, 3) in LVLH at times ``t``."""
+        """Position, velocity, acceleration (T, 3) in LVLH at times ``t``.
+
+        ``z = Z cos(n t + φ)`` at ``y = along_track_offset_m``, x = 0.
+
+        Parameters
+        ----------
+        t : ndarray, shape (T,)
+            Times from the maneuver's start (s), orbit time (not lab time).
+        n : float
+            Mean motion of the target's orbit (rad/s).
+        duration_s : float
+            Maneuver duration ``T`` (s), positive.
+            Not used: the oscillation is periodic and does not end.
+
+        Returns
+        -------
+        position, velocity, acceleration : ndarray, shape (T, 3)
+            Relative kinematics in LVLH (x radial, y along-track, z cross-track), in m, m/s and m/s²
+            (orbit units).
+        """
         t = np.asarray(t, dtype=float)
         th = n * t + math.radians(self.phase_deg)
         z = self.amplitude_m
@@ -237,10 +347,26 @@ def required_thrust(maneuver: Maneuver, n: float, duration_s: float, mass_kg: fl
 def exceedance_intervals(t: Array, values: Array, limits: Array, axis_names=("x", "y", "z")) -> list[dict]:
     """Intervals where ``|values[:, i]|`` exceeds ``limits[i]``.
 
+    A sample counts as over the limit when it exceeds it by more than a relative 1e-9, so values
+    clipped exactly at the limit do not show up.
+
+    Parameters
+    ----------
+    t : ndarray, shape (T,)
+        Sample times (s).
+    values : ndarray, shape (T, K)
+        Samples of a K-component signal (e.g. thrust in body axes, N), one row per time.
+    limits : array_like, shape (K,)
+        Non-negative bound on the magnitude of each component, in the units of ``values``.
+    axis_names : sequence of str, optional
+        Name of each component reported as ``"axis"``; its length K sets how many columns are checked.
+
     Returns
     -------
     list of dict
-        ``{"axis", "start_s", "end_s", "peak", "limit"}`` per contiguous run of samples over the limit.
+        ``{"axis", "start_s", "end_s", "peak", "limit"}`` per contiguous run of samples over the limit;
+        ``start_s`` / ``end_s`` are the times of the first and last samples over it, ``peak`` the
+        largest magnitude in the run. Empty when nothing exceeds.
     """
     out = []
     for i, name in enumerate(axis_names):
@@ -267,6 +393,20 @@ def attitude_hold_torque(inertia: Array, rotation_body_to_lvlh: Array, n: float)
     so ``ω̇ = 0``). Euler's equation ``I ω̇ + ω × Iω = τ + τ_gg`` with the gravity-gradient torque
     ``τ_gg = 3n² r̂ × I r̂`` (r̂ the radial unit vector in body axes) gives
     ``τ = ω × Iω − 3n² r̂ × I r̂``. It is zero when the body's principal axes lie along LVLH.
+
+    Parameters
+    ----------
+    inertia : ndarray, shape (3, 3)
+        Satellite's inertia tensor about its centre of mass, in body axes (kg·m²).
+    rotation_body_to_lvlh : ndarray, shape (3, 3)
+        Held attitude: rotation matrix taking body-axis vectors to LVLH axes.
+    n : float
+        Mean motion (rad/s).
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        Control torque ``τ`` in body axes (N·m).
     """
     r = np.asarray(rotation_body_to_lvlh, dtype=float)
     inertia = np.asarray(inertia, dtype=float)

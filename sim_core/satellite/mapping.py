@@ -198,6 +198,20 @@ def quadrotor_capability(vehicle: VehicleParameters, lab: LabSpec) -> dict[str, 
     - tilt: the emulation tilt limit;
     - thrust: ``U1max`` (all rotors at full speed);
     - speed: the lab's ``max_speed_m_s``.
+
+    Parameters
+    ----------
+    vehicle : VehicleParameters
+        The lab quadrotor: mass, inertia, arm length, thrust coefficient, rotor-speed range.
+    lab : LabSpec
+        The lab: capability margin ``k``, emulation tilt limit and speed limit.
+
+    Returns
+    -------
+    dict of str to float
+        ``horizontal_acceleration``, ``climb_acceleration``, ``descent_acceleration`` (lab m/s², all
+        non-negative magnitudes), ``thrust`` (N), ``tilt`` (deg, not rad), ``speed`` (lab m/s) and
+        ``angular_acceleration`` (rad/s²).
     """
     k = lab.capability_margin
     g = GRAVITY_M_S2

@@ -27,7 +27,21 @@ from typing import Any
 
 
 def box_inertia(mass_kg: float, x_m: float, y_m: float, z_m: float) -> list[list[float]]:
-    """Inertia tensor (kg·m²) of a uniform box of the given side lengths about its centre."""
+    """Inertia tensor (kg·m²) of a uniform box of the given side lengths about its centre.
+
+    Parameters
+    ----------
+    mass_kg : float
+        Mass of the box (kg).
+    x_m, y_m, z_m : float
+        Side lengths along the body x, y and z axes (m).
+
+    Returns
+    -------
+    list of list of float
+        The diagonal 3×3 tensor ``m/12 · diag(y² + z², x² + z², x² + y²)`` in body axes, as nested
+        lists (the JSON form the presets use).
+    """
     k = mass_kg / 12.0
     return [[k * (y_m**2 + z_m**2), 0.0, 0.0], [0.0, k * (x_m**2 + z_m**2), 0.0], [0.0, 0.0, k * (x_m**2 + y_m**2)]]
 

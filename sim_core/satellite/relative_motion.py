@@ -33,12 +33,35 @@ MIN_ALTITUDE_KM = 100.0
 
 
 def orbit_radius_m(altitude_km: float) -> float:
-    """Radius ``a = R_E + altitude`` (m) of a circular orbit."""
+    """Radius ``a = R_E + altitude`` (m) of a circular orbit.
+
+    Parameters
+    ----------
+    altitude_km : float
+        Altitude above the Earth's equatorial radius :data:`EARTH_RADIUS_M` (km). Not validated here;
+        :func:`mean_motion_rad_s` checks it.
+
+    Returns
+    -------
+    float
+        Orbit radius ``a`` (m), measured from the Earth's centre.
+    """
     return EARTH_RADIUS_M + 1e3 * float(altitude_km)
 
 
 def mean_motion_rad_s(altitude_km: float) -> float:
     """Mean motion ``n = sqrt(μ / a³)`` (rad/s) of a circular orbit at ``altitude_km``.
+
+    Parameters
+    ----------
+    altitude_km : float
+        Altitude of the circular orbit above :data:`EARTH_RADIUS_M` (km), at least
+        :data:`MIN_ALTITUDE_KM`.
+
+    Returns
+    -------
+    float
+        Mean motion ``n`` (rad/s), the LVLH frame's rotation rate about its z (cross-track) axis.
 
     Raises
     ------
@@ -52,12 +75,41 @@ def mean_motion_rad_s(altitude_km: float) -> float:
 
 
 def orbital_period_s(altitude_km: float) -> float:
-    """Period ``2π / n`` (s) of a circular orbit at ``altitude_km``."""
+    """Period ``2π / n`` (s) of a circular orbit at ``altitude_km``.
+
+    Parameters
+    ----------
+    altitude_km : float
+        Altitude of the circular orbit (km), at least :data:`MIN_ALTITUDE_KM`.
+
+    Returns
+    -------
+    float
+        Orbital period (s).
+
+    Raises
+    ------
+    ParameterError
+        If the altitude is below :data:`MIN_ALTITUDE_KM` or not finite (from :func:`mean_motion_rad_s`).
+    """
     return 2.0 * math.pi / mean_motion_rad_s(altitude_km)
 
 
 def cw_system_matrix(n: float) -> Array:
-    """The 6×6 matrix ``A`` of ``ṡ = A s + B f/M`` (Clohessy–Wiltshire, LVLH, x radial)."""
+    """The 6×6 matrix ``A`` of ``ṡ = A s + B f/M`` (Clohessy–Wiltshire, LVLH, x radial).
+
+    Parameters
+    ----------
+    n : float
+        Mean motion of the target's circular orbit (rad/s).
+
+    Returns
+    -------
+    ndarray, shape (6, 6)
+        ``A`` acting on the LVLH relative state ``s = [x, y, z, ẋ, ẏ, ż]`` (m, m/s): the identity
+        block maps velocity to position rate, and the lower-left / lower-right blocks carry the
+        ``3n²x``, ``±2n`` Coriolis and ``−n²z`` terms.
+    """
     a = np.zeros((6, 6))
     a[0:3, 3:6] = np.eye(3)
     a[3, 0] = 3.0 * n * n
@@ -68,7 +120,22 @@ def cw_system_matrix(n: float) -> Array:
 
 
 def cw_natural_acceleration(n: float, position: ArrayLike, velocity: ArrayLike) -> Array:
-    """Acceleration of free relative motion ``(3n²x + 2nẏ, −2nẋ, −n²z)`` (m/s²), shape (..., 3)."""
+    """Acceleration of free relative motion ``(3n²x + 2nẏ, −2nẋ, −n²z)`` (m/s²), shape (..., 3).
+
+    Parameters
+    ----------
+    n : float
+        Mean motion (rad/s).
+    position : array_like, shape (..., 3)
+        Relative position in LVLH (x radial, y along-track, z cross-track), m.
+    velocity : array_like, shape (..., 3)
+        Relative velocity in LVLH, m/s, seen from the rotating frame. Broadcast against ``position``.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        The gravity-gradient and Coriolis acceleration of unforced CW motion in LVLH (m/s²).
+    """
     r = np.asarray(position, dtype=float)
     v = np.asarray(velocity, dtype=float)
     out = np.empty(np.broadcast_shapes(r.shape, v.shape))
@@ -150,7 +217,27 @@ def cw_state_transition(n: float, t: ArrayLike) -> Array:
 
 
 def cw_free_motion(n: float, state0: ArrayLike, t: ArrayLike) -> Array:
-    """Free CW motion from ``state0`` (6,) at times ``t`` (T,) by the closed form: shape (T, 6)."""
+    """Free CW motion from ``state0`` (6,) at times ``t`` (T,) by the closed form: shape (T, 6).
+
+    Parameters
+    ----------
+    n : float
+        Mean motion (rad/s), positive.
+    state0 : array_like, shape (6,)
+        LVLH relative state ``[x, y, z, ẋ, ẏ, ż]`` (m, m/s) at ``t = 0``.
+    t : array_like, shape (T,) or scalar
+        Times since the initial state (s); a scalar is treated as one time.
+
+    Returns
+    -------
+    ndarray, shape (T, 6)
+        LVLH relative states ``Φ(t) s(0)`` at each time (see :func:`cw_state_transition`).
+
+    Raises
+    ------
+    ParameterError
+        If ``n`` is not positive.
+    """
     return np.einsum("tij,j->ti", cw_state_transition(n, np.atleast_1d(t)), np.asarray(state0, dtype=float))
 
 
@@ -199,7 +286,21 @@ def cw_propagate(n: float, state0: ArrayLike, t: ArrayLike,
 # --- full two-body motion (for checking the linearisation) ------------------------------------
 
 def lvlh_basis(position: ArrayLike, velocity: ArrayLike) -> Array:
-    """Rows are the LVLH unit vectors (x̂ radial, ŷ along-track, ẑ orbit normal) in inertial axes."""
+    """Rows are the LVLH unit vectors (x̂ radial, ŷ along-track, ẑ orbit normal) in inertial axes.
+
+    Parameters
+    ----------
+    position : array_like, shape (3,)
+        Target's inertial position (m), Earth-centred.
+    velocity : array_like, shape (3,)
+        Target's inertial velocity (m/s).
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Rotation ``C`` from inertial to LVLH axes (``ρ_lvlh = C ρ_inertial``): x̂ along ``r``, ẑ along
+        ``h = r × v``, ŷ = ẑ × x̂ (along the velocity for a circular orbit).
+    """
     r = np.asarray(position, dtype=float)
     v = np.asarray(velocity, dtype=float)
     x_hat = r / np.linalg.norm(r)
@@ -213,6 +314,19 @@ def lvlh_to_inertial(target: ArrayLike, relative: ArrayLike) -> Array:
     """Inertial state (6,) of a chaser given the target's inertial state and the LVLH relative state.
 
     The LVLH frame rotates with ``ω = h / r²`` about ẑ, so ``v_chaser = v_t + Cᵀ(ρ̇ + ω × ρ)``.
+
+    Parameters
+    ----------
+    target : array_like, shape (6,)
+        Target's inertial state ``[r, v]`` (m, m/s), Earth-centred.
+    relative : array_like, shape (6,)
+        Chaser's LVLH state relative to the target ``[ρ, ρ̇]`` (m, m/s), ``ρ̇`` seen from the rotating
+        frame.
+
+    Returns
+    -------
+    ndarray, shape (6,)
+        Chaser's inertial state ``[r, v]`` (m, m/s).
     """
     target = np.asarray(target, dtype=float)
     rel = np.asarray(relative, dtype=float)
@@ -224,7 +338,21 @@ def lvlh_to_inertial(target: ArrayLike, relative: ArrayLike) -> Array:
 
 
 def inertial_to_lvlh(target: ArrayLike, chaser: ArrayLike) -> Array:
-    """LVLH relative state (6,) of a chaser from both inertial states (inverse of :func:`lvlh_to_inertial`)."""
+    """LVLH relative state (6,) of a chaser from both inertial states (inverse of :func:`lvlh_to_inertial`).
+
+    Parameters
+    ----------
+    target : array_like, shape (6,)
+        Target's inertial state ``[r, v]`` (m, m/s), Earth-centred; defines the LVLH frame.
+    chaser : array_like, shape (6,)
+        Chaser's inertial state ``[r, v]`` (m, m/s).
+
+    Returns
+    -------
+    ndarray, shape (6,)
+        Chaser's LVLH relative state ``[x, y, z, ẋ, ẏ, ż]`` (m, m/s), velocity seen from the rotating
+        frame.
+    """
     target = np.asarray(target, dtype=float)
     chaser = np.asarray(chaser, dtype=float)
     r, v = target[:3], target[3:]
@@ -237,7 +365,29 @@ def inertial_to_lvlh(target: ArrayLike, chaser: ArrayLike) -> Array:
 
 def two_body_propagate(state0: ArrayLike, t: ArrayLike, mu: float = EARTH_MU_M3_S2,
                        rtol: float = 1e-13, atol: float = 1e-7) -> Array:
-    """Integrate Keplerian motion ``r̈ = −μ r / |r|³`` of one body (inertial, m, m/s): shape (T, 6)."""
+    """Integrate Keplerian motion ``r̈ = −μ r / |r|³`` of one body (inertial, m, m/s): shape (T, 6).
+
+    Parameters
+    ----------
+    state0 : array_like, shape (6,)
+        Inertial state ``[r, v]`` (m, m/s) at ``t[0]``, Earth-centred.
+    t : array_like, shape (T,)
+        Increasing output times (s); integration starts at ``t[0]``.
+    mu : float, optional
+        Gravitational parameter μ (m³/s²); the Earth's by default.
+    rtol, atol : float, optional
+        Relative and absolute tolerances (``atol`` in m and m/s) of scipy's DOP853 integrator.
+
+    Returns
+    -------
+    ndarray, shape (T, 6)
+        Inertial states at the times ``t``.
+
+    Raises
+    ------
+    RuntimeError
+        If the integrator fails.
+    """
     t = np.asarray(t, dtype=float)
 
     def rhs(_: float, s: np.ndarray) -> np.ndarray:
@@ -256,13 +406,47 @@ def two_body_propagate(state0: ArrayLike, t: ArrayLike, mu: float = EARTH_MU_M3_
 
 
 def circular_target_state(altitude_km: float) -> Array:
-    """Inertial state of a target on an equatorial circular orbit, at ``(a, 0, 0)`` moving along +y."""
+    """Inertial state of a target on an equatorial circular orbit, at ``(a, 0, 0)`` moving along +y.
+
+    Parameters
+    ----------
+    altitude_km : float
+        Altitude of the circular orbit (km). Not validated here.
+
+    Returns
+    -------
+    ndarray, shape (6,)
+        ``[a, 0, 0, 0, sqrt(μ/a), 0]`` (m, m/s), Earth-centred inertial; its LVLH frame starts
+        aligned with the inertial axes.
+    """
     a = orbit_radius_m(altitude_km)
     return np.array([a, 0.0, 0.0, 0.0, math.sqrt(EARTH_MU_M3_S2 / a), 0.0])
 
 
 def two_body_relative_motion(altitude_km: float, relative0: ArrayLike, t: ArrayLike) -> Array:
-    """Relative LVLH states (T, 6) from propagating target and chaser separately by two-body motion."""
+    """Relative LVLH states (T, 6) from propagating target and chaser separately by two-body motion.
+
+    The nonlinear reference the CW linearisation is checked against.
+
+    Parameters
+    ----------
+    altitude_km : float
+        Altitude of the target's circular equatorial orbit (km).
+    relative0 : array_like, shape (6,)
+        Chaser's LVLH relative state ``[x, y, z, ẋ, ẏ, ż]`` (m, m/s) at ``t[0]``.
+    t : array_like, shape (T,)
+        Increasing output times (s).
+
+    Returns
+    -------
+    ndarray, shape (T, 6)
+        Chaser's LVLH relative state at each time (m, m/s).
+
+    Raises
+    ------
+    RuntimeError
+        If either two-body integration fails.
+    """
     target0 = circular_target_state(altitude_km)
     chaser0 = lvlh_to_inertial(target0, relative0)
     target = two_body_propagate(target0, t)

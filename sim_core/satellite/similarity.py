@@ -89,11 +89,38 @@ class SimilarityMap:
         return np.asarray(t_lab, dtype=float) / self.time_scale
 
     def position_to_lab(self, r: Array) -> Array:
-        """LVLH positions (..., 3) -> lab positions (..., 3)."""
+        """LVLH positions (..., 3) -> lab positions (..., 3).
+
+        ``p = c + λ_L M (r − r_a)``, with ``c`` :attr:`centre_lab_m`, ``r_a`` :attr:`anchor_lvlh_m` and
+        ``M`` :attr:`lab_from_lvlh`.
+
+        Parameters
+        ----------
+        r : ndarray, shape (..., 3)
+            Relative positions in LVLH (x radial, y along-track, z cross-track), orbit metres.
+
+        Returns
+        -------
+        ndarray, shape (..., 3)
+            Positions in the lab's inertial z-up frame, lab metres.
+        """
         return self.centre_lab_m + self.length_scale * (np.asarray(r, dtype=float) - self.anchor_lvlh_m) @ self.lab_from_lvlh.T
 
     def position_to_orbit(self, p: Array) -> Array:
-        """Lab positions (..., 3) -> LVLH positions (..., 3)."""
+        """Lab positions (..., 3) -> LVLH positions (..., 3).
+
+        The inverse of :meth:`position_to_lab`: ``r = r_a + Mᵀ (p − c) / λ_L``.
+
+        Parameters
+        ----------
+        p : ndarray, shape (..., 3)
+            Positions in the lab's inertial z-up frame, lab metres.
+
+        Returns
+        -------
+        ndarray, shape (..., 3)
+            Relative positions in LVLH, orbit metres.
+        """
         return self.anchor_lvlh_m + (np.asarray(p, dtype=float) - self.centre_lab_m) @ self.lab_from_lvlh / self.length_scale
 
     def velocity_to_lab(self, v: Array) -> Array:
@@ -149,7 +176,22 @@ class SimilarityMap:
         return (self.time_scale**2 / self.length_scale) * np.asarray(a, dtype=float) @ self.lab_from_lvlh
 
     def lab_reference(self, satellite: SatelliteSpec, t_lab: Array) -> dict[str, Array]:
-        """Lab position, velocity, acceleration (T, 3) of the scaled maneuver at lab times ``t_lab``."""
+        """Lab position, velocity, acceleration (T, 3) of the scaled maneuver at lab times ``t_lab``.
+
+        Parameters
+        ----------
+        satellite : SatelliteSpec
+            The satellite whose maneuver is mapped (its kinematics, mean motion and duration in orbit
+            units).
+        t_lab : ndarray, shape (T,)
+            Lab times (s) from the maneuver's start; orbit time is ``t_lab / λ_T``.
+
+        Returns
+        -------
+        dict of str to ndarray
+            ``position_m`` (lab m), ``velocity_m_s`` (lab m/s) and ``acceleration_m_s2`` (lab m/s²), each
+            (T, 3) in the lab's inertial z-up frame.
+        """
         t_orbit = self.time_to_orbit(t_lab)
         r, v, a = satellite.maneuver.kinematics(t_orbit, satellite.mean_motion_rad_s, satellite.maneuver_duration_s)
         return {"position_m": self.position_to_lab(r), "velocity_m_s": self.velocity_to_lab(v),
@@ -285,7 +327,22 @@ def similarity_map(satellite: SatelliteSpec, lab: LabSpec, fine: dict[str, Array
 
 
 def satellite_samples(satellite: SatelliteSpec, samples: int = FINE_SAMPLES) -> dict[str, Array]:
-    """The maneuver's kinematics and thrust on a uniform grid over its duration (see :func:`required_thrust`)."""
+    """The maneuver's kinematics and thrust on a uniform grid over its duration (see :func:`required_thrust`).
+
+    Parameters
+    ----------
+    satellite : SatelliteSpec
+        The satellite: maneuver, orbit (mean motion), mass and held attitude.
+    samples : int, optional
+        Number of grid points, both ends included (``np.linspace(0, T, samples)``).
+
+    Returns
+    -------
+    dict of str to ndarray
+        The entries of :func:`required_thrust` (LVLH kinematics in orbit m, m/s, m/s²; thrust
+        acceleration; force in LVLH and body axes, N), each (samples, 3), plus ``time_s`` (samples,),
+        the orbit times (s).
+    """
     t = np.linspace(0.0, satellite.maneuver_duration_s, samples)
     out = required_thrust(satellite.maneuver, satellite.mean_motion_rad_s, satellite.maneuver_duration_s,
                           satellite.mass_kg, satellite.rotation_body_to_lvlh(), t)
