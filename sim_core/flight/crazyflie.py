@@ -53,6 +53,22 @@ def write_trajectory_csv(polynomial: PiecewisePolynomial, path: str | Path, warn
 
     Warnings go on ``#`` lines right below the column header, where readers that skip one header
     row and ``#`` comments (``numpy.loadtxt``, ``uav_trajectory``) pass over them.
+
+    Parameters
+    ----------
+    polynomial : PiecewisePolynomial
+        The trajectory in the lab frame (= the Crazyflie's world frame): one row per piece, duration
+        (s) and ascending coefficients of x, y, z (m) and yaw (rad) in the piece's local time, written
+        to 17 significant digits (float64 round trip). Its ``start_s`` is not stored.
+    path : str or Path
+        File to write (overwritten).
+    warnings : sequence of str, optional
+        Warnings of a forced export, one ``# WARNING: …`` line each.
+
+    Returns
+    -------
+    int
+        Bytes written (UTF-8).
     """
     lines = [CSV_HEADER]
     lines += [f"# WARNING: {w}" for w in warnings]
@@ -63,7 +79,27 @@ def write_trajectory_csv(polynomial: PiecewisePolynomial, path: str | Path, warn
 
 
 def read_trajectory_csv(path: str | Path) -> tuple[PiecewisePolynomial, list[str]]:
-    """A polynomial table written by :func:`write_trajectory_csv` (or any Crazyflie trajectory CSV) and its warnings."""
+    """A polynomial table written by :func:`write_trajectory_csv` (or any Crazyflie trajectory CSV) and its warnings.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file: header :data:`CSV_HEADER` first (spaces ignored), then 33 numbers per row;
+        ``#`` lines and blank lines are skipped.
+
+    Returns
+    -------
+    PiecewisePolynomial
+        The pieces, starting at ``start_s = 0`` (the table holds no start time).
+    list of str
+        The texts of its ``# WARNING:`` lines, in order.
+
+    Raises
+    ------
+    ValueError
+        If the header is missing or different, there are no pieces, a row does not have 33 numbers, or
+        a duration is not positive.
+    """
     path = Path(path)
     lines = path.read_text().splitlines()
     if not lines or lines[0].replace(" ", "") != CSV_HEADER:
@@ -104,6 +140,19 @@ def build_uploads(polynomial: PiecewisePolynomial, pieces_per_upload: int = PIEC
     A trajectory that fits one upload is one upload at offset 0. A longer one is split into uploads
     of at most ``min(pieces_per_upload, HALF_MEMORY_PIECES)`` pieces, at offsets 0 and
     :data:`HALF_MEMORY_BYTES` in turn (double buffering, see the module's description).
+
+    Parameters
+    ----------
+    polynomial : PiecewisePolynomial
+        The whole flight (lab = the Crazyflie's world frame, m, rad, s).
+    pieces_per_upload : int, optional
+        Most pieces per upload, 1 to :data:`PIECES_PER_UPLOAD`.
+
+    Returns
+    -------
+    list of Upload
+        The uploads in flight order, each with its pieces (packed to float32 by cflib), bytes, start
+        time and duration (s, on the polynomial's clock) and memory offset.
 
     Raises
     ------
@@ -168,7 +217,24 @@ class FlightPlan:
 
 
 def plan_commands(polynomial: PiecewisePolynomial, uploads: Sequence[Upload], plan: FlightPlan) -> list[str]:
-    """The high-level commander calls of the flight, in order, as text (the order :func:`fly_uploads` follows)."""
+    """The high-level commander calls of the flight, in order, as text (the order :func:`fly_uploads` follows).
+
+    Parameters
+    ----------
+    polynomial : PiecewisePolynomial
+        The flight as flown (transitions included); its first point sets the take-off height, the
+        approach target and the yaw.
+    uploads : sequence of Upload
+        Its uploads (:func:`build_uploads`).
+    plan : FlightPlan
+        Take-off, approach and landing durations (s).
+
+    Returns
+    -------
+    list of str
+        Memory writes, ``define_trajectory``, ``takeoff``, ``go_to``, ``start_trajectory`` per upload
+        (with the in-flight writes between them), ``land`` and ``stop``, one line each.
+    """
     start = polynomial.evaluate(np.array([polynomial.start_s]))[0]
     x, y, z, yaw = (float(v) for v in start)
     commands: list[str] = []
@@ -192,7 +258,23 @@ def plan_commands(polynomial: PiecewisePolynomial, uploads: Sequence[Upload], pl
 
 
 def flight_of(polynomial: PiecewisePolynomial, transitions: bool = True) -> tuple[PiecewisePolynomial, dict[str, float]]:
-    """What is flown: the trajectory with its transitions from and to rest (see :func:`with_transitions`), or alone."""
+    """What is flown: the trajectory with its transitions from and to rest (see :func:`with_transitions`), or alone.
+
+    Parameters
+    ----------
+    polynomial : PiecewisePolynomial
+        The exported trajectory.
+    transitions : bool, optional
+        Add a lead-in from rest and a lead-out to rest where the trajectory starts or ends moving.
+
+    Returns
+    -------
+    PiecewisePolynomial
+        The trajectory flown (``start_s`` earlier by the lead-in, if any).
+    dict of str to float
+        ``lead_in_s`` and ``lead_out_s`` (s, 0 without); with transitions also ``start_speed_m_s`` and
+        ``end_speed_m_s``.
+    """
     if transitions:
         return with_transitions(polynomial)
     return polynomial, {"lead_in_s": 0.0, "lead_out_s": 0.0}
@@ -200,7 +282,32 @@ def flight_of(polynomial: PiecewisePolynomial, transitions: bool = True) -> tupl
 
 def dry_run(polynomial: PiecewisePolynomial, pieces_per_upload: int = PIECES_PER_UPLOAD,
             plan: FlightPlan | None = None, transitions: bool = True) -> dict[str, Any]:
-    """What ``fly crazyflie`` would send, without a radio: uploads (pieces, bytes, first bytes) and commands."""
+    """What ``fly crazyflie`` would send, without a radio: uploads (pieces, bytes, first bytes) and commands.
+
+    Parameters
+    ----------
+    polynomial : PiecewisePolynomial
+        The exported trajectory.
+    pieces_per_upload : int, optional
+        Most pieces per upload, 1 to :data:`PIECES_PER_UPLOAD`.
+    plan : FlightPlan, optional
+        Take-off, approach and landing durations; :class:`FlightPlan` defaults when None.
+    transitions : bool, optional
+        Add the lead-in and lead-out of :func:`flight_of`, as :func:`fly` does.
+
+    Returns
+    -------
+    dict of str to Any
+        ``transitions``, ``flight_pieces``, ``uploads`` (per upload: index, pieces, bytes, start and
+        duration in s, float32 piece durations, first piece's bytes in hex, offset, whether it fits the
+        memory), ``bytes``, ``trajectory_memory_bytes``, ``commands`` (:func:`plan_commands`),
+        ``upload_boundary`` (:func:`upload_boundary_check` as a dict) and ``note``.
+
+    Raises
+    ------
+    ValueError
+        ``pieces_per_upload`` outside 1 to :data:`PIECES_PER_UPLOAD`.
+    """
     plan = plan or FlightPlan()
     flight, info = flight_of(polynomial, transitions)
     uploads = build_uploads(flight, pieces_per_upload)

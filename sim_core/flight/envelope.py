@@ -34,6 +34,13 @@ class EnvelopeCheck:
     reason: str
 
     def to_dict(self) -> dict[str, object]:
+        """The check as a plain dict (JSON-ready).
+
+        Returns
+        -------
+        dict of str to object
+            ``name``, ``value``, ``limit``, ``unit``, ``ok`` and ``reason``.
+        """
         return dataclasses.asdict(self)
 
 
@@ -45,13 +52,22 @@ class EnvelopeReport:
 
     @property
     def ok(self) -> bool:
+        """True when every check passed (also for a report with no checks)."""
         return all(c.ok for c in self.checks)
 
     @property
     def violations(self) -> tuple[EnvelopeCheck, ...]:
+        """The checks that failed, in the order of :attr:`checks` (empty when :attr:`ok`)."""
         return tuple(c for c in self.checks if not c.ok)
 
     def to_dict(self) -> dict[str, object]:
+        """The report as a plain dict (JSON-ready; the ``envelope`` entry of an export's summary).
+
+        Returns
+        -------
+        dict of str to object
+            ``ok`` (bool) and ``checks``, a list of :meth:`EnvelopeCheck.to_dict`.
+        """
         return {"ok": self.ok, "checks": [c.to_dict() for c in self.checks]}
 
 

@@ -55,6 +55,12 @@ class FlightExportOptions(BaseModel):
     start_unix_s: float | None = Field(None, ge=0, le=1e10, description="Log time of the first setpoint in the .tlog (default: now).")
 
     def convention(self) -> mavlink.NedConvention:
+        """The lab → local NED convention of these options (:attr:`heading_offset_deg`, :attr:`origin_ned_m`).
+
+        Returns
+        -------
+        mavlink.NedConvention
+        """
         return mavlink.NedConvention(self.heading_offset_deg, tuple(self.origin_ned_m))
 
 
@@ -69,7 +75,19 @@ class FlightExport:
 
 
 def flight_lab(scenario: Scenario, lab: LabSpec | None = None) -> LabSpec:
-    """The lab a flight is checked against: ``lab``, else the emulation's own, else the default lab."""
+    """The lab a flight is checked against: ``lab``, else the emulation's own, else the default lab.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario exported; a satellite emulation's reference carries its lab.
+    lab : LabSpec, optional
+        Lab given explicitly (e.g. ``FlightExportOptions.lab``); wins when set.
+
+    Returns
+    -------
+    LabSpec
+    """
     if lab is not None:
         return lab
     own = getattr(scenario.reference, "lab", None)
@@ -78,6 +96,20 @@ def flight_lab(scenario: Scenario, lab: LabSpec | None = None) -> LabSpec:
 
 def fit_scenario(scenario: Scenario, options: FlightExportOptions | None = None) -> FitResult:
     """Fit the scenario's reference over its whole duration.
+
+    Two pieces are kept free for the transitions from and to rest that ``quadsat fly`` adds.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its reference over ``[0, duration_s]`` (lab frame, z up; m, rad) is fitted.
+    options : FlightExportOptions, optional
+        Fit tolerance ``max_error_m`` and ``pieces_per_upload``; the defaults when None.
+
+    Returns
+    -------
+    FitResult
+        The piecewise polynomial and its fit errors (evaluated as a Crazyflie does, in float32).
 
     Raises
     ------
@@ -96,6 +128,22 @@ def check_fit(fit: FitResult, scenario: Scenario, lab: LabSpec) -> EnvelopeRepor
     """The safety envelope of what ``quadsat fly`` flies: the fit with its transitions from and to rest.
 
     Sampled at 1 kHz; the flight-time budget holds the fit's own duration (the emulation).
+
+    Parameters
+    ----------
+    fit : FitResult
+        The fitted flight (:func:`fit_scenario`).
+    scenario : Scenario
+        The scenario it was fitted from; its vehicle's mass and thrust limits are checked.
+    lab : LabSpec
+        Flight volume, speed, tilt and flight-time limits (:func:`flight_lab`).
+
+    Returns
+    -------
+    EnvelopeReport
+        One check per limit of :func:`~sim_core.flight.envelope.check_envelope`: the trajectory's own
+        check where the transitions do not fail it, else the transitions' value with a reason saying
+        so.
     """
     vehicle = scenario.vehicle.build()
     reports = []

@@ -99,12 +99,50 @@ class NedConvention:
         return np.array([[-s, c, 0.0], [c, s, 0.0], [0.0, 0.0, -1.0]])
 
     def position(self, p_lab: Array) -> Array:
+        """Lab position(s) (m) → local NED position(s) (m): ``R p + origin``.
+
+        Parameters
+        ----------
+        p_lab : ndarray, shape (..., 3)
+            Positions in the lab frame (inertial, z up), m.
+
+        Returns
+        -------
+        ndarray, shape (..., 3)
+            North, east, down in the vehicle's local NED frame (m), :attr:`origin_ned_m` added.
+        """
         return np.asarray(p_lab, dtype=float) @ self.rotation.T + np.asarray(self.origin_ned_m, dtype=float)
 
     def vector(self, v_lab: Array) -> Array:
+        """Lab vector(s) → NED vector(s): ``R v`` (velocity, acceleration; no origin).
+
+        Parameters
+        ----------
+        v_lab : ndarray, shape (..., 3)
+            Vectors in lab axes (inertial, z up), e.g. m/s or m/s².
+
+        Returns
+        -------
+        ndarray, shape (..., 3)
+            The same vectors in NED axes (north, east, down), same units.
+        """
         return np.asarray(v_lab, dtype=float) @ self.rotation.T
 
     def yaw(self, yaw_lab: Array) -> Array:
+        """Lab yaw (rad, counter-clockwise from lab x about z up) → NED yaw (rad, clockwise from north), wrapped to (−π, π].
+
+        ``yaw_ned = π/2 + ψ0 − yaw_lab`` with ψ0 = :attr:`heading_offset_deg` in radians.
+
+        Parameters
+        ----------
+        yaw_lab : ndarray or float
+            Lab yaw angles (rad), any shape.
+
+        Returns
+        -------
+        ndarray
+            NED yaw angles (rad), shaped like ``yaw_lab``.
+        """
         y = 0.5 * math.pi + math.radians(self.heading_offset_deg) - np.asarray(yaw_lab, dtype=float)
         return np.pi - np.mod(np.pi - y, 2.0 * np.pi)  # wrap to (−π, π]
 
@@ -179,6 +217,14 @@ class NedConvention:
         return quaternion.canonical(quaternion.from_rotation_matrix(r))
 
     def describe(self) -> dict[str, Any]:
+        """The convention in words and numbers, for export headers and dry runs.
+
+        Returns
+        -------
+        dict of str to Any
+            ``lab`` and ``ned`` (axis names), ``heading_offset_deg``, ``origin_ned_m`` (list, m),
+            ``rotation_ned_from_lab`` (3×3 nested list, :attr:`rotation`) and ``yaw`` (the yaw formula).
+        """
         return {"lab": "x, y, z (z up)", "ned": "north, east, down",
                 "heading_offset_deg": self.heading_offset_deg, "origin_ned_m": list(self.origin_ned_m),
                 "rotation_ned_from_lab": self.rotation.tolist(),
@@ -201,16 +247,41 @@ class Setpoints:
 
     @property
     def count(self) -> int:
+        """Number of setpoints K."""
         return int(self.time_s.size)
 
     @property
     def time_boot_ms(self) -> NDArray[np.int64]:
+        """Setpoint times as MAVLink ``time_boot_ms`` (K,): :attr:`time_s` in ms, rounded to integers."""
         return np.round(self.time_s * 1000.0).astype(np.int64)
 
 
 def setpoints(polynomial: PiecewisePolynomial, rate_hz: float = 50.0,
               convention: NedConvention | None = None) -> Setpoints:
-    """Sample the flight at ``rate_hz`` from its start to its end (both included) and convert to NED."""
+    """Sample the flight at ``rate_hz`` from its start to its end (both included) and convert to NED.
+
+    Parameters
+    ----------
+    polynomial : PiecewisePolynomial
+        The lab flight: x, y, z (lab m, inertial z up) and yaw (rad) against time (s).
+    rate_hz : float, optional
+        Setpoint rate (Hz), in (0, 1000]. The samples are ``t = k / rate_hz`` from the polynomial's
+        start, ``k = 0 … floor(duration · rate)``: the last falls on the end only when the duration is
+        a whole number of periods.
+    convention : NedConvention, optional
+        Lab → local NED convention; the default has lab = ENU and the lab origin at the NED origin.
+
+    Returns
+    -------
+    Setpoints
+        Times from 0 (s), the lab positions and yaws, and the NED position, velocity, acceleration and
+        yaw of each sample.
+
+    Raises
+    ------
+    ValueError
+        If ``rate_hz`` is not finite or outside (0, 1000].
+    """
     if not (math.isfinite(rate_hz) and 0 < rate_hz <= 1000):
         raise ValueError(f"rate_hz must be in (0, 1000], got {rate_hz}")
     convention = convention or NedConvention()
@@ -228,6 +299,21 @@ def with_transitions(sp: Setpoints) -> tuple[Setpoints, dict[str, Any]]:
     The same construction as :func:`sim_core.flight.piecewise.with_transitions`, in NED, from the
     first and last setpoints (jerk from the neighbouring accelerations); yaw is held. Times start at
     0 with the lead-in.
+
+    Parameters
+    ----------
+    sp : Setpoints
+        The exported setpoints. An end counts as moving when its speed or acceleration norm exceeds
+        :data:`sim_core.flight.piecewise.AT_REST_M_S`.
+
+    Returns
+    -------
+    Setpoints
+        Lead-in, the setpoints unchanged, lead-out, at the same rate and convention (lab positions and
+        yaws recomputed from NED).
+    dict of str to Any
+        ``lead_in_s``, ``lead_out_s`` (s, each a whole number of setpoint periods; 0 where that end is
+        at rest) and ``lead_in_setpoints``, ``lead_out_setpoints`` (setpoints added at each end).
     """
     dt = 1.0 / sp.rate_hz
     n = sp.count
@@ -308,6 +394,26 @@ def write_tlog(sp: Setpoints, path: str | Path, warnings: Sequence[str] = (), ta
     """Write the setpoints as a telemetry log; returns ``{"file_bytes", "message_bytes", "messages"}``.
 
     ``start_unix_s`` is the log time of the first setpoint (default: now).
+
+    Parameters
+    ----------
+    sp : Setpoints
+        The setpoints, written as ``SET_POSITION_TARGET_LOCAL_NED`` messages (MAVLink 2) in order.
+    path : str or Path
+        File to write (overwritten).
+    warnings : sequence of str, optional
+        Warnings of a forced export, written first as ``STATUSTEXT`` messages (severity WARNING, split
+        into 50-character chunks, ASCII; see :func:`ascii_text`) stamped at the start time.
+    target_system, target_component : int, optional
+        MAVLink system and component the setpoints address.
+    start_unix_s : float, optional
+        Log time of the first setpoint (s since the Unix epoch); now when None.
+
+    Returns
+    -------
+    dict of str to int
+        ``file_bytes`` (file size), ``message_bytes`` (MAVLink bytes, without the 8-byte time
+        prefixes) and ``messages`` (warning chunks plus setpoints).
     """
     mav = mavlink2.MAVLink(None, srcSystem=SOURCE_SYSTEM, srcComponent=SOURCE_COMPONENT)
     start_us = int(round((time.time() if start_unix_s is None else start_unix_s) * 1e6))
@@ -326,7 +432,23 @@ def write_tlog(sp: Setpoints, path: str | Path, warnings: Sequence[str] = (), ta
 
 
 def write_csv(sp: Setpoints, path: str | Path, warnings: Sequence[str] = ()) -> int:
-    """Write the setpoints as CSV (columns :data:`CSV_COLUMNS`, warnings on ``#`` lines first); returns bytes."""
+    """Write the setpoints as CSV (columns :data:`CSV_COLUMNS`, warnings on ``#`` lines first); returns bytes.
+
+    Parameters
+    ----------
+    sp : Setpoints
+        The setpoints: NED and lab columns, one row per setpoint, values to 10 significant digits.
+    path : str or Path
+        File to write (overwritten).
+    warnings : sequence of str, optional
+        Warnings of a forced export, one ``# WARNING: …`` line each, before the ``# frame: {json}``
+        line (convention and rate) and the column header.
+
+    Returns
+    -------
+    int
+        Bytes written (UTF-8).
+    """
     table = np.column_stack([sp.time_s, sp.time_boot_ms, sp.position_ned_m, sp.velocity_ned_m_s,
                              sp.acceleration_ned_m_s2, sp.yaw_ned_rad, sp.position_lab_m, sp.yaw_lab_rad])
     lines = [f"# WARNING: {w}" for w in warnings]
@@ -340,7 +462,26 @@ def write_csv(sp: Setpoints, path: str | Path, warnings: Sequence[str] = ()) -> 
 
 
 def read_csv(path: str | Path) -> tuple[Setpoints, list[str]]:
-    """The setpoints of a CSV written by :func:`write_csv`, and the warnings in its header."""
+    """The setpoints of a CSV written by :func:`write_csv`, and the warnings in its header.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+
+    Returns
+    -------
+    Setpoints
+        The setpoints, with the convention and rate of its ``# frame:`` line (the ``time_boot_ms``
+        column is not read; it follows from ``t_s``).
+    list of str
+        The warnings of its ``# WARNING:`` lines, in order.
+
+    Raises
+    ------
+    ValueError
+        If the file lacks the ``# frame:`` line or the column header, or holds no setpoints.
+    """
     path = Path(path)
     warnings, frame, rows = [], None, []
     for n, line in enumerate(path.read_text().splitlines()):
@@ -363,7 +504,29 @@ def read_csv(path: str | Path) -> tuple[Setpoints, list[str]]:
 
 def dry_run(sp: Setpoints, count: int = 5, warnings: Sequence[str] = (), target_system: int = 1,
             target_component: int = 1, transitions: bool = True) -> dict[str, Any]:
-    """What ``fly mavlink`` would send, without a link: the sequence and the first ``count`` setpoints."""
+    """What ``fly mavlink`` would send, without a link: the sequence and the first ``count`` setpoints.
+
+    Parameters
+    ----------
+    sp : Setpoints
+        The exported setpoints.
+    count : int, optional
+        How many of the first messages to show.
+    warnings : sequence of str, optional
+        Warnings of a forced export, passed through to the result.
+    target_system, target_component : int, optional
+        MAVLink system and component the messages address.
+    transitions : bool, optional
+        Add the lead-in and lead-out of :func:`with_transitions`, as :func:`fly` does.
+
+    Returns
+    -------
+    dict of str to Any
+        ``sequence`` (the steps of :func:`fly` in words), ``transitions`` (lead-in / lead-out info),
+        ``exported_setpoints``, ``messages`` (setpoints streamed), ``bytes`` (MAVLink 2 bytes of the
+        streamed setpoints), ``first_messages`` (their text), ``warnings`` and ``frame``
+        (:meth:`NedConvention.describe`).
+    """
     mav = mavlink2.MAVLink(None, srcSystem=SOURCE_SYSTEM, srcComponent=SOURCE_COMPONENT)
     flown, info = with_transitions(sp) if transitions else (sp, {"lead_in_s": 0.0, "lead_out_s": 0.0})
     messages = _messages(flown, target_system, target_component)

@@ -173,14 +173,45 @@ class PiecewisePolynomial:
 
     @classmethod
     def from_rows(cls, rows: Array, start_s: float = 0.0) -> PiecewisePolynomial:
-        """Inverse of :meth:`rows`."""
+        """Inverse of :meth:`rows`.
+
+        Parameters
+        ----------
+        rows : array_like, shape (P, 33) or (33,)
+            Crazyflie table rows ``duration, x^0..x^7, y^0..y^7, z^0..z^7, yaw^0..yaw^7`` (s, m, rad,
+            ascending powers of local time in s).
+        start_s : float, optional
+            Time the first piece starts (s).
+
+        Returns
+        -------
+        PiecewisePolynomial
+
+        Raises
+        ------
+        ValueError
+            If a row does not have 33 numbers, or a duration is not positive.
+        """
         rows = np.atleast_2d(np.asarray(rows, dtype=float))
         if rows.shape[1] != 1 + len(AXES) * COEFFICIENTS:
             raise ValueError(f"a Crazyflie trajectory row has 33 numbers, got {rows.shape[1]}")
         return cls(rows[:, 0], rows[:, 1:].reshape(-1, len(AXES), COEFFICIENTS), start_s)
 
     def split(self, pieces_per_part: int) -> list[PiecewisePolynomial]:
-        """Consecutive parts of at most ``pieces_per_part`` pieces each (one per upload)."""
+        """Consecutive parts of at most ``pieces_per_part`` pieces each (one per upload).
+
+        Parameters
+        ----------
+        pieces_per_part : int
+            Most pieces per part, positive (not checked here: :func:`sim_core.flight.crazyflie.build_uploads`
+            does).
+
+        Returns
+        -------
+        list of PiecewisePolynomial
+            The parts in order, each starting (``start_s``) where the one before it ends; the last may
+            hold fewer pieces.
+        """
         knots = self.knots_s
         return [PiecewisePolynomial(self.durations_s[i:i + pieces_per_part], self.coefficients[i:i + pieces_per_part],
                                     float(knots[i]))
@@ -319,7 +350,31 @@ def _greedy(s: _Samples, tolerance_m: float, yaw_tolerance_rad: float, max_piece
 
 def reference_samples(sample: Callable[[Array], Array], start_s: float, duration_s: float,
                       rate_hz: float = CHECK_RATE_HZ) -> tuple[Array, Array]:
-    """Times (S,) and reference samples (S, 15) on the check grid: ``start_s`` + k / rate, and the end."""
+    """Times (S,) and reference samples (S, 15) on the check grid: ``start_s`` + k / rate, and the end.
+
+    Parameters
+    ----------
+    sample : callable
+        ``sample(t (S,)) -> (S, 15)`` reference samples (:mod:`sim_core.trajectories.base` layout).
+    start_s : float
+        Reference time the grid starts at (s).
+    duration_s : float
+        Length of the grid (s), positive and finite; its end is always a sample.
+    rate_hz : float, optional
+        Grid rate (Hz); lowered when needed so that there are at most ``MAX_SAMPLES`` samples.
+
+    Returns
+    -------
+    t : ndarray, shape (S,)
+        Reference times (s), from ``start_s`` to ``start_s + duration_s``.
+    samples : ndarray, shape (S, 15)
+        ``sample(t)`` as float.
+
+    Raises
+    ------
+    FitError
+        If ``duration_s`` is not positive and finite.
+    """
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise FitError(f"duration must be positive and finite, got {duration_s}")
     rate = min(rate_hz, (MAX_SAMPLES - 1) / duration_s)
@@ -467,7 +522,20 @@ def _state(poly: PiecewisePolynomial, t_s: float) -> Array:
 
 
 def transition_duration(speed_m_s: float) -> float:
-    """Duration of a transition between rest and ``speed_m_s`` (s)."""
+    """Duration of a transition between rest and ``speed_m_s`` (s).
+
+    Parameters
+    ----------
+    speed_m_s : float
+        Speed at the moving end (m/s).
+
+    Returns
+    -------
+    float
+        ``max(MIN_TRANSITION_S, 2 v / TRANSITION_ACCELERATION_M_S2)`` (s): the time to reach ``v`` at the
+        mean acceleration :data:`TRANSITION_ACCELERATION_M_S2`, doubled, and at least
+        :data:`MIN_TRANSITION_S`.
+    """
     return max(MIN_TRANSITION_S, 2.0 * speed_m_s / TRANSITION_ACCELERATION_M_S2)
 
 
@@ -479,6 +547,12 @@ def with_transitions(poly: PiecewisePolynomial) -> tuple[PiecewisePolynomial, di
     there. The lead-in starts at rest at ``p0 − v0 T / 2`` (at the start's yaw) and reaches the
     trajectory's position, velocity, acceleration and jerk, and yaw with its derivatives, at its
     start in ``T`` (:func:`transition_duration`); the lead-out mirrors it at the end.
+
+    Parameters
+    ----------
+    poly : PiecewisePolynomial
+        The trajectory (lab m, rad). An end counts as moving when its speed or acceleration norm exceeds
+        :data:`AT_REST_M_S`.
 
     Returns
     -------
