@@ -73,11 +73,12 @@ def ascii_text(text: str) -> str:
     Parameters
     ----------
     text : str
+        A warning or message, possibly with ², ³, °, µ, −, ×, λ.
 
     Returns
     -------
     str
-        ASCII only.
+        ASCII only: the listed signs spelled out, any other non-ASCII character replaced by ``?``.
     """
     for sign, spelled in (("²", "^2"), ("³", "^3"), ("°", " deg"), ("µ", "u"), ("−", "-"), ("×", "x"), ("λ", "lambda")):
         text = text.replace(sign, spelled)
@@ -152,10 +153,12 @@ class NedConvention:
         Parameters
         ----------
         yaw_ned : ndarray or float
+            NED yaw angles (rad), any shape.
 
         Returns
         -------
         ndarray
+            Lab yaw angles (rad), ``π/2 + ψ0 − yaw_ned`` wrapped; the map is its own inverse.
         """
         y = 0.5 * math.pi + math.radians(self.heading_offset_deg) - np.asarray(yaw_ned, dtype=float)
         return np.pi - np.mod(np.pi - y, 2.0 * np.pi)
@@ -165,24 +168,28 @@ class NedConvention:
 
         Parameters
         ----------
-        p_ned : ndarray (..., 3)
+        p_ned : ndarray, shape (..., 3)
+            North, east, down in the vehicle's local frame (m).
 
         Returns
         -------
-        ndarray (..., 3)
+        ndarray, shape (..., 3)
+            Positions in the lab frame (inertial, z up), m.
         """
         return (np.asarray(p_ned, dtype=float) - np.asarray(self.origin_ned_m, dtype=float)) @ self.rotation
 
     def vector_to_lab(self, v_ned: Array) -> Array:
-        """NED vector(s) → lab vector(s) (velocity, acceleration).
+        """NED vector(s) → lab vector(s) (velocity, acceleration): ``Rᵀ v``.
 
         Parameters
         ----------
-        v_ned : ndarray (..., 3)
+        v_ned : ndarray, shape (..., 3)
+            Vectors in NED axes, e.g. m/s or m/s².
 
         Returns
         -------
-        ndarray (..., 3)
+        ndarray, shape (..., 3)
+            The same vectors in lab axes (z up), same units.
         """
         return np.asarray(v_ned, dtype=float) @ self.rotation
 
@@ -193,11 +200,13 @@ class NedConvention:
 
         Parameters
         ----------
-        q_lab : ndarray (4,)
+        q_lab : ndarray, shape (4,)
+            Unit quaternion ``[w, x, y, z]`` rotating body FLU (front, left, up) axes into the lab frame.
 
         Returns
         -------
-        ndarray (4,)
+        ndarray, shape (4,)
+            Unit quaternion rotating body FRD (front, right, down) axes into NED, in canonical sign.
         """
         r = self.rotation @ quaternion.to_rotation_matrix(np.asarray(q_lab, dtype=float)) @ _FLU_FRD
         return quaternion.canonical(quaternion.from_rotation_matrix(r))
@@ -205,13 +214,17 @@ class NedConvention:
     def attitude_to_lab(self, q_ned: Array) -> Array:
         """MAVLink attitude (scalar-first, body FRD → NED) → lab attitude (scalar-first, body FLU → lab).
 
+        The inverse of :meth:`attitude`: ``R_lab,flu = Rᵀ · R_ned,frd · diag(1, −1, −1)``.
+
         Parameters
         ----------
-        q_ned : ndarray (4,)
+        q_ned : ndarray, shape (4,)
+            Unit quaternion ``[w, x, y, z]`` rotating body FRD axes into NED (as MAVLink ``ATTITUDE_QUATERNION``).
 
         Returns
         -------
-        ndarray (4,)
+        ndarray, shape (4,)
+            Unit quaternion rotating body FLU axes into the lab frame, in canonical sign.
         """
         r = self.rotation.T @ quaternion.to_rotation_matrix(np.asarray(q_ned, dtype=float)) @ _FLU_FRD
         return quaternion.canonical(quaternion.from_rotation_matrix(r))

@@ -209,9 +209,9 @@ def quadrotor_capability(vehicle: VehicleParameters, lab: LabSpec) -> dict[str, 
     Returns
     -------
     dict of str to float
-        ``horizontal_acceleration``, ``climb_acceleration``, ``descent_acceleration`` (lab m/s², all
-        non-negative magnitudes), ``thrust`` (N), ``tilt`` (deg, not rad), ``speed`` (lab m/s) and
-        ``angular_acceleration`` (rad/s²).
+        ``horizontal_acceleration``, ``climb_acceleration``, ``descent_acceleration`` (lab m/s²,
+        magnitudes; climb and descent are positive only while ``U1min < m g < U1max``), ``thrust``
+        (N), ``tilt`` (deg, not rad), ``speed`` (lab m/s) and ``angular_acceleration`` (rad/s²).
     """
     k = lab.capability_margin
     g = GRAVITY_M_S2

@@ -68,10 +68,12 @@ class SimilarityMap:
         Parameters
         ----------
         t_orbit : ndarray
+            Times in orbit seconds, any shape.
 
         Returns
         -------
         ndarray
+            Lab seconds, same shape.
         """
         return np.asarray(t_orbit, dtype=float) * self.time_scale
 
@@ -81,10 +83,12 @@ class SimilarityMap:
         Parameters
         ----------
         t_lab : ndarray
+            Times in lab seconds, any shape.
 
         Returns
         -------
         ndarray
+            Orbit seconds, same shape.
         """
         return np.asarray(t_lab, dtype=float) / self.time_scale
 
@@ -128,11 +132,13 @@ class SimilarityMap:
 
         Parameters
         ----------
-        v : ndarray
+        v : ndarray, shape (..., 3)
+            Relative velocities in LVLH axes, orbit m/s.
 
         Returns
         -------
-        ndarray
+        ndarray, shape (..., 3)
+            Velocities in the lab's inertial z-up axes, lab m/s (no offset: velocities are not anchored).
         """
         return (self.length_scale / self.time_scale) * np.asarray(v, dtype=float) @ self.lab_from_lvlh.T
 
@@ -141,11 +147,13 @@ class SimilarityMap:
 
         Parameters
         ----------
-        v : ndarray
+        v : ndarray, shape (..., 3)
+            Velocities in the lab's inertial z-up axes, lab m/s.
 
         Returns
         -------
-        ndarray
+        ndarray, shape (..., 3)
+            Relative velocities in LVLH axes, orbit m/s.
         """
         return (self.time_scale / self.length_scale) * np.asarray(v, dtype=float) @ self.lab_from_lvlh
 
@@ -154,11 +162,13 @@ class SimilarityMap:
 
         Parameters
         ----------
-        a : ndarray
+        a : ndarray, shape (..., 3)
+            Accelerations in LVLH axes, orbit m/s² (gravity excluded).
 
         Returns
         -------
-        ndarray
+        ndarray, shape (..., 3)
+            Accelerations in the lab's inertial z-up axes, lab m/s² (gravity excluded).
         """
         return (self.length_scale / self.time_scale**2) * np.asarray(a, dtype=float) @ self.lab_from_lvlh.T
 
@@ -167,11 +177,13 @@ class SimilarityMap:
 
         Parameters
         ----------
-        a : ndarray
+        a : ndarray, shape (..., 3)
+            Accelerations in the lab's inertial z-up axes, lab m/s² (gravity excluded).
 
         Returns
         -------
-        ndarray
+        ndarray, shape (..., 3)
+            Accelerations in LVLH axes, orbit m/s².
         """
         return (self.time_scale**2 / self.length_scale) * np.asarray(a, dtype=float) @ self.lab_from_lvlh
 
