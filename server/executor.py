@@ -42,8 +42,8 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from sim_core.errors import ParameterError
-from sim_core.simulate import SimulationStopped
-from sim_core.uncertainty import BatchSpec
+from sim_core.simulate import SimulationStopped, chunk_control_steps
+from sim_core.uncertainty import BatchSpec, member_record_every
 
 from server.settings import Settings
 from server.storage import ACTIVE_BATCH_STATES, Storage, StoredBatch
@@ -176,11 +176,18 @@ def run_chunk_job(spec_json: str, start: int, stop: int, cancel: CancelFlag | Da
         return run_chunk(spec, start, stop, chunk_s=look_every_s, should_stop=cancel.is_set)
     progress = ChunkProgress(f"{cancel.path}.{start}.progress")
     looks = [0]
-    duration = spec.scenario.duration_s
+    scenario = spec.scenario
+    duration = scenario.duration_s
+    # The loop looks after each of its chunks, which the reference's memory cap can make shorter
+    # than look_every_s: progress counts the chunk it really computes, or it would reach its cap early.
+    sweeps_reference = spec.sweep is not None and spec.sweep.parameter.split(".")[0] == "reference"
+    done_per_look_s = chunk_control_steps(scenario, member_record_every(scenario),
+                                          stop - start if sweeps_reference else 1,
+                                          look_every_s) / scenario.control_rate_hz
 
     def look() -> bool:
         looks[0] += 1
-        progress.write(min(0.99, looks[0] * look_every_s / duration))
+        progress.write(min(0.99, looks[0] * done_per_look_s / duration))
         return cancel.is_set()
 
     return run_chunk(spec, start, stop, chunk_s=look_every_s, should_stop=look)
