@@ -48,11 +48,13 @@ an upload that flies shorter than this may end before the next is written, and t
 stop at that boundary."""
 
 
-def write_trajectory_csv(polynomial: PiecewisePolynomial, path: str | Path, warnings: Sequence[str] = ()) -> int:
+def write_trajectory_csv(polynomial: PiecewisePolynomial, path: str | Path, warnings: Sequence[str] = (),
+                         notes: Sequence[str] = ()) -> int:
     """Write the polynomial table; return the file's size in bytes.
 
-    Warnings go on ``#`` lines right below the column header, where readers that skip one header
-    row and ``#`` comments (``numpy.loadtxt``, ``uav_trajectory``) pass over them.
+    Notes (e.g. which vehicle of a formation flies it) and warnings go on ``#`` lines right below
+    the column header, where readers that skip one header row and ``#`` comments
+    (``numpy.loadtxt``, ``uav_trajectory``) pass over them.
 
     Parameters
     ----------
@@ -64,6 +66,8 @@ def write_trajectory_csv(polynomial: PiecewisePolynomial, path: str | Path, warn
         File to write (overwritten).
     warnings : sequence of str, optional
         Warnings of a forced export, one ``# WARNING: …`` line each.
+    notes : sequence of str, optional
+        One ``# …`` line each, before the warnings (``vehicle: member 0 (os4) …``).
 
     Returns
     -------
@@ -71,6 +75,7 @@ def write_trajectory_csv(polynomial: PiecewisePolynomial, path: str | Path, warn
         Bytes written (UTF-8).
     """
     lines = [CSV_HEADER]
+    lines += [f"# {n}" for n in notes]
     lines += [f"# WARNING: {w}" for w in warnings]
     lines += [",".join(f"{v:.17g}" for v in row) for row in polynomial.rows()]
     text = "\n".join(lines) + "\n"

@@ -65,6 +65,47 @@ class FlightExportOptions(BaseModel):
 
 
 @dataclasses.dataclass(frozen=True)
+class FlightVehicle:
+    """Which vehicle of a formation an export is for: it names the files and stands in their headers.
+
+    Attributes
+    ----------
+    member : int
+        The member's index in the formation (0, 1, …).
+    vehicle : str
+        The member's quadrotor (its preset name).
+    formation : str
+        The formation's name (for the header).
+    """
+
+    member: int
+    vehicle: str
+    formation: str = ""
+
+    @property
+    def prefix(self) -> str:
+        """File-name prefix ``member<i>-<vehicle>-`` (characters other than letters, digits, ``-`` and ``_`` become ``_``)."""
+        safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in self.vehicle)
+        return f"member{self.member}-{safe}-"
+
+    @property
+    def system_id(self) -> int:
+        """MAVLink system id the member's setpoints address: ``member + 1`` (one system per vehicle)."""
+        return self.member + 1
+
+    def note(self) -> str:
+        """The header line naming the vehicle.
+
+        Returns
+        -------
+        str
+            ``vehicle: member <i> (<vehicle>) of formation <name>; MAVLink system <id>``.
+        """
+        of = f" of formation {self.formation}" if self.formation else ""
+        return f"vehicle: member {self.member} ({self.vehicle}){of}; MAVLink system {self.system_id}"
+
+
+@dataclasses.dataclass(frozen=True)
 class FlightExport:
     """What an export wrote and its summary (also in ``export.json``)."""
 
@@ -195,7 +236,7 @@ def emulation_warnings(scenario: Scenario) -> list[str]:
 
 
 def export_flight(scenario: Scenario, format: str, out_dir: str | Path,
-                  options: FlightExportOptions | None = None) -> FlightExport:
+                  options: FlightExportOptions | None = None, vehicle: FlightVehicle | None = None) -> FlightExport:
     """Fit, check and write a scenario's flight.
 
     Parameters
@@ -206,6 +247,10 @@ def export_flight(scenario: Scenario, format: str, out_dir: str | Path,
     out_dir : path
         Folder to write into (created).
     options : FlightExportOptions, optional
+    vehicle : FlightVehicle, optional
+        A formation's member: every file's name starts with :attr:`FlightVehicle.prefix`
+        (``member0-os4-trajectory.csv``), every header names it (:meth:`FlightVehicle.note`), the
+        MAVLink setpoints address its system id and the summary gets ``member`` and ``vehicle``.
 
     Returns
     -------
@@ -239,9 +284,13 @@ def export_flight(scenario: Scenario, format: str, out_dir: str | Path,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files: dict[str, Path] = {}
+    prefix = vehicle.prefix if vehicle is not None else ""
+    notes = [vehicle.note()] if vehicle is not None else []
     summary: dict[str, Any] = {
         "format": format,
         "scenario": scenario.name,
+        **({"member": vehicle.member, "vehicle": vehicle.vehicle, "mavlink_system": vehicle.system_id}
+           if vehicle is not None else {}),
         "pieces": poly.pieces,
         "uploads": len(uploads),  # of the flight fly crazyflie uploads: the fit with its transitions
         "pieces_per_upload": options.pieces_per_upload,
@@ -266,26 +315,27 @@ def export_flight(scenario: Scenario, format: str, out_dir: str | Path,
                            f"alternating between the memory's halves (offsets 0 and {crazyflie.HALF_MEMORY_BYTES}), "
                            "each written while the one before it flies and started as it ends (no stop)")
     if format == "crazyflie":
-        files["trajectory.csv"] = out / "trajectory.csv"
-        crazyflie.write_trajectory_csv(poly, files["trajectory.csv"], warnings)
+        files["trajectory.csv"] = out / f"{prefix}trajectory.csv"
+        crazyflie.write_trajectory_csv(poly, files["trajectory.csv"], warnings, notes)
         summary["bytes"] = crazyflie.PIECE_BYTES * poly.pieces
         summary["flight_pieces"] = flight.pieces
         summary["upload_bytes"] = [len(up.data) for up in uploads]
         summary["trajectory_memory_bytes"] = crazyflie.TRAJECTORY_MEMORY_BYTES
     else:
         sp = mavlink.setpoints(poly, options.rate_hz, options.convention())
-        files["setpoints.csv"] = out / "setpoints.csv"
-        mavlink.write_csv(sp, files["setpoints.csv"], warnings)
+        files["setpoints.csv"] = out / f"{prefix}setpoints.csv"
+        mavlink.write_csv(sp, files["setpoints.csv"], warnings, notes)
         summary.update(rate_hz=sp.rate_hz, setpoints=sp.count, frame=sp.convention.describe())
         if format == "mavlink":
-            files["setpoints.tlog"] = out / "setpoints.tlog"
-            written = mavlink.write_tlog(sp, files["setpoints.tlog"], warnings, start_unix_s=options.start_unix_s)
+            files["setpoints.tlog"] = out / f"{prefix}setpoints.tlog"
+            written = mavlink.write_tlog(sp, files["setpoints.tlog"], warnings, start_unix_s=options.start_unix_s,
+                                         notes=notes, target_system=vehicle.system_id if vehicle is not None else 1)
             summary["bytes"] = written["message_bytes"]
             summary["messages"] = written["messages"]
         else:
             summary["bytes"] = files["setpoints.csv"].stat().st_size
-    files["export.json"] = out / "export.json"
-    summary["files"] = sorted(files)  # names inside out_dir (no paths: the summary travels in zips)
+    files["export.json"] = out / f"{prefix}export.json"
+    summary["files"] = sorted(path.name for path in files.values())  # names inside out_dir (no paths: the summary travels in zips)
     files["export.json"].write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
     summary["file_bytes"] = {name: path.stat().st_size for name, path in files.items()}
     return FlightExport(summary, files, fit, envelope)

@@ -391,19 +391,21 @@ def _messages(sp: Setpoints, target_system: int, target_component: int) -> list[
         for k in range(sp.count)]
 
 
-def _warning_messages(warnings: Sequence[str]) -> list[mavlink2.MAVLink_message]:
+def _warning_messages(warnings: Sequence[str], notes: Sequence[str] = ()) -> list[mavlink2.MAVLink_message]:
     out = []
-    for n, text in enumerate(warnings):
-        data = ascii_text(f"WARNING: {text}").encode("ascii")[:STATUSTEXT_CHARS * 255]
+    texts = [(mavlink2.MAV_SEVERITY_INFO, note) for note in notes]
+    texts += [(mavlink2.MAV_SEVERITY_WARNING, f"WARNING: {w}") for w in warnings]
+    for n, (severity, text) in enumerate(texts):
+        data = ascii_text(text).encode("ascii")[:STATUSTEXT_CHARS * 255]
         for seq in range(0, max(1, math.ceil(len(data) / STATUSTEXT_CHARS))):
             out.append(mavlink2.MAVLink_statustext_message(
-                mavlink2.MAV_SEVERITY_WARNING, data[seq * STATUSTEXT_CHARS:(seq + 1) * STATUSTEXT_CHARS],
-                id=n + 1, chunk_seq=seq))
+                severity, data[seq * STATUSTEXT_CHARS:(seq + 1) * STATUSTEXT_CHARS], id=n + 1, chunk_seq=seq))
     return out
 
 
 def write_tlog(sp: Setpoints, path: str | Path, warnings: Sequence[str] = (), target_system: int = 1,
-               target_component: int = 1, start_unix_s: float | None = None) -> dict[str, int]:
+               target_component: int = 1, start_unix_s: float | None = None,
+               notes: Sequence[str] = ()) -> dict[str, int]:
     """Write the setpoints as a telemetry log; returns ``{"file_bytes", "message_bytes", "messages"}``.
 
     ``start_unix_s`` is the log time of the first setpoint (default: now).
@@ -421,6 +423,9 @@ def write_tlog(sp: Setpoints, path: str | Path, warnings: Sequence[str] = (), ta
         MAVLink system and component the setpoints address.
     start_unix_s : float, optional
         Log time of the first setpoint (s since the Unix epoch); now when None.
+    notes : sequence of str, optional
+        Written first, as ``STATUSTEXT`` messages of severity INFO (e.g. which vehicle of a
+        formation the stream is for).
 
     Returns
     -------
@@ -431,7 +436,7 @@ def write_tlog(sp: Setpoints, path: str | Path, warnings: Sequence[str] = (), ta
     mav = mavlink2.MAVLink(None, srcSystem=SOURCE_SYSTEM, srcComponent=SOURCE_COMPONENT)
     start_us = int(round((time.time() if start_unix_s is None else start_unix_s) * 1e6))
     chunks, message_bytes = [], 0
-    for msg in _warning_messages(warnings):
+    for msg in _warning_messages(warnings, notes):
         buf = bytes(msg.pack(mav))
         message_bytes += len(buf)
         chunks.append(struct.pack(">Q", start_us) + buf)
@@ -444,7 +449,7 @@ def write_tlog(sp: Setpoints, path: str | Path, warnings: Sequence[str] = (), ta
     return {"file_bytes": len(data), "message_bytes": message_bytes, "messages": len(chunks)}
 
 
-def write_csv(sp: Setpoints, path: str | Path, warnings: Sequence[str] = ()) -> int:
+def write_csv(sp: Setpoints, path: str | Path, warnings: Sequence[str] = (), notes: Sequence[str] = ()) -> int:
     """Write the setpoints as CSV (columns :data:`CSV_COLUMNS`, warnings on ``#`` lines first); returns bytes.
 
     Parameters
@@ -456,6 +461,8 @@ def write_csv(sp: Setpoints, path: str | Path, warnings: Sequence[str] = ()) -> 
     warnings : sequence of str, optional
         Warnings of a forced export, one ``# WARNING: …`` line each, before the ``# frame: {json}``
         line (convention and rate) and the column header.
+    notes : sequence of str, optional
+        One ``# …`` line each, first (e.g. ``vehicle: member 0 (os4) …``).
 
     Returns
     -------
@@ -464,7 +471,8 @@ def write_csv(sp: Setpoints, path: str | Path, warnings: Sequence[str] = ()) -> 
     """
     table = np.column_stack([sp.time_s, sp.time_boot_ms, sp.position_ned_m, sp.velocity_ned_m_s,
                              sp.acceleration_ned_m_s2, sp.yaw_ned_rad, sp.position_lab_m, sp.yaw_lab_rad])
-    lines = [f"# WARNING: {w}" for w in warnings]
+    lines = [f"# {n}" for n in notes]
+    lines += [f"# WARNING: {w}" for w in warnings]
     frame = {"frame": "local NED", "heading_offset_deg": sp.convention.heading_offset_deg,
              "origin_ned_m": list(sp.convention.origin_ned_m), "rate_hz": sp.rate_hz}
     lines += [f"# {FRAME_PREFIX}{json.dumps(frame)}", ",".join(CSV_COLUMNS)]
