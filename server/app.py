@@ -287,6 +287,28 @@ def _drop_security(schema: dict[str, Any]) -> None:
     schema.get("components", {}).pop("securitySchemes", None)
 
 
+def with_components(schema: dict[str, Any], components: dict[str, Any]) -> dict[str, Any]:
+    """``schema`` with the JSON schemas ``components`` added to ``components.schemas`` (for bodies a
+    route reads itself, e.g. ``POST /api/runs``'s formation); names already there are kept.
+
+    Parameters
+    ----------
+    schema : dict
+        The OpenAPI document.
+    components : dict
+        ``{name: JSON schema}``, their references as ``#/components/schemas/{name}``.
+
+    Returns
+    -------
+    dict
+        ``schema`` itself, completed.
+    """
+    target = schema.setdefault("components", {}).setdefault("schemas", {})
+    for name, component in components.items():
+        target.setdefault(name, component)
+    return schema
+
+
 def publish_limits(schema: dict[str, Any], settings: Settings) -> dict[str, Any]:
     """Make the OpenAPI schema as strict as the server: its request limits, its defaults, the
     rules pydantic enforces beyond field constraints (a union member's required ``type``, exactly
@@ -430,7 +452,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:
-            app.openapi_schema = publish_limits(build_openapi(), settings)
+            app.openapi_schema = publish_limits(with_components(build_openapi(), {**runs.openapi_components(),
+                                                                               **batches.openapi_components()}),
+                                                 settings)
         return app.openapi_schema
 
     app.openapi = openapi

@@ -30,6 +30,14 @@ later (:class:`_SeriesWriter`), off the request's path. A reader of that series 
 writer. Should the process stop before the writer is done, the row keeps its mark and the next
 start recomputes the series from the stored scenario (a run is deterministic: the same scenario
 flies the same bits), see :func:`server.routers.runs.recover_pending_series`.
+
+A formation (several satellites flown as one batch, one quadrotor each) is stored as its members'
+ordinary runs plus one row of the ``formations`` table that links them: the request, the
+formation metrics, the pairs' range series and the member run ids in member order
+(:meth:`Storage.add_formation`). The ``runs`` table is unchanged, so a database written before
+formations existed opens as it is (the new table is created beside it). Deleting a formation
+deletes its member runs; a member run deleted on its own (or pruned) leaves the formation's row,
+whose ``members`` then name a run that is gone.
 """
 from __future__ import annotations
 
@@ -172,6 +180,45 @@ class BatchMemberRow(Base):
     metrics_json: Mapped[str] = mapped_column(Text)
 
 
+class FormationRow(Base):
+    __tablename__ = "formations"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), index=True)
+    name: Mapped[str] = mapped_column(String(200))
+    status: Mapped[str] = mapped_column(String(16))
+    request_json: Mapped[str] = mapped_column(Text)
+    controller_json: Mapped[str] = mapped_column(Text)
+    mapping_json: Mapped[str] = mapped_column(Text)
+    metrics_json: Mapped[str] = mapped_column(Text)
+    pairs_json: Mapped[str] = mapped_column(Text)
+    members_json: Mapped[str] = mapped_column(Text)
+    wall_time_s: Mapped[float] = mapped_column(Float)
+
+
+@dataclasses.dataclass(frozen=True)
+class StoredFormation:
+    """A formation as read back: what links its member runs (each an ordinary :class:`StoredRun`)."""
+
+    id: str
+    created_at: datetime
+    name: str
+    status: str
+    request: dict[str, Any]
+    controller: Any
+    mapping: dict[str, Any]
+    metrics: dict[str, Any]
+    pairs: list[dict[str, Any]]
+    members: list[dict[str, Any]]
+    """One ``{"index", "run_id", "name", "vehicle", "status"}`` per member, in member order."""
+    wall_time_s: float
+
+    @property
+    def member_run_ids(self) -> tuple[str, ...]:
+        """The member runs' ids, in member order."""
+        return tuple(m["run_id"] for m in self.members)
+
+
 @dataclasses.dataclass(frozen=True)
 class StoredRun:
     """A run as read back (without its series)."""
@@ -224,6 +271,14 @@ def _run(row: RunRow) -> StoredRun:
                      record_every=row.record_every, series_rows=row.series_rows,
                      series_columns=tuple(row.series_columns.split(",")) if row.series_columns else (),
                      series_stored=row.series_codec != PENDING_SERIES_CODEC)
+
+
+def _formation(row: FormationRow) -> StoredFormation:
+    return StoredFormation(id=row.id, created_at=_aware(row.created_at), name=row.name, status=row.status,
+                           request=json.loads(row.request_json), controller=json.loads(row.controller_json),
+                           mapping=json.loads(row.mapping_json), metrics=json.loads(row.metrics_json),
+                           pairs=json.loads(row.pairs_json), members=json.loads(row.members_json),
+                           wall_time_s=row.wall_time_s)
 
 
 def _batch(row: BatchRow) -> StoredBatch:
@@ -576,6 +631,86 @@ class Storage:
     def delete_run(self, run_id: str) -> bool:
         with self._write, self._session() as session, session.begin():
             return session.execute(delete(RunRow).where(RunRow.id == run_id)).rowcount > 0
+
+    # --- formations ---------------------------------------------------------------------------
+    def add_formation(self, formation_id: str, *, name: str, status: str, request: dict[str, Any], controller: Any,
+                      mapping: dict[str, Any], metrics: dict[str, Any], pairs: list[dict[str, Any]],
+                      members: Sequence[dict[str, Any]], wall_time_s: float) -> StoredFormation:
+        """Store the row linking a formation's member runs (stored before, e.g. by :meth:`add_run_deferred`).
+
+        Parameters
+        ----------
+        formation_id : str
+            Its id (the same namespace as runs': ``GET /api/runs/{id}`` reads either).
+        name, status : str
+            The formation's name; ``completed``, or ``diverged`` when a member diverged.
+        request : dict
+            The formation's mapping request as flown.
+        controller : str or dict
+            The controller that flew every member (as the request named it).
+        mapping : dict
+            The shared map's summary (feasible, scales, separation).
+        metrics : dict
+            :func:`sim_core.satellite.formation.formation_metrics`.
+        pairs : list of dict
+            Each pair's range series (:func:`server.formations.pair_series`).
+        members : sequence of dict
+            One ``{"index", "run_id", "name", "vehicle", "status"}`` per member run, in member order.
+        wall_time_s : float
+            Time the one batch of all members took (s).
+
+        Returns
+        -------
+        StoredFormation
+            What a later :meth:`get_formation` returns (strict-JSON copies).
+        """
+        request, mapping, metrics, pairs = json_safe(request), json_safe(mapping), json_safe(metrics), json_safe(pairs)
+        controller, members = json_safe(controller), json_safe(list(members))
+        formation = StoredFormation(id=formation_id, created_at=utcnow(), name=name, status=status, request=request,
+                                    controller=controller, mapping=mapping, metrics=metrics, pairs=pairs,
+                                    members=members, wall_time_s=float(wall_time_s))
+        values = dict(id=formation.id, created_at=formation.created_at, name=name, status=status,
+                      request_json=_encode(request), controller_json=_encode(controller), mapping_json=_encode(mapping),
+                      metrics_json=_encode(metrics), pairs_json=_encode(pairs),
+                      members_json=_encode(members), wall_time_s=formation.wall_time_s)
+        with self._write, self.engine.begin() as connection:
+            connection.execute(insert(FormationRow), values)
+        self._wrote(len(values["pairs_json"]) + len(values["metrics_json"]) + len(values["request_json"]))
+        return formation
+
+    def get_formation(self, formation_id: str) -> StoredFormation | None:
+        """The stored formation, or None for an unknown id.
+
+        Parameters
+        ----------
+        formation_id : str
+
+        Returns
+        -------
+        StoredFormation or None
+        """
+        with self._session() as session:
+            row = session.get(FormationRow, formation_id)
+            return _formation(row) if row is not None else None
+
+    def delete_formation(self, formation_id: str) -> bool:
+        """Delete a formation and its member runs; True if it was there.
+
+        Parameters
+        ----------
+        formation_id : str
+
+        Returns
+        -------
+        bool
+        """
+        with self._write, self._session() as session, session.begin():
+            members = session.scalar(select(FormationRow.members_json).where(FormationRow.id == formation_id))
+            if members is None:
+                return False
+            session.execute(delete(RunRow).where(RunRow.id.in_([m["run_id"] for m in json.loads(members)])))
+            session.execute(delete(FormationRow).where(FormationRow.id == formation_id))
+            return True
 
     # --- batches ------------------------------------------------------------------------------
     def add_batch(self, batch_id: str, *, kind: str, spec_json: str, total: int, chunk_size: int,

@@ -53,8 +53,10 @@ def test_openapi_docs_and_typed_responses(client):
                  "/api/controllers/design", "/api/compare", "/api/live"):
         assert path in paths, path
     created = paths["/api/runs"]["post"]["responses"]["201"]["content"]["application/json"]["schema"]
-    assert created["$ref"].endswith("/RunOut")
-    assert paths["/api/runs"]["post"]["requestBody"]["content"]["application/json"]["schema"]["$ref"].endswith("/Scenario")
+    # a scenario's run, or a formation's (server/formations.py)
+    assert {ref["$ref"].rsplit("/", 1)[1] for ref in created["anyOf"]} == {"RunOut", "FormationRunOut"}
+    body = paths["/api/runs"]["post"]["requestBody"]["content"]["application/json"]["schema"]
+    assert {ref["$ref"].rsplit("/", 1)[1] for ref in body["oneOf"]} == {"Scenario", "FormationRunRequest"}
     assert "422" in paths["/api/runs"]["post"]["responses"]
 
 

@@ -1,4 +1,12 @@
-"""Single runs: ``POST /api/runs`` simulates a scenario and stores it; list, read, series, delete."""
+"""Single runs: ``POST /api/runs`` simulates a scenario and stores it; list, read, series, delete.
+
+``POST /api/runs`` also flies a formation (a body ``{"formation": <mapping request with satellites>,
+"controller", "name", "physics_rate_hz"}``, :class:`server.formations.FormationRunRequest`): every
+member as one batch, each member stored as an ordinary run, and a formation row linking them
+(:meth:`server.storage.Storage.add_formation`); the answer (:class:`server.formations.FormationRunOut`)
+carries the formation metrics, each pair's range series and the member run ids, and
+``GET /api/runs/{formation id}`` gives it again.
+"""
 from __future__ import annotations
 
 import io
@@ -9,17 +17,22 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
-from fastapi import APIRouter, BackgroundTasks, Depends, Query, Request, Response
+from fastapi import APIRouter, BackgroundTasks, Body, Depends, Query, Request, Response
+from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
 from server.executor import ClientGone
+from server.formations import (FormationMemberOut, FormationRunOut, FormationRunRequest, PAIR_SERIES_POINTS,
+                               MEMBER_COLUMN, pair_series, vehicle_name)
 from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, RequestError, check_memory, get_state,
-                                 not_found, server_scenario)
+                                 invalid, not_found, server_scenario)
 from server.schemas import ErrorResponse, RunOut, RunPage, RunSummary, SeriesOut, json_safe
-from server.storage import SeriesNotStored, Storage, StoredRun
+from server.storage import SeriesNotStored, Storage, StoredFormation, StoredRun
+from server.validation import error_list
+from sim_core.errors import ParameterError
 from sim_core.scenario import Scenario
 from sim_core.simulate import SERIES_COLUMNS, estimate_memory_bytes, simulate
 
@@ -144,11 +157,46 @@ def server_timing(timings: dict[str, float], total_s: float) -> str:
     return ", ".join(parts + [f"total;dur={total_s * 1e3:.2f}"])
 
 
-@router.post("", status_code=201, response_model=RunOut, responses=QUEUE_FULL,
-             summary="Simulate a scenario and store the run")
-async def create_run(scenario: Scenario, request: Request, background: BackgroundTasks,
+RUN_BODY_SCHEMA: dict[str, Any] = {
+    "oneOf": [{"$ref": "#/components/schemas/Scenario"}, {"$ref": "#/components/schemas/FormationRunRequest"}]}
+"""``POST /api/runs`` takes a scenario or a formation (:class:`~server.formations.FormationRunRequest`)."""
+
+
+def openapi_components() -> dict[str, Any]:
+    """The JSON schemas ``POST /api/runs`` documents beside the routes' own: the formation request's.
+
+    Returns
+    -------
+    dict
+        ``{name: schema}`` to add to the OpenAPI document's ``components.schemas`` (names FastAPI
+        already publishes are kept as FastAPI wrote them).
+    """
+    from pydantic.json_schema import models_json_schema
+
+    _, top = models_json_schema([(FormationRunRequest, "validation")], ref_template="#/components/schemas/{model}")
+    return dict(top.get("$defs", {}))
+
+
+def _validated(model: type, body: Any) -> Any:
+    """``model`` validated from the request body, or a 422 naming each field (as FastAPI's own answer)."""
+    try:
+        return model.model_validate(body)
+    except ValidationError as exc:
+        raise RequestError(422, "invalid request", error_list(exc, body)) from None
+
+
+@router.post("", status_code=201, response_model=RunOut | FormationRunOut, responses=QUEUE_FULL,
+             summary="Simulate a scenario (or fly a formation) and store the run",
+             openapi_extra={"requestBody": {"required": True,
+                                            "content": {"application/json": {"schema": RUN_BODY_SCHEMA}}}})
+async def create_run(request: Request, background: BackgroundTasks, body: dict[str, Any] = Body(...),
                      state: AppState = Depends(get_state)) -> Response:
     """Run the scenario now and answer with its id, status and metrics once the run is stored.
+
+    A body ``{"formation": {...satellites...}, "controller", "name", "physics_rate_hz"}`` flies a
+    formation instead: every member as one batch, each stored as an ordinary run; the answer is a
+    :class:`~server.formations.FormationRunOut` (formation metrics, pair range series, member run
+    ids), which ``GET /api/runs/{id}`` gives again.
 
     The series is stored at the physics rate, thinned to at most ``QUADSAT_MAX_SERIES_ROWS`` rows
     for long runs (``record_every`` says by how much); metrics always use every physics step.
@@ -159,6 +207,9 @@ async def create_run(scenario: Scenario, request: Request, background: Backgroun
     handler's phases in ms (wait for the simulator, simulate, metrics, insert, total).
     """
     start = time.perf_counter()
+    if "formation" in body:
+        return await create_formation_run(_validated(FormationRunRequest, body), request, background, state)
+    scenario = _validated(Scenario, body)
     settings = state.settings
     scenario = server_scenario(scenario, settings, "duration_s")
     record_every = max(1, math.ceil(scenario.steps / (settings.max_series_rows - 1)))
@@ -187,6 +238,178 @@ async def create_run(scenario: Scenario, request: Request, background: Backgroun
     return answer
 
 
+def _formation_out(formation: StoredFormation) -> FormationRunOut:
+    members = [FormationMemberOut(**m, series_url=f"/api/runs/{m['run_id']}/series") for m in formation.members]
+    return FormationRunOut(id=formation.id, name=formation.name, status=formation.status,
+                           created_at=formation.created_at, wall_time_s=formation.wall_time_s,
+                           controller=formation.controller, request=formation.request, mapping=formation.mapping,
+                           formation=formation.metrics, pairs=formation.pairs, members=members,
+                           member_run_ids=list(formation.member_run_ids),
+                           series_url=f"/api/runs/{formation.id}/series")
+
+
+def _located(exc: Exception, prefix: str) -> RequestError:
+    """A 422 of an error raised while building a formation's members, its fields under ``prefix``."""
+    errors = [{"field": f"{prefix}.{e['field']}" if e["field"] not in ("(body)", "(input)") else prefix,
+               "message": e["message"]} for e in error_list(exc)]
+    return RequestError(422, "invalid request", errors)
+
+
+def formation_plan(run: FormationRunRequest, settings: Any) -> tuple[list[Scenario], int, dict[str, Any]]:
+    """The members' scenarios of a formation run, checked against this server's limits before flying.
+
+    Parameters
+    ----------
+    run : FormationRunRequest
+        The validated body.
+    settings : Settings
+        This server's limits (duration, memory, series rows).
+
+    Returns
+    -------
+    scenarios : list of Scenario
+        One per member (:func:`sim_core.satellite.formation.formation_scenarios`).
+    record_every : int
+        Physics steps per stored series row (as a single run's).
+    overrides : dict
+        The scenario fields the body sets for every member (``physics_rate_hz``).
+
+    Raises
+    ------
+    RequestError
+        422 naming the field: a single satellite, a member that cannot be flown, a lab flight longer
+        than ``QUADSAT_MAX_DURATION_S`` or more memory than ``QUADSAT_MAX_MEMORY_MB`` for all
+        members together.
+    """
+    from sim_core.satellite.formation import formation_scenarios
+
+    request = run.formation
+    if not request.is_formation:
+        raise invalid("formation.satellites", "a formation flies two or more satellites; fly a single satellite "
+                                              "as a scenario (its emulation scenario) instead")
+    overrides = {} if run.physics_rate_hz is None else {"physics_rate_hz": run.physics_rate_hz}
+    try:
+        scenarios = formation_scenarios(request, controller=run.controller, **overrides)
+    except (ValidationError, ParameterError) as exc:
+        raise _located(exc, "formation") from None
+    duration = scenarios[0].duration_s
+    if not math.isfinite(duration) or duration > settings.max_duration_s:
+        raise invalid("formation.lab.flight_time_budget_s",
+                      f"the formation's lab flight lasts {duration:g} s (the time scale times the maneuvers' "
+                      f"duration), longer than this server flies ({settings.max_duration_s:g} s, "
+                      "QUADSAT_MAX_DURATION_S); lower the flight-time budget or shorten the maneuvers")
+    record_every = max(1, math.ceil(scenarios[0].steps / (settings.max_series_rows - 1)))
+    check_memory(sum(run_memory_bytes(s, record_every) for s in scenarios), settings, "formation.satellites",
+                 f"this formation of {len(scenarios)} members",
+                 "fly fewer members, shorter maneuvers or a lower physics_rate_hz")
+    return scenarios, record_every, overrides
+
+
+def _fly_and_store_formation(state: AppState, formation_id: str, run: FormationRunRequest, record_every: int,
+                             overrides: dict[str, Any], free_simulator: Callable[[], None],
+                             timings: dict[str, float]):
+    """One worker thread: fly every member as one batch, free the simulator, store the members and the formation."""
+    from sim_core.satellite.formation import fly_formation, map_formation, member_requests
+
+    request = run.formation
+    start = time.perf_counter()
+    try:
+        try:
+            flown = fly_formation(request, controller=run.controller, record_every=record_every, **overrides)
+        except (ValidationError, ParameterError) as exc:
+            raise _located(exc, "formation") from None
+    finally:
+        free_simulator()
+    timings["simulate"] = time.perf_counter() - start
+    start = time.perf_counter()
+    mapped = map_formation(request, samples=2)
+    mapping = {"feasible": mapped.feasible, "length_scale": mapped.length_scale, "time_scale": mapped.time_scale,
+               "min_separation_m": getattr(mapped, "min_separation_m", None),
+               "downwash_ratio": getattr(mapped, "downwash_ratio", None),
+               "reasons": [r.model_dump(mode="json") for r in mapped.reasons]}
+    metrics = flown.metrics
+    pairs = pair_series(request, flown.runs, PAIR_SERIES_POINTS)
+    timings["metrics"] = time.perf_counter() - start
+    start = time.perf_counter()
+    members = []
+    for index, (member, result) in enumerate(zip(member_requests(request), flown.runs)):
+        run_id = uuid.uuid4().hex
+        status = "diverged" if result.metrics.get("diverged") else "completed"
+        state.storage.add_run_deferred(
+            run_id, name=result.scenario.name, status=status, scenario=result.scenario.model_dump(mode="json"),
+            metrics=result.metrics, controller=result.controller.describe(), wall_time_s=result.batch.wall_time_s,
+            record_every=record_every, series_rows=result.valid_rows, build_series=result.extended_series)
+        members.append({"index": index, "run_id": run_id, "name": result.scenario.name,
+                        "vehicle": vehicle_name(member), "status": status})
+    name = run.name or ("formation: " + " + ".join(s.name for s in request.satellites))[:200]
+    controller = run.controller if isinstance(run.controller, str) else run.controller.model_dump(mode="json")
+    stored = state.storage.add_formation(
+        formation_id, name=name, status="diverged" if any(m["status"] == "diverged" for m in members) else "completed",
+        request=request.model_dump(mode="json"), controller=controller, mapping=mapping, metrics=metrics, pairs=pairs,
+        members=members, wall_time_s=flown.runs[0].batch.wall_time_s)
+    timings["insert"] = time.perf_counter() - start
+    return flown, stored
+
+
+def _publish_formation(state: AppState, formation: StoredFormation, flown: Any) -> None:
+    """Every member to the live view: together when the view groups formations, else one label each."""
+    view = state.live_view
+    if view is None:
+        return
+    members = list(zip(formation.member_run_ids, flown.runs))
+    try:
+        publish_formation = getattr(view, "publish_formation", None)
+        if publish_formation is not None:
+            publish_formation(formation.id, members, formation.name)
+            return
+        for index, (run_id, result) in enumerate(members):
+            view.publish(run_id, result, label=f"{formation.name}/member {index}")
+    except Exception:  # the live view is a convenience: it never fails a request
+        log.exception("live view: publishing formation %s failed", formation.id)
+
+
+async def create_formation_run(run: FormationRunRequest, request: Request, background: BackgroundTasks,
+                               state: AppState) -> Response:
+    """``POST /api/runs`` of a formation (see :func:`create_run`): 201 with a :class:`FormationRunOut`.
+
+    Parameters
+    ----------
+    run : FormationRunRequest
+        The validated body.
+    request : Request
+        The HTTP request (its client's disconnect is watched while the run waits).
+    background : BackgroundTasks
+        Where the live view's publish goes (after the answer).
+    state : AppState
+
+    Returns
+    -------
+    Response
+        201, the formation as stored.
+    """
+    start = time.perf_counter()
+    settings = state.settings
+    _, record_every, overrides = formation_plan(run, settings)
+    formation_id = uuid.uuid4().hex
+    timings: dict[str, float] = {}
+    try:
+        async with state.run_slots.slot(request.is_disconnected) as free_simulator:
+            timings["wait"] = time.perf_counter() - start
+            flown, stored = await run_in_threadpool(_fly_and_store_formation, state, formation_id, run, record_every,
+                                                    overrides, free_simulator, timings)
+    except ClientGone as exc:
+        log.info("formation %s not flown: %s", formation_id, exc)
+        raise RequestError(499, "client closed the request before its formation started") from None
+    if state.live_view is not None:
+        background.add_task(_publish_formation, state, stored, flown)
+    if settings.max_stored_runs is not None or settings.max_stored_mb is not None:
+        background.add_task(state.storage.prune, settings.max_stored_runs, settings.max_stored_mb)
+    answer = Response(_formation_out(stored).model_dump_json(), status_code=201, media_type="application/json",
+                      background=background)
+    answer.headers["Server-Timing"] = server_timing(timings, time.perf_counter() - start)
+    return answer
+
+
 @router.get("", response_model=RunPage, summary="Stored runs, newest first")
 def list_runs(offset: int = Query(0, ge=0, le=10**9), limit: int = Query(50, ge=1, le=500),
               state: AppState = Depends(get_state)) -> RunPage:
@@ -194,12 +417,17 @@ def list_runs(offset: int = Query(0, ge=0, le=10**9), limit: int = Query(50, ge=
     return RunPage(items=[_summary(r) for r in runs], total=total, offset=offset, limit=limit)
 
 
-@router.get("/{run_id}", response_model=RunOut, responses=NOT_FOUND, summary="One stored run")
-def get_run(run_id: str, state: AppState = Depends(get_state)) -> RunOut:
+@router.get("/{run_id}", response_model=RunOut | FormationRunOut, responses=NOT_FOUND,
+            summary="One stored run (or formation)")
+def get_run(run_id: str, state: AppState = Depends(get_state)) -> RunOut | FormationRunOut:
+    """The stored run; for a formation's id, the formation as ``POST /api/runs`` answered it."""
     run = state.storage.get_run(run_id)
-    if run is None:
+    if run is not None:
+        return _out(run)
+    formation = state.storage.get_formation(run_id)
+    if formation is None:
         raise not_found("run", run_id)
-    return _out(run)
+    return _formation_out(formation)
 
 
 @router.get("/{run_id}/series", response_model=SeriesOut, summary="The run's time series (JSON or CSV)",
@@ -208,8 +436,12 @@ def get_run(run_id: str, state: AppState = Depends(get_state)) -> RunOut:
                                           "description": "One row per stored step."}})
 def get_series(run_id: str, format: Literal["json", "csv"] = Query("json", description="json or csv"),
                state: AppState = Depends(get_state)) -> Response:
+    """The run's stored series; for a formation's id, every member's series in one table with a
+    leading ``member`` column (the member's index), member after member."""
     try:
         found = state.storage.run_series(run_id)
+        if found is None:
+            found = _formation_series(state.storage, run_id)
     except SeriesNotStored as exc:
         raise RequestError(503, str(exc), headers={"Retry-After": "1"}) from None
     if found is None:
@@ -228,6 +460,29 @@ def get_series(run_id: str, format: Literal["json", "csv"] = Query("json", descr
 
 @router.delete("/{run_id}", status_code=204, responses=NOT_FOUND, summary="Delete a stored run")
 def delete_run(run_id: str, state: AppState = Depends(get_state)) -> Response:
-    if not state.storage.delete_run(run_id):
+    """Delete a run; a formation's id deletes the formation and its member runs."""
+    if not state.storage.delete_run(run_id) and not state.storage.delete_formation(run_id):
         raise not_found("run", run_id)
     return Response(status_code=204)
+
+
+def _formation_series(storage: Storage, formation_id: str) -> tuple[np.ndarray, tuple[str, ...]] | None:
+    """Every member's stored series of a formation, with a leading ``member`` column (None: no such formation).
+
+    Raises
+    ------
+    SeriesNotStored
+        A member's series is not stored (yet), or a member run was deleted.
+    """
+    formation = storage.get_formation(formation_id)
+    if formation is None:
+        return None
+    tables, columns = [], None
+    for index, run_id in enumerate(formation.member_run_ids):
+        found = storage.run_series(run_id)
+        if found is None:
+            raise SeriesNotStored(f"member {index}'s run {run_id} of formation {formation_id} was deleted")
+        table, names = found
+        columns = columns or names
+        tables.append(np.column_stack([np.full(table.shape[0], float(index)), table]))
+    return np.concatenate(tables, axis=0), (MEMBER_COLUMN, *columns)
