@@ -1,4 +1,8 @@
-"""``POST /api/mapping``: map a satellite maneuver onto the quadrotor lab (dynamic similarity)."""
+"""``POST /api/mapping``: map a satellite maneuver onto the quadrotor lab (dynamic similarity).
+
+A formation request (``satellites`` given) answers :class:`~sim_core.satellite.formation.FormationMappingResult`
+(one shared map for every member, each member's mapping, each pair's planned range and separation).
+"""
 import functools
 import json
 from typing import Any
@@ -10,6 +14,7 @@ from server.schemas import json_safe
 from pydantic import ValidationError
 
 from sim_core.errors import ParameterError
+from sim_core.satellite.formation import FormationMappingResult, map_formation, member_requests
 from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.mapping import MappingResult, map_satellite
 from sim_core.satellite.request import MappingRequest
@@ -38,12 +43,20 @@ def build_router() -> APIRouter:
     """The mapping router."""
     router = APIRouter(prefix="/api", tags=["mapping"], responses={k: ERRORS[k] for k in (401, 413, 422)})
 
-    @router.post("/mapping", response_model=MappingResult, summary="Map a satellite maneuver onto the lab")
+    @router.post("/mapping", response_model=MappingResult | FormationMappingResult,
+                 summary="Map a satellite maneuver (or a formation of satellites) onto the lab")
     def mapping(request: MappingRequest, state: AppState = Depends(get_state)) -> Response:
         """Length and time scales, the scaled lab trajectory and every limit it meets — or which limit
         fails and by how much (``feasible`` false, ``reasons``). ``plant`` is the quadrotor as flown
         (for an emulation of the request); ``loop`` the GNC's bandwidth in lab time and the
-        stability bound with the integral LQR's acceleration lag on the quadrotor's model."""
+        stability bound with the integral LQR's acceleration lag on the quadrotor's model.
+
+        A formation (``satellites``, optionally ``vehicles`` and ``plants``, one per satellite) answers
+        its shared map (``length_scale``, ``time_scale``), ``members`` (each member's mapping as above,
+        in the shared map), ``pairs`` (each pair's planned range and lab separation, the closest one
+        and when) and ``reasons`` (each member's, prefixed ``satellites[i]:``, and the separation's)."""
+        if request.is_formation:
+            return json_response(_map_formation(request, state))
         try:
             lag = _vehicle_response(request.vehicle.model_dump_json(), request.lab.emulation_tilt_limit_deg)
         except (ValidationError, ParameterError):
@@ -53,3 +66,14 @@ def build_router() -> APIRouter:
         return json_response(result)
 
     return router
+
+
+def _map_formation(request: MappingRequest, state: AppState) -> FormationMappingResult:
+    """The mapping of a formation request, each member's loop report with its own vehicle's lag."""
+    try:
+        responses = [_vehicle_response(m.vehicle.model_dump_json(), m.lab.emulation_tilt_limit_deg)
+                     for m in member_requests(request)]
+    except (ValidationError, ParameterError):
+        responses = None  # the mapping itself says what is wrong
+    with state.mapping_slots or state.run_slots:
+        return map_formation(request, responses=responses)
