@@ -11,6 +11,15 @@ satellite Δv, propellant and thrust saturation, ``left_flight_volume_at_s``, at
 lvlh_y_m, lvlh_z_m, sat_thrust_x_n, sat_thrust_y_n, sat_thrust_z_n, twin_lvlh_x_m, twin_lvlh_y_m,
 twin_lvlh_z_m``. The mapping's ``loop`` (the GNC's bandwidth in lab time and the stability bound)
 uses the acceleration lag of ``--controller`` on the quadrotor's model.
+
+A formation (``satellites`` given: several satellites, one quadrotor each, one shared lab) prints
+:func:`sim_core.satellite.formation.map_formation` (``feasible``, ``length_scale``, ``time_scale``,
+``reasons``, ``members``: each member's mapping, ``pairs``: each pair's planned range and lab
+separation); ``--emulate`` flies every member as one batch and adds ``formation`` (the formation
+metrics: each member's emulation block, each pair's range error and closest approach,
+``formation_verdict``) and ``members_run`` (each member's run: controller, duration, rate and its
+other metrics); ``--series`` writes ONE CSV, every member's rows after another's, with a leading
+``member`` column (the member's index) before the single-satellite columns.
 """
 from __future__ import annotations
 
@@ -51,6 +60,8 @@ def run(args: argparse.Namespace) -> int:
         request = MappingRequest.model_validate(data)
         if args.samples < 2:
             raise ParameterError("--samples", "must be at least 2")
+        if request.is_formation:
+            return run_formation(args, request)
         overrides = {} if args.physics_rate is None else {"physics_rate_hz": args.physics_rate}
         try:
             scenario = emulation_scenario(request, controller=args.controller, **overrides)
@@ -83,4 +94,57 @@ def run(args: argparse.Namespace) -> int:
         if args.series:
             flown.write_csv(args.series)
     write_json(out, args.out)
+    return 1 if args.strict and not result.feasible else 0
+
+
+def run_formation(args: argparse.Namespace, request) -> int:
+    """``quadsat map`` of a formation request (see the module docstring).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+    request : MappingRequest
+        A request with ``satellites`` (``request.is_formation``).
+
+    Returns
+    -------
+    int
+        0, 2 for bad input, 1 with ``--strict`` when the formation's mapping is infeasible.
+    """
+    from server.formations import mapping_document, write_member_csv
+    from sim_core.satellite.formation import fly_formation, formation_scenarios, map_formation
+    from sim_core.satellite.vehicle_loop import scenario_acceleration_response
+
+    overrides = {} if args.physics_rate is None else {"physics_rate_hz": args.physics_rate}
+    try:
+        try:
+            scenarios = formation_scenarios(request, controller=args.controller, **overrides)
+        except (ValidationError, ParameterError):
+            if args.emulate:
+                raise
+            responses = None  # no flight: the mapping says why
+        else:
+            responses = [scenario_acceleration_response(s) for s in scenarios]
+        result = map_formation(request, samples=args.samples, responses=responses)
+        out = mapping_document(result, brief=args.brief)
+        if args.emulate:
+            flown = fly_formation(request, controller=args.controller, **overrides)
+    except (BadInput, ValidationError, ParameterError) as exc:
+        return report_bad_input(exc)
+    if args.emulate:
+        out["formation"] = flown.metrics
+        members_run = []
+        for scenario, run in zip(flown.scenarios, flown.runs):
+            metrics = dict(run.metrics)
+            emulation = metrics.pop("emulation", None)
+            members_run.append({"name": scenario.name, "controller": args.controller, "duration_s": scenario.duration_s,
+                                "physics_rate_hz": scenario.physics_rate_hz, "emulation": emulation,
+                                "metrics": metrics})
+        out["members_run"] = members_run
+        if args.series:
+            write_member_csv(args.series, flown.runs)
+    from server.schemas import json_safe
+
+    write_json(json_safe(out), args.out)
     return 1 if args.strict and not result.feasible else 0
