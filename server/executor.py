@@ -193,6 +193,56 @@ def run_chunk_job(spec_json: str, start: int, stop: int, cancel: CancelFlag | Da
     return run_chunk(spec, start, stop, chunk_s=look_every_s, should_stop=look)
 
 
+FORMATION_KIND = "formation_monte_carlo"
+"""Kind of a stored formation Monte Carlo (:class:`sim_core.satellite.formation_batch.FormationBatchSpec`):
+its members are the draws (each flies every member of the formation), its chunks run
+:func:`run_formation_chunk_job`."""
+
+
+def run_formation_chunk_job(spec_json: str, start: int, stop: int,
+                            cancel: CancelFlag | DaskCancelEvent | None = None) -> list[dict[str, Any]]:
+    """Worker entry point of a formation Monte Carlo: draws ``start:stop`` (every member of each
+    flown as one batch), each draw's record.
+
+    With ``cancel``, the chunk looks at the signal every :func:`cancel_check_s` of simulated time
+    and stops (raising :class:`~sim_core.simulate.SimulationStopped`) once it is set.
+
+    Parameters
+    ----------
+    spec_json : str
+        The :class:`~sim_core.satellite.formation_batch.FormationBatchSpec` as JSON.
+    start, stop : int
+        Draws.
+    cancel : CancelFlag or DaskCancelEvent, optional
+
+    Returns
+    -------
+    list of dict
+        :func:`sim_core.satellite.formation_batch.draw_metrics` per draw.
+    """
+    import numba
+
+    from sim_core.satellite.formation_batch import FormationBatchSpec, run_formation_chunk
+
+    spec = FormationBatchSpec.model_validate_json(spec_json)
+    if cancel is None:
+        return run_formation_chunk(spec, start, stop)
+    rate = spec.physics_rate_hz or 1000.0
+    look_every_s = cancel_check_s(rate, (stop - start) * spec.member_count, numba.get_num_threads())
+    return run_formation_chunk(spec, start, stop, chunk_s=look_every_s, should_stop=cancel.is_set)
+
+
+def _batch_kind(kind: str) -> tuple[Callable[[str], Any], Callable[..., Any], Callable[[list[dict[str, Any]]], dict]]:
+    """``(validate spec JSON, chunk job, summarize members)`` of a batch kind run in chunks of members."""
+    if kind == FORMATION_KIND:
+        from sim_core.satellite.formation_batch import FormationBatchSpec, summarize_formation_draws
+
+        return FormationBatchSpec.model_validate_json, run_formation_chunk_job, summarize_formation_draws
+    from sim_core.uncertainty import summarize
+
+    return BatchSpec.model_validate_json, run_chunk_job, summarize
+
+
 def _watch_parent(parent_pid: int) -> None:
     while True:
         time.sleep(PARENT_WATCH_S)
@@ -490,8 +540,9 @@ class BatchManager:
         return self.settings.workers or cpu_count()
 
     # --- requests -----------------------------------------------------------------------------
-    def submit(self, spec: BatchSpec) -> StoredBatch:
-        """Queue a validated batch.
+    def submit(self, spec: Any) -> StoredBatch:
+        """Queue a validated batch (a :class:`~sim_core.uncertainty.BatchSpec`, or a formation Monte
+        Carlo's :class:`~sim_core.satellite.formation_batch.FormationBatchSpec`: its members are the draws).
 
         Raises
         ------
@@ -503,7 +554,9 @@ class BatchManager:
             active = self.storage.count_active_batches()
             if active >= self.settings.max_queued_jobs:
                 raise QueueFull(f"{active} batches are queued or running (limit {self.settings.max_queued_jobs})")
-            batch = self.storage.add_batch(uuid.uuid4().hex, kind="monte_carlo" if spec.monte_carlo else "sweep",
+            kind = (FORMATION_KIND if hasattr(spec, "formation") else
+                    "monte_carlo" if spec.monte_carlo else "sweep")
+            batch = self.storage.add_batch(uuid.uuid4().hex, kind=kind,
                                            spec_json=spec.model_dump_json(), total=spec.size, chunk_size=chunk,
                                            executor=self.settings.executor)
         self._queue.put(batch.id)
@@ -588,8 +641,9 @@ class BatchManager:
         if batch.kind in JOB_RUNNERS:
             JOB_RUNNERS[batch.kind](self, batch)
             return
+        validate, job, summarize = _batch_kind(batch.kind)
         try:
-            BatchSpec.model_validate_json(batch.spec_json)
+            validate(batch.spec_json)
         except Exception as exc:
             self.storage.set_batch_status(batch_id, "failed", only_if=ACTIVE_BATCH_STATES,
                                           error=f"stored batch specification no longer valid: {exc}")
@@ -598,7 +652,7 @@ class BatchManager:
                                              started=batch.started_at is None, count_attempt=True):
             return
         try:
-            finished = self._execute(batch)
+            finished = self._execute(batch, job)
         except (WorkerLost, BatchStalled) as exc:
             self.storage.set_batch_status(batch_id, "failed", only_if=("running",), error=str(exc))
             return
@@ -612,8 +666,6 @@ class BatchManager:
             return
         if not finished:
             return  # cancelled, or the server is stopping (then it resumes on restart)
-        from sim_core.uncertainty import summarize
-
         summary = summarize(self.storage.member_metrics(batch_id))
         self.storage.set_batch_status(batch_id, "done", only_if=("running",), summary=summary)
 
@@ -629,8 +681,8 @@ class BatchManager:
                             f"{_workers_text(self.backend.live_workers())}); {kept} of {batch.total} members "
                             f"finished and were kept: POST /api/batches/{batch.id}/resume computes the rest")
 
-    def _execute(self, batch: StoredBatch) -> bool:
-        """Run every unfinished chunk; True when all members are stored."""
+    def _execute(self, batch: StoredBatch, job: Callable[..., Any] = run_chunk_job) -> bool:
+        """Run every unfinished chunk (each by ``job``); True when all members are stored."""
         chunks = chunk_ranges(batch.total, batch.chunk_size)
         losses = 0
         backend = self.backend
@@ -642,7 +694,8 @@ class BatchManager:
             todo = [(a, b) for a, b in chunks if any(i not in stored for i in range(a, b))]
             if not todo:
                 return True
-            handles = {backend.submit(batch.spec_json, a, b, signal): (a, b) for a, b in todo}
+            extra = {} if job is run_chunk_job else {"job": job}  # a plain batch: the backend's default job
+            handles = {backend.submit(batch.spec_json, a, b, signal, **extra): (a, b) for a, b in todo}
             pending = set(handles)
             lost = False
             try:

@@ -104,7 +104,7 @@ BatchStatus = Literal["queued", "running", "done", "failed", "cancelled"]
 class BatchOut(BaseModel):
     id: str
     status: BatchStatus
-    kind: Literal["monte_carlo", "sweep"]
+    kind: Literal["monte_carlo", "sweep", "formation_monte_carlo"] = Field(..., description="formation_monte_carlo: members are the draws of a formation Monte Carlo.")
     done: int = Field(..., description="Members finished and stored.")
     total: int
     progress: float = Field(..., ge=0, le=1, description="Share of the batch done, counting the simulated time of running chunks (local pool) as well as finished members.")

@@ -1,4 +1,13 @@
-"""``quadsat batch SPEC.json``: run a Monte Carlo or sweep batch on this machine and print its summary."""
+"""``quadsat batch SPEC.json``: run a Monte Carlo or sweep batch on this machine and print its summary.
+
+A formation Monte Carlo (``{"formation": <mapping request with satellites>, "controller",
+"monte_carlo": {...}}``, :class:`sim_core.satellite.formation_batch.FormationBatchSpec`, the body
+``POST /api/batches`` takes for a formation) draws every member's quadrotor and satellite
+``monte_carlo.runs`` times, flies each chunk of draws (every member of every draw) as one batch
+and prints ``{"kind": "formation_monte_carlo", "total" (draws), "members", "diverged",
+"wall_time_s", "summary"}``: the share of faithful draws (``summary.faithful.fraction_true``), the
+verdict counts and the closest approach's distribution; ``--members`` writes each draw's record.
+"""
 from __future__ import annotations
 
 import argparse
@@ -52,7 +61,10 @@ def run(args: argparse.Namespace) -> int:
     from sim_core.uncertainty import BatchSpec, run_batch_spec
 
     try:
-        spec = BatchSpec.model_validate(read_json(args.spec))
+        data = read_json(args.spec)
+        if isinstance(data, dict) and "formation" in data:
+            return run_formation(args, data)
+        spec = BatchSpec.model_validate(data)
         if args.chunk_size is not None and args.chunk_size < 1:
             raise ParameterError("--chunk-size", "must be a positive integer")
         check_members(spec)  # every member before the first is flown, as POST /api/batches does
@@ -73,4 +85,49 @@ def run(args: argparse.Namespace) -> int:
 
         Path(args.members).write_text(json.dumps(json_safe(metrics), allow_nan=False) + "\n")
     write_json(result, args.out)
+    return 0
+
+
+def run_formation(args: argparse.Namespace, data: dict) -> int:
+    """``quadsat batch`` of a formation Monte Carlo (see the module docstring).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+    data : dict
+        The specification read (a :class:`~sim_core.satellite.formation_batch.FormationBatchSpec`).
+
+    Returns
+    -------
+    int
+        0, or 2 for bad input.
+    """
+    from pydantic import ValidationError
+
+    from server.commands.common import report_bad_input, write_json
+    from server.schemas import json_safe
+    from sim_core.errors import ParameterError
+    from sim_core.satellite.formation_batch import FormationBatchSpec, expand_formation, run_formation_batch
+
+    try:
+        spec = FormationBatchSpec.model_validate(data)
+        if args.chunk_size is not None and args.chunk_size < 1:
+            raise ParameterError("--chunk-size", "must be a positive integer")
+        expand_formation(spec)  # every draw's plants checked before the first is flown
+        chunk = args.chunk_size or max(1, min(64, -(-spec.size // 10)))
+        progress = None if args.no_progress else ProgressBar(spec.size)
+        start = time.perf_counter()
+        records, summary = run_formation_batch(spec, chunk_size=chunk, progress=progress)
+    except (ValidationError, ParameterError) as exc:
+        return report_bad_input(exc, data)
+    result = {"kind": "formation_monte_carlo", "total": spec.size, "members": spec.member_count,
+              "diverged": sum(bool(r.get("diverged")) for r in records), "wall_time_s": time.perf_counter() - start,
+              "summary": summary}
+    if args.members:
+        import json
+        from pathlib import Path
+
+        Path(args.members).write_text(json.dumps(json_safe(records), allow_nan=False) + "\n")
+    write_json(json_safe(result), args.out)
     return 0

@@ -1,9 +1,20 @@
-"""Batches: ``POST /api/batches`` queues a Monte Carlo or sweep batch; progress, members, cancel."""
+"""Batches: ``POST /api/batches`` queues a Monte Carlo or sweep batch; progress, members, cancel.
+
+A body ``{"formation": <mapping request with satellites>, "controller", "monte_carlo"}``
+(:class:`sim_core.satellite.formation_batch.FormationBatchSpec`) queues a formation Monte Carlo:
+kind ``formation_monte_carlo``, one member per draw (each draw flies every member of the
+formation, drawn independently), the same progress, members, cancel and resume routes; its
+summary has the share of faithful draws (``faithful.fraction_true``), the verdict counts and the
+closest approach's distribution.
+"""
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Query, Response
+from typing import Any
 
-from server.executor import default_chunk_size
+from fastapi import APIRouter, Body, Depends, Query, Response
+from pydantic import ValidationError
+
+from server.executor import FORMATION_KIND, default_chunk_size
 from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, RequestError, check_memory, get_state,
                                  invalid, not_found, server_scenario)
 from server.schemas import BatchMember, BatchMemberPage, BatchOut, ErrorResponse
@@ -11,6 +22,7 @@ from server.settings import Settings
 from server.storage import ACTIVE_BATCH_STATES, StoredBatch
 from server.validation import check_members, error_list
 from sim_core.errors import ParameterError
+from sim_core.satellite.formation_batch import FormationBatchSpec, expand_formation
 from sim_core.simulate import estimate_memory_bytes
 from sim_core.uncertainty import BatchSpec, member_record_every
 
@@ -71,10 +83,77 @@ def validate_batch(spec: BatchSpec, settings: Settings, workers: int = 1) -> Bat
     return spec
 
 
+BATCH_BODY_SCHEMA: dict[str, Any] = {
+    "oneOf": [{"$ref": "#/components/schemas/BatchSpec"}, {"$ref": "#/components/schemas/FormationBatchSpec"}]}
+"""``POST /api/batches`` takes a batch or a formation Monte Carlo."""
+
+
+def openapi_components() -> dict[str, Any]:
+    """The JSON schemas ``POST /api/batches`` documents beside the routes' own: the formation Monte Carlo's.
+
+    Returns
+    -------
+    dict
+        ``{name: schema}`` for the OpenAPI document's ``components.schemas``.
+    """
+    from pydantic.json_schema import models_json_schema
+
+    _, top = models_json_schema([(FormationBatchSpec, "validation")], ref_template="#/components/schemas/{model}")
+    return dict(top.get("$defs", {}))
+
+
+def validate_formation_batch(spec: FormationBatchSpec, settings: Settings) -> None:
+    """Refuse, before queueing, a formation Monte Carlo the server could not or would not run.
+
+    Checks the number of draws × members, the lab flight's duration, the memory of one draw and
+    that every draw's plants are possible.
+
+    Raises
+    ------
+    RequestError
+        422 naming the field.
+    """
+    flights = spec.size * spec.member_count
+    if flights > settings.max_batch_size:
+        raise invalid("monte_carlo.runs", f"{spec.size} draws of {spec.member_count} members are {flights} flights, "
+                                          f"over this server's limit of {settings.max_batch_size} "
+                                          "(QUADSAT_MAX_BATCH_SIZE)")
+    try:
+        from sim_core.satellite.formation_batch import nominal_scenarios
+
+        nominal = nominal_scenarios(spec)
+        duration = nominal[0].duration_s
+        if duration > settings.max_duration_s:
+            raise invalid("formation.lab.flight_time_budget_s",
+                          f"the formation's lab flight lasts {duration:g} s, longer than this server flies "
+                          f"({settings.max_duration_s:g} s, QUADSAT_MAX_DURATION_S)")
+        check_memory(sum(estimate_memory_bytes(s, 1, batch_record_every(s)) for s in nominal), settings,
+                     "formation.satellites", "one draw of this formation")
+        expand_formation(spec, nominal=nominal)
+    except (ValidationError, ParameterError) as exc:
+        raise RequestError(422, "invalid request", error_list(exc)) from None
+
+
 @router.post("", status_code=202, response_model=BatchOut, responses=QUEUE_FULL,
-             summary="Queue a Monte Carlo or sweep batch")
-def create_batch(spec: BatchSpec, state: AppState = Depends(get_state)) -> BatchOut:
-    """Validate every member, queue the batch and answer at once with its id (poll it for progress)."""
+             summary="Queue a Monte Carlo or sweep batch (or a formation Monte Carlo)",
+             openapi_extra={"requestBody": {"required": True,
+                                            "content": {"application/json": {"schema": BATCH_BODY_SCHEMA}}}})
+def create_batch(body: dict[str, Any] = Body(...), state: AppState = Depends(get_state)) -> BatchOut:
+    """Validate every member, queue the batch and answer at once with its id (poll it for progress).
+
+    A body with ``formation`` is a formation Monte Carlo (kind ``formation_monte_carlo``): its
+    members are the draws, each flying every member of the formation as one batch."""
+    if "formation" in body:
+        try:
+            formation = FormationBatchSpec.model_validate(body)
+        except ValidationError as exc:
+            raise RequestError(422, "invalid request", error_list(exc, body)) from None
+        validate_formation_batch(formation, state.settings)
+        return batch_out(state.batches.submit(formation))
+    try:
+        spec = BatchSpec.model_validate(body)
+    except ValidationError as exc:
+        raise RequestError(422, "invalid request", error_list(exc, body)) from None
     spec = validate_batch(spec, state.settings, state.batches.workers)
     return batch_out(state.batches.submit(spec))
 
@@ -82,7 +161,7 @@ def create_batch(spec: BatchSpec, state: AppState = Depends(get_state)) -> Batch
 @router.get("/{batch_id}", response_model=BatchOut, responses=NOT_FOUND, summary="Status, progress and summary")
 def get_batch(batch_id: str, state: AppState = Depends(get_state)) -> BatchOut:
     batch = state.storage.get_batch(batch_id)
-    if batch is None or batch.kind not in ("monte_carlo", "sweep"):  # other job kinds have their own routes
+    if batch is None or batch.kind not in ("monte_carlo", "sweep", FORMATION_KIND):  # other job kinds have their own routes
         raise not_found("batch", batch_id)
     return batch_out(batch, state.batches.members_in_progress(batch_id))
 
