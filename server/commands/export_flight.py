@@ -8,6 +8,12 @@ checked against the safety envelope and written to DIR (see :mod:`sim_core.fligh
 (csv), and ``export.json``. Prints a JSON summary with ``pieces``, ``max_fit_error_m``,
 ``duration_s`` and ``bytes``.
 
+A formation (a mapping request with ``satellites``) writes one flight per vehicle into DIR, each
+file's name starting with the member's index and vehicle (``member0-os4-trajectory.csv``,
+``member1-cf2-setpoints.tlog``, ``member0-os4-export.json``), each header naming it (a ``# vehicle:
+member 0 (os4) …`` line; a ``STATUSTEXT`` first in a ``.tlog``, whose setpoints address MAVLink system
+``member + 1``); it prints ``{"formation", "members": [each member's summary], "out"}``.
+
 Exit codes: 0 written, 2 bad input (unknown format, missing file or run, invalid JSON), 1 refused by
 the safety envelope (the reasons on stderr; ``--force`` writes it with a warning in its header) or
 the server cannot be reached.
@@ -118,11 +124,27 @@ def fetch_run(server: str, run_id: str, token: str | None) -> dict[str, Any]:
         raise Unreachable(f"cannot reach {server}: {getattr(exc, 'reason', exc)}") from None
 
 
-def tracking_report(scenario: Scenario) -> dict[str, Any]:
-    """Fly the scenario; the worst and RMS distance between flown and reference positions, and its emulation verdict."""
+def tracking_report(scenario: Scenario, flown: Any = None) -> dict[str, Any]:
+    """Fly the scenario (unless ``flown`` is its run already); the worst and RMS distance between
+    flown and reference positions, and its emulation verdict.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario exported.
+    flown : RunResult, optional
+        Its run (e.g. a formation member's, flown with the others as one batch).
+
+    Returns
+    -------
+    dict
+        ``max_position_error_m``, ``rms_position_error_m``, ``diverged`` and, for an emulation,
+        ``emulation`` (mode, verdict, errors).
+    """
     from sim_core.simulate import simulate
 
-    flown = simulate(scenario)
+    if flown is None:
+        flown = simulate(scenario)
     distance = np.linalg.norm(flown.states[:, :3] - flown.reference[:, :3], axis=1)
     finite = distance[np.isfinite(distance)]
     report: dict[str, Any] = {
@@ -185,12 +207,99 @@ def _scenario_of(args: argparse.Namespace, data: dict[str, Any]) -> tuple[Scenar
     return scenario, info
 
 
+def formation_source(args: argparse.Namespace) -> Any:
+    """The formation request SOURCE holds, or None for any other source (a run id, a single request, a scenario)."""
+    from sim_core.satellite.request import MappingRequest
+
+    if args.server or args.source == "-" or not Path(args.source).is_file():
+        return None
+    data = read_json(args.source)
+    if not (isinstance(data, dict) and "satellites" in data and "reference" not in data):
+        return None
+    try:
+        request = MappingRequest.model_validate(data)
+    except ValidationError as exc:
+        raise InvalidSource(exc, data) from None
+    return request if request.is_formation else None
+
+
+def export_formation(args: argparse.Namespace, request: Any, options: FlightExportOptions) -> dict[str, Any]:
+    """Export every member of a formation into ``args.out``, one flight per vehicle.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``--format``, ``--out``, ``--controller``, ``--no-fly``).
+    request : MappingRequest
+        The formation request.
+    options : FlightExportOptions
+        Fit and frame options, the same for every member.
+
+    Returns
+    -------
+    dict
+        ``{"formation", "out", "members": [each member's export summary with its simulated tracking]}``.
+
+    Raises
+    ------
+    MemberRefused
+        A member's flight leaves the safety envelope (and ``--force`` is off).
+    """
+    from server.formations import vehicle_name
+    from sim_core.flight.envelope import EnvelopeViolation
+    from sim_core.flight.export import FlightVehicle, export_flight
+    from sim_core.satellite.formation import fly_formation, formation_scenarios, member_requests
+
+    try:
+        scenarios = formation_scenarios(request, controller=args.controller)
+    except (ValidationError, ParameterError) as exc:
+        raise InvalidSource(exc, None) from None
+    runs = [None] * len(scenarios) if args.no_fly else fly_formation(request, controller=args.controller).runs
+    name = " + ".join(s.name for s in request.satellites)
+    members = []
+    for index, (member, scenario, flown) in enumerate(zip(member_requests(request), scenarios, runs)):
+        vehicle = FlightVehicle(index, vehicle_name(member), name)
+        try:
+            export = export_flight(scenario, args.format, args.out, options, vehicle)
+        except EnvelopeViolation as exc:
+            raise MemberRefused(index, vehicle.vehicle, exc) from None
+        summary = dict(export.summary)
+        if flown is not None:
+            summary["simulated_tracking"] = tracking_report(scenario, flown)
+        members.append(summary)
+    return {"formation": name, "source": "formation request", "out": str(Path(args.out).resolve()), "members": members}
+
+
+class MemberRefused(Exception):
+    """A formation member's flight leaves the safety envelope."""
+
+    def __init__(self, member: int, vehicle: str, violation: Exception) -> None:
+        super().__init__(f"member {member} ({vehicle})")
+        self.member, self.vehicle, self.violation = member, vehicle, violation
+
+
+def _refused(report: Any, who: str = "") -> int:
+    print(f"refused: the flight{who} leaves the safety envelope:", file=sys.stderr)
+    for check in report.violations:
+        print(f"  {check.name}: {check.reason}", file=sys.stderr)
+    print("(--force writes it anyway, with these warnings in the file header)", file=sys.stderr)
+    return REFUSED
+
+
 def run(args: argparse.Namespace) -> int:
     from sim_core.flight.envelope import EnvelopeViolation
     from sim_core.flight.export import export_flight
 
     try:
         options = options_from(args)
+        formation = formation_source(args)
+        if formation is not None:
+            written = export_formation(args, formation, options)
+            for member in written["members"]:
+                for warning in member["warnings"]:
+                    print(f"warning: member {member['member']}: {warning}", file=sys.stderr)
+            write_json(written, None)
+            return 0
         scenario, info = load_source(args)
         export = export_flight(scenario, args.format, args.out, options)
     except InvalidSource as exc:
@@ -201,11 +310,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return REFUSED
     except EnvelopeViolation as exc:
-        print("refused: the flight leaves the safety envelope:", file=sys.stderr)
-        for check in exc.report.violations:
-            print(f"  {check.name}: {check.reason}", file=sys.stderr)
-        print("(--force writes it anyway, with these warnings in the file header)", file=sys.stderr)
-        return REFUSED
+        return _refused(exc.report)
+    except MemberRefused as exc:
+        return _refused(exc.violation.report, f" of member {exc.member} ({exc.vehicle})")
     except OSError as exc:
         return report_bad_input(ParameterError("out", f"cannot write there: {exc.strerror}"))
     for warning in export.summary["warnings"]:
