@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-EXAMPLE_FILES = sorted((ROOT / "examples").rglob("*.json"))
+# Formations (examples/satellite/formation_*.json) are flown and judged in tests/test_formation.py.
+EXAMPLE_FILES = sorted(p for p in (ROOT / "examples").rglob("*.json") if "satellites" not in json.loads(p.read_text()))
 FINGERPRINTS = ROOT / "tests" / "data" / "example_fingerprints.json"
 ROWS = 41
 

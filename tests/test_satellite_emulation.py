@@ -18,7 +18,8 @@ from sim_core.vehicle import IDEAL_OVERRIDES
 
 VERDICT_EXAMPLES = {"v_bar_approach_6u_weak_thrusters": "infeasible", "circumnavigation_3u_rushed": "degraded"}
 """Examples that show an emulation going wrong, with the verdict each must get (the others are faithful)."""
-ALL_EXAMPLES = sorted((Path(__file__).resolve().parents[1] / "examples" / "satellite").glob("*.json"))
+ALL_EXAMPLES = sorted(p for p in (Path(__file__).resolve().parents[1] / "examples" / "satellite").glob("*.json")
+                      if "satellites" not in json.loads(p.read_text()))  # formations: tests/test_formation.py
 EXAMPLES = [p for p in ALL_EXAMPLES if p.stem not in VERDICT_EXAMPLES]
 MANEUVER_KINDS = {"circumnavigation", "v_bar_approach", "r_bar_approach", "station_keeping", "cross_track_oscillation"}
 

@@ -78,9 +78,12 @@ def test_negative_thrust_limit_is_refused():
 
 
 def test_maneuver_parameters_are_validated():
+    # A single satellite may not hold the target's own position (a formation's target may: the
+    # refusal lives in the request and the reference, tests/test_formation.py).
     with pytest.raises(ValidationError) as err:
-        SatelliteSpec(maneuver={"type": "station_keeping", "offset_m": [0, 0, 0]})
+        MappingRequest(satellite={"maneuver": {"type": "station_keeping", "offset_m": [0, 0, 0]}})
     assert "non-zero" in str(err.value)
+    assert "satellite.maneuver.offset_m" in fields_of(err.value)
     with pytest.raises(ValidationError):
         SatelliteSpec(maneuver={"type": "v_bar_approach", "start_along_track_m": 5, "end_along_track_m": 5})
     with pytest.raises(ValidationError) as err:

@@ -371,7 +371,8 @@ def test_yaw_limited_reacquisition_is_a_reason_and_lowers_the_fidelity():
 
 # --- one table, one meaning --------------------------------------------------------------------------
 
-@pytest.mark.parametrize("name", sorted(p.stem for p in EXAMPLES.glob("*.json")))
+@pytest.mark.parametrize("name", sorted(p.stem for p in EXAMPLES.glob("*.json")
+                                         if "satellites" not in json.loads(p.read_text())))  # formations: test_formation.py
 def test_table_rows_that_decide_are_reasons(name):
     mapping = map_satellite(_example(name), samples=2)
     limits = {r.limit for r in mapping.reasons}

@@ -21,6 +21,7 @@ import numpy as np
 from sim_core import quaternion
 from sim_core.controllers.common import attitude_from_force
 from sim_core.controllers.registry import emulation_settings
+from sim_core.errors import ParameterError
 from sim_core.satellite.judge import emulation_metrics, exceedance_time_s, map_back  # noqa: F401 (the emulation's judging, re-exported)
 from sim_core.satellite.request import MappingRequest
 from sim_core.satellite.similarity import similarity_map
@@ -78,12 +79,15 @@ def emulation_scenario(request: MappingRequest | dict[str, Any], controller: Any
     Raises
     ------
     ParameterError
-        Unknown controller, or one without a tilt limit.
+        Unknown controller, or one without a tilt limit; a formation request (``satellites``).
     pydantic.ValidationError
         If the request or the resulting scenario is invalid (e.g. a lab flight over an hour).
     """
     if not isinstance(request, MappingRequest):
         request = MappingRequest.model_validate(request)
+    if request.is_formation:
+        raise ParameterError("satellites", "a formation: build its members' scenarios with "
+                                           "sim_core.satellite.formation.formation_scenarios")
     sat, lab = request.satellite, request.lab
     sm = similarity_map(sat, lab, satellite_controller=request.satellite_controller)
     start = sm.lab_reference(sat, np.zeros(1))

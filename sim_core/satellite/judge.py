@@ -73,7 +73,7 @@ def map_back(satellite: SatelliteSpec, lab: LabSpec, time_s: np.ndarray, positio
     -------
     dict
         Position errors in orbit metres (``rms_error_m``, ``max_error_m``, per LVLH axis, final) and
-        as % of the maneuver size; velocity errors (m/s, orbit); attitude deviation from the held
+        as % of the maneuver size (a formation member's: ``lab.formation_size_m``); velocity errors (m/s, orbit); attitude deviation from the held
         attitude (the held yaw, level) in degrees, its yaw part and the peak tilt.
     """
     sm = similarity or similarity_map(satellite, lab)
@@ -84,10 +84,13 @@ def map_back(satellite: SatelliteSpec, lab: LabSpec, time_s: np.ndarray, positio
     r_back = sm.position_to_orbit(p)
     err = r_back - r_sat
     dist = np.linalg.norm(err, axis=1)
-    points = np.vstack([satellite.maneuver.kinematics(np.linspace(0.0, satellite.maneuver_duration_s, 2001),
-                                                      satellite.mean_motion_rad_s, satellite.maneuver_duration_s)[0],
-                        np.zeros((1, 3))])
-    size = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+    if lab.formation_size_m is not None:  # a formation's member: quoted against the formation's size
+        size = float(lab.formation_size_m)
+    else:
+        points = np.vstack([satellite.maneuver.kinematics(np.linspace(0.0, satellite.maneuver_duration_s, 2001),
+                                                          satellite.mean_motion_rad_s, satellite.maneuver_duration_s)[0],
+                            np.zeros((1, 3))])
+        size = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
     out: dict[str, Any] = {
         "length_scale": sm.length_scale,
         "time_scale": sm.time_scale,

@@ -30,6 +30,23 @@ MAX_OFFSET_M = 1e5
 """Largest relative distance accepted (m): CW is a linearisation for separations ≪ orbit radius."""
 
 _offset = Field(ge=-MAX_OFFSET_M, le=MAX_OFFSET_M)
+ZERO_OFFSET_MESSAGE = "must be non-zero (a satellite cannot hold the target's own position)"
+"""Why a single satellite's station keeping may not hold the LVLH origin (a formation's member may)."""
+
+
+def holds_origin(maneuver: object) -> bool:
+    """Whether ``maneuver`` is a station keeping at the LVLH origin (allowed only in a formation).
+
+    Parameters
+    ----------
+    maneuver : Maneuver
+        Any maneuver model.
+
+    Returns
+    -------
+    bool
+    """
+    return isinstance(maneuver, StationKeeping) and maneuver.holds_origin
 
 
 def septic_smoothstep(tau: Array) -> tuple[Array, Array, Array]:
@@ -209,7 +226,10 @@ class StationKeeping(BaseModel):
     """Hold a fixed LVLH offset from the target.
 
     Only points on the V-bar are natural equilibria; any radial offset needs the continuous thrust
-    ``f_x = −3n²M x``, any cross-track offset ``f_z = n²M z``.
+    ``f_x = −3n²M x``, any cross-track offset ``f_z = n²M z``. A zero offset holds the reference
+    orbit's point itself: a formation's target may (:mod:`sim_core.satellite.formation`); a single
+    satellite may not, the virtual target is there (:data:`ZERO_OFFSET_MESSAGE`, checked by the
+    mapping request and the ``satellite`` reference).
     """
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
@@ -221,9 +241,12 @@ class StationKeeping(BaseModel):
         r = np.asarray(self.offset_m, dtype=float)
         if not np.all(np.isfinite(r)) or np.any(np.abs(r) > MAX_OFFSET_M):
             raise ParameterError("offset_m", f"components must be finite and within ±{MAX_OFFSET_M:g} m")
-        if not np.any(r != 0.0):
-            raise ParameterError("offset_m", "must be non-zero (a satellite cannot hold the target's own position)")
         return self
+
+    @property
+    def holds_origin(self) -> bool:
+        """Whether the held offset is zero (the reference orbit's point)."""
+        return not any(c != 0.0 for c in self.offset_m)
 
     def kinematics(self, t: Array, n: float, duration_s: float) -> Kinematics:
         """Position, velocity, acceleration (T, 3) in LVLH at times ``t``.

@@ -472,8 +472,10 @@ def _check_satellite(checks: _Checks, sat: SatelliteSpec, fine: dict[str, Array]
     return peak_body, torque, exceed
 
 
-def _both_groups(sat: SatelliteSpec, sm: SimilarityMap, geo: _Geometry, fine: dict[str, Array]) -> dict[str, dict[str, float]]:
+def _both_groups(sat: SatelliteSpec, sm: SimilarityMap, geo: _Geometry, fine: dict[str, Array],
+                 lab_spec: LabSpec) -> dict[str, dict[str, float]]:
     """The dimensionless groups, each side from its own quantities."""
+    sm_lab_size = None if lab_spec.formation_size_m is None else sm.length_scale * float(lab_spec.formation_size_m)
     n = sat.mean_motion_rad_s
     t_lab = sm.time_to_lab(fine["time_s"])
     lab_fine = sm.lab_reference(sat, t_lab)
@@ -481,7 +483,9 @@ def _both_groups(sat: SatelliteSpec, sm: SimilarityMap, geo: _Geometry, fine: di
     target_lab = sm.position_to_lab(np.zeros(3))
     satellite = _groups(geo.size_m, n, float(fine["time_s"][-1]), fine["position_m"], fine["velocity_m_s"],
                         fine["acceleration_m_s2"], np.zeros(3), np.eye(3), _hold_angular_acceleration(sat, n))
-    lab = _groups(_box_size(lab_fine["position_m"], target_lab), n_lab, float(t_lab[-1]), lab_fine["position_m"],
+    # A formation's member quotes both sides against the formation's size (a still member has none of its own).
+    lab_size = (_box_size(lab_fine["position_m"], target_lab) if sm_lab_size is None else sm_lab_size)
+    lab = _groups(lab_size, n_lab, float(t_lab[-1]), lab_fine["position_m"],
                   lab_fine["velocity_m_s"], lab_fine["acceleration_m_s2"], target_lab, sm.lab_from_lvlh,
                   _hold_angular_acceleration(sat, n_lab))
     return {"satellite": satellite, "lab": lab}
@@ -507,6 +511,8 @@ def map_satellite(request: MappingRequest, samples: int = OUTPUT_SAMPLES, vehicl
         ``feasible`` is true when no reason is listed; each reason names its limit, what is
         required, what is available and by how much it is exceeded.
     """
+    if request.is_formation:
+        raise ParameterError("satellites", "a formation: map it with sim_core.satellite.formation.map_formation")
     return map_emulation(request.satellite, request.lab, request.quadrotor(), request.satellite_controller, samples,
                          vehicle)
 
@@ -602,7 +608,7 @@ def map_emulation(sat: SatelliteSpec, lab: LabSpec, vehicle: VehicleParameters, 
         quadrotor_parameters=parameters,
         loop=loop,
         satellite_limits=sat_limits.checks,
-        dimensionless_groups=_both_groups(sat, sm, geo, fine),
+        dimensionless_groups=_both_groups(sat, sm, geo, fine, lab),
         trajectory=LabTrajectory(time_s=t_lab_out.tolist(), position_m=lab_out["position_m"].tolist(),
                                  velocity_m_s=lab_out["velocity_m_s"].tolist(),
                                  acceleration_m_s2=lab_out["acceleration_m_s2"].tolist(), yaw_rad=sm.held_yaw_rad),

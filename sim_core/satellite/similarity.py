@@ -241,6 +241,10 @@ def _geometry(r: Array, lab: LabSpec, extra: Array | None = None) -> _Geometry:
         ratios = np.concatenate([np.where(ext_pos > 0, room_pos / ext_pos, np.inf),
                                  np.where(ext_neg > 0, room_neg / ext_neg, np.inf)])
     fit = float(ratios.min())
+    if lab.formation_size_m is not None:
+        # A formation's member: its errors are quoted against the formation's size, and a member that
+        # holds still (no extent of its own: fit is infinite) is placed by the formation's map.
+        return _Geometry(float(lab.formation_size_m), anchor, ext_pos, ext_neg, room_pos, room_neg, fit)
     if not math.isfinite(fit) or size <= 0:
         raise ParameterError("satellite.maneuver", "has no spatial extent to map")
     return _Geometry(size, anchor, ext_pos, ext_neg, room_pos, room_neg, fit)
@@ -259,6 +263,24 @@ def maneuver_size_m(satellite: SatelliteSpec) -> float:
     """
     points = np.vstack([satellite_samples(satellite)["position_m"], np.zeros((1, 3))])
     return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+
+
+def judged_size_m(satellite: SatelliteSpec, lab: LabSpec) -> float:
+    """The size (orbit m) a satellite's errors are quoted against and its GNC's default Bryson scales use.
+
+    :func:`maneuver_size_m` for a single satellite; a formation's member (``lab.formation_size_m``
+    set by :func:`sim_core.satellite.formation.member_requests`) uses the formation's size.
+
+    Parameters
+    ----------
+    satellite : SatelliteSpec
+    lab : LabSpec
+
+    Returns
+    -------
+    float
+    """
+    return float(lab.formation_size_m) if lab.formation_size_m is not None else maneuver_size_m(satellite)
 
 
 TWIN_CONTROL_PERIOD_S = 0.01
@@ -287,7 +309,7 @@ def planned_twin_track_m(satellite: SatelliteSpec, lab: LabSpec, settings: Satel
     time_scale = lab.time_scale if lab.time_scale is not None else lab.flight_time_budget_s / duration
     provisional = SimilarityMap(1.0, float(time_scale), np.zeros(3), lab.centre, lab.lab_from_lvlh,
                                 lab.lab_from_lvlh @ satellite.rotation_body_to_lvlh())
-    size = maneuver_size_m(satellite)
+    size = judged_size_m(satellite, lab)
     gain = feedback_gain(satellite, settings, size) if settings.feedback else np.zeros((3, 6))
     emu = emulation_vector(satellite, lab, provisional, SatellitePerturbation(), gain, settings.attitude_control)
     dt_orbit = TWIN_CONTROL_PERIOD_S / time_scale

@@ -51,6 +51,8 @@ _LabPoint = tuple[_LabCoordinate, _LabCoordinate, _LabCoordinate]
 _SATELLITE_WHY = "from a 4 g chip satellite to above the ISS"
 LAB_RANGE = (f"Plausible range of each component {range_text(-MAX_LAB_EXTENT_M, MAX_LAB_EXTENT_M)} m: "
              "larger than any indoor flight hall.")
+DEFAULT_DOWNWASH_RATIO = 2.5
+"""Vertical over horizontal semi-axis of the formation's separation ellipsoid (as Crazyswarm's collision ellipsoid)."""
 LVLH_AXES = {"radial": 0, "along_track": 1, "cross_track": 2}
 LEVEL_FROM_LVLH = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 """Rows: the level frame's axes (along-track, cross-track, radial) in LVLH components."""
@@ -287,6 +289,24 @@ class LabSpec(CachedDerivedModel):
     lab_axes: tuple[str, str, str] = Field(
         ("along_track", "cross_track", "radial"),
         description="LVLH axis along lab x, y, z: 'radial', 'along_track', 'cross_track', each optionally prefixed with '-'; must be right-handed.")
+    # The formation fields are left out of a dump at their defaults (exclude_if), so a single satellite's
+    # lab, and every scenario, stored run and cache key that holds it, dumps exactly as before they existed.
+    min_separation_m: float | None = Field(
+        None, strict=True, gt=0, le=MAX_LAB_EXTENT_M, exclude_if=lambda v: v is None,
+        description="Formation: the closest two quadrotors may come (lab m, in the separation ellipsoid's metric "
+                    "sqrt(dx² + dy² + (dz/downwash_ratio)²)); default two rotor-tip radii of the largest member's "
+                    "quadrotor, 3 × its arm length (sim_core.satellite.formation.default_min_separation_m). "
+                    "A single satellite ignores it.")
+    downwash_ratio: float = Field(
+        DEFAULT_DOWNWASH_RATIO, strict=True, ge=1, le=10, exclude_if=lambda v: v == DEFAULT_DOWNWASH_RATIO,
+        description="Formation: vertical over horizontal semi-axis of the separation ellipsoid (a quadrotor's downwash "
+                    "reaches farther below it than beside it; Crazyswarm's collision ellipsoid uses about 2.5).")
+    formation_size_m: float | None = Field(
+        None, strict=True, gt=0, le=1e6, exclude_if=lambda v: v is None,
+        description="Set by a formation for each member (sim_core.satellite.formation.member_requests): the size of the "
+                    "formation (orbit m, the diagonal of the box around every member's maneuver and the LVLH origin). "
+                    "When set, the member's errors are quoted against it (fidelity_tolerance_percent), its GNC's default "
+                    "Bryson scales use it, and a member that holds still can be mapped. Leave it unset for one satellite.")
 
     @field_validator("volume_min_m", "volume_max_m", "hover_centre_m")
     @classmethod

@@ -24,12 +24,14 @@ from functools import cached_property
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import ConfigDict, Field
+from pydantic import ConfigDict, Field, model_validator
 
 from sim_core.cached_model import CachedDerivedModel
 from sim_core.satellite.design import emulation_vector, feedback_gain
 from sim_core.satellite.judge import SATELLITE_SERIES_COLUMNS, emulation_metrics, satellite_series
-from sim_core.satellite.similarity import SimilarityMap, maneuver_size_m, similarity_map
+from sim_core.errors import ParameterError
+from sim_core.satellite.maneuvers import ZERO_OFFSET_MESSAGE, holds_origin
+from sim_core.satellite.similarity import SimilarityMap, judged_size_m, similarity_map
 from sim_core.satellite.specification import (LabSpec, SatelliteControllerSettings, SatellitePerturbation,
                                               SatelliteSpec)
 from sim_core.trajectories.base import pack_reference
@@ -70,10 +72,16 @@ class SatelliteReference(CachedDerivedModel):
     perturbation: SatellitePerturbation = Field(
         default_factory=SatellitePerturbation, description="How the flown satellite differs from its GNC's design (Monte Carlo over the satellite).")
 
+    @model_validator(mode="after")
+    def _not_on_the_target(self) -> SatelliteReference:
+        if holds_origin(self.satellite.maneuver) and self.lab.formation_size_m is None:
+            raise ParameterError(("satellite", "maneuver", "offset_m"), ZERO_OFFSET_MESSAGE)
+        return self
+
     @cached_property
     def design(self) -> SatelliteDesign:
-        """The similarity map, the maneuver size and the GNC's gain, derived once."""
-        size = maneuver_size_m(self.satellite)
+        """The similarity map, the maneuver size (a formation member's: the formation's) and the GNC's gain, derived once."""
+        size = judged_size_m(self.satellite, self.lab)
         gain = (feedback_gain(self.satellite, self.satellite_controller, size) if self.satellite_controller.feedback
                 else np.zeros((3, 6)))
         gain.flags.writeable = False
