@@ -13,7 +13,7 @@ specification
     ``SatelliteSpec``, ``LabSpec``, the GNC settings and the perturbation (importable without the
     scenario schema).
 request
-    ``MappingRequest`` (the quadrotor and its plant added; imports the scenario schema).
+    ``MappingRequest`` (the quadrotor and its plant added, or a formation's members; imports the scenario schema).
 similarity
     The similarity map between LVLH and the lab, and where a maneuver (and its twin) sits.
 in_the_loop
@@ -29,6 +29,9 @@ judge
     The twin, the map-back of a flown track and the verdicts.
 emulation
     ``emulation_scenario``.
+formation
+    Formations (docs/DESIGN.md §13.6): several satellites under one similarity map, one quadrotor
+    each, flown as one batch; pair metrics and separation.
 
 This package imports nothing from the web layer. It deliberately imports nothing here either:
 :mod:`sim_core.trajectories` imports :mod:`sim_core.satellite.specification` while the scenario
