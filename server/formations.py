@@ -70,7 +70,7 @@ class FormationRunOut(BaseModel):
     controller: Any = Field(..., description="The controller every member flew, as the request named it.")
     request: dict[str, Any] = Field(..., description="The formation's mapping request as flown.")
     mapping: dict[str, Any] = Field(..., description="The shared map: feasible, length_scale, time_scale, "
-                                    "min_separation_m, downwash_ratio, reasons.")
+                                    "min_separation_m, downwash_ratio, placement, reasons.")
     formation: dict[str, Any] = Field(..., description="The formation metrics: each member's emulation block, each "
                                       "pair's range error and closest approach, formation_verdict, reasons.")
     pairs: list[dict[str, Any]] = Field(..., description="Each pair's range series: members [i, j] and the "

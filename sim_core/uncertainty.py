@@ -280,7 +280,7 @@ COUNTED_LABELS = frozenset({"emulation.verdict", "emulation.fidelity", "emulatio
 """String metrics whose values :func:`summarize` counts."""
 
 
-def summarize(metrics: Sequence[dict[str, Any]], labels: Collection[str] = COUNTED_LABELS) -> dict[str, dict[str, float]]:
+def summarize(metrics: Sequence[dict[str, Any]], counted: Collection[str] = COUNTED_LABELS) -> dict[str, dict[str, float]]:
     """Statistics of every numeric metric over the members.
 
     Nested metrics are flattened to dotted names (``rms_error_m.z``).
@@ -289,7 +289,7 @@ def summarize(metrics: Sequence[dict[str, Any]], labels: Collection[str] = COUNT
     ----------
     metrics : sequence of dict
         One metrics dictionary per member (:func:`sim_core.metrics.compute_metrics`).
-    labels : collection of str, optional
+    counted : collection of str, optional
         The (dotted) string metrics whose values are counted (default :data:`COUNTED_LABELS`).
 
     Returns
@@ -298,7 +298,7 @@ def summarize(metrics: Sequence[dict[str, Any]], labels: Collection[str] = COUNT
         ``{"rms_error_m.z": {"mean", "std", "min", "max", "p5", "p25", "p50", "p75", "p95", "count"}, …}``
         (``std`` with ``ddof=1``, 0 for one member); booleans give ``{"fraction_true", "count"}``;
         the emulation's verdicts (:data:`COUNTED_LABELS`) give ``{"counts": {label: members},
-        "count"}`` (``labels``). Members where a metric is missing or not finite (e.g. ``diverged_at_s`` of a
+        "count"}`` (``counted``). Members where a metric is missing or not finite (e.g. ``diverged_at_s`` of a
         run that did not diverge) are left out of that metric.
     """
     columns: dict[str, list[float]] = {}
@@ -307,7 +307,7 @@ def summarize(metrics: Sequence[dict[str, Any]], labels: Collection[str] = COUNT
     for m in metrics:
         for name, value in _flatten(m):
             if isinstance(value, str):
-                if name in labels:
+                if name in counted:
                     counts = labels.setdefault(name, {})
                     counts[value] = counts.get(value, 0) + 1
             elif isinstance(value, bool):

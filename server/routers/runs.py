@@ -324,9 +324,8 @@ def _fly_and_store_formation(state: AppState, formation_id: str, run: FormationR
     start = time.perf_counter()
     mapped = map_formation(request, samples=2)
     mapping = {"feasible": mapped.feasible, "length_scale": mapped.length_scale, "time_scale": mapped.time_scale,
-               "min_separation_m": getattr(mapped, "min_separation_m", None),
-               "downwash_ratio": getattr(mapped, "downwash_ratio", None),
-               "reasons": [r.model_dump(mode="json") for r in mapped.reasons]}
+               "min_separation_m": mapped.min_separation_m, "downwash_ratio": mapped.downwash_ratio,
+               "placement": mapped.placement, "reasons": [r.model_dump(mode="json") for r in mapped.reasons]}
     metrics = flown.metrics
     pairs = pair_series(request, flown.runs, PAIR_SERIES_POINTS)
     timings["metrics"] = time.perf_counter() - start

@@ -263,7 +263,7 @@ def summarize_formation_draws(records: Sequence[dict[str, Any]]) -> dict[str, di
         labels.update(f"members.{m}.verdict" for m in record.get("members", {}))
         labels.update(f"pairs.{p}.verdict" for p in record.get("pairs", {}))
     body = [{k: v for k, v in r.items() if k not in ("draw", "reasons")} for r in records]
-    return summarize(body, labels=frozenset(labels))
+    return summarize(body, counted=frozenset(labels))
 
 
 def run_formation_batch(spec: FormationBatchSpec, chunk_size: int = 16,
