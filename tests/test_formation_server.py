@@ -217,6 +217,26 @@ def test_the_live_view_gets_every_member_together(app_client, posted):
     assert all(result.scenario.physics_rate_hz == RATE_HZ for _, result in members)
 
 
+def test_a_live_view_without_formations_gets_each_member_with_its_label(posted, flown):
+    from types import SimpleNamespace
+
+    from server.routers.runs import _publish_formation
+
+    class PlainView:
+        def __init__(self) -> None:
+            self.published: list[tuple[str, object, str]] = []
+
+        def publish(self, run_id, result, label=None) -> None:
+            self.published.append((run_id, result, label))
+
+    view = PlainView()
+    stored = SimpleNamespace(id=posted["id"], name="inspection", member_run_ids=tuple(posted["member_run_ids"]))
+    _publish_formation(SimpleNamespace(live_view=view), stored, flown)
+    assert [(run_id, label) for run_id, _, label in view.published] == [
+        (run_id, f"inspection/member {i}") for i, run_id in enumerate(posted["member_run_ids"])]
+    assert all(result is run for (_, result, _), run in zip(view.published, flown.runs))
+
+
 def test_formation_errors_name_their_fields(app_client):
     client, _ = app_client
     single = json.loads(SINGLE.read_text())
