@@ -29,8 +29,9 @@ from sim_core.scenario import MAX_PHYSICS_RATE_HZ
 EmulationControllerName = Literal[with_capability("satellite_emulation")]  # type: ignore[valid-type]
 """The controller types that can fly a satellite emulation (they take the lab's tilt limit)."""
 
-PAIR_SERIES_POINTS = 2001
-"""Most samples of each pair's range series in an API answer (evenly thinned; the runs keep every row)."""
+PAIR_SERIES_POINTS = 501
+"""Most samples of each pair's range series in an API answer and its stored row (evenly thinned, the last
+kept; the member runs keep every row): ten series of 501 numbers are about 100 kB of JSON a pair."""
 
 
 class FormationRunRequest(BaseModel):
