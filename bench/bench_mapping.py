@@ -3,7 +3,7 @@
     python bench/bench_mapping.py [--repeat 50]
 
 Prints the median and 95th percentile of map_satellite (validation + mapping + model_dump) for
-every shipped example spec.
+every shipped example spec (map_formation for a formation's).
 """
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sim_core.satellite.formation import map_formation
 from sim_core.satellite.mapping import map_satellite
 from sim_core.satellite.request import MappingRequest
 
@@ -26,11 +27,12 @@ def main() -> None:
     args = parser.parse_args()
     for path in EXAMPLES:
         data = json.loads(path.read_text())
-        map_satellite(MappingRequest.model_validate(data)).model_dump()  # warm up
+        mapper = map_formation if "satellites" in data else map_satellite
+        mapper(MappingRequest.model_validate(data)).model_dump()  # warm up
         times = []
         for _ in range(args.repeat):
             start = time.perf_counter()
-            map_satellite(MappingRequest.model_validate(data)).model_dump()
+            mapper(MappingRequest.model_validate(data)).model_dump()
             times.append(time.perf_counter() - start)
         t = np.array(times) * 1e3
         print(f"{path.stem:<32} p50 {np.median(t):6.2f} ms   p95 {np.percentile(t, 95):6.2f} ms")

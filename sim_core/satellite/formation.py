@@ -53,7 +53,7 @@ from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.judge import fly_satellite_twin
 from sim_core.satellite.mapping import OUTPUT_SAMPLES, MappingResult, Reason, map_emulation
 from sim_core.satellite.request import MappingRequest
-from sim_core.satellite.similarity import (SimilarityMap, _geometry, planned_twin_track_m,
+from sim_core.satellite.similarity import (TWIN_CONTROL_PERIOD_S, SimilarityMap, _geometry, planned_twin_track_m,
                                            satellite_samples, similarity_map)
 from sim_core.satellite.specification import LabSpec, SatelliteSpec
 from sim_core.satellite.vehicle_loop import VehicleResponse
@@ -172,7 +172,7 @@ def _plan(request: MappingRequest) -> _Plan:
     twins = twin_t = None
     if lab.emulation_mode == "in_the_loop":
         twins = np.stack([planned_twin_track_m(s, sized_lab, request.satellite_controller) for s in sats])
-        twin_t = np.arange(twins.shape[1]) * (0.01 / time_scale)  # the twin's control period (similarity.TWIN_CONTROL_PERIOD_S)
+        twin_t = np.arange(twins.shape[1]) * (TWIN_CONTROL_PERIOD_S / time_scale)
     geo = _geometry(plans.reshape(-1, 3), lab, None if twins is None else twins.reshape(-1, 3))
     fit = geo.fit_length_scale
     default = float(lab.length_scale if lab.length_scale is not None else lab.fill_fraction * fit)
@@ -536,6 +536,7 @@ def _pair_metrics(tracks: _Tracks, i: int, j: int, limit: float, ratio: float, t
         "range_error_m": float(err.max()),
         "max_range_rate_error_m_s": float(np.abs(flown_rate - twin_rate)[valid].max()),
         "twin_plan_range_error_percent": 100.0 * float(np.abs(twin - plan)[valid].max()) / scale if scale > 0 else None,
+        "plan_range_error_percent": 100.0 * float(np.abs(flown - plan)[valid].max()) / scale if scale > 0 else None,
         "closest_approach_m": float(flown[valid].min()),
         "twin_closest_approach_m": float(twin[valid].min()),
         "min_lab_separation_m": float(lab_sep[k]),
@@ -578,7 +579,8 @@ def formation_metrics(request: MappingRequest, scenarios: Sequence[Scenario], ru
         ``members`` (each run's ``metrics["emulation"]``); ``pairs``, each with ``members [i, j]``,
         ``max_range_error_percent`` (the flown range mapped back to orbit against the twins' range,
         % of the pair's planned maximum range), ``range_error_m``, ``max_range_rate_error_m_s``,
-        ``twin_plan_range_error_percent`` (the twins' range against the plan's), ``closest_approach_m``
+        ``twin_plan_range_error_percent`` (the twins' range against the plan's), ``plan_range_error_percent``
+        (the flown range against the plan's), ``closest_approach_m``
         (flown, orbit m), ``twin_closest_approach_m``, ``planned_closest_approach_m``,
         ``planned_max_range_m``, ``min_lab_separation_m`` (flown, lab m, separation ellipsoid) at
         ``min_lab_separation_at_s`` (lab s), ``min_lab_distance_m`` (plain), ``min_separation_m``,
