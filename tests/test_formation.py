@@ -310,9 +310,15 @@ def flown():
         calls.append(len(scenarios))
         return real(scenarios, *args, **kwargs)
 
+    too_close = copy.deepcopy(DOCKING)  # ends 10 m behind at the docking example's λ_L: 0.36 m in the lab
+    too_close["satellites"][1]["maneuver"]["end_along_track_m"] = -10.0
+    weak = copy.deepcopy(DOCKING)       # 0.1 mN: the chaser's satellite cannot fly its approach
+    weak["satellites"][1]["thrust_max_n"] = 1e-4
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(simulation, "simulate_batch", counting)
-        runs = {name: fly_formation(_request(data)) for name, data in (("inspection", INSPECTION), ("docking", DOCKING))}
+        runs = {name: fly_formation(request) for name, request in (
+            ("inspection", _request(INSPECTION)), ("docking", _request(DOCKING)),
+            ("too_close", _request(too_close, length_scale=0.036)), ("weak", _request(weak)))}
     single = MappingRequest.model_validate_json((EXAMPLES / "circumnavigation_3u.json").read_text())
     single_run = simulation.simulate(emulation_scenario(single, controller="integral_lqr"))
     return {"runs": runs, "calls": calls, "single": single_run}
@@ -327,7 +333,7 @@ def test_the_examples_fly_faithful(flown, name):
 
 
 def test_the_members_fly_as_one_batch(flown):
-    assert flown["calls"] == [2, 2]  # one simulate_batch call per formation, with every member
+    assert flown["calls"] == [2, 2, 2, 2]  # one simulate_batch call per formation, with every member
     for formation in flown["runs"].values():
         assert all(run.batch is formation.batch for run in formation.runs)
         assert [run.index for run in formation.runs] == [0, 1]
@@ -374,6 +380,26 @@ def test_no_flight_of_a_faithful_formation_comes_closer_than_the_limit(flown, na
     assert flown_separation.min() >= limit
     assert formation.metrics["min_lab_separation_m"] == pytest.approx(flown_separation.min(), rel=1e-12)
     assert formation.metrics["pairs"][0]["min_lab_distance_m"] == pytest.approx(np.linalg.norm(delta, axis=1).min())
+
+
+def test_a_flight_that_comes_closer_than_the_limit_is_not_faithful(flown):
+    formation = flown["runs"]["too_close"]
+    metrics = formation.metrics
+    assert [m["verdict"] for m in metrics["members"]] == ["faithful", "faithful"]  # each alone is fine
+    pair = metrics["pairs"][0]
+    delta = formation.runs[0].states[:, 0:3] - formation.runs[1].states[:, 0:3]
+    flown_separation = np.sqrt(delta[:, 0] ** 2 + delta[:, 1] ** 2 + (delta[:, 2] / 2.5) ** 2)
+    assert pair["min_lab_separation_m"] == pytest.approx(flown_separation.min(), rel=1e-12)
+    assert pair["min_lab_separation_m"] == pytest.approx(0.36, rel=1e-2)
+    assert pair["verdict"] == "degraded" and metrics["formation_verdict"] == "degraded"
+    assert any("came within" in r and "satellites[0] and satellites[1]" in r for r in metrics["reasons"])
+
+
+def test_a_member_whose_satellite_misses_its_maneuver_fails_the_formation(flown):
+    metrics = flown["runs"]["weak"].metrics
+    assert metrics["members"][1]["verdict"] == "infeasible"
+    assert metrics["formation_verdict"] == "failed"
+    assert any(r.startswith("satellites[1]: ") for r in metrics["reasons"])
 
 
 def test_a_tighter_tolerance_degrades_the_formation_on_its_pair(flown):

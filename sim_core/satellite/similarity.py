@@ -237,7 +237,7 @@ def _geometry(r: Array, lab: LabSpec, extra: Array | None = None) -> _Geometry:
     c = lab.centre
     room_pos = np.asarray(lab.volume_max_m) - c
     room_neg = c - np.asarray(lab.volume_min_m)
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", over="ignore"):  # a subnormal extent gives an infinite ratio, as a zero one
         ratios = np.concatenate([np.where(ext_pos > 0, room_pos / ext_pos, np.inf),
                                  np.where(ext_neg > 0, room_neg / ext_neg, np.inf)])
     fit = float(ratios.min())
