@@ -24,7 +24,8 @@ from sim_core.errors import ParameterError, field_path, validation_errors
 from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.formation import (PLACEMENT_FILL_LIMIT, default_min_separation_m, fly_formation,
                                           formation_map, formation_metrics, formation_scenarios, formation_series,
-                                          map_formation, member_requests, pair_range_series, separation_m)
+                                          map_formation, member_requests, member_seed, pair_range_series,
+                                          separation_m)
 from sim_core.satellite.judge import fly_satellite_twin
 from sim_core.satellite.mapping import map_satellite
 from sim_core.satellite.request import MappingRequest
@@ -420,6 +421,17 @@ def test_one_csv_table_holds_every_member_with_a_member_column(flown):
     np.testing.assert_array_equal(table[:rows, 0], 0.0)
     np.testing.assert_array_equal(table[rows:, 0], 1.0)
     np.testing.assert_array_equal(table[rows:, 1:], single_table)
+
+
+def test_each_member_flies_its_own_vehicle_plant_and_noise_stream():
+    body = copy.deepcopy(DOCKING)
+    body["vehicles"] = ["os4", {"preset": "os4", "mass_kg": 0.7}]
+    body["plants"] = [{"mass_scale": 1.02}, {"mass_scale": 0.97}]
+    scenarios = formation_scenarios(MappingRequest.model_validate(body), seed=7)
+    assert [s.vehicle.mass_kg for s in scenarios] == [None, 0.7]
+    assert [s.plant.mass_scale for s in scenarios] == [1.02, 0.97]
+    assert scenarios[0].seed == 7 and scenarios[1].seed == member_seed(7, 1) != 7
+    assert len({member_seed(seed, i) for seed in range(20) for i in range(8)}) == 160
 
 
 def test_formation_scenarios_share_one_time_grid():

@@ -64,7 +64,7 @@ from sim_core.vehicle import VehicleParameters
 Array = NDArray[np.float64]
 __all__ = ["PLACEMENT_FILL_LIMIT", "SEPARATION_PER_ARM_LENGTH", "default_min_separation_m", "separation_m",
            "formation_map", "member_requests", "map_formation", "FormationMappingResult", "PlannedPair",
-           "formation_scenarios", "fly_formation", "FormationRun", "formation_metrics", "formation_series",
+           "formation_scenarios", "member_seed", "fly_formation", "FormationRun", "formation_metrics", "formation_series",
            "pair_range_series", "formation_size_m"]
 PLACEMENT_FILL_LIMIT = 0.99
 """Largest share of the volume-filling λ_L that placing a formation apart may raise λ_L to."""
@@ -396,18 +396,44 @@ def formation_scenarios(request: MappingRequest, controller: Any = "integral_lqr
         The quadrotors' controller (as :func:`~sim_core.satellite.emulation.emulation_scenario`).
     **overrides
         Top-level scenario fields for every member (``physics_rate_hz`` …; a ``name`` is prefixed
-        ``"member i: "``).
+        ``"member i: "``; a ``seed`` is the formation's, member i flies :func:`member_seed`).
 
     Returns
     -------
     list of Scenario
     """
     scenarios = []
+    seed = int(overrides.get("seed", 0))
     for i, member in enumerate(member_requests(request)):
         data = dict(overrides)
         base = data.pop("name", None) or f"emulation of {member.satellite.name}: {member.satellite.maneuver.type}"
+        data["seed"] = member_seed(seed, i)
         scenarios.append(emulation_scenario(member, controller, name=f"member {i}: {base}", **data))
     return scenarios
+
+
+def member_seed(seed: int, member: int) -> int:
+    """Random seed of member ``member`` of a formation flown with ``seed``: its own stream of gusts and sensor noise.
+
+    Member 0 keeps ``seed``; member i > 0 gets ``SeedSequence([seed, i])``'s first 63-bit word, so no
+    two quadrotors share a noise sequence (identical noise would cancel in the pairs' relative
+    errors) and the seeds of one formation do not collide with those of a formation flown with
+    ``seed + 1``.
+
+    Parameters
+    ----------
+    seed : int
+        The formation's seed (the scenario field, default 0).
+    member : int
+        The member's index.
+
+    Returns
+    -------
+    int
+    """
+    if member == 0:
+        return int(seed)
+    return int(np.random.SeedSequence([int(seed), int(member)]).generate_state(1, np.uint64)[0] >> np.uint64(1))
 
 
 @dataclasses.dataclass
