@@ -445,7 +445,8 @@ def test_formation_scenarios_share_one_time_grid():
 
 @pytest.mark.parametrize("name", sorted(BASELINE["mapping_sha256"]))
 def test_a_single_satellites_mapping_and_dumps_are_those_computed_before_formations(name):
-    """Against SHA-256 of canonical JSON computed on the code before issue 29 (tests/data/formation_single_baseline.json)."""
+    """Against SHA-256 of canonical JSON computed on the code before issue 29 (tests/data/formation_single_baseline.json,
+    regenerated only for an intended change by scripts/pin_single_satellite_baseline.py)."""
     request = MappingRequest.model_validate_json((EXAMPLES / name).read_text())
     assert _canonical_sha(request.model_dump(mode="json")) == BASELINE["request_dump_sha256"][name]
     assert _canonical_sha(map_satellite(request).model_dump(mode="json")) == BASELINE["mapping_sha256"][name]
