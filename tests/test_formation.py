@@ -217,18 +217,22 @@ def test_the_docking_pairs_planned_range_is_the_v_bar_closed_form():
     assert pair.min_lab_separation_at_s == pytest.approx(30.0)
 
 
+LAB_AXES = [("along_track", "cross_track", "radial"), ("radial", "along_track", "cross_track"),
+            ("cross_track", "radial", "along_track"), ("-along_track", "-cross_track", "radial")]
+
+
 @settings(max_examples=12, deadline=None)
 @given(offset=st.lists(st.floats(-40.0, 40.0), min_size=3, max_size=3),
        radial=st.floats(5.0, 80.0), cross=st.floats(0.0, 80.0), phase=st.floats(-180.0, 180.0),
-       cross_phase=st.floats(-180.0, 180.0), centre=st.floats(-60.0, 60.0))
+       cross_phase=st.floats(-180.0, 180.0), centre=st.floats(-60.0, 60.0), lab_axes=st.sampled_from(LAB_AXES))
 def test_planned_minimum_separation_is_the_brute_force_minimum_over_the_samples(offset, radial, cross, phase, cross_phase,
-                                                                              centre):
+                                                                              centre, lab_axes):
     body = {"satellites": [
         {"preset": "cubesat_6u", "altitude_km": 500.0, "maneuver": {"type": "station_keeping", "offset_m": offset}},
         {"preset": "cubesat_3u", "altitude_km": 500.0,
          "maneuver": {"type": "circumnavigation", "radial_amplitude_m": radial, "cross_track_amplitude_m": cross,
                       "phase_deg": phase, "cross_track_phase_deg": cross_phase, "along_track_centre_m": centre}}],
-        "lab": {"emulation_mode": "replay", "min_separation_m": 1e-3}}
+        "lab": {"emulation_mode": "replay", "min_separation_m": 1e-3, "lab_axes": list(lab_axes)}}
     request = MappingRequest.model_validate(body)
     result = map_formation(request, samples=11)
     n = _mean_motion(500.0)
@@ -237,12 +241,32 @@ def test_planned_minimum_separation_is_the_brute_force_minimum_over_the_samples(
     chaser = np.column_stack([radial * np.cos(th), centre - 2 * radial * np.sin(th),
                               cross * np.cos(th + math.radians(cross_phase))])
     delta = chaser - np.asarray(offset)
-    lab_delta = result.length_scale * delta @ LabSpec().lab_from_lvlh.T   # lab x along-track, y cross, z radial
+    axis = {"radial": 0, "along_track": 1, "cross_track": 2}
+    lab_delta = result.length_scale * np.column_stack(  # the test's own axis permutation; lab z is vertical
+        [(-1.0 if name.startswith("-") else 1.0) * delta[:, axis[name.lstrip("-")]] for name in lab_axes])
     brute = np.sqrt(lab_delta[:, 0] ** 2 + lab_delta[:, 1] ** 2 + (lab_delta[:, 2] / 2.5) ** 2)
     pair = result.pairs[0]
     assert pair.min_lab_separation_m == pytest.approx(brute.min(), rel=1e-7, abs=1e-12)
     assert pair.planned_closest_approach_m == pytest.approx(np.linalg.norm(delta, axis=1).min(), rel=1e-7, abs=1e-9)
     assert separation_m(np.array([0.3, 0.4, 1.0]), 2.5) == pytest.approx(math.sqrt(0.25 + 0.16))
+
+
+def test_three_members_give_three_pairs_each_against_its_own_brute_force_range():
+    body = copy.deepcopy(INSPECTION)
+    body["satellites"].append({"preset": "cubesat_1u", "altitude_km": 500,
+                               "maneuver": {"type": "cross_track_oscillation", "amplitude_m": 30, "along_track_offset_m": 60}})
+    body["vehicles"].append("os4")
+    result = map_formation(MappingRequest.model_validate(body), samples=51)
+    assert [p.members for p in result.pairs] == [[0, 1], [0, 2], [1, 2]]
+    n = _mean_motion(500.0)
+    t = np.asarray(result.pairs[0].time_s) / result.time_scale
+    chaser = _cw_position([50.0, 0.0, 50.0, 0.0, -2 * n * 50.0, 0.0], n, t)
+    oscillator = np.column_stack([np.zeros_like(t), np.full_like(t, 60.0), 30.0 * np.cos(n * t)])
+    tracks = [np.zeros_like(chaser), chaser, oscillator]
+    for pair in result.pairs:
+        i, j = pair.members
+        np.testing.assert_allclose(pair.range_m, np.linalg.norm(tracks[i] - tracks[j], axis=1), rtol=1e-9, atol=1e-7)
+    assert len(result.members) == 3 and len({m.length_scale for m in result.members}) == 1
 
 
 # --- separation: placed apart or refused ----------------------------------------------------------
