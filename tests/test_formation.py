@@ -269,6 +269,35 @@ def test_three_members_give_three_pairs_each_against_its_own_brute_force_range()
     assert len(result.members) == 3 and len({m.length_scale for m in result.members}) == 1
 
 
+_MANEUVERS = st.one_of(
+    st.builds(lambda o: {"type": "station_keeping", "offset_m": o},
+              st.lists(st.sampled_from([0.0, -30.0, 25.0, 1e-300, 500.0]), min_size=3, max_size=3)),
+    st.builds(lambda a, c: {"type": "circumnavigation", "radial_amplitude_m": a, "cross_track_amplitude_m": c},
+              st.floats(1e-3, 2e3), st.floats(0.0, 2e3)),
+    st.builds(lambda y0, y1: {"type": "v_bar_approach", "start_along_track_m": y0, "end_along_track_m": y1},
+              st.floats(-1e3, -1.0), st.floats(-0.5, 1e3)))
+
+
+@settings(max_examples=15, deadline=None)
+@given(maneuvers=st.lists(_MANEUVERS, min_size=2, max_size=4), budget=st.floats(0.5, 600.0),
+       duration=st.one_of(st.none(), st.floats(10.0, 8.6e5)), mode=st.sampled_from(["in_the_loop", "replay"]),
+       limit=st.one_of(st.none(), st.floats(1e-3, 5.0)), ratio=st.floats(1.0, 10.0))
+def test_any_formation_is_mapped_or_refused_naming_a_field(maneuvers, budget, duration, mode, limit, ratio):
+    body = {"satellites": [{"preset": "cubesat_3u", "altitude_km": 500.0, "maneuver": m, "duration_s": duration}
+                           for m in maneuvers],
+            "lab": {"flight_time_budget_s": budget, "emulation_mode": mode, "min_separation_m": limit, "downwash_ratio": ratio}}
+    try:
+        request = MappingRequest.model_validate(body)
+        result = map_formation(request, samples=5)
+    except (ValidationError, ParameterError) as exc:
+        errors = validation_errors(exc) if isinstance(exc, ValidationError) else exc.errors
+        assert errors and all(e["loc"] for e in errors)
+        return
+    assert result.feasible == (not result.reasons)
+    assert len(result.pairs) == len(maneuvers) * (len(maneuvers) - 1) // 2
+    json.dumps(result.model_dump(mode="json"))
+
+
 # --- separation: placed apart or refused ----------------------------------------------------------
 
 def _inspection_unit_minimum() -> float:

@@ -45,10 +45,10 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel
+from pydantic import BaseModel, ValidationError
 
 import sim_core.simulate as simulation
-from sim_core.errors import ParameterError
+from sim_core.errors import ParameterError, field_path, validation_errors
 from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.judge import fly_satellite_twin
 from sim_core.satellite.mapping import OUTPUT_SAMPLES, MappingResult, Reason, map_emulation
@@ -109,7 +109,8 @@ def separation_m(delta_lab_m: Array, downwash_ratio: float) -> Array:
         over ``r`` for a vertical one.
     """
     d = np.asarray(delta_lab_m, dtype=float)
-    return np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2 + (d[..., 2] / downwash_ratio) ** 2)
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverged track is infinitely far (or NaN), quietly
+        return np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2 + (d[..., 2] / downwash_ratio) ** 2)
 
 
 def formation_size_m(satellites: Sequence[SatelliteSpec]) -> float:
@@ -228,9 +229,13 @@ def _plan(request: MappingRequest) -> _Plan:
                              f"places the LVLH origin (every member's anchor) at {np.round(origin_lab, 4).tolist()} m, "
                              "on or outside the flight volume")
     base = request.lab.model_dump()
-    member_lab = LabSpec.model_validate({
-        **base, "length_scale": float(length_scale), "time_scale": time_scale, "anchor": "target",
-        "hover_centre_m": tuple(float(c) for c in origin_lab), "formation_size_m": size, "min_separation_m": limit})
+    try:
+        member_lab = LabSpec.model_validate({
+            **base, "length_scale": float(length_scale), "time_scale": time_scale, "anchor": "target",
+            "hover_centre_m": tuple(float(c) for c in origin_lab), "formation_size_m": size, "min_separation_m": limit})
+    except ValidationError as exc:  # a shared scale outside what a lab may hold (e.g. λ_T under 1e-6)
+        detail = "; ".join(f"{field_path(e['loc'])}: {e['msg']}" for e in validation_errors(exc))
+        raise ParameterError("lab", f"the formation's shared map gives its members an invalid lab ({detail})") from None
     return _Plan(sm, size, default, fit, required, placed, limit, ratio, fine[0]["time_s"], plans, twins, twin_t,
                  tuple(member_lab for _ in sats), tuple(reasons))
 
