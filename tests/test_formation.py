@@ -24,7 +24,8 @@ from sim_core.errors import ParameterError, field_path, validation_errors
 from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.formation import (PLACEMENT_FILL_LIMIT, default_min_separation_m, fly_formation,
                                           formation_map, formation_metrics, formation_scenarios, formation_series,
-                                          map_formation, member_requests, pair_range_series, separation_m)
+                                          map_formation, member_requests, member_seed, pair_range_series,
+                                          separation_m)
 from sim_core.satellite.judge import fly_satellite_twin
 from sim_core.satellite.mapping import map_satellite
 from sim_core.satellite.request import MappingRequest
@@ -216,18 +217,22 @@ def test_the_docking_pairs_planned_range_is_the_v_bar_closed_form():
     assert pair.min_lab_separation_at_s == pytest.approx(30.0)
 
 
+LAB_AXES = [("along_track", "cross_track", "radial"), ("radial", "along_track", "cross_track"),
+            ("cross_track", "radial", "along_track"), ("-along_track", "-cross_track", "radial")]
+
+
 @settings(max_examples=12, deadline=None)
 @given(offset=st.lists(st.floats(-40.0, 40.0), min_size=3, max_size=3),
        radial=st.floats(5.0, 80.0), cross=st.floats(0.0, 80.0), phase=st.floats(-180.0, 180.0),
-       cross_phase=st.floats(-180.0, 180.0), centre=st.floats(-60.0, 60.0))
+       cross_phase=st.floats(-180.0, 180.0), centre=st.floats(-60.0, 60.0), lab_axes=st.sampled_from(LAB_AXES))
 def test_planned_minimum_separation_is_the_brute_force_minimum_over_the_samples(offset, radial, cross, phase, cross_phase,
-                                                                              centre):
+                                                                              centre, lab_axes):
     body = {"satellites": [
         {"preset": "cubesat_6u", "altitude_km": 500.0, "maneuver": {"type": "station_keeping", "offset_m": offset}},
         {"preset": "cubesat_3u", "altitude_km": 500.0,
          "maneuver": {"type": "circumnavigation", "radial_amplitude_m": radial, "cross_track_amplitude_m": cross,
                       "phase_deg": phase, "cross_track_phase_deg": cross_phase, "along_track_centre_m": centre}}],
-        "lab": {"emulation_mode": "replay", "min_separation_m": 1e-3}}
+        "lab": {"emulation_mode": "replay", "min_separation_m": 1e-3, "lab_axes": list(lab_axes)}}
     request = MappingRequest.model_validate(body)
     result = map_formation(request, samples=11)
     n = _mean_motion(500.0)
@@ -236,12 +241,61 @@ def test_planned_minimum_separation_is_the_brute_force_minimum_over_the_samples(
     chaser = np.column_stack([radial * np.cos(th), centre - 2 * radial * np.sin(th),
                               cross * np.cos(th + math.radians(cross_phase))])
     delta = chaser - np.asarray(offset)
-    lab_delta = result.length_scale * delta @ LabSpec().lab_from_lvlh.T   # lab x along-track, y cross, z radial
+    axis = {"radial": 0, "along_track": 1, "cross_track": 2}
+    lab_delta = result.length_scale * np.column_stack(  # the test's own axis permutation; lab z is vertical
+        [(-1.0 if name.startswith("-") else 1.0) * delta[:, axis[name.lstrip("-")]] for name in lab_axes])
     brute = np.sqrt(lab_delta[:, 0] ** 2 + lab_delta[:, 1] ** 2 + (lab_delta[:, 2] / 2.5) ** 2)
     pair = result.pairs[0]
     assert pair.min_lab_separation_m == pytest.approx(brute.min(), rel=1e-7, abs=1e-12)
     assert pair.planned_closest_approach_m == pytest.approx(np.linalg.norm(delta, axis=1).min(), rel=1e-7, abs=1e-9)
     assert separation_m(np.array([0.3, 0.4, 1.0]), 2.5) == pytest.approx(math.sqrt(0.25 + 0.16))
+
+
+def test_three_members_give_three_pairs_each_against_its_own_brute_force_range():
+    body = copy.deepcopy(INSPECTION)
+    body["satellites"].append({"preset": "cubesat_1u", "altitude_km": 500,
+                               "maneuver": {"type": "cross_track_oscillation", "amplitude_m": 30, "along_track_offset_m": 60}})
+    body["vehicles"].append("os4")
+    result = map_formation(MappingRequest.model_validate(body), samples=51)
+    assert [p.members for p in result.pairs] == [[0, 1], [0, 2], [1, 2]]
+    n = _mean_motion(500.0)
+    t = np.asarray(result.pairs[0].time_s) / result.time_scale
+    chaser = _cw_position([50.0, 0.0, 50.0, 0.0, -2 * n * 50.0, 0.0], n, t)
+    oscillator = np.column_stack([np.zeros_like(t), np.full_like(t, 60.0), 30.0 * np.cos(n * t)])
+    tracks = [np.zeros_like(chaser), chaser, oscillator]
+    for pair in result.pairs:
+        i, j = pair.members
+        np.testing.assert_allclose(pair.range_m, np.linalg.norm(tracks[i] - tracks[j], axis=1), rtol=1e-9, atol=1e-7)
+    assert len(result.members) == 3 and len({m.length_scale for m in result.members}) == 1
+
+
+_MANEUVERS = st.one_of(
+    st.builds(lambda o: {"type": "station_keeping", "offset_m": o},
+              st.lists(st.sampled_from([0.0, -30.0, 25.0, 1e-300, 500.0]), min_size=3, max_size=3)),
+    st.builds(lambda a, c: {"type": "circumnavigation", "radial_amplitude_m": a, "cross_track_amplitude_m": c},
+              st.floats(1e-3, 2e3), st.floats(0.0, 2e3)),
+    st.builds(lambda y0, y1: {"type": "v_bar_approach", "start_along_track_m": y0, "end_along_track_m": y1},
+              st.floats(-1e3, -1.0), st.floats(-0.5, 1e3)))
+
+
+@settings(max_examples=15, deadline=None)
+@given(maneuvers=st.lists(_MANEUVERS, min_size=2, max_size=4), budget=st.floats(0.5, 600.0),
+       duration=st.one_of(st.none(), st.floats(10.0, 8.6e5)), mode=st.sampled_from(["in_the_loop", "replay"]),
+       limit=st.one_of(st.none(), st.floats(1e-3, 5.0)), ratio=st.floats(1.0, 10.0))
+def test_any_formation_is_mapped_or_refused_naming_a_field(maneuvers, budget, duration, mode, limit, ratio):
+    body = {"satellites": [{"preset": "cubesat_3u", "altitude_km": 500.0, "maneuver": m, "duration_s": duration}
+                           for m in maneuvers],
+            "lab": {"flight_time_budget_s": budget, "emulation_mode": mode, "min_separation_m": limit, "downwash_ratio": ratio}}
+    try:
+        request = MappingRequest.model_validate(body)
+        result = map_formation(request, samples=5)
+    except (ValidationError, ParameterError) as exc:
+        errors = validation_errors(exc) if isinstance(exc, ValidationError) else exc.errors
+        assert errors and all(e["loc"] for e in errors)
+        return
+    assert result.feasible == (not result.reasons)
+    assert len(result.pairs) == len(maneuvers) * (len(maneuvers) - 1) // 2
+    json.dumps(result.model_dump(mode="json"))
 
 
 # --- separation: placed apart or refused ----------------------------------------------------------
@@ -310,9 +364,15 @@ def flown():
         calls.append(len(scenarios))
         return real(scenarios, *args, **kwargs)
 
+    too_close = copy.deepcopy(DOCKING)  # ends 10 m behind at the docking example's λ_L: 0.36 m in the lab
+    too_close["satellites"][1]["maneuver"]["end_along_track_m"] = -10.0
+    weak = copy.deepcopy(DOCKING)       # 0.1 mN: the chaser's satellite cannot fly its approach
+    weak["satellites"][1]["thrust_max_n"] = 1e-4
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(simulation, "simulate_batch", counting)
-        runs = {name: fly_formation(_request(data)) for name, data in (("inspection", INSPECTION), ("docking", DOCKING))}
+        runs = {name: fly_formation(request) for name, request in (
+            ("inspection", _request(INSPECTION)), ("docking", _request(DOCKING)),
+            ("too_close", _request(too_close, length_scale=0.036)), ("weak", _request(weak)))}
     single = MappingRequest.model_validate_json((EXAMPLES / "circumnavigation_3u.json").read_text())
     single_run = simulation.simulate(emulation_scenario(single, controller="integral_lqr"))
     return {"runs": runs, "calls": calls, "single": single_run}
@@ -327,7 +387,7 @@ def test_the_examples_fly_faithful(flown, name):
 
 
 def test_the_members_fly_as_one_batch(flown):
-    assert flown["calls"] == [2, 2]  # one simulate_batch call per formation, with every member
+    assert flown["calls"] == [2, 2, 2, 2]  # one simulate_batch call per formation, with every member
     for formation in flown["runs"].values():
         assert all(run.batch is formation.batch for run in formation.runs)
         assert [run.index for run in formation.runs] == [0, 1]
@@ -376,6 +436,26 @@ def test_no_flight_of_a_faithful_formation_comes_closer_than_the_limit(flown, na
     assert formation.metrics["pairs"][0]["min_lab_distance_m"] == pytest.approx(np.linalg.norm(delta, axis=1).min())
 
 
+def test_a_flight_that_comes_closer_than_the_limit_is_not_faithful(flown):
+    formation = flown["runs"]["too_close"]
+    metrics = formation.metrics
+    assert [m["verdict"] for m in metrics["members"]] == ["faithful", "faithful"]  # each alone is fine
+    pair = metrics["pairs"][0]
+    delta = formation.runs[0].states[:, 0:3] - formation.runs[1].states[:, 0:3]
+    flown_separation = np.sqrt(delta[:, 0] ** 2 + delta[:, 1] ** 2 + (delta[:, 2] / 2.5) ** 2)
+    assert pair["min_lab_separation_m"] == pytest.approx(flown_separation.min(), rel=1e-12)
+    assert pair["min_lab_separation_m"] == pytest.approx(0.36, rel=1e-2)
+    assert pair["verdict"] == "degraded" and metrics["formation_verdict"] == "degraded"
+    assert any("came within" in r and "satellites[0] and satellites[1]" in r for r in metrics["reasons"])
+
+
+def test_a_member_whose_satellite_misses_its_maneuver_fails_the_formation(flown):
+    metrics = flown["runs"]["weak"].metrics
+    assert metrics["members"][1]["verdict"] == "infeasible"
+    assert metrics["formation_verdict"] == "failed"
+    assert any(r.startswith("satellites[1]: ") for r in metrics["reasons"])
+
+
 def test_a_tighter_tolerance_degrades_the_formation_on_its_pair(flown):
     formation = flown["runs"]["docking"]
     strict = _request(DOCKING, fidelity_tolerance_percent=1e-4)
@@ -396,6 +476,17 @@ def test_one_csv_table_holds_every_member_with_a_member_column(flown):
     np.testing.assert_array_equal(table[rows:, 1:], single_table)
 
 
+def test_each_member_flies_its_own_vehicle_plant_and_noise_stream():
+    body = copy.deepcopy(DOCKING)
+    body["vehicles"] = ["os4", {"preset": "os4", "mass_kg": 0.7}]
+    body["plants"] = [{"mass_scale": 1.02}, {"mass_scale": 0.97}]
+    scenarios = formation_scenarios(MappingRequest.model_validate(body), seed=7)
+    assert [s.vehicle.mass_kg for s in scenarios] == [None, 0.7]
+    assert [s.plant.mass_scale for s in scenarios] == [1.02, 0.97]
+    assert scenarios[0].seed == 7 and scenarios[1].seed == member_seed(7, 1) != 7
+    assert len({member_seed(seed, i) for seed in range(20) for i in range(8)}) == 160
+
+
 def test_formation_scenarios_share_one_time_grid():
     scenarios = formation_scenarios(_request(DOCKING), physics_rate_hz=500.0)
     assert len({(s.duration_s, s.physics_rate_hz, s.control_rate_hz) for s in scenarios}) == 1
@@ -407,7 +498,8 @@ def test_formation_scenarios_share_one_time_grid():
 
 @pytest.mark.parametrize("name", sorted(BASELINE["mapping_sha256"]))
 def test_a_single_satellites_mapping_and_dumps_are_those_computed_before_formations(name):
-    """Against SHA-256 of canonical JSON computed on the code before issue 29 (tests/data/formation_single_baseline.json)."""
+    """Against SHA-256 of canonical JSON computed on the code before issue 29 (tests/data/formation_single_baseline.json,
+    regenerated only for an intended change by scripts/pin_single_satellite_baseline.py)."""
     request = MappingRequest.model_validate_json((EXAMPLES / name).read_text())
     assert _canonical_sha(request.model_dump(mode="json")) == BASELINE["request_dump_sha256"][name]
     assert _canonical_sha(map_satellite(request).model_dump(mode="json")) == BASELINE["mapping_sha256"][name]

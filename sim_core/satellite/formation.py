@@ -45,15 +45,15 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel
+from pydantic import BaseModel, ValidationError
 
 import sim_core.simulate as simulation
-from sim_core.errors import ParameterError
+from sim_core.errors import ParameterError, field_path, validation_errors
 from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.judge import fly_satellite_twin
 from sim_core.satellite.mapping import OUTPUT_SAMPLES, MappingResult, Reason, map_emulation
 from sim_core.satellite.request import MappingRequest
-from sim_core.satellite.similarity import (SimilarityMap, _geometry, planned_twin_track_m,
+from sim_core.satellite.similarity import (TWIN_CONTROL_PERIOD_S, SimilarityMap, _geometry, planned_twin_track_m,
                                            satellite_samples, similarity_map)
 from sim_core.satellite.specification import LabSpec, SatelliteSpec
 from sim_core.satellite.vehicle_loop import VehicleResponse
@@ -64,7 +64,7 @@ from sim_core.vehicle import VehicleParameters
 Array = NDArray[np.float64]
 __all__ = ["PLACEMENT_FILL_LIMIT", "SEPARATION_PER_ARM_LENGTH", "default_min_separation_m", "separation_m",
            "formation_map", "member_requests", "map_formation", "FormationMappingResult", "PlannedPair",
-           "formation_scenarios", "fly_formation", "FormationRun", "formation_metrics", "formation_series",
+           "formation_scenarios", "member_seed", "fly_formation", "FormationRun", "formation_metrics", "formation_series",
            "pair_range_series", "formation_size_m"]
 PLACEMENT_FILL_LIMIT = 0.99
 """Largest share of the volume-filling λ_L that placing a formation apart may raise λ_L to."""
@@ -109,7 +109,8 @@ def separation_m(delta_lab_m: Array, downwash_ratio: float) -> Array:
         over ``r`` for a vertical one.
     """
     d = np.asarray(delta_lab_m, dtype=float)
-    return np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2 + (d[..., 2] / downwash_ratio) ** 2)
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverged track is infinitely far (or NaN), quietly
+        return np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2 + (d[..., 2] / downwash_ratio) ** 2)
 
 
 def formation_size_m(satellites: Sequence[SatelliteSpec]) -> float:
@@ -172,7 +173,7 @@ def _plan(request: MappingRequest) -> _Plan:
     twins = twin_t = None
     if lab.emulation_mode == "in_the_loop":
         twins = np.stack([planned_twin_track_m(s, sized_lab, request.satellite_controller) for s in sats])
-        twin_t = np.arange(twins.shape[1]) * (0.01 / time_scale)  # the twin's control period (similarity.TWIN_CONTROL_PERIOD_S)
+        twin_t = np.arange(twins.shape[1]) * (TWIN_CONTROL_PERIOD_S / time_scale)
     geo = _geometry(plans.reshape(-1, 3), lab, None if twins is None else twins.reshape(-1, 3))
     fit = geo.fit_length_scale
     default = float(lab.length_scale if lab.length_scale is not None else lab.fill_fraction * fit)
@@ -228,9 +229,13 @@ def _plan(request: MappingRequest) -> _Plan:
                              f"places the LVLH origin (every member's anchor) at {np.round(origin_lab, 4).tolist()} m, "
                              "on or outside the flight volume")
     base = request.lab.model_dump()
-    member_lab = LabSpec.model_validate({
-        **base, "length_scale": float(length_scale), "time_scale": time_scale, "anchor": "target",
-        "hover_centre_m": tuple(float(c) for c in origin_lab), "formation_size_m": size, "min_separation_m": limit})
+    try:
+        member_lab = LabSpec.model_validate({
+            **base, "length_scale": float(length_scale), "time_scale": time_scale, "anchor": "target",
+            "hover_centre_m": tuple(float(c) for c in origin_lab), "formation_size_m": size, "min_separation_m": limit})
+    except ValidationError as exc:  # a shared scale outside what a lab may hold (e.g. λ_T under 1e-6)
+        detail = "; ".join(f"{field_path(e['loc'])}: {e['msg']}" for e in validation_errors(exc))
+        raise ParameterError("lab", f"the formation's shared map gives its members an invalid lab ({detail})") from None
     return _Plan(sm, size, default, fit, required, placed, limit, ratio, fine[0]["time_s"], plans, twins, twin_t,
                  tuple(member_lab for _ in sats), tuple(reasons))
 
@@ -396,18 +401,44 @@ def formation_scenarios(request: MappingRequest, controller: Any = "integral_lqr
         The quadrotors' controller (as :func:`~sim_core.satellite.emulation.emulation_scenario`).
     **overrides
         Top-level scenario fields for every member (``physics_rate_hz`` …; a ``name`` is prefixed
-        ``"member i: "``).
+        ``"member i: "``; a ``seed`` is the formation's, member i flies :func:`member_seed`).
 
     Returns
     -------
     list of Scenario
     """
     scenarios = []
+    seed = int(overrides.get("seed", 0))
     for i, member in enumerate(member_requests(request)):
         data = dict(overrides)
         base = data.pop("name", None) or f"emulation of {member.satellite.name}: {member.satellite.maneuver.type}"
+        data["seed"] = member_seed(seed, i)
         scenarios.append(emulation_scenario(member, controller, name=f"member {i}: {base}", **data))
     return scenarios
+
+
+def member_seed(seed: int, member: int) -> int:
+    """Random seed of member ``member`` of a formation flown with ``seed``: its own stream of gusts and sensor noise.
+
+    Member 0 keeps ``seed``; member i > 0 gets ``SeedSequence([seed, i])``'s first 63-bit word, so no
+    two quadrotors share a noise sequence (identical noise would cancel in the pairs' relative
+    errors) and the seeds of one formation do not collide with those of a formation flown with
+    ``seed + 1``.
+
+    Parameters
+    ----------
+    seed : int
+        The formation's seed (the scenario field, default 0).
+    member : int
+        The member's index.
+
+    Returns
+    -------
+    int
+    """
+    if member == 0:
+        return int(seed)
+    return int(np.random.SeedSequence([int(seed), int(member)]).generate_state(1, np.uint64)[0] >> np.uint64(1))
 
 
 @dataclasses.dataclass
@@ -536,6 +567,7 @@ def _pair_metrics(tracks: _Tracks, i: int, j: int, limit: float, ratio: float, t
         "range_error_m": float(err.max()),
         "max_range_rate_error_m_s": float(np.abs(flown_rate - twin_rate)[valid].max()),
         "twin_plan_range_error_percent": 100.0 * float(np.abs(twin - plan)[valid].max()) / scale if scale > 0 else None,
+        "plan_range_error_percent": 100.0 * float(np.abs(flown - plan)[valid].max()) / scale if scale > 0 else None,
         "closest_approach_m": float(flown[valid].min()),
         "twin_closest_approach_m": float(twin[valid].min()),
         "min_lab_separation_m": float(lab_sep[k]),
@@ -578,7 +610,8 @@ def formation_metrics(request: MappingRequest, scenarios: Sequence[Scenario], ru
         ``members`` (each run's ``metrics["emulation"]``); ``pairs``, each with ``members [i, j]``,
         ``max_range_error_percent`` (the flown range mapped back to orbit against the twins' range,
         % of the pair's planned maximum range), ``range_error_m``, ``max_range_rate_error_m_s``,
-        ``twin_plan_range_error_percent`` (the twins' range against the plan's), ``closest_approach_m``
+        ``twin_plan_range_error_percent`` (the twins' range against the plan's), ``plan_range_error_percent``
+        (the flown range against the plan's), ``closest_approach_m``
         (flown, orbit m), ``twin_closest_approach_m``, ``planned_closest_approach_m``,
         ``planned_max_range_m``, ``min_lab_separation_m`` (flown, lab m, separation ellipsoid) at
         ``min_lab_separation_at_s`` (lab s), ``min_lab_distance_m`` (plain), ``min_separation_m``,
