@@ -57,7 +57,12 @@ def flown():
 
 
 def test_a_single_satellite_maps_to_the_same_json_as_before(tmp_path, capsys):
-    """``quadsat map --brief`` of a single-satellite example: the JSON the tree before formations printed."""
+    """``quadsat map --brief`` of a single-satellite example: the JSON the tree before formations printed.
+
+    The pin is ``quadsat map examples/satellite/circumnavigation_3u.json --brief`` of main before the
+    formation branches; a change to the single-satellite mapping that is meant (another branch's)
+    regenerates it with that command on a tree without the formation dispatch, in a commit of its own.
+    """
     out = tmp_path / "r.json"
     assert main(["map", str(SINGLE), "--brief", "--out", str(out)]) == 0
     assert json.loads(out.read_text()) == json.loads(PINNED_SINGLE_BRIEF.read_text())
@@ -288,6 +293,7 @@ MC = {"runs": 3, "seed": 7, "mass_scale": {"std": 0.05}, "satellite_mass_scale":
 
 
 def test_monte_carlo_draws_every_members_quadrotor_and_satellite_and_flies_them_as_one_batch():
+    from sim_core.satellite.formation import formation_scenarios
     from sim_core.satellite.formation_batch import FormationBatchSpec, expand_formation, run_formation_chunk
 
     spec = FormationBatchSpec.model_validate({"formation": short_formation(), "physics_rate_hz": RATE_HZ,
@@ -297,6 +303,10 @@ def test_monte_carlo_draws_every_members_quadrotor_and_satellite_and_flies_them_
     satellites = [[m.reference.perturbation.mass_scale for m in members] for members in draws]
     assert len({x for row in masses for x in row}) == spec.size * spec.member_count  # every member drawn
     assert len({x for row in satellites for x in row}) == spec.size * spec.member_count
+    seeds = [m.seed for members in draws for m in members]  # every quadrotor of every draw its own noise
+    assert len(set(seeds)) == len(seeds)
+    assert [m.seed for m in draws[2]] == [s.seed for s in formation_scenarios(spec.formation, seed=2,
+                                                                              physics_rate_hz=RATE_HZ)]
     records = run_formation_chunk(spec, 0, spec.size)
     assert [r["draw"] for r in records] == list(range(spec.size))
     for record, members in zip(records, draws):

@@ -110,15 +110,20 @@ def expand_formation(spec: FormationBatchSpec, start: int = 0, stop: int | None 
     list of list of Scenario
         Per draw, its M member scenarios in member order: member ``m`` of draw ``d`` has the
         ``d·M + m``-th sample of every distribution in its ``plant`` (and its satellite reference's
-        ``perturbation``), seed ``seed + d·M + m`` and the name ``"<member's name> #d"``.
+        ``perturbation``), the name ``"<member's name> #d"`` and the seed member ``m`` of a formation
+        flown with seed ``seed + d`` flies (:func:`sim_core.satellite.formation.member_seed`: every
+        quadrotor of every draw its own noise stream).
 
     Raises
     ------
     ParameterError
         A drawn plant that is impossible, located under ``monte_carlo`` and naming the draw and member.
     """
+    from sim_core.satellite.formation import member_seed
+
     stop = spec.size if stop is None else min(stop, spec.size)
     nominal = list(nominal_scenarios(spec) if nominal is None else nominal)
+    formation_seed = nominal[0].seed  # member 0 flies the formation's seed
     count = len(nominal)
     plants, satellites = _draw_plants(spec.monte_carlo.model_copy(update={"runs": spec.size * count}))
     draws: list[list[Scenario]] = []
@@ -128,7 +133,7 @@ def expand_formation(spec: FormationBatchSpec, start: int = 0, stop: int | None 
             k = draw * count + m
             update: dict[str, Any] = {
                 "plant": base.plant.model_copy(update={f: float(v[k]) for f, v in plants.items()}),
-                "seed": (base.seed + k) % 2**63, "name": f"{base.name} #{draw}"}
+                "seed": member_seed((formation_seed + draw) % 2**63, m), "name": f"{base.name} #{draw}"}
             if satellites:
                 perturbation = base.reference.perturbation.model_copy(update={
                     f: (tuple(float(c) for c in v[k]) if v.ndim == 2 else float(v[k])) for f, v in satellites.items()})
