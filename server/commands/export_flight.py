@@ -267,7 +267,12 @@ def export_formation(args: argparse.Namespace, request: Any, options: FlightExpo
         if flown is not None:
             summary["simulated_tracking"] = tracking_report(scenario, flown)
         members.append(summary)
-    return {"formation": name, "source": "formation request", "out": str(Path(args.out).resolve()), "members": members}
+    out: dict[str, Any] = {"formation": name, "source": "formation request", "out": str(Path(args.out).resolve()),
+                           "emulation_mode": request.lab.emulation_mode, "members": members}
+    if request.lab.emulation_mode == "in_the_loop":
+        out["note"] = ("each export is its member's planned lab trajectory (what replay mode tracks); the "
+                       "satellites' in-the-loop GNC does not run on the vehicles")
+    return out
 
 
 class MemberRefused(Exception):
