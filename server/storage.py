@@ -36,8 +36,9 @@ ordinary runs plus one row of the ``formations`` table that links them: the requ
 formation metrics, the pairs' range series and the member run ids in member order
 (:meth:`Storage.add_formation`). The ``runs`` table is unchanged, so a database written before
 formations existed opens as it is (the new table is created beside it). Deleting a formation
-deletes its member runs; a member run deleted on its own (or pruned) leaves the formation's row,
-whose ``members`` then name a run that is gone.
+deletes its member runs, and retention (:meth:`Storage.prune`) takes a formation with its member
+runs as one item; a member run deleted on its own (``DELETE /api/runs/{member id}``) leaves the
+formation's row, whose ``members`` then name a run that is gone.
 """
 from __future__ import annotations
 
@@ -821,10 +822,21 @@ class Storage:
         and they take at most ``max_mb`` MiB; queued and running batches are never touched, nor is
         the newest item (so the run a client was just answered about is there to read).
 
+        A formation goes as one item with its member runs (it counts as its members' runs and their
+        bytes plus its pair series): a pruned formation leaves no member behind, nor a member its
+        formation.
+
+        Parameters
+        ----------
+        max_items : int, optional
+            Most runs and finished batches kept.
+        max_mb : float, optional
+            Most MiB of series and batch members kept.
+
         Returns
         -------
         list of (kind, id)
-            What was deleted, oldest first (kind ``"run"`` or ``"batch"``).
+            What was deleted, oldest first (kind ``"run"``, ``"formation"`` or ``"batch"``).
         """
         if max_items is None and max_mb is None:
             return []
@@ -837,19 +849,32 @@ class Storage:
                                       .where(BatchRow.status.in_(FINISHED_BATCH_STATES))).all()
             running_bytes = sum(int(member_bytes.get(b, 0) or 0) for b in session.scalars(
                 select(BatchRow.id).where(BatchRow.status.in_(ACTIVE_BATCH_STATES))).all())
-        items = sorted([(_aware(t), "run", i, int(n or 0)) for t, i, n in runs]
-                       + [(_aware(t), "batch", i, int(member_bytes.get(i, 0) or 0)) for t, i in batches])
-        count = len(items)
+            formations = session.execute(select(FormationRow.created_at, FormationRow.id, FormationRow.members_json,
+                                                func.length(FormationRow.pairs_json))).all()
+        run_bytes = {i: int(n or 0) for _, i, n in runs}
+        grouped: list[tuple[datetime, str, str, int, int]] = []  # (time, kind, id, bytes, runs it holds)
+        in_formation: set[str] = set()
+        for t, formation_id, members_json, pairs_bytes in formations:
+            members = [m["run_id"] for m in json.loads(members_json) if m["run_id"] in run_bytes]
+            in_formation.update(members)
+            grouped.append((_aware(t), "formation", formation_id,
+                            sum(run_bytes[m] for m in members) + int(pairs_bytes or 0), len(members)))
+        items = sorted([(_aware(t), "run", i, int(n or 0), 1) for t, i, n in runs if i not in in_formation]
+                       + [(_aware(t), "batch", i, int(member_bytes.get(i, 0) or 0), 1) for t, i in batches]
+                       + grouped)
+        count = sum(item[4] for item in items)
         size = sum(item[3] for item in items) + running_bytes
         limit_bytes = math.inf if max_mb is None else max_mb * 2**20
         limit_items = math.inf if max_items is None else max_items
         deleted: list[tuple[str, str]] = []
-        for _, kind, item_id, nbytes in items[:-1]:  # the newest item (the run just answered) always stays
+        delete_item = {"run": self.delete_run, "formation": self.delete_formation,
+                       "batch": lambda item_id: self.delete_batch(item_id, only_finished=True)}
+        for _, kind, item_id, nbytes, held in items[:-1]:  # the newest item (the run just answered) always stays
             if count <= limit_items and size <= limit_bytes:
                 break
-            if (self.delete_run(item_id) if kind == "run" else self.delete_batch(item_id, only_finished=True)):
+            if delete_item[kind](item_id):
                 deleted.append((kind, item_id))
-            count -= 1
+            count -= held
             size -= nbytes
         return deleted
 

@@ -390,3 +390,29 @@ def test_export_flight_writes_one_mavlink_stream_per_vehicle(formation_file, tmp
         assert targets == {member["member"] + 1}
         assert (out / f"member{member['member']}-{member['vehicle']}-setpoints.csv").read_text().startswith(
             f"# vehicle: member {member['member']}")
+
+
+def test_retention_prunes_a_formation_with_its_member_runs(tmp_path):
+    from server.storage import Storage
+
+    storage = Storage(f"sqlite:///{tmp_path / 'q.db'}")
+    try:
+        def run(run_id: str) -> None:
+            storage.add_run(run_id, name=run_id, status="completed", scenario={}, metrics={}, controller={},
+                            wall_time_s=0.0, record_every=1, series=np.ones((10, 2)), columns=("t", "x"))
+
+        run("a")
+        run("b")
+        run("c")
+        storage.add_formation("f", name="f", status="completed", request={}, controller="pd", mapping={}, metrics={},
+                              pairs=[], wall_time_s=0.0,
+                              members=[{"index": i, "run_id": r, "name": r, "vehicle": "os4", "status": "completed"}
+                                       for i, r in enumerate(("b", "c"))])
+        run("d")
+        assert storage.prune(max_items=3) == [("run", "a")]  # a, the formation's two runs, d: four
+        assert storage.get_formation("f") is not None and storage.get_run("b") is not None
+        assert storage.prune(max_items=1) == [("formation", "f")]
+        assert storage.get_formation("f") is None
+        assert storage.get_run("b") is None and storage.get_run("c") is None and storage.get_run("d") is not None
+    finally:
+        storage.close()
