@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from hypothesis import given
+from hypothesis import strategies as st
 
 from server.app import create_app
 from server.cli import main
@@ -416,3 +418,38 @@ def test_retention_prunes_a_formation_with_its_member_runs(tmp_path):
         assert storage.get_run("b") is None and storage.get_run("c") is None and storage.get_run("d") is not None
     finally:
         storage.close()
+
+
+@given(length=st.integers(0, 5000), points=st.integers(2, 600))
+def test_thinning_keeps_both_ends_evenly_within_the_limit(length, points):
+    from server.formations import thinned
+
+    values = list(range(length))
+    out = thinned(values, points)
+    if length <= points:
+        assert out == values
+        return
+    assert out[0] == 0 and out[-1] == length - 1 and len(out) <= points
+    steps = np.diff(out[:-1])
+    assert len(set(steps.tolist())) <= 1  # evenly spaced but for the kept last sample
+
+
+@given(rows=st.lists(st.integers(1, 40), min_size=1, max_size=6))
+def test_member_series_stacks_every_members_rows_under_its_index(rows):
+    from server.formations import member_series
+
+    class Run:
+        def __init__(self, index: int, count: int) -> None:
+            self.table = np.column_stack([np.arange(count, dtype=float), np.full(count, 10.0 * index)])
+
+        def extended_series(self):
+            return ("t", "x"), self.table
+
+    runs = [Run(i, n) for i, n in enumerate(rows)]
+    columns, table = member_series(runs)
+    assert columns == ("member", "t", "x")
+    assert table.shape == (sum(rows), 3)
+    for index, count in enumerate(rows):
+        mine = table[table[:, 0] == index]
+        assert len(mine) == count and (mine[:, 2] == 10.0 * index).all()
+        np.testing.assert_array_equal(mine[:, 1:], runs[index].table)
