@@ -305,23 +305,26 @@ def formation_plan(run: FormationRunRequest, settings: Any) -> tuple[list[Scenar
     return scenarios, record_every, overrides
 
 
-def _fly_and_store_formation(state: AppState, formation_id: str, run: FormationRunRequest, record_every: int,
-                             overrides: dict[str, Any], free_simulator: Callable[[], None],
-                             timings: dict[str, float]):
-    """One worker thread: fly every member as one batch, free the simulator, store the members and the formation."""
-    from sim_core.satellite.formation import fly_formation, map_formation, member_requests
+def _fly_and_store_formation(state: AppState, formation_id: str, run: FormationRunRequest, scenarios: list[Scenario],
+                             record_every: int, free_simulator: Callable[[], None], timings: dict[str, float]):
+    """One worker thread: fly every member as one batch (as ``fly_formation`` does, on the scenarios
+    :func:`formation_plan` checked), free the simulator, store the members and the formation."""
+    from sim_core.satellite.formation import FormationRun, formation_metrics, map_formation, member_requests
+    from sim_core.simulate import simulate_batch
 
     request = run.formation
     start = time.perf_counter()
     try:
         try:
-            flown = fly_formation(request, controller=run.controller, record_every=record_every, **overrides)
+            batch = simulate_batch(scenarios, record_every=record_every)
         except (ValidationError, ParameterError) as exc:
             raise _located(exc, "formation") from None
     finally:
         free_simulator()
     timings["simulate"] = time.perf_counter() - start
     start = time.perf_counter()
+    runs = list(batch)
+    flown = FormationRun(scenarios, runs, batch, formation_metrics(request, scenarios, runs))
     mapped = map_formation(request, samples=2)
     mapping = {"feasible": mapped.feasible, "length_scale": mapped.length_scale, "time_scale": mapped.time_scale,
                "min_separation_m": mapped.min_separation_m, "downwash_ratio": mapped.downwash_ratio,
@@ -388,14 +391,15 @@ async def create_formation_run(run: FormationRunRequest, request: Request, backg
     """
     start = time.perf_counter()
     settings = state.settings
-    _, record_every, overrides = formation_plan(run, settings)
+    # building the members' scenarios plans the formation (a few hundred ms): off the event loop
+    scenarios, record_every, _ = await run_in_threadpool(formation_plan, run, settings)
     formation_id = uuid.uuid4().hex
     timings: dict[str, float] = {}
     try:
         async with state.run_slots.slot(request.is_disconnected) as free_simulator:
             timings["wait"] = time.perf_counter() - start
-            flown, stored = await run_in_threadpool(_fly_and_store_formation, state, formation_id, run, record_every,
-                                                    overrides, free_simulator, timings)
+            flown, stored = await run_in_threadpool(_fly_and_store_formation, state, formation_id, run, scenarios,
+                                                    record_every, free_simulator, timings)
     except ClientGone as exc:
         log.info("formation %s not flown: %s", formation_id, exc)
         raise RequestError(499, "client closed the request before its formation started") from None
