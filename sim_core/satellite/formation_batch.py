@@ -27,8 +27,10 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from sim_core.controllers import ControllerSettings
 from sim_core.errors import ParameterError
+from sim_core.satellite.formation import formation_metrics, formation_scenarios, member_seed
 from sim_core.satellite.request import MappingRequest
 from sim_core.scenario import MAX_PHYSICS_RATE_HZ, Scenario
+from sim_core.simulate import build_controller, simulate_batch
 from sim_core.uncertainty import MonteCarloSpec, _draw_plants, member_record_every, summarize
 
 FORMATION_LABELS = ("formation_verdict",)
@@ -85,8 +87,6 @@ def nominal_scenarios(spec: FormationBatchSpec) -> list[Scenario]:
     list of Scenario
         :func:`sim_core.satellite.formation.formation_scenarios` of the spec's request and controller.
     """
-    from sim_core.satellite.formation import formation_scenarios
-
     return formation_scenarios(spec.formation, controller=spec.controller, **spec.overrides())
 
 
@@ -119,8 +119,6 @@ def expand_formation(spec: FormationBatchSpec, start: int = 0, stop: int | None 
     ParameterError
         A drawn plant that is impossible, located under ``monte_carlo`` and naming the draw and member.
     """
-    from sim_core.satellite.formation import member_seed
-
     stop = spec.size if stop is None else min(stop, spec.size)
     nominal = list(nominal_scenarios(spec) if nominal is None else nominal)
     formation_seed = nominal[0].seed  # member 0 flies the formation's seed
@@ -225,9 +223,6 @@ def run_formation_chunk(spec: FormationBatchSpec, start: int, stop: int, chunk_s
     ParameterError
         As :func:`expand_formation`.
     """
-    from sim_core.satellite.formation import formation_metrics
-    from sim_core.simulate import build_controller, simulate_batch
-
     nominal = nominal_scenarios(spec)
     draws = expand_formation(spec, start, stop, nominal)
     if not draws:
