@@ -288,6 +288,9 @@ def test_the_openapi_document_publishes_both_bodies_of_post_runs(app_client):
     schemas = spec["components"]["schemas"]
     assert "FormationRunRequest" in schemas and "FormationRunOut" in schemas
     assert "formation" in schemas["FormationRunRequest"]["required"]
+    batches = spec["paths"]["/api/batches"]["post"]["requestBody"]["content"]["application/json"]["schema"]
+    assert {item["$ref"].rsplit("/", 1)[1] for item in batches["oneOf"]} == {"BatchSpec", "FormationBatchSpec"}
+    assert {"formation", "monte_carlo"} <= set(schemas["FormationBatchSpec"]["required"])
 
 
 # --- Monte Carlo -----------------------------------------------------------------------------------
