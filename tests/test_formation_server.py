@@ -456,3 +456,33 @@ def test_member_series_stacks_every_members_rows_under_its_index(rows):
         mine = table[table[:, 0] == index]
         assert len(mine) == count and (mine[:, 2] == 10.0 * index).all()
         np.testing.assert_array_equal(mine[:, 1:], runs[index].table)
+
+
+def test_export_flight_of_a_formation_stored_on_a_server(app_client, posted, tmp_path, capsys, monkeypatch):
+    import urllib.error
+
+    from sim_core.flight.crazyflie import read_trajectory_csv
+
+    client, _ = app_client
+
+    def urlopen(request, timeout):  # the CLI's HTTP client, answered by the test server
+        answer = client.get(request.full_url.split("http://quadsat.test", 1)[1])
+        if answer.status_code != 200:
+            raise urllib.error.HTTPError(request.full_url, answer.status_code, "error", {}, None)
+        return io.BytesIO(answer.content)
+
+    monkeypatch.setattr("server.commands.export_flight.urllib.request.urlopen", urlopen)
+    out = tmp_path / "stored"
+    assert main(["export-flight", posted["id"], "--server", "http://quadsat.test", "--format", "crazyflie",
+                 "--out", str(out), "--force"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["formation_id"] == posted["id"]
+    assert [m["run_id"] for m in summary["members"]] == posted["member_run_ids"]
+    for member in posted["members"]:
+        path = out / f"member{member['index']}-{member['vehicle']}-trajectory.csv"
+        assert path.read_text().splitlines()[1].startswith(f"# vehicle: member {member['index']} ({member['vehicle']})")
+        polynomial, _ = read_trajectory_csv(path)
+        stored = client.get(f"/api/runs/{member['run_id']}").json()["scenario"]
+        # the stored member's own reference is what was fitted: it starts where that member starts
+        np.testing.assert_allclose(polynomial.evaluate(np.array([0.0]))[0, :3],
+                                   stored["initial_state"]["position_m"], atol=0.01)

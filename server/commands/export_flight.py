@@ -1,6 +1,6 @@
 """``quadsat export-flight SOURCE --format crazyflie|mavlink|csv --out DIR``: a flight a real quadrotor flies.
 
-SOURCE is a stored run's id (with ``--server URL``) or a JSON file: a mapping request
+SOURCE is a stored run's (or formation's) id (with ``--server URL``) or a JSON file: a mapping request
 ``{satellite, lab, vehicle}`` (its emulation scenario is built and flown first) or a scenario
 (flown first). The scenario's lab reference is fitted with C2 piecewise 7th-order polynomials,
 checked against the safety envelope and written to DIR (see :mod:`sim_core.flight.export`):
@@ -12,7 +12,8 @@ A formation (a mapping request with ``satellites``) writes one flight per vehicl
 file's name starting with the member's index and vehicle (``member0-os4-trajectory.csv``,
 ``member1-cf2-setpoints.tlog``, ``member0-os4-export.json``), each header naming it (a ``# vehicle:
 member 0 (os4) …`` line; a ``STATUSTEXT`` first in a ``.tlog``, whose setpoints address MAVLink system
-``member + 1``); it prints ``{"formation", "members": [each member's summary], "out"}``.
+``member + 1``); it prints ``{"formation", "members": [each member's summary], "out"}``. A
+formation stored on ``--server`` (its id) is exported the same way, from its member runs.
 
 Exit codes: 0 written, 2 bad input (unknown format, missing file or run, invalid JSON), 1 refused by
 the safety envelope (the reasons on stderr; ``--force`` writes it with a warning in its header) or
@@ -159,13 +160,27 @@ def tracking_report(scenario: Scenario, flown: Any = None) -> dict[str, Any]:
     return report
 
 
-def load_source(args: argparse.Namespace) -> tuple[Scenario, dict[str, Any]]:
-    """The scenario SOURCE names and what is known about its flight (run id, simulated tracking)."""
+def load_source(args: argparse.Namespace, body: dict[str, Any] | None = None) -> tuple[Scenario, dict[str, Any]]:
+    """The scenario SOURCE names and what is known about its flight (run id, simulated tracking).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+    body : dict, optional
+        The run ``--server`` already answered for SOURCE (else it is fetched).
+
+    Returns
+    -------
+    scenario : Scenario
+    info : dict
+    """
     from sim_core.scenario import load_scenario
 
     token = args.token or os.environ.get("QUADSAT_API_TOKEN")
     if args.server:
-        body = fetch_run(args.server, args.source, token)
+        if body is None:
+            body = fetch_run(args.server, args.source, token)
         scenario = load_scenario(body["scenario"])
         metrics = body.get("metrics") or {}
         info: dict[str, Any] = {"run_id": args.source, "server": args.server}
@@ -275,6 +290,51 @@ def export_formation(args: argparse.Namespace, request: Any, options: FlightExpo
     return out
 
 
+def export_stored_formation(args: argparse.Namespace, body: dict[str, Any], options: FlightExportOptions) -> dict[str, Any]:
+    """Export every member of a formation stored on ``--server`` (``GET /api/runs/{id}`` answered a formation).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``--server``, ``--token``, ``--format``, ``--out``).
+    body : dict
+        The formation as the server answered it (``kind: "formation"``, ``members``).
+    options : FlightExportOptions
+        Fit and frame options, the same for every member.
+
+    Returns
+    -------
+    dict
+        ``{"formation", "formation_id", "server", "out", "members": [each member's export summary
+        with its ``run_id``]}``.
+
+    Raises
+    ------
+    MemberRefused
+        A member's flight leaves the safety envelope (and ``--force`` is off).
+    """
+    from sim_core.flight.envelope import EnvelopeViolation
+    from sim_core.flight.export import FlightVehicle, export_flight
+    from sim_core.scenario import load_scenario
+
+    token = args.token or os.environ.get("QUADSAT_API_TOKEN")
+    members = []
+    for member in body["members"]:
+        run = fetch_run(args.server, member["run_id"], token)
+        vehicle = FlightVehicle(int(member["index"]), str(member["vehicle"]), str(body["name"]))
+        try:
+            export = export_flight(load_scenario(run["scenario"]), args.format, args.out, options, vehicle)
+        except EnvelopeViolation as exc:
+            raise MemberRefused(vehicle.member, vehicle.vehicle, exc) from None
+        summary = {**export.summary, "run_id": member["run_id"]}
+        emulation = (run.get("metrics") or {}).get("emulation")
+        if isinstance(emulation, dict):
+            summary["emulation"] = {k: emulation[k] for k in ("mode", "verdict", "max_error_percent") if k in emulation}
+        members.append(summary)
+    return {"formation": body["name"], "formation_id": body["id"], "server": args.server,
+            "out": str(Path(args.out).resolve()), "members": members}
+
+
 class MemberRefused(Exception):
     """A formation member's flight leaves the safety envelope."""
 
@@ -298,14 +358,18 @@ def run(args: argparse.Namespace) -> int:
     try:
         options = options_from(args)
         formation = formation_source(args)
-        if formation is not None:
-            written = export_formation(args, formation, options)
+        stored = None
+        if formation is None and args.server:
+            stored = fetch_run(args.server, args.source, args.token or os.environ.get("QUADSAT_API_TOKEN"))
+        if formation is not None or (stored is not None and stored.get("kind") == "formation"):
+            written = (export_formation(args, formation, options) if formation is not None
+                       else export_stored_formation(args, stored, options))
             for member in written["members"]:
                 for warning in member["warnings"]:
                     print(f"warning: member {member['member']}: {warning}", file=sys.stderr)
             write_json(written, None)
             return 0
-        scenario, info = load_source(args)
+        scenario, info = load_source(args, stored)
         export = export_flight(scenario, args.format, args.out, options)
     except InvalidSource as exc:
         return report_bad_input(exc.error, exc.body)
