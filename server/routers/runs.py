@@ -148,7 +148,7 @@ def _simulate_and_store(state: AppState, run_id: str, scenario: Scenario, record
     return result, _store(state, run_id, result, record_every, answered, timings)
 
 
-TIMED_PHASES = ("wait", "simulate", "metrics", "insert")
+TIMED_PHASES = ("plan", "wait", "simulate", "metrics", "insert")  # plan: a formation's members (before its wait)
 
 
 def server_timing(timings: dict[str, float], total_s: float) -> str:
@@ -204,7 +204,9 @@ async def create_run(request: Request, background: BackgroundTasks, body: dict[s
     and is not computed if its client has gone; the live view gets it after the answer is sent.
     The run's row is committed before the answer; its series is written by the storage's writer
     thread just after (a read of the series waits for it). The ``Server-Timing`` header gives the
-    handler's phases in ms (wait for the simulator, simulate, metrics, insert, total).
+    handler's phases in ms (wait for the simulator, simulate, metrics, insert, total; a formation's
+    also ``plan``, building its members' scenarios, and ``metrics`` holds its formation metrics,
+    mapping summary and pair series).
     """
     start = time.perf_counter()
     if "formation" in body:
@@ -394,10 +396,11 @@ async def create_formation_run(run: FormationRunRequest, request: Request, backg
     # building the members' scenarios plans the formation (a few hundred ms): off the event loop
     scenarios, record_every, _ = await run_in_threadpool(formation_plan, run, settings)
     formation_id = uuid.uuid4().hex
-    timings: dict[str, float] = {}
+    timings: dict[str, float] = {"plan": time.perf_counter() - start}
+    waiting = time.perf_counter()
     try:
         async with state.run_slots.slot(request.is_disconnected) as free_simulator:
-            timings["wait"] = time.perf_counter() - start
+            timings["wait"] = time.perf_counter() - waiting
             flown, stored = await run_in_threadpool(_fly_and_store_formation, state, formation_id, run, scenarios,
                                                     record_every, free_simulator, timings)
     except ClientGone as exc:
