@@ -13,10 +13,13 @@ from pydantic import ValidationError
 from sim_core import quaternion
 from sim_core.controllers import fuzzy_surface
 from sim_core.controllers.bryson import effective_input_limits
-from sim_core.controllers.fuzzy import FuzzySettings
+from sim_core.controllers.fuzzy import (P_ERROR_GAIN, P_OUTPUT_GAIN, P_RATE_GAIN, FuzzySettings, linear_gain,
+                                        surface_slopes_at_zero)
+from sim_core.linearize import state_from_zeta
 from sim_core.scenario import Scenario
 from sim_core.simulate import simulate_batch
 from sim_core.controllers.kernel import run_controller
+from sim_core.vehicle import IDEAL_OVERRIDES, PRESETS, vehicle_from_preset
 
 # Stated tolerance of the default 97 x 97 table against scikit-fuzzy's own compute(): the worst
 # case over 20 000 random points is 9.4e-4 of full scale (module docstring of fuzzy_surface).
@@ -204,7 +207,9 @@ def test_controller_torque_is_restoring_odd_monotone_and_bounded(os4):
     assert np.allclose(torques, -torques[::-1], atol=1e-12)
     assert np.all(np.diff(torques) <= 1e-12)              # more roll, more restoring torque
     assert np.all(np.abs(torques) <= limit * (1 + 1e-12))
-    assert torques[0] == pytest.approx(limit)             # saturates at the axis limit
+    # saturates at the flown fraction of the axis limit (the OS4's motor lag slows its loop: 0.9)
+    assert torques[0] == pytest.approx(c.parameters[P_OUTPUT_GAIN] * limit)
+    assert c.parameters[P_OUTPUT_GAIN] == pytest.approx(0.9)
     # rate damping has the right sign
     assert _roll_torque(c, 0.0, 1.0) < 0.0 < _roll_torque(c, 0.0, -1.0)
 
@@ -269,3 +274,128 @@ def test_fuzzy_holds_hover_under_mass_mismatch(mass_scale):
     assert run.states[-1, 2] - 1.0 == pytest.approx(expected, rel=0.05)
     assert np.abs(run.states[-1, 3:6]).max() < 1e-3
     assert np.abs(run.states[-1, :2]).max() < 1e-4
+
+
+# --- the design for the motor lag ----------------------------------------------------------------
+def _lagged_loop(A, B, K, tau):
+    """The linear loop ``δU = -K x`` closed through a first-order lag on U (the test's own construction)."""
+    n, m = B.shape
+    top = np.hstack([A, B])
+    bottom = np.hstack([-K / tau, -np.eye(m) / tau])
+    return np.vstack([top, bottom])
+
+
+def _least_damping(matrix):
+    eigenvalues = np.linalg.eigvals(matrix)
+    eigenvalues = eigenvalues[np.abs(eigenvalues) > 1e-9]
+    return float(np.min(-eigenvalues.real / np.abs(eigenvalues)))
+
+
+@pytest.mark.parametrize("preset", ["crazyflie", "os4"])
+@pytest.mark.parametrize("outer_loop", ["lqr", "pd"])
+def test_motor_lag_design_damps_the_loop_closed_through_the_lag(preset, outer_loop):
+    vehicle = PRESETS[preset]
+    settings = FuzzySettings(outer_loop=outer_loop)
+    c = settings.build(vehicle)
+    lag = c.info["motor_lag_design"]
+    s = lag["time_scale"]
+    _, _, model = settings.outer_loop_design(vehicle)
+    limits = effective_input_limits(vehicle)
+    tau = vehicle.motor_time_constant_s
+    slopes = (1.0, *surface_slopes_at_zero(fuzzy_surface.fuzzy_surface()))
+
+    def least(scale):
+        torque = np.asarray(settings.output_gain) * scale * limits[2:5]
+        worst = math.inf
+        for slope in slopes:
+            K = linear_gain(model, vehicle.mass_kg, slope * torque * np.asarray(settings.error_gain_1_rad) * scale,
+                            slope * torque * np.asarray(settings.rate_gain_s_rad), True)
+            worst = min(worst, _least_damping(_lagged_loop(model.A, model.B, K, tau)))
+        return worst
+
+    # The flown gains are the settings' slowed by s (output and error gains x s), and the loop they
+    # close through the lag is damped by at least 0.2; the settings' own gains are not, nor is the
+    # loop one step less slowed (s / 0.9): the design slows the loop no more than it must.
+    np.testing.assert_allclose(c.parameters[P_OUTPUT_GAIN:P_OUTPUT_GAIN + 3], np.asarray(settings.output_gain) * s)
+    np.testing.assert_allclose(c.parameters[P_ERROR_GAIN:P_ERROR_GAIN + 3], np.asarray(settings.error_gain_1_rad) * s)
+    np.testing.assert_allclose(c.parameters[P_RATE_GAIN:P_RATE_GAIN + 3], settings.rate_gain_s_rad)
+    assert s < 1.0
+    assert least(s) >= 0.2
+    assert least(1.0) < 0.2
+    assert least(s / 0.9) < 0.2
+    assert lag["damping_ratio"] == pytest.approx(least(s), abs=1e-9)
+    # The Crazyflie (72 ms lag against a small inertia) needs a far slower attitude loop than the OS4.
+    if preset == "crazyflie":
+        assert s < 0.3
+    else:
+        assert s > 0.8
+
+
+def test_motor_lag_design_leaves_an_ideal_motor_and_a_switched_off_design_alone():
+    ideal = vehicle_from_preset("crazyflie", IDEAL_OVERRIDES)
+    settings = FuzzySettings()
+    for c in (settings.build(ideal), FuzzySettings(motor_lag_design=False).build(PRESETS["crazyflie"])):
+        assert c.info["motor_lag_design"]["time_scale"] == 1.0
+        np.testing.assert_array_equal(c.parameters[P_OUTPUT_GAIN:P_OUTPUT_GAIN + 3], settings.output_gain)
+        np.testing.assert_array_equal(c.parameters[P_ERROR_GAIN:P_ERROR_GAIN + 3], settings.error_gain_1_rad)
+
+
+@pytest.mark.parametrize("outer_loop", ["lqr", "pd"])
+@pytest.mark.parametrize("rate_feedforward", [True, False])
+@pytest.mark.parametrize("yaw", [0.0, 1.0])
+def test_design_model_is_the_compiled_law_near_hover(outer_loop, rate_feedforward, yaw):
+    # U = (m g, 0, 0, 0) - K x to first order, K the design's linear model (fuzzy.linear_gain) at
+    # the surface's slope at the origin, the rate feed-forward's finite difference included: the
+    # previous attitude reference is the law's own at the state one control period earlier on the
+    # linear flow.
+    vehicle = PRESETS["crazyflie"]
+    settings = FuzzySettings(outer_loop=outer_loop, rate_feedforward=rate_feedforward)
+    scenario = Scenario(vehicle="crazyflie", controller=settings.model_dump(),
+                        reference={"type": "hover", "yaw_rad": yaw, "position_m": (0.3, -0.2, 1.0)})
+    c = settings.build(vehicle, scenario.design_context)
+    _, _, model = settings.outer_loop_design(vehicle, scenario.design_context)
+    slope_error, slope_rate = surface_slopes_at_zero(fuzzy_surface.fuzzy_surface())
+    torque = c.parameters[P_OUTPUT_GAIN:P_OUTPUT_GAIN + 3] * effective_input_limits(vehicle)[2:5]
+    K = linear_gain(model, vehicle.mass_kg, slope_error * torque * c.parameters[P_ERROR_GAIN:P_ERROR_GAIN + 3],
+                    slope_rate * torque * c.parameters[P_RATE_GAIN:P_RATE_GAIN + 3], rate_feedforward)
+    ref = scenario.reference.sample(np.zeros(1))[0]
+    direction = np.random.default_rng(3).normal(size=12)
+    dt = 1e-3
+    errors = []
+    for eps in (1e-4, 1e-5):   # the thrust's tilt term is quadratic and large against its linear part
+        dz = direction * eps
+        memory = np.tile(c.initial_memory(), (1, 1))
+        previous = dz - dt * (model.A @ dz)
+        for zeta in (previous, dz):
+            state = state_from_zeta(_at_reference(zeta, ref), yaw)
+            u = run_controller(c, 0.0, state, ref, dt=dt, memory=memory)[0]
+        linear = -K @ dz
+        errors.append(np.max(np.abs(u - np.array([vehicle.weight_n, 0, 0, 0]) - linear)) / np.max(np.abs(linear)))
+    assert errors[1] < 2e-3
+    assert errors[1] < 0.2 * errors[0]
+
+
+def _at_reference(zeta, ref):
+    shifted = np.array(zeta, dtype=float)
+    shifted[[6, 8, 10]] += ref[:3]
+    return shifted
+
+
+def test_fuzzy_defaults_fly_the_crazyflie_with_its_motor_lag():
+    # The Crazyflie preset's 72 ms motor lag: the default gains, designed for it, hold a hover from an
+    # offset and fly a 1 m step to rest; the same gains flown as set (no design for the lag) diverge.
+    hover = {"type": "hover", "position_m": (0, 0, 1)}
+    step = {"type": "step", "from_m": (0, 0, 1), "to_m": (1, 0, 1), "at_s": 1.0}
+    common = dict(vehicle="crazyflie", duration_s=10.0)
+    batch = simulate_batch([
+        _scenario({"type": "fuzzy"}, reference=hover, initial_state={"position_m": (0.1, -0.1, 0.9)}, **common),
+        _scenario({"type": "fuzzy"}, reference=step, **common),
+        _scenario({"type": "fuzzy", "motor_lag_design": False}, reference=step, **common),
+    ])
+    for run in (batch[0], batch[1]):
+        assert not run.metrics["diverged"]
+        assert max(abs(v) for v in run.metrics["final_error_m"].values()) < 2e-3
+        assert np.abs(run.states[-1, 3:6]).max() < 2e-3
+        assert np.abs(run.states[-1, 10:13]).max() < 1e-2
+    assert batch[1].metrics["overshoot_percent"]["x"] < 1.0
+    assert batch[2].metrics["diverged"]

@@ -57,6 +57,7 @@ circle is 1380.94 J against 1380.46 J for the 0.845 m one (+0.035 %); the rest i
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from typing import Any, Literal
@@ -73,13 +74,14 @@ from sim_core.controllers.common import (OUTER_ATTITUDE_ONLY, OUTER_LOOP_SIZE, S
                                          attitude_error, attitude_only, law_scratch, outer_loop_block, position_loop)
 from sim_core.controllers.fuzzy_surface import DEFAULT_GRID_SIZE, SET_NAMES, bilinear, build_rule_base, fuzzy_surface
 from sim_core.controllers.integral_lqr import (INTEGRALS_SCRATCH_SIZE, integral_max_by_axis, update_integrals)
-from sim_core.controllers.lqr import (INTEGRAL_AXES, PositionControllerSettings, cascade_gains, design_lqr,
-                                      position_loop_parameters)
+from sim_core.controllers.lqr import (INTEGRAL_AXES, MOTOR_LAG_MIN_DAMPING, PositionControllerSettings, cascade_gains,
+                                      design_lqr, motor_lag_damping, position_loop_parameters)
 from sim_core.firmware import templates
 from sim_core.controllers.firmware_adapter import FirmwareAdapter, c_array, c_literal, outer_constants
 from sim_core.layout import X_BODY_RATE, X_QUATERNION, Layout, is_set
+from sim_core.linearize import ZETA_POSITION, ZETA_QUATERNION, ZETA_RATES, ZETA_VELOCITY, hover_linearization
 from sim_core.tuning.space import TunableParameter, bryson_outer, gain
-from sim_core.vehicle import V_MASS, VehicleParameters
+from sim_core.vehicle import GRAVITY_M_S2, V_MASS, VehicleParameters
 
 KIND = 4
 SEARCH_SPACE = (
@@ -197,6 +199,10 @@ class FuzzySettings(PositionControllerSettings):
     velocity_feedforward: bool = Field(True, description="Regulate v - v_ref instead of v (the LQR's default is off).")
     acceleration_feedforward: bool = Field(True, description="Add the reference acceleration (the LQR's default is off).")
     rate_feedforward: bool = Field(True, description="Use the attitude reference's own rate in the error rate.")
+    motor_lag_design: bool = Field(
+        True, description="With a motor lag on the nominal vehicle, slow the attitude loop down (output_gain and "
+                          "error_gain × s, s = 0.9, 0.81, …) until the loop closed through the lag is damped by at "
+                          "least 0.2 (as the LQR raises R); false flies the gains as given.")
     surface_grid_size: int = Field(DEFAULT_GRID_SIZE, ge=7, le=201,
                                    description="Breakpoints per input of the lookup surface; (G-1) divisible by 6 "
                                                "puts the set peaks on breakpoints (most accurate).")
@@ -255,11 +261,41 @@ class FuzzySettings(PositionControllerSettings):
         facts : dict
             Gains (and LQR eigenvalues) reported in the controller's ``info``.
         """
-        block, facts = self._outer_loop_block(nominal, context)
-        block[OUTER_ATTITUDE_ONLY] = float(attitude_only(self.attitude_mode, context.reference_type))
+        block, facts, _ = self.outer_loop_design(nominal, context)
         return block, facts
 
-    def _outer_loop_block(self, nominal: VehicleParameters, context: DesignContext) -> tuple[np.ndarray, dict[str, Any]]:
+    def outer_loop_design(self, nominal: VehicleParameters, context: DesignContext = DEFAULT_CONTEXT
+                          ) -> tuple[np.ndarray, dict[str, Any], PositionLoopModel]:
+        """The position-loop block, its design facts and its linear model about hover.
+
+        Parameters
+        ----------
+        nominal : VehicleParameters
+            The vehicle the design assumes.
+        context : DesignContext
+            The reference's heading at t = 0 (LQR outer loops) and type (``attitude_mode="auto"``).
+
+        Returns
+        -------
+        block : ndarray, shape (OUTER_LOOP_SIZE,)
+            :data:`sim_core.controllers.common.OUTER`.
+        facts : dict
+            Gains (and LQR eigenvalues) reported in the controller's ``info``.
+        model : PositionLoopModel
+            The hover model (with the integral states of an ``integral_lqr`` outer loop) and the
+            acceleration the loop asks for per state, for :func:`motor_lag_design`.
+
+        Raises
+        ------
+        ParameterError
+            An uncontrollable linearisation or a bad weight override (LQR outer loops).
+        """
+        block, facts, model = self._outer_loop_design(nominal, context)
+        block[OUTER_ATTITUDE_ONLY] = float(attitude_only(self.attitude_mode, context.reference_type))
+        return block, facts, model
+
+    def _outer_loop_design(self, nominal: VehicleParameters, context: DesignContext
+                           ) -> tuple[np.ndarray, dict[str, Any], PositionLoopModel]:
         if self.outer_loop in ("lqr", "integral_lqr"):
             axes = self.integral_axes if self.outer_loop == "integral_lqr" else ()
             design = design_lqr(nominal, self, context.initial_yaw_rad, integral_axes=axes)
@@ -271,15 +307,23 @@ class FuzzySettings(PositionControllerSettings):
             if axes:
                 facts["integral_axes"] = list(axes)
                 facts["integral_gain_1_s3"] = cascade.integral_gain_1_s3.tolist()
-            return block, facts
+            acceleration = _acceleration_rows(design.A.shape[0], cascade.position_gain_1_s2, cascade.velocity_gain_1_s)
+            for j, axis in enumerate(axes):
+                acceleration[:, 12 + j] = -cascade.integral_gain_1_s3[:, "xyz".index(axis)]
+            return block, facts, PositionLoopModel(design.A, design.B, acceleration, float(design.yaw_rad))
         kp = np.diag(self.position_kp_1_s2)
         kd = np.diag(self.position_kd_1_s)
         block = outer_loop_block(kp, kd, math.radians(self.tilt_max_deg), self.velocity_feedforward,
                                  self.acceleration_feedforward, reference_tilt_feedforward=True)
-        return block, {"position_gain_1_s2": kp.tolist(), "velocity_gain_1_s": kd.tolist()}
+        lin = hover_linearization(nominal, context.initial_yaw_rad, "relative")
+        model = PositionLoopModel(lin.A, lin.B, _acceleration_rows(12, kp, kd), float(context.initial_yaw_rad))
+        return block, {"position_gain_1_s2": kp.tolist(), "velocity_gain_1_s": kd.tolist()}, model
 
     def build(self, nominal: VehicleParameters, context: DesignContext = DEFAULT_CONTEXT) -> Controller:
         """The controller for ``nominal``: its position loop, the lookup surface and the gains.
+
+        With a motor lag on ``nominal`` and ``motor_lag_design`` on, the attitude gains flown are
+        :func:`motor_lag_design`'s (reported under ``info["motor_lag_design"]``), else the settings'.
 
         Parameters
         ----------
@@ -297,12 +341,14 @@ class FuzzySettings(PositionControllerSettings):
         ParameterError
             An uncontrollable linearisation or a bad weight override (LQR outer loops).
         """
-        block, outer_facts = self.outer_loop_block(nominal, context)
+        block, outer_facts, model = self.outer_loop_design(nominal, context)
         table = fuzzy_surface(self.surface_grid_size)
         limits = effective_input_limits(nominal)
+        lag = motor_lag_design(self, nominal, model, table, limits)
+        output_gain, error_gain = lag.output_gain, lag.error_gain_1_rad
         params = np.concatenate([
-            PARAMETERS.pack(outer=block, limits=limits, error_gain=self.error_gain_1_rad,
-                            rate_gain=self.rate_gain_s_rad, output_gain=self.output_gain,
+            PARAMETERS.pack(outer=block, limits=limits, error_gain=error_gain,
+                            rate_gain=self.rate_gain_s_rad, output_gain=output_gain,
                             rate_max=self.body_rate_max_rad_s, rate_ff=self.rate_feedforward,
                             integral_axes=[float(self.outer_loop == "integral_lqr" and a in self.integral_axes)
                                            for a in INTEGRAL_AXES],
@@ -311,7 +357,7 @@ class FuzzySettings(PositionControllerSettings):
         ])
         inertia = np.diag(nominal.inertia)
         slope = 1.0
-        torque_max = self.output_gain * limits[2:5]
+        torque_max = output_gain * limits[2:5]
         info = {
             "settings": self.model_dump(mode="json"),
             "outer_loop": {"type": self.outer_loop, **outer_facts},
@@ -319,13 +365,255 @@ class FuzzySettings(PositionControllerSettings):
             "sets": list(SET_NAMES),
             "rules": [list(row) for row in built_rules()],
             "surface_grid_size": self.surface_grid_size,
+            "motor_lag_design": lag.info(),
             # Small-signal equivalent PD gains per axis (surface slope 1 between the set peaks).
-            "equivalent_attitude_kp_1_s2": (slope * torque_max * np.asarray(self.error_gain_1_rad) / inertia).tolist(),
+            "equivalent_attitude_kp_1_s2": (slope * torque_max * error_gain / inertia).tolist(),
             "equivalent_attitude_kd_1_s": (slope * torque_max * np.asarray(self.rate_gain_s_rad) / inertia).tolist(),
             "memory": ["q_des_prev_0", "q_des_prev_1", "q_des_prev_2", "q_des_prev_3", "q_des_prev_set",
                        "integral_x_m_s", "integral_y_m_s", "integral_z_m_s", "unused"],
         }
         return Controller(KIND, nominal, params, memory_size=MEMORY_SIZE, info=info, name="fuzzy")
+
+
+# --- design for the motor lag ------------------------------------------------------------------------
+MOTOR_LAG_TIME_STEP = 0.9     # each slow-down multiplies the attitude loop's time scale s by this
+MOTOR_LAG_MAX_STEPS = 40      # s >= 0.9⁴⁰ ≈ 0.015 (the attitude loop at most ~68 x slower)
+
+
+@dataclasses.dataclass(frozen=True)
+class PositionLoopModel:
+    """The hover model a fuzzy controller's position loop is designed on, and what that loop asks for.
+
+    Attributes
+    ----------
+    A, B : ndarray, shape (n, n), (n, 4)
+        Linear model in the paper's ζ order (:mod:`sim_core.linearize`), with the integral states of
+        an ``integral_lqr`` outer loop after the 12 (n = 12 + their number).
+    acceleration : ndarray, shape (3, n)
+        Inertial acceleration (x, y, z; m/s²) the position loop asks for per unit state, about a
+        still hover reference: ``a = acceleration @ x``.
+    yaw_rad : float
+        Heading of the hover point (rad).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    acceleration: np.ndarray
+    yaw_rad: float
+
+
+def _acceleration_rows(n: int, position_gain: np.ndarray, velocity_gain: np.ndarray) -> np.ndarray:
+    """``a = -Kp p - Kv v`` as rows on an ``n``-state ζ vector."""
+    rows = np.zeros((3, n))
+    rows[:, list(ZETA_POSITION)] = -np.asarray(position_gain)
+    rows[:, list(ZETA_VELOCITY)] = -np.asarray(velocity_gain)
+    return rows
+
+
+def surface_slopes_at_zero(table: np.ndarray) -> tuple[float, float]:
+    """Slopes ``∂S/∂error`` and ``∂S/∂rate`` of the interpolated surface at the origin.
+
+    Parameters
+    ----------
+    table : ndarray, shape (G, G)
+        The surface (:func:`sim_core.controllers.fuzzy_surface.fuzzy_surface`).
+
+    Returns
+    -------
+    tuple of float
+        The slopes the compiled law's bilinear interpolation has at (0, 0) (1.39 on the default
+        97 × 97 table: the central cell; the surface's slope is 1 between the set peaks).
+    """
+    size = table.shape[0]
+    flat = np.ascontiguousarray(table, dtype=float).ravel()
+    delta = 1e-6
+    interpolate = bilinear.py_func
+    error = (interpolate(flat, size, delta, 0.0) - interpolate(flat, size, -delta, 0.0)) / (2.0 * delta)
+    rate = (interpolate(flat, size, 0.0, delta) - interpolate(flat, size, 0.0, -delta)) / (2.0 * delta)
+    return float(error), float(rate)
+
+
+def linear_gain(model: PositionLoopModel, mass_kg: float, attitude_gain_nm_rad: np.ndarray,
+                rate_gain_nm_s: np.ndarray, rate_feedforward: bool) -> np.ndarray:
+    """The fuzzy controller near hover as ``δU = -K x``: position loop, then a PD law per body axis.
+
+    Near hover the law is: thrust ``δU1 = m a_z``; attitude reference (relative quaternion vector
+    part) ``e_des = G⁻¹ a_xy`` with ``a_xy = G e`` the horizontal acceleration a tilt ``e`` gives
+    (heading held); torque ``U_{1+i} = k_q,i 2 (e_des,i - q_i) + k_ω,i (ω_des,i - ω_i)`` with
+    ``ω_des = 2 ė_des`` (the finite difference of the law, in the continuous limit; zero without
+    rate feed-forward), where ``ė_des = G⁻¹ ȧ_xy`` and ``ȧ = acceleration @ A x`` (at hover the
+    inputs do not move the horizontal velocity, so ``B`` adds nothing).
+
+    Parameters
+    ----------
+    model : PositionLoopModel
+        The hover model and the position loop's acceleration rows.
+    mass_kg : float
+        Nominal mass (the law's gravity feed-forward mass).
+    attitude_gain_nm_rad, rate_gain_nm_s : ndarray, shape (3,)
+        Torque per radian of attitude error and per rad/s of rate error, per body axis: the
+        surface's slope × ``output_gain`` × axis limit × ``error_gain`` (``rate_gain``).
+    rate_feedforward : bool
+        Whether ``ω_des`` is the attitude reference's rate.
+
+    Returns
+    -------
+    ndarray, shape (4, n)
+        ``K`` on the model's state.
+    """
+    A = model.A
+    n = A.shape[0]
+    c, s = math.cos(model.yaw_rad), math.sin(model.yaw_rad)
+    tilt_to_acceleration = GRAVITY_M_S2 * 2.0 * np.array([[s, c], [-c, s]])
+    acceleration_to_tilt = np.linalg.inv(tilt_to_acceleration)
+    acceleration = model.acceleration
+    attitude_reference = np.zeros((3, n))
+    attitude_reference[0:2] = acceleration_to_tilt @ acceleration[0:2]
+    attitude_reference_rate = np.zeros((3, n))
+    if rate_feedforward:
+        attitude_reference_rate[0:2] = acceleration_to_tilt @ (acceleration[0:2] @ A)
+    attitude = np.zeros((3, n))
+    rate = np.zeros((3, n))
+    for i in range(3):
+        attitude[i, ZETA_QUATERNION[i]] = 1.0
+        rate[i, ZETA_RATES[i]] = 1.0
+    torque = (np.asarray(attitude_gain_nm_rad)[:, None] * 2.0 * (attitude_reference - attitude)
+              + np.asarray(rate_gain_nm_s)[:, None] * (2.0 * attitude_reference_rate - rate))
+    K = np.zeros((4, n))
+    K[0] = -mass_kg * acceleration[2]
+    K[1:4] = -torque
+    return K
+
+
+@dataclasses.dataclass(frozen=True)
+class MotorLagDesign:
+    """The attitude gains a fuzzy controller flies, and how the motor lag chose them.
+
+    Attributes
+    ----------
+    time_scale : float
+        ``s`` in (0, 1]: the attitude loop runs ``1/s`` times slower than the settings' (1: unchanged).
+    output_gain : ndarray, shape (3,)
+        ``output_gain × s`` (fraction of the axis limit).
+    error_gain_1_rad : ndarray, shape (3,)
+        ``error_gain_1_rad × s`` (1/rad).
+    damping_ratio : float or None
+        Least damping ratio of the linear loop closed through the lag with these gains, the least
+        over the surface's slopes near zero (None without a lag).
+    damping_ratio_as_set : float or None
+        The same with the settings' gains.
+    motor_time_constant_s : float
+        The nominal vehicle's ``τ_m``.
+    slopes : tuple of float
+        Surface slopes the damping was checked at.
+    """
+
+    time_scale: float
+    output_gain: np.ndarray
+    error_gain_1_rad: np.ndarray
+    damping_ratio: float | None
+    damping_ratio_as_set: float | None
+    motor_time_constant_s: float
+    slopes: tuple[float, ...]
+
+    def info(self) -> dict[str, Any]:
+        """The design as JSON-ready facts for the controller's ``info``.
+
+        Returns
+        -------
+        dict
+        """
+        return {"time_scale": self.time_scale, "output_gain": self.output_gain.tolist(),
+                "error_gain_1_rad": self.error_gain_1_rad.tolist(), "damping_ratio": self.damping_ratio,
+                "damping_ratio_as_set": self.damping_ratio_as_set, "min_damping_ratio": MOTOR_LAG_MIN_DAMPING,
+                "motor_time_constant_s": self.motor_time_constant_s, "surface_slopes": list(self.slopes)}
+
+
+def lagged_damping(settings: FuzzySettings, nominal: VehicleParameters, model: PositionLoopModel,
+                   limits: np.ndarray, output_gain: np.ndarray, error_gain_1_rad: np.ndarray,
+                   slopes: tuple[float, ...]) -> float:
+    """Least damping ratio of the linear fuzzy loop closed through the nominal motor lag.
+
+    Parameters
+    ----------
+    settings : FuzzySettings
+        Rate gains and the rate feed-forward switch.
+    nominal : VehicleParameters
+        The vehicle (mass, ``τ_m`` > 0).
+    model : PositionLoopModel
+    limits : ndarray, shape (5,)
+        :func:`~sim_core.controllers.bryson.effective_input_limits`.
+    output_gain, error_gain_1_rad : ndarray, shape (3,)
+        The gains checked.
+    slopes : tuple of float
+        Slopes of the surface the loop is checked at (the least damping over them).
+
+    Returns
+    -------
+    float
+        :func:`sim_core.controllers.lqr.motor_lag_damping` of :func:`linear_gain` (negative when
+        unstable).
+    """
+    torque_max = np.asarray(output_gain) * limits[2:5]
+    worst = math.inf
+    for slope in slopes:
+        K = linear_gain(model, nominal.mass_kg, slope * torque_max * np.asarray(error_gain_1_rad),
+                        slope * torque_max * np.asarray(settings.rate_gain_s_rad), settings.rate_feedforward)
+        worst = min(worst, motor_lag_damping(model.A, model.B, K, nominal.motor_time_constant_s))
+    return worst
+
+
+def motor_lag_design(settings: FuzzySettings, nominal: VehicleParameters, model: PositionLoopModel,
+                     table: np.ndarray, limits: np.ndarray) -> MotorLagDesign:
+    """Slow the attitude loop down in time until the loop closed through the motor lag is damped.
+
+    The fuzzy gains are sized per unit of the axis limit, so on a vehicle with much authority for
+    its inertia and a slow motor (the Crazyflie: τ_m = 0.072 s) the settings' loop rings against
+    the lag and diverges. With ``τ_m > 0`` (and ``motor_lag_design`` on), the attitude loop is
+    slowed by ``s`` = 0.9, 0.81, … (``output_gain × s`` and ``error_gain × s``: stiffness ∝ s²,
+    damping ∝ s, so its own damping ratio is kept and its frequencies scale by ``s``; the rate's
+    full scale is kept, the error's widens and the torque used shrinks to ``s`` of the limit) until the
+    linear loop (:func:`linear_gain`, position loop included) closed through the lag
+    ``U̇_a = (U - U_a)/τ_m`` has a least damping ratio of at least
+    :data:`~sim_core.controllers.lqr.MOTOR_LAG_MIN_DAMPING` (0.2, the LQR's rule) at every slope
+    the surface has near zero (1 between the set peaks, :func:`surface_slopes_at_zero` at the
+    origin). If no ``s`` down to 0.9⁴⁰ reaches it, the best one found is kept.
+
+    Parameters
+    ----------
+    settings : FuzzySettings
+    nominal : VehicleParameters
+        The vehicle the design assumes.
+    model : PositionLoopModel
+        From :meth:`FuzzySettings.outer_loop_design`.
+    table : ndarray, shape (G, G)
+        The surface flown.
+    limits : ndarray, shape (5,)
+        :func:`~sim_core.controllers.bryson.effective_input_limits` of ``nominal``.
+
+    Returns
+    -------
+    MotorLagDesign
+    """
+    output_gain = np.asarray(settings.output_gain, dtype=float)
+    error_gain = np.asarray(settings.error_gain_1_rad, dtype=float)
+    tau = nominal.motor_time_constant_s
+    slopes = tuple(sorted({1.0, *surface_slopes_at_zero(table)}))
+    if tau <= 0.0 or not settings.motor_lag_design:
+        damping = lagged_damping(settings, nominal, model, limits, output_gain, error_gain, slopes) if tau > 0.0 else None
+        return MotorLagDesign(1.0, output_gain, error_gain, damping, damping, tau, slopes)
+    as_set = lagged_damping(settings, nominal, model, limits, output_gain, error_gain, slopes)
+    best_scale, best_damping = 1.0, as_set
+    scale = 1.0
+    for _ in range(MOTOR_LAG_MAX_STEPS):
+        if best_damping >= MOTOR_LAG_MIN_DAMPING:
+            break
+        scale *= MOTOR_LAG_TIME_STEP
+        damping = lagged_damping(settings, nominal, model, limits, output_gain * scale, error_gain * scale, slopes)
+        if damping > best_damping or damping >= MOTOR_LAG_MIN_DAMPING:
+            best_scale, best_damping = scale, damping
+    return MotorLagDesign(best_scale, output_gain * best_scale, error_gain * best_scale, best_damping, as_set, tau,
+                          slopes)
 
 
 # --- compiled law ------------------------------------------------------------------------------------
