@@ -298,7 +298,7 @@ def test_motor_lag_design_damps_the_loop_closed_through_the_lag(preset, outer_lo
     settings = FuzzySettings(outer_loop=outer_loop)
     c = settings.build(vehicle)
     lag = c.info["motor_lag_design"]
-    s = lag["time_scale"]
+    s = np.array(lag["time_scale"])
     _, _, model = settings.outer_loop_design(vehicle)
     limits = effective_input_limits(vehicle)
     tau = vehicle.motor_time_constant_s
@@ -313,29 +313,36 @@ def test_motor_lag_design_damps_the_loop_closed_through_the_lag(preset, outer_lo
             worst = min(worst, _least_damping(_lagged_loop(model.A, model.B, K, tau)))
         return worst
 
-    # The flown gains are the settings' slowed by s (output and error gains x s), and the loop they
-    # close through the lag is damped by at least 0.2; the settings' own gains are not, nor is the
-    # loop one step less slowed (s / 0.9): the design slows the loop no more than it must.
+    # The flown gains are the settings' slowed by s per axis (output and error gains x s; roll and
+    # pitch alike), and the loop they close through the lag is damped by at least 0.2; the settings'
+    # own gains are not, nor is the loop with either axis group one step less slowed (s / 0.9): the
+    # design slows the loop no more than it must.
     np.testing.assert_allclose(c.parameters[P_OUTPUT_GAIN:P_OUTPUT_GAIN + 3], np.asarray(settings.output_gain) * s)
     np.testing.assert_allclose(c.parameters[P_ERROR_GAIN:P_ERROR_GAIN + 3], np.asarray(settings.error_gain_1_rad) * s)
     np.testing.assert_allclose(c.parameters[P_RATE_GAIN:P_RATE_GAIN + 3], settings.rate_gain_s_rad)
-    assert s < 1.0
+    assert s[0] == s[1]
     assert least(s) >= 0.2
-    assert least(1.0) < 0.2
-    assert least(s / 0.9) < 0.2
+    assert least(np.ones(3)) < 0.2
+    for group in ([0, 1], [2]):
+        if s[group[0]] < 1.0:
+            faster = s.copy()
+            faster[group] /= 0.9
+            assert least(faster) < 0.2
     assert lag["damping_ratio"] == pytest.approx(least(s), abs=1e-9)
-    # The Crazyflie (72 ms lag against a small inertia) needs a far slower attitude loop than the OS4.
+    # The Crazyflie (72 ms lag against a small inertia) needs a far slower roll and pitch loop than
+    # the OS4; neither's yaw loop (a smaller authority for its inertia) needs slowing.
+    assert s[2] == 1.0
     if preset == "crazyflie":
-        assert s < 0.3
+        assert s[0] < 0.3
     else:
-        assert s > 0.8
+        assert 0.8 < s[0] < 1.0
 
 
 def test_motor_lag_design_leaves_an_ideal_motor_and_a_switched_off_design_alone():
     ideal = vehicle_from_preset("crazyflie", IDEAL_OVERRIDES)
     settings = FuzzySettings()
     for c in (settings.build(ideal), FuzzySettings(motor_lag_design=False).build(PRESETS["crazyflie"])):
-        assert c.info["motor_lag_design"]["time_scale"] == 1.0
+        assert c.info["motor_lag_design"]["time_scale"] == [1.0, 1.0, 1.0]
         np.testing.assert_array_equal(c.parameters[P_OUTPUT_GAIN:P_OUTPUT_GAIN + 3], settings.output_gain)
         np.testing.assert_array_equal(c.parameters[P_ERROR_GAIN:P_ERROR_GAIN + 3], settings.error_gain_1_rad)
 

@@ -36,24 +36,54 @@ and ``Kd ≈ output_gain U_max k_ė / I`` that saturates smoothly at the axis li
 Memory: the previous attitude reference ``q_des`` (4), a flag saying it is set (1), and the
 integrals of the ``integral_lqr`` outer loop (x, y, z and an unused yaw slot).
 
+Design for the motor lag
+------------------------
+The gains are sized per unit of the axis limit, so the small-signal loop is as stiff as the
+vehicle's torque authority is large for its inertia, and nothing in the rule base knows the motor
+lag. At build time (:func:`motor_lag_design`, ``motor_lag_design: true`` by default), when the
+nominal vehicle has a motor lag ``τ_m``, each axis group (roll and pitch together, yaw) is slowed
+in time by its own factor ``s`` (``output_gain × s`` and ``error_gain × s``: stiffness ∝ s²,
+damping ∝ s, the axis keeps its own damping ratio) until the linear loop near hover closed through
+the lag (:func:`linear_gain`: position loop and rate feed-forward included, at the surface slopes
+1 and 1.39 it has near zero) is damped by at least 0.2: the LQR family's rule
+(:func:`sim_core.controllers.lqr.motor_lag_damping`). ``info["motor_lag_design"]`` reports the
+factors and damping ratios; the flown gains go into the parameters (and the firmware export).
+
 Defaults
 --------
-Attitude: ``k_e = 3 /rad`` on every axis (full scale at 19.1°), ``k_ė = 0.4 s/rad`` roll/pitch and
-``1 s/rad`` yaw. With the OS4's torque authority around hover (0.379 N·m roll/pitch, 0.079 N·m
-yaw, :func:`sim_core.mixer.hover_torque_authority`) that is small-signal ``Kp ≈ 152 s⁻²``,
-``Kd ≈ 20 s⁻¹`` (ζ ≈ 0.8) in roll and pitch and ``Kp ≈ 18 s⁻²``, ``Kd ≈ 6.1 s⁻¹`` (ζ ≈ 0.7) in
-yaw. A 30° heading step (attitude-only mode) reaches 90 % in 0.72 s and settles within 2 % in
-1.4 s with 3.6 % overshoot (the LQR: 0.82 s, 1.6 s, 2.4 %).
+Set: ``k_e = 3 /rad`` on every axis (full scale at 19.1°), ``k_ė = 0.4 s/rad`` roll/pitch and
+``1 s/rad`` yaw, ``output_gain`` 1. Flown, measured with motor lag on (the presets as they are,
+rotor drag included; physics 1 kHz, control 100 Hz):
 
-Phase lag on the paper-style circle (r = 1 m, 10 s per lap, 40 s, OS4, from a point on the
-circle; measured with ``quadsat compare``, which shares the outer-loop settings): without
-feed-forward (the paper's LQR setting) the LQR lags 45.2° at 84.5 % of the radius using 1380.44 J
-and the fuzzy attitude loop cannot change that (45.6°, 83.8 %, 1380.41 J): the attitude loop is
-~25 × faster than the lap, so the lag is the position loop's. With velocity and acceleration
-feed-forward (this controller's defaults) both track: the fuzzy controller lags 0.01° at 100.0 %
-of the radius using 1381.15 J, the LQR -0.45° at 100.8 % using 1381.26 J. It cannot be done with
-*no* extra energy: flying the full radius needs more tilt, and the ideal steady energy of the 1 m
-circle is 1380.94 J against 1380.46 J for the 0.845 m one (+0.035 %); the rest is the start transient.
+- **OS4** (τ_m = 0.05 s; 0.379 N·m roll/pitch, 0.079 N·m yaw around hover,
+  :func:`sim_core.mixer.hover_torque_authority`): roll/pitch slowed to ``s = 0.9`` (the gains as set
+  close the lagged loop at damping 0.18; flown 0.21), yaw as set: small-signal ``Kp ≈ 123 s⁻²``,
+  ``Kd ≈ 18 s⁻¹`` (ζ ≈ 0.8 without the lag) in roll and pitch, ``Kp ≈ 18 s⁻²``, ``Kd ≈ 6.1 s⁻¹``
+  (ζ ≈ 0.7) in yaw. A 30° heading step (attitude-only mode) reaches 90 % in 0.77 s and settles
+  within 2 % in 0.94 s with 0.6 % overshoot (the LQR: 0.78 s, 1.44 s, 2.3 %); a 1 m horizontal
+  step settles (2 %) in 4.3 s with 0.01 % overshoot.
+- **Crazyflie** (τ_m = 0.072 s against a small inertia): the gains as set damp the lagged loop by
+  0.04 only: a hover from (0.1, -0.1, -0.1) m off rings up and flies away at 7.6 s, and a 1 m step
+  diverges too. Roll/pitch are slowed to ``s = 0.21``
+  (``output_gain`` 0.21, ``k_e`` 0.62 /rad; damping 0.21), yaw as set: ``Kp ≈ 47 s⁻²``,
+  ``Kd ≈ 30 s⁻¹`` roll/pitch, ``Kp ≈ 92 s⁻²``, ``Kd ≈ 31 s⁻¹`` yaw. The 30° heading step reaches
+  90 % in 0.64 s and settles in 1.08 s without overshoot (the LQR: 1.36 s, 2.85 s, 3.7 %); a 1 m
+  horizontal step settles in 5.1 s with 0.02 % overshoot and ends 0.3 mm off after 10 s.
+- On the ideal OS4 (``IDEAL_OVERRIDES``: no lag, no aerodynamics) nothing is slowed: ``Kp ≈ 152 s⁻²``,
+  ``Kd ≈ 20 s⁻¹`` roll/pitch, and the heading step takes 0.72 s (90 %), 1.4 s (2 %), 3.6 %.
+
+Phase lag on the paper-style circle (r = 1 m, 10 s per lap, 40 s, from a point on the circle;
+measured with ``quadsat compare``, which shares the outer-loop settings), motor lag and rotor drag
+on: without feed-forward (the paper's LQR setting) the OS4's LQR lags 45.3° at 84.4 % of the
+radius using 1382.79 J and the fuzzy attitude loop cannot change that (45.5°, 83.4 %, 1382.71 J):
+the attitude loop is much faster than the lap, so the lag is the position loop's. With velocity
+and acceleration feed-forward (this controller's defaults) the fuzzy controller lags 2.65° at
+95.6 % of the radius using 1384.16 J, the LQR 2.44° at 96.6 % using 1384.33 J; the shortfall is the
+rotor drag, which the position loop does not feed forward (with the motor lag alone and no drag:
+fuzzy -0.02° at 99.97 %, LQR -0.45° at 100.8 %). The Crazyflie is alike: 47.2° at 83.2 % (LQR
+46.9°, 84.5 %) without feed-forward, 2.50° at 95.5 % (LQR 2.20°, 96.9 %) with it, 61.15 J a run.
+On the ideal OS4 both track with feed-forward (fuzzy 0.01° at 100.0 %, 1381.28 J; LQR -0.45° at
+100.8 %, 1381.39 J).
 """
 from __future__ import annotations
 
@@ -376,8 +406,9 @@ class FuzzySettings(PositionControllerSettings):
 
 
 # --- design for the motor lag ------------------------------------------------------------------------
-MOTOR_LAG_TIME_STEP = 0.9     # each slow-down multiplies the attitude loop's time scale s by this
-MOTOR_LAG_MAX_STEPS = 40      # s >= 0.9⁴⁰ ≈ 0.015 (the attitude loop at most ~68 x slower)
+MOTOR_LAG_TIME_STEP = 0.9     # each slow-down multiplies an axis group's time scale s by this
+MOTOR_LAG_MAX_STEPS = 30      # s >= 0.9³⁰ ≈ 0.042 (an attitude axis at most ~24 x slower)
+AXIS_GROUPS = ((0, 1), (2,))  # slowed together: roll and pitch; yaw (as quadsat tune groups them)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -491,8 +522,9 @@ class MotorLagDesign:
 
     Attributes
     ----------
-    time_scale : float
-        ``s`` in (0, 1]: the attitude loop runs ``1/s`` times slower than the settings' (1: unchanged).
+    time_scale : ndarray, shape (3,)
+        ``s`` per body axis in (0, 1] (roll and pitch alike): the axis runs ``1/s`` times slower than
+        the settings' (1: unchanged).
     output_gain : ndarray, shape (3,)
         ``output_gain × s`` (fraction of the axis limit).
     error_gain_1_rad : ndarray, shape (3,)
@@ -508,7 +540,7 @@ class MotorLagDesign:
         Surface slopes the damping was checked at.
     """
 
-    time_scale: float
+    time_scale: np.ndarray
     output_gain: np.ndarray
     error_gain_1_rad: np.ndarray
     damping_ratio: float | None
@@ -523,7 +555,7 @@ class MotorLagDesign:
         -------
         dict
         """
-        return {"time_scale": self.time_scale, "output_gain": self.output_gain.tolist(),
+        return {"time_scale": self.time_scale.tolist(), "output_gain": self.output_gain.tolist(),
                 "error_gain_1_rad": self.error_gain_1_rad.tolist(), "damping_ratio": self.damping_ratio,
                 "damping_ratio_as_set": self.damping_ratio_as_set, "min_damping_ratio": MOTOR_LAG_MIN_DAMPING,
                 "motor_time_constant_s": self.motor_time_constant_s, "surface_slopes": list(self.slopes)}
@@ -569,15 +601,17 @@ def motor_lag_design(settings: FuzzySettings, nominal: VehicleParameters, model:
 
     The fuzzy gains are sized per unit of the axis limit, so on a vehicle with much authority for
     its inertia and a slow motor (the Crazyflie: τ_m = 0.072 s) the settings' loop rings against
-    the lag and diverges. With ``τ_m > 0`` (and ``motor_lag_design`` on), the attitude loop is
-    slowed by ``s`` = 0.9, 0.81, … (``output_gain × s`` and ``error_gain × s``: stiffness ∝ s²,
-    damping ∝ s, so its own damping ratio is kept and its frequencies scale by ``s``; the rate's
-    full scale is kept, the error's widens and the torque used shrinks to ``s`` of the limit) until the
-    linear loop (:func:`linear_gain`, position loop included) closed through the lag
-    ``U̇_a = (U - U_a)/τ_m`` has a least damping ratio of at least
+    the lag and diverges. With ``τ_m > 0`` (and ``motor_lag_design`` on), each axis group (roll
+    and pitch together, yaw) is slowed by its own ``s`` = 1, 0.9, 0.81, … (``output_gain × s`` and
+    ``error_gain × s``: stiffness ∝ s², damping ∝ s, so the axis keeps its own damping ratio and
+    its frequencies scale by ``s``; the rate's full scale is kept, the error's widens and the torque
+    used shrinks to ``s`` of the limit) until the linear loop (:func:`linear_gain`, position loop
+    included) closed through the lag ``U̇_a = (U - U_a)/τ_m`` has a least damping ratio of at least
     :data:`~sim_core.controllers.lqr.MOTOR_LAG_MIN_DAMPING` (0.2, the LQR's rule) at every slope
     the surface has near zero (1 between the set peaks, :func:`surface_slopes_at_zero` at the
-    origin). If no ``s`` down to 0.9⁴⁰ reaches it, the best one found is kept.
+    origin). The pairs of slow-downs are tried by their total number of steps, fewest first, and
+    of the first total that reaches it the best-damped pair is kept; if none down to 0.9³⁰ does,
+    the best-damped pair seen.
 
     Parameters
     ----------
@@ -601,17 +635,19 @@ def motor_lag_design(settings: FuzzySettings, nominal: VehicleParameters, model:
     slopes = tuple(sorted({1.0, *surface_slopes_at_zero(table)}))
     if tau <= 0.0 or not settings.motor_lag_design:
         damping = lagged_damping(settings, nominal, model, limits, output_gain, error_gain, slopes) if tau > 0.0 else None
-        return MotorLagDesign(1.0, output_gain, error_gain, damping, damping, tau, slopes)
+        return MotorLagDesign(np.ones(3), output_gain, error_gain, damping, damping, tau, slopes)
     as_set = lagged_damping(settings, nominal, model, limits, output_gain, error_gain, slopes)
-    best_scale, best_damping = 1.0, as_set
-    scale = 1.0
-    for _ in range(MOTOR_LAG_MAX_STEPS):
+    best_scale, best_damping = np.ones(3), as_set
+    for total in range(1, len(AXIS_GROUPS) * MOTOR_LAG_MAX_STEPS + 1):
         if best_damping >= MOTOR_LAG_MIN_DAMPING:
             break
-        scale *= MOTOR_LAG_TIME_STEP
-        damping = lagged_damping(settings, nominal, model, limits, output_gain * scale, error_gain * scale, slopes)
-        if damping > best_damping or damping >= MOTOR_LAG_MIN_DAMPING:
-            best_scale, best_damping = scale, damping
+        for first in range(max(0, total - MOTOR_LAG_MAX_STEPS), min(total, MOTOR_LAG_MAX_STEPS) + 1):
+            scale = np.ones(3)
+            for group, steps in zip(AXIS_GROUPS, (first, total - first)):
+                scale[list(group)] = MOTOR_LAG_TIME_STEP ** steps
+            damping = lagged_damping(settings, nominal, model, limits, output_gain * scale, error_gain * scale, slopes)
+            if damping > best_damping:
+                best_scale, best_damping = scale, damping
     return MotorLagDesign(best_scale, output_gain * best_scale, error_gain * best_scale, best_damping, as_set, tau,
                           slopes)
 
