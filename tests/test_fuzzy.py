@@ -406,3 +406,21 @@ def test_fuzzy_defaults_fly_the_crazyflie_with_its_motor_lag():
         assert np.abs(run.states[-1, 10:13]).max() < 1e-2
     assert batch[1].metrics["overshoot_percent"]["x"] < 1.0
     assert batch[2].metrics["diverged"]
+
+
+def test_fuzzy_defaults_track_the_paper_circle_on_both_presets_with_motor_lag():
+    # Both presets as they are (motor lag and rotor drag on), the defaults' feed-forward on: the
+    # circle is flown a few degrees behind and a few per cent inside (the rotor drag is not fed
+    # forward; docs/DESIGN.md §9.5), never diverging or drifting off.
+    circle = {"type": "circle", "center_m": (0, 0, 1), "radius_m": 1.0, "period_s": 10.0}
+    batch = simulate_batch([_scenario({"type": "fuzzy"}, vehicle=vehicle, reference=circle,
+                                      initial_state={"position_m": (1, 0, 1)}, duration_s=20.0)
+                            for vehicle in ("crazyflie", "os4")])
+    for run in (batch[0], batch[1]):
+        m = run.metrics
+        assert not m["diverged"]
+        for axis in ("x", "y"):
+            assert 0.0 < m["phase_lag_deg"][axis] < 5.0
+            assert 0.93 < m["amplitude_ratio"][axis] < 1.0
+        assert -0.07 < m["mean_radial_error_m"] < 0.0
+        assert np.abs(run.states[-1, 10:13]).max() < 0.1
