@@ -230,9 +230,10 @@ class FuzzySettings(PositionControllerSettings):
     acceleration_feedforward: bool = Field(True, description="Add the reference acceleration (the LQR's default is off).")
     rate_feedforward: bool = Field(True, description="Use the attitude reference's own rate in the error rate.")
     motor_lag_design: bool = Field(
-        True, description="With a motor lag on the nominal vehicle, slow the attitude loop down (output_gain and "
-                          "error_gain × s, s = 0.9, 0.81, …) until the loop closed through the lag is damped by at "
-                          "least 0.2 (as the LQR raises R); false flies the gains as given.")
+        True, description="With a motor lag on the nominal vehicle, slow the roll/pitch and the yaw loop down "
+                          "(output_gain and error_gain × s per group, s = 1, 0.9, 0.81, …) until the loop closed "
+                          "through the lag is damped by at least 0.2 (as the LQR raises R); false flies the gains "
+                          "as given.")
     surface_grid_size: int = Field(DEFAULT_GRID_SIZE, ge=7, le=201,
                                    description="Breakpoints per input of the lookup surface; (G-1) divisible by 6 "
                                                "puts the set peaks on breakpoints (most accurate).")
