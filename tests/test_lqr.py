@@ -239,3 +239,106 @@ def test_limits_that_would_overflow_bryson_weights_are_refused(controller, field
     with pytest.raises((ValidationError, ParameterError)) as info:
         build_controller(Scenario(controller=controller))
     assert field.split(".")[-1] in str(info.value)
+
+
+# --- the design for the motor lag (issue 24) ----------------------------------------------------------
+def _lagged_least_damping(A, B, K, tau):
+    # u = -K x through u̇_a = (u - u_a)/τ, written out here (not sim_core's motor_lag_damping).
+    n, m = B.shape
+    closed = np.zeros((n + m, n + m))
+    closed[:n, :n] = A
+    closed[:n, n:] = B
+    closed[n:, :n] = -K / tau
+    closed[n:, n:] = -np.eye(m) / tau
+    eigenvalues = np.linalg.eigvals(closed)
+    eigenvalues = eigenvalues[np.abs(eigenvalues) > 1e-9]
+    return float(np.min(-eigenvalues.real / np.abs(eigenvalues)))
+
+
+_LAG_SETTINGS = [LqrSettings(), IntegralLqrSettings(), IntegralLqrSettings(integral_axes=("x", "y", "z", "yaw"))]
+
+
+@pytest.mark.parametrize("preset", ["crazyflie", "os4"])
+@pytest.mark.parametrize("settings_", _LAG_SETTINGS, ids=["lqr", "integral_lqr", "integral_lqr_xyz_yaw"])
+def test_motor_lag_design_damps_the_lagged_loop_and_slows_only_the_loop_that_needs_it(preset, settings_):
+    vehicle = PRESETS[preset]
+    tau = vehicle.motor_time_constant_s
+    design = design_lqr(vehicle, settings_)
+    bryson_r = 1.0 / np.array(list(settings_.resolved_u_max(vehicle).values())) ** 2
+    thrust_raises, torque_raises = design.motor_lag_raises
+    # R flown = Bryson's with the thrust's and the torques' entries times 4^raises.
+    np.testing.assert_allclose(np.diag(design.R), bryson_r * 4.0 ** np.array([thrust_raises] + [torque_raises] * 3),
+                               rtol=1e-12)
+    # The loop closed through the lag is damped by at least 0.2 ...
+    damping = _lagged_least_damping(design.A, design.B, design.K, tau)
+    assert damping >= 0.2
+    assert design.motor_lag_damping_ratio == pytest.approx(damping, abs=1e-9)
+    # ... and not by one raise fewer of a raised group: the design slows no loop more than it must.
+    for group, raises in enumerate(design.motor_lag_raises):
+        if raises:
+            fewer = np.diag(design.R).copy()
+            fewer[[0] if group == 0 else [1, 2, 3]] /= 4.0
+            K, _, _ = lqr_gain(design.A, design.B, design.Q, np.diag(fewer))
+            assert _lagged_least_damping(design.A, design.B, K, tau) < 0.2
+    # Neither preset's height loop needs slowing, so the thrust keeps Bryson's R and the height row of
+    # K is the ideal vehicle's: the z integral keeps its balance against z (a 1 m step overshoots as on
+    # the ideal vehicle, not twice as much as with the thrust's R raised with the torques').
+    assert thrust_raises == 0
+    ideal = design_lqr(dataclasses.replace(vehicle, motor_time_constant_s=0.0), settings_)
+    height = [Z_Z, Z_W] + [12 + j for j, a in enumerate(design.integral_axes) if a == "z"]
+    np.testing.assert_allclose(design.K[0, height], ideal.K[0, height], rtol=1e-9)
+    # The Crazyflie's 72 ms against its small inertia needs a far gentler attitude loop (Bryson's
+    # gains are not damped through the lag); the OS4 keeps Bryson's.
+    bryson_damping = _lagged_least_damping(ideal.A, ideal.B, ideal.K, tau)
+    if preset == "crazyflie":
+        assert torque_raises == 4 and bryson_damping < 0.2
+    else:
+        assert torque_raises == 0 and bryson_damping >= 0.2
+        np.testing.assert_allclose(design.K, ideal.K, rtol=1e-12)
+
+
+def test_motor_lag_design_is_reported_and_off_for_instant_motors():
+    c = build_controller(Scenario(vehicle="crazyflie", controller={"type": "integral_lqr"}))
+    lag = c.info["motor_lag_design"]
+    assert lag["groups"] == [["U1"], ["U2", "U3", "U4"]]
+    assert lag["R_raises"] == [0, 4] and lag["R_scale"] == [1.0, 256.0]
+    assert lag["damping_ratio"] >= lag["min_damping_ratio"] == 0.2
+    instant = build_controller(Scenario(vehicle={"preset": "crazyflie", "motor_time_constant_s": 0.0},
+                                        controller={"type": "integral_lqr"}))
+    assert instant.info["motor_lag_design"]["R_raises"] == [0, 0]
+    assert instant.info["motor_lag_design"]["damping_ratio"] is None
+    json.dumps(c.describe(), allow_nan=False)
+
+
+def test_crazyflie_integral_lqr_height_step_with_its_motor_lag_overshoots_as_the_ideal_vehicle_and_removes_a_mass_error():
+    # The integral LQR's own overshoot on a step (the integral winds up during the rise) is 15.9 % on
+    # the ideal Crazyflie. With its 72 ms motor lag the design slows the attitude loop only, so the
+    # height step stays within 20 % (and within 2 points of the ideal's); raising the thrust's R with
+    # the torques' (the design before) gave 32 %. A 5 % heavier plant leaves no steady error, where
+    # plain LQR (same lag) leaves the -Δm g / k_z its height gain predicts.
+    step = {"type": "step", "from_m": (0, 0, 1), "to_m": (0, 0, 2), "at_s": 1.0}
+    hover = {"type": "hover", "position_m": (0, 0, 1)}
+    ideal = {"preset": "crazyflie", "motor_time_constant_s": 0.0}
+    common = dict(initial_state={"position_m": (0, 0, 1)}, duration_s=20.0)
+    batch = simulate_batch([
+        Scenario(vehicle="crazyflie", controller={"type": "integral_lqr"}, reference=step, **common),
+        Scenario(vehicle=ideal, controller={"type": "integral_lqr"}, reference=step, **common),
+        Scenario(vehicle="crazyflie", controller={"type": "integral_lqr"}, reference=step, plant={"mass_scale": 1.05},
+                 **common),
+        Scenario(vehicle="crazyflie", controller={"type": "lqr"}, reference=hover, plant={"mass_scale": 1.05}, **common),
+    ], record_every=10)
+    lagged, instant, heavy, lqr = batch[0], batch[1], batch[2], batch[3]
+    for run in batch:
+        assert not run.metrics["diverged"]
+    assert lagged.controller.info["motor_lag_design"]["R_raises"] == [0, 4]
+    assert 5.0 < instant.metrics["overshoot_percent"]["z"] < 20.0
+    for run in (lagged, heavy):
+        assert run.metrics["overshoot_percent"]["z"] <= 20.0
+        assert abs(run.metrics["overshoot_percent"]["z"] - instant.metrics["overshoot_percent"]["z"]) < 2.0
+        assert run.metrics["settling_time_s"]["z"] is not None
+        assert abs(run.metrics["steady_state_error_m"]["z"]) < 1e-3
+        assert abs(run.states[-1, 2] - 2.0) < 1e-3
+    k_z = np.array(lqr.controller.info["gains"])[0, Z_Z]
+    predicted = -(0.05 * PRESETS["crazyflie"].mass_kg) * GRAVITY_M_S2 / k_z
+    assert lqr.metrics["steady_state_error_m"]["z"] == pytest.approx(predicted, rel=0.02)
+    assert abs(predicted) > 0.01  # an error worth removing

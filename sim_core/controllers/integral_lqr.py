@@ -7,6 +7,13 @@ Bryson weights for the integral states too. Integral action removes the steady-s
 mass mismatch leaves under plain LQR (paper §5, "the error of ζ11 … can be diminished if an
 integral filter is used").
 
+With a motor lag the design is checked on the augmented model closed through the lag, and the
+thrust's and the torques' R are raised apart as little as damps it
+(:func:`sim_core.controllers.lqr.motor_lag_raises`): the presets' height loops need no raise, so
+their height row of ``K`` (z, W and the z integral) is the ideal vehicle's and a 1 m height step
+overshoots as on the ideal vehicle (Crazyflie 15 %, not the 32 % of U1's R raised with the
+torques'; docs/DESIGN.md §9.4).
+
 The compiled law is the LQR cascade with the integral columns of ``K`` added: position integrals
 to the acceleration of the position loop, the yaw integral to the rate reference. The controller's
 memory holds ``(ξx, ξy, ξz, ξψ)`` (forward Euler at the control rate; axes not integrated stay 0).

@@ -8,8 +8,9 @@ Design (once per controller, at ``build``)
 2. Refuse the design unless ``rank [B AB … A^{n-1}B] = n`` (python-control ``ctrb``).
 3. Weights by Bryson's rule (:mod:`sim_core.controllers.bryson`), gains ``K`` from the continuous
    Riccati equation (python-control ``lqr``): ``δU = -K (ζ - ζ_ref)``. With a motor lag on the
-   nominal vehicle, ``R`` is raised by 4x until the loop closed through the lag is damped
-   (:func:`motor_lag_damping` >= :data:`MOTOR_LAG_MIN_DAMPING`).
+   nominal vehicle, the R of the thrust and that of the torques are raised by 4x, each no more
+   often than it must, until the loop closed through the lag is damped
+   (:func:`motor_lag_raises`: :func:`motor_lag_damping` >= :data:`MOTOR_LAG_MIN_DAMPING`).
 
 Law (compiled)
 --------------
@@ -222,6 +223,11 @@ class LqrDesign:
         The Bryson limits used.
     integral_axes : tuple of str
         Integrated errors (empty for plain LQR), in the order of the integral states.
+    motor_lag_raises : tuple of int
+        How often the R of each of :data:`MOTOR_LAG_INPUT_GROUPS` (thrust, torques) was raised by
+        4x for the motor lag (``(0, 0)`` without one).
+    motor_lag_damping_ratio : float or None
+        :func:`motor_lag_damping` of ``K`` (None without a motor lag).
     """
 
     A: np.ndarray
@@ -238,6 +244,8 @@ class LqrDesign:
     zeta_max: dict[str, float]
     u_max: dict[str, float]
     integral_axes: tuple[str, ...] = ()
+    motor_lag_raises: tuple[int, ...] = (0, 0)
+    motor_lag_damping_ratio: float | None = None
 
 
 def controllability_rank(A: np.ndarray, B: np.ndarray) -> int:
@@ -294,18 +302,30 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
         involved = [names[i] for i in np.argsort(-weight) if weight[i] > 1e-6]
         raise ParameterError("controller", f"the linearised model is not controllable (rank {rank} of {n}); "
                                            f"uncontrollable directions involve {involved}: no LQR design exists")
+    K, eigenvalues = _riccati_gain(A, B, Q, R)
+    return K, eigenvalues, rank
+
+
+def _riccati_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """python-control's ``lqr`` gain and closed-loop eigenvalues, failures as a ParameterError."""
+    import control  # lazy: python-control takes ~2 s to import and only LQR design needs it
+
     try:
         K, _, eigenvalues = control.lqr(A, B, Q, R)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:  # python-control's own errors are ValueErrors
         raise ParameterError("controller", f"the Riccati equation has no usable solution for these weights ({exc})") from None
     if not np.all(np.isfinite(K)):
         raise ParameterError("controller", "the LQR gains are not finite for these weights")
-    return np.asarray(K, dtype=float), np.asarray(eigenvalues, dtype=complex), rank
+    return np.asarray(K, dtype=float), np.asarray(eigenvalues, dtype=complex)
 
 
 INTEGRAL_AXES = ("x", "y", "z", "yaw")
 MOTOR_LAG_MIN_DAMPING = 0.2   # least damping ratio of the closed loop with the motor lag
-MOTOR_LAG_MAX_RAISES = 8      # R is raised by 4x at most this often (4⁸ = 65536)
+MOTOR_LAG_MAX_RAISES = 8      # each group's R is raised by 4x at most this often (4⁸ = 65536)
+MOTOR_LAG_RAISE = 4.0         # factor of one raise
+MOTOR_LAG_INPUT_GROUPS = (("U1",), ("U2", "U3", "U4"))
+"""Inputs whose R is raised together for the motor lag: the thrust (the height loop) and the torques
+(the attitude loops, and through them the horizontal position)."""
 
 
 def motor_lag_damping(A: np.ndarray, B: np.ndarray, K: np.ndarray, motor_time_constant_s: float) -> float:
@@ -397,19 +417,115 @@ def design_lqr(nominal: VehicleParameters, settings: PositionControllerSettings,
         for j, axis in enumerate(axes):
             Q[12 + j, 12 + j] = 1.0 / integral_max[axis] ** 2
         order = STATE_ORDER + tuple(f"integral_{a}" for a in axes)
-    K, eigenvalues, rank = lqr_gain(A, B, Q, R, order)
     # The model has no rotor states (sim_core.linearize); with a motor lag the gains are checked on the
-    # model with the lag and made gentler (R raised by 4x) until its slowest-decaying oscillation is
-    # damped by MOTOR_LAG_MIN_DAMPING (docs/DESIGN.md §9.3).
-    tau = nominal.motor_time_constant_s
-    for _ in range(MOTOR_LAG_MAX_RAISES):
-        if tau <= 0.0 or motor_lag_damping(A, B, K, tau) >= MOTOR_LAG_MIN_DAMPING:
-            break
-        R = 4.0 * R
-        K, eigenvalues, rank = lqr_gain(A, B, Q, R, order)
-    return LqrDesign(A=A, B=B, Q=Q, R=R, K=K, closed_loop_eigenvalues=eigenvalues, controllability_rank=rank,
-                     state_order=order, input_order=INPUT_ORDER, yaw_rad=float(yaw_rad),
-                     hover_thrust_n=lin.hover_thrust_n, zeta_max=zeta_max, u_max=u_max, integral_axes=axes)
+    # model with the lag and made gentler where they must be (docs/DESIGN.md §9.3).
+    lag = motor_lag_raises(A, B, Q, R, nominal.motor_time_constant_s, order)
+    return LqrDesign(A=A, B=B, Q=Q, R=lag.R, K=lag.K, closed_loop_eigenvalues=lag.closed_loop_eigenvalues,
+                     controllability_rank=lag.controllability_rank, state_order=order, input_order=INPUT_ORDER,
+                     yaw_rad=float(yaw_rad), hover_thrust_n=lin.hover_thrust_n, zeta_max=zeta_max, u_max=u_max,
+                     integral_axes=axes, motor_lag_raises=lag.raises, motor_lag_damping_ratio=lag.damping_ratio)
+
+
+@dataclasses.dataclass(frozen=True)
+class MotorLagDesign:
+    """The gains :func:`motor_lag_raises` chose.
+
+    Attributes
+    ----------
+    R : ndarray, shape (4, 4)
+        The input weight flown: Bryson's with each group's entries times ``4^raises``.
+    K : ndarray, shape (4, n)
+        Its gains.
+    closed_loop_eigenvalues : ndarray of complex, shape (n,)
+        Eigenvalues of ``A - B K`` (without the lag).
+    controllability_rank : int
+    raises : tuple of int
+        Raises per :data:`MOTOR_LAG_INPUT_GROUPS` (thrust, torques).
+    damping_ratio : float or None
+        :func:`motor_lag_damping` of ``K``; None without a motor lag.
+    """
+
+    R: np.ndarray
+    K: np.ndarray
+    closed_loop_eigenvalues: np.ndarray
+    controllability_rank: int
+    raises: tuple[int, ...]
+    damping_ratio: float | None
+
+
+def motor_lag_raises(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, motor_time_constant_s: float,
+                     state_order: tuple[str, ...] | None = None) -> MotorLagDesign:
+    """LQR gains damped through a first-order motor lag: the fewest 4x raises of the thrust's and the torques' R.
+
+    The Riccati design has no rotor states. With ``τ_m > 0`` the loop ``u = -K x`` closed through
+    ``u̇_a = (u - u_a) / τ_m`` (:func:`motor_lag_damping`) must have a least damping ratio of at least
+    :data:`MOTOR_LAG_MIN_DAMPING`. The R entries of each group of :data:`MOTOR_LAG_INPUT_GROUPS`
+    (thrust U1; torques U2..U4) are raised by :data:`MOTOR_LAG_RAISE` together, each group at most
+    :data:`MOTOR_LAG_MAX_RAISES` times: the design is the first with the fewest raises in all that
+    meets the damping (among as few, the best damped); if none does, the best damped of all.
+
+    Raising the groups apart slows only the loop the lag needs slowed: on the Crazyflie (72 ms
+    against a small inertia) it is the attitude loop, while its height loop keeps Bryson's gains.
+    Raising U1 with the torques would slow the height loop fourfold and leave an integral of the
+    height error (integral LQR, whose weight stays) relatively strong: a 1 m height step then
+    overshoots twice as much as on the ideal vehicle (docs/DESIGN.md §9.3, §9.4).
+
+    Parameters
+    ----------
+    A, B : ndarray
+        The linear model (with the integral states of integral LQR), inputs in :data:`INPUT_ORDER`.
+    Q, R : ndarray
+        Bryson weights (R, shape (4, 4), before any raise).
+    motor_time_constant_s : float
+        ``τ_m`` (s); 0 for instant motors (Bryson's gains are returned).
+    state_order : tuple of str, optional
+        State names, for the controllability error.
+
+    Returns
+    -------
+    MotorLagDesign
+
+    Raises
+    ------
+    ParameterError
+        If ``(A, B)`` is not controllable or a Riccati equation has no usable solution.
+    """
+    group_masks = [np.array([name in group for name in INPUT_ORDER]) for group in MOTOR_LAG_INPUT_GROUPS]
+    _, _, rank = lqr_gain(A, B, Q, R, state_order)   # refuses an uncontrollable model once, for every raise
+
+    def design(raises: tuple[int, ...]) -> MotorLagDesign:
+        scale = np.ones(len(INPUT_ORDER))
+        for mask, count in zip(group_masks, raises):
+            scale[mask] *= MOTOR_LAG_RAISE ** count
+        R_raised = R * np.sqrt(np.outer(scale, scale))   # a diagonal R: its entries times the scale
+        K, eigenvalues = _riccati_gain(A, B, Q, R_raised)
+        damping = motor_lag_damping(A, B, K, motor_time_constant_s) if motor_time_constant_s > 0.0 else None
+        return MotorLagDesign(R=R_raised, K=K, closed_loop_eigenvalues=eigenvalues, controllability_rank=rank,
+                              raises=tuple(raises), damping_ratio=damping)
+
+    groups = len(MOTOR_LAG_INPUT_GROUPS)
+    first = design((0,) * groups)
+    if motor_time_constant_s <= 0.0 or first.damping_ratio >= MOTOR_LAG_MIN_DAMPING:
+        return first
+    best_of_all = first
+    for total in range(1, groups * MOTOR_LAG_MAX_RAISES + 1):
+        candidates = [design(raises) for raises in _raise_splits(total, groups, MOTOR_LAG_MAX_RAISES)]
+        best = max(candidates, key=lambda d: d.damping_ratio)
+        if best.damping_ratio >= MOTOR_LAG_MIN_DAMPING:
+            return best
+        if best.damping_ratio > best_of_all.damping_ratio:
+            best_of_all = best
+    return best_of_all
+
+
+def _raise_splits(total: int, groups: int, most: int) -> list[tuple[int, ...]]:
+    """Every way to share ``total`` raises among ``groups`` groups, none over ``most`` (first groups first)."""
+    if groups == 1:
+        return [(total,)] if total <= most else []
+    out = []
+    for first in range(min(total, most), -1, -1):
+        out += [(first, *rest) for rest in _raise_splits(total - first, groups - 1, most)]
+    return out[::-1]
 
 
 # --- the cascade form of K ---------------------------------------------------------------------------
@@ -609,6 +725,14 @@ def design_info(design: LqrDesign, cascade: CascadeGains, settings: BaseModel,
             "mismatch": cascade.mismatch,
         },
         "integral_axes": list(design.integral_axes),
+        "motor_lag_design": {
+            "motor_time_constant_s": nominal.motor_time_constant_s,
+            "groups": [list(group) for group in MOTOR_LAG_INPUT_GROUPS],
+            "R_raises": list(design.motor_lag_raises),
+            "R_scale": [MOTOR_LAG_RAISE ** k for k in design.motor_lag_raises],
+            "damping_ratio": design.motor_lag_damping_ratio,
+            "min_damping_ratio": MOTOR_LAG_MIN_DAMPING,
+        },
         "settings": settings.model_dump(mode="json"),
     }
 
