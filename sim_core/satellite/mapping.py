@@ -11,7 +11,10 @@ orbit second. Velocities scale by λ_L/λ_T, accelerations by λ_L/λ_T², angul
   ``fill_fraction`` (or the lab's fixed ``length_scale``).
 - λ_T: the flight-time budget over the maneuver's duration (or the lab's fixed ``time_scale``).
   Smaller λ_T compresses time and raises every acceleration by 1/λ_T², so the quadrotor's
-  capability bounds it below (``time_scale_range.minimum``) and the budget above.
+  capability bounds it below (``time_scale_range.minimum``) and the budget above. On a vehicle
+  with aerodynamics the demands include the drag of the planned motion through still air: the
+  rotors must give ``a + g e3 + D(v)/m`` (:func:`specific_thrust_with_drag`), and each check's
+  ``drag`` says how much of it is drag.
 
 The dimensionless groups (``duration × n``, ``peak acceleration × T²/L``, ``peak speed × T/L``,
 ``peak thrust acceleration × T²/L`` and ``attitude-hold angular acceleration × T²``, with
@@ -44,7 +47,8 @@ if TYPE_CHECKING:
 
 Array = NDArray[np.float64]
 __all__ = ["SimilarityMap", "similarity_map", "satellite_samples", "maneuver_size_m", "map_satellite", "map_emulation",
-           "quadrotor_capability", "quadrotor_parameters", "MappingResult"]
+           "quadrotor_capability", "quadrotor_parameters", "MappingResult", "drag_specific_force",
+           "specific_thrust_with_drag"]
 OUTPUT_SAMPLES = 201
 """Samples of the trajectories in a :class:`MappingResult`."""
 BODY_AXES = ("x", "y", "z")
@@ -54,13 +58,20 @@ LAB_AXES = ("x", "y", "z")
 # --- result model --------------------------------------------------------------------------------
 
 class Check(BaseModel):
-    """One limit: what the emulation needs against what is available."""
+    """One limit: what the emulation needs against what is available.
+
+    ``drag``: for the quadrotor's dynamic limits on a vehicle with aerodynamic coefficients, the
+    part of ``required`` that the drag of the planned motion through still air adds (``required``
+    less the same demand without drag; negative where the drag helps, e.g. braking); None where no
+    aerodynamic term enters.
+    """
 
     required: float
     available: float
     unit: str
     ok: bool
     description: str
+    drag: float | None = None
 
 
 class Reason(BaseModel):
@@ -199,6 +210,9 @@ def quadrotor_capability(vehicle: VehicleParameters, lab: LabSpec) -> dict[str, 
     - thrust: ``U1max`` (all rotors at full speed);
     - speed: the lab's ``max_speed_m_s``.
 
+    The drag does not lower these figures: it is on the demand side, ``a + D(v)/m`` at each sample of
+    the planned motion (:func:`specific_thrust_with_drag`), which the mapping compares with them.
+
     Parameters
     ----------
     vehicle : VehicleParameters
@@ -239,6 +253,123 @@ def _thrust_direction(a_lab: Array) -> tuple[Array, Array]:
     return f, np.sqrt(np.einsum("ij,ij->i", f, f))
 
 
+def _drag_components(vehicle: VehicleParameters, vx: Array, vy: Array, vz: Array, fx: Array, fy: Array, fz: Array,
+                     yaw_rad: float) -> tuple[Array, Array, Array]:
+    """:func:`drag_specific_force` on components (each (K,)): returns the lab components of ``D/m``."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    # In the heading's frame (lab rotated by −ψ about z) the attitude is the shortest tilt taking e3
+    # to b = f/|f|: R_tilt = I + [e3 × b]× + [e3 × b]×² / (1 + b_z), whose columns are the body axes.
+    px, py = c * fx + s * fy, -s * fx + c * fy
+    norm = np.sqrt(fx * fx + fy * fy + fz * fz)
+    safe = np.where(norm > 0.0, norm, 1.0)
+    bx, by, bz = px / safe, py / safe, np.where(norm > 0.0, fz / safe, 1.0)
+    h = 1.0 / np.maximum(1.0 + bz, 1e-300)
+    xx, xy, xz = 1.0 - bx * bx * h, -bx * by * h, -bx      # body x
+    yx, yy, yz = -bx * by * h, 1.0 - by * by * h, -by      # body y
+    wx, wy = c * vx + s * vy, -s * vx + c * vy
+    ux, uy, uz = wx * xx + wy * xy + vz * xz, wx * yx + wy * yy + vz * yz, wx * bx + wy * by + vz * bz
+    m = vehicle.mass_kg
+    rotors = 4.0 * np.sqrt(m * norm / (4.0 * vehicle.thrust_coefficient))  # Σ Ω_i, the rotors sharing the thrust
+    speed = np.sqrt(ux * ux + uy * uy + uz * uz)
+    k_d, k_z = vehicle.rotor_drag_coefficient_kg_rad, vehicle.inflow_coefficient_kg_rad
+    (c0, c1, c2), (p0, p1, p2) = vehicle.body_drag_n_s_m, vehicle.parasitic_drag_n_s2_m2
+    # −F in body axes, per unit mass.
+    dx = ((rotors * k_d + c0) + p0 * speed) * ux / m
+    dy = ((rotors * k_d + c1) + p1 * speed) * uy / m
+    dz = ((rotors * k_z + c2) + p2 * speed) * uz / m
+    ex, ey = dx * xx + dy * yx + dz * bx, dx * xy + dy * yy + dz * by
+    return c * ex - s * ey, s * ex + c * ey, dx * xz + dy * yz + dz * bz
+
+
+def drag_specific_force(vehicle: VehicleParameters, velocity_m_s: Array, specific_thrust_m_s2: Array,
+                        yaw_rad: float = 0.0) -> Array:
+    """The drag ``D(v)/m`` (m/s², lab frame) the rotors must overcome at velocity ``v`` in still air.
+
+    The plant's aerodynamics (:func:`sim_core.rigid_body.aerodynamic_wrench`, docs/DESIGN.md §7.1)
+    for the attitude whose thrust axis is ``f / |f|`` at heading ``yaw_rad`` as the controllers
+    build it (:func:`sim_core.controllers.common.attitude_from_force`: the heading, then the
+    shortest tilt to the thrust axis), the four rotors at the speed ``Ω = sqrt(m |f| / (4 b))`` that
+    gives the thrust ``m |f|`` (their small differences for the torques left out), and the body
+    rates' share ``ω × r_i`` of the hub velocities left out (an emulation tilts slowly): with
+    ``u = Rᵀ v`` the body-frame velocity, the aerodynamic force is
+    ``F = R (−4 Ω (k_d u_x, k_d u_y, k_z u_z) − |u| diag(c_D) u − diag(c) u)`` (rotor drag in the
+    rotor plane, induced inflow along the thrust axis: climbing lowers the thrust per Ω, parasitic
+    and linear body drag), and ``D = −F``.
+
+    Parameters
+    ----------
+    vehicle : VehicleParameters
+        The quadrotor: mass, thrust coefficient ``b``, ``k_d``, ``k_z``, ``c_D``, linear body drag ``c``.
+    velocity_m_s : ndarray, shape (K, 3)
+        Lab velocity (m/s); the air is still.
+    specific_thrust_m_s2 : ndarray, shape (K, 3)
+        The thrust per unit mass ``f`` (m/s²) the rotors deliver: its direction is the thrust axis,
+        its norm sets the rotor speed.
+    yaw_rad : float
+        Heading of the body x axis about lab z (rad).
+
+    Returns
+    -------
+    ndarray, shape (K, 3)
+        ``D(v)/m`` (m/s²), lab frame: along the motion, what the thrust must add to ``m a + m g e3``.
+    """
+    v = np.asarray(velocity_m_s, dtype=float)
+    f = np.asarray(specific_thrust_m_s2, dtype=float)
+    return np.stack(_drag_components(vehicle, v[:, 0], v[:, 1], v[:, 2], f[:, 0], f[:, 1], f[:, 2], yaw_rad), axis=1)
+
+
+DRAG_ITERATIONS = 50
+"""Most fixed-point steps of the specific thrust ``f = a + g e3 + D(v, f)/m`` (it converges in a few)."""
+
+
+def specific_thrust_with_drag(vehicle: VehicleParameters, acceleration_m_s2: Array, velocity_m_s: Array,
+                              yaw_rad: float = 0.0, initial_drag_m_s2: Array | None = None) -> tuple[Array, Array]:
+    """Thrust per unit mass ``f = a + g e3 + D(v)/m`` that flies acceleration ``a`` at velocity ``v`` in still air.
+
+    ``D`` (:func:`drag_specific_force`) depends on ``f`` through the attitude (thrust axis ``f/|f|``)
+    and the rotor speed (``|f|``), so ``f`` is the fixed point of ``f ← a + g e3 + D(v, f)/m`` from
+    ``a + g e3`` (or ``a + g e3 + initial_drag_m_s2``), iterated until no component moves by more than 1e-13 of the largest ``|f|``
+    component (at most :data:`DRAG_ITERATIONS` steps; the drag's sensitivity to ``f`` is a small
+    fraction of one, so a few steps do).
+
+    Parameters
+    ----------
+    vehicle : VehicleParameters
+        The quadrotor.
+    acceleration_m_s2, velocity_m_s : ndarray, shape (K, 3)
+        The planned lab acceleration (m/s²) and velocity (m/s), lab frame, z up.
+    yaw_rad : float
+        The held heading (rad).
+    initial_drag_m_s2 : ndarray, shape (K, 3), optional
+        A first guess of ``D/m`` (a nearby solution) to start from; zero when omitted.
+
+    Returns
+    -------
+    f : ndarray, shape (K, 3)
+        Specific thrust (m/s²).
+    drag : ndarray, shape (K, 3)
+        Its drag part ``D(v)/m`` (m/s²).
+    """
+    a = np.asarray(acceleration_m_s2, dtype=float)
+    v = np.asarray(velocity_m_s, dtype=float)
+    vx, vy, vz = v[:, 0], v[:, 1], v[:, 2]
+    ax, ay, az = a[:, 0], a[:, 1], a[:, 2] + GRAVITY_M_S2
+    scale = max(1.0, float(np.abs(a).max()) + GRAVITY_M_S2)
+    if initial_drag_m_s2 is None:
+        dx = dy = dz = np.zeros_like(ax)
+    else:
+        guess = np.asarray(initial_drag_m_s2, dtype=float)
+        dx, dy, dz = guess[:, 0], guess[:, 1], guess[:, 2]
+    for _ in range(DRAG_ITERATIONS):
+        nx, ny, nz = _drag_components(vehicle, vx, vy, vz, ax + dx, ay + dy, az + dz, yaw_rad)
+        step = max(float(np.abs(nx - dx).max()), float(np.abs(ny - dy).max()), float(np.abs(nz - dz).max()))
+        dx, dy, dz = nx, ny, nz
+        if step <= 1e-13 * scale:
+            break
+    drag = np.stack([dx, dy, dz], axis=1)
+    return np.stack([ax + dx, ay + dy, az + dz], axis=1), drag
+
+
 def _tilt_angular_acceleration(b: Array, dt: float) -> float:
     """Peak ``|b × b̈|`` (rad/s²) of the unit thrust direction ``b`` (K, 3) sampled every ``dt``.
 
@@ -255,74 +386,183 @@ def _tilt_angular_acceleration(b: Array, dt: float) -> float:
     return float(np.sqrt((cx * cx + cy * cy + cz * cz).max())) / (dt * dt)
 
 
+_DRAG_LIMITS = ("horizontal_acceleration", "climb_acceleration", "descent_acceleration", "thrust", "tilt",
+                "angular_acceleration")
+"""The quadrotor limits whose demand includes the drag of the planned motion (all but the speed)."""
+
+
 class _Demands:
     """Quadrotor-side demands as functions of λ_T, at a fixed λ_L.
 
-    Lab accelerations scale exactly as 1/λ_T² and speeds as 1/λ_T, so those limits give λ_T in
-    closed form; thrust, tilt and the tilt's angular acceleration depend on λ_T through ``a + g e3``
-    and are found by bisection (each grows monotonically as λ_T shrinks).
+    Lab accelerations scale exactly as 1/λ_T² and speeds as 1/λ_T. Without aerodynamics
+    (``vehicle`` None or with no aerodynamic coefficient) the acceleration limits give λ_T in
+    closed form; thrust, tilt and the tilt's angular acceleration depend on λ_T through
+    ``a + g e3`` and are found by bisection (each grows monotonically as λ_T shrinks). With
+    aerodynamics every demand but the speed is taken on the specific thrust
+    ``f = a/λ_T² + g e3 + D(v/λ_T)/m`` (:func:`specific_thrust_with_drag`): rotor drag grows as
+    1/λ_T, parasitic drag as 1/λ_T², so no single power of λ_T remains and λ_T is found by
+    bisection for all of them.
     """
 
     def __init__(self, fine: dict[str, Array], length_scale: float, lab_from_lvlh: Array, duration_s: float,
-                 mass_kg: float) -> None:
+                 mass_kg: float, vehicle: VehicleParameters | None = None, yaw_rad: float = 0.0) -> None:
         self.a = fine["acceleration_m_s2"] @ lab_from_lvlh.T * length_scale  # × 1/λ_T²
-        v = fine["velocity_m_s"] @ lab_from_lvlh.T * length_scale            # × 1/λ_T
+        self.v = fine["velocity_m_s"] @ lab_from_lvlh.T * length_scale       # × 1/λ_T
         self.dt = duration_s / (len(fine["time_s"]) - 1)
         self.mass = mass_kg
+        self.vehicle = vehicle if vehicle is not None and vehicle.has_aerodynamics else None
+        self.yaw = yaw_rad
+        self._thrust: dict[float, tuple[Array, Array]] = {}
         self.scaling = {
             "horizontal_acceleration": (float(np.linalg.norm(self.a[:, :2], axis=1).max()), 2),
             "climb_acceleration": (float(max(self.a[:, 2].max(), 0.0)) + 0.0, 2),  # + 0.0 turns -0.0 into 0.0
             "descent_acceleration": (float(max(-self.a[:, 2].min(), 0.0)) + 0.0, 2),
-            "speed": (float(np.linalg.norm(v, axis=1).max()), 1),
+            "speed": (float(np.linalg.norm(self.v, axis=1).max()), 1),
         }
 
-    def value(self, name: str, time_scale: float) -> float:
-        """The demand ``name`` at λ_T = ``time_scale`` (units of :data:`_UNITS`)."""
-        if name in self.scaling:
+    def specific_thrust(self, time_scale: float) -> tuple[Array, Array]:
+        """``f`` (K, 3) and its drag part ``D/m`` (K, 3) at λ_T = ``time_scale`` (m/s²; the drag zero without aerodynamics)."""
+        if time_scale not in self._thrust:
+            a = self.a / time_scale**2
+            if self.vehicle is None:
+                f, _ = _thrust_direction(a)
+                drag = np.zeros_like(f)
+            else:
+                # Start from the nearest λ_T solved so far, its drag scaled as the rotor drag's 1/λ_T.
+                near = min(self._thrust, key=lambda s: abs(math.log(s / time_scale)), default=None)
+                guess = None if near is None else self._thrust[near][1] * (near / time_scale)
+                f, drag = specific_thrust_with_drag(self.vehicle, a, self.v / time_scale, self.yaw, guess)
+            if len(self._thrust) > 256:
+                self._thrust.clear()
+            self._thrust[time_scale] = (f, drag)
+        return self._thrust[time_scale]
+
+    def value(self, name: str, time_scale: float, drag: bool = True) -> float:
+        """The demand ``name`` at λ_T = ``time_scale`` (units of :data:`_UNITS`); ``drag=False`` leaves the aerodynamics out."""
+        if name in self.scaling and (self.vehicle is None or not drag or name == "speed"):
             base, power = self.scaling[name]
             return base / time_scale**power
-        f, norm = _thrust_direction(self.a / time_scale**2)
+        if self.vehicle is None or not drag:
+            f, norm = _thrust_direction(self.a / time_scale**2)
+        else:
+            f = self.specific_thrust(time_scale)[0]
+            norm = np.sqrt(np.einsum("ij,ij->i", f, f))
+        if name == "horizontal_acceleration":
+            return float(np.sqrt(f[:, 0] ** 2 + f[:, 1] ** 2).max())
+        if name == "climb_acceleration":
+            return float(max((f[:, 2] - GRAVITY_M_S2).max(), 0.0)) + 0.0
+        if name == "descent_acceleration":
+            return float(max((GRAVITY_M_S2 - f[:, 2]).max(), 0.0)) + 0.0
         if name == "thrust":
             return float(self.mass * norm.max())
         if name == "tilt":
             return float(np.degrees(np.arccos(np.clip((f[:, 2] / norm).min(), -1.0, 1.0))))
         return _tilt_angular_acceleration(f / norm[:, None], self.dt * time_scale)
 
+    def drag_share(self, name: str, time_scale: float) -> float | None:
+        """How much of demand ``name`` at λ_T the aerodynamics add: the demand less the same without drag.
+
+        None where no aerodynamic term enters (no coefficients, or the speed); negative where the
+        drag helps (it brakes a decelerating vehicle).
+        """
+        if self.vehicle is None or name not in _DRAG_LIMITS:
+            return None
+        return self.value(name, time_scale) - self.value(name, time_scale, drag=False)
+
     def moves(self) -> bool:
         return any(base > 0 for base, _ in self.scaling.values())
 
     def smallest_time_scale(self, name: str, available: float, start: float) -> float:
         """Smallest λ_T at which demand ``name`` is within ``available`` (0 when none is needed)."""
-        if name in self.scaling:
+        if name in self.scaling and (self.vehicle is None or name == "speed"):
             base, power = self.scaling[name]
             return (base / available) ** (1.0 / power) if base > 0 else 0.0
-        return _smallest_time_scale(lambda s: self.value(name, s) / available, start)
+        return _smallest_time_scale(lambda s: self.value(name, s) / available, start, secant=self.vehicle is not None)
 
 
-def _smallest_time_scale(ratio: Callable[[float], float], start: float, rel_tol: float = 1e-7) -> float:
-    """Smallest λ_T with ``ratio(λ_T) <= 1`` for a ratio that decreases with λ_T (log bisection from ``start``)."""
+def _smallest_time_scale(ratio: Callable[[float], float], start: float, rel_tol: float = 1e-7,
+                         secant: bool = False) -> float:
+    """Smallest λ_T with ``ratio(λ_T) <= 1`` for a ratio that decreases with λ_T, to ``rel_tol`` of λ_T.
+
+    From ``start`` it halves or doubles λ_T until the answer is bracketed, then narrows the bracket
+    by log bisection, or with ``secant`` by secant steps on ``log ratio`` against ``log λ_T`` (a
+    demand that goes as a sum of powers of 1/λ_T is nearly a straight line there), each followed by
+    a probe ``rel_tol``/2 past it so that a step that lands next to the answer closes the bracket
+    (a bisection step where a secant step would not shrink it by half). The answer always meets the
+    limit (``ratio <= 1`` there): the bracket keeps a fitting upper end.
+
+    Parameters
+    ----------
+    ratio : callable
+        Demand over capability at a λ_T.
+    start : float
+        λ_T to start from (> 0).
+    rel_tol : float
+        Relative width of the final bracket.
+    secant : bool
+        Secant steps instead of bisection.
+
+    Returns
+    -------
+    float
+        The upper end of the final bracket; 0 when even λ_T < 1e-12 fits, infinity when no
+        λ_T < 1e12 does.
+    """
     hi = start
-    if ratio(hi) <= 1.0:
+    r_hi = ratio(hi)
+    if r_hi <= 1.0:
         while True:
             lo = 0.5 * hi
             if lo < 1e-12:
                 return 0.0
-            if ratio(lo) > 1.0:
+            r_lo = ratio(lo)
+            if r_lo > 1.0:
                 break
-            hi = lo
+            hi, r_hi = lo, r_lo
     else:
-        lo = hi
-        while ratio(hi) > 1.0:
-            lo = hi
+        lo, r_lo = hi, r_hi
+        while r_hi > 1.0:
+            lo, r_lo = hi, r_hi
             hi *= 2.0
             if hi > 1e12:
                 return math.inf
+            r_hi = ratio(hi)
+    if not secant:
+        while hi / lo > 1.0 + rel_tol:
+            mid = math.sqrt(lo * hi)
+            if ratio(mid) > 1.0:
+                lo = mid
+            else:
+                hi = mid
+        return hi
+    step = 0.5 * math.log1p(rel_tol)
     while hi / lo > 1.0 + rel_tol:
-        mid = math.sqrt(lo * hi)
-        if ratio(mid) > 1.0:
-            lo = mid
-        else:
-            hi = mid
+        x_lo, x_hi = math.log(lo), math.log(hi)
+        width = x_hi - x_lo
+        x = 0.5 * (x_lo + x_hi)
+        if r_hi > 0.0:
+            y_lo, y_hi = math.log(r_lo), math.log(r_hi)
+            guess = x_hi - y_hi * width / (y_hi - y_lo) if y_lo > y_hi else math.nan
+            if x_lo < guess < x_hi:
+                x = guess
+        for probe in (x, None):
+            if probe is None:  # a probe just past the step, towards the answer
+                probe = x + step if r_x > 1.0 else x - step
+                if not x_lo < probe < x_hi:
+                    break
+            mid = math.exp(probe)
+            r_x = ratio(mid)
+            if r_x > 1.0:
+                lo, r_lo = mid, r_x
+            else:
+                hi, r_hi = mid, r_x
+        if math.log(hi) - math.log(lo) > 0.5 * width:  # the secant crept: halve the bracket
+            mid = math.sqrt(lo * hi)
+            r_mid = ratio(mid)
+            if r_mid > 1.0:
+                lo, r_lo = mid, r_mid
+            else:
+                hi, r_hi = mid, r_mid
     return hi
 
 
@@ -364,9 +604,9 @@ _UNITS = {
     "thrust": "N", "tilt": "deg", "speed": "m/s", "angular_acceleration": "rad/s²",
 }
 _DESCRIPTIONS = {
-    "horizontal_acceleration": "peak horizontal acceleration vs capability_margin × g·tan(emulation tilt limit)",
-    "climb_acceleration": "peak upward acceleration vs capability_margin × (U1max/m − g)",
-    "descent_acceleration": "peak downward acceleration vs capability_margin × (g − U1min/m)",
+    "horizontal_acceleration": "peak horizontal acceleration (with the drag D(v)/m) vs capability_margin × g·tan(emulation tilt limit)",
+    "climb_acceleration": "peak upward acceleration (with the drag D(v)/m) vs capability_margin × (U1max/m − g)",
+    "descent_acceleration": "peak downward acceleration (with the drag D(v)/m) vs capability_margin × (g − U1min/m)",
     "thrust": "peak total thrust vs U1max",
     "tilt": "peak tilt needed vs the emulation tilt limit",
     "speed": "peak lab speed vs the lab's max_speed_m_s",
@@ -386,10 +626,11 @@ class _Checks:
         self.reasons: list[Reason] = []
 
     def add(self, name: str, required: float, available: float, unit: str, description: str,
-            message: Callable[[], str], ok: bool | None = None) -> None:
+            message: Callable[[], str], ok: bool | None = None, drag: float | None = None) -> None:
         """Record limit ``name``; ``message()`` (built only when it fails) says by how much and what would help."""
         ok = required <= available * (1.0 + 1e-9) if ok is None else ok
-        self.checks[name] = Check(required=required, available=available, unit=unit, ok=ok, description=description)
+        self.checks[name] = Check(required=required, available=available, unit=unit, ok=ok, description=description,
+                                  drag=drag)
         if not ok:
             self.reasons.append(Reason(limit=name, required=required, available=available, unit=unit, message=message()))
 
@@ -400,11 +641,20 @@ def _percent_over(required: float, available: float) -> str:
 
 def _check_quadrotor(checks: _Checks, demands: _Demands, capability: dict[str, float], lam_t: float,
                      duration: float, lab: LabSpec) -> float | None:
-    """The quadrotor's dynamic limits at λ_T; returns the smallest λ_T they all allow (None if nothing moves)."""
+    """The quadrotor's dynamic limits at λ_T; returns the smallest λ_T they all allow (None if nothing moves).
+
+    On a vehicle with aerodynamics each demand but the speed includes the drag of the planned motion
+    through still air (:class:`_Demands`); the check's ``drag`` and description say how much of it
+    that is.
+    """
     lam_t_budget = lab.flight_time_budget_s / duration
     minima = {name: demands.smallest_time_scale(name, capability[name], lam_t) for name in _UNITS} if demands.moves() else {}
     for name in _UNITS:
         required, available, fit = demands.value(name, lam_t), capability[name], minima.get(name)
+        drag = demands.drag_share(name, lam_t)
+        description = _DESCRIPTIONS[name] if drag is None else (
+            f"{_DESCRIPTIONS[name]}; the drag of the planned motion through still air (rotor drag, induced inflow, "
+            f"parasitic and body drag) adds {_fmt(drag)} {_UNITS[name]} of the {_fmt(required)} {_UNITS[name]} required")
 
         def message(name=name, required=required, available=available, fit=fit) -> str:
             hint = "" if fit is None or not math.isfinite(fit) else (
@@ -413,7 +663,7 @@ def _check_quadrotor(checks: _Checks, demands: _Demands, capability: dict[str, f
             return (f"{name}: {_DESCRIPTIONS[name].split(' vs ')[0]} is {_fmt(required)} {_UNITS[name]}, available "
                     f"{_fmt(available)} {_UNITS[name]}: {_percent_over(required, available)}" + hint)
 
-        checks.add(name, required, available, _UNITS[name], _DESCRIPTIONS[name], message)
+        checks.add(name, required, available, _UNITS[name], description, message, drag=drag)
     lam_t_min = max(minima.values()) if minima else None
     return lam_t_min if lam_t_min is not None and math.isfinite(lam_t_min) else None
 
@@ -534,7 +784,7 @@ def map_emulation(sat: SatelliteSpec, lab: LabSpec, vehicle: VehicleParameters, 
     geo = _geometry(fine["position_m"], lab, twin)
     sm = similarity_map(sat, lab, fine, satellite_controller)
     quad, sat_limits = _Checks(), _Checks()
-    demands = _Demands(fine, sm.length_scale, sm.lab_from_lvlh, duration, vehicle.mass_kg)
+    demands = _Demands(fine, sm.length_scale, sm.lab_from_lvlh, duration, vehicle.mass_kg, vehicle, sm.held_yaw_rad)
     lam_t_min = _check_quadrotor(quad, demands, quadrotor_capability(vehicle, lab), sm.time_scale, duration, lab)
     _check_lab(quad, geo, sm, duration, lab)
     peak_body, torque, exceed = _check_satellite(sat_limits, sat, fine)
