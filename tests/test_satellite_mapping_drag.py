@@ -273,3 +273,19 @@ def test_smallest_time_scale_meets_the_capability_and_no_smaller_one_does(name, 
     share = demands.drag_share(limit, lam)
     if abs(share) > 1e-3 * available:
         assert abs(demands.value(limit, lam, drag=False) - available) > 1e-4 * available
+
+
+@pytest.mark.parametrize("name", EXAMPLES + ("circumnavigation_3u_rushed", "v_bar_approach_6u_weak_thrusters"))
+def test_time_scale_minimum_is_the_largest_of_every_limits_own(name):
+    """The mapping solves only the limits that can raise the minimum; it is still the largest of all of them."""
+    request = MappingRequest.model_validate(_example(name))
+    result = map_satellite(request)
+    fresh, _ = _demands(name, "os4") if name in EXAMPLES else (None, None)
+    if fresh is None:
+        sat = request.satellite
+        fine = satellite_samples(sat)
+        sm = similarity_map(sat, request.lab, fine, request.satellite_controller)
+        fresh = _Demands(fine, sm.length_scale, sm.lab_from_lvlh, sat.maneuver_duration_s, OS4.mass_kg, OS4, sm.held_yaw_rad)
+    capability = quadrotor_capability(OS4, request.lab)
+    every = max(fresh.smallest_time_scale(limit, capability[limit], result.time_scale) for limit in capability)
+    assert result.time_scale_range.minimum == pytest.approx(every, rel=2e-7)

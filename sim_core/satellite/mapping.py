@@ -472,9 +472,13 @@ class _Demands:
     def moves(self) -> bool:
         return any(base > 0 for base, _ in self.scaling.values())
 
+    def closed_form(self, name: str) -> bool:
+        """Whether demand ``name`` is a single power of 1/λ_T (its smallest λ_T in closed form)."""
+        return name in self.scaling and (self.vehicle is None or name == "speed")
+
     def smallest_time_scale(self, name: str, available: float, start: float) -> float:
         """Smallest λ_T at which demand ``name`` is within ``available`` (0 when none is needed)."""
-        if name in self.scaling and (self.vehicle is None or name == "speed"):
+        if self.closed_form(name):
             base, power = self.scaling[name]
             return (base / available) ** (1.0 / power) if base > 0 else 0.0
         return _smallest_time_scale(lambda s: self.value(name, s) / available, start, secant=self.vehicle is not None)
@@ -648,7 +652,18 @@ def _check_quadrotor(checks: _Checks, demands: _Demands, capability: dict[str, f
     that is.
     """
     lam_t_budget = lab.flight_time_budget_s / duration
-    minima = {name: demands.smallest_time_scale(name, capability[name], lam_t) for name in _UNITS} if demands.moves() else {}
+    minima: dict[str, float] = {}
+    if demands.moves():
+        # Closed forms first; then a limit that fits at the largest minimum found so far (and at λ_T)
+        # has its own minimum below it and cannot raise the range's minimum: it is not solved for.
+        floor = 0.0
+        for name in sorted(_UNITS, key=lambda n: not demands.closed_form(n)):
+            available = capability[name]
+            if (not demands.closed_form(name) and floor > 0.0 and demands.value(name, floor) / available <= 1.0
+                    and demands.value(name, lam_t) / available <= 1.0):
+                continue
+            minima[name] = demands.smallest_time_scale(name, available, lam_t)
+            floor = max(floor, minima[name])
     for name in _UNITS:
         required, available, fit = demands.value(name, lam_t), capability[name], minima.get(name)
         drag = demands.drag_share(name, lam_t)
