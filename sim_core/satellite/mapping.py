@@ -400,8 +400,10 @@ class _Demands:
     ``a + g e3`` and are found by bisection (each grows monotonically as λ_T shrinks). With
     aerodynamics every demand but the speed is taken on the specific thrust
     ``f = a/λ_T² + g e3 + D(v/λ_T)/m`` (:func:`specific_thrust_with_drag`): rotor drag grows as
-    1/λ_T, parasitic drag as 1/λ_T², so no single power of λ_T remains and λ_T is found by
-    bisection for all of them.
+    1/λ_T, parasitic drag as 1/λ_T², so no single power of λ_T remains and λ_T is found
+    numerically for all of them (secant steps, :func:`_smallest_time_scale`). Each λ_T's ``f`` is
+    kept, and a new one starts its fixed point from the nearest kept one (converged to 1e-13
+    either way).
     """
 
     def __init__(self, fine: dict[str, Array], length_scale: float, lab_from_lvlh: Array, duration_s: float,
