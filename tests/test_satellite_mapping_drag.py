@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from sim_core import quaternion
@@ -246,9 +246,15 @@ log_factors = st.floats(math.log(1 / 8), math.log(8))
 @given(name=st.sampled_from(EXAMPLES), vehicle=st.sampled_from(["os4", "crazyflie"]), limit=st.sampled_from(_DRAG_LIMITS),
        x1=log_factors, x2=log_factors)
 def test_combined_demand_grows_as_time_is_compressed(name, vehicle, limit, x1, x2):
+    """Between an eighth and eight times the budget's λ_T (below a twentieth the peak tilt stops growing, DESIGN §12).
+
+    To 1e-9: each λ_T's fixed point starts from the nearest one solved before, and the tilt's
+    angular acceleration (second differences of the thrust axis) carries that 1e-13 to 1e-10.
+    """
+    assume(abs(x1 - x2) > 1e-3)
     demands, budget = _demands(name, vehicle)
     slow, fast = budget * math.exp(max(x1, x2)), budget * math.exp(min(x1, x2))
-    assert demands.value(limit, fast) >= demands.value(limit, slow) * (1 - 1e-12)
+    assert demands.value(limit, fast) >= demands.value(limit, slow) * (1 - 1e-9)
 
 
 @settings(max_examples=40, deadline=None)
@@ -266,7 +272,7 @@ def test_smallest_time_scale_meets_the_capability_and_no_smaller_one_does(name, 
         return
     lam = demands.smallest_time_scale(limit, available, budget)
     assert 0.0 < lam < math.inf
-    assert demands.value(limit, lam) <= available * (1 + 1e-12)
+    assert demands.value(limit, lam) <= available * (1 + 1e-9)  # 1e-9: see the monotonicity test
     assert demands.value(limit, lam * (1 - 2e-7)) > available
     # The drag is in it: where it is a noticeable share, the drag-free demand does not bind at that λ_T
     # (it is below the capability where the drag costs, above it where the drag helps, as in braking).
@@ -289,3 +295,33 @@ def test_time_scale_minimum_is_the_largest_of_every_limits_own(name):
     capability = quadrotor_capability(OS4, request.lab)
     every = max(fresh.smallest_time_scale(limit, capability[limit], result.time_scale) for limit in capability)
     assert result.time_scale_range.minimum == pytest.approx(every, rel=2e-7)
+
+
+@pytest.mark.parametrize("climb_m_s", [1.5, -1.5])
+def test_a_demand_below_free_fall_has_finite_figures(climb_m_s):
+    """a_z = −2g: the thrust would point down (the shortest tilt is singular there); the drag stays the closed form."""
+    fine = _constant_velocity((0.0, 0.0, climb_m_s))
+    fine["acceleration_m_s2"][:, 2] = -2.0 * G
+    demands = _Demands(fine, 1.0, np.eye(3), 10.0, OS4.mass_kg, OS4)
+    with np.errstate(all="raise"):
+        f, drag = demands.specific_thrust(1.0)
+    m, w = OS4.mass_kg, climb_m_s
+    omega = np.sqrt(m * np.linalg.norm(f, axis=1) / (4.0 * OS4.thrust_coefficient))
+    expected = ((4.0 * OS4.inflow_coefficient_kg_rad * omega + OS4.body_drag_n_s_m[2]) * w
+                + OS4.parasitic_drag_n_s2_m2[2] * w * abs(w)) / m
+    np.testing.assert_allclose(drag[:, 2], expected, rtol=1e-12)
+    np.testing.assert_allclose(drag[:, :2], 0.0, atol=1e-15)
+    assert demands.value("descent_acceleration", 1.0) == pytest.approx(2.0 * G - expected[0], rel=1e-12)
+    assert demands.value("tilt", 1.0) == pytest.approx(180.0)
+
+
+def test_a_compressed_circumnavigation_maps_without_overflow():
+    """λ_L = 1e-3 leaves the speed's minimum λ_T so small that the maneuver falls faster than g there."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        result = map_satellite(MappingRequest.model_validate({"lab": {"length_scale": 1e-3},
+                                                              "satellite_controller": {"feedback": False}}))
+    assert result.feasible
+    assert all(math.isfinite(c.required) for c in result.quadrotor.values())

@@ -263,9 +263,14 @@ def _drag_components(vehicle: VehicleParameters, vx: Array, vy: Array, vz: Array
     norm = np.sqrt(fx * fx + fy * fy + fz * fz)
     safe = np.where(norm > 0.0, norm, 1.0)
     bx, by, bz = px / safe, py / safe, np.where(norm > 0.0, fz / safe, 1.0)
-    h = 1.0 / np.maximum(1.0 + bz, 1e-300)
-    xx, xy, xz = 1.0 - bx * bx * h, -bx * by * h, -bx      # body x
-    yx, yy, yz = -bx * by * h, 1.0 - by * by * h, -by      # body y
+    # Within 1e-6 of upside down (a demand below free fall: thrust would point down) that tilt is
+    # singular; there the body axes are those of the tilt to −b with body y reversed, [x'(−b), −y'(−b), b].
+    flip = 1.0 + bz < 1e-6
+    sign = np.where(flip, -1.0, 1.0)
+    tx, ty, tz = sign * bx, sign * by, sign * bz
+    h = 1.0 / (1.0 + tz)
+    xx, xy, xz = 1.0 - tx * tx * h, -tx * ty * h, -tx                              # body x
+    yx, yy, yz = sign * (-tx * ty * h), sign * (1.0 - ty * ty * h), sign * (-ty)   # body y
     wx, wy = c * vx + s * vy, -s * vx + c * vy
     ux, uy, uz = wx * xx + wy * xy + vz * xz, wx * yx + wy * yy + vz * yz, wx * bx + wy * by + vz * bz
     m = vehicle.mass_kg
