@@ -404,6 +404,81 @@ class DaskBackend:
             self._cluster.close()
 
 
+CHECK_APART_MIN_MEMBERS = 1000
+"""Batches of at least this many members are checked in a worker process (:class:`MemberChecks`)."""
+
+
+def member_errors_job(spec_json: str, start: int = 0, stop: int = 0, cancel: Any = None
+                      ) -> list[dict[str, str]] | None:
+    """Worker entry point of :class:`MemberChecks`: :func:`server.validation.member_errors` of the
+    batch given as JSON (``start``, ``stop`` and ``cancel`` are the pool's usual arguments, unused)."""
+    from server.validation import member_errors
+
+    return member_errors(BatchSpec.model_validate_json(spec_json))
+
+
+class MemberChecks:
+    """Check a batch's members (:func:`server.validation.check_members`) before it is queued, a large
+    batch in a worker process of its own.
+
+    Checking 10,000 members is seconds of pure Python. In a thread of the API process it holds the
+    GIL that the event loop needs for every step of every other request: ``GET /api/health``
+    answered in up to 1.4–1.7 s while one validated. A batch of at least
+    :data:`CHECK_APART_MIN_MEMBERS` members is therefore checked in a single spawned process
+    (a :class:`LocalBackend` of one worker, started on the first such batch and kept: starting one
+    imports the simulator, seconds of CPU), and the request's thread only waits for the answer.
+    Smaller batches take milliseconds and are checked in the calling thread. Should the worker die,
+    the batch is checked in the calling thread and the next large one starts a fresh worker.
+    """
+
+    job: Callable[..., list[dict[str, str]] | None] = staticmethod(member_errors_job)
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._pool: LocalBackend | None = None
+
+    def _backend(self) -> LocalBackend:
+        with self._lock:
+            if self._pool is None:
+                self._pool = LocalBackend(workers=1)
+            return self._pool
+
+    def errors(self, spec: BatchSpec) -> list[dict[str, str]] | None:
+        """``{"field", "message"}`` of every error of ``spec``'s members; None when all are valid.
+
+        Parameters
+        ----------
+        spec : BatchSpec
+
+        Returns
+        -------
+        list of dict or None
+        """
+        from server.validation import member_errors
+
+        if spec.size < CHECK_APART_MIN_MEMBERS:
+            return member_errors(spec)
+        pool = self._backend()
+        try:
+            return pool.submit(spec.model_dump_json(), 0, spec.size, job=self.job).result()
+        except BrokenProcessPool:
+            log.warning("the batch-checking worker died; checking this batch in the API process")
+            pool.reset()
+            return member_errors(spec)
+
+    def worker_pids(self) -> list[int]:
+        """Process ids of the checking worker (empty before the first large batch)."""
+        with self._lock:
+            return self._pool.worker_pids() if self._pool is not None else []
+
+    def close(self) -> None:
+        """Stop the checking worker (a later large batch starts a new one)."""
+        with self._lock:
+            pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.close()
+
+
 def make_backend(settings: Settings):
     """The backend ``settings.executor`` names."""
     if settings.executor == "dask":
@@ -442,6 +517,8 @@ class BatchManager:
         self._stopping = threading.Event()
         self._thread: threading.Thread | None = None
         self._starts = 0
+        self.checks = MemberChecks()
+        """Where ``POST /api/batches`` checks a batch's members before :meth:`submit`."""
 
     # --- life cycle ---------------------------------------------------------------------------
     def start(self) -> list[str]:
@@ -474,6 +551,7 @@ class BatchManager:
             backend, self._backend = self._backend, None
         if backend is not None:
             backend.close()
+        self.checks.close()
 
     @property
     def backend(self):

@@ -12,7 +12,8 @@ from pydantic import ValidationError
 
 from sim_core.errors import ParameterError, error_locations, field_path, validation_errors
 
-__all__ = ["check_members", "describe_error", "describe_errors", "error_list", "field_path", "format_errors"]
+__all__ = ["check_members", "describe_error", "describe_errors", "error_list", "field_path", "format_errors",
+           "member_errors"]
 
 
 def _entry(error: dict[str, Any]) -> dict[str, str]:
@@ -45,12 +46,17 @@ def format_errors(exc: Exception, body: Any = None) -> str:
     return "\n".join(f"{e['field']}: {e['message']}" for e in error_list(exc, body))
 
 
+PLANTS_AT_ONCE = 256  # a sweep's plants checked together; one by one only in a group with an impossible one
+
+
 def check_members(spec: Any) -> None:
     """Check every member of a batch before any is flown, as ``POST /api/batches`` and ``quadsat
     batch`` both do: the controller can be designed, every member is a valid scenario (a Monte
     Carlo draws no impossible plant, a sweep value makes a valid scenario) and all share the
     batch's time grid and divergence limits. A sweep re-checks the plant only when it sweeps a
-    vehicle or plant field, so 10,000 values validate in about a second.
+    vehicle or plant field, and then :data:`PLANTS_AT_ONCE` members' plants at once
+    (:func:`sim_core.scenario.plant_vectors`; one by one only to name the first impossible one), so
+    10,000 values validate in about a second.
 
     Parameters
     ----------
@@ -63,6 +69,7 @@ def check_members(spec: Any) -> None:
         ``sweep.values[i]``, ``sweep.parameter``).
     """
     from sim_core.errors import ParameterErrors
+    from sim_core.scenario import plant_vectors
     from sim_core.simulate import build_controller
     from sim_core.uncertainty import expand
 
@@ -82,8 +89,35 @@ def check_members(spec: Any) -> None:
             raise ParameterError("sweep.parameter", f"member {i} changes the time grid or the divergence limits; "
                                                     "members of one batch share duration_s, physics_rate_hz, "
                                                     "control_rate_hz and divergence")
-        if sweeps_plant:
-            try:
-                member.plant_vehicle  # noqa: B018
-            except ParameterError as exc:
-                raise ParameterError(("sweep", "values", i), f"{exc.field}: {exc.reason}") from None
+    if not sweeps_plant:
+        return
+    for start in range(0, len(members), PLANTS_AT_ONCE):
+        group = members[start:start + PLANTS_AT_ONCE]
+        try:
+            plant_vectors(group)  # the group's plants at once, bit for bit the checks of plant_vehicle
+        except ParameterError:
+            for i, member in enumerate(group, start):  # name the first impossible member
+                try:
+                    member.plant_vehicle  # noqa: B018
+                except ParameterError as exc:
+                    raise ParameterError(("sweep", "values", i), f"{exc.field}: {exc.reason}") from None
+            raise
+
+
+def member_errors(spec: Any) -> list[dict[str, str]] | None:
+    """:func:`check_members` as ``{"field", "message"}`` entries (:func:`error_list`): None when every
+    member is valid. Plain data, so that a worker process can check a batch and send the answer back.
+
+    Parameters
+    ----------
+    spec : sim_core.uncertainty.BatchSpec
+
+    Returns
+    -------
+    list of dict or None
+    """
+    try:
+        check_members(spec)
+    except ParameterError as exc:
+        return error_list(exc)
+    return None

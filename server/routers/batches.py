@@ -3,14 +3,13 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Query, Response
 
-from server.executor import default_chunk_size
+from server.executor import MemberChecks, default_chunk_size
 from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, RequestError, check_memory, get_state,
                                  invalid, not_found, server_scenario)
 from server.schemas import BatchMember, BatchMemberPage, BatchOut, ErrorResponse
 from server.settings import Settings
 from server.storage import ACTIVE_BATCH_STATES, StoredBatch
-from server.validation import check_members, error_list
-from sim_core.errors import ParameterError
+from server.validation import member_errors
 from sim_core.simulate import estimate_memory_bytes
 from sim_core.uncertainty import BatchSpec, member_record_every
 
@@ -32,11 +31,14 @@ def batch_record_every(scenario) -> int:
     return member_record_every(scenario)
 
 
-def validate_batch(spec: BatchSpec, settings: Settings, workers: int = 1) -> BatchSpec:
+def validate_batch(spec: BatchSpec, settings: Settings, workers: int = 1, checks: MemberChecks | None = None
+                   ) -> BatchSpec:
     """Refuse, before queueing, a batch the server could not or would not run.
 
     Checks the size, duration and memory limits, that the controller can be designed, and that
-    every member is a valid scenario sharing the batch's time grid and divergence limits. A sweep
+    every member is a valid scenario sharing the batch's time grid and divergence limits
+    (:func:`server.validation.check_members`; through ``checks``, which checks a large batch in a
+    worker process so that the event loop keeps its GIL, or in this thread without it). A sweep
     re-checks the plant only when it sweeps a vehicle or plant field, so 10,000 values validate
     in about a second.
 
@@ -64,10 +66,9 @@ def validate_batch(spec: BatchSpec, settings: Settings, workers: int = 1) -> Bat
     check_memory(estimate_memory_bytes(spec.scenario, members_at_once, batch_record_every(spec.scenario),
                                        members_at_once if sweeps_reference else 1),
                  settings, "scenario.duration_s", f"a chunk of {members_at_once} members")
-    try:
-        check_members(spec)
-    except ParameterError as exc:
-        raise RequestError(422, "invalid request", error_list(exc)) from None
+    errors = checks.errors(spec) if checks is not None else member_errors(spec)
+    if errors:
+        raise RequestError(422, "invalid request", errors)
     return spec
 
 
@@ -75,7 +76,7 @@ def validate_batch(spec: BatchSpec, settings: Settings, workers: int = 1) -> Bat
              summary="Queue a Monte Carlo or sweep batch")
 def create_batch(spec: BatchSpec, state: AppState = Depends(get_state)) -> BatchOut:
     """Validate every member, queue the batch and answer at once with its id (poll it for progress)."""
-    spec = validate_batch(spec, state.settings, state.batches.workers)
+    spec = validate_batch(spec, state.settings, state.batches.workers, state.batches.checks)
     return batch_out(state.batches.submit(spec))
 
 
