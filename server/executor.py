@@ -193,6 +193,16 @@ def run_chunk_job(spec_json: str, start: int, stop: int, cancel: CancelFlag | Da
     return run_chunk(spec, start, stop, chunk_s=look_every_s, should_stop=look)
 
 
+def stored_chunk_job(spec_json: str, start: int, stop: int, cancel: CancelFlag | DaskCancelEvent | None = None
+                     ) -> list[str]:
+    """:func:`run_chunk_job`, each member's metrics encoded as the storage stores them
+    (:func:`server.storage.dumps`): the coordinator's entry point. The workers encode in parallel
+    what the coordinator would otherwise encode on the API process's GIL, chunk after chunk."""
+    from server.storage import dumps
+
+    return [dumps(m) for m in run_chunk_job(spec_json, start, stop, cancel)]
+
+
 def _watch_parent(parent_pid: int) -> None:
     while True:
         time.sleep(PARENT_WATCH_S)
@@ -404,8 +414,27 @@ class DaskBackend:
             self._cluster.close()
 
 
-CHECK_APART_MIN_MEMBERS = 1000
-"""Batches of at least this many members are checked in a worker process (:class:`MemberChecks`)."""
+MEMBER_CHECK_S = {"monte_carlo": 20e-6, "sweep": 150e-6}
+"""About how long checking one member takes (s, measured on this project's machine, idle): a Monte
+Carlo's draws are checked at once, each sweep value is a scenario validated on its own."""
+CHECK_APART_MIN_S = 0.05
+"""Batches whose check would take longer (:func:`check_time_s`) are checked in a worker process
+(:class:`MemberChecks`): 2,500 Monte Carlo members, 334 sweep values."""
+
+
+def check_time_s(spec: BatchSpec) -> float:
+    """About how long :func:`server.validation.check_members` takes for ``spec`` (s), from
+    :data:`MEMBER_CHECK_S`.
+
+    Parameters
+    ----------
+    spec : BatchSpec
+
+    Returns
+    -------
+    float
+    """
+    return spec.size * MEMBER_CHECK_S["monte_carlo" if spec.monte_carlo is not None else "sweep"]
 
 
 def member_errors_job(spec_json: str, start: int = 0, stop: int = 0, cancel: Any = None
@@ -423,11 +452,12 @@ class MemberChecks:
 
     Checking 10,000 members is seconds of pure Python. In a thread of the API process it holds the
     GIL that the event loop needs for every step of every other request: ``GET /api/health``
-    answered in up to 1.4–1.7 s while one validated. A batch of at least
-    :data:`CHECK_APART_MIN_MEMBERS` members is therefore checked in a single spawned process
-    (a :class:`LocalBackend` of one worker, started on the first such batch and kept: starting one
-    imports the simulator, seconds of CPU), and the request's thread only waits for the answer.
-    Smaller batches take milliseconds and are checked in the calling thread. Should the worker die,
+    answered in up to 1.4–1.7 s while one validated. A batch whose check would take longer than
+    :data:`CHECK_APART_MIN_S` (:func:`check_time_s`) is therefore checked in a single spawned
+    process (a :class:`LocalBackend` of one worker, started on the first such batch and kept:
+    starting one imports the simulator, seconds of CPU), and the request's thread only waits for
+    the answer. Smaller batches are checked in the calling thread (sending one to the worker and
+    back costs tens of milliseconds). Should the worker die,
     the batch is checked in the calling thread and the next large one starts a fresh worker.
     """
 
@@ -456,7 +486,7 @@ class MemberChecks:
         """
         from server.validation import member_errors
 
-        if spec.size < CHECK_APART_MIN_MEMBERS:
+        if check_time_s(spec) <= CHECK_APART_MIN_S:
             return member_errors(spec)
         pool = self._backend()
         try:
@@ -720,7 +750,7 @@ class BatchManager:
             todo = [(a, b) for a, b in chunks if any(i not in stored for i in range(a, b))]
             if not todo:
                 return True
-            handles = {backend.submit(batch.spec_json, a, b, signal): (a, b) for a, b in todo}
+            handles = {backend.submit(batch.spec_json, a, b, signal, job=stored_chunk_job): (a, b) for a, b in todo}
             pending = set(handles)
             lost = False
             try:
@@ -747,7 +777,7 @@ class BatchManager:
                                 continue
                             raise
                         start, _ = handles[handle]
-                        self.storage.add_members(batch.id, start, metrics)
+                        self.storage.add_encoded_members(batch.id, start, metrics)
                         last_progress = time.monotonic()
             finally:
                 backend.cancel(pending)

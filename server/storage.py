@@ -637,12 +637,23 @@ class Storage:
         int
             Members of the batch now stored.
         """
+        return self.add_encoded_members(batch_id, start, [dumps(m) for m in metrics])
+
+    def add_encoded_members(self, batch_id: str, start: int, metrics_json: Sequence[str]) -> int:
+        """:meth:`add_members` of metrics already encoded by :func:`dumps` (a pool worker encodes its
+        chunk's, so that the API process does not).
+
+        Returns
+        -------
+        int
+            Members of the batch now stored.
+        """
         with self._write, self._session() as session, session.begin():
             existing = set(session.scalars(select(BatchMemberRow.index).where(
                 BatchMemberRow.batch_id == batch_id, BatchMemberRow.index >= start,
-                BatchMemberRow.index < start + len(metrics))).all())
-            rows = [dict(batch_id=batch_id, index=start + k, metrics_json=dumps(m))
-                    for k, m in enumerate(metrics) if start + k not in existing]
+                BatchMemberRow.index < start + len(metrics_json))).all())
+            rows = [dict(batch_id=batch_id, index=start + k, metrics_json=m)
+                    for k, m in enumerate(metrics_json) if start + k not in existing]
             if rows:  # one executemany INSERT: the ORM's unit of work cost ~0.2 ms a member
                 session.execute(insert(BatchMemberRow), rows)
             done = int(session.scalar(select(func.count()).select_from(BatchMemberRow)

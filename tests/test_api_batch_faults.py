@@ -18,7 +18,7 @@ from fastapi.testclient import TestClient
 from sqlalchemy import update
 
 from server.app import create_app
-from server.executor import BatchManager, DaskBackend
+from server.executor import BatchManager, DaskBackend, run_chunk_job
 from server.settings import Settings
 from server.storage import BatchMemberRow, Storage
 from sim_core.uncertainty import BatchSpec, run_chunk
@@ -124,7 +124,7 @@ class FlakyBackend:
         self.resets = 0
         self.lock = threading.Lock()
 
-    def submit(self, spec_json, start, stop, signal=None):
+    def submit(self, spec_json, start, stop, signal=None, job=run_chunk_job):
         with self.lock:
             lose, self.losses = self.losses > 0, self.losses - 1
         if lose:
@@ -132,7 +132,7 @@ class FlakyBackend:
             future.cancel()
             future.set_running_or_notify_cancel()
             return future
-        return self.pool.submit(run_chunk, BatchSpec.model_validate_json(spec_json), start, stop)
+        return self.pool.submit(job, spec_json, start, stop)
 
     def wait(self, handles, timeout):
         done, pending = cf.wait(handles, timeout=timeout, return_when=cf.FIRST_COMPLETED)
@@ -179,7 +179,7 @@ def test_chunks_lost_with_the_scheduler_connection_are_resubmitted(tmp_path):
 class SilentBackend(FlakyBackend):
     """A cluster with no worker left: chunks are accepted and never run."""
 
-    def submit(self, spec_json, start, stop, signal=None):
+    def submit(self, spec_json, start, stop, signal=None, job=None):
         return cf.Future()
 
     def live_workers(self):

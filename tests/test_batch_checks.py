@@ -14,7 +14,7 @@ from hypothesis import given, settings as hyp_settings, strategies as st
 
 import server.validation
 from server.app import create_app
-from server.executor import CHECK_APART_MIN_MEMBERS, member_errors_job
+from server.executor import CHECK_APART_MIN_S, MEMBER_CHECK_S, check_time_s, member_errors_job
 from server.settings import Settings
 from server.validation import PLANTS_AT_ONCE, member_errors
 from sim_core.errors import ParameterError
@@ -70,7 +70,8 @@ def test_a_large_batch_is_checked_in_a_worker_process_while_health_answers(tmp_p
     def not_here(spec):
         raise AssertionError("a large batch was checked in the API process")
 
-    size = CHECK_APART_MIN_MEMBERS
+    size = int(CHECK_APART_MIN_S / MEMBER_CHECK_S["sweep"]) + 1
+    assert check_time_s(BatchSpec.model_validate(sweep([1.0] * size))) > CHECK_APART_MIN_S
     body = sweep([0.8 + 0.4 * i / size for i in range(size - 1)] + [TOO_HEAVY])
     with TestClient(create_app(Settings(data_dir=tmp_path / "data", live_view=False, workers=1))) as client:
         checks = client.app.state.quadsat.batches.checks
@@ -104,7 +105,9 @@ def test_a_small_batch_is_checked_in_the_calling_thread(tmp_path, monkeypatch):
     real = server.validation.check_members
     monkeypatch.setattr(server.validation, "check_members", lambda spec: calls.append(spec.size) or real(spec))
     with TestClient(create_app(Settings(data_dir=tmp_path, live_view=False, workers=1))) as client:
-        response = client.post("/api/batches", json=sweep([1.0, TOO_HEAVY]))
+        spec = sweep([1.0, TOO_HEAVY])
+        assert check_time_s(BatchSpec.model_validate(spec)) <= CHECK_APART_MIN_S
+        response = client.post("/api/batches", json=spec)
         assert response.status_code == 422 and response.json()["errors"][0]["field"] == "sweep.values[1]"
         assert client.app.state.quadsat.batches.checks.worker_pids() == []
     assert calls == [2]
