@@ -20,12 +20,17 @@
   ``done`` (polled every 20 ms), against the same members as one raw ``sim_core`` batch in this
   process (``run_chunk`` over all members, numba parallel), alternated ``--repeats`` times so that
   both see the same outside load; aim within 1.25x the raw time. ``--requests 0`` times the batch only.
+  ``--baseline REV`` also serves ``REV``'s sources (a temporary ``git worktree``) from a second
+  ``quadsat serve`` and times the same batch there in the same turns, so that the before/after
+  ratios come from one run (the in-process batch is this tree's: compare the pools only where
+  ``sim_core`` is the same in both).
 Compile and pool start-up are excluded: each path runs once before it is timed (the cold pool
 start is printed separately).
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import http.client
 import json
 import os
@@ -44,6 +49,9 @@ import uvicorn
 
 from server.app import create_app
 from server.settings import Settings
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from revision_tree import revision_tree  # noqa: E402
 
 SCENARIO = {"controller": {"type": "pd"}, "reference": {"type": "hover", "position_m": [0.0, 0.0, 1.0]},
             "initial_state": {"position_m": [1.0, 0.5, -0.5]}, "duration_s": 10.0, "physics_rate_hz": 1000,
@@ -75,14 +83,18 @@ class BackgroundServer:
 
 
 class ServerProcess:
-    """``quadsat serve`` (no live view) in a process of its own, stopped on exit."""
+    """``quadsat serve`` (no live view) in a process of its own, stopped on exit; with ``tree``, that
+    tree's sources (``PYTHONPATH``) rather than this interpreter's."""
 
-    def __init__(self, data_dir: Path, port: int, workers: int) -> None:
+    def __init__(self, data_dir: Path, port: int, workers: int, tree: Path | None = None) -> None:
         env = {**os.environ, "QUADSAT_DATA_DIR": str(data_dir), "QUADSAT_LIVE_VIEW": "false",
                "QUADSAT_WORKERS": str(workers)}
+        if tree is not None:
+            env["PYTHONPATH"] = str(tree)
         self.base = f"http://127.0.0.1:{port}"
         self.process = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port),
-                                         "--log-level", "warning"], env=env)
+                                         "--log-level", "warning"], env=env,
+                                        cwd=None if tree is None else tempfile.gettempdir())
 
     def __enter__(self) -> ServerProcess:
         deadline = time.monotonic() + 120
@@ -139,6 +151,8 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=None, help="Local pool processes (default: CPU count).")
     parser.add_argument("--server", choices=("process", "thread"), default="process",
                         help="quadsat serve in its own process (default) or uvicorn in a thread of this one.")
+    parser.add_argument("--baseline", default=None, metavar="REV",
+                        help="Also time the batch on a server of this revision's sources, in the same turns.")
     args = parser.parse_args()
     workers = args.workers or os.cpu_count() or 1
 
@@ -149,7 +163,17 @@ def main() -> None:
     scenario = Scenario.model_validate(SCENARIO)
     simulate(scenario)  # compile / load the numba cache in this process
 
-    with tempfile.TemporaryDirectory() as data:
+    print(f"load average before: {_load()}")
+    with contextlib.ExitStack() as stack:
+        data = stack.enter_context(tempfile.TemporaryDirectory())
+        baseline = None
+        if args.baseline:
+            scratch = Path(stack.enter_context(tempfile.TemporaryDirectory()))
+            tree = stack.enter_context(revision_tree(args.baseline, scratch))
+            (scratch / "data").mkdir()
+            baseline_port = free_port()
+            baseline = stack.enter_context(ServerProcess(scratch / "data", baseline_port, workers, tree))
+            baseline_client = stack.enter_context(httpx.Client(base_url=baseline.base, timeout=600))
         port = free_port()
         if args.server == "process":
             server = ServerProcess(Path(data), port, workers)
@@ -187,20 +211,41 @@ def main() -> None:
             spec = {"scenario": SCENARIO, "monte_carlo": {"runs": args.runs, "seed": 1,
                                                           "inertia_scale": {"mean": 1.0, "std": 0.1}}}
             cold, _ = run_batch(client, {**spec, "monte_carlo": {**spec["monte_carlo"], "runs": 8}})
+            if baseline is not None:
+                run_batch(baseline_client, {**spec, "monte_carlo": {**spec["monte_carlo"], "runs": 8}})
             parsed = BatchSpec.model_validate(spec)
             run_chunk(parsed, 0, 2)
             pool_times, raw_times_batch, pool_cpu, raw_cpu = [], [], [], []
+            baseline_times, baseline_cpu = [], []
             server_pid = server.process.pid if isinstance(server, ServerProcess) else None
-            for _ in range(args.repeats):  # alternated, so that both see the same outside load
-                cpu0 = _tree_cpu_s(server_pid)
-                pool_wall, batch = run_batch(client, spec)
-                cpu1 = _tree_cpu_s(server_pid)
-                pool_times.append(pool_wall)
-                pool_cpu.append(None if cpu0 is None or cpu1 is None else cpu1 - cpu0)
-                start_cpu = time.process_time()
-                raw_times_batch.append(_timed(lambda: run_chunk(parsed, 0, parsed.size)))
-                raw_cpu.append(time.process_time() - start_cpu)
 
+            server_cpu: dict[str, list[float]] = {"pool": [], "baseline": []}
+
+            def timed_pool(on: httpx.Client, pid: int | None, kind: str) -> tuple[float, float | None, dict]:
+                cpu0, own0 = _tree_cpu_s(pid), _process_cpu_s(pid)
+                wall, done = run_batch(on, spec)
+                cpu1, own1 = _tree_cpu_s(pid), _process_cpu_s(pid)
+                if own0 is not None and own1 is not None:
+                    server_cpu[kind].append(own1 - own0)
+                return wall, None if cpu0 is None or cpu1 is None else cpu1 - cpu0, done
+
+            for repeat in range(args.repeats):  # alternated, so that all see the same outside load
+                steps = ["pool", "raw"] + (["baseline"] if baseline is not None else [])
+                for step in steps[repeat % len(steps):] + steps[:repeat % len(steps)]:
+                    if step == "pool":
+                        pool_wall, cpu, batch = timed_pool(client, server_pid, "pool")
+                        pool_times.append(pool_wall)
+                        pool_cpu.append(cpu)
+                    elif step == "baseline":
+                        wall, cpu, _ = timed_pool(baseline_client, baseline.process.pid, "baseline")
+                        baseline_times.append(wall)
+                        baseline_cpu.append(cpu)
+                    else:
+                        start_cpu = time.process_time()
+                        raw_times_batch.append(_timed(lambda: run_chunk(parsed, 0, parsed.size)))
+                        raw_cpu.append(time.process_time() - start_cpu)
+
+        print(f"load average after: {_load()}")
         print(f"first batch (8 runs) incl. starting the pool: {cold:.2f} s")
         ratios = [p / r for p, r in zip(pool_times, raw_times_batch)]
         print(f"Monte Carlo batch of {args.runs} x 10 s on the local pool ({workers} processes, chunks of "
@@ -212,6 +257,22 @@ def main() -> None:
         print(f"  median ratio {statistics.median(ratios):.2f}x (aim <= 1.25x)"
               + (f"; median CPU ratio {statistics.median(pc / rc for pc, rc in zip(pool_cpu, raw_cpu)):.2f}x "
                  "(what outside load cannot inflate: the pool's own overhead)" if None not in pool_cpu else ""))
+        if server_cpu["pool"]:
+            print(f"  the API process's own CPU per batch (coordinator, storage, summary, the polls): median "
+                  f"{statistics.median(server_cpu['pool']):.3f} s"
+                  + (f", {args.baseline}'s {statistics.median(server_cpu['baseline']):.3f} s"
+                     if server_cpu["baseline"] else ""))
+        if baseline_times:
+            base_ratios = [b / r for b, r in zip(baseline_times, raw_times_batch)]
+            print(f"  the same batch on {args.baseline}'s server in the same turns:")
+            for b, r, q, bc, rc in zip(baseline_times, raw_times_batch, base_ratios, baseline_cpu, raw_cpu):
+                cpu = f"; CPU {bc:.2f} s / {rc:.2f} s = {bc / rc:.2f}x" if bc is not None else ""
+                print(f"  {args.baseline} pool {b:.2f} s, in-process {r:.2f} s: ratio {q:.2f}x{cpu}")
+            print(f"  {args.baseline}: median ratio {statistics.median(base_ratios):.2f}x"
+                  + (f"; median CPU ratio {statistics.median(bc / rc for bc, rc in zip(baseline_cpu, raw_cpu)):.2f}x"
+                     if None not in baseline_cpu else "")
+                  + f"; this tree's pool / {args.baseline}'s, median of the turns: "
+                  f"{statistics.median(p / b for p, b in zip(pool_times, baseline_times)):.3f}x")
         print(f"batch summary check: energy_j mean {batch['summary']['energy_j']['mean']:.3f} J over "
               f"{batch['summary']['energy_j']['count']} members")
 
@@ -260,6 +321,15 @@ def _series_stored(client: httpx.Client, run: dict) -> float:
     return time.perf_counter()
 
 
+def _process_cpu_s(pid: int | None) -> float | None:
+    """CPU seconds (user + system) used so far by process ``pid`` alone (Linux ``/proc``; None elsewhere)."""
+    if pid is None or not os.path.isdir("/proc"):
+        return None
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _tree_cpu_s(pid: int | None) -> float | None:
     """CPU seconds (user + system) used so far by process ``pid`` and its live descendants (Linux
     ``/proc``; None elsewhere or without a pid). The pool's workers live as long as the server, so
@@ -284,6 +354,13 @@ def _tree_cpu_s(pid: int | None) -> float | None:
         tree.update(children)
         frontier.extend(children)
     return sum(times.get(p, 0.0) for p in tree)
+
+
+def _load() -> str:
+    try:
+        return " ".join(f"{x:.2f}" for x in os.getloadavg()) + f" ({os.cpu_count()} CPUs)"
+    except OSError:
+        return "unknown"
 
 
 def _timed(fn) -> float:

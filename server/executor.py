@@ -27,6 +27,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures as cf
 import contextlib
+import functools
 import logging
 import math
 import multiprocessing
@@ -193,14 +194,30 @@ def run_chunk_job(spec_json: str, start: int, stop: int, cancel: CancelFlag | Da
     return run_chunk(spec, start, stop, chunk_s=look_every_s, should_stop=look)
 
 
-def stored_chunk_job(spec_json: str, start: int, stop: int, cancel: CancelFlag | DaskCancelEvent | None = None
-                     ) -> list[str]:
-    """:func:`run_chunk_job`, each member's metrics encoded as the storage stores them
-    (:func:`server.storage.dumps`): the coordinator's entry point. The workers encode in parallel
-    what the coordinator would otherwise encode on the API process's GIL, chunk after chunk."""
-    from server.storage import dumps
+def stored_chunk_job(spec_json: str, start: int, stop: int, cancel: CancelFlag | DaskCancelEvent | None = None,
+                     job: Callable[..., list[dict[str, Any]]] = run_chunk_job
+                     ) -> tuple[list[str], list[dict[str, Any]]]:
+    """A chunk job's members (``job``: :func:`run_chunk_job` or another kind's entry point, same
+    arguments) as the coordinator stores and summarises them: each member's metrics encoded as the
+    storage stores them (:func:`server.storage.dumps`), and as that JSON decodes
+    (:func:`server.schemas.json_safe`). The coordinator submits
+    ``functools.partial(stored_chunk_job, job=job)``.
 
-    return [dumps(m) for m in run_chunk_job(spec_json, start, stop, cancel)]
+    The workers do in parallel what the coordinator would otherwise do on the API process's GIL:
+    encode each chunk as it arrives, and decode every member again from the database for the
+    summary once the last chunk is in (serial time at the batch's end).
+
+    Returns
+    -------
+    encoded : list of str
+    decoded : list of dict
+        ``[json.loads(e) for e in encoded]``, without decoding.
+    """
+    from server.schemas import json_safe
+    from server.storage import dumps_safe
+
+    decoded = [json_safe(m) for m in job(spec_json, start, stop, cancel)]
+    return [dumps_safe(m) for m in decoded], decoded
 
 
 def _watch_parent(parent_pid: int) -> None:
@@ -706,7 +723,7 @@ class BatchManager:
                                              started=batch.started_at is None, count_attempt=True):
             return
         try:
-            finished = self._execute(batch)
+            metrics = self._execute(batch)
         except (WorkerLost, BatchStalled) as exc:
             self.storage.set_batch_status(batch_id, "failed", only_if=("running",), error=str(exc))
             return
@@ -718,11 +735,11 @@ class BatchManager:
             self.storage.set_batch_status(batch_id, "failed", only_if=("running",),
                                           error=f"{type(exc).__name__}: {exc}")
             return
-        if not finished:
+        if metrics is None:
             return  # cancelled, or the server is stopping (then it resumes on restart)
         from sim_core.uncertainty import summarize
 
-        summary = summarize(self.storage.member_metrics(batch_id))
+        summary = summarize(metrics)
         self.storage.set_batch_status(batch_id, "done", only_if=("running",), summary=summary)
 
     def _still_running(self, batch_id: str) -> bool:
@@ -737,26 +754,34 @@ class BatchManager:
                             f"{_workers_text(self.backend.live_workers())}); {kept} of {batch.total} members "
                             f"finished and were kept: POST /api/batches/{batch.id}/resume computes the rest")
 
-    def _execute(self, batch: StoredBatch) -> bool:
-        """Run every unfinished chunk; True when all members are stored."""
+    def _execute(self, batch: StoredBatch, job: Callable[..., Any] = run_chunk_job) -> list[dict[str, Any]] | None:
+        """Run every unfinished chunk (each by ``job``, through :func:`stored_chunk_job`); once all
+        members are stored, their metrics in member order (as :meth:`Storage.member_metrics` reads
+        them back; from the chunks themselves when this execution computed every member), else None
+        (cancelled, or the server is stopping)."""
         chunks = chunk_ranges(batch.total, batch.chunk_size)
         losses = 0
         backend = self.backend
         signal = f"{batch.id}-{uuid.uuid4().hex[:8]}"
         self._signals[batch.id] = signal
         last_progress = time.monotonic()
+        computed: dict[int, list[dict[str, Any]]] = {}  # chunk start -> its members, decoded
+        fresh = not self.storage.finished_members(batch.id)  # no member stored before this execution
         while True:
             stored = self.storage.finished_members(batch.id)
             todo = [(a, b) for a, b in chunks if any(i not in stored for i in range(a, b))]
             if not todo:
-                return True
-            handles = {backend.submit(batch.spec_json, a, b, signal, job=stored_chunk_job): (a, b) for a, b in todo}
+                if fresh and sum(len(m) for m in computed.values()) == batch.total:
+                    return [m for start in sorted(computed) for m in computed[start]]
+                return self.storage.member_metrics(batch.id)
+            stored_job = functools.partial(stored_chunk_job, job=job)
+            handles = {backend.submit(batch.spec_json, a, b, signal, job=stored_job): (a, b) for a, b in todo}
             pending = set(handles)
             lost = False
             try:
                 while pending:
                     if self._stopping.is_set() or not self._still_running(batch.id):
-                        return False
+                        return None
                     if time.monotonic() - last_progress > self.settings.batch_stall_s:
                         raise self._stalled(batch, last_progress)
                     done, pending = backend.wait(pending, POLL_S)
@@ -768,7 +793,7 @@ class BatchManager:
                             metrics = backend.result(handle)
                         except SimulationStopped:  # its cancel signal: cancelled since the last look
                             if not self._still_running(batch.id):
-                                return False
+                                return None
                             lost = True
                             continue
                         except BaseException as exc:
@@ -777,7 +802,8 @@ class BatchManager:
                                 continue
                             raise
                         start, _ = handles[handle]
-                        self.storage.add_encoded_members(batch.id, start, metrics)
+                        encoded, computed[start] = metrics
+                        self.storage.add_encoded_members(batch.id, start, encoded)
                         last_progress = time.monotonic()
             finally:
                 backend.cancel(pending)

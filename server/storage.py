@@ -86,6 +86,12 @@ def dumps(data: Any) -> str:
     return _encode(json_safe(data))
 
 
+def dumps_safe(safe: Any) -> str:
+    """:func:`dumps` of a value :func:`~server.schemas.json_safe` already made safe (``dumps(x) ==
+    dumps_safe(json_safe(x))``), for a caller that keeps the safe value too."""
+    return _encode(safe)
+
+
 def _encode(safe: Any) -> str:
     # JSON of what json_safe returned
     return json.dumps(safe, allow_nan=False, separators=(",", ":"))

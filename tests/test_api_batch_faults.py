@@ -20,8 +20,8 @@ from sqlalchemy import update
 from server.app import create_app
 from server.executor import BatchManager, DaskBackend, run_chunk_job
 from server.settings import Settings
-from server.storage import BatchMemberRow, Storage
-from sim_core.uncertainty import BatchSpec, run_chunk
+from server.storage import BatchMemberRow, Storage, dumps
+from sim_core.uncertainty import BatchSpec, run_chunk, summarize
 from polling import wait_for
 
 
@@ -77,7 +77,9 @@ def test_cancel_stops_the_running_chunks(tmp_path):
 
 
 def test_resume_computes_only_the_missing_members_and_equals_an_uninterrupted_run(tmp_path):
-    spec = {"scenario": {**SCENARIO, "duration_s": 5.0, "disturbances": {"position_noise_m": 0.01}},
+    # 60 s members: the batch is still running when the test has seen two members done and cancels
+    # (with 5 s ones, 24 members could all finish in that time and the DELETE deleted a done batch).
+    spec = {"scenario": {**SCENARIO, "duration_s": 60.0, "disturbances": {"position_noise_m": 0.01}},
             "monte_carlo": {"runs": 24, "seed": 8, "inertia_scale": {"mean": 1.0, "std": 0.2}}}
     app = create_app(Settings(data_dir=tmp_path, live_view=False, workers=2, batch_chunk_size=2))
     with TestClient(app) as c:
@@ -171,6 +173,32 @@ def test_chunks_lost_with_the_scheduler_connection_are_resubmitted(tmp_path):
         assert final.status == "done" and final.done == 9 and final.attempts == 2 and backend.resets == 1
         metrics = storage.member_metrics(batch.id)
         assert [m["energy_j"] for m in metrics] == [m["energy_j"] for m in run_chunk(spec, 0, 9)]
+    finally:
+        manager.stop()
+        storage.close()
+
+
+def test_a_batch_summarises_its_chunks_as_stored_without_reading_them_back(tmp_path, monkeypatch):
+    """The coordinator summarises a batch from the chunks' own decoded metrics: the summary is that
+    of the members as stored, which are the in-process members' JSON, bit for bit."""
+    settings = Settings(data_dir=tmp_path, live_view=False, batch_chunk_size=4)
+    storage = Storage(settings.resolved_database_url)
+    manager = BatchManager(storage, settings, backend=FlakyBackend(losses=0))
+    spec = BatchSpec.model_validate({"scenario": SCENARIO, "monte_carlo": {"runs": 10, "seed": 3}})
+    reads = []
+    monkeypatch.setattr(storage, "member_metrics", lambda batch_id: reads.append(batch_id) or [])
+    manager.start()
+    try:
+        batch = manager.submit(spec)
+        final = wait_for(lambda: (b := storage.get_batch(batch.id)).status in FINISHED and b)
+        assert final.status == "done" and reads == []  # summarised without reading the members back
+        monkeypatch.undo()
+        stored = storage.member_metrics(batch.id)
+        assert final.summary == summarize(stored)
+        expected = run_chunk(spec, 0, 10)
+        assert [dumps(m) for m in expected] == [dumps(m) for m in stored]
+        assert all(m["settling_time_s"]["x"] is None for m in stored)  # a null metric (not flown) too
+        assert len({m["energy_j"] for m in stored}) == 10  # the members differ
     finally:
         manager.stop()
         storage.close()
