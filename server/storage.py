@@ -86,6 +86,12 @@ def dumps(data: Any) -> str:
     return _encode(json_safe(data))
 
 
+def dumps_safe(safe: Any) -> str:
+    """:func:`dumps` of a value :func:`~server.schemas.json_safe` already made safe (``dumps(x) ==
+    dumps_safe(json_safe(x))``), for a caller that keeps the safe value too."""
+    return _encode(safe)
+
+
 def _encode(safe: Any) -> str:
     # JSON of what json_safe returned
     return json.dumps(safe, allow_nan=False, separators=(",", ":"))
@@ -587,9 +593,11 @@ class Storage:
         return _batch(row)
 
     def get_batch(self, batch_id: str) -> StoredBatch | None:
-        with self._session() as session:
-            row = session.get(BatchRow, batch_id)
-            return _batch(row) if row is not None else None
+        """The batch (None when there is none). Every progress poll and each look of the coordinator
+        reads it, so it is one Core ``SELECT`` (0.1 ms), not an ORM session's ``get`` (0.5 ms)."""
+        with self.engine.connect() as connection:
+            row = connection.execute(select(BatchRow.__table__).where(BatchRow.id == batch_id)).one_or_none()
+        return _batch(row) if row is not None else None
 
     def list_batches(self, statuses: Iterable[str] | None = None) -> list[StoredBatch]:
         """Oldest first, optionally only those in ``statuses``."""
@@ -637,12 +645,23 @@ class Storage:
         int
             Members of the batch now stored.
         """
+        return self.add_encoded_members(batch_id, start, [dumps(m) for m in metrics])
+
+    def add_encoded_members(self, batch_id: str, start: int, metrics_json: Sequence[str]) -> int:
+        """:meth:`add_members` of metrics already encoded by :func:`dumps` (a pool worker encodes its
+        chunk's, so that the API process does not).
+
+        Returns
+        -------
+        int
+            Members of the batch now stored.
+        """
         with self._write, self._session() as session, session.begin():
             existing = set(session.scalars(select(BatchMemberRow.index).where(
                 BatchMemberRow.batch_id == batch_id, BatchMemberRow.index >= start,
-                BatchMemberRow.index < start + len(metrics))).all())
-            rows = [dict(batch_id=batch_id, index=start + k, metrics_json=dumps(m))
-                    for k, m in enumerate(metrics) if start + k not in existing]
+                BatchMemberRow.index < start + len(metrics_json))).all())
+            rows = [dict(batch_id=batch_id, index=start + k, metrics_json=m)
+                    for k, m in enumerate(metrics_json) if start + k not in existing]
             if rows:  # one executemany INSERT: the ORM's unit of work cost ~0.2 ms a member
                 session.execute(insert(BatchMemberRow), rows)
             done = int(session.scalar(select(func.count()).select_from(BatchMemberRow)

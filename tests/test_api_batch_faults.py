@@ -18,10 +18,10 @@ from fastapi.testclient import TestClient
 from sqlalchemy import update
 
 from server.app import create_app
-from server.executor import BatchManager, DaskBackend
+from server.executor import BatchManager, DaskBackend, run_chunk_job
 from server.settings import Settings
-from server.storage import BatchMemberRow, Storage
-from sim_core.uncertainty import BatchSpec, run_chunk
+from server.storage import BatchMemberRow, Storage, dumps
+from sim_core.uncertainty import BatchSpec, run_chunk, summarize
 from polling import wait_for
 
 
@@ -77,7 +77,9 @@ def test_cancel_stops_the_running_chunks(tmp_path):
 
 
 def test_resume_computes_only_the_missing_members_and_equals_an_uninterrupted_run(tmp_path):
-    spec = {"scenario": {**SCENARIO, "duration_s": 5.0, "disturbances": {"position_noise_m": 0.01}},
+    # 60 s members: the batch is still running when the test has seen two members done and cancels
+    # (with 5 s ones, 24 members could all finish in that time and the DELETE deleted a done batch).
+    spec = {"scenario": {**SCENARIO, "duration_s": 60.0, "disturbances": {"position_noise_m": 0.01}},
             "monte_carlo": {"runs": 24, "seed": 8, "inertia_scale": {"mean": 1.0, "std": 0.2}}}
     app = create_app(Settings(data_dir=tmp_path, live_view=False, workers=2, batch_chunk_size=2))
     with TestClient(app) as c:
@@ -124,7 +126,7 @@ class FlakyBackend:
         self.resets = 0
         self.lock = threading.Lock()
 
-    def submit(self, spec_json, start, stop, signal=None):
+    def submit(self, spec_json, start, stop, signal=None, job=run_chunk_job):
         with self.lock:
             lose, self.losses = self.losses > 0, self.losses - 1
         if lose:
@@ -132,7 +134,7 @@ class FlakyBackend:
             future.cancel()
             future.set_running_or_notify_cancel()
             return future
-        return self.pool.submit(run_chunk, BatchSpec.model_validate_json(spec_json), start, stop)
+        return self.pool.submit(job, spec_json, start, stop)
 
     def wait(self, handles, timeout):
         done, pending = cf.wait(handles, timeout=timeout, return_when=cf.FIRST_COMPLETED)
@@ -176,10 +178,36 @@ def test_chunks_lost_with_the_scheduler_connection_are_resubmitted(tmp_path):
         storage.close()
 
 
+def test_a_batch_summarises_its_chunks_as_stored_without_reading_them_back(tmp_path, monkeypatch):
+    """The coordinator summarises a batch from the chunks' own decoded metrics: the summary is that
+    of the members as stored, which are the in-process members' JSON, bit for bit."""
+    settings = Settings(data_dir=tmp_path, live_view=False, batch_chunk_size=4)
+    storage = Storage(settings.resolved_database_url)
+    manager = BatchManager(storage, settings, backend=FlakyBackend(losses=0))
+    spec = BatchSpec.model_validate({"scenario": SCENARIO, "monte_carlo": {"runs": 10, "seed": 3}})
+    reads = []
+    monkeypatch.setattr(storage, "member_metrics", lambda batch_id: reads.append(batch_id) or [])
+    manager.start()
+    try:
+        batch = manager.submit(spec)
+        final = wait_for(lambda: (b := storage.get_batch(batch.id)).status in FINISHED and b)
+        assert final.status == "done" and reads == []  # summarised without reading the members back
+        monkeypatch.undo()
+        stored = storage.member_metrics(batch.id)
+        assert final.summary == summarize(stored)
+        expected = run_chunk(spec, 0, 10)
+        assert [dumps(m) for m in expected] == [dumps(m) for m in stored]
+        assert all(m["settling_time_s"]["x"] is None for m in stored)  # a null metric (not flown) too
+        assert len({m["energy_j"] for m in stored}) == 10  # the members differ
+    finally:
+        manager.stop()
+        storage.close()
+
+
 class SilentBackend(FlakyBackend):
     """A cluster with no worker left: chunks are accepted and never run."""
 
-    def submit(self, spec_json, start, stop, signal=None):
+    def submit(self, spec_json, start, stop, signal=None, job=None):
         return cf.Future()
 
     def live_workers(self):
