@@ -27,6 +27,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures as cf
 import contextlib
+import functools
 import logging
 import math
 import multiprocessing
@@ -243,6 +244,32 @@ def _batch_kind(kind: str) -> tuple[Callable[[str], Any], Callable[..., Any], Ca
     return BatchSpec.model_validate_json, run_chunk_job, summarize
 
 
+def stored_chunk_job(spec_json: str, start: int, stop: int, cancel: CancelFlag | DaskCancelEvent | None = None,
+                     job: Callable[..., list[dict[str, Any]]] = run_chunk_job
+                     ) -> tuple[list[str], list[dict[str, Any]]]:
+    """A chunk job's members (``job``: :func:`run_chunk_job` or another kind's entry point, same
+    arguments) as the coordinator stores and summarises them: each member's metrics encoded as the
+    storage stores them (:func:`server.storage.dumps`), and as that JSON decodes
+    (:func:`server.schemas.json_safe`). The coordinator submits
+    ``functools.partial(stored_chunk_job, job=job)``.
+
+    The workers do in parallel what the coordinator would otherwise do on the API process's GIL:
+    encode each chunk as it arrives, and decode every member again from the database for the
+    summary once the last chunk is in (serial time at the batch's end).
+
+    Returns
+    -------
+    encoded : list of str
+    decoded : list of dict
+        ``[json.loads(e) for e in encoded]``, without decoding.
+    """
+    from server.schemas import json_safe
+    from server.storage import dumps_safe
+
+    decoded = [json_safe(m) for m in job(spec_json, start, stop, cancel)]
+    return [dumps_safe(m) for m in decoded], decoded
+
+
 def _watch_parent(parent_pid: int) -> None:
     while True:
         time.sleep(PARENT_WATCH_S)
@@ -454,6 +481,101 @@ class DaskBackend:
             self._cluster.close()
 
 
+MEMBER_CHECK_S = {"monte_carlo": 20e-6, "sweep": 150e-6}
+"""About how long checking one member takes (s, measured on this project's machine, idle): a Monte
+Carlo's draws are checked at once, each sweep value is a scenario validated on its own."""
+CHECK_APART_MIN_S = 0.05
+"""Batches whose check would take longer (:func:`check_time_s`) are checked in a worker process
+(:class:`MemberChecks`): 2,500 Monte Carlo members, 334 sweep values."""
+
+
+def check_time_s(spec: BatchSpec) -> float:
+    """About how long :func:`server.validation.check_members` takes for ``spec`` (s), from
+    :data:`MEMBER_CHECK_S`.
+
+    Parameters
+    ----------
+    spec : BatchSpec
+
+    Returns
+    -------
+    float
+    """
+    return spec.size * MEMBER_CHECK_S["monte_carlo" if spec.monte_carlo is not None else "sweep"]
+
+
+def member_errors_job(spec_json: str, start: int = 0, stop: int = 0, cancel: Any = None
+                      ) -> list[dict[str, str]] | None:
+    """Worker entry point of :class:`MemberChecks`: :func:`server.validation.member_errors` of the
+    batch given as JSON (``start``, ``stop`` and ``cancel`` are the pool's usual arguments, unused)."""
+    from server.validation import member_errors
+
+    return member_errors(BatchSpec.model_validate_json(spec_json))
+
+
+class MemberChecks:
+    """Check a batch's members (:func:`server.validation.check_members`) before it is queued, a large
+    batch in a worker process of its own.
+
+    Checking 10,000 members is seconds of pure Python. In a thread of the API process it holds the
+    GIL that the event loop needs for every step of every other request: ``GET /api/health``
+    answered in up to 1.4–1.7 s while one validated. A batch whose check would take longer than
+    :data:`CHECK_APART_MIN_S` (:func:`check_time_s`) is therefore checked in a single spawned
+    process (a :class:`LocalBackend` of one worker, started on the first such batch and kept:
+    starting one imports the simulator, seconds of CPU), and the request's thread only waits for
+    the answer. Smaller batches are checked in the calling thread (sending one to the worker and
+    back costs tens of milliseconds). Should the worker die,
+    the batch is checked in the calling thread and the next large one starts a fresh worker.
+    """
+
+    job: Callable[..., list[dict[str, str]] | None] = staticmethod(member_errors_job)
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._pool: LocalBackend | None = None
+
+    def _backend(self) -> LocalBackend:
+        with self._lock:
+            if self._pool is None:
+                self._pool = LocalBackend(workers=1)
+            return self._pool
+
+    def errors(self, spec: BatchSpec) -> list[dict[str, str]] | None:
+        """``{"field", "message"}`` of every error of ``spec``'s members; None when all are valid.
+
+        Parameters
+        ----------
+        spec : BatchSpec
+
+        Returns
+        -------
+        list of dict or None
+        """
+        from server.validation import member_errors
+
+        if check_time_s(spec) <= CHECK_APART_MIN_S:
+            return member_errors(spec)
+        pool = self._backend()
+        try:
+            return pool.submit(spec.model_dump_json(), 0, spec.size, job=self.job).result()
+        except BrokenProcessPool:
+            log.warning("the batch-checking worker died; checking this batch in the API process")
+            pool.reset()
+            return member_errors(spec)
+
+    def worker_pids(self) -> list[int]:
+        """Process ids of the checking worker (empty before the first large batch)."""
+        with self._lock:
+            return self._pool.worker_pids() if self._pool is not None else []
+
+    def close(self) -> None:
+        """Stop the checking worker (a later large batch starts a new one)."""
+        with self._lock:
+            pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.close()
+
+
 def make_backend(settings: Settings):
     """The backend ``settings.executor`` names."""
     if settings.executor == "dask":
@@ -492,6 +614,8 @@ class BatchManager:
         self._stopping = threading.Event()
         self._thread: threading.Thread | None = None
         self._starts = 0
+        self.checks = MemberChecks()
+        """Where ``POST /api/batches`` checks a batch's members before :meth:`submit`."""
 
     # --- life cycle ---------------------------------------------------------------------------
     def start(self) -> list[str]:
@@ -524,6 +648,7 @@ class BatchManager:
             backend, self._backend = self._backend, None
         if backend is not None:
             backend.close()
+        self.checks.close()
 
     @property
     def backend(self):
@@ -652,7 +777,7 @@ class BatchManager:
                                              started=batch.started_at is None, count_attempt=True):
             return
         try:
-            finished = self._execute(batch, job)
+            metrics = self._execute(batch, job)
         except (WorkerLost, BatchStalled) as exc:
             self.storage.set_batch_status(batch_id, "failed", only_if=("running",), error=str(exc))
             return
@@ -664,9 +789,9 @@ class BatchManager:
             self.storage.set_batch_status(batch_id, "failed", only_if=("running",),
                                           error=f"{type(exc).__name__}: {exc}")
             return
-        if not finished:
+        if metrics is None:
             return  # cancelled, or the server is stopping (then it resumes on restart)
-        summary = summarize(self.storage.member_metrics(batch_id))
+        summary = summarize(metrics)
         self.storage.set_batch_status(batch_id, "done", only_if=("running",), summary=summary)
 
     def _still_running(self, batch_id: str) -> bool:
@@ -681,27 +806,34 @@ class BatchManager:
                             f"{_workers_text(self.backend.live_workers())}); {kept} of {batch.total} members "
                             f"finished and were kept: POST /api/batches/{batch.id}/resume computes the rest")
 
-    def _execute(self, batch: StoredBatch, job: Callable[..., Any] = run_chunk_job) -> bool:
-        """Run every unfinished chunk (each by ``job``); True when all members are stored."""
+    def _execute(self, batch: StoredBatch, job: Callable[..., Any] = run_chunk_job) -> list[dict[str, Any]] | None:
+        """Run every unfinished chunk (each by ``job``, through :func:`stored_chunk_job`); once all
+        members are stored, their metrics in member order (as :meth:`Storage.member_metrics` reads
+        them back; from the chunks themselves when this execution computed every member), else None
+        (cancelled, or the server is stopping)."""
         chunks = chunk_ranges(batch.total, batch.chunk_size)
         losses = 0
         backend = self.backend
         signal = f"{batch.id}-{uuid.uuid4().hex[:8]}"
         self._signals[batch.id] = signal
         last_progress = time.monotonic()
+        computed: dict[int, list[dict[str, Any]]] = {}  # chunk start -> its members, decoded
+        fresh = not self.storage.finished_members(batch.id)  # no member stored before this execution
         while True:
             stored = self.storage.finished_members(batch.id)
             todo = [(a, b) for a, b in chunks if any(i not in stored for i in range(a, b))]
             if not todo:
-                return True
-            extra = {} if job is run_chunk_job else {"job": job}  # a plain batch: the backend's default job
-            handles = {backend.submit(batch.spec_json, a, b, signal, **extra): (a, b) for a, b in todo}
+                if fresh and sum(len(m) for m in computed.values()) == batch.total:
+                    return [m for start in sorted(computed) for m in computed[start]]
+                return self.storage.member_metrics(batch.id)
+            stored_job = functools.partial(stored_chunk_job, job=job)
+            handles = {backend.submit(batch.spec_json, a, b, signal, job=stored_job): (a, b) for a, b in todo}
             pending = set(handles)
             lost = False
             try:
                 while pending:
                     if self._stopping.is_set() or not self._still_running(batch.id):
-                        return False
+                        return None
                     if time.monotonic() - last_progress > self.settings.batch_stall_s:
                         raise self._stalled(batch, last_progress)
                     done, pending = backend.wait(pending, POLL_S)
@@ -713,7 +845,7 @@ class BatchManager:
                             metrics = backend.result(handle)
                         except SimulationStopped:  # its cancel signal: cancelled since the last look
                             if not self._still_running(batch.id):
-                                return False
+                                return None
                             lost = True
                             continue
                         except BaseException as exc:
@@ -722,7 +854,8 @@ class BatchManager:
                                 continue
                             raise
                         start, _ = handles[handle]
-                        self.storage.add_members(batch.id, start, metrics)
+                        encoded, computed[start] = metrics
+                        self.storage.add_encoded_members(batch.id, start, encoded)
                         last_progress = time.monotonic()
             finally:
                 backend.cancel(pending)

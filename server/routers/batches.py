@@ -14,13 +14,13 @@ from typing import Any
 from fastapi import APIRouter, Body, Depends, Query, Response
 from pydantic import ValidationError
 
-from server.executor import FORMATION_KIND, default_chunk_size
+from server.executor import FORMATION_KIND, MemberChecks, default_chunk_size
 from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, RequestError, check_memory, get_state,
                                  invalid, not_found, server_scenario)
 from server.schemas import BatchMember, BatchMemberPage, BatchOut, ErrorResponse
 from server.settings import Settings
 from server.storage import ACTIVE_BATCH_STATES, StoredBatch
-from server.validation import check_members, error_list
+from server.validation import error_list, member_errors
 from sim_core.errors import ParameterError
 from sim_core.satellite.formation_batch import FormationBatchSpec, expand_formation
 from sim_core.simulate import estimate_memory_bytes
@@ -44,11 +44,14 @@ def batch_record_every(scenario) -> int:
     return member_record_every(scenario)
 
 
-def validate_batch(spec: BatchSpec, settings: Settings, workers: int = 1) -> BatchSpec:
+def validate_batch(spec: BatchSpec, settings: Settings, workers: int = 1, checks: MemberChecks | None = None
+                   ) -> BatchSpec:
     """Refuse, before queueing, a batch the server could not or would not run.
 
     Checks the size, duration and memory limits, that the controller can be designed, and that
-    every member is a valid scenario sharing the batch's time grid and divergence limits. A sweep
+    every member is a valid scenario sharing the batch's time grid and divergence limits
+    (:func:`server.validation.check_members`; through ``checks``, which checks a large batch in a
+    worker process so that the event loop keeps its GIL, or in this thread without it). A sweep
     re-checks the plant only when it sweeps a vehicle or plant field, so 10,000 values validate
     in about a second.
 
@@ -76,10 +79,9 @@ def validate_batch(spec: BatchSpec, settings: Settings, workers: int = 1) -> Bat
     check_memory(estimate_memory_bytes(spec.scenario, members_at_once, batch_record_every(spec.scenario),
                                        members_at_once if sweeps_reference else 1),
                  settings, "scenario.duration_s", f"a chunk of {members_at_once} members")
-    try:
-        check_members(spec)
-    except ParameterError as exc:
-        raise RequestError(422, "invalid request", error_list(exc)) from None
+    errors = checks.errors(spec) if checks is not None else member_errors(spec)
+    if errors:
+        raise RequestError(422, "invalid request", errors)
     return spec
 
 
@@ -154,7 +156,7 @@ def create_batch(body: dict[str, Any] = Body(...), state: AppState = Depends(get
         spec = BatchSpec.model_validate(body)
     except ValidationError as exc:
         raise RequestError(422, "invalid request", error_list(exc, body)) from None
-    spec = validate_batch(spec, state.settings, state.batches.workers)
+    spec = validate_batch(spec, state.settings, state.batches.workers, state.batches.checks)
     return batch_out(state.batches.submit(spec))
 
 
