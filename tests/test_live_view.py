@@ -375,3 +375,77 @@ def test_a_name_that_ends_with_its_time_gets_no_second_one(run):
         == "cubesat_3u circumnavigation · Integral LQR · 17:02:48"
     title = track_of_result("b", run, label="live view test").title
     assert title.startswith("live view test · ") and len(title.split(" · ")[-1]) == 8
+
+
+@pytest.fixture(scope="module")
+def formation_members():
+    """Two members' emulations flown in one shared lab: a station-keeping target and a chaser on
+    a circumnavigation (short flights; each has its own satellite in the LVLH frame)."""
+    from sim_core.satellite.emulation import emulation_scenario
+
+    lab = {"flight_time_budget_s": 12.0}
+    chaser = emulation_scenario({"satellite": {"preset": "cubesat_3u"}, "lab": lab, "vehicle": "os4"}, controller="pd")
+    target = emulation_scenario({"satellite": {"preset": "cubesat_3u", "maneuver": {"type": "station_keeping"}},
+                                 "lab": lab, "vehicle": "os4"}, controller="pd")
+    return [simulate(target, record_every=50), simulate(chaser, record_every=50)]
+
+
+def test_a_formation_plays_one_quadrotor_per_member_together(view, formation_members):
+    target, chaser = formation_members
+    view.publish_formation("form-1", [("m1", target), ("m2", chaser)], "inspection pair")
+    view.advance(0.0)
+    # One entry in the run list for the whole formation, selected; one quadrotor per member.
+    options = view._handles["run"].options
+    assert len(options) == 1 and options[0].startswith("inspection pair · ")
+    assert view.selected_run_id == "form-1"
+    quads = view.member_quad_handles
+    assert len(quads) == 2 and quads[0] is view.quad_handle
+    member = view._handles["members"][0]
+    assert member["quad"].visible and member["trail"].visible and member["reference"].visible
+    view.set_speed(5.0)
+    for _ in range(5):
+        view.advance(0.4)
+        t = view.playback_time_s
+        # Each quadrotor is at its own member's flown position at the one playback time ...
+        for quad, result in zip(view.member_quad_handles, formation_members):
+            np.testing.assert_allclose(quad.position, expected_position(result, t), atol=1e-6)
+        # ... and each satellite body on its own LVLH track (× λ_L), around the one target.
+        for handles, result in ((view._handles, target), (member, chaser)):
+            ref = result.scenario.reference
+            sm, sat = ref.similarity(), ref.satellite
+            r, _, _ = sat.maneuver.kinematics(np.array([t / sm.time_scale]), sat.mean_motion_rad_s,
+                                              sat.maneuver_duration_s)
+            np.testing.assert_allclose(handles["sat_body"].position, r[0] * sm.length_scale,
+                                       atol=2e-3 * max(np.abs(r).max(), 1.0) * sm.length_scale)
+    # The two quadrotors really fly apart (a station-keeper and a circumnavigator).
+    assert np.linalg.norm(quads[0].position - quads[1].position) > 0.05
+    # Paused, each member's trail ends where its quadrotor is.
+    view.pause()
+    view.seek(0.5 * view.playback_time_s)
+    view.advance(0.0)
+    trail = np.asarray(member["trail"].points)
+    np.testing.assert_allclose(trail[-1, 1], quads[1].position, atol=1e-5)
+    assert "formation of 2 quadrotors" in view._handles["status"].content
+
+    # A single run afterwards shows one quadrotor again: the member's objects are hidden.
+    view.publish("single", target)
+    view.advance(0.0)
+    assert len(view.member_quad_handles) == 1
+    assert not member["quad"].visible and not member["trail"].visible and not member["sat_body"].visible
+
+
+def test_members_published_with_member_labels_are_grouped(view, formation_members):
+    target, chaser = formation_members
+    view.publish("a", target, label="docking/member 1")
+    view.publish("b", chaser, label="docking/member 2")
+    view.advance(0.0)
+    options = view._handles["run"].options
+    assert len(options) == 1 and options[0].startswith("docking · "), options
+    assert len(view.member_quad_handles) == 2
+    view.advance(1.0)
+    for quad, result in zip(view.member_quad_handles, formation_members):
+        np.testing.assert_allclose(quad.position, expected_position(result, view.playback_time_s), atol=1e-6)
+    # A second formation of the same name is a new entry, not a third member of the first.
+    view.publish("c", target, label="docking/member 1")
+    view.publish("d", chaser, label="docking/member 2")
+    assert len(view.run_ids()) == 2

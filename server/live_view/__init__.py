@@ -10,7 +10,12 @@ computes) and plays one of them back in a viser scene:
 * ``/satellite``: for satellite emulations (``reference.type == "satellite"``), the target's
   LVLH frame beside the lab (on its −x side, clear of the control panel), the satellite's own
   track and the satellite body holding its attitude, plus the quadrotor's track mapped back to
-  LVLH (drawn at the lab's length scale so both groups have the same size on screen).
+  LVLH (drawn at the lab's length scale so both groups have the same size on screen);
+* a formation (:meth:`LiveView.publish_formation`, or runs published with labels
+  ``"<name>/member i"``) is one entry of the run list: one quadrotor per member (labelled
+  ``member i``, ``/lab/quad`` the first, ``/lab/member<i>/quad`` the others), each with its trail
+  and reference, and every member's satellite on its track in the one LVLH frame (the formation
+  shares one similarity map, so one target at the LVLH origin).
 
 Every client's camera starts framed on the flight volume and the quadrotor; the panel can frame it
 again or keep following the quadrotor. GUI (viser's panel, collapsible): which run to show (by name

@@ -60,10 +60,19 @@ class Track:
     complete: bool = True
     version: int = 0  # bumps whenever samples are added (streaming)
     added_at: float = dataclasses.field(default_factory=time.time)  # wall clock, for the run list
+    members: list[Track] | None = None  # a formation: every member's track, this one first
+    formation_key: str | None = None    # the "<name>" of members published as "<name>/member i"
+    member_index: int | None = None     # the "i" of a member published as "<name>/member i"
+
+    @property
+    def end_s(self) -> float:
+        """The last time of the run (s): of its longest member for a formation."""
+        ends = [float(m.time_s[-1]) for m in (self.members or [self]) if len(m.time_s)]
+        return max(ends) if ends else 0.0
 
     @property
     def duration_s(self) -> float:
-        return float(self.time_s[-1] - self.time_s[0]) if len(self.time_s) else 0.0
+        return self.end_s - float(self.time_s[0]) if len(self.time_s) else 0.0
 
     @property
     def name(self) -> str:
@@ -107,6 +116,18 @@ class Track:
 
 
 @dataclasses.dataclass
+class MemberPose:
+    """Where one formation member is drawn this frame (members after the first; the first is the
+    frame's own position, attitude and rotor angles)."""
+
+    track: Track
+    position: np.ndarray
+    wxyz: np.ndarray
+    rotor_angles: np.ndarray
+    index: int
+
+
+@dataclasses.dataclass
 class Frame:
     """What the renderer draws this frame (taken under the lock, drawn outside it)."""
 
@@ -122,6 +143,7 @@ class Frame:
     geometry_key: tuple
     speed: float = 1.0
     state: str = "none"
+    members: list[MemberPose] = dataclasses.field(default_factory=list)
 
 
 def arm_length(scenario: Any) -> float:
@@ -179,6 +201,41 @@ def track_of_result(run_id: str, result: Any, label: str | None = None) -> Track
     return track
 
 
+MEMBER_LABEL = re.compile(r"^(?P<name>.+)/member (?P<index>\d+)$")
+
+
+def formation_track(formation_id: str, members: Sequence[Track], name: str,
+                    formation_key: str | None = None) -> Track:
+    """One run-list entry that plays every member of a formation together.
+
+    Parameters
+    ----------
+    formation_id : str
+        Id of the entry (the formation's id; the members keep their own run ids).
+    members : sequence of Track
+        The members' tracks in member order (two or more for a formation; one is allowed while a
+        formation published member by member is still arriving).
+    name : str
+        The formation's name in the run list.
+    formation_key : str, optional
+        The ``<name>`` of members published one by one as ``"<name>/member i"``.
+
+    Returns
+    -------
+    Track
+        A copy of the first member's track (its pose is the frame's own) with ``members`` set to
+        every member's track and the lab volume holding every member's flight.
+    """
+    if not members:
+        raise ValueError("a formation needs at least one member")
+    head = dataclasses.replace(members[0], run_id=formation_id, label=name, members=list(members),
+                               formation_key=formation_key, added_at=time.time())
+    lows = [m.volume[0] for m in members]
+    highs = [m.volume[1] for m in members]
+    head.volume = (np.min(lows, axis=0), np.max(highs, axis=0))
+    return head
+
+
 class Playback:
     """The runs kept and the playback state (not thread-safe: the view locks around it)."""
 
@@ -192,6 +249,7 @@ class Playback:
         self.follow_newest = True
         self.show_satellite = True
         self.rotor_angles = np.zeros(4)
+        self.member_rotor_angles: list[np.ndarray] = []  # formation members after the first
         self.labels: dict[str, str] = {}  # run-list label -> run id
 
     # --- runs -----------------------------------------------------------------------------------
@@ -211,6 +269,47 @@ class Playback:
             self.select(track.run_id)
             if play:
                 self.playing = True
+
+    def add_formation(self, formation_id: str, members: Sequence[Track], name: str) -> None:
+        """Keep a formation as one entry (its members' own entries, e.g. streamed ones, dropped)."""
+        for member in members:
+            if member.run_id != formation_id:
+                self.tracks.pop(member.run_id, None)
+        self.add(formation_track(formation_id, members, name), play=True)
+
+    def add_member(self, track: Track) -> bool:
+        """File a run labelled ``"<name>/member i"`` under the formation entry of that name.
+
+        The newest entry whose ``formation_key`` is ``<name>`` and that has no member ``i`` yet
+        takes it; otherwise a new formation entry (id ``"<name>/formation"`` made unique) starts
+        with it. Answers False when the label names no member (the run is a single run).
+        """
+        match = MEMBER_LABEL.match(track.label or "")
+        if match is None:
+            return False
+        key, index = match["name"], int(match["index"])
+        track.member_index = index
+        group = None
+        for entry in reversed(self.tracks.values()):
+            if entry.formation_key == key:
+                if all(m.member_index != index for m in entry.members or []):
+                    group = entry
+                break
+        if group is None:
+            formation_id, k = f"{key}/formation", 2
+            while formation_id in self.tracks:
+                formation_id, k = f"{key}/formation ({k})", k + 1
+            members = [track]
+        else:
+            formation_id = group.run_id
+            members = sorted([*group.members, track], key=lambda m: m.member_index or 0)
+        self.tracks.pop(track.run_id, None)
+        entry = formation_track(formation_id, members, key, formation_key=key)
+        if group is not None:
+            entry.added_at = group.added_at
+            entry.version = group.version + 1
+        self.add(entry, play=True)
+        return True
 
     def stream(self, run_id: str, times: Sequence[float] | np.ndarray, states: np.ndarray,
                reference: np.ndarray | None, scenario: Any, label: str | None) -> None:
@@ -288,7 +387,7 @@ class Playback:
 
     def play(self) -> None:
         track = self.current()
-        if track is not None and self.t >= track.time_s[-1] and track.complete:
+        if track is not None and self.t >= track.end_s and track.complete:
             self.t = float(track.time_s[0])
         self.playing = True
 
@@ -306,7 +405,7 @@ class Playback:
     def seek(self, t: float) -> None:
         track = self.current()
         if track is not None:
-            self.t = float(min(max(t, track.time_s[0]), track.time_s[-1]))
+            self.t = float(min(max(t, track.time_s[0]), track.end_s))
 
     # --- frames ---------------------------------------------------------------------------------
     def run_labels(self) -> dict[str, str]:
@@ -336,18 +435,35 @@ class Playback:
             sim_dt = wall_dt
         else:
             if self.playing:
-                self.t = min(self.t + wall_dt * self.speed, float(track.time_s[-1]))
-                if self.t >= track.time_s[-1]:
+                self.t = min(self.t + wall_dt * self.speed, track.end_s)
+                if self.t >= track.end_s:
                     self.playing = False
             sim_dt = max(0.0, self.t - t_old)
         p, q, w, i = track.pose_at(self.t)
         self.rotor_angles = (self.rotor_angles + ROTOR_DIRECTIONS * w * ROTOR_VISUAL_FRACTION * sim_dt) % (2 * np.pi)
         state = "live (computing)" if not track.complete else ("playing" if self.playing else "paused")
         v = track.velocity_m_s[i]
+        members = self.member_poses(track, sim_dt)
+        where = (f"p = ({p[0]:+.2f}, {p[1]:+.2f}, {p[2]:+.2f}) m · |v| = {np.linalg.norm(v):.2f} m/s · "
+                 f"mean Ω = {w.mean():.0f} rad/s")
+        if track.members:
+            where = f"formation of {len(track.members)} quadrotors (one per satellite) · member 1: " + where
         status = (f"**{track.name}** · t = {self.t:.2f} / {track.duration_s:.2f} s · {state} · "
-                  f"{self.speed:g}× real time  \n"
-                  f"p = ({p[0]:+.2f}, {p[1]:+.2f}, {p[2]:+.2f}) m · |v| = {np.linalg.norm(v):.2f} m/s · "
-                  f"mean Ω = {w.mean():.0f} rad/s")
+                  f"{self.speed:g}× real time  \n" + where)
         selected_label = next((k for k, v in labels.items() if v == track.run_id), NO_RUN)
         return Frame(track, self.t, p.copy(), q.copy(), self.rotor_angles.copy(), i, status, options,
-                     selected_label, (track.run_id, track.version, self.show_satellite), self.speed, state)
+                     selected_label, (track.run_id, track.version, self.show_satellite), self.speed, state,
+                     members)
+
+    def member_poses(self, track: Track, sim_dt: float) -> list[MemberPose]:
+        """Poses of a formation's members after the first at the current time (none for a single run)."""
+        others = (track.members or [])[1:]
+        while len(self.member_rotor_angles) < len(others):
+            self.member_rotor_angles.append(np.zeros(4))
+        poses = []
+        for k, member in enumerate(others):
+            p, q, w, i = member.pose_at(self.t)
+            angles = (self.member_rotor_angles[k] + ROTOR_DIRECTIONS * w * ROTOR_VISUAL_FRACTION * sim_dt) % (2 * np.pi)
+            self.member_rotor_angles[k] = angles
+            poses.append(MemberPose(member, p.copy(), q.copy(), angles.copy(), i))
+        return poses

@@ -221,29 +221,106 @@ class Scene:
                                          position=(0.0, 0.0, 1.2), anchor="bottom-center")
         h["lab_label"] = scene.add_label("/lab/label", "lab flight volume", position=(0.0, 0.0, 3.1),
                                          anchor="bottom-center")
+        # A formation names each quadrotor (the first one's label; the others' are the members').
+        h["quad_label"] = scene.add_label("/lab/quad_label", "member 1", position=(0.0, 0.0, 0.0),
+                                          anchor="bottom-center", visible=False)
 
     def build_quad(self, arm: float) -> None:
         """The quadrotor ``/lab/quad``: body axes, two arms, a hub and four rotors (rotor 1 red)."""
+        self.h["quad"], self.h["rotors"] = self.add_quad("/lab/quad", arm)
+        self.h["arm_length"] = arm
+
+    def add_quad(self, path: str, arm: float) -> tuple[Any, list[Any]]:
+        """A quadrotor at scene path ``path``: body axes, two arms, a hub and four rotors (rotor 1 red).
+
+        Parameters
+        ----------
+        path : str
+            Scene path of its body frame (``/lab/quad`` for the first, ``/lab/member<i>/quad`` for
+            a formation's other members).
+        arm : float
+            Arm length (m).
+
+        Returns
+        -------
+        body, rotors
+            The body frame's handle and the four rotor frames' handles.
+        """
         scene = self.server.scene
-        h = self.h
-        quad = scene.add_frame("/lab/quad", axes_length=1.3 * arm, axes_radius=0.012 * arm / DEFAULT_ARM_LENGTH_M)
-        h["quad"] = quad
+        quad = scene.add_frame(path, axes_length=1.3 * arm, axes_radius=0.012 * arm / DEFAULT_ARM_LENGTH_M)
         thickness = 0.06 * arm
-        scene.add_box("/lab/quad/arm13", color=(70, 70, 70), dimensions=(2 * arm, thickness, 0.5 * thickness))
-        scene.add_box("/lab/quad/arm24", color=(70, 70, 70), dimensions=(thickness, 2 * arm, 0.5 * thickness))
-        scene.add_box("/lab/quad/hub", color=(30, 30, 30), dimensions=(0.35 * arm, 0.35 * arm, 0.15 * arm))
+        scene.add_box(f"{path}/arm13", color=(70, 70, 70), dimensions=(2 * arm, thickness, 0.5 * thickness))
+        scene.add_box(f"{path}/arm24", color=(70, 70, 70), dimensions=(thickness, 2 * arm, 0.5 * thickness))
+        scene.add_box(f"{path}/hub", color=(30, 30, 30), dimensions=(0.35 * arm, 0.35 * arm, 0.15 * arm))
         vertices, faces = disc_mesh(0.45 * arm)
         rotor_colors = [(220, 60, 60), (230, 230, 230), (230, 230, 230), (230, 230, 230)]  # rotor 1 (front) red
-        h["rotors"] = []
+        rotors = []
         for k in range(4):
             hub = ROTOR_LAYOUT[k] * arm + np.array([0.0, 0.0, 0.12 * arm])
-            rotor = scene.add_frame(f"/lab/quad/rotor{k + 1}", show_axes=False, position=hub)
-            scene.add_mesh_simple(f"/lab/quad/rotor{k + 1}/disc", vertices, faces, color=rotor_colors[k],
+            rotor = scene.add_frame(f"{path}/rotor{k + 1}", show_axes=False, position=hub)
+            scene.add_mesh_simple(f"{path}/rotor{k + 1}/disc", vertices, faces, color=rotor_colors[k],
                                   opacity=0.35, side="double", cast_shadow=False)
-            scene.add_box(f"/lab/quad/rotor{k + 1}/blade", color=(20, 20, 20),
+            scene.add_box(f"{path}/rotor{k + 1}/blade", color=(20, 20, 20),
                           dimensions=(0.9 * arm, 0.08 * arm, 0.02 * arm))
-            h["rotors"].append(rotor)
-        h["arm_length"] = arm
+            rotors.append(rotor)
+        return quad, rotors
+
+    def member_handles(self, k: int, arm: float) -> dict[str, Any]:
+        """The drawn objects of formation member ``k + 2`` (the members after the first), made on
+        first use and rebuilt for another arm length: ``quad``, ``rotors``, ``trail``,
+        ``reference``, ``label`` in the lab and ``sat_body``, ``sat_track``, ``sat_mapped``,
+        ``sat_quad`` in the LVLH frame."""
+        scene = self.server.scene
+        members = self.h.setdefault("members", [])
+        while len(members) <= k:
+            i = len(members) + 2
+            zero = polyline_segments(np.zeros((1, 3)))
+            m = {
+                "trail": scene.add_line_segments(f"/lab/member{i}/trail", zero, TRAIL_COLOR, thickness=3.0,
+                                                 thickness_units="screen"),
+                "reference": scene.add_line_segments(f"/lab/member{i}/reference", zero, REFERENCE_COLOR,
+                                                     thickness=2.5, thickness_units="screen"),
+                "sat_track": scene.add_line_segments(f"/satellite/lvlh/member{i}/track", zero, SATELLITE_TRACK_COLOR,
+                                                     thickness=2.5, thickness_units="screen"),
+                "sat_mapped": scene.add_line_segments(f"/satellite/lvlh/member{i}/mapped_back", zero, MAPPED_BACK_COLOR,
+                                                      thickness=2.0, thickness_units="screen"),
+                "sat_quad": scene.add_icosphere(f"/satellite/lvlh/member{i}/quadrotor_mapped_back", radius=0.05,
+                                                color=MAPPED_BACK_COLOR),
+                "sat_body": scene.add_frame(f"/satellite/lvlh/member{i}/body", axes_length=0.3, axes_radius=0.012),
+                "label": scene.add_label(f"/lab/member{i}/label", f"member {i}", position=(0.0, 0.0, 0.0),
+                                         anchor="bottom-center"),
+                "arm_length": None,
+            }
+            scene.add_box(f"/satellite/lvlh/member{i}/body/bus", color=(200, 170, 60), dimensions=(0.2, 0.2, 0.3))
+            for side in (-1, 1):
+                scene.add_box(f"/satellite/lvlh/member{i}/body/panel{'+' if side > 0 else '-'}", color=(40, 60, 140),
+                              dimensions=(0.02, 0.45, 0.2), position=(0.0, side * 0.33, 0.0))
+            members.append(m)
+        m = members[k]
+        if m["arm_length"] is None or abs(m["arm_length"] - arm) > 1e-9:
+            if m["arm_length"] is not None:
+                m["quad"].remove()
+            m["quad"], m["rotors"] = self.add_quad(f"/lab/member{k + 2}/quad", arm)
+            m["arm_length"] = arm
+        return m
+
+    def show_members(self, tracks: list[Any]) -> None:
+        """Show the objects of a formation's members after the first (``tracks``), hide the rest."""
+        for k, member in enumerate(tracks):
+            m = self.member_handles(k, member.arm_length_m)
+            for name in ("quad", "trail", "label"):
+                m[name].visible = True
+            for name in ("sat_body", "sat_track", "sat_mapped", "sat_quad"):  # place_satellite shows them
+                m[name].visible = False
+            m["trail"].points = polyline_segments(member.position_m[:1])
+            if member.reference_m is not None:
+                m["reference"].points = polyline_segments(member.reference_m)
+                m["reference"].visible = True
+            else:
+                m["reference"].visible = False
+        for m in self.h.get("members", [])[len(tracks):]:
+            for name in ("quad", "trail", "reference", "label", "sat_body", "sat_track", "sat_mapped", "sat_quad"):
+                m[name].visible = False
 
     def draw_run(self, track: Any, show_satellite: bool) -> None:
         """Volume, floor, reference, frame size and the satellite group of a newly shown run."""
@@ -257,6 +334,8 @@ class Scene:
         h["grid"].width, h["grid"].height = float(size[0]), float(size[1])
         h["lab_label"].position = ((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2] + 0.1)
         self.satellite_bounds = None
+        self.show_members((track.members or [])[1:])
+        self.h["quad_label"].visible = bool(track.members)
         self.place_satellite(track, show_satellite, lo, hi)
         self.frame_camera(lo, hi, track.position_m[0] if len(track.position_m) else None)
         if abs(track.arm_length_m - h["arm_length"]) > 1e-9:
@@ -292,7 +371,9 @@ class Scene:
         # (orbit metres × λ_L) in lab-aligned axes, so the two groups can be compared by eye.
         scale = sat.length_scale
         m = sat.lab_from_lvlh
-        world = np.vstack([sat.position_m * scale @ m.T, np.zeros((1, 3))])
+        others = [(k, t) for k, t in enumerate((track.members or [])[1:]) if t.satellite is not None]
+        world = np.vstack([sat.position_m * scale @ m.T, np.zeros((1, 3))]
+                          + [t.satellite.position_m * scale @ m.T for _, t in others])
         box_lo, box_hi = world.min(axis=0), world.max(axis=0)
         half_length = 0.5 * (box_hi[0] - box_lo[0])
         centre = (lo + hi) / 2
@@ -306,6 +387,14 @@ class Scene:
         h["sat_body"].wxyz = sat.attitude_wxyz
         icon = 0.1 * float(np.max(size))
         h["sat_body"].scale = icon / 0.3
+        for k, member in others:
+            mh = self.member_handles(k, member.arm_length_m)
+            for name in ("sat_body", "sat_track", "sat_mapped", "sat_quad"):
+                mh[name].visible = True
+            mh["sat_track"].points = polyline_segments(member.satellite.position_m * scale)
+            mh["sat_mapped"].points = polyline_segments(member.satellite.lab_to_lvlh(member.position_m) * scale)
+            mh["sat_body"].wxyz = member.satellite.attitude_wxyz
+            mh["sat_body"].scale = icon / 0.3
         h["sat_label"].position = ((box_lo + box_hi) / 2 * np.array([1.0, 1.0, 0.0])) + np.array([0.0, 0.0, box_hi[2] + 0.3])
         margin = np.full(3, 0.5 * icon + 0.3)  # the body drawn on the track, and its label above
         self.satellite_bounds = (origin + box_lo - margin, origin + box_hi + margin)
@@ -358,11 +447,25 @@ class Scene:
         distance = FOLLOW_DISTANCE_ARMS * float(self.h["arm_length"])
         return np.asarray(vehicle_m, float) + distance * direction, np.asarray(vehicle_m, float)
 
-    def draw_satellite(self, track: Any, t: float, lab_position_m: np.ndarray) -> None:
-        """The satellite body on its LVLH track at run time ``t`` and the mapped-back quadrotor."""
+    def draw_satellite(self, track: Any, t: float, lab_position_m: np.ndarray,
+                       handles: dict[str, Any] | None = None) -> None:
+        """The satellite body on its LVLH track at run time ``t`` and the mapped-back quadrotor.
+
+        Parameters
+        ----------
+        track : Track
+            The run (or formation member) whose satellite is drawn.
+        t : float
+            Run time (s).
+        lab_position_m : numpy.ndarray
+            The quadrotor's lab position (m) at ``t``.
+        handles : dict, optional
+            The member's handles (:meth:`member_handles`); the first quadrotor's by default.
+        """
+        h = self.h if handles is None else handles
         sat = track.satellite
         i, f = track.index_at(t)
         j = min(i + 1, len(sat.position_m) - 1)
         lvlh = (1 - f) * sat.position_m[i] + f * sat.position_m[j]
-        self.h["sat_body"].position = lvlh * sat.length_scale
-        self.h["sat_quad"].position = sat.lab_to_lvlh(lab_position_m[None])[0] * sat.length_scale
+        h["sat_body"].position = lvlh * sat.length_scale
+        h["sat_quad"].position = sat.lab_to_lvlh(lab_position_m[None])[0] * sat.length_scale

@@ -134,10 +134,39 @@ class LiveView:
     def publish(self, run_id: str, result: Any, label: str | None = None) -> None:
         """Add a finished run (a :class:`~sim_core.simulate.RunResult`) and, when "show newest run"
         is on, select it and replay it from the start. Replaces a streamed run of the same id.
-        The run list shows ``label`` (default: the scenario's name) and when it arrived."""
+        The run list shows ``label`` (default: the scenario's name) and when it arrived.
+
+        A label ``"<name>/member i"`` files the run as member ``i`` of the formation ``<name>``:
+        members published one after the other play together as one entry (as
+        :meth:`publish_formation` shows them)."""
         track = track_of_result(run_id, result, label)
         with self._lock:
-            self._playback.add(track, play=True)
+            if not self._playback.add_member(track):
+                self._playback.add(track, play=True)
+
+    def publish_formation(self, formation_id: str, members: Sequence[tuple[str, Any]], name: str) -> None:
+        """Add a flown formation as one entry that plays every member together.
+
+        Parameters
+        ----------
+        formation_id : str
+            Id of the entry (the formation's id).
+        members : sequence of (run_id, RunResult)
+            Every member's stored run id and result, in member order (member 1 first).
+        name : str
+            The formation's name in the run list (its arrival time is added).
+
+        Each member gets its own quadrotor, trail and reference in the lab and its satellite in the
+        one LVLH frame around the target; members' own entries (streamed ones) are replaced.
+        """
+        if not members:
+            raise ValueError("a formation needs at least one member")
+        tracks = [track_of_result(run_id, result, f"{name}/member {i}")
+                  for i, (run_id, result) in enumerate(members, start=1)]
+        for i, track in enumerate(tracks, start=1):
+            track.member_index = i
+        with self._lock:
+            self._playback.add_formation(formation_id, tracks, name)
 
     def stream(self, run_id: str, times: Sequence[float] | np.ndarray, states: np.ndarray,
                reference: np.ndarray | None = None, scenario: Any = None, label: str | None = None) -> None:
@@ -274,6 +303,15 @@ class LiveView:
         return self._handles.get("quad")
 
     @property
+    def member_quad_handles(self) -> list[Any]:
+        """The body frames of every quadrotor of the run shown: one for a single run, one per
+        member (in member order) for a formation."""
+        with self._lock:
+            track = self._playback.current()
+        n = len(track.members) if track is not None and track.members else 1
+        return [self._handles["quad"]] + [m["quad"] for m in self._handles.get("members", [])[: n - 1]]
+
+    @property
     def satellite_handle(self) -> Any:
         """The scene handle of the satellite body (``/satellite/lvlh/body``)."""
         return self._handles.get("sat_body")
@@ -331,16 +369,31 @@ class LiveView:
             h["quad"].wxyz = frame.wxyz
             for rotor, angle in zip(h["rotors"], frame.rotor_angles):
                 rotor.wxyz = quaternion.from_yaw(float(angle))
+            members = [(pose, scene.member_handles(k, pose.track.arm_length_m)) for k, pose in enumerate(frame.members)]
+            if members:
+                h["quad_label"].position = frame.position + np.array([0.0, 0.0, 2.0 * h["arm_length"]])
+            for pose, mh in members:
+                mh["quad"].position = pose.position
+                mh["quad"].wxyz = pose.wxyz
+                for rotor, angle in zip(mh["rotors"], pose.rotor_angles):
+                    rotor.wxyz = quaternion.from_yaw(float(angle))
+                mh["label"].position = pose.position + np.array([0.0, 0.0, 2.0 * mh["arm_length"]])
             now = time.monotonic()
             settled = frame.state not in ("playing", "live (computing)")
             if track is not None and frame.index != self._trail_index and (
                     settled or self._trail_index < 0 or now - self._trail_sent_at >= TRAIL_PERIOD_S):
                 trail = np.vstack([track.position_m[: frame.index + 1], frame.position[None]])
                 h["trail"].points = polyline_segments(trail)
+                for pose, mh in members:  # every member's trail up to the same time
+                    mh["trail"].points = polyline_segments(
+                        np.vstack([pose.track.position_m[: pose.index + 1], pose.position[None]]))
                 self._trail_index = frame.index
                 self._trail_sent_at = now
             if track is not None and track.satellite is not None and show_satellite:
                 scene.draw_satellite(track, frame.t, frame.position)
+                for pose, mh in members:
+                    if pose.track.satellite is not None:
+                        scene.draw_satellite(pose.track, frame.t, pose.position, mh)
             if track is not None and reframe:
                 lo, hi = track.volume
                 scene.frame_camera(lo, hi, frame.position)
