@@ -14,7 +14,7 @@ computes) and plays one of them back in a viser scene:
 * a formation (:meth:`LiveView.publish_formation`, or runs published with labels
   ``"<name>/member i"``) is one entry of the run list: one quadrotor per member (labelled
   ``member i``, ``/lab/quad`` the first, ``/lab/member<i>/quad`` the others), each with its trail
-  and reference, and every member's satellite on its track in the one LVLH frame (the formation
+  (in ``MEMBER_TRAIL_COLORS``: the first orange as a single run's, the others their own) and reference, and every member's satellite on its track in the one LVLH frame (the formation
   shares one similarity map, so one target at the LVLH origin).
 
 Every client's camera starts framed on the flight volume and the quadrotor; the panel can frame it
@@ -29,13 +29,13 @@ The package's parts: :mod:`~server.live_view.scene` (what is drawn and from what
 from server.live_view.gui import LEGEND, STATUS_PERIOD_S
 from server.live_view.playback import (MAX_SAMPLE_RATE_HZ, MAX_SAMPLES_PER_RUN, NO_RUN, ROTOR_VISUAL_FRACTION,
                                        SPEED_MAX, SPEED_MIN, Frame, Playback, Track)
-from server.live_view.scene import (MAPPED_BACK_COLOR, REFERENCE_COLOR, ROTOR_DIRECTIONS, ROTOR_LAYOUT,
+from server.live_view.scene import (MAPPED_BACK_COLOR, MEMBER_TRAIL_COLORS, REFERENCE_COLOR, ROTOR_DIRECTIONS, ROTOR_LAYOUT,
                                     SATELLITE_TRACK_COLOR, TRAIL_COLOR, TRAIL_SEGMENTS, SatelliteTrack, Scene,
                                     camera_pose, flight_volume, rotor_layout, satellite_track)
 from server.live_view.view import TRAIL_PERIOD_S, LiveView
 
 __all__ = [
-    "LEGEND", "MAPPED_BACK_COLOR", "MAX_SAMPLE_RATE_HZ", "MAX_SAMPLES_PER_RUN", "NO_RUN", "REFERENCE_COLOR",
+    "LEGEND", "MAPPED_BACK_COLOR", "MEMBER_TRAIL_COLORS", "MAX_SAMPLE_RATE_HZ", "MAX_SAMPLES_PER_RUN", "NO_RUN", "REFERENCE_COLOR",
     "ROTOR_DIRECTIONS", "ROTOR_LAYOUT", "ROTOR_VISUAL_FRACTION", "SATELLITE_TRACK_COLOR", "SPEED_MAX", "SPEED_MIN",
     "STATUS_PERIOD_S", "TRAIL_COLOR", "TRAIL_PERIOD_S", "TRAIL_SEGMENTS", "Frame", "LiveView", "Playback",
     "SatelliteTrack", "Scene", "Track", "camera_pose", "flight_volume", "rotor_layout", "satellite_track",

@@ -18,8 +18,9 @@ LEGEND = ("Blue: reference · orange: flown trail · grey box: flight volume · 
           "red rotor: rotor 1 (+x, front) · axes: red x, green y, blue z (body).  \n"
           "Satellite group (left of the lab): purple = satellite's own LVLH track, orange = quadrotor "
           "track mapped back (both × λ_L). Rotors are drawn at 1/25 of their speed.  \n"
-          "A formation: one quadrotor per satellite (labelled member 1, 2, …), each with its trail and "
-          "reference, and every satellite on its track in the one LVLH frame around the target.")
+          "A formation: one quadrotor per satellite (labelled member 1, 2, …), each with its own trail "
+          "colour (member 1 orange, 2 green, 3 cyan, 4 magenta) and its reference, and every satellite on its "
+          "track in the one LVLH frame around the target.")
 
 
 class Panel:

@@ -24,6 +24,10 @@ REFERENCE_COLOR = (40, 110, 220)
 TRAIL_COLOR = (240, 130, 20)
 SATELLITE_TRACK_COLOR = (120, 60, 200)
 MAPPED_BACK_COLOR = (240, 130, 20)
+# A formation's members' trails (and their tracks mapped back), member 1 first: member 1 keeps a
+# single run's orange, the others get colours of their own so each quadrotor can be told apart.
+MEMBER_TRAIL_COLORS = (TRAIL_COLOR, (30, 170, 60), (0, 175, 200), (220, 60, 170), (150, 110, 40), (90, 90, 90),
+                       (200, 200, 0), (120, 200, 120))
 DEFAULT_ARM_LENGTH_M = 0.23
 CAMERA_FOV_DEG = 50.0              # vertical field of view set on every client (viser's own is 75°)
 FOLLOW_DISTANCE_ARMS = 10.0        # following, the camera sits this many arm lengths from the quadrotor
@@ -274,18 +278,19 @@ class Scene:
         members = self.h.setdefault("members", [])
         while len(members) <= k:
             i = len(members) + 2
+            colour = MEMBER_TRAIL_COLORS[(i - 1) % len(MEMBER_TRAIL_COLORS)]
             zero = polyline_segments(np.zeros((1, 3)))
             m = {
-                "trail": scene.add_line_segments(f"/lab/member{i}/trail", zero, TRAIL_COLOR, thickness=3.0,
+                "trail": scene.add_line_segments(f"/lab/member{i}/trail", zero, colour, thickness=3.0,
                                                  thickness_units="screen"),
                 "reference": scene.add_line_segments(f"/lab/member{i}/reference", zero, REFERENCE_COLOR,
                                                      thickness=2.5, thickness_units="screen"),
                 "sat_track": scene.add_line_segments(f"/satellite/lvlh/member{i}/track", zero, SATELLITE_TRACK_COLOR,
                                                      thickness=2.5, thickness_units="screen"),
-                "sat_mapped": scene.add_line_segments(f"/satellite/lvlh/member{i}/mapped_back", zero, MAPPED_BACK_COLOR,
+                "sat_mapped": scene.add_line_segments(f"/satellite/lvlh/member{i}/mapped_back", zero, colour,
                                                       thickness=2.0, thickness_units="screen"),
                 "sat_quad": scene.add_icosphere(f"/satellite/lvlh/member{i}/quadrotor_mapped_back", radius=0.05,
-                                                color=MAPPED_BACK_COLOR),
+                                                color=colour),
                 "sat_body": scene.add_frame(f"/satellite/lvlh/member{i}/body", axes_length=0.3, axes_radius=0.012),
                 "label": scene.add_label(f"/lab/member{i}/label", f"member {i}", position=(0.0, 0.0, 0.0),
                                          anchor="bottom-center"),
