@@ -13,6 +13,7 @@ import { el, getPath, ScenarioForm, setPath } from "./form.js";
 import { HistoryPanel } from "./history.js";
 import { LivePanel } from "./live.js";
 import { MappingPreview } from "./mapping.js";
+import { MemberList, memberTitle } from "./members.js";
 import { fmtNumber } from "./plots.js";
 import { resolve } from "./schema.js";
 import { ResultsView, saveBlob } from "./results.js";
@@ -57,15 +58,30 @@ class App {
     this.validationAbort = null;
     this.validation = null; // {key, scenario | null, errors} for the last document the server checked
     this.validationPending = null; // {key, promise}
+    // The formation's members: [{satellite, vehicle}]; the satellite fields edit members[active]
+    // (whose `satellite` is the form's until another member is chosen). One member: today's form.
+    this.members = [{ satellite: null, vehicle: null }];
+    this.active = 0;
 
     const scenarioSchema = requestSchema(openapi, "/api/runs");
     this.form = new ScenarioForm({ schema: scenarioSchema, root: openapi, base: this.initialDocument() });
     this.preview = new MappingPreview($("#mapping"));
     this.results = new ResultsView($("#tab-results"));
+    this.results.onOpenRun = (id) => this.openRun(id);
     this.live = new LivePanel($("#tab-live"), $("#live-link"));
     this.buildForm();
     this.form.load(this.form.base);
     this.updateVehicleFacts();
+    this.memberList = new MemberList($("#member-list"), $("#member-editing"), {
+      presets,
+      onSelect: (k) => this.selectMember(k),
+      onAdd: () => this.addMember(),
+      onRemove: (k) => this.removeMember(k),
+      onPreset: (k, name) => this.memberPreset(k, name),
+      onManeuver: (k, type) => this.memberManeuver(k, type),
+      onVehicle: (k, name) => this.memberVehicle(k, name),
+    });
+    this.renderMembers();
 
     const ctx = {
       presets,
@@ -133,6 +149,9 @@ class App {
         $("#auto-duration").checked = false;
         this.form.fields.get("duration_s").inputs[0].readOnly = false;
       }
+      if (saved.formation && Array.isArray(saved.formation.members) && saved.formation.members.length > 1) {
+        doc.formation = saved.formation;
+      }
       this.loadDocument(doc);
     } catch (_) {
       localStorage.removeItem(STORED_FORM_KEY); // from an older page or server: start from the defaults
@@ -141,7 +160,8 @@ class App {
 
   saveForm(doc) {
     try {
-      localStorage.setItem(STORED_FORM_KEY, JSON.stringify({ document: doc, autoDuration: this.autoDuration }));
+      const formation = this.isFormation ? this.formationState() : undefined;
+      localStorage.setItem(STORED_FORM_KEY, JSON.stringify({ document: doc, autoDuration: this.autoDuration, formation }));
     } catch (_) {
       /* storage full or disabled: the form just is not restored */
     }
@@ -153,6 +173,10 @@ class App {
     this.results.busy(`loading run ${id}…`);
     try {
       const run = await api.get(`/api/runs/${id}`);
+      if (run.kind === "formation") {
+        await this.showFormationRun(run, null);
+        return;
+      }
       const series = await api.get(`/api/runs/${id}/series`);
       const ref = run.scenario.reference;
       const mapping = ref && ref.type === "satellite"
@@ -403,13 +427,134 @@ class App {
     } else if (path === "vehicle.preset") {
       this.updateVehicleFacts();
     }
+    // A formation flies around one reference orbit for one maneuver duration: what the fields set
+    // for the member they edit, every member gets.
+    if (this.isFormation && (path === `${SAT}.altitude_km` || path === `${SAT}.duration_s`)) {
+      const value = getPath(f.read({ raw: true }), path);
+      const key = path.split(".").pop();
+      for (const m of this.members) if (m.satellite) m.satellite[key] = value;
+    }
+    if (path === `${SAT}.preset` || path === `${SAT}.maneuver.type` || path === "vehicle.preset") this.renderMembers();
     if (path.startsWith("reference.") || path.startsWith("vehicle.")) this.scheduleMapping();
     this.scheduleValidation();
+  }
+
+  // --- the formation's members ------------------------------------------------------------------------
+  get isFormation() {
+    return this.members.length > 1;
+  }
+
+  /** Keep the satellite the fields show as the active member's. */
+  syncActive() {
+    this.members[this.active].satellite = structuredClone(this.form.read().reference.satellite);
+  }
+
+  /** The members with the active one as the fields have it now (copies). */
+  memberSatellites() {
+    const current = this.form.read().reference.satellite;
+    return this.members.map((m, k) => structuredClone(k === this.active ? current : m.satellite));
+  }
+
+  renderMembers() {
+    const doc = this.form.read({ raw: true });
+    const shown = this.members.map((m, k) => ({ ...m, satellite: k === this.active ? doc.reference.satellite : m.satellite }));
+    this.memberList.render(shown, this.active, getPath(doc, "vehicle.preset"));
+  }
+
+  /** Show member `k`'s satellite in the fields (the one shown so far is kept in the list). */
+  selectMember(k) {
+    if (k === this.active || k < 0 || k >= this.members.length) return;
+    this.syncActive();
+    this.active = k;
+    const doc = this.form.read({ raw: true });
+    doc.reference.satellite = structuredClone(this.members[k].satellite);
+    this.loadDocument(doc, { keepMembers: true });
+  }
+
+  /** Add a satellite: the shown one's bus on the same orbit, holding station (the target) by default. */
+  addMember() {
+    if (this.members.length >= 8) return;
+    this.syncActive();
+    const sat = structuredClone(this.members[this.active].satellite);
+    const type = this.presets.maneuvers.station_keeping ? "station_keeping" : sat.maneuver.type;
+    sat.maneuver = structuredClone(this.presets.maneuvers[type].defaults);
+    this.members.push({ satellite: sat, vehicle: null });
+    this.selectMember(this.members.length - 1);
+  }
+
+  removeMember(k) {
+    if (this.members.length < 2) return;
+    this.syncActive();
+    this.members.splice(k, 1);
+    const next = k < this.active ? this.active - 1 : Math.min(this.active, this.members.length - 1);
+    const reload = k === this.active;
+    this.active = next;
+    if (reload) {
+      const doc = this.form.read({ raw: true });
+      doc.reference.satellite = structuredClone(this.members[next].satellite);
+      this.loadDocument(doc, { keepMembers: true });
+    } else {
+      this.renderMembers();
+      this.scheduleMapping(0);
+      this.scheduleValidation(0);
+    }
+  }
+
+  /** A member's preset chosen in the list: the active member's through its field, another's in the list. */
+  memberPreset(k, name) {
+    if (k === this.active) {
+      this.form.write(`${SAT}.preset`, name);
+      this.onFieldChange(`${SAT}.preset`);
+      return;
+    }
+    const m = this.members[k];
+    const preset = name ? this.presets.satellites[name] : null;
+    m.satellite = { ...m.satellite, ...(preset ? structuredClone(preset) : {}), preset: name };
+    if (name) m.satellite.name = name;
+    this.renderMembers();
+    this.scheduleMapping(0);
+  }
+
+  memberManeuver(k, type) {
+    if (k === this.active) {
+      this.form.write(`${SAT}.maneuver.type`, type);
+      this.onFieldChange(`${SAT}.maneuver.type`);
+      return;
+    }
+    this.members[k].satellite.maneuver = structuredClone(this.presets.maneuvers[type].defaults);
+    this.renderMembers();
+    this.scheduleMapping(0);
+  }
+
+  memberVehicle(k, name) {
+    const m = this.members[k];
+    // A preset with overrides (from a file) keeps its overrides while its preset is still chosen.
+    m.vehicle = name == null ? null : (m.vehicle && typeof m.vehicle === "object" && m.vehicle.preset === name ? m.vehicle : name);
+    this.renderMembers();
+    this.scheduleMapping(0);
+  }
+
+  /** The members as saved with the form (local storage) and as a file holds them. */
+  formationState() {
+    return { members: this.memberSatellites().map((satellite, k) => ({ satellite, vehicle: this.members[k].vehicle })), active: this.active };
+  }
+
+  /**
+   * The formation as a mapping request (`satellites` / `vehicles`, the fields' lab and quadrotor):
+   * the request POST /api/mapping previews. `vehicles` only when a member has its own quadrotor
+   * (each defaults to the request's `vehicle`).
+   */
+  formationRequest(doc = this.form.read()) {
+    const request = { satellites: this.memberSatellites(), lab: doc.reference.lab, vehicle: doc.vehicle };
+    if (this.members.some((m) => m.vehicle != null)) request.vehicles = this.members.map((m) => m.vehicle ?? doc.vehicle);
+    if (this.members.some((m) => m.plant != null)) request.plants = this.members.map((m) => m.plant ?? doc.plant);
+    return request;
   }
 
   // --- mapping preview ------------------------------------------------------------------------------
   mappingRequest() {
     const doc = this.form.read();
+    if (this.isFormation) return this.formationRequest(doc);
     return { satellite: doc.reference.satellite, lab: doc.reference.lab, vehicle: doc.vehicle };
   }
 
@@ -467,7 +612,10 @@ class App {
    */
   requestDocument() {
     const doc = this.formDocument();
-    if (!doc.name) {
+    if (!doc.name && this.isFormation) {
+      const entry = this.controllerEntry(doc.controller.type);
+      doc.name = `formation of ${this.members.length}: ${this.memberSatellites().map(memberTitle).join(" + ")} · ${entry ? entry.label : doc.controller.type}`;
+    } else if (!doc.name) {
       const sat = doc.reference.satellite;
       const entry = this.controllerEntry(doc.controller.type);
       doc.name = `${sat.preset || sat.name || "satellite"} ${String(sat.maneuver && sat.maneuver.type).replace(/_/g, " ")} · ${entry ? entry.label : doc.controller.type}`;
@@ -559,12 +707,27 @@ class App {
     const box = $("#form-errors");
     let unplaced = 0;
     for (const e of errors) {
-      if (!this.form.showError(e.field, e.message, "server")) {
+      const field = this.isFormation ? this.formationField(e.field) : e.field;
+      if (!this.form.showError(field, e.message, "server")) {
         box.append(el("div", { text: `${e.field}: ${e.message}` }));
         unplaced += 1;
       }
     }
     return errors.length - unplaced;
+  }
+
+  /**
+   * A formation request's error path in the form's terms: the shown member's satellite and the
+   * lab are fields (reference.satellite…, reference.lab…); another member's stays as it is
+   * (listed under the form, naming `satellites[i]`).
+   */
+  formationField(path) {
+    const p = String(path || "").replace(/^(body\.)?formation\./, "").replace(/\[(\d+)\]/g, ".$1");
+    const own = new RegExp(`^satellites\\.${this.active}(\\.|$)`);
+    if (own.test(p)) return p.replace(own, `${SAT}$1`);
+    if (/^(lab|satellite_controller)(\.|$)/.test(p)) return `reference.${p}`;
+    if (/^(vehicle|plant|controller|disturbances)(\.|$)/.test(p)) return p;
+    return path;
   }
 
   async runEmulation() {
@@ -582,6 +745,10 @@ class App {
       if (!scenario) {
         const n = this.validation ? this.validation.errors.length : 0;
         this.results.failed(`Not sent: the server found ${n} error${n === 1 ? "" : "s"} in the form (marked in red next to ${n === 1 ? "its field" : "their fields"}).`);
+        return;
+      }
+      if (this.isFormation) {
+        await this.runFormation(scenario);
         return;
       }
       const mapping = await this.mappingNow();
@@ -610,6 +777,34 @@ class App {
   }
 
   /**
+   * Fly the formation (POST /api/runs with a `formation` body: every member flown as one batch and
+   * stored) and show it: the formation's verdict, pairs and every member's track.
+   */
+  async runFormation(scenario) {
+    const doc = this.form.read();
+    const mapping = await this.mappingNow();
+    const formation = { ...this.formationRequest(doc), plant: doc.plant, satellite_controller: doc.reference.satellite_controller };
+    if (doc.disturbances !== undefined) formation.disturbances = doc.disturbances;
+    const name = doc.name || `${scenario.name} · ${new Date().toTimeString().slice(0, 8)}`;
+    const body = { formation, controller: doc.controller, name, physics_rate_hz: doc.physics_rate_hz };
+    this.results.busy(`simulating ${this.members.length} quadrotors in one batch…`);
+    const run = await api.post("/api/runs", body);
+    await this.showFormationRun(run, mapping && mapping.is_formation ? mapping : null);
+    this.revealResults();
+  }
+
+  /** Show a stored formation (its answer from POST or GET /api/runs): every member's series fetched. */
+  async showFormationRun(run, mapping) {
+    this.results.busy("loading the members' series…");
+    const members = run.members || (run.member_run_ids || []).map((id, k) => ({ index: k, run_id: id }));
+    const series = await Promise.all(members.map((m) => api.get(m.series_url || `/api/runs/${m.run_id}/series`)));
+    let preview = mapping;
+    if (!preview && run.request) preview = await api.post("/api/mapping", run.request).catch(() => null);
+    this.results.showFormation(run, members, series, preview, this.presets.vehicles);
+    window.history.replaceState(null, "", `#run=${run.id}`);
+  }
+
+  /**
    * The form's document for a loaded file: a scenario whose reference is a satellite, or a mapping
    * request ({satellite, lab, vehicle}: the format of examples/satellite/*.json). Fields the file
    * leaves out come from the satellite preset it names, the maneuver's and controller's defaults
@@ -617,8 +812,23 @@ class App {
    */
   documentFromFile(data) {
     if (!data || typeof data !== "object" || Array.isArray(data)) throw new Error("the file must hold a JSON object");
-    const mappingFormat = !("reference" in data) && ("satellite" in data || "lab" in data);
+    const mappingFormat = !("reference" in data) && ("satellite" in data || "lab" in data || "satellites" in data);
     let doc = data;
+    if (mappingFormat && "satellites" in data) {
+      // A formation (MappingRequest with `satellites`): the first member in the fields, every member in the list.
+      const { satellites, vehicles, plants, ...single } = data;
+      if ("satellite" in single) throw new Error("a formation gives `satellites`, not `satellite` as well");
+      if (!Array.isArray(satellites) || satellites.length < 1) throw new Error("`satellites` must be a list of satellites");
+      if (vehicles != null && (!Array.isArray(vehicles) || vehicles.length !== satellites.length)) throw new Error("`vehicles` must have one entry per satellite");
+      if (plants != null && (!Array.isArray(plants) || plants.length !== satellites.length)) throw new Error("`plants` must have one entry per satellite");
+      const docs = satellites.map((sat) => this.documentFromFile({ ...single, satellite: sat }));
+      const first = docs[0];
+      first.formation = {
+        members: docs.map((d, k) => ({ satellite: d.reference.satellite, vehicle: vehicles ? vehicles[k] : null, plant: plants ? plants[k] : null })),
+        active: 0,
+      };
+      return first;
+    }
     if (mappingFormat) {
       // The format of `quadsat map FILE --emulate` (sim_core.satellite.specification.MappingRequest).
       const { satellite = {}, lab = {}, vehicle, satellite_controller: gnc, disturbances, ...rest } = data;
@@ -669,8 +879,19 @@ class App {
   }
 
   /** Put `doc` in the form: rebuild the maneuver's and controller's fields for its types, then fill them. */
-  loadDocument(doc) {
+  loadDocument(doc, { keepMembers = false } = {}) {
     doc = structuredClone(doc);
+    // The members of a formation live in the list, not in the form's document.
+    const { formation } = doc;
+    delete doc.formation;
+    if (!keepMembers) {
+      const members = formation && Array.isArray(formation.members) && formation.members.length ? formation.members : null;
+      this.members = members
+        ? members.map((m) => ({ satellite: structuredClone(m.satellite), vehicle: m.vehicle ?? null, ...(m.plant != null ? { plant: m.plant } : {}) }))
+        : [{ satellite: null, vehicle: null }];
+      this.active = members ? Math.min(Math.max(0, formation.active || 0), members.length - 1) : 0;
+      if (members) doc.reference.satellite = structuredClone(this.members[this.active].satellite);
+    }
     // The emulation flies these switches on whatever a file or an older saved form says: show that.
     const entry = this.controllerEntry(getPath(doc, "controller.type"));
     for (const name of (entry && entry.feedforwardFields) || []) doc.controller[name] = true;
@@ -680,6 +901,7 @@ class App {
     this.form.load(doc);
     this.form.clearErrors();
     this.updateVehicleFacts();
+    if (this.memberList) this.renderMembers();
     this.scheduleMapping(0);
     this.scheduleValidation(0);
   }

@@ -1,7 +1,7 @@
 // Mapping preview: λ_L, λ_T, the feasibility verdict with its reasons, the quadrotor-side demands
 // against their limits, and the scaled trajectory in the flight volume (top and side views).
 
-import { COLORS, fmtNumber, TARGET_COLOR, xyPlot } from "./plots.js";
+import { COLORS, fmtNumber, memberColor, TARGET_COLOR, xyPlot } from "./plots.js";
 
 const CHECK_LABELS = {
   horizontal_acceleration: "peak horizontal acceleration",
@@ -93,6 +93,12 @@ export function mappingHeadline(result, over = overLimits(result)) {
   return { cls: "ok", text: "Feasible: the quadrotor can fly this maneuver within every limit" };
 }
 
+/** The pair that comes closest in the lab by the plan (or null): the formation's tightest spot. */
+export function formationClosest(result) {
+  const pairs = (result.pairs || []).filter((p) => Number.isFinite(p.min_lab_separation_m));
+  return pairs.length ? pairs.reduce((a, b) => (b.min_lab_separation_m < a.min_lab_separation_m ? b : a)) : null;
+}
+
 export class MappingPreview {
   constructor(root) {
     this.root = root;
@@ -130,6 +136,11 @@ export class MappingPreview {
   }
 
   show(result, lab) {
+    if (result && result.is_formation) {
+      this.showFormation(result, lab);
+      return;
+    }
+    this.root.dataset.formation = "false";
     this.result = result;
     this.updates += 1;
     this.root.dataset.state = "ready";
@@ -207,6 +218,113 @@ export class MappingPreview {
     this.checks.closest("table").classList.remove("hidden");
     this.showParameters(result.quadrotor_parameters);
     this.plot(result, lab);
+  }
+
+  /**
+   * A formation's preview (FormationMappingResult): the one map (λ_L, λ_T), the verdict with every
+   * member's and every separation reason, the planned closest lab separation of each pair against
+   * the limit, each member's quadrotor checks, and every member's scaled trajectory in the volume.
+   */
+  showFormation(result, lab) {
+    this.result = result;
+    this.updates += 1;
+    this.root.dataset.state = "ready";
+    this.root.dataset.formation = "true";
+    this.root.dataset.updates = String(this.updates);
+    this.state.textContent = `updated ${new Date().toLocaleTimeString()}`;
+    const members = result.members || [];
+    const pairs = result.pairs || [];
+    const k = (result.reasons || []).length;
+    const separation = (result.reasons || []).filter((r) => r.limit === "min_separation").length;
+    this.verdict.className = `verdict ${result.feasible ? "ok" : "bad"}`;
+    this.verdict.dataset.over = String(k);
+    this.verdict.textContent = result.feasible
+      ? `Feasible formation: ${members.length} quadrotors fly it within every limit, apart by at least the separation`
+      : `Not feasible: ${k} limit${k === 1 ? "" : "s"} exceeded${separation ? ` (${separation} separation)` : ""}`;
+    const closest = formationClosest(result);
+    const scales = [
+      ["λ_L (lab m / orbit m), shared", fmtNumber(result.length_scale), "length-scale"],
+      ["λ_T (lab s / orbit s), shared", fmtNumber(result.time_scale), "time-scale"],
+      ["accel. scale λ_L/λ_T²", fmtNumber(result.length_scale / result.time_scale ** 2), null],
+      ["members", String(members.length), "members"],
+      ["separation limit (lab)", `${fmtNumber(result.min_separation_m)} m, vertical × ${fmtNumber(result.downwash_ratio)}`, "min-separation"],
+      ["closest planned lab separation", closest ? `${fmtNumber(closest.min_lab_separation_m)} m, members ${closest.members.map((i) => i + 1).join("–")} at ${fmtNumber(closest.min_lab_separation_at_s)} s` : "–", "min-lab-separation"],
+    ];
+    if (members[0] && members[0].lab) scales.push(["lab flight", `${fmtNumber(members[0].lab.duration_s)} s of ${fmtNumber(members[0].lab.flight_time_budget_s)} s budget`, "lab-duration"]);
+    this.scales.replaceChildren(...scales.map(([key, v, id]) => {
+      const d = document.createElement("div");
+      const dt = document.createElement("dt");
+      dt.textContent = key;
+      const dd = document.createElement("dd");
+      dd.textContent = v;
+      if (id) dd.id = `mapping-${id}`;
+      d.append(dt, dd);
+      return d;
+    }));
+    this.reasons.replaceChildren(...(result.reasons || []).map((r) => {
+      const li = document.createElement("li");
+      li.textContent = r.message;
+      li.dataset.limit = r.limit;
+      return li;
+    }));
+    const notes = this.root.querySelector("#mapping-notes");
+    if (notes) notes.replaceChildren();
+    const rows = [];
+    for (const p of pairs) {
+      const ok = !(p.min_lab_separation_m < result.min_separation_m);
+      const tr = row([
+        { text: `members ${p.members.map((i) => i + 1).join("–")}: closest lab separation (ellipsoid)` },
+        { text: fmtNumber(result.min_separation_m), cls: "num" },
+        { text: fmtNumber(p.min_lab_separation_m), cls: "num" },
+        "m",
+        { text: ok ? "ok" : "too close", cls: ok ? "ok" : "bad" },
+      ], ok ? "" : "over");
+      tr.dataset.pair = p.members.join("-");
+      rows.push(tr);
+    }
+    members.forEach((m, i) => {
+      for (const [name, c] of Object.entries(m.quadrotor || {})) {
+        rows.push(row([
+          { text: `member ${i + 1}: ${CHECK_LABELS[name] || name.replace(/_/g, " ")}`, title: c.description },
+          { text: fmtNumber(c.required), cls: "num" },
+          { text: fmtNumber(c.available), cls: "num" },
+          c.unit,
+          { text: c.ok ? "ok" : `${fmtNumber(100 * (c.required / c.available - 1))} % over`, cls: c.ok ? "ok" : "bad" },
+        ], c.ok ? "" : "over"));
+      }
+    });
+    this.checks.replaceChildren(...rows);
+    this.checks.closest("table").classList.remove("hidden");
+    this.showParameters(null);
+    this.plotFormation(result, lab);
+  }
+
+  /** Every member's scaled trajectory (one colour each) with the target and the hover centre. */
+  plotFormation(result, lab) {
+    const members = result.members || [];
+    if (!members.length) {
+      this.top.replaceChildren();
+      this.side.replaceChildren();
+      return;
+    }
+    const lo = lab.volume_min_m;
+    const hi = lab.volume_max_m;
+    const c = members[0].lab.hover_centre_m;
+    const target = members[0].lab.target_m;
+    const view = (title, j, yLabel) => ({
+      unit: "m", height: 230, title, xLabel: "lab x", yLabel,
+      tracks: [
+        ...members.map((m, i) => {
+          const p = m.trajectory.position_m;
+          return { label: `member ${i + 1} reference`, x: p.map((r) => r[0]), y: p.map((r) => r[j]), t: m.trajectory.time_s, color: memberColor(i), marker: true };
+        }),
+        { label: "target (LVLH origin)", x: [target[0]], y: [target[j]], color: TARGET_COLOR, marker: true },
+        { label: "hover centre", x: [c[0]], y: [c[j]], color: "#000", marker: "ring" },
+      ],
+      rects: [{ x0: lo[0], y0: lo[j], x1: hi[0], y1: hi[j], label: "flight volume", color: "#777" }],
+    });
+    xyPlot(this.top, view("Scaled trajectories of every member, top view", 1, "lab y"));
+    xyPlot(this.side, view("Scaled trajectories of every member, side view", 2, "lab z"));
   }
 
   /** The satellite's quantities scaled to the lab, each with a bar: required (lab value) vs available. */

@@ -7,6 +7,12 @@ const uPlot = window.uPlot;
 export const TARGET_COLOR = "#d62728"; // the target, the same red in every plot
 export const COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2"];
 
+/** Colour of formation member `i` (0-based) in every plot: the palette without the target's red. */
+export function memberColor(i) {
+  const palette = COLORS.filter((c) => c !== TARGET_COLOR);
+  return palette[i % palette.length];
+}
+
 function fmtNumber(v) {
   if (v == null || !Number.isFinite(v)) return "–";
   const a = Math.abs(v);
@@ -357,7 +363,8 @@ export function xyPlot(container, spec) {
   pad.l = Math.max(52, Math.ceil(widest + 28));
   home = fit();
   let view = { ...home };
-  container.xy = { home: () => ({ ...home }) }; // the fitted range, for tests
+  // The fitted range and the tracks drawn (label, points), for tests.
+  container.xy = { home: () => ({ ...home }), tracks: spec.tracks.map((t) => ({ label: t.label, points: t.x.length })) };
 
   const toPx = (x, y) => [pad.l + ((x - view.x0) / (view.x1 - view.x0)) * (w - pad.l - pad.r),
     pad.t + (1 - (y - view.y0) / (view.y1 - view.y0)) * (h - pad.t - pad.b)];

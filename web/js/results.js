@@ -3,6 +3,7 @@
 
 import { api } from "./api.js";
 import { interpolateRows, toOrbit } from "./emulation.js";
+import { formationVerdict, showFormationResults } from "./formation.js";
 import { COLORS, fmtNumber, linePlot, plotBox, TARGET_COLOR, xyPlot } from "./plots.js";
 
 const AXIS_COLORS = [COLORS[0], COLORS[1], COLORS[2]];
@@ -285,7 +286,36 @@ export class ResultsView {
     const findings = this.root.querySelector("#run-findings");
     findings.replaceChildren();
     findings.classList.add("hidden");
+    const formation = this.root.querySelector("#formation-results");
+    formation.replaceChildren();
+    formation.classList.add("hidden");
+    this.root.querySelector("#run-summary .downloads").classList.remove("hidden");
     delete this.root.dataset.runId;
+    delete this.root.dataset.formation;
+    delete this.root.dataset.members;
+  }
+
+  /**
+   * Show a formation run: its verdict, closest approach and lab separation, the pairs and members
+   * tables, one track per member in the lab, each pair's range (flown vs twins vs plan).
+   * `members`: [{index, run_id, name, vehicle}]; `series`: each member's series answer.
+   */
+  showFormation(run, members, series, mapping) {
+    this.clear();
+    const { cls, word, text } = formationVerdict(run);
+    this.verdict.className = `verdict ${cls}`;
+    this.verdict.dataset.verdict = word;
+    this.verdict.textContent = text;
+    this.summary.classList.remove("hidden");
+    // The downloads and the flight export are a single run's: each member's are in its row.
+    this.root.querySelector("#run-summary .downloads").classList.add("hidden");
+    this.state.textContent = `${run.name} · ${members.length} members flown as one batch · simulated in ${fmtNumber((run.wall_time_s || 0) * 1000)} ms · formation id ${run.id}`;
+    showFormationResults(this.root.querySelector("#formation-results"), this.plots, {
+      run, members, series, mapping, openRun: (id) => (this.onOpenRun ? this.onOpenRun(id) : null) });
+    this.root.dataset.state = "ready";
+    this.root.dataset.runId = run.id;
+    this.root.dataset.formation = "true";
+    this.root.dataset.members = String(members.length);
   }
 
   busy(text) {
