@@ -379,15 +379,17 @@ def test_a_name_that_ends_with_its_time_gets_no_second_one(run):
 
 @pytest.fixture(scope="module")
 def formation_members():
-    """Two members' emulations flown in one shared lab: a station-keeping target and a chaser on
-    a circumnavigation (short flights; each has its own satellite in the LVLH frame)."""
-    from sim_core.satellite.emulation import emulation_scenario
+    """The inspection formation (a station-keeping target, a chaser circumnavigating it) flown as
+    one batch on one shared map, squeezed into a 6 s lab flight."""
+    import json
+    from pathlib import Path
 
-    lab = {"flight_time_budget_s": 12.0}
-    chaser = emulation_scenario({"satellite": {"preset": "cubesat_3u"}, "lab": lab, "vehicle": "os4"}, controller="pd")
-    target = emulation_scenario({"satellite": {"preset": "cubesat_3u", "maneuver": {"type": "station_keeping"}},
-                                 "lab": lab, "vehicle": "os4"}, controller="pd")
-    return [simulate(target, record_every=50), simulate(chaser, record_every=50)]
+    from sim_core.satellite.formation import fly_formation
+    from sim_core.satellite.request import MappingRequest
+
+    data = json.loads((Path(__file__).parents[1] / "examples/satellite/formation_inspection.json").read_text())
+    data["lab"]["flight_time_budget_s"] = 6.0
+    return fly_formation(MappingRequest.model_validate(data), record_every=20).runs
 
 
 def test_a_formation_plays_one_quadrotor_per_member_together(view, formation_members):

@@ -36,18 +36,18 @@ function table(id, caption, head, rows) {
 const pairName = (members) => members.map((i) => i + 1).join("–");
 
 /**
- * The columns of one pair's range series as the server passes them on (F1's pair_range_series):
- * the orbit time, the flown range (quadrotors mapped back), the twins' range and the planned range.
- * Keys are matched by what they name, so a renamed suffix still finds its column.
+ * The columns of one pair's range series as the server passes them on
+ * (sim_core.satellite.formation.pair_range_series): orbit time, the flown range (the quadrotors
+ * mapped back), the twins' range and the planned range, each a list over the rows both members flew.
  */
 export function pairColumns(pair) {
-  const keys = Object.keys(pair).filter((k) => Array.isArray(pair[k]) && k !== "members" && typeof pair[k][0] !== "object");
-  const find = (...patterns) => keys.find((k) => patterns.some((re) => re.test(k)));
-  const time = find(/^orbit_time/, /^time_orbit/, /^t_orbit/, /^time_s$/, /^t$/, /time/);
-  const flown = find(/^flown.*range/, /^range_flown/, /quadrotor.*range/, /^flown/);
-  const twin = find(/^twin.*range/, /^range_twin/, /twin/);
-  const planned = find(/^plan.*range/, /^range_plan/, /plan/);
-  return { time, flown, twin, planned };
+  const has = (k) => Array.isArray(pair[k]);
+  return {
+    time: has("time_orbit_s") ? "time_orbit_s" : null,
+    flown: has("flown_range_m") ? "flown_range_m" : null,
+    twin: has("twin_range_m") ? "twin_range_m" : null,
+    planned: has("planned_range_m") ? "planned_range_m" : null,
+  };
 }
 
 /** The lab separation of two members' flown tracks at each common row (the ellipsoid metric). */
