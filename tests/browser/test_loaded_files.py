@@ -62,7 +62,12 @@ def load(page, path: Path, maneuver: str) -> None:
     settle(page)
 
 
-@pytest.mark.parametrize("name", sorted(p.name for p in EXAMPLES.glob("satellite/*.json")))
+def single_satellite(path: Path) -> bool:
+    """Whether the example is one satellite's (a formation's, ``satellites``, is tested in test_formation_page)."""
+    return "satellites" not in json.loads(path.read_text())
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in EXAMPLES.glob("satellite/*.json") if single_satellite(p)))
 def test_a_loaded_mapping_request_flies_as_quadsat_map_emulate(page, open_form, server, name):
     path = EXAMPLES / "satellite" / name
     request = json.loads(path.read_text())

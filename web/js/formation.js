@@ -177,9 +177,10 @@ function drawLab(plots, tracks, lab, mapping) {
   const view = (title, j, yLabel) => ({
     title, xLabel: "lab x", yLabel, unit: "m", height: 300,
     tracks: [
+      // The target first: a member holding the LVLH origin is drawn over it, not hidden under it.
+      ...(first ? [{ label: "target (LVLH origin)", x: [first.target_m[0]], y: [first.target_m[j]], color: TARGET_COLOR, marker: true }] : []),
       ...tracks.map((s, k) => ({ label: `member ${k + 1} flown`, x: s.x, y: s[["x", "y", "z"][j]], t: s.t, color: memberColor(k), width: 2, marker: true })),
       ...tracks.map((s, k) => ({ label: `member ${k + 1} reference`, x: s.x_ref, y: s[`${["x", "y", "z"][j]}_ref`], t: s.t, color: memberColor(k), dash: true, width: 1 })),
-      ...(first ? [{ label: "target (LVLH origin)", x: [first.target_m[0]], y: [first.target_m[j]], color: TARGET_COLOR, marker: true }] : []),
     ],
     rects: lo && hi ? [{ x0: lo[0], y0: lo[j], x1: hi[0], y1: hi[j], label: "flight volume", color: "#777" }] : [],
   });

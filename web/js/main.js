@@ -540,6 +540,24 @@ class App {
   }
 
   /**
+   * The shared map of the formation's last preview as a member's lab carries it
+   * (sim_core.satellite.formation.member_requests: λ_L, λ_T, anchor "target", the lab point of the
+   * LVLH origin as hover centre, the formation's size and separation), or null without a current
+   * formation preview. The shown member is validated (and compared, batched, tuned) as it flies
+   * in the formation.
+   */
+  sharedLab() {
+    const m = this.mapping;
+    if (!m || !m.is_formation || this.mappingKey !== JSON.stringify(this.mappingRequest())) return null;
+    const p = m.placement || {};
+    const lab = { length_scale: m.length_scale, time_scale: m.time_scale, anchor: "target" };
+    if (Array.isArray(p.origin_lab_m)) lab.hover_centre_m = p.origin_lab_m;
+    if (Number.isFinite(p.size_m)) lab.formation_size_m = p.size_m;
+    if (Number.isFinite(m.min_separation_m)) lab.min_separation_m = m.min_separation_m;
+    return lab;
+  }
+
+  /**
    * The formation as a mapping request (`satellites` / `vehicles`, the fields' lab and quadrotor):
    * the request POST /api/mapping previews. `vehicles` only when a member has its own quadrotor
    * (each defaults to the request's `vehicle`).
@@ -612,6 +630,8 @@ class App {
    */
   requestDocument() {
     const doc = this.formDocument();
+    const shared = this.isFormation ? this.sharedLab() : null;
+    if (shared) doc.reference.lab = { ...doc.reference.lab, ...shared };
     if (!doc.name && this.isFormation) {
       const entry = this.controllerEntry(doc.controller.type);
       doc.name = `formation of ${this.members.length}: ${this.memberSatellites().map(memberTitle).join(" + ")} · ${entry ? entry.label : doc.controller.type}`;
@@ -642,6 +662,13 @@ class App {
    */
   validateNow() {
     clearTimeout(this.validationTimer);
+    // A formation's member is checked as the formation flies it, on the shared map: mapping first.
+    if (this.isFormation) return this.mappingNow().then(() => this.validateDocument());
+    return this.validateDocument();
+  }
+
+  /** validateNow for the document as it is now (see there). */
+  validateDocument() {
     const doc = this.requestDocument();
     const key = JSON.stringify(doc);
     if (this.validation && this.validation.key === key) return Promise.resolve(this.validation.scenario);

@@ -314,11 +314,12 @@ export class MappingPreview {
     const view = (title, j, yLabel) => ({
       unit: "m", height: 230, title, xLabel: "lab x", yLabel,
       tracks: [
+        // The target first: a member holding the LVLH origin is drawn over it, not hidden under it.
+        { label: "target (LVLH origin)", x: [target[0]], y: [target[j]], color: TARGET_COLOR, marker: true },
         ...members.map((m, i) => {
           const p = m.trajectory.position_m;
           return { label: `member ${i + 1} reference`, x: p.map((r) => r[0]), y: p.map((r) => r[j]), t: m.trajectory.time_s, color: memberColor(i), marker: true };
         }),
-        { label: "target (LVLH origin)", x: [target[0]], y: [target[j]], color: TARGET_COLOR, marker: true },
         { label: "hover centre", x: [c[0]], y: [c[j]], color: "#000", marker: "ring" },
       ],
       rects: [{ x0: lo[0], y0: lo[j], x1: hi[0], y1: hi[j], label: "flight volume", color: "#777" }],

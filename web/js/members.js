@@ -61,9 +61,9 @@ export class MemberList {
       for (const name of Object.keys(presets.maneuvers)) maneuver.append(el("option", { value: name, text: name.replace(/_/g, " ") }));
       maneuver.value = sat.maneuver ? sat.maneuver.type : "";
       maneuver.addEventListener("change", () => this.opts.onManeuver(k, maneuver.value));
-      const vehicle = el("select", { class: "member-vehicle", "aria-label": `member ${k + 1} quadrotor` });
-      vehicle.append(el("option", { value: "", text: `quadrotor: the form's (${formVehicle})` }));
-      for (const name of Object.keys(presets.vehicles)) vehicle.append(el("option", { value: name, text: `quadrotor: ${name}` }));
+      const vehicle = el("select", { class: "member-vehicle", "aria-label": `member ${k + 1} quadrotor`, title: "The quadrotor that flies this member (default: the form's quadrotor preset)" });
+      vehicle.append(el("option", { value: "", text: `form's (${formVehicle})` }));
+      for (const name of Object.keys(presets.vehicles)) vehicle.append(el("option", { value: name, text: name }));
       vehicle.value = vehicleName(m.vehicle);
       vehicle.addEventListener("change", () => this.opts.onVehicle(k, vehicle.value || null));
       const remove = el("button", { type: "button", class: "member-remove", text: "×", title: `Remove member ${k + 1}`, "aria-label": `remove member ${k + 1}` });
