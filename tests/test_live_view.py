@@ -3,6 +3,7 @@ positions (read back from the scene handles), and the replay controls (called di
 the GUI handles, as a click would) do what they say."""
 from __future__ import annotations
 
+import re
 import socket
 import threading
 import time
@@ -11,7 +12,8 @@ import urllib.request
 import numpy as np
 import pytest
 
-from server.live_view import ROTOR_DIRECTIONS, ROTOR_LAYOUT, SPEED_MAX, SPEED_MIN, LiveView, camera_pose
+from server.live_view import (ROTOR_DIRECTIONS, ROTOR_LAYOUT, SPEED_MAX, SPEED_MIN, STATUS_PERIOD_S, LiveView,
+                              camera_pose)
 from server.live_view.scene import CAMERA_FOV_DEG
 from sim_core import quaternion
 from sim_core.scenario import load_scenario
@@ -427,7 +429,14 @@ def test_a_formation_plays_one_quadrotor_per_member_together(view, formation_mem
     view.advance(0.0)
     trail = np.asarray(member["trail"].points)
     np.testing.assert_allclose(trail[-1, 1], quads[1].position, atol=1e-5)
-    assert "formation of 2 quadrotors" in view._handles["status"].content
+    time.sleep(STATUS_PERIOD_S)  # the status is re-sent at most this often
+    view.advance(0.0)
+    status = view._handles["status"].content
+    assert "formation of 2 quadrotors" in status
+    # The status says where each quadrotor is, one line per member.
+    for k, quad in enumerate(quads, start=1):
+        shown = re.search(rf"member {k}: p = \(([-+0-9.]+), ([-+0-9.]+), ([-+0-9.]+)\) m", status)
+        np.testing.assert_allclose([float(x) for x in shown.groups()], quad.position, atol=6e-4)
 
     # A single run afterwards shows one quadrotor again: the member's objects are hidden.
     view.publish("single", target)

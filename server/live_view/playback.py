@@ -446,8 +446,13 @@ class Playback:
         members = self.member_poses(track, sim_dt)
         where = (f"p = ({p[0]:+.2f}, {p[1]:+.2f}, {p[2]:+.2f}) m · |v| = {np.linalg.norm(v):.2f} m/s · "
                  f"mean Ω = {w.mean():.0f} rad/s")
-        if track.members:
-            where = f"formation of {len(track.members)} quadrotors (one per satellite) · member 1: " + where
+        if track.members:  # one line per member: where each quadrotor is now
+            lines = [f"member 1: p = ({p[0]:+.3f}, {p[1]:+.3f}, {p[2]:+.3f}) m · |v| = {np.linalg.norm(v):.2f} m/s"]
+            for k, pose in enumerate(members, start=2):
+                q_ = pose.position
+                v_ = pose.track.velocity_m_s[pose.index]
+                lines.append(f"member {k}: p = ({q_[0]:+.3f}, {q_[1]:+.3f}, {q_[2]:+.3f}) m · |v| = {np.linalg.norm(v_):.2f} m/s")
+            where = f"formation of {len(track.members)} quadrotors (one per satellite)  \n" + "  \n".join(lines)
         status = (f"**{track.name}** · t = {self.t:.2f} / {track.duration_s:.2f} s · {state} · "
                   f"{self.speed:g}× real time  \n" + where)
         selected_label = next((k for k, v in labels.items() if v == track.run_id), NO_RUN)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import time
 from itertools import combinations
 from pathlib import Path
@@ -209,6 +210,7 @@ def test_live_view_shows_one_quadrotor_per_member(page, server):
     status, run = server.post("/api/runs", {"formation": request, "controller": "integral_lqr", "name": "live formation"})
     assert status == 201, run
     n = len(run["members"])
+    finals = [[server.get(f"/api/runs/{m['run_id']}/series")["series"][a][-1] for a in "xyz"] for m in run["members"]]
     live = server.get("/api/live")
     viewer = page.context.new_page()
     viewer.set_viewport_size({"width": 1280, "height": 800})
@@ -218,17 +220,24 @@ def test_live_view_shows_one_quadrotor_per_member(page, server):
     viewer.wait_for_selector("text=/live formation · [0-9]{2}:[0-9]{2}:[0-9]{2}/", state="attached", timeout=30_000)
     viewer.wait_for_selector(f"text=/formation of {n} quadrotors/", state="attached", timeout=30_000)
     viewer.get_by_role("button", name="Restart").click()
-    time.sleep(SHORT_FLIGHT_S + 2.0)  # played to its end: every trail drawn whole
+    viewer.wait_for_selector("text=/· playing ·/", state="attached")
+    viewer.wait_for_selector("text=/· paused ·/", state="attached", timeout=60_000)  # played to its end
+    # One quadrotor per member, each where its stored flight ended.
+    text = viewer.inner_text("body")
+    shown = re.findall(r"member (\d+): p = \(([-+0-9.]+), ([-+0-9.]+), ([-+0-9.]+)\) m", text)
+    assert [int(k) for k, *_ in shown] == list(range(1, n + 1)), text
+    for (_, *xyz), final in zip(shown, finals):
+        np.testing.assert_allclose([float(v) for v in xyz], final, atol=6e-4)
+    # Each moving member's trail, in its own colour, is on screen (member 1 holds the origin).
     SHOTS.mkdir(parents=True, exist_ok=True)
     path = SHOTS / "live-formation.png"
     deadline = time.monotonic() + 20
     while True:
         viewer.screenshot(path=str(path))
         image = Image.open(path)
-        shares = [colour_share(image, MEMBER_TRAIL_COLORS[k], tolerance=30) for k in range(n)]
+        shares = [colour_share(image, MEMBER_TRAIL_COLORS[k], tolerance=30) for k in range(1, n)]
         if all(v > 1e-4 for v in shares) or time.monotonic() > deadline:
             break
         time.sleep(0.5)
-    # Each member's trail, in its own colour, is on screen.
     assert all(v > 1e-4 for v in shares), shares
     viewer.close()
