@@ -131,6 +131,33 @@ def test_a_loaded_formation_example_fills_the_member_list(page, open_form, serve
     shot(page, "formation-loaded.png")
 
 
+def test_a_formation_too_close_in_the_lab_is_refused_in_the_preview(page, open_form, server, tmp_path):
+    """λ_L fixed so small that the chaser passes 0.08 m from the target: the preview says which
+    pair, when and how close (the server's reason), and the pair's row is marked too close."""
+    request = {
+        "satellites": [
+            {"preset": "cubesat_3u", "maneuver": {"type": "station_keeping", "offset_m": [0, 0, 0]}},
+            {"preset": "cubesat_3u", "maneuver": {"type": "circumnavigation", "radial_amplitude_m": 20, "cross_track_amplitude_m": 0}},
+        ],
+        "lab": {"length_scale": 0.01},
+        "vehicle": "os4",
+    }
+    path = tmp_path / "too_close.json"
+    path.write_text(json.dumps(request))
+    status, mapping = server.post("/api/mapping", request)
+    assert status == 200 and not mapping["feasible"], mapping
+    expected = [r["message"] for r in mapping["reasons"] if r["limit"] == "min_separation"]
+    assert expected
+    open_form(page)
+    load_file(page, path)
+    assert page.inner_text("#mapping-verdict").startswith("Not feasible")
+    shown = page.evaluate("() => [...document.querySelectorAll('#mapping-reasons li[data-limit=min_separation]')].map(li => li.textContent)")
+    assert shown == expected
+    row = page.locator("#mapping-checks tr[data-pair='0-1']")
+    assert "too close" in row.inner_text()
+    shot(page, "formation-too-close.png")
+
+
 def test_docking_formation_flown_from_the_page_stores_every_member(page, open_form, server):
     path = EXAMPLES / "formation_docking.json"
     data = json.loads(path.read_text())

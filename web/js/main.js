@@ -478,6 +478,7 @@ class App {
     const sat = structuredClone(this.members[this.active].satellite);
     const type = this.presets.maneuvers.station_keeping ? "station_keeping" : sat.maneuver.type;
     sat.maneuver = structuredClone(this.presets.maneuvers[type].defaults);
+    sat.name = sat.preset || "satellite"; // not the shown member's description of its own maneuver
     this.members.push({ satellite: sat, vehicle: null });
     this.selectMember(this.members.length - 1);
   }
@@ -605,6 +606,7 @@ class App {
       if (abort.signal.aborted) return null;
       this.mapping = result;
       this.mappingKey = key;
+      this.mappingErrors = null;
       if (!this.preview.updates) mark("mapping-answered");
       this.preview.show(result, request.lab);
       if (this.preview.updates === 1) mark("preview");
@@ -613,6 +615,9 @@ class App {
       if (err.name === "AbortError") return null;
       this.mapping = null;
       this.mappingKey = null;
+      // A formation's own errors (another member's satellite, the members' common orbit) are no
+      // single member's: the validation that follows shows them with its own.
+      this.mappingErrors = this.isFormation && err instanceof ApiError && err.errors.length ? err.errors : null;
       if (err instanceof ApiError && err.errors.length) {
         // The same fields are marked by the validation of the whole scenario (scheduleValidation).
         this.preview.failed(`The server refused the mapping: ${err.errors.map((e) => `${e.field}: ${e.message}`).join("; ")}`);
@@ -702,6 +707,7 @@ class App {
       this.saveForm(this.formDocument());
       this.clearServerErrors();
       if (errors.length) this.showErrors(errors);
+      if (this.isFormation && this.mappingErrors) this.showErrors(this.mappingErrors);
       else if (this.autoDuration) this.form.write("duration_s", Number(scenario.duration_s.toPrecision(10)));
       $("#scenario-form").dataset.validation = errors.length ? "invalid" : "valid";
       $("#scenario-form").dataset.validations = String(Number($("#scenario-form").dataset.validations || 0) + 1);
@@ -736,7 +742,9 @@ class App {
     for (const e of errors) {
       const field = this.isFormation ? this.formationField(e.field) : e.field;
       if (!this.form.showError(field, e.message, "server")) {
-        box.append(el("div", { text: `${e.field}: ${e.message}` }));
+        // Another member's field names the member: "member 2: altitude_km: …".
+        const where = String(e.field).replace(/^(body\.)?(formation\.)?satellites(?:\.|\[)(\d+)\]?\.?/, (m, a, b, i) => `member ${Number(i) + 1}: `);
+        box.append(el("div", { text: `${where}: ${e.message}`.replace(/: : /, ": ") }));
         unplaced += 1;
       }
     }
