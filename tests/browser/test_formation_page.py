@@ -224,6 +224,18 @@ def _fmt(v: float) -> str:
     return f"{float(f'{v:.4g}'):g}"
 
 
+def wait_text(viewer, pattern: str, timeout_s: float = 120.0) -> str:
+    """Poll the viewer's text until ``pattern`` (a regex) is in it; answers the text."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        text = viewer.evaluate("() => document.body.innerText")
+        if re.search(pattern, text):
+            return text
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{pattern!r} not in the live view within {timeout_s} s: {text[:500]}")
+        time.sleep(0.5)
+
+
 def colour_share(image: Image.Image, rgb, tolerance=40) -> float:
     pixels = np.asarray(image.convert("RGB"), dtype=int)
     return float(np.all(np.abs(pixels - np.array(rgb)) <= tolerance, axis=-1).mean())
@@ -240,17 +252,17 @@ def test_live_view_shows_one_quadrotor_per_member(page, server):
     finals = [[server.get(f"/api/runs/{m['run_id']}/series")["series"][a][-1] for a in "xyz"] for m in run["members"]]
     live = server.get("/api/live")
     viewer = page.context.new_page()
-    viewer.set_viewport_size({"width": 1280, "height": 800})
+    # A small window: chromium renders viser's WebGL in software here, and a large one starves the page.
+    viewer.set_viewport_size({"width": 1000, "height": 640})
     viewer.goto(live["url"])
-    viewer.wait_for_selector("text=Connected", timeout=30_000)
     # One entry for the formation, saying how many quadrotors it plays.
-    viewer.wait_for_selector("text=/live formation · [0-9]{2}:[0-9]{2}:[0-9]{2}/", state="attached", timeout=30_000)
-    viewer.wait_for_selector(f"text=/formation of {n} quadrotors/", state="attached", timeout=30_000)
+    wait_text(viewer, r"live formation · t = ")
+    wait_text(viewer, rf"formation of {n} quadrotors")
     viewer.get_by_role("button", name="Restart").click()
-    viewer.wait_for_selector("text=/· playing ·/", state="attached")
-    viewer.wait_for_selector("text=/· paused ·/", state="attached", timeout=60_000)  # played to its end
+    wait_text(viewer, r"· playing ·")
+    wait_text(viewer, r"· paused ·")  # played to its end
     # One quadrotor per member, each where its stored flight ended.
-    text = viewer.inner_text("body")
+    text = wait_text(viewer, r"member 1: p = ")
     shown = re.findall(r"member (\d+): p = \(([-+0-9.]+), ([-+0-9.]+), ([-+0-9.]+)\) m", text)
     assert [int(k) for k, *_ in shown] == list(range(1, n + 1)), text
     for (_, *xyz), final in zip(shown, finals):
