@@ -111,20 +111,24 @@ def test_changed_maneuver_survives_download_and_load(page, open_form, server, tm
 
 
 def test_load_every_mapping_request_example(page, open_form, server):
-    """examples/satellite/*.json are mapping requests {satellite, lab, vehicle}: each fills the form."""
+    """examples/satellite/*.json are mapping requests {satellite, lab, vehicle}: each fills the form
+    (a formation's, {satellites, …}: its first member fills the fields, every member the member list)."""
     open_form(page)
     presets = server.get("/api/presets")["satellites"]
     paths = sorted(EXAMPLES.glob("satellite/*.json"))
     assert len(paths) >= 5
     for path in paths:
         request = json.loads(path.read_text())
-        sat = request["satellite"]
+        members = request.get("satellites") or [request["satellite"]]
+        sat = members[0]
         preset = presets[sat["preset"]]
         before = mapping_updates(page)
         page.set_input_files("#load-scenario", str(path))
         kind = sat["maneuver"]["type"]
         page.wait_for_function(f"() => document.querySelector('#maneuver-select').value === '{kind}'")
         assert page.inner_text("#page-error") == "", path.name
+        rows = page.evaluate("() => [...document.querySelectorAll('#member-list .member .member-maneuver')].map(s => s.value)")
+        assert rows == ([m["maneuver"]["type"] for m in members] if len(members) > 1 else []), path.name
         assert page.input_value("#satellite-preset") == sat["preset"], path.name
         assert float(field(page, f"{SAT}.mass_kg").input_value()) == pytest.approx(preset["mass_kg"])
         assert float(field(page, f"{LAB}.flight_time_budget_s").input_value()) == request["lab"]["flight_time_budget_s"]

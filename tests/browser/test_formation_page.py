@@ -214,6 +214,13 @@ def test_docking_formation_flown_from_the_page_stores_every_member(page, open_fo
     assert abs(separation - f["min_lab_separation_m"]) <= 1e-6 * max(1.0, separation)
     shot(page, "formation-results.png")
     page.locator("#plot-formation-top").screenshot(path=str(SHOTS / "formation-lab-top.png"))
+    # Opened again by its id (the page's #run= link, GET /api/runs/{id}), it shows the same members.
+    page.evaluate("() => { document.querySelector('#tab-results').dataset.runId = ''; }")
+    page.evaluate(f"() => window.quadsat.openRun('{formation_id}')")
+    page.wait_for_function(f"() => document.querySelector('#tab-results').dataset.runId === '{formation_id}'"
+                           " && document.querySelector('#tab-results').dataset.state === 'ready'")
+    rows = page.evaluate("() => [...document.querySelectorAll('#formation-members tr[data-run-id]')].map(r => r.dataset.runId)")
+    assert rows == [m["run_id"] for m in stored["members"]]
 
 
 def _fmt(v: float) -> str:

@@ -707,8 +707,8 @@ class App {
       this.saveForm(this.formDocument());
       this.clearServerErrors();
       if (errors.length) this.showErrors(errors);
-      if (this.isFormation && this.mappingErrors) this.showErrors(this.mappingErrors);
       else if (this.autoDuration) this.form.write("duration_s", Number(scenario.duration_s.toPrecision(10)));
+      if (this.isFormation && this.mappingErrors) this.showErrors(this.mappingErrors);
       $("#scenario-form").dataset.validation = errors.length ? "invalid" : "valid";
       $("#scenario-form").dataset.validations = String(Number($("#scenario-form").dataset.validations || 0) + 1);
       return scenario;

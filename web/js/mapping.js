@@ -251,6 +251,9 @@ export class MappingPreview {
       ["closest planned lab separation", closest ? `${fmtNumber(closest.min_lab_separation_m)} m, members ${closest.members.map((i) => i + 1).join("–")} at ${fmtNumber(closest.min_lab_separation_at_s)} s` : "–", "min-lab-separation"],
     ];
     if (members[0] && members[0].lab) scales.push(["lab flight", `${fmtNumber(members[0].lab.duration_s)} s of ${fmtNumber(members[0].lab.flight_time_budget_s)} s budget`, "lab-duration"]);
+    members.forEach((m, i) => {
+      if (m.maneuver) scales.push([`member ${i + 1} maneuver`, `${m.maneuver.type.replace(/_/g, " ")}, ${fmtNumber(m.maneuver.duration_s)} s, ${fmtNumber(m.maneuver.size_m)} m`, `member-${i + 1}-maneuver`]);
+    });
     this.scales.replaceChildren(...scales.map(([key, v, id]) => {
       const d = document.createElement("div");
       const dt = document.createElement("dt");
