@@ -131,6 +131,24 @@ def test_a_loaded_formation_example_fills_the_member_list(page, open_form, serve
     shot(page, "formation-loaded.png")
 
 
+def test_the_member_list_is_restored_with_the_form(page, open_form):
+    """Reloaded, the page shows the formation as it was left: every member, the one being edited."""
+    path = EXAMPLES / "formation_docking.json"
+    open_form(page)
+    load_file(page, path)
+    page.click("#member-list .member[data-member='1'] .member-edit")
+    page.wait_for_function("() => document.querySelector('#maneuver-select').value === 'v_bar_approach'")
+    settle(page)
+    before = member_rows(page)
+    request = page.evaluate("() => window.quadsat.mappingRequest()")
+    page.reload()
+    page.wait_for_selector("body[data-ready=true]")
+    page.wait_for_selector("#mapping[data-state=ready]")
+    settle(page)
+    assert member_rows(page) == before
+    assert page.evaluate("() => window.quadsat.mappingRequest()") == request
+
+
 def test_a_formation_too_close_in_the_lab_is_refused_in_the_preview(page, open_form, server, tmp_path):
     """λ_L fixed so small that the chaser passes 0.08 m from the target: the preview says which
     pair, when and how close (the server's reason), and the pair's row is marked too close."""
