@@ -537,7 +537,8 @@ class App {
 
   /** The members as saved with the form (local storage) and as a file holds them. */
   formationState() {
-    return { members: this.memberSatellites().map((satellite, k) => ({ satellite, vehicle: this.members[k].vehicle })), active: this.active };
+    const plant = (k) => (this.members[k].plant != null ? { plant: this.members[k].plant } : {});
+    return { members: this.memberSatellites().map((satellite, k) => ({ satellite, vehicle: this.members[k].vehicle, ...plant(k) })), active: this.active };
   }
 
   /**
