@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from hypothesis import given
+from hypothesis import strategies as st
 
 from server.app import create_app
 from server.cli import main
@@ -57,7 +59,12 @@ def flown():
 
 
 def test_a_single_satellite_maps_to_the_same_json_as_before(tmp_path, capsys):
-    """``quadsat map --brief`` of a single-satellite example: the JSON the tree before formations printed."""
+    """``quadsat map --brief`` of a single-satellite example: the JSON the tree before formations printed.
+
+    The pin is ``quadsat map examples/satellite/circumnavigation_3u.json --brief`` of main before the
+    formation branches; a change to the single-satellite mapping that is meant (another branch's)
+    regenerates it with that command on a tree without the formation dispatch, in a commit of its own.
+    """
     out = tmp_path / "r.json"
     assert main(["map", str(SINGLE), "--brief", "--out", str(out)]) == 0
     assert json.loads(out.read_text()) == json.loads(PINNED_SINGLE_BRIEF.read_text())
@@ -217,6 +224,26 @@ def test_the_live_view_gets_every_member_together(app_client, posted):
     assert all(result.scenario.physics_rate_hz == RATE_HZ for _, result in members)
 
 
+def test_a_live_view_without_formations_gets_each_member_with_its_label(posted, flown):
+    from types import SimpleNamespace
+
+    from server.routers.runs import _publish_formation
+
+    class PlainView:
+        def __init__(self) -> None:
+            self.published: list[tuple[str, object, str]] = []
+
+        def publish(self, run_id, result, label=None) -> None:
+            self.published.append((run_id, result, label))
+
+    view = PlainView()
+    stored = SimpleNamespace(id=posted["id"], name="inspection", member_run_ids=tuple(posted["member_run_ids"]))
+    _publish_formation(SimpleNamespace(live_view=view), stored, flown)
+    assert [(run_id, label) for run_id, _, label in view.published] == [
+        (run_id, f"inspection/member {i}") for i, run_id in enumerate(posted["member_run_ids"])]
+    assert all(result is run for (_, result, _), run in zip(view.published, flown.runs))
+
+
 def test_formation_errors_name_their_fields(app_client):
     client, _ = app_client
     single = json.loads(SINGLE.read_text())
@@ -268,6 +295,7 @@ MC = {"runs": 3, "seed": 7, "mass_scale": {"std": 0.05}, "satellite_mass_scale":
 
 
 def test_monte_carlo_draws_every_members_quadrotor_and_satellite_and_flies_them_as_one_batch():
+    from sim_core.satellite.formation import formation_scenarios
     from sim_core.satellite.formation_batch import FormationBatchSpec, expand_formation, run_formation_chunk
 
     spec = FormationBatchSpec.model_validate({"formation": short_formation(), "physics_rate_hz": RATE_HZ,
@@ -277,6 +305,10 @@ def test_monte_carlo_draws_every_members_quadrotor_and_satellite_and_flies_them_
     satellites = [[m.reference.perturbation.mass_scale for m in members] for members in draws]
     assert len({x for row in masses for x in row}) == spec.size * spec.member_count  # every member drawn
     assert len({x for row in satellites for x in row}) == spec.size * spec.member_count
+    seeds = [m.seed for members in draws for m in members]  # every quadrotor of every draw its own noise
+    assert len(set(seeds)) == len(seeds)
+    assert [m.seed for m in draws[2]] == [s.seed for s in formation_scenarios(spec.formation, seed=2,
+                                                                              physics_rate_hz=RATE_HZ)]
     records = run_formation_chunk(spec, 0, spec.size)
     assert [r["draw"] for r in records] == list(range(spec.size))
     for record, members in zip(records, draws):
@@ -360,3 +392,64 @@ def test_export_flight_writes_one_mavlink_stream_per_vehicle(formation_file, tmp
         assert targets == {member["member"] + 1}
         assert (out / f"member{member['member']}-{member['vehicle']}-setpoints.csv").read_text().startswith(
             f"# vehicle: member {member['member']}")
+
+
+def test_retention_prunes_a_formation_with_its_member_runs(tmp_path):
+    from server.storage import Storage
+
+    storage = Storage(f"sqlite:///{tmp_path / 'q.db'}")
+    try:
+        def run(run_id: str) -> None:
+            storage.add_run(run_id, name=run_id, status="completed", scenario={}, metrics={}, controller={},
+                            wall_time_s=0.0, record_every=1, series=np.ones((10, 2)), columns=("t", "x"))
+
+        run("a")
+        run("b")
+        run("c")
+        storage.add_formation("f", name="f", status="completed", request={}, controller="pd", mapping={}, metrics={},
+                              pairs=[], wall_time_s=0.0,
+                              members=[{"index": i, "run_id": r, "name": r, "vehicle": "os4", "status": "completed"}
+                                       for i, r in enumerate(("b", "c"))])
+        run("d")
+        assert storage.prune(max_items=3) == [("run", "a")]  # a, the formation's two runs, d: four
+        assert storage.get_formation("f") is not None and storage.get_run("b") is not None
+        assert storage.prune(max_items=1) == [("formation", "f")]
+        assert storage.get_formation("f") is None
+        assert storage.get_run("b") is None and storage.get_run("c") is None and storage.get_run("d") is not None
+    finally:
+        storage.close()
+
+
+@given(length=st.integers(0, 5000), points=st.integers(2, 600))
+def test_thinning_keeps_both_ends_evenly_within_the_limit(length, points):
+    from server.formations import thinned
+
+    values = list(range(length))
+    out = thinned(values, points)
+    if length <= points:
+        assert out == values
+        return
+    assert out[0] == 0 and out[-1] == length - 1 and len(out) <= points
+    steps = np.diff(out[:-1])
+    assert len(set(steps.tolist())) <= 1  # evenly spaced but for the kept last sample
+
+
+@given(rows=st.lists(st.integers(1, 40), min_size=1, max_size=6))
+def test_member_series_stacks_every_members_rows_under_its_index(rows):
+    from server.formations import member_series
+
+    class Run:
+        def __init__(self, index: int, count: int) -> None:
+            self.table = np.column_stack([np.arange(count, dtype=float), np.full(count, 10.0 * index)])
+
+        def extended_series(self):
+            return ("t", "x"), self.table
+
+    runs = [Run(i, n) for i, n in enumerate(rows)]
+    columns, table = member_series(runs)
+    assert columns == ("member", "t", "x")
+    assert table.shape == (sum(rows), 3)
+    for index, count in enumerate(rows):
+        mine = table[table[:, 0] == index]
+        assert len(mine) == count and (mine[:, 2] == 10.0 * index).all()
+        np.testing.assert_array_equal(mine[:, 1:], runs[index].table)

@@ -27,8 +27,10 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from sim_core.controllers import ControllerSettings
 from sim_core.errors import ParameterError
+from sim_core.satellite.formation import formation_metrics, formation_scenarios, member_seed
 from sim_core.satellite.request import MappingRequest
 from sim_core.scenario import MAX_PHYSICS_RATE_HZ, Scenario
+from sim_core.simulate import build_controller, simulate_batch
 from sim_core.uncertainty import MonteCarloSpec, _draw_plants, member_record_every, summarize
 
 FORMATION_LABELS = ("formation_verdict",)
@@ -85,8 +87,6 @@ def nominal_scenarios(spec: FormationBatchSpec) -> list[Scenario]:
     list of Scenario
         :func:`sim_core.satellite.formation.formation_scenarios` of the spec's request and controller.
     """
-    from sim_core.satellite.formation import formation_scenarios
-
     return formation_scenarios(spec.formation, controller=spec.controller, **spec.overrides())
 
 
@@ -110,7 +110,9 @@ def expand_formation(spec: FormationBatchSpec, start: int = 0, stop: int | None 
     list of list of Scenario
         Per draw, its M member scenarios in member order: member ``m`` of draw ``d`` has the
         ``d·M + m``-th sample of every distribution in its ``plant`` (and its satellite reference's
-        ``perturbation``), seed ``seed + d·M + m`` and the name ``"<member's name> #d"``.
+        ``perturbation``), the name ``"<member's name> #d"`` and the seed member ``m`` of a formation
+        flown with seed ``seed + d`` flies (:func:`sim_core.satellite.formation.member_seed`: every
+        quadrotor of every draw its own noise stream).
 
     Raises
     ------
@@ -119,6 +121,7 @@ def expand_formation(spec: FormationBatchSpec, start: int = 0, stop: int | None 
     """
     stop = spec.size if stop is None else min(stop, spec.size)
     nominal = list(nominal_scenarios(spec) if nominal is None else nominal)
+    formation_seed = nominal[0].seed  # member 0 flies the formation's seed
     count = len(nominal)
     plants, satellites = _draw_plants(spec.monte_carlo.model_copy(update={"runs": spec.size * count}))
     draws: list[list[Scenario]] = []
@@ -128,7 +131,7 @@ def expand_formation(spec: FormationBatchSpec, start: int = 0, stop: int | None 
             k = draw * count + m
             update: dict[str, Any] = {
                 "plant": base.plant.model_copy(update={f: float(v[k]) for f, v in plants.items()}),
-                "seed": (base.seed + k) % 2**63, "name": f"{base.name} #{draw}"}
+                "seed": member_seed((formation_seed + draw) % 2**63, m), "name": f"{base.name} #{draw}"}
             if satellites:
                 perturbation = base.reference.perturbation.model_copy(update={
                     f: (tuple(float(c) for c in v[k]) if v.ndim == 2 else float(v[k])) for f, v in satellites.items()})
@@ -220,9 +223,6 @@ def run_formation_chunk(spec: FormationBatchSpec, start: int, stop: int, chunk_s
     ParameterError
         As :func:`expand_formation`.
     """
-    from sim_core.satellite.formation import formation_metrics
-    from sim_core.simulate import build_controller, simulate_batch
-
     nominal = nominal_scenarios(spec)
     draws = expand_formation(spec, start, stop, nominal)
     if not draws:
