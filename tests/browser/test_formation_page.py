@@ -283,9 +283,8 @@ def test_live_view_shows_one_quadrotor_per_member(page, server):
     # One entry for the formation, saying how many quadrotors it plays.
     wait_text(viewer, r"live formation · t = ")
     wait_text(viewer, rf"formation of {n} quadrotors")
-    viewer.get_by_role("button", name="Restart").click()
-    wait_text(viewer, r"· playing ·")
-    wait_text(viewer, r"· paused ·")  # played to its end
+    # It plays as it arrives ("show newest run"); no click (a software-rendered page answers slowly).
+    wait_text(viewer, r"t = ([0-9.]+) / \1 s · paused")  # played to its end
     # One quadrotor per member, each where its stored flight ended.
     text = wait_text(viewer, r"member 1: p = ")
     shown = re.findall(r"member (\d+): p = \(([-+0-9.]+), ([-+0-9.]+), ([-+0-9.]+)\) m", text)
