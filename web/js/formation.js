@@ -142,7 +142,8 @@ export function showFormationResults(box, plots, { run, members, series, mapping
     const swatch = document.createElement("i");
     swatch.className = "swatch";
     swatch.style.background = memberColor(k);
-    const who = cell("th", ` member ${k + 1}: ${m.name || ""}`);
+    // The stored name starts with the server's own 0-based "member i: "; the page counts from 1.
+    const who = cell("th", ` member ${k + 1}: ${String(m.name || "").replace(/^member \d+:\s*/, "")}`);
     who.prepend(swatch);
     tr.append(who, cell("td", typeof m.vehicle === "string" ? m.vehicle : (m.vehicle && m.vehicle.preset) || "–"),
       cell("td", em.verdict ?? m.status ?? "–", VERDICT_CLASS[em.verdict] || ({ faithful: "ok", infeasible: "bad" })[em.verdict] || ""),
