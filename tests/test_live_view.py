@@ -3,6 +3,7 @@ positions (read back from the scene handles), and the replay controls (called di
 the GUI handles, as a click would) do what they say."""
 from __future__ import annotations
 
+import re
 import socket
 import threading
 import time
@@ -11,7 +12,8 @@ import urllib.request
 import numpy as np
 import pytest
 
-from server.live_view import ROTOR_DIRECTIONS, ROTOR_LAYOUT, SPEED_MAX, SPEED_MIN, LiveView, camera_pose
+from server.live_view import (ROTOR_DIRECTIONS, ROTOR_LAYOUT, SPEED_MAX, SPEED_MIN, STATUS_PERIOD_S, LiveView,
+                              camera_pose)
 from server.live_view.scene import CAMERA_FOV_DEG
 from sim_core import quaternion
 from sim_core.scenario import load_scenario
@@ -375,3 +377,86 @@ def test_a_name_that_ends_with_its_time_gets_no_second_one(run):
         == "cubesat_3u circumnavigation · Integral LQR · 17:02:48"
     title = track_of_result("b", run, label="live view test").title
     assert title.startswith("live view test · ") and len(title.split(" · ")[-1]) == 8
+
+
+@pytest.fixture(scope="module")
+def formation_members():
+    """The inspection formation (a station-keeping target, a chaser circumnavigating it) flown as
+    one batch on one shared map, squeezed into a 6 s lab flight."""
+    import json
+    from pathlib import Path
+
+    from sim_core.satellite.formation import fly_formation
+    from sim_core.satellite.request import MappingRequest
+
+    data = json.loads((Path(__file__).parents[1] / "examples/satellite/formation_inspection.json").read_text())
+    data["lab"]["flight_time_budget_s"] = 6.0
+    return fly_formation(MappingRequest.model_validate(data), record_every=20).runs
+
+
+def test_a_formation_plays_one_quadrotor_per_member_together(view, formation_members):
+    target, chaser = formation_members
+    view.publish_formation("form-1", [("m1", target), ("m2", chaser)], "inspection pair")
+    view.advance(0.0)
+    # One entry in the run list for the whole formation, selected; one quadrotor per member.
+    options = view._handles["run"].options
+    assert len(options) == 1 and options[0].startswith("inspection pair · ")
+    assert view.selected_run_id == "form-1"
+    quads = view.member_quad_handles
+    assert len(quads) == 2 and quads[0] is view.quad_handle
+    member = view._handles["members"][0]
+    assert member["quad"].visible and member["trail"].visible and member["reference"].visible
+    view.set_speed(5.0)
+    for _ in range(5):
+        view.advance(0.4)
+        t = view.playback_time_s
+        # Each quadrotor is at its own member's flown position at the one playback time ...
+        for quad, result in zip(view.member_quad_handles, formation_members):
+            np.testing.assert_allclose(quad.position, expected_position(result, t), atol=1e-6)
+        # ... and each satellite body on its own LVLH track (× λ_L), around the one target.
+        for handles, result in ((view._handles, target), (member, chaser)):
+            ref = result.scenario.reference
+            sm, sat = ref.similarity(), ref.satellite
+            r, _, _ = sat.maneuver.kinematics(np.array([t / sm.time_scale]), sat.mean_motion_rad_s,
+                                              sat.maneuver_duration_s)
+            np.testing.assert_allclose(handles["sat_body"].position, r[0] * sm.length_scale,
+                                       atol=2e-3 * max(np.abs(r).max(), 1.0) * sm.length_scale)
+    # The two quadrotors really fly apart (a station-keeper and a circumnavigator).
+    assert np.linalg.norm(quads[0].position - quads[1].position) > 0.05
+    # Paused, each member's trail ends where its quadrotor is.
+    view.pause()
+    view.seek(0.5 * view.playback_time_s)
+    view.advance(0.0)
+    trail = np.asarray(member["trail"].points)
+    np.testing.assert_allclose(trail[-1, 1], quads[1].position, atol=1e-5)
+    time.sleep(STATUS_PERIOD_S)  # the status is re-sent at most this often
+    view.advance(0.0)
+    status = view._handles["status"].content
+    assert "formation of 2 quadrotors" in status
+    # The status says where each quadrotor is, one line per member.
+    for k, quad in enumerate(quads, start=1):
+        shown = re.search(rf"member {k}: p = \(([-+0-9.]+), ([-+0-9.]+), ([-+0-9.]+)\) m", status)
+        np.testing.assert_allclose([float(x) for x in shown.groups()], quad.position, atol=6e-4)
+
+    # A single run afterwards shows one quadrotor again: the member's objects are hidden.
+    view.publish("single", target)
+    view.advance(0.0)
+    assert len(view.member_quad_handles) == 1
+    assert not member["quad"].visible and not member["trail"].visible and not member["sat_body"].visible
+
+
+def test_members_published_with_member_labels_are_grouped(view, formation_members):
+    target, chaser = formation_members
+    view.publish("a", target, label="docking/member 1")
+    view.publish("b", chaser, label="docking/member 2")
+    view.advance(0.0)
+    options = view._handles["run"].options
+    assert len(options) == 1 and options[0].startswith("docking · "), options
+    assert len(view.member_quad_handles) == 2
+    view.advance(1.0)
+    for quad, result in zip(view.member_quad_handles, formation_members):
+        np.testing.assert_allclose(quad.position, expected_position(result, view.playback_time_s), atol=1e-6)
+    # A second formation of the same name is a new entry, not a third member of the first.
+    view.publish("c", target, label="docking/member 1")
+    view.publish("d", chaser, label="docking/member 2")
+    assert len(view.run_ids()) == 2
