@@ -488,7 +488,10 @@ class _Demands:
         if self.closed_form(name):
             base, power = self.scaling[name]
             return (base / available) ** (1.0 / power) if base > 0 else 0.0
-        return _smallest_time_scale(lambda s: self.value(name, s) / available, start, secant=self.vehicle is not None)
+        # Probing small λ_T makes demands ∝ 1/λ_T² overflow to inf: that reads "does not fit", as it should.
+        with np.errstate(over="ignore", invalid="ignore"):
+            return _smallest_time_scale(lambda s: self.value(name, s) / available, start,
+                                        secant=self.vehicle is not None)
 
 
 def _smallest_time_scale(ratio: Callable[[float], float], start: float, rel_tol: float = 1e-7,
