@@ -488,10 +488,14 @@ class _Demands:
         if self.closed_form(name):
             base, power = self.scaling[name]
             return (base / available) ** (1.0 / power) if base > 0 else 0.0
-        # Probing small λ_T makes demands ∝ 1/λ_T² overflow to inf: that reads "does not fit", as it should.
+        # Probing small λ_T makes demands ∝ 1/λ_T² overflow to inf: that reads "does not fit", as it should,
+        # and so must a NaN of inf - inf (NaN > 1 is False, which would read "fits").
+        def ratio(s: float) -> float:
+            r = self.value(name, s) / available
+            return r if r == r else math.inf
+
         with np.errstate(over="ignore", invalid="ignore"):
-            return _smallest_time_scale(lambda s: self.value(name, s) / available, start,
-                                        secant=self.vehicle is not None)
+            return _smallest_time_scale(ratio, start, secant=self.vehicle is not None)
 
 
 def _smallest_time_scale(ratio: Callable[[float], float], start: float, rel_tol: float = 1e-7,
