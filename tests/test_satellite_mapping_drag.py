@@ -325,3 +325,26 @@ def test_a_compressed_circumnavigation_maps_without_overflow():
                                                               "satellite_controller": {"feedback": False}}))
     assert result.feasible
     assert all(math.isfinite(c.required) for c in result.quadrotor.values())
+
+
+def test_a_limit_no_time_scale_meets_does_not_crash_the_solver():
+    """A limit that fits at no λ_T (here the thrust, below hover) has an infinite minimum; the limits
+    solved after it must not take the log of λ_T / ∞ (a math domain error that schemathesis turned into
+    a 500 on POST /api/mapping)."""
+    from sim_core.satellite import mapping
+    from sim_core.satellite.request import MappingRequest
+    from sim_core.satellite.similarity import satellite_samples, similarity_map
+
+    request = MappingRequest.model_validate({"satellite": {"preset": "cubesat_3u"}, "vehicle": "os4"})
+    sat, lab, vehicle = request.satellite, request.lab, request.quadrotor()
+    sm = similarity_map(sat, lab, satellite_controller=request.satellite_controller)
+    fine = satellite_samples(sat)
+    demands = mapping._Demands(fine, sm.length_scale, sm.lab_from_lvlh, sat.maneuver_duration_s, vehicle.mass_kg,
+                               vehicle, sm.held_yaw_rad)
+    capability = dict(mapping.quadrotor_capability(vehicle, lab))
+    capability["thrust"] = 0.5 * vehicle.mass_kg * 9.81  # no λ_T lifts it
+    checks = mapping._Checks()
+    minimum = mapping._check_quadrotor(checks, demands, capability, sm.time_scale, sat.maneuver_duration_s, lab)
+    assert minimum is None  # no λ_T meets every limit
+    assert not checks.checks["thrust"].ok
+    assert all(math.isfinite(c.required) for c in checks.checks.values())

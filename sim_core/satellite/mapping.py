@@ -436,7 +436,8 @@ class _Demands:
                 drag = np.zeros_like(f)
             else:
                 # Start from the nearest λ_T solved so far, its drag scaled as the rotor drag's 1/λ_T.
-                near = min(self._thrust, key=lambda s: abs(math.log(s / time_scale)), default=None)
+                near = min((s for s in self._thrust if 0.0 < s / time_scale < math.inf),
+                           key=lambda s: abs(math.log(s / time_scale)), default=None)
                 guess = None if near is None else self._thrust[near][1] * (near / time_scale)
                 f, drag = specific_thrust_with_drag(self.vehicle, a, self.v / time_scale, self.yaw, guess)
             if len(self._thrust) > 256:
@@ -673,7 +674,7 @@ def _check_quadrotor(checks: _Checks, demands: _Demands, capability: dict[str, f
         floor = 0.0
         for name in sorted(_UNITS, key=lambda n: not demands.closed_form(n)):
             available = capability[name]
-            if (not demands.closed_form(name) and floor > 0.0 and demands.value(name, floor) / available <= 1.0
+            if (not demands.closed_form(name) and 0.0 < floor < math.inf and demands.value(name, floor) / available <= 1.0
                     and demands.value(name, lam_t) / available <= 1.0):
                 continue
             minima[name] = demands.smallest_time_scale(name, available, lam_t)
