@@ -406,6 +406,11 @@ def formation_scenarios(request: MappingRequest, controller: Any = "integral_lqr
     Returns
     -------
     list of Scenario
+
+    Raises
+    ------
+    ParameterError
+        At ``plants[i]…`` for a member whose plant cannot fly (e.g. a mass its rotors cannot lift).
     """
     scenarios = []
     seed = int(overrides.get("seed", 0))
@@ -413,7 +418,15 @@ def formation_scenarios(request: MappingRequest, controller: Any = "integral_lqr
         data = dict(overrides)
         base = data.pop("name", None) or f"emulation of {member.satellite.name}: {member.satellite.maneuver.type}"
         data["seed"] = member_seed(seed, i)
-        scenarios.append(emulation_scenario(member, controller, name=f"member {i}: {base}", **data))
+        scenario = emulation_scenario(member, controller, name=f"member {i}: {base}", **data)
+        if request.is_formation and request.plants is not None:
+            try:  # an impossible plant is found here, named at its member, not later by simulate_batch as "plant"
+                scenario.plant_vehicle  # noqa: B018 (cached: the batch packs this one)
+            except ParameterError as exc:
+                if exc.location[:1] != ("plant",):
+                    raise
+                raise ParameterError(("plants", i, *exc.location[1:]), f"satellites[{i}]'s quadrotor: {exc.message}") from None
+        scenarios.append(scenario)
     return scenarios
 
 
@@ -506,7 +519,10 @@ class _Tracks:
 
 
 def _tracks(runs: Sequence[RunResult]) -> _Tracks:
-    t_lab = np.asarray(runs[0].time_s, dtype=float)
+    # Every row of the batch: a member whose flight stopped has fewer valid rows (``RunResult.time_s``
+    # and ``states`` end at its stop); its later rows stay NaN here, so the pairs see only the rows
+    # both members flew and a stopped member 0 does not cut the others' flights short.
+    t_lab = np.asarray(runs[0].batch.time_s, dtype=float)
     n = len(runs)
     rows = t_lab.size
     out = {name: np.full((n, rows, 3), np.nan) for name in ("flown_r", "flown_v", "twin_r", "twin_v", "plan_r", "plan_v", "lab_p")}
@@ -516,14 +532,16 @@ def _tracks(runs: Sequence[RunResult]) -> _Tracks:
         reference = run.scenario.reference
         sm = reference.similarity()
         sat = reference.satellite
-        states = run.states
-        if states.shape[0] != rows:
+        if run.batch.time_s.shape != t_lab.shape or not np.array_equal(run.batch.time_s, t_lab):
             raise ParameterError("runs", "the members must be flown on one time grid (one batch)")
+        states = run.states
+        flown_rows = states.shape[0]
         t_orbit_i = sm.time_to_orbit(t_lab)
         t_orbit = t_orbit_i if t_orbit is None else t_orbit
-        out["lab_p"][i] = states[:, 0:3]
-        out["flown_r"][i] = sm.position_to_orbit(states[:, 0:3])
-        out["flown_v"][i] = sm.velocity_to_orbit(states[:, 3:6])
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverged last row may be huge
+            out["lab_p"][i, :flown_rows] = states[:, 0:3]
+            out["flown_r"][i, :flown_rows] = sm.position_to_orbit(states[:, 0:3])
+            out["flown_v"][i, :flown_rows] = sm.velocity_to_orbit(states[:, 3:6])
         r, v, _ = sat.maneuver.kinematics(t_orbit_i, sat.mean_motion_rad_s, sat.maneuver_duration_s)
         out["plan_r"][i], out["plan_v"][i] = r, v
         twin = fly_satellite_twin(reference, run)
