@@ -61,7 +61,9 @@ def test_a_formation_whose_member_stops_is_failed_and_judged_on_the_rows_both_fl
     sm = flown.scenarios[0].reference.similarity()
     orbit_range = np.linalg.norm(delta @ np.asarray(sm.lab_from_lvlh), axis=1) / sm.length_scale
     assert pair["closest_approach_m"] == pytest.approx(float(orbit_range.min()), rel=1e-9)
-    assert any("stopped" in r for r in pair["reasons"])
+    stop_reason = [r for r in pair["reasons"] if "stopped" in r]
+    assert stop_reason and "flight of satellites[0] stopped" in stop_reason[0]
+    assert f"{batch.time_s[both - 1]:.4g} s" in stop_reason[0]
     # The plot's series hold exactly the rows both flew, and the member that flew on keeps its rows.
     series = pair_range_series(request, flown.runs, 0, 1)
     assert len(series["time_lab_s"]) == both

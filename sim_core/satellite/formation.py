@@ -595,8 +595,10 @@ def _pair_metrics(tracks: _Tracks, i: int, j: int, limit: float, ratio: float, t
     })
     reasons = []
     if not valid.all():
-        reasons.append(f"satellites[{i}] and satellites[{j}]: a member's flight stopped at lab t = "
-                       f"{_fmt(float(tracks.time_lab_s[valid][-1]))} s")
+        stopped = [m for m in (i, j) if not np.all(np.isfinite(tracks.lab_p[m]))]
+        who = " and ".join(f"satellites[{m}]" for m in stopped)
+        reasons.append(f"satellites[{i}] and satellites[{j}]: the flight of {who} stopped; the pair is judged on the rows "
+                       f"both flew, up to lab t = {_fmt(float(tracks.time_lab_s[valid][-1]))} s")
     if out["max_range_error_percent"] is None or out["max_range_error_percent"] > tolerance:
         reasons.append(f"satellites[{i}] and satellites[{j}]: their range mapped back to orbit deviates up to "
                        f"{_fmt(out['range_error_m'])} m from their twins' ({_fmt(out['max_range_error_percent'] or math.inf)} % "
