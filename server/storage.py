@@ -30,6 +30,15 @@ later (:class:`_SeriesWriter`), off the request's path. A reader of that series 
 writer. Should the process stop before the writer is done, the row keeps its mark and the next
 start recomputes the series from the stored scenario (a run is deterministic: the same scenario
 flies the same bits), see :func:`server.routers.runs.recover_pending_series`.
+
+A formation (several satellites flown as one batch, one quadrotor each) is stored as its members'
+ordinary runs plus one row of the ``formations`` table that links them: the request, the
+formation metrics, the pairs' range series and the member run ids in member order
+(:meth:`Storage.add_formation`). The ``runs`` table is unchanged, so a database written before
+formations existed opens as it is (the new table is created beside it). Deleting a formation
+deletes its member runs, and retention (:meth:`Storage.prune`) takes a formation with its member
+runs as one item; a member run deleted on its own (``DELETE /api/runs/{member id}``) leaves the
+formation's row, whose ``members`` then name a run that is gone.
 """
 from __future__ import annotations
 
@@ -178,6 +187,45 @@ class BatchMemberRow(Base):
     metrics_json: Mapped[str] = mapped_column(Text)
 
 
+class FormationRow(Base):
+    __tablename__ = "formations"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), index=True)
+    name: Mapped[str] = mapped_column(String(200))
+    status: Mapped[str] = mapped_column(String(16))
+    request_json: Mapped[str] = mapped_column(Text)
+    controller_json: Mapped[str] = mapped_column(Text)
+    mapping_json: Mapped[str] = mapped_column(Text)
+    metrics_json: Mapped[str] = mapped_column(Text)
+    pairs_json: Mapped[str] = mapped_column(Text)
+    members_json: Mapped[str] = mapped_column(Text)
+    wall_time_s: Mapped[float] = mapped_column(Float)
+
+
+@dataclasses.dataclass(frozen=True)
+class StoredFormation:
+    """A formation as read back: what links its member runs (each an ordinary :class:`StoredRun`)."""
+
+    id: str
+    created_at: datetime
+    name: str
+    status: str
+    request: dict[str, Any]
+    controller: Any
+    mapping: dict[str, Any]
+    metrics: dict[str, Any]
+    pairs: list[dict[str, Any]]
+    members: list[dict[str, Any]]
+    """One ``{"index", "run_id", "name", "vehicle", "status"}`` per member, in member order."""
+    wall_time_s: float
+
+    @property
+    def member_run_ids(self) -> tuple[str, ...]:
+        """The member runs' ids, in member order."""
+        return tuple(m["run_id"] for m in self.members)
+
+
 @dataclasses.dataclass(frozen=True)
 class StoredRun:
     """A run as read back (without its series)."""
@@ -230,6 +278,14 @@ def _run(row: RunRow) -> StoredRun:
                      record_every=row.record_every, series_rows=row.series_rows,
                      series_columns=tuple(row.series_columns.split(",")) if row.series_columns else (),
                      series_stored=row.series_codec != PENDING_SERIES_CODEC)
+
+
+def _formation(row: FormationRow) -> StoredFormation:
+    return StoredFormation(id=row.id, created_at=_aware(row.created_at), name=row.name, status=row.status,
+                           request=json.loads(row.request_json), controller=json.loads(row.controller_json),
+                           mapping=json.loads(row.mapping_json), metrics=json.loads(row.metrics_json),
+                           pairs=json.loads(row.pairs_json), members=json.loads(row.members_json),
+                           wall_time_s=row.wall_time_s)
 
 
 def _batch(row: BatchRow) -> StoredBatch:
@@ -583,6 +639,86 @@ class Storage:
         with self._write, self._session() as session, session.begin():
             return session.execute(delete(RunRow).where(RunRow.id == run_id)).rowcount > 0
 
+    # --- formations ---------------------------------------------------------------------------
+    def add_formation(self, formation_id: str, *, name: str, status: str, request: dict[str, Any], controller: Any,
+                      mapping: dict[str, Any], metrics: dict[str, Any], pairs: list[dict[str, Any]],
+                      members: Sequence[dict[str, Any]], wall_time_s: float) -> StoredFormation:
+        """Store the row linking a formation's member runs (stored before, e.g. by :meth:`add_run_deferred`).
+
+        Parameters
+        ----------
+        formation_id : str
+            Its id (the same namespace as runs': ``GET /api/runs/{id}`` reads either).
+        name, status : str
+            The formation's name; ``completed``, or ``diverged`` when a member diverged.
+        request : dict
+            The formation's mapping request as flown.
+        controller : str or dict
+            The controller that flew every member (as the request named it).
+        mapping : dict
+            The shared map's summary (feasible, scales, separation).
+        metrics : dict
+            :func:`sim_core.satellite.formation.formation_metrics`.
+        pairs : list of dict
+            Each pair's range series (:func:`server.formations.pair_series`).
+        members : sequence of dict
+            One ``{"index", "run_id", "name", "vehicle", "status"}`` per member run, in member order.
+        wall_time_s : float
+            Time the one batch of all members took (s).
+
+        Returns
+        -------
+        StoredFormation
+            What a later :meth:`get_formation` returns (strict-JSON copies).
+        """
+        request, mapping, metrics, pairs = json_safe(request), json_safe(mapping), json_safe(metrics), json_safe(pairs)
+        controller, members = json_safe(controller), json_safe(list(members))
+        formation = StoredFormation(id=formation_id, created_at=utcnow(), name=name, status=status, request=request,
+                                    controller=controller, mapping=mapping, metrics=metrics, pairs=pairs,
+                                    members=members, wall_time_s=float(wall_time_s))
+        values = dict(id=formation.id, created_at=formation.created_at, name=name, status=status,
+                      request_json=_encode(request), controller_json=_encode(controller), mapping_json=_encode(mapping),
+                      metrics_json=_encode(metrics), pairs_json=_encode(pairs),
+                      members_json=_encode(members), wall_time_s=formation.wall_time_s)
+        with self._write, self.engine.begin() as connection:
+            connection.execute(insert(FormationRow), values)
+        self._wrote(len(values["pairs_json"]) + len(values["metrics_json"]) + len(values["request_json"]))
+        return formation
+
+    def get_formation(self, formation_id: str) -> StoredFormation | None:
+        """The stored formation, or None for an unknown id.
+
+        Parameters
+        ----------
+        formation_id : str
+
+        Returns
+        -------
+        StoredFormation or None
+        """
+        with self._session() as session:
+            row = session.get(FormationRow, formation_id)
+            return _formation(row) if row is not None else None
+
+    def delete_formation(self, formation_id: str) -> bool:
+        """Delete a formation and its member runs; True if it was there.
+
+        Parameters
+        ----------
+        formation_id : str
+
+        Returns
+        -------
+        bool
+        """
+        with self._write, self._session() as session, session.begin():
+            members = session.scalar(select(FormationRow.members_json).where(FormationRow.id == formation_id))
+            if members is None:
+                return False
+            session.execute(delete(RunRow).where(RunRow.id.in_([m["run_id"] for m in json.loads(members)])))
+            session.execute(delete(FormationRow).where(FormationRow.id == formation_id))
+            return True
+
     # --- batches ------------------------------------------------------------------------------
     def add_batch(self, batch_id: str, *, kind: str, spec_json: str, total: int, chunk_size: int,
                   executor: str) -> StoredBatch:
@@ -705,10 +841,21 @@ class Storage:
         and they take at most ``max_mb`` MiB; queued and running batches are never touched, nor is
         the newest item (so the run a client was just answered about is there to read).
 
+        A formation goes as one item with its member runs (it counts as its members' runs and their
+        bytes plus its pair series): a pruned formation leaves no member behind, nor a member its
+        formation.
+
+        Parameters
+        ----------
+        max_items : int, optional
+            Most runs and finished batches kept.
+        max_mb : float, optional
+            Most MiB of series and batch members kept.
+
         Returns
         -------
         list of (kind, id)
-            What was deleted, oldest first (kind ``"run"`` or ``"batch"``).
+            What was deleted, oldest first (kind ``"run"``, ``"formation"`` or ``"batch"``).
         """
         if max_items is None and max_mb is None:
             return []
@@ -721,19 +868,32 @@ class Storage:
                                       .where(BatchRow.status.in_(FINISHED_BATCH_STATES))).all()
             running_bytes = sum(int(member_bytes.get(b, 0) or 0) for b in session.scalars(
                 select(BatchRow.id).where(BatchRow.status.in_(ACTIVE_BATCH_STATES))).all())
-        items = sorted([(_aware(t), "run", i, int(n or 0)) for t, i, n in runs]
-                       + [(_aware(t), "batch", i, int(member_bytes.get(i, 0) or 0)) for t, i in batches])
-        count = len(items)
+            formations = session.execute(select(FormationRow.created_at, FormationRow.id, FormationRow.members_json,
+                                                func.length(FormationRow.pairs_json))).all()
+        run_bytes = {i: int(n or 0) for _, i, n in runs}
+        grouped: list[tuple[datetime, str, str, int, int]] = []  # (time, kind, id, bytes, runs it holds)
+        in_formation: set[str] = set()
+        for t, formation_id, members_json, pairs_bytes in formations:
+            members = [m["run_id"] for m in json.loads(members_json) if m["run_id"] in run_bytes]
+            in_formation.update(members)
+            grouped.append((_aware(t), "formation", formation_id,
+                            sum(run_bytes[m] for m in members) + int(pairs_bytes or 0), len(members)))
+        items = sorted([(_aware(t), "run", i, int(n or 0), 1) for t, i, n in runs if i not in in_formation]
+                       + [(_aware(t), "batch", i, int(member_bytes.get(i, 0) or 0), 1) for t, i in batches]
+                       + grouped)
+        count = sum(item[4] for item in items)
         size = sum(item[3] for item in items) + running_bytes
         limit_bytes = math.inf if max_mb is None else max_mb * 2**20
         limit_items = math.inf if max_items is None else max_items
         deleted: list[tuple[str, str]] = []
-        for _, kind, item_id, nbytes in items[:-1]:  # the newest item (the run just answered) always stays
+        delete_item = {"run": self.delete_run, "formation": self.delete_formation,
+                       "batch": lambda item_id: self.delete_batch(item_id, only_finished=True)}
+        for _, kind, item_id, nbytes, held in items[:-1]:  # the newest item (the run just answered) always stays
             if count <= limit_items and size <= limit_bytes:
                 break
-            if (self.delete_run(item_id) if kind == "run" else self.delete_batch(item_id, only_finished=True)):
+            if delete_item[kind](item_id):
                 deleted.append((kind, item_id))
-            count -= 1
+            count -= held
             size -= nbytes
         return deleted
 

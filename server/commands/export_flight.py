@@ -1,12 +1,19 @@
 """``quadsat export-flight SOURCE --format crazyflie|mavlink|csv --out DIR``: a flight a real quadrotor flies.
 
-SOURCE is a stored run's id (with ``--server URL``) or a JSON file: a mapping request
+SOURCE is a stored run's (or formation's) id (with ``--server URL``) or a JSON file: a mapping request
 ``{satellite, lab, vehicle}`` (its emulation scenario is built and flown first) or a scenario
 (flown first). The scenario's lab reference is fitted with C2 piecewise 7th-order polynomials,
 checked against the safety envelope and written to DIR (see :mod:`sim_core.flight.export`):
 ``trajectory.csv`` (crazyflie), ``setpoints.tlog`` + ``setpoints.csv`` (mavlink), ``setpoints.csv``
 (csv), and ``export.json``. Prints a JSON summary with ``pieces``, ``max_fit_error_m``,
 ``duration_s`` and ``bytes``.
+
+A formation (a mapping request with ``satellites``) writes one flight per vehicle into DIR, each
+file's name starting with the member's index and vehicle (``member0-os4-trajectory.csv``,
+``member1-cf2-setpoints.tlog``, ``member0-os4-export.json``), each header naming it (a ``# vehicle:
+member 0 (os4) …`` line; a ``STATUSTEXT`` first in a ``.tlog``, whose setpoints address MAVLink system
+``member + 1``); it prints ``{"formation", "members": [each member's summary], "out"}``. A
+formation stored on ``--server`` (its id) is exported the same way, from its member runs.
 
 Exit codes: 0 written, 2 bad input (unknown format, missing file or run, invalid JSON), 1 refused by
 the safety envelope (the reasons on stderr; ``--force`` writes it with a warning in its header) or
@@ -118,11 +125,27 @@ def fetch_run(server: str, run_id: str, token: str | None) -> dict[str, Any]:
         raise Unreachable(f"cannot reach {server}: {getattr(exc, 'reason', exc)}") from None
 
 
-def tracking_report(scenario: Scenario) -> dict[str, Any]:
-    """Fly the scenario; the worst and RMS distance between flown and reference positions, and its emulation verdict."""
+def tracking_report(scenario: Scenario, flown: Any = None) -> dict[str, Any]:
+    """Fly the scenario (unless ``flown`` is its run already); the worst and RMS distance between
+    flown and reference positions, and its emulation verdict.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario exported.
+    flown : RunResult, optional
+        Its run (e.g. a formation member's, flown with the others as one batch).
+
+    Returns
+    -------
+    dict
+        ``max_position_error_m``, ``rms_position_error_m``, ``diverged`` and, for an emulation,
+        ``emulation`` (mode, verdict, errors).
+    """
     from sim_core.simulate import simulate
 
-    flown = simulate(scenario)
+    if flown is None:
+        flown = simulate(scenario)
     distance = np.linalg.norm(flown.states[:, :3] - flown.reference[:, :3], axis=1)
     finite = distance[np.isfinite(distance)]
     report: dict[str, Any] = {
@@ -137,13 +160,27 @@ def tracking_report(scenario: Scenario) -> dict[str, Any]:
     return report
 
 
-def load_source(args: argparse.Namespace) -> tuple[Scenario, dict[str, Any]]:
-    """The scenario SOURCE names and what is known about its flight (run id, simulated tracking)."""
+def load_source(args: argparse.Namespace, body: dict[str, Any] | None = None) -> tuple[Scenario, dict[str, Any]]:
+    """The scenario SOURCE names and what is known about its flight (run id, simulated tracking).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+    body : dict, optional
+        The run ``--server`` already answered for SOURCE (else it is fetched).
+
+    Returns
+    -------
+    scenario : Scenario
+    info : dict
+    """
     from sim_core.scenario import load_scenario
 
     token = args.token or os.environ.get("QUADSAT_API_TOKEN")
     if args.server:
-        body = fetch_run(args.server, args.source, token)
+        if body is None:
+            body = fetch_run(args.server, args.source, token)
         scenario = load_scenario(body["scenario"])
         metrics = body.get("metrics") or {}
         info: dict[str, Any] = {"run_id": args.source, "server": args.server}
@@ -185,13 +222,154 @@ def _scenario_of(args: argparse.Namespace, data: dict[str, Any]) -> tuple[Scenar
     return scenario, info
 
 
+def formation_source(args: argparse.Namespace) -> Any:
+    """The formation request SOURCE holds, or None for any other source (a run id, a single request, a scenario)."""
+    from sim_core.satellite.request import MappingRequest
+
+    if args.server or args.source == "-" or not Path(args.source).is_file():
+        return None
+    data = read_json(args.source)
+    if not (isinstance(data, dict) and "satellites" in data and "reference" not in data):
+        return None
+    try:
+        request = MappingRequest.model_validate(data)
+    except ValidationError as exc:
+        raise InvalidSource(exc, data) from None
+    return request if request.is_formation else None
+
+
+def export_formation(args: argparse.Namespace, request: Any, options: FlightExportOptions) -> dict[str, Any]:
+    """Export every member of a formation into ``args.out``, one flight per vehicle.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``--format``, ``--out``, ``--controller``, ``--no-fly``).
+    request : MappingRequest
+        The formation request.
+    options : FlightExportOptions
+        Fit and frame options, the same for every member.
+
+    Returns
+    -------
+    dict
+        ``{"formation", "out", "members": [each member's export summary with its simulated tracking]}``.
+
+    Raises
+    ------
+    MemberRefused
+        A member's flight leaves the safety envelope (and ``--force`` is off).
+    """
+    from server.formations import vehicle_name
+    from sim_core.flight.envelope import EnvelopeViolation
+    from sim_core.flight.export import FlightVehicle, export_flight
+    from sim_core.satellite.formation import fly_formation, formation_scenarios, member_requests
+
+    try:
+        scenarios = formation_scenarios(request, controller=args.controller)
+    except (ValidationError, ParameterError) as exc:
+        raise InvalidSource(exc, None) from None
+    runs = [None] * len(scenarios) if args.no_fly else fly_formation(request, controller=args.controller).runs
+    name = " + ".join(s.name for s in request.satellites)
+    members = []
+    for index, (member, scenario, flown) in enumerate(zip(member_requests(request), scenarios, runs)):
+        vehicle = FlightVehicle(index, vehicle_name(member), name)
+        try:
+            export = export_flight(scenario, args.format, args.out, options, vehicle)
+        except EnvelopeViolation as exc:
+            raise MemberRefused(index, vehicle.vehicle, exc) from None
+        summary = dict(export.summary)
+        if flown is not None:
+            summary["simulated_tracking"] = tracking_report(scenario, flown)
+        members.append(summary)
+    out: dict[str, Any] = {"formation": name, "source": "formation request", "out": str(Path(args.out).resolve()),
+                           "emulation_mode": request.lab.emulation_mode, "members": members}
+    if request.lab.emulation_mode == "in_the_loop":
+        out["note"] = ("each export is its member's planned lab trajectory (what replay mode tracks); the "
+                       "satellites' in-the-loop GNC does not run on the vehicles")
+    return out
+
+
+def export_stored_formation(args: argparse.Namespace, body: dict[str, Any], options: FlightExportOptions) -> dict[str, Any]:
+    """Export every member of a formation stored on ``--server`` (``GET /api/runs/{id}`` answered a formation).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``--server``, ``--token``, ``--format``, ``--out``).
+    body : dict
+        The formation as the server answered it (``kind: "formation"``, ``members``).
+    options : FlightExportOptions
+        Fit and frame options, the same for every member.
+
+    Returns
+    -------
+    dict
+        ``{"formation", "formation_id", "server", "out", "members": [each member's export summary
+        with its ``run_id``]}``.
+
+    Raises
+    ------
+    MemberRefused
+        A member's flight leaves the safety envelope (and ``--force`` is off).
+    """
+    from sim_core.flight.envelope import EnvelopeViolation
+    from sim_core.flight.export import FlightVehicle, export_flight
+    from sim_core.scenario import load_scenario
+
+    token = args.token or os.environ.get("QUADSAT_API_TOKEN")
+    members = []
+    for member in body["members"]:
+        run = fetch_run(args.server, member["run_id"], token)
+        vehicle = FlightVehicle(int(member["index"]), str(member["vehicle"]), str(body["name"]))
+        try:
+            export = export_flight(load_scenario(run["scenario"]), args.format, args.out, options, vehicle)
+        except EnvelopeViolation as exc:
+            raise MemberRefused(vehicle.member, vehicle.vehicle, exc) from None
+        summary = {**export.summary, "run_id": member["run_id"]}
+        emulation = (run.get("metrics") or {}).get("emulation")
+        if isinstance(emulation, dict):
+            summary["emulation"] = {k: emulation[k] for k in ("mode", "verdict", "max_error_percent") if k in emulation}
+        members.append(summary)
+    return {"formation": body["name"], "formation_id": body["id"], "server": args.server,
+            "out": str(Path(args.out).resolve()), "members": members}
+
+
+class MemberRefused(Exception):
+    """A formation member's flight leaves the safety envelope."""
+
+    def __init__(self, member: int, vehicle: str, violation: Exception) -> None:
+        super().__init__(f"member {member} ({vehicle})")
+        self.member, self.vehicle, self.violation = member, vehicle, violation
+
+
+def _refused(report: Any, who: str = "") -> int:
+    print(f"refused: the flight{who} leaves the safety envelope:", file=sys.stderr)
+    for check in report.violations:
+        print(f"  {check.name}: {check.reason}", file=sys.stderr)
+    print("(--force writes it anyway, with these warnings in the file header)", file=sys.stderr)
+    return REFUSED
+
+
 def run(args: argparse.Namespace) -> int:
     from sim_core.flight.envelope import EnvelopeViolation
     from sim_core.flight.export import export_flight
 
     try:
         options = options_from(args)
-        scenario, info = load_source(args)
+        formation = formation_source(args)
+        stored = None
+        if formation is None and args.server:
+            stored = fetch_run(args.server, args.source, args.token or os.environ.get("QUADSAT_API_TOKEN"))
+        if formation is not None or (stored is not None and stored.get("kind") == "formation"):
+            written = (export_formation(args, formation, options) if formation is not None
+                       else export_stored_formation(args, stored, options))
+            for member in written["members"]:
+                for warning in member["warnings"]:
+                    print(f"warning: member {member['member']}: {warning}", file=sys.stderr)
+            write_json(written, None)
+            return 0
+        scenario, info = load_source(args, stored)
         export = export_flight(scenario, args.format, args.out, options)
     except InvalidSource as exc:
         return report_bad_input(exc.error, exc.body)
@@ -201,11 +379,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return REFUSED
     except EnvelopeViolation as exc:
-        print("refused: the flight leaves the safety envelope:", file=sys.stderr)
-        for check in exc.report.violations:
-            print(f"  {check.name}: {check.reason}", file=sys.stderr)
-        print("(--force writes it anyway, with these warnings in the file header)", file=sys.stderr)
-        return REFUSED
+        return _refused(exc.report)
+    except MemberRefused as exc:
+        return _refused(exc.violation.report, f" of member {exc.member} ({exc.vehicle})")
     except OSError as exc:
         return report_bad_input(ParameterError("out", f"cannot write there: {exc.strerror}"))
     for warning in export.summary["warnings"]:
