@@ -21,13 +21,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from server.schemas import json_safe
-from sim_core.controllers import ControllerSettings
-from sim_core.controllers.registry import with_capability
+from sim_core.satellite.formation_batch import EmulationController, name_or_settings_schema
 from sim_core.satellite.request import MappingRequest
 from sim_core.scenario import MAX_PHYSICS_RATE_HZ
-
-EmulationControllerName = Literal[with_capability("satellite_emulation")]  # type: ignore[valid-type]
-"""The controller types that can fly a satellite emulation (they take the lab's tilt limit)."""
 
 PAIR_SERIES_POINTS = 501
 """Most samples of each pair's range series in an API answer and its stored row (evenly thinned, the last
@@ -40,8 +36,9 @@ class FormationRunRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     formation: MappingRequest = Field(..., description="A mapping request with `satellites` (two or more; "
                                       "optionally `vehicles` and `plants`, one per satellite).")
-    controller: EmulationControllerName | ControllerSettings = Field(
-        "integral_lqr", description="The controller every member's quadrotor flies: a type name or its settings.")
+    controller: EmulationController = Field(
+        "integral_lqr", description="The controller every member's quadrotor flies: a type name or its settings.",
+        json_schema_extra=name_or_settings_schema, validate_default=True)
     name: str | None = Field(None, min_length=1, max_length=200, description="The formation's name (default: its "
                              "satellites' names).")
     physics_rate_hz: float | None = Field(None, gt=0, le=MAX_PHYSICS_RATE_HZ,

@@ -21,17 +21,55 @@ approach (mean, std, min, max, percentiles).
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, model_validator
 
 from sim_core.controllers import ControllerSettings
+from sim_core.controllers.registry import with_capability
 from sim_core.errors import ParameterError
 from sim_core.satellite.formation import formation_metrics, formation_scenarios, member_seed
 from sim_core.satellite.request import MappingRequest
 from sim_core.scenario import MAX_PHYSICS_RATE_HZ, Scenario
 from sim_core.simulate import build_controller, simulate_batch
 from sim_core.uncertainty import MonteCarloSpec, _draw_plants, member_record_every, summarize
+
+def _settings_of_name(value: Any) -> Any:
+    """A controller given by its type name as the settings of that type (its defaults).
+
+    Parameters
+    ----------
+    value : any
+        A controller type name, or controller settings.
+
+    Returns
+    -------
+    any
+        ``{"type": value}`` for a name; anything else as it came.
+    """
+    return {"type": value} if isinstance(value, str) else value
+
+
+def name_or_settings_schema(schema: dict[str, Any]) -> None:
+    """Publish a controller field as either a satellite-emulation controller's type name or its settings.
+
+    Parameters
+    ----------
+    schema : dict
+        The field's JSON schema (the settings' tagged union), changed in place into
+        ``anyOf: [{enum of the names}, <the settings>]`` (default and description kept outside).
+    """
+    inner = {k: v for k, v in schema.items() if k not in ("default", "description", "title")}
+    for key in list(inner):
+        schema.pop(key)
+    schema["anyOf"] = [{"type": "string", "enum": list(with_capability("satellite_emulation")),
+                        "description": "A controller type: its default settings."}, inner]
+
+
+EmulationController = Annotated[ControllerSettings, BeforeValidator(_settings_of_name)]
+"""A satellite emulation's controller: its type name (``"integral_lqr"``) or its settings. A name
+becomes that type's settings before the tagged union validates it, so an error names the field once
+(a plain union of a name and the settings would list both forms' complaints)."""
 
 FORMATION_LABELS = ("formation_verdict",)
 """String metrics of a draw counted by :func:`summarize_formation_draws` (besides each member's and pair's verdict)."""
@@ -42,8 +80,9 @@ class FormationBatchSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     formation: MappingRequest = Field(..., description="A mapping request with `satellites` (two or more).")
-    controller: str | ControllerSettings = Field("integral_lqr", description="Every member's controller: a type name "
-                                                 "or its settings (designed for the nominal member).")
+    controller: EmulationController = Field("integral_lqr", description="Every member's controller: a type name "
+                                            "or its settings (designed for the nominal member).",
+                                            json_schema_extra=name_or_settings_schema, validate_default=True)
     physics_rate_hz: float | None = Field(None, gt=0, le=MAX_PHYSICS_RATE_HZ, description="RK4 rate of every member (Hz).")
     monte_carlo: MonteCarloSpec = Field(..., description="`runs` draws of the formation; every distribution is drawn "
                                         "for every member of every draw.")
