@@ -37,8 +37,8 @@ formation metrics, the pairs' range series and the member run ids in member orde
 (:meth:`Storage.add_formation`). The ``runs`` table is unchanged, so a database written before
 formations existed opens as it is (the new table is created beside it). Deleting a formation
 deletes its member runs, and retention (:meth:`Storage.prune`) takes a formation with its member
-runs as one item; a member run deleted on its own (``DELETE /api/runs/{member id}``) leaves the
-formation's row, whose ``members`` then name a run that is gone.
+runs as one item; a member run is not deleted on its own (``DELETE /api/runs/{member id}`` answers
+409, :meth:`Storage.formation_of_run`), so a formation's ``members`` always name stored runs.
 """
 from __future__ import annotations
 
@@ -699,6 +699,28 @@ class Storage:
         with self._session() as session:
             row = session.get(FormationRow, formation_id)
             return _formation(row) if row is not None else None
+
+    def formation_of_run(self, run_id: str) -> tuple[str, int] | None:
+        """The formation a run is a member of, and its member index (None: a run of its own).
+
+        Parameters
+        ----------
+        run_id : str
+
+        Returns
+        -------
+        tuple of (str, int) or None
+            The formation's id and the run's member index.
+        """
+        pattern = "%" + run_id.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
+        with self._session() as session:
+            rows = session.execute(select(FormationRow.id, FormationRow.members_json)
+                                   .where(FormationRow.members_json.like(pattern, escape="\\"))).all()
+        for formation_id, members in rows:
+            for index, member in enumerate(json.loads(members)):
+                if member.get("run_id") == run_id:
+                    return formation_id, int(member.get("index", index))
+        return None
 
     def delete_formation(self, formation_id: str) -> bool:
         """Delete a formation and its member runs; True if it was there.

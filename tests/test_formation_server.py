@@ -279,6 +279,21 @@ def test_deleting_the_formation_deletes_its_member_runs(app_client):
     assert all(client.get(f"/api/runs/{run_id}").status_code == 404 for run_id in body["member_run_ids"])
 
 
+def test_a_member_run_is_not_deleted_on_its_own(app_client):
+    """A formation's pairs are judged on its member runs: deleting one alone would leave the stored
+    formation pointing at a run that is gone (its series then answered 503). 409, and nothing changes."""
+    client, _ = app_client
+    body = client.post("/api/runs", json={"formation": short_formation(), "physics_rate_hz": RATE_HZ}).json()
+    member = body["member_run_ids"][1]
+    answer = client.delete(f"/api/runs/{member}")
+    assert answer.status_code == 409
+    assert body["id"] in answer.json()["detail"] and answer.json()["errors"][0]["field"] == "run_id"
+    assert client.get(f"/api/runs/{member}").status_code == 200
+    assert client.get(f"/api/runs/{body['id']}").json()["member_run_ids"] == body["member_run_ids"]
+    assert client.get(f"/api/runs/{body['id']}/series").status_code == 200
+    assert client.delete(f"/api/runs/{body['id']}").status_code == 204
+
+
 def test_the_openapi_document_publishes_both_bodies_of_post_runs(app_client):
     client, _ = app_client
     spec = client.get("/openapi.json").json()

@@ -464,9 +464,16 @@ def get_series(run_id: str, format: Literal["json", "csv"] = Query("json", descr
     return Response(json.dumps(body, allow_nan=False, separators=(",", ":")), media_type="application/json")
 
 
-@router.delete("/{run_id}", status_code=204, responses=NOT_FOUND, summary="Delete a stored run")
+@router.delete("/{run_id}", status_code=204, summary="Delete a stored run",
+               responses={**NOT_FOUND, 409: {"model": ErrorResponse, "description": "A formation's member run: delete the formation."}})
 def delete_run(run_id: str, state: AppState = Depends(get_state)) -> Response:
-    """Delete a run; a formation's id deletes the formation and its member runs."""
+    """Delete a run; a formation's id deletes the formation and its member runs. A member run of a
+    formation is not deleted on its own (409): the formation's pairs are judged on it."""
+    owner = state.storage.formation_of_run(run_id)
+    if owner is not None:
+        message = (f"run {run_id} is member {owner[1]} of formation {owner[0]}: delete the formation "
+                   f"(DELETE /api/runs/{owner[0]}), which deletes its member runs")
+        raise RequestError(409, message, [{"field": "run_id", "message": message}])
     if not state.storage.delete_run(run_id) and not state.storage.delete_formation(run_id):
         raise not_found("run", run_id)
     return Response(status_code=204)
