@@ -25,7 +25,8 @@ from sim_core.simulate import simulate, simulate_batch
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "satellite"
 
 
-def _median_s(fn, repeat: int) -> float:
+def median_s(fn, repeat: int) -> float:
+    """Median wall time (s) of ``repeat`` calls of ``fn`` after one warm-up call."""
     fn()  # warm up
     times = []
     for _ in range(repeat):
@@ -42,11 +43,11 @@ def main() -> None:
     args = parser.parse_args()
     request = MappingRequest.model_validate(json.loads((EXAMPLES / f"{args.example}.json").read_text()))
     scenarios = formation_scenarios(request)
-    batch = _median_s(lambda: simulate_batch(scenarios).metrics, args.repeat)
-    separate = _median_s(lambda: [simulate(s).metrics for s in scenarios], args.repeat)
-    whole = _median_s(lambda: fly_formation(request), args.repeat)
+    batch = median_s(lambda: simulate_batch(scenarios).metrics, args.repeat)
+    separate = median_s(lambda: [simulate(s).metrics for s in scenarios], args.repeat)
+    whole = median_s(lambda: fly_formation(request), args.repeat)
     members = member_requests(request)
-    single = _median_s(lambda: [simulate(emulation_scenario(m, "integral_lqr")).metrics for m in members], args.repeat)
+    single = median_s(lambda: [simulate(emulation_scenario(m, "integral_lqr")).metrics for m in members], args.repeat)
     print(f"{args.example}: {len(scenarios)} members, {scenarios[0].duration_s:g} s lab flight each")
     print(f"  one batch (simulate_batch + metrics)   {batch:8.3f} s")
     print(f"  one simulate per member (+ metrics)    {separate:8.3f} s   batch / separate = {batch / separate:.3f}")

@@ -30,17 +30,9 @@ from sim_core.satellite.formation import fly_formation, formation_scenarios
 from sim_core.satellite.formation_batch import FormationBatchSpec, run_formation_chunk
 from sim_core.satellite.request import MappingRequest
 
+from bench_formation import median_s  # bench/ is the script's directory
+
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "satellite"
-
-
-def _median_s(fn, repeat: int) -> float:
-    fn()  # warm up
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
 
 
 def main() -> None:
@@ -65,11 +57,11 @@ def main() -> None:
                 response = client.post("/api/runs", json=scenario)
                 assert response.status_code == 201, response.text
 
-        formation_s = _median_s(formation, args.repeat)
-        singles_s = _median_s(one_by_one, args.repeat)
+        formation_s = median_s(formation, args.repeat)
+        singles_s = median_s(one_by_one, args.repeat)
     spec = FormationBatchSpec.model_validate({"formation": data, "monte_carlo": {"runs": args.draws, "seed": 1}})
-    chunk_s = _median_s(lambda: run_formation_chunk(spec, 0, args.draws), args.repeat)
-    separate_s = _median_s(lambda: [fly_formation(request) for _ in range(args.draws)], args.repeat)
+    chunk_s = median_s(lambda: run_formation_chunk(spec, 0, args.draws), args.repeat)
+    separate_s = median_s(lambda: [fly_formation(request) for _ in range(args.draws)], args.repeat)
     print(f"{args.example}: {len(members)} members, {members[0]['duration_s']:.1f} s lab flight, "
           f"median of {args.repeat}")
     print(f"  POST /api/runs formation          {formation_s * 1e3:9.1f} ms")
