@@ -1,6 +1,9 @@
 // Monte Carlo batch panel: the spec (runs, seed, one distribution per plant scale factor), a
 // progress bar while the server runs it, then box plots (from the summary) and histograms (from
-// the members' metrics) of the main metrics.
+// the members' metrics) of the main metrics. When the form holds a formation the same spec is the
+// formation Monte Carlo (POST /api/batches with `formation`): each draw flies every member, and the
+// results are per draw: the formation verdicts, the closest approach (orbit), the smallest lab
+// separation against the limit and the worst pair's range error.
 
 import { api, ApiError } from "./api.js";
 import { splitPath } from "./form.js";
@@ -72,6 +75,47 @@ function verdictCounts(members) {
   return p;
 }
 
+/** The metrics of a formation draw the panel plots: [key in the stored draw, label, unit]. */
+export const FORMATION_METRICS = [
+  ["closest_approach_m", "closest approach of any pair (orbit)", "m"],
+  ["min_lab_separation_m", "smallest separation of any pair (lab)", "m"],
+  ["max_range_error_percent", "worst pair's range error against the twins", "%"],
+];
+
+const FORMATION_VERDICTS = ["faithful", "degraded", "failed"];
+const FORMATION_VERDICT_CLASS = { faithful: "ok", degraded: "warn", failed: "bad" };
+
+/** "faithful 2 · degraded 1 · failed 0" of a formation Monte Carlo's draws. */
+function formationVerdictCounts(draws) {
+  const counts = {};
+  for (const d of draws) {
+    const v = d.metrics && d.metrics.formation_verdict;
+    if (v) counts[v] = (counts[v] || 0) + 1;
+  }
+  const p = document.createElement("p");
+  p.id = "batch-verdicts";
+  p.dataset.formation = "true";
+  p.append("Formation verdicts (one per draw): ");
+  for (const v of [...FORMATION_VERDICTS, ...Object.keys(counts).filter((k) => !FORMATION_VERDICTS.includes(k))]) {
+    const span = document.createElement("span");
+    span.className = `verdict ${FORMATION_VERDICT_CLASS[v] || "warn"}`;
+    span.dataset.verdict = v;
+    span.textContent = `${v} ${counts[v] || 0}`;
+    p.append(span, " ");
+  }
+  return p;
+}
+
+/** The pair ("i-j", 0-based) with the largest range error of a draw, and that error (%). */
+function worstPair(metrics) {
+  let worst = null;
+  for (const [key, pair] of Object.entries(metrics.pairs || {})) {
+    const e = pair && pair.max_range_error_percent;
+    if (Number.isFinite(e) && (!worst || e > worst.error)) worst = { key, error: e };
+  }
+  return worst;
+}
+
 /**
  * Seconds left at the rate of the recent progress samples ([seconds, members]); null until the
  * members move (a pool starting up is no rate).
@@ -102,6 +146,10 @@ export class BatchPanel {
     this.boxes = root.querySelector("#batch-box");
     this.hists = root.querySelector("#batch-histograms");
     this.inputs = {};
+    this.note = document.createElement("p");
+    this.note.id = "batch-formation-note";
+    this.note.className = "muted hidden";
+    this.fieldsBox.before(this.note);
     this.build();
     this.button.addEventListener("click", () => this.start());
     this.cancelButton.addEventListener("click", () => this.cancel());
@@ -192,6 +240,21 @@ export class BatchPanel {
     }
   }
 
+  /**
+   * Say on the tab whether a batch is one satellite's or the formation's (each draw flies every
+   * member); the formation's body (without `monte_carlo`), or null for one satellite.
+   */
+  showMode() {
+    const formation = this.ctx.formationBatch ? this.ctx.formationBatch() : null;
+    const n = formation ? this.ctx.memberCount() : 1;
+    this.note.classList.toggle("hidden", !formation);
+    this.note.textContent = formation
+      ? `Formation Monte Carlo: each draw flies every member (${n} quadrotors, each with its own drawn quadrotor and satellite); the results are per draw.`
+      : "";
+    this.root.dataset.formation = String(!!formation);
+    return formation;
+  }
+
   /** ``{monte_carlo}`` from the inputs (numbers parsed; text left as is for the server to name). */
   spec() {
     const num = (text) => {
@@ -237,13 +300,17 @@ export class BatchPanel {
       this.state.textContent = "fix the form first (fields marked in red)";
       return;
     }
-    const spec = { ...this.spec(), scenario };
+    const formation = this.showMode();
+    const spec = formation ? { ...formation, ...this.spec() } : { ...this.spec(), scenario };
     this.lastSpec = spec;
+    this.unit = formation ? "draws" : "runs";
     this.button.disabled = true;
     this.boxes.replaceChildren();
     this.hists.replaceChildren();
     this.progress.value = 0;
     this.root.querySelector("#batch-scatter")?.replaceChildren();
+    this.root.querySelector("#batch-member")?.remove();
+    this.root.querySelector("#batch-draws")?.remove();
     this.state.textContent = "queueing…";
     this.root.dataset.state = "busy";
     try {
@@ -256,7 +323,7 @@ export class BatchPanel {
       this.root.dataset.state = "error";
       if (err instanceof ApiError && err.errors.length) {
         for (const e of err.errors) {
-          if (e.field.startsWith("scenario")) this.ctx.showScenarioError(e.field.replace(/^scenario\.?/, ""), e.message);
+          if (e.field.startsWith("scenario") && !formation) this.ctx.showScenarioError(e.field.replace(/^scenario\.?/, ""), e.message);
           else if (!this.showError(e.field, e.message)) this.errors.append(Object.assign(document.createElement("div"), { textContent: `${e.field}: ${e.message}` }));
         }
         this.state.textContent = `the server refused the batch (${err.status})`;
@@ -291,8 +358,8 @@ export class BatchPanel {
       const left = timeLeft(samples, b.total);
       const computing = b.members_in_progress > 0 ? ` (+${fmtNumber(b.members_in_progress)} in flight)` : "";
       const starting = ["queued", "running"].includes(b.status) && !moving;
-      this.state.textContent = `${b.status}: ${b.done} / ${b.total} runs${computing} · ${fmtNumber(elapsed)} s elapsed`
-        + `${starting ? ` · starting the ${b.executor} workers and the first chunk of ${b.chunk_size ?? "?"} runs` : left != null ? ` · about ${fmtNumber(left)} s left` : ""}`
+      this.state.textContent = `${b.status}: ${b.done} / ${b.total} ${this.unit || "runs"}${computing} · ${fmtNumber(elapsed)} s elapsed`
+        + `${starting ? ` · starting the ${b.executor} workers and the first chunk of ${b.chunk_size ?? "?"} ${this.unit || "runs"}` : left != null ? ` · about ${fmtNumber(left)} s left` : ""}`
         + ` (${b.executor} executor)`;
       if (["done", "failed", "cancelled"].includes(b.status)) {
         if (b.status === "failed") this.state.textContent += ` — ${b.error || "failed"}`;
@@ -311,12 +378,21 @@ export class BatchPanel {
     }
   }
 
-  async showDistributions(batch) {
+  async fetchMembers(batch) {
     const members = [];
     for (let offset = 0; ; offset += 1000) {
       const page = await api.get(`/api/batches/${batch.id}/runs?offset=${offset}&limit=1000`);
       members.push(...page.items);
       if (members.length >= page.total || !page.items.length) break;
+    }
+    return members;
+  }
+
+  async showDistributions(batch) {
+    const members = await this.fetchMembers(batch);
+    if (batch.kind === "formation_monte_carlo") {
+      this.showFormationDraws(batch, members);
+      return;
     }
     const lengthScale = this.ctx.lengthScale();
     const rows = members.map((m) => derive(m.metrics, lengthScale));
@@ -350,6 +426,79 @@ export class BatchPanel {
     });
     await this.showScatter(batch, members, rows, list[0]);
     this.showMemberPicker(batch, members, rows, list[0]);
+  }
+
+  /**
+   * A formation Monte Carlo's draws (each stored member is one draw whose metrics are the
+   * formation's): the verdict counts, box plots and histograms of the closest approach (orbit),
+   * the smallest lab separation (against the limit) and the worst pair's range error, and a table
+   * of the draws.
+   */
+  showFormationDraws(batch, draws) {
+    const summary = batch.summary || {};
+    const rows = draws.map((d) => d.metrics || {});
+    const limit = this.ctx.separationLimit ? this.ctx.separationLimit() : null;
+    const faithful = summary.faithful ? summary.faithful.fraction_true : rows.filter((r) => r.formation_verdict === "faithful").length / Math.max(1, rows.length);
+    const head = document.createElement("p");
+    head.id = "batch-summary";
+    head.textContent = `${draws.length} draws of the formation (each flies every member) · ${fmtNumber(100 * faithful)} % faithful`;
+    this.boxes.replaceChildren(head, formationVerdictCounts(draws));
+    const seps = rows.map((r) => r.min_lab_separation_m).filter(Number.isFinite);
+    if (limit != null) {
+      const below = seps.filter((v) => v < limit).length;
+      const p = document.createElement("p");
+      p.id = "batch-separation";
+      p.dataset.below = String(below);
+      p.className = `verdict ${below ? "bad" : "ok"}`;
+      p.textContent = `Lab separation limit ${fmtNumber(limit)} m: ${below} of ${seps.length} draws came closer`
+        + (seps.length ? ` (smallest ${fmtNumber(Math.min(...seps))} m)` : "");
+      this.boxes.append(p);
+    }
+    const entries = [];
+    for (const [key, label, unit] of FORMATION_METRICS) {
+      const s = summary[key];
+      const q = s && Number.isFinite(s.p50) ? s : quantiles(rows.map((r) => r[key]));
+      if (q) entries.push({ label: `${label} (${unit})`, ...q });
+    }
+    const boxHost = document.createElement("div");
+    this.boxes.append(boxHost);
+    boxPlots(boxHost, { title: "Distribution over the draws (box 25–75 %, whiskers 5–95 %, red median, dot mean)", entries });
+    this.hists.replaceChildren();
+    FORMATION_METRICS.forEach(([key, label, unit], i) => {
+      const d = document.createElement("div");
+      d.className = "plot-box";
+      d.dataset.metric = key;
+      this.hists.append(d);
+      const title = key === "min_lab_separation_m" && limit != null ? `${label}, limit ${fmtNumber(limit)} m` : label;
+      histogram(d, { title, unit, values: rows.map((r) => r[key]), color: COLORS[i % COLORS.length] });
+    });
+    // One row per draw: its verdict, closest approach, smallest lab separation, worst pair.
+    const box = document.createElement("div");
+    box.id = "batch-draws";
+    box.className = "table-scroll";
+    const table = document.createElement("table");
+    table.className = "distributions";
+    const headRow = table.createTHead().insertRow();
+    for (const h of ["draw", "formation verdict", "closest approach (orbit m)", "smallest lab separation (m)", "worst pair", "its range error (%)"]) {
+      headRow.append(Object.assign(document.createElement("th"), { textContent: h }));
+    }
+    const body = table.createTBody();
+    draws.forEach((d, k) => {
+      const r = rows[k];
+      const worst = worstPair(r);
+      const tr = body.insertRow();
+      tr.dataset.draw = String(d.index);
+      tr.dataset.verdict = r.formation_verdict || "";
+      const pairName = worst ? worst.key.split("-").map((m) => Number(m) + 1).join(" – ") : "–";
+      const cells = [String(d.index), r.formation_verdict || "–", fmtNumber(r.closest_approach_m), fmtNumber(r.min_lab_separation_m),
+        worst ? `members ${pairName}` : "–", worst ? fmtNumber(worst.error) : "–"];
+      for (const c of cells) tr.insertCell().textContent = c;
+      const v = tr.cells[1];
+      v.className = `verdict ${FORMATION_VERDICT_CLASS[r.formation_verdict] || ""}`;
+      if (limit != null && r.min_lab_separation_m < limit) tr.cells[3].classList.add("bad");
+    });
+    box.append(table);
+    this.hists.after(box);
   }
 
   /** Pick a member (the worst by the main metric is proposed) and fly it again for the live view. */

@@ -93,6 +93,10 @@ class App {
       completeController: (controller) => this.completeController(controller),
       showScenarioError: (field, message) => this.showErrors([{ field, message }]),
       lengthScale: () => (this.mapping ? this.mapping.length_scale : null),
+      // A formation's Monte Carlo body (every member flown in every draw), null for one satellite.
+      formationBatch: () => (this.isFormation ? this.formationBatchBody() : null),
+      memberCount: () => this.members.length,
+      separationLimit: () => (this.mapping && Number.isFinite(this.mapping.min_separation_m) ? this.mapping.min_separation_m : null),
     };
     this.compare = new ComparePanel($("#tab-compare"), ctx);
     this.history = new HistoryPanel($("#tab-history"), { openRun: (id) => this.openRun(id) });
@@ -829,6 +833,18 @@ class App {
     this.revealResults();
   }
 
+  /**
+   * The formation Monte Carlo's body but its `monte_carlo` (POST /api/batches, FormationBatchSpec):
+   * the formation as runFormation flies it, every member's controller and physics rate.
+   */
+  formationBatchBody(doc = this.form.read()) {
+    const formation = { ...this.formationRequest(doc), plant: doc.plant, satellite_controller: doc.reference.satellite_controller };
+    if (doc.disturbances !== undefined) formation.disturbances = doc.disturbances;
+    const body = { formation, controller: doc.controller };
+    if (doc.physics_rate_hz != null) body.physics_rate_hz = doc.physics_rate_hz;
+    return body;
+  }
+
   /** Show a stored formation (its answer from POST or GET /api/runs): every member's series fetched. */
   async showFormationRun(run, mapping) {
     this.results.busy("loading the members' series…");
@@ -995,6 +1011,7 @@ class App {
   selectTab(name) {
     if (name === "history") this.history.refresh();
     if (name === "tuning") this.tuning.buildParameters(); // what the form's controller settings make tunable
+    if (name === "batch") this.batch.showMode(); // one satellite's batch, or the formation's draws
     for (const b of document.querySelectorAll(".tabs [role=tab]")) {
       b.setAttribute("aria-selected", String(b.dataset.tab === name));
       b.tabIndex = b.dataset.tab === name ? 0 : -1;
