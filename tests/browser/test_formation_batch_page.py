@@ -84,3 +84,25 @@ def test_formation_monte_carlo_from_the_tab_flies_every_member_per_draw(page, op
     assert int(page.get_attribute("#batch-separation", "data-below")) == below
     # The single-satellite extras (scatter against a factor, fly-a-member) are not drawn for draws.
     assert page.locator("#batch-member").count() == 0
+
+
+def test_the_tab_says_it_flies_a_formation_only_while_the_form_holds_one(page, open_form):
+    """One satellite: today's tab (no formation line, the scenario posted); a second member turns the
+    line on and the posted body into the formation's; removing it turns both back."""
+    open_form(page)
+    settle(page)
+    page.click("button[data-tab=batch]")
+    note = page.locator("#batch-formation-note")
+    assert not note.is_visible() and page.get_attribute("#tab-batch", "data-formation") == "false"
+    count = mapping_updates(page)
+    page.click("#member-add")
+    wait_mapping_after(page, count)
+    assert note.is_visible() and "(2 quadrotors" in note.inner_text()
+    assert page.get_attribute("#tab-batch", "data-formation") == "true"
+    body = page.evaluate("() => window.quadsat.batch.ctx.formationBatch()")
+    assert len(body["formation"]["satellites"]) == 2 and "controller" in body
+    count = mapping_updates(page)
+    page.click("#member-list .member[data-member='1'] .member-remove")
+    wait_mapping_after(page, count)
+    settle(page)
+    assert not note.is_visible() and page.get_attribute("#tab-batch", "data-formation") == "false"

@@ -151,6 +151,7 @@ export class BatchPanel {
     this.note.className = "muted hidden";
     this.fieldsBox.before(this.note);
     this.build();
+    this.showMode();
     this.button.addEventListener("click", () => this.start());
     this.cancelButton.addEventListener("click", () => this.cancel());
   }
@@ -242,11 +243,11 @@ export class BatchPanel {
 
   /**
    * Say on the tab whether a batch is one satellite's or the formation's (each draw flies every
-   * member); the formation's body (without `monte_carlo`), or null for one satellite.
+   * member); true for a formation.
    */
   showMode() {
-    const formation = this.ctx.formationBatch ? this.ctx.formationBatch() : null;
-    const n = formation ? this.ctx.memberCount() : 1;
+    const n = this.ctx.memberCount ? this.ctx.memberCount() : 1;
+    const formation = n > 1;
     this.note.classList.toggle("hidden", !formation);
     this.note.textContent = formation
       ? `Formation Monte Carlo: each draw flies every member (${n} quadrotors, each with its own drawn quadrotor and satellite); the results are per draw.`
@@ -300,7 +301,7 @@ export class BatchPanel {
       this.state.textContent = "fix the form first (fields marked in red)";
       return;
     }
-    const formation = this.showMode();
+    const formation = this.showMode() ? this.ctx.formationBatch() : null;
     const spec = formation ? { ...formation, ...this.spec() } : { ...this.spec(), scenario };
     this.lastSpec = spec;
     this.unit = formation ? "draws" : "runs";

@@ -463,6 +463,7 @@ class App {
     const doc = this.form.read({ raw: true });
     const shown = this.members.map((m, k) => ({ ...m, satellite: k === this.active ? doc.reference.satellite : m.satellite }));
     this.memberList.render(shown, this.active, getPath(doc, "vehicle.preset"));
+    if (this.batch) this.batch.showMode(); // the Monte Carlo tab says whether its draws fly a formation
   }
 
   /** Show member `k`'s satellite in the fields (the one shown so far is kept in the list). */
