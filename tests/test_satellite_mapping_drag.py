@@ -348,3 +348,21 @@ def test_a_limit_no_time_scale_meets_does_not_crash_the_solver():
     assert minimum is None  # no λ_T meets every limit
     assert not checks.checks["thrust"].ok
     assert all(math.isfinite(c.required) for c in checks.checks.values())
+
+
+def test_a_limit_exceeded_past_the_float_range_is_reported_without_a_warning():
+    """A capability margin of 5e-324 leaves a subnormal capability: required / available overflows
+    numpy's scalar division (a RuntimeWarning, which schemathesis turned into a 500 on
+    POST /api/mapping under the tests' warning filter). The reasons still say what fails."""
+    import warnings
+
+    from sim_core.satellite.mapping import map_satellite
+    from sim_core.satellite.request import MappingRequest
+
+    request = MappingRequest.model_validate({"satellite": {"preset": "cubesat_3u"}, "vehicle": "os4",
+                                             "lab": {"capability_margin": 5e-324}})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        result = map_satellite(request, samples=2)
+    assert not result.feasible
+    assert any(r.limit == "horizontal_acceleration" and "inf % over" in r.message for r in result.reasons)

@@ -655,7 +655,7 @@ class _Checks:
 
 
 def _percent_over(required: float, available: float) -> str:
-    return f"{_fmt(100 * (required / available - 1))} % over"
+    return _over(required, available)
 
 
 def _check_quadrotor(checks: _Checks, demands: _Demands, capability: dict[str, float], lam_t: float,
@@ -1065,4 +1065,5 @@ def _worst_axis(required: Array, available: Array) -> int:
 def _over(required: float, available: float) -> str:
     if available <= 0:
         return "none available"
-    return f"{_fmt(100 * (required / available - 1))} % over"
+    # Python floats: a ratio past the float range is inf (numpy scalars warn, which the API must not).
+    return f"{_fmt(100 * (float(required) / float(available) - 1))} % over"
