@@ -24,6 +24,7 @@ from server.schemas import json_safe
 from sim_core.satellite.formation_batch import EmulationController, name_or_settings_schema
 from sim_core.satellite.request import MappingRequest
 from sim_core.scenario import MAX_PHYSICS_RATE_HZ
+from sim_core.vehicle import VehicleSpec
 
 PAIR_SERIES_POINTS = 501
 """Most samples of each pair's range series in an API answer and its stored row (evenly thinned, the last
@@ -185,19 +186,18 @@ def write_member_csv(path: str, runs: Sequence[Any]) -> int:
     return int(table.shape[0])
 
 
-def vehicle_name(request: MappingRequest) -> str:
+def vehicle_name(vehicle: VehicleSpec) -> str:
     """A member's quadrotor in a word: its preset name, ``custom`` when the preset is overridden.
 
     Parameters
     ----------
-    request : MappingRequest
-        The member's single-satellite request.
+    vehicle : VehicleSpec
+        The member's quadrotor model (``MappingRequest.member_vehicles()[i]``).
 
     Returns
     -------
     str
     """
-    vehicle = request.vehicle
     overridden = vehicle.model_dump(exclude_none=True, exclude={"preset"})
     return f"{vehicle.preset}-custom" if overridden else vehicle.preset
 

@@ -263,17 +263,18 @@ def export_formation(args: argparse.Namespace, request: Any, options: FlightExpo
     from server.formations import vehicle_name
     from sim_core.flight.envelope import EnvelopeViolation
     from sim_core.flight.export import FlightVehicle, export_flight
-    from sim_core.satellite.formation import fly_formation, formation_scenarios, member_requests
+    from sim_core.satellite.formation import formation_scenarios
+    from sim_core.simulate import simulate_batch
 
     try:
         scenarios = formation_scenarios(request, controller=args.controller)
     except (ValidationError, ParameterError) as exc:
         raise InvalidSource(exc, None) from None
-    runs = [None] * len(scenarios) if args.no_fly else fly_formation(request, controller=args.controller).runs
+    runs = [None] * len(scenarios) if args.no_fly else list(simulate_batch(scenarios))  # the members as one batch
     name = " + ".join(s.name for s in request.satellites)
     members = []
-    for index, (member, scenario, flown) in enumerate(zip(member_requests(request), scenarios, runs)):
-        vehicle = FlightVehicle(index, vehicle_name(member), name)
+    for index, (model, scenario, flown) in enumerate(zip(request.member_vehicles(), scenarios, runs)):
+        vehicle = FlightVehicle(index, vehicle_name(model), name)
         try:
             export = export_flight(scenario, args.format, args.out, options, vehicle)
         except EnvelopeViolation as exc:

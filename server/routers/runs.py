@@ -311,7 +311,7 @@ def _fly_and_store_formation(state: AppState, formation_id: str, run: FormationR
                              record_every: int, free_simulator: Callable[[], None], timings: dict[str, float]):
     """One worker thread: fly every member as one batch (as ``fly_formation`` does, on the scenarios
     :func:`formation_plan` checked), free the simulator, store the members and the formation."""
-    from sim_core.satellite.formation import FormationRun, formation_metrics, map_formation, member_requests
+    from sim_core.satellite.formation import FormationRun, formation_metrics, map_formation
     from sim_core.simulate import simulate_batch
 
     request = run.formation
@@ -336,7 +336,7 @@ def _fly_and_store_formation(state: AppState, formation_id: str, run: FormationR
     timings["metrics"] = time.perf_counter() - start
     start = time.perf_counter()
     members = []
-    for index, (member, result) in enumerate(zip(member_requests(request), flown.runs)):
+    for index, (vehicle, result) in enumerate(zip(request.member_vehicles(), flown.runs)):
         run_id = uuid.uuid4().hex
         status = "diverged" if result.metrics.get("diverged") else "completed"
         state.storage.add_run_deferred(
@@ -344,7 +344,7 @@ def _fly_and_store_formation(state: AppState, formation_id: str, run: FormationR
             metrics=result.metrics, controller=result.controller.describe(), wall_time_s=result.batch.wall_time_s,
             record_every=record_every, series_rows=result.valid_rows, build_series=result.extended_series)
         members.append({"index": index, "run_id": run_id, "name": result.scenario.name,
-                        "vehicle": vehicle_name(member), "status": status})
+                        "vehicle": vehicle_name(vehicle), "status": status})
     name = run.name or ("formation: " + " + ".join(s.name for s in request.satellites))[:200]
     controller = run.controller if isinstance(run.controller, str) else run.controller.model_dump(mode="json")
     stored = state.storage.add_formation(
