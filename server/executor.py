@@ -27,6 +27,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures as cf
 import contextlib
+import dataclasses
 import functools
 import logging
 import math
@@ -233,41 +234,81 @@ def run_formation_chunk_job(spec_json: str, start: int, stop: int,
     return run_formation_chunk(spec, start, stop, chunk_s=look_every_s, should_stop=cancel.is_set)
 
 
-def _batch_kind(kind: str) -> tuple[Callable[[str], Any], Callable[..., Any], Callable[[list[dict[str, Any]]], dict]]:
-    """``(validate spec JSON, chunk job, summarize members)`` of a batch kind run in chunks of members."""
+@dataclasses.dataclass(frozen=True)
+class BatchKind:
+    """How the coordinator runs a kind of batch in chunks of members.
+
+    Attributes
+    ----------
+    validate : callable
+        The stored specification's JSON -> the specification (raises when it is no longer valid).
+    job : callable
+        The chunk job (:func:`run_chunk_job` or another kind's entry point, same arguments).
+    chunk_part : callable
+        Runs in the worker beside the chunk: its members' metrics (as stored) -> the chunk's
+        part of the summary (picklable; a module-level function).
+    combine : callable
+        Every chunk's part, in member order -> the batch's summary.
+    summarize : callable
+        Every member's metrics read back from storage, in member order -> the batch's summary
+        (a resumed execution, which computed only some of the chunks).
+    """
+
+    validate: Callable[[str], Any]
+    job: Callable[..., Any]
+    chunk_part: Callable[[list[dict[str, Any]]], Any]
+    combine: Callable[[list[Any]], dict]
+    summarize: Callable[[list[dict[str, Any]]], dict]
+
+
+def _members_as_they_are(members: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """A formation Monte Carlo chunk's part: its draws' records (the summary counts labels found in all draws)."""
+    return members
+
+
+def _combine_formation_draws(parts: list[list[dict[str, Any]]]) -> dict:
+    from sim_core.satellite.formation_batch import summarize_formation_draws
+
+    return summarize_formation_draws([record for part in parts for record in part])
+
+
+def _batch_kind(kind: str) -> BatchKind:
+    """The :class:`BatchKind` of a batch kind run in chunks of members."""
     if kind == FORMATION_KIND:
         from sim_core.satellite.formation_batch import FormationBatchSpec, summarize_formation_draws
 
-        return FormationBatchSpec.model_validate_json, run_formation_chunk_job, summarize_formation_draws
-    from sim_core.uncertainty import summarize
+        return BatchKind(FormationBatchSpec.model_validate_json, run_formation_chunk_job, _members_as_they_are,
+                         _combine_formation_draws, summarize_formation_draws)
+    from sim_core.uncertainty import summarize, summarize_parts, summary_parts
 
-    return BatchSpec.model_validate_json, run_chunk_job, summarize
+    return BatchKind(BatchSpec.model_validate_json, run_chunk_job, summary_parts, summarize_parts, summarize)
 
 
 def stored_chunk_job(spec_json: str, start: int, stop: int, cancel: CancelFlag | DaskCancelEvent | None = None,
-                     job: Callable[..., list[dict[str, Any]]] = run_chunk_job
-                     ) -> tuple[list[str], list[dict[str, Any]]]:
+                     job: Callable[..., list[dict[str, Any]]] = run_chunk_job,
+                     part: Callable[[list[dict[str, Any]]], Any] | None = None) -> tuple[list[str], Any]:
     """A chunk job's members (``job``: :func:`run_chunk_job` or another kind's entry point, same
     arguments) as the coordinator stores and summarises them: each member's metrics encoded as the
-    storage stores them (:func:`server.storage.dumps`), and as that JSON decodes
-    (:func:`server.schemas.json_safe`). The coordinator submits
-    ``functools.partial(stored_chunk_job, job=job)``.
+    storage stores them (:func:`server.storage.dumps`), and the chunk's part of the summary
+    (``part`` of the members as that JSON decodes, :func:`server.schemas.json_safe`; the decoded
+    members themselves without ``part``). The coordinator submits
+    ``functools.partial(stored_chunk_job, job=kind.job, part=kind.chunk_part)`` (:class:`BatchKind`).
 
     The workers do in parallel what the coordinator would otherwise do on the API process's GIL:
-    encode each chunk as it arrives, and decode every member again from the database for the
-    summary once the last chunk is in (serial time at the batch's end).
+    encode each chunk as it arrives, and gather every member's values for the summary once the
+    last chunk is in (serial time at the batch's end, while the workers wait).
 
     Returns
     -------
     encoded : list of str
-    decoded : list of dict
-        ``[json.loads(e) for e in encoded]``, without decoding.
+    part : Any
+        ``part(decoded)``, or ``decoded`` (``[json.loads(e) for e in encoded]``, without decoding).
     """
     from server.schemas import json_safe
     from server.storage import dumps_safe
 
     decoded = [json_safe(m) for m in job(spec_json, start, stop, cancel)]
-    return [dumps_safe(m) for m in decoded], decoded
+    return [dumps_safe(m) for m in decoded], decoded if part is None else part(decoded)
 
 
 def _watch_parent(parent_pid: int) -> None:
@@ -766,9 +807,9 @@ class BatchManager:
         if batch.kind in JOB_RUNNERS:
             JOB_RUNNERS[batch.kind](self, batch)
             return
-        validate, job, summarize = _batch_kind(batch.kind)
+        kind = _batch_kind(batch.kind)
         try:
-            validate(batch.spec_json)
+            kind.validate(batch.spec_json)
         except Exception as exc:
             self.storage.set_batch_status(batch_id, "failed", only_if=ACTIVE_BATCH_STATES,
                                           error=f"stored batch specification no longer valid: {exc}")
@@ -777,7 +818,7 @@ class BatchManager:
                                              started=batch.started_at is None, count_attempt=True):
             return
         try:
-            metrics = self._execute(batch, job)
+            summary = self._execute(batch, kind)
         except (WorkerLost, BatchStalled) as exc:
             self.storage.set_batch_status(batch_id, "failed", only_if=("running",), error=str(exc))
             return
@@ -789,9 +830,8 @@ class BatchManager:
             self.storage.set_batch_status(batch_id, "failed", only_if=("running",),
                                           error=f"{type(exc).__name__}: {exc}")
             return
-        if metrics is None:
+        if summary is None:
             return  # cancelled, or the server is stopping (then it resumes on restart)
-        summary = summarize(metrics)
         self.storage.set_batch_status(batch_id, "done", only_if=("running",), summary=summary)
 
     def _still_running(self, batch_id: str) -> bool:
@@ -806,27 +846,28 @@ class BatchManager:
                             f"{_workers_text(self.backend.live_workers())}); {kept} of {batch.total} members "
                             f"finished and were kept: POST /api/batches/{batch.id}/resume computes the rest")
 
-    def _execute(self, batch: StoredBatch, job: Callable[..., Any] = run_chunk_job) -> list[dict[str, Any]] | None:
-        """Run every unfinished chunk (each by ``job``, through :func:`stored_chunk_job`); once all
-        members are stored, their metrics in member order (as :meth:`Storage.member_metrics` reads
-        them back; from the chunks themselves when this execution computed every member), else None
-        (cancelled, or the server is stopping)."""
+    def _execute(self, batch: StoredBatch, kind: BatchKind) -> dict[str, Any] | None:
+        """Run every unfinished chunk (each by ``kind.job``, through :func:`stored_chunk_job`); once
+        all members are stored, the batch's summary (``kind.combine`` of the chunks' parts when this
+        execution computed every member, else ``kind.summarize`` of the members as
+        :meth:`Storage.member_metrics` reads them back), else None (cancelled, or the server is
+        stopping)."""
         chunks = chunk_ranges(batch.total, batch.chunk_size)
         losses = 0
         backend = self.backend
         signal = f"{batch.id}-{uuid.uuid4().hex[:8]}"
         self._signals[batch.id] = signal
         last_progress = time.monotonic()
-        computed: dict[int, list[dict[str, Any]]] = {}  # chunk start -> its members, decoded
+        computed: dict[int, tuple[int, Any]] = {}  # chunk start -> (its members, its part of the summary)
         fresh = not self.storage.finished_members(batch.id)  # no member stored before this execution
         while True:
             stored = self.storage.finished_members(batch.id)
             todo = [(a, b) for a, b in chunks if any(i not in stored for i in range(a, b))]
             if not todo:
-                if fresh and sum(len(m) for m in computed.values()) == batch.total:
-                    return [m for start in sorted(computed) for m in computed[start]]
-                return self.storage.member_metrics(batch.id)
-            stored_job = functools.partial(stored_chunk_job, job=job)
+                if fresh and sum(n for n, _ in computed.values()) == batch.total:
+                    return kind.combine([computed[start][1] for start in sorted(computed)])
+                return kind.summarize(self.storage.member_metrics(batch.id))
+            stored_job = functools.partial(stored_chunk_job, job=kind.job, part=kind.chunk_part)
             handles = {backend.submit(batch.spec_json, a, b, signal, job=stored_job): (a, b) for a, b in todo}
             pending = set(handles)
             lost = False
@@ -854,7 +895,8 @@ class BatchManager:
                                 continue
                             raise
                         start, _ = handles[handle]
-                        encoded, computed[start] = metrics
+                        encoded, part = metrics
+                        computed[start] = (len(encoded), part)
                         self.storage.add_encoded_members(batch.id, start, encoded)
                         last_progress = time.monotonic()
             finally:

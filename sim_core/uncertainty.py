@@ -8,6 +8,7 @@ members' metrics to statistics.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Collection, Iterable, Sequence
 from typing import Any, Literal
@@ -17,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from sim_core.errors import ParameterError, ParameterErrors, field_path, validation_errors
 from sim_core.metrics import METRIC_ROWS, metric_record_every
-from sim_core.scenario import Scenario, plant_vectors
+from sim_core.scenario import Scenario
 from sim_core.ranges import Integer
 from sim_core.simulate import build_controller, simulate_batch
 
@@ -197,6 +198,78 @@ def _copy_along(data: dict[str, Any], path: str) -> dict[str, Any]:
     return root
 
 
+def _monte_carlo_draws(spec: BatchSpec) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    base = spec.scenario
+    base.nominal_vehicle  # noqa: B018 (derived once, shared by the members' copies)
+    draws, satellite_draws = _draw_plants(spec.monte_carlo)
+    if satellite_draws and getattr(base.reference, "type", None) != "satellite":
+        raise ParameterError("monte_carlo", "satellite parameters can be drawn only for a satellite reference")
+    return draws, satellite_draws
+
+
+def _monte_carlo_member(base: Scenario, draws: dict[str, np.ndarray], satellite_draws: dict[str, np.ndarray],
+                        i: int) -> Scenario:
+    """Monte Carlo member ``i``: the ``i``-th draw of every distribution, seed ``base.seed + i``."""
+    plant = base.plant.model_copy(update={k: float(v[i]) for k, v in draws.items()})
+    update = {"plant": plant, "seed": (base.seed + i) % 2**63, "name": f"{base.name} #{i}"}
+    if satellite_draws:
+        perturbation = base.reference.perturbation.model_copy(
+            update={k: (tuple(float(c) for c in v[i]) if v.ndim == 2 else float(v[i])) for k, v in satellite_draws.items()})
+        update["reference"] = base.reference.model_copy(update={"perturbation": perturbation})
+    return base.model_copy(update=update)
+
+
+def _check_drawn_plants(base: Scenario, draws: dict[str, np.ndarray], satellite_draws: dict[str, np.ndarray],
+                        start: int, stop: int) -> None:
+    """Raise for the first impossible drawn plant among members ``start:stop``, without building
+    their scenarios: the drawn factors scale the nominal vehicle at once
+    (:meth:`~sim_core.vehicle.VehicleParameters.scaled_vectors`, bit for bit the checks of
+    :attr:`Scenario.plant_vehicle`), and only the members it finds doubtful are built and checked
+    one by one, in member order."""
+    if not draws:
+        base.plant_vehicle  # noqa: B018 (every member flies the base's plant)
+        return
+    n = max(0, stop - start)
+    plant = base.plant
+
+    def factors(field: str) -> Any:
+        if field in draws:
+            return draws[field][start:stop]
+        value = getattr(plant, field)
+        return np.broadcast_to(np.asarray(value, dtype=float), (n, 3) if np.ndim(value) else (n,))
+
+    _, doubtful = base.nominal_vehicle.scaled_vectors(
+        factors("mass_scale"), factors("inertia_scale"), factors("thrust_coefficient_scale"),
+        factors("drag_coefficient_scale"))
+    for i in (start + np.flatnonzero(doubtful)).tolist():
+        try:
+            _monte_carlo_member(base, draws, satellite_draws, i).plant_vehicle  # noqa: B018
+        except ParameterError as exc:  # ("plant", "mass_scale") -> ("monte_carlo", "mass_scale"): the drawn field
+            raise ParameterError(("monte_carlo", *exc.location[1:]), f"member {i}: {exc.message}") from None
+
+
+def check_draws(spec: BatchSpec) -> None:
+    """Check every member of a Monte Carlo batch as :func:`expand` does, without building them.
+
+    A batch of 10,000 members is checked in the time :func:`expand` takes to build a few hundred.
+
+    Parameters
+    ----------
+    spec : BatchSpec
+        A Monte Carlo batch (a sweep is checked by :func:`expand`).
+
+    Raises
+    ------
+    ParameterError
+        As :func:`expand`: a drawn plant that is impossible (located under ``monte_carlo``,
+        naming the member), or satellite draws without a satellite reference.
+    """
+    if spec.monte_carlo is None:
+        raise ValueError("check_draws checks a Monte Carlo batch; expand() checks a sweep")
+    draws, satellite_draws = _monte_carlo_draws(spec)
+    _check_drawn_plants(spec.scenario, draws, satellite_draws, 0, spec.size)
+
+
 def expand(spec: BatchSpec, start: int = 0, stop: int | None = None) -> list[Scenario]:
     """Member scenarios ``start:stop`` of a batch.
 
@@ -232,28 +305,9 @@ def expand(spec: BatchSpec, start: int = 0, stop: int | None = None) -> list[Sce
     base = spec.scenario
     members: list[Scenario] = []
     if spec.monte_carlo is not None:
-        base.nominal_vehicle  # noqa: B018 (derived once, shared by the members' copies)
-        draws, satellite_draws = _draw_plants(spec.monte_carlo)
-        if satellite_draws and getattr(base.reference, "type", None) != "satellite":
-            raise ParameterError("monte_carlo", "satellite parameters can be drawn only for a satellite reference")
-        for i in range(start, stop):
-            plant = base.plant.model_copy(update={k: float(v[i]) for k, v in draws.items()})
-            update = {"plant": plant, "seed": (base.seed + i) % 2**63, "name": f"{base.name} #{i}"}
-            if satellite_draws:
-                perturbation = base.reference.perturbation.model_copy(
-                    update={k: (tuple(float(c) for c in v[i]) if v.ndim == 2 else float(v[i])) for k, v in satellite_draws.items()})
-                update["reference"] = base.reference.model_copy(update={"perturbation": perturbation})
-            members.append(base.model_copy(update=update))
-        try:
-            plant_vectors(members)  # impossible plants are reported, not flown
-        except ParameterError:
-            for i, member in enumerate(members, start):  # name the first impossible member and its field
-                try:
-                    member.plant_vehicle  # noqa: B018
-                except ParameterError as exc:  # ("plant", "mass_scale") -> ("monte_carlo", "mass_scale"): the drawn field
-                    raise ParameterError(("monte_carlo", *exc.location[1:]), f"member {i}: {exc.message}") from None
-            raise
-        return members
+        draws, satellite_draws = _monte_carlo_draws(spec)
+        _check_drawn_plants(base, draws, satellite_draws, start, stop)  # impossible plants are reported, not flown
+        return [_monte_carlo_member(base, draws, satellite_draws, i) for i in range(start, stop)]
     data = base.model_dump(mode="json")
     for i in range(start, stop):
         member_data = _copy_along(data, spec.sweep.parameter)
@@ -280,6 +334,103 @@ COUNTED_LABELS = frozenset({"emulation.verdict", "emulation.fidelity", "emulatio
 """String metrics whose values :func:`summarize` counts."""
 
 
+@dataclasses.dataclass
+class SummaryParts:
+    """What :func:`summarize` reduces, gathered from some members: each numeric metric's finite
+    values, each boolean's values and each counted label's counts, in member order.
+
+    A pool worker gathers its chunk's (:func:`summary_parts`) beside the chunk, so that the
+    coordinator combines a few arrays (:func:`summarize_parts`) instead of walking every member's
+    metrics once the last chunk is in. Parts of consecutive chunks, combined in member order, give
+    :func:`summarize` of all their members bit for bit.
+
+    Attributes
+    ----------
+    columns : dict of str to ndarray
+        Dotted metric name -> its finite values (float64), in member order.
+    flags : dict of str to ndarray
+        Dotted metric name -> its boolean values, in member order.
+    labels : dict of str to dict of str to int
+        Counted string metric -> ``{label: members}``.
+    """
+
+    columns: dict[str, np.ndarray]
+    flags: dict[str, np.ndarray]
+    labels: dict[str, dict[str, int]]
+
+
+def summary_parts(metrics: Sequence[dict[str, Any]], counted: Collection[str] = COUNTED_LABELS) -> SummaryParts:
+    """The :class:`SummaryParts` of some members.
+
+    Parameters
+    ----------
+    metrics : sequence of dict
+        One metrics dictionary per member (:func:`sim_core.metrics.compute_metrics`).
+    counted : collection of str, optional
+        The (dotted) string metrics whose values are counted (default :data:`COUNTED_LABELS`).
+
+    Returns
+    -------
+    SummaryParts
+    """
+    columns: dict[str, list[float]] = {}
+    flags: dict[str, list[bool]] = {}
+    labels: dict[str, dict[str, int]] = {}
+    for m in metrics:
+        for name, value in _flatten(m):
+            if isinstance(value, str):
+                if name in counted:
+                    counts = labels.setdefault(name, {})
+                    counts[value] = counts.get(value, 0) + 1
+            elif isinstance(value, bool):
+                flags.setdefault(name, []).append(value)
+            elif isinstance(value, (int, float)) and value is not None and math.isfinite(value):
+                columns.setdefault(name, []).append(float(value))
+    return SummaryParts(columns={k: np.asarray(v, dtype=float) for k, v in columns.items()},
+                        flags={k: np.asarray(v, dtype=bool) for k, v in flags.items()}, labels=labels)
+
+
+def summarize_parts(parts: Sequence[SummaryParts]) -> dict[str, dict[str, float]]:
+    """:func:`summarize` of the members whose :class:`SummaryParts` these are, given in member order.
+
+    Parameters
+    ----------
+    parts : sequence of SummaryParts
+        From consecutive groups of members (e.g. a batch's chunks), in member order.
+
+    Returns
+    -------
+    dict
+        As :func:`summarize`.
+    """
+    columns: dict[str, list[np.ndarray]] = {}
+    flags: dict[str, list[np.ndarray]] = {}
+    labels: dict[str, dict[str, int]] = {}
+    for part in parts:
+        for name, values in part.columns.items():
+            columns.setdefault(name, []).append(values)
+        for name, values in part.flags.items():
+            flags.setdefault(name, []).append(values)
+        for name, counts in part.labels.items():
+            total = labels.setdefault(name, {})
+            for label, n in counts.items():
+                total[label] = total.get(label, 0) + n
+    out: dict[str, dict[str, float]] = {}
+    for name, pieces in sorted(columns.items()):
+        a = pieces[0] if len(pieces) == 1 else np.concatenate(pieces)
+        stats = {"mean": float(a.mean()), "std": float(a.std(ddof=1)) if a.size > 1 else 0.0,
+                 "min": float(a.min()), "max": float(a.max()), "count": int(a.size)}
+        for p, v in zip(PERCENTILES, np.percentile(a, PERCENTILES)):
+            stats[f"p{p}"] = float(v)
+        out[name] = stats
+    for name, pieces in sorted(flags.items()):
+        a = pieces[0] if len(pieces) == 1 else np.concatenate(pieces)
+        out[name] = {"fraction_true": float(np.mean(a)), "count": int(a.size)}
+    for name, counts in sorted(labels.items()):
+        out[name] = {"counts": dict(sorted(counts.items())), "count": sum(counts.values())}
+    return out
+
+
 def summarize(metrics: Sequence[dict[str, Any]], counted: Collection[str] = COUNTED_LABELS) -> dict[str, dict[str, float]]:
     """Statistics of every numeric metric over the members.
 
@@ -301,32 +452,7 @@ def summarize(metrics: Sequence[dict[str, Any]], counted: Collection[str] = COUN
         "count"}`` (``counted``). Members where a metric is missing or not finite (e.g. ``diverged_at_s`` of a
         run that did not diverge) are left out of that metric.
     """
-    columns: dict[str, list[float]] = {}
-    flags: dict[str, list[bool]] = {}
-    labels: dict[str, dict[str, int]] = {}
-    for m in metrics:
-        for name, value in _flatten(m):
-            if isinstance(value, str):
-                if name in counted:
-                    counts = labels.setdefault(name, {})
-                    counts[value] = counts.get(value, 0) + 1
-            elif isinstance(value, bool):
-                flags.setdefault(name, []).append(value)
-            elif isinstance(value, (int, float)) and value is not None and math.isfinite(value):
-                columns.setdefault(name, []).append(float(value))
-    out: dict[str, dict[str, float]] = {}
-    for name, values in sorted(columns.items()):
-        a = np.asarray(values)
-        stats = {"mean": float(a.mean()), "std": float(a.std(ddof=1)) if a.size > 1 else 0.0,
-                 "min": float(a.min()), "max": float(a.max()), "count": int(a.size)}
-        for p, v in zip(PERCENTILES, np.percentile(a, PERCENTILES)):
-            stats[f"p{p}"] = float(v)
-        out[name] = stats
-    for name, values in sorted(flags.items()):
-        out[name] = {"fraction_true": float(np.mean(values)), "count": len(values)}
-    for name, counts in sorted(labels.items()):
-        out[name] = {"counts": dict(sorted(counts.items())), "count": sum(counts.values())}
-    return out
+    return summarize_parts([summary_parts(metrics, counted)])
 
 
 def member_record_every(scenario: Scenario) -> int:

@@ -6,7 +6,8 @@ from hypothesis import strategies as st
 from pydantic import ValidationError
 
 from sim_core.errors import ParameterError
-from sim_core.uncertainty import BatchSpec, Distribution, expand, run_batch_spec, run_chunk, summarize
+from sim_core.uncertainty import (COUNTED_LABELS, PERCENTILES, BatchSpec, Distribution, expand, run_batch_spec, run_chunk,
+                                  summarize, summarize_parts, summary_parts)
 
 BASE = {"controller": {"type": "pd"}, "initial_state": {"position_m": [0.5, 0, 0]}, "duration_s": 1.0}
 
@@ -86,6 +87,60 @@ def test_summary_statistics():
     assert "none" not in s
 
 
+def _summary_oracle(metrics):
+    """The summary as sim_core computed it before chunks gathered their parts: every member walked at once."""
+    import math
+
+    def flat(d, prefix=""):
+        for k, v in d.items():
+            yield from flat(v, f"{prefix}{k}.") if isinstance(v, dict) else [(f"{prefix}{k}", v)]
+
+    columns, flags, labels = {}, {}, {}
+    for m in metrics:
+        for name, value in flat(m):
+            if isinstance(value, str):
+                if name in COUNTED_LABELS:
+                    labels.setdefault(name, {}).setdefault(value, 0)
+                    labels[name][value] += 1
+            elif isinstance(value, bool):
+                flags.setdefault(name, []).append(value)
+            elif isinstance(value, (int, float)) and math.isfinite(value):
+                columns.setdefault(name, []).append(float(value))
+    out = {}
+    for name, values in sorted(columns.items()):
+        a = np.asarray(values)
+        out[name] = {"mean": float(a.mean()), "std": float(a.std(ddof=1)) if a.size > 1 else 0.0,
+                     "min": float(a.min()), "max": float(a.max()), "count": int(a.size),
+                     **{f"p{p}": float(v) for p, v in zip(PERCENTILES, np.percentile(a, PERCENTILES))}}
+    for name, values in sorted(flags.items()):
+        out[name] = {"fraction_true": float(np.mean(values)), "count": len(values)}
+    for name, counts in sorted(labels.items()):
+        out[name] = {"counts": dict(sorted(counts.items())), "count": sum(counts.values())}
+    return out
+
+
+_member = st.fixed_dictionaries({}, optional={
+    "energy_j": st.floats(allow_nan=True, allow_infinity=True, width=64) | st.none(),
+    "rms_error_m": st.fixed_dictionaries({}, optional={"x": st.floats(-1e9, 1e9), "z": st.integers(-10, 10)}),
+    "diverged": st.booleans(),
+    "emulation": st.fixed_dictionaries({}, optional={"verdict": st.sampled_from(["faithful", "degraded", "failed"]),
+                                                     "note": st.text(max_size=3)}),
+})
+
+
+@settings(max_examples=200, deadline=None)
+@given(metrics=st.lists(_member, min_size=1, max_size=40), cuts=st.lists(st.integers(0, 40), max_size=6))
+def test_summary_from_chunk_parts_is_the_summary_of_all_members_bit_for_bit(metrics, cuts):
+    """What pool workers gather per chunk (summary_parts), combined in member order, is the summary of
+    every member at once, to the last bit, however the members were cut into chunks."""
+    bounds = sorted({0, len(metrics), *(c for c in cuts if c < len(metrics))})
+    parts = [summary_parts(metrics[a:b]) for a, b in zip(bounds, bounds[1:])]
+    expected = _summary_oracle(metrics)
+    assert summarize_parts(parts) == expected
+    assert summarize(metrics) == expected
+    assert list(summarize_parts(parts)) == list(expected)  # numbers, then flags, then labels, each sorted by name
+
+
 def test_batch_metrics_match_a_single_run():
     from sim_core.simulate import simulate
 
@@ -157,3 +212,35 @@ def test_an_impossible_draw_names_its_member_within_any_slice():
         expand(spec, 7, 40)
     assert info.value.location == ("monte_carlo", "mass_scale")
     assert info.value.message.startswith(f"member {first}:") and "thrust-to-weight" in info.value.message
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32), runs=st.integers(1, 60),
+       mass_high=st.floats(1.0, 3.0), thrust_low=st.floats(0.05, 1.0), inertia_std=st.floats(0.0, 0.6))
+def test_check_draws_names_the_first_member_that_a_one_by_one_check_refuses(seed, runs, mass_high, thrust_low, inertia_std):
+    """``POST /api/batches`` checks a Monte Carlo without building its members (check_draws): it refuses
+    exactly when some member, built and validated on its own as a plain scenario, is impossible, and
+    names the first such member and the drawn field."""
+    from sim_core.scenario import Scenario
+    from sim_core.uncertainty import _draw_plants, check_draws
+
+    spec = mc(seed, runs=runs, mass_scale={"distribution": "uniform", "low": 0.5, "high": mass_high},
+              thrust_coefficient_scale={"distribution": "uniform", "low": thrust_low, "high": 1.5},
+              inertia_scale={"mean": 1.0, "std": inertia_std, "low": 0.05, "high": 3.0})
+    drawn = _draw_plants(spec.monte_carlo)[0]
+    first = None
+    for i in range(runs):
+        member = Scenario.model_validate({**BASE, "plant": {k: float(v[i]) for k, v in drawn.items()}})
+        try:
+            member.plant_vehicle  # noqa: B018
+        except ParameterError as exc:
+            first = (i, exc.location[1:], exc.message)
+            break
+    if first is None:
+        check_draws(spec)
+        assert len(expand(spec)) == runs
+        return
+    with pytest.raises(ParameterError) as info:
+        check_draws(spec)
+    assert info.value.location == ("monte_carlo", *first[1])
+    assert info.value.message == f"member {first[0]}: {first[2]}"
