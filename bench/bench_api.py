@@ -41,6 +41,7 @@ import sys
 import tempfile
 import threading
 import time
+from datetime import datetime
 from pathlib import Path
 
 import httpx
@@ -217,6 +218,7 @@ def main() -> None:
             run_chunk(parsed, 0, 2)
             pool_times, raw_times_batch, pool_cpu, raw_cpu = [], [], [], []
             baseline_times, baseline_cpu = [], []
+            pool_phases: list[dict[str, float]] = []
             server_pid = server.process.pid if isinstance(server, ServerProcess) else None
 
             server_cpu: dict[str, list[float]] = {"pool": [], "baseline": []}
@@ -234,6 +236,7 @@ def main() -> None:
                 for step in steps[repeat % len(steps):] + steps[:repeat % len(steps)]:
                     if step == "pool":
                         pool_wall, cpu, batch = timed_pool(client, server_pid, "pool")
+                        pool_phases.append(_batch_phases(batch, pool_wall))
                         pool_times.append(pool_wall)
                         pool_cpu.append(cpu)
                     elif step == "baseline":
@@ -257,6 +260,9 @@ def main() -> None:
         print(f"  median ratio {statistics.median(ratios):.2f}x (aim <= 1.25x)"
               + (f"; median CPU ratio {statistics.median(pc / rc for pc, rc in zip(pool_cpu, raw_cpu)):.2f}x "
                  "(what outside load cannot inflate: the pool's own overhead)" if None not in pool_cpu else ""))
+        print("  where the pool's time goes (medians, from the batch's own timestamps): "
+              + ", ".join(f"{name} {statistics.median(p[name] for p in pool_phases) * 1e3:.0f} ms"
+                          for name in pool_phases[0]))
         if server_cpu["pool"]:
             print(f"  the API process's own CPU per batch (coordinator, storage, summary, the polls): median "
                   f"{statistics.median(server_cpu['pool']):.3f} s"
@@ -299,6 +305,16 @@ def _print_requests(args, latencies, raw_times, phases, stored_after, minimal_la
           f"outside the handler {statistics.median(minimal_outside):.2f} ms: the rest of the difference is "
           "httpx's own time in this process")
 
+
+
+def _batch_phases(batch: dict, wall_s: float) -> dict[str, float]:
+    """A finished batch's wall time split by its stored timestamps (s): queued (created -> started:
+    the coordinator picks it up), running (started -> finished: chunks, storage, summary), and
+    what the client adds around them (its POST until the row exists, and its polls' delay in
+    seeing ``done``)."""
+    created, started, finished = (datetime.fromisoformat(batch[k]) for k in ("created_at", "started_at", "finished_at"))
+    queued, running = (started - created).total_seconds(), (finished - started).total_seconds()
+    return {"queued": queued, "running": running, "POST and polls": wall_s - queued - running}
 
 
 def _server_timing(header: str) -> dict[str, float]:

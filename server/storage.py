@@ -57,8 +57,8 @@ from typing import Any
 
 import numpy as np
 import zstandard
-from sqlalchemy import (DateTime, Float, ForeignKey, Integer, LargeBinary, String, Text, create_engine, delete, event,
-                        func, insert, select, update)
+from sqlalchemy import (DateTime, Float, ForeignKey, Integer, LargeBinary, String, Text, bindparam, create_engine, delete,
+                        event, func, insert, select, update)
 from sqlalchemy.engine import Engine, make_url
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
 from sqlalchemy.pool import StaticPool
@@ -185,6 +185,10 @@ class BatchMemberRow(Base):
     batch_id: Mapped[str] = mapped_column(String(32), ForeignKey("batches.id", ondelete="CASCADE"), primary_key=True)
     index: Mapped[int] = mapped_column(Integer, primary_key=True)
     metrics_json: Mapped[str] = mapped_column(Text)
+
+
+_SELECT_BATCH = select(BatchRow.__table__).where(BatchRow.__table__.c.id == bindparam("batch_id"))
+"""One batch's row by ``batch_id``, built once: every progress poll runs it."""
 
 
 class FormationRow(Base):
@@ -481,6 +485,13 @@ class Storage:
         """Database kind (``sqlite``, ``postgresql``, …)."""
         return self.engine.url.get_backend_name()
 
+    @property
+    def reads_without_waiting(self) -> bool:
+        """Whether a short read may run on the event loop: a SQLite file in WAL mode, whose readers
+        wait for no writer (a batch's row in 0.1 ms), rather than a database over the network or
+        an in-memory SQLite (one connection, shared with the writers)."""
+        return self._checkpointer is not None
+
     def close(self) -> None:
         """Write the queued series, stop the background checkpoints and release the connections
         (the last one to close checkpoints what is left)."""
@@ -752,9 +763,10 @@ class Storage:
 
     def get_batch(self, batch_id: str) -> StoredBatch | None:
         """The batch (None when there is none). Every progress poll and each look of the coordinator
-        reads it, so it is one Core ``SELECT`` (0.1 ms), not an ORM session's ``get`` (0.5 ms)."""
+        reads it, so it is one Core ``SELECT`` built once (:data:`_SELECT_BATCH`; 0.1 ms), not an ORM
+        session's ``get`` (0.5 ms) nor a statement built again on every call (twice the time)."""
         with self.engine.connect() as connection:
-            row = connection.execute(select(BatchRow.__table__).where(BatchRow.id == batch_id)).one_or_none()
+            row = connection.execute(_SELECT_BATCH, {"batch_id": batch_id}).one_or_none()
         return _batch(row) if row is not None else None
 
     def list_batches(self, statuses: Iterable[str] | None = None) -> list[StoredBatch]:
@@ -814,17 +826,18 @@ class Storage:
         int
             Members of the batch now stored.
         """
-        with self._write, self._session() as session, session.begin():
-            existing = set(session.scalars(select(BatchMemberRow.index).where(
-                BatchMemberRow.batch_id == batch_id, BatchMemberRow.index >= start,
-                BatchMemberRow.index < start + len(metrics_json))).all())
+        members = BatchMemberRow.__table__
+        with self._write, self.engine.begin() as connection:
+            existing = set(connection.execute(select(members.c.index).where(
+                members.c.batch_id == batch_id, members.c.index >= start,
+                members.c.index < start + len(metrics_json))).scalars())
             rows = [dict(batch_id=batch_id, index=start + k, metrics_json=m)
                     for k, m in enumerate(metrics_json) if start + k not in existing]
-            if rows:  # one executemany INSERT: the ORM's unit of work cost ~0.2 ms a member
-                session.execute(insert(BatchMemberRow), rows)
-            done = int(session.scalar(select(func.count()).select_from(BatchMemberRow)
-                                      .where(BatchMemberRow.batch_id == batch_id)) or 0)
-            session.execute(update(BatchRow).where(BatchRow.id == batch_id).values(done=done))
+            if rows:  # one Core executemany INSERT: the ORM's bulk insert cost 3x as much, its unit of work 0.2 ms a member
+                connection.execute(insert(members), rows)
+            done = int(connection.execute(select(func.count()).select_from(members)
+                                          .where(members.c.batch_id == batch_id)).scalar() or 0)
+            connection.execute(update(BatchRow.__table__).where(BatchRow.__table__.c.id == batch_id).values(done=done))
         self._wrote(sum(len(r["metrics_json"]) + 16 for r in rows))
         return done
 

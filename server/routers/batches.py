@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 from fastapi import APIRouter, Body, Depends, Query, Response
+from fastapi.concurrency import run_in_threadpool
 from pydantic import ValidationError
 
 from server.executor import FORMATION_KIND, MemberChecks, default_chunk_size
@@ -161,8 +162,14 @@ def create_batch(body: dict[str, Any] = Body(...), state: AppState = Depends(get
 
 
 @router.get("/{batch_id}", response_model=BatchOut, responses=NOT_FOUND, summary="Status, progress and summary")
-def get_batch(batch_id: str, state: AppState = Depends(get_state)) -> BatchOut:
-    batch = state.storage.get_batch(batch_id)
+async def get_batch(batch_id: str, state: AppState = Depends(get_state)) -> BatchOut:
+    """Answered on the event loop when the database is a local SQLite file
+    (:attr:`~server.storage.Storage.reads_without_waiting`): a progress poll then costs the
+    server half the CPU of one sent to a worker thread."""
+    if state.storage.reads_without_waiting:
+        batch = state.storage.get_batch(batch_id)
+    else:
+        batch = await run_in_threadpool(state.storage.get_batch, batch_id)
     if batch is None or batch.kind not in ("monte_carlo", "sweep", FORMATION_KIND):  # other job kinds have their own routes
         raise not_found("batch", batch_id)
     return batch_out(batch, state.batches.members_in_progress(batch_id))
