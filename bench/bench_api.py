@@ -17,7 +17,9 @@
   (printed: p50 from the answer to the stored series), so that the next raw ``simulate()`` and
   request start on an idle server and the writer's work is not hidden in either timing.
 - a ``--runs``-member Monte Carlo batch (10 s each) on the local process pool, from POST to
-  ``done`` (polled every 20 ms), against the same members as one raw ``sim_core`` batch in this
+  ``done`` (the client waits for each change with ``GET /api/batches/{id}?wait_s=``, so it sees
+  ``done`` as soon as it is stored; ``--poll-s 0.02`` polls every 20 ms instead, as a revision
+  without ``wait_s`` is polled), against the same members as one raw ``sim_core`` batch in this
   process (``run_chunk`` over all members, numba parallel), alternated ``--repeats`` times so that
   both see the same outside load; aim within 1.25x the raw time. ``--requests 0`` times the batch only.
   ``--baseline REV`` also serves ``REV``'s sources (a temporary ``git worktree``) from a second
@@ -133,12 +135,24 @@ class MinimalClient:
         return response.getheader("server-timing", ""), json.loads(data)
 
 
-def run_batch(client: httpx.Client, spec: dict) -> tuple[float, dict]:
+POLL_S = 0.0
+"""Seconds between progress polls (``--poll-s``); 0: wait for each change (``GET …?wait_s=``)."""
+
+
+def run_batch(client: httpx.Client, spec: dict, poll_s: float | None = None) -> tuple[float, dict]:
+    poll_s = POLL_S if poll_s is None else poll_s
     start = time.perf_counter()
     batch = client.post("/api/batches", json=spec).raise_for_status().json()
     while batch["status"] in ("queued", "running"):
-        time.sleep(0.02)
-        batch = client.get(f"/api/batches/{batch['id']}").raise_for_status().json()
+        if poll_s > 0:
+            time.sleep(poll_s)
+            batch = client.get(f"/api/batches/{batch['id']}").raise_for_status().json()
+        else:  # the server answers at the batch's next change
+            response = client.get(f"/api/batches/{batch['id']}", params={"wait_s": 10})
+            if response.status_code == 422:  # a revision without wait_s (--baseline): poll as it was polled
+                poll_s = 0.02
+                continue
+            batch = response.raise_for_status().json()
     if batch["status"] != "done":
         raise RuntimeError(f"batch ended {batch['status']}: {batch['error']}")
     return time.perf_counter() - start, batch
@@ -152,9 +166,14 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=None, help="Local pool processes (default: CPU count).")
     parser.add_argument("--server", choices=("process", "thread"), default="process",
                         help="quadsat serve in its own process (default) or uvicorn in a thread of this one.")
+    parser.add_argument("--poll-s", type=float, default=0.0,
+                        help="Seconds between the batch's progress polls; 0 (default): GET ?wait_s= answers at "
+                             "each change, so the client sees 'done' at once and the polls take no CPU from the pool.")
     parser.add_argument("--baseline", default=None, metavar="REV",
                         help="Also time the batch on a server of this revision's sources, in the same turns.")
     args = parser.parse_args()
+    global POLL_S
+    POLL_S = args.poll_s
     workers = args.workers or os.cpu_count() or 1
 
     from sim_core.scenario import Scenario

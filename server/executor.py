@@ -43,6 +43,7 @@ from collections.abc import AsyncIterator, Awaitable, Callable, Iterable
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
+from server.batch_changes import BatchChanges
 from sim_core.errors import ParameterError
 from sim_core.simulate import SimulationStopped, chunk_control_steps
 from sim_core.uncertainty import BatchSpec, member_record_every
@@ -657,6 +658,9 @@ class BatchManager:
         self._starts = 0
         self.checks = MemberChecks()
         """Where ``POST /api/batches`` checks a batch's members before :meth:`submit`."""
+        self.changes = BatchChanges()
+        """Where ``GET /api/batches/{id}?wait_s=`` waits for the batch's next change (told by the storage)."""
+        storage.on_batch_change(self.changes.notify)
 
     # --- life cycle ---------------------------------------------------------------------------
     def start(self) -> list[str]:
@@ -859,13 +863,15 @@ class BatchManager:
         self._signals[batch.id] = signal
         last_progress = time.monotonic()
         computed: dict[int, tuple[int, Any]] = {}  # chunk start -> (its members, its part of the summary)
-        fresh = not self.storage.finished_members(batch.id)  # no member stored before this execution
+        stored: set[int] | None = self.storage.finished_members(batch.id)
+        fresh = not stored  # no member stored before this execution
         while True:
-            stored = self.storage.finished_members(batch.id)
+            if fresh and sum(n for n, _ in computed.values()) == batch.total:  # every member computed here
+                return kind.combine([computed[start][1] for start in sorted(computed)])
+            if stored is None:
+                stored = self.storage.finished_members(batch.id)
             todo = [(a, b) for a, b in chunks if any(i not in stored for i in range(a, b))]
             if not todo:
-                if fresh and sum(n for n, _ in computed.values()) == batch.total:
-                    return kind.combine([computed[start][1] for start in sorted(computed)])
                 return kind.summarize(self.storage.member_metrics(batch.id))
             stored_job = functools.partial(stored_chunk_job, job=kind.job, part=kind.chunk_part)
             handles = {backend.submit(batch.spec_json, a, b, signal, job=stored_job): (a, b) for a, b in todo}
@@ -911,6 +917,7 @@ class BatchManager:
                 log.warning("batch %s: a worker process died; %d members kept, resubmitting the rest", batch.id, kept)
                 backend.reset()
                 self.storage.set_batch_status(batch.id, "running", only_if=("running",), count_attempt=True)
+            stored = None  # read again on the next round
 
 
 def _workers_text(count: int | None) -> str:

@@ -479,6 +479,25 @@ class Storage:
         self._write = threading.Lock()
         self._checkpointer = _WalCheckpointer(self.engine) if _is_sqlite_file(url) else None
         self._series_writer = _SeriesWriter(self)
+        self._batch_listeners: list[Callable[[str], None]] = []
+
+    def on_batch_change(self, listener: Callable[[str], None]) -> None:
+        """Call ``listener(batch_id)`` after every committed change of a batch (its members stored, its
+        status changed, the batch deleted), from the thread that wrote it.
+
+        Parameters
+        ----------
+        listener : callable
+            Must not block (e.g. :meth:`server.batch_changes.BatchChanges.notify`).
+        """
+        self._batch_listeners.append(listener)
+
+    def _batch_changed(self, batch_id: str) -> None:
+        for listener in self._batch_listeners:
+            try:
+                listener(batch_id)
+            except Exception:
+                log.exception("a listener of batch %s's changes failed", batch_id)
 
     @property
     def backend(self) -> str:
@@ -805,7 +824,10 @@ class Storage:
         if only_if is not None:
             query = query.where(BatchRow.status.in_(tuple(only_if)))
         with self._write, self._session() as session, session.begin():
-            return session.execute(query.values(**values)).rowcount > 0
+            changed = session.execute(query.values(**values)).rowcount > 0
+        if changed:
+            self._batch_changed(batch_id)
+        return changed
 
     def add_members(self, batch_id: str, start: int, metrics: Sequence[dict[str, Any]]) -> int:
         """Store members ``start, start+1, …`` (already stored ones are kept) in one transaction.
@@ -839,6 +861,7 @@ class Storage:
                                           .where(members.c.batch_id == batch_id)).scalar() or 0)
             connection.execute(update(BatchRow.__table__).where(BatchRow.__table__.c.id == batch_id).values(done=done))
         self._wrote(sum(len(r["metrics_json"]) + 16 for r in rows))
+        self._batch_changed(batch_id)
         return done
 
     def finished_members(self, batch_id: str) -> set[int]:
@@ -940,4 +963,7 @@ class Storage:
                 if status not in FINISHED_BATCH_STATES:
                     return False
             session.execute(delete(BatchMemberRow).where(BatchMemberRow.batch_id == batch_id))
-            return session.execute(delete(BatchRow).where(BatchRow.id == batch_id)).rowcount > 0
+            deleted = session.execute(delete(BatchRow).where(BatchRow.id == batch_id)).rowcount > 0
+        if deleted:
+            self._batch_changed(batch_id)
+        return deleted

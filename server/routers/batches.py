@@ -9,12 +9,15 @@ closest approach's distribution.
 """
 from __future__ import annotations
 
+import asyncio
+import contextlib
 from typing import Any
 
 from fastapi import APIRouter, Body, Depends, Query, Response
 from fastapi.concurrency import run_in_threadpool
 from pydantic import ValidationError
 
+from server.batch_changes import MAX_WAIT_S
 from server.executor import FORMATION_KIND, MemberChecks, default_chunk_size
 from server.routers.deps import (ERRORS, NOT_FOUND, QUEUE_FULL, AppState, RequestError, check_memory, get_state,
                                  invalid, not_found, server_scenario)
@@ -162,17 +165,30 @@ def create_batch(body: dict[str, Any] = Body(...), state: AppState = Depends(get
 
 
 @router.get("/{batch_id}", response_model=BatchOut, responses=NOT_FOUND, summary="Status, progress and summary")
-async def get_batch(batch_id: str, state: AppState = Depends(get_state)) -> BatchOut:
+async def get_batch(batch_id: str, wait_s: float = Query(
+        0.0, ge=0.0, le=MAX_WAIT_S, allow_inf_nan=False,
+        description="Seconds to hold the answer of a queued or running batch until its next change (a chunk "
+                    f"of members stored, its status changed; at most {MAX_WAIT_S:g} s): a client learns that "
+                    "the batch is done as soon as it is, without polling. 0 (default): answer at once."),
+        state: AppState = Depends(get_state)) -> BatchOut:
     """Answered on the event loop when the database is a local SQLite file
     (:attr:`~server.storage.Storage.reads_without_waiting`): a progress poll then costs the
     server half the CPU of one sent to a worker thread."""
-    if state.storage.reads_without_waiting:
-        batch = state.storage.get_batch(batch_id)
-    else:
-        batch = await run_in_threadpool(state.storage.get_batch, batch_id)
+    with state.batches.changes.watch(batch_id) as changed:  # before the read: a change after it wakes the wait
+        batch = await _read_batch(state, batch_id)
+        if wait_s > 0 and batch is not None and batch.status in ACTIVE_BATCH_STATES:
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(changed, wait_s)
+            batch = await _read_batch(state, batch_id)
     if batch is None or batch.kind not in ("monte_carlo", "sweep", FORMATION_KIND):  # other job kinds have their own routes
         raise not_found("batch", batch_id)
     return batch_out(batch, state.batches.members_in_progress(batch_id))
+
+
+async def _read_batch(state: AppState, batch_id: str) -> StoredBatch | None:
+    if state.storage.reads_without_waiting:
+        return state.storage.get_batch(batch_id)
+    return await run_in_threadpool(state.storage.get_batch, batch_id)
 
 
 @router.get("/{batch_id}/runs", response_model=BatchMemberPage, responses=NOT_FOUND,
