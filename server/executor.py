@@ -523,12 +523,15 @@ class DaskBackend:
             self._cluster.close()
 
 
-MEMBER_CHECK_S = {"monte_carlo": 20e-6, "sweep": 150e-6}
-"""About how long checking one member takes (s, measured on this project's machine, idle): a Monte
-Carlo's draws are checked at once, each sweep value is a scenario validated on its own."""
+MEMBER_CHECK_S = {"monte_carlo": 2e-6, "sweep": 150e-6}
+"""About how long checking one member takes (s, measured on this project's machine, idle: 1.2–1.5 µs
+a Monte Carlo member): a Monte Carlo's draws scale the nominal vehicle at once without building
+the members (:func:`sim_core.uncertainty.check_draws`), each sweep value is a scenario validated
+on its own."""
 CHECK_APART_MIN_S = 0.05
 """Batches whose check would take longer (:func:`check_time_s`) are checked in a worker process
-(:class:`MemberChecks`): 2,500 Monte Carlo members, 334 sweep values."""
+(:class:`MemberChecks`): 25,000 Monte Carlo members (past the default ``max_batch_size``), 334
+sweep values."""
 
 
 def check_time_s(spec: BatchSpec) -> float:
