@@ -71,11 +71,14 @@ def check_members(spec: Any) -> None:
     from sim_core.errors import ParameterErrors
     from sim_core.scenario import plant_vectors
     from sim_core.simulate import build_controller
-    from sim_core.uncertainty import expand
+    from sim_core.uncertainty import check_draws, expand
 
     try:
         build_controller(spec.scenario)
         spec.scenario.plant_vehicle  # noqa: B018
+        if spec.monte_carlo is not None:  # draws change the plant (and the satellite) only, never the time grid
+            check_draws(spec)
+            return
         members = expand(spec)
     except ParameterError as exc:  # every error, located in the batch document
         items = exc.items if isinstance(exc, ParameterErrors) else [exc]

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Collection, Iterable, Sequence
+from collections.abc import Callable, Collection, Iterable, Mapping, Sequence
 from typing import Any, Literal
 
 import numpy as np
@@ -219,16 +219,35 @@ def _monte_carlo_member(base: Scenario, draws: dict[str, np.ndarray], satellite_
     return base.model_copy(update=update)
 
 
-def _check_drawn_plants(base: Scenario, draws: dict[str, np.ndarray], satellite_draws: dict[str, np.ndarray],
-                        start: int, stop: int) -> None:
-    """Raise for the first impossible drawn plant among members ``start:stop``, without building
-    their scenarios: the drawn factors scale the nominal vehicle at once
+def first_impossible_plant(base: Scenario, draws: Mapping[str, np.ndarray], start: int, stop: int
+                           ) -> tuple[int, ParameterError] | None:
+    """The first member among ``start:stop`` whose drawn plant is impossible, found without
+    building the members: the drawn factors scale the nominal vehicle at once
     (:meth:`~sim_core.vehicle.VehicleParameters.scaled_vectors`, bit for bit the checks of
-    :attr:`Scenario.plant_vehicle`), and only the members it finds doubtful are built and checked
-    one by one, in member order."""
-    if not draws:
-        base.plant_vehicle  # noqa: B018 (every member flies the base's plant)
-        return
+    :attr:`Scenario.plant_vehicle`), and only the members it finds doubtful are built and
+    checked one by one, in member order.
+
+    Parameters
+    ----------
+    base : Scenario
+        The scenario every member copies (its plant with the drawn fields replaced).
+    draws : mapping of str to ndarray
+        Plant field (:data:`PLANT_FIELDS`) -> one factor per member, indexed by member.
+    start, stop : int
+        Members.
+
+    Returns
+    -------
+    (int, ParameterError) or None
+        The member and the error its own ``plant_vehicle`` raises (located at ``plant.…``);
+        None when every plant is possible.
+    """
+    if not draws:  # every member flies the base's plant
+        try:
+            base.plant_vehicle  # noqa: B018
+        except ParameterError as exc:
+            return (start, exc) if stop > start else None
+        return None
     n = max(0, stop - start)
     plant = base.plant
 
@@ -242,10 +261,19 @@ def _check_drawn_plants(base: Scenario, draws: dict[str, np.ndarray], satellite_
         factors("mass_scale"), factors("inertia_scale"), factors("thrust_coefficient_scale"),
         factors("drag_coefficient_scale"))
     for i in (start + np.flatnonzero(doubtful)).tolist():
+        member = base.model_copy(update={"plant": plant.model_copy(update={k: float(v[i]) for k, v in draws.items()})})
         try:
-            _monte_carlo_member(base, draws, satellite_draws, i).plant_vehicle  # noqa: B018
-        except ParameterError as exc:  # ("plant", "mass_scale") -> ("monte_carlo", "mass_scale"): the drawn field
-            raise ParameterError(("monte_carlo", *exc.location[1:]), f"member {i}: {exc.message}") from None
+            member.plant_vehicle  # noqa: B018
+        except ParameterError as exc:
+            return i, exc
+    return None
+
+
+def _check_drawn_plants(base: Scenario, draws: Mapping[str, np.ndarray], start: int, stop: int) -> None:
+    found = first_impossible_plant(base, draws, start, stop)
+    if found is not None:
+        i, exc = found  # ("plant", "mass_scale") -> ("monte_carlo", "mass_scale"): the drawn field
+        raise ParameterError(("monte_carlo", *exc.location[1:]), f"member {i}: {exc.message}") from None
 
 
 def check_draws(spec: BatchSpec) -> None:
@@ -266,8 +294,8 @@ def check_draws(spec: BatchSpec) -> None:
     """
     if spec.monte_carlo is None:
         raise ValueError("check_draws checks a Monte Carlo batch; expand() checks a sweep")
-    draws, satellite_draws = _monte_carlo_draws(spec)
-    _check_drawn_plants(spec.scenario, draws, satellite_draws, 0, spec.size)
+    draws, _ = _monte_carlo_draws(spec)
+    _check_drawn_plants(spec.scenario, draws, 0, spec.size)
 
 
 def expand(spec: BatchSpec, start: int = 0, stop: int | None = None) -> list[Scenario]:
@@ -306,7 +334,7 @@ def expand(spec: BatchSpec, start: int = 0, stop: int | None = None) -> list[Sce
     members: list[Scenario] = []
     if spec.monte_carlo is not None:
         draws, satellite_draws = _monte_carlo_draws(spec)
-        _check_drawn_plants(base, draws, satellite_draws, start, stop)  # impossible plants are reported, not flown
+        _check_drawn_plants(base, draws, start, stop)  # impossible plants are reported, not flown
         return [_monte_carlo_member(base, draws, satellite_draws, i) for i in range(start, stop)]
     data = base.model_dump(mode="json")
     for i in range(start, stop):

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from server.app import create_app
@@ -358,6 +358,52 @@ def test_monte_carlo_over_the_api_summarises_the_draws(app_client):
     assert [item["index"] for item in members["items"]] == list(range(MC["runs"]))
     approaches = [item["metrics"]["closest_approach_m"] for item in members["items"]]
     assert summary["closest_approach_m"]["min"] == pytest.approx(min(approaches))
+
+
+@pytest.fixture(scope="module")
+def nominal_members():
+    from sim_core.satellite.formation_batch import FormationBatchSpec, nominal_scenarios
+
+    return nominal_scenarios(FormationBatchSpec.model_validate({"formation": short_formation(),
+                                                                "physics_rate_hz": RATE_HZ, "monte_carlo": MC}))
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32), runs=st.integers(1, 40), mass_high=st.floats(1.0, 3.5))
+def test_a_formation_monte_carlos_first_impossible_plant_is_named_as_one_by_one_checks_find_it(
+        nominal_members, seed, runs, mass_high):
+    """check_formation_draws (POST /api/batches, quadsat batch) checks the draws without building them:
+    it names the same draw and member, in draw order then member order, as building each member's
+    plant on its own does."""
+    from sim_core.errors import ParameterError
+    from sim_core.satellite.formation_batch import FormationBatchSpec, check_formation_draws
+    from sim_core.uncertainty import _draw_plants
+
+    spec = FormationBatchSpec.model_validate({
+        "formation": short_formation(), "physics_rate_hz": RATE_HZ,
+        "monte_carlo": {"runs": runs, "seed": seed, "mass_scale": {"distribution": "uniform", "low": 0.6,
+                                                                   "high": mass_high}}})
+    count = len(nominal_members)
+    drawn = _draw_plants(spec.monte_carlo.model_copy(update={"runs": runs * count}))[0]["mass_scale"]
+    first = None
+    for draw in range(runs):
+        for m, base in enumerate(nominal_members):
+            member = base.model_copy(update={"plant": base.plant.model_copy(
+                update={"mass_scale": float(drawn[draw * count + m])})})
+            try:
+                member.plant_vehicle  # noqa: B018
+            except ParameterError as exc:
+                first = (draw, m, exc.message)
+                break
+        if first is not None:
+            break
+    if first is None:
+        check_formation_draws(spec, nominal=nominal_members)
+        return
+    with pytest.raises(ParameterError) as info:
+        check_formation_draws(spec, nominal=nominal_members)
+    assert info.value.location == ("monte_carlo", "mass_scale")
+    assert info.value.message == f"draw {first[0]}, member {first[1]}: {first[2]}"
 
 
 def test_quadsat_batch_runs_a_formation_monte_carlo(tmp_path, capsys):

@@ -108,13 +108,13 @@ def run_formation(args: argparse.Namespace, data: dict) -> int:
     from server.commands.common import report_bad_input, write_json
     from server.schemas import json_safe
     from sim_core.errors import ParameterError
-    from sim_core.satellite.formation_batch import FormationBatchSpec, expand_formation, run_formation_batch
+    from sim_core.satellite.formation_batch import FormationBatchSpec, check_formation_draws, run_formation_batch
 
     try:
         spec = FormationBatchSpec.model_validate(data)
         if args.chunk_size is not None and args.chunk_size < 1:
             raise ParameterError("--chunk-size", "must be a positive integer")
-        expand_formation(spec)  # every draw's plants checked before the first is flown
+        check_formation_draws(spec)  # every draw's plants checked before the first is flown
         chunk = args.chunk_size or max(1, min(64, -(-spec.size // 10)))
         progress = None if args.no_progress else ProgressBar(spec.size)
         start = time.perf_counter()

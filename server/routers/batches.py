@@ -26,7 +26,7 @@ from server.settings import Settings
 from server.storage import ACTIVE_BATCH_STATES, StoredBatch
 from server.validation import error_list, member_errors
 from sim_core.errors import ParameterError
-from sim_core.satellite.formation_batch import FormationBatchSpec, expand_formation
+from sim_core.satellite.formation_batch import FormationBatchSpec, check_formation_draws
 from sim_core.simulate import estimate_memory_bytes
 from sim_core.uncertainty import BatchSpec, member_record_every
 
@@ -135,7 +135,7 @@ def validate_formation_batch(spec: FormationBatchSpec, settings: Settings) -> No
                           f"({settings.max_duration_s:g} s, QUADSAT_MAX_DURATION_S)")
         check_memory(sum(estimate_memory_bytes(s, 1, batch_record_every(s)) for s in nominal), settings,
                      "formation.satellites", "one draw of this formation")
-        expand_formation(spec, nominal=nominal)
+        check_formation_draws(spec, nominal=nominal)
     except (ValidationError, ParameterError) as exc:
         raise RequestError(422, "invalid request", error_list(exc)) from None
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Annotated, Any
 
+import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, model_validator
 
 from sim_core.controllers import ControllerSettings
@@ -32,7 +33,8 @@ from sim_core.satellite.formation import formation_metrics, formation_scenarios,
 from sim_core.satellite.request import MappingRequest
 from sim_core.scenario import MAX_PHYSICS_RATE_HZ, Scenario
 from sim_core.simulate import build_controller, simulate_batch
-from sim_core.uncertainty import MonteCarloSpec, _draw_plants, member_record_every, summarize
+from sim_core.uncertainty import MonteCarloSpec, _draw_plants, first_impossible_plant, member_record_every, summarize
+
 
 def _settings_of_name(value: Any) -> Any:
     """A controller given by its type name as the settings of that type (its defaults).
@@ -129,6 +131,44 @@ def nominal_scenarios(spec: FormationBatchSpec) -> list[Scenario]:
     return formation_scenarios(spec.formation, controller=spec.controller, **spec.overrides())
 
 
+def check_formation_draws(spec: FormationBatchSpec, nominal: Sequence[Scenario] | None = None) -> None:
+    """Check every draw's plants as :func:`expand_formation` does, without building the draws.
+
+    Each member's draws scale its nominal vehicle at once
+    (:func:`sim_core.uncertainty.first_impossible_plant`), so 5,000 draws of two members are
+    checked in milliseconds rather than the second it takes to build them.
+
+    Parameters
+    ----------
+    spec : FormationBatchSpec
+        The Monte Carlo.
+    nominal : sequence of Scenario, optional
+        :func:`nominal_scenarios` of the spec, when already built.
+
+    Raises
+    ------
+    ParameterError
+        As :func:`expand_formation`: the first impossible plant in draw order, then member order.
+    """
+    nominal = list(nominal_scenarios(spec) if nominal is None else nominal)
+    plants, _ = _draw_plants(spec.monte_carlo.model_copy(update={"runs": spec.size * len(nominal)}))
+    _check_formation_plants(nominal, plants, 0, spec.size)
+
+
+def _check_formation_plants(nominal: Sequence[Scenario], plants: dict[str, np.ndarray], start: int, stop: int) -> None:
+    """Raise for the first impossible plant of draws ``start:stop`` (draw order, then member order);
+    ``plants`` holds the ``d·M + m``-th sample for member ``m`` of draw ``d``."""
+    count = len(nominal)
+    first: tuple[int, int, ParameterError] | None = None
+    for m, base in enumerate(nominal):
+        found = first_impossible_plant(base, {f: v[m::count] for f, v in plants.items()}, start, stop)
+        if found is not None and (first is None or found[0] < first[0]):
+            first = (found[0], m, found[1])
+    if first is not None:
+        draw, m, exc = first
+        raise ParameterError(("monte_carlo", *exc.location[1:]), f"draw {draw}, member {m}: {exc.message}") from None
+
+
 def expand_formation(spec: FormationBatchSpec, start: int = 0, stop: int | None = None,
                      nominal: Sequence[Scenario] | None = None) -> list[list[Scenario]]:
     """The member scenarios of draws ``start:stop``.
@@ -163,6 +203,7 @@ def expand_formation(spec: FormationBatchSpec, start: int = 0, stop: int | None 
     formation_seed = nominal[0].seed  # member 0 flies the formation's seed
     count = len(nominal)
     plants, satellites = _draw_plants(spec.monte_carlo.model_copy(update={"runs": spec.size * count}))
+    _check_formation_plants(nominal, plants, start, stop)  # an impossible plant is reported, not flown
     draws: list[list[Scenario]] = []
     for draw in range(start, stop):
         members = []
@@ -175,12 +216,7 @@ def expand_formation(spec: FormationBatchSpec, start: int = 0, stop: int | None 
                 perturbation = base.reference.perturbation.model_copy(update={
                     f: (tuple(float(c) for c in v[k]) if v.ndim == 2 else float(v[k])) for f, v in satellites.items()})
                 update["reference"] = base.reference.model_copy(update={"perturbation": perturbation})
-            member = base.model_copy(update=update)
-            try:
-                member.plant_vehicle  # noqa: B018 (an impossible plant is reported, not flown)
-            except ParameterError as exc:
-                raise ParameterError(("monte_carlo", *exc.location[1:]), f"draw {draw}, member {m}: {exc.message}") from None
-            members.append(member)
+            members.append(base.model_copy(update=update))
         draws.append(members)
     return draws
 
