@@ -202,6 +202,63 @@ def test_reading_the_formation_back_gives_the_same(app_client, posted):
     assert again.json() == posted
 
 
+MAPPING_SUMMARY = ("feasible", "length_scale", "time_scale", "min_separation_m", "downwash_ratio", "placement", "reasons")
+
+
+def test_the_stored_mapping_summary_is_the_formations_mapping(app_client, posted):
+    from sim_core.satellite.formation import map_formation
+    from sim_core.satellite.request import MappingRequest
+
+    client, data = app_client
+    # an independent mapping of the same request (the route builds its summary from the plan it flew)
+    mapped = map_formation(MappingRequest.model_validate(short_formation()), samples=2).model_dump(mode="json")
+    expected = {key: mapped[key] for key in MAPPING_SUMMARY}
+    assert expected["placement"]["size_m"] > 0 and len(expected["placement"]["origin_lab_m"]) == 3
+    assert posted["mapping"] == expected
+    with sqlite3.connect(data / "quadsat.db") as db:
+        (stored,) = db.execute("SELECT mapping_json FROM formations WHERE id = ?", (posted["id"],)).fetchone()
+    assert json.loads(stored) == expected
+
+
+def _count_twin_tracks(monkeypatch) -> list:
+    """Count the members' twin tracks the formation's plan flies (once per member per plan built)."""
+    from sim_core.satellite import formation
+
+    calls = []
+    original = formation.planned_twin_track_m
+
+    def counted(*args, **kwargs):
+        calls.append(args[0].name)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(formation, "planned_twin_track_m", counted)
+    return calls
+
+
+def test_a_formation_run_plans_the_formation_once(app_client, monkeypatch):
+    """Building the plan flies every member's twin track: the route builds it once, for the members'
+    scenarios, and builds the stored mapping summary from it (it planned again after the flight)."""
+    from sim_core.satellite import formation
+
+    client, _ = app_client
+    monkeypatch.setattr(client.app.state.quadsat, "live_view", None)  # the module's recording view keeps `posted`
+    twins = _count_twin_tracks(monkeypatch)
+    mappings = []
+    original = formation.map_formation
+
+    def counted(*args, **kwargs):
+        mappings.append(kwargs.get("plan"))
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(formation, "map_formation", counted)
+    response = client.post("/api/runs", json={"formation": short_formation(), "physics_rate_hz": RATE_HZ})
+    assert response.status_code == 201, response.text
+    satellites = [s["name"] for s in short_formation()["satellites"]]
+    assert twins == satellites  # one plan: each member's twin once (twice before)
+    assert len(mappings) == 1 and mappings[0] is not None  # the summary is mapped from the flown plan
+    assert client.delete(f"/api/runs/{response.json()['id']}").status_code == 204
+
+
 def test_the_formation_series_has_a_member_column(app_client, posted):
     client, _ = app_client
     text = client.get(f"/api/runs/{posted['id']}/series", params={"format": "csv"}).text

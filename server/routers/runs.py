@@ -257,7 +257,7 @@ def _located(exc: Exception, prefix: str) -> RequestError:
     return RequestError(422, "invalid request", errors)
 
 
-def formation_plan(run: FormationRunRequest, settings: Any) -> tuple[list[Scenario], int, dict[str, Any]]:
+def formation_plan(run: FormationRunRequest, settings: Any) -> tuple[list[Scenario], int, dict[str, Any], Any]:
     """The members' scenarios of a formation run, checked against this server's limits before flying.
 
     Parameters
@@ -275,6 +275,10 @@ def formation_plan(run: FormationRunRequest, settings: Any) -> tuple[list[Scenar
         Physics steps per stored series row (as a single run's).
     overrides : dict
         The scenario fields the body sets for every member (``physics_rate_hz``).
+    plan : FormationPlan
+        The formation's plan the scenarios were built from
+        (:func:`sim_core.satellite.formation.plan_formation`): the mapping summary stored with the
+        formation is built from it, so the route plans once.
 
     Raises
     ------
@@ -283,7 +287,7 @@ def formation_plan(run: FormationRunRequest, settings: Any) -> tuple[list[Scenar
         than ``QUADSAT_MAX_DURATION_S`` or more memory than ``QUADSAT_MAX_MEMORY_MB`` for all
         members together.
     """
-    from sim_core.satellite.formation import formation_scenarios
+    from sim_core.satellite.formation import formation_scenarios, plan_formation
 
     request = run.formation
     if not request.is_formation:
@@ -291,7 +295,8 @@ def formation_plan(run: FormationRunRequest, settings: Any) -> tuple[list[Scenar
                                               "as a scenario (its emulation scenario) instead")
     overrides = {} if run.physics_rate_hz is None else {"physics_rate_hz": run.physics_rate_hz}
     try:
-        scenarios = formation_scenarios(request, controller=run.controller, **overrides)
+        plan = plan_formation(request)
+        scenarios = formation_scenarios(request, controller=run.controller, plan=plan, **overrides)
     except (ValidationError, ParameterError) as exc:
         raise _located(exc, "formation") from None
     duration = scenarios[0].duration_s
@@ -304,13 +309,15 @@ def formation_plan(run: FormationRunRequest, settings: Any) -> tuple[list[Scenar
     check_memory(sum(run_memory_bytes(s, record_every) for s in scenarios), settings, "formation.satellites",
                  f"this formation of {len(scenarios)} members",
                  "fly fewer members, shorter maneuvers or a lower physics_rate_hz")
-    return scenarios, record_every, overrides
+    return scenarios, record_every, overrides, plan
 
 
 def _fly_and_store_formation(state: AppState, formation_id: str, run: FormationRunRequest, scenarios: list[Scenario],
-                             record_every: int, free_simulator: Callable[[], None], timings: dict[str, float]):
+                             plan: Any, record_every: int, free_simulator: Callable[[], None],
+                             timings: dict[str, float]):
     """One worker thread: fly every member as one batch (as ``fly_formation`` does, on the scenarios
-    :func:`formation_plan` checked), free the simulator, store the members and the formation."""
+    :func:`formation_plan` checked), free the simulator, store the members and the formation (its
+    mapping summary from ``plan``, the plan those scenarios were built from)."""
     from sim_core.satellite.formation import FormationRun, formation_metrics, map_formation
     from sim_core.simulate import simulate_batch
 
@@ -327,7 +334,7 @@ def _fly_and_store_formation(state: AppState, formation_id: str, run: FormationR
     start = time.perf_counter()
     runs = list(batch)
     flown = FormationRun(scenarios, runs, batch, formation_metrics(request, scenarios, runs))
-    mapped = map_formation(request, samples=2)
+    mapped = map_formation(request, samples=2, plan=plan)
     mapping = {"feasible": mapped.feasible, "length_scale": mapped.length_scale, "time_scale": mapped.time_scale,
                "min_separation_m": mapped.min_separation_m, "downwash_ratio": mapped.downwash_ratio,
                "placement": mapped.placement, "reasons": [r.model_dump(mode="json") for r in mapped.reasons]}
@@ -394,7 +401,7 @@ async def create_formation_run(run: FormationRunRequest, request: Request, backg
     start = time.perf_counter()
     settings = state.settings
     # building the members' scenarios plans the formation (a few hundred ms): off the event loop
-    scenarios, record_every, _ = await run_in_threadpool(formation_plan, run, settings)
+    scenarios, record_every, _, plan = await run_in_threadpool(formation_plan, run, settings)
     formation_id = uuid.uuid4().hex
     timings: dict[str, float] = {"plan": time.perf_counter() - start}
     waiting = time.perf_counter()
@@ -402,7 +409,7 @@ async def create_formation_run(run: FormationRunRequest, request: Request, backg
         async with state.run_slots.slot(request.is_disconnected) as free_simulator:
             timings["wait"] = time.perf_counter() - waiting
             flown, stored = await run_in_threadpool(_fly_and_store_formation, state, formation_id, run, scenarios,
-                                                    record_every, free_simulator, timings)
+                                                    plan, record_every, free_simulator, timings)
     except ClientGone as exc:
         log.info("formation %s not flown: %s", formation_id, exc)
         raise RequestError(499, "client closed the request before its formation started") from None

@@ -63,7 +63,7 @@ from sim_core.vehicle import VehicleParameters
 
 Array = NDArray[np.float64]
 __all__ = ["PLACEMENT_FILL_LIMIT", "SEPARATION_PER_ARM_LENGTH", "default_min_separation_m", "separation_m",
-           "formation_map", "member_requests", "map_formation", "FormationMappingResult", "PlannedPair",
+           "FormationPlan", "plan_formation", "formation_map", "member_requests", "map_formation", "FormationMappingResult", "PlannedPair",
            "formation_scenarios", "member_seed", "fly_formation", "FormationRun", "formation_metrics", "formation_series",
            "pair_range_series", "formation_size_m"]
 PLACEMENT_FILL_LIMIT = 0.99
@@ -129,8 +129,13 @@ def formation_size_m(satellites: Sequence[SatelliteSpec]) -> float:
 
 
 @dataclasses.dataclass(frozen=True)
-class _Plan:
-    """The shared map of a formation and what placing it found."""
+class FormationPlan:
+    """The shared map of a formation and what placing it found (:func:`plan_formation`).
+
+    Building it flies every member's twin track (in the loop), so a caller that needs both the
+    members' scenarios and the mapping builds it once and passes it to :func:`formation_scenarios`
+    and :func:`map_formation` (``plan``). Read-only: one plan may serve several threads.
+    """
 
     similarity: SimilarityMap
     size_m: float
@@ -157,8 +162,26 @@ def _fmt(x: float) -> str:
     return f"{x:.4g}"
 
 
-def _plan(request: MappingRequest) -> _Plan:
-    """The shared map, the members' labs and the separation placement of a formation request."""
+def plan_formation(request: MappingRequest) -> FormationPlan:
+    """The shared map, the members' labs and the separation placement of a formation request.
+
+    Parameters
+    ----------
+    request : MappingRequest
+        A formation (``satellites`` given).
+
+    Returns
+    -------
+    FormationPlan
+        What :func:`member_requests`, :func:`formation_scenarios` and :func:`map_formation` build
+        from (each builds it itself unless given one).
+
+    Raises
+    ------
+    ParameterError
+        Every member holds the LVLH origin, the shared map places the origin outside the flight
+        volume, or it gives the members an invalid lab.
+    """
     sats = request.member_satellites()
     lab = request.lab.model_copy(update={"formation_size_m": None})
     vehicles = [v.build() for v in request.member_vehicles()]
@@ -236,7 +259,7 @@ def _plan(request: MappingRequest) -> _Plan:
     except ValidationError as exc:  # a shared scale outside what a lab may hold (e.g. λ_T under 1e-6)
         detail = "; ".join(f"{field_path(e['loc'])}: {e['msg']}" for e in validation_errors(exc))
         raise ParameterError("lab", f"the formation's shared map gives its members an invalid lab ({detail})") from None
-    return _Plan(sm, size, default, fit, required, placed, limit, ratio, fine[0]["time_s"], plans, twins, twin_t,
+    return FormationPlan(sm, size, default, fit, required, placed, limit, ratio, fine[0]["time_s"], plans, twins, twin_t,
                  tuple(member_lab for _ in sats), tuple(reasons))
 
 
@@ -255,10 +278,10 @@ def formation_map(request: MappingRequest) -> SimilarityMap:
     """
     if not request.is_formation:
         return similarity_map(request.satellite, request.lab, satellite_controller=request.satellite_controller)
-    return _plan(request).similarity
+    return plan_formation(request).similarity
 
 
-def member_requests(request: MappingRequest) -> list[MappingRequest]:
+def member_requests(request: MappingRequest, plan: FormationPlan | None = None) -> list[MappingRequest]:
     """One single-satellite request per member, with the shared map written into its lab.
 
     Each member's lab is the request's with ``length_scale`` and ``time_scale`` of the shared map,
@@ -269,6 +292,8 @@ def member_requests(request: MappingRequest) -> list[MappingRequest]:
     Parameters
     ----------
     request : MappingRequest
+    plan : FormationPlan, optional
+        :func:`plan_formation` of ``request``, when the caller built it already (else built here).
 
     Returns
     -------
@@ -277,10 +302,10 @@ def member_requests(request: MappingRequest) -> list[MappingRequest]:
     """
     if not request.is_formation:
         return [request]
-    return _member_requests(request, _plan(request))
+    return _member_requests(request, plan if plan is not None else plan_formation(request))
 
 
-def _member_requests(request: MappingRequest, plan: _Plan) -> list[MappingRequest]:
+def _member_requests(request: MappingRequest, plan: FormationPlan) -> list[MappingRequest]:
     common = {"satellite_controller": request.satellite_controller, "disturbances": request.disturbances}
     return [MappingRequest(satellite=sat, lab=lab, vehicle=vehicle, plant=plant, **common)
             for sat, lab, vehicle, plant in zip(request.member_satellites(), plan.member_labs, request.member_vehicles(),
@@ -333,7 +358,8 @@ class FormationMappingResult(BaseModel):
 
 
 def map_formation(request: MappingRequest, samples: int = OUTPUT_SAMPLES,
-                  responses: Sequence[VehicleResponse | None] | None = None) -> FormationMappingResult:
+                  responses: Sequence[VehicleResponse | None] | None = None,
+                  plan: FormationPlan | None = None) -> FormationMappingResult:
     """Map a formation: the shared map, every member's mapping, the planned pairs and the separation.
 
     Parameters
@@ -345,12 +371,18 @@ def map_formation(request: MappingRequest, samples: int = OUTPUT_SAMPLES,
     responses : sequence of VehicleResponse or None, optional
         Each member's quadrotor acceleration response (see
         :func:`~sim_core.satellite.mapping.map_satellite`'s ``vehicle``).
+    plan : FormationPlan, optional
+        :func:`plan_formation` of ``request``, when the caller built it already (e.g. for
+        :func:`formation_scenarios`); else built here. Ignored for a single satellite.
 
     Returns
     -------
     FormationMappingResult
     """
-    plan = _plan(request) if request.is_formation else None
+    if not request.is_formation:
+        plan = None
+    elif plan is None:
+        plan = plan_formation(request)
     members = [request] if plan is None else _member_requests(request, plan)
     responses = list(responses) if responses is not None else [None] * len(members)
     if len(responses) != len(members):
@@ -391,7 +423,8 @@ def map_formation(request: MappingRequest, samples: int = OUTPUT_SAMPLES,
 
 # --- flying -----------------------------------------------------------------------------------
 
-def formation_scenarios(request: MappingRequest, controller: Any = "integral_lqr", **overrides: Any) -> list[Scenario]:
+def formation_scenarios(request: MappingRequest, controller: Any = "integral_lqr", *, plan: FormationPlan | None = None,
+                        **overrides: Any) -> list[Scenario]:
     """One emulation scenario per member (named ``"member i: ..."``), all on one time grid.
 
     Parameters
@@ -399,6 +432,8 @@ def formation_scenarios(request: MappingRequest, controller: Any = "integral_lqr
     request : MappingRequest
     controller : str, dict or controller settings
         The quadrotors' controller (as :func:`~sim_core.satellite.emulation.emulation_scenario`).
+    plan : FormationPlan, optional
+        :func:`plan_formation` of ``request``, when the caller built it already; else built here.
     **overrides
         Top-level scenario fields for every member (``physics_rate_hz`` …; a ``name`` is prefixed
         ``"member i: "``; a ``seed`` is the formation's, member i flies :func:`member_seed`).
@@ -414,7 +449,7 @@ def formation_scenarios(request: MappingRequest, controller: Any = "integral_lqr
     """
     scenarios = []
     seed = int(overrides.get("seed", 0))
-    for i, member in enumerate(member_requests(request)):
+    for i, member in enumerate(member_requests(request, plan)):
         data = dict(overrides)
         base = data.pop("name", None) or f"emulation of {member.satellite.name}: {member.satellite.maneuver.type}"
         data["seed"] = member_seed(seed, i)
@@ -477,7 +512,7 @@ class FormationRun:
 
 
 def fly_formation(request: MappingRequest, controller: Any = "integral_lqr", *, record_every: int = 1,
-                  **overrides: Any) -> FormationRun:
+                  plan: FormationPlan | None = None, **overrides: Any) -> FormationRun:
     """Fly every member as ONE :func:`~sim_core.simulate.simulate_batch` call and judge the formation.
 
     Parameters
@@ -487,6 +522,8 @@ def fly_formation(request: MappingRequest, controller: Any = "integral_lqr", *, 
         As :func:`formation_scenarios`.
     record_every : int
         As :func:`~sim_core.simulate.simulate_batch`.
+    plan : FormationPlan, optional
+        :func:`plan_formation` of ``request``, when the caller built it already; else built here.
     **overrides
         As :func:`formation_scenarios`.
 
@@ -494,7 +531,7 @@ def fly_formation(request: MappingRequest, controller: Any = "integral_lqr", *, 
     -------
     FormationRun
     """
-    scenarios = formation_scenarios(request, controller, **overrides)
+    scenarios = formation_scenarios(request, controller, plan=plan, **overrides)
     batch = simulation.simulate_batch(scenarios, record_every=record_every)
     runs = list(batch)
     return FormationRun(scenarios, runs, batch, formation_metrics(request, scenarios, runs))
