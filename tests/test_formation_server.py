@@ -259,6 +259,26 @@ def test_a_formation_run_plans_the_formation_once(app_client, monkeypatch):
     assert client.delete(f"/api/runs/{response.json()['id']}").status_code == 204
 
 
+def test_post_mapping_plans_a_formation_once(app_client, monkeypatch):
+    client, _ = app_client
+    calls = _count_twin_tracks(monkeypatch)
+    response = client.post("/api/mapping", json=short_formation())
+    assert response.status_code == 200, response.text
+    members = len(short_formation()["satellites"])
+    assert len(calls) == members  # one plan (twice before: the members' responses, then the mapping)
+    from sim_core.satellite.formation import map_formation
+    from sim_core.satellite.request import MappingRequest
+
+    alone = map_formation(MappingRequest.model_validate(short_formation()))
+    assert response.json()["placement"] == alone.model_dump(mode="json")["placement"]
+
+
+def test_map_plans_a_formation_once(formation_file, tmp_path, monkeypatch, capsys):
+    calls = _count_twin_tracks(monkeypatch)
+    assert main(["map", str(formation_file), "--brief", "--out", str(tmp_path / "r.json")]) == 0
+    assert len(calls) == len(short_formation()["satellites"])  # twice before: the scenarios, then the mapping
+
+
 def test_the_formation_series_has_a_member_column(app_client, posted):
     client, _ = app_client
     text = client.get(f"/api/runs/{posted['id']}/series", params={"format": "csv"}).text

@@ -113,23 +113,25 @@ def run_formation(args: argparse.Namespace, request) -> int:
         0, 2 for bad input, 1 with ``--strict`` when the formation's mapping is infeasible.
     """
     from server.formations import mapping_document, write_member_csv
-    from sim_core.satellite.formation import fly_formation, formation_scenarios, map_formation
+    from sim_core.satellite.formation import fly_formation, formation_scenarios, map_formation, plan_formation
     from sim_core.satellite.vehicle_loop import scenario_acceleration_response
 
     overrides = {} if args.physics_rate is None else {"physics_rate_hz": args.physics_rate}
+    plan = None  # planned once (the members' twin tracks flown once) for the scenarios, the mapping and the flight
     try:
         try:
-            scenarios = formation_scenarios(request, controller=args.controller, **overrides)
+            plan = plan_formation(request)
+            scenarios = formation_scenarios(request, controller=args.controller, plan=plan, **overrides)
         except (ValidationError, ParameterError):
             if args.emulate:
                 raise
             responses = None  # no flight: the mapping says why
         else:
             responses = [scenario_acceleration_response(s) for s in scenarios]
-        result = map_formation(request, samples=args.samples, responses=responses)
+        result = map_formation(request, samples=args.samples, responses=responses, plan=plan)
         out = mapping_document(result, brief=args.brief)
         if args.emulate:
-            flown = fly_formation(request, controller=args.controller, **overrides)
+            flown = fly_formation(request, controller=args.controller, plan=plan, **overrides)
     except (BadInput, ValidationError, ParameterError) as exc:
         return report_bad_input(exc)
     if args.emulate:

@@ -14,7 +14,7 @@ from server.schemas import json_safe
 from pydantic import ValidationError
 
 from sim_core.errors import ParameterError
-from sim_core.satellite.formation import FormationMappingResult, map_formation, member_requests
+from sim_core.satellite.formation import FormationMappingResult, map_formation, member_requests, plan_formation
 from sim_core.satellite.emulation import emulation_scenario
 from sim_core.satellite.mapping import MappingResult, map_satellite
 from sim_core.satellite.request import MappingRequest
@@ -69,11 +69,16 @@ def build_router() -> APIRouter:
 
 
 def _map_formation(request: MappingRequest, state: AppState) -> FormationMappingResult:
-    """The mapping of a formation request, each member's loop report with its own vehicle's lag."""
+    """The mapping of a formation request, each member's loop report with its own vehicle's lag.
+
+    The formation is planned once (its members' twin tracks flown once) for the members' vehicle
+    responses and the mapping."""
+    plan = None
     try:
+        plan = plan_formation(request)
         responses = [_vehicle_response(m.vehicle.model_dump_json(), m.lab.emulation_tilt_limit_deg)
-                     for m in member_requests(request)]
+                     for m in member_requests(request, plan)]
     except (ValidationError, ParameterError):
-        responses = None  # the mapping itself says what is wrong
+        responses = None  # the mapping itself says what is wrong (a plan that fails fails there again)
     with state.mapping_slots or state.run_slots:
-        return map_formation(request, responses=responses)
+        return map_formation(request, responses=responses, plan=plan)
