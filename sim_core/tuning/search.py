@@ -30,7 +30,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from sim_core.controllers import registry
 from sim_core.errors import ParameterError, ParameterErrors
 from sim_core.metrics import accumulator_metrics
-from sim_core.scenario import Scenario
+from sim_core.scenario import MAX_PLANT_SCALE, Scenario
 from sim_core.simulate import build_controller, simulate_batch
 from sim_core.tuning.objectives import (OBJECTIVES, REPORTED, CandidateEvaluation, Constraints, check_objectives,
                                         check_statistic, evaluate_members, failed, is_satellite, max_tilt_deg,
@@ -162,8 +162,10 @@ def default_monte_carlo(scenario: Scenario, seed: int) -> MonteCarloSpec:
     """The Monte Carlo every candidate flies when the spec gives none.
 
     :data:`DEFAULT_RUNS` plants around the scenario's own mass scale (± 5 %, normal, truncated
-    to [0.5, 1.5] of it); for a satellite reference also the flown satellite's mass and thrust
-    (± 5 %) around its design (docs/DESIGN.md §13).
+    to [0.5, 1.5] of it, the upper end at most the schema's largest plant scale
+    :data:`~sim_core.scenario.MAX_PLANT_SCALE`, so every drawn plant is one a scenario accepts);
+    for a satellite reference also the flown satellite's mass and thrust (± 5 %) around its
+    design (docs/DESIGN.md §13).
 
     Parameters
     ----------
@@ -180,8 +182,12 @@ def default_monte_carlo(scenario: Scenario, seed: int) -> MonteCarloSpec:
     mass = scenario.plant.mass_scale
     spread = Distribution(mean=1.0, std=DEFAULT_MASS_STD, low=0.5, high=1.5)
     satellite = {"satellite_mass_scale": spread, "satellite_thrust_scale": spread} if is_satellite(scenario) else {}
+    # low <= mass <= high and low < high within (0, MAX_PLANT_SCALE] for every valid mass scale, even
+    # a subnormal one (whose half rounds to 0 and whose 1.5 times may round onto it).
+    low = max(0.5 * mass, math.ulp(0.0))
+    high = min(max(1.5 * mass, math.nextafter(mass, math.inf)), MAX_PLANT_SCALE)
     return MonteCarloSpec(runs=DEFAULT_RUNS, seed=seed,
-                          mass_scale=Distribution(mean=mass, std=DEFAULT_MASS_STD * mass, low=0.5 * mass, high=1.5 * mass),
+                          mass_scale=Distribution(mean=mass, std=DEFAULT_MASS_STD * mass, low=low, high=high),
                           **satellite)
 
 

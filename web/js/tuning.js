@@ -235,7 +235,8 @@ export class TuningPanel {
       scenario, controller: v("controller"), objectives, statistic: v("statistic"), trials: Number(v("trials")),
       population: Number(v("population")), seed: Number(v("seed")), search,
       monte_carlo: { runs: Number(v("runs")), seed: Number(v("seed")),
-                     mass_scale: { distribution: "normal", mean: mass, std: 0.05 * mass, low: 0.5 * mass, high: 1.5 * mass } },
+                     // as the server's default: ± 5 % within [0.5, 1.5] of the mass, the upper end at most the largest plant scale (10)
+                     mass_scale: { distribution: "normal", mean: mass, std: 0.05 * mass, low: 0.5 * mass, high: Math.min(1.5 * mass, 10) } },
     };
   }
 

@@ -1,0 +1,51 @@
+"""The tuner's Monte Carlo and per-candidate statistics, without flying (pure Python, no simulator).
+
+- ``default_monte_carlo`` gives a Monte Carlo the schema accepts for every valid plant mass scale
+  (its mass distribution once reached past the ``Distribution`` bound of 10 above 6.67), and every
+  plant it draws is one a scenario flies.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sim_core.scenario import MAX_PLANT_SCALE, load_scenario
+from sim_core.tuning.search import DEFAULT_MASS_STD, DEFAULT_RUNS, default_monte_carlo
+from sim_core.uncertainty import BatchSpec, expand
+
+# A plant ten times as strong as the OS4's rotors: it lifts every mass scale the schema allows
+# (1.5 thrust-to-weight at nominal mass, so 15 / 10 = 1.5 at the heaviest), so the Monte Carlo's
+# draws are all flyable plants and the test reaches the bounds rather than the rotors' limit.
+THRUST_SCALE = 10.0
+
+
+@settings(max_examples=150, deadline=None)
+@given(mass=st.floats(min_value=0.0, max_value=MAX_PLANT_SCALE, exclude_min=True, allow_subnormal=True),
+       seed=st.integers(0, 2**32 - 1))
+def test_the_default_monte_carlo_is_valid_for_every_valid_mass_scale(mass, seed):
+    scenario = load_scenario({"plant": {"mass_scale": mass, "thrust_coefficient_scale": THRUST_SCALE}})
+    monte_carlo = default_monte_carlo(scenario, seed)  # raised a ValidationError above 6.67 before
+    spread = monte_carlo.mass_scale
+    assert monte_carlo.runs == DEFAULT_RUNS and monte_carlo.seed == seed
+    assert spread.mean == mass and spread.std == DEFAULT_MASS_STD * mass
+    assert 0.0 < spread.low <= mass <= spread.high <= MAX_PLANT_SCALE and spread.low < spread.high
+    if 1.5 * mass <= MAX_PLANT_SCALE and 0.5 * mass > 0.0 and 1.5 * mass > mass:
+        # where the bound does not bite, the documented [0.5, 1.5] of the mass scale, as before
+        assert (spread.low, spread.high) == (0.5 * mass, 1.5 * mass)
+    else:
+        assert spread.high == MAX_PLANT_SCALE or mass < 1e-300  # clamped at the bound (or a subnormal scale)
+    members = expand(BatchSpec(scenario=scenario, monte_carlo=monte_carlo))
+    drawn = np.array([m.plant.mass_scale for m in members])
+    assert len(members) == DEFAULT_RUNS
+    assert np.all((drawn >= spread.low) & (drawn <= spread.high)) and np.all(drawn <= MAX_PLANT_SCALE)
+    for member in members:
+        assert member.plant_vehicle.mass_kg == pytest.approx(scenario.nominal_vehicle.mass_kg * member.plant.mass_scale)
+
+
+@pytest.mark.parametrize("mass", [6.7, 8.0, MAX_PLANT_SCALE])
+def test_a_heavy_plant_gets_the_bound_as_its_upper_end(mass):
+    scenario = load_scenario({"plant": {"mass_scale": mass, "thrust_coefficient_scale": THRUST_SCALE}})
+    spread = default_monte_carlo(scenario, 0).mass_scale
+    assert spread.high == MAX_PLANT_SCALE and spread.low == 0.5 * mass
