@@ -2,9 +2,12 @@
 
 - ``default_monte_carlo`` gives a Monte Carlo the schema accepts for every valid plant mass scale
   (its mass distribution once reached past the ``Distribution`` bound of 10 above 6.67), and every
-  plant it draws is one a scenario flies.
+  plant it draws is one a scenario flies;
+- ``max_tilt_deg`` reports a member without a finite row as missing (NaN), never ``-inf``.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
@@ -12,6 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sim_core.scenario import MAX_PLANT_SCALE, load_scenario
+from sim_core.tuning.objectives import Constraints, evaluate_members, max_tilt_deg
 from sim_core.tuning.search import DEFAULT_MASS_STD, DEFAULT_RUNS, default_monte_carlo
 from sim_core.uncertainty import BatchSpec, expand
 
@@ -49,3 +53,39 @@ def test_a_heavy_plant_gets_the_bound_as_its_upper_end(mass):
     scenario = load_scenario({"plant": {"mass_scale": mass, "thrust_coefficient_scale": THRUST_SCALE}})
     spread = default_monte_carlo(scenario, 0).mass_scale
     assert spread.high == MAX_PLANT_SCALE and spread.low == 0.5 * mass
+
+
+def _records(tilts_deg: np.ndarray) -> np.ndarray:
+    """Recorded rows (N, R, 21) whose quaternions tilt body z by ``tilts_deg`` (NaN rows stay NaN)."""
+    records = np.zeros(tilts_deg.shape + (21,))
+    half = np.radians(tilts_deg) / 2.0
+    records[..., 6] = np.cos(half)  # a rotation about body x by the tilt
+    records[..., 7] = np.sin(half)
+    records[np.isnan(tilts_deg)] = np.nan
+    return records
+
+
+def test_max_tilt_is_nan_for_a_member_without_a_finite_row_never_minus_inf():
+    tilts = np.array([[np.nan, np.nan, np.nan],     # diverged at once: nothing recorded
+                      [10.0, 35.0, np.nan],         # diverged later: its finite rows count
+                      [5.0, 20.0, 12.0]])
+    found = max_tilt_deg(_records(tilts))
+    assert np.isnan(found[0]) and not np.isinf(found[0])
+    np.testing.assert_allclose(found[1:], [35.0, 20.0], rtol=0, atol=1e-9)
+    assert np.all(np.isnan(max_tilt_deg(np.zeros((2, 0, 21)))))  # no rows at all: missing too
+
+
+def _metrics(energy_j: float, peak: float, saturation_s: float, diverged: bool = False) -> dict:
+    """Metrics of one member with the objectives the test reads directly (energy, peak rotor speed, saturation)."""
+    return {"rms_error_m": {"x": 0.01, "y": 0.02, "z": 0.0}, "max_error_m": {"x": 0.03, "y": 0.01, "z": 0.0},
+            "energy_j": energy_j, "simulated_s": 1.0, "max_rotor_speed_rad_s": peak, "saturation_time_s": saturation_s,
+            "rms_attitude_error_deg": 1.0, "diverged": diverged}
+
+
+def test_a_member_without_a_tilt_makes_the_candidate_infeasible_with_a_missing_tilt():
+    scenario = load_scenario({})
+    members = [_metrics(100.0, 500.0, 0.0), _metrics(120.0, 510.0, 0.0)]
+    tilt = max_tilt_deg(_records(np.array([[10.0, 20.0], [np.nan, np.nan]])))
+    evaluation = evaluate_members(members, [scenario] * 2, tilt, "mean", Constraints(max_tilt_deg=45.0, max_error=None))
+    assert math.isnan(evaluation.max_tilt_deg) and math.isnan(evaluation.violations["tilt_deg"])
+    assert not evaluation.feasible  # with -inf the member was left out and the tilt read 20 degrees, kept

@@ -214,13 +214,18 @@ def max_tilt_deg(records: np.ndarray) -> np.ndarray:
     Returns
     -------
     ndarray, shape (N,)
-        Degrees, in [0, 180]; ``-inf`` for a member whose every row is NaN.
+        Degrees, in [0, 180]; NaN for a member with no finite row (missing data, as the other
+        per-member values: the tilt constraint then counts as broken, see
+        :meth:`Constraints.violations`).
     """
     q = records[..., 6:10]
     cos_tilt = np.clip(1.0 - 2.0 * (q[..., 1] ** 2 + q[..., 2] ** 2), -1.0, 1.0)
     tilt = np.degrees(np.arccos(cos_tilt))
-    tilt = np.where(np.isfinite(tilt), tilt, -np.inf)
-    return tilt.max(axis=1)
+    finite = np.isfinite(tilt)
+    if tilt.shape[1] == 0:  # no recorded row at all
+        return np.full(tilt.shape[0], np.nan)
+    largest = np.where(finite, tilt, -np.inf).max(axis=1)
+    return np.where(finite.any(axis=1), largest, np.nan)
 
 
 @dataclasses.dataclass(frozen=True)
