@@ -3,7 +3,9 @@
 - ``default_monte_carlo`` gives a Monte Carlo the schema accepts for every valid plant mass scale
   (its mass distribution once reached past the ``Distribution`` bound of 10 above 6.67), and every
   plant it draws is one a scenario flies;
-- ``max_tilt_deg`` reports a member without a finite row as missing (NaN), never ``-inf``.
+- ``max_tilt_deg`` reports a member without a finite row as missing (NaN), never ``-inf``;
+- a candidate's ``spread.std`` is the sample standard deviation (``ddof=1``, 0 for one member), as
+  the batch summary's (``sim_core.uncertainty.summarize``).
 """
 from __future__ import annotations
 
@@ -17,7 +19,7 @@ from hypothesis import strategies as st
 from sim_core.scenario import MAX_PLANT_SCALE, load_scenario
 from sim_core.tuning.objectives import Constraints, evaluate_members, max_tilt_deg
 from sim_core.tuning.search import DEFAULT_MASS_STD, DEFAULT_RUNS, default_monte_carlo
-from sim_core.uncertainty import BatchSpec, expand
+from sim_core.uncertainty import BatchSpec, expand, summarize
 
 # A plant ten times as strong as the OS4's rotors: it lifts every mass scale the schema allows
 # (1.5 thrust-to-weight at nominal mass, so 15 / 10 = 1.5 at the heaviest), so the Monte Carlo's
@@ -89,3 +91,24 @@ def test_a_member_without_a_tilt_makes_the_candidate_infeasible_with_a_missing_t
     evaluation = evaluate_members(members, [scenario] * 2, tilt, "mean", Constraints(max_tilt_deg=45.0, max_error=None))
     assert math.isnan(evaluation.max_tilt_deg) and math.isnan(evaluation.violations["tilt_deg"])
     assert not evaluation.feasible  # with -inf the member was left out and the tilt read 20 degrees, kept
+
+
+@settings(max_examples=60, deadline=None)
+@given(values=st.lists(st.tuples(st.floats(1.0, 1e4), st.floats(1.0, 3e3), st.floats(0.0, 10.0)),
+                       min_size=1, max_size=12))
+def test_the_spread_is_the_sample_std_as_the_batch_summary_gives(values):
+    scenario = load_scenario({})
+    members = [_metrics(*v) for v in values]
+    evaluation = evaluate_members(members, [scenario] * len(members), np.full(len(members), 10.0), "mean",
+                                  Constraints(max_tilt_deg=None, max_error=None))
+    columns = {"energy": 0, "peak_rotor_speed": 1, "saturation_time": 2}
+    summary = summarize(members)
+    for name, column in columns.items():
+        data = np.array([v[column] for v in values])
+        expected = float(np.std(data, ddof=1)) if len(values) > 1 else 0.0
+        assert evaluation.spread[name]["std"] == pytest.approx(expected, rel=1e-12, abs=1e-12)
+        assert (evaluation.spread[name]["min"], evaluation.spread[name]["max"]) == (data.min(), data.max())
+    # the same convention as the batch summary of the same members' metrics
+    assert evaluation.spread["energy"]["std"] == pytest.approx(summary["energy_j"]["std"], rel=1e-12, abs=1e-12)
+    assert evaluation.spread["peak_rotor_speed"]["std"] == pytest.approx(summary["max_rotor_speed_rad_s"]["std"],
+                                                                         rel=1e-12, abs=1e-12)

@@ -270,7 +270,8 @@ class CandidateEvaluation:
     objectives : dict
         Every objective of :data:`REPORTED`, reduced by the run's statistic.
     spread : dict
-        Per objective ``{"std", "min", "max"}`` over the members (robustness).
+        Per objective ``{"std", "min", "max"}`` over the members (robustness); ``std`` with
+        ``ddof=1`` (0 for a single member), as the batch summary's.
     max_tilt_deg : float
         Largest tilt of any member (deg).
     violations : dict
@@ -324,8 +325,10 @@ def evaluate_members(member_metrics: Sequence[dict[str, Any]], scenarios: Sequen
     -------
     CandidateEvaluation
         Objectives reduced by ``statistic`` (NaN for an objective with a non-finite member value),
-        their spread over the members (``std`` with ``ddof=0``, ``min``, ``max``), the largest
-        tilt, and the violations, whose ``max_error`` uses the worst member whatever the statistic.
+        their spread over the members (``std`` the sample standard deviation, ``ddof=1``, and 0
+        for a single member, as :func:`sim_core.uncertainty.summarize`; ``min``, ``max``), the
+        largest tilt (NaN when a member has none), and the violations, whose ``max_error`` uses
+        the worst member whatever the statistic.
     """
     rows = [member_values(m, s) for m, s in zip(member_metrics, scenarios)]
     diverged = float(np.mean([bool(m["diverged"]) for m in member_metrics]))
@@ -335,7 +338,8 @@ def evaluate_members(member_metrics: Sequence[dict[str, Any]], scenarios: Sequen
         values = np.array([r[name] for r in rows], dtype=float)
         finite = bool(np.all(np.isfinite(values)))
         objectives[name] = reduce(values, statistic) if finite else math.nan
-        spread[name] = ({"std": float(values.std()), "min": float(values.min()), "max": float(values.max())}
+        std = float(values.std(ddof=1)) if values.size > 1 else 0.0
+        spread[name] = ({"std": std, "min": float(values.min()), "max": float(values.max())}
                         if finite else {"std": math.nan, "min": math.nan, "max": math.nan})
     tilt = float(np.max(tilt_deg)) if len(tilt_deg) else math.nan
     worst_error = spread["max_error"]["max"]
