@@ -67,7 +67,7 @@ def test_route_answers_the_crazyflie_table_with_its_summary(client, run_ids):
     summary = json.loads(answer.headers["x-quadsat-flight"])
     assert summary["format"] == "crazyflie" and 1 <= summary["pieces"] <= 31
     assert summary["max_fit_error_m"] <= 0.005 and summary["duration_s"] == pytest.approx(4.0)
-    assert summary["bytes"] == crazyflie.PIECE_BYTES * summary["pieces"]
+    assert summary["bytes"] == crazyflie.PIECE_BYTES * summary["flight_pieces"]  # the fit and its transitions
     lines = answer.text.splitlines()
     assert lines[0] == crazyflie.CSV_HEADER and len(lines) == 1 + summary["pieces"]
     rows = np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
@@ -113,7 +113,7 @@ def test_cli_exports_a_mapping_it_flies_first(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     for key in ("pieces", "max_fit_error_m", "duration_s", "bytes"):
         assert key in summary
-    assert summary["max_fit_error_m"] <= 0.005 and summary["bytes"] == 132 * summary["pieces"]
+    assert summary["max_fit_error_m"] <= 0.005 and summary["bytes"] == 132 * summary["flight_pieces"]
     assert summary["simulated_tracking"]["max_position_error_m"] < 0.05
     assert (out / "trajectory.csv").is_file() and (out / "export.json").is_file()
 
@@ -176,14 +176,14 @@ def test_fly_crazyflie_dry_run_prints_the_upload_without_a_radio(tmp_path, capsy
     assert dry["dry_run"] and dry["pieces"] == exported["pieces"] and dry["flight_pieces"] == exported["pieces"] + 2
     assert exported["lead_in_s"] > 0 and dry["transitions"]["lead_in_s"] == pytest.approx(exported["lead_in_s"])
     upload = dry["uploads"][0]
-    assert upload["bytes"] == dry["bytes"] == 132 * exported["flight_pieces"] and upload["fits_memory"]
+    assert upload["bytes"] == dry["bytes"] == exported["bytes"] == 132 * exported["flight_pieces"] and upload["fits_memory"]
     poly, _ = crazyflie.read_trajectory_csv(tmp_path / "trajectory.csv")
     flight, _ = with_transitions(poly)
     assert bytes.fromhex(upload["first_piece_hex"]) == crazyflie.build_uploads(flight)[0].data[:132]
     assert crazyflie.build_uploads(flight)[0].data[132:132 * (1 + poly.pieces)] == crazyflie.build_uploads(poly)[0].data
     assert main(["fly", "crazyflie", str(tmp_path), "--uri", "radio://0/80/2M/E7E7E7E7E7", "--dry-run",
                  "--no-transitions"]) == 0
-    assert json.loads(capsys.readouterr().out)["bytes"] == exported["bytes"] == 132 * poly.pieces
+    assert json.loads(capsys.readouterr().out)["bytes"] == 132 * poly.pieces  # the fit alone
     assert any(c.startswith("takeoff(") for c in dry["commands"]) and dry["commands"][-1] == "stop()"
     assert any(c.startswith("define_trajectory(trajectory_id=1, offset=0") for c in dry["commands"])
     # a JSON source is exported on the spot

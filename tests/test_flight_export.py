@@ -66,7 +66,12 @@ def test_exported_polynomials_match_the_reference_and_are_c2(path, tmp_path):
     # velocity and acceleration of the fit follow the reference's too
     v = poly.evaluate(t, 1)[:, :3]
     assert np.abs(v - reference[:, 3:6]).max() < 0.01
-    assert summary["bytes"] == crazyflie.PIECE_BYTES * poly.pieces
+    # the bytes fly crazyflie writes into the trajectory memory: the fit read back with the lead-in and
+    # lead-out it adds (the fit's own pieces alone were reported before)
+    flight, _ = with_transitions(poly)
+    uploaded = sum(len(up.data) for up in crazyflie.build_uploads(flight))
+    assert summary["bytes"] == uploaded == crazyflie.PIECE_BYTES * summary["flight_pieces"]
+    assert summary["bytes"] == sum(summary["upload_bytes"])
     assert json.loads((tmp_path / "export.json").read_text())["pieces"] == poly.pieces
 
 

@@ -210,3 +210,24 @@ def test_fly_crazyflie_flies_several_uploads_one_after_the_other(fake_cflib):
     assert {up.trajectory_id for up in uploads} == {1, 2}  # two definitions in turn, however many uploads
     names = [c[0] for c in made[0].calls]
     assert names.index("takeoff") > names.index("write") and names[-2:] == ["land", "stop"]
+
+
+def _exported_circle(folder):
+    """A circle exported for the Crazyflie: it starts and ends moving, so fly adds a lead-in and a lead-out."""
+    from sim_core.flight.export import export_flight
+
+    scenario = load_scenario({"reference": {"type": "circle", "radius_m": 0.5, "period_s": 10.0, "center_m": [0, 0, 1.2]},
+                              "duration_s": 5.0})
+    return export_flight(scenario, "crazyflie", folder)
+
+
+def test_the_exported_byte_count_is_what_fly_crazyflie_writes_to_the_trajectory_memory(fake_cflib, tmp_path, capsys):
+    from server.cli import main
+
+    made, _ = fake_cflib
+    summary = _exported_circle(tmp_path / "flight").summary
+    assert summary["flight_pieces"] > summary["pieces"]  # the transitions are uploaded too
+    assert main(["fly", "crazyflie", str(tmp_path / "flight"), "--uri", "radio://0/80/2M/E7E7E7E7E7"]) == 0
+    written = sum(c[1] for c in made[0].calls if c[0] == "write")
+    assert summary["bytes"] == written  # before: 132 × the fit's pieces, short of the lead-in and lead-out
+    assert summary["upload_bytes"] == [c[1] for c in made[0].calls if c[0] == "write"]

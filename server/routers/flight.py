@@ -23,7 +23,8 @@ from sim_core.scenario import load_scenario
 
 router = APIRouter(prefix="/api/runs", tags=["flight"], responses={k: ERRORS[k] for k in (401, 422)})
 SUMMARY_HEADER = "X-Quadsat-Flight"
-_HEADER_KEYS = ("format", "pieces", "uploads", "max_fit_error_m", "duration_s", "bytes", "forced", "setpoints")
+_HEADER_KEYS = ("format", "pieces", "flight_pieces", "uploads", "max_fit_error_m", "duration_s", "bytes", "forced",
+                "setpoints")
 
 
 @router.get("/{run_id}/flight", responses={**NOT_FOUND, 200: {

@@ -256,7 +256,8 @@ def export_flight(scenario: Scenario, format: str, out_dir: str | Path,
     -------
     FlightExport
         ``summary`` holds ``pieces``, ``uploads``, ``max_fit_error_m``, ``duration_s``, ``bytes`` (sent
-        to the vehicle: the trajectory memory writes, or the MAVLink messages), ``files``,
+        to the vehicle: every trajectory memory write, the lead-in and lead-out ``fly crazyflie``
+        adds included, or the MAVLink messages), ``files``,
         ``envelope``, ``warnings``.
 
     Raises
@@ -317,9 +318,9 @@ def export_flight(scenario: Scenario, format: str, out_dir: str | Path,
     if format == "crazyflie":
         files["trajectory.csv"] = out / f"{prefix}trajectory.csv"
         crazyflie.write_trajectory_csv(poly, files["trajectory.csv"], warnings, notes)
-        summary["bytes"] = crazyflie.PIECE_BYTES * poly.pieces
-        summary["flight_pieces"] = flight.pieces
         summary["upload_bytes"] = [len(up.data) for up in uploads]
+        summary["bytes"] = sum(summary["upload_bytes"])  # what fly crazyflie writes: the fit with its transitions
+        summary["flight_pieces"] = flight.pieces
         summary["trajectory_memory_bytes"] = crazyflie.TRAJECTORY_MEMORY_BYTES
     else:
         sp = mavlink.setpoints(poly, options.rate_hz, options.convention())

@@ -190,7 +190,8 @@ function flightControl(container, currentRun) {
       const response = await api.raw(`/api/runs/${run.id}/flight?format=${format}&force=${force}`);
       const summary = JSON.parse(response.headers.get("X-Quadsat-Flight") || "{}");
       saveBlob(`run-${run.id}-${FLIGHT_FILES[format]}`, await response.blob());
-      status.textContent = `${summary.pieces} pieces, fit within ${fmtNumber(summary.max_fit_error_m * 1000)} mm, ${summary.bytes} bytes${summary.forced ? " (forced)" : ""}`;
+      const flown = summary.flight_pieces > summary.pieces ? ` (${summary.flight_pieces} uploaded with the lead-in / lead-out)` : "";
+      status.textContent = `${summary.pieces} pieces${flown}, fit within ${fmtNumber(summary.max_fit_error_m * 1000)} mm, ${summary.bytes} bytes${summary.forced ? " (forced)" : ""}`;
     } catch (err) {
       status.textContent = [err.message, ...(err.errors || []).map((x) => x.message)].join("; ");
     }
