@@ -22,6 +22,31 @@ def default_data_dir() -> Path:
     return Path(base) / "quadsat"
 
 
+def configured_data_dir() -> Path:
+    """The data directory as the server's settings give it, without reading its other settings.
+
+    Returns
+    -------
+    Path
+        ``QUADSAT_DATA_DIR`` when set, else :func:`default_data_dir` (the default of
+        :attr:`Settings.data_dir`).
+    """
+    value = os.environ.get("QUADSAT_DATA_DIR")
+    return Path(value) if value else default_data_dir()
+
+
+def cflib_cache_dir() -> Path:
+    """Where ``quadsat fly crazyflie`` and ``fly-loop --link crazyflie`` let cflib cache a vehicle's tables of contents.
+
+    Returns
+    -------
+    Path
+        ``<data directory>/cflib-cache`` (:func:`configured_data_dir`): never the current
+        directory (cflib's examples use ``./cache``).
+    """
+    return configured_data_dir() / "cflib-cache"
+
+
 LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
 
 

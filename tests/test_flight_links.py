@@ -231,3 +231,55 @@ def test_the_exported_byte_count_is_what_fly_crazyflie_writes_to_the_trajectory_
     written = sum(c[1] for c in made[0].calls if c[0] == "write")
     assert summary["bytes"] == written  # before: 132 × the fit's pieces, short of the lead-in and lead-out
     assert summary["upload_bytes"] == [c[1] for c in made[0].calls if c[0] == "write"]
+
+
+@pytest.fixture
+def crazyflie_without_radio(monkeypatch):
+    """cflib's real ``Crazyflie`` (its TOC cache made as cflib makes it) with a ``SyncCrazyflie`` that finds no radio."""
+    import cflib.crazyflie.syncCrazyflie
+    import cflib.crtp
+
+    made = []
+
+    class NoRadio:
+        def __init__(self, uri, cf):
+            made.append(cf)
+
+        def __enter__(self):
+            raise RuntimeError("no radio")
+
+        def __exit__(self, *exc):
+            return False
+
+    monkeypatch.setattr(cflib.crtp, "init_drivers", lambda: None)
+    monkeypatch.setattr(cflib.crazyflie.syncCrazyflie, "SyncCrazyflie", NoRadio)
+    return made
+
+
+def test_fly_crazyflie_keeps_cflibs_cache_in_the_data_directory_not_the_current_one(crazyflie_without_radio, tmp_path,
+                                                                                    monkeypatch, capsys):
+    from server.cli import main
+
+    _exported_circle(tmp_path / "flight")
+    work, data = tmp_path / "work", tmp_path / "data"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    monkeypatch.setenv("QUADSAT_DATA_DIR", str(data))
+    assert main(["fly", "crazyflie", str(tmp_path / "flight"), "--uri", "radio://0/80/2M/E7E7E7E7E7"]) == 1
+    assert "no radio" in capsys.readouterr().err and len(crazyflie_without_radio) == 1
+    assert list(work.iterdir()) == []  # cflib's examples' ./cache was made here before
+    assert (data / "cflib-cache").is_dir()
+
+
+def test_fly_loops_crazyflie_link_keeps_cflibs_cache_in_the_data_directory(tmp_path, monkeypatch):
+    import argparse
+
+    from server.commands.fly_loop import _link
+
+    work, data = tmp_path / "work", tmp_path / "data"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    monkeypatch.setenv("QUADSAT_DATA_DIR", str(data))
+    link = _link(argparse.Namespace(link="crazyflie", uri="radio://0/80/2M/E7E7E7E7E7"))
+    assert link.uri == "radio://0/80/2M/E7E7E7E7E7"
+    assert list(work.iterdir()) == [] and (data / "cflib-cache").is_dir()

@@ -85,6 +85,7 @@ def _export(args: argparse.Namespace, source: str, workdir: Path) -> tuple[Path,
 
 
 def run(args: argparse.Namespace) -> int:
+    from server.settings import cflib_cache_dir
     from sim_core.flight import crazyflie, mavlink
     from sim_core.flight.envelope import EnvelopeViolation
 
@@ -125,7 +126,8 @@ def run(args: argparse.Namespace) -> int:
                         **crazyflie.dry_run(polynomial, args.pieces_per_upload, plan, not args.no_transitions)}, None)
             return 0
         try:
-            crazyflie.fly(args.uri, polynomial, args.pieces_per_upload, plan, not args.no_transitions)
+            crazyflie.fly(args.uri, polynomial, args.pieces_per_upload, plan, not args.no_transitions,
+                          toc_cache_dir=cflib_cache_dir())
         except Exception as exc:  # radio, firmware or upload failures: say what happened, no traceback
             print(f"error: flight on {args.uri} failed: {exc}", file=sys.stderr)
             return 1

@@ -96,9 +96,10 @@ def _link(args: argparse.Namespace):
         return MavlinkLink(args.connection, mode=args.mode,
                            convention=NedConvention(args.heading_offset, tuple(args.origin_ned)),
                            rotor_speeds=args.rotor_speeds)
+    from server.settings import cflib_cache_dir
     from sim_core.flight.crazyflie_link import CrazyflieLink
 
-    return CrazyflieLink.radio(args.uri)
+    return CrazyflieLink.radio(args.uri, toc_cache_dir=cflib_cache_dir())
 
 
 def _mapping_brief(request, vehicle=None) -> dict:

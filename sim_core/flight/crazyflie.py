@@ -401,7 +401,8 @@ def fly_uploads(commander: Any, write: Callable[[Upload], None], uploads: Sequen
 
 
 def fly(uri: str, polynomial: PiecewisePolynomial, pieces_per_upload: int = PIECES_PER_UPLOAD,
-        plan: FlightPlan | None = None, transitions: bool = True, log: Callable[[str], None] = print) -> None:
+        plan: FlightPlan | None = None, transitions: bool = True, log: Callable[[str], None] = print,
+        toc_cache_dir: str | Path | None = None) -> None:
     """Connect to a Crazyflie, upload, take off, fly the trajectory and land (high-level commander).
 
     The first two uploads are written before take-off, each further one while the one before it
@@ -425,6 +426,10 @@ def fly(uri: str, polynomial: PiecewisePolynomial, pieces_per_upload: int = PIEC
         ends moving (:func:`~sim_core.flight.piecewise.with_transitions`).
     log : callable
         Progress messages.
+    toc_cache_dir : str or Path, optional
+        Folder where cflib caches the vehicle's log and parameter tables of contents (created by
+        cflib; ``quadsat fly`` passes one under its data directory). None: no cache, nothing is
+        written (the tables are read from the vehicle at every connection).
     """
     import cflib.crtp
     from cflib.crazyflie import Crazyflie
@@ -436,7 +441,7 @@ def fly(uri: str, polynomial: PiecewisePolynomial, pieces_per_upload: int = PIEC
     uploads = build_uploads(flight, pieces_per_upload)
     start = [float(v) for v in flight.evaluate(np.array([flight.start_s]))[0]]
     cflib.crtp.init_drivers()
-    with SyncCrazyflie(uri, cf=Crazyflie(rw_cache="./cache")) as scf:
+    with SyncCrazyflie(uri, cf=Crazyflie(rw_cache=None if toc_cache_dir is None else str(toc_cache_dir))) as scf:
         cf = scf.cf
         memories = cf.mem.get_mems(MemoryElement.TYPE_TRAJ)
         if not memories:

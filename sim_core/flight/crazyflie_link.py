@@ -20,6 +20,7 @@ the vehicle counts as engaged from then on. Landing stops the low-level stream
 from __future__ import annotations
 
 import math
+import os
 import struct
 import threading
 import time
@@ -82,13 +83,17 @@ class CrazyflieLink:
         self._log_config: Any = None
 
     @classmethod
-    def radio(cls, uri: str) -> CrazyflieLink:
+    def radio(cls, uri: str, toc_cache_dir: str | os.PathLike[str] | None = None) -> CrazyflieLink:
         """A link that connects to ``uri`` in :meth:`open` (cflib's radio, USB or UDP drivers).
 
         Parameters
         ----------
         uri : str
             cflib URI, e.g. ``radio://0/80/2M/E7E7E7E7E7``.
+        toc_cache_dir : str or path, optional
+            Folder where cflib caches the vehicle's log and parameter tables of contents (created
+            by cflib; ``quadsat fly-loop`` passes one under its data directory). None: no cache,
+            nothing is written (the tables are read from the vehicle at every connection).
 
         Returns
         -------
@@ -96,7 +101,7 @@ class CrazyflieLink:
         """
         from cflib.crazyflie import Crazyflie
 
-        return cls(Crazyflie(rw_cache="./cache"), uri=uri)
+        return cls(Crazyflie(rw_cache=None if toc_cache_dir is None else os.fspath(toc_cache_dir)), uri=uri)
 
     # -- VehicleLink
     def open(self, timeout_s: float) -> None:
