@@ -202,6 +202,15 @@ def test_reading_the_formation_back_gives_the_same(app_client, posted):
     assert again.json() == posted
 
 
+def _clear_judge_caches() -> None:
+    """Forget the mappings the judge cached (the members of earlier flights)."""
+    from sim_core.satellite import judge
+
+    for cached in ("_mapping_verdict", "_brief_mapping"):
+        if hasattr(judge, cached):
+            getattr(judge, cached).cache_clear()
+
+
 MAPPING_SUMMARY = ("feasible", "length_scale", "time_scale", "min_separation_m", "downwash_ratio", "placement", "reasons")
 
 
@@ -210,7 +219,9 @@ def test_the_stored_mapping_summary_is_the_formations_mapping(app_client, posted
     from sim_core.satellite.request import MappingRequest
 
     client, data = app_client
-    # an independent mapping of the same request (the route builds its summary from the plan it flew)
+    # an independent mapping of the same request (the route builds its summary from the plan it flew and
+    # the members' mappings its flight's judge made): nothing cached from the route
+    _clear_judge_caches()
     mapped = map_formation(MappingRequest.model_validate(short_formation()), samples=2).model_dump(mode="json")
     expected = {key: mapped[key] for key in MAPPING_SUMMARY}
     assert expected["placement"]["size_m"] > 0 and len(expected["placement"]["origin_lab_m"]) == 3
@@ -257,6 +268,41 @@ def test_a_formation_run_plans_the_formation_once(app_client, monkeypatch):
     assert twins == satellites  # one plan: each member's twin once (twice before)
     assert len(mappings) == 1 and mappings[0] is not None  # the summary is mapped from the flown plan
     assert client.delete(f"/api/runs/{response.json()['id']}").status_code == 204
+
+
+def test_a_formation_runs_summary_reuses_the_member_mappings_its_flight_was_judged_on(app_client, monkeypatch):
+    """The judge maps every flown member (map_emulation, 2 samples) to check it; the stored summary
+    needs the same mapping of each member and takes it from the judge's cache (it mapped them again)."""
+    from sim_core.satellite import formation, judge
+
+    client, _ = app_client
+    monkeypatch.setattr(client.app.state.quadsat, "live_view", None)  # the module's recording view keeps `posted`
+    _clear_judge_caches()  # nothing left from the module's earlier flights
+    mapped = []
+    for module in (formation, judge):
+        def counted(satellite, *args, _original=module.map_emulation, **kwargs):
+            mapped.append(satellite.name)
+            return _original(satellite, *args, **kwargs)
+
+        monkeypatch.setattr(module, "map_emulation", counted)
+    response = client.post("/api/runs", json={"formation": short_formation(), "physics_rate_hz": RATE_HZ})
+    assert response.status_code == 201, response.text
+    assert sorted(mapped) == sorted(s["name"] for s in short_formation()["satellites"])  # once each (twice before)
+    assert client.delete(f"/api/runs/{response.json()['id']}").status_code == 204
+
+
+def test_the_judges_cached_mapping_is_a_fresh_mapping():
+    from sim_core.satellite import judge
+    from sim_core.satellite.formation import member_requests
+    from sim_core.satellite.mapping import map_emulation
+    from sim_core.satellite.request import MappingRequest
+
+    member = member_requests(MappingRequest.model_validate(short_formation()))[1]
+    cached = judge.brief_mapping(member.satellite, member.lab, member.vehicle, member.satellite_controller)
+    cached.time_scale = -1.0  # a copy: changing it changes nothing cached
+    again = judge.brief_mapping(member.satellite, member.lab, member.vehicle, member.satellite_controller)
+    fresh = map_emulation(member.satellite, member.lab, member.quadrotor(), member.satellite_controller, samples=2)
+    assert again.model_dump(mode="json") == fresh.model_dump(mode="json")
 
 
 def test_post_mapping_plans_a_formation_once(app_client, monkeypatch):

@@ -50,7 +50,7 @@ from pydantic import BaseModel, ValidationError
 import sim_core.simulate as simulation
 from sim_core.errors import ParameterError, field_path, validation_errors
 from sim_core.satellite.emulation import emulation_scenario
-from sim_core.satellite.judge import fly_satellite_twin
+from sim_core.satellite.judge import brief_mapping, fly_satellite_twin
 from sim_core.satellite.mapping import OUTPUT_SAMPLES, MappingResult, Reason, map_emulation
 from sim_core.satellite.request import MappingRequest
 from sim_core.satellite.similarity import (TWIN_CONTROL_PERIOD_S, SimilarityMap, _geometry, planned_twin_track_m,
@@ -357,6 +357,14 @@ class FormationMappingResult(BaseModel):
     is_formation: Literal[True] = True
 
 
+def _member_mapping(member: MappingRequest, samples: int, response: VehicleResponse | None) -> MappingResult:
+    """One member's mapping; at 2 samples without a response the judge's (cached: after a flight its
+    metrics computed the same mapping of every member)."""
+    if samples == 2 and response is None:
+        return brief_mapping(member.satellite, member.lab, member.vehicle, member.satellite_controller)
+    return map_emulation(member.satellite, member.lab, member.quadrotor(), member.satellite_controller, samples, response)
+
+
 def map_formation(request: MappingRequest, samples: int = OUTPUT_SAMPLES,
                   responses: Sequence[VehicleResponse | None] | None = None,
                   plan: FormationPlan | None = None) -> FormationMappingResult:
@@ -387,8 +395,7 @@ def map_formation(request: MappingRequest, samples: int = OUTPUT_SAMPLES,
     responses = list(responses) if responses is not None else [None] * len(members)
     if len(responses) != len(members):
         raise ParameterError("responses", f"needs one entry per member: {len(members)} members, {len(responses)} responses")
-    results = [map_emulation(m.satellite, m.lab, m.quadrotor(), m.satellite_controller, samples, r)
-               for m, r in zip(members, responses)]
+    results = [_member_mapping(m, samples, r) for m, r in zip(members, responses)]
     reasons = [Reason(limit=r.limit, required=r.required, available=r.available, unit=r.unit,
                       message=f"satellites[{i}]: {r.message}") for i, res in enumerate(results) for r in res.reasons]
     pairs: list[PlannedPair] = []

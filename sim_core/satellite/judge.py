@@ -28,7 +28,7 @@ from sim_core import quaternion
 from sim_core.integrate import A_ENERGY, A_SAT_CONTROL_STEPS, A_SAT_DELTA_V, A_SAT_SATURATED_STEPS
 from sim_core.satellite.in_the_loop import (E_MODE, M_FORCE_ESTIMATE, M_HELD, M_INITIAL_STATE, M_INITIAL_YAW,
                                             M_LEFT_AT, M_STARTED, M_THRUST_SCALE, fly_twin)
-from sim_core.satellite.mapping import map_emulation
+from sim_core.satellite.mapping import MappingResult, map_emulation
 from sim_core.satellite.similarity import SimilarityMap, similarity_map
 from sim_core.satellite.specification import LabSpec, SatelliteControllerSettings, SatelliteSpec
 from sim_core.vehicle import VehicleSpec
@@ -297,11 +297,40 @@ def exceedance_time_s(intervals: Iterable[tuple[float, float]]) -> float:
 
 
 @functools.lru_cache(maxsize=64)
+def _brief_mapping(satellite_json: str, lab_json: str, vehicle_json: str, controller_json: str) -> MappingResult:
+    """``map_emulation`` at 2 output samples, no vehicle response (cached: batch members share one, and a
+    formation's mapping summary after its flight reuses its members')."""
+    return map_emulation(SatelliteSpec.model_validate_json(satellite_json), LabSpec.model_validate_json(lab_json),
+                         VehicleSpec.model_validate_json(vehicle_json).build(),
+                         SatelliteControllerSettings.model_validate_json(controller_json), samples=2)
+
+
+def brief_mapping(satellite: SatelliteSpec, lab: LabSpec, vehicle: VehicleSpec,
+                  satellite_controller: SatelliteControllerSettings) -> MappingResult:
+    """The mapping the judge checks a flown emulation against: ``map_emulation(..., samples=2)``, cached.
+
+    Parameters
+    ----------
+    satellite : SatelliteSpec
+    lab : LabSpec
+    vehicle : VehicleSpec
+        The quadrotor (its model, built here; not the plant).
+    satellite_controller : SatelliteControllerSettings
+
+    Returns
+    -------
+    MappingResult
+        A copy of the cached result (:func:`~sim_core.satellite.mapping.map_emulation` with two
+        output samples and no vehicle response), equal to computing it afresh.
+    """
+    return _brief_mapping(satellite.model_dump_json(), lab.model_dump_json(), vehicle.model_dump_json(),
+                          satellite_controller.model_dump_json()).model_copy(deep=True)
+
+
+@functools.lru_cache(maxsize=64)
 def _mapping_verdict(satellite_json: str, lab_json: str, vehicle_json: str, controller_json: str) -> _MappingVerdict:
     """Feasibility, violated limits and the planned satellite side of a mapping (cached: batch members share one)."""
-    mapping = map_emulation(SatelliteSpec.model_validate_json(satellite_json), LabSpec.model_validate_json(lab_json),
-                            VehicleSpec.model_validate_json(vehicle_json).build(),
-                            SatelliteControllerSettings.model_validate_json(controller_json), samples=2)
+    mapping = _brief_mapping(satellite_json, lab_json, vehicle_json, controller_json)
     profile = mapping.satellite
     intervals = exceedance_time_s((e.start_s, e.end_s) for e in profile.thrust_exceedances)
     return _MappingVerdict(mapping.feasible, tuple(r.limit for r in mapping.reasons), tuple(r.message for r in mapping.reasons),
