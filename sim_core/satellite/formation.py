@@ -63,8 +63,8 @@ from sim_core.vehicle import VehicleParameters
 
 Array = NDArray[np.float64]
 __all__ = ["PLACEMENT_FILL_LIMIT", "SEPARATION_PER_ARM_LENGTH", "default_min_separation_m", "separation_m",
-           "FormationPlan", "plan_formation", "formation_map", "member_requests", "map_formation", "FormationMappingResult", "PlannedPair",
-           "formation_scenarios", "member_seed", "fly_formation", "FormationRun", "formation_metrics", "formation_series",
+           "FormationPlan", "plan_formation", "formation_map", "member_requests", "map_formation",
+           "FormationMappingResult", "PlannedPair", "formation_scenarios", "member_seed", "fly_formation", "FormationRun", "formation_metrics", "formation_series",
            "pair_range_series", "formation_size_m"]
 PLACEMENT_FILL_LIMIT = 0.99
 """Largest share of the volume-filling λ_L that placing a formation apart may raise λ_L to."""
@@ -259,8 +259,8 @@ def plan_formation(request: MappingRequest) -> FormationPlan:
     except ValidationError as exc:  # a shared scale outside what a lab may hold (e.g. λ_T under 1e-6)
         detail = "; ".join(f"{field_path(e['loc'])}: {e['msg']}" for e in validation_errors(exc))
         raise ParameterError("lab", f"the formation's shared map gives its members an invalid lab ({detail})") from None
-    return FormationPlan(sm, size, default, fit, required, placed, limit, ratio, fine[0]["time_s"], plans, twins, twin_t,
-                 tuple(member_lab for _ in sats), tuple(reasons))
+    return FormationPlan(sm, size, default, fit, required, placed, limit, ratio, fine[0]["time_s"], plans, twins,
+                         twin_t, tuple(member_lab for _ in sats), tuple(reasons))
 
 
 def formation_map(request: MappingRequest) -> SimilarityMap:
