@@ -202,6 +202,129 @@ def test_reading_the_formation_back_gives_the_same(app_client, posted):
     assert again.json() == posted
 
 
+def _clear_judge_caches() -> None:
+    """Forget the mappings the judge cached (the members of earlier flights)."""
+    from sim_core.satellite import judge
+
+    for cached in ("_mapping_verdict", "_brief_mapping"):
+        if hasattr(judge, cached):
+            getattr(judge, cached).cache_clear()
+
+
+MAPPING_SUMMARY = ("feasible", "length_scale", "time_scale", "min_separation_m", "downwash_ratio", "placement", "reasons")
+
+
+def test_the_stored_mapping_summary_is_the_formations_mapping(app_client, posted):
+    from sim_core.satellite.formation import map_formation
+    from sim_core.satellite.request import MappingRequest
+
+    client, data = app_client
+    # an independent mapping of the same request (the route builds its summary from the plan it flew and
+    # the members' mappings its flight's judge made): nothing cached from the route
+    _clear_judge_caches()
+    mapped = map_formation(MappingRequest.model_validate(short_formation()), samples=2).model_dump(mode="json")
+    expected = {key: mapped[key] for key in MAPPING_SUMMARY}
+    assert expected["placement"]["size_m"] > 0 and len(expected["placement"]["origin_lab_m"]) == 3
+    assert posted["mapping"] == expected
+    with sqlite3.connect(data / "quadsat.db") as db:
+        (stored,) = db.execute("SELECT mapping_json FROM formations WHERE id = ?", (posted["id"],)).fetchone()
+    assert json.loads(stored) == expected
+
+
+def _count_twin_tracks(monkeypatch) -> list:
+    """Count the members' twin tracks the formation's plan flies (once per member per plan built)."""
+    from sim_core.satellite import formation
+
+    calls = []
+    original = formation.planned_twin_track_m
+
+    def counted(*args, **kwargs):
+        calls.append(args[0].name)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(formation, "planned_twin_track_m", counted)
+    return calls
+
+
+def test_a_formation_run_plans_the_formation_once(app_client, monkeypatch):
+    """Building the plan flies every member's twin track: the route builds it once, for the members'
+    scenarios, and builds the stored mapping summary from it (it planned again after the flight)."""
+    from sim_core.satellite import formation
+
+    client, _ = app_client
+    monkeypatch.setattr(client.app.state.quadsat, "live_view", None)  # the module's recording view keeps `posted`
+    twins = _count_twin_tracks(monkeypatch)
+    mappings = []
+    original = formation.map_formation
+
+    def counted(*args, **kwargs):
+        mappings.append(kwargs.get("plan"))
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(formation, "map_formation", counted)
+    response = client.post("/api/runs", json={"formation": short_formation(), "physics_rate_hz": RATE_HZ})
+    assert response.status_code == 201, response.text
+    satellites = [s["name"] for s in short_formation()["satellites"]]
+    assert twins == satellites  # one plan: each member's twin once (twice before)
+    assert len(mappings) == 1 and mappings[0] is not None  # the summary is mapped from the flown plan
+    assert client.delete(f"/api/runs/{response.json()['id']}").status_code == 204
+
+
+def test_a_formation_runs_summary_reuses_the_member_mappings_its_flight_was_judged_on(app_client, monkeypatch):
+    """The judge maps every flown member (map_emulation, 2 samples) to check it; the stored summary
+    needs the same mapping of each member and takes it from the judge's cache (it mapped them again)."""
+    from sim_core.satellite import formation, judge
+
+    client, _ = app_client
+    monkeypatch.setattr(client.app.state.quadsat, "live_view", None)  # the module's recording view keeps `posted`
+    _clear_judge_caches()  # nothing left from the module's earlier flights
+    mapped = []
+    for module in (formation, judge):
+        def counted(satellite, *args, _original=module.map_emulation, **kwargs):
+            mapped.append(satellite.name)
+            return _original(satellite, *args, **kwargs)
+
+        monkeypatch.setattr(module, "map_emulation", counted)
+    response = client.post("/api/runs", json={"formation": short_formation(), "physics_rate_hz": RATE_HZ})
+    assert response.status_code == 201, response.text
+    assert sorted(mapped) == sorted(s["name"] for s in short_formation()["satellites"])  # once each (twice before)
+    assert client.delete(f"/api/runs/{response.json()['id']}").status_code == 204
+
+
+def test_the_judges_cached_mapping_is_a_fresh_mapping():
+    from sim_core.satellite import judge
+    from sim_core.satellite.formation import member_requests
+    from sim_core.satellite.mapping import map_emulation
+    from sim_core.satellite.request import MappingRequest
+
+    member = member_requests(MappingRequest.model_validate(short_formation()))[1]
+    cached = judge.brief_mapping(member.satellite, member.lab, member.vehicle, member.satellite_controller)
+    cached.time_scale = -1.0  # a copy: changing it changes nothing cached
+    again = judge.brief_mapping(member.satellite, member.lab, member.vehicle, member.satellite_controller)
+    fresh = map_emulation(member.satellite, member.lab, member.quadrotor(), member.satellite_controller, samples=2)
+    assert again.model_dump(mode="json") == fresh.model_dump(mode="json")
+
+
+def test_post_mapping_plans_a_formation_once(app_client, monkeypatch):
+    client, _ = app_client
+    calls = _count_twin_tracks(monkeypatch)
+    response = client.post("/api/mapping", json=short_formation())
+    assert response.status_code == 200, response.text
+    members = len(short_formation()["satellites"])
+    assert len(calls) == members  # one plan (twice before: the members' responses, then the mapping)
+    from sim_core.satellite.formation import map_formation
+    from sim_core.satellite.request import MappingRequest
+
+    alone = map_formation(MappingRequest.model_validate(short_formation()))
+    assert response.json()["placement"] == alone.model_dump(mode="json")["placement"]
+
+
+def test_map_plans_a_formation_once(formation_file, tmp_path, monkeypatch, capsys):
+    calls = _count_twin_tracks(monkeypatch)
+    assert main(["map", str(formation_file), "--brief", "--out", str(tmp_path / "r.json")]) == 0
+    assert len(calls) == len(short_formation()["satellites"])  # twice before: the scenarios, then the mapping
+
+
 def test_the_formation_series_has_a_member_column(app_client, posted):
     client, _ = app_client
     text = client.get(f"/api/runs/{posted['id']}/series", params={"format": "csv"}).text
