@@ -159,4 +159,17 @@ def test_batch_changes_wake_a_watcher_from_another_thread_and_forget_it_after():
         assert changes.waiting() == 0
         changes.notify("b")  # nobody waits: nothing happens
 
-    asyncio.run(scenario())
+    # In a thread of its own: a test before this one in the same process (the browser's) may have
+    # left an event loop running in this thread, where asyncio.run() refuses to start another.
+    failure: list[BaseException] = []
+    thread = threading.Thread(target=lambda: _run_catching(scenario, failure))
+    thread.start()
+    thread.join(60)
+    assert not thread.is_alive() and not failure, failure
+
+
+def _run_catching(scenario, failure: list) -> None:
+    try:
+        asyncio.run(scenario())
+    except BaseException as exc:  # reported by the test's thread
+        failure.append(exc)
