@@ -72,6 +72,11 @@ class RunSummary(BaseModel):
     created_at: datetime
     wall_time_s: float = Field(..., description="Time the compiled simulation loop took (s).")
     metrics: dict[str, Any]
+    formation_id: str | None = Field(None, description="The formation this run is a member of (its id reads the "
+                                                        "formation, GET /api/runs/{formation_id}, and deletes it "
+                                                        "with its members); null for a run of its own.")
+    member: int | None = Field(None, ge=0, description="The run's member index in that formation (0-based, the order "
+                                                       "of the formation's satellites); null for a run of its own.")
 
 
 class RunOut(RunSummary):

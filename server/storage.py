@@ -39,6 +39,8 @@ formations existed opens as it is (the new table is created beside it). Deleting
 deletes its member runs, and retention (:meth:`Storage.prune`) takes a formation with its member
 runs as one item; a member run is not deleted on its own (``DELETE /api/runs/{member id}`` answers
 409, :meth:`Storage.formation_of_run`), so a formation's ``members`` always name stored runs.
+Which formation a listed run belongs to is read from the ``formations`` rows, one query for a page
+of runs (:meth:`Storage.formations_of_runs`).
 """
 from __future__ import annotations
 
@@ -58,7 +60,7 @@ from typing import Any
 import numpy as np
 import zstandard
 from sqlalchemy import (DateTime, Float, ForeignKey, Integer, LargeBinary, String, Text, bindparam, create_engine, delete,
-                        event, func, insert, select, update)
+                        event, func, insert, or_, select, update)
 from sqlalchemy.engine import Engine, make_url
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
 from sqlalchemy.pool import StaticPool
@@ -742,15 +744,44 @@ class Storage:
         tuple of (str, int) or None
             The formation's id and the run's member index.
         """
-        pattern = "%" + run_id.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
-        with self._session() as session:
-            rows = session.execute(select(FormationRow.id, FormationRow.members_json)
-                                   .where(FormationRow.members_json.like(pattern, escape="\\"))).all()
-        for formation_id, members in rows:
-            for index, member in enumerate(json.loads(members)):
-                if member.get("run_id") == run_id:
-                    return formation_id, int(member.get("index", index))
-        return None
+        return self.formations_of_runs([run_id]).get(run_id)
+
+    FORMATION_LOOKUP_CHUNK = 400
+    """Run ids looked up per query by :meth:`formations_of_runs` (one ``LIKE`` each, OR-ed: SQLite
+    parses at most 1000 nested terms)."""
+
+    def formations_of_runs(self, run_ids: Iterable[str]) -> dict[str, tuple[str, int]]:
+        """Which of ``run_ids`` are members of a stored formation, each with its member index.
+
+        One query for a page of runs (up to :attr:`FORMATION_LOOKUP_CHUNK` ids; more ids, one query
+        per that many): the formations whose ``members_json`` names any of the ids, their members
+        matched in Python. The ``runs`` table holds no link, so databases written before
+        formations existed read as they are.
+
+        Parameters
+        ----------
+        run_ids : iterable of str
+
+        Returns
+        -------
+        dict
+            ``{run_id: (formation_id, member_index)}`` for the member runs only; a run of its own
+            (or an unknown id) is absent.
+        """
+        wanted = list(dict.fromkeys(run_ids))
+        found: dict[str, tuple[str, int]] = {}
+        for start in range(0, len(wanted), self.FORMATION_LOOKUP_CHUNK):
+            chunk = wanted[start:start + self.FORMATION_LOOKUP_CHUNK]
+            names = or_(*[FormationRow.members_json.contains(run_id, autoescape=True) for run_id in chunk])
+            with self._session() as session:
+                rows = session.execute(select(FormationRow.id, FormationRow.members_json).where(names)).all()
+            looked_up = set(chunk)
+            for formation_id, members in rows:
+                for index, member in enumerate(json.loads(members)):
+                    run_id = member.get("run_id")
+                    if run_id in looked_up:
+                        found[run_id] = (formation_id, int(member.get("index", index)))
+        return found
 
     def delete_formation(self, formation_id: str) -> bool:
         """Delete a formation and its member runs; True if it was there.

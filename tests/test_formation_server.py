@@ -417,6 +417,48 @@ def test_a_member_run_is_not_deleted_on_its_own(app_client):
     assert client.delete(f"/api/runs/{body['id']}").status_code == 204
 
 
+def test_the_run_list_names_each_member_runs_formation(app_client, posted):
+    """``GET /api/runs``: a member run names its formation and its index in it (what the SQLite
+    file's ``formations`` row links), a run of its own null for both; one query of the
+    ``formations`` table for the page, whatever its size, and the ``runs`` table as before."""
+    from sqlalchemy import event
+
+    client, data = app_client
+    own = client.post("/api/runs", json={"controller": {"type": "pd"}, "name": "a run of its own",
+                                         "reference": {"type": "hover", "position_m": [0, 0, 1]}, "duration_s": 0.5})
+    assert own.status_code == 201, own.text
+    storage = client.app.state.quadsat.storage
+    statements: list[str] = []
+    listener = lambda conn, cursor, statement, *rest: statements.append(statement)  # noqa: E731
+    event.listen(storage.engine, "before_cursor_execute", listener)
+    try:
+        page = client.get("/api/runs", params={"limit": 500}).json()
+    finally:
+        event.remove(storage.engine, "before_cursor_execute", listener)
+    assert page["total"] == len(page["items"]) >= len(posted["member_run_ids"]) + 1
+    assert sum("FROM formations" in s for s in statements) == 1, statements
+    items = {item["id"]: item for item in page["items"]}
+    assert items[own.json()["id"]]["formation_id"] is None and items[own.json()["id"]]["member"] is None
+    # What the SQLite file links: every formation's members, each named in the list as its member.
+    with sqlite3.connect(data / "quadsat.db") as db:
+        linked = {run_id: (formation_id, index) for formation_id, members in
+                  db.execute("SELECT id, members_json FROM formations").fetchall()
+                  for index, run_id in enumerate(m["run_id"] for m in json.loads(members))}
+        run_columns = [row[1] for row in db.execute("PRAGMA table_info(runs)").fetchall()]
+    assert {linked[i] for i in posted["member_run_ids"]} == {(posted["id"], k) for k in range(len(posted["members"]))}
+    for run_id, item in items.items():
+        assert (item["formation_id"], item["member"]) == linked.get(run_id, (None, None)), run_id
+    assert not any("formation" in c or "member" in c for c in run_columns), run_columns  # runs table unchanged
+    # A page of one run still names its formation; reading a member run alone says it too.
+    for offset, item in enumerate(page["items"]):
+        alone = client.get("/api/runs", params={"offset": offset, "limit": 1}).json()["items"]
+        assert [(a["id"], a["formation_id"], a["member"]) for a in alone] == [(item["id"], item["formation_id"], item["member"])]
+    member = client.get(f"/api/runs/{posted['member_run_ids'][1]}").json()
+    assert (member["formation_id"], member["member"]) == (posted["id"], 1)
+    assert client.get(f"/api/runs/{own.json()['id']}").json()["formation_id"] is None
+    assert client.delete(f"/api/runs/{own.json()['id']}").status_code == 204
+
+
 def test_the_openapi_document_publishes_both_bodies_of_post_runs(app_client):
     client, _ = app_client
     spec = client.get("/openapi.json").json()

@@ -40,13 +40,15 @@ router = APIRouter(prefix="/api/runs", tags=["runs"], responses={k: ERRORS[k] fo
 log = logging.getLogger("quadsat.api")
 
 
-def _summary(run: StoredRun) -> RunSummary:
+def _summary(run: StoredRun, owner: tuple[str, int] | None = None) -> RunSummary:
+    """The run's list item; ``owner``: the formation it is a member of and its index (None: its own)."""
+    formation_id, member = owner if owner is not None else (None, None)
     return RunSummary(id=run.id, name=run.name, status=run.status, created_at=run.created_at,
-                      wall_time_s=run.wall_time_s, metrics=run.metrics)
+                      wall_time_s=run.wall_time_s, metrics=run.metrics, formation_id=formation_id, member=member)
 
 
-def _out(run: StoredRun) -> RunOut:
-    return RunOut(**_summary(run).model_dump(), scenario=run.scenario, controller=run.controller,
+def _out(run: StoredRun, owner: tuple[str, int] | None = None) -> RunOut:
+    return RunOut(**_summary(run, owner).model_dump(), scenario=run.scenario, controller=run.controller,
                   record_every=run.record_every, series_rows=run.series_rows,
                   series_url=f"/api/runs/{run.id}/series", series_stored=run.series_stored)
 
@@ -426,8 +428,10 @@ async def create_formation_run(run: FormationRunRequest, request: Request, backg
 @router.get("", response_model=RunPage, summary="Stored runs, newest first")
 def list_runs(offset: int = Query(0, ge=0, le=10**9), limit: int = Query(50, ge=1, le=500),
               state: AppState = Depends(get_state)) -> RunPage:
+    """Each item names the formation it is a member of (``formation_id``, ``member``), null for a run of its own."""
     runs, total = state.storage.list_runs(offset, limit)
-    return RunPage(items=[_summary(r) for r in runs], total=total, offset=offset, limit=limit)
+    owners = state.storage.formations_of_runs(r.id for r in runs)  # one query for the page
+    return RunPage(items=[_summary(r, owners.get(r.id)) for r in runs], total=total, offset=offset, limit=limit)
 
 
 @router.get("/{run_id}", response_model=RunOut | FormationRunOut, responses=NOT_FOUND,
@@ -436,7 +440,7 @@ def get_run(run_id: str, state: AppState = Depends(get_state)) -> RunOut | Forma
     """The stored run; for a formation's id, the formation as ``POST /api/runs`` answered it."""
     run = state.storage.get_run(run_id)
     if run is not None:
-        return _out(run)
+        return _out(run, state.storage.formation_of_run(run_id))
     formation = state.storage.get_formation(run_id)
     if formation is None:
         raise not_found("run", run_id)
