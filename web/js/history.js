@@ -1,8 +1,12 @@
 // Run history: the stored runs (GET /api/runs) with their maneuver, controller, verdict and date;
 // open one in the results tab, tick two or more to overlay their tracks and errors, delete.
+// The member runs of a formation (their list items name it: `formation_id`, `member`) show as one
+// row for the formation, read with GET /api/runs/{formation_id}: opened, the results tab shows
+// the formation as after flying it; deleted, the formation goes with its members.
 
 import { api } from "./api.js";
 import { COLORS, fmtNumber, linePlot, plotBox, xyPlot } from "./plots.js";
+import { formationVerdict } from "./formation.js";
 import { VERDICT_CLASS } from "./results.js";
 
 const PAGE_SIZE = 50;
@@ -48,6 +52,30 @@ export function resample(ts, values, t) {
   return out;
 }
 
+/**
+ * The rows of a page of GET /api/runs: `{kind: "run", run}` for a run of its own, one
+ * `{kind: "formation", id, runs}` for the member runs of each formation (where its newest member
+ * on the page is), in the page's order.
+ */
+export function historyRows(items) {
+  const rows = [];
+  const formations = new Map();
+  for (const run of items) {
+    if (run.formation_id == null) {
+      rows.push({ kind: "run", run });
+      continue;
+    }
+    let row = formations.get(run.formation_id);
+    if (!row) {
+      row = { kind: "formation", id: run.formation_id, runs: [] };
+      formations.set(run.formation_id, row);
+      rows.push(row);
+    }
+    row.runs.push(run);
+  }
+  return rows;
+}
+
 /** Legend names that tell runs apart: a name shared by several runs gets each run's id (and time). */
 export function distinctNames(runs) {
   const count = new Map();
@@ -88,7 +116,8 @@ export class HistoryPanel {
     this.body = root.querySelector("#history-table tbody");
     this.state = root.querySelector("#history-state");
     this.plots = root.querySelector("#history-plots");
-    this.details = new Map(); // id -> RunOut (scenario; a stored run never changes)
+    this.details = new Map(); // id -> RunOut or FormationRunOut (a stored run or formation never changes)
+    this.formations = new Set(); // ids of the formation rows shown (left out of overlays)
     root.querySelector("#history-refresh").addEventListener("click", () => this.refresh());
     root.querySelector("#history-overlay").addEventListener("click", () => this.overlay(this.selected()));
     root.querySelector("#history-delete").addEventListener("click", () => this.remove(this.selected()));
@@ -108,10 +137,17 @@ export class HistoryPanel {
     this.state.textContent = "loading the stored runs…";
     try {
       const page = await api.get(`/api/runs?limit=${PAGE_SIZE}`);
-      const details = await Promise.all(page.items.map((r) => this.detail(r.id).catch(() => null)));
-      this.body.replaceChildren(...page.items.map((r, i) => this.row(r, details[i])));
+      const rows = historyRows(page.items);
+      // One GET per row: a run's own, or the formation's (not one per member).
+      const details = await Promise.all(rows.map((r) => this.detail(r.kind === "run" ? r.run.id : r.id).catch(() => null)));
+      this.formations = new Set(rows.filter((r) => r.kind === "formation").map((r) => r.id));
+      this.body.replaceChildren(...rows.map((r, i) => (r.kind === "run" ? this.row(r.run, details[i]) : this.formationRow(r, details[i]))));
+      const members = rows.reduce((n, r) => n + (r.kind === "formation" ? r.runs.length : 0), 0);
+      const grouped = members
+        ? ` (${members} of them the member runs of ${this.formations.size === 1 ? "1 formation, shown as one row" : `${this.formations.size} formations, one row per formation`})`
+        : "";
       this.state.textContent = page.total
-        ? `${page.total} stored run${page.total === 1 ? "" : "s"}${page.total > page.items.length ? `, newest ${page.items.length} shown` : ""}`
+        ? `${page.total} stored run${page.total === 1 ? "" : "s"}${page.total > page.items.length ? `, newest ${page.items.length} shown` : ""}${grouped}`
         : "No stored runs yet: run an emulation.";
       this.root.dataset.state = "ready";
     } catch (err) {
@@ -155,23 +191,85 @@ export class HistoryPanel {
     return tr;
   }
 
+  /**
+   * One row for a formation: its name, "formation of N satellites", the members' maneuvers, its
+   * controller and the formation verdict (from its FormationRunOut, `detail`); open and delete
+   * act on the formation (GET / DELETE /api/runs/{formation_id}).
+   */
+  formationRow(group, detail) {
+    const tr = document.createElement("tr");
+    tr.dataset.runId = group.id;
+    tr.dataset.formation = "true";
+    const members = detail && Array.isArray(detail.members) ? detail.members.length : group.runs.length;
+    tr.dataset.members = String(members);
+    const pick = document.createElement("input");
+    pick.type = "checkbox";
+    pick.name = "history-pick";
+    pick.value = group.id;
+    const name = detail ? detail.name : `formation ${group.id.slice(0, 6)}`;
+    pick.setAttribute("aria-label", `select ${name}`);
+    pick.title = "A formation is left out of overlays (open it to see every member's track); ticked, Delete ticked deletes it with its member runs.";
+    const title = document.createElement("span");
+    title.textContent = name;
+    const size = document.createElement("span");
+    size.className = "muted small history-formation-size";
+    size.textContent = ` · formation of ${members} satellite${members === 1 ? "" : "s"}`;
+    size.title = `${members} satellites flown as one batch, one quadrotor each; the row stands for its ${members} member runs`;
+    const nameCell = document.createElement("span");
+    nameCell.append(title, size);
+    const satellites = detail && detail.request && Array.isArray(detail.request.satellites) ? detail.request.satellites : [];
+    const maneuvers = [...new Set(satellites.map((s) => (s.maneuver && s.maneuver.type ? s.maneuver.type.replace(/_/g, " ") : "–")))];
+    const ctl = detail ? detail.controller : null;
+    const controller = typeof ctl === "string" ? ctl.replace(/_/g, " ") : ctl && ctl.type ? ctl.type.replace(/_/g, " ") : "–";
+    const verdict = detail ? formationVerdict(detail) : { word: "–", cls: "warn" };
+    const badge = document.createElement("span");
+    badge.className = `verdict ${detail ? verdict.cls : ""}`;
+    badge.textContent = verdict.word;
+    if (detail) badge.title = verdict.text;
+    const open = document.createElement("button");
+    open.type = "button";
+    open.textContent = "open";
+    open.className = "history-open";
+    open.addEventListener("click", () => this.ctx.openRun(group.id));
+    const del = document.createElement("button");
+    del.type = "button";
+    del.textContent = "delete";
+    del.className = "history-delete";
+    del.title = `delete the formation with its ${members} member runs`;
+    del.addEventListener("click", () => this.remove([group.id]));
+    const when = new Date(detail ? detail.created_at : group.runs[0].created_at);
+    tr.append(cell(pick), cell(nameCell), cell(maneuvers.length ? maneuvers.join(" + ") : "–"), cell(controller), cell(badge),
+      cell(Number.isNaN(when.getTime()) ? "–" : when.toLocaleString()), cell(open), cell(del));
+    tr.cells[1].dataset.field = "name";
+    tr.cells[2].dataset.field = "maneuver";
+    tr.cells[3].dataset.field = "controller";
+    tr.cells[4].dataset.field = "verdict";
+    return tr;
+  }
+
   async remove(ids) {
     if (!ids.length) {
       this.state.textContent = "tick the runs to delete first";
       return;
     }
+    // A formation's id deletes the formation with its member runs (DELETE /api/runs/{formation_id}).
+    const formations = ids.filter((id) => this.formations.has(id)).length;
     for (const id of ids) {
       await api.del(`/api/runs/${id}`).catch(() => null);
       this.details.delete(id);
     }
     await this.refresh();
-    this.state.textContent = `deleted ${ids.length} run${ids.length === 1 ? "" : "s"}; ${this.state.textContent}`;
+    const runs = ids.length - formations;
+    const what = [runs ? `${runs} run${runs === 1 ? "" : "s"}` : "", formations ? `${formations} formation${formations === 1 ? "" : "s"} with ${formations === 1 ? "its" : "their"} member runs` : ""];
+    this.state.textContent = `deleted ${what.filter(Boolean).join(" and ")}; ${this.state.textContent}`;
   }
 
   /** Position, tracking error and (for emulations) the mapped-back orbit track of the picked runs, overlaid. */
-  async overlay(ids) {
+  async overlay(picked) {
+    const ids = picked.filter((id) => !this.formations.has(id)); // a formation's tracks are in its own results
+    const left = picked.length - ids.length;
     if (ids.length < 2) {
-      this.state.textContent = "tick two or more runs to overlay them";
+      this.state.textContent = `tick two or more runs to overlay them${left ? " (formations are left out of overlays: open one to see its members' tracks)" : ""}`;
       return;
     }
     this.root.dataset.overlay = "busy";
