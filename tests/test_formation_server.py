@@ -429,7 +429,10 @@ def test_the_run_list_names_each_member_runs_formation(app_client, posted):
     assert own.status_code == 201, own.text
     storage = client.app.state.quadsat.storage
     statements: list[str] = []
-    listener = lambda conn, cursor, statement, *rest: statements.append(statement)  # noqa: E731
+
+    def listener(conn, cursor, statement, *rest) -> None:
+        statements.append(statement)
+
     event.listen(storage.engine, "before_cursor_execute", listener)
     try:
         page = client.get("/api/runs", params={"limit": 500}).json()
