@@ -162,7 +162,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--requests", type=int, default=100, help="POST /api/runs requests timed (0: only the batch).")
     parser.add_argument("--runs", type=int, default=1000)
-    parser.add_argument("--repeats", type=int, default=3, help="Pool and in-process batches, alternated.")
+    parser.add_argument("--repeats", type=int, default=7, help="Pool and in-process batches, alternated (a median of 7: single turns scatter 0.5-1.6x on a shared machine).")
     parser.add_argument("--workers", type=int, default=None, help="Local pool processes (default: CPU count).")
     parser.add_argument("--server", choices=("process", "thread"), default="process",
                         help="quadsat serve in its own process (default) or uvicorn in a thread of this one.")
