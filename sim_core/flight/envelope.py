@@ -4,7 +4,8 @@ Checked on the trajectory that is exported (the fitted polynomials, sampled dens
 lab (:class:`~sim_core.satellite.specification.LabSpec`: flight volume, highest speed, emulation
 tilt limit, flight-time budget) and the vehicle's limits as the mapping sees them
 (:func:`sim_core.satellite.mapping.quadrotor_capability`: horizontal, climb and descent
-acceleration with the capability margin, thrust between U1min and U1max).
+acceleration with the capability margin, thrust between U1min and U1max), on the thrust the rotors
+must give, the vehicle's drag of the motion included.
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from sim_core.satellite.mapping import quadrotor_capability
+from sim_core.satellite.mapping import quadrotor_capability, specific_thrust_with_drag
 from sim_core.satellite.specification import LabSpec
 from sim_core.vehicle import GRAVITY_M_S2, VehicleParameters
 
@@ -87,8 +88,16 @@ def _check(name: str, value: float, limit: float, unit: str, what: str, upper: b
 
 
 def check_envelope(time_s: Array, position_m: Array, velocity_m_s: Array, acceleration_m_s2: Array,
-                   lab: LabSpec, vehicle: VehicleParameters, duration_s: float | None = None) -> EnvelopeReport:
+                   lab: LabSpec, vehicle: VehicleParameters, duration_s: float | None = None,
+                   yaw_rad: float | Array = 0.0) -> EnvelopeReport:
     """Check a sampled flight against the lab and the vehicle.
+
+    The thrust, tilt and acceleration checks are taken on the thrust per unit mass the rotors
+    must give, ``f = a + g e3 + D(v)/m``, with ``D`` the vehicle's own aerodynamic force in still
+    air at the attitude the controllers fly for ``f``
+    (:func:`sim_core.satellite.mapping.specific_thrust_with_drag`, as the mapping's checks take
+    it): the horizontal check is ``|f_xy|``, the climb and descent checks ``f_z − g`` and
+    ``g − f_z``. A vehicle without aerodynamic coefficients gives ``f = a + g e3``.
 
     Parameters
     ----------
@@ -102,6 +111,8 @@ def check_envelope(time_s: Array, position_m: Array, velocity_m_s: Array, accele
         The quadrotor (mass, thrust limits).
     duration_s : float, optional
         Flight time held against the budget (default: the samples' span).
+    yaw_rad : float or ndarray (S,)
+        Heading of the flight (rad), one or one per sample: it sets the body axes the drag acts along.
 
     Returns
     -------
@@ -120,19 +131,26 @@ def check_envelope(time_s: Array, position_m: Array, velocity_m_s: Array, accele
                              f"lowest {axis}", upper=False))
         checks.append(_check(f"volume.{axis}.max", float(p[:, j].max()), float(hi[j]), "m", f"highest {axis}"))
     checks.append(_check("speed", float(np.linalg.norm(v, axis=1).max()), lab.max_speed_m_s, "m/s", "peak speed"))
-    specific = a + np.array([0.0, 0.0, GRAVITY_M_S2])  # thrust per mass the flight needs
+    if vehicle.has_aerodynamics and len(a):
+        with np.errstate(over="ignore", invalid="ignore"):  # non-finite samples are reported below
+            specific, _ = specific_thrust_with_drag(vehicle, a, v, np.broadcast_to(yaw_rad, len(a))
+                                                    if np.ndim(yaw_rad) else float(yaw_rad))
+        drag = " (with the drag of the motion)"
+    else:
+        specific, drag = a + np.array([0.0, 0.0, GRAVITY_M_S2]), ""  # thrust per mass the flight needs
     tilt_deg = np.degrees(np.arctan2(np.linalg.norm(specific[:, :2], axis=1), specific[:, 2]))
-    checks.append(_check("tilt", float(tilt_deg.max()), lab.emulation_tilt_limit_deg, "deg", "peak tilt"))
+    checks.append(_check("tilt", float(tilt_deg.max()), lab.emulation_tilt_limit_deg, "deg", "peak tilt" + drag))
     thrust = vehicle.mass_kg * np.linalg.norm(specific, axis=1)
-    checks.append(_check("thrust.max", float(thrust.max()), vehicle.thrust_max_n, "N", "peak thrust"))
-    checks.append(_check("thrust.min", float(thrust.min()), vehicle.thrust_min_n, "N", "lowest thrust", upper=False))
+    checks.append(_check("thrust.max", float(thrust.max()), vehicle.thrust_max_n, "N", "peak thrust" + drag))
+    checks.append(_check("thrust.min", float(thrust.min()), vehicle.thrust_min_n, "N", "lowest thrust" + drag,
+                         upper=False))
     capability = quadrotor_capability(vehicle, lab)
-    checks.append(_check("horizontal_acceleration", float(np.linalg.norm(a[:, :2], axis=1).max()),
-                         capability["horizontal_acceleration"], "m/s²", "peak horizontal acceleration"))
-    checks.append(_check("climb_acceleration", float(max(0.0, a[:, 2].max())), capability["climb_acceleration"],
-                         "m/s²", "peak upward acceleration"))
-    checks.append(_check("descent_acceleration", float(max(0.0, -a[:, 2].min())), capability["descent_acceleration"],
-                         "m/s²", "peak downward acceleration"))
+    checks.append(_check("horizontal_acceleration", float(np.linalg.norm(specific[:, :2], axis=1).max()),
+                         capability["horizontal_acceleration"], "m/s²", "peak horizontal acceleration" + drag))
+    checks.append(_check("climb_acceleration", float(max(0.0, (specific[:, 2] - GRAVITY_M_S2).max())) + 0.0,
+                         capability["climb_acceleration"], "m/s²", "peak upward acceleration" + drag))
+    checks.append(_check("descent_acceleration", float(max(0.0, (GRAVITY_M_S2 - specific[:, 2]).max())) + 0.0,
+                         capability["descent_acceleration"], "m/s²", "peak downward acceleration" + drag))
     duration = duration_s if duration_s is not None else (float(t[-1] - t[0]) if t.size else 0.0)
     checks.append(_check("duration", duration, lab.flight_time_budget_s, "s", "flight time"))
     if not all(math.isfinite(c.value) for c in checks):

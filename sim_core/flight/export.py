@@ -192,7 +192,8 @@ def check_fit(fit: FitResult, scenario: Scenario, lab: LabSpec) -> EnvelopeRepor
         count = int(math.ceil(flight.duration_s * ENVELOPE_RATE_HZ))
         t = np.linspace(flight.start_s, flight.end_s, count + 1)
         p, v, a = (flight.evaluate(t, d)[:, :3] for d in range(3))
-        reports.append(check_envelope(t, p, v, a, lab, vehicle, duration_s=fit.polynomial.duration_s))
+        reports.append(check_envelope(t, p, v, a, lab, vehicle, duration_s=fit.polynomial.duration_s,
+                                      yaw_rad=flight.evaluate(t)[:, 3]))
     own, flown = reports
 
     def merged(mine: EnvelopeCheck, with_transitions: EnvelopeCheck) -> EnvelopeCheck:

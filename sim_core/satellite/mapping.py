@@ -254,9 +254,12 @@ def _thrust_direction(a_lab: Array) -> tuple[Array, Array]:
 
 
 def _drag_components(vehicle: VehicleParameters, vx: Array, vy: Array, vz: Array, fx: Array, fy: Array, fz: Array,
-                     yaw_rad: float) -> tuple[Array, Array, Array]:
+                     yaw_rad: float | Array) -> tuple[Array, Array, Array]:
     """:func:`drag_specific_force` on components (each (K,)): returns the lab components of ``D/m``."""
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    if np.ndim(yaw_rad) == 0:
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    else:  # a heading per sample
+        c, s = np.cos(yaw_rad), np.sin(yaw_rad)
     # In the heading's frame (lab rotated by −ψ about z) the attitude is the shortest tilt taking e3
     # to b = f/|f|: R_tilt = I + [e3 × b]× + [e3 × b]×² / (1 + b_z), whose columns are the body axes.
     px, py = c * fx + s * fy, -s * fx + c * fy
@@ -328,7 +331,7 @@ DRAG_ITERATIONS = 50
 
 
 def specific_thrust_with_drag(vehicle: VehicleParameters, acceleration_m_s2: Array, velocity_m_s: Array,
-                              yaw_rad: float = 0.0, initial_drag_m_s2: Array | None = None) -> tuple[Array, Array]:
+                              yaw_rad: float | Array = 0.0, initial_drag_m_s2: Array | None = None) -> tuple[Array, Array]:
     """Thrust per unit mass ``f = a + g e3 + D(v)/m`` that flies acceleration ``a`` at velocity ``v`` in still air.
 
     ``D`` (:func:`drag_specific_force`) depends on ``f`` through the attitude (thrust axis ``f/|f|``)
@@ -343,8 +346,8 @@ def specific_thrust_with_drag(vehicle: VehicleParameters, acceleration_m_s2: Arr
         The quadrotor.
     acceleration_m_s2, velocity_m_s : ndarray, shape (K, 3)
         The planned lab acceleration (m/s²) and velocity (m/s), lab frame, z up.
-    yaw_rad : float
-        The held heading (rad).
+    yaw_rad : float or ndarray, shape (K,)
+        The held heading (rad), or the heading at each sample.
     initial_drag_m_s2 : ndarray, shape (K, 3), optional
         A first guess of ``D/m`` (a nearby solution) to start from; zero when omitted.
 
