@@ -23,6 +23,7 @@ from server.settings import Settings
 from server.storage import BatchMemberRow, Storage, dumps
 from sim_core.uncertainty import BatchSpec, run_chunk, summarize
 from polling import wait_for
+from thread_backend import ThreadBackend
 
 
 SCENARIO = {"controller": {"type": "pd"}, "reference": {"type": "hover", "position_m": [0, 0, 1]}, "duration_s": 1.0}
@@ -112,18 +113,16 @@ def test_resume_computes_only_the_missing_members_and_equals_an_uninterrupted_ru
         assert c.post("/api/batches/nope/resume").status_code == 404
 
 
-class FlakyBackend:
+class FlakyBackend(ThreadBackend):
     """Runs chunks in threads; the first ``losses`` chunks end as a lost Dask scheduler connection
     ends a client's futures (cancelled), and are classified by the Dask backend's own rule."""
 
     name = "flaky"
-    workers = 2
     is_worker_loss = staticmethod(DaskBackend.is_worker_loss)
 
     def __init__(self, losses: int) -> None:
+        super().__init__()
         self.losses = losses
-        self.pool = cf.ThreadPoolExecutor(2)
-        self.resets = 0
         self.lock = threading.Lock()
 
     def submit(self, spec_json, start, stop, signal=None, job=run_chunk_job):
@@ -135,29 +134,6 @@ class FlakyBackend:
             future.set_running_or_notify_cancel()
             return future
         return self.pool.submit(job, spec_json, start, stop)
-
-    def wait(self, handles, timeout):
-        done, pending = cf.wait(handles, timeout=timeout, return_when=cf.FIRST_COMPLETED)
-        return set(done), set(pending)
-
-    def result(self, handle):
-        return handle.result()
-
-    def cancel(self, handles):
-        for h in handles:
-            h.cancel()
-
-    def reset(self):
-        self.resets += 1
-
-    def signal_cancel(self, signal):
-        pass
-
-    def live_workers(self):
-        return 2
-
-    def close(self):
-        self.pool.shutdown()
 
 
 def test_chunks_lost_with_the_scheduler_connection_are_resubmitted(tmp_path):

@@ -6,13 +6,13 @@ The chunks run in threads behind a gate the test opens, so the test decides when
 from __future__ import annotations
 
 import asyncio
-import concurrent.futures as cf
 import threading
 
 import pytest
 from fastapi.testclient import TestClient
 
 from polling import wait_for
+from thread_backend import ThreadBackend
 from server.app import create_app
 from server.batch_changes import MAX_WAIT_S, BatchChanges
 from server.executor import run_chunk_job
@@ -22,14 +22,13 @@ SCENARIO = {"controller": {"type": "pd"}, "reference": {"type": "hover", "positi
 SPEC = {"scenario": SCENARIO, "monte_carlo": {"runs": 6, "seed": 4}}
 
 
-class GatedBackend:
+class GatedBackend(ThreadBackend):
     """Runs chunks in threads, each only once the test lets one more through (``release``)."""
 
     name = "gated"
-    workers = 2
 
     def __init__(self) -> None:
-        self.pool = cf.ThreadPoolExecutor(2)
+        super().__init__()
         self.permits = threading.Semaphore(0)
 
     def release(self, chunks: int = 1) -> None:
@@ -43,33 +42,9 @@ class GatedBackend:
             return job(spec_json, start, stop)
         return self.pool.submit(gated)
 
-    @staticmethod
-    def is_worker_loss(exc):
-        return False
-
-    def wait(self, handles, timeout):
-        done, pending = cf.wait(handles, timeout=timeout, return_when=cf.FIRST_COMPLETED)
-        return set(done), set(pending)
-
-    def result(self, handle):
-        return handle.result()
-
-    def cancel(self, handles):
-        for h in handles:
-            h.cancel()
-
-    def reset(self):
-        pass
-
-    def signal_cancel(self, signal):
-        pass
-
-    def live_workers(self):
-        return 2
-
     def close(self):
         self.release(16)
-        self.pool.shutdown()
+        super().close()
 
 
 @pytest.fixture
