@@ -537,7 +537,7 @@ def nominal_members():
 
 
 @settings(max_examples=25, deadline=None)
-@given(seed=st.integers(0, 2**32), runs=st.integers(1, 40), mass_high=st.floats(1.0, 3.5))
+@given(seed=st.integers(0, 2**32 - 1), runs=st.integers(1, 40), mass_high=st.floats(1.0, 3.5))
 def test_a_formation_monte_carlos_first_impossible_plant_is_named_as_one_by_one_checks_find_it(
         nominal_members, seed, runs, mass_high):
     """check_formation_draws (POST /api/batches, quadsat batch) checks the draws without building them:

@@ -215,7 +215,7 @@ def test_an_impossible_draw_names_its_member_within_any_slice():
 
 
 @settings(max_examples=60, deadline=None)
-@given(seed=st.integers(0, 2**32), runs=st.integers(1, 60),
+@given(seed=st.integers(0, 2**32 - 1), runs=st.integers(1, 60),
        mass_high=st.floats(1.0, 3.0), thrust_low=st.floats(0.05, 1.0), inertia_std=st.floats(0.0, 0.6))
 def test_check_draws_names_the_first_member_that_a_one_by_one_check_refuses(seed, runs, mass_high, thrust_low, inertia_std):
     """``POST /api/batches`` checks a Monte Carlo without building its members (check_draws): it refuses
