@@ -342,3 +342,32 @@ def test_crazyflie_integral_lqr_height_step_with_its_motor_lag_overshoots_as_the
     predicted = -(0.05 * PRESETS["crazyflie"].mass_kg) * GRAVITY_M_S2 / k_z
     assert lqr.metrics["steady_state_error_m"]["z"] == pytest.approx(predicted, rel=0.02)
     assert abs(predicted) > 0.01  # an error worth removing
+
+
+def test_a_motor_lag_design_asked_for_again_is_kept_not_solved_again(monkeypatch):
+    """The Crazyflie's lag design takes 16 Riccati solves; the same inputs again take none and give
+    the same gains, bit for bit, as a design solved afresh; other inputs are solved; the kept gains
+    cannot be written (a caller changing them would change every later design)."""
+    import sim_core.controllers.lqr as lqr
+
+    solves = []
+    riccati = lqr._riccati_gain
+    monkeypatch.setattr(lqr, "_riccati_gain", lambda *a: solves.append(1) or riccati(*a))
+    vehicle = PRESETS["crazyflie"]
+    lqr._motor_lag_raises_kept.cache_clear()
+    first = design_lqr(vehicle, IntegralLqrSettings())
+    fresh_solves = len(solves)
+    assert fresh_solves > 1 and first.motor_lag_raises != (0, 0)
+    again = design_lqr(vehicle, IntegralLqrSettings())
+    assert len(solves) == fresh_solves  # kept
+    np.testing.assert_array_equal(again.K, first.K)
+    assert again.motor_lag_raises == first.motor_lag_raises
+    lqr._motor_lag_raises_kept.cache_clear()
+    solved_again = design_lqr(vehicle, IntegralLqrSettings())
+    assert len(solves) == 2 * fresh_solves
+    np.testing.assert_array_equal(solved_again.K, first.K)
+    np.testing.assert_array_equal(solved_again.R, first.R)
+    heavier = design_lqr(dataclasses.replace(vehicle, mass_kg=vehicle.mass_kg * 1.05), IntegralLqrSettings())
+    assert len(solves) > 2 * fresh_solves and not np.array_equal(heavier.K, first.K)
+    with pytest.raises(ValueError):
+        again.K[0, 0] = 0.0

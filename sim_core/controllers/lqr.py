@@ -41,6 +41,7 @@ controllers); :func:`position_loop_parameters` fills its block from an LQR desig
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any, Literal
 
@@ -457,6 +458,11 @@ def motor_lag_raises(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
                      state_order: tuple[str, ...] | None = None) -> MotorLagDesign:
     """LQR gains damped through a first-order motor lag: the fewest 4x raises of the thrust's and the torques' R.
 
+    The design is a function of its inputs alone, so the last :data:`MOTOR_LAG_DESIGNS_KEPT` are
+    kept (by the inputs' values) and one asked for again is not solved again: a Crazyflie's takes
+    16 Riccati solves (about 25 ms, five times its 10 s simulation) and the page flies the same
+    vehicle and weights run after run. The kept arrays are read-only.
+
     The Riccati design has no rotor states. With ``τ_m > 0`` the loop ``u = -K x`` closed through
     ``u̇_a = (u - u_a) / τ_m`` (:func:`motor_lag_damping`) must have a least damping ratio of at least
     :data:`MOTOR_LAG_MIN_DAMPING`. The R entries of each group of :data:`MOTOR_LAG_INPUT_GROUPS`
@@ -490,6 +496,27 @@ def motor_lag_raises(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
     ParameterError
         If ``(A, B)`` is not controllable or a Riccati equation has no usable solution.
     """
+    arrays = [np.ascontiguousarray(x, dtype=float) for x in (A, B, Q, R)]
+    key = tuple((x.shape, x.tobytes()) for x in arrays)
+    return _motor_lag_raises_kept(key, float(motor_time_constant_s), None if state_order is None else tuple(state_order))
+
+
+MOTOR_LAG_DESIGNS_KEPT = 64
+"""Designs :func:`motor_lag_raises` keeps (least recently used dropped first)."""
+
+
+@functools.lru_cache(maxsize=MOTOR_LAG_DESIGNS_KEPT)
+def _motor_lag_raises_kept(key: tuple, motor_time_constant_s: float, state_order: tuple[str, ...] | None
+                           ) -> MotorLagDesign:
+    A, B, Q, R = (np.frombuffer(data, dtype=float).reshape(shape) for shape, data in key)
+    design = _motor_lag_raises(A, B, Q, R, motor_time_constant_s, state_order)
+    for array in (design.R, design.K, design.closed_loop_eigenvalues):
+        array.setflags(write=False)
+    return design
+
+
+def _motor_lag_raises(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, motor_time_constant_s: float,
+                      state_order: tuple[str, ...] | None) -> MotorLagDesign:
     group_masks = [np.array([name in group for name in INPUT_ORDER]) for group in MOTOR_LAG_INPUT_GROUPS]
     _, _, rank = lqr_gain(A, B, Q, R, state_order)   # refuses an uncontrollable model once, for every raise
 
