@@ -32,14 +32,15 @@ def settle(page) -> None:
     page.wait_for_function("() => document.querySelector('#scenario-form').dataset.validation === 'valid'")
 
 
-def run_and_fetch(page, server) -> dict:
-    """Press Run, wait for this run's results and answer the stored run (``GET /api/runs/{id}``)."""
+def run_and_fetch(page, server, timeout_ms: int = 120_000, button: str = "#run-button") -> dict:
+    """Press Run (or ``button``), wait for this run's results and answer the stored run
+    (``GET /api/runs/{id}``; a formation's for a formation)."""
     previous = page.get_attribute("#tab-results", "data-run-id") or ""
-    page.click("#run-button")
+    page.click(button)
     page.wait_for_function(
         "prev => { const t = document.querySelector('#tab-results');"
         " return (t.dataset.state === 'ready' && (t.dataset.runId || '') !== prev) || t.dataset.state === 'error'; }",
-        arg=previous, timeout=120_000)
+        arg=previous, timeout=timeout_ms)
     state = page.get_attribute("#tab-results", "data-state")
     assert state == "ready", f"the run failed: {page.inner_text('#run-state')} {page.inner_text('#form-errors')}"
     return server.get(f"/api/runs/{page.get_attribute('#tab-results', 'data-run-id')}")

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from tests.browser.page_helpers import LAB, SAT, field, settle, wait_mapping_after, mapping_updates
+from tests.browser.page_helpers import LAB, SAT, field, mapping_updates, run_and_fetch, settle, wait_mapping_after
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLES = REPO / "examples" / "satellite"
@@ -188,16 +188,9 @@ def test_docking_formation_flown_from_the_page_stores_every_member(page, open_fo
     field(page, f"{LAB}.flight_time_budget_s").fill(str(SHORT_FLIGHT_S))
     wait_mapping_after(page, count)
     settle(page)
-    previous = page.get_attribute("#tab-results", "data-run-id") or ""
-    page.click("#run-button")
-    page.wait_for_function(
-        "prev => { const t = document.querySelector('#tab-results');"
-        " return (t.dataset.state === 'ready' && (t.dataset.runId || '') !== prev) || t.dataset.state === 'error'; }",
-        arg=previous, timeout=600_000)
-    assert page.get_attribute("#tab-results", "data-state") == "ready", page.inner_text("#run-state")
+    stored = run_and_fetch(page, server, timeout_ms=600_000)  # asserts the results are ready
     assert page.get_attribute("#tab-results", "data-formation") == "true"
     formation_id = page.get_attribute("#tab-results", "data-run-id")
-    stored = server.get(f"/api/runs/{formation_id}")
     assert stored["kind"] == "formation"
     # Every member of the list was flown and stored as a run of its own, with its own satellite.
     assert len(stored["members"]) == n == int(page.get_attribute("#tab-results", "data-members"))

@@ -132,13 +132,7 @@ def test_a_loaded_scenario_of_another_reference_flies_as_written(page, open_form
     page.set_input_files("#load-scenario", str(path))
     page.wait_for_selector("#run-as-written")
     assert page.input_value("#maneuver-select") == before  # the form is left as it was
-    previous = page.get_attribute("#tab-results", "data-run-id") or ""
-    page.click("#run-as-written")
-    page.wait_for_function(
-        "prev => { const t = document.querySelector('#tab-results'); return (t.dataset.state === 'ready' && (t.dataset.runId || '') !== prev) || t.dataset.state === 'error'; }",
-        arg=previous, timeout=120_000)
-    assert page.get_attribute("#tab-results", "data-state") == "ready", page.inner_text("#run-state")
-    stored = server.get(f"/api/runs/{page.get_attribute('#tab-results', 'data-run-id')}")
+    stored = run_and_fetch(page, server, button="#run-as-written")  # asserts the results are ready
     assert stored["scenario"] == scenario_of_file(data), name
     status, reference = server.post("/api/runs", data)
     assert status in (200, 201), reference
