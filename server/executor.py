@@ -245,9 +245,9 @@ class BatchKind:
         The stored specification's JSON -> the specification (raises when it is no longer valid).
     job : callable
         The chunk job (:func:`run_chunk_job` or another kind's entry point, same arguments).
-    chunk_part : callable
+    chunk_part : callable or None
         Runs in the worker beside the chunk: its members' metrics (as stored) -> the chunk's
-        part of the summary (picklable; a module-level function).
+        part of the summary (picklable; a module-level function); None: the members themselves.
     combine : callable
         Every chunk's part, in member order -> the batch's summary.
     summarize : callable
@@ -257,17 +257,13 @@ class BatchKind:
 
     validate: Callable[[str], Any]
     job: Callable[..., Any]
-    chunk_part: Callable[[list[dict[str, Any]]], Any]
+    chunk_part: Callable[[list[dict[str, Any]]], Any] | None
     combine: Callable[[list[Any]], dict]
     summarize: Callable[[list[dict[str, Any]]], dict]
 
 
-def _members_as_they_are(members: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """A formation Monte Carlo chunk's part: its draws' records (the summary counts labels found in all draws)."""
-    return members
-
-
 def _combine_formation_draws(parts: list[list[dict[str, Any]]]) -> dict:
+    """A formation Monte Carlo's summary from its chunks' draws (the summary counts labels found in all draws)."""
     from sim_core.satellite.formation_batch import summarize_formation_draws
 
     return summarize_formation_draws([record for part in parts for record in part])
@@ -278,7 +274,7 @@ def _batch_kind(kind: str) -> BatchKind:
     if kind == FORMATION_KIND:
         from sim_core.satellite.formation_batch import FormationBatchSpec, summarize_formation_draws
 
-        return BatchKind(FormationBatchSpec.model_validate_json, run_formation_chunk_job, _members_as_they_are,
+        return BatchKind(FormationBatchSpec.model_validate_json, run_formation_chunk_job, None,
                          _combine_formation_draws, summarize_formation_draws)
     from sim_core.uncertainty import summarize, summarize_parts, summary_parts
 
